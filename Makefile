@@ -1,0 +1,38 @@
+# armcal: `make demo` runs a full automated calibration on the simulated cell,
+# `make test` the whole test suite. Both create .venv on first use.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test test-interop test-v4l2 bench venv clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip "setuptools>=69"
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/armcal run --cell cell_config/cells/sim-edv6007.yaml --session sessions/demo-$$(date +%Y%m%d-%H%M%S) --yes
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+# Needs mbpoll (Debian package `mbpoll`): a third-party Modbus client against the simulator.
+test-interop: $(STAMP)
+	$(BIN)/python -m pytest -q -m interop
+
+# Boots a stock Debian kernel with the vivid virtual camera under qemu and runs the v4l2
+# backend's tests inside it. Needs: qemu-system-x86, busybox-static, and the kernel package
+# (see docs/v4l2-vm.md); `tools/v4l2vm/setup.sh` fetches what is missing.
+test-v4l2: $(STAMP)
+	bash tools/v4l2vm/run.sh
+
+bench: $(STAMP)
+	@for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,117 @@
+"""The one exception hierarchy of armcal.
+
+Every error armcal raises on purpose derives from :class:`ArmcalError`. Where a built-in
+exception means the same thing, the armcal class mixes it in (as ophyd does), so callers may
+catch either ``LimitViolation`` or ``ValueError``.
+
+::
+
+    ArmcalError
+    ├── ConfigError(ValueError)          a YAML file (robot, camera, board, cell, map) is wrong
+    ├── InputDataError(ValueError)       a CSV or image given to a command is wrong
+    ├── IdentificationError              the solver could not produce a model
+    ├── KinematicsError                  inverse kinematics found no solution
+    ├── VisionError                      board spec cannot be made unique, detector misuse
+    └── DriverError                      anything at the hardware edge
+        ├── DriverTimeoutError(TimeoutError)
+        ├── ConnectionLostError(ConnectionError)
+        ├── ProtocolError                malformed reply, checksum, Modbus exception response
+        ├── LimitViolation(ValueError)   a target outside joint limits or step size: nothing sent
+        ├── ControllerFault              the controller reports a fault (``code`` attribute)
+        ├── EmergencyStop                e-stop active
+        ├── SettingsMismatch             the device silently runs other settings than asked
+        └── ReplayDivergence             a replayed operation differs from the recording
+            SessionFormatError(ConfigError) a session directory is unreadable or of unknown version
+
+Each class carries ``exit_code`` which the command line uses: 2 for bad input or
+configuration, 3 when identification fails, 4 for hardware and session problems.
+"""
+
+from __future__ import annotations
+
+
+class ArmcalError(Exception):
+    """Base class of every error armcal raises on purpose."""
+
+    exit_code = 1
+
+
+class ConfigError(ArmcalError, ValueError):
+    """A configuration file is missing, unreadable or has a wrong field.
+
+    The message names the file and the key (``robot.yaml: joints[2].alpha: expected a number``).
+    """
+
+    exit_code = 2
+
+
+class InputDataError(ArmcalError, ValueError):
+    """Input data (CSV rows, images) is malformed; the message names file, row and column."""
+
+    exit_code = 2
+
+
+class IdentificationError(ArmcalError):
+    """Parameter identification failed (diverged, no identifiable parameter, ...)."""
+
+    exit_code = 3
+
+
+class KinematicsError(ArmcalError):
+    """Inverse kinematics did not converge or every solution violates the joint limits."""
+
+    exit_code = 3
+
+
+class VisionError(ArmcalError):
+    """A board specification that cannot be decoded uniquely, or similar vision misuse."""
+
+    exit_code = 2
+
+
+class DriverError(ArmcalError):
+    """Anything that goes wrong at the hardware edge."""
+
+    exit_code = 4
+
+
+class DriverTimeoutError(DriverError, TimeoutError):
+    """A device did not answer (or did not reach a state) in time."""
+
+
+class ConnectionLostError(DriverError, ConnectionError):
+    """The link to a device dropped and bounded reconnection did not restore it."""
+
+
+class ProtocolError(DriverError):
+    """A malformed or unexpected reply: bad checksum, Modbus exception response, garbage."""
+
+
+class LimitViolation(DriverError, ValueError):
+    """A commanded target is outside the configured limits. Nothing was sent."""
+
+
+class ControllerFault(DriverError):
+    """The controller reports a fault; ``code`` holds the controller's fault code."""
+
+    def __init__(self, message: str, code: int | None = None):
+        super().__init__(message)
+        self.code = code
+
+
+class EmergencyStop(DriverError):
+    """The emergency stop is active."""
+
+
+class SettingsMismatch(DriverError):
+    """A device accepted a setting but runs something else (read back differs)."""
+
+
+class ReplayDivergence(DriverError):
+    """A replayed operation differs from what the recorded session did at that step."""
+
+
+class SessionFormatError(ConfigError):
+    """A session directory is unreadable, truncated before its manifest, or of unknown version."""
+
+    exit_code = 4

@@ -1,0 +1,122 @@
+"""Typed access to parsed YAML mappings with errors that name the file and the key.
+
+Configuration is parsed by the modules that own it (robot model, board spec, controller map)
+from plain dicts; these helpers keep their validation short and their messages uniform::
+
+    r = Fields(data, "edv6007.yaml")
+    name = r.str("name")
+    joints = r.list("joints")
+    j0 = r.sub("joints", 0)        # Fields for data["joints"][0], named "joints[0]"
+    a = j0.number("a")             # ConfigError "edv6007.yaml: joints[0].a: expected a number"
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from .errors import ConfigError
+
+
+class Fields:
+    """A view of one mapping inside a configuration file, for validated reads."""
+
+    def __init__(self, data: Any, source: str, path: str = ""):
+        self.source = source
+        self.path = path
+        if not isinstance(data, Mapping):
+            raise self.error("", f"expected a mapping, got {type(data).__name__}")
+        self.data = data
+
+    def where(self, key: str | int = "") -> str:
+        if isinstance(key, int):
+            joined = f"{self.path}[{key}]"
+        elif key:
+            joined = f"{self.path}.{key}" if self.path else key
+        else:
+            joined = self.path
+        return joined
+
+    def error(self, key: str | int, message: str) -> ConfigError:
+        where = self.where(key)
+        return ConfigError(f"{self.source}: {where + ': ' if where else ''}{message}")
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def raw(self, key: str, default: Any = ...) -> Any:
+        if key in self.data:
+            return self.data[key]
+        if default is ...:
+            raise self.error(key, "missing")
+        return default
+
+    def number(self, key: str, default: Any = ..., *, min: float | None = None,
+               max: float | None = None) -> float:
+        value = self.raw(key, default)
+        if value is None and default is None:
+            return None  # type: ignore[return-value]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.error(key, f"expected a finite number, got {value!r}")
+        if min is not None and value < min:
+            raise self.error(key, f"expected a number >= {min}, got {value!r}")
+        if max is not None and value > max:
+            raise self.error(key, f"expected a number <= {max}, got {value!r}")
+        return float(value)
+
+    def integer(self, key: str, default: Any = ..., *, min: int | None = None,
+                max: int | None = None) -> int:
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"expected an integer, got {value!r}")
+        if min is not None and value < min:
+            raise self.error(key, f"expected an integer >= {min}, got {value!r}")
+        if max is not None and value > max:
+            raise self.error(key, f"expected an integer <= {max}, got {value!r}")
+        return value
+
+    def str(self, key: str, default: Any = ..., *, choices: tuple[str, ...] | None = None) -> str:
+        value = self.raw(key, default)
+        if not isinstance(value, str):
+            raise self.error(key, f"expected a string, got {value!r}")
+        if choices is not None and value not in choices:
+            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def bool(self, key: str, default: Any = ...) -> bool:
+        value = self.raw(key, default)
+        if not isinstance(value, bool):
+            raise self.error(key, f"expected true or false, got {value!r}")
+        return value
+
+    def list(self, key: str, default: Any = ..., *, length: int | None = None) -> list:
+        value = self.raw(key, default)
+        if not isinstance(value, list):
+            raise self.error(key, f"expected a list, got {value!r}")
+        if length is not None and len(value) != length:
+            raise self.error(key, f"expected a list of {length} items, got {len(value)}")
+        return value
+
+    def numbers(self, key: str, default: Any = ..., *, length: int | None = None) -> list[float]:
+        values = self.list(key, default, length=length)
+        for i, v in enumerate(values):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise self.error(key, f"item {i}: expected a finite number, got {v!r}")
+        return [float(v) for v in values]
+
+    def sub(self, key: str, index: int | None = None) -> "Fields":
+        value = self.raw(key)
+        path = self.where(key)
+        if index is not None:
+            if not isinstance(value, list) or index >= len(value):
+                raise self.error(key, f"expected a list with an item {index}")
+            value = value[index]
+            path = f"{path}[{index}]"
+        return Fields(value, self.source, path)
+
+    def unknown_keys(self, allowed: set[str]) -> None:
+        """Refuse keys that are not in ``allowed`` (a typo should not pass silently)."""
+        extra = sorted(set(self.data) - allowed)
+        if extra:
+            raise self.error(extra[0], f"unknown key (expected one of {', '.join(sorted(allowed))})")

@@ -1,0 +1,65 @@
+# A fully simulated cell: needs no hardware. Format: docs/cell-format.md.
+# The controller is the simulated arm served over a real Modbus/TCP socket on loopback
+# (started in-process by `armcal run`), talked to by the same modbus_tcp backend that drives
+# a real controller; the camera renders the coded board at the pose the simulated arm has.
+name: sim-edv6007
+robot: robots/edv6007.yaml            # the nominal model the solver starts from
+
+camera:
+  backend: simulated
+  model: cameras/sim-1080p-120.yaml   # intrinsics; omit to have the routine calibrate them
+  settings: {width: 1920, height: 1080, pixel_format: MJPG, fps: 30, exposure: auto, focus: 0, gain: 0}
+  capture_timeout_s: 2.0
+  stale_frames: 2
+
+board: boards/default.yaml
+
+controller:
+  backend: modbus_tcp
+  host: 127.0.0.1
+  port: 15020
+  device_id: 1
+  map: controllers/default-modbus.yaml
+  timeout_s: 1.0
+  retries: 2                          # for reads only; a motion write is never retried blindly
+
+safety:
+  max_joint_speed_deg_s: 30           # every move is capped at this, whatever is asked
+  max_step_deg: 45                    # refuse a single move larger than this on any joint
+  joint_limits_deg: null              # null: the robot file's limits; or 6 [min, max] pairs
+  move_timeout_s: 30
+
+routine:
+  settle_s: 0.3
+  hand_eye:
+    joint6_deg: [-60, -40, -20, 0, 20, 40, 60]
+    joint5_deg: [-30, -20, -10, 0, 10, 20, 30]
+  board_frame:
+    travel_mm: 120
+    steps: 7
+  sphere:
+    distance_mm: 300
+    radius_mm: 75
+    points: 94
+    orientation: fixed                # fixed (the paper) or varied
+  holdout_fraction: 0.2
+  verification_points: 20
+  measurement: window                 # window (the paper's centre window) or all
+
+simulation:
+  seed: 20260101
+  serve: modbus                       # serve the simulated arm on controller.host:port
+  # True geometry = nominal + this error set, unknown to the solver.
+  error_set:
+    length_sigma_mm: 0.5
+    angle_sigma_deg: 0.05
+  # Where the board lies (nearly level, 1.5 deg about Z, 0.02 deg tilt) and the camera mount.
+  board_centre_base_mm: [500.0, 0.0, 496.0]
+  board_yaw_deg: 1.5
+  board_tilt_deg: 0.02
+  flange_cam:
+    translation_mm: [40.0, 0.0, -50.0]
+    rotation_deg: [180.0, 0.0, 0.0]   # rotation vector: camera looks along -z of the flange
+  joint_noise_deg: 0.0
+  settle_time_s: 0.05
+  image: {blur_px: 0.6, noise_sigma: 2.0, vignetting: 0.15}

@@ -1,0 +1,44 @@
+"""Backend names (``backend:`` in a cell YAML) mapped to ``(module, class)``, imported lazily.
+
+A backend whose module needs a library that is missing fails only when it is chosen, with a
+:class:`~armcal.calibration.errors.ConfigError` naming the backend.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from armcal.calibration.errors import ConfigError
+
+CAMERA_BACKENDS: dict[str, tuple[str, str]] = {
+    "v4l2": ("armcal.drivers.camera.v4l2", "V4L2Camera"),
+    "simulated": ("armcal.drivers.camera.simulated", "SimulatedCamera"),
+    "replay": ("armcal.drivers.session.replay", "ReplayCamera"),
+}
+
+CONTROLLER_BACKENDS: dict[str, tuple[str, str]] = {
+    "modbus_tcp": ("armcal.drivers.controller.modbus_tcp", "ModbusTcpController"),
+    "serial": ("armcal.drivers.controller.serial_line", "SerialController"),
+    "replay": ("armcal.drivers.session.replay", "ReplayController"),
+}
+
+
+def _load(table: dict[str, tuple[str, str]], kind: str, name: str):
+    if name not in table:
+        raise ConfigError(f"unknown {kind} backend {name!r} (expected one of {', '.join(table)})")
+    module_name, class_name = table[name]
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ConfigError(f"{kind} backend {name!r} is unavailable: {exc}") from exc
+    return getattr(module, class_name)
+
+
+def camera_class(name: str):
+    """The Camera subclass registered under ``name``."""
+    return _load(CAMERA_BACKENDS, "camera", name)
+
+
+def controller_class(name: str):
+    """The RobotController subclass registered under ``name``."""
+    return _load(CONTROLLER_BACKENDS, "controller", name)

@@ -1,0 +1,1 @@
+"""The ``armcal`` command line: thin commands over armcal.calibration and armcal.drivers."""

@@ -1,0 +1,53 @@
+"""``armcal COMMAND ...``: dispatch to one module per command, imported only when chosen.
+
+Each command module exposes ``main(argv: list[str] | None) -> int``, parses its arguments
+first and imports heavy libraries after, so ``armcal --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "fk": ("armcal.tools.fk", "forward kinematics of joint configurations (CSV in, CSV out)"),
+    "identify": ("armcal.tools.identify", "identify kinematic parameters from measured end points"),
+    "synth": ("armcal.tools.synth", "write synthetic measurements and their truth"),
+    "board": ("armcal.tools.board", "generate the coded checkerboard (PNG, SVG, PDF, layout)"),
+    "measure": ("armcal.tools.measure", "camera pose in the board frame, one row per image"),
+    "camera": ("armcal.tools.camera", "camera intrinsics from views of the coded board"),
+    "sim-controller": ("armcal.tools.sim_controller", "run the simulated controller standalone"),
+    "run": ("armcal.tools.run", "the automated calibration routine on a cell"),
+    "replay": ("armcal.tools.replay", "re-run a recorded session offline"),
+    "compensate": ("armcal.tools.compensate", "joint angles and corrected targets for Cartesian targets"),
+}
+
+
+def _usage() -> str:
+    width = max(len(name) for name in COMMANDS)
+    lines = ["usage: armcal COMMAND [ARGS...]", "", "commands:"]
+    lines += [f"  {name:<{width}}  {text}" for name, (_, text) in COMMANDS.items()]
+    lines += ["", "armcal COMMAND --help shows a command's options."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if argv else 2
+    if argv[0] == "--version":
+        from importlib.metadata import version
+
+        print(f"armcal {version('armcal')}")
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"armcal: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    return module.main(rest)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
