@@ -1,0 +1,211 @@
+"""Append every operation that crosses the hardware bridge to a session directory.
+
+::
+
+    rec = SessionRecorder.create("sessions/run1", cell=cell_dict, cell_path="cells/sim.yaml")
+    rec.record_controller("move_joints", {"q_deg": [...], "speed_deg_s": 10.0}, {"accepted": True})
+    rec.record_frame(frame.metadata(), frame.image)      # PNG first, then the event
+    rec.record_event("pose_done", {"pose": 17})           # the routine's own markers
+    rec.close()
+
+    rec = SessionRecorder.resume("sessions/run1")         # `armcal run --resume`: same log
+
+Layout and guarantees: docs/session-format.md. In short: ``manifest.json`` is written once,
+atomically; ``events.jsonl`` gets one JSON line per event, each with ``seq`` = 0, 1, 2, ...,
+written with one ``write`` and flushed at once, and fsync'ed after motion commands, frames and
+routine markers; an image is written to a temporary file, fsync'ed and renamed into
+``images/`` BEFORE the event that names it, so a session killed at any instant reads back up
+to its last complete event.
+
+Only the camera's and controller's public chokepoints call ``record_frame`` and
+``record_controller``; everything passed must be JSON-able (joints in degrees).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+import os
+import platform
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armcal.calibration.errors import DriverError, SessionFormatError
+
+from . import format as fmt
+from .reader import pixels_sha256, read_manifest, scan_events
+
+log = logging.getLogger("armcal.drivers.session")
+
+FSYNC_POLICIES = ("always", "motion", "never")
+
+
+class SessionRecorder:
+    """Writer of one session directory. Use :meth:`create` or :meth:`resume`, not the constructor.
+
+    fsync: "motion" (default) fsyncs the log after motion commands, frames and routine events;
+    "always" after every event; "never" only flushes (tests, RAM disks). Images are always
+    fsync'ed before their event unless the policy is "never".
+    """
+
+    def __init__(self, path: Path, manifest: dict[str, Any], *, next_seq: int, next_frame_number: int,
+                 run: int, fsync: str = "motion"):
+        if fsync not in FSYNC_POLICIES:
+            raise ValueError(f"fsync: expected one of {', '.join(FSYNC_POLICIES)}, got {fsync!r}")
+        self.path = path
+        self.manifest = manifest
+        self.fsync = fsync
+        self.next_seq = next_seq
+        self.next_frame_number = next_frame_number
+        self.run = run
+        self._lock = threading.Lock()
+        (path / fmt.IMAGES).mkdir(exist_ok=True)
+        self._log = open(path / fmt.EVENTS, "ab", buffering=0)
+
+    # ------------------------------------------------------------------ opening
+    @classmethod
+    def create(cls, path: str | Path, cell: dict[str, Any], *, cell_path: str | None = None,
+               extra: dict[str, Any] | None = None, fsync: str = "motion") -> "SessionRecorder":
+        """Start a new session in ``path`` (created; must not already hold a session).
+
+        cell: the full cell configuration as loaded (JSON-able). extra: more manifest fields
+        (e.g. the command line).
+        """
+        path = Path(path)
+        if (path / fmt.MANIFEST).exists() or (path / fmt.EVENTS).exists():
+            raise SessionFormatError(f"{path}: already holds a session (use --resume to continue it)")
+        path.mkdir(parents=True, exist_ok=True)
+        manifest = {
+            "format": fmt.FORMAT_NAME,
+            "format_version": fmt.FORMAT_VERSION,
+            "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "armcal_version": fmt.library_versions().get("armcal", "unknown"),
+            "libraries": fmt.library_versions(),
+            "platform": platform.platform(),
+            "cell_path": None if cell_path is None else str(cell_path),
+            "cell": fmt.jsonable(cell),
+        }
+        if extra:
+            manifest.update(fmt.jsonable(extra))
+        fmt.write_atomic(path / fmt.MANIFEST, (fmt.dumps(manifest) + "\n").encode(), fsync=fsync != "never")
+        rec = cls(path, manifest, next_seq=0, next_frame_number=0, run=0, fsync=fsync)
+        if fsync != "never":
+            fmt.fsync_dir(path)
+        rec._run_start(resumed=False, cell=None)
+        return rec
+
+    @classmethod
+    def resume(cls, path: str | Path, *, cell: dict[str, Any] | None = None,
+               fsync: str = "motion") -> "SessionRecorder":
+        """Continue the session in ``path``: a torn last line is cut off, numbering continues.
+
+        cell: the cell config of this run, stored in its run_start event (None: unchanged).
+        """
+        path = Path(path)
+        manifest = read_manifest(path)
+        events, good_bytes, torn = scan_events(path)
+        if torn:
+            log.warning("%s: cutting off a torn last event line before resuming", path)
+            os.truncate(path / fmt.EVENTS, good_bytes)
+        for stale in (path / fmt.IMAGES).glob(".*.tmp"):
+            stale.unlink()  # an image whose event never got written
+        frames = [e for e in events if e["kind"] == fmt.FRAME]
+        runs = [e for e in events if e["kind"] == fmt.RUN_START]
+        rec = cls(path, manifest, next_seq=len(events),
+                  next_frame_number=(frames[-1]["meta"]["frame_number"] + 1) if frames else 0,
+                  run=len(runs), fsync=fsync)
+        rec._run_start(resumed=True, cell=cell)
+        return rec
+
+    def _run_start(self, *, resumed: bool, cell: dict[str, Any] | None) -> None:
+        payload: dict[str, Any] = {"run": self.run, "resumed": resumed,
+                                   "armcal_version": self.manifest.get("armcal_version"),
+                                   "pid": os.getpid()}
+        if cell is not None:
+            payload["cell"] = fmt.jsonable(cell)
+        self._append(fmt.RUN_START, payload, durable=True)
+
+    # ------------------------------------------------------------------ recording
+    def record_controller(self, op: str, request: dict[str, Any], reply: dict[str, Any] | None = None,
+                          *, error: BaseException | None = None) -> int:
+        """One controller operation: its request and either its reply or the error it raised.
+
+        Returns the event's seq. Motion ops (move_joints, stop, wait_in_position) are fsync'ed.
+        """
+        body: dict[str, Any] = {"op": op, "request": fmt.jsonable(request)}
+        if error is not None:
+            body["error"] = error_to_dict(error)
+        else:
+            body["reply"] = fmt.jsonable(reply if reply is not None else {})
+        return self._append(fmt.CONTROLLER, body, durable=op in fmt.MOTION_OPS)
+
+    def record_frame(self, meta: dict[str, Any], image: np.ndarray) -> int:
+        """One camera frame: the PNG is written (atomically) before the event that names it."""
+        import cv2
+
+        image = np.asarray(image)
+        if image.dtype != np.uint8 or image.ndim not in (2, 3):
+            raise DriverError(f"record_frame: expected a (h, w) or (h, w, 3) uint8 image, "
+                              f"got {image.dtype} {image.shape}")
+        ok, png = cv2.imencode(".png", image)
+        if not ok:
+            raise DriverError("record_frame: PNG encoding failed")
+        with self._lock:
+            seq = self.next_seq
+            rel = f"{fmt.IMAGES}/{seq:06d}.png"
+            fmt.write_atomic(self.path / rel, png.tobytes(), fsync=self.fsync != "never")
+            body = {"image": rel, "pixels_sha256": pixels_sha256(image), "meta": fmt.jsonable(meta)}
+            self._append_locked(fmt.FRAME, body, durable=True)
+            if isinstance(meta.get("frame_number"), int):
+                self.next_frame_number = max(self.next_frame_number, meta["frame_number"] + 1)
+            return seq
+
+    def record_event(self, kind: str, payload: dict[str, Any]) -> int:
+        """A marker or result of the routine itself (step started, pose done, why a pose was
+        skipped...). ``kind`` must not be one of the bridge's own kinds."""
+        if kind in fmt.RESERVED_KINDS:
+            raise ValueError(f"record_event: kind {kind!r} is reserved for the bridge")
+        return self._append(kind, {"payload": fmt.jsonable(payload)}, durable=True)
+
+    # ------------------------------------------------------------------ plumbing
+    def _append(self, kind: str, body: dict[str, Any], *, durable: bool) -> int:
+        with self._lock:
+            return self._append_locked(kind, body, durable=durable)
+
+    def _append_locked(self, kind: str, body: dict[str, Any], *, durable: bool) -> int:
+        if self._log.closed:
+            raise DriverError(f"{self.path}: session recorder is closed")
+        seq = self.next_seq
+        event = {"seq": seq, "kind": kind, "time_s": time.time(), **body}
+        self._log.write((fmt.dumps(event) + "\n").encode())  # unbuffered: one write per line
+        if self.fsync == "always" or (durable and self.fsync == "motion"):
+            os.fsync(self._log.fileno())
+        self.next_seq = seq + 1
+        return seq
+
+    def close(self) -> None:
+        """Flush and close; safe to call twice."""
+        with self._lock:
+            if not self._log.closed:
+                if self.fsync != "never":
+                    os.fsync(self._log.fileno())
+                self._log.close()
+
+    def __enter__(self) -> "SessionRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def error_to_dict(error: BaseException) -> dict[str, Any]:
+    """How an exception is stored in a controller event, so replay can raise the same one."""
+    out: dict[str, Any] = {"type": type(error).__name__, "message": str(error)}
+    code = getattr(error, "code", None)
+    if code is not None:
+        out["code"] = code
+    return out
