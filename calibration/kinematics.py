@@ -7,14 +7,19 @@ Synopsis::
 
     R, p = fk(robot.params, q)           # q (N, 6) rad -> R_base_flange (N, 3, 3), p (N, 3) mm
     T = fk_matrix(robot.params, q)       # (N, 4, 4)
+    frames = chain_frames(robot.params, q)   # every intermediate frame, for Jacobians
 
-There is no Python loop over configurations: each of the six links is one set of array
-operations over all N configurations.
+There is no Python loop over configurations. :func:`fk` composes the rotations element-wise on
+(N,) arrays (nine arrays per rotation, one per entry), in cache-sized chunks: that is several
+times faster than batched 3x3 matrix products for the small matrices here.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+_CHUNK = 8192
+"""Configurations per chunk in :func:`fk` (keeps the working set in cache)."""
 
 
 def link_transforms(params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -46,6 +51,67 @@ def link_transforms(params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.n
     return R, t
 
 
+def _fixed_rotations(params: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) RotX(alpha_i) RotY(beta_i): the part of each link rotation that q does not move."""
+    alpha, beta = params[:, 3], params[:, 4]
+    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
+    C = np.zeros((len(params), 3, 3))
+    C[:, 0, 0], C[:, 0, 2] = cb, sb
+    C[:, 1, 0], C[:, 1, 1], C[:, 1, 2] = sa * sb, ca, -sa * cb
+    C[:, 2, 0], C[:, 2, 1], C[:, 2, 2] = -ca * sb, sa, ca * cb
+    return C
+
+
+def _fk_chunk(params: np.ndarray, C: np.ndarray, q: np.ndarray, R_out: np.ndarray,
+              p_out: np.ndarray) -> None:
+    """FK of one chunk, written into R_out (M, 3, 3) and p_out (M, 3).
+
+    The rotation is kept as nine (M,) arrays r[row][col]. Link i multiplies by RotZ(theta_i)
+    (mixing columns 0 and 1), adds a_i * (new column 0) + d_i * column 2 to the position, then
+    multiplies by the constant C_i = RotX(alpha_i) RotY(beta_i).
+    """
+    theta = q.T + params[:, :1]          # (n, M), contiguous per joint
+    ct, st = np.cos(theta), np.sin(theta)
+    zero = np.zeros(q.shape[0])
+    # Link 1 starts from the identity: RotZ(theta_1) directly.
+    n0, n1, n2 = [ct[0], st[0], zero], [-st[0], ct[0], zero], None
+    p = [params[0, 2] * n0[0], params[0, 2] * n0[1], zero + params[0, 1]]
+    r = _times_fixed(n0, n1, n2, C[0])
+    for i in range(1, params.shape[0]):
+        c, s = ct[i], st[i]
+        d, a = params[i, 1], params[i, 2]
+        n0 = [r[k][0] * c + r[k][1] * s for k in range(3)]
+        n1 = [r[k][1] * c - r[k][0] * s for k in range(3)]
+        n2 = [r[k][2] for k in range(3)]
+        for k in range(3):
+            p[k] = p[k] + (a * n0[k] + d * n2[k])
+        r = _times_fixed(n0, n1, n2, C[i])
+    for k in range(3):
+        p_out[:, k] = p[k]
+        for j in range(3):
+            R_out[:, k, j] = r[k][j]
+
+
+def _times_fixed(n0: list, n1: list, n2: list | None, Ci: np.ndarray) -> list:
+    """Rows of [n0 n1 n2] @ Ci for the columns n0, n1, n2 (lists of 3 (M,) arrays; n2 None = e_z).
+
+    Ci[0, 1] is structurally zero for RotX(alpha) RotY(beta), so that term is skipped.
+    """
+    out = []
+    for k in range(3):
+        if n2 is None:
+            z = (0.0, 0.0, 1.0)[k]
+            row = [n0[k] * Ci[0, 0] + n1[k] * Ci[1, 0] + z * Ci[2, 0],
+                   n1[k] * Ci[1, 1] + z * Ci[2, 1],
+                   n0[k] * Ci[0, 2] + n1[k] * Ci[1, 2] + z * Ci[2, 2]]
+        else:
+            row = [n0[k] * Ci[0, 0] + n1[k] * Ci[1, 0] + n2[k] * Ci[2, 0],
+                   n1[k] * Ci[1, 1] + n2[k] * Ci[2, 1],
+                   n0[k] * Ci[0, 2] + n1[k] * Ci[1, 2] + n2[k] * Ci[2, 2]]
+        out.append(row)
+    return out
+
+
 def fk(params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Flange pose in the base frame.
 
@@ -56,12 +122,17 @@ def fk(params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         R_base_flange (N, 3, 3) and p_base_flange (N, 3) in mm.
     """
-    R_links, t_links = link_transforms(params, q)
-    R = R_links[:, 0]
-    p = t_links[:, 0].copy()
-    for i in range(1, R_links.shape[1]):
-        p += np.einsum("nij,nj->ni", R, t_links[:, i])
-        R = R @ R_links[:, i]
+    params = np.asarray(params, dtype=float)
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    if q.shape[-1] != params.shape[0]:
+        raise ValueError(f"q has {q.shape[-1]} joints, the model {params.shape[0]}")
+    n = q.shape[0]
+    R = np.empty((n, 3, 3))
+    p = np.empty((n, 3))
+    C = _fixed_rotations(params)
+    for start in range(0, n, _CHUNK):
+        stop = min(start + _CHUNK, n)
+        _fk_chunk(params, C, q[start:stop], R[start:stop], p[start:stop])
     return R, p
 
 
@@ -73,3 +144,21 @@ def fk_matrix(params: np.ndarray, q: np.ndarray) -> np.ndarray:
     T[:, :3, 3] = p
     T[:, 3, 3] = 1.0
     return T
+
+
+def chain_frames(params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every frame of the chain in the base frame: R_base_i (N, n+1, 3, 3), o_base_i (N, n+1, 3).
+
+    Index 0 is the base itself (identity, origin 0), index n the flange; the last entries equal
+    :func:`fk`'s result.
+    """
+    R_links, t_links = link_transforms(params, q)
+    N, n = R_links.shape[:2]
+    R = np.empty((N, n + 1, 3, 3))
+    o = np.empty((N, n + 1, 3))
+    R[:, 0] = np.eye(3)
+    o[:, 0] = 0.0
+    for i in range(n):
+        o[:, i + 1] = o[:, i] + np.einsum("nij,nj->ni", R[:, i], t_links[:, i])
+        R[:, i + 1] = R[:, i] @ R_links[:, i]
+    return R, o
