@@ -1,0 +1,587 @@
+"""Measurement plans: where the arm goes in each step of the routine, checked before it moves.
+
+Every plan is built the same way: wanted camera poses in the board frame -> flange targets in
+the base frame (through the current estimates of T_base_board and T_flange_cam) -> IK with the
+NOMINAL model -> joint-limit check -> predicted view (the nominal FK of the solution, projected
+through the camera model) -> the board window must be in the image with a margin. Poses that
+fail are dropped with the reason; nothing here moves anything.
+
+Plans (all return a :class:`Plan`):
+
+- :func:`sphere_plan` (step 4): the centre pose at ``distance_mm`` facing the board (optical
+  axis along board +z) and ``points`` camera centres spread evenly (Fibonacci) on a sphere of
+  ``radius_mm`` around it, orientation ``fixed`` (the paper) or ``varied``; ordered for short
+  travel.
+- :func:`verification_plan` (step 6): fresh points inside the same sphere, not on the lattice.
+- :func:`hand_eye_plan` (step 2): joint-6 and joint-5 sweeps around a start configuration.
+- :func:`board_moves_plan` (step 3): straight Cartesian moves along base X and base Y.
+- :func:`intrinsics_plan` (step 0): 20 tilted, rolled, near and far views for camera calibration.
+
+Frames: ``T_board_cam`` maps camera points to the board frame; the camera looks along its +z;
+the board's z points away from the camera (into the board), as OpenCV's board convention.
+Lengths mm, angles rad inside (``*_deg`` arguments are degrees). The camera is any object with
+``image_size`` (w, h) px, ``camera_matrix`` (3, 3) and ``dist_coeffs`` (OpenCV order), e.g.
+:class:`armcal.calibration.vision.camera_model.CameraModel`.
+
+Synopsis::
+
+    aim = board_point_under(T_board_cam_start)          # board point under the start view
+    centre, plan = sphere_plan(robot, T_base_board, T_flange_cam, camera, aim, q_start,
+                               window_size_mm=(200, 100), board_extent_mm=(0, 1140, 0, 740))
+    plan.q          # (M, 6) rad, in travel order; plan.T_board_cam (M, 4, 4) predicted
+    plan.dropped    # [(index into the wanted poses, reason), ...]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .errors import InputDataError, KinematicsError
+from .ik import solve_ik
+from .kinematics import fk_matrix
+from .robot_model import RobotModel
+
+DEFAULT_MARGIN_PX = 40.0
+DEFAULT_LIMIT_MARGIN_DEG = 2.0
+
+
+@dataclass
+class Plan:
+    """A checked set of joint configurations.
+
+    Attributes:
+        q: (M, 6) joint readings in radians, in the order to visit them.
+        T_board_cam: (M, 4, 4) predicted camera poses (nominal FK of ``q``), mm.
+        index: (M,) index of each kept pose into the wanted poses the plan started from.
+        dropped: list of (index, reason) for wanted poses left out.
+        labels: (M,) short description of each pose (for progress lines and recordings).
+    """
+
+    q: np.ndarray
+    T_board_cam: np.ndarray
+    index: np.ndarray
+    dropped: list[tuple[int, str]] = field(default_factory=list)
+    labels: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.q)
+
+    def require(self, minimum: int, what: str) -> "Plan":
+        """Raise KinematicsError naming the reasons if fewer than ``minimum`` poses are left."""
+        if len(self) < minimum:
+            reasons = "; ".join(f"#{i}: {r}" for i, r in self.dropped[:5])
+            raise KinematicsError(f"{what}: only {len(self)} of {len(self) + len(self.dropped)} "
+                                  f"planned poses are usable (need {minimum}); {reasons}")
+        return self
+
+
+# --- geometry helpers ---------------------------------------------------------------------
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """(n, 3) unit vectors spread evenly over the sphere (golden-angle spiral, equal areas)."""
+    if n < 1:
+        raise InputDataError(f"sphere: expected at least 1 point, got {n}")
+    k = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * k / n
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * k
+    r = np.sqrt(1.0 - z * z)
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+def window_corners(centre_board_mm: np.ndarray, size_mm: tuple[float, float]) -> np.ndarray:
+    """(4, 3) corners of an axis-aligned board window of ``size_mm`` (w, h) centred at a point."""
+    c = np.asarray(centre_board_mm, dtype=float)
+    hw, hh = 0.5 * size_mm[0], 0.5 * size_mm[1]
+    return np.array([[c[0] - hw, c[1] - hh, 0.0], [c[0] + hw, c[1] - hh, 0.0],
+                     [c[0] + hw, c[1] + hh, 0.0], [c[0] - hw, c[1] + hh, 0.0]])
+
+
+def board_point_under(T_board_cam: np.ndarray) -> np.ndarray:
+    """(3,) where the camera's optical axis meets the board plane z = 0 (mm, board frame)."""
+    T = np.asarray(T_board_cam, dtype=float)
+    z = T[:3, 2]
+    if abs(z[2]) < 1e-9:
+        raise InputDataError("the optical axis is parallel to the board")
+    s = -T[2, 3] / z[2]
+    return T[:3, 3] + s * z
+
+
+def look_at(p_board_cam_mm: np.ndarray, aim_board_mm: np.ndarray,
+            x_hint_board: np.ndarray = (1.0, 0.0, 0.0)) -> np.ndarray:
+    """(N, 3, 3) R_board_cam with the optical axis from each camera centre (N, 3) to the aim
+    point ((3,) or (N, 3)) and the camera x axis as close as possible to ``x_hint_board``."""
+    p = np.atleast_2d(np.asarray(p_board_cam_mm, dtype=float))
+    z = np.asarray(aim_board_mm, dtype=float) - p
+    z /= np.linalg.norm(z, axis=1, keepdims=True)
+    hint = np.asarray(x_hint_board, dtype=float)
+    x = hint - (z @ hint)[:, None] * z
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    return np.stack([x, np.cross(z, x), z], axis=-1)
+
+
+def compose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) homogeneous transforms from (N, 3, 3) rotations and (N, 3) translations."""
+    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
+    T = np.zeros((len(R), 4, 4))
+    T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = R, np.asarray(p, float).reshape(-1, 3), 1.0
+    return T
+
+
+def project_points(camera, T_board_cam: np.ndarray, points_board_mm: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (K, 2) of board points seen from one camera pose and their depths (K,) mm."""
+    import cv2
+
+    T_cam_board = np.linalg.inv(np.asarray(T_board_cam, dtype=float))
+    pts = np.asarray(points_board_mm, dtype=float).reshape(-1, 3)
+    depth = pts @ T_cam_board[:3, :3].T[:, 2] + T_cam_board[2, 3]
+    rvec = Rotation.from_matrix(T_cam_board[:3, :3]).as_rotvec()
+    px, _ = cv2.projectPoints(pts, rvec, T_cam_board[:3, 3], np.asarray(camera.camera_matrix),
+                              np.asarray(camera.dist_coeffs))
+    return px.reshape(-1, 2), depth
+
+
+def window_in_view(camera, T_board_cam: np.ndarray, window_board_mm: np.ndarray,
+                   margin_px: float = DEFAULT_MARGIN_PX) -> tuple[bool, str]:
+    """Whether every window corner projects inside the image with ``margin_px`` to spare.
+
+    Returns (ok, reason); the reason says which check failed.
+    """
+    px, depth = project_points(camera, T_board_cam, window_board_mm)
+    if np.any(depth <= 1.0):
+        return False, "board window behind the camera"
+    w, h = camera.image_size
+    lo, hi = px.min(axis=0), px.max(axis=0)
+    if lo[0] < margin_px or lo[1] < margin_px or hi[0] > w - margin_px or hi[1] > h - margin_px:
+        return False, (f"board window leaves the image (corners span x {lo[0]:.0f}..{hi[0]:.0f}, "
+                       f"y {lo[1]:.0f}..{hi[1]:.0f} px of {w}x{h}, margin {margin_px:.0f})")
+    return True, ""
+
+
+# --- the common planner -------------------------------------------------------------------
+
+
+def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray,
+                      camera, T_board_cam_wanted: np.ndarray, q_seed: np.ndarray, *,
+                      window_size_mm: tuple[float, float] | None = (200.0, 100.0),
+                      window_board_mm: np.ndarray | None = None,
+                      board_extent_mm: tuple[float, float, float, float] | None = None,
+                      margin_px: float = DEFAULT_MARGIN_PX,
+                      limit_margin_deg: float = DEFAULT_LIMIT_MARGIN_DEG,
+                      max_joint_jump_deg: float = 120.0, chain_seeds: bool = False,
+                      labels: list[str] | None = None) -> Plan:
+    """Solve and check wanted camera poses (the core of every plan; order kept).
+
+    Args:
+        robot: NOMINAL model (IK and predicted views use it).
+        T_base_board, T_flange_cam: (4, 4) current estimates (mm).
+        camera: camera model (see module doc).
+        T_board_cam_wanted: (N, 4, 4) wanted camera poses.
+        q_seed: (6,) rad, IK seed (the start or centre configuration).
+        window_size_mm: size of the window (centred where each pose's optical axis meets the
+            board) that must be in view; None to skip.
+        window_board_mm: (K, 3) fixed board points that must all be in view in every pose
+            (e.g. the central window), or None.
+        board_extent_mm: (xmin, xmax, ymin, ymax) of the board's corner area: the window under
+            the optical axis must lie on the board. None skips this check.
+        margin_px: image margin for the visibility checks.
+        limit_margin_deg: joint solutions closer than this to a limit are dropped.
+        max_joint_jump_deg: solutions farther than this from their seed on any joint are
+            dropped (IK landed on another branch: a wrist flip is not a short move).
+        chain_seeds: seed each pose from the previous solution (for continuous paths).
+    """
+    Tw = np.asarray(T_board_cam_wanted, dtype=float).reshape(-1, 4, 4)
+    T_base_board = np.asarray(T_base_board, dtype=float)
+    T_cam_flange = np.linalg.inv(np.asarray(T_flange_cam, dtype=float))
+    T_flange_targets = T_base_board @ Tw @ T_cam_flange
+    seed = np.asarray(q_seed, dtype=float)
+    N = len(Tw)
+    q = np.full((N, robot.n_joints), np.nan)
+    reasons: dict[int, str] = {}
+    if not chain_seeds:
+        try:
+            q[:] = solve_ik(robot, T_flange_targets, q0=seed, restarts=0)
+        except KinematicsError:
+            for i in range(N):        # find which ones fail, one by one
+                q[i], reason = _solve_one(robot, T_flange_targets[i], seed)
+                if reason:
+                    reasons[i] = reason
+    else:
+        prev = seed
+        for i in range(N):
+            q[i], reason = _solve_one(robot, T_flange_targets[i], prev)
+            if reason:
+                reasons[i] = reason
+            else:
+                prev = q[i]
+    margin = np.deg2rad(limit_margin_deg)
+    lo, hi = robot.limits[:, 0] + margin, robot.limits[:, 1] - margin
+    seeds = np.broadcast_to(seed, q.shape).copy()
+    if chain_seeds:
+        ok_rows = [i for i in range(N) if i not in reasons]
+        for a, b in zip(ok_rows[1:], ok_rows[:-1]):
+            seeds[a] = q[b]
+    T_pred = np.full((N, 4, 4), np.nan)
+    ok = np.array([i not in reasons for i in range(N)])
+    if ok.any():
+        T_pred[ok] = np.linalg.inv(T_base_board) @ fk_matrix(robot.params, q[ok]) @ \
+            np.asarray(T_flange_cam, dtype=float)
+    for i in np.flatnonzero(ok):
+        bad = np.flatnonzero((q[i] < lo) | (q[i] > hi))
+        if bad.size:
+            j = bad[0]
+            reasons[i] = (f"joint {j + 1} at {np.rad2deg(q[i, j]):.1f} deg is within "
+                          f"{limit_margin_deg} deg of its limits")
+            continue
+        jump = np.max(np.abs(q[i] - seeds[i]))
+        if jump > np.deg2rad(max_joint_jump_deg):
+            reasons[i] = f"IK branch jump of {np.rad2deg(jump):.0f} deg from the seed"
+            continue
+        if window_board_mm is not None:
+            vis, why = window_in_view(camera, T_pred[i], window_board_mm, margin_px)
+            if not vis:
+                reasons[i] = "central " + why
+                continue
+        if window_size_mm is not None:
+            try:
+                under = board_point_under(T_pred[i])
+            except InputDataError:
+                reasons[i] = "optical axis parallel to the board"
+                continue
+            if board_extent_mm is not None:
+                x0, x1, y0, y1 = board_extent_mm
+                hw, hh = 0.5 * window_size_mm[0], 0.5 * window_size_mm[1]
+                if not (x0 + hw <= under[0] <= x1 - hw and y0 + hh <= under[1] <= y1 - hh):
+                    reasons[i] = (f"image centre falls at board ({under[0]:.0f}, {under[1]:.0f}) "
+                                  f"mm, too near the board edge for a full window")
+                    continue
+            vis, why = window_in_view(camera, T_pred[i], window_corners(under, window_size_mm),
+                                      margin_px)
+            if not vis:
+                reasons[i] = why
+                continue
+    keep = np.array([i not in reasons for i in range(N)], dtype=bool)
+    names = labels if labels is not None else [f"pose {i}" for i in range(N)]
+    return Plan(q=q[keep], T_board_cam=T_pred[keep], index=np.flatnonzero(keep),
+                dropped=sorted(reasons.items()), labels=[names[i] for i in np.flatnonzero(keep)])
+
+
+def _solve_one(robot: RobotModel, T_target: np.ndarray, seed: np.ndarray
+               ) -> tuple[np.ndarray, str]:
+    try:
+        return solve_ik(robot, T_target, q0=seed, restarts=0), ""
+    except KinematicsError as exc:
+        return np.full(robot.n_joints, np.nan), f"unreachable from the seed ({exc})"
+
+
+def _take(plan: Plan, order: np.ndarray) -> Plan:
+    return Plan(q=plan.q[order], T_board_cam=plan.T_board_cam[order], index=plan.index[order],
+                dropped=plan.dropped, labels=[plan.labels[i] for i in order])
+
+
+# --- travel order --------------------------------------------------------------------------
+
+
+def travel_cost(q_a: np.ndarray, q_b: np.ndarray, max_speed: np.ndarray | None = None
+                ) -> np.ndarray:
+    """Move time proxy between configurations: max over joints of |dq| / speed (rad, or s).
+
+    Broadcasts over leading axes; without finite speeds, the largest joint change in rad.
+    """
+    d = np.abs(np.asarray(q_a) - np.asarray(q_b))
+    if max_speed is not None and np.all(np.isfinite(max_speed)):
+        d = d / np.asarray(max_speed)
+    return d.max(axis=-1)
+
+
+def path_length(q: np.ndarray, q_start: np.ndarray | None = None,
+                max_speed: np.ndarray | None = None) -> float:
+    """Sum of :func:`travel_cost` along a path (from ``q_start`` if given)."""
+    q = np.asarray(q, dtype=float)
+    if q_start is not None:
+        q = np.vstack([q_start, q])
+    return float(np.sum(travel_cost(q[1:], q[:-1], max_speed)))
+
+
+def order_for_travel(q: np.ndarray, q_start: np.ndarray, max_speed: np.ndarray | None = None,
+                     max_passes: int = 50) -> np.ndarray:
+    """A visiting order (M,) that starts near ``q_start`` and keeps travel short.
+
+    Greedy nearest neighbour in the :func:`travel_cost` metric, then 2-opt on the open path
+    (first node's link to ``q_start`` included) until no reversal helps or ``max_passes``.
+    """
+    q = np.asarray(q, dtype=float)
+    M = len(q)
+    if M <= 2:
+        return np.argsort(travel_cost(q, q_start, max_speed), kind="stable")
+    nodes = np.vstack([q_start, q])                   # node 0 is the fixed start
+    D = travel_cost(nodes[:, None, :], nodes[None, :, :], max_speed)
+    path = [0]
+    free = np.ones(M + 1, dtype=bool)
+    free[0] = False
+    for _ in range(M):
+        last = path[-1]
+        cand = np.where(free, D[last], np.inf)
+        nxt = int(np.argmin(cand))
+        path.append(nxt)
+        free[nxt] = False
+    path = np.array(path)
+    for _ in range(max_passes):
+        improved = False
+        for i in range(0, M - 1):
+            a, b = path[i], path[i + 1]
+            c = path[i + 2:]                          # candidate ends of the reversed segment
+            d = np.append(path[i + 3:], -1)           # node after each candidate (-1: none)
+            old = D[a, b] + np.where(d >= 0, D[c, np.maximum(d, 0)], 0.0)
+            new = D[a, c] + np.where(d >= 0, D[b, np.maximum(d, 0)], 0.0)
+            gain = old - new
+            k = int(np.argmax(gain))
+            if gain[k] > 1e-12:
+                j = i + 2 + k
+                path[i + 1:j + 1] = path[i + 1:j + 1][::-1].copy()
+                improved = True
+        if not improved:
+            break
+    return path[1:] - 1
+
+
+# --- the plans ----------------------------------------------------------------------------
+
+
+def centre_pose(aim_board_mm: np.ndarray, distance_mm: float = 300.0,
+                x_hint_board: np.ndarray = (1.0, 0.0, 0.0)) -> np.ndarray:
+    """(4, 4) T_board_cam of the centre pose: ``distance_mm`` in front of the aim point, optical
+    axis along board +z (looking at the board), camera x near ``x_hint_board``."""
+    aim = np.asarray(aim_board_mm, dtype=float)
+    p = aim - np.array([0.0, 0.0, distance_mm])
+    return compose(look_at(p, aim, x_hint_board), p)[0]
+
+
+def sphere_camera_poses(T_board_cam_centre: np.ndarray, points: int = 94,
+                        radius_mm: float = 75.0, orientation: str = "fixed",
+                        aim_board_mm: np.ndarray | None = None, max_tilt_deg: float = 20.0,
+                        max_roll_deg: float = 30.0, aim_jitter_mm: float = 20.0,
+                        seed: int = 0, directions: np.ndarray | None = None) -> np.ndarray:
+    """(points, 4, 4) wanted T_board_cam on a sphere around the centre camera position.
+
+    Camera centres = centre + radius * Fibonacci directions (or ``directions`` (n, 3)).
+    ``fixed``: every pose keeps the centre's orientation (the paper). ``varied``: the optical
+    axis aims at the aim point plus a seeded jitter (within ``aim_jitter_mm``), its tilt from
+    the board normal capped at ``max_tilt_deg``, and a seeded roll about it up to
+    ``max_roll_deg``: more orientation diversity for identification, same window in view.
+    """
+    Tc = np.asarray(T_board_cam_centre, dtype=float)
+    u = fibonacci_sphere(points) if directions is None else np.asarray(directions, float)
+    p = Tc[:3, 3] + radius_mm * u
+    if orientation == "fixed":
+        R = np.broadcast_to(Tc[:3, :3], (len(p), 3, 3))
+    elif orientation == "varied":
+        aim = board_point_under(Tc) if aim_board_mm is None else np.asarray(aim_board_mm, float)
+        rng = np.random.default_rng(seed)
+        jitter = rng.uniform(-aim_jitter_mm, aim_jitter_mm, (len(p), 2))
+        targets = aim + np.column_stack([jitter, np.zeros(len(p))])
+        R = look_at(p, targets, Tc[:3, 0])
+        R = _cap_tilt(R, Tc[:3, 2], np.deg2rad(max_tilt_deg))
+        roll = rng.uniform(-1, 1, len(p)) * np.deg2rad(max_roll_deg)
+        R = R @ Rotation.from_rotvec(np.outer(roll, [0, 0, 1])).as_matrix()
+    else:
+        raise InputDataError(f"sphere: orientation must be 'fixed' or 'varied', got "
+                             f"{orientation!r}")
+    return compose(R, p)
+
+
+def _cap_tilt(R: np.ndarray, z_ref: np.ndarray, max_tilt: float) -> np.ndarray:
+    """Rotate each optical axis back toward ``z_ref`` so its tilt is at most ``max_tilt``."""
+    out = R.copy()
+    for i in range(len(R)):
+        z = R[i, :, 2]
+        tilt = np.arccos(np.clip(z @ z_ref, -1, 1))
+        if tilt > max_tilt:
+            axis = np.cross(z, z_ref)
+            axis /= np.linalg.norm(axis)
+            out[i] = Rotation.from_rotvec(axis * (tilt - max_tilt)).as_matrix() @ R[i]
+    return out
+
+
+def sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray, camera,
+                aim_board_mm: np.ndarray, q_start: np.ndarray, *, distance_mm: float = 300.0,
+                radius_mm: float = 75.0, points: int = 94, orientation: str = "fixed",
+                x_hint_board: np.ndarray = (1.0, 0.0, 0.0), seed: int = 0,
+                max_tilt_deg: float = 20.0, max_roll_deg: float = 30.0, order: bool = True,
+                **check) -> tuple[Plan, Plan]:
+    """Step 4: the centre pose and the sphere of measurement poses.
+
+    Args:
+        aim_board_mm: (3,) board point the centre pose faces (e.g. :func:`board_point_under`
+            of the start pose).
+        q_start: (6,) rad, IK seed and where the arm is when the sweep starts.
+        distance_mm, radius_mm, points, orientation: the routine.sphere settings.
+        order: reorder the sphere poses for short travel (from the centre configuration).
+        check: passed to :func:`plan_camera_poses` (window_size_mm, board_extent_mm, ...).
+
+    Returns:
+        (centre plan with 1 pose, sphere plan). Raises KinematicsError if the centre pose
+        itself is not usable.
+    """
+    Tc = centre_pose(aim_board_mm, distance_mm, x_hint_board)
+    centre = plan_camera_poses(robot, T_base_board, T_flange_cam, camera, Tc[None], q_start,
+                               labels=["centre"], **check).require(1, "sphere centre pose")
+    wanted = sphere_camera_poses(Tc, points, radius_mm, orientation, aim_board_mm,
+                                 max_tilt_deg, max_roll_deg, seed=seed)
+    labels = [f"sphere {i + 1}/{points}" for i in range(points)]
+    plan = plan_camera_poses(robot, T_base_board, T_flange_cam, camera, wanted, centre.q[0],
+                             labels=labels, **check)
+    if order and len(plan) > 1:
+        plan = _take(plan, order_for_travel(plan.q, centre.q[0], robot.max_speed))
+    return centre, plan
+
+
+def verification_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray,
+                      camera, T_board_cam_centre: np.ndarray, q_centre: np.ndarray, *,
+                      points: int = 20, radius_mm: float = 75.0, orientation: str = "fixed",
+                      seed: int = 1, order: bool = True, **check) -> Plan:
+    """Step 6: fresh poses (seeded uniform in the ball of ``radius_mm``), never on the sphere
+    lattice the fit used."""
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(points, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    u *= rng.uniform(0.2, 1.0, (points, 1)) ** (1 / 3)
+    wanted = sphere_camera_poses(T_board_cam_centre, points, radius_mm, orientation,
+                                 seed=seed + 1000, directions=u)
+    plan = plan_camera_poses(robot, T_base_board, T_flange_cam, camera, wanted, q_centre,
+                             labels=[f"verify {i + 1}/{points}" for i in range(points)], **check)
+    if order and len(plan) > 1:
+        plan = _take(plan, order_for_travel(plan.q, q_centre, robot.max_speed))
+    return plan
+
+
+def hand_eye_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray, camera,
+                  q_start: np.ndarray, joint6_deg=(-60, -40, -20, 0, 20, 40, 60),
+                  joint5_deg=(-30, -20, -10, 0, 10, 20, 30), *,
+                  window_size_mm: tuple[float, float] | None = (200.0, 100.0),
+                  margin_px: float = DEFAULT_MARGIN_PX,
+                  limit_margin_deg: float = DEFAULT_LIMIT_MARGIN_DEG,
+                  min_poses: int = 4) -> tuple[Plan, Plan]:
+    """Step 2: the joint-6 sweep and the joint-5 sweep around ``q_start``.
+
+    Angles are offsets (deg) added to the start configuration's joint 6 (resp. 5), visited in
+    the given order. No IK is involved; each pose is checked for limits and for a window in
+    view under the optical axis. Raises KinematicsError if a sweep keeps fewer than
+    ``min_poses``.
+    """
+    q_start = np.asarray(q_start, dtype=float)
+    T_base_board = np.asarray(T_base_board, dtype=float)
+    out = []
+    for joint, offsets in ((5, joint6_deg), (4, joint5_deg)):
+        q = np.tile(q_start, (len(offsets), 1))
+        q[:, joint] += np.deg2rad(np.asarray(offsets, dtype=float))
+        T_pred = np.linalg.inv(T_base_board) @ fk_matrix(robot.params, q) @ T_flange_cam
+        margin = np.deg2rad(limit_margin_deg)
+        reasons = {}
+        for i in range(len(q)):
+            if not (robot.limits[joint, 0] + margin <= q[i, joint]
+                    <= robot.limits[joint, 1] - margin):
+                reasons[i] = f"joint {joint + 1} at {np.rad2deg(q[i, joint]):.1f} deg near limits"
+            elif window_size_mm is not None:
+                try:
+                    under = board_point_under(T_pred[i])
+                    vis, why = window_in_view(camera, T_pred[i],
+                                              window_corners(under, window_size_mm), margin_px)
+                except InputDataError:
+                    vis, why = False, "optical axis parallel to the board"
+                if not vis:
+                    reasons[i] = why
+        keep = np.array([i not in reasons for i in range(len(q))], dtype=bool)
+        labels = [f"joint {joint + 1} {o:+g} deg" for o in offsets]
+        plan = Plan(q=q[keep], T_board_cam=T_pred[keep], index=np.flatnonzero(keep),
+                    dropped=sorted(reasons.items()),
+                    labels=[labels[i] for i in np.flatnonzero(keep)])
+        out.append(plan.require(min_poses, f"hand-eye joint-{joint + 1} sweep"))
+    return out[0], out[1]
+
+
+def board_moves_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray,
+                     camera, q_start: np.ndarray, travel_mm: float = 120.0, steps: int = 7,
+                     **check) -> tuple[Plan, np.ndarray, Plan, np.ndarray]:
+    """Step 3: straight Cartesian moves of the flange along base X and base Y through the start
+    flange position, orientation fixed, ``steps`` waypoints over ``travel_mm`` centred on it.
+
+    Returns (plan_x, s_x_mm, plan_y, s_y_mm): the commanded displacement of every kept
+    waypoint along its direction (the line fit needs it).
+    """
+    q_start = np.asarray(q_start, dtype=float)
+    T_base_board = np.asarray(T_base_board, dtype=float)
+    T_start = fk_matrix(robot.params, q_start)[0]
+    s = np.linspace(-travel_mm / 2, travel_mm / 2, steps)
+    out = []
+    for axis in (0, 1):
+        T_flange = np.repeat(T_start[None], steps, axis=0)
+        T_flange[:, axis, 3] += s
+        wanted = np.linalg.inv(T_base_board) @ T_flange @ T_flange_cam
+        name = "XY"[axis]
+        plan = plan_camera_poses(robot, T_base_board, T_flange_cam, camera, wanted, q_start,
+                                 chain_seeds=True,
+                                 labels=[f"base {name} {v:+.1f} mm" for v in s], **check)
+        out += [plan.require(3, f"board-frame move along base {name}"), s[plan.index]]
+    return out[0], out[1], out[2], out[3]
+
+
+INTRINSICS_VIEWS = (
+    # (distance mm, tilt about board x deg, tilt about board y deg, roll about optical axis deg)
+    (300, 0, 0, 0), (300, 0, 0, 90), (220, 0, 0, 45), (400, 0, 0, -30),
+    (300, 25, 0, 0), (300, -25, 0, 0), (300, 0, 25, 0), (300, 0, -25, 0),
+    (300, 35, 0, 30), (300, -35, 0, -30), (300, 0, 35, 60), (300, 0, -35, -60),
+    (180, 15, 15, 0), (180, -15, -15, 90), (180, 15, -15, 45), (180, -15, 15, -45),
+    (400, 20, 20, 20), (400, -20, 20, -20), (400, 20, -20, 0), (400, -20, -20, 0),
+)
+"""The default step-0 views: head-on, tilted (25 and 35 deg), close-ups and far views, rolled."""
+
+
+def intrinsics_camera_poses(aim_board_mm: np.ndarray, views=INTRINSICS_VIEWS,
+                            x_hint_board: np.ndarray = (1.0, 0.0, 0.0)) -> np.ndarray:
+    """(V, 4, 4) wanted T_board_cam for camera calibration: each view looks at the aim point
+    from ``distance`` along a direction tilted from the board normal, then rolls."""
+    aim = np.asarray(aim_board_mm, dtype=float)
+    base = centre_pose(aim, 1.0, x_hint_board)[:3, :3]
+    out = []
+    for dist, tx, ty, roll in views:
+        tilt = Rotation.from_euler("xy", [tx, ty], degrees=True).as_matrix()
+        R = tilt @ base @ Rotation.from_euler("z", roll, degrees=True).as_matrix()
+        out.append(compose(R, aim - dist * R[:, 2])[0])
+    return np.array(out)
+
+
+def intrinsics_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray,
+                    camera_guess, aim_board_mm: np.ndarray, q_start: np.ndarray,
+                    views=INTRINSICS_VIEWS, order: bool = True, min_views: int = 10,
+                    **check) -> Plan:
+    """Step 0: the views for camera calibration, checked with a GUESSED camera model (see
+    :func:`guess_camera`), ordered for short travel. Raises if fewer than ``min_views``."""
+    wanted = intrinsics_camera_poses(aim_board_mm, views)
+    labels = [f"intrinsics d={d} tilt=({tx},{ty}) roll={r}" for d, tx, ty, r in views]
+    plan = plan_camera_poses(robot, T_base_board, T_flange_cam, camera_guess, wanted, q_start,
+                             labels=labels, **check)
+    if order and len(plan) > 1:
+        plan = _take(plan, order_for_travel(plan.q, np.asarray(q_start, float), robot.max_speed))
+    return plan.require(min_views, "camera-intrinsics views")
+
+
+@dataclass
+class GuessedCamera:
+    """A pinhole without distortion, for planning before the camera is calibrated."""
+
+    image_size: tuple[int, int]
+    camera_matrix: np.ndarray
+    dist_coeffs: np.ndarray
+
+
+def guess_camera(image_size: tuple[int, int], horizontal_fov_deg: float) -> GuessedCamera:
+    """Pinhole guess from the image size (w, h) px and the horizontal field of view (deg)."""
+    w, h = int(image_size[0]), int(image_size[1])
+    f = 0.5 * w / np.tan(0.5 * np.deg2rad(horizontal_fov_deg))
+    K = np.array([[f, 0, 0.5 * w], [0, f, 0.5 * h], [0, 0, 1.0]])
+    return GuessedCamera((w, h), K, np.zeros(5))
