@@ -67,6 +67,18 @@ class CameraSettings:
     focus: str | float | None = None
     gain: float | None = None
 
+    def __post_init__(self) -> None:
+        # normalise types so settings compare equal whichever way they were built
+        set_ = object.__setattr__
+        set_(self, "width", int(self.width))
+        set_(self, "height", int(self.height))
+        set_(self, "fps", float(self.fps))
+        set_(self, "accept_pixel_formats", tuple(self.accept_pixel_formats))
+        for name in ("exposure", "focus", "gain"):
+            value = getattr(self, name)
+            if value is not None and value != AUTO:
+                set_(self, name, float(value))
+
     @classmethod
     def from_fields(cls, f: Fields) -> "CameraSettings":
         """Parse a cell's ``camera.settings`` mapping; errors name the file and the key."""
@@ -170,13 +182,16 @@ class Camera(ABC):
                         times, this far apart, before raising ConnectionLostError.
     recorder:           a SessionRecorder (or anything with ``record_frame(meta, image)``);
                         every delivered frame goes to it, from :meth:`capture` only.
+    first_frame_number: number of the first frame (a resumed session continues its count).
+    sleep:              injectable sleep(seconds) used between reconnect attempts.
     """
 
     backend: ClassVar[str] = "abstract"
 
     def __init__(self, settings: CameraSettings | None = None, *, capture_timeout_s: float = 2.0,
                  stale_frames: int = 2, reconnect_attempts: int = 3, reconnect_delay_s: float = 0.5,
-                 recorder=None, first_frame_number: int = 0, name: str = "camera"):
+                 recorder=None, first_frame_number: int = 0, name: str = "camera",
+                 sleep=time.sleep):
         self.settings = settings or CameraSettings()
         self.capture_timeout_s = float(capture_timeout_s)
         self.stale_frames = int(stale_frames)
@@ -184,6 +199,7 @@ class Camera(ABC):
         self.reconnect_delay_s = float(reconnect_delay_s)
         self.recorder = recorder
         self.name = name
+        self._sleep = sleep
         self._next_frame_number = int(first_frame_number)
         self._grabs = 0
         self._in_force: CameraSettings | None = None
@@ -307,7 +323,7 @@ class Camera(ABC):
             log.debug("%s: release after loss failed", self.name, exc_info=True)
         last: Exception = cause
         for attempt in range(1, self.reconnect_attempts + 1):
-            time.sleep(self.reconnect_delay_s)
+            self._sleep(self.reconnect_delay_s)
             try:
                 self._in_force = self._open()
                 log.info("%s: reconnected (attempt %d)", self.name, attempt)
