@@ -1,0 +1,520 @@
+"""The coded checkerboard: its spec, its bit pattern (paper Sec. 2.1) and the proof it decodes.
+
+Frame and geometry (the contract every vision module codes against)::
+
+    board frame: origin at the outer top-left corner of square (row 0, col 0)
+                 x along the columns (+u of the printed PNG), y along the rows (+v),
+                 z = x cross y, into the board (away from a camera that looks at it)
+    square (r, c) covers x in [c*s, (c+1)*s], y in [r*s, (r+1)*s]      (s = square_mm)
+    colour: (r + c) even = black, odd = white
+    inner corner (i, j), 1 <= i <= rows-1, 1 <= j <= cols-1, is at (j*s, i*s, 0) mm,
+    id = (i - 1) * (cols - 1) + (j - 1)
+    bit 1: a half-disc of the opposite colour in the UPPER half (smaller y) of the square,
+           diameter on the square's horizontal mid-line, radius mark_radius * s; bit 0: plain
+
+Code (the paper's construction): an m-sequence of a primitive polynomial of degree n is cut
+into slices of N = cols bits overlapping by n - 1; slice k fills rows k*m .. k*m + m - 1. A
+window is m x n squares; its code is its bits read row by row, (0, 0) the most significant::
+
+    spec = BoardSpec.from_dict(load_yaml(path), str(path))
+    layout = build_layout(spec)              # refuses (VisionError) if not provably unique
+    table = layout.window_table()            # code -> (row, col) of the window's top-left square
+    ids, pts = layout.inner_corners()        # (K,), (K, 3) mm
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError, VisionError
+from ..fields import Fields
+from . import mseq
+
+DEFAULT_MARK_RADIUS = 0.3
+DEFAULT_MARGIN_MM = 25.0
+DEFAULT_PX_PER_MM = 4.0
+MIN_MARGIN_MM = 12.0
+"""The printed rulers need this much white margin."""
+MARK_RADIUS_RANGE = (0.1, 0.45)
+
+_SPEC_KEYS = {"name", "description", "square_mm", "rows", "cols", "window", "polynomial",
+              "mark_radius", "margin_mm", "px_per_mm"}
+_LAYOUT_KEYS = {"square_mm", "rows", "cols", "window", "bits", "polynomial", "mark_radius",
+                "margin_mm", "px_per_mm", "origin_px", "name", "proof"}
+
+
+# --- spec -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class BoardSpec:
+    """What the user asks for (cell_config/boards/*.yaml, see docs/board.md).
+
+    Attributes:
+        square_mm: square side s in mm.
+        rows, cols: number of squares (M x N).
+        window: (m, n) squares, m < n; n is also the polynomial degree.
+        polynomial: exponents of the primitive polynomial, highest first ((9, 4, 0) is
+            x^9 + x^4 + 1), or None to pick one of degree n (verified primitive).
+        mark_radius: half-disc radius as a fraction of s.
+        margin_mm: white margin around the board on the print (holds the rulers).
+        px_per_mm: resolution of board.png.
+    """
+
+    square_mm: float
+    rows: int
+    cols: int
+    window: tuple[int, int]
+    polynomial: tuple[int, ...] | None = None
+    mark_radius: float = DEFAULT_MARK_RADIUS
+    margin_mm: float = DEFAULT_MARGIN_MM
+    px_per_mm: float = DEFAULT_PX_PER_MM
+    name: str = ""
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "board spec") -> "BoardSpec":
+        """Validate a parsed board spec YAML; errors name ``source`` and the key."""
+        f = Fields(data, source)
+        f.unknown_keys(_SPEC_KEYS)
+        square = f.number("square_mm", min=0.1)
+        if square <= 0:
+            raise f.error("square_mm", "expected a positive number")
+        rows = f.integer("rows", min=2)
+        cols = f.integer("cols", min=2)
+        m, n = _window(f, rows, cols)
+        poly = None
+        raw = f.raw("polynomial", None)
+        if raw is not None and raw != "auto":
+            poly = _exponents(f, "polynomial")
+            p = mseq.poly_from_exponents(poly)
+            if mseq.degree(p) != n:
+                raise f.error("polynomial", f"degree {mseq.degree(p)} but the window is "
+                                            f"[{m}, {n}]: the degree must equal n = {n}")
+            if not mseq.is_primitive(p):
+                raise f.error("polynomial", f"{mseq.poly_str(p)} is not primitive over GF(2)")
+        radius = f.number("mark_radius", DEFAULT_MARK_RADIUS, min=MARK_RADIUS_RANGE[0],
+                          max=MARK_RADIUS_RANGE[1])
+        margin = f.number("margin_mm", DEFAULT_MARGIN_MM, min=MIN_MARGIN_MM)
+        ppm = f.number("px_per_mm", DEFAULT_PX_PER_MM, min=0.1, max=100.0)
+        return cls(square, rows, cols, (m, n), poly, radius, margin, ppm, f.str("name", ""))
+
+    def to_dict(self) -> dict:
+        out: dict[str, Any] = {}
+        if self.name:
+            out["name"] = self.name
+        out.update(square_mm=_num(self.square_mm), rows=self.rows, cols=self.cols,
+                   window=list(self.window),
+                   polynomial=list(self.polynomial) if self.polynomial else "auto",
+                   mark_radius=_num(self.mark_radius), margin_mm=_num(self.margin_mm),
+                   px_per_mm=_num(self.px_per_mm))
+        return out
+
+
+def _window(f: Fields, rows: int, cols: int) -> tuple[int, int]:
+    w = f.list("window", length=2)
+    if any(isinstance(v, bool) or not isinstance(v, int) for v in w):
+        raise f.error("window", f"expected two integers [m, n], got {w!r}")
+    m, n = w
+    if not 1 <= m < n:
+        raise f.error("window", f"expected [m, n] with 1 <= m < n, got [{m}, {n}]")
+    if n > cols or m > rows:
+        raise f.error("window", f"window [{m}, {n}] does not fit a board of {rows} x {cols} squares")
+    if n > 32:
+        raise f.error("window", f"n = {n} is too large (at most 32)")
+    return m, n
+
+
+def _exponents(f: Fields, key: str) -> tuple[int, ...]:
+    raw = f.list(key)
+    if not raw or any(isinstance(e, bool) or not isinstance(e, int) or e < 0 for e in raw):
+        raise f.error(key, f"expected a list of non-negative integer exponents like [9, 4, 0], got {raw!r}")
+    if len(set(raw)) != len(raw):
+        raise f.error(key, f"repeated exponent in {raw!r}")
+    return tuple(sorted(raw, reverse=True))
+
+
+def _num(v: float) -> float | int:
+    v = float(v)
+    return int(v) if v.is_integer() else v
+
+
+# --- code generation ------------------------------------------------------------------------
+
+def slices_needed(rows: int, m: int) -> int:
+    """K: how many sequence slices fill ``rows`` rows in blocks of ``m`` (last block may be cut)."""
+    return -(-rows // m)
+
+
+def fits(rows: int, cols: int, m: int, n: int) -> bool:
+    """Whether the paper's construction gives every window start a distinct sequence position:
+    K * (N - n + 1) distinct n-bit words are needed, a period of degree n holds 2^n - 1."""
+    return slices_needed(rows, m) * (cols - n + 1) <= (1 << n) - 1
+
+
+def _suggestions(rows: int, cols: int, m: int, n: int) -> str:
+    ideas = []
+    for n2 in range(n + 1, min(cols, 32) + 1):
+        if fits(rows, cols, m, n2):
+            ideas.append(f"window [{m}, {n2}]")
+            break
+    for m2 in range(m + 1, min(n, rows + 1)):
+        if fits(rows, cols, m2, n):
+            ideas.append(f"window [{m2}, {n}]")
+            break
+    return " or ".join(ideas) if ideas else "a smaller board"
+
+
+def generate_bits(rows: int, cols: int, window: tuple[int, int], polynomial: int) -> np.ndarray:
+    """The paper's bit pattern, (rows, cols) uint8, row 0 at the top.
+
+    Raises VisionError when the sequence is too short to give every window a distinct word.
+    """
+    m, n = window
+    if mseq.degree(polynomial) != n:
+        raise VisionError(f"polynomial degree {mseq.degree(polynomial)} != window width n = {n}")
+    if not mseq.is_primitive(polynomial):
+        raise VisionError(f"{mseq.poly_str(polynomial)} is not primitive over GF(2)")
+    k_slices = slices_needed(rows, m)
+    stride = cols - n + 1
+    if not fits(rows, cols, m, n):
+        raise VisionError(
+            f"a {rows} x {cols} board with window [{m}, {n}] cannot be coded uniquely: it needs "
+            f"{k_slices} slices x {stride} window positions = {k_slices * stride} distinct {n}-bit "
+            f"words, but a degree-{n} m-sequence has only {(1 << n) - 1}; use "
+            f"{_suggestions(rows, cols, m, n)}")
+    seq = mseq.m_sequence(polynomial, (k_slices - 1) * stride + cols)
+    bits = np.zeros((rows, cols), dtype=np.uint8)
+    for k in range(k_slices):
+        bits[k * m:(k + 1) * m] = seq[k * stride:k * stride + cols]
+    return bits
+
+
+# --- proofs ---------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class WindowProof:
+    """What was verified about every m x n window placement of a bit pattern.
+
+    Attributes:
+        windows: number of placements checked (every one fully inside the board).
+        min_marks: fewest 1-bits (half-discs) in any window; >= 1 means every window shows
+            at least one mark, whose half (upper vs lower, left vs right) fixes orientation.
+        min_marks_per_row: fewest 1-bits in any single row of any window.
+        min_hamming: smallest Hamming distance between the codes of two placements (None when
+            not computed). 1 means a single misread bit can turn one valid code into another:
+            the decoder must cross-check overlapping windows.
+        rot180_binary_collisions: placements whose 180-deg rotated bit pattern (rows and bit
+            order reversed), read with the mark half ignored, equals some valid window's code.
+            Harmless for a decoder that reads the mark half (see docs/board.md), reported so
+            nobody builds one that ignores it.
+    """
+
+    windows: int
+    min_marks: int
+    min_marks_per_row: int
+    min_hamming: int | None
+    rot180_binary_collisions: int
+
+    def to_dict(self) -> dict:
+        return {"windows_unique": self.windows, "min_marks_per_window": self.min_marks,
+                "min_marks_per_window_row": self.min_marks_per_row,
+                "min_hamming_distance": self.min_hamming,
+                "rot180_binary_collisions": self.rot180_binary_collisions}
+
+
+def window_code(window_bits: np.ndarray) -> int:
+    """Code of one (m, n) window of bits: row by row, bit (0, 0) most significant."""
+    flat = np.asarray(window_bits, dtype=np.uint8).ravel()
+    return _codes(flat[None, :])[0]
+
+
+def _codes(flat: np.ndarray) -> list[int]:
+    """(W, L) 0/1 rows -> W ints (first column most significant)."""
+    length = flat.shape[1]
+    packed = np.packbits(flat.astype(np.uint8), axis=1)
+    pad = packed.shape[1] * 8 - length
+    return [int.from_bytes(row.tobytes(), "big") >> pad for row in packed]
+
+
+def _all_windows(bits: np.ndarray, m: int, n: int) -> np.ndarray:
+    """(R', C', m, n) view of every placement, R' = rows - m + 1, C' = cols - n + 1."""
+    return np.lib.stride_tricks.sliding_window_view(bits, (m, n))
+
+
+def prove_windows(bits: np.ndarray, window: tuple[int, int], *, hamming: bool = True) -> WindowProof:
+    """Check every m x n placement; raise VisionError unless all codes are distinct and every
+    window carries at least one mark.
+
+    Orientation argument (docs/board.md): a bit-1 square seen upside down shows its half-disc in
+    the LOWER half of the square, seen at +-90 deg in the left or right half, never in the upper
+    half. Every valid window has >= ``min_marks`` >= 1 upper-half marks and no other marks, so
+    a rotated window can never read as a valid upright one; the decoder learns the rotation
+    from where the marks sit before it reads any code. This function proves min_marks >= 1.
+    """
+    bits = np.asarray(bits, dtype=np.uint8)
+    m, n = window
+    rows, cols = bits.shape
+    if m > rows or n > cols:
+        raise VisionError(f"window [{m}, {n}] larger than the {rows} x {cols} board")
+    view = _all_windows(bits, m, n)
+    n_r, n_c = view.shape[:2]
+    flat = view.reshape(n_r * n_c, m * n)
+    marks = flat.sum(axis=1)
+    row_marks = view.sum(axis=3)
+    if marks.min() < 1:
+        where = divmod(int(np.argmin(marks)), n_c)
+        raise VisionError(f"window at (row, col) {where} has no mark: its orientation is undecidable")
+    codes = _codes(flat)
+    seen: dict[int, int] = {}
+    for index, code in enumerate(codes):
+        if code in seen:
+            first = seen[code]
+            raise VisionError(
+                f"windows at (row, col) {divmod(first, n_c)} and {divmod(index, n_c)} have the same "
+                f"code: this board cannot be decoded uniquely")
+        seen[code] = index
+    rotated = _codes(flat[:, ::-1])   # reversing the flat row-major bits = 180-deg rotation
+    collisions = sum(1 for c in rotated if c in seen)
+    return WindowProof(n_r * n_c, int(marks.min()), int(row_marks.min()),
+                       _min_hamming(flat) if hamming else None, collisions)
+
+
+def _min_hamming(flat: np.ndarray, chunk: int = 2048) -> int:
+    """Smallest Hamming distance between distinct rows of (W, L) 0/1 (chunked matrix products)."""
+    a = flat.astype(np.float32)
+    w, length = a.shape
+    if w < 2:
+        return length
+    ones = a.sum(axis=1)
+    best = length
+    for start in range(0, w, chunk):
+        block = a[start:start + chunk]
+        # |x xor y| = |x| + |y| - 2 x.y
+        dist = ones[start:start + chunk, None] + ones[None, :] - 2.0 * (block @ a.T)
+        idx = np.arange(start, start + block.shape[0])
+        dist[np.arange(block.shape[0]), idx] = length + 1
+        best = min(best, int(round(float(dist.min()))))
+    return best
+
+
+# --- layout ---------------------------------------------------------------------------------
+
+@dataclass
+class BoardLayout:
+    """A generated board: everything a detector, renderer or printer needs (= layout.yaml).
+
+    Attributes:
+        square_mm: square side s (mm).
+        rows, cols: squares.
+        window: (m, n) decoding window in squares.
+        bits: (rows, cols) uint8 0/1, row 0 at the top.
+        polynomial: exponents of the primitive polynomial, highest first.
+        mark_radius: half-disc radius / s.
+        margin_mm: white margin of the print around the board (mm).
+        px_per_mm: resolution of board.png.
+        origin_px: (u, v) continuous pixel coordinates of the board origin in board.png, (0, 0)
+            being the top-left corner of its top-left pixel.
+        proof: what :func:`prove_windows` verified (filled by build_layout / from_dict).
+    """
+
+    square_mm: float
+    rows: int
+    cols: int
+    window: tuple[int, int]
+    bits: np.ndarray
+    polynomial: tuple[int, ...]
+    mark_radius: float = DEFAULT_MARK_RADIUS
+    margin_mm: float = DEFAULT_MARGIN_MM
+    px_per_mm: float = DEFAULT_PX_PER_MM
+    origin_px: tuple[float, float] = (0.0, 0.0)
+    name: str = ""
+    proof: WindowProof | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        self.bits = np.asarray(self.bits, dtype=np.uint8)
+        self.window = (int(self.window[0]), int(self.window[1]))
+        self.polynomial = tuple(int(e) for e in self.polynomial)
+        self.origin_px = (float(self.origin_px[0]), float(self.origin_px[1]))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, BoardLayout):
+            return NotImplemented
+        same = ("square_mm", "rows", "cols", "window", "polynomial", "mark_radius", "margin_mm",
+                "px_per_mm", "origin_px", "name")
+        return (all(getattr(self, k) == getattr(other, k) for k in same)
+                and np.array_equal(self.bits, other.bits))
+
+    __hash__ = None  # type: ignore[assignment]
+
+    # geometry
+    @property
+    def size_mm(self) -> tuple[float, float]:
+        """(width, height) of the squares area in mm."""
+        return self.cols * self.square_mm, self.rows * self.square_mm
+
+    @property
+    def page_mm(self) -> tuple[float, float]:
+        """(width, height) of the print: board plus margins, mm."""
+        w, h = self.size_mm
+        return w + 2 * self.margin_mm, h + 2 * self.margin_mm
+
+    @property
+    def n_inner_corners(self) -> int:
+        return (self.rows - 1) * (self.cols - 1)
+
+    def inner_corner_id(self, i, j):
+        """Id of inner corner (i, j) (1 <= i <= rows-1, 1 <= j <= cols-1); arrays broadcast."""
+        return (np.asarray(i) - 1) * (self.cols - 1) + (np.asarray(j) - 1)
+
+    def inner_corner_ij(self, ids) -> tuple[np.ndarray, np.ndarray]:
+        """Inverse of :meth:`inner_corner_id`: ids -> (i, j)."""
+        ids = np.asarray(ids)
+        return ids // (self.cols - 1) + 1, ids % (self.cols - 1) + 1
+
+    def inner_corner_points(self, ids=None) -> np.ndarray:
+        """(K, 3) float64 board points (mm) of inner corners ``ids`` (default all, in id order)."""
+        ids = np.arange(self.n_inner_corners) if ids is None else np.asarray(ids)
+        i, j = self.inner_corner_ij(ids)
+        pts = np.zeros((ids.size, 3))
+        pts[:, 0] = np.ravel(j) * self.square_mm
+        pts[:, 1] = np.ravel(i) * self.square_mm
+        return pts
+
+    def inner_corners(self) -> tuple[np.ndarray, np.ndarray]:
+        """All inner corners: ids (K,) int and board points (K, 3) mm."""
+        ids = np.arange(self.n_inner_corners)
+        return ids, self.inner_corner_points(ids)
+
+    def window_corner_ids(self, row: int, col: int) -> np.ndarray:
+        """Ids of the inner corners on or inside the m x n window whose top-left square is
+        (row, col): corners (i, j), row <= i <= row+m, col <= j <= col+n, kept if inner."""
+        m, n = self.window
+        i = np.arange(max(row, 1), min(row + m, self.rows - 1) + 1)
+        j = np.arange(max(col, 1), min(col + n, self.cols - 1) + 1)
+        ii, jj = np.meshgrid(i, j, indexing="ij")
+        return self.inner_corner_id(ii.ravel(), jj.ravel())
+
+    # codes
+    def window_bits(self, row: int, col: int) -> np.ndarray:
+        m, n = self.window
+        return self.bits[row:row + m, col:col + n]
+
+    @cached_property
+    def _table(self) -> dict[int, tuple[int, int]]:
+        m, n = self.window
+        view = _all_windows(self.bits, m, n)
+        n_c = view.shape[1]
+        codes = _codes(view.reshape(-1, m * n))
+        table = {code: divmod(k, n_c) for k, code in enumerate(codes)}
+        if len(table) != len(codes):
+            raise VisionError("duplicate window codes in this layout")
+        return table
+
+    def window_table(self) -> dict[int, tuple[int, int]]:
+        """code (see :func:`window_code`) -> (row, col) of the window's top-left square."""
+        return self._table
+
+    # pattern
+    def reflectance(self, x_mm: np.ndarray, y_mm: np.ndarray, marks: bool = True) -> np.ndarray:
+        """The printed pattern at board points: 0 black, 1 white (squares, marks, white
+        margin), NaN outside the page. Same shape as the inputs, float32."""
+        x = np.asarray(x_mm, dtype=np.float64)
+        y = np.asarray(y_mm, dtype=np.float64)
+        missing = ~(np.isfinite(x) & np.isfinite(y))
+        if missing.any():
+            x = np.where(missing, -1e12, x)
+            y = np.where(missing, -1e12, y)
+        s = self.square_mm
+        fc = x / s
+        fr = y / s
+        c = np.floor(fc).astype(np.int64)
+        r = np.floor(fr).astype(np.int64)
+        inside = (c >= 0) & (c < self.cols) & (r >= 0) & (r < self.rows)
+        cc = np.where(inside, c, 0)
+        rr = np.where(inside, r, 0)
+        white = ((cc + rr) & 1).astype(bool)
+        if marks:
+            dx = fc - cc - 0.5
+            dy = fr - rr - 0.5
+            in_mark = (dy <= 0) & (dx * dx + dy * dy <= self.mark_radius ** 2) & (self.bits[rr, cc] == 1)
+            white ^= in_mark
+        out = np.where(inside, white, 1.0).astype(np.float32)
+        w, h = self.size_mm
+        mg = self.margin_mm
+        on_page = (x >= -mg) & (x < w + mg) & (y >= -mg) & (y < h + mg)
+        out[~on_page] = np.nan
+        return out
+
+    # YAML
+    def to_dict(self) -> dict:
+        """The mapping written as layout.yaml."""
+        out: dict[str, Any] = {}
+        if self.name:
+            out["name"] = self.name
+        out.update(square_mm=_num(self.square_mm), rows=self.rows, cols=self.cols,
+                   window=list(self.window), polynomial=list(self.polynomial),
+                   mark_radius=_num(self.mark_radius), margin_mm=_num(self.margin_mm),
+                   px_per_mm=_num(self.px_per_mm), origin_px=[_num(v) for v in self.origin_px],
+                   bits=[[int(b) for b in row] for row in self.bits])
+        if self.proof is not None:
+            out["proof"] = self.proof.to_dict()
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "layout") -> "BoardLayout":
+        """Validate a parsed layout.yaml and re-prove window uniqueness (VisionError if not)."""
+        f = Fields(data, source)
+        f.unknown_keys(_LAYOUT_KEYS)
+        square = f.number("square_mm", min=0.1)
+        rows = f.integer("rows", min=2)
+        cols = f.integer("cols", min=2)
+        m, n = _window(f, rows, cols)
+        raw_bits = f.list("bits", length=rows)
+        bits = np.zeros((rows, cols), dtype=np.uint8)
+        for r, row in enumerate(raw_bits):
+            if not isinstance(row, list) or len(row) != cols:
+                raise ConfigError(f"{source}: bits[{r}]: expected a list of {cols} bits")
+            if any(v not in (0, 1) or isinstance(v, bool) for v in row):
+                raise ConfigError(f"{source}: bits[{r}]: expected only 0 and 1")
+            bits[r] = row
+        poly = _exponents(f, "polynomial")
+        radius = f.number("mark_radius", DEFAULT_MARK_RADIUS, min=MARK_RADIUS_RANGE[0],
+                          max=MARK_RADIUS_RANGE[1])
+        margin = f.number("margin_mm", DEFAULT_MARGIN_MM, min=0.0)
+        ppm = f.number("px_per_mm", DEFAULT_PX_PER_MM, min=0.1, max=100.0)
+        origin = f.numbers("origin_px", [margin * ppm, margin * ppm], length=2)
+        try:
+            proof = prove_windows(bits, (m, n))
+        except VisionError as exc:
+            raise VisionError(f"{source}: {exc}") from None
+        return cls(square, rows, cols, (m, n), bits, poly, radius, margin, ppm, tuple(origin),
+                   f.str("name", ""), proof)
+
+
+def build_layout(spec: BoardSpec) -> BoardLayout:
+    """Generate the bits for ``spec``, prove them, and place the board on the PNG page."""
+    m, n = spec.window
+    p = (mseq.poly_from_exponents(spec.polynomial) if spec.polynomial
+         else mseq.find_primitive(n))
+    bits = generate_bits(spec.rows, spec.cols, spec.window, p)
+    proof = prove_windows(bits, spec.window)
+    origin = spec.margin_mm * spec.px_per_mm
+    return BoardLayout(spec.square_mm, spec.rows, spec.cols, (m, n), bits,
+                       tuple(mseq.poly_exponents(p)), spec.mark_radius, spec.margin_mm,
+                       spec.px_per_mm, (origin, origin), spec.name, proof)
+
+
+def board_from_dict(data: Any, source: str = "board") -> BoardLayout:
+    """A layout from either a layout.yaml mapping (has ``bits``) or a board spec mapping."""
+    if isinstance(data, dict) and "bits" in data:
+        return BoardLayout.from_dict(data, source)
+    return build_layout(BoardSpec.from_dict(data, source))
+
+
+def corner_distance_to_mark(mark_radius: float) -> float:
+    """Closest approach of a half-disc to a square corner, as a fraction of s."""
+    return math.hypot(0.5, 0.5) - mark_radius

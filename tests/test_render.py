@@ -1,0 +1,168 @@
+"""The synthetic renderer and the camera model: geometry against cv2.projectPoints, marks, effects."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from armcal.calibration.errors import ConfigError, VisionError
+from armcal.calibration.vision.board import BoardSpec, build_layout
+from armcal.calibration.vision.camera_model import CameraModel
+from armcal.calibration.vision.render import (BACKGROUND_LEVEL, BLACK_LEVEL, WHITE_LEVEL,
+                                              look_at, pixel_corner_rays, render_view,
+                                              visible_corners)
+from armcal.cell_config import ROOT, load_yaml
+
+
+@pytest.fixture(scope="module")
+def layout():
+    path = ROOT / "boards" / "default.yaml"
+    return build_layout(BoardSpec.from_dict(load_yaml(path), str(path)))
+
+
+@pytest.fixture(scope="module")
+def sim_camera():
+    path = ROOT / "cameras" / "sim-1080p-120.yaml"
+    return CameraModel.from_dict(load_yaml(path), str(path))
+
+
+def small_camera(dist=(0.0, 0.0, 0.0, 0.0, 0.0)):
+    """A 640x400 camera with the sim camera's 120 deg field of view (fast to render)."""
+    f = 320 / np.tan(np.radians(60))
+    return CameraModel((640, 400), [[f, 0, 319.5], [0, f, 199.5], [0, 0, 1]], dist)
+
+
+def tilted_pose(layout, distance=300.0, tilt_deg=25.0, roll_deg=10.0, seed=0):
+    rng = np.random.default_rng(seed)
+    centre = np.array([layout.size_mm[0] / 2, layout.size_mm[1] / 2, 0]) + rng.uniform(-40, 40, 3) * [1, 1, 0]
+    t = np.radians(tilt_deg)
+    eye = centre + distance * np.array([np.sin(t), 0.0, -np.cos(t)])
+    T = look_at(eye, centre)
+    roll = cv2.Rodrigues(np.array([0, 0, np.radians(roll_deg)]))[0]
+    T[:3, :3] = T[:3, :3] @ roll
+    return T
+
+
+def refine(img, uv):
+    pts = uv.astype(np.float32).reshape(-1, 1, 2).copy()
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
+    return cv2.cornerSubPix(img, pts, (5, 5), (-1, -1), crit).reshape(-1, 2).astype(float)
+
+
+@pytest.mark.parametrize("distorted", [False, True])
+def test_rendered_corners_sit_where_projectpoints_puts_them(layout, sim_camera, distorted):
+    dist = sim_camera.dist_coeffs if distorted else np.zeros(5)
+    cam = CameraModel(sim_camera.image_size, sim_camera.camera_matrix, dist)
+    T = tilted_pose(layout, distance=250.0)
+    img = render_view(layout, cam, T, supersample=8, marks=False)
+    ids, uv = visible_corners(layout, cam, T, border_px=12)
+    # keep corners whose squares span >= 25 px, so cornerSubPix's window sees one corner only
+    p = layout.inner_corner_points(ids)
+    du = np.linalg.norm(cam.project(T, p + [layout.square_mm, 0, 0]) - uv, axis=1)
+    dv = np.linalg.norm(cam.project(T, p + [0, layout.square_mm, 0]) - uv, axis=1)
+    uv = uv[np.minimum(du, dv) > 25]
+    assert len(uv) > 300
+    start = uv + np.random.default_rng(1).uniform(-0.7, 0.7, uv.shape)
+    found = refine(img, start)
+    err = np.linalg.norm(found - uv, axis=1)
+    assert np.abs((found - uv).mean(axis=0)).max() < 0.01       # no systematic offset
+    assert np.median(err) < 0.06 and err.max() < 0.25            # cornerSubPix's own scatter
+    # a wrong convention (half a pixel off) would not pass
+    assert np.median(np.linalg.norm(found - (uv + 0.5), axis=1)) > 0.4
+
+
+def test_corner_quadrants_have_the_board_colours(layout):
+    cam = small_camera()
+    T = look_at([200.0, 150.0, -120.0], [200.0, 150.0, 0.0])   # fronto-parallel, upright
+    img = render_view(layout, cam, T, marks=False).astype(float)
+    ids, uv = visible_corners(layout, cam, T, border_px=10)
+    i, j = layout.inner_corner_ij(ids)
+    d = 4                                           # pixels into each neighbouring square
+    for (u, v), ii, jj in zip(uv[::7], i[::7], j[::7]):
+        u, v = int(round(u)), int(round(v))
+        top_left_black = ((ii - 1) + (jj - 1)) % 2 == 0   # square (i-1, j-1)
+        expect = BLACK_LEVEL if top_left_black else WHITE_LEVEL
+        assert img[v - d, u - d] == pytest.approx(expect, abs=1)
+        assert img[v + d, u + d] == pytest.approx(expect, abs=1)
+        assert img[v - d, u + d] == pytest.approx(BLACK_LEVEL + WHITE_LEVEL - expect, abs=1)
+
+
+def test_mark_is_in_the_upper_half_of_a_one_square(layout):
+    cam = small_camera()
+    s = layout.square_mm
+    r, c = [(r, c) for r, c in np.argwhere(layout.bits == 1) if 3 < r < 30 and 3 < c < 50][0]
+    centre = np.array([(c + 0.5) * s, (r + 0.5) * s, 0.0])
+    T = look_at(centre + [0, 0, -100.0], centre)
+    img = render_view(layout, cam, T).astype(float)
+    uv = cam.project(T, [centre + [0, -0.15 * s, 0], centre + [0, 0.15 * s, 0]])
+    (u_up, v_up), (u_lo, v_lo) = np.rint(uv).astype(int)
+    square = WHITE_LEVEL if (r + c) % 2 else BLACK_LEVEL
+    assert img[v_lo, u_lo] == pytest.approx(square, abs=1)
+    assert img[v_up, u_up] == pytest.approx(BLACK_LEVEL + WHITE_LEVEL - square, abs=1)
+    plain = render_view(layout, cam, T, marks=False).astype(float)
+    assert plain[v_up, u_up] == pytest.approx(square, abs=1)
+    # upside down (camera rolled 180 deg) the mark appears in the lower half of the image square
+    T_flip = T.copy()
+    T_flip[:3, :2] *= -1
+    flipped = render_view(layout, cam, T_flip).astype(float)
+    uv_f = np.rint(cam.project(T_flip, [centre + [0, -0.15 * s, 0]])).astype(int)[0]
+    assert uv_f[1] > 200 and flipped[uv_f[1], uv_f[0]] == pytest.approx(BLACK_LEVEL + WHITE_LEVEL - square, abs=1)
+
+
+def test_pixel_rays_invert_the_distortion_exactly(sim_camera):
+    rays = pixel_corner_rays(sim_camera)
+    w, h = sim_camera.image_size
+    assert rays.shape == (h + 1, w + 1, 2)
+    sel = rays[::97, ::131].reshape(-1, 2)
+    xyz = np.concatenate([sel, np.ones((sel.shape[0], 1))], axis=1)
+    uv, _ = cv2.projectPoints(xyz, np.zeros(3), np.zeros(3), sim_camera.camera_matrix, sim_camera.dist_coeffs)
+    u, v = np.meshgrid(np.arange(w + 1)[::131] - 0.5, np.arange(h + 1)[::97] - 0.5)
+    assert np.abs(uv.reshape(-1, 2) - np.stack([u.ravel(), v.ravel()], 1)).max() < 1e-6
+
+
+def test_full_size_render_background_and_effects(layout, sim_camera):
+    T = look_at([570.0, 370.0, -300.0], [570.0, 370.0, 0.0])
+    img = render_view(layout, sim_camera, T)
+    assert img.shape == (1080, 1920) and img.dtype == np.uint8
+    assert set(np.unique(img[::50, ::50])) <= set(range(256))
+    away = look_at([570.0, 370.0, -300.0], [570.0, 370.0, -600.0])      # looking away
+    assert np.all(render_view(layout, sim_camera, away) == BACKGROUND_LEVEL)
+    behind = look_at([570.0, 370.0, 300.0], [570.0, 370.0, 600.0])      # behind the board, looking away
+    assert np.all(render_view(layout, sim_camera, behind) == BACKGROUND_LEVEL)
+    dark = render_view(layout, sim_camera, T, exposure=0.5).astype(float)
+    assert np.abs(dark - 0.5 * img).max() <= 1.0
+    vig = render_view(layout, sim_camera, T, vignetting=0.3).astype(float)
+    assert np.abs(vig[540, 960] - img[540, 960]) <= 1 and vig[:40, :40].mean() < 0.8 * img[:40, :40].mean() + 1
+    noisy1 = render_view(layout, sim_camera, T, noise_sigma=3.0, rng=np.random.default_rng(5))
+    noisy2 = render_view(layout, sim_camera, T, noise_sigma=3.0, rng=np.random.default_rng(5))
+    assert np.array_equal(noisy1, noisy2)
+    diff = noisy1.astype(float) - img
+    flat = (img > 40) & (img < 210)
+    assert 2.5 < diff[~flat].std() < 3.5
+    blurred = render_view(layout, sim_camera, T, blur_px=1.5).astype(float)
+    assert np.abs(np.diff(blurred, axis=1)).max() < np.abs(np.diff(img.astype(float), axis=1)).max()
+
+
+def test_bad_render_arguments_are_refused(layout):
+    cam = small_camera()
+    with pytest.raises(VisionError, match="4x4"):
+        render_view(layout, cam, np.eye(3))
+    with pytest.raises(VisionError, match="rotation"):
+        render_view(layout, cam, np.diag([1.0, 1.0, -1.0, 1.0]))
+    with pytest.raises(VisionError, match="supersample"):
+        render_view(layout, cam, np.eye(4), supersample=0)
+
+
+def test_camera_model_yaml_round_trip_and_errors(sim_camera):
+    assert sim_camera.image_size == (1920, 1080)
+    assert sim_camera.horizontal_fov_deg() == pytest.approx(120.0, abs=0.5)
+    again = CameraModel.from_dict(sim_camera.to_dict(), "again.yaml")
+    assert again.key() == sim_camera.key()
+    data = sim_camera.to_dict()
+    with pytest.raises(ConfigError, match="c.yaml: dist_coeffs: expected 4, 5, 8, 12, 14"):
+        CameraModel.from_dict(dict(data, dist_coeffs=[0.1, 0.2, 0.3]), "c.yaml")
+    with pytest.raises(ConfigError, match="c.yaml: camera_matrix: row 1"):
+        CameraModel.from_dict(dict(data, camera_matrix=[[1, 0, 0], [0, "x", 0], [0, 0, 1]]), "c.yaml")
+    with pytest.raises(ConfigError, match="c.yaml: image_size"):
+        CameraModel.from_dict(dict(data, image_size=[1920]), "c.yaml")
