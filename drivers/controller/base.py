@@ -1,0 +1,471 @@
+"""The abstract :class:`RobotController`: the shared behaviour, and the raw hooks a backend implements.
+
+As in python-can's ``BusABC``, the public methods own everything that must be the same on every
+controller: joint-limit and per-move step checks *before anything is sent*, the speed cap,
+refusing to move on fault or e-stop, the in-position wait, timeouts, logging and session
+recording. A backend implements only a few generic raw operations::
+
+    class MyController(RobotController):
+        backend = "mine"
+        def _raw_connect(self, request) -> dict: ...      # open the link; {} or info
+        def _raw_close(self) -> None: ...                 # release (never raises)
+        def _raw_read_joints(self, request) -> dict: ...  # {"joints_deg": [6 floats]}
+        def _raw_status(self, request) -> dict: ...       # ControllerStatus.to_dict() fields
+        def _raw_move(self, request) -> dict: ...         # {"accepted": bool, "result": int, "seq": int}
+        def _raw_stop(self, request) -> dict: ...         # {"accepted": bool, "result": int}
+
+The one chokepoint (pymodbus' ``execute``): every public operation calls
+:meth:`RobotController._transact` ``(op, request) -> reply``, which calls ``_raw_<op>`` and
+hands ``(op, request, reply)`` to the optional recorder (``recorder.record_controller``).
+Requests and replies are plain JSON-able dicts; joint values in them are in **degrees**.
+A raw op that fails with a :class:`DriverError` is recorded as a reply
+``{"error": {"type": "DriverTimeoutError", "message": "...", "code": None}}`` and re-raised;
+a reply carrying ``"error"`` is raised by ``_transact`` itself, so a replay backend may simply
+return the recorded reply. Raw ops and their dicts:
+
+==============  ==============================================  ===================================
+op              request                                          reply
+==============  ==============================================  ===================================
+``connect``     ``{}``                                           backend info (free-form, ``{}`` ok)
+``read_joints`` ``{}``                                           ``{"joints_deg": [6 floats]}``
+``status``      ``{}``                                           ``{"ready", "moving", "in_position",
+                                                                 "fault", "estop", "remote_mode":
+                                                                 bool, "fault_code": int}``
+``move``        ``{"joints_deg": [6], "speed_deg_s": float}``    ``{"accepted", "result", "seq"}``
+``stop``        ``{}``                                           ``{"accepted", "result"}``
+==============  ==============================================  ===================================
+
+``result`` is a :class:`CommandResult` code (0 = accepted). ``close()`` is not recorded.
+
+Synopsis::
+
+    with open_controller(cell, "cells/x.yaml", robot=robot, recorder=rec) as ctrl:
+        q = ctrl.read_joints()                      # (6,) rad
+        ctrl.move_joints(q + np.deg2rad([5, 0, 0, 0, 0, 0]), speed_fraction=0.5)
+        ctrl.wait_in_position()                     # polls status() until in position
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import threading
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from armcal.calibration import errors
+from armcal.calibration.errors import (ConfigError, ControllerFault, DriverError,
+                                       DriverTimeoutError, EmergencyStop, LimitViolation)
+from armcal.calibration.fields import Fields
+
+log = logging.getLogger("armcal.drivers.controller")
+
+N_JOINTS = 6
+RAW_OPS = ("connect", "read_joints", "status", "move", "stop")
+"""Every operation that crosses the chokepoint, in the order a session usually meets them."""
+
+STATUS_FIELDS = ("ready", "moving", "in_position", "fault", "fault_code", "estop", "remote_mode")
+"""Keys of a ``status`` reply (the fields of :class:`ControllerStatus`)."""
+
+SAFETY_KEYS = {"max_joint_speed_deg_s", "max_step_deg", "joint_limits_deg", "move_timeout_s"}
+
+
+class CommandResult(enum.IntEnum):
+    """Why a controller accepted or refused a command (the ack result register, the NAK code)."""
+
+    OK = 0
+    UNKNOWN_COMMAND = 1
+    OUT_OF_RANGE = 2      # the controller's own limits refuse the target
+    FAULT = 3             # a fault is active: reset it first
+    ESTOP = 4             # the emergency stop is pressed
+    NOT_REMOTE = 5        # the pendant is not in remote (external control) mode
+    BAD_VALUE = 6         # malformed speed or command parameters
+
+
+@dataclass(frozen=True)
+class ControllerStatus:
+    """A snapshot of the controller's state flags.
+
+    in_position refers to the last accepted motion command (true once the arm reached it and
+    settled). fault_code is 0 when there is no fault.
+    """
+
+    ready: bool
+    moving: bool
+    in_position: bool
+    fault: bool
+    fault_code: int
+    estop: bool
+    remote_mode: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "ControllerStatus":
+        return cls(ready=bool(data["ready"]), moving=bool(data["moving"]),
+                   in_position=bool(data["in_position"]), fault=bool(data["fault"]),
+                   fault_code=int(data["fault_code"]), estop=bool(data["estop"]),
+                   remote_mode=bool(data["remote_mode"]))
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """The cell's motion limits; every move is checked against them before anything is sent.
+
+    joint_limits_rad: (6, 2) [min, max] per joint, radians (the cell's, else the robot's).
+    max_speed_deg_s:  cap on the commanded joint speed, deg/s (also capped per joint by the
+                      robot's max_speed where that is lower).
+    max_step_deg:     largest allowed change of any joint in one move, deg (None: no check).
+    move_timeout_s:   default timeout of :meth:`RobotController.wait_in_position`, seconds.
+    """
+
+    joint_limits_rad: np.ndarray
+    max_speed_deg_s: float
+    max_step_deg: float | None = None
+    move_timeout_s: float = 30.0
+
+    @classmethod
+    def from_cell(cls, cell: dict, source: str, robot) -> "SafetyLimits":
+        """Read the cell's ``safety`` section; ``robot`` (RobotModel) gives default limits."""
+        f = Fields(cell, source).sub("safety")
+        f.unknown_keys(SAFETY_KEYS)
+        limits = np.array(robot.limits, dtype=float)
+        given = f.raw("joint_limits_deg", None)
+        if given is not None:
+            rows = f.list("joint_limits_deg", length=N_JOINTS)
+            out = []
+            for i, row in enumerate(rows):
+                if (not isinstance(row, list) or len(row) != 2
+                        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row)
+                        or not row[0] < row[1]):
+                    raise f.error("joint_limits_deg", f"row {i}: expected [min, max] in deg with min < max, got {row!r}")
+                out.append(np.deg2rad(row))
+            limits = np.array(out)
+            outside = (limits[:, 0] < robot.limits[:, 0] - 1e-12) | (limits[:, 1] > robot.limits[:, 1] + 1e-12)
+            if outside.any():
+                j = int(np.argmax(outside))
+                raise f.error("joint_limits_deg", f"row {j}: wider than the robot's own limits "
+                                                  f"{np.rad2deg(robot.limits[j]).tolist()} deg")
+        speed = f.number("max_joint_speed_deg_s", min=1e-6)
+        step = f.number("max_step_deg", None, min=1e-6)
+        timeout = f.number("move_timeout_s", 30.0, min=1e-3)
+        return cls(limits, speed, step, timeout)
+
+
+def error_reply(exc: DriverError) -> dict[str, Any]:
+    """The reply dict recorded for a raw op that raised ``exc``."""
+    return {"error": {"type": type(exc).__name__, "message": str(exc),
+                      "code": getattr(exc, "code", None)}}
+
+
+def error_from_reply(reply: dict[str, Any]) -> DriverError:
+    """Rebuild the exception of an ``error`` reply (unknown types become DriverError)."""
+    err = reply["error"]
+    cls = getattr(errors, str(err.get("type")), None)
+    if not (isinstance(cls, type) and issubclass(cls, DriverError)):
+        cls = DriverError
+    if cls is ControllerFault:
+        return ControllerFault(err.get("message", ""), err.get("code"))
+    return cls(err.get("message", ""))
+
+
+def raise_for_result(result: int, what: str, status_hint: str = "") -> None:
+    """Turn a refused command (:class:`CommandResult` code) into the matching error."""
+    if result == CommandResult.OK:
+        return
+    try:
+        name = CommandResult(result).name
+    except ValueError:
+        name = f"code {result}"
+    message = f"controller refused {what}: {name}{status_hint}"
+    if result == CommandResult.ESTOP:
+        raise EmergencyStop(message)
+    if result == CommandResult.FAULT:
+        raise ControllerFault(message)
+    if result == CommandResult.OUT_OF_RANGE:
+        raise LimitViolation(message)
+    raise DriverError(message)
+
+
+class RobotController(ABC):
+    """A 6-axis arm controller; backends implement the ``_raw_*`` hooks only.
+
+    Args:
+        limits: the cell's :class:`SafetyLimits`.
+        robot_max_speed_rad_s: (6,) per-joint speed limits of the robot (inf where unknown).
+        recorder: object with ``record_controller(op, request, reply)``, or None.
+        poll_period_s: period of the status polls in :meth:`wait_in_position`, seconds.
+        sleep: injectable ``sleep(seconds)`` (replay passes a no-op).
+        clock: injectable monotonic clock in seconds for the wait deadline.
+    """
+
+    backend: ClassVar[str] = ""
+
+    def __init__(self, *, limits: SafetyLimits, robot_max_speed_rad_s=None, recorder=None,
+                 poll_period_s: float = 0.02, sleep: Callable[[float], None] = time.sleep,
+                 clock: Callable[[], float] = time.monotonic):
+        self.limits = limits
+        speeds = np.full(N_JOINTS, np.inf) if robot_max_speed_rad_s is None else np.asarray(robot_max_speed_rad_s, float)
+        self.robot_max_speed_deg_s = np.rad2deg(speeds)
+        self.recorder = recorder
+        self.poll_period_s = float(poll_period_s)
+        self._sleep = sleep
+        self._clock = clock
+        self._lock = threading.RLock()
+        self._connected = False
+        self._last_q_deg: np.ndarray | None = None
+        self._target_deg: np.ndarray | None = None
+
+    # --- construction from a cell -----------------------------------------------------
+
+    @classmethod
+    def from_cell(cls, cell: dict, source: str, *, robot, recorder=None, **kwargs) -> "RobotController":
+        """Build this backend from a parsed cell (``controller`` + ``safety`` sections).
+
+        ``robot`` is the cell's nominal RobotModel (default joint limits, speed limits).
+        Backends override :meth:`_options_from_cell` to read their own controller keys.
+        """
+        limits = SafetyLimits.from_cell(cell, source, robot)
+        f = Fields(cell, source).sub("controller")
+        options = cls._options_from_cell(f, source)
+        return cls(limits=limits, robot_max_speed_rad_s=robot.max_speed, recorder=recorder,
+                   **options, **kwargs)
+
+    @classmethod
+    def _options_from_cell(cls, f: Fields, source: str) -> dict[str, Any]:
+        """Constructor keyword arguments from the ``controller`` section (backend specific)."""
+        return {}
+
+    # --- the chokepoint ---------------------------------------------------------------
+
+    def _transact(self, op: str, request: dict[str, Any]) -> dict[str, Any]:
+        """Run one raw op, record ``(op, request, reply)``, raise a recorded error reply."""
+        if op not in RAW_OPS:
+            raise ValueError(f"unknown controller op {op!r}")
+        with self._lock:
+            cause: BaseException | None = None
+            try:
+                reply = self._raw_op(op, request)
+            except DriverError as exc:
+                reply, cause = error_reply(exc), exc
+            if self.recorder is not None:
+                self.recorder.record_controller(op, request, reply)
+            if "error" in reply:
+                if cause is not None:
+                    raise cause
+                raise error_from_reply(reply)
+            return reply
+
+    def _raw_op(self, op: str, request: dict[str, Any]) -> dict[str, Any]:
+        """Dispatch to ``_raw_<op>``; a replay backend may override this one method instead."""
+        return getattr(self, f"_raw_{op}")(request)
+
+    # --- raw hooks ----------------------------------------------------------------------
+
+    @abstractmethod
+    def _raw_connect(self, request: dict) -> dict: ...
+
+    @abstractmethod
+    def _raw_close(self) -> None: ...
+
+    @abstractmethod
+    def _raw_read_joints(self, request: dict) -> dict: ...
+
+    @abstractmethod
+    def _raw_status(self, request: dict) -> dict: ...
+
+    @abstractmethod
+    def _raw_move(self, request: dict) -> dict: ...
+
+    @abstractmethod
+    def _raw_stop(self, request: dict) -> dict: ...
+
+    # --- public API -------------------------------------------------------------------
+
+    @property
+    def connected(self) -> bool:
+        return self._connected
+
+    def connect(self) -> "RobotController":
+        """Open the link (idempotent). Returns self."""
+        with self._lock:
+            if not self._connected:
+                info = self._transact("connect", {})
+                self._connected = True
+                log.info("%s controller connected %s", self.backend, info or "")
+        return self
+
+    def close(self) -> None:
+        """Release the link (idempotent, never raises). Does not stop the arm."""
+        with self._lock:
+            if self._connected:
+                self._connected = False
+                try:
+                    self._raw_close()
+                finally:
+                    log.info("%s controller closed", self.backend)
+
+    def __enter__(self) -> "RobotController":
+        return self.connect()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _require_connected(self) -> None:
+        if not self._connected:
+            raise DriverError(f"{self.backend} controller is not connected (call connect())")
+
+    def read_joints(self) -> np.ndarray:
+        """The joint readings, (6,) radians."""
+        self._require_connected()
+        reply = self._transact("read_joints", {})
+        q_deg = np.asarray(reply["joints_deg"], dtype=float)
+        if q_deg.shape != (N_JOINTS,) or not np.all(np.isfinite(q_deg)):
+            raise errors.ProtocolError(f"{self.backend}: joint reading is not 6 finite numbers: {reply['joints_deg']!r}")
+        self._last_q_deg = q_deg
+        return np.deg2rad(q_deg)
+
+    def status(self) -> ControllerStatus:
+        """The controller's state flags (one status poll)."""
+        self._require_connected()
+        return ControllerStatus.from_dict(self._transact("status", {}))
+
+    def check_move(self, q_rad, speed_deg_s: float | None = None,
+                   speed_fraction: float | None = None) -> tuple[np.ndarray, float]:
+        """Validate a target without sending it: (target deg (6,), capped speed deg/s).
+
+        Raises LimitViolation for a target outside the joint limits, a step larger than
+        ``max_step_deg`` from the last read or commanded position, or a bad speed.
+        """
+        q = np.asarray(q_rad, dtype=float)
+        if q.shape != (N_JOINTS,) or not np.all(np.isfinite(q)):
+            raise LimitViolation(f"target must be 6 finite joint angles, got {np.asarray(q_rad).tolist()!r}")
+        lo, hi = self.limits.joint_limits_rad[:, 0], self.limits.joint_limits_rad[:, 1]
+        bad = (q < lo) | (q > hi)
+        if bad.any():
+            j = int(np.argmax(bad))
+            raise LimitViolation(
+                f"joint {j + 1} target {np.rad2deg(q[j]):.3f} deg is outside its limits "
+                f"[{np.rad2deg(lo[j]):.3f}, {np.rad2deg(hi[j]):.3f}] deg; nothing was sent")
+        q_deg = np.rad2deg(q)
+        if self.limits.max_step_deg is not None:
+            ref = self._target_deg if self._target_deg is not None else self._last_q_deg
+            if ref is not None:
+                step = np.abs(q_deg - ref)
+                if step.max() > self.limits.max_step_deg:
+                    j = int(np.argmax(step))
+                    raise LimitViolation(
+                        f"joint {j + 1} would move {step[j]:.3f} deg in one move, more than "
+                        f"safety.max_step_deg = {self.limits.max_step_deg:g}; nothing was sent")
+        cap = self.limits.max_speed_deg_s
+        if speed_deg_s is not None and speed_fraction is not None:
+            raise LimitViolation("give speed_deg_s or speed_fraction, not both")
+        if speed_fraction is not None:
+            if not 0.0 < speed_fraction <= 1.0:
+                raise LimitViolation(f"speed_fraction must be in (0, 1], got {speed_fraction!r}")
+            speed = speed_fraction * cap
+        elif speed_deg_s is not None:
+            if not (np.isfinite(speed_deg_s) and speed_deg_s > 0):
+                raise LimitViolation(f"speed must be a positive number of deg/s, got {speed_deg_s!r}")
+            speed = float(speed_deg_s)
+        else:
+            speed = cap
+        # The joints that actually move must respect their own limits too.
+        moving = np.ones(N_JOINTS, bool) if self._last_q_deg is None else np.abs(q_deg - self._last_q_deg) > 0
+        per_joint = float(np.min(self.robot_max_speed_deg_s[moving])) if moving.any() else np.inf
+        capped = min(speed, cap, per_joint)
+        if capped < speed:
+            log.warning("speed %.3f deg/s capped at %.3f deg/s", speed, capped)
+        return q_deg, capped
+
+    def move_joints(self, q_rad, *, speed_deg_s: float | None = None,
+                    speed_fraction: float | None = None) -> int:
+        """Command a joint move to ``q_rad`` (6,) rad; returns the controller's sequence number.
+
+        Before anything is sent: the limit, step and speed checks of :meth:`check_move`, and
+        a status poll that refuses to move on e-stop, fault, or outside remote mode. Speed:
+        ``speed_deg_s`` (deg/s) or ``speed_fraction`` of the cell's cap (default: the cap).
+        Does not wait; call :meth:`wait_in_position`.
+        """
+        self._require_connected()
+        with self._lock:
+            if self._last_q_deg is None and self.limits.max_step_deg is not None:
+                self.read_joints()
+            q_deg, speed = self.check_move(q_rad, speed_deg_s, speed_fraction)
+            st = self.status()
+            self._refuse_unsafe(st, "move")
+            if not st.remote_mode:
+                raise DriverError(f"{self.backend}: controller is not in remote mode; nothing was sent")
+            request = {"joints_deg": [float(v) for v in q_deg], "speed_deg_s": float(speed)}
+            log.info("move to %s deg at %.3f deg/s", np.round(q_deg, 3).tolist(), speed)
+            reply = self._transact("move", request)
+            raise_for_result(int(reply.get("result", 0)), "the move")
+            self._target_deg = q_deg
+            return int(reply.get("seq", 0))
+
+    def wait_in_position(self, timeout_s: float | None = None) -> ControllerStatus:
+        """Poll :meth:`status` every ``poll_period_s`` until in position; returns that status.
+
+        E-stop raises EmergencyStop, a fault stops the arm and raises ControllerFault, and
+        no in-position within ``timeout_s`` (default ``safety.move_timeout_s``) stops the
+        arm and raises DriverTimeoutError.
+        """
+        self._require_connected()
+        timeout = self.limits.move_timeout_s if timeout_s is None else float(timeout_s)
+        deadline = self._clock() + timeout
+        while True:
+            st = self.status()
+            self._refuse_unsafe(st, "wait", stop_on_fault=True)
+            if st.in_position and not st.moving:
+                if self._target_deg is not None:
+                    self._last_q_deg = self._target_deg
+                return st
+            if self._clock() >= deadline:
+                self._stop_quietly()
+                raise DriverTimeoutError(f"{self.backend}: not in position after {timeout:g} s; arm stopped")
+            self._sleep(self.poll_period_s)
+
+    def stop(self) -> None:
+        """Stop the arm now (decelerate and hold). Safe to call at any time while connected."""
+        self._require_connected()
+        reply = self._transact("stop", {})
+        self._target_deg = None
+        self._last_q_deg = None      # stopped somewhere on the way: read before the next step check
+        raise_for_result(int(reply.get("result", 0)), "stop")
+        log.info("arm stopped")
+
+    def _stop_quietly(self) -> None:
+        try:
+            self.stop()
+        except DriverError as exc:
+            log.error("stop after failure also failed: %s", exc)
+
+    def _refuse_unsafe(self, st: ControllerStatus, what: str, stop_on_fault: bool = False) -> None:
+        if st.estop:
+            self._target_deg = None
+            raise EmergencyStop(f"{self.backend}: emergency stop is active ({what})")
+        if st.fault:
+            if stop_on_fault:
+                self._stop_quietly()
+            self._target_deg = None
+            raise ControllerFault(f"{self.backend}: controller fault {st.fault_code} ({what})", st.fault_code)
+
+
+def controller_options_common(f: Fields) -> dict[str, Any]:
+    """Keys every backend's ``controller`` section may carry (``poll_period_s``)."""
+    return {"poll_period_s": f.number("poll_period_s", 0.02, min=0.0)}
+
+
+def check_backend_keys(f: Fields, allowed: set[str]) -> None:
+    """Refuse unknown keys in a ``controller`` section (``backend`` and common keys allowed)."""
+    f.unknown_keys(allowed | {"backend", "poll_period_s"})
+
+
+__all__ = ["CommandResult", "ConfigError", "ControllerStatus", "RobotController", "SafetyLimits",
+           "N_JOINTS", "RAW_OPS", "STATUS_FIELDS", "error_from_reply", "error_reply", "raise_for_result"]

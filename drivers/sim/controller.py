@@ -1,0 +1,155 @@
+"""The simulated controller: one :class:`SimulatedWorld` served over Modbus/TCP and/or a pty.
+
+This is what ``armcal sim-controller`` runs standalone and what ``armcal run`` starts
+in-process for a simulated cell::
+
+    with start_sim_controller(cell, "cells/sim-edv6007.yaml", layout=layout, port=0) as sim:
+        live_cell = sim.controller_cell(cell)     # controller.host/port (or device) = actual
+        ctrl = open_controller(live_cell, source, robot=robot)
+        ...
+        sim.world.T_board_cam()                   # for the simulated camera
+
+Both servers drive the same arm, so a client on the pty sees the moves made over Modbus.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+from pathlib import Path
+
+from armcal.calibration.fields import Fields
+
+from .world import SimulatedWorld
+
+log = logging.getLogger("armcal.drivers.sim")
+
+
+class SimulatedController:
+    """Servers for one simulated world; a context manager that stops them on exit.
+
+    Args:
+        world: the simulated cell.
+        modbus: (host, port) to serve Modbus/TCP on (port 0: a free port), or None.
+        register_map: the map to serve (default: the shipped default map).
+        serial: serve the default (or ``line_protocol``) line protocol on a new pty.
+        serial_link: path of a symlink to create to the pty's device (implies serial).
+        line_protocol: a LineProtocol (default: the shipped default-serial.yaml).
+    """
+
+    def __init__(self, world: SimulatedWorld, *, modbus: tuple[str, int] | None = ("127.0.0.1", 0),
+                 register_map=None, device_id: int | None = None, serial: bool = False,
+                 serial_link: str | Path | None = None, line_protocol=None):
+        self.world = world
+        self.arm = world.arm
+        self.modbus = None
+        self.serial = None
+        self._modbus_args = modbus
+        self._register_map = register_map
+        self._device_id = device_id
+        self._serial = serial or serial_link is not None
+        self._serial_link = serial_link
+        self._line_protocol = line_protocol
+
+    def start(self) -> "SimulatedController":
+        try:
+            if self._modbus_args is not None and self.modbus is None:
+                from armcal.drivers.controller.modbus_map import load_register_map
+
+                from .modbus_server import ModbusSimServer
+
+                rmap = self._register_map or load_register_map("controllers/default-modbus.yaml")
+                host, port = self._modbus_args
+                self.modbus = ModbusSimServer(self.arm, rmap, host=host, port=port, device_id=self._device_id,
+                                              watchdog_s=self.world.settings.get("watchdog_s", 0.0)).start()
+            if self._serial and self.serial is None:
+                from armcal.drivers.controller.line_protocol import load_line_protocol
+
+                from .serial_server import SerialSimServer
+
+                proto = self._line_protocol or load_line_protocol("controllers/default-serial.yaml")
+                self.serial = SerialSimServer(self.arm, proto, link=self._serial_link).start()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def close(self) -> None:
+        """Stop every server (idempotent)."""
+        for name in ("modbus", "serial"):
+            server = getattr(self, name)
+            if server is not None:
+                server.close()
+                setattr(self, name, None)
+
+    def __enter__(self) -> "SimulatedController":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def modbus_address(self) -> tuple[str, int] | None:
+        return None if self.modbus is None else self.modbus.address
+
+    @property
+    def serial_device(self) -> str | None:
+        """The path a client opens: the symlink if one was asked for, else the pty device."""
+        return None if self.serial is None else self.serial.device
+
+    def controller_cell(self, cell: dict) -> dict:
+        """A copy of ``cell`` whose controller section points at the servers actually running."""
+        out = copy.deepcopy(cell)
+        ctrl = out.setdefault("controller", {})
+        backend = ctrl.get("backend", "modbus_tcp")
+        if backend == "modbus_tcp" and self.modbus is not None:
+            ctrl["host"], ctrl["port"] = self.modbus.address
+        elif backend == "serial" and self.serial is not None:
+            ctrl["device"] = self.serial.device
+        return out
+
+    def sim_drop_connection(self) -> None:
+        """Drop every client link (Modbus connections closed; the pty hung up and re-created)."""
+        if self.modbus is not None:
+            self.modbus.sim_drop_connection()
+        if self.serial is not None:
+            self.serial.sim_drop_connection()
+
+
+def start_sim_controller(cell: dict, source: str, *, robot=None, layout=None, world: SimulatedWorld | None = None,
+                         host: str | None = None, port: int | None = None, serial_link: str | Path | None = None,
+                         serve: str | None = None, clock=None) -> SimulatedController:
+    """Build the world of a simulated cell and start its servers; returns the running controller.
+
+    What is served follows ``simulation.serve`` (modbus, serial or both) unless ``serve``
+    says otherwise. Modbus listens on ``host``/``port`` if given, else the cell's
+    ``controller.host``/``port`` when its backend is modbus_tcp, else 127.0.0.1 and a free
+    port; the map is the cell's ``controller.map`` when given. ``world`` skips building it.
+    """
+    if world is None:
+        world = SimulatedWorld.from_cell(cell, source, robot=robot, layout=layout, clock=clock)
+    serve = serve or world.settings.get("serve", "modbus")
+    top = Fields(cell, source)
+    ctrl = top.sub("controller") if top.has("controller") else None
+    is_modbus = ctrl is not None and ctrl.raw("backend", None) == "modbus_tcp"
+    register_map = None
+    device_id = None
+    if is_modbus:
+        from armcal.drivers.controller.modbus_map import load_register_map
+
+        register_map = load_register_map(ctrl.str("map", "controllers/default-modbus.yaml"),
+                                         Path(source).resolve().parent)
+        device_id = ctrl.integer("device_id", register_map.device_id, min=0, max=255)
+    host = host or (ctrl.str("host", "127.0.0.1") if is_modbus else "127.0.0.1")
+    if port is None:
+        port = ctrl.integer("port", 0, min=0, max=65535) if is_modbus else 0
+    line_protocol = None
+    if ctrl is not None and ctrl.raw("backend", None) == "serial" and ctrl.has("protocol"):
+        from armcal.drivers.controller.line_protocol import load_line_protocol
+
+        line_protocol = load_line_protocol(ctrl.str("protocol"), Path(source).resolve().parent)
+    sim = SimulatedController(world, modbus=(host, port) if serve in ("modbus", "both") else None,
+                              register_map=register_map, device_id=device_id,
+                              serial=serve in ("serial", "both") or serial_link is not None,
+                              serial_link=serial_link, line_protocol=line_protocol)
+    return sim.start()

@@ -1,0 +1,192 @@
+"""RobotController's shared behaviour through a minimal in-memory backend: the chokepoint,
+recording, error replies, and the safety checks before anything is sent."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from armcal.calibration.errors import (ConfigError, ControllerFault, DriverTimeoutError,
+                                       EmergencyStop, LimitViolation, ProtocolError)
+from armcal.drivers.controller.base import (RAW_OPS, ControllerStatus, RobotController,
+                                            SafetyLimits, error_from_reply, error_reply)
+
+IDLE = dict(ready=True, moving=False, in_position=True, fault=False, fault_code=0, estop=False,
+            remote_mode=True)
+
+
+class ScriptedController(RobotController):
+    """Answers raw ops from lists; records every raw call."""
+
+    backend = "scripted"
+
+    def __init__(self, statuses=None, **kw):
+        super().__init__(**kw)
+        self.calls = []
+        self.statuses = list(statuses or [])
+        self.q = [0.0] * 6
+
+    def _raw_connect(self, request):
+        self.calls.append("connect")
+        return {}
+
+    def _raw_close(self):
+        self.calls.append("close")
+
+    def _raw_read_joints(self, request):
+        self.calls.append("read_joints")
+        return {"joints_deg": list(self.q)}
+
+    def _raw_status(self, request):
+        self.calls.append("status")
+        st = self.statuses.pop(0) if self.statuses else IDLE
+        if isinstance(st, Exception):
+            raise st
+        return dict(st)
+
+    def _raw_move(self, request):
+        self.calls.append("move")
+        return {"accepted": True, "result": 0, "seq": 7}
+
+    def _raw_stop(self, request):
+        self.calls.append("stop")
+        return {"accepted": True, "result": 0}
+
+
+class Recorder:
+    def __init__(self):
+        self.events = []
+
+    def record_controller(self, op, request, reply):
+        self.events.append(json.loads(json.dumps([op, request, reply])))
+
+
+@pytest.fixture
+def limits(edv6007):
+    return SafetyLimits(edv6007.limits, max_speed_deg_s=30.0, max_step_deg=20.0, move_timeout_s=1.0)
+
+
+def make(limits, **kw):
+    return ScriptedController(limits=limits, recorder=Recorder(), poll_period_s=0.0, **kw)
+
+
+def test_connect_close_idempotent_and_context_manager(limits):
+    c = make(limits)
+    with c:
+        c.connect()
+        assert c.connected
+    c.close()
+    assert c.calls == ["connect", "close"]
+
+
+def test_every_op_goes_through_the_chokepoint_in_degrees(limits):
+    c = make(limits)
+    with c:
+        c.q = [10.0, 0, 0, 0, 0, 0]
+        assert c.read_joints()[0] == pytest.approx(np.deg2rad(10.0))
+        c.move_joints(np.deg2rad([15.0, 0, 0, 0, 0, 0]), speed_deg_s=10.0)
+        c.wait_in_position()
+        c.stop()
+    ops = [e[0] for e in c.recorder.events]
+    assert ops == ["connect", "read_joints", "status", "move", "status", "stop"]
+    assert set(ops) <= set(RAW_OPS)
+    move = c.recorder.events[3]
+    assert move[1] == {"joints_deg": pytest.approx([15.0, 0, 0, 0, 0, 0]), "speed_deg_s": 10.0}
+
+
+def test_raw_errors_are_recorded_and_reraised(limits):
+    c = make(limits, statuses=[ProtocolError("checksum")])
+    c.connect()
+    with pytest.raises(ProtocolError, match="checksum"):
+        c.status()
+    op, req, reply = c.recorder.events[-1]
+    assert op == "status" and reply["error"]["type"] == "ProtocolError"
+    # a replay backend can return the recorded reply; the base raises it
+    exc = error_from_reply(error_reply(ControllerFault("f", 9)))
+    assert isinstance(exc, ControllerFault) and exc.code == 9
+    assert type(error_from_reply({"error": {"type": "NoSuchThing", "message": "x"}})).__name__ == "DriverError"
+
+
+def test_step_check_uses_the_last_read_or_commanded_position(limits):
+    c = make(limits)
+    with c:
+        c.move_joints(np.deg2rad([19.0, 0, 0, 0, 0, 0]))       # reads first: 19 from 0 is fine
+        assert c.calls[:2] == ["connect", "read_joints"]
+        n = len(c.calls)
+        with pytest.raises(LimitViolation, match="joint 1 would move 21.000 deg"):
+            c.move_joints(np.deg2rad([-2.0, 0, 0, 0, 0, 0]))   # 21 from the commanded 19
+        assert len(c.calls) == n                               # nothing sent, not even a poll
+
+
+def test_speed_cap_and_fraction(limits):
+    c = make(limits)
+    with c:
+        assert c.check_move(np.zeros(6), speed_deg_s=100.0)[1] == 30.0
+        assert c.check_move(np.zeros(6), speed_fraction=0.25)[1] == 7.5
+        with pytest.raises(LimitViolation):
+            c.check_move(np.zeros(6), speed_deg_s=-1.0)
+        with pytest.raises(LimitViolation):
+            c.check_move(np.zeros(6), speed_deg_s=1.0, speed_fraction=0.5)
+
+
+def test_wait_in_position_polls_until_settled(limits):
+    moving = dict(IDLE, moving=True, in_position=False)
+    c = make(limits, statuses=[IDLE, moving, moving, dict(IDLE, in_position=False), IDLE])
+    with c:
+        c.move_joints(np.deg2rad([5.0, 0, 0, 0, 0, 0]))
+        st = c.wait_in_position()
+    assert isinstance(st, ControllerStatus) and st.in_position
+    assert c.calls.count("status") == 5
+
+
+def test_wait_raises_on_estop_and_fault_and_timeout(limits):
+    c = make(limits, statuses=[dict(IDLE, estop=True, ready=False)])
+    with c:
+        with pytest.raises(EmergencyStop):
+            c.wait_in_position()
+    c = make(limits, statuses=[dict(IDLE, fault=True, fault_code=42)])
+    with c:
+        with pytest.raises(ControllerFault) as info:
+            c.wait_in_position()
+        assert info.value.code == 42 and c.calls[-1] == "stop"
+    moving = dict(IDLE, moving=True, in_position=False)
+    c = make(limits, statuses=[moving] * 1000)
+    c.poll_period_s = 0.001
+    with c:
+        with pytest.raises(DriverTimeoutError):
+            c.wait_in_position(timeout_s=0.02)
+        assert c.calls[-1] == "stop"
+
+
+def test_move_refused_on_estop_before_sending(limits):
+    c = make(limits, statuses=[dict(IDLE, estop=True)])
+    with c:
+        c.read_joints()
+        with pytest.raises(EmergencyStop):
+            c.move_joints(np.zeros(6))
+    assert "move" not in c.calls
+
+
+def test_not_connected_is_an_error(limits):
+    c = make(limits)
+    with pytest.raises(Exception, match="not connected"):
+        c.read_joints()
+
+
+def test_safety_section_parsing(edv6007):
+    cell = {"safety": {"max_joint_speed_deg_s": 30, "max_step_deg": 45, "joint_limits_deg": None,
+                       "move_timeout_s": 30}}
+    lim = SafetyLimits.from_cell(cell, "c.yaml", edv6007)
+    assert np.array_equal(lim.joint_limits_rad, edv6007.limits) and lim.max_step_deg == 45
+    cell["safety"]["joint_limits_deg"] = [[-10, 10]] * 5 + [[10, -10]]
+    with pytest.raises(ConfigError, match="c.yaml: safety.joint_limits_deg: row 5: expected .min, max."):
+        SafetyLimits.from_cell(cell, "c.yaml", edv6007)
+    cell["safety"]["joint_limits_deg"] = [[-200, 10]] + [[-10, 10]] * 5
+    with pytest.raises(ConfigError, match="row 0: wider than the robot's own limits"):
+        SafetyLimits.from_cell(cell, "c.yaml", edv6007)
+    del cell["safety"]["max_joint_speed_deg_s"]
+    cell["safety"]["joint_limits_deg"] = None
+    with pytest.raises(ConfigError, match="safety.max_joint_speed_deg_s: missing"):
+        SafetyLimits.from_cell(cell, "c.yaml", edv6007)

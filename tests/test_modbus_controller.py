@@ -1,0 +1,311 @@
+"""modbus_tcp backend against the simulated controller on a real loopback Modbus/TCP server."""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import numpy as np
+import pytest
+from pymodbus.client import ModbusTcpClient
+from pymodbus.constants import ExcCodes
+
+from armcal.calibration.errors import (ConfigError, ConnectionLostError, ControllerFault,
+                                       DriverError, DriverTimeoutError, EmergencyStop,
+                                       LimitViolation, ProtocolError)
+from armcal.drivers.controller.base import SafetyLimits
+from armcal.drivers.controller.modbus_map import RegisterMap, load_register_map
+from armcal.drivers.controller.modbus_tcp import ModbusTcpController
+from armcal.drivers.sim.arm import SimulatedArm
+from armcal.drivers.sim.modbus_server import ModbusSimServer
+
+
+class ListRecorder:
+    def __init__(self):
+        self.events = []
+
+    def record_controller(self, op, request, reply):
+        json.dumps([op, request, reply])          # the contract: plain JSON-able dicts
+        self.events.append((op, request, reply))
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_threads():
+    before = set(threading.enumerate())
+    yield
+    leaked = [t for t in threading.enumerate() if t not in before and t.is_alive()]
+    assert not leaked, f"leaked threads: {leaked}"
+
+
+@pytest.fixture
+def rmap():
+    return load_register_map("controllers/default-modbus.yaml")
+
+
+@pytest.fixture
+def arm(edv6007):
+    return SimulatedArm(edv6007.limits, time_scale=50.0, settle_time_s=0.05)
+
+
+@pytest.fixture
+def server(arm, rmap):
+    with ModbusSimServer(arm, rmap, port=0) as srv:
+        yield srv
+
+
+def make_controller(server, rmap, edv6007, **kw):
+    limits = SafetyLimits(edv6007.limits, max_speed_deg_s=30.0, max_step_deg=45.0, move_timeout_s=5.0)
+    opts = dict(timeout_s=0.3, retries=1, reconnect_attempts=2, ack_timeout_s=1.0, poll_period_s=0.005)
+    opts.update(kw)
+    return ModbusTcpController(*server.address, rmap, limits=limits,
+                               robot_max_speed_rad_s=edv6007.max_speed, **opts)
+
+
+@pytest.fixture
+def ctrl(server, rmap, edv6007):
+    c = make_controller(server, rmap, edv6007, recorder=ListRecorder())
+    with c:
+        yield c
+
+
+def moves(arm):
+    return [args for kind, args in arm.command_log if kind == "move"]
+
+
+def test_happy_path_move_and_read_back(ctrl, server, arm):
+    assert np.allclose(ctrl.read_joints(), 0.0)
+    st = ctrl.status()
+    assert st.ready and st.remote_mode and st.in_position and not st.fault and not st.estop
+    target = np.deg2rad([10.0, -5.0, 3.25, 0.0, 12.5, -20.0])
+    seq = ctrl.move_joints(target, speed_fraction=0.5)
+    assert seq == 1
+    assert moves(arm) == [(tuple(np.round(np.rad2deg(target), 3)), 15.0)]
+    st = ctrl.wait_in_position()
+    assert st.in_position and not st.moving
+    assert np.allclose(np.rad2deg(ctrl.read_joints()), np.rad2deg(target), atol=5e-4)
+    # a second move gets the next sequence number
+    assert ctrl.move_joints(target * 0.5) == 2
+    ctrl.wait_in_position()
+    ops = [op for op, _, _ in ctrl.recorder.events]
+    assert ops[:4] == ["connect", "read_joints", "status", "status"]
+    assert "move" in ops and ops.count("move") == 2
+    move_req = [req for op, req, _ in ctrl.recorder.events if op == "move"][0]
+    assert move_req["joints_deg"] == pytest.approx(np.rad2deg(target).tolist())
+    assert move_req["speed_deg_s"] == 15.0
+
+
+def test_register_encoding_is_what_the_map_documents(ctrl, server, rmap):
+    """Decoded by hand (int32 high word first, millidegrees), not by the shared codec."""
+    ctrl.move_joints(np.deg2rad([12.345, -1.0, 0, 0, 0, 0]))
+    ctrl.wait_in_position()
+    raw = ModbusTcpClient("127.0.0.1", port=server.address[1], timeout=1)
+    try:
+        assert raw.connect()
+        regs = raw.read_input_registers(0, count=12, device_id=1).registers
+        hold = raw.read_holding_registers(100, count=15, device_id=1).registers
+    finally:
+        raw.close()
+
+    def int32(hi, lo):
+        v = hi << 16 | lo
+        return v - (1 << 32) if v & 0x80000000 else v
+
+    assert int32(regs[0], regs[1]) == 12345
+    assert int32(regs[2], regs[3]) == -1000
+    assert int32(hold[0], hold[1]) == 12345
+    assert hold[12] == 3000                  # speed 30 deg/s at 0.01 deg/s
+    assert hold[13] == 1 and hold[14] == 1   # command move_joints, seq 1
+
+
+def test_speed_is_capped_at_the_cell_maximum(ctrl, arm):
+    ctrl.move_joints(np.deg2rad([5, 0, 0, 0, 0, 0]), speed_deg_s=1000.0)
+    assert moves(arm)[-1][1] == 30.0
+
+
+def test_limits_and_steps_refused_before_any_write(ctrl, server, arm):
+    ctrl.read_joints()
+    writes_before = list(server.writes)
+    with pytest.raises(LimitViolation, match="joint 2 .*outside its limits"):
+        ctrl.move_joints(np.deg2rad([0, 160.0, 0, 0, 0, 0]))
+    with pytest.raises(LimitViolation, match="max_step_deg"):
+        ctrl.move_joints(np.deg2rad([50.0, 0, 0, 0, 0, 0]))
+    with pytest.raises(LimitViolation):
+        ctrl.move_joints(np.array([0, np.nan, 0, 0, 0, 0]))
+    with pytest.raises(LimitViolation):
+        ctrl.move_joints(np.zeros(5))
+    with pytest.raises(LimitViolation):
+        ctrl.move_joints(np.zeros(6), speed_fraction=1.5)
+    assert server.writes == writes_before
+    assert moves(arm) == []
+
+
+def test_exception_response_is_a_protocol_error_and_a_move_is_not_resent(ctrl, server, arm):
+    server.sim_exception_next(ExcCodes.ILLEGAL_ADDRESS)
+    with pytest.raises(ProtocolError, match="exception 2 .ILLEGAL_ADDRESS"):
+        ctrl.read_joints()
+    assert np.allclose(ctrl.read_joints(), 0.0)      # the link survives
+    ctrl.status()
+    # Fail the command write itself (the status poll before it passes).
+    real = server._on_write
+
+    def fail_command_write(address, values):
+        if address == 100:
+            return ExcCodes.DEVICE_FAILURE
+        return real(address, values)
+
+    server._on_write = fail_command_write
+    with pytest.raises(ProtocolError, match="DEVICE_FAILURE"):
+        ctrl.move_joints(np.deg2rad([1, 0, 0, 0, 0, 0]))
+    server._on_write = real
+    assert moves(arm) == []
+    assert ctrl.recorder.events[-1][2]["error"]["type"] == "ProtocolError"
+
+
+def test_timeout_then_read_retry(server, rmap, edv6007):
+    with make_controller(server, rmap, edv6007, retries=0, timeout_s=0.15) as c:
+        server.sim_stall_next(0.5)
+        with pytest.raises(DriverTimeoutError, match="no answer"):
+            c.read_joints()
+        assert np.allclose(c.read_joints(), 0.0)     # fresh socket: the late answer is not taken
+    with make_controller(server, rmap, edv6007, retries=1, timeout_s=0.15) as c:
+        server.sim_stall_next(0.5)
+        assert np.allclose(c.read_joints(), 0.0)     # one stalled answer, retried
+
+
+def test_dropped_connection_reconnects_then_gives_up(ctrl, server):
+    ctrl.read_joints()
+    server.sim_drop_connection()
+    assert np.allclose(ctrl.read_joints(), 0.0)
+    assert ctrl.reconnects == 1
+    server.close()
+    with pytest.raises(ConnectionLostError, match="reconnection attempts failed"):
+        ctrl.read_joints()
+
+
+def test_write_lost_after_the_controller_took_it_is_confirmed_not_resent(ctrl, server, arm):
+    ctrl.read_joints()
+    # A heartbeat write lost in transit is simply written again (it is idempotent).
+    server.sim_drop_on_next_write(after_apply=True)
+    assert ctrl.status().ready
+    server.sim_drop_on_next_write(after_apply=True)
+    ctrl._raw_move({"joints_deg": [2, 0, 0, 0, 0, 0], "speed_deg_s": 20.0})
+    assert len(moves(arm)) == 1
+    ctrl.wait_in_position()
+    assert np.allclose(np.rad2deg(ctrl.read_joints()), [2, 0, 0, 0, 0, 0], atol=5e-4)
+
+
+def test_write_lost_before_the_controller_took_it_raises_and_is_not_resent(ctrl, server, arm):
+    ctrl.read_joints()
+    server.sim_drop_on_next_write(after_apply=False)
+    with pytest.raises(ConnectionLostError, match="did not take move_joints seq 1 .not re-sent"):
+        ctrl._raw_move({"joints_deg": [2, 0, 0, 0, 0, 0], "speed_deg_s": 20.0})
+    assert moves(arm) == []
+    # the next command uses a fresh sequence number and goes through
+    assert ctrl.move_joints(np.deg2rad([2, 0, 0, 0, 0, 0])) == 1
+    assert len(moves(arm)) == 1
+
+
+def test_estop_during_a_move(ctrl, server, arm):
+    ctrl.move_joints(np.deg2rad([40.0, 0, 0, 0, 0, 0]), speed_deg_s=10.0)   # 4 s simulated
+    assert ctrl.status().moving
+    arm.sim_press_estop()
+    with pytest.raises(EmergencyStop):
+        ctrl.wait_in_position()
+    q_stop = np.rad2deg(ctrl.read_joints()[0])
+    assert 0.0 < q_stop < 40.0
+    n = len(moves(arm))
+    with pytest.raises(EmergencyStop):
+        ctrl.move_joints(np.deg2rad([q_stop + 1, 0, 0, 0, 0, 0]))
+    assert len(moves(arm)) == n                        # refused before sending
+    arm.sim_release_estop()
+    ctrl.move_joints(np.deg2rad([q_stop + 1, 0, 0, 0, 0, 0]))
+    ctrl.wait_in_position()
+
+
+def test_fault_during_a_move_stops_and_raises_with_code(ctrl, arm):
+    ctrl.move_joints(np.deg2rad([0, 0, 30.0, 0, 0, 0]), speed_deg_s=10.0)
+    arm.sim_inject_fault(1234)
+    with pytest.raises(ControllerFault) as info:
+        ctrl.wait_in_position()
+    assert info.value.code == 1234
+    assert arm.command_log[-1][0] == "stop"
+    ops = [op for op, _, _ in ctrl.recorder.events]
+    assert ops[-1] == "stop"
+
+
+def test_controller_side_refusal_not_remote(ctrl, arm):
+    arm.sim_set_remote_mode(False)
+    with pytest.raises(DriverError, match="not in remote mode"):
+        ctrl.move_joints(np.deg2rad([1, 0, 0, 0, 0, 0]))
+    assert moves(arm) == []
+
+
+def test_wait_timeout_stops_the_arm(ctrl, arm):
+    ctrl.move_joints(np.deg2rad([30.0, 0, 0, 0, 0, 0]), speed_deg_s=1.0)   # 30 s simulated
+    with pytest.raises(DriverTimeoutError, match="not in position"):
+        ctrl.wait_in_position(timeout_s=0.05)
+    assert arm.command_log[-1][0] == "stop"
+    assert not arm.status().moving
+
+
+def test_connect_refused_is_connection_lost(rmap, edv6007, arm):
+    with ModbusSimServer(arm, rmap, port=0) as srv:
+        port = srv.address[1]
+    c = ModbusTcpController("127.0.0.1", port, rmap, limits=SafetyLimits(edv6007.limits, 30.0),
+                            timeout_s=0.2)
+    with pytest.raises(ConnectionLostError, match="cannot connect"):
+        c.connect()
+    assert not c.connected
+    c.close()
+
+
+def test_from_cell_reads_controller_and_safety(tmp_path, edv6007, server, arm):
+    from armcal.drivers.controller import open_controller
+
+    cell = {"controller": {"backend": "modbus_tcp", "host": "127.0.0.1", "port": server.address[1],
+                           "map": "controllers/default-modbus.yaml", "timeout_s": 0.5},
+            "safety": {"max_joint_speed_deg_s": 12, "max_step_deg": 10,
+                       "joint_limits_deg": [[-10, 10]] * 6}}
+    with open_controller(cell, str(tmp_path / "cell.yaml"), robot=edv6007) as c:
+        assert c.limits.max_speed_deg_s == 12
+        with pytest.raises(LimitViolation, match="outside its limits"):
+            c.move_joints(np.deg2rad([11, 0, 0, 0, 0, 0]))
+        c.move_joints(np.deg2rad([5, 0, 0, 0, 0, 0]))
+        assert moves(arm)[-1][1] == 12.0
+    bad = {**cell, "controller": {**cell["controller"], "prot": 1}}
+    with pytest.raises(ConfigError, match="cell.yaml: controller.prot: unknown key"):
+        open_controller(bad, str(tmp_path / "cell.yaml"), robot=edv6007)
+
+
+def test_register_map_validation_names_file_and_key(rmap):
+    import copy
+
+    from armcal.cell_config import load_yaml, resolve
+
+    data = load_yaml(resolve("controllers/default-modbus.yaml"))
+    broken = copy.deepcopy(data)
+    del broken["fields"]["ack_seq"]
+    with pytest.raises(ConfigError, match="m.yaml: fields.ack_seq: missing"):
+        RegisterMap.from_dict(broken, "m.yaml")
+    broken = copy.deepcopy(data)
+    broken["fields"]["speed"]["address"] = 111
+    with pytest.raises(ConfigError, match="overlaps joint_target"):
+        RegisterMap.from_dict(broken, "m.yaml")
+    broken = copy.deepcopy(data)
+    broken["fields"]["joint_actual"]["dtype"] = "int64"
+    with pytest.raises(ConfigError, match="fields.joint_actual.dtype: expected one of"):
+        RegisterMap.from_dict(broken, "m.yaml")
+
+
+def test_codec_word_order_and_float32():
+    from armcal.drivers.controller.modbus_map import RegisterField
+
+    big = RegisterField("x", "holding", 0, "float32", count=2, word_order="big")
+    little = RegisterField("x", "holding", 0, "float32", count=2, word_order="little")
+    rb, rl = big.encode([1.5, -2.25]), little.encode([1.5, -2.25])
+    assert rb == [0x3FC0, 0x0000, 0xC010, 0x0000]
+    assert rl == [0x0000, 0x3FC0, 0x0000, 0xC010]
+    assert little.decode(rl) == [1.5, -2.25]
+    i16 = RegisterField("y", "holding", 0, "int16", scale=0.001)
+    with pytest.raises(ProtocolError, match="does not fit int16"):
+        i16.encode([40.0])
