@@ -26,7 +26,7 @@ def _image(seed: int, shape=(48, 64)) -> np.ndarray:
 def _record_some(path, n=3, fsync="never"):
     rec = SessionRecorder.create(path, CELL, cell_path="cells/t.yaml", fsync=fsync)
     for i in range(n):
-        rec.record_controller("move_joints", {"q_deg": [i, 0.1 * i, 0, 0, 0, 0], "speed_deg_s": 10.0},
+        rec.record_controller("move", {"q_deg": [i, 0.1 * i, 0, 0, 0, 0], "speed_deg_s": 10.0},
                               {"accepted": True})
         rec.record_frame({"frame_number": i, "step": f"pose/{i}"}, _image(i))
         rec.record_event("pose_done", {"pose": i})
@@ -51,7 +51,7 @@ def test_layout_manifest_and_events(tmp_path):
         assert (tmp_path / "s" / e["image"]).is_file()
         assert np.array_equal(s.image(e), _image(i))
         assert e["meta"]["step"] == f"pose/{i}"
-    err = s.controller_events()[-1]["error"]
+    err = s.controller_events()[-1]["reply"]["error"]
     assert err == {"type": "ControllerFault", "message": "arm fault 7", "code": 7}
     assert not s.torn_tail
 
@@ -149,7 +149,7 @@ _KILL_SCRIPT = textwrap.dedent("""
     i = 0
     print("ready", flush=True)
     while i < 100000:  # bounded; the parent kills us long before
-        rec.record_controller("move_joints", {"q_deg": [i, 0, 0, 0, 0, 0]}, {"ok": True})
+        rec.record_controller("move", {"q_deg": [i, 0, 0, 0, 0, 0]}, {"ok": True})
         rec.record_frame({"frame_number": i}, img)
         i += 1
 """)

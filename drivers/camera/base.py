@@ -210,9 +210,13 @@ class Camera(ABC):
     BACKEND_KEYS: ClassVar[set[str]] = set()
 
     @classmethod
-    def common_options(cls, f: Fields) -> dict[str, Any]:
-        """Constructor keywords from a cell's ``camera`` section (keys shared by all backends)."""
-        f.unknown_keys(cls.COMMON_KEYS | cls.BACKEND_KEYS)
+    def common_options(cls, f: Fields, *, strict: bool = True) -> dict[str, Any]:
+        """Constructor keywords from a cell's ``camera`` section (keys shared by all backends).
+
+        strict: refuse keys that neither all backends nor this one know (a typo).
+        """
+        if strict:
+            f.unknown_keys(cls.COMMON_KEYS | cls.BACKEND_KEYS)
         settings = CameraSettings.from_fields(f.sub("settings")) if f.has("settings") else CameraSettings()
         return {
             "settings": settings,

@@ -56,6 +56,7 @@ class SimulatedCamera(Camera):
     """
 
     backend: ClassVar[str] = "simulated"
+    BACKEND_KEYS: ClassVar[set[str]] = {"simulated_model"}
 
     def __init__(self, world, layout, camera_model, settings: CameraSettings | None = None, *,
                  seed: int = 0, blur_px: float = 0.0, noise_sigma: float = 0.0,

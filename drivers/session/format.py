@@ -23,8 +23,8 @@ RUN_START = "run_start"
 RESERVED_KINDS = frozenset({CONTROLLER, FRAME, RUN_START})
 BRIDGE_KINDS = frozenset({CONTROLLER, FRAME})
 
-# Controller ops after which the log is fsync'ed even under the "motion" policy.
-MOTION_OPS = frozenset({"move_joints", "stop", "wait_in_position"})
+# Controller ops (RobotController RAW_OPS) after which the log is fsync'ed under the "motion" policy.
+MOTION_OPS = frozenset({"move", "stop"})
 
 
 def dumps(obj: Any) -> str:

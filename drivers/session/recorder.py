@@ -3,7 +3,7 @@
 ::
 
     rec = SessionRecorder.create("sessions/run1", cell=cell_dict, cell_path="cells/sim.yaml")
-    rec.record_controller("move_joints", {"q_deg": [...], "speed_deg_s": 10.0}, {"accepted": True})
+    rec.record_controller("move", {"joints_deg": [...], "speed_deg_s": 10.0}, {"accepted": True, "result": 0, "seq": 3})
     rec.record_frame(frame.metadata(), frame.image)      # PNG first, then the event
     rec.record_event("pose_done", {"pose": 17})           # the routine's own markers
     rec.close()
@@ -132,15 +132,16 @@ class SessionRecorder:
     # ------------------------------------------------------------------ recording
     def record_controller(self, op: str, request: dict[str, Any], reply: dict[str, Any] | None = None,
                           *, error: BaseException | None = None) -> int:
-        """One controller operation: its request and either its reply or the error it raised.
+        """One controller operation (the RobotController chokepoint): request and reply dicts.
 
-        Returns the event's seq. Motion ops (move_joints, stop, wait_in_position) are fsync'ed.
+        A failed op has a reply ``{"error": {"type", "message", "code"}}``; passing ``error``
+        (the exception) builds that reply. Returns the event's seq. Motion ops (move, stop)
+        are fsync'ed.
         """
-        body: dict[str, Any] = {"op": op, "request": fmt.jsonable(request)}
         if error is not None:
-            body["error"] = error_to_dict(error)
-        else:
-            body["reply"] = fmt.jsonable(reply if reply is not None else {})
+            reply = {"error": error_to_dict(error)}
+        body: dict[str, Any] = {"op": op, "request": fmt.jsonable(request),
+                                "reply": fmt.jsonable(reply if reply is not None else {})}
         return self._append(fmt.CONTROLLER, body, durable=op in fmt.MOTION_OPS)
 
     def record_frame(self, meta: dict[str, Any], image: np.ndarray) -> int:
@@ -204,8 +205,4 @@ class SessionRecorder:
 
 def error_to_dict(error: BaseException) -> dict[str, Any]:
     """How an exception is stored in a controller event, so replay can raise the same one."""
-    out: dict[str, Any] = {"type": type(error).__name__, "message": str(error)}
-    code = getattr(error, "code", None)
-    if code is not None:
-        out["code"] = code
-    return out
+    return {"type": type(error).__name__, "message": str(error), "code": getattr(error, "code", None)}
