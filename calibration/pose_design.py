@@ -202,18 +202,16 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
     N = len(Tw)
     q = np.full((N, robot.n_joints), np.nan)
     reasons: dict[int, str] = {}
+    # IK without the limits (so it converges fast and says which joint would have to go
+    # where); the limits are checked below with a margin. Seeded near the wanted branch.
+    unlimited = robot.with_params(robot.params)
+    unlimited.limits = np.tile([-4 * np.pi, 4 * np.pi], (robot.n_joints, 1))
     if not chain_seeds:
-        try:
-            q[:] = solve_ik(robot, T_flange_targets, q0=seed, restarts=0)
-        except KinematicsError:
-            for i in range(N):        # find which ones fail, one by one
-                q[i], reason = _solve_one(robot, T_flange_targets[i], seed)
-                if reason:
-                    reasons[i] = reason
+        _solve_batch(unlimited, T_flange_targets, seed, np.arange(N), q, reasons)
     else:
         prev = seed
         for i in range(N):
-            q[i], reason = _solve_one(robot, T_flange_targets[i], prev)
+            q[i], reason = _solve_one(unlimited, T_flange_targets[i], prev)
             if reason:
                 reasons[i] = reason
             else:
@@ -230,12 +228,14 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
     if ok.any():
         T_pred[ok] = np.linalg.inv(T_base_board) @ fk_matrix(robot.params, q[ok]) @ \
             np.asarray(T_flange_cam, dtype=float)
-    for i in np.flatnonzero(ok):
+    for i in map(int, np.flatnonzero(ok)):
         bad = np.flatnonzero((q[i] < lo) | (q[i] > hi))
         if bad.size:
             j = bad[0]
-            reasons[i] = (f"joint {j + 1} at {np.rad2deg(q[i, j]):.1f} deg is within "
-                          f"{limit_margin_deg} deg of its limits")
+            lim = np.rad2deg(robot.limits[j])
+            reasons[i] = (f"joint {j + 1} would be at {np.rad2deg(q[i, j]):.1f} deg: outside "
+                          f"[{lim[0]:.0f}, {lim[1]:.0f}] deg less a {limit_margin_deg:g} deg "
+                          f"margin")
             continue
         jump = np.max(np.abs(q[i] - seeds[i]))
         if jump > np.deg2rad(max_joint_jump_deg):
@@ -270,12 +270,34 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
                 dropped=sorted(reasons.items()), labels=[names[i] for i in np.flatnonzero(keep)])
 
 
+def _solve_batch(robot: RobotModel, T_targets: np.ndarray, seed: np.ndarray, idx: np.ndarray,
+                 q_out: np.ndarray, reasons: dict[int, str]) -> None:
+    """IK of the targets ``idx`` at once; if some fail, bisect to find which (a failing batch
+    costs the full iteration budget, so few failures among many cost ~k log N solves)."""
+    try:
+        q_out[idx] = solve_ik(robot, T_targets[idx], q0=seed, restarts=0)
+        return
+    except KinematicsError as exc:
+        if len(idx) == 1:
+            reasons[int(idx[0])] = _unreachable(exc)
+            return
+    half = len(idx) // 2
+    _solve_batch(robot, T_targets, seed, idx[:half], q_out, reasons)
+    _solve_batch(robot, T_targets, seed, idx[half:], q_out, reasons)
+
+
 def _solve_one(robot: RobotModel, T_target: np.ndarray, seed: np.ndarray
                ) -> tuple[np.ndarray, str]:
     try:
         return solve_ik(robot, T_target, q0=seed, restarts=0), ""
     except KinematicsError as exc:
-        return np.full(robot.n_joints, np.nan), f"unreachable from the seed ({exc})"
+        return np.full(robot.n_joints, np.nan), _unreachable(exc)
+
+
+def _unreachable(exc: Exception) -> str:
+    text = str(exc)
+    tail = text[text.index("remaining error"):] if "remaining error" in text else text
+    return f"out of reach of the nominal arm from the seed ({tail})"
 
 
 def _take(plan: Plan, order: np.ndarray) -> Plan:
