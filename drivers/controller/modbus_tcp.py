@@ -222,7 +222,7 @@ class ModbusTcpController(RobotController):
             except (DriverTimeoutError, ConnectionLostError) as exc:
                 if attempt == self.retries:
                     raise
-                log.warning("modbus_tcp: %s; retrying read (%d/%d)", exc, attempt + 1, self.retries)
+                log.warning("%s; retrying read (%d/%d)", exc, attempt + 1, self.retries)
         raise AssertionError("unreachable")
 
     def _write(self, address: int, words: list[int], what: str) -> None:
