@@ -419,35 +419,15 @@ class BoardLayout:
         return self._table
 
     # pattern
-    def reflectance(self, x_mm: np.ndarray, y_mm: np.ndarray, marks: bool = True) -> np.ndarray:
+    @cached_property
+    def pattern(self) -> "PatternTables":
+        """Fast evaluator of the printed pattern (built once per layout; bits must not change)."""
+        return PatternTables(self)
+
+    def reflectance(self, x_mm, y_mm, marks: bool = True) -> np.ndarray:
         """The printed pattern at board points: 0 black, 1 white (squares, marks, white
         margin), NaN outside the page. Same shape as the inputs, float32."""
-        x = np.asarray(x_mm, dtype=np.float64)
-        y = np.asarray(y_mm, dtype=np.float64)
-        missing = ~(np.isfinite(x) & np.isfinite(y))
-        if missing.any():
-            x = np.where(missing, -1e12, x)
-            y = np.where(missing, -1e12, y)
-        s = self.square_mm
-        fc = x / s
-        fr = y / s
-        c = np.floor(fc).astype(np.int64)
-        r = np.floor(fr).astype(np.int64)
-        inside = (c >= 0) & (c < self.cols) & (r >= 0) & (r < self.rows)
-        cc = np.where(inside, c, 0)
-        rr = np.where(inside, r, 0)
-        white = ((cc + rr) & 1).astype(bool)
-        if marks:
-            dx = fc - cc - 0.5
-            dy = fr - rr - 0.5
-            in_mark = (dy <= 0) & (dx * dx + dy * dy <= self.mark_radius ** 2) & (self.bits[rr, cc] == 1)
-            white ^= in_mark
-        out = np.where(inside, white, 1.0).astype(np.float32)
-        w, h = self.size_mm
-        mg = self.margin_mm
-        on_page = (x >= -mg) & (x < w + mg) & (y >= -mg) & (y < h + mg)
-        out[~on_page] = np.nan
-        return out
+        return _REFLECTANCE[self.pattern.classes(x_mm, y_mm, marks)]
 
     # YAML
     def to_dict(self) -> dict:
@@ -493,6 +473,63 @@ class BoardLayout:
             raise VisionError(f"{source}: {exc}") from None
         return cls(square, rows, cols, (m, n), bits, poly, radius, margin, ppm, tuple(origin),
                    f.str("name", ""), proof)
+
+
+BLACK, WHITE, OFF_PAGE = 0, 1, 2
+"""Classes returned by :meth:`PatternTables.classes`."""
+_REFLECTANCE = np.array([0.0, 1.0, np.nan], dtype=np.float32)
+
+
+class PatternTables:
+    """Lookup tables that evaluate a layout's print at many board points quickly (float32).
+
+    ``classes(X, Y, marks)`` -> uint8 array, BLACK, WHITE or OFF_PAGE (beyond the margin).
+    Non-finite coordinates are OFF_PAGE.
+    """
+
+    def __init__(self, layout: "BoardLayout"):
+        rows, cols = layout.rows, layout.cols
+        self.rows, self.cols = rows, cols
+        self.inv_s = np.float32(1.0 / layout.square_mm)
+        self.margin_sq = np.float32(layout.margin_mm / layout.square_mm)
+        self.r2 = np.float32(layout.mark_radius ** 2)
+        rr, cc = np.mgrid[0:rows, 0:cols]
+        white = np.ones((rows + 2, cols + 2), dtype=np.uint8)        # ring: white margin
+        white[1:-1, 1:-1] = (rr + cc) & 1
+        mark = np.zeros((rows + 2, cols + 2), dtype=bool)
+        mark[1:-1, 1:-1] = layout.bits == 1
+        self.white = white.ravel()
+        self.mark = mark.ravel()
+
+    def classes(self, X, Y, marks: bool = True) -> np.ndarray:
+        fc = np.multiply(X, self.inv_s, dtype=np.float32)
+        fr = np.multiply(Y, self.inv_s, dtype=np.float32)
+        fc = np.atleast_1d(fc)
+        fr = np.atleast_1d(fr)
+        mg = self.margin_sq
+        with np.errstate(invalid="ignore"):
+            on_page = (fc >= -mg) & (fc < self.cols + mg) & (fr >= -mg) & (fr < self.rows + mg)
+        np.clip(fc, -1.0, self.cols, out=fc)
+        np.clip(fr, -1.0, self.rows, out=fr)
+        fc[~on_page] = -1.0          # also clears NaN
+        fr[~on_page] = -1.0
+        ci = np.floor(fc)
+        ri = np.floor(fr)
+        idx = (ri.astype(np.int32) + 1) * (self.cols + 2) + (ci.astype(np.int32) + 1)
+        white = self.white[idx]
+        if marks:
+            dx = fc - ci
+            dx -= 0.5
+            dy = fr - ri
+            dy -= 0.5
+            in_mark = self.mark[idx] & (dy <= 0)
+            dx *= dx
+            dy *= dy
+            dx += dy
+            in_mark &= dx <= self.r2
+            white ^= in_mark
+        white[~on_page] = OFF_PAGE
+        return white.reshape(np.shape(X)) if np.ndim(X) else white[0]
 
 
 def build_layout(spec: BoardSpec) -> BoardLayout:

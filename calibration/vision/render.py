@@ -82,24 +82,40 @@ def _check_pose(T_board_cam: np.ndarray) -> np.ndarray:
     return T
 
 
+_MISS_MM = -1.0e6
+"""Board coordinate given to rays that miss the plane: far off any page, and far enough that
+every area sample interpolated towards it is off the page too (bilinear weights >= 1/256)."""
+
+
 def _board_points(rays: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Intersect rays (..., 2) of the camera at T_board_cam with z = 0 -> X, Y mm (NaN: miss)."""
+    """Intersect rays (..., 2) of the camera at T_board_cam with z = 0 -> X, Y mm.
+
+    The map from normalised image coordinates d = (x, y, 1) to the plane is the homography
+    rows (C_x r3 - C_z r1, C_y r3 - C_z r2, r3) with r_i the rows of R_board_cam; the ray
+    meets the plane in front of the camera when -C_z * (r3 . d) > 0, else X = Y = _MISS_MM.
+    """
+    import cv2
+
     R, C = T[:3, :3], T[:3, 3]
-    x, y = rays[..., 0], rays[..., 1]
-    dz = R[2, 0] * x + R[2, 1] * y + R[2, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam = -C[2] / dz
-    lam[~(lam > 0) | ~np.isfinite(lam)] = np.nan
-    X = C[0] + lam * (R[0, 0] * x + R[0, 1] * y + R[0, 2])
-    Y = C[1] + lam * (R[1, 0] * x + R[1, 1] * y + R[1, 2])
+    H = np.stack([C[0] * R[2] - C[2] * R[0], C[1] * R[2] - C[2] * R[1], R[2]])
+    shape = rays.shape[:-1]
+    XY = cv2.perspectiveTransform(rays.reshape(-1, 1, 2), H).reshape(*shape, 2)
+    w = rays[..., 0] * R[2, 0]
+    w += rays[..., 1] * R[2, 1]
+    w += R[2, 2]
+    miss = (-C[2] * w) <= 0
+    X, Y = XY[..., 0], XY[..., 1]
+    X[miss] = _MISS_MM
+    Y[miss] = _MISS_MM
     return X, Y
 
 
+_LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float32)
+
+
 def _levels(layout: BoardLayout, X: np.ndarray, Y: np.ndarray, marks: bool) -> np.ndarray:
-    refl = layout.reflectance(X, Y, marks)
-    out = BLACK_LEVEL + (WHITE_LEVEL - BLACK_LEVEL) * refl
-    out[np.isnan(refl)] = BACKGROUND_LEVEL
-    return out
+    """Grey levels (float32) of the print at board points X, Y (mm)."""
+    return _LEVELS[layout.pattern.classes(X, Y, marks)]
 
 
 def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
@@ -135,7 +151,7 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
     X, Y = _board_points(rays, T)
     corner = _levels(layout, X, Y, marks)                       # (h+1, w+1)
     c00, c01, c10, c11 = corner[:-1, :-1], corner[:-1, 1:], corner[1:, :-1], corner[1:, 1:]
-    img = c00.astype(np.float32)
+    img = c00.copy()
     mixed = (c00 != c01) | (c00 != c10) | (c00 != c11)
     iy, ix = np.nonzero(mixed)
     if iy.size:
@@ -145,17 +161,23 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
 
 def _area_samples(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
     """Mean level over a k x k grid inside pixels (iy, ix), positions bilinear in the corners."""
-    t = (np.arange(k) + 0.5) / k
+    t = ((np.arange(k) + 0.5) / k).astype(np.float32)
     a, b = np.meshgrid(t, t)                                    # a along u, b along v
-    a = a.ravel()[None, :]
-    b = b.ravel()[None, :]
-    w00, w01, w10, w11 = (1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b
+    a, b = a.ravel()[None, :], b.ravel()[None, :]
+    ab = a * b
     out = np.empty(iy.size, dtype=np.float32)
     for s in range(0, iy.size, _CHUNK):
-        y0, x0 = iy[s:s + _CHUNK, None], ix[s:s + _CHUNK, None]
-        xs = w00 * X[y0, x0] + w01 * X[y0, x0 + 1] + w10 * X[y0 + 1, x0] + w11 * X[y0 + 1, x0 + 1]
-        ys = w00 * Y[y0, x0] + w01 * Y[y0, x0 + 1] + w10 * Y[y0 + 1, x0] + w11 * Y[y0 + 1, x0 + 1]
-        out[s:s + _CHUNK] = _levels(layout, xs, ys, marks).mean(axis=1)
+        y0, x0 = iy[s:s + _CHUNK], ix[s:s + _CHUNK]
+        samples = []
+        for grid in (X, Y):
+            p00, p01 = grid[y0, x0], grid[y0, x0 + 1]
+            p10, p11 = grid[y0 + 1, x0], grid[y0 + 1, x0 + 1]
+            c0 = p00.astype(np.float32)[:, None]
+            c1 = (p01 - p00).astype(np.float32)[:, None]
+            c2 = (p10 - p00).astype(np.float32)[:, None]
+            c3 = (p11 - p10 - p01 + p00).astype(np.float32)[:, None]
+            samples.append(c0 + a * c1 + b * c2 + ab * c3)
+        out[s:s + _CHUNK] = _levels(layout, samples[0], samples[1], marks).mean(axis=1)
     return out
 
 
@@ -172,7 +194,9 @@ def _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng) -> np.ndar
         img = img * gain
     if noise_sigma > 0:
         rng = np.random.default_rng() if rng is None else rng
-        img = img + rng.normal(0.0, float(noise_sigma), img.shape).astype(np.float32)
+        noise = rng.standard_normal(img.shape, dtype=np.float32)
+        noise *= np.float32(noise_sigma)
+        img = img + noise
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
