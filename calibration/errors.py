@@ -12,6 +12,7 @@ catch either ``LimitViolation`` or ``ValueError``.
     ├── IdentificationError              the solver could not produce a model
     ├── KinematicsError                  inverse kinematics found no solution
     ├── VisionError                      board spec cannot be made unique, detector misuse
+    ├── RoutineError                     the automated routine cannot go on (board not in view...)
     └── DriverError                      anything at the hardware edge
         ├── DriverTimeoutError(TimeoutError)
         ├── ConnectionLostError(ConnectionError)
@@ -67,6 +68,12 @@ class VisionError(ArmcalError):
     """A board specification that cannot be decoded uniquely, or similar vision misuse."""
 
     exit_code = 2
+
+
+class RoutineError(ArmcalError):
+    """The automated routine cannot go on: board not in view at the start, too few poses..."""
+
+    exit_code = 4
 
 
 class DriverError(ArmcalError):
