@@ -23,6 +23,7 @@ Synopsis::
 
     res = board_frame_from_moves(p_x, s_x, p_y, s_y)
     res.yaw_deg, res.R_base_board, res.R_base_board_full, res.tilt_deg, res.xy_angle_deg
+    p_meas = to_base_axes(p_board_end, res.R_base_board)   # axes parallel to the base
 """
 
 from __future__ import annotations
@@ -89,6 +90,18 @@ class BoardFrameResult:
     xy_angle_deg: float
     line_x: LineFit
     line_y: LineFit
+
+    def summary(self) -> dict:
+        """Plain numbers for a report or a session record (deg, mm)."""
+        def line(fit: LineFit) -> dict:
+            return {"rms_mm": fit.rms_mm, "max_mm": fit.max_mm, "scale": fit.scale,
+                    "tilt_deg": fit.tilt_deg, "direction_board": fit.direction.tolist()}
+        return {"yaw_deg": self.yaw_deg, "yaw_sigma_deg": self.yaw_sigma_deg,
+                "board_z": self.board_z, "level_departure_deg": self.level_departure_deg,
+                "tilt_deg": self.tilt_deg.tolist(), "xy_angle_deg": self.xy_angle_deg,
+                "R_base_board": self.R_base_board.tolist(),
+                "R_base_board_full": self.R_base_board_full.tolist(),
+                "line_x": line(self.line_x), "line_y": line(self.line_y)}
 
 
 def fit_line(points_mm: np.ndarray, progress_mm: np.ndarray) -> LineFit:
@@ -188,3 +201,9 @@ def board_frame_from_moves(p_board_cam_x: np.ndarray, s_x_mm: np.ndarray,
         tilt_deg=np.array([lx.tilt_deg, ly.tilt_deg]),
         xy_angle_deg=float(np.rad2deg(np.arccos(np.clip(ux @ uy, -1, 1)))),
         line_x=lx, line_y=ly)
+
+
+def to_base_axes(points_board_mm: np.ndarray, R_base_board: np.ndarray) -> np.ndarray:
+    """(N, 3) board-frame points re-expressed with axes parallel to the base (no translation:
+    identification uses displacements, so the board origin never matters)."""
+    return np.asarray(points_board_mm, dtype=float) @ np.asarray(R_base_board, dtype=float).T

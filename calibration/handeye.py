@@ -110,6 +110,26 @@ class HandEyeResult:
     sigma_rotation_deg: float
     notes: list[str] = field(default_factory=list)
 
+    def summary(self) -> dict:
+        """Plain numbers for a report or a session record (mm, deg)."""
+        def axis(fit: AxisFit) -> dict:
+            return {"radius_mm": fit.radius_mm, "plane_rms_mm": fit.plane_rms_mm,
+                    "circle_rms_mm": fit.circle_rms_mm, "angle_rms_deg": fit.angle_rms_deg,
+                    "poses_used": int(fit.inliers.sum()), "poses": int(fit.inliers.size),
+                    "point_board_mm": fit.point_mm.tolist(),
+                    "direction_board": fit.direction.tolist()}
+        rotvec = np.rad2deg(Rotation.from_matrix(self.T_flange_cam[:3, :3]).as_rotvec())
+        return {"p_cam_end_mm": self.p_cam_end_mm.tolist(),
+                "sigma_p_cam_end_mm": self.sigma_p_cam_end_mm.tolist(),
+                "flange_cam": {"translation_mm": self.T_flange_cam[:3, 3].tolist(),
+                               "rotation_deg": rotvec.tolist()},
+                "axis_distance_mm": self.axis_distance_mm, "axis_angle_deg": self.axis_angle_deg,
+                "end_spread_mm": self.end_spread_mm,
+                "sigma_position_mm": self.sigma_position_mm,
+                "sigma_rotation_deg": self.sigma_rotation_deg,
+                "joint6_axis": axis(self.axis6), "joint5_axis": axis(self.axis5),
+                "notes": list(self.notes)}
+
 
 # --- circle and axis fits ----------------------------------------------------------------
 
@@ -224,15 +244,16 @@ def common_normal(point_a: np.ndarray, dir_a: np.ndarray, point_b: np.ndarray,
 # --- the single-axis hand-eye ------------------------------------------------------------
 
 
-def _sweep_joint(q: np.ndarray, joint: int, what: str) -> np.ndarray:
+def _sweep_joint(q: np.ndarray, joint: int, what: str, tol_deg: float) -> np.ndarray:
     """The turning joint's angles of a sweep, checking that no other joint moved."""
     q = np.asarray(q, dtype=float)
     if q.ndim != 2 or q.shape[1] != 6:
         raise InputDataError(f"hand-eye: {what} joint readings must be (N, 6), got {q.shape}")
     others = np.delete(q, joint, axis=1)
-    if np.max(np.ptp(others, axis=0)) > 1e-6:
+    moved = np.rad2deg(np.max(np.ptp(others, axis=0)))
+    if moved > tol_deg:
         raise InputDataError(f"hand-eye: in the {what} sweep a joint other than joint "
-                             f"{joint + 1} moved")
+                             f"{joint + 1} moved by {moved:.3g} deg (tolerance {tol_deg:g})")
     return q[:, joint]
 
 
@@ -261,7 +282,8 @@ def _solve(robot: RobotModel, q6: np.ndarray, p6: np.ndarray, R6: np.ndarray,
 
 def single_axis_hand_eye(robot: RobotModel, q_j6: np.ndarray, T_board_cam_j6: np.ndarray,
                          q_j5: np.ndarray, T_board_cam_j5: np.ndarray,
-                         uncertainty: bool = True) -> HandEyeResult:
+                         uncertainty: bool = True,
+                         other_joint_tol_deg: float = 0.01) -> HandEyeResult:
     """End point in the camera frame from a joint-6 sweep and a joint-5 sweep.
 
     Args:
@@ -271,6 +293,8 @@ def single_axis_hand_eye(robot: RobotModel, q_j6: np.ndarray, T_board_cam_j6: np
         q_j5: (N5, 6) joint readings of the joint-5 sweep: only joint 5 differs.
         T_board_cam_j5: (N5, 4, 4) measured camera poses.
         uncertainty: compute the linearised covariance (about 2(3 N6 + 3 N5 + 3 N6) fits extra).
+        other_joint_tol_deg: how much the joints that should stand still may differ within a
+            sweep (joint readings jitter on a real controller).
 
     Returns:
         :class:`HandEyeResult`.
@@ -280,8 +304,8 @@ def single_axis_hand_eye(robot: RobotModel, q_j6: np.ndarray, T_board_cam_j6: np
     """
     T6 = np.asarray(T_board_cam_j6, dtype=float)
     T5 = np.asarray(T_board_cam_j5, dtype=float)
-    q6 = _sweep_joint(q_j6, 5, "joint-6")
-    q5 = _sweep_joint(q_j5, 4, "joint-5")
+    q6 = _sweep_joint(q_j6, 5, "joint-6", other_joint_tol_deg)
+    q5 = _sweep_joint(q_j5, 4, "joint-5", other_joint_tol_deg)
     if T6.shape != (len(q6), 4, 4) or T5.shape != (len(q5), 4, 4):
         raise InputDataError(f"hand-eye: poses must be (N, 4, 4) matching the joint readings, "
                              f"got {T6.shape} for {len(q6)} and {T5.shape} for {len(q5)}")
@@ -289,11 +313,10 @@ def single_axis_hand_eye(robot: RobotModel, q_j6: np.ndarray, T_board_cam_j6: np
     axis6, axis5, wrist, p_end, each, R_fc = _solve(robot, q6, p6, R6, q5, p5)
     p_cam_end = each.mean(axis=0)
     foot5 = common_normal(axis6.point_mm, axis6.direction, axis5.point_mm, axis5.direction)[1]
-    R_board_cam0 = R6[0]
-    R_board_flange0 = R_board_cam0 @ R_fc.as_matrix().T
+    R_board_flange = R6 @ R_fc.as_matrix().T
     T_flange_cam = np.eye(4)
     T_flange_cam[:3, :3] = R_fc.as_matrix()
-    T_flange_cam[:3, 3] = R_board_flange0.T @ (p6[0] - p_end[0])
+    T_flange_cam[:3, 3] = np.einsum("nji,nj->ni", R_board_flange, p6 - p_end).mean(axis=0)
 
     # Noise levels from the data: positions from the circle fits (2 of 3 directions are seen,
     # 6 parameters per fit), orientations from how much the joint-6 axis wanders in the
@@ -399,3 +422,30 @@ def end_point_in_camera(T_flange_cam: np.ndarray) -> np.ndarray:
     """(3,) flange origin (the end point) in the camera frame, mm: inv(T_flange_cam) @ 0."""
     T = np.asarray(T_flange_cam, dtype=float)
     return -T[:3, :3].T @ T[:3, 3]
+
+
+def cross_check(T_base_flange: np.ndarray, T_board_cam: np.ndarray, p_cam_end_mm: np.ndarray,
+                methods: tuple[str, ...] = ("tsai", "park")) -> dict[str, dict]:
+    """Classical hand-eye on the same recorded poses, compared with the single-axis result.
+
+    Args:
+        T_base_flange: (N, 4, 4) nominal FK of the commanded joints of all recorded poses.
+        T_board_cam: (N, 4, 4) the measured camera poses.
+        p_cam_end_mm: (3,) the single-axis end point in the camera frame.
+
+    Returns:
+        {method: {"p_cam_end_mm": [3], "difference_mm": [3], "distance_mm": float}}.
+    """
+    out = {}
+    for method in methods:
+        p = end_point_in_camera(classical_hand_eye(T_base_flange, T_board_cam, method))
+        diff = p - np.asarray(p_cam_end_mm, dtype=float)
+        out[method] = {"p_cam_end_mm": p.tolist(), "difference_mm": diff.tolist(),
+                       "distance_mm": float(np.linalg.norm(diff))}
+    return out
+
+
+def end_points_in_board(T_board_cam: np.ndarray, p_cam_end_mm: np.ndarray) -> np.ndarray:
+    """(N, 3) end points in the board frame from (N, 4, 4) camera poses, mm."""
+    T = np.asarray(T_board_cam, dtype=float).reshape(-1, 4, 4)
+    return np.einsum("nij,j->ni", T[:, :3, :3], np.asarray(p_cam_end_mm, float)) + T[:, :3, 3]

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from armcal.calibration.board_frame import board_frame_from_moves, fit_line, level_rotation
+from armcal.calibration.board_frame import (board_frame_from_moves, fit_line, level_rotation,
+                                            to_base_axes)
 from armcal.calibration.errors import InputDataError
 from armcal.calibration.kinematics import fk_matrix
 
@@ -47,6 +48,10 @@ def test_level_board_yaw_recovered(yaw):
     assert np.all(np.abs(res.tilt_deg) < 0.05) and res.level_departure_deg < 0.05
     assert res.xy_angle_deg == pytest.approx(90.0, abs=0.05)
     assert res.line_x.rms_mm < 2 * NOISE_MM and res.line_x.scale == pytest.approx(1.0, abs=1e-3)
+    # Displacements re-expressed with base-parallel axes are the commanded base displacements.
+    d_base = to_base_axes(px - px[3], res.R_base_board)
+    expected = np.outer(S - S[3], [1.0, 0.0, 0.0])
+    assert np.abs(d_base - expected).max() < 0.1
 
 
 def test_tilt_is_reported_and_the_full_rotation_follows_it():

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 from scipy.spatial.transform import Rotation
 
 from armcal.calibration.errors import InputDataError
-from armcal.calibration.handeye import (classical_hand_eye, common_normal, end_point_in_camera,
+from armcal.calibration.handeye import (classical_hand_eye, common_normal, cross_check,
+                                        end_point_in_camera, end_points_in_board,
                                         fit_rotation_axis, single_axis_hand_eye)
 from armcal.calibration.kinematics import fk, fk_matrix
 
@@ -124,6 +126,14 @@ def test_end_point_in_camera_recovered_on_a_true_arm(edv6007):
     dR = Rotation.from_matrix(res.T_flange_cam[:3, :3].T @ T_FLANGE_CAM[:3, :3]).magnitude()
     assert np.rad2deg(dR) < 0.2
     assert np.linalg.norm(res.T_flange_cam[:3, 3] - T_FLANGE_CAM[:3, 3]) < 0.5
+    # Every camera pose now gives the end point: on the true flange, within the tolerance.
+    q_all = np.vstack(sweeps())
+    T_meas = measure(params, q_all, rng)
+    p_true = (np.linalg.inv(T_BASE_BOARD) @ fk_matrix(params, q_all))[:, :3, 3]
+    err_board = np.linalg.norm(end_points_in_board(T_meas, res.p_cam_end_mm) - p_true, axis=1)
+    assert err_board.max() < 0.5
+    summary = yaml.safe_load(yaml.safe_dump(res.summary()))     # plain types only
+    assert summary["joint6_axis"]["poses_used"] == 7 and len(summary["p_cam_end_mm"]) == 3
     # Noise estimates recovered from the data alone.
     assert res.sigma_position_mm == pytest.approx(NOISE_MM, rel=0.5)
     assert res.sigma_rotation_deg == pytest.approx(NOISE_DEG, rel=0.6)
@@ -168,6 +178,9 @@ def test_classical_hand_eye_agrees(edv6007):
     T = classical_hand_eye(T_base_flange, measure(params, q, rng), "tsai")
     diff = np.linalg.norm(end_point_in_camera(T) - res.p_cam_end_mm)
     assert 0.0 < diff < 2.0
+    report = cross_check(T_base_flange, measure(params, q, rng), res.p_cam_end_mm)
+    assert set(report) == {"tsai", "park"}
+    assert all(0.0 < r["distance_mm"] < 2.0 for r in report.values())
     with pytest.raises(InputDataError, match="method"):
         classical_hand_eye(T_base_flange, exact, "nope")
 

@@ -37,15 +37,10 @@ def robot():
     return load_robot(ROOT / "robots" / "edv6007.yaml")
 
 
-def aim():
-    T0 = np.linalg.inv(T_BASE_BOARD) @ fk_matrix(pd_robot_params(), Q_START)[0] @ T_FLANGE_CAM
+def aim(robot):
+    """The board point under the camera's optical axis at the start configuration."""
+    T0 = np.linalg.inv(T_BASE_BOARD) @ fk_matrix(robot.params, Q_START)[0] @ T_FLANGE_CAM
     return pd.board_point_under(T0)
-
-
-def pd_robot_params():
-    from armcal.cell_config import ROOT, load_robot
-
-    return load_robot(ROOT / "robots" / "edv6007.yaml").params
 
 
 def check_plan(robot, camera, plan):
@@ -62,7 +57,7 @@ def check_plan(robot, camera, plan):
 
 @pytest.mark.parametrize("orientation", ["fixed", "varied"])
 def test_sphere_plan(robot, camera, orientation):
-    centre, plan = pd.sphere_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, camera, aim(), Q_START,
+    centre, plan = pd.sphere_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, camera, aim(robot), Q_START,
                                   orientation=orientation, window_size_mm=WINDOW,
                                   board_extent_mm=BOARD_EXTENT)
     assert len(centre) == 1 and len(plan) == 94 and not plan.dropped
@@ -99,7 +94,7 @@ def test_unreachable_and_invisible_poses_are_dropped_with_reasons(robot, camera)
     tight = robot.with_params(robot.params)
     tight.limits = robot.limits.copy()
     tight.limits[0] = np.deg2rad([-3.0, 3.0])                    # joint 1 nearly locked
-    centre, plan = pd.sphere_plan(tight, T_BASE_BOARD, T_FLANGE_CAM, camera, aim(), Q_START,
+    centre, plan = pd.sphere_plan(tight, T_BASE_BOARD, T_FLANGE_CAM, camera, aim(robot), Q_START,
                                   window_size_mm=WINDOW, radius_mm=150.0, points=30)
     assert 0 < len(plan) < 30
     assert all("joint 1 would be at" in why for _, why in plan.dropped)
@@ -114,12 +109,12 @@ def test_unreachable_and_invisible_poses_are_dropped_with_reasons(robot, camera)
         kept.require(1, "test")
     # A window too large for the image is refused before any motion.
     big = pd.plan_camera_poses(robot, T_BASE_BOARD, T_FLANGE_CAM, camera,
-                               pd.centre_pose(aim(), 300.0)[None], Q_START,
+                               pd.centre_pose(aim(robot), 300.0)[None], Q_START,
                                window_size_mm=(900.0, 900.0))
     assert len(big) == 0 and "leaves the image" in big.dropped[0][1]
     # Far beyond the arm's reach.
     far = pd.plan_camera_poses(robot, T_BASE_BOARD, T_FLANGE_CAM, camera,
-                               pd.centre_pose(aim(), 3000.0)[None], Q_START)
+                               pd.centre_pose(aim(robot), 3000.0)[None], Q_START)
     assert len(far) == 0 and "out of reach" in far.dropped[0][1]
 
 
@@ -152,7 +147,7 @@ def test_board_moves_plan_is_straight_in_base(robot, camera):
 
 
 def test_verification_plan_is_fresh(robot, camera):
-    centre, sphere = pd.sphere_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, camera, aim(), Q_START,
+    centre, sphere = pd.sphere_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, camera, aim(robot), Q_START,
                                     window_size_mm=WINDOW)
     ver = pd.verification_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, camera, centre.T_board_cam[0],
                                centre.q[0], points=20, window_size_mm=WINDOW)
@@ -168,7 +163,7 @@ def test_verification_plan_is_fresh(robot, camera):
 def test_intrinsics_plan(robot, camera):
     guess = pd.guess_camera((1920, 1080), 120.0)
     assert guess.camera_matrix[0, 0] == pytest.approx(554.26, abs=0.01)
-    plan = pd.intrinsics_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, guess, aim(), Q_START,
+    plan = pd.intrinsics_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, guess, aim(robot), Q_START,
                               window_size_mm=WINDOW, board_extent_mm=BOARD_EXTENT)
     assert 15 <= len(plan) <= 25
     check_plan(robot, camera, plan)
