@@ -54,7 +54,7 @@ REPO='$REPO'
 PYTHON='$PYTHON'
 DEVICE='$DEVICE'
 TESTS='${TESTS[*]}'
-PYTEST_ARGS='-q -p no:cacheprovider --color=no -m v4l2_device ${ARMCAL_V4L2VM_PYTEST:-}'
+PYTEST_ARGS='-q --color=no -m v4l2_device ${ARMCAL_V4L2VM_PYTEST:-}'
 VIVID_PARAMS='${ARMCAL_V4L2VM_VIVID:-node_types=0x1}'
 SETUP_CMD='${ARMCAL_V4L2VM_SETUP:-true}'
 EOF

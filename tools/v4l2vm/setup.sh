@@ -20,8 +20,9 @@ HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 REPO="$(cd "$HERE/../.." && pwd)"
 CACHE="${ARMCAL_V4L2VM_CACHE:-$REPO/.cache/v4l2vm}"
 # Modules the guest needs, in the order they are loaded (each with its dependencies first):
-# the virtio PCI transport and 9p for the host root, then the virtual camera.
-GUEST_MODULES=(virtio_pci 9pnet_virtio 9p vivid)
+# the virtio PCI transport and 9p for the host root, overlay to make it writable in RAM,
+# then the virtual camera.
+GUEST_MODULES=(virtio_pci 9pnet_virtio 9p overlay vivid)
 # Host packages: command or file that proves each one is there.
 declare -A PACKAGES=(
     [qemu-system-x86]=qemu-system-x86_64
@@ -130,7 +131,7 @@ stage_module() {
 build_initramfs() {
     local kver="$1" kdir="$CACHE/kernel/$1" stage="$CACHE/initramfs.d"
     rm -rf "$stage"
-    mkdir -p "$stage"/{bin,dev,proc,sys,host,modules}
+    mkdir -p "$stage"/{bin,dev,proc,sys,lower,rw,host,modules}
     cp /bin/busybox "$stage/bin/busybox"
     ln -s busybox "$stage/bin/sh"
     cp "$HERE/init" "$stage/init"
