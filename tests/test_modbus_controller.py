@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import re
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -309,3 +311,59 @@ def test_codec_word_order_and_float32():
     i16 = RegisterField("y", "holding", 0, "int16", scale=0.001)
     with pytest.raises(ProtocolError, match="does not fit int16"):
         i16.encode([40.0])
+
+
+def sim_cell_dict():
+    from armcal.cell_config import ROOT, load_yaml
+
+    path = ROOT / "cells" / "sim-edv6007.yaml"
+    return load_yaml(path), str(path)
+
+
+def test_in_process_sim_controller_for_the_shipped_cell(edv6007):
+    """What `armcal run` does on the simulated cell: start the servers, talk to them for real."""
+    from armcal.drivers.controller import open_controller
+    from armcal.drivers.sim import start_sim_controller
+
+    cell, source = sim_cell_dict()
+    with start_sim_controller(cell, source, port=0) as sim:
+        live = sim.controller_cell(cell)
+        assert live["controller"]["port"] == sim.modbus_address[1] != 0
+        assert cell["controller"]["port"] == 15020                 # the original is untouched
+        recorder = ListRecorder()
+        with open_controller(live, source, robot=edv6007, recorder=recorder) as c:
+            q = np.deg2rad([5.0, 10.0, -10.0, 0.0, 20.0, 0.0])
+            c.move_joints(q)
+            c.wait_in_position()
+            assert np.allclose(c.read_joints(), q, atol=1e-5)
+            T = sim.world.T_board_cam()
+            assert np.allclose(T, sim.world.T_board_cam_at(q), atol=1e-3)
+        assert [e[0] for e in recorder.events][:2] == ["connect", "read_joints"]
+
+
+def test_sim_controller_command_line(capsys, tmp_path):
+    from armcal.tools.sim_controller import main
+
+    cell, source = sim_cell_dict()
+    assert main(["--cell", source, "--modbus", "127.0.0.1:0", "--serial-link", str(tmp_path / "tty"),
+                 "--duration", "0.2"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"modbus: 127\.0\.0\.1:\d+", out) and "serial: /dev/pts/" in out and "stopped" in out
+    assert not (tmp_path / "tty").exists()
+    assert main(["--cell", source, "--modbus", "nohost", "--duration", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == ["armcal sim-controller: error: --modbus 'nohost': expected HOST:PORT, e.g. 127.0.0.1:1502"]
+    assert main(["--cell", "robots/edv6007.yaml"]) == 2
+    assert "simulation: missing" in capsys.readouterr().err
+
+
+def test_watchdog_stops_a_move_when_the_heartbeat_stalls(arm, rmap, edv6007):
+    with ModbusSimServer(arm, rmap, port=0, watchdog_s=0.1) as srv:
+        with make_controller(srv, rmap, edv6007) as c:
+            c.move_joints(np.deg2rad([30.0, 0, 0, 0, 0, 0]), speed_deg_s=1.0)   # 30 s simulated
+            assert c.status().moving
+            deadline = time.monotonic() + 5.0
+            while arm.command_log[-1][0] != "stop" and time.monotonic() < deadline:
+                time.sleep(0.02)                  # the client stops sending heartbeats
+            assert arm.command_log[-1][0] == "stop"
+            assert not c.status().moving

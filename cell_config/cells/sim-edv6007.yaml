@@ -14,20 +14,23 @@ camera:
 
 board: boards/default.yaml
 
-controller:
+controller:                           # keys: docs/drivers-controller.md
   backend: modbus_tcp
-  host: 127.0.0.1
-  port: 15020
+  host: 127.0.0.1                     # the in-process simulator listens here (loopback only)
+  port: 15020                         # 0: any free port (the routine then uses the actual one)
   device_id: 1
   map: controllers/default-modbus.yaml
-  timeout_s: 1.0
+  timeout_s: 1.0                      # per request
   retries: 2                          # for reads only; a motion write is never retried blindly
+  reconnect_attempts: 3               # bounded reconnection after a dropped link
+  ack_timeout_s: 2.0                  # the controller must echo command_seq within this
+  poll_period_s: 0.01                 # status polls while waiting in position
 
-safety:
+safety:                               # checked before anything is sent (docs/cell-format.md)
   max_joint_speed_deg_s: 30           # every move is capped at this, whatever is asked
   max_step_deg: 45                    # refuse a single move larger than this on any joint
-  joint_limits_deg: null              # null: the robot file's limits; or 6 [min, max] pairs
-  move_timeout_s: 30
+  joint_limits_deg: null              # null: the robot file's limits; or 6 [min, max] pairs, deg
+  move_timeout_s: 30                  # wait_in_position gives up (and stops the arm) after this
 
 routine:
   settle_s: 0.3
@@ -48,7 +51,11 @@ routine:
 
 simulation:
   seed: 20260101
-  serve: modbus                       # serve the simulated arm on controller.host:port
+  serve: modbus                       # modbus, serial or both: what the simulated controller serves
+  time_scale: 10                      # simulated seconds per wall second (moves, settling)
+  max_speed_deg_s: 250                # the simulated controller's own speed cap
+  watchdog_s: 0                       # >0: stop the arm when the heartbeat stalls this long
+  start_joints_deg: [0, 0, 0, 0, 0, 0]
   # True geometry = nominal + this error set, unknown to the solver.
   error_set:
     length_sigma_mm: 0.5
@@ -60,6 +67,6 @@ simulation:
   flange_cam:
     translation_mm: [40.0, 0.0, -50.0]
     rotation_deg: [180.0, 0.0, 0.0]   # rotation vector: camera looks along -z of the flange
-  joint_noise_deg: 0.0
-  settle_time_s: 0.05
+  joint_noise_deg: 0.0                # Gaussian noise on joint readings (before 0.001 deg quantisation)
+  settle_time_s: 0.05                 # simulated seconds from arrival to in-position
   image: {blur_px: 0.6, noise_sigma: 2.0, vignetting: 0.15}

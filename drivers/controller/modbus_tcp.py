@@ -180,7 +180,7 @@ class ModbusTcpController(RobotController):
             self._reconnect()
         try:
             rr = call(self._client)
-        except ConnectionException as exc:
+        except (ConnectionException, OSError) as exc:     # OSError: e.g. reset by peer in recv
             self._drop_link()
             raise ConnectionLostError(f"modbus_tcp: {what}: connection to {self.endpoint} lost: {exc}") from exc
         except ModbusIOException as exc:

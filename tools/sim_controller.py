@@ -1,0 +1,109 @@
+"""``armcal sim-controller``: run a cell's simulated controller standalone until Ctrl-C.
+
+::
+
+    armcal sim-controller --cell cell_config/cells/sim-edv6007.yaml
+    armcal sim-controller --cell CELL.yaml --modbus 127.0.0.1:1502 --serial-link /tmp/armcal-tty
+    mbpoll -m tcp -a 1 -0 -r 0 -c 6 -t 3:int -B -1 127.0.0.1 -p 1502   # read the joints (mdeg)
+
+The simulated arm of the cell's ``simulation`` section is served over Modbus/TCP (the
+default register map, or the cell's ``controller.map``) and/or a pseudo-terminal with the
+line protocol (controllers/default-serial.yaml or the cell's ``controller.protocol``).
+Without --modbus/--serial-link it serves what ``simulation.serve`` says at the cell's
+``controller`` address. It binds to 127.0.0.1 unless --modbus names another address.
+Docs: docs/drivers-controller.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import command, run_command
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = command("sim-controller", "run the simulated controller of a cell standalone (until Ctrl-C)")
+    p.add_argument("--cell", required=True, help="cell YAML with a `simulation` section")
+    p.add_argument("--modbus", metavar="HOST:PORT",
+                   help="serve Modbus/TCP here (port 0: a free one; default: the cell's controller "
+                        "address, 127.0.0.1)")
+    p.add_argument("--no-modbus", action="store_true", help="do not serve Modbus/TCP")
+    p.add_argument("--serial-link", metavar="PATH",
+                   help="also serve the line protocol on a pty and make PATH a symlink to it")
+    p.add_argument("--time-scale", type=float, metavar="X",
+                   help="simulated seconds per wall second (default: the cell's simulation.time_scale)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop by itself after S seconds")
+    p.add_argument("--verbose", "-v", action="store_true", help="log every connection and command")
+    return p
+
+
+def _address(text: str) -> tuple[str, int]:
+    from armcal.calibration.errors import ConfigError
+
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ConfigError(f"--modbus {text!r}: expected HOST:PORT, e.g. 127.0.0.1:1502")
+    return host, int(port)
+
+
+def _run(args: argparse.Namespace) -> int:
+    import logging
+    import signal
+    import threading
+    from pathlib import Path
+
+    from armcal.calibration.errors import ConfigError
+    from armcal.cell_config import load_yaml, resolve
+    from armcal.drivers.sim.controller import start_sim_controller
+    from armcal.drivers.sim.world import SimulatedWorld
+
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s: %(message)s")
+    path = resolve(args.cell)
+    cell = load_yaml(path)
+    if not isinstance(cell, dict) or "simulation" not in cell:
+        raise ConfigError(f"{path}: simulation: missing (sim-controller needs a simulated cell)")
+    if args.time_scale is not None:
+        if not args.time_scale > 0:
+            raise ConfigError(f"--time-scale {args.time_scale}: expected a positive number")
+        cell["simulation"]["time_scale"] = args.time_scale
+    world = SimulatedWorld.from_cell(cell, str(path))
+    serve = world.settings["serve"]
+    host = port = None
+    if args.modbus:
+        host, port = _address(args.modbus)
+    modbus_on = not args.no_modbus and (args.modbus is not None or serve in ("modbus", "both"))
+    serial_on = args.serial_link is not None or serve in ("serial", "both")
+    if not (modbus_on or serial_on):
+        raise ConfigError("nothing to serve: give --modbus or --serial-link (or simulation.serve)")
+    serve = "both" if modbus_on and serial_on else ("modbus" if modbus_on else "serial")
+    if args.serial_link:
+        Path(args.serial_link).expanduser().parent.mkdir(parents=True, exist_ok=True)
+
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        with start_sim_controller(cell, str(path), world=world, host=host, port=port, serve=serve,
+                                  serial_link=args.serial_link) as sim:
+            q = world.arm.read_joints_deg()
+            print(f"simulated controller for {cell.get('name', path.stem)} (Ctrl-C to stop)")
+            if sim.modbus is not None:
+                h, p = sim.modbus_address
+                print(f"modbus: {h}:{p}  device id {sim.modbus.device_id}  map {sim.modbus.map.source}")
+            if sim.serial is not None:
+                print(f"serial: {sim.serial.pty_path}" + (f"  link {sim.serial.link}" if sim.serial.link else "")
+                      + f"  protocol {sim.serial.protocol.source}")
+            print(f"joints: {' '.join(f'{v:.3f}' for v in q)} deg   time scale "
+                  f"{cell['simulation'].get('time_scale', 1.0)}", flush=True)
+            try:
+                stop.wait(args.duration)
+            except KeyboardInterrupt:
+                pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    print("stopped", flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_command(_run, _parser(), argv)
