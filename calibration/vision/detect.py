@@ -1,0 +1,693 @@
+"""Coded-checkerboard detector: X-corners, grid topology, bits, absolute corner ids.
+
+Synopsis::
+
+    det = detect_board(gray, layout)             # gray: uint8 (h, w)
+    if det.ok:
+        det.ids        # (N, 2) int, inner-corner ids (i, j): board point (j*s, i*s, 0) mm
+        det.pixels     # (N, 2) float64, sub-pixel image coordinates (OpenCV: pixel centres
+                       #  at integers)
+
+Algorithm (docs/vision.md has the full story):
+
+1. Saddle response on a downscaled copy: ``Ixy^2 - Ixx*Iyy`` of a Gaussian-smoothed image is
+   positive only at saddles (X-junctions), rotation invariant and cheap (cv2 filters).
+   Local maxima above a relative threshold are candidates; each keeps its "bright diagonal"
+   direction (principal curvature axis), whose 90-degree alternation between neighbouring
+   corners is the polarity check.
+2. Grid growing from the candidate nearest the image centre, in vectorised waves: every
+   known corner predicts its four neighbours from its last step along each axis; a
+   candidate within a fraction of the step, of the opposite polarity and with a plausible
+   step ratio is accepted. Conflicting claims are dropped, never guessed.
+3. Sub-pixel refinement (cv2.cornerSubPix) at full resolution, with a window sized from
+   the local square size so that the marks never enter it.
+4. Bits: each grid square is sampled (bilinear in its four corners) at four "half"
+   points (up/down/left/right of the centre) and at four base points near its corners.
+   A mark is a half point of the opposite colour; its direction (majority vote) fixes which
+   grid direction is the board's "up" -- so rotation about the optical axis is known
+   before any code is read.
+5. Windows: every fully observed m x n window is looked up; candidate offsets are
+   then scored against *all* observed bits. The best offset is accepted only when enough
+   windows agree and the runner-up is clearly worse; bits that disagree with the board at
+   the accepted offset are reported (``diagnostics['bit_errors']``), never silently used
+   to move the grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+# The four grid directions in (a, b) index space, in the order used for mark directions.
+_DIRS = np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])
+
+
+@dataclass
+class DetectorParams:
+    """Tuning of :func:`detect_board`. Defaults suit 1920x1080 images with squares >= 12 px."""
+
+    downscale: int = 2               # candidate search on an image this many times smaller
+    sigma_px: float = 1.2            # Gaussian smoothing (downscaled px) before the Hessian
+    rel_threshold: float = 0.02      # saddle response threshold, fraction of the 99.9th pct
+    max_step_ratio: float = 1.6      # opposite links of a corner may differ by this factor
+    link_angle_tol: float = 30.0     # deg between a link and the expected edge direction
+    strength_ratio: float = 0.55     # linked corners' saddle strengths within this ratio
+    max_grid_deviation: float = 0.25  # corner vs midpoint of its neighbours, fraction of step
+    min_step_px: float = 5.0         # squares smaller than this (downscaled px) are not linked
+    polarity_cos: float = -0.3       # cos(2*angle between bright diagonals) must be below
+    min_corners: int = 12            # fewer grid corners than this: no board
+    refine: str = "saddle"           # sub-pixel method: "saddle" (refine_saddle) or "subpix"
+    saddle_fraction: float = 0.08    # smoothing sigma, fraction of the local step ...
+    saddle_max_sigma: float = 2.0    # ... at most this (full-resolution px)
+    subpix_fraction: float = 0.2     # cornerSubPix half window, fraction of the local step
+    subpix_max_half: int = 12        # ... capped (full-resolution px)
+    mark_threshold: float = 0.5      # normalised mark contrast deciding a 1
+    min_windows: int = 2             # decoded windows that must agree on the offset
+    max_bit_errors: int = 2          # observed bits allowed to disagree at the accepted offset
+    min_margin: int = 3              # runner-up offset must have this many more disagreements
+    max_radius: int | None = None    # grow at most this many squares from the seed (None: all)
+
+
+@dataclass
+class Detection:
+    """What :func:`detect_board` found in one image.
+
+    ``ids`` (N, 2) int are inner-corner ids (i, j) -- corner (i, j) is the board point
+    (j*s, i*s, 0) mm; ``pixels`` (N, 2) float64 are their image coordinates (OpenCV
+    convention, pixel centres at integers). Both are empty when ``ok`` is False, and
+    ``reason`` says why. ``diagnostics`` carries counts and timings: ``candidates``,
+    ``grid_corners``, ``squares``, ``marks``, ``windows``, ``windows_agree``,
+    ``bit_errors`` (list of board (row, col) whose observed bit disagrees), ``margin``,
+    ``rotation_quarter_turns``.
+    """
+
+    ok: bool
+    ids: np.ndarray
+    pixels: np.ndarray
+    reason: str = ""
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+    step_px: np.ndarray | None = None   # (N,) local square size in px, for callers' weighting
+
+
+def _fail(reason: str, diag: dict) -> Detection:
+    return Detection(False, np.zeros((0, 2), int), np.zeros((0, 2)), reason, diag)
+
+
+# --------------------------------------------------------------------------------------
+# 1. candidates
+
+
+def saddle_candidates(small: np.ndarray, params: DetectorParams):
+    """Saddle points of a (downscaled) gray image.
+
+    Returns ``pts`` (K, 2) float32 pixel coordinates in ``small``, ``angle`` (K,) float32
+    radians of the bright-diagonal axis (mod pi) and ``strength`` (K,) float32.
+    """
+    g = cv2.GaussianBlur(small.astype(np.float32), (0, 0), params.sigma_px)
+    gxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
+    gyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
+    gxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
+    resp = cv2.subtract(cv2.multiply(gxy, gxy), cv2.multiply(gxx, gyy))
+    high = float(np.percentile(resp[::4, ::4], 99.9))
+    if high <= 0:
+        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
+    dil = cv2.dilate(resp, np.ones((5, 5), np.uint8))
+    mask = (resp >= dil) & (resp > params.rel_threshold * high)
+    mask[:3, :] = mask[-3:, :] = False
+    mask[:, :3] = mask[:, -3:] = False
+    ys, xs = np.nonzero(mask)
+    r = resp
+    # Parabolic sub-pixel peak position: better predictions for the grid growing.
+    c = r[ys, xs]
+    dx = 0.5 * (r[ys, xs + 1] - r[ys, xs - 1]) / np.maximum(2 * c - r[ys, xs + 1] - r[ys, xs - 1], 1e-12)
+    dy = 0.5 * (r[ys + 1, xs] - r[ys - 1, xs]) / np.maximum(2 * c - r[ys + 1, xs] - r[ys - 1, xs], 1e-12)
+    pts = np.stack([xs + np.clip(dx, -0.5, 0.5), ys + np.clip(dy, -0.5, 0.5)], 1).astype(np.float32)
+    angle = 0.5 * np.arctan2(2 * gxy[ys, xs], gxx[ys, xs] - gyy[ys, xs])
+    return pts, angle.astype(np.float32), c.astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------
+# 2. grid growing
+
+
+_UNIT = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]])     # global link labels: +a, +b, -a, -b
+
+
+def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tree: cKDTree,
+                    params: DetectorParams):
+    """Edge links of every candidate to its nearest opposite-polarity neighbour in each of
+    its four edge directions (the bright diagonal +-45 deg), kept only when mutual.
+
+    Returns ``links`` (K, 4) int (candidate index or -1), slot k holding the link whose
+    angle is nearest ``angle + 45 deg + k * 90 deg`` (so slots run counter-clockwise in
+    image coordinates, u right and v down).
+    """
+    K = len(pts)
+    # up to ~6 mark ends lie nearer than a corner's edge neighbours: look at 16
+    k = min(K, 17)
+    dist, idx = tree.query(pts, k=k)
+    dist, idx = dist[:, 1:], idx[:, 1:]
+    d = pts[idx] - pts[:, None, :]
+    phi = np.arctan2(d[..., 1], d[..., 0]) - angle[:, None] - np.pi / 4
+    slot_f = phi / (np.pi / 2)
+    slot = np.round(slot_f)
+    dev = np.abs(slot_f - slot)                             # in quarter turns
+    slot = slot.astype(int) % 4
+    ok = (dev < params.link_angle_tol / 90.0) & (np.cos(2 * (angle[idx] - angle[:, None])) < params.polarity_cos)
+    # neighbouring X-corners have similar saddle strength; the L-shaped ends of a mark's
+    # diameter (half as strong or less) otherwise steal links, being nearer than a corner
+    ratio = strength[idx] / np.maximum(strength[:, None], 1e-12)
+    ok &= (dist > 0) & (ratio > params.strength_ratio) & (ratio * params.strength_ratio < 1)
+    links = np.full((K, 4), -1, np.int64)
+    big = np.where(ok, dist, np.inf)
+    rows = np.arange(K)
+    for s in range(4):
+        cand = np.where(slot == s, big, np.inf)
+        j = np.argmin(cand, axis=1)
+        has = np.isfinite(cand[rows, j])
+        links[has, s] = idx[has, j[has]]
+    # mutual: the target must link back to us in some slot
+    tgt = np.where(links >= 0, links, 0)
+    back = (links[tgt] == rows[:, None, None]).any(axis=2)
+    links[~back | (links < 0)] = -1
+    # a node's opposite links must be nearly antiparallel and of comparable length (a false
+    # candidate between two corners shortens one, a slip bends one); drop the longer
+    vec = np.where((links >= 0)[..., None], pts[tgt] - pts[:, None, :], np.nan)
+    ln = np.linalg.norm(vec, axis=2)
+    links[ln < params.min_step_px] = -1
+    for s in range(2):
+        a, b = ln[:, s], ln[:, s + 2]
+        cosang = -(vec[:, s] * vec[:, s + 2]).sum(1) / (a * b)
+        bad = (np.maximum(a, b) > params.max_step_ratio * np.minimum(a, b)) | (cosang < np.cos(np.radians(25)))
+        links[bad & (a >= b), s] = -1
+        links[bad & (b >= a), s + 2] = -1
+    tgt = np.where(links >= 0, links, 0)
+    back = (links[tgt] == rows[:, None, None]).any(axis=2)
+    links[~back | (links < 0)] = -1
+    return links
+
+
+def grow_grid(seed: int, links: np.ndarray, passes: int = 3):
+    """Grid coordinates of every candidate linked (directly or not) to ``seed``.
+
+    Breadth-first tree of the mutual links (scipy csgraph), then each node's rotation of
+    its link slots against the seed's and its (a, b) coordinate accumulated along the tree
+    by pointer jumping. A link that disagrees with the coordinates (a cycle that does not
+    close: some link on it is false) removes both its nodes, and the tree is rebuilt
+    without them, up to ``passes`` times; cells claimed twice are dropped.
+
+    Returns ``(cells, index, removed)``: ``cells`` (M, 2) int grid coordinates relative to
+    the seed, with a x b > 0 in image coordinates (the board's handedness), ``index`` (M,)
+    the candidate each holds, ``removed`` how many nodes the closure check took out.
+    """
+    links = links.copy()
+    removed = 0
+    for _ in range(passes):
+        nodes, cells, strike, pinned = _assign(seed, links)
+        bad = nodes[strike > 0]
+        if not len(bad) or seed in bad:
+            break
+        removed += len(bad)
+        links[bad] = -1
+        links[np.isin(links, bad)] = -1
+    good = (strike == 0) & pinned
+    nodes, cells = nodes[good], cells[good]
+    key = (cells[:, 0] + 100000) * 200001 + cells[:, 1]
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    single = cnt[inv] == 1
+    return cells[single], nodes[single], removed
+
+
+def _assign(seed: int, links: np.ndarray):
+    """One pass of :func:`grow_grid`: (reached nodes, their cells, their strike counts)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import breadth_first_order
+
+    K = len(links)
+    src, slot = np.nonzero(links >= 0)
+    dst = links[src, slot]
+    g = csr_matrix((np.ones(len(src), np.int8), (src, dst)), shape=(K, K))
+    order, pred = breadth_first_order(g, seed, directed=True, return_predecessors=True)
+    nodes = order[1:]
+    p = pred[nodes]
+    # slot at p of the link to the node, and slot at the node of the link back to p
+    kp = np.argmax(links[p] == nodes[:, None], axis=1)
+    kq = np.argmax(links[nodes] == p[:, None], axis=1)
+    parent = np.arange(K)
+    parent[nodes] = p
+    drot = np.zeros(K, np.int64)
+    drot[nodes] = (kp + 2 - kq) % 4
+    rot = drot.copy()
+    anc = parent.copy()
+    depth_steps = max(1, int(np.ceil(np.log2(max(len(order), 2)))) + 1)
+    for _ in range(depth_steps):
+        rot = (rot + rot[anc]) % 4
+        anc = anc[anc]
+    # the global direction of the tree edge p -> node uses p's rotation (rot of the root is 0)
+    step = np.zeros((K, 2), np.int64)
+    step[nodes] = _UNIT[(kp + rot[p]) % 4]
+    coord = step.copy()
+    anc = parent.copy()
+    for _ in range(depth_steps):
+        coord = coord + coord[anc]
+        anc = anc[anc]
+    reached = order
+    # consistency of every link between reached nodes
+    inr = np.zeros(K, bool)
+    inr[reached] = True
+    use = inr[src] & inr[dst]
+    s_, d_, k_ = src[use], dst[use], slot[use]
+    expect = _UNIT[(k_ + rot[s_]) % 4]
+    bad = np.any(coord[d_] - coord[s_] != expect, axis=1)
+    strike = np.bincount(s_[bad], minlength=K) + np.bincount(d_[bad], minlength=K)
+    deg = np.bincount(s_, minlength=K)
+    # links along each grid axis per node: a node needs both to be pinned down (a node held
+    # by a single link has no cycle to check it)
+    axis_of = (k_ + rot[s_]) % 2
+    has_a = np.bincount(s_[axis_of == 0], minlength=K) > 0
+    has_b = np.bincount(s_[axis_of == 1], minlength=K) > 0
+    return reached, coord[reached], strike[reached], (has_a & has_b)[reached]
+
+
+# --------------------------------------------------------------------------------------
+# 3. sub-pixel refinement
+
+
+def refine_corners(gray: np.ndarray, px: np.ndarray, step_len: np.ndarray,
+                   params: DetectorParams) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel corners: px (N, 2) initial guesses, step_len (N,) local square size (px).
+
+    Returns refined (N, 2) float64 and ``ok`` (N,) bool (False: too near the image border,
+    or the refinement did not settle). ``params.refine`` picks the method (see
+    :func:`refine_saddle` and cv2.cornerSubPix).
+    """
+    h, w = gray.shape
+    out = px.astype(np.float64).copy()
+    ok = np.zeros(len(px), bool)
+    if params.refine == "subpix":
+        half = np.clip(np.round(params.subpix_fraction * step_len), 2, params.subpix_max_half).astype(int)
+        crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.001)
+        groups = [(hw, np.flatnonzero(half == hw)) for hw in np.unique(half)]
+    else:
+        sig = np.clip(np.round(params.saddle_fraction * step_len * 2) / 2, 1.0, params.saddle_max_sigma)
+        groups = [(s, np.flatnonzero(sig == s)) for s in np.unique(sig)]
+    for size, sel in groups:
+        reach = (size if params.refine == "subpix" else np.ceil(2.5 * size)) + 2
+        inside = ((px[sel, 0] > reach) & (px[sel, 0] < w - 1 - reach)
+                  & (px[sel, 1] > reach) & (px[sel, 1] < h - 1 - reach))
+        sel = sel[inside]
+        if not len(sel):
+            continue
+        if params.refine == "subpix":
+            r = cv2.cornerSubPix(gray, px[sel].astype(np.float32).reshape(-1, 1, 2),
+                                 (int(size), int(size)), (-1, -1), crit).reshape(-1, 2)
+            out[sel], ok[sel] = r, np.linalg.norm(r - px[sel], axis=1) < 0.4 * step_len[sel]
+        else:
+            r, good = refine_saddle(gray, px[sel], float(size))
+            out[sel], ok[sel] = r, good
+    return out, ok
+
+
+_KERNELS: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _saddle_kernels(sigma: float):
+    """Sample offsets (M, 2) and Gaussian-derivative weights (M, 5): gx, gy, gxx, gxy, gyy."""
+    hit = _KERNELS.get(sigma)
+    if hit is None:
+        r = int(np.ceil(2.5 * sigma))
+        o = np.arange(-r, r + 1, dtype=np.float64)
+        X, Y = np.meshgrid(o, o)
+        G = np.exp(-(X ** 2 + Y ** 2) / (2 * sigma ** 2))
+        G /= G.sum()
+        s2 = sigma ** 2
+        # derivatives of S(p) = sum_q I(q) G(q - p) with respect to p
+        F = np.stack([X / s2 * G, Y / s2 * G, (X ** 2 / s2 - 1) / s2 * G, X * Y / s2 ** 2 * G,
+                      (Y ** 2 / s2 - 1) / s2 * G], -1).reshape(-1, 5)
+        hit = (np.stack([X.ravel(), Y.ravel()], -1), F.astype(np.float32))
+        _KERNELS[sigma] = hit
+    return hit
+
+
+def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3):
+    """Newton steps to the saddle point of the Gaussian-smoothed (``sigma`` px) image.
+
+    An X-junction is point-symmetric about its corner, so the smoothed image has a saddle
+    exactly there whatever the angle between the edges; gradient and Hessian come from one
+    gather of bilinear samples (cv2.remap) times Gaussian-derivative weights per step.
+    About twice as accurate as cv2.cornerSubPix on renders (benchmarks/vision_corners.py).
+
+    Returns (N, 2) float64 corners and (N,) bool: converged (last step < 0.05 px, total move
+    < 1.5 px, a true saddle: det H < 0).
+    """
+    off, F = _saddle_kernels(sigma)
+    p = px.astype(np.float64).copy()
+    start = p.copy()
+    step = np.zeros_like(p)
+    det = np.zeros(len(p))
+    for _ in range(iters):
+        pts = (p[:, None, :] + off[None]).astype(np.float32)
+        v = cv2.remap(gray, pts, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        d = (v.astype(np.float32) @ F).astype(np.float64)
+        gx, gy, hxx, hxy, hyy = d.T
+        det = hxx * hyy - hxy * hxy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = np.stack([-(hyy * gx - hxy * gy) / det, -(hxx * gy - hxy * gx) / det], -1)
+        step = np.clip(np.nan_to_num(step), -1.0, 1.0)
+        p += step
+    ok = (np.abs(step).max(1) < 0.05) & (np.linalg.norm(p - start, axis=1) < 1.5) & (det < 0)
+    return p, ok
+
+
+# --------------------------------------------------------------------------------------
+# 4. bits
+
+
+def _bilinear(gray: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Gray values (float32) at sub-pixel points xy (..., 2) -- cv2.remap, no copies."""
+    shp = xy.shape[:-1]
+    m = xy.reshape(1, -1, 2).astype(np.float32)
+    v = cv2.remap(gray, m, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return v.reshape(shp).astype(np.float32)
+
+
+# local (u, v) sample points of a square; u along +a, v along +b
+_HALF_UV = np.array([[0.64, 0.5], [0.36, 0.5], [0.5, 0.64], [0.5, 0.36]])    # +a, -a, +b, -b
+_HALF_SPREAD = np.array([[0.0, 0.0], [0.0, 0.1], [0.0, -0.1]])                # along the diameter
+_BASE_UV = np.array([[0.22, 0.22], [0.78, 0.22], [0.22, 0.78], [0.78, 0.78]])
+
+
+def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, params: DetectorParams):
+    """Read every square whose four corners are known.
+
+    ``grid_px`` (A, B, 2) corner pixels on the grid array, ``present`` (A, B) bool.
+    Returns ``sq`` (S, 2) square cells (a, b) (top-left corner in grid coords), ``score``
+    (S, 4) normalised contrast of the four half points (+a, -a, +b, -b: 1 = mark, 0 = base),
+    ``valid`` (S,) bool where the square's contrast could be measured.
+    """
+    full = present[:-1, :-1] & present[1:, :-1] & present[:-1, 1:] & present[1:, 1:]
+    sa, sb = np.nonzero(full)
+    if not len(sa):
+        return np.zeros((0, 2), int), np.zeros((0, 4)), np.zeros(0, bool)
+    p00, p10 = grid_px[sa, sb], grid_px[sa + 1, sb]
+    p01, p11 = grid_px[sa, sb + 1], grid_px[sa + 1, sb + 1]
+
+    def at(uv):
+        u, v = uv[..., 0][..., None], uv[..., 1][..., None]
+        return ((1 - u) * (1 - v))[None] * p00[:, None] + (u * (1 - v))[None] * p10[:, None] \
+            + ((1 - u) * v)[None] * p01[:, None] + (u * v)[None] * p11[:, None]
+
+    # half points: (4 dirs x 3 spread) with the spread rotated to lie along the diameter
+    spread = np.concatenate([_HALF_SPREAD[:, ::-1]] * 2 + [_HALF_SPREAD] * 2)   # (12, 2)
+    half_uv = np.repeat(_HALF_UV, len(_HALF_SPREAD), 0) + spread
+    uv = np.concatenate([half_uv, _BASE_UV])                                     # (16, 2)
+    vals = _bilinear(gray, at(uv))                                               # (S, 16)
+    half = vals[:, :12].reshape(-1, 4, 3).mean(-1)
+    base = np.median(vals[:, 12:], axis=1)
+    # the opposite colour level: the 4-neighbour squares' base values
+    nbase = np.full(full.shape, np.nan, np.float32)
+    nbase[sa, sb] = base
+    padded = np.pad(nbase, 1, constant_values=np.nan)
+    neigh = np.stack([padded[sa + 2, sb + 1], padded[sa, sb + 1], padded[sa + 1, sb + 2],
+                      padded[sa + 1, sb]], 1)
+    with np.errstate(all="ignore"):
+        other = np.nanmean(neigh, axis=1)
+    # when no neighbour is read, the square's own brightest/darkest half point stands in
+    alt = np.where(np.abs(half.max(1) - base) > np.abs(half.min(1) - base), half.max(1), half.min(1))
+    other = np.where(np.isnan(other), alt, other)
+    contrast = other - base
+    valid = np.abs(contrast) > 8.0
+    score = (half - base[:, None]) / np.where(valid, contrast, 1.0)[:, None]
+    return np.stack([sa, sb], 1), score, valid
+
+
+# --------------------------------------------------------------------------------------
+# 5. decoding
+
+
+class WindowIndex:
+    """m x n window lookup built from a layout's bits: packed code -> (row, col) of its
+    top-left square. Built once per layout (cached by :func:`window_index`)."""
+
+    def __init__(self, bits: np.ndarray, window: tuple[int, int]):
+        self.bits = np.asarray(bits, np.uint8)
+        self.m, self.n = int(window[0]), int(window[1])
+        codes = pack_windows(self.bits, self.m, self.n)
+        rows, cols = codes.shape
+        flat = codes.ravel()
+        uniq, counts = np.unique(flat, return_counts=True)
+        if np.any(counts > 1):
+            from armcal.calibration.errors import VisionError
+
+            raise VisionError(f"board bits: {int(np.sum(counts > 1))} window codes repeat; "
+                              "cannot decode uniquely")
+        order = np.argsort(flat)
+        self.sorted_codes = flat[order]
+        self.sorted_rc = np.stack(np.unravel_index(order, (rows, cols)), 1)
+
+    def locate(self, codes: np.ndarray) -> np.ndarray:
+        """(K,) packed codes -> (K, 2) (row, col), -1 where the code is not on the board."""
+        k = np.searchsorted(self.sorted_codes, codes)
+        k = np.clip(k, 0, len(self.sorted_codes) - 1)
+        hit = self.sorted_codes[k] == codes
+        out = np.full((len(codes), 2), -1, int)
+        out[hit] = self.sorted_rc[k[hit]]
+        return out
+
+
+def pack_windows(bits: np.ndarray, m: int, n: int) -> np.ndarray:
+    """Packed codes (R-m+1, C-n+1) int64 of every m x n window of a 0/1 array, row-major bits."""
+    b = np.asarray(bits, np.int64)
+    R, C = b.shape
+    code = np.zeros((R - m + 1, C - n + 1), np.int64)
+    for u in range(m):
+        for v in range(n):
+            code = (code << 1) | b[u:R - m + 1 + u, v:C - n + 1 + v]
+    return code
+
+
+_INDEX_CACHE: dict[int, WindowIndex] = {}
+
+
+def window_index(layout) -> WindowIndex:
+    key = id(layout)
+    idx = _INDEX_CACHE.get(key)
+    if idx is None or idx.bits.shape != np.asarray(layout.bits).shape:
+        idx = WindowIndex(np.asarray(layout.bits), tuple(layout.window))
+        _INDEX_CACHE[key] = idx
+    return idx
+
+
+def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorParams, diag: dict):
+    """Absolute (row, col) of local square (0, 0), from local bits (R, C) with mask ``known``.
+
+    Returns the offset or None (``diag['decode']`` says why).
+    """
+    idx = window_index(layout)
+    m, n = idx.m, idx.n
+    R, C = bits.shape
+    if R < m or C < n:
+        diag["decode"] = "fewer squares than one window"
+        return None
+    kc = np.cumsum(np.cumsum(np.pad(known.astype(np.int32), ((1, 0), (1, 0))), 0), 1)
+    full = (kc[m:, n:] - kc[:-m, n:] - kc[m:, :-n] + kc[:-m, :-n]) == m * n
+    wr, wc = np.nonzero(full)
+    diag["windows"] = int(len(wr))
+    if not len(wr):
+        diag["decode"] = "no complete window"
+        return None
+    codes = pack_windows(np.where(known, bits, 0), m, n)[wr, wc]
+    rc = idx.locate(codes)
+    hit = rc[:, 0] >= 0
+    diag["windows_valid"] = int(hit.sum())
+    if not hit.any():
+        diag["decode"] = "no window code found on the board"
+        return None
+    offs = rc[hit] - np.stack([wr[hit], wc[hit]], 1)
+    uo, votes = np.unique(offs, axis=0, return_counts=True)
+    board = idx.bits
+    BR, BC = board.shape
+    lr, lc = np.nonzero(known)
+    errors = []
+    for off in uo:
+        r, c = lr + off[0], lc + off[1]
+        inside = (r >= 0) & (r < BR) & (c >= 0) & (c < BC)
+        mism = np.count_nonzero(board[r[inside], c[inside]] != bits[lr[inside], lc[inside]])
+        errors.append(mism + np.count_nonzero(~inside))
+    errors = np.array(errors)
+    order = np.argsort(errors, kind="stable")
+    best = order[0]
+    margin = int(errors[order[1]] - errors[best]) if len(order) > 1 else None
+    diag.update(windows_agree=int(votes[best]), offsets_seen=int(len(uo)),
+                margin=margin, bits_read=int(len(lr)))
+    r, c = lr + uo[best][0], lc + uo[best][1]
+    inside = (r >= 0) & (r < BR) & (c >= 0) & (c < BC)
+    bad = inside & (board[np.clip(r, 0, BR - 1), np.clip(c, 0, BC - 1)] != bits[lr, lc])
+    diag["bit_errors"] = [(int(a), int(b)) for a, b in zip(r[bad], c[bad])]
+    if votes[best] < params.min_windows:
+        diag["decode"] = f"only {int(votes[best])} window(s) agree (need {params.min_windows})"
+        return None
+    if errors[best] > params.max_bit_errors:
+        diag["decode"] = f"{int(errors[best])} observed bits disagree with the board"
+        return None
+    if margin is not None and margin < params.min_margin:
+        diag["decode"] = f"ambiguous offset (runner-up only {margin} bit(s) worse)"
+        return None
+    return int(uo[best][0]), int(uo[best][1])
+
+
+# --------------------------------------------------------------------------------------
+# the detector
+
+
+def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
+                 centre: tuple[float, float] | None = None) -> Detection:
+    """Find the coded board in a gray uint8 image (h, w); see the module docstring.
+
+    ``layout`` needs ``square_mm``, ``rows``, ``cols``, ``window`` (m, n) and ``bits``
+    (rows x cols of 0/1, row 0 at the top). ``centre`` (u, v) px is where the grid is seeded
+    (default the image centre); with ``params.max_radius`` only squares that close to the
+    seed are read, which is all the centre-window measurement needs.
+    """
+    import time
+
+    params = params or DetectorParams()
+    t0 = time.perf_counter()
+    diag: dict[str, Any] = {}
+    if gray is None or gray.ndim != 2 or gray.dtype != np.uint8:
+        return _fail("image is not a 2-D uint8 gray image", diag)
+    h, w = gray.shape
+    f = params.downscale
+    small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
+    pts, angle, strength = saddle_candidates(small, params)
+    diag["candidates"] = int(len(pts))
+    if len(pts) < params.min_corners:
+        return _fail("no checkerboard corners found", diag)
+    tree = cKDTree(pts)
+    links = link_candidates(pts, angle, strength, tree, params)
+    full_nodes = np.flatnonzero((links >= 0).sum(1) == 4)
+    diag["linked"] = int(len(full_nodes))
+    if len(full_nodes) < 4:
+        return _fail("no checkerboard grid found", diag)
+    cu, cv = centre if centre is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
+    c_small = np.array([(cu - (f - 1) / 2.0) / f, (cv - (f - 1) / 2.0) / f])
+    near = full_nodes[np.argsort(np.linalg.norm(pts[full_nodes] - c_small, axis=1))[:5]]
+    grid = None
+    for seed in near:
+        grid = grow_grid(int(seed), links)
+        diag["closure_removed"] = grid[2]
+        if len(grid[0]) >= params.min_corners:
+            break
+        grid = None
+    diag["t_grid_ms"] = 1e3 * (time.perf_counter() - t0)
+    if grid is None:
+        return _fail("no checkerboard grid around the image centre", diag)
+    if params.max_radius:
+        sel = np.abs(grid[0]).max(1) <= params.max_radius
+        grid = grid[0][sel], grid[1][sel]
+    cells, cand = grid[0], grid[1]
+    diag["grid_corners"] = int(len(cells))
+    # full-resolution coordinates of the downscaled candidates (INTER_AREA pixel centres)
+    px = pts[cand].astype(np.float64) * f + (f - 1) / 2.0
+    lo = cells.min(0)
+    A, B = cells.max(0) - lo + 1
+    ga, gb = (cells - lo).T
+    grid_px = np.full((A + 2, B + 2, 2), np.nan)
+    grid_px[ga + 1, gb + 1] = px
+    present = ~np.isnan(grid_px[..., 0])
+    # local step: mean distance to present 4-neighbours
+    d = []
+    for da, db in _DIRS:
+        nb = grid_px[ga + 1 + da, gb + 1 + db]
+        d.append(np.linalg.norm(nb - px, axis=1))
+    step_len = np.nanmin(np.stack(d, 1), axis=1)
+    step_len = np.where(np.isnan(step_len), np.nanmedian(step_len), step_len)
+    px, refined = refine_corners(gray, px, step_len, params)
+    diag["not_refined"] = int((~refined).sum())
+    px[~refined] = np.nan
+    grid_px[ga + 1, gb + 1] = px
+    # a corner off the smooth grid by a fraction of a square is a wrong candidate in a cell
+    pad = np.pad(grid_px, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
+    c = pad[1:-1, 1:-1]
+    dev = np.zeros(c.shape[:2])
+    A2, B2 = c.shape[:2]
+
+    def nb(da, db):
+        return pad[1 + da:1 + da + A2, 1 + db:1 + db + B2]
+
+    with np.errstate(invalid="ignore"):
+        for da, db in ((1, 0), (0, 1)):                       # midpoint of opposite neighbours
+            n0, n1 = nb(da, db), nb(-da, -db)
+            d = np.linalg.norm(c - 0.5 * (n0 + n1), axis=2) / (0.5 * np.linalg.norm(n0 - n1, axis=2))
+            dev = np.fmax(dev, d)
+        for da, db in ((1, 1), (1, -1), (-1, 1), (-1, -1)):   # parallelogram completion
+            pa, pb, pab = nb(da, 0), nb(0, db), nb(da, db)
+            scale = 0.5 * (np.linalg.norm(pa - pab, axis=2) + np.linalg.norm(pb - pab, axis=2))
+            d = np.linalg.norm(c - (pa + pb - pab), axis=2) / scale
+            dev = np.fmax(dev, d)
+    off_grid = dev[ga + 1, gb + 1] > params.max_grid_deviation
+    # ... and a corner needs a neighbour along each axis, or nothing above could check it
+    grid_px[ga[off_grid] + 1, gb[off_grid] + 1] = np.nan
+    pres = np.pad(~np.isnan(grid_px[..., 0]), 1)
+    sup_a = pres[ga + 3, gb + 2] | pres[ga + 1, gb + 2]
+    sup_b = pres[ga + 2, gb + 3] | pres[ga + 2, gb + 1]
+    off_grid |= ~(sup_a & sup_b)
+    diag["off_grid"] = int(off_grid.sum())
+    px[off_grid] = np.nan
+    refined &= ~off_grid
+    grid_px[ga + 1, gb + 1] = px
+    present = ~np.isnan(grid_px[..., 0])
+    diag["t_refine_ms"] = 1e3 * (time.perf_counter() - t0)
+
+    sq, score, valid = read_squares(gray, grid_px, present, params)
+    diag["squares"] = int(len(sq))
+    if not len(sq):
+        return _fail("no complete square in the grid", diag)
+    sq = sq - 1                                   # back to cells - lo coordinates
+    best = np.argmax(score, axis=1)
+    top = score[np.arange(len(sq)), best]
+    marked = valid & (top > params.mark_threshold)
+    diag["marks"] = int(marked.sum())
+    if not marked.any():
+        return _fail("no coding marks readable", diag)
+    votes = np.bincount(best[marked], minlength=4)
+    up = int(np.argmax(votes))
+    diag["mark_direction_votes"] = votes.tolist()
+    # Board "up" (-y) is grid direction _DIRS[up]; board +y is its negative and board +x is
+    # +y turned by -90 degrees in the right-handed (a, b) frame: (p, q) -> (q, -p).
+    ydir = -_DIRS[up]
+    xdir = np.array([ydir[1], -ydir[0]])
+    diag["rotation_quarter_turns"] = int({(1, 0): 0, (0, 1): 1, (-1, 0): 2, (0, -1): 3}[tuple(xdir)])
+    # squares: local board (row, col) of the square's top-left corner = min over its corners
+    corner_rc = lambda ab: np.stack([ab @ ydir, ab @ xdir], -1)   # noqa: E731
+    sq_corners = np.stack([corner_rc(sq + o) for o in ([0, 0], [1, 0], [0, 1], [1, 1])], 0)
+    sq_rc = sq_corners.min(0)
+    wrong_dir = marked & (best != up)
+    rc0 = sq_rc.min(0)
+    sq_rc = sq_rc - rc0
+    R, C = sq_rc.max(0) + 1
+    bits = np.zeros((R, C), np.uint8)
+    known = np.zeros((R, C), bool)
+    use = valid & ~wrong_dir
+    bits[sq_rc[use, 0], sq_rc[use, 1]] = marked[use]
+    known[sq_rc[use, 0], sq_rc[use, 1]] = True
+    diag["marks_wrong_direction"] = int(wrong_dir.sum())
+    off = decode_offset(bits, known, layout, params, diag)
+    diag["t_decode_ms"] = 1e3 * (time.perf_counter() - t0)
+    if off is None:
+        return _fail(f"board not decoded: {diag.get('decode', '?')}", diag)
+    # corner ids: local corner (row, col) -> absolute inner corner (i, j)
+    crc = corner_rc(cells - lo) - rc0
+    ids = crc + np.array(off)
+    inner = (ids[:, 0] >= 1) & (ids[:, 0] <= layout.rows - 1) & (ids[:, 1] >= 1) & (ids[:, 1] <= layout.cols - 1)
+    diag["corners_outside_board"] = int((~inner).sum())
+    inner &= refined
+    order = np.lexsort((ids[inner, 1], ids[inner, 0]))
+    ids, px, step_len = ids[inner][order], px[inner][order], step_len[inner][order]
+    if len(ids) < params.min_corners:
+        return _fail("too few corners on the board", diag)
+    return Detection(True, ids.astype(int), px, "", diag, step_len)
