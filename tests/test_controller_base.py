@@ -190,3 +190,14 @@ def test_safety_section_parsing(edv6007):
     cell["safety"]["joint_limits_deg"] = None
     with pytest.raises(ConfigError, match="safety.max_joint_speed_deg_s: missing"):
         SafetyLimits.from_cell(cell, "c.yaml", edv6007)
+
+
+@pytest.mark.parametrize("name", ["sim-edv6007", "example-real-modbus", "example-serial"])
+def test_shipped_cells_build_their_controller(name, edv6007, cell_config_root):
+    from armcal.cell_config import load_yaml
+    from armcal.drivers.controller import open_controller
+
+    path = cell_config_root / "cells" / f"{name}.yaml"
+    c = open_controller(load_yaml(path), str(path), robot=edv6007)
+    assert not c.connected
+    assert c.limits.max_speed_deg_s > 0 and np.all(c.limits.joint_limits_rad[:, 0] < 0)

@@ -122,9 +122,10 @@ def start_sim_controller(cell: dict, source: str, *, robot=None, layout=None, wo
     """Build the world of a simulated cell and start its servers; returns the running controller.
 
     What is served follows ``simulation.serve`` (modbus, serial or both) unless ``serve``
-    says otherwise. Modbus listens on ``host``/``port`` if given, else the cell's
-    ``controller.host``/``port`` when its backend is modbus_tcp, else 127.0.0.1 and a free
-    port; the map is the cell's ``controller.map`` when given. ``world`` skips building it.
+    says otherwise. Modbus listens on ``host`` (default 127.0.0.1, whatever the cell says) and
+    ``port`` (default: the cell's ``controller.port`` when its backend is modbus_tcp, else 0 =
+    a free port); the map is the cell's ``controller.map`` when given. ``world`` skips
+    building the world. Use :meth:`SimulatedController.controller_cell` to point a client at it.
     """
     if world is None:
         world = SimulatedWorld.from_cell(cell, source, robot=robot, layout=layout, clock=clock)
@@ -140,7 +141,7 @@ def start_sim_controller(cell: dict, source: str, *, robot=None, layout=None, wo
         register_map = load_register_map(ctrl.str("map", "controllers/default-modbus.yaml"),
                                          Path(source).resolve().parent)
         device_id = ctrl.integer("device_id", register_map.device_id, min=0, max=255)
-    host = host or (ctrl.str("host", "127.0.0.1") if is_modbus else "127.0.0.1")
+    host = host or "127.0.0.1"           # loopback unless the caller says otherwise
     if port is None:
         port = ctrl.integer("port", 0, min=0, max=65535) if is_modbus else 0
     line_protocol = None
