@@ -1,0 +1,169 @@
+"""`armcal fk`, `armcal synth`, `armcal identify` end to end, and every bad-input case."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import yaml
+
+from armcal.calibration.kinematics import fk
+from armcal.cell_config import load_robot
+from armcal.tools import fk as fk_cmd
+from armcal.tools import identify as identify_cmd
+from armcal.tools import synth as synth_cmd
+
+ROBOT = "robots/edv6007.yaml"
+
+
+def _read(path):
+    with open(path, newline="") as f:
+        return list(csv.reader(f))
+
+
+def _write(path, rows):
+    with open(path, "w", newline="") as f:
+        csv.writer(f).writerows(rows)
+
+
+@pytest.fixture(scope="module")
+def synth_files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("synth")
+    rc = synth_cmd.main(["--robot", ROBOT, "--out", str(d / "meas.csv"), "--truth",
+                         str(d / "truth.yaml"), "--orientation", "varied", "--noise-mm", "0.02",
+                         "--error-seed", "3", "--seed", "4"])
+    assert rc == 0
+    return d
+
+
+def test_fk_command_round_trip(tmp_path, edv6007, capsys):
+    q = np.array([[0, 0, 0, 0, 0, 0], [10, 20, -30, 40, 50, -60.5]])
+    _write(tmp_path / "j.csv", [["label", "q1", "q2", "q3", "q4", "q5", "q6"]]
+           + [[f"p{i}"] + [str(float(v)) for v in row] for i, row in enumerate(q)])
+    assert fk_cmd.main(["--robot", ROBOT, "--joints", str(tmp_path / "j.csv"),
+                        "--out", str(tmp_path / "poses.csv")]) == 0
+    rows = _read(tmp_path / "poses.csv")
+    assert rows[0] == ["label", "q1", "q2", "q3", "q4", "q5", "q6", "x", "y", "z", "rx", "ry", "rz"]
+    assert rows[2][0] == "p1"
+    out = np.array([[float(v) for v in r[7:]] for r in rows[1:]])
+    np.testing.assert_allclose(out[0], [500, 0, 846, 0, 0, 0], atol=1e-9)
+    from scipy.spatial.transform import Rotation
+
+    R, p = fk(edv6007.params, np.deg2rad(q))
+    np.testing.assert_allclose(out[:, :3], p, atol=1e-9)
+    np.testing.assert_allclose(Rotation.from_rotvec(out[:, 3:]).as_matrix(), R, atol=1e-12)
+
+
+def test_synth_writes_paper_design_and_truth(synth_files):
+    rows = _read(synth_files / "meas.csv")
+    assert rows[0][:8] == ["point", "role", "q1", "q2", "q3", "q4", "q5", "q6"]
+    assert len(rows) == 1 + 95 and rows[1][1] == "centre"
+    truth = load_robot(synth_files / "truth.yaml")
+    nominal = load_robot(ROBOT)
+    assert 0 < np.abs(truth.params - nominal.params).max() < 5.0
+
+
+def test_identify_round_trip_with_report(synth_files, tmp_path, capsys):
+    out, rep = tmp_path / "corrected.yaml", tmp_path / "report.yaml"
+    rc = identify_cmd.main(["--robot", ROBOT, "--measurements", str(synth_files / "meas.csv"),
+                            "--out-robot", str(out), "--report", str(rep), "--holdout", "0.2",
+                            "--seed", "1"])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "held" in printed and "before holdout" in printed and "after  holdout" in printed
+    corrected = load_robot(out)                   # usable by every --robot option
+    truth = load_robot(synth_files / "truth.yaml")
+    report = yaml.safe_load(rep.read_text())
+    assert report["provenance"]["measurements_sha256"]
+    assert report["provenance"]["armcal_version"]
+    assert {p["name"] for p in report["parameters"]} == set(truth.parameter_names())
+    assert report["identifiability"]["rank"] + len(report["identifiability"]["held_at_nominal"]) == 25
+    after, before = report["statistics_mm"]["after"], report["statistics_mm"]["before"]
+    assert after["holdout"]["n"] == 19 and after["holdout"]["mean"] < before["holdout"]["mean"] / 3
+    # the corrected model predicts the true arm far better than nominal does
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-0.5, 0.5, (50, 6))
+    def spread(params):
+        d = fk(params, q)[1] - fk(truth.params, q)[1]
+        return np.linalg.norm(d - d.mean(axis=0), axis=1).max()
+    assert spread(corrected.params) < spread(load_robot(ROBOT).params) / 3
+
+
+def test_identify_with_frame_rotation_z(tmp_path):
+    meas, truth = tmp_path / "m.csv", tmp_path / "t.yaml"
+    assert synth_cmd.main(["--robot", ROBOT, "--out", str(meas), "--truth", str(truth),
+                           "--orientation", "varied", "--frame-z-deg", "3", "--noise-mm", "0"]) == 0
+    rep = tmp_path / "r.yaml"
+    assert identify_cmd.main(["--robot", ROBOT, "--measurements", str(meas), "--out-robot",
+                              str(tmp_path / "c.yaml"), "--report", str(rep),
+                              "--frame-rotation", "z"]) == 0
+    report = yaml.safe_load(rep.read_text())
+    assert report["statistics_mm"]["after"]["fit"]["max"] < 1e-5
+    assert "theta1" in report["identifiability"]["held_at_nominal"]
+
+
+def test_identify_gn_failure_exits_3(tmp_path, capsys):
+    meas = tmp_path / "m.csv"
+    assert synth_cmd.main(["--robot", ROBOT, "--out", str(meas), "--truth",
+                           str(tmp_path / "t.yaml")]) == 0
+    rc = identify_cmd.main(["--robot", ROBOT, "--measurements", str(meas), "--out-robot",
+                            str(tmp_path / "c.yaml"), "--method", "gn", "--residual",
+                            "displacement"])
+    err = capsys.readouterr().err
+    if rc != 0:                   # the paper's solver diverges on its own near-singular data
+        assert rc == 3 and "Gauss-Newton" in err and len(err.strip().splitlines()) == 1
+
+
+def _meas_rows(synth_files):
+    return _read(synth_files / "meas.csv")
+
+
+@pytest.mark.parametrize("edit,expect", [
+    (lambda r: [row[:3] + row[4:] for row in r], r"missing column q2"),
+    (lambda r: r[:5] + [r[5][:4] + ["abc"] + r[5][5:]] + r[6:], r"row 5 \(line 6\), column q3: expected a number, got 'abc'"),
+    (lambda r: r[:7] + [r[7][:9] + ["nan"] + r[7][10:]] + r[8:], r"row 7 \(line 8\), column y: expected a finite number"),
+    (lambda r: r[:8], r"7 fitted points, fewer than"),
+    (lambda r: r[:3] + [r[3][:1] + ["centre"] + r[3][2:]] + r[4:], r"column role: expected exactly one 'centre' row, found rows 1, 3"),
+    (lambda r: r[:4] + [r[4][:-1]] + r[5:], r"row 4 \(line 5\): expected 11 fields"),
+    (lambda r: r[:1], r"no data rows"),
+])
+def test_identify_bad_input_exits_2_with_one_line(synth_files, tmp_path, capsys, edit, expect):
+    bad = tmp_path / "bad.csv"
+    _write(bad, edit(_meas_rows(synth_files)))
+    rc = identify_cmd.main(["--robot", ROBOT, "--measurements", str(bad), "--out-robot",
+                            str(tmp_path / "c.yaml")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert str(bad) in err
+    import re
+    assert re.search(expect, err), err
+    assert not (tmp_path / "c.yaml").exists()
+
+
+def test_unknown_files_exit_2(tmp_path, synth_files, capsys):
+    rc = identify_cmd.main(["--robot", ROBOT, "--measurements", str(tmp_path / "none.csv"),
+                            "--out-robot", str(tmp_path / "c.yaml")])
+    assert rc == 2 and "none.csv: no such file" in capsys.readouterr().err
+    rc = identify_cmd.main(["--robot", str(tmp_path / "nobot.yaml"), "--measurements",
+                            str(synth_files / "meas.csv"), "--out-robot", str(tmp_path / "c.yaml")])
+    assert rc == 2 and "nobot.yaml: no such file" in capsys.readouterr().err
+    rc = fk_cmd.main(["--robot", ROBOT, "--joints", str(tmp_path / "j.csv"), "--out",
+                      str(tmp_path / "o.csv")])
+    assert rc == 2 and "j.csv: no such file" in capsys.readouterr().err
+
+
+def test_fk_bad_value_names_row_and_column(tmp_path, capsys):
+    _write(tmp_path / "j.csv", [["q1", "q2", "q3", "q4", "q5", "q6"], ["0"] * 6,
+                                ["0", "0", "0", "x", "0", "0"]])
+    rc = fk_cmd.main(["--robot", ROBOT, "--joints", str(tmp_path / "j.csv"), "--out",
+                      str(tmp_path / "o.csv")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "row 2 (line 3), column q4: expected a number, got 'x'" in err
+
+
+def test_identify_rejects_bad_holdout(synth_files, tmp_path, capsys):
+    rc = identify_cmd.main(["--robot", ROBOT, "--measurements", str(synth_files / "meas.csv"),
+                            "--out-robot", str(tmp_path / "c.yaml"), "--holdout", "1.5"])
+    assert rc == 2 and "--holdout" in capsys.readouterr().err

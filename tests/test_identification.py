@@ -1,0 +1,196 @@
+"""Identification on synthetic truth: exact recovery, noise, the paper's near-singular design."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from armcal.calibration.errors import IdentificationError, InputDataError
+from armcal.calibration.identification import frame_rotation_matrix, identify
+from armcal.calibration.jacobians import params_to_vector
+from armcal.calibration.kinematics import fk
+from armcal.calibration.synthetic import (centre_pose, design_joints, measure_end_points,
+                                          random_error_set, sphere_design, sphere_points)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    from armcal.cell_config import ROOT, load_robot
+
+    return load_robot(ROOT / "robots" / "edv6007.yaml")
+
+
+@pytest.fixture(scope="module")
+def designs(robot):
+    rng = np.random.default_rng(0)
+    return {o: design_joints(robot, sphere_design(centre_pose(), 75.0, 94, o, rng))
+            for o in ("fixed", "varied")}
+
+
+@pytest.fixture(scope="module")
+def test_q(robot):
+    """Fresh configurations inside the sphere (varied orientation) for checking predictions."""
+    rng = np.random.default_rng(42)
+    T = sphere_design(centre_pose(), 60.0, 60, "varied", rng)
+    return design_joints(robot, T)[1:]
+
+
+def test_sphere_points_are_on_the_sphere_and_spread():
+    pts = sphere_points([1.0, 2.0, 3.0], 75.0, 94)
+    np.testing.assert_allclose(np.linalg.norm(pts - [1, 2, 3], axis=1), 75.0)
+    np.testing.assert_allclose(pts.mean(axis=0), [1, 2, 3], atol=1.0)
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(94) * 1e9
+    assert d.min() > 0.5 * np.sqrt(4 * np.pi * 75.0**2 / 94)       # no clumping
+
+
+def test_noiseless_recovery_of_every_identifiable_parameter(robot, designs, test_q):
+    q = designs["varied"]
+    truth = random_error_set(robot, np.random.default_rng(1), 0.5, 0.05)
+    m = measure_end_points(truth, q, np.random.default_rng(2), 0.0,
+                           t_meas_base_mm=np.array([-650.0, 10.0, -150.0]))
+    res = identify(robot, q, m)
+    held = set(res.identifiability.held)
+    # a displacement-type model cannot see the base height; d2/d3 act along parallel axes;
+    # alpha6 does not move the flange origin.
+    assert "d1" in held and "alpha6" in held and len(held & {"d2", "d3"}) == 1
+    assert res.identifiability.rank == 25 - len(held)
+    # The model reproduces the truth everywhere, not only at the measured points.
+    np.testing.assert_allclose(res.predict_measurements(test_q),
+                               fk(truth, test_q)[1] + [-650.0, 10.0, -150.0], atol=1e-6)
+
+    # With the undeterminable part of the truth at nominal, every parameter comes back.
+    truth2 = truth.copy()
+    for name, (j, c) in robot.parameter_index():
+        if name in held:
+            truth2[j, c] = robot.params[j, c]
+    m2 = measure_end_points(truth2, q, np.random.default_rng(2), 0.0)
+    res2 = identify(robot, q, m2)
+    assert set(res2.identifiability.held) == held
+    np.testing.assert_allclose(res2.identified_vector, params_to_vector(truth2, robot.has_beta),
+                               atol=1e-6)
+    assert res2.stats["after"]["fit"]["max"] < 1e-6
+    assert np.all(np.isnan(res2.std_error[[res2.names.index(n) for n in held]]))
+
+
+@pytest.mark.parametrize("residual", ["absolute", "displacement"])
+def test_noise_gives_held_out_error_near_noise_level(robot, designs, test_q, residual):
+    q = designs["varied"]
+    sigma = 0.05
+    truth = random_error_set(robot, np.random.default_rng(3), 0.5, 0.05)
+    m = measure_end_points(truth, q, np.random.default_rng(4), sigma)
+    res = identify(robot, q, m, residual=residual, holdout=0.25, seed=5)
+    h = res.stats["after"]["holdout"]
+    assert h["n"] == 24 and res.stats["after"]["fit"]["n"] == 71
+    # rms of a 3-D Gaussian error is sigma*sqrt(3); the model adds a little on top
+    assert 0.7 * sigma * np.sqrt(3) < h["rms"] < 1.4 * sigma * np.sqrt(3)
+    assert h["rms"] < res.stats["before"]["holdout"]["rms"] / 3
+    err = np.linalg.norm(res.predict_measurements(test_q) - fk(truth, test_q)[1], axis=1)
+    assert np.sqrt(np.mean(err**2)) < sigma                # the model itself is better still
+    assert 0.5 * sigma < res.residual_sigma_mm < 1.5 * sigma
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_paper_fixed_sphere_never_worse_than_nominal(robot, designs, seed):
+    """Fixed orientation on a 75 mm sphere: near singular; the default must still help."""
+    q = designs["fixed"]
+    rng = np.random.default_rng(100 + seed)
+    truth = random_error_set(robot, rng, 0.5, 0.05)
+    m = measure_end_points(truth, q, rng, 0.1)
+    res = identify(robot, q, m)
+    assert res.solver["converged"]
+    assert res.identifiability.condition_number > 1e4          # it is near singular
+    assert len(res.identifiability.held) >= 5
+    # prediction error against the true end points on fresh points inside the sphere
+    q_test = design_joints(robot, sphere_design(centre_pose(), 50.0, 80, "fixed"))
+    true = fk(truth, q_test)[1]
+    t_nom = np.mean(m - fk(robot.params, q)[1], axis=0)
+    e_nom = np.linalg.norm(fk(robot.params, q_test)[1] + t_nom - true, axis=1)
+    e_id = np.linalg.norm(res.predict_measurements(q_test) - true, axis=1)
+    assert np.sqrt(np.mean(e_id**2)) < np.sqrt(np.mean(e_nom**2))
+    assert e_id.max() < e_nom.max()
+
+
+def test_perfect_arm_is_not_made_worse_than_the_noise(robot, designs):
+    """Truth == nominal: whatever is fitted to pure noise must stay below the noise level."""
+    q = designs["fixed"]
+    m = measure_end_points(robot.params, q, np.random.default_rng(7), 0.1)
+    res = identify(robot, q, m)
+    q_test = design_joints(robot, sphere_design(centre_pose(), 50.0, 80, "fixed"))
+    e = np.linalg.norm(res.predict_measurements(q_test) - fk(robot.params, q_test)[1], axis=1)
+    assert np.sqrt(np.mean(e**2)) < 0.05
+
+
+def test_paper_gauss_newton_is_kept_for_comparison(robot, designs):
+    q = designs["varied"]
+    truth = random_error_set(robot, np.random.default_rng(8), 0.5, 0.05)
+    m = measure_end_points(truth, q, np.random.default_rng(9), 0.0)
+    try:
+        res = identify(robot, q, m, method="gn", residual="displacement")
+    except IdentificationError as exc:
+        assert "Gauss-Newton" in str(exc)
+    else:
+        assert res.solver["method"] == "gn"
+
+
+@pytest.mark.parametrize("mode,angles", [("z", (0.0, 0.0, np.deg2rad(2.0))),
+                                         ("full", (np.deg2rad(0.3), np.deg2rad(-0.2),
+                                                   np.deg2rad(2.0)))])
+def test_frame_rotation_estimated_jointly(robot, designs, test_q, mode, angles):
+    q = designs["varied"]
+    truth = random_error_set(robot, np.random.default_rng(10), 0.5, 0.05)
+    R = frame_rotation_matrix(np.eye(3), np.array(angles))
+    m = measure_end_points(truth, q, np.random.default_rng(11), 0.0, R, np.array([5.0, -3, 1]))
+    res = identify(robot, q, m, frame_rotation=mode)
+    assert "theta1" in res.identifiability.held          # indistinguishable from a Z rotation
+    np.testing.assert_allclose(res.predict_measurements(test_q),
+                               fk(truth, test_q)[1] @ R.T + [5.0, -3, 1], atol=1e-6)
+    res_none = identify(robot, q, m)
+    if mode == "z":
+        # a rotation about Z alone is what theta1 does: without the frame, theta1 absorbs it
+        k = res_none.names.index("theta1")
+        assert res_none.identified_vector[k] - truth[0, 0] == pytest.approx(angles[2], abs=1e-9)
+    else:
+        # a tilt is not: without estimating the rotation the fit is visibly worse
+        assert res_none.stats["after"]["fit"]["rms"] > 100 * res.stats["after"]["fit"]["rms"]
+
+
+def test_known_rotation_is_used(robot, designs):
+    q = designs["varied"]
+    truth = random_error_set(robot, np.random.default_rng(12), 0.5, 0.05)
+    R = frame_rotation_matrix(np.eye(3), np.array([0.0, 0.0, np.deg2rad(30.0)]))
+    m = measure_end_points(truth, q, np.random.default_rng(13), 0.0, R)
+    res = identify(robot, q, m, R_meas_base=R)
+    assert "theta1" not in res.identifiability.held
+    assert res.stats["after"]["fit"]["max"] < 1e-6
+
+
+def test_standard_errors_match_monte_carlo(robot, designs):
+    q = designs["varied"]
+    truth = random_error_set(robot, np.random.default_rng(14), 0.5, 0.05)
+    sigma = 0.05
+    runs = [identify(robot, q, measure_end_points(truth, q, np.random.default_rng(200 + k), sigma))
+            for k in range(12)]
+    est = np.array([r.identified_vector for r in runs])
+    se = np.median(np.array([r.std_error for r in runs]), axis=0)   # nan where held
+    free = np.isfinite(se)
+    spread = est[:, free].std(axis=0, ddof=1)
+    ratio = spread / se[free]
+    # 12 draws: the sample std scatters by ~20 %; the median ratio must be near 1
+    assert 0.6 < np.median(ratio) < 1.5
+
+
+def test_bad_inputs(robot, designs):
+    q = designs["varied"]
+    m = measure_end_points(robot.params, q, np.random.default_rng(0), 0.0)
+    m_nan = m.copy()
+    m_nan[3, 1] = np.nan
+    with pytest.raises(InputDataError, match="finite"):
+        identify(robot, q, m_nan)
+    with pytest.raises(InputDataError, match="fewer than"):
+        identify(robot, q[:8], m[:8])
+    with pytest.raises(InputDataError, match="holdout"):
+        identify(robot, q, m, holdout=1.0)
+    with pytest.raises(InputDataError, match="expected q"):
+        identify(robot, q[:, :5], m)
+    with pytest.raises(InputDataError, match="method"):
+        identify(robot, q, m, method="newton")
