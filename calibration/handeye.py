@@ -153,12 +153,8 @@ def _circle_residuals(x: np.ndarray, points: np.ndarray, n0: np.ndarray, e1: np.
     return np.concatenate([along, radial])
 
 
-def _fit_circle_3d(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Geometric 3-D circle fit: (centre (3,), unit normal (3,), radius), normal sign arbitrary.
-
-    Start: plane by SVD, then the algebraic (Kasa) circle in that plane; then least squares on
-    the plane distance and the radial distance of every point.
-    """
+def _algebraic_circle(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Closed-form circle: plane by SVD, then the algebraic (Kasa) circle in that plane."""
     centroid = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - centroid)
     n0 = vt[2]
@@ -166,23 +162,66 @@ def _fit_circle_3d(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     u, v = (points - centroid) @ e1, (points - centroid) @ e2
     A = np.column_stack([2 * u, 2 * v, np.ones_like(u)])
     (cu, cv, c), *_ = np.linalg.lstsq(A, u**2 + v**2, rcond=None)
-    r0 = np.sqrt(max(c + cu**2 + cv**2, 1e-12))
-    x0 = np.concatenate([centroid + cu * e1 + cv * e2, [0.0, 0.0, r0]])
-    sol = least_squares(_circle_residuals, x0, args=(points, n0, e1, e2), method="lm",
-                        xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    return centroid + cu * e1 + cv * e2, n0, float(np.sqrt(max(c + cu**2 + cv**2, 1e-12)))
+
+
+def _fit_circle_3d(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Geometric 3-D circle fit: (centre (3,), unit normal (3,), radius), normal sign arbitrary.
+
+    Starts from :func:`_algebraic_circle`, then least squares on the plane distance and the
+    radial distance of every point.
+    """
+    c0, n0, r0 = _algebraic_circle(points)
+    e1, e2 = _plane_basis(n0)
+    sol = least_squares(_circle_residuals, np.concatenate([c0, [0.0, 0.0, r0]]),
+                        args=(points, n0, e1, e2), method="lm", xtol=1e-13, ftol=1e-13,
+                        gtol=1e-13)
     n = n0 + sol.x[3] * e1 + sol.x[4] * e2
     return sol.x[:3], n / np.linalg.norm(n), float(sol.x[5])
 
 
+def _distances(p: np.ndarray, centre: np.ndarray, normal: np.ndarray, radius: float
+               ) -> np.ndarray:
+    """(N, 2) plane and radial residual of each point from a circle."""
+    x = np.concatenate([centre, [0.0, 0.0, radius]])
+    return _circle_residuals(x, p, normal, *_plane_basis(normal)).reshape(2, -1).T
+
+
+def _leave_one_out_inliers(p: np.ndarray, factor: float, min_scale: float) -> np.ndarray:
+    inliers = np.ones(len(p), dtype=bool)
+    while inliers.sum() >= 6:
+        idx = np.flatnonzero(inliers)
+        ratio = np.empty(len(idx))
+        for k, i in enumerate(idx):
+            rest = idx[idx != i]
+            c, n, r = _algebraic_circle(p[rest])          # closed form: cheap screening
+            own = _distances(p[rest], c, n, r)
+            sigma = max(np.sqrt(np.sum(own**2) / (2 * len(rest) - 6)), min_scale)
+            ratio[k] = np.hypot(*_distances(p[i:i + 1], c, n, r)[0]) / sigma
+        worst = int(np.argmax(ratio))
+        if ratio[worst] <= factor:
+            break
+        inliers[idx[worst]] = False
+    return inliers
+
+
 def fit_rotation_axis(p_board_cam_mm: np.ndarray, q_rad: np.ndarray,
-                      outlier_factor: float = 4.0, min_scale_mm: float = 0.005) -> AxisFit:
+                      outlier_factor: float = 25.0, min_scale_mm: float = 0.005,
+                      inliers: np.ndarray | None = None) -> AxisFit:
     """Fit the axis of a single-joint rotation from the camera centres it produced.
 
     Args:
         p_board_cam_mm: (N, 3) camera centres in the board frame, N >= 4.
         q_rad: (N,) commanded angle of the turning joint (rad), distinct values.
-        outlier_factor: poses whose residual exceeds this many robust sigmas (1.4826 MAD,
-            at least ``min_scale_mm``) are dropped and the fit repeated, while >= 4 remain.
+        outlier_factor: leave-one-out test: a pose whose distance from the circle fitted
+            WITHOUT it exceeds this many noise sigmas of that fit (at least ``min_scale_mm``)
+            is dropped; repeated for the worst pose while 6 or more remain. (Leave-one-out
+            rather than a median rule: with 7 poses one gross outlier drags an ordinary fit
+            so far that every residual looks alike.) The leave-one-out distance of a pose at
+            the end of the arc is an extrapolation: without outliers the worst of 7 reaches
+            13-17 sigmas once in a thousand sweeps, hence 25: this catches gross errors (a
+            window decoded one square off is 20 mm, ~1000 sigmas), not subtle ones.
+        inliers: (N,) bool to use as given, skipping the outlier test.
 
     Returns:
         :class:`AxisFit` with the direction oriented by the right-hand rule.
@@ -197,17 +236,11 @@ def fit_rotation_axis(p_board_cam_mm: np.ndarray, q_rad: np.ndarray,
     if np.ptp(q) < np.deg2rad(5.0):
         raise InputDataError("axis fit: the joint turned less than 5 deg; the circle is "
                              "undetermined")
-    inliers = np.ones(len(p), dtype=bool)
-    for _ in range(2):
-        centre, normal, radius = _fit_circle_3d(p[inliers])
-        res = _circle_residuals(np.concatenate([centre, [0, 0, radius]]), p, normal,
-                                *_plane_basis(normal)).reshape(2, -1).T
-        dist = np.hypot(res[:, 0], res[:, 1])
-        scale = max(1.4826 * np.median(dist[inliers]), min_scale_mm)
-        keep = dist <= outlier_factor * scale
-        if keep.sum() < MIN_SWEEP_POSES or np.array_equal(keep, inliers):
-            break
-        inliers = keep
+    if inliers is None:
+        inliers = _leave_one_out_inliers(p, outlier_factor, min_scale_mm)
+    inliers = np.asarray(inliers, dtype=bool)
+    centre, normal, radius = _fit_circle_3d(p[inliers])
+    res = _distances(p, centre, normal, radius)
     # Orientation: the angle about +direction must grow with the commanded angle.
     e1, e2 = _plane_basis(normal)
     rel = p - centre
@@ -258,10 +291,11 @@ def _sweep_joint(q: np.ndarray, joint: int, what: str, tol_deg: float) -> np.nda
 
 
 def _solve(robot: RobotModel, q6: np.ndarray, p6: np.ndarray, R6: np.ndarray,
-           q5: np.ndarray, p5: np.ndarray):
-    """Core computation; separate so the covariance can differentiate through it."""
-    axis6 = fit_rotation_axis(p6, q6)
-    axis5 = fit_rotation_axis(p5, q5)
+           q5: np.ndarray, p5: np.ndarray, masks=(None, None)):
+    """Core computation; separate so the covariance can differentiate through it (with the
+    inlier masks held fixed)."""
+    axis6 = fit_rotation_axis(p6, q6, inliers=masks[0])
+    axis5 = fit_rotation_axis(p5, q5, inliers=masks[1])
     z5, z4 = axis6.direction, axis5.direction
     wrist, _ = common_normal(axis6.point_mm, z5, axis5.point_mm, z4)
     theta6, d6, a6 = robot.params[5, 0], robot.params[5, 1], robot.params[5, 2]
@@ -275,8 +309,10 @@ def _solve(robot: RobotModel, q6: np.ndarray, p6: np.ndarray, R6: np.ndarray,
              * Rotation.from_rotvec([robot.params[5, 3], 0, 0])).as_matrix()
     R_board_flange = R_board_5 @ R_5_6                      # (N6, 3, 3)
     p_end = wrist + d6 * z5 + a6 * R_board_flange[:, :, 0]  # (N6, 3); a6 = 0: all equal
-    p_cam_end_each = np.einsum("nji,nj->ni", R6, p_end - p6)
-    R_flange_cam = Rotation.from_matrix(np.transpose(R_board_flange, (0, 2, 1)) @ R6).mean()
+    use = axis6.inliers                                     # an outlier pose is no estimate
+    p_cam_end_each = np.einsum("nji,nj->ni", R6[use], p_end[use] - p6[use])
+    R_flange_cam = Rotation.from_matrix(
+        np.transpose(R_board_flange[use], (0, 2, 1)) @ R6[use]).mean()
     return axis6, axis5, wrist, p_end, p_cam_end_each, R_flange_cam
 
 
@@ -313,10 +349,12 @@ def single_axis_hand_eye(robot: RobotModel, q_j6: np.ndarray, T_board_cam_j6: np
     axis6, axis5, wrist, p_end, each, R_fc = _solve(robot, q6, p6, R6, q5, p5)
     p_cam_end = each.mean(axis=0)
     foot5 = common_normal(axis6.point_mm, axis6.direction, axis5.point_mm, axis5.direction)[1]
-    R_board_flange = R6 @ R_fc.as_matrix().T
+    use = axis6.inliers
+    R_board_flange = R6[use] @ R_fc.as_matrix().T
     T_flange_cam = np.eye(4)
     T_flange_cam[:3, :3] = R_fc.as_matrix()
-    T_flange_cam[:3, 3] = np.einsum("nji,nj->ni", R_board_flange, p6 - p_end).mean(axis=0)
+    T_flange_cam[:3, 3] = np.einsum("nji,nj->ni", R_board_flange,
+                                    p6[use] - p_end[use]).mean(axis=0)
 
     # Noise levels from the data: positions from the circle fits (2 of 3 directions are seen,
     # 6 parameters per fit), orientations from how much the joint-6 axis wanders in the
@@ -326,15 +364,15 @@ def single_axis_hand_eye(robot: RobotModel, q_j6: np.ndarray, T_board_cam_j6: np
         ss += float(np.sum(fit.residuals_mm[fit.inliers] ** 2))
         dof += 2 * int(fit.inliers.sum()) - 6
     sigma_pos = np.sqrt(ss / max(dof, 1))
-    a_cam = np.concatenate([np.einsum("nji,j->ni", R6, axis6.direction),
-                            np.einsum("nji,j->ni", T5[:, :3, :3], axis5.direction)])
-    dev6 = a_cam[: len(q6)] - a_cam[: len(q6)].mean(axis=0)
-    dev5 = a_cam[len(q6):] - a_cam[len(q6):].mean(axis=0)
-    rot_dof = 2 * (len(q6) - 1) + 2 * (len(q5) - 1)
+    a6_cam = np.einsum("nji,j->ni", R6[axis6.inliers], axis6.direction)
+    a5_cam = np.einsum("nji,j->ni", T5[axis5.inliers, :3, :3], axis5.direction)
+    dev6, dev5 = a6_cam - a6_cam.mean(axis=0), a5_cam - a5_cam.mean(axis=0)
+    rot_dof = 2 * (len(a6_cam) - 1) + 2 * (len(a5_cam) - 1)
     sigma_rot = np.sqrt((np.sum(dev6**2) + np.sum(dev5**2)) / max(rot_dof, 1))
     cov = np.full((3, 3), np.nan)
     if uncertainty:
-        cov = _covariance(robot, q6, p6, R6, q5, p5, sigma_pos, sigma_rot)
+        cov = _covariance(robot, q6, p6, R6, q5, p5, sigma_pos, sigma_rot,
+                          (axis6.inliers, axis5.inliers))
     notes = []
     if not axis6.inliers.all() or not axis5.inliers.all():
         notes.append(f"dropped {int((~axis6.inliers).sum())} joint-6 and "
@@ -351,13 +389,13 @@ def single_axis_hand_eye(robot: RobotModel, q_j6: np.ndarray, T_board_cam_j6: np
         notes=notes)
 
 
-def _covariance(robot, q6, p6, R6, q5, p5, sigma_pos, sigma_rot) -> np.ndarray:
+def _covariance(robot, q6, p6, R6, q5, p5, sigma_pos, sigma_rot, masks) -> np.ndarray:
     """Linearised covariance of p_cam_end: forward-difference Jacobian of the whole pipeline
     with respect to every camera position (sigma_pos each) and every joint-6-sweep camera
     orientation (small rotation vectors, sigma_rot each), independent noise assumed."""
 
     def p_cam_end(p6_, R6_, p5_):
-        return _solve(robot, q6, p6_, R6_, q5, p5_)[4].mean(axis=0)
+        return _solve(robot, q6, p6_, R6_, q5, p5_, masks)[4].mean(axis=0)
 
     base = p_cam_end(p6, R6, p5)
     h_pos, h_rot = 1e-4, 1e-6

@@ -139,6 +139,26 @@ def test_end_point_in_camera_recovered_on_a_true_arm(edv6007):
     assert res.sigma_rotation_deg == pytest.approx(NOISE_DEG, rel=0.6)
 
 
+def test_outlier_pose_and_home_start(edv6007):
+    """A misread pose (a window decoded one square off: 20 mm) is dropped and noted; the
+    sweeps also work from the home configuration (joint 5 at 0)."""
+    global Q_REF
+    params = true_params(edv6007)
+    rng = np.random.default_rng(8)
+    saved, Q_REF = Q_REF, np.zeros(6)
+    try:
+        q6, q5 = sweeps()
+    finally:
+        Q_REF = saved
+    T6 = measure(params, q6, rng)
+    T6[2, 0, 3] += 20.0
+    res = single_axis_hand_eye(edv6007, q6, T6, q5, measure(params, q5, rng))
+    assert not res.axis6.inliers[2] and res.axis6.inliers.sum() == 6 and res.notes
+    err = res.p_cam_end_mm - end_point_in_camera(T_FLANGE_CAM)
+    assert np.all(np.abs(err) < 4 * res.sigma_p_cam_end_mm + 0.01), err
+    assert np.abs(err).max() < 0.4
+
+
 def test_reported_uncertainty_matches_monte_carlo(edv6007):
     params = true_params(edv6007)
     rng = np.random.default_rng(5)
