@@ -29,6 +29,7 @@ class ArmController(RobotController):
     def __init__(self, *, arm, **kw):
         super().__init__(**kw)
         self.arm = arm
+        self.fail_next_read = False
 
     def _raw_connect(self, request):
         return {"arm": "simulated"}
@@ -37,6 +38,9 @@ class ArmController(RobotController):
         pass
 
     def _raw_read_joints(self, request):
+        if self.fail_next_read:
+            self.fail_next_read = False
+            raise DriverTimeoutError("test-arm: no reply to read_joints within 0.2 s")
         return {"joints_deg": [float(v) for v in self.arm.read_joints_deg()]}
 
     def _raw_status(self, request):
@@ -225,6 +229,12 @@ def test_errors_and_timeouts_replay_exactly(small_cell, tmp_path):
         results = []
         ctrl.connect()
         ctrl.read_joints()
+        if isinstance(ctrl, ArmController):
+            ctrl.fail_next_read = True
+        try:
+            ctrl.read_joints()  # the raw op raises: recorded as an error reply
+        except DriverTimeoutError as exc:
+            results.append(("read failed", type(exc).__name__, str(exc)))
         ctrl.move_joints(np.deg2rad(POSES_DEG[1]), speed_fraction=0.05)
         try:
             ctrl.wait_in_position(timeout_s=0.0005)  # far too short: times out and stops the arm
@@ -241,13 +251,13 @@ def test_errors_and_timeouts_replay_exactly(small_cell, tmp_path):
 
     live = faulty(cam, ctrl, lambda: world.arm.sim_inject_fault(42))
     rec.close()
-    assert [r[0] for r in live] == ["timeout", "q", "fault"] and live[2][2] == 42
+    assert [r[0] for r in live] == ["read failed", "timeout", "q", "fault"] and live[3][2] == 42
     _, rcam, rctrl = _replay(cell, source, tmp_path / "s")
     again = faulty(rcam, rctrl, lambda: None)
     # the messages name the backend ("replay" vs "test-arm"); all else is identical
     assert [tuple(str(v).replace("replay:", "test-arm:") for v in r) for r in again] == \
         [tuple(str(v) for v in r) for r in live]
-    assert again[2][2] == 42
+    assert again[3][2] == 42 and again[0] == live[0]  # same error type and message
 
 
 def test_resume_appends_and_each_run_replays(small_cell, tmp_path):

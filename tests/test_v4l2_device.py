@@ -106,3 +106,22 @@ def test_record_and_replay_real_frames(tmp_path):
     for a, b in zip(live, again):
         assert np.array_equal(a.image, b.image) and a.timestamp_s == b.timestamp_s
     assert fourcc_to_str(cv2.VideoWriter_fourcc(*live[0].settings.pixel_format)) == live[0].settings.pixel_format
+
+
+def test_streaming_error_reopens_the_device():
+    """vivid's inject_fatal_streaming_error puts the capture queue in its error state (every
+    dequeue fails at once, the node stays): the backend reopens the device and goes on."""
+    import shutil
+    import subprocess
+
+    v4l2_ctl = shutil.which("v4l2-ctl")
+    assert v4l2_ctl, "v4l2-ctl (Debian package v4l-utils) is needed in the VM"
+    with V4L2Camera(DEVICE, ALLOWED, capture_timeout_s=20.0, reconnect_delay_s=0.2) as cam:
+        first = cam.capture()
+        subprocess.run([v4l2_ctl, "-d", DEVICE, "-c", "inject_fatal_streaming_error=1"], check=True)
+        settle = time.monotonic()
+        after = cam.capture(after_s=settle)
+        assert cam.reconnect_count >= 1  # it really went through a reopen
+        assert cam.is_open and cam.settings_in_force == first.settings
+    assert after.frame_number == first.frame_number + 1 and after.timestamp_s > settle
+    assert after.image.shape == (1080, 1920, 3)

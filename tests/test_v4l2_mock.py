@@ -229,13 +229,14 @@ def test_stale_frames_dropped_by_count_without_timestamps(fake, device):
 
 def test_capture_timeout(fake, device):
     opened, _ = fake
-    with V4L2Camera(str(device), MANUAL, capture_timeout_s=0.05) as cam:
-        # the stream stalls (grab keeps failing): DriverTimeoutError, not a hang
+    with V4L2Camera(str(device), MANUAL, capture_timeout_s=0.05, reconnect_delay_s=0.0) as cam:
+        # the stream stalls (grab keeps failing, reopening does not help): a timeout, not a hang
         with pytest.raises(DriverTimeoutError, match="no frame within 0.05 s"):
             cam.capture()
+        assert len(opened) > 1  # it did try reopening after repeated failed grabs
         # only stale frames arrive: also a timeout, naming how many were dropped
         old = time.monotonic() - 1.0
-        opened[0].queue.extend([("frame", old, 1)] * 3)
+        opened[-1].queue.extend([("frame", old, 1)] * 3)
         with pytest.raises(DriverTimeoutError, match="3 stale frames dropped"):
             cam.capture(after_s=time.monotonic())
 
@@ -255,6 +256,18 @@ def test_device_loss_reconnects_and_reapplies_settings(fake, device):
         assert len(opened) == 2 and not first.opened
         assert frame.image[0, 0, 0] == 9 and frame.frame_number == 0
         assert [p for p, _ in opened[1].calls] == [p for p, _ in first.calls]  # same settings again
+
+
+def test_streaming_error_reopens_the_device(fake, device):
+    """Failed grabs in a row with the node present (vivid's inject_fatal_streaming_error,
+    a wedged UVC stream): the device is reopened with its settings and frames come back."""
+    opened, options = fake
+    with V4L2Camera(str(device), MANUAL, reconnect_delay_s=0.0, reopen_after_failed_grabs=2) as cam:
+        opened[0].queue.extend([("fail",), ("fail",)])
+        options["preload"] = [("frame", time.monotonic(), 7)]
+        frame = cam.capture()
+    assert len(opened) == 2 and not opened[0].opened and frame.image[0, 0, 0] == 7
+    assert cam.reconnect_count == 1
 
 
 def test_device_that_does_not_come_back(fake, device):

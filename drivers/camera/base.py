@@ -202,6 +202,7 @@ class Camera(ABC):
         self._sleep = sleep
         self._next_frame_number = int(first_frame_number)
         self._grabs = 0
+        self._reconnects = 0
         self._in_force: CameraSettings | None = None
         self._is_open = False
 
@@ -330,6 +331,7 @@ class Camera(ABC):
             self._sleep(self.reconnect_delay_s)
             try:
                 self._in_force = self._open()
+                self._reconnects += 1
                 log.info("%s: reconnected (attempt %d)", self.name, attempt)
                 return
             except ConnectionLostError as exc:
@@ -344,6 +346,11 @@ class Camera(ABC):
     def grab_count(self) -> int:
         """Raw grabs since construction, stale ones included."""
         return self._grabs
+
+    @property
+    def reconnect_count(self) -> int:
+        """Successful reopenings after a lost device since construction."""
+        return self._reconnects
 
     # ----------------------------------------------------------------- backend hooks
     @abstractmethod

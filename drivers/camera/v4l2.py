@@ -72,16 +72,21 @@ class V4L2Camera(Camera):
 
     device: /dev/videoN or a /dev/v4l/by-id/... path.
     buffers: V4L2 buffer count (CAP_PROP_BUFFERSIZE) or None to keep OpenCV's (4).
+    reopen_after_failed_grabs: this many failed grabs in a row with the device node still
+        present (a streaming error, or a stream stalled for that many select timeouts) are
+        treated like a lost device: released and reopened (bounded by the base class).
     """
 
     backend: ClassVar[str] = "v4l2"
-    BACKEND_KEYS: ClassVar[set[str]] = {"device", "buffers"}
+    BACKEND_KEYS: ClassVar[set[str]] = {"device", "buffers", "reopen_after_failed_grabs"}
 
     def __init__(self, device: str = "/dev/video0", settings: CameraSettings | None = None, *,
-                 buffers: int | None = None, **kw):
+                 buffers: int | None = None, reopen_after_failed_grabs: int = 3, **kw):
         super().__init__(settings, name=kw.pop("name", f"v4l2 {device}"), **kw)
         self.device = str(device)
         self.buffers = buffers
+        self.reopen_after_failed_grabs = int(reopen_after_failed_grabs)
+        self._failed_grabs = 0
         self._cap = None
         self.set_calls: list[tuple[int, float]] = []  # (property, value) in the order sent
 
@@ -91,6 +96,7 @@ class V4L2Camera(Camera):
         buffers = f.raw("buffers", None)
         return cls(device=f.str("device", "/dev/video0"),
                    buffers=None if buffers is None else f.integer("buffers", min=1, max=10),
+                   reopen_after_failed_grabs=f.integer("reopen_after_failed_grabs", 3, min=1),
                    **opts, **kw)
 
     # ------------------------------------------------------------------ raw I/O
@@ -112,6 +118,7 @@ class V4L2Camera(Camera):
             cap.release()
             raise
         self._cap = cap
+        self._failed_grabs = 0
         return in_force
 
     def _apply(self, cap) -> CameraSettings:
@@ -197,13 +204,18 @@ class V4L2Camera(Camera):
         if cap is None:
             raise ConnectionLostError(f"{self.device}: not connected")
         if not cap.grab():
-            # A stalled stream returns False after the select timeout; a vanished device
-            # returns False at once. Tell them apart by the device node.
+            # False after a select timeout (stalled stream), or at once (streaming error,
+            # vanished device). A missing node is a lost device; repeated failures with the
+            # node present are handled the same way, since reopening restarts the stream.
             if not Path(self.device).exists():
                 raise ConnectionLostError(f"{self.device}: device disappeared")
             if not cap.isOpened():
                 raise ConnectionLostError(f"{self.device}: capture closed by the driver")
+            self._failed_grabs += 1
+            if self._failed_grabs >= self.reopen_after_failed_grabs:
+                raise ConnectionLostError(f"{self.device}: {self._failed_grabs} failed grabs in a row")
             return None
+        self._failed_grabs = 0
         stamp_ms = cap.get(cv2.CAP_PROP_POS_MSEC)
         ok, image = cap.retrieve()
         if not ok or image is None:
