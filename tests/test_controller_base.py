@@ -195,9 +195,9 @@ def test_safety_section_parsing(edv6007):
 @pytest.mark.parametrize("name", ["sim-edv6007", "example-real-modbus", "example-serial"])
 def test_shipped_cells_build_their_controller(name, edv6007, cell_config_root):
     from armcal.cell_config import load_yaml
-    from armcal.drivers.controller import open_controller
+    from armcal.drivers.cell import open_controller
 
     path = cell_config_root / "cells" / f"{name}.yaml"
-    c = open_controller(load_yaml(path), str(path), robot=edv6007)
+    c = open_controller(load_yaml(path), str(path), robot=edv6007, connect=False)
     assert not c.connected
     assert c.limits.max_speed_deg_s > 0 and np.all(c.limits.joint_limits_rad[:, 0] < 0)

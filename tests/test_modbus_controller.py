@@ -262,7 +262,7 @@ def test_connect_refused_is_connection_lost(rmap, edv6007, arm):
 
 
 def test_from_cell_reads_controller_and_safety(tmp_path, edv6007, server, arm):
-    from armcal.drivers.controller import open_controller
+    from armcal.drivers.cell import open_controller
 
     cell = {"controller": {"backend": "modbus_tcp", "host": "127.0.0.1", "port": server.address[1],
                            "map": "controllers/default-modbus.yaml", "timeout_s": 0.5},
@@ -322,7 +322,7 @@ def sim_cell_dict():
 
 def test_in_process_sim_controller_for_the_shipped_cell(edv6007):
     """What `armcal run` does on the simulated cell: start the servers, talk to them for real."""
-    from armcal.drivers.controller import open_controller
+    from armcal.drivers.cell import open_controller
     from armcal.drivers.sim import start_sim_controller
 
     cell, source = sim_cell_dict()
@@ -367,3 +367,41 @@ def test_watchdog_stops_a_move_when_the_heartbeat_stalls(arm, rmap, edv6007):
                 time.sleep(0.02)                  # the client stops sending heartbeats
             assert arm.command_log[-1][0] == "stop"
             assert not c.status().moving
+
+
+def test_record_then_replay_reproduces_moves_polls_and_an_estop(tmp_path, edv6007):
+    """The recorder contract end to end with D2's session recorder and replay backend."""
+    from armcal.drivers.cell import open_controller
+    from armcal.drivers.session.reader import SessionReader
+    from armcal.drivers.session.recorder import SessionRecorder
+    from armcal.drivers.session.replay import SessionReplayer
+    from armcal.drivers.sim import start_sim_controller
+
+    cell, source = sim_cell_dict()
+
+    def routine(c, arm=None):
+        out = []
+        for t in ([5, 0, 0, 0, 0, 0], [5, 10, -10, 0, 20, 0], [0, 0, 0, 0, 0, 30]):
+            c.move_joints(np.deg2rad(t))
+            out.append(c.wait_in_position())
+            out.append(c.read_joints())
+        c.move_joints(np.deg2rad([30, 0, 0, 0, 0, 0]), speed_deg_s=5.0)
+        if arm is not None:
+            arm.sim_press_estop()
+        with pytest.raises(EmergencyStop) as info:
+            c.wait_in_position()
+        out.append(str(info.value))
+        return out
+
+    rec = SessionRecorder.create(tmp_path / "s", cell, cell_path=source)
+    with start_sim_controller(cell, source, port=0) as sim:
+        with open_controller(sim.controller_cell(cell), source, robot=edv6007, recorder=rec) as c:
+            live = routine(c, sim.arm)
+    rec.close()
+    replayer = SessionReplayer(SessionReader(tmp_path / "s"))
+    with open_controller(cell, source, robot=edv6007, replayer=replayer) as c:
+        again = routine(c)
+    assert replayer.remaining_bridge_events() == 0
+    assert len(live) == len(again) == 7
+    for a, b in zip(live, again):
+        assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b

@@ -319,7 +319,7 @@ class RobotController(ABC):
 
     def _require_connected(self) -> None:
         if not self._connected:
-            raise DriverError(f"{self.backend} controller is not connected (call connect())")
+            raise DriverError("controller is not connected (call connect())")
 
     def read_joints(self) -> np.ndarray:
         """The joint readings, (6,) radians."""
@@ -327,7 +327,7 @@ class RobotController(ABC):
         reply = self._transact("read_joints", {})
         q_deg = np.asarray(reply["joints_deg"], dtype=float)
         if q_deg.shape != (N_JOINTS,) or not np.all(np.isfinite(q_deg)):
-            raise errors.ProtocolError(f"{self.backend}: joint reading is not 6 finite numbers: {reply['joints_deg']!r}")
+            raise errors.ProtocolError(f"controller: joint reading is not 6 finite numbers: {reply['joints_deg']!r}")
         self._last_q_deg = q_deg
         return np.deg2rad(q_deg)
 
@@ -401,7 +401,7 @@ class RobotController(ABC):
             st = self.status()
             self._refuse_unsafe(st, "move")
             if not st.remote_mode:
-                raise DriverError(f"{self.backend}: controller is not in remote mode; nothing was sent")
+                raise DriverError("controller: not in remote mode; nothing was sent")
             request = {"joints_deg": [float(v) for v in q_deg], "speed_deg_s": float(speed)}
             log.info("move to %s deg at %.3f deg/s", np.round(q_deg, 3).tolist(), speed)
             reply = self._transact("move", request)
@@ -428,7 +428,7 @@ class RobotController(ABC):
                 return st
             if self._clock() >= deadline:
                 self._stop_quietly()
-                raise DriverTimeoutError(f"{self.backend}: not in position after {timeout:g} s; arm stopped")
+                raise DriverTimeoutError(f"controller: not in position after {timeout:g} s; arm stopped")
             self._sleep(self.poll_period_s)
 
     def stop(self) -> None:
@@ -449,12 +449,12 @@ class RobotController(ABC):
     def _refuse_unsafe(self, st: ControllerStatus, what: str, stop_on_fault: bool = False) -> None:
         if st.estop:
             self._target_deg = None
-            raise EmergencyStop(f"{self.backend}: emergency stop is active ({what})")
+            raise EmergencyStop(f"controller: emergency stop is active ({what})")
         if st.fault:
             if stop_on_fault:
                 self._stop_quietly()
             self._target_deg = None
-            raise ControllerFault(f"{self.backend}: controller fault {st.fault_code} ({what})", st.fault_code)
+            raise ControllerFault(f"controller: fault {st.fault_code} ({what})", st.fault_code)
 
 
 def controller_options_common(f: Fields) -> dict[str, Any]:

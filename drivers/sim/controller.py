@@ -5,7 +5,7 @@ in-process for a simulated cell::
 
     with start_sim_controller(cell, "cells/sim-edv6007.yaml", layout=layout, port=0) as sim:
         live_cell = sim.controller_cell(cell)     # controller.host/port (or device) = actual
-        ctrl = open_controller(live_cell, source, robot=robot)
+        ctrl = open_controller(live_cell, source, robot=robot)   # armcal.drivers.cell
         ...
         sim.world.T_board_cam()                   # for the simulated camera
 
