@@ -162,6 +162,26 @@ def window_in_view(camera, T_board_cam: np.ndarray, window_board_mm: np.ndarray,
     return True, ""
 
 
+def estimate_T_base_board(robot: RobotModel, q: np.ndarray, T_board_cam: np.ndarray,
+                          T_flange_cam: np.ndarray, R_base_board: np.ndarray | None = None
+                          ) -> np.ndarray:
+    """(4, 4) T_base_board for PLANNING from measured views at known joint readings.
+
+    ``T_base_flange(q) @ T_flange_cam @ inv(T_board_cam)`` with the nominal model, averaged
+    over the (N, 6) readings and (N, 4, 4) measured poses (rotation mean, translation mean).
+    Pass ``R_base_board`` (e.g. the board-frame step's) to keep that rotation and re-derive the
+    translation with it. Good to the nominal model's error (millimetres): enough to plan.
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    Tc = np.asarray(T_board_cam, dtype=float).reshape(-1, 4, 4)
+    T_base_cam = fk_matrix(robot.params, q) @ np.asarray(T_flange_cam, dtype=float)
+    R = (Rotation.from_matrix((T_base_cam @ np.linalg.inv(Tc))[:, :3, :3]).mean().as_matrix()
+         if R_base_board is None else np.asarray(R_base_board, dtype=float))
+    # Camera centre in base = T_base_board @ camera centre in board: solve the translation.
+    t = np.mean(T_base_cam[:, :3, 3] - Tc[:, :3, 3] @ R.T, axis=0)
+    return compose(R, t)[0]
+
+
 # --- the common planner -------------------------------------------------------------------
 
 

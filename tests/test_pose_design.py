@@ -183,3 +183,21 @@ def test_fibonacci_sphere_is_even():
     d = np.linalg.norm(u[:, None] - u[None], axis=2) + 10 * np.eye(94)
     nearest = d.min(axis=1)
     assert nearest.min() / nearest.max() > 0.6
+
+
+def test_board_pose_estimate_for_planning(robot):
+    p6, _ = pd.hand_eye_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, pd.guess_camera((1920, 1080),
+                                                                                120.0), Q_START)
+    rng = np.random.default_rng(0)
+    T_meas = p6.T_board_cam.copy()
+    T_meas[:, :3, 3] += rng.normal(0, 0.02, (len(p6), 3))
+    T = pd.estimate_T_base_board(robot, p6.q, T_meas, T_FLANGE_CAM)
+    assert np.abs(T[:3, 3] - T_BASE_BOARD[:3, 3]).max() < 0.05
+    assert np.rad2deg(Rotation.from_matrix(T[:3, :3].T @ T_BASE_BOARD[:3, :3]).magnitude()) < 1e-3
+    R_other = Rotation.from_euler("z", 2.0, degrees=True).as_matrix() @ T_BASE_BOARD[:3, :3]
+    T2 = pd.estimate_T_base_board(robot, p6.q, T_meas, T_FLANGE_CAM, R_base_board=R_other)
+    np.testing.assert_allclose(T2[:3, :3], R_other)
+    # The given rotation is kept and the translation re-derived: camera centres still agree.
+    p_base = (fk_matrix(robot.params, p6.q) @ T_FLANGE_CAM)[:, :3, 3]
+    p_pred = T_meas[:, :3, 3] @ R_other.T + T2[:3, 3]
+    assert np.abs(p_pred - p_base).max() < 15.0
