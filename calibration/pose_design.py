@@ -43,6 +43,7 @@ from .errors import InputDataError, KinematicsError
 from .ik import solve_ik
 from .kinematics import fk_matrix
 from .robot_model import RobotModel
+from .synthetic import sphere_points
 
 DEFAULT_MARGIN_PX = 40.0
 DEFAULT_LIMIT_MARGIN_DEG = 2.0
@@ -82,14 +83,12 @@ class Plan:
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:
-    """(n, 3) unit vectors spread evenly over the sphere (golden-angle spiral, equal areas)."""
+    """(n, 3) unit vectors spread evenly over the sphere: the Fibonacci lattice of
+    :func:`armcal.calibration.synthetic.sphere_points` (the same points identification's
+    synthetic studies use)."""
     if n < 1:
         raise InputDataError(f"sphere: expected at least 1 point, got {n}")
-    k = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * k / n
-    phi = np.pi * (3.0 - np.sqrt(5.0)) * k
-    r = np.sqrt(1.0 - z * z)
-    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+    return sphere_points(np.zeros(3), 1.0, n)
 
 
 def window_corners(centre_board_mm: np.ndarray, size_mm: tuple[float, float]) -> np.ndarray:
