@@ -177,3 +177,22 @@ def test_kill_9_leaves_a_readable_session(tmp_path):
     rec = SessionRecorder.resume(path, fsync="never")
     rec.close()
     assert not SessionReader(path).torn_tail
+
+
+def test_cell_files_embedded_and_materialised(tmp_path):
+    from armcal.drivers.cell import load_cell
+
+    cell, source = load_cell("cells/sim-edv6007.yaml")
+    SessionRecorder.create(tmp_path / "s", cell, cell_path=source, fsync="never").close()
+    s = SessionReader(tmp_path / "s")
+    files = s.manifest["files"]
+    assert {"robot", "board", "camera.model", "controller.map"} <= set(files)
+    new_cell, new_source = s.materialise_cell(tmp_path / "replay")
+    from armcal.cell_config import load_yaml
+
+    for key, entry in files.items():
+        section, _, sub = key.partition(".")
+        path = new_cell[section][sub] if sub else new_cell[section]
+        assert path.startswith(str(tmp_path / "replay"))
+        assert load_yaml(path) == load_yaml(entry["path"])
+    assert load_yaml(new_source)["camera"]["backend"] == "simulated"

@@ -110,6 +110,29 @@ class SessionReader:
         """The cell configuration as loaded when the session was created."""
         return self.manifest.get("cell", {})
 
+    def materialise_cell(self, directory: str | Path) -> tuple[dict[str, Any], str]:
+        """Write the recorded cell and the files it named (embedded in the manifest) into
+        ``directory``; return (cell dict with paths pointing at those copies, cell path), ready
+        for open_camera/open_controller/load_robot on a machine without the originals."""
+        import copy
+
+        import yaml
+
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        cell = copy.deepcopy(self.cell)
+        for i, (key, entry) in enumerate(sorted(self.manifest.get("files", {}).items())):
+            target = directory / f"{i:02d}-{Path(entry['name']).name}"
+            target.write_text(entry["text"], encoding="utf-8")
+            section, _, sub = key.partition(".")
+            if sub:
+                cell[section][sub] = str(target)
+            else:
+                cell[section] = str(target)
+        cell_path = directory / "cell.yaml"
+        cell_path.write_text(yaml.safe_dump(cell, sort_keys=False), encoding="utf-8")
+        return cell, str(cell_path)
+
     def of_kind(self, kind: str) -> list[dict[str, Any]]:
         return [e for e in self.events if e["kind"] == kind]
 

@@ -88,6 +88,7 @@ class SessionRecorder:
             "platform": platform.platform(),
             "cell_path": None if cell_path is None else str(cell_path),
             "cell": fmt.jsonable(cell),
+            "files": {} if cell_path is None else referenced_files(cell, str(cell_path)),
         }
         if extra:
             manifest.update(fmt.jsonable(extra))
@@ -201,6 +202,42 @@ class SessionRecorder:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def referenced_files(cell: dict[str, Any], cell_path: str) -> dict[str, Any]:
+    """The YAML files a cell names (robot, board, camera model, register map, ...), embedded so
+    a session replays on a machine that has none of them.
+
+    Returns {"camera.model": {"name": as written in the cell, "path": resolved path,
+    "sha256": ..., "text": file content}, ...} for every string value (top level and one
+    section down) ending in .yaml/.yml that resolves to a file.
+    """
+    import hashlib
+
+    from armcal.calibration.errors import ConfigError
+    from armcal.cell_config import resolve
+
+    base = Path(cell_path).resolve().parent
+    out: dict[str, Any] = {}
+
+    def visit(key: str, value: Any) -> None:
+        if not (isinstance(value, str) and value.lower().endswith((".yaml", ".yml"))):
+            return
+        try:
+            path = resolve(value, base)
+            data = path.read_bytes()
+        except (ConfigError, OSError):
+            return
+        out[key] = {"name": value, "path": str(path), "sha256": hashlib.sha256(data).hexdigest(),
+                    "text": data.decode("utf-8", errors="replace")}
+
+    for key, value in cell.items():
+        if isinstance(value, dict):
+            for sub, v in value.items():
+                visit(f"{key}.{sub}", v)
+        else:
+            visit(key, value)
+    return out
 
 
 def error_to_dict(error: BaseException) -> dict[str, Any]:
