@@ -201,3 +201,16 @@ def test_shipped_cells_build_their_controller(name, edv6007, cell_config_root):
     c = open_controller(load_yaml(path), str(path), robot=edv6007, connect=False)
     assert not c.connected
     assert c.limits.max_speed_deg_s > 0 and np.all(c.limits.joint_limits_rad[:, 0] < 0)
+
+
+def test_after_an_estop_the_next_move_reads_where_the_arm_halted(limits):
+    c = make(limits, statuses=[IDLE, dict(IDLE, estop=True, ready=False)])
+    with c:
+        c.move_joints(np.deg2rad([10.0, 0, 0, 0, 0, 0]))
+        with pytest.raises(EmergencyStop):
+            c.wait_in_position()
+        c.q = [4.0, 0, 0, 0, 0, 0]                 # halted on the way
+        n = len(c.calls)
+        with pytest.raises(LimitViolation, match="joint 1 would move 21.000 deg"):
+            c.move_joints(np.deg2rad([25.0, 0, 0, 0, 0, 0]))   # fine from 10, not from 4
+        assert c.calls[n:] == ["read_joints"]

@@ -32,11 +32,19 @@ class ListRecorder:
 
 
 @pytest.fixture(autouse=True)
-def no_leaked_threads():
+def no_leaked_threads_or_sockets():
+    import gc
+    import os
+
     before = set(threading.enumerate())
+    fds = set(os.listdir("/proc/self/fd"))
     yield
     leaked = [t for t in threading.enumerate() if t not in before and t.is_alive()]
     assert not leaked, f"leaked threads: {leaked}"
+    gc.collect()
+    new = [os.readlink(f"/proc/self/fd/{fd}") for fd in set(os.listdir("/proc/self/fd")) - fds
+           if os.path.exists(f"/proc/self/fd/{fd}")]
+    assert not [n for n in new if n.startswith("socket:")], f"leaked sockets: {new}"
 
 
 @pytest.fixture

@@ -447,13 +447,14 @@ class RobotController(ABC):
             log.error("stop after failure also failed: %s", exc)
 
     def _refuse_unsafe(self, st: ControllerStatus, what: str, stop_on_fault: bool = False) -> None:
+        if st.estop or st.fault:
+            # halted somewhere unknown: the next step check starts from a fresh reading
+            self._target_deg = self._last_q_deg = None
         if st.estop:
-            self._target_deg = None
             raise EmergencyStop(f"controller: emergency stop is active ({what})")
         if st.fault:
             if stop_on_fault:
                 self._stop_quietly()
-            self._target_deg = None
             raise ControllerFault(f"controller: fault {st.fault_code} ({what})", st.fault_code)
 
 

@@ -31,6 +31,7 @@ from scipy.spatial.transform import Rotation
 from armcal.calibration.fields import Fields
 from armcal.calibration.kinematics import fk_matrix
 from armcal.calibration.robot_model import RobotModel
+from armcal.calibration.synthetic import random_error_set
 
 from .arm import SimulatedArm
 
@@ -38,21 +39,6 @@ SIMULATION_KEYS = {"seed", "serve", "error_set", "board_centre_base_mm", "board_
                    "board_tilt_deg", "flange_cam", "joint_noise_deg", "settle_time_s", "image",
                    "time_scale", "start_joints_deg", "max_speed_deg_s", "watchdog_s"}
 """Keys of a cell's ``simulation`` section (``image`` belongs to the simulated camera)."""
-
-
-def random_error_set(robot: RobotModel, rng: np.random.Generator, length_sigma_mm: float,
-                     angle_sigma_deg: float) -> np.ndarray:
-    """(6, 5) Gaussian parameter errors: lengths (d, a) in mm, angles (theta, alpha, beta) in rad.
-
-    Beta errors only where the robot has a beta parameter. Local to the simulator so that
-    the simulated truth does not depend on the solver's own synthetic-data code.
-    """
-    n = robot.n_joints
-    err = np.zeros((n, 5))
-    err[:, [1, 2]] = rng.normal(0.0, length_sigma_mm, (n, 2))
-    err[:, [0, 3, 4]] = rng.normal(0.0, np.deg2rad(angle_sigma_deg), (n, 3))
-    err[~robot.has_beta, 4] = 0.0
-    return err
 
 
 def board_size_mm(layout) -> tuple[float, float]:
@@ -150,11 +136,11 @@ class SimulatedWorld:
         if f.has("error_set"):
             e = f.sub("error_set")
             e.unknown_keys({"length_sigma_mm", "angle_sigma_deg"})
-            err = random_error_set(robot, rng, e.number("length_sigma_mm", 0.0, min=0.0),
-                                   e.number("angle_sigma_deg", 0.0, min=0.0))
+            true_params = random_error_set(robot, rng, e.number("length_sigma_mm", 0.0, min=0.0),
+                                           e.number("angle_sigma_deg", 0.0, min=0.0))
         else:
-            err = np.zeros_like(robot.params)
-        true_robot = robot.with_params(robot.params + err, name=f"{robot.name} (simulated truth)")
+            true_params = robot.params.copy()
+        true_robot = robot.with_params(true_params, name=f"{robot.name} (simulated truth)")
         centre = f.numbers("board_centre_base_mm", length=3)
         T_base_board = level_board_pose(centre, f.number("board_yaw_deg", 0.0),
                                         f.number("board_tilt_deg", 0.0), board_size_mm(layout))
