@@ -198,3 +198,35 @@ def test_reflectance_pattern_and_marks(default_layout):
     assert lay.reflectance(cx, cy - 0.2 * s, marks=False) == base
     assert lay.reflectance(-5.0, 5.0) == 1.0                    # white margin
     assert np.isnan(lay.reflectance(-30.0, 5.0))                # beyond the page
+
+
+def test_fast_pattern_matches_a_plain_per_point_definition(default_layout):
+    lay = default_layout
+    s, mg, rad = lay.square_mm, lay.margin_mm, lay.mark_radius
+    w, h = lay.size_mm
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-mg - 10, w + mg + 10, 4000)
+    y = rng.uniform(-mg - 10, h + mg + 10, 4000)
+    # points right at mark outlines and square edges, where float32 rounding could matter
+    r, c = np.argwhere(lay.bits == 1)[:200].T
+    ang = rng.uniform(0, np.pi, 200)
+    x = np.concatenate([x, (c + 0.5 + rad * 0.999 * np.cos(ang)) * s, (c + 0.5 + rad * 1.001 * np.cos(ang)) * s])
+    y = np.concatenate([y, (r + 0.5 - rad * 0.999 * np.sin(ang)) * s, (r + 0.5 - rad * 1.001 * np.sin(ang)) * s])
+
+    def plain(px, py):
+        if not (-mg <= px < w + mg and -mg <= py < h + mg):
+            return np.nan
+        if not (0 <= px < w and 0 <= py < h):
+            return 1.0
+        col, row = int(px // s), int(py // s)
+        value = float((row + col) % 2)
+        dx, dy = px / s - col - 0.5, py / s - row - 0.5
+        if lay.bits[row, col] and dy <= 0 and dx * dx + dy * dy <= rad * rad:
+            value = 1.0 - value
+        return value
+
+    expect = np.array([plain(px, py) for px, py in zip(x, y)])
+    got = lay.reflectance(x, y)
+    assert np.array_equal(np.isnan(got), np.isnan(expect))
+    assert np.array_equal(got[~np.isnan(got)], expect[~np.isnan(expect)])
+    assert np.isnan(lay.reflectance(np.nan, 3.0))

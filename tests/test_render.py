@@ -166,3 +166,32 @@ def test_camera_model_yaml_round_trip_and_errors(sim_camera):
         CameraModel.from_dict(dict(data, camera_matrix=[[1, 0, 0], [0, "x", 0], [0, 0, 1]]), "c.yaml")
     with pytest.raises(ConfigError, match="c.yaml: image_size"):
         CameraModel.from_dict(dict(data, image_size=[1920]), "c.yaml")
+
+
+def test_marks_do_not_move_refined_corners(layout, sim_camera):
+    """The half-discs stay 0.41 s from every corner: cornerSubPix finds the same corners with
+    and without them (C2's benchmark measures the RMS against truth; this guards the geometry)."""
+    T = look_at([560.0, 380.0, -260.0], [580.0, 370.0, 0.0])
+    ids, uv = visible_corners(layout, sim_camera, T, border_px=40)
+    centre = np.linalg.norm(uv - [960, 540], axis=1) < 350            # squares >= 40 px there
+    uv = uv[centre]
+    with_marks = refine(render_view(layout, sim_camera, T, supersample=8), uv)
+    without = refine(render_view(layout, sim_camera, T, supersample=8, marks=False), uv)
+    shift = np.linalg.norm(with_marks - without, axis=1)
+    assert len(uv) > 100
+    assert np.sqrt(np.mean(shift ** 2)) < 0.01 and shift.max() < 0.03
+
+
+@pytest.mark.parametrize("frac", [0.3, 0.55, 0.9])
+def test_edge_pixels_get_their_area_coverage(layout, frac):
+    """Fronto-parallel, 0.1 mm per pixel: the pixel a vertical edge crosses is the area mix."""
+    cam = CameraModel((200, 100), [[1000.0, 0, 99.5], [0, 1000.0, 49.5], [0, 0, 1]], np.zeros(5))
+    s = layout.square_mm
+    x0 = s + (1 - frac) * 0.1            # edge x = s falls `frac` of the way into pixel u = 99
+    T = look_at([x0, 1.5 * s, -100.0], [x0, 1.5 * s, 0.0])   # square (1, 0) white, (1, 1) black
+    k = 4
+    img = render_view(layout, cam, T, supersample=k, marks=False).astype(float)
+    left, right = WHITE_LEVEL, BLACK_LEVEL
+    assert np.all(img[:, :99] == left) and np.all(img[:, 100:] == right)
+    expect = frac * left + (1 - frac) * right
+    assert np.all(np.abs(img[:, 99] - expect) <= (left - right) / (2 * k * k) + 0.5)

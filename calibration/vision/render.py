@@ -159,11 +159,23 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
     return _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng)
 
 
+def sample_pattern(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """k*k sample offsets (a along u, b along v) in the unit pixel, float32 (k*k,) each.
+
+    The "n-rooks" arrangement of correlated multi-jittered sampling without the jitter: the
+    k x k cells each hold one sample, and all k*k samples have distinct u and distinct v
+    strata, so an edge parallel to a pixel axis is resolved to 1/k^2 px instead of 1/k.
+    """
+    i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+    a = (i + (j + 0.5) / k) / k
+    b = (j + (i + 0.5) / k) / k
+    return a.ravel().astype(np.float32), b.ravel().astype(np.float32)
+
+
 def _area_samples(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
     """Mean level over a k x k grid inside pixels (iy, ix), positions bilinear in the corners."""
-    t = ((np.arange(k) + 0.5) / k).astype(np.float32)
-    a, b = np.meshgrid(t, t)                                    # a along u, b along v
-    a, b = a.ravel()[None, :], b.ravel()[None, :]
+    a, b = sample_pattern(k)
+    a, b = a[None, :], b[None, :]
     ab = a * b
     out = np.empty(iy.size, dtype=np.float32)
     for s in range(0, iy.size, _CHUNK):
