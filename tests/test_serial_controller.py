@@ -220,3 +220,12 @@ def test_checksums():
     del bad["commands"]["last"]
     with pytest.raises(ConfigError, match="t.yaml: commands.last: missing"):
         LineProtocol.from_dict(bad, "t.yaml")
+
+
+def test_a_failed_connect_leaves_nothing_open(server, proto, edv6007):
+    server.sim_stall_next(1)
+    c = make(server, proto, edv6007)
+    with pytest.raises(DriverTimeoutError):
+        c.connect()
+    assert not c.connected and c._port is None
+    c.close()

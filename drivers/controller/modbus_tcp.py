@@ -147,7 +147,11 @@ class ModbusTcpController(RobotController):
 
     def _raw_connect(self, request: dict) -> dict:
         self._open()
-        ack = self._read_fields(self._ack_block)
+        try:
+            ack = self._read_fields(self._ack_block)
+        except BaseException:
+            self._drop_link()
+            raise
         self._seq = self.map.field("ack_seq").decode_int(ack["ack_seq"])
         return {"endpoint": self.endpoint, "device_id": self.device_id, "map": self.map.name}
 

@@ -123,7 +123,11 @@ class SerialController(RobotController):
 
     def _raw_connect(self, request: dict) -> dict:
         self._open()
-        last = self._read_op("last", {})
+        try:
+            last = self._read_op("last", {})
+        except BaseException:
+            self._drop_link()
+            raise
         self._seq = int(last["seq"])
         return {"device": self.device, "baudrate": self.baudrate, "protocol": self.protocol.name}
 
