@@ -413,3 +413,12 @@ def test_record_then_replay_reproduces_moves_polls_and_an_estop(tmp_path, edv600
     assert len(live) == len(again) == 7
     for a, b in zip(live, again):
         assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b
+
+
+def test_a_failed_connect_leaves_nothing_open(server, rmap, edv6007):
+    server.sim_exception_next(ExcCodes.DEVICE_BUSY)
+    c = make_controller(server, rmap, edv6007)
+    with pytest.raises(ProtocolError, match="DEVICE_BUSY"):
+        c.connect()
+    assert not c.connected and c._client is None
+    c.close()
