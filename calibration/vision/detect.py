@@ -53,6 +53,8 @@ class DetectorParams:
     downscale: int = 2               # candidate search on an image this many times smaller
     sigma_px: float = 1.2            # Gaussian smoothing (downscaled px) before the Hessian
     rel_threshold: float = 0.02      # saddle response threshold, fraction of the 99.9th pct
+    wide_max_px: int = 31            # candidates must reach wide_max_ratio of the strongest
+    wide_max_ratio: float = 0.4      # saddle within this window (downscaled px)
     max_step_ratio: float = 1.6      # opposite links of a corner may differ by this factor
     link_angle_tol: float = 30.0     # deg between a link and the expected edge direction
     strength_ratio: float = 0.55     # linked corners' saddle strengths within this ratio
@@ -115,11 +117,20 @@ def saddle_candidates(small: np.ndarray, params: DetectorParams):
     high = float(np.percentile(resp[::4, ::4], 99.9))
     if high <= 0:
         return np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
+    thr = params.rel_threshold * high
+    np.maximum(resp, 0, out=resp)
     dil = cv2.dilate(resp, np.ones((5, 5), np.uint8))
-    mask = (resp >= dil) & (resp > params.rel_threshold * high)
-    mask[:3, :] = mask[-3:, :] = False
-    mask[:, :3] = mask[:, -3:] = False
-    ys, xs = np.nonzero(mask)
+    # the L-shaped ends of a mark's diameter answer at a third of a nearby X-corner or less:
+    # a wide local maximum removes most of them before any neighbour search
+    wide = cv2.dilate(dil, np.ones((params.wide_max_px, params.wide_max_px), np.uint8))
+    mask = cv2.compare(resp, dil, cv2.CMP_GE) & cv2.compare(resp, thr, cv2.CMP_GT) \
+        & cv2.compare(resp, wide * params.wide_max_ratio, cv2.CMP_GE)
+    mask[:3, :] = mask[-3:, :] = 0
+    mask[:, :3] = mask[:, -3:] = 0
+    nz = cv2.findNonZero(mask)
+    if nz is None:
+        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
+    xs, ys = nz.reshape(-1, 2).T
     r = resp
     # Parabolic sub-pixel peak position: better predictions for the grid growing.
     c = r[ys, xs]
@@ -540,6 +551,23 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
     return int(uo[best][0]), int(uo[best][1])
 
 
+def _near_centre(pts, angle, strength, c_small, params: DetectorParams) -> np.ndarray | None:
+    """Indices of the candidates within reach of ``params.max_radius`` squares of the centre,
+    judged from the square size of a probe grid there; None when the probe finds no grid."""
+    d = np.linalg.norm(pts - c_small, axis=1)
+    probe = np.argsort(d)[:min(len(pts), 400)]
+    sub_links = link_candidates(pts[probe], angle[probe], strength[probe], cKDTree(pts[probe]), params)
+    full = (sub_links >= 0).sum(1) == 4
+    if full.sum() < 4:
+        return None
+    nodes = np.flatnonzero(full)
+    nodes = nodes[np.argsort(d[probe][nodes])[:8]]
+    lens = np.linalg.norm(pts[probe][sub_links[nodes]] - pts[probe][nodes][:, None], axis=2)
+    step = float(np.max(lens))
+    radius = d[probe][nodes[0]] + (params.max_radius + 2) * step * 2.0
+    return np.flatnonzero(d <= radius)
+
+
 # --------------------------------------------------------------------------------------
 # the detector
 
@@ -567,14 +595,21 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
     diag["candidates"] = int(len(pts))
     if len(pts) < params.min_corners:
         return _fail("no checkerboard corners found", diag)
+    cu, cv = centre if centre is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
+    c_small = np.array([(cu - (f - 1) / 2.0) / f, (cv - (f - 1) / 2.0) / f])
+    if params.max_radius:
+        # Only the squares near the centre are wanted: probe the local square size there
+        # and link only the candidates within reach (speed; the far field is never read).
+        keep = _near_centre(pts, angle, strength, c_small, params)
+        if keep is not None:
+            pts, angle, strength = pts[keep], angle[keep], strength[keep]
+            diag["candidates_used"] = int(len(pts))
     tree = cKDTree(pts)
     links = link_candidates(pts, angle, strength, tree, params)
     full_nodes = np.flatnonzero((links >= 0).sum(1) == 4)
     diag["linked"] = int(len(full_nodes))
     if len(full_nodes) < 4:
         return _fail("no checkerboard grid found", diag)
-    cu, cv = centre if centre is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
-    c_small = np.array([(cu - (f - 1) / 2.0) / f, (cv - (f - 1) / 2.0) / f])
     near = full_nodes[np.argsort(np.linalg.norm(pts[full_nodes] - c_small, axis=1))[:5]]
     grid = None
     for seed in near:

@@ -141,7 +141,11 @@ def solve_pose(points_board: np.ndarray, pixels: np.ndarray, camera_matrix: np.n
                             "no PnP solution has the board in front of the camera")
     front.sort(key=lambda c: c[1])
     best = front[0]
-    ratio = front[1][1] / max(best[1], 1e-12) if len(front) > 1 else float("inf")
+    # The two IPPE solutions are mirror images about the viewing direction. When refinement
+    # pulls the runner-up onto the winner they are one pose and the view is unambiguous.
+    distinct = [c for c in front[1:]
+                if np.degrees(np.arccos(np.clip((np.trace(c[2].T @ best[2]) - 1) / 2, -1, 1))) > 0.05]
+    ratio = distinct[0][1] / max(best[1], 1e-12) if distinct else float("inf")
     T_cam_board = np.eye(4)
     T_cam_board[:3, :3], T_cam_board[:3, 3] = best[2], best[3]
     T = np.linalg.inv(T_cam_board)
