@@ -281,3 +281,30 @@ def test_resume_appends_and_each_run_replays(small_cell, tmp_path):
     rcam.capture(step="check")
     _same(second, routine(rcam, rctrl, poses=POSES_DEG[2:]))
     assert replayer.at_end
+
+
+def test_modbus_cell_record_then_replay_is_identical(small_cell, tmp_path):
+    """The simulated cell as `armcal run` drives it: the modbus_tcp backend over a real
+    loopback server, the simulated camera; then the replay, with no server at all."""
+    from armcal.drivers.sim.controller import start_sim_controller
+
+    cell, source, layout = small_cell
+    rec = SessionRecorder.create(tmp_path / "s", cell, cell_path=source, fsync="motion")
+    with start_sim_controller(cell, source, layout=layout, port=0) as sim:
+        live_cell = sim.controller_cell(cell)
+        cam = open_camera(live_cell, source, world=sim.world, recorder=rec)
+        ctrl = open_controller(live_cell, source, recorder=rec, connect=False)
+        try:
+            live = routine(cam, ctrl, recorder=rec)
+        finally:
+            ctrl.close()
+            cam.close()
+    rec.close()
+    assert ctrl.backend == "modbus_tcp"
+    reader = SessionReader(tmp_path / "s")
+    recorded_cell, recorded_source = reader.materialise_cell(tmp_path / "offline")
+    replayer = SessionReplayer(reader)
+    rcam = open_camera(recorded_cell, recorded_source, replayer=replayer)
+    rctrl = open_controller(recorded_cell, recorded_source, replayer=replayer, connect=False)
+    _same(live, routine(rcam, rctrl))
+    assert replayer.at_end
