@@ -9,7 +9,8 @@ and error seed: synthetic measurements from a random true geometry, then identif
 and the error of the predicted end points against the TRUE noise-free ones on fresh
 configurations inside the sampled sphere (r <= 75 mm) and on a sphere of twice its radius.
 Nominal = the uncorrected model with the best frame origin. Figures in mm (RMS over points),
-mean over seeds; "worse" counts runs that ended worse than nominal inside the sphere.
+mean over the seeds where the method returned a model; "failed" counts runs where it raised
+(diverged), "worse" runs that ended worse than nominal inside the sphere.
 
     .venv/bin/python benchmarks/identification_alternatives.py [--seeds 10]
 """
@@ -25,7 +26,7 @@ from armcal.calibration.errors import ArmcalError
 from armcal.calibration.identification import identify
 from armcal.calibration.kinematics import fk
 from armcal.calibration.synthetic import (centre_pose, design_joints, measure_end_points,
-                                          random_error_set, sphere_design, sphere_points)
+                                          random_error_set, sphere_design)
 from armcal.cell_config import load_robot
 
 VARIANTS = {"lm-abs": dict(method="lm", residual="absolute"),
@@ -52,7 +53,7 @@ def main() -> None:
     robot = load_robot("robots/edv6007.yaml")
     Tc = centre_pose()
     print(f"{'design':<7} {'noise':>5} {'variant':<9} {'in-sphere':>9} {'2x radius':>9} "
-          f"{'worse':>5} {'time s':>7}")
+          f"{'worse':>5} {'failed':>6} {'time s':>7}")
     for orientation in ("fixed", "varied"):
         q_in = test_configs(robot, Tc, 75.0, orientation, 200, 99)
         q_out = sphere_design(Tc, 150.0, 200, orientation, np.random.default_rng(98))
@@ -84,9 +85,12 @@ def main() -> None:
             nominal_in = np.array([a[0] for a in acc["nominal"]])
             for name, rows in acc.items():
                 a = np.array(rows)
-                worse = int(np.sum(a[:, 0] > nominal_in)) if name != "nominal" else 0
-                print(f"{orientation:<7} {noise:5.2f} {name:<9} {np.mean(a[:, 0]):9.4f} "
-                      f"{np.mean(a[:, 1]):9.4f} {worse:5d} {np.median(a[:, 2]):7.3f}")
+                ok = np.isfinite(a[:, 0])
+                worse = int(np.sum(a[ok, 0] > nominal_in[ok])) if name != "nominal" else 0
+                mean_in = f"{np.mean(a[ok, 0]):9.4f}" if ok.any() else f"{'-':>9}"
+                mean_out = f"{np.mean(a[ok, 1]):9.4f}" if ok.any() else f"{'-':>9}"
+                print(f"{orientation:<7} {noise:5.2f} {name:<9} {mean_in} {mean_out} {worse:5d} "
+                      f"{int(np.sum(~ok)):6d} {np.median(a[:, 2]):7.3f}", flush=True)
 
 
 if __name__ == "__main__":

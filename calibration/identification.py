@@ -371,15 +371,16 @@ def _solve_gn(problem: _Problem, x0: np.ndarray, max_iter: int = 50):
     for it in range(1, max_iter + 1):
         r = problem.residual(x)
         J = problem.jacobian(x)
-        dx = -np.linalg.pinv(J) @ r
+        # MATLAB's default pinv tolerance (max(m, n) * eps * sigma_max), as the paper would use
+        dx = -np.linalg.pinv(J, rcond=max(J.shape) * np.finfo(float).eps) @ r
         x = x + dx
         cost = float(np.sum(problem.residual(x) ** 2))
         if not np.isfinite(cost) or cost > 1e6 * max(cost0, 1e-12) + 1e6:
             raise IdentificationError(f"Gauss-Newton diverged at iteration {it} "
                                       f"(sum of squares {cost:.3g} mm^2)")
         if np.max(np.abs(dx)) < 1e-12:
-            break
-    return x, it
+            return x, it, True
+    return x, it, False
 
 
 def _split_holdout(n: int, centre: int, holdout: float, seed: int,
@@ -485,9 +486,13 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
 
     regularisation: dict = {"kind": "none"}
     lam_history: list[float] = []
+    lm_converged = False
     if method == "gn":
-        x, iterations = _solve_gn(full, x_init)
-        problem, nfev, status, message = full, iterations, 1, "Gauss-Newton (pseudo-inverse)"
+        x, iterations, gn_converged = _solve_gn(full, x_init)
+        problem, nfev = full, iterations
+        status = 1 if gn_converged else 0
+        message = "Gauss-Newton (pseudo-inverse)" + ("" if gn_converged else
+                                                     ": iteration limit, step not settled")
     else:
         # Solve on the determined set, then re-analyse at the solution: a parameter that is
         # blind at nominal (theta6 while a6 = 0) can be determined at the identified geometry.
@@ -508,6 +513,7 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
                     _ridge_cost(problem, x, w[:len(free)], lam):
                 x = res.x
             status, message = int(res.status), str(res.message)
+            lm_converged = status > 0
             if status < 0:
                 raise IdentificationError(f"Levenberg-Marquardt failed: {message}")
             x_kin, _, _ = problem.split(x)
@@ -570,7 +576,8 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
 
     solver = {"method": method, "residual": residual, "frame_rotation": frame_rotation,
               "iterations": int(iterations), "function_evaluations": int(nfev),
-              "status": int(status), "message": message, "converged": bool(status > 0),
+              "status": int(status), "message": message,
+              "converged": bool(status > 0 if method == "gn" else lm_converged),
               "time_s": float(time.perf_counter() - t_start), "length_scale_mm": L,
               "rank_tol": 1e-8}
     return IdentificationResult(
