@@ -291,11 +291,11 @@ def _sweep_joint(q: np.ndarray, joint: int, what: str, tol_deg: float) -> np.nda
 
 
 def _solve(robot: RobotModel, q6: np.ndarray, p6: np.ndarray, R6: np.ndarray,
-           q5: np.ndarray, p5: np.ndarray, masks=(None, None)):
+           q5: np.ndarray, p5: np.ndarray, masks=(None, None), axis6=None, axis5=None):
     """Core computation; separate so the covariance can differentiate through it (with the
-    inlier masks held fixed)."""
-    axis6 = fit_rotation_axis(p6, q6, inliers=masks[0])
-    axis5 = fit_rotation_axis(p5, q5, inliers=masks[1])
+    inlier masks held fixed, and an axis fit passed in when its input did not change)."""
+    axis6 = fit_rotation_axis(p6, q6, inliers=masks[0]) if axis6 is None else axis6
+    axis5 = fit_rotation_axis(p5, q5, inliers=masks[1]) if axis5 is None else axis5
     z5, z4 = axis6.direction, axis5.direction
     wrist, _ = common_normal(axis6.point_mm, z5, axis5.point_mm, z4)
     theta6, d6, a6 = robot.params[5, 0], robot.params[5, 1], robot.params[5, 2]
@@ -328,7 +328,7 @@ def single_axis_hand_eye(robot: RobotModel, q_j6: np.ndarray, T_board_cam_j6: np
         T_board_cam_j6: (N6, 4, 4) measured camera poses at those readings.
         q_j5: (N5, 6) joint readings of the joint-5 sweep: only joint 5 differs.
         T_board_cam_j5: (N5, 4, 4) measured camera poses.
-        uncertainty: compute the linearised covariance (about 2(3 N6 + 3 N5 + 3 N6) fits extra).
+        uncertainty: compute the linearised covariance (3 N6 + 3 N5 extra circle fits).
         other_joint_tol_deg: how much the joints that should stand still may differ within a
             sweep (joint readings jitter on a real controller).
 
@@ -394,25 +394,32 @@ def _covariance(robot, q6, p6, R6, q5, p5, sigma_pos, sigma_rot, masks) -> np.nd
     with respect to every camera position (sigma_pos each) and every joint-6-sweep camera
     orientation (small rotation vectors, sigma_rot each), independent noise assumed."""
 
-    def p_cam_end(p6_, R6_, p5_):
-        return _solve(robot, q6, p6_, R6_, q5, p5_, masks)[4].mean(axis=0)
+    fit6 = fit_rotation_axis(p6, q6, inliers=masks[0])
+    fit5 = fit_rotation_axis(p5, q5, inliers=masks[1])
 
-    base = p_cam_end(p6, R6, p5)
+    def p_cam_end(p6_, R6_, p5_, axis6=None, axis5=None):
+        return _solve(robot, q6, p6_, R6_, q5, p5_, masks, axis6, axis5)[4].mean(axis=0)
+
+    base = p_cam_end(p6, R6, p5, fit6, fit5)
     h_pos, h_rot = 1e-4, 1e-6
     cols, sig = [], []
-    for arr_name, arr in (("p6", p6), ("p5", p5)):
-        for i in range(arr.shape[0]):
-            for k in range(3):
-                pert = arr.copy()
-                pert[i, k] += h_pos
-                args = (pert, R6, p5) if arr_name == "p6" else (p6, R6, pert)
-                cols.append((p_cam_end(*args) - base) / h_pos)
-                sig.append(sigma_pos)
-    for i in range(R6.shape[0]):
+    for i in range(len(p6)):                  # joint-6 centres: only the joint-6 fit changes
+        for k in range(3):
+            pert = p6.copy()
+            pert[i, k] += h_pos
+            cols.append((p_cam_end(pert, R6, p5, axis5=fit5) - base) / h_pos)
+            sig.append(sigma_pos)
+    for i in range(len(p5)):
+        for k in range(3):
+            pert = p5.copy()
+            pert[i, k] += h_pos
+            cols.append((p_cam_end(p6, R6, pert, axis6=fit6) - base) / h_pos)
+            sig.append(sigma_pos)
+    for i in range(R6.shape[0]):              # orientations enter no fit
         for k in range(3):
             pert = R6.copy()
             pert[i] = R6[i] @ Rotation.from_rotvec(h_rot * np.eye(3)[k]).as_matrix()
-            cols.append((p_cam_end(p6, pert, p5) - base) / h_rot)
+            cols.append((p_cam_end(p6, pert, p5, fit6, fit5) - base) / h_rot)
             sig.append(sigma_rot)
     J = np.column_stack(cols)
     return (J * np.square(sig)) @ J.T
