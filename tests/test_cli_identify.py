@@ -167,3 +167,26 @@ def test_identify_rejects_bad_holdout(synth_files, tmp_path, capsys):
     rc = identify_cmd.main(["--robot", ROBOT, "--measurements", str(synth_files / "meas.csv"),
                             "--out-robot", str(tmp_path / "c.yaml"), "--holdout", "1.5"])
     assert rc == 2 and "--holdout" in capsys.readouterr().err
+
+
+def test_identify_with_known_3d_rotation(tmp_path, edv6007):
+    """A measurement file written in a tilted frame, identified with that rotation given."""
+    from scipy.spatial.transform import Rotation
+
+    from armcal.calibration.synthetic import (centre_pose, design_joints, measure_end_points,
+                                              random_error_set, sphere_design)
+
+    rng = np.random.default_rng(21)
+    truth = random_error_set(edv6007, rng)
+    q = design_joints(edv6007, sphere_design(centre_pose(), 75.0, 40, "varied", rng))
+    rvec = np.array([0.01, -0.02, 0.5])
+    m = measure_end_points(truth, q, rng, 0.0, Rotation.from_rotvec(rvec).as_matrix())
+    _write(tmp_path / "m.csv", [["q1", "q2", "q3", "q4", "q5", "q6", "x", "y", "z"]]
+           + [[repr(float(v)) for v in (*np.rad2deg(q[k]), *m[k])] for k in range(len(q))])
+    rep = tmp_path / "r.yaml"
+    args = ["--robot", ROBOT, "--measurements", str(tmp_path / "m.csv"), "--out-robot",
+            str(tmp_path / "c.yaml"), "--report", str(rep)]
+    assert identify_cmd.main(args + ["--known-rotation-rvec", *map(str, rvec)]) == 0
+    assert yaml.safe_load(rep.read_text())["statistics_mm"]["after"]["fit"]["max"] < 1e-5
+    assert identify_cmd.main(args) == 0          # ignoring the tilt leaves a visible misfit
+    assert yaml.safe_load(rep.read_text())["statistics_mm"]["after"]["fit"]["max"] > 1e-2

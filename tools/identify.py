@@ -2,7 +2,8 @@
 
     armcal identify --robot ROBOT.yaml --measurements MEAS.csv --out-robot CORRECTED.yaml
                     [--report REPORT.yaml] [--method lm|gn] [--frame-rotation none|z|full]
-                    [--residual absolute|displacement] [--known-rotation-z-deg DEG]
+                    [--residual absolute|displacement]
+                    [--known-rotation-z-deg DEG | --known-rotation-rvec RX RY RZ]
                     [--holdout F] [--seed N] [--no-regularise]
 
 MEAS.csv: q1..q6 (degrees), x, y, z (mm, measured end point; axes parallel to the base
@@ -36,6 +37,10 @@ def _parser():
     p.add_argument("--known-rotation-z-deg", type=float, default=0.0, metavar="DEG",
                    help="known rotation of the measurement axes about base Z (R_meas_base = "
                         "RotZ(DEG)); default 0")
+    p.add_argument("--known-rotation-rvec", type=float, nargs=3, metavar=("RX", "RY", "RZ"),
+                   help="known 3-D rotation of the measurement axes: R_meas_base as a rotation "
+                        "vector in radians (as rx,ry,rz of armcal fk); excludes "
+                        "--known-rotation-z-deg")
     p.add_argument("--holdout", type=float, default=0.0, metavar="F",
                    help="fraction of points (never the centre) kept out of the fit for "
                         "validation, 0 <= F < 1; default 0")
@@ -88,8 +93,18 @@ def _run(args) -> int:
     if bad.size:
         raise InputDataError(f"{args.measurements}: row {bad[0] + 1} (line {bad[0] + 2}): joint "
                              f"readings outside the limits of {robot.name}")
-    c, s = np.cos(np.deg2rad(args.known_rotation_z_deg)), np.sin(np.deg2rad(args.known_rotation_z_deg))
-    R_known = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    if args.known_rotation_rvec is not None:
+        from scipy.spatial.transform import Rotation
+
+        if args.known_rotation_z_deg != 0.0:
+            raise InputDataError("give either --known-rotation-z-deg or --known-rotation-rvec")
+        if not np.all(np.isfinite(args.known_rotation_rvec)):
+            raise InputDataError("--known-rotation-rvec: expected three finite numbers")
+        R_known = Rotation.from_rotvec(args.known_rotation_rvec).as_matrix()
+    else:
+        a = np.deg2rad(args.known_rotation_z_deg)
+        R_known = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0],
+                            [0.0, 0.0, 1.0]])
     try:
         res = identify(robot, q, m, centre=centre, method=args.method, residual=args.residual,
                        frame_rotation=args.frame_rotation, R_meas_base=R_known,
@@ -117,6 +132,8 @@ def _run(args) -> int:
             "input": {"points": int(len(q)), "centre_row": int(centre + 1),
                       "holdout_fraction": float(args.holdout), "seed": int(args.seed),
                       "known_rotation_z_deg": float(args.known_rotation_z_deg),
+                      "known_rotation_rvec": None if args.known_rotation_rvec is None else
+                      [float(v) for v in args.known_rotation_rvec],
                       "regularise": not args.no_regularise},
             **res.to_report(),
         }
