@@ -80,7 +80,13 @@ def test_capture_records_each_delivered_frame_once():
     assert [m["step"] for m, _ in rec.frames] == ["a", "b"]
     assert rec.frames[0][0]["discarded"] == 2 and f.image[0, 0] == 3
     assert g.timestamp_source == "host" and g.image[0, 0] == 4
+    assert g.gray() is g.image
     assert rec.frames[0][0]["settings"]["pixel_format"] == "GREY"
+
+
+def test_fps_null_is_left_alone():
+    f = Fields({"settings": {"fps": None}}, "c.yaml").sub("settings")
+    assert CameraSettings.from_fields(f).fps is None
 
 
 def test_open_close_idempotent_and_capture_needs_open():

@@ -198,6 +198,19 @@ def test_every_setting_is_verified(fake, device, change, message):
         V4L2Camera(str(device), MANUAL).open()
 
 
+def test_fps_none_is_neither_set_nor_verified(fake, device):
+    opened, options = fake
+    options["rates"] = (7.5,)
+    with V4L2Camera(str(device), CameraSettings(fps=None, exposure=None)) as cam:
+        assert P.CAP_PROP_FPS not in dict(opened[0].calls) and cam.settings_in_force.fps is None
+        frame_bgr = np.zeros((4, 4, 3), np.uint8)
+        frame_bgr[..., 2] = 255
+        from armcal.drivers.camera.base import Frame
+
+        f = Frame(frame_bgr, 0.0, 0, cam.settings_in_force)
+        assert f.gray().shape == (4, 4) and f.gray()[0, 0] == 76  # OpenCV's BT.601 weight of red
+
+
 def test_missing_device_is_connection_lost(fake, tmp_path):
     with pytest.raises(ConnectionLostError, match="no such device"):
         V4L2Camera(str(tmp_path / "nope"), MANUAL).open()

@@ -51,7 +51,8 @@ class CameraSettings:
     pixel_format:   the V4L2 fourcc on the wire, 4 characters ("MJPG", "YUYV", "BGR3").
     accept_pixel_formats: formats that may stand in for ``pixel_format`` if the device silently
                     runs one of them instead (empty: refuse anything but ``pixel_format``).
-    fps:            frames per second.
+    fps:            frames per second, or None to leave the device's rate (not verified; for
+                    drivers that cannot report it).
     exposure:       "auto", or manual exposure in the device's exposure_time_absolute units
                     (100 us on UVC), or None to leave the device as it is (not verified).
     focus:          "auto", or manual focus_absolute in device units, or None (leave as is).
@@ -62,7 +63,7 @@ class CameraSettings:
     height: int = 1080
     pixel_format: str = "MJPG"
     accept_pixel_formats: tuple[str, ...] = ()
-    fps: float = 30.0
+    fps: float | None = 30.0
     exposure: str | float | None = AUTO
     focus: str | float | None = None
     gain: float | None = None
@@ -72,7 +73,8 @@ class CameraSettings:
         set_ = object.__setattr__
         set_(self, "width", int(self.width))
         set_(self, "height", int(self.height))
-        set_(self, "fps", float(self.fps))
+        if self.fps is not None:
+            set_(self, "fps", float(self.fps))
         set_(self, "accept_pixel_formats", tuple(self.accept_pixel_formats))
         for name in ("exposure", "focus", "gain"):
             value = getattr(self, name)
@@ -95,7 +97,7 @@ class CameraSettings:
             height=f.integer("height", 1080, min=1),
             pixel_format=fmt,
             accept_pixel_formats=tuple(accept),
-            fps=f.number("fps", 30.0, min=0.1),
+            fps=None if f.raw("fps", 30.0) is None else f.number("fps", 30.0, min=0.1),
             exposure=_auto_or_number(f, "exposure", AUTO),
             focus=_auto_or_number(f, "focus", None),
             gain=None if f.raw("gain", None) is None else f.number("gain", min=0),
@@ -156,6 +158,14 @@ class Frame:
     timestamp_source: str = "host"
     discarded: int = 0
     step: str | None = None
+
+    def gray(self) -> np.ndarray:
+        """The image as (h, w) uint8 gray (converted from BGR when needed), for the detector."""
+        if self.image.ndim == 2:
+            return self.image
+        import cv2
+
+        return cv2.cvtColor(self.image, cv2.COLOR_BGR2GRAY)
 
     def metadata(self) -> dict[str, Any]:
         """JSON-able metadata (everything but the pixels), as the session recorder stores it."""

@@ -129,7 +129,8 @@ class V4L2Camera(Camera):
         self._set(cap, "pixel_format", cv2.CAP_PROP_FOURCC, fourcc_code(s.pixel_format))
         self._set(cap, "width", cv2.CAP_PROP_FRAME_WIDTH, s.width)
         self._set(cap, "height", cv2.CAP_PROP_FRAME_HEIGHT, s.height)
-        self._set(cap, "fps", cv2.CAP_PROP_FPS, s.fps)
+        if s.fps is not None:
+            self._set(cap, "fps", cv2.CAP_PROP_FPS, s.fps)
         if s.exposure == AUTO:
             self._set(cap, "exposure", cv2.CAP_PROP_AUTO_EXPOSURE, AUTO_EXPOSURE_AUTO)
         elif s.exposure is not None:
@@ -166,10 +167,11 @@ class V4L2Camera(Camera):
             if int(round(value)) != getattr(s, name):
                 raise self._mismatch(name, getattr(s, name), value)
             got[name] = int(round(value))
-        fps = cap.get(cv2.CAP_PROP_FPS)
-        if not (fps > 0 and math.isclose(fps, s.fps, rel_tol=FPS_RELATIVE_TOLERANCE)):
-            raise self._mismatch("fps", s.fps, fps)
-        got["fps"] = float(fps)
+        if s.fps is not None:
+            fps = cap.get(cv2.CAP_PROP_FPS)
+            if not (fps > 0 and math.isclose(fps, s.fps, rel_tol=FPS_RELATIVE_TOLERANCE)):
+                raise self._mismatch("fps", s.fps, fps)
+            got["fps"] = float(fps)
         if s.exposure == AUTO:
             self._expect(cap, "exposure (auto mode)", cv2.CAP_PROP_AUTO_EXPOSURE, AUTO_EXPOSURE_AUTO)
         elif s.exposure is not None:
