@@ -283,6 +283,21 @@ def test_streaming_error_reopens_the_device(fake, device):
     assert cam.reconnect_count == 1
 
 
+def test_device_that_comes_back_with_other_settings_is_refused(fake, device):
+    opened, options = fake
+    with V4L2Camera(str(device), MANUAL, reconnect_delay_s=0.0) as cam:
+        opened[0].queue.append(("gone",))
+
+        def replug_other(seconds):
+            device.write_bytes(b"")
+            options["formats"] = ("YUYV",)  # another camera on the same by-id name, say
+
+        cam._sleep = replug_other
+        with pytest.raises(SettingsMismatch, match="pixel_format"):
+            cam.capture()
+        assert not cam.is_open
+
+
 def test_device_that_does_not_come_back(fake, device):
     opened, _ = fake
     cam = V4L2Camera(str(device), MANUAL, reconnect_attempts=2, reconnect_delay_s=0.0).open()

@@ -348,6 +348,10 @@ class Camera(ABC):
                 last = exc
                 log.warning("%s: reconnect attempt %d/%d failed: %s", self.name, attempt,
                             self.reconnect_attempts, exc)
+            except BaseException:
+                # back, but wrong (e.g. SettingsMismatch after re-plugging another camera)
+                self._is_open = False
+                raise
         self._is_open = False
         raise ConnectionLostError(
             f"{self.name}: device lost and not back after {self.reconnect_attempts} attempts: {last}") from cause
