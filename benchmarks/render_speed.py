@@ -1,0 +1,68 @@
+"""Renderer speed at 1920x1080 on one core, and the board generation time.
+
+    .venv/bin/python benchmarks/render_speed.py
+
+Renders the default board through the shipped sim camera at 200-500 mm with the cell's image
+effects (blur 0.6 px, noise 2, vignetting 0.15) and without, supersample 4. Reports the best
+and median of several frames in wall time and process CPU time (CPU time is the figure to
+compare on a shared machine). The first frame of a camera also builds its ray table, timed
+separately.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from armcal.calibration.vision import render  # noqa: E402
+from armcal.calibration.vision.board import BoardSpec, build_layout  # noqa: E402
+from armcal.calibration.vision.camera_model import CameraModel  # noqa: E402
+from armcal.cell_config import ROOT, load_yaml  # noqa: E402
+
+FRAMES = 7
+
+
+def main() -> None:
+    cv2.setNumThreads(1)
+    t0 = time.perf_counter()
+    layout = build_layout(BoardSpec.from_dict(load_yaml(ROOT / "boards/default.yaml"), "default.yaml"))
+    t_layout = time.perf_counter() - t0
+    camera = CameraModel.from_dict(load_yaml(ROOT / "cameras/sim-1080p-120.yaml"), "sim-1080p-120.yaml")
+    t0 = time.process_time()
+    render.pixel_corner_rays(camera)
+    t_rays = time.process_time() - t0
+    print(f"conditions: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
+          f"numpy {np.__version__}, opencv {cv2.__version__} (1 thread), load {os.getloadavg()[0]:.1f}")
+    print(f"default board layout + proof: {t_layout * 1e3:.0f} ms; ray table per camera: {t_rays:.2f} s CPU")
+    print(f"{'distance':>9} {'effects':>8} {'wall best':>10} {'wall med':>9} {'cpu best':>9} {'cpu med':>8}  mixed px")
+    rng = np.random.default_rng(0)
+    centre = np.array([layout.size_mm[0] / 2, layout.size_mm[1] / 2, 0.0])
+    for distance in (200, 300, 400, 500):
+        T = render.look_at(centre + [30.0, -20.0, -distance], centre)
+        for effects in (False, True):
+            opts = dict(blur_px=0.6, noise_sigma=2.0, vignetting=0.15, rng=rng) if effects else {}
+            wall, cpu = [], []
+            for _ in range(FRAMES):
+                w0, c0 = time.perf_counter(), time.process_time()
+                render.render_view(layout, camera, T, **opts)
+                wall.append(time.perf_counter() - w0)
+                cpu.append(time.process_time() - c0)
+            X, Y = render._board_points(render.pixel_corner_rays(camera), T)
+            lv = render._levels(layout, X, Y, True)
+            mixed = int(((lv[:-1, :-1] != lv[:-1, 1:]) | (lv[:-1, :-1] != lv[1:, :-1])
+                         | (lv[:-1, :-1] != lv[1:, 1:])).sum())
+            print(f"{distance:>7} mm {'yes' if effects else 'no':>8} {min(wall) * 1e3:>8.0f} ms "
+                  f"{np.median(wall) * 1e3:>6.0f} ms {min(cpu) * 1e3:>6.0f} ms {np.median(cpu) * 1e3:>5.0f} ms"
+                  f"  {mixed}")
+
+
+if __name__ == "__main__":
+    main()
