@@ -38,6 +38,7 @@ Synopsis::
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 
@@ -83,6 +84,12 @@ class _Problem:
         self.angle_slots = _ANGLE_SLOTS[frame_rotation]
         self.n_t = 3 if residual == "absolute" else 0
         self.others = np.array([k for k in range(len(q)) if k != centre], dtype=int)
+
+    def with_free(self, free: np.ndarray) -> "_Problem":
+        """The same data and frame model with another set of free kinematic parameters."""
+        other = copy.copy(self)
+        other.free = np.asarray(free, dtype=int)
+        return other
 
     @property
     def n_nuisance(self) -> int:
@@ -337,10 +344,7 @@ def _solve_lm(problem: _Problem, x0: np.ndarray, w: np.ndarray, lam: float, max_
     w_free = w[:F]
     if np.isinf(lam):
         # Nominal kinematics: only the nuisance parameters move.
-        sub = problem.__class__.__new__(problem.__class__)
-        sub.__dict__.update(problem.__dict__)
-        sub.free = np.zeros(0, dtype=int)
-        res = _solve_lm(sub, x0[F:], w[F:], 0.0, max_nfev)
+        res = _solve_lm(problem.with_free(np.zeros(0, dtype=int)), x0[F:], w[F:], 0.0, max_nfev)
         res.x = np.concatenate([x_nom_free, res.x])
         return res
 
@@ -500,7 +504,7 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
         x_kin, x_nui = full.x_nom.copy(), x_init[P:]
         nfev, rounds = 0, 0
         for rounds in range(1, 4):
-            problem = _Problem(robot, qf, mf, c_fit, residual, frame_rotation, R_known, free)
+            problem = full.with_free(free)
             w = np.concatenate([scale[free], np.full(len(problem.angle_slots), L),
                                 np.ones(problem.n_t)])
             x = np.concatenate([x_kin[free], x_nui])
@@ -558,7 +562,7 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
         cov = sigma2 * Minv @ AtA @ Minv
         se = np.sqrt(np.maximum(np.diag(cov)[:len(problem.free)], 0.0)) / scale[problem.free]
         std_error[problem.free] = se
-        sigma = float(np.sqrt(sigma2 / 1.0))
+        sigma = float(np.sqrt(sigma2))
     else:
         sigma = float(np.sqrt(r @ r / max(len(r) - problem.n_nuisance, 1)))
     for name in ana.held:
