@@ -124,9 +124,24 @@ def test_factory_builds_a_closed_v4l2_camera_from_the_cell():
     from armcal.drivers.camera.v4l2 import V4L2Camera
 
     cell, source = _sim_cell()
+    cell["camera"].pop("simulated_model", None)  # a simulated-only key: v4l2 refuses it
     cell["camera"].update(backend="v4l2", device="/dev/v4l/by-id/usb-cam-video-index0", stale_frames=4,
                           capture_timeout_s=1.5)
     cam = open_camera(cell, source, open=False)
     assert isinstance(cam, V4L2Camera) and not cam.is_open
     assert cam.device == "/dev/v4l/by-id/usb-cam-video-index0"
     assert (cam.stale_frames, cam.capture_timeout_s, cam.settings.width) == (4, 1.5, 1920)
+
+
+@pytest.mark.parametrize("name", ["cells/sim-edv6007.yaml", "cells/example-real-modbus.yaml",
+                                  "cells/example-serial.yaml"])
+def test_shipped_cells_camera_sections_parse(name):
+    from armcal.drivers.camera.base import Camera as Base
+
+    cell, source = load_cell(name)
+    f = Fields(cell, source).sub("camera")
+    cls = {"v4l2": __import__("armcal.drivers.camera.v4l2", fromlist=["V4L2Camera"]).V4L2Camera,
+           "simulated": __import__("armcal.drivers.camera.simulated", fromlist=["x"]).SimulatedCamera}[f.str("backend")]
+    opts = cls.common_options(f)
+    assert isinstance(opts["settings"], CameraSettings) and issubclass(cls, Base)
+    assert (opts["settings"].width, opts["settings"].height) == (1920, 1080)

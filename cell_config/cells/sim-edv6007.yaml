@@ -7,8 +7,11 @@ robot: robots/edv6007.yaml            # the nominal model the solver starts from
 
 camera:
   backend: simulated
-  model: cameras/sim-1080p-120.yaml   # intrinsics; omit to have the routine calibrate them
-  settings: {width: 1920, height: 1080, pixel_format: MJPG, fps: 30, exposure: auto, focus: 0, gain: 0}
+  model: cameras/sim-1080p-120.yaml   # intrinsics given to the solver; omit to have the routine calibrate them
+  simulated_model: cameras/sim-1080p-120.yaml   # the true intrinsics the images are rendered with
+  # A simulated camera accepts any format and rate; exposure/focus/gain have no effect
+  # (simulation.image sets blur, noise, vignetting and exposure). docs/drivers-camera.md
+  settings: {width: 1920, height: 1080, pixel_format: MJPG, fps: 30, exposure: auto, focus: null, gain: null}
   capture_timeout_s: 2.0
   stale_frames: 2
 
