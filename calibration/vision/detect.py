@@ -65,6 +65,7 @@ class DetectorParams:
     refine: str = "saddle"           # sub-pixel method: "saddle" (refine_saddle) or "subpix"
     saddle_fraction: float = 0.08    # smoothing sigma, fraction of the local step ...
     saddle_max_sigma: float = 2.0    # ... at most this (full-resolution px)
+    max_asymmetry: float = 0.2       # corners less point-symmetric than this are dropped
     subpix_fraction: float = 0.2     # cornerSubPix half window, fraction of the local step
     subpix_max_half: int = 12        # ... capped (full-resolution px)
     mark_threshold: float = 0.5      # normalised mark contrast deciding a 1
@@ -318,7 +319,7 @@ def refine_corners(gray: np.ndarray, px: np.ndarray, step_len: np.ndarray,
                                  (int(size), int(size)), (-1, -1), crit).reshape(-1, 2)
             out[sel], ok[sel] = r, np.linalg.norm(r - px[sel], axis=1) < 0.4 * step_len[sel]
         else:
-            r, good = refine_saddle(gray, px[sel], float(size))
+            r, good, _ = refine_saddle(gray, px[sel], float(size), max_asymmetry=params.max_asymmetry)
             out[sel], ok[sel] = r, good
     return out, ok
 
@@ -344,7 +345,8 @@ def _saddle_kernels(sigma: float):
     return hit
 
 
-def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3):
+def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3,
+                  max_asymmetry: float = 0.25):
     """Newton steps to the saddle point of the Gaussian-smoothed (``sigma`` px) image.
 
     An X-junction is point-symmetric about its corner, so the smoothed image has a saddle
@@ -352,8 +354,10 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
     gather of bilinear samples (cv2.remap) times Gaussian-derivative weights per step.
     About twice as accurate as cv2.cornerSubPix on renders (benchmarks/vision_corners.py).
 
-    Returns (N, 2) float64 corners and (N,) bool: converged (last step < 0.05 px, total move
-    < 1.5 px, a true saddle: det H < 0).
+    Returns (N, 2) float64 corners, (N,) bool ok (last step < 0.05 px, total move < 1.5 px,
+    a true saddle: det H < 0, and point-symmetric: ``asymmetry`` < ``max_asymmetry``) and
+    (N,) asymmetry: mean |I(p+o) - I(p-o)| / (2 mean |I - mean I|) over the sample patch,
+    near 0 for a clean corner.
     """
     off, F = _saddle_kernels(sigma)
     p = px.astype(np.float64).copy()
@@ -370,8 +374,15 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
             step = np.stack([-(hyy * gx - hxy * gy) / det, -(hxx * gy - hxy * gx) / det], -1)
         step = np.clip(np.nan_to_num(step), -1.0, 1.0)
         p += step
-    ok = (np.abs(step).max(1) < 0.05) & (np.linalg.norm(p - start, axis=1) < 1.5) & (det < 0)
-    return p, ok
+    # an X-junction is point-symmetric about its corner; an occluder's edge or a wrong
+    # candidate is not (offsets k and M-1-k are mirror images through the centre)
+    pts = (p[:, None, :] + off[None]).astype(np.float32)
+    v = cv2.remap(gray, pts, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+    spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
+    asym = np.abs(v - v[:, ::-1]).mean(1) / np.maximum(2 * spread, 1e-6)
+    ok = ((np.abs(step).max(1) < 0.05) & (np.linalg.norm(p - start, axis=1) < 1.5) & (det < 0)
+          & (asym < max_asymmetry))
+    return p, ok, asym
 
 
 # --------------------------------------------------------------------------------------
@@ -425,8 +436,9 @@ def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, par
     padded = np.pad(nbase, 1, constant_values=np.nan)
     neigh = np.stack([padded[sa + 2, sb + 1], padded[sa, sb + 1], padded[sa + 1, sb + 2],
                       padded[sa + 1, sb]], 1)
+    cnt = (~np.isnan(neigh)).sum(1)
     with np.errstate(all="ignore"):
-        other = np.nanmean(neigh, axis=1)
+        other = np.nansum(neigh, axis=1) / cnt
     # when no neighbour is read, the square's own brightest/darkest half point stands in
     alt = np.where(np.abs(half.max(1) - base) > np.abs(half.min(1) - base), half.max(1), half.min(1))
     other = np.where(np.isnan(other), alt, other)
@@ -639,8 +651,8 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
     for da, db in _DIRS:
         nb = grid_px[ga + 1 + da, gb + 1 + db]
         d.append(np.linalg.norm(nb - px, axis=1))
-    step_len = np.nanmin(np.stack(d, 1), axis=1)
-    step_len = np.where(np.isnan(step_len), np.nanmedian(step_len), step_len)
+    step_len = np.nan_to_num(np.stack(d, 1), nan=np.inf).min(1)
+    step_len = np.where(np.isfinite(step_len), step_len, np.median(step_len[np.isfinite(step_len)]))
     px, refined = refine_corners(gray, px, step_len, params)
     diag["not_refined"] = int((~refined).sum())
     px[~refined] = np.nan

@@ -1,0 +1,185 @@
+"""Coded-board detector on rendered views: ids are right, or the detector says it failed.
+
+Every check compares the detected corners with the renderer's ground truth (cv2.projectPoints
+of the true pose): a corner given the wrong id lands a whole square away, so "all corners
+within 0.25 px of their id's true projection" means no wrong id anywhere.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+
+from armcal.calibration.vision.board import board_from_dict
+from armcal.calibration.vision.camera_model import CameraModel
+from armcal.calibration.vision.detect import DetectorParams, detect_board, pack_windows
+from armcal.calibration.vision.render import look_at, render_view
+from armcal.cell_config import ROOT, load_yaml
+
+CENTRE_MM = (570.0, 370.0, 0.0)   # middle of the default 57 x 37 board of 20 mm squares
+
+
+@pytest.fixture(scope="module")
+def layout():
+    return board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"), "default.yaml")
+
+
+@pytest.fixture(scope="module")
+def camera():
+    return CameraModel.from_dict(load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml"), "sim")
+
+
+def view(dist_mm, tilt_deg, azimuth_deg, roll_deg, target=CENTRE_MM):
+    """T_board_cam: camera ``dist_mm`` from ``target``, optical axis tilted ``tilt_deg`` from
+    the board normal towards ``azimuth_deg``, rolled ``roll_deg`` about its axis."""
+    t, a = np.radians(tilt_deg), np.radians(azimuth_deg)
+    c = np.asarray(target) + dist_mm * np.array([np.sin(t) * np.cos(a), np.sin(t) * np.sin(a), -np.cos(t)])
+    T = look_at(c, target)
+    T[:3, :3] = T[:3, :3] @ cv2.Rodrigues(np.array([0.0, 0.0, np.radians(roll_deg)]))[0]
+    return T
+
+
+def id_errors(det, layout, camera, T):
+    """(N,) px distance of each detected corner from the true projection of its id."""
+    pts = np.c_[det.ids[:, 1] * layout.square_mm, det.ids[:, 0] * layout.square_mm, np.zeros(len(det.ids))]
+    return np.linalg.norm(det.pixels - camera.project(T, pts), axis=1)
+
+
+# distance mm, tilt deg, azimuth deg, roll deg: rolls cover the full turn, tilts up to 45
+POSES = [(300, 0, 0, 0), (250, 30, 40, 70), (400, 45, 200, 200), (200, 20, 120, 135),
+         (450, 10, 0, 300), (350, 40, 300, 250), (220, 45, 60, 20), (300, 15, 160, 160)]
+
+
+@pytest.fixture(scope="module")
+def views(layout, camera):
+    out = []
+    for k, p in enumerate(POSES):
+        T = view(*p)
+        img = render_view(layout, camera, T, blur_px=0.6, noise_sigma=2.0, vignetting=0.15,
+                          rng=np.random.default_rng(k))
+        out.append((p, T, img))
+    return out
+
+
+def test_window_codes_match_the_board_table(layout):
+    m, n = layout.window
+    codes = pack_windows(layout.bits, m, n)
+    table = layout.window_table()
+    for (r, c), code in np.ndenumerate(codes):
+        assert table[int(code)] == (r, c)
+
+
+@pytest.mark.parametrize("k", range(len(POSES)))
+def test_decodes_every_pose_and_roll(views, layout, camera, k):
+    pose, T, img = views[k]
+    det = detect_board(img, layout)
+    assert det.ok, (pose, det.reason)
+    err = id_errors(det, layout, camera, T)
+    assert err.max() < 0.25, (pose, err.max())
+    assert np.median(err) < 0.06
+    assert len(det.ids) >= 250
+    assert det.diagnostics["bit_errors"] == []
+    # the corners near the image centre are all there (the centre window needs them)
+    c = camera.principal_point
+    near = np.linalg.norm(det.pixels - c, axis=1) < 150
+    assert near.sum() >= 20
+
+
+def test_blur_noise_and_uneven_light(layout, camera):
+    T = view(300, 25, 30, 45)
+    img = render_view(layout, camera, T, blur_px=1.5, noise_sigma=5.0, vignetting=0.5,
+                      exposure=0.7, rng=np.random.default_rng(7)).astype(np.float32)
+    h, w = img.shape
+    ramp = np.linspace(0.45, 1.0, w, dtype=np.float32)[None, :]     # light from one side
+    img = np.clip(img * ramp, 0, 255).astype(np.uint8)
+    det = detect_board(img, layout)
+    assert det.ok, det.reason
+    assert id_errors(det, layout, camera, T).max() < 0.35
+    assert len(det.ids) > 300
+
+
+def test_partial_occlusion(layout, camera):
+    T = view(280, 20, 250, 110)
+    img = render_view(layout, camera, T, blur_px=0.6, noise_sigma=2.0, rng=np.random.default_rng(3))
+    mask = np.zeros_like(img)
+    cv2.circle(mask, (1060, 470), 130, 255, -1)                 # next to the centre
+    cv2.rectangle(mask, (0, 700), (1919, 820), 255, -1)         # a cable across the view
+    cv2.fillConvexPoly(mask, np.array([[1500, 0], [1919, 0], [1919, 500]]), 255)
+    occluded = img.copy()
+    occluded[mask > 0] = 90
+    det = detect_board(occluded, layout)
+    assert det.ok, det.reason
+    assert id_errors(det, layout, camera, T).max() < 0.25
+    grown = cv2.dilate(mask, np.ones((7, 7), np.uint8))
+    u, v = np.round(det.pixels).astype(int).T
+    assert not np.any(grown[v, u]), "a corner reported under the occluder"
+
+
+def _flipped(layout, cells):
+    bits = layout.bits.copy()
+    for r, c in cells:
+        bits[r, c] ^= 1
+    return dataclasses.replace(layout, bits=bits)
+
+
+def test_one_flipped_bit_is_reported_not_followed(layout, camera):
+    """The print has a wrong bit near the centre: position still right, the bit reported."""
+    T = view(300, 10, 0, 30)
+    img = render_view(_flipped(layout, [(18, 28)]), camera, T, blur_px=0.6, noise_sigma=2.0,
+                      rng=np.random.default_rng(5))
+    det = detect_board(img, layout)
+    assert det.ok, det.reason
+    assert id_errors(det, layout, camera, T).max() < 0.25
+    assert (18, 28) in det.diagnostics["bit_errors"]
+
+
+@pytest.mark.parametrize("flips", [[(18, 28)], [(18, 28), (17, 25)], [(18, 27), (18, 29), (19, 30)]])
+def test_small_view_with_wrong_bits_never_gives_a_wrong_position(layout, camera, flips):
+    """Only about two windows visible and misread bits: either right or refused."""
+    T = view(300, 0, 0, 0)
+    img = render_view(_flipped(layout, flips), camera, T, noise_sigma=2.0, rng=np.random.default_rng(9))
+    keep = np.zeros_like(img, bool)
+    keep[400:680, 700:1230] = True                    # about 6 x 13 squares around the centre
+    img[~keep] = 128
+    det = detect_board(img, layout)
+    if det.ok:
+        assert id_errors(det, layout, camera, T).max() < 0.25
+        assert set(map(tuple, det.diagnostics["bit_errors"])) <= set(flips)
+    else:
+        assert det.reason.startswith("board not decoded")
+
+
+def test_mirror_image_is_refused(views, layout):
+    """A mirrored board (wrong handedness) must not decode to some position."""
+    _, _, img = views[1]
+    det = detect_board(np.ascontiguousarray(img[:, ::-1]), layout)
+    assert not det.ok
+    assert det.ids.shape == (0, 2)
+
+
+@pytest.mark.parametrize("fill", ["black", "white", "noise"])
+def test_blank_images(layout, fill):
+    rng = np.random.default_rng(0)
+    img = {"black": np.zeros((1080, 1920), np.uint8), "white": np.full((1080, 1920), 255, np.uint8),
+           "noise": rng.integers(0, 256, (1080, 1920)).astype(np.uint8)}[fill]
+    det = detect_board(img, layout)
+    assert not det.ok
+    assert det.reason
+
+
+def test_not_a_gray_image(layout):
+    det = detect_board(np.zeros((10, 10, 3), np.uint8), layout)
+    assert not det.ok and "gray" in det.reason
+
+
+def test_centre_crop_reads_only_the_centre(views, layout, camera):
+    """max_radius limits the grid (the centre-window measurement reads no more)."""
+    _, T, img = views[0]
+    full = detect_board(img, layout)
+    near = detect_board(img, layout, DetectorParams(max_radius=8))
+    assert near.ok
+    assert len(near.ids) < len(full.ids) / 3
+    assert id_errors(near, layout, camera, T).max() < 0.25
