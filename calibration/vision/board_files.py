@@ -3,7 +3,7 @@
 Everything is drawn from one list of shapes in page millimetres (:func:`print_items`), so the
 three files agree: page = board + ``margin_mm`` on every side, y down, the board origin at
 (margin_mm, margin_mm). The margin carries two 100 mm rulers (mm ticks, longer every 5 and 10
-mm) along the bottom and left edges of the board, and one line of text saying what the board
+mm, labelled every 10 mm) along the bottom and left edges of the board, and one line of text saying what the board
 is and how to check the print's scale. Writing the files is the caller's job (armcal.tools)::
 
     png = board_png(layout)            # (H, W) uint8, H = round(page_h_mm * px_per_mm)
@@ -87,6 +87,10 @@ def print_items(layout: BoardLayout) -> PrintItems:
     for k in range(length + 1):
         tick = TICK_MM[10 if k % 10 == 0 else 5 if k % 5 == 0 else 1]
         ruler.append((x0 - tick, mg + k - half, tick, TICK_WIDTH_MM))
+        if k % 10 == 0:
+            label = str(k)
+            width = 0.6 * LABEL_MM * len(label)
+            texts.append((x0 - TICK_MM[10] - 0.5 - width, mg + k + 0.35 * LABEL_MM, LABEL_MM, label))
     texts.append((mg, mg - 0.4 * mg, TITLE_MM, title(layout)))
     return PrintItems(layout.page_mm, squares, marks, ruler, texts)
 

@@ -22,6 +22,7 @@ varying with depth (blur is one Gaussian), the print is perfectly flat and matte
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 
 import numpy as np
@@ -37,6 +38,7 @@ _UNDISTORT_EPS_PX = 1e-10
 _CHUNK = 1 << 16
 _CACHE_SIZE = 3
 _ray_cache: "OrderedDict[bytes, tuple[np.ndarray, np.ndarray, float]]" = OrderedDict()
+_ray_cache_lock = threading.Lock()
 
 
 def pixel_corner_rays(camera: CameraModel) -> np.ndarray:
@@ -47,10 +49,11 @@ def pixel_corner_rays(camera: CameraModel) -> np.ndarray:
 
 def _camera_tables(camera: CameraModel) -> tuple[np.ndarray, np.ndarray, float]:
     key = camera.key()
-    hit = _ray_cache.get(key)
-    if hit is not None:
-        _ray_cache.move_to_end(key)
-        return hit
+    with _ray_cache_lock:
+        hit = _ray_cache.get(key)
+        if hit is not None:
+            _ray_cache.move_to_end(key)
+            return hit
     import cv2
 
     w, h = camera.image_size
@@ -66,9 +69,10 @@ def _camera_tables(camera: CameraModel) -> tuple[np.ndarray, np.ndarray, float]:
     r2 = (pu * pu + pv * pv) / (0.25 * (w * w + h * h))
     max_radius = float(np.sqrt((rays ** 2).sum(axis=-1)).max())
     entry = (rays, r2.astype(np.float32), max_radius)
-    _ray_cache[key] = entry
-    while len(_ray_cache) > _CACHE_SIZE:
-        _ray_cache.popitem(last=False)
+    with _ray_cache_lock:
+        _ray_cache[key] = entry
+        while len(_ray_cache) > _CACHE_SIZE:
+            _ray_cache.popitem(last=False)
     return entry
 
 
