@@ -39,7 +39,7 @@ import time
 from pathlib import Path
 from typing import Any, ClassVar
 
-from armcal.calibration.errors import ConfigError, ConnectionLostError, SettingsMismatch
+from armcal.calibration.errors import ConnectionLostError, SettingsMismatch
 from armcal.calibration.fields import Fields
 
 from .base import AUTO, Camera, CameraSettings, RawFrame, with_settings
@@ -241,9 +241,3 @@ def _show(value) -> str:
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return f"{value:g}"
     return repr(value)
-
-
-def check_device_path(device: str, source: str) -> None:
-    """ConfigError for a device path that cannot name a V4L2 node (used by cell validation)."""
-    if not device.startswith("/dev/"):
-        raise ConfigError(f"{source}: camera.device: expected a /dev/video* or /dev/v4l/by-id/* path, got {device!r}")
