@@ -123,25 +123,30 @@ def test_pixel_rays_invert_the_distortion_exactly(sim_camera):
 
 def test_full_size_render_background_and_effects(layout, sim_camera):
     T = look_at([570.0, 370.0, -300.0], [570.0, 370.0, 0.0])
-    img = render_view(layout, sim_camera, T)
-    assert img.shape == (1080, 1920) and img.dtype == np.uint8
-    assert set(np.unique(img[::50, ::50])) <= set(range(256))
+    full = render_view(layout, sim_camera, T)
+    assert full.shape == (1080, 1920) and full.dtype == np.uint8
+    assert {int(BLACK_LEVEL), int(WHITE_LEVEL)} <= set(np.unique(full).tolist())
+    cam = small_camera(sim_camera.dist_coeffs)
+    img = render_view(layout, cam, T)
     away = look_at([570.0, 370.0, -300.0], [570.0, 370.0, -600.0])      # looking away
-    assert np.all(render_view(layout, sim_camera, away) == BACKGROUND_LEVEL)
+    assert np.all(render_view(layout, cam, away) == BACKGROUND_LEVEL)
     behind = look_at([570.0, 370.0, 300.0], [570.0, 370.0, 600.0])      # behind the board, looking away
-    assert np.all(render_view(layout, sim_camera, behind) == BACKGROUND_LEVEL)
-    dark = render_view(layout, sim_camera, T, exposure=0.5).astype(float)
+    assert np.all(render_view(layout, cam, behind) == BACKGROUND_LEVEL)
+    edge_on = look_at([570.0, 370.0, 0.0], [570.0, 900.0, 0.0], up_board=(0.0, 0.0, -1.0))
+    assert np.all(render_view(layout, cam, edge_on) == BACKGROUND_LEVEL)   # in the plane
+    dark = render_view(layout, cam, T, exposure=0.5).astype(float)
     assert np.abs(dark - 0.5 * img).max() <= 1.0
-    vig = render_view(layout, sim_camera, T, vignetting=0.3).astype(float)
-    assert np.abs(vig[540, 960] - img[540, 960]) <= 1 and vig[:40, :40].mean() < 0.8 * img[:40, :40].mean() + 1
-    noisy1 = render_view(layout, sim_camera, T, noise_sigma=3.0, rng=np.random.default_rng(5))
-    noisy2 = render_view(layout, sim_camera, T, noise_sigma=3.0, rng=np.random.default_rng(5))
+    vig = render_view(layout, cam, T, vignetting=0.3).astype(float)
+    assert np.abs(vig[200, 320] - img[200, 320]) <= 1
+    assert vig[:20, :20].mean() == pytest.approx(0.7 * img[:20, :20].mean(), rel=0.05)
+    noisy1 = render_view(layout, cam, T, noise_sigma=3.0, rng=np.random.default_rng(5))
+    noisy2 = render_view(layout, cam, T, noise_sigma=3.0, rng=np.random.default_rng(5))
     assert np.array_equal(noisy1, noisy2)
     diff = noisy1.astype(float) - img
-    flat = (img > 40) & (img < 210)
-    assert 2.5 < diff[~flat].std() < 3.5
-    blurred = render_view(layout, sim_camera, T, blur_px=1.5).astype(float)
-    assert np.abs(np.diff(blurred, axis=1)).max() < np.abs(np.diff(img.astype(float), axis=1)).max()
+    assert 2.85 < diff.std() < 3.15 and abs(diff.mean()) < 0.05       # no clipping at 30..220
+    blurred = render_view(layout, cam, T, blur_px=1.5).astype(float)
+    assert np.abs(np.diff(blurred, axis=1)).max() < 0.6 * np.abs(np.diff(img.astype(float), axis=1)).max()
+    assert blurred.mean() == pytest.approx(img.mean(), abs=1.0)
 
 
 def test_bad_render_arguments_are_refused(layout):
