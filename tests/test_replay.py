@@ -166,6 +166,23 @@ def test_divergent_target_detected(recorded):
     assert isinstance(e.value.seq, int)
 
 
+def test_tolerance_for_last_bit_differences(recorded):
+    cell, source, path, live = recorded
+    poses = copy.deepcopy(POSES_DEG)
+    poses[2][0] += 1e-9  # what another BLAS might make of the routine's arithmetic
+    with pytest.raises(ReplayDivergence):
+        routine(*_replay(cell, source, path)[1:], poses)
+    replayer = SessionReplayer(SessionReader(path), atol=1e-6)
+    cam = open_camera(cell, source, replayer=replayer)
+    ctrl = open_controller(cell, source, replayer=replayer, connect=False)
+    _same(live, routine(cam, ctrl, poses))
+    poses[2][0] += 1e-3
+    replayer = SessionReplayer(SessionReader(path), atol=1e-6)
+    with pytest.raises(ReplayDivergence):
+        routine(open_camera(cell, source, replayer=replayer),
+                open_controller(cell, source, replayer=replayer, connect=False), poses)
+
+
 def test_divergent_capture_step_and_order_detected(recorded):
     cell, source, path, _ = recorded
     _, cam, ctrl = _replay(cell, source, path)

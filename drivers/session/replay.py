@@ -56,9 +56,14 @@ class SessionReplayer:
     """A cursor over the bridge events (controller ops and frames) of a recorded session.
 
     reader: the SessionReader. run: replay only the k-th run (None: all events in order).
+    atol: numbers in requests may differ from the recorded ones by this much (absolute, in
+        the request's units, degrees for joints). 0 (default): bit-identical, as a replay on
+        the recording machine is; a small value lets a session replay where another BLAS or
+        CPU rounds the routine's arithmetic differently in the last bits.
     """
 
-    def __init__(self, reader: SessionReader | str, *, run: int | None = None):
+    def __init__(self, reader: SessionReader | str, *, run: int | None = None, atol: float = 0.0):
+        self.atol = float(atol)
         self.reader = reader if isinstance(reader, SessionReader) else SessionReader(reader)
         events = self.reader.events
         if run is not None:
@@ -95,7 +100,7 @@ class SessionReplayer:
         event = self._take("controller op", asked)
         recorded = {"op": event.get("op"), "request": event.get("request")} if event["kind"] == fmt.CONTROLLER \
             else {"frame": event["meta"].get("step")}
-        if recorded != asked:
+        if not _matches(recorded, asked, self.atol):
             raise _divergence(
                 f"replay of {self.reader.path}: step seq {event['seq']}: the recording has {_show(event)}, "
                 f"the run asks for controller {op} {asked['request']}", seq=event["seq"], expected=recorded, got=asked)
@@ -116,6 +121,21 @@ class SessionReplayer:
     def next_is_status_poll(self) -> bool:
         e = self.peek()
         return e is not None and e["kind"] == fmt.CONTROLLER and e.get("op") == "status"
+
+
+def _matches(recorded: Any, asked: Any, atol: float) -> bool:
+    """Equal, numbers within ``atol`` (bools and ints-vs-floats compared as JSON has them)."""
+    if atol == 0.0:
+        return recorded == asked
+    if isinstance(recorded, dict) and isinstance(asked, dict):
+        return recorded.keys() == asked.keys() and all(_matches(recorded[k], asked[k], atol) for k in recorded)
+    if isinstance(recorded, list) and isinstance(asked, list):
+        return len(recorded) == len(asked) and all(_matches(a, b, atol) for a, b in zip(recorded, asked))
+    numbers = (int, float)
+    if (isinstance(recorded, numbers) and isinstance(asked, numbers)
+            and not isinstance(recorded, bool) and not isinstance(asked, bool)):
+        return abs(recorded - asked) <= atol
+    return recorded == asked
 
 
 def _show(event: dict[str, Any]) -> str:
