@@ -36,3 +36,19 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info
+
+# armcal vs FIGAROH on the same synthetic data (docs/identification-benchmarks.md). FIGAROH and
+# Pinocchio are benchmark-only: they live in their own venv, never in armcal's runtime.
+BENCH_VENV  := .venv-bench
+BENCH_STAMP := $(BENCH_VENV)/.installed
+.PHONY: bench-peers
+
+$(BENCH_STAMP): pyproject.toml
+	$(PYTHON) -m venv $(BENCH_VENV)
+	$(BENCH_VENV)/bin/pip install --quiet --upgrade pip "setuptools>=69"
+	$(BENCH_VENV)/bin/pip install --quiet -e . "figaroh==1.0.2" "pin==4.1.0"
+	$(BENCH_VENV)/bin/python -c "import pinocchio, figaroh.calibration.base_calibration"
+	touch $(BENCH_STAMP)
+
+bench-peers: $(BENCH_STAMP)
+	$(BENCH_VENV)/bin/python benchmarks/figaroh_peer.py
