@@ -1,0 +1,185 @@
+"""A live run of the routine: the session directory, the simulated controller of a simulated
+cell, the devices, and what is recorded when the run ends, is interrupted or fails.
+
+::
+
+    with LiveSession.open("cells/sim-edv6007.yaml", "sessions/s1", progress=Progress()) as live:
+        result, paths = live.run()          # or live.dry_run()
+
+The session's manifest embeds the robot, board and camera files the run used, so
+``armcal replay`` rebuilds exactly the same context on another machine.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from armcal.calibration.errors import ArmcalError, ConfigError, DriverError
+
+from .progress import Progress
+from .runner import CellContext, Routine
+
+log = logging.getLogger("armcal.routine")
+
+INTERRUPTED = "interrupted"
+ABORTED = "aborted"
+COMPLETED = "completed"
+RESULTS_DIR = "results"
+
+
+def embedded_files(cell: dict, source: str) -> dict:
+    """The contents of the files a cell names (robot, board, camera model), for the manifest."""
+    from armcal.cell_config import load_yaml
+    from armcal.drivers.cell import resolve_in_cell
+
+    out = {"robot": load_yaml(resolve_in_cell(cell["robot"], source)),
+           "board": load_yaml(resolve_in_cell(cell["board"], source)),
+           "camera_model": None}
+    model = (cell.get("camera") or {}).get("model")
+    if model:
+        out["camera_model"] = load_yaml(resolve_in_cell(model, source))
+    return out
+
+
+def default_session_dir(cell: dict) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("sessions") / f"{cell.get('name', 'cell')}-{stamp}"
+
+
+class LiveSession:
+    """Owns everything a live run opens; a context manager that closes it all."""
+
+    def __init__(self, ctx: CellContext, session_dir: Path, recorder, prior: list[dict],
+                 progress: Progress):
+        self.ctx = ctx
+        self.session_dir = session_dir
+        self.recorder = recorder
+        self.prior = prior
+        self.progress = progress
+        self.sim = None
+        self.controller = None
+        self.camera = None
+        self.routine: Routine | None = None
+
+    @classmethod
+    def open(cls, cell_name: str, session: str | None, *, resume: bool = False,
+             dry_run: bool = False, progress: Progress | None = None) -> "LiveSession":
+        from armcal.drivers.cell import load_cell
+        from armcal.drivers.session.reader import SessionReader
+        from armcal.drivers.session.recorder import SessionRecorder
+
+        progress = progress or Progress(quiet=True)
+        cell, source = load_cell(cell_name)
+        ctx = CellContext.from_cell(cell, source)
+        session_dir = Path(session) if session else default_session_dir(cell)
+        recorder, prior = None, []
+        if dry_run:
+            pass
+        elif resume:
+            reader = SessionReader(session_dir)
+            if reader.cell != _jsonable(cell):
+                raise ConfigError(f"{source}: differs from the cell this session was recorded with "
+                                  f"({session_dir}/manifest.json): resume with the same cell")
+            prior = reader.events
+            recorder = SessionRecorder.resume(session_dir)
+        else:
+            recorder = SessionRecorder.create(session_dir, cell, cell_path=source,
+                                              extra={"embedded": embedded_files(cell, source)})
+        live = cls(ctx, session_dir, recorder, prior, progress)
+        try:
+            live._open_devices()
+        except BaseException:
+            live.close()
+            raise
+        return live
+
+    def _open_devices(self) -> None:
+        from armcal.drivers.cell import open_camera, open_controller
+
+        cell, source = self.ctx.cell, self.ctx.source
+        world = None
+        if self.ctx.simulated:
+            from armcal.drivers.sim.controller import start_sim_controller
+
+            self.sim = start_sim_controller(cell, source, robot=self.ctx.robot, layout=self.ctx.layout)
+            cell = self.sim.controller_cell(cell)
+            world = self.sim.world
+            self.progress.say(f"simulated controller on {self.sim.modbus.address[0]}:"
+                              f"{self.sim.modbus.address[1]}" if self.sim.modbus else "simulated controller")
+        self.controller = open_controller(cell, source, robot=self.ctx.robot, recorder=self.recorder)
+        self.camera = open_camera(cell, source, world=world, recorder=self.recorder)
+
+    def __enter__(self) -> "LiveSession":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for part in (self.camera, self.controller):
+            if part is not None:
+                try:
+                    part.close()
+                except ArmcalError as exc:
+                    log.warning("closing %s: %s", type(part).__name__, exc)
+        if self.sim is not None:
+            self.sim.close()
+        if self.recorder is not None:
+            self.recorder.close()
+
+    # --- runs ---------------------------------------------------------------------------
+
+    def run(self, confirm=None):
+        """The whole routine; writes the outputs under SESSION/results/. Returns (result, paths)."""
+        from .report import write_outputs
+
+        self.routine = Routine(self.ctx, self.controller, self.camera, recorder=self.recorder,
+                               prior=self.prior, progress=self.progress, confirm=confirm)
+        result = self.routine.run()
+        paths = write_outputs(self.session_dir / RESULTS_DIR, result, timings=self.routine.timings,
+                              title=f"armcal calibration report: {self.ctx.cell.get('name', '')}")
+        self.recorder.record_event(COMPLETED, {"results": str(paths["results"].name)})
+        return result, paths
+
+    def interrupted(self) -> None:
+        """Ctrl-C: stop the arm, record that the run was interrupted (the session stays resumable)."""
+        self._stop_arm()
+        if self.recorder is not None:
+            self.recorder.record_event(INTERRUPTED, {"reason": "KeyboardInterrupt"})
+
+    def aborted(self, error: BaseException) -> None:
+        """A fault, e-stop or other error ended the run: stop the arm if it can, record why."""
+        if isinstance(error, DriverError):
+            self._stop_arm()
+        if self.recorder is not None:
+            self.recorder.record_event(ABORTED, {"error": type(error).__name__, "message": str(error)})
+
+    def _stop_arm(self) -> None:
+        if self.controller is None or not self.controller.connected:
+            return
+        try:
+            self.controller.stop()
+        except ArmcalError as exc:
+            log.error("stopping the arm failed: %s", exc)
+
+    def dry_run(self) -> None:
+        """Plan every step from the current pose and the cell's guesses, print every target."""
+        routine = Routine(self.ctx, self.controller, self.camera, progress=self.progress)
+        for name, plan in routine.plan_all().items():
+            self.progress.say(f"== {name}: {len(plan)} targets"
+                              + (f" ({len(plan.dropped)} dropped at planning)" if plan.dropped else ""))
+            for label, q in zip(plan.labels, plan.q):
+                self.progress.say(f"  {label:<28} q = {np.round(np.rad2deg(q), 3).tolist()} deg")
+            for index, reason in plan.dropped:
+                self.progress.say(f"  (dropped #{index}: {reason})")
+
+
+def _jsonable(obj):
+    from armcal.drivers.session.format import jsonable
+
+    return jsonable(obj)
+

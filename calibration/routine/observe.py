@@ -1,0 +1,167 @@
+"""One measurement pose: move, wait in position, settle, capture, measure, record.
+
+Every completed pose becomes an :class:`Observation`, recorded as a routine event in the
+session (``kind: observation``). A resumed run finds the observations already made and does
+not move there again; replay re-measures them from the recorded frames.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from armcal.calibration.errors import LimitViolation
+
+log = logging.getLogger("armcal.routine")
+
+OBSERVATION = "observation"
+
+
+@dataclass
+class Observation:
+    """What was measured at one pose.
+
+    Attributes:
+        step, label: the routine step ("hand_eye_j6", "sphere", ...) and the pose's label.
+        q_commanded_deg, q_read_deg: (6,) commanded and read-back joints, degrees.
+        ok: the board was decoded and the pose measured.
+        T_board_cam: (4, 4) measured camera pose in the board frame (mm), None if not ok.
+        rms_px, n_corners: reprojection RMS and corners used.
+        reason: why not ok ("" when ok).
+        frame_numbers: the frames captured for it (retries included).
+    """
+
+    step: str
+    label: str
+    q_commanded_deg: np.ndarray
+    q_read_deg: np.ndarray
+    ok: bool
+    T_board_cam: np.ndarray | None
+    rms_px: float
+    n_corners: int
+    reason: str
+    frame_numbers: list[int]
+
+    @property
+    def key(self) -> tuple[str, str]:
+        return self.step, self.label
+
+    @property
+    def q_read_rad(self) -> np.ndarray:
+        return np.deg2rad(self.q_read_deg)
+
+    def to_event(self) -> dict:
+        return {"step": self.step, "label": self.label,
+                "q_commanded_deg": [float(v) for v in self.q_commanded_deg],
+                "q_read_deg": [float(v) for v in self.q_read_deg], "ok": bool(self.ok),
+                "T_board_cam": None if self.T_board_cam is None else
+                [[float(v) for v in row] for row in self.T_board_cam],
+                "rms_px": float(self.rms_px) if np.isfinite(self.rms_px) else None, "n_corners": int(self.n_corners),
+                "reason": self.reason, "frame_numbers": [int(v) for v in self.frame_numbers]}
+
+    @classmethod
+    def from_event(cls, e: dict) -> "Observation":
+        T = e.get("T_board_cam")
+        return cls(e["step"], e["label"], np.array(e["q_commanded_deg"], float),
+                   np.array(e["q_read_deg"], float), bool(e["ok"]),
+                   None if T is None else np.array(T, float),
+                   float("nan") if e["rms_px"] is None else float(e["rms_px"]),
+                   int(e["n_corners"]), e.get("reason", ""), list(e.get("frame_numbers", [])))
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    """(h, w) uint8 from a grayscale or BGR frame."""
+    if image.ndim == 2:
+        return image
+    import cv2
+
+    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+
+
+class Observer:
+    """Drives the arm to poses and measures the camera pose at each.
+
+    controller, camera: opened RobotController and Camera (any backend).
+    measure: callable(gray image) -> (ok, T_board_cam or None, rms_px, n_corners, reason).
+    recorder: where observations go (``record_event``), or None.
+    prior: observations of an earlier run of this session, by (step, label): reused as they are.
+    settle_s: wait after in-position before the frame is taken. retries: extra captures when
+    the board does not decode. sleep: injectable (replay passes a no-op).
+    """
+
+    def __init__(self, controller, camera, measure: Callable, *, recorder=None,
+                 prior: dict[tuple[str, str], Observation] | None = None, settle_s: float = 0.3,
+                 retries: int = 1, sleep: Callable[[float], None] = time.sleep,
+                 on_observation: Callable[[Observation, bool], None] | None = None):
+        self.controller = controller
+        self.camera = camera
+        self.measure = measure
+        self.recorder = recorder
+        self.prior = dict(prior or {})
+        self.settle_s = float(settle_s)
+        self.retries = int(retries)
+        self.sleep = sleep
+        self.on_observation = on_observation
+        self.made: list[Observation] = []
+
+    def move_to(self, q_rad: np.ndarray) -> None:
+        """Move in joint space, split into steps no larger than the cell's ``max_step_deg``."""
+        q_rad = np.asarray(q_rad, float)
+        max_step = self.controller.limits.max_step_deg
+        here = self.controller.read_joints()
+        span = float(np.max(np.abs(np.rad2deg(q_rad - here))))
+        n = 1 if max_step is None else max(1, int(np.ceil(span / (0.95 * max_step))))
+        for k in range(1, n + 1):
+            waypoint = here + (q_rad - here) * (k / n)
+            self.controller.move_joints(waypoint)
+            self.controller.wait_in_position()
+
+    def observe(self, step: str, label: str, q_rad: np.ndarray) -> Observation:
+        """The observation at ``q_rad`` (6,) rad: from an earlier run if there is one, else made now."""
+        prior = self.prior.get((step, label))
+        if prior is not None:
+            if not np.allclose(prior.q_commanded_deg, np.rad2deg(q_rad), atol=1e-9):
+                raise LimitViolation(f"resume: pose {step}/{label} was planned at "
+                                     f"{prior.q_commanded_deg.round(4).tolist()} deg, now at "
+                                     f"{np.rad2deg(q_rad).round(4).tolist()} deg: the plan changed")
+            self.made.append(prior)
+            if self.on_observation:
+                self.on_observation(prior, True)
+            return prior
+        self.move_to(q_rad)
+        self.sleep(self.settle_s)
+        settled = time.monotonic()
+        q_read = self.controller.read_joints()
+        frames = []
+        result = (False, None, float("nan"), 0, "not measured")
+        for attempt in range(self.retries + 1):
+            frame = self.camera.capture(after_s=settled, step=f"{step}/{label}/{attempt}")
+            frames.append(frame.frame_number)
+            result = self.measure(to_gray(frame.image))
+            if result[0]:
+                break
+            log.warning("%s/%s: attempt %d: %s", step, label, attempt + 1, result[4])
+        ok, T, rms, n, reason = result
+        obs = Observation(step, label, np.rad2deg(np.asarray(q_rad, float)), np.rad2deg(q_read),
+                          bool(ok), None if T is None else np.asarray(T, float),
+                          float(rms) if ok else float("nan"), int(n), "" if ok else reason, frames)
+        if self.recorder is not None:
+            self.recorder.record_event(OBSERVATION, obs.to_event())
+        self.made.append(obs)
+        if self.on_observation:
+            self.on_observation(obs, False)
+        return obs
+
+
+def prior_observations(events: list[dict]) -> dict[tuple[str, str], Observation]:
+    """Observations recorded in a session's events (the routine's ``observation`` markers)."""
+    out = {}
+    for e in events:
+        if e.get("kind") == OBSERVATION:
+            obs = Observation.from_event(e["payload"] if "payload" in e else e)
+            out[obs.key] = obs
+    return out

@@ -1,0 +1,134 @@
+"""``armcal replay``: run the routine offline from a recorded session, through the replay backends.
+
+Each recorded run of the session (the first, then every ``--resume``) is replayed in order with
+the same code as the live run: the replay controller answers every operation from the
+recording and the replay camera serves the recorded frames, so any difference in what the
+routine asks is a :class:`ReplayDivergence`. A run that the recording shows interrupted
+(Ctrl-C, kill) or aborted (fault, e-stop) must end the same way in replay. Every observation
+the replay measures is compared with the one the live run recorded, and the final
+``results.json`` with the live run's, byte for byte.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from armcal.calibration.errors import ArmcalError, ReplayDivergence
+
+from .live import ABORTED, COMPLETED, INTERRUPTED, RESULTS_DIR
+from .observe import OBSERVATION
+from .progress import Progress
+from .report import RESULTS, results_bytes, write_outputs
+from .runner import CellContext, Routine
+
+OUTCOMES = (INTERRUPTED, ABORTED, COMPLETED)
+
+
+@dataclass
+class ReplayOutcome:
+    """What a replay found: per recorded run its outcome, and whether the results matched."""
+
+    runs: list[str] = field(default_factory=list)
+    observations_checked: int = 0
+    result: object = None
+    paths: dict = field(default_factory=dict)
+    identical_to_live: bool | None = None
+
+
+def _segments(events: list[dict]) -> list[tuple[int, int]]:
+    starts = [i for i, e in enumerate(events) if e["kind"] == "run_start"]
+    return [(a, starts[k + 1] if k + 1 < len(starts) else len(events)) for k, a in enumerate(starts)]
+
+
+def _recorded_outcome(events: list[dict]) -> str:
+    """How a recorded run ended; a run with no marker was killed, which replays as interrupted."""
+    for e in reversed(events):
+        if e["kind"] in OUTCOMES:
+            return e["kind"]
+    return INTERRUPTED
+
+
+def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
+                   progress: Progress | None = None) -> ReplayOutcome:
+    from armcal.drivers.cell import open_camera, open_controller
+    from armcal.drivers.session.reader import SessionReader
+    from armcal.drivers.session.replay import SessionReplayer
+
+    session_dir = Path(session_dir)
+    out_dir = Path(out_dir) if out_dir is not None else session_dir / "replay"
+    progress = progress or Progress(quiet=True)
+    reader = SessionReader(session_dir)
+    cell = reader.cell
+    source = reader.manifest.get("cell_path") or str(session_dir / "manifest.json")
+    ctx = CellContext.from_cell(cell, source, embedded=reader.manifest.get("embedded"))
+    events = reader.events
+    outcome = ReplayOutcome()
+    for k, (a, b) in enumerate(_segments(events)):
+        recorded = _recorded_outcome(events[a:b])
+        progress.say(f"## replaying run {k} (recorded: {recorded})")
+        replayer = SessionReplayer(reader, run=k)
+        controller = open_controller(cell, source, robot=ctx.robot, replayer=replayer)
+        camera = open_camera(cell, source, replayer=replayer)
+        routine = Routine(ctx, controller, camera, recorder=None, prior=events[:a],
+                          progress=progress, sleep=lambda seconds: None)
+        got, error = COMPLETED, None
+        try:
+            outcome.result = routine.run()
+        except ReplayDivergence as exc:
+            # An interruption in the live run shows as the recording ending (kill) or turning to
+            # the stop that the interrupt handler sent, where the routine would have gone on.
+            nxt = replayer.peek()
+            if recorded == INTERRUPTED and (replayer.at_end or (nxt.get("op") == "stop")):
+                if nxt is not None:
+                    controller.stop()
+                got = INTERRUPTED
+            else:
+                raise
+        except ArmcalError as exc:
+            got, error = ABORTED, exc
+            if recorded == ABORTED and not replayer.at_end and replayer.peek().get("op") == "stop":
+                controller.stop()  # the live run's aborted() stopped the arm after the error
+        finally:
+            camera.close()
+            controller.close()
+        if got != recorded:
+            raise ReplayDivergence(f"replay of {session_dir}: run {k} was recorded as {recorded} "
+                                   f"but replays as {got}" + (f" ({error})" if error else ""))
+        if got == ABORTED:
+            marker = next(e for e in reversed(events[a:b]) if e["kind"] == ABORTED)["payload"]
+            if marker["message"] != str(error):
+                raise ReplayDivergence(f"replay of {session_dir}: run {k} aborted with "
+                                       f"{marker['message']!r} live but {error!s:.200} in replay")
+        if not replayer.at_end:
+            raise ReplayDivergence(f"replay of {session_dir}: run {k} left "
+                                   f"{replayer.remaining_bridge_events()} recorded operations unused")
+        outcome.observations_checked += _check_observations(session_dir, k, events[a:b], routine)
+        outcome.runs.append(got)
+    if outcome.result is not None and outcome.runs[-1] == COMPLETED:
+        outcome.paths = write_outputs(out_dir, outcome.result, timings=routine.timings,
+                                      title=f"armcal replay of {session_dir.name}")
+        live_results = session_dir / RESULTS_DIR / RESULTS
+        if live_results.is_file():
+            outcome.identical_to_live = live_results.read_bytes() == results_bytes(outcome.result.to_dict())
+    return outcome
+
+
+def _check_observations(session_dir: Path, run: int, events: list[dict], routine: Routine) -> int:
+    """Every observation measured in replay must equal the one recorded live, exactly."""
+    recorded = {(e["payload"]["step"], e["payload"]["label"]): e["payload"]
+                for e in events if e["kind"] == OBSERVATION}
+    fresh = [o for o in routine.observer.made if o.key not in routine.observer.prior]
+    for obs in fresh:
+        live = recorded.get(obs.key)
+        mine = _json_roundtrip(obs.to_event())
+        if live is None or live != mine:
+            raise ReplayDivergence(f"replay of {session_dir}: run {run}: observation {obs.step}/"
+                                   f"{obs.label} differs from the recording")
+    return len(fresh)
+
+
+def _json_roundtrip(payload: dict) -> dict:
+    from armcal.drivers.session.format import jsonable
+
+    return jsonable(payload)

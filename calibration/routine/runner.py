@@ -1,0 +1,435 @@
+"""The automated calibration routine (issue 5): steps 0-6 on any controller and camera backend.
+
+::
+
+    ctx = CellContext.load("cells/sim-edv6007.yaml")
+    routine = Routine(ctx, controller, camera, recorder=rec, prior=prior, progress=Progress())
+    result = routine.run()            # RoutineResult; result.to_dict() is results.json
+
+The routine sees the hardware only through :class:`armcal.drivers.controller.base.RobotController`
+and :class:`armcal.drivers.camera.base.Camera`; the numerical work is done by
+:mod:`armcal.calibration.handeye`, :mod:`~armcal.calibration.board_frame`,
+:mod:`~armcal.calibration.pose_design`, :mod:`~armcal.calibration.identification` and the vision
+package. Every step's numbers are a pure function of its observations, and every observation is
+recorded, so a resumed run takes finished poses over instead of repeating them, and replay from
+the recording computes the same numbers bit for bit.
+
+Frames: ``T_a_b`` maps points from frame b to frame a. base = robot base, flange = frame 6
+(the end point), cam = camera (OpenCV axes), board = the coded board (z into the board).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from armcal.calibration.board_frame import board_frame_from_moves, to_base_axes
+from armcal.calibration.errors import ArmcalError, KinematicsError, RoutineError
+from armcal.calibration.fields import Fields
+from armcal.calibration.handeye import cross_check, end_points_in_board, single_axis_hand_eye
+from armcal.calibration.identification import error_stats, identify
+from armcal.calibration.kinematics import fk, fk_matrix
+from armcal.calibration import pose_design as design
+
+from .observe import Observation, Observer
+from .progress import Progress
+from .settings import RoutineSettings
+
+log = logging.getLogger("armcal.routine")
+
+ROUTINE_START = "routine_start"
+STEP_DONE = "step_done"
+
+
+@dataclass
+class CellContext:
+    """Everything the routine needs from a cell file, loaded and validated.
+
+    cell, source: the parsed cell and its path. robot: NOMINAL model. layout: the board.
+    camera_model: intrinsics, or None when the routine must calibrate them (step 0).
+    """
+
+    cell: dict
+    source: str
+    robot: Any
+    layout: Any
+    camera_model: Any
+    settings: RoutineSettings
+    simulated: bool
+
+    @classmethod
+    def from_cell(cls, cell: dict, source: str, embedded: dict | None = None) -> "CellContext":
+        """Load the files the cell names; ``embedded`` (a session manifest's copy of their
+        contents) is used instead of the files when given, so replay needs none of them."""
+        from armcal.calibration.robot_model import RobotModel
+        from armcal.calibration.vision.board import board_from_dict
+        from armcal.calibration.vision.camera_model import CameraModel
+        from armcal.cell_config import load_robot, load_yaml
+        from armcal.drivers.cell import load_camera_model, resolve_in_cell
+
+        top = Fields(cell, source)
+        settings = RoutineSettings.from_cell(cell, source)
+        if embedded is not None:
+            where = f"{source} (as recorded)"
+            robot = RobotModel.from_dict(embedded["robot"], f"{where}: robot")
+            layout = board_from_dict(embedded["board"], f"{where}: board")
+            model = embedded.get("camera_model")
+            camera = None if model is None else CameraModel.from_dict(model, f"{where}: camera.model")
+            return cls(cell, source, robot, layout, camera, settings, top.has("simulation"))
+        robot = load_robot(resolve_in_cell(top.str("robot"), source))
+        board_path = resolve_in_cell(top.str("board"), source)
+        layout = board_from_dict(load_yaml(board_path), str(board_path))
+        return cls(cell, source, robot, layout, load_camera_model(cell, source), settings,
+                   top.has("simulation"))
+
+
+def _measure_function(layout, camera_model, method: str) -> Callable:
+    """gray image -> (ok, T_board_cam, rms_px, n_corners, reason) with the vision package."""
+    from armcal.calibration.vision.pose import measure_pose
+
+    def measure(gray: np.ndarray):
+        m = measure_pose(gray, layout, camera_model, method=method, min_ambiguity_ratio=1.0)  # TEMP
+        return m.ok, m.T_board_cam if m.ok else None, m.rms_px, m.n_corners, m.reason
+
+    return measure
+
+
+@dataclass
+class RoutineResult:
+    """The routine's numbers, JSON-able through :meth:`to_dict` (``results.json``)."""
+
+    data: dict = field(default_factory=dict)
+    identification: Any = None
+    corrected_robot: Any = None
+    per_point: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return self.data
+
+
+def _poses(obs: list[Observation]) -> np.ndarray:
+    return np.array([o.T_board_cam for o in obs])
+
+
+def _ok(obs: list[Observation]) -> list[Observation]:
+    return [o for o in obs if o.ok]
+
+
+class Routine:
+    """One run of the routine on opened devices.
+
+    ctx: the CellContext. controller, camera: opened backends (live or replay).
+    recorder: SessionRecorder for the routine's own events, or None (replay).
+    prior: the session's events from earlier runs (resume), or [] for a fresh session.
+    progress: a Progress. sleep: injectable (replay passes a no-op).
+    confirm: called once before the first motion; raises to refuse.
+    """
+
+    def __init__(self, ctx: CellContext, controller, camera, *, recorder=None,
+                 prior: list[dict] | None = None, progress: Progress | None = None,
+                 sleep: Callable[[float], None] = time.sleep,
+                 confirm: Callable[[], None] | None = None):
+        from .observe import prior_observations
+
+        self.ctx = ctx
+        self.s = ctx.settings
+        self.robot = ctx.robot
+        self.controller = controller
+        self.camera = camera
+        self.recorder = recorder
+        self.prior_events = list(prior or [])
+        self.progress = progress or Progress(quiet=True)
+        self.sleep = sleep
+        self.confirm = confirm
+        self.camera_model = ctx.camera_model
+        self.observer = Observer(controller, camera, self._measure, recorder=recorder,
+                                 prior=prior_observations(self.prior_events),
+                                 settle_s=self.s.settle_s, retries=self.s.retries, sleep=sleep,
+                                 on_observation=self._report_pose)
+        self._measure_fn = None
+        self._confirmed = False
+        self.timings: dict[str, float] = {}
+
+    # --- plumbing -----------------------------------------------------------------------
+
+    def _measure(self, gray: np.ndarray):
+        if self._measure_fn is None:
+            self._measure_fn = _measure_function(self.ctx.layout, self.camera_model, self.s.measurement)
+        return self._measure_fn(gray)
+
+    def _report_pose(self, obs: Observation, reused: bool) -> None:
+        detail = f"rms {obs.rms_px:.3f} px, {obs.n_corners} corners" if obs.ok else obs.reason
+        self.progress.pose(obs.label, obs.ok, detail, reused)
+
+    def _event(self, kind: str, payload: dict) -> None:
+        if self.recorder is not None:
+            self.recorder.record_event(kind, payload)
+
+    def _before_motion(self) -> None:
+        if not self._confirmed:
+            if self.confirm is not None:
+                self.confirm()
+            self._confirmed = True
+
+    def _observe_plan(self, step: str, plan: design.Plan) -> list[Observation]:
+        self.progress.step(step, len(plan))
+        self._before_motion()
+        t0 = time.monotonic()
+        out = [self.observer.observe(step, label, q) for label, q in zip(plan.labels, plan.q)]
+        self.timings[step] = time.monotonic() - t0
+        return out
+
+    def _check_field(self) -> dict:
+        layout = self.ctx.layout
+        s = layout.square_mm
+        return {"window_size_mm": self.s.window_size_mm, "margin_px": self.s.margin_px,
+                "board_extent_mm": (s, (layout.cols - 1) * s, s, (layout.rows - 1) * s)}
+
+    # --- step 1: preflight ----------------------------------------------------------------
+
+    def preflight(self) -> np.ndarray:
+        """Status, remote mode, joints in limits, camera delivering; returns q_start (rad)."""
+        self.progress.step("preflight")
+        st = self.controller.status()
+        problems = []
+        if st.estop:
+            problems.append("the emergency stop is active")
+        if st.fault:
+            problems.append(f"the controller reports fault {st.fault_code}")
+        if not st.remote_mode:
+            problems.append("the controller is not in remote mode")
+        if not st.ready:
+            problems.append("the controller is not ready")
+        if problems:
+            raise RoutineError("preflight: " + "; ".join(problems))
+        q_now = self.controller.read_joints()
+        lo, hi = self.controller.limits.joint_limits_rad.T
+        outside = np.flatnonzero((q_now < lo) | (q_now > hi))
+        if outside.size:
+            j = int(outside[0])
+            raise RoutineError(f"preflight: joint {j + 1} is at {np.rad2deg(q_now[j]):.2f} deg, "
+                               f"outside the limits {np.rad2deg([lo[j], hi[j]]).round(2).tolist()}")
+        settings = self.camera.settings_in_force
+        self.progress.say(f"  controller ready, remote mode; joints {np.rad2deg(q_now).round(2).tolist()} deg")
+        self.progress.say(f"  camera {settings.width}x{settings.height} {settings.pixel_format}")
+        started = [e for e in self.prior_events if e.get("kind") == ROUTINE_START]
+        if started:
+            q_start = np.deg2rad(started[0]["payload"]["q_start_deg"])
+            self.progress.say(f"  resuming: start pose {np.rad2deg(q_start).round(3).tolist()} deg")
+        else:
+            q_start = q_now
+            self._event(ROUTINE_START, {"q_start_deg": np.rad2deg(q_start).tolist()})
+        return q_start
+
+    # --- step 2: hand-eye -----------------------------------------------------------------
+
+    def plan_hand_eye(self, q_start, T_base_board, T_flange_cam):
+        return design.hand_eye_plan(self.robot, T_base_board, T_flange_cam, self.camera_model,
+                                    q_start, self.s.joint6_deg, self.s.joint5_deg,
+                                    window_size_mm=self.s.window_size_mm, margin_px=self.s.margin_px)
+
+    def plan_board_moves(self, q_start, T_base_board, T_flange_cam):
+        return design.board_moves_plan(self.robot, T_base_board, T_flange_cam, self.camera_model,
+                                       q_start, self.s.board_travel_mm, self.s.board_steps,
+                                       **self._check_field())
+
+    def plan_sphere(self, q_start, T_base_board, T_flange_cam, T_board_cam0):
+        return design.sphere_plan(
+            self.robot, T_base_board, T_flange_cam, self.camera_model,
+            design.board_point_under(T_board_cam0), q_start,
+            distance_mm=self.s.sphere_distance_mm, radius_mm=self.s.sphere_radius_mm,
+            points=self.s.sphere_points, orientation=self.s.orientation, seed=self.s.seed,
+            **self._check_field())
+
+    def plan_verification(self, T_base_board, T_flange_cam, centre_plan):
+        try:
+            return design.verification_plan(
+                self.robot, T_base_board, T_flange_cam, self.camera_model,
+                centre_plan.T_board_cam[0], centre_plan.q[0], points=self.s.verification_points,
+                radius_mm=self.s.sphere_radius_mm, orientation=self.s.orientation,
+                seed=self.s.seed + 1, **self._check_field())
+        except KinematicsError as exc:
+            raise RoutineError(f"verification: {exc}") from exc
+
+    def plan_all(self) -> dict[str, design.Plan]:
+        """Every plan from the current pose and the cell's mount guess, without moving (dry run)."""
+        q_start = self.controller.read_joints()
+        mount = self._mount_guess()
+        if self.camera_model is None:
+            raise RoutineError("dry run: the cell has no camera model yet; the intrinsics views "
+                               "are planned only in a real run")
+        frame = self.camera.capture(step="dry-run/start")
+        from .observe import to_gray
+
+        ok, T0, _, _, reason = self._measure(to_gray(frame.image))
+        if not ok:
+            raise RoutineError(f"dry run: the board is not visible at the current pose ({reason})")
+        T_base_board = fk_matrix(self.robot.params, q_start)[0] @ mount @ np.linalg.inv(T0)
+        p6, p5 = self.plan_hand_eye(q_start, T_base_board, mount)
+        px, _, py, _ = self.plan_board_moves(q_start, T_base_board, mount)
+        centre, sphere = self.plan_sphere(q_start, T_base_board, mount, T0)
+        plans = {"hand-eye joint 6": p6, "hand-eye joint 5": p5, "board frame X": px,
+                 "board frame Y": py, "sphere centre": centre, "sphere": sphere}
+        if self.s.verification_points:
+            plans["verification"] = self.plan_verification(T_base_board, mount, centre)
+        return plans
+
+    def _mount_guess(self) -> np.ndarray:
+        if self.s.mount_guess_T_flange_cam is None:
+            raise RoutineError(f"{self.ctx.source}: routine.mount_guess: missing (a rough camera mount "
+                               f"on the flange, needed to plan the first moves)")
+        return self.s.mount_guess_T_flange_cam
+
+    def hand_eye(self, q_start: np.ndarray, T_base_board_guess: np.ndarray, mount: np.ndarray):
+        p6, p5 = self.plan_hand_eye(q_start, T_base_board_guess, mount)
+        o6 = _ok(self._observe_plan("hand_eye_joint6", p6))
+        o5 = _ok(self._observe_plan("hand_eye_joint5", p5))
+        if len(o6) < 4 or len(o5) < 4:
+            raise RoutineError(f"hand-eye: only {len(o6)} joint-6 and {len(o5)} joint-5 poses measured (need 4 each)")
+        q6 = np.deg2rad([o.q_commanded_deg for o in o6])
+        q5 = np.deg2rad([o.q_commanded_deg for o in o5])
+        he = single_axis_hand_eye(self.robot, q6, _poses(o6), q5, _poses(o5))
+        T_all = np.concatenate([_poses(o6), _poses(o5)])
+        T_base_flange = fk_matrix(self.robot.params, np.concatenate([q6, q5]))
+        summary = he.summary()
+        try:
+            summary["classical"] = cross_check(T_base_flange, T_all, he.p_cam_end_mm)
+        except ArmcalError as exc:
+            summary["classical"] = {"error": str(exc)}
+        tsai = summary["classical"].get("tsai", {}).get("distance_mm", float("nan"))
+        self.progress.say(f"  end point in camera {np.round(he.p_cam_end_mm, 3).tolist()} mm "
+                          f"(sigma {np.round(he.sigma_p_cam_end_mm, 3).tolist()}); Tsai differs by "
+                          f"{tsai:.2f} mm")
+        return he, summary
+
+    # --- step 3: board frame --------------------------------------------------------------
+
+    def board_frame(self, q_start, T_base_board, T_flange_cam):
+        px, sx, py, sy = self.plan_board_moves(q_start, T_base_board, T_flange_cam)
+        ox = self._observe_plan("board_x", px)
+        oy = self._observe_plan("board_y", py)
+        kx = np.array([o.ok for o in ox], bool)
+        ky = np.array([o.ok for o in oy], bool)
+        if kx.sum() < 3 or ky.sum() < 3:
+            raise RoutineError(f"board frame: only {kx.sum()} X and {ky.sum()} Y poses measured (need 3 each)")
+        Tx, Ty = _poses(_ok(ox)), _poses(_ok(oy))
+        bf = board_frame_from_moves(Tx[:, :3, 3], np.asarray(sx)[kx], Ty[:, :3, 3], np.asarray(sy)[ky])
+        summary = bf.summary()
+        self.progress.say(f"  board yaw {bf.yaw_deg:.4f} deg (sigma {bf.yaw_sigma_deg:.4f}), "
+                          f"departure from level {bf.level_departure_deg:.4f} deg")
+        return bf, summary
+
+    # --- steps 4-6: sphere, identification, verification ----------------------------------
+
+    @staticmethod
+    def _end_points(obs: list[Observation], p_cam_end: np.ndarray, R_base_board: np.ndarray):
+        """(N, 3) measured end points, axes parallel to the base (origin: the board's)."""
+        return to_base_axes(end_points_in_board(_poses(obs), p_cam_end), R_base_board)
+
+    def run(self) -> RoutineResult:
+        t_run = time.monotonic()
+        q_start = self.preflight()
+        mount = self._mount_guess()
+        calib = None
+        if self.camera_model is None:
+            from .intrinsics_step import calibrate_intrinsics
+
+            calib = calibrate_intrinsics(self, q_start, mount)
+        self.progress.step("start pose", 1)
+        start = self.observer.observe("start", "start", q_start)
+        if not start.ok:
+            raise RoutineError(f"preflight: the board is not visible at the start pose ({start.reason})")
+        T_board_cam0 = start.T_board_cam
+        T_base_flange0 = fk_matrix(self.robot.params, q_start)[0]
+        guess = T_base_flange0 @ mount @ np.linalg.inv(T_board_cam0)
+
+        he, he_summary = self.hand_eye(q_start, guess, mount)
+        T_base_board = T_base_flange0 @ he.T_flange_cam @ np.linalg.inv(T_board_cam0)
+        bf, bf_summary = self.board_frame(q_start, T_base_board, he.T_flange_cam)
+        # Rotation from the level-aligned fit; translation from the start pose (it only places
+        # the plans: identification never uses it).
+        p_board_end0 = T_board_cam0[:3, :3] @ he.p_cam_end_mm + T_board_cam0[:3, 3]
+        T_base_board = np.eye(4)
+        T_base_board[:3, :3] = bf.R_base_board
+        T_base_board[:3, 3] = T_base_flange0[:3, 3] - bf.R_base_board @ p_board_end0
+
+        centre_plan, sphere_plan = self.plan_sphere(q_start, T_base_board, he.T_flange_cam, T_board_cam0)
+        centre = self._observe_plan("centre", centre_plan)[0]
+        if not centre.ok:
+            raise RoutineError(f"sphere: the centre pose did not measure ({centre.reason})")
+        sphere = _ok(self._observe_plan("sphere", sphere_plan))
+        rows = [centre] + sphere
+        R_meas_board = bf.R_base_board  # measurement axes parallel to the base
+        m = self._end_points(rows, he.p_cam_end_mm, R_meas_board)
+        q = np.deg2rad([o.q_read_deg for o in rows])
+
+        self.progress.step("identification")
+        t0 = time.monotonic()
+        try:
+            result = identify(self.robot, q, m, centre=0, method=self.s.method,
+                              frame_rotation=self.s.frame_rotation,
+                              holdout=self.s.holdout_fraction, seed=self.s.seed)
+        finally:
+            self.timings["identification"] = time.monotonic() - t0
+        ident = result.to_report()
+        # Wall time is not a result: kept out of results.json so replay compares byte for byte.
+        self.timings["identification_solver"] = ident["solver"].pop("time_s", float("nan"))
+
+        verify = None
+        if self.s.verification_points:
+            vplan = self.plan_verification(T_base_board, he.T_flange_cam, centre_plan)
+            vobs = _ok(self._observe_plan("verify", vplan))
+            if vobs:
+                verify = self._verification(result, q, m, vobs, he.p_cam_end_mm, R_meas_board)
+        per_point = self._per_point(result, q, m)
+        self.timings["total"] = time.monotonic() - t_run
+        data = {
+            "cell": self.ctx.cell.get("name", self.ctx.source),
+            "q_start_deg": np.rad2deg(q_start).tolist(),
+            "camera_calibration": None if calib is None else {
+                "rms_px": calib.rms_px, "camera_matrix": np.asarray(calib.camera_matrix).tolist(),
+                "dist_coeffs": np.ravel(calib.dist_coeffs).tolist()},
+            "hand_eye": he_summary,
+            "board_frame": bf_summary,
+            "poses": {
+                "sphere_planned": len(sphere_plan), "sphere_measured": len(sphere),
+                "sphere_dropped_at_planning": [[int(i), r] for i, r in sphere_plan.dropped],
+                "skipped": [[o.step, o.label, o.reason] for o in self.observer.made if not o.ok],
+            },
+            "identification": ident,
+            "verification": verify,
+        }
+        self._event(STEP_DONE, {"step": "all"})
+        return RoutineResult(data=data, identification=result, corrected_robot=result.robot,
+                             per_point=per_point)
+
+    def _nominal_frame(self, result, q, m):
+        """Translation of the measurement frame for the NOMINAL model, fitted on the fit rows."""
+        _, p = fk(self.robot.params, q[result.fit_index])
+        return np.mean(m[result.fit_index] - p @ result.R_meas_base.T, axis=0)
+
+    def _per_point(self, result, q, m) -> dict:
+        _, p_nom = fk(self.robot.params, q)
+        t_nom = self._nominal_frame(result, q, m)
+        before = np.linalg.norm(m - (p_nom @ result.R_meas_base.T + t_nom), axis=1)
+        after = np.linalg.norm(m - result.predict_measurements(q), axis=1)
+        role = np.array(["fit"] * len(q), dtype=object)
+        role[result.holdout_index] = "held_out"
+        return {"before_mm": before, "after_mm": after, "role": role}
+
+    def _verification(self, result, q, m, vobs, p_cam_end, R_meas_board) -> dict:
+        """Fresh poses not used in the fit: measured error of the nominal and corrected models."""
+        qv = np.deg2rad([o.q_read_deg for o in vobs])
+        mv = self._end_points(vobs, p_cam_end, R_meas_board)
+        _, p_nom = fk(self.robot.params, qv)
+        t_nom = self._nominal_frame(result, q, m)
+        before = np.linalg.norm(mv - (p_nom @ result.R_meas_base.T + t_nom), axis=1)
+        after = np.linalg.norm(mv - result.predict_measurements(qv), axis=1)
+        self.progress.say(f"  verification on {len(vobs)} fresh poses: mean error "
+                          f"{before.mean():.4f} mm nominal -> {after.mean():.4f} mm corrected")
+        return {"points": len(vobs), "before_mm": error_stats(before), "after_mm": error_stats(after),
+                "per_point_before_mm": before.tolist(), "per_point_after_mm": after.tolist()}

@@ -1,0 +1,96 @@
+"""The ``routine`` section of a cell: what the automated calibration does (docs/routine.md)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from armcal.calibration.fields import Fields
+
+ROUTINE_KEYS = {"settle_s", "hand_eye", "board_frame", "sphere", "holdout_fraction",
+                "verification_points", "measurement", "frame_rotation", "method", "retries",
+                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px"}
+
+
+@dataclass(frozen=True)
+class RoutineSettings:
+    """Parsed ``routine`` section; lengths mm, angles deg (as in the file).
+
+    mount_guess_T_flange_cam: (4, 4) rough camera mount (mm) for planning before the hand-eye
+        step has measured it: where the user bolted the camera, within a few cm and degrees.
+    """
+
+    settle_s: float = 0.3
+    joint6_deg: tuple[float, ...] = (-60, -40, -20, 0, 20, 40, 60)
+    joint5_deg: tuple[float, ...] = (-30, -20, -10, 0, 10, 20, 30)
+    board_travel_mm: float = 120.0
+    board_steps: int = 7
+    sphere_distance_mm: float = 300.0
+    sphere_radius_mm: float = 75.0
+    sphere_points: int = 94
+    orientation: str = "fixed"
+    holdout_fraction: float = 0.2
+    verification_points: int = 20
+    measurement: str = "window"
+    frame_rotation: str = "none"
+    method: str = "lm"
+    retries: int = 1
+    seed: int = 0
+    window_size_mm: tuple[float, float] = (200.0, 100.0)
+    margin_px: float = 40.0
+    mount_guess_T_flange_cam: np.ndarray | None = None
+    intrinsics_fov_deg: float = 120.0
+    intrinsics_distance_mm: float = 300.0
+
+    @classmethod
+    def from_cell(cls, cell: dict, source: str) -> "RoutineSettings":
+        top = Fields(cell, source)
+        f = top.sub("routine") if top.has("routine") else Fields({}, source, "routine")
+        f.unknown_keys(ROUTINE_KEYS)
+        d = cls()
+        he = f.sub("hand_eye") if f.has("hand_eye") else Fields({}, source, "routine.hand_eye")
+        he.unknown_keys({"joint6_deg", "joint5_deg"})
+        bf = f.sub("board_frame") if f.has("board_frame") else Fields({}, source, "routine.board_frame")
+        bf.unknown_keys({"travel_mm", "steps"})
+        sp = f.sub("sphere") if f.has("sphere") else Fields({}, source, "routine.sphere")
+        sp.unknown_keys({"distance_mm", "radius_mm", "points", "orientation"})
+        intr = f.sub("intrinsics") if f.has("intrinsics") else Fields({}, source, "routine.intrinsics")
+        intr.unknown_keys({"horizontal_fov_deg", "distance_mm"})
+        mount = None
+        if f.has("mount_guess"):
+            from scipy.spatial.transform import Rotation
+
+            m = f.sub("mount_guess")
+            m.unknown_keys({"translation_mm", "rotation_deg"})
+            mount = np.eye(4)
+            mount[:3, :3] = Rotation.from_rotvec(m.numbers("rotation_deg", length=3), degrees=True).as_matrix()
+            mount[:3, 3] = m.numbers("translation_mm", length=3)
+        j6 = tuple(he.numbers("joint6_deg", list(d.joint6_deg)))
+        j5 = tuple(he.numbers("joint5_deg", list(d.joint5_deg)))
+        for key, values in (("joint6_deg", j6), ("joint5_deg", j5)):
+            if len(values) < 4:
+                raise he.error(key, f"expected at least 4 angles, got {len(values)}")
+        window = f.numbers("window_size_mm", list(d.window_size_mm), length=2)
+        return cls(
+            settle_s=f.number("settle_s", d.settle_s, min=0.0),
+            joint6_deg=j6, joint5_deg=j5,
+            board_travel_mm=bf.number("travel_mm", d.board_travel_mm, min=1.0),
+            board_steps=bf.integer("steps", d.board_steps, min=3),
+            sphere_distance_mm=sp.number("distance_mm", d.sphere_distance_mm, min=50.0),
+            sphere_radius_mm=sp.number("radius_mm", d.sphere_radius_mm, min=1.0),
+            sphere_points=sp.integer("points", d.sphere_points, min=10),
+            orientation=sp.str("orientation", d.orientation, choices=("fixed", "varied")),
+            holdout_fraction=f.number("holdout_fraction", d.holdout_fraction, min=0.0, max=0.5),
+            verification_points=f.integer("verification_points", d.verification_points, min=0),
+            measurement=f.str("measurement", d.measurement, choices=("window", "all")),
+            frame_rotation=f.str("frame_rotation", d.frame_rotation, choices=("none", "z", "full")),
+            method=f.str("method", d.method, choices=("lm", "gn")),
+            retries=f.integer("retries", d.retries, min=0, max=5),
+            seed=f.integer("seed", d.seed, min=0),
+            window_size_mm=(window[0], window[1]),
+            margin_px=f.number("margin_px", d.margin_px, min=0.0),
+            mount_guess_T_flange_cam=mount,
+            intrinsics_fov_deg=intr.number("horizontal_fov_deg", d.intrinsics_fov_deg, min=10.0, max=179.0),
+            intrinsics_distance_mm=intr.number("distance_mm", d.intrinsics_distance_mm, min=50.0),
+        )

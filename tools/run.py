@@ -1,0 +1,86 @@
+"""``armcal run``: the automated calibration routine on a cell (docs/routine.md)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import command, run_command
+
+RESUME_HINT = "resume with: armcal run --cell {cell} --session {session} --resume"
+
+
+def build_parser():
+    p = command("run", "Drive the arm through the calibration poses, measure, identify, report.")
+    p.add_argument("--cell", required=True, help="cell description YAML (docs/cell-format.md)")
+    p.add_argument("--session", help="session directory (default: sessions/CELLNAME-YYYYmmdd-HHMMSS)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the interrupted session in --session without repeating finished poses")
+    p.add_argument("--dry-run", action="store_true",
+                   help="connect, read, plan and print every target; never move the arm")
+    p.add_argument("--yes", action="store_true",
+                   help="do not ask for confirmation before the first motion of a real arm")
+    p.add_argument("--quiet", action="store_true", help="print only the final table")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_command(_run, build_parser(), argv)
+
+
+def _confirm_real_motion(cell_name: str, assume_yes: bool):
+    """The confirmation asked before the first motion of a real (not simulated) arm."""
+    from armcal.calibration.errors import RoutineError
+
+    def confirm() -> None:
+        if assume_yes:
+            return
+        if not sys.stdin or not sys.stdin.isatty():
+            raise RoutineError("refusing to move a real arm without confirmation: run in a terminal "
+                               "and answer the prompt, or pass --yes")
+        print(f"About to move the arm of cell {cell_name!r} through the calibration poses.\n"
+              f"Keep the work area clear and the e-stop within reach. Type 'yes' to start: ",
+              end="", flush=True)
+        if sys.stdin.readline().strip().lower() != "yes":
+            raise RoutineError("not confirmed: nothing moved")
+
+    return confirm
+
+
+def _run(args) -> int:
+    from armcal.calibration.errors import ArmcalError, ConfigError
+    from armcal.calibration.routine.live import LiveSession
+    from armcal.calibration.routine.progress import Progress
+    from armcal.calibration.routine.report import before_after_table
+
+    progress = Progress(quiet=args.quiet)
+    if args.resume and not args.session:
+        raise ConfigError("--resume needs --session DIR (the session to continue)")
+    with LiveSession.open(args.cell, args.session, resume=args.resume, dry_run=args.dry_run,
+                          progress=progress) as live:
+        if args.dry_run:
+            live.dry_run()
+            return 0
+        confirm = None if live.ctx.simulated else _confirm_real_motion(live.ctx.cell.get("name", args.cell), args.yes)
+        hint = RESUME_HINT.format(cell=args.cell, session=live.session_dir)
+        try:
+            result, paths = live.run(confirm=confirm)
+        except KeyboardInterrupt:
+            live.interrupted()
+            print(f"armcal run: interrupted; the arm was stopped and the session is kept.\n{hint}",
+                  file=sys.stderr)
+            return 130
+        except ArmcalError as exc:
+            live.aborted(exc)
+            print(f"armcal run: error: {exc}\nthe session is kept: {live.session_dir}\n{hint}",
+                  file=sys.stderr)
+            return exc.exit_code
+    print()
+    print("\n".join(before_after_table(result.to_dict())))
+    print(f"\nreport: {paths['report']}\ncorrected model: {paths['corrected_yaml']} "
+          f"(and {Path(paths['corrected_urdf']).name})\nsession: {live.session_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
