@@ -20,7 +20,7 @@ board: boards/default.yaml
 controller:                           # keys: docs/drivers-controller.md
   backend: modbus_tcp
   host: 127.0.0.1                     # the in-process simulator listens here (loopback only)
-  port: 15020                         # 0: any free port (the routine then uses the actual one)
+  port: 0                             # 0: any free port (the routine then uses the actual one)
   device_id: 1
   map: controllers/default-modbus.yaml
   timeout_s: 1.0                      # per request
@@ -36,10 +36,10 @@ safety:                               # checked before anything is sent (docs/ce
   move_timeout_s: 30                  # wait_in_position gives up (and stops the arm) after this
 
 routine:
-  settle_s: 0.3
+  settle_s: 0.05                      # after in-position, before the frame (s)
   hand_eye:
     joint6_deg: [-60, -40, -20, 0, 20, 40, 60]
-    joint5_deg: [-30, -20, -10, 0, 10, 20, 30]
+    joint5_deg: [-45, -30, -15, 0, 15, 30, 45]
   board_frame:
     travel_mm: 120
     steps: 7
@@ -50,7 +50,12 @@ routine:
     orientation: fixed                # fixed (the paper) or varied
   holdout_fraction: 0.2
   verification_points: 20
-  measurement: window                 # window (the paper's centre window) or all
+  measurement: all                    # all decoded corners (default), or window (the paper's centre window)
+  # Where the camera is bolted on the flange, roughly (a few mm and degrees are fine): only
+  # used to plan the first moves; the hand-eye step measures the real mount.
+  mount_guess:
+    translation_mm: [35.0, 5.0, -45.0]
+    rotation_deg: [180.0, 0.0, 0.0]
 
 simulation:
   seed: 20260101
@@ -61,8 +66,8 @@ simulation:
   start_joints_deg: [0, 0, 0, 0, 0, 0]
   # True geometry = nominal + this error set, unknown to the solver.
   error_set:
-    length_sigma_mm: 0.5
-    angle_sigma_deg: 0.05
+    length_sigma_mm: 0.8
+    angle_sigma_deg: 0.1
   # Where the board lies (nearly level, 1.5 deg about Z, 0.02 deg tilt) and the camera mount.
   board_centre_base_mm: [500.0, 0.0, 496.0]
   board_yaw_deg: 1.5
