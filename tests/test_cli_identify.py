@@ -190,3 +190,19 @@ def test_identify_with_known_3d_rotation(tmp_path, edv6007):
     assert yaml.safe_load(rep.read_text())["statistics_mm"]["after"]["fit"]["max"] < 1e-5
     assert identify_cmd.main(args) == 0          # ignoring the tilt leaves a visible misfit
     assert yaml.safe_load(rep.read_text())["statistics_mm"]["after"]["fit"]["max"] > 1e-2
+
+
+def test_synth_unreachable_design_exits_3(tmp_path, capsys):
+    rc = synth_cmd.main(["--robot", ROBOT, "--out", str(tmp_path / "m.csv"), "--truth",
+                         str(tmp_path / "t.yaml"), "--centre-mm", "5000", "0", "0"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 3 and "no joint solution" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "m.csv").exists()
+
+
+def test_fk_of_header_only_file_writes_header(tmp_path):
+    _write(tmp_path / "j.csv", [["q1", "q2", "q3", "q4", "q5", "q6"]])
+    assert fk_cmd.main(["--robot", ROBOT, "--joints", str(tmp_path / "j.csv"), "--out",
+                        str(tmp_path / "o.csv")]) == 0
+    assert _read(tmp_path / "o.csv") == [["q1", "q2", "q3", "q4", "q5", "q6", "x", "y", "z",
+                                          "rx", "ry", "rz"]]
