@@ -31,6 +31,7 @@ Synopsis::
     res = identify(robot, q_rad, m_mm, holdout=0.2, seed=1)
     res.robot                      # identified RobotModel (save with cell_config.save_robot)
     res.std_error                  # (P,) standard errors, nan where held at nominal
+    res.std_error_unregularised    # (P,) what the data alone determines (no ridge)
     res.identifiability.held       # names of parameters the data cannot determine
     res.stats["after"]["holdout"]  # {"max", "mean", "std", "rms", "n"} in mm
     res.to_report()                # plain dict for YAML
@@ -203,6 +204,8 @@ class IdentificationResult:
     holdout_index: np.ndarray
     residual_sigma_mm: float
     regularisation: dict = field(default_factory=dict)
+    std_error_unregularised: np.ndarray | None = None
+    """(P,) standard errors the data alone would give (no ridge); nan where held."""
 
     @property
     def delta(self) -> np.ndarray:
@@ -221,12 +224,15 @@ class IdentificationResult:
             angle = name.rstrip("0123456789") in ANGLE_KINDS
             f = np.rad2deg if angle else (lambda v: v)
             se = self.std_error[k]
+            se0 = np.nan if self.std_error_unregularised is None else \
+                self.std_error_unregularised[k]
             rows.append({
                 "name": name, "unit": "deg" if angle else "mm",
                 "nominal": float(f(self.nominal_vector[k])),
                 "identified": float(f(self.identified_vector[k])),
                 "delta": float(f(self.delta[k])),
                 "std_error": None if not np.isfinite(se) else float(f(se)),
+                "std_error_unregularised": None if not np.isfinite(se0) else float(f(se0)),
                 "status": "held_at_nominal" if name in held else "identified",
             })
         return rows
@@ -565,8 +571,14 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
         sigma = float(np.sqrt(sigma2))
     else:
         sigma = float(np.sqrt(r @ r / max(len(r) - problem.n_nuisance, 1)))
+    # What the data alone says (no ridge): large where the ridge holds a weak direction.
+    std_error_data = np.full(P, np.nan)
+    cov0 = sigma**2 * np.linalg.pinv(AtA)
+    std_error_data[problem.free] = np.sqrt(np.maximum(np.diag(cov0)[:len(problem.free)], 0.0)) \
+        / scale[problem.free]
     for name in ana.held:
         std_error[names.index(name)] = np.nan
+        std_error_data[names.index(name)] = np.nan
 
     # before / after statistics (frame fitted on the fitted points for both)
     R0, t0 = _frame_only(robot, robot.params, qf, mf, c_fit, frame_rotation, R_known)
@@ -590,7 +602,7 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
         identified_vector=kin, std_error=std_error, identifiability=ana,
         R_meas_base=R_final, t_meas_base=np.asarray(t, float), frame_angles=angles,
         stats=stats, solver=solver, fit_index=fit, holdout_index=hold, residual_sigma_mm=sigma,
-        regularisation=regularisation)
+        regularisation=regularisation, std_error_unregularised=std_error_data)
 
 
 def _iterate_ridge(problem: _Problem, x: np.ndarray, w: np.ndarray, regularise: bool,
