@@ -100,6 +100,8 @@ def test_paper_fixed_sphere_never_worse_than_nominal(robot, designs, seed):
     assert res.solver["converged"]
     assert res.identifiability.condition_number > 1e4          # it is near singular
     assert len(res.identifiability.held) >= 5
+    # the ridge holds weak directions: the data alone would leave them far more uncertain
+    assert np.nanmax(res.std_error_unregularised / res.std_error) > 10
     # prediction error against the true end points on fresh points inside the sphere
     q_test = design_joints(robot, sphere_design(centre_pose(), 50.0, 80, "fixed"))
     true = fk(truth, q_test)[1]
