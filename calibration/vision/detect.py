@@ -56,6 +56,7 @@ class DetectorParams:
     wide_max_px: int = 31            # candidates must reach wide_max_ratio of the strongest
     wide_max_ratio: float = 0.4      # saddle within this window (downscaled px)
     max_step_ratio: float = 1.6      # opposite links of a corner may differ by this factor
+    neighbours: int = 16             # nearest candidates examined for the four edge links
     link_angle_tol: float = 30.0     # deg between a link and the expected edge direction
     strength_ratio: float = 0.55     # linked corners' saddle strengths within this ratio
     max_grid_deviation: float = 0.25  # corner vs midpoint of its neighbours, fraction of step
@@ -70,7 +71,9 @@ class DetectorParams:
     subpix_max_half: int = 12        # ... capped (full-resolution px)
     mark_threshold: float = 0.5      # normalised mark contrast deciding a 1
     min_windows: int = 2             # decoded windows that must agree on the offset
-    max_bit_errors: int = 2          # observed bits allowed to disagree at the accepted offset
+    max_bit_errors: int = 2          # observed bits allowed to disagree at the accepted offset,
+    bit_error_fraction: float = 0.01  # ... or this fraction of the bits read if more
+    mark_margin: float = 0.15        # |score - mark_threshold| below this: bit unknown
     min_margin: int = 3              # runner-up offset must have this many more disagreements
     max_radius: int | None = None    # grow at most this many squares from the seed (None: all)
 
@@ -114,24 +117,32 @@ def saddle_candidates(small: np.ndarray, params: DetectorParams):
     gxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
     gyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
     gxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
-    resp = cv2.subtract(cv2.multiply(gxy, gxy), cv2.multiply(gxx, gyy))
+    resp = cv2.multiply(gxy, gxy)
+    resp -= cv2.multiply(gxx, gyy)
     high = float(np.percentile(resp[::4, ::4], 99.9))
     if high <= 0:
         return np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
     thr = params.rel_threshold * high
-    np.maximum(resp, 0, out=resp)
+    cv2.threshold(resp, thr, 0, cv2.THRESH_TOZERO, dst=resp)
     dil = cv2.dilate(resp, np.ones((5, 5), np.uint8))
-    # the L-shaped ends of a mark's diameter answer at a third of a nearby X-corner or less:
-    # a wide local maximum removes most of them before any neighbour search
-    wide = cv2.dilate(dil, np.ones((params.wide_max_px, params.wide_max_px), np.uint8))
-    mask = cv2.compare(resp, dil, cv2.CMP_GE) & cv2.compare(resp, thr, cv2.CMP_GT) \
-        & cv2.compare(resp, wide * params.wide_max_ratio, cv2.CMP_GE)
+    mask = cv2.compare(resp, dil, cv2.CMP_GE)
+    mask &= cv2.compare(resp, 0, cv2.CMP_GT)
     mask[:3, :] = mask[-3:, :] = 0
     mask[:, :3] = mask[:, -3:] = 0
     nz = cv2.findNonZero(mask)
     if nz is None:
         return np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
     xs, ys = nz.reshape(-1, 2).T
+    # The L-shaped ends of a mark's diameter answer at a third of a nearby X-corner or less:
+    # a wide local maximum removes most of them before any neighbour search. dil sampled
+    # every 4 px still covers every pixel (5 x 5 maxima), so the wide maximum is taken on
+    # that 16x smaller image.
+    q = 4
+    coarse = np.ascontiguousarray(dil[::q, ::q])
+    k = max(1, params.wide_max_px // q)
+    wide = cv2.dilate(coarse, np.ones((k, k), np.uint8))
+    keep = resp[ys, xs] >= params.wide_max_ratio * wide[ys // q, xs // q]
+    xs, ys = xs[keep], ys[keep]
     r = resp
     # Parabolic sub-pixel peak position: better predictions for the grid growing.
     c = r[ys, xs]
@@ -159,8 +170,9 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     image coordinates, u right and v down).
     """
     K = len(pts)
-    # up to ~6 mark ends lie nearer than a corner's edge neighbours: look at 16
-    k = min(K, 17)
+    # mark ends that survive the candidate filter can lie nearer than a corner's edge
+    # neighbours: look at the 16 nearest
+    k = min(K, params.neighbours + 1)
     dist, idx = tree.query(pts, k=k)
     dist, idx = dist[:, 1:], idx[:, 1:]
     d = pts[idx] - pts[:, None, :]
@@ -508,59 +520,66 @@ def window_index(layout) -> WindowIndex:
 def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorParams, diag: dict):
     """Absolute (row, col) of local square (0, 0), from local bits (R, C) with mask ``known``.
 
+    Two independent readings must agree: (1) every complete m x n window is looked up in the
+    board's code table and votes for an offset; (2) the whole observed bit map is compared
+    with the board at EVERY offset (cv2.matchTemplate, squared difference under the mask =
+    number of disagreeing bits). The offset is accepted when the best offset of (2) has at
+    most ``max_bit_errors`` (or 1 %) disagreements, every other offset at least ``min_margin``
+    (and twice the best's count) more,
+    and either ``min_windows`` windows of (1) voted for it or, with no complete window (holes
+    from occlusion), at least 3 m n bits were read and the margin is twice as large.
+
     Returns the offset or None (``diag['decode']`` says why).
     """
     idx = window_index(layout)
     m, n = idx.m, idx.n
+    board = idx.bits
+    BR, BC = board.shape
     R, C = bits.shape
-    if R < m or C < n:
-        diag["decode"] = "fewer squares than one window"
+    lr, lc = np.nonzero(known)
+    diag["bits_read"] = int(len(lr))
+    if R < m or C < n or R > BR or C > BC:
+        diag["decode"] = "observed squares do not fit the board's window"
         return None
+    # (1) windows
     kc = np.cumsum(np.cumsum(np.pad(known.astype(np.int32), ((1, 0), (1, 0))), 0), 1)
     full = (kc[m:, n:] - kc[:-m, n:] - kc[m:, :-n] + kc[:-m, :-n]) == m * n
     wr, wc = np.nonzero(full)
     diag["windows"] = int(len(wr))
-    if not len(wr):
-        diag["decode"] = "no complete window"
+    votes: dict[tuple[int, int], int] = {}
+    if len(wr):
+        codes = pack_windows(np.where(known, bits, 0), m, n)[wr, wc]
+        rc = idx.locate(codes)
+        hit = rc[:, 0] >= 0
+        diag["windows_valid"] = int(hit.sum())
+        offs = rc[hit] - np.stack([wr[hit], wc[hit]], 1)
+        for o in map(tuple, offs):
+            votes[o] = votes.get(o, 0) + 1
+    # (2) every offset
+    score = cv2.matchTemplate(board.astype(np.float32), bits.astype(np.float32), cv2.TM_SQDIFF,
+                              mask=known.astype(np.float32))
+    score = np.rint(score).astype(np.int64)
+    flat = np.argsort(score, axis=None)
+    br, bc = np.unravel_index(flat[0], score.shape)
+    best_err = int(score[br, bc])
+    margin = int(score.flat[flat[1]] - best_err) if score.size > 1 else len(lr)
+    agree = votes.get((int(br), int(bc)), 0)
+    diag.update(windows_agree=agree, offsets_seen=len(votes), margin=margin, best_bit_errors=best_err)
+    bad = board[lr + br, lc + bc] != bits[lr, lc]
+    diag["bit_errors"] = [(int(a), int(b)) for a, b in zip(lr[bad] + br, lc[bad] + bc)]
+    allowed = max(params.max_bit_errors, int(params.bit_error_fraction * len(lr)))
+    if best_err > allowed:
+        diag["decode"] = f"{best_err} observed bits disagree with the board at the best offset"
         return None
-    codes = pack_windows(np.where(known, bits, 0), m, n)[wr, wc]
-    rc = idx.locate(codes)
-    hit = rc[:, 0] >= 0
-    diag["windows_valid"] = int(hit.sum())
-    if not hit.any():
-        diag["decode"] = "no window code found on the board"
-        return None
-    offs = rc[hit] - np.stack([wr[hit], wc[hit]], 1)
-    uo, votes = np.unique(offs, axis=0, return_counts=True)
-    board = idx.bits
-    BR, BC = board.shape
-    lr, lc = np.nonzero(known)
-    errors = []
-    for off in uo:
-        r, c = lr + off[0], lc + off[1]
-        inside = (r >= 0) & (r < BR) & (c >= 0) & (c < BC)
-        mism = np.count_nonzero(board[r[inside], c[inside]] != bits[lr[inside], lc[inside]])
-        errors.append(mism + np.count_nonzero(~inside))
-    errors = np.array(errors)
-    order = np.argsort(errors, kind="stable")
-    best = order[0]
-    margin = int(errors[order[1]] - errors[best]) if len(order) > 1 else None
-    diag.update(windows_agree=int(votes[best]), offsets_seen=int(len(uo)),
-                margin=margin, bits_read=int(len(lr)))
-    r, c = lr + uo[best][0], lc + uo[best][1]
-    inside = (r >= 0) & (r < BR) & (c >= 0) & (c < BC)
-    bad = inside & (board[np.clip(r, 0, BR - 1), np.clip(c, 0, BC - 1)] != bits[lr, lc])
-    diag["bit_errors"] = [(int(a), int(b)) for a, b in zip(r[bad], c[bad])]
-    if votes[best] < params.min_windows:
-        diag["decode"] = f"only {int(votes[best])} window(s) agree (need {params.min_windows})"
-        return None
-    if errors[best] > params.max_bit_errors:
-        diag["decode"] = f"{int(errors[best])} observed bits disagree with the board"
-        return None
-    if margin is not None and margin < params.min_margin:
+    if margin < max(params.min_margin, 2 * best_err):
         diag["decode"] = f"ambiguous offset (runner-up only {margin} bit(s) worse)"
         return None
-    return int(uo[best][0]), int(uo[best][1])
+    if agree < params.min_windows:
+        if len(wr) or len(lr) < 3 * m * n or margin < 2 * params.min_margin:
+            diag["decode"] = f"only {agree} window(s) agree with the best offset (need {params.min_windows})"
+            return None
+        diag["decoded_by"] = "bit map (no complete window)"
+    return int(br), int(bc)
 
 
 def _near_centre(pts, angle, strength, c_small, params: DetectorParams) -> np.ndarray | None:
@@ -576,7 +595,7 @@ def _near_centre(pts, angle, strength, c_small, params: DetectorParams) -> np.nd
     nodes = nodes[np.argsort(d[probe][nodes])[:8]]
     lens = np.linalg.norm(pts[probe][sub_links[nodes]] - pts[probe][nodes][:, None], axis=2)
     step = float(np.max(lens))
-    radius = d[probe][nodes[0]] + (params.max_radius + 2) * step * 2.0
+    radius = d[probe][nodes[0]] + (params.max_radius + 1) * step * 1.5
     return np.flatnonzero(d <= radius)
 
 
@@ -719,7 +738,7 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
     R, C = sq_rc.max(0) + 1
     bits = np.zeros((R, C), np.uint8)
     known = np.zeros((R, C), bool)
-    use = valid & ~wrong_dir
+    use = valid & ~wrong_dir & (np.abs(top - params.mark_threshold) > params.mark_margin)
     bits[sq_rc[use, 0], sq_rc[use, 1]] = marked[use]
     known[sq_rc[use, 0], sq_rc[use, 1]] = True
     diag["marks_wrong_direction"] = int(wrong_dir.sum())

@@ -195,7 +195,7 @@ def window_radius(layout) -> int:
     """Grid radius (squares from the seed) the detector must read for the centre window: the
     window in any orientation plus a ring for overlapping windows to cross-check."""
     m, n = layout.window
-    return (n + 1) // 2 + 3
+    return (n + 1) // 2 + 2
 
 
 def measure_pose(image: np.ndarray, layout, camera, method: str = "window", *,
