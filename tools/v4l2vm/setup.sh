@@ -110,9 +110,34 @@ ensure_kernel() {
     [ -f "$dir/boot/vmlinuz-$kver" ] || die "$pkg has no /boot/vmlinuz-$kver"
     # The .deb ships no modules.dep: build it so modprobe can resolve the load order.
     depmod -b "$dir" "$kver" || die "depmod -b $dir $kver failed"
+    extract_vmlinux "$dir/boot/vmlinuz-$kver" "$dir/boot/vmlinux-$kver" \
+        || log "no ELF kernel inside vmlinuz-$kver: booting the bzImage (slower)"
     rm -f "$dl"/*.deb
     touch "$dir/.unpacked"
     echo "$kver"
+}
+
+# Writes the uncompressed ELF kernel inside a bzImage to $2 and succeeds, or fails when no
+# payload decompresses to an ELF. qemu boots that ELF through its PVH entry (CONFIG_PVH), which
+# skips the in-guest decompression: about 10 s less per boot under TCG.
+extract_vmlinux() {
+    local bz="$1" out="$2" magic tool off
+    for magic in xz zstd gzip; do
+        case "$magic" in
+            xz) off="$(grep -abo $'\xfd7zXZ' "$bz" | head -n1 | cut -d: -f1)"; tool="xz -dc --single-stream" ;;
+            zstd) off="$(grep -abo $'\x28\xb5\x2f\xfd' "$bz" | head -n1 | cut -d: -f1)"; tool="zstd -qdc" ;;
+            gzip) off="$(grep -abo $'\x1f\x8b\x08' "$bz" | head -n1 | cut -d: -f1)"; tool="gzip -dc" ;;
+        esac
+        [ -n "$off" ] && command -v "${tool%% *}" >/dev/null || continue
+        # Trailing bytes after the payload make the decompressors complain: judge by the result.
+        tail -c +"$((off + 1))" "$bz" | $tool >"$out.tmp" 2>/dev/null || true
+        if [ "$(head -c 4 "$out.tmp" | od -An -tx1 | tr -d ' \n')" = 7f454c46 ]; then
+            mv "$out.tmp" "$out"
+            return 0
+        fi
+    done
+    rm -f "$out.tmp"
+    return 1
 }
 
 # Copies one module into the initramfs staging folder, decompressed (busybox insmod does
@@ -174,9 +199,11 @@ main() {
     local kver
     kver="$(ensure_kernel)"
     build_initramfs "$kver"
+    local kernel="$CACHE/kernel/$kver/boot/vmlinux-$kver"
+    [ -f "$kernel" ] || kernel="$CACHE/kernel/$kver/boot/vmlinuz-$kver"
     cat >"$CACHE/vm.env" <<EOF
 KVER=$kver
-KERNEL=$CACHE/kernel/$kver/boot/vmlinuz-$kver
+KERNEL=$kernel
 INITRD=$CACHE/initramfs.cpio.gz
 EOF
 }
