@@ -6,8 +6,8 @@ cell, the devices, and what is recorded when the run ends, is interrupted or fai
     with LiveSession.open("cells/sim-edv6007.yaml", "sessions/s1", progress=Progress()) as live:
         result, paths = live.run()          # or live.dry_run()
 
-The session's manifest embeds the robot, board and camera files the run used, so
-``armcal replay`` rebuilds exactly the same context on another machine.
+The session's manifest embeds the files the cell names (robot, board, camera, register map),
+so ``armcal replay`` rebuilds exactly the same context on another machine.
 """
 
 from __future__ import annotations
@@ -29,20 +29,6 @@ INTERRUPTED = "interrupted"
 ABORTED = "aborted"
 COMPLETED = "completed"
 RESULTS_DIR = "results"
-
-
-def embedded_files(cell: dict, source: str) -> dict:
-    """The contents of the files a cell names (robot, board, camera model), for the manifest."""
-    from armcal.cell_config import load_yaml
-    from armcal.drivers.cell import resolve_in_cell
-
-    out = {"robot": load_yaml(resolve_in_cell(cell["robot"], source)),
-           "board": load_yaml(resolve_in_cell(cell["board"], source)),
-           "camera_model": None}
-    model = (cell.get("camera") or {}).get("model")
-    if model:
-        out["camera_model"] = load_yaml(resolve_in_cell(model, source))
-    return out
 
 
 def default_session_dir(cell: dict) -> Path:
@@ -87,8 +73,7 @@ class LiveSession:
             prior = reader.events
             recorder = SessionRecorder.resume(session_dir)
         else:
-            recorder = SessionRecorder.create(session_dir, cell, cell_path=source,
-                                              extra={"embedded": embedded_files(cell, source)})
+            recorder = SessionRecorder.create(session_dir, cell, cell_path=source)
         live = cls(ctx, session_dir, recorder, prior, progress)
         try:
             live._open_devices()

@@ -59,9 +59,9 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
     out_dir = Path(out_dir) if out_dir is not None else session_dir / "replay"
     progress = progress or Progress(quiet=True)
     reader = SessionReader(session_dir)
-    cell = reader.cell
-    source = reader.manifest.get("cell_path") or str(session_dir / "manifest.json")
-    ctx = CellContext.from_cell(cell, source, embedded=reader.manifest.get("embedded"))
+    # The cell and every file it named, as recorded: replay needs none of the originals.
+    cell, source = reader.materialise_cell(out_dir / "recorded-cell")
+    ctx = CellContext.from_cell(cell, source)
     events = reader.events
     outcome = ReplayOutcome()
     for k, (a, b) in enumerate(_segments(events)):

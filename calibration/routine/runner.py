@@ -62,29 +62,17 @@ class CellContext:
     simulated: bool
 
     @classmethod
-    def from_cell(cls, cell: dict, source: str, embedded: dict | None = None) -> "CellContext":
-        """Load the files the cell names; ``embedded`` (a session manifest's copy of their
-        contents) is used instead of the files when given, so replay needs none of them."""
-        from armcal.calibration.robot_model import RobotModel
+    def from_cell(cls, cell: dict, source: str) -> "CellContext":
         from armcal.calibration.vision.board import board_from_dict
-        from armcal.calibration.vision.camera_model import CameraModel
         from armcal.cell_config import load_robot, load_yaml
         from armcal.drivers.cell import load_camera_model, resolve_in_cell
 
         top = Fields(cell, source)
-        settings = RoutineSettings.from_cell(cell, source)
-        if embedded is not None:
-            where = f"{source} (as recorded)"
-            robot = RobotModel.from_dict(embedded["robot"], f"{where}: robot")
-            layout = board_from_dict(embedded["board"], f"{where}: board")
-            model = embedded.get("camera_model")
-            camera = None if model is None else CameraModel.from_dict(model, f"{where}: camera.model")
-            return cls(cell, source, robot, layout, camera, settings, top.has("simulation"))
         robot = load_robot(resolve_in_cell(top.str("robot"), source))
         board_path = resolve_in_cell(top.str("board"), source)
         layout = board_from_dict(load_yaml(board_path), str(board_path))
-        return cls(cell, source, robot, layout, load_camera_model(cell, source), settings,
-                   top.has("simulation"))
+        return cls(cell, source, robot, layout, load_camera_model(cell, source),
+                   RoutineSettings.from_cell(cell, source), top.has("simulation"))
 
 
 def _measure_function(layout, camera_model, method: str) -> Callable:
@@ -92,7 +80,7 @@ def _measure_function(layout, camera_model, method: str) -> Callable:
     from armcal.calibration.vision.pose import measure_pose
 
     def measure(gray: np.ndarray):
-        m = measure_pose(gray, layout, camera_model, method=method, min_ambiguity_ratio=1.0)  # TEMP
+        m = measure_pose(gray, layout, camera_model, method=method)
         return m.ok, m.T_board_cam if m.ok else None, m.rms_px, m.n_corners, m.reason
 
     return measure
@@ -391,8 +379,7 @@ class Routine:
             "cell": self.ctx.cell.get("name", self.ctx.source),
             "q_start_deg": np.rad2deg(q_start).tolist(),
             "camera_calibration": None if calib is None else {
-                "rms_px": calib.rms_px, "camera_matrix": np.asarray(calib.camera_matrix).tolist(),
-                "dist_coeffs": np.ravel(calib.dist_coeffs).tolist()},
+                "camera": calib.camera.to_dict(), **calib.provenance()},
             "hand_eye": he_summary,
             "board_frame": bf_summary,
             "poses": {

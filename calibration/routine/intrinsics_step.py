@@ -1,0 +1,87 @@
+"""Step 0: camera intrinsics from planned board views, when the cell has no camera model yet.
+
+The arm carries the camera through tilted, rolled, near and far views of the board
+(:func:`armcal.calibration.pose_design.intrinsics_plan`, checked with a pinhole guess from the
+image size and the configured field of view). Each view's decoded corners are recorded as an
+``intrinsics_view`` event, so a resumed run does not revisit finished views and replay
+recomputes the same calibration.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from armcal.calibration import pose_design as design
+from armcal.calibration.errors import RoutineError
+from armcal.calibration.kinematics import fk_matrix
+
+from .observe import to_gray
+
+INTRINSICS_VIEW = "intrinsics_view"
+CAMERA_CALIBRATED = "camera_calibrated"
+MIN_VIEWS = 8
+
+
+def _view_event(label, q_rad, det) -> dict:
+    return {"label": label, "q_commanded_deg": np.rad2deg(q_rad).tolist(), "ok": bool(det.ok),
+            "reason": det.reason, "ids": np.asarray(det.ids).tolist(),
+            "pixels": np.asarray(det.pixels).tolist()}
+
+
+class _RecordedView:
+    """A Detection rebuilt from an ``intrinsics_view`` event (what calibration needs of it)."""
+
+    def __init__(self, e: dict):
+        self.ok, self.reason = e["ok"], e["reason"]
+        self.ids = np.array(e["ids"], int).reshape(-1, 2)
+        self.pixels = np.array(e["pixels"], float).reshape(-1, 2)
+
+
+def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
+    """Plan, visit and detect the views, calibrate; sets ``routine.camera_model``."""
+    from armcal.calibration.vision.detect import detect_board
+    from armcal.calibration.vision.intrinsics import calibrate_intrinsics as calibrate
+
+    s = routine.s
+    settings = routine.camera.settings_in_force
+    size = (settings.width, settings.height)
+    layout = routine.ctx.layout
+    aim = np.array([0.5 * layout.cols * layout.square_mm, 0.5 * layout.rows * layout.square_mm, 0.0])
+    # Before any pose is measured: the board is assumed to face the camera at the configured
+    # distance, centred under it. Only the plan's visibility checks depend on this guess.
+    T_base_board = (fk_matrix(routine.robot.params, q_start)[0] @ mount
+                    @ np.linalg.inv(design.centre_pose(aim, s.intrinsics_distance_mm)))
+    guess = design.guess_camera(size, s.intrinsics_fov_deg)
+    plan = design.intrinsics_plan(routine.robot, T_base_board, mount, guess, aim, q_start,
+                                  min_views=MIN_VIEWS, margin_px=s.margin_px)
+    prior = {e["payload"]["label"]: e["payload"] for e in routine.prior_events
+             if e.get("kind") == INTRINSICS_VIEW}
+    routine.progress.step("intrinsics", len(plan))
+    routine._before_motion()
+    t0 = time.monotonic()
+    views = []
+    for label, q in zip(plan.labels, plan.q):
+        if label in prior:
+            det = _RecordedView(prior[label])
+            routine.progress.pose(label, det.ok, f"{len(det.ids)} corners", True)
+        else:
+            routine.observer.move_to(q)
+            routine.sleep(s.settle_s)
+            frame = routine.camera.capture(after_s=time.monotonic(), step=f"intrinsics/{label}/0")
+            det = detect_board(to_gray(frame.image), layout)
+            routine._event(INTRINSICS_VIEW, _view_event(label, q, det))
+            routine.progress.pose(label, det.ok, f"{len(det.ids)} corners" if det.ok else det.reason, False)
+        views.append(det)
+    routine.timings["intrinsics"] = time.monotonic() - t0
+    usable = sum(1 for v in views if v.ok)
+    if usable < MIN_VIEWS:
+        raise RoutineError(f"intrinsics: only {usable} of {len(views)} views decoded (need {MIN_VIEWS})")
+    result = calibrate(views, layout, size)
+    routine.camera_model = result.camera
+    routine._measure_fn = None
+    routine._event(CAMERA_CALIBRATED, {"camera": result.camera.to_dict(), **result.provenance()})
+    routine.progress.say(f"  camera calibrated from {len(result.views_used)} views: "
+                         f"RMS {result.rms_px:.3f} px, fx {result.camera.camera_matrix[0, 0]:.2f} px")
+    return result

@@ -1,0 +1,206 @@
+"""End to end on the simulated cell: the routine over real loopback Modbus/TCP and the simulated
+camera, interrupted and resumed, replayed offline, and stopped by a fault and an e-stop.
+
+A reduced cell (fewer sphere and sweep poses than the shipped one) keeps this to about a minute;
+everything else (board, camera, error set, noise) is the shipped sim-edv6007 cell.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from scipy.spatial.transform import Rotation
+
+from armcal.calibration.board_frame import to_base_axes
+from armcal.calibration.errors import ControllerFault, EmergencyStop
+from armcal.calibration.handeye import end_points_in_board
+from armcal.calibration.identification import identify
+from armcal.calibration.kinematics import fk
+from armcal.calibration.routine.live import ABORTED, COMPLETED, INTERRUPTED, LiveSession
+from armcal.calibration.routine.progress import Progress
+from armcal.calibration.routine.report import RESULTS
+from armcal.cell_config import ROOT, load_yaml
+from armcal.drivers.session.reader import SessionReader
+from armcal.tools import replay as replay_cli
+
+SPHERE_POINTS = 36
+
+
+def small_cell(tmp_path: Path, **routine) -> Path:
+    """The shipped simulated cell with a smaller routine, written next to the test."""
+    cell = load_yaml(ROOT / "cells" / "sim-edv6007.yaml")
+    cell["routine"]["hand_eye"] = {"joint6_deg": [-60, -30, 0, 30, 60], "joint5_deg": [-45, -20, 0, 20, 45]}
+    cell["routine"]["board_frame"] = {"travel_mm": 100, "steps": 5}
+    cell["routine"]["sphere"]["points"] = SPHERE_POINTS
+    cell["routine"]["verification_points"] = 8
+    cell["routine"].update(routine)
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    return path
+
+
+class Hook(Progress):
+    """Progress that calls ``action(live)`` once, after ``after`` poses of ``step``."""
+
+    def __init__(self, step: str, after: int, action):
+        super().__init__(quiet=True)
+        self.target, self.after, self.action = step, after, action
+        self.live = None
+        self.fired = False
+
+    def pose(self, label, ok, detail, reused):
+        super().pose(label, ok, detail, reused)
+        if not self.fired and self._step == self.target and self._done >= self.after:
+            self.fired = True
+            self.action(self.live)
+
+
+def run_live(cell: Path, session: Path, progress: Progress, resume: bool = False):
+    live = LiveSession.open(str(cell), str(session), resume=resume, progress=progress)
+    progress.live = live
+    with live:
+        try:
+            result, _ = live.run()
+            return live, result, None
+        except KeyboardInterrupt:
+            live.interrupted()
+            return live, None, KeyboardInterrupt
+        except (ControllerFault, EmergencyStop) as exc:
+            live.aborted(exc)
+            return live, None, exc
+
+
+def interrupt(live):
+    raise KeyboardInterrupt
+
+
+def frame_steps(session: Path) -> Counter:
+    """How many frames each pose got, over all runs of the session."""
+    events = SessionReader(session).events
+    return Counter(e["meta"]["step"].rsplit("/", 1)[0] for e in events if e["kind"] == "frame")
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    """One calibration interrupted during the sphere sweep, then resumed to the end."""
+    tmp = tmp_path_factory.mktemp("e2e")
+    cell = small_cell(tmp)
+    session = tmp / "session"
+    live1, result1, stop1 = run_live(cell, session, Hook("sphere", SPHERE_POINTS // 2, interrupt))
+    assert stop1 is KeyboardInterrupt and result1 is None
+    frames_before = frame_steps(session)
+    live2, result2, stop2 = run_live(cell, session, Progress(quiet=True), resume=True)
+    assert stop2 is None
+    return {"cell": cell, "session": session, "result": result2, "world": live2.sim.world,
+            "frames_before": frames_before, "tmp": tmp}
+
+
+def test_resume_repeats_no_finished_pose_and_loses_none(calibrated):
+    session = calibrated["session"]
+    events = SessionReader(session).events
+    kinds = [e["kind"] for e in events]
+    assert kinds.count("run_start") == 2
+    assert INTERRUPTED in kinds and kinds[-1] == COMPLETED
+    observations = [e["payload"] for e in events if e["kind"] == "observation"]
+    keys = [(o["step"], o["label"]) for o in observations]
+    assert len(keys) == len(set(keys)), "a finished pose was measured twice"
+    before = calibrated["frames_before"]
+    after = frame_steps(session)
+    done_in_run1 = {(o["step"], o["label"]) for o in observations[: sum(1 for _ in before)]}
+    for step_label, n in before.items():
+        step, label = step_label.split("/", 1)
+        if (step, label) in done_in_run1:
+            assert after[step_label] == n, f"{step_label} was captured again after resuming"
+    sphere_obs = [k for k in keys if k[0] == "sphere"]
+    data = calibrated["result"].to_dict()
+    assert len(sphere_obs) == data["poses"]["sphere_planned"]
+
+
+def test_hand_eye_and_board_rotation_recovered(calibrated):
+    world = calibrated["world"]
+    data = calibrated["result"].to_dict()
+    T_cam_flange = np.linalg.inv(world.T_flange_cam)
+    p_cam_end_true = T_cam_flange[:3, 3]
+    p_cam_end = np.array(data["hand_eye"]["p_cam_end_mm"])
+    err = p_cam_end - p_cam_end_true
+    # The method takes the last link from the nominal model (d6 along the flange axis, a6 = 0
+    # across it), so the simulated errors of those two bound what it can get right; the
+    # measured sweeps add sampling error on top.
+    d6_error, a6_error = world.error_set[5, 1], world.error_set[5, 2]
+    assert np.hypot(err[0], err[1]) < abs(a6_error) + 0.1
+    assert abs(err[2]) < abs(d6_error) + 0.1
+    # Board yaw: the level rotation of the board about base Z.
+    yaw_true = np.degrees(np.arctan2(world.T_base_board[1, 0], world.T_base_board[0, 0]))
+    assert abs(data["board_frame"]["yaw_deg"] - yaw_true) < 0.15
+
+
+def test_identification_reaches_the_noise_floor(calibrated):
+    """Held-out error within 2x of what a fit with the exact error structure reaches from the
+    same poses and the same measurement noise."""
+    result = calibrated["result"]
+    world = calibrated["world"]
+    ident = result.identification
+    data = result.to_dict()
+    session = calibrated["session"]
+    obs = {(e["payload"]["step"], e["payload"]["label"]): e["payload"]
+           for e in SessionReader(session).events if e["kind"] == "observation"}
+    rows = [obs[("centre", "centre")]] + [o for k, o in obs.items() if k[0] == "sphere" and o["ok"]]
+    q = np.deg2rad([o["q_read_deg"] for o in rows])
+    # The measured points of the run, and the truth at the same poses.
+    _, p_true = fk(world.true_robot.params, q)
+    p_cam_end = np.array(data["hand_eye"]["p_cam_end_mm"])
+    R = np.array(data["board_frame"]["R_base_board"])
+    m = to_base_axes(end_points_in_board(np.array([o["T_board_cam"] for o in rows]), p_cam_end), R)
+    # Measurement noise of the run: what is left after the best rigid alignment to the truth.
+    rot, _ = Rotation.align_vectors(m - m.mean(0), p_true - p_true.mean(0))
+    e = m - m.mean(0) - rot.apply(p_true - p_true.mean(0))
+    sigma = np.sqrt(np.mean(e**2, axis=0))
+    rng = np.random.default_rng(5)
+    floors = []
+    for _ in range(3):
+        m_syn = p_true + rng.normal(0, sigma, p_true.shape)
+        syn = identify(world.robot, q, m_syn, centre=0, holdout_index=ident.holdout_index)
+        floors.append(syn.stats["after"]["holdout"]["mean"])
+    floor = float(np.mean(floors))
+    held_out = data["identification"]["statistics_mm"]["after"]["holdout"]["mean"]
+    before = data["identification"]["statistics_mm"]["before"]["holdout"]["mean"]
+    assert held_out < before, "the identified model must beat the nominal one on held-out points"
+    assert held_out <= 2.0 * floor, f"held-out {held_out:.4f} mm vs floor {floor:.4f} mm"
+    assert data["verification"]["after_mm"]["mean"] < data["verification"]["before_mm"]["mean"]
+
+
+def test_replay_reproduces_the_live_result_exactly(calibrated, capsys):
+    session = calibrated["session"]
+    out = calibrated["tmp"] / "replay"
+    assert replay_cli.main([str(session), "--out", str(out), "--quiet"]) == 0
+    assert (out / RESULTS).read_bytes() == (session / "results" / RESULTS).read_bytes()
+    said = capsys.readouterr().out
+    assert "interrupted, completed" in said and "byte-identical" in said
+
+
+@pytest.mark.parametrize("what", ["fault", "estop"])
+def test_fault_and_estop_mid_sweep_stop_cleanly(tmp_path, what):
+    cell = small_cell(tmp_path)
+    session = tmp_path / "session"
+
+    def trip(live):
+        arm = live.sim.world.arm
+        arm.sim_inject_fault(17) if what == "fault" else arm.sim_press_estop()
+
+    live, result, stop = run_live(cell, session, Hook("hand_eye_joint6", 2, trip))
+    assert result is None
+    assert isinstance(stop, ControllerFault if what == "fault" else EmergencyStop)
+    events = SessionReader(session).events  # the session reads back whole
+    assert events[-1]["kind"] == ABORTED
+    assert events[-1]["payload"]["error"] == type(stop).__name__
+    ops = [e["op"] for e in events if e["kind"] == "controller"]
+    assert ops[-1] == "stop", "the arm must be told to stop after the fault"
+    obs = [e["payload"] for e in events if e["kind"] == "observation"]
+    assert [o["step"] for o in obs][:3] == ["start", "hand_eye_joint6", "hand_eye_joint6"]
+    # The recording of an aborted run replays to the same stop.
+    assert replay_cli.main([str(session), "--out", str(tmp_path / "r"), "--quiet"]) == 0
