@@ -47,9 +47,9 @@ def test_reads_one_1080p_frame(capture):
 def test_mjpg_request_falls_back_silently(capture):
     """vivid has no MJPG: the request 'succeeds' yet another format is in force, which is
     exactly what a backend must catch by reading settings back."""
-    capture.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*"MJPG"))
-    capture.set(cv2.CAP_PROP_FRAME_WIDTH, 1920)
-    capture.set(cv2.CAP_PROP_FRAME_HEIGHT, 1080)
+    assert capture.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*"MJPG"))  # "accepted"
+    assert capture.set(cv2.CAP_PROP_FRAME_WIDTH, 1920)
+    assert capture.set(cv2.CAP_PROP_FRAME_HEIGHT, 1080)
     in_force = fourcc_text(capture.get(cv2.CAP_PROP_FOURCC))
     assert in_force != "MJPG"
     ok, frame = capture.read()

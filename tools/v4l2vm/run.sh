@@ -110,7 +110,7 @@ if [ -z "$status" ]; then
     fi
     die "the VM stopped without reporting a test status (qemu exit $qemu_status; boot failure? console log: $LOG)"
 fi
-say "guest status $status; setup $((t1 - t0))s, VM $((t2 - t1))s"
+say "guest status $status; setup and accelerator choice $((t1 - t0))s, VM $((t2 - t1))s"
 if [ "$status" != 0 ]; then
     die "v4l2_device tests failed in the VM with status $status (console log: $LOG)"
 fi
