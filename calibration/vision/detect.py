@@ -186,20 +186,32 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     # diameter (half as strong or less) otherwise steal links, being nearer than a corner
     ratio = strength[idx] / np.maximum(strength[:, None], 1e-12)
     ok &= (dist > 0) & (ratio > params.strength_ratio) & (ratio * params.strength_ratio < 1)
-    links = np.full((K, 4), -1, np.int64)
     big = np.where(ok, dist, np.inf)
     rows = np.arange(K)
-    for s in range(4):
-        cand = np.where(slot == s, big, np.inf)
-        j = np.argmin(cand, axis=1)
-        has = np.isfinite(cand[rows, j])
-        links[has, s] = idx[has, j[has]]
-    # mutual: the target must link back to us in some slot
-    tgt = np.where(links >= 0, links, 0)
-    back = (links[tgt] == rows[:, None, None]).any(axis=2)
+    per_slot = [np.where(slot == s, big, np.inf) for s in range(4)]
+    # Nearest in each slot, kept only if mutual; a non-mutual pick (usually a mark end in
+    # front of the true neighbour) is struck out and the next nearest tried, twice.
+    for _ in range(3):
+        links = np.full((K, 4), -1, np.int64)
+        cols = np.zeros((K, 4), np.int64)
+        for s in range(4):
+            j = np.argmin(per_slot[s], axis=1)
+            has = np.isfinite(per_slot[s][rows, j])
+            links[has, s] = idx[has, j[has]]
+            cols[:, s] = j
+        tgt = np.where(links >= 0, links, 0)
+        back = (links[tgt] == rows[:, None, None]).any(axis=2)
+        lonely = (links >= 0) & ~back
+        if not lonely.any():
+            break
+        for s in range(4):
+            r = np.flatnonzero(lonely[:, s])
+            per_slot[s][r, cols[r, s]] = np.inf
     links[~back | (links < 0)] = -1
-    # a node's opposite links must be nearly antiparallel and of comparable length (a false
-    # candidate between two corners shortens one, a slip bends one); drop the longer
+    # a node's opposite links must be nearly antiparallel and of comparable length: a false
+    # candidate (a mark end) in front of the true neighbour shortens one and bends it; the
+    # next-but-one corner cannot stand in for a missing neighbour (same polarity), so the
+    # shorter link is the suspect one and is dropped
     vec = np.where((links >= 0)[..., None], pts[tgt] - pts[:, None, :], np.nan)
     ln = np.linalg.norm(vec, axis=2)
     links[ln < params.min_step_px] = -1
@@ -207,11 +219,49 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
         a, b = ln[:, s], ln[:, s + 2]
         cosang = -(vec[:, s] * vec[:, s + 2]).sum(1) / (a * b)
         bad = (np.maximum(a, b) > params.max_step_ratio * np.minimum(a, b)) | (cosang < np.cos(np.radians(25)))
-        links[bad & (a >= b), s] = -1
-        links[bad & (b >= a), s + 2] = -1
+        links[bad & (a <= b), s] = -1
+        links[bad & (b <= a), s + 2] = -1
     tgt = np.where(links >= 0, links, 0)
     back = (links[tgt] == rows[:, None, None]).any(axis=2)
     links[~back | (links < 0)] = -1
+    return prune_to_quads(links)
+
+
+def prune_to_quads(links: np.ndarray, rounds: int = 2) -> np.ndarray:
+    """Keep only links that are a side of a closed 4-cycle of links (a grid square).
+
+    A false link that bridges to a mislabelled patch (a "slip" near the board edge, a mark
+    end taken for a corner) closes no square with its neighbours, so after this the grid
+    grown from the seed cannot reach across it. Works in each node's own slot frame: the
+    rotation between the frames of p and its neighbour q along slot s is
+    (s + 2 - back slot at q) mod 4.
+    """
+    K = len(links)
+    rows = np.arange(K)
+    for _ in range(rounds):
+        has = links >= 0
+        tgt = np.where(has, links, 0)
+        back = np.argmax(links[tgt] == rows[:, None, None], axis=2)        # (K, 4) slot at q
+        dr = (np.arange(4)[None, :] + 2 - back) % 4
+        keep = np.zeros_like(has)
+        for turn in (1, 3):
+            s = np.arange(4)[None, :]
+            side = (s + turn) % 4                                           # (1, 4)
+            r = np.take_along_axis(links, np.broadcast_to(side, (K, 4)), 1)  # p's side neighbour
+            r0 = np.where(r >= 0, r, 0)
+            # q's neighbour in p's direction s+turn, and r's neighbour in p's direction s
+            t1 = links[tgt, (side - dr) % 4]
+            dr_r = np.take_along_axis(dr, np.broadcast_to(side, (K, 4)), 1)
+            t2 = links[r0, (s - dr_r) % 4]
+            keep |= has & (r >= 0) & (t1 >= 0) & (t1 == t2)
+        new = np.where(keep, links, -1)
+        # symmetric: both ends must keep the link
+        tgt = np.where(new >= 0, new, 0)
+        mutual = (new[tgt] == rows[:, None, None]).any(axis=2)
+        new[~mutual] = -1
+        if np.array_equal(new, links):
+            break
+        links = new
     return links
 
 

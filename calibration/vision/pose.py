@@ -263,11 +263,15 @@ def measure_pose(image: np.ndarray, layout, camera, method: str = "window", *,
     sol = solve_pose(obj, px, K, D, min_ambiguity_ratio=min_ambiguity_ratio)
     n_out = 0
     if sol.ok and sol.residuals_px.size and sol.residuals_px.max() > outlier_px:
-        keep = sol.residuals_px <= max(outlier_px, 3 * float(np.median(sol.residuals_px)))
+        # A wrong id is off by a square (tens of px) against a good fit; a slightly wrong
+        # camera model gives smooth residuals whose maximum stays within a few RMS.
+        limit = max(outlier_px, 4 * float(np.median(sol.residuals_px)))
+        keep = sol.residuals_px <= limit
         n_out = int((~keep).sum())
-        ids, px, obj = ids[keep], px[keep], obj[keep]
-        sol = solve_pose(obj, px, K, D, min_ambiguity_ratio=min_ambiguity_ratio)
-        if sol.ok and sol.residuals_px.max() > outlier_px:
+        if n_out:
+            ids, px, obj = ids[keep], px[keep], obj[keep]
+            sol = solve_pose(obj, px, K, D, min_ambiguity_ratio=min_ambiguity_ratio)
+        if sol.ok and sol.residuals_px.max() > max(outlier_px, 5 * sol.rms_px):
             sol.ok = False
             sol.reason = f"corners disagree with one pose (max residual {sol.residuals_px.max():.1f} px)"
     if not sol.ok:
