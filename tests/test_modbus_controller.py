@@ -334,9 +334,10 @@ def test_in_process_sim_controller_for_the_shipped_cell(edv6007):
     from armcal.drivers.sim import start_sim_controller
 
     cell, source = sim_cell_dict()
+    cell["controller"]["port"] = 15020
     with start_sim_controller(cell, source, port=0) as sim:
         live = sim.controller_cell(cell)
-        assert live["controller"]["port"] == sim.modbus_address[1] != 0
+        assert live["controller"]["port"] == sim.modbus_address[1] not in (0, 15020)
         assert cell["controller"]["port"] == 15020                 # the original is untouched
         recorder = ListRecorder()
         with open_controller(live, source, robot=edv6007, recorder=recorder) as c:

@@ -120,8 +120,11 @@ class Observer:
             self.controller.move_joints(waypoint)
             self.controller.wait_in_position()
 
-    def observe(self, step: str, label: str, q_rad: np.ndarray) -> Observation:
-        """The observation at ``q_rad`` (6,) rad: from an earlier run if there is one, else made now."""
+    def observe(self, step: str, label: str, q_rad: np.ndarray, *, move: bool = True) -> Observation:
+        """The observation at ``q_rad`` (6,) rad: from an earlier run if there is one, else made now.
+
+        move: False to measure where the arm already is (the start pose: no command is sent).
+        """
         prior = self.prior.get((step, label))
         if prior is not None:
             if not np.allclose(prior.q_commanded_deg, np.rad2deg(q_rad), atol=1e-9):
@@ -132,8 +135,9 @@ class Observer:
             if self.on_observation:
                 self.on_observation(prior, True)
             return prior
-        self.move_to(q_rad)
-        self.sleep(self.settle_s)
+        if move:
+            self.move_to(q_rad)
+            self.sleep(self.settle_s)
         settled = time.monotonic()
         q_read = self.controller.read_joints()
         frames = []

@@ -328,7 +328,13 @@ class Routine:
 
             calib = calibrate_intrinsics(self, q_start, mount)
         self.progress.step("start pose", 1)
-        start = self.observer.observe("start", "start", q_start)
+        # Measured where the arm stands, before any motion (and before the confirmation); only
+        # a resumed run whose start was never measured may have to go back there first.
+        move = (("start", "start") not in self.observer.prior
+                and not np.allclose(self.controller.read_joints(), q_start, atol=1e-5))
+        if move:
+            self._before_motion()
+        start = self.observer.observe("start", "start", q_start, move=move)
         if not start.ok:
             raise RoutineError(f"preflight: the board is not visible at the start pose ({start.reason})")
         T_board_cam0 = start.T_board_cam

@@ -1,0 +1,147 @@
+"""``armcal run`` options and refusals, ``armcal compensate``, and step 0 (intrinsics)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from scipy.spatial.transform import Rotation
+
+from armcal.calibration.kinematics import fk
+from armcal.calibration.routine.intrinsics_step import calibrate_intrinsics
+from armcal.calibration.routine.live import LiveSession
+from armcal.calibration.routine.progress import Progress
+from armcal.calibration.synthetic import random_error_set
+from armcal.cell_config import ROOT, load_robot, load_yaml, save_robot
+from armcal.drivers.session.reader import SessionReader
+from armcal.tools import compensate, run
+
+SIM_CELL = ROOT / "cells" / "sim-edv6007.yaml"
+
+
+def write_cell(tmp_path: Path, cell: dict, name: str = "cell.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    return path
+
+
+def test_dry_run_prints_every_target_and_records_nothing(tmp_path, capsys):
+    session = tmp_path / "s"
+    assert run.main(["--cell", str(SIM_CELL), "--session", str(session), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    for name in ("hand-eye joint 6", "hand-eye joint 5", "board frame X", "board frame Y", "sphere", "verification"):
+        assert f"== {name}:" in out
+    assert out.count("q = [") > 94
+    assert not session.exists()
+
+
+def test_bad_cell_is_one_line_exit_2(tmp_path, capsys):
+    cell = load_yaml(SIM_CELL)
+    cell["routine"]["sphere"]["points"] = "many"
+    path = write_cell(tmp_path, cell)
+    assert run.main(["--cell", str(path), "--session", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "cell.yaml" in err and "routine.sphere.points" in err and "integer" in err
+
+
+def test_resume_needs_a_session(capsys):
+    assert run.main(["--cell", str(SIM_CELL), "--resume"]) == 2
+    assert "--session" in capsys.readouterr().err
+
+
+def test_existing_session_is_not_overwritten(tmp_path, capsys):
+    session = tmp_path / "s"
+    session.mkdir()
+    (session / "manifest.json").write_text("{}")
+    assert run.main(["--cell", str(SIM_CELL), "--session", str(session), "--yes"]) == 4
+    assert "already holds a session" in capsys.readouterr().err
+    assert (session / "manifest.json").read_text() == "{}"
+
+
+def test_refused_confirmation_moves_nothing(tmp_path, monkeypatch):
+    """The confirmation asked on a real cell comes before the first motion; without a terminal
+    (and without --yes) it refuses, and the arm never gets a move command."""
+    from armcal.calibration.errors import RoutineError
+
+    monkeypatch.setattr("sys.stdin", open("/dev/null"))
+    confirm = run._confirm_real_motion("test cell", assume_yes=False)
+    with LiveSession.open(str(SIM_CELL), str(tmp_path / "s"), progress=Progress(quiet=True)) as live:
+        with pytest.raises(RoutineError, match="without confirmation"):
+            live.run(confirm=confirm)
+        assert live.sim.arm.move_count == 0
+    ops = [e["op"] for e in SessionReader(tmp_path / "s").events if e["kind"] == "controller"]
+    assert "move" not in ops and "read_joints" in ops
+
+
+def _targets(robot, q_deg: np.ndarray) -> list[list[float]]:
+    R, p = fk(robot.params, np.deg2rad(q_deg))
+    rv = Rotation.from_matrix(R).as_rotvec()
+    return [[*p[i], *rv[i]] for i in range(len(p))]
+
+
+def test_compensate_reaches_targets_on_the_identified_arm(tmp_path, edv6007):
+    corrected = edv6007.with_params(edv6007.params + random_error_set(edv6007, np.random.default_rng(3), 0.8, 0.1))
+    save_robot(corrected, tmp_path / "corrected.yaml")
+    q_true = np.array([[0, 0, 0, 0, 0, 0], [10, -5, 8, 3, -12, 20], [-20, 10, -15, -5, 30, -40.0]])
+    targets = tmp_path / "targets.csv"
+    with open(targets, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["name", "x", "y", "z", "rx", "ry", "rz"])
+        for i, t in enumerate(_targets(corrected, q_true)):
+            w.writerow([f"t{i}", *t])
+    out = tmp_path / "out.csv"
+    assert compensate.main(["--robot", str(tmp_path / "corrected.yaml"), "--nominal", "robots/edv6007.yaml",
+                            "--targets", str(targets), "--out", str(out)]) == 0
+    rows = list(csv.DictReader(open(out)))
+    assert [r["name"] for r in rows] == ["t0", "t1", "t2"] and all(r["ok"] == "1" for r in rows)
+    q = np.array([[float(r[f"q{j}"]) for j in range(1, 7)] for r in rows])
+    reached = np.array(_targets(corrected, q))
+    np.testing.assert_allclose(reached, _targets(corrected, q_true), atol=1e-6)  # mm and rad
+    np.testing.assert_allclose(q, q_true, atol=1e-3)  # the same branch as the seed (home)
+    # The corrected target is what the nominal model reaches with those joints.
+    cmd = np.array([[float(r[f"{c}_cmd"]) for c in ("x", "y", "z", "rx", "ry", "rz")] for r in rows])
+    nominal = load_robot("robots/edv6007.yaml")
+    np.testing.assert_allclose(cmd, _targets(nominal, q), atol=1e-9)
+    # ... and differs from the wanted target by the arm's error.
+    wanted = np.array(_targets(corrected, q_true))
+    assert np.all(np.linalg.norm(cmd[:, :3] - wanted[:, :3], axis=1) > 0.05)
+
+
+def test_compensate_unreachable_target_and_bad_rows(tmp_path, capsys):
+    targets = tmp_path / "t.csv"
+    targets.write_text("x,y,z,rx,ry,rz\n5000,0,0,0,0,0\n")
+    out = tmp_path / "o.csv"
+    args = ["--robot", "robots/edv6007.yaml", "--nominal", "robots/edv6007.yaml", "--targets", str(targets), "--out", str(out)]
+    assert compensate.main(args) == 3
+    assert list(csv.DictReader(open(out)))[0]["ok"] == "0"
+    assert "unreachable" in capsys.readouterr().err
+    targets.write_text("x,y,z,rx,ry\n1,2,3,0,0\n")
+    assert compensate.main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "missing column rz" in err
+    targets.write_text("x,y,z,rx,ry,rz\n1,2,oops,0,0,0\n")
+    assert compensate.main(args) == 2
+    assert "row 1" in capsys.readouterr().err
+
+
+def test_intrinsics_step_calibrates_the_simulated_camera(tmp_path):
+    """Step 0 on a cell without a camera model: planned views of the board, then calibration."""
+    cell = load_yaml(SIM_CELL)
+    cell["camera"].pop("model")
+    path = write_cell(tmp_path, cell)
+    with LiveSession.open(str(path), str(tmp_path / "s"), progress=Progress(quiet=True)) as live:
+        from armcal.calibration.routine.runner import Routine
+
+        routine = Routine(live.ctx, live.controller, live.camera, recorder=live.recorder)
+        q0 = live.controller.read_joints()
+        result = calibrate_intrinsics(routine, q0, routine._mount_guess())
+        truth = live.camera.camera_model
+    K, K_true = result.camera.camera_matrix, truth.camera_matrix
+    assert result.rms_px < 0.2
+    assert len(result.views_used) >= 8
+    np.testing.assert_allclose(K[[0, 1, 0, 1], [0, 1, 2, 2]], K_true[[0, 1, 0, 1], [0, 1, 2, 2]], rtol=0, atol=1.5)
+    assert routine.camera_model is result.camera
