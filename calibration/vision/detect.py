@@ -632,11 +632,12 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
     return int(br), int(bc)
 
 
-def _near_centre(pts, angle, strength, c_small, params: DetectorParams) -> np.ndarray | None:
-    """Indices of the candidates within reach of ``params.max_radius`` squares of the centre,
-    judged from the square size of a probe grid there; None when the probe finds no grid."""
+def _reach(pts, angle, strength, c_small, params: DetectorParams) -> float | None:
+    """Radius (downscaled px) around ``c_small`` holding ``params.max_radius`` squares in
+    every direction, judged from the square size of a probe grid there; None when the
+    probe finds no grid."""
     d = np.linalg.norm(pts - c_small, axis=1)
-    probe = np.argsort(d)[:min(len(pts), 400)]
+    probe = np.argsort(d)[:min(len(pts), 300)]
     sub_links = link_candidates(pts[probe], angle[probe], strength[probe], cKDTree(pts[probe]), params)
     full = (sub_links >= 0).sum(1) == 4
     if full.sum() < 4:
@@ -645,8 +646,7 @@ def _near_centre(pts, angle, strength, c_small, params: DetectorParams) -> np.nd
     nodes = nodes[np.argsort(d[probe][nodes])[:8]]
     lens = np.linalg.norm(pts[probe][sub_links[nodes]] - pts[probe][nodes][:, None], axis=2)
     step = float(np.max(lens))
-    radius = d[probe][nodes[0]] + (params.max_radius + 1) * step * 1.5
-    return np.flatnonzero(d <= radius)
+    return float(d[probe][nodes[0]] + (params.max_radius + 0.5) * step * 1.25)
 
 
 # --------------------------------------------------------------------------------------
@@ -672,19 +672,35 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
     h, w = gray.shape
     f = params.downscale
     small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
-    pts, angle, strength = saddle_candidates(small, params)
+    sh, sw = small.shape
+    cu, cv = centre if centre is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
+    c_small = np.array([(cu - (f - 1) / 2.0) / f, (cv - (f - 1) / 2.0) / f])
+    pts = None
+    reach = None
+    if params.max_radius:
+        # Only the squares near the centre are wanted: probe the square size in a small box
+        # at the centre, then search only the box those squares can reach.
+        def box(rx, ry):
+            x0, y0 = int(max(0, c_small[0] - rx)), int(max(0, c_small[1] - ry))
+            x1, y1 = int(min(sw, c_small[0] + rx + 1)), int(min(sh, c_small[1] + ry + 1))
+            p_, a_, s_ = saddle_candidates(small[y0:y1, x0:x1], params)
+            return p_ + np.array([x0, y0], np.float32), a_, s_
+
+        p_, a_, s_ = box(sw / 6, sh / 6)
+        reach = _reach(p_, a_, s_, c_small, params) if len(p_) >= params.min_corners else None
+        if reach is not None:
+            pts, angle, strength = box(reach + 4, reach + 4)
+            diag["search"] = f"centre box, radius {reach:.0f} px (downscaled)"
+    if pts is None:
+        pts, angle, strength = saddle_candidates(small, params)
+        diag["search"] = "whole image"
     diag["candidates"] = int(len(pts))
     if len(pts) < params.min_corners:
         return _fail("no checkerboard corners found", diag)
-    cu, cv = centre if centre is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
-    c_small = np.array([(cu - (f - 1) / 2.0) / f, (cv - (f - 1) / 2.0) / f])
-    if params.max_radius:
-        # Only the squares near the centre are wanted: probe the local square size there
-        # and link only the candidates within reach (speed; the far field is never read).
-        keep = _near_centre(pts, angle, strength, c_small, params)
-        if keep is not None:
-            pts, angle, strength = pts[keep], angle[keep], strength[keep]
-            diag["candidates_used"] = int(len(pts))
+    if reach is not None:
+        keep = np.linalg.norm(pts - c_small, axis=1) <= reach
+        pts, angle, strength = pts[keep], angle[keep], strength[keep]
+        diag["candidates_used"] = int(len(pts))
     tree = cKDTree(pts)
     links = link_candidates(pts, angle, strength, tree, params)
     full_nodes = np.flatnonzero((links >= 0).sum(1) == 4)
