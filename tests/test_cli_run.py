@@ -145,3 +145,19 @@ def test_intrinsics_step_calibrates_the_simulated_camera(tmp_path):
     assert len(result.views_used) >= 8
     np.testing.assert_allclose(K[[0, 1, 0, 1], [0, 1, 2, 2]], K_true[[0, 1, 0, 1], [0, 1, 2, 2]], rtol=0, atol=1.5)
     assert routine.camera_model is result.camera
+
+
+@pytest.mark.parametrize("name", ["sim-edv6007.yaml", "example-real-modbus.yaml", "example-serial.yaml"])
+def test_shipped_cells_load(name):
+    """Every shipped cell parses: robot, board, camera model, routine and safety sections."""
+    from armcal.calibration.routine.runner import CellContext
+    from armcal.drivers.cell import load_cell
+    from armcal.drivers.controller.base import SafetyLimits
+
+    cell, source = load_cell(f"cells/{name}")
+    ctx = CellContext.from_cell(cell, source)
+    assert ctx.settings.mount_guess_T_flange_cam is not None
+    assert ctx.settings.measurement == "all"
+    limits = SafetyLimits.from_cell(cell, source, ctx.robot)
+    assert np.all(limits.joint_limits_rad[:, 0] >= ctx.robot.limits[:, 0])
+    assert ctx.simulated == (name.startswith("sim-"))

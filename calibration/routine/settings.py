@@ -23,7 +23,7 @@ class RoutineSettings:
 
     settle_s: float = 0.3
     joint6_deg: tuple[float, ...] = (-60, -40, -20, 0, 20, 40, 60)
-    joint5_deg: tuple[float, ...] = (-30, -20, -10, 0, 10, 20, 30)
+    joint5_deg: tuple[float, ...] = (-45, -30, -15, 0, 15, 30, 45)
     board_travel_mm: float = 120.0
     board_steps: int = 7
     sphere_distance_mm: float = 300.0
@@ -32,7 +32,7 @@ class RoutineSettings:
     orientation: str = "fixed"
     holdout_fraction: float = 0.2
     verification_points: int = 20
-    measurement: str = "window"
+    measurement: str = "all"
     frame_rotation: str = "none"
     method: str = "lm"
     retries: int = 1

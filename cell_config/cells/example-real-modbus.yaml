@@ -46,7 +46,7 @@ routine:
   settle_s: 0.3
   hand_eye:
     joint6_deg: [-60, -40, -20, 0, 20, 40, 60]
-    joint5_deg: [-30, -20, -10, 0, 10, 20, 30]
+    joint5_deg: [-45, -30, -15, 0, 15, 30, 45]
   board_frame:
     travel_mm: 120
     steps: 7
@@ -57,5 +57,10 @@ routine:
     orientation: fixed                # fixed (the paper) or varied
   holdout_fraction: 0.2
   verification_points: 20
-  measurement: window                 # window (the paper's centre window) or all
+  measurement: all                    # all decoded corners, or window (the paper's centre window)
+  # Where the camera is bolted on the flange, roughly (a few mm and degrees are fine), in the
+  # flange frame: only used to plan the first moves; the hand-eye step measures the real mount.
+  mount_guess:
+    translation_mm: [40.0, 0.0, -50.0]
+    rotation_deg: [180.0, 0.0, 0.0]   # rotation vector: the camera looks along -z of the flange
 
