@@ -121,14 +121,18 @@ def solve_pose(points_board: np.ndarray, pixels: np.ndarray, camera_matrix: np.n
     K = np.asarray(camera_matrix, np.float64)
     D = np.asarray(dist_coeffs, np.float64)
     try:
-        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, img, K, D, flags=cv2.SOLVEPNP_IPPE)
+        n, rvecs, tvecs, ippe_err = cv2.solvePnPGeneric(obj, img, K, D, flags=cv2.SOLVEPNP_IPPE)
     except cv2.error as exc:
         return PoseSolution(False, _nan_pose(), float("nan"), float("nan"), np.zeros(0),
                             f"PnP failed: {str(exc).strip().splitlines()[-1]}")
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-12)
     cands = []
-    for r, t in zip(rvecs[:n], tvecs[:n]):
-        r, t = cv2.solvePnPRefineLM(obj, img, K, D, r.copy(), t.copy(), crit)
+    ippe_err = np.zeros(n) if ippe_err is None else np.asarray(ippe_err, np.float64).ravel()
+    for k, (r, t) in enumerate(zip(rvecs[:n], tvecs[:n])):
+        # A runner-up already 20x worse than the winner before refinement is left as it is
+        # (refining only helps it; it matters here only through the ambiguity ratio).
+        if k == 0 or ippe_err.size <= k or ippe_err[k] < 20 * ippe_err[0] + 1.0:
+            r, t = cv2.solvePnPRefineLM(obj, img, K, D, r.copy(), t.copy(), crit)
         R = cv2.Rodrigues(r)[0]
         z = obj.reshape(-1, 3) @ R[2] + t.ravel()[2]
         proj, _ = cv2.projectPoints(obj, r, t, K, D)
