@@ -53,6 +53,7 @@ def conditions(extra: dict | None = None) -> dict:
         "scipy": scipy.__version__,
         "blas threads": "1 (OMP/OPENBLAS/MKL_NUM_THREADS=1)",
         "armcal commit": git_commit(),
+        "load average (1/5/15 min) at start": " / ".join(f"{v:.1f}" for v in os.getloadavg()),
         "command": " ".join([Path(sys.executable).name] + sys.argv),
     }
     out.update(extra or {})

@@ -126,7 +126,8 @@ def identify(nominal: RobotModel, q: np.ndarray, measured_mm: np.ndarray,
 
     Returns:
         (predict, info): ``predict(q (H, 6)) -> (H, 3)`` mm in the measurement frame, and a dict
-        with ``seconds`` (initialize + solve; file writing and URDF parsing excluded),
+        with ``seconds`` / ``cpu_seconds`` (wall / process CPU time of initialize + solve;
+        file writing and URDF parsing excluded),
         ``n_params``, ``params`` (names), ``success``, ``nfev``.
     """
     import pinocchio as pin
@@ -137,11 +138,11 @@ def identify(nominal: RobotModel, q: np.ndarray, measured_mm: np.ndarray,
         urdf, cfg = _write_inputs(Path(tmp), nominal, q, measured_mm, method)
         robot = pin.RobotWrapper.BuildFromURDF(str(urdf))
         calib = _calibration_class()(robot, str(cfg))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         calib.initialize()
         result, _ = calib.solve_optimisation(method="lm", max_iterations=1,
                                              outlier_threshold=None)
-        seconds = time.perf_counter() - t0
+        seconds, cpu_seconds = time.perf_counter() - t0, time.process_time() - c0
     config = dict(calib.calib_config)
     x = np.array(result.x)
 
@@ -151,7 +152,7 @@ def identify(nominal: RobotModel, q: np.ndarray, measured_mm: np.ndarray,
                                 dict(config, NbSample=len(q_eval)))
         return flat.reshape(3, len(q_eval)).T / M_PER_MM
 
-    info = {"seconds": seconds, "n_params": len(x), "params": list(config["param_name"]),
+    info = {"seconds": seconds, "cpu_seconds": cpu_seconds, "n_params": len(x), "params": list(config["param_name"]),
             "success": bool(result.success), "nfev": int(result.nfev)}
     return predict, info
 

@@ -16,7 +16,8 @@ of the method's own prediction in the measurement frame (each method identifies 
 itself). armcal runs twice: with its default ``frame_rotation none`` (axes known parallel
 to the base, the paper's setting) and with ``full`` (the measurement axes' rotation also
 estimated, i.e. the same unknowns as FIGAROH's base frame). Times are wall time of the
-identification alone (FIGAROH: initialize + solve; file writing and URDF parsing excluded).
+identification alone, wall and process CPU (FIGAROH: initialize + solve; file writing and
+URDF parsing excluded); on a shared machine CPU time is the steadier figure.
 Also printed: a Pinocchio check that the exported URDF reproduces armcal's FK, and FK
 throughput of Pinocchio's per-configuration loop next to armcal's vectorised fk.
 """
@@ -42,9 +43,9 @@ warnings.filterwarnings("ignore")
 
 def armcal_method(frame_rotation: str):
     def run(case: data.Case):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = identify(case.nominal, case.q, case.measured_mm, frame_rotation=frame_rotation)
-        return result.predict_measurements, time.perf_counter() - t0
+        return result.predict_measurements, (time.perf_counter() - t0, time.process_time() - c0)
     return run
 
 
@@ -53,12 +54,12 @@ def figaroh_method(method: str):
         predict, info = figaroh.identify(case.nominal, case.q, case.measured_mm, method)
         if not info["success"]:
             print(f"#     FIGAROH {method}: solver reports no convergence")
-        return predict, info["seconds"]
+        return predict, (info["seconds"], info["cpu_seconds"])
     return run
 
 
 def nominal_method(case: data.Case):
-    return data.offset_predictor(case.nominal.params, case.q, case.measured_mm), 0.0
+    return data.offset_predictor(case.nominal.params, case.q, case.measured_mm), (0.0, 0.0)
 
 
 def urdf_check(seed: int = 0) -> float:
@@ -89,15 +90,17 @@ def pinocchio_fk_rate(n: int = 20000) -> tuple[float, float]:
     d = model.createData()
     fid = model.getFrameId("flange")
     q = np.random.default_rng(1).uniform(robot.limits[:, 0], robot.limits[:, 1], size=(n, 6))
-    t0 = time.perf_counter()
-    for k in range(n):
-        pin.forwardKinematics(model, d, q[k])
-        pin.updateFramePlacement(model, d, fid)
-    t_pin = time.perf_counter() - t0
+    t_pin = t_arm = np.inf
     fk(robot.params, q)
-    t0 = time.perf_counter()
-    fk(robot.params, q)
-    t_arm = time.perf_counter() - t0
+    for _ in range(3):  # best of 3: the machine is shared
+        t0 = time.perf_counter()
+        for k in range(n):
+            pin.forwardKinematics(model, d, q[k])
+            pin.updateFramePlacement(model, d, fid)
+        t_pin = min(t_pin, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        fk(robot.params, q)
+        t_arm = min(t_arm, time.perf_counter() - t0)
     return n / t_pin, n / t_arm
 
 
@@ -108,8 +111,13 @@ def main() -> int:
     parser.add_argument("--cells", nargs="+", default=["94:0.01", "94:0.03", "94:0.1", "500:0.03"],
                         help="POINTS:NOISE_MM pairs (noise: standard deviation per axis)")
     parser.add_argument("--seeds", type=int, default=2)
-    parser.add_argument("--map-cv-max-points", type=int, default=100,
-                        help="run FIGAROH's map_cv (25 cross-validation fits) up to this size")
+    parser.add_argument("--map-cv-cells", nargs="*", default=["94:0.03"],
+                        help="cells where FIGAROH's map_cv also runs (it makes 25 "
+                             "cross-validation fits: minutes per case)")
+    parser.add_argument("--map-cv-designs", nargs="*", default=["paper"],
+                        choices=list(data.DESIGNS), help="designs where map_cv runs")
+    parser.add_argument("--map-cv-seeds", type=int, default=1,
+                        help="seeds (0..S-1) on which map_cv runs")
     args = parser.parse_args()
     cells = [(int(c.split(":")[0]), float(c.split(":")[1])) for c in args.cells]
     try:
@@ -131,10 +139,10 @@ def main() -> int:
           f"{urdf_check():.2e} mm (perturbed model, 200 configurations)")
     pin_rate, arm_rate = pinocchio_fk_rate()
     print(f"# FK throughput: Pinocchio loop {pin_rate:.3e} configurations/s, armcal fk "
-          f"{arm_rate:.3e} configurations/s (20000 configurations, one thread)")
+          f"{arm_rate:.3e} configurations/s (20000 configurations, best of 3, one thread)")
 
     print("| design | points | noise mm | method | inside mean / max | 2r mean / max | "
-          "time s (median) |")
+          "time s wall / cpu (median) |")
     print("|---|---|---|---|---|---|---|")
     for design in args.designs:
         for n, noise in cells:
@@ -142,7 +150,9 @@ def main() -> int:
                        "armcal (frame none)": armcal_method("none"),
                        "armcal (frame full)": armcal_method("full"),
                        "FIGAROH structural": figaroh_method("structural")}
-            if n <= args.map_cv_max_points:
+            map_cv = f"{n}:{noise:g}" in {f"{c.split(':')[0]}:{float(c.split(':')[1]):g}"
+                                          for c in args.map_cv_cells}
+            if map_cv and design in args.map_cv_designs:
                 methods["FIGAROH map_cv"] = figaroh_method("map_cv")
             scores = {name: [] for name in methods}
             for seed in range(args.seeds):
@@ -150,20 +160,25 @@ def main() -> int:
                 print(f"#   {design} n={n} noise={noise} seed={seed} data "
                       f"{data.fingerprint(case)}", flush=True)
                 for name, method in methods.items():
+                    if name == "FIGAROH map_cv" and seed >= args.map_cv_seeds:
+                        continue
                     predict, seconds = method(case)
                     scores[name].append((data.position_errors(predict, case), seconds))
             for name, runs in scores.items():
-                print(_row(design, n, noise, name, runs), flush=True)
+                print(_row(design, n, noise, name, runs, args.seeds), flush=True)
     return 0
 
 
-def _row(design, n, noise, name, runs) -> str:
+def _row(design, n, noise, name, runs, seeds) -> str:
     def cell(where):
         mean = np.mean([r[0][where]["mean"] for r in runs])
         worst = np.max([r[0][where]["max"] for r in runs])
         return f"{mean:.4f} / {worst:.4f}"
-    seconds = np.median([r[1] for r in runs])
-    t = "-" if name.startswith("nominal") else f"{seconds:.2f}"
+    wall = np.median([r[1][0] for r in runs])
+    cpu = np.median([r[1][1] for r in runs])
+    t = "-" if name.startswith("nominal") else f"{wall:.2f} / {cpu:.2f}"
+    if len(runs) < seeds:
+        name += f" ({len(runs)} seed{'s' if len(runs) > 1 else ''})"
     return f"| {design} | {n} | {noise:g} | {name} | {cell('inside')} | {cell('twice')} | {t} |"
 
 
