@@ -40,6 +40,14 @@ case "$ACCEL" in auto | kvm | tcg) ;; *) die "ARMCAL_V4L2VM_ACCEL must be auto, 
 [[ "$TIMEOUT" =~ ^[1-9][0-9]*$ ]] || die "ARMCAL_V4L2VM_TIMEOUT must be a whole number of seconds, not '$TIMEOUT'"
 [ -x "$PYTHON" ] || die "$PYTHON not found: run 'make venv' first"
 
+# One run at a time per cache folder: runs share the initramfs, job file and console log.
+mkdir -p "$CACHE"
+exec 9>"$CACHE/lock"
+if ! flock -n 9; then
+    say "another make test-v4l2 is using $CACHE: waiting for it (at most ${TIMEOUT}s)"
+    flock -w "$TIMEOUT" 9 || die "the other run still holds $CACHE/lock after ${TIMEOUT}s"
+fi
+
 t0=$SECONDS
 bash "$HERE/setup.sh"
 # shellcheck disable=SC1091
