@@ -59,7 +59,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from armcal.calibration import errors
-from armcal.calibration.errors import (ConfigError, ControllerFault, DriverError,
+from armcal.calibration.errors import (ConfigError, ConnectionLostError, ControllerFault, DriverError,
                                        DriverTimeoutError, EmergencyStop, LimitViolation)
 from armcal.calibration.fields import Fields
 
@@ -285,6 +285,27 @@ class RobotController(ABC):
 
     @abstractmethod
     def _raw_stop(self, request: dict) -> dict: ...
+
+    # --- shared link recovery for backends ----------------------------------------------
+
+    def _reopen_link(self, what: str) -> None:
+        """Re-open a dropped link, at most ``self.reconnect_attempts`` times with a short
+        back-off; for backends that define ``_open()`` (raising ConnectionLostError when the
+        device is not there), ``_drop_link()``, ``reconnect_attempts`` and ``reconnects``.
+        ``what`` names the link in messages ("modbus_tcp: 127.0.0.1:502")."""
+        self._drop_link()
+        last: Exception | None = None
+        for attempt in range(self.reconnect_attempts):
+            try:
+                self._open()
+                self.reconnects += 1
+                log.warning("%s: reconnected (attempt %d)", what, attempt + 1)
+                return
+            except ConnectionLostError as exc:
+                last = exc
+                time.sleep(min(0.05 * 2 ** attempt, 1.0))
+        raise ConnectionLostError(f"{what}: link lost; {self.reconnect_attempts} reconnection "
+                                  f"attempts failed ({last})")
 
     # --- public API -------------------------------------------------------------------
 

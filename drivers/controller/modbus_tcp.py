@@ -130,20 +130,7 @@ class ModbusTcpController(RobotController):
             self._client = None
 
     def _reconnect(self) -> None:
-        """Re-open the link, at most ``reconnect_attempts`` times with a short back-off."""
-        self._drop_link()
-        last: Exception | None = None
-        for attempt in range(self.reconnect_attempts):
-            try:
-                self._open()
-                self.reconnects += 1
-                log.warning("modbus_tcp: reconnected to %s (attempt %d)", self.endpoint, attempt + 1)
-                return
-            except ConnectionLostError as exc:
-                last = exc
-                time.sleep(min(0.05 * 2 ** attempt, 1.0))
-        raise ConnectionLostError(f"modbus_tcp: link to {self.endpoint} lost; "
-                                  f"{self.reconnect_attempts} reconnection attempts failed ({last})")
+        self._reopen_link(f"modbus_tcp: {self.endpoint}")
 
     def _raw_connect(self, request: dict) -> dict:
         self._open()

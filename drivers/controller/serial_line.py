@@ -107,19 +107,7 @@ class SerialController(RobotController):
                 pass
 
     def _reconnect(self) -> None:
-        self._drop_link()
-        last: Exception | None = None
-        for attempt in range(self.reconnect_attempts):
-            try:
-                self._open()
-                self.reconnects += 1
-                log.warning("serial: reopened %s (attempt %d)", self.device, attempt + 1)
-                return
-            except ConnectionLostError as exc:
-                last = exc
-                time.sleep(min(0.05 * 2 ** attempt, 1.0))
-        raise ConnectionLostError(f"serial: {self.device} lost; {self.reconnect_attempts} "
-                                  f"reconnection attempts failed ({last})")
+        self._reopen_link(f"serial: {self.device}")
 
     def _raw_connect(self, request: dict) -> dict:
         self._open()
