@@ -57,15 +57,17 @@ bash "$HERE/setup.sh"
 mapfile -t TESTS < <(cd "$REPO" && grep -l 'mark\.v4l2_device' tests/test_*.py 2>/dev/null | sort)
 [ "${#TESTS[@]}" -gt 0 ] || die "no test module under tests/ is marked v4l2_device"
 
-cat >"$CACHE/job.env" <<EOF
-REPO='$REPO'
-PYTHON='$PYTHON'
-DEVICE='$DEVICE'
-TESTS='${TESTS[*]}'
-PYTEST_ARGS='-q --color=no -m v4l2_device ${ARMCAL_V4L2VM_PYTEST:-}'
-VIVID_PARAMS='${ARMCAL_V4L2VM_VIVID:-node_types=0x1}'
-SETUP_CMD='${ARMCAL_V4L2VM_SETUP:-true}'
-EOF
+# The job file is sourced by the guest's sh: single-quote every value.
+shq() { local q="'\\''"; printf "'%s'" "${1//\'/$q}"; }
+{
+    echo "REPO=$(shq "$REPO")"
+    echo "PYTHON=$(shq "$PYTHON")"
+    echo "DEVICE=$(shq "$DEVICE")"
+    echo "TESTS=$(shq "${TESTS[*]}")"
+    echo "PYTEST_ARGS=$(shq "-q --color=no -m v4l2_device ${ARMCAL_V4L2VM_PYTEST:-}")"
+    echo "VIVID_PARAMS=$(shq "${ARMCAL_V4L2VM_VIVID:-node_types=0x1}")"
+    echo "SETUP_CMD=$(shq "${ARMCAL_V4L2VM_SETUP:-true}")"
+} >"$CACHE/job.env"
 
 # qemu_boot ACCEL_ARGS MODE SECONDS LOGFILE: boots once, console to stdout and LOGFILE.
 qemu_boot() {
@@ -111,7 +113,8 @@ qemu_status=$?
 set -e
 t2=$SECONDS
 
-status="$(sed -n 's/^ARMCAL_V4L2VM_STATUS=\([0-9][0-9]*\)$/\1/p' "$LOG" | tail -n1)"
+# Anchored at the end only: a kernel message may share the console line.
+status="$(sed -n 's/^.*ARMCAL_V4L2VM_STATUS=\([0-9][0-9]*\)$/\1/p' "$LOG" | tail -n1)"
 if [ -z "$status" ]; then
     if [ "$qemu_status" = 124 ] || [ "$qemu_status" = 137 ]; then
         die "the VM did not finish within ${TIMEOUT}s (console log: $LOG)"
