@@ -58,10 +58,10 @@ class DetectorParams:
     max_step_ratio: float = 1.6      # opposite links of a corner may differ by this factor
     neighbours: int = 16             # nearest candidates examined for the four edge links
     link_angle_tol: float = 30.0     # deg between a link and the expected edge direction
-    strength_ratio: float = 0.55     # linked corners' saddle strengths within this ratio
+    strength_ratio: float = 0.65     # linked corners' saddle strengths within this ratio
     max_grid_deviation: float = 0.25  # corner vs midpoint of its neighbours, fraction of step
     min_step_px: float = 5.0         # squares smaller than this (downscaled px) are not linked
-    polarity_cos: float = -0.3       # cos(2*angle between bright diagonals) must be below
+    polarity_cos: float = -0.5       # cos(2*angle between bright diagonals) must be below
     min_corners: int = 12            # fewer grid corners than this: no board
     refine: str = "saddle"           # sub-pixel method: "saddle" (refine_saddle) or "subpix"
     saddle_fraction: float = 0.08    # smoothing sigma, fraction of the local step ...
