@@ -79,6 +79,12 @@ def _run(args) -> int:
     print("\n".join(before_after_table(result.to_dict())))
     print(f"\nreport: {paths['report']}\ncorrected model: {paths['corrected_yaml']} "
           f"(and {Path(paths['corrected_urdf']).name})\nsession: {live.session_dir}")
+    verification = result.to_dict().get("verification")
+    if verification and not verification["improved"]:
+        print("armcal run: error: on fresh poses the identified model is worse than the nominal "
+              "one; the corrected model is written for inspection but must not be deployed",
+              file=sys.stderr)
+        return 3
     return 0
 
 

@@ -119,6 +119,10 @@ def report_markdown(data: dict, timings: dict, title: str) -> str:
              "Errors are distances between measured end points and each model's prediction "
              "(measurement frame fitted on the fitted points), in mm.", ""]
     lines += before_after_table(data)
+    v = data.get("verification")
+    if v and not v["improved"]:
+        lines += ["", "**Warning: on fresh poses the identified model is worse than the nominal one. "
+                  "Do not deploy `corrected.yaml`; see docs/routine.md, 'When verification fails'.**"]
     lines += ["", f"![per-point error]({ERROR_PLOT})", "", "## Parameter corrections", "",
               "| parameter | nominal | identified | delta | std error | status |",
               "|---|---|---|---|---|---|"]

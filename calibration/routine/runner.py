@@ -238,7 +238,7 @@ class Routine:
             return design.verification_plan(
                 self.robot, T_base_board, T_flange_cam, self.camera_model,
                 centre_plan.T_board_cam[0], centre_plan.q[0], points=self.s.verification_points,
-                radius_mm=self.s.sphere_radius_mm, orientation=self.s.orientation,
+                radius_mm=self.s.sphere_radius_mm, orientation=self.s.verification_orientation,
                 seed=self.s.seed + 1, **self._check_field())
         except KinematicsError as exc:
             raise RoutineError(f"verification: {exc}") from exc
@@ -424,5 +424,10 @@ class Routine:
         after = np.linalg.norm(mv - result.predict_measurements(qv), axis=1)
         self.progress.say(f"  verification on {len(vobs)} fresh poses: mean error "
                           f"{before.mean():.4f} mm nominal -> {after.mean():.4f} mm corrected")
-        return {"points": len(vobs), "before_mm": error_stats(before), "after_mm": error_stats(after),
+        improved = bool(after.mean() < before.mean())
+        if not improved:
+            self.progress.say("  WARNING: the identified model is worse than the nominal one on fresh poses; "
+                              "do not deploy it (see docs/routine.md, 'When verification fails')")
+        return {"points": len(vobs), "improved": improved,
+                "before_mm": error_stats(before), "after_mm": error_stats(after),
                 "per_point_before_mm": before.tolist(), "per_point_after_mm": after.tolist()}

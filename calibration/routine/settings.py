@@ -9,7 +9,7 @@ import numpy as np
 from armcal.calibration.fields import Fields
 
 ROUTINE_KEYS = {"settle_s", "hand_eye", "board_frame", "sphere", "holdout_fraction",
-                "verification_points", "measurement", "frame_rotation", "method", "retries",
+                "verification_points", "verification_orientation", "measurement", "frame_rotation", "method", "retries",
                 "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px"}
 
 
@@ -32,6 +32,7 @@ class RoutineSettings:
     orientation: str = "fixed"
     holdout_fraction: float = 0.2
     verification_points: int = 20
+    verification_orientation: str = "varied"
     measurement: str = "all"
     frame_rotation: str = "none"
     method: str = "lm"
@@ -83,6 +84,8 @@ class RoutineSettings:
             orientation=sp.str("orientation", d.orientation, choices=("fixed", "varied")),
             holdout_fraction=f.number("holdout_fraction", d.holdout_fraction, min=0.0, max=0.5),
             verification_points=f.integer("verification_points", d.verification_points, min=0),
+            verification_orientation=f.str("verification_orientation", d.verification_orientation,
+                                           choices=("fixed", "varied")),
             measurement=f.str("measurement", d.measurement, choices=("window", "all")),
             frame_rotation=f.str("frame_rotation", d.frame_rotation, choices=("none", "z", "full")),
             method=f.str("method", d.method, choices=("lm", "gn")),
