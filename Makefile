@@ -26,8 +26,8 @@ test-interop: $(STAMP)
 	$(BIN)/python -m pytest -q -m interop
 
 # Boots a stock Debian kernel with the vivid virtual camera under qemu and runs the v4l2
-# backend's tests inside it. Needs: qemu-system-x86, busybox-static, and the kernel package
-# (see docs/v4l2-vm.md); `tools/v4l2vm/setup.sh` fetches what is missing.
+# backend's tests inside it. Needs qemu-system-x86, busybox-static, kmod, v4l-utils and xz-utils
+# (docs/v4l2-vm.md); tools/v4l2vm/setup.sh downloads and unpacks the kernel package itself.
 test-v4l2: $(STAMP)
 	bash tools/v4l2vm/run.sh
 
