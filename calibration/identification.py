@@ -48,11 +48,18 @@ import scipy.optimize
 
 from .errors import IdentificationError, InputDataError
 from .identifiability import Identifiability, analyse, project_out
+from .prior_fit import (posterior_covariance, prior_sigmas, solve_map, workspace_configurations,
+                        workspace_prior_root)
 from .jacobians import params_to_vector, position_jacobian_params, vector_to_params
 from .kinematics import fk
 from .robot_model import ANGLE_KINDS, RobotModel
 
 METHODS = ("lm", "gn")
+REGULARISATIONS = ("prior", "tolerance", "cv", "none")
+DEFAULT_PRIOR_LENGTH_MM = 1.0
+"""Default prior sigma of a length deviation (d, a) from nominal, mm."""
+DEFAULT_PRIOR_ANGLE_DEG = 0.1
+"""Default prior sigma of an angle deviation (theta, alpha, beta) from nominal, deg."""
 RESIDUALS = ("absolute", "displacement")
 FRAME_ROTATIONS = ("none", "z", "full")
 _ANGLE_SLOTS = {"none": [], "z": [2], "full": [0, 1, 2]}
@@ -435,7 +442,10 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
              method: str = "lm", residual: str = "absolute", frame_rotation: str = "none",
              R_meas_base: np.ndarray | None = None, holdout: float = 0.0, seed: int = 0,
              holdout_index: np.ndarray | None = None, regularise: bool = True,
-             max_nfev: int = 30) -> IdentificationResult:
+             max_nfev: int = 30, regularisation: str = "prior",
+             prior_length_mm: float = DEFAULT_PRIOR_LENGTH_MM,
+             prior_angle_deg: float = DEFAULT_PRIOR_ANGLE_DEG,
+             noise_mm: float | None = None) -> IdentificationResult:
     """Identify the MDH parameters of ``robot`` from measured end points.
 
     Args:
@@ -448,13 +458,31 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
             on top of ``R_meas_base`` (known rotation, default identity).
         holdout: fraction of rows (never the centre) kept out of the fit for validation, drawn
             with ``seed``; or give ``holdout_index`` explicitly.
-        regularise: ``False`` disables the cross-validated ridge (pure LM on the determined set).
+        regularisation: ``lm`` only. ``prior`` (default): MAP with a Gaussian prior on every
+            parameter's deviation from nominal (``prior_length_mm`` for d and a,
+            ``prior_angle_deg`` for theta, alpha, beta: the size of the errors you expect on
+            this arm), weighed against the noise sigma (``noise_mm`` if known, else estimated
+            from the residuals to consistency). ``cv``: the ridge toward nominal with its
+            strength chosen by leave-one-point-out cross-validation. ``none``: plain LM on
+            the determined set.
+        regularise: ``False`` is the older spelling of ``regularisation="none"``.
 
     Raises:
         InputDataError: shapes, non-finite values, fewer fitted points than determinable
             parameters. IdentificationError: the solver failed or diverged.
     """
     t_start = time.perf_counter()
+    if not regularise:
+        regularisation = "none"
+    if regularisation not in REGULARISATIONS:
+        raise InputDataError(f"regularisation must be one of {', '.join(REGULARISATIONS)}, "
+                             f"got {regularisation!r}")
+    if not (np.isfinite(prior_length_mm) and prior_length_mm > 0 and np.isfinite(prior_angle_deg)
+            and prior_angle_deg > 0):
+        raise InputDataError(f"prior sigmas must be positive numbers, got {prior_length_mm} mm "
+                             f"and {prior_angle_deg} deg")
+    if noise_mm is not None and not (np.isfinite(noise_mm) and noise_mm > 0):
+        raise InputDataError(f"noise_mm must be a positive number, got {noise_mm}")
     if method not in METHODS:
         raise InputDataError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if residual not in RESIDUALS:
@@ -481,6 +509,7 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
     P = len(names)
     L = float(np.sqrt(np.mean(np.sum(fk(robot.params, qf)[1] ** 2, axis=1))))
     scale = parameter_scale(robot, L)
+    prior_sd = prior_sigmas(names, prior_length_mm, np.deg2rad(prior_angle_deg))
 
     full = _Problem(robot, qf, mf, c_fit, residual, frame_rotation, R_known, np.arange(P))
     x_init = full.initial()
@@ -494,8 +523,10 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
     if full.n_groups() * 3 < ana.rank + full.n_nuisance:
         raise InputDataError(f"{len(fit)} fitted points give fewer equations than unknowns")
 
-    regularisation: dict = {"kind": "none"}
+    reg_info: dict = {"kind": "none"}
+    mode = regularisation
     lam_history: list[float] = []
+    map_sigma = None
     lm_converged = False
     if method == "gn":
         x, iterations, gn_converged = _solve_gn(full, x_init)
@@ -506,7 +537,17 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
     else:
         # Solve on the determined set, then re-analyse at the solution: a parameter that is
         # blind at nominal (theta6 while a6 = 0) can be determined at the identified geometry.
-        free = np.sort(ana.free)
+        prior_mode = mode in ("prior", "tolerance")
+        if prior_mode:
+            # With a prior, only what no data of this kind can see is held (checked on generic
+            # configurations); what this data leaves weak or blind is left to the prior.
+            ana_gen = _generic_analysis(robot, robot.params, residual, frame_rotation, R_known,
+                                        names, scale, L)
+            free = np.sort(ana_gen.free)
+            ws_blocks = workspace_configurations(robot, q[centre], qf.std(axis=0),
+                                                 np.random.default_rng(0))
+        else:
+            free = np.sort(ana.free)
         x_kin, x_nui = full.x_nom.copy(), x_init[P:]
         nfev, rounds = 0, 0
         for rounds in range(1, 4):
@@ -514,15 +555,26 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
             w = np.concatenate([scale[free], np.full(len(problem.angle_slots), L),
                                 np.ones(problem.n_t)])
             x = np.concatenate([x_kin[free], x_nui])
-            x, lam, info, lam_history, iters = _iterate_ridge(problem, x, w, regularise)
-            res = _solve_lm(problem, x, w, lam, max_nfev)      # polish at the chosen lambda
-            nfev += int(res.nfev) + iters
-            if not np.all(np.isfinite(res.x)):
-                raise IdentificationError("Levenberg-Marquardt produced non-finite parameters")
-            if _ridge_cost(problem, res.x, w[:len(free)], lam) <= \
-                    _ridge_cost(problem, x, w[:len(free)], lam):
-                x = res.x
-            status, message = int(res.status), str(res.message)
+            if prior_mode:
+                prior_root = (workspace_prior_root(robot, ws_blocks, prior_sd[free], free)
+                              if mode == "prior" else np.diag(1.0 / prior_sd[free]))
+                x, map_sigma, info = solve_map(problem, x, w, prior_root, noise_mm, max_nfev)
+                nfev += int(info.get("function_evaluations", 0))
+                status, message = int(info["status"]), str(info["message"])
+                if not np.all(np.isfinite(x)):
+                    raise IdentificationError("Levenberg-Marquardt produced non-finite "
+                                              "parameters")
+            else:
+                x, lam, info, lam_history, iters = _iterate_ridge(problem, x, w, mode == "cv")
+                res = _solve_lm(problem, x, w, lam, max_nfev)      # polish at the chosen lambda
+                nfev += int(res.nfev) + iters
+                if not np.all(np.isfinite(res.x)):
+                    raise IdentificationError("Levenberg-Marquardt produced non-finite "
+                                              "parameters")
+                if _ridge_cost(problem, res.x, w[:len(free)], lam) <= \
+                        _ridge_cost(problem, x, w[:len(free)], lam):
+                    x = res.x
+                status, message = int(res.status), str(res.message)
             lm_converged = status > 0
             if status < 0:
                 raise IdentificationError(f"Levenberg-Marquardt failed: {message}")
@@ -530,6 +582,15 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
             x_nui = x[len(free):]
             J_kin, J_nui = full.jacobians(np.concatenate([x_kin, x_nui]))
             ana_here = analyse(J_kin, J_nui, names, scale, length_scale_mm=L)
+            if prior_mode:
+                gen = _generic_analysis(robot, problem.params(x_kin), residual, frame_rotation,
+                                        R_known, names, scale, L)
+                same = set(gen.free.tolist()) == set(free.tolist())
+                ana = _with_held(ana_here, free, names)
+                if same or rounds == 3:
+                    break
+                free = np.sort(gen.free)
+                continue
             same = set(ana_here.free.tolist()) == set(free.tolist())
             if same:
                 ana = ana_here
@@ -537,11 +598,22 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
                 break          # (after 3 rounds keep the analysis the last solve used)
             ana, free = ana_here, np.sort(ana_here.free)
         iterations = rounds
-        if regularise:
-            regularisation = {"kind": "ridge toward nominal, leave-one-point-out CV",
-                              "lambda_scaled": _num(lam), "lambda_history": [_num(v) for v in
-                                                                             lam_history],
-                              **info}
+        if mode == "cv":
+            reg_info = {"kind": "cv", "description": "ridge toward nominal, leave-one-point-out "
+                        "CV", "lambda_scaled": _num(lam),
+                        "lambda_history": [_num(v) for v in lam_history], **info}
+        elif prior_mode:
+            reg_info = {"kind": mode, "description": (
+                            "MAP, prior isotropic in the workspace metric, sized by the "
+                            "tolerances" if mode == "prior" else
+                            "MAP, independent Gaussian prior per parameter (the tolerances)"),
+                        "prior_length_mm": float(prior_length_mm),
+                        "prior_angle_deg": float(prior_angle_deg),
+                        "noise": "given" if noise_mm is not None else "estimated",
+                        "noise_sigma_mm": float(map_sigma),
+                        "sigma_history_mm": info["sigma_history_mm"],
+                        "effective_parameters": float(info["effective_parameters"]),
+                        "passes": int(info["passes"])}
 
     kin, angles, t = problem.split(x)
     params = problem.params(kin)
@@ -554,7 +626,8 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
     r = problem.residual(x)
     Jz_w = np.concatenate([scale[problem.free], np.full(len(problem.angle_slots), L),
                            np.ones(problem.n_t)])
-    Az = problem.jacobian(x) / Jz_w
+    J_final = problem.jacobian(x)
+    Az = J_final / Jz_w
     lam_final = lam_history[-1] if lam_history else 0.0
     pen = np.zeros(Az.shape[1])
     if np.isfinite(lam_final) and method == "lm":
@@ -571,6 +644,11 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
         sigma = float(np.sqrt(sigma2))
     else:
         sigma = float(np.sqrt(r @ r / max(len(r) - problem.n_nuisance, 1)))
+    if method == "lm" and mode in ("prior", "tolerance"):
+        # Posterior covariance: data and prior together, at the consistent noise sigma.
+        sigma = float(map_sigma)
+        cov = posterior_covariance(J_final, len(problem.free), prior_root, Jz_w, sigma)
+        std_error[problem.free] = np.sqrt(np.maximum(np.diag(cov)[:len(problem.free)], 0.0))
     # What the data alone says (no ridge): large where the ridge holds a weak direction.
     std_error_data = np.full(P, np.nan)
     cov0 = sigma**2 * np.linalg.pinv(AtA)
@@ -602,7 +680,28 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
         identified_vector=kin, std_error=std_error, identifiability=ana,
         R_meas_base=R_final, t_meas_base=np.asarray(t, float), frame_angles=angles,
         stats=stats, solver=solver, fit_index=fit, holdout_index=hold, residual_sigma_mm=sigma,
-        regularisation=regularisation, std_error_unregularised=std_error_data)
+        regularisation=reg_info, std_error_unregularised=std_error_data)
+
+
+def _generic_analysis(robot, params, residual, frame_rotation, R_known, names, scale, L,
+                      n: int = 200) -> Identifiability:
+    """What data of this kind could determine at all: the analysis on configurations spread
+    uniformly in the joint limits (fixed seed), at geometry ``params``."""
+    qg = np.random.default_rng(0).uniform(robot.limits[:, 0], robot.limits[:, 1],
+                                          (n, robot.n_joints))
+    model = robot.with_params(params)
+    prob = _Problem(model, qg, fk(params, qg)[1], 0, residual, frame_rotation, R_known,
+                    np.arange(len(names)))
+    J_kin, J_nui = prob.jacobians(prob.initial())
+    return analyse(J_kin, J_nui, names, scale, length_scale_mm=L)
+
+
+def _with_held(ana: Identifiability, free: np.ndarray, names: list[str]) -> Identifiability:
+    """The data's analysis (rank, condition, combinations) with the prior fit's free/held."""
+    out = copy.copy(ana)
+    out.free = np.asarray(free, dtype=int)
+    out.held = [names[i] for i in range(len(names)) if i not in set(free.tolist())]
+    return out
 
 
 def _iterate_ridge(problem: _Problem, x: np.ndarray, w: np.ndarray, regularise: bool,

@@ -99,7 +99,10 @@ def test_paper_fixed_sphere_never_worse_than_nominal(robot, designs, seed):
     res = identify(robot, q, m)
     assert res.solver["converged"]
     assert res.identifiability.condition_number > 1e4          # it is near singular
-    assert len(res.identifiability.held) >= 5
+    # Only what no data can see is held; the directions this design leaves blind are left to
+    # the prior instead of being pinned one parameter at a time (the old behaviour, which let
+    # the partner parameter absorb the whole combination and made the arm worse elsewhere).
+    assert res.identifiability.rank < 25 - len(res.identifiability.held)
     # the ridge holds weak directions: the data alone would leave them far more uncertain
     assert np.nanmax(res.std_error_unregularised / res.std_error) > 10
     # prediction error against the true end points on fresh points inside the sphere

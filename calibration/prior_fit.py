@@ -1,0 +1,205 @@
+"""MAP identification: measurements weighed against a prior on the parameter deviations.
+
+The default identification. The arm's real geometry differs from its drawing by manufacturing
+and assembly tolerances, so before any measurement each parameter deviation from nominal is
+known to be of a certain size: ``x_i - x_nom_i ~ N(0, s_i^2)`` with ``s_i`` the prior sigma
+(lengths in mm, angles in rad here; the user gives mm and deg). The measurements add
+``r(x) ~ N(0, sigma^2 I)``. The maximum a posteriori estimate minimises::
+
+    |r(x)|^2 / sigma^2 + sum_i ((x_i - x_nom_i) / s_i)^2
+
+A combination of parameters that the data determines to much better than its prior sigma
+follows the data; one that the data barely sees (the near-singular directions of the paper's
+fixed-orientation sphere) stays near nominal, because moving it by a whole tolerance would
+buy less than one noise sigma of fit. Unlike a ridge chosen by cross-validation on the same
+data, this does not reward directions that only help on the sampled manifold.
+
+The noise sigma is either given or estimated from the residuals, iterated to consistency:
+``sigma^2 = |r|^2 / (m - edf)`` with ``edf`` the effective number of fitted parameters (the
+nuisance ones plus ``sum s_k^2 / (s_k^2 + sigma^2)`` over the singular values of the
+prior-scaled, nuisance-projected Jacobian). Noiseless data drive sigma to zero and the prior
+out, so exact data are still reproduced exactly.
+
+Nuisance parameters (the measurement frame) have a flat prior.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.optimize
+
+from .identifiability import project_out
+
+SIGMA_FLOOR_MM = 1e-12
+"""Smallest noise sigma used (noiseless data converge toward it), mm."""
+
+
+def prior_sigmas(names: list[str], prior_length_mm: float, prior_angle_rad: float) -> np.ndarray:
+    """(P,) prior sigma per parameter: mm for d and a, rad for theta, alpha and beta."""
+    from .robot_model import ANGLE_KINDS
+
+    return np.array([prior_angle_rad if n.rstrip("0123456789") in ANGLE_KINDS else prior_length_mm
+                     for n in names], dtype=float)
+
+
+def effective_parameters(J_kin_free: np.ndarray, J_nui: np.ndarray, prior_root: np.ndarray,
+                         sigma: float) -> float:
+    """Effective number of fitted parameters (trace of the hat matrix) at noise ``sigma``.
+
+    ``prior_root`` (F, F): C with prior precision C^T C (diag(1 / prior_sd) for independent
+    parameter priors).
+    """
+    A = project_out(J_kin_free @ np.linalg.inv(prior_root), J_nui)
+    s = np.linalg.svd(A, compute_uv=False) if A.size else np.zeros(0)
+    return float(J_nui.shape[1] + np.sum(s**2 / (s**2 + sigma**2)))
+
+
+def posterior_covariance(J_free: np.ndarray, n_kin: int, prior_root: np.ndarray, w: np.ndarray,
+                         sigma: float) -> np.ndarray:
+    """Posterior covariance of [free kinematic params, nuisance] (linearised), their units.
+
+    ``(J^T J / sigma^2 + Lambda)^-1`` with ``Lambda = diag(1 / prior_sd^2)`` on the kinematic
+    part and 0 (flat) on the nuisance; computed in scaled units (columns times ``1 / w``).
+    """
+    A = J_free / w
+    precision = A.T @ A / sigma**2
+    Cs = prior_root / w[:n_kin]
+    precision[:n_kin, :n_kin] += Cs.T @ Cs
+    C = np.linalg.pinv(precision, rcond=1e-15, hermitian=True)
+    return C / np.outer(w, w)
+
+
+def solve_map(problem, x0: np.ndarray, w: np.ndarray, prior_root: np.ndarray,
+              noise_mm: float | None, max_nfev: int, max_passes: int = 40):
+    """MAP fit of ``problem`` (an identification ``_Problem``) from ``x0``.
+
+    Args:
+        x0: start [free kinematic params, nuisance]; w: (len(x0),) mm-equivalent per unit.
+        prior_sd: (F,) prior sigma of each free kinematic parameter (its own units).
+        noise_mm: known measurement noise sigma per axis, or None to estimate it.
+
+    Returns:
+        (x, sigma_mm, info): the estimate, the noise sigma used at the end, and a dict with
+        ``sigma_history_mm``, ``effective_parameters``, ``passes``, ``function_evaluations``,
+        ``status``, ``message``.
+    """
+    F = len(problem.free)
+    x_nom = problem.x_nom[problem.free]
+    x = np.asarray(x0, float).copy()
+    r = problem.residual(x)
+    n_res = len(r)
+    if noise_mm is not None:
+        sigma = max(float(noise_mm), SIGMA_FLOOR_MM)
+    else:                               # nominal misfit: an upper bound, refined below
+        sigma = max(float(np.sqrt(r @ r / max(n_res - problem.n_nuisance, 1))), SIGMA_FLOOR_MM)
+    history = [sigma]
+    nfev, status, message, edf = 0, 1, "", 0.0
+    passes = 0
+    for passes in range(1, max_passes + 1):
+        s = sigma
+
+        def fun(z, s=s):
+            return np.concatenate([problem.residual(z), s * (prior_root @ (z[:F] - x_nom))])
+
+        def jac(z, s=s):
+            J = problem.jacobian(z)
+            reg = np.zeros((F, J.shape[1]))
+            reg[:, :F] = s * prior_root
+            return np.concatenate([J, reg], axis=0)
+
+        res = scipy.optimize.least_squares(fun, x, jac=jac, method="lm", x_scale=1.0 / w,
+                                           xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                                           max_nfev=max_nfev)
+        nfev += int(res.nfev)
+        status, message = int(res.status), str(res.message)
+        if status < 0 or not np.all(np.isfinite(res.x)):
+            return res.x, sigma, {"status": status, "message": message}
+        x = res.x
+        J_kin, J_nui = problem.jacobians(x)
+        edf = effective_parameters(J_kin[:, problem.free], J_nui, prior_root, sigma)
+        if noise_mm is not None:
+            break
+        r = problem.residual(x)
+        new = max(float(np.sqrt(r @ r / max(n_res - edf, 1.0))), SIGMA_FLOOR_MM)
+        history.append(new)
+        settled = abs(np.log(new / sigma)) < 1e-2
+        sigma = new
+        if settled or (new <= SIGMA_FLOOR_MM * 10 and passes > 1):
+            break
+    info = {"sigma_history_mm": [float(v) for v in history], "effective_parameters": edf,
+            "passes": passes, "function_evaluations": nfev, "status": status,
+            "message": message}
+    return x, sigma, info
+
+
+WORKSPACE_SPREADS = (1.0, 2.0, 4.0)
+"""Neighbourhoods of the workspace metric: joints at the data's centre plus N(0, (k sd)^2)."""
+WORKSPACE_POINTS = 100
+"""Configurations per neighbourhood (and in the whole-workspace block)."""
+OFF_METRIC_WEIGHT = 1e-2
+"""Precision (relative to the tolerance prior) kept in directions the workspace never sees."""
+
+
+def _rigid_columns(p: np.ndarray) -> np.ndarray:
+    """(3N, 6) derivatives of N points under a small rigid motion (translation, rotation)."""
+    n = len(p)
+    c = p - p.mean(axis=0)
+    cols = []
+    for i in range(3):
+        e = np.zeros((n, 3))
+        e[:, i] = 1.0
+        axis = np.zeros(3)
+        axis[i] = 1.0
+        cols += [e.ravel(), np.cross(axis, c).ravel()]
+    return np.stack(cols, axis=1)
+
+
+def workspace_configurations(robot, q_centre: np.ndarray, q_sd: np.ndarray,
+                             rng: np.random.Generator) -> list[np.ndarray]:
+    """Blocks of configurations (rad) the metric is taken over: around ``q_centre`` with
+    per-joint sigma ``k * q_sd`` for k in WORKSPACE_SPREADS (inside the limits), and uniform
+    in the joint limits (the whole workspace)."""
+    lo, hi = robot.limits[:, 0], robot.limits[:, 1]
+    blocks = []
+    for k in WORKSPACE_SPREADS:
+        qs = q_centre + rng.normal(size=(WORKSPACE_POINTS * 4, len(q_centre))) * k * q_sd
+        qs = qs[np.all((qs >= lo) & (qs <= hi), axis=1)][:WORKSPACE_POINTS]
+        if len(qs):
+            blocks.append(qs)
+    blocks.append(rng.uniform(lo, hi, (WORKSPACE_POINTS, len(q_centre))))
+    return blocks
+
+
+def workspace_prior_root(robot, blocks: list[np.ndarray], prior_sd: np.ndarray,
+                         free: np.ndarray) -> np.ndarray:
+    """(F, F) C with C^T C the prior precision of the workspace-metric prior.
+
+    For each block, G_b = J_b^T J_b / n with J_b the position Jacobian of its configurations
+    (free parameters, nominal geometry) with a rigid motion projected out (only the shape of
+    the workspace matters: the measurement frame is free). Each block is normalised so the
+    tolerance prior (``prior_sd``) predicts the same mean squared error in it; their sum is
+    scaled so ``E[d^T G d] = F`` under the tolerance prior. The prior is then isotropic in the
+    workspace metric with the size the tolerances imply: among the deviations the data allow,
+    the one that changes the arm's workspace least. A small multiple of the tolerance
+    precision keeps directions the workspace never sees (rigid motions of the base) finite.
+    """
+    from .jacobians import position_jacobian_params
+
+    F = len(free)
+    Sig = prior_sd**2
+    G = np.zeros((F, F))
+    for qs in blocks:
+        J = position_jacobian_params(robot.params, qs, robot.has_beta)[:, :, free]
+        Jp = project_out(J.reshape(-1, F), _rigid_columns(robot_points(robot, qs)))
+        Gb = Jp.T @ Jp / len(qs)
+        G += Gb / max(float(np.sum(np.diag(Gb) * Sig)), 1e-300)
+    G *= F / max(float(np.sum(np.diag(G) * Sig)), 1e-300)
+    G += OFF_METRIC_WEIGHT * np.diag(1.0 / Sig)
+    ev, V = np.linalg.eigh(0.5 * (G + G.T))
+    return (V * np.sqrt(np.maximum(ev, 0.0))).T
+
+
+def robot_points(robot, q: np.ndarray) -> np.ndarray:
+    from .kinematics import fk
+
+    return fk(robot.params, q)[1]
