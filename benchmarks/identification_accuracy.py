@@ -53,6 +53,8 @@ def main() -> int:
     parser.add_argument("--points", nargs="+", type=int, default=[94, 500],
                         help="points on the sphere (a case has one more row: the centre)")
     parser.add_argument("--seeds", type=int, default=3, help="error sets per cell (0..S-1)")
+    parser.add_argument("--timing-repeats", type=int, default=5,
+                        help="repeats of the 94-point timing (best of); 0 skips it")
     args = parser.parse_args()
 
     bench_id_conditions.print_conditions("armcal identification accuracy", {
@@ -80,7 +82,27 @@ def main() -> int:
                           f"{runs[-1]['cpu']:.3f} s cpu",
                           flush=True)
                 print(_row(design, n, noise, runs), flush=True)
+    if args.timing_repeats:
+        timing(args.designs, args.seeds, args.timing_repeats)
     return 0
+
+
+def timing(designs: list[str], seeds: int, repeats: int, n: int = 94, noise: float = 0.03) -> None:
+    """Best-of-R time of identify() on 94-point cases (the issue's 0.2 s target)."""
+    print(f"\n| design | seed | identify best of {repeats}: wall s | cpu s | target "
+          f"{TIME_TARGET_S} s |")
+    print("|---|---|---|---|---|")
+    for design in designs:
+        for seed in range(seeds):
+            case = data.make_case(design, n, noise, seed)
+            wall = cpu = np.inf
+            for _ in range(repeats):
+                t0, c0 = time.perf_counter(), time.process_time()
+                identify(case.nominal, case.q, case.measured_mm)
+                wall = min(wall, time.perf_counter() - t0)
+                cpu = min(cpu, time.process_time() - c0)
+            verdict = "meets" if cpu < TIME_TARGET_S else "MISSES"
+            print(f"| {design} | {seed} | {wall:.3f} | {cpu:.3f} | {verdict} |", flush=True)
 
 
 def _agg(runs: list[dict], which: str, where: str) -> str:
