@@ -136,8 +136,7 @@ def main(argv=None) -> int:
 
 def _measure(det, layout, camera, method):
     # the pose from a given detection; the image itself is not needed again
-    return measure_pose(np.zeros((camera.height, camera.width), np.uint8), layout, camera, method,
-                        detection=det)
+    return measure_pose(None, layout, camera, method, detection=det)
 
 
 if __name__ == "__main__":

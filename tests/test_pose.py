@@ -159,7 +159,7 @@ def test_colour_image_is_accepted(views, layout, camera):
 def test_reuses_a_detection(views, layout, camera):
     T_true, img = views[2]
     a = measure_pose(img, layout, camera, method="all")
-    b = measure_pose(img, layout, camera, method="window", detection=a.detection)
+    b = measure_pose(None, layout, camera, method="window", detection=a.detection)
     assert b.ok and b.n_corners < a.n_corners
     assert np.linalg.norm(b.camera_centre_mm - T_true[:3, 3]) < 0.3
 

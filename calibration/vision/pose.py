@@ -215,7 +215,8 @@ def measure_pose(image: np.ndarray, layout, camera, method: str = "window", *,
         method: "window" (paper: centre m x n window) or "all" (every decoded corner).
         params: detector tuning; for "window" the grid is read only near the centre
             unless ``params`` says otherwise.
-        detection: reuse a detection of this image instead of detecting again.
+        detection: reuse a detection of this image instead of detecting again (``image``
+            is then not looked at and may be None).
         outlier_px: residual above which a corner is dropped once and PnP re-run.
         min_ambiguity_ratio: see :func:`solve_pose`.
     Returns:
@@ -228,21 +229,22 @@ def measure_pose(image: np.ndarray, layout, camera, method: str = "window", *,
     def fail(reason: str, det: Detection | None = None) -> PoseMeasurement:
         return PoseMeasurement(False, _nan_pose(), float("nan"), 0, reason, method, detection=det)
 
-    if image is None:
-        return fail("no image")
-    img = np.asarray(image)
-    if img.ndim == 3 and img.shape[2] in (3, 4):
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
-    if img.ndim != 2:
-        return fail(f"image has shape {img.shape}, expected (h, w) gray")
-    if img.dtype != np.uint8:
-        if img.dtype == np.uint16:
-            img = (img >> 8).astype(np.uint8)
-        else:
-            return fail(f"image has dtype {img.dtype}, expected uint8")
-    w, h = camera.image_size
-    if img.shape != (h, w):
-        return fail(f"image is {img.shape[1]}x{img.shape[0]}, the camera model is {w}x{h}")
+    if detection is None:
+        if image is None:
+            return fail("no image")
+        img = np.asarray(image)
+        if img.ndim == 3 and img.shape[2] in (3, 4):
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+        if img.ndim != 2:
+            return fail(f"image has shape {img.shape}, expected (h, w) gray")
+        if img.dtype != np.uint8:
+            if img.dtype == np.uint16:
+                img = (img >> 8).astype(np.uint8)
+            else:
+                return fail(f"image has dtype {img.dtype}, expected uint8")
+        w, h = camera.image_size
+        if img.shape != (h, w):
+            return fail(f"image is {img.shape[1]}x{img.shape[0]}, the camera model is {w}x{h}")
     K, D = camera.camera_matrix, camera.dist_coeffs
     centre = (float(K[0, 2]), float(K[1, 2]))
     if detection is None:
