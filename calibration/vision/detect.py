@@ -161,7 +161,7 @@ _UNIT = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]])     # global link labels: +
 
 
 def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tree: cKDTree,
-                    params: DetectorParams):
+                    params: DetectorParams, quads: bool = True):
     """Edge links of every candidate to its nearest opposite-polarity neighbour in each of
     its four edge directions (the bright diagonal +-45 deg), kept only when mutual.
 
@@ -224,7 +224,7 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     tgt = np.where(links >= 0, links, 0)
     back = (links[tgt] == rows[:, None, None]).any(axis=2)
     links[~back | (links < 0)] = -1
-    return prune_to_quads(links)
+    return prune_to_quads(links) if quads else links
 
 
 def prune_to_quads(links: np.ndarray, rounds: int = 2) -> np.ndarray:
@@ -428,8 +428,8 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
     det = np.zeros(len(p))
     for _ in range(iters):
         pts = (p[:, None, :] + off[None]).astype(np.float32)
-        v = cv2.remap(gray, pts, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        d = (v.astype(np.float32) @ F).astype(np.float64)
+        v = cv2.remap(gray, pts, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+        d = (v @ F).astype(np.float64)
         gx, gy, hxx, hxy, hyy = d.T
         det = hxx * hyy - hxy * hxy
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -437,9 +437,8 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
         step = np.clip(np.nan_to_num(step), -1.0, 1.0)
         p += step
     # an X-junction is point-symmetric about its corner; an occluder's edge or a wrong
-    # candidate is not (offsets k and M-1-k are mirror images through the centre)
-    pts = (p[:, None, :] + off[None]).astype(np.float32)
-    v = cv2.remap(gray, pts, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+    # candidate is not (offsets k and M-1-k are mirror images through the centre). The
+    # last step's samples are used: they were taken < 0.05 px from the final corner.
     spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
     asym = np.abs(v - v[:, ::-1]).mean(1) / np.maximum(2 * spread, 1e-6)
     ok = ((np.abs(step).max(1) < 0.05) & (np.linalg.norm(p - start, axis=1) < 1.5) & (det < 0)
@@ -638,7 +637,8 @@ def _reach(pts, angle, strength, c_small, params: DetectorParams) -> float | Non
     probe finds no grid."""
     d = np.linalg.norm(pts - c_small, axis=1)
     probe = np.argsort(d)[:min(len(pts), 300)]
-    sub_links = link_candidates(pts[probe], angle[probe], strength[probe], cKDTree(pts[probe]), params)
+    sub_links = link_candidates(pts[probe], angle[probe], strength[probe], cKDTree(pts[probe]), params,
+                                quads=False)
     full = (sub_links >= 0).sum(1) == 4
     if full.sum() < 4:
         return None
