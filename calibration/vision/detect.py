@@ -10,27 +10,31 @@ Synopsis::
 
 Algorithm (docs/vision.md has the full story):
 
-1. Saddle response on a downscaled copy: ``Ixy^2 - Ixx*Iyy`` of a Gaussian-smoothed image is
+1. Saddle response on a half-size copy: ``Ixy^2 - Ixx*Iyy`` of a Gaussian-smoothed image is
    positive only at saddles (X-junctions), rotation invariant and cheap (cv2 filters).
-   Local maxima above a relative threshold are candidates; each keeps its "bright diagonal"
+   Local maxima above a relative threshold, and strong against the best saddle nearby (the
+   L-shaped ends of the marks are not), are candidates; each keeps its "bright diagonal"
    direction (principal curvature axis), whose 90-degree alternation between neighbouring
-   corners is the polarity check.
-2. Grid growing from the candidate nearest the image centre, in vectorised waves: every
-   known corner predicts its four neighbours from its last step along each axis; a
-   candidate within a fraction of the step, of the opposite polarity and with a plausible
-   step ratio is accepted. Conflicting claims are dropped, never guessed.
-3. Sub-pixel refinement (cv2.cornerSubPix) at full resolution, with a window sized from
-   the local square size so that the marks never enter it.
-4. Bits: each grid square is sampled (bilinear in its four corners) at four "half"
-   points (up/down/left/right of the centre) and at four base points near its corners.
-   A mark is a half point of the opposite colour; its direction (majority vote) fixes which
-   grid direction is the board's "up" -- so rotation about the optical axis is known
-   before any code is read.
-5. Windows: every fully observed m x n window is looked up; candidate offsets are
-   then scored against *all* observed bits. The best offset is accepted only when enough
-   windows agree and the runner-up is clearly worse; bits that disagree with the board at
-   the accepted offset are reported (``diagnostics['bit_errors']``), never silently used
-   to move the grid.
+   corners is the polarity check, and its strength.
+2. Links (:func:`link_candidates`): nearest opposite-polarity, similar-strength neighbour in
+   each edge direction, mutual, opposite links antiparallel, every link a side of a closed
+   square of links (:func:`prune_to_quads`).
+3. Grid coordinates (:func:`grow_grid`): breadth-first tree from the linked candidate
+   nearest the image centre, slot rotations and (a, b) accumulated by pointer jumping;
+   links that do not close their cycles remove their nodes. Conflicts are dropped, never
+   guessed.
+4. Sub-pixel refinement at full resolution (:func:`refine_saddle`: Newton steps to the
+   saddle of the smoothed image; or cv2.cornerSubPix), then point-symmetry and
+   smooth-grid checks.
+5. Bits (:func:`read_squares`): each square is sampled (bilinear in its four corners) at
+   four "half" points and four base points. A mark is a half point of the opposite colour;
+   its direction (majority vote) fixes which grid direction is the board's "up", so the
+   rotation about the optical axis is known before any code is read.
+6. Decoding (:func:`decode_offset`): complete m x n windows vote through the board's code
+   table, and the whole bit map is compared with the board at every offset; the offset is
+   accepted only when both agree and the runner-up is clearly worse. Bits that disagree
+   at the accepted offset are reported (``diagnostics['bit_errors']``), never used to move
+   the grid.
 """
 
 from __future__ import annotations
