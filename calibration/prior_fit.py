@@ -136,8 +136,15 @@ WORKSPACE_SPREADS = (1.0, 2.0, 4.0)
 """Neighbourhoods of the workspace metric: joints at the data's centre plus N(0, (k sd)^2)."""
 WORKSPACE_POINTS = 100
 """Configurations per neighbourhood (and in the whole-workspace block)."""
-OFF_METRIC_WEIGHT = 1e-2
-"""Precision (relative to the tolerance prior) kept in directions the workspace never sees."""
+TOLERANCE_WEIGHT = 0.1
+"""Share of the tolerance prior's precision added to the workspace-metric prior.
+
+It bounds each parameter (no deviation of many tolerances in a direction the workspace metric
+barely sees, e.g. rigid motions of the base) and adds a little of the per-parameter prior's
+average gain. Measured on 20 true arms of the paper's fixed design (seeds 30-49, noise 0.001
+and 0.05 mm): 0.01 let angles drift to 0.76 deg and was worse than nominal over the whole
+workspace on 3 of 20 arms; 0.3 was worse than nominal on 1-2; 0.1 on none, angles <= 0.33 deg.
+"""
 
 
 def _rigid_columns(p: np.ndarray) -> np.ndarray:
@@ -180,8 +187,8 @@ def workspace_prior_root(robot, blocks: list[np.ndarray], prior_sd: np.ndarray,
     tolerance prior (``prior_sd``) predicts the same mean squared error in it; their sum is
     scaled so ``E[d^T G d] = F`` under the tolerance prior. The prior is then isotropic in the
     workspace metric with the size the tolerances imply: among the deviations the data allow,
-    the one that changes the arm's workspace least. A small multiple of the tolerance
-    precision keeps directions the workspace never sees (rigid motions of the base) finite.
+    the one that changes the arm's workspace least. ``TOLERANCE_WEIGHT`` times the tolerance
+    precision is added, which keeps every parameter within a few tolerances.
     """
     from .jacobians import position_jacobian_params
 
@@ -194,7 +201,7 @@ def workspace_prior_root(robot, blocks: list[np.ndarray], prior_sd: np.ndarray,
         Gb = Jp.T @ Jp / len(qs)
         G += Gb / max(float(np.sum(np.diag(Gb) * Sig)), 1e-300)
     G *= F / max(float(np.sum(np.diag(G) * Sig)), 1e-300)
-    G += OFF_METRIC_WEIGHT * np.diag(1.0 / Sig)
+    G += TOLERANCE_WEIGHT * np.diag(1.0 / Sig)
     ev, V = np.linalg.eigh(0.5 * (G + G.T))
     return (V * np.sqrt(np.maximum(ev, 0.0))).T
 

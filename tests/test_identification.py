@@ -199,3 +199,128 @@ def test_bad_inputs(robot, designs):
         identify(robot, q[:, :5], m)
     with pytest.raises(InputDataError, match="method"):
         identify(robot, q, m, method="newton")
+
+
+# ---- the default prior fit judged in the workspace, not only on the sampling manifold ----
+
+def _aligned_mean_error(p_model, p_true):
+    """Mean |R p_model + t - p_true| after the best rigid alignment (the frame is free), mm."""
+    from scipy.spatial.transform import Rotation
+
+    a, b = p_model - p_model.mean(0), p_true - p_true.mean(0)
+    rot, _ = Rotation.align_vectors(b, a)
+    return float(np.linalg.norm(rot.apply(a) - b, axis=1).mean())
+
+
+@pytest.fixture(scope="module")
+def paper_design(robot):
+    """The paper's design: fixed orientation, 94 points on a 75 mm sphere, flange centre 300 mm
+    above the board (at the EDV6007's zero pose), and the evaluation sets around it."""
+    q = design_joints(robot, sphere_design(centre_pose((460.0, 0.0, 846.0)), 75.0, 94, "fixed"),
+                      q_seed=np.zeros(6))
+    rng = np.random.default_rng(99)
+    lo, hi = robot.limits[:, 0], robot.limits[:, 1]
+    sets = {}
+    for k in (1, 2, 4):
+        qs = q[0] + rng.normal(size=(800, 6)) * k * q.std(axis=0)
+        sets[f"{k}x"] = qs[np.all((qs >= lo) & (qs <= hi), axis=1)][:200]
+    sets["whole"] = rng.uniform(lo, hi, (200, 6))
+    return q, sets
+
+
+# Seeds 10 and 21 are true arms on which the previous default (CV ridge, weak parameters held
+# one at a time) ended worse than nominal at 1x-4x; 13 is one where nominal is far off.
+@pytest.mark.parametrize("seed", [10, 13, 21])
+@pytest.mark.parametrize("noise", [0.001, 0.05])
+def test_paper_design_never_worse_than_nominal_in_the_workspace(robot, paper_design, seed, noise):
+    q, sets = paper_design
+    rng = np.random.default_rng(seed)
+    truth = random_error_set(robot, rng, length_sigma_mm=0.8, angle_sigma_deg=0.1)
+    m = measure_end_points(truth, q, rng, noise)
+    res = identify(robot, q, m, holdout=0.2, seed=1)
+    assert res.regularisation["kind"] == "prior"
+    assert res.stats["after"]["holdout"]["mean"] < res.stats["before"]["holdout"]["mean"]
+    for name, qs in sets.items():
+        true = fk(truth, qs)[1]
+        e_nom = _aligned_mean_error(fk(robot.params, qs)[1], true)
+        e_id = _aligned_mean_error(fk(res.robot.params, qs)[1], true)
+        assert e_id <= e_nom, f"{name}: identified {e_id:.3f} mm vs nominal {e_nom:.3f} mm"
+    # physically plausible: no deviation beyond a few tolerances
+    length = np.array([n.rstrip("0123456789") in ("d", "a") for n in res.names])
+    assert np.max(np.abs(res.delta[length])) < 5.0
+    assert np.max(np.abs(np.rad2deg(res.delta[~length]))) < 0.5
+
+
+def test_cv_ridge_is_kept_and_is_what_failed(robot, paper_design):
+    """The previous default stays available; on this arm it is worse than nominal at 1x."""
+    q, sets = paper_design
+    rng = np.random.default_rng(21)
+    truth = random_error_set(robot, rng, 0.8, 0.1)
+    m = measure_end_points(truth, q, rng, 0.001)
+    res = identify(robot, q, m, regularisation="cv")
+    assert res.regularisation["kind"] == "cv"
+    true = fk(truth, sets["1x"])[1]
+    assert _aligned_mean_error(fk(res.robot.params, sets["1x"])[1], true) > \
+        _aligned_mean_error(fk(robot.params, sets["1x"])[1], true)
+
+
+def test_prior_sigmas_set_how_far_the_fit_may_move(robot, paper_design):
+    q, _ = paper_design
+    rng = np.random.default_rng(13)
+    truth = random_error_set(robot, rng, 0.8, 0.1)
+    m = measure_end_points(truth, q, rng, 0.05)
+    scale = np.where([n.rstrip("0123456789") in ("d", "a") for n in robot.parameter_names()],
+                     1.0, 800.0)                                   # mm-equivalent
+    moves = {}
+    for s in (0.01, 1.0, 100.0):
+        res = identify(robot, q, m, prior_length_mm=s, prior_angle_deg=0.1 * s)
+        assert res.regularisation["prior_length_mm"] == s
+        assert res.regularisation["prior_angle_deg"] == pytest.approx(0.1 * s)
+        moves[s] = float(np.linalg.norm(res.delta * scale))
+    assert moves[0.01] < moves[1.0] < moves[100.0]
+    assert moves[0.01] < 0.5                       # a tight prior keeps the arm near nominal
+    # a known noise level is used as given
+    res = identify(robot, q, m, noise_mm=0.05)
+    assert res.regularisation["noise"] == "given" and res.residual_sigma_mm == 0.05
+    for bad in (dict(prior_length_mm=0.0), dict(prior_angle_deg=-1.0), dict(noise_mm=0.0),
+                dict(regularisation="lasso")):
+        with pytest.raises(InputDataError):
+            identify(robot, q, m, **bad)
+
+
+@pytest.mark.parametrize("regularisation", ["prior", "tolerance"])
+def test_posterior_standard_errors_match_monte_carlo(robot, designs, regularisation):
+    """Well-conditioned (varied) design: the posterior standard errors are the spread of the
+    estimate over noise draws, and close to the data-only ones."""
+    q = designs["varied"]
+    truth = random_error_set(robot, np.random.default_rng(15), 0.8, 0.1)
+    runs = [identify(robot, q, measure_end_points(truth, q, np.random.default_rng(300 + k), 0.05),
+                     regularisation=regularisation) for k in range(12)]
+    est = np.array([r.identified_vector for r in runs])
+    se = np.median(np.array([r.std_error for r in runs]), axis=0)
+    se_data = np.median(np.array([r.std_error_unregularised for r in runs]), axis=0)
+    free = np.isfinite(se)
+    ratio = est[:, free].std(axis=0, ddof=1) / se[free]
+    assert 0.6 < np.median(ratio) < 1.5
+    assert np.all(se[free] <= se_data[free] * (1 + 1e-9))     # the prior only adds information
+    strong = free & (se_data < 0.1 * np.where([n.rstrip("0123456789") in ("d", "a")
+                                                for n in runs[0].names], 1.0, np.deg2rad(0.1)))
+    assert strong.sum() >= 3                 # where the data decide, the prior hardly matters
+    np.testing.assert_allclose(se[strong], se_data[strong], rtol=0.1)
+
+
+def test_posterior_keeps_weak_directions_at_prior_size(robot, paper_design):
+    """Paper's design: where the data alone knows nothing the posterior falls back to the
+    prior, instead of reporting a tiny error for a value the fit invented."""
+    q, _ = paper_design
+    rng = np.random.default_rng(13)
+    m = measure_end_points(random_error_set(robot, rng, 0.8, 0.1), q, rng, 0.01)
+    res = identify(robot, q, m, regularisation="tolerance")
+    free = np.isfinite(res.std_error)
+    length = np.array([n.rstrip("0123456789") in ("d", "a") for n in res.names])
+    prior = np.where(length, 1.0, np.deg2rad(0.1))
+    assert np.all(res.std_error[free] <= prior[free] * (1 + 1e-6))
+    weak = free & (res.std_error_unregularised > 10 * prior)
+    assert weak.sum() >= 3
+    # (data-determined combinations pull the marginals somewhat below the prior)
+    assert np.all(res.std_error[weak] > 0.5 * prior[weak])

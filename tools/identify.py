@@ -4,7 +4,8 @@
                     [--report REPORT.yaml] [--method lm|gn] [--frame-rotation none|z|full]
                     [--residual absolute|displacement]
                     [--known-rotation-z-deg DEG | --known-rotation-rvec RX RY RZ]
-                    [--holdout F] [--seed N] [--no-regularise]
+                    [--holdout F] [--seed N] [--regularisation prior|tolerance|cv|none]
+                    [--prior-length-mm S] [--prior-angle-deg S] [--noise-mm S]
 
 MEAS.csv: q1..q6 (degrees), x, y, z (mm, measured end point; axes parallel to the base
 unless told otherwise; origin arbitrary), optional ``role`` with exactly one ``centre`` row
@@ -45,8 +46,21 @@ def _parser():
                    help="fraction of points (never the centre) kept out of the fit for "
                         "validation, 0 <= F < 1; default 0")
     p.add_argument("--seed", type=int, default=0, help="seed of the held-out draw (default 0)")
+    p.add_argument("--regularisation", choices=("prior", "tolerance", "cv", "none"),
+                   default="prior",
+                   help="lm only. prior (default): MAP, prior isotropic in the workspace metric "
+                        "sized by the tolerances; tolerance: independent prior per parameter; "
+                        "cv: ridge chosen by leave-one-point-out CV; none: plain LM")
+    p.add_argument("--prior-length-mm", type=float, default=1.0, metavar="S",
+                   help="size of the length errors (d, a) you expect on this arm, mm; default 1")
+    p.add_argument("--prior-angle-deg", type=float, default=0.1, metavar="S",
+                   help="size of the angle errors (theta, alpha, beta) you expect, deg; "
+                        "default 0.1")
+    p.add_argument("--noise-mm", type=float, default=None, metavar="S",
+                   help="known measurement noise sigma per axis, mm (default: estimated from "
+                        "the residuals)")
     p.add_argument("--no-regularise", action="store_true",
-                   help="lm only: no cross-validated ridge toward nominal")
+                   help="same as --regularisation none")
     return p
 
 
@@ -108,7 +122,10 @@ def _run(args) -> int:
     try:
         res = identify(robot, q, m, centre=centre, method=args.method, residual=args.residual,
                        frame_rotation=args.frame_rotation, R_meas_base=R_known,
-                       holdout=args.holdout, seed=args.seed, regularise=not args.no_regularise)
+                       holdout=args.holdout, seed=args.seed,
+                       regularisation="none" if args.no_regularise else args.regularisation,
+                       prior_length_mm=args.prior_length_mm,
+                       prior_angle_deg=args.prior_angle_deg, noise_mm=args.noise_mm)
     except InputDataError as exc:
         raise InputDataError(f"{args.measurements}: {exc}") from None
 
@@ -134,7 +151,11 @@ def _run(args) -> int:
                       "known_rotation_z_deg": float(args.known_rotation_z_deg),
                       "known_rotation_rvec": None if args.known_rotation_rvec is None else
                       [float(v) for v in args.known_rotation_rvec],
-                      "regularise": not args.no_regularise},
+                      "regularise": not args.no_regularise,
+                      "regularisation": "none" if args.no_regularise else args.regularisation,
+                      "prior_length_mm": float(args.prior_length_mm),
+                      "prior_angle_deg": float(args.prior_angle_deg),
+                      "noise_mm": None if args.noise_mm is None else float(args.noise_mm)},
             **res.to_report(),
         }
         save_yaml(report, args.report)
