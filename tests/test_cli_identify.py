@@ -206,3 +206,34 @@ def test_fk_of_header_only_file_writes_header(tmp_path):
                         str(tmp_path / "o.csv")]) == 0
     assert _read(tmp_path / "o.csv") == [["q1", "q2", "q3", "q4", "q5", "q6", "x", "y", "z",
                                           "rx", "ry", "rz"]]
+
+
+def test_identify_regularisation_and_prior_options(synth_files, tmp_path):
+    args = ["--robot", ROBOT, "--measurements", str(synth_files / "meas.csv"), "--out-robot",
+            str(tmp_path / "c.yaml"), "--report", str(tmp_path / "r.yaml")]
+    assert identify_cmd.main(args) == 0
+    reg = yaml.safe_load((tmp_path / "r.yaml").read_text())["regularisation"]
+    assert reg["kind"] == "prior" and reg["prior_length_mm"] == 1.0
+    assert reg["prior_angle_deg"] == 0.1 and reg["noise"] == "estimated"
+    assert identify_cmd.main(args + ["--prior-length-mm", "0.3", "--prior-angle-deg", "0.02",
+                                     "--noise-mm", "0.02"]) == 0
+    report = yaml.safe_load((tmp_path / "r.yaml").read_text())
+    reg = report["regularisation"]
+    assert reg["prior_length_mm"] == 0.3 and reg["prior_angle_deg"] == 0.02
+    assert reg["noise"] == "given" and report["residual_sigma_mm"] == 0.02
+    assert report["input"]["prior_length_mm"] == 0.3
+    for kind in ("tolerance", "cv", "none"):
+        assert identify_cmd.main(args + ["--regularisation", kind]) == 0
+        report = yaml.safe_load((tmp_path / "r.yaml").read_text())
+        assert report["regularisation"]["kind"] == kind
+        assert report["input"]["regularisation"] == kind
+
+
+@pytest.mark.parametrize("flag", ["--prior-length-mm", "--prior-angle-deg", "--noise-mm"])
+def test_identify_rejects_non_positive_prior_or_noise(synth_files, tmp_path, capsys, flag):
+    rc = identify_cmd.main(["--robot", ROBOT, "--measurements", str(synth_files / "meas.csv"),
+                            "--out-robot", str(tmp_path / "c.yaml"), flag, "0"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and f"error: {flag}: expected a positive number" in err
+    assert len(err.splitlines()) == 1
+    assert not (tmp_path / "c.yaml").exists()

@@ -100,6 +100,11 @@ def _run(args) -> int:
 
     if not 0.0 <= args.holdout < 1.0:
         raise InputDataError(f"--holdout: expected a fraction 0 <= F < 1, got {args.holdout}")
+    for flag, value, unit in (("--prior-length-mm", args.prior_length_mm, "mm"),
+                              ("--prior-angle-deg", args.prior_angle_deg, "deg"),
+                              ("--noise-mm", args.noise_mm, "mm")):
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise InputDataError(f"{flag}: expected a positive number of {unit}, got {value}")
     robot_path = resolve(args.robot)
     robot = load_robot(robot_path)
     q, m, centre = read_measurements(args.measurements)
