@@ -27,8 +27,10 @@ from __future__ import annotations
 import bench_id_conditions  # noqa: F401  (must precede numpy: one BLAS thread)
 
 import argparse
+import json
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -49,12 +51,20 @@ def armcal_method(frame_rotation: str):
     return run
 
 
-def figaroh_method(method: str):
+def figaroh_method(method: str, cache: dict):
+    """FIGAROH run; its scores are cached by data fingerprint (they do not depend on armcal's
+    identification, so re-running after an armcal change need not redo minutes of FIGAROH)."""
     def run(case: data.Case):
-        predict, info = figaroh.identify(case.nominal, case.q, case.measured_mm, method)
-        if not info["success"]:
-            print(f"#     FIGAROH {method}: solver reports no convergence")
-        return predict, (info["seconds"], info["cpu_seconds"])
+        key = f"{data.fingerprint(case)}:{method}:{figaroh.versions()['figaroh']}"
+        if key not in cache:
+            predict, info = figaroh.identify(case.nominal, case.q, case.measured_mm, method)
+            if not info["success"]:
+                print(f"#     FIGAROH {method}: solver reports no convergence")
+            cache[key] = {"errors": data.position_errors(predict, case),
+                          "times": [info["seconds"], info["cpu_seconds"]],
+                          "n_params": info["n_params"]}
+        entry = cache[key]
+        return entry["errors"], tuple(entry["times"])
     return run
 
 
@@ -111,6 +121,8 @@ def main() -> int:
     parser.add_argument("--cells", nargs="+", default=["94:0.01", "94:0.03", "94:0.1", "500:0.03"],
                         help="POINTS:NOISE_MM pairs (noise: standard deviation per axis)")
     parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--figaroh-cache", type=Path, default=None,
+                        help="JSON file caching FIGAROH's scores by data fingerprint")
     parser.add_argument("--map-cv-cells", nargs="*", default=["94:0.03"],
                         help="cells where FIGAROH's map_cv also runs (it makes 25 "
                              "cross-validation fits: minutes per case)")
@@ -144,16 +156,21 @@ def main() -> int:
     print("| design | points | noise mm | method | inside mean / max | 2r mean / max | "
           "time s wall / cpu (median) |")
     print("|---|---|---|---|---|---|---|")
+    cache = {}
+    if args.figaroh_cache and args.figaroh_cache.exists():
+        cache = json.loads(args.figaroh_cache.read_text())
+        print(f"# FIGAROH scores cached in {args.figaroh_cache} are reused (same data "
+              "fingerprint, same FIGAROH version)")
     for design in args.designs:
         for n, noise in cells:
             methods = {"nominal (before)": nominal_method,
                        "armcal (frame none)": armcal_method("none"),
                        "armcal (frame full)": armcal_method("full"),
-                       "FIGAROH structural": figaroh_method("structural")}
+                       "FIGAROH structural": figaroh_method("structural", cache)}
             map_cv = f"{n}:{noise:g}" in {f"{c.split(':')[0]}:{float(c.split(':')[1]):g}"
                                           for c in args.map_cv_cells}
             if map_cv and design in args.map_cv_designs:
-                methods["FIGAROH map_cv"] = figaroh_method("map_cv")
+                methods["FIGAROH map_cv"] = figaroh_method("map_cv", cache)
             scores = {name: [] for name in methods}
             for seed in range(args.seeds):
                 case = data.make_case(design, n, noise, seed)
@@ -163,7 +180,11 @@ def main() -> int:
                     if name == "FIGAROH map_cv" and seed >= args.map_cv_seeds:
                         continue
                     predict, seconds = method(case)
-                    scores[name].append((data.position_errors(predict, case), seconds))
+                    errors = predict if isinstance(predict, dict) else \
+                        data.position_errors(predict, case)
+                    scores[name].append((errors, seconds))
+                    if args.figaroh_cache:
+                        args.figaroh_cache.write_text(json.dumps(cache))
             for name, runs in scores.items():
                 print(_row(design, n, noise, name, runs, args.seeds), flush=True)
     return 0
