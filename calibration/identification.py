@@ -17,12 +17,23 @@ Two residual models carry the same information:
 
 Solvers:
 - ``lm`` (default): Levenberg-Marquardt (scipy.optimize.least_squares, analytic Jacobian,
-  x_scale from the parameter units) on the parameters the identifiability analysis finds
-  determined; the others stay nominal. Weakly determined directions are regularised toward
-  nominal with a ridge term ``lam * (scaled deviation)`` whose strength is chosen by exact
-  leave-one-point-out cross-validation of the linearised problem (lam = inf, i.e. nominal,
-  is one of the candidates, so the result cannot be predicted worse than nominal on the
-  data), re-chosen at each solution until it settles.
+  x_scale from the parameter units), regularised toward nominal by ``regularisation``:
+  - ``prior`` (default): MAP estimate (calibration/prior_fit.py). The prior on the deviations
+    from nominal is isotropic in a workspace metric (how much a deviation changes the arm's
+    shape around the data's centre at 1x/2x/4x its joint spread and over the whole joint
+    range), sized by the tolerances ``prior_length_mm`` / ``prior_angle_deg`` (plus a share
+    of the per-parameter tolerance prior). Among the deviations the data allow it takes the
+    one that changes the arm least where it was not measured; the noise sigma it is weighed
+    against is given (``noise_mm``) or estimated from the residuals to consistency.
+  - ``tolerance``: MAP with an independent Gaussian prior per parameter (the tolerances).
+  - ``cv``: ridge toward nominal with its strength chosen by exact leave-one-point-out
+    cross-validation of the linearised problem (the previous default). On the paper's
+    fixed-orientation design CV on the same manifold rewards near-singular directions, and
+    the arm can end worse than nominal at other orientations (docs/identification.md).
+  - ``none``: plain LM on the determined set.
+  With ``prior`` and ``tolerance`` only what no data of this kind can determine (checked on
+  generic configurations) is held at nominal; with ``cv`` and ``none`` everything this data
+  cannot determine is held.
 - ``gn``: the paper's Gauss-Newton with the pseudo-inverse of the stacked Jacobian on every
   parameter, kept for comparison. It amplifies noise on near-singular data.
 
@@ -30,8 +41,8 @@ Synopsis::
 
     res = identify(robot, q_rad, m_mm, holdout=0.2, seed=1)
     res.robot                      # identified RobotModel (save with cell_config.save_robot)
-    res.std_error                  # (P,) standard errors, nan where held at nominal
-    res.std_error_unregularised    # (P,) what the data alone determines (no ridge)
+    res.std_error                  # (P,) posterior standard errors, nan where held at nominal
+    res.std_error_unregularised    # (P,) what the data alone determines (no prior, no ridge)
     res.identifiability.held       # names of parameters the data cannot determine
     res.stats["after"]["holdout"]  # {"max", "mean", "std", "rms", "n"} in mm
     res.to_report()                # plain dict for YAML
@@ -49,7 +60,7 @@ import scipy.optimize
 from .errors import IdentificationError, InputDataError
 from .identifiability import Identifiability, analyse, project_out
 from .prior_fit import (posterior_covariance, prior_sigmas, solve_map, workspace_configurations,
-                        workspace_prior_root)
+                        workspace_grams, workspace_prior_root)
 from .jacobians import params_to_vector, position_jacobian_params, vector_to_params
 from .kinematics import fk
 from .robot_model import ANGLE_KINDS, RobotModel
@@ -544,8 +555,8 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
             ana_gen = _generic_analysis(robot, robot.params, residual, frame_rotation, R_known,
                                         names, scale, L)
             free = np.sort(ana_gen.free)
-            ws_blocks = workspace_configurations(robot, q[centre], qf.std(axis=0),
-                                                 np.random.default_rng(0))
+            ws_grams = workspace_grams(robot, workspace_configurations(
+                robot, q[centre], qf.std(axis=0), np.random.default_rng(0)))
         else:
             free = np.sort(ana.free)
         x_kin, x_nui = full.x_nom.copy(), x_init[P:]
@@ -556,7 +567,7 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
                                 np.ones(problem.n_t)])
             x = np.concatenate([x_kin[free], x_nui])
             if prior_mode:
-                prior_root = (workspace_prior_root(robot, ws_blocks, prior_sd[free], free)
+                prior_root = (workspace_prior_root(ws_grams, prior_sd[free], free)
                               if mode == "prior" else np.diag(1.0 / prior_sd[free]))
                 x, map_sigma, info = solve_map(problem, x, w, prior_root, noise_mm, max_nfev)
                 nfev += int(info.get("function_evaluations", 0))
@@ -684,7 +695,7 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
 
 
 def _generic_analysis(robot, params, residual, frame_rotation, R_known, names, scale, L,
-                      n: int = 200) -> Identifiability:
+                      n: int = 100) -> Identifiability:
     """What data of this kind could determine at all: the analysis on configurations spread
     uniformly in the joint limits (fixed seed), at geometry ``params``."""
     qg = np.random.default_rng(0).uniform(robot.limits[:, 0], robot.limits[:, 1],

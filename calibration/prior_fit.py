@@ -108,7 +108,7 @@ def solve_map(problem, x0: np.ndarray, w: np.ndarray, prior_root: np.ndarray,
             return np.concatenate([J, reg], axis=0)
 
         res = scipy.optimize.least_squares(fun, x, jac=jac, method="lm", x_scale=1.0 / w,
-                                           xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                                           xtol=1e-10, ftol=1e-10, gtol=1e-10,
                                            max_nfev=max_nfev)
         nfev += int(res.nfev)
         status, message = int(res.status), str(res.message)
@@ -177,28 +177,37 @@ def workspace_configurations(robot, q_centre: np.ndarray, q_sd: np.ndarray,
     return blocks
 
 
-def workspace_prior_root(robot, blocks: list[np.ndarray], prior_sd: np.ndarray,
+def workspace_grams(robot, blocks: list[np.ndarray]) -> list[np.ndarray]:
+    """(P, P) per block: J_b^T J_b / n_b, J_b the position Jacobian (every parameter, nominal
+    geometry) of the block's configurations with a rigid motion projected out (only the shape
+    of the workspace matters: the measurement frame is free)."""
+    from .jacobians import position_jacobian_params
+
+    grams = []
+    for qs in blocks:
+        J = position_jacobian_params(robot.params, qs, robot.has_beta)
+        Jp = project_out(J.reshape(-1, J.shape[2]), _rigid_columns(robot_points(robot, qs)))
+        grams.append(Jp.T @ Jp / len(qs))
+    return grams
+
+
+def workspace_prior_root(grams: list[np.ndarray], prior_sd: np.ndarray,
                          free: np.ndarray) -> np.ndarray:
     """(F, F) C with C^T C the prior precision of the workspace-metric prior.
 
-    For each block, G_b = J_b^T J_b / n with J_b the position Jacobian of its configurations
-    (free parameters, nominal geometry) with a rigid motion projected out (only the shape of
-    the workspace matters: the measurement frame is free). Each block is normalised so the
-    tolerance prior (``prior_sd``) predicts the same mean squared error in it; their sum is
-    scaled so ``E[d^T G d] = F`` under the tolerance prior. The prior is then isotropic in the
-    workspace metric with the size the tolerances imply: among the deviations the data allow,
-    the one that changes the arm's workspace least. ``TOLERANCE_WEIGHT`` times the tolerance
-    precision is added, which keeps every parameter within a few tolerances.
+    ``grams`` from :func:`workspace_grams`, restricted to the ``free`` parameters. Each block
+    is normalised so the tolerance prior (``prior_sd``, (F,)) predicts the same mean squared
+    error in it; their sum is scaled so ``E[d^T G d] = F`` under the tolerance prior. The
+    prior is then isotropic in the workspace metric with the size the tolerances imply: among
+    the deviations the data allow, the one that changes the arm's workspace least.
+    ``TOLERANCE_WEIGHT`` times the tolerance precision is added, which keeps every parameter
+    within a few tolerances.
     """
-    from .jacobians import position_jacobian_params
-
     F = len(free)
     Sig = prior_sd**2
     G = np.zeros((F, F))
-    for qs in blocks:
-        J = position_jacobian_params(robot.params, qs, robot.has_beta)[:, :, free]
-        Jp = project_out(J.reshape(-1, F), _rigid_columns(robot_points(robot, qs)))
-        Gb = Jp.T @ Jp / len(qs)
+    for gram in grams:
+        Gb = gram[np.ix_(free, free)]
         G += Gb / max(float(np.sum(np.diag(Gb) * Sig)), 1e-300)
     G *= F / max(float(np.sum(np.diag(G) * Sig)), 1e-300)
     G += TOLERANCE_WEIGHT * np.diag(1.0 / Sig)
