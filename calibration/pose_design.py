@@ -566,7 +566,8 @@ def board_moves_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: 
         name = "XY"[axis]
         plan = plan_camera_poses(robot, T_base_board, T_flange_cam, camera, wanted, q_start,
                                  chain_seeds=True,
-                                 labels=[f"base {name} {v:+.1f} mm" for v in s], **check)
+                                 labels=[f"base {name} #{k + 1} {v:+.2f} mm" for k, v in enumerate(s)],
+                                 **check)
         out += [plan.require(3, f"board-frame move along base {name}"), s[plan.index]]
     return out[0], out[1], out[2], out[3]
 

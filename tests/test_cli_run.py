@@ -28,7 +28,7 @@ def write_cell(tmp_path: Path, cell: dict, name: str = "cell.yaml") -> Path:
     return path
 
 
-def test_dry_run_prints_every_target_and_records_nothing(tmp_path, capsys):
+def test_dry_run_prints_every_target_and_never_moves(tmp_path, capsys):
     session = tmp_path / "s"
     assert run.main(["--cell", str(SIM_CELL), "--session", str(session), "--dry-run"]) == 0
     out = capsys.readouterr().out
@@ -36,6 +36,21 @@ def test_dry_run_prints_every_target_and_records_nothing(tmp_path, capsys):
         assert f"== {name}:" in out
     assert out.count("q = [") > 94
     assert not session.exists()
+    with LiveSession.open(str(SIM_CELL), None, dry_run=True, progress=Progress(quiet=True)) as live:
+        live.dry_run()
+        assert live.sim.arm.move_count == 0
+
+
+def test_plans_keep_to_the_cells_joint_limits(tmp_path, capsys):
+    """Narrower safety limits than the robot's: every planned target respects them."""
+    cell = load_yaml(SIM_CELL)
+    cell["safety"]["joint_limits_deg"] = [[-170, 170], [-90, 150], [-150, 150], [-180, 180], [-125, 125], [-50, 50]]
+    path = write_cell(tmp_path, cell)
+    assert run.main(["--cell", str(path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    q6 = [float(line.split("q = [")[1].split("]")[0].split(",")[5]) for line in out.splitlines() if "q = [" in line]
+    assert q6 and max(abs(v) for v in q6) <= 50 - 2 + 1e-9  # limit minus the planning margin
+    assert "joint 6 at" in out  # the +-60 deg sweep poses are dropped, with the reason
 
 
 def test_bad_cell_is_one_line_exit_2(tmp_path, capsys):
@@ -70,11 +85,19 @@ def test_refused_confirmation_moves_nothing(tmp_path, monkeypatch):
     monkeypatch.setattr("sys.stdin", open("/dev/null"))
     confirm = run._confirm_real_motion("test cell", assume_yes=False)
     with LiveSession.open(str(SIM_CELL), str(tmp_path / "s"), progress=Progress(quiet=True)) as live:
-        with pytest.raises(RoutineError, match="without confirmation"):
+        with pytest.raises(RoutineError, match="without confirmation") as refused:
             live.run(confirm=confirm)
+        live.aborted(refused.value)  # as armcal run does
         assert live.sim.arm.move_count == 0
-    ops = [e["op"] for e in SessionReader(tmp_path / "s").events if e["kind"] == "controller"]
+    events = SessionReader(tmp_path / "s").events
+    ops = [e["op"] for e in events if e["kind"] == "controller"]
     assert "move" not in ops and "read_joints" in ops
+    assert [e["payload"]["given"] for e in events if e["kind"] == "confirmation"] == [False]
+    # Replay refuses where the live run was refused, and matches the recording to its end.
+    from armcal.calibration.routine.live import ABORTED
+    from armcal.calibration.routine.replay import replay_session
+
+    assert replay_session(tmp_path / "s", tmp_path / "r").runs == [ABORTED]
 
 
 def _targets(robot, q_deg: np.ndarray) -> list[list[float]]:

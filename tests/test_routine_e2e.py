@@ -75,7 +75,25 @@ def run_live(cell: Path, session: Path, progress: Progress, resume: bool = False
             return live, None, exc
 
 
-def interrupt(live):
+def during_next_move(what):
+    """An action that makes ``what(live)`` happen while the controller waits for the next move
+    to end (its status polls sleep in between): Ctrl-C or a fault in mid-motion."""
+
+    def action(live):
+        controller = live.controller
+        original = controller._sleep
+
+        def sleep(seconds):
+            controller._sleep = original
+            what(live)
+            original(seconds)
+
+        controller._sleep = sleep
+
+    return action
+
+
+def ctrl_c(live):
     raise KeyboardInterrupt
 
 
@@ -91,7 +109,8 @@ def calibrated(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("e2e")
     cell = small_cell(tmp)
     session = tmp / "session"
-    live1, result1, stop1 = run_live(cell, session, Hook("sphere", SPHERE_POINTS // 2, interrupt))
+    live1, result1, stop1 = run_live(cell, session,
+                                     Hook("sphere", SPHERE_POINTS // 2, during_next_move(ctrl_c)))
     assert stop1 is KeyboardInterrupt and result1 is None
     frames_before = frame_steps(session)
     live2, result2, stop2 = run_live(cell, session, Progress(quiet=True), resume=True)
@@ -109,13 +128,23 @@ def test_resume_repeats_no_finished_pose_and_loses_none(calibrated):
     observations = [e["payload"] for e in events if e["kind"] == "observation"]
     keys = [(o["step"], o["label"]) for o in observations]
     assert len(keys) == len(set(keys)), "a finished pose was measured twice"
+    second_run = [i for i, e in enumerate(events) if e["kind"] == "run_start"][1]
+    done_in_run1 = {(e["payload"]["step"], e["payload"]["label"]) for e in events[:second_run]
+                    if e["kind"] == "observation"}
+    assert len(done_in_run1) >= SPHERE_POINTS // 2
+    # The Ctrl-C came while the arm moved to the next sphere pose: the stop says so, and that
+    # pose, never measured, is measured in the resumed run.
+    ops = [e for e in events[:second_run] if e["kind"] == "controller"]
+    assert ops[-1]["op"] == "stop" and ops[-1]["request"] == {"reason": "interrupt"}
+    assert ops[-2]["op"] == "status" and ops[-3]["op"] in ("status", "move")
     before = calibrated["frames_before"]
     after = frame_steps(session)
-    done_in_run1 = {(o["step"], o["label"]) for o in observations[: sum(1 for _ in before)]}
     for step_label, n in before.items():
         step, label = step_label.split("/", 1)
         if (step, label) in done_in_run1:
             assert after[step_label] == n, f"{step_label} was captured again after resuming"
+    interrupted_pose = [k for k in keys if k not in done_in_run1 and k[0] == "sphere"][0]
+    assert f"{interrupted_pose[0]}/{interrupted_pose[1]}" not in before
     sphere_obs = [k for k in keys if k[0] == "sphere"]
     data = calibrated["result"].to_dict()
     assert len(sphere_obs) == data["poses"]["sphere_planned"]
@@ -127,13 +156,14 @@ def test_hand_eye_and_board_rotation_recovered(calibrated):
     T_cam_flange = np.linalg.inv(world.T_flange_cam)
     p_cam_end_true = T_cam_flange[:3, 3]
     p_cam_end = np.array(data["hand_eye"]["p_cam_end_mm"])
-    err = p_cam_end - p_cam_end_true
+    err = world.T_flange_cam[:3, :3] @ (p_cam_end - p_cam_end_true)  # in the flange frame
     # The method takes the last link from the nominal model (d6 along the flange axis, a6 = 0
     # across it), so the simulated errors of those two bound what it can get right; the
     # measured sweeps add sampling error on top.
     d6_error, a6_error = world.error_set[5, 1], world.error_set[5, 2]
-    assert np.hypot(err[0], err[1]) < abs(a6_error) + 0.1
-    assert abs(err[2]) < abs(d6_error) + 0.1
+    assert abs(err[0]) < abs(a6_error) + 0.1      # a6 lies along x6
+    assert abs(err[1]) < 0.1
+    assert abs(err[2]) < abs(d6_error) + 0.1      # d6 along z6
     # Board yaw: the level rotation of the board about base Z.
     yaw_true = np.degrees(np.arctan2(world.T_base_board[1, 0], world.T_base_board[0, 0]))
     assert abs(data["board_frame"]["yaw_deg"] - yaw_true) < 0.15
@@ -164,7 +194,8 @@ def test_identification_reaches_the_noise_floor(calibrated):
     floors = []
     for _ in range(3):
         m_syn = p_true + rng.normal(0, sigma, p_true.shape)
-        syn = identify(world.robot, q, m_syn, centre=0, holdout_index=ident.holdout_index)
+        syn = identify(world.robot, q, m_syn, centre=0, holdout_index=ident.holdout_index,
+                       frame_rotation=data["identification"]["solver"]["frame_rotation"])
         floors.append(syn.stats["after"]["holdout"]["mean"])
     floor = float(np.mean(floors))
     held_out = data["identification"]["statistics_mm"]["after"]["holdout"]["mean"]
@@ -192,7 +223,8 @@ def test_fault_and_estop_mid_sweep_stop_cleanly(tmp_path, what):
         arm = live.sim.world.arm
         arm.sim_inject_fault(17) if what == "fault" else arm.sim_press_estop()
 
-    live, result, stop = run_live(cell, session, Hook("hand_eye_joint6", 2, trip))
+    # Tripped while the arm moves to the third joint-6 pose: wait_in_position sees it.
+    live, result, stop = run_live(cell, session, Hook("hand_eye_joint6", 2, during_next_move(trip)))
     assert result is None
     assert isinstance(stop, ControllerFault if what == "fault" else EmergencyStop)
     events = SessionReader(session).events  # the session reads back whole
@@ -200,6 +232,7 @@ def test_fault_and_estop_mid_sweep_stop_cleanly(tmp_path, what):
     assert events[-1]["payload"]["error"] == type(stop).__name__
     ops = [e["op"] for e in events if e["kind"] == "controller"]
     assert ops[-1] == "stop", "the arm must be told to stop after the fault"
+    assert ops[-2] in ("status", "stop")  # the fault or e-stop was seen while waiting
     obs = [e["payload"] for e in events if e["kind"] == "observation"]
     assert [o["step"] for o in obs][:3] == ["start", "hand_eye_joint6", "hand_eye_joint6"]
     # The recording of an aborted run replays to the same stop.

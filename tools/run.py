@@ -75,6 +75,9 @@ def _run(args) -> int:
             print(f"armcal run: error: {exc}\nthe session is kept: {live.session_dir}\n{hint}",
                   file=sys.stderr)
             return exc.exit_code
+        except Exception as exc:  # a bug: stop the arm and mark the session before the traceback
+            live.aborted(exc)
+            raise
     print()
     print("\n".join(before_after_table(result.to_dict())))
     print(f"\nreport: {paths['report']}\ncorrected model: {paths['corrected_yaml']} "

@@ -54,7 +54,7 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
     T_base_board = (fk_matrix(routine.robot.params, q_start)[0] @ mount
                     @ np.linalg.inv(design.centre_pose(aim, s.intrinsics_distance_mm)))
     guess = design.guess_camera(size, s.intrinsics_fov_deg)
-    plan = design.intrinsics_plan(routine.robot, T_base_board, mount, guess, aim, q_start,
+    plan = design.intrinsics_plan(routine.plan_robot, T_base_board, mount, guess, aim, q_start,
                                   min_views=MIN_VIEWS, margin_px=s.margin_px)
     prior = {e["payload"]["label"]: e["payload"] for e in routine.prior_events
              if e.get("kind") == INTRINSICS_VIEW}
@@ -67,9 +67,7 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
             det = _RecordedView(prior[label])
             routine.progress.pose(label, det.ok, f"{len(det.ids)} corners", True)
         else:
-            routine.observer.move_to(q)
-            routine.sleep(s.settle_s)
-            frame = routine.camera.capture(after_s=time.monotonic(), step=f"intrinsics/{label}/0")
+            frame = routine.observer.frame_at("intrinsics", label, q)
             det = detect_board(to_gray(frame.image), layout)
             routine._event(INTRINSICS_VIEW, _view_event(label, q, det))
             routine.progress.pose(label, det.ok, f"{len(det.ids)} corners" if det.ok else det.reason, False)

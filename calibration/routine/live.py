@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from armcal.calibration.errors import ArmcalError, ConfigError, DriverError
+from armcal.calibration.errors import ArmcalError, ConfigError
 
 from .progress import Progress
 from .runner import CellContext, Routine
@@ -67,9 +67,7 @@ class LiveSession:
             pass
         elif resume:
             reader = SessionReader(session_dir)
-            if reader.cell != _jsonable(cell):
-                raise ConfigError(f"{source}: differs from the cell this session was recorded with "
-                                  f"({session_dir}/manifest.json): resume with the same cell")
+            _check_same_cell(reader, cell, source)
             prior = reader.events
             recorder = SessionRecorder.resume(session_dir)
         else:
@@ -92,6 +90,7 @@ class LiveSession:
 
             self.sim = start_sim_controller(cell, source, robot=self.ctx.robot, layout=self.ctx.layout)
             cell = self.sim.controller_cell(cell)
+            _check_controller_is_simulated(cell, source, self.sim)
             world = self.sim.world
             self.progress.say(f"simulated controller on {self.sim.modbus.address[0]}:"
                               f"{self.sim.modbus.address[1]}" if self.sim.modbus else "simulated controller")
@@ -132,24 +131,29 @@ class LiveSession:
 
     def interrupted(self) -> None:
         """Ctrl-C: stop the arm, record that the run was interrupted (the session stays resumable)."""
-        self._stop_arm()
+        self._stop_arm(reason="interrupt")
         if self.recorder is not None:
             self.recorder.record_event(INTERRUPTED, {"reason": "KeyboardInterrupt"})
 
     def aborted(self, error: BaseException) -> None:
-        """A fault, e-stop or other error ended the run: stop the arm if it can, record why."""
-        if isinstance(error, DriverError):
-            self._stop_arm()
+        """A fault, e-stop, bug or other error ended the run: stop the arm, record why."""
+        self._stop_arm()
         if self.recorder is not None:
             self.recorder.record_event(ABORTED, {"error": type(error).__name__, "message": str(error)})
 
-    def _stop_arm(self) -> None:
+    def _stop_arm(self, reason: str = "") -> None:
         if self.controller is None or not self.controller.connected:
             return
+        import signal
+
+        # A second Ctrl-C must not cut the stop short.
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
-            self.controller.stop()
+            self.controller.stop(reason=reason)
         except ArmcalError as exc:
-            log.error("stopping the arm failed: %s", exc)
+            log.warning("stopping the arm: %s", exc)
+        finally:
+            signal.signal(signal.SIGINT, previous)
 
     def dry_run(self) -> None:
         """Plan every step from the current pose and the cell's guesses, print every target."""
@@ -163,8 +167,32 @@ class LiveSession:
                 self.progress.say(f"  (dropped #{index}: {reason})")
 
 
-def _jsonable(obj):
+def _check_same_cell(reader, cell: dict, source: str) -> None:
+    """Resume only with the cell (and the files it names) that the session was recorded with."""
     from armcal.drivers.session.format import jsonable
+    from armcal.drivers.session.recorder import referenced_files
 
-    return jsonable(obj)
+    where = f"{reader.path}/manifest.json"
+    if reader.cell != jsonable(cell):
+        raise ConfigError(f"{source}: differs from the cell this session was recorded with ({where}): "
+                          f"resume with the same cell")
+    recorded = {k: v["sha256"] for k, v in reader.manifest.get("files", {}).items()}
+    now = {k: v["sha256"] for k, v in referenced_files(cell, source).items()}
+    for key in sorted(set(recorded) | set(now)):
+        if recorded.get(key) != now.get(key):
+            raise ConfigError(f"{source}: {key}: the file changed since the session was recorded "
+                              f"({where}): resume with the same files, or start a new session")
+
+
+def _check_controller_is_simulated(cell: dict, source: str, sim) -> None:
+    """A simulated cell must drive the simulator, never a real controller it also names."""
+    ctrl = cell.get("controller") or {}
+    backend = ctrl.get("backend")
+    if backend == "modbus_tcp" and sim.modbus is not None and \
+            (ctrl.get("host"), ctrl.get("port")) == tuple(sim.modbus.address):
+        return
+    if backend == "serial" and sim.serial is not None and ctrl.get("device") == sim.serial.device:
+        return
+    raise ConfigError(f"{source}: controller.backend: {backend!r} is not served by the simulated "
+                      f"controller (simulation.serve); a simulated cell never drives a real one")
 

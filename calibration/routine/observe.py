@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from armcal.calibration.errors import LimitViolation
+from armcal.calibration.errors import RoutineError
 
 log = logging.getLogger("armcal.routine")
 
@@ -26,7 +26,7 @@ class Observation:
     """What was measured at one pose.
 
     Attributes:
-        step, label: the routine step ("hand_eye_j6", "sphere", ...) and the pose's label.
+        step, label: the routine step ("hand_eye_joint6", "sphere", ...) and the pose's label.
         q_commanded_deg, q_read_deg: (6,) commanded and read-back joints, degrees.
         ok: the board was decoded and the pose measured.
         T_board_cam: (4, 4) measured camera pose in the board frame (mm), None if not ok.
@@ -49,10 +49,6 @@ class Observation:
     @property
     def key(self) -> tuple[str, str]:
         return self.step, self.label
-
-    @property
-    def q_read_rad(self) -> np.ndarray:
-        return np.deg2rad(self.q_read_deg)
 
     def to_event(self) -> dict:
         return {"step": self.step, "label": self.label,
@@ -120,6 +116,12 @@ class Observer:
             self.controller.move_joints(waypoint)
             self.controller.wait_in_position()
 
+    def frame_at(self, step: str, label: str, q_rad: np.ndarray):
+        """Move to ``q_rad``, settle, and take one frame (labelled ``step/label/0``)."""
+        self.move_to(q_rad)
+        self.sleep(self.settle_s)
+        return self.camera.capture(after_s=time.monotonic(), step=f"{step}/{label}/0")
+
     def observe(self, step: str, label: str, q_rad: np.ndarray, *, move: bool = True) -> Observation:
         """The observation at ``q_rad`` (6,) rad: from an earlier run if there is one, else made now.
 
@@ -128,9 +130,10 @@ class Observer:
         prior = self.prior.get((step, label))
         if prior is not None:
             if not np.allclose(prior.q_commanded_deg, np.rad2deg(q_rad), atol=1e-9):
-                raise LimitViolation(f"resume: pose {step}/{label} was planned at "
-                                     f"{prior.q_commanded_deg.round(4).tolist()} deg, now at "
-                                     f"{np.rad2deg(q_rad).round(4).tolist()} deg: the plan changed")
+                raise RoutineError(f"resume: pose {step}/{label} was planned at "
+                                   f"{prior.q_commanded_deg.round(4).tolist()} deg, now at "
+                                   f"{np.rad2deg(q_rad).round(4).tolist()} deg: the plan changed "
+                                   f"(start a new session)")
             self.made.append(prior)
             if self.on_observation:
                 self.on_observation(prior, True)

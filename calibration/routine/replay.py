@@ -14,13 +14,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from armcal.calibration.errors import ArmcalError, ReplayDivergence
+from armcal.calibration.errors import ArmcalError, ReplayDivergence, RoutineError
 
 from .live import ABORTED, COMPLETED, INTERRUPTED, RESULTS_DIR
 from .observe import OBSERVATION
 from .progress import Progress
 from .report import RESULTS, results_bytes, write_outputs
-from .runner import CellContext, Routine
+from .runner import CONFIRMATION, CellContext, Routine
 
 OUTCOMES = (INTERRUPTED, ABORTED, COMPLETED)
 
@@ -71,25 +71,25 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
         controller = open_controller(cell, source, robot=ctx.robot, replayer=replayer)
         camera = open_camera(cell, source, replayer=replayer)
         routine = Routine(ctx, controller, camera, recorder=None, prior=events[:a],
-                          progress=progress, sleep=lambda seconds: None)
-        got, error = COMPLETED, None
+                          progress=progress, sleep=lambda seconds: None,
+                          confirm=_recorded_confirmation(events[a:b]))
+        got, error, result = COMPLETED, None, None
         try:
-            outcome.result = routine.run()
-        except ReplayDivergence as exc:
+            result = routine.run()
+            if recorded == INTERRUPTED and replayer.next_is_interrupt_stop():
+                got = INTERRUPTED  # interrupted after the last motion (identifying, writing)
+        except ReplayDivergence:
             # An interruption in the live run shows as the recording ending (kill) or turning to
             # the stop that the interrupt handler sent, where the routine would have gone on.
-            nxt = replayer.peek()
-            if recorded == INTERRUPTED and (replayer.at_end or (nxt.get("op") == "stop")):
-                if nxt is not None:
-                    controller.stop()
-                got = INTERRUPTED
-            else:
+            if recorded != INTERRUPTED or not (replayer.at_end or replayer.next_is_interrupt_stop()):
                 raise
+            got = INTERRUPTED
         except ArmcalError as exc:
             got, error = ABORTED, exc
-            if recorded == ABORTED and not replayer.at_end and replayer.peek().get("op") == "stop":
-                controller.stop()  # the live run's aborted() stopped the arm after the error
         finally:
+            # The stop the live run sent after an interrupt or an error (if it had the link).
+            if not replayer.at_end and replayer.peek().get("op") == "stop":
+                controller.stop(reason=replayer.peek()["request"].get("reason", ""))
             camera.close()
             controller.close()
         if got != recorded:
@@ -105,13 +105,25 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
                                    f"{replayer.remaining_bridge_events()} recorded operations unused")
         outcome.observations_checked += _check_observations(session_dir, k, events[a:b], routine)
         outcome.runs.append(got)
-    if outcome.result is not None and outcome.runs[-1] == COMPLETED:
+        outcome.result = result if got == COMPLETED else None
+    if outcome.result is not None:
         outcome.paths = write_outputs(out_dir, outcome.result, timings=routine.timings,
                                       title=f"armcal replay of {session_dir.name}")
         live_results = session_dir / RESULTS_DIR / RESULTS
         if live_results.is_file():
             outcome.identical_to_live = live_results.read_bytes() == results_bytes(outcome.result.to_dict())
     return outcome
+
+
+def _recorded_confirmation(events: list[dict]):
+    """The confirmation as the live run got it: refused again where it was refused."""
+    answers = [e["payload"] for e in events if e["kind"] == CONFIRMATION]
+
+    def confirm() -> None:
+        if answers and not answers[0]["given"]:
+            raise RoutineError(answers[0]["message"])
+
+    return confirm
 
 
 def _check_observations(session_dir: Path, run: int, events: list[dict], routine: Routine) -> int:
@@ -123,8 +135,9 @@ def _check_observations(session_dir: Path, run: int, events: list[dict], routine
         live = recorded.get(obs.key)
         mine = _json_roundtrip(obs.to_event())
         if live is None or live != mine:
+            diff = sorted(k for k in mine if live is None or live.get(k) != mine[k])
             raise ReplayDivergence(f"replay of {session_dir}: run {run}: observation {obs.step}/"
-                                   f"{obs.label} differs from the recording")
+                                   f"{obs.label} differs from the recording in {', '.join(diff)}")
     return len(fresh)
 
 

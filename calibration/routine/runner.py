@@ -20,7 +20,6 @@ Frames: ``T_a_b`` maps points from frame b to frame a. base = robot base, flange
 
 from __future__ import annotations
 
-import logging
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -28,21 +27,21 @@ from typing import Any, Callable
 import numpy as np
 
 from armcal.calibration.board_frame import board_frame_from_moves, to_base_axes
-from armcal.calibration.errors import ArmcalError, KinematicsError, RoutineError
+from armcal.calibration.errors import ArmcalError, ConfigError, KinematicsError, RoutineError
 from armcal.calibration.fields import Fields
 from armcal.calibration.handeye import cross_check, end_points_in_board, single_axis_hand_eye
 from armcal.calibration.identification import error_stats, identify
 from armcal.calibration.kinematics import fk, fk_matrix
 from armcal.calibration import pose_design as design
 
-from .observe import Observation, Observer
+from .observe import Observation, Observer, prior_observations
 from .progress import Progress
 from .settings import RoutineSettings
 
-log = logging.getLogger("armcal.routine")
-
 ROUTINE_START = "routine_start"
-STEP_DONE = "step_done"
+CONFIRMATION = "confirmation"
+START_TOL_DEG = 0.01
+"""A start pose farther than this (any joint) from where the arm stands is moved back to."""
 
 
 @dataclass
@@ -114,18 +113,21 @@ class Routine:
     recorder: SessionRecorder for the routine's own events, or None (replay).
     prior: the session's events from earlier runs (resume), or [] for a fresh session.
     progress: a Progress. sleep: injectable (replay passes a no-op).
-    confirm: called once before the first motion; raises to refuse.
+    confirm: called once before the first motion; raises to refuse. Its answer is recorded
+        (``confirmation`` event), so replay refuses where the live run was refused.
     """
 
     def __init__(self, ctx: CellContext, controller, camera, *, recorder=None,
                  prior: list[dict] | None = None, progress: Progress | None = None,
                  sleep: Callable[[float], None] = time.sleep,
                  confirm: Callable[[], None] | None = None):
-        from .observe import prior_observations
-
         self.ctx = ctx
         self.s = ctx.settings
         self.robot = ctx.robot
+        # Plans are checked against the limits the controller enforces (the cell's, which may
+        # be narrower than the robot file's), so no planned target is refused at the arm.
+        self.plan_robot = ctx.robot.with_params(ctx.robot.params)
+        self.plan_robot.limits = np.array(controller.limits.joint_limits_rad, dtype=float)
         self.controller = controller
         self.camera = camera
         self.recorder = recorder
@@ -158,10 +160,16 @@ class Routine:
             self.recorder.record_event(kind, payload)
 
     def _before_motion(self) -> None:
-        if not self._confirmed:
-            if self.confirm is not None:
+        if self._confirmed:
+            return
+        if self.confirm is not None:
+            try:
                 self.confirm()
-            self._confirmed = True
+            except ArmcalError as exc:
+                self._event(CONFIRMATION, {"given": False, "message": str(exc)})
+                raise
+            self._event(CONFIRMATION, {"given": True})
+        self._confirmed = True
 
     def _observe_plan(self, step: str, plan: design.Plan) -> list[Observation]:
         self.progress.step(step, len(plan))
@@ -180,7 +188,7 @@ class Routine:
     # --- step 1: preflight ----------------------------------------------------------------
 
     def preflight(self) -> np.ndarray:
-        """Status, remote mode, joints in limits, camera delivering; returns q_start (rad)."""
+        """Status, remote mode, joints in limits, camera delivering; returns the joints now (rad)."""
         self.progress.step("preflight")
         st = self.controller.status()
         problems = []
@@ -204,30 +212,77 @@ class Routine:
         settings = self.camera.settings_in_force
         self.progress.say(f"  controller ready, remote mode; joints {np.rad2deg(q_now).round(2).tolist()} deg")
         self.progress.say(f"  camera {settings.width}x{settings.height} {settings.pixel_format}")
+        return q_now
+
+    def start_pose(self, q_now: np.ndarray, mount: np.ndarray):
+        """Where the routine starts, its camera pose, and step 0 when the camera needs it.
+
+        A resumed run takes the start pose (and its measurement) of the run that began the
+        session. A fresh run starts where the arm stands: the board must be in view there
+        before anything moves (decoded only, when there are no intrinsics yet). Returns
+        (q_start (6,) rad, start Observation, intrinsics result or None).
+        """
         started = [e for e in self.prior_events if e.get("kind") == ROUTINE_START]
+        start = None
         if started:
             q_start = np.deg2rad(started[0]["payload"]["q_start_deg"])
             self.progress.say(f"  resuming: start pose {np.rad2deg(q_start).round(3).tolist()} deg")
         else:
             q_start = q_now
+            # A start that did not measure in an earlier run is measured again, here.
+            self.observer.prior.pop(("start", "start"), None)
+            if self.camera_model is None:
+                self._board_decodes_here()
+            else:
+                start = self._measure_start(q_start)
             self._event(ROUTINE_START, {"q_start_deg": np.rad2deg(q_start).tolist()})
-        return q_start
+        calib = None
+        if self.camera_model is None:
+            from .intrinsics_step import calibrate_intrinsics
+
+            calib = calibrate_intrinsics(self, q_start, mount)
+        return q_start, start or self._measure_start(q_start), calib
+
+    def _board_decodes_here(self) -> None:
+        from armcal.calibration.vision.detect import detect_board
+
+        from .observe import to_gray
+
+        frame = self.camera.capture(after_s=time.monotonic(), step="start/decode/0")
+        det = detect_board(to_gray(frame.image), self.ctx.layout)
+        if not det.ok:
+            raise RoutineError(f"preflight: the board is not visible at the start pose ({det.reason})")
+
+    def _measure_start(self, q_start: np.ndarray) -> Observation:
+        """The start pose's measurement; the arm goes back there first only if it is elsewhere
+        (after step 0, or on a resumed run that never measured it)."""
+        self.progress.step("start pose", 1)
+        move = False
+        if ("start", "start") not in self.observer.prior:
+            here = self.controller.read_joints()
+            move = bool(np.max(np.abs(np.rad2deg(here - q_start))) > START_TOL_DEG)
+            if move:
+                self._before_motion()
+        start = self.observer.observe("start", "start", q_start, move=move)
+        if not start.ok:
+            raise RoutineError(f"preflight: the board is not visible at the start pose ({start.reason})")
+        return start
 
     # --- step 2: hand-eye -----------------------------------------------------------------
 
     def plan_hand_eye(self, q_start, T_base_board, T_flange_cam):
-        return design.hand_eye_plan(self.robot, T_base_board, T_flange_cam, self.camera_model,
+        return design.hand_eye_plan(self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
                                     q_start, self.s.joint6_deg, self.s.joint5_deg,
                                     window_size_mm=self.s.window_size_mm, margin_px=self.s.margin_px)
 
     def plan_board_moves(self, q_start, T_base_board, T_flange_cam):
-        return design.board_moves_plan(self.robot, T_base_board, T_flange_cam, self.camera_model,
+        return design.board_moves_plan(self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
                                        q_start, self.s.board_travel_mm, self.s.board_steps,
                                        **self._check_field())
 
     def plan_sphere(self, q_start, T_base_board, T_flange_cam, T_board_cam0):
         return design.sphere_plan(
-            self.robot, T_base_board, T_flange_cam, self.camera_model,
+            self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
             design.board_point_under(T_board_cam0), q_start,
             distance_mm=self.s.sphere_distance_mm, radius_mm=self.s.sphere_radius_mm,
             points=self.s.sphere_points, orientation=self.s.orientation, seed=self.s.seed,
@@ -236,7 +291,7 @@ class Routine:
     def plan_verification(self, T_base_board, T_flange_cam, centre_plan):
         try:
             return design.verification_plan(
-                self.robot, T_base_board, T_flange_cam, self.camera_model,
+                self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
                 centre_plan.T_board_cam[0], centre_plan.q[0], points=self.s.verification_points,
                 radius_mm=self.s.sphere_radius_mm, orientation=self.s.verification_orientation,
                 seed=self.s.seed + 1, **self._check_field())
@@ -267,9 +322,8 @@ class Routine:
         return plans
 
     def _mount_guess(self) -> np.ndarray:
-        if self.s.mount_guess_T_flange_cam is None:
-            raise RoutineError(f"{self.ctx.source}: routine.mount_guess: missing (a rough camera mount "
-                               f"on the flange, needed to plan the first moves)")
+        if self.s.mount_guess_T_flange_cam is None:  # only a programmatic RoutineSettings lacks it
+            raise ConfigError(f"{self.ctx.source}: routine.mount_guess: missing")
         return self.s.mount_guess_T_flange_cam
 
     def hand_eye(self, q_start: np.ndarray, T_base_board_guess: np.ndarray, mount: np.ndarray):
@@ -296,7 +350,9 @@ class Routine:
 
     # --- step 3: board frame --------------------------------------------------------------
 
-    def board_frame(self, q_start, T_base_board, T_flange_cam):
+    def board_frame(self, q_start, T_base_board, T_flange_cam, p_cam_end):
+        """Step 3: straight moves along base X and Y; fitted lines of the measured end points
+        (so orientation drift along a move, times the camera's lever arm, drops out)."""
         px, sx, py, sy = self.plan_board_moves(q_start, T_base_board, T_flange_cam)
         ox = self._observe_plan("board_x", px)
         oy = self._observe_plan("board_y", py)
@@ -304,8 +360,9 @@ class Routine:
         ky = np.array([o.ok for o in oy], bool)
         if kx.sum() < 3 or ky.sum() < 3:
             raise RoutineError(f"board frame: only {kx.sum()} X and {ky.sum()} Y poses measured (need 3 each)")
-        Tx, Ty = _poses(_ok(ox)), _poses(_ok(oy))
-        bf = board_frame_from_moves(Tx[:, :3, 3], np.asarray(sx)[kx], Ty[:, :3, 3], np.asarray(sy)[ky])
+        ex = end_points_in_board(_poses(_ok(ox)), p_cam_end)
+        ey = end_points_in_board(_poses(_ok(oy)), p_cam_end)
+        bf = board_frame_from_moves(ex, np.asarray(sx)[kx], ey, np.asarray(sy)[ky])
         summary = bf.summary()
         self.progress.say(f"  board yaw {bf.yaw_deg:.4f} deg (sigma {bf.yaw_sigma_deg:.4f}), "
                           f"departure from level {bf.level_departure_deg:.4f} deg")
@@ -320,36 +377,17 @@ class Routine:
 
     def run(self) -> RoutineResult:
         t_run = time.monotonic()
-        q_start = self.preflight()
+        q_now = self.preflight()
         mount = self._mount_guess()
-        calib = None
-        if self.camera_model is None:
-            from .intrinsics_step import calibrate_intrinsics
-
-            calib = calibrate_intrinsics(self, q_start, mount)
-        self.progress.step("start pose", 1)
-        # Measured where the arm stands, before any motion (and before the confirmation); only
-        # a resumed run whose start was never measured may have to go back there first.
-        move = (("start", "start") not in self.observer.prior
-                and not np.allclose(self.controller.read_joints(), q_start, atol=1e-5))
-        if move:
-            self._before_motion()
-        start = self.observer.observe("start", "start", q_start, move=move)
-        if not start.ok:
-            raise RoutineError(f"preflight: the board is not visible at the start pose ({start.reason})")
+        q_start, start, calib = self.start_pose(q_now, mount)
         T_board_cam0 = start.T_board_cam
-        T_base_flange0 = fk_matrix(self.robot.params, q_start)[0]
-        guess = T_base_flange0 @ mount @ np.linalg.inv(T_board_cam0)
-
+        guess = design.estimate_T_base_board(self.robot, q_start, T_board_cam0, mount)
         he, he_summary = self.hand_eye(q_start, guess, mount)
-        T_base_board = T_base_flange0 @ he.T_flange_cam @ np.linalg.inv(T_board_cam0)
-        bf, bf_summary = self.board_frame(q_start, T_base_board, he.T_flange_cam)
-        # Rotation from the level-aligned fit; translation from the start pose (it only places
-        # the plans: identification never uses it).
-        p_board_end0 = T_board_cam0[:3, :3] @ he.p_cam_end_mm + T_board_cam0[:3, 3]
-        T_base_board = np.eye(4)
-        T_base_board[:3, :3] = bf.R_base_board
-        T_base_board[:3, 3] = T_base_flange0[:3, 3] - bf.R_base_board @ p_board_end0
+        T_base_board = design.estimate_T_base_board(self.robot, q_start, T_board_cam0, he.T_flange_cam)
+        bf, bf_summary = self.board_frame(q_start, T_base_board, he.T_flange_cam, he.p_cam_end_mm)
+        # Rotation from the level-aligned fit; the translation only places the plans.
+        T_base_board = design.estimate_T_base_board(self.robot, q_start, T_board_cam0, he.T_flange_cam,
+                                                    R_base_board=bf.R_base_board)
 
         centre_plan, sphere_plan = self.plan_sphere(q_start, T_base_board, he.T_flange_cam, T_board_cam0)
         centre = self._observe_plan("centre", centre_plan)[0]
@@ -377,8 +415,9 @@ class Routine:
         if self.s.verification_points:
             vplan = self.plan_verification(T_base_board, he.T_flange_cam, centre_plan)
             vobs = _ok(self._observe_plan("verify", vplan))
-            if vobs:
-                verify = self._verification(result, q, m, vobs, he.p_cam_end_mm, R_meas_board)
+            if not vobs:
+                raise RoutineError(f"verification: none of the {len(vplan)} fresh poses measured")
+            verify = self._verification(result, q, m, vobs, he.p_cam_end_mm, R_meas_board)
         per_point = self._per_point(result, q, m)
         self.timings["total"] = time.monotonic() - t_run
         data = {
@@ -396,19 +435,31 @@ class Routine:
             "identification": ident,
             "verification": verify,
         }
-        self._event(STEP_DONE, {"step": "all"})
         return RoutineResult(data=data, identification=result, corrected_robot=result.robot,
                              per_point=per_point)
 
     def _nominal_frame(self, result, q, m):
-        """Translation of the measurement frame for the NOMINAL model, fitted on the fit rows."""
+        """(R, t) of the measurement frame for the NOMINAL model, fitted on the fit rows with the
+        same freedom the identification had (``frame_rotation``): the fair "before"."""
+        from scipy.spatial.transform import Rotation
+
         _, p = fk(self.robot.params, q[result.fit_index])
-        return np.mean(m[result.fit_index] - p @ result.R_meas_base.T, axis=0)
+        mf = m[result.fit_index]
+        pc, mc = p - p.mean(axis=0), mf - mf.mean(axis=0)
+        if self.s.frame_rotation == "full":
+            R = Rotation.align_vectors(mc, pc)[0].as_matrix()
+        elif self.s.frame_rotation == "z":
+            yaw = np.arctan2(np.sum(pc[:, 0] * mc[:, 1] - pc[:, 1] * mc[:, 0]),
+                             np.sum(pc[:, 0] * mc[:, 0] + pc[:, 1] * mc[:, 1]))
+            R = Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix()
+        else:
+            R = np.eye(3)
+        return R, mf.mean(axis=0) - p.mean(axis=0) @ R.T
 
     def _per_point(self, result, q, m) -> dict:
         _, p_nom = fk(self.robot.params, q)
-        t_nom = self._nominal_frame(result, q, m)
-        before = np.linalg.norm(m - (p_nom @ result.R_meas_base.T + t_nom), axis=1)
+        R_nom, t_nom = self._nominal_frame(result, q, m)
+        before = np.linalg.norm(m - (p_nom @ R_nom.T + t_nom), axis=1)
         after = np.linalg.norm(m - result.predict_measurements(q), axis=1)
         role = np.array(["fit"] * len(q), dtype=object)
         role[result.holdout_index] = "held_out"
@@ -419,8 +470,8 @@ class Routine:
         qv = np.deg2rad([o.q_read_deg for o in vobs])
         mv = self._end_points(vobs, p_cam_end, R_meas_board)
         _, p_nom = fk(self.robot.params, qv)
-        t_nom = self._nominal_frame(result, q, m)
-        before = np.linalg.norm(mv - (p_nom @ result.R_meas_base.T + t_nom), axis=1)
+        R_nom, t_nom = self._nominal_frame(result, q, m)
+        before = np.linalg.norm(mv - (p_nom @ R_nom.T + t_nom), axis=1)
         after = np.linalg.norm(mv - result.predict_measurements(qv), axis=1)
         self.progress.say(f"  verification on {len(vobs)} fresh poses: mean error "
                           f"{before.mean():.4f} mm nominal -> {after.mean():.4f} mm corrected")

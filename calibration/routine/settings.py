@@ -19,6 +19,7 @@ class RoutineSettings:
 
     mount_guess_T_flange_cam: (4, 4) rough camera mount (mm) for planning before the hand-eye
         step has measured it: where the user bolted the camera, within a few cm and degrees.
+        Required in a cell file.
     """
 
     settle_s: float = 0.3
@@ -34,7 +35,7 @@ class RoutineSettings:
     verification_points: int = 20
     verification_orientation: str = "varied"
     measurement: str = "all"
-    frame_rotation: str = "none"
+    frame_rotation: str = "full"
     method: str = "lm"
     retries: int = 1
     seed: int = 0
@@ -58,15 +59,16 @@ class RoutineSettings:
         sp.unknown_keys({"distance_mm", "radius_mm", "points", "orientation"})
         intr = f.sub("intrinsics") if f.has("intrinsics") else Fields({}, source, "routine.intrinsics")
         intr.unknown_keys({"horizontal_fov_deg", "distance_mm"})
-        mount = None
-        if f.has("mount_guess"):
-            from scipy.spatial.transform import Rotation
+        if not f.has("mount_guess"):
+            raise f.error("mount_guess", "missing: the camera's rough mount on the flange "
+                                         "(translation_mm, rotation_deg), needed to plan the first moves")
+        from scipy.spatial.transform import Rotation
 
-            m = f.sub("mount_guess")
-            m.unknown_keys({"translation_mm", "rotation_deg"})
-            mount = np.eye(4)
-            mount[:3, :3] = Rotation.from_rotvec(m.numbers("rotation_deg", length=3), degrees=True).as_matrix()
-            mount[:3, 3] = m.numbers("translation_mm", length=3)
+        m = f.sub("mount_guess")
+        m.unknown_keys({"translation_mm", "rotation_deg"})
+        mount = np.eye(4)
+        mount[:3, :3] = Rotation.from_rotvec(m.numbers("rotation_deg", length=3), degrees=True).as_matrix()
+        mount[:3, 3] = m.numbers("translation_mm", length=3)
         j6 = tuple(he.numbers("joint6_deg", list(d.joint6_deg)))
         j5 = tuple(he.numbers("joint5_deg", list(d.joint5_deg)))
         for key, values in (("joint6_deg", j6), ("joint5_deg", j5)):

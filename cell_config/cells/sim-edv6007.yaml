@@ -51,6 +51,7 @@ routine:
   holdout_fraction: 0.2
   verification_points: 20
   measurement: all                    # all decoded corners (default), or window (the paper's centre window)
+  frame_rotation: full                # estimate the measurement axes' small tilt too (the board is never exactly level)
   # Where the camera is bolted on the flange, roughly (a few mm and degrees are fine): only
   # used to plan the first moves; the hand-eye step measures the real mount.
   mount_guess:

@@ -452,10 +452,14 @@ class RobotController(ABC):
                 raise DriverTimeoutError(f"controller: not in position after {timeout:g} s; arm stopped")
             self._sleep(self.poll_period_s)
 
-    def stop(self) -> None:
-        """Stop the arm now (decelerate and hold). Safe to call at any time while connected."""
+    def stop(self, reason: str = "") -> None:
+        """Stop the arm now (decelerate and hold). Safe to call at any time while connected.
+
+        reason: recorded with the request when given; "interrupt" marks the stop that ends a
+        run interrupted by the user, which is where replay of that run ends.
+        """
         self._require_connected()
-        reply = self._transact("stop", {})
+        reply = self._transact("stop", {"reason": reason} if reason else {})
         self._target_deg = None
         self._last_q_deg = None      # stopped somewhere on the way: read before the next step check
         raise_for_result(int(reply.get("result", 0)), "stop")

@@ -118,6 +118,12 @@ class SessionReplayer:
         self.position += 1
         return event
 
+    def next_is_interrupt_stop(self) -> bool:
+        """The next event is the stop sent because the user interrupted the run."""
+        e = self.peek()
+        return (e is not None and e["kind"] == fmt.CONTROLLER and e.get("op") == "stop"
+                and (e.get("request") or {}).get("reason") == "interrupt")
+
     def next_is_status_poll(self) -> bool:
         e = self.peek()
         return e is not None and e["kind"] == fmt.CONTROLLER and e.get("op") == "status"
@@ -207,8 +213,16 @@ class ReplayController(RobotController):
 
     def _replay_clock(self) -> float:
         # wait_in_position's deadline: not reached while the live run polled again, passed when
-        # it gave up (the recording then holds a stop, not another status poll).
-        return 0.0 if self.replayer.next_is_status_poll() else math.inf
+        # it gave up (the recording then holds a stop, not another status poll). Where the live
+        # run was cut off instead (killed: the recording ends; Ctrl-C: it holds the interrupt's
+        # stop), waiting is where the replay of this run ends too.
+        if self.replayer.next_is_status_poll():
+            return 0.0
+        if self.replayer.at_end or self.replayer.next_is_interrupt_stop():
+            raise _divergence(f"replay of {self.replayer.reader.path}: the live run was cut off "
+                              f"while waiting in position", seq=None, expected=None,
+                              got={"op": "status"}, at_end=self.replayer.at_end)
+        return math.inf
 
     def _raw_op(self, op: str, request: dict[str, Any]) -> dict[str, Any]:
         return self.replayer.controller(op, request)
