@@ -502,7 +502,7 @@ def verification_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
 
 def hand_eye_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray, camera,
                   q_start: np.ndarray, joint6_deg=(-60, -40, -20, 0, 20, 40, 60),
-                  joint5_deg=(-30, -20, -10, 0, 10, 20, 30), *,
+                  joint5_deg=(-45, -30, -15, 0, 15, 30, 45), *,
                   window_size_mm: tuple[float, float] | None = (200.0, 100.0),
                   margin_px: float = DEFAULT_MARGIN_PX,
                   limit_margin_deg: float = DEFAULT_LIMIT_MARGIN_DEG,

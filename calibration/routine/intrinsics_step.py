@@ -44,7 +44,7 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
     from armcal.calibration.vision.detect import detect_board
     from armcal.calibration.vision.intrinsics import calibrate_intrinsics as calibrate
 
-    s = routine.s
+    s = routine.settings
     settings = routine.camera.settings_in_force
     size = (settings.width, settings.height)
     layout = routine.ctx.layout

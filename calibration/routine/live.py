@@ -158,6 +158,9 @@ class LiveSession:
     def dry_run(self) -> None:
         """Plan every step from the current pose and the cell's guesses, print every target."""
         routine = Routine(self.ctx, self.controller, self.camera, progress=self.progress)
+        self.progress.say("(dry run: nothing moves. Every step is planned from the current pose and "
+                          "routine.mount_guess; a real run replans the board-frame, sphere and "
+                          "verification targets after the hand-eye step has measured the mount)")
         for name, plan in routine.plan_all().items():
             self.progress.say(f"== {name}: {len(plan)} targets"
                               + (f" ({len(plan.dropped)} dropped at planning)" if plan.dropped else ""))

@@ -128,20 +128,16 @@ def _recorded_confirmation(events: list[dict]):
 
 def _check_observations(session_dir: Path, run: int, events: list[dict], routine: Routine) -> int:
     """Every observation measured in replay must equal the one recorded live, exactly."""
+    from armcal.drivers.session.format import jsonable
+
     recorded = {(e["payload"]["step"], e["payload"]["label"]): e["payload"]
                 for e in events if e["kind"] == OBSERVATION}
     fresh = [o for o in routine.observer.made if o.key not in routine.observer.prior]
     for obs in fresh:
         live = recorded.get(obs.key)
-        mine = _json_roundtrip(obs.to_event())
+        mine = jsonable(obs.to_event())
         if live is None or live != mine:
             diff = sorted(k for k in mine if live is None or live.get(k) != mine[k])
             raise ReplayDivergence(f"replay of {session_dir}: run {run}: observation {obs.step}/"
                                    f"{obs.label} differs from the recording in {', '.join(diff)}")
     return len(fresh)
-
-
-def _json_roundtrip(payload: dict) -> dict:
-    from armcal.drivers.session.format import jsonable
-
-    return jsonable(payload)

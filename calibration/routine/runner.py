@@ -122,7 +122,7 @@ class Routine:
                  sleep: Callable[[float], None] = time.sleep,
                  confirm: Callable[[], None] | None = None):
         self.ctx = ctx
-        self.s = ctx.settings
+        self.settings = ctx.settings
         self.robot = ctx.robot
         # Plans are checked against the limits the controller enforces (the cell's, which may
         # be narrower than the robot file's), so no planned target is refused at the arm.
@@ -138,7 +138,7 @@ class Routine:
         self.camera_model = ctx.camera_model
         self.observer = Observer(controller, camera, self._measure, recorder=recorder,
                                  prior=prior_observations(self.prior_events),
-                                 settle_s=self.s.settle_s, retries=self.s.retries, sleep=sleep,
+                                 settle_s=self.settings.settle_s, retries=self.settings.retries, sleep=sleep,
                                  on_observation=self._report_pose)
         self._measure_fn = None
         self._confirmed = False
@@ -148,7 +148,7 @@ class Routine:
 
     def _measure(self, gray: np.ndarray):
         if self._measure_fn is None:
-            self._measure_fn = _measure_function(self.ctx.layout, self.camera_model, self.s.measurement)
+            self._measure_fn = _measure_function(self.ctx.layout, self.camera_model, self.settings.measurement)
         return self._measure_fn(gray)
 
     def _report_pose(self, obs: Observation, reused: bool) -> None:
@@ -182,7 +182,7 @@ class Routine:
     def _check_field(self) -> dict:
         layout = self.ctx.layout
         s = layout.square_mm
-        return {"window_size_mm": self.s.window_size_mm, "margin_px": self.s.margin_px,
+        return {"window_size_mm": self.settings.window_size_mm, "margin_px": self.settings.margin_px,
                 "board_extent_mm": (s, (layout.cols - 1) * s, s, (layout.rows - 1) * s)}
 
     # --- step 1: preflight ----------------------------------------------------------------
@@ -272,29 +272,29 @@ class Routine:
 
     def plan_hand_eye(self, q_start, T_base_board, T_flange_cam):
         return design.hand_eye_plan(self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
-                                    q_start, self.s.joint6_deg, self.s.joint5_deg,
-                                    window_size_mm=self.s.window_size_mm, margin_px=self.s.margin_px)
+                                    q_start, self.settings.joint6_deg, self.settings.joint5_deg,
+                                    window_size_mm=self.settings.window_size_mm, margin_px=self.settings.margin_px)
 
     def plan_board_moves(self, q_start, T_base_board, T_flange_cam):
         return design.board_moves_plan(self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
-                                       q_start, self.s.board_travel_mm, self.s.board_steps,
+                                       q_start, self.settings.board_travel_mm, self.settings.board_steps,
                                        **self._check_field())
 
     def plan_sphere(self, q_start, T_base_board, T_flange_cam, T_board_cam0):
         return design.sphere_plan(
             self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
             design.board_point_under(T_board_cam0), q_start,
-            distance_mm=self.s.sphere_distance_mm, radius_mm=self.s.sphere_radius_mm,
-            points=self.s.sphere_points, orientation=self.s.orientation, seed=self.s.seed,
+            distance_mm=self.settings.sphere_distance_mm, radius_mm=self.settings.sphere_radius_mm,
+            points=self.settings.sphere_points, orientation=self.settings.orientation, seed=self.settings.seed,
             **self._check_field())
 
     def plan_verification(self, T_base_board, T_flange_cam, centre_plan):
         try:
             return design.verification_plan(
                 self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
-                centre_plan.T_board_cam[0], centre_plan.q[0], points=self.s.verification_points,
-                radius_mm=self.s.sphere_radius_mm, orientation=self.s.verification_orientation,
-                seed=self.s.seed + 1, **self._check_field())
+                centre_plan.T_board_cam[0], centre_plan.q[0], points=self.settings.verification_points,
+                radius_mm=self.settings.sphere_radius_mm, orientation=self.settings.verification_orientation,
+                seed=self.settings.seed + 1, **self._check_field())
         except KinematicsError as exc:
             raise RoutineError(f"verification: {exc}") from exc
 
@@ -317,14 +317,14 @@ class Routine:
         centre, sphere = self.plan_sphere(q_start, T_base_board, mount, T0)
         plans = {"hand-eye joint 6": p6, "hand-eye joint 5": p5, "board frame X": px,
                  "board frame Y": py, "sphere centre": centre, "sphere": sphere}
-        if self.s.verification_points:
+        if self.settings.verification_points:
             plans["verification"] = self.plan_verification(T_base_board, mount, centre)
         return plans
 
     def _mount_guess(self) -> np.ndarray:
-        if self.s.mount_guess_T_flange_cam is None:  # only a programmatic RoutineSettings lacks it
+        if self.settings.mount_guess_T_flange_cam is None:  # only a programmatic RoutineSettings lacks it
             raise ConfigError(f"{self.ctx.source}: routine.mount_guess: missing")
-        return self.s.mount_guess_T_flange_cam
+        return self.settings.mount_guess_T_flange_cam
 
     def hand_eye(self, q_start: np.ndarray, T_base_board_guess: np.ndarray, mount: np.ndarray):
         p6, p5 = self.plan_hand_eye(q_start, T_base_board_guess, mount)
@@ -402,9 +402,9 @@ class Routine:
         self.progress.step("identification")
         t0 = time.monotonic()
         try:
-            result = identify(self.robot, q, m, centre=0, method=self.s.method,
-                              frame_rotation=self.s.frame_rotation,
-                              holdout=self.s.holdout_fraction, seed=self.s.seed)
+            result = identify(self.robot, q, m, centre=0, method=self.settings.method,
+                              frame_rotation=self.settings.frame_rotation,
+                              holdout=self.settings.holdout_fraction, seed=self.settings.seed)
         finally:
             self.timings["identification"] = time.monotonic() - t0
         ident = result.to_report()
@@ -412,7 +412,7 @@ class Routine:
         self.timings["identification_solver"] = ident["solver"].pop("time_s", float("nan"))
 
         verify = None
-        if self.s.verification_points:
+        if self.settings.verification_points:
             vplan = self.plan_verification(T_base_board, he.T_flange_cam, centre_plan)
             vobs = _ok(self._observe_plan("verify", vplan))
             if not vobs:
@@ -446,9 +446,9 @@ class Routine:
         _, p = fk(self.robot.params, q[result.fit_index])
         mf = m[result.fit_index]
         pc, mc = p - p.mean(axis=0), mf - mf.mean(axis=0)
-        if self.s.frame_rotation == "full":
+        if self.settings.frame_rotation == "full":
             R = Rotation.align_vectors(mc, pc)[0].as_matrix()
-        elif self.s.frame_rotation == "z":
+        elif self.settings.frame_rotation == "z":
             yaw = np.arctan2(np.sum(pc[:, 0] * mc[:, 1] - pc[:, 1] * mc[:, 0]),
                              np.sum(pc[:, 0] * mc[:, 0] + pc[:, 1] * mc[:, 1]))
             R = Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix()
