@@ -187,6 +187,10 @@ def main() -> int:
                         args.figaroh_cache.write_text(json.dumps(cache))
             for name, runs in scores.items():
                 print(_row(design, n, noise, name, runs, args.seeds), flush=True)
+            few = len(scores.get("FIGAROH map_cv", [None] * args.seeds))
+            for name in ("armcal (frame none)", "armcal (frame full)") if few < args.seeds else ():
+                # the same seeds as map_cv, for a like-for-like comparison with it
+                print(_row(design, n, noise, name, scores[name][:few], args.seeds), flush=True)
     return 0
 
 
