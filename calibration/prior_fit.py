@@ -144,6 +144,8 @@ barely sees, e.g. rigid motions of the base) and adds a little of the per-parame
 average gain. Measured on 20 true arms of the paper's fixed design (seeds 30-49, noise 0.001
 and 0.05 mm): 0.01 let angles drift to 0.76 deg and was worse than nominal over the whole
 workspace on 3 of 20 arms; 0.3 was worse than nominal on 1-2; 0.1 on none, angles <= 0.33 deg.
+On a second centre (650, 0, 450) mm, seeds 70-89: 0.1 left 1 of 20 arms 5 % worse at 1x-4x
+at 0.001 mm noise (0.03: none there, but 2 of 20 on the first design): no value is perfect.
 """
 
 
