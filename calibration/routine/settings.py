@@ -30,7 +30,7 @@ class RoutineSettings:
     sphere_distance_mm: float = 300.0
     sphere_radius_mm: float = 75.0
     sphere_points: int = 94
-    orientation: str = "fixed"
+    orientation: str = "varied"
     holdout_fraction: float = 0.2
     verification_points: int = 20
     verification_orientation: str = "varied"

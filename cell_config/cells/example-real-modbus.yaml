@@ -54,7 +54,7 @@ routine:
     distance_mm: 300
     radius_mm: 75
     points: 94
-    orientation: fixed                # fixed (the paper) or varied
+    orientation: varied               # varied (default: tilted and rolled views) or fixed (the paper)
   holdout_fraction: 0.2
   verification_points: 20
   measurement: all                    # all decoded corners, or window (the paper's centre window)
