@@ -2,11 +2,18 @@
 
 The default identification. The arm's real geometry differs from its drawing by manufacturing
 and assembly tolerances, so before any measurement each parameter deviation from nominal is
-known to be of a certain size: ``x_i - x_nom_i ~ N(0, s_i^2)`` with ``s_i`` the prior sigma
-(lengths in mm, angles in rad here; the user gives mm and deg). The measurements add
-``r(x) ~ N(0, sigma^2 I)``. The maximum a posteriori estimate minimises::
+known to be of a certain size ``s_i`` (lengths in mm, angles in rad here; the user gives mm
+and deg). The measurements add ``r(x) ~ N(0, sigma^2 I)``. The maximum a posteriori estimate
+minimises::
 
-    |r(x)|^2 / sigma^2 + sum_i ((x_i - x_nom_i) / s_i)^2
+    |r(x)|^2 / sigma^2 + (x - x_nom)^T G (x - x_nom)
+
+with G the prior precision: ``diag(1 / s_i^2)`` (``tolerance``), or by default
+(:func:`workspace_prior_root`) a prior isotropic in a workspace metric, i.e. in how much a
+deviation changes the arm's shape around the data and over the joint range, sized by the
+tolerances. The latter takes, among the deviations the data allow, the one that changes the
+arm least where it was not measured (in the linear noise-free limit the remaining error is a
+projection of nominal's, so never larger in that metric).
 
 A combination of parameters that the data determines to much better than its prior sigma
 follows the data; one that the data barely sees (the near-singular directions of the paper's
@@ -29,6 +36,9 @@ import numpy as np
 import scipy.optimize
 
 from .identifiability import project_out
+from .jacobians import position_jacobian_params
+from .kinematics import fk
+from .robot_model import ANGLE_KINDS
 
 SIGMA_FLOOR_MM = 1e-12
 """Smallest noise sigma used (noiseless data converge toward it), mm."""
@@ -36,8 +46,6 @@ SIGMA_FLOOR_MM = 1e-12
 
 def prior_sigmas(names: list[str], prior_length_mm: float, prior_angle_rad: float) -> np.ndarray:
     """(P,) prior sigma per parameter: mm for d and a, rad for theta, alpha and beta."""
-    from .robot_model import ANGLE_KINDS
-
     return np.array([prior_angle_rad if n.rstrip("0123456789") in ANGLE_KINDS else prior_length_mm
                      for n in names], dtype=float)
 
@@ -58,8 +66,9 @@ def posterior_covariance(J_free: np.ndarray, n_kin: int, prior_root: np.ndarray,
                          sigma: float) -> np.ndarray:
     """Posterior covariance of [free kinematic params, nuisance] (linearised), their units.
 
-    ``(J^T J / sigma^2 + Lambda)^-1`` with ``Lambda = diag(1 / prior_sd^2)`` on the kinematic
-    part and 0 (flat) on the nuisance; computed in scaled units (columns times ``1 / w``).
+    ``(J^T J / sigma^2 + Lambda)^-1`` with ``Lambda = C^T C`` (``prior_root`` C, (F, F)) on the
+    kinematic part and 0 (flat) on the nuisance; computed in scaled units (columns times
+    ``1 / w``).
     """
     A = J_free / w
     precision = A.T @ A / sigma**2
@@ -75,7 +84,8 @@ def solve_map(problem, x0: np.ndarray, w: np.ndarray, prior_root: np.ndarray,
 
     Args:
         x0: start [free kinematic params, nuisance]; w: (len(x0),) mm-equivalent per unit.
-        prior_sd: (F,) prior sigma of each free kinematic parameter (its own units).
+        prior_root: (F, F) C, the prior precision of the free kinematic deviations being
+            C^T C (``diag(1 / prior_sd)`` or :func:`workspace_prior_root`).
         noise_mm: known measurement noise sigma per axis, or None to estimate it.
 
     Returns:
@@ -183,12 +193,10 @@ def workspace_grams(robot, blocks: list[np.ndarray]) -> list[np.ndarray]:
     """(P, P) per block: J_b^T J_b / n_b, J_b the position Jacobian (every parameter, nominal
     geometry) of the block's configurations with a rigid motion projected out (only the shape
     of the workspace matters: the measurement frame is free)."""
-    from .jacobians import position_jacobian_params
-
     grams = []
     for qs in blocks:
         J = position_jacobian_params(robot.params, qs, robot.has_beta)
-        Jp = project_out(J.reshape(-1, J.shape[2]), _rigid_columns(robot_points(robot, qs)))
+        Jp = project_out(J.reshape(-1, J.shape[2]), _rigid_columns(fk(robot.params, qs)[1]))
         grams.append(Jp.T @ Jp / len(qs))
     return grams
 
@@ -216,8 +224,3 @@ def workspace_prior_root(grams: list[np.ndarray], prior_sd: np.ndarray,
     ev, V = np.linalg.eigh(0.5 * (G + G.T))
     return (V * np.sqrt(np.maximum(ev, 0.0))).T
 
-
-def robot_points(robot, q: np.ndarray) -> np.ndarray:
-    from .kinematics import fk
-
-    return fk(robot.params, q)[1]
