@@ -28,7 +28,7 @@ import yaml
 BUCKETS = {
     "render simulated image": ("render.py", "render_view"),
     "detect + PnP": ("pose.py", "measure_pose"),
-    "detect (intrinsics views)": ("detect.py", "detect_board"),
+    "  of which detect_board": ("detect.py", "detect_board"),
     "record frame (PNG + fsync)": ("recorder.py", "record_frame"),
     "read recorded image (replay)": ("reader.py", "image"),
     "controller round trips": ("base.py", "_transact"),
