@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -151,23 +152,49 @@ def test_compensate_unreachable_target_and_bad_rows(tmp_path, capsys):
     assert "row 1" in capsys.readouterr().err
 
 
-def test_intrinsics_step_calibrates_the_simulated_camera(tmp_path):
-    """Step 0 on a cell without a camera model: planned views of the board, then calibration."""
+class _StopAfter(Progress):
+    """Ctrl-C after ``n`` poses of the current step."""
+
+    def __init__(self, n):
+        super().__init__(quiet=True)
+        self.n = n
+
+    def pose(self, label, ok, detail, reused):
+        super().pose(label, ok, detail, reused)
+        if self._done == self.n:
+            raise KeyboardInterrupt
+
+
+def test_intrinsics_step_calibrates_the_simulated_camera_and_resumes(tmp_path):
+    """Step 0 on a cell without a camera model: planned views of the board, then calibration;
+    interrupted after 4 views, the resumed step takes those over and measures only the rest."""
+    from armcal.calibration.routine.runner import Routine
+
     cell = load_yaml(SIM_CELL)
     cell["camera"].pop("model")
     path = write_cell(tmp_path, cell)
-    with LiveSession.open(str(path), str(tmp_path / "s"), progress=Progress(quiet=True)) as live:
-        from armcal.calibration.routine.runner import Routine
-
-        routine = Routine(live.ctx, live.controller, live.camera, recorder=live.recorder)
+    session = tmp_path / "s"
+    with LiveSession.open(str(path), str(session), progress=_StopAfter(4)) as live:
+        routine = Routine(live.ctx, live.controller, live.camera, recorder=live.recorder,
+                          progress=live.progress)
         q0 = live.controller.read_joints()
-        result = calibrate_intrinsics(routine, q0, routine._mount_guess())
+        with pytest.raises(KeyboardInterrupt):
+            calibrate_intrinsics(routine, q0, live.ctx.settings.mount_guess_T_flange_cam)
+        live.interrupted()
+    with LiveSession.open(str(path), str(session), resume=True, progress=Progress(quiet=True)) as live:
+        routine = Routine(live.ctx, live.controller, live.camera, recorder=live.recorder,
+                          prior=live.prior, progress=live.progress)
+        result = calibrate_intrinsics(routine, q0, live.ctx.settings.mount_guess_T_flange_cam)
         truth = live.camera.camera_model
     K, K_true = result.camera.camera_matrix, truth.camera_matrix
     assert result.rms_px < 0.2
     assert len(result.views_used) >= 8
     np.testing.assert_allclose(K[[0, 1, 0, 1], [0, 1, 2, 2]], K_true[[0, 1, 0, 1], [0, 1, 2, 2]], rtol=0, atol=1.5)
     assert routine.camera_model is result.camera
+    frames = Counter(e["meta"]["step"] for e in SessionReader(session).events if e["kind"] == "frame")
+    assert frames and max(frames.values()) == 1, "an intrinsics view was captured twice"
+    views = [e for e in SessionReader(session).events if e["kind"] == "intrinsics_view"]
+    assert len(views) == len({v["payload"]["label"] for v in views}) >= 8
 
 
 @pytest.mark.parametrize("name", ["sim-edv6007.yaml", "example-real-modbus.yaml", "example-serial.yaml"])
