@@ -13,33 +13,14 @@ import cv2
 import numpy as np
 import pytest
 
-from armcal.calibration.vision.board import board_from_dict
-from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.detect import DetectorParams, detect_board, pack_windows
-from armcal.calibration.vision.render import look_at, render_view
-from armcal.cell_config import ROOT, load_yaml
+from armcal.calibration.vision.render import orbit_view, render_view
 
 CENTRE_MM = (570.0, 370.0, 0.0)   # middle of the default 57 x 37 board of 20 mm squares
 
 
-@pytest.fixture(scope="module")
-def layout():
-    return board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"), "default.yaml")
-
-
-@pytest.fixture(scope="module")
-def camera():
-    return CameraModel.from_dict(load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml"), "sim")
-
-
 def view(dist_mm, tilt_deg, azimuth_deg, roll_deg, target=CENTRE_MM):
-    """T_board_cam: camera ``dist_mm`` from ``target``, optical axis tilted ``tilt_deg`` from
-    the board normal towards ``azimuth_deg``, rolled ``roll_deg`` about its axis."""
-    t, a = np.radians(tilt_deg), np.radians(azimuth_deg)
-    c = np.asarray(target) + dist_mm * np.array([np.sin(t) * np.cos(a), np.sin(t) * np.sin(a), -np.cos(t)])
-    T = look_at(c, target)
-    T[:3, :3] = T[:3, :3] @ cv2.Rodrigues(np.array([0.0, 0.0, np.radians(roll_deg)]))[0]
-    return T
+    return orbit_view(target, dist_mm, tilt_deg, azimuth_deg, roll_deg)
 
 
 def id_errors(det, layout, camera, T):

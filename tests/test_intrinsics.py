@@ -7,32 +7,17 @@ import numpy as np
 import pytest
 
 from armcal.calibration.errors import VisionError
-from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.detect import detect_board
 from armcal.calibration.vision.intrinsics import MODELS, calibrate_from_images, calibrate_intrinsics
-from armcal.calibration.vision.render import look_at, render_view
-from armcal.cell_config import ROOT, load_yaml
+from armcal.calibration.vision.render import orbit_view, render_view
+from armcal.cell_config import load_yaml
 
 CENTRE = np.array([570.0, 370.0, 0.0])
 
 
 def view(dist_mm, tilt_deg, azimuth_deg, roll_deg, target=CENTRE):
-    t, a = np.radians(tilt_deg), np.radians(azimuth_deg)
-    c = target + dist_mm * np.array([np.sin(t) * np.cos(a), np.sin(t) * np.sin(a), -np.cos(t)])
-    T = look_at(c, target)
-    T[:3, :3] = T[:3, :3] @ cv2.Rodrigues(np.array([0.0, 0.0, np.radians(roll_deg)]))[0]
-    return T
-
-
-@pytest.fixture(scope="module")
-def layout():
-    return board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"), "default.yaml")
-
-
-@pytest.fixture(scope="module")
-def truth():
-    return CameraModel.from_dict(load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml"), "sim")
+    return orbit_view(target, dist_mm, tilt_deg, azimuth_deg, roll_deg)
 
 
 # partial views: the board is larger than every one of them at these distances and tilts
@@ -41,8 +26,8 @@ POSES = [(300, 0, 0, 0), (280, 35, 0, 20), (320, 35, 90, -30), (300, 35, 180, 60
 
 
 @pytest.fixture(scope="module")
-def images(layout, truth):
-    return [render_view(layout, truth, view(*p), blur_px=0.6, noise_sigma=2.0,
+def images(layout, camera):
+    return [render_view(layout, camera, view(*p), blur_px=0.6, noise_sigma=2.0,
                         rng=np.random.default_rng(k)) for k, p in enumerate(POSES)]
 
 
@@ -51,13 +36,13 @@ def result(images, layout):
     return calibrate_from_images(images, layout)
 
 
-def test_recovers_the_render_intrinsics(result, truth):
+def test_recovers_the_render_intrinsics(result, camera):
     res, dets = result
-    K, K0 = res.camera.camera_matrix, truth.camera_matrix
+    K, K0 = res.camera.camera_matrix, camera.camera_matrix
     assert res.views_used == list(range(len(POSES)))
     assert abs(K[0, 0] - K0[0, 0]) < 0.2 and abs(K[1, 1] - K0[1, 1]) < 0.2      # 0.04 % of fx
     assert abs(K[0, 2] - K0[0, 2]) < 0.3 and abs(K[1, 2] - K0[1, 2]) < 0.3
-    assert np.allclose(res.camera.dist_coeffs[:4], truth.dist_coeffs[:4], atol=[4e-4, 2e-4, 5e-5, 5e-5])
+    assert np.allclose(res.camera.dist_coeffs[:4], camera.dist_coeffs[:4], atol=[4e-4, 2e-4, 5e-5, 5e-5])
     assert res.rms_px < 0.3
     assert res.n_corners == sum(len(d.ids) for d in dets)
     # image points of every corner over the whole field of view: the estimated model
@@ -65,16 +50,16 @@ def test_recovers_the_render_intrinsics(result, truth):
     T = view(300, 0, 0, 0)
     ids = np.array([(i, j) for i in range(1, 37) for j in range(1, 57)])
     pts = np.c_[ids[:, 1] * 20.0, ids[:, 0] * 20.0, np.zeros(len(ids))]
-    diff = np.linalg.norm(res.camera.project(T, pts) - truth.project(T, pts), axis=1)
+    diff = np.linalg.norm(res.camera.project(T, pts) - camera.project(T, pts), axis=1)
     assert np.median(diff) < 0.1
 
 
-def test_uncertainty_is_reported_and_plausible(result, truth):
+def test_uncertainty_is_reported_and_plausible(result, camera):
     res, _ = result
     assert set(res.std) == {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"}
     assert all(np.isfinite(v) and v > 0 for v in res.std.values())
     # the error is within a handful of sigmas (the corners' errors are not all random)
-    assert abs(res.camera.fx - truth.fx) < 8 * res.std["fx"] + 0.02
+    assert abs(res.camera.fx - camera.fx) < 8 * res.std["fx"] + 0.02
     prov = res.provenance()
     assert prov["views"] == len(POSES) and prov["rms_px"] == pytest.approx(res.rms_px)
 
@@ -107,7 +92,7 @@ def test_cli_model_names_match():
     assert set(MODEL_CHOICES) == set(MODELS) and DEFAULT_MODEL in MODELS
 
 
-def test_cli_calibrate_then_measure(images, truth, tmp_path, capsys):
+def test_cli_calibrate_then_measure(images, camera, tmp_path, capsys):
     """`armcal camera calibrate` writes a camera YAML that `armcal measure` uses."""
     from armcal.tools.camera import main as camera_main
     from armcal.tools.measure import main as measure_main
@@ -127,7 +112,7 @@ def test_cli_calibrate_then_measure(images, truth, tmp_path, capsys):
     assert "junk.png: skipped" in text.err
     data = load_yaml(out)
     cam = CameraModel.from_dict(data, str(out))
-    assert abs(cam.fx - truth.fx) < 0.2
+    assert abs(cam.fx - camera.fx) < 0.2
     assert data["provenance"]["images"] == paths
     assert "fx" in data["provenance"]["std"]
     poses = tmp_path / "poses.csv"

@@ -6,31 +6,14 @@ import cv2
 import numpy as np
 import pytest
 
-from armcal.calibration.vision.board import board_from_dict
-from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.pose import centre_window, measure_pose, solve_pose
-from armcal.calibration.vision.render import look_at, render_view
-from armcal.cell_config import ROOT, load_yaml
+from armcal.calibration.vision.render import orbit_view, render_view
 
 CENTRE_MM = np.array([570.0, 370.0, 0.0])
 
 
-@pytest.fixture(scope="module")
-def layout():
-    return board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"), "default.yaml")
-
-
-@pytest.fixture(scope="module")
-def camera():
-    return CameraModel.from_dict(load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml"), "sim")
-
-
 def view(dist_mm, tilt_deg, azimuth_deg, roll_deg, target=CENTRE_MM):
-    t, a = np.radians(tilt_deg), np.radians(azimuth_deg)
-    c = target + dist_mm * np.array([np.sin(t) * np.cos(a), np.sin(t) * np.sin(a), -np.cos(t)])
-    T = look_at(c, target)
-    T[:3, :3] = T[:3, :3] @ cv2.Rodrigues(np.array([0.0, 0.0, np.radians(roll_deg)]))[0]
-    return T
+    return orbit_view(target, dist_mm, tilt_deg, azimuth_deg, roll_deg)
 
 
 def rot_err_deg(T, T_true):

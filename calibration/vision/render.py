@@ -261,3 +261,18 @@ def look_at(camera_board_mm, target_board_mm, up_board=(0.0, -1.0, 0.0)) -> np.n
     T = np.eye(4)
     T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, c
     return T
+
+
+def orbit_view(target_board_mm, distance_mm: float, tilt_deg: float = 0.0,
+               azimuth_deg: float = 0.0, roll_deg: float = 0.0) -> np.ndarray:
+    """T_board_cam (4, 4) of a camera ``distance_mm`` from ``target_board_mm`` (3,), looking at
+    it, its optical axis tilted ``tilt_deg`` from the board normal towards the board direction
+    ``azimuth_deg`` (from +x towards +y), then rolled ``roll_deg`` about the optical axis."""
+    t, a = np.radians(tilt_deg), np.radians(azimuth_deg)
+    target = np.asarray(target_board_mm, dtype=np.float64)
+    c = target + distance_mm * np.array([np.sin(t) * np.cos(a), np.sin(t) * np.sin(a), -np.cos(t)])
+    T = look_at(c, target)
+    r = np.radians(roll_deg)
+    roll = np.array([[np.cos(r), -np.sin(r), 0.0], [np.sin(r), np.cos(r), 0.0], [0.0, 0.0, 1.0]])
+    T[:3, :3] = T[:3, :3] @ roll
+    return T
