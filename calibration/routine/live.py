@@ -64,13 +64,13 @@ class LiveSession:
         session_dir = Path(session) if session else default_session_dir(cell)
         recorder, prior = None, []
         if dry_run:
-            pass
-        elif resume:
+            resume = False  # a dry run records nothing and reads no session
+        if resume:
             reader = SessionReader(session_dir)
             _check_same_cell(reader, cell, source)
             prior = reader.events
             recorder = SessionRecorder.resume(session_dir)
-        else:
+        elif not dry_run:
             recorder = SessionRecorder.create(session_dir, cell, cell_path=source)
         live = cls(ctx, session_dir, recorder, prior, progress)
         try:

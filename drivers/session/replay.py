@@ -174,8 +174,8 @@ class ReplayCamera(Camera):
     def _close(self) -> None:
         pass
 
-    def _grab(self, timeout_s: float):  # pragma: no cover - capture() is overridden
-        raise NotImplementedError
+    def _grab(self, timeout_s: float):  # capture() is overridden as a whole
+        raise DriverError("replay camera: frames come from the recording through capture()")
 
     def capture(self, *, after_s: float | None = None, step: str | None = None,
                 timeout_s: float | None = None) -> Frame:
