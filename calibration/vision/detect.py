@@ -44,6 +44,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from scipy.spatial import cKDTree
 
 # The four grid directions in (a, b) index space, in the order used for mark directions.
@@ -117,7 +118,11 @@ def saddle_candidates(small: np.ndarray, params: DetectorParams):
     Returns ``pts`` (K, 2) float32 pixel coordinates in ``small``, ``angle`` (K,) float32
     radians of the bright-diagonal axis (mod pi) and ``strength`` (K,) float32.
     """
-    g = cv2.GaussianBlur(small.astype(np.float32), (0, 0), params.sigma_px)
+    # cv2.GaussianBlur's kernel for a float image (4 sigma each side), applied straight to
+    # the uint8 image: the same result without a float copy first
+    ksize = int(np.floor(params.sigma_px * 8 + 1.5)) | 1
+    kern = cv2.getGaussianKernel(ksize, params.sigma_px, cv2.CV_32F)
+    g = cv2.sepFilter2D(small, cv2.CV_32F, kern, kern)
     gxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
     gyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
     gxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
@@ -190,27 +195,30 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     # diameter (half as strong or less) otherwise steal links, being nearer than a corner
     ratio = strength[idx] / np.maximum(strength[:, None], 1e-12)
     ok &= (dist > 0) & (ratio > params.strength_ratio) & (ratio * params.strength_ratio < 1)
-    big = np.where(ok, dist, np.inf)
     rows = np.arange(K)
-    per_slot = [np.where(slot == s, big, np.inf) for s in range(4)]
+    # The neighbours come sorted by distance, so "nearest in slot s" is the first usable
+    # column of that slot. A stable sort by slot (unusable ones last) lists each slot's
+    # columns nearest first: rank[:, s, r] is the r-th nearest usable column of slot s.
+    key = np.where(ok, slot, 4)
+    order = np.argsort(key, axis=1, kind="stable")
+    count = np.stack([(key == s).sum(1) for s in range(4)], 1)                # (K, 4)
+    start = np.cumsum(count, 1) - count
+    tries = 3
+    rank = np.take_along_axis(order, np.minimum(start[:, :, None] + np.arange(tries), k - 2).reshape(K, -1),
+                              1).reshape(K, 4, tries)
+    cand = np.where(np.arange(tries) < count[:, :, None], np.take_along_axis(idx, rank.reshape(K, -1), 1)
+                    .reshape(K, 4, tries), -1)
     # Nearest in each slot, kept only if mutual; a non-mutual pick (usually a mark end in
     # front of the true neighbour) is struck out and the next nearest tried, twice.
-    for _ in range(3):
-        links = np.full((K, 4), -1, np.int64)
-        cols = np.zeros((K, 4), np.int64)
-        for s in range(4):
-            j = np.argmin(per_slot[s], axis=1)
-            has = np.isfinite(per_slot[s][rows, j])
-            links[has, s] = idx[has, j[has]]
-            cols[:, s] = j
+    ptr = np.zeros((K, 4), np.int64)
+    for t in range(tries):
+        links = np.take_along_axis(cand, ptr[:, :, None], 2)[:, :, 0]
         tgt = np.where(links >= 0, links, 0)
         back = (links[tgt] == rows[:, None, None]).any(axis=2)
         lonely = (links >= 0) & ~back
-        if not lonely.any():
+        if not lonely.any() or t == tries - 1:
             break
-        for s in range(4):
-            r = np.flatnonzero(lonely[:, s])
-            per_slot[s][r, cols[r, s]] = np.inf
+        ptr += lonely
     links[~back | (links < 0)] = -1
     # a node's opposite links must be nearly antiparallel and of comparable length: a false
     # candidate (a mark end) in front of the true neighbour shortens one and bends it; the
@@ -308,7 +316,14 @@ def _assign(seed: int, links: np.ndarray):
     K = len(links)
     src, slot = np.nonzero(links >= 0)
     dst = links[src, slot]
-    g = csr_matrix((np.ones(len(src), np.int8), (src, dst)), shape=(K, K))
+    # CSR built directly (each row's neighbours sorted, duplicates merged, as the COO route
+    # would give them, so the search order is the same)
+    nb = np.sort(np.where(links >= 0, links, K), axis=1)
+    nb[:, 1:][nb[:, 1:] == nb[:, :-1]] = K
+    nb = np.sort(nb, axis=1)
+    use = nb < K
+    indptr = np.concatenate([[0], np.cumsum(use.sum(1))])
+    g = csr_matrix((np.ones(int(indptr[-1]), np.int8), nb[use], indptr), shape=(K, K))
     order, pred = breadth_first_order(g, seed, directed=True, return_predecessors=True)
     nodes = order[1:]
     p = pred[nodes]
@@ -390,11 +405,13 @@ def refine_corners(gray: np.ndarray, px: np.ndarray, step_len: np.ndarray,
     return out, ok
 
 
-_KERNELS: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+_KERNELS: dict[float, tuple[int, np.ndarray]] = {}
 
 
 def _saddle_kernels(sigma: float):
-    """Sample offsets (M, 2) and Gaussian-derivative weights (M, 5): gx, gy, gxx, gxy, gyy."""
+    """Radius r and the Gaussian-derivative weights (gx, gy, gxx, gxy, gyy) of a
+    (2r+1)^2 patch, each placed at the four bilinear shifts of a (2r+2)^2 patch:
+    ((2r+2)^2, 4 shifts x 5) float32, shift order (0,0), (+x), (+y), (+x,+y)."""
     hit = _KERNELS.get(sigma)
     if hit is None:
         r = int(np.ceil(2.5 * sigma))
@@ -405,10 +422,30 @@ def _saddle_kernels(sigma: float):
         s2 = sigma ** 2
         # derivatives of S(p) = sum_q I(q) G(q - p) with respect to p
         F = np.stack([X / s2 * G, Y / s2 * G, (X ** 2 / s2 - 1) / s2 * G, X * Y / s2 ** 2 * G,
-                      (Y ** 2 / s2 - 1) / s2 * G], -1).reshape(-1, 5)
-        hit = (np.stack([X.ravel(), Y.ravel()], -1), F.astype(np.float32))
+                      (Y ** 2 / s2 - 1) / s2 * G], -1)                    # (2r+1, 2r+1, 5)
+        n = 2 * r + 2
+        bank = np.zeros((n, n, 4, 5))
+        for j, (sy, sx) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
+            bank[sy:sy + n - 1, sx:sx + n - 1, j] = F
+        hit = (r, bank.reshape(n * n, 20).astype(np.float32))
         _KERNELS[sigma] = hit
     return hit
+
+
+def _patches(gray: np.ndarray, base: np.ndarray, r: int) -> np.ndarray:
+    """(N, (2r+2)^2) float32 pixels of the square patches whose pixel (r, r) is ``base``
+    (N, 2) int (x, y); outside the image the border pixel is repeated."""
+    h, w = gray.shape
+    n = 2 * r + 2
+    x0, y0 = base[:, 0] - r, base[:, 1] - r
+    inside = (x0 >= 0) & (y0 >= 0) & (x0 + n <= w) & (y0 + n <= h)
+    if inside.all():        # the usual case: a strided view, no index arrays
+        return sliding_window_view(gray, (n, n))[y0, x0].reshape(len(base), -1).astype(np.float32)
+    o = np.arange(n)
+    xs = np.clip(x0[:, None] + o, 0, w - 1)
+    ys = np.clip(y0[:, None] + o, 0, h - 1)
+    idx = (ys * w)[:, :, None] + xs[:, None, :]
+    return np.take(gray.ravel(), idx.reshape(len(base), -1)).astype(np.float32)
 
 
 def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3,
@@ -416,8 +453,10 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
     """Newton steps to the saddle point of the Gaussian-smoothed (``sigma`` px) image.
 
     An X-junction is point-symmetric about its corner, so the smoothed image has a saddle
-    exactly there whatever the angle between the edges; gradient and Hessian come from one
-    gather of bilinear samples (cv2.remap) times Gaussian-derivative weights per step.
+    exactly there whatever the angle between the edges. Gradient and Hessian at p are the
+    Gaussian-derivative weights applied to the bilinearly interpolated image around p, which
+    is the same as four shifted copies of those weights, mixed by p's fractional part,
+    applied to the integer pixel patch: one gather and one small matrix product per step.
     About twice as accurate as cv2.cornerSubPix on renders (benchmarks/vision_corners.py).
 
     Returns (N, 2) float64 corners, (N,) bool ok (last step < 0.05 px, total move < 1.5 px,
@@ -425,15 +464,20 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
     (N,) asymmetry: mean |I(p+o) - I(p-o)| / (2 mean |I - mean I|) over the sample patch,
     near 0 for a clean corner.
     """
-    off, F = _saddle_kernels(sigma)
+    r, bank = _saddle_kernels(sigma)
     p = px.astype(np.float64).copy()
     start = p.copy()
+    N = len(p)
     step = np.zeros_like(p)
-    det = np.zeros(len(p))
+    det = np.zeros(N)
+    patch = np.zeros((N, (2 * r + 2) ** 2), np.float32)
+    wts = np.zeros((N, 4))
     for _ in range(iters):
-        pts = (p[:, None, :] + off[None]).astype(np.float32)
-        v = cv2.remap(gray, pts, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
-        d = (v @ F).astype(np.float64)
+        base = np.floor(p).astype(np.int64)
+        fx, fy = (p - base).T
+        wts = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], 1)
+        patch = _patches(gray, base, r)
+        d = np.einsum("nkc,nk->nc", (patch @ bank).reshape(N, 4, 5).astype(np.float64), wts)
         gx, gy, hxx, hxy, hyy = d.T
         det = hxx * hyy - hxy * hxy
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -443,6 +487,11 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
     # an X-junction is point-symmetric about its corner; an occluder's edge or a wrong
     # candidate is not (offsets k and M-1-k are mirror images through the centre). The
     # last step's samples are used: they were taken < 0.05 px from the final corner.
+    n = 2 * r + 2
+    P = patch.reshape(N, n, n)
+    w4 = wts.astype(np.float32)[:, :, None, None]
+    v = (w4[:, 0] * P[:, :-1, :-1] + w4[:, 1] * P[:, :-1, 1:] + w4[:, 2] * P[:, 1:, :-1]
+         + w4[:, 3] * P[:, 1:, 1:]).reshape(N, -1)
     spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
     asym = np.abs(v - v[:, ::-1]).mean(1) / np.maximum(2 * spread, 1e-6)
     ok = ((np.abs(step).max(1) < 0.05) & (np.linalg.norm(p - start, axis=1) < 1.5) & (det < 0)
@@ -606,8 +655,9 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
         hit = rc[:, 0] >= 0
         diag["windows_valid"] = int(hit.sum())
         offs = rc[hit] - np.stack([wr[hit], wc[hit]], 1)
-        for o in map(tuple, offs):
-            votes[o] = votes.get(o, 0) + 1
+        if len(offs):
+            seen, count = np.unique(offs, axis=0, return_counts=True)
+            votes = {(int(a), int(b)): int(c) for (a, b), c in zip(seen, count)}
     # (2) every offset
     score = cv2.matchTemplate(board.astype(np.float32), bits.astype(np.float32), cv2.TM_SQDIFF,
                               mask=known.astype(np.float32))
