@@ -134,8 +134,9 @@ def saddle_candidates(small: np.ndarray, params: DetectorParams):
     thr = params.rel_threshold * high
     cv2.threshold(resp, thr, 0, cv2.THRESH_TOZERO, dst=resp)
     dil = cv2.dilate(resp, np.ones((5, 5), np.uint8))
-    mask = cv2.compare(resp, dil, cv2.CMP_GE)
-    mask &= cv2.compare(resp, 0, cv2.CMP_GT)
+    # local maxima above the threshold: resp >= max(dil, thr) (kept values exceed thr, so this
+    # drops the zeros); flooring dil at thr changes no candidate's wide maximum below
+    mask = cv2.compare(resp, cv2.max(dil, thr), cv2.CMP_GE)
     mask[:3, :] = mask[-3:, :] = 0
     mask[:, :3] = mask[:, -3:] = 0
     nz = cv2.findNonZero(mask)
@@ -201,7 +202,7 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     # columns nearest first: rank[:, s, r] is the r-th nearest usable column of slot s.
     key = np.where(ok, slot, 4)
     order = np.argsort(key, axis=1, kind="stable")
-    count = np.stack([(key == s).sum(1) for s in range(4)], 1)                # (K, 4)
+    count = np.bincount((5 * rows[:, None] + key).ravel(), minlength=5 * K).reshape(K, 5)[:, :4]
     start = np.cumsum(count, 1) - count
     tries = 3
     rank = np.take_along_axis(order, np.minimum(start[:, :, None] + np.arange(tries), k - 2).reshape(K, -1),
@@ -214,7 +215,7 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     for t in range(tries):
         links = np.take_along_axis(cand, ptr[:, :, None], 2)[:, :, 0]
         tgt = np.where(links >= 0, links, 0)
-        back = (links[tgt] == rows[:, None, None]).any(axis=2)
+        back = _points_back(links, tgt)
         lonely = (links >= 0) & ~back
         if not lonely.any() or t == tries - 1:
             break
@@ -234,9 +235,15 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
         links[bad & (a <= b), s] = -1
         links[bad & (b <= a), s + 2] = -1
     tgt = np.where(links >= 0, links, 0)
-    back = (links[tgt] == rows[:, None, None]).any(axis=2)
+    back = _points_back(links, tgt)
     links[~back | (links < 0)] = -1
     return prune_to_quads(links) if quads else links
+
+
+def _points_back(links: np.ndarray, tgt: np.ndarray) -> np.ndarray:
+    """(K, 4) bool: the node ``tgt[p, s]`` has a link back to p (``links`` (K, 4))."""
+    at_tgt = links.ravel()[(4 * tgt)[..., None] + np.arange(4)]            # (K, 4, 4)
+    return (at_tgt == np.arange(len(links))[:, None, None]).any(axis=2)
 
 
 def prune_to_quads(links: np.ndarray, rounds: int = 2) -> np.ndarray:
@@ -256,15 +263,15 @@ def prune_to_quads(links: np.ndarray, rounds: int = 2) -> np.ndarray:
         back = np.argmax(links[tgt] == rows[:, None, None], axis=2)        # (K, 4) slot at q
         dr = (np.arange(4)[None, :] + 2 - back) % 4
         keep = np.zeros_like(has)
+        flat = links.ravel()                    # links[q, k] is flat[4 q + k]
+        s = np.arange(4)[None, :]
         for turn in (1, 3):
-            s = np.arange(4)[None, :]
-            side = (s + turn) % 4                                           # (1, 4)
-            r = np.take_along_axis(links, np.broadcast_to(side, (K, 4)), 1)  # p's side neighbour
+            side = (np.arange(4) + turn) % 4
+            r = links[:, side]                                              # p's side neighbour
             r0 = np.where(r >= 0, r, 0)
             # q's neighbour in p's direction s+turn, and r's neighbour in p's direction s
-            t1 = links[tgt, (side - dr) % 4]
-            dr_r = np.take_along_axis(dr, np.broadcast_to(side, (K, 4)), 1)
-            t2 = links[r0, (s - dr_r) % 4]
+            t1 = flat[4 * tgt + (side - dr) % 4]
+            t2 = flat[4 * r0 + (s - dr[:, side]) % 4]
             keep |= has & (r >= 0) & (t1 >= 0) & (t1 == t2)
         new = np.where(keep, links, -1)
         # symmetric: both ends must keep the link
