@@ -184,9 +184,9 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     # neighbours: look at the 16 nearest
     k = min(K, params.neighbours + 1)
     dist, idx = tree.query(pts, k=k)
-    dist, idx = dist[:, 1:], idx[:, 1:]
-    d = pts[idx] - pts[:, None, :]
-    phi = np.arctan2(d[..., 1], d[..., 0]) - angle[:, None] - np.pi / 4
+    dist, idx = dist[:, 1:], np.ascontiguousarray(idx[:, 1:])
+    x, y = np.ascontiguousarray(pts.T)
+    phi = np.arctan2(y[idx] - y[:, None], x[idx] - x[:, None]) - angle[:, None] - np.pi / 4
     slot_f = phi / (np.pi / 2)
     slot = np.round(slot_f)
     dev = np.abs(slot_f - slot)                             # in quarter turns
@@ -260,7 +260,8 @@ def prune_to_quads(links: np.ndarray, rounds: int = 2) -> np.ndarray:
     for _ in range(rounds):
         has = links >= 0
         tgt = np.where(has, links, 0)
-        back = np.argmax(links[tgt] == rows[:, None, None], axis=2)        # (K, 4) slot at q
+        at_tgt = links.ravel()[(4 * tgt)[..., None] + np.arange(4)]        # (K, 4, 4) links of q
+        back = np.argmax(at_tgt == rows[:, None, None], axis=2)             # (K, 4) slot at q
         dr = (np.arange(4)[None, :] + 2 - back) % 4
         keep = np.zeros_like(has)
         flat = links.ravel()                    # links[q, k] is flat[4 q + k]
@@ -276,8 +277,7 @@ def prune_to_quads(links: np.ndarray, rounds: int = 2) -> np.ndarray:
         new = np.where(keep, links, -1)
         # symmetric: both ends must keep the link
         tgt = np.where(new >= 0, new, 0)
-        mutual = (new[tgt] == rows[:, None, None]).any(axis=2)
-        new[~mutual] = -1
+        new[~_points_back(new, tgt)] = -1
         if np.array_equal(new, links):
             break
         links = new
