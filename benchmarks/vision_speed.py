@@ -18,12 +18,16 @@ Not measured: image capture, colour conversion, JPEG decoding.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
 
-import cv2
-import numpy as np
+# One BLAS thread: OpenBLAS's spinning worker threads would otherwise slow the timed one.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
 
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
