@@ -86,9 +86,11 @@ def test_refused_confirmation_moves_nothing(tmp_path, monkeypatch):
     monkeypatch.setattr("sys.stdin", open("/dev/null"))
     confirm = run._confirm_real_motion("test cell", assume_yes=False)
     with LiveSession.open(str(SIM_CELL), str(tmp_path / "s"), progress=Progress(quiet=True)) as live:
+        asked = []
         with pytest.raises(RoutineError, match="without confirmation") as refused:
-            live.run(confirm=confirm)
+            live.run(confirm=lambda summary: (asked.append(summary), confirm(summary)))
         live.aborted(refused.value)  # as armcal run does
+        assert "94 poses" in asked[0] and "30 deg/s" in asked[0] and "[-360, 360]" in asked[0]
         assert live.sim.arm.move_count == 0
     events = SessionReader(tmp_path / "s").events
     ops = [e["op"] for e in events if e["kind"] == "controller"]
@@ -99,6 +101,34 @@ def test_refused_confirmation_moves_nothing(tmp_path, monkeypatch):
     from armcal.calibration.routine.replay import replay_session
 
     assert replay_session(tmp_path / "s", tmp_path / "r").runs == [ABORTED]
+
+
+class _Terminal:
+    """A stdin that is a terminal and answers ``answer``."""
+
+    def __init__(self, answer: str):
+        self.answer = answer
+
+    def isatty(self) -> bool:
+        return True
+
+    def readline(self) -> str:
+        return self.answer + "\n"
+
+
+def test_confirmation_prompt_shows_what_will_move_and_needs_yes(monkeypatch, capsys):
+    from armcal.calibration.errors import RoutineError
+
+    confirm = run._confirm_real_motion("cell A", assume_yes=False)
+    monkeypatch.setattr("sys.stdin", _Terminal("yes"))
+    confirm("  sphere: 94 poses")
+    assert "cell A" in capsys.readouterr().out
+    monkeypatch.setattr("sys.stdin", _Terminal("y"))
+    with pytest.raises(RoutineError, match="not confirmed"):
+        confirm("  sphere: 94 poses")
+    assert "sphere: 94 poses" in capsys.readouterr().out
+    run._confirm_real_motion("cell A", assume_yes=True)("anything")  # --yes asks nothing
+    assert capsys.readouterr().out == ""
 
 
 def _targets(robot, q_deg: np.ndarray) -> list[list[float]]:

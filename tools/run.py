@@ -32,13 +32,13 @@ def _confirm_real_motion(cell_name: str, assume_yes: bool):
     """The confirmation asked before the first motion of a real (not simulated) arm."""
     from armcal.calibration.errors import RoutineError
 
-    def confirm() -> None:
+    def confirm(summary: str) -> None:
         if assume_yes:
             return
         if not sys.stdin or not sys.stdin.isatty():
             raise RoutineError("refusing to move a real arm without confirmation: run in a terminal "
                                "and answer the prompt, or pass --yes")
-        print(f"About to move the arm of cell {cell_name!r} through the calibration poses.\n"
+        print(f"About to move the arm of cell {cell_name!r} through the calibration poses:\n{summary}\n"
               f"Keep the work area clear and the e-stop within reach. Type 'yes' to start: ",
               end="", flush=True)
         if sys.stdin.readline().strip().lower() != "yes":

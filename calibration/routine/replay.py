@@ -119,7 +119,7 @@ def _recorded_confirmation(events: list[dict]):
     """The confirmation as the live run got it: refused again where it was refused."""
     answers = [e["payload"] for e in events if e["kind"] == CONFIRMATION]
 
-    def confirm() -> None:
+    def confirm(summary: str) -> None:
         if answers and not answers[0]["given"]:
             raise RoutineError(answers[0]["message"])
 

@@ -113,7 +113,8 @@ class Routine:
     recorder: SessionRecorder for the routine's own events, or None (replay).
     prior: the session's events from earlier runs (resume), or [] for a fresh session.
     progress: a Progress. sleep: injectable (replay passes a no-op).
-    confirm: called once before the first motion; raises to refuse. Its answer is recorded
+    confirm: called once before the first motion with a summary of what will move (str);
+        raises to refuse. Its answer is recorded
         (``confirmation`` event), so replay refuses where the live run was refused.
     """
 
@@ -164,12 +165,28 @@ class Routine:
             return
         if self.confirm is not None:
             try:
-                self.confirm()
+                self.confirm(self.motion_summary())
             except ArmcalError as exc:
                 self._event(CONFIRMATION, {"given": False, "message": str(exc)})
                 raise
             self._event(CONFIRMATION, {"given": True})
         self._confirmed = True
+
+    def motion_summary(self) -> str:
+        """What the arm is about to do, for the confirmation before the first motion."""
+        st, lim = self.settings, self.controller.limits
+        lo, hi = np.rad2deg(lim.joint_limits_rad).T
+        return "\n".join([
+            f"  hand-eye: joint 6 through {len(st.joint6_deg)} and joint 5 through {len(st.joint5_deg)} "
+            f"angles around the start pose (up to {max(map(abs, st.joint6_deg)):g} and "
+            f"{max(map(abs, st.joint5_deg)):g} deg)",
+            f"  board frame: straight moves of {st.board_travel_mm:g} mm along base X and Y",
+            f"  sphere: {st.sphere_points} poses on a {st.sphere_radius_mm:g} mm sphere "
+            f"{st.sphere_distance_mm:g} mm from the board ({st.orientation} orientation), "
+            f"then {st.verification_points} verification poses",
+            f"  every move at most {lim.max_speed_deg_s:g} deg/s"
+            + (f", at most {lim.max_step_deg:g} deg per joint per move" if lim.max_step_deg else "")
+            + ", joint limits " + ", ".join(f"[{a:g}, {b:g}]" for a, b in zip(lo, hi)) + " deg"])
 
     def _observe_plan(self, step: str, plan: design.Plan) -> list[Observation]:
         self.progress.step(step, len(plan))
