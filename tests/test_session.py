@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import time
 import subprocess
 import sys
 import textwrap
@@ -166,7 +167,6 @@ def test_kill_9_leaves_a_readable_session(tmp_path):
             break
         proc.poll()
         os.sched_yield()
-        import time
         time.sleep(0.005)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
