@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from armcal.calibration.errors import ArmcalError
+from armcal.cell_config.errors import ArmcalError
 from armcal.calibration.identification import identify
 from armcal.calibration.kinematics import fk
 from armcal.calibration.synthetic import (centre_pose, design_joints, measure_end_points,

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .errors import InputDataError
+from armcal.cell_config.errors import InputDataError
 
 FLIP_DOWN = np.diag([1.0, -1.0, -1.0])
 """F for a board whose z axis points down (into the board, away from a camera above it)."""

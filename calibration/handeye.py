@@ -39,7 +39,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from .errors import InputDataError
+from armcal.cell_config.errors import InputDataError
 from .robot_model import RobotModel
 
 MIN_SWEEP_POSES = 4

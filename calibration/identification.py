@@ -57,7 +57,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.optimize
 
-from .errors import IdentificationError, InputDataError
+from armcal.cell_config.errors import IdentificationError, InputDataError
 from .identifiability import Identifiability, analyse, project_out
 from .prior_fit import (posterior_covariance, prior_sigmas, solve_map, workspace_configurations,
                         workspace_grams, workspace_prior_root)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .errors import KinematicsError
+from armcal.cell_config.errors import KinematicsError
 from .jacobians import joint_jacobian
 from .kinematics import fk
 from .robot_model import RobotModel

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .errors import InputDataError, KinematicsError
+from armcal.cell_config.errors import InputDataError, KinematicsError
 from .ik import solve_ik
 from .kinematics import fk_matrix
 from .robot_model import RobotModel

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
-from .fields import Fields
+from armcal.cell_config.errors import ConfigError
+from armcal.cell_config.fields import Fields
 
 PARAM_KINDS = ("theta", "d", "a", "alpha", "beta")
 """Column order of :attr:`RobotModel.params`; theta is the joint's zero offset."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from armcal.calibration.errors import ConfigError
+from .errors import ConfigError
 
 ROOT = Path(__file__).resolve().parent
 

@@ -24,8 +24,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from armcal.calibration.errors import ConfigError
-from armcal.calibration.fields import Fields
+from armcal.cell_config.errors import ConfigError
+from armcal.cell_config.fields import Fields
 
 from . import registry
 

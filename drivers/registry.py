@@ -1,14 +1,14 @@
 """Backend names (``backend:`` in a cell YAML) mapped to ``(module, class)``, imported lazily.
 
 A backend whose module needs a library that is missing fails only when it is chosen, with a
-:class:`~armcal.calibration.errors.ConfigError` naming the backend.
+:class:`~armcal.cell_config.errors.ConfigError` naming the backend.
 """
 
 from __future__ import annotations
 
 import importlib
 
-from armcal.calibration.errors import ConfigError
+from armcal.cell_config.errors import ConfigError
 
 CAMERA_BACKENDS: dict[str, tuple[str, str]] = {
     "v4l2": ("armcal.drivers.camera.v4l2", "V4L2Camera"),

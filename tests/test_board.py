@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import ConfigError, VisionError
+from armcal.cell_config.errors import ConfigError, VisionError
 from armcal.calibration.vision import mseq
 from armcal.calibration.vision.board import (BoardLayout, BoardSpec, board_from_dict, build_layout,
                                              fits, generate_bits, prove_windows, window_code)

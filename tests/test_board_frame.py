@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from armcal.calibration.board_frame import (board_frame_from_moves, fit_line, level_rotation,
                                             to_base_axes)
-from armcal.calibration.errors import InputDataError
+from armcal.cell_config.errors import InputDataError
 from armcal.calibration.kinematics import fk_matrix
 
 NOISE_MM = 0.02

@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import ConfigError, DriverError
-from armcal.calibration.fields import Fields
+from armcal.cell_config.errors import ConfigError, DriverError
+from armcal.cell_config.fields import Fields
 from armcal.drivers.camera.base import AUTO, Camera, CameraSettings, RawFrame
 from armcal.drivers.cell import load_cell, open_camera
 

@@ -12,9 +12,9 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from armcal.calibration.kinematics import fk
-from armcal.calibration.routine.intrinsics_step import calibrate_intrinsics
-from armcal.calibration.routine.live import LiveSession
-from armcal.calibration.routine.progress import Progress
+from armcal.tools.routine.intrinsics_step import calibrate_intrinsics
+from armcal.tools.routine.live import LiveSession
+from armcal.tools.routine.progress import Progress
 from armcal.calibration.synthetic import random_error_set
 from armcal.cell_config import ROOT, load_robot, load_yaml, save_robot
 from armcal.drivers.session.reader import SessionReader
@@ -81,7 +81,7 @@ def test_existing_session_is_not_overwritten(tmp_path, capsys):
 def test_refused_confirmation_moves_nothing(tmp_path, monkeypatch):
     """The confirmation asked on a real cell comes before the first motion; without a terminal
     (and without --yes) it refuses, and the arm never gets a move command."""
-    from armcal.calibration.errors import RoutineError
+    from armcal.cell_config.errors import RoutineError
 
     monkeypatch.setattr("sys.stdin", open("/dev/null"))
     confirm = run._confirm_real_motion("test cell", assume_yes=False)
@@ -97,8 +97,8 @@ def test_refused_confirmation_moves_nothing(tmp_path, monkeypatch):
     assert "move" not in ops and "read_joints" in ops
     assert [e["payload"]["given"] for e in events if e["kind"] == "confirmation"] == [False]
     # Replay refuses where the live run was refused, and matches the recording to its end.
-    from armcal.calibration.routine.live import ABORTED
-    from armcal.calibration.routine.replay import replay_session
+    from armcal.tools.routine.live import ABORTED
+    from armcal.tools.routine.replay import replay_session
 
     assert replay_session(tmp_path / "s", tmp_path / "r").runs == [ABORTED]
 
@@ -117,7 +117,7 @@ class _Terminal:
 
 
 def test_confirmation_prompt_shows_what_will_move_and_needs_yes(monkeypatch, capsys):
-    from armcal.calibration.errors import RoutineError
+    from armcal.cell_config.errors import RoutineError
 
     confirm = run._confirm_real_motion("cell A", assume_yes=False)
     monkeypatch.setattr("sys.stdin", _Terminal("yes"))
@@ -198,7 +198,7 @@ class _StopAfter(Progress):
 def test_intrinsics_step_calibrates_the_simulated_camera_and_resumes(tmp_path):
     """Step 0 on a cell without a camera model: planned views of the board, then calibration;
     interrupted after 4 views, the resumed step takes those over and measures only the rest."""
-    from armcal.calibration.routine.runner import Routine
+    from armcal.tools.routine.runner import Routine
 
     cell = load_yaml(SIM_CELL)
     cell["camera"].pop("model")
@@ -230,7 +230,7 @@ def test_intrinsics_step_calibrates_the_simulated_camera_and_resumes(tmp_path):
 @pytest.mark.parametrize("name", ["sim-edv6007.yaml", "example-real-modbus.yaml", "example-serial.yaml"])
 def test_shipped_cells_load(name):
     """Every shipped cell parses: robot, board, camera model, routine and safety sections."""
-    from armcal.calibration.routine.runner import CellContext
+    from armcal.tools.routine.runner import CellContext
     from armcal.drivers.cell import load_cell
     from armcal.drivers.controller.base import SafetyLimits
 

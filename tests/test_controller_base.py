@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import (ConfigError, ControllerFault, DriverTimeoutError,
+from armcal.cell_config.errors import (ConfigError, ControllerFault, DriverTimeoutError,
                                        EmergencyStop, LimitViolation, ProtocolError)
 from armcal.drivers.controller.base import (RAW_OPS, ControllerStatus, RobotController,
                                             SafetyLimits, error_from_reply, error_reply)

@@ -8,7 +8,7 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from armcal.calibration.errors import InputDataError
+from armcal.cell_config.errors import InputDataError
 from armcal.calibration.handeye import (classical_hand_eye, common_normal, cross_check,
                                         end_point_in_camera, end_points_in_board,
                                         fit_rotation_axis, single_axis_hand_eye)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import IdentificationError, InputDataError
+from armcal.cell_config.errors import IdentificationError, InputDataError
 from armcal.calibration.identification import frame_rotation_matrix, identify
 from armcal.calibration.jacobians import params_to_vector
 from armcal.calibration.kinematics import fk

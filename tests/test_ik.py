@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import KinematicsError
+from armcal.cell_config.errors import KinematicsError
 from armcal.calibration.ik import solve_ik
 from armcal.calibration.kinematics import fk_matrix
 

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import VisionError
+from armcal.cell_config.errors import VisionError
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.detect import detect_board
 from armcal.calibration.vision.intrinsics import MODELS, calibrate_from_images, calibrate_intrinsics

@@ -12,7 +12,7 @@ import pytest
 from pymodbus.client import ModbusTcpClient
 from pymodbus.constants import ExcCodes
 
-from armcal.calibration.errors import (ConfigError, ConnectionLostError, ControllerFault,
+from armcal.cell_config.errors import (ConfigError, ConnectionLostError, ControllerFault,
                                        DriverError, DriverTimeoutError, EmergencyStop,
                                        LimitViolation, ProtocolError)
 from armcal.drivers.controller.base import SafetyLimits

@@ -20,6 +20,6 @@ def test_wheel_has_only_the_armcal_namespace_and_ships_cell_config(tmp_path):
     for shipped in ("armcal/cell_config/robots/edv6007.yaml", "armcal/cell_config/cells/sim-edv6007.yaml",
                     "armcal/cell_config/boards/default.yaml", "armcal/cell_config/cameras/sim-1080p-120.yaml",
                     "armcal/cell_config/controllers/default-modbus.yaml", "armcal/drivers/controller/base.py",
-                    "armcal/calibration/routine/runner.py", "armcal/tools/cli.py"):
+                    "armcal/tools/routine/runner.py", "armcal/tools/cli.py"):
         assert shipped in names
     assert not any(n.startswith("armcal/tools/v4l2vm/") for n in names)  # test harness, not package

@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from armcal.calibration import pose_design as pd
-from armcal.calibration.errors import KinematicsError
+from armcal.cell_config.errors import KinematicsError
 from armcal.calibration.kinematics import fk_matrix
 from armcal.calibration.vision.camera_model import CameraModel
 

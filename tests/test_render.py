@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import ConfigError, VisionError
+from armcal.cell_config.errors import ConfigError, VisionError
 from armcal.calibration.vision.board import BoardSpec, build_layout
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.render import (BACKGROUND_LEVEL, BLACK_LEVEL, WHITE_LEVEL,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from armcal.calibration.errors import (ControllerFault, DriverTimeoutError, LimitViolation,
+from armcal.cell_config.errors import (ControllerFault, DriverTimeoutError, LimitViolation,
                                        ReplayDivergence)
 from armcal.drivers.cell import load_cell, open_camera, open_controller
 from armcal.drivers.controller.base import RobotController

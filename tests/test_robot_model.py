@@ -7,7 +7,7 @@ import copy
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import ConfigError
+from armcal.cell_config.errors import ConfigError
 from armcal.calibration.robot_model import RobotModel, beta_joints
 from armcal.cell_config import load_robot, save_robot
 

@@ -17,13 +17,13 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from armcal.calibration.board_frame import to_base_axes
-from armcal.calibration.errors import ControllerFault, EmergencyStop
+from armcal.cell_config.errors import ControllerFault, EmergencyStop
 from armcal.calibration.handeye import end_points_in_board
 from armcal.calibration.identification import identify
 from armcal.calibration.kinematics import fk
-from armcal.calibration.routine.live import ABORTED, COMPLETED, INTERRUPTED, LiveSession
-from armcal.calibration.routine.progress import Progress
-from armcal.calibration.routine.report import RESULTS
+from armcal.tools.routine.live import ABORTED, COMPLETED, INTERRUPTED, LiveSession
+from armcal.tools.routine.progress import Progress
+from armcal.tools.routine.report import RESULTS
 from armcal.cell_config import ROOT, load_yaml
 from armcal.drivers.session.reader import SessionReader
 from armcal.tools import replay as replay_cli

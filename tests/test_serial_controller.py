@@ -10,7 +10,7 @@ import tty
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import (ConfigError, ConnectionLostError, EmergencyStop,
+from armcal.cell_config.errors import (ConfigError, ConnectionLostError, EmergencyStop,
                                        DriverTimeoutError, LimitViolation, ProtocolError)
 from armcal.drivers.controller.base import SafetyLimits
 from armcal.drivers.controller.line_protocol import LineProtocol, load_line_protocol

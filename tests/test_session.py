@@ -13,7 +13,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import ControllerFault, SessionFormatError
+from armcal.cell_config.errors import ControllerFault, SessionFormatError
 from armcal.drivers.session import SessionReader, SessionRecorder
 from armcal.drivers.session import format as fmt
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import ConfigError
+from armcal.cell_config.errors import ConfigError
 from armcal.calibration.kinematics import fk_matrix
 from armcal.drivers.controller.base import CommandResult
 from armcal.drivers.sim.arm import SimulatedArm

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import SettingsMismatch
+from armcal.cell_config.errors import SettingsMismatch
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.render import look_at

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import pytest
 
-from armcal.calibration.errors import ConnectionLostError, DriverTimeoutError, SettingsMismatch
+from armcal.cell_config.errors import ConnectionLostError, DriverTimeoutError, SettingsMismatch
 from armcal.drivers.camera.base import CameraSettings
 from armcal.drivers.camera.v4l2 import V4L2Camera, fourcc_code, fourcc_to_str
 

@@ -36,7 +36,7 @@ def _run(args) -> int:
     import cv2
     import yaml
 
-    from armcal.calibration.errors import InputDataError
+    from armcal.cell_config.errors import InputDataError
     from armcal.calibration.vision import mseq
     from armcal.calibration.vision.board import BoardSpec, build_layout
     from armcal.calibration.vision.board_files import board_pdf, board_png, board_svg

@@ -38,7 +38,7 @@ def _parser():
 def _run(args) -> int:
     import sys
 
-    from armcal.calibration.errors import InputDataError
+    from armcal.cell_config.errors import InputDataError
     from armcal.calibration.vision.detect import detect_board
     from armcal.calibration.vision.intrinsics import calibrate_intrinsics
     from armcal.cell_config import save_yaml

@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from armcal.calibration.errors import ArmcalError
+from armcal.cell_config.errors import ArmcalError
 
 
 def run_command(func: Callable[[argparse.Namespace], int], parser: argparse.ArgumentParser,

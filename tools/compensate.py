@@ -35,7 +35,7 @@ def _run(args) -> int:
     import numpy as np
     from scipy.spatial.transform import Rotation
 
-    from armcal.calibration.errors import InputDataError, KinematicsError
+    from armcal.cell_config.errors import InputDataError, KinematicsError
     from armcal.calibration.ik import solve_ik
     from armcal.calibration.kinematics import fk
     from armcal.cell_config import load_robot

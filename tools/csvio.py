@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from armcal.calibration.errors import InputDataError
+from armcal.cell_config.errors import InputDataError
 
 
 @dataclass

@@ -26,7 +26,7 @@ def _run(args) -> int:
     import numpy as np
     from scipy.spatial.transform import Rotation
 
-    from armcal.calibration.errors import InputDataError
+    from armcal.cell_config.errors import InputDataError
     from armcal.calibration.kinematics import fk
     from armcal.cell_config import load_robot
     from armcal.tools.csvio import fmt, read_table, write_table

@@ -68,7 +68,7 @@ def read_measurements(path: str):
     """(q rad (N, 6), m mm (N, 3), centre row index) from a MEAS.csv; InputDataError on errors."""
     import numpy as np
 
-    from armcal.calibration.errors import InputDataError
+    from armcal.cell_config.errors import InputDataError
     from armcal.tools.csvio import read_table
 
     table = read_table(path, JOINT_COLUMNS + POINT_COLUMNS)
@@ -93,7 +93,7 @@ def _run(args) -> int:
 
     import numpy as np
 
-    from armcal.calibration.errors import InputDataError
+    from armcal.cell_config.errors import InputDataError
     from armcal.calibration.identification import identify
     from armcal.cell_config import load_robot, resolve, save_robot, save_yaml
     from armcal.tools.common import armcal_version, sha256_file

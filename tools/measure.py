@@ -52,7 +52,7 @@ def check_out_dir(out: str) -> None:
     """Fail before any work when the output's folder does not exist."""
     from pathlib import Path
 
-    from armcal.calibration.errors import InputDataError
+    from armcal.cell_config.errors import InputDataError
 
     parent = Path(out).expanduser().resolve().parent
     if not parent.is_dir():

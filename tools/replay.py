@@ -21,9 +21,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _replay(args) -> int:
-    from armcal.calibration.routine.progress import Progress
-    from armcal.calibration.routine.replay import replay_session
-    from armcal.calibration.routine.report import before_after_table
+    from armcal.tools.routine.progress import Progress
+    from armcal.tools.routine.replay import replay_session
+    from armcal.tools.routine.report import before_after_table
 
     outcome = replay_session(args.session, args.out, progress=Progress(quiet=args.quiet))
     print(f"replayed {len(outcome.runs)} run(s): {', '.join(outcome.runs)}; "

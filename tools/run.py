@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _confirm_real_motion(cell_name: str, assume_yes: bool):
     """The confirmation asked before the first motion of a real (not simulated) arm."""
-    from armcal.calibration.errors import RoutineError
+    from armcal.cell_config.errors import RoutineError
 
     def confirm(summary: str) -> None:
         if assume_yes:
@@ -48,10 +48,10 @@ def _confirm_real_motion(cell_name: str, assume_yes: bool):
 
 
 def _run(args) -> int:
-    from armcal.calibration.errors import ArmcalError, ConfigError
-    from armcal.calibration.routine.live import LiveSession
-    from armcal.calibration.routine.progress import Progress
-    from armcal.calibration.routine.report import before_after_table
+    from armcal.cell_config.errors import ArmcalError, ConfigError
+    from armcal.tools.routine.live import LiveSession
+    from armcal.tools.routine.progress import Progress
+    from armcal.tools.routine.report import before_after_table
 
     progress = Progress(quiet=args.quiet)
     if args.resume and not args.session:

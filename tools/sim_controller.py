@@ -38,7 +38,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _address(text: str) -> tuple[str, int]:
-    from armcal.calibration.errors import ConfigError
+    from armcal.cell_config.errors import ConfigError
 
     host, sep, port = text.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
@@ -52,7 +52,7 @@ def _run(args: argparse.Namespace) -> int:
     import threading
     from pathlib import Path
 
-    from armcal.calibration.errors import ConfigError
+    from armcal.cell_config.errors import ConfigError
     from armcal.cell_config import load_yaml, resolve
     from armcal.drivers.sim.controller import start_sim_controller
     from armcal.drivers.sim.world import SimulatedWorld

@@ -48,7 +48,7 @@ def _parser():
 def _run(args) -> int:
     import numpy as np
 
-    from armcal.calibration.errors import InputDataError
+    from armcal.cell_config.errors import InputDataError
     from armcal.calibration.synthetic import (DEFAULT_CENTRE_MM, centre_pose, design_joints,
                                               measure_end_points, random_error_set,
                                               sphere_design)

@@ -31,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, VisionError
-from ..fields import Fields
+from armcal.cell_config.errors import ConfigError, VisionError
+from armcal.cell_config.fields import Fields
 from . import mseq
 
 DEFAULT_MARK_RADIUS = 0.3

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ..fields import Fields
+from armcal.cell_config.fields import Fields
 
 DIST_LENGTHS = (4, 5, 8, 12, 14)
 _KEYS = {"image_size", "camera_matrix", "dist_coeffs", "name", "description", "provenance"}

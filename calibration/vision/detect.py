@@ -585,7 +585,7 @@ class WindowIndex:
         flat = codes.ravel()
         uniq, counts = np.unique(flat, return_counts=True)
         if np.any(counts > 1):
-            from armcal.calibration.errors import VisionError
+            from armcal.cell_config.errors import VisionError
 
             raise VisionError(f"board bits: {int(np.sum(counts > 1))} window codes repeat; "
                               "cannot decode uniquely")

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ..errors import VisionError
+from armcal.cell_config.errors import VisionError
 from .camera_model import CameraModel
 from .detect import Detection, detect_board
 

@@ -27,7 +27,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from ..errors import VisionError
+from armcal.cell_config.errors import VisionError
 from .board import BoardLayout
 from .camera_model import CameraModel
 

@@ -32,8 +32,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from armcal.calibration.errors import ConnectionLostError, DriverError, DriverTimeoutError
-from armcal.calibration.fields import Fields
+from armcal.cell_config.errors import ConnectionLostError, DriverError, DriverTimeoutError
+from armcal.cell_config.fields import Fields
 
 log = logging.getLogger("armcal.drivers.camera")
 

@@ -37,8 +37,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from armcal.calibration.errors import DriverError, SettingsMismatch
-from armcal.calibration.fields import Fields
+from armcal.cell_config.errors import DriverError, SettingsMismatch
+from armcal.cell_config.fields import Fields
 
 from .base import Camera, CameraSettings, RawFrame, with_settings
 

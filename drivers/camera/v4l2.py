@@ -39,8 +39,8 @@ import time
 from pathlib import Path
 from typing import Any, ClassVar
 
-from armcal.calibration.errors import ConnectionLostError, SettingsMismatch
-from armcal.calibration.fields import Fields
+from armcal.cell_config.errors import ConnectionLostError, SettingsMismatch
+from armcal.cell_config.fields import Fields
 
 from .base import AUTO, Camera, CameraSettings, RawFrame, with_settings
 

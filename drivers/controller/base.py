@@ -58,10 +58,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from armcal.calibration import errors
-from armcal.calibration.errors import (ConfigError, ConnectionLostError, ControllerFault, DriverError,
+from armcal.cell_config import errors
+from armcal.cell_config.errors import (ConfigError, ConnectionLostError, ControllerFault, DriverError,
                                        DriverTimeoutError, EmergencyStop, LimitViolation)
-from armcal.calibration.fields import Fields
+from armcal.cell_config.fields import Fields
 
 log = logging.getLogger("armcal.drivers.controller")
 

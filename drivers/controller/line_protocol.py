@@ -26,8 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from armcal.calibration.errors import ProtocolError
-from armcal.calibration.fields import Fields
+from armcal.cell_config.errors import ProtocolError
+from armcal.cell_config.fields import Fields
 
 REQUIRED_COMMANDS = ("read_joints", "status", "move", "stop", "last")
 """``last`` asks which command sequence number the controller handled last (see serial_line)."""

@@ -23,8 +23,8 @@ from typing import Any
 
 from pymodbus.client import ModbusTcpClient
 
-from armcal.calibration.errors import ConfigError, ProtocolError
-from armcal.calibration.fields import Fields
+from armcal.cell_config.errors import ConfigError, ProtocolError
+from armcal.cell_config.fields import Fields
 
 REGISTER_TYPES = ("holding", "input", "coil", "discrete")
 """holding: FC3 read / FC16 write; input: FC4 read-only; coil: FC1 / FC5,15; discrete: FC2."""

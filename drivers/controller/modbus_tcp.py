@@ -37,9 +37,9 @@ from typing import Any
 from pymodbus.client import ModbusTcpClient
 from pymodbus.exceptions import ConnectionException, ModbusException, ModbusIOException
 
-from armcal.calibration.errors import (ConnectionLostError, DriverError, DriverTimeoutError,
+from armcal.cell_config.errors import (ConnectionLostError, DriverError, DriverTimeoutError,
                                        ProtocolError)
-from armcal.calibration.fields import Fields
+from armcal.cell_config.fields import Fields
 
 from .base import STATUS_FIELDS, RobotController, check_backend_keys, controller_options_common
 from .modbus_map import ReadBlock, RegisterMap, load_register_map

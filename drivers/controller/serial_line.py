@@ -35,9 +35,9 @@ from typing import Any
 
 import serial
 
-from armcal.calibration.errors import (ConnectionLostError, DriverError, DriverTimeoutError,
+from armcal.cell_config.errors import (ConnectionLostError, DriverError, DriverTimeoutError,
                                        ProtocolError)
-from armcal.calibration.fields import Fields
+from armcal.cell_config.fields import Fields
 
 from .base import STATUS_FIELDS, RobotController, check_backend_keys, controller_options_common
 from .line_protocol import LineProtocol, load_line_protocol

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from armcal.calibration.errors import SessionFormatError
+from armcal.cell_config.errors import SessionFormatError
 
 from . import format as fmt
 

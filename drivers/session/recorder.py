@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from armcal.calibration.errors import DriverError, SessionFormatError
+from armcal.cell_config.errors import DriverError, SessionFormatError
 
 from . import format as fmt
 from .reader import pixels_sha256, read_manifest, scan_events
@@ -214,7 +214,7 @@ def referenced_files(cell: dict[str, Any], cell_path: str) -> dict[str, Any]:
     """
     import hashlib
 
-    from armcal.calibration.errors import ConfigError
+    from armcal.cell_config.errors import ConfigError
     from armcal.cell_config import resolve
 
     base = Path(cell_path).resolve().parent

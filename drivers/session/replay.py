@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-from armcal.calibration.errors import DriverError, ReplayDivergence
+from armcal.cell_config.errors import DriverError, ReplayDivergence
 from armcal.drivers.camera.base import Camera, CameraSettings, Frame
 from armcal.drivers.controller.base import RobotController
 

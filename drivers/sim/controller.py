@@ -18,7 +18,7 @@ import copy
 import logging
 from pathlib import Path
 
-from armcal.calibration.fields import Fields
+from armcal.cell_config.fields import Fields
 
 from .world import SimulatedWorld
 

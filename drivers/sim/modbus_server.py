@@ -30,7 +30,7 @@ from pymodbus.constants import ExcCodes
 from pymodbus.server import ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from armcal.calibration.errors import DriverError
+from armcal.cell_config.errors import DriverError
 from armcal.drivers.controller.base import CommandResult
 from armcal.drivers.controller.modbus_map import RegisterMap
 

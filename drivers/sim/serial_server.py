@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from armcal.calibration.errors import DriverError
+from armcal.cell_config.errors import DriverError
 from armcal.drivers.controller.base import CommandResult
 from armcal.drivers.controller.line_protocol import LineProtocol
 

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from armcal.calibration.fields import Fields
+from armcal.cell_config.fields import Fields
 from armcal.calibration.kinematics import fk_matrix
 from armcal.calibration.robot_model import RobotModel
 from armcal.calibration.synthetic import random_error_set

@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from armcal.calibration import pose_design as design
-from armcal.calibration.errors import RoutineError
+from armcal.cell_config.errors import RoutineError
 from armcal.calibration.kinematics import fk_matrix
 
 from .observe import to_gray

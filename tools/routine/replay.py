@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from armcal.calibration.errors import ArmcalError, ReplayDivergence, RoutineError
+from armcal.cell_config.errors import ArmcalError, ReplayDivergence, RoutineError
 
 from .live import ABORTED, COMPLETED, INTERRUPTED, RESULTS_DIR
 from .observe import OBSERVATION

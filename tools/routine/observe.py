@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from armcal.calibration.errors import RoutineError
+from armcal.cell_config.errors import RoutineError
 
 log = logging.getLogger("armcal.routine")
 

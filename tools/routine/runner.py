@@ -27,8 +27,8 @@ from typing import Any, Callable
 import numpy as np
 
 from armcal.calibration.board_frame import board_frame_from_moves, to_base_axes
-from armcal.calibration.errors import ArmcalError, ConfigError, KinematicsError, RoutineError
-from armcal.calibration.fields import Fields
+from armcal.cell_config.errors import ArmcalError, ConfigError, KinematicsError, RoutineError
+from armcal.cell_config.fields import Fields
 from armcal.calibration.handeye import cross_check, end_points_in_board, single_axis_hand_eye
 from armcal.calibration.identification import error_stats, identify
 from armcal.calibration.kinematics import fk, fk_matrix

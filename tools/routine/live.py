@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from armcal.calibration.errors import ArmcalError, ConfigError
+from armcal.cell_config.errors import ArmcalError, ConfigError
 
 from .progress import Progress
 from .runner import CellContext, Routine

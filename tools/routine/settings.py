@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from armcal.calibration.fields import Fields
+from armcal.cell_config.fields import Fields
 
 ROUTINE_KEYS = {"settle_s", "hand_eye", "board_frame", "sphere", "holdout_fraction",
                 "verification_points", "verification_orientation", "measurement", "frame_rotation", "method", "retries",
