@@ -1,0 +1,456 @@
+"""The pixel measurement model of the joint estimate and its analytic Jacobians.
+
+Corner k of view v (joint readings q_v) is board point (X, Y) = (j s, i s) mm of the nominal
+layout. Its pixel is predicted through::
+
+    P_board = (X (1 + scale_x), Y (1 + scale_y), shape(X, Y))            board frame, mm
+    P_cam   = inv(T_base_flange(q_v + dq_v) @ T_flange_cam) @ T_base_board @ P_board
+    pixel   = project(P_cam; fx, fy, cx, cy, k1, k2, p1, p2, k3)        OpenCV model, px
+
+- ``T_base_flange``: the MDH chain (calibration/kinematics.py) with the free parameters.
+- ``dq_v``: optional gravity compliance of joints 2 and 3, ``dq_j = c_j * tau_j(q_v)``
+  with ``tau_j`` the horizontal lever (m) of the wrist centre about joint j's axis on the
+  nominal arm (a proxy of the gravity torque; ``c_j`` in rad per m).
+- ``shape``: ``bow_x (1 - u^2) + bow_y (1 - w^2) + twist u w`` with u, w in [-1, 1] across
+  the squares area (mrcal's two parabolic factors plus a twist), mm along board z.
+- Rotations of the mount and the board pose are ``R_ref @ Exp(omega)`` with a fixed
+  reference; the optimiser works on the rotation vector omega (unconstrained).
+
+The Jacobian is factored per view: every pose-like unknown (MDH, mount, board pose,
+compliance) moves the camera of view v by a 6-vector twist ``G_v @ dx_pose`` (camera frame:
+``dP_cam = -nu + P_cam x omega``), and each corner only needs ``A_k = dpixel/dtwist``
+(2 x 6) plus its direct columns (intrinsics, board geometry). ``J_k = [A_k G_v | E_k]``.
+The normal equations are accumulated per view from the (6+Q)-wide local blocks, which is
+what makes 150 views of 1500 corners cheap (docs/solve.md).
+
+Units: mm, radians, pixels. Frames ``T_a_b`` map points from b to a.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..jacobians import joint_jacobian, pose_jacobian_params, vector_to_params
+from ..kinematics import chain_frames, fk
+from ..robot_model import RobotModel
+
+INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+"""Estimated intrinsics, in this order (k3 only for a 5-coefficient model)."""
+GEOMETRY_NAMES = ("scale_x", "scale_y", "bow_x_mm", "bow_y_mm", "twist_mm")
+POSE_NAMES = ("tx_mm", "ty_mm", "tz_mm", "rx_rad", "ry_rad", "rz_rad")
+COMPLIANCE_JOINTS = (1, 2)
+"""0-based joints with a compliance term (the shoulder and the elbow)."""
+WRIST_FRAME = 4
+"""Index of the chain frame taken as the wrist centre for the torque proxy."""
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) cross-product matrices: skew(a) @ b = a x b."""
+    v = np.asarray(v, float)
+    S = np.zeros(v.shape + (3,))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def so3_exp(w: np.ndarray) -> np.ndarray:
+    """(3,) rotation vector (rad) -> (3, 3) rotation matrix (Rodrigues)."""
+    w = np.asarray(w, float)
+    th = float(np.linalg.norm(w))
+    K = skew(w)
+    if th < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation -> (3,) rotation vector (rad)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(np.asarray(R, float)).as_rotvec()
+
+
+def right_jacobian(w: np.ndarray) -> np.ndarray:
+    """(3, 3) J_r with Exp(w + d) = Exp(w) Exp(J_r d) to first order."""
+    w = np.asarray(w, float)
+    th = float(np.linalg.norm(w))
+    K = skew(w)
+    if th < 1e-6:
+        return np.eye(3) - 0.5 * K + K @ K / 6.0
+    return np.eye(3) - (1 - np.cos(th)) / th**2 * K + (th - np.sin(th)) / th**3 * K @ K
+
+
+@dataclass
+class CornerData:
+    """Decoded corners of the fitted views.
+
+    Attributes:
+        q: (V, 6) joint readings, rad.
+        view: (N,) int view of each corner, non-decreasing (each view's corners contiguous).
+        ij: (N, 2) int inner-corner ids (i row, j column): board point (j s, i s, 0) mm.
+        pixels: (N, 2) detected pixels (OpenCV convention).
+    """
+
+    q: np.ndarray
+    view: np.ndarray
+    ij: np.ndarray
+    pixels: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.q = np.atleast_2d(np.asarray(self.q, float))
+        self.view = np.asarray(self.view, int).ravel()
+        self.ij = np.asarray(self.ij, int).reshape(-1, 2)
+        self.pixels = np.asarray(self.pixels, float).reshape(-1, 2)
+        if not (len(self.view) == len(self.ij) == len(self.pixels)):
+            raise ValueError("view, ij and pixels must have one row per corner")
+        if len(self.view) and (np.any(np.diff(self.view) < 0) or self.view[0] < 0
+                               or self.view[-1] >= len(self.q)):
+            raise ValueError("corners must be grouped by view, views in 0..V-1 in order")
+
+    @property
+    def n_views(self) -> int:
+        return len(self.q)
+
+    def subset(self, keep: np.ndarray) -> "CornerData":
+        """The same views with only the corners where ``keep`` (N,) bool is true."""
+        keep = np.asarray(keep, bool)
+        return CornerData(self.q, self.view[keep], self.ij[keep], self.pixels[keep])
+
+    def bounds(self) -> np.ndarray:
+        """(V + 1,) start index of each view's corners (and N at the end)."""
+        return np.searchsorted(self.view, np.arange(self.n_views + 1))
+
+
+class JointModel:
+    """Residuals and factored Jacobians of the pixel model for one data set.
+
+    Args:
+        robot: the nominal model (template of the MDH parameters; limits unused).
+        free: (F,) indices (``parameter_index()`` order) of the estimated MDH parameters;
+            the others stay at ``robot``'s values.
+        n_dist: 4 or 5 distortion coefficients (k3 estimated only with 5).
+        skew_px: the camera matrix's fixed skew term.
+        square_mm, board_size_mm: nominal square side and (width, height) of the squares area.
+        data: the :class:`CornerData`.
+        R_flange_cam_ref, R_base_board_ref: (3, 3) reference rotations of the local rotation
+            vectors.
+        compliance: estimate the joint 2 and 3 compliance terms.
+        view_noise: add per-view joint offsets ``dq_v`` (6 per view, after the global
+            parameters): the arm's repeatability and backlash, which move every corner of a
+            view together (random effects; the solver gives them a zero-mean prior).
+
+    The parameter vector ``x`` (absolute values, mm / rad / px) is laid out as
+    ``[mdh (F), mount t (3), mount omega (3), board t (3), board omega (3), compliance (C),
+    intrinsics (8 or 9), geometry (5)]`` (:attr:`n` entries, named by :attr:`names`), then,
+    with ``view_noise``, ``dq`` (V, 6) flattened (:attr:`n_total` entries in all).
+    """
+
+    def __init__(self, robot: RobotModel, free: np.ndarray, n_dist: int, skew_px: float,
+                 square_mm: float, board_size_mm: tuple[float, float], data: CornerData,
+                 R_flange_cam_ref: np.ndarray, R_base_board_ref: np.ndarray,
+                 compliance: bool = False, view_noise: bool = False):
+        if n_dist not in (4, 5):
+            raise ValueError(f"the joint model handles 4 or 5 distortion coefficients, got {n_dist}")
+        self.robot = robot
+        self.free = np.asarray(free, int)
+        self.n_dist = int(n_dist)
+        self.skew_px = float(skew_px)
+        self.square_mm = float(square_mm)
+        self.half_w, self.half_h = 0.5 * float(board_size_mm[0]), 0.5 * float(board_size_mm[1])
+        self.data = data
+        self.R_fc_ref = np.asarray(R_flange_cam_ref, float)
+        self.R_bb_ref = np.asarray(R_base_board_ref, float)
+        self.compliance = bool(compliance)
+        self.view_noise = bool(view_noise)
+        F = len(self.free)
+        C = len(COMPLIANCE_JOINTS) if compliance else 0
+        self.n_intr = 4 + self.n_dist
+        starts = np.cumsum([0, F, 3, 3, 3, 3, C, self.n_intr, len(GEOMETRY_NAMES)])
+        (self.s_mdh, self.s_mount_t, self.s_mount_w, self.s_board_t, self.s_board_w,
+         self.s_comp, self.s_intr, self.s_geom) = [slice(a, b) for a, b in zip(starts[:-1], starts[1:])]
+        self.n_pose = int(starts[6])
+        self.n = int(starts[-1])
+        self.n_total = self.n + (6 * data.n_views if view_noise else 0)
+        self.n_direct = self.n - self.n_pose
+        all_names = robot.parameter_names()
+        self.names = ([all_names[i] for i in self.free]
+                      + ["mount_" + n for n in POSE_NAMES] + ["board_" + n for n in POSE_NAMES]
+                      + [f"compliance_j{j + 1}" for j in COMPLIANCE_JOINTS][:C]
+                      + list(INTRINSIC_NAMES[:self.n_intr]) + list(GEOMETRY_NAMES))
+        # Board points (nominal) and the shape basis.
+        X = data.ij[:, 1] * self.square_mm
+        Y = data.ij[:, 0] * self.square_mm
+        self.X, self.Y = X.astype(float), Y.astype(float)
+        u = (self.X - self.half_w) / self.half_w
+        w = (self.Y - self.half_h) / self.half_h
+        self.shape_basis = np.stack([1 - u**2, 1 - w**2, u * w], axis=1)   # (N, 3)
+        self.tau = torque_proxy(robot, data.q) if compliance else np.zeros((data.n_views, 0))
+        self.bounds = data.bounds()
+
+    # --- parameter vector ----------------------------------------------------------------
+
+    def mdh_vector(self, x: np.ndarray) -> np.ndarray:
+        """(P,) every MDH parameter (held ones from the template)."""
+        from ..jacobians import params_to_vector
+
+        v = params_to_vector(self.robot.params, self.robot.has_beta)
+        v[self.free] = x[self.s_mdh]
+        return v
+
+    def params(self, x: np.ndarray) -> np.ndarray:
+        """(6, 5) MDH parameters of ``x``."""
+        return vector_to_params(self.mdh_vector(x), self.robot.params, self.robot.has_beta)
+
+    def T_flange_cam(self, x: np.ndarray) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = self.R_fc_ref @ so3_exp(x[self.s_mount_w])
+        T[:3, 3] = x[self.s_mount_t]
+        return T
+
+    def T_base_board(self, x: np.ndarray) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = self.R_bb_ref @ so3_exp(x[self.s_board_w])
+        T[:3, 3] = x[self.s_board_t]
+        return T
+
+    def joints(self, x: np.ndarray) -> np.ndarray:
+        """(V, 6) effective joint angles (readings plus compliance), rad."""
+        q = self.data.q.copy()
+        if self.view_noise:
+            q = q + x[self.n:].reshape(-1, 6)
+        if self.compliance:
+            c = x[self.s_comp]
+            for k, j in enumerate(COMPLIANCE_JOINTS):
+                q[:, j] += c[k] * self.tau[:, k]
+        return q
+
+    def board_points(self, x: np.ndarray) -> np.ndarray:
+        """(N, 3) corner positions on the (scaled, shaped) print, board frame, mm."""
+        g = x[self.s_geom]
+        return np.stack([self.X * (1 + g[0]), self.Y * (1 + g[1]), self.shape_basis @ g[2:5]],
+                        axis=1)
+
+    # --- evaluation ----------------------------------------------------------------------
+
+    def _camera_poses(self, x: np.ndarray):
+        params = self.params(x)
+        qe = self.joints(x)
+        R_bf, p_bf = fk(params, qe)
+        T_fc = self.T_flange_cam(x)
+        T_bb = self.T_base_board(x)
+        R_bc = R_bf @ T_fc[:3, :3]
+        c = p_bf + np.einsum("vij,j->vi", R_bf, T_fc[:3, 3])
+        R_cb = np.transpose(R_bc, (0, 2, 1))
+        R_c_board = R_cb @ T_bb[:3, :3]
+        t_c_board = np.einsum("vij,vj->vi", R_cb, T_bb[:3, 3] - c)
+        return params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c, R_c_board, t_c_board
+
+    def _intrinsics(self, x: np.ndarray):
+        k = x[self.s_intr]
+        fx, fy, cx, cy = k[:4]
+        k1, k2, p1, p2 = k[4:8]
+        k3 = k[8] if self.n_dist == 5 else 0.0
+        return fx, fy, cx, cy, k1, k2, p1, p2, k3
+
+    def _points_in_camera(self, x: np.ndarray, R_c_board: np.ndarray, t_c_board: np.ndarray,
+                          Pb: np.ndarray) -> np.ndarray:
+        """(N, 3) corners in their view's camera frame (one small product per view)."""
+        P = np.empty_like(Pb)
+        b = self.bounds
+        for k in range(len(R_c_board)):
+            a, e = b[k], b[k + 1]
+            if a < e:
+                P[a:e] = Pb[a:e] @ R_c_board[k].T + t_c_board[k]
+        return P
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        """(N, 2) predicted minus detected pixel."""
+        *_, R_c_board, t_c_board = self._camera_poses(x)
+        P = self._points_in_camera(x, R_c_board, t_c_board, self.board_points(x))
+        uv, _ = self._project(x, P, derivatives=False)
+        return uv - self.data.pixels
+
+    def _project(self, x: np.ndarray, P: np.ndarray, derivatives: bool):
+        fx, fy, cx, cy, k1, k2, p1, p2, k3 = self._intrinsics(x)
+        s = self.skew_px
+        iz = 1.0 / P[:, 2]
+        xn, yn = P[:, 0] * iz, P[:, 1] * iz
+        r2 = xn * xn + yn * yn
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xy = xn * yn
+        xd = xn * radial + 2 * p1 * xy + p2 * (r2 + 2 * xn * xn)
+        yd = yn * radial + p1 * (r2 + 2 * yn * yn) + 2 * p2 * xy
+        uv = np.stack([fx * xd + s * yd + cx, fy * yd + cy], axis=1)
+        if not derivatives:
+            return uv, None
+        dR = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+        dxd_dx = radial + 2 * xn * xn * dR + 2 * p1 * yn + 6 * p2 * xn
+        dxd_dy = 2 * xy * dR + 2 * p1 * xn + 2 * p2 * yn
+        dyd_dx = dxd_dy
+        dyd_dy = radial + 2 * yn * yn * dR + 6 * p1 * yn + 2 * p2 * xn
+        # d(xd, yd)/d(xn, yn), then d(xn, yn)/dP
+        N = len(P)
+        D = np.empty((N, 2, 3))
+        du_dx = fx * dxd_dx + s * dyd_dx
+        du_dy = fx * dxd_dy + s * dyd_dy
+        dv_dx = fy * dyd_dx
+        dv_dy = fy * dyd_dy
+        D[:, 0, 0], D[:, 0, 1] = du_dx * iz, du_dy * iz
+        D[:, 0, 2] = -(du_dx * xn + du_dy * yn) * iz
+        D[:, 1, 0], D[:, 1, 1] = dv_dx * iz, dv_dy * iz
+        D[:, 1, 2] = -(dv_dx * xn + dv_dy * yn) * iz
+        K = np.zeros((N, 2, self.n_intr))
+        K[:, 0, 0] = xd
+        K[:, 1, 1] = yd
+        K[:, 0, 2] = 1.0
+        K[:, 1, 3] = 1.0
+        dd = {"k1": (xn * r2, yn * r2), "k2": (xn * r2**2, yn * r2**2),
+              "p1": (2 * xy, r2 + 2 * yn * yn), "p2": (r2 + 2 * xn * xn, 2 * xy),
+              "k3": (xn * r2**3, yn * r2**3)}
+        for col, name in enumerate(INTRINSIC_NAMES[4:self.n_intr], start=4):
+            ddx, ddy = dd[name]
+            K[:, 0, col] = fx * ddx + s * ddy
+            K[:, 1, col] = fy * ddy
+        return uv, (D, K)
+
+    def linearise(self, x: np.ndarray):
+        """Residuals and the factored Jacobian at ``x``.
+
+        Returns:
+            r: (N, 2) px. L: (N, 2, 6 + Q) local Jacobian per corner: d pixel / d camera
+            twist (6) then d pixel / d direct parameters (intrinsics, geometry; Q).
+            G: (V, 6, n_pose) d camera twist / d pose parameters per view.
+            Gq: (V, 6, 6) d camera twist / d joint angle per view.
+        """
+        (params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c, R_c_board,
+         t_c_board) = self._camera_poses(x)
+        v = self.data.view
+        Pb = self.board_points(x)
+        P = self._points_in_camera(x, R_c_board, t_c_board, Pb)
+        uv, (D, K) = self._project(x, P, derivatives=True)
+        r = uv - self.data.pixels
+        N = len(P)
+        L = np.empty((N, 2, 6 + self.n_direct))
+        # camera twist (nu, omega): dP_cam = -nu + P_cam x omega, so the rotation columns are
+        # D_i skew(P) = D_i x P for each pixel row D_i
+        L[:, :, 0:3] = -D
+        Px, Py, Pz = P[:, 0:1], P[:, 1:2], P[:, 2:3]
+        D0, D1, D2 = D[:, :, 0], D[:, :, 1], D[:, :, 2]
+        L[:, :, 3] = D1 * Pz - D2 * Py
+        L[:, :, 4] = D2 * Px - D0 * Pz
+        L[:, :, 5] = D0 * Py - D1 * Px
+        L[:, :, 6:6 + self.n_intr] = K
+        # geometry: dP_cam = R_c_board @ dP_board
+        Rv = R_c_board[v]                                        # (N, 3, 3)
+        g0 = 6 + self.n_intr
+        col = lambda k: D0 * Rv[:, None, 0, k] + D1 * Rv[:, None, 1, k] + D2 * Rv[:, None, 2, k]
+        L[:, :, g0] = col(0) * self.X[:, None]
+        L[:, :, g0 + 1] = col(1) * self.Y[:, None]
+        L[:, :, g0 + 2:g0 + 5] = col(2)[:, :, None] * self.shape_basis[:, None, :]
+        G, Gq = self._twist_jacobian(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
+        return r, L, G, Gq
+
+    def _twist_jacobian(self, x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c) -> np.ndarray:
+        V = len(qe)
+        G = np.zeros((V, 6, self.n_pose))
+        Jp, Jw = pose_jacobian_params(params, qe, self.robot.has_beta)
+        Jp, Jw = Jp[:, :, self.free], Jw[:, :, self.free]
+        lever = c - p_bf                                                  # (V, 3)
+        # flange twist (Jp, Jw) in base -> camera twist: nu = R_cb (Jp + Jw x lever), w = R_cb Jw
+        lin = Jp + np.cross(Jw, lever[:, :, None], axis=1)
+        G[:, 0:3, self.s_mdh] = R_cb @ lin
+        G[:, 3:6, self.s_mdh] = R_cb @ Jw
+        # mount
+        G[:, 0:3, self.s_mount_t] = T_fc[:3, :3].T
+        G[:, 3:6, self.s_mount_w] = right_jacobian(x[self.s_mount_w])
+        # board pose: the board moving is the camera moving the other way
+        W = T_bb[:3, :3] @ right_jacobian(x[self.s_board_w])             # base-frame axes
+        G[:, 0:3, self.s_board_t] = -R_cb
+        a = c - T_bb[:3, 3]
+        G[:, 0:3, self.s_board_w] = R_cb @ skew(a) @ W
+        G[:, 3:6, self.s_board_w] = -(R_cb @ W)
+        Jq = joint_jacobian(params, qe)                                     # (V, 6, 6)
+        vq, wq = Jq[:, 0:3, :], Jq[:, 3:6, :]
+        Gq = np.concatenate([R_cb @ (vq + np.cross(wq, lever[:, :, None], axis=1)),
+                             R_cb @ wq], axis=1)                             # (V, 6, 6)
+        if self.compliance:
+            for k, j in enumerate(COMPLIANCE_JOINTS):
+                G[:, :, self.s_comp.start + k] = Gq[:, :, j] * self.tau[:, k:k + 1]
+        return G, Gq
+
+    def dense_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """(2N, n_total) full Jacobian of the residuals (rows u0, v0, u1, ...). For tests
+        and small problems; the solver never forms it."""
+        _, L, G, Gq = self.linearise(x)
+        v = self.data.view
+        J = np.zeros((len(v), 2, self.n_total))
+        J[:, :, :self.n_pose] = np.einsum("nik,nkp->nip", L[:, :, :6], G[v])
+        J[:, :, self.n_pose:self.n] = L[:, :, 6:]
+        if self.view_noise:
+            Jd = np.einsum("nik,nkp->nip", L[:, :, :6], Gq[v])                # (N, 2, 6)
+            for k in range(6):
+                J[np.arange(len(v)), :, self.n + 6 * v + k] = Jd[:, :, k]
+        return J.reshape(-1, self.n_total)
+
+    def normal_equations(self, x: np.ndarray, weights: np.ndarray | None = None):
+        """Weighted Gauss-Newton normal equations of the pixel term.
+
+        Args:
+            weights: (N,) per-corner weights (both coordinates), default 1.
+
+        Returns:
+            r (N, 2), H (n_total, n_total) = J^T W J, g (n_total,) = J^T W r, accumulated
+            per view from the local blocks (never forming J).
+        """
+        r, L, G, Gq = self.linearise(x)
+        w = np.ones(len(r)) if weights is None else np.asarray(weights, float)
+        m = 6 + self.n_direct
+        V = self.data.n_views
+        S = np.zeros((V, m, m))
+        b = np.zeros((V, m))
+        for k in range(V):
+            a, e = self.bounds[k], self.bounds[k + 1]
+            if a == e:
+                continue
+            Lk = L[a:e].reshape(-1, m)
+            Lwk = (L[a:e] * w[a:e, None, None]).reshape(-1, m)
+            S[k] = Lwk.T @ Lk
+            b[k] = Lwk.T @ r[a:e].ravel()
+        n_p = self.n_pose
+        H = np.zeros((self.n_total, self.n_total))
+        g = np.zeros(self.n_total)
+        Gt = np.transpose(G, (0, 2, 1))                                     # (V, n_p, 6)
+        n = self.n
+        H[:n_p, :n_p] = (Gt @ S[:, :6, :6] @ G).sum(axis=0)
+        H[:n_p, n_p:n] = (Gt @ S[:, :6, 6:]).sum(axis=0)
+        H[n_p:n, :n_p] = H[:n_p, n_p:n].T
+        H[n_p:n, n_p:n] = S[:, 6:, 6:].sum(axis=0)
+        g[:n_p] = (Gt @ b[:, :6, None])[:, :, 0].sum(axis=0)
+        g[n_p:n] = b[:, 6:].sum(axis=0)
+        if self.view_noise:
+            SGq = S[:, :6, :6] @ Gq                                          # (V, 6, 6)
+            for k in range(V):
+                sl = slice(n + 6 * k, n + 6 * k + 6)
+                H[sl, sl] = Gq[k].T @ SGq[k]
+                H[:n_p, sl] = G[k].T @ SGq[k]
+                H[n_p:n, sl] = S[k, 6:, :6] @ Gq[k]
+                H[sl, :n] = H[:n, sl].T
+                g[sl] = Gq[k].T @ b[k, :6]
+        return r, H, g
+
+
+def torque_proxy(robot: RobotModel, q: np.ndarray) -> np.ndarray:
+    """(V, 2) gravity torque proxy of joints 2 and 3: the horizontal lever (m) of the wrist
+    centre about each joint's axis on the nominal arm (base z up), signed like the torque
+    a unit weight there exerts about the axis."""
+    R, o = chain_frames(robot.params, np.atleast_2d(q))
+    g = np.array([0.0, 0.0, -1.0])
+    out = []
+    for j in COMPLIANCE_JOINTS:
+        z = R[:, j, :, 2]
+        arm = o[:, WRIST_FRAME] - o[:, j]
+        out.append(np.einsum("vi,vi->v", z, np.cross(arm, g)) / 1000.0)
+    return np.stack(out, axis=1)

@@ -1,0 +1,759 @@
+"""The joint estimate: arm, mount, board pose, print and camera from every decoded corner.
+
+Synopsis::
+
+    res = solve_joint(robot, camera, layout, data)           # data: model.CornerData
+    res.robot, res.camera, res.T_flange_cam, res.T_base_board
+    res.std_error                  # (n,) standard errors of res.x (mm, rad, px)
+    res.predicted                  # predicted flange position error over the data's workspace
+    res.to_dict()                  # plain numbers in mm and deg
+
+What it minimises (whitened by the corner noise sigma_px and the joint noise sigma_q)::
+
+    sum_k rho(|r_k|^2 / sigma_px^2) + |C (x - x_prior)|^2 + sum_v |dq_v|^2 / sigma_q^2
+
+- r_k: pixel residual of corner k (:mod:`.model`), rho soft-L1 with its knee at
+  ``F_SCALE`` sigmas (robust pass), then plain squares on the corners kept after outlier
+  rejection (final pass and covariance).
+- C: priors. MDH: the identification's prior (calibration/prior_fit.py, isotropic in the
+  workspace metric, sized by the tolerances). Intrinsics: loose, around the given model.
+  Board scale: the user's measurement of the print or an office print's spread. Shape,
+  compliance: loose. Mount and board pose: flat.
+- dq_v: per-view joint offsets (repeatability, backlash): they move all corners of a view
+  together, so leaving them out would treat 1500 corners as 1500 independent measurements
+  of one arm pose and make the standard errors far too small.
+- sigma_px and sigma_q are estimated from the data to consistency (two variance components).
+
+Gauge: pixels see the camera relative to the board. A rigid motion of the base is the same
+as moving the board (theta1 and d1 go with T_base_board), and the last link's offsets are the
+same as moving the camera on the flange (theta6, d6, a6, alpha6 go with T_flange_cam); those
+are held at nominal, which defines the base and flange frames. d2 and d3 act along parallel
+axes; one is held. The overall scale (arm lengths, mount, board pose and print together) is
+seen by no image: the priors on the arm's lengths and on the print's scale decide it, each
+weighed by its stated uncertainty, and :attr:`JointResult.scale_budget` says how much of the
+predicted error it is.
+
+The optimiser is scipy's ``trust-exact`` trust region on the exact gradient and the
+Gauss-Newton Hessian of that objective, assembled per view (:meth:`JointModel.normal_equations`).
+It never forms the Jacobian: least_squares' trust-region solvers need an SVD or LSMR passes
+over the dense 2N x n Jacobian (3 s per iteration for 150 x 1500 corners, measured), while
+the per-view normal equations take a fraction of a second (docs/solve.md).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.optimize
+
+from armcal.cell_config.errors import IdentificationError, InputDataError
+from ..identifiability import project_out
+from ..jacobians import params_to_vector, position_jacobian_params
+from ..kinematics import fk, fk_matrix
+from ..prior_fit import (_rigid_columns, prior_sigmas, workspace_configurations,
+                         workspace_grams, workspace_prior_root)
+from ..robot_model import ANGLE_KINDS, RobotModel
+from .model import COMPLIANCE_JOINTS, CornerData, JointModel, so3_exp, so3_log
+
+log = logging.getLogger(__name__)
+
+F_SCALE = 3.0
+"""Knee of the soft-L1 loss, in corner-noise sigmas."""
+REJECT_SIGMAS = 5.0
+"""A corner whose residual norm exceeds this many sigmas after the robust pass is rejected
+(for Gaussian noise |r| / sigma is Rayleigh: P(> 5) = 3.7e-6)."""
+RAYLEIGH_MEDIAN = float(np.sqrt(2 * np.log(2)))
+ROBUST_GTOL = 1e-2
+FINAL_GTOL = 1e-6
+"""Gradient tolerances of the trust region, in the scaled variables (unit curvature per
+coordinate: 1 is about one standard error of a well-determined unknown)."""
+DEFAULT_CORNER_NOISE_PX = 0.1
+"""Corner noise the residuals are judged against (saddle refinement gives 0.02-0.05 px; JPEG
+adds biases near edges). A fit whose residuals are much larger does not describe the data."""
+CONTRADICTION_FACTOR = 3.0
+"""Residual RMS (overall or of one view) above this many corner-noise sigmas: the model (or
+that view) contradicts the corner noise."""
+OFFICE_PRINT_SCALE_SIGMA = 0.003
+"""Prior sigma of the print's scale in x and y without a measurement (office print, 0.1-0.5 %)."""
+GAUGE_PREFERENCE = ("theta6", "d6", "a6", "alpha6", "beta6", "d1", "theta1", "d3")
+"""Which parameter of a confounded set is held at nominal (the frame conventions)."""
+
+
+@dataclass
+class JointPriors:
+    """Prior sigmas (1-sigma; lengths mm, angles deg, intrinsics px or unitless)."""
+
+    prior_length_mm: float = 1.0
+    prior_angle_deg: float = 0.1
+    focal_rel: float = 0.02
+    principal_px: float = 20.0
+    k1: float = 0.05
+    k2: float = 0.02
+    p: float = 0.005
+    k3: float = 0.01
+    board_scale: tuple[float, float] = (0.0, 0.0)
+    """Prior mean of scale_x, scale_y (relative; 0 = as the layout says)."""
+    board_scale_sigma: tuple[float, float] = (OFFICE_PRINT_SCALE_SIGMA, OFFICE_PRINT_SCALE_SIGMA)
+    shape_mm: float = 3.0
+    compliance_deg_per_m: float = 0.1
+    joint_noise_deg: float = 0.001
+    """Starting value of the per-view joint noise sigma (estimated from the data)."""
+
+    @classmethod
+    def from_measurement(cls, layout, measured_mm=None, sigma_mm=None, **kw) -> "JointPriors":
+        """Priors with the board scale from a measurement of the squares area (W, H) mm and
+        the rule's sigma (mm); without one, an unmeasured office print."""
+        if measured_mm is None:
+            return cls(**kw)
+        w, h = layout.size_mm
+        mw, mh = (float(v) for v in measured_mm)
+        if not (mw > 0 and mh > 0 and sigma_mm is not None and sigma_mm > 0):
+            raise InputDataError(f"board measurement: expected positive width, height and "
+                                 f"sigma, got {measured_mm} and {sigma_mm}")
+        return cls(board_scale=(mw / w - 1, mh / h - 1),
+                   board_scale_sigma=(float(sigma_mm) / w, float(sigma_mm) / h), **kw)
+
+
+@dataclass
+class JointInit:
+    """A starting point: mount, board pose, and optionally the MDH vector and camera."""
+
+    T_flange_cam: np.ndarray
+    T_base_board: np.ndarray
+    mdh_vector: np.ndarray | None = None
+    source: str = ""
+
+
+@dataclass
+class JointResult:
+    """Everything the joint estimate produced. Vectors over :attr:`names` (mm, rad, px)."""
+
+    robot: RobotModel
+    camera: object
+    T_flange_cam: np.ndarray
+    T_base_board: np.ndarray
+    names: list[str]
+    x: np.ndarray
+    x_start: np.ndarray
+    std_error: np.ndarray
+    covariance: np.ndarray
+    held: list[str]
+    sigma_px: float
+    sigma_joint_deg: float
+    rms_px: float
+    residuals_px: np.ndarray
+    inliers: np.ndarray
+    per_view_rms_px: np.ndarray
+    per_view_corners: np.ndarray
+    view_offsets_deg: np.ndarray
+    predicted: dict
+    scale_budget: dict
+    identifiability: dict
+    solver: dict
+    init_source: str
+    model: JointModel = field(repr=False, default=None)
+    priors: JointPriors = field(repr=False, default=None)
+    problems: list[str] = field(default_factory=list)
+
+    def value(self, name: str) -> float:
+        return float(self.x[self.names.index(name)])
+
+    def sigma(self, name: str) -> float:
+        return float(self.std_error[self.names.index(name)])
+
+    def to_dict(self) -> dict:
+        """Plain numbers (mm, deg) for solution.yaml and results.json."""
+        m = self.model
+
+        def entry(name, to_user=1.0, unit=""):
+            return {"value": float(self.value(name) * to_user),
+                    "std_error": float(self.sigma(name) * to_user), "unit": unit}
+
+        def pose(prefix, T):
+            return {"translation_mm": [float(v) for v in T[:3, 3]],
+                    "rotation_deg": [float(v) for v in np.rad2deg(so3_log(T[:3, :3]))],
+                    "matrix": [[float(v) for v in row] for row in T],
+                    "std_error_translation_mm": [self.sigma(f"{prefix}_{a}_mm") for a in "xyz"],
+                    "std_error_rotation_deg": [float(np.rad2deg(self.sigma(f"{prefix}_r{a}_rad")))
+                                               for a in "xyz"]}
+        params = []
+        nominal = params_to_vector(m.robot.params, m.robot.has_beta)
+        ident = m.mdh_vector(self.x)
+        free = {n: i for i, n in zip(m.free, m.names)}
+        for k, name in enumerate(m.robot.parameter_names()):
+            angle = name.rstrip("0123456789") in ANGLE_KINDS
+            f = np.rad2deg if angle else (lambda v: v)
+            se = self.sigma(name) if name in free else None
+            params.append({"name": name, "unit": "deg" if angle else "mm",
+                           "nominal": float(f(nominal[k])), "identified": float(f(ident[k])),
+                           "delta": float(f(ident[k] - nominal[k])),
+                           "std_error": None if se is None else float(f(se)),
+                           "status": "identified" if name in free else "held_at_nominal"})
+        geometry = {"scale_x": entry("scale_x"), "scale_y": entry("scale_y"),
+                    "bow_x_mm": entry("bow_x_mm", unit="mm"), "bow_y_mm": entry("bow_y_mm", unit="mm"),
+                    "twist_mm": entry("twist_mm", unit="mm")}
+        w, h = 2 * m.half_w, 2 * m.half_h
+        geometry["size_mm"] = [float(w * (1 + self.value("scale_x"))),
+                               float(h * (1 + self.value("scale_y")))]
+        geometry["size_std_error_mm"] = [float(w * self.sigma("scale_x")),
+                                         float(h * self.sigma("scale_y"))]
+        intr = {n: entry(n, unit="px" if n in ("fx", "fy", "cx", "cy") else "")
+                for n in m.names[m.s_intr]}
+        comp = {f"joint{j + 1}": entry(f"compliance_j{j + 1}", np.rad2deg(1.0), "deg/m")
+                for j in COMPLIANCE_JOINTS} if m.compliance else None
+        bad = np.flatnonzero(~self.inliers)
+        return {
+            "T_flange_cam": pose("mount", self.T_flange_cam),
+            "T_base_board": pose("board", self.T_base_board),
+            "board": geometry, "intrinsics": intr, "compliance": comp,
+            "parameters": params, "held_at_nominal": list(self.held),
+            "residuals": {
+                "rms_px": float(self.rms_px), "sigma_px": float(self.sigma_px),
+                "joint_noise_sigma_deg": float(self.sigma_joint_deg),
+                "corners": int(self.inliers.size), "corners_used": int(self.inliers.sum()),
+                "views": int(len(self.per_view_rms_px)),
+                "per_view_rms_px": [float(v) for v in self.per_view_rms_px],
+                "per_view_corners": [int(v) for v in self.per_view_corners],
+                "view_joint_offsets_deg": [[float(v) for v in row] for row in self.view_offsets_deg],
+            },
+            "outliers": [{"view": int(m.data.view[k]), "corner_ij": [int(v) for v in m.data.ij[k]],
+                          "residual_px": [float(v) for v in self.residuals_px[k]]} for k in bad],
+            "predicted_position_error_mm": self.predicted,
+            "scale_budget": self.scale_budget,
+            "identifiability": self.identifiability,
+            "solver": self.solver,
+            "initialisation": self.init_source,
+            "problems": list(self.problems),
+        }
+
+
+# --- gauge -------------------------------------------------------------------------------
+
+
+def gauge_free(robot: RobotModel, n: int = 100) -> tuple[np.ndarray, list[str]]:
+    """MDH parameters camera-pose data can determine at all, and those held (the gauge).
+
+    The flange pose (position and orientation) on ``n`` configurations spread in the joint
+    limits, with a rigid motion of the base (the board pose) and of the flange (the camera
+    mount) as nuisance: a parameter whose column lies in the span of the nuisance and the
+    other free parameters is held, in the order of ``GAUGE_PREFERENCE`` first.
+    """
+    from ..jacobians import pose_jacobian_params
+
+    qg = np.random.default_rng(0).uniform(robot.limits[:, 0], robot.limits[:, 1], (n, 6))
+    Jp, Jw = pose_jacobian_params(robot.params, qg, robot.has_beta)
+    R, p = fk(robot.params, qg)
+    names = robot.parameter_names()
+    L = float(np.sqrt(np.mean(np.sum(p**2, axis=1))))
+    J = np.concatenate([Jp, Jw * L], axis=1).transpose(0, 1, 2).reshape(-1, len(names))
+    nui = np.zeros((n, 6, 12))
+    eye = np.broadcast_to(np.eye(3), (n, 3, 3))
+    from .model import skew
+
+    nui[:, 0:3, 0:3] = eye                     # base translation
+    nui[:, 0:3, 3:6] = -skew(p)                # base rotation: dp = w x p
+    nui[:, 3:6, 3:6] = eye * L
+    nui[:, 0:3, 6:9] = R                       # flange-frame translation
+    nui[:, 3:6, 9:12] = R * L                  # flange-frame rotation
+    scale = np.array([L if nm.rstrip("0123456789") in ANGLE_KINDS else 1.0 for nm in names])
+    A = project_out(J / scale, nui.reshape(-1, 12))
+
+    def rank(cols):
+        if not cols:
+            return 0
+        s = np.linalg.svd(A[:, cols], compute_uv=False)
+        return int(np.sum(s > 1e-8 * s[0]))
+
+    free = list(range(len(names)))
+    full = rank(free)
+    order = [names.index(nm) for nm in GAUGE_PREFERENCE if nm in names]
+    order += [i for i in reversed(range(len(names))) if i not in order]
+    for i in order:
+        if len(free) == full:
+            break
+        trial = [k for k in free if k != i]
+        if rank(trial) == full:
+            free = trial
+    held = [names[i] for i in range(len(names)) if i not in free]
+    return np.array(free, int), held
+
+
+# --- initialisation ----------------------------------------------------------------------
+
+
+def initialise(robot: RobotModel, camera, layout, data: CornerData,
+               mount_guess: np.ndarray | None = None) -> JointInit:
+    """Start point without staged results: per-view PnP, a classical hand-eye
+    (``cv2.calibrateHandEye``, Tsai and Park) on the nominal arm, the mount guess; the
+    candidate whose board pose reprojects best (median over every corner) wins."""
+    from ..handeye import classical_hand_eye
+    from ..pose_design import estimate_T_base_board
+    from ..vision.pose import solve_pose
+
+    b = data.bounds()
+    s = layout.square_mm
+    poses, qs = [], []
+    for v in range(data.n_views):
+        a, e = b[v], b[v + 1]
+        if e - a < 6:
+            continue
+        obj = np.c_[data.ij[a:e, 1] * s, data.ij[a:e, 0] * s, np.zeros(e - a)]
+        sol = solve_pose(obj, data.pixels[a:e], camera.camera_matrix, camera.dist_coeffs)
+        if sol.ok:
+            poses.append(sol.T_board_cam)
+            qs.append(data.q[v])
+    if len(poses) < 1:
+        raise IdentificationError("initialisation: no view gives a camera pose (PnP)")
+    poses, qs = np.array(poses), np.array(qs)
+    T_bf = fk_matrix(robot.params, qs)
+    candidates = []
+    if len(poses) >= 3:
+        for method in ("tsai", "park"):
+            try:
+                candidates.append((f"classical hand-eye ({method}, cv2.calibrateHandEye)",
+                                   classical_hand_eye(T_bf, poses, method)))
+            except Exception as exc:                                  # noqa: BLE001
+                log.info("hand-eye %s failed: %s", method, exc)
+    if mount_guess is not None:
+        candidates.append(("mount guess", np.asarray(mount_guess, float)))
+    if not candidates:
+        raise IdentificationError("initialisation: fewer than 3 views with a camera pose and no "
+                                  "mount guess: give --mount-guess")
+    best = None
+    for label, T_fc in candidates:
+        if not np.all(np.isfinite(T_fc)):
+            continue
+        T_bb = estimate_T_base_board(robot, qs, poses, T_fc)
+        err = _median_error(robot, camera, layout, data, T_fc, T_bb)
+        log.info("initialisation %s: median reprojection %.3f px", label, err)
+        if best is None or err < best[0]:
+            best = (err, label, T_fc, T_bb)
+    if best is None:
+        raise IdentificationError("initialisation: no usable start (hand-eye failed)")
+    return JointInit(best[2], best[3], None, f"{best[1]}, median reprojection {best[0]:.3g} px")
+
+
+def _median_error(robot, camera, layout, data, T_fc, T_bb) -> float:
+    m = _model(robot, np.arange(len(robot.parameter_names())), camera, layout, data, T_fc, T_bb,
+               False, False)
+    x = _start_vector(m, robot, camera, T_fc, T_bb, None)
+    r = m.residuals(x)
+    d = np.hypot(r[:, 0], r[:, 1])
+    return float(np.median(d)) if np.all(np.isfinite(d)) else float("inf")
+
+
+def _model(robot, free, camera, layout, data, T_fc, T_bb, compliance, view_noise) -> JointModel:
+    K = camera.camera_matrix
+    return JointModel(robot, free, 5 if camera.dist_coeffs.size >= 5 else 4, float(K[0, 1]),
+                      layout.square_mm, layout.size_mm, data, T_fc[:3, :3], T_bb[:3, :3],
+                      compliance=compliance, view_noise=view_noise)
+
+
+def _start_vector(m: JointModel, robot, camera, T_fc, T_bb, mdh_vector) -> np.ndarray:
+    x = np.zeros(m.n_total)
+    full = params_to_vector(robot.params, robot.has_beta) if mdh_vector is None else \
+        np.asarray(mdh_vector, float)
+    x[m.s_mdh] = full[m.free]
+    x[m.s_mount_t] = T_fc[:3, 3]
+    x[m.s_board_t] = T_bb[:3, 3]
+    K, D = camera.camera_matrix, camera.dist_coeffs
+    x[m.s_intr] = np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], D[:m.n_dist]])
+    return x
+
+
+# --- the estimate ------------------------------------------------------------------------
+
+
+class _Objective:
+    """Whitened robust objective, gradient and Gauss-Newton Hessian in scaled variables."""
+
+    def __init__(self, model: JointModel, x0: np.ndarray, d: np.ndarray, C: np.ndarray,
+                 x_prior: np.ndarray, sigma_px: float, sigma_q: float, robust: bool,
+                 weights: np.ndarray):
+        self.m, self.x0, self.d = model, x0, d
+        self.C, self.x_prior = C, x_prior
+        self.sigma_px, self.sigma_q, self.robust = sigma_px, sigma_q, robust
+        self.base_w = weights
+        self._key = None
+        self.evaluations = 0
+
+    def x(self, z):
+        return self.x0 + self.d * z
+
+    def _corner_terms(self, r):
+        s = np.sum(r * r, axis=1) / self.sigma_px**2
+        if self.robust:
+            f2 = F_SCALE**2
+            rho = 2 * f2 * (np.sqrt(1 + s / f2) - 1)
+            w = 1 / np.sqrt(1 + s / f2)
+        else:
+            rho, w = s, np.ones_like(s)
+        return rho * self.base_w, w * self.base_w
+
+    def _prior(self, x):
+        rp = self.C @ (x[:self.m.n] - self.x_prior)
+        dq = x[self.m.n:]
+        return rp, dq / self.sigma_q
+
+    def fun(self, z):
+        x = self.x(z)
+        r = self.m.residuals(x)
+        rho, _ = self._corner_terms(r)
+        rp, rq = self._prior(x)
+        self.evaluations += 1
+        val = 0.5 * (rho.sum() + rp @ rp + rq @ rq)
+        return val if np.isfinite(val) else np.inf
+
+    def _all(self, z):
+        key = z.tobytes()
+        if self._key != key:
+            x = self.x(z)
+            r = self.m.residuals(x)
+            _, w = self._corner_terms(r)
+            _, H, g = self.m.normal_equations(x, w)
+            H /= self.sigma_px**2
+            g /= self.sigma_px**2
+            n = self.m.n
+            rp, rq = self._prior(x)
+            H[:n, :n] += self.C.T @ self.C
+            g[:n] += self.C.T @ rp
+            k = np.arange(n, self.m.n_total)
+            H[k, k] += 1 / self.sigma_q**2
+            g[n:] += rq / self.sigma_q
+            self._key, self._g, self._H = key, g * self.d, H * np.outer(self.d, self.d)
+        return self._g, self._H
+
+    def jac(self, z):
+        return self._all(z)[0]
+
+    def hess(self, z):
+        return self._all(z)[1]
+
+
+def _priors_matrix(m: JointModel, robot: RobotModel, priors: JointPriors, camera,
+                   x_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(K, n) C and (n,) x_prior: the prior residual is C (x - x_prior)."""
+    rows, x_prior = [], np.zeros(m.n)
+    names = robot.parameter_names()
+    nominal = params_to_vector(robot.params, robot.has_beta)
+    x_prior[m.s_mdh] = nominal[m.free]
+    sd = prior_sigmas(names, priors.prior_length_mm, np.deg2rad(priors.prior_angle_deg))
+    q_c = np.median(m.data.q, axis=0)
+    q_sd = np.maximum(m.data.q.std(axis=0), np.deg2rad(1.0))
+    grams = workspace_grams(robot, workspace_configurations(robot, q_c, q_sd,
+                                                            np.random.default_rng(0)))
+    root = workspace_prior_root(grams, sd[m.free], m.free)
+    block = np.zeros((len(m.free), m.n))
+    block[:, m.s_mdh] = root
+    rows.append(block)
+
+    def diag(sl, sig, mean=None):
+        k = np.arange(m.n)[sl]
+        B = np.zeros((len(k), m.n))
+        B[np.arange(len(k)), k] = 1.0 / np.asarray(sig, float)
+        rows.append(B)
+        if mean is not None:
+            x_prior[sl] = mean
+
+    K, D = camera.camera_matrix, camera.dist_coeffs
+    intr_sd = [priors.focal_rel * K[0, 0], priors.focal_rel * K[1, 1], priors.principal_px,
+               priors.principal_px, priors.k1, priors.k2, priors.p, priors.p, priors.k3][:m.n_intr]
+    diag(m.s_intr, intr_sd, x_start[m.s_intr])
+    diag(m.s_geom, [*priors.board_scale_sigma, priors.shape_mm, priors.shape_mm, priors.shape_mm],
+         [*priors.board_scale, 0.0, 0.0, 0.0])
+    if m.compliance:
+        diag(m.s_comp, [np.deg2rad(priors.compliance_deg_per_m)] * len(COMPLIANCE_JOINTS), 0.0)
+    return np.concatenate(rows, axis=0), x_prior
+
+
+def _minimise(obj: _Objective, max_iter: int, gtol: float) -> tuple[np.ndarray, dict]:
+    z0 = np.zeros(len(obj.d))
+    # The first trust radius is the Gauss-Newton step's length: the start can be thousands of
+    # (unit-curvature) units away, and growing a small radius costs an iteration per doubling.
+    g, H = obj._all(z0)
+    try:
+        step = float(np.linalg.norm(np.linalg.solve(H, g)))
+    except np.linalg.LinAlgError:
+        step = 1.0
+    radius = float(np.clip(step, 1.0, 1e8)) if np.isfinite(step) else 1.0
+    res = scipy.optimize.minimize(obj.fun, z0, jac=obj.jac, hess=obj.hess, method="trust-exact",
+                                  options={"gtol": gtol, "maxiter": max_iter,
+                                           "initial_trust_radius": radius,
+                                           "max_trust_radius": max(1e8, 10 * radius)})
+    return obj.x(res.x), {"iterations": int(res.nit), "message": str(res.message),
+                          "success": bool(res.success), "evaluations": obj.evaluations,
+                          "cost": float(res.fun)}
+
+
+def _scales(m: JointModel, x: np.ndarray, C: np.ndarray, sigma_px: float, sigma_q: float):
+    _, H, _ = m.normal_equations(x)
+    diag = np.diag(H).copy() / sigma_px**2
+    diag[:m.n] += np.sum(C * C, axis=0)
+    diag[m.n:] += 1 / sigma_q**2
+    return 1.0 / np.sqrt(np.maximum(diag, 1e-300))
+
+
+def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
+                init: JointInit | None = None, mount_guess: np.ndarray | None = None,
+                priors: JointPriors | None = None, compliance: bool = False,
+                view_noise: bool = True, corner_noise_px: float = DEFAULT_CORNER_NOISE_PX,
+                max_iter: int = 200) -> JointResult:
+    """The joint estimate from decoded corners (see the module docstring).
+
+    Args:
+        robot: NOMINAL model (prior mean, held parameters, limits for the workspace prior).
+        camera: CameraModel to start from (the prior's centre for the intrinsics).
+        layout: BoardLayout (nominal square size, board size for the shape terms).
+        data: the fitted views' corners and joint readings.
+        init: a start (staged results); default from :func:`initialise`.
+        mount_guess: (4, 4) rough T_flange_cam for :func:`initialise`.
+        priors: :class:`JointPriors` (board measurement, tolerances).
+        compliance: estimate joint 2/3 gravity compliance.
+        view_noise: per-view joint offsets (random effects), default on.
+        corner_noise_px: corner noise the residuals are judged against (``problems``).
+
+    Raises:
+        InputDataError: too few views or corners, a camera model the joint model cannot
+            refine. IdentificationError: the solver produced non-finite values or failed.
+    """
+    t0 = time.perf_counter()
+    priors = priors or JointPriors()
+    if camera.dist_coeffs.size not in (4, 5):
+        raise InputDataError(f"camera model: the joint estimate refines 4 or 5 distortion "
+                             f"coefficients (k1, k2, p1, p2[, k3]), got {camera.dist_coeffs.size}")
+    counts = np.bincount(data.view, minlength=data.n_views)
+    if data.n_views < 3 or np.sum(counts >= 6) < 3:
+        raise InputDataError(f"joint estimate: need at least 3 views with 6 or more corners, "
+                             f"got {int(np.sum(counts >= 6))}")
+    free, held = gauge_free(robot)
+    if init is None:
+        init = initialise(robot, camera, layout, data, mount_guess)
+    m = _model(robot, free, camera, layout, data, init.T_flange_cam, init.T_base_board,
+               compliance, view_noise)
+    x = _start_vector(m, robot, camera, init.T_flange_cam, init.T_base_board, init.mdh_vector)
+    x_start = x.copy()
+    C, x_prior = _priors_matrix(m, robot, priors, camera, x_start)
+    sigma_q = np.deg2rad(max(priors.joint_noise_deg, 1e-6))
+    r0 = m.residuals(x)
+    d0 = np.hypot(r0[:, 0], r0[:, 1])
+    if not np.all(np.isfinite(d0)):
+        raise IdentificationError("joint estimate: the start point puts corners behind the camera")
+    sigma_px = max(float(np.median(d0)) / RAYLEIGH_MEDIAN, 1e-3)
+    weights = np.ones(len(d0))
+    info_passes = []
+    # Robust passes (only to find the outliers, so to a loose tolerance): the corner noise
+    # sigma shrinks from the start's misfit to the data's.
+    for _ in range(3):
+        obj = _Objective(m, x, _scales(m, x, C, sigma_px, sigma_q), C, x_prior, sigma_px,
+                         sigma_q, True, weights)
+        x, info = _minimise(obj, max_iter, ROBUST_GTOL)
+        info_passes.append({"robust": True, "sigma_px": sigma_px, **info})
+        if not np.all(np.isfinite(x)):
+            raise IdentificationError("joint estimate: the solver produced non-finite values")
+        d = np.hypot(*m.residuals(x).T)
+        new = max(float(np.median(d)) / RAYLEIGH_MEDIAN, 1e-4)
+        settled = abs(np.log(new / sigma_px)) < np.log(2.0)
+        sigma_px = new
+        if settled:
+            break
+    inliers = d <= REJECT_SIGMAS * sigma_px
+    # Final passes on the inliers, plain squares; both noise levels to consistency.
+    for _ in range(6):
+        obj = _Objective(m, x, _scales(m, x, C, sigma_px, sigma_q), C, x_prior, sigma_px,
+                         sigma_q, False, inliers.astype(float))
+        x, info = _minimise(obj, max_iter, FINAL_GTOL)
+        info_passes.append({"robust": False, "sigma_px": sigma_px,
+                            "sigma_joint_deg": float(np.rad2deg(sigma_q)), **info})
+        if not np.all(np.isfinite(x)):
+            raise IdentificationError("joint estimate: the solver produced non-finite values")
+        cov, edf_px, edf_q = _posterior(m, x, C, sigma_px, sigma_q, inliers)
+        r = m.residuals(x)[inliers]
+        new_px = max(float(np.sqrt(np.sum(r * r) / max(r.size - edf_px, 1.0))), 1e-5)
+        if view_noise:
+            dq = x[m.n:]
+            var_dq = np.diag(cov)[m.n:]
+            new_q = max(float(np.sqrt((dq @ dq + var_dq.sum()) / len(dq))), np.deg2rad(1e-6))
+        else:
+            new_q = sigma_q
+        settled = (abs(np.log(new_px / sigma_px)) < 0.02 and abs(np.log(new_q / sigma_q)) < 0.05)
+        sigma_px, sigma_q = new_px, new_q
+        if settled:
+            break
+    cov, _, _ = _posterior(m, x, C, sigma_px, sigma_q, inliers)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    r_all = m.residuals(x)
+    rms = float(np.sqrt(np.mean(np.sum(r_all[inliers] ** 2, axis=1))))
+    b = data.bounds()
+    per_view = np.full(data.n_views, np.nan)
+    per_n = np.zeros(data.n_views, int)
+    for v in range(data.n_views):
+        sel = inliers[b[v]:b[v + 1]]
+        rv = r_all[b[v]:b[v + 1]][sel]
+        per_n[v] = len(rv)
+        if len(rv):
+            per_view[v] = float(np.sqrt(np.mean(np.sum(rv**2, axis=1))))
+    identified = robot.with_params(m.params(x))
+    cam = _camera_from(camera, m, x)
+    predicted = predicted_error(m, x, cov)
+    budget = _scale_budget(m, x, C, sigma_px, sigma_q, inliers, predicted)
+    ident = _identifiability(m, x, sigma_px, sigma_q, inliers, cov)
+    res = JointResult(
+        robot=identified, camera=cam, T_flange_cam=m.T_flange_cam(x), T_base_board=m.T_base_board(x),
+        names=list(m.names), x=x[:m.n].copy(), x_start=x_start[:m.n], std_error=se[:m.n],
+        covariance=cov[:m.n, :m.n], held=held, sigma_px=sigma_px,
+        sigma_joint_deg=float(np.rad2deg(sigma_q)) if view_noise else 0.0, rms_px=rms,
+        residuals_px=r_all, inliers=inliers, per_view_rms_px=per_view, per_view_corners=per_n,
+        view_offsets_deg=np.rad2deg(x[m.n:].reshape(-1, 6)) if view_noise else np.zeros((0, 6)),
+        predicted=predicted, scale_budget=budget, identifiability=ident,
+        solver={"method": "scipy.optimize.minimize trust-exact (Gauss-Newton Hessian)",
+                "passes": info_passes, "time_s": float(time.perf_counter() - t0),
+                "loss": f"soft_l1, knee {F_SCALE:g} sigma, then squares on inliers",
+                "reject_sigmas": REJECT_SIGMAS},
+        init_source=init.source, model=m, priors=priors)
+    res.problems = contradictions(res, corner_noise_px)
+    return res
+
+
+def _posterior(m, x, C, sigma_px, sigma_q, inliers):
+    """Posterior covariance (n_total, n_total) and effective parameter counts (pixel, dq)."""
+    _, H, _ = m.normal_equations(x, inliers.astype(float))
+    Hd = H / sigma_px**2
+    P = np.zeros_like(Hd)
+    P[:m.n, :m.n] = C.T @ C
+    k = np.arange(m.n, m.n_total)
+    P[k, k] = 1 / sigma_q**2
+    Hp = Hd + P
+    d = 1 / np.sqrt(np.maximum(np.diag(Hp), 1e-300))
+    cov_s = np.linalg.pinv(Hp * np.outer(d, d), rcond=1e-15, hermitian=True)
+    cov = cov_s * np.outer(d, d)
+    hat = cov @ Hd
+    edf_px = float(np.trace(hat))
+    edf_q = float(np.trace(cov[m.n:, m.n:])) / sigma_q**2 if m.n_total > m.n else 0.0
+    return cov, edf_px, edf_q
+
+
+def _camera_from(camera, m: JointModel, x: np.ndarray):
+    from ..vision.camera_model import CameraModel
+
+    k = x[m.s_intr]
+    K = np.array(camera.camera_matrix, float)
+    K[0, 0], K[1, 1], K[0, 2], K[1, 2] = k[:4]
+    D = np.array(camera.dist_coeffs, float)
+    D[:m.n_dist] = k[4:4 + m.n_dist]
+    return CameraModel(camera.image_size, K, D, camera.name)
+
+
+def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int = 2000) -> dict:
+    """Predicted TRUE flange position error over the data's configurations (mm).
+
+    The arm's parameter covariance (MDH and compliance block of ``cov``) propagated to the
+    flange position at every fitted view's joints, after the best rigid alignment (the base
+    frame is a gauge): the mean error norm, its spread over draws (p95 of the per-draw mean)
+    and the per-configuration RMS.
+    """
+    q = m.joints(x)
+    params = m.params(x)
+    _, p = fk(params, q)
+    J = position_jacobian_params(params, q, m.robot.has_beta)[:, :, m.free]   # (V, 3, F)
+    cols = [J]
+    idx = list(range(m.s_mdh.start, m.s_mdh.stop))
+    if m.compliance:
+        from ..jacobians import joint_jacobian
+
+        Jq = joint_jacobian(params, q)[:, 0:3, :]
+        cc = np.stack([Jq[:, :, j] * m.tau[:, k:k + 1] for k, j in enumerate(COMPLIANCE_JOINTS)],
+                      axis=2)
+        cols.append(cc)
+        idx += list(range(m.s_comp.start, m.s_comp.stop))
+    Jall = np.concatenate(cols, axis=2).reshape(-1, len(idx))
+    Jall = project_out(Jall, _rigid_columns(p))
+    S = cov[np.ix_(idx, idx)]
+    S = 0.5 * (S + S.T)
+    ev, V = np.linalg.eigh(S)
+    root = V * np.sqrt(np.maximum(ev, 0.0))
+    draws = np.random.default_rng(0).normal(size=(samples, len(idx))) @ root.T
+    err = (draws @ Jall.T).reshape(samples, -1, 3)
+    norms = np.linalg.norm(err, axis=2)                                        # (samples, V)
+    per_draw = norms.mean(axis=1)
+    per_cfg_rms = np.sqrt(np.einsum("ij,jk,ik->i", Jall, S, Jall).reshape(-1, 3).sum(axis=1))
+    return {"mean_mm": float(per_draw.mean()), "p95_mm": float(np.percentile(per_draw, 95)),
+            "rms_mm": float(np.sqrt(np.mean(per_cfg_rms**2))),
+            "max_configuration_rms_mm": float(per_cfg_rms.max()),
+            "configurations": int(len(q)),
+            "what": "arm parameter uncertainty propagated to the flange position at the fitted "
+                    "views' joints, after the best rigid alignment; sampling error only (a "
+                    "model error the residuals do not show is not in it)"}
+
+
+def _scale_budget(m, x, C, sigma_px, sigma_q, inliers, predicted) -> dict:
+    """How much of the predicted error the print's scale uncertainty is: the prediction
+    again with scale_x, scale_y known exactly."""
+    k = np.arange(m.n)[m.s_geom][:2]
+    C2 = np.concatenate([C, np.zeros((2, m.n))])
+    C2[-2, k[0]] = C2[-1, k[1]] = 1e9
+    cov2, _, _ = _posterior(m, x, C2, sigma_px, sigma_q, inliers)
+    known = predicted_error(m, x, cov2)
+    total = predicted["rms_mm"] ** 2
+    share = 0.0 if total <= 0 else max(0.0, 1.0 - known["rms_mm"] ** 2 / total)
+    return {"predicted_mean_mm_if_scale_known": known["mean_mm"],
+            "predicted_rms_mm_if_scale_known": known["rms_mm"],
+            "share_of_mean_square_error": float(share)}
+
+
+def _identifiability(m, x, sigma_px, sigma_q, inliers, cov) -> dict:
+    """What the pixels alone determine of the MDH parameters: the data information with
+    everything else (mount, board pose, camera, print, compliance, view offsets) marginalised
+    (a Schur complement), in mm-equivalent units (angles times the arm's reach)."""
+    _, H, _ = m.normal_equations(x, inliers.astype(float))
+    H = H / sigma_px**2
+    k = np.arange(m.n, m.n_total)
+    H[k, k] += 1 / sigma_q**2
+    a = np.arange(m.s_mdh.start, m.s_mdh.stop)
+    o = np.setdiff1d(np.arange(m.n_total), a)
+    Hoo = H[np.ix_(o, o)]
+    d = 1 / np.sqrt(np.maximum(np.diag(Hoo), 1e-300))
+    Hoo_inv = np.linalg.pinv(Hoo * np.outer(d, d), rcond=1e-12, hermitian=True) * np.outer(d, d)
+    S = H[np.ix_(a, a)] - H[np.ix_(a, o)] @ Hoo_inv @ H[np.ix_(o, a)]
+    _, p = fk(m.params(x), m.joints(x))
+    L = float(np.sqrt(np.mean(np.sum(p**2, axis=1))))
+    names = [m.names[i] for i in a]
+    scale = np.array([L if nm.rstrip("0123456789") in ANGLE_KINDS else 1.0 for nm in names])
+    Ss = S / np.outer(scale, scale)
+    ev = np.sort(np.linalg.eigvalsh(0.5 * (Ss + Ss.T)))[::-1]
+    sv = np.sqrt(np.maximum(ev, 0.0)) * sigma_px        # back to "px per mm-equivalent" x sigma
+    rank = int(np.sum(ev > 1e-10 * ev[0])) if ev.size and ev[0] > 0 else 0
+    w, V = np.linalg.eigh(0.5 * (Ss + Ss.T))
+    weakest = V[:, 0]
+    order = np.argsort(-np.abs(weakest))[:4]
+    text = " ".join(f"{weakest[i] / np.max(np.abs(weakest)):+.2f}*{names[i]}" for i in order)
+    post = np.sqrt(np.maximum(np.diag(cov)[a], 0.0))
+    data_only = np.sqrt(np.maximum(np.diag(np.linalg.pinv(S, rcond=1e-14, hermitian=True)), 0))
+    return {"parameters": len(a), "rank": rank,
+            "condition_number": float(np.sqrt(ev[0] / ev[rank - 1])) if rank else float("inf"),
+            "length_scale_mm": L,
+            "singular_values_scaled": [float(v) for v in sv],
+            "weakest_direction": text,
+            "std_error_data_only": {n: float(v) for n, v in zip(names, data_only)},
+            "std_error_posterior": {n: float(v) for n, v in zip(names, post)},
+            "what": "MDH information in the pixels with every other unknown marginalised; "
+                    "the global scale is a null direction of the pixels (priors fix it)"}
+
+
+def contradictions(res: JointResult, corner_noise_px: float) -> list[str]:
+    """Ways the residuals contradict the corner noise (empty when consistent): the overall
+    RMS, or views whose RMS is more than ``CONTRADICTION_FACTOR`` noise sigmas."""
+    limit = CONTRADICTION_FACTOR * corner_noise_px
+    out = []
+    if res.rms_px > limit:
+        out.append(f"reprojection RMS {res.rms_px:.3f} px is more than {CONTRADICTION_FACTOR:g}x "
+                   f"the corner noise {corner_noise_px:g} px")
+    bad = [v for v, rms in enumerate(res.per_view_rms_px) if np.isfinite(rms) and rms > limit]
+    if bad:
+        worst = sorted(bad, key=lambda v: -res.per_view_rms_px[v])
+        out.append(f"{len(bad)} view(s) reproject above {limit:.3g} px: "
+                   + ", ".join(f"view {v} ({res.per_view_rms_px[v]:.3f} px)" for v in worst[:10])
+                   + (" ..." if len(bad) > 10 else ""))
+    return out

@@ -1,0 +1,160 @@
+"""Synthetic corner data with known truth, for tests and benchmarks (no rendering).
+
+Board points of a (scaled, bowed, twisted) print are projected through a known arm, mount,
+board pose and camera with OpenCV's ``projectPoints`` (an implementation independent of
+:mod:`.model`), then noise and outliers are added::
+
+    truth = SyntheticTruth.default(robot, rng)                 # true arm, mount, board, print
+    q, data = synthetic_views(truth, layout, n_views=60, rng=rng, noise_px=0.03)
+
+Joint readings are what a controller reports: the link angles are the readings plus the
+gravity compliance of :func:`armcal.calibration.joint.model.torque_proxy` and per-view
+repeatability noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..ik import solve_ik
+from ..kinematics import fk_matrix
+from ..pose_design import centre_pose, sphere_camera_poses
+from ..robot_model import RobotModel
+from ..synthetic import random_error_set
+from .model import COMPLIANCE_JOINTS, CornerData, torque_proxy
+
+
+def pose(translation_mm, rotvec_deg) -> np.ndarray:
+    """(4, 4) from a translation (mm) and a rotation vector (deg)."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(np.deg2rad(np.asarray(rotvec_deg, float))).as_matrix()
+    T[:3, 3] = translation_mm
+    return T
+
+
+def level_board(centre_base_mm, yaw_deg: float, tilt_deg: float, size_mm) -> np.ndarray:
+    """(4, 4) T_base_board of a board lying face up (z down), squares' centre at
+    ``centre_base_mm``."""
+    R = (Rotation.from_euler("z", yaw_deg, degrees=True)
+         * Rotation.from_euler("x", tilt_deg, degrees=True)).as_matrix() @ np.diag([1.0, -1, -1])
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(centre_base_mm, float) - R @ np.array([size_mm[0] / 2, size_mm[1] / 2, 0])
+    return T
+
+
+@dataclass
+class SyntheticTruth:
+    """The true cell. Geometry: scale_x, scale_y (relative), bow_x, bow_y, twist (mm)."""
+
+    robot: RobotModel
+    nominal: RobotModel
+    T_base_board: np.ndarray
+    T_flange_cam: np.ndarray
+    camera_matrix: np.ndarray
+    dist_coeffs: np.ndarray
+    image_size: tuple[int, int]
+    geometry: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    compliance_rad_per_m: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    @classmethod
+    def default(cls, nominal: RobotModel, rng: np.random.Generator, camera, layout,
+                length_sigma_mm: float = 0.8, angle_sigma_deg: float = 0.1,
+                geometry=(0.0015, -0.0004, 0.35, -0.2, 0.12),
+                compliance_deg_per_m=(0.0, 0.0)) -> "SyntheticTruth":
+        """The simulated cell's layout (board 500 mm in front at z 496, 1.5 deg yaw, camera
+        40 mm off the flange axis looking down) with a random error set."""
+        true = nominal.with_params(random_error_set(nominal, rng, length_sigma_mm,
+                                                    angle_sigma_deg), name="truth")
+        return cls(true, nominal, level_board([500.0, 0.0, 496.0], 1.5, 0.02, layout.size_mm),
+                   pose([40.0, 0.0, -50.0], [180.0, 0.0, 0.0]),
+                   np.array(camera.camera_matrix, float), np.array(camera.dist_coeffs, float),
+                   camera.image_size, np.asarray(geometry, float),
+                   np.deg2rad(np.asarray(compliance_deg_per_m, float)))
+
+    def board_points(self, X: np.ndarray, Y: np.ndarray, size_mm) -> np.ndarray:
+        """(N, 3) true print positions of nominal board points (X, Y) mm."""
+        g = self.geometry
+        u = (X - size_mm[0] / 2) / (size_mm[0] / 2)
+        w = (Y - size_mm[1] / 2) / (size_mm[1] / 2)
+        z = g[2] * (1 - u**2) + g[3] * (1 - w**2) + g[4] * u * w
+        return np.stack([X * (1 + g[0]), Y * (1 + g[1]), z], axis=1)
+
+    def link_angles(self, q_read: np.ndarray) -> np.ndarray:
+        """(V, 6) true link angles for readings (compliance only)."""
+        q = np.array(q_read, float)
+        tau = torque_proxy(self.nominal, q)
+        for k, j in enumerate(COMPLIANCE_JOINTS):
+            q[:, j] += self.compliance_rad_per_m[k] * tau[:, k]
+        return q
+
+
+def design_joints(truth: SyntheticTruth, layout, n_views: int, rng: np.random.Generator,
+                  distance_mm: float = 300.0, radius_mm: float = 75.0,
+                  max_tilt_deg: float = 25.0, max_roll_deg: float = 40.0) -> np.ndarray:
+    """(V, 6) joint readings (rad) of views on a sphere around a centre pose over the board,
+    tilted and rolled (pose_design's varied sphere), solved on the TRUE arm."""
+    w, h = layout.size_mm
+    aim = np.array([w / 2, h / 2, 0.0])
+    Tc = centre_pose(aim, distance_mm)
+    T_board_cam = sphere_camera_poses(Tc, n_views, radius_mm, "varied", aim_board_mm=aim,
+                                      max_tilt_deg=max_tilt_deg, max_roll_deg=max_roll_deg,
+                                      seed=int(rng.integers(1 << 30)))
+    targets = truth.T_base_board @ T_board_cam @ np.linalg.inv(truth.T_flange_cam)
+    seed_q = solve_ik(truth.robot, truth.T_base_board @ Tc @ np.linalg.inv(truth.T_flange_cam),
+                      np.deg2rad([0, 0, 0, 0, -30, 0]))
+    return solve_ik(truth.robot, targets, np.broadcast_to(seed_q, (n_views, 6)).copy())
+
+
+def synthetic_views(truth: SyntheticTruth, layout, q_read: np.ndarray, rng: np.random.Generator,
+                    noise_px: float = 0.03, joint_noise_deg: float = 0.0,
+                    outlier_fraction: float = 0.0, outlier_px: float = 8.0,
+                    border_px: float = 5.0, max_corners: int | None = None) -> CornerData:
+    """Corners of every view seen through the true cell.
+
+    Args:
+        q_read: (V, 6) joint readings (rad); the link angles add compliance and
+            N(0, joint_noise_deg) per joint and view.
+        noise_px: Gaussian corner noise per coordinate. outlier_fraction: share of corners
+            moved by a uniform offset of up to ``outlier_px`` in each coordinate.
+        max_corners: keep at most this many corners per view (those nearest the image centre).
+    """
+    import cv2
+
+    q_link = truth.link_angles(q_read)
+    q_link = q_link + np.deg2rad(joint_noise_deg) * rng.normal(size=q_link.shape)
+    T_base_cam = fk_matrix(truth.robot.params, q_link) @ truth.T_flange_cam
+    ids = np.arange(layout.n_inner_corners)
+    i, j = layout.inner_corner_ij(ids)
+    X, Y = (j * layout.square_mm).astype(float), (i * layout.square_mm).astype(float)
+    P_board = truth.board_points(X, Y, layout.size_mm)
+    P_base = P_board @ truth.T_base_board[:3, :3].T + truth.T_base_board[:3, 3]
+    width, height = truth.image_size
+    centre = np.array([(width - 1) / 2, (height - 1) / 2])
+    views, ijs, pix = [], [], []
+    for v, T in enumerate(T_base_cam):
+        Pc = (P_base - T[:3, 3]) @ T[:3, :3]
+        xn = Pc[:, :2] / Pc[:, 2:3]
+        ok = (Pc[:, 2] > 50.0) & (np.hypot(xn[:, 0], xn[:, 1]) < 2.2)
+        uv, _ = cv2.projectPoints(Pc[ok].reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                  truth.camera_matrix, truth.dist_coeffs)
+        uv = uv.reshape(-1, 2)
+        inside = ((uv[:, 0] >= border_px) & (uv[:, 0] <= width - 1 - border_px)
+                  & (uv[:, 1] >= border_px) & (uv[:, 1] <= height - 1 - border_px))
+        sel = np.flatnonzero(ok)[inside]
+        uv = uv[inside]
+        if max_corners is not None and len(sel) > max_corners:
+            order = np.argsort(np.hypot(*(uv - centre).T), kind="stable")[:max_corners]
+            order.sort()
+            sel, uv = sel[order], uv[order]
+        uv = uv + noise_px * rng.normal(size=uv.shape)
+        if outlier_fraction > 0:
+            bad = rng.random(len(uv)) < outlier_fraction
+            uv[bad] += rng.uniform(-outlier_px, outlier_px, (int(bad.sum()), 2))
+        views.append(np.full(len(sel), v))
+        ijs.append(np.stack([i[sel], j[sel]], axis=1))
+        pix.append(uv)
+    return CornerData(q_read, np.concatenate(views), np.concatenate(ijs), np.concatenate(pix))
