@@ -76,6 +76,10 @@ adds biases near edges). A fit whose residuals are much larger does not describe
 CONTRADICTION_FACTOR = 3.0
 """Residual RMS (overall or of one view) above this many corner-noise sigmas: the model (or
 that view) contradicts the corner noise."""
+OFFSET_SIGMAS = 6.0
+OFFSET_FLOOR_DEG = 0.005
+"""A view's joint offsets (RMS over its 6 joints) beyond this many robust sigmas of all
+views', and beyond this size on some joint, contradict the arm's repeatability."""
 OFFICE_PRINT_SCALE_SIGMA = 0.003
 """Prior sigma of the print's scale in x and y without a measurement (office print, 0.1-0.5 %)."""
 GAUGE_PREFERENCE = ("theta6", "d6", "a6", "alpha6", "beta6", "d1", "theta1", "d3")
@@ -756,4 +760,18 @@ def contradictions(res: JointResult, corner_noise_px: float) -> list[str]:
         out.append(f"{len(bad)} view(s) reproject above {limit:.3g} px: "
                    + ", ".join(f"view {v} ({res.per_view_rms_px[v]:.3f} px)" for v in worst[:10])
                    + (" ..." if len(bad) > 10 else ""))
+    dq = np.asarray(res.view_offsets_deg)
+    if dq.size:
+        # A view whose joints sit far off the others' scatter (the arm was disturbed, a reading
+        # is stale): its offset absorbs the disagreement, so its residuals alone do not show it.
+        robust = max(float(np.median(np.abs(dq))) / 0.6745, 1e-9)
+        size = np.sqrt(np.mean(dq**2, axis=1))
+        off = [v for v in np.flatnonzero((size > OFFSET_SIGMAS * robust)
+                                         & (np.abs(dq).max(axis=1) > OFFSET_FLOOR_DEG))]
+        if off:
+            worst = sorted(off, key=lambda v: -size[v])
+            out.append(f"{len(off)} view(s) need joint offsets far beyond the others' "
+                       f"({robust:.2g} deg): "
+                       + ", ".join(f"view {v} ({np.abs(dq[v]).max():.3g} deg)" for v in worst[:10])
+                       + (" ..." if len(off) > 10 else ""))
     return out

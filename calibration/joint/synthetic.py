@@ -66,9 +66,16 @@ class SyntheticTruth:
                 geometry=(0.0015, -0.0004, 0.35, -0.2, 0.12),
                 compliance_deg_per_m=(0.0, 0.0)) -> "SyntheticTruth":
         """The simulated cell's layout (board 500 mm in front at z 496, 1.5 deg yaw, camera
-        40 mm off the flange axis looking down) with a random error set."""
-        true = nominal.with_params(random_error_set(nominal, rng, length_sigma_mm,
-                                                    angle_sigma_deg), name="truth")
+        40 mm off the flange axis looking down) with a random error set.
+
+        The last link's offsets (theta6, d6, a6, alpha6) are left at nominal: they are the
+        same as moving the camera on the flange, so they define where "the flange" is (no
+        camera data can tell them from the mount), and a flange-position error against a
+        truth with other values would only measure that convention.
+        """
+        err = random_error_set(nominal, rng, length_sigma_mm, angle_sigma_deg)
+        err[5, :4] = nominal.params[5, :4]
+        true = nominal.with_params(err, name="truth")
         return cls(true, nominal, level_board([500.0, 0.0, 496.0], 1.5, 0.02, layout.size_mm),
                    pose([40.0, 0.0, -50.0], [180.0, 0.0, 0.0]),
                    np.array(camera.camera_matrix, float), np.array(camera.dist_coeffs, float),
