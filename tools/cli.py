@@ -12,6 +12,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "fk": ("armcal.tools.fk", "forward kinematics of joint configurations (CSV in, CSV out)"),
     "identify": ("armcal.tools.identify", "identify kinematic parameters from measured end points"),
+    "solve": ("armcal.tools.solve", "joint estimate of arm, mount, board and camera from images and joints"),
     "synth": ("armcal.tools.synth", "write synthetic measurements and their truth"),
     "board": ("armcal.tools.board", "generate the coded checkerboard (PNG, SVG, PDF, layout)"),
     "measure": ("armcal.tools.measure", "camera pose in the board frame, one row per image"),

@@ -180,7 +180,7 @@ class JointResult:
             return {"translation_mm": [float(v) for v in T[:3, 3]],
                     "rotation_deg": [float(v) for v in np.rad2deg(so3_log(T[:3, :3]))],
                     "matrix": [[float(v) for v in row] for row in T],
-                    "std_error_translation_mm": [self.sigma(f"{prefix}_{a}_mm") for a in "xyz"],
+                    "std_error_translation_mm": [self.sigma(f"{prefix}_t{a}_mm") for a in "xyz"],
                     "std_error_rotation_deg": [float(np.rad2deg(self.sigma(f"{prefix}_r{a}_rad")))
                                                for a in "xyz"]}
         params = []

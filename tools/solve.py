@@ -1,0 +1,252 @@
+"""``armcal solve``: the joint estimate from any recorded views (docs/solve.md).
+
+    armcal solve --robot R.yaml --camera C.yaml --board LAYOUT.yaml --observations OBS.csv
+                 --out DIR [--mount-guess tx,ty,tz,rx,ry,rz] [--board-measured-mm W,H]
+                 [--board-measured-sigma-mm S] [--corner-noise-px S] [--compliance]
+
+OBS.csv: ``image`` (relative to the CSV's folder, or absolute), ``q1..q6`` (joint readings,
+degrees); other columns are ignored. DIR gets corrected.yaml, camera.yaml, solution.yaml,
+report.md and the report's plots. Exit 2 for bad input (file, row and column named), 3 when
+the fit fails or its residuals contradict the corner noise (the views at fault named);
+nothing is written then.
+"""
+
+from __future__ import annotations
+
+from armcal.tools.common import command, run_command
+
+JOINT_COLUMNS = [f"q{i}" for i in range(1, 7)]
+DEFAULT_MEASURED_SIGMA_MM = 0.5
+"""Sigma of a steel-rule measurement of the print over ~1 m when none is given."""
+
+
+def _parser():
+    p = command("solve", "joint estimate of arm, camera mount, board and camera from pixels")
+    p.add_argument("--robot", required=True, help="nominal robot YAML (path or shipped name)")
+    p.add_argument("--camera", required=True, help="camera model YAML to start from")
+    p.add_argument("--board", required=True, help="layout.yaml or board spec YAML")
+    p.add_argument("--observations", required=True, help="CSV: image, q1..q6 (deg)")
+    p.add_argument("--out", required=True, help="output folder (created; its parent must exist)")
+    p.add_argument("--mount-guess", metavar="TX,TY,TZ,RX,RY,RZ",
+                   help="rough T_flange_cam: translation mm, rotation vector deg")
+    p.add_argument("--board-measured-mm", metavar="W,H",
+                   help="width and height of the squares area (outer corners) measured on the "
+                        "print, mm (default: an unmeasured office print, 0.3 %% sigma)")
+    p.add_argument("--board-measured-sigma-mm", type=float, metavar="S",
+                   help=f"sigma of that measurement, mm (default {DEFAULT_MEASURED_SIGMA_MM})")
+    p.add_argument("--corner-noise-px", type=float, default=None, metavar="S",
+                   help="corner noise the residuals are judged against, px (default 0.1)")
+    p.add_argument("--compliance", action="store_true",
+                   help="also estimate the gravity compliance of joints 2 and 3")
+    return p
+
+
+def _numbers(text: str, n: int, option: str) -> list[float]:
+    import math
+
+    from armcal.cell_config.errors import InputDataError
+
+    parts = text.split(",")
+    try:
+        vals = [float(v) for v in parts]
+    except ValueError:
+        vals = []
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise InputDataError(f"{option}: expected {n} comma-separated numbers, got {text!r}")
+    return vals
+
+
+def read_observations(path: str, robot):
+    """(image paths, q (N, 6) rad) from OBS.csv; InputDataError names file, row, column."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from armcal.cell_config.errors import InputDataError
+    from armcal.tools.csvio import read_table
+
+    table = read_table(path, ["image"] + JOINT_COLUMNS)
+    if not table.rows:
+        raise InputDataError(f"{path}: no data rows")
+    q = np.deg2rad(table.numbers(JOINT_COLUMNS))
+    base = Path(path).expanduser().resolve().parent
+    images = []
+    for r, name in enumerate(table.column("image")):
+        name = name.strip()
+        if not name:
+            raise InputDataError(f"{path}: row {r + 1} (line {r + 2}), column image: empty")
+        images.append(str(base / name))
+    lo, hi = robot.limits[:, 0], robot.limits[:, 1]
+    for r in range(len(q)):
+        bad = np.flatnonzero((q[r] < lo) | (q[r] > hi))
+        if bad.size:
+            j = int(bad[0])
+            raise InputDataError(
+                f"{path}: row {r + 1} (line {r + 2}), column q{j + 1}: {np.rad2deg(q[r, j]):g} deg "
+                f"is outside the limits [{np.rad2deg(lo[j]):g}, {np.rad2deg(hi[j]):g}] of {robot.name}")
+    return images, q, table
+
+
+def detect_views(images, q, layout, camera, csv_path):
+    """CornerData of every image whose board decodes, and the (row, reason) of the others."""
+    import numpy as np
+
+    from armcal.calibration.joint.model import CornerData
+    from armcal.calibration.vision.detect import detect_board
+    from armcal.cell_config.errors import InputDataError
+    from armcal.tools.measure import read_gray
+
+    rows, views, ij, px, skipped = [], [], [], [], []
+    w, h = camera.image_size
+    for r, path in enumerate(images):
+        img, why = read_gray(path)
+        if img is None:
+            raise InputDataError(f"{csv_path}: row {r + 1} (line {r + 2}), column image: "
+                                 f"{path}: {why}")
+        if img.shape != (h, w):
+            raise InputDataError(f"{csv_path}: row {r + 1} (line {r + 2}), column image: {path} "
+                                 f"is {img.shape[1]}x{img.shape[0]}, the camera model is {w}x{h}")
+        det = detect_board(img, layout, centre=tuple(camera.camera_matrix[:2, 2]))
+        if not det.ok:
+            skipped.append((r, det.reason))
+            continue
+        k = len(rows)
+        rows.append(r)
+        views.append(np.full(len(det.ids), k))
+        ij.append(np.asarray(det.ids, int).reshape(-1, 2))
+        px.append(np.asarray(det.pixels, float).reshape(-1, 2))
+    if len(rows) < 3:
+        raise InputDataError(f"{csv_path}: only {len(rows)} of {len(images)} images show a "
+                             f"decodable board (need 3)"
+                             + (f"; row {skipped[0][0] + 1}: {skipped[0][1]}" if skipped else ""))
+    data = CornerData(q[rows], np.concatenate(views), np.concatenate(ij), np.concatenate(px))
+    return data, rows, skipped
+
+
+def _run(args) -> int:
+    import sys
+    from pathlib import Path
+
+    import numpy as np
+
+    from armcal.cell_config import load_robot, save_robot, save_yaml
+    from armcal.cell_config.errors import IdentificationError, InputDataError
+    from armcal.tools.common import armcal_version, sha256_file
+    from armcal.tools.measure import load_board, load_camera
+
+    robot = load_robot(args.robot)
+    camera = load_camera(args.camera)
+    layout = load_board(args.board)
+    out = Path(args.out).expanduser()
+    if not out.resolve().parent.is_dir():
+        raise InputDataError(f"{args.out}: folder {out.resolve().parent} does not exist")
+    if out.exists() and not out.is_dir():
+        raise InputDataError(f"{args.out}: exists and is not a folder")
+    mount = None
+    if args.mount_guess:
+        from armcal.calibration.joint.synthetic import pose
+
+        v = _numbers(args.mount_guess, 6, "--mount-guess")
+        mount = pose(v[:3], v[3:])
+    measured = None
+    if args.board_measured_mm:
+        measured = _numbers(args.board_measured_mm, 2, "--board-measured-mm")
+        if min(measured) <= 0:
+            raise InputDataError(f"--board-measured-mm: expected positive sizes, got "
+                                 f"{args.board_measured_mm!r}")
+        w, h = layout.size_mm
+        if abs(measured[0] / w - 1) > 0.05 or abs(measured[1] / h - 1) > 0.05:
+            raise InputDataError(f"--board-measured-mm: {measured[0]:g} x {measured[1]:g} mm is "
+                                 f"more than 5 % off the layout's {w:g} x {h:g} mm squares area "
+                                 f"(measure the outer corners of the squares, not the sheet)")
+    sigma = args.board_measured_sigma_mm
+    if sigma is not None and not sigma > 0:
+        raise InputDataError(f"--board-measured-sigma-mm: expected a positive number, got {sigma}")
+    if sigma is not None and measured is None:
+        raise InputDataError("--board-measured-sigma-mm needs --board-measured-mm")
+    noise = args.corner_noise_px
+    if noise is not None and not noise > 0:
+        raise InputDataError(f"--corner-noise-px: expected a positive number, got {noise}")
+
+    from armcal.calibration.joint.solve import (DEFAULT_CORNER_NOISE_PX, JointPriors,
+                                                solve_joint)
+
+    images, q, _ = read_observations(args.observations, robot)
+    print(f"detecting the board in {len(images)} images ...")
+    data, rows, skipped = detect_views(images, q, layout, camera, args.observations)
+    for r, why in skipped:
+        print(f"{args.observations}: row {r + 1}: skipped: {why}", file=sys.stderr)
+    print(f"{data.n_views} views, {len(data.view)} corners; solving ...")
+    priors = JointPriors.from_measurement(layout, measured, sigma or DEFAULT_MEASURED_SIGMA_MM)
+    res = solve_joint(robot, camera, layout, data, mount_guess=mount, priors=priors,
+                      compliance=args.compliance,
+                      corner_noise_px=noise or DEFAULT_CORNER_NOISE_PX)
+    if res.problems:
+        raise IdentificationError(
+            "the fit contradicts the corner noise (" + "; ".join(res.problems)
+            + "); views are counted from 0 in the order of the usable rows: "
+            + ", ".join(f"view {k} = row {r + 1}" for k, r in enumerate(rows)
+                        if any(f"view {k} " in p for p in res.problems)))
+
+    out.mkdir(exist_ok=True)
+    provenance = {"armcal_version": armcal_version(), "command": "solve",
+                  "robot_file": str(args.robot), "camera_file": str(args.camera),
+                  "board_file": str(args.board), "observations_file": str(args.observations),
+                  "observations_sha256": sha256_file(args.observations),
+                  "views": data.n_views, "rows_used": [r + 1 for r in rows],
+                  "rows_skipped": [[r + 1, why] for r, why in skipped],
+                  "board_measured_mm": measured,
+                  "board_measured_sigma_mm": (sigma or DEFAULT_MEASURED_SIGMA_MM) if measured else None}
+    corrected = res.robot.with_params(res.robot.params, name=robot.name)
+    corrected.description = (f"armcal solve (joint estimate from {data.n_views} views) of "
+                             f"{robot.name}; flange as the nominal last link defines it")
+    save_robot(corrected, out / "corrected.yaml")
+    cam = res.camera.to_dict()
+    cam["description"] = (f"refined by armcal solve from {Path(args.camera).name}: "
+                          f"reprojection RMS {res.rms_px:.4f} px over {int(res.inliers.sum())} corners")
+    save_yaml(cam, out / "camera.yaml")
+    solution = {"armcal_solution": "solve", "provenance": provenance, **res.to_dict()}
+    solution["solver"] = {k: v for k, v in solution["solver"].items()}
+    save_yaml(_plain(solution), out / "solution.yaml")
+    from armcal.tools.solve_report import write_report
+
+    write_report(res, out, title=f"armcal solve: {robot.name}", rows=rows)
+    p = res.predicted
+    print(f"reprojection RMS {res.rms_px:.4f} px (sigma {res.sigma_px:.4f} px, joint noise "
+          f"{res.sigma_joint_deg:.5f} deg), {int((~res.inliers).sum())} outlier corners")
+    print(f"board scale x {res.value('scale_x') * 100:+.4f} +- {res.sigma('scale_x') * 100:.4f} %, "
+          f"y {res.value('scale_y') * 100:+.4f} +- {res.sigma('scale_y') * 100:.4f} %; bow "
+          f"{res.value('bow_x_mm'):+.3f} / {res.value('bow_y_mm'):+.3f} mm, twist "
+          f"{res.value('twist_mm'):+.3f} mm")
+    print(f"predicted position error over the data's workspace: mean {p['mean_mm']:.4f} mm, "
+          f"p95 {p['p95_mm']:.4f} mm ({res.scale_budget['share_of_mean_square_error'] * 100:.0f} % "
+          f"of it the print's scale)")
+    print(f"-> {out}/corrected.yaml, camera.yaml, solution.yaml, report.md")
+    _ = np
+    return 0
+
+
+def _plain(obj):
+    """numpy scalars and tuples to plain YAML types, NaN/inf as strings."""
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [_plain(v) for v in obj.tolist()]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else str(v)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_command(_run, _parser(), argv)
