@@ -102,3 +102,22 @@ def test_cli_dispatch_knows_measure():
     from armcal.tools.cli import COMMANDS
 
     assert COMMANDS["measure"][0] == "armcal.tools.measure"
+
+
+def test_a_camera_model_that_does_not_fit_is_warned_about(images, tmp_path, capsys):
+    """The model an earlier casual calibration leaves (issue 8): fx, fy +0.3 %, cx +1.5 px,
+    k1 -0.035 -> -0.033. The poses are still written, with a warning line."""
+    d, _ = images
+    model = load_yaml(CAMERA)
+    model["camera_matrix"][0][0] *= 1.003
+    model["camera_matrix"][1][1] *= 1.003
+    model["camera_matrix"][0][2] += 1.5
+    model["dist_coeffs"][0] = -0.033
+    off = tmp_path / "off.yaml"
+    save_yaml(model, off)
+    for cam, warned in ((CAMERA, False), (str(off), True)):
+        out = tmp_path / "poses.csv"
+        assert main(["--camera", cam, "--board", BOARD, "--out", str(out), "--method", "all",
+                     str(d / "good.png")]) == 0
+        err = capsys.readouterr().err
+        assert ("camera model does not fit" in err) == warned, err

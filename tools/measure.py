@@ -84,6 +84,7 @@ def _run(args) -> int:
     check_out_dir(args.out)
     rows = []
     n_ok = 0
+    rms_all = []
     for path in args.images:
         img, why = read_gray(path)
         if img is None:
@@ -93,6 +94,7 @@ def _run(args) -> int:
         m = measure_pose(img, layout, camera, method=args.method)
         if m.ok:
             n_ok += 1
+            rms_all.append(m.rms_px)
             x, y, z = m.camera_centre_mm
             rx, ry, rz = m.rotation_vector
             rows.append([path, 1, fmt(x), fmt(y), fmt(z), fmt(rx), fmt(ry), fmt(rz),
@@ -104,7 +106,29 @@ def _run(args) -> int:
             print(f"{path}: not ok: {m.reason}", file=sys.stderr)
     write_table(args.out, COLUMNS, rows)
     print(f"{n_ok} of {len(rows)} images measured ({args.method}) -> {args.out}")
+    warning = model_misfit_warning(rms_all)
+    if warning:
+        print(warning, file=sys.stderr)
     return 0
+
+
+def model_misfit_warning(rms_px) -> str:
+    """A warning line when the camera model does not fit the images (median per-image RMS
+    far above the corner noise), else ""."""
+    import numpy as np
+
+    from armcal.calibration.joint.solve import CONTRADICTION_FACTOR, DEFAULT_CORNER_NOISE_PX
+
+    if not len(rms_px):
+        return ""
+    med = float(np.median(rms_px))
+    limit = CONTRADICTION_FACTOR * DEFAULT_CORNER_NOISE_PX
+    if med <= limit:
+        return ""
+    return (f"warning: the camera model does not fit these images: median reprojection RMS "
+            f"{med:.3f} px, far above the corner noise (~{DEFAULT_CORNER_NOISE_PX:g} px; limit "
+            f"{limit:.2g} px); the poses are biased. Refine the model (armcal camera, or "
+            f"armcal solve, which estimates it with the arm)")
 
 
 def main(argv: list[str] | None = None) -> int:
