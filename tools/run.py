@@ -80,6 +80,12 @@ def _run(args) -> int:
             raise
     print()
     print("\n".join(before_after_table(result.to_dict())))
+    if result.contradicted:
+        print(f"\nreport: {paths['report']}\nsession: {live.session_dir}")
+        print("armcal run: error: the joint estimate's residuals contradict its own standard "
+              "errors (" + "; ".join(result.contradicted) + "); no corrected model is written",
+              file=sys.stderr)
+        return 3
     print(f"\nreport: {paths['report']}\ncorrected model: {paths['corrected_yaml']} "
           f"(and {Path(paths['corrected_urdf']).name})\nsession: {live.session_dir}")
     verification = result.to_dict().get("verification")

@@ -775,3 +775,32 @@ def contradictions(res: JointResult, corner_noise_px: float) -> list[str]:
                        + ", ".join(f"view {v} ({np.abs(dq[v]).max():.3g} deg)" for v in worst[:10])
                        + (" ..." if len(off) > 10 else ""))
     return out
+
+
+def view_position_errors(res: JointResult, data: CornerData) -> np.ndarray:
+    """(V,) flange position error (mm) of the estimate at views it was NOT fitted to.
+
+    Each view's corners are predicted through the estimate (arm, mount, board, print,
+    camera, compliance; no per-view offsets), and the camera displacement that best explains
+    their residuals (a 6-dof twist, least squares) is carried to the flange origin: how far
+    the flange really was from where the model puts it, measured by the pixels alone.
+    NaN for views with fewer than 6 corners.
+    """
+    m0 = res.model
+    m = JointModel(m0.robot, m0.free, m0.n_dist, m0.skew_px, m0.square_mm,
+                   (2 * m0.half_w, 2 * m0.half_h), data, m0.R_fc_ref, m0.R_bb_ref,
+                   compliance=m0.compliance, view_noise=False)
+    r, L, _, _ = m.linearise(res.x)
+    f_cam = -res.T_flange_cam[:3, :3].T @ res.T_flange_cam[:3, 3]     # flange origin in camera
+    b = data.bounds()
+    out = np.full(data.n_views, np.nan)
+    for v in range(data.n_views):
+        a, e = b[v], b[v + 1]
+        if e - a < 6:
+            continue
+        A = L[a:e, :, :6].reshape(-1, 6)
+        tw = np.linalg.lstsq(A, -r[a:e].ravel(), rcond=None)[0]
+        nu, om = tw[:3], tw[3:]
+        # a point fixed to the camera, at f_cam, moves by nu + om x f_cam in the camera frame
+        out[v] = float(np.linalg.norm(nu + np.cross(om, f_cam)))
+    return out

@@ -62,6 +62,7 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
     routine._before_motion()
     t0 = time.monotonic()
     views = []
+    routine.intrinsics_views = []
     for label, q in zip(plan.labels, plan.q):
         if label in prior:
             det = _RecordedView(prior[label])
@@ -72,6 +73,7 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
             routine._event(INTRINSICS_VIEW, _view_event(label, q, det))
             routine.progress.pose(label, det.ok, f"{len(det.ids)} corners" if det.ok else det.reason, False)
         views.append(det)
+        routine.intrinsics_views.append((label, np.asarray(q, float), det))
     routine.timings["intrinsics"] = time.monotonic() - t0
     usable = sum(1 for v in views if v.ok)
     if usable < MIN_VIEWS:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -33,6 +33,8 @@ class Observation:
         rms_px, n_corners: reprojection RMS and corners used.
         reason: why not ok ("" when ok).
         frame_numbers: the frames captured for it (retries included).
+        ids, pixels: (K, 2) every decoded corner (inner-corner ids i, j) and its pixel, the
+            joint estimate's data; empty when not ok (and in sessions recorded before).
     """
 
     step: str
@@ -45,6 +47,8 @@ class Observation:
     n_corners: int
     reason: str
     frame_numbers: list[int]
+    ids: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))
+    pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     @property
     def key(self) -> tuple[str, str]:
@@ -57,7 +61,9 @@ class Observation:
                 "T_board_cam": None if self.T_board_cam is None else
                 [[float(v) for v in row] for row in self.T_board_cam],
                 "rms_px": float(self.rms_px) if np.isfinite(self.rms_px) else None, "n_corners": int(self.n_corners),
-                "reason": self.reason, "frame_numbers": [int(v) for v in self.frame_numbers]}
+                "reason": self.reason, "frame_numbers": [int(v) for v in self.frame_numbers],
+                "ids": np.asarray(self.ids, int).tolist(),
+                "pixels": np.asarray(self.pixels, float).tolist()}
 
     @classmethod
     def from_event(cls, e: dict) -> "Observation":
@@ -66,7 +72,9 @@ class Observation:
                    np.array(e["q_read_deg"], float), bool(e["ok"]),
                    None if T is None else np.array(T, float),
                    float("nan") if e["rms_px"] is None else float(e["rms_px"]),
-                   int(e["n_corners"]), e.get("reason", ""), list(e.get("frame_numbers", [])))
+                   int(e["n_corners"]), e.get("reason", ""), list(e.get("frame_numbers", [])),
+                   np.array(e.get("ids", []), int).reshape(-1, 2),
+                   np.array(e.get("pixels", []), float).reshape(-1, 2))
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -82,7 +90,8 @@ class Observer:
     """Drives the arm to poses and measures the camera pose at each.
 
     controller, camera: opened RobotController and Camera (any backend).
-    measure: callable(gray image) -> (ok, T_board_cam or None, rms_px, n_corners, reason).
+    measure: callable(gray image) -> (ok, T_board_cam or None, rms_px, n_corners, reason[,
+        ids, pixels]): the optional last two are every decoded corner (K, 2) and its pixel.
     recorder: where observations go (``record_event``), or None.
     prior: observations of an earlier run of this session, by (step, label): reused as they are.
     settle_s: wait after in-position before the frame is taken. retries: extra captures when
@@ -152,10 +161,12 @@ class Observer:
             if result[0]:
                 break
             log.warning("%s/%s: attempt %d: %s", step, label, attempt + 1, result[4])
-        ok, T, rms, n, reason = result
+        ok, T, rms, n, reason = result[:5]
+        ids, pixels = (result[5], result[6]) if len(result) > 6 and ok else ((), ())
         obs = Observation(step, label, np.rad2deg(np.asarray(q_rad, float)), np.rad2deg(q_read),
                           bool(ok), None if T is None else np.asarray(T, float),
-                          float(rms) if ok else float("nan"), int(n), "" if ok else reason, frames)
+                          float(rms) if ok else float("nan"), int(n), "" if ok else reason, frames,
+                          np.asarray(ids, int).reshape(-1, 2), np.asarray(pixels, float).reshape(-1, 2))
         if self.recorder is not None:
             self.recorder.record_event(OBSERVATION, obs.to_event())
         self.made.append(obs)

@@ -56,7 +56,10 @@ def before_after_table(data: dict) -> list[str]:
     v = data.get("verification")
     if v:
         lines.append(_stats_row("verification, nominal", v["before_mm"]))
-        lines.append(_stats_row("verification, identified", v["after_mm"]))
+        lines.append(_stats_row("verification, identified (staged)", v["after_mm"]))
+    vj = data.get("verification_joint")
+    if vj:
+        lines.append(_stats_row("verification, joint estimate (from pixels)", vj["after_mm"]))
     return lines
 
 
@@ -104,10 +107,25 @@ def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
     paths = {"results": out / RESULTS, "report": out / REPORT, "corrected_yaml": out / CORRECTED_YAML,
              "corrected_urdf": out / CORRECTED_URDF, "plot": out / ERROR_PLOT}
     write_atomic(paths["results"], results_bytes(data))
-    save_robot(result.corrected_robot, paths["corrected_yaml"])
-    write_atomic(paths["corrected_urdf"], robot_to_urdf(result.corrected_robot).encode())
+    contradicted = list(getattr(result, "contradicted", []))
+    if contradicted:
+        # No calibration is written whose standard errors its own residuals contradict.
+        for key in ("corrected_yaml", "corrected_urdf"):
+            paths.pop(key).unlink(missing_ok=True)
+    else:
+        save_robot(result.corrected_robot, paths["corrected_yaml"])
+        write_atomic(paths["corrected_urdf"], robot_to_urdf(result.corrected_robot).encode())
     _plot(paths["plot"], result.per_point, data.get("verification"))
-    write_atomic(paths["report"], report_markdown(data, timings or {}, title).encode())
+    text = report_markdown(data, timings or {}, title)
+    joint = getattr(result, "joint", None)
+    if joint is not None:
+        from armcal.tools.solve_report import report_text, write_plots
+
+        plots = write_plots(joint, out)
+        section = "\n" + report_text(joint, "Joint estimate from pixels (the final identification)",
+                                      plots=plots)
+        text += section.replace("\n## ", "\n### ").replace("\n# ", "\n## ")
+    write_atomic(paths["report"], text.encode())
     return paths
 
 

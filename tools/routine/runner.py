@@ -75,12 +75,16 @@ class CellContext:
 
 
 def _measure_function(layout, camera_model, method: str) -> Callable:
-    """gray image -> (ok, T_board_cam, rms_px, n_corners, reason) with the vision package."""
+    """gray image -> (ok, T_board_cam, rms_px, n_corners, reason, ids, pixels) with the vision
+    package; ids and pixels are every decoded corner (the joint estimate's data)."""
     from armcal.calibration.vision.pose import measure_pose
 
     def measure(gray: np.ndarray):
         m = measure_pose(gray, layout, camera_model, method=method)
-        return m.ok, m.T_board_cam if m.ok else None, m.rms_px, m.n_corners, m.reason
+        det = m.detection
+        ids = det.ids if (m.ok and det is not None) else np.zeros((0, 2), int)
+        px = det.pixels if (m.ok and det is not None) else np.zeros((0, 2))
+        return m.ok, m.T_board_cam if m.ok else None, m.rms_px, m.n_corners, m.reason, ids, px
 
     return measure
 
@@ -93,6 +97,13 @@ class RoutineResult:
     identification: Any = None
     corrected_robot: Any = None
     per_point: dict = field(default_factory=dict)
+    joint: Any = None
+    """The joint estimate (calibration.joint.solve.JointResult): the final identification."""
+
+    @property
+    def contradicted(self) -> list[str]:
+        """Why the joint estimate's residuals contradict its standard errors ([] when fine)."""
+        return list(self.joint.problems) if self.joint is not None else []
 
     def to_dict(self) -> dict:
         return self.data
@@ -325,7 +336,7 @@ class Routine:
         frame = self.camera.capture(step="dry-run/start")
         from .observe import to_gray
 
-        ok, T0, _, _, reason = self._measure(to_gray(frame.image))
+        ok, T0, _, _, reason = self._measure(to_gray(frame.image))[:5]
         if not ok:
             raise RoutineError(f"dry run: the board is not visible at the current pose ({reason})")
         T_base_board = fk_matrix(self.robot.params, q_start)[0] @ mount @ np.linalg.inv(T0)
@@ -428,13 +439,53 @@ class Routine:
         # Wall time is not a result: kept out of results.json so replay compares byte for byte.
         self.timings["identification_solver"] = ident["solver"].pop("time_s", float("nan"))
 
+        from .joint_step import camera_fit, joint_estimate, verification_views
+
+        cam_fit = camera_fit(rows, self.settings.corner_noise_px)
+        if not cam_fit["fits"]:
+            self.progress.say(
+                f"  WARNING: the camera model does not fit these images (median reprojection "
+                f"{cam_fit['median_view_rms_px']:.3f} px, far above the corner noise; limit "
+                f"{cam_fit['limit_px']:.2g} px): the staged steps above are biased by it. The "
+                f"joint estimate refines the model instead of fitting on.")
+        self.progress.step("joint estimate")
+        t0 = time.monotonic()
+        try:
+            joint, joint_labels = joint_estimate(self, result, he, rows, self.camera_model)
+        finally:
+            self.timings["joint_estimate"] = time.monotonic() - t0
+        joint_data = joint.to_dict()
+        self.timings["joint_solver"] = joint_data["solver"].pop("time_s", float("nan"))
+        joint_data["views"] = joint_labels
+        self.progress.say(
+            f"  {len(joint_labels)} views, {int(joint.inliers.sum())} corners: reprojection RMS "
+            f"{joint.rms_px:.4f} px, predicted position error {joint.predicted['mean_mm']:.4f} mm "
+            f"(p95 {joint.predicted['p95_mm']:.4f}), fx {joint.value('fx'):.3f} px, print scale "
+            f"{joint.value('scale_x') * 100:+.3f} / {joint.value('scale_y') * 100:+.3f} %")
+        for problem in joint.problems:
+            self.progress.say(f"  ERROR: {problem}")
+
         verify = None
+        verify_joint = None
         if self.settings.verification_points:
             vplan = self.plan_verification(T_base_board, he.T_flange_cam, centre_plan)
             vobs = _ok(self._observe_plan("verify", vplan))
             if not vobs:
                 raise RoutineError(f"verification: none of the {len(vplan)} fresh poses measured")
             verify = self._verification(result, q, m, vobs, he.p_cam_end_mm, R_meas_board)
+            vdata = verification_views(vobs)
+            if vdata is not None:
+                from armcal.calibration.joint.solve import view_position_errors
+
+                ve = view_position_errors(joint, vdata)
+                ve = ve[np.isfinite(ve)]
+                verify_joint = {"points": int(len(ve)), "after_mm": error_stats(ve),
+                                "per_point_after_mm": ve.tolist(),
+                                "what": "flange position error of the joint estimate at the "
+                                        "fresh poses, from their pixels (a 6-dof camera "
+                                        "displacement fitted to each view's residuals)"}
+                self.progress.say(f"  joint estimate on the fresh poses: mean error "
+                                  f"{ve.mean():.4f} mm (from their pixels)")
         per_point = self._per_point(result, q, m)
         self.timings["total"] = time.monotonic() - t_run
         data = {
@@ -451,9 +502,16 @@ class Routine:
             },
             "identification": ident,
             "verification": verify,
+            "camera_model_fit": cam_fit,
+            "joint": joint_data,
+            "verification_joint": verify_joint,
         }
-        return RoutineResult(data=data, identification=result, corrected_robot=result.robot,
-                             per_point=per_point)
+        corrected = joint.robot.with_params(joint.robot.params, name=self.robot.name)
+        corrected.description = (f"armcal run on cell {data['cell']}: joint estimate from "
+                                 f"{len(joint_labels)} views; flange as the nominal last link "
+                                 f"defines it")
+        return RoutineResult(data=data, identification=result, corrected_robot=corrected,
+                             per_point=per_point, joint=joint)
 
     def _nominal_frame(self, result, q, m):
         """(R, t) of the measurement frame for the NOMINAL model, fitted on the fit rows with the

@@ -10,7 +10,7 @@ from armcal.cell_config.fields import Fields
 
 ROUTINE_KEYS = {"settle_s", "hand_eye", "board_frame", "sphere", "holdout_fraction",
                 "verification_points", "verification_orientation", "measurement", "frame_rotation", "method", "retries",
-                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px"}
+                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint"}
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,10 @@ class RoutineSettings:
     mount_guess_T_flange_cam: np.ndarray | None = None
     intrinsics_fov_deg: float = 120.0
     intrinsics_distance_mm: float = 300.0
+    board_measured_mm: tuple[float, float] | None = None
+    board_measured_sigma_mm: float = 0.5
+    compliance: bool = False
+    corner_noise_px: float = 0.1
 
     @classmethod
     def from_cell(cls, cell: dict, source: str) -> "RoutineSettings":
@@ -59,6 +63,17 @@ class RoutineSettings:
         sp.unknown_keys({"distance_mm", "radius_mm", "points", "orientation"})
         intr = f.sub("intrinsics") if f.has("intrinsics") else Fields({}, source, "routine.intrinsics")
         intr.unknown_keys({"horizontal_fov_deg", "distance_mm"})
+        jt = f.sub("joint") if f.has("joint") else Fields({}, source, "routine.joint")
+        jt.unknown_keys({"board_measured_mm", "board_measured_sigma_mm", "compliance",
+                         "corner_noise_px"})
+        measured = None
+        if jt.has("board_measured_mm"):
+            measured = tuple(jt.numbers("board_measured_mm", length=2))
+            if min(measured) <= 0:
+                raise jt.error("board_measured_mm", f"expected two positive sizes, got {list(measured)}")
+        compliance = jt.raw("compliance", False)
+        if not isinstance(compliance, bool):
+            raise jt.error("compliance", f"expected true or false, got {compliance!r}")
         if not f.has("mount_guess"):
             raise f.error("mount_guess", "missing: the camera's rough mount on the flange "
                                          "(translation_mm, rotation_deg), needed to plan the first moves")
@@ -98,4 +113,9 @@ class RoutineSettings:
             mount_guess_T_flange_cam=mount,
             intrinsics_fov_deg=intr.number("horizontal_fov_deg", d.intrinsics_fov_deg, min=10.0, max=179.0),
             intrinsics_distance_mm=intr.number("distance_mm", d.intrinsics_distance_mm, min=50.0),
+            board_measured_mm=measured,
+            board_measured_sigma_mm=jt.number("board_measured_sigma_mm", d.board_measured_sigma_mm,
+                                              min=1e-6),
+            compliance=compliance,
+            corner_noise_px=jt.number("corner_noise_px", d.corner_noise_px, min=1e-6),
         )
