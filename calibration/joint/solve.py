@@ -374,15 +374,22 @@ def _start_vector(m: JointModel, robot, camera, T_fc, T_bb, mdh_vector) -> np.nd
 class _Objective:
     """Whitened robust objective, gradient and Gauss-Newton Hessian in scaled variables."""
 
-    def __init__(self, model: JointModel, x0: np.ndarray, d: np.ndarray, C: np.ndarray,
+    def __init__(self, model: JointModel, x0: np.ndarray, C: np.ndarray,
                  x_prior: np.ndarray, sigma_px: float, sigma_q: float, robust: bool,
                  weights: np.ndarray):
-        self.m, self.x0, self.d = model, x0, d
+        self.m, self.x0 = model, x0
         self.C, self.x_prior = C, x_prior
         self.sigma_px, self.sigma_q, self.robust = sigma_px, sigma_q, robust
         self.base_w = weights
         self._key = None
         self.evaluations = 0
+        # Variables scaled to unit curvature at the start (from the start's Hessian, which
+        # is then kept for the first iteration).
+        self.d = np.ones(model.n_total)
+        z0 = np.zeros(model.n_total)
+        g, H = self._all(z0)
+        self.d = 1.0 / np.sqrt(np.maximum(np.diag(H), 1e-300))
+        self._g, self._H = g * self.d, H * np.outer(self.d, self.d)
 
     def x(self, z):
         return self.x0 + self.d * z
@@ -449,7 +456,8 @@ def _priors_matrix(m: JointModel, robot: RobotModel, priors: JointPriors, camera
     q_sd = np.maximum(m.data.q.std(axis=0), np.deg2rad(1.0))
     grams = workspace_grams(robot, workspace_configurations(robot, q_c, q_sd,
                                                             np.random.default_rng(0)))
-    root = workspace_prior_root(grams, sd[m.free], m.free)
+    root = scale_honest_root(workspace_prior_root(grams, sd[m.free], m.free), robot, m.free,
+                             sd[m.free])
     block = np.zeros((len(m.free), m.n))
     block[:, m.s_mdh] = root
     rows.append(block)
@@ -473,6 +481,36 @@ def _priors_matrix(m: JointModel, robot: RobotModel, priors: JointPriors, camera
     return np.concatenate(rows, axis=0), x_prior
 
 
+def scale_direction(robot: RobotModel, free: np.ndarray) -> np.ndarray:
+    """(F,) unit vector of the free MDH parameters along which the arm grows uniformly (every
+    free length in proportion to its nominal value, angles fixed)."""
+    names = robot.parameter_names()
+    nominal = params_to_vector(robot.params, robot.has_beta)
+    u = np.array([0.0 if names[i].rstrip("0123456789") in ANGLE_KINDS else nominal[i]
+                  for i in free])
+    return u / np.linalg.norm(u)
+
+
+def scale_honest_root(root: np.ndarray, robot: RobotModel, free: np.ndarray,
+                      sd: np.ndarray) -> np.ndarray:
+    """The identification's workspace prior with its precision along the arm's overall scale
+    replaced by what the tolerances say about it.
+
+    The workspace metric weighs a deviation by how much it changes the arm's shape, and a
+    uniform growth changes it everywhere, so that prior holds the scale about 10x tighter
+    than independent length tolerances do (1 mm on ~0.9 m of free links: 0.11 %). In
+    identification the camera sees the scale through the board; here nothing does, so this
+    one direction must carry the tolerances' honest spread, or the print's scale would be
+    overruled and the predicted error too small (measured in docs/solve.md).
+    """
+    u = scale_direction(robot, free)
+    G = root.T @ root
+    P = np.eye(len(u)) - np.outer(u, u)
+    G = P @ G @ P + float(np.sum(u**2 / sd**2)) * np.outer(u, u)
+    ev, V = np.linalg.eigh(0.5 * (G + G.T))
+    return (V * np.sqrt(np.maximum(ev, 0.0))).T
+
+
 def _minimise(obj: _Objective, max_iter: int, gtol: float) -> tuple[np.ndarray, dict]:
     z0 = np.zeros(len(obj.d))
     # The first trust radius is the Gauss-Newton step's length: the start can be thousands of
@@ -490,14 +528,6 @@ def _minimise(obj: _Objective, max_iter: int, gtol: float) -> tuple[np.ndarray, 
     return obj.x(res.x), {"iterations": int(res.nit), "message": str(res.message),
                           "success": bool(res.success), "evaluations": obj.evaluations,
                           "cost": float(res.fun)}
-
-
-def _scales(m: JointModel, x: np.ndarray, C: np.ndarray, sigma_px: float, sigma_q: float):
-    _, H, _ = m.normal_equations(x)
-    diag = np.diag(H).copy() / sigma_px**2
-    diag[:m.n] += np.sum(C * C, axis=0)
-    diag[m.n:] += 1 / sigma_q**2
-    return 1.0 / np.sqrt(np.maximum(diag, 1e-300))
 
 
 def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
@@ -551,8 +581,7 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     # Robust passes (only to find the outliers, so to a loose tolerance): the corner noise
     # sigma shrinks from the start's misfit to the data's.
     for _ in range(3):
-        obj = _Objective(m, x, _scales(m, x, C, sigma_px, sigma_q), C, x_prior, sigma_px,
-                         sigma_q, True, weights)
+        obj = _Objective(m, x, C, x_prior, sigma_px, sigma_q, True, weights)
         x, info = _minimise(obj, max_iter, ROBUST_GTOL)
         info_passes.append({"robust": True, "sigma_px": sigma_px, **info})
         if not np.all(np.isfinite(x)):
@@ -566,19 +595,18 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     inliers = d <= REJECT_SIGMAS * sigma_px
     # Final passes on the inliers, plain squares; both noise levels to consistency.
     for _ in range(6):
-        obj = _Objective(m, x, _scales(m, x, C, sigma_px, sigma_q), C, x_prior, sigma_px,
-                         sigma_q, False, inliers.astype(float))
+        obj = _Objective(m, x, C, x_prior, sigma_px, sigma_q, False, inliers.astype(float))
         x, info = _minimise(obj, max_iter, FINAL_GTOL)
         info_passes.append({"robust": False, "sigma_px": sigma_px,
                             "sigma_joint_deg": float(np.rad2deg(sigma_q)), **info})
         if not np.all(np.isfinite(x)):
             raise IdentificationError("joint estimate: the solver produced non-finite values")
-        cov, edf_px, edf_q = _posterior(m, x, C, sigma_px, sigma_q, inliers)
+        Hd = m.normal_equations(x, inliers.astype(float))[1]
+        cov, var_dq, edf_px = _posterior(m, Hd, C, sigma_px, sigma_q)
         r = m.residuals(x)[inliers]
         new_px = max(float(np.sqrt(np.sum(r * r) / max(r.size - edf_px, 1.0))), 1e-5)
         if view_noise:
             dq = x[m.n:]
-            var_dq = np.diag(cov)[m.n:]
             new_q = max(float(np.sqrt((dq @ dq + var_dq.sum()) / len(dq))), np.deg2rad(1e-6))
         else:
             new_q = sigma_q
@@ -586,7 +614,7 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
         sigma_px, sigma_q = new_px, new_q
         if settled:
             break
-    cov, _, _ = _posterior(m, x, C, sigma_px, sigma_q, inliers)
+    cov, _, _ = _posterior(m, Hd, C, sigma_px, sigma_q)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     r_all = m.residuals(x)
     rms = float(np.sqrt(np.mean(np.sum(r_all[inliers] ** 2, axis=1))))
@@ -602,12 +630,12 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     identified = robot.with_params(m.params(x))
     cam = _camera_from(camera, m, x)
     predicted = predicted_error(m, x, cov)
-    budget = _scale_budget(m, x, C, sigma_px, sigma_q, inliers, predicted)
-    ident = _identifiability(m, x, sigma_px, sigma_q, inliers, cov)
+    budget = _scale_budget(m, x, Hd, C, sigma_px, sigma_q, predicted)
+    ident = _identifiability(m, x, Hd, sigma_px, sigma_q, cov)
     res = JointResult(
         robot=identified, camera=cam, T_flange_cam=m.T_flange_cam(x), T_base_board=m.T_base_board(x),
         names=list(m.names), x=x[:m.n].copy(), x_start=x_start[:m.n], std_error=se[:m.n],
-        covariance=cov[:m.n, :m.n], held=held, sigma_px=sigma_px,
+        covariance=cov, held=held, sigma_px=sigma_px,
         sigma_joint_deg=float(np.rad2deg(sigma_q)) if view_noise else 0.0, rms_px=rms,
         residuals_px=r_all, inliers=inliers, per_view_rms_px=per_view, per_view_corners=per_n,
         view_offsets_deg=np.rad2deg(x[m.n:].reshape(-1, 6)) if view_noise else np.zeros((0, 6)),
@@ -621,22 +649,51 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     return res
 
 
-def _posterior(m, x, C, sigma_px, sigma_q, inliers):
-    """Posterior covariance (n_total, n_total) and effective parameter counts (pixel, dq)."""
-    _, H, _ = m.normal_equations(x, inliers.astype(float))
-    Hd = H / sigma_px**2
-    P = np.zeros_like(Hd)
-    P[:m.n, :m.n] = C.T @ C
-    k = np.arange(m.n, m.n_total)
-    P[k, k] = 1 / sigma_q**2
-    Hp = Hd + P
-    d = 1 / np.sqrt(np.maximum(np.diag(Hp), 1e-300))
-    cov_s = np.linalg.pinv(Hp * np.outer(d, d), rcond=1e-15, hermitian=True)
-    cov = cov_s * np.outer(d, d)
-    hat = cov @ Hd
-    edf_px = float(np.trace(hat))
-    edf_q = float(np.trace(cov[m.n:, m.n:])) / sigma_q**2 if m.n_total > m.n else 0.0
-    return cov, edf_px, edf_q
+def _reduce_views(m: JointModel, H: np.ndarray, sigma_q: float):
+    """Eliminate the per-view offsets from a full information matrix (data + priors on the
+    global part, in x units; the offsets' prior 1 / sigma_q^2 is added here).
+
+    Returns (S (n, n) the global information with the offsets marginalised, per-view
+    (H_vv^-1 (6, 6), H_vg (6, n)) for recovering their variances)."""
+    n = m.n
+    S = H[:n, :n].copy()
+    blocks = []
+    for v in range((m.n_total - n) // 6):
+        sl = slice(n + 6 * v, n + 6 * v + 6)
+        Hvv = H[sl, sl] + np.eye(6) / sigma_q**2
+        Hvg = H[sl, :n]
+        Hinv = np.linalg.inv(Hvv)
+        S -= Hvg.T @ Hinv @ Hvg
+        blocks.append((Hinv, Hvg))
+    return S, blocks
+
+
+def _inverse(S: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive (semi-)definite matrix, Jacobi-scaled for accuracy."""
+    d = 1 / np.sqrt(np.maximum(np.diag(S), 1e-300))
+    return np.linalg.pinv(S * np.outer(d, d), rcond=1e-15, hermitian=True) * np.outer(d, d)
+
+
+def _posterior(m, Hd_raw, C, sigma_px, sigma_q):
+    """Posterior covariance of the global unknowns (n, n), the offsets' variances (6V,), and
+    the effective number of parameters fitted to the pixels (trace of the hat matrix).
+
+    ``Hd_raw``: J^T J of the inlier pixels (unscaled), full (n_total)."""
+    Hd = Hd_raw / sigma_px**2
+    H = Hd.copy()
+    H[:m.n, :m.n] += C.T @ C
+    S, blocks = _reduce_views(m, H, sigma_q)
+    cov = _inverse(S)
+    var_dq = []
+    trace_prior = float(np.sum(cov * (C.T @ C)))
+    for Hinv, Hvg in blocks:
+        T = Hinv @ Hvg
+        cvv = Hinv + T @ cov @ T.T
+        var_dq.append(np.diag(cvv))
+        trace_prior += float(np.trace(cvv)) / sigma_q**2
+    edf_px = m.n_total - trace_prior
+    var_dq = np.concatenate(var_dq) if var_dq else np.zeros(0)
+    return cov, var_dq, edf_px
 
 
 def _camera_from(camera, m: JointModel, x: np.ndarray):
@@ -692,13 +749,13 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
                     "model error the residuals do not show is not in it)"}
 
 
-def _scale_budget(m, x, C, sigma_px, sigma_q, inliers, predicted) -> dict:
+def _scale_budget(m, x, Hd, C, sigma_px, sigma_q, predicted) -> dict:
     """How much of the predicted error the print's scale uncertainty is: the prediction
     again with scale_x, scale_y known exactly."""
     k = np.arange(m.n)[m.s_geom][:2]
     C2 = np.concatenate([C, np.zeros((2, m.n))])
     C2[-2, k[0]] = C2[-1, k[1]] = 1e9
-    cov2, _, _ = _posterior(m, x, C2, sigma_px, sigma_q, inliers)
+    cov2, _, _ = _posterior(m, Hd, C2, sigma_px, sigma_q)
     known = predicted_error(m, x, cov2)
     total = predicted["rms_mm"] ** 2
     share = 0.0 if total <= 0 else max(0.0, 1.0 - known["rms_mm"] ** 2 / total)
@@ -707,19 +764,14 @@ def _scale_budget(m, x, C, sigma_px, sigma_q, inliers, predicted) -> dict:
             "share_of_mean_square_error": float(share)}
 
 
-def _identifiability(m, x, sigma_px, sigma_q, inliers, cov) -> dict:
+def _identifiability(m, x, Hd, sigma_px, sigma_q, cov) -> dict:
     """What the pixels alone determine of the MDH parameters: the data information with
     everything else (mount, board pose, camera, print, compliance, view offsets) marginalised
     (a Schur complement), in mm-equivalent units (angles times the arm's reach)."""
-    _, H, _ = m.normal_equations(x, inliers.astype(float))
-    H = H / sigma_px**2
-    k = np.arange(m.n, m.n_total)
-    H[k, k] += 1 / sigma_q**2
+    H, _ = _reduce_views(m, Hd / sigma_px**2, sigma_q)
     a = np.arange(m.s_mdh.start, m.s_mdh.stop)
-    o = np.setdiff1d(np.arange(m.n_total), a)
-    Hoo = H[np.ix_(o, o)]
-    d = 1 / np.sqrt(np.maximum(np.diag(Hoo), 1e-300))
-    Hoo_inv = np.linalg.pinv(Hoo * np.outer(d, d), rcond=1e-12, hermitian=True) * np.outer(d, d)
+    o = np.setdiff1d(np.arange(m.n), a)
+    Hoo_inv = _inverse(H[np.ix_(o, o)])
     S = H[np.ix_(a, a)] - H[np.ix_(a, o)] @ Hoo_inv @ H[np.ix_(o, a)]
     _, p = fk(m.params(x), m.joints(x))
     L = float(np.sqrt(np.mean(np.sum(p**2, axis=1))))
