@@ -35,7 +35,7 @@ import numpy as np
 from armcal.cell_config.errors import ConnectionLostError, DriverError, DriverTimeoutError
 from armcal.cell_config.fields import Fields
 
-log = logging.getLogger("armcal.drivers.camera")
+log = logging.getLogger(__name__)
 
 AUTO = "auto"
 

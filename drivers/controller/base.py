@@ -63,7 +63,7 @@ from armcal.cell_config.errors import (ConfigError, ConnectionLostError, Control
                                        DriverTimeoutError, EmergencyStop, LimitViolation)
 from armcal.cell_config.fields import Fields
 
-log = logging.getLogger("armcal.drivers.controller")
+log = logging.getLogger(__name__)
 
 N_JOINTS = 6
 RAW_OPS = ("connect", "read_joints", "status", "move", "stop")

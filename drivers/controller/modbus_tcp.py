@@ -44,7 +44,7 @@ from armcal.cell_config.fields import Fields
 from .base import STATUS_FIELDS, RobotController, check_backend_keys, controller_options_common
 from .modbus_map import ReadBlock, RegisterMap, load_register_map
 
-log = logging.getLogger("armcal.drivers.controller.modbus")
+log = logging.getLogger(__name__)
 
 _KEYS = {"host", "port", "device_id", "map", "timeout_s", "retries", "reconnect_attempts",
          "ack_timeout_s"}

@@ -42,7 +42,7 @@ from armcal.cell_config.fields import Fields
 from .base import STATUS_FIELDS, RobotController, check_backend_keys, controller_options_common
 from .line_protocol import LineProtocol, load_line_protocol
 
-log = logging.getLogger("armcal.drivers.controller.serial")
+log = logging.getLogger(__name__)
 
 _KEYS = {"device", "protocol", "baudrate", "timeout_s", "retries", "reconnect_attempts"}
 

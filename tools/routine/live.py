@@ -23,7 +23,7 @@ from armcal.cell_config.errors import ArmcalError, ConfigError
 from .progress import Progress
 from .runner import CellContext, Routine
 
-log = logging.getLogger("armcal.routine")
+log = logging.getLogger(__name__)
 
 INTERRUPTED = "interrupted"
 ABORTED = "aborted"

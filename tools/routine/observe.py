@@ -16,7 +16,7 @@ import numpy as np
 
 from armcal.cell_config.errors import RoutineError
 
-log = logging.getLogger("armcal.routine")
+log = logging.getLogger(__name__)
 
 OBSERVATION = "observation"
 
