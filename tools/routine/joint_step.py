@@ -20,6 +20,13 @@ MIN_CORNERS = 6
 
 def _corner_data(views) -> CornerData:
     """CornerData from [(q (6,) rad, ids (K, 2), pixels (K, 2))]."""
+    from armcal.cell_config.errors import RoutineError
+
+    if len(views) < 3:
+        raise RoutineError(f"joint estimate: only {len(views)} views carry decoded corners (need "
+                           f"3); a session recorded before observations kept their corners "
+                           f"cannot be resumed into the joint estimate: start a new session "
+                           f"(armcal replay re-measures its frames and is not affected)")
     q, vi, ij, px = [], [], [], []
     for k, (qk, ids, pix) in enumerate(views):
         q.append(qk)
@@ -47,7 +54,7 @@ def fitted_views(routine) -> tuple[CornerData, list[str]]:
 def verification_views(obs) -> CornerData | None:
     views = [(np.deg2rad(o.q_read_deg), o.ids, o.pixels) for o in obs
              if o.ok and len(o.ids) >= MIN_CORNERS]
-    return _corner_data(views) if views else None
+    return _corner_data(views) if len(views) >= 3 else None
 
 
 def camera_fit(obs, corner_noise_px: float) -> dict:
