@@ -106,3 +106,30 @@ def test_replay_of_the_joint_run_is_byte_identical(off_camera_run):
     assert replay_cli.main([str(session), "--out", str(out), "--quiet"]) == 0
     assert (out / RESULTS).read_bytes() == (session / "results" / RESULTS).read_bytes()
     assert (out / CORRECTED_YAML).read_bytes() == (session / "results" / CORRECTED_YAML).read_bytes()
+
+
+@pytest.mark.parametrize("joint, expected", [
+    ({"board_measured_mm": [1140.2]}, "routine.joint.board_measured_mm"),
+    ({"board_measured_mm": [1140.2, -740]}, "expected two positive sizes"),
+    ({"compliance": "yes"}, "expected true or false"),
+    ({"corner_noise": 0.1}, "corner_noise"),
+])
+def test_bad_joint_settings_name_the_key(joint, expected):
+    from armcal.cell_config.errors import ConfigError
+    from armcal.tools.routine.settings import RoutineSettings
+
+    cell = load_yaml(ROOT / "cells" / "sim-edv6007.yaml")
+    cell["routine"]["joint"] = joint
+    with pytest.raises(ConfigError, match=expected.replace(".", r"\.")):
+        RoutineSettings.from_cell(cell, "cell.yaml")
+
+
+def test_joint_settings_reach_the_routine():
+    from armcal.tools.routine.settings import RoutineSettings
+
+    cell = load_yaml(ROOT / "cells" / "sim-edv6007.yaml")
+    cell["routine"]["joint"] = {"board_measured_mm": [1140.2, 739.8], "board_measured_sigma_mm": 0.3,
+                                "compliance": True, "corner_noise_px": 0.05}
+    st = RoutineSettings.from_cell(cell, "cell.yaml")
+    assert st.board_measured_mm == (1140.2, 739.8) and st.board_measured_sigma_mm == 0.3
+    assert st.compliance is True and st.corner_noise_px == 0.05
