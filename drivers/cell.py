@@ -13,7 +13,9 @@
     ctrl = open_controller(cell, source, robot=robot, replayer=replayer)
 
 The backend is the section's ``backend:`` unless ``backend=`` overrides it; passing
-``replayer=`` selects ``replay``. Backends are looked up in :mod:`armcal.drivers.registry`.
+``replayer=`` selects ``replay``. Backends are looked up in :mod:`armcal.drivers.registry`
+and build themselves from the cell (``Camera.from_cell``, ``RobotController.from_cell``):
+nothing here depends on which backend it is.
 Paths inside the cell resolve relative to the cell file first, then among the shipped
 configurations. Both functions return the device ready for use (opening is idempotent, so
 ``with open_camera(...) as cam:`` works as well and closes it at the end).
@@ -22,12 +24,17 @@ configurations. Both functions return the device ready for use (opening is idemp
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from armcal.cell_config.errors import ConfigError
 from armcal.cell_config.fields import Fields
 
 from . import registry
+
+if TYPE_CHECKING:
+    from armcal.calibration.robot_model import RobotModel
+    from armcal.calibration.vision.camera_model import CameraModel
+    from armcal.drivers.camera.base import Camera
+    from armcal.drivers.controller.base import RobotController
 
 
 def load_cell(name: str | Path) -> tuple[dict[str, Any], str]:
@@ -47,7 +54,7 @@ def resolve_in_cell(name: str, source: str) -> Path:
     return resolve(name, Path(source).resolve().parent)
 
 
-def load_camera_model(cell: dict[str, Any], source: str, key: str = "model"):
+def load_camera_model(cell: dict[str, Any], source: str, key: str = "model") -> CameraModel | None:
     """The CameraModel named by ``camera.<key>`` (intrinsics), or None when the key is absent."""
     from armcal.calibration.vision.camera_model import CameraModel
     from armcal.cell_config import load_yaml
@@ -65,64 +72,28 @@ def camera_backend_name(cell: dict[str, Any], source: str) -> str:
     return f.str("backend", choices=tuple(registry.CAMERA_BACKENDS))
 
 
-def open_camera(cell: dict[str, Any], source: str, *, world=None, recorder=None, replayer=None,
-                backend: str | None = None, open: bool = True, **kwargs):
+def open_camera(cell: dict[str, Any], source: str, *, world: Any = None, recorder: Any = None,
+                replayer: Any = None, backend: str | None = None, open: bool = True, **kwargs: Any) -> Camera:
     """The cell's camera, opened (``open=False``: constructed only).
 
     world: the SimulatedWorld (``simulated`` backend: the camera looks where its pose says).
     recorder: the SessionRecorder every frame goes to; frame numbers continue its count.
     replayer: a SessionReplayer; selects the ``replay`` backend.
-    kwargs: passed to the backend's constructor (e.g. ``sleep=``).
+    kwargs: passed to the backend's constructor (e.g. ``sleep=``, ``clock=``).
     """
-    f = Fields(cell, source).sub("camera")
     name = backend or ("replay" if replayer is not None else camera_backend_name(cell, source))
     cls = registry.camera_class(name)
-    common: dict[str, Any] = {"recorder": recorder}
+    options: dict[str, Any] = {"recorder": recorder}
     if recorder is not None:
-        common["first_frame_number"] = getattr(recorder, "next_frame_number", 0)
-    common.update(kwargs)
-    if name == "v4l2":
-        cam = cls.from_section(f, **common)
-    elif name == "simulated":
-        cam = _simulated_camera(cls, cell, source, f, world, common)
-    elif name == "replay":
-        if replayer is None:
-            raise ConfigError(f"{source}: camera.backend: replay needs a recorded session (armcal replay SESSION)")
-        opts = cls.common_options(f, strict=False)  # the section may be the live backend's
-        opts.update(common)
-        cam = cls(replayer, **opts)
-    else:  # a backend registered later: it must offer from_section
-        cam = cls.from_section(f, **common)
+        options["first_frame_number"] = getattr(recorder, "next_frame_number", 0)
+    options.update(kwargs)
+    cam = cls.from_cell(cell, source, world=world, replayer=replayer, **options)
     return cam.open() if open else cam
 
 
-def _simulated_camera(cls, cell, source, f: Fields, world, common):
-    from armcal.drivers.camera.simulated import SimulatedCamera
-
-    if world is None:
-        raise ConfigError(f"{source}: camera.backend: simulated needs the simulated world "
-                          f"(run the cell with its simulated controller)")
-    top = Fields(cell, source)
-    true_model = load_camera_model(cell, source, "simulated_model") or load_camera_model(cell, source, "model")
-    if true_model is None:
-        raise ConfigError(f"{source}: camera: the simulated camera needs intrinsics to render with: "
-                          f"give camera.simulated_model (or camera.model)")
-    layout = getattr(world, "layout", None)
-    if layout is None:
-        from armcal.calibration.vision.board import board_from_dict
-        from armcal.cell_config import load_yaml
-
-        path = resolve_in_cell(top.str("board"), source)
-        layout = board_from_dict(load_yaml(path), str(path))
-    sim = top.sub("simulation") if top.has("simulation") else Fields({}, source, "simulation")
-    image = SimulatedCamera.image_options(sim.sub("image")) if sim.has("image") else {}
-    opts = cls.common_options(f)
-    opts.update(common)
-    return cls(world, layout, true_model, seed=sim.integer("seed", 0, min=0), **image, **opts)
-
-
-def open_controller(cell: dict[str, Any], source: str, *, robot=None, recorder=None, replayer=None,
-                    backend: str | None = None, connect: bool = True, **kwargs):
+def open_controller(cell: dict[str, Any], source: str, *, robot: RobotModel | None = None, recorder: Any = None,
+                    replayer: Any = None, backend: str | None = None, connect: bool = True,
+                    **kwargs: Any) -> RobotController:
     """The cell's controller, connected (``connect=False``: constructed only).
 
     robot: the nominal RobotModel (joint and speed limits); default the cell's ``robot`` file.
@@ -138,10 +109,5 @@ def open_controller(cell: dict[str, Any], source: str, *, robot=None, recorder=N
     name = backend or ("replay" if replayer is not None else
                        f.str("backend", choices=tuple(registry.CONTROLLER_BACKENDS)))
     cls = registry.controller_class(name)
-    if name == "replay":
-        if replayer is None:
-            raise ConfigError(f"{source}: controller.backend: replay needs a recorded session (armcal replay SESSION)")
-        ctrl = cls.from_cell(cell, source, robot=robot, recorder=recorder, replayer=replayer, **kwargs)
-    else:
-        ctrl = cls.from_cell(cell, source, robot=robot, recorder=recorder, **kwargs)
+    ctrl = cls.from_cell(cell, source, robot=robot, recorder=recorder, replayer=replayer, **kwargs)
     return ctrl.connect() if connect else ctrl

@@ -1,14 +1,21 @@
 """Backend names (``backend:`` in a cell YAML) mapped to ``(module, class)``, imported lazily.
 
 A backend whose module needs a library that is missing fails only when it is chosen, with a
-:class:`~armcal.cell_config.errors.ConfigError` naming the backend.
+:class:`~armcal.cell_config.errors.ConfigError` naming the backend. Every registered class
+builds itself from a cell with its classmethod ``from_cell`` (``Camera.from_cell``,
+``RobotController.from_cell``), so adding a backend is one line here and nothing else.
 """
 
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING, Any
 
 from armcal.cell_config.errors import ConfigError
+
+if TYPE_CHECKING:
+    from armcal.drivers.camera.base import Camera
+    from armcal.drivers.controller.base import RobotController
 
 CAMERA_BACKENDS: dict[str, tuple[str, str]] = {
     "v4l2": ("armcal.drivers.camera.v4l2", "V4L2Camera"),
@@ -23,7 +30,7 @@ CONTROLLER_BACKENDS: dict[str, tuple[str, str]] = {
 }
 
 
-def _load(table: dict[str, tuple[str, str]], kind: str, name: str):
+def _load(table: dict[str, tuple[str, str]], kind: str, name: str) -> Any:
     if name not in table:
         raise ConfigError(f"unknown {kind} backend {name!r} (expected one of {', '.join(table)})")
     module_name, class_name = table[name]
@@ -34,11 +41,11 @@ def _load(table: dict[str, tuple[str, str]], kind: str, name: str):
     return getattr(module, class_name)
 
 
-def camera_class(name: str):
+def camera_class(name: str) -> type[Camera]:
     """The Camera subclass registered under ``name``."""
     return _load(CAMERA_BACKENDS, "camera", name)
 
 
-def controller_class(name: str):
+def controller_class(name: str) -> type[RobotController]:
     """The RobotController subclass registered under ``name``."""
     return _load(CONTROLLER_BACKENDS, "controller", name)

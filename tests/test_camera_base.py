@@ -53,7 +53,7 @@ class Scripted(Camera):
     def _close(self):
         self.closes += 1
 
-    def _grab(self, timeout_s):
+    def _grab(self, timeout_s, step):
         if not self.frames:
             return None
         value, stamp = self.frames.pop(0)

@@ -28,11 +28,11 @@ class ScriptedController(RobotController):
         self.statuses = list(statuses or [])
         self.q = [0.0] * 6
 
-    def _raw_connect(self, request):
+    def _handshake(self):
         self.calls.append("connect")
         return {}
 
-    def _raw_close(self):
+    def _close_link(self):
         self.calls.append("close")
 
     def _raw_read_joints(self, request):

@@ -22,7 +22,7 @@ POSES_DEG = [[0, 0, 0, 0, 0, 0], [4, -3, 2, 0, 5, -6], [-5, 2, -2, 3, -4, 8], [2
 
 
 class ArmController(RobotController):
-    """Test controller: D1's SimulatedArm behind the RobotController chokepoint, no wire."""
+    """Test controller: the simulator's SimulatedArm behind the RobotController chokepoint, no wire."""
 
     backend = "test-arm"
 
@@ -31,11 +31,8 @@ class ArmController(RobotController):
         self.arm = arm
         self.fail_next_read = False
 
-    def _raw_connect(self, request):
+    def _handshake(self):
         return {"arm": "simulated"}
-
-    def _raw_close(self):
-        pass
 
     def _raw_read_joints(self, request):
         if self.fail_next_read:

@@ -184,7 +184,7 @@ def test_framing_deadline_loop_assembles_a_reply_sent_in_pieces(proto, edv6007):
     limits = SafetyLimits(edv6007.limits, 30.0)
     c = SerialController(os.ttyname(slave), proto, limits=limits, timeout_s=1.0)
     try:
-        c._open()
+        c._open_link()
         wire = proto.frame("S 1 0 1 0 0 0 1")
 
         def trickle():
@@ -201,7 +201,7 @@ def test_framing_deadline_loop_assembles_a_reply_sent_in_pieces(proto, edv6007):
         with pytest.raises(DriverTimeoutError, match="partial"):
             c._read_line(time.monotonic() + 0.1)
     finally:
-        c._drop_link()
+        c._close_link()
         os.close(master)
         os.close(slave)
 

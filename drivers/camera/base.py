@@ -8,18 +8,25 @@ bounded reconnection, logging and session recording. A backend implements only r
         backend = "mine"
         def _open(self) -> CameraSettings: ...        # connect, apply + verify settings
         def _close(self) -> None: ...                 # release (called once per _open)
-        def _grab(self, timeout_s) -> RawFrame | None: ...   # one frame, or None if none yet
+        def _grab(self, timeout_s, step) -> RawFrame | None: ...   # one frame, or None if none yet
+
+Each backend builds itself from the cell's ``camera`` section with :meth:`Camera.from_cell`
+(the base reads the keys every backend shares; a backend adds its own keys in
+:meth:`Camera._options_from_section`, or overrides ``from_cell`` when it needs more of the
+cell, as the simulated camera does).
 
 Synopsis::
 
-    with open_camera(cell, "simulated", world=world, recorder=rec) as cam:
+    cam = open_camera(cell, "cells/sim-edv6007.yaml", world=world, recorder=rec)  # armcal.drivers.cell
+    with cam:
         settle = time.monotonic()                    # the robot is in position from here on
         frame = cam.capture(after_s=settle, step="sphere/17")
         frame.image            # (h, w) or (h, w, 3) uint8
-        frame.timestamp_s      # capture instant, time.monotonic() clock, seconds
+        frame.timestamp_s      # capture instant, the camera's clock (time.monotonic()), seconds
 
-Clock: every timestamp here is on the ``time.monotonic()`` clock (the clock of V4L2 buffer
-timestamps on Linux, CLOCK_MONOTONIC), in seconds.
+Clock: every timestamp here is on the camera's clock, by default ``time.monotonic()`` (the
+clock of V4L2 buffer timestamps on Linux, CLOCK_MONOTONIC), in seconds; ``clock=`` injects
+another one (the capture deadline and host timestamps follow it).
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from __future__ import annotations
 import logging
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from typing import Any, ClassVar
 
@@ -35,7 +43,7 @@ import numpy as np
 from armcal.cell_config.errors import ConnectionLostError, DriverError, DriverTimeoutError
 from armcal.cell_config.fields import Fields
 
-log = logging.getLogger("armcal.drivers.camera")
+log = logging.getLogger(__name__)
 
 AUTO = "auto"
 
@@ -129,13 +137,38 @@ class RawFrame:
     """What a backend's ``_grab`` returns.
 
     image:        (h, w) or (h, w, 3) uint8.
-    timestamp_s:  the device's own capture timestamp on the time.monotonic() clock (V4L2 buffer
+    timestamp_s:  the device's own capture timestamp on the camera's clock (V4L2 buffer
                   timestamp), or None when the device gives none; then the base class stamps
                   the frame with the host time and discards stale frames by count.
+
+    A backend that already knows the frame's metadata (replay: the recorded frame) sets the
+    rest; the base class then takes them as they are:
+
+    timestamp_source: "device" or "host" (None: "device" when ``timestamp_s`` is given).
+    frame_number: the frame's number (None: the camera's own count).
+    settings:     the settings in force for this frame (None: those read back at open).
+    discarded:    stale frames already dropped before this one.
+    fresh:        the frame is known to be from after the settle instant: no stale check.
     """
 
     image: np.ndarray
     timestamp_s: float | None = None
+    timestamp_source: str | None = None
+    frame_number: int | None = None
+    settings: CameraSettings | None = None
+    discarded: int = 0
+    fresh: bool = False
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    """(h, w) uint8 gray from an (h, w) gray or (h, w, 3) BGR image (OpenCV's BT.601 weights);
+    a gray image is returned as it is, not copied."""
+    if image.ndim == 2:
+        return image
+    import cv2
+
+    gray: np.ndarray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    return gray
 
 
 @dataclass(frozen=True)
@@ -143,7 +176,7 @@ class Frame:
     """One captured image with its metadata.
 
     image:         (h, w) uint8 gray or (h, w, 3) uint8 BGR, as the device delivered it.
-    timestamp_s:   capture instant, time.monotonic() clock, seconds.
+    timestamp_s:   capture instant, the camera's clock (time.monotonic() by default), seconds.
     frame_number:  0, 1, 2, ... per camera (continues across reconnects and session resumes).
     settings:      the settings in force when the frame was taken (read back from the device).
     timestamp_source: "device" (buffer timestamp) or "host" (time after the grab returned).
@@ -160,12 +193,8 @@ class Frame:
     step: str | None = None
 
     def gray(self) -> np.ndarray:
-        """The image as (h, w) uint8 gray (converted from BGR when needed), for the detector."""
-        if self.image.ndim == 2:
-            return self.image
-        import cv2
-
-        return cv2.cvtColor(self.image, cv2.COLOR_BGR2GRAY)
+        """The image as (h, w) uint8 gray (:func:`to_gray`), for the detector."""
+        return to_gray(self.image)
 
     def metadata(self) -> dict[str, Any]:
         """JSON-able metadata (everything but the pixels), as the session recorder stores it."""
@@ -194,14 +223,16 @@ class Camera(ABC):
                         every delivered frame goes to it, from :meth:`capture` only.
     first_frame_number: number of the first frame (a resumed session continues its count).
     sleep:              injectable sleep(seconds) used between reconnect attempts.
+    clock:              injectable monotonic clock, seconds: the capture deadline, host
+                        timestamps, and the clock ``after_s`` is on.
     """
 
     backend: ClassVar[str] = "abstract"
 
     def __init__(self, settings: CameraSettings | None = None, *, capture_timeout_s: float = 2.0,
                  stale_frames: int = 2, reconnect_attempts: int = 3, reconnect_delay_s: float = 0.5,
-                 recorder=None, first_frame_number: int = 0, name: str = "camera",
-                 sleep=time.sleep):
+                 recorder: Any = None, first_frame_number: int = 0, name: str = "camera",
+                 sleep: Callable[[float], None] = time.sleep, clock: Callable[[], float] = time.monotonic):
         self.settings = settings or CameraSettings()
         self.capture_timeout_s = float(capture_timeout_s)
         self.stale_frames = int(stale_frames)
@@ -210,6 +241,7 @@ class Camera(ABC):
         self.recorder = recorder
         self.name = name
         self._sleep = sleep
+        self._clock = clock
         self._next_frame_number = int(first_frame_number)
         self._grabs = 0
         self._reconnects = 0
@@ -219,6 +251,29 @@ class Camera(ABC):
     COMMON_KEYS: ClassVar[set[str]] = {"backend", "model", "settings", "capture_timeout_s", "stale_frames",
                                        "reconnect_attempts", "reconnect_delay_s"}
     BACKEND_KEYS: ClassVar[set[str]] = set()
+
+    @classmethod
+    def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
+                  **kwargs: Any) -> Camera:
+        """This backend built from the cell's ``camera`` section (not opened).
+
+        world, replayer: the simulated world and the session replayer, for the backends that
+            need them (simulated, replay); the others ignore them.
+        kwargs: constructor keywords (recorder, first_frame_number, sleep, clock, ...).
+        """
+        return cls.from_section(Fields(cell, source).sub("camera"), **kwargs)
+
+    @classmethod
+    def from_section(cls, f: Fields, **kwargs: Any) -> Camera:
+        """This backend built from a ``camera`` section alone (the common keys and its own)."""
+        options = cls._options_from_section(f)
+        options.update(kwargs)
+        return cls(**options)
+
+    @classmethod
+    def _options_from_section(cls, f: Fields) -> dict[str, Any]:
+        """Constructor keywords from the section; backends add their own keys to these."""
+        return cls.common_options(f)
 
     @classmethod
     def common_options(cls, f: Fields, *, strict: bool = True) -> dict[str, Any]:
@@ -277,7 +332,7 @@ class Camera(ABC):
     # ----------------------------------------------------------------- capture
     def capture(self, *, after_s: float | None = None, step: str | None = None,
                 timeout_s: float | None = None) -> Frame:
-        """Return the next frame taken after ``after_s`` (time.monotonic() seconds).
+        """Return the next frame taken after ``after_s`` (the camera's clock, seconds).
 
         after_s: the instant the scene became valid (robot settled). Frames captured before it
             are stale and dropped: by the device's buffer timestamp where the backend gives
@@ -291,28 +346,34 @@ class Camera(ABC):
         if not self._is_open:
             raise DriverError(f"{self.name}: capture() on a camera that is not open")
         timeout = self.capture_timeout_s if timeout_s is None else float(timeout_s)
-        deadline = time.monotonic() + timeout
+        deadline = self._clock() + timeout
         discarded = 0
         while True:
-            remaining = deadline - time.monotonic()
+            remaining = deadline - self._clock()
             if remaining <= 0:
                 raise DriverTimeoutError(
                     f"{self.name}: no {'fresh ' if after_s is not None else ''}frame within "
                     f"{timeout:g} s ({discarded} stale frames dropped)")
-            raw = self._grab_reconnecting(remaining)
+            raw = self._grab_reconnecting(remaining, step)
             if raw is None:
                 continue
-            host_time = time.monotonic()
-            if after_s is not None and self._is_stale(raw, after_s, discarded):
+            host_time = self._clock()
+            if after_s is not None and not raw.fresh and self._is_stale(raw, after_s, discarded):
                 discarded += 1
                 continue
             break
-        source = "device" if raw.timestamp_s is not None else "host"
+        if raw.settings is not None:
+            self._in_force = raw.settings
+        if raw.timestamp_source is not None:
+            source = raw.timestamp_source
+        else:
+            source = "device" if raw.timestamp_s is not None else "host"
+        number = self._next_frame_number if raw.frame_number is None else raw.frame_number
         frame = Frame(image=raw.image, timestamp_s=raw.timestamp_s if raw.timestamp_s is not None else host_time,
-                      frame_number=self._next_frame_number, settings=self._in_force,
-                      timestamp_source=source, discarded=discarded, step=step)
-        self._next_frame_number += 1
-        log.debug("%s frame %d step=%s discarded=%d", self.name, frame.frame_number, step, discarded)
+                      frame_number=number, settings=self.settings_in_force,
+                      timestamp_source=source, discarded=discarded + raw.discarded, step=step)
+        self._next_frame_number = number + 1
+        log.debug("%s frame %d step=%s discarded=%d", self.name, frame.frame_number, step, frame.discarded)
         if self.recorder is not None:
             self.recorder.record_frame(frame.metadata(), frame.image)
         return frame
@@ -322,10 +383,10 @@ class Camera(ABC):
             return raw.timestamp_s <= after_s
         return discarded < self.stale_frames
 
-    def _grab_reconnecting(self, timeout_s: float) -> RawFrame | None:
+    def _grab_reconnecting(self, timeout_s: float, step: str | None) -> RawFrame | None:
         self._grabs += 1
         try:
-            return self._grab(timeout_s)
+            return self._grab(timeout_s, step)
         except ConnectionLostError as exc:
             log.warning("%s: %s; reconnecting", self.name, exc)
             self._reconnect(exc)
@@ -380,11 +441,12 @@ class Camera(ABC):
         """Release the device."""
 
     @abstractmethod
-    def _grab(self, timeout_s: float) -> RawFrame | None:
+    def _grab(self, timeout_s: float, step: str | None) -> RawFrame | None:
         """One frame, or None if none arrived (the base loops until its deadline).
 
-        Raise ConnectionLostError when the device has gone away. May block at most about
-        ``timeout_s``.
+        step: the caller's label of this capture (a live device ignores it; replay checks it
+        against the recording). Raise ConnectionLostError when the device has gone away. May
+        block at most about ``timeout_s``.
         """
 
 
@@ -393,4 +455,4 @@ def with_settings(settings: CameraSettings, **changes) -> CameraSettings:
     return replace(settings, **changes)
 
 
-__all__ = ["AUTO", "Camera", "CameraSettings", "Frame", "RawFrame", "with_settings"]
+__all__ = ["AUTO", "Camera", "CameraSettings", "Frame", "RawFrame", "to_gray", "with_settings"]

@@ -32,12 +32,11 @@ Where it differs from a real camera (python-can's virtual bus style):
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
 import numpy as np
 
-from armcal.cell_config.errors import DriverError, SettingsMismatch
+from armcal.cell_config.errors import ConfigError, DriverError, SettingsMismatch
 from armcal.cell_config.fields import Fields
 
 from .base import Camera, CameraSettings, RawFrame, with_settings
@@ -72,6 +71,35 @@ class SimulatedCamera(Camera):
                                                "vignetting": float(vignetting), "exposure": float(exposure),
                                                "marks": bool(marks)}
 
+    @classmethod
+    def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
+                  **kwargs: Any) -> SimulatedCamera:
+        """The camera of a simulated cell: the ``camera`` section, the TRUE intrinsics
+        (``camera.simulated_model``, else ``camera.model``), the board (the world's, else the
+        cell's ``board``) and ``simulation.image`` / ``simulation.seed``."""
+        from armcal.drivers.cell import load_camera_model, resolve_in_cell
+
+        if world is None:
+            raise ConfigError(f"{source}: camera.backend: simulated needs the simulated world "
+                              f"(run the cell with its simulated controller)")
+        top = Fields(cell, source)
+        true_model = load_camera_model(cell, source, "simulated_model") or load_camera_model(cell, source, "model")
+        if true_model is None:
+            raise ConfigError(f"{source}: camera: the simulated camera needs intrinsics to render with: "
+                              f"give camera.simulated_model (or camera.model)")
+        layout = getattr(world, "layout", None)
+        if layout is None:
+            from armcal.calibration.vision.board import board_from_dict
+            from armcal.cell_config import load_yaml
+
+            path = resolve_in_cell(top.str("board"), source)
+            layout = board_from_dict(load_yaml(path), str(path))
+        sim = top.sub("simulation") if top.has("simulation") else Fields({}, source, "simulation")
+        image = cls.image_options(sim.sub("image")) if sim.has("image") else {}
+        options = cls.common_options(top.sub("camera"))
+        options.update(kwargs)
+        return cls(world, layout, true_model, seed=sim.integer("seed", 0, min=0), **image, **options)
+
     @staticmethod
     def image_options(f: Fields) -> dict[str, Any]:
         """Render keywords from a cell's ``simulation.image`` mapping."""
@@ -96,10 +124,10 @@ class SimulatedCamera(Camera):
     def _close(self) -> None:
         pass
 
-    def _grab(self, timeout_s: float) -> RawFrame:
+    def _grab(self, timeout_s: float, step: str | None) -> RawFrame:
         from armcal.calibration.vision.render import render_view
 
-        stamp = time.monotonic()
+        stamp = self._clock()
         T_board_cam = np.asarray(self.world.T_board_cam(), dtype=float)
         rng = np.random.default_rng([self.seed, self._next_frame_number])
         image = render_view(self.layout, self.camera_model, T_board_cam, rng=rng, **self.render_options)

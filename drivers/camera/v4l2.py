@@ -49,7 +49,7 @@ os.environ.setdefault("OPENCV_VIDEOIO_V4L_SELECT_TIMEOUT", "1")
 
 import cv2  # noqa: E402  (after the environment default above)
 
-log = logging.getLogger("armcal.drivers.camera.v4l2")
+log = logging.getLogger(__name__)
 
 AUTO_EXPOSURE_MANUAL = 1  # V4L2_EXPOSURE_MANUAL
 AUTO_EXPOSURE_AUTO = 3    # V4L2_EXPOSURE_APERTURE_PRIORITY
@@ -91,13 +91,13 @@ class V4L2Camera(Camera):
         self.set_calls: list[tuple[int, float]] = []  # (property, value) in the order sent
 
     @classmethod
-    def from_section(cls, f: Fields, **kw) -> "V4L2Camera":
+    def _options_from_section(cls, f: Fields) -> dict[str, Any]:
         opts = cls.common_options(f)
         buffers = f.raw("buffers", None)
-        return cls(device=f.str("device", "/dev/video0"),
-                   buffers=None if buffers is None else f.integer("buffers", min=1, max=10),
-                   reopen_after_failed_grabs=f.integer("reopen_after_failed_grabs", 3, min=1),
-                   **opts, **kw)
+        opts.update(device=f.str("device", "/dev/video0"),
+                    buffers=None if buffers is None else f.integer("buffers", min=1, max=10),
+                    reopen_after_failed_grabs=f.integer("reopen_after_failed_grabs", 3, min=1))
+        return opts
 
     # ------------------------------------------------------------------ raw I/O
     def _resolved_path(self) -> str:
@@ -201,7 +201,7 @@ class V4L2Camera(Camera):
         if cap is not None:
             cap.release()
 
-    def _grab(self, timeout_s: float) -> RawFrame | None:
+    def _grab(self, timeout_s: float, step: str | None) -> RawFrame | None:
         cap = self._cap
         if cap is None:
             raise ConnectionLostError(f"{self.device}: not connected")

@@ -3,16 +3,25 @@
 As in python-can's ``BusABC``, the public methods own everything that must be the same on every
 controller: joint-limit and per-move step checks *before anything is sent*, the speed cap,
 refusing to move on fault or e-stop, the in-position wait, timeouts, logging and session
-recording. A backend implements only a few generic raw operations::
+recording. The base also owns the link: it opens it, runs the backend's handshake, drops it
+when the handshake fails, and re-opens a dropped link (bounded, with back-off through the
+injected ``sleep``). A backend implements only raw I/O::
 
     class MyController(RobotController):
         backend = "mine"
-        def _raw_connect(self, request) -> dict: ...      # open the link; {} or info
-        def _raw_close(self) -> None: ...                 # release (never raises)
+        # the link (defaults: nothing to open, an empty handshake)
+        def _open_link(self) -> None: ...          # open the transport; ConnectionLostError if absent
+        def _handshake(self) -> dict: ...          # first exchange on a new link; backend info ({} ok)
+        def _close_link(self) -> None: ...         # release the transport (idempotent, never raises)
+        # one request each
         def _raw_read_joints(self, request) -> dict: ...  # {"joints_deg": [6 floats]}
         def _raw_status(self, request) -> dict: ...       # ControllerStatus.to_dict() fields
         def _raw_move(self, request) -> dict: ...         # {"accepted": bool, "result": int, "seq": int}
         def _raw_stop(self, request) -> dict: ...         # {"accepted": bool, "result": int}
+
+A backend whose request finds the link dead calls :meth:`RobotController._reconnect`.
+Leaving out one of the four request hooks is a TypeError when the class is defined, unless
+the class answers every op itself by overriding ``_raw_op`` (the replay backend does).
 
 The one chokepoint (pymodbus' ``execute``): every public operation calls
 :meth:`RobotController._transact` ``(op, request) -> reply``, which calls ``_raw_<op>`` and
@@ -35,7 +44,8 @@ op              request                                          reply
 ``stop``        ``{}``                                           ``{"accepted", "result"}``
 ==============  ==============================================  ===================================
 
-``result`` is a :class:`CommandResult` code (0 = accepted). ``close()`` is not recorded.
+``result`` is a :class:`CommandResult` code (0 = accepted). ``connect`` is the link's
+opening and handshake. ``close()`` is not recorded.
 
 Synopsis::
 
@@ -51,7 +61,6 @@ import enum
 import logging
 import threading
 import time
-from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
@@ -63,7 +72,7 @@ from armcal.cell_config.errors import (ConfigError, ConnectionLostError, Control
                                        DriverTimeoutError, EmergencyStop, LimitViolation)
 from armcal.cell_config.fields import Fields
 
-log = logging.getLogger("armcal.drivers.controller")
+log = logging.getLogger(__name__)
 
 N_JOINTS = 6
 RAW_OPS = ("connect", "read_joints", "status", "move", "stop")
@@ -71,6 +80,9 @@ RAW_OPS = ("connect", "read_joints", "status", "move", "stop")
 
 STATUS_FIELDS = ("ready", "moving", "in_position", "fault", "fault_code", "estop", "remote_mode")
 """Keys of a ``status`` reply (the fields of :class:`ControllerStatus`)."""
+
+REQUEST_HOOKS = ("_raw_read_joints", "_raw_status", "_raw_move", "_raw_stop")
+"""The raw I/O every backend implements (unless it overrides ``_raw_op`` as a whole)."""
 
 SAFETY_KEYS = {"max_joint_speed_deg_s", "max_step_deg", "joint_limits_deg", "move_timeout_s"}
 
@@ -193,28 +205,42 @@ def raise_for_result(result: int, what: str, status_hint: str = "") -> None:
     raise DriverError(message)
 
 
-class RobotController(ABC):
-    """A 6-axis arm controller; backends implement the ``_raw_*`` hooks only.
+class RobotController:
+    """A 6-axis arm controller; backends implement the link and request hooks only.
 
     Args:
         limits: the cell's :class:`SafetyLimits`.
         robot_max_speed_rad_s: (6,) per-joint speed limits of the robot (inf where unknown).
         recorder: object with ``record_controller(op, request, reply)``, or None.
         poll_period_s: period of the status polls in :meth:`wait_in_position`, seconds.
-        sleep: injectable ``sleep(seconds)`` (replay passes a no-op).
-        clock: injectable monotonic clock in seconds for the wait deadline.
+        reconnect_attempts: re-openings of a dropped link before ConnectionLostError.
+        sleep: injectable ``sleep(seconds)`` for every wait: status polls, reconnection
+            back-off, acknowledgement polls (replay passes a no-op).
+        clock: injectable monotonic clock in seconds for the deadlines of those waits.
     """
 
     backend: ClassVar[str] = ""
 
-    def __init__(self, *, limits: SafetyLimits, robot_max_speed_rad_s=None, recorder=None,
-                 poll_period_s: float = 0.02, sleep: Callable[[float], None] = time.sleep,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls._raw_op is RobotController._raw_op:
+            missing = [h for h in REQUEST_HOOKS if getattr(cls, h) is getattr(RobotController, h)]
+            if missing:
+                raise TypeError(f"{cls.__name__} must implement {', '.join(missing)} (or override _raw_op)")
+
+    def __init__(self, *, limits: SafetyLimits, robot_max_speed_rad_s: Any = None, recorder: Any = None,
+                 poll_period_s: float = 0.02, reconnect_attempts: int = 3,
+                 sleep: Callable[[float], None] = time.sleep, clock: Callable[[], float] = time.monotonic):
+        if type(self) is RobotController:
+            raise TypeError("RobotController is abstract: use a backend (armcal.drivers.registry)")
         self.limits = limits
         speeds = np.full(N_JOINTS, np.inf) if robot_max_speed_rad_s is None else np.asarray(robot_max_speed_rad_s, float)
         self.robot_max_speed_deg_s = np.rad2deg(speeds)
         self.recorder = recorder
         self.poll_period_s = float(poll_period_s)
+        self.reconnect_attempts = int(reconnect_attempts)
+        self.reconnects = 0
+        """How many times a dropped link was re-opened (diagnostics)."""
         self._sleep = sleep
         self._clock = clock
         self._lock = threading.RLock()
@@ -225,11 +251,13 @@ class RobotController(ABC):
     # --- construction from a cell -----------------------------------------------------
 
     @classmethod
-    def from_cell(cls, cell: dict, source: str, *, robot, recorder=None, **kwargs) -> "RobotController":
+    def from_cell(cls, cell: dict[str, Any], source: str, *, robot: Any, recorder: Any = None,
+                  replayer: Any = None, **kwargs: Any) -> RobotController:
         """Build this backend from a parsed cell (``controller`` + ``safety`` sections).
 
         ``robot`` is the cell's nominal RobotModel (default joint limits, speed limits).
-        Backends override :meth:`_options_from_cell` to read their own controller keys.
+        ``replayer`` is for the replay backend; a live backend ignores it. Backends override
+        :meth:`_options_from_cell` to read their own controller keys.
         """
         limits = SafetyLimits.from_cell(cell, source, robot)
         f = Fields(cell, source).sub("controller")
@@ -263,49 +291,69 @@ class RobotController(ABC):
             return reply
 
     def _raw_op(self, op: str, request: dict[str, Any]) -> dict[str, Any]:
-        """Dispatch to ``_raw_<op>``; a replay backend may override this one method instead."""
-        return getattr(self, f"_raw_{op}")(request)
+        """Dispatch to ``_raw_<op>``; a replay backend overrides this one method instead."""
+        reply: dict[str, Any] = getattr(self, f"_raw_{op}")(request)
+        return reply
 
-    # --- raw hooks ----------------------------------------------------------------------
+    # --- the link (owned here; backends give the transport) -----------------------------
 
-    @abstractmethod
-    def _raw_connect(self, request: dict) -> dict: ...
+    @property
+    def link_name(self) -> str:
+        """The link in messages, e.g. "modbus_tcp: 127.0.0.1:502" (backends say more)."""
+        return self.backend
 
-    @abstractmethod
-    def _raw_close(self) -> None: ...
+    def _open_link(self) -> None:
+        """Open the transport; raise ConnectionLostError when the device is not there."""
 
-    @abstractmethod
-    def _raw_read_joints(self, request: dict) -> dict: ...
+    def _handshake(self) -> dict[str, Any]:
+        """The first exchange on a newly opened link; returns backend info for the log."""
+        return {}
 
-    @abstractmethod
-    def _raw_status(self, request: dict) -> dict: ...
+    def _close_link(self) -> None:
+        """Release the transport (idempotent, never raises)."""
 
-    @abstractmethod
-    def _raw_move(self, request: dict) -> dict: ...
+    def _raw_connect(self, request: dict[str, Any]) -> dict[str, Any]:
+        """Open the link and run the handshake; a failed handshake leaves nothing open."""
+        self._open_link()
+        try:
+            return self._handshake()
+        except BaseException:
+            self._close_link()
+            raise
 
-    @abstractmethod
-    def _raw_stop(self, request: dict) -> dict: ...
-
-    # --- shared link recovery for backends ----------------------------------------------
-
-    def _reopen_link(self, what: str) -> None:
-        """Re-open a dropped link, at most ``self.reconnect_attempts`` times with a short
-        back-off; for backends that define ``_open()`` (raising ConnectionLostError when the
-        device is not there), ``_drop_link()``, ``reconnect_attempts`` and ``reconnects``.
-        ``what`` names the link in messages ("modbus_tcp: 127.0.0.1:502")."""
-        self._drop_link()
+    def _reconnect(self) -> None:
+        """Re-open a dropped link, at most ``reconnect_attempts`` times with a doubling
+        back-off (50 ms up to 1 s, through the injected sleep); ConnectionLostError when all
+        fail. The handshake is not repeated: the controller's state outlives the link."""
+        self._close_link()
         last: Exception | None = None
         for attempt in range(self.reconnect_attempts):
+            if attempt:
+                self._sleep(min(0.05 * 2 ** (attempt - 1), 1.0))
             try:
-                self._open()
-                self.reconnects += 1
-                log.warning("%s: reconnected (attempt %d)", what, attempt + 1)
-                return
+                self._open_link()
             except ConnectionLostError as exc:
                 last = exc
-                time.sleep(min(0.05 * 2 ** attempt, 1.0))
-        raise ConnectionLostError(f"{what}: link lost; {self.reconnect_attempts} reconnection "
+                continue
+            self.reconnects += 1
+            log.warning("%s: reconnected (attempt %d)", self.link_name, attempt + 1)
+            return
+        raise ConnectionLostError(f"{self.link_name}: link lost; {self.reconnect_attempts} reconnection "
                                   f"attempts failed ({last})")
+
+    # --- request hooks (raw I/O) --------------------------------------------------------
+
+    def _raw_read_joints(self, request: dict[str, Any]) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def _raw_status(self, request: dict[str, Any]) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def _raw_move(self, request: dict[str, Any]) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def _raw_stop(self, request: dict[str, Any]) -> dict[str, Any]:
+        raise NotImplementedError
 
     # --- public API -------------------------------------------------------------------
 
@@ -328,7 +376,7 @@ class RobotController(ABC):
             if self._connected:
                 self._connected = False
                 try:
-                    self._raw_close()
+                    self._close_link()
                 finally:
                     log.info("%s controller closed", self.backend)
 
@@ -483,14 +531,19 @@ class RobotController(ABC):
             raise ControllerFault(f"controller: fault {st.fault_code} ({what})", st.fault_code)
 
 
+COMMON_KEYS = {"backend", "poll_period_s", "reconnect_attempts"}
+"""Keys every backend's ``controller`` section may carry."""
+
+
 def controller_options_common(f: Fields) -> dict[str, Any]:
-    """Keys every backend's ``controller`` section may carry (``poll_period_s``)."""
-    return {"poll_period_s": f.number("poll_period_s", 0.02, min=0.0)}
+    """Constructor keywords from the keys every ``controller`` section may carry."""
+    return {"poll_period_s": f.number("poll_period_s", 0.02, min=0.0),
+            "reconnect_attempts": f.integer("reconnect_attempts", 3, min=0, max=100)}
 
 
 def check_backend_keys(f: Fields, allowed: set[str]) -> None:
     """Refuse unknown keys in a ``controller`` section (``backend`` and common keys allowed)."""
-    f.unknown_keys(allowed | {"backend", "poll_period_s"})
+    f.unknown_keys(allowed | COMMON_KEYS)
 
 
 __all__ = ["CommandResult", "ConfigError", "ControllerStatus", "RobotController", "SafetyLimits",

@@ -29,7 +29,6 @@ from __future__ import annotations
 import logging
 import select
 import socket
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -44,10 +43,9 @@ from armcal.cell_config.fields import Fields
 from .base import STATUS_FIELDS, RobotController, check_backend_keys, controller_options_common
 from .modbus_map import ReadBlock, RegisterMap, load_register_map
 
-log = logging.getLogger("armcal.drivers.controller.modbus")
+log = logging.getLogger(__name__)
 
-_KEYS = {"host", "port", "device_id", "map", "timeout_s", "retries", "reconnect_attempts",
-         "ack_timeout_s"}
+_KEYS = {"host", "port", "device_id", "map", "timeout_s", "retries", "ack_timeout_s"}
 
 _EXCEPTION_NAMES = {1: "ILLEGAL_FUNCTION", 2: "ILLEGAL_ADDRESS", 3: "ILLEGAL_VALUE",
                     4: "DEVICE_FAILURE", 5: "ACKNOWLEDGE", 6: "DEVICE_BUSY",
@@ -68,29 +66,25 @@ class ModbusTcpController(RobotController):
         device_id: unit id (default: the map's).
         timeout_s: per-request timeout (connect and answer), seconds.
         retries: extra attempts for reads.
-        reconnect_attempts: reconnections tried after a drop before ConnectionLostError.
         ack_timeout_s: time the controller has to echo a command's sequence number.
-        **kwargs: :class:`RobotController` arguments (limits, recorder, poll_period_s, ...).
+        **kwargs: :class:`RobotController` arguments (limits, recorder, poll_period_s,
+            reconnect_attempts, ...).
     """
 
     backend = "modbus_tcp"
 
     def __init__(self, host: str, port: int, register_map: RegisterMap, *, device_id: int | None = None,
-                 timeout_s: float = 1.0, retries: int = 2, reconnect_attempts: int = 3,
-                 ack_timeout_s: float = 2.0, **kwargs):
+                 timeout_s: float = 1.0, retries: int = 2, ack_timeout_s: float = 2.0, **kwargs: Any):
         super().__init__(**kwargs)
         self.host, self.port = host, int(port)
         self.map = register_map
         self.device_id = register_map.device_id if device_id is None else int(device_id)
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
-        self.reconnect_attempts = int(reconnect_attempts)
         self.ack_timeout_s = float(ack_timeout_s)
         self._client: ModbusTcpClient | None = None
         self._seq = 0
         self._heartbeat = 0
-        self.reconnects = 0
-        """How many times the link was re-established (diagnostics)."""
         self._status_block = self.map.read_blocks(["status_bits", "fault_code", "heartbeat_echo"])
         self._joint_block = self.map.read_blocks(["joint_actual"])
         self._ack_block = self.map.read_blocks(["ack_seq", "ack_result"])
@@ -106,7 +100,6 @@ class ModbusTcpController(RobotController):
                     device_id=f.integer("device_id", rmap.device_id, min=0, max=255),
                     timeout_s=f.number("timeout_s", 1.0, min=1e-3),
                     retries=f.integer("retries", 2, min=0, max=10),
-                    reconnect_attempts=f.integer("reconnect_attempts", 3, min=0, max=100),
                     ack_timeout_s=f.number("ack_timeout_s", 2.0, min=1e-3),
                     **controller_options_common(f))
 
@@ -116,7 +109,11 @@ class ModbusTcpController(RobotController):
 
     # --- link -----------------------------------------------------------------------
 
-    def _open(self) -> None:
+    @property
+    def link_name(self) -> str:
+        return f"modbus_tcp: {self.endpoint}"
+
+    def _open_link(self) -> None:
         client = ModbusTcpClient(self.host, port=self.port, timeout=self.timeout_s, retries=0,
                                  reconnect_delay=0)
         if not client.connect():
@@ -124,26 +121,15 @@ class ModbusTcpController(RobotController):
             raise ConnectionLostError(f"modbus_tcp: cannot connect to {self.endpoint}")
         self._client = client
 
-    def _drop_link(self) -> None:
-        if self._client is not None:
-            self._client.close()
-            self._client = None
-
-    def _reconnect(self) -> None:
-        self._reopen_link(f"modbus_tcp: {self.endpoint}")
-
-    def _raw_connect(self, request: dict) -> dict:
-        self._open()
-        try:
-            ack = self._read_fields(self._ack_block)
-        except BaseException:
-            self._drop_link()
-            raise
+    def _handshake(self) -> dict[str, Any]:
+        ack = self._read_fields(self._ack_block)
         self._seq = self.map.field("ack_seq").decode_int(ack["ack_seq"])
         return {"endpoint": self.endpoint, "device_id": self.device_id, "map": self.map.name}
 
-    def _raw_close(self) -> None:
-        self._drop_link()
+    def _close_link(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
 
     # --- requests -------------------------------------------------------------------
 
@@ -172,16 +158,16 @@ class ModbusTcpController(RobotController):
         try:
             rr = call(self._client)
         except (ConnectionException, OSError) as exc:     # OSError: e.g. reset by peer in recv
-            self._drop_link()
+            self._close_link()
             raise ConnectionLostError(f"modbus_tcp: {what}: connection to {self.endpoint} lost: {exc}") from exc
         except ModbusIOException as exc:
             # No (valid) answer in time. Drop the socket so a late answer cannot be taken
             # for the answer to the next request.
-            self._drop_link()
+            self._close_link()
             raise DriverTimeoutError(f"modbus_tcp: {what}: no answer from {self.endpoint} "
                                      f"within {self.timeout_s:g} s") from exc
         except ModbusException as exc:
-            self._drop_link()
+            self._close_link()
             raise ProtocolError(f"modbus_tcp: {what}: {exc}") from exc
         if rr.isError():
             code = getattr(rr, "exception_code", None)
@@ -276,16 +262,16 @@ class ModbusTcpController(RobotController):
             return {"accepted": m.field("ack_result").decode_int(ack["ack_result"]) == 0,
                     "result": m.field("ack_result").decode_int(ack["ack_result"]), "seq": seq}
         self._seq = seq
-        deadline = time.monotonic() + self.ack_timeout_s
+        deadline = self._clock() + self.ack_timeout_s
         while True:
             ack = self._read_fields(self._ack_block)
             if m.field("ack_seq").decode_int(ack["ack_seq"]) == seq:
                 result = m.field("ack_result").decode_int(ack["ack_result"])
                 return {"accepted": result == 0, "result": result, "seq": seq}
-            if time.monotonic() >= deadline:
+            if self._clock() >= deadline:
                 raise DriverTimeoutError(f"modbus_tcp: controller did not acknowledge {command} seq {seq} "
                                          f"within {self.ack_timeout_s:g} s")
-            time.sleep(0.002)
+            self._sleep(0.002)
 
     def _read_holding(self, name: str) -> list:
         return self._read_fields(self.map.read_blocks([name]))[name]

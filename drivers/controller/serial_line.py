@@ -42,9 +42,9 @@ from armcal.cell_config.fields import Fields
 from .base import STATUS_FIELDS, RobotController, check_backend_keys, controller_options_common
 from .line_protocol import LineProtocol, load_line_protocol
 
-log = logging.getLogger("armcal.drivers.controller.serial")
+log = logging.getLogger(__name__)
 
-_KEYS = {"device", "protocol", "baudrate", "timeout_s", "retries", "reconnect_attempts"}
+_KEYS = {"device", "protocol", "baudrate", "timeout_s", "retries"}
 
 
 class SerialController(RobotController):
@@ -55,25 +55,23 @@ class SerialController(RobotController):
         protocol: the :class:`LineProtocol`.
         baudrate: default: the protocol's.
         timeout_s: deadline for one complete reply line, seconds.
-        retries: extra attempts for reads. reconnect_attempts: reopenings after a drop.
-        **kwargs: :class:`RobotController` arguments.
+        retries: extra attempts for reads.
+        **kwargs: :class:`RobotController` arguments (limits, reconnect_attempts, ...).
     """
 
     backend = "serial"
 
     def __init__(self, device: str, protocol: LineProtocol, *, baudrate: int | None = None,
-                 timeout_s: float = 0.5, retries: int = 2, reconnect_attempts: int = 3, **kwargs):
+                 timeout_s: float = 0.5, retries: int = 2, **kwargs: Any):
         super().__init__(**kwargs)
         self.device = str(device)
         self.protocol = protocol
         self.baudrate = int(baudrate or protocol.baudrate)
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
-        self.reconnect_attempts = int(reconnect_attempts)
         self._port: serial.SerialBase | None = None
         self._buffer = b""
         self._seq = 0
-        self.reconnects = 0
 
     @classmethod
     def _options_from_cell(cls, f: Fields, source: str) -> dict[str, Any]:
@@ -84,12 +82,15 @@ class SerialController(RobotController):
                     baudrate=f.integer("baudrate", proto.baudrate, min=50),
                     timeout_s=f.number("timeout_s", 0.5, min=1e-3),
                     retries=f.integer("retries", 2, min=0, max=10),
-                    reconnect_attempts=f.integer("reconnect_attempts", 3, min=0, max=100),
                     **controller_options_common(f))
 
     # --- link -----------------------------------------------------------------------
 
-    def _open(self) -> None:
+    @property
+    def link_name(self) -> str:
+        return f"serial: {self.device}"
+
+    def _open_link(self) -> None:
         try:
             self._port = serial.serial_for_url(self.device, baudrate=self.baudrate, timeout=0.05,
                                                write_timeout=self.timeout_s)
@@ -98,29 +99,18 @@ class SerialController(RobotController):
             raise ConnectionLostError(f"serial: cannot open {self.device}: {exc}") from exc
         self._buffer = b""
 
-    def _drop_link(self) -> None:
+    def _handshake(self) -> dict[str, Any]:
+        last = self._read_op("last", {})
+        self._seq = int(last["seq"])
+        return {"device": self.device, "baudrate": self.baudrate, "protocol": self.protocol.name}
+
+    def _close_link(self) -> None:
         port, self._port = self._port, None
         if port is not None:
             try:
                 port.close()
             except (serial.SerialException, OSError):
                 pass
-
-    def _reconnect(self) -> None:
-        self._reopen_link(f"serial: {self.device}")
-
-    def _raw_connect(self, request: dict) -> dict:
-        self._open()
-        try:
-            last = self._read_op("last", {})
-        except BaseException:
-            self._drop_link()
-            raise
-        self._seq = int(last["seq"])
-        return {"device": self.device, "baudrate": self.baudrate, "protocol": self.protocol.name}
-
-    def _raw_close(self) -> None:
-        self._drop_link()
 
     # --- one exchange ---------------------------------------------------------------
 
@@ -159,7 +149,7 @@ class SerialController(RobotController):
         except DriverError:
             raise
         except (serial.SerialException, OSError, termios.error) as exc:
-            self._drop_link()
+            self._close_link()
             raise ConnectionLostError(f"serial: {command}: {self.device} lost: {exc}") from exc
         return self.protocol.parse_reply(command, self.protocol.unframe(line))
 

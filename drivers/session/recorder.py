@@ -39,7 +39,7 @@ from armcal.cell_config.errors import DriverError, SessionFormatError
 from . import format as fmt
 from .reader import pixels_sha256, read_manifest, scan_events
 
-log = logging.getLogger("armcal.drivers.session")
+log = logging.getLogger(__name__)
 
 FSYNC_POLICIES = ("always", "motion", "never")
 

@@ -35,9 +35,10 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-from armcal.cell_config.errors import DriverError, ReplayDivergence
-from armcal.drivers.camera.base import Camera, CameraSettings, Frame
-from armcal.drivers.controller.base import RobotController
+from armcal.cell_config.errors import ConfigError, DriverError, ReplayDivergence
+from armcal.cell_config.fields import Fields
+from armcal.drivers.camera.base import Camera, CameraSettings, RawFrame
+from armcal.drivers.controller.base import RobotController, SafetyLimits
 
 from . import format as fmt
 from .reader import SessionReader
@@ -153,15 +154,26 @@ def _show(event: dict[str, Any]) -> str:
 class ReplayCamera(Camera):
     """Serves the recorded frames in order; a capture whose ``step`` differs is refused.
 
-    The settings in force are the recorded ones. ``capture`` is overridden as a whole: there is
-    nothing to wait for, drop or reconnect; the frame (image, timestamp, number, settings,
-    discarded count) is the recorded one, and it goes to ``recorder`` if one is given (so a
-    replay can itself be recorded).
+    The settings in force are the recorded ones. The raw grab returns the recorded frame with
+    all of its metadata (image, timestamp, number, settings, discarded count), marked fresh:
+    there is nothing to wait for, drop or reconnect. The base class's ``capture`` delivers it
+    and hands it to ``recorder`` if one is given (so a replay can itself be recorded).
     """
 
     backend: ClassVar[str] = "replay"
 
-    def __init__(self, replayer: SessionReplayer, settings: CameraSettings | None = None, **kw):
+    @classmethod
+    def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
+                  **kwargs: Any) -> ReplayCamera:
+        """The recording's frames; the section's common keys are read, its own keys are the
+        live backend's and are not."""
+        if replayer is None:
+            raise ConfigError(f"{source}: camera.backend: replay needs a recorded session (armcal replay SESSION)")
+        options = cls.common_options(Fields(cell, source).sub("camera"), strict=False)
+        options.update(kwargs)
+        return cls(replayer, **options)
+
+    def __init__(self, replayer: SessionReplayer, settings: CameraSettings | None = None, **kw: Any):
         super().__init__(settings, name=kw.pop("name", "replay camera"), **kw)
         self.replayer = replayer
 
@@ -174,25 +186,13 @@ class ReplayCamera(Camera):
     def _close(self) -> None:
         pass
 
-    def _grab(self, timeout_s: float):  # capture() is overridden as a whole
-        raise DriverError("replay camera: frames come from the recording through capture()")
-
-    def capture(self, *, after_s: float | None = None, step: str | None = None,
-                timeout_s: float | None = None) -> Frame:
-        if not self.is_open:
-            raise DriverError(f"{self.name}: capture() on a camera that is not open")
+    def _grab(self, timeout_s: float, step: str | None) -> RawFrame:
         event = self.replayer.frame(step)
         meta = event["meta"]
-        image = self.replayer.reader.image(event)
-        settings = CameraSettings.from_dict(meta["settings"])
-        self._in_force = settings
-        frame = Frame(image=image, timestamp_s=meta["timestamp_s"], frame_number=meta["frame_number"],
-                      settings=settings, timestamp_source=meta.get("timestamp_source", "host"),
-                      discarded=meta.get("discarded", 0), step=meta.get("step"))
-        self._next_frame_number = frame.frame_number + 1
-        if self.recorder is not None:
-            self.recorder.record_frame(frame.metadata(), frame.image)
-        return frame
+        return RawFrame(image=self.replayer.reader.image(event), timestamp_s=meta["timestamp_s"],
+                        timestamp_source=meta.get("timestamp_source", "host"),
+                        frame_number=meta["frame_number"], settings=CameraSettings.from_dict(meta["settings"]),
+                        discarded=meta.get("discarded", 0), fresh=True)
 
 
 class ReplayController(RobotController):
@@ -205,7 +205,19 @@ class ReplayController(RobotController):
 
     backend: ClassVar[str] = "replay"
 
-    def __init__(self, *, replayer: SessionReplayer, **kw):
+    @classmethod
+    def from_cell(cls, cell: dict[str, Any], source: str, *, robot: Any, recorder: Any = None,
+                  replayer: Any = None, **kwargs: Any) -> ReplayController:
+        """The cell's safety limits, the recording's answers (the section's own keys are the
+        live backend's and are not read)."""
+        if replayer is None:
+            raise ConfigError(f"{source}: controller.backend: replay needs a recorded session "
+                              f"(armcal replay SESSION)")
+        limits = SafetyLimits.from_cell(cell, source, robot)
+        return cls(limits=limits, robot_max_speed_rad_s=robot.max_speed, recorder=recorder,
+                   replayer=replayer, **kwargs)
+
+    def __init__(self, *, replayer: SessionReplayer, **kw: Any):
         kw.setdefault("sleep", lambda seconds: None)
         kw.setdefault("clock", self._replay_clock)
         super().__init__(**kw)
@@ -225,23 +237,5 @@ class ReplayController(RobotController):
         return math.inf
 
     def _raw_op(self, op: str, request: dict[str, Any]) -> dict[str, Any]:
+        """Every op, connect included, is answered by the recording (there is no link)."""
         return self.replayer.controller(op, request)
-
-    # the raw hooks are all answered by _raw_op above
-    def _raw_connect(self, request: dict) -> dict:
-        return self._raw_op("connect", request)
-
-    def _raw_close(self) -> None:
-        pass
-
-    def _raw_read_joints(self, request: dict) -> dict:
-        return self._raw_op("read_joints", request)
-
-    def _raw_status(self, request: dict) -> dict:
-        return self._raw_op("status", request)
-
-    def _raw_move(self, request: dict) -> dict:
-        return self._raw_op("move", request)
-
-    def _raw_stop(self, request: dict) -> dict:
-        return self._raw_op("stop", request)

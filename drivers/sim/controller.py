@@ -22,7 +22,7 @@ from armcal.cell_config.fields import Fields
 
 from .world import SimulatedWorld
 
-log = logging.getLogger("armcal.drivers.sim")
+log = logging.getLogger(__name__)
 
 
 class SimulatedController:

@@ -36,7 +36,7 @@ from armcal.drivers.controller.modbus_map import RegisterMap
 
 from .arm import SimulatedArm
 
-log = logging.getLogger("armcal.drivers.sim.modbus")
+log = logging.getLogger(__name__)
 
 _READ_HOLDING, _READ_INPUT = 3, 4
 _WRITE_HOLDING = (6, 16, 23)

@@ -29,7 +29,7 @@ from armcal.drivers.controller.line_protocol import LineProtocol
 
 from .arm import SimulatedArm
 
-log = logging.getLogger("armcal.drivers.sim.serial")
+log = logging.getLogger(__name__)
 
 ERR_CHECKSUM, ERR_UNKNOWN, ERR_MALFORMED = 90, 91, 92
 
