@@ -4,7 +4,7 @@
 
 Times ``fk(params, q)`` (rotation + position of the flange for every configuration) on
 batches of N random configurations within the EDV6007 limits, best of R repeats, BLAS pinned
-to one thread. Target (issue 2): >= 1e6 configurations/s. Also times ``fk_matrix`` (4x4
+to one thread. Target: >= 1e6 configurations/s. Also times ``fk_matrix`` (4x4
 output) and position-only use of ``fk`` at a small batch (94, the paper's design), where
 per-call overhead dominates. This measures the kinematics alone, not identification.
 """

@@ -216,7 +216,7 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
     Tw = np.asarray(T_board_cam_wanted, dtype=float).reshape(-1, 4, 4)
     T_base_board = np.asarray(T_base_board, dtype=float)
     T_cam_flange = np.linalg.inv(np.asarray(T_flange_cam, dtype=float))
-    T_flange_targets = T_base_board @ Tw @ T_cam_flange
+    T_base_flange_wanted = T_base_board @ Tw @ T_cam_flange
     seed = np.asarray(q_seed, dtype=float)
     N = len(Tw)
     q = np.full((N, robot.n_joints), np.nan)
@@ -226,11 +226,11 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
     unlimited = robot.with_params(robot.params)
     unlimited.limits = np.tile([-4 * np.pi, 4 * np.pi], (robot.n_joints, 1))
     if not chain_seeds:
-        _solve_batch(unlimited, T_flange_targets, seed, np.arange(N), q, reasons)
+        _solve_batch(unlimited, T_base_flange_wanted, seed, np.arange(N), q, reasons)
     else:
         prev = seed
         for i in range(N):
-            q[i], reason = _solve_one(unlimited, T_flange_targets[i], prev)
+            q[i], reason = _solve_one(unlimited, T_base_flange_wanted[i], prev)
             if reason:
                 reasons[i] = reason
             else:
@@ -289,26 +289,27 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
                 dropped=sorted(reasons.items()), labels=[names[i] for i in np.flatnonzero(keep)])
 
 
-def _solve_batch(robot: RobotModel, T_targets: np.ndarray, seed: np.ndarray, idx: np.ndarray,
+def _solve_batch(robot: RobotModel, T_base_flange: np.ndarray, seed: np.ndarray, idx: np.ndarray,
                  q_out: np.ndarray, reasons: dict[int, str]) -> None:
-    """IK of the targets ``idx`` at once; if some fail, bisect to find which (a failing batch
-    costs the full iteration budget, so few failures among many cost ~k log N solves)."""
+    """IK of the flange poses ``T_base_flange[idx]`` ((N, 4, 4), mm) at once; if some fail,
+    bisect to find which (a failing batch costs the full iteration budget, so few failures
+    among many cost ~k log N solves)."""
     try:
-        q_out[idx] = solve_ik(robot, T_targets[idx], q0=seed, restarts=0)
+        q_out[idx] = solve_ik(robot, T_base_flange[idx], q0=seed, restarts=0)
         return
     except KinematicsError as exc:
         if len(idx) == 1:
             reasons[int(idx[0])] = _unreachable(exc)
             return
     half = len(idx) // 2
-    _solve_batch(robot, T_targets, seed, idx[:half], q_out, reasons)
-    _solve_batch(robot, T_targets, seed, idx[half:], q_out, reasons)
+    _solve_batch(robot, T_base_flange, seed, idx[:half], q_out, reasons)
+    _solve_batch(robot, T_base_flange, seed, idx[half:], q_out, reasons)
 
 
-def _solve_one(robot: RobotModel, T_target: np.ndarray, seed: np.ndarray
+def _solve_one(robot: RobotModel, T_base_flange: np.ndarray, seed: np.ndarray
                ) -> tuple[np.ndarray, str]:
     try:
-        return solve_ik(robot, T_target, q0=seed, restarts=0), ""
+        return solve_ik(robot, T_base_flange, q0=seed, restarts=0), ""
     except KinematicsError as exc:
         return np.full(robot.n_joints, np.nan), _unreachable(exc)
 

@@ -6,10 +6,14 @@ path or as a name relative to this folder, so an installed armcal finds its defa
 
     path = resolve("robots/edv6007.yaml")
     data = load_yaml(path)
+
+It also holds the one atomic file writer (:func:`write_atomic`, :func:`save_yaml`) that every
+layer uses for the files it produces.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -51,16 +55,25 @@ def load_yaml(path: str | Path) -> Any:
         raise ConfigError(f"{path}: {where}invalid YAML: {problem}") from None
 
 
-def save_yaml(data: Any, path: str | Path) -> None:
-    """Write ``data`` as YAML atomically (a reader never sees a half-written file)."""
-    import os
+def write_atomic(path: str | Path, data: bytes, *, fsync: bool = True) -> None:
+    """Write ``data`` to ``path`` so a reader never sees part of it: a hidden temporary file
+    beside it (``.<name>.tmp``), flushed (and fsync'ed unless ``fsync=False``), then
+    ``os.replace``. Every layer writes its result files through this one function."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        if fsync:
+            os.fsync(f.fileno())
+    os.replace(tmp, path)
 
+
+def save_yaml(data: Any, path: str | Path) -> None:
+    """Write ``data`` as YAML atomically (:func:`write_atomic`)."""
     import yaml
 
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
-    os.replace(tmp, path)
+    write_atomic(path, yaml.safe_dump(data, sort_keys=False).encode("utf-8"))
 
 
 def load_robot(name: str | Path):

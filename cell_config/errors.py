@@ -6,26 +6,27 @@ catch either ``LimitViolation`` or ``ValueError``.
 
 ::
 
-    ArmcalError
-    ├── ConfigError(ValueError)          a YAML file (robot, camera, board, cell, map) is wrong
-    ├── InputDataError(ValueError)       a CSV or image given to a command is wrong
-    ├── IdentificationError              the solver could not produce a model
-    ├── KinematicsError                  inverse kinematics found no solution
-    ├── VisionError                      board spec cannot be made unique, detector misuse
-    ├── RoutineError                     the automated routine cannot go on (board not in view...)
-    └── DriverError                      anything at the hardware edge
-        ├── DriverTimeoutError(TimeoutError)
-        ├── ConnectionLostError(ConnectionError)
-        ├── ProtocolError                malformed reply, checksum, Modbus exception response
-        ├── LimitViolation(ValueError)   a target outside joint limits or step size: nothing sent
-        ├── ControllerFault              the controller reports a fault (``code`` attribute)
-        ├── EmergencyStop                e-stop active
-        ├── SettingsMismatch             the device silently runs other settings than asked
-        └── ReplayDivergence             a replayed operation differs from the recording
-            SessionFormatError(ConfigError) a session directory is unreadable or of unknown version
+    ArmcalError                                  exit code
+    ├── ConfigError(ValueError)              2   a YAML file (robot, camera, board, cell, map) is wrong
+    │   └── SessionFormatError               4   a session directory is unreadable or of unknown version
+    ├── InputDataError(ValueError)           2   a CSV or image given to a command is wrong
+    ├── IdentificationError                  3   the solver could not produce a model
+    ├── KinematicsError                      3   inverse kinematics found no solution
+    ├── VisionError                          2   board spec cannot be made unique, detector misuse
+    ├── RoutineError                         4   the automated routine cannot go on (board not in view...)
+    └── DriverError                          4   anything at the hardware edge
+        ├── DriverTimeoutError(TimeoutError)     a device did not answer in time
+        ├── ConnectionLostError(ConnectionError) the link dropped and reconnection failed
+        ├── ProtocolError                        malformed reply, checksum, Modbus exception response
+        ├── LimitViolation(ValueError)           a target outside joint limits or step size: nothing sent
+        ├── ControllerFault                      the controller reports a fault (``code`` attribute)
+        ├── EmergencyStop                        e-stop active
+        ├── SettingsMismatch                     the device silently runs other settings than asked
+        └── ReplayDivergence                     a replayed operation differs from the recording
 
-Each class carries ``exit_code`` which the command line uses: 2 for bad input or
-configuration, 3 when identification fails, 4 for hardware and session problems.
+Each class carries ``exit_code`` (the column above; subclasses of DriverError inherit 4),
+which the command line uses: 2 for bad input or configuration, 3 when identification or
+inverse kinematics fails, 4 for hardware, session and routine problems.
 """
 
 from __future__ import annotations

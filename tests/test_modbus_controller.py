@@ -379,7 +379,7 @@ def test_watchdog_stops_a_move_when_the_heartbeat_stalls(arm, rmap, edv6007):
 
 
 def test_record_then_replay_reproduces_moves_polls_and_an_estop(tmp_path, edv6007):
-    """The recorder contract end to end with D2's session recorder and replay backend."""
+    """The recorder contract end to end with the session recorder and the replay backend."""
     from armcal.drivers.cell import open_controller
     from armcal.drivers.session.reader import SessionReader
     from armcal.drivers.session.recorder import SessionRecorder

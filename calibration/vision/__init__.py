@@ -5,6 +5,10 @@
 - :mod:`.board_files`: printable board content (PNG array, SVG text, PDF bytes).
 - :mod:`.camera_model`: CameraModel (intrinsics, OpenCV distortion).
 - :mod:`.render`: synthetic camera images of the board.
+- :mod:`.detect`: corner detection and window decoding (Detection, detect_board).
+- :mod:`.pose`: camera pose from one image by PnP (measure_pose, PoseMeasurement).
+- :mod:`.intrinsics`: camera intrinsics from board views (calibrate_intrinsics).
+- :mod:`.image`: image conversions (to_gray).
 
 Arrays in, arrays out; files are read and written by ``armcal.tools`` and ``armcal.cell_config``.
 """

@@ -29,12 +29,12 @@ solved again once (a guard against a wrong corner id; ``n_outliers`` counts them
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import cv2
 import numpy as np
 
 from .detect import Detection, DetectorParams, detect_board
+from .image import to_gray
 
 METHODS = ("window", "all")
 
@@ -232,9 +232,7 @@ def measure_pose(image: np.ndarray, layout, camera, method: str = "window", *,
     if detection is None:
         if image is None:
             return fail("no image")
-        img = np.asarray(image)
-        if img.ndim == 3 and img.shape[2] in (3, 4):
-            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+        img = to_gray(image)
         if img.ndim != 2:
             return fail(f"image has shape {img.shape}, expected (h, w) gray")
         if img.dtype != np.uint8:
@@ -285,12 +283,3 @@ def measure_pose(image: np.ndarray, layout, camera, method: str = "window", *,
                                sol.ambiguity_ratio, n_out, ids, px, det)
     return PoseMeasurement(True, sol.T_board_cam, sol.rms_px, len(ids), "", method, window,
                            sol.ambiguity_ratio, n_out, ids, px, det)
-
-
-def pose_summary(m: PoseMeasurement) -> dict[str, Any]:
-    """Flat dict of a measurement (camera centre mm, rotation vector rad) for CSV rows."""
-    x, y, z = m.camera_centre_mm if m.ok else (np.nan,) * 3
-    rx, ry, rz = m.rotation_vector
-    return {"ok": int(m.ok), "x": x, "y": y, "z": z, "rx": rx, "ry": ry, "rz": rz,
-            "corners": m.n_corners if m.ok else 0, "rms_px": m.rms_px if m.ok else np.nan,
-            "reason": m.reason}

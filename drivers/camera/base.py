@@ -40,6 +40,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from armcal.calibration.vision.image import to_gray
 from armcal.cell_config.errors import ConnectionLostError, DriverError, DriverTimeoutError
 from armcal.cell_config.fields import Fields
 
@@ -160,17 +161,6 @@ class RawFrame:
     fresh: bool = False
 
 
-def to_gray(image: np.ndarray) -> np.ndarray:
-    """(h, w) uint8 gray from an (h, w) gray or (h, w, 3) BGR image (OpenCV's BT.601 weights);
-    a gray image is returned as it is, not copied."""
-    if image.ndim == 2:
-        return image
-    import cv2
-
-    gray: np.ndarray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    return gray
-
-
 @dataclass(frozen=True)
 class Frame:
     """One captured image with its metadata.
@@ -193,7 +183,7 @@ class Frame:
     step: str | None = None
 
     def gray(self) -> np.ndarray:
-        """The image as (h, w) uint8 gray (:func:`to_gray`), for the detector."""
+        """The image as (h, w) uint8 gray (:func:`armcal.calibration.vision.image.to_gray`)."""
         return to_gray(self.image)
 
     def metadata(self) -> dict[str, Any]:
@@ -455,4 +445,4 @@ def with_settings(settings: CameraSettings, **changes) -> CameraSettings:
     return replace(settings, **changes)
 
 
-__all__ = ["AUTO", "Camera", "CameraSettings", "Frame", "RawFrame", "to_gray", "with_settings"]
+__all__ = ["AUTO", "Camera", "CameraSettings", "Frame", "RawFrame", "with_settings"]

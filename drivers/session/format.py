@@ -61,17 +61,6 @@ def library_versions() -> dict[str, str]:
     return out
 
 
-def write_atomic(path: Path, data: bytes, *, fsync: bool = True) -> None:
-    """Write ``data`` to ``path`` so a reader never sees part of it (tmp file, then os.replace)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        if fsync:
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def fsync_dir(path: Path) -> None:
     """Make a rename or a new file in ``path`` durable (no-op where directories cannot be opened)."""
     try:

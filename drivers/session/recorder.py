@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from armcal.cell_config import write_atomic
 from armcal.cell_config.errors import DriverError, SessionFormatError
 
 from . import format as fmt
@@ -92,7 +93,7 @@ class SessionRecorder:
         }
         if extra:
             manifest.update(fmt.jsonable(extra))
-        fmt.write_atomic(path / fmt.MANIFEST, (fmt.dumps(manifest) + "\n").encode(), fsync=fsync != "never")
+        write_atomic(path / fmt.MANIFEST, (fmt.dumps(manifest) + "\n").encode(), fsync=fsync != "never")
         rec = cls(path, manifest, next_seq=0, next_frame_number=0, run=0, fsync=fsync)
         if fsync != "never":
             fmt.fsync_dir(path)
@@ -159,7 +160,7 @@ class SessionRecorder:
         with self._lock:
             seq = self.next_seq
             rel = f"{fmt.IMAGES}/{seq:06d}.png"
-            fmt.write_atomic(self.path / rel, png.tobytes(), fsync=self.fsync != "never")
+            write_atomic(self.path / rel, png.tobytes(), fsync=self.fsync != "never")
             body = {"image": rel, "pixels_sha256": pixels_sha256(image), "meta": fmt.jsonable(meta)}
             self._append_locked(fmt.FRAME, body, durable=True)
             if isinstance(meta.get("frame_number"), int):

@@ -17,7 +17,6 @@ from armcal.calibration import pose_design as design
 from armcal.cell_config.errors import RoutineError
 from armcal.calibration.kinematics import fk_matrix
 
-from .observe import to_gray
 
 INTRINSICS_VIEW = "intrinsics_view"
 CAMERA_CALIBRATED = "camera_calibrated"
@@ -68,7 +67,7 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
             routine.progress.pose(label, det.ok, f"{len(det.ids)} corners", True)
         else:
             frame = routine.observer.frame_at("intrinsics", label, q)
-            det = detect_board(to_gray(frame.image), layout)
+            det = detect_board(frame.gray(), layout)
             routine._event(INTRINSICS_VIEW, _view_event(label, q, det))
             routine.progress.pose(label, det.ok, f"{len(det.ids)} corners" if det.ok else det.reason, False)
         views.append(det)

@@ -69,15 +69,6 @@ class Observation:
                    int(e["n_corners"]), e.get("reason", ""), list(e.get("frame_numbers", [])))
 
 
-def to_gray(image: np.ndarray) -> np.ndarray:
-    """(h, w) uint8 from a grayscale or BGR frame."""
-    if image.ndim == 2:
-        return image
-    import cv2
-
-    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-
-
 class Observer:
     """Drives the arm to poses and measures the camera pose at each.
 
@@ -148,7 +139,7 @@ class Observer:
         for attempt in range(self.retries + 1):
             frame = self.camera.capture(after_s=settled, step=f"{step}/{label}/{attempt}")
             frames.append(frame.frame_number)
-            result = self.measure(to_gray(frame.image))
+            result = self.measure(frame.gray())
             if result[0]:
                 break
             log.warning("%s/%s: attempt %d: %s", step, label, attempt + 1, result[4])

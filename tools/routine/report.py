@@ -95,8 +95,7 @@ def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
                   title: str = "armcal calibration report") -> dict[str, Path]:
     """Write every output of a routine run into ``out_dir``; returns {name: path}."""
     from armcal.calibration.urdf import robot_to_urdf
-    from armcal.cell_config import save_robot
-    from armcal.drivers.session.format import write_atomic
+    from armcal.cell_config import save_robot, write_atomic
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,4 @@
-"""The automated calibration routine (issue 5): steps 0-6 on any controller and camera backend.
+"""The automated calibration routine: steps 0-6 on any controller and camera backend.
 
 ::
 
@@ -263,10 +263,9 @@ class Routine:
     def _board_decodes_here(self) -> None:
         from armcal.calibration.vision.detect import detect_board
 
-        from .observe import to_gray
 
         frame = self.camera.capture(after_s=time.monotonic(), step="start/decode/0")
-        det = detect_board(to_gray(frame.image), self.ctx.layout)
+        det = detect_board(frame.gray(), self.ctx.layout)
         if not det.ok:
             raise RoutineError(f"preflight: the board is not visible at the start pose ({det.reason})")
 
@@ -323,9 +322,8 @@ class Routine:
             raise RoutineError("dry run: the cell has no camera model yet; the intrinsics views "
                                "are planned only in a real run")
         frame = self.camera.capture(step="dry-run/start")
-        from .observe import to_gray
 
-        ok, T0, _, _, reason = self._measure(to_gray(frame.image))
+        ok, T0, _, _, reason = self._measure(frame.gray())
         if not ok:
             raise RoutineError(f"dry run: the board is not visible at the current pose ({reason})")
         T_base_board = fk_matrix(self.robot.params, q_start)[0] @ mount @ np.linalg.inv(T0)
@@ -412,8 +410,8 @@ class Routine:
             raise RoutineError(f"sphere: the centre pose did not measure ({centre.reason})")
         sphere = _ok(self._observe_plan("sphere", sphere_plan))
         rows = [centre] + sphere
-        R_meas_board = bf.R_base_board  # measurement axes parallel to the base
-        m = self._end_points(rows, he.p_cam_end_mm, R_meas_board)
+        R_base_board = bf.R_base_board  # the measurement axes are the base's
+        m = self._end_points(rows, he.p_cam_end_mm, R_base_board)
         q = np.deg2rad([o.q_read_deg for o in rows])
 
         self.progress.step("identification")
@@ -434,7 +432,7 @@ class Routine:
             vobs = _ok(self._observe_plan("verify", vplan))
             if not vobs:
                 raise RoutineError(f"verification: none of the {len(vplan)} fresh poses measured")
-            verify = self._verification(result, q, m, vobs, he.p_cam_end_mm, R_meas_board)
+            verify = self._verification(result, q, m, vobs, he.p_cam_end_mm, R_base_board)
         per_point = self._per_point(result, q, m)
         self.timings["total"] = time.monotonic() - t_run
         data = {
@@ -482,10 +480,10 @@ class Routine:
         role[result.holdout_index] = "held_out"
         return {"before_mm": before, "after_mm": after, "role": role}
 
-    def _verification(self, result, q, m, vobs, p_cam_end, R_meas_board) -> dict:
+    def _verification(self, result, q, m, vobs, p_cam_end, R_base_board) -> dict:
         """Fresh poses not used in the fit: measured error of the nominal and corrected models."""
         qv = np.deg2rad([o.q_read_deg for o in vobs])
-        mv = self._end_points(vobs, p_cam_end, R_meas_board)
+        mv = self._end_points(vobs, p_cam_end, R_base_board)
         _, p_nom = fk(self.robot.params, qv)
         R_nom, t_nom = self._nominal_frame(result, q, m)
         before = np.linalg.norm(mv - (p_nom @ R_nom.T + t_nom), axis=1)
