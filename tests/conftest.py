@@ -2,11 +2,46 @@
 
 from __future__ import annotations
 
+import gc
+import os
+import threading
 from pathlib import Path
 
 import pytest
 
 from armcal.cell_config import ROOT as CELL_CONFIG_ROOT
+
+
+def _links() -> dict[str, str]:
+    """Open file descriptors of this process that are sockets or terminals: {fd: target}."""
+    out = {}
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:      # closed meanwhile (the listing's own descriptor)
+            continue
+        if target.startswith(("socket:", "/dev/pts/", "/dev/ptmx")):
+            out[fd] = target
+    return out
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_threads_sockets_or_ptys():
+    """Every test must stop the threads and close the sockets and ptys it opened.
+
+    A thread that is still finishing after its owner's close() gets a moment to end.
+    """
+    threads = set(threading.enumerate())
+    links = _links()
+    yield
+    leaked = [t for t in threading.enumerate() if t not in threads and t.is_alive()]
+    for t in leaked:
+        t.join(timeout=2.0)
+    leaked = [t for t in leaked if t.is_alive()]
+    assert not leaked, f"leaked threads: {leaked}"
+    gc.collect()
+    new = {fd: target for fd, target in _links().items() if links.get(fd) != target}
+    assert not new, f"leaked sockets or ptys: {sorted(new.values())}"
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from armcal.cell_config.errors import (ConfigError, ControllerFault, DriverTimeoutError,
+from armcal.cell_config.errors import (ConfigError, ControllerFault, DriverError, DriverTimeoutError,
                                        EmergencyStop, LimitViolation, ProtocolError)
 from armcal.drivers.controller.base import (RAW_OPS, ControllerStatus, RobotController,
                                             SafetyLimits, error_from_reply, error_reply)
@@ -171,7 +171,7 @@ def test_move_refused_on_estop_before_sending(limits):
 
 def test_not_connected_is_an_error(limits):
     c = make(limits)
-    with pytest.raises(Exception, match="not connected"):
+    with pytest.raises(DriverError, match="controller is not connected"):
         c.read_joints()
 
 

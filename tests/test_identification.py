@@ -125,16 +125,15 @@ def test_perfect_arm_is_not_made_worse_than_the_noise(robot, designs):
     assert np.sqrt(np.mean(e**2)) < 0.05
 
 
-def test_paper_gauss_newton_is_kept_for_comparison(robot, designs):
+def test_paper_gauss_newton_is_kept_for_comparison(robot, designs, test_q):
+    """The paper's Gauss-Newton on noiseless displacements: it returns a model (it does not
+    raise) that predicts fresh configurations as the true arm does."""
     q = designs["varied"]
     truth = random_error_set(robot, np.random.default_rng(8), 0.5, 0.05)
     m = measure_end_points(truth, q, np.random.default_rng(9), 0.0)
-    try:
-        res = identify(robot, q, m, method="gn", residual="displacement")
-    except IdentificationError as exc:
-        assert "Gauss-Newton" in str(exc)
-    else:
-        assert res.solver["method"] == "gn"
+    res = identify(robot, q, m, method="gn", residual="displacement")
+    assert res.solver["method"] == "gn" and res.solver["residual"] == "displacement"
+    np.testing.assert_allclose(res.predict_measurements(test_q), fk(truth, test_q)[1], atol=1e-6)
 
 
 @pytest.mark.parametrize("mode,angles", [("z", (0.0, 0.0, np.deg2rad(2.0))),

@@ -1,10 +1,13 @@
-"""modbus_tcp backend against the simulated controller on a real loopback Modbus/TCP server."""
+"""modbus_tcp backend against the simulated controller on a real loopback Modbus/TCP server.
+
+What every backend promises is in test_controller_contract.py; this module holds what only
+the Modbus/TCP backend has (register encoding, exception responses, the heartbeat and its
+watchdog, the map file, the in-process simulator)."""
 
 from __future__ import annotations
 
 import json
 import re
-import threading
 import time
 
 import numpy as np
@@ -12,9 +15,7 @@ import pytest
 from pymodbus.client import ModbusTcpClient
 from pymodbus.constants import ExcCodes
 
-from armcal.cell_config.errors import (ConfigError, ConnectionLostError, ControllerFault,
-                                       DriverError, DriverTimeoutError, EmergencyStop,
-                                       LimitViolation, ProtocolError)
+from armcal.cell_config.errors import (ConfigError, DriverTimeoutError, LimitViolation, ProtocolError)
 from armcal.drivers.controller.base import SafetyLimits
 from armcal.drivers.controller.modbus_map import RegisterMap, load_register_map
 from armcal.drivers.controller.modbus_tcp import ModbusTcpController
@@ -29,22 +30,6 @@ class ListRecorder:
     def record_controller(self, op, request, reply):
         json.dumps([op, request, reply])          # the contract: plain JSON-able dicts
         self.events.append((op, request, reply))
-
-
-@pytest.fixture(autouse=True)
-def no_leaked_threads_or_sockets():
-    import gc
-    import os
-
-    before = set(threading.enumerate())
-    fds = set(os.listdir("/proc/self/fd"))
-    yield
-    leaked = [t for t in threading.enumerate() if t not in before and t.is_alive()]
-    assert not leaked, f"leaked threads: {leaked}"
-    gc.collect()
-    new = [os.readlink(f"/proc/self/fd/{fd}") for fd in set(os.listdir("/proc/self/fd")) - fds
-           if os.path.exists(f"/proc/self/fd/{fd}")]
-    assert not [n for n in new if n.startswith("socket:")], f"leaked sockets: {new}"
 
 
 @pytest.fixture
@@ -82,28 +67,6 @@ def moves(arm):
     return [args for kind, args in arm.command_log if kind == "move"]
 
 
-def test_happy_path_move_and_read_back(ctrl, server, arm):
-    assert np.allclose(ctrl.read_joints(), 0.0)
-    st = ctrl.status()
-    assert st.ready and st.remote_mode and st.in_position and not st.fault and not st.estop
-    target = np.deg2rad([10.0, -5.0, 3.25, 0.0, 12.5, -20.0])
-    seq = ctrl.move_joints(target, speed_fraction=0.5)
-    assert seq == 1
-    assert moves(arm) == [(tuple(np.round(np.rad2deg(target), 3)), 15.0)]
-    st = ctrl.wait_in_position()
-    assert st.in_position and not st.moving
-    assert np.allclose(np.rad2deg(ctrl.read_joints()), np.rad2deg(target), atol=5e-4)
-    # a second move gets the next sequence number
-    assert ctrl.move_joints(target * 0.5) == 2
-    ctrl.wait_in_position()
-    ops = [op for op, _, _ in ctrl.recorder.events]
-    assert ops[:4] == ["connect", "read_joints", "status", "status"]
-    assert "move" in ops and ops.count("move") == 2
-    move_req = [req for op, req, _ in ctrl.recorder.events if op == "move"][0]
-    assert move_req["joints_deg"] == pytest.approx(np.rad2deg(target).tolist())
-    assert move_req["speed_deg_s"] == 15.0
-
-
 def test_register_encoding_is_what_the_map_documents(ctrl, server, rmap):
     """Decoded by hand (int32 high word first, millidegrees), not by the shared codec."""
     ctrl.move_joints(np.deg2rad([12.345, -1.0, 0, 0, 0, 0]))
@@ -125,28 +88,6 @@ def test_register_encoding_is_what_the_map_documents(ctrl, server, rmap):
     assert int32(hold[0], hold[1]) == 12345
     assert hold[12] == 3000                  # speed 30 deg/s at 0.01 deg/s
     assert hold[13] == 1 and hold[14] == 1   # command move_joints, seq 1
-
-
-def test_speed_is_capped_at_the_cell_maximum(ctrl, arm):
-    ctrl.move_joints(np.deg2rad([5, 0, 0, 0, 0, 0]), speed_deg_s=1000.0)
-    assert moves(arm)[-1][1] == 30.0
-
-
-def test_limits_and_steps_refused_before_any_write(ctrl, server, arm):
-    ctrl.read_joints()
-    writes_before = list(server.writes)
-    with pytest.raises(LimitViolation, match="joint 2 .*outside its limits"):
-        ctrl.move_joints(np.deg2rad([0, 160.0, 0, 0, 0, 0]))
-    with pytest.raises(LimitViolation, match="max_step_deg"):
-        ctrl.move_joints(np.deg2rad([50.0, 0, 0, 0, 0, 0]))
-    with pytest.raises(LimitViolation):
-        ctrl.move_joints(np.array([0, np.nan, 0, 0, 0, 0]))
-    with pytest.raises(LimitViolation):
-        ctrl.move_joints(np.zeros(5))
-    with pytest.raises(LimitViolation):
-        ctrl.move_joints(np.zeros(6), speed_fraction=1.5)
-    assert server.writes == writes_before
-    assert moves(arm) == []
 
 
 def test_exception_response_is_a_protocol_error_and_a_move_is_not_resent(ctrl, server, arm):
@@ -171,6 +112,14 @@ def test_exception_response_is_a_protocol_error_and_a_move_is_not_resent(ctrl, s
     assert ctrl.recorder.events[-1][2]["error"]["type"] == "ProtocolError"
 
 
+def test_a_lost_heartbeat_write_is_simply_written_again(ctrl, server, arm):
+    """The heartbeat is idempotent: unlike a motion command it may be re-sent."""
+    ctrl.read_joints()
+    server.sim_drop_on_next_write(after_apply=True)
+    assert ctrl.status().ready
+    assert ctrl.reconnects == 1 and moves(arm) == []
+
+
 def test_timeout_then_read_retry(server, rmap, edv6007):
     with make_controller(server, rmap, edv6007, retries=0, timeout_s=0.15) as c:
         server.sim_stall_next(0.5)
@@ -180,93 +129,6 @@ def test_timeout_then_read_retry(server, rmap, edv6007):
     with make_controller(server, rmap, edv6007, retries=1, timeout_s=0.15) as c:
         server.sim_stall_next(0.5)
         assert np.allclose(c.read_joints(), 0.0)     # one stalled answer, retried
-
-
-def test_dropped_connection_reconnects_then_gives_up(ctrl, server):
-    ctrl.read_joints()
-    server.sim_drop_connection()
-    assert np.allclose(ctrl.read_joints(), 0.0)
-    assert ctrl.reconnects == 1
-    server.close()
-    with pytest.raises(ConnectionLostError, match="reconnection attempts failed"):
-        ctrl.read_joints()
-
-
-def test_write_lost_after_the_controller_took_it_is_confirmed_not_resent(ctrl, server, arm):
-    ctrl.read_joints()
-    # A heartbeat write lost in transit is simply written again (it is idempotent).
-    server.sim_drop_on_next_write(after_apply=True)
-    assert ctrl.status().ready
-    server.sim_drop_on_next_write(after_apply=True)
-    ctrl._raw_move({"joints_deg": [2, 0, 0, 0, 0, 0], "speed_deg_s": 20.0})
-    assert len(moves(arm)) == 1
-    ctrl.wait_in_position()
-    assert np.allclose(np.rad2deg(ctrl.read_joints()), [2, 0, 0, 0, 0, 0], atol=5e-4)
-
-
-def test_write_lost_before_the_controller_took_it_raises_and_is_not_resent(ctrl, server, arm):
-    ctrl.read_joints()
-    server.sim_drop_on_next_write(after_apply=False)
-    with pytest.raises(ConnectionLostError, match="did not take move_joints seq 1 .not re-sent"):
-        ctrl._raw_move({"joints_deg": [2, 0, 0, 0, 0, 0], "speed_deg_s": 20.0})
-    assert moves(arm) == []
-    # the next command uses a fresh sequence number and goes through
-    assert ctrl.move_joints(np.deg2rad([2, 0, 0, 0, 0, 0])) == 1
-    assert len(moves(arm)) == 1
-
-
-def test_estop_during_a_move(ctrl, server, arm):
-    ctrl.move_joints(np.deg2rad([40.0, 0, 0, 0, 0, 0]), speed_deg_s=10.0)   # 4 s simulated
-    assert ctrl.status().moving
-    arm.sim_press_estop()
-    with pytest.raises(EmergencyStop):
-        ctrl.wait_in_position()
-    q_stop = np.rad2deg(ctrl.read_joints()[0])
-    assert 0.0 < q_stop < 40.0
-    n = len(moves(arm))
-    with pytest.raises(EmergencyStop):
-        ctrl.move_joints(np.deg2rad([q_stop + 1, 0, 0, 0, 0, 0]))
-    assert len(moves(arm)) == n                        # refused before sending
-    arm.sim_release_estop()
-    ctrl.move_joints(np.deg2rad([q_stop + 1, 0, 0, 0, 0, 0]))
-    ctrl.wait_in_position()
-
-
-def test_fault_during_a_move_stops_and_raises_with_code(ctrl, arm):
-    ctrl.move_joints(np.deg2rad([0, 0, 30.0, 0, 0, 0]), speed_deg_s=10.0)
-    arm.sim_inject_fault(1234)
-    with pytest.raises(ControllerFault) as info:
-        ctrl.wait_in_position()
-    assert info.value.code == 1234
-    assert arm.command_log[-1][0] == "stop"
-    ops = [op for op, _, _ in ctrl.recorder.events]
-    assert ops[-1] == "stop"
-
-
-def test_controller_side_refusal_not_remote(ctrl, arm):
-    arm.sim_set_remote_mode(False)
-    with pytest.raises(DriverError, match="not in remote mode"):
-        ctrl.move_joints(np.deg2rad([1, 0, 0, 0, 0, 0]))
-    assert moves(arm) == []
-
-
-def test_wait_timeout_stops_the_arm(ctrl, arm):
-    ctrl.move_joints(np.deg2rad([30.0, 0, 0, 0, 0, 0]), speed_deg_s=1.0)   # 30 s simulated
-    with pytest.raises(DriverTimeoutError, match="not in position"):
-        ctrl.wait_in_position(timeout_s=0.05)
-    assert arm.command_log[-1][0] == "stop"
-    assert not arm.status().moving
-
-
-def test_connect_refused_is_connection_lost(rmap, edv6007, arm):
-    with ModbusSimServer(arm, rmap, port=0) as srv:
-        port = srv.address[1]
-    c = ModbusTcpController("127.0.0.1", port, rmap, limits=SafetyLimits(edv6007.limits, 30.0),
-                            timeout_s=0.2)
-    with pytest.raises(ConnectionLostError, match="cannot connect"):
-        c.connect()
-    assert not c.connected
-    c.close()
 
 
 def test_from_cell_reads_controller_and_safety(tmp_path, edv6007, server, arm):
@@ -378,48 +240,3 @@ def test_watchdog_stops_a_move_when_the_heartbeat_stalls(arm, rmap, edv6007):
             assert not c.status().moving
 
 
-def test_record_then_replay_reproduces_moves_polls_and_an_estop(tmp_path, edv6007):
-    """The recorder contract end to end with the session recorder and the replay backend."""
-    from armcal.drivers.cell import open_controller
-    from armcal.drivers.session.reader import SessionReader
-    from armcal.drivers.session.recorder import SessionRecorder
-    from armcal.drivers.session.replay import SessionReplayer
-    from armcal.drivers.sim import start_sim_controller
-
-    cell, source = sim_cell_dict()
-
-    def routine(c, arm=None):
-        out = []
-        for t in ([5, 0, 0, 0, 0, 0], [5, 10, -10, 0, 20, 0], [0, 0, 0, 0, 0, 30]):
-            c.move_joints(np.deg2rad(t))
-            out.append(c.wait_in_position())
-            out.append(c.read_joints())
-        c.move_joints(np.deg2rad([30, 0, 0, 0, 0, 0]), speed_deg_s=5.0)
-        if arm is not None:
-            arm.sim_press_estop()
-        with pytest.raises(EmergencyStop) as info:
-            c.wait_in_position()
-        out.append(str(info.value))
-        return out
-
-    rec = SessionRecorder.create(tmp_path / "s", cell, cell_path=source)
-    with start_sim_controller(cell, source, port=0) as sim:
-        with open_controller(sim.controller_cell(cell), source, robot=edv6007, recorder=rec) as c:
-            live = routine(c, sim.arm)
-    rec.close()
-    replayer = SessionReplayer(SessionReader(tmp_path / "s"))
-    with open_controller(cell, source, robot=edv6007, replayer=replayer) as c:
-        again = routine(c)
-    assert replayer.remaining_bridge_events() == 0
-    assert len(live) == len(again) == 7
-    for a, b in zip(live, again):
-        assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b
-
-
-def test_a_failed_connect_leaves_nothing_open(server, rmap, edv6007):
-    server.sim_exception_next(ExcCodes.DEVICE_BUSY)
-    c = make_controller(server, rmap, edv6007)
-    with pytest.raises(ProtocolError, match="DEVICE_BUSY"):
-        c.connect()
-    assert not c.connected and c._client is None
-    c.close()

@@ -2,18 +2,26 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import zipfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+NOT_SOURCE = (".git", ".venv*", "build", "dist", "*.egg-info", "sessions", ".cache", "out",
+              "__pycache__", ".pytest_cache")
 
 
 def test_wheel_has_only_the_armcal_namespace_and_ships_cell_config(tmp_path):
+    # Built from a copy: setuptools leaves build/ and *.egg-info beside the sources it builds.
+    src = tmp_path / "src"
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(*NOT_SOURCE))
+    had_build = (REPO / "build").exists()
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
-                    "-w", str(tmp_path), str(REPO)], check=True, capture_output=True)
-    (wheel,) = tmp_path.glob("armcal-*.whl")
+                    "-w", str(tmp_path / "wheel"), str(src)], check=True, capture_output=True)
+    assert (REPO / "build").exists() == had_build
+    (wheel,) = (tmp_path / "wheel").glob("armcal-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     top = {n.split("/")[0] for n in names}
     assert top == {"armcal", next(t for t in top if t.endswith(".dist-info"))}

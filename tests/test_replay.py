@@ -106,7 +106,7 @@ def routine(cam, ctrl, poses=POSES_DEG, recorder=None, out=None):
 
 def _same(a, b):
     assert len(a) == len(b)
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         assert x[0] == y[0]
         if x[0] == "frame":
             assert x[1:3] == y[1:3] and x[4] == y[4]
@@ -138,7 +138,8 @@ def test_live_simulated_run_is_reproducible(small_cell, tmp_path):
     cell, source, layout = small_cell
     a = routine(*_live(cell, source, layout, None)[1:])
     b = routine(*_live(cell, source, layout, None)[1:])
-    for x, y in zip(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
         if x[0] == "frame":
             assert np.array_equal(x[3], y[3])
 
@@ -230,7 +231,7 @@ def test_truncated_session_replays_up_to_its_cut(recorded, cut):
     frames_live = [x for x in live if x[0] == "frame"]
     frames_replayed = [x for x in out if x[0] == "frame"]
     assert len(frames_replayed) == 2
-    for x, y in zip(frames_live, frames_replayed):
+    for x, y in zip(frames_live[:2], frames_replayed, strict=True):   # the replay is the live run's start
         assert np.array_equal(x[3], y[3])
 
 

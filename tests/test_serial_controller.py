@@ -1,4 +1,7 @@
-"""serial backend against the simulated controller on a real pseudo-terminal."""
+"""serial backend against the simulated controller on a real pseudo-terminal.
+
+What every backend promises is in test_controller_contract.py; this module holds what only
+the serial backend has (the wire format, framing, checksums, error replies, LAST)."""
 
 from __future__ import annotations
 
@@ -10,23 +13,12 @@ import tty
 import numpy as np
 import pytest
 
-from armcal.cell_config.errors import (ConfigError, ConnectionLostError, EmergencyStop,
-                                       DriverTimeoutError, LimitViolation, ProtocolError)
+from armcal.cell_config.errors import (ConfigError, DriverTimeoutError, ProtocolError)
 from armcal.drivers.controller.base import SafetyLimits
 from armcal.drivers.controller.line_protocol import LineProtocol, load_line_protocol
 from armcal.drivers.controller.serial_line import SerialController
 from armcal.drivers.sim.arm import SimulatedArm
 from armcal.drivers.sim.serial_server import SerialSimServer
-
-
-@pytest.fixture(autouse=True)
-def no_leaked_threads_or_fds():
-    before = set(threading.enumerate())
-    fds = len(os.listdir("/proc/self/fd"))
-    yield
-    leaked = [t for t in threading.enumerate() if t not in before and t.is_alive()]
-    assert not leaked, f"leaked threads: {leaked}"
-    assert len(os.listdir("/proc/self/fd")) <= fds, "leaked file descriptors"
 
 
 @pytest.fixture
@@ -66,26 +58,13 @@ def movj(server):
     return [r for r in server.requests if r.startswith("MOVJ")]
 
 
-def test_happy_path(ctrl, server, arm):
+def test_a_move_goes_on_the_wire_as_the_protocol_says(ctrl, server):
     assert os.path.islink(server.device) and os.readlink(server.device).startswith("/dev/pts/")
-    assert np.allclose(ctrl.read_joints(), 0.0)
-    assert ctrl.status().ready
+    ctrl.read_joints()
     target = np.deg2rad([10.0, -5.0, 3.25, 0.0, 12.5, -20.0])
     assert ctrl.move_joints(target, speed_deg_s=20.0) == 1
     assert movj(server) == ["MOVJ 1 10.000 -5.000 3.250 0.000 12.500 -20.000 20.000"]
     ctrl.wait_in_position()
-    assert np.allclose(np.rad2deg(ctrl.read_joints()), np.rad2deg(target), atol=5e-4)
-    assert ctrl.move_joints(target * 0.5) == 2
-
-
-def test_limits_refused_before_anything_is_sent(ctrl, server, arm):
-    ctrl.read_joints()
-    n = len(server.requests)
-    with pytest.raises(LimitViolation):
-        ctrl.move_joints(np.deg2rad([0, 0, 151.0, 0, 0, 0]))
-    with pytest.raises(LimitViolation):
-        ctrl.move_joints(np.deg2rad([0, 0, 0, 0, 46.0, 0]))
-    assert len(server.requests) == n and moves(arm) == []
 
 
 def test_error_reply_is_a_protocol_error(ctrl, server):
@@ -128,18 +107,6 @@ def test_timeout_and_a_late_reply_is_not_taken(server, proto, edv6007):
         assert np.allclose(c.read_joints(), 0.0)
 
 
-def test_hang_up_reconnects_and_a_vanished_device_is_connection_lost(ctrl, server):
-    old = server.pty_path
-    server.sim_drop_connection()
-    assert server.pty_path != old
-    ctrl.retries = 1
-    assert np.allclose(ctrl.read_joints(), 0.0)
-    assert ctrl.reconnects == 1
-    server.close()
-    with pytest.raises(ConnectionLostError, match="reconnection attempts failed"):
-        ctrl.read_joints()
-
-
 def test_move_reply_lost_after_apply_is_confirmed_by_last_not_resent(ctrl, server, arm):
     ctrl.read_joints()
     server.sim_drop_on_next_move(after_apply=True)
@@ -150,31 +117,11 @@ def test_move_reply_lost_after_apply_is_confirmed_by_last_not_resent(ctrl, serve
     assert server.requests[-1] == "LAST"
 
 
-def test_move_lost_before_apply_raises_and_is_not_resent(ctrl, server, arm):
-    ctrl.read_joints()
-    server.sim_drop_on_next_move(after_apply=False)
-    ctrl.retries = 1
-    with pytest.raises(ConnectionLostError, match="did not take move seq 1 .not re-sent"):
-        ctrl._raw_move({"joints_deg": [3.0, 0, 0, 0, 0, 0], "speed_deg_s": 20.0})
-    assert len(movj(server)) == 1 and moves(arm) == []
-
-
 def test_garbled_move_ack_is_checked_with_last(ctrl, server, arm):
     ctrl.read_joints()
     server.sim_garbage_next()
     assert ctrl._raw_move({"joints_deg": [2.0, 0, 0, 0, 0, 0], "speed_deg_s": 10.0})["seq"] == 1
     assert len(movj(server)) == 1 and len(moves(arm)) == 1
-
-
-def test_estop_during_a_move(ctrl, server, arm):
-    ctrl.move_joints(np.deg2rad([40.0, 0, 0, 0, 0, 0]), speed_deg_s=10.0)
-    arm.sim_press_estop()
-    with pytest.raises(EmergencyStop):
-        ctrl.wait_in_position()
-    n = len(movj(server))
-    with pytest.raises(EmergencyStop):
-        ctrl.move_joints(np.deg2rad([1.0, 0, 0, 0, 0, 0]))
-    assert len(movj(server)) == n
 
 
 def test_framing_deadline_loop_assembles_a_reply_sent_in_pieces(proto, edv6007):
@@ -222,10 +169,3 @@ def test_checksums():
         LineProtocol.from_dict(bad, "t.yaml")
 
 
-def test_a_failed_connect_leaves_nothing_open(server, proto, edv6007):
-    server.sim_stall_next(1)
-    c = make(server, proto, edv6007)
-    with pytest.raises(DriverTimeoutError):
-        c.connect()
-    assert not c.connected and c._port is None
-    c.close()
