@@ -1,11 +1,11 @@
 # armcal: `make demo` runs a full automated calibration on the simulated cell,
-# `make test` the whole test suite. Both create .venv on first use.
+# `make test` the whole test suite, `make lint` ruff and mypy. All create .venv on first use.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-interop test-v4l2 bench venv clean
+.PHONY: demo test lint test-interop test-v4l2 bench venv clean
 
 venv: $(STAMP)
 
@@ -20,6 +20,23 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# ruff (lint + import order) and mypy (types) over the packages; settings in pyproject.toml.
+# mypy needs the installed module names (armcal.drivers, ...), which the editable install
+# provides only through an import hook mypy cannot follow: it checks a tree of symlinks
+# .cache/lint/armcal/<package> -> <package> instead. Both run; the target fails if either does.
+LINT_PATHS := calibration drivers tools cell_config
+LINT_TREE  := .cache/lint
+
+lint: $(STAMP)
+	@rm -rf $(LINT_TREE) && mkdir -p $(LINT_TREE)/armcal
+	@for d in $(LINT_PATHS); do ln -s ../../../$$d $(LINT_TREE)/armcal/$$d; done
+	@status=0; \
+	echo "== ruff check $(LINT_PATHS)"; \
+	$(BIN)/ruff check $(LINT_PATHS) || status=1; \
+	echo "== mypy $(foreach d,$(LINT_PATHS),armcal.$(d)) (the folders $(LINT_PATHS); paths below are armcal/<folder>/...)"; \
+	(cd $(LINT_TREE) && ../../$(BIN)/mypy --config-file ../../pyproject.toml $(foreach d,$(LINT_PATHS),-p armcal.$(d))) || status=1; \
+	exit $$status
 
 # Needs mbpoll (Debian package `mbpoll`): a third-party Modbus client against the simulator.
 test-interop: $(STAMP)

@@ -31,6 +31,8 @@ inverse kinematics fails, 4 for hardware, session and routine problems.
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class ArmcalError(Exception):
     """Base class of every error armcal raises on purpose."""
@@ -116,7 +118,20 @@ class SettingsMismatch(DriverError):
 
 
 class ReplayDivergence(DriverError):
-    """A replayed operation differs from what the recorded session did at that step."""
+    """A replayed operation differs from what the recorded session did at that step.
+
+    ``seq``: the recorded event's seq (None at the end of the recording); ``expected``: what
+    the recording holds there; ``got``: what the replayed run asked for; ``at_end``: the
+    recording ended (a run cut off by kill -9 or Ctrl-C replays up to its cut).
+    """
+
+    def __init__(self, message: str, *, seq: int | None = None, expected: Any = None, got: Any = None,
+                 at_end: bool = False):
+        super().__init__(message)
+        self.seq = seq
+        self.expected = expected
+        self.got = got
+        self.at_end = at_end
 
 
 class SessionFormatError(ConfigError):

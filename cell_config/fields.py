@@ -12,11 +12,15 @@ from plain dicts; these helpers keep their validation short and their messages u
 
 from __future__ import annotations
 
+import builtins
 import math
 from collections.abc import Mapping
 from typing import Any
 
 from .errors import ConfigError
+
+# The readers are named after the types they return (``f.str``, ``f.list``, ``f.bool``), so
+# inside the class those names are the methods: annotations there say ``builtins.str`` etc.
 
 
 class Fields:
@@ -84,13 +88,13 @@ class Fields:
             raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
         return value
 
-    def bool(self, key: str, default: Any = ...) -> bool:
+    def bool(self, key: builtins.str, default: Any = ...) -> builtins.bool:
         value = self.raw(key, default)
         if not isinstance(value, bool):
             raise self.error(key, f"expected true or false, got {value!r}")
         return value
 
-    def list(self, key: str, default: Any = ..., *, length: int | None = None) -> list:
+    def list(self, key: builtins.str, default: Any = ..., *, length: int | None = None) -> builtins.list[Any]:
         value = self.raw(key, default)
         if not isinstance(value, list):
             raise self.error(key, f"expected a list, got {value!r}")
@@ -98,14 +102,14 @@ class Fields:
             raise self.error(key, f"expected a list of {length} items, got {len(value)}")
         return value
 
-    def numbers(self, key: str, default: Any = ..., *, length: int | None = None) -> list[float]:
+    def numbers(self, key: builtins.str, default: Any = ..., *, length: int | None = None) -> builtins.list[float]:
         values = self.list(key, default, length=length)
         for i, v in enumerate(values):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise self.error(key, f"item {i}: expected a finite number, got {v!r}")
         return [float(v) for v in values]
 
-    def sub(self, key: str, index: int | None = None) -> "Fields":
+    def sub(self, key: builtins.str, index: int | None = None) -> Fields:
         value = self.raw(key)
         path = self.where(key)
         if index is not None:
@@ -115,7 +119,7 @@ class Fields:
             path = f"{path}[{index}]"
         return Fields(value, self.source, path)
 
-    def unknown_keys(self, allowed: set[str]) -> None:
+    def unknown_keys(self, allowed: set[builtins.str]) -> None:
         """Refuse keys that are not in ``allowed`` (a typo should not pass silently)."""
         extra = sorted(set(self.data) - allowed)
         if extra:

@@ -91,7 +91,7 @@ class CameraSettings:
                 set_(self, name, float(value))
 
     @classmethod
-    def from_fields(cls, f: Fields) -> "CameraSettings":
+    def from_fields(cls, f: Fields) -> CameraSettings:
         """Parse a cell's ``camera.settings`` mapping; errors name the file and the key."""
         f.unknown_keys(SETTINGS_KEYS)
         fmt = f.str("pixel_format", "MJPG")
@@ -118,7 +118,7 @@ class CameraSettings:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "CameraSettings":
+    def from_dict(cls, d: dict[str, Any]) -> CameraSettings:
         d = dict(d)
         d["accept_pixel_formats"] = tuple(d.get("accept_pixel_formats", ()))
         return cls(**d)
@@ -294,7 +294,7 @@ class Camera(ABC):
             raise DriverError(f"{self.name}: not open")
         return self._in_force
 
-    def open(self) -> "Camera":
+    def open(self) -> Camera:
         """Connect and apply the settings; a second call does nothing. Returns self."""
         if self._is_open:
             return self
@@ -313,7 +313,7 @@ class Camera(ABC):
         finally:
             log.info("%s (%s) closed", self.name, self.backend)
 
-    def __enter__(self) -> "Camera":
+    def __enter__(self) -> Camera:
         return self.open()
 
     def __exit__(self, *exc) -> None:

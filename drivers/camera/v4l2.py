@@ -64,7 +64,9 @@ def fourcc_to_str(code: float) -> str:
 
 
 def fourcc_code(text: str) -> int:
-    return cv2.VideoWriter_fourcc(*text)
+    """"MJPG" as the packed integer CAP_PROP_FOURCC takes."""
+    code: int = cv2.VideoWriter.fourcc(*text)
+    return code
 
 
 class V4L2Camera(Camera):
@@ -87,7 +89,7 @@ class V4L2Camera(Camera):
         self.buffers = buffers
         self.reopen_after_failed_grabs = int(reopen_after_failed_grabs)
         self._failed_grabs = 0
-        self._cap = None
+        self._cap: cv2.VideoCapture | None = None
         self.set_calls: list[tuple[int, float]] = []  # (property, value) in the order sent
 
     @classmethod
@@ -135,12 +137,12 @@ class V4L2Camera(Camera):
             self._set(cap, "exposure", cv2.CAP_PROP_AUTO_EXPOSURE, AUTO_EXPOSURE_AUTO)
         elif s.exposure is not None:
             self._set(cap, "exposure", cv2.CAP_PROP_AUTO_EXPOSURE, AUTO_EXPOSURE_MANUAL)
-            self._set(cap, "exposure", cv2.CAP_PROP_EXPOSURE, s.exposure)
+            self._set(cap, "exposure", cv2.CAP_PROP_EXPOSURE, float(s.exposure))
         if s.focus == AUTO:
             self._set(cap, "focus", cv2.CAP_PROP_AUTOFOCUS, 1)
         elif s.focus is not None:
             self._set(cap, "focus", cv2.CAP_PROP_AUTOFOCUS, 0)
-            self._set(cap, "focus", cv2.CAP_PROP_FOCUS, s.focus)
+            self._set(cap, "focus", cv2.CAP_PROP_FOCUS, float(s.focus))
         if s.gain is not None:
             self._set(cap, "gain", cv2.CAP_PROP_GAIN, s.gain)
         return self._verify(cap)
@@ -176,12 +178,12 @@ class V4L2Camera(Camera):
             self._expect(cap, "exposure (auto mode)", cv2.CAP_PROP_AUTO_EXPOSURE, AUTO_EXPOSURE_AUTO)
         elif s.exposure is not None:
             self._expect(cap, "exposure (auto mode)", cv2.CAP_PROP_AUTO_EXPOSURE, AUTO_EXPOSURE_MANUAL)
-            got["exposure"] = self._expect(cap, "exposure", cv2.CAP_PROP_EXPOSURE, s.exposure)
+            got["exposure"] = self._expect(cap, "exposure", cv2.CAP_PROP_EXPOSURE, float(s.exposure))
         if s.focus == AUTO:
             self._expect(cap, "focus (autofocus)", cv2.CAP_PROP_AUTOFOCUS, 1)
         elif s.focus is not None:
             self._expect(cap, "focus (autofocus)", cv2.CAP_PROP_AUTOFOCUS, 0)
-            got["focus"] = self._expect(cap, "focus", cv2.CAP_PROP_FOCUS, s.focus)
+            got["focus"] = self._expect(cap, "focus", cv2.CAP_PROP_FOCUS, float(s.focus))
         if s.gain is not None:
             got["gain"] = self._expect(cap, "gain", cv2.CAP_PROP_GAIN, s.gain)
         return with_settings(s, **got)

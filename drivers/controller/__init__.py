@@ -14,9 +14,7 @@ Build one from a cell with :func:`armcal.drivers.cell.open_controller` (which al
 
 from __future__ import annotations
 
-from .base import (CommandResult, ControllerStatus, RobotController, SafetyLimits,
-                   error_from_reply, error_reply)
-
+from .base import CommandResult, ControllerStatus, RobotController, SafetyLimits, error_from_reply, error_reply
 
 __all__ = ["CommandResult", "ControllerStatus", "RobotController", "SafetyLimits",
            "error_from_reply", "error_reply"]

@@ -68,8 +68,15 @@ from typing import Any, ClassVar
 import numpy as np
 
 from armcal.cell_config import errors
-from armcal.cell_config.errors import (ConfigError, ConnectionLostError, ControllerFault, DriverError,
-                                       DriverTimeoutError, EmergencyStop, LimitViolation)
+from armcal.cell_config.errors import (
+    ConfigError,
+    ConnectionLostError,
+    ControllerFault,
+    DriverError,
+    DriverTimeoutError,
+    EmergencyStop,
+    LimitViolation,
+)
 from armcal.cell_config.fields import Fields
 
 log = logging.getLogger(__name__)
@@ -119,7 +126,7 @@ class ControllerStatus:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "ControllerStatus":
+    def from_dict(cls, data: dict[str, Any]) -> ControllerStatus:
         return cls(ready=bool(data["ready"]), moving=bool(data["moving"]),
                    in_position=bool(data["in_position"]), fault=bool(data["fault"]),
                    fault_code=int(data["fault_code"]), estop=bool(data["estop"]),
@@ -143,7 +150,7 @@ class SafetyLimits:
     move_timeout_s: float = 30.0
 
     @classmethod
-    def from_cell(cls, cell: dict, source: str, robot) -> "SafetyLimits":
+    def from_cell(cls, cell: dict, source: str, robot) -> SafetyLimits:
         """Read the cell's ``safety`` section; ``robot`` (RobotModel) gives default limits."""
         f = Fields(cell, source).sub("safety")
         f.unknown_keys(SAFETY_KEYS)
@@ -156,7 +163,8 @@ class SafetyLimits:
                 if (not isinstance(row, list) or len(row) != 2
                         or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row)
                         or not row[0] < row[1]):
-                    raise f.error("joint_limits_deg", f"row {i}: expected [min, max] in deg with min < max, got {row!r}")
+                    raise f.error("joint_limits_deg",
+                                  f"row {i}: expected [min, max] in deg with min < max, got {row!r}")
                 out.append(np.deg2rad(row))
             limits = np.array(out)
             outside = (limits[:, 0] < robot.limits[:, 0] - 1e-12) | (limits[:, 1] > robot.limits[:, 1] + 1e-12)
@@ -234,7 +242,8 @@ class RobotController:
         if type(self) is RobotController:
             raise TypeError("RobotController is abstract: use a backend (armcal.drivers.registry)")
         self.limits = limits
-        speeds = np.full(N_JOINTS, np.inf) if robot_max_speed_rad_s is None else np.asarray(robot_max_speed_rad_s, float)
+        speeds = (np.full(N_JOINTS, np.inf) if robot_max_speed_rad_s is None
+                  else np.asarray(robot_max_speed_rad_s, float))
         self.robot_max_speed_deg_s = np.rad2deg(speeds)
         self.recorder = recorder
         self.poll_period_s = float(poll_period_s)
@@ -361,7 +370,7 @@ class RobotController:
     def connected(self) -> bool:
         return self._connected
 
-    def connect(self) -> "RobotController":
+    def connect(self) -> RobotController:
         """Open the link (idempotent). Returns self."""
         with self._lock:
             if not self._connected:
@@ -380,7 +389,7 @@ class RobotController:
                 finally:
                     log.info("%s controller closed", self.backend)
 
-    def __enter__(self) -> "RobotController":
+    def __enter__(self) -> RobotController:
         return self.connect()
 
     def __exit__(self, *exc) -> None:

@@ -144,7 +144,7 @@ class LineProtocol:
     # --- loading ---------------------------------------------------------------------
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "line protocol") -> "LineProtocol":
+    def from_dict(cls, data: Any, source: str = "line protocol") -> LineProtocol:
         top = Fields(data, source)
         top.unknown_keys(_KEYS)
         encoding = top.str("encoding", "ascii")

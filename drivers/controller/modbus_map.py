@@ -18,8 +18,9 @@ address. Conversion uses pymodbus' ``convert_to_registers``/``convert_from_regis
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, cast
 
 from pymodbus.client import ModbusTcpClient
 
@@ -48,6 +49,8 @@ MAX_READ_REGISTERS = 125     # Modbus limit for one FC3/FC4 request
 MAX_READ_BITS = 2000
 
 _FIELD_KEYS = {"type", "address", "dtype", "count", "scale", "unit", "bits", "doc"}
+WordOrder = Literal["big", "little"]
+
 _MAP_KEYS = {"name", "description", "version", "device_id", "word_order", "fields", "commands"}
 
 
@@ -69,7 +72,7 @@ class RegisterField:
     scale: float = 1.0
     unit: str = ""
     bits: dict[str, int] = field(default_factory=dict)
-    word_order: str = "big"
+    word_order: WordOrder = "big"
     doc: str = ""
 
     @property
@@ -81,8 +84,12 @@ class RegisterField:
     def is_bit(self) -> bool:
         return self.type in ("coil", "discrete")
 
-    def _datatype(self):
-        return getattr(ModbusTcpClient.DATATYPE, DTYPES[self.dtype][0])
+    def _datatype(self) -> ModbusTcpClient.DATATYPE:
+        name = DTYPES[self.dtype][0]
+        if name is None:
+            raise ValueError(f"{self.name}: dtype {self.dtype} is bits, not register words")
+        datatype: ModbusTcpClient.DATATYPE = getattr(ModbusTcpClient.DATATYPE, name)
+        return datatype
 
     def encode(self, values) -> list[int] | list[bool]:
         """Engineering value(s) -> register words (uint16) or bits; rounds to the scale.
@@ -115,9 +122,9 @@ class RegisterField:
             raise ProtocolError(f"{self.name}: expected {self.width} registers, got {len(regs)}")
         if self.is_bit or self.dtype == "bool":
             return [float(bool(v)) for v in regs]
-        out = ModbusTcpClient.convert_from_registers(regs, self._datatype(), word_order=self.word_order)
-        out = out if isinstance(out, list) else [out]
-        return [float(v) * self.scale for v in out]
+        decoded = ModbusTcpClient.convert_from_registers(regs, self._datatype(), word_order=self.word_order)
+        values = decoded if isinstance(decoded, list) else [decoded]
+        return [float(v) * self.scale for v in values]
 
     def decode_int(self, regs) -> int:
         """A single integer field (codes, sequence numbers) from its registers."""
@@ -128,7 +135,7 @@ class RegisterField:
         word = self.decode_int(regs)
         return {name: bool(word >> bit & 1) for name, bit in self.bits.items()}
 
-    def encode_bits(self, flags: dict[str, bool]) -> list[int]:
+    def encode_bits(self, flags: dict[str, bool]) -> list[int] | list[bool]:
         word = 0
         for name, bit in self.bits.items():
             if flags.get(name):
@@ -159,7 +166,7 @@ class RegisterMap:
     fields: dict[str, RegisterField]
     commands: dict[str, int]
     device_id: int = 1
-    word_order: str = "big"
+    word_order: WordOrder = "big"
     source: str = ""
 
     def field(self, name: str) -> RegisterField:
@@ -191,10 +198,10 @@ class RegisterMap:
         return max((f.address + f.width for f in self.fields.values() if f.type == rtype), default=0)
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "register map") -> "RegisterMap":
+    def from_dict(cls, data: Any, source: str = "register map") -> RegisterMap:
         top = Fields(data, source)
         top.unknown_keys(_MAP_KEYS)
-        word_order = top.str("word_order", "big", choices=("big", "little"))
+        word_order = cast(WordOrder, top.str("word_order", "big", choices=("big", "little")))
         device_id = top.integer("device_id", 1, min=0, max=255)
         fsec = top.sub("fields")
         fields: dict[str, RegisterField] = {}
@@ -229,7 +236,8 @@ class RegisterMap:
         if missing:
             raise fsec.sub("status_bits").error("bits", f"missing flags: {', '.join(sorted(missing))}")
         _check_overlaps(fields, fsec)
-        block = sorted((fields[n] for n in ("joint_target", "speed", "command", "command_seq")), key=lambda f: f.address)
+        block = sorted((fields[n] for n in ("joint_target", "speed", "command", "command_seq")),
+                       key=lambda f: f.address)
         if fields["command_seq"] is not block[-1] or not _contiguous(block):
             raise fsec.error("command_seq", "joint_target, speed, command and command_seq must be contiguous "
                                             "holding registers with command_seq last (one atomic write)")
@@ -249,7 +257,7 @@ def _block(rtype: str, group: list[RegisterField]) -> ReadBlock:
 
 
 def _contiguous(fields: list[RegisterField]) -> bool:
-    return all(a.address + a.width == b.address for a, b in zip(fields, fields[1:]))
+    return all(a.address + a.width == b.address for a, b in pairwise(fields))
 
 
 def _check_overlaps(fields: dict[str, RegisterField], fsec: Fields) -> None:
@@ -258,7 +266,7 @@ def _check_overlaps(fields: dict[str, RegisterField], fsec: Fields) -> None:
         spaces.setdefault(f.type, []).append(f)
     for fs in spaces.values():
         fs.sort(key=lambda f: f.address)
-        for a, b in zip(fs, fs[1:]):
+        for a, b in pairwise(fs):
             if a.address + a.width > b.address:
                 raise fsec.error(b.name, f"overlaps {a.name} ({a.type} {a.address}..{a.address + a.width - 1})")
 

@@ -29,15 +29,14 @@ from __future__ import annotations
 import logging
 import select
 import socket
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from pymodbus.client import ModbusTcpClient
 from pymodbus.exceptions import ConnectionException, ModbusException, ModbusIOException
 
-from armcal.cell_config.errors import (ConnectionLostError, DriverError, DriverTimeoutError,
-                                       ProtocolError)
+from armcal.cell_config.errors import ConnectionLostError, DriverError, DriverTimeoutError, ProtocolError
 from armcal.cell_config.fields import Fields
 
 from .base import STATUS_FIELDS, RobotController, check_backend_keys, controller_options_common
@@ -54,7 +53,11 @@ _EXCEPTION_NAMES = {1: "ILLEGAL_FUNCTION", 2: "ILLEGAL_ADDRESS", 3: "ILLEGAL_VAL
 
 
 class _WriteUnconfirmed(Exception):
-    """Internal: a write failed in transit; whether the controller took it is unknown."""
+    """Internal: a write failed in transit (``cause``); whether the controller took it is unknown."""
+
+    def __init__(self, cause: DriverTimeoutError | ConnectionLostError):
+        super().__init__(str(cause))
+        self.cause = cause
 
 
 class ModbusTcpController(RobotController):
@@ -155,8 +158,11 @@ class ModbusTcpController(RobotController):
         """
         if not self._link_alive():
             self._reconnect()
+        client = self._client
+        if client is None:
+            raise ConnectionLostError(f"modbus_tcp: {what}: {self.endpoint} is not connected")
         try:
-            rr = call(self._client)
+            rr = call(client)
         except (ConnectionException, OSError) as exc:     # OSError: e.g. reset by peer in recv
             self._close_link()
             raise ConnectionLostError(f"modbus_tcp: {what}: connection to {self.endpoint} lost: {exc}") from exc
@@ -171,18 +177,17 @@ class ModbusTcpController(RobotController):
             raise ProtocolError(f"modbus_tcp: {what}: {exc}") from exc
         if rr.isError():
             code = getattr(rr, "exception_code", None)
-            raise ProtocolError(f"modbus_tcp: {what}: controller answered Modbus exception "
-                                f"{code} ({_EXCEPTION_NAMES.get(code, 'unknown')})")
+            name = _EXCEPTION_NAMES.get(code, "unknown") if isinstance(code, int) else "unknown"
+            raise ProtocolError(f"modbus_tcp: {what}: controller answered Modbus exception {code} ({name})")
         return rr
 
-    def _read_block(self, block: ReadBlock) -> list:
-        kw = dict(count=block.count, device_id=self.device_id)
+    def _read_block(self, block: ReadBlock) -> list[Any]:
         what = f"read {block.type} {block.address}..{block.address + block.count - 1}"
         fn = {"holding": ModbusTcpClient.read_holding_registers,
               "input": ModbusTcpClient.read_input_registers,
               "coil": ModbusTcpClient.read_coils,
               "discrete": ModbusTcpClient.read_discrete_inputs}[block.type]
-        rr = self._request(lambda c: fn(c, block.address, **kw), what)
+        rr = self._request(lambda c: fn(c, block.address, count=block.count, device_id=self.device_id), what)
         words = rr.bits[:block.count] if block.type in ("coil", "discrete") else rr.registers
         if len(words) != block.count:
             raise ProtocolError(f"modbus_tcp: {what}: got {len(words)} values")
@@ -202,12 +207,13 @@ class ModbusTcpController(RobotController):
                 log.warning("%s; retrying read (%d/%d)", exc, attempt + 1, self.retries)
         raise AssertionError("unreachable")
 
-    def _write(self, address: int, words: list[int], what: str) -> None:
+    def _write(self, address: int, words: Sequence[int], what: str) -> None:
         """One write, never retried; a failure in transit raises _WriteUnconfirmed."""
+        values = [int(w) for w in words]
         try:
-            self._request(lambda c: c.write_registers(address, words, device_id=self.device_id), what)
+            self._request(lambda c: c.write_registers(address, values, device_id=self.device_id), what)
         except (DriverTimeoutError, ConnectionLostError) as exc:
-            raise _WriteUnconfirmed(str(exc)) from exc
+            raise _WriteUnconfirmed(exc) from exc
 
     # --- raw ops --------------------------------------------------------------------
 
@@ -226,14 +232,14 @@ class ModbusTcpController(RobotController):
                 break
             except _WriteUnconfirmed as exc:
                 if attempt == self.retries:
-                    raise exc.__cause__ from None
+                    raise exc.cause from None
         words = self._read_fields(self._status_block)
         echo = self.map.field("heartbeat_echo").decode_int(words["heartbeat_echo"])
         if echo != self._heartbeat:
             raise ProtocolError(f"modbus_tcp: controller echoed heartbeat {echo}, expected "
                                 f"{self._heartbeat}: its program is not cycling")
         flags = self.map.field("status_bits").decode_bits(words["status_bits"])
-        status = {name: flags[name] for name in STATUS_FIELDS if name != "fault_code"}
+        status: dict[str, Any] = {name: flags[name] for name in STATUS_FIELDS if name != "fault_code"}
         status["fault_code"] = self.map.field("fault_code").decode_int(words["fault_code"])
         return status
 
@@ -243,13 +249,13 @@ class ModbusTcpController(RobotController):
         seq = self._seq % 65535 + 1          # 1..65535; 0 is the power-up value of ack_seq
         if q_deg is None:
             q_deg = m.field("joint_target").decode(self._read_holding("joint_target"))
-        words = (m.field("joint_target").encode(list(q_deg)) + m.field("speed").encode([speed_deg_s])
-                 + m.field("command").encode([m.commands[command]]) + m.field("command_seq").encode([seq]))
+        words = [*m.field("joint_target").encode(list(q_deg)), *m.field("speed").encode([speed_deg_s]),
+                 *m.field("command").encode([m.commands[command]]), *m.field("command_seq").encode([seq])]
         try:
             self._write(self._command_address, words, f"write {command} command (seq {seq})")
         except _WriteUnconfirmed as exc:
             # Never re-send a motion command: find out whether the controller took it.
-            cause = exc.__cause__
+            cause = exc.cause
             log.error("modbus_tcp: %s command seq %d may not have arrived (%s); checking ack", command, seq, exc)
             try:
                 ack = self._read_fields(self._ack_block)

@@ -35,8 +35,7 @@ from typing import Any
 
 import serial
 
-from armcal.cell_config.errors import (ConnectionLostError, DriverError, DriverTimeoutError,
-                                       ProtocolError)
+from armcal.cell_config.errors import ConnectionLostError, DriverError, DriverTimeoutError, ProtocolError
 from armcal.cell_config.fields import Fields
 
 from .base import STATUS_FIELDS, RobotController, check_backend_keys, controller_options_common
@@ -114,10 +113,15 @@ class SerialController(RobotController):
 
     # --- one exchange ---------------------------------------------------------------
 
+    def _live_port(self) -> serial.SerialBase:
+        if self._port is None:
+            raise ConnectionLostError(f"serial: {self.device} is not open")
+        return self._port
+
     def _read_line(self, deadline: float) -> bytes:
         """Bytes of the next line (terminator removed), by the deadline (monotonic seconds)."""
         term = self.protocol.terminator
-        port = self._port
+        port = self._live_port()
         while True:
             cut = self._buffer.find(term)
             if cut >= 0:
@@ -125,7 +129,8 @@ class SerialController(RobotController):
                 return line
             if len(self._buffer) > self.protocol.max_line_bytes:
                 junk, self._buffer = self._buffer, b""
-                raise ProtocolError(f"serial: no terminator within {self.protocol.max_line_bytes} bytes: {junk[:40]!r}...")
+                raise ProtocolError(f"serial: no terminator within {self.protocol.max_line_bytes} bytes: "
+                                    f"{junk[:40]!r}...")
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 partial, self._buffer = self._buffer, b""
@@ -140,11 +145,12 @@ class SerialController(RobotController):
         """Send one request and parse its reply; link failures -> ConnectionLostError."""
         if self._port is None:
             self._reconnect()
+        port = self._live_port()
         wire = self.protocol.frame(self.protocol.format_request(command, **values))
         try:
-            self._port.reset_input_buffer()
+            port.reset_input_buffer()
             self._buffer = b""
-            self._port.write(wire)
+            port.write(wire)
             line = self._read_line(time.monotonic() + self.timeout_s)
         except DriverError:
             raise

@@ -70,7 +70,7 @@ class SessionRecorder:
     # ------------------------------------------------------------------ opening
     @classmethod
     def create(cls, path: str | Path, cell: dict[str, Any], *, cell_path: str | None = None,
-               extra: dict[str, Any] | None = None, fsync: str = "motion") -> "SessionRecorder":
+               extra: dict[str, Any] | None = None, fsync: str = "motion") -> SessionRecorder:
         """Start a new session in ``path`` (created; must not already hold a session).
 
         cell: the full cell configuration as loaded (JSON-able). extra: more manifest fields
@@ -83,7 +83,7 @@ class SessionRecorder:
         manifest = {
             "format": fmt.FORMAT_NAME,
             "format_version": fmt.FORMAT_VERSION,
-            "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "armcal_version": fmt.library_versions().get("armcal", "unknown"),
             "libraries": fmt.library_versions(),
             "platform": platform.platform(),
@@ -102,7 +102,7 @@ class SessionRecorder:
 
     @classmethod
     def resume(cls, path: str | Path, *, cell: dict[str, Any] | None = None,
-               fsync: str = "motion") -> "SessionRecorder":
+               fsync: str = "motion") -> SessionRecorder:
         """Continue the session in ``path``: a torn last line is cut off, numbering continues.
 
         cell: the cell config of this run, stored in its run_start event (None: unchanged).
@@ -198,7 +198,7 @@ class SessionRecorder:
                     os.fsync(self._log.fileno())
                 self._log.close()
 
-    def __enter__(self) -> "SessionRecorder":
+    def __enter__(self) -> SessionRecorder:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -215,8 +215,8 @@ def referenced_files(cell: dict[str, Any], cell_path: str) -> dict[str, Any]:
     """
     import hashlib
 
-    from armcal.cell_config.errors import ConfigError
     from armcal.cell_config import resolve
+    from armcal.cell_config.errors import ConfigError
 
     base = Path(cell_path).resolve().parent
     out: dict[str, Any] = {}

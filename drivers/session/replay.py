@@ -45,12 +45,7 @@ from .reader import SessionReader
 
 
 def _divergence(message: str, *, seq: int | None, expected: Any, got: Any, at_end: bool = False) -> ReplayDivergence:
-    exc = ReplayDivergence(message)
-    exc.seq = seq
-    exc.expected = expected
-    exc.got = got
-    exc.at_end = at_end
-    return exc
+    return ReplayDivergence(message, seq=seq, expected=expected, got=got, at_end=at_end)
 
 
 class SessionReplayer:
@@ -137,7 +132,7 @@ def _matches(recorded: Any, asked: Any, atol: float) -> bool:
     if isinstance(recorded, dict) and isinstance(asked, dict):
         return recorded.keys() == asked.keys() and all(_matches(recorded[k], asked[k], atol) for k in recorded)
     if isinstance(recorded, list) and isinstance(asked, list):
-        return len(recorded) == len(asked) and all(_matches(a, b, atol) for a, b in zip(recorded, asked))
+        return len(recorded) == len(asked) and all(_matches(a, b, atol) for a, b in zip(recorded, asked, strict=True))
     numbers = (int, float)
     if (isinstance(recorded, numbers) and isinstance(asked, numbers)
             and not isinstance(recorded, bool) and not isinstance(asked, bool)):

@@ -17,10 +17,15 @@ from __future__ import annotations
 import copy
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from armcal.cell_config.fields import Fields
 
 from .world import SimulatedWorld
+
+if TYPE_CHECKING:
+    from .modbus_server import ModbusSimServer
+    from .serial_server import SerialSimServer
 
 log = logging.getLogger(__name__)
 
@@ -42,8 +47,8 @@ class SimulatedController:
                  serial_link: str | Path | None = None, line_protocol=None):
         self.world = world
         self.arm = world.arm
-        self.modbus = None
-        self.serial = None
+        self.modbus: ModbusSimServer | None = None
+        self.serial: SerialSimServer | None = None
         self._modbus_args = modbus
         self._register_map = register_map
         self._device_id = device_id
@@ -51,7 +56,7 @@ class SimulatedController:
         self._serial_link = serial_link
         self._line_protocol = line_protocol
 
-    def start(self) -> "SimulatedController":
+    def start(self) -> SimulatedController:
         try:
             if self._modbus_args is not None and self.modbus is None:
                 from armcal.drivers.controller.modbus_map import load_register_map
@@ -82,7 +87,7 @@ class SimulatedController:
                 server.close()
                 setattr(self, name, None)
 
-    def __enter__(self) -> "SimulatedController":
+    def __enter__(self) -> SimulatedController:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -132,18 +137,18 @@ def start_sim_controller(cell: dict, source: str, *, robot=None, layout=None, wo
     serve = serve or world.settings.get("serve", "modbus")
     top = Fields(cell, source)
     ctrl = top.sub("controller") if top.has("controller") else None
-    is_modbus = ctrl is not None and ctrl.raw("backend", None) == "modbus_tcp"
+    modbus_ctrl = ctrl if ctrl is not None and ctrl.raw("backend", None) == "modbus_tcp" else None
     register_map = None
     device_id = None
-    if is_modbus:
+    if modbus_ctrl is not None:
         from armcal.drivers.controller.modbus_map import load_register_map
 
-        register_map = load_register_map(ctrl.str("map", "controllers/default-modbus.yaml"),
+        register_map = load_register_map(modbus_ctrl.str("map", "controllers/default-modbus.yaml"),
                                          Path(source).resolve().parent)
-        device_id = ctrl.integer("device_id", register_map.device_id, min=0, max=255)
+        device_id = modbus_ctrl.integer("device_id", register_map.device_id, min=0, max=255)
     host = host or "127.0.0.1"           # loopback unless the caller says otherwise
     if port is None:
-        port = ctrl.integer("port", 0, min=0, max=65535) if is_modbus else 0
+        port = modbus_ctrl.integer("port", 0, min=0, max=65535) if modbus_ctrl is not None else 0
     line_protocol = None
     if ctrl is not None and ctrl.raw("backend", None) == "serial" and ctrl.has("protocol"):
         from armcal.drivers.controller.line_protocol import load_line_protocol

@@ -66,7 +66,7 @@ class ModbusSimServer:
         self._holding = [0] * max(register_map.extent("holding"), 1)
         self._ack_seq = 0
         self._ack_result = 0
-        self._last_heartbeat = (None, time.monotonic())
+        self._last_heartbeat: tuple[int | None, float] = (None, time.monotonic())
         self._lock = threading.Lock()
         self.writes: list[tuple[int, list[int]]] = []
         """Every accepted holding-register write: (address, words)."""
@@ -98,7 +98,7 @@ class ModbusSimServer:
         """(host, port) actually listened on."""
         return self.host, self.port
 
-    def start(self) -> "ModbusSimServer":
+    def start(self) -> ModbusSimServer:
         if self._thread is not None:
             return self
         self._thread = threading.Thread(target=self._run, name=f"sim-modbus-{self.port}", daemon=True)
@@ -119,7 +119,7 @@ class ModbusSimServer:
             self._loop.call_soon_threadsafe(self._stop.set)
         thread.join(10.0)
 
-    def __enter__(self) -> "ModbusSimServer":
+    def __enter__(self) -> ModbusSimServer:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -149,7 +149,8 @@ class ModbusSimServer:
         self._stop = asyncio.Event()
         self._server = ModbusTcpServer(self._device(), address=(self.host, self.port))
         await self._server.serve_forever(background=True)
-        self.port = self._server.transport.sockets[0].getsockname()[1]
+        # the port actually bound (asked 0: a free one); an asyncio Server under the transport
+        self.port = self._server.transport.sockets[0].getsockname()[1]  # type: ignore[attr-defined]
         self._started.set()
         watchdog = asyncio.create_task(self._watchdog()) if self.watchdog_s > 0 else None
         await self._stop.wait()

@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from armcal.cell_config.errors import DriverError
-from armcal.drivers.controller.base import CommandResult
 from armcal.drivers.controller.line_protocol import LineProtocol
 
 from .arm import SimulatedArm
@@ -86,7 +85,7 @@ class SerialSimServer:
                 os.close(fd)
         self._master = self._slave = -1
 
-    def start(self) -> "SerialSimServer":
+    def start(self) -> SerialSimServer:
         if self._thread is not None:
             return self
         if self.link is not None and self.link.exists() and not self.link.is_symlink():
@@ -116,7 +115,7 @@ class SerialSimServer:
         if self.link is not None and self.link.is_symlink():
             self.link.unlink()
 
-    def __enter__(self) -> "SerialSimServer":
+    def __enter__(self) -> SerialSimServer:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -219,8 +218,8 @@ class SerialSimServer:
                 self.sim_drop_connection()
                 return None
             if command == "move":
-                q = [float(g[f"j{i}"]) for i in range(1, 7)]
-                result = arm.command_move(np.array(q), float(g["speed"]))
+                target = np.array([float(g[f"j{i}"]) for i in range(1, 7)])
+                result = arm.command_move(target, float(g["speed"]))
             else:
                 result = arm.command_stop()
             self._last_seq, self._last_result = seq, int(result)

@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from armcal.cell_config.fields import Fields
 from armcal.calibration.kinematics import fk_matrix
 from armcal.calibration.robot_model import RobotModel
 from armcal.calibration.synthetic import random_error_set
+from armcal.cell_config.fields import Fields
 
 from .arm import SimulatedArm
 
@@ -110,7 +110,7 @@ class SimulatedWorld:
 
     @classmethod
     def from_cell(cls, cell: dict, source: str, *, robot: RobotModel | None = None, layout=None,
-                  base_dir: str | Path | None = None, clock=None) -> "SimulatedWorld":
+                  base_dir: str | Path | None = None, clock=None) -> SimulatedWorld:
         """Build the world from a parsed cell's ``simulation`` section.
 
         robot: the nominal model (default: the cell's ``robot`` file). layout: the board
@@ -148,7 +148,8 @@ class SimulatedWorld:
         fc.unknown_keys({"translation_mm", "rotation_deg"})
         T_flange_cam = pose_matrix(fc.numbers("translation_mm", length=3),
                                    fc.numbers("rotation_deg", length=3))
-        q0 = np.deg2rad(f.numbers("start_joints_deg", np.rad2deg(robot.home).tolist(), length=6))
+        home = np.zeros(robot.n_joints) if robot.home is None else robot.home
+        q0 = np.deg2rad(f.numbers("start_joints_deg", np.rad2deg(home).tolist(), length=6))
         if not robot.within_limits(q0):
             raise f.error("start_joints_deg", "outside the robot's joint limits")
         arm = SimulatedArm(robot.limits, q0_rad=q0, clock=clock,

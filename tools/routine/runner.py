@@ -2,7 +2,8 @@
 
 ::
 
-    ctx = CellContext.load("cells/sim-edv6007.yaml")
+    cell, source = load_cell("cells/sim-edv6007.yaml")    # armcal.drivers.cell
+    ctx = CellContext.from_cell(cell, source)
     routine = Routine(ctx, controller, camera, recorder=rec, prior=prior, progress=Progress())
     result = routine.run()            # RoutineResult; result.to_dict() is results.json
 
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -38,6 +39,13 @@ from .observe import Observation, Observer, prior_observations
 from .progress import Progress
 from .settings import RoutineSettings
 
+if TYPE_CHECKING:
+    from armcal.calibration.robot_model import RobotModel
+    from armcal.calibration.vision.board import BoardLayout
+    from armcal.calibration.vision.camera_model import CameraModel
+    from armcal.drivers.camera.base import Camera
+    from armcal.drivers.controller.base import RobotController
+
 ROUTINE_START = "routine_start"
 CONFIRMATION = "confirmation"
 START_TOL_DEG = 0.01
@@ -52,16 +60,16 @@ class CellContext:
     camera_model: intrinsics, or None when the routine must calibrate them (step 0).
     """
 
-    cell: dict
+    cell: dict[str, Any]
     source: str
-    robot: Any
-    layout: Any
-    camera_model: Any
+    robot: RobotModel
+    layout: BoardLayout
+    camera_model: CameraModel | None
     settings: RoutineSettings
     simulated: bool
 
     @classmethod
-    def from_cell(cls, cell: dict, source: str) -> "CellContext":
+    def from_cell(cls, cell: dict[str, Any], source: str) -> CellContext:
         from armcal.calibration.vision.board import board_from_dict
         from armcal.cell_config import load_robot, load_yaml
         from armcal.drivers.cell import load_camera_model, resolve_in_cell
@@ -118,10 +126,10 @@ class Routine:
         (``confirmation`` event), so replay refuses where the live run was refused.
     """
 
-    def __init__(self, ctx: CellContext, controller, camera, *, recorder=None,
+    def __init__(self, ctx: CellContext, controller: RobotController, camera: Camera, *, recorder: Any = None,
                  prior: list[dict] | None = None, progress: Progress | None = None,
                  sleep: Callable[[float], None] = time.sleep,
-                 confirm: Callable[[], None] | None = None):
+                 confirm: Callable[[str], None] | None = None):
         self.ctx = ctx
         self.settings = ctx.settings
         self.robot = ctx.robot
@@ -141,7 +149,7 @@ class Routine:
                                  prior=prior_observations(self.prior_events),
                                  settle_s=self.settings.settle_s, retries=self.settings.retries, sleep=sleep,
                                  on_observation=self._report_pose)
-        self._measure_fn = None
+        self._measure_fn: Callable[[np.ndarray], Any] | None = None
         self._confirmed = False
         self.timings: dict[str, float] = {}
 
