@@ -209,213 +209,184 @@ def run(request, edv6007, tmp_path):
     return go
 
 
-every = pytest.mark.parametrize("run", EVERY, indirect=True)
-live_only = pytest.mark.parametrize("run", LIVE, indirect=True)
+def contract(backends: list[str]):
+    """Make ``body(h)`` a test run on each of ``backends`` (the fixture ``run`` does it)."""
+    def make_test(body):
+        def test(run):
+            run(body)
+        test.__name__, test.__doc__ = body.__name__, body.__doc__
+        return pytest.mark.parametrize("run", backends, indirect=True)(test)
+    return make_test
+
+
+every = contract(EVERY)
+live_only = contract(LIVE)
 
 
 @every
-def test_move_read_back_and_sequence_numbers(run):
-    def body(h):
-        with h.make() as c:
-            assert np.allclose(c.read_joints(), 0.0)
-            st = c.status()
-            assert st.ready and st.remote_mode and st.in_position and not st.fault and not st.estop
-            target = np.deg2rad([10.0, -5.0, 3.25, 0.0, 12.5, -20.0])
-            assert c.move_joints(target, speed_fraction=0.5) == 1
-            assert h.moves() == [_move_key(np.rad2deg(target), 15.0)]
-            st = c.wait_in_position()
-            assert st.in_position and not st.moving
-            assert np.allclose(np.rad2deg(c.read_joints()), np.rad2deg(target), atol=5e-4)
-            assert c.move_joints(target * 0.5) == 2
+def test_move_read_back_and_sequence_numbers(h):
+    with h.make() as c:
+        assert np.allclose(c.read_joints(), 0.0)
+        st = c.status()
+        assert st.ready and st.remote_mode and st.in_position and not st.fault and not st.estop
+        target = np.deg2rad([10.0, -5.0, 3.25, 0.0, 12.5, -20.0])
+        assert c.move_joints(target, speed_fraction=0.5) == 1
+        assert h.moves() == [_move_key(np.rad2deg(target), 15.0)]
+        st = c.wait_in_position()
+        assert st.in_position and not st.moving
+        assert np.allclose(np.rad2deg(c.read_joints()), np.rad2deg(target), atol=5e-4)
+        assert c.move_joints(target * 0.5) == 2
+        c.wait_in_position()
+        ops = c.recorder.ops
+        assert ops[:4] == ["connect", "read_joints", "status", "status"] and ops.count("move") == 2
+        move_req = [req for op, req, _ in c.recorder.events if op == "move"][0]
+        assert move_req["joints_deg"] == pytest.approx(np.rad2deg(target).tolist())
+        assert move_req["speed_deg_s"] == 15.0
+    assert not c.connected
+
+
+@every
+def test_speed_is_capped_at_the_cell_maximum(h):
+    with h.make() as c:
+        c.move_joints(np.deg2rad([5, 0, 0, 0, 0, 0]), speed_deg_s=1000.0)
+        assert h.moves()[-1][1] == 30.0
+        c.wait_in_position()
+
+
+@every
+def test_limits_steps_and_bad_speeds_are_refused_before_anything_is_sent(h):
+    with h.make() as c:
+        c.read_joints()
+        sent = h.requests()
+        with pytest.raises(LimitViolation, match="joint 2 .*outside its limits"):
+            c.move_joints(np.deg2rad([0, 160.0, 0, 0, 0, 0]))
+        with pytest.raises(LimitViolation, match="max_step_deg"):
+            c.move_joints(np.deg2rad([50.0, 0, 0, 0, 0, 0]))
+        with pytest.raises(LimitViolation, match="6 finite joint angles"):
+            c.move_joints(np.array([0, np.nan, 0, 0, 0, 0]))
+        with pytest.raises(LimitViolation, match="6 finite joint angles"):
+            c.move_joints(np.zeros(5))
+        with pytest.raises(LimitViolation, match="speed_fraction"):
+            c.move_joints(np.zeros(6), speed_fraction=1.5)
+        assert h.requests() == sent
+        assert h.moves() == []
+
+
+@every
+def test_estop_during_a_move_raises_and_refuses_the_next_move_until_released(h):
+    with h.make() as c:
+        c.move_joints(np.deg2rad([40.0, 0, 0, 0, 0, 0]), speed_deg_s=10.0)   # 4 s simulated
+        assert c.status().moving
+        h.press_estop()
+        with pytest.raises(EmergencyStop):
             c.wait_in_position()
-            ops = c.recorder.ops
-            assert ops[:4] == ["connect", "read_joints", "status", "status"] and ops.count("move") == 2
-            move_req = [req for op, req, _ in c.recorder.events if op == "move"][0]
-            assert move_req["joints_deg"] == pytest.approx(np.rad2deg(target).tolist())
-            assert move_req["speed_deg_s"] == 15.0
-        assert not c.connected
-
-    run(body)
-
-
-@every
-def test_speed_is_capped_at_the_cell_maximum(run):
-    def body(h):
-        with h.make() as c:
-            c.move_joints(np.deg2rad([5, 0, 0, 0, 0, 0]), speed_deg_s=1000.0)
-            assert h.moves()[-1][1] == 30.0
-            c.wait_in_position()
-
-    run(body)
-
-
-@every
-def test_limits_steps_and_bad_speeds_are_refused_before_anything_is_sent(run):
-    def body(h):
-        with h.make() as c:
-            c.read_joints()
-            sent = h.requests()
-            with pytest.raises(LimitViolation, match="joint 2 .*outside its limits"):
-                c.move_joints(np.deg2rad([0, 160.0, 0, 0, 0, 0]))
-            with pytest.raises(LimitViolation, match="max_step_deg"):
-                c.move_joints(np.deg2rad([50.0, 0, 0, 0, 0, 0]))
-            with pytest.raises(LimitViolation, match="6 finite joint angles"):
-                c.move_joints(np.array([0, np.nan, 0, 0, 0, 0]))
-            with pytest.raises(LimitViolation, match="6 finite joint angles"):
-                c.move_joints(np.zeros(5))
-            with pytest.raises(LimitViolation, match="speed_fraction"):
-                c.move_joints(np.zeros(6), speed_fraction=1.5)
-            assert h.requests() == sent
-            assert h.moves() == []
-
-    run(body)
-
-
-@every
-def test_estop_during_a_move_raises_and_refuses_the_next_move_until_released(run):
-    def body(h):
-        with h.make() as c:
-            c.move_joints(np.deg2rad([40.0, 0, 0, 0, 0, 0]), speed_deg_s=10.0)   # 4 s simulated
-            assert c.status().moving
-            h.press_estop()
-            with pytest.raises(EmergencyStop):
-                c.wait_in_position()
-            q_stop = float(np.rad2deg(c.read_joints()[0]))
-            assert 0.0 < q_stop < 40.0
-            n = len(h.moves())
-            with pytest.raises(EmergencyStop):
-                c.move_joints(np.deg2rad([q_stop + 1, 0, 0, 0, 0, 0]))
-            assert len(h.moves()) == n                         # refused before sending
-            h.release_estop()
+        q_stop = float(np.rad2deg(c.read_joints()[0]))
+        assert 0.0 < q_stop < 40.0
+        n = len(h.moves())
+        with pytest.raises(EmergencyStop):
             c.move_joints(np.deg2rad([q_stop + 1, 0, 0, 0, 0, 0]))
-            c.wait_in_position()
-            assert len(h.moves()) == n + 1
-
-    run(body)
-
-
-@every
-def test_fault_during_a_move_stops_the_arm_and_raises_with_its_code(run):
-    def body(h):
-        with h.make() as c:
-            c.move_joints(np.deg2rad([0, 0, 30.0, 0, 0, 0]), speed_deg_s=10.0)
-            h.inject_fault(1234)
-            with pytest.raises(ControllerFault) as info:
-                c.wait_in_position()
-            assert info.value.code == 1234
-            assert h.last_command() == "stop"
-            assert c.recorder.ops[-1] == "stop"
-
-    run(body)
+        assert len(h.moves()) == n                         # refused before sending
+        h.release_estop()
+        c.move_joints(np.deg2rad([q_stop + 1, 0, 0, 0, 0, 0]))
+        c.wait_in_position()
+        assert len(h.moves()) == n + 1
 
 
 @every
-def test_not_in_remote_mode_sends_nothing(run):
-    def body(h):
-        h.set_remote_mode(False)
-        with h.make() as c:
-            with pytest.raises(DriverError, match="not in remote mode"):
-                c.move_joints(np.deg2rad([1, 0, 0, 0, 0, 0]))
-            assert h.moves() == []
-
-    run(body)
+def test_fault_during_a_move_stops_the_arm_and_raises_with_its_code(h):
+    with h.make() as c:
+        c.move_joints(np.deg2rad([0, 0, 30.0, 0, 0, 0]), speed_deg_s=10.0)
+        h.inject_fault(1234)
+        with pytest.raises(ControllerFault) as info:
+            c.wait_in_position()
+        assert info.value.code == 1234
+        assert h.last_command() == "stop"
+        assert c.recorder.ops[-1] == "stop"
 
 
 @every
-def test_wait_timeout_stops_the_arm(run):
-    def body(h):
-        with h.make() as c:
-            c.move_joints(np.deg2rad([30.0, 0, 0, 0, 0, 0]), speed_deg_s=1.0)   # 30 s simulated
-            with pytest.raises(DriverTimeoutError, match="not in position"):
-                c.wait_in_position(timeout_s=0.05)
-            assert h.last_command() == "stop"
-            assert not c.status().moving
+def test_not_in_remote_mode_sends_nothing(h):
+    h.set_remote_mode(False)
+    with h.make() as c:
+        with pytest.raises(DriverError, match="not in remote mode"):
+            c.move_joints(np.deg2rad([1, 0, 0, 0, 0, 0]))
+        assert h.moves() == []
 
-    run(body)
+
+@every
+def test_wait_timeout_stops_the_arm(h):
+    with h.make() as c:
+        c.move_joints(np.deg2rad([30.0, 0, 0, 0, 0, 0]), speed_deg_s=1.0)   # 30 s simulated
+        with pytest.raises(DriverTimeoutError, match="not in position"):
+            c.wait_in_position(timeout_s=0.05)
+        assert h.last_command() == "stop"
+        assert not c.status().moving
 
 
 @live_only
-def test_a_dropped_link_is_reopened_then_given_up_when_the_device_is_gone(run):
-    def body(h):
-        with h.make() as c:
+def test_a_dropped_link_is_reopened_then_given_up_when_the_device_is_gone(h):
+    with h.make() as c:
+        c.read_joints()
+        h.drop_connection()
+        assert np.allclose(c.read_joints(), 0.0)
+        assert c.reconnects == 1
+        h.close()
+        with pytest.raises(ConnectionLostError, match="2 reconnection attempts failed"):
             c.read_joints()
-            h.drop_connection()
-            assert np.allclose(c.read_joints(), 0.0)
-            assert c.reconnects == 1
-            h.close()
-            with pytest.raises(ConnectionLostError, match="2 reconnection attempts failed"):
-                c.read_joints()
-            assert c.reconnects == 1
-
-    run(body)
+        assert c.reconnects == 1
 
 
 @live_only
-def test_a_backoff_between_reconnection_attempts_goes_through_the_injected_sleep(run):
-    def body(h):
-        slept: list[float] = []
-        with h.make(reconnect_attempts=3, sleep=slept.append) as c:
+def test_a_backoff_between_reconnection_attempts_goes_through_the_injected_sleep(h):
+    slept: list[float] = []
+    with h.make(reconnect_attempts=3, sleep=slept.append) as c:
+        c.read_joints()
+        h.close()
+        with pytest.raises(ConnectionLostError, match="3 reconnection attempts failed"):
             c.read_joints()
-            h.close()
-            with pytest.raises(ConnectionLostError, match="3 reconnection attempts failed"):
-                c.read_joints()
-        assert slept[-2:] == [0.05, 0.1]   # between the 3 attempts, doubling
-
-    run(body)
+    assert slept[-2:] == [0.05, 0.1]   # between the 3 attempts, doubling
 
 
 @live_only
-def test_a_move_lost_after_the_controller_took_it_is_confirmed_not_resent(run):
-    def body(h):
-        with h.make() as c:
-            c.read_joints()
-            h.drop_next_move(after_apply=True)
-            reply = c._raw_move({"joints_deg": [2.0, 0, 0, 0, 0, 0], "speed_deg_s": 20.0})
-            assert reply == {"accepted": True, "result": 0, "seq": 1}
-            assert len(h.moves()) == 1
-            c.wait_in_position()
-            assert np.allclose(np.rad2deg(c.read_joints()), [2, 0, 0, 0, 0, 0], atol=5e-4)
-
-    run(body)
+def test_a_move_lost_after_the_controller_took_it_is_confirmed_not_resent(h):
+    with h.make() as c:
+        c.read_joints()
+        h.drop_next_move(after_apply=True)
+        reply = c._raw_move({"joints_deg": [2.0, 0, 0, 0, 0, 0], "speed_deg_s": 20.0})
+        assert reply == {"accepted": True, "result": 0, "seq": 1}
+        assert len(h.moves()) == 1
+        c.wait_in_position()
+        assert np.allclose(np.rad2deg(c.read_joints()), [2, 0, 0, 0, 0, 0], atol=5e-4)
 
 
 @live_only
-def test_a_move_lost_before_the_controller_took_it_raises_and_is_not_resent(run):
-    def body(h):
-        with h.make() as c:
-            c.read_joints()
-            h.drop_next_move(after_apply=False)
-            with pytest.raises(ConnectionLostError, match=r"did not take \w+ seq 1 \(not re-sent\)"):
-                c._raw_move({"joints_deg": [2.0, 0, 0, 0, 0, 0], "speed_deg_s": 20.0})
-            assert h.moves() == []
-            assert c.move_joints(np.deg2rad([2, 0, 0, 0, 0, 0])) == 1   # a fresh sequence number
-            assert len(h.moves()) == 1
-            c.wait_in_position()
-
-    run(body)
+def test_a_move_lost_before_the_controller_took_it_raises_and_is_not_resent(h):
+    with h.make() as c:
+        c.read_joints()
+        h.drop_next_move(after_apply=False)
+        with pytest.raises(ConnectionLostError, match=r"did not take \w+ seq 1 \(not re-sent\)"):
+            c._raw_move({"joints_deg": [2.0, 0, 0, 0, 0, 0], "speed_deg_s": 20.0})
+        assert h.moves() == []
+        assert c.move_joints(np.deg2rad([2, 0, 0, 0, 0, 0])) == 1   # a fresh sequence number
+        assert len(h.moves()) == 1
+        c.wait_in_position()
 
 
 @live_only
-def test_an_absent_device_is_connection_lost(run):
-    def body(h):
-        c = h.make_absent()
-        with pytest.raises(ConnectionLostError, match="cannot (connect to|open)"):
-            c.connect()
-        assert not c.connected and not h.link_open(c)
-        c.close()
-
-    run(body)
+def test_an_absent_device_is_connection_lost(h):
+    c = h.make_absent()
+    with pytest.raises(ConnectionLostError, match="cannot (connect to|open)"):
+        c.connect()
+    assert not c.connected and not h.link_open(c)
+    c.close()
 
 
 @live_only
-def test_a_failed_handshake_leaves_nothing_open(run):
-    def body(h):
-        c = h.make()
-        h.fail_next_replies(2)           # more than the read retries
-        with pytest.raises((ProtocolError, DriverTimeoutError)):
-            c.connect()
-        assert not c.connected and not h.link_open(c)
-        assert c.recorder.events[-1][0] == "connect" and "error" in c.recorder.events[-1][2]
-        c.close()
-
-    run(body)
+def test_a_failed_handshake_leaves_nothing_open(h):
+    c = h.make()
+    h.fail_next_replies(2)           # more than the read retries
+    with pytest.raises((ProtocolError, DriverTimeoutError)):
+        c.connect()
+    assert not c.connected and not h.link_open(c)
+    assert c.recorder.events[-1][0] == "connect" and "error" in c.recorder.events[-1][2]
+    c.close()
