@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from armcal.cell_config.errors import ConfigError, DriverError
+from armcal.cell_config.errors import ConfigError, DriverError, DriverTimeoutError
 from armcal.cell_config.fields import Fields
 from armcal.drivers.camera.base import AUTO, Camera, CameraSettings, RawFrame
 from armcal.drivers.cell import load_cell, open_camera
@@ -82,6 +82,23 @@ def test_capture_records_each_delivered_frame_once():
     assert g.timestamp_source == "host" and g.image[0, 0] == 4
     assert g.gray() is g.image
     assert rec.frames[0][0]["settings"]["pixel_format"] == "GREY"
+
+
+def test_the_injected_clock_sets_the_deadline_and_the_host_timestamps():
+    ticks = iter(range(100))
+
+    def clock():                       # every reading is one second later than the last
+        return float(next(ticks))
+
+    cam = Scripted([(5, None)], clock=clock, capture_timeout_s=3.5)
+    with cam:
+        f = cam.capture()
+        with pytest.raises(DriverTimeoutError, match="no frame within 3.5 s"):
+            cam.capture()              # no more frames: grabs until the clock passes 3.5 s
+    # capture 1: deadline read 0, remaining 1, host stamp 2. capture 2: deadline 3 + 3.5,
+    # remaining at 4, 5, 6 (3 grabs), gives up at 7.
+    assert f.timestamp_s == 2.0 and f.timestamp_source == "host"
+    assert cam.grab_count == 4
 
 
 def test_fps_null_is_left_alone():

@@ -169,6 +169,18 @@ def test_move_refused_on_estop_before_sending(limits):
     assert "move" not in c.calls
 
 
+def test_a_backend_without_its_request_hooks_is_refused_when_defined():
+    with pytest.raises(TypeError, match="Half must implement _raw_move, _raw_stop"):
+        class Half(RobotController):
+            def _raw_read_joints(self, request):
+                return {"joints_deg": [0.0] * 6}
+
+            def _raw_status(self, request):
+                return dict(IDLE)
+    with pytest.raises(TypeError, match="RobotController is abstract"):
+        RobotController(limits=None)
+
+
 def test_not_connected_is_an_error(limits):
     c = make(limits)
     with pytest.raises(DriverError, match="controller is not connected"):
