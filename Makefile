@@ -52,7 +52,7 @@ bench: $(STAMP)
 	@for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) .venv-bench build *.egg-info
+	rm -rf $(VENV) .venv-bench build *.egg-info $(LINT_TREE)
 
 # armcal vs FIGAROH on the same synthetic data (docs/identification-benchmarks.md). FIGAROH and
 # Pinocchio are benchmark-only: they live in their own venv, never in armcal's runtime.
