@@ -99,6 +99,7 @@ def test_the_injected_clock_sets_the_deadline_and_the_host_timestamps():
     # remaining at 4, 5, 6 (3 grabs), gives up at 7.
     assert f.timestamp_s == 2.0 and f.timestamp_source == "host"
     assert cam.grab_count == 4
+    assert cam.now() == 8.0            # settle instants are taken on the same clock
 
 
 def test_fps_null_is_left_alone():

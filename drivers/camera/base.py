@@ -19,7 +19,7 @@ Synopsis::
 
     cam = open_camera(cell, "cells/sim-edv6007.yaml", world=world, recorder=rec)  # armcal.drivers.cell
     with cam:
-        settle = time.monotonic()                    # the robot is in position from here on
+        settle = cam.now()                           # the robot is in position from here on
         frame = cam.capture(after_s=settle, step="sphere/17")
         frame.image            # (h, w) or (h, w, 3) uint8
         frame.timestamp_s      # capture instant, the camera's clock (time.monotonic()), seconds
@@ -320,6 +320,10 @@ class Camera(ABC):
         self.close()
 
     # ----------------------------------------------------------------- capture
+    def now(self) -> float:
+        """The camera's clock now, seconds: take the settle instant ``after_s`` with it."""
+        return self._clock()
+
     def capture(self, *, after_s: float | None = None, step: str | None = None,
                 timeout_s: float | None = None) -> Frame:
         """Return the next frame taken after ``after_s`` (the camera's clock, seconds).

@@ -111,7 +111,7 @@ class Observer:
         """Move to ``q_rad``, settle, and take one frame (labelled ``step/label/0``)."""
         self.move_to(q_rad)
         self.sleep(self.settle_s)
-        return self.camera.capture(after_s=time.monotonic(), step=f"{step}/{label}/0")
+        return self.camera.capture(after_s=self.camera.now(), step=f"{step}/{label}/0")
 
     def observe(self, step: str, label: str, q_rad: np.ndarray, *, move: bool = True) -> Observation:
         """The observation at ``q_rad`` (6,) rad: from an earlier run if there is one, else made now.
@@ -132,7 +132,7 @@ class Observer:
         if move:
             self.move_to(q_rad)
             self.sleep(self.settle_s)
-        settled = time.monotonic()
+        settled = self.camera.now()
         q_read = self.controller.read_joints()
         frames = []
         result = (False, None, float("nan"), 0, "not measured")

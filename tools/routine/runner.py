@@ -272,7 +272,7 @@ class Routine:
         from armcal.calibration.vision.detect import detect_board
 
 
-        frame = self.camera.capture(after_s=time.monotonic(), step="start/decode/0")
+        frame = self.camera.capture(after_s=self.camera.now(), step="start/decode/0")
         det = detect_board(frame.gray(), self.ctx.layout)
         if not det.ok:
             raise RoutineError(f"preflight: the board is not visible at the start pose ({det.reason})")
