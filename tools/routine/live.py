@@ -15,13 +15,19 @@ from __future__ import annotations
 import datetime as _dt
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from armcal.cell_config.errors import ArmcalError, ConfigError
+from armcal.cell_config.errors import ArmcalError, ConfigError, RoutineError
 
 from .progress import Progress
 from .runner import CellContext, Routine
+
+if TYPE_CHECKING:
+    from armcal.drivers.camera.base import Camera
+    from armcal.drivers.controller.base import RobotController
+    from armcal.drivers.sim.controller import SimulatedController
 
 log = logging.getLogger(__name__)
 
@@ -46,9 +52,9 @@ class LiveSession:
         self.recorder = recorder
         self.prior = prior
         self.progress = progress
-        self.sim = None
-        self.controller = None
-        self.camera = None
+        self.sim: SimulatedController | None = None
+        self.controller: RobotController | None = None
+        self.camera: Camera | None = None
         self.routine: Routine | None = None
 
     @classmethod
@@ -88,12 +94,12 @@ class LiveSession:
         if self.ctx.simulated:
             from armcal.drivers.sim.controller import start_sim_controller
 
-            self.sim = start_sim_controller(cell, source, robot=self.ctx.robot, layout=self.ctx.layout)
-            cell = self.sim.controller_cell(cell)
-            _check_controller_is_simulated(cell, source, self.sim)
-            world = self.sim.world
-            self.progress.say(f"simulated controller on {self.sim.modbus.address[0]}:"
-                              f"{self.sim.modbus.address[1]}" if self.sim.modbus else "simulated controller")
+            sim = self.sim = start_sim_controller(cell, source, robot=self.ctx.robot, layout=self.ctx.layout)
+            cell = sim.controller_cell(cell)
+            _check_controller_is_simulated(cell, source, sim)
+            world = sim.world
+            self.progress.say(f"simulated controller on {sim.modbus.address[0]}:"
+                              f"{sim.modbus.address[1]}" if sim.modbus else "simulated controller")
         self.controller = open_controller(cell, source, robot=self.ctx.robot, recorder=self.recorder)
         self.camera = open_camera(cell, source, world=world, recorder=self.recorder)
 
@@ -117,11 +123,17 @@ class LiveSession:
 
     # --- runs ---------------------------------------------------------------------------
 
+    def _devices(self) -> tuple[RobotController, Camera]:
+        if self.controller is None or self.camera is None:
+            raise RoutineError("live session: the controller and camera are not open")
+        return self.controller, self.camera
+
     def run(self, confirm=None):
         """The whole routine; writes the outputs under SESSION/results/. Returns (result, paths)."""
         from .report import write_outputs
 
-        self.routine = Routine(self.ctx, self.controller, self.camera, recorder=self.recorder,
+        controller, camera = self._devices()
+        self.routine = Routine(self.ctx, controller, camera, recorder=self.recorder,
                                prior=self.prior, progress=self.progress, confirm=confirm)
         result = self.routine.run()
         paths = write_outputs(self.session_dir / RESULTS_DIR, result, timings=self.routine.timings,
@@ -157,7 +169,8 @@ class LiveSession:
 
     def dry_run(self) -> None:
         """Plan every step from the current pose and the cell's guesses, print every target."""
-        routine = Routine(self.ctx, self.controller, self.camera, progress=self.progress)
+        controller, camera = self._devices()
+        routine = Routine(self.ctx, controller, camera, progress=self.progress)
         self.progress.say("(dry run: nothing moves. Every step is planned from the current pose and "
                           "routine.mount_guess; a real run replans the board-frame, sphere and "
                           "verification targets after the hand-eye step has measured the mount)")
