@@ -30,8 +30,7 @@ def main() -> None:
     a = ap.parse_args()
 
     from armcal.calibration.joint.solve import solve_joint
-    from armcal.calibration.joint.synthetic import (SyntheticTruth, design_joints, pose,
-                                                    synthetic_views)
+    from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, pose, synthetic_views
     from armcal.calibration.vision.board import board_from_dict
     from armcal.calibration.vision.camera_model import CameraModel
     from armcal.cell_config import ROOT, load_robot, load_yaml

@@ -35,7 +35,7 @@ def recorded(tmp_path_factory, layout, camera):
     with open(folder / "obs.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["image", "q1", "q2", "q3", "q4", "q5", "q6", "note"])
-        for k, (T, qk) in enumerate(zip(T_board_cam, q)):
+        for k, (T, qk) in enumerate(zip(T_board_cam, q, strict=True)):
             img = render_view(layout, camera, T, blur_px=0.6, noise_sigma=1.0,
                               rng=np.random.default_rng(k))
             cv2.imwrite(str(folder / f"v{k:02d}.png"), img)

@@ -8,8 +8,7 @@ import pytest
 from armcal.calibration.jacobians import params_to_vector
 from armcal.calibration.joint.model import JointModel
 from armcal.calibration.joint.solve import JointPriors, gauge_free, solve_joint
-from armcal.calibration.joint.synthetic import (SyntheticTruth, design_joints, pose,
-                                                synthetic_views)
+from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, pose, synthetic_views
 from armcal.calibration.kinematics import fk, fk_matrix
 from armcal.calibration.vision.camera_model import CameraModel
 
@@ -88,8 +87,8 @@ def test_gauge_holds_the_base_and_flange_conventions(edv6007):
 @pytest.fixture(scope="module")
 def solved(request):
     """One world, the camera model off, solved from pixels with and without a measured print."""
-    from armcal.cell_config import ROOT, load_robot, load_yaml
     from armcal.calibration.vision.board import board_from_dict
+    from armcal.cell_config import ROOT, load_robot, load_yaml
 
     robot = load_robot(ROOT / "robots" / "edv6007.yaml")
     layout = board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"), "default")
@@ -120,10 +119,10 @@ def test_solve_recovers_the_camera_print_and_arm(solved):
     assert abs(res.value("cy") - K[1, 2]) < 0.1
     assert abs(res.value("k1") - cam.dist_coeffs[0]) < 5e-4
     # the print: shape well inside 0.05 mm, scale to the measurement's precision
-    for name, true in zip(("bow_x_mm", "bow_y_mm", "twist_mm"), truth.geometry[2:]):
+    for name, true in zip(("bow_x_mm", "bow_y_mm", "twist_mm"), truth.geometry[2:], strict=True):
         assert abs(res.value(name) - true) < 0.05, name
         assert abs(res.value(name) - true) < 4 * res.sigma(name) + 0.01, name
-    for name, true in zip(("scale_x", "scale_y"), truth.geometry[:2]):
+    for name, true in zip(("scale_x", "scale_y"), truth.geometry[:2], strict=True):
         assert abs(res.value(name) - true) < 3e-4, name
     # outliers found, residuals at the noise level
     assert 0.025 < res.sigma_px < 0.04

@@ -96,7 +96,11 @@ def detect_views(images, q, layout, camera, csv_path):
     from armcal.cell_config.errors import InputDataError
     from armcal.tools.measure import read_gray
 
-    rows, views, ij, px, skipped = [], [], [], [], []
+    rows: list[int] = []
+    views: list = []
+    ij: list = []
+    px: list = []
+    skipped: list[tuple[int, str]] = []
     w, h = camera.image_size
     for r, path in enumerate(images):
         img, why = read_gray(path)
@@ -168,8 +172,7 @@ def _run(args) -> int:
     if noise is not None and not noise > 0:
         raise InputDataError(f"--corner-noise-px: expected a positive number, got {noise}")
 
-    from armcal.calibration.joint.solve import (DEFAULT_CORNER_NOISE_PX, JointPriors,
-                                                solve_joint)
+    from armcal.calibration.joint.solve import DEFAULT_CORNER_NOISE_PX, JointPriors, solve_joint
 
     images, q, _ = read_observations(args.observations, robot)
     print(f"detecting the board in {len(images)} images ...")

@@ -19,7 +19,7 @@ def _binned(xy: np.ndarray, r: np.ndarray, extent, cells=(16, 9)):
     iy = np.clip(((xy[:, 1] - y0) / (y1 - y0) * cells[1]).astype(int), 0, cells[1] - 1)
     k = iy * cells[0] + ix
     n = np.bincount(k, minlength=cells[0] * cells[1])
-    mu = np.stack([np.bincount(k, r[:, i], minlength=n.size) for i in range(2)], axis=1)
+    mu = np.stack([np.bincount(k, r[:, i], minlength=n.size) for i in range(2)], axis=1).astype(float)
     ok = n >= 5
     mu[ok] /= n[ok, None]
     gx = x0 + (np.arange(cells[0]) + 0.5) * (x1 - x0) / cells[0]

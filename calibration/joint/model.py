@@ -114,7 +114,7 @@ class CornerData:
     def n_views(self) -> int:
         return len(self.q)
 
-    def subset(self, keep: np.ndarray) -> "CornerData":
+    def subset(self, keep: np.ndarray) -> CornerData:
         """The same views with only the corners where ``keep`` (N,) bool is true."""
         keep = np.asarray(keep, bool)
         return CornerData(self.q, self.view[keep], self.ij[keep], self.pixels[keep])
@@ -170,7 +170,7 @@ class JointModel:
         self.n_intr = 4 + self.n_dist
         starts = np.cumsum([0, F, 3, 3, 3, 3, C, self.n_intr, len(GEOMETRY_NAMES)])
         (self.s_mdh, self.s_mount_t, self.s_mount_w, self.s_board_t, self.s_board_w,
-         self.s_comp, self.s_intr, self.s_geom) = [slice(a, b) for a, b in zip(starts[:-1], starts[1:])]
+         self.s_comp, self.s_intr, self.s_geom) = [slice(a, b) for a, b in zip(starts[:-1], starts[1:], strict=True)]
         self.n_pose = int(starts[6])
         self.n = int(starts[-1])
         self.n_total = self.n + (6 * data.n_views if view_noise else 0)
@@ -346,14 +346,17 @@ class JointModel:
         # geometry: dP_cam = R_c_board @ dP_board
         Rv = R_c_board[v]                                        # (N, 3, 3)
         g0 = 6 + self.n_intr
-        col = lambda k: D0 * Rv[:, None, 0, k] + D1 * Rv[:, None, 1, k] + D2 * Rv[:, None, 2, k]
+
+        def col(k):
+            return D0 * Rv[:, None, 0, k] + D1 * Rv[:, None, 1, k] + D2 * Rv[:, None, 2, k]
         L[:, :, g0] = col(0) * self.X[:, None]
         L[:, :, g0 + 1] = col(1) * self.Y[:, None]
         L[:, :, g0 + 2:g0 + 5] = col(2)[:, :, None] * self.shape_basis[:, None, :]
         G, Gq = self._twist_jacobian(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
         return r, L, G, Gq
 
-    def _twist_jacobian(self, x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c) -> np.ndarray:
+    def _twist_jacobian(self, x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c
+                        ) -> tuple[np.ndarray, np.ndarray]:
         V = len(qe)
         G = np.zeros((V, 6, self.n_pose))
         Jp, Jw = pose_jacobian_params(params, qe, self.robot.has_beta)

@@ -45,18 +45,19 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.optimize
 
 from armcal.cell_config.errors import IdentificationError, InputDataError
+
 from ..identifiability import project_out
 from ..jacobians import params_to_vector, position_jacobian_params
 from ..kinematics import fk, fk_matrix
-from ..prior_fit import (_rigid_columns, prior_sigmas, workspace_configurations,
-                         workspace_grams, workspace_prior_root)
+from ..prior_fit import _rigid_columns, prior_sigmas, workspace_configurations, workspace_grams, workspace_prior_root
 from ..robot_model import ANGLE_KINDS, RobotModel
-from .model import COMPLIANCE_JOINTS, CornerData, JointModel, so3_exp, so3_log
+from .model import COMPLIANCE_JOINTS, CornerData, JointModel, so3_log
 
 log = logging.getLogger(__name__)
 
@@ -107,7 +108,7 @@ class JointPriors:
     """Starting value of the per-view joint noise sigma (estimated from the data)."""
 
     @classmethod
-    def from_measurement(cls, layout, measured_mm=None, sigma_mm=None, **kw) -> "JointPriors":
+    def from_measurement(cls, layout, measured_mm=None, sigma_mm=None, **kw) -> JointPriors:
         """Priors with the board scale from a measurement of the squares area (W, H) mm and
         the rule's sigma (mm); without one, an unmeasured office print."""
         if measured_mm is None:
@@ -136,7 +137,7 @@ class JointResult:
     """Everything the joint estimate produced. Vectors over :attr:`names` (mm, rad, px)."""
 
     robot: RobotModel
-    camera: object
+    camera: Any
     T_flange_cam: np.ndarray
     T_base_board: np.ndarray
     names: list[str]
@@ -158,8 +159,8 @@ class JointResult:
     identifiability: dict
     solver: dict
     init_source: str
-    model: JointModel = field(repr=False, default=None)
-    priors: JointPriors = field(repr=False, default=None)
+    model: JointModel = field(repr=False, default=None)  # type: ignore[assignment]
+    priors: JointPriors = field(repr=False, default=None)  # type: ignore[assignment]
     problems: list[str] = field(default_factory=list)
 
     def value(self, name: str) -> float:
@@ -186,7 +187,7 @@ class JointResult:
         params = []
         nominal = params_to_vector(m.robot.params, m.robot.has_beta)
         ident = m.mdh_vector(self.x)
-        free = {n: i for i, n in zip(m.free, m.names)}
+        free = {n: i for i, n in zip(m.free, m.names[:len(m.free)], strict=True)}
         for k, name in enumerate(m.robot.parameter_names()):
             angle = name.rstrip("0123456789") in ANGLE_KINDS
             f = np.rad2deg if angle else (lambda v: v)
@@ -299,7 +300,7 @@ def initialise(robot: RobotModel, camera, layout, data: CornerData,
 
     b = data.bounds()
     s = layout.square_mm
-    poses, qs = [], []
+    pose_list, q_list = [], []
     for v in range(data.n_views):
         a, e = b[v], b[v + 1]
         if e - a < 6:
@@ -307,11 +308,11 @@ def initialise(robot: RobotModel, camera, layout, data: CornerData,
         obj = np.c_[data.ij[a:e, 1] * s, data.ij[a:e, 0] * s, np.zeros(e - a)]
         sol = solve_pose(obj, data.pixels[a:e], camera.camera_matrix, camera.dist_coeffs)
         if sol.ok:
-            poses.append(sol.T_board_cam)
-            qs.append(data.q[v])
-    if len(poses) < 1:
+            pose_list.append(sol.T_board_cam)
+            q_list.append(data.q[v])
+    if len(pose_list) < 1:
         raise IdentificationError("initialisation: no view gives a camera pose (PnP)")
-    poses, qs = np.array(poses), np.array(qs)
+    poses, qs = np.array(pose_list), np.array(q_list)
     T_bf = fk_matrix(robot.params, qs)
     candidates = []
     if len(poses) >= 3:
@@ -470,7 +471,7 @@ def _priors_matrix(m: JointModel, robot: RobotModel, priors: JointPriors, camera
         if mean is not None:
             x_prior[sl] = mean
 
-    K, D = camera.camera_matrix, camera.dist_coeffs
+    K = camera.camera_matrix
     intr_sd = [priors.focal_rel * K[0, 0], priors.focal_rel * K[1, 1], priors.principal_px,
                priors.principal_px, priors.k1, priors.k2, priors.p, priors.p, priors.k3][:m.n_intr]
     diag(m.s_intr, intr_sd, x_start[m.s_intr])
@@ -684,15 +685,15 @@ def _posterior(m, Hd_raw, C, sigma_px, sigma_q):
     H[:m.n, :m.n] += C.T @ C
     S, blocks = _reduce_views(m, H, sigma_q)
     cov = _inverse(S)
-    var_dq = []
+    parts = []
     trace_prior = float(np.sum(cov * (C.T @ C)))
     for Hinv, Hvg in blocks:
         T = Hinv @ Hvg
         cvv = Hinv + T @ cov @ T.T
-        var_dq.append(np.diag(cvv))
+        parts.append(np.diag(cvv))
         trace_prior += float(np.trace(cvv)) / sigma_q**2
     edf_px = m.n_total - trace_prior
-    var_dq = np.concatenate(var_dq) if var_dq else np.zeros(0)
+    var_dq = np.concatenate(parts) if parts else np.zeros(0)
     return cov, var_dq, edf_px
 
 
@@ -792,8 +793,8 @@ def _identifiability(m, x, Hd, sigma_px, sigma_q, cov) -> dict:
             "length_scale_mm": L,
             "singular_values_scaled": [float(v) for v in sv],
             "weakest_direction": text,
-            "std_error_data_only": {n: float(v) for n, v in zip(names, data_only)},
-            "std_error_posterior": {n: float(v) for n, v in zip(names, post)},
+            "std_error_data_only": {n: float(v) for n, v in zip(names, data_only, strict=True)},
+            "std_error_posterior": {n: float(v) for n, v in zip(names, post, strict=True)},
             "what": "MDH information in the pixels with every other unknown marginalised; "
                     "the global scale is a null direction of the pixels (priors fix it)"}
 
@@ -818,8 +819,8 @@ def contradictions(res: JointResult, corner_noise_px: float) -> list[str]:
         # is stale): its offset absorbs the disagreement, so its residuals alone do not show it.
         robust = max(float(np.median(np.abs(dq))) / 0.6745, 1e-9)
         size = np.sqrt(np.mean(dq**2, axis=1))
-        off = [v for v in np.flatnonzero((size > OFFSET_SIGMAS * robust)
-                                         & (np.abs(dq).max(axis=1) > OFFSET_FLOOR_DEG))]
+        off = [int(v) for v in np.flatnonzero((size > OFFSET_SIGMAS * robust)
+                                              & (np.abs(dq).max(axis=1) > OFFSET_FLOOR_DEG))]
         if off:
             worst = sorted(off, key=lambda v: -size[v])
             out.append(f"{len(off)} view(s) need joint offsets far beyond the others' "

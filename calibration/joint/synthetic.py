@@ -64,7 +64,7 @@ class SyntheticTruth:
     def default(cls, nominal: RobotModel, rng: np.random.Generator, camera, layout,
                 length_sigma_mm: float = 0.8, angle_sigma_deg: float = 0.1,
                 geometry=(0.0015, -0.0004, 0.35, -0.2, 0.12),
-                compliance_deg_per_m=(0.0, 0.0)) -> "SyntheticTruth":
+                compliance_deg_per_m=(0.0, 0.0)) -> SyntheticTruth:
         """The simulated cell's layout (board 500 mm in front at z 496, 1.5 deg yaw, camera
         40 mm off the flange axis looking down) with a random error set.
 

@@ -71,8 +71,7 @@ def camera_fit(obs, corner_noise_px: float) -> dict:
 def joint_estimate(routine, staged, he, rows, camera_model):
     """The joint estimate, started from the staged results or from PnP + classical hand-eye,
     whichever reprojects better. Returns (JointResult, labels of the views used)."""
-    from armcal.calibration.joint.solve import (JointInit, JointPriors, _median_error,
-                                                initialise, solve_joint)
+    from armcal.calibration.joint.solve import JointInit, JointPriors, _median_error, initialise, solve_joint
     from armcal.calibration.pose_design import estimate_T_base_board
 
     st = routine.settings
