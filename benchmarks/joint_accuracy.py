@@ -79,8 +79,7 @@ def main() -> None:
     from armcal.calibration.ik import solve_ik
     from armcal.calibration.joint.solve import JointPriors, solve_joint
     from armcal.calibration.kinematics import fk
-    from armcal.calibration.truth_score import (sample_joint_box, truth_score,
-                                                truth_score_any_flange_point)
+    from armcal.calibration.truth_score import sample_joint_box, truth_score, truth_score_any_flange_point
     from armcal.drivers.cell import load_cell
     from armcal.drivers.sim.world import SimulatedWorld
     from armcal.tools.routine.settings import RoutineSettings
