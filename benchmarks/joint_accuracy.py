@@ -88,8 +88,8 @@ def main() -> None:
     settings = RoutineSettings.from_cell(cell0, source)
     configs = [("ideal", set())] + [(k, {k}) for k in SOURCES] + [("all", set(SOURCES))]
     print("| world | print | nominal mm | joint mm | joint, any flange point mm | predicted mean / p95 mm "
-          "| RMS px | fx err px | CPU s |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| with arm scatter mm | RMS px | fx err px | CPU s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name, keep in configs:
         cell = strip(cell0, keep)
         world = SimulatedWorld.from_cell(cell, source)
@@ -123,6 +123,8 @@ def main() -> None:
             fx_err = res.value("fx") - world.render_camera.fx
             print(f"| {name} | {label} | {nominal:.4f} | {flange:.4f} | {anyp:.4f} | "
                   f"{res.predicted['mean_mm']:.4f} / {res.predicted['p95_mm']:.4f} | "
+                  f"{res.predicted.get('mean_mm_with_arm_scatter', float('nan')):.4f} / "
+                  f"{res.predicted.get('p95_mm_with_arm_scatter', float('nan')):.4f} | "
                   f"{res.rms_px:.4f} | {fx_err:+.3f} | {cpu:.1f} |", flush=True)
 
 

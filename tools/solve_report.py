@@ -87,6 +87,10 @@ def report_text(res, title: str, rows=None, plots=()) -> str:
              f"| per-view joint noise sigma (estimated) | {res.sigma_joint_deg:.5f} deg |",
              f"| predicted position error, mean | {p['mean_mm']:.4f} mm |",
              f"| predicted position error, p95 | {p['p95_mm']:.4f} mm |",
+             *([f"| with the arm's own scatter at fresh poses (sigma "
+                f"{p['arm_scatter_sigma_deg']:.5f} deg per joint), mean / p95 | "
+                f"{p['mean_mm_with_arm_scatter']:.4f} / {p['p95_mm_with_arm_scatter']:.4f} mm |"]
+               if "mean_mm_with_arm_scatter" in p else []),
              f"| share of the print's scale in it | "
              f"{d['scale_budget']['share_of_mean_square_error'] * 100:.0f} % (mean "
              f"{d['scale_budget']['predicted_mean_mm_if_scale_known']:.4f} mm if the scale were "

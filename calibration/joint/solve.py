@@ -630,7 +630,7 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
             per_view[v] = float(np.sqrt(np.mean(np.sum(rv**2, axis=1))))
     identified = robot.with_params(m.params(x))
     cam = _camera_from(camera, m, x)
-    predicted = predicted_error(m, x, cov)
+    predicted = predicted_error(m, x, cov, sigma_q=sigma_q if view_noise else 0.0)
     budget = _scale_budget(m, x, Hd, C, sigma_px, sigma_q, predicted)
     ident = _identifiability(m, x, Hd, sigma_px, sigma_q, cov)
     res = JointResult(
@@ -708,13 +708,16 @@ def _camera_from(camera, m: JointModel, x: np.ndarray):
     return CameraModel(camera.image_size, K, D, camera.name)
 
 
-def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int = 2000) -> dict:
+def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int = 2000,
+                    sigma_q: float = 0.0) -> dict:
     """Predicted TRUE flange position error over the data's configurations (mm).
 
     The arm's parameter covariance (MDH and compliance block of ``cov``) propagated to the
     flange position at every fitted view's joints, after the best rigid alignment (the base
     frame is a gauge): the mean error norm, its spread over draws (p95 of the per-draw mean)
-    and the per-configuration RMS.
+    and the per-configuration RMS. With ``sigma_q`` (rad, the estimated per-view joint
+    noise: repeatability, backlash) also ``*_with_arm_scatter``: what a check against the arm
+    at fresh poses sees, the model's error plus the arm's own scatter at each pose.
     """
     q = m.joints(x)
     params = m.params(x)
@@ -722,32 +725,43 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
     J = position_jacobian_params(params, q, m.robot.has_beta)[:, :, m.free]   # (V, 3, F)
     cols = [J]
     idx = list(range(m.s_mdh.start, m.s_mdh.stop))
-    if m.compliance:
-        from ..jacobians import joint_jacobian
+    from ..jacobians import joint_jacobian
 
-        Jq = joint_jacobian(params, q)[:, 0:3, :]
+    Jq = joint_jacobian(params, q)[:, 0:3, :]                                  # (V, 3, 6)
+    if m.compliance:
         cc = np.stack([Jq[:, :, j] * m.tau[:, k:k + 1] for k, j in enumerate(COMPLIANCE_JOINTS)],
                       axis=2)
         cols.append(cc)
         idx += list(range(m.s_comp.start, m.s_comp.stop))
+    rigid = _rigid_columns(p)
     Jall = np.concatenate(cols, axis=2).reshape(-1, len(idx))
-    Jall = project_out(Jall, _rigid_columns(p))
+    Jall = project_out(Jall, rigid)
     S = cov[np.ix_(idx, idx)]
     S = 0.5 * (S + S.T)
     ev, V = np.linalg.eigh(S)
     root = V * np.sqrt(np.maximum(ev, 0.0))
-    draws = np.random.default_rng(0).normal(size=(samples, len(idx))) @ root.T
-    err = (draws @ Jall.T).reshape(samples, -1, 3)
-    norms = np.linalg.norm(err, axis=2)                                        # (samples, V)
-    per_draw = norms.mean(axis=1)
+    rng = np.random.default_rng(0)
+    draws = rng.normal(size=(samples, len(idx))) @ root.T
+    model_err = draws @ Jall.T                                                 # (samples, 3V)
+    per_draw = np.linalg.norm(model_err.reshape(samples, -1, 3), axis=2).mean(axis=1)
     per_cfg_rms = np.sqrt(np.einsum("ij,jk,ik->i", Jall, S, Jall).reshape(-1, 3).sum(axis=1))
-    return {"mean_mm": float(per_draw.mean()), "p95_mm": float(np.percentile(per_draw, 95)),
-            "rms_mm": float(np.sqrt(np.mean(per_cfg_rms**2))),
-            "max_configuration_rms_mm": float(per_cfg_rms.max()),
-            "configurations": int(len(q)),
-            "what": "arm parameter uncertainty propagated to the flange position at the fitted "
-                    "views' joints, after the best rigid alignment; sampling error only (a "
-                    "model error the residuals do not show is not in it)"}
+    out = {"mean_mm": float(per_draw.mean()), "p95_mm": float(np.percentile(per_draw, 95)),
+           "rms_mm": float(np.sqrt(np.mean(per_cfg_rms**2))),
+           "max_configuration_rms_mm": float(per_cfg_rms.max()),
+           "configurations": int(len(q)),
+           "what": "arm parameter uncertainty propagated to the flange position at the fitted "
+                   "views' joints, after the best rigid alignment; sampling error only (a "
+                   "model error the residuals do not show is not in it)"}
+    if sigma_q > 0:
+        scatter = np.einsum("vij,svj->svi", Jq, sigma_q * rng.normal(size=(samples, len(q), 6)))
+        Q, _ = np.linalg.qr(rigid)
+        total = model_err + scatter.reshape(samples, -1)
+        total = total - (total @ Q) @ Q.T
+        per = np.linalg.norm(total.reshape(samples, -1, 3), axis=2).mean(axis=1)
+        out.update({"mean_mm_with_arm_scatter": float(per.mean()),
+                    "p95_mm_with_arm_scatter": float(np.percentile(per, 95)),
+                    "arm_scatter_sigma_deg": float(np.rad2deg(sigma_q))})
+    return out
 
 
 def _scale_budget(m, x, Hd, C, sigma_px, sigma_q, predicted) -> dict:
