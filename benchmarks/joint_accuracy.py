@@ -12,6 +12,10 @@ reported joints for each, the true print's corners are projected through the TRU
 model, the nominal arm and the reported joints. So the image-level sources (JPEG, exposure,
 blur: what the detector sees) are not in these figures; the routine's run is (docs/solve.md).
 
+"floor": the TRUE geometry itself scored the same way from the reported joints: what no
+calibration of the geometry removes (the arm's scatter at each fresh pose, the compliance and
+encoder effects it does not model).
+
 Ablation: the world with no source but the arm's geometry ("ideal"), each source alone, and
 all together; the joint estimate with an unmeasured print and with the print measured
 (sigma 0.3 mm). TRUE error: simulated_truth's definition (200 fresh configurations uniform in
@@ -74,6 +78,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cell", default="cells/sim-edv6007.yaml")
     ap.add_argument("--views", type=int, default=94)
+    ap.add_argument("--only", nargs="*", help="run only these worlds (ideal, all, a source name)")
     a = ap.parse_args()
     from armcal.calibration import pose_design as design
     from armcal.calibration.ik import solve_ik
@@ -87,10 +92,12 @@ def main() -> None:
     cell0, source = load_cell(a.cell)
     settings = RoutineSettings.from_cell(cell0, source)
     configs = [("ideal", set())] + [(k, {k}) for k in SOURCES] + [("all", set(SOURCES))]
-    print("| world | print | nominal mm | joint mm | joint, any flange point mm | predicted mean / p95 mm "
-          "| with arm scatter mm | RMS px | fx err px | CPU s |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| world | print | nominal mm | floor mm | joint mm | joint, any flange point mm | predicted mean / "
+          "p95 mm | with arm scatter mm | RMS px | fx err px | CPU s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, keep in configs:
+        if a.only and name not in a.only:
+            continue
         cell = strip(cell0, keep)
         world = SimulatedWorld.from_cell(cell, source)
         layout = world.layout
@@ -109,6 +116,10 @@ def main() -> None:
         p_true = fresh.T_base_flange[:, :3, 3]
         R_n, p_n = fk(world.robot.params, fresh.q_reported_rad)
         nominal = truth_score_any_flange_point(p_n, R_n, p_true)["mean_mm"]
+        # the floor: the TRUE geometry from the reported joints (what no calibration removes:
+        # the arm's scatter at each fresh pose, unmodelled compliance, encoder, warm-up)
+        R_t, p_t = fk(world.true_params(thermal_fraction=1.0), fresh.q_reported_rad)
+        floor = truth_score_any_flange_point(p_t, R_t, p_true)["mean_mm"]
         shape = world.print_shape
         for label, priors in (("office", JointPriors()),
                               ("measured", JointPriors.from_measurement(
@@ -121,7 +132,7 @@ def main() -> None:
             flange = truth_score(p, p_true)["mean_mm"]
             anyp = truth_score_any_flange_point(p, R, p_true)["mean_mm"]
             fx_err = res.value("fx") - world.render_camera.fx
-            print(f"| {name} | {label} | {nominal:.4f} | {flange:.4f} | {anyp:.4f} | "
+            print(f"| {name} | {label} | {nominal:.4f} | {floor:.4f} | {flange:.4f} | {anyp:.4f} | "
                   f"{res.predicted['mean_mm']:.4f} / {res.predicted['p95_mm']:.4f} | "
                   f"{res.predicted.get('mean_mm_with_arm_scatter', float('nan')):.4f} / "
                   f"{res.predicted.get('p95_mm_with_arm_scatter', float('nan')):.4f} | "
