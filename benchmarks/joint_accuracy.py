@@ -79,6 +79,8 @@ def main() -> None:
     ap.add_argument("--cell", default="cells/sim-edv6007.yaml")
     ap.add_argument("--views", type=int, default=94)
     ap.add_argument("--only", nargs="*", help="run only these worlds (ideal, all, a source name)")
+    ap.add_argument("--compliance", action="store_true",
+                    help="also the measured-print estimate with the joint 2/3 compliance terms")
     a = ap.parse_args()
     from armcal.calibration import pose_design as design
     from armcal.calibration.ik import solve_ik
@@ -121,12 +123,15 @@ def main() -> None:
         R_t, p_t = fk(world.true_params(thermal_fraction=1.0), fresh.q_reported_rad)
         floor = truth_score_any_flange_point(p_t, R_t, p_true)["mean_mm"]
         shape = world.print_shape
-        for label, priors in (("office", JointPriors()),
-                              ("measured", JointPriors.from_measurement(
-                                  layout, _measured(shape, layout, rng), 0.3))):
+        measured = JointPriors.from_measurement(layout, _measured(shape, layout, rng), 0.3)
+        variants = [("office", JointPriors(), False), ("measured", measured, False)]
+        if a.compliance:
+            variants.append(("measured + compliance", measured, True))
+        for label, priors, compliance in variants:
             t = time.process_time()
             res = solve_joint(world.robot, world.given_camera or world.render_camera, layout, data,
-                              mount_guess=settings.mount_guess_T_flange_cam, priors=priors)
+                              mount_guess=settings.mount_guess_T_flange_cam, priors=priors,
+                              compliance=compliance)
             cpu = time.process_time() - t
             R, p = fk(res.robot.params, fresh.q_reported_rad)
             flange = truth_score(p, p_true)["mean_mm"]
