@@ -70,7 +70,14 @@ def world(seed: int, robot, layout, cam):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--worlds", type=int, default=20)
+    ap.add_argument("--realistic", action="store_true",
+                    help="worlds of the realistic simulator instead (needs drivers/sim/world.py's "
+                         "sample and board_corners)")
+    ap.add_argument("--cell", default="cells/sim-edv6007.yaml")
     a = ap.parse_args()
+    if a.realistic:
+        realistic(a.worlds, a.cell)
+        return
     from armcal.calibration.joint.solve import solve_joint
     from armcal.calibration.joint.synthetic import pose
     from armcal.calibration.kinematics import fk
@@ -102,6 +109,84 @@ def main() -> None:
               f"{ratios[-1]:.2f} | {'yes' if inside[-1] else 'NO'} | "
               f"{res.scale_budget['share_of_mean_square_error'] * 100:.0f} % | {cpu:.1f} |",
               flush=True)
+    print(f"\nmedian predicted/true {np.median(ratios):.2f} (target 0.67-1.5); true inside "
+          f"predicted p95 in {np.mean(inside) * 100:.0f} % of {len(inside)} worlds (target >= 90 %)")
+
+
+
+
+def realistic(worlds: int, cell_name: str) -> None:
+    """--realistic: the same comparison on the realistic simulator's worlds (issue 8 part 1).
+
+    Each world is the shipped realistic cell with its seed changed and every source drawn from
+    a range (print scale 0.05-0.5 %, bows and twist 0.1-0.5 mm, camera focal 0.1-0.5 %,
+    principal point 1-3 px, k1 2-5 %, repeatability 0.0005-0.002 deg, backlash 0.002-0.01 deg,
+    compliance 0.005-0.03 deg; signs by seed), corners as in benchmarks/joint_accuracy.py (no
+    rendering), the print measured with 0.3 mm sigma in even worlds. TRUE error with a free
+    flange point, against the prediction that includes the arm's own scatter at fresh poses.
+    """
+    import copy
+
+    from joint_accuracy import _measured, corners
+
+    from armcal.calibration import pose_design as design
+    from armcal.calibration.ik import solve_ik
+    from armcal.calibration.joint.solve import JointPriors, solve_joint
+    from armcal.calibration.kinematics import fk
+    from armcal.calibration.truth_score import sample_joint_box, truth_score_any_flange_point
+    from armcal.drivers.cell import load_cell
+    from armcal.drivers.sim.world import SimulatedWorld
+    from armcal.tools.routine.settings import RoutineSettings
+
+    cell0, source = load_cell(cell_name)
+    settings = RoutineSettings.from_cell(cell0, source)
+    print("| world | print | floor mm | TRUE mm | predicted mean / p95 (with arm scatter) mm | ratio | inside p95 |")
+    print("|---|---|---|---|---|---|---|")
+    ratios, inside = [], []
+    for s in range(worlds):
+        r = np.random.default_rng(3000 + s)
+        sgn = lambda r=r: float(r.choice([-1.0, 1.0]))                        # noqa: E731
+        cell = copy.deepcopy(cell0)
+        sim = cell["simulation"]
+        sim["seed"] = 1000 + s
+        sim["print"] = {"scale_x_pct": sgn() * r.uniform(0.05, 0.5), "scale_y_pct": sgn() * r.uniform(0.05, 0.5),
+                        "bow_x_mm": sgn() * r.uniform(0.1, 0.5), "bow_y_mm": sgn() * r.uniform(0.1, 0.5),
+                        "twist_mm": sgn() * r.uniform(0.1, 0.5)}
+        sim["camera_error"] = {"fx_pct": sgn() * r.uniform(0.1, 0.5), "fy_pct": sgn() * r.uniform(0.1, 0.5),
+                               "cx_px": sgn() * r.uniform(1, 3), "cy_px": sgn() * r.uniform(1, 3),
+                               "k1_pct": sgn() * r.uniform(2, 5)}
+        sim["arm"] = {"repeatability_deg": r.uniform(0.0005, 0.002), "backlash_deg": r.uniform(0.002, 0.01),
+                      "gravity_compliance_deg": {"joint2": r.uniform(0.005, 0.03), "joint3": r.uniform(0.005, 0.03)},
+                      "encoder_resolution_deg": 0.0001}
+        world = SimulatedWorld.from_cell(cell, source)
+        layout = world.layout
+        rng = np.random.default_rng(7 + s)
+        w, h = layout.size_mm
+        aim = np.array([w / 2, h / 2, 0.0])
+        Tc = design.centre_pose(aim, 300.0)
+        T_bc = design.sphere_camera_poses(Tc, 60, 75.0, "varied", aim_board_mm=aim, seed=s)
+        targets = world.T_base_board @ T_bc @ np.linalg.inv(world.T_flange_cam)
+        seed_q = solve_ik(world.robot, world.T_base_board @ Tc @ np.linalg.inv(world.T_flange_cam),
+                          np.deg2rad([0, 0, 0, 0, -30, 0]))
+        q_cmd = solve_ik(world.robot, targets, np.broadcast_to(seed_q, (60, 6)).copy())
+        data = corners(world, layout, q_cmd, rng)
+        measured = s % 2 == 0
+        priors = (JointPriors.from_measurement(layout, _measured(world.print_shape, layout, rng), 0.3)
+                  if measured else JointPriors())
+        res = solve_joint(world.robot, world.given_camera, layout, data,
+                          mount_guess=settings.mount_guess_T_flange_cam, priors=priors)
+        q_fresh = sample_joint_box(q_cmd, np.random.default_rng(23 + s), 200, limits=world.robot.limits)
+        fresh = world.sample(q_fresh, rng=np.random.default_rng(24 + s))
+        p_true = fresh.T_base_flange[:, :3, 3]
+        R, p = fk(res.robot.params, fresh.q_reported_rad)
+        true = truth_score_any_flange_point(p, R, p_true)["mean_mm"]
+        R_t, p_t = fk(world.true_params(thermal_fraction=1.0), fresh.q_reported_rad)
+        floor = truth_score_any_flange_point(p_t, R_t, p_true)["mean_mm"]
+        pm, pp = res.predicted["mean_mm_with_arm_scatter"], res.predicted["p95_mm_with_arm_scatter"]
+        ratios.append(pm / true)
+        inside.append(true <= pp)
+        print(f"| {s} | {'measured' if measured else 'office'} | {floor:.4f} | {true:.4f} | {pm:.4f} / {pp:.4f} | "
+              f"{ratios[-1]:.2f} | {'yes' if inside[-1] else 'NO'} |", flush=True)
     print(f"\nmedian predicted/true {np.median(ratios):.2f} (target 0.67-1.5); true inside "
           f"predicted p95 in {np.mean(inside) * 100:.0f} % of {len(inside)} worlds (target >= 90 %)")
 
