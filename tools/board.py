@@ -96,6 +96,9 @@ def _run(args) -> int:
     print(f"  png       {round(pw * layout.px_per_mm)} x {round(ph * layout.px_per_mm)} px at "
           f"{layout.px_per_mm:g} px/mm, board origin at {list(layout.origin_px)} px")
     print(f"  written   {out}/board.png, board.svg, board.pdf, layout.yaml")
+    print(f"  measure   print at 100 %, mount it flat, then measure the squares area (outer edges "
+          f"of the outer squares, nominally {w:g} x {h:g} mm) along the middle of the board and "
+          f"give it as --board-measured-mm W,H (docs/board.md)")
     return 0
 
 
