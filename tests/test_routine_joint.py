@@ -96,6 +96,7 @@ def test_joint_estimate_is_the_written_calibration_and_beats_nominal(off_camera_
     assert e_est < 2.0 * result.joint.predicted["p95_mm"], (e_est, result.joint.predicted)
     vj = result.to_dict()["verification_joint"]
     assert vj["points"] == 6 and vj["after_mm"]["mean"] < result.to_dict()["verification"]["before_mm"]["mean"]
+    assert vj["improved"]          # what `armcal run` decides its exit status by (the deployed model)
     text = Path(paths["report"]).read_text()
     assert "Joint estimate from pixels" in text and "residuals_image.png" in text
 

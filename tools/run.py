@@ -88,7 +88,8 @@ def _run(args) -> int:
         return 3
     print(f"\nreport: {paths['report']}\ncorrected model: {paths['corrected_yaml']} "
           f"(and {Path(paths['corrected_urdf']).name})\nsession: {live.session_dir}")
-    verification = result.to_dict().get("verification")
+    # the deployed model is the joint estimate's: its own verification decides
+    verification = result.to_dict().get("verification_joint") or result.to_dict().get("verification")
     if verification and not verification["improved"]:
         print("armcal run: error: on fresh poses the identified model is worse than the nominal "
               "one; the corrected model is written for inspection but must not be deployed",

@@ -131,8 +131,6 @@ def _run(args) -> int:
     import sys
     from pathlib import Path
 
-    import numpy as np
-
     from armcal.cell_config import load_robot, save_robot, save_yaml
     from armcal.cell_config.errors import IdentificationError, InputDataError
     from armcal.tools.common import armcal_version, sha256_file
@@ -209,7 +207,6 @@ def _run(args) -> int:
                           f"reprojection RMS {res.rms_px:.4f} px over {int(res.inliers.sum())} corners")
     save_yaml(cam, out / "camera.yaml")
     solution = {"armcal_solution": "solve", "provenance": provenance, **res.to_dict()}
-    solution["solver"] = {k: v for k, v in solution["solver"].items()}
     save_yaml(_plain(solution), out / "solution.yaml")
     from armcal.tools.solve_report import write_report
 
@@ -225,7 +222,6 @@ def _run(args) -> int:
           f"p95 {p['p95_mm']:.4f} mm ({res.scale_budget['share_of_mean_square_error'] * 100:.0f} % "
           f"of it the print's scale)")
     print(f"-> {out}/corrected.yaml, camera.yaml, solution.yaml, report.md")
-    _ = np
     return 0
 
 

@@ -136,7 +136,7 @@ def report_markdown(data: dict, timings: dict, title: str) -> str:
              "Errors are distances between measured end points and each model's prediction "
              "(measurement frame fitted on the fitted points), in mm.", ""]
     lines += before_after_table(data)
-    v = data.get("verification")
+    v = data.get("verification_joint") or data.get("verification")
     if v and not v["improved"]:
         lines += ["", "**Warning: on fresh poses the identified model is worse than the nominal one. "
                   "Do not deploy `corrected.yaml`; see docs/routine.md, 'When verification fails'.**"]

@@ -486,6 +486,7 @@ class Routine:
                 ve = view_position_errors(joint, vdata)
                 ve = ve[np.isfinite(ve)]
                 verify_joint = {"points": int(len(ve)), "after_mm": error_stats(ve),
+                                "improved": bool(ve.mean() < verify["before_mm"]["mean"]),
                                 "per_point_after_mm": ve.tolist(),
                                 "what": "flange position error of the joint estimate at the "
                                         "fresh poses, from their pixels (a 6-dof camera "
