@@ -13,7 +13,8 @@ import cv2
 import numpy as np
 import pytest
 
-from armcal.calibration.vision.detect import DetectorParams, detect_board, pack_windows
+from armcal.calibration.vision.board import pack_windows
+from armcal.calibration.vision.detect import DetectorParams, detect_board
 from armcal.calibration.vision.render import orbit_view, render_view
 
 CENTRE_MM = (570.0, 370.0, 0.0)   # middle of the default 57 x 37 board of 20 mm squares
@@ -164,3 +165,31 @@ def test_centre_crop_reads_only_the_centre(views, layout, camera):
     assert near.ok
     assert len(near.ids) < len(full.ids) / 3
     assert id_errors(near, layout, camera, T).max() < 0.25
+
+
+def test_two_layouts_of_one_shape_decode_as_themselves(layout, camera):
+    """The window index belongs to its layout: a board of the same shape with other bits (its
+    sequence from another primitive polynomial) never decodes against the first one's codes,
+    also when a new layout object takes the place (and id) of one just freed."""
+    import gc
+
+    from armcal.calibration.vision.board import board_from_dict
+    from armcal.cell_config import ROOT, load_yaml
+
+    spec = load_yaml(ROOT / "boards" / "default.yaml")
+    other = board_from_dict({**spec, "polynomial": [9, 5, 0]}, "other.yaml")
+    assert other.bits.shape == layout.bits.shape and not np.array_equal(other.bits, layout.bits)
+    T = view(300, 10, 30, 20)
+    img_a = render_view(layout, camera, T, blur_px=0.6, noise_sigma=2.0, rng=np.random.default_rng(1))
+    img_b = render_view(other, camera, T, blur_px=0.6, noise_sigma=2.0, rng=np.random.default_rng(2))
+    for _ in range(3):
+        for board, img in ((layout, img_a), (other, img_b)):
+            fresh = dataclasses.replace(board)          # a new object, often at a freed address
+            det = detect_board(img, fresh)
+            assert det.ok, det.reason
+            assert id_errors(det, fresh, camera, T).max() < 0.25
+            assert fresh.window_table() == {int(c): rc for rc, c in np.ndenumerate(pack_windows(board.bits, 4, 9))}
+            del fresh, det
+            gc.collect()
+    assert not detect_board(img_b, layout).ok
+    assert not detect_board(img_a, other).ok

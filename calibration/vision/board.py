@@ -226,18 +226,55 @@ class WindowProof:
                 "rot180_binary_collisions": self.rot180_binary_collisions}
 
 
+def pack_windows(bits: np.ndarray, m: int, n: int) -> np.ndarray:
+    """Codes of every m x n window of a 0/1 array (R, C): (R-m+1, C-n+1), entry (r, c) the
+    window whose top-left square is (r, c), its bits read row by row with (0, 0) the most
+    significant. int64 when m*n <= 63 bits, Python ints (object array) beyond."""
+    b = np.asarray(bits, dtype=np.uint8)
+    R, C = b.shape
+    dtype = np.int64 if m * n <= 63 else object
+    code = np.zeros((R - m + 1, C - n + 1), dtype)
+    for u in range(m):
+        for v in range(n):
+            code = (code << 1) | b[u:R - m + 1 + u, v:C - n + 1 + v].astype(dtype)
+    return code
+
+
 def window_code(window_bits: np.ndarray) -> int:
     """Code of one (m, n) window of bits: row by row, bit (0, 0) most significant."""
-    flat = np.asarray(window_bits, dtype=np.uint8).ravel()
-    return _codes(flat[None, :])[0]
+    wb = np.asarray(window_bits, dtype=np.uint8)
+    return int(pack_windows(wb, *wb.shape)[0, 0])
 
 
-def _codes(flat: np.ndarray) -> list[int]:
-    """(W, L) 0/1 rows -> W ints (first column most significant)."""
-    length = flat.shape[1]
-    packed = np.packbits(flat.astype(np.uint8), axis=1)
-    pad = packed.shape[1] * 8 - length
-    return [int.from_bytes(row.tobytes(), "big") >> pad for row in packed]
+class WindowIndex:
+    """Every window code of one bit pattern and where it sits: ``table`` code -> (row, col)
+    of its top-left square, and :meth:`locate` for arrays of codes. Built once per layout
+    (:attr:`BoardLayout.window_index`); VisionError if two windows share a code."""
+
+    def __init__(self, bits: np.ndarray, window: tuple[int, int]):
+        self.bits = np.asarray(bits, dtype=np.uint8)
+        self.m, self.n = int(window[0]), int(window[1])
+        codes = pack_windows(self.bits, self.m, self.n)
+        n_c = codes.shape[1]
+        flat = codes.ravel()
+        order = np.argsort(flat, kind="stable")
+        self.sorted_codes = flat[order]
+        same = np.flatnonzero(self.sorted_codes[1:] == self.sorted_codes[:-1])
+        if len(same):
+            first, second = sorted((int(order[same[0]]), int(order[same[0] + 1])))
+            raise VisionError(f"windows at (row, col) {divmod(first, n_c)} and {divmod(second, n_c)} "
+                              "have the same code: this board cannot be decoded uniquely")
+        self.sorted_rc = np.stack(np.unravel_index(order, codes.shape), 1)
+        self.table = {int(c): (int(r), int(k)) for c, (r, k) in zip(self.sorted_codes, self.sorted_rc)}
+
+    def locate(self, codes: np.ndarray) -> np.ndarray:
+        """(K,) codes -> (K, 2) (row, col) of their windows, -1 where no window has it."""
+        codes = np.asarray(codes, dtype=self.sorted_codes.dtype)
+        k = np.clip(np.searchsorted(self.sorted_codes, codes), 0, len(self.sorted_codes) - 1)
+        hit = self.sorted_codes[k] == codes
+        out = np.full((len(codes), 2), -1, int)
+        out[hit] = self.sorted_rc[k[hit]]
+        return out
 
 
 def _all_windows(bits: np.ndarray, m: int, n: int) -> np.ndarray:
@@ -268,16 +305,10 @@ def prove_windows(bits: np.ndarray, window: tuple[int, int], *, hamming: bool = 
     if marks.min() < 1:
         where = divmod(int(np.argmin(marks)), n_c)
         raise VisionError(f"window at (row, col) {where} has no mark: its orientation is undecidable")
-    codes = _codes(flat)
-    seen: dict[int, int] = {}
-    for index, code in enumerate(codes):
-        if code in seen:
-            first = seen[code]
-            raise VisionError(
-                f"windows at (row, col) {divmod(first, n_c)} and {divmod(index, n_c)} have the same "
-                f"code: this board cannot be decoded uniquely")
-        seen[code] = index
-    rotated = _codes(flat[:, ::-1])   # reversing the flat row-major bits = 180-deg rotation
+    seen = WindowIndex(bits, (m, n)).table      # VisionError if two windows share a code
+    # the window at (r, c) turned by 180 deg is the window at (R'-1-r, C'-1-c) of the board
+    # turned by 180 deg: the set of rotated codes is that board's set of codes
+    rotated = pack_windows(bits[::-1, ::-1], m, n).ravel().tolist()
     collisions = sum(1 for c in rotated if c in seen)
     return WindowProof(n_r * n_c, int(marks.min()), int(row_marks.min()),
                        _min_hamming(flat) if hamming else None, collisions)
@@ -404,19 +435,15 @@ class BoardLayout:
         return self.bits[row:row + m, col:col + n]
 
     @cached_property
-    def _table(self) -> dict[int, tuple[int, int]]:
-        m, n = self.window
-        view = _all_windows(self.bits, m, n)
-        n_c = view.shape[1]
-        codes = _codes(view.reshape(-1, m * n))
-        table = {code: divmod(k, n_c) for k, code in enumerate(codes)}
-        if len(table) != len(codes):
-            raise VisionError("duplicate window codes in this layout")
-        return table
+    def window_index(self) -> WindowIndex:
+        """The code of every window and where it sits (built once per layout; a property of
+        this object, so another layout of the same shape never shares it; bits must not
+        change)."""
+        return WindowIndex(self.bits, self.window)
 
     def window_table(self) -> dict[int, tuple[int, int]]:
         """code (see :func:`window_code`) -> (row, col) of the window's top-left square."""
-        return self._table
+        return self.window_index.table
 
     # pattern
     @cached_property

@@ -39,6 +39,7 @@ Algorithm (docs/vision.md has the full story):
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,6 +47,8 @@ import cv2
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.spatial import cKDTree
+
+from .board import pack_windows
 
 # The four grid directions in (a, b) index space, in the order used for mark directions.
 _DIRS = np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])
@@ -60,6 +63,8 @@ class DetectorParams:
     rel_threshold: float = 0.02      # saddle response threshold, fraction of the 99.9th pct
     wide_max_px: int = 31            # candidates must reach wide_max_ratio of the strongest
     wide_max_ratio: float = 0.4      # saddle within this window (downscaled px)
+    symmetry_radius_px: float = 2.0  # ring radius (downscaled px) of the point-symmetry test ...
+    max_candidate_asymmetry: float = 0.75   # ... candidates less symmetric are not linked
     max_step_ratio: float = 1.6      # opposite links of a corner may differ by this factor
     neighbours: int = 16             # nearest candidates examined for the four edge links
     link_angle_tol: float = 30.0     # deg between a link and the expected edge direction
@@ -113,24 +118,44 @@ def _fail(reason: str, diag: dict) -> Detection:
 
 
 def saddle_candidates(small: np.ndarray, params: DetectorParams):
-    """Saddle points of a (downscaled) gray image.
+    """Saddle points of a (downscaled) gray image that look like X-junctions.
 
-    Returns ``pts`` (K, 2) float32 pixel coordinates in ``small``, ``angle`` (K,) float32
-    radians of the bright-diagonal axis (mod pi) and ``strength`` (K,) float32.
+    Returns ``pts`` (K, 2) float32 pixel coordinates in ``small`` (the saddle of the
+    smoothed image), ``angle`` (K,) float32 radians of the bright-diagonal axis (mod pi) and
+    ``strength`` (K,) float32.
     """
+    g, gxx, gyy, gxy, resp = _saddle_response(small, params.sigma_px)
+    xs, ys = _response_peaks(resp, params)
+    keep = _point_symmetric(g, xs, ys, params)
+    xs, ys, pts = xs[keep.ok], ys[keep.ok], keep.saddle[keep.ok]
+    angle = 0.5 * np.arctan2(2 * gxy[ys, xs], gxx[ys, xs] - gyy[ys, xs])
+    return pts, angle.astype(np.float32), resp[ys, xs].astype(np.float32)
+
+
+def _saddle_response(small: np.ndarray, sigma: float):
+    """Gaussian-smoothed image ``g``, its second derivatives (Sobel) and the saddle response
+    ``gxy^2 - gxx*gyy`` (positive only at saddles), all (h, w) float32."""
     # cv2.GaussianBlur's kernel for a float image (4 sigma each side), applied straight to
     # the uint8 image: the same result without a float copy first
-    ksize = int(np.floor(params.sigma_px * 8 + 1.5)) | 1
-    kern = cv2.getGaussianKernel(ksize, params.sigma_px, cv2.CV_32F)
+    ksize = int(np.floor(sigma * 8 + 1.5)) | 1
+    kern = cv2.getGaussianKernel(ksize, sigma, cv2.CV_32F)
     g = cv2.sepFilter2D(small, cv2.CV_32F, kern, kern)
     gxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
     gyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
     gxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
     resp = cv2.multiply(gxy, gxy)
     resp -= cv2.multiply(gxx, gyy)
+    return g, gxx, gyy, gxy, resp
+
+
+def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarray, np.ndarray]:
+    """Integer (x, y) of the 5x5 local maxima of ``resp`` above the relative threshold that
+    also reach ``wide_max_ratio`` of the strongest response nearby. ``resp`` is clipped in
+    place (values below the threshold become 0)."""
+    empty = np.zeros(0, np.int32)
     high = float(np.percentile(resp[::4, ::4], 99.9))
     if high <= 0:
-        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
+        return empty, empty
     thr = params.rel_threshold * high
     cv2.threshold(resp, thr, 0, cv2.THRESH_TOZERO, dst=resp)
     dil = cv2.dilate(resp, np.ones((5, 5), np.uint8))
@@ -141,7 +166,7 @@ def saddle_candidates(small: np.ndarray, params: DetectorParams):
     mask[:, :3] = mask[:, -3:] = 0
     nz = cv2.findNonZero(mask)
     if nz is None:
-        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
+        return empty, empty
     xs, ys = nz.reshape(-1, 2).T
     # The L-shaped ends of a mark's diameter answer at a third of a nearby X-corner or less:
     # a wide local maximum removes most of them before any neighbour search. dil sampled
@@ -152,15 +177,52 @@ def saddle_candidates(small: np.ndarray, params: DetectorParams):
     k = max(1, params.wide_max_px // q)
     wide = cv2.dilate(coarse, np.ones((k, k), np.uint8))
     keep = resp[ys, xs] >= params.wide_max_ratio * wide[ys // q, xs // q]
-    xs, ys = xs[keep], ys[keep]
-    r = resp
-    # Parabolic sub-pixel peak position: better predictions for the grid growing.
-    c = r[ys, xs]
-    dx = 0.5 * (r[ys, xs + 1] - r[ys, xs - 1]) / np.maximum(2 * c - r[ys, xs + 1] - r[ys, xs - 1], 1e-12)
-    dy = 0.5 * (r[ys + 1, xs] - r[ys - 1, xs]) / np.maximum(2 * c - r[ys + 1, xs] - r[ys - 1, xs], 1e-12)
-    pts = np.stack([xs + np.clip(dx, -0.5, 0.5), ys + np.clip(dy, -0.5, 0.5)], 1).astype(np.float32)
-    angle = 0.5 * np.arctan2(2 * gxy[ys, xs], gxx[ys, xs] - gyy[ys, xs])
-    return pts, angle.astype(np.float32), c.astype(np.float32)
+    return xs[keep], ys[keep]
+
+
+@dataclass
+class _Symmetry:
+    ok: np.ndarray          # (K,) bool: point-symmetric about its saddle
+    saddle: np.ndarray      # (K, 2) float32 saddle position (one Newton step)
+    asymmetry: np.ndarray   # (K,) float32
+
+
+# 16 directions on the ring sampled by _point_symmetric; k and k + 8 are opposite
+_RING = np.stack([np.cos(np.arange(16) * np.pi / 8), np.sin(np.arange(16) * np.pi / 8)], 1)
+
+
+def _point_symmetric(g: np.ndarray, xs: np.ndarray, ys: np.ndarray, params: DetectorParams) -> _Symmetry:
+    """Which response peaks are X-junctions: point-symmetric about their own saddle.
+
+    An X-junction, under any affine view, is point-symmetric about its corner; the L-shaped
+    end of a mark's diameter (one quadrant of the other colour) is not, and where the
+    squares are sheared or small it is as strong a saddle response as a corner. The peak of
+    the response is not the saddle of ``g`` itself (for a sheared X it lies off centre), so
+    each peak first takes one Newton step to the saddle of ``g`` (central differences).
+    There, the ring of radius ``symmetry_radius_px`` is sampled in 16 directions
+    (bilinear); the asymmetry is mean |g(p+o) - g(p-o)| over the mean absolute deviation of
+    the ring: near 0 for an X-junction, about 1.3 for an ideal L. Peaks above
+    ``max_candidate_asymmetry``, or whose step is larger than 1.5 px (no saddle there), are
+    dropped before any linking.
+    """
+    if not len(xs):
+        return _Symmetry(np.zeros(0, bool), np.zeros((0, 2), np.float32), np.zeros(0, np.float32))
+    c = g[ys, xs]
+    ex, wx, sy_, ny = g[ys, xs + 1], g[ys, xs - 1], g[ys + 1, xs], g[ys - 1, xs]
+    gx, gy = 0.5 * (ex - wx), 0.5 * (sy_ - ny)
+    hxx, hyy = ex + wx - 2 * c, sy_ + ny - 2 * c
+    hxy = 0.25 * (g[ys + 1, xs + 1] + g[ys - 1, xs - 1] - g[ys + 1, xs - 1] - g[ys - 1, xs + 1])
+    det = hxx * hyy - hxy * hxy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dx = np.nan_to_num(-(hyy * gx - hxy * gy) / det, nan=9.0, posinf=9.0, neginf=9.0)
+        dy = np.nan_to_num(-(hxx * gy - hxy * gx) / det, nan=9.0, posinf=9.0, neginf=9.0)
+    settled = (np.abs(dx) <= 1.5) & (np.abs(dy) <= 1.5) & (det < 0)
+    saddle = np.stack([xs + np.clip(dx, -1.5, 1.5), ys + np.clip(dy, -1.5, 1.5)], 1).astype(np.float32)
+    ring = (saddle[:, None, :] + (params.symmetry_radius_px * _RING).astype(np.float32)[None])
+    v = cv2.remap(g, ring, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)     # (K, 16)
+    spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
+    asym = np.abs(v[:, :8] - v[:, 8:]).mean(1) / np.maximum(spread, 1e-6)
+    return _Symmetry(settled & (asym < params.max_candidate_asymmetry), saddle, asym)
 
 
 # --------------------------------------------------------------------------------------
@@ -573,59 +635,6 @@ def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, par
 # 5. decoding
 
 
-class WindowIndex:
-    """m x n window lookup built from a layout's bits: packed code -> (row, col) of its
-    top-left square. Built once per layout (cached by :func:`window_index`)."""
-
-    def __init__(self, bits: np.ndarray, window: tuple[int, int]):
-        self.bits = np.asarray(bits, np.uint8)
-        self.m, self.n = int(window[0]), int(window[1])
-        codes = pack_windows(self.bits, self.m, self.n)
-        rows, cols = codes.shape
-        flat = codes.ravel()
-        uniq, counts = np.unique(flat, return_counts=True)
-        if np.any(counts > 1):
-            from armcal.cell_config.errors import VisionError
-
-            raise VisionError(f"board bits: {int(np.sum(counts > 1))} window codes repeat; "
-                              "cannot decode uniquely")
-        order = np.argsort(flat)
-        self.sorted_codes = flat[order]
-        self.sorted_rc = np.stack(np.unravel_index(order, (rows, cols)), 1)
-
-    def locate(self, codes: np.ndarray) -> np.ndarray:
-        """(K,) packed codes -> (K, 2) (row, col), -1 where the code is not on the board."""
-        k = np.searchsorted(self.sorted_codes, codes)
-        k = np.clip(k, 0, len(self.sorted_codes) - 1)
-        hit = self.sorted_codes[k] == codes
-        out = np.full((len(codes), 2), -1, int)
-        out[hit] = self.sorted_rc[k[hit]]
-        return out
-
-
-def pack_windows(bits: np.ndarray, m: int, n: int) -> np.ndarray:
-    """Packed codes (R-m+1, C-n+1) int64 of every m x n window of a 0/1 array, row-major bits."""
-    b = np.asarray(bits, np.int64)
-    R, C = b.shape
-    code = np.zeros((R - m + 1, C - n + 1), np.int64)
-    for u in range(m):
-        for v in range(n):
-            code = (code << 1) | b[u:R - m + 1 + u, v:C - n + 1 + v]
-    return code
-
-
-_INDEX_CACHE: dict[int, WindowIndex] = {}
-
-
-def window_index(layout) -> WindowIndex:
-    key = id(layout)
-    idx = _INDEX_CACHE.get(key)
-    if idx is None or idx.bits.shape != np.asarray(layout.bits).shape:
-        idx = WindowIndex(np.asarray(layout.bits), tuple(layout.window))
-        _INDEX_CACHE[key] = idx
-    return idx
-
-
 def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorParams, diag: dict):
     """Absolute (row, col) of local square (0, 0), from local bits (R, C) with mask ``known``.
 
@@ -640,7 +649,7 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
 
     Returns the offset or None (``diag['decode']`` says why).
     """
-    idx = window_index(layout)
+    idx = layout.window_index
     m, n = idx.m, idx.n
     board = idx.bits
     BR, BC = board.shape
@@ -711,32 +720,61 @@ def _reach(pts, angle, strength, c_small, params: DetectorParams) -> float | Non
 
 
 # --------------------------------------------------------------------------------------
-# the detector
+# the detector: named stages, each raising _NotFound with the reason the detection fails
 
 
-def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
-                 centre: tuple[float, float] | None = None) -> Detection:
-    """Find the coded board in a gray uint8 image (h, w); see the module docstring.
+class _NotFound(Exception):
+    """A stage found no board; the message is :attr:`Detection.reason`."""
 
-    ``layout`` needs ``square_mm``, ``rows``, ``cols``, ``window`` (m, n) and ``bits``
-    (rows x cols of 0/1, row 0 at the top). ``centre`` (u, v) px is where the grid is seeded
-    (default the image centre); with ``params.max_radius`` only squares that close to the
-    seed are read, which is all the centre-window measurement needs.
-    """
-    import time
 
-    params = params or DetectorParams()
-    t0 = time.perf_counter()
-    diag: dict[str, Any] = {}
-    if gray is None or gray.ndim != 2 or gray.dtype != np.uint8:
-        return _fail("image is not a 2-D uint8 gray image", diag)
+@dataclass
+class _Candidates:
+    pts: np.ndarray          # (K, 2) float32, downscaled px
+    angle: np.ndarray        # (K,) bright-diagonal angle, rad
+    strength: np.ndarray     # (K,) saddle response
+    centre: np.ndarray       # (2,) seed position, downscaled px
+    scale: int               # downscale factor
+    reach: float | None      # search radius (downscaled px) with params.max_radius, else None
+
+    def full_res(self, index: np.ndarray) -> np.ndarray:
+        """(M, 2) float64 full-resolution px of candidates ``index`` (INTER_AREA centres)."""
+        f = self.scale
+        return self.pts[index].astype(np.float64) * f + (f - 1) / 2.0
+
+
+@dataclass
+class _Corners:
+    cells: np.ndarray        # (N, 2) int grid cells (a, b), shifted so the minimum is (0, 0)
+    px: np.ndarray           # (N, 2) float64 refined corners, NaN where dropped
+    ok: np.ndarray           # (N,) bool refined and on the smooth grid
+    step_len: np.ndarray     # (N,) local square size, px
+    grid_px: np.ndarray      # (A + 2, B + 2, 2) px on the grid array (cell + 1), NaN: none
+
+
+@dataclass
+class _BitMap:
+    bits: np.ndarray         # (R, C) uint8 local board rows/cols
+    known: np.ndarray        # (R, C) bool
+    ydir: np.ndarray         # (2,) grid direction of board +y (rows)
+    xdir: np.ndarray         # (2,) grid direction of board +x (cols)
+    rc0: np.ndarray          # (2,) local (row, col) of bit map entry (0, 0)
+
+    def corner_rc(self, cells: np.ndarray) -> np.ndarray:
+        """(N, 2) local board (row, col) of corner cells (N, 2), relative to the bit map."""
+        return np.stack([cells @ self.ydir, cells @ self.xdir], -1) - self.rc0
+
+
+def find_candidates(gray: np.ndarray, params: DetectorParams, centre: tuple[float, float] | None,
+                    diag: dict) -> _Candidates:
+    """Stage 1: saddle candidates on the downscaled image, in the whole image or, with
+    ``params.max_radius``, only in the box the squares around ``centre`` can reach."""
     h, w = gray.shape
     f = params.downscale
     small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
     sh, sw = small.shape
     cu, cv = centre if centre is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
     c_small = np.array([(cu - (f - 1) / 2.0) / f, (cv - (f - 1) / 2.0) / f])
-    pts = None
+    found = None
     reach = None
     if params.max_radius:
         # Only the squares near the centre are wanted: probe the square size in a small box
@@ -750,60 +788,80 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
         p_, a_, s_ = box(sw / 6, sh / 6)
         reach = _reach(p_, a_, s_, c_small, params) if len(p_) >= params.min_corners else None
         if reach is not None:
-            pts, angle, strength = box(reach + 4, reach + 4)
+            found = box(reach + 4, reach + 4)
             diag["search"] = f"centre box, radius {reach:.0f} px (downscaled)"
-    if pts is None:
-        pts, angle, strength = saddle_candidates(small, params)
+    if found is None:
+        found = saddle_candidates(small, params)
         diag["search"] = "whole image"
+    pts, angle, strength = found
     diag["candidates"] = int(len(pts))
     if len(pts) < params.min_corners:
-        return _fail("no checkerboard corners found", diag)
+        raise _NotFound("no checkerboard corners found")
     if reach is not None:
         keep = np.linalg.norm(pts - c_small, axis=1) <= reach
         pts, angle, strength = pts[keep], angle[keep], strength[keep]
         diag["candidates_used"] = int(len(pts))
-    tree = cKDTree(pts)
-    links = link_candidates(pts, angle, strength, tree, params)
+    return _Candidates(pts, angle, strength, c_small, f, reach)
+
+
+def link_grid(cands: _Candidates, params: DetectorParams, diag: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Stage 2: links between candidates and the grid grown from the seed nearest the centre.
+
+    Returns ``cells`` (M, 2) int grid coordinates and ``index`` (M,) the candidate of each
+    (within ``params.max_radius`` squares of the seed when that is set).
+    """
+    pts = cands.pts
+    links = link_candidates(pts, cands.angle, cands.strength, cKDTree(pts), params)
     full_nodes = np.flatnonzero((links >= 0).sum(1) == 4)
     diag["linked"] = int(len(full_nodes))
     if len(full_nodes) < 4:
-        return _fail("no checkerboard grid found", diag)
-    near = full_nodes[np.argsort(np.linalg.norm(pts[full_nodes] - c_small, axis=1))[:5]]
-    grid = None
+        raise _NotFound("no checkerboard grid found")
+    near = full_nodes[np.argsort(np.linalg.norm(pts[full_nodes] - cands.centre, axis=1))[:5]]
     for seed in near:
-        grid = grow_grid(int(seed), links)
-        diag["closure_removed"] = grid[2]
-        if len(grid[0]) >= params.min_corners:
+        cells, index, removed = grow_grid(int(seed), links)
+        diag["closure_removed"] = removed
+        if len(cells) >= params.min_corners:
             break
-        grid = None
-    diag["t_grid_ms"] = 1e3 * (time.perf_counter() - t0)
-    if grid is None:
-        return _fail("no checkerboard grid around the image centre", diag)
+    else:
+        raise _NotFound("no checkerboard grid around the image centre")
     if params.max_radius:
-        sel = np.abs(grid[0]).max(1) <= params.max_radius
-        grid = grid[0][sel], grid[1][sel]
-    cells, cand = grid[0], grid[1]
+        sel = np.abs(cells).max(1) <= params.max_radius
+        cells, index = cells[sel], index[sel]
     diag["grid_corners"] = int(len(cells))
-    # full-resolution coordinates of the downscaled candidates (INTER_AREA pixel centres)
-    px = pts[cand].astype(np.float64) * f + (f - 1) / 2.0
-    lo = cells.min(0)
-    A, B = cells.max(0) - lo + 1
-    ga, gb = (cells - lo).T
+    return cells, index
+
+
+def refine_grid(gray: np.ndarray, cells: np.ndarray, px: np.ndarray, params: DetectorParams,
+                diag: dict) -> _Corners:
+    """Stage 3: sub-pixel corners at full resolution (``px`` (N, 2) first guesses at grid
+    ``cells``), then the smooth-grid checks that drop wrong candidates."""
+    cells = cells - cells.min(0)
+    A, B = cells.max(0) + 1
+    ga, gb = cells.T
     grid_px = np.full((A + 2, B + 2, 2), np.nan)
     grid_px[ga + 1, gb + 1] = px
-    present = ~np.isnan(grid_px[..., 0])
-    # local step: mean distance to present 4-neighbours
-    d = []
-    for da, db in _DIRS:
-        nb = grid_px[ga + 1 + da, gb + 1 + db]
-        d.append(np.linalg.norm(nb - px, axis=1))
-    step_len = np.nan_to_num(np.stack(d, 1), nan=np.inf).min(1)
+    # local step: distance to the nearest present 4-neighbour
+    d = np.stack([np.linalg.norm(grid_px[ga + 1 + da, gb + 1 + db] - px, axis=1) for da, db in _DIRS], 1)
+    step_len = np.nan_to_num(d, nan=np.inf).min(1)
     step_len = np.where(np.isfinite(step_len), step_len, np.median(step_len[np.isfinite(step_len)]))
-    px, refined = refine_corners(gray, px, step_len, params)
-    diag["not_refined"] = int((~refined).sum())
-    px[~refined] = np.nan
+    px, ok = refine_corners(gray, px, step_len, params)
+    diag["not_refined"] = int((~ok).sum())
+    px[~ok] = np.nan
     grid_px[ga + 1, gb + 1] = px
-    # a corner off the smooth grid by a fraction of a square is a wrong candidate in a cell
+    off_grid = _off_grid(grid_px, ga + 1, gb + 1, params.max_grid_deviation)
+    grid_px[ga[off_grid] + 1, gb[off_grid] + 1] = np.nan
+    off_grid |= _unsupported(grid_px, ga + 1, gb + 1)
+    diag["off_grid"] = int(off_grid.sum())
+    px[off_grid] = np.nan
+    ok &= ~off_grid
+    grid_px[ga + 1, gb + 1] = px
+    return _Corners(cells, px, ok, step_len, grid_px)
+
+
+def _off_grid(grid_px: np.ndarray, ia: np.ndarray, ib: np.ndarray, max_dev: float) -> np.ndarray:
+    """(N,) bool: the corner at grid index (ia, ib) lies more than ``max_dev`` squares from
+    the midpoint of its opposite neighbours or from the parallelogram of three neighbours
+    (a wrong candidate in a cell)."""
     pad = np.pad(grid_px, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
     c = pad[1:-1, 1:-1]
     dev = np.zeros(c.shape[:2])
@@ -822,31 +880,41 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
             scale = 0.5 * (np.linalg.norm(pa - pab, axis=2) + np.linalg.norm(pb - pab, axis=2))
             d = np.linalg.norm(c - (pa + pb - pab), axis=2) / scale
             dev = np.fmax(dev, d)
-    off_grid = dev[ga + 1, gb + 1] > params.max_grid_deviation
-    # ... and a corner needs a neighbour along each axis, or nothing above could check it
-    grid_px[ga[off_grid] + 1, gb[off_grid] + 1] = np.nan
-    pres = np.pad(~np.isnan(grid_px[..., 0]), 1)
-    sup_a = pres[ga + 3, gb + 2] | pres[ga + 1, gb + 2]
-    sup_b = pres[ga + 2, gb + 3] | pres[ga + 2, gb + 1]
-    off_grid |= ~(sup_a & sup_b)
-    diag["off_grid"] = int(off_grid.sum())
-    px[off_grid] = np.nan
-    refined &= ~off_grid
-    grid_px[ga + 1, gb + 1] = px
-    present = ~np.isnan(grid_px[..., 0])
-    diag["t_refine_ms"] = 1e3 * (time.perf_counter() - t0)
+    return dev[ia, ib] > max_dev
 
-    sq, score, valid = read_squares(gray, grid_px, present, params)
+
+def _unsupported(grid_px: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
+    """(N,) bool: corners at grid index (ia, ib) left without a present neighbour along
+    each grid axis, once every such corner is removed (to a fixed point: removing one can
+    strand another). Such a corner has no neighbour pair that could check it.
+    ``grid_px`` is updated in place (NaN at the removed corners)."""
+    out = np.zeros(len(ia), bool)
+    for _ in range(len(ia)):
+        pres = np.pad(~np.isnan(grid_px[..., 0]), 1)
+        sup = ((pres[ia + 2, ib + 1] | pres[ia, ib + 1]) & (pres[ia + 1, ib + 2] | pres[ia + 1, ib]))
+        new = pres[ia + 1, ib + 1] & ~sup
+        if not new.any():
+            break
+        out |= new
+        grid_px[ia[new], ib[new]] = np.nan
+    return out
+
+
+def read_bit_map(gray: np.ndarray, corners: _Corners, params: DetectorParams, diag: dict) -> _BitMap:
+    """Stage 4: read every square with four corners, find the board's "up" from the mark
+    direction (majority), and lay the bits out in local board (row, col) order."""
+    present = ~np.isnan(corners.grid_px[..., 0])
+    sq, score, valid = read_squares(gray, corners.grid_px, present, params)
     diag["squares"] = int(len(sq))
     if not len(sq):
-        return _fail("no complete square in the grid", diag)
-    sq = sq - 1                                   # back to cells - lo coordinates
+        raise _NotFound("no complete square in the grid")
+    sq = sq - 1                                   # grid array index -> cell coordinates
     best = np.argmax(score, axis=1)
     top = score[np.arange(len(sq)), best]
     marked = valid & (top > params.mark_threshold)
     diag["marks"] = int(marked.sum())
     if not marked.any():
-        return _fail("no coding marks readable", diag)
+        raise _NotFound("no coding marks readable")
     votes = np.bincount(best[marked], minlength=4)
     up = int(np.argmax(votes))
     diag["mark_direction_votes"] = votes.tolist()
@@ -856,9 +924,8 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
     xdir = np.array([ydir[1], -ydir[0]])
     diag["rotation_quarter_turns"] = int({(1, 0): 0, (0, 1): 1, (-1, 0): 2, (0, -1): 3}[tuple(xdir)])
     # squares: local board (row, col) of the square's top-left corner = min over its corners
-    corner_rc = lambda ab: np.stack([ab @ ydir, ab @ xdir], -1)   # noqa: E731
-    sq_corners = np.stack([corner_rc(sq + o) for o in ([0, 0], [1, 0], [0, 1], [1, 1])], 0)
-    sq_rc = sq_corners.min(0)
+    m0 = _BitMap(np.zeros((0, 0), np.uint8), np.zeros((0, 0), bool), ydir, xdir, np.zeros(2, int))
+    sq_rc = np.stack([m0.corner_rc(sq + o) for o in ([0, 0], [1, 0], [0, 1], [1, 1])], 0).min(0)
     wrong_dir = marked & (best != up)
     rc0 = sq_rc.min(0)
     sq_rc = sq_rc - rc0
@@ -869,18 +936,50 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
     bits[sq_rc[use, 0], sq_rc[use, 1]] = marked[use]
     known[sq_rc[use, 0], sq_rc[use, 1]] = True
     diag["marks_wrong_direction"] = int(wrong_dir.sum())
-    off = decode_offset(bits, known, layout, params, diag)
-    diag["t_decode_ms"] = 1e3 * (time.perf_counter() - t0)
-    if off is None:
-        return _fail(f"board not decoded: {diag.get('decode', '?')}", diag)
-    # corner ids: local corner (row, col) -> absolute inner corner (i, j)
-    crc = corner_rc(cells - lo) - rc0
-    ids = crc + np.array(off)
+    return _BitMap(bits, known, ydir, xdir, rc0)
+
+
+def board_corners(corners: _Corners, bit_map: _BitMap, offset: tuple[int, int], layout,
+                  params: DetectorParams, diag: dict) -> Detection:
+    """Stage 6: absolute inner-corner ids of the refined corners from the decoded offset,
+    sorted by id; corners outside the inner corners are dropped."""
+    ids = bit_map.corner_rc(corners.cells) + np.array(offset)
     inner = (ids[:, 0] >= 1) & (ids[:, 0] <= layout.rows - 1) & (ids[:, 1] >= 1) & (ids[:, 1] <= layout.cols - 1)
     diag["corners_outside_board"] = int((~inner).sum())
-    inner &= refined
+    inner &= corners.ok
     order = np.lexsort((ids[inner, 1], ids[inner, 0]))
-    ids, px, step_len = ids[inner][order], px[inner][order], step_len[inner][order]
+    ids = ids[inner][order]
     if len(ids) < params.min_corners:
-        return _fail("too few corners on the board", diag)
-    return Detection(True, ids.astype(int), px, "", diag, step_len)
+        raise _NotFound("too few corners on the board")
+    return Detection(True, ids.astype(int), corners.px[inner][order], "", diag,
+                     corners.step_len[inner][order])
+
+
+def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
+                 centre: tuple[float, float] | None = None) -> Detection:
+    """Find the coded board in a gray uint8 image (h, w); see the module docstring.
+
+    ``layout`` is a :class:`~armcal.calibration.vision.board.BoardLayout` (``rows``,
+    ``cols``, ``window_index``). ``centre`` (u, v) px is where the grid is seeded (default
+    the image centre); with ``params.max_radius`` only squares that close to the seed are
+    read, which is all the centre-window measurement needs.
+    """
+    params = params or DetectorParams()
+    t0 = time.perf_counter()
+    diag: dict[str, Any] = {}
+    if gray is None or gray.ndim != 2 or gray.dtype != np.uint8:
+        return _fail("image is not a 2-D uint8 gray image", diag)
+    try:
+        cands = find_candidates(gray, params, centre, diag)
+        cells, index = link_grid(cands, params, diag)
+        diag["t_grid_ms"] = 1e3 * (time.perf_counter() - t0)
+        corners = refine_grid(gray, cells, cands.full_res(index), params, diag)
+        diag["t_refine_ms"] = 1e3 * (time.perf_counter() - t0)
+        bit_map = read_bit_map(gray, corners, params, diag)
+        offset = decode_offset(bit_map.bits, bit_map.known, layout, params, diag)
+        diag["t_decode_ms"] = 1e3 * (time.perf_counter() - t0)
+        if offset is None:
+            raise _NotFound(f"board not decoded: {diag.get('decode', '?')}")
+        return board_corners(corners, bit_map, offset, layout, params, diag)
+    except _NotFound as exc:
+        return _fail(str(exc), diag)
