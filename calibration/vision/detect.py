@@ -66,7 +66,7 @@ class DetectorParams:
     symmetry_radius_px: float = 2.0  # ring radius (downscaled px) of the point-symmetry test ...
     max_candidate_asymmetry: float = 0.75   # ... candidates less symmetric are not linked
     max_step_ratio: float = 1.6      # opposite links of a corner may differ by this factor
-    neighbours: int = 16             # nearest candidates examined for the four edge links
+    neighbours: int = 10             # nearest candidates examined for the four edge links
     link_angle_tol: float = 30.0     # deg between a link and the expected edge direction
     strength_ratio: float = 0.65     # linked corners' saddle strengths within this ratio
     max_grid_deviation: float = 0.25  # corner vs midpoint of its neighbours, fraction of step
@@ -124,28 +124,44 @@ def saddle_candidates(small: np.ndarray, params: DetectorParams):
     smoothed image), ``angle`` (K,) float32 radians of the bright-diagonal axis (mod pi) and
     ``strength`` (K,) float32.
     """
-    g, gxx, gyy, gxy, resp = _saddle_response(small, params.sigma_px)
+    g, resp = _saddle_response(small, params.sigma_px)
     xs, ys = _response_peaks(resp, params)
-    keep = _point_symmetric(g, xs, ys, params)
-    xs, ys, pts = xs[keep.ok], ys[keep.ok], keep.saddle[keep.ok]
-    angle = 0.5 * np.arctan2(2 * gxy[ys, xs], gxx[ys, xs] - gyy[ys, xs])
-    return pts, angle.astype(np.float32), resp[ys, xs].astype(np.float32)
+    sym = _point_symmetric(g, xs, ys, params)
+    keep = sym.ok
+    return sym.saddle[keep], sym.angle[keep], resp[ys[keep], xs[keep]].astype(np.float32)
 
 
-def _saddle_response(small: np.ndarray, sigma: float):
-    """Gaussian-smoothed image ``g``, its second derivatives (Sobel) and the saddle response
-    ``gxy^2 - gxx*gyy`` (positive only at saddles), all (h, w) float32."""
+_STRIP = 32     # rows per strip of the response: a strip's temporaries stay in the L2 cache
+
+
+def _saddle_response(small: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gaussian-smoothed image ``g`` and the saddle response ``gxy^2 - gxx*gyy`` (positive
+    only at saddles; second derivatives by cv2.Sobel on ``g``), both (h, w) float32.
+
+    Computed in strips of rows with a halo as wide as the filters reach, so the result is
+    the whole-image one (OpenCV's default border at the image edges) while the four
+    derivative images never leave the cache (the whole-image version is memory-bound).
+    """
     # cv2.GaussianBlur's kernel for a float image (4 sigma each side), applied straight to
     # the uint8 image: the same result without a float copy first
     ksize = int(np.floor(sigma * 8 + 1.5)) | 1
     kern = cv2.getGaussianKernel(ksize, sigma, cv2.CV_32F)
-    g = cv2.sepFilter2D(small, cv2.CV_32F, kern, kern)
-    gxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
-    gyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
-    gxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
-    resp = cv2.multiply(gxy, gxy)
-    resp -= cv2.multiply(gxx, gyy)
-    return g, gxx, gyy, gxy, resp
+    h, w = small.shape
+    halo = ksize // 2 + 1
+    g = np.empty((h, w), np.float32)
+    resp = np.empty((h, w), np.float32)
+    for y0 in range(0, h, _STRIP):
+        y1 = min(h, y0 + _STRIP)
+        a, b = max(0, y0 - halo), min(h, y1 + halo)
+        gs = cv2.sepFilter2D(small[a:b], cv2.CV_32F, kern, kern)
+        gxx = cv2.Sobel(gs, cv2.CV_32F, 2, 0, ksize=3)
+        gyy = cv2.Sobel(gs, cv2.CV_32F, 0, 2, ksize=3)
+        gxy = cv2.Sobel(gs, cv2.CV_32F, 1, 1, ksize=3)
+        cv2.multiply(gxy, gxy, dst=gxy)
+        cv2.multiply(gxx, gyy, dst=gxx)
+        cv2.subtract(gxy[y0 - a:y1 - a], gxx[y0 - a:y1 - a], dst=resp[y0:y1])
+        g[y0:y1] = gs[y0 - a:y1 - a]
+    return g, resp
 
 
 def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarray, np.ndarray]:
@@ -153,27 +169,39 @@ def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarra
     also reach ``wide_max_ratio`` of the strongest response nearby. ``resp`` is clipped in
     place (values below the threshold become 0)."""
     empty = np.zeros(0, np.int32)
-    high = float(np.percentile(resp[::4, ::4], 99.9))
+    sample = resp[::4, ::4].ravel()
+    k = int(0.999 * (len(sample) - 1))
+    high = float(np.partition(sample, k)[k])          # the 99.9th percentile
     if high <= 0:
         return empty, empty
     thr = params.rel_threshold * high
     cv2.threshold(resp, thr, 0, cv2.THRESH_TOZERO, dst=resp)
-    dil = cv2.dilate(resp, np.ones((5, 5), np.uint8))
-    # local maxima above the threshold: resp >= max(dil, thr) (kept values exceed thr, so this
-    # drops the zeros); flooring dil at thr changes no candidate's wide maximum below
-    mask = cv2.compare(resp, cv2.max(dil, thr), cv2.CMP_GE)
-    mask[:3, :] = mask[-3:, :] = 0
-    mask[:, :3] = mask[:, -3:] = 0
-    nz = cv2.findNonZero(mask)
-    if nz is None:
+    h, w = resp.shape
+    q = 4                                  # the wide maximum is taken on every 4th pixel
+    coarse = np.empty(((h + q - 1) // q, (w + q - 1) // q), np.float32)
+    found = []
+    kernel = np.ones((5, 5), np.uint8)
+    for y0 in range(0, h, _STRIP):        # _STRIP is a multiple of q
+        y1 = min(h, y0 + _STRIP)
+        a, b = max(0, y0 - 2), min(h, y1 + 2)
+        dil = cv2.dilate(resp[a:b], kernel)[y0 - a:y1 - a]
+        coarse[y0 // q:(y1 + q - 1) // q] = dil[::q, ::q]
+        # local maxima above the threshold: resp >= max(dil, thr) (kept values exceed thr,
+        # so this drops the zeros); flooring dil at thr changes no wide maximum below
+        mask = cv2.compare(resp[y0:y1], cv2.max(dil, thr), cv2.CMP_GE)
+        mask[:, :3] = mask[:, -3:] = 0
+        mask[:max(0, 3 - y0)] = 0
+        mask[max(0, h - 3 - y0):] = 0
+        nz = cv2.findNonZero(mask)
+        if nz is not None:
+            found.append(nz.reshape(-1, 2) + np.array([0, y0], np.int32))
+    if not found:
         return empty, empty
-    xs, ys = nz.reshape(-1, 2).T
+    xs, ys = np.concatenate(found).T
     # The L-shaped ends of a mark's diameter answer at a third of a nearby X-corner or less:
-    # a wide local maximum removes most of them before any neighbour search. dil sampled
-    # every 4 px still covers every pixel (5 x 5 maxima), so the wide maximum is taken on
+    # a wide local maximum removes most of them before any neighbour search. The 5 x 5
+    # maxima sampled every 4 px still cover every pixel, so the wide maximum is taken on
     # that 16x smaller image.
-    q = 4
-    coarse = np.ascontiguousarray(dil[::q, ::q])
     k = max(1, params.wide_max_px // q)
     wide = cv2.dilate(coarse, np.ones((k, k), np.uint8))
     keep = resp[ys, xs] >= params.wide_max_ratio * wide[ys // q, xs // q]
@@ -184,6 +212,7 @@ def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarra
 class _Symmetry:
     ok: np.ndarray          # (K,) bool: point-symmetric about its saddle
     saddle: np.ndarray      # (K, 2) float32 saddle position (one Newton step)
+    angle: np.ndarray       # (K,) float32 bright-diagonal axis (principal curvature), rad
     asymmetry: np.ndarray   # (K,) float32
 
 
@@ -206,7 +235,8 @@ def _point_symmetric(g: np.ndarray, xs: np.ndarray, ys: np.ndarray, params: Dete
     dropped before any linking.
     """
     if not len(xs):
-        return _Symmetry(np.zeros(0, bool), np.zeros((0, 2), np.float32), np.zeros(0, np.float32))
+        return _Symmetry(np.zeros(0, bool), np.zeros((0, 2), np.float32), np.zeros(0, np.float32),
+                         np.zeros(0, np.float32))
     c = g[ys, xs]
     ex, wx, sy_, ny = g[ys, xs + 1], g[ys, xs - 1], g[ys + 1, xs], g[ys - 1, xs]
     gx, gy = 0.5 * (ex - wx), 0.5 * (sy_ - ny)
@@ -222,7 +252,8 @@ def _point_symmetric(g: np.ndarray, xs: np.ndarray, ys: np.ndarray, params: Dete
     v = cv2.remap(g, ring, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)     # (K, 16)
     spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
     asym = np.abs(v[:, :8] - v[:, 8:]).mean(1) / np.maximum(spread, 1e-6)
-    return _Symmetry(settled & (asym < params.max_candidate_asymmetry), saddle, asym)
+    angle = (0.5 * np.arctan2(2 * hxy, hxx - hyy)).astype(np.float32)
+    return _Symmetry(settled & (asym < params.max_candidate_asymmetry), saddle, angle, asym)
 
 
 # --------------------------------------------------------------------------------------
@@ -540,27 +571,37 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
     step = np.zeros_like(p)
     det = np.zeros(N)
     patch = np.zeros((N, (2 * r + 2) ** 2), np.float32)
-    wts = np.zeros((N, 4))
-    for _ in range(iters):
-        base = np.floor(p).astype(np.int64)
-        fx, fy = (p - base).T
-        wts = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], 1)
-        patch = _patches(gray, base, r)
-        d = np.einsum("nkc,nk->nc", (patch @ bank).reshape(N, 4, 5).astype(np.float64), wts)
+    fx = fy = np.zeros(N)
+    todo = np.arange(N)
+    for it in range(iters):
+        if it == iters - 1 and it > 0:
+            # the last step only where the one before moved 0.05 px or more (most have settled)
+            todo = todo[np.abs(step[todo]).max(1) >= 0.05]
+            if not len(todo):
+                break
+        q = p[todo]
+        base = np.floor(q).astype(np.int64)
+        fxt, fyt = (q - base).T
+        wts = np.stack([(1 - fxt) * (1 - fyt), fxt * (1 - fyt), (1 - fxt) * fyt, fxt * fyt], 1)
+        pt = _patches(gray, base, r)
+        d = np.einsum("nkc,nk->nc", (pt @ bank).reshape(len(todo), 4, 5).astype(np.float64), wts)
         gx, gy, hxx, hxy, hyy = d.T
-        det = hxx * hyy - hxy * hxy
+        dt = hxx * hyy - hxy * hxy
         with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.stack([-(hyy * gx - hxy * gy) / det, -(hxx * gy - hxy * gx) / det], -1)
-        step = np.clip(np.nan_to_num(step), -1.0, 1.0)
-        p += step
+            st = np.stack([-(hyy * gx - hxy * gy) / dt, -(hxx * gy - hxy * gx) / dt], -1)
+        st = np.clip(np.nan_to_num(st), -1.0, 1.0)
+        fx, fy = fx.copy(), fy.copy()
+        fx[todo], fy[todo], patch[todo], det[todo], step[todo] = fxt, fyt, pt, dt, st
+        p[todo] += st
     # an X-junction is point-symmetric about its corner; an occluder's edge or a wrong
     # candidate is not (offsets k and M-1-k are mirror images through the centre). The
     # last step's samples are used: they were taken < 0.05 px from the final corner.
     n = 2 * r + 2
     P = patch.reshape(N, n, n)
-    w4 = wts.astype(np.float32)[:, :, None, None]
-    v = (w4[:, 0] * P[:, :-1, :-1] + w4[:, 1] * P[:, :-1, 1:] + w4[:, 2] * P[:, 1:, :-1]
-         + w4[:, 3] * P[:, 1:, 1:]).reshape(N, -1)
+    ax = fx.astype(np.float32)[:, None, None]                            # the last patch's
+    ay = fy.astype(np.float32)[:, None, None]                            # fractional position
+    row = P[:, :, :-1] + ax * (P[:, :, 1:] - P[:, :, :-1])               # bilinear: along x ...
+    v = (row[:, :-1] + ay * (row[:, 1:] - row[:, :-1])).reshape(N, -1)  # ... then along y
     spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
     asym = np.abs(v - v[:, ::-1]).mean(1) / np.maximum(2 * spread, 1e-6)
     ok = ((np.abs(step).max(1) < 0.05) & (np.linalg.norm(p - start, axis=1) < 1.5) & (det < 0)
