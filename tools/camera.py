@@ -1,12 +1,18 @@
-"""``armcal camera calibrate``: camera intrinsics from views of the coded board.
+"""``armcal camera calibrate``: camera intrinsics from views of the coded board;
+``armcal camera check``: is the camera set up well enough for a run.
 
     armcal camera calibrate --board LAYOUT_OR_SPEC --out CAMERA.yaml
                             [--model k1k2|k1k2p1p2|k1k2p1p2k3|rational] IMAGE...
+    armcal camera check --cell CELL.yaml [--watch] [--frames N] [--out DIR]
 
 Writes a camera YAML (docs/vision.md: image_size, camera_matrix, dist_coeffs, provenance with
 the reprojection RMS, per-parameter standard deviations and the images used) that every
 ``--camera`` option reads, and prints the estimate with its uncertainty. Partial views are
 fine: every corner carries its board id.
+
+``check`` captures frames through the cell's camera backend and reports sharpness, exposure,
+the decoded board and the camera model's fit (docs/camera-check.md); exit status 0 when the
+setup is ready for a run, 1 when it is not.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ DEFAULT_MODEL = "k1k2p1p2k3"
 
 
 def _parser():
-    p = command("camera", "camera intrinsics from views of the coded board")
+    p = command("camera", "camera intrinsics from views of the coded board; the setup check")
     sub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     c = sub.add_parser("calibrate", help="estimate intrinsics from board images",
                        description="Detect the coded board in every image and estimate the camera "
@@ -32,10 +38,83 @@ def _parser():
     c.add_argument("--min-corners", type=int, default=20,
                    help="skip views with fewer decoded corners (default 20)")
     c.add_argument("images", nargs="+", metavar="IMAGE", help="image files of the board")
+    k = sub.add_parser("check", help="is the camera set up well enough for a run",
+                       description="Capture frames through the cell's camera and report sharpness "
+                                   "(edge width), exposure, the decoded board and the camera model's "
+                                   "fit; exit 0 when ready for a run, 1 when not (docs/camera-check.md).")
+    k.add_argument("--cell", required=True, help="cell YAML (path or shipped name)")
+    k.add_argument("--watch", action="store_true",
+                   help="check frame after frame, one status line each, until Ctrl-C")
+    k.add_argument("--frames", type=int, default=None,
+                   help="frames to check (default 1; with --watch: until Ctrl-C)")
+    k.add_argument("--out", default=None,
+                   help="folder for camera-check.png (annotated last frame) and camera-check.yaml")
     return p
 
 
 def _run(args) -> int:
+    if args.action == "check":
+        return _check(args)
+    return _calibrate(args)
+
+
+def _check(args) -> int:
+    from pathlib import Path
+
+    from armcal.cell_config.errors import InputDataError
+    from armcal.drivers.cell import load_camera_model, load_cell
+    from armcal.tools.measure import load_board
+    from armcal.tools.routine.camera_check import open_check_camera, watch, write_outputs
+
+    if args.frames is not None and args.frames < 1:
+        raise InputDataError(f"--frames: expected at least 1, got {args.frames}")
+    cell, source = load_cell(args.cell)
+    from armcal.cell_config.fields import Fields
+    from armcal.drivers.cell import resolve_in_cell
+
+    layout = load_board(str(resolve_in_cell(Fields(cell, source).str("board"), source)))
+    model = load_camera_model(cell, source)
+    if model is None:
+        print("no camera.model in the cell: the model fit is not checked (the run calibrates it)")
+    frames = args.frames if (args.frames is not None or args.watch) else 1
+    with open_check_camera(cell, source) as cam:
+        s = cam.settings_in_force
+        print(f"{cam.name}: {s.width}x{s.height} {s.pixel_format}"
+              + (f" {s.fps:g} fps" if s.fps else ""))
+        check, extras, n = watch(cam, layout, model, frames=frames,
+                                 out=print if (args.watch or frames > 1) else (lambda line: None))
+    if check is None:
+        print("no frame checked")
+        return 1
+    _print_check(check)
+    if args.out:
+        paths = write_outputs(Path(args.out), extras["gray"], check, extras, layout)
+        print(f"-> {paths['png']}, {paths['yaml']}")
+    return 0 if check.ready else 1
+
+
+def _print_check(c) -> None:
+    def f(v, spec, unit=""):
+        return "-" if v is None or v != v else format(v, spec) + unit
+
+    rows = [("sharpness: edge width (10-90 %)", f"{f(c.edge_width_px, '.2f', ' px')} median, "
+                                                 f"{f(c.edge_width_p90_px, '.2f', ' px')} 90th percentile, "
+                                                 f"{c.edges_measured} profiles"),
+            ("exposure: black / white level", f"{f(c.black_level, '.0f')} / {f(c.white_level, '.0f')}"),
+            ("exposure: clipped pixels", f"{f(100 * c.clipped_fraction, '.2f', ' %')} of the board, "
+                                         f"{f(100 * c.clipped_fraction_image, '.2f', ' %')} of the image"),
+            ("corners detected / decoded", f"{c.corners_detected} / {c.corners_decoded}"),
+            ("decoded board", f"{c.board_area_mm2 / 100:.0f} cm2, {100 * c.view_fraction:.0f} % of the view, "
+                              f"{f(c.distance_mm, '.0f', ' mm')} away"),
+            ("reprojection RMS / corner noise", f"{f(c.rms_px, '.3f', ' px')} / {f(c.corner_noise_px, '.3f', ' px')}"
+                                                + {None: " (no model)", True: " (model fits)",
+                                                   False: " (MODEL DOES NOT FIT)"}[c.model_fits])]
+    for name, value in rows:
+        print(f"  {name:34s} {value}")
+    print("READY for a run" if c.ready else "NOT READY:\n" + "\n".join(f"  - {p}" for p in c.problems))
+
+
+def _calibrate(args) -> int:
     import sys
 
     from armcal.cell_config.errors import InputDataError

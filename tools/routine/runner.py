@@ -231,6 +231,13 @@ class Routine:
         self.progress.say(f"  camera {settings.width}x{settings.height} {settings.pixel_format}")
         return q_now
 
+    def camera_check(self) -> None:
+        """Before anything moves: refuse when the camera cannot support the calibration
+        (blurred, clipped, board not decoded, camera model misfit); recorded in the session."""
+        from .camera_check import preflight_camera_check
+
+        preflight_camera_check(self)
+
     def start_pose(self, q_now: np.ndarray, mount: np.ndarray):
         """Where the routine starts, its camera pose, and step 0 when the camera needs it.
 
@@ -395,6 +402,7 @@ class Routine:
     def run(self) -> RoutineResult:
         t_run = time.monotonic()
         q_now = self.preflight()
+        self.camera_check()
         mount = self._mount_guess()
         q_start, start, calib = self.start_pose(q_now, mount)
         T_board_cam0 = start.T_board_cam
