@@ -63,7 +63,7 @@ def preflight_camera_check(routine) -> FrameCheck:
     routine._event(CAMERA_CHECK, {"frame_number": int(frame.frame_number), **check.to_dict()})
     if not check.ready:
         raise RoutineError("pre-flight camera check: " + "; ".join(check.problems)
-                           + f" (armcal camera check --cell {routine.ctx.source} --watch shows it live)")
+                           + " (`armcal camera check --cell CELL --watch` shows the figures live)")
     return check
 
 
