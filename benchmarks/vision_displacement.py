@@ -30,7 +30,7 @@ import numpy as np
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.detect import detect_board
-from armcal.calibration.vision.pose import DetectorParams, measure_pose, window_radius
+from armcal.calibration.vision.pose import measure_pose
 from armcal.calibration.vision.render import look_at, render_view
 from armcal.cell_config import ROOT, load_yaml
 
@@ -85,11 +85,11 @@ def main(argv=None) -> int:
         T0 = base_pose(dist)
 
         def shot(T):
+            # one detection of every corner; the window method picks its window from it, as
+            # measure_pose does by default
             img = render_view(layout, camera, T, blur_px=0.6, noise_sigma=2.0, vignetting=0.15, rng=rng)
-            full = detect_board(img, layout)
-            near = detect_board(img, layout, DetectorParams(max_radius=window_radius(layout)),
-                                centre=camera.principal_point)
-            return full, near
+            full = detect_board(img, layout, centre=camera.principal_point)
+            return full, full
 
         base = shot(T0)
         for axis in range(3):

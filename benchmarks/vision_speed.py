@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
-from armcal.calibration.vision.pose import measure_pose
+from armcal.calibration.vision.pose import DetectorParams, measure_pose, window_radius
 from armcal.calibration.vision.render import look_at, render_view
 from armcal.cell_config import ROOT, load_yaml
 
@@ -111,10 +111,12 @@ def main(argv=None) -> int:
     small_cb = warp_texture(cb, ppm, TARGET[:2] - np.array([17, 12]) * 10.0, camera, T, rng)
 
     results = []
-    for method in ("window", "all"):
-        measure_pose(coded, layout, camera, method)          # warm-up (window table, kernels)
-        cpu, wall, m = timed(lambda: measure_pose(coded, layout, camera, method), args.repeats)
-        results.append((f"armcal detect+decode+PnP ({method})", cpu, wall,
+    centre_only = DetectorParams(max_radius=window_radius(layout))
+    for name, method, params in (("window, centre squares only", "window", centre_only),
+                                 ("all", "all", None)):
+        measure_pose(coded, layout, camera, method, params=params)   # warm-up (kernels)
+        cpu, wall, m = timed(lambda: measure_pose(coded, layout, camera, method, params=params), args.repeats)
+        results.append((f"armcal detect+decode+PnP ({name})", cpu, wall,
                         f"ok={m.ok}, {m.n_corners} corners in PnP, {len(m.detection.ids)} decoded"))
     cpu, wall, (found, corners) = timed(
         lambda: cv2.findChessboardCornersSB(plain, (9, 6), flags=cv2.CALIB_CB_LARGER), 3)
@@ -136,12 +138,12 @@ def main(argv=None) -> int:
     print(f"  pose: 300 mm, 20 deg tilt, 30 deg roll; blur 0.6 px, noise 2; python "
           f"{platform.python_version()}, opencv {cv2.__version__}, numpy {np.__version__}, "
           f"{platform.processor() or platform.machine()}")
-    print(f"  {'detector':44s} {'CPU ms':>8} {'wall ms':>8}  result")
+    print(f"  {'detector':52s} {'CPU ms':>8} {'wall ms':>8}  result")
     for name, cpu, wall, note in results:
-        print(f"  {name:44s} {cpu:8.1f} {wall:8.1f}  {note}")
+        print(f"  {name:52s} {cpu:8.1f} {wall:8.1f}  {note}")
     ours, ours_all = results[0][1], results[1][1]
     for name, cpu, _, _ in results[2:]:
-        print(f"  speed-up vs {name}: centre window {cpu / ours:.1f}x, all corners "
+        print(f"  speed-up vs {name}: centre squares only {cpu / ours:.1f}x, all corners "
               f"{cpu / ours_all:.1f}x (CPU time)")
     return 0
 

@@ -102,3 +102,14 @@ def test_cli_dispatch_knows_measure():
     from armcal.tools.cli import COMMANDS
 
     assert COMMANDS["measure"][0] == "armcal.tools.measure"
+
+
+def test_default_method_is_all_corners(images, tmp_path, capsys):
+    """Without --method, every decoded corner goes into the PnP, as in the routine."""
+    d, T = images
+    out = tmp_path / "poses.csv"
+    assert main(["--camera", CAMERA, "--board", BOARD, "--out", str(out), str(d / "good.png")]) == 0
+    (row,) = read_rows(out)
+    assert row["ok"] == "1" and int(row["corners"]) > 500
+    assert np.linalg.norm(np.array([float(row[k]) for k in "xyz"]) - T[:3, 3]) < 0.02
+    assert "(all)" in capsys.readouterr().out

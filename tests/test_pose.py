@@ -150,3 +150,17 @@ def test_reuses_a_detection(views, layout, camera):
 def test_unknown_method(views, layout, camera):
     with pytest.raises(ValueError):
         measure_pose(views[0][1], layout, camera, method="best")
+
+
+def test_window_is_picked_from_the_whole_decoded_board(views, layout, camera):
+    """The paper's window method decodes from every detected corner first (the same
+    detection as "all"), then uses the complete window nearest the image centre."""
+    img = views[0][1]
+    win = measure_pose(img, layout, camera, method="window")
+    every = measure_pose(img, layout, camera, method="all")
+    assert win.ok and every.ok
+    assert np.array_equal(win.detection.ids, every.detection.ids)
+    m, n = layout.window
+    assert win.n_corners == (m + 1) * (n + 1) and every.n_corners > 5 * win.n_corners
+    r, c = win.window
+    assert np.all((win.ids[:, 0] >= r) & (win.ids[:, 0] <= r + m) & (win.ids[:, 1] >= c) & (win.ids[:, 1] <= c + n))

@@ -1,7 +1,7 @@
 """``armcal measure``: the camera's pose in the board frame, one CSV row per image.
 
     armcal measure --camera CAMERA.yaml --board LAYOUT_OR_SPEC --out POSES.csv
-                   [--method window|all] IMAGE...
+                   [--method all|window] IMAGE...
 
 Columns (docs/vision.md): image, ok, x, y, z (camera centre in the board frame, mm), rx, ry,
 rz (rotation vector of R_board_cam, rad), corners (used in the PnP), rms_px (reprojection
@@ -24,9 +24,10 @@ def _parser():
     p.add_argument("--board", required=True, help="layout.yaml from `armcal board generate`, or a "
                                                   "board spec YAML (e.g. boards/default.yaml)")
     p.add_argument("--out", required=True, help="output CSV (written atomically)")
-    p.add_argument("--method", choices=("window", "all"), default="window",
-                   help="window: PnP on the m x n window nearest the image centre (the paper); "
-                        "all: PnP on every decoded corner (default: window)")
+    p.add_argument("--method", choices=("all", "window"), default="all",
+                   help="all: PnP on every decoded corner (default, as the routine); window: the "
+                        "paper's m x n window nearest the image centre, picked after decoding from "
+                        "every detected corner")
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (any format OpenCV reads)")
     return p
 

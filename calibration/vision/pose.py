@@ -2,7 +2,7 @@
 
 Synopsis::
 
-    m = measure_pose(gray, layout, camera, method="window")   # or "all"
+    m = measure_pose(gray, layout, camera, method="all")      # or "window" (the paper's)
     if m.ok:
         m.T_board_cam          # (4, 4) maps camera points (mm) to board points (mm)
         m.T_board_cam[:3, 3]   # camera centre in the board frame, mm
@@ -10,8 +10,9 @@ Synopsis::
 
 Methods (docs/vision.md):
 
-- ``window`` (paper Sec. 2.2): the m x n window of squares whose corners are all detected
-  and whose centroid is nearest the principal point; PnP on its (m+1) x (n+1) corners at
+- ``window`` (paper Sec. 2.2): the board is decoded from every detected corner, then the
+  m x n window of squares whose corners are all decoded and whose centroid is nearest the
+  principal point is used; PnP on its (m+1) x (n+1) corners at
   their absolute board coordinates (the decoded offset), so the pose is directly
   T_board_cam. Only the centre of the image is used, where distortion is smallest.
 - ``all``: PnP on every decoded corner with the full distortion model.
@@ -202,7 +203,7 @@ def window_radius(layout) -> int:
     return (n + 1) // 2 + 2
 
 
-def measure_pose(image: np.ndarray, layout, camera, method: str = "window", *,
+def measure_pose(image: np.ndarray, layout, camera, method: str = "all", *,
                  params: DetectorParams | None = None, detection: Detection | None = None,
                  outlier_px: float = 2.0, min_ambiguity_ratio: float = 1.2) -> PoseMeasurement:
     """Detect the board in ``image`` and measure T_board_cam.
@@ -213,8 +214,9 @@ def measure_pose(image: np.ndarray, layout, camera, method: str = "window", *,
         layout: BoardLayout (square_mm, rows, cols, window, bits).
         camera: CameraModel (camera_matrix, dist_coeffs, image_size).
         method: "window" (paper: centre m x n window) or "all" (every decoded corner).
-        params: detector tuning; for "window" the grid is read only near the centre
-            unless ``params`` says otherwise.
+        params: detector tuning (default DetectorParams(): the whole grid is read and
+            decoded for both methods; ``DetectorParams(max_radius=window_radius(layout))``
+            reads only the squares around the centre, faster but decoded from fewer windows).
         detection: reuse a detection of this image instead of detecting again (``image``
             is then not looked at and may be None).
         outlier_px: residual above which a corner is dropped once and PnP re-run.
@@ -248,9 +250,9 @@ def measure_pose(image: np.ndarray, layout, camera, method: str = "window", *,
     K, D = camera.camera_matrix, camera.dist_coeffs
     centre = (float(K[0, 2]), float(K[1, 2]))
     if detection is None:
-        if params is None:
-            params = DetectorParams(max_radius=window_radius(layout) if method == "window" else None)
-        detection = detect_board(img, layout, params, centre=centre)
+        # Both methods decode from every detected corner (the many overlapping windows make the
+        # decoding robust); "window" then picks its window from the decoded corners.
+        detection = detect_board(img, layout, params or DetectorParams(), centre=centre)
     det = detection
     if not det.ok:
         return fail(det.reason, det)
