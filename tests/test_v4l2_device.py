@@ -125,3 +125,26 @@ def test_streaming_error_reopens_the_device():
         assert cam.is_open and cam.settings_in_force == first.settings
     assert after.frame_number == first.frame_number + 1 and after.timestamp_s > settle
     assert after.image.shape == (1080, 1920, 3)
+
+
+def test_camera_check_on_the_real_device_reports_no_board(tmp_path, capsys):
+    """`armcal camera check` captures from the kernel device through the cell's v4l2 backend;
+    vivid shows its test pattern, no board, so the check says so and exits "not ready" (1)."""
+    import yaml
+
+    from armcal.tools import camera as camera_cli
+
+    cell = {"name": "vivid", "robot": "robots/edv6007.yaml", "board": "boards/default.yaml",
+            "camera": {"backend": "v4l2", "device": DEVICE, "model": "cameras/sim-1080p-120.yaml",
+                       "settings": {"width": 1920, "height": 1080, "pixel_format": "MJPG",
+                                    "accept_pixel_formats": list(FALLBACKS), "fps": FPS, "exposure": None},
+                       "capture_timeout_s": 10.0}}
+    path = tmp_path / "vivid.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    rc = camera_cli.main(["check", "--cell", str(path), "--frames", "2", "--out", str(tmp_path / "o")])
+    out = capsys.readouterr().out
+    assert rc == 1, out
+    assert "NOT READY" in out and "board not decoded" in out
+    assert out.count("decoded 0") == 2                      # two status lines, one per frame
+    shot = cv2.imread(str(tmp_path / "o" / "camera-check.png"))
+    assert shot.shape == (1080, 1920, 3) and shot.std() > 1.0   # the test pattern, annotated
