@@ -548,6 +548,9 @@ def _patches(gray: np.ndarray, base: np.ndarray, r: int) -> np.ndarray:
     return np.take(gray.ravel(), idx.reshape(len(base), -1)).astype(np.float32)
 
 
+_RESTEP_PX = 0.01
+
+
 def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3,
                   max_asymmetry: float = 0.25):
     """Newton steps to the saddle point of the Gaussian-smoothed (``sigma`` px) image.
@@ -575,8 +578,9 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
     todo = np.arange(N)
     for it in range(iters):
         if it == iters - 1 and it > 0:
-            # the last step only where the one before moved 0.05 px or more (most have settled)
-            todo = todo[np.abs(step[todo]).max(1) >= 0.05]
+            # the last step only where the one before still moved (most have settled: a step
+            # under _RESTEP_PX leaves the next one orders of magnitude smaller)
+            todo = todo[np.abs(step[todo]).max(1) >= _RESTEP_PX]
             if not len(todo):
                 break
         q = p[todo]
