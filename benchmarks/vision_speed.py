@@ -1,6 +1,6 @@
 """Detect + decode + PnP per 1920x1080 frame on one core, against OpenCV's own detectors.
 
-    .venv/bin/python benchmarks/vision_speed.py [--repeats N]
+    .venv/bin/python benchmarks/vision_speed.py [--repeats N] [--before OLD_DETECT.py]
 
 Same camera, same pose (300 mm, 20 deg tilt, 30 deg roll, blur 0.6 px, noise 2 grey levels),
 three renders: the coded board (armcal), the same 20 mm checkerboard without marks
@@ -11,6 +11,11 @@ cv2.aruco.CharucoBoard.generateImage and warped through the same camera and pose
 (cv2.aruco.CharucoDetector.detectBoard). cv2.setNumThreads(1); times are per frame, the
 median over the repeats, as CPU time of this thread (time.thread_time: what one core spends,
 robust to other processes sharing the machine) and as wall time.
+
+``--before`` takes another version of calibration/vision/detect.py (e.g. ``git show
+f1ce251:calibration/vision/detect.py > /tmp/detect_before.py``) and times the all-corner path
+of both alternately on the same frame, frame by frame: the ratio is robust to the load of a
+shared machine, which the absolute times are not.
 
 Not measured: image capture, colour conversion, JPEG decoding.
 """
@@ -84,6 +89,7 @@ def timed(fn, repeats):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=15, help="frames timed for armcal (default 15)")
+    ap.add_argument("--before", default=None, help="an older detect.py to compare with, interleaved")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     rng = np.random.default_rng(1)
@@ -131,6 +137,8 @@ def main(argv=None) -> int:
     results.append(("cv2.aruco.CharucoDetector.detectBoard", cpu, wall,
                     f"{0 if ch_corners is None else len(ch_corners)} corners with ids"))
 
+    if args.before:
+        _compare(args.before, coded, layout, camera, args.repeats)
     print("Vision speed benchmark, one 1920x1080 frame, one core (cv2.setNumThreads(1))")
     import os
 
@@ -146,6 +154,33 @@ def main(argv=None) -> int:
         print(f"  speed-up vs {name}: centre squares only {cpu / ours:.1f}x, all corners "
               f"{cpu / ours_all:.1f}x (CPU time)")
     return 0
+
+
+def _compare(path: str, image, layout, camera, repeats: int) -> None:
+    """All corners with ``path``'s detect_board and with this tree's, alternately."""
+    import importlib.util
+
+    from armcal.calibration.vision import detect as now
+
+    spec = importlib.util.spec_from_file_location("detect_before", path)
+    before = importlib.util.module_from_spec(spec)
+    sys.modules["detect_before"] = before
+    spec.loader.exec_module(before)
+    centre = tuple(camera.principal_point)
+    t = {"before": [], "now": []}
+    n = {}
+    for _ in range(repeats + 1):
+        for name, mod in (("before", before), ("now", now)):
+            c0 = time.thread_time()
+            det = mod.detect_board(image, layout, mod.DetectorParams(), centre=centre)
+            m = measure_pose(None, layout, camera, "all", detection=det)
+            t[name].append(time.thread_time() - c0)
+            n[name] = (len(det.ids), m.ok)
+    for name in t:          # the first round warms up
+        print(f"  all corners, {name:6s}: {1e3 * np.median(t[name][1:]):6.1f} ms CPU median, "
+              f"{1e3 * np.min(t[name][1:]):6.1f} min; {n[name][0]} corners decoded")
+    print(f"  ratio now / before: {np.median(t['now'][1:]) / np.median(t['before'][1:]):.3f} (medians), "
+          f"per decoded corner {np.median(t['now'][1:]) / n['now'][0] / (np.median(t['before'][1:]) / n['before'][0]):.3f}")
 
 
 if __name__ == "__main__":
