@@ -40,13 +40,18 @@ def check_once(camera, layout, camera_model, thresholds: Thresholds | None = Non
                step: str | None = None, after_s: float | None = None):
     """Capture one frame and check it: (FrameCheck, extras, Frame)."""
     frame = camera.capture(after_s=after_s, step=step)
+    check, extras = _check_frame_of(frame, layout, camera_model, thresholds)
+    return check, extras, frame
+
+
+def _check_frame_of(frame, layout, camera_model, thresholds: Thresholds | None):
     gray = to_gray(frame.image)
     if camera_model is not None and tuple(camera_model.image_size) != (gray.shape[1], gray.shape[0]):
         raise ConfigError(f"camera.model is {camera_model.width}x{camera_model.height} but the camera "
                           f"delivers {gray.shape[1]}x{gray.shape[0]} frames")
     check, extras = check_frame(gray, layout, camera_model, thresholds)
     extras["gray"] = gray
-    return check, extras, frame
+    return check, extras
 
 
 def preflight_camera_check(routine) -> FrameCheck:
@@ -93,24 +98,75 @@ def open_check_camera(cell: dict, source: str) -> _CheckCamera:
     return _CheckCamera(cell, source)
 
 
+class _LatestFrame:
+    """Captures continuously on a worker thread and keeps only the newest frame, so a check
+    never works on a frame older than the one before it finished (the camera is touched by
+    this thread alone). A capture error is re-raised to the reader."""
+
+    def __init__(self, camera):
+        import threading
+
+        self.camera = camera
+        self._cond = threading.Condition()
+        self._frame = None
+        self._error: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="camera-check capture", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                frame = self.camera.capture()
+            except BaseException as exc:      # handed to the reader, which raises it
+                with self._cond:
+                    self._error = exc
+                    self._cond.notify_all()
+                return
+            with self._cond:
+                self._frame = frame
+                self._cond.notify_all()
+
+    def next(self):
+        """The newest frame not returned before (waits for one)."""
+        with self._cond:
+            while self._frame is None and self._error is None:
+                self._cond.wait(0.1)
+            if self._frame is None:
+                raise self._error
+            frame, self._frame = self._frame, None
+            return frame
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
 def watch(camera, layout, camera_model, *, out: Callable[[str], None] = print,
           frames: int | None = None, thresholds: Thresholds | None = None):
     """Check frame after frame, one status line each, until Ctrl-C (or ``frames`` frames).
 
-    Returns (last FrameCheck, its extras, frames checked). Ctrl-C ends the loop cleanly.
+    Capturing runs on its own thread and each check takes the newest frame, so the status
+    follows the camera live however long a check takes (frames that arrive meanwhile are
+    skipped; the frame number shows it). Returns (last FrameCheck, its extras, frames
+    checked). Ctrl-C ends the loop cleanly.
     """
     last = None
     n = 0
     t0 = time.monotonic()
+    source = _LatestFrame(camera)
     try:
         while frames is None or n < frames:
-            check, extras, frame = check_once(camera, layout, camera_model, thresholds)
+            frame = source.next()
+            check, extras = _check_frame_of(frame, layout, camera_model, thresholds)
             n += 1
             fps = n / max(time.monotonic() - t0, 1e-9)
             out(f"[{frame.frame_number:5d} {fps:4.1f} fps] {check.status_line()}")
             last = (check, extras)
     except KeyboardInterrupt:
         out("(stopped)")
+    finally:
+        source.close()
     if last is None:
         return None, None, n
     return last[0], last[1], n
