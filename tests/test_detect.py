@@ -193,3 +193,19 @@ def test_two_layouts_of_one_shape_decode_as_themselves(layout, camera):
             gc.collect()
     assert not detect_board(img_b, layout).ok
     assert not detect_board(img_a, other).ok
+
+
+def test_stranded_corners_are_removed_to_a_fixed_point():
+    """A corner whose only support is itself unsupported goes too (one pass kept such a
+    corner, and with it a wrong id)."""
+    from armcal.calibration.vision.detect import _unsupported
+
+    grid = np.full((7, 7, 2), np.nan)
+    full = [(a, b) for a in range(1, 4) for b in range(1, 4)]          # a 3 x 3 block: supported
+    chain = [(4, 3), (5, 3), (5, 4)]                                   # hangs off the block
+    for a, b in full + chain:
+        grid[a, b] = (10.0 * b, 10.0 * a)
+    cells = np.array(full + chain)
+    gone = _unsupported(grid, cells[:, 0], cells[:, 1])
+    assert gone.tolist() == [False] * 9 + [True] * 3
+    assert np.isnan(grid[5, 4, 0]) and not np.isnan(grid[3, 3, 0])

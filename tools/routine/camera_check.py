@@ -32,7 +32,7 @@ log = logging.getLogger(__name__)
 
 CAMERA_CHECK = "camera_check"
 """Session event kind of the pre-flight camera check (payload: FrameCheck.to_dict() + frame_number)."""
-PREFLIGHT_STEP = "preflight/camera"
+PREFLIGHT_STEP = "preflight/camera/0"
 """The step label of the pre-flight frame (replay serves the recorded one)."""
 
 
