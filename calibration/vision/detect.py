@@ -633,6 +633,19 @@ _HALF_SPREAD = np.array([[0.0, 0.0], [0.0, 0.1], [0.0, -0.1]])                # 
 _BASE_UV = np.array([[0.22, 0.22], [0.78, 0.22], [0.22, 0.78], [0.78, 0.78]])
 
 
+def _sample_weights() -> np.ndarray:
+    """(16, 4) bilinear weights of a square's sample points on its corners (a, b), (a+1, b),
+    (a, b+1), (a+1, b+1): 12 half points (4 directions x 3 along the mark's diameter), then
+    the 4 base points."""
+    spread = np.concatenate([_HALF_SPREAD[:, ::-1]] * 2 + [_HALF_SPREAD] * 2)   # (12, 2)
+    uv = np.concatenate([np.repeat(_HALF_UV, len(_HALF_SPREAD), 0) + spread, _BASE_UV])
+    u, v = uv.T
+    return np.stack([(1 - u) * (1 - v), u * (1 - v), (1 - u) * v, u * v], 1)
+
+
+_SAMPLE_WEIGHTS = _sample_weights()
+
+
 def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, params: DetectorParams):
     """Read every square whose four corners are known.
 
@@ -645,19 +658,9 @@ def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, par
     sa, sb = np.nonzero(full)
     if not len(sa):
         return np.zeros((0, 2), int), np.zeros((0, 4)), np.zeros(0, bool)
-    p00, p10 = grid_px[sa, sb], grid_px[sa + 1, sb]
-    p01, p11 = grid_px[sa, sb + 1], grid_px[sa + 1, sb + 1]
-
-    def at(uv):
-        u, v = uv[..., 0][..., None], uv[..., 1][..., None]
-        return ((1 - u) * (1 - v))[None] * p00[:, None] + (u * (1 - v))[None] * p10[:, None] \
-            + ((1 - u) * v)[None] * p01[:, None] + (u * v)[None] * p11[:, None]
-
-    # half points: (4 dirs x 3 spread) with the spread rotated to lie along the diameter
-    spread = np.concatenate([_HALF_SPREAD[:, ::-1]] * 2 + [_HALF_SPREAD] * 2)   # (12, 2)
-    half_uv = np.repeat(_HALF_UV, len(_HALF_SPREAD), 0) + spread
-    uv = np.concatenate([half_uv, _BASE_UV])                                     # (16, 2)
-    vals = _bilinear(gray, at(uv))                                               # (S, 16)
+    corners = np.stack([grid_px[sa, sb], grid_px[sa + 1, sb], grid_px[sa, sb + 1], grid_px[sa + 1, sb + 1]], 1)
+    # every sample point, bilinear in the square's four corners: (S, 16, 2)
+    vals = _bilinear(gray, np.einsum("pk,skc->spc", _SAMPLE_WEIGHTS, corners))   # (S, 16)
     half = vals[:, :12].reshape(-1, 4, 3).mean(-1)
     base = np.median(vals[:, 12:], axis=1)
     # the opposite colour level: the 4-neighbour squares' base values
