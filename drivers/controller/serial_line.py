@@ -35,8 +35,7 @@ from typing import Any
 
 import serial
 
-from armcal.cell_config.errors import (ConnectionLostError, DriverError, DriverTimeoutError,
-                                       ProtocolError)
+from armcal.cell_config.errors import ConnectionLostError, DriverError, DriverTimeoutError, ProtocolError
 from armcal.cell_config.fields import Fields
 
 from .base import STATUS_FIELDS, RobotController, check_backend_keys, controller_options_common
@@ -44,7 +43,7 @@ from .line_protocol import LineProtocol, load_line_protocol
 
 log = logging.getLogger(__name__)
 
-_KEYS = {"device", "protocol", "baudrate", "timeout_s", "retries", "reconnect_attempts"}
+_KEYS = {"device", "protocol", "baudrate", "timeout_s", "retries"}
 
 
 class SerialController(RobotController):
@@ -55,25 +54,23 @@ class SerialController(RobotController):
         protocol: the :class:`LineProtocol`.
         baudrate: default: the protocol's.
         timeout_s: deadline for one complete reply line, seconds.
-        retries: extra attempts for reads. reconnect_attempts: reopenings after a drop.
-        **kwargs: :class:`RobotController` arguments.
+        retries: extra attempts for reads.
+        **kwargs: :class:`RobotController` arguments (limits, reconnect_attempts, ...).
     """
 
     backend = "serial"
 
     def __init__(self, device: str, protocol: LineProtocol, *, baudrate: int | None = None,
-                 timeout_s: float = 0.5, retries: int = 2, reconnect_attempts: int = 3, **kwargs):
+                 timeout_s: float = 0.5, retries: int = 2, **kwargs: Any):
         super().__init__(**kwargs)
         self.device = str(device)
         self.protocol = protocol
         self.baudrate = int(baudrate or protocol.baudrate)
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
-        self.reconnect_attempts = int(reconnect_attempts)
         self._port: serial.SerialBase | None = None
         self._buffer = b""
         self._seq = 0
-        self.reconnects = 0
 
     @classmethod
     def _options_from_cell(cls, f: Fields, source: str) -> dict[str, Any]:
@@ -84,12 +81,15 @@ class SerialController(RobotController):
                     baudrate=f.integer("baudrate", proto.baudrate, min=50),
                     timeout_s=f.number("timeout_s", 0.5, min=1e-3),
                     retries=f.integer("retries", 2, min=0, max=10),
-                    reconnect_attempts=f.integer("reconnect_attempts", 3, min=0, max=100),
                     **controller_options_common(f))
 
     # --- link -----------------------------------------------------------------------
 
-    def _open(self) -> None:
+    @property
+    def link_name(self) -> str:
+        return f"serial: {self.device}"
+
+    def _open_link(self) -> None:
         try:
             self._port = serial.serial_for_url(self.device, baudrate=self.baudrate, timeout=0.05,
                                                write_timeout=self.timeout_s)
@@ -98,7 +98,12 @@ class SerialController(RobotController):
             raise ConnectionLostError(f"serial: cannot open {self.device}: {exc}") from exc
         self._buffer = b""
 
-    def _drop_link(self) -> None:
+    def _handshake(self) -> dict[str, Any]:
+        last = self._read_op("last", {})
+        self._seq = int(last["seq"])
+        return {"device": self.device, "baudrate": self.baudrate, "protocol": self.protocol.name}
+
+    def _close_link(self) -> None:
         port, self._port = self._port, None
         if port is not None:
             try:
@@ -106,28 +111,17 @@ class SerialController(RobotController):
             except (serial.SerialException, OSError):
                 pass
 
-    def _reconnect(self) -> None:
-        self._reopen_link(f"serial: {self.device}")
-
-    def _raw_connect(self, request: dict) -> dict:
-        self._open()
-        try:
-            last = self._read_op("last", {})
-        except BaseException:
-            self._drop_link()
-            raise
-        self._seq = int(last["seq"])
-        return {"device": self.device, "baudrate": self.baudrate, "protocol": self.protocol.name}
-
-    def _raw_close(self) -> None:
-        self._drop_link()
-
     # --- one exchange ---------------------------------------------------------------
+
+    def _live_port(self) -> serial.SerialBase:
+        if self._port is None:
+            raise ConnectionLostError(f"serial: {self.device} is not open")
+        return self._port
 
     def _read_line(self, deadline: float) -> bytes:
         """Bytes of the next line (terminator removed), by the deadline (monotonic seconds)."""
         term = self.protocol.terminator
-        port = self._port
+        port = self._live_port()
         while True:
             cut = self._buffer.find(term)
             if cut >= 0:
@@ -135,7 +129,8 @@ class SerialController(RobotController):
                 return line
             if len(self._buffer) > self.protocol.max_line_bytes:
                 junk, self._buffer = self._buffer, b""
-                raise ProtocolError(f"serial: no terminator within {self.protocol.max_line_bytes} bytes: {junk[:40]!r}...")
+                raise ProtocolError(f"serial: no terminator within {self.protocol.max_line_bytes} bytes: "
+                                    f"{junk[:40]!r}...")
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 partial, self._buffer = self._buffer, b""
@@ -150,16 +145,17 @@ class SerialController(RobotController):
         """Send one request and parse its reply; link failures -> ConnectionLostError."""
         if self._port is None:
             self._reconnect()
+        port = self._live_port()
         wire = self.protocol.frame(self.protocol.format_request(command, **values))
         try:
-            self._port.reset_input_buffer()
+            port.reset_input_buffer()
             self._buffer = b""
-            self._port.write(wire)
+            port.write(wire)
             line = self._read_line(time.monotonic() + self.timeout_s)
         except DriverError:
             raise
         except (serial.SerialException, OSError, termios.error) as exc:
-            self._drop_link()
+            self._close_link()
             raise ConnectionLostError(f"serial: {command}: {self.device} lost: {exc}") from exc
         return self.protocol.parse_reply(command, self.protocol.unframe(line))
 

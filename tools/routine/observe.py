@@ -69,15 +69,6 @@ class Observation:
                    int(e["n_corners"]), e.get("reason", ""), list(e.get("frame_numbers", [])))
 
 
-def to_gray(image: np.ndarray) -> np.ndarray:
-    """(h, w) uint8 from a grayscale or BGR frame."""
-    if image.ndim == 2:
-        return image
-    import cv2
-
-    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-
-
 class Observer:
     """Drives the arm to poses and measures the camera pose at each.
 
@@ -120,7 +111,7 @@ class Observer:
         """Move to ``q_rad``, settle, and take one frame (labelled ``step/label/0``)."""
         self.move_to(q_rad)
         self.sleep(self.settle_s)
-        return self.camera.capture(after_s=time.monotonic(), step=f"{step}/{label}/0")
+        return self.camera.capture(after_s=self.camera.now(), step=f"{step}/{label}/0")
 
     def observe(self, step: str, label: str, q_rad: np.ndarray, *, move: bool = True) -> Observation:
         """The observation at ``q_rad`` (6,) rad: from an earlier run if there is one, else made now.
@@ -141,14 +132,14 @@ class Observer:
         if move:
             self.move_to(q_rad)
             self.sleep(self.settle_s)
-        settled = time.monotonic()
+        settled = self.camera.now()
         q_read = self.controller.read_joints()
         frames = []
         result = (False, None, float("nan"), 0, "not measured")
         for attempt in range(self.retries + 1):
             frame = self.camera.capture(after_s=settled, step=f"{step}/{label}/{attempt}")
             frames.append(frame.frame_number)
-            result = self.measure(to_gray(frame.image))
+            result = self.measure(frame.gray())
             if result[0]:
                 break
             log.warning("%s/%s: attempt %d: %s", step, label, attempt + 1, result[4])
