@@ -55,10 +55,10 @@ def main(argv=None) -> int:
                                      rng=np.random.default_rng(s)), layout, model)[0].edge_width_px
              for s in range(args.seeds)]
         means.append((np.mean(w), np.std(w)))
-    for k, (blur, (m, sd)) in enumerate(zip(BLURS, means)):
+    for k, (blur, (m, sd)) in enumerate(zip(BLURS, means, strict=True)):
         step = means[k + 1][0] - m if k + 1 < len(means) else float("nan")
         print(f"  {blur:13.2f} {m:14.3f} {sd:14.3f} {step:6.2f}")
-    monotonic = all(b[0] > a[0] for a, b in zip(means, means[1:]))
+    monotonic = all(b[0] > a[0] for a, b in zip(means, means[1:], strict=False))
     print(f"  monotonic over {BLURS[0]}-{BLURS[-1]} px: {monotonic}; "
           f"largest sd over seeds {max(sd for _, sd in means):.3f} px")
 

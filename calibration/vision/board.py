@@ -265,7 +265,7 @@ class WindowIndex:
             raise VisionError(f"windows at (row, col) {divmod(first, n_c)} and {divmod(second, n_c)} "
                               "have the same code: this board cannot be decoded uniquely")
         self.sorted_rc = np.stack(np.unravel_index(order, codes.shape), 1)
-        self.table = {int(c): (int(r), int(k)) for c, (r, k) in zip(self.sorted_codes, self.sorted_rc)}
+        self.table = {int(c): (int(r), int(k)) for c, (r, k) in zip(self.sorted_codes, self.sorted_rc, strict=True)}
 
     def locate(self, codes: np.ndarray) -> np.ndarray:
         """(K,) codes -> (K, 2) (row, col) of their windows, -1 where no window has it."""

@@ -17,16 +17,15 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import cv2
 import numpy as np
 
 from armcal.calibration.vision.setup_check import FrameCheck, Thresholds, check_frame
 from armcal.cell_config.errors import ConfigError, RoutineError
-
-from .observe import to_gray
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +44,7 @@ def check_once(camera, layout, camera_model, thresholds: Thresholds | None = Non
 
 
 def _check_frame_of(frame, layout, camera_model, thresholds: Thresholds | None):
-    gray = to_gray(frame.image)
+    gray = frame.gray()
     if camera_model is not None and tuple(camera_model.image_size) != (gray.shape[1], gray.shape[0]):
         raise ConfigError(f"camera.model is {camera_model.width}x{camera_model.height} but the camera "
                           f"delivers {gray.shape[1]}x{gray.shape[0]} frames")
@@ -63,7 +62,7 @@ def preflight_camera_check(routine) -> FrameCheck:
     so the verdict (and a refusal) is the live one.
     """
     check, _, frame = check_once(routine.camera, routine.ctx.layout, routine.camera_model,
-                                 step=PREFLIGHT_STEP, after_s=time.monotonic())
+                                 step=PREFLIGHT_STEP, after_s=routine.camera.now())
     routine.progress.say(f"  camera check: {check.status_line()}")
     routine._event(CAMERA_CHECK, {"frame_number": int(frame.frame_number), **check.to_dict()})
     if not check.ready:
@@ -133,6 +132,7 @@ class _LatestFrame:
             while self._frame is None and self._error is None:
                 self._cond.wait(0.1)
             if self._frame is None:
+                assert self._error is not None
                 raise self._error
             frame, self._frame = self._frame, None
             return frame
@@ -200,9 +200,8 @@ def annotate(gray: np.ndarray, check: FrameCheck, extras: dict[str, Any],
         np.add.at(weight, (xy[:, 1], xy[:, 0]), 1.0)
         heat = cv2.GaussianBlur(heat, (0, 0), 3)
         weight = cv2.GaussianBlur(weight, (0, 0), 3)
-        have = weight > 1e-3
-        heat[have] /= weight[have][:, None]
-        big = cv2.resize(heat, (w, h), interpolation=cv2.INTER_LINEAR)
+        heat = np.where((weight > 1e-3)[..., None], heat / np.maximum(weight, 1e-3)[..., None], 0.0)
+        big = cv2.resize(heat.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
         alpha = cv2.resize((np.minimum(weight / max(weight.max(), 1e-9) * 4, 1) * 0.45).astype(np.float32),
                            (w, h))[..., None]
         img = (img * (1 - alpha) + big * alpha).astype(np.uint8)
@@ -212,9 +211,9 @@ def annotate(gray: np.ndarray, check: FrameCheck, extras: dict[str, Any],
         limit = 3 * check.corner_noise_px if np.isfinite(check.corner_noise_px) else 0.1
         cols = (_colour(res, 0, max(limit, 1e-3)) if res is not None and len(res) == len(det.ids)
                 else np.tile([[0, 200, 0]], (len(det.ids), 1)))
-        for (u, v), c in zip(det.pixels, cols):
+        for (u, v), c in zip(det.pixels, cols, strict=True):
             cv2.circle(img, (int(round(u)), int(round(v))), 3, tuple(int(x) for x in c), -1, cv2.LINE_AA)
-        for (i, j), (u, v) in zip(det.ids, det.pixels):
+        for (i, j), (u, v) in zip(det.ids, det.pixels, strict=True):
             if i % 5 == 0 and j % 5 == 0:
                 cv2.putText(img, f"{i},{j}", (int(u) + 4, int(v) - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
                             (255, 255, 255), 2, cv2.LINE_AA)
@@ -223,7 +222,7 @@ def annotate(gray: np.ndarray, check: FrameCheck, extras: dict[str, Any],
         if check.window is not None:
             r, c = check.window
             m, n = extras.get("window_shape", (4, 9))
-            at = {(int(a), int(b)): p for (a, b), p in zip(det.ids, det.pixels)}
+            at = {(int(a), int(b)): p for (a, b), p in zip(det.ids, det.pixels, strict=True)}
             ring = [(r, c + k) for k in range(n + 1)] + [(r + k, c + n) for k in range(1, m + 1)] \
                 + [(r + m, c + n - k) for k in range(1, n + 1)] + [(r + m - k, c) for k in range(1, m)]
             poly = [at[q] for q in ring if q in at]
