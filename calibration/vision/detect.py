@@ -589,8 +589,8 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
         wts = np.stack([(1 - fxt) * (1 - fyt), fxt * (1 - fyt), (1 - fxt) * fyt, fxt * fyt], 1)
         pt = _patches(gray, base, r)
         # cv2.gemm, not numpy's matmul: OpenBLAS's worker threads stall a live check on a busy machine
-        d = np.einsum("nkc,nk->nc", cv2.gemm(pt, bank, 1.0, None, 0.0).reshape(len(todo), 4, 5).astype(np.float64),
-                      wts)
+        d = (cv2.gemm(pt, bank, 1.0, None, 0.0).reshape(len(todo), 4, 5).astype(np.float64)
+             * wts[:, :, None]).sum(1)
         gx, gy, hxx, hxy, hyy = d.T
         dt = hxx * hyy - hxy * hxy
         with np.errstate(divide="ignore", invalid="ignore"):
