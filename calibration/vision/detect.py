@@ -10,27 +10,28 @@ Synopsis::
 
 Algorithm (docs/vision.md has the full story):
 
-1. Saddle response on a half-size copy: ``Ixy^2 - Ixx*Iyy`` of a Gaussian-smoothed image is
-   positive only at saddles (X-junctions), rotation invariant and cheap (cv2 filters).
-   Local maxima above a relative threshold, and strong against the best saddle nearby (the
-   L-shaped ends of the marks are not), are candidates; each keeps its "bright diagonal"
-   direction (principal curvature axis), whose 90-degree alternation between neighbouring
-   corners is the polarity check, and its strength.
-2. Links (:func:`link_candidates`): nearest opposite-polarity, similar-strength neighbour in
+1. Saddle response on a half-size copy (:func:`find_candidates`): ``Ixy^2 - Ixx*Iyy`` of a
+   Gaussian-smoothed image is positive only at saddles (X-junctions), rotation invariant and
+   cheap (cv2 filters, in cache-sized strips). Local maxima above a relative threshold, and
+   strong against the best saddle nearby, that are also point-symmetric about their own
+   saddle (:func:`_point_symmetric`: the L-shaped ends of the marks are not) are candidates;
+   each keeps its "bright diagonal" direction (principal curvature axis), whose 90-degree
+   alternation between neighbouring corners is the polarity check, and its strength.
+2. Links (:func:`link_grid`, :func:`link_candidates`): nearest opposite-polarity, similar-strength neighbour in
    each edge direction, mutual, opposite links antiparallel, every link a side of a closed
    square of links (:func:`prune_to_quads`).
 3. Grid coordinates (:func:`grow_grid`): breadth-first tree from the linked candidate
    nearest the image centre, slot rotations and (a, b) accumulated by pointer jumping;
    links that do not close their cycles remove their nodes. Conflicts are dropped, never
    guessed.
-4. Sub-pixel refinement at full resolution (:func:`refine_saddle`: Newton steps to the
+4. Sub-pixel refinement at full resolution (:func:`refine_grid`, :func:`refine_saddle`: Newton steps to the
    saddle of the smoothed image; or cv2.cornerSubPix), then point-symmetry and
    smooth-grid checks.
-5. Bits (:func:`read_squares`): each square is sampled (bilinear in its four corners) at
+5. Bits (:func:`read_bit_map`, :func:`read_squares`): each square is sampled (bilinear in its four corners) at
    four "half" points and four base points. A mark is a half point of the opposite colour;
    its direction (majority vote) fixes which grid direction is the board's "up", so the
    rotation about the optical axis is known before any code is read.
-6. Decoding (:func:`decode_offset`): complete m x n windows vote through the board's code
+6. Decoding (:func:`decode_offset`, then :func:`board_corners`): complete m x n windows vote through the board's code
    table, and the whole bit map is compared with the board at every offset; the offset is
    accepted only when both agree and the runner-up is clearly worse. Bits that disagree
    at the accepted offset are reported (``diagnostics['bit_errors']``), never used to move
