@@ -10,27 +10,28 @@ Synopsis::
 
 Algorithm (docs/vision.md has the full story):
 
-1. Saddle response on a half-size copy: ``Ixy^2 - Ixx*Iyy`` of a Gaussian-smoothed image is
-   positive only at saddles (X-junctions), rotation invariant and cheap (cv2 filters).
-   Local maxima above a relative threshold, and strong against the best saddle nearby (the
-   L-shaped ends of the marks are not), are candidates; each keeps its "bright diagonal"
-   direction (principal curvature axis), whose 90-degree alternation between neighbouring
-   corners is the polarity check, and its strength.
-2. Links (:func:`link_candidates`): nearest opposite-polarity, similar-strength neighbour in
+1. Saddle response on a half-size copy (:func:`find_candidates`): ``Ixy^2 - Ixx*Iyy`` of a
+   Gaussian-smoothed image is positive only at saddles (X-junctions), rotation invariant and
+   cheap (cv2 filters, in cache-sized strips). Local maxima above a relative threshold, and
+   strong against the best saddle nearby, that are also point-symmetric about their own
+   saddle (:func:`_point_symmetric`: the L-shaped ends of the marks are not) are candidates;
+   each keeps its "bright diagonal" direction (principal curvature axis), whose 90-degree
+   alternation between neighbouring corners is the polarity check, and its strength.
+2. Links (:func:`link_grid`, :func:`link_candidates`): nearest opposite-polarity, similar-strength neighbour in
    each edge direction, mutual, opposite links antiparallel, every link a side of a closed
    square of links (:func:`prune_to_quads`).
 3. Grid coordinates (:func:`grow_grid`): breadth-first tree from the linked candidate
    nearest the image centre, slot rotations and (a, b) accumulated by pointer jumping;
    links that do not close their cycles remove their nodes. Conflicts are dropped, never
    guessed.
-4. Sub-pixel refinement at full resolution (:func:`refine_saddle`: Newton steps to the
+4. Sub-pixel refinement at full resolution (:func:`refine_grid`, :func:`refine_saddle`: Newton steps to the
    saddle of the smoothed image; or cv2.cornerSubPix), then point-symmetry and
    smooth-grid checks.
-5. Bits (:func:`read_squares`): each square is sampled (bilinear in its four corners) at
+5. Bits (:func:`read_bit_map`, :func:`read_squares`): each square is sampled (bilinear in its four corners) at
    four "half" points and four base points. A mark is a half point of the opposite colour;
    its direction (majority vote) fixes which grid direction is the board's "up", so the
    rotation about the optical axis is known before any code is read.
-6. Decoding (:func:`decode_offset`): complete m x n windows vote through the board's code
+6. Decoding (:func:`decode_offset`, then :func:`board_corners`): complete m x n windows vote through the board's code
    table, and the whole bit map is compared with the board at every offset; the offset is
    accepted only when both agree and the runner-up is clearly worse. Bits that disagree
    at the accepted offset are reported (``diagnostics['bit_errors']``), never used to move
@@ -39,6 +40,7 @@ Algorithm (docs/vision.md has the full story):
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,6 +48,8 @@ import cv2
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.spatial import cKDTree
+
+from .board import pack_windows
 
 # The four grid directions in (a, b) index space, in the order used for mark directions.
 _DIRS = np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])
@@ -60,8 +64,10 @@ class DetectorParams:
     rel_threshold: float = 0.02      # saddle response threshold, fraction of the 99.9th pct
     wide_max_px: int = 31            # candidates must reach wide_max_ratio of the strongest
     wide_max_ratio: float = 0.4      # saddle within this window (downscaled px)
+    symmetry_radius_px: float = 2.0  # ring radius (downscaled px) of the point-symmetry test ...
+    max_candidate_asymmetry: float = 0.75   # ... candidates less symmetric are not linked
     max_step_ratio: float = 1.6      # opposite links of a corner may differ by this factor
-    neighbours: int = 16             # nearest candidates examined for the four edge links
+    neighbours: int = 10             # nearest candidates examined for the four edge links
     link_angle_tol: float = 30.0     # deg between a link and the expected edge direction
     strength_ratio: float = 0.65     # linked corners' saddle strengths within this ratio
     max_grid_deviation: float = 0.25  # corner vs midpoint of its neighbours, fraction of step
@@ -113,54 +119,142 @@ def _fail(reason: str, diag: dict) -> Detection:
 
 
 def saddle_candidates(small: np.ndarray, params: DetectorParams):
-    """Saddle points of a (downscaled) gray image.
+    """Saddle points of a (downscaled) gray image that look like X-junctions.
 
-    Returns ``pts`` (K, 2) float32 pixel coordinates in ``small``, ``angle`` (K,) float32
-    radians of the bright-diagonal axis (mod pi) and ``strength`` (K,) float32.
+    Returns ``pts`` (K, 2) float32 pixel coordinates in ``small`` (the saddle of the
+    smoothed image), ``angle`` (K,) float32 radians of the bright-diagonal axis (mod pi) and
+    ``strength`` (K,) float32.
+    """
+    g, resp = _saddle_response(small, params.sigma_px)
+    xs, ys = _response_peaks(resp, params)
+    sym = _point_symmetric(g, xs, ys, params)
+    keep = sym.ok
+    return sym.saddle[keep], sym.angle[keep], resp[ys[keep], xs[keep]].astype(np.float32)
+
+
+_STRIP = 32     # rows per strip of the response: a strip's temporaries stay in the L2 cache
+
+
+def _saddle_response(small: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gaussian-smoothed image ``g`` and the saddle response ``gxy^2 - gxx*gyy`` (positive
+    only at saddles; second derivatives by cv2.Sobel on ``g``), both (h, w) float32.
+
+    Computed in strips of rows with a halo as wide as the filters reach, so the result is
+    the whole-image one (OpenCV's default border at the image edges) while the four
+    derivative images never leave the cache (the whole-image version is memory-bound).
     """
     # cv2.GaussianBlur's kernel for a float image (4 sigma each side), applied straight to
     # the uint8 image: the same result without a float copy first
-    ksize = int(np.floor(params.sigma_px * 8 + 1.5)) | 1
-    kern = cv2.getGaussianKernel(ksize, params.sigma_px, cv2.CV_32F)
-    g = cv2.sepFilter2D(small, cv2.CV_32F, kern, kern)
-    gxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
-    gyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
-    gxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
-    resp = cv2.multiply(gxy, gxy)
-    resp -= cv2.multiply(gxx, gyy)
-    high = float(np.percentile(resp[::4, ::4], 99.9))
+    ksize = int(np.floor(sigma * 8 + 1.5)) | 1
+    kern = cv2.getGaussianKernel(ksize, sigma, cv2.CV_32F)
+    h, w = small.shape
+    halo = ksize // 2 + 1
+    g = np.empty((h, w), np.float32)
+    resp = np.empty((h, w), np.float32)
+    for y0 in range(0, h, _STRIP):
+        y1 = min(h, y0 + _STRIP)
+        a, b = max(0, y0 - halo), min(h, y1 + halo)
+        gs = cv2.sepFilter2D(small[a:b], cv2.CV_32F, kern, kern)
+        gxx = cv2.Sobel(gs, cv2.CV_32F, 2, 0, ksize=3)
+        gyy = cv2.Sobel(gs, cv2.CV_32F, 0, 2, ksize=3)
+        gxy = cv2.Sobel(gs, cv2.CV_32F, 1, 1, ksize=3)
+        cv2.multiply(gxy, gxy, dst=gxy)
+        cv2.multiply(gxx, gyy, dst=gxx)
+        cv2.subtract(gxy[y0 - a:y1 - a], gxx[y0 - a:y1 - a], dst=resp[y0:y1])
+        g[y0:y1] = gs[y0 - a:y1 - a]
+    return g, resp
+
+
+def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarray, np.ndarray]:
+    """Integer (x, y) of the 5x5 local maxima of ``resp`` above the relative threshold that
+    also reach ``wide_max_ratio`` of the strongest response nearby. ``resp`` is clipped in
+    place (values below the threshold become 0)."""
+    empty = np.zeros(0, np.int32)
+    sample = resp[::4, ::4].ravel()
+    k = int(0.999 * (len(sample) - 1))
+    high = float(np.partition(sample, k)[k])          # the 99.9th percentile
     if high <= 0:
-        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
+        return empty, empty
     thr = params.rel_threshold * high
     cv2.threshold(resp, thr, 0, cv2.THRESH_TOZERO, dst=resp)
-    dil = cv2.dilate(resp, np.ones((5, 5), np.uint8))
-    # local maxima above the threshold: resp >= max(dil, thr) (kept values exceed thr, so this
-    # drops the zeros); flooring dil at thr changes no candidate's wide maximum below
-    mask = cv2.compare(resp, cv2.max(dil, thr), cv2.CMP_GE)
-    mask[:3, :] = mask[-3:, :] = 0
-    mask[:, :3] = mask[:, -3:] = 0
-    nz = cv2.findNonZero(mask)
-    if nz is None:
-        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
-    xs, ys = nz.reshape(-1, 2).T
+    h, w = resp.shape
+    q = 4                                  # the wide maximum is taken on every 4th pixel
+    coarse = np.empty(((h + q - 1) // q, (w + q - 1) // q), np.float32)
+    found = []
+    kernel = np.ones((5, 5), np.uint8)
+    for y0 in range(0, h, _STRIP):        # _STRIP is a multiple of q
+        y1 = min(h, y0 + _STRIP)
+        a, b = max(0, y0 - 2), min(h, y1 + 2)
+        dil = cv2.dilate(resp[a:b], kernel)[y0 - a:y1 - a]
+        coarse[y0 // q:(y1 + q - 1) // q] = dil[::q, ::q]
+        # local maxima above the threshold: resp >= max(dil, thr) (kept values exceed thr,
+        # so this drops the zeros); flooring dil at thr changes no wide maximum below
+        mask = cv2.compare(resp[y0:y1], cv2.max(dil, thr), cv2.CMP_GE)
+        mask[:, :3] = mask[:, -3:] = 0
+        mask[:max(0, 3 - y0)] = 0
+        mask[max(0, h - 3 - y0):] = 0
+        nz = cv2.findNonZero(mask)
+        if nz is not None:
+            found.append(nz.reshape(-1, 2) + np.array([0, y0], np.int32))
+    if not found:
+        return empty, empty
+    xs, ys = np.concatenate(found).T
     # The L-shaped ends of a mark's diameter answer at a third of a nearby X-corner or less:
-    # a wide local maximum removes most of them before any neighbour search. dil sampled
-    # every 4 px still covers every pixel (5 x 5 maxima), so the wide maximum is taken on
+    # a wide local maximum removes most of them before any neighbour search. The 5 x 5
+    # maxima sampled every 4 px still cover every pixel, so the wide maximum is taken on
     # that 16x smaller image.
-    q = 4
-    coarse = np.ascontiguousarray(dil[::q, ::q])
     k = max(1, params.wide_max_px // q)
     wide = cv2.dilate(coarse, np.ones((k, k), np.uint8))
     keep = resp[ys, xs] >= params.wide_max_ratio * wide[ys // q, xs // q]
-    xs, ys = xs[keep], ys[keep]
-    r = resp
-    # Parabolic sub-pixel peak position: better predictions for the grid growing.
-    c = r[ys, xs]
-    dx = 0.5 * (r[ys, xs + 1] - r[ys, xs - 1]) / np.maximum(2 * c - r[ys, xs + 1] - r[ys, xs - 1], 1e-12)
-    dy = 0.5 * (r[ys + 1, xs] - r[ys - 1, xs]) / np.maximum(2 * c - r[ys + 1, xs] - r[ys - 1, xs], 1e-12)
-    pts = np.stack([xs + np.clip(dx, -0.5, 0.5), ys + np.clip(dy, -0.5, 0.5)], 1).astype(np.float32)
-    angle = 0.5 * np.arctan2(2 * gxy[ys, xs], gxx[ys, xs] - gyy[ys, xs])
-    return pts, angle.astype(np.float32), c.astype(np.float32)
+    return xs[keep], ys[keep]
+
+
+@dataclass
+class _Symmetry:
+    ok: np.ndarray          # (K,) bool: point-symmetric about its saddle
+    saddle: np.ndarray      # (K, 2) float32 saddle position (one Newton step)
+    angle: np.ndarray       # (K,) float32 bright-diagonal axis (principal curvature), rad
+    asymmetry: np.ndarray   # (K,) float32
+
+
+# 16 directions on the ring sampled by _point_symmetric; k and k + 8 are opposite
+_RING = np.stack([np.cos(np.arange(16) * np.pi / 8), np.sin(np.arange(16) * np.pi / 8)], 1)
+
+
+def _point_symmetric(g: np.ndarray, xs: np.ndarray, ys: np.ndarray, params: DetectorParams) -> _Symmetry:
+    """Which response peaks are X-junctions: point-symmetric about their own saddle.
+
+    An X-junction, under any affine view, is point-symmetric about its corner; the L-shaped
+    end of a mark's diameter (one quadrant of the other colour) is not, and where the
+    squares are sheared or small it is as strong a saddle response as a corner. The peak of
+    the response is not the saddle of ``g`` itself (for a sheared X it lies off centre), so
+    each peak first takes one Newton step to the saddle of ``g`` (central differences).
+    There, the ring of radius ``symmetry_radius_px`` is sampled in 16 directions
+    (bilinear); the asymmetry is mean |g(p+o) - g(p-o)| over the mean absolute deviation of
+    the ring: near 0 for an X-junction, about 1.3 for an ideal L. Peaks above
+    ``max_candidate_asymmetry``, or whose step is larger than 1.5 px (no saddle there), are
+    dropped before any linking.
+    """
+    if not len(xs):
+        return _Symmetry(np.zeros(0, bool), np.zeros((0, 2), np.float32), np.zeros(0, np.float32),
+                         np.zeros(0, np.float32))
+    c = g[ys, xs]
+    ex, wx, sy_, ny = g[ys, xs + 1], g[ys, xs - 1], g[ys + 1, xs], g[ys - 1, xs]
+    gx, gy = 0.5 * (ex - wx), 0.5 * (sy_ - ny)
+    hxx, hyy = ex + wx - 2 * c, sy_ + ny - 2 * c
+    hxy = 0.25 * (g[ys + 1, xs + 1] + g[ys - 1, xs - 1] - g[ys + 1, xs - 1] - g[ys - 1, xs + 1])
+    det = hxx * hyy - hxy * hxy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dx = np.nan_to_num(-(hyy * gx - hxy * gy) / det, nan=9.0, posinf=9.0, neginf=9.0)
+        dy = np.nan_to_num(-(hxx * gy - hxy * gx) / det, nan=9.0, posinf=9.0, neginf=9.0)
+    settled = (np.abs(dx) <= 1.5) & (np.abs(dy) <= 1.5) & (det < 0)
+    saddle = np.stack([xs + np.clip(dx, -1.5, 1.5), ys + np.clip(dy, -1.5, 1.5)], 1).astype(np.float32)
+    ring = (saddle[:, None, :] + (params.symmetry_radius_px * _RING).astype(np.float32)[None])
+    v = cv2.remap(g, ring, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)     # (K, 16)
+    spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
+    asym = np.abs(v[:, :8] - v[:, 8:]).mean(1) / np.maximum(spread, 1e-6)
+    angle = (0.5 * np.arctan2(2 * hxy, hxx - hyy)).astype(np.float32)
+    return _Symmetry(settled & (asym < params.max_candidate_asymmetry), saddle, angle, asym)
 
 
 # --------------------------------------------------------------------------------------
@@ -455,6 +549,9 @@ def _patches(gray: np.ndarray, base: np.ndarray, r: int) -> np.ndarray:
     return np.take(gray.ravel(), idx.reshape(len(base), -1)).astype(np.float32)
 
 
+_RESTEP_PX = 0.01
+
+
 def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3,
                   max_asymmetry: float = 0.25):
     """Newton steps to the saddle point of the Gaussian-smoothed (``sigma`` px) image.
@@ -478,27 +575,40 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
     step = np.zeros_like(p)
     det = np.zeros(N)
     patch = np.zeros((N, (2 * r + 2) ** 2), np.float32)
-    wts = np.zeros((N, 4))
-    for _ in range(iters):
-        base = np.floor(p).astype(np.int64)
-        fx, fy = (p - base).T
-        wts = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], 1)
-        patch = _patches(gray, base, r)
-        d = np.einsum("nkc,nk->nc", (patch @ bank).reshape(N, 4, 5).astype(np.float64), wts)
+    fx = fy = np.zeros(N)
+    todo = np.arange(N)
+    for it in range(iters):
+        if it == iters - 1 and it > 0:
+            # the last step only where the one before still moved (most have settled: a step
+            # under _RESTEP_PX leaves the next one orders of magnitude smaller)
+            todo = todo[np.abs(step[todo]).max(1) >= _RESTEP_PX]
+            if not len(todo):
+                break
+        q = p[todo]
+        base = np.floor(q).astype(np.int64)
+        fxt, fyt = (q - base).T
+        wts = np.stack([(1 - fxt) * (1 - fyt), fxt * (1 - fyt), (1 - fxt) * fyt, fxt * fyt], 1)
+        pt = _patches(gray, base, r)
+        # cv2.gemm, not numpy's matmul: OpenBLAS's worker threads stall a live check on a busy machine
+        d = (cv2.gemm(pt, bank, 1.0, None, 0.0).reshape(len(todo), 4, 5).astype(np.float64)
+             * wts[:, :, None]).sum(1)
         gx, gy, hxx, hxy, hyy = d.T
-        det = hxx * hyy - hxy * hxy
+        dt = hxx * hyy - hxy * hxy
         with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.stack([-(hyy * gx - hxy * gy) / det, -(hxx * gy - hxy * gx) / det], -1)
-        step = np.clip(np.nan_to_num(step), -1.0, 1.0)
-        p += step
+            st = np.stack([-(hyy * gx - hxy * gy) / dt, -(hxx * gy - hxy * gx) / dt], -1)
+        st = np.clip(np.nan_to_num(st), -1.0, 1.0)
+        fx, fy = fx.copy(), fy.copy()
+        fx[todo], fy[todo], patch[todo], det[todo], step[todo] = fxt, fyt, pt, dt, st
+        p[todo] += st
     # an X-junction is point-symmetric about its corner; an occluder's edge or a wrong
     # candidate is not (offsets k and M-1-k are mirror images through the centre). The
     # last step's samples are used: they were taken < 0.05 px from the final corner.
     n = 2 * r + 2
     P = patch.reshape(N, n, n)
-    w4 = wts.astype(np.float32)[:, :, None, None]
-    v = (w4[:, 0] * P[:, :-1, :-1] + w4[:, 1] * P[:, :-1, 1:] + w4[:, 2] * P[:, 1:, :-1]
-         + w4[:, 3] * P[:, 1:, 1:]).reshape(N, -1)
+    ax = fx.astype(np.float32)[:, None, None]                            # the last patch's
+    ay = fy.astype(np.float32)[:, None, None]                            # fractional position
+    row = P[:, :, :-1] + ax * (P[:, :, 1:] - P[:, :, :-1])               # bilinear: along x ...
+    v = (row[:, :-1] + ay * (row[:, 1:] - row[:, :-1])).reshape(N, -1)  # ... then along y
     spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
     asym = np.abs(v - v[:, ::-1]).mean(1) / np.maximum(2 * spread, 1e-6)
     ok = ((np.abs(step).max(1) < 0.05) & (np.linalg.norm(p - start, axis=1) < 1.5) & (det < 0)
@@ -524,6 +634,19 @@ _HALF_SPREAD = np.array([[0.0, 0.0], [0.0, 0.1], [0.0, -0.1]])                # 
 _BASE_UV = np.array([[0.22, 0.22], [0.78, 0.22], [0.22, 0.78], [0.78, 0.78]])
 
 
+def _sample_weights() -> np.ndarray:
+    """(16, 4) bilinear weights of a square's sample points on its corners (a, b), (a+1, b),
+    (a, b+1), (a+1, b+1): 12 half points (4 directions x 3 along the mark's diameter), then
+    the 4 base points."""
+    spread = np.concatenate([_HALF_SPREAD[:, ::-1]] * 2 + [_HALF_SPREAD] * 2)   # (12, 2)
+    uv = np.concatenate([np.repeat(_HALF_UV, len(_HALF_SPREAD), 0) + spread, _BASE_UV])
+    u, v = uv.T
+    return np.stack([(1 - u) * (1 - v), u * (1 - v), (1 - u) * v, u * v], 1)
+
+
+_SAMPLE_WEIGHTS = _sample_weights()
+
+
 def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, params: DetectorParams):
     """Read every square whose four corners are known.
 
@@ -536,19 +659,9 @@ def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, par
     sa, sb = np.nonzero(full)
     if not len(sa):
         return np.zeros((0, 2), int), np.zeros((0, 4)), np.zeros(0, bool)
-    p00, p10 = grid_px[sa, sb], grid_px[sa + 1, sb]
-    p01, p11 = grid_px[sa, sb + 1], grid_px[sa + 1, sb + 1]
-
-    def at(uv):
-        u, v = uv[..., 0][..., None], uv[..., 1][..., None]
-        return ((1 - u) * (1 - v))[None] * p00[:, None] + (u * (1 - v))[None] * p10[:, None] \
-            + ((1 - u) * v)[None] * p01[:, None] + (u * v)[None] * p11[:, None]
-
-    # half points: (4 dirs x 3 spread) with the spread rotated to lie along the diameter
-    spread = np.concatenate([_HALF_SPREAD[:, ::-1]] * 2 + [_HALF_SPREAD] * 2)   # (12, 2)
-    half_uv = np.repeat(_HALF_UV, len(_HALF_SPREAD), 0) + spread
-    uv = np.concatenate([half_uv, _BASE_UV])                                     # (16, 2)
-    vals = _bilinear(gray, at(uv))                                               # (S, 16)
+    corners = np.stack([grid_px[sa, sb], grid_px[sa + 1, sb], grid_px[sa, sb + 1], grid_px[sa + 1, sb + 1]], 1)
+    # every sample point, bilinear in the square's four corners: (S, 16, 2)
+    vals = _bilinear(gray, np.einsum("pk,skc->spc", _SAMPLE_WEIGHTS, corners))   # (S, 16)
     half = vals[:, :12].reshape(-1, 4, 3).mean(-1)
     base = np.median(vals[:, 12:], axis=1)
     # the opposite colour level: the 4-neighbour squares' base values
@@ -573,59 +686,6 @@ def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, par
 # 5. decoding
 
 
-class WindowIndex:
-    """m x n window lookup built from a layout's bits: packed code -> (row, col) of its
-    top-left square. Built once per layout (cached by :func:`window_index`)."""
-
-    def __init__(self, bits: np.ndarray, window: tuple[int, int]):
-        self.bits = np.asarray(bits, np.uint8)
-        self.m, self.n = int(window[0]), int(window[1])
-        codes = pack_windows(self.bits, self.m, self.n)
-        rows, cols = codes.shape
-        flat = codes.ravel()
-        uniq, counts = np.unique(flat, return_counts=True)
-        if np.any(counts > 1):
-            from armcal.cell_config.errors import VisionError
-
-            raise VisionError(f"board bits: {int(np.sum(counts > 1))} window codes repeat; "
-                              "cannot decode uniquely")
-        order = np.argsort(flat)
-        self.sorted_codes = flat[order]
-        self.sorted_rc = np.stack(np.unravel_index(order, (rows, cols)), 1)
-
-    def locate(self, codes: np.ndarray) -> np.ndarray:
-        """(K,) packed codes -> (K, 2) (row, col), -1 where the code is not on the board."""
-        k = np.searchsorted(self.sorted_codes, codes)
-        k = np.clip(k, 0, len(self.sorted_codes) - 1)
-        hit = self.sorted_codes[k] == codes
-        out = np.full((len(codes), 2), -1, int)
-        out[hit] = self.sorted_rc[k[hit]]
-        return out
-
-
-def pack_windows(bits: np.ndarray, m: int, n: int) -> np.ndarray:
-    """Packed codes (R-m+1, C-n+1) int64 of every m x n window of a 0/1 array, row-major bits."""
-    b = np.asarray(bits, np.int64)
-    R, C = b.shape
-    code = np.zeros((R - m + 1, C - n + 1), np.int64)
-    for u in range(m):
-        for v in range(n):
-            code = (code << 1) | b[u:R - m + 1 + u, v:C - n + 1 + v]
-    return code
-
-
-_INDEX_CACHE: dict[int, WindowIndex] = {}
-
-
-def window_index(layout) -> WindowIndex:
-    key = id(layout)
-    idx = _INDEX_CACHE.get(key)
-    if idx is None or idx.bits.shape != np.asarray(layout.bits).shape:
-        idx = WindowIndex(np.asarray(layout.bits), tuple(layout.window))
-        _INDEX_CACHE[key] = idx
-    return idx
-
-
 def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorParams, diag: dict):
     """Absolute (row, col) of local square (0, 0), from local bits (R, C) with mask ``known``.
 
@@ -640,7 +700,7 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
 
     Returns the offset or None (``diag['decode']`` says why).
     """
-    idx = window_index(layout)
+    idx = layout.window_index
     m, n = idx.m, idx.n
     board = idx.bits
     BR, BC = board.shape
@@ -711,32 +771,61 @@ def _reach(pts, angle, strength, c_small, params: DetectorParams) -> float | Non
 
 
 # --------------------------------------------------------------------------------------
-# the detector
+# the detector: named stages, each raising _NotFound with the reason the detection fails
 
 
-def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
-                 centre: tuple[float, float] | None = None) -> Detection:
-    """Find the coded board in a gray uint8 image (h, w); see the module docstring.
+class _NotFound(Exception):
+    """A stage found no board; the message is :attr:`Detection.reason`."""
 
-    ``layout`` needs ``square_mm``, ``rows``, ``cols``, ``window`` (m, n) and ``bits``
-    (rows x cols of 0/1, row 0 at the top). ``centre`` (u, v) px is where the grid is seeded
-    (default the image centre); with ``params.max_radius`` only squares that close to the
-    seed are read, which is all the centre-window measurement needs.
-    """
-    import time
 
-    params = params or DetectorParams()
-    t0 = time.perf_counter()
-    diag: dict[str, Any] = {}
-    if gray is None or gray.ndim != 2 or gray.dtype != np.uint8:
-        return _fail("image is not a 2-D uint8 gray image", diag)
+@dataclass
+class _Candidates:
+    pts: np.ndarray          # (K, 2) float32, downscaled px
+    angle: np.ndarray        # (K,) bright-diagonal angle, rad
+    strength: np.ndarray     # (K,) saddle response
+    centre: np.ndarray       # (2,) seed position, downscaled px
+    scale: int               # downscale factor
+    reach: float | None      # search radius (downscaled px) with params.max_radius, else None
+
+    def full_res(self, index: np.ndarray) -> np.ndarray:
+        """(M, 2) float64 full-resolution px of candidates ``index`` (INTER_AREA centres)."""
+        f = self.scale
+        return self.pts[index].astype(np.float64) * f + (f - 1) / 2.0
+
+
+@dataclass
+class _Corners:
+    cells: np.ndarray        # (N, 2) int grid cells (a, b), shifted so the minimum is (0, 0)
+    px: np.ndarray           # (N, 2) float64 refined corners, NaN where dropped
+    ok: np.ndarray           # (N,) bool refined and on the smooth grid
+    step_len: np.ndarray     # (N,) local square size, px
+    grid_px: np.ndarray      # (A + 2, B + 2, 2) px on the grid array (cell + 1), NaN: none
+
+
+@dataclass
+class _BitMap:
+    bits: np.ndarray         # (R, C) uint8 local board rows/cols
+    known: np.ndarray        # (R, C) bool
+    ydir: np.ndarray         # (2,) grid direction of board +y (rows)
+    xdir: np.ndarray         # (2,) grid direction of board +x (cols)
+    rc0: np.ndarray          # (2,) local (row, col) of bit map entry (0, 0)
+
+    def corner_rc(self, cells: np.ndarray) -> np.ndarray:
+        """(N, 2) local board (row, col) of corner cells (N, 2), relative to the bit map."""
+        return np.stack([cells @ self.ydir, cells @ self.xdir], -1) - self.rc0
+
+
+def find_candidates(gray: np.ndarray, params: DetectorParams, centre: tuple[float, float] | None,
+                    diag: dict) -> _Candidates:
+    """Stage 1: saddle candidates on the downscaled image, in the whole image or, with
+    ``params.max_radius``, only in the box the squares around ``centre`` can reach."""
     h, w = gray.shape
     f = params.downscale
     small = cv2.resize(gray, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else gray
     sh, sw = small.shape
     cu, cv = centre if centre is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
     c_small = np.array([(cu - (f - 1) / 2.0) / f, (cv - (f - 1) / 2.0) / f])
-    pts = None
+    found = None
     reach = None
     if params.max_radius:
         # Only the squares near the centre are wanted: probe the square size in a small box
@@ -750,60 +839,80 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
         p_, a_, s_ = box(sw / 6, sh / 6)
         reach = _reach(p_, a_, s_, c_small, params) if len(p_) >= params.min_corners else None
         if reach is not None:
-            pts, angle, strength = box(reach + 4, reach + 4)
+            found = box(reach + 4, reach + 4)
             diag["search"] = f"centre box, radius {reach:.0f} px (downscaled)"
-    if pts is None:
-        pts, angle, strength = saddle_candidates(small, params)
+    if found is None:
+        found = saddle_candidates(small, params)
         diag["search"] = "whole image"
+    pts, angle, strength = found
     diag["candidates"] = int(len(pts))
     if len(pts) < params.min_corners:
-        return _fail("no checkerboard corners found", diag)
+        raise _NotFound("no checkerboard corners found")
     if reach is not None:
         keep = np.linalg.norm(pts - c_small, axis=1) <= reach
         pts, angle, strength = pts[keep], angle[keep], strength[keep]
         diag["candidates_used"] = int(len(pts))
-    tree = cKDTree(pts)
-    links = link_candidates(pts, angle, strength, tree, params)
+    return _Candidates(pts, angle, strength, c_small, f, reach)
+
+
+def link_grid(cands: _Candidates, params: DetectorParams, diag: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Stage 2: links between candidates and the grid grown from the seed nearest the centre.
+
+    Returns ``cells`` (M, 2) int grid coordinates and ``index`` (M,) the candidate of each
+    (within ``params.max_radius`` squares of the seed when that is set).
+    """
+    pts = cands.pts
+    links = link_candidates(pts, cands.angle, cands.strength, cKDTree(pts), params)
     full_nodes = np.flatnonzero((links >= 0).sum(1) == 4)
     diag["linked"] = int(len(full_nodes))
     if len(full_nodes) < 4:
-        return _fail("no checkerboard grid found", diag)
-    near = full_nodes[np.argsort(np.linalg.norm(pts[full_nodes] - c_small, axis=1))[:5]]
-    grid = None
+        raise _NotFound("no checkerboard grid found")
+    near = full_nodes[np.argsort(np.linalg.norm(pts[full_nodes] - cands.centre, axis=1))[:5]]
     for seed in near:
-        grid = grow_grid(int(seed), links)
-        diag["closure_removed"] = grid[2]
-        if len(grid[0]) >= params.min_corners:
+        cells, index, removed = grow_grid(int(seed), links)
+        diag["closure_removed"] = removed
+        if len(cells) >= params.min_corners:
             break
-        grid = None
-    diag["t_grid_ms"] = 1e3 * (time.perf_counter() - t0)
-    if grid is None:
-        return _fail("no checkerboard grid around the image centre", diag)
+    else:
+        raise _NotFound("no checkerboard grid around the image centre")
     if params.max_radius:
-        sel = np.abs(grid[0]).max(1) <= params.max_radius
-        grid = grid[0][sel], grid[1][sel]
-    cells, cand = grid[0], grid[1]
+        sel = np.abs(cells).max(1) <= params.max_radius
+        cells, index = cells[sel], index[sel]
     diag["grid_corners"] = int(len(cells))
-    # full-resolution coordinates of the downscaled candidates (INTER_AREA pixel centres)
-    px = pts[cand].astype(np.float64) * f + (f - 1) / 2.0
-    lo = cells.min(0)
-    A, B = cells.max(0) - lo + 1
-    ga, gb = (cells - lo).T
+    return cells, index
+
+
+def refine_grid(gray: np.ndarray, cells: np.ndarray, px: np.ndarray, params: DetectorParams,
+                diag: dict) -> _Corners:
+    """Stage 3: sub-pixel corners at full resolution (``px`` (N, 2) first guesses at grid
+    ``cells``), then the smooth-grid checks that drop wrong candidates."""
+    cells = cells - cells.min(0)
+    A, B = cells.max(0) + 1
+    ga, gb = cells.T
     grid_px = np.full((A + 2, B + 2, 2), np.nan)
     grid_px[ga + 1, gb + 1] = px
-    present = ~np.isnan(grid_px[..., 0])
-    # local step: mean distance to present 4-neighbours
-    d = []
-    for da, db in _DIRS:
-        nb = grid_px[ga + 1 + da, gb + 1 + db]
-        d.append(np.linalg.norm(nb - px, axis=1))
-    step_len = np.nan_to_num(np.stack(d, 1), nan=np.inf).min(1)
+    # local step: distance to the nearest present 4-neighbour
+    d = np.stack([np.linalg.norm(grid_px[ga + 1 + da, gb + 1 + db] - px, axis=1) for da, db in _DIRS], 1)
+    step_len = np.nan_to_num(d, nan=np.inf).min(1)
     step_len = np.where(np.isfinite(step_len), step_len, np.median(step_len[np.isfinite(step_len)]))
-    px, refined = refine_corners(gray, px, step_len, params)
-    diag["not_refined"] = int((~refined).sum())
-    px[~refined] = np.nan
+    px, ok = refine_corners(gray, px, step_len, params)
+    diag["not_refined"] = int((~ok).sum())
+    px[~ok] = np.nan
     grid_px[ga + 1, gb + 1] = px
-    # a corner off the smooth grid by a fraction of a square is a wrong candidate in a cell
+    off_grid = _off_grid(grid_px, ga + 1, gb + 1, params.max_grid_deviation)
+    grid_px[ga[off_grid] + 1, gb[off_grid] + 1] = np.nan
+    off_grid |= _unsupported(grid_px, ga + 1, gb + 1)
+    diag["off_grid"] = int(off_grid.sum())
+    px[off_grid] = np.nan
+    ok &= ~off_grid
+    grid_px[ga + 1, gb + 1] = px
+    return _Corners(cells, px, ok, step_len, grid_px)
+
+
+def _off_grid(grid_px: np.ndarray, ia: np.ndarray, ib: np.ndarray, max_dev: float) -> np.ndarray:
+    """(N,) bool: the corner at grid index (ia, ib) lies more than ``max_dev`` squares from
+    the midpoint of its opposite neighbours or from the parallelogram of three neighbours
+    (a wrong candidate in a cell)."""
     pad = np.pad(grid_px, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
     c = pad[1:-1, 1:-1]
     dev = np.zeros(c.shape[:2])
@@ -822,31 +931,41 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
             scale = 0.5 * (np.linalg.norm(pa - pab, axis=2) + np.linalg.norm(pb - pab, axis=2))
             d = np.linalg.norm(c - (pa + pb - pab), axis=2) / scale
             dev = np.fmax(dev, d)
-    off_grid = dev[ga + 1, gb + 1] > params.max_grid_deviation
-    # ... and a corner needs a neighbour along each axis, or nothing above could check it
-    grid_px[ga[off_grid] + 1, gb[off_grid] + 1] = np.nan
-    pres = np.pad(~np.isnan(grid_px[..., 0]), 1)
-    sup_a = pres[ga + 3, gb + 2] | pres[ga + 1, gb + 2]
-    sup_b = pres[ga + 2, gb + 3] | pres[ga + 2, gb + 1]
-    off_grid |= ~(sup_a & sup_b)
-    diag["off_grid"] = int(off_grid.sum())
-    px[off_grid] = np.nan
-    refined &= ~off_grid
-    grid_px[ga + 1, gb + 1] = px
-    present = ~np.isnan(grid_px[..., 0])
-    diag["t_refine_ms"] = 1e3 * (time.perf_counter() - t0)
+    return dev[ia, ib] > max_dev
 
-    sq, score, valid = read_squares(gray, grid_px, present, params)
+
+def _unsupported(grid_px: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
+    """(N,) bool: corners at grid index (ia, ib) left without a present neighbour along
+    each grid axis, once every such corner is removed (to a fixed point: removing one can
+    strand another). Such a corner has no neighbour pair that could check it.
+    ``grid_px`` is updated in place (NaN at the removed corners)."""
+    out = np.zeros(len(ia), bool)
+    for _ in range(len(ia)):
+        pres = np.pad(~np.isnan(grid_px[..., 0]), 1)
+        sup = ((pres[ia + 2, ib + 1] | pres[ia, ib + 1]) & (pres[ia + 1, ib + 2] | pres[ia + 1, ib]))
+        new = pres[ia + 1, ib + 1] & ~sup
+        if not new.any():
+            break
+        out |= new
+        grid_px[ia[new], ib[new]] = np.nan
+    return out
+
+
+def read_bit_map(gray: np.ndarray, corners: _Corners, params: DetectorParams, diag: dict) -> _BitMap:
+    """Stage 4: read every square with four corners, find the board's "up" from the mark
+    direction (majority), and lay the bits out in local board (row, col) order."""
+    present = ~np.isnan(corners.grid_px[..., 0])
+    sq, score, valid = read_squares(gray, corners.grid_px, present, params)
     diag["squares"] = int(len(sq))
     if not len(sq):
-        return _fail("no complete square in the grid", diag)
-    sq = sq - 1                                   # back to cells - lo coordinates
+        raise _NotFound("no complete square in the grid")
+    sq = sq - 1                                   # grid array index -> cell coordinates
     best = np.argmax(score, axis=1)
     top = score[np.arange(len(sq)), best]
     marked = valid & (top > params.mark_threshold)
     diag["marks"] = int(marked.sum())
     if not marked.any():
-        return _fail("no coding marks readable", diag)
+        raise _NotFound("no coding marks readable")
     votes = np.bincount(best[marked], minlength=4)
     up = int(np.argmax(votes))
     diag["mark_direction_votes"] = votes.tolist()
@@ -856,9 +975,8 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
     xdir = np.array([ydir[1], -ydir[0]])
     diag["rotation_quarter_turns"] = int({(1, 0): 0, (0, 1): 1, (-1, 0): 2, (0, -1): 3}[tuple(xdir)])
     # squares: local board (row, col) of the square's top-left corner = min over its corners
-    corner_rc = lambda ab: np.stack([ab @ ydir, ab @ xdir], -1)   # noqa: E731
-    sq_corners = np.stack([corner_rc(sq + o) for o in ([0, 0], [1, 0], [0, 1], [1, 1])], 0)
-    sq_rc = sq_corners.min(0)
+    m0 = _BitMap(np.zeros((0, 0), np.uint8), np.zeros((0, 0), bool), ydir, xdir, np.zeros(2, int))
+    sq_rc = np.stack([m0.corner_rc(sq + o) for o in ([0, 0], [1, 0], [0, 1], [1, 1])], 0).min(0)
     wrong_dir = marked & (best != up)
     rc0 = sq_rc.min(0)
     sq_rc = sq_rc - rc0
@@ -869,18 +987,50 @@ def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
     bits[sq_rc[use, 0], sq_rc[use, 1]] = marked[use]
     known[sq_rc[use, 0], sq_rc[use, 1]] = True
     diag["marks_wrong_direction"] = int(wrong_dir.sum())
-    off = decode_offset(bits, known, layout, params, diag)
-    diag["t_decode_ms"] = 1e3 * (time.perf_counter() - t0)
-    if off is None:
-        return _fail(f"board not decoded: {diag.get('decode', '?')}", diag)
-    # corner ids: local corner (row, col) -> absolute inner corner (i, j)
-    crc = corner_rc(cells - lo) - rc0
-    ids = crc + np.array(off)
+    return _BitMap(bits, known, ydir, xdir, rc0)
+
+
+def board_corners(corners: _Corners, bit_map: _BitMap, offset: tuple[int, int], layout,
+                  params: DetectorParams, diag: dict) -> Detection:
+    """Stage 6: absolute inner-corner ids of the refined corners from the decoded offset,
+    sorted by id; corners outside the inner corners are dropped."""
+    ids = bit_map.corner_rc(corners.cells) + np.array(offset)
     inner = (ids[:, 0] >= 1) & (ids[:, 0] <= layout.rows - 1) & (ids[:, 1] >= 1) & (ids[:, 1] <= layout.cols - 1)
     diag["corners_outside_board"] = int((~inner).sum())
-    inner &= refined
+    inner &= corners.ok
     order = np.lexsort((ids[inner, 1], ids[inner, 0]))
-    ids, px, step_len = ids[inner][order], px[inner][order], step_len[inner][order]
+    ids = ids[inner][order]
     if len(ids) < params.min_corners:
-        return _fail("too few corners on the board", diag)
-    return Detection(True, ids.astype(int), px, "", diag, step_len)
+        raise _NotFound("too few corners on the board")
+    return Detection(True, ids.astype(int), corners.px[inner][order], "", diag,
+                     corners.step_len[inner][order])
+
+
+def detect_board(gray: np.ndarray, layout, params: DetectorParams | None = None,
+                 centre: tuple[float, float] | None = None) -> Detection:
+    """Find the coded board in a gray uint8 image (h, w); see the module docstring.
+
+    ``layout`` is a :class:`~armcal.calibration.vision.board.BoardLayout` (``rows``,
+    ``cols``, ``window_index``). ``centre`` (u, v) px is where the grid is seeded (default
+    the image centre); with ``params.max_radius`` only squares that close to the seed are
+    read, which is all the centre-window measurement needs.
+    """
+    params = params or DetectorParams()
+    t0 = time.perf_counter()
+    diag: dict[str, Any] = {}
+    if gray is None or gray.ndim != 2 or gray.dtype != np.uint8:
+        return _fail("image is not a 2-D uint8 gray image", diag)
+    try:
+        cands = find_candidates(gray, params, centre, diag)
+        cells, index = link_grid(cands, params, diag)
+        diag["t_grid_ms"] = 1e3 * (time.perf_counter() - t0)
+        corners = refine_grid(gray, cells, cands.full_res(index), params, diag)
+        diag["t_refine_ms"] = 1e3 * (time.perf_counter() - t0)
+        bit_map = read_bit_map(gray, corners, params, diag)
+        offset = decode_offset(bit_map.bits, bit_map.known, layout, params, diag)
+        diag["t_decode_ms"] = 1e3 * (time.perf_counter() - t0)
+        if offset is None:
+            raise _NotFound(f"board not decoded: {diag.get('decode', '?')}")
+        return board_corners(corners, bit_map, offset, layout, params, diag)
+    except _NotFound as exc:
+        return _fail(str(exc), diag)
