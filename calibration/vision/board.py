@@ -577,8 +577,3 @@ def board_from_dict(data: Any, source: str = "board") -> BoardLayout:
     if isinstance(data, dict) and "bits" in data:
         return BoardLayout.from_dict(data, source)
     return build_layout(BoardSpec.from_dict(data, source))
-
-
-def corner_distance_to_mark(mark_radius: float) -> float:
-    """Closest approach of a half-disc to a square corner, as a fraction of s."""
-    return math.hypot(0.5, 0.5) - mark_radius
