@@ -1,19 +1,30 @@
 """Kinematic parameter identification from measured end points (the paper's Sec. 1.2, made robust).
 
-Measurement model: the end point (flange origin) of configuration k is measured in a frame M
-whose axes are ``R_meas_base`` and whose origin is unknown::
+Measurement model: the tool point of configuration k (the flange origin when the robot has no
+tool) is measured in a frame M whose axes are ``R_meas_base`` and whose origin is unknown::
 
-    m_k = R_meas_base @ p_base(params, q_k) + t_meas_base          (mm)
+    m_k = R_meas_base @ p_base_tool(kin, q_k) + t_meas_base          (mm)
 
-``R_meas_base = R_known @ Rz(c) @ Ry(b) @ Rx(a)``: ``R_known`` is given (identity by default:
-axes parallel to the base), the small angles are estimated when ``frame_rotation`` is ``z``
-(c only) or ``full`` (a, b, c).
+and, when pose measurements give the tool's orientation too (``R_meas_tool``, (N, 3, 3)),
+``R_meas_tool_k = R_meas_base @ R_base_tool(kin, q_k)`` adds the residual
+``w * log(R_model_k @ R_meas_tool_k^T)`` (rotation vector, rad, in M), ``w`` the position
+noise over the orientation noise (mm per rad): given, or estimated from the residuals.
+``kin`` is the MDH vector then the tool's parameters (:mod:`.tool_kinematics`); with
+orientations and no tool frame in the robot, a tool frame is added (started from the data).
+
+``R_meas_base = R_start @ Rz(c) @ Ry(b) @ Rx(a)``: ``R_start`` is the given rotation
+(identity by default: axes parallel to the base) refined in closed form when the rotation is
+estimated; the angles are estimated when ``frame_rotation`` is ``z`` (c only) or ``full``.
+``auto`` (default) fits both ``none`` and ``full`` and keeps ``full`` when the parallel-axes
+fit is far worse (:data:`AUTO_FRAME_RATIO`), saying so in ``result.warnings``: external
+measuring systems rarely have their axes parallel to the base; the routine's level-aligned
+board asks for its choice explicitly.
 
 Two residual models carry the same information:
 - ``absolute`` (default): r_k = R p_k + t - m_k for every fitted point, t estimated.
 - ``displacement`` (the paper): r_k = R (p_k - p_c) - (m_k - m_c), k != c. Every residual
   then carries the centre point's noise, so the residuals are correlated; measured in
-  docs/identification.md, the absolute model is as good or better.
+  docs/identification.md, the absolute model is as good or better. Positions only.
 
 Solvers:
 - ``lm`` (default): Levenberg-Marquardt (scipy.optimize.least_squares, analytic Jacobian,
@@ -21,11 +32,12 @@ Solvers:
   - ``prior`` (default): MAP estimate (calibration/prior_fit.py). The prior on the deviations
     from nominal is isotropic in a workspace metric (how much a deviation changes the arm's
     shape around the data's centre at 1x/2x/4x its joint spread and over the whole joint
-    range), sized by the tolerances ``prior_length_mm`` / ``prior_angle_deg`` (plus a share
-    of the per-parameter tolerance prior). Among the deviations the data allow it takes the
-    one that changes the arm least where it was not measured; the noise sigma it is weighed
-    against is given (``noise_mm``) or estimated from the residuals to consistency.
-  - ``tolerance``: MAP with an independent Gaussian prior per parameter (the tolerances).
+    range), sized by the tolerances per kind (lengths, joint offsets, twists, tool) plus a
+    share of the per-parameter tolerance prior. The stated tolerances are then checked
+    against the data by empirical Bayes (:func:`prior_fit.evidence_scales`): a kind the data
+    clearly contradict is widened and the fit repeated (``regularisation["widened"]``).
+  - ``tolerance``: MAP with an independent Gaussian prior per parameter (the tolerances),
+    checked and widened the same way.
   - ``cv``: ridge toward nominal with its strength chosen by exact leave-one-point-out
     cross-validation of the linearised problem (the previous default). On the paper's
     fixed-orientation design CV on the same manifold rewards near-singular directions, and
@@ -45,12 +57,14 @@ Synopsis::
     res.std_error_unregularised    # (P,) what the data alone determines (no prior, no ridge)
     res.identifiability.held       # names of parameters the data cannot determine
     res.stats["after"]["holdout"]  # {"max", "mean", "std", "rms", "n"} in mm
+    res.warnings                   # what the user must know (frame switched, prior widened)
     res.to_report()                # plain dict for YAML
 """
 
 from __future__ import annotations
 
 import copy
+import logging
 import time
 from dataclasses import dataclass, field
 
@@ -58,21 +72,37 @@ import numpy as np
 import scipy.optimize
 
 from armcal.cell_config.errors import IdentificationError, InputDataError
+from . import tool_kinematics as tk
 from .identifiability import Identifiability, analyse, project_out
-from .prior_fit import (posterior_covariance, prior_sigmas, solve_map, workspace_configurations,
-                        workspace_grams, workspace_prior_root)
-from .jacobians import params_to_vector, position_jacobian_params, vector_to_params
-from .kinematics import fk
-from .robot_model import ANGLE_KINDS, RobotModel
+from .prior_fit import (EVIDENCE_GAIN_MIN, evidence_scales, posterior_covariance, prior_group,
+                        prior_sigmas, solve_map, workspace_configurations, workspace_grams,
+                        workspace_prior_root)
+from .robot_model import RobotModel, Tool
+
+log = logging.getLogger(__name__)
 
 METHODS = ("lm", "gn")
 REGULARISATIONS = ("prior", "tolerance", "cv", "none")
 DEFAULT_PRIOR_LENGTH_MM = 1.0
-"""Default prior sigma of a length deviation (d, a) from nominal, mm."""
+"""Default prior sigma of a link length deviation (d, a) from nominal, mm."""
 DEFAULT_PRIOR_ANGLE_DEG = 0.1
-"""Default prior sigma of an angle deviation (theta, alpha, beta) from nominal, deg."""
+"""Default prior sigma of a twist deviation (alpha, beta) from nominal, deg."""
+DEFAULT_PRIOR_OFFSET_DEG = 0.1
+"""Default prior sigma of a joint offset deviation (theta: the joint's zero), deg."""
+DEFAULT_PRIOR_TOOL_MM = 10.0
+"""Default prior sigma of the tool point, mm: a tool is rarely known to better than mm."""
+DEFAULT_PRIOR_TOOL_DEG = 1.0
+"""Default prior sigma of the tool axes, deg."""
 RESIDUALS = ("absolute", "displacement")
-FRAME_ROTATIONS = ("none", "z", "full")
+FRAME_ROTATIONS = ("auto", "none", "z", "full")
+AUTO_FRAME_RATIO = 2.0
+"""``auto`` keeps the free rotation when the parallel-axes fit's RMS residual is more than
+this many times the free one's (3 more nuisance parameters explain nothing like that much on
+data whose axes really are parallel)."""
+RESIDUAL_WARN_RATIO = 3.0
+"""A fit whose RMS residual per axis exceeds the stated noise this many times is reported."""
+WIDEN_MIN_FACTOR = 1.2
+"""An evidence-optimal widening smaller than this is not applied (noise in the estimate)."""
 _ANGLE_SLOTS = {"none": [], "z": [2], "full": [0, 1, 2]}
 
 
@@ -91,18 +121,25 @@ def frame_rotation_matrix(R_known: np.ndarray, angles: np.ndarray) -> np.ndarray
 
 
 class _Problem:
-    """Residuals and Jacobian for one data set; x = [free kin params, frame angles, t]."""
+    """Residuals and Jacobian for one data set; x = [free kin params, frame angles, t].
+
+    ``R_meas_tool`` (N, 3, 3) adds orientation rows (after every position row), weighed by
+    ``w_rot`` mm per rad.
+    """
 
     def __init__(self, robot: RobotModel, q: np.ndarray, m: np.ndarray, centre: int,
-                 residual: str, frame_rotation: str, R_known: np.ndarray, free: np.ndarray):
+                 residual: str, frame_rotation: str, R_known: np.ndarray, free: np.ndarray,
+                 R_meas_tool: np.ndarray | None = None, w_rot: float = 1.0):
         self.robot, self.q, self.m, self.centre = robot, q, m, centre
         self.residual_kind = residual
         self.R_known = R_known
-        self.x_nom = params_to_vector(robot.params, robot.has_beta)
+        self.x_nom = tk.nominal_vector(robot)
         self.free = np.asarray(free, dtype=int)
         self.angle_slots = _ANGLE_SLOTS[frame_rotation]
         self.n_t = 3 if residual == "absolute" else 0
         self.others = np.array([k for k in range(len(q)) if k != centre], dtype=int)
+        self.R_meas_tool = R_meas_tool
+        self.w_rot = float(w_rot)
 
     def with_free(self, free: np.ndarray) -> "_Problem":
         """The same data and frame model with another set of free kinematic parameters."""
@@ -114,6 +151,10 @@ class _Problem:
     def n_nuisance(self) -> int:
         return len(self.angle_slots) + self.n_t
 
+    @property
+    def n_position_rows(self) -> int:
+        return 3 * self.n_groups()
+
     def split(self, x: np.ndarray):
         F, A = len(self.free), len(self.angle_slots)
         kin = self.x_nom.copy()
@@ -123,8 +164,8 @@ class _Problem:
         t = x[F + A:] if self.n_t else np.zeros(3)
         return kin, angles, t
 
-    def params(self, kin: np.ndarray) -> np.ndarray:
-        return vector_to_params(kin, self.robot.params, self.robot.has_beta)
+    def model(self, kin: np.ndarray) -> RobotModel:
+        return tk.model_from_vector(self.robot, kin)
 
     def _points(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Model points and measured points entering the residual: (n_res, 3) each."""
@@ -133,19 +174,24 @@ class _Problem:
         c, o = self.centre, self.others
         return p[o] - p[c], self.m[o] - self.m[c]
 
+    def _orientation_error(self, R: np.ndarray, R_tool: np.ndarray) -> np.ndarray:
+        """(N, 3) log(R_model R_measured^T), rad, in the measurement frame."""
+        return tk.log_so3(R @ R_tool @ np.swapaxes(self.R_meas_tool, 1, 2))
+
     def residual(self, x: np.ndarray) -> np.ndarray:
         kin, angles, t = self.split(x)
-        _, p = fk(self.params(kin), self.q)
+        R_tool, p = tk.forward(self.robot, kin, self.q)
         R = frame_rotation_matrix(self.R_known, angles)
         v, mv = self._points(p)
-        return (v @ R.T + t - mv).ravel()
+        r = (v @ R.T + t - mv).ravel()
+        if self.R_meas_tool is None:
+            return r
+        return np.concatenate([r, self.w_rot * self._orientation_error(R, R_tool).ravel()])
 
     def jacobians(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(n_res*3, P) w.r.t. every kinematic parameter and (n_res*3, K) w.r.t. the nuisance."""
+        """(n_rows, K) w.r.t. every kinematic parameter and (n_rows, n_nuisance) w.r.t. the rest."""
         kin, angles, _ = self.split(x)
-        params = self.params(kin)
-        _, p = fk(params, self.q)
-        Jp = position_jacobian_params(params, self.q, self.robot.has_beta)
+        R_tool, p, Jp, Jw = tk.forward_jacobian(self.robot, kin, self.q)
         v, _ = self._points(p)
         if self.residual_kind == "displacement":
             Jp = Jp[self.others] - Jp[self.centre]
@@ -164,7 +210,16 @@ class _Problem:
                 e[:, i] = 1.0
                 cols.append(e.ravel())
         J_nui = np.stack(cols, axis=1) if cols else np.zeros((J_kin.shape[0], 0))
-        return J_kin, J_nui
+        if self.R_meas_tool is None:
+            return J_kin, J_nui
+        # d log(Exp(e) E) / d e = J_l^-1(log E); e = R w (kinematics), R_known axis (frame)
+        Jinv = tk.left_jacobian_inverse(self._orientation_error(R, R_tool))
+        w = self.w_rot
+        Jk_rot = w * np.einsum("nij,jk,nkp->nip", Jinv, R, Jw).reshape(-1, Jw.shape[2])
+        rot_cols = [w * (Jinv @ (self.R_known @ axes[s])).ravel() for s in self.angle_slots]
+        rot_cols += [np.zeros(3 * len(self.q))] * self.n_t
+        Jn_rot = np.stack(rot_cols, axis=1) if rot_cols else np.zeros((Jk_rot.shape[0], 0))
+        return np.concatenate([J_kin, Jk_rot]), np.concatenate([J_nui, Jn_rot])
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         J_kin, J_nui = self.jacobians(x)
@@ -174,7 +229,7 @@ class _Problem:
         """Nominal free params, zero angles, origin from the mean offset (absolute model)."""
         x = np.concatenate([self.x_nom[self.free], np.zeros(len(self.angle_slots))])
         if self.n_t:
-            _, p = fk(self.robot.params, self.q)
+            p = tk.forward(self.robot, self.x_nom, self.q)[1]
             t0 = np.mean(self.m - p @ self.R_known.T, axis=0)
             x = np.concatenate([x, t0])
         return x
@@ -184,9 +239,9 @@ class _Problem:
 
 
 def parameter_scale(robot: RobotModel, length_scale_mm: float) -> np.ndarray:
-    """(P,) mm-equivalent per unit of each existing parameter: 1 for mm, L for rad."""
-    return np.array([length_scale_mm if name.rstrip("0123456789") in ANGLE_KINDS else 1.0
-                     for name in robot.parameter_names()])
+    """(K,) mm-equivalent per unit of each parameter (MDH and tool): 1 for mm, L for rad."""
+    return np.array([length_scale_mm if tk.is_angle(name) else 1.0
+                     for name in tk.parameter_names(robot)])
 
 
 def error_stats(errors_mm: np.ndarray) -> dict | None:
@@ -198,12 +253,53 @@ def error_stats(errors_mm: np.ndarray) -> dict | None:
             "rms": float(np.sqrt(np.mean(e**2))), "n": int(e.size)}
 
 
+def fit_measurement_frame(robot: RobotModel, q: np.ndarray, m: np.ndarray,
+                          frame_rotation: str = "full",
+                          R_known: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The measurement frame (R_meas_base (3, 3), t_meas_base (3,) mm) for FIXED kinematics.
+
+    Least squares of ``R p_k + t - m_k`` over the points (q (N, n) rad, m (N, 3) mm, the
+    robot's tool point): closed form first (Kabsch for ``full``, the best yaw for ``z``), then
+    LM. The one "frame fitted" used everywhere a model is scored (the statistics' "before",
+    the routine's per-point "before", held-out scoring).
+    """
+    R0 = np.eye(3) if R_known is None else np.asarray(R_known, float)
+    R_start = _closed_form_rotation(robot, q, m, frame_rotation, R0)
+    prob = _Problem(robot, q, m, 0, "absolute", frame_rotation, R_start, np.zeros(0, int))
+    L = _length_scale(robot, q)
+    w = np.concatenate([np.full(len(prob.angle_slots), L), np.ones(3)])
+    res = _solve_lm(prob, prob.initial(), w, 0.0, 200)
+    _, angles, t = prob.split(res.x)
+    return frame_rotation_matrix(R_start, angles), t
+
+
+def _closed_form_rotation(robot, q, m, frame_rotation, R_known) -> np.ndarray:
+    """R_known refined in closed form from the centred point clouds (the LM start)."""
+    from scipy.spatial.transform import Rotation
+
+    if frame_rotation in ("none",) or len(q) < 3:
+        return R_known
+    p = tk.forward(robot, tk.nominal_vector(robot), q)[1] @ R_known.T
+    pc, mc = p - p.mean(axis=0), m - m.mean(axis=0)
+    if frame_rotation == "full":
+        return Rotation.align_vectors(mc, pc)[0].as_matrix() @ R_known
+    yaw = np.arctan2(np.sum(pc[:, 0] * mc[:, 1] - pc[:, 1] * mc[:, 0]),
+                     np.sum(pc[:, 0] * mc[:, 0] + pc[:, 1] * mc[:, 1]))
+    return _rot(2, yaw) @ R_known
+
+
+def _length_scale(robot: RobotModel, q: np.ndarray) -> float:
+    """RMS distance of the measured points from the base origin, mm (angle -> mm scale)."""
+    p = tk.forward(robot, tk.nominal_vector(robot), q)[1]
+    return float(np.sqrt(np.mean(np.sum(p**2, axis=1))))
+
+
 @dataclass
 class IdentificationResult:
     """Everything an identification produced; ``to_report()`` gives the YAML report body.
 
-    Vectors are over the existing parameters in ``RobotModel.parameter_index()`` order, in
-    mm (d, a) and radians (theta, alpha, beta).
+    Vectors are over the fitted parameters (``names``: MDH in ``RobotModel.parameter_index()``
+    order, then the tool's), in mm (d, a, tool point) and radians (angles, tool rotation).
     """
 
     robot: RobotModel
@@ -224,22 +320,31 @@ class IdentificationResult:
     regularisation: dict = field(default_factory=dict)
     std_error_unregularised: np.ndarray | None = None
     """(P,) standard errors the data alone would give (no ridge); nan where held."""
+    nominal_frame: tuple[np.ndarray, np.ndarray] | None = None
+    """(R, t) of the measurement frame fitted for the NOMINAL model on the fitted points."""
+    warnings: list[str] = field(default_factory=list)
+    orientation: dict | None = None
+    """With pose measurements: {"weight_mm_per_rad", "noise_deg", "noise": given|estimated}."""
 
     @property
     def delta(self) -> np.ndarray:
         return self.identified_vector - self.nominal_vector
 
     def predict_measurements(self, q: np.ndarray) -> np.ndarray:
-        """(N, 3) end points of the identified model in the measurement frame, mm."""
-        _, p = fk(self.robot.params, q)
+        """(N, 3) tool points of the identified model in the measurement frame, mm."""
+        p = tk.forward(self.robot, tk.nominal_vector(self.robot), q)[1]
         return p @ self.R_meas_base.T + self.t_meas_base
+
+    def predict_rotations(self, q: np.ndarray) -> np.ndarray:
+        """(N, 3, 3) tool axes of the identified model in the measurement frame."""
+        return self.R_meas_base @ tk.forward(self.robot, tk.nominal_vector(self.robot), q)[0]
 
     def parameter_table(self) -> list[dict]:
         """One row per parameter in user units (mm, deg)."""
         rows = []
         held = set(self.identifiability.held)
         for k, name in enumerate(self.names):
-            angle = name.rstrip("0123456789") in ANGLE_KINDS
+            angle = tk.is_angle(name)
             f = np.rad2deg if angle else (lambda v: v)
             se = self.std_error[k]
             se0 = np.nan if self.std_error_unregularised is None else \
@@ -256,7 +361,7 @@ class IdentificationResult:
         return rows
 
     def to_report(self) -> dict:
-        return {
+        out = {
             "parameters": self.parameter_table(),
             "identifiability": self.identifiability.to_dict(),
             "measurement_frame": {
@@ -269,7 +374,593 @@ class IdentificationResult:
             "residual_sigma_mm": float(self.residual_sigma_mm),
             "statistics_mm": self.stats,
             "points": {"fitted": int(self.fit_index.size), "held_out": int(self.holdout_index.size)},
+            "warnings": list(self.warnings),
         }
+        if self.orientation is not None:
+            out["orientation"] = dict(self.orientation)
+        return out
+
+
+@dataclass
+class _Setup:
+    """What one fit works on (built by :func:`_setup`): the data, the model and the prior."""
+
+    robot: RobotModel                   # nominal (with a tool frame added for orientations)
+    q: np.ndarray
+    m: np.ndarray
+    R_meas_tool: np.ndarray | None      # all rows (fitted and held out) or None
+    centre: int
+    fit: np.ndarray
+    hold: np.ndarray
+    c_fit: int
+    residual: str
+    frame_rotation: str
+    R_known: np.ndarray                 # as given
+    R_start: np.ndarray                 # closed-form refined start of the frame rotation
+    names: list[str]
+    scale: np.ndarray
+    L: float
+    prior_sd: np.ndarray
+    full: _Problem
+    options: dict
+
+
+def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0,
+             method: str = "lm", residual: str = "absolute", frame_rotation: str = "auto",
+             R_meas_base: np.ndarray | None = None, holdout: float = 0.0, seed: int = 0,
+             holdout_index: np.ndarray | None = None, regularise: bool = True,
+             max_nfev: int = 30, regularisation: str = "prior",
+             prior_length_mm: float = DEFAULT_PRIOR_LENGTH_MM,
+             prior_angle_deg: float = DEFAULT_PRIOR_ANGLE_DEG,
+             prior_offset_deg: float = DEFAULT_PRIOR_OFFSET_DEG,
+             prior_tool_mm: float = DEFAULT_PRIOR_TOOL_MM,
+             prior_tool_deg: float = DEFAULT_PRIOR_TOOL_DEG,
+             widen_prior: bool = True,
+             noise_mm: float | None = None,
+             R_meas_tool: np.ndarray | None = None,
+             rotation_noise_deg: float | None = None) -> IdentificationResult:
+    """Identify the MDH (and tool) parameters of ``robot`` from measured tool points.
+
+    Args:
+        robot: nominal model (start point, regularisation target, limits kept; its tool, if
+            any, is identified too).
+        q: (N, n) joint readings, rad. m: (N, 3) measured points, mm, measurement frame.
+        centre: row of the centre configuration (displacement residuals, paper statistics).
+        method: ``lm`` (default, robust) or ``gn`` (the paper's Gauss-Newton).
+        residual: ``absolute`` (default, unknown frame origin) or ``displacement``.
+        frame_rotation: ``auto`` (default), ``none``, ``z`` or ``full``: what of the
+            measurement axes to estimate on top of ``R_meas_base`` (known rotation, default
+            identity); ``auto`` see the module docstring.
+        holdout: fraction of rows (never the centre) kept out of the fit for validation, drawn
+            with ``seed``; or give ``holdout_index`` explicitly.
+        regularisation: ``lm`` only. ``prior`` (default): MAP with a Gaussian prior on every
+            parameter's deviation from nominal, sized per kind (``prior_length_mm`` for d and
+            a, ``prior_offset_deg`` for theta, ``prior_angle_deg`` for alpha and beta,
+            ``prior_tool_mm`` / ``prior_tool_deg`` for the tool), weighed against the noise
+            sigma (``noise_mm`` if known, else estimated from the residuals to consistency)
+            and widened per kind where the data contradict it (``widen_prior``). ``cv``: the
+            ridge toward nominal with its strength chosen by leave-one-point-out
+            cross-validation. ``none``: plain LM on the determined set.
+        regularise: ``False`` is the older spelling of ``regularisation="none"``.
+        R_meas_tool: (N, 3, 3) measured tool orientations in the measurement frame, or None.
+        rotation_noise_deg: their noise sigma per axis, deg (default: estimated).
+
+    Raises:
+        InputDataError: shapes, non-finite values, fewer equations than unknowns.
+        IdentificationError: the solver failed or diverged.
+    """
+    t_start = time.perf_counter()
+    options = _check_options(
+        method=method, residual=residual, frame_rotation=frame_rotation,
+        regularisation="none" if not regularise else regularisation, max_nfev=max_nfev,
+        prior_length_mm=prior_length_mm, prior_angle_deg=prior_angle_deg,
+        prior_offset_deg=prior_offset_deg, prior_tool_mm=prior_tool_mm,
+        prior_tool_deg=prior_tool_deg, widen_prior=widen_prior, noise_mm=noise_mm,
+        rotation_noise_deg=rotation_noise_deg)
+    q, m, R_meas_tool = _check_data(robot, q, m, R_meas_tool, centre, residual)
+    fit, hold = _split_holdout(len(q), centre, holdout, seed, holdout_index)
+    R_known = np.eye(3) if R_meas_base is None else np.asarray(R_meas_base, float)
+    if frame_rotation != "auto":
+        result = _fit(_setup(robot, q, m, R_meas_tool, centre, fit, hold, frame_rotation,
+                             R_known, options))
+        result.warnings += _frame_warnings(result, q, m, R_known)
+    else:
+        result = _fit_auto_frame(robot, q, m, R_meas_tool, centre, fit, hold, R_known, options)
+    result.warnings += _residual_warnings(result, noise_mm)
+    for text in result.warnings:
+        log.warning("%s", text)
+    result.solver["time_s"] = float(time.perf_counter() - t_start)
+    return result
+
+
+def _check_options(**o) -> dict:
+    """The identification options, validated (InputDataError names the bad one)."""
+    for key, choices in (("regularisation", REGULARISATIONS), ("method", METHODS),
+                         ("residual", RESIDUALS), ("frame_rotation", FRAME_ROTATIONS)):
+        if o[key] not in choices:
+            raise InputDataError(f"{key} must be one of {', '.join(choices)}, got {o[key]!r}")
+    for key in ("prior_length_mm", "prior_angle_deg", "prior_offset_deg", "prior_tool_mm",
+                "prior_tool_deg"):
+        if not (np.isfinite(o[key]) and o[key] > 0):
+            raise InputDataError(f"prior sigmas must be positive numbers, got {key} = {o[key]}")
+    for key in ("noise_mm", "rotation_noise_deg"):
+        if o[key] is not None and not (np.isfinite(o[key]) and o[key] > 0):
+            raise InputDataError(f"{key} must be a positive number, got {o[key]}")
+    return o
+
+
+def _check_data(robot, q, m, R_meas_tool, centre, residual):
+    q = np.asarray(q, float)
+    m = np.asarray(m, float)
+    if q.ndim != 2 or q.shape[1] != robot.n_joints or m.shape != (len(q), 3):
+        raise InputDataError(f"expected q (N, {robot.n_joints}) and m (N, 3), got {q.shape} "
+                             f"and {m.shape}")
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(m))):
+        raise InputDataError("joint readings and measured points must be finite numbers")
+    if R_meas_tool is not None:
+        R_meas_tool = np.asarray(R_meas_tool, float)
+        if R_meas_tool.shape != (len(q), 3, 3) or not np.all(np.isfinite(R_meas_tool)):
+            raise InputDataError(f"expected measured orientations (N, 3, 3) of finite numbers, "
+                                 f"got {R_meas_tool.shape}")
+        if residual != "absolute":
+            raise InputDataError("orientation measurements need the absolute residual")
+    if not 0 <= centre < len(q):
+        raise InputDataError(f"centre row {centre} out of range (N = {len(q)})")
+    return q, m, R_meas_tool
+
+
+def _fit_auto_frame(robot, q, m, R_meas_tool, centre, fit, hold, R_known, options):
+    """Fit with the axes as given and with a free rotation; keep the free one when the
+    parallel fit is far worse."""
+    parallel = _fit(_setup(robot, q, m, R_meas_tool, centre, fit, hold, "none", R_known,
+                           options))
+    free = _fit(_setup(robot, q, m, R_meas_tool, centre, fit, hold, "full", R_known, options))
+    rms_par = _rms_position_residual(parallel, q, m)
+    rms_free = _rms_position_residual(free, q, m)
+    for res in (parallel, free):
+        res.solver["frame_rotation_requested"] = "auto"
+        res.solver["auto_frame_rms_mm"] = {"none": rms_par, "full": rms_free}
+    if rms_par > AUTO_FRAME_RATIO * rms_free:
+        angle = float(np.rad2deg(np.linalg.norm(tk.log_so3(R_known.T @ free.R_meas_base))))
+        free.warnings.append(
+            f"measurement axes are not parallel to the base (rotated {angle:.3g} deg): the fit "
+            f"with parallel axes leaves {rms_par:.3g} mm RMS, with a free rotation "
+            f"{rms_free:.3g} mm; the free rotation is used (--frame-rotation full)")
+        return free
+    return parallel
+
+
+def _rms_position_residual(res: IdentificationResult, q, m) -> float:
+    f = res.fit_index
+    e = res.predict_measurements(q[f]) - m[f]
+    return float(np.sqrt(np.mean(e**2)))
+
+
+def _frame_warnings(res: IdentificationResult, q, m, R_known) -> list[str]:
+    """With the axes given (``none``/``z``): say when a free rotation would fit far better."""
+    if res.solver["frame_rotation"] == "full" or len(res.fit_index) < 3:
+        return []
+    f = res.fit_index
+    rms = _rms_position_residual(res, q, m)
+    R, t = fit_measurement_frame(res.robot, q[f], m[f], "full", R_known)
+    p = tk.forward(res.robot, tk.nominal_vector(res.robot), q[f])[1]
+    rms_free = float(np.sqrt(np.mean((p @ R.T + t - m[f]) ** 2)))
+    if rms > AUTO_FRAME_RATIO * rms_free:
+        return [f"the fit leaves {rms:.3g} mm RMS with the measurement axes as given, "
+                f"{rms_free:.3g} mm if they may rotate: the axes look rotated "
+                f"(try --frame-rotation full)"]
+    return []
+
+
+def _residual_warnings(res: IdentificationResult, noise_mm: float | None) -> list[str]:
+    if noise_mm is None:
+        return []
+    per_axis = float(res.stats["after"]["fit"]["rms"]) / np.sqrt(3) if res.stats["after"]["fit"] \
+        else 0.0
+    if per_axis > RESIDUAL_WARN_RATIO * noise_mm:
+        return [f"the fit leaves {per_axis:.3g} mm RMS per axis, {per_axis / noise_mm:.3g} times "
+                f"the stated noise {noise_mm:g} mm: the model (or the measurement frame) does "
+                f"not explain these data"]
+    return []
+
+
+def _setup(robot, q, m, R_meas_tool, centre, fit, hold, frame_rotation, R_known,
+           options) -> _Setup:
+    """The problem on the fitted rows: start frame, tool frame for orientations, scales, prior."""
+    c_fit = int(np.flatnonzero(fit == centre)[0]) if centre in fit else 0
+    qf, mf = q[fit], m[fit]
+    R_start = _closed_form_rotation(robot, qf, mf, frame_rotation, R_known)
+    Rf = None if R_meas_tool is None else R_meas_tool[fit]
+    if Rf is not None and (robot.tool is None or not robot.tool.is_frame):
+        robot = robot.with_tool(_initial_tool_frame(robot, qf, Rf, R_start))
+    names = tk.parameter_names(robot)
+    L = _length_scale(robot, qf)
+    scale = parameter_scale(robot, L)
+    prior_sd = prior_sigmas(names, options["prior_length_mm"],
+                            np.deg2rad(options["prior_angle_deg"]),
+                            prior_offset_rad=np.deg2rad(options["prior_offset_deg"]),
+                            prior_tool_mm=options["prior_tool_mm"],
+                            prior_tool_rad=np.deg2rad(options["prior_tool_deg"]))
+    full = _Problem(robot, qf, mf, c_fit, options["residual"], frame_rotation, R_start,
+                    np.arange(len(names)), Rf, _initial_rotation_weight(options))
+    return _Setup(robot, q, m, R_meas_tool, centre, fit, hold, c_fit, options["residual"],
+                  frame_rotation, R_known, R_start, names, scale, L, prior_sd, full, options)
+
+
+def _initial_tool_frame(robot, q, R_meas_tool, R_meas_base) -> Tool:
+    """A tool frame whose axes best explain the measured orientations (chordal mean)."""
+    R_f = tk.forward(robot.with_tool(None), tk.nominal_vector(robot.with_tool(None)), q)[0]
+    S = np.sum(np.swapaxes(R_f, 1, 2) @ R_meas_base.T @ R_meas_tool, axis=0)
+    U, _, Vt = np.linalg.svd(S)
+    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    position = np.zeros(3) if robot.tool is None else robot.tool.position_mm
+    return Tool(position, R)
+
+
+def _initial_rotation_weight(options) -> float:
+    """mm per rad of the orientation rows: noise_mm / rotation noise when both are given,
+    else a start (1 mm per 0.1 deg) refined from the residuals."""
+    noise = options["noise_mm"] if options["noise_mm"] is not None else 1.0
+    rot = options["rotation_noise_deg"] if options["rotation_noise_deg"] is not None else 0.1
+    return noise / np.deg2rad(rot)
+
+
+def _fit(s: _Setup) -> IdentificationResult:
+    """One identification with the frame model fixed: analyse, solve, errors, statistics."""
+    x_init = s.full.initial()
+    J_kin, J_nui = s.full.jacobians(x_init)
+    ana = analyse(J_kin, J_nui, s.names, s.scale, length_scale_mm=s.L)
+    if ana.rank == 0:
+        raise IdentificationError("no kinematic parameter is determined by these measurements")
+    # Equations, not points, against what data of this kind must determine (generic rank).
+    equations = J_kin.shape[0]
+    needed = _generic_analysis(s, tk.nominal_vector(s.robot)).rank + s.full.n_nuisance
+    if equations < needed:
+        per = 6 if s.R_meas_tool is not None else 3
+        raise InputDataError(f"{len(s.fit)} fitted points give {equations} equations ({per} "
+                             f"per point), fewer than the {needed} unknowns "
+                             f"({needed - s.full.n_nuisance} parameters, "
+                             f"{s.full.n_nuisance} of the frame)")
+    if s.options["method"] == "gn":
+        sol = _solve_paper_gn(s, x_init, ana)
+    elif s.options["regularisation"] in ("prior", "tolerance"):
+        sol = _solve_with_orientation_weight(s, x_init, _solve_prior)
+    else:
+        sol = _solve_with_orientation_weight(s, x_init, _solve_ridge)
+    return _assemble(s, sol)
+
+
+@dataclass
+class _Solution:
+    problem: _Problem
+    x: np.ndarray
+    ana: Identifiability
+    iterations: int
+    nfev: int
+    status: int
+    message: str
+    converged: bool
+    reg_info: dict
+    lam: float = 0.0
+    map_sigma: float | None = None
+    prior_root: np.ndarray | None = None
+
+
+def _solve_paper_gn(s: _Setup, x_init, ana) -> _Solution:
+    x, iterations, ok = _solve_gn(s.full, x_init)
+    return _Solution(s.full, x, ana, iterations, iterations, 1 if ok else 0,
+                     "Gauss-Newton (pseudo-inverse)" + ("" if ok else
+                                                        ": iteration limit, step not settled"),
+                     ok, {"kind": "none"})
+
+
+def _solve_with_orientation_weight(s: _Setup, x_init, solve) -> _Solution:
+    """``solve``, re-weighing the orientation rows by the residuals' own sigmas when not given."""
+    sol = solve(s, x_init)
+    given = s.options["noise_mm"] is not None and s.options["rotation_noise_deg"] is not None
+    if s.R_meas_tool is None or given:
+        return sol
+    for _ in range(3):
+        r = sol.problem.residual(sol.x)
+        n_pos = sol.problem.n_position_rows
+        sd_pos = float(np.sqrt(np.mean(r[:n_pos] ** 2)))
+        sd_rot = float(np.sqrt(np.mean((r[n_pos:] / s.full.w_rot) ** 2)))
+        if s.options["noise_mm"] is not None:
+            sd_pos = s.options["noise_mm"]
+        if s.options["rotation_noise_deg"] is not None:
+            sd_rot = np.deg2rad(s.options["rotation_noise_deg"])
+        w = max(sd_pos, 1e-9) / max(sd_rot, 1e-12)
+        if abs(np.log(w / s.full.w_rot)) < 0.1:
+            break
+        s.full.w_rot = w
+        sol = solve(s, np.concatenate([sol.problem.split(sol.x)[0], sol.x[len(sol.problem.free):]]))
+    return sol
+
+
+def _solve_prior(s: _Setup, x_start) -> _Solution:
+    """MAP under the tolerance prior, checked (and widened) by empirical Bayes.
+
+    ``x_start``: [every kinematic parameter, nuisance]. Free set: what data of this kind can
+    determine (generic configurations), re-derived at the solution.
+    """
+    mode = s.options["regularisation"]
+    K = len(s.names)
+    ana_gen = _generic_analysis(s, tk.nominal_vector(s.robot))
+    free = np.sort(ana_gen.free)
+    qf = s.full.q
+    ws_grams = None
+    if mode == "prior":
+        ws_grams = workspace_grams(
+            s.robot, workspace_configurations(s.robot, s.q[s.centre], qf.std(axis=0),
+                                              np.random.default_rng(0)),
+            point_jacobian=lambda qs: tk.forward_jacobian(s.robot, tk.nominal_vector(s.robot),
+                                                          qs)[1:3])
+    groups = [prior_group(n) for n in s.names]
+    widen = np.ones(K)
+    x_kin, x_nui = x_start[:K].copy(), x_start[K:].copy()
+    history: list[dict] = []
+    nfev = rounds = 0
+    for _ in range(4):
+        sol, free, nfev_i, rounds_i = _map_rounds(s, free, x_kin, x_nui, ws_grams, widen)
+        nfev, rounds = nfev + nfev_i, rounds + rounds_i
+        x_kin, _, _ = sol.problem.split(sol.x)
+        x_nui = sol.x[len(free):]
+        if not s.options["widen_prior"]:
+            break
+        eb = _evidence_check(s, sol, ws_grams, groups)
+        history.append(eb)
+        new = widen.copy()
+        if eb["log_evidence_gain"] >= EVIDENCE_GAIN_MIN:
+            for kind, factor in eb["scales"].items():
+                if factor >= WIDEN_MIN_FACTOR:
+                    new[[g == kind for g in groups]] = factor
+        if np.all(np.abs(np.log(new / widen)) < 0.2):
+            break
+        widen = new
+    info = sol.reg_info
+    widened = {g: float(widen[groups.index(g)]) for g in sorted(set(groups))
+               if widen[groups.index(g)] > 1.0}
+    sol.reg_info = {"kind": mode, "description": (
+                        "MAP, prior isotropic in the workspace metric, sized by the "
+                        "tolerances" if mode == "prior" else
+                        "MAP, independent Gaussian prior per parameter (the tolerances)"),
+                    "prior_length_mm": float(s.options["prior_length_mm"]),
+                    "prior_angle_deg": float(s.options["prior_angle_deg"]),
+                    "prior_offset_deg": float(s.options["prior_offset_deg"]),
+                    "prior_tool_mm": float(s.options["prior_tool_mm"]),
+                    "prior_tool_deg": float(s.options["prior_tool_deg"]),
+                    "noise": "given" if s.options["noise_mm"] is not None else "estimated",
+                    "noise_sigma_mm": float(sol.map_sigma),
+                    "sigma_history_mm": info["sigma_history_mm"],
+                    "effective_parameters": float(info["effective_parameters"]),
+                    "passes": int(info["passes"]),
+                    "widened": widened,
+                    "evidence_checks": history}
+    sol.nfev, sol.iterations = nfev, rounds
+    return sol
+
+
+def _prior_root(s: _Setup, free, ws_grams, scales_free) -> np.ndarray:
+    """C (F, F), C^T C the prior precision on ``free`` with tolerances times ``scales_free``."""
+    sd = s.prior_sd[free] * scales_free
+    if ws_grams is None:
+        return np.diag(1.0 / sd)
+    return workspace_prior_root(ws_grams, sd, free)
+
+
+def _map_rounds(s: _Setup, free, x_kin, x_nui, ws_grams, widen):
+    """MAP on ``free``; re-derive the free set at the solution (a parameter blind at nominal,
+    theta6 while a6 = 0, can be determined at the identified geometry); up to 3 rounds."""
+    nfev = rounds = 0
+    for rounds in range(1, 4):
+        problem = s.full.with_free(free)
+        w = np.concatenate([s.scale[free], np.full(len(problem.angle_slots), s.L),
+                            np.ones(problem.n_t)])
+        x = np.concatenate([x_kin[free], x_nui])
+        root = _prior_root(s, free, ws_grams, widen[free])
+        x, map_sigma, info = solve_map(problem, x, w, root, s.options["noise_mm"],
+                                       s.options["max_nfev"])
+        nfev += int(info.get("function_evaluations", 0))
+        status, message = int(info["status"]), str(info["message"])
+        if not np.all(np.isfinite(x)):
+            raise IdentificationError("Levenberg-Marquardt produced non-finite parameters")
+        if status < 0:
+            raise IdentificationError(f"Levenberg-Marquardt failed: {message}")
+        x_kin, _, _ = problem.split(x)
+        x_nui = x[len(free):]
+        J_kin, J_nui = s.full.jacobians(np.concatenate([x_kin, x_nui]))
+        ana_here = analyse(J_kin, J_nui, s.names, s.scale, length_scale_mm=s.L)
+        gen = _generic_analysis(s, x_kin)
+        ana = _with_held(ana_here, free, s.names)
+        sol = _Solution(problem, x, ana, rounds, nfev, status, message, status > 0, info,
+                        0.0, map_sigma, root)
+        if set(gen.free.tolist()) == set(free.tolist()) or rounds == 3:
+            break
+        free = np.sort(gen.free)
+    return sol, free, nfev, rounds
+
+
+def _evidence_check(s: _Setup, sol: _Solution, ws_grams, groups) -> dict:
+    """Empirical-Bayes scales of the stated tolerances per kind at the current estimate."""
+    problem, x = sol.problem, sol.x
+    free = problem.free
+    F = len(free)
+    r = problem.residual(x)
+    J_kin, J_nui = problem.jacobians(x)
+    A = J_kin[:, free]
+    y = A @ (x[:F] - problem.x_nom[free]) + J_nui @ x[F:] - r
+    g_free = [groups[i] for i in free]
+    return evidence_scales(A, y, J_nui, g_free,
+                           lambda sc: _prior_root(s, free, ws_grams, sc), s.options["noise_mm"])
+
+
+def _solve_ridge(s: _Setup, x_start) -> _Solution:
+    """Ridge toward nominal (``cv``: strength by leave-one-point-out CV; ``none``: plain LM)
+    on the determined set, re-analysed at the solution."""
+    mode = s.options["regularisation"]
+    K = len(s.names)
+    J_kin, J_nui = s.full.jacobians(s.full.initial())
+    ana = analyse(J_kin, J_nui, s.names, s.scale, length_scale_mm=s.L)
+    free = np.sort(ana.free)
+    x_kin, x_nui = x_start[:K].copy(), x_start[K:].copy()
+    nfev = rounds = 0
+    lam, info, lam_history = 0.0, {}, []
+    for rounds in range(1, 4):
+        problem = s.full.with_free(free)
+        w = np.concatenate([s.scale[free], np.full(len(problem.angle_slots), s.L),
+                            np.ones(problem.n_t)])
+        x = np.concatenate([x_kin[free], x_nui])
+        x, lam, info, lam_history, iters = _iterate_ridge(problem, x, w, mode == "cv")
+        res = _solve_lm(problem, x, w, lam, s.options["max_nfev"])   # polish at that lambda
+        nfev += int(res.nfev) + iters
+        if not np.all(np.isfinite(res.x)):
+            raise IdentificationError("Levenberg-Marquardt produced non-finite parameters")
+        if _ridge_cost(problem, res.x, w[:len(free)], lam) <= \
+                _ridge_cost(problem, x, w[:len(free)], lam):
+            x = res.x
+        status, message = int(res.status), str(res.message)
+        if status < 0:
+            raise IdentificationError(f"Levenberg-Marquardt failed: {message}")
+        x_kin, _, _ = problem.split(x)
+        x_nui = x[len(free):]
+        J_kin, J_nui = s.full.jacobians(np.concatenate([x_kin, x_nui]))
+        ana_here = analyse(J_kin, J_nui, s.names, s.scale, length_scale_mm=s.L)
+        same = set(ana_here.free.tolist()) == set(free.tolist())
+        if same:
+            ana = ana_here
+        if same or rounds == 3:
+            break          # (after 3 rounds keep the analysis the last solve used)
+        ana, free = ana_here, np.sort(ana_here.free)
+    reg = {"kind": "none"}
+    if mode == "cv":
+        reg = {"kind": "cv", "description": "ridge toward nominal, leave-one-point-out CV",
+               "lambda_scaled": _num(lam), "lambda_history": [_num(v) for v in lam_history],
+               **info}
+    return _Solution(problem, x, ana, rounds, nfev, status, message, status > 0, reg,
+                     lam_history[-1] if lam_history else 0.0)
+
+
+def _assemble(s: _Setup, sol: _Solution) -> IdentificationResult:
+    """Standard errors, before/after statistics and the result object."""
+    problem, x = sol.problem, sol.x
+    kin, angles, t = problem.split(x)
+    identified = problem.model(kin)
+    R_final = frame_rotation_matrix(s.R_start, angles)
+    qf, mf = s.q[s.fit], s.m[s.fit]
+    if s.residual == "displacement":
+        t = np.mean(mf - tk.forward(identified, tk.nominal_vector(identified), qf)[1] @ R_final.T,
+                    axis=0)
+    std_error, std_error_data, sigma = _standard_errors(s, sol)
+    R0, t0 = fit_measurement_frame(s.robot, qf, mf, s.frame_rotation, s.R_known)
+    stats = {"before": _statistics(s, s.robot, R0, t0),
+             "after": _statistics(s, identified, R_final, t)}
+    solver = {"method": s.options["method"], "residual": s.residual,
+              "frame_rotation": s.frame_rotation, "iterations": int(sol.iterations),
+              "function_evaluations": int(sol.nfev), "status": int(sol.status),
+              "message": sol.message, "converged": bool(sol.converged),
+              "time_s": 0.0, "length_scale_mm": s.L, "rank_tol": 1e-8}
+    orientation = None
+    if s.R_meas_tool is not None:
+        orientation = {"weight_mm_per_rad": float(s.full.w_rot),
+                       "noise": "given" if s.options["rotation_noise_deg"] is not None
+                       else "estimated",
+                       "noise_deg": float(np.rad2deg(sigma / s.full.w_rot))}
+    from scipy.spatial.transform import Rotation
+
+    c, b, a = Rotation.from_matrix(s.R_known.T @ R_final).as_euler("ZYX")
+    return IdentificationResult(
+        robot=identified, nominal=s.robot, names=s.names,
+        nominal_vector=tk.nominal_vector(s.robot), identified_vector=kin,
+        std_error=std_error, identifiability=sol.ana, R_meas_base=R_final,
+        t_meas_base=np.asarray(t, float), frame_angles=np.array([a, b, c]), stats=stats,
+        solver=solver, fit_index=s.fit, holdout_index=s.hold, residual_sigma_mm=sigma,
+        regularisation=sol.reg_info, std_error_unregularised=std_error_data,
+        nominal_frame=(R0, t0), orientation=orientation)
+
+
+def _standard_errors(s: _Setup, sol: _Solution):
+    """(std_error, std_error_data, sigma): posterior (prior modes) or ridge-sandwich standard
+    errors, what the data alone would give, and the noise sigma (mm)."""
+    problem, x = sol.problem, sol.x
+    K = len(s.names)
+    F = len(problem.free)
+    r = problem.residual(x)
+    w = np.concatenate([s.scale[problem.free], np.full(len(problem.angle_slots), s.L),
+                        np.ones(problem.n_t)])
+    J_final = problem.jacobian(x)
+    Az = J_final / w
+    lam = sol.lam
+    pen = np.zeros(Az.shape[1])
+    if np.isfinite(lam) and s.options["method"] == "lm":
+        pen[:F] = lam**2
+    AtA = Az.T @ Az
+    Minv = np.linalg.pinv(AtA + np.diag(pen)) if np.isfinite(lam) else None
+    std_error = np.full(K, np.nan)
+    if Minv is not None:
+        dof = len(r) - float(np.trace(Minv @ AtA))
+        sigma2 = float(r @ r) / max(dof, 1.0)
+        cov = sigma2 * Minv @ AtA @ Minv
+        std_error[problem.free] = np.sqrt(np.maximum(np.diag(cov)[:F], 0.0)) / s.scale[problem.free]
+        sigma = float(np.sqrt(sigma2))
+    else:
+        sigma = float(np.sqrt(r @ r / max(len(r) - problem.n_nuisance, 1)))
+    if sol.map_sigma is not None:
+        # Posterior covariance: data and prior together, at the consistent noise sigma.
+        sigma = float(sol.map_sigma)
+        cov = posterior_covariance(J_final, F, sol.prior_root, w, sigma)
+        std_error[problem.free] = np.sqrt(np.maximum(np.diag(cov)[:F], 0.0))
+    # What the data alone says (no ridge): large where the ridge holds a weak direction.
+    std_error_data = np.full(K, np.nan)
+    cov0 = sigma**2 * np.linalg.pinv(AtA)
+    std_error_data[problem.free] = np.sqrt(np.maximum(np.diag(cov0)[:F], 0.0)) \
+        / s.scale[problem.free]
+    for name in sol.ana.held:
+        std_error[s.names.index(name)] = np.nan
+        std_error_data[s.names.index(name)] = np.nan
+    return std_error, std_error_data, sigma
+
+
+def _statistics(s: _Setup, model: RobotModel, R: np.ndarray, t: np.ndarray) -> dict:
+    """Position (and orientation) error statistics of ``model`` in frame (R, t), fitted and
+    held-out rows, plus the paper's displacement errors."""
+    R_tool, p = tk.forward(model, tk.nominal_vector(model), s.q)
+    out = {}
+    for part, idx in (("fit", s.fit), ("holdout", s.hold)):
+        pos = np.linalg.norm(p[idx] @ R.T + t - s.m[idx], axis=1)
+        others = idx[idx != s.centre]
+        disp = np.linalg.norm((p[others] - p[s.centre]) @ R.T - (s.m[others] - s.m[s.centre]),
+                              axis=1)
+        out[part] = error_stats(pos)
+        out[f"{part}_displacement"] = error_stats(disp)
+        if s.R_meas_tool is not None and model.tool is not None and model.tool.is_frame:
+            e = tk.log_so3(R @ R_tool[idx] @ np.swapaxes(s.R_meas_tool[idx], 1, 2))
+            out[f"{part}_orientation_deg"] = error_stats(np.rad2deg(np.linalg.norm(e, axis=1)))
+    return out
+
+
+def _generic_analysis(s: _Setup, kin: np.ndarray,
+                      n: int = 100) -> Identifiability:
+    """What data of this kind could determine at all: the analysis on configurations spread
+    uniformly in the joint limits (fixed seed), at geometry ``kin``."""
+    robot = s.robot
+    qg = np.random.default_rng(0).uniform(robot.limits[:, 0], robot.limits[:, 1],
+                                          (n, robot.n_joints))
+    model = tk.model_from_vector(robot, kin)
+    # the nominal of the analysis problem is ``kin`` itself (same tool structure)
+    R_tool, p = tk.forward(model, tk.nominal_vector(model), qg)
+    Rm = None if s.R_meas_tool is None else s.R_start @ R_tool
+    prob = _Problem(model, qg, p @ s.R_start.T, 0, s.residual, s.frame_rotation, s.R_start,
+                    np.arange(len(s.names)), Rm, s.full.w_rot)
+    J_kin, J_nui = prob.jacobians(prob.initial())
+    return analyse(J_kin, J_nui, s.names, s.scale, length_scale_mm=s.L)
+
+
+def _with_held(ana: Identifiability, free: np.ndarray, names: list[str]) -> Identifiability:
+    """The data's analysis (rank, condition, combinations) with the prior fit's free/held."""
+    out = copy.copy(ana)
+    out.free = np.asarray(free, dtype=int)
+    out.held = [names[i] for i in range(len(names)) if i not in set(free.tolist())]
+    return out
 
 
 def _loo_cv(A_perp: np.ndarray, Q_n: np.ndarray, y: np.ndarray, lams: np.ndarray) -> np.ndarray:
@@ -426,293 +1117,6 @@ def _split_holdout(n: int, centre: int, holdout: float, seed: int,
             if n_hold else np.zeros(0, dtype=int)
     fit = np.setdiff1d(np.arange(n), hold)
     return fit, hold
-
-
-def _frame_only(robot, params, q, m, centre, frame_rotation, R_known):
-    """Best measurement frame (angles, t) for fixed kinematics, by least squares."""
-    model = robot.with_params(params)
-    prob = _Problem(model, q, m, centre, "absolute", frame_rotation, R_known, np.zeros(0, int))
-    x0 = prob.initial()
-    L = float(np.sqrt(np.mean(np.sum(fk(params, q)[1] ** 2, axis=1))))
-    w = np.concatenate([np.full(len(prob.angle_slots), L), np.ones(3)])
-    res = _solve_lm(prob, x0, w, 0.0, 200)
-    _, angles, t = prob.split(res.x)
-    return frame_rotation_matrix(R_known, angles), t
-
-
-def _errors(params, q, m, R, t, centre, idx):
-    """Per-point position errors (frame fitted) and the paper's displacement errors."""
-    _, p = fk(params, q)
-    pos = np.linalg.norm(p[idx] @ R.T + t - m[idx], axis=1)
-    others = idx[idx != centre]
-    disp = np.linalg.norm((p[others] - p[centre]) @ R.T - (m[others] - m[centre]), axis=1)
-    return pos, disp
-
-
-def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0,
-             method: str = "lm", residual: str = "absolute", frame_rotation: str = "none",
-             R_meas_base: np.ndarray | None = None, holdout: float = 0.0, seed: int = 0,
-             holdout_index: np.ndarray | None = None, regularise: bool = True,
-             max_nfev: int = 30, regularisation: str = "prior",
-             prior_length_mm: float = DEFAULT_PRIOR_LENGTH_MM,
-             prior_angle_deg: float = DEFAULT_PRIOR_ANGLE_DEG,
-             noise_mm: float | None = None) -> IdentificationResult:
-    """Identify the MDH parameters of ``robot`` from measured end points.
-
-    Args:
-        robot: nominal model (start point, regularisation target, limits kept).
-        q: (N, n) joint readings, rad. m: (N, 3) measured end points, mm, measurement frame.
-        centre: row of the centre configuration (displacement residuals, paper statistics).
-        method: ``lm`` (default, robust) or ``gn`` (the paper's Gauss-Newton).
-        residual: ``absolute`` (default, unknown frame origin) or ``displacement``.
-        frame_rotation: ``none``, ``z`` or ``full``: what of the measurement axes to estimate
-            on top of ``R_meas_base`` (known rotation, default identity).
-        holdout: fraction of rows (never the centre) kept out of the fit for validation, drawn
-            with ``seed``; or give ``holdout_index`` explicitly.
-        regularisation: ``lm`` only. ``prior`` (default): MAP with a Gaussian prior on every
-            parameter's deviation from nominal (``prior_length_mm`` for d and a,
-            ``prior_angle_deg`` for theta, alpha, beta: the size of the errors you expect on
-            this arm), weighed against the noise sigma (``noise_mm`` if known, else estimated
-            from the residuals to consistency). ``cv``: the ridge toward nominal with its
-            strength chosen by leave-one-point-out cross-validation. ``none``: plain LM on
-            the determined set.
-        regularise: ``False`` is the older spelling of ``regularisation="none"``.
-
-    Raises:
-        InputDataError: shapes, non-finite values, fewer fitted points than determinable
-            parameters. IdentificationError: the solver failed or diverged.
-    """
-    t_start = time.perf_counter()
-    if not regularise:
-        regularisation = "none"
-    if regularisation not in REGULARISATIONS:
-        raise InputDataError(f"regularisation must be one of {', '.join(REGULARISATIONS)}, "
-                             f"got {regularisation!r}")
-    if not (np.isfinite(prior_length_mm) and prior_length_mm > 0 and np.isfinite(prior_angle_deg)
-            and prior_angle_deg > 0):
-        raise InputDataError(f"prior sigmas must be positive numbers, got {prior_length_mm} mm "
-                             f"and {prior_angle_deg} deg")
-    if noise_mm is not None and not (np.isfinite(noise_mm) and noise_mm > 0):
-        raise InputDataError(f"noise_mm must be a positive number, got {noise_mm}")
-    if method not in METHODS:
-        raise InputDataError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
-    if residual not in RESIDUALS:
-        raise InputDataError(f"residual must be one of {', '.join(RESIDUALS)}, got {residual!r}")
-    if frame_rotation not in FRAME_ROTATIONS:
-        raise InputDataError(f"frame_rotation must be one of {', '.join(FRAME_ROTATIONS)}, "
-                             f"got {frame_rotation!r}")
-    q = np.asarray(q, float)
-    m = np.asarray(m, float)
-    if q.ndim != 2 or q.shape[1] != robot.n_joints or m.shape != (len(q), 3):
-        raise InputDataError(f"expected q (N, {robot.n_joints}) and m (N, 3), got {q.shape} "
-                             f"and {m.shape}")
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(m))):
-        raise InputDataError("joint readings and measured points must be finite numbers")
-    N = len(q)
-    if not 0 <= centre < N:
-        raise InputDataError(f"centre row {centre} out of range (N = {N})")
-    R_known = np.eye(3) if R_meas_base is None else np.asarray(R_meas_base, float)
-    fit, hold = _split_holdout(N, centre, holdout, seed, holdout_index)
-    c_fit = int(np.flatnonzero(fit == centre)[0])
-    qf, mf = q[fit], m[fit]
-
-    names = robot.parameter_names()
-    P = len(names)
-    L = float(np.sqrt(np.mean(np.sum(fk(robot.params, qf)[1] ** 2, axis=1))))
-    scale = parameter_scale(robot, L)
-    prior_sd = prior_sigmas(names, prior_length_mm, np.deg2rad(prior_angle_deg))
-
-    full = _Problem(robot, qf, mf, c_fit, residual, frame_rotation, R_known, np.arange(P))
-    x_init = full.initial()
-    J_kin, J_nui = full.jacobians(x_init)
-    ana = analyse(J_kin, J_nui, names, scale, length_scale_mm=L)
-    if ana.rank == 0:
-        raise IdentificationError("no kinematic parameter is determined by these measurements")
-    if len(fit) < ana.rank:
-        raise InputDataError(f"{len(fit)} fitted points, fewer than the {ana.rank} parameters "
-                             f"they would have to determine")
-    if full.n_groups() * 3 < ana.rank + full.n_nuisance:
-        raise InputDataError(f"{len(fit)} fitted points give fewer equations than unknowns")
-
-    reg_info: dict = {"kind": "none"}
-    mode = regularisation
-    lam_history: list[float] = []
-    map_sigma = None
-    lm_converged = False
-    if method == "gn":
-        x, iterations, gn_converged = _solve_gn(full, x_init)
-        problem, nfev = full, iterations
-        status = 1 if gn_converged else 0
-        message = "Gauss-Newton (pseudo-inverse)" + ("" if gn_converged else
-                                                     ": iteration limit, step not settled")
-    else:
-        # Solve on the determined set, then re-analyse at the solution: a parameter that is
-        # blind at nominal (theta6 while a6 = 0) can be determined at the identified geometry.
-        prior_mode = mode in ("prior", "tolerance")
-        if prior_mode:
-            # With a prior, only what no data of this kind can see is held (checked on generic
-            # configurations); what this data leaves weak or blind is left to the prior.
-            ana_gen = _generic_analysis(robot, robot.params, residual, frame_rotation, R_known,
-                                        names, scale, L)
-            free = np.sort(ana_gen.free)
-            ws_grams = workspace_grams(robot, workspace_configurations(
-                robot, q[centre], qf.std(axis=0), np.random.default_rng(0)))
-        else:
-            free = np.sort(ana.free)
-        x_kin, x_nui = full.x_nom.copy(), x_init[P:]
-        nfev, rounds = 0, 0
-        for rounds in range(1, 4):
-            problem = full.with_free(free)
-            w = np.concatenate([scale[free], np.full(len(problem.angle_slots), L),
-                                np.ones(problem.n_t)])
-            x = np.concatenate([x_kin[free], x_nui])
-            if prior_mode:
-                prior_root = (workspace_prior_root(ws_grams, prior_sd[free], free)
-                              if mode == "prior" else np.diag(1.0 / prior_sd[free]))
-                x, map_sigma, info = solve_map(problem, x, w, prior_root, noise_mm, max_nfev)
-                nfev += int(info.get("function_evaluations", 0))
-                status, message = int(info["status"]), str(info["message"])
-                if not np.all(np.isfinite(x)):
-                    raise IdentificationError("Levenberg-Marquardt produced non-finite "
-                                              "parameters")
-            else:
-                x, lam, info, lam_history, iters = _iterate_ridge(problem, x, w, mode == "cv")
-                res = _solve_lm(problem, x, w, lam, max_nfev)      # polish at the chosen lambda
-                nfev += int(res.nfev) + iters
-                if not np.all(np.isfinite(res.x)):
-                    raise IdentificationError("Levenberg-Marquardt produced non-finite "
-                                              "parameters")
-                if _ridge_cost(problem, res.x, w[:len(free)], lam) <= \
-                        _ridge_cost(problem, x, w[:len(free)], lam):
-                    x = res.x
-                status, message = int(res.status), str(res.message)
-            lm_converged = status > 0
-            if status < 0:
-                raise IdentificationError(f"Levenberg-Marquardt failed: {message}")
-            x_kin, _, _ = problem.split(x)
-            x_nui = x[len(free):]
-            J_kin, J_nui = full.jacobians(np.concatenate([x_kin, x_nui]))
-            ana_here = analyse(J_kin, J_nui, names, scale, length_scale_mm=L)
-            if prior_mode:
-                gen = _generic_analysis(robot, problem.params(x_kin), residual, frame_rotation,
-                                        R_known, names, scale, L)
-                same = set(gen.free.tolist()) == set(free.tolist())
-                ana = _with_held(ana_here, free, names)
-                if same or rounds == 3:
-                    break
-                free = np.sort(gen.free)
-                continue
-            same = set(ana_here.free.tolist()) == set(free.tolist())
-            if same:
-                ana = ana_here
-            if same or rounds == 3:
-                break          # (after 3 rounds keep the analysis the last solve used)
-            ana, free = ana_here, np.sort(ana_here.free)
-        iterations = rounds
-        if mode == "cv":
-            reg_info = {"kind": "cv", "description": "ridge toward nominal, leave-one-point-out "
-                        "CV", "lambda_scaled": _num(lam),
-                        "lambda_history": [_num(v) for v in lam_history], **info}
-        elif prior_mode:
-            reg_info = {"kind": mode, "description": (
-                            "MAP, prior isotropic in the workspace metric, sized by the "
-                            "tolerances" if mode == "prior" else
-                            "MAP, independent Gaussian prior per parameter (the tolerances)"),
-                        "prior_length_mm": float(prior_length_mm),
-                        "prior_angle_deg": float(prior_angle_deg),
-                        "noise": "given" if noise_mm is not None else "estimated",
-                        "noise_sigma_mm": float(map_sigma),
-                        "sigma_history_mm": info["sigma_history_mm"],
-                        "effective_parameters": float(info["effective_parameters"]),
-                        "passes": int(info["passes"])}
-
-    kin, angles, t = problem.split(x)
-    params = problem.params(kin)
-    identified = robot.with_params(params)
-    R_final = frame_rotation_matrix(R_known, angles)
-    if residual == "displacement":
-        t = np.mean(mf - fk(params, qf)[1] @ R_final.T, axis=0)
-
-    # standard errors from the residual covariance (ridge-aware sandwich form)
-    r = problem.residual(x)
-    Jz_w = np.concatenate([scale[problem.free], np.full(len(problem.angle_slots), L),
-                           np.ones(problem.n_t)])
-    J_final = problem.jacobian(x)
-    Az = J_final / Jz_w
-    lam_final = lam_history[-1] if lam_history else 0.0
-    pen = np.zeros(Az.shape[1])
-    if np.isfinite(lam_final) and method == "lm":
-        pen[:len(problem.free)] = lam_final**2
-    AtA = Az.T @ Az
-    Minv = np.linalg.pinv(AtA + np.diag(pen)) if np.isfinite(lam_final) else None
-    std_error = np.full(P, np.nan)
-    if Minv is not None:
-        dof = len(r) - float(np.trace(Minv @ AtA))
-        sigma2 = float(r @ r) / max(dof, 1.0)
-        cov = sigma2 * Minv @ AtA @ Minv
-        se = np.sqrt(np.maximum(np.diag(cov)[:len(problem.free)], 0.0)) / scale[problem.free]
-        std_error[problem.free] = se
-        sigma = float(np.sqrt(sigma2))
-    else:
-        sigma = float(np.sqrt(r @ r / max(len(r) - problem.n_nuisance, 1)))
-    if method == "lm" and mode in ("prior", "tolerance"):
-        # Posterior covariance: data and prior together, at the consistent noise sigma.
-        sigma = float(map_sigma)
-        cov = posterior_covariance(J_final, len(problem.free), prior_root, Jz_w, sigma)
-        std_error[problem.free] = np.sqrt(np.maximum(np.diag(cov)[:len(problem.free)], 0.0))
-    # What the data alone says (no ridge): large where the ridge holds a weak direction.
-    std_error_data = np.full(P, np.nan)
-    cov0 = sigma**2 * np.linalg.pinv(AtA)
-    std_error_data[problem.free] = np.sqrt(np.maximum(np.diag(cov0)[:len(problem.free)], 0.0)) \
-        / scale[problem.free]
-    for name in ana.held:
-        std_error[names.index(name)] = np.nan
-        std_error_data[names.index(name)] = np.nan
-
-    # before / after statistics (frame fitted on the fitted points for both)
-    R0, t0 = _frame_only(robot, robot.params, qf, mf, c_fit, frame_rotation, R_known)
-    stats = {}
-    for label, prm, Rx, tx in (("before", robot.params, R0, t0), ("after", params, R_final, t)):
-        pos_f, disp_f = _errors(prm, q, m, Rx, tx, centre, fit)
-        pos_h, disp_h = _errors(prm, q, m, Rx, tx, centre, hold)
-        stats[label] = {"fit": error_stats(pos_f), "holdout": error_stats(pos_h),
-                        "fit_displacement": error_stats(disp_f),
-                        "holdout_displacement": error_stats(disp_h)}
-
-    solver = {"method": method, "residual": residual, "frame_rotation": frame_rotation,
-              "iterations": int(iterations), "function_evaluations": int(nfev),
-              "status": int(status), "message": message,
-              "converged": bool(status > 0 if method == "gn" else lm_converged),
-              "time_s": float(time.perf_counter() - t_start), "length_scale_mm": L,
-              "rank_tol": 1e-8}
-    return IdentificationResult(
-        robot=identified, nominal=robot, names=names,
-        nominal_vector=params_to_vector(robot.params, robot.has_beta),
-        identified_vector=kin, std_error=std_error, identifiability=ana,
-        R_meas_base=R_final, t_meas_base=np.asarray(t, float), frame_angles=angles,
-        stats=stats, solver=solver, fit_index=fit, holdout_index=hold, residual_sigma_mm=sigma,
-        regularisation=reg_info, std_error_unregularised=std_error_data)
-
-
-def _generic_analysis(robot, params, residual, frame_rotation, R_known, names, scale, L,
-                      n: int = 100) -> Identifiability:
-    """What data of this kind could determine at all: the analysis on configurations spread
-    uniformly in the joint limits (fixed seed), at geometry ``params``."""
-    qg = np.random.default_rng(0).uniform(robot.limits[:, 0], robot.limits[:, 1],
-                                          (n, robot.n_joints))
-    model = robot.with_params(params)
-    prob = _Problem(model, qg, fk(params, qg)[1], 0, residual, frame_rotation, R_known,
-                    np.arange(len(names)))
-    J_kin, J_nui = prob.jacobians(prob.initial())
-    return analyse(J_kin, J_nui, names, scale, length_scale_mm=L)
-
-
-def _with_held(ana: Identifiability, free: np.ndarray, names: list[str]) -> Identifiability:
-    """The data's analysis (rank, condition, combinations) with the prior fit's free/held."""
-    out = copy.copy(ana)
-    out.free = np.asarray(free, dtype=int)
-    out.held = [names[i] for i in range(len(names)) if i not in set(free.tolist())]
-    return out
 
 
 def _iterate_ridge(problem: _Problem, x: np.ndarray, w: np.ndarray, regularise: bool,

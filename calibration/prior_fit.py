@@ -28,6 +28,13 @@ prior-scaled, nuisance-projected Jacobian). Noiseless data drive sigma to zero a
 out, so exact data are still reproduced exactly.
 
 Nuisance parameters (the measurement frame) have a flat prior.
+
+Tolerances per kind of parameter (:data:`PRIOR_GROUPS`): link lengths (d, a), joint offsets
+(theta), twists (alpha, beta), the tool point and the tool axes. Their sizes are the user's
+statement; :func:`evidence_scales` checks them against the data (empirical Bayes: the
+marginal likelihood of the linearised problem, maximised over one scale factor per kind and
+the noise sigma). A kind whose stated size the data clearly contradict is widened by that
+factor (never narrowed: a stated tolerance is a ceiling on trust, not a floor).
 """
 
 from __future__ import annotations
@@ -38,16 +45,39 @@ import scipy.optimize
 from .identifiability import project_out
 from .jacobians import position_jacobian_params
 from .kinematics import fk
-from .robot_model import ANGLE_KINDS
 
 SIGMA_FLOOR_MM = 1e-12
 """Smallest noise sigma used (noiseless data converge toward it), mm."""
 
 
-def prior_sigmas(names: list[str], prior_length_mm: float, prior_angle_rad: float) -> np.ndarray:
-    """(P,) prior sigma per parameter: mm for d and a, rad for theta, alpha and beta."""
-    return np.array([prior_angle_rad if n.rstrip("0123456789") in ANGLE_KINDS else prior_length_mm
-                     for n in names], dtype=float)
+PRIOR_GROUPS = ("length", "offset", "twist", "tool_position", "tool_rotation")
+"""Kinds of parameter with their own tolerance: d and a; theta; alpha and beta; the tool
+point; the tool axes."""
+
+
+def prior_group(name: str) -> str:
+    """The :data:`PRIOR_GROUPS` kind of a parameter name (``a2`` -> ``length``)."""
+    if name.startswith("tool_r"):
+        return "tool_rotation"
+    if name.startswith("tool_"):
+        return "tool_position"
+    kind = name.rstrip("0123456789")
+    return {"theta": "offset", "alpha": "twist", "beta": "twist"}.get(kind, "length")
+
+
+def prior_sigmas(names: list[str], prior_length_mm: float, prior_angle_rad: float, *,
+                 prior_offset_rad: float | None = None, prior_tool_mm: float | None = None,
+                 prior_tool_rad: float | None = None) -> np.ndarray:
+    """(P,) prior sigma per parameter: mm for lengths and the tool point, rad for angles.
+
+    Joint offsets (theta) default to ``prior_angle_rad``; the tool to 10x the arm's (a tool
+    is rarely known to better than millimetres).
+    """
+    sizes = {"length": prior_length_mm, "twist": prior_angle_rad,
+             "offset": prior_angle_rad if prior_offset_rad is None else prior_offset_rad,
+             "tool_position": 10 * prior_length_mm if prior_tool_mm is None else prior_tool_mm,
+             "tool_rotation": 10 * prior_angle_rad if prior_tool_rad is None else prior_tool_rad}
+    return np.array([sizes[prior_group(n)] for n in names], dtype=float)
 
 
 def effective_parameters(J_kin_free: np.ndarray, J_nui: np.ndarray, prior_root: np.ndarray,
@@ -189,14 +219,22 @@ def workspace_configurations(robot, q_centre: np.ndarray, q_sd: np.ndarray,
     return blocks
 
 
-def workspace_grams(robot, blocks: list[np.ndarray]) -> list[np.ndarray]:
+def workspace_grams(robot, blocks: list[np.ndarray], point_jacobian=None) -> list[np.ndarray]:
     """(P, P) per block: J_b^T J_b / n_b, J_b the position Jacobian (every parameter, nominal
     geometry) of the block's configurations with a rigid motion projected out (only the shape
-    of the workspace matters: the measurement frame is free)."""
+    of the workspace matters: the measurement frame is free).
+
+    ``point_jacobian(q) -> (p (N, 3), J (N, 3, K))`` gives the measured point and its
+    Jacobian (default: the flange and the MDH parameters).
+    """
+    if point_jacobian is None:
+        def point_jacobian(qs):
+            return fk(robot.params, qs)[1], position_jacobian_params(robot.params, qs,
+                                                                     robot.has_beta)
     grams = []
     for qs in blocks:
-        J = position_jacobian_params(robot.params, qs, robot.has_beta)
-        Jp = project_out(J.reshape(-1, J.shape[2]), _rigid_columns(fk(robot.params, qs)[1]))
+        p, J = point_jacobian(qs)
+        Jp = project_out(J.reshape(-1, J.shape[2]), _rigid_columns(p))
         grams.append(Jp.T @ Jp / len(qs))
     return grams
 
@@ -224,3 +262,84 @@ def workspace_prior_root(grams: list[np.ndarray], prior_sd: np.ndarray,
     ev, V = np.linalg.eigh(0.5 * (G + G.T))
     return (V * np.sqrt(np.maximum(ev, 0.0))).T
 
+
+
+EVIDENCE_GAIN_MIN = 3.0
+"""Log-evidence gain (nats) over the stated prior needed to widen it: about a likelihood
+ratio of 20, so a prior that fits is not widened by a chance fluctuation."""
+MAX_WIDENING = 1e3
+"""Largest factor a stated tolerance is widened by."""
+
+
+def evidence_scales(A: np.ndarray, y: np.ndarray, J_nui: np.ndarray, groups: list[str],
+                    prior_root_of, noise_mm: float | None) -> dict:
+    """Empirical-Bayes check of the prior's size: one scale factor per kind, and the noise.
+
+    The problem linearised at the current estimate: ``y = A d + J_nui n + e`` with ``d`` the
+    free kinematic deviations from nominal (prior N(0, G(s)^-1)), ``n`` the nuisance (flat),
+    ``e ~ N(0, sigma^2)``. With the nuisance projected out the marginal likelihood is
+    Gaussian, ``y ~ N(0, sigma^2 I + A G^-1 A^T)``, evaluated in parameter space:
+
+        -2 log p = m log sigma^2 + logdet(G + K / sigma^2) - logdet(G)
+                   + (y^T y - b^T (G + K / sigma^2)^-1 b / sigma^2) / sigma^2
+
+    (K = A^T A, b = A^T y, m the residual count less the nuisance). It is maximised over
+    ``log s_g >= 0`` per kind in ``groups`` and over ``log sigma`` unless ``noise_mm`` is given.
+
+    Args:
+        A: (m, F) residual Jacobian w.r.t. the free kinematic parameters (their units).
+        y: (m,) linearised data ``A d_current - r_current``.
+        J_nui: (m, N) nuisance Jacobian.
+        groups: F kind labels (:func:`prior_group`).
+        prior_root_of: ``scales (F,) -> C (F, F)`` with ``C^T C`` the prior precision when each
+            parameter's tolerance is multiplied by its scale.
+        noise_mm: known noise sigma, or None.
+
+    Returns:
+        {"scales": {kind: factor}, "sigma_mm", "log_evidence_gain"} (gain of the maximum over
+        the stated prior, nats).
+    """
+    import scipy.optimize as opt
+
+    A = project_out(A, J_nui)
+    if J_nui.shape[1]:
+        Q = np.linalg.qr(J_nui)[0]
+        y = y - Q @ (Q.T @ y)
+    m = len(y) - J_nui.shape[1]
+    K, b, yy = A.T @ A, A.T @ y, float(y @ y)
+    kinds = sorted(set(groups))
+    idx = np.array([kinds.index(g) for g in groups])
+
+    def neg2logp(z):
+        s = np.exp(z[:len(kinds)])
+        sigma2 = np.exp(2 * z[-1]) if noise_mm is None else noise_mm**2
+        C = prior_root_of(s[idx])
+        G = C.T @ C
+        M = G + K / sigma2
+        sg, ldG = np.linalg.slogdet(G)
+        sm, ldM = np.linalg.slogdet(M)
+        if sg <= 0 or sm <= 0:
+            return 1e300
+        quad = (yy - b @ np.linalg.solve(M, b) / sigma2) / sigma2
+        return m * np.log(sigma2) + ldM - ldG + quad
+
+    sigma0 = np.sqrt(max(yy / max(m, 1), 1e-24))
+    z0 = np.concatenate([np.zeros(len(kinds)), [np.log(sigma0)]])
+    base = neg2logp(np.concatenate([np.zeros(len(kinds)), [z0[-1]]]))
+    if noise_mm is None:       # the stated prior's own best sigma, for a fair gain
+        r = opt.minimize_scalar(lambda ls: neg2logp(np.concatenate([np.zeros(len(kinds)), [ls]])),
+                                bounds=(np.log(sigma0) - 15, np.log(sigma0) + 2),
+                                method="bounded")
+        base, z0[-1] = float(r.fun), float(r.x)
+    bounds = [(0.0, np.log(MAX_WIDENING))] * len(kinds) +         [(z0[-1] - 15, z0[-1] + 5) if noise_mm is None else (z0[-1], z0[-1])]
+    best = None
+    for start in (0.0, 2.0):       # the evidence can be flat near the stated size
+        zs = z0.copy()
+        zs[:len(kinds)] = start
+        res = opt.minimize(neg2logp, zs, method="L-BFGS-B", bounds=bounds)
+        if best is None or res.fun < best.fun:
+            best = res
+    gain = 0.5 * (base - float(best.fun))
+    scales = {k: float(np.exp(best.x[i])) for i, k in enumerate(kinds)}
+    sigma = float(np.exp(best.x[-1])) if noise_mm is None else float(noise_mm)
+    return {"scales": scales, "sigma_mm": sigma, "log_evidence_gain": float(gain)}

@@ -5,8 +5,13 @@ One link transform, joint ``i`` (1-based in documents, 0-based in arrays)::
     T_{i-1}_{i} = RotZ(q_i + theta_i) · TransZ(d_i) · TransX(a_i) · RotX(alpha_i) · RotY(beta_i)
 
 ``beta_i`` exists only where the joint axes i and i+1 are nominally parallel, i.e. where the
-nominal ``alpha_i`` is 0 or 180 deg for i < 6 (on the EDV6007 that is joint 2 only). It is
-derived from the nominal geometry in :func:`beta_joints`, never hard-coded.
+nominal ``alpha_i`` is 0 or 180 deg for i < 6 (on the EDV6007 that is joint 2 only). A file
+records it: a joint carries beta exactly when its entry has a ``beta`` key (written for every
+such joint), so an identified model whose alphas moved still loads with the same parameters.
+Only a file with no ``beta`` key at all (a hand-written nominal) has it derived from the
+geometry, by :func:`beta_joints`; never hard-coded to a joint number.
+
+An optional tool (:class:`Tool`) sits on the flange: a tool point, or a full tool frame.
 
 Inside armcal lengths are millimetres and angles radians; the YAML file uses millimetres and
 degrees. ``params`` is an array of shape (n_joints, 5) with columns ``PARAM_KINDS``.
@@ -29,8 +34,16 @@ ANGLE_KINDS = frozenset({"theta", "alpha", "beta"})
 PARALLEL_TOL_DEG = 1.0
 """Nominal twists within this of 0 or 180 deg mark a parallel pair of axes (beta applies)."""
 
+BETA_MAX_TWIST_DEG = 20.0
+"""A ``beta`` key is refused on a joint whose twist is further than this from 0 or 180 deg
+(there it is not the parallel-axes parameter but a redundant one). Identification never moves
+a twist this far, so this never rejects a written model."""
+
 _JOINT_KEYS = {"a", "alpha", "d", "theta_offset", "beta", "limits", "max_speed"}
-_ROBOT_KEYS = {"name", "model", "joints", "description", "units", "home"}
+_ROBOT_KEYS = {"name", "model", "joints", "description", "units", "home", "tool"}
+_TOOL_KEYS = {"position_mm", "rotation_deg"}
+TOOL_POSITION_NAMES = ("tool_x", "tool_y", "tool_z")
+TOOL_ROTATION_NAMES = ("tool_rx", "tool_ry", "tool_rz")
 
 
 def beta_joints(alpha_rad: np.ndarray) -> np.ndarray:
@@ -46,6 +59,60 @@ def beta_joints(alpha_rad: np.ndarray) -> np.ndarray:
 
 
 @dataclass
+class Tool:
+    """A tool on the flange: the tool point and, for a full tool frame, its axes.
+
+    Attributes:
+        position_mm: (3,) tool point in the flange frame, mm.
+        R_flange_tool: (3, 3) axes of the tool frame in the flange frame, or None when only the
+            point is known (a tool point: its orientation is the flange's).
+    """
+
+    position_mm: np.ndarray
+    R_flange_tool: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.position_mm = np.array(self.position_mm, dtype=float).reshape(3)
+        if self.R_flange_tool is not None:
+            self.R_flange_tool = np.array(self.R_flange_tool, dtype=float).reshape(3, 3)
+
+    @property
+    def is_frame(self) -> bool:
+        return self.R_flange_tool is not None
+
+    def parameter_names(self) -> list[str]:
+        """``tool_x, tool_y, tool_z`` (mm) and, for a frame, ``tool_rx, tool_ry, tool_rz``."""
+        return list(TOOL_POSITION_NAMES) + (list(TOOL_ROTATION_NAMES) if self.is_frame else [])
+
+    def copy(self) -> "Tool":
+        return Tool(self.position_mm.copy(),
+                    None if self.R_flange_tool is None else self.R_flange_tool.copy())
+
+    def to_dict(self) -> dict:
+        out = {"position_mm": [_r(v) for v in self.position_mm]}
+        if self.is_frame:
+            out["rotation_deg"] = [_r(v) for v in np.rad2deg(rotvec_from_matrix(self.R_flange_tool))]
+        return out
+
+
+def matrix_from_rotvec(rv: np.ndarray) -> np.ndarray:
+    """(3,) rotation vector (rad) -> (3, 3) rotation matrix (Rodrigues)."""
+    rv = np.asarray(rv, float)
+    th = float(np.linalg.norm(rv))
+    K = np.array([[0.0, -rv[2], rv[1]], [rv[2], 0.0, -rv[0]], [-rv[1], rv[0], 0.0]])
+    if th < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * (K @ K)
+
+
+def rotvec_from_matrix(R: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation matrix -> (3,) rotation vector (rad), angle in [0, pi]."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(np.asarray(R, float)).as_rotvec()
+
+
+@dataclass
 class RobotModel:
     """A serial arm's MDH geometry and joint limits.
 
@@ -57,6 +124,7 @@ class RobotModel:
         limits: (n, 2) joint limits [min, max] in radians, on the joint reading q.
         max_speed: (n,) joint speed limits in rad/s (inf where not given).
         home: (n,) a safe joint configuration in radians (zeros if not given).
+        tool: the tool on the flange, or None (the end point is the flange).
     """
 
     name: str
@@ -66,6 +134,7 @@ class RobotModel:
     max_speed: np.ndarray = field(default_factory=lambda: np.full(6, np.inf))
     home: np.ndarray | None = None
     description: str = ""
+    tool: Tool | None = None
 
     def __post_init__(self) -> None:
         self.params = np.array(self.params, dtype=float)
@@ -96,7 +165,14 @@ class RobotModel:
     def with_params(self, params: np.ndarray, name: str | None = None) -> "RobotModel":
         """A copy with other geometry (same limits, same beta structure)."""
         return RobotModel(name or self.name, params, self.has_beta.copy(), self.limits.copy(),
-                          self.max_speed.copy(), self.home.copy(), self.description)
+                          self.max_speed.copy(), self.home.copy(), self.description,
+                          None if self.tool is None else self.tool.copy())
+
+    def with_tool(self, tool: Tool | None) -> "RobotModel":
+        """A copy with another tool (or none)."""
+        out = self.with_params(self.params)
+        out.tool = None if tool is None else tool.copy()
+        return out
 
     def within_limits(self, q: np.ndarray) -> np.ndarray:
         """(..., n) joint readings (rad) -> (...) bool, true where every joint is in its limits."""
@@ -130,17 +206,25 @@ class RobotModel:
             limits.append(np.deg2rad([lo, hi]))
             speeds.append(np.inf if speed is None else np.deg2rad(speed))
         params = np.array(rows)
-        has_beta = beta_joints(params[:, 3])
-        for i, given in enumerate(explicit_beta):
-            if given and not has_beta[i] and params[i, 4] != 0.0:
-                raise top.sub("joints", i).error(
-                    "beta", "beta is only defined where the axes of joints i and i+1 are "
-                            "nominally parallel (alpha 0 or 180 deg)")
+        if any(explicit_beta):
+            # The file records which joints carry beta; never re-derived from (identified)
+            # twists, which may have moved off 0/180 deg by more than any threshold.
+            has_beta = np.array(explicit_beta, dtype=bool)
+            near = np.abs(np.sin(params[:, 3])) < np.sin(np.deg2rad(BETA_MAX_TWIST_DEG))
+            for i, given in enumerate(explicit_beta):
+                if given and (i == len(joints) - 1 or not near[i]):
+                    raise top.sub("joints", i).error(
+                        "beta", "beta is only defined where the axes of joints i and i+1 are "
+                                "nominally parallel (alpha near 0 or 180 deg, not the last "
+                                "joint)")
+        else:
+            has_beta = beta_joints(params[:, 3])
         home = None
         if top.has("home"):
             home = np.deg2rad(top.numbers("home", length=6))
+        tool = _tool_from(top.sub("tool")) if top.has("tool") else None
         robot = cls(name, params, has_beta, np.array(limits), np.array(speeds), home,
-                    top.str("description", ""))
+                    top.str("description", ""), tool)
         if not robot.within_limits(robot.home):
             raise top.error("home", "home configuration is outside the joint limits")
         return robot
@@ -163,7 +247,18 @@ class RobotModel:
             out["description"] = self.description
         out["joints"] = joints
         out["home"] = [_r(v) for v in np.rad2deg(self.home)]
+        if self.tool is not None:
+            out["tool"] = self.tool.to_dict()
         return out
+
+
+def _tool_from(f: Fields) -> Tool:
+    f.unknown_keys(_TOOL_KEYS)
+    position = f.numbers("position_mm", length=3)
+    R = None
+    if f.has("rotation_deg"):
+        R = matrix_from_rotvec(np.deg2rad(f.numbers("rotation_deg", length=3)))
+    return Tool(np.array(position), R)
 
 
 def _r(value: float) -> float:

@@ -149,14 +149,20 @@ def test_frame_rotation_estimated_jointly(robot, designs, test_q, mode, angles):
     assert "theta1" in res.identifiability.held          # indistinguishable from a Z rotation
     np.testing.assert_allclose(res.predict_measurements(test_q),
                                fk(truth, test_q)[1] @ R.T + [5.0, -3, 1], atol=1e-6)
-    res_none = identify(robot, q, m)
+    res_none = identify(robot, q, m, frame_rotation="none")
+    res_auto = identify(robot, q, m)
     if mode == "z":
         # a rotation about Z alone is what theta1 does: without the frame, theta1 absorbs it
         k = res_none.names.index("theta1")
         assert res_none.identified_vector[k] - truth[0, 0] == pytest.approx(angles[2], abs=1e-9)
     else:
-        # a tilt is not: without estimating the rotation the fit is visibly worse
+        # a tilt is not: without estimating the rotation the fit is visibly worse, and the
+        # default (auto) sees it, says so and estimates the rotation
         assert res_none.stats["after"]["fit"]["rms"] > 100 * res.stats["after"]["fit"]["rms"]
+        assert res_auto.solver["frame_rotation"] == "full"
+        assert any("not parallel" in w for w in res_auto.warnings)
+        np.testing.assert_allclose(res_auto.predict_measurements(test_q),
+                                   res.predict_measurements(test_q), atol=1e-6)
 
 
 def test_known_rotation_is_used(robot, designs):
@@ -191,8 +197,11 @@ def test_bad_inputs(robot, designs):
     m_nan[3, 1] = np.nan
     with pytest.raises(InputDataError, match="finite"):
         identify(robot, q, m_nan)
-    with pytest.raises(InputDataError, match="fewer than"):
-        identify(robot, q[:8], m[:8])
+    with pytest.raises(InputDataError, match="7 fitted points give 21 equations"):
+        identify(robot, q[:7], m[:7], frame_rotation="none")
+    # equations, not points, decide: 8 points (24 equations) determine the 19 + 3 unknowns,
+    # though there are fewer points than parameters
+    assert identify(robot, q[:8], m[:8], frame_rotation="none").stats["after"]["fit"]["n"] == 8
     with pytest.raises(InputDataError, match="holdout"):
         identify(robot, q, m, holdout=1.0)
     with pytest.raises(InputDataError, match="expected q"):
@@ -273,12 +282,19 @@ def test_prior_sigmas_set_how_far_the_fit_may_move(robot, paper_design):
                      1.0, 800.0)                                   # mm-equivalent
     moves = {}
     for s in (0.01, 1.0, 100.0):
-        res = identify(robot, q, m, prior_length_mm=s, prior_angle_deg=0.1 * s)
+        res = identify(robot, q, m, prior_length_mm=s, prior_angle_deg=0.1 * s,
+                       prior_offset_deg=0.1 * s, widen_prior=False)
         assert res.regularisation["prior_length_mm"] == s
         assert res.regularisation["prior_angle_deg"] == pytest.approx(0.1 * s)
         moves[s] = float(np.linalg.norm(res.delta * scale))
     assert moves[0.01] < moves[1.0] < moves[100.0]
     assert moves[0.01] < 0.5                       # a tight prior keeps the arm near nominal
+    # ... unless the data contradict it: by default such a prior is widened, and reported
+    res = identify(robot, q, m, prior_length_mm=0.01, prior_angle_deg=0.001,
+                   prior_offset_deg=0.001)
+    assert res.regularisation["widened"]
+    assert min(res.regularisation["widened"].values()) > 2
+    assert float(np.linalg.norm(res.delta * scale)) > 10 * moves[0.01]
     # a known noise level is used as given
     res = identify(robot, q, m, noise_mm=0.05)
     assert res.regularisation["noise"] == "given" and res.residual_sigma_mm == 0.05

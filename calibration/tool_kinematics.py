@@ -1,0 +1,155 @@
+"""The measured point and frame of an arm with its tool, and their parameter Jacobians.
+
+What identification fits is one vector ``kin`` per model: the existing MDH parameters in
+``RobotModel.parameter_index()`` order (mm, rad), then, when the robot has a tool, the tool
+point ``tool_x, tool_y, tool_z`` (mm, flange frame) and, for a full tool frame, a rotation
+``tool_rx, tool_ry, tool_rz`` (rad) applied on the flange side of the nominal tool axes::
+
+    p_base_tool = p_base_flange + R_base_flange @ tool_xyz
+    R_base_tool = R_base_flange @ Exp(tool_r) @ R_flange_tool_nominal
+
+so the nominal tool rotation is ``tool_r = 0`` however large the nominal rotation is.
+
+Synopsis::
+
+    kin = nominal_vector(robot)                       # (K,)
+    R, p = forward(robot, kin, q)                     # (N, 3, 3), (N, 3) mm
+    R, p, Jp, Jw = forward_jacobian(robot, kin, q)    # Jp, Jw: (N, 3, K)
+    model = model_from_vector(robot, kin)             # RobotModel with those values
+
+``Jw`` is the tool frame's angular velocity in the base frame per unit of each parameter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .jacobians import params_to_vector, pose_jacobian_params, vector_to_params
+from .kinematics import fk
+from .robot_model import ANGLE_KINDS, TOOL_ROTATION_NAMES, RobotModel, Tool
+
+
+def parameter_names(robot: RobotModel) -> list[str]:
+    """MDH parameter names, then the tool's (``tool_x`` ..., ``tool_rx`` ... for a frame)."""
+    return robot.parameter_names() + ([] if robot.tool is None else robot.tool.parameter_names())
+
+
+def is_angle(name: str) -> bool:
+    """Whether a parameter named so is an angle (rad inside, deg outside)."""
+    return name in TOOL_ROTATION_NAMES or name.rstrip("0123456789") in ANGLE_KINDS
+
+
+def nominal_vector(robot: RobotModel) -> np.ndarray:
+    """(K,) the model's own values: MDH vector, tool point, zero tool rotation."""
+    x = params_to_vector(robot.params, robot.has_beta)
+    if robot.tool is None:
+        return x
+    parts = [x, robot.tool.position_mm]
+    if robot.tool.is_frame:
+        parts.append(np.zeros(3))
+    return np.concatenate(parts)
+
+
+def _n_mdh(robot: RobotModel) -> int:
+    return int(robot.n_joints * 4 + np.sum(robot.has_beta))
+
+
+def model_from_vector(robot: RobotModel, kin: np.ndarray) -> RobotModel:
+    """A copy of ``robot`` whose parameters (MDH and tool) are ``kin``."""
+    P = _n_mdh(robot)
+    model = robot.with_params(vector_to_params(kin[:P], robot.params, robot.has_beta))
+    if robot.tool is not None:
+        R = None
+        if robot.tool.is_frame:
+            R = exp_so3(kin[P + 3:P + 6]) @ robot.tool.R_flange_tool
+        model.tool = Tool(np.array(kin[P:P + 3], float), R)
+    return model
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) cross-product matrices."""
+    v = np.asarray(v, float)
+    z = np.zeros(v.shape[:-1])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
+                     np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
+def exp_so3(rv: np.ndarray) -> np.ndarray:
+    """(..., 3) rotation vectors (rad) -> (..., 3, 3) rotation matrices."""
+    rv = np.asarray(rv, float)
+    th = np.linalg.norm(rv, axis=-1)[..., None, None]
+    K = skew(rv)
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th**2 / 6, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(ths)) / ths**2)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def log_so3(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 3) rotation vectors (rad), angle in [0, pi)."""
+    from scipy.spatial.transform import Rotation
+
+    R = np.asarray(R, float)
+    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-1])
+
+
+def left_jacobian(rv: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) J_l with d Exp(phi) = [J_l(phi) d phi]^ Exp(phi)."""
+    rv = np.asarray(rv, float)
+    th = np.linalg.norm(rv, axis=-1)[..., None, None]
+    K = skew(rv)
+    small = th < 1e-6
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(ths)) / ths**2)
+    b = np.where(small, 1.0 / 6 - th**2 / 120, (ths - np.sin(ths)) / ths**3)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def left_jacobian_inverse(rv: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) J_l^-1: log(Exp(e) Exp(phi)) = phi + J_l^-1(phi) e + O(e^2)."""
+    rv = np.asarray(rv, float)
+    th = np.linalg.norm(rv, axis=-1)[..., None, None]
+    K = skew(rv)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)
+    c = np.where(small, 1.0 / 12 + th**2 / 720,
+                 1 / ths**2 - (1 + np.cos(ths)) / (2 * ths * np.sin(np.where(small, 1.0, ths))))
+    return np.eye(3) - 0.5 * K + c * (K @ K)
+
+
+def forward(robot: RobotModel, kin: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """R_base_tool (N, 3, 3) and p_base_tool (N, 3) mm for parameter vector ``kin``."""
+    P = _n_mdh(robot)
+    R_f, p_f = fk(vector_to_params(kin[:P], robot.params, robot.has_beta), q)
+    if robot.tool is None:
+        return R_f, p_f
+    p = p_f + R_f @ kin[P:P + 3]
+    if robot.tool.is_frame:
+        R_f = R_f @ (exp_so3(kin[P + 3:P + 6]) @ robot.tool.R_flange_tool)
+    return R_f, p
+
+
+def forward_jacobian(robot: RobotModel, kin: np.ndarray, q: np.ndarray):
+    """(R_base_tool, p_base_tool, Jp, Jw): pose and its (N, 3, K) derivatives w.r.t. ``kin``.
+
+    Jp in mm per parameter unit; Jw the tool frame's base-frame angular velocity, rad per unit.
+    """
+    P = _n_mdh(robot)
+    params = vector_to_params(kin[:P], robot.params, robot.has_beta)
+    R_f, p_f = fk(params, q)
+    Jp, Jw = pose_jacobian_params(params, q, robot.has_beta)
+    if robot.tool is None:
+        return R_f, p_f, Jp, Jw
+    N = len(p_f)
+    v = R_f @ kin[P:P + 3]
+    Jp = Jp + np.cross(Jw, v[:, :, None], axisa=1, axisb=1, axisc=1)
+    Jp_parts, Jw_parts = [Jp, R_f], [Jw, np.zeros((N, 3, 3))]
+    R = R_f
+    if robot.tool.is_frame:
+        delta = kin[P + 3:P + 6]
+        Jp_parts.append(np.zeros((N, 3, 3)))
+        Jw_parts.append(R_f @ left_jacobian(delta))
+        R = R_f @ (exp_so3(delta) @ robot.tool.R_flange_tool)
+    return R, p_f + v, np.concatenate(Jp_parts, axis=2), np.concatenate(Jw_parts, axis=2)
