@@ -468,7 +468,7 @@ def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0
         result = _fit_auto_frame(robot, q, m, R_meas_tool, centre, fit, hold, R_known, options)
     result.warnings += _residual_warnings(result, noise_mm)
     for text in result.warnings:
-        log.warning("%s", text)
+        log.info("%s", text)
     result.solver["time_s"] = float(time.perf_counter() - t_start)
     return result
 

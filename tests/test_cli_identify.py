@@ -108,7 +108,7 @@ def test_identify_gn_failure_exits_3(tmp_path, capsys):
     assert synth_cmd.main(["--robot", ROBOT, "--out", str(meas), "--truth",
                            str(tmp_path / "t.yaml")]) == 0
     rc = identify_cmd.main(["--robot", ROBOT, "--measurements", str(meas), "--out-robot",
-                            str(tmp_path / "c.yaml"), "--method", "gn", "--residual",
+                            str(tmp_path / "c.yaml"), "--solver", "gn", "--residual",
                             "displacement"])
     err = capsys.readouterr().err
     if rc != 0:                   # the paper's solver diverges on its own near-singular data
@@ -186,10 +186,17 @@ def test_identify_with_known_3d_rotation(tmp_path, edv6007):
     rep = tmp_path / "r.yaml"
     args = ["--robot", ROBOT, "--measurements", str(tmp_path / "m.csv"), "--out-robot",
             str(tmp_path / "c.yaml"), "--report", str(rep)]
-    assert identify_cmd.main(args + ["--known-rotation-rvec", *map(str, rvec)]) == 0
+    assert identify_cmd.main(args + ["--frame-rvec", *map(str, rvec)]) == 0
     assert yaml.safe_load(rep.read_text())["statistics_mm"]["after"]["fit"]["max"] < 1e-5
-    assert identify_cmd.main(args) == 0          # ignoring the tilt leaves a visible misfit
+    # ignoring the tilt leaves a visible misfit ...
+    assert identify_cmd.main(args + ["--frame-rotation", "none"]) == 0
     assert yaml.safe_load(rep.read_text())["statistics_mm"]["after"]["fit"]["max"] > 1e-2
+    # ... which the default sees: it estimates the rotation and says so
+    assert identify_cmd.main(args) == 0
+    report = yaml.safe_load(rep.read_text())
+    assert report["statistics_mm"]["after"]["fit"]["max"] < 1e-5
+    assert report["solver"]["frame_rotation"] == "full"
+    assert any("not parallel to the base" in w for w in report["warnings"])
 
 
 def test_synth_unreachable_design_exits_3(tmp_path, capsys):

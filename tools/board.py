@@ -15,7 +15,7 @@ MAX_PNG_SIDE_PX = 30000
 
 
 def _parser():
-    p = command("board", "generate the coded checkerboard (PNG, SVG, PDF, layout)")
+    p = command("board")
     sub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     g = sub.add_parser("generate", help="write board.png, board.svg, board.pdf and layout.yaml",
                        description="Generate the coded board of a spec, prove every window "

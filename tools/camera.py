@@ -20,7 +20,7 @@ DEFAULT_MODEL = "k1k2p1p2k3"
 
 
 def _parser():
-    p = command("camera", "camera intrinsics from views of the coded board")
+    p = command("camera")
     sub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     c = sub.add_parser("calibrate", help="estimate intrinsics from board images",
                        description="Detect the coded board in every image and estimate the camera "

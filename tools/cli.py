@@ -16,11 +16,17 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "board": ("armcal.tools.board", "generate the coded checkerboard (PNG, SVG, PDF, layout)"),
     "measure": ("armcal.tools.measure", "camera pose in the board frame, one row per image"),
     "camera": ("armcal.tools.camera", "camera intrinsics from views of the coded board"),
-    "sim-controller": ("armcal.tools.sim_controller", "run the simulated controller standalone"),
-    "run": ("armcal.tools.run", "the automated calibration routine on a cell"),
-    "replay": ("armcal.tools.replay", "re-run a recorded session offline"),
-    "compensate": ("armcal.tools.compensate", "joint angles and corrected targets for Cartesian targets"),
+    "sim-controller": ("armcal.tools.sim_controller",
+                       "run the simulated controller of a cell standalone (until Ctrl-C)"),
+    "run": ("armcal.tools.run",
+            "drive the arm through the calibration poses, measure, identify, report"),
+    "replay": ("armcal.tools.replay", "run the whole routine offline from a recorded session; "
+                                      "the results must match the live run's exactly"),
+    "compensate": ("armcal.tools.compensate", "joint angles and corrected targets that reach "
+                                              "Cartesian targets on the identified arm"),
 }
+"""Command name -> (module, one-line help). The one place a command's help text lives: both
+``armcal --help`` and ``armcal COMMAND --help`` (:func:`armcal.tools.common.command`) show it."""
 
 
 def _usage() -> str:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import functools
 import hashlib
+import logging
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -19,6 +20,8 @@ def run_command(func: Callable[[argparse.Namespace], int], parser: argparse.Argu
     argparse itself exits 2 on bad options. Anything else is a bug and keeps its traceback.
     """
     args = parser.parse_args(argv)
+    logging.basicConfig(level=getattr(args, "log_level", "WARNING"),
+                        format="%(levelname)s %(name)s: %(message)s")
     try:
         return int(func(args) or 0)
     except ArmcalError as exc:
@@ -29,9 +32,18 @@ def run_command(func: Callable[[argparse.Namespace], int], parser: argparse.Argu
         return 130
 
 
-def command(prog: str, description: str) -> argparse.ArgumentParser:
-    """An ArgumentParser named ``armcal PROG``."""
-    return argparse.ArgumentParser(prog=f"armcal {prog}", description=description)
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+
+
+def command(prog: str) -> argparse.ArgumentParser:
+    """An ArgumentParser named ``armcal PROG``, described by its line in ``cli.COMMANDS`` (the
+    one place help text lives), with the ``--log-level`` every command shares."""
+    from armcal.tools.cli import COMMANDS
+
+    p = argparse.ArgumentParser(prog=f"armcal {prog}", description=COMMANDS[prog][1])
+    p.add_argument("--log-level", choices=LOG_LEVELS, default="WARNING", type=str.upper,
+                   help="what to log on stderr (default WARNING)")
+    return p
 
 
 def sha256_file(path: str | Path) -> str:

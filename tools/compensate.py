@@ -22,8 +22,7 @@ OUTPUT_COLUMNS = JOINT_COLUMNS + [f"{c}_cmd" for c in TARGET_COLUMNS] + ["ok", "
 
 
 def _parser():
-    p = command("compensate", "joint angles and corrected targets that reach Cartesian targets "
-                              "on the identified arm")
+    p = command("compensate")
     p.add_argument("--robot", required=True, help="the identified (corrected) robot YAML")
     p.add_argument("--nominal", required=True, help="the nominal robot YAML the controller uses")
     p.add_argument("--targets", required=True, help="CSV with x,y,z (mm), rx,ry,rz (rad)")

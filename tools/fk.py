@@ -4,7 +4,10 @@
 
 JOINTS.csv: header with q1..q6 (degrees); other columns pass through unchanged.
 POSES.csv: the input columns, then x, y, z (mm, flange position in the base frame) and
-rx, ry, rz (rotation vector of R_base_flange, radians). Format: docs/identification.md.
+rx, ry, rz (rotation vector of R_base_flange, radians): always the flange. When the robot has
+a tool, tool_x, tool_y, tool_z (mm, tool point in the base frame) and tool_rx, tool_ry, tool_rz
+(R_base_tool, radians; the flange's axes for a tool point) follow. Format:
+docs/identification.md.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ JOINT_COLUMNS = [f"q{i}" for i in range(1, 7)]
 
 
 def _parser():
-    p = command("fk", "forward kinematics of joint configurations (CSV in, CSV out)")
+    p = command("fk")
     p.add_argument("--robot", required=True, help="robot YAML (path or shipped name)")
     p.add_argument("--joints", required=True, help="CSV with columns q1..q6 in degrees")
     p.add_argument("--out", required=True, help="output CSV: input columns + x,y,z,rx,ry,rz")
@@ -33,15 +36,26 @@ def _run(args) -> int:
 
     robot = load_robot(args.robot)
     table = read_table(args.joints, JOINT_COLUMNS)
-    clash = [c for c in ("x", "y", "z", "rx", "ry", "rz") if c in table.header]
+    outputs = ["x", "y", "z", "rx", "ry", "rz"]
+    if robot.tool is not None:
+        outputs += [f"tool_{c}" for c in outputs]
+    clash = [c for c in outputs if c in table.header]
     if clash:
         raise InputDataError(f"{args.joints}: header: column {clash[0]} would be overwritten "
-                             f"(x, y, z, rx, ry, rz are outputs)")
+                             f"({', '.join(outputs)} are outputs)")
     q = np.deg2rad(table.numbers(JOINT_COLUMNS))
-    R, p = fk(robot.params, q) if len(q) else (np.zeros((0, 3, 3)), np.zeros((0, 3)))
-    rv = Rotation.from_matrix(R).as_rotvec() if len(q) else np.zeros((0, 3))
-    rows = [row + [fmt(v) for v in (*p[i], *rv[i])] for i, row in enumerate(table.rows)]
-    write_table(args.out, table.header + ["x", "y", "z", "rx", "ry", "rz"], rows)
+    poses = [fk(robot.params, q) if len(q) else (np.zeros((0, 3, 3)), np.zeros((0, 3)))]
+    if robot.tool is not None:
+        from armcal.calibration import tool_kinematics as tk
+
+        poses.append(tk.forward(robot, tk.nominal_vector(robot), q) if len(q) else poses[0])
+    cols = []
+    for R, p in poses:
+        rv = Rotation.from_matrix(R).as_rotvec() if len(q) else np.zeros((0, 3))
+        cols.append(np.concatenate([p, rv], axis=1))
+    values = np.concatenate(cols, axis=1)
+    rows = [row + [fmt(v) for v in values[i]] for i, row in enumerate(table.rows)]
+    write_table(args.out, table.header + outputs, rows)
     print(f"armcal fk: {len(rows)} pose(s) of {robot.name} written to {args.out}")
     return 0
 

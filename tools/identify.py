@@ -1,15 +1,19 @@
-"""``armcal identify``: kinematic parameters from measured end points.
+"""``armcal identify``: kinematic (and tool) parameters from measured tool points.
 
     armcal identify --robot ROBOT.yaml --measurements MEAS.csv --out-robot CORRECTED.yaml
-                    [--report REPORT.yaml] [--method lm|gn] [--frame-rotation none|z|full]
+                    [--report REPORT.yaml] [--solver lm|gn] [--frame-rotation auto|none|z|full]
                     [--residual absolute|displacement]
-                    [--known-rotation-z-deg DEG | --known-rotation-rvec RX RY RZ]
-                    [--holdout F] [--seed N] [--regularisation prior|tolerance|cv|none]
-                    [--prior-length-mm S] [--prior-angle-deg S] [--noise-mm S]
+                    [--frame-z-deg DEG | --frame-rvec RX RY RZ]
+                    [--holdout F] [--seed N] [--cv K|loo]
+                    [--regularisation prior|tolerance|cv|none] [--no-widen-prior]
+                    [--prior-length-mm S] [--prior-angle-deg S] [--prior-offset-deg S]
+                    [--prior-tool-mm S] [--prior-tool-deg S]
+                    [--noise-mm S] [--rotation-noise-deg S] [--log-level LEVEL]
 
-MEAS.csv: q1..q6 (degrees), x, y, z (mm, measured end point; axes parallel to the base
-unless told otherwise; origin arbitrary), optional ``role`` with exactly one ``centre`` row
-(default: the first row). Formats and exit codes: docs/identification.md.
+MEAS.csv: q1..q6 (degrees), x, y, z (mm, measured tool point; origin arbitrary), optional
+rx, ry, rz (measured tool orientation R_meas_tool as a rotation vector in DEGREES), optional
+``role`` with exactly one ``centre`` row (default: the first row). Formats and exit codes:
+docs/identification.md.
 """
 
 from __future__ import annotations
@@ -18,54 +22,75 @@ from armcal.tools.common import command, run_command
 
 JOINT_COLUMNS = [f"q{i}" for i in range(1, 7)]
 POINT_COLUMNS = ["x", "y", "z"]
+ROTATION_COLUMNS = ["rx", "ry", "rz"]
 
 
 def _parser():
-    p = command("identify", "identify kinematic parameters from measured end points")
+    p = command("identify")
     p.add_argument("--robot", required=True, help="nominal robot YAML (path or shipped name)")
-    p.add_argument("--measurements", required=True, help="CSV: q1..q6 (deg), x,y,z (mm), [role]")
+    p.add_argument("--measurements", required=True,
+                   help="CSV: q1..q6 (deg), x,y,z (mm), [rx,ry,rz (deg)], [role]")
     p.add_argument("--out-robot", required=True, help="write the identified robot YAML here")
     p.add_argument("--report", help="write the full report (YAML) here")
-    p.add_argument("--method", choices=("lm", "gn"), default="lm",
+    p.add_argument("--solver", choices=("lm", "gn"), default="lm",
                    help="lm: regularised Levenberg-Marquardt (default); gn: the paper's "
                         "Gauss-Newton with pseudo-inverse, for comparison")
-    p.add_argument("--frame-rotation", choices=("none", "z", "full"), default="none",
-                   help="estimate the measurement axes' rotation: none (axes as given), z "
-                        "(about Z), full (3-D); default none")
+    p.add_argument("--frame-rotation", choices=("auto", "none", "z", "full"), default="auto",
+                   help="estimate the measurement axes' rotation: auto (default: parallel to "
+                        "the base unless a free rotation fits far better, then said), none "
+                        "(axes as given), z (about Z), full (3-D)")
     p.add_argument("--residual", choices=("absolute", "displacement"), default="absolute",
                    help="absolute: unknown frame origin (default); displacement: differences "
                         "from the centre point (the paper)")
-    p.add_argument("--known-rotation-z-deg", type=float, default=0.0, metavar="DEG",
+    p.add_argument("--frame-z-deg", type=float, default=0.0, metavar="DEG",
                    help="known rotation of the measurement axes about base Z (R_meas_base = "
                         "RotZ(DEG)); default 0")
-    p.add_argument("--known-rotation-rvec", type=float, nargs=3, metavar=("RX", "RY", "RZ"),
+    p.add_argument("--frame-rvec", type=float, nargs=3, metavar=("RX", "RY", "RZ"),
                    help="known 3-D rotation of the measurement axes: R_meas_base as a rotation "
-                        "vector in radians (as rx,ry,rz of armcal fk); excludes "
-                        "--known-rotation-z-deg")
+                        "vector in radians (as rx,ry,rz of armcal fk); excludes --frame-z-deg")
     p.add_argument("--holdout", type=float, default=0.0, metavar="F",
                    help="fraction of points (never the centre) kept out of the fit for "
                         "validation, 0 <= F < 1; default 0")
-    p.add_argument("--seed", type=int, default=0, help="seed of the held-out draw (default 0)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the held-out draw and of the --cv folds (default 0)")
+    p.add_argument("--cv", metavar="K|loo",
+                   help="also report K-fold (or leave-one-out: loo) cross-validated held-out "
+                        "errors, each fold a full identification")
     p.add_argument("--regularisation", choices=("prior", "tolerance", "cv", "none"),
                    default="prior",
                    help="lm only. prior (default): MAP, prior isotropic in the workspace metric "
                         "sized by the tolerances; tolerance: independent prior per parameter; "
                         "cv: ridge chosen by leave-one-point-out CV; none: plain LM")
+    p.add_argument("--no-widen-prior", action="store_true",
+                   help="keep the stated tolerances even where the data contradict them "
+                        "(default: widened per kind by empirical Bayes, and reported)")
     p.add_argument("--prior-length-mm", type=float, default=1.0, metavar="S",
-                   help="size of the length errors (d, a) you expect on this arm, mm; default 1")
+                   help="tolerance of the link lengths (d, a), mm; default 1")
     p.add_argument("--prior-angle-deg", type=float, default=0.1, metavar="S",
-                   help="size of the angle errors (theta, alpha, beta) you expect, deg; "
-                        "default 0.1")
+                   help="tolerance of the twists (alpha, beta), deg; default 0.1")
+    p.add_argument("--prior-offset-deg", type=float, default=0.1, metavar="S",
+                   help="tolerance of the joint offsets (theta), deg; default 0.1")
+    p.add_argument("--prior-tool-mm", type=float, default=10.0, metavar="S",
+                   help="tolerance of the tool point, mm; default 10")
+    p.add_argument("--prior-tool-deg", type=float, default=1.0, metavar="S",
+                   help="tolerance of the tool axes, deg; default 1")
     p.add_argument("--noise-mm", type=float, default=None, metavar="S",
                    help="known measurement noise sigma per axis, mm (default: estimated from "
                         "the residuals)")
+    p.add_argument("--rotation-noise-deg", type=float, default=None, metavar="S",
+                   help="known orientation noise sigma per axis, deg (rx,ry,rz columns; "
+                        "default: estimated)")
     p.add_argument("--no-regularise", action="store_true",
                    help="same as --regularisation none")
     return p
 
 
-def read_measurements(path: str):
-    """(q rad (N, 6), m mm (N, 3), centre row index) from a MEAS.csv; InputDataError on errors."""
+def read_measurements(path: str, with_rotations: bool = False):
+    """(q rad (N, 6), m mm (N, 3), centre row index) from a MEAS.csv; InputDataError on errors.
+
+    ``with_rotations``: also return R_meas_tool (N, 3, 3) from rx, ry, rz (rotation vector,
+    deg), or None when the file has none of those columns.
+    """
     import numpy as np
 
     from armcal.cell_config.errors import InputDataError
@@ -85,7 +110,19 @@ def read_measurements(path: str):
             raise InputDataError(f"{path}: column role: expected exactly one 'centre' row, "
                                  f"found {where}")
         centre = rows[0]
-    return q, m, centre
+    if not with_rotations:
+        return q, m, centre
+    present = [c for c in ROTATION_COLUMNS if c in table.header]
+    if not present:
+        return q, m, centre, None
+    if len(present) < 3:
+        missing = [c for c in ROTATION_COLUMNS if c not in table.header][0]
+        raise InputDataError(f"{path}: header: missing column {missing} (orientation needs "
+                             f"rx, ry, rz)")
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_rotvec(np.deg2rad(table.numbers(ROTATION_COLUMNS))).as_matrix()
+    return q, m, centre, R
 
 
 def _run(args) -> int:
@@ -102,42 +139,45 @@ def _run(args) -> int:
         raise InputDataError(f"--holdout: expected a fraction 0 <= F < 1, got {args.holdout}")
     for flag, value, unit in (("--prior-length-mm", args.prior_length_mm, "mm"),
                               ("--prior-angle-deg", args.prior_angle_deg, "deg"),
-                              ("--noise-mm", args.noise_mm, "mm")):
+                              ("--prior-offset-deg", args.prior_offset_deg, "deg"),
+                              ("--prior-tool-mm", args.prior_tool_mm, "mm"),
+                              ("--prior-tool-deg", args.prior_tool_deg, "deg"),
+                              ("--noise-mm", args.noise_mm, "mm"),
+                              ("--rotation-noise-deg", args.rotation_noise_deg, "deg")):
         if value is not None and not (np.isfinite(value) and value > 0):
             raise InputDataError(f"{flag}: expected a positive number of {unit}, got {value}")
+    folds = _folds(args.cv)
     robot_path = resolve(args.robot)
     robot = load_robot(robot_path)
-    q, m, centre = read_measurements(args.measurements)
+    q, m, centre, R_meas_tool = read_measurements(args.measurements, with_rotations=True)
     bad = np.flatnonzero(~robot.within_limits(q))
     if bad.size:
         raise InputDataError(f"{args.measurements}: row {bad[0] + 1} (line {bad[0] + 2}): joint "
                              f"readings outside the limits of {robot.name}")
-    if args.known_rotation_rvec is not None:
-        from scipy.spatial.transform import Rotation
-
-        if args.known_rotation_z_deg != 0.0:
-            raise InputDataError("give either --known-rotation-z-deg or --known-rotation-rvec")
-        if not np.all(np.isfinite(args.known_rotation_rvec)):
-            raise InputDataError("--known-rotation-rvec: expected three finite numbers")
-        R_known = Rotation.from_rotvec(args.known_rotation_rvec).as_matrix()
-    else:
-        a = np.deg2rad(args.known_rotation_z_deg)
-        R_known = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0],
-                            [0.0, 0.0, 1.0]])
+    R_known = _known_rotation(args)
+    options = dict(method=args.solver, residual=args.residual,
+                   frame_rotation=args.frame_rotation, R_meas_base=R_known,
+                   regularisation="none" if args.no_regularise else args.regularisation,
+                   prior_length_mm=args.prior_length_mm, prior_angle_deg=args.prior_angle_deg,
+                   prior_offset_deg=args.prior_offset_deg, prior_tool_mm=args.prior_tool_mm,
+                   prior_tool_deg=args.prior_tool_deg, widen_prior=not args.no_widen_prior,
+                   noise_mm=args.noise_mm, rotation_noise_deg=args.rotation_noise_deg)
     try:
-        res = identify(robot, q, m, centre=centre, method=args.method, residual=args.residual,
-                       frame_rotation=args.frame_rotation, R_meas_base=R_known,
-                       holdout=args.holdout, seed=args.seed,
-                       regularisation="none" if args.no_regularise else args.regularisation,
-                       prior_length_mm=args.prior_length_mm,
-                       prior_angle_deg=args.prior_angle_deg, noise_mm=args.noise_mm)
+        res = identify(robot, q, m, centre=centre, holdout=args.holdout, seed=args.seed,
+                       R_meas_tool=R_meas_tool, **options)
+        cv = None
+        if folds is not None:
+            from armcal.calibration.cross_validation import cross_validate
+
+            cv = cross_validate(robot, q, m, folds, seed=args.seed, centre=centre,
+                                R_meas_tool=R_meas_tool, **options)
     except InputDataError as exc:
         raise InputDataError(f"{args.measurements}: {exc}") from None
 
     identified = res.robot
     identified.name = robot.name
     identified.description = (f"identified by armcal {armcal_version()} from "
-                              f"{args.measurements} ({args.method})")
+                              f"{args.measurements} ({args.solver})")
     save_robot(identified, args.out_robot)
     if args.report:
         report = {
@@ -152,23 +192,70 @@ def _run(args) -> int:
                 "output_robot": str(args.out_robot),
             },
             "input": {"points": int(len(q)), "centre_row": int(centre + 1),
+                      "orientations": R_meas_tool is not None,
                       "holdout_fraction": float(args.holdout), "seed": int(args.seed),
-                      "known_rotation_z_deg": float(args.known_rotation_z_deg),
-                      "known_rotation_rvec": None if args.known_rotation_rvec is None else
-                      [float(v) for v in args.known_rotation_rvec],
+                      "cv": args.cv,
+                      "frame_z_deg": float(args.frame_z_deg),
+                      "frame_rvec": None if args.frame_rvec is None else
+                      [float(v) for v in args.frame_rvec],
+                      "frame_rotation": args.frame_rotation,
                       "regularise": not args.no_regularise,
                       "regularisation": "none" if args.no_regularise else args.regularisation,
+                      "widen_prior": not args.no_widen_prior,
                       "prior_length_mm": float(args.prior_length_mm),
                       "prior_angle_deg": float(args.prior_angle_deg),
-                      "noise_mm": None if args.noise_mm is None else float(args.noise_mm)},
+                      "prior_offset_deg": float(args.prior_offset_deg),
+                      "prior_tool_mm": float(args.prior_tool_mm),
+                      "prior_tool_deg": float(args.prior_tool_deg),
+                      "noise_mm": None if args.noise_mm is None else float(args.noise_mm),
+                      "rotation_noise_deg": None if args.rotation_noise_deg is None else
+                      float(args.rotation_noise_deg)},
             **res.to_report(),
         }
+        if cv is not None:
+            report["cross_validation"] = cv
         save_yaml(report, args.report)
-    print(format_summary(res))
+    print(format_summary(res, cv))
     return 0
 
 
-def format_summary(res) -> str:
+def _folds(text):
+    """--cv value: None, 'loo' or an int >= 2 (InputDataError otherwise)."""
+    from armcal.cell_config.errors import InputDataError
+
+    if text is None:
+        return None
+    if text.strip().lower() == "loo":
+        return "loo"
+    try:
+        k = int(text)
+    except ValueError:
+        k = 0
+    if k < 2:
+        raise InputDataError(f"--cv: expected 'loo' or a number of folds >= 2, got {text!r}")
+    return k
+
+
+def _known_rotation(args):
+    """R_meas_base given by --frame-z-deg or --frame-rvec (identity by default)."""
+    import numpy as np
+
+    from armcal.cell_config.errors import InputDataError
+
+    if args.frame_rvec is not None:
+        from scipy.spatial.transform import Rotation
+
+        if args.frame_z_deg != 0.0:
+            raise InputDataError("give either --frame-z-deg or --frame-rvec")
+        if not np.all(np.isfinite(args.frame_rvec)):
+            raise InputDataError("--frame-rvec: expected three finite numbers")
+        return Rotation.from_rotvec(args.frame_rvec).as_matrix()
+    a = np.deg2rad(args.frame_z_deg)
+    return np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0],
+                     [0.0, 0.0, 1.0]])
+
+
+def format_summary(res, cv: dict | None = None) -> str:
     """The short table printed by the command."""
     lines = [f"{'param':<8} {'nominal':>11} {'identified':>12} {'delta':>10} {'std err':>9}  unit"]
     for row in res.parameter_table():
@@ -186,9 +273,19 @@ def format_summary(res) -> str:
             if st is not None:
                 lines.append(f"  {label:<6} {part:<8}     {st['max']:8.4f} {st['mean']:8.4f} "
                              f"{st['std']:8.4f} {st['n']:4d}")
+    if cv is not None:
+        for label in ("before", "after"):
+            st = cv[label]
+            lines.append(f"  {label:<6} cv {str(cv['folds']):<5}    {st['max']:8.4f} "
+                         f"{st['mean']:8.4f} {st['std']:8.4f} {st['n']:4d}")
     s = res.solver
     lines.append(f"solver: {s['method']} ({s['residual']}, frame rotation {s['frame_rotation']}), "
                  f"{s['function_evaluations']} evaluations, {s['time_s']:.3f} s")
+    widened = res.regularisation.get("widened") or {}
+    if widened:
+        lines.append("prior widened (the data contradict the stated tolerances): " + ", ".join(
+            f"{k} x{v:.3g}" for k, v in widened.items()))
+    lines += [f"WARNING: {w}" for w in res.warnings]
     return "\n".join(lines)
 
 

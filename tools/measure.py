@@ -18,7 +18,7 @@ COLUMNS = ["image", "ok", "x", "y", "z", "rx", "ry", "rz", "corners", "rms_px", 
 
 
 def _parser():
-    p = command("measure", "camera pose in the board frame, one row per image")
+    p = command("measure")
     p.add_argument("--camera", required=True, help="camera model YAML (path or shipped name, "
                                                    "e.g. cameras/sim-1080p-120.yaml)")
     p.add_argument("--board", required=True, help="layout.yaml from `armcal board generate`, or a "

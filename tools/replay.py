@@ -8,8 +8,7 @@ from .common import command, run_command
 
 
 def build_parser():
-    p = command("replay", "Run the whole routine offline from a recorded session; the results "
-                          "must match the live run's exactly.")
+    p = command("replay")
     p.add_argument("session", help="a session directory written by armcal run")
     p.add_argument("--out", help="where to write the replay's results (default: SESSION/replay)")
     p.add_argument("--quiet", action="store_true", help="print only the final lines")

@@ -11,7 +11,7 @@ RESUME_HINT = "resume with: armcal run --cell {cell} --session {session} --resum
 
 
 def build_parser():
-    p = command("run", "Drive the arm through the calibration poses, measure, identify, report.")
+    p = command("run")
     p.add_argument("--cell", required=True, help="cell description YAML (docs/cell-format.md)")
     p.add_argument("--session", help="session directory (default: sessions/CELLNAME-YYYYmmdd-HHMMSS)")
     p.add_argument("--resume", action="store_true",

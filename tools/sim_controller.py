@@ -22,7 +22,7 @@ from .common import command, run_command
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = command("sim-controller", "run the simulated controller of a cell standalone (until Ctrl-C)")
+    p = command("sim-controller")
     p.add_argument("--cell", required=True, help="cell YAML with a `simulation` section")
     p.add_argument("--modbus", metavar="HOST:PORT",
                    help="serve Modbus/TCP here (port 0: a free one; default: the cell's controller "
@@ -57,8 +57,8 @@ def _run(args: argparse.Namespace) -> int:
     from armcal.drivers.sim.controller import start_sim_controller
     from armcal.drivers.sim.world import SimulatedWorld
 
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(asctime)s %(name)s: %(message)s")
+    if args.verbose:                 # same as --log-level INFO (logging set up by run_command)
+        logging.getLogger().setLevel(min(logging.getLogger().level, logging.INFO))
     path = resolve(args.cell)
     cell = load_yaml(path)
     if not isinstance(cell, dict) or "simulation" not in cell:

@@ -18,7 +18,7 @@ from armcal.tools.common import command, run_command
 
 
 def _parser():
-    p = command("synth", "write synthetic measurements and their truth")
+    p = command("synth")
     p.add_argument("--robot", required=True, help="nominal robot YAML (path or shipped name)")
     p.add_argument("--out", required=True, help="MEAS.csv to write")
     p.add_argument("--truth", required=True, help="robot YAML of the true geometry to write")
