@@ -76,7 +76,7 @@ from . import tool_kinematics as tk
 from .identifiability import Identifiability, analyse, project_out
 from .prior_fit import (EVIDENCE_GAIN_MIN, evidence_scales, posterior_covariance, prior_group,
                         prior_sigmas, solve_map, workspace_configurations, workspace_grams,
-                        workspace_prior_root)
+                        workspace_precision, workspace_prior_root)
 from .robot_model import RobotModel, Tool
 
 log = logging.getLogger(__name__)
@@ -700,7 +700,7 @@ def _solve_prior(s: _Setup, x_start) -> _Solution:
     x_kin, x_nui = x_start[:K].copy(), x_start[K:].copy()
     history: list[dict] = []
     nfev = rounds = 0
-    for _ in range(4):
+    for _ in range(3):
         sol, free, nfev_i, rounds_i = _map_rounds(s, free, x_kin, x_nui, ws_grams, widen)
         nfev, rounds = nfev + nfev_i, rounds + rounds_i
         x_kin, _, _ = sol.problem.split(sol.x)
@@ -714,7 +714,7 @@ def _solve_prior(s: _Setup, x_start) -> _Solution:
             for kind, factor in eb["scales"].items():
                 if factor >= WIDEN_MIN_FACTOR:
                     new[[g == kind for g in groups]] = factor
-        if np.all(np.abs(np.log(new / widen)) < 0.2):
+        if np.all(np.abs(np.log(new / widen)) < 0.5):     # settled within a factor 1.6
             break
         widen = new
     info = sol.reg_info
@@ -790,8 +790,12 @@ def _evidence_check(s: _Setup, sol: _Solution, ws_grams, groups) -> dict:
     A = J_kin[:, free]
     y = A @ (x[:F] - problem.x_nom[free]) + J_nui @ x[F:] - r
     g_free = [groups[i] for i in free]
-    return evidence_scales(A, y, J_nui, g_free,
-                           lambda sc: _prior_root(s, free, ws_grams, sc), s.options["noise_mm"])
+    def precision(scales):
+        sd = s.prior_sd[free] * scales
+        return np.diag(1.0 / sd**2) if ws_grams is None else workspace_precision(ws_grams, sd,
+                                                                                 free)
+
+    return evidence_scales(A, y, J_nui, g_free, precision, s.options["noise_mm"])
 
 
 def _solve_ridge(s: _Setup, x_start) -> _Solution:

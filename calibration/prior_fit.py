@@ -239,6 +239,20 @@ def workspace_grams(robot, blocks: list[np.ndarray], point_jacobian=None) -> lis
     return grams
 
 
+def workspace_precision(grams: list[np.ndarray], prior_sd: np.ndarray,
+                        free: np.ndarray) -> np.ndarray:
+    """(F, F) prior precision G of the workspace-metric prior (see :func:`workspace_prior_root`)."""
+    F = len(free)
+    Sig = prior_sd**2
+    G = np.zeros((F, F))
+    for gram in grams:
+        Gb = gram[np.ix_(free, free)]
+        G += Gb / max(float(np.sum(np.diag(Gb) * Sig)), 1e-300)
+    G *= F / max(float(np.sum(np.diag(G) * Sig)), 1e-300)
+    G += TOLERANCE_WEIGHT * np.diag(1.0 / Sig)
+    return 0.5 * (G + G.T)
+
+
 def workspace_prior_root(grams: list[np.ndarray], prior_sd: np.ndarray,
                          free: np.ndarray) -> np.ndarray:
     """(F, F) C with C^T C the prior precision of the workspace-metric prior.
@@ -251,17 +265,8 @@ def workspace_prior_root(grams: list[np.ndarray], prior_sd: np.ndarray,
     ``TOLERANCE_WEIGHT`` times the tolerance precision is added, which keeps every parameter
     within a few tolerances.
     """
-    F = len(free)
-    Sig = prior_sd**2
-    G = np.zeros((F, F))
-    for gram in grams:
-        Gb = gram[np.ix_(free, free)]
-        G += Gb / max(float(np.sum(np.diag(Gb) * Sig)), 1e-300)
-    G *= F / max(float(np.sum(np.diag(G) * Sig)), 1e-300)
-    G += TOLERANCE_WEIGHT * np.diag(1.0 / Sig)
-    ev, V = np.linalg.eigh(0.5 * (G + G.T))
+    ev, V = np.linalg.eigh(workspace_precision(grams, prior_sd, free))
     return (V * np.sqrt(np.maximum(ev, 0.0))).T
-
 
 
 EVIDENCE_GAIN_MIN = 3.0
@@ -272,7 +277,7 @@ MAX_WIDENING = 1e3
 
 
 def evidence_scales(A: np.ndarray, y: np.ndarray, J_nui: np.ndarray, groups: list[str],
-                    prior_root_of, noise_mm: float | None) -> dict:
+                    precision_of, noise_mm: float | None) -> dict:
     """Empirical-Bayes check of the prior's size: one scale factor per kind, and the noise.
 
     The problem linearised at the current estimate: ``y = A d + J_nui n + e`` with ``d`` the
@@ -291,8 +296,8 @@ def evidence_scales(A: np.ndarray, y: np.ndarray, J_nui: np.ndarray, groups: lis
         y: (m,) linearised data ``A d_current - r_current``.
         J_nui: (m, N) nuisance Jacobian.
         groups: F kind labels (:func:`prior_group`).
-        prior_root_of: ``scales (F,) -> C (F, F)`` with ``C^T C`` the prior precision when each
-            parameter's tolerance is multiplied by its scale.
+        precision_of: ``scales (F,) -> G (F, F)``, the prior precision when each parameter's
+            tolerance is multiplied by its scale.
         noise_mm: known noise sigma, or None.
 
     Returns:
@@ -313,8 +318,7 @@ def evidence_scales(A: np.ndarray, y: np.ndarray, J_nui: np.ndarray, groups: lis
     def neg2logp(z):
         s = np.exp(z[:len(kinds)])
         sigma2 = np.exp(2 * z[-1]) if noise_mm is None else noise_mm**2
-        C = prior_root_of(s[idx])
-        G = C.T @ C
+        G = precision_of(s[idx])
         M = G + K / sigma2
         sg, ldG = np.linalg.slogdet(G)
         sm, ldM = np.linalg.slogdet(M)
@@ -332,13 +336,12 @@ def evidence_scales(A: np.ndarray, y: np.ndarray, J_nui: np.ndarray, groups: lis
                                 method="bounded")
         base, z0[-1] = float(r.fun), float(r.x)
     bounds = [(0.0, np.log(MAX_WIDENING))] * len(kinds) +         [(z0[-1] - 15, z0[-1] + 5) if noise_mm is None else (z0[-1], z0[-1])]
-    best = None
-    for start in (0.0, 2.0):       # the evidence can be flat near the stated size
-        zs = z0.copy()
-        zs[:len(kinds)] = start
-        res = opt.minimize(neg2logp, zs, method="L-BFGS-B", bounds=bounds)
-        if best is None or res.fun < best.fun:
-            best = res
+    zs = z0.copy()
+    zs[:len(kinds)] = 1.0           # start inside: the evidence is flat at the lower bound
+    best = opt.minimize(neg2logp, zs, method="L-BFGS-B", bounds=bounds,
+                        options={"ftol": 1e-8, "maxiter": 200})
+    if best.fun > base:
+        best.x, best.fun = np.concatenate([np.zeros(len(kinds)), [z0[-1]]]), base
     gain = 0.5 * (base - float(best.fun))
     scales = {k: float(np.exp(best.x[i])) for i, k in enumerate(kinds)}
     sigma = float(np.exp(best.x[-1])) if noise_mm is None else float(noise_mm)
