@@ -52,3 +52,4 @@ $(BENCH_STAMP): pyproject.toml
 
 bench-peers: $(BENCH_STAMP)
 	$(BENCH_VENV)/bin/python benchmarks/figaroh_peer.py
+	$(BENCH_VENV)/bin/python benchmarks/real_datasets.py

@@ -13,9 +13,10 @@ Per design (paper: fixed orientation; varied) x cell (points:noise) x seed, ever
 the same arrays (the data fingerprint is printed) and is scored on the same noise-free
 held-out postures, inside the sampled ball and at twice its radius: 3-D position error (mm)
 of the method's own prediction in the measurement frame (each method identifies the frame
-itself). armcal runs twice: with its default ``frame_rotation none`` (axes known parallel
-to the base, the paper's setting) and with ``full`` (the measurement axes' rotation also
-estimated, i.e. the same unknowns as FIGAROH's base frame). Times are wall time of the
+itself). armcal runs three times: with its default ``frame_rotation auto`` (axes parallel to
+the base unless a free rotation fits far better), with ``none`` (axes known parallel to the
+base, the paper's setting) and with ``full`` (the measurement axes' rotation also estimated,
+i.e. the same unknowns as FIGAROH's base frame). Times are wall time of the
 identification alone, wall and process CPU (FIGAROH: initialize + solve; file writing and
 URDF parsing excluded); on a shared machine CPU time is the steadier figure.
 Also printed: a Pinocchio check that the exported URDF reproduces armcal's FK, and FK
@@ -164,6 +165,7 @@ def main() -> int:
     for design in args.designs:
         for n, noise in cells:
             methods = {"nominal (before)": nominal_method,
+                       "armcal (default: frame auto)": armcal_method("auto"),
                        "armcal (frame none)": armcal_method("none"),
                        "armcal (frame full)": armcal_method("full"),
                        "FIGAROH structural": figaroh_method("structural", cache)}

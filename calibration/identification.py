@@ -403,6 +403,7 @@ class _Setup:
     prior_sd: np.ndarray
     full: _Problem
     options: dict
+    generic_cache: dict = field(default_factory=dict)
 
 
 def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0,
@@ -660,7 +661,7 @@ def _solve_with_orientation_weight(s: _Setup, x_init, solve) -> _Solution:
     given = s.options["noise_mm"] is not None and s.options["rotation_noise_deg"] is not None
     if s.R_meas_tool is None or given:
         return sol
-    for _ in range(3):
+    for _ in range(2):
         r = sol.problem.residual(sol.x)
         n_pos = sol.problem.n_position_rows
         sd_pos = float(np.sqrt(np.mean(r[:n_pos] ** 2)))
@@ -670,7 +671,7 @@ def _solve_with_orientation_weight(s: _Setup, x_init, solve) -> _Solution:
         if s.options["rotation_noise_deg"] is not None:
             sd_rot = np.deg2rad(s.options["rotation_noise_deg"])
         w = max(sd_pos, 1e-9) / max(sd_rot, 1e-12)
-        if abs(np.log(w / s.full.w_rot)) < 0.1:
+        if abs(np.log(w / s.full.w_rot)) < 0.3:         # within 35 %: the fit barely moves
             break
         s.full.w_rot = w
         sol = solve(s, np.concatenate([sol.problem.split(sol.x)[0], sol.x[len(sol.problem.free):]]))
@@ -945,7 +946,14 @@ def _statistics(s: _Setup, model: RobotModel, R: np.ndarray, t: np.ndarray) -> d
 def _generic_analysis(s: _Setup, kin: np.ndarray,
                       n: int = 100) -> Identifiability:
     """What data of this kind could determine at all: the analysis on configurations spread
-    uniformly in the joint limits (fixed seed), at geometry ``kin``."""
+    uniformly in the joint limits (fixed seed), at geometry ``kin`` (cached per geometry)."""
+    key = np.asarray(kin, float).tobytes()
+    if key not in s.generic_cache:
+        s.generic_cache[key] = _generic_analysis_uncached(s, kin, n)
+    return s.generic_cache[key]
+
+
+def _generic_analysis_uncached(s: _Setup, kin: np.ndarray, n: int) -> Identifiability:
     robot = s.robot
     qg = np.random.default_rng(0).uniform(robot.limits[:, 0], robot.limits[:, 1],
                                           (n, robot.n_joints))

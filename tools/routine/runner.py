@@ -419,6 +419,7 @@ class Routine:
         self.progress.step("identification")
         t0 = time.monotonic()
         try:
+            # the board is level-aligned: the routine states its frame model explicitly
             result = identify(self.robot, q, m, centre=0, method=self.settings.method,
                               frame_rotation=self.settings.frame_rotation,
                               holdout=self.settings.holdout_fraction, seed=self.settings.seed)
@@ -455,27 +456,15 @@ class Routine:
         return RoutineResult(data=data, identification=result, corrected_robot=result.robot,
                              per_point=per_point)
 
-    def _nominal_frame(self, result, q, m):
+    @staticmethod
+    def _nominal_frame(result):
         """(R, t) of the measurement frame for the NOMINAL model, fitted on the fit rows with the
-        same freedom the identification had (``frame_rotation``): the fair "before"."""
-        from scipy.spatial.transform import Rotation
-
-        _, p = fk(self.robot.params, q[result.fit_index])
-        mf = m[result.fit_index]
-        pc, mc = p - p.mean(axis=0), mf - mf.mean(axis=0)
-        if self.settings.frame_rotation == "full":
-            R = Rotation.align_vectors(mc, pc)[0].as_matrix()
-        elif self.settings.frame_rotation == "z":
-            yaw = np.arctan2(np.sum(pc[:, 0] * mc[:, 1] - pc[:, 1] * mc[:, 0]),
-                             np.sum(pc[:, 0] * mc[:, 0] + pc[:, 1] * mc[:, 1]))
-            R = Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix()
-        else:
-            R = np.eye(3)
-        return R, mf.mean(axis=0) - p.mean(axis=0) @ R.T
+        same freedom the identification had: the one fit its statistics' "before" uses."""
+        return result.nominal_frame
 
     def _per_point(self, result, q, m) -> dict:
         _, p_nom = fk(self.robot.params, q)
-        R_nom, t_nom = self._nominal_frame(result, q, m)
+        R_nom, t_nom = self._nominal_frame(result)
         before = np.linalg.norm(m - (p_nom @ R_nom.T + t_nom), axis=1)
         after = np.linalg.norm(m - result.predict_measurements(q), axis=1)
         role = np.array(["fit"] * len(q), dtype=object)
@@ -487,7 +476,7 @@ class Routine:
         qv = np.deg2rad([o.q_read_deg for o in vobs])
         mv = self._end_points(vobs, p_cam_end, R_meas_board)
         _, p_nom = fk(self.robot.params, qv)
-        R_nom, t_nom = self._nominal_frame(result, q, m)
+        R_nom, t_nom = self._nominal_frame(result)
         before = np.linalg.norm(mv - (p_nom @ R_nom.T + t_nom), axis=1)
         after = np.linalg.norm(mv - result.predict_measurements(qv), axis=1)
         self.progress.say(f"  verification on {len(vobs)} fresh poses: mean error "
