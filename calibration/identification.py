@@ -167,6 +167,10 @@ class _Problem:
     def model(self, kin: np.ndarray) -> RobotModel:
         return tk.model_from_vector(self.robot, kin)
 
+    def params(self, kin: np.ndarray) -> np.ndarray:
+        """(n, 5) MDH parameters of the vector ``kin`` (the tool's part ignored)."""
+        return self.model(kin).params
+
     def _points(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Model points and measured points entering the residual: (n_res, 3) each."""
         if self.residual_kind == "absolute":

@@ -244,3 +244,23 @@ def test_identify_rejects_non_positive_prior_or_noise(synth_files, tmp_path, cap
     assert rc == 2 and f"error: {flag}: expected a positive number" in err
     assert len(err.splitlines()) == 1
     assert not (tmp_path / "c.yaml").exists()
+
+
+def test_identify_cross_validation_and_pose_columns(synth_files, tmp_path, capsys):
+    rep = tmp_path / "report.yaml"
+    args = ["--robot", ROBOT, "--measurements", str(synth_files / "meas.csv"), "--out-robot",
+            str(tmp_path / "c.yaml"), "--report", str(rep)]
+    assert identify_cmd.main(args + ["--cv", "4"]) == 0
+    printed = capsys.readouterr().out
+    assert "after  cv 4" in printed
+    cv = yaml.safe_load(rep.read_text())["cross_validation"]
+    assert cv["folds"] == 4 and cv["after"]["n"] == 95
+    assert cv["after"]["mean"] < cv["before"]["mean"] / 3
+    for bad in ("1", "abc"):
+        assert identify_cmd.main(args + ["--cv", bad]) == 2
+        assert "--cv" in capsys.readouterr().err
+    # orientation columns: all three or none
+    rows = _read(synth_files / "meas.csv")
+    _write(tmp_path / "m.csv", [rows[0] + ["rx"]] + [r + ["0"] for r in rows[1:]])
+    rc = identify_cmd.main(args[:3] + [str(tmp_path / "m.csv")] + args[4:])
+    assert rc == 2 and "missing column ry" in capsys.readouterr().err

@@ -160,3 +160,52 @@ def test_identified_robots_always_load(robot, tmp_path):
             if model.tool.is_frame:
                 np.testing.assert_allclose(back.tool.R_flange_tool, model.tool.R_flange_tool,
                                            atol=1e-12)
+
+
+def test_fit_far_above_the_stated_noise_is_reported(robot, varied_q):
+    rng = np.random.default_rng(13)
+    truth = random_error_set(robot, rng, 0.5, 0.05)
+    from armcal.calibration.kinematics import fk
+
+    m = fk(truth, varied_q)[1] + rng.normal(0, 0.05, (len(varied_q), 3))
+    quiet = identify(robot, varied_q, m, frame_rotation="none", noise_mm=0.05)
+    assert not quiet.warnings
+    loud = identify(robot, varied_q, m, frame_rotation="none", noise_mm=0.002)
+    assert any("times the stated noise" in w for w in loud.warnings)
+
+
+def test_fk_command_adds_tool_columns_and_keeps_the_flange(tmp_path, robot):
+    from armcal.calibration.kinematics import fk
+    from armcal.tools import fk as fk_cmd
+
+    model = _tool_robot(robot, True)
+    save_robot(model, tmp_path / "tool.yaml")
+    q = np.array([[0, 0, 0, 0, 0, 0], [10, 20, -30, 40, 50, -60.5]])
+    (tmp_path / "j.csv").write_text("q1,q2,q3,q4,q5,q6\n" + "\n".join(
+        ",".join(str(float(v)) for v in row) for row in q) + "\n")
+    assert fk_cmd.main(["--robot", str(tmp_path / "tool.yaml"), "--joints",
+                        str(tmp_path / "j.csv"), "--out", str(tmp_path / "p.csv")]) == 0
+    lines = (tmp_path / "p.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert header[6:] == ["x", "y", "z", "rx", "ry", "rz", "tool_x", "tool_y", "tool_z",
+                          "tool_rx", "tool_ry", "tool_rz"]
+    values = np.array([[float(v) for v in line.split(",")[6:]] for line in lines[1:]])
+    R_f, p_f = fk(robot.params, np.deg2rad(q))
+    np.testing.assert_allclose(values[:, :3], p_f, atol=1e-9)          # the flange, as before
+    R_t, p_t = tk.forward(model, tk.nominal_vector(model), np.deg2rad(q))
+    np.testing.assert_allclose(values[:, 6:9], p_t, atol=1e-9)
+    np.testing.assert_allclose(tk.exp_so3(values[:, 9:12]), R_t, atol=1e-9)
+    np.testing.assert_allclose(p_t, p_f + np.einsum("nij,j->ni", R_f, [30.0, -20.0, 120.0]),
+                               atol=1e-9)
+
+
+def test_every_command_shares_log_level_and_one_help_text():
+    import importlib
+
+    from armcal.tools.cli import COMMANDS
+
+    for name, (module, text) in COMMANDS.items():
+        mod = importlib.import_module(module)
+        parser = (mod._parser if hasattr(mod, "_parser") else mod.build_parser)()
+        assert parser.description == text, name
+        assert any("--log-level" in a.option_strings for a in parser._actions), name
