@@ -22,7 +22,7 @@ POSES_DEG = [[0, 0, 0, 0, 0, 0], [4, -3, 2, 0, 5, -6], [-5, 2, -2, 3, -4, 8], [2
 
 
 class ArmController(RobotController):
-    """Test controller: D1's SimulatedArm behind the RobotController chokepoint, no wire."""
+    """Test controller: the simulator's SimulatedArm behind the RobotController chokepoint, no wire."""
 
     backend = "test-arm"
 
@@ -31,11 +31,8 @@ class ArmController(RobotController):
         self.arm = arm
         self.fail_next_read = False
 
-    def _raw_connect(self, request):
+    def _handshake(self):
         return {"arm": "simulated"}
-
-    def _raw_close(self):
-        pass
 
     def _raw_read_joints(self, request):
         if self.fail_next_read:
@@ -109,7 +106,7 @@ def routine(cam, ctrl, poses=POSES_DEG, recorder=None, out=None):
 
 def _same(a, b):
     assert len(a) == len(b)
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         assert x[0] == y[0]
         if x[0] == "frame":
             assert x[1:3] == y[1:3] and x[4] == y[4]
@@ -141,7 +138,8 @@ def test_live_simulated_run_is_reproducible(small_cell, tmp_path):
     cell, source, layout = small_cell
     a = routine(*_live(cell, source, layout, None)[1:])
     b = routine(*_live(cell, source, layout, None)[1:])
-    for x, y in zip(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
         if x[0] == "frame":
             assert np.array_equal(x[3], y[3])
 
@@ -233,7 +231,7 @@ def test_truncated_session_replays_up_to_its_cut(recorded, cut):
     frames_live = [x for x in live if x[0] == "frame"]
     frames_replayed = [x for x in out if x[0] == "frame"]
     assert len(frames_replayed) == 2
-    for x, y in zip(frames_live, frames_replayed):
+    for x, y in zip(frames_live[:2], frames_replayed, strict=True):   # the replay is the live run's start
         assert np.array_equal(x[3], y[3])
 
 
