@@ -23,13 +23,12 @@ did (noise, non-geometric errors); no truth is known beyond the held-out measure
 
 from __future__ import annotations
 
-import bench_id_conditions  # noqa: F401  (must precede numpy: one BLAS thread)
-
 import argparse
 import time
 import warnings
 from pathlib import Path
 
+import bench_id_conditions  # noqa: F401  (must precede numpy: one BLAS thread)
 import numpy as np
 
 from armcal.calibration import tool_kinematics as tk

@@ -18,8 +18,9 @@ from __future__ import annotations
 import numpy as np
 
 from armcal.cell_config.errors import InputDataError
-from .identification import error_stats, identify
+
 from . import tool_kinematics as tk
+from .identification import error_stats, identify
 
 
 def make_folds(n: int, folds: int | str, seed: int = 0) -> list[np.ndarray]:
@@ -58,6 +59,7 @@ def cross_validate(robot, q: np.ndarray, m: np.ndarray, folds: int | str = "loo"
         res = identify(robot, q, m, centre=c, holdout_index=hold, R_meas_tool=R_meas_tool,
                        **options)
         after[hold] = np.linalg.norm(res.predict_measurements(q[hold]) - m[hold], axis=1)
+        assert res.nominal_frame is not None
         R0, t0 = res.nominal_frame
         p0 = tk.forward(res.nominal, tk.nominal_vector(res.nominal), q[hold])[1]
         before[hold] = np.linalg.norm(p0 @ R0.T + t0 - m[hold], axis=1)

@@ -72,11 +72,21 @@ import numpy as np
 import scipy.optimize
 
 from armcal.cell_config.errors import IdentificationError, InputDataError
+
 from . import tool_kinematics as tk
 from .identifiability import Identifiability, analyse, project_out
-from .prior_fit import (EVIDENCE_GAIN_MIN, evidence_scales, posterior_covariance, prior_group,
-                        prior_sigmas, solve_map, workspace_configurations, workspace_grams,
-                        workspace_precision, workspace_prior_root)
+from .prior_fit import (
+    EVIDENCE_GAIN_MIN,
+    evidence_scales,
+    posterior_covariance,
+    prior_group,
+    prior_sigmas,
+    solve_map,
+    workspace_configurations,
+    workspace_grams,
+    workspace_precision,
+    workspace_prior_root,
+)
 from .robot_model import RobotModel, Tool
 
 log = logging.getLogger(__name__)
@@ -141,7 +151,7 @@ class _Problem:
         self.R_meas_tool = R_meas_tool
         self.w_rot = float(w_rot)
 
-    def with_free(self, free: np.ndarray) -> "_Problem":
+    def with_free(self, free: np.ndarray) -> _Problem:
         """The same data and frame model with another set of free kinematic parameters."""
         other = copy.copy(self)
         other.free = np.asarray(free, dtype=int)
@@ -180,6 +190,7 @@ class _Problem:
 
     def _orientation_error(self, R: np.ndarray, R_tool: np.ndarray) -> np.ndarray:
         """(N, 3) log(R_model R_measured^T), rad, in the measurement frame."""
+        assert self.R_meas_tool is not None
         return tk.log_so3(R @ R_tool @ np.swapaxes(self.R_meas_tool, 1, 2))
 
     def residual(self, x: np.ndarray) -> np.ndarray:
@@ -840,7 +851,7 @@ def _solve_ridge(s: _Setup, x_start) -> _Solution:
         if same or rounds == 3:
             break          # (after 3 rounds keep the analysis the last solve used)
         ana, free = ana_here, np.sort(ana_here.free)
-    reg = {"kind": "none"}
+    reg: dict = {"kind": "none"}
     if mode == "cv":
         reg = {"kind": "cv", "description": "ridge toward nominal, leave-one-point-out CV",
                "lambda_scaled": _num(lam), "lambda_history": [_num(v) for v in lam_history],
@@ -913,7 +924,7 @@ def _standard_errors(s: _Setup, sol: _Solution):
         sigma = float(np.sqrt(sigma2))
     else:
         sigma = float(np.sqrt(r @ r / max(len(r) - problem.n_nuisance, 1)))
-    if sol.map_sigma is not None:
+    if sol.map_sigma is not None and sol.prior_root is not None:
         # Posterior covariance: data and prior together, at the consistent noise sigma.
         sigma = float(sol.map_sigma)
         cov = posterior_covariance(J_final, F, sol.prior_root, w, sigma)

@@ -335,7 +335,8 @@ def evidence_scales(A: np.ndarray, y: np.ndarray, J_nui: np.ndarray, groups: lis
                                 bounds=(np.log(sigma0) - 15, np.log(sigma0) + 2),
                                 method="bounded")
         base, z0[-1] = float(r.fun), float(r.x)
-    bounds = [(0.0, np.log(MAX_WIDENING))] * len(kinds) +         [(z0[-1] - 15, z0[-1] + 5) if noise_mm is None else (z0[-1], z0[-1])]
+    bounds = [(0.0, np.log(MAX_WIDENING))] * len(kinds) + \
+        [(z0[-1] - 15, z0[-1] + 5) if noise_mm is None else (z0[-1], z0[-1])]
     zs = z0.copy()
     zs[:len(kinds)] = 1.0           # start inside: the evidence is flat at the lower bound
     best = opt.minimize(neg2logp, zs, method="L-BFGS-B", bounds=bounds,

@@ -24,7 +24,6 @@ from typing import Any
 
 import numpy as np
 
-from armcal.cell_config.errors import ConfigError
 from armcal.cell_config.fields import Fields
 
 PARAM_KINDS = ("theta", "d", "a", "alpha", "beta")
@@ -84,13 +83,13 @@ class Tool:
         """``tool_x, tool_y, tool_z`` (mm) and, for a frame, ``tool_rx, tool_ry, tool_rz``."""
         return list(TOOL_POSITION_NAMES) + (list(TOOL_ROTATION_NAMES) if self.is_frame else [])
 
-    def copy(self) -> "Tool":
+    def copy(self) -> Tool:
         return Tool(self.position_mm.copy(),
                     None if self.R_flange_tool is None else self.R_flange_tool.copy())
 
     def to_dict(self) -> dict:
-        out = {"position_mm": [_r(v) for v in self.position_mm]}
-        if self.is_frame:
+        out: dict[str, Any] = {"position_mm": [_r(v) for v in self.position_mm]}
+        if self.R_flange_tool is not None:
             out["rotation_deg"] = [_r(v) for v in np.rad2deg(rotvec_from_matrix(self.R_flange_tool))]
         return out
 
@@ -162,13 +161,13 @@ class RobotModel:
                 out.append((f"{kind}{j + 1}", (j, k)))
         return out
 
-    def with_params(self, params: np.ndarray, name: str | None = None) -> "RobotModel":
+    def with_params(self, params: np.ndarray, name: str | None = None) -> RobotModel:
         """A copy with other geometry (same limits, same beta structure)."""
         return RobotModel(name or self.name, params, self.has_beta.copy(), self.limits.copy(),
                           self.max_speed.copy(), self.home.copy(), self.description,
                           None if self.tool is None else self.tool.copy())
 
-    def with_tool(self, tool: Tool | None) -> "RobotModel":
+    def with_tool(self, tool: Tool | None) -> RobotModel:
         """A copy with another tool (or none)."""
         out = self.with_params(self.params)
         out.tool = None if tool is None else tool.copy()
@@ -182,7 +181,7 @@ class RobotModel:
     # --- YAML mapping -------------------------------------------------------------------
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "robot") -> "RobotModel":
+    def from_dict(cls, data: Any, source: str = "robot") -> RobotModel:
         """Build and validate a model from a parsed robot YAML; errors name ``source`` and key."""
         top = Fields(data, source)
         top.unknown_keys(_ROBOT_KEYS)
@@ -234,7 +233,7 @@ class RobotModel:
         joints = []
         for j in range(self.n_joints):
             theta, d, a, alpha, beta = self.params[j]
-            entry = {"a": _r(a), "alpha": _r(np.rad2deg(alpha)), "d": _r(d),
+            entry: dict[str, Any] = {"a": _r(a), "alpha": _r(np.rad2deg(alpha)), "d": _r(d),
                      "theta_offset": _r(np.rad2deg(theta))}
             if self.has_beta[j]:
                 entry["beta"] = _r(np.rad2deg(beta))
@@ -242,7 +241,7 @@ class RobotModel:
             if np.isfinite(self.max_speed[j]):
                 entry["max_speed"] = _r(np.rad2deg(self.max_speed[j]))
             joints.append(entry)
-        out = {"name": self.name, "model": "mdh"}
+        out: dict[str, Any] = {"name": self.name, "model": "mdh"}
         if self.description:
             out["description"] = self.description
         out["joints"] = joints

@@ -8,11 +8,9 @@ import pytest
 
 from armcal.calibration import tool_kinematics as tk
 from armcal.calibration.cross_validation import cross_validate, make_folds
-from armcal.calibration.identification import (_Problem, frame_rotation_matrix,
-                                               identify)
+from armcal.calibration.identification import _Problem, frame_rotation_matrix, identify
 from armcal.calibration.robot_model import Tool
-from armcal.calibration.synthetic import (centre_pose, design_joints, random_error_set,
-                                          sphere_design)
+from armcal.calibration.synthetic import centre_pose, design_joints, random_error_set, sphere_design
 from armcal.cell_config import load_robot, save_robot
 from armcal.cell_config.errors import InputDataError
 

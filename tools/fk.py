@@ -29,9 +29,9 @@ def _run(args) -> int:
     import numpy as np
     from scipy.spatial.transform import Rotation
 
-    from armcal.cell_config.errors import InputDataError
     from armcal.calibration.kinematics import fk
     from armcal.cell_config import load_robot
+    from armcal.cell_config.errors import InputDataError
     from armcal.tools.csvio import fmt, read_table, write_table
 
     robot = load_robot(args.robot)

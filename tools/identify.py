@@ -130,9 +130,9 @@ def _run(args) -> int:
 
     import numpy as np
 
-    from armcal.cell_config.errors import InputDataError
     from armcal.calibration.identification import identify
     from armcal.cell_config import load_robot, resolve, save_robot, save_yaml
+    from armcal.cell_config.errors import InputDataError
     from armcal.tools.common import armcal_version, sha256_file
 
     if not 0.0 <= args.holdout < 1.0:
@@ -184,7 +184,7 @@ def _run(args) -> int:
             "armcal_report": "identify",
             "provenance": {
                 "armcal_version": armcal_version(),
-                "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(
+                "created_utc": datetime.datetime.now(datetime.UTC).isoformat(
                     timespec="seconds"),
                 "robot_file": str(robot_path), "robot_sha256": sha256_file(robot_path),
                 "measurements_file": str(args.measurements),

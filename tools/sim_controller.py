@@ -52,8 +52,8 @@ def _run(args: argparse.Namespace) -> int:
     import threading
     from pathlib import Path
 
-    from armcal.cell_config.errors import ConfigError
     from armcal.cell_config import load_yaml, resolve
+    from armcal.cell_config.errors import ConfigError
     from armcal.drivers.sim.controller import start_sim_controller
     from armcal.drivers.sim.world import SimulatedWorld
 

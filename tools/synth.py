@@ -48,11 +48,16 @@ def _parser():
 def _run(args) -> int:
     import numpy as np
 
-    from armcal.cell_config.errors import InputDataError
-    from armcal.calibration.synthetic import (DEFAULT_CENTRE_MM, centre_pose, design_joints,
-                                              measure_end_points, random_error_set,
-                                              sphere_design)
+    from armcal.calibration.synthetic import (
+        DEFAULT_CENTRE_MM,
+        centre_pose,
+        design_joints,
+        measure_end_points,
+        random_error_set,
+        sphere_design,
+    )
     from armcal.cell_config import load_robot, save_robot
+    from armcal.cell_config.errors import InputDataError
     from armcal.tools.csvio import fmt, write_table
 
     for name in ("length_sigma_mm", "angle_sigma_deg", "noise_mm", "radius_mm", "distance_mm"):
