@@ -269,9 +269,10 @@ def workspace_prior_root(grams: list[np.ndarray], prior_sd: np.ndarray,
     return (V * np.sqrt(np.maximum(ev, 0.0))).T
 
 
-EVIDENCE_GAIN_MIN = 3.0
-"""Log-evidence gain (nats) over the stated prior needed to widen it: about a likelihood
-ratio of 20, so a prior that fits is not widened by a chance fluctuation."""
+EVIDENCE_GAIN_MIN = 5.0
+"""Log-evidence gain (nats) over the stated prior needed to widen it: 2 ln B > 10, "very
+strong" evidence on Kass and Raftery's scale (J. Am. Stat. Assoc. 90, 1995), so a prior
+is widened only when the data clearly contradict it, never by a chance fluctuation."""
 MAX_WIDENING = 1e3
 """Largest factor a stated tolerance is widened by."""
 
