@@ -207,3 +207,28 @@ def test_every_command_shares_log_level_and_one_help_text():
         parser = (mod._parser if hasattr(mod, "_parser") else mod.build_parser)()
         assert parser.description == text, name
         assert any("--log-level" in a.option_strings for a in parser._actions), name
+
+
+@pytest.mark.parametrize("true_scale", [1.0, 10.0])
+def test_evidence_scales_recover_the_prior_size_of_a_linear_problem(true_scale):
+    """y = A d + J n + e with d ~ N(0, (s * sd)^2): empirical Bayes finds s for the kind that
+    is off and leaves the other at 1; the gain is large only when the stated size is wrong."""
+    from armcal.calibration.prior_fit import EVIDENCE_GAIN_MIN, evidence_scales
+
+    rng = np.random.default_rng(4)
+    m, F = 600, 12
+    A = rng.normal(size=(m, F))
+    J = rng.normal(size=(m, 3))
+    groups = ["length"] * 6 + ["offset"] * 6
+    sd = np.ones(F)
+    d = rng.normal(size=F) * sd * np.where(np.arange(F) < 6, true_scale, 1.0)
+    y = A @ d + J @ rng.normal(size=3) * 100 + rng.normal(0, 0.5, m)
+    out = evidence_scales(A, y, J, groups, lambda s: np.diag(1.0 / (sd * s) ** 2), None)
+    assert out["sigma_mm"] == pytest.approx(0.5, rel=0.15)
+    assert out["scales"]["offset"] < 2.0
+    if true_scale == 1.0:
+        assert out["log_evidence_gain"] < EVIDENCE_GAIN_MIN
+        assert out["scales"]["length"] < 2.0
+    else:
+        assert out["log_evidence_gain"] > EVIDENCE_GAIN_MIN
+        assert 4.0 < out["scales"]["length"] < 25.0       # 6 draws: a wide but honest band
