@@ -716,8 +716,10 @@ def _solve_prior(s: _Setup, x_start) -> _Solution:
     x_kin, x_nui = x_start[:K].copy(), x_start[K:].copy()
     history: list[dict] = []
     nfev = rounds = 0
+    used = widen
     for _ in range(3):
-        sol, free, nfev_i, rounds_i = _map_rounds(s, free, x_kin, x_nui, ws_grams, widen)
+        used = widen.copy()                          # the tolerances this solution was fitted with
+        sol, free, nfev_i, rounds_i = _map_rounds(s, free, x_kin, x_nui, ws_grams, used)
         nfev, rounds = nfev + nfev_i, rounds + rounds_i
         x_kin, _, _ = sol.problem.split(sol.x)
         x_nui = sol.x[len(free):]
@@ -734,8 +736,8 @@ def _solve_prior(s: _Setup, x_start) -> _Solution:
             break
         widen = new
     info = sol.reg_info
-    widened = {g: float(widen[groups.index(g)]) for g in sorted(set(groups))
-               if widen[groups.index(g)] > 1.0}
+    widened = {g: float(used[groups.index(g)]) for g in sorted(set(groups))
+               if used[groups.index(g)] > 1.0}
     sol.reg_info = {"kind": mode, "description": (
                         "MAP, prior isotropic in the workspace metric, sized by the "
                         "tolerances" if mode == "prior" else
