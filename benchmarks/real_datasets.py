@@ -10,8 +10,9 @@ and scored on the held-out rows by 3-D position error (mm) of its own prediction
 measurement frame (each method fits that frame itself on the fitted rows):
 
 - nominal: the robot file's model, measurement frame (full rotation) fitted;
-- armcal default: ``identify`` with no options (what ``armcal identify`` runs without flags);
-- armcal + orientation: the same with the measured orientations (rx, ry, rz) as well;
+- armcal default, positions only: ``identify`` with no options on x, y, z alone;
+- armcal default on the file: the same with the file's measured orientations (rx, ry, rz),
+  which is what ``armcal identify`` runs on the file without flags;
 - armcal frame none: the measurement axes taken as parallel to the base (the old default);
 - FIGAROH structural: FIGAROH 1.0.2's ``BaseCalibration`` (full_params, unknown base and tip
   frames, LM; position-only marker) on the robot file's model exported to URDF
@@ -106,9 +107,9 @@ def main() -> int:
     for folder in datasets():
         robot, q, m, R = load(folder)
         methods = {"nominal (frame fitted)": nominal_method,
-                   "armcal default": armcal_method()}
-        if R is not None:
-            methods["armcal + orientation"] = armcal_method(orientation=True)
+                   "armcal default, positions only": armcal_method()}
+        if R is not None:       # what `armcal identify` runs on the file: its rx, ry, rz too
+            methods["armcal default on the file (rx, ry, rz)"] = armcal_method(orientation=True)
         methods["armcal frame none"] = armcal_method(frame_rotation="none")
         if have_figaroh:
             methods["FIGAROH structural"] = figaroh_method
