@@ -108,7 +108,7 @@ def test_identify_gn_failure_exits_3(tmp_path, capsys):
     assert synth_cmd.main(["--robot", ROBOT, "--out", str(meas), "--truth",
                            str(tmp_path / "t.yaml")]) == 0
     rc = identify_cmd.main(["--robot", ROBOT, "--measurements", str(meas), "--out-robot",
-                            str(tmp_path / "c.yaml"), "--method", "gn", "--residual",
+                            str(tmp_path / "c.yaml"), "--solver", "gn", "--residual",
                             "displacement"])
     err = capsys.readouterr().err
     if rc != 0:                   # the paper's solver diverges on its own near-singular data
@@ -123,7 +123,7 @@ def _meas_rows(synth_files):
     (lambda r: [row[:3] + row[4:] for row in r], r"missing column q2"),
     (lambda r: r[:5] + [r[5][:4] + ["abc"] + r[5][5:]] + r[6:], r"row 5 \(line 6\), column q3: expected a number, got 'abc'"),
     (lambda r: r[:7] + [r[7][:9] + ["nan"] + r[7][10:]] + r[8:], r"row 7 \(line 8\), column y: expected a finite number"),
-    (lambda r: r[:8], r"7 fitted points, fewer than"),
+    (lambda r: r[:8], r"7 fitted points give 21 equations \(3 per point\), fewer than"),
     (lambda r: r[:3] + [r[3][:1] + ["centre"] + r[3][2:]] + r[4:], r"column role: expected exactly one 'centre' row, found rows 1, 3"),
     (lambda r: r[:4] + [r[4][:-1]] + r[5:], r"row 4 \(line 5\): expected 11 fields"),
     (lambda r: r[:1], r"no data rows"),
@@ -186,10 +186,17 @@ def test_identify_with_known_3d_rotation(tmp_path, edv6007):
     rep = tmp_path / "r.yaml"
     args = ["--robot", ROBOT, "--measurements", str(tmp_path / "m.csv"), "--out-robot",
             str(tmp_path / "c.yaml"), "--report", str(rep)]
-    assert identify_cmd.main(args + ["--known-rotation-rvec", *map(str, rvec)]) == 0
+    assert identify_cmd.main(args + ["--frame-rvec", *map(str, rvec)]) == 0
     assert yaml.safe_load(rep.read_text())["statistics_mm"]["after"]["fit"]["max"] < 1e-5
-    assert identify_cmd.main(args) == 0          # ignoring the tilt leaves a visible misfit
+    # ignoring the tilt leaves a visible misfit ...
+    assert identify_cmd.main(args + ["--frame-rotation", "none"]) == 0
     assert yaml.safe_load(rep.read_text())["statistics_mm"]["after"]["fit"]["max"] > 1e-2
+    # ... which the default sees: it estimates the rotation and says so
+    assert identify_cmd.main(args) == 0
+    report = yaml.safe_load(rep.read_text())
+    assert report["statistics_mm"]["after"]["fit"]["max"] < 1e-5
+    assert report["solver"]["frame_rotation"] == "full"
+    assert any("not parallel to the base" in w for w in report["warnings"])
 
 
 def test_synth_unreachable_design_exits_3(tmp_path, capsys):
@@ -237,3 +244,23 @@ def test_identify_rejects_non_positive_prior_or_noise(synth_files, tmp_path, cap
     assert rc == 2 and f"error: {flag}: expected a positive number" in err
     assert len(err.splitlines()) == 1
     assert not (tmp_path / "c.yaml").exists()
+
+
+def test_identify_cross_validation_and_pose_columns(synth_files, tmp_path, capsys):
+    rep = tmp_path / "report.yaml"
+    args = ["--robot", ROBOT, "--measurements", str(synth_files / "meas.csv"), "--out-robot",
+            str(tmp_path / "c.yaml"), "--report", str(rep)]
+    assert identify_cmd.main(args + ["--cv", "4"]) == 0
+    printed = capsys.readouterr().out
+    assert "after  cv 4" in printed
+    cv = yaml.safe_load(rep.read_text())["cross_validation"]
+    assert cv["folds"] == 4 and cv["after"]["n"] == 95
+    assert cv["after"]["mean"] < cv["before"]["mean"] / 3
+    for bad in ("1", "abc"):
+        assert identify_cmd.main(args + ["--cv", bad]) == 2
+        assert "--cv" in capsys.readouterr().err
+    # orientation columns: all three or none
+    rows = _read(synth_files / "meas.csv")
+    _write(tmp_path / "m.csv", [rows[0] + ["rx"]] + [r + ["0"] for r in rows[1:]])
+    rc = identify_cmd.main(args[:3] + [str(tmp_path / "m.csv")] + args[4:])
+    assert rc == 2 and "missing column ry" in capsys.readouterr().err
