@@ -121,3 +121,14 @@ def test_a_camera_model_that_does_not_fit_is_warned_about(images, tmp_path, caps
                      str(d / "good.png")]) == 0
         err = capsys.readouterr().err
         assert ("camera model does not fit" in err) == warned, err
+
+
+def test_default_method_is_all_corners(images, tmp_path, capsys):
+    """Without --method, every decoded corner goes into the PnP, as in the routine."""
+    d, T = images
+    out = tmp_path / "poses.csv"
+    assert main(["--camera", CAMERA, "--board", BOARD, "--out", str(out), str(d / "good.png")]) == 0
+    (row,) = read_rows(out)
+    assert row["ok"] == "1" and int(row["corners"]) > 500
+    assert np.linalg.norm(np.array([float(row[k]) for k in "xyz"]) - T[:3, 3]) < 0.02
+    assert "(all)" in capsys.readouterr().out
