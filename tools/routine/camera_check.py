@@ -31,6 +31,8 @@ log = logging.getLogger(__name__)
 
 CAMERA_CHECK = "camera_check"
 """Session event kind of the pre-flight camera check (payload: FrameCheck.to_dict() + frame_number)."""
+MODEL_MISFIT = "camera model does not fit"
+"""How calibration.vision.setup_check words a camera-model misfit (the one problem a run goes on with)."""
 PREFLIGHT_STEP = "preflight/camera/0"
 """The step label of the pre-flight frame (replay serves the recorded one)."""
 
@@ -58,15 +60,22 @@ def preflight_camera_check(routine) -> FrameCheck:
 
     Records a ``camera_check`` session event with every figure, and raises RoutineError
     naming each problem when the camera cannot support the calibration (blurred, clipped,
-    board not decoded, camera model misfit). In replay the recorded frame is checked again,
-    so the verdict (and a refusal) is the live one.
+    board not decoded). A camera model that does not fit is said, not refused: the run's
+    joint estimate refines the model from every view's corners instead of fitting on it
+    (issue 8, docs/solve.md). In replay the recorded frame is checked again, so the verdict
+    (and a refusal) is the live one.
     """
     check, _, frame = check_once(routine.camera, routine.ctx.layout, routine.camera_model,
                                  step=PREFLIGHT_STEP, after_s=routine.camera.now())
     routine.progress.say(f"  camera check: {check.status_line()}")
     routine._event(CAMERA_CHECK, {"frame_number": int(frame.frame_number), **check.to_dict()})
-    if not check.ready:
-        raise RoutineError("pre-flight camera check: " + "; ".join(check.problems)
+    blocking = [p for p in check.problems if not p.startswith(MODEL_MISFIT)]
+    if check.model_fits is False:
+        routine.progress.say(f"  WARNING: the camera model does not fit (reprojection RMS {check.rms_px:.3f} px "
+                             f"against a corner noise of {check.corner_noise_px:.3f} px): the staged steps will "
+                             f"be biased by it; the joint estimate refines it")
+    if blocking:
+        raise RoutineError("pre-flight camera check: " + "; ".join(blocking)
                            + " (`armcal camera check --cell CELL --watch` shows the figures live)")
     return check
 
