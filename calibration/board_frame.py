@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from armcal.cell_config.errors import InputDataError
@@ -154,8 +155,8 @@ def _flip(board_z: str) -> np.ndarray:
 
 def board_frame_from_moves(p_board_cam_x: np.ndarray, s_x_mm: np.ndarray,
                            p_board_cam_y: np.ndarray, s_y_mm: np.ndarray,
-                           dir_x_base: np.ndarray = (1.0, 0.0, 0.0),
-                           dir_y_base: np.ndarray = (0.0, 1.0, 0.0),
+                           dir_x_base: ArrayLike = (1.0, 0.0, 0.0),
+                           dir_y_base: ArrayLike = (0.0, 1.0, 0.0),
                            board_z: str = "auto") -> BoardFrameResult:
     """Board-to-base rotation from two straight moves.
 

@@ -40,6 +40,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from armcal.cell_config.errors import InputDataError
+
 from .robot_model import RobotModel
 
 MIN_SWEEP_POSES = 4

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from armcal.cell_config.errors import KinematicsError
+
 from .jacobians import joint_jacobian
 from .kinematics import fk
 from .robot_model import RobotModel

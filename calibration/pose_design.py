@@ -37,9 +37,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from armcal.cell_config.errors import InputDataError, KinematicsError
+
 from .ik import solve_ik
 from .kinematics import fk_matrix
 from .robot_model import RobotModel
@@ -70,7 +72,7 @@ class Plan:
     def __len__(self) -> int:
         return len(self.q)
 
-    def require(self, minimum: int, what: str) -> "Plan":
+    def require(self, minimum: int, what: str) -> Plan:
         """Raise KinematicsError naming the reasons if fewer than ``minimum`` poses are left."""
         if len(self) < minimum:
             reasons = "; ".join(f"#{i}: {r}" for i, r in self.dropped[:5])
@@ -110,7 +112,7 @@ def board_point_under(T_board_cam: np.ndarray) -> np.ndarray:
 
 
 def look_at(p_board_cam_mm: np.ndarray, aim_board_mm: np.ndarray,
-            x_hint_board: np.ndarray = (1.0, 0.0, 0.0)) -> np.ndarray:
+            x_hint_board: ArrayLike = (1.0, 0.0, 0.0)) -> np.ndarray:
     """(N, 3, 3) R_board_cam with the optical axis from each camera centre (N, 3) to the aim
     point ((3,) or (N, 3)) and the camera x axis as close as possible to ``x_hint_board``."""
     p = np.atleast_2d(np.asarray(p_board_cam_mm, dtype=float))
@@ -240,7 +242,7 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
     seeds = np.broadcast_to(seed, q.shape).copy()
     if chain_seeds:
         ok_rows = [i for i in range(N) if i not in reasons]
-        for a, b in zip(ok_rows[1:], ok_rows[:-1]):
+        for a, b in zip(ok_rows[1:], ok_rows[:-1], strict=True):
             seeds[a] = q[b]
     T_pred = np.full((N, 4, 4), np.nan)
     ok = np.array([i not in reasons for i in range(N)])
@@ -362,16 +364,15 @@ def order_for_travel(q: np.ndarray, q_start: np.ndarray, max_speed: np.ndarray |
         return np.argsort(travel_cost(q, q_start, max_speed), kind="stable")
     nodes = np.vstack([q_start, q])                   # node 0 is the fixed start
     D = travel_cost(nodes[:, None, :], nodes[None, :, :], max_speed)
-    path = [0]
+    greedy = [0]
     free = np.ones(M + 1, dtype=bool)
     free[0] = False
     for _ in range(M):
-        last = path[-1]
-        cand = np.where(free, D[last], np.inf)
+        cand = np.where(free, D[greedy[-1]], np.inf)
         nxt = int(np.argmin(cand))
-        path.append(nxt)
+        greedy.append(nxt)
         free[nxt] = False
-    path = np.array(path)
+    path = np.array(greedy)
     for _ in range(max_passes):
         improved = False
         for i in range(0, M - 1):
@@ -395,7 +396,7 @@ def order_for_travel(q: np.ndarray, q_start: np.ndarray, max_speed: np.ndarray |
 
 
 def centre_pose(aim_board_mm: np.ndarray, distance_mm: float = 300.0,
-                x_hint_board: np.ndarray = (1.0, 0.0, 0.0)) -> np.ndarray:
+                x_hint_board: ArrayLike = (1.0, 0.0, 0.0)) -> np.ndarray:
     """(4, 4) T_board_cam of the centre pose: ``distance_mm`` in front of the aim point, optical
     axis along board +z (looking at the board), camera x near ``x_hint_board``."""
     aim = np.asarray(aim_board_mm, dtype=float)
@@ -452,7 +453,7 @@ def _cap_tilt(R: np.ndarray, z_ref: np.ndarray, max_tilt: float) -> np.ndarray:
 def sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray, camera,
                 aim_board_mm: np.ndarray, q_start: np.ndarray, *, distance_mm: float = 300.0,
                 radius_mm: float = 75.0, points: int = 94, orientation: str = "fixed",
-                x_hint_board: np.ndarray = (1.0, 0.0, 0.0), seed: int = 0,
+                x_hint_board: ArrayLike = (1.0, 0.0, 0.0), seed: int = 0,
                 max_tilt_deg: float = 20.0, max_roll_deg: float = 30.0, order: bool = True,
                 **check) -> tuple[Plan, Plan]:
     """Step 4: the centre pose and the sphere of measurement poses.
@@ -585,7 +586,7 @@ INTRINSICS_VIEWS = (
 
 
 def intrinsics_camera_poses(aim_board_mm: np.ndarray, views=INTRINSICS_VIEWS,
-                            x_hint_board: np.ndarray = (1.0, 0.0, 0.0)) -> np.ndarray:
+                            x_hint_board: ArrayLike = (1.0, 0.0, 0.0)) -> np.ndarray:
     """(V, 4, 4) wanted T_board_cam for camera calibration: each view looks at the aim point
     from ``distance`` along a direction tilted from the board normal, then rolls."""
     aim = np.asarray(aim_board_mm, dtype=float)

@@ -131,7 +131,7 @@ class RobotModel:
     has_beta: np.ndarray
     limits: np.ndarray
     max_speed: np.ndarray = field(default_factory=lambda: np.full(6, np.inf))
-    home: np.ndarray | None = None
+    home: np.ndarray = None  # type: ignore[assignment]  # None: zeros, set in __post_init__
     description: str = ""
     tool: Tool | None = None
 
@@ -218,9 +218,7 @@ class RobotModel:
                                 "joint)")
         else:
             has_beta = beta_joints(params[:, 3])
-        home = None
-        if top.has("home"):
-            home = np.deg2rad(top.numbers("home", length=6))
+        home = np.deg2rad(top.numbers("home", length=6)) if top.has("home") else np.zeros(len(params))
         tool = _tool_from(top.sub("tool")) if top.has("tool") else None
         robot = cls(name, params, has_beta, np.array(limits), np.array(speeds), home,
                     top.str("description", ""), tool)

@@ -24,7 +24,6 @@ window is m x n squares; its code is its bits read row by row, (0, 0) the most s
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -33,6 +32,7 @@ import numpy as np
 
 from armcal.cell_config.errors import ConfigError, VisionError
 from armcal.cell_config.fields import Fields
+
 from . import mseq
 
 DEFAULT_MARK_RADIUS = 0.3
@@ -76,7 +76,7 @@ class BoardSpec:
     name: str = ""
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "board spec") -> "BoardSpec":
+    def from_dict(cls, data: Any, source: str = "board spec") -> BoardSpec:
         """Validate a parsed board spec YAML; errors name ``source`` and the key."""
         f = Fields(data, source)
         f.unknown_keys(_SPEC_KEYS)
@@ -447,7 +447,7 @@ class BoardLayout:
 
     # pattern
     @cached_property
-    def pattern(self) -> "PatternTables":
+    def pattern(self) -> PatternTables:
         """Fast evaluator of the printed pattern (built once per layout; bits must not change)."""
         return PatternTables(self)
 
@@ -472,7 +472,7 @@ class BoardLayout:
         return out
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "layout") -> "BoardLayout":
+    def from_dict(cls, data: Any, source: str = "layout") -> BoardLayout:
         """Validate a parsed layout.yaml and re-prove window uniqueness (VisionError if not)."""
         f = Fields(data, source)
         f.unknown_keys(_LAYOUT_KEYS)
@@ -498,7 +498,7 @@ class BoardLayout:
             proof = prove_windows(bits, (m, n))
         except VisionError as exc:
             raise VisionError(f"{source}: {exc}") from None
-        return cls(square, rows, cols, (m, n), bits, poly, radius, margin, ppm, tuple(origin),
+        return cls(square, rows, cols, (m, n), bits, poly, radius, margin, ppm, (origin[0], origin[1]),
                    f.str("name", ""), proof)
 
 
@@ -514,7 +514,7 @@ class PatternTables:
     Non-finite coordinates are OFF_PAGE.
     """
 
-    def __init__(self, layout: "BoardLayout"):
+    def __init__(self, layout: BoardLayout):
         rows, cols = layout.rows, layout.cols
         self.rows, self.cols = rows, cols
         self.inv_s = np.float32(1.0 / layout.square_mm)

@@ -92,7 +92,7 @@ class CameraModel:
         return uv.reshape(-1, 2)
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "camera") -> "CameraModel":
+    def from_dict(cls, data: Any, source: str = "camera") -> CameraModel:
         """Validate a parsed camera YAML; errors name ``source`` and the key."""
         f = Fields(data, source)
         f.unknown_keys(_KEYS)

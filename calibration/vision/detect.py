@@ -458,7 +458,6 @@ def _assign(seed: int, links: np.ndarray):
     expect = _UNIT[(k_ + rot[s_]) % 4]
     bad = np.any(coord[d_] - coord[s_] != expect, axis=1)
     strike = np.bincount(s_[bad], minlength=K) + np.bincount(d_[bad], minlength=K)
-    deg = np.bincount(s_, minlength=K)
     # links along each grid axis per node: a node needs both to be pinned down (a node held
     # by a single link has no cycle to check it)
     axis_of = (k_ + rot[s_]) % 2
@@ -724,7 +723,7 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
         offs = rc[hit] - np.stack([wr[hit], wc[hit]], 1)
         if len(offs):
             seen, count = np.unique(offs, axis=0, return_counts=True)
-            votes = {(int(a), int(b)): int(c) for (a, b), c in zip(seen, count)}
+            votes = {(int(a), int(b)): int(c) for (a, b), c in zip(seen, count, strict=True)}
     # (2) every offset
     score = cv2.matchTemplate(board.astype(np.float32), bits.astype(np.float32), cv2.TM_SQDIFF,
                               mask=known.astype(np.float32))
@@ -736,7 +735,7 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
     agree = votes.get((int(br), int(bc)), 0)
     diag.update(windows_agree=agree, offsets_seen=len(votes), margin=margin, best_bit_errors=best_err)
     bad = board[lr + br, lc + bc] != bits[lr, lc]
-    diag["bit_errors"] = [(int(a), int(b)) for a, b in zip(lr[bad] + br, lc[bad] + bc)]
+    diag["bit_errors"] = [(int(a), int(b)) for a, b in zip(lr[bad] + br, lc[bad] + bc, strict=True)]
     allowed = max(params.max_bit_errors, int(params.bit_error_fraction * len(lr)))
     if best_err > allowed:
         diag["decode"] = f"{best_err} observed bits disagree with the board at the best offset"
@@ -752,8 +751,9 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
     return int(br), int(bc)
 
 
-def _reach(pts, angle, strength, c_small, params: DetectorParams) -> float | None:
-    """Radius (downscaled px) around ``c_small`` holding ``params.max_radius`` squares in
+def _reach(pts, angle, strength, c_small, params: DetectorParams,
+           max_radius: int) -> float | None:
+    """Radius (downscaled px) around ``c_small`` holding ``max_radius`` squares in
     every direction, judged from the square size of a probe grid there; None when the
     probe finds no grid."""
     d = np.linalg.norm(pts - c_small, axis=1)
@@ -767,7 +767,7 @@ def _reach(pts, angle, strength, c_small, params: DetectorParams) -> float | Non
     nodes = nodes[np.argsort(d[probe][nodes])[:8]]
     lens = np.linalg.norm(pts[probe][sub_links[nodes]] - pts[probe][nodes][:, None], axis=2)
     step = float(np.max(lens))
-    return float(d[probe][nodes[0]] + (params.max_radius + 0.5) * step * 1.25)
+    return float(d[probe][nodes[0]] + (max_radius + 0.5) * step * 1.25)
 
 
 # --------------------------------------------------------------------------------------
@@ -837,7 +837,8 @@ def find_candidates(gray: np.ndarray, params: DetectorParams, centre: tuple[floa
             return p_ + np.array([x0, y0], np.float32), a_, s_
 
         p_, a_, s_ = box(sw / 6, sh / 6)
-        reach = _reach(p_, a_, s_, c_small, params) if len(p_) >= params.min_corners else None
+        reach = (_reach(p_, a_, s_, c_small, params, params.max_radius)
+                 if len(p_) >= params.min_corners else None)
         if reach is not None:
             found = box(reach + 4, reach + 4)
             diag["search"] = f"centre box, radius {reach:.0f} px (downscaled)"

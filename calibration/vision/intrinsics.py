@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from armcal.cell_config.errors import VisionError
+
 from .camera_model import CameraModel
 from .detect import Detection, detect_board
 
@@ -119,7 +120,7 @@ def calibrate_intrinsics(views: list[Detection], layout, image_size: tuple[int, 
     std = {name: float(std_in[i]) for i, name in enumerate(_STD_NAMES[:len(std_in)])
            if name not in fixed and (i < 4 or i - 4 < n_dist)}
     poses = []
-    for r, t in zip(rvecs, tvecs):
+    for r, t in zip(rvecs, tvecs, strict=True):
         T_cam_board = np.eye(4)
         T_cam_board[:3, :3] = cv2.Rodrigues(r)[0]
         T_cam_board[:3, 3] = np.asarray(t).ravel()

@@ -129,7 +129,7 @@ def solve_pose(points_board: np.ndarray, pixels: np.ndarray, camera_matrix: np.n
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-12)
     cands = []
     ippe_err = np.zeros(n) if ippe_err is None else np.asarray(ippe_err, np.float64).ravel()
-    for k, (r, t) in enumerate(zip(rvecs[:n], tvecs[:n])):
+    for k, (r, t) in enumerate(zip(rvecs[:n], tvecs[:n], strict=True)):
         # A runner-up already 20x worse than the winner before refinement is left as it is
         # (refining only helps it; it matters here only through the ambiguity ratio).
         if k == 0 or ippe_err.size <= k or ippe_err[k] < 20 * ippe_err[0] + 1.0:
