@@ -68,7 +68,8 @@ class RoutineSettings:
                          "corner_noise_px"})
         measured = None
         if jt.has("board_measured_mm"):
-            measured = tuple(jt.numbers("board_measured_mm", length=2))
+            w_mm, h_mm = jt.numbers("board_measured_mm", length=2)
+            measured = (float(w_mm), float(h_mm))
             if min(measured) <= 0:
                 raise jt.error("board_measured_mm", f"expected two positive sizes, got {list(measured)}")
         compliance = jt.raw("compliance", False)
