@@ -37,38 +37,61 @@ BACKGROUND_LEVEL = 128.0
 _UNDISTORT_EPS_PX = 1e-10
 _CHUNK = 1 << 16
 _CACHE_SIZE = 3
-_ray_cache: "OrderedDict[bytes, tuple[np.ndarray, np.ndarray, float]]" = OrderedDict()
+_EDGE_FOOTPRINT_MM = 2.0
+"""Pixels straddling one straight square edge get the exact area coverage only when their
+footprint on the print is smaller than this (the half-disc marks keep 0.2 s = 4 mm clear of
+every edge of the default board); larger footprints are area sampled."""
+
+
+class _CameraTables:
+    """What the renderer precomputes once per camera model (cached for the last few).
+
+    rays: (h+1, w+1, 2) float64 undistorted normalised coordinates of every pixel corner.
+    rays32: the same as float32, (h+1)*(w+1) x 1 x 2, the per-frame working copy.
+    box: (4, 2) corners of the bounding box of the rays (a linear function's extremes).
+    r2: (h, w) float32 squared radius from the principal point over the half diagonal.
+    max_radius: largest ray radius (the lens' field of view).
+    """
+
+    def __init__(self, camera: CameraModel):
+        import cv2
+
+        w, h = camera.image_size
+        u = np.arange(w + 1, dtype=np.float64) - 0.5
+        v = np.arange(h + 1, dtype=np.float64) - 0.5
+        uu, vv = np.meshgrid(u, v)
+        pts = np.stack([uu, vv], axis=-1).reshape(-1, 1, 2)
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, _UNDISTORT_EPS_PX)
+        self.rays = cv2.undistortPointsIter(pts, camera.camera_matrix, camera.dist_coeffs, None, None,
+                                            criteria).reshape(h + 1, w + 1, 2)
+        self.rays32 = self.rays.astype(np.float32).reshape(-1, 1, 2)
+        lo, hi = self.rays.reshape(-1, 2).min(axis=0), self.rays.reshape(-1, 2).max(axis=0)
+        self.box = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [lo[0], hi[1]], [hi[0], hi[1]]])
+        cx, cy = camera.principal_point
+        pu, pv = np.meshgrid(np.arange(w) - cx, np.arange(h) - cy)
+        self.r2 = ((pu * pu + pv * pv) / (0.25 * (w * w + h * h))).astype(np.float32)
+        self.max_radius = float(np.sqrt((self.rays ** 2).sum(axis=-1)).max())
+        self.shape = (h + 1, w + 1)
+
+
+_ray_cache: "OrderedDict[bytes, _CameraTables]" = OrderedDict()
 _ray_cache_lock = threading.Lock()
 
 
 def pixel_corner_rays(camera: CameraModel) -> np.ndarray:
     """(h+1, w+1, 2) float64 undistorted normalised coordinates (x/z, y/z) of every pixel
     corner (u, v) = (-0.5 .. w-0.5, -0.5 .. h-0.5). Cached for the last few cameras."""
-    return _camera_tables(camera)[0]
+    return _camera_tables(camera).rays
 
 
-def _camera_tables(camera: CameraModel) -> tuple[np.ndarray, np.ndarray, float]:
+def _camera_tables(camera: CameraModel) -> _CameraTables:
     key = camera.key()
     with _ray_cache_lock:
         hit = _ray_cache.get(key)
         if hit is not None:
             _ray_cache.move_to_end(key)
             return hit
-    import cv2
-
-    w, h = camera.image_size
-    u = np.arange(w + 1, dtype=np.float64) - 0.5
-    v = np.arange(h + 1, dtype=np.float64) - 0.5
-    uu, vv = np.meshgrid(u, v)
-    pts = np.stack([uu, vv], axis=-1).reshape(-1, 1, 2)
-    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, _UNDISTORT_EPS_PX)
-    rays = cv2.undistortPointsIter(pts, camera.camera_matrix, camera.dist_coeffs, None, None,
-                                   criteria).reshape(h + 1, w + 1, 2)
-    cx, cy = camera.principal_point
-    pu, pv = np.meshgrid(np.arange(w) - cx, np.arange(h) - cy)
-    r2 = (pu * pu + pv * pv) / (0.25 * (w * w + h * h))
-    max_radius = float(np.sqrt((rays ** 2).sum(axis=-1)).max())
-    entry = (rays, r2.astype(np.float32), max_radius)
+    entry = _CameraTables(camera)
     with _ray_cache_lock:
         _ray_cache[key] = entry
         while len(_ray_cache) > _CACHE_SIZE:
@@ -89,29 +112,119 @@ def _check_pose(T_board_cam: np.ndarray) -> np.ndarray:
 _MISS_MM = -1.0e6
 """Board coordinate given to rays that miss the plane: far off any page, and far enough that
 every area sample interpolated towards it is off the page too (bilinear weights >= 1/256)."""
+_SHAPE_ITERATIONS = 3
+"""Fixed-point steps of the ray / bent-print intersection: each shrinks the error by the
+print's slope times the ray's obliqueness (< 0.01), so 3 leave < 1e-6 mm."""
 
 
-def _board_points(rays: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Intersect rays (..., 2) of the camera at T_board_cam with z = 0 -> X, Y mm.
+def _board_points(tables, T: np.ndarray, print_shape=None) -> tuple[np.ndarray, np.ndarray]:
+    """Layout coordinates X, Y (mm, float32, (h+1, w+1)) of the print each pixel corner sees.
 
-    The map from normalised image coordinates d = (x, y, 1) to the plane is the homography
-    rows (C_x r3 - C_z r1, C_y r3 - C_z r2, r3) with r_i the rows of R_board_cam; the ray
-    meets the plane in front of the camera when -C_z * (r3 . d) > 0, else X = Y = _MISS_MM.
+    The map from normalised image coordinates d = (x, y, 1) to the plane z = 0 is the
+    homography rows (C_x r3 - C_z r1, C_y r3 - C_z r2, r3) with r_i the rows of R_board_cam;
+    the ray meets the plane in front of the camera when -C_z * (r3 . d) > 0, else
+    X = Y = _MISS_MM. That test is linear in d, so when it holds at the corners of the rays'
+    bounding box it holds for every ray and is skipped. A bent print (``print_shape``) is met
+    by fixed-point iteration from the plane: X = X0 + Z(x, y) * (X0 - C_x) / -C_z, where Z is
+    the print's height at the layout point (x, y) under the current estimate; the result is
+    mapped back through the print's scale to layout coordinates.
+    ``tables`` is a _CameraTables or a (..., 2) array of rays (float64 or float32).
     """
     import cv2
 
+    if isinstance(tables, _CameraTables):
+        rays, box, shape = tables.rays32, tables.box, tables.shape
+    else:
+        rays = np.ascontiguousarray(tables, dtype=np.float64)
+        shape = rays.shape[:-1]
+        rays = rays.reshape(-1, 1, 2)
+        box = None
     R, C = T[:3, :3], T[:3, 3]
     H = np.stack([C[0] * R[2] - C[2] * R[0], C[1] * R[2] - C[2] * R[1], R[2]])
-    shape = rays.shape[:-1]
-    XY = cv2.perspectiveTransform(rays.reshape(-1, 1, 2), H).reshape(*shape, 2)
-    w = rays[..., 0] * R[2, 0]
-    w += rays[..., 1] * R[2, 1]
-    w += R[2, 2]
-    miss = (-C[2] * w) <= 0
+    XY = cv2.perspectiveTransform(rays, H).reshape(*shape, 2)
     X, Y = XY[..., 0], XY[..., 1]
-    X[miss] = _MISS_MM
-    Y[miss] = _MISS_MM
+    r = rays.reshape(*shape, 2)
+    all_hit = box is not None and bool(np.all(-C[2] * (box @ R[2, :2] + R[2, 2]) > 0))
+    miss = None
+    if not all_hit:
+        w = r[..., 0] * R[2, 0]
+        w += r[..., 1] * R[2, 1]
+        w += R[2, 2]
+        miss = (-C[2] * w) <= 0
+    if print_shape is not None and not print_shape.exact:
+        if miss is not None:
+            X[miss] = 0.0
+            Y[miss] = 0.0
+        X, Y = _on_print(X, Y, C, print_shape)
+    if miss is not None:
+        X[miss] = _MISS_MM
+        Y[miss] = _MISS_MM
     return X, Y
+
+
+_SHAPE_STEP = 8
+"""Pixel-corner spacing of the grid on which a bent print's ray intersection is solved; the
+offset from the plane intersection is smooth (print height times ray slope), so it is
+interpolated bilinearly in between (error below 1e-5 mm for the bends of a real print)."""
+
+
+def _on_print(X0, Y0, C, shape):
+    """Layout coordinates of the bent, scaled print along the rays through (X0, Y0, 0)."""
+    if shape.flat:
+        x, y = shape.to_layout_xy(X0, Y0)
+        return x.astype(X0.dtype, copy=False), y.astype(X0.dtype, copy=False)
+    if X0.ndim == 2 and min(X0.shape) > 2 * _SHAPE_STEP:
+        pr, pc = _grid_positions(X0.shape[0]), _grid_positions(X0.shape[1])
+        cx, cy = X0[np.ix_(pr, pc)].astype(np.float64), Y0[np.ix_(pr, pc)].astype(np.float64)
+        dx, dy = _bend_offset(cx, cy, C, shape)
+        X = X0 + _upsample(dx.astype(np.float32), pr, pc, X0.shape)
+        Y = Y0 + _upsample(dy.astype(np.float32), pr, pc, X0.shape)
+    else:
+        dx, dy = _bend_offset(X0.astype(np.float64), Y0.astype(np.float64), C, shape)
+        X, Y = X0 + dx, Y0 + dy
+    x, y = shape.to_layout_xy(X, Y)
+    return x.astype(X0.dtype, copy=False), y.astype(X0.dtype, copy=False)
+
+
+def _bend_offset(X0, Y0, C, shape):
+    """(dX, dY) mm from the plane intersection (X0, Y0, 0) to the bent print along each ray:
+    fixed-point iteration X = X0 + Z(layout(X, Y)) * (X0 - C_x) / -C_z (and Y alike)."""
+    kx = (X0 - C[0]) * (-1.0 / C[2])
+    ky = (Y0 - C[1]) * (-1.0 / C[2])
+    W, H = shape.size_mm
+    X, Y = X0, Y0
+    for _ in range(_SHAPE_ITERATIONS):
+        x, y = shape.to_layout_xy(X, Y)
+        # far off the print (background) the height is held at the page's edge value
+        Z = shape.height(np.clip(x, -0.25 * W, 1.25 * W), np.clip(y, -0.25 * H, 1.25 * H))
+        X = X0 + Z * kx
+        Y = Y0 + Z * ky
+    dX, dY = X - X0, Y - Y0
+    bad = ~(np.isfinite(dX) & np.isfinite(dY)) | (np.abs(dX) > 50) | (np.abs(dY) > 50)
+    dX[bad] = 0.0
+    dY[bad] = 0.0
+    return dX, dY
+
+
+def _grid_positions(n: int) -> np.ndarray:
+    p = np.arange(0, n, _SHAPE_STEP)
+    return p if p[-1] == n - 1 else np.append(p, n - 1)
+
+
+def _upsample(coarse: np.ndarray, pr: np.ndarray, pc: np.ndarray, shape) -> np.ndarray:
+    """Bilinear interpolation of ``coarse`` (len(pr), len(pc)), given at rows pr and columns
+    pc of a (rows, cols) grid, onto the whole grid."""
+    def weights(p, n):
+        j = np.clip(np.searchsorted(p, np.arange(n), side="right") - 1, 0, len(p) - 2)
+        w = ((np.arange(n) - p[j]) / (p[j + 1] - p[j])).astype(np.float32)
+        return j, w
+
+    jc, wc = weights(pc, shape[1])
+    jr, wr = weights(pr, shape[0])
+    A = coarse[:, jc] * (1.0 - wc) + coarse[:, jc + 1] * wc
+    out = A[jr] * (1.0 - wr)[:, None]
+    out += A[jr + 1] * wr[:, None]
+    return out
 
 
 _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float32)
@@ -125,7 +238,7 @@ def _levels(layout: BoardLayout, X: np.ndarray, Y: np.ndarray, marks: bool) -> n
 def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
                 supersample: int = 4, blur_px: float = 0.0, noise_sigma: float = 0.0,
                 vignetting: float = 0.0, exposure: float = 1.0, marks: bool = True,
-                rng: np.random.Generator | None = None) -> np.ndarray:
+                rng: np.random.Generator | None = None, print_shape=None) -> np.ndarray:
     """The board as ``camera`` sees it from ``T_board_cam``.
 
     Args:
@@ -133,7 +246,9 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
         camera: intrinsics and distortion; the image has its image_size.
         T_board_cam: (4, 4) maps camera points (mm) to board points (mm); the camera looks
             along its +z, so a camera in front of the board has T[2, 3] < 0.
-        supersample: samples per axis in pixels that straddle an edge (1..16).
+        supersample: samples per axis in pixels that straddle a square corner, a mark or
+            the page edge (1..16); pixels that one straight square edge crosses get their
+            exact area coverage instead.
         blur_px: sigma (px) of a Gaussian optical blur, 0 for none.
         noise_sigma: sigma of additive Gaussian sensor noise in grey levels, 0 for none.
         vignetting: fractional darkening at the image corners: gain 1 - vignetting * r^2, r
@@ -141,6 +256,8 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
         exposure: gain on every grey level (1 = nominal).
         marks: False renders a plain checkerboard (for measuring the marks' effect on corners).
         rng: generator for the noise; None makes a fresh unseeded one.
+        print_shape: a :class:`~armcal.calibration.vision.print_shape.PrintShape` (scaled,
+            bent print), or None for the perfect print (the layout itself).
     Returns:
         (h, w) uint8 grayscale image.
     """
@@ -151,16 +268,18 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
         if not lo <= value <= hi:
             raise VisionError(f"{name} must be in [{lo}, {hi}], got {value!r}")
     T = _check_pose(T_board_cam)
-    rays, r2, _ = _camera_tables(camera)
-    X, Y = _board_points(rays, T)
-    corner = _levels(layout, X, Y, marks)                       # (h+1, w+1)
-    c00, c01, c10, c11 = corner[:-1, :-1], corner[:-1, 1:], corner[1:, :-1], corner[1:, 1:]
-    img = c00.copy()
-    mixed = (c00 != c01) | (c00 != c10) | (c00 != c11)
+    tables = _camera_tables(camera)
+    X, Y = _board_points(tables, T, print_shape)
+    cls = layout.pattern.classes(X, Y, marks)                  # (h+1, w+1) uint8
+    k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]
+    img = _LEVELS[k00]
+    mixed = k00 != k01
+    mixed |= k00 != k10
+    mixed |= k00 != k11
     iy, ix = np.nonzero(mixed)
     if iy.size:
-        img[iy, ix] = _area_samples(layout, X, Y, iy, ix, supersample, marks)
-    return _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng)
+        img[iy, ix] = _mixed_pixels(layout, X, Y, iy, ix, supersample, marks)
+    return _finish(img, tables.r2, blur_px, noise_sigma, vignetting, exposure, rng)
 
 
 def sample_pattern(k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -174,6 +293,109 @@ def sample_pattern(k: int) -> tuple[np.ndarray, np.ndarray]:
     a = (i + (j + 0.5) / k) / k
     b = (j + (i + 0.5) / k) / k
     return a.ravel().astype(np.float32), b.ravel().astype(np.float32)
+
+
+def _mixed_pixels(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
+    """Levels of pixels whose corners see different colours: exact coverage where one
+    straight square edge crosses the pixel; k x k area samples where a square corner may lie
+    inside (corners in two rows and two columns of squares); (k/2) x (k/2), at least 2 x 2,
+    where only a mark's outline or the page edge does."""
+    out = np.empty(iy.size, dtype=np.float32)
+    edge, level, near_corner = _single_edge_pixels(layout, X, Y, iy, ix, marks)
+    out[edge] = level
+    for sel, kk in ((~edge & near_corner, k), (~edge & ~near_corner, max(2, k // 2) if k > 1 else 1)):
+        if sel.any():
+            out[sel] = _area_samples(layout, X, Y, iy[sel], ix[sel], kk, marks)
+    return out
+
+
+def _edge_coverage(s, p, q):
+    """Fraction of a parallelogram footprint on the low side of a straight edge.
+
+    The edge coordinate over the footprint is c + (a - 1/2) p + (b - 1/2) q for (a, b)
+    uniform in the unit pixel, with p, q >= 0 the footprint's extents across the edge and s
+    = edge - c; its distribution is the convolution of two uniform ones (a trapezoid), so the
+    fraction below the edge is that trapezoid's CDF at s: exact for an affine footprint.
+    """
+    A = np.maximum(p, q)
+    B = np.minimum(p, q)
+    half = 0.5 * (A + B)
+    lin = 0.5 + s / np.maximum(A, np.float32(1e-12))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo = (s + half) ** 2 / (2.0 * A * B)
+        hi = 1.0 - (half - s) ** 2 / (2.0 * A * B)
+    out = np.where(s < -0.5 * (A - B), lo, np.where(s > 0.5 * (A - B), hi, lin))
+    out = np.where(s <= -half, 0.0, np.where(s >= half, 1.0, out))
+    return np.clip(out, 0.0, 1.0).astype(np.float32)
+
+
+def _edge_footprint_mm(layout) -> float:
+    """Largest pixel footprint (mm) given the exact single-edge coverage: half the clearance
+    between the half-disc marks and the square edges, so no mark reaches such a pixel."""
+    return min(_EDGE_FOOTPRINT_MM, 0.5 * (0.5 - float(layout.mark_radius)) * float(layout.square_mm))
+
+
+def _single_edge_pixels(layout, X, Y, iy, ix, marks):
+    """Which mixed pixels (iy, ix) one straight square edge crosses, their exact levels, and
+    which pixels may hold a square corner (or are too large or off the grid to tell).
+
+    Such a pixel has its corners in two edge-adjacent cells of the squares grid or its
+    white ring, and a footprint below :func:`_edge_footprint_mm`, so no mark, square corner
+    or page edge reaches into it (a straight line between its corners would separate them).
+    """
+    inv = np.float32(1.0 / layout.square_mm)
+    xs = np.empty((4, iy.size), np.float32)
+    ys = np.empty((4, iy.size), np.float32)
+    for k, (dy, dx) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
+        xs[k] = X[iy + dy, ix + dx]
+        ys[k] = Y[iy + dy, ix + dx]
+    xmin, xmax = xs.min(axis=0), xs.max(axis=0)
+    ymin, ymax = ys.min(axis=0), ys.max(axis=0)
+    cmin, cmax = np.floor(xmin * inv), np.floor(xmax * inv)
+    rmin, rmax = np.floor(ymin * inv), np.floor(ymax * inv)
+    limit = _edge_footprint_mm(layout)
+    inside = ((cmin >= -1) & (cmax <= layout.cols) & (rmin >= -1) & (rmax <= layout.rows)
+              & (xmax - xmin < limit) & (ymax - ymin < limit))
+    vertical = inside & (rmin == rmax) & (cmax == cmin + 1)
+    horizontal = inside & (cmin == cmax) & (rmax == rmin + 1)
+    near_corner = ~((rmin == rmax) | (cmin == cmax)) | ~inside
+    cand = np.flatnonzero(vertical | horizontal)
+    if cand.size == 0:
+        return np.zeros(iy.size, bool), np.zeros(0, np.float32), near_corner
+    vert = vertical[cand]
+    white = _cell_white(layout)
+    ncols = layout.cols + 2
+    low = (rmin[cand].astype(np.int64) + 1) * ncols + (cmin[cand].astype(np.int64) + 1)
+    high = np.where(vert, low + 1, low + ncols)
+    w_low, w_high = white[low], white[high]
+    # coordinate across the edge over the (affine) footprint: centre, extents along u and v
+    g = np.where(vert, xs[:, cand], ys[:, cand])
+    edge = np.where(vert, cmax[cand], rmax[cand]) * np.float32(layout.square_mm)
+    c = 0.25 * (g[0] + g[1] + g[2] + g[3])
+    p = np.abs(0.5 * ((g[1] - g[0]) + (g[3] - g[2])))
+    q = np.abs(0.5 * ((g[2] - g[0]) + (g[3] - g[1])))
+    f = _edge_coverage(edge - c, p, q)
+    level = f * _LEVELS[w_low] + (1.0 - f) * _LEVELS[w_high]
+    keep = w_low != w_high
+    mask = np.zeros(iy.size, bool)
+    mask[cand[keep]] = True
+    return mask, level[keep], near_corner
+
+
+def _cell_white(layout) -> np.ndarray:
+    """(rows+2)*(cols+2) uint8 colour (1 white) of every square, the margin ring white."""
+    cached = getattr(layout, "_render_cell_white", None)
+    if cached is not None and cached.size == (layout.rows + 2) * (layout.cols + 2):
+        return cached
+    rr, cc = np.mgrid[0:layout.rows, 0:layout.cols]
+    white = np.ones((layout.rows + 2, layout.cols + 2), dtype=np.uint8)
+    white[1:-1, 1:-1] = (rr + cc) & 1
+    white = white.ravel()
+    try:
+        object.__setattr__(layout, "_render_cell_white", white)
+    except (AttributeError, TypeError):
+        pass
+    return white
 
 
 def _area_samples(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
@@ -209,24 +431,31 @@ def _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng) -> np.ndar
     elif gain != 1.0:
         img = img * gain
     if noise_sigma > 0:
+        # cv2.randn is ~4x faster than numpy's float32 normals; its per-thread generator is
+        # seeded from ``rng`` for every frame, so the noise is still a function of rng alone.
         rng = np.random.default_rng() if rng is None else rng
-        noise = rng.standard_normal(img.shape, dtype=np.float32)
-        noise *= np.float32(noise_sigma)
+        cv2.setRNGSeed(int(rng.integers(0, 2 ** 31 - 1)))
+        noise = np.empty(img.shape, dtype=np.float32)
+        cv2.randn(noise, 0.0, float(noise_sigma))
         img = img + noise
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
 def visible_corners(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
-                    border_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                    border_px: float = 0.0, print_shape=None) -> tuple[np.ndarray, np.ndarray]:
     """Ground truth: inner corners in front of the camera that project inside the image.
 
     Returns ids (K,) and uv (K, 2) pixels (OpenCV convention), keeping corners at least
     ``border_px`` from the image edge. Corners outside the lens' field of view (whose
     projection through the distortion polynomial would fold back into the image) are dropped.
+    With ``print_shape`` the corners are where that print really has them
+    (``print_shape.to_physical``), not the layout's nominal positions.
     """
     T = _check_pose(T_board_cam)
-    _, _, max_radius = _camera_tables(camera)
+    max_radius = _camera_tables(camera).max_radius
     ids, pts = layout.inner_corners()
+    if print_shape is not None:
+        pts = print_shape.to_physical(pts)
     T_cam_board = np.linalg.inv(T)
     pc = pts @ T_cam_board[:3, :3].T + T_cam_board[:3, 3]
     front = pc[:, 2] > 1e-9
