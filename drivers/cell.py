@@ -103,7 +103,10 @@ def _simulated_camera(cls, cell, source, f: Fields, world, common):
         raise ConfigError(f"{source}: camera.backend: simulated needs the simulated world "
                           f"(run the cell with its simulated controller)")
     top = Fields(cell, source)
-    true_model = load_camera_model(cell, source, "simulated_model") or load_camera_model(cell, source, "model")
+    # the world's TRUE intrinsics (simulated_model or model, off by simulation.camera_error)
+    true_model = getattr(world, "render_camera", None)
+    if true_model is None:
+        true_model = load_camera_model(cell, source, "simulated_model") or load_camera_model(cell, source, "model")
     if true_model is None:
         raise ConfigError(f"{source}: camera: the simulated camera needs intrinsics to render with: "
                           f"give camera.simulated_model (or camera.model)")

@@ -10,9 +10,18 @@
 Each capture asks ``world.T_board_cam()`` (4x4, mm: maps camera-frame points to the board
 frame) for the camera's true pose at that instant and renders it with the vision package's
 renderer (:func:`armcal.calibration.vision.render.render_view`), with the cell's
-``simulation.image`` blur, noise, vignetting and exposure. The noise of frame k is drawn from
+``simulation.image`` blur, noise, vignetting and exposure, through the world's TRUE
+intrinsics (``world.render_camera``) and onto the print as it really is
+(``world.print_shape``: scaled, bent). Then, as a real camera would:
+
+- ``exposure_jitter``: the frame's gain is ``exposure * (1 + N(0, exposure_jitter))``
+  (auto exposure and gain settling differently for every frame);
+- ``jpeg_quality``: the frame goes through a JPEG round trip at that quality
+  (``cv2.imencode`` / ``cv2.imdecode``), as an MJPG camera delivers it.
+
+The noise, the gain and everything else random in frame k are drawn from
 ``numpy.random.default_rng([seed, k])``: the same pose and frame number give the same image
-bit for bit, in every process, so a live simulated run is reproducible and its replay agrees.
+bit for bit, so a live simulated run is reproducible (its replay uses the recorded frames).
 
 Where it differs from a real camera (python-can's virtual bus style):
 
@@ -25,8 +34,8 @@ Where it differs from a real camera (python-can's virtual bus style):
   asked resolution). Exposure, focus and gain settings have no effect (``simulation.image``
   ``exposure`` scales brightness instead).
 - Ideal optics apart from what the renderer models (pinhole + OpenCV distortion, Gaussian
-  blur, vignetting, additive Gaussian noise): no rolling shutter, motion blur, JPEG
-  artefacts, auto-exposure hunting or focus breathing.
+  blur, vignetting, additive Gaussian noise) and the two effects above: no rolling shutter,
+  motion blur, chroma subsampling, or focus breathing.
 - The device never disappears (no reconnects) and a capture takes as long as the render.
 """
 
@@ -42,7 +51,8 @@ from armcal.cell_config.fields import Fields
 
 from .base import Camera, CameraSettings, RawFrame, with_settings
 
-IMAGE_KEYS = {"blur_px", "noise_sigma", "vignetting", "exposure", "marks"}
+IMAGE_KEYS = {"blur_px", "noise_sigma", "vignetting", "exposure", "marks", "exposure_jitter", "jpeg_quality"}
+RENDER_KEYS = ("blur_px", "noise_sigma", "vignetting", "exposure", "marks")
 
 
 class SimulatedCamera(Camera):
@@ -53,6 +63,9 @@ class SimulatedCamera(Camera):
     camera_model: the TRUE intrinsics the images are rendered with (CameraModel).
     seed:         the cell's simulation seed; frame k uses rng([seed, k]).
     blur_px, noise_sigma, vignetting, exposure, marks: passed to render_view.
+    exposure_jitter: relative sigma of the per-frame gain (0: none).
+    jpeg_quality: JPEG round trip at this quality 1..100 (None: none).
+    print_shape:  the print as it really is (default ``world.print_shape`` if the world has one).
     """
 
     backend: ClassVar[str] = "simulated"
@@ -60,7 +73,8 @@ class SimulatedCamera(Camera):
 
     def __init__(self, world, layout, camera_model, settings: CameraSettings | None = None, *,
                  seed: int = 0, blur_px: float = 0.0, noise_sigma: float = 0.0,
-                 vignetting: float = 0.0, exposure: float = 1.0, marks: bool = True, **kw):
+                 vignetting: float = 0.0, exposure: float = 1.0, marks: bool = True,
+                 exposure_jitter: float = 0.0, jpeg_quality: int | None = None, print_shape=None, **kw):
         if settings is None:
             settings = CameraSettings(width=camera_model.width, height=camera_model.height)
         super().__init__(settings, name=kw.pop("name", "simulated camera"), **kw)
@@ -71,14 +85,19 @@ class SimulatedCamera(Camera):
         self.render_options: dict[str, Any] = {"blur_px": float(blur_px), "noise_sigma": float(noise_sigma),
                                                "vignetting": float(vignetting), "exposure": float(exposure),
                                                "marks": bool(marks)}
+        self.exposure_jitter = float(exposure_jitter)
+        self.jpeg_quality = None if jpeg_quality is None else int(jpeg_quality)
+        self.print_shape = print_shape if print_shape is not None else getattr(world, "print_shape", None)
 
     @staticmethod
     def image_options(f: Fields) -> dict[str, Any]:
         """Render keywords from a cell's ``simulation.image`` mapping."""
         f.unknown_keys(IMAGE_KEYS)
+        quality = f.raw("jpeg_quality", None)
         return {"blur_px": f.number("blur_px", 0.0, min=0), "noise_sigma": f.number("noise_sigma", 0.0, min=0),
                 "vignetting": f.number("vignetting", 0.0, min=0, max=1), "exposure": f.number("exposure", 1.0, min=0),
-                "marks": f.bool("marks", True)}
+                "marks": f.bool("marks", True), "exposure_jitter": f.number("exposure_jitter", 0.0, min=0, max=0.5),
+                "jpeg_quality": None if quality is None else f.integer("jpeg_quality", min=1, max=100)}
 
     def _open(self) -> CameraSettings:
         if self.world is None:
@@ -102,5 +121,26 @@ class SimulatedCamera(Camera):
         stamp = time.monotonic()
         T_board_cam = np.asarray(self.world.T_board_cam(), dtype=float)
         rng = np.random.default_rng([self.seed, self._next_frame_number])
-        image = render_view(self.layout, self.camera_model, T_board_cam, rng=rng, **self.render_options)
+        opts = dict(self.render_options)
+        if self.exposure_jitter > 0:
+            gain = 1.0 + self.exposure_jitter * float(rng.standard_normal())
+            opts["exposure"] = float(np.clip(opts["exposure"] * gain, 0.0, 100.0))
+        image = render_view(self.layout, self.camera_model, T_board_cam, rng=rng,
+                            print_shape=self.print_shape, **opts)
+        if self.jpeg_quality is not None:
+            image = jpeg_round_trip(image, self.jpeg_quality)
         return RawFrame(image=image, timestamp_s=stamp)
+
+
+def jpeg_round_trip(image: np.ndarray, quality: int) -> np.ndarray:
+    """``image`` (h, w) uint8 as an MJPG camera delivers it: JPEG-encoded at ``quality``
+    (1..100) and decoded again, through OpenCV."""
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise DriverError("simulated camera: JPEG encoding failed")
+    out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+    if out is None:
+        raise DriverError("simulated camera: JPEG decoding failed")
+    return out

@@ -85,7 +85,7 @@ class ModbusSimServer:
     def _init_holding(self) -> None:
         """Targets start at the arm's position, so a client that reads them sees sense."""
         f = self.map.field("joint_target")
-        self._put(self._holding, f, f.encode(list(np.rad2deg(self.arm.true_joints()))))
+        self._put(self._holding, f, f.encode(list(np.rad2deg(self.arm.motor_joints()))))
 
     @staticmethod
     def _put(image: list[int], field, words) -> None:

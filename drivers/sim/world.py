@@ -13,15 +13,38 @@ away from the camera, which looks down. ``board_centre_base_mm`` is where the ce
 squares area lies; the origin follows from the layout's ``size_mm``. The level board's
 rotation is ``Rz(board_yaw_deg) @ Rx(board_tilt_deg) @ diag(1, -1, -1)``.
 
+What a real cell adds (docs/simulation.md; the ``simulation`` keys in docs/cell-format.md):
+
+- the print (``simulation.print``): scale in x and y, bow, twist and waviness
+  (:class:`~armcal.calibration.vision.print_shape.PrintShape`); the camera sees the bent
+  print, so the true 3-D corners are :meth:`SimulatedWorld.board_corners`, not the layout's;
+- the camera (``simulation.camera_error``): the images are rendered with
+  :attr:`SimulatedWorld.render_camera`, the cell's ``camera.model`` (what the routine is
+  given) off from it as after an earlier calibration;
+- the arm (``simulation.arm``): repeatability, backlash, gravity compliance of joints 2-3,
+  encoder resolution and thermal growth (:class:`~.arm.ArmErrors`): the controller reports
+  the motor encoders, the camera moves with the links.
+
+Values given as ``[lo, hi]`` are drawn uniformly with the cell's seed (``default_rng([seed,
+7])``, a stream of its own, so a world without these keys is the one it always was).
+
 Synopsis::
 
     world = SimulatedWorld.from_cell(cell, "cells/sim-edv6007.yaml", layout=layout)
     world.arm.command_move(q_deg, 30.0)      # what the simulated controller's servers do
     T = world.T_board_cam()                  # (4, 4) true camera pose now (the sim camera)
+
+    # without servers or images: truth for any joint configurations (docs/simulation.md)
+    world = SimulatedWorld.from_cell_file("cells/sim-edv6007.yaml")
+    s = world.sample(q_commanded_rad, rng=np.random.default_rng(1))
+    s.T_base_flange, s.q_reported_rad        # (N, 4, 4) true flange, (N, 6) what is reported
+    ids, P = world.board_corners()           # true 3-D corners in the board frame, mm
+    uv = world.render_camera.project(s.T_board_cam[0], P)   # exact pixels of view 0
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,12 +56,56 @@ from armcal.calibration.kinematics import fk_matrix
 from armcal.calibration.robot_model import RobotModel
 from armcal.calibration.synthetic import random_error_set
 
-from .arm import SimulatedArm
+from .arm import ArmErrors, SimulatedArm
 
 SIMULATION_KEYS = {"seed", "serve", "error_set", "board_centre_base_mm", "board_yaw_deg",
                    "board_tilt_deg", "flange_cam", "joint_noise_deg", "settle_time_s", "image",
-                   "time_scale", "start_joints_deg", "max_speed_deg_s", "watchdog_s"}
+                   "time_scale", "start_joints_deg", "max_speed_deg_s", "watchdog_s",
+                   "print", "camera_error", "arm"}
 """Keys of a cell's ``simulation`` section (``image`` belongs to the simulated camera)."""
+PRINT_KEYS = {"scale_x_pct", "scale_y_pct", "bow_x_mm", "bow_y_mm", "twist_mm", "waviness"}
+CAMERA_ERROR_KEYS = {"fx_pct", "fy_pct", "cx_px", "cy_px", "k1_pct"}
+ARM_KEYS = {"repeatability_deg", "backlash_deg", "encoder_resolution_deg", "gravity_compliance_deg",
+            "link_masses_kg", "payload_kg", "thermal"}
+WIRE_RESOLUTION_DEG = 0.001
+"""What the shipped register map (int32 millidegrees) rounds reported joints to."""
+
+
+def drawn(f: Fields, key: str, default: float, rng: np.random.Generator, *, min: float | None = None,
+          max: float | None = None) -> float:
+    """A number, or ``[lo, hi]`` drawn uniformly from ``rng`` (always one draw, so the draws
+    after it do not depend on which form was given)."""
+    u = float(rng.uniform())
+    value = f.raw(key, None)
+    if value is None:
+        return float(default)
+    if isinstance(value, list):
+        lo, hi = f.numbers(key, length=2)
+        if lo > hi:
+            raise f.error(key, f"a range [lo, hi] needs lo <= hi, got {value!r}")
+        v = lo + u * (hi - lo)
+        if (min is not None and lo < min) or (max is not None and hi > max):
+            raise f.error(key, f"expected values in [{min}, {max}], got {value!r}")
+        return v
+    return f.number(key, min=min, max=max)
+
+
+@dataclass
+class PoseSample:
+    """Truth for N joint configurations (:meth:`SimulatedWorld.sample`); rad and mm.
+
+    q_commanded_rad (N, 6): what was commanded. q_reported_rad (N, 6): what the controller
+    reports (encoder, wire rounding). q_true_rad (N, 6): where the links are.
+    T_base_flange (N, 4, 4): the true flange. T_base_cam, T_board_cam (N, 4, 4): the true
+    camera in the base and in the board frame.
+    """
+
+    q_commanded_rad: np.ndarray
+    q_reported_rad: np.ndarray
+    q_true_rad: np.ndarray
+    T_base_flange: np.ndarray
+    T_base_cam: np.ndarray
+    T_board_cam: np.ndarray
 
 
 def board_size_mm(layout) -> tuple[float, float]:
@@ -78,11 +145,16 @@ class SimulatedWorld:
         T_base_board: (4, 4) board frame in the base frame, mm.
         T_flange_cam: (4, 4) camera frame in the flange frame, mm (OpenCV camera axes).
         layout: the board layout given (or None).
+        print_shape: the print as it really is (PrintShape; the exact print when not set).
+        render_camera: the TRUE intrinsics the images are rendered with (None: no camera).
+        given_camera: the intrinsics the cell hands the routine (``camera.model``), or None.
+        arm_errors: the arm's link and encoder errors (:class:`~.arm.ArmErrors`).
     """
 
     def __init__(self, arm: SimulatedArm, robot: RobotModel, true_robot: RobotModel,
                  T_base_board: np.ndarray, T_flange_cam: np.ndarray, layout=None,
-                 settings: dict[str, Any] | None = None):
+                 settings: dict[str, Any] | None = None, *, print_shape=None, render_camera=None,
+                 given_camera=None):
         self.arm = arm
         self.robot = robot
         self.true_robot = true_robot
@@ -90,6 +162,25 @@ class SimulatedWorld:
         self.T_flange_cam = np.asarray(T_flange_cam, float)
         self.layout = layout
         self.settings = dict(settings or {})
+        self.print_shape = print_shape
+        self.render_camera = render_camera
+        self.given_camera = given_camera
+        self.arm_errors = arm.errors
+        if self.arm_errors.gravity_compliance_deg.any() and arm.deflection is None:
+            arm.deflection = self._deflection
+
+    def _deflection(self, q_motor_rad: np.ndarray) -> np.ndarray:
+        return self.arm_errors.gravity_deflection(self.true_robot.params, q_motor_rad)
+
+    def true_params(self, thermal_fraction: float | None = None) -> np.ndarray:
+        """(6, 5) MDH params of the true arm, grown by the warm-up (default: as far as the
+        moves made so far have got it)."""
+        e = self.arm_errors
+        if not e.thermal_growth_ppm:
+            return self.true_robot.params
+        if thermal_fraction is None:
+            thermal_fraction = e.thermal_fraction(self.arm.moves_made)
+        return e.thermal_params(self.true_robot.params, thermal_fraction)
 
     @property
     def error_set(self) -> np.ndarray:
@@ -97,12 +188,92 @@ class SimulatedWorld:
         return self.true_robot.params - self.robot.params
 
     def T_base_flange_at(self, q_rad) -> np.ndarray:
-        """(4, 4) true flange pose for joint readings ``q_rad`` (6,)."""
-        return fk_matrix(self.true_robot.params, np.asarray(q_rad, float)[None])[0]
+        """(4, 4) true flange pose with the LINKS at ``q_rad`` (6,) (no link errors added)."""
+        return fk_matrix(self.true_params(), np.asarray(q_rad, float)[None])[0]
 
     def T_board_cam_at(self, q_rad) -> np.ndarray:
-        """(4, 4) true camera pose in the board frame at joints ``q_rad`` (6,) rad."""
+        """(4, 4) true camera pose in the board frame with the links at ``q_rad`` (6,) rad."""
         return np.linalg.inv(self.T_base_board) @ self.T_base_flange_at(q_rad) @ self.T_flange_cam
+
+    # --- truth without servers or images (docs/simulation.md) ------------------------------
+
+    def sample(self, q_commanded_rad, *, rng: np.random.Generator | None = None, approach=None,
+               thermal_fraction: float = 1.0,
+               wire_resolution_deg: float = WIRE_RESOLUTION_DEG) -> PoseSample:
+        """Truth for arbitrary commanded configurations, as the simulated controller would
+        have it after moving there (at rest).
+
+        q_commanded_rad: (N, 6) or (6,). rng: draws the repeatability scatter and the reading
+        noise (default ``default_rng([seed, 11])``). approach: (N, 6) or (6,) signs (+1: the
+        joint arrived moving positive) for the backlash; default random per joint. thermal_fraction:
+        warm-up state (1 warm, 0 cold). wire_resolution_deg: the register map's rounding of
+        the reported joints (0 for none).
+        """
+        q = np.atleast_2d(np.asarray(q_commanded_rad, dtype=float))
+        n = len(q)
+        rng = np.random.default_rng([int(self.settings.get("seed", 0)), 11]) if rng is None else rng
+        e = self.arm_errors
+        if approach is None:
+            approach = np.where(rng.uniform(size=(n, 6)) < 0.5, -1.0, 1.0)
+        approach = np.broadcast_to(np.asarray(approach, dtype=float), (n, 6))
+        scatter = np.deg2rad(rng.normal(0.0, e.repeatability_deg, (n, 6))) if e.repeatability_deg else 0.0
+        params = self.true_params(thermal_fraction)
+        q_true = (q + scatter - 0.5 * np.deg2rad(e.backlash_deg) * approach
+                  + e.gravity_deflection(self.true_robot.params, q))
+        reported = np.rad2deg(q)
+        if self.arm.joint_noise_deg > 0:
+            reported = reported + rng.normal(0.0, self.arm.joint_noise_deg, (n, 6))
+        for res in (e.encoder_resolution_deg, wire_resolution_deg):
+            if res > 0:
+                reported = np.round(reported / res) * res
+        T_base_flange = fk_matrix(params, q_true)
+        T_base_cam = T_base_flange @ self.T_flange_cam
+        return PoseSample(q, np.deg2rad(reported), q_true, T_base_flange, T_base_cam,
+                          np.linalg.inv(self.T_base_board) @ T_base_cam)
+
+    def board_corners(self, ids=None) -> tuple[np.ndarray, np.ndarray]:
+        """(ids (K,), P (K, 3)): the board's inner corners where the print really has them,
+        in the board frame (mm). ``ids`` None: all of them."""
+        if ids is None:
+            ids, pts = self.layout.inner_corners()
+        else:
+            ids = np.asarray(ids)
+            pts = self.layout.inner_corner_points(ids)
+        if self.print_shape is not None:
+            pts = self.print_shape.to_physical(pts)
+        return ids, np.asarray(pts, dtype=float)
+
+    def board_corners_base(self, ids=None) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`board_corners`, in the base frame."""
+        ids, P = self.board_corners(ids)
+        return ids, P @ self.T_base_board[:3, :3].T + self.T_base_board[:3, 3]
+
+    def sources(self) -> dict:
+        """Every error source of this world in the cell file's units (for reports)."""
+        cam = None
+        if self.render_camera is not None and self.given_camera is not None:
+            g, r = self.given_camera, self.render_camera
+            cam = {"fx_pct": 100.0 * (r.fx / g.fx - 1.0), "fy_pct": 100.0 * (r.fy / g.fy - 1.0),
+                   "cx_px": r.principal_point[0] - g.principal_point[0],
+                   "cy_px": r.principal_point[1] - g.principal_point[1],
+                   "k1_pct": (100.0 * (r.dist_coeffs[0] / g.dist_coeffs[0] - 1.0)
+                              if g.dist_coeffs.size and g.dist_coeffs[0] else 0.0)}
+        err = self.error_set
+        return {"seed": self.settings.get("seed", 0),
+                "geometry": {"length_rms_mm": float(np.sqrt(np.mean(err[:, 1:3] ** 2))),
+                             "angle_rms_deg": float(np.rad2deg(np.sqrt(np.mean(err[:, [0, 3]] ** 2))))},
+                "print": None if self.print_shape is None else self.print_shape.summary(),
+                "camera_error": cam, "arm": self.arm_errors.summary(),
+                "joint_reading_noise_deg": self.arm.joint_noise_deg,
+                "image": self.settings.get("image", {})}
+
+    @classmethod
+    def from_cell_file(cls, name: str | Path, **kw) -> "SimulatedWorld":
+        """The world of a cell file (a path, or a name among the shipped cells)."""
+        from armcal.drivers.cell import load_cell
+
+        cell, source = load_cell(name)
+        return cls.from_cell(cell, source, **kw)
 
     def T_board_cam(self) -> np.ndarray:
         """(4, 4) true camera pose in the board frame now (where the arm really is)."""
@@ -151,12 +322,103 @@ class SimulatedWorld:
         q0 = np.deg2rad(f.numbers("start_joints_deg", np.rad2deg(robot.home).tolist(), length=6))
         if not robot.within_limits(q0):
             raise f.error("start_joints_deg", "outside the robot's joint limits")
+        draws = np.random.default_rng([seed, 7])        # the realistic sources' own stream
+        print_shape = _print_shape(f, layout, draws)
+        arm_errors = _arm_errors(f, draws)
+        given, render_camera = _cameras(cell, source, f, draws)
         arm = SimulatedArm(robot.limits, q0_rad=q0, clock=clock,
                            time_scale=f.number("time_scale", 1.0, min=1e-3),
                            settle_time_s=f.number("settle_time_s", 0.05, min=0.0),
                            joint_noise_deg=f.number("joint_noise_deg", 0.0, min=0.0),
                            max_speed_deg_s=f.number("max_speed_deg_s", 250.0, min=1e-3),
-                           seed=seed + 1)
+                           seed=seed + 1, errors=arm_errors)
         settings = {"serve": f.str("serve", "modbus", choices=("modbus", "serial", "both")),
-                    "watchdog_s": f.number("watchdog_s", 0.0, min=0.0), "seed": seed}
-        return cls(arm, robot, true_robot, T_base_board, T_flange_cam, layout, settings)
+                    "watchdog_s": f.number("watchdog_s", 0.0, min=0.0), "seed": seed,
+                    "image": dict(f.raw("image", {}) or {})}
+        return cls(arm, robot, true_robot, T_base_board, T_flange_cam, layout, settings,
+                   print_shape=print_shape, render_camera=render_camera, given_camera=given)
+
+
+def _print_shape(f: Fields, layout, rng: np.random.Generator):
+    """The PrintShape of ``simulation.print`` (None when the section is absent)."""
+    from armcal.calibration.vision.print_shape import PrintShape
+
+    p = f.sub("print") if f.has("print") else Fields({}, f.source, f.where("print"))
+    p.unknown_keys(PRINT_KEYS)
+    sx = drawn(p, "scale_x_pct", 0.0, rng, min=-5, max=5)
+    sy = drawn(p, "scale_y_pct", 0.0, rng, min=-5, max=5)
+    bx = drawn(p, "bow_x_mm", 0.0, rng, min=-20, max=20)
+    by = drawn(p, "bow_y_mm", 0.0, rng, min=-20, max=20)
+    tw = drawn(p, "twist_mm", 0.0, rng, min=-20, max=20)
+    w = p.sub("waviness") if p.has("waviness") else Fields({}, f.source, p.where("waviness"))
+    w.unknown_keys({"amplitude_mm", "wavelength_mm"})
+    amp = drawn(w, "amplitude_mm", 0.0, rng, min=0, max=5)
+    wl = drawn(w, "wavelength_mm", 300.0, rng, min=10)
+    phase = tuple(float(v) for v in rng.uniform(0.0, 2 * np.pi, 2))
+    if not f.has("print"):
+        return None
+    return PrintShape(board_size_mm(layout), sx / 100.0, sy / 100.0, bx, by, tw, amp, wl, phase)
+
+
+def _arm_errors(f: Fields, rng: np.random.Generator) -> ArmErrors:
+    a = f.sub("arm") if f.has("arm") else Fields({}, f.source, f.where("arm"))
+    a.unknown_keys(ARM_KEYS)
+    rep = drawn(a, "repeatability_deg", 0.0, rng, min=0, max=1)
+    backlash = [drawn(a, "backlash_deg", 0.0, rng, min=0, max=1) for _ in range(6)]
+    res = a.number("encoder_resolution_deg", 0.0, min=0.0, max=1.0)
+    g = a.sub("gravity_compliance_deg") if a.has("gravity_compliance_deg") else \
+        Fields({}, f.source, a.where("gravity_compliance_deg"))
+    g.unknown_keys({"joint2", "joint3"})
+    comp = [0.0, drawn(g, "joint2", 0.0, rng, min=-1, max=1), drawn(g, "joint3", 0.0, rng, min=-1, max=1),
+            0.0, 0.0, 0.0]
+    masses = (a.numbers("link_masses_kg", length=6) if a.has("link_masses_kg") else None)
+    th = a.sub("thermal") if a.has("thermal") else Fields({}, f.source, a.where("thermal"))
+    th.unknown_keys({"growth_ppm", "time_constant_moves"})
+    growth = drawn(th, "growth_ppm", 0.0, rng, min=0, max=1000)
+    tau = th.number("time_constant_moves", 100.0, min=1e-6)
+    kw: dict[str, Any] = {}
+    if masses is not None:
+        if any(m < 0 for m in masses):
+            raise a.error("link_masses_kg", "expected 6 non-negative masses")
+        kw["link_masses_kg"] = masses
+    # compliance signs are kept out of the per-joint validation: a negative value deflects
+    # against the torque (a mis-signed model), which ArmErrors refuses
+    if any(c < 0 for c in comp):
+        raise g.error("joint2" if comp[1] < 0 else "joint3", "expected a non-negative deflection")
+    return ArmErrors(repeatability_deg=rep, backlash_deg=backlash, encoder_resolution_deg=res,
+                     gravity_compliance_deg=comp, payload_kg=a.number("payload_kg", 1.0, min=0.0),
+                     thermal_growth_ppm=growth, thermal_moves=tau, **kw)
+
+
+def _cameras(cell: dict, source: str, f: Fields, rng: np.random.Generator):
+    """(given, render): the intrinsics handed to the routine (``camera.model``) and the TRUE
+    ones the images are rendered with (``camera.simulated_model``, else ``camera.model``, off
+    by ``simulation.camera_error``). Either may be None when the cell has no camera model."""
+    c = f.sub("camera_error") if f.has("camera_error") else Fields({}, f.source, f.where("camera_error"))
+    c.unknown_keys(CAMERA_ERROR_KEYS)
+    fx = drawn(c, "fx_pct", 0.0, rng, min=-20, max=20)
+    fy = drawn(c, "fy_pct", fx, rng, min=-20, max=20)           # default: the same as fx
+    cx = drawn(c, "cx_px", 0.0, rng, min=-100, max=100)
+    cy = drawn(c, "cy_px", 0.0, rng, min=-100, max=100)
+    k1 = drawn(c, "k1_pct", 0.0, rng, min=-100, max=100)
+    top = Fields(cell, source)
+    if not top.has("camera"):
+        return None, None
+    from armcal.drivers.cell import load_camera_model
+
+    given = load_camera_model(cell, source, "model")
+    base = load_camera_model(cell, source, "simulated_model") or given
+    if base is None:
+        return given, None
+    from armcal.calibration.vision.camera_model import CameraModel
+
+    K = base.camera_matrix.copy()
+    K[0, 0] *= 1.0 + fx / 100.0
+    K[1, 1] *= 1.0 + fy / 100.0
+    K[0, 2] += cx
+    K[1, 2] += cy
+    dist = base.dist_coeffs.copy()
+    if dist.size:
+        dist[0] *= 1.0 + k1 / 100.0
+    render = CameraModel(base.image_size, K, dist, (base.name or "camera") + " (simulated truth)")
+    return given, render
