@@ -1,4 +1,8 @@
-# A fully simulated cell: needs no hardware. Format: docs/cell-format.md.
+# A fully simulated cell with the error sources of a real one, at mid values (docs/simulation.md,
+# ../shared/REALISM.md): an office print (scaled, bowed, twisted), a camera model from an
+# earlier calibration, MJPG frames with auto exposure, and an arm with repeatability,
+# backlash, gravity compliance and warm-up. sim-edv6007-ideal.yaml is the same cell without
+# them. Needs no hardware. Format: docs/cell-format.md.
 # The controller is the simulated arm served over a real Modbus/TCP socket on loopback
 # (started in-process by `armcal run`), talked to by the same modbus_tcp backend that drives
 # a real controller; the camera renders the coded board at the pose the simulated arm has.
@@ -78,4 +82,26 @@ simulation:
     rotation_deg: [180.0, 0.0, 0.0]   # rotation vector: camera looks along -z of the flange
   joint_noise_deg: 0.0                # Gaussian noise on joint readings (before 0.001 deg quantisation)
   settle_time_s: 0.05                 # simulated seconds from arrival to in-position
-  image: {blur_px: 0.6, noise_sigma: 2.0, vignetting: 0.15}
+  # MJPG at quality 90; auto exposure: the gain differs by ~5 % between frames
+  image: {blur_px: 0.6, noise_sigma: 2.0, vignetting: 0.15, exposure_jitter: 0.05, jpeg_quality: 90}
+  # The error sources of a real cell (docs/cell-format.md, "simulation"); a value may also be
+  # a range [lo, hi], drawn with the seed.
+  print:                              # an office laser print on foam board
+    scale_x_pct: 0.25                 # the print is 0.25 % larger than the layout along x
+    scale_y_pct: -0.15                # and 0.15 % smaller along y (paper feed vs scan)
+    bow_x_mm: 0.3                     # the middle stands 0.3 mm off the line of the x edges
+    bow_y_mm: -0.2
+    twist_mm: 0.25                    # corners +-0.25 mm off the plane of the edge middles
+    waviness: {amplitude_mm: 0.03, wavelength_mm: 250}
+  camera_error:                       # the images' true intrinsics = camera.model off by this
+    fx_pct: 0.3
+    fy_pct: 0.25
+    cx_px: 2.0
+    cy_px: -1.5
+    k1_pct: -5.0                      # k1 -0.035 -> -0.03325
+  arm:
+    repeatability_deg: 0.00125        # link scatter per move (ISO 9283 +-0.03 mm), encoder-blind
+    backlash_deg: 0.006               # play per joint; the link lags half of it
+    gravity_compliance_deg: {joint2: 0.0175, joint3: 0.0175}   # at the largest gravity torque
+    encoder_resolution_deg: 0.0001
+    thermal: {growth_ppm: 30, time_constant_moves: 150}       # ~0.03 mm over the reach when warm

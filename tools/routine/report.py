@@ -111,6 +111,13 @@ def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
     return paths
 
 
+def _truth_section(data: dict) -> list[str]:
+    """The simulated cell's TRUE error (tools/routine/truth.py), nothing for a real cell."""
+    from .truth import truth_lines
+
+    return truth_lines(data.get("truth"))
+
+
 def report_markdown(data: dict, timings: dict, title: str) -> str:
     ident = data["identification"]
     he, bf = data["hand_eye"], data["board_frame"]
@@ -123,7 +130,9 @@ def report_markdown(data: dict, timings: dict, title: str) -> str:
     if v and not v["improved"]:
         lines += ["", "**Warning: on fresh poses the identified model is worse than the nominal one. "
                   "Do not deploy `corrected.yaml`; see docs/routine.md, 'When verification fails'.**"]
-    lines += ["", f"![per-point error]({ERROR_PLOT})", "", "## Parameter corrections", "",
+    lines += ["", f"![per-point error]({ERROR_PLOT})", ""]
+    lines += _truth_section(data)
+    lines += ["## Parameter corrections", "",
               "| parameter | nominal | identified | delta | std error | status |",
               "|---|---|---|---|---|---|"]
     for p in ident["parameters"]:

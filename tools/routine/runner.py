@@ -452,8 +452,20 @@ class Routine:
             "identification": ident,
             "verification": verify,
         }
+        if self.ctx.simulated:  # the TRUE error of the corrected model (tools/routine/truth.py)
+            from .truth import simulated_truth
+
+            data["truth"] = simulated_truth(self.ctx, result.robot, q[result.fit_index])
+            self._say_truth(data["truth"])
         return RoutineResult(data=data, identification=result, corrected_robot=result.robot,
                              per_point=per_point)
+
+    def _say_truth(self, truth: dict) -> None:
+        for name, title in (("calibrated_region", "calibrated region"), ("twice_region", "twice the region")):
+            t = truth[name]
+            self.progress.say(f"  TRUE error ({title}, {truth['configurations']} fresh configurations): "
+                              f"mean {t['nominal']['mean_mm']:.4f} mm nominal -> "
+                              f"{t['corrected']['mean_mm']:.4f} mm corrected")
 
     def _nominal_frame(self, result, q, m):
         """(R, t) of the measurement frame for the NOMINAL model, fitted on the fit rows with the

@@ -1,0 +1,83 @@
+# The IDEAL simulated cell: the world armcal models exactly (a perfect print, the exact camera
+# model, an arm whose only errors are geometric, no repeatability noise): the floor that the
+# image noise alone allows. sim-edv6007.yaml is the realistic one. Format: docs/cell-format.md.
+# The controller is the simulated arm served over a real Modbus/TCP socket on loopback
+# (started in-process by `armcal run`), talked to by the same modbus_tcp backend that drives
+# a real controller; the camera renders the coded board at the pose the simulated arm has.
+name: sim-edv6007-ideal
+robot: robots/edv6007.yaml            # the nominal model the solver starts from
+
+camera:
+  backend: simulated
+  model: cameras/sim-1080p-120.yaml   # intrinsics given to the solver; omit to have the routine calibrate them
+  simulated_model: cameras/sim-1080p-120.yaml   # the true intrinsics the images are rendered with
+  # A simulated camera accepts any format and rate; exposure/focus/gain have no effect
+  # (simulation.image sets blur, noise, vignetting and exposure). docs/drivers-camera.md
+  settings: {width: 1920, height: 1080, pixel_format: MJPG, fps: 30, exposure: auto, focus: null, gain: null}
+  capture_timeout_s: 2.0
+  stale_frames: 2
+
+board: boards/default.yaml
+
+controller:                           # keys: docs/drivers-controller.md
+  backend: modbus_tcp
+  host: 127.0.0.1                     # the in-process simulator listens here (loopback only)
+  port: 0                             # 0: any free port (the routine then uses the actual one)
+  device_id: 1
+  map: controllers/default-modbus.yaml
+  timeout_s: 1.0                      # per request
+  retries: 2                          # for reads only; a motion write is never retried blindly
+  reconnect_attempts: 3               # bounded reconnection after a dropped link
+  ack_timeout_s: 2.0                  # the controller must echo command_seq within this
+  poll_period_s: 0.01                 # status polls while waiting in position
+
+safety:                               # checked before anything is sent (docs/cell-format.md)
+  max_joint_speed_deg_s: 30           # every move is capped at this, whatever is asked
+  max_step_deg: 45                    # refuse a single move larger than this on any joint
+  joint_limits_deg: null              # null: the robot file's limits; or 6 [min, max] pairs, deg
+  move_timeout_s: 30                  # wait_in_position gives up (and stops the arm) after this
+
+routine:
+  settle_s: 0.05                      # after in-position, before the frame (s)
+  hand_eye:
+    joint6_deg: [-60, -40, -20, 0, 20, 40, 60]
+    joint5_deg: [-45, -30, -15, 0, 15, 30, 45]
+  board_frame:
+    travel_mm: 120
+    steps: 7
+  sphere:
+    distance_mm: 300
+    radius_mm: 75
+    points: 94
+    orientation: varied               # varied (default: tilted and rolled views) or fixed (the paper)
+  holdout_fraction: 0.2
+  verification_points: 20
+  measurement: all                    # all decoded corners (default), or window (the paper's centre window)
+  frame_rotation: full                # estimate the measurement axes' small tilt too (the board is never exactly level)
+  # Where the camera is bolted on the flange, roughly (a few mm and degrees are fine): only
+  # used to plan the first moves; the hand-eye step measures the real mount.
+  mount_guess:
+    translation_mm: [35.0, 5.0, -45.0]
+    rotation_deg: [180.0, 0.0, 0.0]
+
+simulation:
+  seed: 20260101
+  serve: modbus                       # modbus, serial or both: what the simulated controller serves
+  time_scale: 10                      # simulated seconds per wall second (moves, settling)
+  max_speed_deg_s: 250                # the simulated controller's own speed cap
+  watchdog_s: 0                       # >0: stop the arm when the heartbeat stalls this long
+  start_joints_deg: [0, 0, 0, 0, 0, 0]
+  # True geometry = nominal + this error set, unknown to the solver.
+  error_set:
+    length_sigma_mm: 0.8
+    angle_sigma_deg: 0.1
+  # Where the board lies (nearly level, 1.5 deg about Z, 0.02 deg tilt) and the camera mount.
+  board_centre_base_mm: [500.0, 0.0, 496.0]
+  board_yaw_deg: 1.5
+  board_tilt_deg: 0.02
+  flange_cam:
+    translation_mm: [40.0, 0.0, -50.0]
+    rotation_deg: [180.0, 0.0, 0.0]   # rotation vector: camera looks along -z of the flange
+  joint_noise_deg: 0.0                # Gaussian noise on joint readings (before 0.001 deg quantisation)
+  settle_time_s: 0.05                 # simulated seconds from arrival to in-position
+  image: {blur_px: 0.6, noise_sigma: 2.0, vignetting: 0.15}

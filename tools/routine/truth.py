@@ -1,0 +1,84 @@
+"""The truth score of a simulated cell: the corrected model against the simulated TRUE arm.
+
+For a simulated cell the routine knows what a real cell never can: where the arm really is.
+``results.json`` then carries ``truth`` beside the camera-measured verification::
+
+    truth = simulated_truth(ctx, corrected_robot, q_fit_rad)
+
+- configurations: fresh, uniform in the joint-space box of the fitted poses
+  (``calibrated_region``) and in the box twice as wide about its centre (``twice_region``),
+  clipped to the joint limits; drawn from ``default_rng([seed, 23])`` (the cell's seed);
+- the arm there: :meth:`armcal.drivers.sim.world.SimulatedWorld.sample` (link errors,
+  reported joints, warm arm);
+- error: the flange position the model predicts from the REPORTED joints against the true
+  flange, after the best rigid alignment (:func:`armcal.calibration.truth_score.truth_score`).
+
+Everything is a function of the cell file and the fit, so a replay writes the same numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armcal.calibration.kinematics import fk
+from armcal.calibration.truth_score import sample_joint_box, truth_score
+
+CONFIGURATIONS = 200
+SCALES = (("calibrated_region", 1.0), ("twice_region", 2.0))
+
+
+def simulated_truth(ctx, corrected_robot, q_fit_rad: np.ndarray, n: int = CONFIGURATIONS) -> dict:
+    """The ``truth`` section of results.json for a simulated cell (see the module docstring)."""
+    from armcal.drivers.sim.world import SimulatedWorld
+
+    world = SimulatedWorld.from_cell(ctx.cell, ctx.source, robot=ctx.robot, layout=ctx.layout)
+    rng = np.random.default_rng([int(world.settings.get("seed", 0)), 23])
+    q_fit = np.atleast_2d(np.asarray(q_fit_rad, dtype=float))
+    out: dict = {"configurations": int(n), "point": "flange origin (frame 6)",
+                 "alignment": "best rigid alignment per set (the base frame is a gauge)",
+                 "sources": world.sources()}
+    for name, scale in SCALES:
+        q_cmd = sample_joint_box(q_fit, rng, n, scale=scale, limits=ctx.robot.limits)
+        s = world.sample(q_cmd, rng=rng)
+        p_true = s.T_base_flange[:, :3, 3]
+        _, p_corr = fk(corrected_robot.params, s.q_reported_rad)
+        _, p_nom = fk(ctx.robot.params, s.q_reported_rad)
+        lo, hi = q_cmd.min(axis=0), q_cmd.max(axis=0)
+        out[name] = {"joint_box_deg": np.rad2deg(np.stack([lo, hi], axis=1)).tolist(),
+                     "corrected": truth_score(p_corr, p_true), "nominal": truth_score(p_nom, p_true)}
+    return out
+
+
+def truth_lines(truth: dict | None) -> list[str]:
+    """Markdown lines of the report's truth section (empty for a real cell)."""
+    if not truth:
+        return []
+    lines = ["## True error (simulated cell)", "",
+             f"Against the simulated TRUE arm on {truth['configurations']} fresh configurations per "
+             f"region (joint-space box of the fitted poses, and twice that box), flange position "
+             f"after the best rigid alignment (the base frame is a gauge), in mm. This is what the "
+             f"camera-measured verification above estimates.", "",
+             "| region | model | mean | rms | p95 | max |", "|---|---|---|---|---|---|"]
+    for name, title in (("calibrated_region", "calibrated"), ("twice_region", "twice as large")):
+        for model in ("nominal", "corrected"):
+            s = truth[name][model]
+            lines.append(f"| {title} | {model} | {s['mean_mm']:.4f} | {s['rms_mm']:.4f} | "
+                         f"{s['p95_mm']:.4f} | {s['max_mm']:.4f} |")
+    src = truth["sources"]
+    lines += ["", "The simulated world's error sources: "
+              + "; ".join(f"{k}: {v}" for k, v in _flat(src).items()), ""]
+    return lines
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        elif isinstance(v, float):
+            out[f"{prefix}{k}"] = f"{v:.4g}"
+        elif isinstance(v, list):
+            out[f"{prefix}{k}"] = "[" + ", ".join(f"{x:.4g}" if isinstance(x, float) else str(x) for x in v) + "]"
+        elif v is not None:
+            out[f"{prefix}{k}"] = str(v)
+    return out
