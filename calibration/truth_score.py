@@ -76,3 +76,32 @@ def sample_joint_box(q_region: np.ndarray, rng: np.random.Generator, n: int, *, 
         lim = np.asarray(limits, dtype=float)
         lo, hi = np.maximum(lo, lim[:, 0]), np.minimum(hi, lim[:, 1])
     return lo + rng.uniform(size=(int(n), q.shape[1])) * (hi - lo)
+
+
+def truth_score_any_flange_point(p_model: np.ndarray, R_model: np.ndarray, p_true: np.ndarray) -> dict:
+    """As :func:`truth_score`, with the point on the flange free as well as the base frame.
+
+    The fixed part of the last link (d6, a6, alpha6 and the theta6 offset) and the camera
+    mount form one rigid transform that no camera and joint data can split, so a calibration
+    from the camera leaves the flange origin where the nominal last link puts it. This score
+    fits, besides the base alignment (R, t), a point o fixed in the model's flange frame:
+    error_i = |R (p_model_i + R_model_i o) + t - p_true_i|, so it measures the arm up to that
+    flange-side gauge (what a tool-centre-point calibration fixes on a real cell).
+    Adds "flange_point_mm": o (3,). R_model: (N, 3, 3) the model's flange rotations.
+    """
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    P = np.asarray(p_model, dtype=float)
+    Rm = np.asarray(R_model, dtype=float)
+    Q = np.asarray(p_true, dtype=float)
+    R0, t0 = rigid_alignment(P, Q)
+
+    def residual(x):
+        R = Rotation.from_rotvec(x[:3]).as_matrix() @ R0
+        pts = P + np.einsum("nij,j->ni", Rm, x[6:9])
+        return (pts @ R.T + t0 + x[3:6] - Q).ravel()
+
+    sol = least_squares(residual, np.zeros(9), method="lm", x_scale=np.r_[np.full(3, 1e-3), np.ones(6)])
+    e = np.linalg.norm(sol.fun.reshape(-1, 3), axis=1)
+    return {**error_stats(e), "flange_point_mm": sol.x[6:9].tolist()}

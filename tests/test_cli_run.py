@@ -20,7 +20,7 @@ from armcal.cell_config import ROOT, load_robot, load_yaml, save_robot
 from armcal.drivers.session.reader import SessionReader
 from armcal.tools import compensate, run
 
-SIM_CELL = ROOT / "cells" / "sim-edv6007.yaml"
+SIM_CELL = ROOT / "cells" / "sim-edv6007-ideal.yaml"   # the tolerances below are the ideal world's
 
 
 def write_cell(tmp_path: Path, cell: dict, name: str = "cell.yaml") -> Path:

@@ -2,11 +2,14 @@
 camera, interrupted and resumed, replayed offline, and stopped by a fault and an e-stop.
 
 A reduced cell (fewer sphere and sweep poses than the shipped one) keeps this to about a minute;
-everything else (board, camera, error set, noise) is the shipped sim-edv6007 cell.
+everything else (board, camera, error set, noise) is the shipped sim-edv6007-ideal cell, the
+world armcal models exactly, whose tolerances these tests assert. The realistic sim-edv6007
+cell has its own test at the end: what honestly holds there today.
 """
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from pathlib import Path
 
@@ -29,11 +32,13 @@ from armcal.drivers.session.reader import SessionReader
 from armcal.tools import replay as replay_cli
 
 SPHERE_POINTS = 36
+IDEAL_CELL = "sim-edv6007-ideal.yaml"
 
 
-def small_cell(tmp_path: Path, **routine) -> Path:
-    """The shipped simulated cell with a smaller routine, written next to the test."""
-    cell = load_yaml(ROOT / "cells" / "sim-edv6007.yaml")
+def small_cell(tmp_path: Path, cell_name: str = IDEAL_CELL, **routine) -> Path:
+    """A shipped simulated cell (default the ideal one) with a smaller routine, written next
+    to the test."""
+    cell = load_yaml(ROOT / "cells" / cell_name)
     cell["routine"]["hand_eye"] = {"joint6_deg": [-60, -30, 0, 30, 60], "joint5_deg": [-45, -20, 0, 20, 45]}
     cell["routine"]["board_frame"] = {"travel_mm": 100, "steps": 5}
     cell["routine"]["sphere"]["points"] = SPHERE_POINTS
@@ -62,7 +67,8 @@ class Hook(Progress):
 
 def run_live(cell: Path, session: Path, progress: Progress, resume: bool = False):
     live = LiveSession.open(str(cell), str(session), resume=resume, progress=progress)
-    progress.live = live
+    if isinstance(progress, Hook):
+        progress.live = live
     with live:
         try:
             result, _ = live.run()
@@ -237,3 +243,36 @@ def test_fault_and_estop_mid_sweep_stop_cleanly(tmp_path, what):
     assert [o["step"] for o in obs][:3] == ["start", "hand_eye_joint6", "hand_eye_joint6"]
     # The recording of an aborted run replays to the same stop.
     assert replay_cli.main([str(session), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+
+
+def test_realistic_cell_runs_and_reports_its_true_error(tmp_path, capsys):
+    """The realistic sim-edv6007 cell (every error source of a real cell at mid values): the
+    routine completes and replays byte for byte, results.json carries the TRUE error against
+    the simulated arm, and what the camera sees shows the misfit of the camera model handed to
+    the routine. No accuracy is asserted beyond sanity: with today's staged path the corrected
+    model is not expected to beat the nominal one on this world (docs/simulation.md)."""
+    cell = small_cell(tmp_path, "sim-edv6007.yaml")
+    session = tmp_path / "session"
+    live, result, stop = run_live(cell, session, Progress(quiet=True))
+    assert stop is None and result is not None
+    data = json.loads((session / "results" / RESULTS).read_text())
+    truth = data["truth"]
+    src = truth["sources"]
+    assert src["print"]["scale_x_pct"] == 0.25 and src["camera_error"]["fx_pct"] == pytest.approx(0.3)
+    assert src["arm"]["gravity_compliance_deg"][1] == 0.0175
+    for region in ("calibrated_region", "twice_region"):
+        for model in ("nominal", "corrected"):
+            s = truth[region][model]
+            assert s["n"] == truth["configurations"] == 200
+            assert 0.01 < s["mean_mm"] < 10.0 and s["mean_mm"] <= s["p95_mm"] <= s["max_mm"]
+    # the nominal arm's error grows with the region (the geometric errors act through the lever arms)
+    assert truth["twice_region"]["nominal"]["mean_mm"] > truth["calibrated_region"]["nominal"]["mean_mm"]
+    # the camera model handed to the routine is off: every view reprojects far above the noise
+    obs = [e["payload"] for e in SessionReader(session).events if e["kind"] == "observation"]
+    rms = np.array([o["rms_px"] for o in obs if o["ok"]])
+    assert np.median(rms) > 0.3
+    report = (session / "results" / "report.md").read_text()
+    assert "## True error (simulated cell)" in report
+    out = tmp_path / "replay"
+    assert replay_cli.main([str(session), "--out", str(out), "--quiet"]) == 0
+    assert (out / RESULTS).read_bytes() == (session / "results" / RESULTS).read_bytes()

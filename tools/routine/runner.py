@@ -465,7 +465,9 @@ class Routine:
             t = truth[name]
             self.progress.say(f"  TRUE error ({title}, {truth['configurations']} fresh configurations): "
                               f"mean {t['nominal']['mean_mm']:.4f} mm nominal -> "
-                              f"{t['corrected']['mean_mm']:.4f} mm corrected")
+                              f"{t['corrected']['mean_mm']:.4f} mm corrected (any flange point: "
+                              f"{t['nominal']['any_flange_point']['mean_mm']:.4f} -> "
+                              f"{t['corrected']['any_flange_point']['mean_mm']:.4f} mm)")
 
     def _nominal_frame(self, result, q, m):
         """(R, t) of the measurement frame for the NOMINAL model, fitted on the fit rows with the

@@ -11,7 +11,10 @@ For a simulated cell the routine knows what a real cell never can: where the arm
 - the arm there: :meth:`armcal.drivers.sim.world.SimulatedWorld.sample` (link errors,
   reported joints, warm arm);
 - error: the flange position the model predicts from the REPORTED joints against the true
-  flange, after the best rigid alignment (:func:`armcal.calibration.truth_score.truth_score`).
+  flange, after the best rigid alignment (:func:`armcal.calibration.truth_score.truth_score`);
+  and ``any_flange_point``: the same with a point fixed in the flange free as well
+  (:func:`~armcal.calibration.truth_score.truth_score_any_flange_point`), because the last
+  link's fixed part and the camera mount are one transform no camera data can split.
 
 Everything is a function of the cell file and the fit, so a replay writes the same numbers.
 """
@@ -21,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from armcal.calibration.kinematics import fk
-from armcal.calibration.truth_score import sample_joint_box, truth_score
+from armcal.calibration.truth_score import sample_joint_box, truth_score, truth_score_any_flange_point
 
 CONFIGURATIONS = 200
 SCALES = (("calibrated_region", 1.0), ("twice_region", 2.0))
@@ -41,11 +44,12 @@ def simulated_truth(ctx, corrected_robot, q_fit_rad: np.ndarray, n: int = CONFIG
         q_cmd = sample_joint_box(q_fit, rng, n, scale=scale, limits=ctx.robot.limits)
         s = world.sample(q_cmd, rng=rng)
         p_true = s.T_base_flange[:, :3, 3]
-        _, p_corr = fk(corrected_robot.params, s.q_reported_rad)
-        _, p_nom = fk(ctx.robot.params, s.q_reported_rad)
         lo, hi = q_cmd.min(axis=0), q_cmd.max(axis=0)
-        out[name] = {"joint_box_deg": np.rad2deg(np.stack([lo, hi], axis=1)).tolist(),
-                     "corrected": truth_score(p_corr, p_true), "nominal": truth_score(p_nom, p_true)}
+        out[name] = {"joint_box_deg": np.rad2deg(np.stack([lo, hi], axis=1)).tolist()}
+        for model, robot in (("nominal", ctx.robot), ("corrected", corrected_robot)):
+            R, p = fk(robot.params, s.q_reported_rad)
+            out[name][model] = {**truth_score(p, p_true),
+                                "any_flange_point": truth_score_any_flange_point(p, R, p_true)}
     return out
 
 
@@ -57,13 +61,17 @@ def truth_lines(truth: dict | None) -> list[str]:
              f"Against the simulated TRUE arm on {truth['configurations']} fresh configurations per "
              f"region (joint-space box of the fitted poses, and twice that box), flange position "
              f"after the best rigid alignment (the base frame is a gauge), in mm. This is what the "
-             f"camera-measured verification above estimates.", "",
-             "| region | model | mean | rms | p95 | max |", "|---|---|---|---|---|---|"]
+             f"camera-measured verification above estimates. The last two columns free a point fixed "
+             f"in the flange as well: the last link's fixed part (d6, a6, ...) and the camera mount "
+             f"are one transform that no camera data can split (a tool calibration fixes it).", "",
+             "| region | model | mean | rms | p95 | max | mean, any flange point | p95, any flange point |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, title in (("calibrated_region", "calibrated"), ("twice_region", "twice as large")):
         for model in ("nominal", "corrected"):
             s = truth[name][model]
+            a = s["any_flange_point"]
             lines.append(f"| {title} | {model} | {s['mean_mm']:.4f} | {s['rms_mm']:.4f} | "
-                         f"{s['p95_mm']:.4f} | {s['max_mm']:.4f} |")
+                         f"{s['p95_mm']:.4f} | {s['max_mm']:.4f} | {a['mean_mm']:.4f} | {a['p95_mm']:.4f} |")
     src = truth["sources"]
     lines += ["", "The simulated world's error sources: "
               + "; ".join(f"{k}: {v}" for k, v in _flat(src).items()), ""]
