@@ -117,8 +117,10 @@ _SHAPE_ITERATIONS = 3
 print's slope times the ray's obliqueness (< 0.01), so 3 leave < 1e-6 mm."""
 
 
-def _board_points(tables, T: np.ndarray, print_shape=None) -> tuple[np.ndarray, np.ndarray]:
-    """Layout coordinates X, Y (mm, float32, (h+1, w+1)) of the print each pixel corner sees.
+def _board_points(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Layout coordinates X, Y (mm, float32, (h+1, w+1)) of the print each pixel corner sees
+    (``rows`` = (r0, r1): only corner rows r0..r1-1, for a _CameraTables).
 
     The map from normalised image coordinates d = (x, y, 1) to the plane z = 0 is the
     homography rows (C_x r3 - C_z r1, C_y r3 - C_z r2, r3) with r_i the rows of R_board_cam;
@@ -134,6 +136,10 @@ def _board_points(tables, T: np.ndarray, print_shape=None) -> tuple[np.ndarray, 
 
     if isinstance(tables, _CameraTables):
         rays, box, shape = tables.rays32, tables.box, tables.shape
+        if rows is not None:
+            r0, r1 = rows
+            rays = rays[r0 * shape[1]:r1 * shape[1]]
+            shape = (r1 - r0, shape[1])
     else:
         rays = np.ascontiguousarray(tables, dtype=np.float64)
         shape = rays.shape[:-1]
@@ -173,12 +179,11 @@ def _on_print(X0, Y0, C, shape):
     if shape.flat:
         x, y = shape.to_layout_xy(X0, Y0)
         return x.astype(X0.dtype, copy=False), y.astype(X0.dtype, copy=False)
-    if X0.ndim == 2 and min(X0.shape) > 2 * _SHAPE_STEP:
-        pr, pc = _grid_positions(X0.shape[0]), _grid_positions(X0.shape[1])
-        cx, cy = X0[np.ix_(pr, pc)].astype(np.float64), Y0[np.ix_(pr, pc)].astype(np.float64)
-        dx, dy = _bend_offset(cx, cy, C, shape)
-        X = X0 + _upsample(dx.astype(np.float32), pr, pc, X0.shape)
-        Y = Y0 + _upsample(dy.astype(np.float32), pr, pc, X0.shape)
+    n = _SHAPE_STEP
+    if X0.ndim == 2 and (X0.shape[0] - 1) % n == 0 and (X0.shape[1] - 1) % n == 0 and min(X0.shape) > n:
+        dx, dy = _bend_offset(X0[::n, ::n].astype(np.float64), Y0[::n, ::n].astype(np.float64), C, shape)
+        X = X0 + _upsample(dx.astype(np.float32), X0.shape)
+        Y = Y0 + _upsample(dy.astype(np.float32), Y0.shape)
     else:
         dx, dy = _bend_offset(X0.astype(np.float64), Y0.astype(np.float64), C, shape)
         X, Y = X0 + dx, Y0 + dy
@@ -206,25 +211,19 @@ def _bend_offset(X0, Y0, C, shape):
     return dX, dY
 
 
-def _grid_positions(n: int) -> np.ndarray:
-    p = np.arange(0, n, _SHAPE_STEP)
-    return p if p[-1] == n - 1 else np.append(p, n - 1)
+def _upsample(coarse: np.ndarray, shape) -> np.ndarray:
+    """Bilinear interpolation of ``coarse``, given at every _SHAPE_STEP-th row and column of a
+    (rows, cols) grid whose last row and column are on it, onto the whole grid.
 
+    cv2.warpAffine with the exact 1/_SHAPE_STEP scale: its 1/32-step interpolation table holds
+    multiples of 1/8 exactly, so this is exact bilinear interpolation.
+    """
+    import cv2
 
-def _upsample(coarse: np.ndarray, pr: np.ndarray, pc: np.ndarray, shape) -> np.ndarray:
-    """Bilinear interpolation of ``coarse`` (len(pr), len(pc)), given at rows pr and columns
-    pc of a (rows, cols) grid, onto the whole grid."""
-    def weights(p, n):
-        j = np.clip(np.searchsorted(p, np.arange(n), side="right") - 1, 0, len(p) - 2)
-        w = ((np.arange(n) - p[j]) / (p[j + 1] - p[j])).astype(np.float32)
-        return j, w
-
-    jc, wc = weights(pc, shape[1])
-    jr, wr = weights(pr, shape[0])
-    A = coarse[:, jc] * (1.0 - wc) + coarse[:, jc + 1] * wc
-    out = A[jr] * (1.0 - wr)[:, None]
-    out += A[jr + 1] * wr[:, None]
-    return out
+    k = 1.0 / _SHAPE_STEP
+    M = np.array([[k, 0.0, 0.0], [0.0, k, 0.0]])
+    return cv2.warpAffine(coarse, M, (shape[1], shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE)
 
 
 _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float32)
@@ -232,7 +231,7 @@ _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float3
 
 def _levels(layout: BoardLayout, X: np.ndarray, Y: np.ndarray, marks: bool) -> np.ndarray:
     """Grey levels (float32) of the print at board points X, Y (mm)."""
-    return _LEVELS[layout.pattern.classes(X, Y, marks)]
+    return _LEVELS[_classes(layout, X, Y, marks)]
 
 
 def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
@@ -269,8 +268,47 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
             raise VisionError(f"{name} must be in [{lo}, {hi}], got {value!r}")
     T = _check_pose(T_board_cam)
     tables = _camera_tables(camera)
-    X, Y = _board_points(tables, T, print_shape)
-    cls = layout.pattern.classes(X, Y, marks)                  # (h+1, w+1) uint8
+    h = camera.image_size[1]
+    # band edges on multiples of the bent print's grid step (the last at the image's end)
+    edges = (np.linspace(0, h, _BANDS + 1) / _SHAPE_STEP).round().astype(int) * _SHAPE_STEP
+    edges[-1] = h
+    bands = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    work = [(layout, tables, T, print_shape, band, supersample, marks) for band in bands]
+    pool = _pool()
+    parts = list(pool.map(_band_levels, work)) if pool is not None else [_band_levels(w) for w in work]
+    img = np.concatenate(parts, axis=0)
+    return _finish(img, tables.r2, blur_px, noise_sigma, vignetting, exposure, rng)
+
+
+_BANDS = 4
+"""Horizontal bands a frame is rendered in. Fixed, so the image does not depend on how many
+threads render it (a bent print's intersection grid is laid per band)."""
+_pool_instance = None
+_pool_lock = threading.Lock()
+
+
+def _pool():
+    """A small thread pool for the bands (numpy and OpenCV release the GIL in the heavy
+    loops), or None on a one-core machine."""
+    global _pool_instance
+    import os
+
+    workers = min(_BANDS, os.cpu_count() or 1)
+    if workers < 2:
+        return None
+    with _pool_lock:
+        if _pool_instance is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _pool_instance = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="render")
+        return _pool_instance
+
+
+def _band_levels(args) -> np.ndarray:
+    """Grey levels (float32) of pixel rows r0..r1-1 before blur, exposure and noise."""
+    layout, tables, T, print_shape, (r0, r1), supersample, marks = args
+    X, Y = _board_points(tables, T, print_shape, rows=(r0, r1 + 1))
+    cls = _classes(layout, X, Y, marks)                        # (r1-r0+1, w+1) uint8
     k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]
     img = _LEVELS[k00]
     mixed = k00 != k01
@@ -279,7 +317,7 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
     iy, ix = np.nonzero(mixed)
     if iy.size:
         img[iy, ix] = _mixed_pixels(layout, X, Y, iy, ix, supersample, marks)
-    return _finish(img, tables.r2, blur_px, noise_sigma, vignetting, exposure, rng)
+    return img
 
 
 def sample_pattern(k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -380,6 +418,85 @@ def _single_edge_pixels(layout, X, Y, iy, ix, marks):
     mask = np.zeros(iy.size, bool)
     mask[cand[keep]] = True
     return mask, level[keep], near_corner
+
+
+class _QuarterTable:
+    """The print's colour per quarter square (s/4), with the page's margin ring and one ring
+    of OFF_PAGE around it, and a flag (8) on the quarters a mark can reach: a table lookup
+    then classifies points exactly like ``layout.pattern.classes`` (square edges and the page
+    edge lie on the quarter grid), and only flagged points get the half-disc test."""
+
+    MARK = 8
+
+    def __init__(self, layout):
+        from .board import OFF_PAGE
+
+        s = float(layout.square_mm)
+        q = s / 4.0
+        m = int(round(layout.margin_mm / q))
+        self.inv_q = np.float32(1.0 / q)
+        self.inv_s = np.float32(1.0 / s)
+        self.r2 = np.float32(layout.mark_radius ** 2)
+        self.off = m + 1
+        rows, cols = 4 * layout.rows + 2 * self.off, 4 * layout.cols + 2 * self.off
+        self.shape = (rows, cols)
+        t = np.full((rows, cols), OFF_PAGE, dtype=np.uint8)
+        t[1:-1, 1:-1] = 1                                                # margin: white
+        gy, gx = np.mgrid[0:4 * layout.rows, 0:4 * layout.cols]
+        r, c = gy // 4, gx // 4
+        square = ((r + c) & 1).astype(np.uint8)
+        # quarters a half-disc (centre of the square, radius r s, the half with dy <= 0) can reach
+        rad = 4.0 * float(layout.mark_radius)                             # in quarters
+        qx, qy = gx % 4, gy % 4
+        reach = (qx + 1 > 2.0 - rad) & (qx < 2.0 + rad) & (qy + 1 > 2.0 - rad) & (qy < 2.0)
+        square |= np.where((layout.bits[r, c] == 1) & reach, self.MARK, 0).astype(np.uint8)
+        t[self.off:self.off + 4 * layout.rows, self.off:self.off + 4 * layout.cols] = square
+        self.table = t.ravel()
+        self.lo = np.float32(-self.off)
+        self.hi_x = np.float32(cols - self.off - 0.5)
+        self.hi_y = np.float32(rows - self.off - 0.5)
+        self.exact = abs(m * q - float(layout.margin_mm)) < 1e-9 and float(layout.mark_radius) <= 0.5
+
+    def classes(self, X, Y, marks: bool) -> np.ndarray:
+        gx = np.multiply(X, self.inv_q, dtype=np.float32)
+        gy = np.multiply(Y, self.inv_q, dtype=np.float32)
+        np.clip(gx, self.lo, self.hi_x, out=gx)
+        np.clip(gy, self.lo, self.hi_y, out=gy)
+        np.floor(gx, out=gx)
+        np.floor(gy, out=gy)
+        idx = gy.astype(np.int32)
+        idx += self.off
+        idx *= self.shape[1]
+        idx += gx.astype(np.int32)
+        idx += self.off
+        v = self.table[idx]
+        flagged = np.flatnonzero(v >= self.MARK)
+        if flagged.size:
+            flat = v.reshape(-1)
+            base = flat[flagged] & 7
+            if marks:
+                fc = np.asarray(X, np.float32).reshape(-1)[flagged] * self.inv_s
+                fr = np.asarray(Y, np.float32).reshape(-1)[flagged] * self.inv_s
+                dx = fc - np.floor(fc) - np.float32(0.5)
+                dy = fr - np.floor(fr) - np.float32(0.5)
+                inside = (dy <= 0) & (dx * dx + dy * dy <= self.r2)
+                base ^= inside.astype(np.uint8)
+            flat[flagged] = base
+        return v
+
+
+def _classes(layout, X, Y, marks: bool) -> np.ndarray:
+    """``layout.pattern.classes`` by a quarter-square table (same result, about half the time)."""
+    table = getattr(layout, "_render_quarter_table", None)
+    if table is None:
+        table = _QuarterTable(layout)
+        try:
+            object.__setattr__(layout, "_render_quarter_table", table)
+        except (AttributeError, TypeError):
+            pass
+    if not table.exact:
+        return layout.pattern.classes(X, Y, marks)
+    return table.classes(X, Y, marks)
 
 
 def _cell_white(layout) -> np.ndarray:
