@@ -3,10 +3,14 @@
     .venv/bin/python benchmarks/render_speed.py
 
 Renders the default board through the shipped sim camera at 200-500 mm with the cell's image
-effects (blur 0.6 px, noise 2, vignetting 0.15) and without, supersample 4. Reports the best
-and median of several frames in wall time and process CPU time (CPU time is the figure to
-compare on a shared machine). The first frame of a camera also builds its ray table, timed
-separately.
+effects (blur 0.6 px, noise 2, vignetting 0.15) and without, supersample 4, and with the
+realistic cell's print (scaled, bowed, twisted, wavy: sim-edv6007.yaml) plus its MJPG round
+trip at quality 90. Reports the best and median of several frames in wall time and process
+CPU time (CPU time is the figure to compare on a shared machine; wall time shows the gain of
+the band threads on a quiet multi-core machine). The first frame of a camera also builds its
+ray table, timed separately.
+
+    .venv/bin/python benchmarks/render_speed.py [--threads N]   # N=1: bands rendered serially
 """
 
 from __future__ import annotations
@@ -31,6 +35,16 @@ FRAMES = 7
 
 
 def main() -> None:
+    import argparse
+
+    from armcal.calibration.vision.print_shape import PrintShape
+    from armcal.drivers.camera.simulated import jpeg_round_trip
+
+    p = argparse.ArgumentParser()
+    p.add_argument("--threads", type=int, default=0, help="1: no band threads (default: the machine's)")
+    args = p.parse_args()
+    if args.threads == 1:
+        render._pool = lambda: None
     cv2.setNumThreads(1)
     t0 = time.perf_counter()
     layout = build_layout(BoardSpec.from_dict(load_yaml(ROOT / "boards/default.yaml"), "default.yaml"))
@@ -42,24 +56,31 @@ def main() -> None:
     print(f"conditions: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
           f"numpy {np.__version__}, opencv {cv2.__version__} (1 thread), load {os.getloadavg()[0]:.1f}")
     print(f"default board layout + proof: {t_layout * 1e3:.0f} ms; ray table per camera: {t_rays:.2f} s CPU")
-    print(f"{'distance':>9} {'effects':>8} {'wall best':>10} {'wall med':>9} {'cpu best':>9} {'cpu med':>8}  mixed px")
+    print(f"band threads: {'none' if render._pool() is None else render._pool()._max_workers}, "
+          f"cpus {os.cpu_count()}")
+    print(f"{'distance':>9} {'effects':>9} {'wall best':>10} {'wall med':>9} {'cpu best':>9} {'cpu med':>8}  mixed px")
+    shape = PrintShape(layout.size_mm, 0.0025, -0.0015, 0.3, -0.2, 0.25, 0.03, 250.0, (0.4, 1.3))
     rng = np.random.default_rng(0)
     centre = np.array([layout.size_mm[0] / 2, layout.size_mm[1] / 2, 0.0])
     for distance in (200, 300, 400, 500):
         T = render.look_at(centre + [30.0, -20.0, -distance], centre)
-        for effects in (False, True):
-            opts = dict(blur_px=0.6, noise_sigma=2.0, vignetting=0.15, rng=rng) if effects else {}
+        for effects in ("no", "yes", "realistic"):
+            opts = dict(blur_px=0.6, noise_sigma=2.0, vignetting=0.15, rng=rng) if effects != "no" else {}
+            if effects == "realistic":
+                opts["print_shape"] = shape
             wall, cpu = [], []
             for _ in range(FRAMES):
                 w0, c0 = time.perf_counter(), time.process_time()
-                render.render_view(layout, camera, T, **opts)
+                img = render.render_view(layout, camera, T, **opts)
+                if effects == "realistic":
+                    jpeg_round_trip(img, 90)
                 wall.append(time.perf_counter() - w0)
                 cpu.append(time.process_time() - c0)
-            X, Y = render._board_points(render.pixel_corner_rays(camera), T)
+            X, Y = render._board_points(render._camera_tables(camera), T)
             lv = render._levels(layout, X, Y, True)
             mixed = int(((lv[:-1, :-1] != lv[:-1, 1:]) | (lv[:-1, :-1] != lv[1:, :-1])
                          | (lv[:-1, :-1] != lv[1:, 1:])).sum())
-            print(f"{distance:>7} mm {'yes' if effects else 'no':>8} {min(wall) * 1e3:>8.0f} ms "
+            print(f"{distance:>7} mm {effects:>9} {min(wall) * 1e3:>8.0f} ms "
                   f"{np.median(wall) * 1e3:>6.0f} ms {min(cpu) * 1e3:>6.0f} ms {np.median(cpu) * 1e3:>5.0f} ms"
                   f"  {mixed}")
 

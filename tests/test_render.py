@@ -200,3 +200,39 @@ def test_edge_pixels_get_their_area_coverage(layout, frac):
     assert np.all(img[:, :99] == left) and np.all(img[:, 100:] == right)
     expect = frac * left + (1 - frac) * right
     assert np.all(np.abs(img[:, 99] - expect) <= (left - right) / (2 * k * k) + 0.5)
+
+
+def test_exact_edge_coverage_matches_brute_force_area():
+    """The single-edge sampler's trapezoid CDF is the exact area of a parallelogram footprint
+    below a straight edge (checked against a 400 x 400 sample grid)."""
+    from armcal.calibration.vision.render import _edge_coverage
+
+    rng = np.random.default_rng(7)
+    a, b = np.meshgrid((np.arange(400) + 0.5) / 400, (np.arange(400) + 0.5) / 400)
+    for _ in range(30):
+        p, q = rng.uniform(0.0, 1.5, 2) * rng.choice([1.0, -1.0], 2)
+        s = rng.uniform(-1.2, 1.2) * (abs(p) + abs(q)) / 2
+        area = np.mean((a - 0.5) * p + (b - 0.5) * q < s)
+        got = _edge_coverage(np.float32([s]), np.float32([abs(p)]), np.float32([abs(q)]))[0]
+        assert got == pytest.approx(area, abs=3e-3)
+
+
+def test_bent_print_grid_matches_the_exact_intersection(layout, sim_camera):
+    """The bent print's ray intersection, solved on a coarse grid and interpolated, agrees
+    with solving it at every pixel corner to far below a pixel's footprint."""
+    from armcal.calibration.vision.print_shape import PrintShape
+    from armcal.calibration.vision.render import _board_points, _camera_tables
+
+    shape = PrintShape(layout.size_mm, 0.003, -0.002, 0.5, -0.4, 0.5, 0.1, 150.0, (0.2, 0.9))
+    T = tilted_pose(layout, distance=280.0, tilt_deg=35.0)
+    tables = _camera_tables(sim_camera)
+    Xc, Yc = _board_points(tables, T, shape, rows=(0, 273))          # grid path (273 = 68*4 + 1)
+    Xe, Ye = _board_points(tables.rays[:273], T, shape)               # every corner, float64
+    on = (Xe > 0) & (Xe < layout.size_mm[0]) & (Ye > 0) & (Ye < layout.size_mm[1])
+    assert on.sum() > 100000
+    # error in pixels: over the local footprint (mm per pixel) of each corner
+    foot = np.hypot(np.gradient(Xe, axis=1), np.gradient(Ye, axis=1))[on]
+    err = np.hypot(Xc - Xe, Yc - Ye)[on] / foot
+    assert err.max() < 5e-3 and np.percentile(err, 99) < 1e-3
+    flat_X, _ = _board_points(tables.rays[:273], T, None)
+    assert np.abs(flat_X - Xe)[on].max() > 0.3                        # the bend is not nothing

@@ -161,54 +161,63 @@ def _board_points(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int]
         if miss is not None:
             X[miss] = 0.0
             Y[miss] = 0.0
-        X, Y = _on_print(X, Y, C, print_shape)
+        # a camera's tables: solved on a coarse grid; a plain array of rays: at every ray
+        X, Y = _on_print(X, Y, C, print_shape, grid=isinstance(tables, _CameraTables))
     if miss is not None:
         X[miss] = _MISS_MM
         Y[miss] = _MISS_MM
     return X, Y
 
 
-_SHAPE_STEP = 8
+_SHAPE_STEP = 4
 """Pixel-corner spacing of the grid on which a bent print's ray intersection is solved; the
-offset from the plane intersection is smooth (print height times ray slope), so it is
-interpolated bilinearly in between (error below 1e-5 mm for the bends of a real print)."""
+print's height where the rays meet it is smooth over the image, so it is interpolated
+bilinearly in between (tests/test_render.py: under 0.005 px even for a print waving 0.1 mm at
+a 150 mm wavelength seen at 2.7 mm per pixel; bows and twists are nearly quadratic and far
+below that)."""
 
 
-def _on_print(X0, Y0, C, shape):
-    """Layout coordinates of the bent, scaled print along the rays through (X0, Y0, 0)."""
+def _on_print(X0, Y0, C, shape, grid: bool = True):
+    """Layout coordinates of the bent, scaled print along the rays through (X0, Y0, 0); with
+    ``grid`` the intersection is solved every _SHAPE_STEP corners and interpolated."""
     if shape.flat:
         x, y = shape.to_layout_xy(X0, Y0)
         return x.astype(X0.dtype, copy=False), y.astype(X0.dtype, copy=False)
     n = _SHAPE_STEP
-    if X0.ndim == 2 and (X0.shape[0] - 1) % n == 0 and (X0.shape[1] - 1) % n == 0 and min(X0.shape) > n:
-        dx, dy = _bend_offset(X0[::n, ::n].astype(np.float64), Y0[::n, ::n].astype(np.float64), C, shape)
-        X = X0 + _upsample(dx.astype(np.float32), X0.shape)
-        Y = Y0 + _upsample(dy.astype(np.float32), Y0.shape)
+    if grid and X0.ndim == 2 and (X0.shape[0] - 1) % n == 0 and (X0.shape[1] - 1) % n == 0 and min(X0.shape) > n:
+        # the print's height where each ray meets it is smooth over the image: solve it on the
+        # grid, interpolate it, and step every ray by it along its own exact slope
+        Z = _upsample(_bend_height(X0[::n, ::n].astype(np.float64), Y0[::n, ::n].astype(np.float64),
+                                   C, shape).astype(np.float32), X0.shape)
+        X = X0 + Z * ((X0 - np.float32(C[0])) * np.float32(-1.0 / C[2]))
+        Y = Y0 + Z * ((Y0 - np.float32(C[1])) * np.float32(-1.0 / C[2]))
     else:
-        dx, dy = _bend_offset(X0.astype(np.float64), Y0.astype(np.float64), C, shape)
-        X, Y = X0 + dx, Y0 + dy
+        Z = _bend_height(X0.astype(np.float64), Y0.astype(np.float64), C, shape)
+        X = X0 + Z * (X0 - C[0]) * (-1.0 / C[2])
+        Y = Y0 + Z * (Y0 - C[1]) * (-1.0 / C[2])
     x, y = shape.to_layout_xy(X, Y)
     return x.astype(X0.dtype, copy=False), y.astype(X0.dtype, copy=False)
 
 
-def _bend_offset(X0, Y0, C, shape):
-    """(dX, dY) mm from the plane intersection (X0, Y0, 0) to the bent print along each ray:
-    fixed-point iteration X = X0 + Z(layout(X, Y)) * (X0 - C_x) / -C_z (and Y alike)."""
+def _bend_height(X0, Y0, C, shape):
+    """Height Z (mm) of the bent print where each ray through the plane point (X0, Y0, 0)
+    meets it: fixed-point iteration X = X0 + Z(layout(X, Y)) * (X0 - C_x) / -C_z (Y alike).
+    Rays that meet no sensible point (far off the page, grazing) get Z = 0."""
     kx = (X0 - C[0]) * (-1.0 / C[2])
     ky = (Y0 - C[1]) * (-1.0 / C[2])
     W, H = shape.size_mm
     X, Y = X0, Y0
+    Z = np.zeros_like(X0)
     for _ in range(_SHAPE_ITERATIONS):
         x, y = shape.to_layout_xy(X, Y)
         # far off the print (background) the height is held at the page's edge value
         Z = shape.height(np.clip(x, -0.25 * W, 1.25 * W), np.clip(y, -0.25 * H, 1.25 * H))
         X = X0 + Z * kx
         Y = Y0 + Z * ky
-    dX, dY = X - X0, Y - Y0
-    bad = ~(np.isfinite(dX) & np.isfinite(dY)) | (np.abs(dX) > 50) | (np.abs(dY) > 50)
-    dX[bad] = 0.0
-    dY[bad] = 0.0
-    return dX, dY
+    bad = ~(np.isfinite(Z) & np.isfinite(X) & np.isfinite(Y)) | (np.abs(Z * kx) > 50) | (np.abs(Z * ky) > 50)
+    Z = np.asarray(Z, dtype=float)
+    Z[bad] = 0.0
+    return Z
 
 
 def _upsample(coarse: np.ndarray, shape) -> np.ndarray:
@@ -216,7 +225,7 @@ def _upsample(coarse: np.ndarray, shape) -> np.ndarray:
     (rows, cols) grid whose last row and column are on it, onto the whole grid.
 
     cv2.warpAffine with the exact 1/_SHAPE_STEP scale: its 1/32-step interpolation table holds
-    multiples of 1/8 exactly, so this is exact bilinear interpolation.
+    multiples of 1/_SHAPE_STEP exactly, so this is exact bilinear interpolation.
     """
     import cv2
 
