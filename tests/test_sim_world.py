@@ -313,3 +313,41 @@ def test_ideal_cell_has_no_link_errors(layout):
     q = np.deg2rad(np.random.default_rng(0).uniform(-30, 30, (20, 6)))
     s = world.sample(q, wire_resolution_deg=0.0)
     assert np.array_equal(s.q_true_rad, q) and np.allclose(s.q_reported_rad, q, rtol=0, atol=1e-15)
+
+
+def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
+    """The simulated camera renders the resting pose's frame while the arm moves; a capture
+    takes it only for exactly that pose and frame number, so frames equal a fresh render."""
+    cell = _cell()
+    cell["simulation"]["start_joints_deg"] = [0, 0, 0, 0, 0, 0]
+    world = _world(cell, layout)
+    clock = Clock()
+    world.arm.clock = clock
+    small = CameraModel((320, 180), [[92.4, 0, 159.5], [0, 92.4, 89.5], [0, 0, 1]],
+                        [-0.035, 0.0045, 0.0002, -0.0001, 0.0])
+    cam = SimulatedCamera(world, layout, small, CameraSettings(width=320, height=180, pixel_format="MJPG"),
+                          seed=9, noise_sigma=2.0, exposure_jitter=0.05, jpeg_quality=90)
+    rendered_in = []
+    plain = cam._render
+
+    def spy(T, k):
+        import threading
+
+        rendered_in.append((k, threading.current_thread().name.startswith("sim-camera-ahead")))
+        return plain(T, k)
+
+    cam._render = spy
+    with cam:
+        frames = []
+        for q in ([2.0, 3.0, -2.0, 1.0, 4.0, 5.0], [-3.0, 5.0, 1.0, -2.0, 2.0, -4.0]):
+            assert world.arm.command_move(q, 30.0).name == "OK"
+            clock.t += 10.0                                        # arrived and settled
+            frames.append((cam.capture().image, world.T_board_cam()))
+        # mid-move: the pose is not the resting one, so the frame is rendered afresh
+        world.arm.command_move([0.0] * 6, 30.0)
+        clock.t += 0.05
+        frames.append((cam.capture().image, world.T_board_cam()))
+    # frames 0 and 1 were rendered ahead only; frame 2 (mid-move) also in the capturing thread
+    assert sorted(rendered_in) == [(0, True), (1, True), (2, False), (2, True)]
+    for k, (image, T) in enumerate(frames):
+        assert np.array_equal(image, plain(T, k))

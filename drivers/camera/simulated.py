@@ -25,9 +25,14 @@ bit for bit, so a live simulated run is reproducible (its replay uses the record
 
 Where it differs from a real camera (python-can's virtual bus style):
 
-- No buffering and no latency: a frame is rendered when asked for, so it is never stale; its
-  timestamp is the host time.monotonic() at the start of the render (a "device" timestamp
-  for the base class), and ``stale_frames`` never costs a render.
+- No buffering and no latency: a frame shows the pose at the instant it is asked for, so it
+  is never stale; its timestamp is the host time.monotonic() of the request (a "device"
+  timestamp for the base class), and ``stale_frames`` never costs a render.
+- Rendering ahead: when the world's arm accepts a move, the frame of the pose it will come
+  to rest in is rendered on a worker thread while it travels and settles (the second core
+  of a small machine). The capture takes it only when the pose and frame number it was
+  rendered for are exactly (bit for bit) the ones at the capture, else renders afresh, so the
+  images are the same as without it.
 - Settings are not negotiated: any pixel format and rate are "accepted" and reported as in
   force; the image is always 8-bit gray. Only the size is checked: it must equal the
   intrinsics' image_size (SettingsMismatch otherwise, as a real camera that cannot do the
@@ -88,6 +93,8 @@ class SimulatedCamera(Camera):
         self.exposure_jitter = float(exposure_jitter)
         self.jpeg_quality = None if jpeg_quality is None else int(jpeg_quality)
         self.print_shape = print_shape if print_shape is not None else getattr(world, "print_shape", None)
+        self._ahead = None            # (T_board_cam, frame number, Future) rendered ahead of the arm
+        self._executor = None
 
     @staticmethod
     def image_options(f: Fields) -> dict[str, Any]:
@@ -110,17 +117,51 @@ class SimulatedCamera(Camera):
                                    f"the simulated sensor (intrinsics image_size) is {w}x{h}")
         from armcal.calibration.vision import render  # noqa: F401  (fail at open, not at first capture)
 
+        arm = getattr(self.world, "arm", None)
+        if hasattr(arm, "add_move_listener") and hasattr(self.world, "T_board_cam_settled"):
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-camera-ahead")
+            arm.add_move_listener(self._render_ahead)
         return with_settings(s)
 
     def _close(self) -> None:
-        pass
+        arm = getattr(self.world, "arm", None)
+        if hasattr(arm, "remove_move_listener"):
+            arm.remove_move_listener(self._render_ahead)
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+        self._ahead = None
+
+    def _render_ahead(self) -> None:
+        """The arm accepted a move: render the frame of its resting pose in the background."""
+        executor = self._executor
+        if executor is None:
+            return
+        T = np.asarray(self.world.T_board_cam_settled(), dtype=float)
+        k = self._next_frame_number
+        try:
+            self._ahead = (T, k, executor.submit(self._render, T, k))
+        except RuntimeError:          # shut down meanwhile
+            self._ahead = None
 
     def _grab(self, timeout_s: float) -> RawFrame:
-        from armcal.calibration.vision.render import render_view
-
         stamp = time.monotonic()
         T_board_cam = np.asarray(self.world.T_board_cam(), dtype=float)
-        rng = np.random.default_rng([self.seed, self._next_frame_number])
+        k = self._next_frame_number
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and ahead[1] == k and np.array_equal(ahead[0], T_board_cam):
+            image = ahead[2].result()
+        else:
+            image = self._render(T_board_cam, k)
+        return RawFrame(image=image, timestamp_s=stamp)
+
+    def _render(self, T_board_cam: np.ndarray, k: int) -> np.ndarray:
+        """Frame number ``k`` of the camera at ``T_board_cam``: a function of these alone."""
+        from armcal.calibration.vision.render import render_view
+
+        rng = np.random.default_rng([self.seed, k])
         opts = dict(self.render_options)
         if self.exposure_jitter > 0:
             gain = 1.0 + self.exposure_jitter * float(rng.standard_normal())
@@ -129,7 +170,7 @@ class SimulatedCamera(Camera):
                             print_shape=self.print_shape, **opts)
         if self.jpeg_quality is not None:
             image = jpeg_round_trip(image, self.jpeg_quality)
-        return RawFrame(image=image, timestamp_s=stamp)
+        return image
 
 
 def jpeg_round_trip(image: np.ndarray, quality: int) -> np.ndarray:

@@ -207,6 +207,7 @@ class SimulatedArm:
         self._direction = np.ones(N_JOINTS)          # +1: the joint last moved positive
         self._scatter = np.zeros(N_JOINTS)           # rad, this move's repeatability draw
         self._moves = 0
+        self._listeners: list[Callable[[], None]] = []
         self._lock = threading.RLock()
         q0 = np.zeros(N_JOINTS) if q0_rad is None else np.array(q0_rad, dtype=float)
         self._motion = _Motion(q0, q0.copy(), self.clock() - 1e9, 0.0)
@@ -220,12 +221,30 @@ class SimulatedArm:
 
     def true_joints(self) -> np.ndarray:
         """(6,) rad: where the LINKS really are now (motor + repeatability, backlash, gravity)."""
-        q = self.motor_joints()
+        return self._link(self.motor_joints())
+
+    def settled_true_joints(self) -> np.ndarray:
+        """(6,) rad: what :meth:`true_joints` will return once the current move has ended
+        (bit for bit: the same arithmetic), for a camera that renders ahead of the arm."""
+        with self._lock:
+            m = self._motion
+            q = m.target_rad.copy() if m.duration_s <= 0 else m.start_rad + np.float64(1.0) * (m.target_rad - m.start_rad)
+        return self._link(q)
+
+    def _link(self, q: np.ndarray) -> np.ndarray:
         with self._lock:
             offset = self._scatter - 0.5 * np.deg2rad(self.errors.backlash_deg) * self._direction
         if self.deflection is not None:
             offset = offset + self.deflection(q)
         return q + offset
+
+    def add_move_listener(self, listener: Callable[[], None]) -> None:
+        """Call ``listener()`` (no arguments, from the commanding thread) after every accepted move."""
+        self._listeners.append(listener)
+
+    def remove_move_listener(self, listener: Callable[[], None]) -> None:
+        if listener in self._listeners:
+            self._listeners.remove(listener)
 
     @property
     def moves_made(self) -> int:
@@ -267,6 +286,13 @@ class SimulatedArm:
 
     def command_move(self, q_deg, speed_deg_s: float) -> CommandResult:
         """Start a synchronous joint move; returns why it was refused, or OK."""
+        result = self._command_move(q_deg, speed_deg_s)
+        if result == CommandResult.OK:
+            for listener in list(self._listeners):
+                listener()
+        return result
+
+    def _command_move(self, q_deg, speed_deg_s: float) -> CommandResult:
         q = np.deg2rad(np.asarray(q_deg, dtype=float))
         with self._lock:
             self.command_log.append(("move", (tuple(float(v) for v in q_deg), float(speed_deg_s))))

@@ -279,6 +279,10 @@ class SimulatedWorld:
         """(4, 4) true camera pose in the board frame now (where the arm really is)."""
         return self.T_board_cam_at(self.arm.true_joints())
 
+    def T_board_cam_settled(self) -> np.ndarray:
+        """(4, 4) what :meth:`T_board_cam` will be once the current move has ended."""
+        return self.T_board_cam_at(self.arm.settled_true_joints())
+
     @classmethod
     def from_cell(cls, cell: dict, source: str, *, robot: RobotModel | None = None, layout=None,
                   base_dir: str | Path | None = None, clock=None) -> "SimulatedWorld":
