@@ -391,42 +391,46 @@ def _single_edge_pixels(layout, X, Y, iy, ix, marks):
     or page edge reaches into it (a straight line between its corners would separate them).
     """
     inv = np.float32(1.0 / layout.square_mm)
-    xs = np.empty((4, iy.size), np.float32)
-    ys = np.empty((4, iy.size), np.float32)
-    for k, (dy, dx) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
-        xs[k] = X[iy + dy, ix + dx]
-        ys[k] = Y[iy + dy, ix + dx]
-    xmin, xmax = xs.min(axis=0), xs.max(axis=0)
-    ymin, ymax = ys.min(axis=0), ys.max(axis=0)
+    x = [X[iy + dy, ix + dx] for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1))]
+    y = [Y[iy + dy, ix + dx] for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1))]
+    xmin = np.minimum(np.minimum(x[0], x[1]), np.minimum(x[2], x[3]))
+    xmax = np.maximum(np.maximum(x[0], x[1]), np.maximum(x[2], x[3]))
+    ymin = np.minimum(np.minimum(y[0], y[1]), np.minimum(y[2], y[3]))
+    ymax = np.maximum(np.maximum(y[0], y[1]), np.maximum(y[2], y[3]))
     cmin, cmax = np.floor(xmin * inv), np.floor(xmax * inv)
     rmin, rmax = np.floor(ymin * inv), np.floor(ymax * inv)
-    limit = _edge_footprint_mm(layout)
+    limit = np.float32(_edge_footprint_mm(layout))
     inside = ((cmin >= -1) & (cmax <= layout.cols) & (rmin >= -1) & (rmax <= layout.rows)
               & (xmax - xmin < limit) & (ymax - ymin < limit))
-    vertical = inside & (rmin == rmax) & (cmax == cmin + 1)
-    horizontal = inside & (cmin == cmax) & (rmax == rmin + 1)
-    near_corner = ~((rmin == rmax) | (cmin == cmax)) | ~inside
-    cand = np.flatnonzero(vertical | horizontal)
-    if cand.size == 0:
-        return np.zeros(iy.size, bool), np.zeros(0, np.float32), near_corner
-    vert = vertical[cand]
+    same_row, same_col = rmin == rmax, cmin == cmax
+    near_corner = ~(same_row | same_col) | ~inside
+    mask = np.zeros(iy.size, bool)
+    levels = []
     white = _cell_white(layout)
     ncols = layout.cols + 2
-    low = (rmin[cand].astype(np.int64) + 1) * ncols + (cmin[cand].astype(np.int64) + 1)
-    high = np.where(vert, low + 1, low + ncols)
-    w_low, w_high = white[low], white[high]
-    # coordinate across the edge over the (affine) footprint: centre, extents along u and v
-    g = np.where(vert, xs[:, cand], ys[:, cand])
-    edge = np.where(vert, cmax[cand], rmax[cand]) * np.float32(layout.square_mm)
-    c = 0.25 * (g[0] + g[1] + g[2] + g[3])
-    p = np.abs(0.5 * ((g[1] - g[0]) + (g[3] - g[2])))
-    q = np.abs(0.5 * ((g[2] - g[0]) + (g[3] - g[1])))
-    f = _edge_coverage(edge - c, p, q)
-    level = f * _LEVELS[w_low] + (1.0 - f) * _LEVELS[w_high]
-    keep = w_low != w_high
-    mask = np.zeros(iy.size, bool)
-    mask[cand[keep]] = True
-    return mask, level[keep], near_corner
+    s_mm = np.float32(layout.square_mm)
+    for g, step, sel in ((x, 1, inside & same_row & (cmax == cmin + 1)),
+                         (y, ncols, inside & same_col & (rmax == rmin + 1))):
+        idx = np.flatnonzero(sel)
+        if idx.size == 0:
+            continue
+        low = (rmin[idx].astype(np.int64) + 1) * ncols + (cmin[idx].astype(np.int64) + 1)
+        w_low, w_high = white[low], white[low + step]
+        keep = w_low != w_high
+        idx, w_low, w_high = idx[keep], w_low[keep], w_high[keep]
+        g0, g1, g2, g3 = (v[idx] for v in g)
+        # coordinate across the edge over the (affine) footprint: centre, extents along u and v
+        edge = (cmax[idx] if step == 1 else rmax[idx]) * s_mm
+        c = 0.25 * (g0 + g1 + g2 + g3)
+        p = np.abs(0.5 * ((g1 - g0) + (g3 - g2)))
+        q = np.abs(0.5 * ((g2 - g0) + (g3 - g1)))
+        f = _edge_coverage(edge - c, p, q)
+        mask[idx] = True
+        levels.append((idx, f * _LEVELS[w_low] + (1.0 - f) * _LEVELS[w_high]))
+    out = np.empty(iy.size, np.float32)
+    for idx, lv in levels:
+        out[idx] = lv
+    return mask, out[mask], near_corner
 
 
 class _QuarterTable:
@@ -545,6 +549,24 @@ def _area_samples(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
     return out
 
 
+_vignette_cache: "OrderedDict[tuple, np.ndarray]" = OrderedDict()
+
+
+def _vignette(r2: np.ndarray, vignetting: float) -> np.ndarray:
+    """(h, w) float32 gain 1 - vignetting * r2, cached per camera table and strength."""
+    key = (id(r2), vignetting)
+    with _ray_cache_lock:
+        hit = _vignette_cache.get(key)
+        if hit is not None and hit[0] is r2:
+            return hit[1]
+    gain = (1.0 - np.float32(vignetting) * r2).astype(np.float32)
+    with _ray_cache_lock:
+        _vignette_cache[key] = (r2, gain)
+        while len(_vignette_cache) > _CACHE_SIZE:
+            _vignette_cache.popitem(last=False)
+    return gain
+
+
 def _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng) -> np.ndarray:
     import cv2
 
@@ -553,9 +575,11 @@ def _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng) -> np.ndar
                                borderType=cv2.BORDER_REPLICATE)
     gain = float(exposure)
     if vignetting > 0:
-        img = img * (gain * (1.0 - float(vignetting) * r2))
+        img = img * _vignette(r2, float(vignetting))
+        if gain != 1.0:
+            img *= np.float32(gain)
     elif gain != 1.0:
-        img = img * gain
+        img = img * np.float32(gain)
     if noise_sigma > 0:
         # cv2.randn is ~4x faster than numpy's float32 normals; its per-thread generator is
         # seeded from ``rng`` for every frame, so the noise is still a function of rng alone.

@@ -40,7 +40,8 @@ safety:                               # checked before anything is sent (docs/ce
   move_timeout_s: 30                  # wait_in_position gives up (and stops the arm) after this
 
 routine:
-  settle_s: 0.05                      # after in-position, before the frame (s)
+  settle_s: 0.005                     # after in-position, before the frame (wall s: 0.05 s of the
+                                      # simulated arm, which runs time_scale = 10 times faster)
   hand_eye:
     joint6_deg: [-60, -40, -20, 0, 20, 40, 60]
     joint5_deg: [-45, -30, -15, 0, 15, 30, 45]
