@@ -10,7 +10,12 @@ CPU time (CPU time is the figure to compare on a shared machine; wall time shows
 the band threads on a quiet multi-core machine). The first frame of a camera also builds its
 ray table, timed separately.
 
-    .venv/bin/python benchmarks/render_speed.py [--threads N]   # N=1: bands rendered serially
+    .venv/bin/python benchmarks/render_speed.py [--threads 1] [--baseline COMMIT]
+
+--threads 1 renders the bands serially; --baseline also times calibration/vision/render.py as
+it was at COMMIT (``git show``, loaded as a module, same process and conditions; the
+"realistic" row is then skipped for it, as old renderers know no bent print), interleaved
+frame by frame with the current one so both see the same machine load.
 """
 
 from __future__ import annotations
@@ -42,9 +47,11 @@ def main() -> None:
 
     p = argparse.ArgumentParser()
     p.add_argument("--threads", type=int, default=0, help="1: no band threads (default: the machine's)")
+    p.add_argument("--baseline", help="also time render.py as of this git commit")
     args = p.parse_args()
     if args.threads == 1:
         render._pool = lambda: None
+    baseline = _load_baseline(args.baseline) if args.baseline else None
     cv2.setNumThreads(1)
     t0 = time.perf_counter()
     layout = build_layout(BoardSpec.from_dict(load_yaml(ROOT / "boards/default.yaml"), "default.yaml"))
@@ -68,7 +75,7 @@ def main() -> None:
             opts = dict(blur_px=0.6, noise_sigma=2.0, vignetting=0.15, rng=rng) if effects != "no" else {}
             if effects == "realistic":
                 opts["print_shape"] = shape
-            wall, cpu = [], []
+            wall, cpu, base_cpu = [], [], []
             for _ in range(FRAMES):
                 w0, c0 = time.perf_counter(), time.process_time()
                 img = render.render_view(layout, camera, T, **opts)
@@ -76,13 +83,38 @@ def main() -> None:
                     jpeg_round_trip(img, 90)
                 wall.append(time.perf_counter() - w0)
                 cpu.append(time.process_time() - c0)
+                if baseline is not None and effects != "realistic":
+                    c0 = time.process_time()
+                    baseline.render_view(layout, camera, T, **opts)
+                    base_cpu.append(time.process_time() - c0)
             X, Y = render._board_points(render._camera_tables(camera), T)
             lv = render._levels(layout, X, Y, True)
             mixed = int(((lv[:-1, :-1] != lv[:-1, 1:]) | (lv[:-1, :-1] != lv[1:, :-1])
                          | (lv[:-1, :-1] != lv[1:, 1:])).sum())
             print(f"{distance:>7} mm {effects:>9} {min(wall) * 1e3:>8.0f} ms "
                   f"{np.median(wall) * 1e3:>6.0f} ms {min(cpu) * 1e3:>6.0f} ms {np.median(cpu) * 1e3:>5.0f} ms"
-                  f"  {mixed}")
+                  f"  {mixed}" + (f"   baseline cpu best {min(base_cpu) * 1e3:.0f} ms, median "
+                                  f"{np.median(base_cpu) * 1e3:.0f} ms" if base_cpu else ""))
+
+
+def _load_baseline(commit: str):
+    """render.py as of ``commit``, imported as a stand-alone module (relative imports made absolute)."""
+    import importlib.util
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    text = subprocess.run(["git", "-C", str(root), "show", f"{commit}:calibration/vision/render.py"],
+                          check=True, capture_output=True, text=True).stdout
+    text = text.replace("from .board", "from armcal.calibration.vision.board")
+    text = text.replace("from .camera_model", "from armcal.calibration.vision.camera_model")
+    path = Path(tempfile.mkdtemp()) / "render_baseline.py"
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location("render_baseline", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 if __name__ == "__main__":

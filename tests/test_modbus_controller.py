@@ -346,7 +346,11 @@ def test_in_process_sim_controller_for_the_shipped_cell(edv6007):
             c.wait_in_position()
             assert np.allclose(c.read_joints(), q, atol=1e-5)
             T = sim.world.T_board_cam()
-            assert np.allclose(T, sim.world.T_board_cam_at(q), atol=1e-3)
+            # the camera moves with the links, which the realistic cell's arm errors put a
+            # few thousandths of a degree away from the reported joints
+            q_link = sim.world.arm.true_joints()
+            assert np.allclose(T, sim.world.T_board_cam_at(q_link), atol=1e-9)
+            assert 0 < np.rad2deg(np.abs(q_link - q)).max() < 0.05
         assert [e[0] for e in recorder.events][:2] == ["connect", "read_joints"]
 
 

@@ -93,7 +93,7 @@ class SimulatedCamera(Camera):
         self.exposure_jitter = float(exposure_jitter)
         self.jpeg_quality = None if jpeg_quality is None else int(jpeg_quality)
         self.print_shape = print_shape if print_shape is not None else getattr(world, "print_shape", None)
-        self._ahead = None            # (T_board_cam, frame number, Future) rendered ahead of the arm
+        self._ahead = None            # Future of (T_board_cam, frame number, image) rendered ahead
         self._executor = None
 
     @staticmethod
@@ -135,24 +135,33 @@ class SimulatedCamera(Camera):
         self._ahead = None
 
     def _render_ahead(self) -> None:
-        """The arm accepted a move: render the frame of its resting pose in the background."""
+        """The arm accepted a move: render the frame of its resting pose in the background.
+        Called in the commanding thread, so it only hands the work over."""
         executor = self._executor
         if executor is None:
             return
-        T = np.asarray(self.world.T_board_cam_settled(), dtype=float)
-        k = self._next_frame_number
         try:
-            self._ahead = (T, k, executor.submit(self._render, T, k))
+            self._ahead = executor.submit(self._ahead_frame)
         except RuntimeError:          # shut down meanwhile
             self._ahead = None
+
+    def _ahead_frame(self):
+        """(T_board_cam, frame number, image) of the resting pose of the move under way."""
+        T = np.asarray(self.world.T_board_cam_settled(), dtype=float)
+        k = self._next_frame_number
+        return T, k, self._render(T, k)
 
     def _grab(self, timeout_s: float) -> RawFrame:
         stamp = time.monotonic()
         T_board_cam = np.asarray(self.world.T_board_cam(), dtype=float)
         k = self._next_frame_number
-        ahead, self._ahead = self._ahead, None
+        future, self._ahead = self._ahead, None
+        try:
+            ahead = future.result() if future is not None else None
+        except Exception:             # rendered for a pose that is not this one: render it here
+            ahead = None
         if ahead is not None and ahead[1] == k and np.array_equal(ahead[0], T_board_cam):
-            image = ahead[2].result()
+            image = ahead[2]
         else:
             image = self._render(T_board_cam, k)
         return RawFrame(image=image, timestamp_s=stamp)
