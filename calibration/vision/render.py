@@ -189,8 +189,18 @@ def _on_print(X0, Y0, C, shape, grid: bool = True):
         # grid, interpolate it, and step every ray by it along its own exact slope
         Z = _upsample(_bend_height(X0[::n, ::n].astype(np.float64), Y0[::n, ::n].astype(np.float64),
                                    C, shape).astype(np.float32), X0.shape)
-        X = X0 + Z * ((X0 - np.float32(C[0])) * np.float32(-1.0 / C[2]))
-        Y = Y0 + Z * ((Y0 - np.float32(C[1])) * np.float32(-1.0 / C[2]))
+        # layout x = cx + (X0 + Z (X0 - C_x) / -C_z - cx) / (1 + scale_x), in four passes
+        out = []
+        for V0, c, centre, scale in ((X0, C[0], shape.centre[0], shape.scale_x),
+                                     (Y0, C[1], shape.centre[1], shape.scale_y)):
+            inv = 1.0 / (1.0 + scale)
+            v = V0 - np.float32(c)
+            v *= Z
+            v *= np.float32(-inv / C[2])
+            v += V0 * np.float32(inv)
+            v += np.float32(centre * (1.0 - inv))
+            out.append(v)
+        return out[0], out[1]
     else:
         Z = _bend_height(X0.astype(np.float64), Y0.astype(np.float64), C, shape)
         X = X0 + Z * (X0 - C[0]) * (-1.0 / C[2])
