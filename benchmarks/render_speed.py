@@ -50,7 +50,7 @@ def main() -> None:
     p.add_argument("--baseline", help="also time render.py as of this git commit")
     args = p.parse_args()
     if args.threads == 1:
-        render._pool = lambda: None
+        render._workers = lambda: 1
     baseline = _load_baseline(args.baseline) if args.baseline else None
     cv2.setNumThreads(1)
     t0 = time.perf_counter()
@@ -63,7 +63,7 @@ def main() -> None:
     print(f"conditions: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
           f"numpy {np.__version__}, opencv {cv2.__version__} (1 thread), load {os.getloadavg()[0]:.1f}")
     print(f"default board layout + proof: {t_layout * 1e3:.0f} ms; ray table per camera: {t_rays:.2f} s CPU")
-    print(f"band threads: {'none' if render._pool() is None else render._pool()._max_workers}, "
+    print(f"band threads: {render._workers()}, "
           f"cpus {os.cpu_count()}")
     print(f"{'distance':>9} {'effects':>9} {'wall best':>10} {'wall med':>9} {'cpu best':>9} {'cpu med':>8}  mixed px")
     shape = PrintShape(layout.size_mm, 0.0025, -0.0015, 0.3, -0.2, 0.25, 0.03, 250.0, (0.4, 1.3))

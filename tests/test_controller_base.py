@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from armcal.cell_config.errors import (ConfigError, ControllerFault, DriverTimeoutError,
+from armcal.cell_config.errors import (ConfigError, ControllerFault, DriverError, DriverTimeoutError,
                                        EmergencyStop, LimitViolation, ProtocolError)
 from armcal.drivers.controller.base import (RAW_OPS, ControllerStatus, RobotController,
                                             SafetyLimits, error_from_reply, error_reply)
@@ -28,11 +28,11 @@ class ScriptedController(RobotController):
         self.statuses = list(statuses or [])
         self.q = [0.0] * 6
 
-    def _raw_connect(self, request):
+    def _handshake(self):
         self.calls.append("connect")
         return {}
 
-    def _raw_close(self):
+    def _close_link(self):
         self.calls.append("close")
 
     def _raw_read_joints(self, request):
@@ -169,9 +169,21 @@ def test_move_refused_on_estop_before_sending(limits):
     assert "move" not in c.calls
 
 
+def test_a_backend_without_its_request_hooks_is_refused_when_defined():
+    with pytest.raises(TypeError, match="Half must implement _raw_move, _raw_stop"):
+        class Half(RobotController):
+            def _raw_read_joints(self, request):
+                return {"joints_deg": [0.0] * 6}
+
+            def _raw_status(self, request):
+                return dict(IDLE)
+    with pytest.raises(TypeError, match="RobotController is abstract"):
+        RobotController(limits=None)
+
+
 def test_not_connected_is_an_error(limits):
     c = make(limits)
-    with pytest.raises(Exception, match="not connected"):
+    with pytest.raises(DriverError, match="controller is not connected"):
         c.read_joints()
 
 

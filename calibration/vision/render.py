@@ -293,8 +293,15 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
     edges[-1] = h
     bands = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
     work = [(layout, tables, T, print_shape, band, supersample, marks) for band in bands]
-    pool = _pool()
-    parts = list(pool.map(_band_levels, work)) if pool is not None else [_band_levels(w) for w in work]
+    workers = _workers()
+    if workers > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        # a pool per frame (its threads cost well under a millisecond) leaves no thread behind
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="render-band") as pool:
+            parts = list(pool.map(_band_levels, work))
+    else:
+        parts = [_band_levels(w) for w in work]
     img = np.concatenate(parts, axis=0)
     return _finish(img, tables.r2, blur_px, noise_sigma, vignetting, exposure, rng)
 
@@ -302,25 +309,14 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
 _BANDS = 4
 """Horizontal bands a frame is rendered in. Fixed, so the image does not depend on how many
 threads render it (a bent print's intersection grid is laid per band)."""
-_pool_instance = None
-_pool_lock = threading.Lock()
 
 
-def _pool():
-    """A small thread pool for the bands (numpy and OpenCV release the GIL in the heavy
-    loops), or None on a one-core machine."""
-    global _pool_instance
+def _workers() -> int:
+    """Threads for the bands (numpy and OpenCV release the GIL in the heavy loops): the
+    machine's cores, at most _BANDS; 1 renders them in the calling thread."""
     import os
 
-    workers = min(_BANDS, os.cpu_count() or 1)
-    if workers < 2:
-        return None
-    with _pool_lock:
-        if _pool_instance is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            _pool_instance = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="render")
-        return _pool_instance
+    return min(_BANDS, os.cpu_count() or 1)
 
 
 def _band_levels(args) -> np.ndarray:

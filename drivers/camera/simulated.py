@@ -26,7 +26,7 @@ bit for bit, so a live simulated run is reproducible (its replay uses the record
 Where it differs from a real camera (python-can's virtual bus style):
 
 - No buffering and no latency: a frame shows the pose at the instant it is asked for, so it
-  is never stale; its timestamp is the host time.monotonic() of the request (a "device"
+  is never stale; its timestamp is the camera clock's time of the request (a "device"
   timestamp for the base class), and ``stale_frames`` never costs a render.
 - Rendering ahead: when the world's arm accepts a move, the frame of the pose it will come
   to rest in is rendered on a worker thread while it travels and settles (the second core
@@ -46,12 +46,11 @@ Where it differs from a real camera (python-can's virtual bus style):
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
 import numpy as np
 
-from armcal.cell_config.errors import DriverError, SettingsMismatch
+from armcal.cell_config.errors import ConfigError, DriverError, SettingsMismatch
 from armcal.cell_config.fields import Fields
 
 from .base import Camera, CameraSettings, RawFrame, with_settings
@@ -95,6 +94,38 @@ class SimulatedCamera(Camera):
         self.print_shape = print_shape if print_shape is not None else getattr(world, "print_shape", None)
         self._ahead = None            # Future of (T_board_cam, frame number, image) rendered ahead
         self._executor = None
+
+    @classmethod
+    def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
+                  **kwargs: Any) -> SimulatedCamera:
+        """The camera of a simulated cell: the ``camera`` section, the TRUE intrinsics
+        (``camera.simulated_model``, else ``camera.model``), the board (the world's, else the
+        cell's ``board``) and ``simulation.image`` / ``simulation.seed``."""
+        from armcal.drivers.cell import load_camera_model, resolve_in_cell
+
+        if world is None:
+            raise ConfigError(f"{source}: camera.backend: simulated needs the simulated world "
+                              f"(run the cell with its simulated controller)")
+        top = Fields(cell, source)
+        # the world's TRUE intrinsics (simulated_model or model, off by simulation.camera_error)
+        true_model = getattr(world, "render_camera", None)
+        if true_model is None:
+            true_model = load_camera_model(cell, source, "simulated_model") or load_camera_model(cell, source, "model")
+        if true_model is None:
+            raise ConfigError(f"{source}: camera: the simulated camera needs intrinsics to render with: "
+                              f"give camera.simulated_model (or camera.model)")
+        layout = getattr(world, "layout", None)
+        if layout is None:
+            from armcal.calibration.vision.board import board_from_dict
+            from armcal.cell_config import load_yaml
+
+            path = resolve_in_cell(top.str("board"), source)
+            layout = board_from_dict(load_yaml(path), str(path))
+        sim = top.sub("simulation") if top.has("simulation") else Fields({}, source, "simulation")
+        image = cls.image_options(sim.sub("image")) if sim.has("image") else {}
+        options = cls.common_options(top.sub("camera"))
+        options.update(kwargs)
+        return cls(world, layout, true_model, seed=sim.integer("seed", 0, min=0), **image, **options)
 
     @staticmethod
     def image_options(f: Fields) -> dict[str, Any]:
@@ -151,8 +182,8 @@ class SimulatedCamera(Camera):
         k = self._next_frame_number
         return T, k, self._render(T, k)
 
-    def _grab(self, timeout_s: float) -> RawFrame:
-        stamp = time.monotonic()
+    def _grab(self, timeout_s: float, step: str | None) -> RawFrame:
+        stamp = self._clock()
         T_board_cam = np.asarray(self.world.T_board_cam(), dtype=float)
         k = self._next_frame_number
         future, self._ahead = self._ahead, None
