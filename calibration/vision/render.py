@@ -28,6 +28,7 @@ from collections import OrderedDict
 import numpy as np
 
 from armcal.cell_config.errors import VisionError
+
 from .board import BoardLayout
 from .camera_model import CameraModel
 
@@ -62,7 +63,7 @@ class _CameraTables:
         uu, vv = np.meshgrid(u, v)
         pts = np.stack([uu, vv], axis=-1).reshape(-1, 1, 2)
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, _UNDISTORT_EPS_PX)
-        self.rays = cv2.undistortPointsIter(pts, camera.camera_matrix, camera.dist_coeffs, None, None,
+        self.rays = cv2.undistortPointsIter(pts, camera.camera_matrix, camera.dist_coeffs, None, None,  # type: ignore[call-overload]
                                             criteria).reshape(h + 1, w + 1, 2)
         self.rays32 = self.rays.astype(np.float32).reshape(-1, 1, 2)
         lo, hi = self.rays.reshape(-1, 2).min(axis=0), self.rays.reshape(-1, 2).max(axis=0)
@@ -74,7 +75,7 @@ class _CameraTables:
         self.shape = (h + 1, w + 1)
 
 
-_ray_cache: "OrderedDict[bytes, _CameraTables]" = OrderedDict()
+_ray_cache: OrderedDict[bytes, _CameraTables] = OrderedDict()
 _ray_cache_lock = threading.Lock()
 
 
@@ -291,7 +292,7 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
     # band edges on multiples of the bent print's grid step (the last at the image's end)
     edges = (np.linspace(0, h, _BANDS + 1) / _SHAPE_STEP).round().astype(int) * _SHAPE_STEP
     edges[-1] = h
-    bands = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    bands = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
     work = [(layout, tables, T, print_shape, band, supersample, marks) for band in bands]
     workers = _workers()
     if workers > 1:
@@ -555,7 +556,7 @@ def _area_samples(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
     return out
 
 
-_vignette_cache: "OrderedDict[tuple, np.ndarray]" = OrderedDict()
+_vignette_cache: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()
 
 
 def _vignette(r2: np.ndarray, vignetting: float) -> np.ndarray:
@@ -592,7 +593,7 @@ def _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng) -> np.ndar
         rng = np.random.default_rng() if rng is None else rng
         cv2.setRNGSeed(int(rng.integers(0, 2 ** 31 - 1)))
         noise = np.empty(img.shape, dtype=np.float32)
-        cv2.randn(noise, 0.0, float(noise_sigma))
+        cv2.randn(noise, np.float64(0.0), np.float64(noise_sigma))  # type: ignore[call-overload]
         img = img + noise
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 

@@ -46,6 +46,7 @@ Where it differs from a real camera (python-can's virtual bus style):
 
 from __future__ import annotations
 
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, ClassVar
 
 import numpy as np
@@ -92,8 +93,8 @@ class SimulatedCamera(Camera):
         self.exposure_jitter = float(exposure_jitter)
         self.jpeg_quality = None if jpeg_quality is None else int(jpeg_quality)
         self.print_shape = print_shape if print_shape is not None else getattr(world, "print_shape", None)
-        self._ahead = None            # Future of (T_board_cam, frame number, image) rendered ahead
-        self._executor = None
+        self._ahead: Future | None = None      # of (T_board_cam, frame number, image) rendered ahead
+        self._executor: ThreadPoolExecutor | None = None
 
     @classmethod
     def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
@@ -149,16 +150,14 @@ class SimulatedCamera(Camera):
         from armcal.calibration.vision import render  # noqa: F401  (fail at open, not at first capture)
 
         arm = getattr(self.world, "arm", None)
-        if hasattr(arm, "add_move_listener") and hasattr(self.world, "T_board_cam_settled"):
-            from concurrent.futures import ThreadPoolExecutor
-
+        if arm is not None and hasattr(arm, "add_move_listener") and hasattr(self.world, "T_board_cam_settled"):
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-camera-ahead")
             arm.add_move_listener(self._render_ahead)
         return with_settings(s)
 
     def _close(self) -> None:
         arm = getattr(self.world, "arm", None)
-        if hasattr(arm, "remove_move_listener"):
+        if arm is not None and hasattr(arm, "remove_move_listener"):
             arm.remove_move_listener(self._render_ahead)
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=True)

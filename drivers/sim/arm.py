@@ -228,7 +228,10 @@ class SimulatedArm:
         (bit for bit: the same arithmetic), for a camera that renders ahead of the arm."""
         with self._lock:
             m = self._motion
-            q = m.target_rad.copy() if m.duration_s <= 0 else m.start_rad + np.float64(1.0) * (m.target_rad - m.start_rad)
+            if m.duration_s <= 0:
+                q = m.target_rad.copy()
+            else:
+                q = m.start_rad + np.float64(1.0) * (m.target_rad - m.start_rad)
         return self._link(q)
 
     def _link(self, q: np.ndarray) -> np.ndarray:

@@ -268,7 +268,7 @@ class SimulatedWorld:
                 "image": self.settings.get("image", {})}
 
     @classmethod
-    def from_cell_file(cls, name: str | Path, **kw) -> "SimulatedWorld":
+    def from_cell_file(cls, name: str | Path, **kw) -> SimulatedWorld:
         """The world of a cell file (a path, or a name among the shipped cells)."""
         from armcal.drivers.cell import load_cell
 
@@ -359,10 +359,10 @@ def _print_shape(f: Fields, layout, rng: np.random.Generator):
     w.unknown_keys({"amplitude_mm", "wavelength_mm"})
     amp = drawn(w, "amplitude_mm", 0.0, rng, min=0, max=5)
     wl = drawn(w, "wavelength_mm", 300.0, rng, min=10)
-    phase = tuple(float(v) for v in rng.uniform(0.0, 2 * np.pi, 2))
+    px, py = (float(v) for v in rng.uniform(0.0, 2 * np.pi, 2))
     if not f.has("print"):
         return None
-    return PrintShape(board_size_mm(layout), sx / 100.0, sy / 100.0, bx, by, tw, amp, wl, phase)
+    return PrintShape(board_size_mm(layout), sx / 100.0, sy / 100.0, bx, by, tw, amp, wl, (px, py))
 
 
 def _arm_errors(f: Fields, rng: np.random.Generator) -> ArmErrors:
@@ -385,13 +385,13 @@ def _arm_errors(f: Fields, rng: np.random.Generator) -> ArmErrors:
     if masses is not None:
         if any(m < 0 for m in masses):
             raise a.error("link_masses_kg", "expected 6 non-negative masses")
-        kw["link_masses_kg"] = masses
+        kw["link_masses_kg"] = np.array(masses)
     # compliance signs are kept out of the per-joint validation: a negative value deflects
     # against the torque (a mis-signed model), which ArmErrors refuses
     if any(c < 0 for c in comp):
         raise g.error("joint2" if comp[1] < 0 else "joint3", "expected a non-negative deflection")
-    return ArmErrors(repeatability_deg=rep, backlash_deg=backlash, encoder_resolution_deg=res,
-                     gravity_compliance_deg=comp, payload_kg=a.number("payload_kg", 1.0, min=0.0),
+    return ArmErrors(repeatability_deg=rep, backlash_deg=np.array(backlash), encoder_resolution_deg=res,
+                     gravity_compliance_deg=np.array(comp), payload_kg=a.number("payload_kg", 1.0, min=0.0),
                      thermal_growth_ppm=growth, thermal_moves=tau, **kw)
 
 
