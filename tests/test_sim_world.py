@@ -284,7 +284,7 @@ def test_thermal_growth_over_the_session(layout):
 def test_world_sample_matches_the_live_arm_and_is_seeded(layout, edv6007):
     """sample() (no servers) and the arm driven like the controller does agree on the truth."""
     world = _world(_cell(), layout)
-    q_cmd = np.deg2rad([5.0, 25.0, -15.0, 10.0, 35.0, -20.0])
+    q_cmd = np.deg2rad([2.0, 3.0, -2.0, 1.0, 4.0, 5.0])          # the board in view
     world.arm.command_move(np.rad2deg(q_cmd) - 3.0, 250.0)
     world.arm.sim_set_joints(q_cmd - np.deg2rad(3.0))
     world.arm.command_move(np.rad2deg(q_cmd), 250.0)                   # every joint from below
@@ -306,6 +306,9 @@ def test_world_sample_matches_the_live_arm_and_is_seeded(layout, edv6007):
     ids, P = world.board_corners()
     uv = world.render_camera.project(s.T_board_cam[0], P[:5])
     assert uv.shape == (5, 2) and np.all(np.isfinite(uv))
+    seen, uv_seen = world.corner_pixels(s.T_board_cam[0], border_px=10)
+    assert len(seen) > 500 and np.all((uv_seen >= 9.5) & (uv_seen <= [1909.5, 1069.5]))
+    assert np.allclose(uv_seen, world.render_camera.project(s.T_board_cam[0], world.board_corners(seen)[1]))
 
 
 def test_ideal_cell_has_no_link_errors(layout):

@@ -40,6 +40,7 @@ Synopsis::
     s.T_base_flange, s.q_reported_rad        # (N, 4, 4) true flange, (N, 6) what is reported
     ids, P = world.board_corners()           # true 3-D corners in the board frame, mm
     uv = world.render_camera.project(s.T_board_cam[0], P)   # exact pixels of view 0
+    ids, uv = world.corner_pixels(s.T_board_cam[0])          # only those the camera sees
 """
 
 from __future__ import annotations
@@ -242,6 +243,18 @@ class SimulatedWorld:
         if self.print_shape is not None:
             pts = self.print_shape.to_physical(pts)
         return ids, np.asarray(pts, dtype=float)
+
+    def corner_pixels(self, T_board_cam: np.ndarray, *, border_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(ids (K,), uv (K, 2)): the exact pixels of the true 3-D corners that the TRUE camera
+        at ``T_board_cam`` (4, 4) sees inside the image (at least ``border_px`` from its edge),
+        as :func:`~armcal.calibration.vision.render.visible_corners` of the rendered print.
+        No corner noise is added."""
+        from armcal.calibration.vision.render import visible_corners
+
+        if self.render_camera is None:
+            raise ValueError("this world has no camera model to project with (camera.model)")
+        return visible_corners(self.layout, self.render_camera, T_board_cam, border_px=border_px,
+                               print_shape=self.print_shape)
 
     def board_corners_base(self, ids=None) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`board_corners`, in the base frame."""
