@@ -1,13 +1,18 @@
 """Synthetic camera images of the coded board, for tests, benchmarks and the simulated cell.
 
 The board is evaluated analytically (no texture): every pixel corner's ray is undistorted
-once per camera (``cv2.undistortPointsIter`` to 1e-10 px, cached), intersected with the board
-plane z = 0 for the pose at hand, and the printed pattern is read there. Pixels whose four
-corners see the same colour take it; the others (edges, corners, mark outlines) are area
-sampled on a ``supersample`` x ``supersample`` grid bilinearly placed between their corners::
+once per camera (``cv2.undistortPointsIter`` to 1e-10 px, cached with the other per-camera
+maps), intersected with the print for the pose at hand (the plane z = 0, or a scaled and
+bent print: :class:`~armcal.calibration.vision.print_shape.PrintShape`), and the printed
+pattern is read there (a quarter-square lookup table). Pixels whose four corners see the
+same colour take it. A pixel that one straight square edge crosses gets its exact area
+coverage (the edge's position over the pixel's parallelogram footprint); the others (square
+corners, mark outlines, the page edge) are area sampled on a ``supersample`` x
+``supersample`` grid (marks and page edge at half of it) bilinearly placed between their
+corners. A frame is rendered in four horizontal bands on as many threads as there are cores::
 
     img = render_view(layout, camera, T_board_cam, blur_px=0.6, noise_sigma=2.0,
-                      rng=np.random.default_rng(1))          # (h, w) uint8
+                      rng=np.random.default_rng(1), print_shape=None)   # (h, w) uint8
     ids, uv = visible_corners(layout, camera, T_board_cam)   # ground truth for detectors
 
 Pixel convention: OpenCV's (pixel centres at integers), so ``uv`` from ``cv2.projectPoints``
@@ -17,7 +22,8 @@ print ``BLACK_LEVEL``, white print and margin ``WHITE_LEVEL``, beyond the page
 are background.
 
 Differences from a real camera: no motion blur, no rolling shutter, no lens flare, no defocus
-varying with depth (blur is one Gaussian), the print is perfectly flat and matte.
+varying with depth (blur is one Gaussian), the print is matte (its shape is what
+``print_shape`` says, flat by default).
 """
 
 from __future__ import annotations
