@@ -41,6 +41,11 @@ def camera():
     return CameraModel.from_dict(load_yaml(path), str(path))
 
 
+def camera_1080p() -> CameraModel:
+    path = ROOT / "cameras" / "sim-1080p-120.yaml"
+    return CameraModel.from_dict(load_yaml(path), str(path))
+
+
 def _world(cell: dict, layout, name="cell.yaml") -> SimulatedWorld:
     return SimulatedWorld.from_cell(cell, str(ROOT / "cells" / name), layout=layout)
 
@@ -289,7 +294,8 @@ def test_world_sample_matches_the_live_arm_and_is_seeded(layout, edv6007):
     world.arm.sim_set_joints(q_cmd - np.deg2rad(3.0))
     world.arm.command_move(np.rad2deg(q_cmd), 250.0)                   # every joint from below
     world.arm.clock = lambda: 1e12
-    s = world.sample(q_cmd, rng=np.random.default_rng(1), approach=np.ones(6), thermal_fraction=world.arm.errors.thermal_fraction(world.arm.moves_made))
+    warm = world.arm.errors.thermal_fraction(world.arm.moves_made)
+    s = world.sample(q_cmd, rng=np.random.default_rng(1), approach=np.ones(6), thermal_fraction=warm)
     live_true = world.arm.true_joints()
     # the same except the repeatability draw (different generators)
     rep = np.deg2rad(world.arm_errors.repeatability_deg)
@@ -299,8 +305,7 @@ def test_world_sample_matches_the_live_arm_and_is_seeded(layout, edv6007):
     # reported joints: the command on the wire's 0.001 deg grid; the truth is elsewhere
     assert np.allclose(np.rad2deg(s.q_reported_rad[0]), np.round(np.rad2deg(q_cmd), 3))
     assert 0.003 < np.rad2deg(np.abs(s.q_true_rad - s.q_reported_rad)).max() < 0.05
-    again = world.sample(q_cmd, rng=np.random.default_rng(1), approach=np.ones(6),
-                         thermal_fraction=world.arm.errors.thermal_fraction(world.arm.moves_made))
+    again = world.sample(q_cmd, rng=np.random.default_rng(1), approach=np.ones(6), thermal_fraction=warm)
     assert np.array_equal(s.T_base_flange, again.T_base_flange)
     # the camera's true pixels of the true corners: what a renderer-free solver test needs
     ids, P = world.board_corners()
@@ -329,7 +334,7 @@ def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
     small = CameraModel((320, 180), [[92.4, 0, 159.5], [0, 92.4, 89.5], [0, 0, 1]],
                         [-0.035, 0.0045, 0.0002, -0.0001, 0.0])
     cam = SimulatedCamera(world, layout, small, CameraSettings(width=320, height=180, pixel_format="MJPG"),
-                          seed=9, noise_sigma=2.0, exposure_jitter=0.05, jpeg_quality=90)
+                          seed=9, noise_sigma=2.0, exposure_jitter=0.05, jpeg_quality=90, render_ahead=True)
     rendered_in = []
     plain = cam._render
 
@@ -352,5 +357,7 @@ def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
         frames.append((cam.capture().image, world.T_board_cam()))
     # frames 0 and 1 were rendered ahead only; frame 2 (mid-move) also in the capturing thread
     assert sorted(rendered_in) == [(0, True), (1, True), (2, False), (2, True)]
+    assert not SimulatedCamera(world, layout, small).render_ahead          # small: not worth it
+    assert SimulatedCamera(world, layout, camera_1080p()).render_ahead
     for k, (image, T) in enumerate(frames):
         assert np.array_equal(image, plain(T, k))

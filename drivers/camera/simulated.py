@@ -28,11 +28,11 @@ Where it differs from a real camera (python-can's virtual bus style):
 - No buffering and no latency: a frame shows the pose at the instant it is asked for, so it
   is never stale; its timestamp is the camera clock's time of the request (a "device"
   timestamp for the base class), and ``stale_frames`` never costs a render.
-- Rendering ahead: when the world's arm accepts a move, the frame of the pose it will come
-  to rest in is rendered on a worker thread while it travels and settles (the second core
-  of a small machine). The capture takes it only when the pose and frame number it was
-  rendered for are exactly (bit for bit) the ones at the capture, else renders afresh, so the
-  images are the same as without it.
+- Rendering ahead (frames of 0.5 MP and more, or ``render_ahead=True``): when the world's
+  arm accepts a move, the frame of the pose it will come to rest in is rendered on a worker
+  thread while it travels and settles (the second core of a small machine). The capture
+  takes it only when the pose and frame number it was rendered for are exactly (bit for bit)
+  the ones at the capture, else renders afresh, so the images are the same as without it.
 - Settings are not negotiated: any pixel format and rate are "accepted" and reported as in
   force; the image is always 8-bit gray. Only the size is checked: it must equal the
   intrinsics' image_size (SettingsMismatch otherwise, as a real camera that cannot do the
@@ -46,7 +46,8 @@ Where it differs from a real camera (python-can's virtual bus style):
 
 from __future__ import annotations
 
-from concurrent.futures import Future, ThreadPoolExecutor
+import threading
+from concurrent.futures import Future
 from typing import Any, ClassVar
 
 import numpy as np
@@ -58,6 +59,7 @@ from .base import Camera, CameraSettings, RawFrame, with_settings
 
 IMAGE_KEYS = {"blur_px", "noise_sigma", "vignetting", "exposure", "marks", "exposure_jitter", "jpeg_quality"}
 RENDER_KEYS = ("blur_px", "noise_sigma", "vignetting", "exposure", "marks")
+RENDER_AHEAD_MIN_PIXELS = 500_000
 
 
 class SimulatedCamera(Camera):
@@ -71,6 +73,10 @@ class SimulatedCamera(Camera):
     exposure_jitter: relative sigma of the per-frame gain (0: none).
     jpeg_quality: JPEG round trip at this quality 1..100 (None: none).
     print_shape:  the print as it really is (default ``world.print_shape`` if the world has one).
+    render_ahead: render the resting pose's frame while the arm moves (default None: for
+                  frames of at least RENDER_AHEAD_MIN_PIXELS, where it pays; small frames
+                  render in milliseconds, and a thread beside them only competes for the
+                  interpreter with the caller's timing).
     """
 
     backend: ClassVar[str] = "simulated"
@@ -79,7 +85,8 @@ class SimulatedCamera(Camera):
     def __init__(self, world, layout, camera_model, settings: CameraSettings | None = None, *,
                  seed: int = 0, blur_px: float = 0.0, noise_sigma: float = 0.0,
                  vignetting: float = 0.0, exposure: float = 1.0, marks: bool = True,
-                 exposure_jitter: float = 0.0, jpeg_quality: int | None = None, print_shape=None, **kw):
+                 exposure_jitter: float = 0.0, jpeg_quality: int | None = None, print_shape=None,
+                 render_ahead: bool | None = None, **kw):
         if settings is None:
             settings = CameraSettings(width=camera_model.width, height=camera_model.height)
         super().__init__(settings, name=kw.pop("name", "simulated camera"), **kw)
@@ -94,7 +101,10 @@ class SimulatedCamera(Camera):
         self.jpeg_quality = None if jpeg_quality is None else int(jpeg_quality)
         self.print_shape = print_shape if print_shape is not None else getattr(world, "print_shape", None)
         self._ahead: Future | None = None      # of (T_board_cam, frame number, image) rendered ahead
-        self._executor: ThreadPoolExecutor | None = None
+        self._listening = False
+        if render_ahead is None:
+            render_ahead = camera_model.width * camera_model.height >= RENDER_AHEAD_MIN_PIXELS
+        self.render_ahead = bool(render_ahead)
 
     @classmethod
     def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
@@ -150,30 +160,37 @@ class SimulatedCamera(Camera):
         from armcal.calibration.vision import render  # noqa: F401  (fail at open, not at first capture)
 
         arm = getattr(self.world, "arm", None)
-        if arm is not None and hasattr(arm, "add_move_listener") and hasattr(self.world, "T_board_cam_settled"):
-            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-camera-ahead")
+        if (self.render_ahead and arm is not None and hasattr(arm, "add_move_listener")
+                and hasattr(self.world, "T_board_cam_settled")):
             arm.add_move_listener(self._render_ahead)
+            self._listening = True
         return with_settings(s)
 
     def _close(self) -> None:
         arm = getattr(self.world, "arm", None)
         if arm is not None and hasattr(arm, "remove_move_listener"):
             arm.remove_move_listener(self._render_ahead)
-        if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=True)
-            self._executor = None
+        self._listening = False
+        if self._ahead is not None:
+            self._ahead.exception()       # let a render under way finish before closing
         self._ahead = None
 
     def _render_ahead(self) -> None:
         """The arm accepted a move: render the frame of its resting pose in the background.
-        Called in the commanding thread, so it only hands the work over."""
-        executor = self._executor
-        if executor is None:
+        Called in the commanding thread, so it only hands the work over, to a thread of its
+        own that ends with the render (nothing is left running between moves)."""
+        if not self._listening:
             return
-        try:
-            self._ahead = executor.submit(self._ahead_frame)
-        except RuntimeError:          # shut down meanwhile
-            self._ahead = None
+        future: Future = Future()
+
+        def work() -> None:
+            try:
+                future.set_result(self._ahead_frame())
+            except BaseException as exc:  # noqa: BLE001  (the capture decides what to do with it)
+                future.set_exception(exc)
+
+        self._ahead = future
+        threading.Thread(target=work, name="sim-camera-ahead", daemon=True).start()
 
     def _ahead_frame(self):
         """(T_board_cam, frame number, image) of the resting pose of the move under way."""
