@@ -18,7 +18,7 @@ from armcal.tools.common import command, run_command
 
 
 def _parser():
-    p = command("synth", "write synthetic measurements and their truth")
+    p = command("synth")
     p.add_argument("--robot", required=True, help="nominal robot YAML (path or shipped name)")
     p.add_argument("--out", required=True, help="MEAS.csv to write")
     p.add_argument("--truth", required=True, help="robot YAML of the true geometry to write")
@@ -48,11 +48,16 @@ def _parser():
 def _run(args) -> int:
     import numpy as np
 
-    from armcal.cell_config.errors import InputDataError
-    from armcal.calibration.synthetic import (DEFAULT_CENTRE_MM, centre_pose, design_joints,
-                                              measure_end_points, random_error_set,
-                                              sphere_design)
+    from armcal.calibration.synthetic import (
+        DEFAULT_CENTRE_MM,
+        centre_pose,
+        design_joints,
+        measure_end_points,
+        random_error_set,
+        sphere_design,
+    )
     from armcal.cell_config import load_robot, save_robot
+    from armcal.cell_config.errors import InputDataError
     from armcal.tools.csvio import fmt, write_table
 
     for name in ("length_sigma_mm", "angle_sigma_deg", "noise_mm", "radius_mm", "distance_mm"):
