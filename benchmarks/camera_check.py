@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=20, help="frames timed for the speed (default 20)")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
-    cell, source = load_cell("cells/sim-edv6007.yaml")
+    cell, source = load_cell("cells/sim-edv6007-ideal.yaml")   # its camera model fits the images
     world = SimulatedWorld.from_cell(cell, source)
     model = load_camera_model(cell, source)
     layout = world.layout

@@ -28,7 +28,7 @@ from armcal.tools.routine.live import ABORTED, LiveSession
 from armcal.tools.routine.progress import Progress
 from armcal.tools.routine.replay import replay_session
 
-SIM_CELL = ROOT / "cells" / "sim-edv6007.yaml"
+SIM_CELL = ROOT / "cells" / "sim-edv6007-ideal.yaml"   # a camera model that fits: the ideal world
 T_VIEW = orbit_view((570.0, 370.0, 0.0), 300.0, 15.0, 30.0, 20.0)
 
 

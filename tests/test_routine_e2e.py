@@ -247,19 +247,19 @@ def test_fault_and_estop_mid_sweep_stop_cleanly(tmp_path, what):
 
 def test_realistic_cell_runs_and_reports_its_true_error(tmp_path, capsys):
     """The realistic sim-edv6007 cell (every error source of a real cell at mid values): the
-    routine completes and replays byte for byte, results.json carries the TRUE error against
-    the simulated arm, and what the camera sees shows the misfit of the camera model handed to
-    the routine. No accuracy is asserted beyond sanity: with today's staged path the corrected
-    model is not expected to beat the nominal one on this world (docs/simulation.md)."""
+    routine calibrates the intrinsics itself (the cell gives no camera model), completes and
+    replays byte for byte, and results.json carries the TRUE error against the simulated arm.
+    No accuracy is asserted beyond sanity: with today's staged path the corrected model is not
+    expected to beat the nominal one on this world (docs/benchmarks.md)."""
     cell = small_cell(tmp_path, "sim-edv6007.yaml")
     session = tmp_path / "session"
     live, result, stop = run_live(cell, session, Progress(quiet=True))
     assert stop is None and result is not None
     data = json.loads((session / "results" / RESULTS).read_text())
+    assert data["camera_calibration"] is not None
     truth = data["truth"]
     src = truth["sources"]
-    assert src["print"]["scale_x_pct"] == 0.25 and src["camera_error"]["fx_pct"] == pytest.approx(0.3)
-    assert src["arm"]["gravity_compliance_deg"][1] == 0.0175
+    assert src["print"]["scale_x_pct"] == 0.25 and src["arm"]["gravity_compliance_deg"][1] == 0.0175
     for region in ("calibrated_region", "twice_region"):
         for model in ("nominal", "corrected"):
             s = truth[region][model]
@@ -267,12 +267,30 @@ def test_realistic_cell_runs_and_reports_its_true_error(tmp_path, capsys):
             assert 0.01 < s["mean_mm"] < 10.0 and s["mean_mm"] <= s["p95_mm"] <= s["max_mm"]
     # the nominal arm's error grows with the region (the geometric errors act through the lever arms)
     assert truth["twice_region"]["nominal"]["mean_mm"] > truth["calibrated_region"]["nominal"]["mean_mm"]
-    # the camera model handed to the routine is off: every view reprojects far above the noise
+    # what the intrinsics calibration cannot model (the bent, scaled print, JPEG) shows in every
+    # view: far above the 0.02 px of the ideal cell
     obs = [e["payload"] for e in SessionReader(session).events if e["kind"] == "observation"]
     rms = np.array([o["rms_px"] for o in obs if o["ok"]])
-    assert np.median(rms) > 0.3
+    assert np.median(rms) > 0.1
     report = (session / "results" / "report.md").read_text()
     assert "## True error (simulated cell)" in report
     out = tmp_path / "replay"
     assert replay_cli.main([str(session), "--out", str(out), "--quiet"]) == 0
     assert (out / RESULTS).read_bytes() == (session / "results" / RESULTS).read_bytes()
+
+
+def test_realistic_cell_with_an_earlier_camera_model_is_refused(tmp_path):
+    """Handed the camera file its images are off from (simulation.camera_error: focal +0.3 %,
+    principal point 2 px, k1 -5 %, as after a casual earlier calibration), the realistic cell
+    is refused by the pre-flight camera check before anything moves."""
+    from armcal.cell_config.errors import RoutineError
+
+    path = small_cell(tmp_path, "sim-edv6007.yaml")
+    cell = yaml.safe_load(path.read_text())
+    cell["camera"]["model"] = "cameras/sim-1080p-120.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    with LiveSession.open(str(path), str(tmp_path / "s"), progress=Progress(quiet=True)) as live:
+        with pytest.raises(RoutineError, match="camera model does not fit: reprojection RMS"):
+            live.run(confirm=lambda summary: None)
+        live.aborted(RoutineError("refused"))
+        assert live.sim.arm.move_count == 0

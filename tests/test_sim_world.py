@@ -130,7 +130,9 @@ def test_world_print_section_reaches_the_camera_and_the_corner_truth(layout):
 # --- the camera --------------------------------------------------------------------------
 
 def test_rendering_model_is_not_the_model_handed_to_the_routine(layout, camera):
-    world = _world(_cell(), layout)
+    cell = _cell()
+    cell["camera"]["model"] = "cameras/sim-1080p-120.yaml"     # as after an earlier calibration
+    world = _world(cell, layout)
     g, r = world.given_camera, world.render_camera
     assert g.key() == camera.key()                          # the routine gets the cell's file
     assert r.fx / g.fx == pytest.approx(1.003) and r.fy / g.fy == pytest.approx(1.0025)

@@ -11,8 +11,12 @@ robot: robots/edv6007.yaml            # the nominal model the solver starts from
 
 camera:
   backend: simulated
-  model: cameras/sim-1080p-120.yaml   # intrinsics given to the solver; omit to have the routine calibrate them
-  simulated_model: cameras/sim-1080p-120.yaml   # the true intrinsics the images are rendered with
+  # No camera.model: the routine calibrates the intrinsics itself first (step 0), on this
+  # cell's bent, scaled print through MJPG, as a user does when the pre-flight refuses a model
+  # that does not fit (docs/camera-check.md). Given `model: cameras/sim-1080p-120.yaml`, the
+  # routine would get that file while the images obey it off by simulation.camera_error, as
+  # after a casual earlier calibration, and the pre-flight refuses it (docs/simulation.md).
+  simulated_model: cameras/sim-1080p-120.yaml   # the nominal intrinsics; the truth is this off by simulation.camera_error
   # A simulated camera accepts any format and rate; exposure/focus/gain have no effect
   # (simulation.image sets blur, noise, vignetting and exposure). docs/drivers-camera.md
   settings: {width: 1920, height: 1080, pixel_format: MJPG, fps: 30, exposure: auto, focus: null, gain: null}
