@@ -144,6 +144,7 @@ def test_rendering_model_is_not_the_model_handed_to_the_routine(layout, camera):
 
 def test_ranges_are_drawn_from_the_seed(layout):
     cell = _cell()
+    cell["camera"]["model"] = "cameras/sim-1080p-120.yaml"
     cell["simulation"]["camera_error"] = {"fx_pct": [0.1, 0.5], "cx_px": [1.0, 3.0]}
     cell["simulation"]["print"]["scale_x_pct"] = [0.05, 0.5]
     a, b = _world(cell, layout), _world(copy.deepcopy(cell), layout)

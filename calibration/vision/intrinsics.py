@@ -112,8 +112,15 @@ def calibrate_intrinsics(views: list[Detection], layout, image_size: tuple[int, 
     else:
         K0, D0 = None, None
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
-    rms, K, D, rvecs, tvecs, std_in, _, per_view = cv2.calibrateCameraExtended(
-        obj, img, (w, h), K0, D0, flags=flags, criteria=crit)
+    # One OpenCV thread: with several, its sums come out in a varying order and the result
+    # differs in the last bits from run to run, so a recorded session would not replay exactly.
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        rms, K, D, rvecs, tvecs, std_in, _, per_view = cv2.calibrateCameraExtended(
+            obj, img, (w, h), K0, D0, flags=flags, criteria=crit)
+    finally:
+        cv2.setNumThreads(threads)
     D = np.asarray(D, np.float64).ravel()[:n_dist]
     std_in = np.asarray(std_in, np.float64).ravel()
     fixed = _fixed_names(flags)
