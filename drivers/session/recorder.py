@@ -23,10 +23,12 @@ Only the camera's and controller's public chokepoints call ``record_frame`` and
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import logging
 import os
 import platform
+import signal
 import threading
 import time
 from pathlib import Path
@@ -183,11 +185,32 @@ class SessionRecorder:
             raise DriverError(f"{self.path}: session recorder is closed")
         seq = self.next_seq
         event = {"seq": seq, "kind": kind, "time_s": time.time(), **body}
-        self._log.write((fmt.dumps(event) + "\n").encode())  # unbuffered: one write per line
-        if self.fsync == "always" or (durable and self.fsync == "motion"):
-            os.fsync(self._log.fileno())
-        self.next_seq = seq + 1
+        line = (fmt.dumps(event) + "\n").encode()
+        # The line and the seq advance are one step as far as Ctrl-C is concerned: a SIGINT
+        # arriving in between (or during the fsync) raises its KeyboardInterrupt after both.
+        with sigint_deferred():
+            start = self._log.tell()
+            try:
+                written = self._log.write(line)  # unbuffered: one write per line
+            except OSError as exc:
+                self._cut_back(start)
+                raise DriverError(f"{self.path / fmt.EVENTS}: cannot append event seq {seq}: "
+                                  f"{exc.strerror or exc}") from None
+            if written != len(line):  # disk full: never leave half a line before the next one
+                self._cut_back(start)
+                raise DriverError(f"{self.path / fmt.EVENTS}: cannot append event seq {seq}: "
+                                  f"short write ({written} of {len(line)} bytes)")
+            self.next_seq = seq + 1
+            if self.fsync == "always" or (durable and self.fsync == "motion"):
+                os.fsync(self._log.fileno())
         return seq
+
+    def _cut_back(self, size: int) -> None:
+        try:
+            os.ftruncate(self._log.fileno(), size)
+        except OSError:
+            log.error("%s: could not cut a failed append back; resume will drop the torn line",
+                      self.path / fmt.EVENTS)
 
     def close(self) -> None:
         """Flush and close; safe to call twice."""
@@ -202,6 +225,37 @@ class SessionRecorder:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@contextlib.contextmanager
+def sigint_deferred():
+    """Run the block with SIGINT's handler deferred until the block ends.
+
+    ``signal.pthread_sigmask`` would not do: it masks one thread, and the kernel then hands
+    the signal to another (the simulator's server thread), whose C handler still makes the
+    main thread raise KeyboardInterrupt at its next bytecode. Swapping the Python-level
+    handler works for every thread because Python runs signal handlers in the main thread
+    only. Outside the main thread (where handlers cannot be set) the block runs as is; it can
+    then not be interrupted by SIGINT anyway.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is None or previous == signal.SIG_IGN:  # not set from Python, or ignored
+        yield
+        return
+    pending: list = []
+    signal.signal(signal.SIGINT, lambda signum, frame: pending.append(frame))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if pending:
+            if callable(previous):
+                previous(signal.SIGINT, pending[0])
+            else:  # SIG_DFL: let the default action happen now
+                signal.raise_signal(signal.SIGINT)
 
 
 def referenced_files(cell: dict[str, Any], cell_path: str) -> dict[str, Any]:
