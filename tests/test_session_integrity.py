@@ -101,3 +101,180 @@ def test_failed_append_leaves_no_half_line(tmp_path):
     s = SessionReader(tmp_path / "s")
     assert not s.torn_tail and [e["seq"] for e in s.events] == [0, 1]
     assert s.events[1]["payload"] == {"k": 2}
+
+
+# ---------------------------------------------------------------- path containment, hashes
+
+def _session_with_cell(tmp_path):
+    """A session of the shipped simulated cell (files embedded) with one frame."""
+    from armcal.drivers.cell import load_cell
+
+    cell, source = load_cell("cells/sim-edv6007.yaml")
+    rec = SessionRecorder.create(tmp_path / "s", cell, cell_path=source, fsync="never")
+    rec.record_frame({"frame_number": 0, "step": "a/0"}, _image(0))
+    rec.close()
+    return tmp_path / "s"
+
+
+def _rewrite_events(path, change):
+    epath = path / fmt.EVENTS
+    events = [json.loads(line) for line in epath.read_text().splitlines()]
+    change(events)
+    epath.write_text("".join(json.dumps(e) + "\n" for e in events))
+
+
+def _rewrite_manifest(path, change):
+    mpath = path / fmt.MANIFEST
+    manifest = json.loads(mpath.read_text())
+    change(manifest)
+    mpath.write_text(json.dumps(manifest))
+
+
+@pytest.mark.parametrize("image", ["../../../outside/x.png", "/tmp/x.png", "images/../../x.png",
+                                   "images\\..\\x.png", "C:x.png"])
+def test_frame_image_outside_the_session_is_refused(tmp_path, image):
+    path = _session_with_cell(tmp_path)
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    import cv2
+
+    cv2.imwrite(str(outside / "x.png"), _image(0))
+
+    def change(events):
+        events[-1]["image"] = image
+
+    _rewrite_events(path, change)
+    with pytest.raises(SessionFormatError, match="image"):
+        SessionReader(path)
+
+
+def test_frame_image_symlinked_out_of_the_session_is_refused(tmp_path):
+    path = _session_with_cell(tmp_path)
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "x.png"), _image(0))
+    s = SessionReader(path)
+    target = path / s.frames()[0]["image"]
+    target.unlink()
+    target.symlink_to(tmp_path / "x.png")
+    with pytest.raises(SessionFormatError, match="outside the session"):
+        s.image(s.frames()[0])
+
+
+def test_cell_naming_a_file_the_session_does_not_embed_is_refused(tmp_path):
+    path = _session_with_cell(tmp_path)
+    outside = tmp_path / "outside.yaml"
+    outside.write_text((tmp_path / "s" / fmt.MANIFEST).read_text()[:0] + "name: x\n")
+
+    def change(manifest):
+        del manifest["files"]["robot"]
+        manifest["cell"]["robot"] = str(outside)
+
+    _rewrite_manifest(path, change)
+    with pytest.raises(SessionFormatError, match="does not embed"):
+        SessionReader(path).materialise_cell(tmp_path / "out")
+    assert not (tmp_path / "out" / "cell.yaml").exists()
+
+
+def test_embedded_file_whose_text_differs_from_its_hash_is_refused(tmp_path):
+    path = _session_with_cell(tmp_path)
+
+    def change(manifest):
+        manifest["files"]["robot"]["text"] += "\n# altered\n"
+
+    _rewrite_manifest(path, change)
+    with pytest.raises(SessionFormatError, match="sha256"):
+        SessionReader(path).materialise_cell(tmp_path / "out")
+
+
+def test_embedded_file_names_stay_inside_the_output(tmp_path):
+    path = _session_with_cell(tmp_path)
+
+    def change(manifest):
+        entry = manifest["files"]["robot"]
+        entry["name"] = "../../../../escape.yaml"
+        manifest["cell"]["robot"] = entry["name"]
+
+    _rewrite_manifest(path, change)
+    cell, source = SessionReader(path).materialise_cell(tmp_path / "out" / "cell")
+    assert not (tmp_path / "escape.yaml").exists()
+    from pathlib import Path
+
+    assert Path(cell["robot"]).parent == tmp_path / "out" / "cell"
+
+
+TAMPERED_MANIFESTS = {
+    "unknown file key": lambda m: m["files"].update({"nosuch.key": dict(m["files"]["robot"])}),
+    "file entry without text": lambda m: m["files"]["robot"].pop("text"),
+    "file entry is a list": lambda m: m["files"].update({"robot": [1, 2]}),
+    "files is a list": lambda m: m.update({"files": ["robot"]}),
+    "cell is a list": lambda m: m.update({"cell": ["robot"]}),
+    "section is a list": lambda m: m["cell"].update({"camera": ["model"]}),
+    "version is true": lambda m: m.update({"format_version": True}),
+    "text is a number": lambda m: m["files"]["robot"].update({"text": 5}),
+}
+
+
+@pytest.mark.parametrize("what", sorted(TAMPERED_MANIFESTS))
+def test_tampered_manifest_is_a_session_format_error(tmp_path, what):
+    path = _session_with_cell(tmp_path)
+    _rewrite_manifest(path, TAMPERED_MANIFESTS[what])
+    with pytest.raises(SessionFormatError):
+        SessionReader(path).materialise_cell(tmp_path / "out")
+
+
+TAMPERED_EVENTS = {
+    "frame meta a list": lambda e: e[-1].update({"meta": [1]}),
+    "frame number a string": lambda e: e[-1]["meta"].update({"frame_number": "7"}),
+    "frame image a number": lambda e: e[-1].update({"image": 7}),
+    "routine payload a list": lambda e: e.append({"seq": len(e), "kind": "observation", "payload": [1]}),
+    "controller reply missing": lambda e: e.append({"seq": len(e), "kind": "controller", "op": "stop",
+                                                    "request": {}}),
+    "seq a bool": lambda e: e.__setitem__(0, dict(e[0], seq=False)),
+}
+
+
+@pytest.mark.parametrize("what", sorted(TAMPERED_EVENTS))
+def test_tampered_events_are_a_session_format_error(tmp_path, what):
+    path = _session_with_cell(tmp_path)
+    rec = SessionRecorder.resume(path, fsync="never")  # so the tampered line is not the last one
+    rec.close()
+
+    def change(events):
+        last = events.pop()
+        TAMPERED_EVENTS[what](events)
+        last["seq"] = len(events)
+        events.append(last)
+
+    _rewrite_events(path, change)
+    with pytest.raises(SessionFormatError, match="line"):
+        SessionReader(path)
+
+
+# ---------------------------------------------------------------- replay output isolation
+
+@pytest.mark.parametrize("out", [".", "results", "images", "results/sub"])
+def test_replay_refuses_an_output_inside_the_session(tmp_path, out, capsys):
+    from armcal.tools.replay import main
+
+    path = _session_with_cell(tmp_path)
+    (path / "results").mkdir()
+    (path / "results" / "results.json").write_text("{}")
+    before = sorted(p.name for p in path.rglob("*"))
+    assert main([str(path), "--out", str(path / out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "inside the session" in err and len(err.strip().splitlines()) == 1
+    assert sorted(p.name for p in path.rglob("*")) == before
+    assert (path / "results" / "results.json").read_text() == "{}"
+
+
+def test_replay_refuses_an_output_that_contains_the_session(tmp_path):
+    from armcal.tools.routine.replay import check_out_dir
+    from armcal.cell_config.errors import InputDataError
+
+    session = tmp_path / "recorded-cell"
+    session.mkdir()
+    with pytest.raises(InputDataError, match="inside the session"):
+        check_out_dir(session, tmp_path)
+    check_out_dir(session, session / "replay")         # the default is allowed
+    check_out_dir(session, tmp_path / "elsewhere")     # and anywhere outside

@@ -14,15 +14,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from armcal.cell_config.errors import ArmcalError, ReplayDivergence, RoutineError
+from armcal.cell_config.errors import ArmcalError, InputDataError, ReplayDivergence, RoutineError
 
 from .live import ABORTED, COMPLETED, INTERRUPTED, RESULTS_DIR
 from .observe import OBSERVATION
 from .progress import Progress
-from .report import RESULTS, results_bytes, write_outputs
+from .report import (CORRECTED_URDF, CORRECTED_YAML, ERROR_PLOT, REPORT, RESULTS, results_bytes,
+                     write_outputs)
 from .runner import CONFIRMATION, CellContext, Routine
 
 OUTCOMES = (INTERRUPTED, ABORTED, COMPLETED)
+DEFAULT_OUT = "replay"
+RECORDED_CELL = "recorded-cell"
+OUTPUT_NAMES = (RECORDED_CELL, RESULTS, REPORT, CORRECTED_YAML, CORRECTED_URDF, ERROR_PLOT)
 
 
 @dataclass
@@ -41,6 +45,28 @@ def _segments(events: list[dict]) -> list[tuple[int, int]]:
     return [(a, starts[k + 1] if k + 1 < len(starts) else len(events)) for k, a in enumerate(starts)]
 
 
+def check_out_dir(session_dir: Path, out_dir: Path) -> None:
+    """Refuse a replay output folder that would write into the session (or be it).
+
+    The only place inside a session replay writes to is its default, SESSION/replay/, which
+    no recording ever uses. Anything else inside (SESSION itself, SESSION/results, ...) would
+    overwrite what the live run wrote; an output that contains the session (e.g. a session
+    named ``results.json`` in the output folder) is refused as well.
+    """
+    root = session_dir.resolve()
+    allowed = root / DEFAULT_OUT
+    out = out_dir.resolve()
+    for target in [out] + [out / name for name in OUTPUT_NAMES]:
+        if target == allowed or allowed in target.parents:
+            continue
+        if target == root or root in target.parents or (target != out and target in root.parents):
+            raise InputDataError(f"--out {out_dir}: would write {target} inside the session "
+                                 f"{session_dir}; replay writes outside it (or to the default "
+                                 f"{session_dir / DEFAULT_OUT})")
+    if out.exists() and not out.is_dir():
+        raise InputDataError(f"--out {out_dir}: exists and is not a folder")
+
+
 def _recorded_outcome(events: list[dict]) -> str:
     """How a recorded run ended; a run with no marker was killed, which replays as interrupted."""
     for e in reversed(events):
@@ -56,16 +82,18 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
     from armcal.drivers.session.replay import SessionReplayer
 
     session_dir = Path(session_dir)
-    out_dir = Path(out_dir) if out_dir is not None else session_dir / "replay"
+    out_dir = Path(out_dir) if out_dir is not None else session_dir / DEFAULT_OUT
     progress = progress or Progress(quiet=True)
     reader = SessionReader(session_dir)
+    check_out_dir(session_dir, out_dir)
     # The cell and every file it named, as recorded: replay needs none of the originals.
-    cell, source = reader.materialise_cell(out_dir / "recorded-cell")
+    cell, source = reader.materialise_cell(out_dir / RECORDED_CELL)
     ctx = CellContext.from_cell(cell, source)
     events = reader.events
     outcome = ReplayOutcome()
     for k, (a, b) in enumerate(_segments(events)):
         recorded = _recorded_outcome(events[a:b])
+        killed = not any(e["kind"] in OUTCOMES for e in events[a:b])
         progress.say(f"## replaying run {k} (recorded: {recorded})")
         replayer = SessionReplayer(reader, run=k)
         controller = open_controller(cell, source, robot=ctx.robot, replayer=replayer)
@@ -78,6 +106,10 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
             result = routine.run()
             if recorded == INTERRUPTED and replayer.next_is_interrupt_stop():
                 got = INTERRUPTED  # interrupted after the last motion (identifying, writing)
+            elif killed and replayer.at_end:
+                # killed after its last operation across the bridge (identifying, writing the
+                # results, or appending `completed`): the run had done all it recorded
+                got = INTERRUPTED
         except ReplayDivergence:
             # An interruption in the live run shows as the recording ending (kill) or turning to
             # the stop that the interrupt handler sent, where the routine would have gone on.
