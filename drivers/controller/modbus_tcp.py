@@ -38,7 +38,7 @@ from pymodbus.client import ModbusTcpClient
 from pymodbus.exceptions import ConnectionException, ModbusException, ModbusIOException
 
 from armcal.cell_config.errors import (ConnectionLostError, DriverError, DriverTimeoutError,
-                                       ProtocolError)
+                                       LimitViolation, ProtocolError)
 from armcal.cell_config.fields import Fields
 
 from .base import STATUS_FIELDS, RobotController, check_backend_keys, controller_options_common
@@ -53,6 +53,9 @@ _EXCEPTION_NAMES = {1: "ILLEGAL_FUNCTION", 2: "ILLEGAL_ADDRESS", 3: "ILLEGAL_VAL
                     4: "DEVICE_FAILURE", 5: "ACKNOWLEDGE", 6: "DEVICE_BUSY",
                     8: "MEMORY_PARITY_ERROR", 10: "GATEWAY_PATH_UNAVAILABLE",
                     11: "GATEWAY_NO_RESPONSE"}
+
+
+_FUNCTION_CODES = {"coil": 1, "discrete": 2, "holding": 3, "input": 4}
 
 
 class _WriteUnconfirmed(Exception):
@@ -161,7 +164,7 @@ class ModbusTcpController(RobotController):
             return False
         return True
 
-    def _request(self, call: Callable[[ModbusTcpClient], Any], what: str):
+    def _request(self, call: Callable[[ModbusTcpClient], Any], what: str, function_code: int | None = None):
         """One request on the current link; pymodbus errors -> typed errors.
 
         A link found dead *before* sending is re-opened (bounded) first: nothing was sent yet,
@@ -187,6 +190,11 @@ class ModbusTcpController(RobotController):
             code = getattr(rr, "exception_code", None)
             raise ProtocolError(f"modbus_tcp: {what}: controller answered Modbus exception "
                                 f"{code} ({_EXCEPTION_NAMES.get(code, 'unknown')})")
+        got = getattr(rr, "function_code", None)
+        if function_code is not None and got != function_code:
+            self._drop_link()  # the stream is out of step: never take this for the answer
+            raise ProtocolError(f"modbus_tcp: {what}: reply has function code {got}, expected "
+                                f"{function_code}")
         return rr
 
     def _read_block(self, block: ReadBlock) -> list:
@@ -196,7 +204,7 @@ class ModbusTcpController(RobotController):
               "input": ModbusTcpClient.read_input_registers,
               "coil": ModbusTcpClient.read_coils,
               "discrete": ModbusTcpClient.read_discrete_inputs}[block.type]
-        rr = self._request(lambda c: fn(c, block.address, **kw), what)
+        rr = self._request(lambda c: fn(c, block.address, **kw), what, _FUNCTION_CODES[block.type])
         words = rr.bits[:block.count] if block.type in ("coil", "discrete") else rr.registers
         if len(words) != block.count:
             raise ProtocolError(f"modbus_tcp: {what}: got {len(words)} values")
@@ -219,7 +227,7 @@ class ModbusTcpController(RobotController):
     def _write(self, address: int, words: list[int], what: str) -> None:
         """One write, never retried; a failure in transit raises _WriteUnconfirmed."""
         try:
-            self._request(lambda c: c.write_registers(address, words, device_id=self.device_id), what)
+            self._request(lambda c: c.write_registers(address, words, device_id=self.device_id), what, 16)
         except (DriverTimeoutError, ConnectionLostError) as exc:
             raise _WriteUnconfirmed(str(exc)) from exc
 
@@ -257,7 +265,11 @@ class ModbusTcpController(RobotController):
         seq = self._seq % 65535 + 1          # 1..65535; 0 is the power-up value of ack_seq
         if q_deg is None:
             q_deg = m.field("joint_target").decode(self._read_holding("joint_target"))
-        words = (m.field("joint_target").encode(list(q_deg)) + m.field("speed").encode([speed_deg_s])
+        speed_words = m.field("speed").encode([speed_deg_s])
+        if command == "move_joints" and not m.field("speed").decode(speed_words)[0] > 0:
+            raise LimitViolation(f"modbus_tcp: speed {speed_deg_s:g} deg/s is 0 in the speed register "
+                                 f"(its resolution): nothing sent; ask for a higher speed")
+        words = (m.field("joint_target").encode(list(q_deg)) + speed_words
                  + m.field("command").encode([m.commands[command]]) + m.field("command_seq").encode([seq]))
         try:
             self._write(self._command_address, words, f"write {command} command (seq {seq})")

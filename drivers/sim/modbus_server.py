@@ -14,8 +14,13 @@ Synopsis::
     srv.writes          # [(address, [words])] of every write the server accepted
 
 Where it differs from a real controller: it answers as fast as asyncio allows (no PLC
-cycle), unmapped addresses give ILLEGAL_ADDRESS, and the test hooks below (``sim_`` prefix)
-make it misbehave on purpose.
+cycle), and the test hooks below (``sim_`` prefix) make it misbehave on purpose. Like a
+strict controller it answers only its own unit id (others get no answer, as on a gateway
+with nothing behind that id), answers ILLEGAL_ADDRESS for any address or table (coils,
+discrete inputs) the map does not define, ILLEGAL_VALUE for a quantity outside 1..125
+registers, ILLEGAL_FUNCTION for function codes it does not implement (mask write, FIFO,
+diagnostics, file records, identification), and closes a connection idle for
+``idle_timeout_s``.
 """
 
 from __future__ import annotations
@@ -27,7 +32,11 @@ import time
 
 import numpy as np
 from pymodbus.constants import ExcCodes
+from pymodbus.exceptions import NoSuchIdException
+from pymodbus.pdu import ExceptionResponse, ModbusPDU
+from pymodbus.pdu.register_message import ReadHoldingRegistersRequest, ReadInputRegistersRequest
 from pymodbus.server import ModbusTcpServer
+from pymodbus.server.requesthandler import ServerRequestHandler
 from pymodbus.simulator import DataType, SimData, SimDevice
 
 from armcal.cell_config.errors import DriverError
@@ -40,6 +49,95 @@ log = logging.getLogger("armcal.drivers.sim.modbus")
 
 _READ_HOLDING, _READ_INPUT = 3, 4
 _WRITE_HOLDING = (6, 16, 23)
+_MASK_WRITE = 22
+# the register table each datastore function code addresses
+_TABLE = {1: "coil", 5: "coil", 15: "coil", 2: "discrete", 3: "holding", 6: "holding",
+          16: "holding", 23: "holding", 4: "input"}
+# function codes pymodbus implements outside the register tables; this controller does not
+_UNIMPLEMENTED = (7, 8, 11, 12, 17, 20, 21, 24, 43)
+
+
+class _OneUnit:
+    """The server's datastore seen through one unit id: any other id raises NoSuchIdException,
+    which the server (``ignore_missing_devices``) answers with silence."""
+
+    def __init__(self, core, device_id: int):
+        self.core = core
+        self.device_id = device_id
+
+    def require(self, device_id: int) -> None:
+        if device_id != self.device_id:
+            raise NoSuchIdException(f"unit id {device_id} (this controller is {self.device_id})")
+
+    def device_ids(self) -> list[int]:
+        return [self.device_id]
+
+    async def async_getValues(self, device_id, func_code, address, count=1):
+        self.require(device_id)
+        return await self.core.async_getValues(0, func_code, address, count)
+
+    async def async_setValues(self, device_id, func_code, address, values):
+        self.require(device_id)
+        return await self.core.async_setValues(0, func_code, address, values)
+
+
+def _quantity_checked(base):
+    """A register-read request whose out-of-range quantity is answered ILLEGAL_VALUE (code 3,
+    as the Modbus spec orders the checks) instead of pymodbus' decode failure (code 1)."""
+
+    class Checked(base):
+        def decode(self, data: bytes) -> None:
+            try:
+                super().decode(data)   # sets address and count, then refuses the count
+            except ValueError:
+                pass
+
+        async def datastore_update(self, context, device_id: int) -> ModbusPDU:
+            getattr(context, "require", lambda _id: None)(device_id)
+            if not 1 <= self.count <= self.MAX_COUNT:
+                return ExceptionResponse(self.function_code, ExcCodes.ILLEGAL_VALUE)
+            return await super().datastore_update(context, device_id)
+
+    Checked.__name__ = f"Checked{base.__name__}"
+    return Checked
+
+
+def _refused(code: int):
+    """A request of function code ``code`` answered ILLEGAL_FUNCTION whatever it holds."""
+
+    class Refused(ModbusPDU):
+        function_code = code
+
+        def decode(self, data: bytes) -> None:
+            pass
+
+        async def datastore_update(self, context, device_id: int) -> ModbusPDU:
+            getattr(context, "require", lambda _id: None)(device_id)
+            return ExceptionResponse(self.function_code, ExcCodes.ILLEGAL_FUNCTION)
+
+    Refused.__name__ = f"Refused{code}"
+    return Refused
+
+
+_CUSTOM_PDUS = [_quantity_checked(ReadHoldingRegistersRequest),
+                _quantity_checked(ReadInputRegistersRequest)] + [_refused(c) for c in _UNIMPLEMENTED]
+
+
+class _Handler(ServerRequestHandler):
+    """pymodbus' connection handler, stamping the instant of the last bytes received."""
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self.last_activity = time.monotonic()
+
+    def callback_data(self, data: bytes, addr: tuple | None = None) -> int:
+        self.last_activity = time.monotonic()
+        return super().callback_data(data, addr)
+
+
+class _Server(ModbusTcpServer):
+    def callback_new_connection(self):
+        return _Handler(self, self.trace_packet, self.trace_pdu, self.trace_connect)
 
 
 class ModbusSimServer:
@@ -49,20 +147,26 @@ class ModbusSimServer:
         arm: the arm it serves.
         register_map: the map (client and server share it).
         host, port: where to listen; port 0 picks a free port (see :attr:`address`).
-        device_id: unit id served (default: the map's); other ids get no special treatment
-            (pymodbus answers id 0 = every id).
+        device_id: unit id served (default: the map's); requests for any other id get no answer.
         watchdog_s: stop the arm when the heartbeat register has not changed for this long
             (wall seconds) during a move; 0 disables it.
+        idle_timeout_s: close a connection that sent nothing for this long (wall seconds);
+            0 never closes.
     """
 
     def __init__(self, arm: SimulatedArm, register_map: RegisterMap, *, host: str = "127.0.0.1",
-                 port: int = 0, device_id: int | None = None, watchdog_s: float = 0.0):
+                 port: int = 0, device_id: int | None = None, watchdog_s: float = 0.0,
+                 idle_timeout_s: float = 60.0):
         self.arm = arm
         self.map = register_map
         self.host = host
         self.port = int(port)
         self.device_id = register_map.device_id if device_id is None else int(device_id)
         self.watchdog_s = float(watchdog_s)
+        self.idle_timeout_s = float(idle_timeout_s)
+        self._mapped = {t: {a for f in register_map.fields.values() if f.type == t
+                            for a in range(f.address, f.address + f.width)}
+                        for t in ("coil", "discrete", "holding", "input")}
         self._holding = [0] * max(register_map.extent("holding"), 1)
         self._ack_seq = 0
         self._ack_result = 0
@@ -147,16 +251,31 @@ class ModbusSimServer:
     async def _main(self) -> None:
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
-        self._server = ModbusTcpServer(self._device(), address=(self.host, self.port))
+        self._server = _Server(self._device(), address=(self.host, self.port),
+                               ignore_missing_devices=True, custom_pdu=_CUSTOM_PDUS)
+        self._server.context = _OneUnit(self._server.context, self.device_id)
         await self._server.serve_forever(background=True)
         self.port = self._server.transport.sockets[0].getsockname()[1]
         self._started.set()
-        watchdog = asyncio.create_task(self._watchdog()) if self.watchdog_s > 0 else None
+        tasks = [asyncio.create_task(self._watchdog())] if self.watchdog_s > 0 else []
+        if self.idle_timeout_s > 0:
+            tasks.append(asyncio.create_task(self._idle_reaper()))
         await self._stop.wait()
-        if watchdog is not None:
-            watchdog.cancel()
+        for task in tasks:
+            task.cancel()
         await self._server.shutdown()
         await asyncio.sleep(0)
+
+    async def _idle_reaper(self) -> None:
+        """Close connections that sent nothing for idle_timeout_s (a client that died without
+        closing, or holds the controller's only slot)."""
+        while True:
+            await asyncio.sleep(min(1.0, self.idle_timeout_s / 4))
+            now = time.monotonic()
+            for conn in list(self._server.active_connections.values()):
+                if now - getattr(conn, "last_activity", now) > self.idle_timeout_s:
+                    log.info("closing a Modbus connection idle for %.1f s", self.idle_timeout_s)
+                    conn.close()
 
     async def _watchdog(self) -> None:
         while True:
@@ -176,13 +295,19 @@ class ModbusSimServer:
             await asyncio.sleep(self._stalls.pop(0))
         if self._exceptions:
             return ExcCodes(self._exceptions.pop(0))
+        if function_code == _MASK_WRITE:
+            return ExcCodes.ILLEGAL_FUNCTION   # writes go through the command handshake only
+        table = _TABLE.get(function_code)
+        n = len(set_values) if set_values else count
+        if table is None or not all(a in self._mapped[table] for a in range(address, address + n)):
+            return ExcCodes.ILLEGAL_ADDRESS
         if function_code in _WRITE_HOLDING and set_values:
             return self._on_write(address, list(set_values))
         if function_code == _READ_INPUT:
             image = self._input_image(start_address, len(registers))
             registers[address - start_address:address - start_address + count] = \
                 image[address - start_address:address - start_address + count]
-        elif function_code == _READ_HOLDING:
+        elif table == "holding":
             with self._lock:
                 for i in range(count):
                     registers[address - start_address + i] = self._holding[address + i]
