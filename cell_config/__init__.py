@@ -31,36 +31,197 @@ def resolve(name: str | Path, base: Path | None = None) -> Path:
                       f"and among the shipped configurations in {ROOT})")
 
 
-def load_yaml(path: str | Path) -> Any:
-    """Read one YAML file; any failure becomes a one-line :class:`ConfigError`."""
+# Bounds of the YAML reader: far beyond any configuration armcal ships or reads, far below
+# what would exhaust memory or the stack (docs/inputs.md).
+MAX_YAML_BYTES = 16 * 1024 * 1024
+MAX_YAML_DEPTH = 64              # nesting of mappings and lists, aliases followed
+MAX_YAML_NODES = 1_000_000       # values after expanding every alias
+MAX_YAML_INT = 2 ** 63           # |integer| must be below this
+MAX_ERROR_CHARS = 300            # of a YAML problem quoted in an error message
+
+_SCALAR_TAGS = {f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null")}
+_STR_TAG = "tag:yaml.org,2002:str"
+_INT_TAG = "tag:yaml.org,2002:int"
+_MAP_TAG = "tag:yaml.org,2002:map"
+_SEQ_TAG = "tag:yaml.org,2002:seq"
+
+
+def _bounded_loader():
+    """A yaml.SafeLoader subclass with the bounds above (built on first use: yaml is heavy)."""
+    global _BoundedLoader
+    if _BoundedLoader is not None:
+        return _BoundedLoader
+    import yaml
+    from yaml.nodes import MappingNode, ScalarNode, SequenceNode
+
+    def refuse(problem: str, node_or_mark) -> yaml.MarkedYAMLError:
+        mark = getattr(node_or_mark, "start_mark", node_or_mark)
+        return yaml.MarkedYAMLError(problem=problem, problem_mark=mark)
+
+    class Loader(yaml.SafeLoader):
+        """safe_load with bounded nesting, alias expansion and integers; only the plain JSON
+        types (mapping with string keys, list, string, integer, float, bool, null)."""
+
+        def __init__(self, stream):
+            super().__init__(stream)
+            self._depth = 0
+
+        def compose_node(self, parent, index):
+            self._depth += 1
+            try:
+                if self._depth > MAX_YAML_DEPTH:
+                    raise refuse(f"nested deeper than {MAX_YAML_DEPTH} levels", self.peek_event().start_mark)
+                return super().compose_node(parent, index)
+            finally:
+                self._depth -= 1
+
+        def get_single_node(self):
+            node = super().get_single_node()
+            if node is not None:
+                _check_graph(node)
+            return node
+
+        def construct_yaml_int(self, node):
+            if len(node.value) > 64:
+                raise refuse(f"integer {node.value[:20]}... has too many digits", node)
+            value = super().construct_yaml_int(node)
+            if abs(value) >= MAX_YAML_INT:
+                raise refuse(f"integer {node.value[:30]} is out of range (|n| < 2^63)", node)
+            return value
+
+    Loader.add_constructor(_INT_TAG, Loader.construct_yaml_int)
+
+    def children(node):
+        if isinstance(node, SequenceNode):
+            return node.value
+        if isinstance(node, MappingNode):
+            return [n for pair in node.value for n in pair]
+        return []
+
+    def check_node(node) -> None:
+        if isinstance(node, ScalarNode):
+            if node.tag not in _SCALAR_TAGS:
+                what = {"tag:yaml.org,2002:timestamp": "a date or time",
+                        "tag:yaml.org,2002:binary": "binary data"}.get(node.tag, f"a {node.tag} value")
+                raise refuse(f"{what} is not accepted (quote {node.value[:40]!r} to make it a string)", node)
+        elif isinstance(node, SequenceNode):
+            if node.tag != _SEQ_TAG:
+                raise refuse(f"a {node.tag} list is not accepted", node)
+        elif isinstance(node, MappingNode):
+            if node.tag != _MAP_TAG:
+                raise refuse(f"a {node.tag} mapping is not accepted (a set or ordered map?)", node)
+            kinds = set()
+            for key, _ in node.value:
+                if not isinstance(key, ScalarNode) or key.tag not in (_STR_TAG, _INT_TAG):
+                    raise refuse("a mapping key must be a string or an integer", key)
+                kinds.add(key.tag)
+            if len(kinds) > 1:
+                raise refuse("mapping keys mix strings and integers", node)
+
+    def _check_graph(root) -> None:
+        """Iterative post-order walk over the node graph (aliases are shared nodes): expanded
+        size and depth bounded, no cycles, only plain types."""
+        size: dict[int, int] = {}
+        height: dict[int, int] = {}
+        on_path: set[int] = set()
+        stack = [(root, False)]
+        while stack:
+            node, done = stack.pop()
+            key = id(node)
+            if done:
+                on_path.discard(key)
+                kids = children(node)
+                size[key] = 1 + sum(size[id(k)] for k in kids)
+                height[key] = 1 + max((height[id(k)] for k in kids), default=0)
+                if size[key] > MAX_YAML_NODES:
+                    raise refuse(f"expands to more than {MAX_YAML_NODES} values (alias bomb?)", node)
+                if height[key] > MAX_YAML_DEPTH:
+                    raise refuse(f"nested deeper than {MAX_YAML_DEPTH} levels (aliases followed)", node)
+                continue
+            if key in size:
+                continue
+            if key in on_path:
+                raise refuse("an alias refers to a value that contains it", node)
+            check_node(node)
+            on_path.add(key)
+            stack.append((node, True))
+            stack.extend((k, False) for k in children(node) if id(k) not in size)
+
+    _BoundedLoader = Loader
+    return Loader
+
+
+_BoundedLoader = None
+
+
+def parse_yaml(text: str, source: str) -> Any:
+    """Parse YAML text with the bounded safe loader; any failure is a one-line ConfigError
+    naming ``source`` (and the line where known)."""
     import yaml
 
-    path = Path(path)
+    loader = _bounded_loader()(text)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read: {exc}") from None
-    try:
-        return yaml.safe_load(text)
+        return loader.get_single_data()
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}: " if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{path}: {where}invalid YAML: {problem}") from None
+        problem = " ".join(str(problem).split())
+        if len(problem) > MAX_ERROR_CHARS:
+            problem = problem[:MAX_ERROR_CHARS] + "..."
+        raise ConfigError(f"{source}: {where}invalid YAML: {problem}") from None
+    except RecursionError:  # not reachable with the depth bound; kept as a last guard
+        raise ConfigError(f"{source}: invalid YAML: nested too deeply") from None
+    finally:
+        loader.dispose()
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Read one YAML file (bounded, safe: docs/inputs.md); any failure becomes a one-line
+    :class:`ConfigError` naming the file."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_YAML_BYTES:
+            raise ConfigError(f"{path}: {size} bytes: larger than a configuration file can be "
+                              f"({MAX_YAML_BYTES} bytes)")
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a folder, expected a YAML file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read: {exc}") from None
+    return parse_yaml(text, str(path))
+
+
+def write_file_atomic(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so a reader never sees part of it (a temporary file next to
+    it, then os.replace). On failure the temporary file is removed, the old file is left as
+    it was, and the error is one InputDataError naming the file."""
+    import os
+
+    from .errors import InputDataError
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise InputDataError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
 def save_yaml(data: Any, path: str | Path) -> None:
     """Write ``data`` as YAML atomically (a reader never sees a half-written file)."""
-    import os
-
     import yaml
 
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
-    os.replace(tmp, path)
+    write_file_atomic(path, yaml.safe_dump(data, sort_keys=False).encode("utf-8"))
 
 
 def load_robot(name: str | Path):

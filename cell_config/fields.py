@@ -19,6 +19,19 @@ from typing import Any
 from .errors import ConfigError
 
 
+def _show(value: Any, limit: int = 80) -> str:
+    """repr of a value for an error message, cut short: a message stays one short line."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def _finite(value: int | float) -> bool:
+    """A float that is finite, or an int a float can hold (JSON integers have no bound)."""
+    if isinstance(value, int):
+        return abs(value) < 2 ** 63
+    return math.isfinite(value)
+
+
 class Fields:
     """A view of one mapping inside a configuration file, for validated reads."""
 
@@ -57,43 +70,43 @@ class Fields:
         value = self.raw(key, default)
         if value is None and default is None:
             return None  # type: ignore[return-value]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise self.error(key, f"expected a finite number, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value):
+            raise self.error(key, f"expected a finite number, got {_show(value)}")
         if min is not None and value < min:
-            raise self.error(key, f"expected a number >= {min}, got {value!r}")
+            raise self.error(key, f"expected a number >= {min}, got {_show(value)}")
         if max is not None and value > max:
-            raise self.error(key, f"expected a number <= {max}, got {value!r}")
+            raise self.error(key, f"expected a number <= {max}, got {_show(value)}")
         return float(value)
 
     def integer(self, key: str, default: Any = ..., *, min: int | None = None,
                 max: int | None = None) -> int:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"expected an integer, got {value!r}")
+            raise self.error(key, f"expected an integer, got {_show(value)}")
         if min is not None and value < min:
-            raise self.error(key, f"expected an integer >= {min}, got {value!r}")
+            raise self.error(key, f"expected an integer >= {min}, got {_show(value)}")
         if max is not None and value > max:
-            raise self.error(key, f"expected an integer <= {max}, got {value!r}")
+            raise self.error(key, f"expected an integer <= {max}, got {_show(value)}")
         return value
 
     def str(self, key: str, default: Any = ..., *, choices: tuple[str, ...] | None = None) -> str:
         value = self.raw(key, default)
         if not isinstance(value, str):
-            raise self.error(key, f"expected a string, got {value!r}")
+            raise self.error(key, f"expected a string, got {_show(value)}")
         if choices is not None and value not in choices:
-            raise self.error(key, f"expected one of {', '.join(choices)}, got {value!r}")
+            raise self.error(key, f"expected one of {', '.join(choices)}, got {_show(value)}")
         return value
 
     def bool(self, key: str, default: Any = ...) -> bool:
         value = self.raw(key, default)
         if not isinstance(value, bool):
-            raise self.error(key, f"expected true or false, got {value!r}")
+            raise self.error(key, f"expected true or false, got {_show(value)}")
         return value
 
     def list(self, key: str, default: Any = ..., *, length: int | None = None) -> list:
         value = self.raw(key, default)
         if not isinstance(value, list):
-            raise self.error(key, f"expected a list, got {value!r}")
+            raise self.error(key, f"expected a list, got {_show(value)}")
         if length is not None and len(value) != length:
             raise self.error(key, f"expected a list of {length} items, got {len(value)}")
         return value
@@ -101,8 +114,8 @@ class Fields:
     def numbers(self, key: str, default: Any = ..., *, length: int | None = None) -> list[float]:
         values = self.list(key, default, length=length)
         for i, v in enumerate(values):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise self.error(key, f"item {i}: expected a finite number, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
+                raise self.error(key, f"item {i}: expected a finite number, got {_show(v)}")
         return [float(v) for v in values]
 
     def sub(self, key: str, index: int | None = None) -> "Fields":
@@ -117,6 +130,7 @@ class Fields:
 
     def unknown_keys(self, allowed: set[str]) -> None:
         """Refuse keys that are not in ``allowed`` (a typo should not pass silently)."""
-        extra = sorted(set(self.data) - allowed)
+        extra = sorted((k for k in self.data if k not in allowed), key=str)
         if extra:
-            raise self.error(extra[0], f"unknown key (expected one of {', '.join(sorted(allowed))})")
+            raise self.error(_show(extra[0]) if not isinstance(extra[0], str) else extra[0][:80],
+                             f"unknown key (expected one of {', '.join(sorted(allowed))})")

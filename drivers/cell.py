@@ -30,14 +30,38 @@ from armcal.cell_config.fields import Fields
 from . import registry
 
 
+CELL_KEYS = {"name", "robot", "camera", "board", "controller", "safety", "routine", "simulation"}
+
+
 def load_cell(name: str | Path) -> tuple[dict[str, Any], str]:
-    """Read a cell YAML (a path, or a name among the shipped cells): (cell dict, its path)."""
+    """Read a cell YAML (a path, or a name among the shipped cells): (cell dict, its path).
+
+    The top level is checked here (the sections are checked by their owners): only the keys
+    of docs/cell-format.md, and ``name``, if given, a string.
+    """
     from armcal.cell_config import load_yaml, resolve
 
     path = resolve(name)
     cell = load_yaml(path)
-    Fields(cell, str(path))  # a mapping, or a ConfigError naming the file
+    check_cell_top(cell, str(path))
     return cell, str(path)
+
+
+def check_cell_top(cell: Any, source: str) -> None:
+    """A mapping with only the known top-level keys; ConfigError naming the file otherwise."""
+    top = Fields(cell, source)  # a mapping, or a ConfigError naming the file
+    top.unknown_keys(CELL_KEYS)
+    if top.has("name"):
+        top.str("name")
+
+
+def safe_file_name(name: str, default: str = "cell") -> str:
+    """``name`` as one safe path component: letters, digits, ``.``, ``_``, ``-`` only (anything
+    else becomes ``-``), no leading dot (so never ``..``), at most 64 characters."""
+    import re
+
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-").lstrip(".")[:64]
+    return safe or default
 
 
 def resolve_in_cell(name: str, source: str) -> Path:

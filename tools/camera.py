@@ -42,11 +42,12 @@ def _run(args) -> int:
     from armcal.calibration.vision.detect import detect_board
     from armcal.calibration.vision.intrinsics import calibrate_intrinsics
     from armcal.cell_config import save_yaml
-    from armcal.tools.common import armcal_version
-    from armcal.tools.measure import check_out_dir, load_board, read_gray
+    from armcal.tools.common import armcal_version, check_integer, check_outputs, input_path
+    from armcal.tools.measure import load_board, read_gray
 
+    check_integer("--min-corners", args.min_corners, 4, 1_000_000)
+    check_outputs({"--out": args.out}, {"--board": input_path(args.board), "IMAGE": args.images})
     layout = load_board(args.board)
-    check_out_dir(args.out)
     size = None
     dets, names = [], []
     for path in args.images:

@@ -39,14 +39,22 @@ def _run(args) -> int:
     from armcal.calibration.ik import solve_ik
     from armcal.calibration.kinematics import fk
     from armcal.cell_config import load_robot
+    from armcal.tools.common import check_outputs, input_path
     from armcal.tools.csvio import fmt, read_table, write_table
 
+    check_outputs({"--out": args.out}, {"--targets": args.targets, "--robot": input_path(args.robot),
+                                        "--nominal": input_path(args.nominal)})
     corrected = load_robot(args.robot)
     nominal = load_robot(args.nominal)
     if not np.allclose(corrected.limits, nominal.limits):
         raise InputDataError(f"{args.robot}: joint limits differ from {args.nominal}: "
                              f"expected the identified model of the same robot")
     table = read_table(args.targets, TARGET_COLUMNS)
+    clash = [c for c in OUTPUT_COLUMNS if c in table.header and c not in JOINT_COLUMNS]
+    if clash:
+        raise InputDataError(f"{args.targets}: header: column {clash[0]} would be overwritten "
+                             f"({', '.join(OUTPUT_COLUMNS[6:])} are outputs; q1..q6 are read as "
+                             f"seeds and replaced by the solution)")
     carried = [c for c in table.header if c not in OUTPUT_COLUMNS]
     targets = table.numbers(TARGET_COLUMNS)
     seeds = (np.deg2rad(table.numbers(JOINT_COLUMNS)) if all(c in table.header for c in JOINT_COLUMNS)

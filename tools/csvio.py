@@ -11,13 +11,23 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from armcal.cell_config.errors import InputDataError
+
+
+# The range of every number a CSV column may hold (docs/inputs.md). Far beyond any real value,
+# far below where the arithmetic overflows: a value outside is a typo or a corrupt file.
+JOINT_RANGE_DEG = (-3600.0, 3600.0)      # ten turns
+POSITION_RANGE_MM = (-1e6, 1e6)          # a kilometre from the base or the measurement origin
+ROTVEC_RANGE_RAD = (-1e3, 1e3)
+DEFAULT_RANGE = (-1e9, 1e9)
+COLUMN_RANGES = {**{f"q{i}": JOINT_RANGE_DEG for i in range(1, 7)},
+                 **{c: POSITION_RANGE_MM for c in ("x", "y", "z")},
+                 **{c: ROTVEC_RANGE_RAD for c in ("rx", "ry", "rz")}}
 
 
 @dataclass
@@ -31,8 +41,10 @@ class Table:
         return [row[i] for row in self.rows]
 
     def numbers(self, names: list[str]) -> np.ndarray:
-        """(N, len(names)) finite floats; the first bad cell raises InputDataError."""
+        """(N, len(names)) finite floats within each column's range (COLUMN_RANGES); the first
+        bad cell raises InputDataError naming file, row and column."""
         idx = [self.header.index(n) for n in names]
+        ranges = [COLUMN_RANGES.get(n, DEFAULT_RANGE) for n in names]
         out = np.empty((len(self.rows), len(names)))
         for r, row in enumerate(self.rows):
             for c, (i, name) in enumerate(zip(idx, names)):
@@ -41,12 +53,20 @@ class Table:
                     value = float(text)
                 except ValueError:
                     raise InputDataError(f"{self.path}: row {r + 1} (line {r + 2}), column {name}: "
-                                         f"expected a number, got {text!r}") from None
+                                         f"expected a number, got {text[:40]!r}") from None
                 if not math.isfinite(value):
                     raise InputDataError(f"{self.path}: row {r + 1} (line {r + 2}), column {name}: "
-                                         f"expected a finite number, got {text!r}")
+                                         f"expected a finite number, got {text[:40]!r}")
+                lo, hi = ranges[c]
+                if not lo <= value <= hi:
+                    raise InputDataError(f"{self.path}: row {r + 1} (line {r + 2}), column {name}: "
+                                         f"expected a number in [{lo:g}, {hi:g}], got {text[:40]!r}")
                 out[r, c] = value
         return out
+
+
+def _cut(text: str, limit: int = 200) -> str:
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 def read_table(path: str | Path, required: list[str]) -> Table:
@@ -65,11 +85,11 @@ def read_table(path: str | Path, required: list[str]) -> Table:
     header = [h.strip() for h in lines[0]]
     dup = sorted({h for h in header if header.count(h) > 1})
     if dup:
-        raise InputDataError(f"{path}: header: column {dup[0]} appears more than once")
+        raise InputDataError(f"{path}: header: column {dup[0][:40]!r} appears more than once")
     missing = [name for name in required if name not in header]
     if missing:
         raise InputDataError(f"{path}: header: missing column {missing[0]} "
-                             f"(expected {', '.join(required)}; found {', '.join(header)})")
+                             f"(expected {', '.join(required)}; found {_cut(', '.join(header))})")
     rows = lines[1:]
     for r, row in enumerate(rows):
         if len(row) != len(header):
@@ -79,14 +99,17 @@ def read_table(path: str | Path, required: list[str]) -> Table:
 
 
 def write_table(path: str | Path, header: list[str], rows: list[list]) -> None:
-    """Write a CSV (header + rows) atomically: a reader never sees half a file."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="", encoding="utf-8") as f:
-        writer = csv.writer(f)
-        writer.writerow(header)
-        writer.writerows(rows)
-    os.replace(tmp, path)
+    """Write a CSV (header + rows) atomically: a reader never sees half a file, a failed
+    write leaves no temporary file (InputDataError naming the file)."""
+    import io
+
+    from armcal.cell_config import write_file_atomic
+
+    buf = io.StringIO(newline="")
+    writer = csv.writer(buf)
+    writer.writerow(header)
+    writer.writerows(rows)
+    write_file_atomic(path, buf.getvalue().encode("utf-8"))
 
 
 def fmt(value: float) -> str:

@@ -29,8 +29,10 @@ def _run(args) -> int:
     from armcal.cell_config.errors import InputDataError
     from armcal.calibration.kinematics import fk
     from armcal.cell_config import load_robot
+    from armcal.tools.common import check_outputs, input_path
     from armcal.tools.csvio import fmt, read_table, write_table
 
+    check_outputs({"--out": args.out}, {"--joints": args.joints, "--robot": input_path(args.robot)})
     robot = load_robot(args.robot)
     table = read_table(args.joints, JOINT_COLUMNS)
     clash = [c for c in ("x", "y", "z", "rx", "ry", "rz") if c in table.header]

@@ -96,15 +96,21 @@ def _run(args) -> int:
     from armcal.cell_config.errors import InputDataError
     from armcal.calibration.identification import identify
     from armcal.cell_config import load_robot, resolve, save_robot, save_yaml
-    from armcal.tools.common import armcal_version, sha256_file
+    from armcal.tools.common import (armcal_version, check_number, check_outputs, check_seed,
+                                     input_path, sha256_file)
 
     if not 0.0 <= args.holdout < 1.0:
         raise InputDataError(f"--holdout: expected a fraction 0 <= F < 1, got {args.holdout}")
-    for flag, value, unit in (("--prior-length-mm", args.prior_length_mm, "mm"),
-                              ("--prior-angle-deg", args.prior_angle_deg, "deg"),
-                              ("--noise-mm", args.noise_mm, "mm")):
-        if value is not None and not (np.isfinite(value) and value > 0):
-            raise InputDataError(f"{flag}: expected a positive number of {unit}, got {value}")
+    # ranges: docs/inputs.md
+    check_number("--prior-length-mm", args.prior_length_mm, 0.0, 1000.0, lo_open=True, unit="mm")
+    check_number("--prior-angle-deg", args.prior_angle_deg, 0.0, 90.0, lo_open=True, unit="deg")
+    check_number("--noise-mm", args.noise_mm, 0.0, 1000.0, lo_open=True, unit="mm")
+    check_number("--known-rotation-z-deg", args.known_rotation_z_deg, -360.0, 360.0, unit="deg")
+    for value in args.known_rotation_rvec or ():
+        check_number("--known-rotation-rvec", value, -10.0, 10.0, unit="rad")
+    check_seed("--seed", args.seed)
+    check_outputs({"--out-robot": args.out_robot, "--report": args.report},
+                  {"--robot": input_path(args.robot), "--measurements": args.measurements})
     robot_path = resolve(args.robot)
     robot = load_robot(robot_path)
     q, m, centre = read_measurements(args.measurements)

@@ -48,17 +48,6 @@ def load_camera(name: str):
     return CameraModel.from_dict(load_yaml(path), str(path))
 
 
-def check_out_dir(out: str) -> None:
-    """Fail before any work when the output's folder does not exist."""
-    from pathlib import Path
-
-    from armcal.cell_config.errors import InputDataError
-
-    parent = Path(out).expanduser().resolve().parent
-    if not parent.is_dir():
-        raise InputDataError(f"{out}: folder {parent} does not exist")
-
-
 def read_gray(path: str):
     """(image or None, reason): cv2.imread in grayscale; None when OpenCV cannot read it."""
     import os
@@ -79,9 +68,12 @@ def _run(args) -> int:
     from armcal.calibration.vision.pose import measure_pose
     from armcal.tools.csvio import fmt, write_table
 
+    from armcal.tools.common import check_outputs, input_path
+
+    check_outputs({"--out": args.out}, {"--camera": input_path(args.camera),
+                                        "--board": input_path(args.board), "IMAGE": args.images})
     camera = load_camera(args.camera)
     layout = load_board(args.board)
-    check_out_dir(args.out)
     rows = []
     n_ok = 0
     for path in args.images:

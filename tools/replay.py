@@ -25,6 +25,10 @@ def _replay(args) -> int:
     from armcal.tools.routine.replay import replay_session
     from armcal.tools.routine.report import before_after_table
 
+    from armcal.tools.common import check_output_dir
+
+    if args.out is not None:
+        check_output_dir("--out", args.out)
     outcome = replay_session(args.session, args.out, progress=Progress(quiet=args.quiet))
     print(f"replayed {len(outcome.runs)} run(s): {', '.join(outcome.runs)}; "
           f"{outcome.observations_checked} observations identical to the recording")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import command, run_command
+from .common import command, one_line, run_command
 
 RESUME_HINT = "resume with: armcal run --cell {cell} --session {session} --resume"
 
@@ -47,6 +47,19 @@ def _confirm_real_motion(cell_name: str, assume_yes: bool):
     return confirm
 
 
+def _check_session_dir(session: str, cell_name: str) -> None:
+    """--session: a folder (created if missing) in a writable place that holds none of the
+    run's inputs (the cell file and the files it names), so recording never touches them."""
+    from armcal.drivers.cell import load_cell
+    from armcal.drivers.session.recorder import referenced_files
+    from armcal.tools.common import check_output_dir
+
+    cell, source = load_cell(cell_name)
+    inputs: dict[str, object] = {"--cell": source}
+    inputs.update({f"cell {key}": entry["path"] for key, entry in referenced_files(cell, source).items()})
+    check_output_dir("--session", session, inputs, writes=("*",))
+
+
 def _run(args) -> int:
     from armcal.cell_config.errors import ArmcalError, ConfigError
     from armcal.tools.routine.live import LiveSession
@@ -56,6 +69,8 @@ def _run(args) -> int:
     progress = Progress(quiet=args.quiet)
     if args.resume and not args.session:
         raise ConfigError("--resume needs --session DIR (the session to continue)")
+    if args.session and not args.dry_run:
+        _check_session_dir(args.session, args.cell)
     with LiveSession.open(args.cell, args.session, resume=args.resume, dry_run=args.dry_run,
                           progress=progress) as live:
         if args.dry_run:
@@ -72,7 +87,7 @@ def _run(args) -> int:
             return 130
         except ArmcalError as exc:
             live.aborted(exc)
-            print(f"armcal run: error: {exc}\nthe session is kept: {live.session_dir}\n{hint}",
+            print(f"armcal run: error: {one_line(exc)}\nthe session is kept: {live.session_dir}\n{hint}",
                   file=sys.stderr)
             return exc.exit_code
         except Exception as exc:  # a bug: stop the arm and mark the session before the traceback

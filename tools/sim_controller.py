@@ -20,6 +20,9 @@ import argparse
 
 from .common import command, run_command
 
+MAX_DURATION_S = 1e7      # about four months
+MAX_TIME_SCALE = 1e4
+
 
 def _parser() -> argparse.ArgumentParser:
     p = command("sim-controller", "run the simulated controller of a cell standalone (until Ctrl-C)")
@@ -46,26 +49,54 @@ def _address(text: str) -> tuple[str, int]:
     return host, int(port)
 
 
+def _check_serial_link(link, inputs) -> None:
+    """--serial-link names a symlink to create (or an old one to replace): never a folder, an
+    ordinary file or one of the inputs."""
+    import os
+
+    from armcal.cell_config.errors import InputDataError
+
+    for inp in inputs:
+        if os.path.abspath(link) == os.path.abspath(inp) or (
+                link.exists() and not link.is_symlink() and os.path.samefile(link, inp)):
+            raise InputDataError(f"--serial-link {link}: is the input {inp}; refusing to replace it")
+    if link.is_symlink():
+        return  # an old link (to an earlier pty): replaced
+    if link.is_dir():
+        raise InputDataError(f"--serial-link {link}: is a folder, expected the name of a link to create")
+    if link.exists():
+        raise InputDataError(f"--serial-link {link}: exists and is not a symbolic link; refusing to replace it")
+
+
 def _run(args: argparse.Namespace) -> int:
     import logging
+    import os
     import signal
     import threading
     from pathlib import Path
 
-    from armcal.cell_config.errors import ConfigError
+    from armcal.cell_config.errors import ConfigError, InputDataError
     from armcal.cell_config import load_yaml, resolve
+    from armcal.drivers.cell import check_cell_top
+    from armcal.drivers.session.recorder import referenced_files
     from armcal.drivers.sim.controller import start_sim_controller
     from armcal.drivers.sim.world import SimulatedWorld
+    from armcal.tools.common import check_number
 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s: %(message)s")
+    # ranges: docs/inputs.md
+    check_number("--duration", args.duration, 0.0, MAX_DURATION_S, unit="s")
+    check_number("--time-scale", args.time_scale, 0.0, MAX_TIME_SCALE, lo_open=True)
     path = resolve(args.cell)
-    cell = load_yaml(path)
-    if not isinstance(cell, dict) or "simulation" not in cell:
+    cell, source = load_yaml(path), str(path)
+    if not isinstance(cell, dict) or not isinstance(cell.get("simulation"), dict):
         raise ConfigError(f"{path}: simulation: missing (sim-controller needs a simulated cell)")
+    check_cell_top(cell, source)
+    if args.serial_link is not None:
+        _check_serial_link(Path(args.serial_link).expanduser(),
+                           [path] + [Path(e["path"]) for e in referenced_files(cell, source).values()])
     if args.time_scale is not None:
-        if not args.time_scale > 0:
-            raise ConfigError(f"--time-scale {args.time_scale}: expected a positive number")
         cell["simulation"]["time_scale"] = args.time_scale
     world = SimulatedWorld.from_cell(cell, str(path))
     serve = world.settings["serve"]
@@ -78,7 +109,14 @@ def _run(args: argparse.Namespace) -> int:
         raise ConfigError("nothing to serve: give --modbus or --serial-link (or simulation.serve)")
     serve = "both" if modbus_on and serial_on else ("modbus" if modbus_on else "serial")
     if args.serial_link:
-        Path(args.serial_link).expanduser().parent.mkdir(parents=True, exist_ok=True)
+        parent = Path(args.serial_link).expanduser().parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputDataError(f"--serial-link {args.serial_link}: cannot create folder {parent}: "
+                                 f"{exc.strerror or exc}") from None
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise InputDataError(f"--serial-link {args.serial_link}: cannot write in folder {parent}")
 
     stop = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())

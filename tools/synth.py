@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from armcal.tools.common import command, run_command
 
+MAX_POINTS = 10000
+
 
 def _parser():
     p = command("synth", "write synthetic measurements and their truth")
@@ -48,19 +50,27 @@ def _parser():
 def _run(args) -> int:
     import numpy as np
 
-    from armcal.cell_config.errors import InputDataError
     from armcal.calibration.synthetic import (DEFAULT_CENTRE_MM, centre_pose, design_joints,
                                               measure_end_points, random_error_set,
                                               sphere_design)
     from armcal.cell_config import load_robot, save_robot
     from armcal.tools.csvio import fmt, write_table
 
-    for name in ("length_sigma_mm", "angle_sigma_deg", "noise_mm", "radius_mm", "distance_mm"):
-        value = getattr(args, name)
-        if not np.isfinite(value) or value < 0:
-            raise InputDataError(f"--{name.replace('_', '-')}: expected a number >= 0, got {value}")
-    if args.points < 1:
-        raise InputDataError(f"--points: expected at least 1, got {args.points}")
+    from armcal.tools.common import (check_integer, check_number, check_outputs, check_seed,
+                                     input_path)
+
+    # ranges: docs/inputs.md
+    for name, hi, unit in (("length_sigma_mm", 100.0, "mm"), ("angle_sigma_deg", 10.0, "deg"),
+                           ("noise_mm", 100.0, "mm"), ("radius_mm", 2000.0, "mm"),
+                           ("distance_mm", 5000.0, "mm")):
+        check_number(f"--{name.replace('_', '-')}", getattr(args, name), 0.0, hi, unit=unit)
+    check_integer("--points", args.points, 1, MAX_POINTS)
+    for value in args.centre_mm or ():
+        check_number("--centre-mm", value, -1e4, 1e4, unit="mm")
+    check_number("--frame-z-deg", args.frame_z_deg, -360.0, 360.0, unit="deg")
+    check_seed("--seed", args.seed)
+    check_seed("--error-seed", args.error_seed)
+    check_outputs({"--out": args.out, "--truth": args.truth}, {"--robot": input_path(args.robot)})
     robot = load_robot(args.robot)
     truth = random_error_set(robot, np.random.default_rng(args.error_seed), args.length_sigma_mm,
                              args.angle_sigma_deg)

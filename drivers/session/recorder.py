@@ -80,7 +80,10 @@ class SessionRecorder:
         path = Path(path)
         if (path / fmt.MANIFEST).exists() or (path / fmt.EVENTS).exists():
             raise SessionFormatError(f"{path}: already holds a session (use --resume to continue it)")
-        path.mkdir(parents=True, exist_ok=True)
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SessionFormatError(f"{path}: cannot create the session folder: {exc.strerror or exc}") from None
         manifest = {
             "format": fmt.FORMAT_NAME,
             "format_version": fmt.FORMAT_VERSION,

@@ -32,8 +32,13 @@ RESULTS_DIR = "results"
 
 
 def default_session_dir(cell: dict) -> Path:
+    """sessions/NAME-YYYYmmdd-HHMMSS, NAME the cell's name made a safe file name (no slash, no
+    ``..``), so the session always lands under sessions/."""
+    from armcal.drivers.cell import safe_file_name
+
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path("sessions") / f"{cell.get('name', 'cell')}-{stamp}"
+    name = cell.get("name")
+    return Path("sessions") / f"{safe_file_name(name if isinstance(name, str) else 'cell')}-{stamp}"
 
 
 class LiveSession:

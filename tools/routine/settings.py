@@ -13,6 +13,11 @@ ROUTINE_KEYS = {"settle_s", "hand_eye", "board_frame", "sphere", "holdout_fracti
                 "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px"}
 
 
+# More poses than any calibration needs (the paper uses 94), few enough that planning stays
+# seconds: a larger count is a typo (docs/inputs.md).
+MAX_POSES = 5000
+
+
 @dataclass(frozen=True)
 class RoutineSettings:
     """Parsed ``routine`` section; lengths mm, angles deg (as in the file).
@@ -72,27 +77,27 @@ class RoutineSettings:
         j6 = tuple(he.numbers("joint6_deg", list(d.joint6_deg)))
         j5 = tuple(he.numbers("joint5_deg", list(d.joint5_deg)))
         for key, values in (("joint6_deg", j6), ("joint5_deg", j5)):
-            if len(values) < 4:
-                raise he.error(key, f"expected at least 4 angles, got {len(values)}")
+            if not 4 <= len(values) <= MAX_POSES:
+                raise he.error(key, f"expected 4 to {MAX_POSES} angles, got {len(values)}")
         window = f.numbers("window_size_mm", list(d.window_size_mm), length=2)
         return cls(
             settle_s=f.number("settle_s", d.settle_s, min=0.0),
             joint6_deg=j6, joint5_deg=j5,
             board_travel_mm=bf.number("travel_mm", d.board_travel_mm, min=1.0),
-            board_steps=bf.integer("steps", d.board_steps, min=3),
+            board_steps=bf.integer("steps", d.board_steps, min=3, max=MAX_POSES),
             sphere_distance_mm=sp.number("distance_mm", d.sphere_distance_mm, min=50.0),
             sphere_radius_mm=sp.number("radius_mm", d.sphere_radius_mm, min=1.0),
-            sphere_points=sp.integer("points", d.sphere_points, min=10),
+            sphere_points=sp.integer("points", d.sphere_points, min=10, max=MAX_POSES),
             orientation=sp.str("orientation", d.orientation, choices=("fixed", "varied")),
             holdout_fraction=f.number("holdout_fraction", d.holdout_fraction, min=0.0, max=0.5),
-            verification_points=f.integer("verification_points", d.verification_points, min=0),
+            verification_points=f.integer("verification_points", d.verification_points, min=0, max=MAX_POSES),
             verification_orientation=f.str("verification_orientation", d.verification_orientation,
                                            choices=("fixed", "varied")),
             measurement=f.str("measurement", d.measurement, choices=("window", "all")),
             frame_rotation=f.str("frame_rotation", d.frame_rotation, choices=("none", "z", "full")),
             method=f.str("method", d.method, choices=("lm", "gn")),
             retries=f.integer("retries", d.retries, min=0, max=5),
-            seed=f.integer("seed", d.seed, min=0),
+            seed=f.integer("seed", d.seed, min=0, max=2 ** 63 - 1),
             window_size_mm=(window[0], window[1]),
             margin_px=f.number("margin_px", d.margin_px, min=0.0),
             mount_guess_T_flange_cam=mount,
