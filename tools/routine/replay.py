@@ -96,6 +96,11 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
         killed = not any(e["kind"] in OUTCOMES for e in events[a:b])
         progress.say(f"## replaying run {k} (recorded: {recorded})")
         replayer = SessionReplayer(reader, run=k)
+        if killed and not replayer.bridge:
+            # killed before its first operation reached the hardware: nothing to replay
+            outcome.runs.append(INTERRUPTED)
+            outcome.result = None
+            continue
         controller = open_controller(cell, source, robot=ctx.robot, replayer=replayer)
         camera = open_camera(cell, source, replayer=replayer)
         routine = Routine(ctx, controller, camera, recorder=None, prior=events[:a],
@@ -129,13 +134,14 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
                                    f"but replays as {got}" + (f" ({error})" if error else ""))
         if got == ABORTED:
             marker = next(e for e in reversed(events[a:b]) if e["kind"] == ABORTED)["payload"]
-            if marker["message"] != str(error):
+            if marker.get("message") != str(error):
                 raise ReplayDivergence(f"replay of {session_dir}: run {k} aborted with "
-                                       f"{marker['message']!r} live but {error!s:.200} in replay")
+                                       f"{marker.get('message')!r:.200} live but {error!s:.200} in replay")
         if not replayer.at_end:
             raise ReplayDivergence(f"replay of {session_dir}: run {k} left "
                                    f"{replayer.remaining_bridge_events()} recorded operations unused")
-        outcome.observations_checked += _check_observations(session_dir, k, events[a:b], routine)
+        outcome.observations_checked += _check_observations(session_dir, k, events[a:b], routine,
+                                                            cut_off=got == INTERRUPTED)
         outcome.runs.append(got)
         outcome.result = result if got == COMPLETED else None
     if outcome.result is not None:
@@ -158,13 +164,21 @@ def _recorded_confirmation(events: list[dict]):
     return confirm
 
 
-def _check_observations(session_dir: Path, run: int, events: list[dict], routine: Routine) -> int:
-    """Every observation measured in replay must equal the one recorded live, exactly."""
+def _check_observations(session_dir: Path, run: int, events: list[dict], routine: Routine, *,
+                        cut_off: bool = False) -> int:
+    """Every observation measured in replay must equal the one recorded live, exactly.
+
+    cut_off: the live run was interrupted. Its last frame may then have been recorded while
+    the observation made from it was not (Ctrl-C or kill between the two): the replay's last
+    observation may be missing from the recording, never different from it.
+    """
     from armcal.drivers.session.format import jsonable
 
     recorded = {(e["payload"]["step"], e["payload"]["label"]): e["payload"]
                 for e in events if e["kind"] == OBSERVATION}
     fresh = [o for o in routine.observer.made if o.key not in routine.observer.prior]
+    if cut_off and fresh and fresh[-1].key not in recorded:
+        fresh = fresh[:-1]
     for obs in fresh:
         live = recorded.get(obs.key)
         mine = jsonable(obs.to_event())
