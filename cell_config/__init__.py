@@ -159,8 +159,9 @@ def parse_yaml(text: str, source: str) -> Any:
     naming ``source`` (and the line where known)."""
     import yaml
 
-    loader = _bounded_loader()(text)
+    loader = None
     try:
+        loader = _bounded_loader()(text)   # the reader checks the characters here already
         return loader.get_single_data()
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
@@ -173,7 +174,8 @@ def parse_yaml(text: str, source: str) -> Any:
     except RecursionError:  # not reachable with the depth bound; kept as a last guard
         raise ConfigError(f"{source}: invalid YAML: nested too deeply") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def load_yaml(path: str | Path) -> Any:

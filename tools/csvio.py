@@ -66,6 +66,8 @@ class Table:
 
 
 def _cut(text: str, limit: int = 200) -> str:
+    """Text for a one-line message: control characters escaped, at most ``limit`` characters."""
+    text = text.encode("unicode_escape").decode("ascii")
     return text if len(text) <= limit else text[:limit] + "..."
 
 
