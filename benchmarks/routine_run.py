@@ -60,10 +60,11 @@ def main() -> int:
     args = p.parse_args()
 
     from armcal.tools import replay as replay_cli
+    from armcal.cell_config import load_yaml
     from armcal.tools import run as run_cli
 
     work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="armcal-bench-"))
-    cell = yaml.safe_load(Path(args.cell).read_text())
+    cell = load_yaml(args.cell)
     if args.points:
         cell["routine"]["sphere"]["points"] = args.points
     cell_path = work / "cell.yaml"

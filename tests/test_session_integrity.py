@@ -278,3 +278,15 @@ def test_replay_refuses_an_output_that_contains_the_session(tmp_path):
         check_out_dir(session, tmp_path)
     check_out_dir(session, session / "replay")         # the default is allowed
     check_out_dir(session, tmp_path / "elsewhere")     # and anywhere outside
+
+
+def test_malformed_recorded_observation_is_a_session_format_error():
+    from armcal.tools.routine.observe import prior_observations
+
+    good = {"step": "a", "label": "0", "q_commanded_deg": [0] * 6, "q_read_deg": [0] * 6, "ok": True,
+            "T_board_cam": None, "rms_px": None, "n_corners": 0}
+    assert list(prior_observations([{"seq": 3, "kind": "observation", "payload": good}])) == [("a", "0")]
+    for bad in ({k: v for k, v in good.items() if k != "step"}, dict(good, step=["a"]),
+                dict(good, n_corners="many"), dict(good, rms_px=[1])):
+        with pytest.raises(SessionFormatError, match="observation event seq 3"):
+            prior_observations([{"seq": 3, "kind": "observation", "payload": bad}])

@@ -166,9 +166,17 @@ class Observer:
 
 def prior_observations(events: list[dict]) -> dict[tuple[str, str], Observation]:
     """Observations recorded in a session's events (the routine's ``observation`` markers)."""
+    from armcal.cell_config.errors import SessionFormatError
+
     out = {}
     for e in events:
         if e.get("kind") == OBSERVATION:
-            obs = Observation.from_event(e["payload"] if "payload" in e else e)
+            try:
+                obs = Observation.from_event(e["payload"] if "payload" in e else e)
+                if not (isinstance(obs.step, str) and isinstance(obs.label, str)):
+                    raise TypeError("step and label must be strings")
+            except (KeyError, TypeError, ValueError, IndexError) as exc:
+                raise SessionFormatError(f"observation event seq {e.get('seq')}: malformed payload "
+                                         f"({type(exc).__name__}: {str(exc)[:80]})") from None
             out[obs.key] = obs
     return out

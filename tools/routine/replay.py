@@ -174,6 +174,9 @@ def _check_observations(session_dir: Path, run: int, events: list[dict], routine
     """
     from armcal.drivers.session.format import jsonable
 
+    from .observe import prior_observations
+
+    prior_observations(events)  # every recorded observation well formed (SessionFormatError)
     recorded = {(e["payload"]["step"], e["payload"]["label"]): e["payload"]
                 for e in events if e["kind"] == OBSERVATION}
     fresh = [o for o in routine.observer.made if o.key not in routine.observer.prior]
