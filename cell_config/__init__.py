@@ -6,10 +6,14 @@ path or as a name relative to this folder, so an installed armcal finds its defa
 
     path = resolve("robots/edv6007.yaml")
     data = load_yaml(path)
+
+It also holds the one atomic file writer (:func:`write_atomic`, :func:`save_yaml`) that every
+layer uses for the files it produces.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +56,7 @@ def _bounded_loader():
     if _BoundedLoader is not None:
         return _BoundedLoader
     import yaml
-    from yaml.nodes import MappingNode, ScalarNode, SequenceNode
+    from yaml import MappingNode, ScalarNode, SequenceNode
 
     def refuse(problem: str, node_or_mark) -> yaml.MarkedYAMLError:
         mark = getattr(node_or_mark, "start_mark", node_or_mark)
@@ -151,7 +155,7 @@ def _bounded_loader():
     return Loader
 
 
-_BoundedLoader = None
+_BoundedLoader: Any = None
 
 
 def parse_yaml(text: str, source: str) -> Any:
@@ -198,29 +202,40 @@ def load_yaml(path: str | Path) -> Any:
 
 
 def write_file_atomic(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so a reader never sees part of it (a temporary file next to
-    it, then os.replace). On failure the temporary file is removed, the old file is left as
-    it was, and the error is one InputDataError naming the file."""
-    import os
-
+    """:func:`write_atomic` for a command's output: an OSError (the folder vanished, the disk
+    is full, a folder of that name) becomes one InputDataError naming the file, and neither a
+    temporary file nor a partial output is left."""
     from .errors import InputDataError
 
+    try:
+        write_atomic(path, data, fsync=False)
+    except OSError as exc:
+        raise InputDataError(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+
+def write_atomic(path: str | Path, data: bytes, *, fsync: bool = True) -> None:
+    """Write ``data`` to ``path`` so a reader never sees part of it: a hidden temporary file
+    beside it (``.<name>.tmp``), flushed (and fsync'ed unless ``fsync=False``), then
+    ``os.replace``. Every layer writes its result files through this one function."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     try:
         with open(tmp, "wb") as f:
             f.write(data)
+            f.flush()
+            if fsync:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
-    except OSError as exc:
+    except BaseException:  # a failed or interrupted write leaves no temporary file behind
         try:
             tmp.unlink()
         except OSError:
             pass
-        raise InputDataError(f"{path}: cannot write: {exc.strerror or exc}") from None
+        raise
 
 
 def save_yaml(data: Any, path: str | Path) -> None:
-    """Write ``data`` as YAML atomically (a reader never sees a half-written file)."""
+    """Write ``data`` as YAML atomically (:func:`write_atomic`)."""
     import yaml
 
     write_file_atomic(path, yaml.safe_dump(data, sort_keys=False).encode("utf-8"))

@@ -108,7 +108,8 @@ def small_cell(d: Path) -> Path:
 
 def armcal(*argv, hook: dict | None = None) -> subprocess.CompletedProcess:
     if hook is None:
-        cmd = [sys.executable, "-c", "import sys; from armcal.tools.cli import main; sys.exit(main(sys.argv[1:]))"]
+        cmd = [sys.executable, "-c",
+               "import sys; from armcal.tools.cli import main; sys.exit(main(sys.argv[1:]))"]
     else:
         cmd = [sys.executable, "-c", CHILD, json.dumps(hook)]
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
@@ -162,13 +163,13 @@ def test_sigint_at_many_points_then_resume_and_replay(baseline):
     obs = baseline["observations"]
     hooks = [
         # Ctrl-C inside an observation's append (the race of issue 11, cause 1)
-        {"signal": "SIGINT", "mode": "inside", "kind": "observation", "match": dict(zip(("step", "label"), obs[3]))},
+        {"signal": "SIGINT", "mode": "inside", "kind": "observation", "match": {"step": obs[3][0], "label": obs[3][1]}},
         # right after a frame event, before its observation
         {"signal": "SIGINT", "mode": "after", "kind": "frame", "match": {"step": "/".join(obs[10]) + "/0"}},
         # right after a move was recorded: the arm is in motion
         {"signal": "SIGINT", "mode": "after", "kind": "controller", "match": {"op": "move"}, "nth": 6},
         # right after the last measurement: while identifying
-        {"signal": "SIGINT", "mode": "after", "kind": "observation", "match": dict(zip(("step", "label"), obs[-1]))},
+        {"signal": "SIGINT", "mode": "after", "kind": "observation", "match": {"step": obs[-1][0], "label": obs[-1][1]}},
     ]
     session, codes = _run_chain(baseline, "sigint", hooks)
     assert codes == [130] * len(hooks)   # each hook fired: every run was interrupted
@@ -183,11 +184,11 @@ def test_sigkill_at_many_points_then_resume_and_replay(baseline):
         # as soon as the session exists
         {"signal": "SIGKILL", "mode": "after", "kind": "run_start"},
         # inside an observation's append: the line is written, the process gone
-        {"signal": "SIGKILL", "mode": "inside", "kind": "observation", "match": dict(zip(("step", "label"), obs[7]))},
+        {"signal": "SIGKILL", "mode": "inside", "kind": "observation", "match": {"step": obs[7][0], "label": obs[7][1]}},
         # right after a sphere frame, before its observation
         {"signal": "SIGKILL", "mode": "after", "kind": "frame", "match": {"step": "/".join(obs[20]) + "/0"}},
         # right after the last measurement (issue 11, cause 2)
-        {"signal": "SIGKILL", "mode": "after", "kind": "observation", "match": dict(zip(("step", "label"), obs[-1]))},
+        {"signal": "SIGKILL", "mode": "after", "kind": "observation", "match": {"step": obs[-1][0], "label": obs[-1][1]}},
     ]
     session, codes = _run_chain(baseline, "sigkill", hooks)
     assert codes == [-signal.SIGKILL] * len(hooks)

@@ -162,7 +162,7 @@ def _read_session(session: Path) -> None:
     except SessionFormatError as exc:
         assert "\n" not in str(exc)
     except ArmcalError as exc:  # pragma: no cover - any other armcal error is a finding too
-        raise AssertionError(f"not a SessionFormatError: {type(exc).__name__}: {exc}")
+        raise AssertionError(f"not a SessionFormatError: {type(exc).__name__}: {exc}") from exc
 
 
 def _copy() -> Path:

@@ -4,7 +4,6 @@ documented range (docs/inputs.md) is one line naming the file, field or flag, ex
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import pytest

@@ -48,7 +48,7 @@ def _raw(server, pdu: bytes, unit: int = 1, tid: int = 7, timeout: float = 1.0) 
         s.sendall(struct.pack(">HHHB", tid, 0, len(pdu) + 1, unit) + pdu)
         try:
             head = s.recv(7)
-        except socket.timeout:
+        except TimeoutError:
             return None
         if len(head) < 7:
             return None
@@ -161,7 +161,7 @@ def test_client_refuses_a_reply_with_another_function_code(edv6007, rmap):
     try:
         c = ModbusTcpController(*peer.address, rmap, limits=SafetyLimits(edv6007.limits, 30.0, 45.0, 5.0),
                                 timeout_s=1.0, retries=0, reconnect_attempts=0)
-        c._open()
+        c._open_link()
         with pytest.raises(ProtocolError, match="function code 3, expected 4"):
             c._raw_read_joints({})
     finally:

@@ -6,8 +6,6 @@ tampered manifests and events read as SessionFormatError, never another exceptio
 
 from __future__ import annotations
 
-import copy
-import hashlib
 import json
 import signal
 
@@ -269,8 +267,8 @@ def test_replay_refuses_an_output_inside_the_session(tmp_path, out, capsys):
 
 
 def test_replay_refuses_an_output_that_contains_the_session(tmp_path):
-    from armcal.tools.routine.replay import check_out_dir
     from armcal.cell_config.errors import InputDataError
+    from armcal.tools.routine.replay import check_out_dir
 
     session = tmp_path / "recorded-cell"
     session.mkdir()

@@ -36,14 +36,12 @@ def _run(args) -> int:
     import cv2
     import yaml
 
-    from armcal.cell_config.errors import InputDataError
     from armcal.calibration.vision import mseq
     from armcal.calibration.vision.board import BoardSpec, build_layout
     from armcal.calibration.vision.board_files import board_pdf, board_png, board_svg
     from armcal.cell_config import load_yaml, resolve
-    from armcal.tools.common import armcal_version
-
-    from armcal.tools.common import check_output_dir
+    from armcal.cell_config.errors import InputDataError
+    from armcal.tools.common import armcal_version, check_output_dir
 
     path = resolve(args.spec)
     check_output_dir("--out", args.out, {"--spec": path}, writes=OUTPUTS)

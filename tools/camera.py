@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from armcal.tools.common import command, run_command
 
-
 # the keys of armcal.calibration.vision.intrinsics.MODELS (kept here so --help stays light)
 MODEL_CHOICES = ("k1k2", "k1k2p1p2", "k1k2p1p2k3", "rational")
 DEFAULT_MODEL = "k1k2p1p2k3"
@@ -38,10 +37,10 @@ def _parser():
 def _run(args) -> int:
     import sys
 
-    from armcal.cell_config.errors import InputDataError
     from armcal.calibration.vision.detect import detect_board
     from armcal.calibration.vision.intrinsics import calibrate_intrinsics
     from armcal.cell_config import save_yaml
+    from armcal.cell_config.errors import InputDataError
     from armcal.tools.common import armcal_version, check_integer, check_outputs, input_path
     from armcal.tools.measure import load_board, read_gray
 

@@ -82,7 +82,7 @@ def _inputs(inputs: dict[str, object]) -> list[tuple[str, Path]]:
         values = value if isinstance(value, (list, tuple)) else [value]
         for v in values:
             if v is not None:
-                out.append((label, Path(v).expanduser()))
+                out.append((label, Path(str(v)).expanduser()))
     return out
 
 

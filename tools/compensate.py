@@ -35,10 +35,10 @@ def _run(args) -> int:
     import numpy as np
     from scipy.spatial.transform import Rotation
 
-    from armcal.cell_config.errors import InputDataError, KinematicsError
     from armcal.calibration.ik import solve_ik
     from armcal.calibration.kinematics import fk
     from armcal.cell_config import load_robot
+    from armcal.cell_config.errors import InputDataError, KinematicsError
     from armcal.tools.common import check_outputs, input_path
     from armcal.tools.csvio import fmt, read_table, write_table
 

@@ -18,7 +18,6 @@ import numpy as np
 
 from armcal.cell_config.errors import InputDataError
 
-
 # The range of every number a CSV column may hold (docs/inputs.md). Far beyond any real value,
 # far below where the arithmetic overflows: a value outside is a typo or a corrupt file.
 JOINT_RANGE_DEG = (-3600.0, 3600.0)      # ten turns

@@ -66,9 +66,8 @@ def _run(args) -> int:
     import sys
 
     from armcal.calibration.vision.pose import measure_pose
-    from armcal.tools.csvio import fmt, write_table
-
     from armcal.tools.common import check_outputs, input_path
+    from armcal.tools.csvio import fmt, write_table
 
     check_outputs({"--out": args.out}, {"--camera": input_path(args.camera),
                                         "--board": input_path(args.board), "IMAGE": args.images})

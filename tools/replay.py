@@ -21,11 +21,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _replay(args) -> int:
+    from armcal.tools.common import check_output_dir
     from armcal.tools.routine.progress import Progress
     from armcal.tools.routine.replay import replay_session
     from armcal.tools.routine.report import before_after_table
-
-    from armcal.tools.common import check_output_dir
 
     if args.out is not None:
         check_output_dir("--out", args.out)

@@ -75,8 +75,8 @@ def _run(args: argparse.Namespace) -> int:
     import threading
     from pathlib import Path
 
-    from armcal.cell_config.errors import ConfigError, InputDataError
     from armcal.cell_config import load_yaml, resolve
+    from armcal.cell_config.errors import ConfigError, InputDataError
     from armcal.drivers.cell import check_cell_top
     from armcal.drivers.session.recorder import referenced_files
     from armcal.drivers.sim.controller import start_sim_controller

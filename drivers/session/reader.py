@@ -196,6 +196,8 @@ class SessionReader:
 
         import yaml
 
+        from armcal.cell_config import write_atomic
+
         mpath = self.path / fmt.MANIFEST
         files = self.manifest.get("files", {})
         cell = copy.deepcopy(self.cell)
@@ -221,10 +223,10 @@ class SessionReader:
             directory.mkdir(parents=True, exist_ok=True)
             for holder, name, target_name, data in planned:
                 target = directory / target_name
-                fmt.write_atomic(target, data, fsync=False)
+                write_atomic(target, data, fsync=False)
                 holder[name] = str(target)
             cell_path = directory / "cell.yaml"
-            fmt.write_atomic(cell_path, yaml.safe_dump(cell, sort_keys=False).encode("utf-8"), fsync=False)
+            write_atomic(cell_path, yaml.safe_dump(cell, sort_keys=False).encode("utf-8"), fsync=False)
         except OSError as exc:
             raise SessionFormatError(f"{directory}: cannot write the recorded cell: "
                                      f"{exc.strerror or exc}") from None

@@ -45,7 +45,7 @@ from armcal.drivers.controller.modbus_map import RegisterMap
 
 from .arm import SimulatedArm
 
-log = logging.getLogger("armcal.drivers.sim.modbus")
+log = logging.getLogger(__name__)
 
 _READ_HOLDING, _READ_INPUT = 3, 4
 _WRITE_HOLDING = (6, 16, 23)
@@ -85,7 +85,7 @@ def _quantity_checked(base):
     """A register-read request whose out-of-range quantity is answered ILLEGAL_VALUE (code 3,
     as the Modbus spec orders the checks) instead of pymodbus' decode failure (code 1)."""
 
-    class Checked(base):
+    class Checked(base):  # type: ignore[valid-type,misc]  # a class made per base on purpose
         def decode(self, data: bytes) -> None:
             try:
                 super().decode(data)   # sets address and count, then refuses the count
@@ -170,7 +170,7 @@ class ModbusSimServer:
         self._holding = [0] * max(register_map.extent("holding"), 1)
         self._ack_seq = 0
         self._ack_result = 0
-        self._last_heartbeat = (None, time.monotonic())
+        self._last_heartbeat: tuple[int | None, float] = (None, time.monotonic())
         self._lock = threading.Lock()
         self.writes: list[tuple[int, list[int]]] = []
         """Every accepted holding-register write: (address, words)."""
@@ -202,7 +202,7 @@ class ModbusSimServer:
         """(host, port) actually listened on."""
         return self.host, self.port
 
-    def start(self) -> "ModbusSimServer":
+    def start(self) -> ModbusSimServer:
         if self._thread is not None:
             return self
         self._thread = threading.Thread(target=self._run, name=f"sim-modbus-{self.port}", daemon=True)
@@ -223,7 +223,7 @@ class ModbusSimServer:
             self._loop.call_soon_threadsafe(self._stop.set)
         thread.join(10.0)
 
-    def __enter__(self) -> "ModbusSimServer":
+    def __enter__(self) -> ModbusSimServer:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -253,9 +253,11 @@ class ModbusSimServer:
         self._stop = asyncio.Event()
         self._server = _Server(self._device(), address=(self.host, self.port),
                                ignore_missing_devices=True, custom_pdu=_CUSTOM_PDUS)
-        self._server.context = _OneUnit(self._server.context, self.device_id)
+        # every request reaches the datastore through this attribute (pymodbus' ModbusBaseServer)
+        self._server.context = _OneUnit(self._server.context, self.device_id)  # type: ignore[assignment]
         await self._server.serve_forever(background=True)
-        self.port = self._server.transport.sockets[0].getsockname()[1]
+        # the port actually bound (asked 0: a free one); an asyncio Server under the transport
+        self.port = self._server.transport.sockets[0].getsockname()[1]  # type: ignore[attr-defined]
         self._started.set()
         tasks = [asyncio.create_task(self._watchdog())] if self.watchdog_s > 0 else []
         if self.idle_timeout_s > 0:
@@ -272,7 +274,10 @@ class ModbusSimServer:
         while True:
             await asyncio.sleep(min(1.0, self.idle_timeout_s / 4))
             now = time.monotonic()
-            for conn in list(self._server.active_connections.values()):
+            server = self._server
+            if server is None:
+                continue
+            for conn in list(server.active_connections.values()):
                 if now - getattr(conn, "last_activity", now) > self.idle_timeout_s:
                     log.info("closing a Modbus connection idle for %.1f s", self.idle_timeout_s)
                     conn.close()

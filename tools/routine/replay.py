@@ -19,8 +19,7 @@ from armcal.cell_config.errors import ArmcalError, InputDataError, ReplayDiverge
 from .live import ABORTED, COMPLETED, INTERRUPTED, RESULTS_DIR
 from .observe import OBSERVATION
 from .progress import Progress
-from .report import (CORRECTED_URDF, CORRECTED_YAML, ERROR_PLOT, REPORT, RESULTS, results_bytes,
-                     write_outputs)
+from .report import CORRECTED_URDF, CORRECTED_YAML, ERROR_PLOT, REPORT, RESULTS, results_bytes, write_outputs
 from .runner import CONFIRMATION, CellContext, Routine
 
 OUTCOMES = (INTERRUPTED, ABORTED, COMPLETED)
@@ -125,8 +124,9 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
             got, error = ABORTED, exc
         finally:
             # The stop the live run sent after an interrupt or an error (if it had the link).
-            if not replayer.at_end and replayer.peek().get("op") == "stop":
-                controller.stop(reason=replayer.peek()["request"].get("reason", ""))
+            nxt = replayer.peek()
+            if nxt is not None and nxt.get("op") == "stop":
+                controller.stop(reason=(nxt.get("request") or {}).get("reason", ""))
             camera.close()
             controller.close()
         if got != recorded:

@@ -1,8 +1,9 @@
-"""The automated calibration routine (issue 5): steps 0-6 on any controller and camera backend.
+"""The automated calibration routine: steps 0-6 on any controller and camera backend.
 
 ::
 
-    ctx = CellContext.load("cells/sim-edv6007.yaml")
+    cell, source = load_cell("cells/sim-edv6007.yaml")    # armcal.drivers.cell
+    ctx = CellContext.from_cell(cell, source)
     routine = Routine(ctx, controller, camera, recorder=rec, prior=prior, progress=Progress())
     result = routine.run()            # RoutineResult; result.to_dict() is results.json
 
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -38,6 +39,13 @@ from .observe import Observation, Observer, prior_observations
 from .progress import Progress
 from .settings import RoutineSettings
 
+if TYPE_CHECKING:
+    from armcal.calibration.robot_model import RobotModel
+    from armcal.calibration.vision.board import BoardLayout
+    from armcal.calibration.vision.camera_model import CameraModel
+    from armcal.drivers.camera.base import Camera
+    from armcal.drivers.controller.base import RobotController
+
 ROUTINE_START = "routine_start"
 CONFIRMATION = "confirmation"
 START_TOL_DEG = 0.01
@@ -52,16 +60,16 @@ class CellContext:
     camera_model: intrinsics, or None when the routine must calibrate them (step 0).
     """
 
-    cell: dict
+    cell: dict[str, Any]
     source: str
-    robot: Any
-    layout: Any
-    camera_model: Any
+    robot: RobotModel
+    layout: BoardLayout
+    camera_model: CameraModel | None
     settings: RoutineSettings
     simulated: bool
 
     @classmethod
-    def from_cell(cls, cell: dict, source: str) -> "CellContext":
+    def from_cell(cls, cell: dict[str, Any], source: str) -> CellContext:
         from armcal.calibration.vision.board import board_from_dict
         from armcal.cell_config import load_robot, load_yaml
         from armcal.drivers.cell import load_camera_model, resolve_in_cell
@@ -118,10 +126,10 @@ class Routine:
         (``confirmation`` event), so replay refuses where the live run was refused.
     """
 
-    def __init__(self, ctx: CellContext, controller, camera, *, recorder=None,
+    def __init__(self, ctx: CellContext, controller: RobotController, camera: Camera, *, recorder: Any = None,
                  prior: list[dict] | None = None, progress: Progress | None = None,
                  sleep: Callable[[float], None] = time.sleep,
-                 confirm: Callable[[], None] | None = None):
+                 confirm: Callable[[str], None] | None = None):
         self.ctx = ctx
         self.settings = ctx.settings
         self.robot = ctx.robot
@@ -141,7 +149,7 @@ class Routine:
                                  prior=prior_observations(self.prior_events),
                                  settle_s=self.settings.settle_s, retries=self.settings.retries, sleep=sleep,
                                  on_observation=self._report_pose)
-        self._measure_fn = None
+        self._measure_fn: Callable[[np.ndarray], Any] | None = None
         self._confirmed = False
         self.timings: dict[str, float] = {}
 
@@ -263,10 +271,9 @@ class Routine:
     def _board_decodes_here(self) -> None:
         from armcal.calibration.vision.detect import detect_board
 
-        from .observe import to_gray
 
-        frame = self.camera.capture(after_s=time.monotonic(), step="start/decode/0")
-        det = detect_board(to_gray(frame.image), self.ctx.layout)
+        frame = self.camera.capture(after_s=self.camera.now(), step="start/decode/0")
+        det = detect_board(frame.gray(), self.ctx.layout)
         if not det.ok:
             raise RoutineError(f"preflight: the board is not visible at the start pose ({det.reason})")
 
@@ -323,9 +330,8 @@ class Routine:
             raise RoutineError("dry run: the cell has no camera model yet; the intrinsics views "
                                "are planned only in a real run")
         frame = self.camera.capture(step="dry-run/start")
-        from .observe import to_gray
 
-        ok, T0, _, _, reason = self._measure(to_gray(frame.image))
+        ok, T0, _, _, reason = self._measure(frame.gray())
         if not ok:
             raise RoutineError(f"dry run: the board is not visible at the current pose ({reason})")
         T_base_board = fk_matrix(self.robot.params, q_start)[0] @ mount @ np.linalg.inv(T0)
@@ -412,8 +418,8 @@ class Routine:
             raise RoutineError(f"sphere: the centre pose did not measure ({centre.reason})")
         sphere = _ok(self._observe_plan("sphere", sphere_plan))
         rows = [centre] + sphere
-        R_meas_board = bf.R_base_board  # measurement axes parallel to the base
-        m = self._end_points(rows, he.p_cam_end_mm, R_meas_board)
+        R_base_board = bf.R_base_board  # the measurement axes are the base's
+        m = self._end_points(rows, he.p_cam_end_mm, R_base_board)
         q = np.deg2rad([o.q_read_deg for o in rows])
 
         self.progress.step("identification")
@@ -434,7 +440,7 @@ class Routine:
             vobs = _ok(self._observe_plan("verify", vplan))
             if not vobs:
                 raise RoutineError(f"verification: none of the {len(vplan)} fresh poses measured")
-            verify = self._verification(result, q, m, vobs, he.p_cam_end_mm, R_meas_board)
+            verify = self._verification(result, q, m, vobs, he.p_cam_end_mm, R_base_board)
         per_point = self._per_point(result, q, m)
         self.timings["total"] = time.monotonic() - t_run
         data = {
@@ -482,10 +488,10 @@ class Routine:
         role[result.holdout_index] = "held_out"
         return {"before_mm": before, "after_mm": after, "role": role}
 
-    def _verification(self, result, q, m, vobs, p_cam_end, R_meas_board) -> dict:
+    def _verification(self, result, q, m, vobs, p_cam_end, R_base_board) -> dict:
         """Fresh poses not used in the fit: measured error of the nominal and corrected models."""
         qv = np.deg2rad([o.q_read_deg for o in vobs])
-        mv = self._end_points(vobs, p_cam_end, R_meas_board)
+        mv = self._end_points(vobs, p_cam_end, R_base_board)
         _, p_nom = fk(self.robot.params, qv)
         R_nom, t_nom = self._nominal_frame(result, q, m)
         before = np.linalg.norm(mv - (p_nom @ R_nom.T + t_nom), axis=1)
