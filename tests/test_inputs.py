@@ -140,9 +140,9 @@ def meas(tmp_path_factory):
 
 
 FLAGS = {
-    "identify --known-rotation-z-deg inf": (identify, ["--known-rotation-z-deg", "inf"]),
-    "identify --known-rotation-z-deg nan": (identify, ["--known-rotation-z-deg", "nan"]),
-    "identify --known-rotation-rvec 1e308": (identify, ["--known-rotation-rvec", "1e308", "0", "0"]),
+    "identify --frame-z-deg inf": (identify, ["--frame-z-deg", "inf"]),
+    "identify --frame-z-deg nan": (identify, ["--frame-z-deg", "nan"]),
+    "identify --frame-rvec 1e308": (identify, ["--frame-rvec", "1e308", "0", "0"]),
     "identify --prior-length-mm 1e308": (identify, ["--prior-length-mm", "1e308"]),
     "identify --prior-angle-deg inf": (identify, ["--prior-angle-deg", "inf"]),
     "identify --noise-mm 1e308": (identify, ["--noise-mm", "1e308"]),

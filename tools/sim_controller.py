@@ -25,7 +25,7 @@ MAX_TIME_SCALE = 1e4
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = command("sim-controller", "run the simulated controller of a cell standalone (until Ctrl-C)")
+    p = command("sim-controller")
     p.add_argument("--cell", required=True, help="cell YAML with a `simulation` section")
     p.add_argument("--modbus", metavar="HOST:PORT",
                    help="serve Modbus/TCP here (port 0: a free one; default: the cell's controller "
@@ -83,8 +83,8 @@ def _run(args: argparse.Namespace) -> int:
     from armcal.drivers.sim.world import SimulatedWorld
     from armcal.tools.common import check_number
 
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(asctime)s %(name)s: %(message)s")
+    if args.verbose:                 # same as --log-level INFO (logging set up by run_command)
+        logging.getLogger().setLevel(min(logging.getLogger().level, logging.INFO))
     # ranges: docs/inputs.md
     check_number("--duration", args.duration, 0.0, MAX_DURATION_S, unit="s")
     check_number("--time-scale", args.time_scale, 0.0, MAX_TIME_SCALE, lo_open=True)

@@ -20,7 +20,7 @@ MAX_POINTS = 10000
 
 
 def _parser():
-    p = command("synth", "write synthetic measurements and their truth")
+    p = command("synth")
     p.add_argument("--robot", required=True, help="nominal robot YAML (path or shipped name)")
     p.add_argument("--out", required=True, help="MEAS.csv to write")
     p.add_argument("--truth", required=True, help="robot YAML of the true geometry to write")
@@ -50,14 +50,17 @@ def _parser():
 def _run(args) -> int:
     import numpy as np
 
-    from armcal.calibration.synthetic import (DEFAULT_CENTRE_MM, centre_pose, design_joints,
-                                              measure_end_points, random_error_set,
-                                              sphere_design)
+    from armcal.calibration.synthetic import (
+        DEFAULT_CENTRE_MM,
+        centre_pose,
+        design_joints,
+        measure_end_points,
+        random_error_set,
+        sphere_design,
+    )
     from armcal.cell_config import load_robot, save_robot
+    from armcal.tools.common import check_integer, check_number, check_outputs, check_seed, input_path
     from armcal.tools.csvio import fmt, write_table
-
-    from armcal.tools.common import (check_integer, check_number, check_outputs, check_seed,
-                                     input_path)
 
     # ranges: docs/inputs.md
     for name, hi, unit in (("length_sigma_mm", 100.0, "mm"), ("angle_sigma_deg", 10.0, "deg"),
