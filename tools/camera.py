@@ -62,10 +62,9 @@ def _check(args) -> int:
 
     from armcal.cell_config.errors import InputDataError
     from armcal.drivers.cell import load_camera_model, load_cell
+    from armcal.tools.common import check_integer, check_output_dir
     from armcal.tools.measure import load_board
     from armcal.tools.routine.camera_check import open_check_camera, watch, write_outputs
-
-    from armcal.tools.common import check_integer, check_output_dir
 
     if args.frames is not None and args.frames < 1:
         raise InputDataError(f"--frames: expected at least 1, got {args.frames}")

@@ -133,8 +133,7 @@ def _run(args) -> int:
     from armcal.calibration.identification import identify
     from armcal.cell_config import load_robot, resolve, save_robot, save_yaml
     from armcal.cell_config.errors import InputDataError
-    from armcal.tools.common import (armcal_version, check_number, check_outputs, check_seed,
-                                     input_path, sha256_file)
+    from armcal.tools.common import armcal_version, check_number, check_outputs, check_seed, input_path, sha256_file
 
     if not 0.0 <= args.holdout < 1.0:
         raise InputDataError(f"--holdout: expected a fraction 0 <= F < 1, got {args.holdout}")
