@@ -74,7 +74,7 @@ def _run(args) -> int:
               f"{armcal_version()} from {path}\n")
     body = yaml.safe_dump(layout.to_dict(), sort_keys=False, default_flow_style=None, width=1000)
     files = dict(zip(OUTPUTS, (png.tobytes(), board_svg(layout).encode("utf-8"), board_pdf(layout),
-                               (header + body).encode("utf-8"))))
+                               (header + body).encode("utf-8")), strict=True))
     for name, data in files.items():
         write_file_atomic(out / name, data)
 

@@ -46,7 +46,7 @@ class Table:
         ranges = [COLUMN_RANGES.get(n, DEFAULT_RANGE) for n in names]
         out = np.empty((len(self.rows), len(names)))
         for r, row in enumerate(self.rows):
-            for c, (i, name) in enumerate(zip(idx, names)):
+            for c, (i, name) in enumerate(zip(idx, names, strict=True)):
                 text = row[i].strip()
                 try:
                     value = float(text)

@@ -126,7 +126,7 @@ def _run(args: argparse.Namespace) -> int:
             q = world.arm.read_joints_deg()
             print(f"simulated controller for {cell.get('name', path.stem)} (Ctrl-C to stop)")
             if sim.modbus is not None:
-                h, p = sim.modbus_address
+                h, p = sim.modbus.address
                 print(f"modbus: {h}:{p}  device id {sim.modbus.device_id}  map {sim.modbus.map.source}")
             if sim.serial is not None:
                 print(f"serial: {sim.serial.pty_path}" + (f"  link {sim.serial.link}" if sim.serial.link else "")

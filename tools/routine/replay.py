@@ -20,7 +20,7 @@ from .live import ABORTED, COMPLETED, INTERRUPTED, RESULTS_DIR
 from .observe import OBSERVATION
 from .progress import Progress
 from .report import CORRECTED_URDF, CORRECTED_YAML, ERROR_PLOT, REPORT, RESULTS, results_bytes, write_outputs
-from .runner import CONFIRMATION, CellContext, Routine
+from .runner import CONFIRMATION, CellContext, Routine, RoutineResult
 
 OUTCOMES = (INTERRUPTED, ABORTED, COMPLETED)
 DEFAULT_OUT = "replay"
@@ -34,7 +34,7 @@ class ReplayOutcome:
 
     runs: list[str] = field(default_factory=list)
     observations_checked: int = 0
-    result: object = None
+    result: RoutineResult | None = None
     paths: dict = field(default_factory=dict)
     identical_to_live: bool | None = None
 
