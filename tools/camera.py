@@ -19,7 +19,6 @@ from __future__ import annotations
 
 from armcal.tools.common import command, run_command
 
-
 # the keys of armcal.calibration.vision.intrinsics.MODELS (kept here so --help stays light)
 MODEL_CHOICES = ("k1k2", "k1k2p1p2", "k1k2p1p2k3", "rational")
 DEFAULT_MODEL = "k1k2p1p2k3"
@@ -63,12 +62,17 @@ def _check(args) -> int:
 
     from armcal.cell_config.errors import InputDataError
     from armcal.drivers.cell import load_camera_model, load_cell
+    from armcal.tools.common import check_integer, check_output_dir
     from armcal.tools.measure import load_board
     from armcal.tools.routine.camera_check import open_check_camera, watch, write_outputs
 
     if args.frames is not None and args.frames < 1:
         raise InputDataError(f"--frames: expected at least 1, got {args.frames}")
+    check_integer("--frames", args.frames, 1, 1_000_000)
     cell, source = load_cell(args.cell)
+    if args.out:
+        check_output_dir("--out", args.out, {"--cell": source},
+                         writes=("camera-check.png", "camera-check.yaml"))
     from armcal.cell_config.fields import Fields
     from armcal.drivers.cell import resolve_in_cell
 
@@ -117,15 +121,16 @@ def _print_check(c) -> None:
 def _calibrate(args) -> int:
     import sys
 
-    from armcal.cell_config.errors import InputDataError
     from armcal.calibration.vision.detect import detect_board
     from armcal.calibration.vision.intrinsics import calibrate_intrinsics
     from armcal.cell_config import save_yaml
-    from armcal.tools.common import armcal_version
-    from armcal.tools.measure import check_out_dir, load_board, read_gray
+    from armcal.cell_config.errors import InputDataError
+    from armcal.tools.common import armcal_version, check_integer, check_outputs, input_path
+    from armcal.tools.measure import load_board, read_gray
 
+    check_integer("--min-corners", args.min_corners, 4, 1_000_000)
+    check_outputs({"--out": args.out}, {"--board": input_path(args.board), "IMAGE": args.images})
     layout = load_board(args.board)
-    check_out_dir(args.out)
     size = None
     dets, names = [], []
     for path in args.images:
