@@ -88,7 +88,8 @@ def small_cell(d: Path) -> Path:
     cam.update(name="sim-768x432-120", image_size=[w, h],
                camera_matrix=[[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0.0, 0.0, 1.0]])
     (d / "camera.yaml").write_text(yaml.safe_dump(cam, sort_keys=False))
-    cell = yaml.safe_load((ROOT / "cells" / "sim-edv6007.yaml").read_text())
+    # the ideal world: its camera model fits, and a pose visited again gives the same image
+    cell = yaml.safe_load((ROOT / "cells" / "sim-edv6007-ideal.yaml").read_text())
     cell["camera"].update(model="camera.yaml", simulated_model="camera.yaml")
     cell["camera"]["settings"].update(width=w, height=h)
     r = cell["routine"]

@@ -122,11 +122,15 @@ def test_cell_name_must_be_a_string(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("value, words", [(100000000, "routine.sphere.points: expected an integer <= 5000"),
-                                          (10 ** 30, "line 59: invalid YAML: integer")])
+                                          (10 ** 30, "invalid YAML: integer")])
 def test_sphere_points_are_capped(tmp_path, capsys, value, words):
     path = _cell(tmp_path, lambda c: c["routine"]["sphere"].update({"points": value}))
     assert run.main(["--cell", str(path), "--dry-run", "--quiet"]) == 2
-    assert words in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert words in err
+    if value > 2 ** 63:     # the line of the points key in the dumped cell
+        line = next(i for i, t in enumerate(path.read_text().splitlines(), 1) if "points:" in t and str(value) in t)
+        assert f"line {line}: invalid YAML" in err
 
 
 # ------------------------------------------------------------------ numbers
