@@ -38,7 +38,7 @@ def off_camera_run(tmp_path_factory):
     cam["camera_matrix"][0][2] += 1.5
     cam["dist_coeffs"][0] = -0.033
     (tmp / "off.yaml").write_text(yaml.safe_dump(cam))
-    cell = load_yaml(ROOT / "cells" / "sim-edv6007.yaml")
+    cell = load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml")   # the truth is the shipped camera
     cell["robot"] = str(ROOT / "robots" / "edv6007.yaml")
     cell["board"] = str(ROOT / "boards" / "default.yaml")
     cell["camera"]["model"] = str(tmp / "off.yaml")

@@ -1,13 +1,18 @@
 """Synthetic camera images of the coded board, for tests, benchmarks and the simulated cell.
 
 The board is evaluated analytically (no texture): every pixel corner's ray is undistorted
-once per camera (``cv2.undistortPointsIter`` to 1e-10 px, cached), intersected with the board
-plane z = 0 for the pose at hand, and the printed pattern is read there. Pixels whose four
-corners see the same colour take it; the others (edges, corners, mark outlines) are area
-sampled on a ``supersample`` x ``supersample`` grid bilinearly placed between their corners::
+once per camera (``cv2.undistortPointsIter`` to 1e-10 px, cached with the other per-camera
+maps), intersected with the print for the pose at hand (the plane z = 0, or a scaled and
+bent print: :class:`~armcal.calibration.vision.print_shape.PrintShape`), and the printed
+pattern is read there (a quarter-square lookup table). Pixels whose four corners see the
+same colour take it. A pixel that one straight square edge crosses gets its exact area
+coverage (the edge's position over the pixel's parallelogram footprint); the others (square
+corners, mark outlines, the page edge) are area sampled on a ``supersample`` x
+``supersample`` grid (marks and page edge at half of it) bilinearly placed between their
+corners. A frame is rendered in four horizontal bands on as many threads as there are cores::
 
     img = render_view(layout, camera, T_board_cam, blur_px=0.6, noise_sigma=2.0,
-                      rng=np.random.default_rng(1))          # (h, w) uint8
+                      rng=np.random.default_rng(1), print_shape=None)   # (h, w) uint8
     ids, uv = visible_corners(layout, camera, T_board_cam)   # ground truth for detectors
 
 Pixel convention: OpenCV's (pixel centres at integers), so ``uv`` from ``cv2.projectPoints``
@@ -17,7 +22,8 @@ print ``BLACK_LEVEL``, white print and margin ``WHITE_LEVEL``, beyond the page
 are background.
 
 Differences from a real camera: no motion blur, no rolling shutter, no lens flare, no defocus
-varying with depth (blur is one Gaussian), the print is perfectly flat and matte.
+varying with depth (blur is one Gaussian), the print is matte (its shape is what
+``print_shape`` says, flat by default).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from collections import OrderedDict
 import numpy as np
 
 from armcal.cell_config.errors import VisionError
+
 from .board import BoardLayout
 from .camera_model import CameraModel
 
@@ -37,38 +44,61 @@ BACKGROUND_LEVEL = 128.0
 _UNDISTORT_EPS_PX = 1e-10
 _CHUNK = 1 << 16
 _CACHE_SIZE = 3
-_ray_cache: "OrderedDict[bytes, tuple[np.ndarray, np.ndarray, float]]" = OrderedDict()
+_EDGE_FOOTPRINT_MM = 2.0
+"""Pixels straddling one straight square edge get the exact area coverage only when their
+footprint on the print is smaller than this (the half-disc marks keep 0.2 s = 4 mm clear of
+every edge of the default board); larger footprints are area sampled."""
+
+
+class _CameraTables:
+    """What the renderer precomputes once per camera model (cached for the last few).
+
+    rays: (h+1, w+1, 2) float64 undistorted normalised coordinates of every pixel corner.
+    rays32: the same as float32, (h+1)*(w+1) x 1 x 2, the per-frame working copy.
+    box: (4, 2) corners of the bounding box of the rays (a linear function's extremes).
+    r2: (h, w) float32 squared radius from the principal point over the half diagonal.
+    max_radius: largest ray radius (the lens' field of view).
+    """
+
+    def __init__(self, camera: CameraModel):
+        import cv2
+
+        w, h = camera.image_size
+        u = np.arange(w + 1, dtype=np.float64) - 0.5
+        v = np.arange(h + 1, dtype=np.float64) - 0.5
+        uu, vv = np.meshgrid(u, v)
+        pts = np.stack([uu, vv], axis=-1).reshape(-1, 1, 2)
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, _UNDISTORT_EPS_PX)
+        self.rays = cv2.undistortPointsIter(pts, camera.camera_matrix, camera.dist_coeffs, None, None,  # type: ignore[call-overload]
+                                            criteria).reshape(h + 1, w + 1, 2)
+        self.rays32 = self.rays.astype(np.float32).reshape(-1, 1, 2)
+        lo, hi = self.rays.reshape(-1, 2).min(axis=0), self.rays.reshape(-1, 2).max(axis=0)
+        self.box = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [lo[0], hi[1]], [hi[0], hi[1]]])
+        cx, cy = camera.principal_point
+        pu, pv = np.meshgrid(np.arange(w) - cx, np.arange(h) - cy)
+        self.r2 = ((pu * pu + pv * pv) / (0.25 * (w * w + h * h))).astype(np.float32)
+        self.max_radius = float(np.sqrt((self.rays ** 2).sum(axis=-1)).max())
+        self.shape = (h + 1, w + 1)
+
+
+_ray_cache: OrderedDict[bytes, _CameraTables] = OrderedDict()
 _ray_cache_lock = threading.Lock()
 
 
 def pixel_corner_rays(camera: CameraModel) -> np.ndarray:
     """(h+1, w+1, 2) float64 undistorted normalised coordinates (x/z, y/z) of every pixel
     corner (u, v) = (-0.5 .. w-0.5, -0.5 .. h-0.5). Cached for the last few cameras."""
-    return _camera_tables(camera)[0]
+    return _camera_tables(camera).rays
 
 
-def _camera_tables(camera: CameraModel) -> tuple[np.ndarray, np.ndarray, float]:
+def _camera_tables(camera: CameraModel) -> _CameraTables:
     key = camera.key()
     with _ray_cache_lock:
         hit = _ray_cache.get(key)
         if hit is not None:
             _ray_cache.move_to_end(key)
             return hit
-    import cv2
-
-    w, h = camera.image_size
-    u = np.arange(w + 1, dtype=np.float64) - 0.5
-    v = np.arange(h + 1, dtype=np.float64) - 0.5
-    uu, vv = np.meshgrid(u, v)
-    pts = np.stack([uu, vv], axis=-1).reshape(-1, 1, 2)
-    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, _UNDISTORT_EPS_PX)
-    rays = cv2.undistortPointsIter(pts, camera.camera_matrix, camera.dist_coeffs, None, None,
-                                   criteria).reshape(h + 1, w + 1, 2)
-    cx, cy = camera.principal_point
-    pu, pv = np.meshgrid(np.arange(w) - cx, np.arange(h) - cy)
-    r2 = (pu * pu + pv * pv) / (0.25 * (w * w + h * h))
-    max_radius = float(np.sqrt((rays ** 2).sum(axis=-1)).max())
-    entry = (rays, r2.astype(np.float32), max_radius)
+    entry = _CameraTables(camera)
     with _ray_cache_lock:
         _ray_cache[key] = entry
         while len(_ray_cache) > _CACHE_SIZE:
@@ -89,29 +119,137 @@ def _check_pose(T_board_cam: np.ndarray) -> np.ndarray:
 _MISS_MM = -1.0e6
 """Board coordinate given to rays that miss the plane: far off any page, and far enough that
 every area sample interpolated towards it is off the page too (bilinear weights >= 1/256)."""
+_SHAPE_ITERATIONS = 3
+"""Fixed-point steps of the ray / bent-print intersection: each shrinks the error by the
+print's slope times the ray's obliqueness (< 0.01), so 3 leave < 1e-6 mm."""
 
 
-def _board_points(rays: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Intersect rays (..., 2) of the camera at T_board_cam with z = 0 -> X, Y mm.
+def _board_points(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Layout coordinates X, Y (mm, float32, (h+1, w+1)) of the print each pixel corner sees
+    (``rows`` = (r0, r1): only corner rows r0..r1-1, for a _CameraTables).
 
-    The map from normalised image coordinates d = (x, y, 1) to the plane is the homography
-    rows (C_x r3 - C_z r1, C_y r3 - C_z r2, r3) with r_i the rows of R_board_cam; the ray
-    meets the plane in front of the camera when -C_z * (r3 . d) > 0, else X = Y = _MISS_MM.
+    The map from normalised image coordinates d = (x, y, 1) to the plane z = 0 is the
+    homography rows (C_x r3 - C_z r1, C_y r3 - C_z r2, r3) with r_i the rows of R_board_cam;
+    the ray meets the plane in front of the camera when -C_z * (r3 . d) > 0, else
+    X = Y = _MISS_MM. That test is linear in d, so when it holds at the corners of the rays'
+    bounding box it holds for every ray and is skipped. A bent print (``print_shape``) is met
+    by fixed-point iteration from the plane: X = X0 + Z(x, y) * (X0 - C_x) / -C_z, where Z is
+    the print's height at the layout point (x, y) under the current estimate; the result is
+    mapped back through the print's scale to layout coordinates.
+    ``tables`` is a _CameraTables or a (..., 2) array of rays (float64 or float32).
     """
     import cv2
 
+    if isinstance(tables, _CameraTables):
+        rays, box, shape = tables.rays32, tables.box, tables.shape
+        if rows is not None:
+            r0, r1 = rows
+            rays = rays[r0 * shape[1]:r1 * shape[1]]
+            shape = (r1 - r0, shape[1])
+    else:
+        rays = np.ascontiguousarray(tables, dtype=np.float64)
+        shape = rays.shape[:-1]
+        rays = rays.reshape(-1, 1, 2)
+        box = None
     R, C = T[:3, :3], T[:3, 3]
     H = np.stack([C[0] * R[2] - C[2] * R[0], C[1] * R[2] - C[2] * R[1], R[2]])
-    shape = rays.shape[:-1]
-    XY = cv2.perspectiveTransform(rays.reshape(-1, 1, 2), H).reshape(*shape, 2)
-    w = rays[..., 0] * R[2, 0]
-    w += rays[..., 1] * R[2, 1]
-    w += R[2, 2]
-    miss = (-C[2] * w) <= 0
+    XY = cv2.perspectiveTransform(rays, H).reshape(*shape, 2)
     X, Y = XY[..., 0], XY[..., 1]
-    X[miss] = _MISS_MM
-    Y[miss] = _MISS_MM
+    r = rays.reshape(*shape, 2)
+    all_hit = box is not None and bool(np.all(-C[2] * (box @ R[2, :2] + R[2, 2]) > 0))
+    miss = None
+    if not all_hit:
+        w = r[..., 0] * R[2, 0]
+        w += r[..., 1] * R[2, 1]
+        w += R[2, 2]
+        miss = (-C[2] * w) <= 0
+    if print_shape is not None and not print_shape.exact:
+        if miss is not None:
+            X[miss] = 0.0
+            Y[miss] = 0.0
+        # a camera's tables: solved on a coarse grid; a plain array of rays: at every ray
+        X, Y = _on_print(X, Y, C, print_shape, grid=isinstance(tables, _CameraTables))
+    if miss is not None:
+        X[miss] = _MISS_MM
+        Y[miss] = _MISS_MM
     return X, Y
+
+
+_SHAPE_STEP = 4
+"""Pixel-corner spacing of the grid on which a bent print's ray intersection is solved; the
+print's height where the rays meet it is smooth over the image, so it is interpolated
+bilinearly in between (tests/test_render.py: under 0.005 px even for a print waving 0.1 mm at
+a 150 mm wavelength seen at 2.7 mm per pixel; bows and twists are nearly quadratic and far
+below that)."""
+
+
+def _on_print(X0, Y0, C, shape, grid: bool = True):
+    """Layout coordinates of the bent, scaled print along the rays through (X0, Y0, 0); with
+    ``grid`` the intersection is solved every _SHAPE_STEP corners and interpolated."""
+    if shape.flat:
+        x, y = shape.to_layout_xy(X0, Y0)
+        return x.astype(X0.dtype, copy=False), y.astype(X0.dtype, copy=False)
+    n = _SHAPE_STEP
+    if grid and X0.ndim == 2 and (X0.shape[0] - 1) % n == 0 and (X0.shape[1] - 1) % n == 0 and min(X0.shape) > n:
+        # the print's height where each ray meets it is smooth over the image: solve it on the
+        # grid, interpolate it, and step every ray by it along its own exact slope
+        Z = _upsample(_bend_height(X0[::n, ::n].astype(np.float64), Y0[::n, ::n].astype(np.float64),
+                                   C, shape).astype(np.float32), X0.shape)
+        # layout x = cx + (X0 + Z (X0 - C_x) / -C_z - cx) / (1 + scale_x), in four passes
+        out = []
+        for V0, c, centre, scale in ((X0, C[0], shape.centre[0], shape.scale_x),
+                                     (Y0, C[1], shape.centre[1], shape.scale_y)):
+            inv = 1.0 / (1.0 + scale)
+            v = V0 - np.float32(c)
+            v *= Z
+            v *= np.float32(-inv / C[2])
+            v += V0 * np.float32(inv)
+            v += np.float32(centre * (1.0 - inv))
+            out.append(v)
+        return out[0], out[1]
+    else:
+        Z = _bend_height(X0.astype(np.float64), Y0.astype(np.float64), C, shape)
+        X = X0 + Z * (X0 - C[0]) * (-1.0 / C[2])
+        Y = Y0 + Z * (Y0 - C[1]) * (-1.0 / C[2])
+    x, y = shape.to_layout_xy(X, Y)
+    return x.astype(X0.dtype, copy=False), y.astype(X0.dtype, copy=False)
+
+
+def _bend_height(X0, Y0, C, shape):
+    """Height Z (mm) of the bent print where each ray through the plane point (X0, Y0, 0)
+    meets it: fixed-point iteration X = X0 + Z(layout(X, Y)) * (X0 - C_x) / -C_z (Y alike).
+    Rays that meet no sensible point (far off the page, grazing) get Z = 0."""
+    kx = (X0 - C[0]) * (-1.0 / C[2])
+    ky = (Y0 - C[1]) * (-1.0 / C[2])
+    W, H = shape.size_mm
+    X, Y = X0, Y0
+    Z = np.zeros_like(X0)
+    for _ in range(_SHAPE_ITERATIONS):
+        x, y = shape.to_layout_xy(X, Y)
+        # far off the print (background) the height is held at the page's edge value
+        Z = shape.height(np.clip(x, -0.25 * W, 1.25 * W), np.clip(y, -0.25 * H, 1.25 * H))
+        X = X0 + Z * kx
+        Y = Y0 + Z * ky
+    bad = ~(np.isfinite(Z) & np.isfinite(X) & np.isfinite(Y)) | (np.abs(Z * kx) > 50) | (np.abs(Z * ky) > 50)
+    Z = np.asarray(Z, dtype=float)
+    Z[bad] = 0.0
+    return Z
+
+
+def _upsample(coarse: np.ndarray, shape) -> np.ndarray:
+    """Bilinear interpolation of ``coarse``, given at every _SHAPE_STEP-th row and column of a
+    (rows, cols) grid whose last row and column are on it, onto the whole grid.
+
+    cv2.warpAffine with the exact 1/_SHAPE_STEP scale: its 1/32-step interpolation table holds
+    multiples of 1/_SHAPE_STEP exactly, so this is exact bilinear interpolation.
+    """
+    import cv2
+
+    k = 1.0 / _SHAPE_STEP
+    M = np.array([[k, 0.0, 0.0], [0.0, k, 0.0]])
+    return cv2.warpAffine(coarse, M, (shape[1], shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE)
 
 
 _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float32)
@@ -119,13 +257,13 @@ _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float3
 
 def _levels(layout: BoardLayout, X: np.ndarray, Y: np.ndarray, marks: bool) -> np.ndarray:
     """Grey levels (float32) of the print at board points X, Y (mm)."""
-    return _LEVELS[layout.pattern.classes(X, Y, marks)]
+    return _LEVELS[_classes(layout, X, Y, marks)]
 
 
 def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
                 supersample: int = 4, blur_px: float = 0.0, noise_sigma: float = 0.0,
                 vignetting: float = 0.0, exposure: float = 1.0, marks: bool = True,
-                rng: np.random.Generator | None = None) -> np.ndarray:
+                rng: np.random.Generator | None = None, print_shape=None) -> np.ndarray:
     """The board as ``camera`` sees it from ``T_board_cam``.
 
     Args:
@@ -133,7 +271,9 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
         camera: intrinsics and distortion; the image has its image_size.
         T_board_cam: (4, 4) maps camera points (mm) to board points (mm); the camera looks
             along its +z, so a camera in front of the board has T[2, 3] < 0.
-        supersample: samples per axis in pixels that straddle an edge (1..16).
+        supersample: samples per axis in pixels that straddle a square corner, a mark or
+            the page edge (1..16); pixels that one straight square edge crosses get their
+            exact area coverage instead.
         blur_px: sigma (px) of a Gaussian optical blur, 0 for none.
         noise_sigma: sigma of additive Gaussian sensor noise in grey levels, 0 for none.
         vignetting: fractional darkening at the image corners: gain 1 - vignetting * r^2, r
@@ -141,6 +281,8 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
         exposure: gain on every grey level (1 = nominal).
         marks: False renders a plain checkerboard (for measuring the marks' effect on corners).
         rng: generator for the noise; None makes a fresh unseeded one.
+        print_shape: a :class:`~armcal.calibration.vision.print_shape.PrintShape` (scaled,
+            bent print), or None for the perfect print (the layout itself).
     Returns:
         (h, w) uint8 grayscale image.
     """
@@ -151,16 +293,53 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
         if not lo <= value <= hi:
             raise VisionError(f"{name} must be in [{lo}, {hi}], got {value!r}")
     T = _check_pose(T_board_cam)
-    rays, r2, _ = _camera_tables(camera)
-    X, Y = _board_points(rays, T)
-    corner = _levels(layout, X, Y, marks)                       # (h+1, w+1)
-    c00, c01, c10, c11 = corner[:-1, :-1], corner[:-1, 1:], corner[1:, :-1], corner[1:, 1:]
-    img = c00.copy()
-    mixed = (c00 != c01) | (c00 != c10) | (c00 != c11)
+    tables = _camera_tables(camera)
+    h = camera.image_size[1]
+    # band edges on multiples of the bent print's grid step (the last at the image's end)
+    edges = (np.linspace(0, h, _BANDS + 1) / _SHAPE_STEP).round().astype(int) * _SHAPE_STEP
+    edges[-1] = h
+    bands = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+    work = [(layout, tables, T, print_shape, band, supersample, marks) for band in bands]
+    workers = _workers()
+    if workers > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        # a pool per frame (its threads cost well under a millisecond) leaves no thread behind
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="render-band") as pool:
+            parts = list(pool.map(_band_levels, work))
+    else:
+        parts = [_band_levels(w) for w in work]
+    img = np.concatenate(parts, axis=0)
+    return _finish(img, tables.r2, blur_px, noise_sigma, vignetting, exposure, rng)
+
+
+_BANDS = 4
+"""Horizontal bands a frame is rendered in. Fixed, so the image does not depend on how many
+threads render it (a bent print's intersection grid is laid per band)."""
+
+
+def _workers() -> int:
+    """Threads for the bands (numpy and OpenCV release the GIL in the heavy loops): the
+    machine's cores, at most _BANDS; 1 renders them in the calling thread."""
+    import os
+
+    return min(_BANDS, os.cpu_count() or 1)
+
+
+def _band_levels(args) -> np.ndarray:
+    """Grey levels (float32) of pixel rows r0..r1-1 before blur, exposure and noise."""
+    layout, tables, T, print_shape, (r0, r1), supersample, marks = args
+    X, Y = _board_points(tables, T, print_shape, rows=(r0, r1 + 1))
+    cls = _classes(layout, X, Y, marks)                        # (r1-r0+1, w+1) uint8
+    k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]
+    img = _LEVELS[k00]
+    mixed = k00 != k01
+    mixed |= k00 != k10
+    mixed |= k00 != k11
     iy, ix = np.nonzero(mixed)
     if iy.size:
-        img[iy, ix] = _area_samples(layout, X, Y, iy, ix, supersample, marks)
-    return _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng)
+        img[iy, ix] = _mixed_pixels(layout, X, Y, iy, ix, supersample, marks)
+    return img
 
 
 def sample_pattern(k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -174,6 +353,192 @@ def sample_pattern(k: int) -> tuple[np.ndarray, np.ndarray]:
     a = (i + (j + 0.5) / k) / k
     b = (j + (i + 0.5) / k) / k
     return a.ravel().astype(np.float32), b.ravel().astype(np.float32)
+
+
+def _mixed_pixels(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
+    """Levels of pixels whose corners see different colours: exact coverage where one
+    straight square edge crosses the pixel; k x k area samples where a square corner may lie
+    inside (corners in two rows and two columns of squares); (k/2) x (k/2), at least 2 x 2,
+    where only a mark's outline or the page edge does."""
+    out = np.empty(iy.size, dtype=np.float32)
+    edge, level, near_corner = _single_edge_pixels(layout, X, Y, iy, ix, marks)
+    out[edge] = level
+    for sel, kk in ((~edge & near_corner, k), (~edge & ~near_corner, max(2, k // 2) if k > 1 else 1)):
+        if sel.any():
+            out[sel] = _area_samples(layout, X, Y, iy[sel], ix[sel], kk, marks)
+    return out
+
+
+def _edge_coverage(s, p, q):
+    """Fraction of a parallelogram footprint on the low side of a straight edge.
+
+    The edge coordinate over the footprint is c + (a - 1/2) p + (b - 1/2) q for (a, b)
+    uniform in the unit pixel, with p, q >= 0 the footprint's extents across the edge and s
+    = edge - c; its distribution is the convolution of two uniform ones (a trapezoid), so the
+    fraction below the edge is that trapezoid's CDF at s: exact for an affine footprint.
+    """
+    A = np.maximum(p, q)
+    B = np.minimum(p, q)
+    half = 0.5 * (A + B)
+    lin = 0.5 + s / np.maximum(A, np.float32(1e-12))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo = (s + half) ** 2 / (2.0 * A * B)
+        hi = 1.0 - (half - s) ** 2 / (2.0 * A * B)
+    out = np.where(s < -0.5 * (A - B), lo, np.where(s > 0.5 * (A - B), hi, lin))
+    out = np.where(s <= -half, 0.0, np.where(s >= half, 1.0, out))
+    return np.clip(out, 0.0, 1.0).astype(np.float32)
+
+
+def _edge_footprint_mm(layout) -> float:
+    """Largest pixel footprint (mm) given the exact single-edge coverage: half the clearance
+    between the half-disc marks and the square edges, so no mark reaches such a pixel."""
+    return min(_EDGE_FOOTPRINT_MM, 0.5 * (0.5 - float(layout.mark_radius)) * float(layout.square_mm))
+
+
+def _single_edge_pixels(layout, X, Y, iy, ix, marks):
+    """Which mixed pixels (iy, ix) one straight square edge crosses, their exact levels, and
+    which pixels may hold a square corner (or are too large or off the grid to tell).
+
+    Such a pixel has its corners in two edge-adjacent cells of the squares grid or its
+    white ring, and a footprint below :func:`_edge_footprint_mm`, so no mark, square corner
+    or page edge reaches into it (a straight line between its corners would separate them).
+    """
+    inv = np.float32(1.0 / layout.square_mm)
+    x = [X[iy + dy, ix + dx] for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1))]
+    y = [Y[iy + dy, ix + dx] for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1))]
+    xmin = np.minimum(np.minimum(x[0], x[1]), np.minimum(x[2], x[3]))
+    xmax = np.maximum(np.maximum(x[0], x[1]), np.maximum(x[2], x[3]))
+    ymin = np.minimum(np.minimum(y[0], y[1]), np.minimum(y[2], y[3]))
+    ymax = np.maximum(np.maximum(y[0], y[1]), np.maximum(y[2], y[3]))
+    cmin, cmax = np.floor(xmin * inv), np.floor(xmax * inv)
+    rmin, rmax = np.floor(ymin * inv), np.floor(ymax * inv)
+    limit = np.float32(_edge_footprint_mm(layout))
+    inside = ((cmin >= -1) & (cmax <= layout.cols) & (rmin >= -1) & (rmax <= layout.rows)
+              & (xmax - xmin < limit) & (ymax - ymin < limit))
+    same_row, same_col = rmin == rmax, cmin == cmax
+    near_corner = ~(same_row | same_col) | ~inside
+    mask = np.zeros(iy.size, bool)
+    levels = []
+    white = _cell_white(layout)
+    ncols = layout.cols + 2
+    s_mm = np.float32(layout.square_mm)
+    for g, step, sel in ((x, 1, inside & same_row & (cmax == cmin + 1)),
+                         (y, ncols, inside & same_col & (rmax == rmin + 1))):
+        idx = np.flatnonzero(sel)
+        if idx.size == 0:
+            continue
+        low = (rmin[idx].astype(np.int64) + 1) * ncols + (cmin[idx].astype(np.int64) + 1)
+        w_low, w_high = white[low], white[low + step]
+        keep = w_low != w_high
+        idx, w_low, w_high = idx[keep], w_low[keep], w_high[keep]
+        g0, g1, g2, g3 = (v[idx] for v in g)
+        # coordinate across the edge over the (affine) footprint: centre, extents along u and v
+        edge = (cmax[idx] if step == 1 else rmax[idx]) * s_mm
+        c = 0.25 * (g0 + g1 + g2 + g3)
+        p = np.abs(0.5 * ((g1 - g0) + (g3 - g2)))
+        q = np.abs(0.5 * ((g2 - g0) + (g3 - g1)))
+        f = _edge_coverage(edge - c, p, q)
+        mask[idx] = True
+        levels.append((idx, f * _LEVELS[w_low] + (1.0 - f) * _LEVELS[w_high]))
+    out = np.empty(iy.size, np.float32)
+    for idx, lv in levels:
+        out[idx] = lv
+    return mask, out[mask], near_corner
+
+
+class _QuarterTable:
+    """The print's colour per quarter square (s/4), with the page's margin ring and one ring
+    of OFF_PAGE around it, and a flag (8) on the quarters a mark can reach: a table lookup
+    then classifies points exactly like ``layout.pattern.classes`` (square edges and the page
+    edge lie on the quarter grid), and only flagged points get the half-disc test."""
+
+    MARK = 8
+
+    def __init__(self, layout):
+        from .board import OFF_PAGE
+
+        s = float(layout.square_mm)
+        q = s / 4.0
+        m = int(round(layout.margin_mm / q))
+        self.inv_q = np.float32(1.0 / q)
+        self.inv_s = np.float32(1.0 / s)
+        self.r2 = np.float32(layout.mark_radius ** 2)
+        self.off = m + 1
+        rows, cols = 4 * layout.rows + 2 * self.off, 4 * layout.cols + 2 * self.off
+        self.shape = (rows, cols)
+        t = np.full((rows, cols), OFF_PAGE, dtype=np.uint8)
+        t[1:-1, 1:-1] = 1                                                # margin: white
+        gy, gx = np.mgrid[0:4 * layout.rows, 0:4 * layout.cols]
+        r, c = gy // 4, gx // 4
+        square = ((r + c) & 1).astype(np.uint8)
+        # quarters a half-disc (centre of the square, radius r s, the half with dy <= 0) can reach
+        rad = 4.0 * float(layout.mark_radius)                             # in quarters
+        qx, qy = gx % 4, gy % 4
+        reach = (qx + 1 > 2.0 - rad) & (qx < 2.0 + rad) & (qy + 1 > 2.0 - rad) & (qy < 2.0)
+        square |= np.where((layout.bits[r, c] == 1) & reach, self.MARK, 0).astype(np.uint8)
+        t[self.off:self.off + 4 * layout.rows, self.off:self.off + 4 * layout.cols] = square
+        self.table = t.ravel()
+        self.lo = np.float32(-self.off)
+        self.hi_x = np.float32(cols - self.off - 0.5)
+        self.hi_y = np.float32(rows - self.off - 0.5)
+        self.exact = abs(m * q - float(layout.margin_mm)) < 1e-9 and float(layout.mark_radius) <= 0.5
+
+    def classes(self, X, Y, marks: bool) -> np.ndarray:
+        gx = np.multiply(X, self.inv_q, dtype=np.float32)
+        gy = np.multiply(Y, self.inv_q, dtype=np.float32)
+        np.clip(gx, self.lo, self.hi_x, out=gx)
+        np.clip(gy, self.lo, self.hi_y, out=gy)
+        np.floor(gx, out=gx)
+        np.floor(gy, out=gy)
+        idx = gy.astype(np.int32)
+        idx += self.off
+        idx *= self.shape[1]
+        idx += gx.astype(np.int32)
+        idx += self.off
+        v = self.table[idx]
+        flagged = np.flatnonzero(v >= self.MARK)
+        if flagged.size:
+            flat = v.reshape(-1)
+            base = flat[flagged] & 7
+            if marks:
+                fc = np.asarray(X, np.float32).reshape(-1)[flagged] * self.inv_s
+                fr = np.asarray(Y, np.float32).reshape(-1)[flagged] * self.inv_s
+                dx = fc - np.floor(fc) - np.float32(0.5)
+                dy = fr - np.floor(fr) - np.float32(0.5)
+                inside = (dy <= 0) & (dx * dx + dy * dy <= self.r2)
+                base ^= inside.astype(np.uint8)
+            flat[flagged] = base
+        return v
+
+
+def _classes(layout, X, Y, marks: bool) -> np.ndarray:
+    """``layout.pattern.classes`` by a quarter-square table (same result, about half the time)."""
+    table = getattr(layout, "_render_quarter_table", None)
+    if table is None:
+        table = _QuarterTable(layout)
+        try:
+            object.__setattr__(layout, "_render_quarter_table", table)
+        except (AttributeError, TypeError):
+            pass
+    if not table.exact:
+        return layout.pattern.classes(X, Y, marks)
+    return table.classes(X, Y, marks)
+
+
+def _cell_white(layout) -> np.ndarray:
+    """(rows+2)*(cols+2) uint8 colour (1 white) of every square, the margin ring white."""
+    cached = getattr(layout, "_render_cell_white", None)
+    if cached is not None and cached.size == (layout.rows + 2) * (layout.cols + 2):
+        return cached
+    rr, cc = np.mgrid[0:layout.rows, 0:layout.cols]
+    white = np.ones((layout.rows + 2, layout.cols + 2), dtype=np.uint8)
+    white[1:-1, 1:-1] = (rr + cc) & 1
+    white = white.ravel()
+    try:
+        object.__setattr__(layout, "_render_cell_white", white)
+    except (AttributeError, TypeError):
+        pass
+    return white
 
 
 def _area_samples(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
@@ -197,6 +562,24 @@ def _area_samples(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
     return out
 
 
+_vignette_cache: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+
+
+def _vignette(r2: np.ndarray, vignetting: float) -> np.ndarray:
+    """(h, w) float32 gain 1 - vignetting * r2, cached per camera table and strength."""
+    key = (id(r2), vignetting)
+    with _ray_cache_lock:
+        hit = _vignette_cache.get(key)
+        if hit is not None and hit[0] is r2:
+            return hit[1]
+    gain = (1.0 - np.float32(vignetting) * r2).astype(np.float32)
+    with _ray_cache_lock:
+        _vignette_cache[key] = (r2, gain)
+        while len(_vignette_cache) > _CACHE_SIZE:
+            _vignette_cache.popitem(last=False)
+    return gain
+
+
 def _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng) -> np.ndarray:
     import cv2
 
@@ -205,28 +588,37 @@ def _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng) -> np.ndar
                                borderType=cv2.BORDER_REPLICATE)
     gain = float(exposure)
     if vignetting > 0:
-        img = img * (gain * (1.0 - float(vignetting) * r2))
+        img = img * _vignette(r2, float(vignetting))
+        if gain != 1.0:
+            img *= np.float32(gain)
     elif gain != 1.0:
-        img = img * gain
+        img = img * np.float32(gain)
     if noise_sigma > 0:
+        # cv2.randn is ~4x faster than numpy's float32 normals; its per-thread generator is
+        # seeded from ``rng`` for every frame, so the noise is still a function of rng alone.
         rng = np.random.default_rng() if rng is None else rng
-        noise = rng.standard_normal(img.shape, dtype=np.float32)
-        noise *= np.float32(noise_sigma)
+        cv2.setRNGSeed(int(rng.integers(0, 2 ** 31 - 1)))
+        noise = np.empty(img.shape, dtype=np.float32)
+        cv2.randn(noise, np.float64(0.0), np.float64(noise_sigma))  # type: ignore[call-overload]
         img = img + noise
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
 def visible_corners(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
-                    border_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                    border_px: float = 0.0, print_shape=None) -> tuple[np.ndarray, np.ndarray]:
     """Ground truth: inner corners in front of the camera that project inside the image.
 
     Returns ids (K,) and uv (K, 2) pixels (OpenCV convention), keeping corners at least
     ``border_px`` from the image edge. Corners outside the lens' field of view (whose
     projection through the distortion polynomial would fold back into the image) are dropped.
+    With ``print_shape`` the corners are where that print really has them
+    (``print_shape.to_physical``), not the layout's nominal positions.
     """
     T = _check_pose(T_board_cam)
-    _, _, max_radius = _camera_tables(camera)
+    max_radius = _camera_tables(camera).max_radius
     ids, pts = layout.inner_corners()
+    if print_shape is not None:
+        pts = print_shape.to_physical(pts)
     T_cam_board = np.linalg.inv(T)
     pc = pts @ T_cam_board[:3, :3].T + T_cam_board[:3, 3]
     front = pc[:, 2] > 1e-9

@@ -10,28 +10,44 @@
 Each capture asks ``world.T_board_cam()`` (4x4, mm: maps camera-frame points to the board
 frame) for the camera's true pose at that instant and renders it with the vision package's
 renderer (:func:`armcal.calibration.vision.render.render_view`), with the cell's
-``simulation.image`` blur, noise, vignetting and exposure. The noise of frame k is drawn from
+``simulation.image`` blur, noise, vignetting and exposure, through the world's TRUE
+intrinsics (``world.render_camera``) and onto the print as it really is
+(``world.print_shape``: scaled, bent). Then, as a real camera would:
+
+- ``exposure_jitter``: the frame's gain is ``exposure * (1 + N(0, exposure_jitter))``
+  (auto exposure and gain settling differently for every frame);
+- ``jpeg_quality``: the frame goes through a JPEG round trip at that quality
+  (``cv2.imencode`` / ``cv2.imdecode``), as an MJPG camera delivers it.
+
+The noise, the gain and everything else random in frame k are drawn from
 ``numpy.random.default_rng([seed, k])``: the same pose and frame number give the same image
-bit for bit, in every process, so a live simulated run is reproducible and its replay agrees.
+bit for bit, so a live simulated run is reproducible (its replay uses the recorded frames).
 
 Where it differs from a real camera (python-can's virtual bus style):
 
-- No buffering and no latency: a frame is rendered when asked for, so it is never stale; its
-  timestamp is the host time.monotonic() at the start of the render (a "device" timestamp
-  for the base class), and ``stale_frames`` never costs a render.
+- No buffering and no latency: a frame shows the pose at the instant it is asked for, so it
+  is never stale; its timestamp is the camera clock's time of the request (a "device"
+  timestamp for the base class), and ``stale_frames`` never costs a render.
+- Rendering ahead (frames of 0.5 MP and more, or ``render_ahead=True``): when the world's
+  arm accepts a move, the frame of the pose it will come to rest in is rendered on a worker
+  thread while it travels and settles (the second core of a small machine). The capture
+  takes it only when the pose and frame number it was rendered for are exactly (bit for bit)
+  the ones at the capture, else renders afresh, so the images are the same as without it.
 - Settings are not negotiated: any pixel format and rate are "accepted" and reported as in
   force; the image is always 8-bit gray. Only the size is checked: it must equal the
   intrinsics' image_size (SettingsMismatch otherwise, as a real camera that cannot do the
   asked resolution). Exposure, focus and gain settings have no effect (``simulation.image``
   ``exposure`` scales brightness instead).
 - Ideal optics apart from what the renderer models (pinhole + OpenCV distortion, Gaussian
-  blur, vignetting, additive Gaussian noise): no rolling shutter, motion blur, JPEG
-  artefacts, auto-exposure hunting or focus breathing.
+  blur, vignetting, additive Gaussian noise) and the two effects above: no rolling shutter,
+  motion blur, chroma subsampling, or focus breathing.
 - The device never disappears (no reconnects) and a capture takes as long as the render.
 """
 
 from __future__ import annotations
 
+import threading
+from concurrent.futures import Future
 from typing import Any, ClassVar
 
 import numpy as np
@@ -41,7 +57,9 @@ from armcal.cell_config.fields import Fields
 
 from .base import Camera, CameraSettings, RawFrame, with_settings
 
-IMAGE_KEYS = {"blur_px", "noise_sigma", "vignetting", "exposure", "marks"}
+IMAGE_KEYS = {"blur_px", "noise_sigma", "vignetting", "exposure", "marks", "exposure_jitter", "jpeg_quality"}
+RENDER_KEYS = ("blur_px", "noise_sigma", "vignetting", "exposure", "marks")
+RENDER_AHEAD_MIN_PIXELS = 500_000
 
 
 class SimulatedCamera(Camera):
@@ -52,6 +70,13 @@ class SimulatedCamera(Camera):
     camera_model: the TRUE intrinsics the images are rendered with (CameraModel).
     seed:         the cell's simulation seed; frame k uses rng([seed, k]).
     blur_px, noise_sigma, vignetting, exposure, marks: passed to render_view.
+    exposure_jitter: relative sigma of the per-frame gain (0: none).
+    jpeg_quality: JPEG round trip at this quality 1..100 (None: none).
+    print_shape:  the print as it really is (default ``world.print_shape`` if the world has one).
+    render_ahead: render the resting pose's frame while the arm moves (default None: for
+                  frames of at least RENDER_AHEAD_MIN_PIXELS, where it pays; small frames
+                  render in milliseconds, and a thread beside them only competes for the
+                  interpreter with the caller's timing).
     """
 
     backend: ClassVar[str] = "simulated"
@@ -59,7 +84,9 @@ class SimulatedCamera(Camera):
 
     def __init__(self, world, layout, camera_model, settings: CameraSettings | None = None, *,
                  seed: int = 0, blur_px: float = 0.0, noise_sigma: float = 0.0,
-                 vignetting: float = 0.0, exposure: float = 1.0, marks: bool = True, **kw):
+                 vignetting: float = 0.0, exposure: float = 1.0, marks: bool = True,
+                 exposure_jitter: float = 0.0, jpeg_quality: int | None = None, print_shape=None,
+                 render_ahead: bool | None = None, **kw):
         if settings is None:
             settings = CameraSettings(width=camera_model.width, height=camera_model.height)
         super().__init__(settings, name=kw.pop("name", "simulated camera"), **kw)
@@ -70,6 +97,14 @@ class SimulatedCamera(Camera):
         self.render_options: dict[str, Any] = {"blur_px": float(blur_px), "noise_sigma": float(noise_sigma),
                                                "vignetting": float(vignetting), "exposure": float(exposure),
                                                "marks": bool(marks)}
+        self.exposure_jitter = float(exposure_jitter)
+        self.jpeg_quality = None if jpeg_quality is None else int(jpeg_quality)
+        self.print_shape = print_shape if print_shape is not None else getattr(world, "print_shape", None)
+        self._ahead: Future | None = None      # of (T_board_cam, frame number, image) rendered ahead
+        self._listening = False
+        if render_ahead is None:
+            render_ahead = camera_model.width * camera_model.height >= RENDER_AHEAD_MIN_PIXELS
+        self.render_ahead = bool(render_ahead)
 
     @classmethod
     def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
@@ -83,7 +118,10 @@ class SimulatedCamera(Camera):
             raise ConfigError(f"{source}: camera.backend: simulated needs the simulated world "
                               f"(run the cell with its simulated controller)")
         top = Fields(cell, source)
-        true_model = load_camera_model(cell, source, "simulated_model") or load_camera_model(cell, source, "model")
+        # the world's TRUE intrinsics (simulated_model or model, off by simulation.camera_error)
+        true_model = getattr(world, "render_camera", None)
+        if true_model is None:
+            true_model = load_camera_model(cell, source, "simulated_model") or load_camera_model(cell, source, "model")
         if true_model is None:
             raise ConfigError(f"{source}: camera: the simulated camera needs intrinsics to render with: "
                               f"give camera.simulated_model (or camera.model)")
@@ -104,9 +142,11 @@ class SimulatedCamera(Camera):
     def image_options(f: Fields) -> dict[str, Any]:
         """Render keywords from a cell's ``simulation.image`` mapping."""
         f.unknown_keys(IMAGE_KEYS)
+        quality = f.raw("jpeg_quality", None)
         return {"blur_px": f.number("blur_px", 0.0, min=0), "noise_sigma": f.number("noise_sigma", 0.0, min=0),
                 "vignetting": f.number("vignetting", 0.0, min=0, max=1), "exposure": f.number("exposure", 1.0, min=0),
-                "marks": f.bool("marks", True)}
+                "marks": f.bool("marks", True), "exposure_jitter": f.number("exposure_jitter", 0.0, min=0, max=0.5),
+                "jpeg_quality": None if quality is None else f.integer("jpeg_quality", min=1, max=100)}
 
     def _open(self) -> CameraSettings:
         if self.world is None:
@@ -119,16 +159,85 @@ class SimulatedCamera(Camera):
                                    f"the simulated sensor (intrinsics image_size) is {w}x{h}")
         from armcal.calibration.vision import render  # noqa: F401  (fail at open, not at first capture)
 
+        arm = getattr(self.world, "arm", None)
+        if (self.render_ahead and arm is not None and hasattr(arm, "add_move_listener")
+                and hasattr(self.world, "T_board_cam_settled")):
+            arm.add_move_listener(self._render_ahead)
+            self._listening = True
         return with_settings(s)
 
     def _close(self) -> None:
-        pass
+        arm = getattr(self.world, "arm", None)
+        if arm is not None and hasattr(arm, "remove_move_listener"):
+            arm.remove_move_listener(self._render_ahead)
+        self._listening = False
+        if self._ahead is not None:
+            self._ahead.exception()       # let a render under way finish before closing
+        self._ahead = None
+
+    def _render_ahead(self) -> None:
+        """The arm accepted a move: render the frame of its resting pose in the background.
+        Called in the commanding thread, so it only hands the work over, to a thread of its
+        own that ends with the render (nothing is left running between moves)."""
+        if not self._listening:
+            return
+        future: Future = Future()
+
+        def work() -> None:
+            try:
+                future.set_result(self._ahead_frame())
+            except BaseException as exc:  # noqa: BLE001  (the capture decides what to do with it)
+                future.set_exception(exc)
+
+        self._ahead = future
+        threading.Thread(target=work, name="sim-camera-ahead", daemon=True).start()
+
+    def _ahead_frame(self):
+        """(T_board_cam, frame number, image) of the resting pose of the move under way."""
+        T = np.asarray(self.world.T_board_cam_settled(), dtype=float)
+        k = self._next_frame_number
+        return T, k, self._render(T, k)
 
     def _grab(self, timeout_s: float, step: str | None) -> RawFrame:
-        from armcal.calibration.vision.render import render_view
-
         stamp = self._clock()
         T_board_cam = np.asarray(self.world.T_board_cam(), dtype=float)
-        rng = np.random.default_rng([self.seed, self._next_frame_number])
-        image = render_view(self.layout, self.camera_model, T_board_cam, rng=rng, **self.render_options)
+        k = self._next_frame_number
+        future, self._ahead = self._ahead, None
+        try:
+            ahead = future.result() if future is not None else None
+        except Exception:             # rendered for a pose that is not this one: render it here
+            ahead = None
+        if ahead is not None and ahead[1] == k and np.array_equal(ahead[0], T_board_cam):
+            image = ahead[2]
+        else:
+            image = self._render(T_board_cam, k)
         return RawFrame(image=image, timestamp_s=stamp)
+
+    def _render(self, T_board_cam: np.ndarray, k: int) -> np.ndarray:
+        """Frame number ``k`` of the camera at ``T_board_cam``: a function of these alone."""
+        from armcal.calibration.vision.render import render_view
+
+        rng = np.random.default_rng([self.seed, k])
+        opts = dict(self.render_options)
+        if self.exposure_jitter > 0:
+            gain = 1.0 + self.exposure_jitter * float(rng.standard_normal())
+            opts["exposure"] = float(np.clip(opts["exposure"] * gain, 0.0, 100.0))
+        image = render_view(self.layout, self.camera_model, T_board_cam, rng=rng,
+                            print_shape=self.print_shape, **opts)
+        if self.jpeg_quality is not None:
+            image = jpeg_round_trip(image, self.jpeg_quality)
+        return image
+
+
+def jpeg_round_trip(image: np.ndarray, quality: int) -> np.ndarray:
+    """``image`` (h, w) uint8 as an MJPG camera delivers it: JPEG-encoded at ``quality``
+    (1..100) and decoded again, through OpenCV."""
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise DriverError("simulated camera: JPEG encoding failed")
+    out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+    if out is None:
+        raise DriverError("simulated camera: JPEG decoding failed")
+    return out

@@ -526,8 +526,24 @@ class Routine:
         corrected.description = (f"armcal run on cell {data['cell']}: joint estimate from "
                                  f"{len(joint_labels)} views; flange as the nominal last link "
                                  f"defines it")
+        if self.ctx.simulated:  # the TRUE error of the corrected model (tools/routine/truth.py)
+            from .truth import simulated_truth
+
+            # the deployed model is the joint estimate's; the staged one is its cross-check
+            data["truth"] = simulated_truth(self.ctx, corrected, q[result.fit_index])
+            data["truth_staged"] = simulated_truth(self.ctx, result.robot, q[result.fit_index])
+            self._say_truth(data["truth"])
         return RoutineResult(data=data, identification=result, corrected_robot=corrected,
                              per_point=per_point, joint=joint)
+
+    def _say_truth(self, truth: dict) -> None:
+        for name, title in (("calibrated_region", "calibrated region"), ("twice_region", "twice the region")):
+            t = truth[name]
+            self.progress.say(f"  TRUE error ({title}, {truth['configurations']} fresh configurations): "
+                              f"mean {t['nominal']['mean_mm']:.4f} mm nominal -> "
+                              f"{t['corrected']['mean_mm']:.4f} mm corrected (any flange point: "
+                              f"{t['nominal']['any_flange_point']['mean_mm']:.4f} -> "
+                              f"{t['corrected']['any_flange_point']['mean_mm']:.4f} mm)")
 
     @staticmethod
     def _nominal_frame(result):
