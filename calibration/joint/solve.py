@@ -534,7 +534,7 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
                 init: JointInit | None = None, mount_guess: np.ndarray | None = None,
                 priors: JointPriors | None = None, compliance: bool = False,
                 view_noise: bool = True, corner_noise_px: float = DEFAULT_CORNER_NOISE_PX,
-                max_iter: int = 200) -> JointResult:
+                max_iter: int = 200, joint_noise_fixed: bool = False) -> JointResult:
     """The joint estimate from decoded corners (see the module docstring).
 
     Args:
@@ -548,6 +548,10 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
         compliance: estimate joint 2/3 gravity compliance.
         view_noise: per-view joint offsets (random effects), default on.
         corner_noise_px: corner noise the residuals are judged against (``problems``).
+        joint_noise_fixed: hold the per-view offsets' sigma at ``priors.joint_noise_deg``
+            instead of estimating it. With a large value (tens of degrees) every view's
+            camera pose is free: a camera-only calibration (intrinsics and print from the
+            board alone), as benchmarks/mrcal_peer.py compares with mrcal.
 
     Raises:
         InputDataError: too few views or corners, a camera model the joint model cannot
@@ -605,7 +609,7 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
         cov, var_dq, edf_px = _posterior(m, Hd, C, sigma_px, sigma_q)
         r = m.residuals(x)[inliers]
         new_px = max(float(np.sqrt(np.sum(r * r) / max(r.size - edf_px, 1.0))), 1e-5)
-        if view_noise:
+        if view_noise and not joint_noise_fixed:
             dq = x[m.n:]
             new_q = max(float(np.sqrt((dq @ dq + var_dq.sum()) / len(dq))), np.deg2rad(1e-6))
         else:
