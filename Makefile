@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint test-interop test-v4l2 bench venv clean
+.PHONY: demo test lint test-interop test-v4l2 bench bench-mrcal venv clean
 
 venv: $(STAMP)
 
@@ -48,8 +48,16 @@ test-interop: $(STAMP)
 test-v4l2: $(STAMP)
 	bash tools/v4l2vm/run.sh
 
+# The mrcal comparison needs the system python's python3-mrcal: its own target, bench-mrcal.
+MRCAL_BENCH := benchmarks/mrcal_peer.py benchmarks/mrcal_side.py
+
 bench: $(STAMP)
-	@for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@for b in $(filter-out $(MRCAL_BENCH),$(wildcard benchmarks/*.py)); do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# armcal's joint estimate vs mrcal (Debian's python3-mrcal under /usr/bin/python3, benchmark-only)
+# on the same detected corners of truth-known renders (docs/benchmarks.md, "Against mrcal").
+bench-mrcal: $(STAMP)
+	$(BIN)/python benchmarks/mrcal_peer.py --camera-only
 
 clean:
 	rm -rf $(VENV) .venv-bench build *.egg-info $(LINT_TREE)

@@ -9,8 +9,8 @@ Issue 8's peer benchmark of the intrinsics and board-shape part. For each case a
 mount and board pose) is viewed from arm configurations on the routine's varied sphere (75 mm
 radius, 300 mm from the board, tilted up to 25 deg, rolled up to 40 deg), with 0.001 deg joint
 noise. ``--source render`` renders every view with the true camera and a warped print
-(calibration/vision/render.py, PrintShape; blur 0.6 px, sensor noise 2 grey levels) and runs
-armcal's detector; ``--source synthetic`` projects the true corners instead (0.05 px noise).
+(calibration/vision/render.py, PrintShape; blur 0.6 px, sensor noise 2 grey levels, a JPEG
+round trip at quality 92 like a USB camera's MJPG) and runs armcal's detector; ``--source synthetic`` projects the true corners instead (0.05 px noise).
 Both tools then get the SAME corners and the same seed camera (the true one off as an earlier
 calibration leaves it: fx, fy +0.3 %, cx +1.5 px, k1 +0.002):
 
@@ -95,7 +95,7 @@ def camera_from_vector(v, image_size, name=""):
     return CameraModel(image_size, [[v[0], 0, v[2]], [0, v[1], v[3]], [0, 0, 1]], list(v[4:9]), name)
 
 
-def make_views(case, n_views, seed, source):
+def make_views(case, n_views, seed, source, jpeg_quality=92):
     """Truth, joint readings and the detected corners (CornerData) of one case."""
     from armcal.calibration.joint.model import CornerData
     from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, synthetic_views
@@ -140,6 +140,12 @@ def make_views(case, n_views, seed, source):
                                 layout.size_mm)
     for v, T in enumerate(T_board_cam):
         img = render_view(layout, cam, T, blur_px=0.6, noise_sigma=2.0, rng=rng, print_shape=shape)
+        if jpeg_quality:
+            # the MJPG a USB camera sends: a JPEG round trip through OpenCV
+            import cv2
+
+            _, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+            img = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
         det = detect_board(img, layout)
         if not det.ok:
             print(f"  view {v}: no board ({det.reason})", file=sys.stderr)
@@ -152,7 +158,8 @@ def make_views(case, n_views, seed, source):
         views.append(np.full(len(ij), v)); ijs.append(ij); pix.append(det.pixels)
     e = np.concatenate(err)
     info["detector_error_rms_px"] = float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
-    info["render"] = "blur 0.6 px, sensor noise 2 grey levels, supersample 4"
+    info["render"] = ("blur 0.6 px, sensor noise 2 grey levels, supersample 4, "
+                      + (f"JPEG quality {jpeg_quality}" if jpeg_quality else "no JPEG"))
     data = CornerData(q, np.concatenate(views), np.concatenate(ijs), np.concatenate(pix))
     return robot, layout, cam, truth, data, info
 
@@ -240,7 +247,7 @@ def evaluate(name, cam_true, layout, truth_shape, intr, shape, kind):
 
 def run_case(case, a) -> dict:
     t0 = time.perf_counter()
-    robot, layout, cam, truth, data, info = make_views(case, a.views, a.seed, a.source)
+    robot, layout, cam, truth, data, info = make_views(case, a.views, a.seed, a.source, a.jpeg_quality)
     info["views"] = int(data.n_views)
     info["views_with_corners"] = int(np.sum(np.bincount(data.view, minlength=data.n_views) > 0))
     info["corners"] = int(len(data.view))
@@ -311,6 +318,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default="warped,wide")
     ap.add_argument("--source", choices=("render", "synthetic"), default="render")
     ap.add_argument("--seed", type=int, default=8)
+    ap.add_argument("--jpeg-quality", type=int, default=92,
+                    help="JPEG round trip of every render (MJPG), 0 for none")
     ap.add_argument("--camera-only", action="store_true",
                     help="also run armcal with every view's pose free (no arm constraint)")
     ap.add_argument("--out", default=".cache/bench-mrcal", help="folder for results.json")
