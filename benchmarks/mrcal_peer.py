@@ -1,8 +1,8 @@
 """armcal's joint estimate against mrcal on the same detected corners of truth-known renders.
 
     make bench-mrcal          # = .venv/bin/python benchmarks/mrcal_peer.py
-    .venv/bin/python benchmarks/mrcal_peer.py [--views 50] [--cases warped,wide]
-        [--source render|synthetic] [--seed 8] [--camera-only] [--out .cache/bench-mrcal]
+    .venv/bin/python benchmarks/mrcal_peer.py [--views 50] [--cases warped,wide,warped-notwist,wide-notwist]
+        [--source render|synthetic] [--seed 8] [--camera-only] [--jpeg-quality 92] [--out DIR]
 
 Issue 8's peer benchmark of the intrinsics and board-shape part. For each case a true cell
 (calibration/joint/synthetic.py: the simulated cell's arm with N(0, 0.8 mm / 0.1 deg) errors,
@@ -315,7 +315,7 @@ def print_table(results) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--views", type=int, default=50)
-    ap.add_argument("--cases", default="warped,wide")
+    ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--source", choices=("render", "synthetic"), default="render")
     ap.add_argument("--seed", type=int, default=8)
     ap.add_argument("--jpeg-quality", type=int, default=92,
