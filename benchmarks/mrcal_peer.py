@@ -10,7 +10,8 @@ mount and board pose) is viewed from arm configurations on the routine's varied 
 radius, 300 mm from the board, tilted up to 25 deg, rolled up to 40 deg), with 0.001 deg joint
 noise. ``--source render`` renders every view with the true camera and a warped print
 (calibration/vision/render.py, PrintShape; blur 0.6 px, sensor noise 2 grey levels, a JPEG
-round trip at quality 92 like a USB camera's MJPG) and runs armcal's detector; ``--source synthetic`` projects the true corners instead (0.05 px noise).
+round trip at quality 92 like a USB camera's MJPG) and runs armcal's detector;
+``--source synthetic`` projects the true corners instead (0.05 px noise).
 Both tools then get the SAME corners and the same seed camera (the true one off as an earlier
 calibration leaves it: fx, fy +0.3 %, cx +1.5 px, k1 +0.002):
 
@@ -149,13 +150,14 @@ def make_views(case, n_views, seed, source, jpeg_quality=92):
         det = detect_board(img, layout)
         if not det.ok:
             print(f"  view {v}: no board ({det.reason})", file=sys.stderr)
-            views.append(np.zeros(0, int)); ijs.append(np.zeros((0, 2), int)); pix.append(np.zeros((0, 2)))
             continue
         ij = np.asarray(det.ids, int)
         k = layout.inner_corner_id(ij[:, 0], ij[:, 1])
         uv_true = cam.project(T, P_true[k])
         err.append(det.pixels - uv_true)
-        views.append(np.full(len(ij), v)); ijs.append(ij); pix.append(det.pixels)
+        views.append(np.full(len(ij), v))
+        ijs.append(ij)
+        pix.append(det.pixels)
     e = np.concatenate(err)
     info["detector_error_rms_px"] = float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
     info["render"] = ("blur 0.6 px, sensor noise 2 grey levels, supersample 4, "
@@ -284,7 +286,7 @@ def run_case(case, a) -> dict:
                      "rms_px": float(m["rms_px"]), "time_s": float(m["solve_time_s"]),
                      "outliers": int(m["outliers"])}
     cross = {str(n): (float(r), float(x)) for n, r, x in
-             zip(m["diff_names"], m["diff_rms_px"], m["diff_max_px"])}
+             zip(m["diff_names"], m["diff_rms_px"], m["diff_max_px"], strict=True)}
     seed_row = evaluate("seed", cam, layout, truth_shape, intrinsics_vector(given), (0, 0, 0), "armcal")
     seed_row.update({"rms_px": float("nan"), "time_s": 0.0, "outliers": 0,
                      "mrcal_proj_rms_px": cross["seed"][0], "mrcal_proj_max_px": cross["seed"][1]})

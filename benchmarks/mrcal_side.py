@@ -120,7 +120,8 @@ def main(argv=None) -> int:
         d_max.append(float(d.max()))
     np.savez(argv[1], intrinsics=intrinsics[0], calobject_warp=warp, frames_rt_toref=frames,
              rms_px=rms,
-             rms_reproj_error_px=float(stats["rms_reproj_error__pixels"]), outliers=outliers, solve_time_s=solve_time, diff_names=np.array(names),
+             rms_reproj_error_px=float(stats["rms_reproj_error__pixels"]), outliers=outliers,
+             solve_time_s=solve_time, diff_names=np.array(names),
              diff_rms_px=np.array(d_rms), diff_max_px=np.array(d_max),
              mrcal_version=_version())
     return 0

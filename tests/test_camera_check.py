@@ -160,15 +160,28 @@ def test_preflight_refuses_a_board_out_of_view(tmp_path):
     assert got["corners_decoded"] == 0
 
 
-def test_preflight_refuses_a_wrong_camera_model(tmp_path, camera):
+def test_preflight_says_a_wrong_camera_model_and_goes_on(tmp_path, camera, caplog):
+    """A model misfit alone is said and recorded, not refused: the run's joint estimate
+    refines the model (issue 8; tests/test_routine_joint.py follows such a run to the end)."""
+    from armcal.cell_config.errors import RoutineError as Refusal
+
     wrong = scaled_focal(camera, 1.02).to_dict()
     (tmp_path / "wrong-camera.yaml").write_text(yaml.safe_dump(wrong))
     cell = load_yaml(SIM_CELL)
     cell["camera"]["model"] = "wrong-camera.yaml"   # the images are still rendered with the true one
     path = tmp_path / "cell.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
-    got = _refused(tmp_path / "s", lambda live: None, cell=path, match="camera model does not fit")
+
+    def refuse(summary):
+        raise Refusal("stop here")
+
+    with LiveSession.open(str(path), str(tmp_path / "s"), progress=Progress(quiet=True)) as live:
+        with pytest.raises(Refusal, match="stop here"):       # got past the pre-flight
+            live.run(confirm=refuse)
+    (got,) = [e["payload"] for e in SessionReader(tmp_path / "s").events if e["kind"] == CAMERA_CHECK]
     assert got["model_fits"] is False and got["rms_px"] > 3 * got["corner_noise_px"]
+    assert any("camera model does not fit" in p for p in got["problems"])
+    assert any("the joint estimate refines the model" in r.getMessage() for r in caplog.records)
 
 
 def test_preflight_passes_a_good_camera_and_is_recorded(tmp_path):

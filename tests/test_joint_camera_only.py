@@ -27,7 +27,7 @@ def test_camera_only_recovers_camera_and_print_despite_joint_readings_that_lie(e
     for name, true in (("fx", Kt[0, 0]), ("fy", Kt[1, 1]), ("cx", Kt[0, 2]), ("cy", Kt[1, 2])):
         assert abs(free.value(name) - true) < 0.1, name
     assert abs(free.value("k1") - camera.dist_coeffs[0]) < 5e-4
-    for name, true in zip(("bow_x_mm", "bow_y_mm", "twist_mm"), truth.geometry[2:]):
+    for name, true in zip(("bow_x_mm", "bow_y_mm", "twist_mm"), truth.geometry[2:], strict=True):
         assert abs(free.value(name) - true) < 0.03, name
     assert free.rms_px < 0.06                                # the corner noise: 0.03 * sqrt(2)
     # the views' offsets carry the joint noise (a few tenths of a degree), not a bounded prior

@@ -4,8 +4,13 @@ import numpy as np
 import pytest
 
 from armcal.calibration.vision.camera_model import CameraModel
-from armcal.calibration.vision.model_diff import (pixel_grid, project, projection_difference,
-                                                  surface_difference, unproject)
+from armcal.calibration.vision.model_diff import (
+    pixel_grid,
+    project,
+    projection_difference,
+    surface_difference,
+    unproject,
+)
 
 SIZE = (1920, 1080)
 

@@ -32,6 +32,8 @@ log = logging.getLogger(__name__)
 CAMERA_CHECK = "camera_check"
 """Session event kind of the pre-flight camera check (payload: FrameCheck.to_dict() + frame_number)."""
 PREFLIGHT_STEP = "preflight/camera/0"
+MODEL_MISFIT = "camera model does not fit"
+"""How :func:`armcal.calibration.vision.setup_check.check_frame` words a model misfit."""
 """The step label of the pre-flight frame (replay serves the recorded one)."""
 
 
@@ -58,16 +60,22 @@ def preflight_camera_check(routine) -> FrameCheck:
 
     Records a ``camera_check`` session event with every figure, and raises RoutineError
     naming each problem when the camera cannot support the calibration (blurred, clipped,
-    board not decoded, camera model misfit). In replay the recorded frame is checked again,
-    so the verdict (and a refusal) is the live one.
+    board not decoded). A camera model that does not fit the corners is said but not refused
+    when it is the only problem: the run's joint estimate refines the model (issue 8, docs/
+    solve.md). In replay the recorded frame is checked again, so the verdict (and a refusal)
+    is the live one.
     """
     check, _, frame = check_once(routine.camera, routine.ctx.layout, routine.camera_model,
                                  step=PREFLIGHT_STEP, after_s=routine.camera.now())
     routine.progress.say(f"  camera check: {check.status_line()}")
     routine._event(CAMERA_CHECK, {"frame_number": int(frame.frame_number), **check.to_dict()})
-    if not check.ready:
+    blocking = [p for p in check.problems if not (check.model_fits is False and p.startswith(MODEL_MISFIT))]
+    if blocking:
         raise RoutineError("pre-flight camera check: " + "; ".join(check.problems)
                            + " (`armcal camera check --cell CELL --watch` shows the figures live)")
+    if check.problems:
+        routine.progress.say(f"  camera check: {check.problems[0]}; the joint estimate refines the model")
+        log.warning("pre-flight camera check: %s; the joint estimate refines the model", check.problems[0])
     return check
 
 
