@@ -21,7 +21,7 @@ DEFAULT_MEASURED_SIGMA_MM = 0.5
 
 
 def _parser():
-    p = command("solve", "joint estimate of arm, camera mount, board and camera from pixels")
+    p = command("solve")
     p.add_argument("--robot", required=True, help="nominal robot YAML (path or shipped name)")
     p.add_argument("--camera", required=True, help="camera model YAML to start from")
     p.add_argument("--board", required=True, help="layout.yaml or board spec YAML")
