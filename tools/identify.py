@@ -133,19 +133,25 @@ def _run(args) -> int:
     from armcal.calibration.identification import identify
     from armcal.cell_config import load_robot, resolve, save_robot, save_yaml
     from armcal.cell_config.errors import InputDataError
-    from armcal.tools.common import armcal_version, sha256_file
+    from armcal.tools.common import armcal_version, check_number, check_outputs, check_seed, input_path, sha256_file
 
     if not 0.0 <= args.holdout < 1.0:
         raise InputDataError(f"--holdout: expected a fraction 0 <= F < 1, got {args.holdout}")
-    for flag, value, unit in (("--prior-length-mm", args.prior_length_mm, "mm"),
-                              ("--prior-angle-deg", args.prior_angle_deg, "deg"),
-                              ("--prior-offset-deg", args.prior_offset_deg, "deg"),
-                              ("--prior-tool-mm", args.prior_tool_mm, "mm"),
-                              ("--prior-tool-deg", args.prior_tool_deg, "deg"),
-                              ("--noise-mm", args.noise_mm, "mm"),
-                              ("--rotation-noise-deg", args.rotation_noise_deg, "deg")):
-        if value is not None and not (np.isfinite(value) and value > 0):
-            raise InputDataError(f"{flag}: expected a positive number of {unit}, got {value}")
+    # ranges: docs/inputs.md
+    for flag, value, hi, unit in (("--prior-length-mm", args.prior_length_mm, 1000.0, "mm"),
+                                  ("--prior-angle-deg", args.prior_angle_deg, 90.0, "deg"),
+                                  ("--prior-offset-deg", args.prior_offset_deg, 90.0, "deg"),
+                                  ("--prior-tool-mm", args.prior_tool_mm, 1000.0, "mm"),
+                                  ("--prior-tool-deg", args.prior_tool_deg, 90.0, "deg"),
+                                  ("--noise-mm", args.noise_mm, 1000.0, "mm"),
+                                  ("--rotation-noise-deg", args.rotation_noise_deg, 90.0, "deg")):
+        check_number(flag, value, 0.0, hi, lo_open=True, unit=unit)
+    check_number("--frame-z-deg", args.frame_z_deg, -360.0, 360.0, unit="deg")
+    for value in args.frame_rvec or ():
+        check_number("--frame-rvec", value, -10.0, 10.0, unit="rad")
+    check_seed("--seed", args.seed)
+    check_outputs({"--out-robot": args.out_robot, "--report": args.report},
+                  {"--robot": input_path(args.robot), "--measurements": args.measurements})
     folds = _folds(args.cv)
     robot_path = resolve(args.robot)
     robot = load_robot(robot_path)

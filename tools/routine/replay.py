@@ -14,15 +14,18 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from armcal.cell_config.errors import ArmcalError, ReplayDivergence, RoutineError
+from armcal.cell_config.errors import ArmcalError, InputDataError, ReplayDivergence, RoutineError
 
 from .live import ABORTED, COMPLETED, INTERRUPTED, RESULTS_DIR
 from .observe import OBSERVATION
 from .progress import Progress
-from .report import RESULTS, results_bytes, write_outputs
-from .runner import CONFIRMATION, CellContext, Routine
+from .report import CORRECTED_URDF, CORRECTED_YAML, ERROR_PLOT, REPORT, RESULTS, results_bytes, write_outputs
+from .runner import CONFIRMATION, CellContext, Routine, RoutineResult
 
 OUTCOMES = (INTERRUPTED, ABORTED, COMPLETED)
+DEFAULT_OUT = "replay"
+RECORDED_CELL = "recorded-cell"
+OUTPUT_NAMES = (RECORDED_CELL, RESULTS, REPORT, CORRECTED_YAML, CORRECTED_URDF, ERROR_PLOT)
 
 
 @dataclass
@@ -31,7 +34,7 @@ class ReplayOutcome:
 
     runs: list[str] = field(default_factory=list)
     observations_checked: int = 0
-    result: object = None
+    result: RoutineResult | None = None
     paths: dict = field(default_factory=dict)
     identical_to_live: bool | None = None
 
@@ -39,6 +42,28 @@ class ReplayOutcome:
 def _segments(events: list[dict]) -> list[tuple[int, int]]:
     starts = [i for i, e in enumerate(events) if e["kind"] == "run_start"]
     return [(a, starts[k + 1] if k + 1 < len(starts) else len(events)) for k, a in enumerate(starts)]
+
+
+def check_out_dir(session_dir: Path, out_dir: Path) -> None:
+    """Refuse a replay output folder that would write into the session (or be it).
+
+    The only place inside a session replay writes to is its default, SESSION/replay/, which
+    no recording ever uses. Anything else inside (SESSION itself, SESSION/results, ...) would
+    overwrite what the live run wrote; an output that contains the session (e.g. a session
+    named ``results.json`` in the output folder) is refused as well.
+    """
+    root = session_dir.resolve()
+    allowed = root / DEFAULT_OUT
+    out = out_dir.resolve()
+    for target in [out] + [out / name for name in OUTPUT_NAMES]:
+        if target == allowed or allowed in target.parents:
+            continue
+        if target == root or root in target.parents or (target != out and target in root.parents):
+            raise InputDataError(f"--out {out_dir}: would write {target} inside the session "
+                                 f"{session_dir}; replay writes outside it (or to the default "
+                                 f"{session_dir / DEFAULT_OUT})")
+    if out.exists() and not out.is_dir():
+        raise InputDataError(f"--out {out_dir}: exists and is not a folder")
 
 
 def _recorded_outcome(events: list[dict]) -> str:
@@ -56,18 +81,25 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
     from armcal.drivers.session.replay import SessionReplayer
 
     session_dir = Path(session_dir)
-    out_dir = Path(out_dir) if out_dir is not None else session_dir / "replay"
+    out_dir = Path(out_dir) if out_dir is not None else session_dir / DEFAULT_OUT
     progress = progress or Progress(quiet=True)
     reader = SessionReader(session_dir)
+    check_out_dir(session_dir, out_dir)
     # The cell and every file it named, as recorded: replay needs none of the originals.
-    cell, source = reader.materialise_cell(out_dir / "recorded-cell")
+    cell, source = reader.materialise_cell(out_dir / RECORDED_CELL)
     ctx = CellContext.from_cell(cell, source)
     events = reader.events
     outcome = ReplayOutcome()
     for k, (a, b) in enumerate(_segments(events)):
         recorded = _recorded_outcome(events[a:b])
+        killed = not any(e["kind"] in OUTCOMES for e in events[a:b])
         progress.say(f"## replaying run {k} (recorded: {recorded})")
         replayer = SessionReplayer(reader, run=k)
+        if killed and not replayer.bridge:
+            # killed before its first operation reached the hardware: nothing to replay
+            outcome.runs.append(INTERRUPTED)
+            outcome.result = None
+            continue
         controller = open_controller(cell, source, robot=ctx.robot, replayer=replayer)
         camera = open_camera(cell, source, replayer=replayer)
         routine = Routine(ctx, controller, camera, recorder=None, prior=events[:a],
@@ -78,6 +110,10 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
             result = routine.run()
             if recorded == INTERRUPTED and replayer.next_is_interrupt_stop():
                 got = INTERRUPTED  # interrupted after the last motion (identifying, writing)
+            elif killed and replayer.at_end:
+                # killed after its last operation across the bridge (identifying, writing the
+                # results, or appending `completed`): the run had done all it recorded
+                got = INTERRUPTED
         except ReplayDivergence:
             # An interruption in the live run shows as the recording ending (kill) or turning to
             # the stop that the interrupt handler sent, where the routine would have gone on.
@@ -88,8 +124,9 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
             got, error = ABORTED, exc
         finally:
             # The stop the live run sent after an interrupt or an error (if it had the link).
-            if not replayer.at_end and replayer.peek().get("op") == "stop":
-                controller.stop(reason=replayer.peek()["request"].get("reason", ""))
+            nxt = replayer.peek()
+            if nxt is not None and nxt.get("op") == "stop":
+                controller.stop(reason=(nxt.get("request") or {}).get("reason", ""))
             camera.close()
             controller.close()
         if got != recorded:
@@ -97,13 +134,14 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
                                    f"but replays as {got}" + (f" ({error})" if error else ""))
         if got == ABORTED:
             marker = next(e for e in reversed(events[a:b]) if e["kind"] == ABORTED)["payload"]
-            if marker["message"] != str(error):
+            if marker.get("message") != str(error):
                 raise ReplayDivergence(f"replay of {session_dir}: run {k} aborted with "
-                                       f"{marker['message']!r} live but {error!s:.200} in replay")
+                                       f"{marker.get('message')!r:.200} live but {error!s:.200} in replay")
         if not replayer.at_end:
             raise ReplayDivergence(f"replay of {session_dir}: run {k} left "
                                    f"{replayer.remaining_bridge_events()} recorded operations unused")
-        outcome.observations_checked += _check_observations(session_dir, k, events[a:b], routine)
+        outcome.observations_checked += _check_observations(session_dir, k, events[a:b], routine,
+                                                            cut_off=got == INTERRUPTED)
         outcome.runs.append(got)
         outcome.result = result if got == COMPLETED else None
     if outcome.result is not None:
@@ -126,13 +164,24 @@ def _recorded_confirmation(events: list[dict]):
     return confirm
 
 
-def _check_observations(session_dir: Path, run: int, events: list[dict], routine: Routine) -> int:
-    """Every observation measured in replay must equal the one recorded live, exactly."""
+def _check_observations(session_dir: Path, run: int, events: list[dict], routine: Routine, *,
+                        cut_off: bool = False) -> int:
+    """Every observation measured in replay must equal the one recorded live, exactly.
+
+    cut_off: the live run was interrupted. Its last frame may then have been recorded while
+    the observation made from it was not (Ctrl-C or kill between the two): the replay's last
+    observation may be missing from the recording, never different from it.
+    """
     from armcal.drivers.session.format import jsonable
 
+    from .observe import prior_observations
+
+    prior_observations(events)  # every recorded observation well formed (SessionFormatError)
     recorded = {(e["payload"]["step"], e["payload"]["label"]): e["payload"]
                 for e in events if e["kind"] == OBSERVATION}
     fresh = [o for o in routine.observer.made if o.key not in routine.observer.prior]
+    if cut_off and fresh and fresh[-1].key not in recorded:
+        fresh = fresh[:-1]
     for obs in fresh:
         live = recorded.get(obs.key)
         mine = jsonable(obs.to_event())
