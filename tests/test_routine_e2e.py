@@ -279,18 +279,23 @@ def test_realistic_cell_runs_and_reports_its_true_error(tmp_path, capsys):
     assert (out / RESULTS).read_bytes() == (session / "results" / RESULTS).read_bytes()
 
 
-def test_realistic_cell_with_an_earlier_camera_model_is_refused(tmp_path):
+def test_realistic_cell_with_an_earlier_camera_model_is_said_and_goes_on(tmp_path, caplog):
     """Handed the camera file its images are off from (simulation.camera_error: focal +0.3 %,
-    principal point 2 px, k1 -5 %, as after a casual earlier calibration), the realistic cell
-    is refused by the pre-flight camera check before anything moves."""
+    principal point 2 px, k1 -5 %, as after a casual earlier calibration), the realistic cell's
+    pre-flight says the model does not fit and the run goes on: its joint estimate refines the
+    model (issue 8 part 4; tests/test_routine_joint.py follows such a run to the end)."""
     from armcal.cell_config.errors import RoutineError
 
     path = small_cell(tmp_path, "sim-edv6007.yaml")
     cell = yaml.safe_load(path.read_text())
     cell["camera"]["model"] = "cameras/sim-1080p-120.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
+
+    def stop(summary):
+        raise RoutineError("stop here")
+
     with LiveSession.open(str(path), str(tmp_path / "s"), progress=Progress(quiet=True)) as live:
-        with pytest.raises(RoutineError, match="camera model does not fit: reprojection RMS"):
-            live.run(confirm=lambda summary: None)
-        live.aborted(RoutineError("refused"))
-        assert live.sim.arm.move_count == 0
+        with pytest.raises(RoutineError, match="stop here"):          # past the pre-flight
+            live.run(confirm=stop)
+    assert any("camera model does not fit: reprojection RMS" in r.getMessage()
+               and "the joint estimate refines the model" in r.getMessage() for r in caplog.records)

@@ -38,7 +38,8 @@ def off_camera_run(tmp_path_factory):
     cam["camera_matrix"][0][2] += 1.5
     cam["dist_coeffs"][0] = -0.033
     (tmp / "off.yaml").write_text(yaml.safe_dump(cam))
-    cell = load_yaml(ROOT / "cells" / "sim-edv6007.yaml")
+    # the ideal world (no camera_error, exact print): the only error is the handed-over model
+    cell = load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml")
     cell["robot"] = str(ROOT / "robots" / "edv6007.yaml")
     cell["board"] = str(ROOT / "boards" / "default.yaml")
     cell["camera"]["model"] = str(tmp / "off.yaml")
@@ -118,7 +119,8 @@ def test_bad_joint_settings_name_the_key(joint, expected):
     from armcal.cell_config.errors import ConfigError
     from armcal.tools.routine.settings import RoutineSettings
 
-    cell = load_yaml(ROOT / "cells" / "sim-edv6007.yaml")
+    # the ideal world (no camera_error, exact print): the only error is the handed-over model
+    cell = load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml")
     cell["routine"]["joint"] = joint
     with pytest.raises(ConfigError, match=expected.replace(".", r"\.")):
         RoutineSettings.from_cell(cell, "cell.yaml")
@@ -127,7 +129,8 @@ def test_bad_joint_settings_name_the_key(joint, expected):
 def test_joint_settings_reach_the_routine():
     from armcal.tools.routine.settings import RoutineSettings
 
-    cell = load_yaml(ROOT / "cells" / "sim-edv6007.yaml")
+    # the ideal world (no camera_error, exact print): the only error is the handed-over model
+    cell = load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml")
     cell["routine"]["joint"] = {"board_measured_mm": [1140.2, 739.8], "board_measured_sigma_mm": 0.3,
                                 "compliance": True, "corner_noise_px": 0.05}
     st = RoutineSettings.from_cell(cell, "cell.yaml")
