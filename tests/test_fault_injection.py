@@ -114,7 +114,10 @@ def armcal(*argv, hook: dict | None = None) -> subprocess.CompletedProcess:
     else:
         cmd = [sys.executable, "-c", CHILD, json.dumps(hook)]
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    return subprocess.run(cmd + list(argv), capture_output=True, text=True, timeout=600, env=env)
+    # SIGINT as a terminal delivers it: a shell's background job (and some CI runners) start
+    # children with SIGINT ignored, and Python then never raises KeyboardInterrupt.
+    return subprocess.run(cmd + list(argv), capture_output=True, text=True, timeout=600, env=env,
+                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def observations(session: Path) -> list[tuple[str, str]]:
