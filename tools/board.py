@@ -37,7 +37,7 @@ def _run(args) -> int:
     import yaml
 
     from armcal.calibration.vision import mseq
-    from armcal.calibration.vision.board import BoardSpec, build_layout
+    from armcal.calibration.vision.board import BoardSpec, build_layout, prove_windows
     from armcal.calibration.vision.board_files import board_pdf, board_png, board_svg
     from armcal.cell_config import load_yaml, resolve
     from armcal.cell_config.errors import InputDataError
@@ -78,7 +78,7 @@ def _run(args) -> int:
     for name, data in files.items():
         write_file_atomic(out / name, data)
 
-    proof = layout.proof
+    proof = layout.proof if layout.proof is not None else prove_windows(layout.bits, layout.window)
     m, n = layout.window
     w, h = layout.size_mm
     print(f"armcal board: {layout.rows} x {layout.cols} squares of {layout.square_mm:g} mm "

@@ -163,7 +163,7 @@ def _calibrate(args) -> int:
     print(f"{len(res.views_used)} views, {res.n_corners} corners, reprojection RMS {res.rms_px:.4f} px")
     for name, value in (("fx", K[0, 0]), ("fy", K[1, 1]), ("cx", K[0, 2]), ("cy", K[1, 2])):
         print(f"  {name} = {value:10.4f} +- {sd.get(name, float('nan')):.4f} px")
-    for name, value in zip(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"), res.camera.dist_coeffs):
+    for name, value in zip(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"), res.camera.dist_coeffs, strict=False):
         if name in sd:
             print(f"  {name} = {value:+.6f} +- {sd[name]:.6f}")
     print(f"-> {args.out}")

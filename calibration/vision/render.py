@@ -69,7 +69,7 @@ class _CameraTables:
         uu, vv = np.meshgrid(u, v)
         pts = np.stack([uu, vv], axis=-1).reshape(-1, 1, 2)
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, _UNDISTORT_EPS_PX)
-        self.rays = cv2.undistortPointsIter(pts, camera.camera_matrix, camera.dist_coeffs, None, None,  # type: ignore[call-overload]
+        self.rays = cv2.undistortPointsIter(pts, camera.camera_matrix, camera.dist_coeffs, None, None,
                                             criteria).reshape(h + 1, w + 1, 2)
         self.rays32 = self.rays.astype(np.float32).reshape(-1, 1, 2)
         lo, hi = self.rays.reshape(-1, 2).min(axis=0), self.rays.reshape(-1, 2).max(axis=0)
@@ -599,7 +599,7 @@ def _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng) -> np.ndar
         rng = np.random.default_rng() if rng is None else rng
         cv2.setRNGSeed(int(rng.integers(0, 2 ** 31 - 1)))
         noise = np.empty(img.shape, dtype=np.float32)
-        cv2.randn(noise, np.float64(0.0), np.float64(noise_sigma))  # type: ignore[call-overload]
+        cv2.randn(noise, np.float64(0.0), np.float64(noise_sigma))
         img = img + noise
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 

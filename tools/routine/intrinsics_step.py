@@ -10,13 +10,13 @@ recomputes the same calibration.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
 from armcal.calibration import pose_design as design
-from armcal.cell_config.errors import RoutineError
 from armcal.calibration.kinematics import fk_matrix
-
+from armcal.cell_config.errors import RoutineError
 
 INTRINSICS_VIEW = "intrinsics_view"
 CAMERA_CALIBRATED = "camera_calibrated"
@@ -60,11 +60,11 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
     routine.progress.step("intrinsics", len(plan))
     routine._before_motion()
     t0 = time.monotonic()
-    views = []
+    views: list[Any] = []   # Detection, or _RecordedView (the same fields, from the session)
     routine.intrinsics_views = []
-    for label, q in zip(plan.labels, plan.q):
+    for label, q in zip(plan.labels, plan.q, strict=True):
         if label in prior:
-            det = _RecordedView(prior[label])
+            det: Any = _RecordedView(prior[label])
             routine.progress.pose(label, det.ok, f"{len(det.ids)} corners", True)
         else:
             frame = routine.observer.frame_at("intrinsics", label, q)

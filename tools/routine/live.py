@@ -64,7 +64,7 @@ class LiveSession:
 
     @classmethod
     def open(cls, cell_name: str, session: str | None, *, resume: bool = False,
-             dry_run: bool = False, progress: Progress | None = None) -> "LiveSession":
+             dry_run: bool = False, progress: Progress | None = None) -> LiveSession:
         from armcal.drivers.cell import load_cell
         from armcal.drivers.session.reader import SessionReader
         from armcal.drivers.session.recorder import SessionRecorder
@@ -108,7 +108,7 @@ class LiveSession:
         self.controller = open_controller(cell, source, robot=self.ctx.robot, recorder=self.recorder)
         self.camera = open_camera(cell, source, world=world, recorder=self.recorder)
 
-    def __enter__(self) -> "LiveSession":
+    def __enter__(self) -> LiveSession:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -182,7 +182,7 @@ class LiveSession:
         for name, plan in routine.plan_all().items():
             self.progress.say(f"== {name}: {len(plan)} targets"
                               + (f" ({len(plan.dropped)} dropped at planning)" if plan.dropped else ""))
-            for label, q in zip(plan.labels, plan.q):
+            for label, q in zip(plan.labels, plan.q, strict=True):
                 self.progress.say(f"  {label:<28} q = {np.round(np.rad2deg(q), 3).tolist()} deg")
             for index, reason in plan.dropped:
                 self.progress.say(f"  (dropped #{index}: {reason})")

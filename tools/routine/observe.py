@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -66,7 +66,7 @@ class Observation:
                 "pixels": np.asarray(self.pixels, float).tolist()}
 
     @classmethod
-    def from_event(cls, e: dict) -> "Observation":
+    def from_event(cls, e: dict) -> Observation:
         T = e.get("T_board_cam")
         return cls(e["step"], e["label"], np.array(e["q_commanded_deg"], float),
                    np.array(e["q_read_deg"], float), bool(e["ok"]),

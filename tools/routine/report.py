@@ -161,7 +161,8 @@ def report_markdown(data: dict, timings: dict, title: str) -> str:
     lines.append(f"- numerical rank {idf['rank']} of {idf['parameters']} parameters; condition number "
                  f"{idf['condition_number']:.3g} (all parameters: {idf['condition_number_all']:.3g})")
     lines.append(f"- identified: {', '.join(idf['identified']) or 'none'}")
-    lines.append(f"- held at nominal (no data of this kind can determine them): {', '.join(idf['held_at_nominal']) or 'none'}")
+    held = ", ".join(idf["held_at_nominal"]) or "none"
+    lines.append(f"- held at nominal (no data of this kind can determine them): {held}")
     for combo in idf["undetermined_combinations"]:
         lines.append(f"- undetermined combination: {combo}")
     lines += ["", "## Hand-eye (single-axis rotation)", "",

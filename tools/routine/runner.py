@@ -22,18 +22,19 @@ Frames: ``T_a_b`` maps points from frame b to frame a. base = robot base, flange
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from armcal.calibration import pose_design as design
 from armcal.calibration.board_frame import board_frame_from_moves, to_base_axes
-from armcal.cell_config.errors import ArmcalError, ConfigError, KinematicsError, RoutineError
-from armcal.cell_config.fields import Fields
 from armcal.calibration.handeye import cross_check, end_points_in_board, single_axis_hand_eye
 from armcal.calibration.identification import error_stats, identify
 from armcal.calibration.kinematics import fk, fk_matrix
-from armcal.calibration import pose_design as design
+from armcal.cell_config.errors import ArmcalError, ConfigError, KinematicsError, RoutineError
+from armcal.cell_config.fields import Fields
 
 from .observe import Observation, Observer, prior_observations
 from .progress import Progress
@@ -205,13 +206,13 @@ class Routine:
             f"then {st.verification_points} verification poses",
             f"  every move at most {lim.max_speed_deg_s:g} deg/s"
             + (f", at most {lim.max_step_deg:g} deg per joint per move" if lim.max_step_deg else "")
-            + ", joint limits " + ", ".join(f"[{a:g}, {b:g}]" for a, b in zip(lo, hi)) + " deg"])
+            + ", joint limits " + ", ".join(f"[{a:g}, {b:g}]" for a, b in zip(lo, hi, strict=True)) + " deg"])
 
     def _observe_plan(self, step: str, plan: design.Plan) -> list[Observation]:
         self.progress.step(step, len(plan))
         self._before_motion()
         t0 = time.monotonic()
-        out = [self.observer.observe(step, label, q) for label, q in zip(plan.labels, plan.q)]
+        out = [self.observer.observe(step, label, q) for label, q in zip(plan.labels, plan.q, strict=True)]
         self.timings[step] = time.monotonic() - t0
         return out
 

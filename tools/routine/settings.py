@@ -55,7 +55,7 @@ class RoutineSettings:
     corner_noise_px: float = 0.1
 
     @classmethod
-    def from_cell(cls, cell: dict, source: str) -> "RoutineSettings":
+    def from_cell(cls, cell: dict, source: str) -> RoutineSettings:
         top = Fields(cell, source)
         f = top.sub("routine") if top.has("routine") else Fields({}, source, "routine")
         f.unknown_keys(ROUTINE_KEYS)
