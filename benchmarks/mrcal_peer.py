@@ -73,15 +73,9 @@ def mrcal_available() -> str | None:
 
 def given_camera(cam):
     """The seed both tools start from: the truth off as an earlier calibration leaves it."""
-    from armcal.calibration.vision.camera_model import CameraModel
+    from armcal.calibration.joint.synthetic import earlier_calibration
 
-    K = cam.camera_matrix.copy()
-    K[0, 0] *= 1.003
-    K[1, 1] *= 1.003
-    K[0, 2] += 1.5
-    D = cam.dist_coeffs.copy()
-    D[0] += 0.002
-    return CameraModel(cam.image_size, K, D, "given")
+    return earlier_calibration(cam)
 
 
 def intrinsics_vector(cam) -> np.ndarray:

@@ -30,7 +30,13 @@ def main() -> None:
     a = ap.parse_args()
 
     from armcal.calibration.joint.solve import solve_joint
-    from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, pose, synthetic_views
+    from armcal.calibration.joint.synthetic import (
+        SyntheticTruth,
+        design_joints,
+        earlier_calibration,
+        pose,
+        synthetic_views,
+    )
     from armcal.calibration.vision.board import board_from_dict
     from armcal.calibration.vision.camera_model import CameraModel
     from armcal.cell_config import ROOT, load_robot, load_yaml
@@ -43,13 +49,7 @@ def main() -> None:
     q = design_joints(truth, layout, a.views, rng)
     data = synthetic_views(truth, layout, q, rng, noise_px=0.03, joint_noise_deg=0.001,
                            outlier_fraction=0.002, max_corners=a.corners)
-    K = cam.camera_matrix.copy()
-    K[0, 0] *= 1.003
-    K[1, 1] *= 1.003
-    K[0, 2] += 1.5
-    D = cam.dist_coeffs.copy()
-    D[0] = -0.033
-    given = CameraModel(cam.image_size, K, D, "given")
+    given = earlier_calibration(cam)
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     if a.profile:
         import cProfile

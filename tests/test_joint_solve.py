@@ -8,20 +8,14 @@ import pytest
 from armcal.calibration.jacobians import params_to_vector
 from armcal.calibration.joint.model import JointModel
 from armcal.calibration.joint.solve import JointPriors, gauge_free, solve_joint
-from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, pose, synthetic_views
+from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, earlier_calibration, pose, synthetic_views
 from armcal.calibration.kinematics import fk, fk_matrix
 from armcal.calibration.vision.camera_model import CameraModel
 
 
 def _given_camera(cam):
-    """The camera model as an earlier casual calibration leaves it (issue 8)."""
-    K = cam.camera_matrix.copy()
-    K[0, 0] *= 1.003
-    K[1, 1] *= 1.003
-    K[0, 2] += 1.5
-    D = cam.dist_coeffs.copy()
-    D[0] = -0.033
-    return CameraModel(cam.image_size, K, D, "given")
+    """The camera model as an earlier casual calibration leaves it (k1 -0.035 -> -0.033)."""
+    return earlier_calibration(cam)
 
 
 def _aligned_errors(p_model, p_true):

@@ -27,6 +27,22 @@ from ..synthetic import random_error_set
 from .model import COMPLIANCE_JOINTS, CornerData, torque_proxy
 
 
+def earlier_calibration(camera, focal_rel: float = 0.003, cx_px: float = 1.5,
+                        k1_delta: float = 0.002):
+    """The camera model as a casual earlier calibration leaves it (REALISM.md): fx and fy
+    off by ``focal_rel`` (relative), cx by ``cx_px`` (px), k1 by ``k1_delta``. Returns a new
+    :class:`~armcal.calibration.vision.camera_model.CameraModel` named "given"."""
+    from ..vision.camera_model import CameraModel
+
+    K = camera.camera_matrix.copy()
+    K[0, 0] *= 1 + focal_rel
+    K[1, 1] *= 1 + focal_rel
+    K[0, 2] += cx_px
+    D = camera.dist_coeffs.copy()
+    D[0] += k1_delta
+    return CameraModel(camera.image_size, K, D, "given")
+
+
 def pose(translation_mm, rotvec_deg) -> np.ndarray:
     """(4, 4) from a translation (mm) and a rotation vector (deg)."""
     T = np.eye(4)
