@@ -3,7 +3,7 @@
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/joint_accuracy.py [--cell cells/sim-edv6007.yaml]
 
 Needs the realistic simulator (drivers/sim/world.py's ``SimulatedWorld.sample`` and
-``board_corners``, calibration/truth_score.py: issue 8 part 1). Corner level, no rendering:
+``board_corners``, calibration/truth_score.py, docs/simulation.md). Corner level, no rendering:
 the views are planned as the routine plans its sphere (a varied 94-view sphere of 75 mm at 300
 mm, nominal IK of the planned camera poses), the simulated controller's ``sample`` gives the
 link-side truth (repeatability, backlash, gravity compliance, encoder, warm arm) and the

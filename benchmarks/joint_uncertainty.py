@@ -116,7 +116,7 @@ def main() -> None:
 
 
 def realistic(worlds: int, cell_name: str) -> None:
-    """--realistic: the same comparison on the realistic simulator's worlds (issue 8 part 1).
+    """--realistic: the same comparison on the realistic simulator's worlds (docs/simulation.md).
 
     Each world is the shipped realistic cell with its seed changed and every source drawn from
     a range (print scale 0.05-0.5 %, bows and twist 0.1-0.5 mm, camera focal 0.1-0.5 %,

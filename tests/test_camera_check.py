@@ -161,7 +161,7 @@ def test_preflight_refuses_a_board_out_of_view(tmp_path):
 
 def test_preflight_says_a_wrong_camera_model_and_goes_on(tmp_path, camera):
     """A camera model that does not fit is said and recorded, but the run goes on: its joint
-    estimate refines the model (issue 8; tests/test_routine_joint.py runs one to the end)."""
+    estimate refines the model (tests/test_routine_joint.py runs one to the end)."""
     from armcal.cell_config.errors import RoutineError as Refusal
 
     wrong = scaled_focal(camera, 1.02).to_dict()

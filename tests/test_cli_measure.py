@@ -105,7 +105,7 @@ def test_cli_dispatch_knows_measure():
 
 
 def test_a_camera_model_that_does_not_fit_is_warned_about(images, tmp_path, capsys):
-    """The model an earlier casual calibration leaves (issue 8): fx, fy +0.3 %, cx +1.5 px,
+    """The model an earlier casual calibration leaves (docs/solve.md): fx, fy +0.3 %, cx +1.5 px,
     k1 -0.035 -> -0.033. The poses are still written, with a warning line."""
     d, _ = images
     model = load_yaml(CAMERA)

@@ -1,5 +1,5 @@
 """Fault injection: the simulated cell interrupted by SIGINT and SIGKILL at many points, each
-session resumed to the end and replayed (issue 11; docs/reliability.md, the fault matrix).
+session resumed to the end and replayed (docs/reliability.md, the fault matrix).
 
 A shortened cell keeps this to a few runs' worth of work: 768x432 images (the shipped camera
 scaled by 0.4), 4 + 4 hand-eye poses, 3 + 3 board-frame poses, 20 sphere points, 3
@@ -166,7 +166,7 @@ def _check_resumed_and_replayed(baseline, session: Path, n_runs: int):
 def test_sigint_at_many_points_then_resume_and_replay(baseline):
     obs = baseline["observations"]
     hooks = [
-        # Ctrl-C inside an observation's append (the race of issue 11, cause 1)
+        # Ctrl-C inside an observation's append (the seq race the signal-safe append closes)
         {"signal": "SIGINT", "mode": "inside", "kind": "observation", "match": {"step": obs[3][0], "label": obs[3][1]}},
         # right after a frame event, before its observation
         {"signal": "SIGINT", "mode": "after", "kind": "frame", "match": {"step": "/".join(obs[10]) + "/0"}},
@@ -191,7 +191,7 @@ def test_sigkill_at_many_points_then_resume_and_replay(baseline):
         {"signal": "SIGKILL", "mode": "inside", "kind": "observation", "match": {"step": obs[7][0], "label": obs[7][1]}},
         # right after a sphere frame, before its observation
         {"signal": "SIGKILL", "mode": "after", "kind": "frame", "match": {"step": "/".join(obs[20]) + "/0"}},
-        # right after the last measurement (issue 11, cause 2)
+        # right after the last measurement (a torn tail after the last measurement)
         {"signal": "SIGKILL", "mode": "after", "kind": "observation", "match": {"step": obs[-1][0], "label": obs[-1][1]}},
     ]
     session, codes = _run_chain(baseline, "sigkill", hooks)

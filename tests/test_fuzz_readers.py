@@ -1,6 +1,6 @@
 """Property-based fuzzing of armcal's readers (hypothesis): whatever bytes a CSV, a YAML file
 or a session directory holds, reading it gives a valid object or armcal's own error
-(ArmcalError: one line, an exit code), never another exception (issue 11).
+(ArmcalError: one line, an exit code), never another exception (docs/reliability.md).
 
 Example counts are modest so the suite stays fast; the counts and what they cover are in
 docs/reliability.md. Each test draws raw bytes and also inputs built from the format's own

@@ -1,4 +1,4 @@
-"""Bad input, numbers and YAML (issue 11, causes 8, 9, 10 and 13): every value outside its
+"""Bad input, numbers and YAML (docs/inputs.md): every value outside its
 documented range (docs/inputs.md) is one line naming the file, field or flag, exit 2.
 """
 

@@ -1,4 +1,4 @@
-"""Strict Modbus on both ends (issue 11, causes 11 and 12).
+"""Strict Modbus on both ends (docs/reliability.md).
 
 Server: unmapped tables and addresses answer ILLEGAL_ADDRESS (coils too), only the
 configured unit id answers, a quantity outside 1..125 answers ILLEGAL_VALUE, unimplemented

@@ -1,5 +1,5 @@
-"""Outputs never destroy inputs, and a bad output place fails before any work (issue 11,
-causes 6, 7 and the closed stdout pipe).
+"""Outputs never destroy inputs, and a bad output place fails before any work, and a
+closed stdout pipe ends quietly (docs/inputs.md).
 
 Every command that writes is tried with an output that names one of its inputs (the same
 path, another spelling of it, a hard link), with an output in a missing folder, a folder

@@ -1,5 +1,5 @@
 """The routine's final identification is the joint estimate: on the simulated cell with the
-camera model handed to the routine off by what an earlier calibration leaves (issue 8), the
+camera model handed to the routine off by what an earlier calibration leaves (docs/solve.md), the
 run says the model does not fit, refines it, and the corrected arm beats nominal on TRUE
 errors; replay stays byte-identical."""
 

@@ -1,4 +1,4 @@
-"""Session integrity under interruption and tampering (issue 11, causes 1-5).
+"""Session integrity under interruption and tampering (docs/reliability.md).
 
 Signal-safe appends, path containment and hash checks of everything a session names, and
 tampered manifests and events read as SessionFormatError, never another exception.

@@ -62,7 +62,7 @@ def preflight_camera_check(routine) -> FrameCheck:
     naming each problem when the camera cannot support the calibration (blurred, clipped,
     board not decoded). A camera model that does not fit is said, not refused: the run's
     joint estimate refines the model from every view's corners instead of fitting on it
-    (issue 8, docs/solve.md). In replay the recorded frame is checked again, so the verdict
+    (docs/solve.md). In replay the recorded frame is checked again, so the verdict
     (and a refusal) is the live one.
     """
     check, _, frame = check_once(routine.camera, routine.ctx.layout, routine.camera_model,
