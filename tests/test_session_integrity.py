@@ -19,6 +19,16 @@ from armcal.drivers.session import format as fmt
 CELL = {"name": "t", "camera": {"backend": "simulated"}, "controller": {"backend": "modbus_tcp"}}
 
 
+@pytest.fixture
+def ctrl_c_raises():
+    """SIGINT raises KeyboardInterrupt here, as in a terminal, whatever this process was
+    started with (a shell's background job or a CI runner may start it with SIGINT ignored,
+    and then Ctrl-C is rightly not an interrupt at all)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 def _image(seed: int, shape=(24, 32)) -> np.ndarray:
     return np.random.default_rng(seed).integers(0, 256, size=shape, dtype=np.uint8)
 
@@ -43,7 +53,7 @@ class _SigintAfterWrite:
 
 
 @pytest.mark.parametrize("fsync", ["never", "motion"])
-def test_ctrl_c_right_after_an_append_keeps_seq_consistent(tmp_path, fsync):
+def test_ctrl_c_right_after_an_append_keeps_seq_consistent(tmp_path, fsync, ctrl_c_raises):
     rec = SessionRecorder.create(tmp_path / "s", CELL, fsync=fsync)
     rec.record_event("observation", {"k": 0})
     rec._log = _SigintAfterWrite(rec._log)
@@ -62,7 +72,7 @@ def test_ctrl_c_right_after_an_append_keeps_seq_consistent(tmp_path, fsync):
     resumed.close()
 
 
-def test_ctrl_c_during_a_frame_append_keeps_seq_consistent(tmp_path):
+def test_ctrl_c_during_a_frame_append_keeps_seq_consistent(tmp_path, ctrl_c_raises):
     rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="never")
     rec._log = _SigintAfterWrite(rec._log)
     with pytest.raises(KeyboardInterrupt):
