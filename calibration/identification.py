@@ -766,15 +766,30 @@ def _prior_root(s: _Setup, free, ws_grams, scales_free) -> np.ndarray:
     return workspace_prior_root(ws_grams, sd, free)
 
 
+def _round_start(s: _Setup, free, x_kin, x_nui):
+    """One round's problem on ``free``, its parameter weights and its start vector."""
+    problem = s.full.with_free(free)
+    w = np.concatenate([s.scale[free], np.full(len(problem.angle_slots), s.L), np.ones(problem.n_t)])
+    return problem, w, np.concatenate([x_kin[free], x_nui])
+
+
+def _analysis_at(s: _Setup, problem, free, x, status: int, message: str):
+    """Refuse a failed solve; else the full kinematic and nuisance vectors at ``x`` and the
+    identifiability analysis there."""
+    if status < 0:
+        raise IdentificationError(f"Levenberg-Marquardt failed: {message}")
+    x_kin, _, _ = problem.split(x)
+    x_nui = x[len(free):]
+    J_kin, J_nui = s.full.jacobians(np.concatenate([x_kin, x_nui]))
+    return x_kin, x_nui, analyse(J_kin, J_nui, s.names, s.scale, length_scale_mm=s.L)
+
+
 def _map_rounds(s: _Setup, free, x_kin, x_nui, ws_grams, widen):
     """MAP on ``free``; re-derive the free set at the solution (a parameter blind at nominal,
     theta6 while a6 = 0, can be determined at the identified geometry); up to 3 rounds."""
     nfev = rounds = 0
     for rounds in range(1, 4):
-        problem = s.full.with_free(free)
-        w = np.concatenate([s.scale[free], np.full(len(problem.angle_slots), s.L),
-                            np.ones(problem.n_t)])
-        x = np.concatenate([x_kin[free], x_nui])
+        problem, w, x = _round_start(s, free, x_kin, x_nui)
         root = _prior_root(s, free, ws_grams, widen[free])
         x, map_sigma, info = solve_map(problem, x, w, root, s.options["noise_mm"],
                                        s.options["max_nfev"])
@@ -782,12 +797,7 @@ def _map_rounds(s: _Setup, free, x_kin, x_nui, ws_grams, widen):
         status, message = int(info["status"]), str(info["message"])
         if not np.all(np.isfinite(x)):
             raise IdentificationError("Levenberg-Marquardt produced non-finite parameters")
-        if status < 0:
-            raise IdentificationError(f"Levenberg-Marquardt failed: {message}")
-        x_kin, _, _ = problem.split(x)
-        x_nui = x[len(free):]
-        J_kin, J_nui = s.full.jacobians(np.concatenate([x_kin, x_nui]))
-        ana_here = analyse(J_kin, J_nui, s.names, s.scale, length_scale_mm=s.L)
+        x_kin, x_nui, ana_here = _analysis_at(s, problem, free, x, status, message)
         gen = _generic_analysis(s, x_kin)
         ana = _with_held(ana_here, free, s.names)
         sol = _Solution(problem, x, ana, rounds, nfev, status, message, status > 0, info,
@@ -828,10 +838,7 @@ def _solve_ridge(s: _Setup, x_start) -> _Solution:
     nfev = rounds = 0
     lam, info, lam_history = 0.0, {}, []
     for rounds in range(1, 4):
-        problem = s.full.with_free(free)
-        w = np.concatenate([s.scale[free], np.full(len(problem.angle_slots), s.L),
-                            np.ones(problem.n_t)])
-        x = np.concatenate([x_kin[free], x_nui])
+        problem, w, x = _round_start(s, free, x_kin, x_nui)
         x, lam, info, lam_history, iters = _iterate_ridge(problem, x, w, mode == "cv")
         res = _solve_lm(problem, x, w, lam, s.options["max_nfev"])   # polish at that lambda
         nfev += int(res.nfev) + iters
@@ -841,12 +848,7 @@ def _solve_ridge(s: _Setup, x_start) -> _Solution:
                 _ridge_cost(problem, x, w[:len(free)], lam):
             x = res.x
         status, message = int(res.status), str(res.message)
-        if status < 0:
-            raise IdentificationError(f"Levenberg-Marquardt failed: {message}")
-        x_kin, _, _ = problem.split(x)
-        x_nui = x[len(free):]
-        J_kin, J_nui = s.full.jacobians(np.concatenate([x_kin, x_nui]))
-        ana_here = analyse(J_kin, J_nui, s.names, s.scale, length_scale_mm=s.L)
+        x_kin, x_nui, ana_here = _analysis_at(s, problem, free, x, status, message)
         same = set(ana_here.free.tolist()) == set(free.tolist())
         if same:
             ana = ana_here
