@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from armcal.calibration.joint.model import CornerData
+from armcal.cell_config.errors import IdentificationError
 
 JOINT_STEPS = ("start", "hand_eye_joint6", "hand_eye_joint5", "board_x", "board_y", "centre",
                "sphere")
@@ -85,8 +86,9 @@ def joint_estimate(routine, staged, he, rows, camera_model):
     try:
         candidates.append(initialise(routine.robot, camera_model, layout, data,
                                      st.mount_guess_T_flange_cam))
-    except Exception:                                                    # noqa: BLE001
-        pass
+    except IdentificationError as exc:
+        # The staged start is always there; a failed second start only narrows the choice.
+        routine.progress.say(f"  joint estimate: no PnP + hand-eye start ({exc}); starting from the staged results")
     scores = []
     for c in candidates:
         robot = routine.robot if c.mdh_vector is None else routine.robot.with_params(
