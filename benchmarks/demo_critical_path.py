@@ -1,14 +1,25 @@
-"""Where the wall time of a simulated `armcal run` goes, thread by thread.
+"""Where the wall time of a simulated `armcal run` (`make demo`) goes: steps, threads, frames.
 
     .venv/bin/python benchmarks/demo_critical_path.py [CELL]   # default: the shipped sim-edv6007
 
-Runs the routine in-process on CELL (a fresh session in a temporary folder) and reports the
-wall time, the main thread's CPU time (the routine's own critical path, independent of other
-load on the machine), the whole process's CPU time (main thread, render threads, the
-simulated controller's server), and per part of the critical path its wall time and the main
-thread's CPU time in it: the camera's grab (its own render, or the wait for the frame
-rendered ahead while the arm moved), detection + PnP, recording frames, controller round
-trips. On a shared machine compare CPU times; the wall time depends on the load.
+Runs the routine in-process on CELL (a fresh session in a temporary folder) and reports:
+
+- the wall time, the main thread's CPU time (the routine's own critical path, independent of
+  other load on the machine) and the whole process's CPU time (main thread, render threads,
+  the simulated controller's server, the recorder's writer);
+- per step of the routine (pre-flight camera check, start pose and camera calibration, hand-eye,
+  board frame, centre, sphere, verification, identification, joint estimate...) its wall time
+  and the main thread's CPU time in it;
+- per part of the critical path its wall time and the main thread's CPU time in it: the
+  camera's grab (its own render, or the wait for the frame rendered ahead while the arm
+  moved), detection + PnP, recording frames, controller round trips;
+- the simulated camera's frames: how many, and per frame the CPU time of rendering (summed
+  over the threads that rendered it: band threads, render-ahead thread) split into the
+  renderer's stages (board points + pixel levels per band, blur/vignetting/noise), the MJPG
+  round trip, and the renderer's wall time per frame.
+
+On a shared machine compare CPU times; the wall time depends on the load (printed at start
+and end).
 """
 
 from __future__ import annotations
@@ -17,51 +28,90 @@ import collections
 import os
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 
 def main() -> None:
+    from armcal.calibration.vision import render
+    from armcal.drivers.camera import simulated
     from armcal.drivers.camera.simulated import SimulatedCamera
     from armcal.drivers.controller.base import RobotController
     from armcal.drivers.session.recorder import SessionRecorder
-    from armcal.tools.routine import runner
+    from armcal.tools.routine import intrinsics_step, joint_step, runner
     from armcal.tools.routine.live import LiveSession
     from armcal.tools.routine.progress import Progress
 
     cell = sys.argv[1] if len(sys.argv) > 1 else str(Path(__file__).resolve().parents[1]
                                                      / "cell_config/cells/sim-edv6007.yaml")
-    acc: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0.0])
+    acc: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0.0, 0])
+    steps: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0.0, 0])
+    lock = threading.Lock()
 
-    def timed(cls, name: str, key: str) -> None:
-        f = getattr(cls, name)
+    def timed(owner, name: str, key: str, table=acc, label=None) -> None:
+        f = getattr(owner, name)
 
         def g(*a, **k):
             t, c = time.perf_counter(), time.thread_time()
             try:
                 return f(*a, **k)
             finally:
-                acc[key][0] += time.perf_counter() - t
-                acc[key][1] += time.thread_time() - c
+                row = table[label(a) if label else key]
+                with lock:
+                    row[0] += time.perf_counter() - t
+                    row[1] += time.thread_time() - c
+                    row[2] += 1
 
-        setattr(cls, name, g)
+        setattr(owner, name, g)
 
     timed(SimulatedCamera, "_grab", "camera grab (render, or wait for the frame rendered ahead)")
     timed(runner.Routine, "_measure", "detection + PnP")
-    timed(SessionRecorder, "record_frame", "recording frames (PNG encoding, fsync)")
+    timed(SessionRecorder, "record_frame", "recording frames (record_frame call)")
     timed(RobotController, "_transact", "controller round trips (loopback Modbus/TCP)")
+    # the routine's steps (main thread)
+    timed(runner.Routine, "preflight", "", steps, lambda a: "preflight (controller, limits)")
+    timed(runner.Routine, "camera_check", "", steps, lambda a: "pre-flight camera check")
+    timed(runner.Routine, "_board_decodes_here", "", steps, lambda a: "start: board decodes")
+    timed(intrinsics_step, "calibrate_intrinsics", "", steps, lambda a: "camera calibration (step 0)")
+    timed(runner.Routine, "_measure_start", "", steps, lambda a: "start pose measurement")
+    timed(runner.Routine, "hand_eye", "", steps, lambda a: "hand-eye (incl. its poses)")
+    timed(runner.Routine, "board_frame", "", steps, lambda a: "board frame (incl. its poses)")
+    timed(runner.Routine, "_observe_plan", "", steps, lambda a: f"observe plan: {a[1]}")
+    timed(joint_step, "joint_estimate", "", steps, lambda a: "joint estimate")
+    # the renderer's stages, in whichever thread runs them
+    timed(render, "_band_levels", "", acc, lambda a: "render: board points + pixel levels (bands)")
+    timed(render, "_optics", "", acc, lambda a: "render: blur, vignetting")
+    timed(render, "sensor_image", "", acc, lambda a: "render: exposure, noise, 8 bit")
+    timed(render, "render_view", "", acc, lambda a: "render: render_view (calling thread)")
+    timed(simulated, "jpeg_encode", "", acc, lambda a: "render: MJPG encode")
+    timed(simulated, "jpeg_decode", "", acc, lambda a: "render: MJPG decode")
+    timed(SimulatedCamera, "_render", "", acc, lambda a: "render: one frame (calling thread)")
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         w0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
         with LiveSession.open(cell, str(Path(tmp) / "session"), progress=Progress(quiet=True)) as live:
             live.run()
             threads = _thread_cpu()
+            timings = dict(live.routine.timings)
         w1, c1, p1 = time.perf_counter(), time.thread_time(), time.process_time()
+    frames = acc["render: one frame (calling thread)"][2]
     print(f"cell {Path(cell).name}; load {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end; "
           f"{os.cpu_count()} cpus")
     print(f"wall {w1 - w0:.1f} s, main-thread CPU {c1 - c0:.1f} s, process CPU {p1 - p0:.1f} s")
-    for key, (wall, cpu) in acc.items():
-        print(f"  {key}: wall {wall:.1f} s, main-thread CPU {cpu:.1f} s")
+    print("steps of the routine (wall, main-thread CPU):")
+    for key, (wall, cpu, n) in steps.items():
+        print(f"  {key}: wall {wall:.1f} s, CPU {cpu:.1f} s" + (f" ({n} calls)" if n > 1 else ""))
+    print("  routine timings: " + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()))
+    print("critical-path parts (wall, main-thread CPU):")
+    for key, (wall, cpu, n) in acc.items():
+        if not key.startswith("render:"):
+            print(f"  {key}: wall {wall:.1f} s, main-thread CPU {cpu:.1f} s ({n} calls)")
+    print(f"simulated camera: {frames} frames rendered; per frame (CPU of the thread that ran each stage):")
+    for key, (wall, cpu, n) in acc.items():
+        if key.startswith("render:") and frames:
+            print(f"  {key}: {1e3 * cpu / frames:.0f} ms CPU, {1e3 * wall / frames:.0f} ms wall "
+                  f"({n} calls; total CPU {cpu:.1f} s)")
     print("CPU of the threads alive at the end (the render threads have ended by then):")
     for name, cpu in threads:
         print(f"  {name}: {cpu:.1f} s")
@@ -69,8 +119,6 @@ def main() -> None:
 
 def _thread_cpu() -> list[tuple[str, float]]:
     """(name, user + system CPU seconds) of every live Python thread, from /proc (Linux)."""
-    import threading
-
     tick = os.sysconf("SC_CLK_TCK")
     out = []
     for t in threading.enumerate():

@@ -196,3 +196,26 @@ def test_cell_files_embedded_and_materialised(tmp_path):
         assert path.startswith(str(tmp_path / "replay"))
         assert load_yaml(path) == load_yaml(entry["path"])
     assert load_yaml(new_source)["camera"]["backend"] == "simulated"
+
+
+def test_jpeg_frames_are_stored_as_delivered_and_read_back_exactly(tmp_path):
+    """An MJPG camera's bytes are stored as they came (images/<seq>.jpg, no PNG encoding) when
+    they decode to exactly the frame's pixels; bytes that do not are refused in favour of a PNG."""
+    import cv2
+
+    img = cv2.GaussianBlur(_image(3, (96, 128)), (0, 0), 2.0)
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    assert ok
+    jpeg = buf.tobytes()
+    decoded = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    assert not np.array_equal(decoded, img)                      # lossy: the pixels are the decoding
+    rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="always")
+    rec.record_frame({"frame_number": 0, "step": "a/0"}, decoded, jpeg=jpeg)
+    rec.record_frame({"frame_number": 1, "step": "a/1"}, img, jpeg=jpeg)   # bytes of other pixels
+    rec.close()
+    reader = SessionReader(tmp_path / "s")
+    first, second = reader.frames()
+    assert first["image"].endswith(".jpg") and second["image"].endswith(".png")
+    assert (tmp_path / "s" / first["image"]).read_bytes() == jpeg
+    assert np.array_equal(reader.image(first), decoded)
+    assert np.array_equal(reader.image(second), img)

@@ -363,4 +363,4 @@ def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
     assert not SimulatedCamera(world, layout, small).render_ahead          # small: not worth it
     assert SimulatedCamera(world, layout, camera_1080p()).render_ahead
     for k, (image, T) in enumerate(frames):
-        assert np.array_equal(image, plain(T, k))
+        assert np.array_equal(image, plain(T, k)[0])

@@ -115,3 +115,41 @@ def test_frames_are_fresh_after_a_settle_instant(layout):
     with _camera(World(_facing(layout)), layout, stale_frames=5) as cam:
         f = cam.capture(after_s=time.monotonic())
     assert f.discarded == 0 and f.timestamp_source == "device" and cam.grab_count == 1
+
+
+def test_a_camera_standing_still_renders_its_scene_once(layout, monkeypatch):
+    """Frames at an unchanged pose reuse the scene (render_scene) and differ only by what the
+    sensor adds (noise, exposure jitter, JPEG); each equals what a fresh camera renders for
+    that pose and frame number, and the JPEG bytes delivered decode to the frame exactly."""
+    import cv2
+
+    from armcal.calibration.vision import render
+
+    calls = []
+    scene = render.render_scene
+    monkeypatch.setattr(render, "render_scene", lambda *a, **k: calls.append(1) or scene(*a, **k))
+    world = World(_facing(layout))
+    opts = dict(exposure_jitter=0.05, jpeg_quality=90)
+    with _camera(world, layout, **opts) as cam:
+        frames = [cam.capture() for _ in range(4)]
+        assert len(calls) == 1
+        world.T = _facing(layout, dx=3.0)
+        moved = cam.capture()
+        assert len(calls) == 2
+    images = [f.image for f in frames]
+    assert not np.array_equal(images[0], images[1])             # fresh noise in every frame
+    assert np.abs(images[0].astype(float) - images[1]).mean() < 4.0
+    for f in frames + [moved]:
+        assert np.array_equal(cv2.imdecode(np.frombuffer(f.jpeg, np.uint8), cv2.IMREAD_UNCHANGED), f.image)
+    # the same frames rendered afresh, each by render_view, with frame k's generator
+    from armcal.drivers.camera.simulated import jpeg_round_trip
+
+    for k, f in enumerate(frames + [moved]):
+        rng = np.random.default_rng([7, k])
+        gain = 1.0 + 0.05 * float(rng.standard_normal())
+        img = render.render_view(layout, SMALL, _facing(layout, dx=3.0 if k == 4 else 0.0), blur_px=0.6,
+                                 noise_sigma=2.0, vignetting=0.15, exposure=gain, rng=rng)
+        assert np.array_equal(jpeg_round_trip(img, 90), f.image)
+    # without MJPG there are no bytes to store
+    with _camera(World(_facing(layout)), layout) as cam:
+        assert cam.capture().jpeg is None

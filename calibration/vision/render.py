@@ -284,12 +284,27 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
         print_shape: a :class:`~armcal.calibration.vision.print_shape.PrintShape` (scaled,
             bent print), or None for the perfect print (the layout itself).
     Returns:
-        (h, w) uint8 grayscale image.
+        (h, w) uint8 grayscale image: ``sensor_image(render_scene(...), ...)``.
+    """
+    _check_sensor(noise_sigma, exposure)
+    scene = render_scene(layout, camera, T_board_cam, supersample=supersample, blur_px=blur_px,
+                         vignetting=vignetting, marks=marks, print_shape=print_shape)
+    return sensor_image(scene, noise_sigma=noise_sigma, exposure=exposure, rng=rng)
+
+
+def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
+                 supersample: int = 4, blur_px: float = 0.0, vignetting: float = 0.0,
+                 marks: bool = True, print_shape=None) -> np.ndarray:
+    """What reaches the sensor: (h, w) float32 grey levels at exposure 1, optically blurred
+    and vignetted, before sensor noise and exposure (arguments as :func:`render_view`).
+
+    A camera that does not move sees the same scene in every frame; only
+    :func:`sensor_image` differs between them, so a caller may keep this and draw frames
+    from it (the simulated camera does for an unchanged pose).
     """
     if not isinstance(supersample, int) or not 1 <= supersample <= 16:
         raise VisionError(f"supersample must be an integer 1..16, got {supersample!r}")
-    for name, value, lo, hi in (("blur_px", blur_px, 0, 50), ("noise_sigma", noise_sigma, 0, 255),
-                                ("vignetting", vignetting, 0, 1), ("exposure", exposure, 0, 100)):
+    for name, value, lo, hi in (("blur_px", blur_px, 0, 50), ("vignetting", vignetting, 0, 1)):
         if not lo <= value <= hi:
             raise VisionError(f"{name} must be in [{lo}, {hi}], got {value!r}")
     T = _check_pose(T_board_cam)
@@ -310,7 +325,13 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
     else:
         parts = [_band_levels(w) for w in work]
     img = np.concatenate(parts, axis=0)
-    return _finish(img, tables.r2, blur_px, noise_sigma, vignetting, exposure, rng)
+    return _optics(img, tables.r2, blur_px, vignetting)
+
+
+def _check_sensor(noise_sigma: float, exposure: float) -> None:
+    for name, value, lo, hi in (("noise_sigma", noise_sigma, 0, 255), ("exposure", exposure, 0, 100)):
+        if not lo <= value <= hi:
+            raise VisionError(f"{name} must be in [{lo}, {hi}], got {value!r}")
 
 
 _BANDS = 4
@@ -580,19 +601,29 @@ def _vignette(r2: np.ndarray, vignetting: float) -> np.ndarray:
     return gain
 
 
-def _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng) -> np.ndarray:
+def _optics(img, r2, blur_px, vignetting) -> np.ndarray:
+    """Blur, then vignetting: (h, w) float32."""
     import cv2
 
     if blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), sigmaX=float(blur_px), sigmaY=float(blur_px),
                                borderType=cv2.BORDER_REPLICATE)
-    gain = float(exposure)
     if vignetting > 0:
         img = img * _vignette(r2, float(vignetting))
-        if gain != 1.0:
-            img *= np.float32(gain)
-    elif gain != 1.0:
-        img = img * np.float32(gain)
+    return img
+
+
+def sensor_image(scene: np.ndarray, *, noise_sigma: float = 0.0, exposure: float = 1.0,
+                 rng: np.random.Generator | None = None) -> np.ndarray:
+    """One frame of the sensor from a :func:`render_scene` image: gain ``exposure``, additive
+    Gaussian noise of ``noise_sigma`` grey levels drawn from ``rng``, rounded (half to even)
+    and saturated to (h, w) uint8. ``scene`` is not modified."""
+    import cv2
+
+    _check_sensor(noise_sigma, exposure)
+    img = scene
+    if float(exposure) != 1.0:
+        img = img * np.float32(exposure)
     if noise_sigma > 0:
         # cv2.randn is ~4x faster than numpy's float32 normals; its per-thread generator is
         # seeded from ``rng`` for every frame, so the noise is still a function of rng alone.
@@ -600,7 +631,8 @@ def _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng) -> np.ndar
         cv2.setRNGSeed(int(rng.integers(0, 2 ** 31 - 1)))
         noise = np.empty(img.shape, dtype=np.float32)
         cv2.randn(noise, np.float64(0.0), np.float64(noise_sigma))
-        img = img + noise
+        # one pass: the sum, rounded half to even and saturated (as np.clip(np.rint(.)))
+        return cv2.add(img, noise, dtype=cv2.CV_8U)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 

@@ -35,7 +35,7 @@ import logging
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -150,6 +150,9 @@ class RawFrame:
     settings:     the settings in force for this frame (None: those read back at open).
     discarded:    stale frames already dropped before this one.
     fresh:        the frame is known to be from after the settle instant: no stale check.
+    jpeg:         the JPEG bytes the device delivered (MJPG) when ``image`` is exactly their
+                  decoding through OpenCV, else None; the session recorder then stores them
+                  as they are instead of encoding a PNG.
     """
 
     image: np.ndarray
@@ -159,6 +162,7 @@ class RawFrame:
     settings: CameraSettings | None = None
     discarded: int = 0
     fresh: bool = False
+    jpeg: bytes | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -172,6 +176,7 @@ class Frame:
     timestamp_source: "device" (buffer timestamp) or "host" (time after the grab returned).
     discarded:     how many stale frames were dropped before this one.
     step:          the caller's label for this capture (e.g. "sphere/17"), or None.
+    jpeg:          the device's JPEG bytes whose decoding is ``image`` (RawFrame.jpeg), or None.
     """
 
     image: np.ndarray
@@ -181,6 +186,7 @@ class Frame:
     timestamp_source: str = "host"
     discarded: int = 0
     step: str | None = None
+    jpeg: bytes | None = field(default=None, repr=False, compare=False)
 
     def gray(self) -> np.ndarray:
         """The image as (h, w) uint8 gray (:func:`armcal.calibration.vision.image.to_gray`)."""
@@ -365,11 +371,15 @@ class Camera(ABC):
         number = self._next_frame_number if raw.frame_number is None else raw.frame_number
         frame = Frame(image=raw.image, timestamp_s=raw.timestamp_s if raw.timestamp_s is not None else host_time,
                       frame_number=number, settings=self.settings_in_force,
-                      timestamp_source=source, discarded=discarded + raw.discarded, step=step)
+                      timestamp_source=source, discarded=discarded + raw.discarded, step=step,
+                      jpeg=raw.jpeg)
         self._next_frame_number = number + 1
         log.debug("%s frame %d step=%s discarded=%d", self.name, frame.frame_number, step, frame.discarded)
         if self.recorder is not None:
-            self.recorder.record_frame(frame.metadata(), frame.image)
+            if frame.jpeg is not None:      # stored as delivered: no PNG to encode
+                self.recorder.record_frame(frame.metadata(), frame.image, jpeg=frame.jpeg)
+            else:
+                self.recorder.record_frame(frame.metadata(), frame.image)
         return frame
 
     def _is_stale(self, raw: RawFrame, after_s: float, discarded: int) -> bool:

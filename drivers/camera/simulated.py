@@ -100,7 +100,9 @@ class SimulatedCamera(Camera):
         self.exposure_jitter = float(exposure_jitter)
         self.jpeg_quality = None if jpeg_quality is None else int(jpeg_quality)
         self.print_shape = print_shape if print_shape is not None else getattr(world, "print_shape", None)
-        self._ahead: Future | None = None      # of (T_board_cam, frame number, image) rendered ahead
+        self._ahead: Future | None = None      # of (T_board_cam, frame number, image, jpeg) rendered ahead
+        self._scene_lock = threading.Lock()
+        self._scene_cache: tuple[tuple, np.ndarray] | None = None   # (pose and options, render_scene image)
         self._listening = False
         if render_ahead is None:
             render_ahead = camera_model.width * camera_model.height >= RENDER_AHEAD_MIN_PIXELS
@@ -193,10 +195,10 @@ class SimulatedCamera(Camera):
         threading.Thread(target=work, name="sim-camera-ahead", daemon=True).start()
 
     def _ahead_frame(self):
-        """(T_board_cam, frame number, image) of the resting pose of the move under way."""
+        """(T_board_cam, frame number, image, JPEG bytes) of the resting pose of the move under way."""
         T = np.asarray(self.world.T_board_cam_settled(), dtype=float)
         k = self._next_frame_number
-        return T, k, self._render(T, k)
+        return (T, k, *self._render(T, k))
 
     def _grab(self, timeout_s: float, step: str | None) -> RawFrame:
         stamp = self._clock()
@@ -208,36 +210,72 @@ class SimulatedCamera(Camera):
         except Exception:             # rendered for a pose that is not this one: render it here
             ahead = None
         if ahead is not None and ahead[1] == k and np.array_equal(ahead[0], T_board_cam):
-            image = ahead[2]
+            image, jpeg = ahead[2], ahead[3]
         else:
-            image = self._render(T_board_cam, k)
-        return RawFrame(image=image, timestamp_s=stamp)
+            image, jpeg = self._render(T_board_cam, k)
+        return RawFrame(image=image, timestamp_s=stamp, jpeg=jpeg)
 
-    def _render(self, T_board_cam: np.ndarray, k: int) -> np.ndarray:
-        """Frame number ``k`` of the camera at ``T_board_cam``: a function of these alone."""
-        from armcal.calibration.vision.render import render_view
+    def _scene(self, T_board_cam: np.ndarray) -> np.ndarray:
+        """The noiseless scene (render_scene) at ``T_board_cam``; the last one is kept, so a
+        camera that stands still (``camera check --watch``, retries) renders it once."""
+        from armcal.calibration.vision.render import render_scene
+
+        opts = self.render_options
+        key = (np.ascontiguousarray(T_board_cam, dtype=np.float64).tobytes(), opts["blur_px"],
+               opts["vignetting"], opts["marks"], self.print_shape, self.camera_model.key())
+        with self._scene_lock:
+            if self._scene_cache is not None and self._scene_cache[0] == key:
+                return self._scene_cache[1]
+        scene = render_scene(self.layout, self.camera_model, T_board_cam, blur_px=opts["blur_px"],
+                             vignetting=opts["vignetting"], marks=opts["marks"], print_shape=self.print_shape)
+        scene.setflags(write=False)
+        with self._scene_lock:
+            self._scene_cache = (key, scene)
+        return scene
+
+    def _render(self, T_board_cam: np.ndarray, k: int) -> tuple[np.ndarray, bytes | None]:
+        """Frame number ``k`` of the camera at ``T_board_cam`` (a function of these alone):
+        (image, its JPEG bytes when the camera delivers MJPG, else None).
+
+        The scene is the pose's (cached while the pose does not change); what a sensor adds
+        differs in every frame: the exposure jitter, the noise and the JPEG coding."""
+        from armcal.calibration.vision.render import sensor_image
 
         rng = np.random.default_rng([self.seed, k])
-        opts = dict(self.render_options)
+        exposure = self.render_options["exposure"]
         if self.exposure_jitter > 0:
             gain = 1.0 + self.exposure_jitter * float(rng.standard_normal())
-            opts["exposure"] = float(np.clip(opts["exposure"] * gain, 0.0, 100.0))
-        image = render_view(self.layout, self.camera_model, T_board_cam, rng=rng,
-                            print_shape=self.print_shape, **opts)
-        if self.jpeg_quality is not None:
-            image = jpeg_round_trip(image, self.jpeg_quality)
-        return image
+            exposure = float(np.clip(exposure * gain, 0.0, 100.0))
+        image = sensor_image(self._scene(T_board_cam), noise_sigma=self.render_options["noise_sigma"],
+                             exposure=exposure, rng=rng)
+        if self.jpeg_quality is None:
+            return image, None
+        jpeg = jpeg_encode(image, self.jpeg_quality)
+        return jpeg_decode(jpeg), jpeg
 
 
 def jpeg_round_trip(image: np.ndarray, quality: int) -> np.ndarray:
     """``image`` (h, w) uint8 as an MJPG camera delivers it: JPEG-encoded at ``quality``
     (1..100) and decoded again, through OpenCV."""
+    return jpeg_decode(jpeg_encode(image, quality))
+
+
+def jpeg_encode(image: np.ndarray, quality: int) -> bytes:
+    """The JPEG file bytes of ``image`` at ``quality`` (1..100), through OpenCV."""
     import cv2
 
     ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise DriverError("simulated camera: JPEG encoding failed")
-    out = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
-    if out is None:
+    return buf.tobytes()
+
+
+def jpeg_decode(data: bytes) -> np.ndarray:
+    """(h, w) uint8 gray of JPEG bytes, decoded as the session reader decodes them
+    (cv2.imread unchanged: a gray JPEG stays one channel)."""
+    import cv2
+
+    out = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if out is None or out.ndim != 2:
         raise DriverError("simulated camera: JPEG decoding failed")
     return out

@@ -4,7 +4,7 @@
 
     rec = SessionRecorder.create("sessions/run1", cell=cell_dict, cell_path="cells/sim.yaml")
     rec.record_controller("move", {"joints_deg": [...], "speed_deg_s": 10.0}, {"accepted": True, "result": 0, "seq": 3})
-    rec.record_frame(frame.metadata(), frame.image)      # PNG first, then the event
+    rec.record_frame(frame.metadata(), frame.image)      # image file first, then the event
     rec.record_event("pose_done", {"pose": 17})           # the routine's own markers
     rec.close()
 
@@ -13,8 +13,8 @@
 Layout and guarantees: docs/session-format.md. In short: ``manifest.json`` is written once,
 atomically; ``events.jsonl`` gets one JSON line per event, each with ``seq`` = 0, 1, 2, ...,
 written with one ``write`` and flushed at once, and fsync'ed after motion commands, frames and
-routine markers; an image is written to a temporary file, fsync'ed and renamed into
-``images/`` BEFORE the event that names it, so a session killed at any instant reads back up
+routine markers; an image (PNG, or the JPEG bytes an MJPG camera delivered) is written to a
+temporary file, fsync'ed and renamed into ``images/`` BEFORE the event that names it, so a session killed at any instant reads back up
 to its last complete event.
 
 Only the camera's and controller's public chokepoints call ``record_frame`` and
@@ -151,21 +151,30 @@ class SessionRecorder:
                                 "reply": fmt.jsonable(reply if reply is not None else {})}
         return self._append(fmt.CONTROLLER, body, durable=op in fmt.MOTION_OPS)
 
-    def record_frame(self, meta: dict[str, Any], image: np.ndarray) -> int:
-        """One camera frame: the PNG is written (atomically) before the event that names it."""
+    def record_frame(self, meta: dict[str, Any], image: np.ndarray, *, jpeg: bytes | None = None) -> int:
+        """One camera frame: the image file is written (atomically) before the event that names it.
+
+        The image is stored as a PNG, or, when ``jpeg`` holds the JPEG bytes the camera
+        delivered (an MJPG camera: the simulated one, or a real one), as those bytes
+        (``images/<seq>.jpg``), without re-encoding: they are checked to decode to exactly
+        ``image`` first, so the replay reads back the same pixels (``pixels_sha256``).
+        """
         import cv2
 
         image = np.asarray(image)
         if image.dtype != np.uint8 or image.ndim not in (2, 3):
             raise DriverError(f"record_frame: expected a (h, w) or (h, w, 3) uint8 image, "
                               f"got {image.dtype} {image.shape}")
-        ok, png = cv2.imencode(".png", image)
-        if not ok:
-            raise DriverError("record_frame: PNG encoding failed")
+        data, suffix = (None if jpeg is None else _jpeg_of(image, jpeg)), "jpg"
+        if data is None:
+            ok, png = cv2.imencode(".png", image)
+            if not ok:
+                raise DriverError("record_frame: PNG encoding failed")
+            data, suffix = png.tobytes(), "png"
         with self._lock:
             seq = self.next_seq
-            rel = f"{fmt.IMAGES}/{seq:06d}.png"
-            write_atomic(self.path / rel, png.tobytes(), fsync=self.fsync != "never")
+            rel = f"{fmt.IMAGES}/{seq:06d}.{suffix}"
+            write_atomic(self.path / rel, data, fsync=self.fsync != "never")
             body = {"image": rel, "pixels_sha256": pixels_sha256(image), "meta": fmt.jsonable(meta)}
             self._append_locked(fmt.FRAME, body, durable=True)
             if isinstance(meta.get("frame_number"), int):
@@ -229,6 +238,19 @@ class SessionRecorder:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _jpeg_of(image: np.ndarray, jpeg: bytes) -> bytes | None:
+    """``jpeg`` as bytes if it decodes (as the reader will: cv2.imread, unchanged) to exactly
+    ``image``, else None (the frame is then stored as a PNG)."""
+    import cv2
+
+    data = bytes(jpeg)
+    decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if decoded is None or decoded.shape != image.shape or not np.array_equal(decoded, image):
+        log.warning("record_frame: the camera's JPEG bytes do not decode to its image; storing a PNG")
+        return None
+    return data
 
 
 @contextlib.contextmanager
