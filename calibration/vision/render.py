@@ -154,6 +154,11 @@ def _board_points(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int]
         box = None
     R, C = T[:3, :3], T[:3, 3]
     H = np.stack([C[0] * R[2] - C[2] * R[0], C[1] * R[2] - C[2] * R[1], R[2]])
+    grid = isinstance(tables, _CameraTables) and print_shape is not None and not print_shape.exact
+    if grid:
+        # straight to layout coordinates: the print's scale is affine in the plane, so it
+        # joins the homography; a bend is a smooth correction added below
+        H = _layout_of_plane(print_shape) @ H
     XY = cv2.perspectiveTransform(rays, H).reshape(*shape, 2)
     X, Y = XY[..., 0], XY[..., 1]
     r = rays.reshape(*shape, 2)
@@ -164,24 +169,91 @@ def _board_points(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int]
         w += r[..., 1] * R[2, 1]
         w += R[2, 2]
         miss = (-C[2] * w) <= 0
-    if print_shape is not None and not print_shape.exact:
+    if print_shape is not None and not print_shape.exact and not (grid and print_shape.flat):
         if miss is not None:
             X[miss] = 0.0
             Y[miss] = 0.0
-        # a camera's tables: solved on a coarse grid; a plain array of rays: at every ray
-        X, Y = _on_print(X, Y, C, print_shape, grid=isinstance(tables, _CameraTables))
+        if grid:    # a camera's tables: solved on a coarse grid, the displacement interpolated
+            XY += _bend_displacement(X, Y, C, print_shape)
+        else:       # a plain array of rays: at every ray
+            X, Y = _on_print(X, Y, C, print_shape, grid=False)
     if miss is not None:
         X[miss] = _MISS_MM
         Y[miss] = _MISS_MM
     return X, Y
 
 
-_SHAPE_STEP = 4
-"""Pixel-corner spacing of the grid on which a bent print's ray intersection is solved; the
-print's height where the rays meet it is smooth over the image, so it is interpolated
-bilinearly in between (tests/test_render.py: under 0.005 px even for a print waving 0.1 mm at
-a 150 mm wavelength seen at 2.7 mm per pixel; bows and twists are nearly quadratic and far
-below that)."""
+_SHAPE_STEP = 8
+"""Largest pixel-corner spacing of the grid on which a bent print's ray intersection is
+solved (halved while its interpolation error is estimated above _BEND_BUDGET_PX; bands start
+on multiples of it). The displacement a bend causes is smooth over the image, so it is
+interpolated bilinearly in between (tests/test_render.py: under 0.005 px at every corner even
+for a print waving 0.1 mm at a 150 mm wavelength; the shipped cells' bows, twists and
+waviness take the full step)."""
+
+
+def _layout_of_plane(shape) -> np.ndarray:
+    """(3, 3) affine map from board-plane points (mm) to the layout point whose ink is there
+    on a flat print of ``shape``'s scale (:meth:`PrintShape.to_layout_xy`)."""
+    cx, cy = shape.centre
+    ix, iy = 1.0 / (1.0 + shape.scale_x), 1.0 / (1.0 + shape.scale_y)
+    return np.array([[ix, 0.0, cx * (1.0 - ix)], [0.0, iy, cy * (1.0 - iy)], [0.0, 0.0, 1.0]])
+
+
+def _bend_displacement(XL, YL, C, shape) -> np.ndarray:
+    """(rows, cols, 2) float32 displacement of the layout point a bent print shows along each
+    ray, from XL, YL ((rows, cols) float32 layout coordinates of the flat print's point).
+
+    The displacement is smooth over the image: it is solved exactly (:func:`_on_print`) on a
+    grid of every n-th pixel corner and interpolated bilinearly in between (exact at the grid's
+    corners). n starts at _SHAPE_STEP and is halved (down to 2) until the interpolation error
+    estimated from the grid's own second differences (bilinear: (h_u^2 |D_uu| + h_v^2 |D_vv|)
+    / 8, over the local pixel footprint) is below _BEND_BUDGET_PX; tests/test_render.py
+    measures the error against the exact intersection at every corner."""
+    cx, cy = shape.centre
+    n = _SHAPE_STEP
+    while True:
+        if not (XL.ndim == 2 and (XL.shape[0] - 1) % n == 0 and (XL.shape[1] - 1) % n == 0
+                and min(XL.shape) > 2 * n):
+            n = 1
+        xl, yl = XL[::n, ::n].astype(np.float64), YL[::n, ::n].astype(np.float64)
+        x, y = _on_print(cx + (xl - cx) * (1.0 + shape.scale_x), cy + (yl - cy) * (1.0 + shape.scale_y),
+                         C, shape, grid=False)
+        D = np.stack([x - xl, y - yl], axis=-1)
+        if n == 1:
+            return D.astype(np.float32)
+        if n == 2 or _interpolation_error_px(D, xl, yl, n, shape.size_mm) <= _BEND_BUDGET_PX:
+            return _upsample(D.astype(np.float32), XL.shape, n)
+        n //= 2
+
+
+_BEND_BUDGET_PX = 2.0e-3
+"""Largest estimated interpolation error (px) of a bent print's displacement grid. The
+estimate overstates the true error about twice (tests/test_render.py measures the true one:
+under 0.005 px at every corner of the squares area, 99 % under 0.001 px)."""
+
+
+def _interpolation_error_px(D, xl, yl, n: int, size_mm) -> float:
+    """Estimated worst bilinear interpolation error (px) of the grid values D (r, c, 2) at
+    every n-th pixel corner, with node layout coordinates xl, yl (r, c): per cell, (|second
+    difference along u| + |along v|) / 8 (mm, the worse component) over the footprint of a
+    pixel there (the shorter node spacing / n, mm per px). Only cells on the squares area
+    (and 5 % around it) count, where the corners are: farther out the height is held
+    constant, and rays that miss the plane have no meaningful point."""
+    d2u = np.abs(D[:, 2:] - 2.0 * D[:, 1:-1] + D[:, :-2]).max(axis=-1)[1:-1]        # (r-2, c-2)
+    d2v = np.abs(D[2:] - 2.0 * D[1:-1] + D[:-2]).max(axis=-1)[:, 1:-1]
+    e = (d2u + d2v) / 8.0
+    step_u = np.hypot(np.diff(xl, axis=1), np.diff(yl, axis=1))                         # (r, c-1)
+    step_v = np.hypot(np.diff(xl, axis=0), np.diff(yl, axis=0))                         # (r-1, c)
+    step = np.minimum(np.minimum(step_u[1:-1, :-1], step_u[1:-1, 1:]),
+                      np.minimum(step_v[:-1, 1:-1], step_v[1:, 1:-1]))
+    W, H = float(size_mm[0]), float(size_mm[1])
+    near = (xl > -0.05 * W) & (xl < 1.05 * W) & (yl > -0.05 * H) & (yl < 1.05 * H)
+    near = (near[:-2, 1:-1] & near[2:, 1:-1] & near[1:-1, :-2] & near[1:-1, 2:] & near[1:-1, 1:-1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = (e / step)[near]
+    ratio = ratio[np.isfinite(ratio)]
+    return float(n * ratio.max()) if ratio.size else 0.0
 
 
 def _on_print(X0, Y0, C, shape, grid: bool = True):
@@ -237,7 +309,7 @@ def _bend_height(X0, Y0, C, shape):
     return Z
 
 
-def _upsample(coarse: np.ndarray, shape) -> np.ndarray:
+def _upsample(coarse: np.ndarray, shape, step: int = _SHAPE_STEP) -> np.ndarray:
     """Bilinear interpolation of ``coarse``, given at every _SHAPE_STEP-th row and column of a
     (rows, cols) grid whose last row and column are on it, onto the whole grid.
 
@@ -246,7 +318,7 @@ def _upsample(coarse: np.ndarray, shape) -> np.ndarray:
     """
     import cv2
 
-    k = 1.0 / _SHAPE_STEP
+    k = 1.0 / step
     M = np.array([[k, 0.0, 0.0], [0.0, k, 0.0]])
     return cv2.warpAffine(coarse, M, (shape[1], shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                           borderMode=cv2.BORDER_REPLICATE)
