@@ -126,7 +126,13 @@ print's slope times the ray's obliqueness (< 0.01), so 3 leave < 1e-6 mm."""
 
 def _board_points(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int] | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Layout coordinates X, Y (mm, float32, (h+1, w+1)) of the print each pixel corner sees
+    """X, Y: the two planes of :func:`_board_xy` (views)."""
+    XY = _board_xy(tables, T, print_shape, rows)
+    return XY[..., 0], XY[..., 1]
+
+
+def _board_xy(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int] | None = None) -> np.ndarray:
+    """Layout coordinates (X, Y) (mm, float32, (h+1, w+1, 2)) of the print each pixel corner sees
     (``rows`` = (r0, r1): only corner rows r0..r1-1, for a _CameraTables).
 
     The map from normalised image coordinates d = (x, y, 1) to the plane z = 0 is the
@@ -176,11 +182,10 @@ def _board_points(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int]
         if grid:    # a camera's tables: solved on a coarse grid, the displacement interpolated
             XY += _bend_displacement(X, Y, C, print_shape)
         else:       # a plain array of rays: at every ray
-            X, Y = _on_print(X, Y, C, print_shape, grid=False)
+            XY = np.stack(_on_print(X, Y, C, print_shape, grid=False), axis=-1)
     if miss is not None:
-        X[miss] = _MISS_MM
-        Y[miss] = _MISS_MM
-    return X, Y
+        XY[miss] = _MISS_MM
+    return XY
 
 
 _SHAPE_STEP = 8
@@ -310,11 +315,14 @@ def _bend_height(X0, Y0, C, shape):
 
 
 def _upsample(coarse: np.ndarray, shape, step: int = _SHAPE_STEP) -> np.ndarray:
-    """Bilinear interpolation of ``coarse``, given at every _SHAPE_STEP-th row and column of a
-    (rows, cols) grid whose last row and column are on it, onto the whole grid.
+    """Bilinear interpolation of ``coarse`` ((r, c) or (r, c, 2) float32), given at every
+    ``step``-th row and column of a (rows, cols) grid whose last row and column are on it,
+    onto the whole grid.
 
-    cv2.warpAffine with the exact 1/_SHAPE_STEP scale: its 1/32-step interpolation table holds
-    multiples of 1/_SHAPE_STEP exactly, so this is exact bilinear interpolation.
+    cv2.warpAffine with the exact 1/step scale: its 1/32-step interpolation table holds
+    multiples of 1/step (step 2, 4, 8) exactly, so this is exact bilinear interpolation.
+    (Two matrix products with the 1-D interpolation matrices would do it in less CPU on one
+    BLAS thread, but many times more with a multi-threaded BLAS on a busy machine.)
     """
     import cv2
 
@@ -422,8 +430,9 @@ def _workers() -> int:
 def _band_levels(args) -> np.ndarray:
     """Grey levels (float32) of pixel rows r0..r1-1 before blur, exposure and noise."""
     layout, tables, T, print_shape, (r0, r1), supersample, marks = args
-    X, Y = _board_points(tables, T, print_shape, rows=(r0, r1 + 1))
-    cls = _classes(layout, X, Y, marks)                        # (r1-r0+1, w+1) uint8
+    XY = _board_xy(tables, T, print_shape, rows=(r0, r1 + 1))
+    X, Y = XY[..., 0], XY[..., 1]
+    cls = _classes(layout, X, Y, marks, XY)                    # (r1-r0+1, w+1) uint8
     k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]
     img = _LEVELS[k00]
     mixed = k00 != k01
@@ -539,11 +548,18 @@ def _single_edge_pixels(layout, X, Y, iy, ix, marks):
     return mask, out[mask], near_corner
 
 
-class _QuarterTable:
-    """The print's colour per quarter square (s/4), with the page's margin ring and one ring
-    of OFF_PAGE around it, and a flag (8) on the quarters a mark can reach: a table lookup
-    then classifies points exactly like ``layout.pattern.classes`` (square edges and the page
-    edge lie on the quarter grid), and only flagged points get the half-disc test."""
+class _CellTable:
+    """The print's colour per cell of a fine grid (s / k, k = 16 per square if the margin is a
+    whole number of cells, else 8 or 4), with the page's margin ring and one ring of OFF_PAGE
+    around it: a lookup then classifies points exactly like ``layout.pattern.classes`` (square
+    edges, the page edge and a half-disc's straight edge lie on the grid). Cells wholly inside
+    a half-disc hold the mark's colour; only cells its arc crosses are flagged (8) and get the
+    half-disc test point by point.
+
+    The lookup is ``cv2.remap`` (nearest) of the table at the points' cell coordinates: it
+    rounds rather than floors, so the coordinates are shifted by half a cell less
+    _ROUND_SHIFT; a point within _ROUND_SHIFT of a cell (1/4096 of a 1.25 mm cell: 0.3 um on
+    the board) may take the neighbouring cell's colour."""
 
     MARK = 8
 
@@ -551,71 +567,133 @@ class _QuarterTable:
         from .board import OFF_PAGE
 
         s = float(layout.square_mm)
-        q = s / 4.0
-        m = int(round(layout.margin_mm / q))
-        self.inv_q = np.float32(1.0 / q)
+        self.exact = False
+        for k in (16, 8, 4):
+            m = int(round(layout.margin_mm * k / s))
+            if abs(m * s / k - float(layout.margin_mm)) < 1e-9:
+                self.exact = float(layout.mark_radius) <= 0.5
+                break
+        self.k = k
+        self.inv_c = np.float32(k / s)
         self.inv_s = np.float32(1.0 / s)
         self.r2 = np.float32(layout.mark_radius ** 2)
         self.off = m + 1
-        rows, cols = 4 * layout.rows + 2 * self.off, 4 * layout.cols + 2 * self.off
+        rows, cols = k * layout.rows + 2 * self.off, k * layout.cols + 2 * self.off
         self.shape = (rows, cols)
         t = np.full((rows, cols), OFF_PAGE, dtype=np.uint8)
         t[1:-1, 1:-1] = 1                                                # margin: white
-        gy, gx = np.mgrid[0:4 * layout.rows, 0:4 * layout.cols]
-        r, c = gy // 4, gx // 4
+        gy, gx = np.mgrid[0:k * layout.rows, 0:k * layout.cols]
+        r, c = gy // k, gx // k
         square = ((r + c) & 1).astype(np.uint8)
-        # quarters a half-disc (centre of the square, radius r s, the half with dy <= 0) can reach
-        rad = 4.0 * float(layout.mark_radius)                             # in quarters
-        qx, qy = gx % 4, gy % 4
-        reach = (qx + 1 > 2.0 - rad) & (qx < 2.0 + rad) & (qy + 1 > 2.0 - rad) & (qy < 2.0)
-        square |= np.where((layout.bits[r, c] == 1) & reach, self.MARK, 0).astype(np.uint8)
-        t[self.off:self.off + 4 * layout.rows, self.off:self.off + 4 * layout.cols] = square
+        # a cell's extent in the square's own units, relative to its centre: [x0, x1) x [y0, y1)
+        x0, y0 = (gx % k) / k - 0.5, (gy % k) / k - 0.5
+        x1, y1 = x0 + 1.0 / k, y0 + 1.0 / k
+        r2 = float(layout.mark_radius) ** 2
+        far2 = np.maximum(x0 * x0, x1 * x1) + np.maximum(y0 * y0, y1 * y1)     # farthest point
+        nx = np.clip(0.0, x0, x1)
+        ny = np.clip(0.0, y0, y1)
+        near2 = nx * nx + ny * ny                                              # nearest point
+        marked = layout.bits[r, c] == 1
+        inside = marked & (y1 <= 0.0) & (far2 < r2)         # every point of the cell in the half-disc
+        outside = (y0 > 0.0) | (near2 > r2)                 # no point of the cell in it
+        square ^= inside.astype(np.uint8)
+        square |= np.where(marked & ~inside & ~outside, self.MARK, 0).astype(np.uint8)
+        t[self.off:self.off + k * layout.rows, self.off:self.off + k * layout.cols] = square
+        self.table2d = t
         self.table = t.ravel()
         self.lo = np.float32(-self.off)
         self.hi_x = np.float32(cols - self.off - 0.5)
         self.hi_y = np.float32(rows - self.off - 0.5)
-        self.exact = abs(m * q - float(layout.margin_mm)) < 1e-9 and float(layout.mark_radius) <= 0.5
 
-    def classes(self, X, Y, marks: bool) -> np.ndarray:
-        gx = np.multiply(X, self.inv_q, dtype=np.float32)
-        gy = np.multiply(Y, self.inv_q, dtype=np.float32)
-        np.clip(gx, self.lo, self.hi_x, out=gx)
-        np.clip(gy, self.lo, self.hi_y, out=gy)
-        np.floor(gx, out=gx)
-        np.floor(gy, out=gy)
-        idx = gy.astype(np.int32)
-        idx += self.off
-        idx *= self.shape[1]
-        idx += gx.astype(np.int32)
-        idx += self.off
-        v = self.table[idx]
+    def classes(self, X, Y, marks: bool, XY=None) -> np.ndarray:
+        """Classes of the points X, Y (mm, one shape); XY: the same points as one (..., 2)
+        float32 array when the caller has it (X and Y its planes): one remap map then."""
+        import cv2
+
+        from .board import OFF_PAGE
+
+        X = np.asarray(X, np.float32)
+        Y = np.asarray(Y, np.float32)
+        shift = np.float32(self.off - 0.5 + _ROUND_SHIFT)
+        if marks and XY is not None and XY.dtype == np.float32 and XY.ndim == 3 and XY.flags.c_contiguous:
+            G = np.multiply(XY, self.inv_c)
+            G += shift
+            v = cv2.remap(self.table2d, G, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=OFF_PAGE)
+        elif marks and X.ndim == 2 and X.shape == Y.shape:
+            gx = np.multiply(X, self.inv_c)
+            gx += shift
+            gy = np.multiply(Y, self.inv_c)
+            gy += shift
+            v = cv2.remap(self.table2d, gx, gy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=OFF_PAGE)
+        else:
+            gx = np.multiply(X, self.inv_c)
+            gx += np.float32(self.off)
+            np.clip(gx, 0, self.hi_x + self.off, out=gx)
+            gy = np.multiply(Y, self.inv_c)
+            gy += np.float32(self.off)
+            np.clip(gy, 0, self.hi_y + self.off, out=gy)
+            idx = gy.astype(np.int32)
+            idx *= self.shape[1]
+            idx += gx.astype(np.int32)
+            v = self.table[idx]
+            if not marks:
+                return self._plain(X, Y, v)
         flagged = np.flatnonzero(v >= self.MARK)
         if flagged.size:
             flat = v.reshape(-1)
             base = flat[flagged] & 7
-            if marks:
-                fc = np.asarray(X, np.float32).reshape(-1)[flagged] * self.inv_s
-                fr = np.asarray(Y, np.float32).reshape(-1)[flagged] * self.inv_s
-                dx = fc - np.floor(fc) - np.float32(0.5)
-                dy = fr - np.floor(fr) - np.float32(0.5)
-                inside = (dy <= 0) & (dx * dx + dy * dy <= self.r2)
-                base ^= inside.astype(np.uint8)
+            if XY is not None and XY.flags.c_contiguous:
+                pts = XY.reshape(-1, 2)[flagged]
+                fc, fr = pts[:, 0] * self.inv_s, pts[:, 1] * self.inv_s
+            else:
+                fc = _gather(X, flagged) * self.inv_s
+                fr = _gather(Y, flagged) * self.inv_s
+            dx = fc - np.floor(fc) - np.float32(0.5)
+            dy = fr - np.floor(fr) - np.float32(0.5)
+            inside = (dy <= 0) & (dx * dx + dy * dy <= self.r2)
+            base ^= inside.astype(np.uint8)
             flat[flagged] = base
         return v
 
+    def _plain(self, X, Y, v) -> np.ndarray:
+        """The plain checkerboard (no marks) from a lookup in the marked table: every on-page
+        point inside the squares takes its square's colour again."""
+        k = self.k
+        gx = np.floor(np.multiply(X, self.inv_c)).astype(np.int64)
+        gy = np.floor(np.multiply(Y, self.inv_c)).astype(np.int64)
+        rows, cols = (self.shape[0] - 2 * self.off) // k, (self.shape[1] - 2 * self.off) // k
+        on = (gx >= 0) & (gx < k * cols) & (gy >= 0) & (gy < k * rows)
+        out = v & 7
+        out[on] = ((gx[on] // k + gy[on] // k) & 1).astype(np.uint8)
+        return out
 
-def _classes(layout, X, Y, marks: bool) -> np.ndarray:
-    """``layout.pattern.classes`` by a quarter-square table (same result, about half the time)."""
-    table = getattr(layout, "_render_quarter_table", None)
+
+def _gather(A: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """A's elements at C-order flat indices, without copying a strided A whole."""
+    if A.flags.c_contiguous or A.ndim != 2:
+        return A.reshape(-1)[flat]
+    r, c = np.divmod(flat, A.shape[1])
+    return A[r, c]
+
+
+_ROUND_SHIFT = 2.0 ** -12
+"""Cells (see _CellTable) a lookup point is moved by so that remap's rounding floors it."""
+
+
+def _classes(layout, X, Y, marks: bool, XY=None) -> np.ndarray:
+    """``layout.pattern.classes`` by a fine cell table (same result, about a quarter of the time)."""
+    table = getattr(layout, "_render_cell_table", None)
     if table is None:
-        table = _QuarterTable(layout)
+        table = _CellTable(layout)
         try:
-            object.__setattr__(layout, "_render_quarter_table", table)
+            object.__setattr__(layout, "_render_cell_table", table)
         except (AttributeError, TypeError):
             pass
     if not table.exact:
         return layout.pattern.classes(X, Y, marks)
-    return table.classes(X, Y, marks)
+    return table.classes(X, Y, marks, XY)
 
 
 def _cell_white(layout) -> np.ndarray:
