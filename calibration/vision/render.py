@@ -42,7 +42,7 @@ BLACK_LEVEL = 30.0
 WHITE_LEVEL = 220.0
 BACKGROUND_LEVEL = 128.0
 _UNDISTORT_EPS_PX = 1e-10
-_CHUNK = 1 << 16
+_CHUNK = 1 << 14
 _CACHE_SIZE = 3
 _EDGE_FOOTPRINT_MM = 2.0
 """Pixels straddling one straight square edge get the exact area coverage only when their
@@ -335,9 +335,9 @@ def _upsample(coarse: np.ndarray, shape, step: int = _SHAPE_STEP) -> np.ndarray:
 _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float32)
 
 
-def _levels(layout: BoardLayout, X: np.ndarray, Y: np.ndarray, marks: bool) -> np.ndarray:
-    """Grey levels (float32) of the print at board points X, Y (mm)."""
-    return _LEVELS[_classes(layout, X, Y, marks)]
+def _levels(layout: BoardLayout, X: np.ndarray, Y: np.ndarray, marks: bool, XY=None) -> np.ndarray:
+    """Grey levels (float32) of the print at board points X, Y (mm; XY: both as (..., 2))."""
+    return _LEVELS[_classes(layout, X, Y, marks, XY)]
 
 
 def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
@@ -430,17 +430,16 @@ def _workers() -> int:
 def _band_levels(args) -> np.ndarray:
     """Grey levels (float32) of pixel rows r0..r1-1 before blur, exposure and noise."""
     layout, tables, T, print_shape, (r0, r1), supersample, marks = args
-    XY = _board_xy(tables, T, print_shape, rows=(r0, r1 + 1))
-    X, Y = XY[..., 0], XY[..., 1]
-    cls = _classes(layout, X, Y, marks, XY)                    # (r1-r0+1, w+1) uint8
+    XY = _board_xy(tables, T, print_shape, rows=(r0, r1 + 1))   # (r1-r0+1, w+1, 2)
+    cls = _classes(layout, XY[..., 0], XY[..., 1], marks, XY)    # (r1-r0+1, w+1) uint8
     k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]
     img = _LEVELS[k00]
     mixed = k00 != k01
     mixed |= k00 != k10
     mixed |= k00 != k11
-    iy, ix = np.nonzero(mixed)
-    if iy.size:
-        img[iy, ix] = _mixed_pixels(layout, X, Y, iy, ix, supersample, marks)
+    flat = np.flatnonzero(mixed)
+    if flat.size:
+        img.reshape(-1)[flat] = _mixed_pixels(layout, XY, flat, supersample, marks)
     return img
 
 
@@ -457,17 +456,30 @@ def sample_pattern(k: int) -> tuple[np.ndarray, np.ndarray]:
     return a.ravel().astype(np.float32), b.ravel().astype(np.float32)
 
 
-def _mixed_pixels(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
-    """Levels of pixels whose corners see different colours: exact coverage where one
-    straight square edge crosses the pixel; k x k area samples where a square corner may lie
-    inside (corners in two rows and two columns of squares); (k/2) x (k/2), at least 2 x 2,
-    where only a mark's outline or the page edge does."""
-    out = np.empty(iy.size, dtype=np.float32)
-    edge, level, near_corner = _single_edge_pixels(layout, X, Y, iy, ix, marks)
+def _mixed_pixels(layout, XY, flat, k, marks) -> np.ndarray:
+    """Levels of the pixels (C-order indices ``flat`` of the (rows-1, cols-1) image whose
+    pixel corners' board points are XY, (rows, cols, 2)) whose corners see different colours:
+    exact coverage where one straight square edge crosses the pixel; k x k area samples where
+    a square corner may lie inside (corners in two rows and two columns of squares);
+    (k/2) x (k/2), at least 2 x 2, where only a mark's outline or the page edge does."""
+    cols = XY.shape[1]
+    iy, ix = np.divmod(flat, cols - 1)
+    base = iy * cols + ix
+    base *= 2
+    P = XY.reshape(-1)
+    # the corners' X and Y, (0, 0), (0, 1), (1, 0), (1, 1), as contiguous (N,) arrays
+    offsets = (0, 2, 2 * cols, 2 * cols + 2)
+    x = [np.take(P, base + o) for o in offsets]
+    base += 1
+    y = [np.take(P, base + o) for o in offsets]
+    out = np.empty(flat.size, dtype=np.float32)
+    edge, level, near_corner = _single_edge_pixels(layout, (x, y), marks)
     out[edge] = level
     for sel, kk in ((~edge & near_corner, k), (~edge & ~near_corner, max(2, k // 2) if k > 1 else 1)):
-        if sel.any():
-            out[sel] = _area_samples(layout, X, Y, iy[sel], ix[sel], kk, marks)
+        idx = np.flatnonzero(sel)
+        if idx.size:
+            out[idx] = _area_samples(layout, ([np.take(v, idx) for v in x], [np.take(v, idx) for v in y]),
+                                     kk, marks)
     return out
 
 
@@ -497,17 +509,19 @@ def _edge_footprint_mm(layout) -> float:
     return min(_EDGE_FOOTPRINT_MM, 0.5 * (0.5 - float(layout.mark_radius)) * float(layout.square_mm))
 
 
-def _single_edge_pixels(layout, X, Y, iy, ix, marks):
-    """Which mixed pixels (iy, ix) one straight square edge crosses, their exact levels, and
-    which pixels may hold a square corner (or are too large or off the grid to tell).
+def _single_edge_pixels(layout, corners, marks):
+    """Which mixed pixels (their corners' board points: ``corners`` = (x, y), each four (N,)
+    arrays in the order (0, 0), (0, 1), (1, 0), (1, 1)) one straight square edge crosses,
+    their exact levels, and which pixels may hold a square corner (or are too large or off
+    the grid to tell).
 
     Such a pixel has its corners in two edge-adjacent cells of the squares grid or its
     white ring, and a footprint below :func:`_edge_footprint_mm`, so no mark, square corner
     or page edge reaches into it (a straight line between its corners would separate them).
     """
     inv = np.float32(1.0 / layout.square_mm)
-    x = [X[iy + dy, ix + dx] for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1))]
-    y = [Y[iy + dy, ix + dx] for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1))]
+    x, y = corners
+    n = x[0].size
     xmin = np.minimum(np.minimum(x[0], x[1]), np.minimum(x[2], x[3]))
     xmax = np.maximum(np.maximum(x[0], x[1]), np.maximum(x[2], x[3]))
     ymin = np.minimum(np.minimum(y[0], y[1]), np.minimum(y[2], y[3]))
@@ -519,7 +533,7 @@ def _single_edge_pixels(layout, X, Y, iy, ix, marks):
               & (xmax - xmin < limit) & (ymax - ymin < limit))
     same_row, same_col = rmin == rmax, cmin == cmax
     near_corner = ~(same_row | same_col) | ~inside
-    mask = np.zeros(iy.size, bool)
+    mask = np.zeros(n, bool)
     levels = []
     white = _cell_white(layout)
     ncols = layout.cols + 2
@@ -542,7 +556,7 @@ def _single_edge_pixels(layout, X, Y, iy, ix, marks):
         f = _edge_coverage(edge - c, p, q)
         mask[idx] = True
         levels.append((idx, f * _LEVELS[w_low] + (1.0 - f) * _LEVELS[w_high]))
-    out = np.empty(iy.size, np.float32)
+    out = np.empty(n, np.float32)
     for idx, lv in levels:
         out[idx] = lv
     return mask, out[mask], near_corner
@@ -615,12 +629,13 @@ class _CellTable:
         X = np.asarray(X, np.float32)
         Y = np.asarray(Y, np.float32)
         shift = np.float32(self.off - 0.5 + _ROUND_SHIFT)
-        if marks and XY is not None and XY.dtype == np.float32 and XY.ndim == 3 and XY.flags.c_contiguous:
+        small = X.ndim == 2 and max(X.shape) < _REMAP_MAX        # remap's limit on its output
+        if marks and small and XY is not None and XY.dtype == np.float32 and XY.ndim == 3 and XY.flags.c_contiguous:
             G = np.multiply(XY, self.inv_c)
             G += shift
             v = cv2.remap(self.table2d, G, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
                           borderValue=OFF_PAGE)
-        elif marks and X.ndim == 2 and X.shape == Y.shape:
+        elif marks and small and X.shape == Y.shape:
             gx = np.multiply(X, self.inv_c)
             gx += shift
             gy = np.multiply(Y, self.inv_c)
@@ -678,7 +693,9 @@ def _gather(A: np.ndarray, flat: np.ndarray) -> np.ndarray:
     return A[r, c]
 
 
-_ROUND_SHIFT = 2.0 ** -12
+_REMAP_MAX = 32767
+"""cv2.remap's output must be smaller than this in both dimensions (SHRT_MAX)."""
+_ROUND_SHIFT = 0.0
 """Cells (see _CellTable) a lookup point is moved by so that remap's rounding floors it."""
 
 
@@ -712,23 +729,19 @@ def _cell_white(layout) -> np.ndarray:
     return white
 
 
-def _area_samples(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
-    """Mean level over a k x k grid inside pixels (iy, ix), positions bilinear in the corners."""
+def _area_samples(layout, corners, k, marks) -> np.ndarray:
+    """Mean level over a k x k grid inside pixels whose corners' board points are ``corners``
+    ((x, y) as :func:`_single_edge_pixels`), positions bilinear in the corners."""
     a, b = sample_pattern(k)
     a, b = a[None, :], b[None, :]
     ab = a * b
-    out = np.empty(iy.size, dtype=np.float32)
-    for s in range(0, iy.size, _CHUNK):
-        y0, x0 = iy[s:s + _CHUNK], ix[s:s + _CHUNK]
+    n = corners[0][0].size
+    out = np.empty(n, dtype=np.float32)
+    for s in range(0, n, _CHUNK):
         samples = []
-        for grid in (X, Y):
-            p00, p01 = grid[y0, x0], grid[y0, x0 + 1]
-            p10, p11 = grid[y0 + 1, x0], grid[y0 + 1, x0 + 1]
-            c0 = p00.astype(np.float32)[:, None]
-            c1 = (p01 - p00).astype(np.float32)[:, None]
-            c2 = (p10 - p00).astype(np.float32)[:, None]
-            c3 = (p11 - p10 - p01 + p00).astype(np.float32)[:, None]
-            samples.append(c0 + a * c1 + b * c2 + ab * c3)
+        for p00, p01, p10, p11 in corners:
+            p00, p01, p10, p11 = (v[s:s + _CHUNK, None].astype(np.float32, copy=False) for v in (p00, p01, p10, p11))
+            samples.append(p00 + a * (p01 - p00) + b * (p10 - p00) + ab * (p11 - p10 - p01 + p00))
         out[s:s + _CHUNK] = _levels(layout, samples[0], samples[1], marks).mean(axis=1)
     return out
 
