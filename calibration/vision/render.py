@@ -167,24 +167,32 @@ def _board_xy(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int] | N
         H = _layout_of_plane(print_shape) @ H
     XY = cv2.perspectiveTransform(rays, H).reshape(*shape, 2)
     X, Y = XY[..., 0], XY[..., 1]
-    r = rays.reshape(*shape, 2)
-    all_hit = box is not None and bool(np.all(-C[2] * (box @ R[2, :2] + R[2, 2]) > 0))
+    all_hit = False
+    if box is not None:
+        # -C_z (r3 . d) > 0 is linear in d, so over the rays (the undistorted image of a pixel
+        # rectangle) it is least on their border: test the bounding box, then the border rays
+        all_hit = bool(np.all(-C[2] * (box @ R[2, :2] + R[2, 2]) > 0))
+        if not all_hit:
+            grid2 = rays.reshape(*shape, 2)
+            edge = np.concatenate([grid2[0], grid2[-1], grid2[:, 0], grid2[:, -1]]).astype(np.float64)
+            all_hit = bool(np.all(-C[2] * (edge @ R[2, :2] + R[2, 2]) > 0))
     miss = None
     if not all_hit:
-        w = r[..., 0] * R[2, 0]
-        w += r[..., 1] * R[2, 1]
-        w += R[2, 2]
-        miss = (-C[2] * w) <= 0
+        # -C_z (r3 . d), one pass over the rays
+        side = (-C[2] * np.array([[R[2, 0], R[2, 1], R[2, 2]]])).astype(rays.dtype)
+        miss = (cv2.transform(rays, side).reshape(shape) <= 0)
     if print_shape is not None and not print_shape.exact and not (grid and print_shape.flat):
-        if miss is not None:
-            X[miss] = 0.0
-            Y[miss] = 0.0
         if grid:    # a camera's tables: solved on a coarse grid, the displacement interpolated
+            # (grid nodes whose rays miss the plane give a displacement of no meaning, which
+            # only reaches pixels next to the horizon)
             XY += _bend_displacement(X, Y, C, print_shape)
         else:       # a plain array of rays: at every ray
+            if miss is not None:
+                X[miss] = 0.0
+                Y[miss] = 0.0
             XY = np.stack(_on_print(X, Y, C, print_shape, grid=False), axis=-1)
     if miss is not None:
-        XY[miss] = _MISS_MM
+        np.copyto(XY, np.asarray(_MISS_MM, XY.dtype), where=miss[..., None])
     return XY
 
 
@@ -211,25 +219,30 @@ def _bend_displacement(XL, YL, C, shape) -> np.ndarray:
 
     The displacement is smooth over the image: it is solved exactly (:func:`_on_print`) on a
     grid of every n-th pixel corner and interpolated bilinearly in between (exact at the grid's
-    corners). n starts at _SHAPE_STEP and is halved (down to 2) until the interpolation error
-    estimated from the grid's own second differences (bilinear: (h_u^2 |D_uu| + h_v^2 |D_vv|)
-    / 8, over the local pixel footprint) is below _BEND_BUDGET_PX; tests/test_render.py
-    measures the error against the exact intersection at every corner."""
+    corners). The error of bilinear interpolation, (h_u^2 |D_uu| + h_v^2 |D_vv|) / 8, is
+    estimated from the second differences of a grid at n = _SHAPE_STEP; it scales with n^2,
+    so n is the largest of 8, 4, 2 whose estimate is below _BEND_BUDGET_PX (2 if none is).
+    tests/test_render.py measures the error against the exact intersection at every corner."""
     cx, cy = shape.centre
-    n = _SHAPE_STEP
-    while True:
-        if not (XL.ndim == 2 and (XL.shape[0] - 1) % n == 0 and (XL.shape[1] - 1) % n == 0
-                and min(XL.shape) > 2 * n):
-            n = 1
+
+    def solve(n):
         xl, yl = XL[::n, ::n].astype(np.float64), YL[::n, ::n].astype(np.float64)
         x, y = _on_print(cx + (xl - cx) * (1.0 + shape.scale_x), cy + (yl - cy) * (1.0 + shape.scale_y),
                          C, shape, grid=False)
-        D = np.stack([x - xl, y - yl], axis=-1)
-        if n == 1:
-            return D.astype(np.float32)
-        if n == 2 or _interpolation_error_px(D, xl, yl, n, shape.size_mm) <= _BEND_BUDGET_PX:
-            return _upsample(D.astype(np.float32), XL.shape, n)
+        return np.stack([x - xl, y - yl], axis=-1), xl, yl
+
+    n = _SHAPE_STEP
+    fits = XL.ndim == 2 and (XL.shape[0] - 1) % n == 0 and (XL.shape[1] - 1) % n == 0 and min(XL.shape) > 2 * n
+    if not fits:
+        return solve(1)[0].astype(np.float32)
+    D, xl, yl = solve(n)
+    est = _interpolation_error_px(D, xl, yl, n, shape.size_mm)
+    while n > 2 and est > _BEND_BUDGET_PX:
         n //= 2
+        est /= 4.0
+    if n != _SHAPE_STEP:
+        D = solve(n)[0]
+    return _upsample(D.astype(np.float32), XL.shape, n)
 
 
 _BEND_BUDGET_PX = 2.0e-3
@@ -333,6 +346,8 @@ def _upsample(coarse: np.ndarray, shape, step: int = _SHAPE_STEP) -> np.ndarray:
 
 
 _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float32)
+_LEVELS_LUT = np.zeros((1, 256), np.float32)
+_LEVELS_LUT[0, :_LEVELS.size] = _LEVELS
 
 
 def _levels(layout: BoardLayout, X: np.ndarray, Y: np.ndarray, marks: bool, XY=None) -> np.ndarray:
@@ -432,8 +447,10 @@ def _band_levels(args) -> np.ndarray:
     layout, tables, T, print_shape, (r0, r1), supersample, marks = args
     XY = _board_xy(tables, T, print_shape, rows=(r0, r1 + 1))   # (r1-r0+1, w+1, 2)
     cls = _classes(layout, XY[..., 0], XY[..., 1], marks, XY)    # (r1-r0+1, w+1) uint8
+    import cv2
+
     k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]
-    img = _LEVELS[k00]
+    img = cv2.LUT(k00, _LEVELS_LUT)                              # _LEVELS[k00], several times faster
     mixed = k00 != k01
     mixed |= k00 != k10
     mixed |= k00 != k11
