@@ -87,6 +87,23 @@ def main() -> None:
     timed(simulated, "jpeg_encode", "", acc, lambda a: "render: MJPG encode")
     timed(simulated, "jpeg_decode", "", acc, lambda a: "render: MJPG decode")
     timed(SimulatedCamera, "_render", "", acc, lambda a: "render: one frame (calling thread)")
+    # the simulated arm's travel + settle per accepted move, in wall seconds (its clock runs
+    # time_scale times faster than the wall): the time a render ahead can hide under
+    from armcal.drivers.sim.arm import SimulatedArm
+
+    from armcal.drivers.cell import load_cell
+
+    time_scale = float(load_cell(cell)[0].get("simulation", {}).get("time_scale", 1.0))
+    travel: list[float] = []
+    command_move = SimulatedArm.command_move
+
+    def traced_move(self, q_deg, speed_deg_s):
+        result = command_move(self, q_deg, speed_deg_s)
+        if result.name == "OK" and self._motion is not None:
+            travel.append((self._motion.duration_s + self.settle_time_s) / time_scale)
+        return result
+
+    SimulatedArm.command_move = traced_move
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         w0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
@@ -107,6 +124,9 @@ def main() -> None:
     for key, (wall, cpu, n) in acc.items():
         if not key.startswith("render:"):
             print(f"  {key}: wall {wall:.1f} s, main-thread CPU {cpu:.1f} s ({n} calls)")
+    if travel:
+        print(f"simulated arm: {len(travel)} moves, travel + settle {sum(travel):.1f} s wall in all, "
+              f"median {1e3 * sorted(travel)[len(travel) // 2]:.0f} ms per move")
     print(f"simulated camera: {frames} frames rendered; per frame (CPU of the thread that ran each stage):")
     for key, (wall, cpu, n) in acc.items():
         if key.startswith("render:") and frames:

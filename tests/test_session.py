@@ -211,11 +211,17 @@ def test_jpeg_frames_are_stored_as_delivered_and_read_back_exactly(tmp_path):
     assert not np.array_equal(decoded, img)                      # lossy: the pixels are the decoding
     rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="always")
     rec.record_frame({"frame_number": 0, "step": "a/0"}, decoded, jpeg=jpeg)
-    rec.record_frame({"frame_number": 1, "step": "a/1"}, img, jpeg=jpeg)   # bytes of other pixels
+    rec.record_frame({"frame_number": 1, "step": "a/1"}, decoded, jpeg=jpeg)
     rec.close()
     reader = SessionReader(tmp_path / "s")
-    first, second = reader.frames()
-    assert first["image"].endswith(".jpg") and second["image"].endswith(".png")
-    assert (tmp_path / "s" / first["image"]).read_bytes() == jpeg
-    assert np.array_equal(reader.image(first), decoded)
-    assert np.array_equal(reader.image(second), img)
+    for event in reader.frames():
+        assert event["image"].endswith(".jpg")
+        assert (tmp_path / "s" / event["image"]).read_bytes() == jpeg
+        assert np.array_equal(reader.image(event), decoded)
+    # a camera whose bytes are not its pixels' (checked on the first JPEG frame): PNGs
+    rec = SessionRecorder.create(tmp_path / "t", CELL, fsync="never")
+    rec.record_frame({"frame_number": 0, "step": "a/0"}, img, jpeg=jpeg)
+    rec.close()
+    reader = SessionReader(tmp_path / "t")
+    (event,) = reader.frames()
+    assert event["image"].endswith(".png") and np.array_equal(reader.image(event), img)

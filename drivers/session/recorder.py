@@ -66,6 +66,7 @@ class SessionRecorder:
         self.next_frame_number = next_frame_number
         self.run = run
         self._lock = threading.Lock()
+        self._jpeg_checked = False      # the camera's JPEG bytes decoded to its image once
         (path / fmt.IMAGES).mkdir(exist_ok=True)
         self._log = open(path / fmt.EVENTS, "ab", buffering=0)
 
@@ -156,8 +157,10 @@ class SessionRecorder:
 
         The image is stored as a PNG, or, when ``jpeg`` holds the JPEG bytes the camera
         delivered (an MJPG camera: the simulated one, or a real one), as those bytes
-        (``images/<seq>.jpg``), without re-encoding: they are checked to decode to exactly
-        ``image`` first, so the replay reads back the same pixels (``pixels_sha256``).
+        (``images/<seq>.jpg``), without re-encoding. The camera promises that ``image`` is
+        exactly their decoding through OpenCV (RawFrame.jpeg), which is what the replay reads
+        back (``pixels_sha256``); the recorder checks that promise on the first JPEG frame
+        (a decoder that differs would differ on every frame) and stores PNGs if it fails.
         """
         import cv2
 
@@ -165,7 +168,10 @@ class SessionRecorder:
         if image.dtype != np.uint8 or image.ndim not in (2, 3):
             raise DriverError(f"record_frame: expected a (h, w) or (h, w, 3) uint8 image, "
                               f"got {image.dtype} {image.shape}")
-        data, suffix = (None if jpeg is None else _jpeg_of(image, jpeg)), "jpg"
+        data, suffix = None, "jpg"
+        if jpeg is not None:
+            data = bytes(jpeg) if self._jpeg_checked else _jpeg_of(image, jpeg)
+            self._jpeg_checked = data is not None
         if data is None:
             ok, png = cv2.imencode(".png", image)
             if not ok:
