@@ -236,3 +236,47 @@ def test_bent_print_grid_matches_the_exact_intersection(layout, sim_camera):
     assert err.max() < 5e-3 and np.percentile(err, 99) < 1e-3
     flat_X, _ = _board_points(tables.rays[:273], T, None)
     assert np.abs(flat_X - Xe)[on].max() > 0.3                        # the bend is not nothing
+
+
+def _map_at(XY, uv):
+    """The renderer's board point at image positions uv (N, 2): bilinear between the pixel
+    corners' points (as its sampler places points inside a pixel), and the local Jacobian
+    d(board)/d(pixel) (N, 2, 2)."""
+    g = uv + 0.5                                 # pixel corner (row, column) = (v + 0.5, u + 0.5)
+    j0, i0 = np.floor(g[:, 0]).astype(int), np.floor(g[:, 1]).astype(int)
+    fu, fv = (g[:, 0] - j0)[:, None], (g[:, 1] - i0)[:, None]
+    p00, p01 = XY[i0, j0].astype(float), XY[i0, j0 + 1].astype(float)
+    p10, p11 = XY[i0 + 1, j0].astype(float), XY[i0 + 1, j0 + 1].astype(float)
+    at = p00 * (1 - fu) * (1 - fv) + p01 * fu * (1 - fv) + p10 * (1 - fu) * fv + p11 * fu * fv
+    J = np.stack([(p01 - p00) * (1 - fv) + (p11 - p10) * fv, (p10 - p00) * (1 - fu) + (p11 - p01) * fu], axis=-1)
+    return at, J
+
+
+@pytest.mark.parametrize("bent", [False, True])
+def test_fast_renderer_is_exact_at_the_corners(layout, sim_camera, bent):
+    """Where the renderer puts every visible board corner, against the exact projection
+    (cv2.projectPoints of the print's true 3-D corners, with the realistic cell's scaled, bowed,
+    twisted, wavy print): the precomputed per-camera rays, the homography, the interpolated
+    bend and the sampler's bilinear placement inside a pixel together are within 0.005 px
+    (docs/simulation.md) at every corner, over near, far, tilted and rolled views."""
+    from armcal.calibration.vision.print_shape import PrintShape
+    from armcal.calibration.vision.render import orbit_view, render_board_points
+
+    shape = (PrintShape(layout.size_mm, 0.0025, -0.0015, 0.3, -0.2, 0.25, 0.03, 250.0, (0.4, 1.3))
+             if bent else None)
+    centre = np.array([layout.size_mm[0] / 2, layout.size_mm[1] / 2, 0.0])
+    worst, n = 0.0, 0
+    for k, (d, tilt, az, roll) in enumerate(((200, 0, 0, 0), (300, 25, 30, 10), (260, 40, 120, -25),
+                                            (450, 15, 250, 40), (320, 35, 300, 90))):
+        T = orbit_view(centre + [60.0 * k - 120, 30.0 * k - 60, 0], d, tilt, az, roll)
+        ids, uv = visible_corners(layout, sim_camera, T, border_px=2, print_shape=shape)
+        XY = render_board_points(sim_camera, T, shape)
+        at, J = _map_at(XY, uv)
+        err_px = np.linalg.solve(J, (at - layout.inner_corner_points(ids)[:, :2])[..., None])[..., 0]
+        e = np.linalg.norm(err_px, axis=1)
+        assert len(ids) > 300
+        worst, n = max(worst, float(e.max())), n + len(ids)
+        if bent and k == 1:   # the test can fail: the flat print's map misses the bent one's corners
+            flat_at, _ = _map_at(render_board_points(sim_camera, T, None), uv)
+            assert np.abs(flat_at - layout.inner_corner_points(ids)[:, :2]).max() > 0.2
+    assert n > 3000 and worst < 0.005, worst

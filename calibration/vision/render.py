@@ -406,9 +406,7 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
     tables = _camera_tables(camera)
     h = camera.image_size[1]
     # band edges on multiples of the bent print's grid step (the last at the image's end)
-    edges = (np.linspace(0, h, _BANDS + 1) / _SHAPE_STEP).round().astype(int) * _SHAPE_STEP
-    edges[-1] = h
-    bands = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+    bands = _band_rows(h)
     work = [(layout, tables, T, print_shape, band, supersample, marks) for band in bands]
     workers = _workers()
     if workers > 1:
@@ -421,6 +419,25 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
         parts = [_band_levels(w) for w in work]
     img = np.concatenate(parts, axis=0)
     return _optics(img, tables.r2, blur_px, vignetting)
+
+
+def _band_rows(h: int) -> list[tuple[int, int]]:
+    """The (r0, r1) pixel rows of the bands a frame of height h is rendered in: edges on
+    multiples of the bent print's grid step, the last at the image's end."""
+    edges = (np.linspace(0, h, _BANDS + 1) / _SHAPE_STEP).round().astype(int) * _SHAPE_STEP
+    edges[-1] = h
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+
+
+def render_board_points(camera: CameraModel, T_board_cam: np.ndarray, print_shape=None) -> np.ndarray:
+    """(h+1, w+1, 2) float32 layout coordinates (mm) the renderer gives every pixel corner
+    (OpenCV pixel (u, v) = (column - 0.5, row - 0.5)), band by band exactly as
+    :func:`render_scene` computes them; inside a pixel its sampler places points bilinearly
+    between the four. For tests of the renderer's geometry against the exact projection."""
+    T = _check_pose(T_board_cam)
+    tables = _camera_tables(camera)
+    parts = [_board_xy(tables, T, print_shape, rows=(r0, r1 + 1)) for r0, r1 in _band_rows(camera.image_size[1])]
+    return np.concatenate([parts[0]] + [p[1:] for p in parts[1:]], axis=0)
 
 
 def _check_sensor(noise_sigma: float, exposure: float) -> None:
