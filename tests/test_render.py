@@ -280,3 +280,26 @@ def test_fast_renderer_is_exact_at_the_corners(layout, sim_camera, bent):
             flat_at, _ = _map_at(render_board_points(sim_camera, T, None), uv)
             assert np.abs(flat_at - layout.inner_corner_points(ids)[:, :2]).max() > 0.2
     assert n > 3000 and worst < 0.005, worst
+
+
+def test_scene_and_sensor_bands_equal_whole_image_operations(layout, sim_camera):
+    """render_view = sensor_image(render_scene): blur and vignetting done band by band equal
+    them done on the whole image bit for bit, and the sensor's bands are exactly gain, noise
+    from each band's seed, round half to even and saturate."""
+    from armcal.calibration.vision import render
+
+    T = look_at([570.0, 370.0, -300.0], [560.0, 380.0, 0.0])
+    raw = render.render_scene(layout, sim_camera, T)
+    scene = render.render_scene(layout, sim_camera, T, blur_px=1.3, vignetting=0.2)
+    whole = cv2.GaussianBlur(raw, (0, 0), 1.3, sigmaY=1.3, borderType=cv2.BORDER_REPLICATE)
+    assert np.array_equal(scene, whole * render._vignette(render._camera_tables(sim_camera).r2, 0.2))
+    frame = render.sensor_image(scene, noise_sigma=2.5, exposure=1.3, rng=np.random.default_rng(4))
+    seeds = np.random.default_rng(4).integers(0, 2 ** 31 - 1, size=len(render._band_rows(1080)))
+    for (r0, r1), seed in zip(render._band_rows(1080), seeds, strict=True):
+        cv2.setRNGSeed(int(seed))
+        noise = np.empty((r1 - r0, 1920), np.float32)
+        cv2.randn(noise, 0.0, 2.5)
+        expect = np.clip(np.rint(scene[r0:r1] * np.float32(1.3) + noise), 0, 255).astype(np.uint8)
+        assert np.array_equal(frame[r0:r1], expect)
+    assert np.array_equal(render.render_view(layout, sim_camera, T, blur_px=1.3, vignetting=0.2, noise_sigma=2.5,
+                                             exposure=1.3, rng=np.random.default_rng(4)), frame)

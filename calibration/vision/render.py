@@ -407,18 +407,22 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
     h = camera.image_size[1]
     # band edges on multiples of the bent print's grid step (the last at the image's end)
     bands = _band_rows(h)
-    work = [(layout, tables, T, print_shape, band, supersample, marks) for band in bands]
+    img = np.empty((h, camera.image_size[0]), np.float32)
+    _in_bands(_band_levels, [(layout, tables, T, print_shape, band, supersample, marks, img) for band in bands])
+    return _optics(img, tables.r2, blur_px, vignetting, bands)
+
+
+def _in_bands(fn, work: list) -> list:
+    """``[fn(w) for w in work]``, on up to _workers() threads (numpy and OpenCV release the
+    GIL in the heavy loops). A pool per call (its threads cost well under a millisecond)
+    leaves no thread behind."""
     workers = _workers()
-    if workers > 1:
+    if workers > 1 and len(work) > 1:
         from concurrent.futures import ThreadPoolExecutor
 
-        # a pool per frame (its threads cost well under a millisecond) leaves no thread behind
         with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="render-band") as pool:
-            parts = list(pool.map(_band_levels, work))
-    else:
-        parts = [_band_levels(w) for w in work]
-    img = np.concatenate(parts, axis=0)
-    return _optics(img, tables.r2, blur_px, vignetting)
+            return list(pool.map(fn, work))
+    return [fn(w) for w in work]
 
 
 def _band_rows(h: int) -> list[tuple[int, int]]:
@@ -460,14 +464,16 @@ def _workers() -> int:
 
 
 def _band_levels(args) -> np.ndarray:
-    """Grey levels (float32) of pixel rows r0..r1-1 before blur, exposure and noise."""
-    layout, tables, T, print_shape, (r0, r1), supersample, marks = args
+    """Grey levels (float32) of pixel rows r0..r1-1 before blur, exposure and noise, written
+    into rows r0..r1-1 of ``out`` ((h, w) float32) and returned (that view)."""
+    layout, tables, T, print_shape, (r0, r1), supersample, marks, out = args
     XY = _board_xy(tables, T, print_shape, rows=(r0, r1 + 1))   # (r1-r0+1, w+1, 2)
     cls = _classes(layout, XY[..., 0], XY[..., 1], marks, XY)    # (r1-r0+1, w+1) uint8
     import cv2
 
     k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]
-    img = cv2.LUT(k00, _LEVELS_LUT)                              # _LEVELS[k00], several times faster
+    img = out[r0:r1]
+    cv2.LUT(k00, _LEVELS_LUT, dst=img)                           # _LEVELS[k00], several times faster
     mixed = k00 != k01
     mixed |= k00 != k10
     mixed |= k00 != k11
@@ -798,39 +804,72 @@ def _vignette(r2: np.ndarray, vignetting: float) -> np.ndarray:
     return gain
 
 
-def _optics(img, r2, blur_px, vignetting) -> np.ndarray:
-    """Blur, then vignetting: (h, w) float32."""
+def _optics(img, r2, blur_px, vignetting, bands) -> np.ndarray:
+    """Blur, then vignetting: (h, w) float32, band by band in parallel. Each band is blurred
+    with enough rows of its neighbours around it (the kernel's reach) to be exactly the
+    band's part of the whole image's blur."""
+    if not (blur_px > 0 or vignetting > 0):
+        return img
     import cv2
 
-    if blur_px > 0:
-        img = cv2.GaussianBlur(img, (0, 0), sigmaX=float(blur_px), sigmaY=float(blur_px),
-                               borderType=cv2.BORDER_REPLICATE)
-    if vignetting > 0:
-        img = img * _vignette(r2, float(vignetting))
-    return img
+    h = img.shape[0]
+    out = np.empty_like(img)
+    gain = _vignette(r2, float(vignetting)) if vignetting > 0 else None
+    halo = int(np.ceil(4.0 * blur_px)) + 2      # >= OpenCV's float kernel radius, ~4 sigma
+
+    def band(rows):
+        r0, r1 = rows
+        if blur_px > 0:
+            a, b = max(0, r0 - halo), min(h, r1 + halo)
+            part = cv2.GaussianBlur(img[a:b], (0, 0), sigmaX=float(blur_px), sigmaY=float(blur_px),
+                                    borderType=cv2.BORDER_REPLICATE)[r0 - a:r1 - a]
+        else:
+            part = img[r0:r1]
+        if gain is not None:
+            np.multiply(part, gain[r0:r1], out=out[r0:r1])
+        else:
+            out[r0:r1] = part
+
+    _in_bands(band, bands)
+    return out
 
 
 def sensor_image(scene: np.ndarray, *, noise_sigma: float = 0.0, exposure: float = 1.0,
                  rng: np.random.Generator | None = None) -> np.ndarray:
     """One frame of the sensor from a :func:`render_scene` image: gain ``exposure``, additive
     Gaussian noise of ``noise_sigma`` grey levels drawn from ``rng``, rounded (half to even)
-    and saturated to (h, w) uint8. ``scene`` is not modified."""
+    and saturated to (h, w) uint8. ``scene`` is not modified. Done in _BANDS row bands in
+    parallel, each with noise from its own seed drawn from ``rng``: a function of rng alone."""
     import cv2
 
     _check_sensor(noise_sigma, exposure)
-    img = scene
-    if float(exposure) != 1.0:
-        img = img * np.float32(exposure)
+    h = scene.shape[0]
+    bands = _band_rows(h)
+    out = np.empty(scene.shape, np.uint8)
+    seeds = None
     if noise_sigma > 0:
-        # cv2.randn is ~4x faster than numpy's float32 normals; its per-thread generator is
-        # seeded from ``rng`` for every frame, so the noise is still a function of rng alone.
         rng = np.random.default_rng() if rng is None else rng
-        cv2.setRNGSeed(int(rng.integers(0, 2 ** 31 - 1)))
+        seeds = rng.integers(0, 2 ** 31 - 1, size=len(bands))
+    gain = float(exposure)
+
+    def band(k):
+        r0, r1 = bands[k]
+        img = scene[r0:r1]
+        if gain != 1.0:
+            img = img * np.float32(gain)
+        if seeds is None:
+            out[r0:r1] = np.clip(np.rint(img), 0, 255)
+            return
+        # cv2.randn is ~4x faster than numpy's float32 normals; its generator (one per
+        # thread) is seeded for every band, so the noise is a function of rng alone
+        cv2.setRNGSeed(int(seeds[k]))
         noise = np.empty(img.shape, dtype=np.float32)
         cv2.randn(noise, np.float64(0.0), np.float64(noise_sigma))
         # one pass: the sum, rounded half to even and saturated (as np.clip(np.rint(.)))
-        return cv2.add(img, noise, dtype=cv2.CV_8U)
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        cv2.add(img, noise, dst=out[r0:r1], dtype=cv2.CV_8U)
+
+    _in_bands(band, list(range(len(bands))))
+    return out
 
 
 def visible_corners(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
