@@ -13,10 +13,13 @@ Runs the routine in-process on CELL (a fresh session in a temporary folder) and 
 - per part of the critical path its wall time and the main thread's CPU time in it: the
   camera's grab (its own render, or the wait for the frame rendered ahead while the arm
   moved), detection + PnP, recording frames, controller round trips;
-- the simulated camera's frames: how many, and per frame the CPU time of rendering (summed
-  over the threads that rendered it: band threads, render-ahead thread) split into the
-  renderer's stages (board points + pixel levels per band, blur/vignetting/noise), the MJPG
-  round trip, and the renderer's wall time per frame.
+- the simulated arm's travel + settle per move (wall time: what a frame rendered ahead can
+  hide under);
+- the simulated camera's frames: how many, and per frame the CPU time of rendering (each
+  stage in the thread that ran it: band threads, render-ahead thread) split into the
+  renderer's stages (board points + pixel levels, blur + vignetting, sensor: summed over the
+  bands), the MJPG encoding and decoding, and the wall time of each (band rows: the sum over
+  the bands, which run two at a time on two cores).
 
 On a shared machine compare CPU times; the wall time depends on the load (printed at start
 and end).
@@ -80,18 +83,38 @@ def main() -> None:
     timed(runner.Routine, "_observe_plan", "", steps, lambda a: f"observe plan: {a[1]}")
     timed(joint_step, "joint_estimate", "", steps, lambda a: "joint estimate")
     # the renderer's stages, in whichever thread runs them
-    timed(render, "_band_levels", "", acc, lambda a: "render: board points + pixel levels (bands)")
-    timed(render, "_optics", "", acc, lambda a: "render: blur, vignetting")
-    timed(render, "sensor_image", "", acc, lambda a: "render: exposure, noise, 8 bit")
-    timed(render, "render_view", "", acc, lambda a: "render: render_view (calling thread)")
+    # the band work runs on the renderer's band threads: time every band in its own thread
+    names = {"_band_levels": "render: board points + pixel levels (bands)",
+             "_optics.<locals>.band": "render: blur, vignetting (bands)",
+             "sensor_image.<locals>.band": "render: exposure, noise, 8 bit (bands)"}
+    in_bands = render._in_bands
+
+    def timed_bands(fn, work):
+        key = names.get(fn.__qualname__, f"render: {fn.__qualname__}")
+
+        def g(w):
+            t, c = time.perf_counter(), time.thread_time()
+            try:
+                return fn(w)
+            finally:
+                with lock:
+                    row = acc[key]
+                    row[0] += time.perf_counter() - t
+                    row[1] += time.thread_time() - c
+                    row[2] += 1
+
+        g.__qualname__ = fn.__qualname__
+        return in_bands(g, work)
+
+    render._in_bands = timed_bands
+    timed(render, "render_scene", "", acc, lambda a: "render: render_scene (calling thread)")
     timed(simulated, "jpeg_encode", "", acc, lambda a: "render: MJPG encode")
     timed(simulated, "jpeg_decode", "", acc, lambda a: "render: MJPG decode")
     timed(SimulatedCamera, "_render", "", acc, lambda a: "render: one frame (calling thread)")
     # the simulated arm's travel + settle per accepted move, in wall seconds (its clock runs
     # time_scale times faster than the wall): the time a render ahead can hide under
-    from armcal.drivers.sim.arm import SimulatedArm
-
     from armcal.drivers.cell import load_cell
+    from armcal.drivers.sim.arm import SimulatedArm
 
     time_scale = float(load_cell(cell)[0].get("simulation", {}).get("time_scale", 1.0))
     travel: list[float] = []

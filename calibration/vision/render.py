@@ -2,17 +2,29 @@
 
 The board is evaluated analytically (no texture): every pixel corner's ray is undistorted
 once per camera (``cv2.undistortPointsIter`` to 1e-10 px, cached with the other per-camera
-maps), intersected with the print for the pose at hand (the plane z = 0, or a scaled and
-bent print: :class:`~armcal.calibration.vision.print_shape.PrintShape`), and the printed
-pattern is read there (a quarter-square lookup table). Pixels whose four corners see the
-same colour take it. A pixel that one straight square edge crosses gets its exact area
-coverage (the edge's position over the pixel's parallelogram footprint); the others (square
-corners, mark outlines, the page edge) are area sampled on a ``supersample`` x
-``supersample`` grid (marks and page edge at half of it) bilinearly placed between their
-corners. A frame is rendered in four horizontal bands on as many threads as there are cores::
+maps) and intersected with the print for the pose at hand: the plane z = 0 is one homography
+of the rays (``cv2.perspectiveTransform``), into which a print's scale folds (it is affine in
+the plane); a bent print (:class:`~armcal.calibration.vision.print_shape.PrintShape`) adds
+a smooth displacement, solved exactly on a grid of every 8th pixel corner (4th or 2nd where
+the grid's own second differences say bilinear interpolation would err by more than 0.002
+px) and interpolated in between. The printed pattern is read there: a table of the print's
+colour per 1/16 of a square, looked up with one ``cv2.remap`` (cells a mark's arc crosses get
+the exact half-disc test). Pixels whose four corners see the same colour take it. A pixel
+that one straight square edge crosses gets its exact area coverage (the edge's position over
+the pixel's parallelogram footprint); the others (square corners, mark outlines, the page
+edge) are area sampled on a ``supersample`` x ``supersample`` grid (marks and page edge at
+half of it) bilinearly placed between their corners. Every visible board corner lands
+within 0.005 px of ``cv2.projectPoints`` of the print's true corner (tests/test_render.py:
+worst 0.001 px over near, far, tilted and rolled views of the realistic bent print).
+
+A frame is its scene (:func:`render_scene`: grey levels, blur, vignetting; float32) through
+the sensor (:func:`sensor_image`: exposure gain, noise, 8 bits), both in four horizontal
+bands on as many threads as there are cores (the image does not depend on how many)::
 
     img = render_view(layout, camera, T_board_cam, blur_px=0.6, noise_sigma=2.0,
                       rng=np.random.default_rng(1), print_shape=None)   # (h, w) uint8
+    scene = render_scene(layout, camera, T_board_cam, blur_px=0.6)   # a camera standing still:
+    img = sensor_image(scene, noise_sigma=2.0, rng=rng)              # one scene, many frames
     ids, uv = visible_corners(layout, camera, T_board_cam)   # ground truth for detectors
 
 Pixel convention: OpenCV's (pixel centres at integers), so ``uv`` from ``cv2.projectPoints``
@@ -611,9 +623,9 @@ class _CellTable:
     half-disc test point by point.
 
     The lookup is ``cv2.remap`` (nearest) of the table at the points' cell coordinates: it
-    rounds rather than floors, so the coordinates are shifted by half a cell less
-    _ROUND_SHIFT; a point within _ROUND_SHIFT of a cell (1/4096 of a 1.25 mm cell: 0.3 um on
-    the board) may take the neighbouring cell's colour."""
+    rounds (half to even) rather than floors, so the coordinates are shifted by half a cell;
+    only a point exactly on a cell's edge (a tie, after float32 rounding of its coordinate,
+    as in the exact classifier) may take the cell on the other side."""
 
     MARK = 8
 
@@ -668,7 +680,7 @@ class _CellTable:
 
         X = np.asarray(X, np.float32)
         Y = np.asarray(Y, np.float32)
-        shift = np.float32(self.off - 0.5 + _ROUND_SHIFT)
+        shift = np.float32(self.off - 0.5)
         small = X.ndim == 2 and max(X.shape) < _REMAP_MAX        # remap's limit on its output
         if marks and small and XY is not None and XY.dtype == np.float32 and XY.ndim == 3 and XY.flags.c_contiguous:
             G = np.multiply(XY, self.inv_c)
@@ -735,8 +747,6 @@ def _gather(A: np.ndarray, flat: np.ndarray) -> np.ndarray:
 
 _REMAP_MAX = 32767
 """cv2.remap's output must be smaller than this in both dimensions (SHRT_MAX)."""
-_ROUND_SHIFT = 0.0
-"""Cells (see _CellTable) a lookup point is moved by so that remap's rounding floors it."""
 
 
 def _classes(layout, X, Y, marks: bool, XY=None) -> np.ndarray:

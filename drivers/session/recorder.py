@@ -14,8 +14,8 @@ Layout and guarantees: docs/session-format.md. In short: ``manifest.json`` is wr
 atomically; ``events.jsonl`` gets one JSON line per event, each with ``seq`` = 0, 1, 2, ...,
 written with one ``write`` and flushed at once, and fsync'ed after motion commands, frames and
 routine markers; an image (PNG, or the JPEG bytes an MJPG camera delivered) is written to a
-temporary file, fsync'ed and renamed into ``images/`` BEFORE the event that names it, so a session killed at any instant reads back up
-to its last complete event.
+temporary file, fsync'ed and renamed into ``images/`` BEFORE the event that names it, so a
+session killed at any instant reads back up to its last complete event.
 
 Only the camera's and controller's public chokepoints call ``record_frame`` and
 ``record_controller``; everything passed must be JSON-able (joints in degrees).
