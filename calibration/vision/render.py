@@ -344,17 +344,35 @@ def _upsample(coarse: np.ndarray, shape, step: int = _SHAPE_STEP) -> np.ndarray:
     ``step``-th row and column of a (rows, cols) grid whose last row and column are on it,
     onto the whole grid.
 
-    cv2.warpAffine with the exact 1/step scale: its 1/32-step interpolation table holds
-    multiples of 1/step (step 2, 4, 8) exactly, so this is exact bilinear interpolation.
-    (Two matrix products with the 1-D interpolation matrices would do it in less CPU on one
-    BLAS thread, but many times more with a multi-threaded BLAS on a busy machine.)
+    cv2.remap with cached maps (j / step, i / step): its 1/32-step interpolation table holds
+    multiples of 1/step (step 2, 4, 8) exactly, so this is exact bilinear interpolation
+    (about twice as fast as cv2.warpAffine, which builds the same maps for every call).
     """
     import cv2
 
-    k = 1.0 / step
-    M = np.array([[k, 0.0, 0.0], [0.0, k, 0.0]])
-    return cv2.warpAffine(coarse, M, (shape[1], shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                          borderMode=cv2.BORDER_REPLICATE)
+    mx, my = _upsample_maps(int(shape[0]), int(shape[1]), int(step))
+    return cv2.remap(coarse, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+_upsample_cache: OrderedDict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+
+
+def _upsample_maps(rows: int, cols: int, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) float32 maps (column / step, row / step), cached for the last few shapes
+    (a frame's bands have two, for each of a few steps)."""
+    key = (rows, cols, step)
+    with _ray_cache_lock:
+        hit = _upsample_cache.get(key)
+        if hit is not None:
+            _upsample_cache.move_to_end(key)
+            return hit
+    mx, my = np.meshgrid(np.arange(cols, dtype=np.float32) / np.float32(step),
+                         np.arange(rows, dtype=np.float32) / np.float32(step))
+    with _ray_cache_lock:
+        _upsample_cache[key] = (mx, my)
+        while len(_upsample_cache) > 6:
+            _upsample_cache.popitem(last=False)
+    return mx, my
 
 
 _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float32)
