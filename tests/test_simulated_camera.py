@@ -153,3 +153,19 @@ def test_a_camera_standing_still_renders_its_scene_once(layout, monkeypatch):
     # without MJPG there are no bytes to store
     with _camera(World(_facing(layout)), layout) as cam:
         assert cam.capture().jpeg is None
+
+
+def test_frames_come_at_most_at_the_frame_rate(layout):
+    """A capture sooner than a frame period after the last frame waits for the rest of it
+    (a device's next frame), and a late one does not wait."""
+    import time
+
+    settings = CameraSettings(width=320, height=180, pixel_format="GREY", fps=10.0)
+    cam = SimulatedCamera(World(_facing(layout)), layout, SMALL, settings, seed=7)
+    with cam:
+        stamps = [cam.capture().timestamp_s for _ in range(3)]
+        time.sleep(0.15)
+        t0 = time.monotonic()
+        late = cam.capture().timestamp_s
+    assert np.all(np.diff(stamps) >= 0.1 - 1e-6) and np.all(np.diff(stamps) < 0.2)
+    assert late - t0 < 0.05

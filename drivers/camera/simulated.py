@@ -27,7 +27,11 @@ Where it differs from a real camera (python-can's virtual bus style):
 
 - No buffering and no latency: a frame shows the pose at the instant it is asked for, so it
   is never stale; its timestamp is the camera clock's time of the request (a "device"
-  timestamp for the base class), and ``stale_frames`` never costs a render.
+  timestamp for the base class), and ``stale_frames`` never costs a render. Frames come at
+  most at the settings' ``fps``: a capture sooner than a frame period after the last frame
+  waits for the rest of the period, as a device's next frame would.
+- A camera that stands still renders its scene once: frames at an unchanged pose differ
+  only by what the sensor adds (exposure jitter, noise, JPEG), as a real camera's do.
 - Rendering ahead (frames of 0.5 MP and more, or ``render_ahead=True``): when the world's
   arm accepts a move, the frame of the pose it will come to rest in is rendered on a worker
   thread while it travels and settles (the second core of a small machine). The capture
@@ -102,6 +106,7 @@ class SimulatedCamera(Camera):
         self.print_shape = print_shape if print_shape is not None else getattr(world, "print_shape", None)
         self._ahead: Future | None = None      # of (T_board_cam, frame number, image, jpeg) rendered ahead
         self._scene_lock = threading.Lock()
+        self._last_stamp: float | None = None   # the last frame's timestamp (frame-rate pacing)
         self._scene_cache: tuple[tuple, np.ndarray] | None = None   # (pose and options, render_scene image)
         self._listening = False
         if render_ahead is None:
@@ -201,7 +206,14 @@ class SimulatedCamera(Camera):
         return (T, k, *self._render(T, k))
 
     def _grab(self, timeout_s: float, step: str | None) -> RawFrame:
+        fps = self.settings_in_force.fps
+        if fps and self._last_stamp is not None:
+            # a device delivers at most its frame rate: wait out the frame period (once)
+            wait = self._last_stamp + 1.0 / float(fps) - self._clock()
+            if wait > 0:
+                self._sleep(min(wait, 1.0 / float(fps)))
         stamp = self._clock()
+        self._last_stamp = stamp
         T_board_cam = np.asarray(self.world.T_board_cam(), dtype=float)
         k = self._next_frame_number
         future, self._ahead = self._ahead, None
