@@ -81,8 +81,13 @@ class _CameraTables:
         uu, vv = np.meshgrid(u, v)
         pts = np.stack([uu, vv], axis=-1).reshape(-1, 1, 2)
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, _UNDISTORT_EPS_PX)
-        self.rays = cv2.undistortPointsIter(pts, camera.camera_matrix, camera.dist_coeffs, None, None,
-                                            criteria).reshape(h + 1, w + 1, 2)
+
+        def undistort(part):
+            return cv2.undistortPointsIter(part, camera.camera_matrix, camera.dist_coeffs, None, None, criteria)
+
+        # point by point, so in parts on the band threads (about 1 s of CPU at 1080p)
+        parts = _in_bands(undistort, np.array_split(pts, _BANDS))
+        self.rays = np.concatenate(parts).reshape(h + 1, w + 1, 2)
         self.rays32 = self.rays.astype(np.float32).reshape(-1, 1, 2)
         lo, hi = self.rays.reshape(-1, 2).min(axis=0), self.rays.reshape(-1, 2).max(axis=0)
         self.box = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [lo[0], hi[1]], [hi[0], hi[1]]])
