@@ -5,7 +5,8 @@
 Runs ``armcal run`` on the simulated cell (default: the shipped sim-edv6007, 94 sphere points)
 under cProfile, then ``armcal replay`` of the recorded session, and prints per-step wall time
 (the routine's own timers) and the cumulative time of the functions the time goes to:
-rendering the simulated images, detection + PnP, session recording (PNG encoding, fsync),
+rendering the simulated images (as far as cProfile sees: the main thread's own renders), detection
++ PnP, session recording (the frame's JPEG bytes or a PNG encoding, fsync),
 controller round trips over loopback Modbus/TCP, waiting for the simulated arm, planning, and
 identification. The figures include whatever else the machine is doing (printed: load average).
 """
@@ -26,10 +27,10 @@ from pathlib import Path
 import yaml
 
 BUCKETS = {
-    "render simulated image": ("render.py", "render_view"),
+    "render simulated image (main thread)": ("simulated.py", "_render"),
     "detect + PnP": ("pose.py", "measure_pose"),
     "  of which detect_board": ("detect.py", "detect_board"),
-    "record frame (PNG + fsync)": ("recorder.py", "record_frame"),
+    "record frame (JPEG bytes or PNG, fsync)": ("recorder.py", "record_frame"),
     "read recorded image (replay)": ("reader.py", "image"),
     "controller round trips": ("base.py", "_transact"),
     "sleep (arm motion, settle, polls)": ("~", "<built-in method time.sleep>"),
