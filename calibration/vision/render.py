@@ -501,11 +501,11 @@ def _workers() -> int:
 def _band_levels(args) -> np.ndarray:
     """Grey levels (float32) of pixel rows r0..r1-1 before blur, exposure and noise, written
     into rows r0..r1-1 of ``out`` ((h, w) float32) and returned (that view)."""
+    import cv2
+
     layout, tables, T, print_shape, (r0, r1), supersample, marks, out = args
     XY = _board_xy(tables, T, print_shape, rows=(r0, r1 + 1))   # (r1-r0+1, w+1, 2)
     cls = _classes(layout, XY[..., 0], XY[..., 1], marks, XY)    # (r1-r0+1, w+1) uint8
-    import cv2
-
     k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]
     img = out[r0:r1]
     cv2.LUT(k00, _LEVELS_LUT, dst=img)                           # _LEVELS[k00], several times faster
