@@ -303,3 +303,36 @@ def test_scene_and_sensor_bands_equal_whole_image_operations(layout, sim_camera)
         assert np.array_equal(frame[r0:r1], expect)
     assert np.array_equal(render.render_view(layout, sim_camera, T, blur_px=1.3, vignetting=0.2, noise_sigma=2.5,
                                              exposure=1.3, rng=np.random.default_rng(4)), frame)
+
+
+def test_square_corner_pixels_get_their_exact_area(layout, sim_camera):
+    """A pixel that holds one square corner is the corner's four quadrants' exact areas over
+    its footprint: against 64 x 64 samples placed bilinearly in the pixel (the footprint the
+    renderer models; their own resolution is about a grey level), within 2 grey levels, 0.15
+    on average (the 4 x 4 sampler it replaces erred by 10 on average, up to 38, and a pixel
+    whose corners fell in two diagonal squares of one colour was missed altogether). Also the
+    clipping area itself against a brute-force grid."""
+    from armcal.calibration.vision import render
+
+    rng = np.random.default_rng(3)
+    a, b = np.meshgrid((np.arange(400) + 0.5) / 400, (np.arange(400) + 0.5) / 400)
+    for _ in range(40):
+        lines = [tuple(np.array([v]) for v in (rng.uniform(-1, 1), rng.uniform(-2, 2), rng.uniform(-2, 2)))
+                 for _ in range(2)]
+        below = [L[0][0] + (a - 0.5) * L[1][0] + (b - 0.5) * L[2][0] < 0 for L in lines]
+        assert render._footprint_fraction_below(lines)[0] == pytest.approx(np.mean(below[0] & below[1]), abs=3e-3)
+    T = tilted_pose(layout, distance=280.0, tilt_deg=30.0, roll_deg=20.0)
+    XY = render.render_board_points(sim_camera, T).astype(np.float64)
+    img = render.render_scene(layout, sim_camera, T)
+    ids, uv = visible_corners(layout, sim_camera, T, border_px=3)
+    g = np.floor(uv + 0.5).astype(int)                     # the pixel each corner lies in
+    v, u = g[:, 1], g[:, 0]
+    k = 64
+    A, B = np.meshgrid((np.arange(k) + 0.5) / k, (np.arange(k) + 0.5) / k)
+    A, B = A.ravel()[None, :, None], B.ravel()[None, :, None]
+    p00, p01, p10, p11 = (XY[v + dv, u + du][:, None, :] for dv, du in ((0, 0), (0, 1), (1, 0), (1, 1)))
+    S = p00 + A * (p01 - p00) + B * (p10 - p00) + A * B * (p11 - p10 - p01 + p00)
+    truth = render._LEVELS[layout.pattern.classes(S[..., 0], S[..., 1], True)].mean(axis=1)
+    err = np.abs(img[v, u] - truth)
+    assert len(ids) > 500 and err.max() < 2.0 and err.mean() < 0.15, (err.max(), err.mean())
+    assert np.ptp(truth) > 100                              # the pixels are mixed, not uniform

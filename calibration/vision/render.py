@@ -382,7 +382,7 @@ def _upsample_maps(rows: int, cols: int, step: int) -> tuple[np.ndarray, np.ndar
 
 _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float32)
 _LEVELS_LUT = np.zeros((1, 256), np.float32)
-_LEVELS_LUT[0, :_LEVELS.size] = _LEVELS
+_LEVELS_LUT[0] = np.append(_LEVELS, 0.0)[np.minimum(np.arange(256) & 3, 3)]   # code -> level
 
 
 def _levels(layout: BoardLayout, X: np.ndarray, Y: np.ndarray, marks: bool, XY=None) -> np.ndarray:
@@ -505,7 +505,7 @@ def _band_levels(args) -> np.ndarray:
 
     layout, tables, T, print_shape, (r0, r1), supersample, marks, out = args
     XY = _board_xy(tables, T, print_shape, rows=(r0, r1 + 1))   # (r1-r0+1, w+1, 2)
-    cls = _classes(layout, XY[..., 0], XY[..., 1], marks, XY)    # (r1-r0+1, w+1) uint8
+    cls = _classes(layout, XY[..., 0], XY[..., 1], marks, XY, raw=True)   # (r1-r0+1, w+1) codes
     k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]
     img = out[r0:r1]
     cv2.LUT(k00, _LEVELS_LUT, dst=img)                           # _LEVELS[k00], several times faster
@@ -584,6 +584,20 @@ def _edge_footprint_mm(layout) -> float:
     return min(_EDGE_FOOTPRINT_MM, 0.5 * (0.5 - float(layout.mark_radius)) * float(layout.square_mm))
 
 
+_CORNER_FOOTPRINT_MM = 4.0
+"""Pixels holding one square corner get its exact quadrant areas only when their footprint
+on the print is smaller than this (and than :func:`_corner_footprint_mm`); larger ones are
+area sampled."""
+
+
+def _corner_footprint_mm(layout) -> float:
+    """Largest footprint (mm, per axis) given a square corner's exact coverage: every point of
+    such a footprint is within sqrt(2) times it of the corner, which must stay clear of the
+    marks (a half-disc of radius r s at a square's centre is (sqrt(1/2) - r) s from its corners)."""
+    clear = (np.sqrt(0.5) - float(layout.mark_radius)) * float(layout.square_mm)
+    return min(_CORNER_FOOTPRINT_MM, 0.99 * clear / np.sqrt(2.0))
+
+
 def _single_edge_pixels(layout, corners, marks):
     """Which mixed pixels (their corners' board points: ``corners`` = (x, y), each four (N,)
     arrays in the order (0, 0), (0, 1), (1, 0), (1, 1)) one straight square edge crosses,
@@ -631,10 +645,72 @@ def _single_edge_pixels(layout, corners, marks):
         f = _edge_coverage(edge - c, p, q)
         mask[idx] = True
         levels.append((idx, f * _LEVELS[w_low] + (1.0 - f) * _LEVELS[w_high]))
+    # one inner square corner and a footprint small enough that no mark reaches it (its points
+    # are within the footprint's extent of the corner along both axes): the quadrants' exact areas
+    climit = np.float32(_corner_footprint_mm(layout))
+    sel = ((cmax == cmin + 1) & (rmax == rmin + 1) & (cmin >= 0) & (cmax <= layout.cols - 1)
+           & (rmin >= 0) & (rmax <= layout.rows - 1) & (xmax - xmin < climit) & (ymax - ymin < climit))
+    idx = np.flatnonzero(sel)
+    if idx.size:
+        x0, x1, x2, x3 = (v[idx].astype(np.float64) for v in x)
+        y0, y1, y2, y3 = (v[idx].astype(np.float64) for v in y)
+        xc, yc = cmax[idx].astype(np.float64) * float(s_mm), rmax[idx].astype(np.float64) * float(s_mm)
+        # the footprint's affine part: point(a, b) = centre + (a - 1/2) u + (b - 1/2) v, (a, b) in [0, 1]^2
+        fx = (0.25 * (x0 + x1 + x2 + x3) - xc, 0.5 * ((x1 - x0) + (x3 - x2)), 0.5 * ((x2 - x0) + (x3 - x1)))
+        fy = (0.25 * (y0 + y1 + y2 + y3) - yc, 0.5 * ((y1 - y0) + (y3 - y2)), 0.5 * ((y2 - y0) + (y3 - y1)))
+        a_x = _footprint_fraction_below([fx])          # x < xc
+        a_y = _footprint_fraction_below([fy])          # y < yc
+        a_xy = _footprint_fraction_below([fx, fy])     # both
+        base = (rmin[idx].astype(np.int64) + 1) * ncols + (cmin[idx].astype(np.int64) + 1)
+        lv = (a_xy * _LEVELS[white[base]] + (a_y - a_xy) * _LEVELS[white[base + 1]]
+              + (a_x - a_xy) * _LEVELS[white[base + ncols]]
+              + (1.0 - a_x - a_y + a_xy) * _LEVELS[white[base + ncols + 1]])
+        mask[idx] = True
+        near_corner[idx] = False
+        levels.append((idx, lv.astype(np.float32)))
     out = np.empty(n, np.float32)
     for idx, lv in levels:
         out[idx] = lv
     return mask, out[mask], near_corner
+
+
+def _footprint_fraction_below(lines) -> np.ndarray:
+    """Exact fraction of the unit square (a, b) in [0, 1]^2 where every affine function
+    f = f0 + (a - 1/2) fa + (b - 1/2) fb of ``lines`` (a list of (f0, fa, fb), each (N,)) is
+    negative: the square clipped by each half-plane in turn (Sutherland-Hodgman, vectorised
+    over the N footprints), then the shoelace area. float64 (N,)."""
+    n = lines[0][0].size
+    K = 8                                               # a square clipped twice has at most 6
+    P = np.zeros((n, K, 2))
+    P[:, :4] = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    cnt = np.full(n, 4)
+    k = np.arange(K)
+    for f0, fa, fb in lines:
+        d = (f0 - 0.5 * (fa + fb))[:, None] + fa[:, None] * P[..., 0] + fb[:, None] * P[..., 1]
+        valid = k[None, :] < cnt[:, None]
+        nxt = (k[None, :] + 1) % np.maximum(cnt, 1)[:, None]
+        Pn = np.take_along_axis(P, nxt[..., None].repeat(2, axis=2), axis=1)
+        dn = np.take_along_axis(d, nxt, axis=1)
+        keep, keep_n = d < 0, dn < 0
+        cross = (keep != keep_n) & valid
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(cross, d / (d - dn), 0.0)
+        X = P + t[..., None] * (Pn - P)
+        emit = np.stack([keep & valid, cross], axis=2).reshape(n, 2 * K)
+        pts = np.stack([P, X], axis=2).reshape(n, 2 * K, 2)
+        order = np.argsort(~emit, axis=1, kind="stable")[:, :K]
+        P = np.take_along_axis(pts, order[..., None].repeat(2, axis=2), axis=1)
+        cnt = np.minimum(emit.sum(axis=1), K)
+    valid = k[None, :] < cnt[:, None]
+    nxt = (k[None, :] + 1) % np.maximum(cnt, 1)[:, None]
+    Pn = np.take_along_axis(P, nxt[..., None].repeat(2, axis=2), axis=1)
+    cross2 = np.where(valid, P[..., 0] * Pn[..., 1] - Pn[..., 0] * P[..., 1], 0.0)
+    return np.clip(0.5 * np.abs(cross2.sum(axis=1)), 0.0, 1.0)
+
+
+PARITY = 0x30
+"""Bits of a _CellTable code that hold its square's row (16) and column (32) parity; the
+colour class is ``code & 3``."""
 
 
 class _CellTable:
@@ -687,6 +763,9 @@ class _CellTable:
         outside = (y0 > 0.0) | (near2 > r2)                 # no point of the cell in it
         square ^= inside.astype(np.uint8)
         square |= np.where(marked & ~inside & ~outside, self.MARK, 0).astype(np.uint8)
+        # the square's row and column parity: a pixel whose corners see the same colour in two
+        # diagonal squares (a square corner inside it) still differs in its codes
+        square |= (((r & 1) << 4) | ((c & 1) << 5)).astype(np.uint8)
         t[self.off:self.off + k * layout.rows, self.off:self.off + k * layout.cols] = square
         self.table2d = t
         self.table = t.ravel()
@@ -730,10 +809,10 @@ class _CellTable:
             v = self.table[idx]
             if not marks:
                 return self._plain(X, Y, v)
-        flagged = np.flatnonzero(v >= self.MARK)
+        flagged = np.flatnonzero(v & self.MARK)
         if flagged.size:
             flat = v.reshape(-1)
-            base = flat[flagged] & 7
+            base = flat[flagged] & ~np.uint8(self.MARK)
             if XY is not None and XY.flags.c_contiguous:
                 pts = XY.reshape(-1, 2)[flagged]
                 fc, fr = pts[:, 0] * self.inv_s, pts[:, 1] * self.inv_s
@@ -755,8 +834,8 @@ class _CellTable:
         gy = np.floor(np.multiply(Y, self.inv_c)).astype(np.int64)
         rows, cols = (self.shape[0] - 2 * self.off) // k, (self.shape[1] - 2 * self.off) // k
         on = (gx >= 0) & (gx < k * cols) & (gy >= 0) & (gy < k * rows)
-        out = v & 7
-        out[on] = ((gx[on] // k + gy[on] // k) & 1).astype(np.uint8)
+        out = v & ~np.uint8(self.MARK)
+        out[on] = (out[on] & PARITY) | ((gx[on] // k + gy[on] // k) & 1).astype(np.uint8)
         return out
 
 
@@ -772,8 +851,10 @@ _REMAP_MAX = 32767
 """cv2.remap's output must be smaller than this in both dimensions (SHRT_MAX)."""
 
 
-def _classes(layout, X, Y, marks: bool, XY=None) -> np.ndarray:
-    """``layout.pattern.classes`` by a fine cell table (same result, about a quarter of the time)."""
+def _classes(layout, X, Y, marks: bool, XY=None, raw: bool = False) -> np.ndarray:
+    """``layout.pattern.classes`` by a fine cell table (same result, about a quarter of the
+    time); ``raw``: the table's codes (class in bits 0-1, the square's parities in PARITY),
+    which differ between pixel corners in different squares even of one colour."""
     table = getattr(layout, "_render_cell_table", None)
     if table is None:
         table = _CellTable(layout)
@@ -783,7 +864,8 @@ def _classes(layout, X, Y, marks: bool, XY=None) -> np.ndarray:
             pass
     if not table.exact:
         return layout.pattern.classes(X, Y, marks)
-    return table.classes(X, Y, marks, XY)
+    codes = table.classes(X, Y, marks, XY)
+    return codes if raw else codes & np.uint8(3)
 
 
 def _cell_white(layout) -> np.ndarray:
