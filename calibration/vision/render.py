@@ -9,11 +9,13 @@ a smooth displacement, solved exactly on a grid of every 8th pixel corner (4th o
 the grid's own second differences say bilinear interpolation would err by more than 0.002
 px) and interpolated in between. The printed pattern is read there: a table of the print's
 colour per 1/16 of a square, looked up with one ``cv2.remap`` (cells a mark's arc crosses get
-the exact half-disc test). Pixels whose four corners see the same colour take it. A pixel
-that one straight square edge crosses gets its exact area coverage (the edge's position over
-the pixel's parallelogram footprint); the others (square corners, mark outlines, the page
-edge) are area sampled on a ``supersample`` x ``supersample`` grid (marks and page edge at
-half of it) bilinearly placed between their corners. Every visible board corner lands
+the exact half-disc test). Pixels whose four corners see the same colour in the same square
+take it. A pixel that one straight square edge crosses gets its exact area coverage (the
+edge's position over the pixel's parallelogram footprint), and so does a pixel holding one
+square corner (the four quadrants' areas: the footprint clipped by the two edge lines); the
+others (mark outlines, the page edge, footprints too large to tell) are area sampled on a
+``supersample`` x ``supersample`` grid (marks and page edge at half of it) bilinearly placed
+between their corners. Every visible board corner lands
 within 0.005 px of ``cv2.projectPoints`` of the print's true corner (tests/test_render.py:
 worst 0.001 px over near, far, tilted and rolled views of the realistic bent print).
 
@@ -401,9 +403,10 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
         camera: intrinsics and distortion; the image has its image_size.
         T_board_cam: (4, 4) maps camera points (mm) to board points (mm); the camera looks
             along its +z, so a camera in front of the board has T[2, 3] < 0.
-        supersample: samples per axis in pixels that straddle a square corner, a mark or
-            the page edge (1..16); pixels that one straight square edge crosses get their
-            exact area coverage instead.
+        supersample: samples per axis in pixels that straddle a mark or the page edge, or a
+            square corner or edge with a footprint too large for the exact coverage (1..16);
+            pixels that one straight square edge crosses, or that hold one square corner,
+            get their exact area coverage instead.
         blur_px: sigma (px) of a Gaussian optical blur, 0 for none.
         noise_sigma: sigma of additive Gaussian sensor noise in grey levels, 0 for none.
         vignetting: fractional darkening at the image corners: gain 1 - vignetting * r^2, r
