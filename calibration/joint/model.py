@@ -189,6 +189,10 @@ class JointModel:
         self.shape_basis = np.stack([1 - u**2, 1 - w**2, u * w], axis=1)   # (N, 3)
         self.tau = torque_proxy(robot, data.q) if compliance else np.zeros((data.n_views, 0))
         self.bounds = data.bounds()
+        self._lin_key: bytes | None = None
+        self._lin: tuple = ()
+        self._ne_key: tuple[bytes, bytes] | None = None
+        self._ne: tuple = ()
 
     # --- parameter vector ----------------------------------------------------------------
 
@@ -270,90 +274,123 @@ class JointModel:
         """(N, 2) predicted minus detected pixel."""
         *_, R_c_board, t_c_board = self._camera_poses(x)
         P = self._points_in_camera(x, R_c_board, t_c_board, self.board_points(x))
-        uv, _ = self._project(x, P, derivatives=False)
+        uv = self._project(x, P)
         return uv - self.data.pixels
 
-    def _project(self, x: np.ndarray, P: np.ndarray, derivatives: bool):
+    def _project(self, x: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """(N, 2) pixels of the camera-frame points ``P`` (N, 3)."""
         fx, fy, cx, cy, k1, k2, p1, p2, k3 = self._intrinsics(x)
-        s = self.skew_px
         iz = 1.0 / P[:, 2]
         xn, yn = P[:, 0] * iz, P[:, 1] * iz
         r2 = xn * xn + yn * yn
         radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xy = xn * yn
-        xd = xn * radial + 2 * p1 * xy + p2 * (r2 + 2 * xn * xn)
-        yd = yn * radial + p1 * (r2 + 2 * yn * yn) + 2 * p2 * xy
-        uv = np.stack([fx * xd + s * yd + cx, fy * yd + cy], axis=1)
-        if not derivatives:
-            return uv, None
-        dR = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-        dxd_dx = radial + 2 * xn * xn * dR + 2 * p1 * yn + 6 * p2 * xn
-        dxd_dy = 2 * xy * dR + 2 * p1 * xn + 2 * p2 * yn
-        dyd_dx = dxd_dy
-        dyd_dy = radial + 2 * yn * yn * dR + 6 * p1 * yn + 2 * p2 * xn
-        # d(xd, yd)/d(xn, yn), then d(xn, yn)/dP
-        N = len(P)
-        D = np.empty((N, 2, 3))
-        du_dx = fx * dxd_dx + s * dyd_dx
-        du_dy = fx * dxd_dy + s * dyd_dy
-        dv_dx = fy * dyd_dx
-        dv_dy = fy * dyd_dy
-        D[:, 0, 0], D[:, 0, 1] = du_dx * iz, du_dy * iz
-        D[:, 0, 2] = -(du_dx * xn + du_dy * yn) * iz
-        D[:, 1, 0], D[:, 1, 1] = dv_dx * iz, dv_dy * iz
-        D[:, 1, 2] = -(dv_dx * xn + dv_dy * yn) * iz
-        K = np.zeros((N, 2, self.n_intr))
-        K[:, 0, 0] = xd
-        K[:, 1, 1] = yd
-        K[:, 0, 2] = 1.0
-        K[:, 1, 3] = 1.0
-        dd = {"k1": (xn * r2, yn * r2), "k2": (xn * r2**2, yn * r2**2),
-              "p1": (2 * xy, r2 + 2 * yn * yn), "p2": (r2 + 2 * xn * xn, 2 * xy),
-              "k3": (xn * r2**3, yn * r2**3)}
-        for col, name in enumerate(INTRINSIC_NAMES[4:self.n_intr], start=4):
-            ddx, ddy = dd[name]
-            K[:, 0, col] = fx * ddx + s * ddy
-            K[:, 1, col] = fy * ddy
-        return uv, (D, K)
+        xy2 = 2 * xn * yn
+        xd = xn * radial + p1 * xy2 + p2 * (r2 + 2 * xn * xn)
+        yd = yn * radial + p1 * (r2 + 2 * yn * yn) + p2 * xy2
+        uv = np.empty((len(P), 2))
+        uv[:, 0] = fx * xd + self.skew_px * yd + cx
+        uv[:, 1] = fy * yd + cy
+        return uv
 
-    def linearise(self, x: np.ndarray):
-        """Residuals and the factored Jacobian at ``x``.
+    def local_jacobian(self, x: np.ndarray):
+        """Residuals and the factored Jacobian at ``x``, laid out for the normal equations.
 
         Returns:
-            r: (N, 2) px. L: (N, 2, 6 + Q) local Jacobian per corner: d pixel / d camera
-            twist (6) then d pixel / d direct parameters (intrinsics, geometry; Q).
+            r: (N, 2) px.
+            Lt: (6 + Q, 2, N) local Jacobian: ``Lt[c, i, k]`` is d pixel_i of corner k /
+                d local unknown c: the camera twist (6: nu then omega, camera frame) then the
+                direct parameters (intrinsics, geometry; Q). Each (column, row) is
+                contiguous over the corners, so a view's block is a slice.
+            G: (V, 6, n_pose) d camera twist / d pose parameters per view.
+            Gq: (V, 6, 6) d camera twist / d joint angle per view.
+
+        The last result is kept (keyed by the bytes of ``x``): the solver asks again at the
+        same point when a pass ends, a new pass starts or the covariance is taken.
+        """
+        x = np.asarray(x, float)
+        key = x.tobytes()
+        if self._lin_key == key:
+            return self._lin
+        (params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c, R_c_board,
+         t_c_board) = self._camera_poses(x)
+        Pb = self.board_points(x)
+        P = self._points_in_camera(x, R_c_board, t_c_board, Pb)
+        r, Lt = self._local_rows(x, P, R_c_board)
+        G, Gq = self._twist_jacobian(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
+        self._lin_key, self._lin = key, (r, Lt, G, Gq)
+        return self._lin
+
+    def _local_rows(self, x: np.ndarray, P: np.ndarray, R_c_board: np.ndarray):
+        """Residuals (N, 2) and ``Lt`` (6 + Q, 2, N) of :meth:`local_jacobian` from the
+        camera-frame points ``P`` (N, 3); the distortion terms are shared between the pixel
+        and its derivatives."""
+        fx, fy, cx, cy, k1, k2, p1, p2, k3 = self._intrinsics(x)
+        s = self.skew_px
+        N = len(P)
+        Lt = np.empty((6 + self.n_direct, 2, N))
+        iz = 1.0 / P[:, 2]
+        xn, yn = P[:, 0] * iz, P[:, 1] * iz
+        xx, yy, xy = xn * xn, yn * yn, xn * yn
+        r2 = xx + yy
+        r4 = r2 * r2
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        t_p1x, t_p1y = 2 * xy, r2 + 2 * yy          # d(xd, yd)/d p1
+        t_p2x = r2 + 2 * xx                          # d(xd, yd)/d p2 = (t_p2x, 2 xy)
+        xd = xn * radial + p1 * t_p1x + p2 * t_p2x
+        yd = yn * radial + p1 * t_p1y + p2 * t_p1x
+        r = np.empty((N, 2))
+        r[:, 0] = fx * xd + s * yd + cx - self.data.pixels[:, 0]
+        r[:, 1] = fy * yd + cy - self.data.pixels[:, 1]
+        # d(xd, yd)/d(xn, yn); dxd/dy = dyd/dx
+        dR2 = 2 * (k1 + r2 * (2 * k2 + 3 * k3 * r2))
+        dxd_dx = radial + xx * dR2 + 2 * p1 * yn + 6 * p2 * xn
+        dxd_dy = xy * dR2 + 2 * p1 * xn + 2 * p2 * yn
+        dyd_dy = radial + yy * dR2 + 6 * p1 * yn + 2 * p2 * xn
+        # pixel row i: d/d(xn, yn) = (a, b); d/dP = (a, b, -(a xn + b yn)) / z. For the camera
+        # twist dP = -nu + P x omega the rotation columns are d/dP x P = (b + e yn, -a - e xn,
+        # a yn - b xn) with e = a xn + b yn (the z cancels).
+        rows = ((fx * dxd_dx + s * dxd_dy, fx * dxd_dy + s * dyd_dy), (fy * dxd_dy, fy * dyd_dy))
+        Rt = R_c_board.reshape(-1, 9).T[:, self.data.view]          # (9, N): R[v, i, k] at 3i+k
+        g0 = 6 + self.n_intr
+        for i, (a, b) in enumerate(rows):
+            e = a * xn + b * yn
+            dx, dy, dz = a * iz, b * iz, -e * iz                     # d pixel_i / d P_cam
+            Lt[0, i], Lt[1, i], Lt[2, i] = -dx, -dy, -dz
+            Lt[3, i] = b + e * yn
+            Lt[4, i] = -a - e * xn
+            Lt[5, i] = a * yn - b * xn
+            # geometry: dP_cam = R_c_board @ dP_board
+            cols = [dx * Rt[k] + dy * Rt[3 + k] + dz * Rt[6 + k] for k in range(3)]
+            np.multiply(cols[0], self.X, out=Lt[g0, i])
+            np.multiply(cols[1], self.Y, out=Lt[g0 + 1, i])
+            for j in range(3):
+                np.multiply(cols[2], self.shape_basis[:, j], out=Lt[g0 + 2 + j, i])
+        # intrinsics (fx, fy, cx, cy, k1, k2, p1, p2[, k3]); u = fx xd + s yd + cx, v = fy yd + cy
+        Lt[6, 0], Lt[6, 1] = xd, 0.0
+        Lt[7, 0], Lt[7, 1] = 0.0, yd
+        Lt[8, 0], Lt[8, 1] = 1.0, 0.0
+        Lt[9, 0], Lt[9, 1] = 0.0, 1.0
+        dk1x, dk1y = xn * r2, yn * r2
+        terms = [(dk1x, dk1y), (dk1x * r2, dk1y * r2), (t_p1x, t_p1y), (t_p2x, t_p1x)]
+        if self.n_dist == 5:
+            terms.append((dk1x * r4, dk1y * r4))
+        for col, (ddx, ddy) in enumerate(terms, start=10):
+            Lt[col, 0] = fx * ddx + s * ddy
+            Lt[col, 1] = fy * ddy
+        return r, Lt
+
+    def linearise(self, x: np.ndarray):
+        """Residuals and the factored Jacobian at ``x``, per corner.
+
+        Returns:
+            r: (N, 2) px. L: (N, 2, 6 + Q) local Jacobian per corner (a view of
+            :meth:`local_jacobian`'s ``Lt``): d pixel / d camera twist (6) then d pixel / d
+            direct parameters (intrinsics, geometry; Q).
             G: (V, 6, n_pose) d camera twist / d pose parameters per view.
             Gq: (V, 6, 6) d camera twist / d joint angle per view.
         """
-        (params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c, R_c_board,
-         t_c_board) = self._camera_poses(x)
-        v = self.data.view
-        Pb = self.board_points(x)
-        P = self._points_in_camera(x, R_c_board, t_c_board, Pb)
-        uv, (D, K) = self._project(x, P, derivatives=True)
-        r = uv - self.data.pixels
-        N = len(P)
-        L = np.empty((N, 2, 6 + self.n_direct))
-        # camera twist (nu, omega): dP_cam = -nu + P_cam x omega, so the rotation columns are
-        # D_i skew(P) = D_i x P for each pixel row D_i
-        L[:, :, 0:3] = -D
-        Px, Py, Pz = P[:, 0:1], P[:, 1:2], P[:, 2:3]
-        D0, D1, D2 = D[:, :, 0], D[:, :, 1], D[:, :, 2]
-        L[:, :, 3] = D1 * Pz - D2 * Py
-        L[:, :, 4] = D2 * Px - D0 * Pz
-        L[:, :, 5] = D0 * Py - D1 * Px
-        L[:, :, 6:6 + self.n_intr] = K
-        # geometry: dP_cam = R_c_board @ dP_board
-        Rv = R_c_board[v]                                        # (N, 3, 3)
-        g0 = 6 + self.n_intr
-
-        def col(k):
-            return D0 * Rv[:, None, 0, k] + D1 * Rv[:, None, 1, k] + D2 * Rv[:, None, 2, k]
-        L[:, :, g0] = col(0) * self.X[:, None]
-        L[:, :, g0 + 1] = col(1) * self.Y[:, None]
-        L[:, :, g0 + 2:g0 + 5] = col(2)[:, :, None] * self.shape_basis[:, None, :]
-        G, Gq = self._twist_jacobian(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
-        return r, L, G, Gq
+        r, Lt, G, Gq = self.local_jacobian(x)
+        return r, Lt.transpose(2, 1, 0), G, Gq
 
     def _twist_jacobian(self, x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c
                         ) -> tuple[np.ndarray, np.ndarray]:
@@ -408,20 +445,25 @@ class JointModel:
             r (N, 2), H (n_total, n_total) = J^T W J, g (n_total,) = J^T W r, accumulated
             per view from the local blocks (never forming J).
         """
-        r, L, G, Gq = self.linearise(x)
+        r, Lt, G, Gq = self.local_jacobian(x)
         w = np.ones(len(r)) if weights is None else np.asarray(weights, float)
-        m = 6 + self.n_direct
+        key = (self._lin_key, w.tobytes())
+        if self._ne_key == key:
+            return r, self._ne[0].copy(), self._ne[1].copy()
+        m = Lt.shape[0]
         V = self.data.n_views
         S = np.zeros((V, m, m))
         b = np.zeros((V, m))
+        rt = np.ascontiguousarray(r.T)                                      # (2, N)
         for k in range(V):
             a, e = self.bounds[k], self.bounds[k + 1]
             if a == e:
                 continue
-            Lk = L[a:e].reshape(-1, m)
-            Lwk = (L[a:e] * w[a:e, None, None]).reshape(-1, m)
-            S[k] = Lwk.T @ Lk
-            b[k] = Lwk.T @ r[a:e].ravel()
+            for i in (0, 1):
+                B = Lt[:, i, a:e]                                           # (m, n_v)
+                A = B * w[a:e]
+                S[k] += A @ B.T
+                b[k] += A @ rt[i, a:e]
         n_p = self.n_pose
         H = np.zeros((self.n_total, self.n_total))
         g = np.zeros(self.n_total)
@@ -442,7 +484,8 @@ class JointModel:
                 H[n_p:n, sl] = S[k, 6:, :6] @ Gq[k]
                 H[sl, :n] = H[:n, sl].T
                 g[sl] = Gq[k].T @ b[k, :6]
-        return r, H, g
+        self._ne_key, self._ne = key, (H, g)
+        return r, H.copy(), g.copy()
 
 
 def torque_proxy(robot: RobotModel, q: np.ndarray) -> np.ndarray:

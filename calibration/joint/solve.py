@@ -423,7 +423,7 @@ class _Objective:
         key = z.tobytes()
         if self._key != key:
             x = self.x(z)
-            r = self.m.residuals(x)
+            r = self.m.local_jacobian(x)[0]
             _, w = self._corner_terms(r)
             _, H, g = self.m.normal_equations(x, w)
             H /= self.sigma_px**2
