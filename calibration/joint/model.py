@@ -42,6 +42,8 @@ GEOMETRY_NAMES = ("scale_x", "scale_y", "bow_x_mm", "bow_y_mm", "twist_mm")
 POSE_NAMES = ("tx_mm", "ty_mm", "tz_mm", "rx_rad", "ry_rad", "rz_rad")
 COMPLIANCE_JOINTS = (1, 2)
 """0-based joints with a compliance term (the shoulder and the elbow)."""
+CHUNK = 8192
+"""Corners linearised at a time (their temporaries stay in the cache)."""
 WRIST_FRAME = 4
 """Index of the chain frame taken as the wrist centre for the torque proxy."""
 
@@ -315,19 +317,28 @@ class JointModel:
          t_c_board) = self._camera_poses(x)
         Pb = self.board_points(x)
         P = self._points_in_camera(x, R_c_board, t_c_board, Pb)
-        r, Lt = self._local_rows(x, P, R_c_board)
+        N = len(P)
+        r = np.empty((N, 2))
+        Lt = np.empty((6 + self.n_direct, 2, N))
+        Rt = R_c_board.reshape(-1, 9).T                                       # (9, V)
+        # in chunks of corners, so that the temporaries stay in the cache
+        for a in range(0, N, CHUNK):
+            sl = slice(a, min(a + CHUNK, N))
+            self._local_rows(x, P[sl], Rt[:, self.data.view[sl]], sl, r[sl], Lt[:, :, sl])
         G, Gq = self._twist_jacobian(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
         self._lin_key, self._lin = key, (r, Lt, G, Gq)
         return self._lin
 
-    def _local_rows(self, x: np.ndarray, P: np.ndarray, R_c_board: np.ndarray):
-        """Residuals (N, 2) and ``Lt`` (6 + Q, 2, N) of :meth:`local_jacobian` from the
-        camera-frame points ``P`` (N, 3); the distortion terms are shared between the pixel
-        and its derivatives."""
+    def _local_rows(self, x: np.ndarray, P: np.ndarray, Rt: np.ndarray, sl: slice,
+                    r: np.ndarray, Lt: np.ndarray) -> None:
+        """Fill ``r`` (n, 2) and ``Lt`` (6 + Q, 2, n) of :meth:`local_jacobian` for the
+        corners ``sl`` from their camera-frame points ``P`` (n, 3) and their views'
+        ``R_c_board`` as ``Rt`` (9, n) (``R[i, k]`` at ``3 i + k``); the distortion terms are
+        shared between the pixel and its derivatives."""
         fx, fy, cx, cy, k1, k2, p1, p2, k3 = self._intrinsics(x)
         s = self.skew_px
-        N = len(P)
-        Lt = np.empty((6 + self.n_direct, 2, N))
+        pix = self.data.pixels[sl]
+        X, Y, basis = self.X[sl], self.Y[sl], self.shape_basis[sl]
         iz = 1.0 / P[:, 2]
         xn, yn = P[:, 0] * iz, P[:, 1] * iz
         xx, yy, xy = xn * xn, yn * yn, xn * yn
@@ -338,9 +349,8 @@ class JointModel:
         t_p2x = r2 + 2 * xx                          # d(xd, yd)/d p2 = (t_p2x, 2 xy)
         xd = xn * radial + p1 * t_p1x + p2 * t_p2x
         yd = yn * radial + p1 * t_p1y + p2 * t_p1x
-        r = np.empty((N, 2))
-        r[:, 0] = fx * xd + s * yd + cx - self.data.pixels[:, 0]
-        r[:, 1] = fy * yd + cy - self.data.pixels[:, 1]
+        r[:, 0] = fx * xd + s * yd + cx - pix[:, 0]
+        r[:, 1] = fy * yd + cy - pix[:, 1]
         # d(xd, yd)/d(xn, yn); dxd/dy = dyd/dx
         dR2 = 2 * (k1 + r2 * (2 * k2 + 3 * k3 * r2))
         dxd_dx = radial + xx * dR2 + 2 * p1 * yn + 6 * p2 * xn
@@ -350,7 +360,6 @@ class JointModel:
         # twist dP = -nu + P x omega the rotation columns are d/dP x P = (b + e yn, -a - e xn,
         # a yn - b xn) with e = a xn + b yn (the z cancels).
         rows = ((fx * dxd_dx + s * dxd_dy, fx * dxd_dy + s * dyd_dy), (fy * dxd_dy, fy * dyd_dy))
-        Rt = R_c_board.reshape(-1, 9).T[:, self.data.view]          # (9, N): R[v, i, k] at 3i+k
         g0 = 6 + self.n_intr
         for i, (a, b) in enumerate(rows):
             e = a * xn + b * yn
@@ -361,10 +370,10 @@ class JointModel:
             Lt[5, i] = a * yn - b * xn
             # geometry: dP_cam = R_c_board @ dP_board
             cols = [dx * Rt[k] + dy * Rt[3 + k] + dz * Rt[6 + k] for k in range(3)]
-            np.multiply(cols[0], self.X, out=Lt[g0, i])
-            np.multiply(cols[1], self.Y, out=Lt[g0 + 1, i])
+            np.multiply(cols[0], X, out=Lt[g0, i])
+            np.multiply(cols[1], Y, out=Lt[g0 + 1, i])
             for j in range(3):
-                np.multiply(cols[2], self.shape_basis[:, j], out=Lt[g0 + 2 + j, i])
+                np.multiply(cols[2], basis[:, j], out=Lt[g0 + 2 + j, i])
         # intrinsics (fx, fy, cx, cy, k1, k2, p1, p2[, k3]); u = fx xd + s yd + cx, v = fy yd + cy
         Lt[6, 0], Lt[6, 1] = xd, 0.0
         Lt[7, 0], Lt[7, 1] = 0.0, yd
@@ -377,7 +386,6 @@ class JointModel:
         for col, (ddx, ddy) in enumerate(terms, start=10):
             Lt[col, 0] = fx * ddx + s * ddy
             Lt[col, 1] = fy * ddy
-        return r, Lt
 
     def linearise(self, x: np.ndarray):
         """Residuals and the factored Jacobian at ``x``, per corner.
@@ -454,16 +462,17 @@ class JointModel:
         V = self.data.n_views
         S = np.zeros((V, m, m))
         b = np.zeros((V, m))
-        rt = np.ascontiguousarray(r.T)                                      # (2, N)
+        if np.any(w < 0):
+            raise ValueError("normal_equations: weights must be non-negative")
+        sw = np.sqrt(w)
+        rw = r.T * sw                                                       # (2, N)
         for k in range(V):
             a, e = self.bounds[k], self.bounds[k + 1]
             if a == e:
                 continue
-            for i in (0, 1):
-                B = Lt[:, i, a:e]                                           # (m, n_v)
-                A = B * w[a:e]
-                S[k] += A @ B.T
-                b[k] += A @ rt[i, a:e]
+            A = (Lt[:, :, a:e] * sw[a:e]).reshape(m, -1)                    # (m, 2 n_v)
+            S[k] = A @ A.T
+            b[k] = A @ rw[:, a:e].ravel()
         n_p = self.n_pose
         H = np.zeros((self.n_total, self.n_total))
         g = np.zeros(self.n_total)

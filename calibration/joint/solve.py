@@ -396,7 +396,7 @@ class _Objective:
         return self.x0 + self.d * z
 
     def _corner_terms(self, r):
-        s = np.sum(r * r, axis=1) / self.sigma_px**2
+        s = (r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]) / self.sigma_px**2
         if self.robust:
             f2 = F_SCALE**2
             rho = 2 * f2 * (np.sqrt(1 + s / f2) - 1)
@@ -412,7 +412,9 @@ class _Objective:
 
     def fun(self, z):
         x = self.x(z)
-        r = self.m.residuals(x)
+        # the whole linearisation, not only the residuals: a step is nearly always accepted,
+        # and then the gradient and Hessian at this point come from it
+        r = self.m.local_jacobian(x)[0]
         rho, _ = self._corner_terms(r)
         rp, rq = self._prior(x)
         self.evaluations += 1
