@@ -43,7 +43,7 @@ POSE_NAMES = ("tx_mm", "ty_mm", "tz_mm", "rx_rad", "ry_rad", "rz_rad")
 COMPLIANCE_JOINTS = (1, 2)
 """0-based joints with a compliance term (the shoulder and the elbow)."""
 CHUNK = 8192
-"""Corners linearised at a time (their temporaries stay in the cache)."""
+"""Corners linearised at a time (whole views; their temporaries stay in the cache)."""
 WRIST_FRAME = 4
 """Index of the chain frame taken as the wrist centre for the torque proxy."""
 
@@ -191,8 +191,8 @@ class JointModel:
         self.shape_basis = np.stack([1 - u**2, 1 - w**2, u * w], axis=1)   # (N, 3)
         self.tau = torque_proxy(robot, data.q) if compliance else np.zeros((data.n_views, 0))
         self.bounds = data.bounds()
-        self._lin_key: bytes | None = None
-        self._lin: tuple = ()
+        self._chunks = self._view_chunks()
+        self._chunk_buf: np.ndarray | None = None
         self._ne_key: tuple[bytes, bytes] | None = None
         self._ne: tuple = ()
 
@@ -295,39 +295,32 @@ class JointModel:
         return uv
 
     def local_jacobian(self, x: np.ndarray):
-        """Residuals and the factored Jacobian at ``x``, laid out for the normal equations.
+        """Residuals and the factored Jacobian at ``x``, every corner's local block stored.
 
         Returns:
             r: (N, 2) px.
             Lt: (6 + Q, 2, N) local Jacobian: ``Lt[c, i, k]`` is d pixel_i of corner k /
                 d local unknown c: the camera twist (6: nu then omega, camera frame) then the
-                direct parameters (intrinsics, geometry; Q). Each (column, row) is
-                contiguous over the corners, so a view's block is a slice.
+                direct parameters (intrinsics, geometry; Q).
             G: (V, 6, n_pose) d camera twist / d pose parameters per view.
             Gq: (V, 6, 6) d camera twist / d joint angle per view.
 
-        The last result is kept (keyed by the bytes of ``x``): the solver asks again at the
-        same point when a pass ends, a new pass starts or the covariance is taken.
+        The solver does not store it (:meth:`normal_equations` uses each block of corners as
+        it is made); for tests, :meth:`dense_jacobian` and per-view fits.
         """
         x = np.asarray(x, float)
-        key = x.tobytes()
-        if self._lin_key == key:
-            return self._lin
         (params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c, R_c_board,
          t_c_board) = self._camera_poses(x)
-        Pb = self.board_points(x)
-        P = self._points_in_camera(x, R_c_board, t_c_board, Pb)
+        P = self._points_in_camera(x, R_c_board, t_c_board, self.board_points(x))
         N = len(P)
         r = np.empty((N, 2))
         Lt = np.empty((6 + self.n_direct, 2, N))
         Rt = R_c_board.reshape(-1, 9).T                                       # (9, V)
-        # in chunks of corners, so that the temporaries stay in the cache
-        for a in range(0, N, CHUNK):
-            sl = slice(a, min(a + CHUNK, N))
+        for a, e in self._chunks:
+            sl = slice(a, e)
             self._local_rows(x, P[sl], Rt[:, self.data.view[sl]], sl, r[sl], Lt[:, :, sl])
         G, Gq = self._twist_jacobian(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
-        self._lin_key, self._lin = key, (r, Lt, G, Gq)
-        return self._lin
+        return r, Lt, G, Gq
 
     def _local_rows(self, x: np.ndarray, P: np.ndarray, Rt: np.ndarray, sl: slice,
                     r: np.ndarray, Lt: np.ndarray) -> None:
@@ -361,19 +354,29 @@ class JointModel:
         # a yn - b xn) with e = a xn + b yn (the z cancels).
         rows = ((fx * dxd_dx + s * dxd_dy, fx * dxd_dy + s * dyd_dy), (fy * dxd_dy, fy * dyd_dy))
         g0 = 6 + self.n_intr
+        niz = -iz
+        # geometry: dP_cam = R_c_board @ dP_board, and d pixel / dP_cam = -(the first three
+        # twist columns)
+        nR = [np.multiply(Rt[k], -1.0) for k in (0, 1, 2)]
         for i, (a, b) in enumerate(rows):
             e = a * xn + b * yn
-            dx, dy, dz = a * iz, b * iz, -e * iz                     # d pixel_i / d P_cam
-            Lt[0, i], Lt[1, i], Lt[2, i] = -dx, -dy, -dz
-            Lt[3, i] = b + e * yn
-            Lt[4, i] = -a - e * xn
-            Lt[5, i] = a * yn - b * xn
-            # geometry: dP_cam = R_c_board @ dP_board
-            cols = [dx * Rt[k] + dy * Rt[3 + k] + dz * Rt[6 + k] for k in range(3)]
-            np.multiply(cols[0], X, out=Lt[g0, i])
-            np.multiply(cols[1], Y, out=Lt[g0 + 1, i])
+            L = Lt[:, i]
+            np.multiply(a, niz, out=L[0])
+            np.multiply(b, niz, out=L[1])
+            np.multiply(e, iz, out=L[2])
+            np.add(b, e * yn, out=L[3])
+            np.subtract(np.negative(a), e * xn, out=L[4])
+            np.subtract(a * yn, b * xn, out=L[5])
+            for k, out, f in ((0, L[g0], X), (1, L[g0 + 1], Y)):
+                col = L[0] * nR[k]
+                col -= L[1] * Rt[3 + k]
+                col -= L[2] * Rt[6 + k]
+                np.multiply(col, f, out=out)
+            col = L[0] * nR[2]
+            col -= L[1] * Rt[5]
+            col -= L[2] * Rt[8]
             for j in range(3):
-                np.multiply(cols[2], basis[:, j], out=Lt[g0 + 2 + j, i])
+                np.multiply(col, basis[:, j], out=L[g0 + 2 + j])
         # intrinsics (fx, fy, cx, cy, k1, k2, p1, p2[, k3]); u = fx xd + s yd + cx, v = fy yd + cy
         Lt[6, 0], Lt[6, 1] = xd, 0.0
         Lt[7, 0], Lt[7, 1] = 0.0, yd
@@ -443,36 +446,58 @@ class JointModel:
                 J[np.arange(len(v)), :, self.n + 6 * v + k] = Jd[:, :, k]
         return J.reshape(-1, self.n_total)
 
-    def normal_equations(self, x: np.ndarray, weights: np.ndarray | None = None):
+    def normal_equations(self, x: np.ndarray, weights=None):
         """Weighted Gauss-Newton normal equations of the pixel term.
 
         Args:
-            weights: (N,) per-corner weights (both coordinates), default 1.
+            weights: (N,) non-negative per-corner weights (both coordinates), default 1; or
+                a function ``weights(r, sl) -> (n,)`` of the residuals ``r`` (n, 2) of the
+                corners ``sl`` (a slice), for weights that depend on the residuals (a robust
+                loss), evaluated as the residuals are made.
 
         Returns:
             r (N, 2), H (n_total, n_total) = J^T W J, g (n_total,) = J^T W r, accumulated
-            per view from the local blocks (never forming J).
+            per view from the local blocks (never forming J, nor storing every corner's
+            block: blocks of whole views are linearised and accumulated while in the cache).
+
+        The last result is kept, keyed by ``x`` and the weights: the solver asks again at
+        the same point when a pass ends, the next one starts and the covariance is taken.
         """
-        r, Lt, G, Gq = self.local_jacobian(x)
-        w = np.ones(len(r)) if weights is None else np.asarray(weights, float)
-        key = (self._lin_key, w.tobytes())
-        if self._ne_key == key:
-            return r, self._ne[0].copy(), self._ne[1].copy()
-        m = Lt.shape[0]
+        x = np.asarray(x, float)
+        key = x.tobytes()
+        if self._ne_key is not None and self._ne_key[0] == key:
+            r = self._ne[0]
+            w = self._weights(weights, r, slice(0, len(r)))
+            if w.tobytes() == self._ne_key[1]:
+                return r.copy(), self._ne[1].copy(), self._ne[2].copy()
+        (params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c, R_c_board,
+         t_c_board) = self._camera_poses(x)
+        P = self._points_in_camera(x, R_c_board, t_c_board, self.board_points(x))
+        N = len(P)
+        m = 6 + self.n_direct
         V = self.data.n_views
+        r = np.empty((N, 2))
+        w = np.empty(N)
         S = np.zeros((V, m, m))
         b = np.zeros((V, m))
-        if np.any(w < 0):
-            raise ValueError("normal_equations: weights must be non-negative")
-        sw = np.sqrt(w)
-        rw = r.T * sw                                                       # (2, N)
-        for k in range(V):
-            a, e = self.bounds[k], self.bounds[k + 1]
-            if a == e:
-                continue
-            A = (Lt[:, :, a:e] * sw[a:e]).reshape(m, -1)                    # (m, 2 n_v)
-            S[k] = A @ A.T
-            b[k] = A @ rw[:, a:e].ravel()
+        Rt = R_c_board.reshape(-1, 9).T                                       # (9, V)
+        if self._chunk_buf is None:
+            self._chunk_buf = np.empty((m, 2, max(e - a for a, e in self._chunks)))
+        for a0, e0 in self._chunks:
+            sl = slice(a0, e0)
+            Lc = self._chunk_buf[:, :, :e0 - a0]
+            self._local_rows(x, P[sl], Rt[:, self.data.view[sl]], sl, r[sl], Lc)
+            w[sl] = self._weights(weights, r[sl], sl)
+            sw = np.sqrt(w[sl])
+            rw = r[sl].T * sw                                                   # (2, n)
+            for k in range(self.data.view[a0], self.data.view[e0 - 1] + 1):
+                a, e = self.bounds[k] - a0, self.bounds[k + 1] - a0
+                if a == e:
+                    continue
+                A = (Lc[:, :, a:e] * sw[a:e]).reshape(m, -1)                    # (m, 2 n_v)
+                S[k] = A @ A.T
+                b[k] = A @ rw[:, a:e].ravel()
+        G, Gq = self._twist_jacobian(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
         n_p = self.n_pose
         H = np.zeros((self.n_total, self.n_total))
         g = np.zeros(self.n_total)
@@ -493,8 +518,32 @@ class JointModel:
                 H[n_p:n, sl] = S[k, 6:, :6] @ Gq[k]
                 H[sl, :n] = H[:n, sl].T
                 g[sl] = Gq[k].T @ b[k, :6]
-        self._ne_key, self._ne = key, (H, g)
-        return r, H.copy(), g.copy()
+        self._ne_key, self._ne = (key, w.tobytes()), (r, H, g)
+        return r.copy(), H.copy(), g.copy()
+
+    @staticmethod
+    def _weights(weights, r: np.ndarray, sl: slice) -> np.ndarray:
+        if weights is None:
+            w = np.ones(len(r))
+        elif callable(weights):
+            w = np.asarray(weights(r, sl), float)
+        else:
+            w = np.asarray(weights, float)[sl]
+        if w.shape != (len(r),) or np.any(w < 0):
+            raise ValueError("normal_equations: expected one non-negative weight per corner")
+        return w
+
+    def _view_chunks(self) -> list[tuple[int, int]]:
+        """Corner ranges of whole views, about ``CHUNK`` corners each (a larger view alone)."""
+        out, a = [], 0
+        b = self.bounds
+        for k in range(self.data.n_views):
+            if b[k + 1] - a > CHUNK and b[k] > a:
+                out.append((a, int(b[k])))
+                a = int(b[k])
+        if b[-1] > a:
+            out.append((a, int(b[-1])))
+        return out
 
 
 def torque_proxy(robot: RobotModel, q: np.ndarray) -> np.ndarray:

@@ -388,14 +388,15 @@ class _Objective:
         # is then kept for the first iteration).
         self.d = np.ones(model.n_total)
         z0 = np.zeros(model.n_total)
-        g, H = self._all(z0)
+        g, H, _ = self._all(z0)
         self.d = 1.0 / np.sqrt(np.maximum(np.diag(H), 1e-300))
         self._g, self._H = g * self.d, H * np.outer(self.d, self.d)
 
     def x(self, z):
         return self.x0 + self.d * z
 
-    def _corner_terms(self, r):
+    def _corner_terms(self, r, sl=slice(None)):
+        """Loss (rho) and weight of each corner of ``r`` (n, 2), the corners ``sl``."""
         s = (r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]) / self.sigma_px**2
         if self.robust:
             f2 = F_SCALE**2
@@ -403,7 +404,10 @@ class _Objective:
             w = 1 / np.sqrt(1 + s / f2)
         else:
             rho, w = s, np.ones_like(s)
-        return rho * self.base_w, w * self.base_w
+        return rho * self.base_w[sl], w * self.base_w[sl]
+
+    def _weights(self, r, sl):
+        return self._corner_terms(r, sl)[1]
 
     def _prior(self, x):
         rp = self.C @ (x[:self.m.n] - self.x_prior)
@@ -411,23 +415,17 @@ class _Objective:
         return rp, dq / self.sigma_q
 
     def fun(self, z):
-        x = self.x(z)
-        # the whole linearisation, not only the residuals: a step is nearly always accepted,
-        # and then the gradient and Hessian at this point come from it
-        r = self.m.local_jacobian(x)[0]
-        rho, _ = self._corner_terms(r)
-        rp, rq = self._prior(x)
+        # value, gradient and Hessian together: a step is nearly always accepted, and then
+        # the gradient and Hessian at this point are asked for next
         self.evaluations += 1
-        val = 0.5 * (rho.sum() + rp @ rp + rq @ rq)
-        return val if np.isfinite(val) else np.inf
+        return self._all(z)[2]
 
     def _all(self, z):
         key = z.tobytes()
         if self._key != key:
             x = self.x(z)
-            r = self.m.local_jacobian(x)[0]
-            _, w = self._corner_terms(r)
-            _, H, g = self.m.normal_equations(x, w)
+            r, H, g = self.m.normal_equations(x, self._weights)
+            rho, _ = self._corner_terms(r)
             H /= self.sigma_px**2
             g /= self.sigma_px**2
             n = self.m.n
@@ -437,8 +435,10 @@ class _Objective:
             k = np.arange(n, self.m.n_total)
             H[k, k] += 1 / self.sigma_q**2
             g[n:] += rq / self.sigma_q
+            val = 0.5 * (rho.sum() + rp @ rp + rq @ rq)
             self._key, self._g, self._H = key, g * self.d, H * np.outer(self.d, self.d)
-        return self._g, self._H
+            self._f = val if np.isfinite(val) else np.inf
+        return self._g, self._H, self._f
 
     def jac(self, z):
         return self._all(z)[0]
@@ -514,13 +514,36 @@ def scale_honest_root(root: np.ndarray, robot: RobotModel, free: np.ndarray,
     return (V * np.sqrt(np.maximum(ev, 0.0))).T
 
 
+def _block_solve(H: np.ndarray, g: np.ndarray, n: int) -> np.ndarray:
+    """``H^-1 g`` for the joint estimate's (n_total, n_total) information matrix: ``n``
+    global unknowns, then 6 per view that couple only to themselves and the globals (each
+    view's offsets are eliminated, a 6 x 6 solve per view, leaving an n x n system).
+
+    Raises:
+        np.linalg.LinAlgError: a singular block or reduced system.
+    """
+    V = (len(g) - n) // 6
+    if V == 0:
+        return np.linalg.solve(H, g)
+    idx = np.arange(V)
+    Hvv = H[n:, n:].reshape(V, 6, V, 6)[idx, :, idx, :]                     # (V, 6, 6)
+    Hvg = H[n:, :n].reshape(V, 6, n)
+    gv = g[n:].reshape(V, 6, 1)
+    sol = np.linalg.solve(Hvv, np.concatenate([Hvg, gv], axis=2))          # (V, 6, n + 1)
+    S = H[:n, :n] - np.einsum("vin,vim->nm", Hvg, sol[:, :, :n])
+    rhs = g[:n] - np.einsum("vin,vi->n", Hvg, sol[:, :, n])
+    pg = np.linalg.solve(S, rhs)
+    pv = sol[:, :, n] - sol[:, :, :n] @ pg
+    return np.concatenate([pg, pv.ravel()])
+
+
 def _minimise(obj: _Objective, max_iter: int, gtol: float) -> tuple[np.ndarray, dict]:
     z0 = np.zeros(len(obj.d))
     # The first trust radius is the Gauss-Newton step's length: the start can be thousands of
     # (unit-curvature) units away, and growing a small radius costs an iteration per doubling.
-    g, H = obj._all(z0)
+    g, H, _ = obj._all(z0)
     try:
-        step = float(np.linalg.norm(np.linalg.solve(H, g)))
+        step = float(np.linalg.norm(_block_solve(H, g, obj.m.n)))
     except np.linalg.LinAlgError:
         step = 1.0
     radius = float(np.clip(step, 1.0, 1e8)) if np.isfinite(step) else 1.0
