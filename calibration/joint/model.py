@@ -511,13 +511,13 @@ class JointModel:
         g[n_p:n] = b[:, 6:].sum(axis=0)
         if self.view_noise:
             SGq = S[:, :6, :6] @ Gq                                          # (V, 6, 6)
-            for k in range(V):
-                sl = slice(n + 6 * k, n + 6 * k + 6)
-                H[sl, sl] = Gq[k].T @ SGq[k]
-                H[:n_p, sl] = G[k].T @ SGq[k]
-                H[n_p:n, sl] = S[k, 6:, :6] @ Gq[k]
-                H[sl, :n] = H[:n, sl].T
-                g[sl] = Gq[k].T @ b[k, :6]
+            Gqt = np.transpose(Gq, (0, 2, 1))
+            idx = np.arange(V)
+            H[n:, n:].reshape(V, 6, V, 6)[idx, :, idx, :] = Gqt @ SGq        # own block
+            H[:n_p, n:] = (Gt @ SGq).transpose(1, 0, 2).reshape(n_p, -1)
+            H[n_p:n, n:] = (S[:, 6:, :6] @ Gq).transpose(1, 0, 2).reshape(n - n_p, -1)
+            H[n:, :n] = H[:n, n:].T
+            g[n:] = (Gqt @ b[:, :6, None]).ravel()
         self._ne_key, self._ne = (key, w.tobytes()), (r, H, g)
         return r.copy(), H.copy(), g.copy()
 

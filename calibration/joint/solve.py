@@ -386,11 +386,12 @@ class _Objective:
         self.evaluations = 0
         # Variables scaled to unit curvature at the start (from the start's Hessian, which
         # is then kept for the first iteration).
-        self.d = np.ones(model.n_total)
+        self.d = self._dd = np.ones(model.n_total)
         z0 = np.zeros(model.n_total)
         g, H, _ = self._all(z0)
         self.d = 1.0 / np.sqrt(np.maximum(np.diag(H), 1e-300))
-        self._g, self._H = g * self.d, H * np.outer(self.d, self.d)
+        self._dd = np.outer(self.d, self.d)
+        self._g, self._H = g * self.d, H * self._dd
 
     def x(self, z):
         return self.x0 + self.d * z
@@ -436,7 +437,7 @@ class _Objective:
             H[k, k] += 1 / self.sigma_q**2
             g[n:] += rq / self.sigma_q
             val = 0.5 * (rho.sum() + rp @ rp + rq @ rq)
-            self._key, self._g, self._H = key, g * self.d, H * np.outer(self.d, self.d)
+            self._key, self._g, self._H = key, g * self.d, H * self._dd
             self._f = val if np.isfinite(val) else np.inf
         return self._g, self._H, self._f
 
