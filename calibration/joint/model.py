@@ -236,8 +236,10 @@ class JointModel:
     def board_points(self, x: np.ndarray) -> np.ndarray:
         """(N, 3) corner positions on the (scaled, shaped) print, board frame, mm."""
         g = x[self.s_geom]
-        return np.stack([self.X * (1 + g[0]), self.Y * (1 + g[1]), self.shape_basis @ g[2:5]],
-                        axis=1)
+        B = self.shape_basis
+        # elementwise, not B @ g: a (N, 3) x (3,) product is one a multi-threaded BLAS splits
+        return np.stack([self.X * (1 + g[0]), self.Y * (1 + g[1]),
+                         B[:, 0] * g[2] + B[:, 1] * g[3] + B[:, 2] * g[4]], axis=1)
 
     # --- evaluation ----------------------------------------------------------------------
 
