@@ -389,7 +389,8 @@ class _Objective:
         self.evaluations = 0
         # Variables scaled to unit curvature at the start (from the start's Hessian, which
         # is then kept for the first iteration).
-        self.d = self._dd = np.ones(model.n_total)
+        self.d = np.ones(model.n_total)
+        self._dd = np.ones((model.n_total, model.n_total))
         z0 = np.zeros(model.n_total)
         g, H, _ = self._all(z0)
         self.d = 1.0 / np.sqrt(np.maximum(np.diag(H), 1e-300))
