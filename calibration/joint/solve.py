@@ -405,14 +405,18 @@ class _Objective:
         s = (r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]) / self.sigma_px**2
         if self.robust:
             f2 = F_SCALE**2
-            rho = 2 * f2 * (np.sqrt(1 + s / f2) - 1)
-            w = 1 / np.sqrt(1 + s / f2)
+            t = np.sqrt(1 + s / f2)
+            rho, w = 2 * f2 * (t - 1), 1 / t
         else:
             rho, w = s, np.ones_like(s)
         return rho * self.base_w[sl], w * self.base_w[sl]
 
     def _weights(self, r, sl):
-        return self._corner_terms(r, sl)[1]
+        """The corners' weights alone (normal_equations asks block by block)."""
+        s = (r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]) / self.sigma_px**2
+        if self.robust:
+            return (1 / np.sqrt(1 + s / F_SCALE**2)) * self.base_w[sl]
+        return np.ones_like(s) * self.base_w[sl]
 
     def _prior(self, x):
         rp = self.C @ (x[:self.m.n] - self.x_prior)
