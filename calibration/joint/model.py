@@ -356,29 +356,21 @@ class JointModel:
         # a yn - b xn) with e = a xn + b yn (the z cancels).
         rows = ((fx * dxd_dx + s * dxd_dy, fx * dxd_dy + s * dyd_dy), (fy * dxd_dy, fy * dyd_dy))
         g0 = 6 + self.n_intr
-        niz = -iz
-        # geometry: dP_cam = R_c_board @ dP_board, and d pixel / dP_cam = -(the first three
-        # twist columns)
-        nR = [np.multiply(Rt[k], -1.0) for k in (0, 1, 2)]
         for i, (a, b) in enumerate(rows):
             e = a * xn + b * yn
-            L = Lt[:, i]
-            np.multiply(a, niz, out=L[0])
-            np.multiply(b, niz, out=L[1])
-            np.multiply(e, iz, out=L[2])
-            np.add(b, e * yn, out=L[3])
-            np.subtract(np.negative(a), e * xn, out=L[4])
-            np.subtract(a * yn, b * xn, out=L[5])
-            for k, out, f in ((0, L[g0], X), (1, L[g0 + 1], Y)):
-                col = L[0] * nR[k]
-                col -= L[1] * Rt[3 + k]
-                col -= L[2] * Rt[6 + k]
-                np.multiply(col, f, out=out)
-            col = L[0] * nR[2]
-            col -= L[1] * Rt[5]
-            col -= L[2] * Rt[8]
+            dx, dy, dz = a * iz, b * iz, -e * iz                     # d pixel_i / d P_cam
+            np.negative(dx, out=Lt[0, i])
+            np.negative(dy, out=Lt[1, i])
+            np.negative(dz, out=Lt[2, i])
+            np.add(b, e * yn, out=Lt[3, i])
+            np.subtract(-a, e * xn, out=Lt[4, i])
+            np.subtract(a * yn, b * xn, out=Lt[5, i])
+            # geometry: dP_cam = R_c_board @ dP_board
+            cols = [dx * Rt[k] + dy * Rt[3 + k] + dz * Rt[6 + k] for k in range(3)]
+            np.multiply(cols[0], X, out=Lt[g0, i])
+            np.multiply(cols[1], Y, out=Lt[g0 + 1, i])
             for j in range(3):
-                np.multiply(col, basis[:, j], out=L[g0 + 2 + j])
+                np.multiply(cols[2], basis[:, j], out=Lt[g0 + 2 + j, i])
         # intrinsics (fx, fy, cx, cy, k1, k2, p1, p2[, k3]); u = fx xd + s yd + cx, v = fy yd + cy
         Lt[6, 0], Lt[6, 1] = xd, 0.0
         Lt[7, 0], Lt[7, 1] = 0.0, yd
