@@ -325,11 +325,13 @@ class JointModel:
         return r, Lt, G, Gq
 
     def _local_rows(self, x: np.ndarray, P: np.ndarray, Rt: np.ndarray, sl: slice,
-                    r: np.ndarray, Lt: np.ndarray) -> None:
+                    r: np.ndarray, Lt: np.ndarray, weigh=None) -> None:
         """Fill ``r`` (n, 2) and ``Lt`` (6 + Q, 2, n) of :meth:`local_jacobian` for the
         corners ``sl`` from their camera-frame points ``P`` (n, 3) and their views'
         ``R_c_board`` as ``Rt`` (9, n) (``R[i, k]`` at ``3 i + k``); the distortion terms are
-        shared between the pixel and its derivatives."""
+        shared between the pixel and its derivatives. With ``weigh``, a function of the
+        residuals ``r`` giving the corners' square-root weights (n,), ``Lt`` is the weighted
+        Jacobian (each corner's rows times its square-root weight; ``r`` is not weighted)."""
         fx, fy, cx, cy, k1, k2, p1, p2, k3 = self._intrinsics(x)
         s = self.skew_px
         pix = self.data.pixels[sl]
@@ -346,6 +348,7 @@ class JointModel:
         yd = yn * radial + p1 * t_p1y + p2 * t_p1x
         r[:, 0] = fx * xd + s * yd + cx - pix[:, 0]
         r[:, 1] = fy * yd + cy - pix[:, 1]
+        sw = None if weigh is None else weigh(r)
         # d(xd, yd)/d(xn, yn); dxd/dy = dyd/dx
         dR2 = 2 * (k1 + r2 * (2 * k2 + 3 * k3 * r2))
         dxd_dx = radial + xx * dR2 + 2 * p1 * yn + 6 * p2 * xn
@@ -354,7 +357,9 @@ class JointModel:
         # pixel row i: d/d(xn, yn) = (a, b); d/dP = (a, b, -(a xn + b yn)) / z. For the camera
         # twist dP = -nu + P x omega the rotation columns are d/dP x P = (b + e yn, -a - e xn,
         # a yn - b xn) with e = a xn + b yn (the z cancels).
-        rows = ((fx * dxd_dx + s * dxd_dy, fx * dxd_dy + s * dyd_dy), (fy * dxd_dy, fy * dyd_dy))
+        rows = [(fx * dxd_dx + s * dxd_dy, fx * dxd_dy + s * dyd_dy), (fy * dxd_dy, fy * dyd_dy)]
+        if sw is not None:         # every twist and print column is linear in (a, b)
+            rows = [(a * sw, b * sw) for a, b in rows]
         g0 = 6 + self.n_intr
         for i, (a, b) in enumerate(rows):
             e = a * xn + b * yn
@@ -372,12 +377,17 @@ class JointModel:
             for j in range(3):
                 np.multiply(cols[2], basis[:, j], out=Lt[g0 + 2 + j, i])
         # intrinsics (fx, fy, cx, cy, k1, k2, p1, p2[, k3]); u = fx xd + s yd + cx, v = fy yd + cy
-        Lt[6, 0], Lt[6, 1] = xd, 0.0
-        Lt[7, 0], Lt[7, 1] = 0.0, yd
-        Lt[8, 0], Lt[8, 1] = 1.0, 0.0
-        Lt[9, 0], Lt[9, 1] = 0.0, 1.0
+        one = 1.0 if sw is None else sw
+        Lt[6, 0], Lt[6, 1] = xd * one, 0.0
+        Lt[7, 0], Lt[7, 1] = 0.0, yd * one
+        Lt[8, 0], Lt[8, 1] = one, 0.0
+        Lt[9, 0], Lt[9, 1] = 0.0, one
         dk1x, dk1y = xn * r2, yn * r2
-        terms = [(dk1x, dk1y), (dk1x * r2, dk1y * r2), (t_p1x, t_p1y), (t_p2x, t_p1x)]
+        if sw is not None:
+            dk1x *= sw
+            dk1y *= sw
+        terms = [(dk1x, dk1y), (dk1x * r2, dk1y * r2), (t_p1x * one, t_p1y * one),
+                 (t_p2x * one, t_p1x * one)]
         if self.n_dist == 5:
             terms.append((dk1x * r4, dk1y * r4))
         for col, (ddx, ddy) in enumerate(terms, start=10):
@@ -480,17 +490,22 @@ class JointModel:
         for a0, e0 in self._chunks:
             sl = slice(a0, e0)
             Lc = self._chunk_buf[:, :, :e0 - a0]
-            self._local_rows(x, P[sl], Rt[:, self.data.view[sl]], sl, r[sl], Lc)
-            w[sl] = self._weights(weights, r[sl], sl)
-            sw = np.sqrt(w[sl])
-            rw = r[sl].T * sw                                                   # (2, n)
+
+            def weigh(rc, sl=sl):
+                w[sl] = self._weights(weights, rc, sl)
+                return np.sqrt(w[sl])
+
+            self._local_rows(x, P[sl], Rt[:, self.data.view[sl]], sl, r[sl], Lc, weigh)
+            rw = r[sl].T * np.sqrt(w[sl])                                      # (2, n)
             for k in range(self.data.view[a0], self.data.view[e0 - 1] + 1):
                 a, e = self.bounds[k] - a0, self.bounds[k + 1] - a0
                 if a == e:
                     continue
-                A = (Lc[:, :, a:e] * sw[a:e]).reshape(m, -1)                    # (m, 2 n_v)
-                S[k] = A @ A.T
-                b[k] = A @ rw[:, a:e].ravel()
+                # the two pixel rows' (m, n_v) blocks, square-root weighted, as they lie
+                A0, A1 = Lc[:, 0, a:e], Lc[:, 1, a:e]
+                S[k] = A0 @ A0.T
+                S[k] += A1 @ A1.T
+                b[k] = A0 @ rw[0, a:e] + A1 @ rw[1, a:e]
         G, Gq = self._twist_jacobian(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
         n_p = self.n_pose
         H = np.zeros((self.n_total, self.n_total))
