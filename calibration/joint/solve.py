@@ -39,8 +39,8 @@ exact gradient and the Gauss-Newton Hessian of that objective, assembled per vie
 (:func:`_block_solve`: 6 x 6 per view and one small global system, where ``trust-exact``
 factors the full 900-wide matrix). It never forms the Jacobian: least_squares' trust-region
 solvers need an SVD or LSMR passes over the dense 2N x n Jacobian (3 s per iteration for
-150 x 1500 corners, measured), while
-the per-view normal equations take a fraction of a second (docs/solve.md).
+150 x 1500 corners, measured), while the per-view normal equations take a fraction of a
+second (docs/solve.md).
 """
 
 from __future__ import annotations
