@@ -267,6 +267,12 @@ def test_realistic_cell_runs_and_reports_its_true_error(tmp_path, capsys):
             assert 0.01 < s["mean_mm"] < 10.0 and s["mean_mm"] <= s["p95_mm"] <= s["max_mm"]
     # the nominal arm's error grows with the region (the geometric errors act through the lever arms)
     assert truth["twice_region"]["nominal"]["mean_mm"] > truth["calibrated_region"]["nominal"]["mean_mm"]
+    for region in ("calibrated_region", "twice_region"):
+        # approached from below at the mean position: the play and the scatter left out, so any
+        # model scores better than from one move in any direction
+        for model in ("nominal", "corrected"):
+            u = truth[region]["unidirectional"][model]["any_flange_point"]
+            assert u["n"] == 200 and u["mean_mm"] < truth[region][model]["any_flange_point"]["mean_mm"]
     # what the intrinsics calibration cannot model (the bent, scaled print, JPEG) shows in every
     # view: far above the 0.02 px of the ideal cell
     obs = [e["payload"] for e in SessionReader(session).events if e["kind"] == "observation"]

@@ -61,6 +61,13 @@ routine:
   verification_points: 20
   measurement: all                    # all decoded corners (default), or window (the paper's centre window)
   frame_rotation: full                # estimate the measurement axes' small tilt too (the board is never exactly level)
+  approach_deg: 0.5                   # every pose approached from below in every joint: the gear play is taken up the same way
+  joint:
+    # The squares area as a steel rule reads it on the mounted print (docs/board.md, "What to
+    # measure"): the true print is 1142.85 x 738.89 mm (simulation.print below); the reading,
+    # N(0, 0.3 mm) drawn with the seed and read to the rule's 0.5 mm, is off by +0.15 / +0.11 mm.
+    board_measured_mm: [1143.0, 739.0]
+    board_measured_sigma_mm: 0.3
   # Where the camera is bolted on the flange, roughly (a few mm and degrees are fine): only
   # used to plan the first moves; the hand-eye step measures the real mount.
   mount_guess:

@@ -199,14 +199,16 @@ class SimulatedWorld:
     # --- truth without servers or images (docs/simulation.md) ------------------------------
 
     def sample(self, q_commanded_rad, *, rng: np.random.Generator | None = None, approach=None,
-               thermal_fraction: float = 1.0,
+               scatter: bool = True, thermal_fraction: float = 1.0,
                wire_resolution_deg: float = WIRE_RESOLUTION_DEG) -> PoseSample:
         """Truth for arbitrary commanded configurations, as the simulated controller would
         have it after moving there (at rest).
 
         q_commanded_rad: (N, 6) or (6,). rng: draws the repeatability scatter and the reading
         noise (default ``default_rng([seed, 11])``). approach: (N, 6) or (6,) signs (+1: the
-        joint arrived moving positive) for the backlash; default random per joint. thermal_fraction:
+        joint arrived moving positive) for the backlash; default random per joint. scatter: False
+        for the arm's mean position over repeated moves (the repeatability scatter left out: what
+        ISO 9283's pose accuracy measures, the barycentre of many visits). thermal_fraction:
         warm-up state (1 warm, 0 cold). wire_resolution_deg: the register map's rounding of
         the reported joints (0 for none).
         """
@@ -217,9 +219,10 @@ class SimulatedWorld:
         if approach is None:
             approach = np.where(rng.uniform(size=(n, 6)) < 0.5, -1.0, 1.0)
         approach = np.broadcast_to(np.asarray(approach, dtype=float), (n, 6))
-        scatter = np.deg2rad(rng.normal(0.0, e.repeatability_deg, (n, 6))) if e.repeatability_deg else 0.0
+        drawn = np.deg2rad(rng.normal(0.0, e.repeatability_deg, (n, 6))) if e.repeatability_deg else 0.0
+        link_scatter = drawn if scatter else 0.0
         params = self.true_params(thermal_fraction)
-        q_true = (q + scatter - 0.5 * np.deg2rad(e.backlash_deg) * approach
+        q_true = (q + link_scatter - 0.5 * np.deg2rad(e.backlash_deg) * approach
                   + e.gravity_deflection(self.true_robot.params, q))
         reported = np.rad2deg(q)
         if self.arm.joint_noise_deg > 0:

@@ -87,11 +87,17 @@ class Observer:
     prior: observations of an earlier run of this session, by (step, label): reused as they are.
     settle_s: wait after in-position before the frame is taken. retries: extra captures when
     the board does not decode. sleep: injectable (replay passes a no-op).
+    approach_rad: a measurement pose q is reached through q - approach_rad (clipped to the
+    joint limits), so every joint arrives moving positive: a gearbox's play is then taken up
+    on the same side at every pose and becomes a constant offset the calibration absorbs,
+    instead of a +-half-play scatter that depends on where the arm came from (the
+    unidirectional approach of ISO 9283). 0: straight to the pose.
     """
 
     def __init__(self, controller, camera, measure: Callable, *, recorder=None,
                  prior: dict[tuple[str, str], Observation] | None = None, settle_s: float = 0.3,
                  retries: int = 1, sleep: Callable[[float], None] = time.sleep,
+                 approach_rad: float = 0.0,
                  on_observation: Callable[[Observation, bool], None] | None = None):
         self.controller = controller
         self.camera = camera
@@ -101,8 +107,18 @@ class Observer:
         self.settle_s = float(settle_s)
         self.retries = int(retries)
         self.sleep = sleep
+        self.approach_rad = float(approach_rad)
         self.on_observation = on_observation
         self.made: list[Observation] = []
+
+    def approach(self, q_rad: np.ndarray) -> None:
+        """Move to the measurement pose ``q_rad`` (6,) rad, every joint arriving from below
+        (through ``q_rad - approach_rad``, clipped to the joint limits; see the class)."""
+        q_rad = np.asarray(q_rad, float)
+        if self.approach_rad > 0:
+            lo = np.asarray(self.controller.limits.joint_limits_rad, float)[:, 0]
+            self.move_to(np.maximum(q_rad - self.approach_rad, lo))
+        self.move_to(q_rad)
 
     def move_to(self, q_rad: np.ndarray) -> None:
         """Move in joint space, split into steps no larger than the cell's ``max_step_deg``."""
@@ -117,8 +133,8 @@ class Observer:
             self.controller.wait_in_position()
 
     def frame_at(self, step: str, label: str, q_rad: np.ndarray):
-        """Move to ``q_rad``, settle, and take one frame (labelled ``step/label/0``)."""
-        self.move_to(q_rad)
+        """Approach ``q_rad``, settle, and take one frame (labelled ``step/label/0``)."""
+        self.approach(q_rad)
         self.sleep(self.settle_s)
         return self.camera.capture(after_s=self.camera.now(), step=f"{step}/{label}/0")
 
@@ -139,7 +155,7 @@ class Observer:
                 self.on_observation(prior, True)
             return prior
         if move:
-            self.move_to(q_rad)
+            self.approach(q_rad)
             self.sleep(self.settle_s)
         settled = self.camera.now()
         q_read = self.controller.read_joints()

@@ -160,6 +160,7 @@ class Routine:
         self.observer = Observer(controller, camera, self._measure, recorder=recorder,
                                  prior=prior_observations(self.prior_events),
                                  settle_s=self.settings.settle_s, retries=self.settings.retries, sleep=sleep,
+                                 approach_rad=np.deg2rad(self.settings.approach_deg),
                                  on_observation=self._report_pose)
         self._measure_fn: Callable[[np.ndarray], Any] | None = None
         self._confirmed = False
@@ -540,11 +541,13 @@ class Routine:
     def _say_truth(self, truth: dict) -> None:
         for name, title in (("calibrated_region", "calibrated region"), ("twice_region", "twice the region")):
             t = truth[name]
-            self.progress.say(f"  TRUE error ({title}, {truth['configurations']} fresh configurations): "
-                              f"mean {t['nominal']['mean_mm']:.4f} mm nominal -> "
-                              f"{t['corrected']['mean_mm']:.4f} mm corrected (any flange point: "
-                              f"{t['nominal']['any_flange_point']['mean_mm']:.4f} -> "
-                              f"{t['corrected']['any_flange_point']['mean_mm']:.4f} mm)")
+            u = t["unidirectional"]
+            self.progress.say(f"  TRUE error ({title}, {truth['configurations']} fresh configurations, "
+                              f"approached from below): mean {u['nominal']['mean_mm']:.4f} mm nominal -> "
+                              f"{u['corrected']['mean_mm']:.4f} mm corrected (any flange point: "
+                              f"{u['nominal']['any_flange_point']['mean_mm']:.4f} -> "
+                              f"{u['corrected']['any_flange_point']['mean_mm']:.4f} mm; one move from any "
+                              f"direction: {t['corrected']['any_flange_point']['mean_mm']:.4f} mm)")
 
     @staticmethod
     def _nominal_frame(result):

@@ -8,7 +8,7 @@ import numpy as np
 
 from armcal.cell_config.fields import Fields
 
-ROUTINE_KEYS = {"settle_s", "hand_eye", "board_frame", "sphere", "holdout_fraction",
+ROUTINE_KEYS = {"settle_s", "approach_deg", "hand_eye", "board_frame", "sphere", "holdout_fraction",
                 "verification_points", "verification_orientation", "measurement", "frame_rotation", "method", "retries",
                 "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint"}
 
@@ -22,12 +22,16 @@ MAX_POSES = 5000
 class RoutineSettings:
     """Parsed ``routine`` section; lengths mm, angles deg (as in the file).
 
+    approach_deg: every measurement pose is approached from below in every joint, from this
+        far (0: straight to the pose), so the gears' play is taken up the same way at every
+        pose (docs/routine.md, "Approach").
     mount_guess_T_flange_cam: (4, 4) rough camera mount (mm) for planning before the hand-eye
         step has measured it: where the user bolted the camera, within a few cm and degrees.
         Required in a cell file.
     """
 
     settle_s: float = 0.3
+    approach_deg: float = 0.5
     joint6_deg: tuple[float, ...] = (-60, -40, -20, 0, 20, 40, 60)
     joint5_deg: tuple[float, ...] = (-45, -30, -15, 0, 15, 30, 45)
     board_travel_mm: float = 120.0
@@ -98,6 +102,7 @@ class RoutineSettings:
         window = f.numbers("window_size_mm", list(d.window_size_mm), length=2)
         return cls(
             settle_s=f.number("settle_s", d.settle_s, min=0.0),
+            approach_deg=f.number("approach_deg", d.approach_deg, min=0.0, max=10.0),
             joint6_deg=j6, joint5_deg=j5,
             board_travel_mm=bf.number("travel_mm", d.board_travel_mm, min=1.0),
             board_steps=bf.integer("steps", d.board_steps, min=3, max=MAX_POSES),
