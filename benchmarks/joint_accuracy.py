@@ -51,10 +51,13 @@ def strip(cell: dict, keep: set[str]) -> dict:
     return c
 
 
-def corners(world, layout, q_cmd, rng, noise_px=0.03):
+def corners(world, layout, q_cmd, rng, noise_px=0.03, approach=None):
+    """Corner pixels of the views at ``q_cmd`` through the TRUE camera; ``approach`` as
+    SimulatedWorld.sample's (None: every joint from a random direction, 1.0: all from below as
+    the routine's measurement moves)."""
     from armcal.calibration.joint.model import CornerData
 
-    s = world.sample(q_cmd, rng=rng)
+    s = world.sample(q_cmd, rng=rng, approach=approach)
     ids, P = world.board_corners()
     cam = world.render_camera
     i, j = layout.inner_corner_ij(ids)

@@ -74,9 +74,14 @@ def main() -> None:
                     help="worlds of the realistic simulator instead (needs drivers/sim/world.py's "
                          "sample and board_corners)")
     ap.add_argument("--cell", default="cells/sim-edv6007.yaml")
+    ap.add_argument("--approach", choices=("random", "below"), default="random",
+                    help="--realistic: views and fresh poses from random directions per joint, scored "
+                         "against the prediction with the arm's scatter (default), or every joint "
+                         "arriving from below as the routine moves, scored at the mean position (ISO "
+                         "9283 pose accuracy) against the prediction without it")
     a = ap.parse_args()
     if a.realistic:
-        realistic(a.worlds, a.cell)
+        realistic(a.worlds, a.cell, a.approach)
         return
     from armcal.calibration.joint.solve import solve_joint
     from armcal.calibration.joint.synthetic import pose
@@ -115,7 +120,7 @@ def main() -> None:
 
 
 
-def realistic(worlds: int, cell_name: str) -> None:
+def realistic(worlds: int, cell_name: str, approach: str = "random") -> None:
     """--realistic: the same comparison on the realistic simulator's worlds (docs/simulation.md).
 
     Each world is the shipped realistic cell with its seed changed and every source drawn from
@@ -124,6 +129,9 @@ def realistic(worlds: int, cell_name: str) -> None:
     compliance 0.005-0.03 deg; signs by seed), corners as in benchmarks/joint_accuracy.py (no
     rendering), the print measured with 0.3 mm sigma in even worlds. TRUE error with a free
     flange point, against the prediction that includes the arm's own scatter at fresh poses.
+    approach "below": every view and fresh pose approached from below in every joint (the
+    routine's ``approach_deg``), the truth the arm's mean position there, against the
+    prediction of the model's own error (no arm scatter).
     """
     import copy
 
@@ -140,13 +148,16 @@ def realistic(worlds: int, cell_name: str) -> None:
 
     cell0, source = load_cell(cell_name)
     settings = RoutineSettings.from_cell(cell0, source)
-    print("| world | print | floor mm | TRUE mm | predicted mean / p95 (with arm scatter) mm | ratio | inside p95 |")
+    what = "approached from below, mean position" if approach == "below" else "with arm scatter"
+    print(f"| world | print | floor mm | TRUE mm | predicted mean / p95 ({what}) mm | ratio | inside p95 |")
     print("|---|---|---|---|---|---|---|")
     ratios, inside = [], []
     for s in range(worlds):
         r = np.random.default_rng(3000 + s)
         sgn = lambda r=r: float(r.choice([-1.0, 1.0]))                        # noqa: E731
         cell = copy.deepcopy(cell0)
+        # the solver is handed the nominal intrinsics file (the truth is it off by camera_error)
+        cell["camera"]["model"] = cell["camera"]["simulated_model"]
         sim = cell["simulation"]
         sim["seed"] = 1000 + s
         sim["print"] = {"scale_x_pct": sgn() * r.uniform(0.05, 0.5), "scale_y_pct": sgn() * r.uniform(0.05, 0.5),
@@ -169,20 +180,23 @@ def realistic(worlds: int, cell_name: str) -> None:
         seed_q = solve_ik(world.robot, world.T_base_board @ Tc @ np.linalg.inv(world.T_flange_cam),
                           np.deg2rad([0, 0, 0, 0, -30, 0]))
         q_cmd = solve_ik(world.robot, targets, np.broadcast_to(seed_q, (60, 6)).copy())
-        data = corners(world, layout, q_cmd, rng)
+        below = approach == "below"
+        data = corners(world, layout, q_cmd, rng, approach=1.0 if below else None)
         measured = s % 2 == 0
         priors = (JointPriors.from_measurement(layout, _measured(world.print_shape, layout, rng), 0.3)
                   if measured else JointPriors())
         res = solve_joint(world.robot, world.given_camera, layout, data,
                           mount_guess=settings.mount_guess_T_flange_cam, priors=priors)
         q_fresh = sample_joint_box(q_cmd, np.random.default_rng(23 + s), 200, limits=world.robot.limits)
-        fresh = world.sample(q_fresh, rng=np.random.default_rng(24 + s))
+        fresh = (world.sample(q_fresh, rng=np.random.default_rng(24 + s), approach=1.0, scatter=False) if below
+                 else world.sample(q_fresh, rng=np.random.default_rng(24 + s)))
         p_true = fresh.T_base_flange[:, :3, 3]
         R, p = fk(res.robot.params, fresh.q_reported_rad)
         true = truth_score_any_flange_point(p, R, p_true)["mean_mm"]
         R_t, p_t = fk(world.true_params(thermal_fraction=1.0), fresh.q_reported_rad)
         floor = truth_score_any_flange_point(p_t, R_t, p_true)["mean_mm"]
-        pm, pp = res.predicted["mean_mm_with_arm_scatter"], res.predicted["p95_mm_with_arm_scatter"]
+        suffix = "" if below else "_with_arm_scatter"
+        pm, pp = res.predicted[f"mean_mm{suffix}"], res.predicted[f"p95_mm{suffix}"]
         ratios.append(pm / true)
         inside.append(true <= pp)
         print(f"| {s} | {'measured' if measured else 'office'} | {floor:.4f} | {true:.4f} | {pm:.4f} / {pp:.4f} | "

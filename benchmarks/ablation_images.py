@@ -1,0 +1,180 @@
+"""TRUE accuracy from rendered images: each error source alone, all together, and fresh worlds.
+
+Every row is one full `armcal run` (the automated routine, rendered 1080p images through the
+simulated camera, the staged steps and the joint estimate) on a variant of the shipped
+realistic cell `sim-edv6007.yaml`, and reads the simulated cell's TRUE error from its
+results.json (tools/routine/truth.py): the deployed joint estimate (`truth`) and the paper's
+staged path of the same run (`truth_staged`). The score is the flange position on 200 fresh
+configurations of the calibrated region (and of twice its size), after the best rigid
+alignment and with a point fixed in the flange free; "approached from below" is the arm's
+mean position with every joint arriving from below as the routine's measurement moves do
+(ISO 9283 pose accuracy), "any direction" one move from random directions (the gear play and
+the repeatability no kinematic model removes).
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/ablation_images.py            # ablation
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/ablation_images.py --worlds 5 # fresh worlds
+
+The ablation switches every source off but one (the ideal world keeps the geometric error set,
+the sensor's blur, noise and vignetting). `--worlds N` draws N fresh worlds instead: a new seed
+(new link errors, frames, draws) and every source drawn from issue 8's ranges (print scale
+0.05-0.5 % per axis, bow and twist 0.1-0.5 mm; camera off by focal 0.1-0.5 %, principal point
+1-3 px, k1 2-5 %; JPEG quality 85-95, exposure jitter 2-8 %; repeatability 0.0005-0.002 deg,
+backlash 0.002-0.01 deg, compliance 0.005-0.03 deg, thermal 10-50 ppm; signs random), with the
+print's size read by a steel rule (N(0, 0.3 mm), to 0.5 mm): data the method was not
+developed on. Each run takes 1-3 minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+CELL = ROOT / "cell_config" / "cells" / "sim-edv6007.yaml"
+ARMCAL = Path(sys.executable).parent / "armcal"
+SOURCES = ("print", "camera_error", "mjpg", "repeatability", "backlash", "compliance", "encoder", "thermal")
+
+
+def realistic_cell() -> dict:
+    return yaml.safe_load(CELL.read_text())
+
+
+def only(cell: dict, keep: set[str]) -> dict:
+    """The realistic cell with every error source not in ``keep`` switched off."""
+    c = copy.deepcopy(cell)
+    sim = c["simulation"]
+    if "print" not in keep:
+        sim.pop("print", None)
+        # a perfect print: the steel rule reads the layout's size (with its reading error)
+        c["routine"]["joint"]["board_measured_mm"] = [1140.0, 740.0]
+    if "camera_error" not in keep and "camera_model_given" not in keep:
+        sim.pop("camera_error", None)
+    if "camera_model_given" in keep:
+        c["camera"]["model"] = "cameras/sim-1080p-120.yaml"
+    if "mjpg" not in keep:
+        sim["image"].pop("jpeg_quality", None)
+        sim["image"].pop("exposure_jitter", None)
+    arm = sim["arm"]
+    for source, key in (("repeatability", "repeatability_deg"), ("backlash", "backlash_deg"),
+                        ("compliance", "gravity_compliance_deg"), ("encoder", "encoder_resolution_deg"),
+                        ("thermal", "thermal")):
+        if source not in keep:
+            arm.pop(key, None)
+    return c
+
+
+def drawn_world(cell: dict, k: int) -> dict:
+    """World ``k`` of ``--worlds``: a new seed and every source drawn from issue 8's ranges."""
+    rng = np.random.default_rng([20261215, k])
+
+    def mag(lo, hi, digits=4):
+        return round(float(rng.choice([-1.0, 1.0]) * rng.uniform(lo, hi)), digits)
+
+    c = copy.deepcopy(cell)
+    sim = c["simulation"]
+    sim["seed"] = int(rng.integers(1, 2 ** 31))
+    sx, sy = mag(0.05, 0.5), mag(0.05, 0.5)
+    sim["print"] = {"scale_x_pct": sx, "scale_y_pct": sy, "bow_x_mm": mag(0.1, 0.5), "bow_y_mm": mag(0.1, 0.5),
+                    "twist_mm": mag(0.1, 0.5),
+                    "waviness": {"amplitude_mm": round(float(rng.uniform(0.0, 0.05)), 3), "wavelength_mm": 250}}
+    sim["camera_error"] = {"fx_pct": mag(0.1, 0.5), "fy_pct": mag(0.1, 0.5), "cx_px": mag(1, 3, 2),
+                           "cy_px": mag(1, 3, 2), "k1_pct": mag(2, 5, 2)}
+    sim["image"]["jpeg_quality"] = int(rng.integers(85, 96))
+    sim["image"]["exposure_jitter"] = round(float(rng.uniform(0.02, 0.08)), 3)
+    comp = round(float(rng.uniform(0.005, 0.03)), 4)
+    sim["arm"] = {"repeatability_deg": round(float(rng.uniform(0.0005, 0.002)), 5),
+                  "backlash_deg": round(float(rng.uniform(0.002, 0.01)), 4),
+                  "gravity_compliance_deg": {"joint2": comp, "joint3": comp},
+                  "encoder_resolution_deg": 0.0001,
+                  "thermal": {"growth_ppm": round(float(rng.uniform(10, 50)), 1), "time_constant_moves": 150}}
+    # the user's steel-rule reading of the squares area (1140 x 740 mm laid out)
+    w, h = 1140.0 * (1 + sx / 100), 740.0 * (1 + sy / 100)
+    reading = [round(2 * (v + rng.normal(0, 0.3))) / 2 for v in (w, h)]
+    c["routine"]["joint"]["board_measured_mm"] = reading
+    c["routine"]["joint"]["board_measured_sigma_mm"] = 0.3
+    c["name"] = f"sim-edv6007-world{k}"
+    return c
+
+
+def run(cell: dict, workdir: Path, name: str) -> dict:
+    path = workdir / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    session = workdir / f"session-{name}"
+    t0 = time.monotonic()
+    proc = subprocess.run([str(ARMCAL), "run", "--cell", str(path), "--session", str(session), "--yes"],
+                          capture_output=True, text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    wall = time.monotonic() - t0
+    if proc.returncode != 0:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+        return {"name": name, "failed": f"exit {proc.returncode}: {' / '.join(tail)}", "wall_s": wall}
+    data = json.loads((session / "results" / "results.json").read_text())
+    return {"name": name, "wall_s": wall, "data": data}
+
+
+def _any(scores: dict, model: str) -> float:
+    return scores[model]["any_flange_point"]["mean_mm"]
+
+
+def row(r: dict) -> str:
+    if "failed" in r:
+        return f"| {r['name']} | failed: {r['failed']} |"
+    d = r["data"]
+    t, ts = d["truth"], d["truth_staged"]
+    c, c2 = t["calibrated_region"], t["twice_region"]
+    s, s2 = ts["calibrated_region"], ts["twice_region"]
+    pred = ((d.get("joint") or {}).get("predicted_position_error_mm") or {}).get("mean_mm", float("nan"))
+    joint, staged = _any(c["unidirectional"], "corrected"), _any(s["unidirectional"], "corrected")
+    return (f"| {r['name']} | {_any(c['unidirectional'], 'nominal'):.4f} | {staged:.4f} | **{joint:.4f}** | "
+            f"{joint / staged:.3f} | {pred:.4f} | {_any(c, 'corrected'):.4f} | "
+            f"{_any(s2['unidirectional'], 'corrected'):.4f} | {_any(c2['unidirectional'], 'corrected'):.4f} | "
+            f"{r['wall_s']:.0f} |")
+
+
+HEADER = ("| world | nominal | staged | joint estimate | joint / staged | joint predicted | joint, any direction "
+          "| staged 2x | joint 2x | run s |\n|---|---|---|---|---|---|---|---|---|---|")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--worlds", type=int, default=0, help="fresh drawn worlds instead of the ablation")
+    ap.add_argument("--only", nargs="*", help="ablation rows to run (default: all)")
+    ap.add_argument("--keep", type=Path, help="keep the cells and sessions in this folder")
+    args = ap.parse_args(argv)
+    base = realistic_cell()
+    if args.worlds:
+        variants = [(f"world {k}", drawn_world(base, k)) for k in range(args.worlds)]
+    else:
+        variants = [("ideal (geometry, sensor noise)", only(base, set()))]
+        variants += [(f"{s} alone", only(base, {s})) for s in SOURCES]
+        variants += [("camera model given (earlier calibration) alone", only(base, {"camera_model_given"})),
+                     ("all (as shipped)", only(base, set(SOURCES))),
+                     ("all + camera model given", only(base, set(SOURCES) | {"camera_model_given"}))]
+        if args.only:
+            variants = [v for v in variants if any(o in v[0] for o in args.only)]
+    print(f"# armcal {CELL.name} variants, `armcal run` each; TRUE error in mm, mean over 200 fresh "
+          f"configurations, any flange point, approached from below unless said; load {os.getloadavg()[0]:.1f}")
+    print(HEADER, flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        workdir = args.keep or Path(tmp)
+        workdir.mkdir(parents=True, exist_ok=True)
+        for i, (name, cell) in enumerate(variants):
+            r = run(cell, workdir, f"v{i}")
+            r["name"] = name
+            print(row(r), flush=True)
+            if args.worlds and "data" in r:
+                print(f"|   sources: {json.dumps(r['data']['truth']['sources'], separators=(',', ':'))} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
