@@ -205,6 +205,8 @@ class Routine:
             f"  sphere: {st.sphere_points} poses on a {st.sphere_radius_mm:g} mm sphere "
             f"{st.sphere_distance_mm:g} mm from the board ({st.orientation} orientation), "
             f"then {st.verification_points} verification poses",
+            *([f"  each pose reached through the point {st.approach_deg:g} deg below it in every joint"]
+              if st.approach_deg > 0 else []),
             f"  every move at most {lim.max_speed_deg_s:g} deg/s"
             + (f", at most {lim.max_step_deg:g} deg per joint per move" if lim.max_step_deg else "")
             + ", joint limits " + ", ".join(f"[{a:g}, {b:g}]" for a, b in zip(lo, hi, strict=True)) + " deg"])
