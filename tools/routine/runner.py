@@ -160,6 +160,7 @@ class Routine:
         self.observer = Observer(controller, camera, self._measure, recorder=recorder,
                                  prior=prior_observations(self.prior_events),
                                  settle_s=self.settings.settle_s, retries=self.settings.retries, sleep=sleep,
+                                 approach_rad=np.deg2rad(self.settings.approach_deg),
                                  on_observation=self._report_pose)
         self._measure_fn: Callable[[np.ndarray], Any] | None = None
         self._confirmed = False
@@ -204,6 +205,8 @@ class Routine:
             f"  sphere: {st.sphere_points} poses on a {st.sphere_radius_mm:g} mm sphere "
             f"{st.sphere_distance_mm:g} mm from the board ({st.orientation} orientation), "
             f"then {st.verification_points} verification poses",
+            *([f"  each pose reached through the point {st.approach_deg:g} deg below it in every joint"]
+              if st.approach_deg > 0 else []),
             f"  every move at most {lim.max_speed_deg_s:g} deg/s"
             + (f", at most {lim.max_step_deg:g} deg per joint per move" if lim.max_step_deg else "")
             + ", joint limits " + ", ".join(f"[{a:g}, {b:g}]" for a, b in zip(lo, hi, strict=True)) + " deg"])
@@ -540,11 +543,13 @@ class Routine:
     def _say_truth(self, truth: dict) -> None:
         for name, title in (("calibrated_region", "calibrated region"), ("twice_region", "twice the region")):
             t = truth[name]
-            self.progress.say(f"  TRUE error ({title}, {truth['configurations']} fresh configurations): "
-                              f"mean {t['nominal']['mean_mm']:.4f} mm nominal -> "
-                              f"{t['corrected']['mean_mm']:.4f} mm corrected (any flange point: "
-                              f"{t['nominal']['any_flange_point']['mean_mm']:.4f} -> "
-                              f"{t['corrected']['any_flange_point']['mean_mm']:.4f} mm)")
+            u = t["unidirectional"]
+            self.progress.say(f"  TRUE error ({title}, {truth['configurations']} fresh configurations, "
+                              f"approached from below): mean {u['nominal']['mean_mm']:.4f} mm nominal -> "
+                              f"{u['corrected']['mean_mm']:.4f} mm corrected (any flange point: "
+                              f"{u['nominal']['any_flange_point']['mean_mm']:.4f} -> "
+                              f"{u['corrected']['any_flange_point']['mean_mm']:.4f} mm; one move from any "
+                              f"direction: {t['corrected']['any_flange_point']['mean_mm']:.4f} mm)")
 
     @staticmethod
     def _nominal_frame(result):
