@@ -484,37 +484,39 @@ def refine_corners(gray: np.ndarray, px: np.ndarray, step_len: np.ndarray,
     if params.refine == "subpix":
         half = np.clip(np.round(params.subpix_fraction * step_len), 2, params.subpix_max_half).astype(int)
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.001)
-        groups = [(hw, np.flatnonzero(half == hw)) for hw in np.unique(half)]
-    else:
-        sig = np.clip(np.round(params.saddle_fraction * step_len * 2) / 2, 1.0, params.saddle_max_sigma)
-        groups = [(s, np.flatnonzero(sig == s)) for s in np.unique(sig)]
-    for size, sel in groups:
-        reach = (size if params.refine == "subpix" else np.ceil(2.5 * size)) + 2
-        inside = ((px[sel, 0] > reach) & (px[sel, 0] < w - 1 - reach)
-                  & (px[sel, 1] > reach) & (px[sel, 1] < h - 1 - reach))
-        sel = sel[inside]
-        if not len(sel):
-            continue
-        if params.refine == "subpix":
+        for hw in np.unique(half):
+            sel = np.flatnonzero(half == hw)
+            reach = hw + 2
+            sel = sel[(px[sel, 0] > reach) & (px[sel, 0] < w - 1 - reach)
+                      & (px[sel, 1] > reach) & (px[sel, 1] < h - 1 - reach)]
+            if not len(sel):
+                continue
             r = cv2.cornerSubPix(gray, px[sel].astype(np.float32).reshape(-1, 1, 2),
-                                 (int(size), int(size)), (-1, -1), crit).reshape(-1, 2)
+                                 (int(hw), int(hw)), (-1, -1), crit).reshape(-1, 2)
             out[sel], ok[sel] = r, np.linalg.norm(r - px[sel], axis=1) < 0.4 * step_len[sel]
-        else:
-            r, good, _ = refine_saddle(gray, px[sel], float(size), max_asymmetry=params.max_asymmetry)
-            out[sel], ok[sel] = r, good
+        return out, ok
+    sig = np.clip(np.round(params.saddle_fraction * step_len * 2) / 2, 1.0, params.saddle_max_sigma)
+    reach = np.ceil(2.5 * sig) + 2
+    sel = np.flatnonzero((px[:, 0] > reach) & (px[:, 0] < w - 1 - reach)
+                         & (px[:, 1] > reach) & (px[:, 1] < h - 1 - reach))
+    if len(sel):
+        r, good, _ = refine_saddle(gray, px[sel], sig[sel], max_asymmetry=params.max_asymmetry)
+        out[sel], ok[sel] = r, good
     return out, ok
 
 
-_KERNELS: dict[float, tuple[int, np.ndarray]] = {}
+_KERNELS: dict[tuple[float, int], tuple[int, np.ndarray]] = {}
 
 
-def _saddle_kernels(sigma: float):
+def _saddle_kernels(sigma: float, r_patch: int | None = None):
     """Radius r and the Gaussian-derivative weights (gx, gy, gxx, gxy, gyy) of a
-    (2r+1)^2 patch, each placed at the four bilinear shifts of a (2r+2)^2 patch:
-    ((2r+2)^2, 4 shifts x 5) float32, shift order (0,0), (+x), (+y), (+x,+y)."""
-    hit = _KERNELS.get(sigma)
+    (2r+1)^2 patch, each placed at the four bilinear shifts of a (2R+2)^2 patch with the
+    same centre (R = ``r_patch`` >= r, default r; zeros around): ((2R+2)^2, 4 shifts x 5)
+    float32, shift order (0,0), (+x), (+y), (+x,+y)."""
+    r = int(np.ceil(2.5 * sigma))
+    R = r if r_patch is None else int(r_patch)
+    hit = _KERNELS.get((sigma, R))
     if hit is None:
-        r = int(np.ceil(2.5 * sigma))
         o = np.arange(-r, r + 1, dtype=np.float64)
         X, Y = np.meshgrid(o, o)
         G = np.exp(-(X ** 2 + Y ** 2) / (2 * sigma ** 2))
@@ -523,12 +525,13 @@ def _saddle_kernels(sigma: float):
         # derivatives of S(p) = sum_q I(q) G(q - p) with respect to p
         F = np.stack([X / s2 * G, Y / s2 * G, (X ** 2 / s2 - 1) / s2 * G, X * Y / s2 ** 2 * G,
                       (Y ** 2 / s2 - 1) / s2 * G], -1)                    # (2r+1, 2r+1, 5)
-        n = 2 * r + 2
+        n, m = 2 * R + 2, 2 * r + 1
         bank = np.zeros((n, n, 4, 5))
         for j, (sy, sx) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
-            bank[sy:sy + n - 1, sx:sx + n - 1, j] = F
+            y0, x0 = R - r + sy, R - r + sx
+            bank[y0:y0 + m, x0:x0 + m, j] = F
         hit = (r, bank.reshape(n * n, 20).astype(np.float32))
-        _KERNELS[sigma] = hit
+        _KERNELS[(sigma, R)] = hit
     return hit
 
 
@@ -551,7 +554,7 @@ def _patches(gray: np.ndarray, base: np.ndarray, r: int) -> np.ndarray:
 _RESTEP_PX = 0.01
 
 
-def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3,
+def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma, iters: int = 3,
                   max_asymmetry: float = 0.25):
     """Newton steps to the saddle point of the Gaussian-smoothed (``sigma`` px) image.
 
@@ -562,57 +565,105 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
     applied to the integer pixel patch: one gather and one small matrix product per step.
     About twice as accurate as cv2.cornerSubPix on renders (benchmarks/vision_corners.py).
 
+    ``sigma`` is one value or (N,) per corner (a few distinct values: the corners are
+    refined in one pass, all on patches of the largest radius, each group of one sigma
+    through its own weights, which are zero outside its radius).
+
     Returns (N, 2) float64 corners, (N,) bool ok (last step < 0.05 px, total move < 1.5 px,
     a true saddle: det H < 0, and point-symmetric: ``asymmetry`` < ``max_asymmetry``) and
-    (N,) asymmetry: mean |I(p+o) - I(p-o)| / (2 mean |I - mean I|) over the sample patch,
-    near 0 for a clean corner.
+    (N,) asymmetry: mean |I(p+o) - I(p-o)| / (2 mean |I - mean I|) over the sample patch of
+    the corner's own radius, near 0 for a clean corner.
     """
-    r, bank = _saddle_kernels(sigma)
-    p = px.astype(np.float64).copy()
+    N = len(px)
+    levels, group = np.unique(np.broadcast_to(np.asarray(sigma, np.float64), (N,)), return_inverse=True)
+    # corners sorted by sigma, so each sigma's corners are one block of rows
+    order = np.argsort(group, kind="stable")
+    bounds = np.searchsorted(group[order], np.arange(len(levels) + 1))
+    radii = [int(np.ceil(2.5 * s)) for s in levels]
+    R = max(radii) if N else 1
+    banks = [_saddle_kernels(float(s), R)[1] for s in levels]
+    n = 2 * R + 2
+    p = px[order].astype(np.float64)
     start = p.copy()
-    N = len(p)
     step = np.zeros_like(p)
     det = np.zeros(N)
-    patch = np.zeros((N, (2 * r + 2) ** 2), np.float32)
     fx = fy = np.zeros(N)
-    todo = np.arange(N)
+    patch = np.zeros((N, n * n), np.float32)
+    todo = None                                 # None: every corner
     for it in range(iters):
+        cuts = bounds
         if it == iters - 1 and it > 0:
             # the last step only where the one before still moved (most have settled: a step
             # under _RESTEP_PX leaves the next one orders of magnitude smaller)
-            todo = todo[np.abs(step[todo]).max(1) >= _RESTEP_PX]
+            todo = np.flatnonzero(np.abs(step).max(1) >= _RESTEP_PX)
             if not len(todo):
                 break
-        q = p[todo]
+            cuts = np.searchsorted(todo, bounds)
+        q = p if todo is None else p[todo]
         base = np.floor(q).astype(np.int64)
         fxt, fyt = (q - base).T
+        pt = _patches(gray, base, R)
+        raw = np.empty((len(q), 20), np.float32)
+        for g, bank in enumerate(banks):
+            if cuts[g + 1] > cuts[g]:
+                # cv2.gemm, not numpy's matmul: OpenBLAS's worker threads stall a live check on a busy machine
+                raw[cuts[g]:cuts[g + 1]] = cv2.gemm(pt[cuts[g]:cuts[g + 1]], bank, 1.0, None, 0.0)
         wts = np.stack([(1 - fxt) * (1 - fyt), fxt * (1 - fyt), (1 - fxt) * fyt, fxt * fyt], 1)
-        pt = _patches(gray, base, r)
-        # cv2.gemm, not numpy's matmul: OpenBLAS's worker threads stall a live check on a busy machine
-        d = (cv2.gemm(pt, bank, 1.0, None, 0.0).reshape(len(todo), 4, 5).astype(np.float64)
-             * wts[:, :, None]).sum(1)
-        gx, gy, hxx, hxy, hyy = d.T
+        gx, gy, hxx, hxy, hyy = np.einsum("nk,nkc->cn", wts, raw.reshape(-1, 4, 5).astype(np.float64))
         dt = hxx * hyy - hxy * hxy
         with np.errstate(divide="ignore", invalid="ignore"):
-            st = np.stack([-(hyy * gx - hxy * gy) / dt, -(hxx * gy - hxy * gx) / dt], -1)
-        st = np.clip(np.nan_to_num(st), -1.0, 1.0)
-        fx, fy = fx.copy(), fy.copy()
-        fx[todo], fy[todo], patch[todo], det[todo], step[todo] = fxt, fyt, pt, dt, st
-        p[todo] += st
+            st = np.stack([(hxy * gy - hyy * gx) / dt, (hxy * gx - hxx * gy) / dt], -1)
+        st[np.isnan(st)] = 0.0
+        np.clip(st, -1.0, 1.0, out=st)                  # and +-inf to +-1
+        if todo is None:
+            fx, fy, patch, det, step = fxt, fyt, pt, dt, st
+            p += st
+        else:
+            fx, fy = fx.copy(), fy.copy()
+            fx[todo], fy[todo], patch[todo], det[todo], step[todo] = fxt, fyt, pt, dt, st
+            p[todo] += st
     # an X-junction is point-symmetric about its corner; an occluder's edge or a wrong
     # candidate is not (offsets k and M-1-k are mirror images through the centre). The
     # last step's samples are used: they were taken < 0.05 px from the final corner.
-    n = 2 * r + 2
-    P = patch.reshape(N, n, n)
-    ax = fx.astype(np.float32)[:, None, None]                            # the last patch's
-    ay = fy.astype(np.float32)[:, None, None]                            # fractional position
-    row = P[:, :, :-1] + ax * (P[:, :, 1:] - P[:, :, :-1])               # bilinear: along x ...
-    v = (row[:, :-1] + ay * (row[:, 1:] - row[:, :-1])).reshape(N, -1)  # ... then along y
-    spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
-    asym = np.abs(v - v[:, ::-1]).mean(1) / np.maximum(2 * spread, 1e-6)
+    asym = np.zeros(N, np.float32)
+    for g, r in enumerate(radii):
+        a, b = bounds[g], bounds[g + 1]
+        if b > a:
+            asym[a:b] = _asymmetry(patch[a:b], n, R - r, fx[a:b], fy[a:b])
     ok = ((np.abs(step).max(1) < 0.05) & (np.linalg.norm(p - start, axis=1) < 1.5) & (det < 0)
           & (asym < max_asymmetry))
-    return p, ok, asym
+    inv = np.empty(N, np.int64)
+    inv[order] = np.arange(N)
+    return p[inv], ok[inv], asym[inv]
+
+
+def _asymmetry(patch: np.ndarray, n: int, c: int, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+    """(N,) mean |v(o) - v(-o)| / (2 mean |v - mean v|) of the bilinear samples v at
+    fractional offset (fx, fy) (N,) of the centred (n - 2c)^2 block of ``patch`` (N, n*n)
+    float32 (n x n pixels, row-major). Worked on the flat rows: a shift by one pixel in x
+    is one column, in y n columns; the samples that wrap across a row end are not used."""
+    N = len(patch)
+    k = n - 2 * c - 1                                   # samples per side
+    ax = fx.astype(np.float32)[:, None]
+    ay = fy.astype(np.float32)[:, None]
+    row = patch[:, :-1] + ax * (patch[:, 1:] - patch[:, :-1])              # along x ...
+    full = row[:, :-n] + ay * (row[:, n:] - row[:, :-n])                   # ... then along y
+    v = full[:, _block_index(n, c)]                                         # (N, k * k)
+    spread = np.abs(v - v.mean(1, keepdims=True)).sum(1)
+    h = k * k // 2                                      # o and -o: columns j and k*k-1-j
+    return np.abs(v[:, :h] - v[:, :k * k - h - 1:-1]).sum(1) / np.maximum(spread, 1e-6) if N else np.zeros(0)
+
+
+_BLOCKS: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _block_index(n: int, c: int) -> np.ndarray:
+    """Flat indices (row-major, row length n) of the (n - 2c - 1)^2 block starting at (c, c)."""
+    hit = _BLOCKS.get((n, c))
+    if hit is None:
+        k = n - 2 * c - 1
+        hit = _BLOCKS[(n, c)] = ((c + np.arange(k))[:, None] * n + c + np.arange(k)).ravel()
+    return hit
 
 
 # --------------------------------------------------------------------------------------
