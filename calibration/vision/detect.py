@@ -670,14 +670,6 @@ def _block_index(n: int, c: int) -> np.ndarray:
 # 4. bits
 
 
-def _bilinear(gray: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Gray values (float32) at sub-pixel points xy (..., 2) -- cv2.remap, no copies."""
-    shp = xy.shape[:-1]
-    m = xy.reshape(1, -1, 2).astype(np.float32)
-    v = cv2.remap(gray, m, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return v.reshape(shp).astype(np.float32)
-
-
 # local (u, v) sample points of a square; u along +a, v along +b
 _HALF_UV = np.array([[0.64, 0.5], [0.36, 0.5], [0.5, 0.64], [0.5, 0.36]])    # +a, -a, +b, -b
 _HALF_SPREAD = np.array([[0.0, 0.0], [0.0, 0.1], [0.0, -0.1]])                # along the diameter
@@ -709,11 +701,17 @@ def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, par
     sa, sb = np.nonzero(full)
     if not len(sa):
         return np.zeros((0, 2), int), np.zeros((0, 4)), np.zeros(0, bool)
-    corners = np.stack([grid_px[sa, sb], grid_px[sa + 1, sb], grid_px[sa, sb + 1], grid_px[sa + 1, sb + 1]], 1)
-    # every sample point, bilinear in the square's four corners: (S, 16, 2)
-    vals = _bilinear(gray, np.einsum("pk,skc->spc", _SAMPLE_WEIGHTS, corners))   # (S, 16)
-    half = vals[:, :12].reshape(-1, 4, 3).mean(-1)
-    base = np.median(vals[:, 12:], axis=1)
+    S = len(sa)
+    # the four corners' x then y, (2S, 4); every sample point is bilinear in them: (2S, 16)
+    cxy = np.stack([grid_px[sa, sb], grid_px[sa + 1, sb], grid_px[sa, sb + 1], grid_px[sa + 1, sb + 1]],
+                   -1).transpose(1, 0, 2).reshape(2 * S, 4)
+    sxy = cv2.gemm(cxy, _SAMPLE_WEIGHTS, 1.0, None, 0.0, flags=cv2.GEMM_2_T).astype(np.float32)
+    vals = cv2.remap(gray, sxy[:S], sxy[S:], cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE).astype(np.float32)       # (S, 16)
+    h3 = vals[:, :12].reshape(-1, 4, 3)
+    half = (h3[..., 0] + h3[..., 1] + h3[..., 2]) / np.float32(3)
+    b4 = np.sort(vals[:, 12:], axis=1)
+    base = (b4[:, 1] + b4[:, 2]) / np.float32(2)          # the median of the four
     # the opposite colour level: the 4-neighbour squares' base values
     nbase = np.full(full.shape, np.nan, np.float32)
     nbase[sa, sb] = base
@@ -724,7 +722,8 @@ def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, par
     with np.errstate(all="ignore"):
         other = np.nansum(neigh, axis=1) / cnt
     # when no neighbour is read, the square's own brightest/darkest half point stands in
-    alt = np.where(np.abs(half.max(1) - base) > np.abs(half.min(1) - base), half.max(1), half.min(1))
+    hi, lo = half.max(1), half.min(1)
+    alt = np.where(np.abs(hi - base) > np.abs(lo - base), hi, lo)
     other = np.where(np.isnan(other), alt, other)
     contrast = other - base
     valid = np.abs(contrast) > 8.0
@@ -773,8 +772,10 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
         diag["windows_valid"] = int(hit.sum())
         offs = rc[hit] - np.stack([wr[hit], wc[hit]], 1)
         if len(offs):
-            seen, count = np.unique(offs, axis=0, return_counts=True)
-            votes = {(int(a), int(b)): int(c) for (a, b), c in zip(seen, count, strict=True)}
+            # offsets are within +-(BR, BC): one integer key each (np.unique on rows is slow)
+            key, count = np.unique((offs[:, 0] + BR) * (2 * BC + 1) + offs[:, 1] + BC, return_counts=True)
+            a, b = np.divmod(key, 2 * BC + 1)
+            votes = {(int(x) - BR, int(y) - BC): int(c) for x, y, c in zip(a, b, count, strict=True)}
     # (2) every offset
     score = cv2.matchTemplate(board.astype(np.float32), bits.astype(np.float32), cv2.TM_SQDIFF,
                               mask=known.astype(np.float32))
