@@ -284,7 +284,7 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     slot_f = phi / (np.pi / 2)
     slot = np.round(slot_f)
     dev = np.abs(slot_f - slot)                             # in quarter turns
-    slot = slot.astype(int) % 4
+    slot = slot.astype(np.int64) & 3                    # & 3 is mod 4, also below 0
     ok = (dev < params.link_angle_tol / 90.0) & (np.cos(2 * (angle[idx] - angle[:, None])) < params.polarity_cos)
     # neighbouring X-corners have similar saddle strength; the L-shaped ends of a mark's
     # diameter (half as strong or less) otherwise steal links, being nearer than a corner
@@ -294,50 +294,56 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     # The neighbours come sorted by distance, so "nearest in slot s" is the first usable
     # column of that slot. A stable sort by slot (unusable ones last) lists each slot's
     # columns nearest first: rank[:, s, r] is the r-th nearest usable column of slot s.
+    nc = k - 1
     key = np.where(ok, slot, 4)
     order = np.argsort(key, axis=1, kind="stable")
     count = np.bincount((5 * rows[:, None] + key).ravel(), minlength=5 * K).reshape(K, 5)[:, :4]
     start = np.cumsum(count, 1) - count
     tries = 3
-    rank = np.take_along_axis(order, np.minimum(start[:, :, None] + np.arange(tries), k - 2).reshape(K, -1),
-                              1).reshape(K, 4, tries)
-    cand = np.where(np.arange(tries) < count[:, :, None], np.take_along_axis(idx, rank.reshape(K, -1), 1)
-                    .reshape(K, 4, tries), -1)
+    at_row = (nc * rows)[:, None, None]             # flat indexing of the (K, nc) arrays
+    rank = order.ravel()[at_row + np.minimum(start[:, :, None] + np.arange(tries), nc - 1)]
+    cand = np.where(np.arange(tries) < count[:, :, None], idx.ravel()[at_row + rank], -1).ravel()
     # Nearest in each slot, kept only if mutual; a non-mutual pick (usually a mark end in
     # front of the true neighbour) is struck out and the next nearest tried, twice.
+    at_slot = tries * (4 * rows[:, None] + np.arange(4))
     ptr = np.zeros((K, 4), np.int64)
     for t in range(tries):
-        links = np.take_along_axis(cand, ptr[:, :, None], 2)[:, :, 0]
-        tgt = np.where(links >= 0, links, 0)
+        links = cand[at_slot + ptr]
+        tgt = np.maximum(links, 0)
         back = _points_back(links, tgt)
         lonely = (links >= 0) & ~back
-        if not lonely.any() or t == tries - 1:
+        if t == tries - 1 or not lonely.any():
             break
         ptr += lonely
-    links[~back | (links < 0)] = -1
+    links[~back] = -1
     # a node's opposite links must be nearly antiparallel and of comparable length: a false
     # candidate (a mark end) in front of the true neighbour shortens one and bends it; the
     # next-but-one corner cannot stand in for a missing neighbour (same polarity), so the
     # shorter link is the suspect one and is dropped
-    vec = np.where((links >= 0)[..., None], pts[tgt] - pts[:, None, :], np.nan)
-    ln = np.linalg.norm(vec, axis=2)
+    has = links >= 0
+    vx = np.where(has, x[tgt] - x[:, None], np.nan)
+    vy = np.where(has, y[tgt] - y[:, None], np.nan)
+    ln = np.sqrt(vx * vx + vy * vy)
     links[ln < params.min_step_px] = -1
+    cos_max = np.cos(np.radians(25))
     for s in range(2):
         a, b = ln[:, s], ln[:, s + 2]
-        cosang = -(vec[:, s] * vec[:, s + 2]).sum(1) / (a * b)
-        bad = (np.maximum(a, b) > params.max_step_ratio * np.minimum(a, b)) | (cosang < np.cos(np.radians(25)))
+        cosang = -(vx[:, s] * vx[:, s + 2] + vy[:, s] * vy[:, s + 2]) / (a * b)
+        bad = (np.maximum(a, b) > params.max_step_ratio * np.minimum(a, b)) | (cosang < cos_max)
         links[bad & (a <= b), s] = -1
         links[bad & (b <= a), s + 2] = -1
-    tgt = np.where(links >= 0, links, 0)
-    back = _points_back(links, tgt)
-    links[~back | (links < 0)] = -1
+    tgt = np.maximum(links, 0)
+    links[~_points_back(links, tgt)] = -1
     return prune_to_quads(links) if quads else links
 
 
 def _points_back(links: np.ndarray, tgt: np.ndarray) -> np.ndarray:
-    """(K, 4) bool: the node ``tgt[p, s]`` has a link back to p (``links`` (K, 4))."""
-    at_tgt = links.ravel()[(4 * tgt)[..., None] + np.arange(4)]            # (K, 4, 4)
-    return (at_tgt == np.arange(len(links))[:, None, None]).any(axis=2)
+    """(K, 4) bool: the node ``tgt[p, s]`` has a link back to p (``links`` (K, 4));
+    False where ``links`` is -1 (``tgt`` is then any valid index)."""
+    at_tgt = np.take(links, tgt, axis=0)                                    # (K, 4, 4)
+    me = np.arange(len(links))[:, None]
+    return ((at_tgt[..., 0] == me) | (at_tgt[..., 1] == me) | (at_tgt[..., 2] == me)
+            | (at_tgt[..., 3] == me)) & (links >= 0)
 
 
 def prune_to_quads(links: np.ndarray, rounds: int = 2) -> np.ndarray:
@@ -349,28 +355,28 @@ def prune_to_quads(links: np.ndarray, rounds: int = 2) -> np.ndarray:
     rotation between the frames of p and its neighbour q along slot s is
     (s + 2 - back slot at q) mod 4.
     """
-    K = len(links)
-    rows = np.arange(K)
+    me = np.arange(len(links))[:, None]
+    s = np.arange(4)[None, :]
     for _ in range(rounds):
         has = links >= 0
         tgt = np.where(has, links, 0)
-        at_tgt = links.ravel()[(4 * tgt)[..., None] + np.arange(4)]        # (K, 4, 4) links of q
-        back = np.argmax(at_tgt == rows[:, None, None], axis=2)             # (K, 4) slot at q
-        dr = (np.arange(4)[None, :] + 2 - back) % 4
+        at_tgt = np.take(links, tgt, axis=0)                                # (K, 4, 4) links of q
+        # slot at q of the link back to p (a node appears in at most one slot of another)
+        back = (at_tgt[..., 1] == me) + 2 * (at_tgt[..., 2] == me) + 3 * (at_tgt[..., 3] == me)
+        dr = (s + 2 - back) & 3
         keep = np.zeros_like(has)
         flat = links.ravel()                    # links[q, k] is flat[4 q + k]
-        s = np.arange(4)[None, :]
         for turn in (1, 3):
-            side = (np.arange(4) + turn) % 4
+            side = (np.arange(4) + turn) & 3
             r = links[:, side]                                              # p's side neighbour
-            r0 = np.where(r >= 0, r, 0)
+            r0 = np.maximum(r, 0)
             # q's neighbour in p's direction s+turn, and r's neighbour in p's direction s
-            t1 = flat[4 * tgt + (side - dr) % 4]
-            t2 = flat[4 * r0 + (s - dr[:, side]) % 4]
+            t1 = np.take(flat, 4 * tgt + ((side - dr) & 3))
+            t2 = np.take(flat, 4 * r0 + ((s - dr[:, side]) & 3))
             keep |= has & (r >= 0) & (t1 >= 0) & (t1 == t2)
         new = np.where(keep, links, -1)
         # symmetric: both ends must keep the link
-        tgt = np.where(new >= 0, new, 0)
+        tgt = np.maximum(new, 0)
         new[~_points_back(new, tgt)] = -1
         if np.array_equal(new, links):
             break
@@ -429,33 +435,33 @@ def _assign(seed: int, links: np.ndarray):
     nodes = order[1:]
     p = pred[nodes]
     # slot at p of the link to the node, and slot at the node of the link back to p
-    kp = np.argmax(links[p] == nodes[:, None], axis=1)
-    kq = np.argmax(links[nodes] == p[:, None], axis=1)
+    kp = np.argmax(np.take(links, p, axis=0) == nodes[:, None], axis=1)
+    kq = np.argmax(np.take(links, nodes, axis=0) == p[:, None], axis=1)
     parent = np.arange(K)
     parent[nodes] = p
     drot = np.zeros(K, np.int64)
-    drot[nodes] = (kp + 2 - kq) % 4
+    drot[nodes] = (kp + 2 - kq) & 3
     rot = drot.copy()
     anc = parent.copy()
     depth_steps = max(1, int(np.ceil(np.log2(max(len(order), 2)))) + 1)
     for _ in range(depth_steps):
-        rot = (rot + rot[anc]) % 4
-        anc = anc[anc]
+        rot = (rot + np.take(rot, anc)) & 3
+        anc = np.take(anc, anc)
     # the global direction of the tree edge p -> node uses p's rotation (rot of the root is 0)
     step = np.zeros((K, 2), np.int64)
-    step[nodes] = _UNIT[(kp + rot[p]) % 4]
+    step[nodes] = _UNIT[(kp + rot[p]) & 3]
     coord = step.copy()
     anc = parent.copy()
     for _ in range(depth_steps):
-        coord = coord + coord[anc]
-        anc = anc[anc]
+        coord = coord + np.take(coord, anc, axis=0)
+        anc = np.take(anc, anc)
     reached = order
     # consistency of every link between reached nodes
     inr = np.zeros(K, bool)
     inr[reached] = True
     use = inr[src] & inr[dst]
     s_, d_, k_ = src[use], dst[use], slot[use]
-    expect = _UNIT[(k_ + rot[s_]) % 4]
+    expect = _UNIT[(k_ + rot[s_]) & 3]
     bad = np.any(coord[d_] - coord[s_] != expect, axis=1)
     strike = np.bincount(s_[bad], minlength=K) + np.bincount(d_[bad], minlength=K)
     # links along each grid axis per node: a node needs both to be pinned down (a node held
