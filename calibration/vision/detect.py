@@ -951,8 +951,10 @@ def refine_grid(gray: np.ndarray, cells: np.ndarray, px: np.ndarray, params: Det
     grid_px = np.full((A + 2, B + 2, 2), np.nan)
     grid_px[ga + 1, gb + 1] = px
     # local step: distance to the nearest present 4-neighbour
-    d = np.stack([np.linalg.norm(grid_px[ga + 1 + da, gb + 1 + db] - px, axis=1) for da, db in _DIRS], 1)
-    step_len = np.nan_to_num(d, nan=np.inf).min(1)
+    d = np.linalg.norm(grid_px[(ga + 1)[:, None] + _DIRS[:, 0], (gb + 1)[:, None] + _DIRS[:, 1]]
+                       - px[:, None], axis=2)                             # (N, 4)
+    step_len = np.fmin.reduce(d, axis=1)                                  # NaN: no neighbour
+    step_len[np.isnan(step_len)] = np.inf
     step_len = np.where(np.isfinite(step_len), step_len, np.median(step_len[np.isfinite(step_len)]))
     px, ok = refine_corners(gray, px, step_len, params)
     diag["not_refined"] = int((~ok).sum())
@@ -968,29 +970,40 @@ def refine_grid(gray: np.ndarray, cells: np.ndarray, px: np.ndarray, params: Det
     return _Corners(cells, px, ok, step_len, grid_px)
 
 
+# grid offsets read by _off_grid, in blocks: the opposite pairs (+a, +b | -a, -b), then
+# for the four diagonals (da, db) the parallelogram's (da, 0) | (0, db) | (da, db)
+_NB_OFF = np.array([[1, 0], [0, 1], [-1, 0], [0, -1],
+                    [1, 0], [1, 0], [-1, 0], [-1, 0], [0, 1], [0, -1], [0, 1], [0, -1],
+                    [1, 1], [1, -1], [-1, 1], [-1, -1]])
+
+
 def _off_grid(grid_px: np.ndarray, ia: np.ndarray, ib: np.ndarray, max_dev: float) -> np.ndarray:
     """(N,) bool: the corner at grid index (ia, ib) lies more than ``max_dev`` squares from
     the midpoint of its opposite neighbours or from the parallelogram of three neighbours
-    (a wrong candidate in a cell)."""
-    pad = np.pad(grid_px, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
-    c = pad[1:-1, 1:-1]
-    dev = np.zeros(c.shape[:2])
-    A2, B2 = c.shape[:2]
+    (a wrong candidate in a cell). Tests that lack a neighbour (NaN) do not count."""
+    W = grid_px.shape[1] + 2
+    at = (ia + 1) * W + ib + 1
+    idx = at[:, None] + _NB_OFF[:, 0] * W + _NB_OFF[:, 1]
+    planes = []
+    for k in range(2):                                  # x then y, each (N, 1) and (N, 16)
+        pad = np.pad(grid_px[..., k], 1, constant_values=np.nan).ravel()
+        planes.append((np.take(pad, at)[:, None], np.take(pad, idx)))
+    (cx, nx), (cy, ny) = planes
 
-    def nb(da, db):
-        return pad[1 + da:1 + da + A2, 1 + db:1 + db + B2]
+    def norm(ax, ay):
+        return np.sqrt(ax * ax + ay * ay)
 
     with np.errstate(invalid="ignore"):
-        for da, db in ((1, 0), (0, 1)):                       # midpoint of opposite neighbours
-            n0, n1 = nb(da, db), nb(-da, -db)
-            d = np.linalg.norm(c - 0.5 * (n0 + n1), axis=2) / (0.5 * np.linalg.norm(n0 - n1, axis=2))
-            dev = np.fmax(dev, d)
-        for da, db in ((1, 1), (1, -1), (-1, 1), (-1, -1)):   # parallelogram completion
-            pa, pb, pab = nb(da, 0), nb(0, db), nb(da, db)
-            scale = 0.5 * (np.linalg.norm(pa - pab, axis=2) + np.linalg.norm(pb - pab, axis=2))
-            d = np.linalg.norm(c - (pa + pb - pab), axis=2) / scale
-            dev = np.fmax(dev, d)
-    return dev[ia, ib] > max_dev
+        # midpoint of opposite neighbours (columns 0:2 and 2:4), along a and along b
+        mid = (norm(cx - 0.5 * (nx[:, 0:2] + nx[:, 2:4]), cy - 0.5 * (ny[:, 0:2] + ny[:, 2:4]))
+               / (0.5 * norm(nx[:, 0:2] - nx[:, 2:4], ny[:, 0:2] - ny[:, 2:4])))
+        # parallelogram completion: (da, 0), (0, db), (da, db) in columns 4:8, 8:12, 12:16
+        ax_, bx, abx = nx[:, 4:8], nx[:, 8:12], nx[:, 12:16]
+        ay_, by, aby = ny[:, 4:8], ny[:, 8:12], ny[:, 12:16]
+        scale = 0.5 * (norm(ax_ - abx, ay_ - aby) + norm(bx - abx, by - aby))
+        par = norm(cx - (ax_ + bx - abx), cy - (ay_ + by - aby)) / scale
+        dev = np.fmax(np.fmax.reduce(mid, axis=1), np.fmax.reduce(par, axis=1))
+    return dev > max_dev       # NaN (no test possible) is not off the grid
 
 
 def _unsupported(grid_px: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
