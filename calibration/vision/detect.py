@@ -167,8 +167,12 @@ def _saddle_response(small: np.ndarray, sigma: float) -> tuple[np.ndarray, np.nd
 
 def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarray, np.ndarray]:
     """Integer (x, y) of the 5x5 local maxima of ``resp`` above the relative threshold that
-    also reach ``wide_max_ratio`` of the strongest response nearby. ``resp`` is clipped in
-    place (values below the threshold become 0)."""
+    also reach ``wide_max_ratio`` of the strongest response nearby (``resp`` is not changed).
+
+    The maxima of the raw response above the threshold are those of the response clipped
+    at it (the maximum of a neighbourhood holding a value above the threshold is that of the
+    clipped one), so no clipped copy is made.
+    """
     empty = np.zeros(0, np.int32)
     sample = resp[::4, ::4].ravel()
     k = int(0.999 * (len(sample) - 1))
@@ -176,35 +180,23 @@ def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarra
     if high <= 0:
         return empty, empty
     thr = params.rel_threshold * high
-    cv2.threshold(resp, thr, 0, cv2.THRESH_TOZERO, dst=resp)
     h, w = resp.shape
     q = 4                                  # the wide maximum is taken on every 4th pixel
-    coarse = np.empty(((h + q - 1) // q, (w + q - 1) // q), np.float32)
-    found = []
-    kernel = np.ones((5, 5), np.uint8)
-    for y0 in range(0, h, _STRIP):        # _STRIP is a multiple of q
-        y1 = min(h, y0 + _STRIP)
-        a, b = max(0, y0 - 2), min(h, y1 + 2)
-        dil = cv2.dilate(resp[a:b], kernel)[y0 - a:y1 - a]
-        coarse[y0 // q:(y1 + q - 1) // q] = dil[::q, ::q]
-        # local maxima above the threshold: resp >= max(dil, thr) (kept values exceed thr,
-        # so this drops the zeros); flooring dil at thr changes no wide maximum below
-        mask = cv2.compare(resp[y0:y1], cv2.max(dil, thr), cv2.CMP_GE)
-        mask[:, :3] = mask[:, -3:] = 0
-        mask[:max(0, 3 - y0)] = 0
-        mask[max(0, h - 3 - y0):] = 0
-        nz = cv2.findNonZero(mask)
-        if nz is not None:
-            found.append(nz.reshape(-1, 2) + np.array([0, y0], np.int32))
-    if not found:
+    dil = cv2.dilate(resp, np.ones((5, 5), np.uint8))
+    # the local maxima above the threshold: resp >= max(dil, thr)
+    mask = cv2.compare(resp, cv2.max(dil, thr), cv2.CMP_GE)
+    mask[:3] = mask[-3:] = 0
+    mask[:, :3] = mask[:, -3:] = 0
+    nz = cv2.findNonZero(mask)
+    if nz is None:
         return empty, empty
-    xs, ys = np.concatenate(found).T
+    xs, ys = nz.reshape(-1, 2).T
     # The L-shaped ends of a mark's diameter answer at a third of a nearby X-corner or less:
     # a wide local maximum removes most of them before any neighbour search. The 5 x 5
     # maxima sampled every 4 px still cover every pixel, so the wide maximum is taken on
     # that 16x smaller image.
     k = max(1, params.wide_max_px // q)
-    wide = cv2.dilate(coarse, np.ones((k, k), np.uint8))
+    wide = cv2.dilate(np.ascontiguousarray(dil[::q, ::q]), np.ones((k, k), np.uint8))
     keep = resp[ys, xs] >= params.wide_max_ratio * wide[ys // q, xs // q]
     return xs[keep], ys[keep]
 
@@ -238,22 +230,28 @@ def _point_symmetric(g: np.ndarray, xs: np.ndarray, ys: np.ndarray, params: Dete
     if not len(xs):
         return _Symmetry(np.zeros(0, bool), np.zeros((0, 2), np.float32), np.zeros(0, np.float32),
                          np.zeros(0, np.float32))
-    c = g[ys, xs]
-    ex, wx, sy_, ny = g[ys, xs + 1], g[ys, xs - 1], g[ys + 1, xs], g[ys - 1, xs]
+    w = g.shape[1]
+    gf = g.ravel()
+    at = ys * w + xs                # flat gathers (np.take) are much faster than g[ys, xs]
+    c = np.take(gf, at)
+    ex, wx, sy_, ny = np.take(gf, at + 1), np.take(gf, at - 1), np.take(gf, at + w), np.take(gf, at - w)
     gx, gy = 0.5 * (ex - wx), 0.5 * (sy_ - ny)
     hxx, hyy = ex + wx - 2 * c, sy_ + ny - 2 * c
-    hxy = 0.25 * (g[ys + 1, xs + 1] + g[ys - 1, xs - 1] - g[ys + 1, xs - 1] - g[ys - 1, xs + 1])
+    hxy = 0.25 * (np.take(gf, at + w + 1) + np.take(gf, at - w - 1) - np.take(gf, at + w - 1) - np.take(gf, at - w + 1))
     det = hxx * hyy - hxy * hxy
     with np.errstate(divide="ignore", invalid="ignore"):
         dx = np.nan_to_num(-(hyy * gx - hxy * gy) / det, nan=9.0, posinf=9.0, neginf=9.0)
         dy = np.nan_to_num(-(hxx * gy - hxy * gx) / det, nan=9.0, posinf=9.0, neginf=9.0)
     settled = (np.abs(dx) <= 1.5) & (np.abs(dy) <= 1.5) & (det < 0)
-    saddle = np.stack([xs + np.clip(dx, -1.5, 1.5), ys + np.clip(dy, -1.5, 1.5)], 1).astype(np.float32)
-    ring = (saddle[:, None, :] + (params.symmetry_radius_px * _RING).astype(np.float32)[None])
-    v = cv2.remap(g, ring, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)     # (K, 16)
+    sx = (xs + np.clip(dx, -1.5, 1.5)).astype(np.float32)
+    sy = (ys + np.clip(dy, -1.5, 1.5)).astype(np.float32)
+    ring = (params.symmetry_radius_px * _RING).astype(np.float32)
+    v = cv2.remap(g, sx[:, None] + ring[:, 0], sy[:, None] + ring[:, 1], cv2.INTER_LINEAR,
+                  borderMode=cv2.BORDER_REPLICATE)                                      # (K, 16)
     spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
     asym = np.abs(v[:, :8] - v[:, 8:]).mean(1) / np.maximum(spread, 1e-6)
     angle = (0.5 * np.arctan2(2 * hxy, hxx - hyy)).astype(np.float32)
+    saddle = np.stack([sx, sy], 1)
     return _Symmetry(settled & (asym < params.max_candidate_asymmetry), saddle, angle, asym)
 
 

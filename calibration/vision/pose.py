@@ -136,6 +136,9 @@ def solve_pose(points_board: np.ndarray, pixels: np.ndarray, camera_matrix: np.n
             r, t = cv2.solvePnPRefineLM(obj, img, K, D, r.copy(), t.copy(), crit)
         R = cv2.Rodrigues(r)[0]
         z = obj.reshape(-1, 3) @ R[2] + t.ravel()[2]
+        if not np.all(z > 0):           # discarded below: no need to project it
+            cands.append((False, float("inf"), R, t.ravel(), None))
+            continue
         proj, _ = cv2.projectPoints(obj, r, t, K, D)
         res = np.linalg.norm(proj.reshape(-1, 2) - img.reshape(-1, 2), axis=1)
         rms = float(np.sqrt(np.mean(res ** 2)))
