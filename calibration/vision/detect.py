@@ -170,8 +170,8 @@ def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarra
     also reach ``wide_max_ratio`` of the strongest response nearby (``resp`` is not changed).
 
     The maxima of the raw response above the threshold are those of the response clipped
-    at it (the maximum of a neighbourhood holding a value above the threshold is that of the
-    clipped one), so no clipped copy is made.
+    at it (the maximum of a neighbourhood holding a value above the threshold is that of
+    the clipped one), so nothing is clipped. Worked in strips of rows that stay in the cache.
     """
     empty = np.zeros(0, np.int32)
     sample = resp[::4, ::4].ravel()
@@ -182,21 +182,36 @@ def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarra
     thr = params.rel_threshold * high
     h, w = resp.shape
     q = 4                                  # the wide maximum is taken on every 4th pixel
-    dil = cv2.dilate(resp, np.ones((5, 5), np.uint8))
-    # the local maxima above the threshold: resp >= max(dil, thr)
-    mask = cv2.compare(resp, cv2.max(dil, thr), cv2.CMP_GE)
-    mask[:3] = mask[-3:] = 0
-    mask[:, :3] = mask[:, -3:] = 0
-    nz = cv2.findNonZero(mask)
-    if nz is None:
+    coarse = np.empty(((h + q - 1) // q, (w + q - 1) // q), np.float32)
+    found = []
+    kernel = np.ones((5, 5), np.uint8)
+    for y0 in range(0, h, _STRIP):        # _STRIP is a multiple of q
+        y1 = min(h, y0 + _STRIP)
+        a, b = max(0, y0 - 2), min(h, y1 + 2)
+        dil = cv2.dilate(resp[a:b], kernel)[y0 - a:y1 - a]
+        coarse[y0 // q:(y1 + q - 1) // q] = dil[::q, ::q]
+        # local maxima above the threshold: resp >= max(dil, thr)
+        mask = cv2.compare(resp[y0:y1], cv2.max(dil, thr), cv2.CMP_GE)
+        mask[:, :3] = mask[:, -3:] = 0
+        if y0 < 3:
+            mask[:3 - y0] = 0
+        if y1 > h - 3:
+            mask[max(0, h - 3 - y0):] = 0
+        nz = cv2.findNonZero(mask)
+        if nz is not None:
+            nz = nz.reshape(-1, 2)
+            nz[:, 1] += y0
+            found.append(nz)
+    if not found:
         return empty, empty
-    xs, ys = nz.reshape(-1, 2).T
+    xs, ys = np.concatenate(found).T
     # The L-shaped ends of a mark's diameter answer at a third of a nearby X-corner or less:
     # a wide local maximum removes most of them before any neighbour search. The 5 x 5
     # maxima sampled every 4 px still cover every pixel, so the wide maximum is taken on
-    # that 16x smaller image.
+    # that 16x smaller image (where no value exceeds the threshold it is not the clipped
+    # one's 0, but no peak's window is such).
     k = max(1, params.wide_max_px // q)
-    wide = cv2.dilate(np.ascontiguousarray(dil[::q, ::q]), np.ones((k, k), np.uint8))
+    wide = cv2.dilate(coarse, np.ones((k, k), np.uint8))
     keep = resp[ys, xs] >= params.wide_max_ratio * wide[ys // q, xs // q]
     return xs[keep], ys[keep]
 
