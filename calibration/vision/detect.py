@@ -606,41 +606,43 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma, iters: int = 3,
     start = p.copy()
     step = np.zeros_like(p)
     det = np.zeros(N)
-    fx = fy = np.zeros(N)
+    fx, fy = np.zeros(N), np.zeros(N)
+    # Each corner's integer patch and its weighted sums (before the bilinear mix) are kept:
+    # a step that leaves the corner in the same pixel (most after the first) needs neither
+    # a new gather nor a new product, only the new mix.
     patch = np.zeros((N, n * n), np.float32)
-    todo = None                                 # None: every corner
+    raw = np.zeros((N, 20), np.float32)
+    base_at = np.full((N, 2), np.iinfo(np.int64).min)
+    act = np.arange(N)
     for it in range(iters):
-        cuts = bounds
         if it == iters - 1 and it > 0:
             # the last step only where the one before still moved (most have settled: a step
             # under _RESTEP_PX leaves the next one orders of magnitude smaller)
-            todo = np.flatnonzero(np.abs(step).max(1) >= _RESTEP_PX)
-            if not len(todo):
+            act = np.flatnonzero(np.abs(step).max(1) >= _RESTEP_PX)
+            if not len(act):
                 break
-            cuts = np.searchsorted(todo, bounds)
-        q = p if todo is None else p[todo]
+        q = p[act]
         base = np.floor(q).astype(np.int64)
+        moved = np.flatnonzero((base != base_at[act]).any(1))
+        if len(moved):
+            re = act[moved]                     # ascending, so each sigma is one block
+            pt = _patches(gray, base[moved], R)
+            cuts = np.searchsorted(re, bounds)
+            for g, bank in enumerate(banks):
+                if cuts[g + 1] > cuts[g]:
+                    # cv2.gemm, not numpy's matmul: OpenBLAS's worker threads stall a live check on a busy machine
+                    raw[re[cuts[g]:cuts[g + 1]]] = cv2.gemm(pt[cuts[g]:cuts[g + 1]], bank, 1.0, None, 0.0)
+            patch[re], base_at[re] = pt, base[moved]
         fxt, fyt = (q - base).T
-        pt = _patches(gray, base, R)
-        raw = np.empty((len(q), 20), np.float32)
-        for g, bank in enumerate(banks):
-            if cuts[g + 1] > cuts[g]:
-                # cv2.gemm, not numpy's matmul: OpenBLAS's worker threads stall a live check on a busy machine
-                raw[cuts[g]:cuts[g + 1]] = cv2.gemm(pt[cuts[g]:cuts[g + 1]], bank, 1.0, None, 0.0)
         wts = np.stack([(1 - fxt) * (1 - fyt), fxt * (1 - fyt), (1 - fxt) * fyt, fxt * fyt], 1)
-        gx, gy, hxx, hxy, hyy = np.einsum("nk,nkc->cn", wts, raw.reshape(-1, 4, 5).astype(np.float64))
+        gx, gy, hxx, hxy, hyy = np.einsum("nk,nkc->cn", wts, raw[act].reshape(-1, 4, 5).astype(np.float64))
         dt = hxx * hyy - hxy * hxy
         with np.errstate(divide="ignore", invalid="ignore"):
             st = np.stack([(hxy * gy - hyy * gx) / dt, (hxy * gx - hxx * gy) / dt], -1)
         st[np.isnan(st)] = 0.0
         np.clip(st, -1.0, 1.0, out=st)                  # and +-inf to +-1
-        if todo is None:
-            fx, fy, patch, det, step = fxt, fyt, pt, dt, st
-            p += st
-        else:
-            fx, fy = fx.copy(), fy.copy()
-            fx[todo], fy[todo], patch[todo], det[todo], step[todo] = fxt, fyt, pt, dt, st
-            p[todo] += st
+        fx[act], fy[act], det[act], step[act] = fxt, fyt, dt, st
+        p[act] += st
     # an X-junction is point-symmetric about its corner; an occluder's edge or a wrong
     # candidate is not (offsets k and M-1-k are mirror images through the centre). The
     # last step's samples are used: they were taken < 0.05 px from the final corner.
