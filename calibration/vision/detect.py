@@ -456,7 +456,11 @@ def _assign(seed: int, links: np.ndarray):
     drot[nodes] = (kp + 2 - kq) & 3
     rot = drot.copy()
     anc = parent.copy()
-    depth_steps = max(1, int(np.ceil(np.log2(max(len(order), 2)))) + 1)
+    # breadth-first order ends with a deepest node: 2^steps >= its depth collapses every path
+    depth, v = 0, int(order[-1])
+    while v != seed:
+        v, depth = int(pred[v]), depth + 1
+    depth_steps = max(1, int(np.ceil(np.log2(max(depth, 1)))))
     for _ in range(depth_steps):
         rot = (rot + np.take(rot, anc)) & 3
         anc = np.take(anc, anc)
@@ -474,12 +478,13 @@ def _assign(seed: int, links: np.ndarray):
     inr[reached] = True
     use = inr[src] & inr[dst]
     s_, d_, k_ = src[use], dst[use], slot[use]
-    expect = _UNIT[(k_ + rot[s_]) & 3]
-    bad = np.any(coord[d_] - coord[s_] != expect, axis=1)
+    expect = _UNIT[(k_ + np.take(rot, s_)) & 3]
+    diff = np.take(coord, d_, axis=0) - np.take(coord, s_, axis=0) - expect
+    bad = (diff[:, 0] != 0) | (diff[:, 1] != 0)
     strike = np.bincount(s_[bad], minlength=K) + np.bincount(d_[bad], minlength=K)
     # links along each grid axis per node: a node needs both to be pinned down (a node held
     # by a single link has no cycle to check it)
-    axis_of = (k_ + rot[s_]) % 2
+    axis_of = (k_ + np.take(rot, s_)) & 1
     has_a = np.bincount(s_[axis_of == 0], minlength=K) > 0
     has_b = np.bincount(s_[axis_of == 1], minlength=K) > 0
     return reached, coord[reached], strike[reached], (has_a & has_b)[reached]
