@@ -623,12 +623,13 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma, iters: int = 3,
         if it == iters - 1 and it > 0:
             # the last step only where the one before still moved (most have settled: a step
             # under _RESTEP_PX leaves the next one orders of magnitude smaller)
-            act = np.flatnonzero(np.abs(step).max(1) >= _RESTEP_PX)
+            act = np.flatnonzero((np.abs(step[:, 0]) >= _RESTEP_PX) | (np.abs(step[:, 1]) >= _RESTEP_PX))
             if not len(act):
                 break
         q = p[act]
         base = np.floor(q).astype(np.int64)
-        moved = np.flatnonzero((base != base_at[act]).any(1))
+        was = base_at[act]
+        moved = np.flatnonzero((base[:, 0] != was[:, 0]) | (base[:, 1] != was[:, 1]))
         if len(moved):
             re = act[moved]                     # ascending, so each sigma is one block
             pt = _patches(gray, base[moved], R)
@@ -656,8 +657,9 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma, iters: int = 3,
         a, b = bounds[g], bounds[g + 1]
         if b > a:
             asym[a:b] = _asymmetry(patch[a:b], n, R - r, fx[a:b], fy[a:b])
-    ok = ((np.abs(step).max(1) < 0.05) & (np.linalg.norm(p - start, axis=1) < 1.5) & (det < 0)
-          & (asym < max_asymmetry))
+    moved = p - start
+    ok = ((np.abs(step[:, 0]) < 0.05) & (np.abs(step[:, 1]) < 0.05) & (det < 0) & (asym < max_asymmetry)
+          & (np.sqrt(moved[:, 0] ** 2 + moved[:, 1] ** 2) < 1.5))
     inv = np.empty(N, np.int64)
     inv[order] = np.arange(N)
     return p[inv], ok[inv], asym[inv]
@@ -971,9 +973,10 @@ def refine_grid(gray: np.ndarray, cells: np.ndarray, px: np.ndarray, params: Det
     grid_px = np.full((A + 2, B + 2, 2), np.nan)
     grid_px[ga + 1, gb + 1] = px
     # local step: distance to the nearest present 4-neighbour
-    d = np.linalg.norm(grid_px[(ga + 1)[:, None] + _DIRS[:, 0], (gb + 1)[:, None] + _DIRS[:, 1]]
-                       - px[:, None], axis=2)                             # (N, 4)
-    step_len = np.fmin.reduce(d, axis=1)                                  # NaN: no neighbour
+    at = ((ga + 1) * (B + 2) + gb + 1)[:, None] + _DIRS[:, 0] * (B + 2) + _DIRS[:, 1]   # (N, 4)
+    dx = np.take(grid_px[..., 0].ravel(), at) - px[:, :1]
+    dy = np.take(grid_px[..., 1].ravel(), at) - px[:, 1:]
+    step_len = np.fmin.reduce(np.sqrt(dx * dx + dy * dy), axis=1)      # NaN: no neighbour
     step_len[np.isnan(step_len)] = np.inf
     step_len = np.where(np.isfinite(step_len), step_len, np.median(step_len[np.isfinite(step_len)]))
     px, ok = refine_corners(gray, px, step_len, params)
