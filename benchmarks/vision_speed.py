@@ -137,11 +137,9 @@ def main(argv=None) -> int:
     results.append(("cv2.aruco.CharucoDetector.detectBoard", cpu, wall,
                     f"{0 if ch_corners is None else len(ch_corners)} corners with ids"))
 
+    print("Vision speed benchmark, one 1920x1080 frame, one core (cv2.setNumThreads(1))")
     if args.before:
         _compare(args.before, coded, layout, camera, args.repeats)
-    print("Vision speed benchmark, one 1920x1080 frame, one core (cv2.setNumThreads(1))")
-    import os
-
     print(f"  load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs during the run")
     print(f"  pose: 300 mm, 20 deg tilt, 30 deg roll; blur 0.6 px, noise 2; python "
           f"{platform.python_version()}, opencv {cv2.__version__}, numpy {np.__version__}, "
@@ -156,31 +154,78 @@ def main(argv=None) -> int:
     return 0
 
 
-def _compare(path: str, image, layout, camera, repeats: int) -> None:
-    """All corners with ``path``'s detect_board and with this tree's, alternately."""
+# the all-corner path, stage by stage (the functions detect_board calls, in its order)
+STAGES = ("candidates", "linking and grid", "refinement", "bits", "decoding", "PnP")
+
+
+def _load_detect(path: str):
+    """Another detect.py, imported as a sibling module so its relative imports resolve."""
     import importlib.util
 
+    name = "armcal.calibration.vision._detect_before"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _staged(mod, image, layout, camera, centre):
+    """One all-corner detection + PnP through ``mod``'s stages: (CPU ms per stage, total
+    CPU ms of the uninterrupted path, corners decoded, pose ok)."""
+    tick = time.thread_time
+    P, diag, ms = mod.DetectorParams(), {}, []
+    t = tick()
+    for k in range(len(STAGES)):
+        if k == 0:
+            cands = mod.find_candidates(image, P, centre, diag)
+        elif k == 1:
+            cells, index = mod.link_grid(cands, P, diag)
+        elif k == 2:
+            corners = mod.refine_grid(image, cells, cands.full_res(index), P, diag)
+        elif k == 3:
+            bit_map = mod.read_bit_map(image, corners, P, diag)
+        elif k == 4:
+            offset = mod.decode_offset(bit_map.bits, bit_map.known, layout, P, diag)
+            det = mod.board_corners(corners, bit_map, offset, layout, P, diag)
+        else:
+            measure_pose(None, layout, camera, "all", detection=det)
+        t, t0 = tick(), t
+        ms.append(1e3 * (t - t0))
+    t0 = tick()
+    det = mod.detect_board(image, layout, P, centre=centre)
+    m = measure_pose(None, layout, camera, "all", detection=det)
+    return ms, 1e3 * (tick() - t0), len(det.ids), m.ok
+
+
+def _compare(path: str, image, layout, camera, repeats: int) -> None:
+    """All corners with ``path``'s detect_board and with this tree's, alternately, frame by
+    frame: the whole path's CPU time and each stage's (timed in a second, staged run)."""
     from armcal.calibration.vision import detect as now
 
-    spec = importlib.util.spec_from_file_location("detect_before", path)
-    before = importlib.util.module_from_spec(spec)
-    sys.modules["detect_before"] = before
-    spec.loader.exec_module(before)
+    mods = {"before": _load_detect(path), "now": now}
     centre = tuple(camera.principal_point)
-    t = {"before": [], "now": []}
+    stage = {name: [] for name in mods}
+    total = {name: [] for name in mods}
     n = {}
-    for _ in range(repeats + 1):
-        for name, mod in (("before", before), ("now", now)):
-            c0 = time.thread_time()
-            det = mod.detect_board(image, layout, mod.DetectorParams(), centre=centre)
-            m = measure_pose(None, layout, camera, "all", detection=det)
-            t[name].append(time.thread_time() - c0)
-            n[name] = (len(det.ids), m.ok)
-    for name in t:          # the first round warms up
-        print(f"  all corners, {name:6s}: {1e3 * np.median(t[name][1:]):6.1f} ms CPU median, "
-              f"{1e3 * np.min(t[name][1:]):6.1f} min; {n[name][0]} corners decoded")
-    print(f"  ratio now / before: {np.median(t['now'][1:]) / np.median(t['before'][1:]):.3f} (medians), "
-          f"per decoded corner {np.median(t['now'][1:]) / n['now'][0] / (np.median(t['before'][1:]) / n['before'][0]):.3f}")
+    for r in range(repeats + 1):
+        for name, mod in mods.items():
+            ms, tot, n_ids, ok = _staged(mod, image, layout, camera, centre)
+            n[name] = (n_ids, ok)
+            if r:                                     # the first round warms up
+                stage[name].append(ms)
+                total[name].append(tot)
+    for name in mods:
+        print(f"  all corners, {name:6s}: {np.median(total[name]):6.1f} ms CPU median, "
+              f"{np.min(total[name]):6.1f} min; {n[name][0]} corners decoded, pose ok={n[name][1]}")
+    ratio = np.median(total["now"]) / np.median(total["before"])
+    print(f"  ratio now / before: {ratio:.3f} (medians), per decoded corner "
+          f"{ratio * n['before'][0] / n['now'][0]:.3f}")
+    print(f"  per stage, CPU ms median (min): {'before':>15s} {'now':>15s}")
+    med = {name: np.median(stage[name], axis=0) for name in mods}
+    low = {name: np.min(stage[name], axis=0) for name in mods}
+    for k, label in enumerate(STAGES):
+        print(f"    {label:28s} " + " ".join(f"{med[name][k]:7.2f} ({low[name][k]:5.2f})" for name in mods))
 
 
 if __name__ == "__main__":
