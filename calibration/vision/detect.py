@@ -943,7 +943,9 @@ def link_grid(cands: _Candidates, params: DetectorParams, diag: dict) -> tuple[n
     (within ``params.max_radius`` squares of the seed when that is set).
     """
     pts = cands.pts
-    links = link_candidates(pts, cands.angle, cands.strength, cKDTree(pts), params)
+    # an unbalanced tree (sliding midpoint) builds in half the time and answers the same
+    tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)
+    links = link_candidates(pts, cands.angle, cands.strength, tree, params)
     full_nodes = np.flatnonzero((links >= 0).sum(1) == 4)
     diag["linked"] = int(len(full_nodes))
     if len(full_nodes) < 4:
