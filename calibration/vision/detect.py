@@ -139,29 +139,29 @@ def _saddle_response(small: np.ndarray, sigma: float) -> tuple[np.ndarray, np.nd
     """Gaussian-smoothed image ``g`` and the saddle response ``gxy^2 - gxx*gyy`` (positive
     only at saddles; second derivatives by cv2.Sobel on ``g``), both (h, w) float32.
 
-    Computed in strips of rows with a halo as wide as the filters reach, so the result is
-    the whole-image one (OpenCV's default border at the image edges) while the four
-    derivative images never leave the cache (the whole-image version is memory-bound).
+    ``g`` is one whole-image pass; the derivatives and their products are computed in strips
+    of rows with the one-row halo the 3x3 Sobels need, so the result is the whole-image one
+    (OpenCV's default border at the image edges) while the four derivative images never
+    leave the cache (the whole-image version is memory-bound). A halo as wide as the
+    Gaussian, recomputed per strip, cost a quarter more work for the same numbers.
     """
     # cv2.GaussianBlur's kernel for a float image (4 sigma each side), applied straight to
     # the uint8 image: the same result without a float copy first
     ksize = int(np.floor(sigma * 8 + 1.5)) | 1
     kern = cv2.getGaussianKernel(ksize, sigma, cv2.CV_32F)
     h, w = small.shape
-    halo = ksize // 2 + 1
-    g = np.empty((h, w), np.float32)
+    g = cv2.sepFilter2D(small, cv2.CV_32F, kern, kern)
     resp = np.empty((h, w), np.float32)
     for y0 in range(0, h, _STRIP):
         y1 = min(h, y0 + _STRIP)
-        a, b = max(0, y0 - halo), min(h, y1 + halo)
-        gs = cv2.sepFilter2D(small[a:b], cv2.CV_32F, kern, kern)
-        gxx = cv2.Sobel(gs, cv2.CV_32F, 2, 0, ksize=3)
-        gyy = cv2.Sobel(gs, cv2.CV_32F, 0, 2, ksize=3)
-        gxy = cv2.Sobel(gs, cv2.CV_32F, 1, 1, ksize=3)
+        a, b = max(0, y0 - 1), min(h, y1 + 1)       # the 3x3 Sobels need one row more
+        gs = g[a:b]
+        gxx = cv2.Sobel(gs, cv2.CV_32F, 2, 0, ksize=3)[y0 - a:y1 - a]
+        gyy = cv2.Sobel(gs, cv2.CV_32F, 0, 2, ksize=3)[y0 - a:y1 - a]
+        gxy = cv2.Sobel(gs, cv2.CV_32F, 1, 1, ksize=3)[y0 - a:y1 - a]
         cv2.multiply(gxy, gxy, dst=gxy)
         cv2.multiply(gxx, gyy, dst=gxx)
-        cv2.subtract(gxy[y0 - a:y1 - a], gxx[y0 - a:y1 - a], dst=resp[y0:y1])
-        g[y0:y1] = gs[y0 - a:y1 - a]
+        cv2.subtract(gxy, gxx, dst=resp[y0:y1])
     return g, resp
 
 
