@@ -657,9 +657,9 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma, iters: int = 3,
         a, b = bounds[g], bounds[g + 1]
         if b > a:
             asym[a:b] = _asymmetry(patch[a:b], n, R - r, fx[a:b], fy[a:b])
-    moved = p - start
+    went = p - start
     ok = ((np.abs(step[:, 0]) < 0.05) & (np.abs(step[:, 1]) < 0.05) & (det < 0) & (asym < max_asymmetry)
-          & (np.sqrt(moved[:, 0] ** 2 + moved[:, 1] ** 2) < 1.5))
+          & (np.sqrt(went[:, 0] ** 2 + went[:, 1] ** 2) < 1.5))
     inv = np.empty(N, np.int64)
     inv[order] = np.arange(N)
     return p[inv], ok[inv], asym[inv]

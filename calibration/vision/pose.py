@@ -137,7 +137,7 @@ def solve_pose(points_board: np.ndarray, pixels: np.ndarray, camera_matrix: np.n
         R = cv2.Rodrigues(r)[0]
         z = obj.reshape(-1, 3) @ R[2] + t.ravel()[2]
         if not np.all(z > 0):           # discarded below: no need to project it
-            cands.append((False, float("inf"), R, t.ravel(), None))
+            cands.append((False, float("inf"), R, t.ravel(), np.zeros(0)))
             continue
         proj, _ = cv2.projectPoints(obj, r, t, K, D)
         res = np.linalg.norm(proj.reshape(-1, 2) - img.reshape(-1, 2), axis=1)
