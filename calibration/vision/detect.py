@@ -578,7 +578,7 @@ def _patches(gray: np.ndarray, base: np.ndarray, r: int) -> np.ndarray:
 _RESTEP_PX = 0.01
 
 
-def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma, iters: int = 3,
+def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float | np.ndarray, iters: int = 3,
                   max_asymmetry: float = 0.25):
     """Newton steps to the saddle point of the Gaussian-smoothed (``sigma`` px) image.
 
@@ -586,8 +586,9 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma, iters: int = 3,
     exactly there whatever the angle between the edges. Gradient and Hessian at p are the
     Gaussian-derivative weights applied to the bilinearly interpolated image around p, which
     is the same as four shifted copies of those weights, mixed by p's fractional part,
-    applied to the integer pixel patch: one gather and one small matrix product per step.
-    About twice as accurate as cv2.cornerSubPix on renders (benchmarks/vision_corners.py).
+    applied to the integer pixel patch: one gather and one small matrix product per step,
+    and neither for a step that stays in the same pixel (the products are kept; only the
+    mix changes). About twice as accurate as cv2.cornerSubPix on renders (benchmarks/vision_corners.py).
 
     ``sigma`` is one value or (N,) per corner (a few distinct values: the corners are
     refined in one pass, all on patches of the largest radius, each group of one sigma
