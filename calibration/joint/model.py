@@ -42,6 +42,8 @@ GEOMETRY_NAMES = ("scale_x", "scale_y", "bow_x_mm", "bow_y_mm", "twist_mm")
 POSE_NAMES = ("tx_mm", "ty_mm", "tz_mm", "rx_rad", "ry_rad", "rz_rad")
 COMPLIANCE_JOINTS = (1, 2)
 """0-based joints with a compliance term (the shoulder and the elbow)."""
+CHUNK = 8192
+"""Corners linearised at a time (whole views; their temporaries stay in the cache)."""
 WRIST_FRAME = 4
 """Index of the chain frame taken as the wrist centre for the torque proxy."""
 
@@ -189,6 +191,10 @@ class JointModel:
         self.shape_basis = np.stack([1 - u**2, 1 - w**2, u * w], axis=1)   # (N, 3)
         self.tau = torque_proxy(robot, data.q) if compliance else np.zeros((data.n_views, 0))
         self.bounds = data.bounds()
+        self._chunks = self._view_chunks()
+        self._chunk_buf: np.ndarray | None = None
+        self._ne_key: tuple[bytes, bytes] | None = None
+        self._ne: tuple = ()
 
     # --- parameter vector ----------------------------------------------------------------
 
@@ -230,8 +236,10 @@ class JointModel:
     def board_points(self, x: np.ndarray) -> np.ndarray:
         """(N, 3) corner positions on the (scaled, shaped) print, board frame, mm."""
         g = x[self.s_geom]
-        return np.stack([self.X * (1 + g[0]), self.Y * (1 + g[1]), self.shape_basis @ g[2:5]],
-                        axis=1)
+        B = self.shape_basis
+        # elementwise, not B @ g: a (N, 3) x (3,) product is one a multi-threaded BLAS splits
+        return np.stack([self.X * (1 + g[0]), self.Y * (1 + g[1]),
+                         B[:, 0] * g[2] + B[:, 1] * g[3] + B[:, 2] * g[4]], axis=1)
 
     # --- evaluation ----------------------------------------------------------------------
 
@@ -270,90 +278,134 @@ class JointModel:
         """(N, 2) predicted minus detected pixel."""
         *_, R_c_board, t_c_board = self._camera_poses(x)
         P = self._points_in_camera(x, R_c_board, t_c_board, self.board_points(x))
-        uv, _ = self._project(x, P, derivatives=False)
+        uv = self._project(x, P)
         return uv - self.data.pixels
 
-    def _project(self, x: np.ndarray, P: np.ndarray, derivatives: bool):
+    def _project(self, x: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """(N, 2) pixels of the camera-frame points ``P`` (N, 3)."""
         fx, fy, cx, cy, k1, k2, p1, p2, k3 = self._intrinsics(x)
-        s = self.skew_px
         iz = 1.0 / P[:, 2]
         xn, yn = P[:, 0] * iz, P[:, 1] * iz
         r2 = xn * xn + yn * yn
         radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xy = xn * yn
-        xd = xn * radial + 2 * p1 * xy + p2 * (r2 + 2 * xn * xn)
-        yd = yn * radial + p1 * (r2 + 2 * yn * yn) + 2 * p2 * xy
-        uv = np.stack([fx * xd + s * yd + cx, fy * yd + cy], axis=1)
-        if not derivatives:
-            return uv, None
-        dR = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-        dxd_dx = radial + 2 * xn * xn * dR + 2 * p1 * yn + 6 * p2 * xn
-        dxd_dy = 2 * xy * dR + 2 * p1 * xn + 2 * p2 * yn
-        dyd_dx = dxd_dy
-        dyd_dy = radial + 2 * yn * yn * dR + 6 * p1 * yn + 2 * p2 * xn
-        # d(xd, yd)/d(xn, yn), then d(xn, yn)/dP
-        N = len(P)
-        D = np.empty((N, 2, 3))
-        du_dx = fx * dxd_dx + s * dyd_dx
-        du_dy = fx * dxd_dy + s * dyd_dy
-        dv_dx = fy * dyd_dx
-        dv_dy = fy * dyd_dy
-        D[:, 0, 0], D[:, 0, 1] = du_dx * iz, du_dy * iz
-        D[:, 0, 2] = -(du_dx * xn + du_dy * yn) * iz
-        D[:, 1, 0], D[:, 1, 1] = dv_dx * iz, dv_dy * iz
-        D[:, 1, 2] = -(dv_dx * xn + dv_dy * yn) * iz
-        K = np.zeros((N, 2, self.n_intr))
-        K[:, 0, 0] = xd
-        K[:, 1, 1] = yd
-        K[:, 0, 2] = 1.0
-        K[:, 1, 3] = 1.0
-        dd = {"k1": (xn * r2, yn * r2), "k2": (xn * r2**2, yn * r2**2),
-              "p1": (2 * xy, r2 + 2 * yn * yn), "p2": (r2 + 2 * xn * xn, 2 * xy),
-              "k3": (xn * r2**3, yn * r2**3)}
-        for col, name in enumerate(INTRINSIC_NAMES[4:self.n_intr], start=4):
-            ddx, ddy = dd[name]
-            K[:, 0, col] = fx * ddx + s * ddy
-            K[:, 1, col] = fy * ddy
-        return uv, (D, K)
+        xy2 = 2 * xn * yn
+        xd = xn * radial + p1 * xy2 + p2 * (r2 + 2 * xn * xn)
+        yd = yn * radial + p1 * (r2 + 2 * yn * yn) + p2 * xy2
+        uv = np.empty((len(P), 2))
+        uv[:, 0] = fx * xd + self.skew_px * yd + cx
+        uv[:, 1] = fy * yd + cy
+        return uv
 
-    def linearise(self, x: np.ndarray):
-        """Residuals and the factored Jacobian at ``x``.
+    def local_jacobian(self, x: np.ndarray):
+        """Residuals and the factored Jacobian at ``x``, every corner's local block stored.
 
         Returns:
-            r: (N, 2) px. L: (N, 2, 6 + Q) local Jacobian per corner: d pixel / d camera
-            twist (6) then d pixel / d direct parameters (intrinsics, geometry; Q).
+            r: (N, 2) px.
+            Lt: (6 + Q, 2, N) local Jacobian: ``Lt[c, i, k]`` is d pixel_i of corner k /
+                d local unknown c: the camera twist (6: nu then omega, camera frame) then the
+                direct parameters (intrinsics, geometry; Q).
+            G: (V, 6, n_pose) d camera twist / d pose parameters per view.
+            Gq: (V, 6, 6) d camera twist / d joint angle per view.
+
+        The solver does not store it (:meth:`normal_equations` uses each block of corners as
+        it is made); for tests, :meth:`dense_jacobian` and per-view fits.
+        """
+        x = np.asarray(x, float)
+        (params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c, R_c_board,
+         t_c_board) = self._camera_poses(x)
+        P = self._points_in_camera(x, R_c_board, t_c_board, self.board_points(x))
+        N = len(P)
+        r = np.empty((N, 2))
+        Lt = np.empty((6 + self.n_direct, 2, N))
+        Rt = R_c_board.reshape(-1, 9).T                                       # (9, V)
+        for a, e in self._chunks:
+            sl = slice(a, e)
+            self._local_rows(x, P[sl], Rt[:, self.data.view[sl]], sl, r[sl], Lt[:, :, sl])
+        G, Gq = self._twist_jacobian(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
+        return r, Lt, G, Gq
+
+    def _local_rows(self, x: np.ndarray, P: np.ndarray, Rt: np.ndarray, sl: slice,
+                    r: np.ndarray, Lt: np.ndarray, weigh=None) -> None:
+        """Fill ``r`` (n, 2) and ``Lt`` (6 + Q, 2, n) of :meth:`local_jacobian` for the
+        corners ``sl`` from their camera-frame points ``P`` (n, 3) and their views'
+        ``R_c_board`` as ``Rt`` (9, n) (``R[i, k]`` at ``3 i + k``); the distortion terms are
+        shared between the pixel and its derivatives. With ``weigh``, a function of the
+        residuals ``r`` giving the corners' square-root weights (n,), ``Lt`` is the weighted
+        Jacobian (each corner's rows times its square-root weight; ``r`` is not weighted)."""
+        fx, fy, cx, cy, k1, k2, p1, p2, k3 = self._intrinsics(x)
+        s = self.skew_px
+        pix = self.data.pixels[sl]
+        X, Y, basis = self.X[sl], self.Y[sl], self.shape_basis[sl]
+        iz = 1.0 / P[:, 2]
+        xn, yn = P[:, 0] * iz, P[:, 1] * iz
+        xx, yy, xy = xn * xn, yn * yn, xn * yn
+        r2 = xx + yy
+        r4 = r2 * r2
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        t_p1x, t_p1y = 2 * xy, r2 + 2 * yy          # d(xd, yd)/d p1
+        t_p2x = r2 + 2 * xx                          # d(xd, yd)/d p2 = (t_p2x, 2 xy)
+        xd = xn * radial + p1 * t_p1x + p2 * t_p2x
+        yd = yn * radial + p1 * t_p1y + p2 * t_p1x
+        r[:, 0] = fx * xd + s * yd + cx - pix[:, 0]
+        r[:, 1] = fy * yd + cy - pix[:, 1]
+        sw = None if weigh is None else weigh(r)
+        # d(xd, yd)/d(xn, yn); dxd/dy = dyd/dx
+        dR2 = 2 * (k1 + r2 * (2 * k2 + 3 * k3 * r2))
+        dxd_dx = radial + xx * dR2 + 2 * p1 * yn + 6 * p2 * xn
+        dxd_dy = xy * dR2 + 2 * p1 * xn + 2 * p2 * yn
+        dyd_dy = radial + yy * dR2 + 6 * p1 * yn + 2 * p2 * xn
+        # pixel row i: d/d(xn, yn) = (a, b); d/dP = (a, b, -(a xn + b yn)) / z. For the camera
+        # twist dP = -nu + P x omega the rotation columns are d/dP x P = (b + e yn, -a - e xn,
+        # a yn - b xn) with e = a xn + b yn (the z cancels).
+        rows = [(fx * dxd_dx + s * dxd_dy, fx * dxd_dy + s * dyd_dy), (fy * dxd_dy, fy * dyd_dy)]
+        if sw is not None:         # every twist and print column is linear in (a, b)
+            rows = [(a * sw, b * sw) for a, b in rows]
+        g0 = 6 + self.n_intr
+        for i, (a, b) in enumerate(rows):
+            e = a * xn + b * yn
+            dx, dy, dz = a * iz, b * iz, -e * iz                     # d pixel_i / d P_cam
+            np.negative(dx, out=Lt[0, i])
+            np.negative(dy, out=Lt[1, i])
+            np.negative(dz, out=Lt[2, i])
+            np.add(b, e * yn, out=Lt[3, i])
+            np.subtract(-a, e * xn, out=Lt[4, i])
+            np.subtract(a * yn, b * xn, out=Lt[5, i])
+            # geometry: dP_cam = R_c_board @ dP_board
+            cols = [dx * Rt[k] + dy * Rt[3 + k] + dz * Rt[6 + k] for k in range(3)]
+            np.multiply(cols[0], X, out=Lt[g0, i])
+            np.multiply(cols[1], Y, out=Lt[g0 + 1, i])
+            for j in range(3):
+                np.multiply(cols[2], basis[:, j], out=Lt[g0 + 2 + j, i])
+        # intrinsics (fx, fy, cx, cy, k1, k2, p1, p2[, k3]); u = fx xd + s yd + cx, v = fy yd + cy
+        one = 1.0 if sw is None else sw
+        Lt[6, 0], Lt[6, 1] = xd * one, 0.0
+        Lt[7, 0], Lt[7, 1] = 0.0, yd * one
+        Lt[8, 0], Lt[8, 1] = one, 0.0
+        Lt[9, 0], Lt[9, 1] = 0.0, one
+        dk1x, dk1y = xn * r2, yn * r2
+        if sw is not None:
+            dk1x *= sw
+            dk1y *= sw
+        terms = [(dk1x, dk1y), (dk1x * r2, dk1y * r2), (t_p1x * one, t_p1y * one),
+                 (t_p2x * one, t_p1x * one)]
+        if self.n_dist == 5:
+            terms.append((dk1x * r4, dk1y * r4))
+        for col, (ddx, ddy) in enumerate(terms, start=10):
+            Lt[col, 0] = fx * ddx + s * ddy
+            Lt[col, 1] = fy * ddy
+
+    def linearise(self, x: np.ndarray):
+        """Residuals and the factored Jacobian at ``x``, per corner.
+
+        Returns:
+            r: (N, 2) px. L: (N, 2, 6 + Q) local Jacobian per corner (a view of
+            :meth:`local_jacobian`'s ``Lt``): d pixel / d camera twist (6) then d pixel / d
+            direct parameters (intrinsics, geometry; Q).
             G: (V, 6, n_pose) d camera twist / d pose parameters per view.
             Gq: (V, 6, 6) d camera twist / d joint angle per view.
         """
-        (params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c, R_c_board,
-         t_c_board) = self._camera_poses(x)
-        v = self.data.view
-        Pb = self.board_points(x)
-        P = self._points_in_camera(x, R_c_board, t_c_board, Pb)
-        uv, (D, K) = self._project(x, P, derivatives=True)
-        r = uv - self.data.pixels
-        N = len(P)
-        L = np.empty((N, 2, 6 + self.n_direct))
-        # camera twist (nu, omega): dP_cam = -nu + P_cam x omega, so the rotation columns are
-        # D_i skew(P) = D_i x P for each pixel row D_i
-        L[:, :, 0:3] = -D
-        Px, Py, Pz = P[:, 0:1], P[:, 1:2], P[:, 2:3]
-        D0, D1, D2 = D[:, :, 0], D[:, :, 1], D[:, :, 2]
-        L[:, :, 3] = D1 * Pz - D2 * Py
-        L[:, :, 4] = D2 * Px - D0 * Pz
-        L[:, :, 5] = D0 * Py - D1 * Px
-        L[:, :, 6:6 + self.n_intr] = K
-        # geometry: dP_cam = R_c_board @ dP_board
-        Rv = R_c_board[v]                                        # (N, 3, 3)
-        g0 = 6 + self.n_intr
-
-        def col(k):
-            return D0 * Rv[:, None, 0, k] + D1 * Rv[:, None, 1, k] + D2 * Rv[:, None, 2, k]
-        L[:, :, g0] = col(0) * self.X[:, None]
-        L[:, :, g0 + 1] = col(1) * self.Y[:, None]
-        L[:, :, g0 + 2:g0 + 5] = col(2)[:, :, None] * self.shape_basis[:, None, :]
-        G, Gq = self._twist_jacobian(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
-        return r, L, G, Gq
+        r, Lt, G, Gq = self.local_jacobian(x)
+        return r, Lt.transpose(2, 1, 0), G, Gq
 
     def _twist_jacobian(self, x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c
                         ) -> tuple[np.ndarray, np.ndarray]:
@@ -398,30 +450,63 @@ class JointModel:
                 J[np.arange(len(v)), :, self.n + 6 * v + k] = Jd[:, :, k]
         return J.reshape(-1, self.n_total)
 
-    def normal_equations(self, x: np.ndarray, weights: np.ndarray | None = None):
+    def normal_equations(self, x: np.ndarray, weights=None):
         """Weighted Gauss-Newton normal equations of the pixel term.
 
         Args:
-            weights: (N,) per-corner weights (both coordinates), default 1.
+            weights: (N,) non-negative per-corner weights (both coordinates), default 1; or
+                a function ``weights(r, sl) -> (n,)`` of the residuals ``r`` (n, 2) of the
+                corners ``sl`` (a slice), for weights that depend on the residuals (a robust
+                loss), evaluated as the residuals are made.
 
         Returns:
             r (N, 2), H (n_total, n_total) = J^T W J, g (n_total,) = J^T W r, accumulated
-            per view from the local blocks (never forming J).
+            per view from the local blocks (never forming J, nor storing every corner's
+            block: blocks of whole views are linearised and accumulated while in the cache).
+
+        The last result is kept, keyed by ``x`` and the weights: the solver asks again at
+        the same point when a pass ends, the next one starts and the covariance is taken.
         """
-        r, L, G, Gq = self.linearise(x)
-        w = np.ones(len(r)) if weights is None else np.asarray(weights, float)
+        x = np.asarray(x, float)
+        key = x.tobytes()
+        if self._ne_key is not None and self._ne_key[0] == key:
+            r = self._ne[0]
+            w = self._weights(weights, r, slice(0, len(r)))
+            if w.tobytes() == self._ne_key[1]:
+                return r.copy(), self._ne[1].copy(), self._ne[2].copy()
+        (params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c, R_c_board,
+         t_c_board) = self._camera_poses(x)
+        P = self._points_in_camera(x, R_c_board, t_c_board, self.board_points(x))
+        N = len(P)
         m = 6 + self.n_direct
         V = self.data.n_views
+        r = np.empty((N, 2))
+        w = np.empty(N)
         S = np.zeros((V, m, m))
         b = np.zeros((V, m))
-        for k in range(V):
-            a, e = self.bounds[k], self.bounds[k + 1]
-            if a == e:
-                continue
-            Lk = L[a:e].reshape(-1, m)
-            Lwk = (L[a:e] * w[a:e, None, None]).reshape(-1, m)
-            S[k] = Lwk.T @ Lk
-            b[k] = Lwk.T @ r[a:e].ravel()
+        Rt = R_c_board.reshape(-1, 9).T                                       # (9, V)
+        if self._chunk_buf is None:
+            self._chunk_buf = np.empty((m, 2, max(e - a for a, e in self._chunks)))
+        for a0, e0 in self._chunks:
+            sl = slice(a0, e0)
+            Lc = self._chunk_buf[:, :, :e0 - a0]
+
+            def weigh(rc, sl=sl):
+                w[sl] = self._weights(weights, rc, sl)
+                return np.sqrt(w[sl])
+
+            self._local_rows(x, P[sl], Rt[:, self.data.view[sl]], sl, r[sl], Lc, weigh)
+            rw = r[sl].T * np.sqrt(w[sl])                                      # (2, n)
+            for k in range(self.data.view[a0], self.data.view[e0 - 1] + 1):
+                a, e = self.bounds[k] - a0, self.bounds[k + 1] - a0
+                if a == e:
+                    continue
+                # the two pixel rows' (m, n_v) blocks, square-root weighted, as they lie
+                A0, A1 = Lc[:, 0, a:e], Lc[:, 1, a:e]
+                S[k] = A0 @ A0.T
+                S[k] += A1 @ A1.T
+                b[k] = A0 @ rw[0, a:e] + A1 @ rw[1, a:e]
+        G, Gq = self._twist_jacobian(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
         n_p = self.n_pose
         H = np.zeros((self.n_total, self.n_total))
         g = np.zeros(self.n_total)
@@ -435,14 +520,39 @@ class JointModel:
         g[n_p:n] = b[:, 6:].sum(axis=0)
         if self.view_noise:
             SGq = S[:, :6, :6] @ Gq                                          # (V, 6, 6)
-            for k in range(V):
-                sl = slice(n + 6 * k, n + 6 * k + 6)
-                H[sl, sl] = Gq[k].T @ SGq[k]
-                H[:n_p, sl] = G[k].T @ SGq[k]
-                H[n_p:n, sl] = S[k, 6:, :6] @ Gq[k]
-                H[sl, :n] = H[:n, sl].T
-                g[sl] = Gq[k].T @ b[k, :6]
-        return r, H, g
+            Gqt = np.transpose(Gq, (0, 2, 1))
+            idx = np.arange(V)
+            H[n:, n:].reshape(V, 6, V, 6)[idx, :, idx, :] = Gqt @ SGq        # own block
+            H[:n_p, n:] = (Gt @ SGq).transpose(1, 0, 2).reshape(n_p, -1)
+            H[n_p:n, n:] = (S[:, 6:, :6] @ Gq).transpose(1, 0, 2).reshape(n - n_p, -1)
+            H[n:, :n] = H[:n, n:].T
+            g[n:] = (Gqt @ b[:, :6, None]).ravel()
+        self._ne_key, self._ne = (key, w.tobytes()), (r, H, g)
+        return r.copy(), H.copy(), g.copy()
+
+    @staticmethod
+    def _weights(weights, r: np.ndarray, sl: slice) -> np.ndarray:
+        if weights is None:
+            w = np.ones(len(r))
+        elif callable(weights):
+            w = np.asarray(weights(r, sl), float)
+        else:
+            w = np.asarray(weights, float)[sl]
+        if w.shape != (len(r),) or np.any(w < 0):
+            raise ValueError("normal_equations: expected one non-negative weight per corner")
+        return w
+
+    def _view_chunks(self) -> list[tuple[int, int]]:
+        """Corner ranges of whole views, about ``CHUNK`` corners each (a larger view alone)."""
+        out, a = [], 0
+        b = self.bounds
+        for k in range(self.data.n_views):
+            if b[k + 1] - a > CHUNK and b[k] > a:
+                out.append((a, int(b[k])))
+                a = int(b[k])
+        if b[-1] > a:
+            out.append((a, int(b[-1])))
+        return out
 
 
 def torque_proxy(robot: RobotModel, q: np.ndarray) -> np.ndarray:

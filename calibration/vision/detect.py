@@ -139,36 +139,40 @@ def _saddle_response(small: np.ndarray, sigma: float) -> tuple[np.ndarray, np.nd
     """Gaussian-smoothed image ``g`` and the saddle response ``gxy^2 - gxx*gyy`` (positive
     only at saddles; second derivatives by cv2.Sobel on ``g``), both (h, w) float32.
 
-    Computed in strips of rows with a halo as wide as the filters reach, so the result is
-    the whole-image one (OpenCV's default border at the image edges) while the four
-    derivative images never leave the cache (the whole-image version is memory-bound).
+    ``g`` is one whole-image pass; the derivatives and their products are computed in strips
+    of rows with the one-row halo the 3x3 Sobels need, so the result is the whole-image one
+    (OpenCV's default border at the image edges) while the four derivative images never
+    leave the cache (the whole-image version is memory-bound). A halo as wide as the
+    Gaussian, recomputed per strip, cost a quarter more work for the same numbers.
     """
     # cv2.GaussianBlur's kernel for a float image (4 sigma each side), applied straight to
     # the uint8 image: the same result without a float copy first
     ksize = int(np.floor(sigma * 8 + 1.5)) | 1
     kern = cv2.getGaussianKernel(ksize, sigma, cv2.CV_32F)
     h, w = small.shape
-    halo = ksize // 2 + 1
-    g = np.empty((h, w), np.float32)
+    g = cv2.sepFilter2D(small, cv2.CV_32F, kern, kern)
     resp = np.empty((h, w), np.float32)
     for y0 in range(0, h, _STRIP):
         y1 = min(h, y0 + _STRIP)
-        a, b = max(0, y0 - halo), min(h, y1 + halo)
-        gs = cv2.sepFilter2D(small[a:b], cv2.CV_32F, kern, kern)
-        gxx = cv2.Sobel(gs, cv2.CV_32F, 2, 0, ksize=3)
-        gyy = cv2.Sobel(gs, cv2.CV_32F, 0, 2, ksize=3)
-        gxy = cv2.Sobel(gs, cv2.CV_32F, 1, 1, ksize=3)
+        a, b = max(0, y0 - 1), min(h, y1 + 1)       # the 3x3 Sobels need one row more
+        gs = g[a:b]
+        gxx = cv2.Sobel(gs, cv2.CV_32F, 2, 0, ksize=3)[y0 - a:y1 - a]
+        gyy = cv2.Sobel(gs, cv2.CV_32F, 0, 2, ksize=3)[y0 - a:y1 - a]
+        gxy = cv2.Sobel(gs, cv2.CV_32F, 1, 1, ksize=3)[y0 - a:y1 - a]
         cv2.multiply(gxy, gxy, dst=gxy)
         cv2.multiply(gxx, gyy, dst=gxx)
-        cv2.subtract(gxy[y0 - a:y1 - a], gxx[y0 - a:y1 - a], dst=resp[y0:y1])
-        g[y0:y1] = gs[y0 - a:y1 - a]
+        cv2.subtract(gxy, gxx, dst=resp[y0:y1])
     return g, resp
 
 
 def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarray, np.ndarray]:
     """Integer (x, y) of the 5x5 local maxima of ``resp`` above the relative threshold that
-    also reach ``wide_max_ratio`` of the strongest response nearby. ``resp`` is clipped in
-    place (values below the threshold become 0)."""
+    also reach ``wide_max_ratio`` of the strongest response nearby (``resp`` is not changed).
+
+    The maxima of the raw response above the threshold are those of the response clipped
+    at it (the maximum of a neighbourhood holding a value above the threshold is that of
+    the clipped one), so nothing is clipped. Worked in strips of rows that stay in the cache.
+    """
     empty = np.zeros(0, np.int32)
     sample = resp[::4, ::4].ravel()
     k = int(0.999 * (len(sample) - 1))
@@ -176,7 +180,6 @@ def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarra
     if high <= 0:
         return empty, empty
     thr = params.rel_threshold * high
-    cv2.threshold(resp, thr, 0, cv2.THRESH_TOZERO, dst=resp)
     h, w = resp.shape
     q = 4                                  # the wide maximum is taken on every 4th pixel
     coarse = np.empty(((h + q - 1) // q, (w + q - 1) // q), np.float32)
@@ -187,22 +190,26 @@ def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarra
         a, b = max(0, y0 - 2), min(h, y1 + 2)
         dil = cv2.dilate(resp[a:b], kernel)[y0 - a:y1 - a]
         coarse[y0 // q:(y1 + q - 1) // q] = dil[::q, ::q]
-        # local maxima above the threshold: resp >= max(dil, thr) (kept values exceed thr,
-        # so this drops the zeros); flooring dil at thr changes no wide maximum below
+        # local maxima above the threshold: resp >= max(dil, thr)
         mask = cv2.compare(resp[y0:y1], cv2.max(dil, thr), cv2.CMP_GE)
         mask[:, :3] = mask[:, -3:] = 0
-        mask[:max(0, 3 - y0)] = 0
-        mask[max(0, h - 3 - y0):] = 0
+        if y0 < 3:
+            mask[:3 - y0] = 0
+        if y1 > h - 3:
+            mask[max(0, h - 3 - y0):] = 0
         nz = cv2.findNonZero(mask)
         if nz is not None:
-            found.append(nz.reshape(-1, 2) + np.array([0, y0], np.int32))
+            nz = nz.reshape(-1, 2)
+            nz[:, 1] += y0
+            found.append(nz)
     if not found:
         return empty, empty
     xs, ys = np.concatenate(found).T
     # The L-shaped ends of a mark's diameter answer at a third of a nearby X-corner or less:
     # a wide local maximum removes most of them before any neighbour search. The 5 x 5
     # maxima sampled every 4 px still cover every pixel, so the wide maximum is taken on
-    # that 16x smaller image.
+    # that 16x smaller image (where no value exceeds the threshold it is not the clipped
+    # one's 0, but no peak's window is such).
     k = max(1, params.wide_max_px // q)
     wide = cv2.dilate(coarse, np.ones((k, k), np.uint8))
     keep = resp[ys, xs] >= params.wide_max_ratio * wide[ys // q, xs // q]
@@ -238,22 +245,28 @@ def _point_symmetric(g: np.ndarray, xs: np.ndarray, ys: np.ndarray, params: Dete
     if not len(xs):
         return _Symmetry(np.zeros(0, bool), np.zeros((0, 2), np.float32), np.zeros(0, np.float32),
                          np.zeros(0, np.float32))
-    c = g[ys, xs]
-    ex, wx, sy_, ny = g[ys, xs + 1], g[ys, xs - 1], g[ys + 1, xs], g[ys - 1, xs]
+    w = g.shape[1]
+    gf = g.ravel()
+    at = ys * w + xs                # flat gathers (np.take) are much faster than g[ys, xs]
+    c = np.take(gf, at)
+    ex, wx, sy_, ny = np.take(gf, at + 1), np.take(gf, at - 1), np.take(gf, at + w), np.take(gf, at - w)
     gx, gy = 0.5 * (ex - wx), 0.5 * (sy_ - ny)
     hxx, hyy = ex + wx - 2 * c, sy_ + ny - 2 * c
-    hxy = 0.25 * (g[ys + 1, xs + 1] + g[ys - 1, xs - 1] - g[ys + 1, xs - 1] - g[ys - 1, xs + 1])
+    hxy = 0.25 * (np.take(gf, at + w + 1) + np.take(gf, at - w - 1) - np.take(gf, at + w - 1) - np.take(gf, at - w + 1))
     det = hxx * hyy - hxy * hxy
     with np.errstate(divide="ignore", invalid="ignore"):
         dx = np.nan_to_num(-(hyy * gx - hxy * gy) / det, nan=9.0, posinf=9.0, neginf=9.0)
         dy = np.nan_to_num(-(hxx * gy - hxy * gx) / det, nan=9.0, posinf=9.0, neginf=9.0)
     settled = (np.abs(dx) <= 1.5) & (np.abs(dy) <= 1.5) & (det < 0)
-    saddle = np.stack([xs + np.clip(dx, -1.5, 1.5), ys + np.clip(dy, -1.5, 1.5)], 1).astype(np.float32)
-    ring = (saddle[:, None, :] + (params.symmetry_radius_px * _RING).astype(np.float32)[None])
-    v = cv2.remap(g, ring, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)     # (K, 16)
+    sx = (xs + np.clip(dx, -1.5, 1.5)).astype(np.float32)
+    sy = (ys + np.clip(dy, -1.5, 1.5)).astype(np.float32)
+    ring = (params.symmetry_radius_px * _RING).astype(np.float32)
+    v = cv2.remap(g, sx[:, None] + ring[:, 0], sy[:, None] + ring[:, 1], cv2.INTER_LINEAR,
+                  borderMode=cv2.BORDER_REPLICATE)                                      # (K, 16)
     spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
     asym = np.abs(v[:, :8] - v[:, 8:]).mean(1) / np.maximum(spread, 1e-6)
     angle = (0.5 * np.arctan2(2 * hxy, hxx - hyy)).astype(np.float32)
+    saddle = np.stack([sx, sy], 1)
     return _Symmetry(settled & (asym < params.max_candidate_asymmetry), saddle, angle, asym)
 
 
@@ -284,7 +297,7 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     slot_f = phi / (np.pi / 2)
     slot = np.round(slot_f)
     dev = np.abs(slot_f - slot)                             # in quarter turns
-    slot = slot.astype(int) % 4
+    slot = slot.astype(np.int64) & 3                    # & 3 is mod 4, also below 0
     ok = (dev < params.link_angle_tol / 90.0) & (np.cos(2 * (angle[idx] - angle[:, None])) < params.polarity_cos)
     # neighbouring X-corners have similar saddle strength; the L-shaped ends of a mark's
     # diameter (half as strong or less) otherwise steal links, being nearer than a corner
@@ -294,50 +307,56 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     # The neighbours come sorted by distance, so "nearest in slot s" is the first usable
     # column of that slot. A stable sort by slot (unusable ones last) lists each slot's
     # columns nearest first: rank[:, s, r] is the r-th nearest usable column of slot s.
+    nc = k - 1
     key = np.where(ok, slot, 4)
     order = np.argsort(key, axis=1, kind="stable")
     count = np.bincount((5 * rows[:, None] + key).ravel(), minlength=5 * K).reshape(K, 5)[:, :4]
     start = np.cumsum(count, 1) - count
     tries = 3
-    rank = np.take_along_axis(order, np.minimum(start[:, :, None] + np.arange(tries), k - 2).reshape(K, -1),
-                              1).reshape(K, 4, tries)
-    cand = np.where(np.arange(tries) < count[:, :, None], np.take_along_axis(idx, rank.reshape(K, -1), 1)
-                    .reshape(K, 4, tries), -1)
+    at_row = (nc * rows)[:, None, None]             # flat indexing of the (K, nc) arrays
+    rank = order.ravel()[at_row + np.minimum(start[:, :, None] + np.arange(tries), nc - 1)]
+    cand = np.where(np.arange(tries) < count[:, :, None], idx.ravel()[at_row + rank], -1).ravel()
     # Nearest in each slot, kept only if mutual; a non-mutual pick (usually a mark end in
     # front of the true neighbour) is struck out and the next nearest tried, twice.
+    at_slot = tries * (4 * rows[:, None] + np.arange(4))
     ptr = np.zeros((K, 4), np.int64)
     for t in range(tries):
-        links = np.take_along_axis(cand, ptr[:, :, None], 2)[:, :, 0]
-        tgt = np.where(links >= 0, links, 0)
+        links = cand[at_slot + ptr]
+        tgt = np.maximum(links, 0)
         back = _points_back(links, tgt)
         lonely = (links >= 0) & ~back
-        if not lonely.any() or t == tries - 1:
+        if t == tries - 1 or not lonely.any():
             break
         ptr += lonely
-    links[~back | (links < 0)] = -1
+    links[~back] = -1
     # a node's opposite links must be nearly antiparallel and of comparable length: a false
     # candidate (a mark end) in front of the true neighbour shortens one and bends it; the
     # next-but-one corner cannot stand in for a missing neighbour (same polarity), so the
     # shorter link is the suspect one and is dropped
-    vec = np.where((links >= 0)[..., None], pts[tgt] - pts[:, None, :], np.nan)
-    ln = np.linalg.norm(vec, axis=2)
+    has = links >= 0
+    vx = np.where(has, x[tgt] - x[:, None], np.nan)
+    vy = np.where(has, y[tgt] - y[:, None], np.nan)
+    ln = np.sqrt(vx * vx + vy * vy)
     links[ln < params.min_step_px] = -1
+    cos_max = np.cos(np.radians(25))
     for s in range(2):
         a, b = ln[:, s], ln[:, s + 2]
-        cosang = -(vec[:, s] * vec[:, s + 2]).sum(1) / (a * b)
-        bad = (np.maximum(a, b) > params.max_step_ratio * np.minimum(a, b)) | (cosang < np.cos(np.radians(25)))
+        cosang = -(vx[:, s] * vx[:, s + 2] + vy[:, s] * vy[:, s + 2]) / (a * b)
+        bad = (np.maximum(a, b) > params.max_step_ratio * np.minimum(a, b)) | (cosang < cos_max)
         links[bad & (a <= b), s] = -1
         links[bad & (b <= a), s + 2] = -1
-    tgt = np.where(links >= 0, links, 0)
-    back = _points_back(links, tgt)
-    links[~back | (links < 0)] = -1
+    tgt = np.maximum(links, 0)
+    links[~_points_back(links, tgt)] = -1
     return prune_to_quads(links) if quads else links
 
 
 def _points_back(links: np.ndarray, tgt: np.ndarray) -> np.ndarray:
-    """(K, 4) bool: the node ``tgt[p, s]`` has a link back to p (``links`` (K, 4))."""
-    at_tgt = links.ravel()[(4 * tgt)[..., None] + np.arange(4)]            # (K, 4, 4)
-    return (at_tgt == np.arange(len(links))[:, None, None]).any(axis=2)
+    """(K, 4) bool: the node ``tgt[p, s]`` has a link back to p (``links`` (K, 4));
+    False where ``links`` is -1 (``tgt`` is then any valid index)."""
+    at_tgt = np.take(links, tgt, axis=0)                                    # (K, 4, 4)
+    me = np.arange(len(links))[:, None]
+    return ((at_tgt[..., 0] == me) | (at_tgt[..., 1] == me) | (at_tgt[..., 2] == me)
+            | (at_tgt[..., 3] == me)) & (links >= 0)
 
 
 def prune_to_quads(links: np.ndarray, rounds: int = 2) -> np.ndarray:
@@ -349,28 +368,28 @@ def prune_to_quads(links: np.ndarray, rounds: int = 2) -> np.ndarray:
     rotation between the frames of p and its neighbour q along slot s is
     (s + 2 - back slot at q) mod 4.
     """
-    K = len(links)
-    rows = np.arange(K)
+    me = np.arange(len(links))[:, None]
+    s = np.arange(4)[None, :]
     for _ in range(rounds):
         has = links >= 0
         tgt = np.where(has, links, 0)
-        at_tgt = links.ravel()[(4 * tgt)[..., None] + np.arange(4)]        # (K, 4, 4) links of q
-        back = np.argmax(at_tgt == rows[:, None, None], axis=2)             # (K, 4) slot at q
-        dr = (np.arange(4)[None, :] + 2 - back) % 4
+        at_tgt = np.take(links, tgt, axis=0)                                # (K, 4, 4) links of q
+        # slot at q of the link back to p (a node appears in at most one slot of another)
+        back = (at_tgt[..., 1] == me) + 2 * (at_tgt[..., 2] == me) + 3 * (at_tgt[..., 3] == me)
+        dr = (s + 2 - back) & 3
         keep = np.zeros_like(has)
         flat = links.ravel()                    # links[q, k] is flat[4 q + k]
-        s = np.arange(4)[None, :]
         for turn in (1, 3):
-            side = (np.arange(4) + turn) % 4
+            side = (np.arange(4) + turn) & 3
             r = links[:, side]                                              # p's side neighbour
-            r0 = np.where(r >= 0, r, 0)
+            r0 = np.maximum(r, 0)
             # q's neighbour in p's direction s+turn, and r's neighbour in p's direction s
-            t1 = flat[4 * tgt + (side - dr) % 4]
-            t2 = flat[4 * r0 + (s - dr[:, side]) % 4]
+            t1 = np.take(flat, 4 * tgt + ((side - dr) & 3))
+            t2 = np.take(flat, 4 * r0 + ((s - dr[:, side]) & 3))
             keep |= has & (r >= 0) & (t1 >= 0) & (t1 == t2)
         new = np.where(keep, links, -1)
         # symmetric: both ends must keep the link
-        tgt = np.where(new >= 0, new, 0)
+        tgt = np.maximum(new, 0)
         new[~_points_back(new, tgt)] = -1
         if np.array_equal(new, links):
             break
@@ -429,38 +448,43 @@ def _assign(seed: int, links: np.ndarray):
     nodes = order[1:]
     p = pred[nodes]
     # slot at p of the link to the node, and slot at the node of the link back to p
-    kp = np.argmax(links[p] == nodes[:, None], axis=1)
-    kq = np.argmax(links[nodes] == p[:, None], axis=1)
+    kp = np.argmax(np.take(links, p, axis=0) == nodes[:, None], axis=1)
+    kq = np.argmax(np.take(links, nodes, axis=0) == p[:, None], axis=1)
     parent = np.arange(K)
     parent[nodes] = p
     drot = np.zeros(K, np.int64)
-    drot[nodes] = (kp + 2 - kq) % 4
+    drot[nodes] = (kp + 2 - kq) & 3
     rot = drot.copy()
     anc = parent.copy()
-    depth_steps = max(1, int(np.ceil(np.log2(max(len(order), 2)))) + 1)
+    # breadth-first order ends with a deepest node: 2^steps >= its depth collapses every path
+    depth, v = 0, int(order[-1])
+    while v != seed:
+        v, depth = int(pred[v]), depth + 1
+    depth_steps = max(1, int(np.ceil(np.log2(max(depth, 1)))))
     for _ in range(depth_steps):
-        rot = (rot + rot[anc]) % 4
-        anc = anc[anc]
+        rot = (rot + np.take(rot, anc)) & 3
+        anc = np.take(anc, anc)
     # the global direction of the tree edge p -> node uses p's rotation (rot of the root is 0)
     step = np.zeros((K, 2), np.int64)
-    step[nodes] = _UNIT[(kp + rot[p]) % 4]
+    step[nodes] = _UNIT[(kp + rot[p]) & 3]
     coord = step.copy()
     anc = parent.copy()
     for _ in range(depth_steps):
-        coord = coord + coord[anc]
-        anc = anc[anc]
+        coord = coord + np.take(coord, anc, axis=0)
+        anc = np.take(anc, anc)
     reached = order
     # consistency of every link between reached nodes
     inr = np.zeros(K, bool)
     inr[reached] = True
     use = inr[src] & inr[dst]
     s_, d_, k_ = src[use], dst[use], slot[use]
-    expect = _UNIT[(k_ + rot[s_]) % 4]
-    bad = np.any(coord[d_] - coord[s_] != expect, axis=1)
+    expect = _UNIT[(k_ + np.take(rot, s_)) & 3]
+    diff = np.take(coord, d_, axis=0) - np.take(coord, s_, axis=0) - expect
+    bad = (diff[:, 0] != 0) | (diff[:, 1] != 0)
     strike = np.bincount(s_[bad], minlength=K) + np.bincount(d_[bad], minlength=K)
     # links along each grid axis per node: a node needs both to be pinned down (a node held
     # by a single link has no cycle to check it)
-    axis_of = (k_ + rot[s_]) % 2
+    axis_of = (k_ + np.take(rot, s_)) & 1
     has_a = np.bincount(s_[axis_of == 0], minlength=K) > 0
     has_b = np.bincount(s_[axis_of == 1], minlength=K) > 0
     return reached, coord[reached], strike[reached], (has_a & has_b)[reached]
@@ -484,37 +508,39 @@ def refine_corners(gray: np.ndarray, px: np.ndarray, step_len: np.ndarray,
     if params.refine == "subpix":
         half = np.clip(np.round(params.subpix_fraction * step_len), 2, params.subpix_max_half).astype(int)
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.001)
-        groups = [(hw, np.flatnonzero(half == hw)) for hw in np.unique(half)]
-    else:
-        sig = np.clip(np.round(params.saddle_fraction * step_len * 2) / 2, 1.0, params.saddle_max_sigma)
-        groups = [(s, np.flatnonzero(sig == s)) for s in np.unique(sig)]
-    for size, sel in groups:
-        reach = (size if params.refine == "subpix" else np.ceil(2.5 * size)) + 2
-        inside = ((px[sel, 0] > reach) & (px[sel, 0] < w - 1 - reach)
-                  & (px[sel, 1] > reach) & (px[sel, 1] < h - 1 - reach))
-        sel = sel[inside]
-        if not len(sel):
-            continue
-        if params.refine == "subpix":
+        for hw in np.unique(half):
+            sel = np.flatnonzero(half == hw)
+            reach = hw + 2
+            sel = sel[(px[sel, 0] > reach) & (px[sel, 0] < w - 1 - reach)
+                      & (px[sel, 1] > reach) & (px[sel, 1] < h - 1 - reach)]
+            if not len(sel):
+                continue
             r = cv2.cornerSubPix(gray, px[sel].astype(np.float32).reshape(-1, 1, 2),
-                                 (int(size), int(size)), (-1, -1), crit).reshape(-1, 2)
+                                 (int(hw), int(hw)), (-1, -1), crit).reshape(-1, 2)
             out[sel], ok[sel] = r, np.linalg.norm(r - px[sel], axis=1) < 0.4 * step_len[sel]
-        else:
-            r, good, _ = refine_saddle(gray, px[sel], float(size), max_asymmetry=params.max_asymmetry)
-            out[sel], ok[sel] = r, good
+        return out, ok
+    sig = np.clip(np.round(params.saddle_fraction * step_len * 2) / 2, 1.0, params.saddle_max_sigma)
+    reach = np.ceil(2.5 * sig) + 2
+    sel = np.flatnonzero((px[:, 0] > reach) & (px[:, 0] < w - 1 - reach)
+                         & (px[:, 1] > reach) & (px[:, 1] < h - 1 - reach))
+    if len(sel):
+        r, good, _ = refine_saddle(gray, px[sel], sig[sel], max_asymmetry=params.max_asymmetry)
+        out[sel], ok[sel] = r, good
     return out, ok
 
 
-_KERNELS: dict[float, tuple[int, np.ndarray]] = {}
+_KERNELS: dict[tuple[float, int], tuple[int, np.ndarray]] = {}
 
 
-def _saddle_kernels(sigma: float):
+def _saddle_kernels(sigma: float, r_patch: int | None = None):
     """Radius r and the Gaussian-derivative weights (gx, gy, gxx, gxy, gyy) of a
-    (2r+1)^2 patch, each placed at the four bilinear shifts of a (2r+2)^2 patch:
-    ((2r+2)^2, 4 shifts x 5) float32, shift order (0,0), (+x), (+y), (+x,+y)."""
-    hit = _KERNELS.get(sigma)
+    (2r+1)^2 patch, each placed at the four bilinear shifts of a (2R+2)^2 patch with the
+    same centre (R = ``r_patch`` >= r, default r; zeros around): ((2R+2)^2, 4 shifts x 5)
+    float32, shift order (0,0), (+x), (+y), (+x,+y)."""
+    r = int(np.ceil(2.5 * sigma))
+    R = r if r_patch is None else int(r_patch)
+    hit = _KERNELS.get((sigma, R))
     if hit is None:
-        r = int(np.ceil(2.5 * sigma))
         o = np.arange(-r, r + 1, dtype=np.float64)
         X, Y = np.meshgrid(o, o)
         G = np.exp(-(X ** 2 + Y ** 2) / (2 * sigma ** 2))
@@ -523,12 +549,13 @@ def _saddle_kernels(sigma: float):
         # derivatives of S(p) = sum_q I(q) G(q - p) with respect to p
         F = np.stack([X / s2 * G, Y / s2 * G, (X ** 2 / s2 - 1) / s2 * G, X * Y / s2 ** 2 * G,
                       (Y ** 2 / s2 - 1) / s2 * G], -1)                    # (2r+1, 2r+1, 5)
-        n = 2 * r + 2
+        n, m = 2 * R + 2, 2 * r + 1
         bank = np.zeros((n, n, 4, 5))
         for j, (sy, sx) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
-            bank[sy:sy + n - 1, sx:sx + n - 1, j] = F
+            y0, x0 = R - r + sy, R - r + sx
+            bank[y0:y0 + m, x0:x0 + m, j] = F
         hit = (r, bank.reshape(n * n, 20).astype(np.float32))
-        _KERNELS[sigma] = hit
+        _KERNELS[(sigma, R)] = hit
     return hit
 
 
@@ -551,7 +578,7 @@ def _patches(gray: np.ndarray, base: np.ndarray, r: int) -> np.ndarray:
 _RESTEP_PX = 0.01
 
 
-def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3,
+def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float | np.ndarray, iters: int = 3,
                   max_asymmetry: float = 0.25):
     """Newton steps to the saddle point of the Gaussian-smoothed (``sigma`` px) image.
 
@@ -559,72 +586,117 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float, iters: int = 3
     exactly there whatever the angle between the edges. Gradient and Hessian at p are the
     Gaussian-derivative weights applied to the bilinearly interpolated image around p, which
     is the same as four shifted copies of those weights, mixed by p's fractional part,
-    applied to the integer pixel patch: one gather and one small matrix product per step.
-    About twice as accurate as cv2.cornerSubPix on renders (benchmarks/vision_corners.py).
+    applied to the integer pixel patch: one gather and one small matrix product per step,
+    and neither for a step that stays in the same pixel (the products are kept; only the
+    mix changes). About twice as accurate as cv2.cornerSubPix on renders (benchmarks/vision_corners.py).
+
+    ``sigma`` is one value or (N,) per corner (a few distinct values: the corners are
+    refined in one pass, all on patches of the largest radius, each group of one sigma
+    through its own weights, which are zero outside its radius).
 
     Returns (N, 2) float64 corners, (N,) bool ok (last step < 0.05 px, total move < 1.5 px,
     a true saddle: det H < 0, and point-symmetric: ``asymmetry`` < ``max_asymmetry``) and
-    (N,) asymmetry: mean |I(p+o) - I(p-o)| / (2 mean |I - mean I|) over the sample patch,
-    near 0 for a clean corner.
+    (N,) asymmetry: mean |I(p+o) - I(p-o)| / (2 mean |I - mean I|) over the sample patch of
+    the corner's own radius, near 0 for a clean corner.
     """
-    r, bank = _saddle_kernels(sigma)
-    p = px.astype(np.float64).copy()
+    N = len(px)
+    levels, group = np.unique(np.broadcast_to(np.asarray(sigma, np.float64), (N,)), return_inverse=True)
+    # corners sorted by sigma, so each sigma's corners are one block of rows
+    order = np.argsort(group, kind="stable")
+    bounds = np.searchsorted(group[order], np.arange(len(levels) + 1))
+    radii = [int(np.ceil(2.5 * s)) for s in levels]
+    R = max(radii) if N else 1
+    banks = [_saddle_kernels(float(s), R)[1] for s in levels]
+    n = 2 * R + 2
+    p = px[order].astype(np.float64)
     start = p.copy()
-    N = len(p)
     step = np.zeros_like(p)
     det = np.zeros(N)
-    patch = np.zeros((N, (2 * r + 2) ** 2), np.float32)
-    fx = fy = np.zeros(N)
-    todo = np.arange(N)
+    fx, fy = np.zeros(N), np.zeros(N)
+    # Each corner's integer patch and its weighted sums (before the bilinear mix) are kept:
+    # a step that leaves the corner in the same pixel (most after the first) needs neither
+    # a new gather nor a new product, only the new mix.
+    patch = np.zeros((N, n * n), np.float32)
+    raw = np.zeros((N, 20), np.float32)
+    base_at = np.full((N, 2), np.iinfo(np.int64).min)
+    act = np.arange(N)
     for it in range(iters):
         if it == iters - 1 and it > 0:
             # the last step only where the one before still moved (most have settled: a step
             # under _RESTEP_PX leaves the next one orders of magnitude smaller)
-            todo = todo[np.abs(step[todo]).max(1) >= _RESTEP_PX]
-            if not len(todo):
+            act = np.flatnonzero((np.abs(step[:, 0]) >= _RESTEP_PX) | (np.abs(step[:, 1]) >= _RESTEP_PX))
+            if not len(act):
                 break
-        q = p[todo]
+        q = p[act]
         base = np.floor(q).astype(np.int64)
+        was = base_at[act]
+        moved = np.flatnonzero((base[:, 0] != was[:, 0]) | (base[:, 1] != was[:, 1]))
+        if len(moved):
+            re = act[moved]                     # ascending, so each sigma is one block
+            pt = _patches(gray, base[moved], R)
+            cuts = np.searchsorted(re, bounds)
+            for g, bank in enumerate(banks):
+                if cuts[g + 1] > cuts[g]:
+                    # cv2.gemm, not numpy's matmul: OpenBLAS's worker threads stall a live check on a busy machine
+                    raw[re[cuts[g]:cuts[g + 1]]] = cv2.gemm(pt[cuts[g]:cuts[g + 1]], bank, 1.0, None, 0.0)
+            patch[re], base_at[re] = pt, base[moved]
         fxt, fyt = (q - base).T
         wts = np.stack([(1 - fxt) * (1 - fyt), fxt * (1 - fyt), (1 - fxt) * fyt, fxt * fyt], 1)
-        pt = _patches(gray, base, r)
-        # cv2.gemm, not numpy's matmul: OpenBLAS's worker threads stall a live check on a busy machine
-        d = (cv2.gemm(pt, bank, 1.0, None, 0.0).reshape(len(todo), 4, 5).astype(np.float64)
-             * wts[:, :, None]).sum(1)
-        gx, gy, hxx, hxy, hyy = d.T
+        gx, gy, hxx, hxy, hyy = np.einsum("nk,nkc->cn", wts, raw[act].reshape(-1, 4, 5).astype(np.float64))
         dt = hxx * hyy - hxy * hxy
         with np.errstate(divide="ignore", invalid="ignore"):
-            st = np.stack([-(hyy * gx - hxy * gy) / dt, -(hxx * gy - hxy * gx) / dt], -1)
-        st = np.clip(np.nan_to_num(st), -1.0, 1.0)
-        fx, fy = fx.copy(), fy.copy()
-        fx[todo], fy[todo], patch[todo], det[todo], step[todo] = fxt, fyt, pt, dt, st
-        p[todo] += st
+            st = np.stack([(hxy * gy - hyy * gx) / dt, (hxy * gx - hxx * gy) / dt], -1)
+        st[np.isnan(st)] = 0.0
+        np.clip(st, -1.0, 1.0, out=st)                  # and +-inf to +-1
+        fx[act], fy[act], det[act], step[act] = fxt, fyt, dt, st
+        p[act] += st
     # an X-junction is point-symmetric about its corner; an occluder's edge or a wrong
     # candidate is not (offsets k and M-1-k are mirror images through the centre). The
     # last step's samples are used: they were taken < 0.05 px from the final corner.
-    n = 2 * r + 2
-    P = patch.reshape(N, n, n)
-    ax = fx.astype(np.float32)[:, None, None]                            # the last patch's
-    ay = fy.astype(np.float32)[:, None, None]                            # fractional position
-    row = P[:, :, :-1] + ax * (P[:, :, 1:] - P[:, :, :-1])               # bilinear: along x ...
-    v = (row[:, :-1] + ay * (row[:, 1:] - row[:, :-1])).reshape(N, -1)  # ... then along y
-    spread = np.abs(v - v.mean(1, keepdims=True)).mean(1)
-    asym = np.abs(v - v[:, ::-1]).mean(1) / np.maximum(2 * spread, 1e-6)
-    ok = ((np.abs(step).max(1) < 0.05) & (np.linalg.norm(p - start, axis=1) < 1.5) & (det < 0)
-          & (asym < max_asymmetry))
-    return p, ok, asym
+    asym = np.zeros(N, np.float32)
+    for g, r in enumerate(radii):
+        a, b = bounds[g], bounds[g + 1]
+        if b > a:
+            asym[a:b] = _asymmetry(patch[a:b], n, R - r, fx[a:b], fy[a:b])
+    went = p - start
+    ok = ((np.abs(step[:, 0]) < 0.05) & (np.abs(step[:, 1]) < 0.05) & (det < 0) & (asym < max_asymmetry)
+          & (np.sqrt(went[:, 0] ** 2 + went[:, 1] ** 2) < 1.5))
+    inv = np.empty(N, np.int64)
+    inv[order] = np.arange(N)
+    return p[inv], ok[inv], asym[inv]
+
+
+def _asymmetry(patch: np.ndarray, n: int, c: int, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+    """(N,) mean |v(o) - v(-o)| / (2 mean |v - mean v|) of the bilinear samples v at
+    fractional offset (fx, fy) (N,) of the centred (n - 2c)^2 block of ``patch`` (N, n*n)
+    float32 (n x n pixels, row-major). Worked on the flat rows: a shift by one pixel in x
+    is one column, in y n columns; the samples that wrap across a row end are not used."""
+    N = len(patch)
+    k = n - 2 * c - 1                                   # samples per side
+    ax = fx.astype(np.float32)[:, None]
+    ay = fy.astype(np.float32)[:, None]
+    row = patch[:, :-1] + ax * (patch[:, 1:] - patch[:, :-1])              # along x ...
+    full = row[:, :-n] + ay * (row[:, n:] - row[:, :-n])                   # ... then along y
+    v = full[:, _block_index(n, c)]                                         # (N, k * k)
+    spread = np.abs(v - v.mean(1, keepdims=True)).sum(1)
+    h = k * k // 2                                      # o and -o: columns j and k*k-1-j
+    return np.abs(v[:, :h] - v[:, :k * k - h - 1:-1]).sum(1) / np.maximum(spread, 1e-6) if N else np.zeros(0)
+
+
+_BLOCKS: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _block_index(n: int, c: int) -> np.ndarray:
+    """Flat indices (row-major, row length n) of the (n - 2c - 1)^2 block starting at (c, c)."""
+    hit = _BLOCKS.get((n, c))
+    if hit is None:
+        k = n - 2 * c - 1
+        hit = _BLOCKS[(n, c)] = ((c + np.arange(k))[:, None] * n + c + np.arange(k)).ravel()
+    return hit
 
 
 # --------------------------------------------------------------------------------------
 # 4. bits
-
-
-def _bilinear(gray: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Gray values (float32) at sub-pixel points xy (..., 2) -- cv2.remap, no copies."""
-    shp = xy.shape[:-1]
-    m = xy.reshape(1, -1, 2).astype(np.float32)
-    v = cv2.remap(gray, m, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return v.reshape(shp).astype(np.float32)
 
 
 # local (u, v) sample points of a square; u along +a, v along +b
@@ -658,11 +730,17 @@ def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, par
     sa, sb = np.nonzero(full)
     if not len(sa):
         return np.zeros((0, 2), int), np.zeros((0, 4)), np.zeros(0, bool)
-    corners = np.stack([grid_px[sa, sb], grid_px[sa + 1, sb], grid_px[sa, sb + 1], grid_px[sa + 1, sb + 1]], 1)
-    # every sample point, bilinear in the square's four corners: (S, 16, 2)
-    vals = _bilinear(gray, np.einsum("pk,skc->spc", _SAMPLE_WEIGHTS, corners))   # (S, 16)
-    half = vals[:, :12].reshape(-1, 4, 3).mean(-1)
-    base = np.median(vals[:, 12:], axis=1)
+    S = len(sa)
+    # the four corners' x then y, (2S, 4); every sample point is bilinear in them: (2S, 16)
+    cxy = np.stack([grid_px[sa, sb], grid_px[sa + 1, sb], grid_px[sa, sb + 1], grid_px[sa + 1, sb + 1]],
+                   -1).transpose(1, 0, 2).reshape(2 * S, 4)
+    sxy = cv2.gemm(cxy, _SAMPLE_WEIGHTS, 1.0, None, 0.0, flags=cv2.GEMM_2_T).astype(np.float32)
+    vals = cv2.remap(gray, sxy[:S], sxy[S:], cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE).astype(np.float32)       # (S, 16)
+    h3 = vals[:, :12].reshape(-1, 4, 3)
+    half = (h3[..., 0] + h3[..., 1] + h3[..., 2]) / np.float32(3)
+    b4 = np.sort(vals[:, 12:], axis=1)
+    base = (b4[:, 1] + b4[:, 2]) / np.float32(2)          # the median of the four
     # the opposite colour level: the 4-neighbour squares' base values
     nbase = np.full(full.shape, np.nan, np.float32)
     nbase[sa, sb] = base
@@ -673,7 +751,8 @@ def read_squares(gray: np.ndarray, grid_px: np.ndarray, present: np.ndarray, par
     with np.errstate(all="ignore"):
         other = np.nansum(neigh, axis=1) / cnt
     # when no neighbour is read, the square's own brightest/darkest half point stands in
-    alt = np.where(np.abs(half.max(1) - base) > np.abs(half.min(1) - base), half.max(1), half.min(1))
+    hi, lo = half.max(1), half.min(1)
+    alt = np.where(np.abs(hi - base) > np.abs(lo - base), hi, lo)
     other = np.where(np.isnan(other), alt, other)
     contrast = other - base
     valid = np.abs(contrast) > 8.0
@@ -722,8 +801,10 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
         diag["windows_valid"] = int(hit.sum())
         offs = rc[hit] - np.stack([wr[hit], wc[hit]], 1)
         if len(offs):
-            seen, count = np.unique(offs, axis=0, return_counts=True)
-            votes = {(int(a), int(b)): int(c) for (a, b), c in zip(seen, count, strict=True)}
+            # offsets are within +-(BR, BC): one integer key each (np.unique on rows is slow)
+            key, count = np.unique((offs[:, 0] + BR) * (2 * BC + 1) + offs[:, 1] + BC, return_counts=True)
+            a, b = np.divmod(key, 2 * BC + 1)
+            votes = {(int(x) - BR, int(y) - BC): int(c) for x, y, c in zip(a, b, count, strict=True)}
     # (2) every offset
     score = cv2.matchTemplate(board.astype(np.float32), bits.astype(np.float32), cv2.TM_SQDIFF,
                               mask=known.astype(np.float32))
@@ -863,7 +944,9 @@ def link_grid(cands: _Candidates, params: DetectorParams, diag: dict) -> tuple[n
     (within ``params.max_radius`` squares of the seed when that is set).
     """
     pts = cands.pts
-    links = link_candidates(pts, cands.angle, cands.strength, cKDTree(pts), params)
+    # an unbalanced tree (sliding midpoint) builds in half the time and answers the same
+    tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)
+    links = link_candidates(pts, cands.angle, cands.strength, tree, params)
     full_nodes = np.flatnonzero((links >= 0).sum(1) == 4)
     diag["linked"] = int(len(full_nodes))
     if len(full_nodes) < 4:
@@ -893,8 +976,11 @@ def refine_grid(gray: np.ndarray, cells: np.ndarray, px: np.ndarray, params: Det
     grid_px = np.full((A + 2, B + 2, 2), np.nan)
     grid_px[ga + 1, gb + 1] = px
     # local step: distance to the nearest present 4-neighbour
-    d = np.stack([np.linalg.norm(grid_px[ga + 1 + da, gb + 1 + db] - px, axis=1) for da, db in _DIRS], 1)
-    step_len = np.nan_to_num(d, nan=np.inf).min(1)
+    at = ((ga + 1) * (B + 2) + gb + 1)[:, None] + _DIRS[:, 0] * (B + 2) + _DIRS[:, 1]   # (N, 4)
+    dx = np.take(grid_px[..., 0].ravel(), at) - px[:, :1]
+    dy = np.take(grid_px[..., 1].ravel(), at) - px[:, 1:]
+    step_len = np.fmin.reduce(np.sqrt(dx * dx + dy * dy), axis=1)      # NaN: no neighbour
+    step_len[np.isnan(step_len)] = np.inf
     step_len = np.where(np.isfinite(step_len), step_len, np.median(step_len[np.isfinite(step_len)]))
     px, ok = refine_corners(gray, px, step_len, params)
     diag["not_refined"] = int((~ok).sum())
@@ -910,29 +996,40 @@ def refine_grid(gray: np.ndarray, cells: np.ndarray, px: np.ndarray, params: Det
     return _Corners(cells, px, ok, step_len, grid_px)
 
 
+# grid offsets read by _off_grid, in blocks: the opposite pairs (+a, +b | -a, -b), then
+# for the four diagonals (da, db) the parallelogram's (da, 0) | (0, db) | (da, db)
+_NB_OFF = np.array([[1, 0], [0, 1], [-1, 0], [0, -1],
+                    [1, 0], [1, 0], [-1, 0], [-1, 0], [0, 1], [0, -1], [0, 1], [0, -1],
+                    [1, 1], [1, -1], [-1, 1], [-1, -1]])
+
+
 def _off_grid(grid_px: np.ndarray, ia: np.ndarray, ib: np.ndarray, max_dev: float) -> np.ndarray:
     """(N,) bool: the corner at grid index (ia, ib) lies more than ``max_dev`` squares from
     the midpoint of its opposite neighbours or from the parallelogram of three neighbours
-    (a wrong candidate in a cell)."""
-    pad = np.pad(grid_px, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
-    c = pad[1:-1, 1:-1]
-    dev = np.zeros(c.shape[:2])
-    A2, B2 = c.shape[:2]
+    (a wrong candidate in a cell). Tests that lack a neighbour (NaN) do not count."""
+    W = grid_px.shape[1] + 2
+    at = (ia + 1) * W + ib + 1
+    idx = at[:, None] + _NB_OFF[:, 0] * W + _NB_OFF[:, 1]
+    planes = []
+    for k in range(2):                                  # x then y, each (N, 1) and (N, 16)
+        pad = np.pad(grid_px[..., k], 1, constant_values=np.nan).ravel()
+        planes.append((np.take(pad, at)[:, None], np.take(pad, idx)))
+    (cx, nx), (cy, ny) = planes
 
-    def nb(da, db):
-        return pad[1 + da:1 + da + A2, 1 + db:1 + db + B2]
+    def norm(ax, ay):
+        return np.sqrt(ax * ax + ay * ay)
 
     with np.errstate(invalid="ignore"):
-        for da, db in ((1, 0), (0, 1)):                       # midpoint of opposite neighbours
-            n0, n1 = nb(da, db), nb(-da, -db)
-            d = np.linalg.norm(c - 0.5 * (n0 + n1), axis=2) / (0.5 * np.linalg.norm(n0 - n1, axis=2))
-            dev = np.fmax(dev, d)
-        for da, db in ((1, 1), (1, -1), (-1, 1), (-1, -1)):   # parallelogram completion
-            pa, pb, pab = nb(da, 0), nb(0, db), nb(da, db)
-            scale = 0.5 * (np.linalg.norm(pa - pab, axis=2) + np.linalg.norm(pb - pab, axis=2))
-            d = np.linalg.norm(c - (pa + pb - pab), axis=2) / scale
-            dev = np.fmax(dev, d)
-    return dev[ia, ib] > max_dev
+        # midpoint of opposite neighbours (columns 0:2 and 2:4), along a and along b
+        mid = (norm(cx - 0.5 * (nx[:, 0:2] + nx[:, 2:4]), cy - 0.5 * (ny[:, 0:2] + ny[:, 2:4]))
+               / (0.5 * norm(nx[:, 0:2] - nx[:, 2:4], ny[:, 0:2] - ny[:, 2:4])))
+        # parallelogram completion: (da, 0), (0, db), (da, db) in columns 4:8, 8:12, 12:16
+        ax_, bx, abx = nx[:, 4:8], nx[:, 8:12], nx[:, 12:16]
+        ay_, by, aby = ny[:, 4:8], ny[:, 8:12], ny[:, 12:16]
+        scale = 0.5 * (norm(ax_ - abx, ay_ - aby) + norm(bx - abx, by - aby))
+        par = norm(cx - (ax_ + bx - abx), cy - (ay_ + by - aby)) / scale
+        dev = np.fmax(np.fmax.reduce(mid, axis=1), np.fmax.reduce(par, axis=1))
+    return dev > max_dev       # NaN (no test possible) is not off the grid
 
 
 def _unsupported(grid_px: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
