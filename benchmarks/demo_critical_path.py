@@ -135,7 +135,8 @@ def main() -> None:
             threads = _thread_cpu()
             timings = dict(live.routine.timings)
         w1, c1, p1 = time.perf_counter(), time.thread_time(), time.process_time()
-    frames = acc["render: one frame (calling thread)"][2]
+    renders = acc["render: one frame (calling thread)"][2]
+    frames = acc["camera grab (render, or wait for the frame rendered ahead)"][2]
     print(f"cell {Path(cell).name}; load {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end; "
           f"{os.cpu_count()} cpus")
     print(f"wall {w1 - w0:.1f} s, main-thread CPU {c1 - c0:.1f} s, process CPU {p1 - p0:.1f} s")
@@ -150,7 +151,8 @@ def main() -> None:
     if travel:
         print(f"simulated arm: {len(travel)} moves, travel + settle {sum(travel):.1f} s wall in all, "
               f"median {1e3 * sorted(travel)[len(travel) // 2]:.0f} ms per move")
-    print(f"simulated camera: {frames} frames rendered; per frame (CPU of the thread that ran each stage):")
+    print(f"simulated camera: {frames} frames captured, {renders} renders started (those for a pose the arm "
+          f"only passed through stop early); per captured frame (CPU of the thread that ran each stage):")
     for key, (wall, cpu, n) in acc.items():
         if key.startswith("render:") and frames:
             print(f"  {key}: {1e3 * cpu / frames:.0f} ms CPU, {1e3 * wall / frames:.0f} ms wall "

@@ -341,11 +341,11 @@ def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
     rendered_in = []
     plain = cam._render
 
-    def spy(T, k):
+    def spy(T, k, cancelled=None):
         import threading
 
         rendered_in.append((k, threading.current_thread().name.startswith("sim-camera-ahead")))
-        return plain(T, k)
+        return plain(T, k, cancelled)
 
     cam._render = spy
     with cam:
@@ -364,3 +364,46 @@ def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
     assert SimulatedCamera(world, layout, camera_1080p()).render_ahead
     for k, (image, T) in enumerate(frames):
         assert np.array_equal(image, plain(T, k)[0])
+
+
+def test_a_render_ahead_stops_when_the_arm_moves_on(layout):
+    """A move the arm only passes through (an approach from below, then the pose): the frame
+    rendered ahead for its end stops at its next band when the next move is accepted, and the
+    capture at the final pose gets the frame of that pose, the same as a fresh render."""
+    from armcal.calibration.vision import render
+
+    cell = _cell()
+    cell["simulation"]["start_joints_deg"] = [0, 0, 0, 0, 0, 0]
+    world = _world(cell, layout)
+    clock = Clock()
+    world.arm.clock = clock
+    small = CameraModel((320, 180), [[92.4, 0, 159.5], [0, 92.4, 89.5], [0, 0, 1]],
+                        [-0.035, 0.0045, 0.0002, -0.0001, 0.0])
+    cam = SimulatedCamera(world, layout, small, CameraSettings(width=320, height=180, pixel_format="MJPG"),
+                          seed=9, noise_sigma=2.0, jpeg_quality=90, render_ahead=True)
+    import threading
+
+    gate, started = threading.Event(), threading.Event()
+    band = render._band_levels
+
+    def held_band(args):                       # bands wait until the second move is accepted
+        started.set()
+        gate.wait(5.0)
+        return band(args)
+
+    render._band_levels = held_band
+    try:
+        with cam:
+            assert world.arm.command_move([1.5, 2.5, -2.5, 0.5, 3.5, 4.5], 30.0).name == "OK"
+            first = cam._ahead
+            assert started.wait(5.0)
+            assert world.arm.command_move([2.0, 3.0, -2.0, 1.0, 4.0, 5.0], 30.0).name == "OK"
+            gate.set()
+            with pytest.raises(render.RenderCancelled):
+                first.result(timeout=10.0)
+            clock.t += 10.0
+            frame = cam.capture()
+            T = world.T_board_cam()
+    finally:
+        render._band_levels = band
+    assert np.array_equal(frame.image, cam._render(T, frame.frame_number)[0])

@@ -425,15 +425,21 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
     return sensor_image(scene, noise_sigma=noise_sigma, exposure=exposure, rng=rng)
 
 
+class RenderCancelled(Exception):
+    """Raised by :func:`render_scene` when its ``cancelled`` callable said so."""
+
+
 def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
                  supersample: int = 4, blur_px: float = 0.0, vignetting: float = 0.0,
-                 marks: bool = True, print_shape=None) -> np.ndarray:
+                 marks: bool = True, print_shape=None, cancelled=None) -> np.ndarray:
     """What reaches the sensor: (h, w) float32 grey levels at exposure 1, optically blurred
     and vignetted, before sensor noise and exposure (arguments as :func:`render_view`).
 
     A camera that does not move sees the same scene in every frame; only
     :func:`sensor_image` differs between them, so a caller may keep this and draw frames
-    from it (the simulated camera does for an unchanged pose).
+    from it (the simulated camera does for an unchanged pose). ``cancelled``: a callable
+    asked before each band; when it returns True the render stops with RenderCancelled (a
+    frame rendered ahead for a pose the arm will not rest in).
     """
     if not isinstance(supersample, int) or not 1 <= supersample <= 16:
         raise VisionError(f"supersample must be an integer 1..16, got {supersample!r}")
@@ -446,7 +452,10 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
     # band edges on multiples of the bent print's grid step (the last at the image's end)
     bands = _band_rows(h)
     img = np.empty((h, camera.image_size[0]), np.float32)
-    _in_bands(_band_levels, [(layout, tables, T, print_shape, band, supersample, marks, img) for band in bands])
+    _in_bands(_band_levels, [(layout, tables, T, print_shape, band, supersample, marks, img, cancelled)
+                             for band in bands])
+    if cancelled is not None and cancelled():
+        raise RenderCancelled("render cancelled")
     return _optics(img, tables.r2, blur_px, vignetting, bands)
 
 
@@ -506,7 +515,9 @@ def _band_levels(args) -> np.ndarray:
     into rows r0..r1-1 of ``out`` ((h, w) float32) and returned (that view)."""
     import cv2
 
-    layout, tables, T, print_shape, (r0, r1), supersample, marks, out = args
+    layout, tables, T, print_shape, (r0, r1), supersample, marks, out, cancelled = args
+    if cancelled is not None and cancelled():
+        raise RenderCancelled("render cancelled")
     XY = _board_xy(tables, T, print_shape, rows=(r0, r1 + 1))   # (r1-r0+1, w+1, 2)
     cls = _classes(layout, XY[..., 0], XY[..., 1], marks, XY, raw=True)   # (r1-r0+1, w+1) codes
     k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]

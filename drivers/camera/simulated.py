@@ -34,7 +34,8 @@ Where it differs from a real camera (python-can's virtual bus style):
   only by what the sensor adds (exposure jitter, noise, JPEG), as a real camera's do.
 - Rendering ahead (frames of 0.5 MP and more, or ``render_ahead=True``): when the world's
   arm accepts a move, the frame of the pose it will come to rest in is rendered on a worker
-  thread while it travels and settles (the second core of a small machine). The capture
+  thread while it travels and settles (the second core of a small machine); a render under
+  way stops at its next band when the arm accepts another move (it was passing through). The capture
   takes it only when the pose and frame number it was rendered for are exactly (bit for bit)
   the ones at the capture, else renders afresh, so the images are the same as without it.
 - Settings are not negotiated: any pixel format and rate are "accepted" and reported as in
@@ -107,6 +108,7 @@ class SimulatedCamera(Camera):
         self._ahead: Future | None = None      # of (T_board_cam, frame number, image, jpeg) rendered ahead
         self._scene_lock = threading.Lock()
         self._last_stamp: float | None = None   # the last frame's timestamp (frame-rate pacing)
+        self._moves = 0                          # moves the arm accepted (renders ahead are for the last)
         self._scene_cache: tuple[tuple, np.ndarray] | None = None   # (pose and options, render_scene image)
         self._listening = False
         if render_ahead is None:
@@ -189,21 +191,25 @@ class SimulatedCamera(Camera):
         if not self._listening:
             return
         future: Future = Future()
+        self._moves += 1
+        move = self._moves
 
         def work() -> None:
             try:
-                future.set_result(self._ahead_frame())
+                # a later move (the arm only passing through this one's end, as in an
+                # approach from below) stops this render at its next band
+                future.set_result(self._ahead_frame(lambda: self._moves != move))
             except BaseException as exc:  # noqa: BLE001  (the capture decides what to do with it)
                 future.set_exception(exc)
 
         self._ahead = future
         threading.Thread(target=work, name="sim-camera-ahead", daemon=True).start()
 
-    def _ahead_frame(self):
+    def _ahead_frame(self, cancelled=None):
         """(T_board_cam, frame number, image, JPEG bytes) of the resting pose of the move under way."""
         T = np.asarray(self.world.T_board_cam_settled(), dtype=float)
         k = self._next_frame_number
-        return (T, k, *self._render(T, k))
+        return (T, k, *self._render(T, k, cancelled))
 
     def _grab(self, timeout_s: float, step: str | None) -> RawFrame:
         fps = self.settings_in_force.fps
@@ -227,7 +233,7 @@ class SimulatedCamera(Camera):
             image, jpeg = self._render(T_board_cam, k)
         return RawFrame(image=image, timestamp_s=stamp, jpeg=jpeg)
 
-    def _scene(self, T_board_cam: np.ndarray) -> np.ndarray:
+    def _scene(self, T_board_cam: np.ndarray, cancelled=None) -> np.ndarray:
         """The noiseless scene (render_scene) at ``T_board_cam``; the last one is kept, so a
         camera that stands still (``camera check --watch``, retries) renders it once."""
         from armcal.calibration.vision.render import render_scene
@@ -239,13 +245,14 @@ class SimulatedCamera(Camera):
             if self._scene_cache is not None and self._scene_cache[0] == key:
                 return self._scene_cache[1]
         scene = render_scene(self.layout, self.camera_model, T_board_cam, blur_px=opts["blur_px"],
-                             vignetting=opts["vignetting"], marks=opts["marks"], print_shape=self.print_shape)
+                             vignetting=opts["vignetting"], marks=opts["marks"], print_shape=self.print_shape,
+                             cancelled=cancelled)
         scene.setflags(write=False)
         with self._scene_lock:
             self._scene_cache = (key, scene)
         return scene
 
-    def _render(self, T_board_cam: np.ndarray, k: int) -> tuple[np.ndarray, bytes | None]:
+    def _render(self, T_board_cam: np.ndarray, k: int, cancelled=None) -> tuple[np.ndarray, bytes | None]:
         """Frame number ``k`` of the camera at ``T_board_cam`` (a function of these alone):
         (image, its JPEG bytes when the camera delivers MJPG, else None).
 
@@ -258,7 +265,7 @@ class SimulatedCamera(Camera):
         if self.exposure_jitter > 0:
             gain = 1.0 + self.exposure_jitter * float(rng.standard_normal())
             exposure = float(np.clip(exposure * gain, 0.0, 100.0))
-        image = sensor_image(self._scene(T_board_cam), noise_sigma=self.render_options["noise_sigma"],
+        image = sensor_image(self._scene(T_board_cam, cancelled), noise_sigma=self.render_options["noise_sigma"],
                              exposure=exposure, rng=rng)
         if self.jpeg_quality is None:
             return image, None
