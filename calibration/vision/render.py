@@ -516,10 +516,16 @@ def _band_levels(args) -> np.ndarray:
     import cv2
 
     layout, tables, T, print_shape, (r0, r1), supersample, marks, out, cancelled = args
-    if cancelled is not None and cancelled():
-        raise RenderCancelled("render cancelled")
+
+    def check() -> None:                 # between the band's stages: a cancelled render stops soon
+        if cancelled is not None and cancelled():
+            raise RenderCancelled("render cancelled")
+
+    check()
     XY = _board_xy(tables, T, print_shape, rows=(r0, r1 + 1))   # (r1-r0+1, w+1, 2)
+    check()
     cls = _classes(layout, XY[..., 0], XY[..., 1], marks, XY, raw=True)   # (r1-r0+1, w+1) codes
+    check()
     k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]
     img = out[r0:r1]
     cv2.LUT(k00, _LEVELS_LUT, dst=img)                           # _LEVELS[k00], several times faster
