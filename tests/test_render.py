@@ -236,3 +236,103 @@ def test_bent_print_grid_matches_the_exact_intersection(layout, sim_camera):
     assert err.max() < 5e-3 and np.percentile(err, 99) < 1e-3
     flat_X, _ = _board_points(tables.rays[:273], T, None)
     assert np.abs(flat_X - Xe)[on].max() > 0.3                        # the bend is not nothing
+
+
+def _map_at(XY, uv):
+    """The renderer's board point at image positions uv (N, 2): bilinear between the pixel
+    corners' points (as its sampler places points inside a pixel), and the local Jacobian
+    d(board)/d(pixel) (N, 2, 2)."""
+    g = uv + 0.5                                 # pixel corner (row, column) = (v + 0.5, u + 0.5)
+    j0, i0 = np.floor(g[:, 0]).astype(int), np.floor(g[:, 1]).astype(int)
+    fu, fv = (g[:, 0] - j0)[:, None], (g[:, 1] - i0)[:, None]
+    p00, p01 = XY[i0, j0].astype(float), XY[i0, j0 + 1].astype(float)
+    p10, p11 = XY[i0 + 1, j0].astype(float), XY[i0 + 1, j0 + 1].astype(float)
+    at = p00 * (1 - fu) * (1 - fv) + p01 * fu * (1 - fv) + p10 * (1 - fu) * fv + p11 * fu * fv
+    J = np.stack([(p01 - p00) * (1 - fv) + (p11 - p10) * fv, (p10 - p00) * (1 - fu) + (p11 - p01) * fu], axis=-1)
+    return at, J
+
+
+@pytest.mark.parametrize("bent", [False, True])
+def test_fast_renderer_is_exact_at_the_corners(layout, sim_camera, bent):
+    """Where the renderer puts every visible board corner, against the exact projection
+    (cv2.projectPoints of the print's true 3-D corners, with the realistic cell's scaled, bowed,
+    twisted, wavy print): the precomputed per-camera rays, the homography, the interpolated
+    bend and the sampler's bilinear placement inside a pixel together are within 0.005 px
+    (docs/simulation.md) at every corner, over near, far, tilted and rolled views."""
+    from armcal.calibration.vision.print_shape import PrintShape
+    from armcal.calibration.vision.render import orbit_view, render_board_points
+
+    shape = (PrintShape(layout.size_mm, 0.0025, -0.0015, 0.3, -0.2, 0.25, 0.03, 250.0, (0.4, 1.3))
+             if bent else None)
+    centre = np.array([layout.size_mm[0] / 2, layout.size_mm[1] / 2, 0.0])
+    worst, n = 0.0, 0
+    for k, (d, tilt, az, roll) in enumerate(((200, 0, 0, 0), (300, 25, 30, 10), (260, 40, 120, -25),
+                                            (450, 15, 250, 40), (320, 35, 300, 90))):
+        T = orbit_view(centre + [60.0 * k - 120, 30.0 * k - 60, 0], d, tilt, az, roll)
+        ids, uv = visible_corners(layout, sim_camera, T, border_px=2, print_shape=shape)
+        XY = render_board_points(sim_camera, T, shape)
+        at, J = _map_at(XY, uv)
+        err_px = np.linalg.solve(J, (at - layout.inner_corner_points(ids)[:, :2])[..., None])[..., 0]
+        e = np.linalg.norm(err_px, axis=1)
+        assert len(ids) > 300
+        worst, n = max(worst, float(e.max())), n + len(ids)
+        if bent and k == 1:   # the test can fail: the flat print's map misses the bent one's corners
+            flat_at, _ = _map_at(render_board_points(sim_camera, T, None), uv)
+            assert np.abs(flat_at - layout.inner_corner_points(ids)[:, :2]).max() > 0.2
+    assert n > 3000 and worst < 0.005, worst
+
+
+def test_scene_and_sensor_bands_equal_whole_image_operations(layout, sim_camera):
+    """render_view = sensor_image(render_scene): blur and vignetting done band by band equal
+    them done on the whole image bit for bit, and the sensor's bands are exactly gain, noise
+    from each band's seed, round half to even and saturate."""
+    from armcal.calibration.vision import render
+
+    T = look_at([570.0, 370.0, -300.0], [560.0, 380.0, 0.0])
+    raw = render.render_scene(layout, sim_camera, T)
+    scene = render.render_scene(layout, sim_camera, T, blur_px=1.3, vignetting=0.2)
+    whole = cv2.GaussianBlur(raw, (0, 0), 1.3, sigmaY=1.3, borderType=cv2.BORDER_REPLICATE)
+    assert np.array_equal(scene, whole * render._vignette(render._camera_tables(sim_camera).r2, 0.2))
+    frame = render.sensor_image(scene, noise_sigma=2.5, exposure=1.3, rng=np.random.default_rng(4))
+    seeds = np.random.default_rng(4).integers(0, 2 ** 31 - 1, size=len(render._band_rows(1080)))
+    for (r0, r1), seed in zip(render._band_rows(1080), seeds, strict=True):
+        cv2.setRNGSeed(int(seed))
+        noise = np.empty((r1 - r0, 1920), np.float32)
+        cv2.randn(noise, 0.0, 2.5)
+        expect = np.clip(np.rint(scene[r0:r1] * np.float32(1.3) + noise), 0, 255).astype(np.uint8)
+        assert np.array_equal(frame[r0:r1], expect)
+    assert np.array_equal(render.render_view(layout, sim_camera, T, blur_px=1.3, vignetting=0.2, noise_sigma=2.5,
+                                             exposure=1.3, rng=np.random.default_rng(4)), frame)
+
+
+def test_square_corner_pixels_get_their_exact_area(layout, sim_camera):
+    """A pixel that holds one square corner is the corner's four quadrants' exact areas over
+    its footprint: against 64 x 64 samples placed bilinearly in the pixel (the footprint the
+    renderer models; their own resolution is about a grey level), within 2 grey levels, 0.15
+    on average (the 4 x 4 sampler it replaces erred by 10 on average, up to 38, and a pixel
+    whose corners fell in two diagonal squares of one colour was missed altogether). Also the
+    clipping area itself against a brute-force grid."""
+    from armcal.calibration.vision import render
+
+    rng = np.random.default_rng(3)
+    a, b = np.meshgrid((np.arange(400) + 0.5) / 400, (np.arange(400) + 0.5) / 400)
+    for _ in range(40):
+        lines = [tuple(np.array([v]) for v in (rng.uniform(-1, 1), rng.uniform(-2, 2), rng.uniform(-2, 2)))
+                 for _ in range(2)]
+        below = [L[0][0] + (a - 0.5) * L[1][0] + (b - 0.5) * L[2][0] < 0 for L in lines]
+        assert render._footprint_fraction_below(lines)[0] == pytest.approx(np.mean(below[0] & below[1]), abs=3e-3)
+    T = tilted_pose(layout, distance=280.0, tilt_deg=30.0, roll_deg=20.0)
+    XY = render.render_board_points(sim_camera, T).astype(np.float64)
+    img = render.render_scene(layout, sim_camera, T)
+    ids, uv = visible_corners(layout, sim_camera, T, border_px=3)
+    g = np.floor(uv + 0.5).astype(int)                     # the pixel each corner lies in
+    v, u = g[:, 1], g[:, 0]
+    k = 64
+    A, B = np.meshgrid((np.arange(k) + 0.5) / k, (np.arange(k) + 0.5) / k)
+    A, B = A.ravel()[None, :, None], B.ravel()[None, :, None]
+    p00, p01, p10, p11 = (XY[v + dv, u + du][:, None, :] for dv, du in ((0, 0), (0, 1), (1, 0), (1, 1)))
+    S = p00 + A * (p01 - p00) + B * (p10 - p00) + A * B * (p11 - p10 - p01 + p00)
+    truth = render._LEVELS[layout.pattern.classes(S[..., 0], S[..., 1], True)].mean(axis=1)
+    err = np.abs(img[v, u] - truth)
+    assert len(ids) > 500 and err.max() < 2.0 and err.mean() < 0.15, (err.max(), err.mean())
+    assert np.ptp(truth) > 100                              # the pixels are mixed, not uniform

@@ -196,3 +196,32 @@ def test_cell_files_embedded_and_materialised(tmp_path):
         assert path.startswith(str(tmp_path / "replay"))
         assert load_yaml(path) == load_yaml(entry["path"])
     assert load_yaml(new_source)["camera"]["backend"] == "simulated"
+
+
+def test_jpeg_frames_are_stored_as_delivered_and_read_back_exactly(tmp_path):
+    """An MJPG camera's bytes are stored as they came (images/<seq>.jpg, no PNG encoding) when
+    they decode to exactly the frame's pixels; bytes that do not are refused in favour of a PNG."""
+    import cv2
+
+    img = cv2.GaussianBlur(_image(3, (96, 128)), (0, 0), 2.0)
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    assert ok
+    jpeg = buf.tobytes()
+    decoded = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    assert not np.array_equal(decoded, img)                      # lossy: the pixels are the decoding
+    rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="always")
+    rec.record_frame({"frame_number": 0, "step": "a/0"}, decoded, jpeg=jpeg)
+    rec.record_frame({"frame_number": 1, "step": "a/1"}, decoded, jpeg=jpeg)
+    rec.close()
+    reader = SessionReader(tmp_path / "s")
+    for event in reader.frames():
+        assert event["image"].endswith(".jpg")
+        assert (tmp_path / "s" / event["image"]).read_bytes() == jpeg
+        assert np.array_equal(reader.image(event), decoded)
+    # a camera whose bytes are not its pixels' (checked on the first JPEG frame): PNGs
+    rec = SessionRecorder.create(tmp_path / "t", CELL, fsync="never")
+    rec.record_frame({"frame_number": 0, "step": "a/0"}, img, jpeg=jpeg)
+    rec.close()
+    reader = SessionReader(tmp_path / "t")
+    (event,) = reader.frames()
+    assert event["image"].endswith(".png") and np.array_equal(reader.image(event), img)

@@ -2,17 +2,31 @@
 
 The board is evaluated analytically (no texture): every pixel corner's ray is undistorted
 once per camera (``cv2.undistortPointsIter`` to 1e-10 px, cached with the other per-camera
-maps), intersected with the print for the pose at hand (the plane z = 0, or a scaled and
-bent print: :class:`~armcal.calibration.vision.print_shape.PrintShape`), and the printed
-pattern is read there (a quarter-square lookup table). Pixels whose four corners see the
-same colour take it. A pixel that one straight square edge crosses gets its exact area
-coverage (the edge's position over the pixel's parallelogram footprint); the others (square
-corners, mark outlines, the page edge) are area sampled on a ``supersample`` x
-``supersample`` grid (marks and page edge at half of it) bilinearly placed between their
-corners. A frame is rendered in four horizontal bands on as many threads as there are cores::
+maps) and intersected with the print for the pose at hand: the plane z = 0 is one homography
+of the rays (``cv2.perspectiveTransform``), into which a print's scale folds (it is affine in
+the plane); a bent print (:class:`~armcal.calibration.vision.print_shape.PrintShape`) adds
+a smooth displacement, solved exactly on a grid of every 8th pixel corner (4th or 2nd where
+the grid's own second differences say bilinear interpolation would err by more than 0.002
+px) and interpolated in between. The printed pattern is read there: a table of the print's
+colour per 1/16 of a square, looked up with one ``cv2.remap`` (cells a mark's arc crosses get
+the exact half-disc test). Pixels whose four corners see the same colour in the same square
+take it. A pixel that one straight square edge crosses gets its exact area coverage (the
+edge's position over the pixel's parallelogram footprint), and so does a pixel holding one
+square corner (the four quadrants' areas: the footprint clipped by the two edge lines); the
+others (mark outlines, the page edge, footprints too large to tell) are area sampled on a
+``supersample`` x ``supersample`` grid (marks and page edge at half of it) bilinearly placed
+between their corners. Every visible board corner lands
+within 0.005 px of ``cv2.projectPoints`` of the print's true corner (tests/test_render.py:
+worst 0.001 px over near, far, tilted and rolled views of the realistic bent print).
+
+A frame is its scene (:func:`render_scene`: grey levels, blur, vignetting; float32) through
+the sensor (:func:`sensor_image`: exposure gain, noise, 8 bits), both in four horizontal
+bands on as many threads as there are cores (the image does not depend on how many)::
 
     img = render_view(layout, camera, T_board_cam, blur_px=0.6, noise_sigma=2.0,
                       rng=np.random.default_rng(1), print_shape=None)   # (h, w) uint8
+    scene = render_scene(layout, camera, T_board_cam, blur_px=0.6)   # a camera standing still:
+    img = sensor_image(scene, noise_sigma=2.0, rng=rng)              # one scene, many frames
     ids, uv = visible_corners(layout, camera, T_board_cam)   # ground truth for detectors
 
 Pixel convention: OpenCV's (pixel centres at integers), so ``uv`` from ``cv2.projectPoints``
@@ -42,7 +56,7 @@ BLACK_LEVEL = 30.0
 WHITE_LEVEL = 220.0
 BACKGROUND_LEVEL = 128.0
 _UNDISTORT_EPS_PX = 1e-10
-_CHUNK = 1 << 16
+_CHUNK = 1 << 14
 _CACHE_SIZE = 3
 _EDGE_FOOTPRINT_MM = 2.0
 """Pixels straddling one straight square edge get the exact area coverage only when their
@@ -69,8 +83,13 @@ class _CameraTables:
         uu, vv = np.meshgrid(u, v)
         pts = np.stack([uu, vv], axis=-1).reshape(-1, 1, 2)
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, _UNDISTORT_EPS_PX)
-        self.rays = cv2.undistortPointsIter(pts, camera.camera_matrix, camera.dist_coeffs, None, None,
-                                            criteria).reshape(h + 1, w + 1, 2)
+
+        def undistort(part):
+            return cv2.undistortPointsIter(part, camera.camera_matrix, camera.dist_coeffs, None, None, criteria)
+
+        # point by point, so in parts on the band threads (about 1 s of CPU at 1080p)
+        parts = _in_bands(undistort, np.array_split(pts, _BANDS))
+        self.rays = np.concatenate(parts).reshape(h + 1, w + 1, 2)
         self.rays32 = self.rays.astype(np.float32).reshape(-1, 1, 2)
         lo, hi = self.rays.reshape(-1, 2).min(axis=0), self.rays.reshape(-1, 2).max(axis=0)
         self.box = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [lo[0], hi[1]], [hi[0], hi[1]]])
@@ -126,7 +145,13 @@ print's slope times the ray's obliqueness (< 0.01), so 3 leave < 1e-6 mm."""
 
 def _board_points(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int] | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Layout coordinates X, Y (mm, float32, (h+1, w+1)) of the print each pixel corner sees
+    """X, Y: the two planes of :func:`_board_xy` (views)."""
+    XY = _board_xy(tables, T, print_shape, rows)
+    return XY[..., 0], XY[..., 1]
+
+
+def _board_xy(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int] | None = None) -> np.ndarray:
+    """Layout coordinates (X, Y) (mm, float32, (h+1, w+1, 2)) of the print each pixel corner sees
     (``rows`` = (r0, r1): only corner rows r0..r1-1, for a _CameraTables).
 
     The map from normalised image coordinates d = (x, y, 1) to the plane z = 0 is the
@@ -154,34 +179,118 @@ def _board_points(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int]
         box = None
     R, C = T[:3, :3], T[:3, 3]
     H = np.stack([C[0] * R[2] - C[2] * R[0], C[1] * R[2] - C[2] * R[1], R[2]])
+    grid = isinstance(tables, _CameraTables) and print_shape is not None and not print_shape.exact
+    if grid:
+        # straight to layout coordinates: the print's scale is affine in the plane, so it
+        # joins the homography; a bend is a smooth correction added below
+        H = _layout_of_plane(print_shape) @ H
     XY = cv2.perspectiveTransform(rays, H).reshape(*shape, 2)
     X, Y = XY[..., 0], XY[..., 1]
-    r = rays.reshape(*shape, 2)
-    all_hit = box is not None and bool(np.all(-C[2] * (box @ R[2, :2] + R[2, 2]) > 0))
+    all_hit = False
+    if box is not None:
+        # -C_z (r3 . d) > 0 is linear in d, so over the rays (the undistorted image of a pixel
+        # rectangle) it is least on their border: test the bounding box, then the border rays
+        all_hit = bool(np.all(-C[2] * (box @ R[2, :2] + R[2, 2]) > 0))
+        if not all_hit:
+            grid2 = rays.reshape(*shape, 2)
+            edge = np.concatenate([grid2[0], grid2[-1], grid2[:, 0], grid2[:, -1]]).astype(np.float64)
+            all_hit = bool(np.all(-C[2] * (edge @ R[2, :2] + R[2, 2]) > 0))
     miss = None
     if not all_hit:
-        w = r[..., 0] * R[2, 0]
-        w += r[..., 1] * R[2, 1]
-        w += R[2, 2]
-        miss = (-C[2] * w) <= 0
-    if print_shape is not None and not print_shape.exact:
-        if miss is not None:
-            X[miss] = 0.0
-            Y[miss] = 0.0
-        # a camera's tables: solved on a coarse grid; a plain array of rays: at every ray
-        X, Y = _on_print(X, Y, C, print_shape, grid=isinstance(tables, _CameraTables))
+        # -C_z (r3 . d), one pass over the rays
+        side = (-C[2] * np.array([[R[2, 0], R[2, 1], R[2, 2]]])).astype(rays.dtype)
+        miss = (cv2.transform(rays, side).reshape(shape) <= 0)
+    if print_shape is not None and not print_shape.exact and not (grid and print_shape.flat):
+        if grid:    # a camera's tables: solved on a coarse grid, the displacement interpolated
+            # (grid nodes whose rays miss the plane give a displacement of no meaning, which
+            # only reaches pixels next to the horizon)
+            XY += _bend_displacement(X, Y, C, print_shape)
+        else:       # a plain array of rays: at every ray
+            if miss is not None:
+                X[miss] = 0.0
+                Y[miss] = 0.0
+            XY = np.stack(_on_print(X, Y, C, print_shape, grid=False), axis=-1)
     if miss is not None:
-        X[miss] = _MISS_MM
-        Y[miss] = _MISS_MM
-    return X, Y
+        np.copyto(XY, np.asarray(_MISS_MM, XY.dtype), where=miss[..., None])
+    return XY
 
 
-_SHAPE_STEP = 4
-"""Pixel-corner spacing of the grid on which a bent print's ray intersection is solved; the
-print's height where the rays meet it is smooth over the image, so it is interpolated
-bilinearly in between (tests/test_render.py: under 0.005 px even for a print waving 0.1 mm at
-a 150 mm wavelength seen at 2.7 mm per pixel; bows and twists are nearly quadratic and far
-below that)."""
+_SHAPE_STEP = 8
+"""Largest pixel-corner spacing of the grid on which a bent print's ray intersection is
+solved (halved while its interpolation error is estimated above _BEND_BUDGET_PX; bands start
+on multiples of it). The displacement a bend causes is smooth over the image, so it is
+interpolated bilinearly in between (tests/test_render.py: under 0.005 px at every corner even
+for a print waving 0.1 mm at a 150 mm wavelength; the shipped cells' bows, twists and
+waviness take the full step)."""
+
+
+def _layout_of_plane(shape) -> np.ndarray:
+    """(3, 3) affine map from board-plane points (mm) to the layout point whose ink is there
+    on a flat print of ``shape``'s scale (:meth:`PrintShape.to_layout_xy`)."""
+    cx, cy = shape.centre
+    ix, iy = 1.0 / (1.0 + shape.scale_x), 1.0 / (1.0 + shape.scale_y)
+    return np.array([[ix, 0.0, cx * (1.0 - ix)], [0.0, iy, cy * (1.0 - iy)], [0.0, 0.0, 1.0]])
+
+
+def _bend_displacement(XL, YL, C, shape) -> np.ndarray:
+    """(rows, cols, 2) float32 displacement of the layout point a bent print shows along each
+    ray, from XL, YL ((rows, cols) float32 layout coordinates of the flat print's point).
+
+    The displacement is smooth over the image: it is solved exactly (:func:`_on_print`) on a
+    grid of every n-th pixel corner and interpolated bilinearly in between (exact at the grid's
+    corners). The error of bilinear interpolation, (h_u^2 |D_uu| + h_v^2 |D_vv|) / 8, is
+    estimated from the second differences of a grid at n = _SHAPE_STEP; it scales with n^2,
+    so n is the largest of 8, 4, 2 whose estimate is below _BEND_BUDGET_PX (2 if none is).
+    tests/test_render.py measures the error against the exact intersection at every corner."""
+    cx, cy = shape.centre
+
+    def solve(n):
+        xl, yl = XL[::n, ::n].astype(np.float64), YL[::n, ::n].astype(np.float64)
+        x, y = _on_print(cx + (xl - cx) * (1.0 + shape.scale_x), cy + (yl - cy) * (1.0 + shape.scale_y),
+                         C, shape, grid=False)
+        return np.stack([x - xl, y - yl], axis=-1), xl, yl
+
+    n = _SHAPE_STEP
+    fits = XL.ndim == 2 and (XL.shape[0] - 1) % n == 0 and (XL.shape[1] - 1) % n == 0 and min(XL.shape) > 2 * n
+    if not fits:
+        return solve(1)[0].astype(np.float32)
+    D, xl, yl = solve(n)
+    est = _interpolation_error_px(D, xl, yl, n, shape.size_mm)
+    while n > 2 and est > _BEND_BUDGET_PX:
+        n //= 2
+        est /= 4.0
+    if n != _SHAPE_STEP:
+        D = solve(n)[0]
+    return _upsample(D.astype(np.float32), XL.shape, n)
+
+
+_BEND_BUDGET_PX = 2.0e-3
+"""Largest estimated interpolation error (px) of a bent print's displacement grid. The
+estimate overstates the true error about twice (tests/test_render.py measures the true one:
+under 0.005 px at every corner of the squares area, 99 % under 0.001 px)."""
+
+
+def _interpolation_error_px(D, xl, yl, n: int, size_mm) -> float:
+    """Estimated worst bilinear interpolation error (px) of the grid values D (r, c, 2) at
+    every n-th pixel corner, with node layout coordinates xl, yl (r, c): per cell, (|second
+    difference along u| + |along v|) / 8 (mm, the worse component) over the footprint of a
+    pixel there (the shorter node spacing / n, mm per px). Only cells on the squares area
+    (and 5 % around it) count, where the corners are: farther out the height is held
+    constant, and rays that miss the plane have no meaningful point."""
+    d2u = np.abs(D[:, 2:] - 2.0 * D[:, 1:-1] + D[:, :-2]).max(axis=-1)[1:-1]        # (r-2, c-2)
+    d2v = np.abs(D[2:] - 2.0 * D[1:-1] + D[:-2]).max(axis=-1)[:, 1:-1]
+    e = (d2u + d2v) / 8.0
+    step_u = np.hypot(np.diff(xl, axis=1), np.diff(yl, axis=1))                         # (r, c-1)
+    step_v = np.hypot(np.diff(xl, axis=0), np.diff(yl, axis=0))                         # (r-1, c)
+    step = np.minimum(np.minimum(step_u[1:-1, :-1], step_u[1:-1, 1:]),
+                      np.minimum(step_v[:-1, 1:-1], step_v[1:, 1:-1]))
+    W, H = float(size_mm[0]), float(size_mm[1])
+    near = (xl > -0.05 * W) & (xl < 1.05 * W) & (yl > -0.05 * H) & (yl < 1.05 * H)
+    near = (near[:-2, 1:-1] & near[2:, 1:-1] & near[1:-1, :-2] & near[1:-1, 2:] & near[1:-1, 1:-1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = (e / step)[near]
+    ratio = ratio[np.isfinite(ratio)]
+    return float(n * ratio.max()) if ratio.size else 0.0
 
 
 def _on_print(X0, Y0, C, shape, grid: bool = True):
@@ -237,27 +346,50 @@ def _bend_height(X0, Y0, C, shape):
     return Z
 
 
-def _upsample(coarse: np.ndarray, shape) -> np.ndarray:
-    """Bilinear interpolation of ``coarse``, given at every _SHAPE_STEP-th row and column of a
-    (rows, cols) grid whose last row and column are on it, onto the whole grid.
+def _upsample(coarse: np.ndarray, shape, step: int = _SHAPE_STEP) -> np.ndarray:
+    """Bilinear interpolation of ``coarse`` ((r, c) or (r, c, 2) float32), given at every
+    ``step``-th row and column of a (rows, cols) grid whose last row and column are on it,
+    onto the whole grid.
 
-    cv2.warpAffine with the exact 1/_SHAPE_STEP scale: its 1/32-step interpolation table holds
-    multiples of 1/_SHAPE_STEP exactly, so this is exact bilinear interpolation.
+    cv2.remap with cached maps (j / step, i / step): its 1/32-step interpolation table holds
+    multiples of 1/step (step 2, 4, 8) exactly, so this is exact bilinear interpolation
+    (about twice as fast as cv2.warpAffine, which builds the same maps for every call).
     """
     import cv2
 
-    k = 1.0 / _SHAPE_STEP
-    M = np.array([[k, 0.0, 0.0], [0.0, k, 0.0]])
-    return cv2.warpAffine(coarse, M, (shape[1], shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                          borderMode=cv2.BORDER_REPLICATE)
+    mx, my = _upsample_maps(int(shape[0]), int(shape[1]), int(step))
+    return cv2.remap(coarse, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+_upsample_cache: OrderedDict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+
+
+def _upsample_maps(rows: int, cols: int, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) float32 maps (column / step, row / step), cached for the last few shapes
+    (a frame's bands have two, for each of a few steps)."""
+    key = (rows, cols, step)
+    with _ray_cache_lock:
+        hit = _upsample_cache.get(key)
+        if hit is not None:
+            _upsample_cache.move_to_end(key)
+            return hit
+    mx, my = np.meshgrid(np.arange(cols, dtype=np.float32) / np.float32(step),
+                         np.arange(rows, dtype=np.float32) / np.float32(step))
+    with _ray_cache_lock:
+        _upsample_cache[key] = (mx, my)
+        while len(_upsample_cache) > 6:
+            _upsample_cache.popitem(last=False)
+    return mx, my
 
 
 _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float32)
+_LEVELS_LUT = np.zeros((1, 256), np.float32)
+_LEVELS_LUT[0] = np.append(_LEVELS, 0.0)[np.minimum(np.arange(256) & 3, 3)]   # code -> level
 
 
-def _levels(layout: BoardLayout, X: np.ndarray, Y: np.ndarray, marks: bool) -> np.ndarray:
-    """Grey levels (float32) of the print at board points X, Y (mm)."""
-    return _LEVELS[_classes(layout, X, Y, marks)]
+def _levels(layout: BoardLayout, X: np.ndarray, Y: np.ndarray, marks: bool, XY=None) -> np.ndarray:
+    """Grey levels (float32) of the print at board points X, Y (mm; XY: both as (..., 2))."""
+    return _LEVELS[_classes(layout, X, Y, marks, XY)]
 
 
 def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
@@ -271,9 +403,10 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
         camera: intrinsics and distortion; the image has its image_size.
         T_board_cam: (4, 4) maps camera points (mm) to board points (mm); the camera looks
             along its +z, so a camera in front of the board has T[2, 3] < 0.
-        supersample: samples per axis in pixels that straddle a square corner, a mark or
-            the page edge (1..16); pixels that one straight square edge crosses get their
-            exact area coverage instead.
+        supersample: samples per axis in pixels that straddle a mark or the page edge, or a
+            square corner or edge with a footprint too large for the exact coverage (1..16);
+            pixels that one straight square edge crosses, or that hold one square corner,
+            get their exact area coverage instead.
         blur_px: sigma (px) of a Gaussian optical blur, 0 for none.
         noise_sigma: sigma of additive Gaussian sensor noise in grey levels, 0 for none.
         vignetting: fractional darkening at the image corners: gain 1 - vignetting * r^2, r
@@ -284,33 +417,84 @@ def render_view(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
         print_shape: a :class:`~armcal.calibration.vision.print_shape.PrintShape` (scaled,
             bent print), or None for the perfect print (the layout itself).
     Returns:
-        (h, w) uint8 grayscale image.
+        (h, w) uint8 grayscale image: ``sensor_image(render_scene(...), ...)``.
+    """
+    _check_sensor(noise_sigma, exposure)
+    scene = render_scene(layout, camera, T_board_cam, supersample=supersample, blur_px=blur_px,
+                         vignetting=vignetting, marks=marks, print_shape=print_shape)
+    return sensor_image(scene, noise_sigma=noise_sigma, exposure=exposure, rng=rng)
+
+
+class RenderCancelled(Exception):
+    """Raised by :func:`render_scene` when its ``cancelled`` callable said so."""
+
+
+def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
+                 supersample: int = 4, blur_px: float = 0.0, vignetting: float = 0.0,
+                 marks: bool = True, print_shape=None, cancelled=None) -> np.ndarray:
+    """What reaches the sensor: (h, w) float32 grey levels at exposure 1, optically blurred
+    and vignetted, before sensor noise and exposure (arguments as :func:`render_view`).
+
+    A camera that does not move sees the same scene in every frame; only
+    :func:`sensor_image` differs between them, so a caller may keep this and draw frames
+    from it (the simulated camera does for an unchanged pose). ``cancelled``: a callable
+    asked before each band; when it returns True the render stops with RenderCancelled (a
+    frame rendered ahead for a pose the arm will not rest in).
     """
     if not isinstance(supersample, int) or not 1 <= supersample <= 16:
         raise VisionError(f"supersample must be an integer 1..16, got {supersample!r}")
-    for name, value, lo, hi in (("blur_px", blur_px, 0, 50), ("noise_sigma", noise_sigma, 0, 255),
-                                ("vignetting", vignetting, 0, 1), ("exposure", exposure, 0, 100)):
+    for name, value, lo, hi in (("blur_px", blur_px, 0, 50), ("vignetting", vignetting, 0, 1)):
         if not lo <= value <= hi:
             raise VisionError(f"{name} must be in [{lo}, {hi}], got {value!r}")
     T = _check_pose(T_board_cam)
     tables = _camera_tables(camera)
     h = camera.image_size[1]
     # band edges on multiples of the bent print's grid step (the last at the image's end)
-    edges = (np.linspace(0, h, _BANDS + 1) / _SHAPE_STEP).round().astype(int) * _SHAPE_STEP
-    edges[-1] = h
-    bands = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
-    work = [(layout, tables, T, print_shape, band, supersample, marks) for band in bands]
+    bands = _band_rows(h)
+    img = np.empty((h, camera.image_size[0]), np.float32)
+    _in_bands(_band_levels, [(layout, tables, T, print_shape, band, supersample, marks, img, cancelled)
+                             for band in bands])
+    if cancelled is not None and cancelled():
+        raise RenderCancelled("render cancelled")
+    return _optics(img, tables.r2, blur_px, vignetting, bands)
+
+
+def _in_bands(fn, work: list) -> list:
+    """``[fn(w) for w in work]``, on up to _workers() threads (numpy and OpenCV release the
+    GIL in the heavy loops). A pool per call (its threads cost well under a millisecond)
+    leaves no thread behind."""
     workers = _workers()
-    if workers > 1:
+    if workers > 1 and len(work) > 1:
         from concurrent.futures import ThreadPoolExecutor
 
-        # a pool per frame (its threads cost well under a millisecond) leaves no thread behind
         with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="render-band") as pool:
-            parts = list(pool.map(_band_levels, work))
-    else:
-        parts = [_band_levels(w) for w in work]
-    img = np.concatenate(parts, axis=0)
-    return _finish(img, tables.r2, blur_px, noise_sigma, vignetting, exposure, rng)
+            return list(pool.map(fn, work))
+    return [fn(w) for w in work]
+
+
+def _band_rows(h: int) -> list[tuple[int, int]]:
+    """The (r0, r1) pixel rows of the bands a frame of height h is rendered in: edges on
+    multiples of the bent print's grid step, the last at the image's end."""
+    edges = (np.linspace(0, h, _BANDS + 1) / _SHAPE_STEP).round().astype(int) * _SHAPE_STEP
+    edges[-1] = h
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+
+
+def render_board_points(camera: CameraModel, T_board_cam: np.ndarray, print_shape=None) -> np.ndarray:
+    """(h+1, w+1, 2) float32 layout coordinates (mm) the renderer gives every pixel corner
+    (OpenCV pixel (u, v) = (column - 0.5, row - 0.5)), band by band exactly as
+    :func:`render_scene` computes them; inside a pixel its sampler places points bilinearly
+    between the four. For tests of the renderer's geometry against the exact projection."""
+    T = _check_pose(T_board_cam)
+    tables = _camera_tables(camera)
+    parts = [_board_xy(tables, T, print_shape, rows=(r0, r1 + 1)) for r0, r1 in _band_rows(camera.image_size[1])]
+    return np.concatenate([parts[0]] + [p[1:] for p in parts[1:]], axis=0)
+
+
+def _check_sensor(noise_sigma: float, exposure: float) -> None:
+    for name, value, lo, hi in (("noise_sigma", noise_sigma, 0, 255), ("exposure", exposure, 0, 100)):
+        if not lo <= value <= hi:
+            raise VisionError(f"{name} must be in [{lo}, {hi}], got {value!r}")
 
 
 _BANDS = 4
@@ -327,18 +511,30 @@ def _workers() -> int:
 
 
 def _band_levels(args) -> np.ndarray:
-    """Grey levels (float32) of pixel rows r0..r1-1 before blur, exposure and noise."""
-    layout, tables, T, print_shape, (r0, r1), supersample, marks = args
-    X, Y = _board_points(tables, T, print_shape, rows=(r0, r1 + 1))
-    cls = _classes(layout, X, Y, marks)                        # (r1-r0+1, w+1) uint8
+    """Grey levels (float32) of pixel rows r0..r1-1 before blur, exposure and noise, written
+    into rows r0..r1-1 of ``out`` ((h, w) float32) and returned (that view)."""
+    import cv2
+
+    layout, tables, T, print_shape, (r0, r1), supersample, marks, out, cancelled = args
+
+    def check() -> None:                 # between the band's stages: a cancelled render stops soon
+        if cancelled is not None and cancelled():
+            raise RenderCancelled("render cancelled")
+
+    check()
+    XY = _board_xy(tables, T, print_shape, rows=(r0, r1 + 1))   # (r1-r0+1, w+1, 2)
+    check()
+    cls = _classes(layout, XY[..., 0], XY[..., 1], marks, XY, raw=True)   # (r1-r0+1, w+1) codes
+    check()
     k00, k01, k10, k11 = cls[:-1, :-1], cls[:-1, 1:], cls[1:, :-1], cls[1:, 1:]
-    img = _LEVELS[k00]
+    img = out[r0:r1]
+    cv2.LUT(k00, _LEVELS_LUT, dst=img)                           # _LEVELS[k00], several times faster
     mixed = k00 != k01
     mixed |= k00 != k10
     mixed |= k00 != k11
-    iy, ix = np.nonzero(mixed)
-    if iy.size:
-        img[iy, ix] = _mixed_pixels(layout, X, Y, iy, ix, supersample, marks)
+    flat = np.flatnonzero(mixed)
+    if flat.size:
+        img.reshape(-1)[flat] = _mixed_pixels(layout, XY, flat, supersample, marks)
     return img
 
 
@@ -355,17 +551,30 @@ def sample_pattern(k: int) -> tuple[np.ndarray, np.ndarray]:
     return a.ravel().astype(np.float32), b.ravel().astype(np.float32)
 
 
-def _mixed_pixels(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
-    """Levels of pixels whose corners see different colours: exact coverage where one
-    straight square edge crosses the pixel; k x k area samples where a square corner may lie
-    inside (corners in two rows and two columns of squares); (k/2) x (k/2), at least 2 x 2,
-    where only a mark's outline or the page edge does."""
-    out = np.empty(iy.size, dtype=np.float32)
-    edge, level, near_corner = _single_edge_pixels(layout, X, Y, iy, ix, marks)
+def _mixed_pixels(layout, XY, flat, k, marks) -> np.ndarray:
+    """Levels of the pixels (C-order indices ``flat`` of the (rows-1, cols-1) image whose
+    pixel corners' board points are XY, (rows, cols, 2)) whose corners see different colours:
+    exact coverage where one straight square edge crosses the pixel; k x k area samples where
+    a square corner may lie inside (corners in two rows and two columns of squares);
+    (k/2) x (k/2), at least 2 x 2, where only a mark's outline or the page edge does."""
+    cols = XY.shape[1]
+    iy, ix = np.divmod(flat, cols - 1)
+    base = iy * cols + ix
+    base *= 2
+    P = XY.reshape(-1)
+    # the corners' X and Y, (0, 0), (0, 1), (1, 0), (1, 1), as contiguous (N,) arrays
+    offsets = (0, 2, 2 * cols, 2 * cols + 2)
+    x = [np.take(P, base + o) for o in offsets]
+    base += 1
+    y = [np.take(P, base + o) for o in offsets]
+    out = np.empty(flat.size, dtype=np.float32)
+    edge, level, near_corner = _single_edge_pixels(layout, (x, y), marks)
     out[edge] = level
     for sel, kk in ((~edge & near_corner, k), (~edge & ~near_corner, max(2, k // 2) if k > 1 else 1)):
-        if sel.any():
-            out[sel] = _area_samples(layout, X, Y, iy[sel], ix[sel], kk, marks)
+        idx = np.flatnonzero(sel)
+        if idx.size:
+            out[idx] = _area_samples(layout, ([np.take(v, idx) for v in x], [np.take(v, idx) for v in y]),
+                                     kk, marks)
     return out
 
 
@@ -395,17 +604,33 @@ def _edge_footprint_mm(layout) -> float:
     return min(_EDGE_FOOTPRINT_MM, 0.5 * (0.5 - float(layout.mark_radius)) * float(layout.square_mm))
 
 
-def _single_edge_pixels(layout, X, Y, iy, ix, marks):
-    """Which mixed pixels (iy, ix) one straight square edge crosses, their exact levels, and
-    which pixels may hold a square corner (or are too large or off the grid to tell).
+_CORNER_FOOTPRINT_MM = 4.0
+"""Pixels holding one square corner get its exact quadrant areas only when their footprint
+on the print is smaller than this (and than :func:`_corner_footprint_mm`); larger ones are
+area sampled."""
+
+
+def _corner_footprint_mm(layout) -> float:
+    """Largest footprint (mm, per axis) given a square corner's exact coverage: every point of
+    such a footprint is within sqrt(2) times it of the corner, which must stay clear of the
+    marks (a half-disc of radius r s at a square's centre is (sqrt(1/2) - r) s from its corners)."""
+    clear = (np.sqrt(0.5) - float(layout.mark_radius)) * float(layout.square_mm)
+    return min(_CORNER_FOOTPRINT_MM, 0.99 * clear / np.sqrt(2.0))
+
+
+def _single_edge_pixels(layout, corners, marks):
+    """Which mixed pixels (their corners' board points: ``corners`` = (x, y), each four (N,)
+    arrays in the order (0, 0), (0, 1), (1, 0), (1, 1)) one straight square edge crosses,
+    their exact levels, and which pixels may hold a square corner (or are too large or off
+    the grid to tell).
 
     Such a pixel has its corners in two edge-adjacent cells of the squares grid or its
     white ring, and a footprint below :func:`_edge_footprint_mm`, so no mark, square corner
     or page edge reaches into it (a straight line between its corners would separate them).
     """
     inv = np.float32(1.0 / layout.square_mm)
-    x = [X[iy + dy, ix + dx] for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1))]
-    y = [Y[iy + dy, ix + dx] for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1))]
+    x, y = corners
+    n = x[0].size
     xmin = np.minimum(np.minimum(x[0], x[1]), np.minimum(x[2], x[3]))
     xmax = np.maximum(np.maximum(x[0], x[1]), np.maximum(x[2], x[3]))
     ymin = np.minimum(np.minimum(y[0], y[1]), np.minimum(y[2], y[3]))
@@ -417,7 +642,7 @@ def _single_edge_pixels(layout, X, Y, iy, ix, marks):
               & (xmax - xmin < limit) & (ymax - ymin < limit))
     same_row, same_col = rmin == rmax, cmin == cmax
     near_corner = ~(same_row | same_col) | ~inside
-    mask = np.zeros(iy.size, bool)
+    mask = np.zeros(n, bool)
     levels = []
     white = _cell_white(layout)
     ncols = layout.cols + 2
@@ -440,17 +665,86 @@ def _single_edge_pixels(layout, X, Y, iy, ix, marks):
         f = _edge_coverage(edge - c, p, q)
         mask[idx] = True
         levels.append((idx, f * _LEVELS[w_low] + (1.0 - f) * _LEVELS[w_high]))
-    out = np.empty(iy.size, np.float32)
+    # one inner square corner and a footprint small enough that no mark reaches it (its points
+    # are within the footprint's extent of the corner along both axes): the quadrants' exact areas
+    climit = np.float32(_corner_footprint_mm(layout))
+    sel = ((cmax == cmin + 1) & (rmax == rmin + 1) & (cmin >= 0) & (cmax <= layout.cols - 1)
+           & (rmin >= 0) & (rmax <= layout.rows - 1) & (xmax - xmin < climit) & (ymax - ymin < climit))
+    idx = np.flatnonzero(sel)
+    if idx.size:
+        x0, x1, x2, x3 = (v[idx].astype(np.float64) for v in x)
+        y0, y1, y2, y3 = (v[idx].astype(np.float64) for v in y)
+        xc, yc = cmax[idx].astype(np.float64) * float(s_mm), rmax[idx].astype(np.float64) * float(s_mm)
+        # the footprint's affine part: point(a, b) = centre + (a - 1/2) u + (b - 1/2) v, (a, b) in [0, 1]^2
+        fx = (0.25 * (x0 + x1 + x2 + x3) - xc, 0.5 * ((x1 - x0) + (x3 - x2)), 0.5 * ((x2 - x0) + (x3 - x1)))
+        fy = (0.25 * (y0 + y1 + y2 + y3) - yc, 0.5 * ((y1 - y0) + (y3 - y2)), 0.5 * ((y2 - y0) + (y3 - y1)))
+        a_x = _footprint_fraction_below([fx])          # x < xc
+        a_y = _footprint_fraction_below([fy])          # y < yc
+        a_xy = _footprint_fraction_below([fx, fy])     # both
+        base = (rmin[idx].astype(np.int64) + 1) * ncols + (cmin[idx].astype(np.int64) + 1)
+        lv = (a_xy * _LEVELS[white[base]] + (a_y - a_xy) * _LEVELS[white[base + 1]]
+              + (a_x - a_xy) * _LEVELS[white[base + ncols]]
+              + (1.0 - a_x - a_y + a_xy) * _LEVELS[white[base + ncols + 1]])
+        mask[idx] = True
+        near_corner[idx] = False
+        levels.append((idx, lv.astype(np.float32)))
+    out = np.empty(n, np.float32)
     for idx, lv in levels:
         out[idx] = lv
     return mask, out[mask], near_corner
 
 
-class _QuarterTable:
-    """The print's colour per quarter square (s/4), with the page's margin ring and one ring
-    of OFF_PAGE around it, and a flag (8) on the quarters a mark can reach: a table lookup
-    then classifies points exactly like ``layout.pattern.classes`` (square edges and the page
-    edge lie on the quarter grid), and only flagged points get the half-disc test."""
+def _footprint_fraction_below(lines) -> np.ndarray:
+    """Exact fraction of the unit square (a, b) in [0, 1]^2 where every affine function
+    f = f0 + (a - 1/2) fa + (b - 1/2) fb of ``lines`` (a list of (f0, fa, fb), each (N,)) is
+    negative: the square clipped by each half-plane in turn (Sutherland-Hodgman, vectorised
+    over the N footprints), then the shoelace area. float64 (N,)."""
+    n = lines[0][0].size
+    K = 8                                               # a square clipped twice has at most 6
+    P = np.zeros((n, K, 2))
+    P[:, :4] = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    cnt = np.full(n, 4)
+    k = np.arange(K)
+    for f0, fa, fb in lines:
+        d = (f0 - 0.5 * (fa + fb))[:, None] + fa[:, None] * P[..., 0] + fb[:, None] * P[..., 1]
+        valid = k[None, :] < cnt[:, None]
+        nxt = (k[None, :] + 1) % np.maximum(cnt, 1)[:, None]
+        Pn = np.take_along_axis(P, nxt[..., None].repeat(2, axis=2), axis=1)
+        dn = np.take_along_axis(d, nxt, axis=1)
+        keep, keep_n = d < 0, dn < 0
+        cross = (keep != keep_n) & valid
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(cross, d / (d - dn), 0.0)
+        X = P + t[..., None] * (Pn - P)
+        emit = np.stack([keep & valid, cross], axis=2).reshape(n, 2 * K)
+        pts = np.stack([P, X], axis=2).reshape(n, 2 * K, 2)
+        order = np.argsort(~emit, axis=1, kind="stable")[:, :K]
+        P = np.take_along_axis(pts, order[..., None].repeat(2, axis=2), axis=1)
+        cnt = np.minimum(emit.sum(axis=1), K)
+    valid = k[None, :] < cnt[:, None]
+    nxt = (k[None, :] + 1) % np.maximum(cnt, 1)[:, None]
+    Pn = np.take_along_axis(P, nxt[..., None].repeat(2, axis=2), axis=1)
+    cross2 = np.where(valid, P[..., 0] * Pn[..., 1] - Pn[..., 0] * P[..., 1], 0.0)
+    return np.clip(0.5 * np.abs(cross2.sum(axis=1)), 0.0, 1.0)
+
+
+PARITY = 0x30
+"""Bits of a _CellTable code that hold its square's row (16) and column (32) parity; the
+colour class is ``code & 3``."""
+
+
+class _CellTable:
+    """The print's colour per cell of a fine grid (s / k, k = 16 per square if the margin is a
+    whole number of cells, else 8 or 4), with the page's margin ring and one ring of OFF_PAGE
+    around it: a lookup then classifies points exactly like ``layout.pattern.classes`` (square
+    edges, the page edge and a half-disc's straight edge lie on the grid). Cells wholly inside
+    a half-disc hold the mark's colour; only cells its arc crosses are flagged (8) and get the
+    half-disc test point by point.
+
+    The lookup is ``cv2.remap`` (nearest) of the table at the points' cell coordinates: it
+    rounds (half to even) rather than floors, so the coordinates are shifted by half a cell;
+    only a point exactly on a cell's edge (a tie, after float32 rounding of its coordinate,
+    as in the exact classifier) may take the cell on the other side."""
 
     MARK = 8
 
@@ -458,71 +752,140 @@ class _QuarterTable:
         from .board import OFF_PAGE
 
         s = float(layout.square_mm)
-        q = s / 4.0
-        m = int(round(layout.margin_mm / q))
-        self.inv_q = np.float32(1.0 / q)
+        self.exact = False
+        for k in (16, 8, 4):
+            m = int(round(layout.margin_mm * k / s))
+            if abs(m * s / k - float(layout.margin_mm)) < 1e-9:
+                self.exact = float(layout.mark_radius) <= 0.5
+                break
+        self.k = k
+        self.inv_c = np.float32(k / s)
         self.inv_s = np.float32(1.0 / s)
         self.r2 = np.float32(layout.mark_radius ** 2)
         self.off = m + 1
-        rows, cols = 4 * layout.rows + 2 * self.off, 4 * layout.cols + 2 * self.off
+        rows, cols = k * layout.rows + 2 * self.off, k * layout.cols + 2 * self.off
         self.shape = (rows, cols)
         t = np.full((rows, cols), OFF_PAGE, dtype=np.uint8)
         t[1:-1, 1:-1] = 1                                                # margin: white
-        gy, gx = np.mgrid[0:4 * layout.rows, 0:4 * layout.cols]
-        r, c = gy // 4, gx // 4
+        gy, gx = np.mgrid[0:k * layout.rows, 0:k * layout.cols]
+        r, c = gy // k, gx // k
         square = ((r + c) & 1).astype(np.uint8)
-        # quarters a half-disc (centre of the square, radius r s, the half with dy <= 0) can reach
-        rad = 4.0 * float(layout.mark_radius)                             # in quarters
-        qx, qy = gx % 4, gy % 4
-        reach = (qx + 1 > 2.0 - rad) & (qx < 2.0 + rad) & (qy + 1 > 2.0 - rad) & (qy < 2.0)
-        square |= np.where((layout.bits[r, c] == 1) & reach, self.MARK, 0).astype(np.uint8)
-        t[self.off:self.off + 4 * layout.rows, self.off:self.off + 4 * layout.cols] = square
+        # a cell's extent in the square's own units, relative to its centre: [x0, x1) x [y0, y1)
+        x0, y0 = (gx % k) / k - 0.5, (gy % k) / k - 0.5
+        x1, y1 = x0 + 1.0 / k, y0 + 1.0 / k
+        r2 = float(layout.mark_radius) ** 2
+        far2 = np.maximum(x0 * x0, x1 * x1) + np.maximum(y0 * y0, y1 * y1)     # farthest point
+        nx = np.clip(0.0, x0, x1)
+        ny = np.clip(0.0, y0, y1)
+        near2 = nx * nx + ny * ny                                              # nearest point
+        marked = layout.bits[r, c] == 1
+        inside = marked & (y1 <= 0.0) & (far2 < r2)         # every point of the cell in the half-disc
+        outside = (y0 > 0.0) | (near2 > r2)                 # no point of the cell in it
+        square ^= inside.astype(np.uint8)
+        square |= np.where(marked & ~inside & ~outside, self.MARK, 0).astype(np.uint8)
+        # the square's row and column parity: a pixel whose corners see the same colour in two
+        # diagonal squares (a square corner inside it) still differs in its codes
+        square |= (((r & 1) << 4) | ((c & 1) << 5)).astype(np.uint8)
+        t[self.off:self.off + k * layout.rows, self.off:self.off + k * layout.cols] = square
+        self.table2d = t
         self.table = t.ravel()
         self.lo = np.float32(-self.off)
         self.hi_x = np.float32(cols - self.off - 0.5)
         self.hi_y = np.float32(rows - self.off - 0.5)
-        self.exact = abs(m * q - float(layout.margin_mm)) < 1e-9 and float(layout.mark_radius) <= 0.5
 
-    def classes(self, X, Y, marks: bool) -> np.ndarray:
-        gx = np.multiply(X, self.inv_q, dtype=np.float32)
-        gy = np.multiply(Y, self.inv_q, dtype=np.float32)
-        np.clip(gx, self.lo, self.hi_x, out=gx)
-        np.clip(gy, self.lo, self.hi_y, out=gy)
-        np.floor(gx, out=gx)
-        np.floor(gy, out=gy)
-        idx = gy.astype(np.int32)
-        idx += self.off
-        idx *= self.shape[1]
-        idx += gx.astype(np.int32)
-        idx += self.off
-        v = self.table[idx]
-        flagged = np.flatnonzero(v >= self.MARK)
+    def classes(self, X, Y, marks: bool, XY=None) -> np.ndarray:
+        """Classes of the points X, Y (mm, one shape); XY: the same points as one (..., 2)
+        float32 array when the caller has it (X and Y its planes): one remap map then."""
+        import cv2
+
+        from .board import OFF_PAGE
+
+        X = np.asarray(X, np.float32)
+        Y = np.asarray(Y, np.float32)
+        shift = np.float32(self.off - 0.5)
+        small = X.ndim == 2 and max(X.shape) < _REMAP_MAX        # remap's limit on its output
+        if marks and small and XY is not None and XY.dtype == np.float32 and XY.ndim == 3 and XY.flags.c_contiguous:
+            G = np.multiply(XY, self.inv_c)
+            G += shift
+            v = cv2.remap(self.table2d, G, None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=OFF_PAGE)
+        elif marks and small and X.shape == Y.shape:
+            gx = np.multiply(X, self.inv_c)
+            gx += shift
+            gy = np.multiply(Y, self.inv_c)
+            gy += shift
+            v = cv2.remap(self.table2d, gx, gy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=OFF_PAGE)
+        else:
+            gx = np.multiply(X, self.inv_c)
+            gx += np.float32(self.off)
+            np.clip(gx, 0, self.hi_x + self.off, out=gx)
+            gy = np.multiply(Y, self.inv_c)
+            gy += np.float32(self.off)
+            np.clip(gy, 0, self.hi_y + self.off, out=gy)
+            idx = gy.astype(np.int32)
+            idx *= self.shape[1]
+            idx += gx.astype(np.int32)
+            v = self.table[idx]
+            if not marks:
+                return self._plain(X, Y, v)
+        flagged = np.flatnonzero(v & self.MARK)
         if flagged.size:
             flat = v.reshape(-1)
-            base = flat[flagged] & 7
-            if marks:
-                fc = np.asarray(X, np.float32).reshape(-1)[flagged] * self.inv_s
-                fr = np.asarray(Y, np.float32).reshape(-1)[flagged] * self.inv_s
-                dx = fc - np.floor(fc) - np.float32(0.5)
-                dy = fr - np.floor(fr) - np.float32(0.5)
-                inside = (dy <= 0) & (dx * dx + dy * dy <= self.r2)
-                base ^= inside.astype(np.uint8)
+            base = flat[flagged] & ~np.uint8(self.MARK)
+            if XY is not None and XY.flags.c_contiguous:
+                pts = XY.reshape(-1, 2)[flagged]
+                fc, fr = pts[:, 0] * self.inv_s, pts[:, 1] * self.inv_s
+            else:
+                fc = _gather(X, flagged) * self.inv_s
+                fr = _gather(Y, flagged) * self.inv_s
+            dx = fc - np.floor(fc) - np.float32(0.5)
+            dy = fr - np.floor(fr) - np.float32(0.5)
+            inside = (dy <= 0) & (dx * dx + dy * dy <= self.r2)
+            base ^= inside.astype(np.uint8)
             flat[flagged] = base
         return v
 
+    def _plain(self, X, Y, v) -> np.ndarray:
+        """The plain checkerboard (no marks) from a lookup in the marked table: every on-page
+        point inside the squares takes its square's colour again."""
+        k = self.k
+        gx = np.floor(np.multiply(X, self.inv_c)).astype(np.int64)
+        gy = np.floor(np.multiply(Y, self.inv_c)).astype(np.int64)
+        rows, cols = (self.shape[0] - 2 * self.off) // k, (self.shape[1] - 2 * self.off) // k
+        on = (gx >= 0) & (gx < k * cols) & (gy >= 0) & (gy < k * rows)
+        out = v & ~np.uint8(self.MARK)
+        out[on] = (out[on] & PARITY) | ((gx[on] // k + gy[on] // k) & 1).astype(np.uint8)
+        return out
 
-def _classes(layout, X, Y, marks: bool) -> np.ndarray:
-    """``layout.pattern.classes`` by a quarter-square table (same result, about half the time)."""
-    table = getattr(layout, "_render_quarter_table", None)
+
+def _gather(A: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """A's elements at C-order flat indices, without copying a strided A whole."""
+    if A.flags.c_contiguous or A.ndim != 2:
+        return A.reshape(-1)[flat]
+    r, c = np.divmod(flat, A.shape[1])
+    return A[r, c]
+
+
+_REMAP_MAX = 32767
+"""cv2.remap's output must be smaller than this in both dimensions (SHRT_MAX)."""
+
+
+def _classes(layout, X, Y, marks: bool, XY=None, raw: bool = False) -> np.ndarray:
+    """``layout.pattern.classes`` by a fine cell table (same result, about a quarter of the
+    time); ``raw``: the table's codes (class in bits 0-1, the square's parities in PARITY),
+    which differ between pixel corners in different squares even of one colour."""
+    table = getattr(layout, "_render_cell_table", None)
     if table is None:
-        table = _QuarterTable(layout)
+        table = _CellTable(layout)
         try:
-            object.__setattr__(layout, "_render_quarter_table", table)
+            object.__setattr__(layout, "_render_cell_table", table)
         except (AttributeError, TypeError):
             pass
     if not table.exact:
         return layout.pattern.classes(X, Y, marks)
-    return table.classes(X, Y, marks)
+    codes = table.classes(X, Y, marks, XY)
+    return codes if raw else codes & np.uint8(3)
 
 
 def _cell_white(layout) -> np.ndarray:
@@ -541,23 +904,19 @@ def _cell_white(layout) -> np.ndarray:
     return white
 
 
-def _area_samples(layout, X, Y, iy, ix, k, marks) -> np.ndarray:
-    """Mean level over a k x k grid inside pixels (iy, ix), positions bilinear in the corners."""
+def _area_samples(layout, corners, k, marks) -> np.ndarray:
+    """Mean level over a k x k grid inside pixels whose corners' board points are ``corners``
+    ((x, y) as :func:`_single_edge_pixels`), positions bilinear in the corners."""
     a, b = sample_pattern(k)
     a, b = a[None, :], b[None, :]
     ab = a * b
-    out = np.empty(iy.size, dtype=np.float32)
-    for s in range(0, iy.size, _CHUNK):
-        y0, x0 = iy[s:s + _CHUNK], ix[s:s + _CHUNK]
+    n = corners[0][0].size
+    out = np.empty(n, dtype=np.float32)
+    for s in range(0, n, _CHUNK):
         samples = []
-        for grid in (X, Y):
-            p00, p01 = grid[y0, x0], grid[y0, x0 + 1]
-            p10, p11 = grid[y0 + 1, x0], grid[y0 + 1, x0 + 1]
-            c0 = p00.astype(np.float32)[:, None]
-            c1 = (p01 - p00).astype(np.float32)[:, None]
-            c2 = (p10 - p00).astype(np.float32)[:, None]
-            c3 = (p11 - p10 - p01 + p00).astype(np.float32)[:, None]
-            samples.append(c0 + a * c1 + b * c2 + ab * c3)
+        for p00, p01, p10, p11 in corners:
+            p00, p01, p10, p11 = (v[s:s + _CHUNK, None].astype(np.float32, copy=False) for v in (p00, p01, p10, p11))
+            samples.append(p00 + a * (p01 - p00) + b * (p10 - p00) + ab * (p11 - p10 - p01 + p00))
         out[s:s + _CHUNK] = _levels(layout, samples[0], samples[1], marks).mean(axis=1)
     return out
 
@@ -580,28 +939,72 @@ def _vignette(r2: np.ndarray, vignetting: float) -> np.ndarray:
     return gain
 
 
-def _finish(img, r2, blur_px, noise_sigma, vignetting, exposure, rng) -> np.ndarray:
+def _optics(img, r2, blur_px, vignetting, bands) -> np.ndarray:
+    """Blur, then vignetting: (h, w) float32, band by band in parallel. Each band is blurred
+    with enough rows of its neighbours around it (the kernel's reach) to be exactly the
+    band's part of the whole image's blur."""
+    if not (blur_px > 0 or vignetting > 0):
+        return img
     import cv2
 
-    if blur_px > 0:
-        img = cv2.GaussianBlur(img, (0, 0), sigmaX=float(blur_px), sigmaY=float(blur_px),
-                               borderType=cv2.BORDER_REPLICATE)
-    gain = float(exposure)
-    if vignetting > 0:
-        img = img * _vignette(r2, float(vignetting))
-        if gain != 1.0:
-            img *= np.float32(gain)
-    elif gain != 1.0:
-        img = img * np.float32(gain)
+    h = img.shape[0]
+    out = np.empty_like(img)
+    gain = _vignette(r2, float(vignetting)) if vignetting > 0 else None
+    halo = int(np.ceil(4.0 * blur_px)) + 2      # >= OpenCV's float kernel radius, ~4 sigma
+
+    def band(rows):
+        r0, r1 = rows
+        if blur_px > 0:
+            a, b = max(0, r0 - halo), min(h, r1 + halo)
+            part = cv2.GaussianBlur(img[a:b], (0, 0), sigmaX=float(blur_px), sigmaY=float(blur_px),
+                                    borderType=cv2.BORDER_REPLICATE)[r0 - a:r1 - a]
+        else:
+            part = img[r0:r1]
+        if gain is not None:
+            np.multiply(part, gain[r0:r1], out=out[r0:r1])
+        else:
+            out[r0:r1] = part
+
+    _in_bands(band, bands)
+    return out
+
+
+def sensor_image(scene: np.ndarray, *, noise_sigma: float = 0.0, exposure: float = 1.0,
+                 rng: np.random.Generator | None = None) -> np.ndarray:
+    """One frame of the sensor from a :func:`render_scene` image: gain ``exposure``, additive
+    Gaussian noise of ``noise_sigma`` grey levels drawn from ``rng``, rounded (half to even)
+    and saturated to (h, w) uint8. ``scene`` is not modified. Done in _BANDS row bands in
+    parallel, each with noise from its own seed drawn from ``rng``: a function of rng alone."""
+    import cv2
+
+    _check_sensor(noise_sigma, exposure)
+    h = scene.shape[0]
+    bands = _band_rows(h)
+    out = np.empty(scene.shape, np.uint8)
+    seeds = None
     if noise_sigma > 0:
-        # cv2.randn is ~4x faster than numpy's float32 normals; its per-thread generator is
-        # seeded from ``rng`` for every frame, so the noise is still a function of rng alone.
         rng = np.random.default_rng() if rng is None else rng
-        cv2.setRNGSeed(int(rng.integers(0, 2 ** 31 - 1)))
+        seeds = rng.integers(0, 2 ** 31 - 1, size=len(bands))
+    gain = float(exposure)
+
+    def band(k):
+        r0, r1 = bands[k]
+        img = scene[r0:r1]
+        if gain != 1.0:
+            img = img * np.float32(gain)
+        if seeds is None:
+            out[r0:r1] = np.clip(np.rint(img), 0, 255)
+            return
+        # cv2.randn is ~4x faster than numpy's float32 normals; its generator (one per
+        # thread) is seeded for every band, so the noise is a function of rng alone
+        cv2.setRNGSeed(int(seeds[k]))
         noise = np.empty(img.shape, dtype=np.float32)
         cv2.randn(noise, np.float64(0.0), np.float64(noise_sigma))
-        img = img + noise
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        # one pass: the sum, rounded half to even and saturated (as np.clip(np.rint(.)))
+        cv2.add(img, noise, dst=out[r0:r1], dtype=cv2.CV_8U)
+
+    _in_bands(band, list(range(len(bands))))
+    return out
 
 
 def visible_corners(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
