@@ -7,6 +7,7 @@ first and imports heavy libraries after, so ``armcal --help`` stays fast.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -55,6 +56,10 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"armcal: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
+    # armcal's numerics are small matrices and wide element-wise passes: OpenBLAS's own
+    # threads only spin against the simulated camera's render threads (docs/benchmarks.md,
+    # "make demo"). Set before numpy is first imported; a user's own setting wins.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     module = importlib.import_module(COMMANDS[name][0])
     try:
         code = module.main(rest)
@@ -67,8 +72,6 @@ def main(argv: list[str] | None = None) -> int:
 def _stdout_closed() -> int:
     """The reader of stdout went away (``armcal fk ... | head -1``): end quietly, as a Unix
     tool does. Point stdout at /dev/null so the interpreter's final flush finds no pipe."""
-    import os
-
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())

@@ -44,8 +44,8 @@ safety:                               # checked before anything is sent (docs/ce
   move_timeout_s: 30                  # wait_in_position gives up (and stops the arm) after this
 
 routine:
-  settle_s: 0.005                     # after in-position, before the frame (wall s: 0.05 s of the
-                                      # simulated arm, which runs time_scale = 10 times faster)
+  settle_s: 0.002                     # after in-position, before the frame (wall s: 0.05 s of the
+                                      # simulated arm, which runs time_scale = 25 times faster)
   hand_eye:
     joint6_deg: [-60, -40, -20, 0, 20, 40, 60]
     joint5_deg: [-45, -30, -15, 0, 15, 30, 45]
@@ -77,7 +77,7 @@ routine:
 simulation:
   seed: 20260101
   serve: modbus                       # modbus, serial or both: what the simulated controller serves
-  time_scale: 10                      # simulated seconds per wall second (moves, settling)
+  time_scale: 25                      # simulated seconds per wall second (moves, settling)
   max_speed_deg_s: 250                # the simulated controller's own speed cap
   watchdog_s: 0                       # >0: stop the arm when the heartbeat stalls this long
   start_joints_deg: [0, 0, 0, 0, 0, 0]
