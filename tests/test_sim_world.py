@@ -326,9 +326,9 @@ def test_ideal_cell_has_no_link_errors(layout):
     assert np.array_equal(s.q_true_rad, q) and np.allclose(s.q_reported_rad, q, rtol=0, atol=1e-15)
 
 
-def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
-    """The simulated camera renders the resting pose's frame while the arm moves; a capture
-    takes it only for exactly that pose and frame number, so frames equal a fresh render."""
+def _rendering_ahead(layout, **camera_kw):
+    """A world at the zero pose on a hand-driven clock, and a small MJPG camera that renders
+    ahead of its arm: (world, clock, camera model, camera)."""
     cell = _cell()
     cell["simulation"]["start_joints_deg"] = [0, 0, 0, 0, 0, 0]
     world = _world(cell, layout)
@@ -337,7 +337,14 @@ def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
     small = CameraModel((320, 180), [[92.4, 0, 159.5], [0, 92.4, 89.5], [0, 0, 1]],
                         [-0.035, 0.0045, 0.0002, -0.0001, 0.0])
     cam = SimulatedCamera(world, layout, small, CameraSettings(width=320, height=180, pixel_format="MJPG"),
-                          seed=9, noise_sigma=2.0, exposure_jitter=0.05, jpeg_quality=90, render_ahead=True)
+                          seed=9, noise_sigma=2.0, jpeg_quality=90, render_ahead=True, **camera_kw)
+    return world, clock, small, cam
+
+
+def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
+    """The simulated camera renders the resting pose's frame while the arm moves; a capture
+    takes it only for exactly that pose and frame number, so frames equal a fresh render."""
+    world, clock, small, cam = _rendering_ahead(layout, exposure_jitter=0.05)
     rendered_in = []
     plain = cam._render
 
@@ -372,15 +379,7 @@ def test_a_render_ahead_stops_when_the_arm_moves_on(layout):
     capture at the final pose gets the frame of that pose, the same as a fresh render."""
     from armcal.calibration.vision import render
 
-    cell = _cell()
-    cell["simulation"]["start_joints_deg"] = [0, 0, 0, 0, 0, 0]
-    world = _world(cell, layout)
-    clock = Clock()
-    world.arm.clock = clock
-    small = CameraModel((320, 180), [[92.4, 0, 159.5], [0, 92.4, 89.5], [0, 0, 1]],
-                        [-0.035, 0.0045, 0.0002, -0.0001, 0.0])
-    cam = SimulatedCamera(world, layout, small, CameraSettings(width=320, height=180, pixel_format="MJPG"),
-                          seed=9, noise_sigma=2.0, jpeg_quality=90, render_ahead=True)
+    world, clock, small, cam = _rendering_ahead(layout)
     import threading
 
     gate, started = threading.Event(), threading.Event()
