@@ -35,7 +35,7 @@ controller:                           # keys: docs/drivers-controller.md
   retries: 2                          # for reads only; a motion write is never retried blindly
   reconnect_attempts: 3               # bounded reconnection after a dropped link
   ack_timeout_s: 2.0                  # the controller must echo command_seq within this
-  poll_period_s: 0.01                 # status polls while waiting in position
+  poll_period_s: 0.002                # status polls while waiting in position (wall s: 0.05 s of the 25x simulated arm)
 
 safety:                               # checked before anything is sent (docs/cell-format.md)
   max_joint_speed_deg_s: 30           # every move is capped at this, whatever is asked
