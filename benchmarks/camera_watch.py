@@ -34,6 +34,7 @@ def main(argv=None) -> int:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
     stamps: list[float] = []
     lines: list[str] = []
+    first_status = threading.Event()
 
     def read() -> None:
         assert proc.stdout is not None
@@ -41,15 +42,16 @@ def main(argv=None) -> int:
             lines.append(line.rstrip())
             if line.startswith("["):
                 stamps.append(time.perf_counter())
+                first_status.set()
+        first_status.set()            # the process ended: stop waiting for a status line
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     t_start = time.perf_counter()
-    while not stamps and proc.poll() is None and time.perf_counter() - t_start < 120:
-        time.sleep(0.01)
+    first_status.wait(timeout=120)
     first = stamps[0] if stamps else float("nan")
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    time.sleep(args.seconds)
+    time.sleep(args.seconds)          # the measuring window: the watch runs on meanwhile
     n = sum(1 for t in stamps if first < t <= first + args.seconds)
     proc.send_signal(signal.SIGINT)
     rc = proc.wait(timeout=60)

@@ -234,6 +234,33 @@ def write_atomic(path: str | Path, data: bytes, *, fsync: bool = True) -> None:
         raise
 
 
+def plain(obj: Any, *, nonfinite: str = "string") -> Any:
+    """``obj`` in the plain types YAML and JSON write: dict keys as strings, tuples and numpy
+    arrays as lists, numpy scalars as Python ones. A NaN or infinite float becomes its text
+    ("nan", "inf") with ``nonfinite="string"`` (YAML files people read), or None with
+    ``nonfinite="null"`` (strict JSON)."""
+    import math
+
+    import numpy as np
+
+    if nonfinite not in ("string", "null"):
+        raise ValueError(f"nonfinite: expected 'string' or 'null', got {nonfinite!r}")
+    if isinstance(obj, dict):
+        return {str(k): plain(v, nonfinite=nonfinite) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        obj = obj.tolist()
+    if isinstance(obj, (list, tuple)):
+        return [plain(v, nonfinite=nonfinite) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else (str(v) if nonfinite == "string" else None)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
 def save_yaml(data: Any, path: str | Path) -> None:
     """Write ``data`` as YAML atomically (:func:`write_atomic`)."""
     import yaml

@@ -73,3 +73,31 @@ def camera():
     from armcal.cell_config import load_yaml
 
     return CameraModel.from_dict(load_yaml(CELL_CONFIG_ROOT / "cameras" / "sim-1080p-120.yaml"), "sim")
+
+
+@pytest.fixture
+def run_to_confirmation():
+    """A function (cell_path, session) -> (said, moves): run the cell's routine up to the
+    confirmation asked before the first motion and refuse it there (past the pre-flight,
+    before anything moves). said: the lines the run printed; moves: the moves the simulated
+    arm accepted."""
+    from armcal.cell_config.errors import RoutineError
+    from armcal.tools.routine.live import LiveSession
+    from armcal.tools.routine.progress import Progress
+
+    def refuse(summary):
+        raise RoutineError("stop here")
+
+    def run(cell_path, session):
+        said: list[str] = []
+        progress = Progress(quiet=True)
+        progress.say = said.append
+        with LiveSession.open(str(cell_path), str(session), progress=progress) as live:
+            with pytest.raises(RoutineError, match="stop here"):
+                live.run(confirm=refuse)
+            live.aborted(RoutineError("stopped at the confirmation"))
+            moves = live.sim.arm.move_count
+        return said, moves
+
+    return run
+

@@ -159,41 +159,24 @@ def test_preflight_refuses_a_board_out_of_view(tmp_path):
     assert got["corners_decoded"] == 0
 
 
-def test_preflight_says_a_wrong_camera_model_and_goes_on(tmp_path, camera):
+def test_preflight_says_a_wrong_camera_model_and_goes_on(tmp_path, camera, run_to_confirmation):
     """A camera model that does not fit is said and recorded, but the run goes on: its joint
     estimate refines the model (tests/test_routine_joint.py runs one to the end)."""
-    from armcal.cell_config.errors import RoutineError as Refusal
-
     wrong = scaled_focal(camera, 1.02).to_dict()
     (tmp_path / "wrong-camera.yaml").write_text(yaml.safe_dump(wrong))
     cell = load_yaml(SIM_CELL)
     cell["camera"]["model"] = "wrong-camera.yaml"   # the images are still rendered with the true one
     path = tmp_path / "cell.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
-
-    def refuse(summary):
-        raise Refusal("stop here")
-
-    said = []
-    progress = Progress(quiet=True)
-    progress.say = said.append
-    with LiveSession.open(str(path), str(tmp_path / "s"), progress=progress) as live:
-        with pytest.raises(Refusal, match="stop here"):          # got past the pre-flight
-            live.run(confirm=refuse)
+    said, moves = run_to_confirmation(path, tmp_path / "s")
     (got,) = [e["payload"] for e in SessionReader(tmp_path / "s").events if e["kind"] == CAMERA_CHECK]
     assert got["model_fits"] is False and got["rms_px"] > 3 * got["corner_noise_px"]
     assert any("camera model does not fit" in line and "refines" in line for line in said)
+    assert moves == 0
 
 
-def test_preflight_passes_a_good_camera_and_is_recorded(tmp_path):
-    from armcal.cell_config.errors import RoutineError as Refusal
-
-    def refuse(summary):
-        raise Refusal("stop here")
-
-    with LiveSession.open(str(SIM_CELL), str(tmp_path / "s"), progress=Progress(quiet=True)) as live:
-        with pytest.raises(Refusal, match="stop here"):
-            live.run(confirm=refuse)
+def test_preflight_passes_a_good_camera_and_is_recorded(tmp_path, run_to_confirmation):
+    run_to_confirmation(SIM_CELL, tmp_path / "s")
     (check,) = [e["payload"] for e in SessionReader(tmp_path / "s").events if e["kind"] == CAMERA_CHECK]
     assert check["ready"] is True and check["model_fits"] is True and check["corners_decoded"] > 500
 

@@ -185,3 +185,23 @@ def test_a_closed_stdout_pipe_ends_quietly(files):
         assert "Traceback" not in err and "BrokenPipe" not in err, err
         assert rc == 141
     assert len((files / "p.csv").read_text().splitlines()) == 4001
+
+
+def test_plain_turns_numpy_and_nonfinite_values_into_plain_data():
+    """One converter for every YAML and JSON output: numpy types become Python ones, tuples
+    lists, keys strings, and a non-finite float text (YAML) or null (strict JSON)."""
+    import json
+
+    import numpy as np
+
+    from armcal.cell_config import plain
+
+    data = {1: (np.float64(0.5), np.int32(3), np.bool_(True)), "a": np.array([[1.0, np.nan]]),
+            "b": [float("inf"), -np.inf]}
+    assert plain(data) == {"1": [0.5, 3, True], "a": [[1.0, "nan"]], "b": ["inf", "-inf"]}
+    strict = plain(data, nonfinite="null")
+    assert strict["a"] == [[1.0, None]] and strict["b"] == [None, None]
+    assert json.loads(json.dumps(strict, allow_nan=False)) == strict
+    assert type(plain(np.float32(2.0))) is float and type(plain(np.int64(2))) is int
+    with pytest.raises(ValueError, match="nonfinite"):
+        plain(1.0, nonfinite="drop")

@@ -336,3 +336,25 @@ def test_square_corner_pixels_get_their_exact_area(layout, sim_camera):
     err = np.abs(img[v, u] - truth)
     assert len(ids) > 500 and err.max() < 2.0 and err.mean() < 0.15, (err.max(), err.mean())
     assert np.ptp(truth) > 100                              # the pixels are mixed, not uniform
+
+
+def test_layout_tables_follow_the_layout_not_the_object(layout):
+    """The renderer's per-layout tables are shared by equal layouts and never reused for a
+    layout whose marks differ (same shape, other bits): each renders its own print."""
+    import copy
+    import dataclasses
+
+    from armcal.calibration.vision import render
+
+    same = copy.deepcopy(layout)
+    other = dataclasses.replace(layout, bits=1 - layout.bits)
+    assert render._layout_tables(same) is render._layout_tables(layout)
+    assert render._layout_tables(other) is not render._layout_tables(layout)
+    cam = small_camera()
+    T = tilted_pose(layout, tilt_deg=0.0, roll_deg=0.0)
+    a = render.render_scene(layout, cam, T, blur_px=0.0)
+    b = render.render_scene(other, cam, T, blur_px=0.0)
+    assert np.array_equal(a, render.render_scene(same, cam, T, blur_px=0.0))
+    assert not np.array_equal(a, b)
+    # the marks moved, the squares did not: the two differ only near mark positions
+    assert 0.001 < np.mean(a != b) < 0.5

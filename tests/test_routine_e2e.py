@@ -285,28 +285,16 @@ def test_realistic_cell_runs_and_reports_its_true_error(tmp_path, capsys):
     assert (out / RESULTS).read_bytes() == (session / "results" / RESULTS).read_bytes()
 
 
-def test_realistic_cell_with_an_earlier_camera_model_is_said_and_goes_on(tmp_path):
+def test_realistic_cell_with_an_earlier_camera_model_is_said_and_goes_on(tmp_path, run_to_confirmation):
     """Handed the camera file its images are off from (simulation.camera_error: focal +0.3 %,
     principal point 2 px, k1 -5 %, as after a casual earlier calibration), the realistic cell
     says so at the pre-flight camera check and goes on (its joint estimate refines the model:
     tests/test_routine_joint.py runs such a cell to the end); here it is stopped at the
     confirmation, past the pre-flight, before anything moves."""
-    from armcal.cell_config.errors import RoutineError
-
     path = small_cell(tmp_path, "sim-edv6007.yaml")
     cell = yaml.safe_load(path.read_text())
     cell["camera"]["model"] = "cameras/sim-1080p-120.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
-
-    def refuse(summary):
-        raise RoutineError("stop here")
-
-    said = []
-    progress = Progress(quiet=True)
-    progress.say = said.append
-    with LiveSession.open(str(path), str(tmp_path / "s"), progress=progress) as live:
-        with pytest.raises(RoutineError, match="stop here"):
-            live.run(confirm=refuse)
-        live.aborted(RoutineError("stopped"))
-        assert live.sim.arm.move_count == 0
+    said, moves = run_to_confirmation(path, tmp_path / "s")
+    assert moves == 0
     assert any("camera model does not fit" in line for line in said), said

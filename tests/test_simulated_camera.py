@@ -157,15 +157,26 @@ def test_a_camera_standing_still_renders_its_scene_once(layout, monkeypatch):
 
 def test_frames_come_at_most_at_the_frame_rate(layout):
     """A capture sooner than a frame period after the last frame waits for the rest of it
-    (a device's next frame), and a late one does not wait."""
-    import time
+    (a device's next frame), and a late one does not wait. On an injected clock that only the
+    camera's own sleeps (and the test) advance."""
+    now = [100.0]
+    sleeps: list[float] = []
+
+    def sleep(dt: float) -> None:
+        sleeps.append(dt)
+        now[0] += dt
 
     settings = CameraSettings(width=320, height=180, pixel_format="GREY", fps=10.0)
-    cam = SimulatedCamera(World(_facing(layout)), layout, SMALL, settings, seed=7)
+    cam = SimulatedCamera(World(_facing(layout)), layout, SMALL, settings, seed=7,
+                          clock=lambda: now[0], sleep=sleep)
     with cam:
         stamps = [cam.capture().timestamp_s for _ in range(3)]
-        time.sleep(0.15)
-        t0 = time.monotonic()
+        now[0] += 0.03                                   # a capture 30 ms into the next period
+        paced = cam.capture().timestamp_s
+        now[0] += 0.15                                   # one well after the period
+        n_sleeps = len(sleeps)
         late = cam.capture().timestamp_s
-    assert np.all(np.diff(stamps) >= 0.1 - 1e-6) and np.all(np.diff(stamps) < 0.2)
-    assert late - t0 < 0.05
+    np.testing.assert_allclose(np.diff(stamps), 0.1, atol=1e-9)
+    np.testing.assert_allclose(paced - stamps[-1], 0.1, atol=1e-9)
+    assert sleeps[-1] == pytest.approx(0.07)
+    assert len(sleeps) == n_sleeps and late == pytest.approx(paced + 0.15)

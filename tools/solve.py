@@ -131,7 +131,7 @@ def _run(args) -> int:
     import sys
     from pathlib import Path
 
-    from armcal.cell_config import load_robot, save_robot, save_yaml
+    from armcal.cell_config import load_robot, plain, save_robot, save_yaml
     from armcal.cell_config.errors import IdentificationError, InputDataError
     from armcal.tools.common import armcal_version, sha256_file
     from armcal.tools.measure import load_board, load_camera
@@ -207,7 +207,7 @@ def _run(args) -> int:
                           f"reprojection RMS {res.rms_px:.4f} px over {int(res.inliers.sum())} corners")
     save_yaml(cam, out / "camera.yaml")
     solution = {"armcal_solution": "solve", "provenance": provenance, **res.to_dict()}
-    save_yaml(_plain(solution), out / "solution.yaml")
+    save_yaml(plain(solution), out / "solution.yaml")
     from armcal.tools.solve_report import write_report
 
     write_report(res, out, title=f"armcal solve: {robot.name}", rows=rows)
@@ -223,28 +223,6 @@ def _run(args) -> int:
           f"of it the print's scale)")
     print(f"-> {out}/corrected.yaml, camera.yaml, solution.yaml, report.md")
     return 0
-
-
-def _plain(obj):
-    """numpy scalars and tuples to plain YAML types, NaN/inf as strings."""
-    import math
-
-    import numpy as np
-
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return [_plain(v) for v in obj.tolist()]
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else str(v)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
 
 
 def main(argv: list[str] | None = None) -> int:

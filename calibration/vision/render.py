@@ -100,8 +100,32 @@ class _CameraTables:
         self.shape = (h + 1, w + 1)
 
 
-_ray_cache: OrderedDict[bytes, _CameraTables] = OrderedDict()
-_ray_cache_lock = threading.Lock()
+class _Cache:
+    """A small thread-safe least-recently-used store of precomputed tables (the render
+    threads share them). Two threads asking for a missing entry at once both build it; the
+    tables are pure functions of their key, so either result is the same."""
+
+    def __init__(self, size: int):
+        self.size = int(size)
+        self._entries: OrderedDict = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key, build):
+        """The entry for ``key``, built by ``build()`` (no arguments) when missing."""
+        with self._lock:
+            hit = self._entries.get(key)
+            if hit is not None:
+                self._entries.move_to_end(key)
+                return hit
+        value = build()
+        with self._lock:
+            self._entries[key] = value
+            while len(self._entries) > self.size:
+                self._entries.popitem(last=False)
+        return value
+
+
+_camera_cache = _Cache(_CACHE_SIZE)
 
 
 def pixel_corner_rays(camera: CameraModel) -> np.ndarray:
@@ -111,18 +135,7 @@ def pixel_corner_rays(camera: CameraModel) -> np.ndarray:
 
 
 def _camera_tables(camera: CameraModel) -> _CameraTables:
-    key = camera.key()
-    with _ray_cache_lock:
-        hit = _ray_cache.get(key)
-        if hit is not None:
-            _ray_cache.move_to_end(key)
-            return hit
-    entry = _CameraTables(camera)
-    with _ray_cache_lock:
-        _ray_cache[key] = entry
-        while len(_ray_cache) > _CACHE_SIZE:
-            _ray_cache.popitem(last=False)
-    return entry
+    return _camera_cache.get(camera.key(), lambda: _CameraTables(camera))
 
 
 def _check_pose(T_board_cam: np.ndarray) -> np.ndarray:
@@ -361,25 +374,15 @@ def _upsample(coarse: np.ndarray, shape, step: int = _SHAPE_STEP) -> np.ndarray:
     return cv2.remap(coarse, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
-_upsample_cache: OrderedDict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+_upsample_cache = _Cache(6)
 
 
 def _upsample_maps(rows: int, cols: int, step: int) -> tuple[np.ndarray, np.ndarray]:
     """(rows, cols) float32 maps (column / step, row / step), cached for the last few shapes
     (a frame's bands have two, for each of a few steps)."""
-    key = (rows, cols, step)
-    with _ray_cache_lock:
-        hit = _upsample_cache.get(key)
-        if hit is not None:
-            _upsample_cache.move_to_end(key)
-            return hit
-    mx, my = np.meshgrid(np.arange(cols, dtype=np.float32) / np.float32(step),
-                         np.arange(rows, dtype=np.float32) / np.float32(step))
-    with _ray_cache_lock:
-        _upsample_cache[key] = (mx, my)
-        while len(_upsample_cache) > 6:
-            _upsample_cache.popitem(last=False)
-    return mx, my
+    return _upsample_cache.get((rows, cols, step), lambda: tuple(np.meshgrid(
+        np.arange(cols, dtype=np.float32) / np.float32(step),
+        np.arange(rows, dtype=np.float32) / np.float32(step))))
 
 
 _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float32)
@@ -875,13 +878,7 @@ def _classes(layout, X, Y, marks: bool, XY=None, raw: bool = False) -> np.ndarra
     """``layout.pattern.classes`` by a fine cell table (same result, about a quarter of the
     time); ``raw``: the table's codes (class in bits 0-1, the square's parities in PARITY),
     which differ between pixel corners in different squares even of one colour."""
-    table = getattr(layout, "_render_cell_table", None)
-    if table is None:
-        table = _CellTable(layout)
-        try:
-            object.__setattr__(layout, "_render_cell_table", table)
-        except (AttributeError, TypeError):
-            pass
+    table = _layout_tables(layout).cells
     if not table.exact:
         return layout.pattern.classes(X, Y, marks)
     codes = table.classes(X, Y, marks, XY)
@@ -890,18 +887,30 @@ def _classes(layout, X, Y, marks: bool, XY=None, raw: bool = False) -> np.ndarra
 
 def _cell_white(layout) -> np.ndarray:
     """(rows+2)*(cols+2) uint8 colour (1 white) of every square, the margin ring white."""
-    cached = getattr(layout, "_render_cell_white", None)
-    if cached is not None and cached.size == (layout.rows + 2) * (layout.cols + 2):
-        return cached
-    rr, cc = np.mgrid[0:layout.rows, 0:layout.cols]
-    white = np.ones((layout.rows + 2, layout.cols + 2), dtype=np.uint8)
-    white[1:-1, 1:-1] = (rr + cc) & 1
-    white = white.ravel()
-    try:
-        object.__setattr__(layout, "_render_cell_white", white)
-    except (AttributeError, TypeError):
-        pass
-    return white
+    return _layout_tables(layout).white
+
+
+class _LayoutTables:
+    """What the renderer precomputes once per board layout (cached for the last few, like
+    the per-camera tables): the fine cell table and every square's colour."""
+
+    def __init__(self, layout):
+        self.cells = _CellTable(layout)
+        rr, cc = np.mgrid[0:layout.rows, 0:layout.cols]
+        white = np.ones((layout.rows + 2, layout.cols + 2), dtype=np.uint8)
+        white[1:-1, 1:-1] = (rr + cc) & 1
+        self.white = white.ravel()
+
+
+_layout_cache = _Cache(_CACHE_SIZE)
+
+
+def _layout_tables(layout) -> _LayoutTables:
+    """The cached :class:`_LayoutTables` of ``layout``, keyed by everything they depend on
+    (so two equal layouts share them, and a changed one gets its own)."""
+    key = (float(layout.square_mm), int(layout.rows), int(layout.cols), float(layout.margin_mm),
+           float(layout.mark_radius), np.asarray(layout.bits, dtype=np.uint8).tobytes())
+    return _layout_cache.get(key, lambda: _LayoutTables(layout))
 
 
 def _area_samples(layout, corners, k, marks) -> np.ndarray:
@@ -921,22 +930,14 @@ def _area_samples(layout, corners, k, marks) -> np.ndarray:
     return out
 
 
-_vignette_cache: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+_vignette_cache = _Cache(_CACHE_SIZE)
 
 
 def _vignette(r2: np.ndarray, vignetting: float) -> np.ndarray:
     """(h, w) float32 gain 1 - vignetting * r2, cached per camera table and strength."""
-    key = (id(r2), vignetting)
-    with _ray_cache_lock:
-        hit = _vignette_cache.get(key)
-        if hit is not None and hit[0] is r2:
-            return hit[1]
-    gain = (1.0 - np.float32(vignetting) * r2).astype(np.float32)
-    with _ray_cache_lock:
-        _vignette_cache[key] = (r2, gain)
-        while len(_vignette_cache) > _CACHE_SIZE:
-            _vignette_cache.popitem(last=False)
-    return gain
+    # keyed by the table's identity; the entry holds r2 itself, so that id stays r2's
+    return _vignette_cache.get((id(r2), vignetting),
+                               lambda: (r2, (1.0 - np.float32(vignetting) * r2).astype(np.float32)))[1]
 
 
 def _optics(img, r2, blur_px, vignetting, bands) -> np.ndarray:

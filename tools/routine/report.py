@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from armcal.cell_config import plain
+
 RESULTS = "results.json"
 REPORT = "report.md"
 CORRECTED_YAML = "corrected.yaml"
@@ -21,23 +23,7 @@ ERROR_PLOT = "errors.png"
 def results_bytes(data: dict) -> bytes:
     """Canonical JSON of the results (sorted keys, repr-exact floats, NaN as null)."""
 
-    def clean(v):
-        if isinstance(v, dict):
-            return {str(k): clean(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [clean(x) for x in v]
-        if isinstance(v, np.ndarray):
-            return clean(v.tolist())
-        if isinstance(v, (np.floating, float)):
-            f = float(v)
-            return f if np.isfinite(f) else None
-        if isinstance(v, (np.integer,)):
-            return int(v)
-        if isinstance(v, np.bool_):
-            return bool(v)
-        return v
-
-    return (json.dumps(clean(data), sort_keys=True, indent=1) + "\n").encode()
+    return (json.dumps(plain(data, nonfinite="null"), sort_keys=True, indent=1) + "\n").encode()
 
 
 def _stats_row(name: str, s: dict | None) -> str:
