@@ -26,14 +26,28 @@ def sim_cell():
     return cell, source
 
 
+class _HintLog:
+    """Stands in for the camera: notes the arm's command count at every expect_frame()."""
+
+    def __init__(self, arm):
+        self.arm, self.at = arm, []
+
+    def expect_frame(self):
+        self.at.append(len(self.arm.command_log))
+
+
 def _visit(sim, ctrl, approach_deg, start_deg, pose_deg):
     """Move straight to ``start_deg``, then to ``pose_deg`` through the observer; the links
     (6,) rad where they end up, and the moves the arm received."""
-    observer = Observer(ctrl, camera=None, measure=None, sleep=lambda s: None,
+    hints = _HintLog(sim.arm)
+    observer = Observer(ctrl, camera=hints, measure=None, sleep=lambda s: None,
                         approach_rad=np.deg2rad(approach_deg))
     observer.move_to(np.deg2rad(start_deg))
+    assert hints.at == []                      # a plain move: no frame follows
     n_before = len(sim.arm.command_log)
     observer.approach(np.deg2rad(pose_deg))
+    # the camera hears of the frame once, when the last leg (the pose itself) is accepted
+    assert hints.at == [len(sim.arm.command_log)]
     moves = [np.array(args[0]) for kind, args in sim.arm.command_log[n_before:] if kind == "move"]
     return sim.arm.true_joints(), moves
 

@@ -342,8 +342,10 @@ def _rendering_ahead(layout, **camera_kw):
 
 
 def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
-    """The simulated camera renders the resting pose's frame while the arm moves; a capture
-    takes it only for exactly that pose and frame number, so frames equal a fresh render."""
+    """Told a frame will follow a move, the simulated camera renders the resting pose's frame
+    while the arm moves; a capture takes it only for exactly that pose and frame number, so
+    frames equal a fresh render. A move without the hint (one the arm only passes through)
+    is not rendered ahead."""
     world, clock, small, cam = _rendering_ahead(layout, exposure_jitter=0.05)
     rendered_in = []
     plain = cam._render
@@ -358,11 +360,16 @@ def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
     with cam:
         frames = []
         for q in ([2.0, 3.0, -2.0, 1.0, 4.0, 5.0], [-3.0, 5.0, 1.0, -2.0, 2.0, -4.0]):
+            assert world.arm.command_move([v - 0.5 for v in q], 30.0).name == "OK"   # passing through
+            assert cam._ahead is None
+            clock.t += 10.0
             assert world.arm.command_move(q, 30.0).name == "OK"
+            cam.expect_frame()
             clock.t += 10.0                                        # arrived and settled
             frames.append((cam.capture().image, world.T_board_cam()))
         # mid-move: the pose is not the resting one, so the frame is rendered afresh
         world.arm.command_move([0.0] * 6, 30.0)
+        cam.expect_frame()
         clock.t += 0.05
         frames.append((cam.capture().image, world.T_board_cam()))
     # frames 0 and 1 were rendered ahead only; frame 2 (mid-move) also in the capturing thread
@@ -374,9 +381,9 @@ def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
 
 
 def test_a_render_ahead_stops_when_the_arm_moves_on(layout):
-    """A move the arm only passes through (an approach from below, then the pose): the frame
-    rendered ahead for its end stops at its next band when the next move is accepted, and the
-    capture at the final pose gets the frame of that pose, the same as a fresh render."""
+    """A move the camera was told a frame would follow, and then another: the frame rendered
+    ahead for the first one's end stops at its next band when the next move is accepted, and
+    the capture at the final pose gets the frame of that pose, the same as a fresh render."""
     from armcal.calibration.vision import render
 
     world, clock, small, cam = _rendering_ahead(layout)
@@ -394,6 +401,7 @@ def test_a_render_ahead_stops_when_the_arm_moves_on(layout):
     try:
         with cam:
             assert world.arm.command_move([1.5, 2.5, -2.5, 0.5, 3.5, 4.5], 30.0).name == "OK"
+            cam.expect_frame()
             first = cam._ahead
             assert started.wait(5.0)
             assert world.arm.command_move([2.0, 3.0, -2.0, 1.0, 4.0, 5.0], 30.0).name == "OK"

@@ -32,12 +32,14 @@ Where it differs from a real camera (python-can's virtual bus style):
   waits for the rest of the period, as a device's next frame would.
 - A camera that stands still renders its scene once: frames at an unchanged pose differ
   only by what the sensor adds (exposure jitter, noise, JPEG), as a real camera's do.
-- Rendering ahead (frames of 0.5 MP and more, or ``render_ahead=True``): when the world's
-  arm accepts a move, the frame of the pose it will come to rest in is rendered on a worker
-  thread while it travels and settles (the second core of a small machine); a render under
-  way stops at its next band when the arm accepts another move (it was passing through). The capture
-  takes it only when the pose and frame number it was rendered for are exactly (bit for bit)
-  the ones at the capture, else renders afresh, so the images are the same as without it.
+- Rendering ahead (frames of 0.5 MP and more, or ``render_ahead=True``): when the caller
+  says a frame will follow the move it has just sent (:meth:`expect_frame`; the routine does
+  after the last leg of every approach), the frame of the pose the arm will come to rest in
+  is rendered on a worker thread while it travels and settles. Moves the arm only passes
+  through (the point below each pose) are not rendered; a render under way stops at its next
+  band when the arm accepts another move. The capture takes it only when the pose and frame
+  number it was rendered for are exactly (bit for bit) the ones at the capture, else renders
+  afresh, so the images are the same as without it.
 - Settings are not negotiated: any pixel format and rate are "accepted" and reported as in
   force; the image is always 8-bit gray. Only the size is checked: it must equal the
   intrinsics' image_size (SettingsMismatch otherwise, as a real camera that cannot do the
@@ -78,8 +80,8 @@ class SimulatedCamera(Camera):
     exposure_jitter: relative sigma of the per-frame gain (0: none).
     jpeg_quality: JPEG round trip at this quality 1..100 (None: none).
     print_shape:  the print as it really is (default ``world.print_shape`` if the world has one).
-    render_ahead: render the resting pose's frame while the arm moves (default None: for
-                  frames of at least RENDER_AHEAD_MIN_PIXELS, where it pays; small frames
+    render_ahead: on :meth:`expect_frame`, render the resting pose's frame while the arm
+                  moves (default None: for frames of at least RENDER_AHEAD_MIN_PIXELS, where it pays; small frames
                   render in milliseconds, and a thread beside them only competes for the
                   interpreter with the caller's timing).
     """
@@ -109,6 +111,7 @@ class SimulatedCamera(Camera):
         self._scene_lock = threading.Lock()
         self._last_stamp: float | None = None   # the last frame's timestamp (frame-rate pacing)
         self._moves = 0                          # moves the arm accepted (renders ahead are for the last)
+        self._hints = 0                          # expect_frame calls (a render ahead is for the last)
         self._scene_cache: tuple[tuple, np.ndarray] | None = None   # (pose and options, render_scene image)
         self._listening = False
         if render_ahead is None:
@@ -171,34 +174,38 @@ class SimulatedCamera(Camera):
         arm = getattr(self.world, "arm", None)
         if (self.render_ahead and arm is not None and hasattr(arm, "add_move_listener")
                 and hasattr(self.world, "T_board_cam_settled")):
-            arm.add_move_listener(self._render_ahead)
+            arm.add_move_listener(self._arm_moved)
             self._listening = True
         return with_settings(s)
 
     def _close(self) -> None:
         arm = getattr(self.world, "arm", None)
         if arm is not None and hasattr(arm, "remove_move_listener"):
-            arm.remove_move_listener(self._render_ahead)
+            arm.remove_move_listener(self._arm_moved)
         self._listening = False
         if self._ahead is not None:
             self._ahead.exception()       # let a render under way finish before closing
         self._ahead = None
 
-    def _render_ahead(self) -> None:
-        """The arm accepted a move: render the frame of its resting pose in the background.
-        Called in the commanding thread, so it only hands the work over, to a thread of its
-        own that ends with the render (nothing is left running between moves)."""
+    def _arm_moved(self) -> None:
+        """The arm accepted a move (called in the commanding thread): a render under way for
+        the end of the last one stops at its next band."""
+        self._moves += 1
+
+    def expect_frame(self) -> None:
+        """Render the frame of the pose the arm is coming to rest in, in the background (see
+        the module docstring). Only hands the work over, to a thread of its own that ends with
+        the render (nothing is left running between moves)."""
         if not self._listening:
             return
         future: Future = Future()
-        self._moves += 1
-        move = self._moves
+        self._hints += 1
+        move, hint = self._moves, self._hints
 
         def work() -> None:
             try:
-                # a later move (the arm only passing through this one's end, as in an
-                # approach from below) stops this render at its next band
-                future.set_result(self._ahead_frame(lambda: self._moves != move))
+                # a later move, or a later hint, stops this render at its next band
+                future.set_result(self._ahead_frame(lambda: self._moves != move or self._hints != hint))
             except BaseException as exc:  # noqa: BLE001  (the capture decides what to do with it)
                 future.set_exception(exc)
 
