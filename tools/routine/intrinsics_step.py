@@ -10,6 +10,7 @@ recomputes the same calibration.
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -62,17 +63,39 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
     t0 = time.monotonic()
     views: list[Any] = []   # Detection, or _RecordedView (the same fields, from the session)
     routine.intrinsics_views = []
-    for label, q in zip(plan.labels, plan.q, strict=True):
-        if label in prior:
-            det: Any = _RecordedView(prior[label])
-            routine.progress.pose(label, det.ok, f"{len(det.ids)} corners", True)
-        else:
-            frame = routine.observer.frame_at("intrinsics", label, q)
-            det = detect_board(frame.gray(), layout)
+
+    def done(label: str, q: np.ndarray, det: Any, reused: bool) -> None:
+        if not reused:
             routine._event(INTRINSICS_VIEW, _view_event(label, q, det))
-            routine.progress.pose(label, det.ok, f"{len(det.ids)} corners" if det.ok else det.reason, False)
+        detail = f"{len(det.ids)} corners" if det.ok or reused else det.reason
+        routine.progress.pose(label, det.ok, detail, reused)
         views.append(det)
         routine.intrinsics_views.append((label, np.asarray(q, float), det))
+
+    # view k is detected on a worker while the arm moves on to view k + 1 (its event is
+    # recorded then); a run stopped meanwhile still records the view it was detecting
+    pending: tuple[str, np.ndarray, Future] | None = None
+
+    def finish_pending() -> None:
+        nonlocal pending
+        if pending is not None:
+            (label, q, future), pending = pending, None
+            done(label, q, future.result(), False)
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="armcal-detect") as pool:
+        try:
+            for label, q in zip(plan.labels, plan.q, strict=True):
+                if label in prior:
+                    finish_pending()
+                    done(label, q, _RecordedView(prior[label]), True)
+                    continue
+                frame = routine.observer.frame_at("intrinsics", label, q)
+                finish_pending()
+                pending = (label, q, pool.submit(detect_board, frame.gray(), layout))
+            finish_pending()
+        except BaseException:
+            finish_pending()
+            raise
     routine.timings["intrinsics"] = time.monotonic() - t0
     usable = sum(1 for v in views if v.ok)
     if usable < MIN_VIEWS:

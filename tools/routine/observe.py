@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -113,15 +114,18 @@ class Observer:
 
     def approach(self, q_rad: np.ndarray) -> None:
         """Move to the measurement pose ``q_rad`` (6,) rad, every joint arriving from below
-        (through ``q_rad - approach_rad``, clipped to the joint limits; see the class)."""
+        (through ``q_rad - approach_rad``, clipped to the joint limits; see the class). Once
+        the last leg is under way the camera is told a frame will follow
+        (:meth:`Camera.expect_frame`)."""
         q_rad = np.asarray(q_rad, float)
         if self.approach_rad > 0:
             lo = np.asarray(self.controller.limits.joint_limits_rad, float)[:, 0]
             self.move_to(np.maximum(q_rad - self.approach_rad, lo))
-        self.move_to(q_rad)
+        self.move_to(q_rad, frame_follows=True)
 
-    def move_to(self, q_rad: np.ndarray) -> None:
-        """Move in joint space, split into steps no larger than the cell's ``max_step_deg``."""
+    def move_to(self, q_rad: np.ndarray, *, frame_follows: bool = False) -> None:
+        """Move in joint space, split into steps no larger than the cell's ``max_step_deg``.
+        frame_follows: tell the camera, once the last step is accepted, that a frame follows."""
         q_rad = np.asarray(q_rad, float)
         max_step = self.controller.limits.max_step_deg
         here = self.controller.read_joints()
@@ -130,6 +134,8 @@ class Observer:
         for k in range(1, n + 1):
             waypoint = here + (q_rad - here) * (k / n)
             self.controller.move_joints(waypoint)
+            if frame_follows and k == n:
+                self.camera.expect_frame()
             self.controller.wait_in_position()
 
     def frame_at(self, step: str, label: str, q_rad: np.ndarray):
@@ -143,43 +149,124 @@ class Observer:
 
         move: False to measure where the arm already is (the start pose: no command is sent).
         """
-        prior = self.prior.get((step, label))
+        prior = self._prior(step, label, q_rad)
         if prior is not None:
-            if not np.allclose(prior.q_commanded_deg, np.rad2deg(q_rad), atol=1e-9):
-                raise RoutineError(f"resume: pose {step}/{label} was planned at "
-                                   f"{prior.q_commanded_deg.round(4).tolist()} deg, now at "
-                                   f"{np.rad2deg(q_rad).round(4).tolist()} deg: the plan changed "
-                                   f"(start a new session)")
-            self.made.append(prior)
-            if self.on_observation:
-                self.on_observation(prior, True)
             return prior
         if move:
             self.approach(q_rad)
             self.sleep(self.settle_s)
         settled = self.camera.now()
         q_read = self.controller.read_joints()
-        frames = []
-        result = (False, None, float("nan"), 0, "not measured")
-        for attempt in range(self.retries + 1):
-            frame = self.camera.capture(after_s=settled, step=f"{step}/{label}/{attempt}")
-            frames.append(frame.frame_number)
+        frame = self.camera.capture(after_s=settled, step=f"{step}/{label}/0")
+        result = self.measure(frame.gray())
+        return self._finish(_Pending(step, label, np.asarray(q_rad, float), q_read, [frame.frame_number],
+                                     result=result), settled)
+
+    def observe_plan(self, step: str, labels, q_rad) -> list[Observation]:
+        """The observations at every pose of a plan (labels and (N, 6) rad), in order, as
+        :meth:`observe` makes them, but pipelined: the frame of pose k is measured on a
+        worker thread while the arm moves on to pose k + 1 and takes its frame; pose k's
+        observation is recorded then. A pose whose frame did not decode is visited again for
+        its retries at that point (after the next pose's frame). If the run stops (an error,
+        Ctrl-C) the measurement under way is finished and recorded before the error goes on."""
+        out: list[Observation] = []
+        pending: _Pending | None = None
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="armcal-measure") as pool:
+            try:
+                for label, q in zip(labels, q_rad, strict=True):
+                    q = np.asarray(q, float)
+                    if self._prior(step, label, q, record=False) is not None:
+                        if pending is not None:
+                            done, pending = pending, None
+                            out.append(self._finish(done))
+                        out.append(self._prior(step, label, q))
+                        continue
+                    self.approach(q)
+                    self.sleep(self.settle_s)
+                    settled = self.camera.now()
+                    q_read = self.controller.read_joints()
+                    frame = self.camera.capture(after_s=settled, step=f"{step}/{label}/0")
+                    taken = _Pending(step, label, q, q_read, [frame.frame_number],
+                                     future=pool.submit(self.measure, frame.gray()))
+                    done, pending = pending, taken
+                    if done is not None:
+                        out.append(self._finish(done))
+                if pending is not None:
+                    done, pending = pending, None
+                    out.append(self._finish(done))
+            except BaseException:
+                if pending is not None:
+                    try:
+                        self._finish(pending, retry=False)
+                    except Exception:  # noqa: BLE001  (the error that stopped the run is the one to report)
+                        log.exception("%s/%s: measuring the last frame failed", pending.step, pending.label)
+                raise
+        return out
+
+    def _prior(self, step: str, label: str, q_rad: np.ndarray, *, record: bool = True) -> Observation | None:
+        """The observation of an earlier run at this pose, or None; refuses a changed plan.
+        record: count it as made (``made``, ``on_observation``); False only looks."""
+        prior = self.prior.get((step, label))
+        if prior is None:
+            return None
+        if not np.allclose(prior.q_commanded_deg, np.rad2deg(q_rad), atol=1e-9):
+            raise RoutineError(f"resume: pose {step}/{label} was planned at "
+                               f"{prior.q_commanded_deg.round(4).tolist()} deg, now at "
+                               f"{np.rad2deg(q_rad).round(4).tolist()} deg: the plan changed "
+                               f"(start a new session)")
+        if record:
+            self.made.append(prior)
+            if self.on_observation:
+                self.on_observation(prior, True)
+        return prior
+
+    def _finish(self, p: _Pending, settled: float | None = None, *, retry: bool = True) -> Observation:
+        """The observation of a pose whose first frame is measured (or being measured): the
+        retries when it did not decode, then recorded and reported. ``settled``: the arm is
+        still at the pose, settled at this instant (no move back for the retries)."""
+        result = p.result if p.future is None else p.future.result()
+        attempt = 1
+        while retry and not result[0] and attempt <= self.retries:
+            log.warning("%s/%s: attempt %d: %s", p.step, p.label, attempt, result[4])
+            if settled is None:          # the arm has moved on: back to the pose
+                self.approach(p.q_rad)
+                self.sleep(self.settle_s)
+                settled = self.camera.now()
+                p.q_read = self.controller.read_joints()
+            frame = self.camera.capture(after_s=settled, step=f"{p.step}/{p.label}/{attempt}")
+            p.frames.append(frame.frame_number)
             result = self.measure(frame.gray())
-            if result[0]:
-                break
-            log.warning("%s/%s: attempt %d: %s", step, label, attempt + 1, result[4])
+            attempt += 1
+        if not result[0] and retry:
+            log.warning("%s/%s: attempt %d: %s", p.step, p.label, attempt, result[4])
         ok, T, rms, n, reason = result[:5]
         ids, pixels = (result[5], result[6]) if len(result) > 6 and ok else ((), ())
-        obs = Observation(step, label, np.rad2deg(np.asarray(q_rad, float)), np.rad2deg(q_read),
+        obs = Observation(p.step, p.label, np.rad2deg(p.q_rad), np.rad2deg(p.q_read),
                           bool(ok), None if T is None else np.asarray(T, float),
-                          float(rms) if ok else float("nan"), int(n), "" if ok else reason, frames,
+                          float(rms) if ok else float("nan"), int(n), "" if ok else reason, p.frames,
                           np.asarray(ids, int).reshape(-1, 2), np.asarray(pixels, float).reshape(-1, 2))
+        if not ok and not retry:
+            return obs              # stopped before its retries: not recorded, a resume visits it again
         if self.recorder is not None:
             self.recorder.record_event(OBSERVATION, obs.to_event())
         self.made.append(obs)
         if self.on_observation:
             self.on_observation(obs, False)
         return obs
+
+
+@dataclass
+class _Pending:
+    """A pose whose first frame is taken: its measurement (``result``, or a ``future`` of it
+    while a worker measures it), and where the arm was (``q_read``, rad)."""
+
+    step: str
+    label: str
+    q_rad: np.ndarray
+    q_read: np.ndarray
+    frames: list[int]
+    result: tuple | None = None
+    future: Future | None = None
 
 
 def prior_observations(events: list[dict]) -> dict[tuple[str, str], Observation]:

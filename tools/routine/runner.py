@@ -215,7 +215,7 @@ class Routine:
         self.progress.step(step, len(plan))
         self._before_motion()
         t0 = time.monotonic()
-        out = [self.observer.observe(step, label, q) for label, q in zip(plan.labels, plan.q, strict=True)]
+        out = self.observer.observe_plan(step, plan.labels, plan.q)
         self.timings[step] = time.monotonic() - t0
         return out
 
