@@ -5,9 +5,9 @@ once per camera (``cv2.undistortPointsIter`` to 1e-10 px, cached with the other 
 maps) and intersected with the print for the pose at hand: the plane z = 0 is one homography
 of the rays (``cv2.perspectiveTransform``), into which a print's scale folds (it is affine in
 the plane); a bent print (:class:`~armcal.calibration.vision.print_shape.PrintShape`) adds
-a smooth displacement, solved exactly on a grid of every 8th pixel corner (4th or 2nd where
-the grid's own second differences say bilinear interpolation would err by more than 0.002
-px) and interpolated in between. The printed pattern is read there: a table of the print's
+a smooth displacement, solved exactly on a grid of nodes 8 pixel corners apart (4 or 2
+where the grid's own second differences say bilinear interpolation would err by more than
+0.002 px) and interpolated in between by ``cv2.resize``. The printed pattern is read there: a table of the print's
 colour per 1/16 of a square, looked up with one ``cv2.remap`` (cells a mark's arc crosses get
 the exact half-disc test). Pixels whose four corners see the same colour in the same square
 take it. A pixel that one straight square edge crosses gets its exact area coverage (the
@@ -98,6 +98,41 @@ class _CameraTables:
         self.r2 = ((pu * pu + pv * pv) / (0.25 * (w * w + h * h))).astype(np.float32)
         self.max_radius = float(np.sqrt((self.rays ** 2).sum(axis=-1)).max())
         self.shape = (h + 1, w + 1)
+        self._camera = camera
+        self._nodes: dict[int, np.ndarray] = {}
+        self._nodes_lock = threading.Lock()
+
+    def node_rays(self, n: int) -> np.ndarray:
+        """(rows, cols, 2) float64 undistorted rays of the bent print's interpolation grid of
+        step ``n`` pixel corners: node (i, j) sits at pixel corner (n i - n/2 - 1/2, n j - n/2 -
+        1/2) (row, column; half way between corners, the first ones outside the image), where
+        ``cv2.resize`` by ``n`` puts a source pixel (see :func:`_bend_displacement`). Built once
+        per step; the same corner coordinates as ``rays`` otherwise."""
+        with self._nodes_lock:
+            hit = self._nodes.get(n)
+        if hit is not None:
+            return hit
+        import cv2
+
+        camera = self._camera
+        rows, cols = (_grid_nodes(self.shape[0], n), _grid_nodes(self.shape[1], n))
+        u = n * np.arange(cols, dtype=np.float64) - n / 2 - 1.0       # pixel = corner - 1/2
+        v = n * np.arange(rows, dtype=np.float64) - n / 2 - 1.0
+        uu, vv = np.meshgrid(u, v)
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, _UNDISTORT_EPS_PX)
+        pts = np.stack([uu, vv], axis=-1).reshape(-1, 1, 2)
+        rays = cv2.undistortPointsIter(pts, camera.camera_matrix, camera.dist_coeffs, None, None,
+                                       criteria).reshape(rows, cols, 2)
+        with self._nodes_lock:
+            self._nodes[n] = rays
+        return rays
+
+
+def _grid_nodes(corners: int, n: int) -> int:
+    """Nodes of a step-n interpolation grid (see _CameraTables.node_rays) covering ``corners``
+    pixel corners: up-sampled by ``cv2.resize``, corner p of the grid lands at output p + n,
+    and every corner must lie between two nodes (none extrapolated)."""
+    return int(np.ceil((corners + n - 0.5) / n + 0.5))
 
 
 class _Cache:
@@ -217,12 +252,13 @@ def _board_xy(tables, T: np.ndarray, print_shape=None, rows: tuple[int, int] | N
         if grid:    # a camera's tables: solved on a coarse grid, the displacement interpolated
             # (grid nodes whose rays miss the plane give a displacement of no meaning, which
             # only reaches pixels next to the horizon)
-            XY += _bend_displacement(X, Y, C, print_shape)
+            r0 = 0 if rows is None else rows[0]
+            np.add(XY, _bend_displacement(tables, H, r0, XY.shape[:2], C, print_shape), out=XY)
         else:       # a plain array of rays: at every ray
             if miss is not None:
                 X[miss] = 0.0
                 Y[miss] = 0.0
-            XY = np.stack(_on_print(X, Y, C, print_shape, grid=False), axis=-1)
+            XY = np.stack(_on_print(X, Y, C, print_shape), axis=-1)
     if miss is not None:
         np.copyto(XY, np.asarray(_MISS_MM, XY.dtype), where=miss[..., None])
     return XY
@@ -245,36 +281,44 @@ def _layout_of_plane(shape) -> np.ndarray:
     return np.array([[ix, 0.0, cx * (1.0 - ix)], [0.0, iy, cy * (1.0 - iy)], [0.0, 0.0, 1.0]])
 
 
-def _bend_displacement(XL, YL, C, shape) -> np.ndarray:
-    """(rows, cols, 2) float32 displacement of the layout point a bent print shows along each
-    ray, from XL, YL ((rows, cols) float32 layout coordinates of the flat print's point).
+def _bend_displacement(tables: _CameraTables, H: np.ndarray, r0: int, shape, C, print_shape) -> np.ndarray:
+    """(rows, cols, 2) float32 displacement of the layout point a bent print shows along the
+    rays of pixel-corner rows r0 .. r0 + rows - 1 (a band; r0 a multiple of _SHAPE_STEP),
+    whose flat-print layout points are ``H`` (3, 3) of the rays.
 
-    The displacement is smooth over the image: it is solved exactly (:func:`_on_print`) on a
-    grid of every n-th pixel corner and interpolated bilinearly in between (exact at the grid's
-    corners). The error of bilinear interpolation, (h_u^2 |D_uu| + h_v^2 |D_vv|) / 8, is
-    estimated from the second differences of a grid at n = _SHAPE_STEP; it scales with n^2,
-    so n is the largest of 8, 4, 2 whose estimate is below _BEND_BUDGET_PX (2 if none is).
-    tests/test_render.py measures the error against the exact intersection at every corner."""
-    cx, cy = shape.centre
+    The displacement is smooth over the image: it is solved exactly (:func:`_on_print`) at
+    the nodes of a grid of step n pixel corners (:meth:`_CameraTables.node_rays`) and
+    interpolated bilinearly in between by ``cv2.resize`` (an n-fold up-sampling, exact at the
+    nodes; several times faster than a remap, which reads a map per pixel). The error of
+    bilinear interpolation, (h_u^2 |D_uu| + h_v^2 |D_vv|) / 8, is estimated from the second
+    differences of the grid at n = _SHAPE_STEP; it scales with n^2, so n is the largest of
+    8, 4, 2 whose estimate is below _BEND_BUDGET_PX (2 if none is). tests/test_render.py
+    measures the error against the exact intersection at every corner."""
+    import cv2
+
+    cx, cy = print_shape.centre
+    rows, cols = int(shape[0]), int(shape[1])
 
     def solve(n):
-        xl, yl = XL[::n, ::n].astype(np.float64), YL[::n, ::n].astype(np.float64)
-        x, y = _on_print(cx + (xl - cx) * (1.0 + shape.scale_x), cy + (yl - cy) * (1.0 + shape.scale_y),
-                         C, shape, grid=False)
+        m0 = r0 // n
+        nodes = tables.node_rays(n)[m0:m0 + _grid_nodes(rows, n), :_grid_nodes(cols, n)]
+        flat = cv2.perspectiveTransform(np.ascontiguousarray(nodes).reshape(-1, 1, 2), H).reshape(nodes.shape)
+        xl, yl = flat[..., 0], flat[..., 1]
+        x, y = _on_print(cx + (xl - cx) * (1.0 + print_shape.scale_x), cy + (yl - cy) * (1.0 + print_shape.scale_y),
+                         C, print_shape)
         return np.stack([x - xl, y - yl], axis=-1), xl, yl
 
     n = _SHAPE_STEP
-    fits = XL.ndim == 2 and (XL.shape[0] - 1) % n == 0 and (XL.shape[1] - 1) % n == 0 and min(XL.shape) > 2 * n
-    if not fits:
-        return solve(1)[0].astype(np.float32)
     D, xl, yl = solve(n)
-    est = _interpolation_error_px(D, xl, yl, n, shape.size_mm)
+    est = _interpolation_error_px(D, xl, yl, n, print_shape.size_mm)
     while n > 2 and est > _BEND_BUDGET_PX:
         n //= 2
         est /= 4.0
     if n != _SHAPE_STEP:
         D = solve(n)[0]
-    return _upsample(D.astype(np.float32), XL.shape, n)
+    D = D.astype(np.float32)
+    fine = cv2.resize(D, (D.shape[1] * n, D.shape[0] * n), interpolation=cv2.INTER_LINEAR)
+    return fine[n:n + rows, n:n + cols]
 
 
 _BEND_BUDGET_PX = 2.0e-3
@@ -285,13 +329,15 @@ under 0.005 px at every corner of the squares area, 99 % under 0.001 px)."""
 
 def _interpolation_error_px(D, xl, yl, n: int, size_mm) -> float:
     """Estimated worst bilinear interpolation error (px) of the grid values D (r, c, 2) at
-    every n-th pixel corner, with node layout coordinates xl, yl (r, c): per cell, (|second
+    nodes n pixel corners apart, with node layout coordinates xl, yl (r, c): per cell, (|second
     difference along u| + |along v|) / 8 (mm, the worse component) over the footprint of a
     pixel there (the shorter node spacing / n, mm per px). Only cells on the squares area
     (and 5 % around it) count, where the corners are: farther out the height is held
     constant, and rays that miss the plane have no meaningful point."""
-    d2u = np.abs(D[:, 2:] - 2.0 * D[:, 1:-1] + D[:, :-2]).max(axis=-1)[1:-1]        # (r-2, c-2)
-    d2v = np.abs(D[2:] - 2.0 * D[1:-1] + D[:-2]).max(axis=-1)[:, 1:-1]
+    a = np.abs(D[:, 2:] - 2.0 * D[:, 1:-1] + D[:, :-2])
+    b = np.abs(D[2:] - 2.0 * D[1:-1] + D[:-2])
+    d2u = np.maximum(a[..., 0], a[..., 1])[1:-1]                                       # (r-2, c-2)
+    d2v = np.maximum(b[..., 0], b[..., 1])[:, 1:-1]
     e = (d2u + d2v) / 8.0
     step_u = np.hypot(np.diff(xl, axis=1), np.diff(yl, axis=1))                         # (r, c-1)
     step_v = np.hypot(np.diff(xl, axis=0), np.diff(yl, axis=0))                         # (r-1, c)
@@ -306,34 +352,15 @@ def _interpolation_error_px(D, xl, yl, n: int, size_mm) -> float:
     return float(n * ratio.max()) if ratio.size else 0.0
 
 
-def _on_print(X0, Y0, C, shape, grid: bool = True):
-    """Layout coordinates of the bent, scaled print along the rays through (X0, Y0, 0); with
-    ``grid`` the intersection is solved every _SHAPE_STEP corners and interpolated."""
+def _on_print(X0, Y0, C, shape):
+    """Layout coordinates of the bent, scaled print along the rays through the board-plane
+    points (X0, Y0, 0) (mm)."""
     if shape.flat:
         x, y = shape.to_layout_xy(X0, Y0)
         return x.astype(X0.dtype, copy=False), y.astype(X0.dtype, copy=False)
-    n = _SHAPE_STEP
-    if grid and X0.ndim == 2 and (X0.shape[0] - 1) % n == 0 and (X0.shape[1] - 1) % n == 0 and min(X0.shape) > n:
-        # the print's height where each ray meets it is smooth over the image: solve it on the
-        # grid, interpolate it, and step every ray by it along its own exact slope
-        Z = _upsample(_bend_height(X0[::n, ::n].astype(np.float64), Y0[::n, ::n].astype(np.float64),
-                                   C, shape).astype(np.float32), X0.shape)
-        # layout x = cx + (X0 + Z (X0 - C_x) / -C_z - cx) / (1 + scale_x), in four passes
-        out = []
-        for V0, c, centre, scale in ((X0, C[0], shape.centre[0], shape.scale_x),
-                                     (Y0, C[1], shape.centre[1], shape.scale_y)):
-            inv = 1.0 / (1.0 + scale)
-            v = V0 - np.float32(c)
-            v *= Z
-            v *= np.float32(-inv / C[2])
-            v += V0 * np.float32(inv)
-            v += np.float32(centre * (1.0 - inv))
-            out.append(v)
-        return out[0], out[1]
-    else:
-        Z = _bend_height(X0.astype(np.float64), Y0.astype(np.float64), C, shape)
-        X = X0 + Z * (X0 - C[0]) * (-1.0 / C[2])
-        Y = Y0 + Z * (Y0 - C[1]) * (-1.0 / C[2])
+    Z = _bend_height(X0.astype(np.float64), Y0.astype(np.float64), C, shape)
+    X = X0 + Z * (X0 - C[0]) * (-1.0 / C[2])
+    Y = Y0 + Z * (Y0 - C[1]) * (-1.0 / C[2])
     x, y = shape.to_layout_xy(X, Y)
     return x.astype(X0.dtype, copy=False), y.astype(X0.dtype, copy=False)
 
@@ -357,32 +384,6 @@ def _bend_height(X0, Y0, C, shape):
     Z = np.asarray(Z, dtype=float)
     Z[bad] = 0.0
     return Z
-
-
-def _upsample(coarse: np.ndarray, shape, step: int = _SHAPE_STEP) -> np.ndarray:
-    """Bilinear interpolation of ``coarse`` ((r, c) or (r, c, 2) float32), given at every
-    ``step``-th row and column of a (rows, cols) grid whose last row and column are on it,
-    onto the whole grid.
-
-    cv2.remap with cached maps (j / step, i / step): its 1/32-step interpolation table holds
-    multiples of 1/step (step 2, 4, 8) exactly, so this is exact bilinear interpolation
-    (about twice as fast as cv2.warpAffine, which builds the same maps for every call).
-    """
-    import cv2
-
-    mx, my = _upsample_maps(int(shape[0]), int(shape[1]), int(step))
-    return cv2.remap(coarse, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-
-
-_upsample_cache = _Cache(6)
-
-
-def _upsample_maps(rows: int, cols: int, step: int) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, cols) float32 maps (column / step, row / step), cached for the last few shapes
-    (a frame's bands have two, for each of a few steps)."""
-    return _upsample_cache.get((rows, cols, step), lambda: tuple(np.meshgrid(
-        np.arange(cols, dtype=np.float32) / np.float32(step),
-        np.arange(rows, dtype=np.float32) / np.float32(step))))
 
 
 _LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], dtype=np.float32)
