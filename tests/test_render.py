@@ -358,3 +358,36 @@ def test_layout_tables_follow_the_layout_not_the_object(layout):
     assert not np.array_equal(a, b)
     # the marks moved, the squares did not: the two differ only near mark positions
     assert 0.001 < np.mean(a != b) < 0.5
+
+
+@pytest.mark.parametrize("distance", [200.0, 300.0, 500.0])
+def test_mark_outline_pixels_get_their_tangent_coverage(layout, sim_camera, distance):
+    """Pixels on a half-disc's outline get the coverage of the outline's tangent (the
+    diameter exactly): against 64 x 64 samples placed bilinearly in each pixel, within 4 grey
+    levels and 1 on average (measured: 2.5 and 0.35, mostly the reference's own steps), where
+    the 2 x 2 samples they replace erred by 14 on average; at near, middle and far views."""
+    from armcal.calibration.vision import render
+
+    T = tilted_pose(layout, distance=distance, tilt_deg=20.0, roll_deg=15.0)
+    XY = render.render_board_points(sim_camera, T)
+    codes = render._classes(layout, XY[..., 0], XY[..., 1], True, XY, raw=True)
+    k00, k01, k10, k11 = codes[:-1, :-1], codes[:-1, 1:], codes[1:, :-1], codes[1:, 1:]
+    flat = np.flatnonzero((k00 != k01) | (k00 != k10) | (k00 != k11))
+    cols = XY.shape[1]
+    iy, ix = np.divmod(flat, cols - 1)
+    P = XY.reshape(-1, 2)
+    base = iy * cols + ix
+    corners = [P[base + o] for o in (0, 1, cols, cols + 1)]
+    x, y = [c[:, 0] for c in corners], [c[:, 1] for c in corners]
+    on_mark, level = render._mark_outline_pixels(layout, x, y)
+    picked = np.flatnonzero(on_mark)
+    assert picked.size > 1000                                   # the marks' outlines are there
+    rng = np.random.default_rng(0)
+    pick = rng.choice(picked.size, size=min(1000, picked.size), replace=False)
+    sub = ([v[picked[pick]] for v in x], [v[picked[pick]] for v in y])
+    reference = render._area_samples(layout, sub, 64, True)
+    coarse = render._area_samples(layout, sub, 2, True)
+    tangent = level[pick]
+    err, err_coarse = np.abs(tangent - reference), np.abs(coarse - reference)
+    assert err.max() < 4.0 and err.mean() < 1.0
+    assert err.mean() < 0.1 * err_coarse.mean()

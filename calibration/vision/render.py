@@ -574,12 +574,86 @@ def _mixed_pixels(layout, XY, flat, k, marks) -> np.ndarray:
     out = np.empty(flat.size, dtype=np.float32)
     edge, level, near_corner = _single_edge_pixels(layout, (x, y), marks)
     out[edge] = level
+    rest = np.flatnonzero(~edge & ~near_corner)
+    if marks and rest.size:
+        on_mark, mark_level = _mark_outline_pixels(layout, [np.take(v, rest) for v in x],
+                                                   [np.take(v, rest) for v in y])
+        out[rest[on_mark]] = mark_level
+        edge[rest[on_mark]] = True
     for sel, kk in ((~edge & near_corner, k), (~edge & ~near_corner, max(2, k // 2) if k > 1 else 1)):
         idx = np.flatnonzero(sel)
         if idx.size:
             out[idx] = _area_samples(layout, ([np.take(v, idx) for v in x], [np.take(v, idx) for v in y]),
                                      kk, marks)
     return out
+
+
+def _mark_outline_pixels(layout, x, y):
+    """Which of these mixed pixels (their corners' layout points x, y: four (N,) arrays each,
+    order (0, 0), (0, 1), (1, 0), (1, 1)) lie on one half-disc mark's outline, away from its
+    two ends, and their levels.
+
+    All four corners in one marked square, with a footprint below :func:`_edge_footprint_mm`:
+    - every corner inside the disc, the footprint crossing the diameter line: the exact
+      coverage of that straight edge;
+    - every corner on the disc's side of the diameter and the footprint clear of it: the
+      coverage of the arc's tangent across the pixel (the line through the footprint's radial
+      direction at the radius). The arc leaves its tangent by at most w^2 / (2 R) over a
+      footprint of half-size w, radius R (0.004 mm, about 1 % of a pixel's width, for the
+      default board's 6 mm marks at 300 mm), against the 1/4 steps of the 2 x 2 samples this
+      replaces (tests/test_render.py measures both against 32 x 32 samples).
+    The rest (where the arc meets the diameter) stay area sampled."""
+    s_mm = float(layout.square_mm)
+    inv = np.float32(1.0 / s_mm)
+    col, row = np.floor(x[0] * inv), np.floor(y[0] * inv)
+    one = (col >= 0) & (col < layout.cols) & (row >= 0) & (row < layout.rows)
+    for k in (1, 2, 3):
+        one &= (np.floor(x[k] * inv) == col) & (np.floor(y[k] * inv) == row)
+    idx = np.flatnonzero(one)
+    ci, ri = col[idx].astype(np.intp), row[idx].astype(np.intp)
+    marked = np.asarray(layout.bits, np.uint8)[ri, ci] == 1
+    idx, ci, ri = idx[marked], ci[marked], ri[marked]
+    half = np.float32(0.5)
+    mx = (ci.astype(np.float32) + half) * np.float32(s_mm)
+    my = (ri.astype(np.float32) + half) * np.float32(s_mm)
+    # relative to the mark's centre, float32 (mm)
+    x0, x1, x2, x3 = (v[idx] - mx for v in x)
+    y0, y1, y2, y3 = (v[idx] - my for v in y)
+    radius = np.float32(float(layout.mark_radius) * s_mm)
+    # the footprint's affine part: centre + (a - 1/2) U + (b - 1/2) V, (a, b) in [0, 1]^2
+    cx, cy = np.float32(0.25) * (x0 + x1 + x2 + x3), np.float32(0.25) * (y0 + y1 + y2 + y3)
+    ux, uy = half * ((x1 - x0) + (x3 - x2)), half * ((y1 - y0) + (y3 - y2))
+    vx, vy = half * ((x2 - x0) + (x3 - x1)), half * ((y2 - y0) + (y3 - y1))
+    limit = np.float32(_edge_footprint_mm(layout))
+    small = ((np.maximum(np.maximum(x0, x1), np.maximum(x2, x3)) - np.minimum(np.minimum(x0, x1), np.minimum(x2, x3))
+              < limit)
+             & (np.maximum(np.maximum(y0, y1), np.maximum(y2, y3)) - np.minimum(np.minimum(y0, y1), np.minimum(y2, y3))
+                < limit))
+    r2 = radius * radius
+    all_in = small & (x0 * x0 + y0 * y0 < r2) & (x1 * x1 + y1 * y1 < r2) & (x2 * x2 + y2 * y2 < r2) \
+        & (x3 * x3 + y3 * y3 < r2)
+    above = small & (np.maximum(np.maximum(y0, y1), np.maximum(y2, y3)) < 0)   # clear of the diameter, on the disc's side
+    rho = np.hypot(cx, cy)
+    arc = np.flatnonzero(above & ~all_in & (rho > half * radius))
+    diameter = np.flatnonzero(all_in)
+    white = np.asarray(_cell_white(layout))[(ri + 1) * (layout.cols + 2) + (ci + 1)]
+    f = np.zeros(idx.size, np.float32)
+    # the diameter: the mark (y < the centre's) over the footprint
+    f[diameter] = _edge_coverage(-cy[diameter], np.abs(uy[diameter]), np.abs(vy[diameter]))
+    # the arc: the radial coordinate's tangent-line coverage (inside: radial < R); the arc at
+    # tangential offset d is R - d^2 / (2 R) out, so the tangent moves in by that on average
+    # over the footprint (d's variance is (U.t^2 + V.t^2) / 12, t the tangent)
+    r, nx, ny = rho[arc], cx[arc] / rho[arc], cy[arc] / rho[arc]
+    ua, va, ub, vb = ux[arc], uy[arc], vx[arc], vy[arc]
+    ut, vt = va * nx - ua * ny, vb * nx - ub * ny
+    sag = (ut * ut + vt * vt) / (np.float32(24.0) * radius)
+    f[arc] = _edge_coverage(radius - sag - r, np.abs(ua * nx + va * ny), np.abs(ub * nx + vb * ny))
+    done = np.concatenate([diameter, arc])
+    level = f * _LEVELS[1 - white] + (np.float32(1.0) - f) * _LEVELS[white]
+    mask = np.zeros(x[0].size, bool)
+    mask[idx[done]] = True
+    done.sort()
+    return mask, level[done]
 
 
 def _edge_coverage(s, p, q):
@@ -682,9 +756,9 @@ def _single_edge_pixels(layout, corners, marks):
         # the footprint's affine part: point(a, b) = centre + (a - 1/2) u + (b - 1/2) v, (a, b) in [0, 1]^2
         fx = (0.25 * (x0 + x1 + x2 + x3) - xc, 0.5 * ((x1 - x0) + (x3 - x2)), 0.5 * ((x2 - x0) + (x3 - x1)))
         fy = (0.25 * (y0 + y1 + y2 + y3) - yc, 0.5 * ((y1 - y0) + (y3 - y2)), 0.5 * ((y2 - y0) + (y3 - y1)))
-        a_x = _footprint_fraction_below([fx])          # x < xc
-        a_y = _footprint_fraction_below([fy])          # y < yc
-        a_xy = _footprint_fraction_below([fx, fy])     # both
+        a_x = _edge_coverage(-fx[0], np.abs(fx[1]), np.abs(fx[2])).astype(np.float64)   # x < xc
+        a_y = _edge_coverage(-fy[0], np.abs(fy[1]), np.abs(fy[2])).astype(np.float64)   # y < yc
+        a_xy = _footprint_fraction_below([fx, fy])                                       # both
         base = (rmin[idx].astype(np.int64) + 1) * ncols + (cmin[idx].astype(np.int64) + 1)
         lv = (a_xy * _LEVELS[white[base]] + (a_y - a_xy) * _LEVELS[white[base + 1]]
               + (a_x - a_xy) * _LEVELS[white[base + ncols]]
@@ -701,35 +775,36 @@ def _single_edge_pixels(layout, corners, marks):
 def _footprint_fraction_below(lines) -> np.ndarray:
     """Exact fraction of the unit square (a, b) in [0, 1]^2 where every affine function
     f = f0 + (a - 1/2) fa + (b - 1/2) fb of ``lines`` (a list of (f0, fa, fb), each (N,)) is
-    negative: the square clipped by each half-plane in turn (Sutherland-Hodgman, vectorised
-    over the N footprints), then the shoelace area. float64 (N,)."""
-    n = lines[0][0].size
-    K = 8                                               # a square clipped twice has at most 6
-    P = np.zeros((n, K, 2))
-    P[:, :4] = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
-    cnt = np.full(n, 4)
-    k = np.arange(K)
+    negative: the square clipped by each half-plane in turn, then the shoelace area; float64 (N,).
+
+    Vectorised over the N footprints with a fixed vertex count: every edge of the polygon
+    emits two vertices, its start (or, when the start is cut off, its start projected onto
+    the clipping line) and its exit through the line (or the first again). The repeats and
+    the projections add only collinear points along the cut, which enclose no area, so the
+    shoelace sum is that of the clipped polygon without sorting or compacting its vertices."""
+    P = np.broadcast_to(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]),
+                        (lines[0][0].size, 4, 2))
+    empty = np.zeros(lines[0][0].size, bool)
     for f0, fa, fb in lines:
-        d = (f0 - 0.5 * (fa + fb))[:, None] + fa[:, None] * P[..., 0] + fb[:, None] * P[..., 1]
-        valid = k[None, :] < cnt[:, None]
-        nxt = (k[None, :] + 1) % np.maximum(cnt, 1)[:, None]
-        Pn = np.take_along_axis(P, nxt[..., None].repeat(2, axis=2), axis=1)
-        dn = np.take_along_axis(d, nxt, axis=1)
-        keep, keep_n = d < 0, dn < 0
-        cross = (keep != keep_n) & valid
+        fa, fb = np.asarray(fa, float)[:, None], np.asarray(fb, float)[:, None]
+        d = (np.asarray(f0, float) - 0.5 * (fa[:, 0] + fb[:, 0]))[:, None] + fa * P[..., 0] + fb * P[..., 1]
+        Q = np.roll(P, -1, axis=1)
+        dq = np.roll(d, -1, axis=1)
+        inside = d < 0
+        crosses = inside != (dq < 0)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(cross, d / (d - dn), 0.0)
-        X = P + t[..., None] * (Pn - P)
-        emit = np.stack([keep & valid, cross], axis=2).reshape(n, 2 * K)
-        pts = np.stack([P, X], axis=2).reshape(n, 2 * K, 2)
-        order = np.argsort(~emit, axis=1, kind="stable")[:, :K]
-        P = np.take_along_axis(pts, order[..., None].repeat(2, axis=2), axis=1)
-        cnt = np.minimum(emit.sum(axis=1), K)
-    valid = k[None, :] < cnt[:, None]
-    nxt = (k[None, :] + 1) % np.maximum(cnt, 1)[:, None]
-    Pn = np.take_along_axis(P, nxt[..., None].repeat(2, axis=2), axis=1)
-    cross2 = np.where(valid, P[..., 0] * Pn[..., 1] - Pn[..., 0] * P[..., 1], 0.0)
-    return np.clip(0.5 * np.abs(cross2.sum(axis=1)), 0.0, 1.0)
+            t = np.where(crosses, d / (d - dq), 0.0)
+            g2 = fa * fa + fb * fb
+            shift = np.where(g2 > 0, d / g2, 0.0)
+        X = P + t[..., None] * (Q - P)                                  # where the edge crosses
+        onto = P - shift[..., None] * np.stack([fa, fb], axis=-1)        # the start on the line
+        first = np.where(inside[..., None], P, np.where(crosses[..., None], X, onto))
+        second = np.where((inside & crosses)[..., None], X, first)
+        P = np.stack([first, second], axis=2).reshape(P.shape[0], -1, 2)
+        empty |= ~inside.any(axis=1)
+    Q = np.roll(P, -1, axis=1)
+    area = 0.5 * np.abs((P[..., 0] * Q[..., 1] - Q[..., 0] * P[..., 1]).sum(axis=1))
+    return np.where(empty, 0.0, np.clip(area, 0.0, 1.0))
 
 
 PARITY = 0x30
