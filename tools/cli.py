@@ -39,6 +39,10 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
+SWITCH_INTERVAL_S = 0.001
+"""The interpreter's thread switch interval under the CLI (CPython's default: 0.005 s)."""
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
@@ -60,6 +64,12 @@ def main(argv: list[str] | None = None) -> int:
     # threads only spin against the simulated camera's render threads (docs/benchmarks.md,
     # "make demo"). Set before numpy is first imported; a user's own setting wins.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    # armcal's threads mix Python-heavy I/O (the controller link, an in-process simulator's
+    # server) with numpy and OpenCV work that releases the interpreter lock in many short
+    # stretches; at CPython's default 5 ms switch interval every return to a numeric thread
+    # can wait that long behind one running Python. A 1080p render took 70 ms alone and 167
+    # ms beside a detection thread, 100 ms at 1 ms; make demo 39 -> 34 s (docs/benchmarks.md).
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     module = importlib.import_module(COMMANDS[name][0])
     try:
         code = module.main(rest)

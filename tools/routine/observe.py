@@ -112,20 +112,22 @@ class Observer:
         self.on_observation = on_observation
         self.made: list[Observation] = []
 
-    def approach(self, q_rad: np.ndarray) -> None:
+    def approach(self, q_rad: np.ndarray, *, while_settling: Callable[[], None] | None = None) -> None:
         """Move to the measurement pose ``q_rad`` (6,) rad, every joint arriving from below
         (through ``q_rad - approach_rad``, clipped to the joint limits; see the class). Once
         the last leg is under way the camera is told a frame will follow
-        (:meth:`Camera.expect_frame`)."""
+        (:meth:`Camera.expect_frame`), and ``while_settling()`` runs before waiting for it."""
         q_rad = np.asarray(q_rad, float)
         if self.approach_rad > 0:
             lo = np.asarray(self.controller.limits.joint_limits_rad, float)[:, 0]
             self.move_to(np.maximum(q_rad - self.approach_rad, lo))
-        self.move_to(q_rad, frame_follows=True)
+        self.move_to(q_rad, frame_follows=True, while_settling=while_settling)
 
-    def move_to(self, q_rad: np.ndarray, *, frame_follows: bool = False) -> None:
+    def move_to(self, q_rad: np.ndarray, *, frame_follows: bool = False,
+                while_settling: Callable[[], None] | None = None) -> None:
         """Move in joint space, split into steps no larger than the cell's ``max_step_deg``.
-        frame_follows: tell the camera, once the last step is accepted, that a frame follows."""
+        frame_follows: tell the camera, once the last step is accepted, that a frame follows.
+        while_settling: called once the last step is accepted, before waiting for it."""
         q_rad = np.asarray(q_rad, float)
         max_step = self.controller.limits.max_step_deg
         here = self.controller.read_joints()
@@ -134,8 +136,11 @@ class Observer:
         for k in range(1, n + 1):
             waypoint = here + (q_rad - here) * (k / n)
             self.controller.move_joints(waypoint)
-            if frame_follows and k == n:
-                self.camera.expect_frame()
+            if k == n:
+                if frame_follows:
+                    self.camera.expect_frame()
+                if while_settling is not None:
+                    while_settling()
             self.controller.wait_in_position()
 
     def frame_at(self, step: str, label: str, q_rad: np.ndarray):
@@ -165,12 +170,13 @@ class Observer:
     def observe_plan(self, step: str, labels, q_rad) -> list[Observation]:
         """The observations at every pose of a plan (labels and (N, 6) rad), in order, as
         :meth:`observe` makes them, but pipelined: the frame of pose k is measured on a
-        worker thread while the arm moves on to pose k + 1 and takes its frame; pose k's
-        observation is recorded then. A pose whose frame did not decode is visited again for
-        its retries at that point (after the next pose's frame). If the run stops (an error,
-        Ctrl-C) the measurement under way is finished and recorded before the error goes on."""
+        worker thread while the arm moves on to pose k + 1, and pose k's observation is
+        recorded while the arm settles there (and a simulated camera renders its frame). A
+        pose whose frame did not decode is visited again for its retries once pose k + 1's
+        frame is taken. If the run stops (an error, Ctrl-C) the measurements under way are
+        finished and recorded before the error goes on."""
         out: list[Observation] = []
-        pending: _Pending | None = None
+        pending: _Pending | None = None      # the last pose whose frame is taken, not yet recorded
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="armcal-measure") as pool:
             try:
                 for label, q in zip(labels, q_rad, strict=True):
@@ -181,7 +187,15 @@ class Observer:
                             out.append(self._finish(done))
                         out.append(self._prior(step, label, q))
                         continue
-                    self.approach(q)
+
+                    def record_decoded() -> None:
+                        # the previous pose, recorded while the arm settles here; one to retry waits
+                        nonlocal pending
+                        if pending is not None and pending.future is not None and pending.future.result()[0]:
+                            done, pending = pending, None
+                            out.append(self._finish(done))
+
+                    self.approach(q, while_settling=record_decoded)
                     self.sleep(self.settle_s)
                     settled = self.camera.now()
                     q_read = self.controller.read_joints()
@@ -189,7 +203,7 @@ class Observer:
                     taken = _Pending(step, label, q, q_read, [frame.frame_number],
                                      future=pool.submit(self.measure, frame.gray()))
                     done, pending = pending, taken
-                    if done is not None:
+                    if done is not None:             # did not decode: its retries, back at its pose
                         out.append(self._finish(done))
                 if pending is not None:
                     done, pending = pending, None
