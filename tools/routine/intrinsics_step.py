@@ -76,11 +76,14 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
     # recorded then); a run stopped meanwhile still records the view it was detecting
     pending: tuple[str, np.ndarray, Future] | None = None
 
+    def finish(view: tuple[str, np.ndarray, Future] | None) -> None:
+        if view is not None:
+            done(view[0], view[1], view[2].result(), False)
+
     def finish_pending() -> None:
         nonlocal pending
-        if pending is not None:
-            (label, q, future), pending = pending, None
-            done(label, q, future.result(), False)
+        view, pending = pending, None
+        finish(view)
 
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="armcal-detect") as pool:
         try:
@@ -90,8 +93,10 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
                     done(label, q, _RecordedView(prior[label]), True)
                     continue
                 frame = routine.observer.frame_at("intrinsics", label, q)
-                finish_pending()
-                pending = (label, q, pool.submit(detect_board, frame.gray(), layout))
+                # this view's detection is under way before the last one is recorded, so
+                # that a stop while recording that one still records this frame's view
+                previous, pending = pending, (label, q, pool.submit(detect_board, frame.gray(), layout))
+                finish(previous)
             finish_pending()
         except BaseException:
             finish_pending()
