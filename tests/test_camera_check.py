@@ -175,6 +175,21 @@ def test_preflight_says_a_wrong_camera_model_and_goes_on(tmp_path, camera, run_t
     assert moves == 0
 
 
+def test_preflight_refuses_a_camera_model_far_off(tmp_path, camera):
+    """A model of another camera (fx 5 % off, fy right: reprojection RMS about 10 px, beyond
+    max_model_rms_px) is refused before any motion, not refined, and replays refused."""
+    K = camera.camera_matrix.copy()
+    K[0, 0] *= 1.05
+    wrong = CameraModel(camera.image_size, K, camera.dist_coeffs, name="another camera")
+    (tmp_path / "wrong-camera.yaml").write_text(yaml.safe_dump(wrong.to_dict()))
+    cell = load_yaml(SIM_CELL)
+    cell["camera"]["model"] = "wrong-camera.yaml"
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    got = _refused(tmp_path / "s", lambda live: None, cell=path, match="camera model far off")
+    assert got["model_fits"] is False and got["rms_px"] > Thresholds().max_model_rms_px
+
+
 def test_preflight_passes_a_good_camera_and_is_recorded(tmp_path, run_to_confirmation):
     run_to_confirmation(SIM_CELL, tmp_path / "s")
     (check,) = [e["payload"] for e in SessionReader(tmp_path / "s").events if e["kind"] == CAMERA_CHECK]

@@ -59,6 +59,7 @@ class Thresholds:
     min_corners_decoded: int = 100
     max_rms_ratio: float = 3.0            # reprojection RMS / corner noise ...
     rms_floor_px: float = 0.05            # ... unless the RMS is below this anyway
+    max_model_rms_px: float = 5.0         # beyond this the model is not refined but refused
 
 
 @dataclass
@@ -322,7 +323,11 @@ def _verdict(c: FrameCheck, th: Thresholds) -> None:
     elif c.contrast < th.min_contrast:
         c.problems.append(f"too little contrast: white - black = {c.contrast:.0f} grey levels < "
                           f"{th.min_contrast:g}: more light or exposure")
-    if c.model_fits is False:
+    if c.model_fits is False and not c.rms_px <= th.max_model_rms_px:
+        c.problems.append(f"camera model far off: reprojection RMS {c.rms_px:.3f} px > {th.max_model_rms_px:g} px "
+                          f"(another camera, lens or resolution?): fix camera.model, or remove it so that the "
+                          f"run calibrates the camera first")
+    elif c.model_fits is False:
         c.problems.append(f"camera model does not fit: reprojection RMS {c.rms_px:.3f} px against a corner "
                           f"noise of {c.corner_noise_px:.3f} px (limit {th.max_rms_ratio:g}x, at least "
                           f"{th.rms_floor_px:g} px): calibrate the camera or fix camera.model")

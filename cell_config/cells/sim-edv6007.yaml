@@ -12,10 +12,11 @@ robot: robots/edv6007.yaml            # the nominal model the solver starts from
 camera:
   backend: simulated
   # No camera.model: the routine calibrates the intrinsics itself first (step 0), on this
-  # cell's bent, scaled print through MJPG, as a user does when the pre-flight refuses a model
-  # that does not fit (docs/camera-check.md). Given `model: cameras/sim-1080p-120.yaml`, the
-  # routine would get that file while the images obey it off by simulation.camera_error, as
-  # after a casual earlier calibration, and the pre-flight refuses it (docs/simulation.md).
+  # cell's bent, scaled print through MJPG, as a user does when the pre-flight says a model does
+  # not fit (docs/camera-check.md). Given `model: cameras/sim-1080p-120.yaml`, the routine would
+  # get that file while the images obey it off by simulation.camera_error, as after a casual
+  # earlier calibration: the pre-flight says it does not fit (2 px RMS) and the joint estimate
+  # refines it; a model more than 5 px off is refused (docs/simulation.md).
   simulated_model: cameras/sim-1080p-120.yaml   # the nominal intrinsics; the truth is this off by simulation.camera_error
   # A simulated camera accepts any format and rate; exposure/focus/gain have no effect
   # (simulation.image sets blur, noise, vignetting and exposure). docs/drivers-camera.md

@@ -60,17 +60,18 @@ def preflight_camera_check(routine) -> FrameCheck:
 
     Records a ``camera_check`` session event with every figure, and raises RoutineError
     naming each problem when the camera cannot support the calibration (blurred, clipped,
-    board not decoded). A camera model that does not fit is said, not refused: the run's
-    joint estimate refines the model from every view's corners instead of fitting on it
-    (docs/solve.md). In replay the recorded frame is checked again, so the verdict
-    (and a refusal) is the live one.
+    board not decoded, a camera model far off: reprojection RMS above
+    ``Thresholds.max_model_rms_px``). A model that does not fit but is not far off is said,
+    not refused: the run's joint estimate refines the model from every view's corners instead
+    of fitting on it (docs/solve.md). In replay the recorded frame is checked again, so the
+    verdict (and a refusal) is the live one.
     """
     check, _, frame = check_once(routine.camera, routine.ctx.layout, routine.camera_model,
                                  step=PREFLIGHT_STEP, after_s=routine.camera.now())
     routine.progress.say(f"  camera check: {check.status_line()}")
     routine._event(CAMERA_CHECK, {"frame_number": int(frame.frame_number), **check.to_dict()})
     blocking = [p for p in check.problems if not p.startswith(MODEL_MISFIT)]
-    if check.model_fits is False:
+    if check.model_fits is False and not blocking:
         routine.progress.say(f"  WARNING: the camera model does not fit (reprojection RMS {check.rms_px:.3f} px "
                              f"against a corner noise of {check.corner_noise_px:.3f} px): the staged steps will "
                              f"be biased by it; the joint estimate refines it")
