@@ -632,7 +632,8 @@ def _mark_outline_pixels(layout, x, y):
     r2 = radius * radius
     all_in = small & (x0 * x0 + y0 * y0 < r2) & (x1 * x1 + y1 * y1 < r2) & (x2 * x2 + y2 * y2 < r2) \
         & (x3 * x3 + y3 * y3 < r2)
-    above = small & (np.maximum(np.maximum(y0, y1), np.maximum(y2, y3)) < 0)   # clear of the diameter, on the disc's side
+    # clear of the diameter, on the disc's side of it
+    above = small & (np.maximum(np.maximum(y0, y1), np.maximum(y2, y3)) < 0)
     rho = np.hypot(cx, cy)
     arc = np.flatnonzero(above & ~all_in & (rho > half * radius))
     diameter = np.flatnonzero(all_in)
