@@ -177,15 +177,18 @@ class Observer:
         finished and recorded before the error goes on."""
         out: list[Observation] = []
         pending: _Pending | None = None      # the last pose whose frame is taken, not yet recorded
+        done: _Pending | None
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="armcal-measure") as pool:
             try:
                 for label, q in zip(labels, q_rad, strict=True):
                     q = np.asarray(q, float)
-                    if self._prior(step, label, q, record=False) is not None:
+                    prior = self._prior(step, label, q, record=False)
+                    if prior is not None:
                         if pending is not None:
-                            done, pending = pending, None
-                            out.append(self._finish(done))
-                        out.append(self._prior(step, label, q))
+                            earlier, pending = pending, None
+                            out.append(self._finish(earlier))
+                        self._prior(step, label, q)          # now counted as made, in order
+                        out.append(prior)
                         continue
 
                     def record_decoded() -> None:
@@ -238,7 +241,7 @@ class Observer:
         """The observation of a pose whose first frame is measured (or being measured): the
         retries when it did not decode, then recorded and reported. ``settled``: the arm is
         still at the pose, settled at this instant (no move back for the retries)."""
-        result = p.result if p.future is None else p.future.result()
+        result = p.future.result() if p.future is not None else p.result
         attempt = 1
         while retry and not result[0] and attempt <= self.retries:
             log.warning("%s/%s: attempt %d: %s", p.step, p.label, attempt, result[4])
@@ -279,7 +282,7 @@ class _Pending:
     q_rad: np.ndarray
     q_read: np.ndarray
     frames: list[int]
-    result: tuple | None = None
+    result: tuple = ()
     future: Future | None = None
 
 
