@@ -4,10 +4,11 @@
 
 Starts ``armcal camera check --cell CELL --watch`` (default the shipped sim-edv6007) as a
 subprocess, counts its per-frame status lines over ``--seconds`` after the first one (the
-start-up, which renders the scene once and builds the per-camera tables, is not counted),
-then stops it with Ctrl-C (SIGINT) and checks it ended cleanly. Prints the checked frames per
-second, the CPU time the process used per checked frame and the load average: the figure is
-wall-clock, so on a shared machine it is a lower bound of a quiet machine's.
+start-up, which renders the scene once and builds the per-camera tables, is not counted;
+the window closes with the first line after it), then stops it with Ctrl-C (SIGINT) and
+checks it ended cleanly. Prints the checked frames per second, the CPU time the process used
+per checked frame and the load average: the figure is wall-clock, so on a shared machine it
+is a lower bound of a quiet machine's.
 """
 
 from __future__ import annotations
@@ -35,15 +36,20 @@ def main(argv=None) -> int:
     stamps: list[float] = []
     lines: list[str] = []
     first_status = threading.Event()
+    window_closed = threading.Event()     # a status line came after the measuring window
 
     def read() -> None:
         assert proc.stdout is not None
         for line in proc.stdout:
             lines.append(line.rstrip())
             if line.startswith("["):
-                stamps.append(time.perf_counter())
+                now = time.perf_counter()
+                stamps.append(now)
                 first_status.set()
-        first_status.set()            # the process ended: stop waiting for a status line
+                if now > stamps[0] + args.seconds:
+                    window_closed.set()
+        first_status.set()            # the process ended: stop waiting
+        window_closed.set()
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
@@ -51,7 +57,8 @@ def main(argv=None) -> int:
     first_status.wait(timeout=120)
     first = stamps[0] if stamps else float("nan")
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    time.sleep(args.seconds)          # the measuring window: the watch runs on meanwhile
+    # the window closes with the first status line after it, so every line inside it has been read
+    window_closed.wait(timeout=args.seconds + 120)
     n = sum(1 for t in stamps if first < t <= first + args.seconds)
     proc.send_signal(signal.SIGINT)
     rc = proc.wait(timeout=60)

@@ -45,23 +45,25 @@ centre = np.array([layout.size_mm[0] / 2, layout.size_mm[1] / 2, 0.0])
 T = render.look_at(centre + [30.0, -20.0, -300.0], centre)
 img = render.render_view(layout, camera, T, print_shape=shape, blur_px=0.6, noise_sigma=2.0,
                          rng=np.random.default_rng(0))
-stop = threading.Event()
+stop, running = threading.Event(), threading.Event()
 
 def detecting():
     while not stop.is_set():
         detect_board(img, layout)
+        running.set()
 
 def python():
     while not stop.is_set():
         total = 0
         for i in range(10000):
             total += i
+        running.set()
 
 beside = {"alone": None, "detection": detecting, "python": python}[sys.argv[1]]
 worker = None if beside is None else threading.Thread(target=beside)
 if worker is not None:
     worker.start()
-    time.sleep(0.2)
+    running.wait(60.0)               # the competing thread is under way before the first render
 times = []
 for _ in range(12):
     t = time.perf_counter()

@@ -19,7 +19,8 @@ POSES = np.deg2rad(np.array([[10.0 * k, -5.0, 3.0, 0.0, 20.0 - k, 1.0] for k in 
 
 
 class _Log:
-    """What happened, in order: ("move", q_deg), ("hint",), ("frame", step), ("measured", frame)."""
+    """What happened, in order: ("move", q_deg), ("wait",), ("hint",), ("frame", step),
+    ("measured", frame number)."""
 
     def __init__(self):
         self.events: list[tuple] = []
@@ -46,7 +47,7 @@ class _Controller:
         self.log.add("move", tuple(np.round(np.rad2deg(self.q), 6)))
 
     def wait_in_position(self):
-        pass
+        self.log.add("wait")
 
 
 class _Frame:
