@@ -57,6 +57,24 @@ def test_layout_manifest_and_events(tmp_path):
     assert not s.torn_tail
 
 
+def test_events_are_written_in_one_pass_as_jsonable_would_turn_them(tmp_path):
+    # numpy arrays and scalars, tuples and int keys: the line is the text of the two-pass
+    # dumps(jsonable(.)) the recorder used before, and reads back as jsonable's value
+    payload = {"T": np.arange(6, dtype=float).reshape(2, 3) / 7, "f32": np.float32(0.1), "i": np.int64(3),
+               "ok": np.bool_(True), "t": (1, 2.5), 4: "int key", "pixels": np.random.default_rng(0).random((50, 2))}
+    assert fmt.dumps(payload) == fmt.dumps(fmt.jsonable(payload))
+    rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="never")
+    seq = rec.record_event("observation", payload)
+    with pytest.raises(TypeError, match="object is not JSON-serialisable"):
+        rec.record_event("observation", {"bad": object()})
+    rec.record_controller("move", {"q_deg": np.zeros(6)}, {"accepted": np.bool_(True), "seq": np.uint16(9)})
+    rec.close()
+    s = SessionReader(tmp_path / "s")
+    assert [e["seq"] for e in s.events] == list(range(len(s.events)))          # nothing torn or skipped
+    assert s.events[seq]["payload"] == fmt.jsonable(payload)
+    assert s.controller_events()[-1]["reply"] == {"accepted": True, "seq": 9}
+
+
 def test_reserved_kinds_refused(tmp_path):
     rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="never")
     with pytest.raises(ValueError, match="reserved"):

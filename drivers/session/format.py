@@ -29,8 +29,10 @@ MOTION_OPS = frozenset({"move", "stop"})
 
 def dumps(obj: Any) -> str:
     """One compact JSON line. Floats keep their exact value (Python writes the shortest repr that
-    reads back bit-identical), so replies replay bit for bit."""
-    return json.dumps(obj, separators=(",", ":"), sort_keys=False, allow_nan=False)
+    reads back bit-identical), so replies replay bit for bit. numpy arrays and scalars are
+    written as the lists and numbers :func:`jsonable` turns them into (the same text as
+    ``dumps(jsonable(obj))``, in one pass)."""
+    return json.dumps(obj, separators=(",", ":"), sort_keys=False, allow_nan=False, default=_default)
 
 
 def jsonable(obj: Any) -> Any:

@@ -148,8 +148,8 @@ class SessionRecorder:
         """
         if error is not None:
             reply = {"error": error_to_dict(error)}
-        body: dict[str, Any] = {"op": op, "request": fmt.jsonable(request),
-                                "reply": fmt.jsonable(reply if reply is not None else {})}
+        # written by fmt.dumps as jsonable() would turn them (numpy values included), in one pass
+        body: dict[str, Any] = {"op": op, "request": request, "reply": reply if reply is not None else {}}
         return self._append(fmt.CONTROLLER, body, durable=op in fmt.MOTION_OPS)
 
     def record_frame(self, meta: dict[str, Any], image: np.ndarray, *, jpeg: bytes | None = None) -> int:
@@ -181,7 +181,7 @@ class SessionRecorder:
             seq = self.next_seq
             rel = f"{fmt.IMAGES}/{seq:06d}.{suffix}"
             write_atomic(self.path / rel, data, fsync=self.fsync != "never")
-            body = {"image": rel, "pixels_sha256": pixels_sha256(image), "meta": fmt.jsonable(meta)}
+            body = {"image": rel, "pixels_sha256": pixels_sha256(image), "meta": meta}
             self._append_locked(fmt.FRAME, body, durable=True)
             if isinstance(meta.get("frame_number"), int):
                 self.next_frame_number = max(self.next_frame_number, meta["frame_number"] + 1)
@@ -192,7 +192,9 @@ class SessionRecorder:
         skipped...). ``kind`` must not be one of the bridge's own kinds."""
         if kind in fmt.RESERVED_KINDS:
             raise ValueError(f"record_event: kind {kind!r} is reserved for the bridge")
-        return self._append(kind, {"payload": fmt.jsonable(payload)}, durable=True)
+        # one JSON pass (fmt.dumps): an observation's corners make this line ~70 kB, and the
+        # encoder holds the interpreter lock throughout, stalling the render and link threads
+        return self._append(kind, {"payload": payload}, durable=True)
 
     # ------------------------------------------------------------------ plumbing
     def _append(self, kind: str, body: dict[str, Any], *, durable: bool) -> int:
