@@ -29,15 +29,14 @@ def _binned(xy: np.ndarray, r: np.ndarray, extent, cells=(16, 9)):
 
 
 def write_plots(res, out: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # Figure without pyplot: no global backend state, and a quarter second less to import
+    from matplotlib.figure import Figure
 
     m = res.model
     r = res.residuals_px[res.inliers]
     files = []
-    fig, ax = plt.subplots(figsize=(9, 3.2))
+    fig = Figure(figsize=(9, 3.2))
+    ax = fig.subplots()
     ax.bar(np.arange(len(res.per_view_rms_px)), res.per_view_rms_px, color="tab:blue")
     ax.axhline(res.rms_px, color="k", lw=0.8, label=f"all: {res.rms_px:.4f} px")
     ax.set_xlabel("view")
@@ -45,7 +44,6 @@ def write_plots(res, out: Path) -> list[str]:
     ax.legend()
     fig.tight_layout()
     fig.savefig(out / "residuals_per_view.png", dpi=110)
-    plt.close(fig)
     files.append("residuals_per_view.png")
 
     w, h = res.camera.image_size
@@ -55,7 +53,8 @@ def write_plots(res, out: Path) -> list[str]:
             ("residuals_board.png", np.c_[m.X, m.Y][res.inliers],
              ((0, 2 * m.half_w), (0, 2 * m.half_h)), "board x, y (mm)")):
         X, Y, mu = _binned(xy, r, extent)
-        fig, ax = plt.subplots(figsize=(8, 4.8))
+        fig = Figure(figsize=(8, 4.8))
+        ax = fig.subplots()
         peak = float(np.max(np.hypot(*mu.T))) if len(mu) else 0.0
         scale = (extent[0][1] - extent[0][0]) / 16 / max(peak, 1e-6)
         ax.quiver(X, Y, mu[:, 0] * scale, mu[:, 1] * scale, angles="xy", scale_units="xy",
@@ -67,7 +66,6 @@ def write_plots(res, out: Path) -> list[str]:
         ax.set_title(f"mean residual per cell (longest arrow {peak:.4f} px)")
         fig.tight_layout()
         fig.savefig(out / name, dpi=110)
-        plt.close(fig)
         files.append(name)
     return files
 

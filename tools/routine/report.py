@@ -50,14 +50,12 @@ def before_after_table(data: dict) -> list[str]:
 
 
 def _plot(path: Path, per_point: dict, verification: dict | None) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure      # without pyplot: no global backend state
 
     before, after = np.asarray(per_point["before_mm"]), np.asarray(per_point["after_mm"])
     held = np.asarray(per_point["role"]) == "held_out"
-    fig, ax = plt.subplots(figsize=(10, 4.5), dpi=100)
+    fig = Figure(figsize=(10, 4.5), dpi=100)
+    ax = fig.subplots()
     idx = np.arange(len(before))
     ax.plot(idx, before, "o-", ms=3, lw=1, color="tab:red", label="nominal model")
     ax.plot(idx, after, "o-", ms=3, lw=1, color="tab:blue", label="identified model")
@@ -77,7 +75,6 @@ def _plot(path: Path, per_point: dict, verification: dict | None) -> None:
     ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
