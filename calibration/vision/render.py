@@ -42,6 +42,7 @@ varying with depth (blur is one Gaussian), the print is matte (its shape is what
 
 from __future__ import annotations
 
+import functools
 import threading
 from collections import OrderedDict
 
@@ -78,25 +79,32 @@ class _CameraTables:
         import cv2
 
         w, h = camera.image_size
-        u = np.arange(w + 1, dtype=np.float64) - 0.5
-        v = np.arange(h + 1, dtype=np.float64) - 0.5
-        uu, vv = np.meshgrid(u, v)
-        pts = np.stack([uu, vv], axis=-1).reshape(-1, 1, 2)
+        # every pixel corner, written in place (a fresh 33 MB array is paid for page by page:
+        # meshgrids and stacks of it took most of the table's second)
+        pts = np.empty((h + 1, w + 1, 2))
+        pts[..., 0] = np.arange(w + 1, dtype=np.float64) - 0.5
+        pts[..., 1] = (np.arange(h + 1, dtype=np.float64) - 0.5)[:, None]
+        pts = pts.reshape(-1, 1, 2)
+        self.rays = np.empty_like(pts)
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, _UNDISTORT_EPS_PX)
 
         def undistort(part):
-            return cv2.undistortPointsIter(part, camera.camera_matrix, camera.dist_coeffs, None, None, criteria)
+            a, b = part
+            cv2.undistortPointsIter(pts[a:b], camera.camera_matrix, camera.dist_coeffs, None, None, criteria,
+                                    dst=self.rays[a:b])
 
-        # point by point, so in parts on the band threads (about 1 s of CPU at 1080p)
-        parts = _in_bands(undistort, np.array_split(pts, _BANDS))
-        self.rays = np.concatenate(parts).reshape(h + 1, w + 1, 2)
+        # point by point, so in parts on the band threads
+        edges = np.linspace(0, len(pts), _BANDS + 1).astype(int)
+        _in_bands(undistort, list(zip(edges[:-1], edges[1:], strict=True)))
+        self.rays = self.rays.reshape(h + 1, w + 1, 2)
         self.rays32 = self.rays.astype(np.float32).reshape(-1, 1, 2)
-        lo, hi = self.rays.reshape(-1, 2).min(axis=0), self.rays.reshape(-1, 2).max(axis=0)
+        x, y = self.rays[..., 0], self.rays[..., 1]
+        lo, hi = (float(x.min()), float(y.min())), (float(x.max()), float(y.max()))
         self.box = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [lo[0], hi[1]], [hi[0], hi[1]]])
         cx, cy = camera.principal_point
-        pu, pv = np.meshgrid(np.arange(w) - cx, np.arange(h) - cy)
+        pu, pv = np.arange(w) - cx, (np.arange(h) - cy)[:, None]
         self.r2 = ((pu * pu + pv * pv) / (0.25 * (w * w + h * h))).astype(np.float32)
-        self.max_radius = float(np.sqrt((self.rays ** 2).sum(axis=-1)).max())
+        self.max_radius = float(np.sqrt(np.max(x * x + y * y)))
         self.shape = (h + 1, w + 1)
         self._camera = camera
         self._nodes: dict[int, np.ndarray] = {}
@@ -549,10 +557,18 @@ def sample_pattern(k: int) -> tuple[np.ndarray, np.ndarray]:
     k x k cells each hold one sample, and all k*k samples have distinct u and distinct v
     strata, so an edge parallel to a pixel axis is resolved to 1/k^2 px instead of 1/k.
     """
+    return _sample_pattern(int(k))
+
+
+@functools.lru_cache(maxsize=16)
+def _sample_pattern(k: int) -> tuple[np.ndarray, np.ndarray]:
+    # built once per k (read-only): the area sampler asks for it in every band of every frame
     i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
-    a = (i + (j + 0.5) / k) / k
-    b = (j + (i + 0.5) / k) / k
-    return a.ravel().astype(np.float32), b.ravel().astype(np.float32)
+    a = ((i + (j + 0.5) / k) / k).ravel().astype(np.float32)
+    b = ((j + (i + 0.5) / k) / k).ravel().astype(np.float32)
+    a.setflags(write=False)
+    b.setflags(write=False)
+    return a, b
 
 
 def _mixed_pixels(layout, XY, flat, k, marks) -> np.ndarray:
