@@ -58,6 +58,7 @@ from armcal.cell_config.errors import IdentificationError, InputDataError
 from ..identifiability import project_out
 from ..jacobians import params_to_vector, position_jacobian_params
 from ..kinematics import fk, fk_matrix
+from ..parallel import thread_map
 from ..prior_fit import _rigid_columns, prior_sigmas, workspace_configurations, workspace_grams, workspace_prior_root
 from ..robot_model import ANGLE_KINDS, RobotModel
 from .model import COMPLIANCE_JOINTS, CornerData, JointModel, so3_log
@@ -303,16 +304,19 @@ def initialise(robot: RobotModel, camera, layout, data: CornerData,
 
     b = data.bounds()
     s = layout.square_mm
-    pose_list, q_list = [], []
-    for v in range(data.n_views):
+
+    def view_pose(v: int) -> np.ndarray | None:
         a, e = b[v], b[v + 1]
         if e - a < 6:
-            continue
+            return None
         obj = np.c_[data.ij[a:e, 1] * s, data.ij[a:e, 0] * s, np.zeros(e - a)]
         sol = solve_pose(obj, data.pixels[a:e], camera.camera_matrix, camera.dist_coeffs)
-        if sol.ok:
-            pose_list.append(sol.T_board_cam)
-            q_list.append(data.q[v])
+        return sol.T_board_cam if sol.ok else None
+
+    # OpenCV's PnP releases the interpreter lock: the views share the cores
+    found = thread_map(view_pose, range(data.n_views), name="armcal-pnp")
+    pose_list = [T for T in found if T is not None]
+    q_list = [data.q[v] for v, T in enumerate(found) if T is not None]
     if len(pose_list) < 1:
         raise IdentificationError("initialisation: no view gives a camera pose (PnP)")
     poses, qs = np.array(pose_list), np.array(q_list)

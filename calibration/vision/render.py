@@ -475,13 +475,9 @@ def _in_bands(fn, work: list) -> list:
     """``[fn(w) for w in work]``, on up to _workers() threads (numpy and OpenCV release the
     GIL in the heavy loops). A pool per call (its threads cost well under a millisecond)
     leaves no thread behind."""
-    workers = _workers()
-    if workers > 1 and len(work) > 1:
-        from concurrent.futures import ThreadPoolExecutor
+    from ..parallel import thread_map
 
-        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="render-band") as pool:
-            return list(pool.map(fn, work))
-    return [fn(w) for w in work]
+    return thread_map(fn, work, workers=_workers(), name="render-band")
 
 
 def _band_rows(h: int) -> list[tuple[int, int]]:
