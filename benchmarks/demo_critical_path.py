@@ -22,7 +22,8 @@ Runs the routine in-process on CELL (a fresh session in a temporary folder) and 
   the bands, which run two at a time on two cores).
 
 On a shared machine compare CPU times; the wall time depends on the load (printed at start
-and end).
+and end). The run has the CLI's conditions: one OpenBLAS thread (unless the environment sets
+another) and the CLI's interpreter switch interval.
 """
 
 from __future__ import annotations
@@ -37,6 +38,11 @@ from pathlib import Path
 
 
 def main() -> None:
+    # what `armcal` sets before numpy is imported (tools/cli.py)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from armcal.tools.cli import SWITCH_INTERVAL_S
+
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     from armcal.calibration.vision import render
     from armcal.drivers.camera import simulated
     from armcal.drivers.camera.simulated import SimulatedCamera
