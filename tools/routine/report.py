@@ -50,7 +50,8 @@ def before_after_table(data: dict) -> list[str]:
 
 
 def _plot(path: Path, per_point: dict, verification: dict | None) -> None:
-    from matplotlib.figure import Figure      # without pyplot: no global backend state
+    # without pyplot: no global backend state
+    from matplotlib.figure import Figure
 
     before, after = np.asarray(per_point["before_mm"]), np.asarray(per_point["after_mm"])
     held = np.asarray(per_point["role"]) == "held_out"
