@@ -85,20 +85,21 @@ class _CameraTables:
         pts[..., 0] = np.arange(w + 1, dtype=np.float64) - 0.5
         pts[..., 1] = (np.arange(h + 1, dtype=np.float64) - 0.5)[:, None]
         pts = pts.reshape(-1, 1, 2)
-        self.rays = np.empty_like(pts)
+        rays = np.empty_like(pts)
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, _UNDISTORT_EPS_PX)
 
         def undistort(part):
             a, b = part
             cv2.undistortPointsIter(pts[a:b], camera.camera_matrix, camera.dist_coeffs, None, None, criteria,
-                                    dst=self.rays[a:b])
+                                    dst=rays[a:b])
 
         # point by point, so in parts on the band threads
         edges = np.linspace(0, len(pts), _BANDS + 1).astype(int)
         _in_bands(undistort, list(zip(edges[:-1], edges[1:], strict=True)))
-        self.rays = self.rays.reshape(h + 1, w + 1, 2)
-        self.rays32 = self.rays.astype(np.float32).reshape(-1, 1, 2)
-        x, y = self.rays[..., 0], self.rays[..., 1]
+        rays = rays.reshape(h + 1, w + 1, 2)
+        self.rays: np.ndarray | None = rays
+        self.rays32 = rays.astype(np.float32).reshape(-1, 1, 2)
+        x, y = rays[..., 0], rays[..., 1]
         lo, hi = (float(x.min()), float(y.min())), (float(x.max()), float(y.max()))
         self.box = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [lo[0], hi[1]], [hi[0], hi[1]]])
         cx, cy = camera.principal_point
@@ -109,6 +110,26 @@ class _CameraTables:
         self._camera = camera
         self._nodes: dict[int, np.ndarray] = {}
         self._nodes_lock = threading.Lock()
+
+    @classmethod
+    def adopted(cls, camera: CameraModel, rays32: np.ndarray, box: np.ndarray) -> _CameraTables:
+        """Tables made from another process's ``rays32`` and ``box`` (see
+        :func:`adopt_camera_tables`): what the band renderer reads, without undistorting
+        again. No float64 ``rays``, so no :func:`pixel_corner_rays` from them."""
+        w, h = camera.image_size
+        self = cls.__new__(cls)
+        self.rays = None
+        self.rays32 = rays32.reshape(-1, 1, 2)
+        self.box = np.asarray(box, dtype=np.float64).reshape(4, 2)
+        cx, cy = camera.principal_point
+        pu, pv = np.arange(w) - cx, (np.arange(h) - cy)[:, None]
+        self.r2 = ((pu * pu + pv * pv) / (0.25 * (w * w + h * h))).astype(np.float32)
+        self.max_radius = float("nan")
+        self.shape = (h + 1, w + 1)
+        self._camera = camera
+        self._nodes = {}
+        self._nodes_lock = threading.Lock()
+        return self
 
     def node_rays(self, n: int) -> np.ndarray:
         """(rows, cols, 2) float64 undistorted rays of the bent print's interpolation grid of
@@ -174,11 +195,37 @@ _camera_cache = _Cache(_CACHE_SIZE)
 def pixel_corner_rays(camera: CameraModel) -> np.ndarray:
     """(h+1, w+1, 2) float64 undistorted normalised coordinates (x/z, y/z) of every pixel
     corner (u, v) = (-0.5 .. w-0.5, -0.5 .. h-0.5). Cached for the last few cameras."""
-    return _camera_tables(camera).rays
+    rays = _camera_tables(camera).rays
+    if rays is None:
+        raise VisionError("pixel_corner_rays: this process's tables of the camera were adopted "
+                          "(adopt_camera_tables) and hold only the float32 rays")
+    return rays
 
 
 def _camera_tables(camera: CameraModel) -> _CameraTables:
     return _camera_cache.get(camera.key(), lambda: _CameraTables(camera))
+
+
+def camera_table_arrays(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+    """The renderer's per-camera ray table as arrays another process can adopt
+    (:func:`adopt_camera_tables`) instead of building its own (about a second of CPU at
+    1080p): ``rays32``, ((h+1)*(w+1), 1, 2) float32 undistorted normalised coordinates of
+    every pixel corner, and ``box``, (4, 2) float64 corners of their bounding box."""
+    tables = _camera_tables(camera)
+    return tables.rays32, tables.box
+
+
+def adopt_camera_tables(camera: CameraModel, rays32: np.ndarray, box: np.ndarray) -> None:
+    """Use ``rays32`` and ``box`` (:func:`camera_table_arrays` of the same camera, e.g. a
+    shared-memory map of another process's) as this process's tables of ``camera``: renders
+    are then bit for bit those of the process that built them."""
+    w, h = camera.image_size
+    rays32 = np.asarray(rays32)
+    if rays32.dtype != np.float32 or rays32.size != 2 * (w + 1) * (h + 1):
+        raise VisionError(f"adopt_camera_tables: expected {(w + 1) * (h + 1)} float32 rays for a "
+                          f"{w}x{h} camera, got {rays32.size // 2} {rays32.dtype}")
+    tables = _CameraTables.adopted(camera, rays32, box)
+    _camera_cache.get(camera.key(), lambda: tables)
 
 
 def _check_pose(T_board_cam: np.ndarray) -> np.ndarray:
@@ -443,7 +490,7 @@ class RenderCancelled(Exception):
 
 def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
                  supersample: int = 4, blur_px: float = 0.0, vignetting: float = 0.0,
-                 marks: bool = True, print_shape=None, cancelled=None) -> np.ndarray:
+                 marks: bool = True, print_shape=None, cancelled=None, levels=None) -> np.ndarray:
     """What reaches the sensor: (h, w) float32 grey levels at exposure 1, optically blurred
     and vignetted, before sensor noise and exposure (arguments as :func:`render_view`).
 
@@ -452,6 +499,13 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
     from it (the simulated camera does for an unchanged pose). ``cancelled``: a callable
     asked before each band; when it returns True the render stops with RenderCancelled (a
     frame rendered ahead for a pose the arm will not rest in).
+
+    ``levels``: who renders the bands' grey levels (default: this process, on up to one
+    thread per core). Called as ``levels(T_board_cam, bands, out, cancelled)`` with the
+    (r0, r1) rows of :func:`band_rows` and the (h, w) float32 ``out``, it fills ``out[r0:r1]``
+    of every band exactly as :func:`render_band` does with this call's layout, camera,
+    supersample, marks and print_shape (e.g. in other processes), and returns True; False
+    when it cannot, and the bands are rendered here instead.
     """
     if not isinstance(supersample, int) or not 1 <= supersample <= 16:
         raise VisionError(f"supersample must be an integer 1..16, got {supersample!r}")
@@ -464,8 +518,9 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
     # band edges on multiples of the bent print's grid step (the last at the image's end)
     bands = _band_rows(h)
     img = np.empty((h, camera.image_size[0]), np.float32)
-    _in_bands(_band_levels, [(layout, tables, T, print_shape, band, supersample, marks, img, cancelled)
-                             for band in bands])
+    if levels is None or not levels(T, bands, img, cancelled):
+        _in_bands(_band_levels, [(layout, tables, T, print_shape, band, supersample, marks, img, cancelled)
+                                 for band in bands])
     if cancelled is not None and cancelled():
         raise RenderCancelled("render cancelled")
     return _optics(img, tables.r2, blur_px, vignetting, bands)
@@ -478,6 +533,29 @@ def _in_bands(fn, work: list) -> list:
     from ..parallel import thread_map
 
     return thread_map(fn, work, workers=_workers(), name="render-band")
+
+
+def band_rows(h: int) -> list[tuple[int, int]]:
+    """The (r0, r1) pixel rows of the bands a frame of height h is rendered in (:func:`render_band`)."""
+    return _band_rows(h)
+
+
+def render_band(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, rows: tuple[int, int],
+                out: np.ndarray, *, supersample: int = 4, marks: bool = True, print_shape=None) -> None:
+    """One band of :func:`render_scene` before its optics: the grey levels of pixel rows
+    ``rows`` = (r0, r1), one of :func:`band_rows`, written into ``out[r0:r1]`` ((h, w)
+    float32), bit for bit what render_scene computes there, in the calling thread."""
+    if not isinstance(supersample, int) or not 1 <= supersample <= 16:
+        raise VisionError(f"supersample must be an integer 1..16, got {supersample!r}")
+    h = camera.image_size[1]
+    if tuple(rows) not in _band_rows(h):
+        raise VisionError(f"render_band: rows {tuple(rows)} are not a band of a {h}-row frame: "
+                          f"expected one of {_band_rows(h)}")
+    if out.shape != (h, camera.image_size[0]) or out.dtype != np.float32:
+        raise VisionError(f"render_band: out must be a ({h}, {camera.image_size[0]}) float32 array, "
+                          f"got {out.shape} {out.dtype}")
+    _band_levels((layout, _camera_tables(camera), _check_pose(T_board_cam), print_shape, tuple(rows),
+                  supersample, marks, out, None))
 
 
 def _band_rows(h: int) -> list[tuple[int, int]]:

@@ -40,6 +40,12 @@ Where it differs from a real camera (python-can's virtual bus style):
   band when the arm accepts another move. The capture takes it only when the pose and frame
   number it was rendered for are exactly (bit for bit) the ones at the capture, else renders
   afresh, so the images are the same as without it.
+- Rendering in processes (``render_processes``; by default one per core, at most four, on a
+  machine with two or more cores, for frames rendered ahead): the bands of a frame are
+  rendered by worker processes (:mod:`.render_workers`), the same images bit for bit,
+  without the band threads' contention for the interpreter lock. They start with the first
+  frame rendered ahead; until they are ready, and if they fail, frames render in this
+  process.
 - Settings are not negotiated: any pixel format and rate are "accepted" and reported as in
   force; the image is always 8-bit gray. Only the size is checked: it must equal the
   intrinsics' image_size (SettingsMismatch otherwise, as a real camera that cannot do the
@@ -53,6 +59,8 @@ Where it differs from a real camera (python-can's virtual bus style):
 
 from __future__ import annotations
 
+import logging
+import os
 import threading
 from concurrent.futures import Future
 from typing import Any, ClassVar
@@ -67,6 +75,10 @@ from .base import Camera, CameraSettings, RawFrame, with_settings
 IMAGE_KEYS = {"blur_px", "noise_sigma", "vignetting", "exposure", "marks", "exposure_jitter", "jpeg_quality"}
 RENDER_KEYS = ("blur_px", "noise_sigma", "vignetting", "exposure", "marks")
 RENDER_AHEAD_MIN_PIXELS = 500_000
+MAX_RENDER_PROCESSES = 4
+"""The renderer's bands per frame: more processes would idle."""
+
+log = logging.getLogger(__name__)
 
 
 class SimulatedCamera(Camera):
@@ -84,6 +96,9 @@ class SimulatedCamera(Camera):
                   moves (default None: for frames of at least RENDER_AHEAD_MIN_PIXELS, where it pays; small frames
                   render in milliseconds, and a thread beside them only competes for the
                   interpreter with the caller's timing).
+    render_processes: worker processes rendering the bands of frames rendered ahead (0: none,
+                  the bands render on this process's threads; default None: one per core,
+                  at most four, when there are two or more cores and render_ahead is on).
     """
 
     backend: ClassVar[str] = "simulated"
@@ -93,7 +108,7 @@ class SimulatedCamera(Camera):
                  seed: int = 0, blur_px: float = 0.0, noise_sigma: float = 0.0,
                  vignetting: float = 0.0, exposure: float = 1.0, marks: bool = True,
                  exposure_jitter: float = 0.0, jpeg_quality: int | None = None, print_shape=None,
-                 render_ahead: bool | None = None, **kw):
+                 render_ahead: bool | None = None, render_processes: int | None = None, **kw):
         if settings is None:
             settings = CameraSettings(width=camera_model.width, height=camera_model.height)
         super().__init__(settings, name=kw.pop("name", "simulated camera"), **kw)
@@ -117,6 +132,13 @@ class SimulatedCamera(Camera):
         if render_ahead is None:
             render_ahead = camera_model.width * camera_model.height >= RENDER_AHEAD_MIN_PIXELS
         self.render_ahead = bool(render_ahead)
+        if render_processes is None:
+            cores = os.cpu_count() or 1
+            render_processes = min(cores, MAX_RENDER_PROCESSES) if cores >= 2 and self.render_ahead else 0
+        if isinstance(render_processes, bool) or not isinstance(render_processes, int) or render_processes < 0:
+            raise ConfigError(f"simulated camera: render_processes must be an integer >= 0, got {render_processes!r}")
+        self.render_processes = render_processes
+        self._workers: Any = None                # RenderWorkers, started with the first render ahead
 
     @classmethod
     def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
@@ -148,6 +170,8 @@ class SimulatedCamera(Camera):
         image = cls.image_options(sim.sub("image")) if sim.has("image") else {}
         options = cls.common_options(top.sub("camera"))
         options.update(kwargs)
+        if sim.has("render_processes") and "render_processes" not in options:
+            options["render_processes"] = sim.integer("render_processes", min=0, max=64)
         return cls(world, layout, true_model, seed=sim.integer("seed", 0, min=0), **image, **options)
 
     @staticmethod
@@ -186,6 +210,9 @@ class SimulatedCamera(Camera):
         if self._ahead is not None:
             self._ahead.exception()       # let a render under way finish before closing
         self._ahead = None
+        if self._workers is not None:
+            self._workers.close()
+            self._workers = None
 
     def _arm_moved(self) -> None:
         """The arm accepted a move (called in the commanding thread): a render under way for
@@ -204,6 +231,7 @@ class SimulatedCamera(Camera):
 
         def work() -> None:
             try:
+                self._start_workers()
                 # a later move, or a later hint, stops this render at its next band
                 future.set_result(self._ahead_frame(lambda: self._moves != move or self._hints != hint))
             except BaseException as exc:  # noqa: BLE001  (the capture decides what to do with it)
@@ -211,6 +239,20 @@ class SimulatedCamera(Camera):
 
         self._ahead = future
         threading.Thread(target=work, name="sim-camera-ahead", daemon=True).start()
+
+    def _start_workers(self) -> None:
+        """Start the render workers once (in the render-ahead thread: the processes' start and
+        the ray table's copy stay off the caller's critical path)."""
+        if self.render_processes == 0 or self._workers is not None:
+            return
+        from .render_workers import RenderWorkers
+
+        try:
+            self._workers = RenderWorkers(self.layout, self.camera_model, processes=self.render_processes,
+                                          marks=self.render_options["marks"], print_shape=self.print_shape)
+        except (OSError, ValueError) as exc:
+            log.warning("simulated camera: no render workers (%s); rendering in this process", exc)
+            self.render_processes = 0
 
     def _ahead_frame(self, cancelled=None):
         """(T_board_cam, frame number, image, JPEG bytes) of the resting pose of the move under way."""
@@ -251,9 +293,11 @@ class SimulatedCamera(Camera):
         with self._scene_lock:
             if self._scene_cache is not None and self._scene_cache[0] == key:
                 return self._scene_cache[1]
+        workers = self._workers
+        levels = workers.levels if workers is not None and workers.alive else None
         scene = render_scene(self.layout, self.camera_model, T_board_cam, blur_px=opts["blur_px"],
                              vignetting=opts["vignetting"], marks=opts["marks"], print_shape=self.print_shape,
-                             cancelled=cancelled)
+                             cancelled=cancelled, levels=levels)
         scene.setflags(write=False)
         with self._scene_lock:
             self._scene_cache = (key, scene)

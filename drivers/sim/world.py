@@ -62,8 +62,9 @@ from .arm import ArmErrors, SimulatedArm
 SIMULATION_KEYS = {"seed", "serve", "error_set", "board_centre_base_mm", "board_yaw_deg",
                    "board_tilt_deg", "flange_cam", "joint_noise_deg", "settle_time_s", "image",
                    "time_scale", "start_joints_deg", "max_speed_deg_s", "watchdog_s",
-                   "print", "camera_error", "arm"}
-"""Keys of a cell's ``simulation`` section (``image`` belongs to the simulated camera)."""
+                   "print", "camera_error", "arm", "render_processes"}
+"""Keys of a cell's ``simulation`` section (``image`` and ``render_processes`` belong to the
+simulated camera)."""
 PRINT_KEYS = {"scale_x_pct", "scale_y_pct", "bow_x_mm", "bow_y_mm", "twist_mm", "waviness"}
 CAMERA_ERROR_KEYS = {"fx_pct", "fy_pct", "cx_px", "cy_px", "k1_pct"}
 ARM_KEYS = {"repeatability_deg", "backlash_deg", "encoder_resolution_deg", "gravity_compliance_deg",

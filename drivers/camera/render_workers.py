@@ -1,0 +1,270 @@
+"""The simulated camera's band renderer in worker processes: the same bands, bit for bit,
+without the interpreter lock.
+
+::
+
+    workers = RenderWorkers(layout, camera_model, processes=2, supersample=4, marks=True,
+                            print_shape=shape)
+    scene = render_scene(layout, camera_model, T, print_shape=shape, levels=workers.levels)
+    workers.close()
+
+The renderer splits a frame into four bands of rows (:func:`render.band_rows`). In one
+process their threads hand the interpreter lock back and forth around every numpy call: on
+the 2-core VM of docs/benchmarks.md two band threads spend a quarter more CPU on a frame than
+one thread alone does, and hold the lock against the routine's own threads (the controller
+link, the measurement). Worker processes render the bands instead (:func:`render.render_band`
+in each), into a shared-memory frame the caller copies its rows from.
+
+- Started in the background, as ``python -m armcal.drivers.camera.render_workers`` (so no
+  part of the caller's own script runs in them, whatever its ``__main__`` guard), talking
+  over a socket pair: the processes import the renderer and map the camera's ray
+  table, which the calling process built (:func:`render.camera_table_arrays`); until every
+  one of them is ready, :meth:`levels` returns False and the caller renders the frame itself
+  (:func:`render.render_scene` does), so the first frames never wait for them.
+- The same images: each worker runs the very code a band thread runs, on the same tables,
+  so a frame is bit for bit the one rendered in threads (tests/test_render_workers.py).
+- A worker that dies, or any error on the way, ends the workers (logged once); the frame
+  under way and every later one are rendered in the calling process.
+- One frame at a time (a lock); a render cancelled between bands stops handing out bands.
+- ``close()`` stops and joins the processes and removes the shared files. The workers ignore
+  SIGINT: Ctrl-C reaches the routine, which closes the camera.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+_SHARED_DIR = "/dev/shm"
+"""Where the shared frame and ray table live (a RAM file system on Linux); elsewhere the
+temporary directory."""
+_JOIN_S = 2.0
+"""How long close() waits for a worker to end before terminating it."""
+
+
+class RenderWorkers:
+    """Worker processes rendering the bands of ``camera_model``'s frames of ``layout``.
+
+    processes:   how many (at least 1); each renders one band at a time.
+    supersample, marks, print_shape: as :func:`render.render_scene` (fixed for the workers).
+    """
+
+    def __init__(self, layout, camera_model, *, processes: int, supersample: int = 4, marks: bool = True,
+                 print_shape=None):
+        from armcal.calibration.vision import render
+
+        if processes < 1:
+            raise ValueError(f"RenderWorkers: processes must be at least 1, got {processes}")
+        self.camera_model = camera_model
+        self.options = {"supersample": int(supersample), "marks": bool(marks), "print_shape": print_shape}
+        w, h = camera_model.image_size
+        self.shape = (h, w)
+        self._lock = threading.Lock()
+        self._conns: list[Any] = []
+        self._procs: list[Any] = []
+        self._ready: list[bool] = []
+        self._paths: list[str] = []
+        self._alive = True
+        rays32, box = render.camera_table_arrays(camera_model)
+        try:
+            rays_path = self._shared_file("rays", rays32.nbytes)
+            np.memmap(rays_path, np.float32, "r+", shape=rays32.shape)[:] = rays32
+            out_path = self._shared_file("frame", h * w * 4)
+            self._out: np.ndarray | None = np.memmap(out_path, np.float32, "r+", shape=self.shape)
+            job = (layout, camera_model, rays_path, rays32.shape, box, out_path, self.shape, self.options)
+            for _ in range(int(processes)):
+                conn, proc = _start_worker()
+                self._conns.append(conn)
+                self._procs.append(proc)
+                self._ready.append(False)
+                conn.send(job)
+        except BaseException:
+            self.close()
+            raise
+
+    def _shared_file(self, what: str, nbytes: int) -> str:
+        folder = _SHARED_DIR if os.path.isdir(_SHARED_DIR) else None
+        fd, path = tempfile.mkstemp(prefix=f"armcal-render-{what}-", dir=folder)
+        self._paths.append(path)
+        os.ftruncate(fd, nbytes)
+        os.close(fd)
+        return path
+
+    @property
+    def alive(self) -> bool:
+        """False once the workers have ended (closed, or given up after an error)."""
+        return self._alive
+
+    def ready(self) -> bool:
+        """Whether every worker has started (never blocks)."""
+        if not self._alive:
+            return False
+        try:
+            for k, conn in enumerate(self._conns):
+                if not self._ready[k] and conn.poll():
+                    reply = conn.recv()
+                    if reply != "ready":
+                        raise RuntimeError(f"worker {k} did not start: {reply}")
+                    self._ready[k] = True
+        except (OSError, EOFError, RuntimeError) as exc:
+            self._give_up(exc)
+            return False
+        if all(self._ready):
+            self._unlink()        # every worker has mapped the files: the names are not needed
+            return True
+        return False
+
+    def levels(self, T_board_cam: np.ndarray, bands: list[tuple[int, int]], out: np.ndarray,
+               cancelled=None) -> bool:
+        """The ``levels`` hook of :func:`render.render_scene`: ``out[r0:r1]`` of every band
+        rendered by the workers, True; False (nothing written) when they are not (all)
+        ready or have ended; then the caller renders the frame itself."""
+        if out.shape != self.shape or not self.ready():
+            return False
+        T = np.ascontiguousarray(T_board_cam, dtype=np.float64)
+        with self._lock:
+            try:
+                return self._run(T, list(bands), out, cancelled)
+            except (OSError, EOFError, ValueError, RuntimeError) as exc:
+                self._give_up(exc)
+                return False
+            except BaseException:
+                self._give_up(None)      # Ctrl-C mid-frame: replies would be left in the pipes
+                raise
+
+    def _run(self, T, bands, out, cancelled) -> bool:
+        from multiprocessing.connection import wait
+
+        idle = list(range(len(self._conns)))
+        busy: dict[int, tuple[int, int]] = {}
+        stop = False
+        while bands or busy:
+            while bands and idle and not stop:
+                if cancelled is not None and cancelled():
+                    stop = True          # the render is for a pose the arm will not rest in
+                    break
+                k = idle.pop()
+                busy[k] = bands.pop(0)
+                self._conns[k].send((T, busy[k]))
+            if not busy:
+                break
+            for conn in wait([self._conns[k] for k in busy]):
+                k = self._conns.index(conn)
+                status, detail = self._conns[k].recv()
+                if status != "ok":
+                    raise RuntimeError(f"worker {k}: {detail}")
+                r0, r1 = busy.pop(k)
+                assert self._out is not None
+                out[r0:r1] = self._out[r0:r1]
+                idle.append(k)
+        # cancelled: render_scene asks cancelled() again and stops; the rows not rendered are
+        # garbage it never returns. Otherwise every band's rows are in ``out``.
+        return True
+
+    def _give_up(self, exc: BaseException | None) -> None:
+        if exc is not None and self._alive:
+            log.warning("simulated camera: render workers ended (%s); rendering in this process", exc)
+        self.close()
+
+    def close(self) -> None:
+        """Stop the workers (idempotent); never raises."""
+        self._alive = False
+        for conn in self._conns:
+            try:
+                conn.send(None)
+            except (OSError, ValueError):
+                pass
+        for proc in self._procs:
+            try:
+                proc.wait(_JOIN_S)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(_JOIN_S)
+        for conn in self._conns:
+            conn.close()
+        self._conns, self._procs = [], []
+        self._out = None
+        self._unlink()
+
+    def _unlink(self) -> None:
+        for path in self._paths:
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+        self._paths = []
+
+    def __enter__(self) -> RenderWorkers:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _start_worker():
+    """A worker process (``python -m`` this module, so nothing of the caller's main script
+    runs in it) and the connection to it: one end of a socket pair it inherits."""
+    import socket
+    from multiprocessing.connection import Connection
+
+    mine, theirs = socket.socketpair()
+    try:
+        # one BLAS thread: the bands' arithmetic is element-wise, and idle BLAS threads spin
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+        proc = subprocess.Popen([sys.executable, "-m", __name__, str(theirs.fileno())], env=env,
+                                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, close_fds=True)
+    finally:
+        theirs.close()
+    return Connection(mine.detach()), proc
+
+
+def _serve(conn) -> None:
+    """A worker: take the job (the layout, camera, shared files and options), then render the
+    bands asked for into the shared frame until told to stop (None) or the caller has gone
+    (its end of the connection closed)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C is the routine's to handle
+    try:
+        layout, camera_model, rays_path, rays_shape, box, out_path, shape, options = conn.recv()
+        import cv2
+
+        from armcal.calibration.vision import render
+
+        cv2.setNumThreads(1)        # the processes are the parallelism
+        render.adopt_camera_tables(camera_model, np.memmap(rays_path, np.float32, "r", shape=rays_shape), box)
+        out = np.memmap(out_path, np.float32, "r+", shape=shape)
+    except EOFError:
+        return
+    except Exception as exc:  # noqa: BLE001  (reported to the caller, who renders itself)
+        conn.send(f"{type(exc).__name__}: {exc}")
+        return
+    conn.send("ready")
+    while True:
+        try:
+            job = conn.recv()
+        except EOFError:
+            return
+        if job is None:
+            return
+        T, rows = job
+        try:
+            render.render_band(layout, camera_model, T, rows, out, **options)
+        except Exception as exc:  # noqa: BLE001  (the caller renders the frame itself and raises it there)
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        else:
+            conn.send(("ok", rows))
+
+
+if __name__ == "__main__":
+    from multiprocessing.connection import Connection
+
+    _serve(Connection(int(sys.argv[1])))
