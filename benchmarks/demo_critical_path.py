@@ -19,7 +19,9 @@ Runs the routine in-process on CELL (a fresh session in a temporary folder) and 
   stage in the thread that ran it: band threads, render-ahead thread) split into the
   renderer's stages (board points + pixel levels, blur + vignetting, sensor: summed over the
   bands), the MJPG encoding and decoding, and the wall time of each (band rows: the sum over
-  the bands, which run two at a time on two cores).
+  the bands, which run two at a time on two cores). With render worker processes
+  (``simulation.render_processes``, docs/simulation.md) the band stages run there and are
+  not in these rows: their CPU is printed as the worker processes' in all.
 
 On a shared machine compare CPU times; the wall time depends on the load (printed at start
 and end). The run has the CLI's conditions: one OpenBLAS thread (unless the environment sets
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import collections
 import os
+import resource
 import sys
 import tempfile
 import threading
@@ -91,8 +94,8 @@ def main() -> None:
     # the renderer's stages, in whichever thread runs them
     # the band work runs on the renderer's band threads: time every band in its own thread
     names = {"_band_levels": "render: board points + pixel levels (bands)",
-             "_optics.<locals>.band": "render: blur, vignetting (bands)",
-             "sensor_image.<locals>.band": "render: exposure, noise, 8 bit (bands)"}
+             "_optics.<locals>.<lambda>": "render: blur, vignetting (bands)",
+             "sensor_image.<locals>.<lambda>": "render: exposure, noise, 8 bit (bands)"}
     in_bands = render._in_bands
 
     def timed_bands(fn, work):
@@ -134,6 +137,7 @@ def main() -> None:
 
     SimulatedArm.command_move = traced_move
     load = os.getloadavg()[0]
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryDirectory() as tmp:
         w0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
         with LiveSession.open(cell, str(Path(tmp) / "session"), progress=Progress(quiet=True)) as live:
@@ -141,11 +145,14 @@ def main() -> None:
             threads = _thread_cpu()
             timings = dict(live.routine.timings)
         w1, c1, p1 = time.perf_counter(), time.thread_time(), time.process_time()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    worker_cpu = (after.ru_utime - children.ru_utime) + (after.ru_stime - children.ru_stime)
     renders = acc["render: one frame (calling thread)"][2]
     frames = acc["camera grab (render, or wait for the frame rendered ahead)"][2]
     print(f"cell {Path(cell).name}; load {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end; "
           f"{os.cpu_count()} cpus")
-    print(f"wall {w1 - w0:.1f} s, main-thread CPU {c1 - c0:.1f} s, process CPU {p1 - p0:.1f} s")
+    print(f"wall {w1 - w0:.1f} s, main-thread CPU {c1 - c0:.1f} s, process CPU {p1 - p0:.1f} s, "
+          f"render worker processes' CPU {worker_cpu:.1f} s")
     print("steps of the routine (wall, main-thread CPU):")
     for key, (wall, cpu, n) in steps.items():
         print(f"  {key}: wall {wall:.1f} s, CPU {cpu:.1f} s" + (f" ({n} calls)" if n > 1 else ""))

@@ -47,15 +47,25 @@ def test_workers_render_the_frames_threads_render_bit_for_bit(layout):
         for distance in (180.0, 320.0):
             T = pose(layout, distance)
             out = np.full((400, 640), np.nan, np.float32)
-            assert workers.levels(T, render.band_rows(400), out)           # the workers did it
-            here = np.empty_like(out)
+            assert workers.scene(T, render.band_rows(400), out, None, 0.6, 0.15)   # the workers did it
+            levels, here = np.empty_like(out), np.empty_like(out)
             for rows in render.band_rows(400):
-                render.render_band(layout, cam, T, rows, here, print_shape=shape)
+                render.render_band(layout, cam, T, rows, levels, print_shape=shape)
+            for rows in render.band_rows(400):
+                render.optics_band(levels, cam, rows, here, blur_px=0.6, vignetting=0.15)
             assert np.array_equal(out, here)
             scene = render.render_scene(layout, cam, T, blur_px=0.6, vignetting=0.15, print_shape=shape,
-                                        levels=workers.levels)
+                                        workers=workers)
             threads = render.render_scene(layout, cam, T, blur_px=0.6, vignetting=0.15, print_shape=shape)
             assert np.array_equal(scene, threads)
+            for exposure, noise in ((1.0, 0.0), (1.07, 2.0)):
+                # the scene just rendered there, and one the workers have not seen
+                for s in (scene, threads):
+                    image = render.sensor_image(s, noise_sigma=noise, exposure=exposure,
+                                                rng=np.random.default_rng(5), workers=workers)
+                    assert np.array_equal(image, render.sensor_image(s, noise_sigma=noise, exposure=exposure,
+                                                                     rng=np.random.default_rng(5)))
+            assert workers.alive
 
 
 def test_a_dead_worker_hands_the_frame_back_to_this_process(layout, caplog):
@@ -67,12 +77,13 @@ def test_a_dead_worker_hands_the_frame_back_to_this_process(layout, caplog):
     procs[0].kill()
     procs[0].wait(10)
     with caplog.at_level(logging.WARNING, logger="armcal.drivers.camera.render_workers"):
-        scene = render.render_scene(layout, cam, T, levels=workers.levels)
+        scene = render.render_scene(layout, cam, T, workers=workers)
     assert np.array_equal(scene, expected)
     assert not workers.alive
     assert "render workers ended" in caplog.text
     assert all(p.poll() is not None for p in procs)
-    assert not workers.levels(T, render.band_rows(400), np.empty((400, 640), np.float32))
+    assert not workers.scene(T, render.band_rows(400), np.empty((400, 640), np.float32))
+    assert not workers.sensor(scene, render.band_rows(400), None, 0.0, 1.0, np.empty((400, 640), np.uint8))
 
 
 def test_close_ends_the_processes_and_removes_the_shared_files(layout):
@@ -96,9 +107,9 @@ def test_a_cancelled_render_stops_handing_out_bands(layout):
             return len(asked) > 1             # the first band goes out, the rest do not
 
         with pytest.raises(render.RenderCancelled):
-            render.render_scene(layout, cam, pose(layout), cancelled=cancelled, levels=workers.levels)
+            render.render_scene(layout, cam, pose(layout), cancelled=cancelled, workers=workers)
         # the worker is idle again, and the next frame is whole
-        assert np.array_equal(render.render_scene(layout, cam, pose(layout), levels=workers.levels),
+        assert np.array_equal(render.render_scene(layout, cam, pose(layout), workers=workers),
                               render.render_scene(layout, cam, pose(layout)))
 
 

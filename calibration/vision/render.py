@@ -490,7 +490,7 @@ class RenderCancelled(Exception):
 
 def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
                  supersample: int = 4, blur_px: float = 0.0, vignetting: float = 0.0,
-                 marks: bool = True, print_shape=None, cancelled=None, levels=None) -> np.ndarray:
+                 marks: bool = True, print_shape=None, cancelled=None, workers=None) -> np.ndarray:
     """What reaches the sensor: (h, w) float32 grey levels at exposure 1, optically blurred
     and vignetted, before sensor noise and exposure (arguments as :func:`render_view`).
 
@@ -500,12 +500,13 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
     asked before each band; when it returns True the render stops with RenderCancelled (a
     frame rendered ahead for a pose the arm will not rest in).
 
-    ``levels``: who renders the bands' grey levels (default: this process, on up to one
-    thread per core). Called as ``levels(T_board_cam, bands, out, cancelled)`` with the
-    (r0, r1) rows of :func:`band_rows` and the (h, w) float32 ``out``, it fills ``out[r0:r1]``
-    of every band exactly as :func:`render_band` does with this call's layout, camera,
-    supersample, marks and print_shape (e.g. in other processes), and returns True; False
-    when it cannot, and the bands are rendered here instead.
+    ``workers``: who renders the bands (default: this process, on up to one thread per
+    core), e.g. worker processes (drivers/camera/render_workers.py). Its
+    ``scene(T_board_cam, bands, out, cancelled, blur_px, vignetting)``, with the (r0, r1) rows
+    of :func:`band_rows` and the (h, w) float32 ``out``, fills ``out`` with this scene exactly
+    as :func:`render_band` then :func:`optics_band` do, band by band, with this call's
+    layout, camera, supersample, marks and print_shape, and returns True; False when it
+    cannot, and the scene is rendered here instead.
     """
     if not isinstance(supersample, int) or not 1 <= supersample <= 16:
         raise VisionError(f"supersample must be an integer 1..16, got {supersample!r}")
@@ -518,9 +519,12 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
     # band edges on multiples of the bent print's grid step (the last at the image's end)
     bands = _band_rows(h)
     img = np.empty((h, camera.image_size[0]), np.float32)
-    if levels is None or not levels(T, bands, img, cancelled):
-        _in_bands(_band_levels, [(layout, tables, T, print_shape, band, supersample, marks, img, cancelled)
-                                 for band in bands])
+    if workers is not None and workers.scene(T, bands, img, cancelled, blur_px, vignetting):
+        if cancelled is not None and cancelled():
+            raise RenderCancelled("render cancelled")
+        return img
+    _in_bands(_band_levels, [(layout, tables, T, print_shape, band, supersample, marks, img, cancelled)
+                             for band in bands])
     if cancelled is not None and cancelled():
         raise RenderCancelled("render cancelled")
     return _optics(img, tables.r2, blur_px, vignetting, bands)
@@ -1113,38 +1117,53 @@ def _optics(img, r2, blur_px, vignetting, bands) -> np.ndarray:
     band's part of the whole image's blur."""
     if not (blur_px > 0 or vignetting > 0):
         return img
-    import cv2
 
-    h = img.shape[0]
     out = np.empty_like(img)
     gain = _vignette(r2, float(vignetting)) if vignetting > 0 else None
-    halo = int(np.ceil(4.0 * blur_px)) + 2      # >= OpenCV's float kernel radius, ~4 sigma
-
-    def band(rows):
-        r0, r1 = rows
-        if blur_px > 0:
-            a, b = max(0, r0 - halo), min(h, r1 + halo)
-            part = cv2.GaussianBlur(img[a:b], (0, 0), sigmaX=float(blur_px), sigmaY=float(blur_px),
-                                    borderType=cv2.BORDER_REPLICATE)[r0 - a:r1 - a]
-        else:
-            part = img[r0:r1]
-        if gain is not None:
-            np.multiply(part, gain[r0:r1], out=out[r0:r1])
-        else:
-            out[r0:r1] = part
-
-    _in_bands(band, bands)
+    _in_bands(lambda rows: _optics_band(img, out, rows, blur_px, gain), bands)
     return out
 
 
+def _optics_band(img, out, rows, blur_px: float, gain) -> None:
+    """Rows r0..r1-1 of :func:`_optics` (blur with enough neighbouring rows around the band
+    to be exactly the whole image's blur there, then the vignetting ``gain``) into ``out``."""
+    import cv2
+
+    r0, r1 = rows
+    h = img.shape[0]
+    halo = int(np.ceil(4.0 * blur_px)) + 2      # >= OpenCV's float kernel radius, ~4 sigma
+    if blur_px > 0:
+        a, b = max(0, r0 - halo), min(h, r1 + halo)
+        part = cv2.GaussianBlur(img[a:b], (0, 0), sigmaX=float(blur_px), sigmaY=float(blur_px),
+                                borderType=cv2.BORDER_REPLICATE)[r0 - a:r1 - a]
+    else:
+        part = img[r0:r1]
+    if gain is not None:
+        np.multiply(part, gain[r0:r1], out=out[r0:r1])
+    else:
+        out[r0:r1] = part
+
+
+def optics_band(levels: np.ndarray, camera: CameraModel, rows: tuple[int, int], out: np.ndarray, *,
+                blur_px: float = 0.0, vignetting: float = 0.0) -> None:
+    """One band of :func:`render_scene`'s optics: rows ``rows`` (one of :func:`band_rows`) of
+    the blurred, vignetted scene, from the whole frame's grey levels ``levels`` ((h, w)
+    float32, every band rendered), into ``out[r0:r1]``; bit for bit render_scene's."""
+    gain = _vignette(_camera_tables(camera).r2, float(vignetting)) if vignetting > 0 else None
+    _optics_band(levels, out, tuple(rows), float(blur_px), gain)
+
+
 def sensor_image(scene: np.ndarray, *, noise_sigma: float = 0.0, exposure: float = 1.0,
-                 rng: np.random.Generator | None = None) -> np.ndarray:
+                 rng: np.random.Generator | None = None, workers=None) -> np.ndarray:
     """One frame of the sensor from a :func:`render_scene` image: gain ``exposure``, additive
     Gaussian noise of ``noise_sigma`` grey levels drawn from ``rng``, rounded (half to even)
     and saturated to (h, w) uint8. ``scene`` is not modified. Done in _BANDS row bands in
-    parallel, each with noise from its own seed drawn from ``rng``: a function of rng alone."""
-    import cv2
+    parallel, each with noise from its own seed drawn from ``rng``: a function of rng alone.
 
+    ``workers``: as render_scene's; its ``sensor(scene, bands, seeds, noise_sigma, exposure,
+    out)`` fills the (h, w) uint8 ``out`` as :func:`sensor_band` does band by band with
+    ``seeds`` (one per band, or None for no noise) and returns True, or returns False and the
+    frame is made here."""
     _check_sensor(noise_sigma, exposure)
     h = scene.shape[0]
     bands = _band_rows(h)
@@ -1152,27 +1171,41 @@ def sensor_image(scene: np.ndarray, *, noise_sigma: float = 0.0, exposure: float
     seeds = None
     if noise_sigma > 0:
         rng = np.random.default_rng() if rng is None else rng
-        seeds = rng.integers(0, 2 ** 31 - 1, size=len(bands))
+        seeds = [int(v) for v in rng.integers(0, 2 ** 31 - 1, size=len(bands))]
     gain = float(exposure)
-
-    def band(k):
-        r0, r1 = bands[k]
-        img = scene[r0:r1]
-        if gain != 1.0:
-            img = img * np.float32(gain)
-        if seeds is None:
-            out[r0:r1] = np.clip(np.rint(img), 0, 255)
-            return
-        # cv2.randn is ~4x faster than numpy's float32 normals; its generator (one per
-        # thread) is seeded for every band, so the noise is a function of rng alone
-        cv2.setRNGSeed(int(seeds[k]))
-        noise = np.empty(img.shape, dtype=np.float32)
-        cv2.randn(noise, np.float64(0.0), np.float64(noise_sigma))
-        # one pass: the sum, rounded half to even and saturated (as np.clip(np.rint(.)))
-        cv2.add(img, noise, dst=out[r0:r1], dtype=cv2.CV_8U)
-
-    _in_bands(band, list(range(len(bands))))
+    if workers is not None and workers.sensor(scene, bands, seeds, float(noise_sigma), gain, out):
+        return out
+    _in_bands(lambda k: _sensor_band(scene, out, bands[k], gain, None if seeds is None else seeds[k],
+                                     float(noise_sigma)), list(range(len(bands))))
     return out
+
+
+def sensor_band(scene: np.ndarray, rows: tuple[int, int], out: np.ndarray, *, noise_sigma: float = 0.0,
+                exposure: float = 1.0, seed: int | None = None) -> None:
+    """One band of :func:`sensor_image`: rows ``rows`` (one of :func:`band_rows`) of the frame
+    into ``out[r0:r1]`` ((h, w) uint8), the noise from ``seed`` (the band's, as sensor_image
+    draws them; None: no noise); bit for bit sensor_image's."""
+    _check_sensor(noise_sigma, exposure)
+    _sensor_band(scene, out, tuple(rows), float(exposure), seed, float(noise_sigma))
+
+
+def _sensor_band(scene, out, rows, gain: float, seed: int | None, noise_sigma: float) -> None:
+    import cv2
+
+    r0, r1 = rows
+    img = scene[r0:r1]
+    if gain != 1.0:
+        img = img * np.float32(gain)
+    if seed is None:
+        out[r0:r1] = np.clip(np.rint(img), 0, 255)
+        return
+    # cv2.randn is ~4x faster than numpy's float32 normals; its generator (one per thread) is
+    # seeded for every band, so the noise is a function of the frame's rng alone
+    cv2.setRNGSeed(int(seed))
+    noise = np.empty(img.shape, dtype=np.float32)
+    cv2.randn(noise, np.float64(0.0), np.float64(noise_sigma))
+    # one pass: the sum, rounded half to even and saturated (as np.clip(np.rint(.)))
+    cv2.add(img, noise, dst=out[r0:r1], dtype=cv2.CV_8U)
 
 
 def visible_corners(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,

@@ -1,26 +1,28 @@
-"""The simulated camera's band renderer in worker processes: the same bands, bit for bit,
+"""The simulated camera's frames rendered in worker processes: the same images, bit for bit,
 without the interpreter lock.
 
 ::
 
-    workers = RenderWorkers(layout, camera_model, processes=2, supersample=4, marks=True,
-                            print_shape=shape)
-    scene = render_scene(layout, camera_model, T, print_shape=shape, levels=workers.levels)
+    workers = RenderWorkers(layout, camera_model, processes=2, print_shape=shape)
+    scene = render_scene(layout, camera_model, T, print_shape=shape, blur_px=0.6, workers=workers)
+    image = sensor_image(scene, noise_sigma=2.0, rng=rng, workers=workers)
     workers.close()
 
 The renderer splits a frame into four bands of rows (:func:`render.band_rows`). In one
 process their threads hand the interpreter lock back and forth around every numpy call: on
-the 2-core VM of docs/benchmarks.md two band threads spend a quarter more CPU on a frame than
-one thread alone does, and hold the lock against the routine's own threads (the controller
-link, the measurement). Worker processes render the bands instead (:func:`render.render_band`
-in each), into a shared-memory frame the caller copies its rows from.
+the 2-core VM of docs/benchmarks.md two band threads spend a quarter more CPU on a frame
+than one thread alone does, and hold the lock against the routine's own threads (the
+controller link, the measurement). Worker processes do the bands instead, each stage band by
+band as the threads would (:func:`render.render_band`, then :func:`render.optics_band` once
+every band's levels are in, and :func:`render.sensor_band`), in shared frames (grey levels,
+scene, image) the caller copies the scene and the image from.
 
 - Started in the background, as ``python -m armcal.drivers.camera.render_workers`` (so no
   part of the caller's own script runs in them, whatever its ``__main__`` guard), talking
-  over a socket pair: the processes import the renderer and map the camera's ray
-  table, which the calling process built (:func:`render.camera_table_arrays`); until every
-  one of them is ready, :meth:`levels` returns False and the caller renders the frame itself
-  (:func:`render.render_scene` does), so the first frames never wait for them.
+  over a socket pair each: the processes import the renderer and map the camera's ray table,
+  which the calling process built (:func:`render.camera_table_arrays`). Until every one of
+  them is ready, the hooks return False and the caller renders the frame itself
+  (render_scene and sensor_image do), so the first frames never wait for them.
 - The same images: each worker runs the very code a band thread runs, on the same tables,
   so a frame is bit for bit the one rendered in threads (tests/test_render_workers.py).
 - A worker that dies, or any error on the way, ends the workers (logged once); the frame
@@ -32,6 +34,7 @@ in each), into a shared-memory frame the caller copies its rows from.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import signal
@@ -39,6 +42,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import weakref
 from typing import Any
 
 import numpy as np
@@ -50,6 +54,8 @@ _SHARED_DIR = "/dev/shm"
 temporary directory."""
 _JOIN_S = 2.0
 """How long close() waits for a worker to end before terminating it."""
+_FRAMES = {"levels": np.float32, "scene": np.float32, "image": np.uint8}
+"""The shared frames: every band's grey levels, the scene after the optics, the sensor's image."""
 
 
 class RenderWorkers:
@@ -75,13 +81,17 @@ class RenderWorkers:
         self._ready: list[bool] = []
         self._paths: list[str] = []
         self._alive = True
+        self._frames: dict[str, np.ndarray] = {}
+        self._scene_of: weakref.ref | None = None     # the scene array whose copy the shared scene is
         rays32, box = render.camera_table_arrays(camera_model)
         try:
             rays_path = self._shared_file("rays", rays32.nbytes)
             np.memmap(rays_path, np.float32, "r+", shape=rays32.shape)[:] = rays32
-            out_path = self._shared_file("frame", h * w * 4)
-            self._out: np.ndarray | None = np.memmap(out_path, np.float32, "r+", shape=self.shape)
-            job = (layout, camera_model, rays_path, rays32.shape, box, out_path, self.shape, self.options)
+            files = {}
+            for name, dtype in _FRAMES.items():
+                files[name] = self._shared_file(name, h * w * np.dtype(dtype).itemsize)
+                self._frames[name] = np.memmap(files[name], dtype, "r+", shape=self.shape)
+            job = (layout, camera_model, rays_path, rays32.shape, box, files, self.shape, self.options)
             for _ in range(int(processes)):
                 conn, proc = _start_worker()
                 self._conns.append(conn)
@@ -124,38 +134,72 @@ class RenderWorkers:
             return True
         return False
 
-    def levels(self, T_board_cam: np.ndarray, bands: list[tuple[int, int]], out: np.ndarray,
-               cancelled=None) -> bool:
-        """The ``levels`` hook of :func:`render.render_scene`: ``out[r0:r1]`` of every band
-        rendered by the workers, True; False (nothing written) when they are not (all)
-        ready or have ended; then the caller renders the frame itself."""
+    def scene(self, T_board_cam: np.ndarray, bands: list[tuple[int, int]], out: np.ndarray, cancelled=None,
+              blur_px: float = 0.0, vignetting: float = 0.0) -> bool:
+        """The ``workers.scene`` hook of :func:`render.render_scene`: every band's grey levels
+        (:func:`render.render_band`), then its optics (:func:`render.optics_band`), rendered
+        by the workers and copied into ``out``: True. False (nothing written) when they are
+        not (all) ready or have ended: then the caller renders the scene itself."""
         if out.shape != self.shape or not self.ready():
             return False
         T = np.ascontiguousarray(T_board_cam, dtype=np.float64)
         with self._lock:
-            try:
-                return self._run(T, list(bands), out, cancelled)
-            except (OSError, EOFError, ValueError, RuntimeError) as exc:
-                self._give_up(exc)
-                return False
-            except BaseException:
-                self._give_up(None)      # Ctrl-C mid-frame: replies would be left in the pipes
-                raise
+            with self._failing_over():
+                if self._run([("levels", band, T) for band in bands], cancelled):
+                    self._run([("optics", band, float(blur_px), float(vignetting)) for band in bands])
+                    np.copyto(out, self._frames["scene"])
+                    self._scene_of = weakref.ref(out)
+                # else cancelled: render_scene asks cancelled() again and stops; ``out`` is
+                # garbage it never returns
+                return True
+        return False
 
-    def _run(self, T, bands, out, cancelled) -> bool:
+    def sensor(self, scene: np.ndarray, bands: list[tuple[int, int]], seeds, noise_sigma: float,
+               exposure: float, out: np.ndarray) -> bool:
+        """The ``workers.sensor`` hook of :func:`render.sensor_image`: every band of the frame
+        (:func:`render.sensor_band` with its seed) made by the workers into ``out``: True.
+        False (nothing written) when they are not ready or have ended."""
+        if scene.shape != self.shape or scene.dtype != np.float32 or not self.ready():
+            return False
+        with self._lock:
+            with self._failing_over():
+                if self._scene_of is None or self._scene_of() is not scene:
+                    np.copyto(self._frames["scene"], scene)      # not the last scene rendered here
+                    self._scene_of = weakref.ref(scene)
+                self._run([("sensor", band, None if seeds is None else int(seeds[k]), float(noise_sigma),
+                            float(exposure)) for k, band in enumerate(bands)])
+                np.copyto(out, self._frames["image"])
+                return True
+        return False
+
+    @contextlib.contextmanager
+    def _failing_over(self):
+        """An error on the way ends the workers (the caller then renders itself); Ctrl-C
+        mid-frame too (replies would be left in the pipes), and goes on."""
+        try:
+            yield
+        except (OSError, EOFError, ValueError, RuntimeError) as exc:
+            self._give_up(exc)
+        except BaseException:
+            self._give_up(None)
+            raise
+
+    def _run(self, jobs: list[tuple], cancelled=None) -> bool:
+        """Hand the jobs (kind, rows, arguments...) out to the idle workers and wait for all
+        handed out; False when ``cancelled()`` stopped handing them out."""
         from multiprocessing.connection import wait
 
         idle = list(range(len(self._conns)))
-        busy: dict[int, tuple[int, int]] = {}
+        busy: dict[int, tuple] = {}
         stop = False
-        while bands or busy:
-            while bands and idle and not stop:
+        while jobs or busy:
+            while jobs and idle and not stop:
                 if cancelled is not None and cancelled():
                     stop = True          # the render is for a pose the arm will not rest in
                     break
                 k = idle.pop()
-                busy[k] = bands.pop(0)
-                self._conns[k].send((T, busy[k]))
+                busy[k] = jobs.pop(0)
+                self._conns[k].send(busy[k])
             if not busy:
                 break
             for conn in wait([self._conns[k] for k in busy]):
@@ -163,13 +207,9 @@ class RenderWorkers:
                 status, detail = self._conns[k].recv()
                 if status != "ok":
                     raise RuntimeError(f"worker {k}: {detail}")
-                r0, r1 = busy.pop(k)
-                assert self._out is not None
-                out[r0:r1] = self._out[r0:r1]
+                del busy[k]
                 idle.append(k)
-        # cancelled: render_scene asks cancelled() again and stops; the rows not rendered are
-        # garbage it never returns. Otherwise every band's rows are in ``out``.
-        return True
+        return not stop
 
     def _give_up(self, exc: BaseException | None) -> None:
         if exc is not None and self._alive:
@@ -193,7 +233,8 @@ class RenderWorkers:
         for conn in self._conns:
             conn.close()
         self._conns, self._procs = [], []
-        self._out = None
+        self._frames = {}
+        self._scene_of = None
         self._unlink()
 
     def _unlink(self) -> None:
@@ -229,19 +270,19 @@ def _start_worker():
 
 
 def _serve(conn) -> None:
-    """A worker: take the job (the layout, camera, shared files and options), then render the
-    bands asked for into the shared frame until told to stop (None) or the caller has gone
+    """A worker: take the job (the layout, camera, shared files and options), then do the
+    bands asked for in the shared frames until told to stop (None) or the caller has gone
     (its end of the connection closed)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C is the routine's to handle
     try:
-        layout, camera_model, rays_path, rays_shape, box, out_path, shape, options = conn.recv()
+        layout, camera_model, rays_path, rays_shape, box, files, shape, options = conn.recv()
         import cv2
 
         from armcal.calibration.vision import render
 
         cv2.setNumThreads(1)        # the processes are the parallelism
         render.adopt_camera_tables(camera_model, np.memmap(rays_path, np.float32, "r", shape=rays_shape), box)
-        out = np.memmap(out_path, np.float32, "r+", shape=shape)
+        frames = {name: np.memmap(files[name], dtype, "r+", shape=shape) for name, dtype in _FRAMES.items()}
     except EOFError:
         return
     except Exception as exc:  # noqa: BLE001  (reported to the caller, who renders itself)
@@ -255,9 +296,19 @@ def _serve(conn) -> None:
             return
         if job is None:
             return
-        T, rows = job
+        kind, rows, *args = job
         try:
-            render.render_band(layout, camera_model, T, rows, out, **options)
+            if kind == "levels":
+                render.render_band(layout, camera_model, args[0], rows, frames["levels"], **options)
+            elif kind == "optics":
+                render.optics_band(frames["levels"], camera_model, rows, frames["scene"], blur_px=args[0],
+                                   vignetting=args[1])
+            elif kind == "sensor":
+                seed, noise_sigma, exposure = args
+                render.sensor_band(frames["scene"], rows, frames["image"], noise_sigma=noise_sigma,
+                                   exposure=exposure, seed=seed)
+            else:
+                raise ValueError(f"unknown job {kind!r}")
         except Exception as exc:  # noqa: BLE001  (the caller renders the frame itself and raises it there)
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
         else:

@@ -41,9 +41,9 @@ Where it differs from a real camera (python-can's virtual bus style):
   number it was rendered for are exactly (bit for bit) the ones at the capture, else renders
   afresh, so the images are the same as without it.
 - Rendering in processes (``render_processes``; by default one per core, at most four, on a
-  machine with two or more cores, for frames rendered ahead): the bands of a frame are
-  rendered by worker processes (:mod:`.render_workers`), the same images bit for bit,
-  without the band threads' contention for the interpreter lock. They start with the first
+  machine with two or more cores, for frames rendered ahead): the bands of a frame (grey
+  levels, optics, sensor) are done by worker processes (:mod:`.render_workers`), the same
+  images bit for bit, without the band threads' contention for the interpreter lock. They start with the first
   frame rendered ahead; until they are ready, and if they fail, frames render in this
   process.
 - Settings are not negotiated: any pixel format and rate are "accepted" and reported as in
@@ -254,6 +254,10 @@ class SimulatedCamera(Camera):
             log.warning("simulated camera: no render workers (%s); rendering in this process", exc)
             self.render_processes = 0
 
+    def _live_workers(self):
+        workers = self._workers
+        return workers if workers is not None and workers.alive else None
+
     def _ahead_frame(self, cancelled=None):
         """(T_board_cam, frame number, image, JPEG bytes) of the resting pose of the move under way."""
         T = np.asarray(self.world.T_board_cam_settled(), dtype=float)
@@ -293,11 +297,9 @@ class SimulatedCamera(Camera):
         with self._scene_lock:
             if self._scene_cache is not None and self._scene_cache[0] == key:
                 return self._scene_cache[1]
-        workers = self._workers
-        levels = workers.levels if workers is not None and workers.alive else None
         scene = render_scene(self.layout, self.camera_model, T_board_cam, blur_px=opts["blur_px"],
                              vignetting=opts["vignetting"], marks=opts["marks"], print_shape=self.print_shape,
-                             cancelled=cancelled, levels=levels)
+                             cancelled=cancelled, workers=self._live_workers())
         scene.setflags(write=False)
         with self._scene_lock:
             self._scene_cache = (key, scene)
@@ -317,7 +319,7 @@ class SimulatedCamera(Camera):
             gain = 1.0 + self.exposure_jitter * float(rng.standard_normal())
             exposure = float(np.clip(exposure * gain, 0.0, 100.0))
         image = sensor_image(self._scene(T_board_cam, cancelled), noise_sigma=self.render_options["noise_sigma"],
-                             exposure=exposure, rng=rng)
+                             exposure=exposure, rng=rng, workers=self._live_workers())
         if self.jpeg_quality is None:
             return image, None
         jpeg = jpeg_encode(image, self.jpeg_quality)
