@@ -54,13 +54,17 @@ def test_workers_render_the_frames_threads_render_bit_for_bit(layout):
             for rows in render.band_rows(400):
                 render.optics_band(levels, cam, rows, here, blur_px=0.6, vignetting=0.15)
             assert np.array_equal(out, here)
+            changed = render.render_scene(layout, cam, T, blur_px=0.6, vignetting=0.15, print_shape=shape,
+                                          workers=workers)
+            changed[:50] += 9.0               # rendered there, then changed: it is writable, so copied
+            threads = render.render_scene(layout, cam, T, blur_px=0.6, vignetting=0.15, print_shape=shape)
             scene = render.render_scene(layout, cam, T, blur_px=0.6, vignetting=0.15, print_shape=shape,
                                         workers=workers)
-            threads = render.render_scene(layout, cam, T, blur_px=0.6, vignetting=0.15, print_shape=shape)
             assert np.array_equal(scene, threads)
+            scene.setflags(write=False)       # as the simulated camera keeps it: used as it lies there
             for exposure, noise in ((1.0, 0.0), (1.07, 2.0)):
-                # the scene just rendered there, and one the workers have not seen
-                for s in (scene, threads):
+                # the scene last rendered there, one the workers have not seen, one changed
+                for s in (scene, threads, changed):
                     image = render.sensor_image(s, noise_sigma=noise, exposure=exposure,
                                                 rng=np.random.default_rng(5), workers=workers)
                     assert np.array_equal(image, render.sensor_image(s, noise_sigma=noise, exposure=exposure,

@@ -116,7 +116,8 @@ class RenderWorkers:
         return self._alive
 
     def ready(self) -> bool:
-        """Whether every worker has started (never blocks)."""
+        """Whether every worker has started (never blocks; one thread at a time: the hooks
+        ask under their lock)."""
         if not self._alive:
             return False
         try:
@@ -140,10 +141,12 @@ class RenderWorkers:
         (:func:`render.render_band`), then its optics (:func:`render.optics_band`), rendered
         by the workers and copied into ``out``: True. False (nothing written) when they are
         not (all) ready or have ended: then the caller renders the scene itself."""
-        if out.shape != self.shape or not self.ready():
+        if out.shape != self.shape:
             return False
         T = np.ascontiguousarray(T_board_cam, dtype=np.float64)
         with self._lock:
+            if not self.ready():
+                return False
             with self._failing_over():
                 if self._run([("levels", band, T) for band in bands], cancelled):
                     self._run([("optics", band, float(blur_px), float(vignetting)) for band in bands])
@@ -159,12 +162,16 @@ class RenderWorkers:
         """The ``workers.sensor`` hook of :func:`render.sensor_image`: every band of the frame
         (:func:`render.sensor_band` with its seed) made by the workers into ``out``: True.
         False (nothing written) when they are not ready or have ended."""
-        if scene.shape != self.shape or scene.dtype != np.float32 or not self.ready():
+        if scene.shape != self.shape or scene.dtype != np.float32:
             return False
         with self._lock:
+            if not self.ready():
+                return False
             with self._failing_over():
-                if self._scene_of is None or self._scene_of() is not scene:
-                    np.copyto(self._frames["scene"], scene)      # not the last scene rendered here
+                # the shared scene is this one only if it is the last rendered here and nobody
+                # can have changed it since (the simulated camera keeps its scenes read-only)
+                if scene.flags.writeable or self._scene_of is None or self._scene_of() is not scene:
+                    np.copyto(self._frames["scene"], scene)
                     self._scene_of = weakref.ref(scene)
                 self._run([("sensor", band, None if seeds is None else int(seeds[k]), float(noise_sigma),
                             float(exposure)) for k, band in enumerate(bands)])
