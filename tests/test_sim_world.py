@@ -336,9 +336,48 @@ def _rendering_ahead(layout, **camera_kw):
     world.arm.clock = clock
     small = CameraModel((320, 180), [[92.4, 0, 159.5], [0, 92.4, 89.5], [0, 0, 1]],
                         [-0.035, 0.0045, 0.0002, -0.0001, 0.0])
+    camera_kw.setdefault("render_processes", 0)      # this process's band threads (workers: below)
     cam = SimulatedCamera(world, layout, small, CameraSettings(width=320, height=180, pixel_format="MJPG"),
                           seed=9, noise_sigma=2.0, jpeg_quality=90, render_ahead=True, **camera_kw)
     return world, clock, small, cam
+
+
+def test_rendering_ahead_in_worker_processes_gives_the_same_frames(layout):
+    """With render workers the frames rendered ahead are the ones this process renders, bit
+    for bit; the workers start with the first render ahead and end with the camera."""
+    import time
+
+    world, clock, small, cam = _rendering_ahead(layout, render_processes=2, exposure_jitter=0.05)
+    _, _, _, here = _rendering_ahead(layout, exposure_jitter=0.05)      # the same camera, no workers
+    done_by_workers = []
+    with cam:
+        frames = []
+        for i, q in enumerate(([2.0, 3.0, -2.0, 1.0, 4.0, 5.0], [-3.0, 5.0, 1.0, -2.0, 2.0, -4.0],
+                               [1.0, -2.0, 3.0, 2.0, -1.0, 3.0])):
+            assert world.arm.command_move(q, 30.0).name == "OK"
+            cam.expect_frame()
+            clock.t += 10.0
+            frame = cam.capture()
+            frames.append((frame.image, world.T_board_cam(), frame.frame_number))
+            if i == 0:                       # the first render ahead started them: let them get ready
+                deadline = time.monotonic() + 60.0
+                while not cam._workers.ready():
+                    assert cam._workers.alive and time.monotonic() < deadline
+                    time.sleep(0.01)
+                scene = cam._workers.scene
+
+                def spy(*a, **k):
+                    done = scene(*a, **k)
+                    done_by_workers.append(done)
+                    return done
+
+                cam._workers.scene = spy
+        workers = cam._workers
+        procs = list(workers._procs)
+    assert done_by_workers == [True, True]
+    assert cam._workers is None and all(p.poll() is not None for p in procs)
+    for image, T, k in frames:
+        assert np.array_equal(image, here._render(T, k)[0])
 
 
 def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):

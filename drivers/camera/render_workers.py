@@ -75,7 +75,7 @@ class RenderWorkers:
         self.options = {"supersample": int(supersample), "marks": bool(marks), "print_shape": print_shape}
         w, h = camera_model.image_size
         self.shape = (h, w)
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()       # one frame at a time; close() waits for it
         self._conns: list[Any] = []
         self._procs: list[Any] = []
         self._ready: list[bool] = []
@@ -224,7 +224,11 @@ class RenderWorkers:
         self.close()
 
     def close(self) -> None:
-        """Stop the workers (idempotent); never raises."""
+        """Stop the workers (idempotent; after the frame under way); never raises."""
+        with self._lock:
+            self._close()
+
+    def _close(self) -> None:
         self._alive = False
         for conn in self._conns:
             try:

@@ -43,9 +43,9 @@ Where it differs from a real camera (python-can's virtual bus style):
 - Rendering in processes (``render_processes``; by default one per core, at most four, on a
   machine with two or more cores, for frames rendered ahead): the bands of a frame (grey
   levels, optics, sensor) are done by worker processes (:mod:`.render_workers`), the same
-  images bit for bit, without the band threads' contention for the interpreter lock. They start with the first
-  frame rendered ahead; until they are ready, and if they fail, frames render in this
-  process.
+  images bit for bit, without the band threads' contention for the interpreter lock. They
+  start with the first frame rendered ahead; until they are ready, and if they fail, frames
+  render in this process.
 - Settings are not negotiated: any pixel format and rate are "accepted" and reported as in
   force; the image is always 8-bit gray. Only the size is checked: it must equal the
   intrinsics' image_size (SettingsMismatch otherwise, as a real camera that cannot do the
@@ -139,6 +139,7 @@ class SimulatedCamera(Camera):
             raise ConfigError(f"simulated camera: render_processes must be an integer >= 0, got {render_processes!r}")
         self.render_processes = render_processes
         self._workers: Any = None                # RenderWorkers, started with the first render ahead
+        self._workers_lock = threading.Lock()    # two renders ahead under way start them once
 
     @classmethod
     def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
@@ -210,9 +211,10 @@ class SimulatedCamera(Camera):
         if self._ahead is not None:
             self._ahead.exception()       # let a render under way finish before closing
         self._ahead = None
-        if self._workers is not None:
-            self._workers.close()
-            self._workers = None
+        with self._workers_lock:
+            if self._workers is not None:
+                self._workers.close()
+                self._workers = None
 
     def _arm_moved(self) -> None:
         """The arm accepted a move (called in the commanding thread): a render under way for
@@ -247,12 +249,15 @@ class SimulatedCamera(Camera):
             return
         from .render_workers import RenderWorkers
 
-        try:
-            self._workers = RenderWorkers(self.layout, self.camera_model, processes=self.render_processes,
-                                          marks=self.render_options["marks"], print_shape=self.print_shape)
-        except (OSError, ValueError) as exc:
-            log.warning("simulated camera: no render workers (%s); rendering in this process", exc)
-            self.render_processes = 0
+        with self._workers_lock:
+            if self._workers is not None or not self._listening:
+                return
+            try:
+                self._workers = RenderWorkers(self.layout, self.camera_model, processes=self.render_processes,
+                                              marks=self.render_options["marks"], print_shape=self.print_shape)
+            except (OSError, ValueError) as exc:
+                log.warning("simulated camera: no render workers (%s); rendering in this process", exc)
+                self.render_processes = 0
 
     def _live_workers(self):
         workers = self._workers
