@@ -61,6 +61,10 @@ def test_workers_render_the_frames_threads_render_bit_for_bit(layout):
             scene = render.render_scene(layout, cam, T, blur_px=0.6, vignetting=0.15, print_shape=shape,
                                         workers=workers)
             assert np.array_equal(scene, threads)
+            # other arguments than the workers render: rendered here (marks off, no bend)
+            for kw in ({"marks": False, "print_shape": shape}, {}):
+                assert np.array_equal(render.render_scene(layout, cam, T, workers=workers, **kw),
+                                      render.render_scene(layout, cam, T, **kw))
             scene.setflags(write=False)       # as the simulated camera keeps it: used as it lies there
             for exposure, noise in ((1.0, 0.0), (1.07, 2.0)):
                 # the scene last rendered there, one the workers have not seen, one changed

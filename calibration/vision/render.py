@@ -502,11 +502,11 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
 
     ``workers``: who renders the bands (default: this process, on up to one thread per
     core), e.g. worker processes (drivers/camera/render_workers.py). Its
-    ``scene(T_board_cam, bands, out, cancelled, blur_px, vignetting)``, with the (r0, r1) rows
-    of :func:`band_rows` and the (h, w) float32 ``out``, fills ``out`` with this scene exactly
-    as :func:`render_band` then :func:`optics_band` do, band by band, with this call's
-    layout, camera, supersample, marks and print_shape, and returns True; False when it
-    cannot, and the scene is rendered here instead.
+    ``scene(T_board_cam, bands, out, cancelled, blur_px, vignetting, of=(layout, camera,
+    supersample, marks, print_shape))``, with the (r0, r1) rows of :func:`band_rows` and the
+    (h, w) float32 ``out``, fills ``out`` with this scene exactly as :func:`render_band` then
+    :func:`optics_band` do, band by band, with ``of`` (this call's arguments), and returns
+    True; False when it cannot (or renders other arguments), and the scene is rendered here.
     """
     if not isinstance(supersample, int) or not 1 <= supersample <= 16:
         raise VisionError(f"supersample must be an integer 1..16, got {supersample!r}")
@@ -519,7 +519,8 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
     # band edges on multiples of the bent print's grid step (the last at the image's end)
     bands = _band_rows(h)
     img = np.empty((h, camera.image_size[0]), np.float32)
-    if workers is not None and workers.scene(T, bands, img, cancelled, blur_px, vignetting):
+    if workers is not None and workers.scene(T, bands, img, cancelled, blur_px, vignetting,
+                                             of=(layout, camera, supersample, marks, print_shape)):
         if cancelled is not None and cancelled():
             raise RenderCancelled("render cancelled")
         return img

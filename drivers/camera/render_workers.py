@@ -71,6 +71,7 @@ class RenderWorkers:
 
         if processes < 1:
             raise ValueError(f"RenderWorkers: processes must be at least 1, got {processes}")
+        self.layout = layout
         self.camera_model = camera_model
         self.options = {"supersample": int(supersample), "marks": bool(marks), "print_shape": print_shape}
         w, h = camera_model.image_size
@@ -136,12 +137,14 @@ class RenderWorkers:
         return False
 
     def scene(self, T_board_cam: np.ndarray, bands: list[tuple[int, int]], out: np.ndarray, cancelled=None,
-              blur_px: float = 0.0, vignetting: float = 0.0) -> bool:
+              blur_px: float = 0.0, vignetting: float = 0.0, *, of: tuple | None = None) -> bool:
         """The ``workers.scene`` hook of :func:`render.render_scene`: every band's grey levels
         (:func:`render.render_band`), then its optics (:func:`render.optics_band`), rendered
         by the workers and copied into ``out``: True. False (nothing written) when they are
-        not (all) ready or have ended: then the caller renders the scene itself."""
-        if out.shape != self.shape:
+        not (all) ready or have ended, or when ``of`` (the caller's layout, camera,
+        supersample, marks, print_shape) is not what they render: then the caller renders
+        the scene itself."""
+        if out.shape != self.shape or (of is not None and not self._renders(*of)):
             return False
         T = np.ascontiguousarray(T_board_cam, dtype=np.float64)
         with self._lock:
@@ -156,6 +159,11 @@ class RenderWorkers:
                 # garbage it never returns
                 return True
         return False
+
+    def _renders(self, layout, camera, supersample, marks, print_shape) -> bool:
+        o = self.options
+        return (layout is self.layout and camera.key() == self.camera_model.key()
+                and supersample == o["supersample"] and bool(marks) == o["marks"] and print_shape is o["print_shape"])
 
     def sensor(self, scene: np.ndarray, bands: list[tuple[int, int]], seeds, noise_sigma: float,
                exposure: float, out: np.ndarray) -> bool:
