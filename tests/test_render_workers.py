@@ -158,3 +158,26 @@ def test_the_cell_key_is_checked(layout):
     cell["simulation"]["render_processes"] = "many"
     with pytest.raises(ConfigError, match=r"cell.yaml.*simulation.render_processes.*integer"):
         SimulatedCamera.from_cell(cell, "cell.yaml", world=world)
+
+
+def test_a_full_shared_memory_folder_falls_back_to_the_temporary_one(layout, monkeypatch, tmp_path):
+    """Space for the shared frames is reserved up front: where it is missing (a small
+    /dev/shm), the files go to the temporary directory instead of failing later."""
+    from armcal.drivers.camera import render_workers
+
+    real = os.posix_fallocate
+    full = tmp_path / "shm"
+    full.mkdir()
+    monkeypatch.setattr(render_workers, "_SHARED_DIR", str(full))
+
+    def fallocate(fd, offset, length):
+        if os.readlink(f"/proc/self/fd/{fd}").startswith(str(full)):
+            raise OSError(28, "No space left on device")
+        return real(fd, offset, length)
+
+    monkeypatch.setattr(os, "posix_fallocate", fallocate)
+    cam = small_camera()
+    with started(RenderWorkers(layout, cam, processes=1)) as workers:
+        assert not list(full.iterdir())
+        assert np.array_equal(render.render_scene(layout, cam, pose(layout), workers=workers),
+                              render.render_scene(layout, cam, pose(layout)))

@@ -104,12 +104,28 @@ class RenderWorkers:
             raise
 
     def _shared_file(self, what: str, nbytes: int) -> str:
-        folder = _SHARED_DIR if os.path.isdir(_SHARED_DIR) else None
-        fd, path = tempfile.mkstemp(prefix=f"armcal-render-{what}-", dir=folder)
-        self._paths.append(path)
-        os.ftruncate(fd, nbytes)
-        os.close(fd)
-        return path
+        """A file of ``nbytes`` for a shared map, its space reserved now: a RAM file system
+        that filled up later would kill the process touching the page (SIGBUS), not raise.
+        /dev/shm first (a container's may be small), else the temporary directory."""
+        folders = [_SHARED_DIR] if os.path.isdir(_SHARED_DIR) else []
+        error: OSError | None = None
+        for folder in [*folders, None]:
+            fd, path = tempfile.mkstemp(prefix=f"armcal-render-{what}-", dir=folder)
+            try:
+                if hasattr(os, "posix_fallocate"):
+                    os.posix_fallocate(fd, 0, nbytes)
+                else:
+                    os.ftruncate(fd, nbytes)
+            except OSError as exc:
+                error = exc
+                os.close(fd)
+                os.unlink(path)
+                continue
+            os.close(fd)
+            self._paths.append(path)
+            return path
+        assert error is not None
+        raise error
 
     @property
     def alive(self) -> bool:
