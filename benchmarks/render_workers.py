@@ -62,8 +62,8 @@ def main() -> None:
           f"load {os.getloadavg()[0]:.1f}; band threads: {render._workers()}, worker processes: {args.processes}")
     frame(0, None)                                   # the camera's tables, first calls
     with RenderWorkers(layout, camera, processes=args.processes, print_shape=shape) as workers:
-        while not workers.ready():
-            time.sleep(0.01)
+        if not workers.wait_ready(60.0):
+            raise SystemExit("benchmarks/render_workers.py: the render workers did not start (see the log)")
         frame(0, workers)                            # the workers' first calls
         pids = [proc.pid for proc in workers._procs]
         rows: dict[str, list] = {"band threads": [], "worker processes": []}

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 import os
-import time
+import sys
 
 import numpy as np
 import pytest
@@ -32,12 +32,8 @@ def pose(layout, distance=250.0):
     return render.look_at(centre + [25.0, -15.0, -distance], centre)
 
 
-def started(workers: RenderWorkers, timeout_s: float = 60.0) -> RenderWorkers:
-    deadline = time.monotonic() + timeout_s
-    while not workers.ready():
-        assert workers.alive, "the render workers ended before they were ready"
-        assert time.monotonic() < deadline, "the render workers did not start"
-        time.sleep(0.01)
+def started(workers: RenderWorkers) -> RenderWorkers:
+    assert workers.wait_ready(60.0), "the render workers did not start"
     return workers
 
 
@@ -181,3 +177,48 @@ def test_a_full_shared_memory_folder_falls_back_to_the_temporary_one(layout, mon
         assert not list(full.iterdir())
         assert np.array_equal(render.render_scene(layout, cam, pose(layout), workers=workers),
                               render.render_scene(layout, cam, pose(layout)))
+
+
+def test_waiting_for_workers_that_die_at_start_returns_when_they_do(layout, monkeypatch, caplog):
+    """A worker that exits before it is ready (here: not Python at all), whether before or
+    after it was handed its job, wakes the wait up: False, the workers ended, a warning; not
+    the timeout, and no error from the constructor."""
+    monkeypatch.setattr(sys, "executable", "/bin/true")
+    with caplog.at_level(logging.WARNING, logger="armcal.drivers.camera.render_workers"):
+        workers = RenderWorkers(layout, small_camera(), processes=2)
+        assert not workers.wait_ready(600.0)
+    assert not workers.alive                     # ended, not still starting (a timeout leaves them alive)
+    assert "render workers ended" in caplog.text
+    assert not workers.wait_ready(600.0)         # and stays so, at once
+
+
+def test_a_timeout_leaves_starting_workers_alone(layout):
+    workers = RenderWorkers(layout, small_camera(), processes=1)
+    try:
+        assert not workers.wait_ready(0.0)       # asked not to wait: still starting
+        assert workers.alive
+        assert workers.wait_ready(60.0)
+    finally:
+        workers.close()
+
+
+def test_a_worker_gone_before_its_job_is_a_failed_start_not_an_error(layout, monkeypatch, caplog):
+    import socket
+    import subprocess
+    from multiprocessing.connection import Connection
+
+    from armcal.drivers.camera import render_workers
+
+    def gone_worker():
+        mine, theirs = socket.socketpair()
+        theirs.close()                                  # the worker's end: closed before the job
+        proc = subprocess.Popen(["/bin/true"])
+        proc.wait()
+        return Connection(mine.detach()), proc
+
+    monkeypatch.setattr(render_workers, "_start_worker", gone_worker)
+    with caplog.at_level(logging.WARNING, logger="armcal.drivers.camera.render_workers"):
+        workers = RenderWorkers(layout, small_camera(), processes=2)
+    assert not workers.alive and not workers.wait_ready(600.0)
+    assert "ended before it started" in caplog.text
+    assert not workers._paths                           # closed: the shared files are gone

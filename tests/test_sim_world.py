@@ -345,8 +345,6 @@ def _rendering_ahead(layout, **camera_kw):
 def test_rendering_ahead_in_worker_processes_gives_the_same_frames(layout):
     """With render workers the frames rendered ahead are the ones this process renders, bit
     for bit; the workers start with the first render ahead and end with the camera."""
-    import time
-
     world, clock, small, cam = _rendering_ahead(layout, render_processes=2, exposure_jitter=0.05)
     _, _, _, here = _rendering_ahead(layout, exposure_jitter=0.05)      # the same camera, no workers
     done_by_workers = []
@@ -360,14 +358,9 @@ def test_rendering_ahead_in_worker_processes_gives_the_same_frames(layout):
             frame = cam.capture()
             frames.append((frame.image, world.T_board_cam(), frame.frame_number))
             if i == 0:                       # the first render ahead started them: let them get ready
-                deadline = time.monotonic() + 60.0
-                while not cam._workers.ready():
-                    assert cam._workers.alive and time.monotonic() < deadline
-                    time.sleep(0.01)
-                scene = cam._workers.scene
-
-                def spy(*a, **k):
-                    done = scene(*a, **k)
+                assert cam._workers.wait_ready(60.0)
+                def spy(*a, _scene=cam._workers.scene, **k):
+                    done = _scene(*a, **k)
                     done_by_workers.append(done)
                     return done
 

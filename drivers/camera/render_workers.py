@@ -42,6 +42,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 import weakref
 from typing import Any
 
@@ -93,15 +94,21 @@ class RenderWorkers:
                 files[name] = self._shared_file(name, h * w * np.dtype(dtype).itemsize)
                 self._frames[name] = np.memmap(files[name], dtype, "r+", shape=self.shape)
             job = (layout, camera_model, rays_path, rays32.shape, box, files, self.shape, self.options)
+            gone: OSError | None = None
             for _ in range(int(processes)):
                 conn, proc = _start_worker()
                 self._conns.append(conn)
                 self._procs.append(proc)
                 self._ready.append(False)
-                conn.send(job)
+                try:
+                    conn.send(job)
+                except OSError as exc:        # it died before taking its job: as after it (ready())
+                    gone = exc
         except BaseException:
             self.close()
             raise
+        if gone is not None:
+            self._give_up(RuntimeError(f"a worker ended before it started: {gone}"))
 
     def _shared_file(self, what: str, nbytes: int) -> str:
         """A file of ``nbytes`` for a shared map, its space reserved now: a RAM file system
@@ -151,6 +158,23 @@ class RenderWorkers:
             self._unlink()        # every worker has mapped the files: the names are not needed
             return True
         return False
+
+    def wait_ready(self, timeout_s: float | None = None) -> bool:
+        """Block until every worker has started (True), one has failed or they have ended
+        (False, at once: a worker's exit wakes this up), or ``timeout_s`` has passed (False,
+        the workers still starting)."""
+        from multiprocessing.connection import wait
+
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        with self._lock:
+            while not self.ready():
+                if not self._alive:
+                    return False
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    return False
+                wait([c for c, up in zip(self._conns, self._ready, strict=True) if not up], left)
+            return True
 
     def scene(self, T_board_cam: np.ndarray, bands: list[tuple[int, int]], out: np.ndarray, cancelled=None,
               blur_px: float = 0.0, vignetting: float = 0.0, *, of: tuple | None = None) -> bool:
@@ -257,14 +281,17 @@ class RenderWorkers:
         for conn in self._conns:
             try:
                 conn.send(None)
-            except (OSError, ValueError):
-                pass
+            except OSError:
+                continue          # that worker has gone already: its wait below returns at once
         for proc in self._procs:
             try:
                 proc.wait(_JOIN_S)
             except subprocess.TimeoutExpired:
                 proc.kill()
-                proc.wait(_JOIN_S)
+                try:
+                    proc.wait(_JOIN_S)
+                except subprocess.TimeoutExpired:
+                    log.warning("simulated camera: render worker %d did not end after SIGKILL", proc.pid)
         for conn in self._conns:
             conn.close()
         self._conns, self._procs = [], []
@@ -276,8 +303,11 @@ class RenderWorkers:
         for path in self._paths:
             try:
                 os.unlink(path)
-            except OSError:
-                pass
+            except FileNotFoundError:
+                continue          # removed by someone else (a /dev/shm clean-up): nothing left
+            except OSError as exc:
+                log.warning("simulated camera: could not remove the render workers' file %s (%s); "
+                            "delete it by hand", path, exc)
         self._paths = []
 
     def __enter__(self) -> RenderWorkers:
