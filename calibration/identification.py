@@ -15,10 +15,14 @@ orientations and no tool frame in the robot, a tool frame is added (started from
 ``R_meas_base = R_start @ Rz(c) @ Ry(b) @ Rx(a)``: ``R_start`` is the given rotation
 (identity by default: axes parallel to the base) refined in closed form when the rotation is
 estimated; the angles are estimated when ``frame_rotation`` is ``z`` (c only) or ``full``.
-``auto`` (default) fits both ``none`` and ``full`` and keeps ``full`` when the parallel-axes
-fit is far worse (:data:`AUTO_FRAME_RATIO`), saying so in ``result.warnings``: external
-measuring systems rarely have their axes parallel to the base; the routine's level-aligned
-board asks for its choice explicitly.
+``auto`` (default) fits ``none``, ``z`` and ``full`` and keeps the one that predicts points it
+was not fitted on best: leave-one-point-out, linearised at each fit (:func:`loo_position_errors`),
+a richer frame model replacing a simpler one only when its held-out mean square error is lower
+by more than one standard error of the paired difference (:func:`choose_frame_model`). Every
+dataset is judged by the same out-of-sample rule, which charges each frame model for the
+parameters it adds; no ratio threshold. A chosen rotation over :data:`LARGE_FRAME_ROTATION_DEG`
+is reported in ``result.warnings``: external measuring systems rarely have their axes parallel
+to the base; the routine's level-aligned board asks for its choice explicitly.
 
 Two residual models carry the same information:
 - ``absolute`` (default): r_k = R p_k + t - m_k for every fitted point, t estimated.
@@ -106,9 +110,17 @@ DEFAULT_PRIOR_TOOL_DEG = 1.0
 RESIDUALS = ("absolute", "displacement")
 FRAME_ROTATIONS = ("auto", "none", "z", "full")
 AUTO_FRAME_RATIO = 2.0
-"""``auto`` keeps the free rotation when the parallel-axes fit's RMS residual is more than
-this many times the free one's (3 more nuisance parameters explain nothing like that much on
-data whose axes really are parallel)."""
+"""With the frame model given (``none``, ``z``), a fit whose RMS residual is more than this
+many times a free rotation's is reported (try ``full``)."""
+AUTO_FRAME_MODELS = ("none", "z", "full")
+"""``auto``'s candidates, fewest frame parameters first (0, 1 and 3 angles)."""
+NEGLIGIBLE_GAIN_MM2 = 1e-6
+"""A held-out mean square gain below (1 um)^2 does not make ``auto`` pick a richer frame model."""
+LARGE_FRAME_ROTATION_DEG = 1.0
+"""A measurement frame chosen rotated more than this from the given axes is reported."""
+WIDEN_WARN_FACTOR = 5.0
+"""A kind of tolerance widened more than this by empirical Bayes is reported: a symptom of a
+wrong measurement frame or a wrong model (a tool, a compliance), not a finding."""
 RESIDUAL_WARN_RATIO = 3.0
 """A fit whose RMS residual per axis exceeds the stated noise this many times is reported."""
 WIDEN_MIN_FACTOR = 1.2
@@ -526,24 +538,76 @@ def _check_data(robot, q, m, R_meas_tool, centre, residual):
 
 
 def _fit_auto_frame(robot, q, m, R_meas_tool, centre, fit, hold, R_known, options):
-    """Fit with the axes as given and with a free rotation; keep the free one when the
-    parallel fit is far worse."""
-    parallel = _fit(_setup(robot, q, m, R_meas_tool, centre, fit, hold, "none", R_known,
-                           options))
-    free = _fit(_setup(robot, q, m, R_meas_tool, centre, fit, hold, "full", R_known, options))
-    rms_par = _rms_position_residual(parallel, q, m)
-    rms_free = _rms_position_residual(free, q, m)
-    for res in (parallel, free):
-        res.solver["frame_rotation_requested"] = "auto"
-        res.solver["auto_frame_rms_mm"] = {"none": rms_par, "full": rms_free}
-    if rms_par > AUTO_FRAME_RATIO * rms_free:
-        angle = float(np.rad2deg(np.linalg.norm(tk.log_so3(R_known.T @ free.R_meas_base))))
-        free.warnings.append(
-            f"measurement axes are not parallel to the base (rotated {angle:.3g} deg): the fit "
-            f"with parallel axes leaves {rms_par:.3g} mm RMS, with a free rotation "
-            f"{rms_free:.3g} mm; the free rotation is used (--frame-rotation full)")
-        return free
-    return parallel
+    """Fit every frame model of :data:`AUTO_FRAME_MODELS`; keep the one
+    :func:`choose_frame_model` picks from their leave-one-point-out errors."""
+    fits, loo = {}, {}
+    for frame in AUTO_FRAME_MODELS:
+        setup = _setup(robot, q, m, R_meas_tool, centre, fit, hold, frame, R_known, options)
+        fits[frame], sol = _fit_with_solution(setup)
+        loo[frame] = loo_position_errors(sol, setup.scale[sol.problem.free])
+    chosen = choose_frame_model(loo)
+    result = fits[chosen]
+    result.solver["frame_rotation_requested"] = "auto"
+    result.solver["auto_frame"] = {
+        "criterion": "leave-one-point-out position error, linearised at each fit; a richer frame "
+                     "model only when better by more than one standard error (paired)",
+        "held_out_rms_mm": {f: float(np.sqrt(np.mean(e**2))) for f, e in loo.items()},
+        "fit_rms_mm": {f: _rms_position_residual(r, q, m) for f, r in fits.items()},
+        "chosen": chosen}
+    angle = float(np.rad2deg(np.linalg.norm(tk.log_so3(R_known.T @ result.R_meas_base))))
+    if angle > LARGE_FRAME_ROTATION_DEG:
+        rms = result.solver["auto_frame"]["held_out_rms_mm"]
+        c, b, a = np.rad2deg(result.frame_angles[::-1])
+        result.warnings.append(
+            f"measurement axes are not parallel to the base (rotated {angle:.3g} deg from the given "
+            f"axes: about z {c:+.3g}, y {b:+.3g}, x {a:+.3g} deg): frame rotation '{chosen}' chosen by leave-one-out "
+            f"error (none {rms['none']:.3g}, z {rms['z']:.3g}, full {rms['full']:.3g} mm); "
+            f"give --frame-rotation to decide otherwise")
+    return result
+
+
+def loo_position_errors(sol: _Solution, scale_free: np.ndarray) -> np.ndarray:
+    """(G,) leave-one-point-out position errors, mm, linearised at the solution.
+
+    For point g with residual rows r_g, ``e_g = (I - H_gg)^-1 r_g`` where ``H = J (J^T J +
+    P)^-1 J^T`` is the hat matrix of the fit's normal equations and P its prior's precision
+    (times the noise variance; the ridge's ``(lambda * scale_free)^2`` for ``cv``; zero
+    for the unregularised solvers). Exact for a linear model,
+    and to first order what refitting without the point gives, at the cost of one Jacobian.
+    With orientations the point's orientation rows are left out with it; the error is the
+    norm of its 3 position rows. Displacement residuals: the rows of point g minus the centre.
+    """
+    problem, x = sol.problem, sol.x
+    r, J = problem.residual(x), problem.jacobian(x)
+    F = len(problem.free)
+    N = J.T @ J
+    if sol.prior_root is not None and sol.map_sigma is not None:
+        N[:F, :F] += sol.map_sigma**2 * (sol.prior_root.T @ sol.prior_root)
+    elif sol.lam and np.isfinite(sol.lam):
+        N[:F, :F] += np.diag((sol.lam * np.asarray(scale_free, float)) ** 2)
+    N_inv = np.linalg.pinv(N, rcond=1e-12, hermitian=True)
+    G = problem.n_groups()
+    rows = 3 * np.arange(G)[:, None] + np.arange(3)
+    if problem.R_meas_tool is not None:
+        rows = np.concatenate([rows, problem.n_position_rows + rows], axis=1)
+    Jg, rg = J[rows], r[rows]                                   # (G, k, P), (G, k)
+    H = np.einsum("gip,pq,gjq->gij", Jg, N_inv, Jg)
+    e = np.linalg.solve(np.eye(rows.shape[1]) - H, rg[..., None])[..., 0]
+    return np.linalg.norm(e[:, :3], axis=1)
+
+
+def choose_frame_model(loo_errors_mm: dict[str, np.ndarray]) -> str:
+    """The frame model ``auto`` keeps: ``none`` unless a richer one (``z``, then ``full``)
+    predicts held-out points better by more than one standard error of the paired difference
+    of squared errors (the "one standard error" rule, which charges a model for what it adds)
+    and by more than :data:`NEGLIGIBLE_GAIN_MM2` (noiseless data: rounding decides nothing).
+    ``loo_errors_mm``: {model: (G,) errors at the same points}."""
+    chosen = "none"
+    for frame in AUTO_FRAME_MODELS[1:]:
+        d = loo_errors_mm[chosen] ** 2 - loo_errors_mm[frame] ** 2
+        if len(d) > 1 and d.mean() > max(d.std(ddof=1) / np.sqrt(len(d)), NEGLIGIBLE_GAIN_MM2):
+            chosen = frame
+    return chosen
 
 
 def _rms_position_residual(res: IdentificationResult, q, m) -> float:
@@ -623,6 +687,11 @@ def _initial_rotation_weight(options) -> float:
 
 def _fit(s: _Setup) -> IdentificationResult:
     """One identification with the frame model fixed: analyse, solve, errors, statistics."""
+    return _fit_with_solution(s)[0]
+
+
+def _fit_with_solution(s: _Setup) -> tuple[IdentificationResult, _Solution]:
+    """:func:`_fit` and the solver's solution it was assembled from."""
     x_init = s.full.initial()
     J_kin, J_nui = s.full.jacobians(x_init)
     ana = analyse(J_kin, J_nui, s.names, s.scale, length_scale_mm=s.L)
@@ -643,7 +712,33 @@ def _fit(s: _Setup) -> IdentificationResult:
         sol = _solve_with_orientation_weight(s, x_init, _solve_prior)
     else:
         sol = _solve_with_orientation_weight(s, x_init, _solve_ridge)
-    return _assemble(s, sol)
+    result = _assemble(s, sol)
+    result.warnings += _widening_warnings(result)
+    return result, sol
+
+
+def _widening_warnings(res: IdentificationResult) -> list[str]:
+    """Name the parameters of every kind whose stated tolerance the data widened more than
+    :data:`WIDEN_WARN_FACTOR` times."""
+    out = []
+    reg = res.regularisation
+    for kind, factor in (reg.get("widened") or {}).items():
+        if factor <= WIDEN_WARN_FACTOR:
+            continue
+        stated = prior_sigmas(res.names, reg["prior_length_mm"], np.deg2rad(reg["prior_angle_deg"]),
+                              prior_offset_rad=np.deg2rad(reg["prior_offset_deg"]),
+                              prior_tool_mm=reg["prior_tool_mm"],
+                              prior_tool_rad=np.deg2rad(reg["prior_tool_deg"]))
+        ratio = np.abs(res.delta) / stated
+        beyond = [res.names[i] for i in np.argsort(-ratio)
+                  if prior_group(res.names[i]) == kind and ratio[i] > 1.0]
+        what = (", ".join(f"{n} {ratio[res.names.index(n)]:.3g}x" for n in beyond[:6])
+                + (" ..." if len(beyond) > 6 else "")) or "none beyond it alone"
+        out.append(f"the {kind} tolerance was widened {factor:.3g}x to fit these data (beyond "
+                   f"the stated tolerance: {what}): that is a symptom of a wrong measurement frame "
+                   f"or a wrong model (tool, compliance), not a finding; check the frame "
+                   f"(--frame-rotation full) and the robot file")
+    return out
 
 
 @dataclass
