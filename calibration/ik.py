@@ -101,9 +101,31 @@ def solve_ik(robot: RobotModel, T_base_flange_target: np.ndarray, q0: np.ndarray
     Raises:
         KinematicsError: some target is unreachable within the limits (names the targets).
     """
-    T = np.asarray(T_base_flange_target, dtype=float)
-    single = T.ndim == 2
-    T = T.reshape(-1, 4, 4)
+    single = np.asarray(T_base_flange_target).ndim == 2
+    q, conv, err_p, err_w = solve_ik_each(robot, T_base_flange_target, q0, params=params,
+                                          position_tol_mm=position_tol_mm,
+                                          orientation_tol_rad=orientation_tol_rad,
+                                          max_iter=max_iter, restarts=restarts, seed=seed)
+    if not np.all(conv):
+        bad = np.flatnonzero(~conv)
+        shown = ", ".join(str(i) for i in bad[:5]) + (" ..." if bad.size > 5 else "")
+        raise KinematicsError(
+            f"no joint solution within the limits for {bad.size} of {len(conv)} target(s) (index "
+            f"{shown}); remaining error {err_p[bad[0]]:.3g} mm, {np.rad2deg(err_w[bad[0]]):.3g} deg")
+    return q[0] if single else q
+
+
+def solve_ik_each(robot: RobotModel, T_base_flange_target: np.ndarray, q0: np.ndarray | None = None,
+                  *, params: np.ndarray | None = None, position_tol_mm: float = 1e-6,
+                  orientation_tol_rad: float = 1e-9, max_iter: int = 100, restarts: int = 32,
+                  seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`solve_ik` for many targets that need not all be reachable: no exception.
+
+    Returns:
+        q (N, n) rad (the last iterate where not solved), solved (N,) bool, and the remaining
+        position (N,) mm and orientation (N,) rad errors.
+    """
+    T = np.asarray(T_base_flange_target, dtype=float).reshape(-1, 4, 4)
     if not np.all(np.isfinite(T)):
         raise KinematicsError("IK target pose contains NaN or infinite values")
     T = _chain_targets(robot, T)
@@ -128,13 +150,7 @@ def solve_ik(robot: RobotModel, T_base_flange_target: np.ndarray, q0: np.ndarray
         q[todo[conv_r]] = q_r[conv_r]
         conv[todo[conv_r]] = True
         err_p[todo[conv_r]], err_w[todo[conv_r]] = ep_r[conv_r], ew_r[conv_r]
-    if not np.all(conv):
-        bad = np.flatnonzero(~conv)
-        shown = ", ".join(str(i) for i in bad[:5]) + (" ..." if bad.size > 5 else "")
-        raise KinematicsError(
-            f"no joint solution within the limits for {bad.size} of {N} target(s) (index {shown});"
-            f" remaining error {err_p[bad[0]]:.3g} mm, {np.rad2deg(err_w[bad[0]]):.3g} deg")
-    return q[0] if single else q
+    return q, conv, err_p, err_w
 
 
 def _chain_targets(robot: RobotModel, T_base_flange: np.ndarray) -> np.ndarray:

@@ -336,15 +336,20 @@ class SimulatedWorld:
         else:
             true_params = robot.params.copy()
         true_robot = robot.with_params(true_params, name=f"{robot.name} (simulated truth)")
-        centre = f.numbers("board_centre_base_mm", length=3)
-        T_base_board = level_board_pose(centre, f.number("board_yaw_deg", 0.0),
-                                        f.number("board_tilt_deg", 0.0), board_size_mm(layout))
-        fc = f.sub("flange_cam")
-        fc.unknown_keys({"translation_mm", "rotation_deg"})
-        T_flange_cam = pose_matrix(fc.numbers("translation_mm", length=3),
-                                   fc.numbers("rotation_deg", length=3))
-        home = np.zeros(robot.n_joints) if robot.home is None else robot.home
-        q0 = np.deg2rad(f.numbers("start_joints_deg", np.rad2deg(home).tolist(), length=6))
+        yaw, tilt = f.number("board_yaw_deg", 0.0), f.number("board_tilt_deg", 0.0)
+        T_flange_cam = None
+        if f.has("flange_cam"):
+            fc = f.sub("flange_cam")
+            fc.unknown_keys({"translation_mm", "rotation_deg"})
+            T_flange_cam = pose_matrix(fc.numbers("translation_mm", length=3),
+                                       fc.numbers("rotation_deg", length=3))
+        if all(f.has(k) for k in DERIVED_KEYS):
+            T_base_board = level_board_pose(f.numbers("board_centre_base_mm", length=3), yaw, tilt,
+                                            board_size_mm(layout))
+            q0 = np.deg2rad(f.numbers("start_joints_deg", length=6))
+        else:
+            T_base_board, T_flange_cam, q0 = _derived_layout(top, f, base, layout, yaw, tilt,
+                                                             T_flange_cam)
         if not robot.within_limits(q0):
             raise f.error("start_joints_deg", "outside the robot's joint limits")
         draws = np.random.default_rng([seed, 7])        # the realistic sources' own stream
@@ -365,6 +370,41 @@ class SimulatedWorld:
                     "image": dict(f.raw("image", {}) or {})}
         return cls(arm, robot, true_robot, T_base_board, T_flange_cam, layout, settings,
                    print_shape=print_shape, render_camera=render_camera, given_camera=given)
+
+
+DERIVED_KEYS = ("start_joints_deg", "board_centre_base_mm", "flange_cam")
+"""The ``simulation`` keys :mod:`.placement` derives from the arm's reach when one is left out."""
+
+
+def _derived_layout(top: Fields, f: Fields, base: Path, layout, yaw_deg: float, tilt_deg: float,
+                    T_frame6_cam: np.ndarray | None):
+    """(T_base_board, T_flange_cam, q0) in the chain's frames for a cell that leaves out some of
+    :data:`DERIVED_KEYS`: :func:`.placement.derive_placement` for the cell's robot file (read
+    again here for its fixed ends, which the world's chain drops) and its ``routine.sphere``;
+    the given keys are kept, the others derived. The derived board is level, its x axis along
+    the placement's heading turned by ``board_yaw_deg``."""
+    from armcal.cell_config import load_robot, resolve
+
+    from .placement import cached_placement
+
+    full = load_robot(resolve(top.str("robot"), base))
+    routine = top.raw("routine", None)
+    sphere = routine.get("sphere") if isinstance(routine, dict) else None
+    sphere = sphere if isinstance(sphere, dict) else {}
+    T6 = np.eye(4) if full.T_frame6_flange is None else full.T_frame6_flange
+    mount = None if T_frame6_cam is None else np.linalg.inv(T6) @ T_frame6_cam
+    p = cached_placement(full, float(sphere.get("distance_mm", 300.0)),
+                         float(sphere.get("radius_mm", 75.0)), mount)
+    T_frame0_base, T_frame6_cam_derived = p.in_chain_frames(full)
+    if f.has("board_centre_base_mm"):
+        T_base_board = level_board_pose(f.numbers("board_centre_base_mm", length=3), yaw_deg,
+                                        tilt_deg, board_size_mm(layout))
+    else:
+        T_base_board = T_frame0_base @ level_board_pose(p.board_centre_base_mm, p.heading_deg + yaw_deg,
+                                                        tilt_deg, board_size_mm(layout))
+    q0 = (np.deg2rad(f.numbers("start_joints_deg", length=6)) if f.has("start_joints_deg")
+          else p.q_start_rad)
+    return T_base_board, T_frame6_cam_derived if T_frame6_cam is None else T_frame6_cam, q0
 
 
 def _print_shape(f: Fields, layout, rng: np.random.Generator):
