@@ -14,6 +14,9 @@ catch either ``LimitViolation`` or ``ValueError``.
     ├── KinematicsError                      3   inverse kinematics found no solution
     ├── VisionError                          2   board spec cannot be made unique, detector misuse
     ├── RoutineError                         4   the automated routine cannot go on (board not in view...)
+    ├── SessionError                         4   a session folder cannot be recorded into
+    │   ├── SessionLockedError                   another armcal run holds the session's lock
+    │   └── SessionWriteError                    a write into the session failed (disk full, I/O error)
     └── DriverError                          4   anything at the hardware edge
         ├── DriverTimeoutError(TimeoutError)     a device did not answer in time
         ├── ConnectionLostError(ConnectionError) the link dropped and reconnection failed
@@ -77,6 +80,26 @@ class RoutineError(ArmcalError):
     """The automated routine cannot go on: board not in view at the start, too few poses..."""
 
     exit_code = 4
+
+
+class SessionError(ArmcalError):
+    """A session folder cannot be recorded into: it is in use, or a write into it failed.
+
+    Not a DriverError on purpose: the hardware edge handles DriverErrors (a stop after a
+    fault logs a failed stop and goes on), while a session that cannot be written must end the
+    run at once, as an interruption the session can be resumed from (docs/reliability.md).
+    """
+
+    exit_code = 4
+
+
+class SessionLockedError(SessionError):
+    """Another armcal run holds the session's lock (its pid is in the message)."""
+
+
+class SessionWriteError(SessionError):
+    """A write into the session (an event, an image, a result file) failed: disk full, I/O
+    error. What was written before stays; the failed write left nothing behind."""
 
 
 class DriverError(ArmcalError):

@@ -36,16 +36,24 @@ SCALE = 0.4
 SPHERE_POINTS = 20
 VERIFICATION_POINTS = 3
 
-# The child: `armcal run` with a hook that signals its own process at one append.
-CHILD = r'''
-import json, os, signal, sys
+# The child: `armcal run` with a hook at one append of its session recorder. At the chosen
+# append the hook signals its own process ("signal"), tells the test on stderr and waits for
+# a line on stdin ("hold") or for a signal from the test ("await_signal"); "enospc" makes that
+# append's write fail as on a full disk (an injected writer). "fail_write" names a file whose
+# atomic write fails that way instead (results.json).
+CHILD = r"""
+import errno, json, os, signal, sys, time
+import armcal.cell_config
 from armcal.drivers.session.recorder import SessionRecorder
 spec = json.loads(sys.argv[1])
 original = SessionRecorder._append_locked
 seen = [0]
 
+def disk_full():
+    return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
 def matches(kind, body):
-    if kind != spec["kind"]:
+    if kind != spec.get("kind"):
         return False
     want = spec.get("match", {})
     if kind == "observation":
@@ -54,12 +62,29 @@ def matches(kind, body):
         return all(body["meta"].get(k) == v for k, v in want.items())
     return all(body.get(k) == v for k, v in want.items())
 
+def act():
+    action = spec.get("action", "signal")
+    if action == "signal":
+        os.kill(os.getpid(), getattr(signal, spec["signal"]))
+    elif action == "hold":
+        print("HOLDING", file=sys.stderr, flush=True)
+        sys.stdin.readline()
+    elif action == "await_signal":
+        print("WAITING", file=sys.stderr, flush=True)
+        while True:
+            time.sleep(0.05)
+
 class SignalAfterWrite:
     def __init__(self, real): self.real = real
     def write(self, data):
         n = self.real.write(data)
-        os.kill(os.getpid(), getattr(signal, spec["signal"]))
+        act()
         return n
+    def __getattr__(self, name): return getattr(self.real, name)
+
+class FullDisk:
+    def __init__(self, real): self.real = real
+    def write(self, data): raise disk_full()
     def __getattr__(self, name): return getattr(self.real, name)
 
 def hooked(self, kind, body, *, durable):
@@ -69,20 +94,29 @@ def hooked(self, kind, body, *, durable):
         fire = seen[0] == spec.get("nth", 1)
     if fire and spec["mode"] == "inside":
         real = self._log
-        self._log = SignalAfterWrite(real)
+        self._log = (FullDisk if spec.get("action") == "enospc" else SignalAfterWrite)(real)
         try:
             return original(self, kind, body, durable=durable)
         finally:
             self._log = real
     seq = original(self, kind, body, durable=durable)
     if fire:
-        os.kill(os.getpid(), getattr(signal, spec["signal"]))
+        act()
     return seq
 
 SessionRecorder._append_locked = hooked
+
+if "fail_write" in spec:
+    real_write_atomic = armcal.cell_config.write_atomic
+    def failing_write_atomic(path, data, **kw):
+        if os.path.basename(str(path)) == spec["fail_write"]:
+            raise disk_full()
+        return real_write_atomic(path, data, **kw)
+    armcal.cell_config.write_atomic = failing_write_atomic
+
 from armcal.tools.cli import main
 sys.exit(main(sys.argv[2:]))
-'''
+"""
 
 
 def small_cell(d: Path) -> Path:
@@ -111,17 +145,44 @@ def small_cell(d: Path) -> Path:
     return path
 
 
-def armcal(*argv, hook: dict | None = None) -> subprocess.CompletedProcess:
+def _command(argv, hook: dict | None) -> list[str]:
     if hook is None:
-        cmd = [sys.executable, "-c",
-               "import sys; from armcal.tools.cli import main; sys.exit(main(sys.argv[1:]))"]
-    else:
-        cmd = [sys.executable, "-c", CHILD, json.dumps(hook)]
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    # SIGINT as a terminal delivers it: a shell's background job (and some CI runners) start
-    # children with SIGINT ignored, and Python then never raises KeyboardInterrupt.
-    return subprocess.run(cmd + list(argv), capture_output=True, text=True, timeout=600, env=env,
-                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        return [sys.executable, "-c",
+                "import sys; from armcal.tools.cli import main; sys.exit(main(sys.argv[1:]))", *argv]
+    return [sys.executable, "-c", CHILD, json.dumps(hook), *argv]
+
+
+def _default_signals() -> None:
+    """The interrupt signals as a terminal delivers them: a shell's background job (and some
+    CI runners) start children with SIGINT ignored, and Python then never raises
+    KeyboardInterrupt; a runner started under nohup ignores SIGHUP."""
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, signal.SIG_DFL)
+
+
+ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+
+
+def armcal(*argv, hook: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(_command(argv, hook), capture_output=True, text=True, timeout=600, env=ENV,
+                          preexec_fn=_default_signals)
+
+
+def armcal_started(*argv, hook: dict) -> subprocess.Popen:
+    """``armcal`` with ``hook`` as a running process whose stdin the test writes."""
+    return subprocess.Popen(_command(argv, hook), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=_default_signals)
+
+
+def wait_for(child: subprocess.Popen, line: str) -> None:
+    """Read the child's stderr up to ``line`` (its hook reached the chosen append)."""
+    assert child.stderr is not None
+    seen = []
+    for got in child.stderr:
+        if got.strip() == line:
+            return
+        seen.append(got)
+    raise AssertionError(f"the child ended (exit {child.wait()}) before {line}: {''.join(seen)[-2000:]}")
 
 
 def observations(session: Path) -> list[tuple[str, str]]:
@@ -222,3 +283,171 @@ def test_torn_completed_line_replays_and_resumes(baseline):
     resumed = armcal("run", "--cell", str(baseline["cell"]), "--session", str(session), "--quiet", "--resume")
     assert resumed.returncode == 0, resumed.stderr
     _check_resumed_and_replayed(baseline, session, 2)
+
+
+# ---------------------------------------------------------------------------- issue 23
+
+def _one_error_line(stderr: str, *needles: str) -> str:
+    """The ``armcal run: error:`` line of a failed run: one, no traceback, naming ``needles``."""
+    assert "Traceback" not in stderr, stderr
+    errors = [line for line in stderr.splitlines() if ": error: " in line]
+    assert len(errors) == 1, stderr
+    for needle in needles:
+        assert needle in errors[0], errors[0]
+    return errors[0]
+
+
+def test_a_second_run_on_a_session_being_recorded_is_refused(baseline):
+    """Two real `armcal run` processes on one session: the second (resume, or a new run on the
+    same folder) is refused naming the first one's pid, and the first records on undisturbed."""
+    session = baseline["dir"] / "locked"
+    cell = str(baseline["cell"])
+    first = armcal_started("run", "--cell", cell, "--session", str(session), "--quiet",
+                           hook={"action": "hold", "mode": "after", "kind": "controller",
+                                 "match": {"op": "move"}, "nth": 6})
+    try:
+        wait_for(first, "HOLDING")           # recording, the arm on its way to a pose
+        for extra in (["--resume"], []):
+            second = armcal("run", "--cell", cell, "--session", str(session), "--quiet", *extra)
+            assert second.returncode == 4, second.stderr
+            _one_error_line(second.stderr, f"another armcal run (pid {first.pid}) is recording this session")
+        assert first.stdin is not None
+        first.stdin.write("\n")
+        first.stdin.flush()
+        _, err = first.communicate(timeout=600)
+        assert first.returncode == 0, err
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    _check_resumed_and_replayed(baseline, session, 1)
+
+
+def test_sigterm_and_sighup_stop_the_arm_like_ctrl_c(baseline):
+    """A real SIGTERM, then (in the resumed run) a real SIGHUP, sent by the test to `armcal run`
+    while it waits for a move: each run sends the interrupt's stop, records `interrupted` and
+    exits 128 + the signal; the session resumes to the uninterrupted results and replays."""
+    session = baseline["dir"] / "terminated"
+    cell = str(baseline["cell"])
+    for i, name in enumerate(["SIGTERM", "SIGHUP"]):
+        argv = ["run", "--cell", cell, "--session", str(session), "--quiet"] + (["--resume"] if i else [])
+        child = armcal_started(*argv, hook={"action": "await_signal", "mode": "after", "kind": "controller",
+                                            "match": {"op": "move"}, "nth": 6})
+        try:
+            wait_for(child, "WAITING")
+            os.kill(child.pid, getattr(signal, name))
+            _, err = child.communicate(timeout=600)
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+        assert child.returncode == 128 + getattr(signal, name), err
+        assert f"armcal run: interrupted by {name}; the arm was stopped and the session is kept." in err
+        assert "Traceback" not in err
+        events = SessionReader(session).events
+        *_, stop, marker = events
+        # the signal came while the move was under way: nothing reached the controller between
+        # the move and the stop (the pipelined measurement of the pose before was recorded)
+        last_move = max(i for i, e in enumerate(events) if e.get("op") == "move")
+        assert [e["kind"] for e in events[last_move + 1:-2]] in ([], ["observation"])
+        assert (stop["op"], stop["request"], stop["reply"]["accepted"]) == ("stop", {"reason": "interrupt"}, True)
+        assert marker["kind"] == "interrupted" and marker["payload"] == {"reason": name}
+    final = armcal("run", "--cell", cell, "--session", str(session), "--quiet", "--resume")
+    assert final.returncode == 0, final.stderr
+    _check_resumed_and_replayed(baseline, session, 3)
+
+
+DEV_FULL = Path("/dev/full")   # every write to it fails with ENOSPC, from the kernel
+
+
+def test_a_full_disk_is_a_clear_error_and_the_session_resumes_and_replays(baseline):
+    """ENOSPC at five places, one per run, each run resumed after it: a frame's image (real
+    ENOSPC: its temporary file is a link to /dev/full), a move's event line after the move
+    was sent (an injected writer), an observation's event line (injected), results.json
+    (injected) and the results' plot (real). Each run ends with one error line naming the
+    file, exit 4, the arm stopped; the last resume gives the uninterrupted run's results and
+    the whole session replays byte-identically."""
+    session = baseline["dir"] / "diskfull"
+    cell = str(baseline["cell"])
+    obs = baseline["observations"]
+    images = session / "images"
+    images.mkdir(parents=True)
+    for seq in range(60, 600):   # the first frame recorded from seq 60 on meets a full disk
+        for suffix in ("jpg", "png"):
+            (images / f".{seq:06d}.{suffix}.tmp").symlink_to(DEV_FULL)
+    plot = session / "results" / "errors.png"
+    faults = [
+        (None, "images/0000"),
+        ({"action": "enospc", "mode": "inside", "kind": "controller", "match": {"op": "move"}, "nth": 4},
+         "events.jsonl: cannot append event"),
+        ({"action": "enospc", "mode": "inside", "kind": "observation",
+          "match": {"step": obs[-1][0], "label": obs[-1][1]}}, "events.jsonl: cannot append event"),
+        ({"fail_write": "results.json"}, "results/results.json: cannot write the results"),
+        (None, "results/errors.png: cannot write the results"),
+    ]
+    for i, (hook, names) in enumerate(faults):
+        if i == 4:
+            plot.parent.mkdir(exist_ok=True)
+            plot.symlink_to(DEV_FULL)
+        argv = ["run", "--cell", cell, "--session", str(session), "--quiet"] + (["--resume"] if i else [])
+        failed = armcal(*argv, hook=hook)
+        assert failed.returncode == 4, failed.stderr
+        _one_error_line(failed.stderr, names, "No space left on device")
+        assert "the arm was stopped; the session is kept" in failed.stderr
+        *_, stop, marker = SessionReader(session).events
+        assert (stop["op"], stop["request"]) == ("stop", {"reason": "interrupt"})
+        assert marker["kind"] == "interrupted" and marker["payload"]["reason"] == "SessionWriteError"
+        if i == 1:  # the resume removed the links left for the frames after the failed one
+            assert not list(images.glob(".*.tmp"))
+    plot.unlink()  # space again
+    final = armcal("run", "--cell", cell, "--session", str(session), "--quiet", "--resume")
+    assert final.returncode == 0, final.stderr
+    _check_resumed_and_replayed(baseline, session, len(faults) + 1)
+
+
+def _copy(baseline, name: str) -> Path:
+    session = baseline["dir"] / name
+    shutil.copytree(baseline["session"], session, ignore=shutil.ignore_patterns("replay"))
+    return session
+
+
+def _resume(baseline, session: Path) -> subprocess.CompletedProcess:
+    return armcal("run", "--cell", str(baseline["cell"]), "--session", str(session), "--quiet", "--resume")
+
+
+def test_damaged_session_folders_are_one_line_errors(baseline):
+    """events.jsonl as a folder (replay, resume) and images/ as a file (resume)."""
+    session = _copy(baseline, "events-folder")
+    (session / fmt.EVENTS).unlink()
+    (session / fmt.EVENTS).mkdir()
+    for done in (armcal("replay", str(session), "--quiet"), _resume(baseline, session)):
+        assert done.returncode == 4, done.stderr
+        _one_error_line(done.stderr, f"{session / fmt.EVENTS}: is a folder")
+    session = _copy(baseline, "images-file")
+    shutil.rmtree(session / fmt.IMAGES)
+    (session / fmt.IMAGES).write_text("not a folder\n")
+    done = _resume(baseline, session)
+    assert done.returncode == 4, done.stderr
+    _one_error_line(done.stderr, f"{session / fmt.IMAGES}: is not a folder")
+
+
+def test_resume_refuses_a_session_whose_image_is_missing_or_altered(baseline):
+    session = _copy(baseline, "image-missing")
+    frame = SessionReader(session).frames()[5]
+    image = session / frame["image"]
+    kept = image.read_bytes()
+    image.unlink()
+    results = (session / "results" / "results.json").read_bytes()
+    done = _resume(baseline, session)
+    assert done.returncode == 4, done.stderr
+    _one_error_line(done.stderr, f"{image}: missing or unreadable (frame event seq {frame['seq']})")
+    # altered: another frame's bytes under its name
+    other = session / SessionReader(session).frames()[6]["image"]
+    image.write_bytes(other.read_bytes())
+    done = _resume(baseline, session)
+    assert done.returncode == 4, done.stderr
+    _one_error_line(done.stderr, f"{image}: pixels differ from what was recorded")
+    # nothing was recorded by the refused runs, and the session is whole again with its image
+    image.write_bytes(kept)
+    assert (session / "results" / "results.json").read_bytes() == results
+    assert len(SessionReader(session).runs()) == 1

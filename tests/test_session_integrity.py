@@ -6,7 +6,9 @@ tampered manifests and events read as SessionFormatError, never another exceptio
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import signal
 
 import numpy as np
@@ -99,9 +101,9 @@ def test_failed_append_leaves_no_half_line(tmp_path):
 
     real = rec._log
     rec._log = Full(real)
-    from armcal.cell_config.errors import DriverError
+    from armcal.cell_config.errors import SessionWriteError
 
-    with pytest.raises(DriverError, match="short write"):
+    with pytest.raises(SessionWriteError, match="short write"):
         rec.record_event("observation", {"k": 1})
     rec._log = real
     rec.record_event("observation", {"k": 2})
@@ -298,3 +300,90 @@ def test_malformed_recorded_observation_is_a_session_format_error():
                 dict(good, n_corners="many"), dict(good, rms_px=[1])):
         with pytest.raises(SessionFormatError, match="observation event seq 3"):
             prior_observations([{"seq": 3, "kind": "observation", "payload": bad}])
+
+
+class _SignalAfterWrite(_SigintAfterWrite):
+    def __init__(self, real, signum):
+        super().__init__(real)
+        self.signum = signum
+
+    def write(self, data):
+        n = self.real.write(data)
+        if self.armed:
+            self.armed = False
+            signal.raise_signal(self.signum)
+        return n
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_and_sighup_right_after_an_append_keep_seq_consistent(tmp_path, signum):
+    """As Ctrl-C (above): under `armcal run`'s handlers the signal takes effect after the
+    append, as a KeyboardInterrupt naming it."""
+    from armcal.drivers.session.signals import SignalInterrupt, interrupt_on_signals
+
+    rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="never")
+    rec._log = _SignalAfterWrite(rec._log, signum)
+    with interrupt_on_signals(), pytest.raises(SignalInterrupt, match=signal.Signals(signum).name):
+        rec.record_event("observation", {"k": 1})
+    rec.record_event("interrupted", {"reason": signal.Signals(signum).name})
+    rec.close()
+    s = SessionReader(tmp_path / "s")
+    assert [(e["seq"], e["kind"]) for e in s.events] == [(0, "run_start"), (1, "observation"), (2, "interrupted")]
+
+
+def _disk_full(*args, **kwargs):
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+def test_a_failed_fsync_cuts_the_line_back(tmp_path, monkeypatch):
+    """ENOSPC or EIO that surfaces only at fsync: the event is not recorded, its seq is reused."""
+    from armcal.cell_config.errors import SessionWriteError
+    from armcal.drivers.session import recorder
+
+    rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="motion")
+    monkeypatch.setattr(recorder.os, "fsync", _disk_full)
+    with pytest.raises(SessionWriteError, match=r"events.jsonl: cannot append event seq 1 \(controller\): No space"):
+        rec.record_controller("move", {"joints_deg": [0.0] * 6, "speed_deg_s": 1.0}, {"accepted": True})
+    monkeypatch.undo()
+    rec.record_controller("stop", {"reason": "interrupt"}, {"accepted": True, "result": 0})
+    rec.close()
+    assert [(e["seq"], e.get("op")) for e in SessionReader(tmp_path / "s").events] == [(0, None), (1, "stop")]
+
+
+def test_a_frame_whose_event_cannot_be_appended_leaves_no_image(tmp_path):
+    from armcal.cell_config.errors import SessionWriteError
+
+    class Full:
+        def __init__(self, real):
+            self.real = real
+
+        def write(self, data):
+            _disk_full()
+
+        def __getattr__(self, name):
+            return getattr(self.real, name)
+
+    rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="never")
+    real = rec._log
+    rec._log = Full(real)
+    with pytest.raises(SessionWriteError, match="cannot append event seq 1 \\(frame\\)"):
+        rec.record_frame({"frame_number": 0, "step": "a/0"}, _image(0))
+    rec._log = real
+    assert sorted(p.name for p in (tmp_path / "s" / "images").iterdir()) == []
+    rec.close()
+
+
+def test_real_enospc_on_a_frame_image_is_a_session_write_error(tmp_path):
+    """/dev/full answers every write with ENOSPC from the kernel; the frame's temporary image
+    file is made a link to it."""
+    from armcal.cell_config.errors import SessionWriteError
+
+    rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="motion")
+    (tmp_path / "s" / "images" / ".000001.png.tmp").symlink_to("/dev/full")
+    with pytest.raises(SessionWriteError, match="images/000001.png: cannot write the frame's image: No space left"):
+        rec.record_frame({"frame_number": 0, "step": "a/0"}, _image(0))
+    rec.record_frame({"frame_number": 1, "step": "a/1"}, _image(1))   # space again: the next frame is seq 1
+    rec.close()
+    s = SessionReader(tmp_path / "s")
+    assert [(e["seq"], e["meta"]["step"]) for e in s.frames()] == [(1, "a/1")]
+    assert s.image(s.frames()[0]).sum() == _image(1).sum()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import sys
 from pathlib import Path
 
@@ -61,7 +62,29 @@ def _check_session_dir(session: str, cell_name: str) -> None:
 
 
 def _run(args) -> int:
-    from armcal.cell_config.errors import ArmcalError, ConfigError
+    from armcal.drivers.session.signals import interrupt_exit_code, interrupt_on_signals
+
+    # SIGTERM (kill, a service manager's stop) and SIGHUP (the terminal or SSH session gone)
+    # end the run exactly as Ctrl-C does: the arm stopped, the session marked, resumable.
+    with interrupt_on_signals():
+        try:
+            return _run_session(args)
+        except KeyboardInterrupt as exc:  # before or after the routine (opening, closing)
+            _tell("armcal run: interrupted")
+            return interrupt_exit_code(exc)
+
+
+def _tell(text: str) -> None:
+    """A message on stderr that may find no terminal (SIGHUP: the SSH session is gone)."""
+    try:
+        print(text, file=sys.stderr, flush=True)
+    except OSError as exc:  # EIO or EPIPE: nobody left to read it; the session says it all
+        logging.getLogger(__name__).debug("stderr gone: %s", exc)
+
+
+def _run_session(args) -> int:
+    from armcal.cell_config.errors import ArmcalError, ConfigError, SessionError
+    from armcal.drivers.session.signals import interrupt_exit_code, interrupt_name
     from armcal.tools.routine.live import LiveSession
     from armcal.tools.routine.progress import Progress
     from armcal.tools.routine.summary import summary_lines
@@ -80,15 +103,20 @@ def _run(args) -> int:
         hint = RESUME_HINT.format(cell=args.cell, session=live.session_dir)
         try:
             result, paths = live.run(confirm=confirm)
-        except KeyboardInterrupt:
-            live.interrupted()
-            print(f"armcal run: interrupted; the arm was stopped and the session is kept.\n{hint}",
-                  file=sys.stderr)
-            return 130
+        except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP
+            name = interrupt_name(exc)
+            live.interrupted(name)
+            by = "" if name == "KeyboardInterrupt" else f" by {name}"
+            _tell(f"armcal run: interrupted{by}; the arm was stopped and the session is kept.\n{hint}")
+            return interrupt_exit_code(exc)
+        except SessionError as exc:  # disk full: the run ends as an interruption at its last recorded event
+            live.interrupted(type(exc).__name__, message=str(exc))
+            _tell(f"armcal run: error: {one_line(exc)}\nthe arm was stopped; the session is kept and "
+                  f"resumes from its last recorded event: {live.session_dir}\n{hint}")
+            return exc.exit_code
         except ArmcalError as exc:
             live.aborted(exc)
-            print(f"armcal run: error: {one_line(exc)}\nthe session is kept: {live.session_dir}\n{hint}",
-                  file=sys.stderr)
+            _tell(f"armcal run: error: {one_line(exc)}\nthe session is kept: {live.session_dir}\n{hint}")
             return exc.exit_code
         except Exception as exc:  # a bug: stop the arm and mark the session before the traceback
             live.aborted(exc)

@@ -338,7 +338,11 @@ def _serve(conn) -> None:
     """A worker: take the job (the layout, camera, shared files and options), then do the
     bands asked for in the shared frames until told to stop (None) or the caller has gone
     (its end of the connection closed)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C is the routine's to handle
+    # Ctrl-C, and the SIGTERM or SIGHUP a service manager or a dropped terminal sends the whole
+    # group, are the routine's to handle (it stops the arm); a worker ends when the caller's
+    # end of the connection closes.
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, signal.SIG_IGN)
     try:
         layout, camera_model, rays_path, rays_shape, box, files, shape, options = conn.recv()
         import cv2

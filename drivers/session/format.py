@@ -15,6 +15,7 @@ SUPPORTED_VERSIONS = (1,)
 MANIFEST = "manifest.json"
 EVENTS = "events.jsonl"
 IMAGES = "images"
+LOCK = "session.lock"
 
 # Event kinds written by the bridge itself; the routine's own kinds must differ.
 CONTROLLER = "controller"

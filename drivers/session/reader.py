@@ -134,6 +134,10 @@ def scan_events(path: Path) -> tuple[list[dict[str, Any]], int, bool]:
         data = epath.read_bytes()
     except FileNotFoundError:
         return [], 0, False
+    except IsADirectoryError:
+        raise SessionFormatError(f"{epath}: is a folder, expected the session's event log (a file)") from None
+    except OSError as exc:
+        raise SessionFormatError(f"{epath}: unreadable: {exc.strerror or exc}") from None
     events: list[dict[str, Any]] = []
     good_end = 0
     pos = 0
@@ -248,25 +252,32 @@ class SessionReader:
     def image(self, event: dict[str, Any]) -> np.ndarray:
         """The pixels of a frame event, verified against the hash recorded with it. The image
         must be a file inside the session (no ``..``, no absolute path, no symlink out)."""
-        import cv2
+        return read_frame_image(self.path, event)
 
-        name = event.get("image")
-        if not isinstance(name, str) or not _inside_name(name):
-            raise SessionFormatError(f"{self.path}: frame event seq {event.get('seq')}: image "
-                                     f"{_short(name)} is not a path inside the session")
-        ipath = self.path / name
-        root = self.path.resolve()
-        try:
-            ipath.resolve().relative_to(root)
-        except ValueError:
-            raise SessionFormatError(f"{ipath}: resolves outside the session (frame event seq "
-                                     f"{event.get('seq')})") from None
-        image = cv2.imread(str(ipath), cv2.IMREAD_UNCHANGED) if ipath.is_file() else None
-        if image is None:
-            raise SessionFormatError(f"{ipath}: missing or unreadable (frame event seq {event['seq']})")
-        if pixels_sha256(image) != event.get("pixels_sha256"):
-            raise SessionFormatError(f"{ipath}: pixels differ from what was recorded (seq {event['seq']})")
-        return image
+
+def read_frame_image(session_dir: Path, event: dict[str, Any]) -> np.ndarray:
+    """The pixels of frame ``event`` of the session in ``session_dir``, (h, w) or (h, w, 3)
+    uint8, checked: a file inside the session whose pixels hash to the event's
+    ``pixels_sha256``; else SessionFormatError naming the file and the event's seq."""
+    import cv2
+
+    name = event.get("image")
+    if not isinstance(name, str) or not _inside_name(name):
+        raise SessionFormatError(f"{session_dir}: frame event seq {event.get('seq')}: image "
+                                 f"{_short(name)} is not a path inside the session")
+    ipath = session_dir / name
+    root = session_dir.resolve()
+    try:
+        ipath.resolve().relative_to(root)
+    except ValueError:
+        raise SessionFormatError(f"{ipath}: resolves outside the session (frame event seq "
+                                 f"{event.get('seq')})") from None
+    image = cv2.imread(str(ipath), cv2.IMREAD_UNCHANGED) if ipath.is_file() else None
+    if image is None:
+        raise SessionFormatError(f"{ipath}: missing or unreadable (frame event seq {event['seq']})")
+    if pixels_sha256(image) != event.get("pixels_sha256"):
+        raise SessionFormatError(f"{ipath}: pixels differ from what was recorded (seq {event['seq']})")
+    return image
 
 
 def _file_values(cell: dict[str, Any]):

@@ -28,7 +28,6 @@ import datetime as _dt
 import logging
 import os
 import platform
-import signal
 import threading
 import time
 from pathlib import Path
@@ -37,10 +36,12 @@ from typing import Any
 import numpy as np
 
 from armcal.cell_config import write_atomic
-from armcal.cell_config.errors import DriverError, SessionFormatError
+from armcal.cell_config.errors import DriverError, SessionFormatError, SessionWriteError
 
 from . import format as fmt
-from .reader import pixels_sha256, read_manifest, scan_events
+from .lock import SessionLock
+from .reader import pixels_sha256, read_frame_image, read_manifest, scan_events
+from .signals import interrupts_deferred
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +57,7 @@ class SessionRecorder:
     """
 
     def __init__(self, path: Path, manifest: dict[str, Any], *, next_seq: int, next_frame_number: int,
-                 run: int, fsync: str = "motion"):
+                 run: int, fsync: str = "motion", lock: SessionLock | None = None):
         if fsync not in FSYNC_POLICIES:
             raise ValueError(f"fsync: expected one of {', '.join(FSYNC_POLICIES)}, got {fsync!r}")
         self.path = path
@@ -65,68 +66,106 @@ class SessionRecorder:
         self.next_seq = next_seq
         self.next_frame_number = next_frame_number
         self.run = run
+        self.session_lock = lock
         self._lock = threading.Lock()
         self._jpeg_checked = False      # the camera's JPEG bytes decoded to its image once
-        (path / fmt.IMAGES).mkdir(exist_ok=True)
-        self._log = open(path / fmt.EVENTS, "ab", buffering=0)
+        self._broken: str | None = None  # why appending is refused (a failed append left bytes behind)
+        _check_layout(path)
+        try:
+            (path / fmt.IMAGES).mkdir(exist_ok=True)
+            self._log = open(path / fmt.EVENTS, "ab", buffering=0)
+        except OSError as exc:
+            raise SessionWriteError(f"{path}: cannot open the session for writing: "
+                                    f"{exc.strerror or exc}") from None
 
     # ------------------------------------------------------------------ opening
     @classmethod
     def create(cls, path: str | Path, cell: dict[str, Any], *, cell_path: str | None = None,
-               extra: dict[str, Any] | None = None, fsync: str = "motion") -> SessionRecorder:
+               extra: dict[str, Any] | None = None, fsync: str = "motion",
+               lock: SessionLock | None = None) -> SessionRecorder:
         """Start a new session in ``path`` (created; must not already hold a session).
 
         cell: the full cell configuration as loaded (JSON-able). extra: more manifest fields
-        (e.g. the command line).
+        (e.g. the command line). lock: the session's lock if the caller took it already
+        (else it is taken here); the recorder holds it until :meth:`close`.
         """
         path = Path(path)
-        if (path / fmt.MANIFEST).exists() or (path / fmt.EVENTS).exists():
-            raise SessionFormatError(f"{path}: already holds a session (use --resume to continue it)")
         try:
             path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise SessionFormatError(f"{path}: cannot create the session folder: {exc.strerror or exc}") from None
-        manifest = {
-            "format": fmt.FORMAT_NAME,
-            "format_version": fmt.FORMAT_VERSION,
-            "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-            "armcal_version": fmt.library_versions().get("armcal", "unknown"),
-            "libraries": fmt.library_versions(),
-            "platform": platform.platform(),
-            "cell_path": None if cell_path is None else str(cell_path),
-            "cell": fmt.jsonable(cell),
-            "files": {} if cell_path is None else referenced_files(cell, str(cell_path)),
-        }
-        if extra:
-            manifest.update(fmt.jsonable(extra))
-        write_atomic(path / fmt.MANIFEST, (fmt.dumps(manifest) + "\n").encode(), fsync=fsync != "never")
-        rec = cls(path, manifest, next_seq=0, next_frame_number=0, run=0, fsync=fsync)
+        # Checked and written under the session's lock: a concurrent create (or a resume) of
+        # the same folder is refused by the lock, never interleaved with this one.
+        lock = lock if lock is not None else SessionLock.acquire(path)
+        try:
+            if (path / fmt.MANIFEST).exists() or (path / fmt.EVENTS).exists():
+                raise SessionFormatError(f"{path}: already holds a session (use --resume to continue it)")
+            manifest = {
+                "format": fmt.FORMAT_NAME,
+                "format_version": fmt.FORMAT_VERSION,
+                "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                "armcal_version": fmt.library_versions().get("armcal", "unknown"),
+                "libraries": fmt.library_versions(),
+                "platform": platform.platform(),
+                "cell_path": None if cell_path is None else str(cell_path),
+                "cell": fmt.jsonable(cell),
+                "files": {} if cell_path is None else referenced_files(cell, str(cell_path)),
+            }
+            if extra:
+                manifest.update(fmt.jsonable(extra))
+            try:
+                write_atomic(path / fmt.MANIFEST, (fmt.dumps(manifest) + "\n").encode(), fsync=fsync != "never")
+            except OSError as exc:
+                raise SessionWriteError(f"{path / fmt.MANIFEST}: cannot write: {exc.strerror or exc}") from None
+            rec = cls(path, manifest, next_seq=0, next_frame_number=0, run=0, fsync=fsync, lock=lock)
+        except BaseException:
+            lock.release()
+            raise
         if fsync != "never":
             fmt.fsync_dir(path)
-        rec._run_start(resumed=False, cell=None)
+        with _closed_on_error(rec):
+            rec._run_start(resumed=False, cell=None)
         return rec
 
     @classmethod
     def resume(cls, path: str | Path, *, cell: dict[str, Any] | None = None,
-               fsync: str = "motion") -> SessionRecorder:
+               fsync: str = "motion", lock: SessionLock | None = None) -> SessionRecorder:
         """Continue the session in ``path``: a torn last line is cut off, numbering continues.
 
         cell: the cell config of this run, stored in its run_start event (None: unchanged).
+        lock: as for :meth:`create`. Every recorded image must be there with the pixels its
+        frame event hashed (SessionFormatError naming the file): a run resumed without one
+        would write results that no replay can reproduce.
         """
         path = Path(path)
-        manifest = read_manifest(path)
-        events, good_bytes, torn = scan_events(path)
-        if torn:
-            log.warning("%s: cutting off a torn last event line before resuming", path)
-            os.truncate(path / fmt.EVENTS, good_bytes)
-        for stale in (path / fmt.IMAGES).glob(".*.tmp"):
-            stale.unlink()  # an image whose event never got written
-        frames = [e for e in events if e["kind"] == fmt.FRAME]
-        runs = [e for e in events if e["kind"] == fmt.RUN_START]
-        rec = cls(path, manifest, next_seq=len(events),
-                  next_frame_number=(frames[-1]["meta"]["frame_number"] + 1) if frames else 0,
-                  run=len(runs), fsync=fsync)
-        rec._run_start(resumed=True, cell=cell)
+        read_manifest(path)  # a session at all, before a lock file is created in it
+        lock = lock if lock is not None else SessionLock.acquire(path)
+        try:
+            manifest = read_manifest(path)
+            _check_layout(path)
+            events, good_bytes, torn = scan_events(path)
+            for event in events:
+                if event["kind"] == fmt.FRAME:
+                    read_frame_image(path, event)
+            if torn:
+                log.warning("%s: cutting off a torn last event line before resuming", path)
+                os.truncate(path / fmt.EVENTS, good_bytes)
+            for stale in (path / fmt.IMAGES).glob(".*.tmp"):
+                stale.unlink()  # an image whose event never got written
+            frames = [e for e in events if e["kind"] == fmt.FRAME]
+            runs = [e for e in events if e["kind"] == fmt.RUN_START]
+            rec = cls(path, manifest, next_seq=len(events),
+                      next_frame_number=(frames[-1]["meta"]["frame_number"] + 1) if frames else 0,
+                      run=len(runs), fsync=fsync, lock=lock)
+        except OSError as exc:
+            lock.release()
+            raise SessionWriteError(f"{path}: cannot prepare the session for resuming: "
+                                    f"{exc.strerror or exc}") from None
+        except BaseException:
+            lock.release()
+            raise
+        with _closed_on_error(rec):
+            rec._run_start(resumed=True, cell=cell)
         return rec
 
     def _run_start(self, *, resumed: bool, cell: dict[str, Any] | None) -> None:
@@ -180,9 +219,17 @@ class SessionRecorder:
         with self._lock:
             seq = self.next_seq
             rel = f"{fmt.IMAGES}/{seq:06d}.{suffix}"
-            write_atomic(self.path / rel, data, fsync=self.fsync != "never")
+            try:
+                write_atomic(self.path / rel, data, fsync=self.fsync != "never")
+            except OSError as exc:  # write_atomic left no temporary file
+                raise SessionWriteError(f"{self.path / rel}: cannot write the frame's image: "
+                                        f"{exc.strerror or exc}") from None
             body = {"image": rel, "pixels_sha256": pixels_sha256(image), "meta": meta}
-            self._append_locked(fmt.FRAME, body, durable=True)
+            try:
+                self._append_locked(fmt.FRAME, body, durable=True)
+            except SessionWriteError:
+                _remove_quietly(self.path / rel)  # an image no event names; the next event reuses its seq
+                raise
             if isinstance(meta.get("frame_number"), int):
                 self.next_frame_number = max(self.next_frame_number, meta["frame_number"] + 1)
             return seq
@@ -204,48 +251,86 @@ class SessionRecorder:
     def _append_locked(self, kind: str, body: dict[str, Any], *, durable: bool) -> int:
         if self._log.closed:
             raise DriverError(f"{self.path}: session recorder is closed")
+        if self._broken is not None:
+            raise SessionWriteError(self._broken)
         seq = self.next_seq
         event = {"seq": seq, "kind": kind, "time_s": time.time(), **body}
         line = (fmt.dumps(event) + "\n").encode()
-        # The line and the seq advance are one step as far as Ctrl-C is concerned: a SIGINT
-        # arriving in between (or during the fsync) raises its KeyboardInterrupt after both.
-        with sigint_deferred():
+        epath = self.path / fmt.EVENTS
+        # The line and the seq advance are one step as far as Ctrl-C, SIGTERM and SIGHUP are
+        # concerned: a signal arriving in between (or during the fsync) takes effect after both.
+        with interrupts_deferred():
             start = self._log.tell()
             try:
                 written = self._log.write(line)  # unbuffered: one write per line
+                if written != len(line):  # disk full: never leave half a line before the next one
+                    raise OSError(f"short write ({written} of {len(line)} bytes)")
+                if self.fsync == "always" or (durable and self.fsync == "motion"):
+                    os.fsync(self._log.fileno())  # ENOSPC and EIO may surface only here
             except OSError as exc:
+                # Not recorded means not happened, for resume and replay: the line is cut back
+                # whole, and seq stays, so the log ends at the last complete event.
                 self._cut_back(start)
-                raise DriverError(f"{self.path / fmt.EVENTS}: cannot append event seq {seq}: "
-                                  f"{exc.strerror or exc}") from None
-            if written != len(line):  # disk full: never leave half a line before the next one
-                self._cut_back(start)
-                raise DriverError(f"{self.path / fmt.EVENTS}: cannot append event seq {seq}: "
-                                  f"short write ({written} of {len(line)} bytes)")
+                raise SessionWriteError(f"{epath}: cannot append event seq {seq} ({kind}): "
+                                        f"{exc.strerror or exc}") from None
             self.next_seq = seq + 1
-            if self.fsync == "always" or (durable and self.fsync == "motion"):
-                os.fsync(self._log.fileno())
         return seq
 
     def _cut_back(self, size: int) -> None:
         try:
             os.ftruncate(self._log.fileno(), size)
-        except OSError:
-            log.error("%s: could not cut a failed append back; resume will drop the torn line",
-                      self.path / fmt.EVENTS)
+        except OSError as exc:
+            # What is left after `size` may be a whole line of the seq the next append would
+            # reuse: refuse every further append, so the log ends where it now ends.
+            self._broken = (f"{self.path / fmt.EVENTS}: a failed append could not be cut back "
+                            f"({exc.strerror or exc}); nothing more is recorded in this run")
+            log.error("%s", self._broken)
 
     def close(self) -> None:
         """Flush and close; safe to call twice."""
         with self._lock:
             if not self._log.closed:
-                if self.fsync != "never":
-                    os.fsync(self._log.fileno())
-                self._log.close()
+                try:
+                    if self.fsync != "never":
+                        os.fsync(self._log.fileno())
+                except OSError as exc:  # every event was written (and the durable ones fsync'ed) already
+                    log.error("%s: final fsync failed: %s", self.path / fmt.EVENTS, exc.strerror or exc)
+                finally:
+                    self._log.close()
+            if self.session_lock is not None:
+                self.session_lock.release()
 
     def __enter__(self) -> SessionRecorder:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _remove_quietly(path: Path) -> None:
+    try:
+        path.unlink(missing_ok=True)
+    except OSError as exc:  # an orphan image is harmless: no event names it
+        log.warning("%s: could not remove the image of a frame that was not recorded: %s", path, exc)
+
+
+def _check_layout(path: Path) -> None:
+    """The session's log and image folder, where present, are a file and a folder."""
+    events, images = path / fmt.EVENTS, path / fmt.IMAGES
+    if events.exists() and not events.is_file():
+        raise SessionFormatError(f"{events}: is not a file (the session's event log is damaged)")
+    if images.exists() and not images.is_dir():
+        raise SessionFormatError(f"{images}: is not a folder (the session's images are damaged)")
+
+
+@contextlib.contextmanager
+def _closed_on_error(rec: SessionRecorder):
+    """Close ``rec`` (releasing its lock) when the block raises."""
+    try:
+        yield
+    except BaseException:
+        rec.close()
+        raise
 
 
 def _jpeg_of(image: np.ndarray, jpeg: bytes) -> bytes | None:
@@ -259,37 +344,6 @@ def _jpeg_of(image: np.ndarray, jpeg: bytes) -> bytes | None:
         log.warning("record_frame: the camera's JPEG bytes do not decode to its image; storing a PNG")
         return None
     return data
-
-
-@contextlib.contextmanager
-def sigint_deferred():
-    """Run the block with SIGINT's handler deferred until the block ends.
-
-    ``signal.pthread_sigmask`` would not do: it masks one thread, and the kernel then hands
-    the signal to another (the simulator's server thread), whose C handler still makes the
-    main thread raise KeyboardInterrupt at its next bytecode. Swapping the Python-level
-    handler works for every thread because Python runs signal handlers in the main thread
-    only. Outside the main thread (where handlers cannot be set) the block runs as is; it can
-    then not be interrupted by SIGINT anyway.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.getsignal(signal.SIGINT)
-    if previous is None or previous == signal.SIG_IGN:  # not set from Python, or ignored
-        yield
-        return
-    pending: list = []
-    signal.signal(signal.SIGINT, lambda signum, frame: pending.append(frame))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if pending:
-            if callable(previous):
-                previous(signal.SIGINT, pending[0])
-            else:  # SIG_DFL: let the default action happen now
-                signal.raise_signal(signal.SIGINT)
 
 
 def referenced_files(cell: dict[str, Any], cell_path: str) -> dict[str, Any]:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import logging
+import signal
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -66,7 +67,8 @@ class LiveSession:
     def open(cls, cell_name: str, session: str | None, *, resume: bool = False,
              dry_run: bool = False, progress: Progress | None = None) -> LiveSession:
         from armcal.drivers.cell import load_cell
-        from armcal.drivers.session.reader import SessionReader
+        from armcal.drivers.session.lock import SessionLock
+        from armcal.drivers.session.reader import SessionReader, read_manifest
         from armcal.drivers.session.recorder import SessionRecorder
 
         progress = progress or Progress(quiet=True)
@@ -77,10 +79,17 @@ class LiveSession:
         if dry_run:
             resume = False  # a dry run records nothing and reads no session
         if resume:
-            reader = SessionReader(session_dir)
-            _check_same_cell(reader, cell, source)
-            prior = reader.events
-            recorder = SessionRecorder.resume(session_dir)
+            # The lock first: what is read below is then what no other run is still appending to.
+            read_manifest(session_dir)
+            lock = SessionLock.acquire(session_dir)
+            try:
+                reader = SessionReader(session_dir)
+                _check_same_cell(reader, cell, source)
+                prior = reader.events
+                recorder = SessionRecorder.resume(session_dir, lock=lock)
+            except BaseException:
+                lock.release()
+                raise
         elif not dry_run:
             recorder = SessionRecorder.create(session_dir, cell, cell_path=source)
         live = cls(ctx, session_dir, recorder, prior, progress)
@@ -138,43 +147,65 @@ class LiveSession:
         return self.controller, self.camera
 
     def run(self, confirm=None):
-        """The whole routine; writes the outputs under SESSION/results/. Returns (result, paths)."""
+        """The whole routine; writes the outputs under SESSION/results/. Returns (result, paths).
+
+        A write into the session that fails (disk full) raises SessionWriteError, results included."""
+        from armcal.cell_config.errors import SessionWriteError
+
         from .report import write_outputs
 
         controller, camera = self._devices()
         self.routine = Routine(self.ctx, controller, camera, recorder=self.recorder,
                                prior=self.prior, progress=self.progress, confirm=confirm)
         result = self.routine.run()
-        paths = write_outputs(self.session_dir / RESULTS_DIR, result, timings=self.routine.timings,
-                              title=f"armcal calibration report: {self.ctx.cell.get('name', '')}")
+        try:
+            paths = write_outputs(self.session_dir / RESULTS_DIR, result, timings=self.routine.timings,
+                                  title=f"armcal calibration report: {self.ctx.cell.get('name', '')}")
+        except OSError as exc:
+            raise SessionWriteError(f"{_written_file(exc, self.session_dir / RESULTS_DIR)}: cannot write "
+                                    f"the results: {exc.strerror or exc}") from None
         self.recorder.record_event(COMPLETED, {"results": str(paths["results"].name)})
         return result, paths
 
-    def interrupted(self) -> None:
-        """Ctrl-C: stop the arm, record that the run was interrupted (the session stays resumable)."""
+    def interrupted(self, reason: str = "KeyboardInterrupt", message: str | None = None) -> None:
+        """Ctrl-C, SIGTERM, SIGHUP or a failed session write: stop the arm, record that the run
+        was interrupted (the session stays resumable). reason: "KeyboardInterrupt", the
+        signal's name, or the session error's class; message: the error's text."""
         self._stop_arm(reason="interrupt")
-        if self.recorder is not None:
-            self.recorder.record_event(INTERRUPTED, {"reason": "KeyboardInterrupt"})
+        payload = {"reason": reason} if message is None else {"reason": reason, "message": message}
+        self._mark(INTERRUPTED, payload)
 
     def aborted(self, error: BaseException) -> None:
         """A fault, e-stop, bug or other error ended the run: stop the arm, record why."""
         self._stop_arm()
-        if self.recorder is not None:
-            self.recorder.record_event(ABORTED, {"error": type(error).__name__, "message": str(error)})
+        self._mark(ABORTED, {"error": type(error).__name__, "message": str(error)})
+
+    def _mark(self, kind: str, payload: dict) -> None:
+        """Record how the run ended, if the session can still be written."""
+        from armcal.cell_config.errors import SessionError
+
+        if self.recorder is None:
+            return
+        try:
+            self.recorder.record_event(kind, payload)
+        except SessionError as exc:
+            log.error("the run's end (%s) could not be recorded: %s; resume and replay take the "
+                      "run as cut off at its last recorded event", kind, exc)
 
     def _stop_arm(self, reason: str = "") -> None:
         if self.controller is None or not self.controller.connected:
             return
-        import signal
+        from armcal.drivers.session.signals import INTERRUPT_SIGNALS
 
-        # A second Ctrl-C must not cut the stop short.
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # A second Ctrl-C (or SIGTERM, SIGHUP) must not cut the stop short.
+        previous = {signum: signal.signal(signum, signal.SIG_IGN) for signum in INTERRUPT_SIGNALS}
         try:
             self.controller.stop(reason=reason)
-        except ArmcalError as exc:
+        except ArmcalError as exc:  # a stop that failed to be recorded was still sent
             log.warning("stopping the arm: %s", exc)
         finally:
-            signal.signal(signal.SIGINT, previous)
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
 
     def dry_run(self) -> None:
         """Plan every step from the current pose and the cell's guesses, print every target."""
@@ -190,6 +221,17 @@ class LiveSession:
                 self.progress.say(f"  {label:<28} q = {np.round(np.rad2deg(q), 3).tolist()} deg")
             for index, reason in plan.dropped:
                 self.progress.say(f"  (dropped #{index}: {reason})")
+
+
+def _written_file(exc: OSError, folder: Path) -> Path:
+    """The file a failed write was making: write_atomic's ``.NAME.tmp`` stands for NAME."""
+    if not exc.filename:
+        return folder
+    path = Path(str(exc.filename))
+    name = path.name
+    if name.startswith(".") and name.endswith(".tmp"):
+        return path.with_name(name[1:-4])
+    return path
 
 
 def _check_same_cell(reader, cell: dict, source: str) -> None:

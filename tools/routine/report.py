@@ -12,7 +12,9 @@ the file written by a live run and by ``armcal replay`` of its session compare b
 
 from __future__ import annotations
 
+import contextlib
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -127,6 +129,18 @@ def _plot_final(path: Path, data: dict) -> None:
     fig.savefig(path)
 
 
+@contextlib.contextmanager
+def _writing(path: Path) -> Iterator[None]:
+    """An OSError of the block names ``path``: a failed write() (ENOSPC) carries no file name,
+    and the caller's one-line error must say which file could not be written."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename:
+            raise
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+
+
 def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
                   title: str = "armcal calibration report") -> dict[str, Path]:
     """Write every output of a routine run into ``out_dir``; returns {name: path}."""
@@ -139,28 +153,35 @@ def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
     paths = {"results": out / RESULTS, "report": out / REPORT, "corrected_yaml": out / CORRECTED_YAML,
              "corrected_urdf": out / CORRECTED_URDF, "plot": out / ERROR_PLOT,
              "plot_staged": out / STAGED_PLOT}
-    write_atomic(paths["results"], results_bytes(data))
+    with _writing(paths["results"]):
+        write_atomic(paths["results"], results_bytes(data))
     contradicted = list(getattr(result, "contradicted", []))
     if contradicted:
         # No calibration is written whose standard errors its own residuals contradict.
         for key in ("corrected_yaml", "corrected_urdf"):
             paths.pop(key).unlink(missing_ok=True)
     else:
-        save_robot(result.corrected_robot, paths["corrected_yaml"])
-        write_atomic(paths["corrected_urdf"], robot_to_urdf(result.corrected_robot).encode())
-    _plot_final(paths["plot"], data)
-    _plot_staged(paths["plot_staged"], result.per_point, data.get("verification"))
+        with _writing(paths["corrected_yaml"]):
+            save_robot(result.corrected_robot, paths["corrected_yaml"])
+        with _writing(paths["corrected_urdf"]):
+            write_atomic(paths["corrected_urdf"], robot_to_urdf(result.corrected_robot).encode())
+    with _writing(paths["plot"]):
+        _plot_final(paths["plot"], data)
+    with _writing(paths["plot_staged"]):
+        _plot_staged(paths["plot_staged"], result.per_point, data.get("verification"))
     joint_section = ""
     joint = getattr(result, "joint", None)
     if joint is not None:
         from armcal.tools.solve_report import report_text, write_plots
 
-        plots = write_plots(joint, out)
+        with _writing(out):
+            plots = write_plots(joint, out)
         joint_section = ("\n" + report_text(joint, JOINT_TITLE, plots=plots)).replace(
             "\n## ", "\n### ").replace("\n# ", "\n## ")
     text = report_markdown(data, timings or {}, title, joint_section=joint_section,
                            settings=getattr(result, "settings", None))
-    write_atomic(paths["report"], text.encode())
+    with _writing(paths["report"]):
+        write_atomic(paths["report"], text.encode())
     return paths
 
 
