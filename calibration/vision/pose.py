@@ -34,7 +34,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from .detect import Detection, DetectorParams, detect_board
+from .detect import Detection, DetectorParams
+from .grid_board import detect_grid
 from .image import to_gray
 
 METHODS = ("window", "all")
@@ -253,7 +254,7 @@ def measure_pose(image: np.ndarray, layout, camera, method: str = "all", *,
     if detection is None:
         # Both methods decode from every detected corner (the many overlapping windows make the
         # decoding robust); "window" then picks its window from the decoded corners.
-        detection = detect_board(img, layout, params or DetectorParams(), centre=centre)
+        detection = detect_grid(img, layout, params or DetectorParams(), centre=centre)
     det = detection
     if not det.ok:
         return fail(det.reason, det)

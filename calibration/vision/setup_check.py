@@ -45,7 +45,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .detect import Detection, detect_board
+from .detect import Detection
+from .grid_board import detect_grid
 
 
 @dataclass(frozen=True)
@@ -262,7 +263,7 @@ def check_frame(gray: np.ndarray, layout, camera_model=None, thresholds: Thresho
 
     th = thresholds or Thresholds()
     h, w = gray.shape
-    det = detection if detection is not None else detect_board(gray, layout)
+    det = detection if detection is not None else detect_grid(gray, layout)
     check = FrameCheck((w, h), int(det.diagnostics.get("grid_corners", 0)), len(det.ids), det.reason)
     lit = cv2.inRange(gray, 1, 254)                                   # 255 where not clipped
     check.clipped_fraction_image = 1.0 - cv2.countNonZero(lit) / float(w * h)

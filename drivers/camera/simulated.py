@@ -1,4 +1,4 @@
-"""A camera that renders the coded board at the pose the simulated world says the camera has.
+"""A camera that renders the cell's board at the pose the simulated world says the camera has.
 
 ::
 
@@ -12,7 +12,10 @@ frame) for the camera's true pose at that instant and renders it with the vision
 renderer (:func:`armcal.calibration.vision.render.render_view`), with the cell's
 ``simulation.image`` blur, noise, vignetting and exposure, through the world's TRUE
 intrinsics (``world.render_camera``) and onto the print as it really is
-(``world.print_shape``: scaled, bent). Then, as a real camera would:
+(``world.print_shape``: scaled, bent). A ChArUco or chessboard target (a
+:class:`~armcal.calibration.vision.grid_board.GridBoard` as ``layout``) is drawn by
+:func:`armcal.drivers.sim.target_scene.render_target_scene` through the same geometry and
+optics, in this process. Then, as a real camera would:
 
 - ``exposure_jitter``: the frame's gain is ``exposure * (1 + N(0, exposure_jitter))``
   (auto exposure and gain settling differently for every frame);
@@ -162,11 +165,11 @@ class SimulatedCamera(Camera):
                               f"give camera.simulated_model (or camera.model)")
         layout = getattr(world, "layout", None)
         if layout is None:
-            from armcal.calibration.vision.board import board_from_dict
+            from armcal.calibration.vision.grid_board import routine_board
             from armcal.cell_config import load_yaml
 
             path = resolve_in_cell(top.str("board"), source)
-            layout = board_from_dict(load_yaml(path), str(path))
+            layout = routine_board(load_yaml(path), str(path))
         sim = top.sub("simulation") if top.has("simulation") else Fields({}, source, "simulation")
         image = cls.image_options(sim.sub("image")) if sim.has("image") else {}
         options = cls.common_options(top.sub("camera"))
@@ -245,7 +248,7 @@ class SimulatedCamera(Camera):
     def _start_workers(self) -> None:
         """Start the render workers once (in the render-ahead thread: the processes' start and
         the ray table's copy stay off the caller's critical path)."""
-        if self.render_processes == 0 or self._workers is not None:
+        if self.render_processes == 0 or self._workers is not None or self._standard_target:
             return
         from .render_workers import RenderWorkers
 
@@ -258,6 +261,14 @@ class SimulatedCamera(Camera):
             except (OSError, ValueError) as exc:
                 log.warning("simulated camera: no render workers (%s); rendering in this process", exc)
                 self.render_processes = 0
+
+    @property
+    def _standard_target(self) -> bool:
+        """The board is a ChArUco or chessboard target (drawn by drivers/sim/target_scene.py, in
+        this process; the worker processes render the coded board only)."""
+        from armcal.calibration.vision.grid_board import GridBoard
+
+        return isinstance(self.layout, GridBoard)
 
     def _live_workers(self):
         workers = self._workers
@@ -302,9 +313,16 @@ class SimulatedCamera(Camera):
         with self._scene_lock:
             if self._scene_cache is not None and self._scene_cache[0] == key:
                 return self._scene_cache[1]
-        scene = render_scene(self.layout, self.camera_model, T_board_cam, blur_px=opts["blur_px"],
-                             vignetting=opts["vignetting"], marks=opts["marks"], print_shape=self.print_shape,
-                             cancelled=cancelled, workers=self._live_workers())
+        if self._standard_target:
+            from armcal.drivers.sim.target_scene import render_target_scene
+
+            scene = render_target_scene(self.layout, self.camera_model, T_board_cam, blur_px=opts["blur_px"],
+                                        vignetting=opts["vignetting"], print_shape=self.print_shape,
+                                        cancelled=cancelled)
+        else:
+            scene = render_scene(self.layout, self.camera_model, T_board_cam, blur_px=opts["blur_px"],
+                                 vignetting=opts["vignetting"], marks=opts["marks"], print_shape=self.print_shape,
+                                 cancelled=cancelled, workers=self._live_workers())
         scene.setflags(write=False)
         with self._scene_lock:
             self._scene_cache = (key, scene)

@@ -319,11 +319,11 @@ class SimulatedWorld:
         # (tools/routine/runner.py CellContext): a robot file's fixed ends play no part.
         robot = robot.chain_only()
         if layout is None:
-            from armcal.calibration.vision.board import board_from_dict
+            from armcal.calibration.vision.grid_board import routine_board
             from armcal.cell_config import load_yaml, resolve
 
             path = resolve(top.str("board"), base)
-            layout = board_from_dict(load_yaml(path), str(path))
+            layout = routine_board(load_yaml(path), str(path))
         f = top.sub("simulation")
         f.unknown_keys(SIMULATION_KEYS)
         seed = f.integer("seed", 0)

@@ -41,7 +41,7 @@ class _RecordedView:
 
 def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
     """Plan, visit and detect the views, calibrate; sets ``routine.camera_model``."""
-    from armcal.calibration.vision.detect import detect_board
+    from armcal.calibration.vision.grid_board import detect_grid
     from armcal.calibration.vision.intrinsics import calibrate_intrinsics as calibrate
 
     s = routine.settings
@@ -95,7 +95,7 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
                 frame = routine.observer.frame_at("intrinsics", label, q)
                 # this view's detection is under way before the last one is recorded, so
                 # that a stop while recording that one still records this frame's view
-                previous, pending = pending, (label, q, pool.submit(detect_board, frame.gray(), layout))
+                previous, pending = pending, (label, q, pool.submit(detect_grid, frame.gray(), layout))
                 finish(previous)
             finish_pending()
         except BaseException:

@@ -42,7 +42,7 @@ from .settings import RoutineSettings
 
 if TYPE_CHECKING:
     from armcal.calibration.robot_model import RobotModel
-    from armcal.calibration.vision.board import BoardLayout
+    from armcal.calibration.vision.grid_board import Board
     from armcal.calibration.vision.camera_model import CameraModel
     from armcal.drivers.camera.base import Camera
     from armcal.drivers.controller.base import RobotController
@@ -68,7 +68,7 @@ class CellContext:
     cell: dict[str, Any]
     source: str
     robot: RobotModel
-    layout: BoardLayout
+    layout: Board
     camera_model: CameraModel | None
     settings: RoutineSettings
     simulated: bool
@@ -76,14 +76,14 @@ class CellContext:
 
     @classmethod
     def from_cell(cls, cell: dict[str, Any], source: str) -> CellContext:
-        from armcal.calibration.vision.board import board_from_dict
+        from armcal.calibration.vision.grid_board import routine_board
         from armcal.cell_config import load_robot, load_yaml
         from armcal.drivers.cell import load_camera_model, resolve_in_cell
 
         top = Fields(cell, source)
         robot = load_robot(resolve_in_cell(top.str("robot"), source))
         board_path = resolve_in_cell(top.str("board"), source)
-        layout = board_from_dict(load_yaml(board_path), str(board_path))
+        layout = routine_board(load_yaml(board_path), str(board_path))
         return cls(cell, source, robot.chain_only(), layout, load_camera_model(cell, source),
                    RoutineSettings.from_cell(cell, source), top.has("simulation"),
                    (robot.T_base_frame0, robot.T_frame6_flange))
@@ -300,11 +300,11 @@ class Routine:
         return q_start, start or self._measure_start(q_start), calib
 
     def _board_decodes_here(self) -> None:
-        from armcal.calibration.vision.detect import detect_board
+        from armcal.calibration.vision.grid_board import detect_grid
 
 
         frame = self.camera.capture(after_s=self.camera.now(), step="start/decode/0")
-        det = detect_board(frame.gray(), self.ctx.layout)
+        det = detect_grid(frame.gray(), self.ctx.layout)
         if not det.ok:
             raise RoutineError(f"preflight: the board is not visible at the start pose ({det.reason})")
 
