@@ -13,6 +13,7 @@ from armcal.calibration.vision.grid_board import GridBoard, detect_grid, routine
 from armcal.calibration.vision.print_shape import PrintShape
 from armcal.calibration.vision.render import look_at, render_view, sensor_image, visible_corners
 from armcal.calibration.vision.target_files import target_png
+from armcal.calibration.vision.targets import target_from_dict
 from armcal.cell_config import ROOT as CELL_CONFIG_ROOT
 from armcal.cell_config import load_yaml
 from armcal.cell_config.errors import ConfigError
@@ -21,8 +22,9 @@ from armcal.drivers.sim.target_scene import BLACK, OFF_PAGE, WHITE, render_targe
 BOARDS = CELL_CONFIG_ROOT / "boards"
 
 
-def _board(name: str):
-    return routine_board(load_yaml(BOARDS / name), str(BOARDS / name))
+def _board(name: str) -> GridBoard:
+    data = load_yaml(BOARDS / name)
+    return GridBoard.of(target_from_dict(data, name))
 
 
 @pytest.fixture(scope="module")
@@ -51,11 +53,13 @@ def test_the_coded_board_stays_the_coded_board():
     assert routine_board(data, "default.yaml") == board_from_dict(data, "default.yaml")
 
 
-def test_a_circle_grid_is_refused_for_the_routine_in_one_line_naming_the_file_and_type():
+@pytest.mark.parametrize("name, kind", [("circles-4x11.yaml", "circles"), ("chessboard-9x6.yaml", "chessboard")])
+def test_a_target_seen_only_whole_is_refused_for_the_routine_in_one_line_naming_the_file_and_type(name, kind):
     with pytest.raises(ConfigError) as err:
-        _board("circles-4x11.yaml")
+        routine_board(load_yaml(BOARDS / name), str(BOARDS / name))
     msg = str(err.value)
-    assert "circles-4x11.yaml" in msg and "type" in msg and "circles" in msg and "\n" not in msg
+    assert name in msg and "type" in msg and kind in msg and "wholly in view" in msg and "\n" not in msg
+    assert isinstance(routine_board(load_yaml(BOARDS / "charuco-5x7.yaml"), "c.yaml"), GridBoard)
 
 
 @pytest.mark.parametrize("name", ["charuco-5x7.yaml", "chessboard-9x6.yaml"])

@@ -15,8 +15,11 @@ returns a :class:`~.detect.Detection` with (i, j) ids, so :func:`~.pose.measure_
     board = routine_board(load_yaml(path), str(path))   # BoardLayout (coded) or GridBoard
     det = detect_grid(gray, board, centre=(cx, cy))      # Detection: ids (K, 2) = (i, j)
 
-A circle grid (origin at a disc centre, no squares) has no such grid and is refused here, as
-are kinds this module does not know: ConfigError naming the file and ``type``.
+:func:`routine_board` refuses, with a ConfigError naming the file and ``type``, the targets
+that must be seen whole (chessboard, circle grid): the routine's views see part of the board
+(the hand-eye tilts, the sphere's varied orientations, the intrinsics views from 180 mm;
+benchmarks/coded_vs_charuco.py counts them). A circle grid (origin at a disc centre, no
+squares) has no such grid in any case. GridBoard itself takes a chessboard (tests, benchmarks).
 """
 
 from __future__ import annotations
@@ -32,8 +35,8 @@ from .board import BoardLayout, board_from_dict
 from .detect import Detection, DetectorParams, detect_board
 from .targets import ChessboardTarget, CharucoTarget, target_from_dict
 
-ROUTINE_KINDS = ("coded", "charuco", "chessboard")
-"""Target kinds ``armcal run`` measures with (docs/targets.md)."""
+ROUTINE_KINDS = ("coded", "charuco")
+"""Target kinds ``armcal run`` measures with (docs/targets.md): those that detect in a partial view."""
 DEFAULT_WINDOW = (4, 4)
 """The centre window (squares) of a standard target's ``measurement: window`` and of the camera
 check's picture: the coded board's decoding window has no meaning here."""
@@ -128,13 +131,14 @@ def detect_grid(gray: np.ndarray, board: Board, params: DetectorParams | None = 
 
 def routine_board(data: Any, source: str = "board") -> Board:
     """The board of a cell's ``board`` file: a BoardLayout for a coded board (exactly
-    :func:`~.board.board_from_dict`), a GridBoard for a ChArUco or chessboard target.
-    ConfigError (one line, naming ``source``) for a kind the routine does not measure with."""
+    :func:`~.board.board_from_dict`), a GridBoard for a ChArUco target. ConfigError (one line,
+    naming ``source`` and ``type``) for a target that must be seen whole (module docstring)."""
     kind = data.get("type", "coded") if isinstance(data, dict) else "coded"
     if kind == "coded":
         return board_from_dict(data, source)
     target = target_from_dict(data, source)
-    if not isinstance(target, ChessboardTarget | CharucoTarget):
-        raise ConfigError(f"{source}: type: {target.kind!r} targets cannot be used by armcal run (it measures "
-                          f"with {', '.join(ROUTINE_KINDS)}); armcal solve --poses takes every kind")
+    if not isinstance(target, CharucoTarget):
+        raise ConfigError(f"{source}: type: {target.kind!r} targets are detected only when wholly in view, and "
+                          f"the routine's views see part of the board: armcal run measures with "
+                          f"{' or '.join(ROUTINE_KINDS)} boards (armcal solve --poses takes every kind)")
     return GridBoard.of(target)

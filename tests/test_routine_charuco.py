@@ -1,0 +1,70 @@
+"""`armcal run` end to end on the realistic simulated cell with a ChArUco board
+(cells/sim-edv6007-charuco.yaml): the simulated camera draws the board (drivers/sim/target_scene.py),
+the routine measures with OpenCV's ChArUco detector through the GridBoard seam; and a cell whose
+target must be seen whole is refused at load."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+
+import pytest
+import yaml
+
+from armcal.cell_config import ROOT as CELL_CONFIG_ROOT
+from armcal.cell_config import load_yaml
+from armcal.drivers.session.reader import SessionReader
+from armcal.tools import run
+from armcal.tools.routine.live import COMPLETED
+from armcal.tools.routine.report import RESULTS
+
+
+@pytest.fixture(scope="module")
+def charuco_run(tmp_path_factory, small_cell):
+    """ONE ``armcal run --yes`` of the ChArUco cell with the end-to-end tests' reduced routine
+    (conftest.py's small_cell: 5 + 5 hand-eye, 5 + 5 board frame, 36 sphere, 8 verification
+    poses); step 0 calibrates the camera (the cell gives no model)."""
+    tmp = tmp_path_factory.mktemp("charuco")
+    cell = small_cell(tmp, "sim-edv6007-charuco.yaml")
+    session = tmp / "session"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = run.main(["--cell", str(cell), "--session", str(session), "--yes"])
+    return {"cell": cell, "session": session, "code": code, "out": printed.getvalue().splitlines()}
+
+
+@pytest.mark.xdist_group("charuco_run")
+def test_the_charuco_cell_calibrates_end_to_end_and_its_true_error_falls_well_below_nominal(charuco_run):
+    session = charuco_run["session"]
+    assert charuco_run["code"] == 0, charuco_run["out"][-5:]
+    assert SessionReader(session).events[-1]["kind"] == COMPLETED
+    data = json.loads((session / "results" / RESULTS).read_text())
+    assert data["camera_calibration"] is not None
+    truth = data["truth"]
+    # the headline figure (docs/simulation.md): any flange point, approached as the routine
+    # approaches, on 200 fresh poses; measured once 0.255 -> 0.0115 mm (calibrated region)
+    for region in ("calibrated_region", "twice_region"):
+        u = truth[region]["unidirectional"]
+        nominal, corrected = u["nominal"]["any_flange_point"], u["corrected"]["any_flange_point"]
+        assert corrected["n"] == 200
+        assert corrected["mean_mm"] < 0.2 * nominal["mean_mm"], (region, nominal, corrected)
+    assert truth["calibrated_region"]["unidirectional"]["corrected"]["any_flange_point"]["mean_mm"] < 0.04
+    # every observation was measured with ChArUco ids: thousands of corners per view, none of
+    # the coded board's decoding diagnostics
+    obs = [e["payload"] for e in SessionReader(session).events if e["kind"] == "observation"]
+    ok = [o for o in obs if o["ok"]]
+    assert len(ok) >= 0.95 * len(obs) and min(o["n_corners"] for o in ok) > 100
+
+
+def test_a_chessboard_cell_is_refused_at_load_in_one_line_before_anything_moves(tmp_path, capsys):
+    cell = load_yaml(CELL_CONFIG_ROOT / "cells" / "sim-edv6007-charuco.yaml")
+    cell["board"] = str(CELL_CONFIG_ROOT / "boards" / "chessboard-9x6.yaml")
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    code = run.main(["--cell", str(path), "--session", str(tmp_path / "session"), "--yes"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0
+    assert len(err) == 1 and "chessboard-9x6.yaml" in err[0] and "type" in err[0] and "wholly in view" in err[0], err
+    assert "Traceback" not in err[0]
+    assert not (tmp_path / "session" / "events.jsonl").exists()
