@@ -33,7 +33,7 @@ from armcal.cell_config.errors import ConfigError
 
 from .board import BoardLayout, board_from_dict
 from .detect import Detection, DetectorParams, detect_board
-from .targets import ChessboardTarget, CharucoTarget, target_from_dict
+from .targets import CharucoTarget, ChessboardTarget, target_from_dict
 
 ROUTINE_KINDS = ("coded", "charuco")
 """Target kinds ``armcal run`` measures with (docs/targets.md): those that detect in a partial view."""

@@ -42,8 +42,8 @@ from .settings import RoutineSettings
 
 if TYPE_CHECKING:
     from armcal.calibration.robot_model import RobotModel
-    from armcal.calibration.vision.grid_board import Board
     from armcal.calibration.vision.camera_model import CameraModel
+    from armcal.calibration.vision.grid_board import Board
     from armcal.drivers.camera.base import Camera
     from armcal.drivers.controller.base import RobotController
 
