@@ -16,9 +16,8 @@ returns a :class:`~.detect.Detection` with (i, j) ids, so :func:`~.pose.measure_
     det = detect_grid(gray, board, centre=(cx, cy))      # Detection: ids (K, 2) = (i, j)
 
 :func:`routine_board` refuses, with a ConfigError naming the file and ``type``, the targets
-that must be seen whole (chessboard, circle grid): the routine's views see part of the board
-(the hand-eye tilts, the sphere's varied orientations, the intrinsics views from 180 mm;
-benchmarks/coded_vs_charuco.py counts them). A circle grid (origin at a disc centre, no
+that must be seen whole (chessboard, circle grid): the routine's view plans do not check that
+a whole board stays in view (docs/targets.md). A circle grid (origin at a disc centre, no
 squares) has no such grid in any case. GridBoard itself takes a chessboard (tests, benchmarks).
 """
 
@@ -138,7 +137,7 @@ def routine_board(data: Any, source: str = "board") -> Board:
         return board_from_dict(data, source)
     target = target_from_dict(data, source)
     if not isinstance(target, CharucoTarget):
-        raise ConfigError(f"{source}: type: {target.kind!r} targets are detected only when wholly in view, and "
-                          f"the routine's views see part of the board: armcal run measures with "
+        raise ConfigError(f"{source}: type: {target.kind!r} targets are detected only when wholly in view, which "
+                          f"the routine does not plan for: armcal run measures with "
                           f"{' or '.join(ROUTINE_KINDS)} boards (armcal solve --poses takes every kind)")
     return GridBoard.of(target)
