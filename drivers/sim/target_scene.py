@@ -13,7 +13,10 @@ geometry and the same optics:
    black squares and its markers cell by cell (placement and ids from OpenCV's board, cells
    from ``cv2.aruco.generateImageMarker``, as ``armcal board generate`` prints them); a white
    margin of ``margin_mm``; beyond the page the background. The margin's rulers and title are
-   not drawn.
+   not drawn. Every edge of such a print lies on a multiple of one pitch (5/14 mm for the
+   shipped 20 mm squares with 15 mm 5x5 markers), so the colours are tabulated once on that
+   grid and each sample is an exact lookup (the layout is evaluated directly when no pitch of
+   at least 0.05 mm exists).
 3. Area sampling: a pixel whose four corners see the same colour takes it; every other pixel
    is the mean of ``supersample`` x ``supersample`` samples (the n-rooks pattern of
    :func:`~armcal.calibration.vision.render.sample_pattern`, placed bilinearly between the
@@ -53,8 +56,10 @@ from armcal.cell_config.errors import VisionError
 
 BLACK, WHITE, OFF_PAGE = 0, 1, 2
 LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], np.float32)
-SUPERSAMPLE = 8
-"""Samples per axis in a pixel whose corners see different colours (64 per pixel)."""
+SUPERSAMPLE = 6
+"""Samples per axis in a pixel whose corners see different colours (36 per pixel: on the
+tests' bent prints through the distorted lens, corner RMS 0.011-0.012 px as with 64, 0.019-0.022
+with 16)."""
 _CHUNK = 1 << 15
 """Mixed pixels sampled at a time (their samples stay a few MB)."""
 
@@ -76,6 +81,7 @@ class TargetPrint:
         self.marker_of: np.ndarray | None = None
         if isinstance(board.target, CharucoTarget):
             self._charuco(board.target)
+        self._raster_mm, self._raster = self._exact_raster()
 
     def _charuco(self, target: CharucoTarget) -> None:
         import cv2
@@ -92,14 +98,68 @@ class TargetPrint:
         top_left = corners[:, 0, :2]
         for k, (x, y) in enumerate(top_left):
             self.marker_of[int(y // s), int(x // s)] = k
-        self.marker_xy = top_left.astype(np.float32)
+        # OpenCV's float32 corners are off by ~6e-5 mm far from the origin (542.49994 for 542.5)
+        self.marker_xy = np.round(top_left, 3).astype(np.float32)
         self.cell_mm = float(target.marker_mm) / n
         self.n_cells = n
         self.cells = np.stack([cv2.aruco.generateImageMarker(dictionary, int(m), n, borderBits=1) > 127
                                for m in ids])
 
+    def _edges_mm(self) -> list[float]:
+        """Every coordinate, mm, at which the print's colour can change along x or y."""
+        edges = [self.square_mm, self.margin_mm]
+        if self.marker_of is not None:
+            edges += [self.cell_mm, *np.unique(self.marker_xy.astype(np.float64)).tolist()]
+        return edges
+
+    def _exact_raster(self) -> tuple[float, np.ndarray | None]:
+        """(pitch mm, classes on a grid of that pitch from the page's corner), or (0, None).
+
+        Every edge of the print lies on a multiple of one pitch (the greatest common divisor
+        of the square, the marker cell, the markers' offsets and the margin, as fractions), so
+        the colour is constant on each raster cell and a lookup is exact. None when the edges
+        share no pitch of at least 0.05 mm or the raster would pass 64 M cells."""
+        from fractions import Fraction
+        from math import gcd, lcm
+
+        fractions = []
+        for v in self._edges_mm():
+            f = Fraction(float(v)).limit_denominator(1000)
+            if abs(float(f) - v) > 1e-5:
+                return 0.0, None
+            fractions.append(f)
+        den = lcm(*(f.denominator for f in fractions))
+        num = gcd(*(int(f * den) for f in fractions))
+        pitch = num / den
+        w, h = self.size_mm
+        nx, ny = (round((w + 2 * self.margin_mm) / pitch), round((h + 2 * self.margin_mm) / pitch))
+        if pitch < 0.05 or nx * ny > 64_000_000:
+            return 0.0, None
+        centres_x = (np.arange(nx) + 0.5) * pitch - self.margin_mm
+        centres_y = (np.arange(ny) + 0.5) * pitch - self.margin_mm
+        rows = [self._analytic(centres_x, np.full(nx, y)) for y in centres_y]
+        return pitch, np.stack(rows)
+
     def classes(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        """uint8 BLACK, WHITE or OFF_PAGE at target points X, Y (mm, any equal shapes)."""
+        """uint8 BLACK, WHITE or OFF_PAGE at target points X, Y (mm, any equal shapes): a
+        lookup in the exact raster where there is one, else :meth:`_analytic`."""
+        if self._raster is None:
+            return self._analytic(X, Y)
+        X = np.asarray(X, np.float32)
+        Y = np.asarray(Y, np.float32)
+        inv = np.float32(1.0 / self._raster_mm)
+        mg = np.float32(self.margin_mm)
+        with np.errstate(invalid="ignore"):
+            ix = np.floor((X + mg) * inv)
+            iy = np.floor((Y + mg) * inv)
+            ny, nx = self._raster.shape
+            inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        out = np.full(X.shape, OFF_PAGE, np.uint8)
+        out[inside] = self._raster[iy[inside].astype(np.intp), ix[inside].astype(np.intp)]
+        return out
+
+    def _analytic(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """uint8 BLACK, WHITE or OFF_PAGE at target points X, Y (mm), from the layout."""
         X = np.asarray(X, np.float32)
         Y = np.asarray(Y, np.float32)
         s = np.float32(self.square_mm)
