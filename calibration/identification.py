@@ -1133,6 +1133,12 @@ def _solve_gn(problem: _Problem, x0: np.ndarray, max_iter: int = 50):
     return x, it, False
 
 
+MIN_FIT_POINTS = 3
+"""Points a hold-out split must leave to the fit, the centre among them: the fewest that give a
+displacement equation at all. Whether they are enough for the model's unknowns is checked by
+the fit itself (fewer equations than unknowns is its own error)."""
+
+
 def _split_holdout(n: int, centre: int, holdout: float, seed: int,
                    holdout_index: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     if holdout_index is not None:
@@ -1144,6 +1150,11 @@ def _split_holdout(n: int, centre: int, holdout: float, seed: int,
             raise InputDataError(f"holdout fraction must be in [0, 1), got {holdout}")
         others = np.array([k for k in range(n) if k != centre])
         n_hold = int(round(holdout * n))
+        if n_hold > len(others) - MIN_FIT_POINTS + 1:
+            # the centre is never held out, and the fit needs points besides it
+            raise InputDataError(f"holdout fraction {holdout:g} of {n} points holds out {n_hold}, "
+                                 f"leaving {n - n_hold} to fit; at most {max(len(others) - MIN_FIT_POINTS + 1, 0)} "
+                                 f"can be held out (the centre and {MIN_FIT_POINTS - 1} more are fitted)")
         hold = np.sort(np.random.default_rng(seed).choice(others, n_hold, replace=False)) \
             if n_hold else np.zeros(0, dtype=int)
     fit = np.setdiff1d(np.arange(n), hold)

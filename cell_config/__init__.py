@@ -24,12 +24,16 @@ ROOT = Path(__file__).resolve().parent
 
 def resolve(name: str | Path, base: Path | None = None) -> Path:
     """Return the file ``name``: a path as given, else relative to ``base``, else shipped."""
+    if str(name).endswith(("/", os.sep)):  # Path() would drop the slash that says "a folder"
+        raise ConfigError(f"{name}: ends with a slash, so it names a folder; expected a file")
     candidate = Path(name).expanduser()
-    if candidate.is_file():
+    # os.path.isfile, not Path.is_file: it answers False for a name too long for the file
+    # system instead of raising OSError (ENAMETOOLONG)
+    if os.path.isfile(candidate):
         return candidate
-    if base is not None and (base / candidate).is_file():
+    if base is not None and os.path.isfile(base / candidate):
         return base / candidate
-    if not candidate.is_absolute() and (ROOT / candidate).is_file():
+    if not candidate.is_absolute() and os.path.isfile(ROOT / candidate):
         return ROOT / candidate
     raise ConfigError(f"{name}: no such file (looked as given{', in ' + str(base) if base else ''} "
                       f"and among the shipped configurations in {ROOT})")
@@ -115,10 +119,20 @@ def _bounded_loader():
             if node.tag != _MAP_TAG:
                 raise refuse(f"a {node.tag} mapping is not accepted (a set or ordered map?)", node)
             kinds = set()
+            first_line: dict[str, int] = {}
             for key, _ in node.value:
                 if not isinstance(key, ScalarNode) or key.tag not in (_STR_TAG, _INT_TAG):
                     raise refuse("a mapping key must be a string or an integer", key)
                 kinds.add(key.tag)
+                # YAML says keys are unique; PyYAML lets the last one win without a word
+                # (`{a: 180, a: 190}` read as 190). Integers compare by value (`1` and `0x1`).
+                same = str(int(key.value.replace("_", ""), 0)) if key.tag == _INT_TAG and \
+                    _is_plain_int(key.value) else key.value
+                line = key.start_mark.line + 1
+                if same in first_line:
+                    raise refuse(f"duplicate key {key.value[:40]!r} (first on line {first_line[same]}, "
+                                 f"again on line {line})", key)
+                first_line[same] = line
             if len(kinds) > 1:
                 raise refuse("mapping keys mix strings and integers", node)
 
@@ -156,6 +170,15 @@ def _bounded_loader():
 
 
 _BoundedLoader: Any = None
+
+
+def _is_plain_int(text: str) -> bool:
+    """A YAML 1.1 integer key Python's ``int(text, 0)`` reads (decimal, 0x, 0o, 0b)."""
+    try:
+        int(text.replace("_", ""), 0)
+    except ValueError:
+        return False
+    return True
 
 
 def parse_yaml(text: str, source: str) -> Any:

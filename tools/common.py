@@ -88,14 +88,45 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
-def _inputs(inputs: dict[str, object]) -> list[tuple[str, Path]]:
+def _inputs(inputs: dict[str, object], *, files: bool = False) -> list[tuple[str, Path]]:
+    """(label, path) for every path given; ``files``: each must name a file (no trailing
+    slash, which Path() would drop: ``--out newdir/`` wrote a file named ``newdir``)."""
     out = []
     for label, value in inputs.items():
         values = value if isinstance(value, (list, tuple)) else [value]
         for v in values:
-            if v is not None:
-                out.append((label, Path(str(v)).expanduser()))
+            if v is None:
+                continue
+            if files and str(v).endswith(("/", os.sep)):
+                raise InputDataError(f"{label} {v}: ends with a slash, so it names a folder; "
+                                     f"expected a file name")
+            out.append((label, Path(str(v)).expanduser()))
     return out
+
+
+# A temporary file ``.NAME.tmp`` is written beside every output (write_atomic): 5 bytes more.
+TMP_NAME_EXTRA_BYTES = len(".") + len(".tmp")
+
+
+def check_name_lengths(label: str, path: Path, extra_bytes: int = 0) -> None:
+    """Every component of ``path`` (and the last one plus ``extra_bytes``) within the file
+    system's limit (255 bytes on Linux), so the OS never refuses a name after the work."""
+    folder = path.parent
+    while not os.path.isdir(folder) and folder != folder.parent:  # isdir: False on a too-long name
+        folder = folder.parent
+    try:
+        name_max = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255  # no answer from the file system (or none on this OS): Linux's limit
+    parts = path.parts
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        size = len(os.fsencode(part))
+        if size + (extra_bytes if last else 0) > name_max:
+            shown = part if len(part) <= 40 else part[:40] + "..."
+            extra = f" (+{extra_bytes} for its temporary file .NAME.tmp)" if extra_bytes and last else ""
+            raise InputDataError(f"{label}: {'name' if last else 'folder name'} {shown!r} is {size} bytes"
+                                 f"{extra}; the file system allows {name_max}")
 
 
 def input_path(name: str | Path | None):
@@ -134,8 +165,9 @@ def check_outputs(outputs: dict[str, object], inputs: dict[str, object] | None =
     outputs, inputs: {"--flag": path or None (absent) or a list of paths}. InputDataError.
     """
     ins = _inputs(inputs or {})
-    outs = _inputs(outputs)
+    outs = _inputs(outputs, files=True)
     for i, (label, path) in enumerate(outs):
+        check_name_lengths(label, path, TMP_NAME_EXTRA_BYTES)
         if path.is_dir():
             raise InputDataError(f"{label} {path}: is a folder, expected a file name")
         parent = path.resolve().parent
@@ -162,6 +194,7 @@ def check_output_dir(label: str, path: str | Path, inputs: dict[str, object] | N
     and no input inside the folder when it is a session (``writes=("*",)``). Returns the path.
     """
     path = Path(path).expanduser()
+    check_name_lengths(label, path)
     if path.exists() and not path.is_dir():
         raise InputDataError(f"{label} {path}: exists and is not a folder")
     existing = path.resolve()

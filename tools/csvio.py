@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +28,16 @@ DEFAULT_RANGE = (-1e9, 1e9)
 COLUMN_RANGES = {**{f"q{i}": JOINT_RANGE_DEG for i in range(1, 7)},
                  **{c: POSITION_RANGE_MM for c in ("x", "y", "z")},
                  **{c: ROTVEC_RANGE_RAD for c in ("rx", "ry", "rz")}}
+
+# A CSV number: plain ASCII decimal or scientific notation, nothing else. Python's float()
+# also takes "1_0" (10), "\u0661" (an Arabic-Indic 1), "nan", "inf" and surrounding
+# whitespace of any script; a measurement file holding those is corrupt, not a number.
+NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
+
+
+def parse_number(text: str) -> float | None:
+    """``text`` (already stripped) as a float when it matches :data:`NUMBER`, else None."""
+    return float(text) if NUMBER.fullmatch(text) else None
 
 
 @dataclass
@@ -47,12 +58,12 @@ class Table:
         out = np.empty((len(self.rows), len(names)))
         for r, row in enumerate(self.rows):
             for c, (i, name) in enumerate(zip(idx, names, strict=True)):
-                text = row[i].strip()
-                try:
-                    value = float(text)
-                except ValueError:
+                text = row[i].strip(" \t")
+                value = parse_number(text)
+                if value is None:
                     raise InputDataError(f"{self.path}: row {r + 1} (line {r + 2}), column {name}: "
-                                         f"expected a number, got {text[:40]!r}") from None
+                                         f"expected a plain decimal number such as -12.5 or 1e-3, "
+                                         f"got {text[:40]!r}")
                 if not math.isfinite(value):
                     raise InputDataError(f"{self.path}: row {r + 1} (line {r + 2}), column {name}: "
                                          f"expected a finite number, got {text[:40]!r}")

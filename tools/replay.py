@@ -20,11 +20,14 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _replay(args) -> int:
-    from armcal.tools.common import check_output_dir
+    from pathlib import Path
+
+    from armcal.tools.common import check_name_lengths, check_output_dir
     from armcal.tools.routine.progress import Progress
     from armcal.tools.routine.replay import replay_session
     from armcal.tools.routine.summary import summary_lines
 
+    check_name_lengths("SESSION", Path(args.session))  # else an OSError from the first stat
     if args.out is not None:
         check_output_dir("--out", args.out)
     outcome = replay_session(args.session, args.out, progress=Progress(quiet=args.quiet))
