@@ -51,6 +51,13 @@ BETA_MAX_TWIST_DEG = 20.0
 a twist this far, so this never rejects a written model."""
 
 _JOINT_KEYS = {"a", "alpha", "d", "theta_offset", "beta", "limits", "max_speed"}
+
+# The range of every number of a robot file (docs/inputs.md): beyond any arm, far below where
+# the kinematics overflow (a: 1e308 made identify's linear algebra fail and fk print -1.7e308).
+MAX_LENGTH_MM = 10000.0      # |a|, |d|, base/flange/tool offsets: 10 m
+MAX_ANGLE_DEG = 360.0        # theta_offset, alpha, beta, rotation vector components
+MAX_JOINT_DEG = 3600.0       # joint limits and home: ten turns (as the CSV joint columns)
+MAX_SPEED_DEG_S = 3600.0     # ten turns a second
 _ROBOT_KEYS = {"name", "model", "joints", "description", "units", "home", "tool", "base", "flange"}
 _TOOL_KEYS = {"position_mm", "rotation_deg"}
 _END_KEYS = {"position_mm", "rotation_deg"}
@@ -243,12 +250,15 @@ class RobotModel:
         for i in range(len(joints)):
             j = top.sub("joints", i)
             j.unknown_keys(_JOINT_KEYS)
-            lo, hi = j.numbers("limits", length=2)
+            lo, hi = j.numbers("limits", length=2, min=-MAX_JOINT_DEG, max=MAX_JOINT_DEG)
             if not lo < hi:
                 raise j.error("limits", f"expected [min, max] with min < max, got [{lo}, {hi}]")
-            speed = j.number("max_speed", None, min=0.0)
-            rows.append([np.deg2rad(j.number("theta_offset")), j.number("d"), j.number("a"),
-                         np.deg2rad(j.number("alpha")), np.deg2rad(j.number("beta", 0.0))])
+            speed = j.number("max_speed", None, min=0.0, max=MAX_SPEED_DEG_S)
+            rows.append([np.deg2rad(j.number("theta_offset", min=-MAX_ANGLE_DEG, max=MAX_ANGLE_DEG)),
+                         j.number("d", min=-MAX_LENGTH_MM, max=MAX_LENGTH_MM),
+                         j.number("a", min=-MAX_LENGTH_MM, max=MAX_LENGTH_MM),
+                         np.deg2rad(j.number("alpha", min=-MAX_ANGLE_DEG, max=MAX_ANGLE_DEG)),
+                         np.deg2rad(j.number("beta", 0.0, min=-MAX_ANGLE_DEG, max=MAX_ANGLE_DEG))])
             explicit_beta.append(j.has("beta"))
             limits.append(np.deg2rad([lo, hi]))
             speeds.append(np.inf if speed is None else np.deg2rad(speed))
@@ -266,7 +276,7 @@ class RobotModel:
                                 "joint)")
         else:
             has_beta = beta_joints(params[:, 3])
-        home = np.deg2rad(top.numbers("home", length=6)) if top.has("home") else np.zeros(len(params))
+        home = np.deg2rad(top.numbers("home", length=6, min=-MAX_JOINT_DEG, max=MAX_JOINT_DEG)) if top.has("home") else np.zeros(len(params))
         tool = _tool_from(top.sub("tool")) if top.has("tool") else None
         ends = [_end_from(top.sub(key)) if top.has(key) else None for key in ("base", "flange")]
         robot = cls(name, params, has_beta, np.array(limits), np.array(speeds), home,
@@ -324,18 +334,20 @@ def _end_from(f: Fields) -> np.ndarray:
     f.unknown_keys(_END_KEYS)
     T = np.eye(4)
     if f.has("position_mm"):
-        T[:3, 3] = f.numbers("position_mm", length=3)
+        T[:3, 3] = f.numbers("position_mm", length=3, min=-MAX_LENGTH_MM, max=MAX_LENGTH_MM)
     if f.has("rotation_deg"):
-        T[:3, :3] = matrix_from_rotvec(np.deg2rad(f.numbers("rotation_deg", length=3)))
+        T[:3, :3] = matrix_from_rotvec(np.deg2rad(f.numbers("rotation_deg", length=3, min=-MAX_ANGLE_DEG,
+                                                            max=MAX_ANGLE_DEG)))
     return T
 
 
 def _tool_from(f: Fields) -> Tool:
     f.unknown_keys(_TOOL_KEYS)
-    position = f.numbers("position_mm", length=3)
+    position = f.numbers("position_mm", length=3, min=-MAX_LENGTH_MM, max=MAX_LENGTH_MM)
     R = None
     if f.has("rotation_deg"):
-        R = matrix_from_rotvec(np.deg2rad(f.numbers("rotation_deg", length=3)))
+        R = matrix_from_rotvec(np.deg2rad(f.numbers("rotation_deg", length=3, min=-MAX_ANGLE_DEG,
+                                                    max=MAX_ANGLE_DEG)))
     return Tool(np.array(position), R)
 
 

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import builtins
 import math
-from collections.abc import Mapping
+import re
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from typing import Any
 
 from .errors import ConfigError
@@ -34,6 +36,22 @@ def _finite(value: int | float) -> bool:
     if isinstance(value, int):
         return abs(value) < 2 ** 63
     return math.isfinite(value)
+
+
+_recorded: list[tuple[str, str, str, float | None, float | None]] | None = None
+
+
+@contextmanager
+def recording_ranges() -> Iterator[list[tuple[str, str, str, float | None, float | None]]]:
+    """Collect every number read inside the block as (source, key path with list indices as
+    ``[]``, "number"/"integer", min, max): how tests/test_input_ranges.py checks that every
+    number read has a range and that docs/inputs.md lists it with the same bounds."""
+    global _recorded
+    previous, _recorded = _recorded, []
+    try:
+        yield _recorded
+    finally:
+        _recorded = previous
 
 
 class Fields:
@@ -69,8 +87,13 @@ class Fields:
             raise self.error(key, "missing")
         return default
 
+    def _record(self, key: str, kind: str, lo: float | None, hi: float | None) -> None:
+        if _recorded is not None:
+            _recorded.append((self.source, re.sub(r"\[\d+\]", "[]", self.where(key)), kind, lo, hi))
+
     def number(self, key: str, default: Any = ..., *, min: float | None = None,
                max: float | None = None) -> float:
+        self._record(key, "number", min, max)
         value = self.raw(key, default)
         if value is None and default is None:
             return None  # type: ignore[return-value]
@@ -84,6 +107,7 @@ class Fields:
 
     def integer(self, key: str, default: Any = ..., *, min: int | None = None,
                 max: int | None = None) -> int:
+        self._record(key, "integer", min, max)
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(key, f"expected an integer, got {_show(value)}")
@@ -115,11 +139,19 @@ class Fields:
             raise self.error(key, f"expected a list of {length} items, got {len(value)}")
         return value
 
-    def numbers(self, key: builtins.str, default: Any = ..., *, length: int | None = None) -> builtins.list[float]:
+    def numbers(self, key: builtins.str, default: Any = ..., *, length: int | None = None,
+                min: float | None = None, max: float | None = None) -> builtins.list[float]:
+        """A list of finite numbers, each in [min, max]."""
+        self._record(key + "[]", "number", min, max)
         values = self.list(key, default, length=length)
         for i, v in enumerate(values):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
                 raise self.error(key, f"item {i}: expected a finite number, got {_show(v)}")
+            if (min is not None and v < min) or (max is not None and v > max):
+                raise self.error(key, f"item {i}: expected a number in [{min:g}, {max:g}], got {_show(v)}"
+                                 if min is not None and max is not None else
+                                 f"item {i}: expected a number {'>= ' + str(min) if min is not None else '<= ' + str(max)}, "
+                                 f"got {_show(v)}")
         return [float(v) for v in values]
 
     def sub(self, key: builtins.str, index: int | None = None) -> Fields:

@@ -26,6 +26,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from armcal.cell_config.errors import ConfigError
 from armcal.cell_config.fields import Fields
 
 from . import registry
@@ -55,11 +56,48 @@ def load_cell(name: str | Path) -> tuple[dict[str, Any], str]:
 
 
 def check_cell_top(cell: Any, source: str) -> None:
-    """A mapping with only the known top-level keys; ConfigError naming the file otherwise."""
+    """A mapping with only the known top-level keys and no NaN or infinity anywhere (a
+    session's manifest is strict JSON); ConfigError naming the file and key otherwise."""
     top = Fields(cell, source)  # a mapping, or a ConfigError naming the file
     top.unknown_keys(CELL_KEYS)
     if top.has("name"):
         top.str("name")
+    _check_finite(cell, source)
+
+
+def _check_finite(value: Any, source: str) -> None:
+    """Every float in ``value`` (nested mappings and lists) finite; the first that is not is
+    a ConfigError naming its key path (``controller.timeout_s``, ``simulation.image.blur_px``)."""
+    import math
+
+    stack: list[tuple[Any, str]] = [(value, "")]
+    while stack:
+        item, where = stack.pop()
+        if isinstance(item, float) and not math.isfinite(item):
+            raise ConfigError(f"{source}: {where}: expected a finite number, got {item!r}")
+        if isinstance(item, dict):
+            stack.extend((v, f"{where}.{k}" if where else str(k)) for k, v in item.items())
+        elif isinstance(item, list):
+            stack.extend((v, f"{where}[{i}]") for i, v in enumerate(item))
+
+
+def check_cell(cell: dict[str, Any], source: str, *, robot: RobotModel, layout: Any,
+               simulated: bool) -> None:
+    """Read every section of a cell as a run will, opening nothing: the controller and
+    camera backends are constructed (not connected, not opened) and a simulated cell's world
+    is built, so a bad ``safety``, ``controller``, ``camera`` or ``simulation`` value is a
+    ConfigError before a session folder exists (the routine's keys are read by
+    ``RoutineSettings``, the robot, board and camera model by their loaders)."""
+    check_cell_top(cell, source)
+    world = None
+    if simulated:
+        from armcal.drivers.sim.world import SimulatedWorld
+
+        world = SimulatedWorld.from_cell(cell, source, robot=robot, layout=layout)
+    ctrl = open_controller(cell, source, robot=robot, connect=False)
+    ctrl.close()
+    cam = open_camera(cell, source, world=world, open=False)
+    cam.close()
 
 
 def safe_file_name(name: str, default: str = "cell") -> str:

@@ -60,6 +60,17 @@ def _check_session_dir(session: str, cell_name: str) -> None:
     check_output_dir("--session", session, inputs, writes=("*",))
 
 
+def _check_cell(cell_name: str) -> None:
+    """The whole cell, every section, read before anything is created (a session folder, a
+    simulator): a bad value is exit 2 and leaves nothing behind (docs/inputs.md)."""
+    from armcal.drivers.cell import check_cell, load_cell
+    from armcal.tools.routine.runner import CellContext
+
+    cell, source = load_cell(cell_name)
+    ctx = CellContext.from_cell(cell, source)
+    check_cell(cell, source, robot=ctx.robot, layout=ctx.layout, simulated=ctx.simulated)
+
+
 def _run(args) -> int:
     from armcal.cell_config.errors import ArmcalError, ConfigError
     from armcal.tools.routine.live import LiveSession
@@ -69,6 +80,7 @@ def _run(args) -> int:
     progress = Progress(quiet=args.quiet)
     if args.resume and not args.session:
         raise ConfigError("--resume needs --session DIR (the session to continue)")
+    _check_cell(args.cell)
     if args.session and not args.dry_run:
         _check_session_dir(args.session, args.cell)
     with LiveSession.open(args.cell, args.session, resume=args.resume, dry_run=args.dry_run,

@@ -41,6 +41,13 @@ DEFAULT_PX_PER_MM = 4.0
 MIN_MARGIN_MM = 12.0
 """The printed rulers need this much white margin."""
 MARK_RADIUS_RANGE = (0.1, 0.45)
+# Upper bounds of the board files' numbers (docs/inputs.md): a square of a metre, a margin of a
+# metre, 500 squares a side (a 30000 px wide print stays the limit that binds), a px offset
+# of a million.
+MAX_SQUARE_MM = 1000.0
+MAX_MARGIN_MM = 1000.0
+MAX_CODED_GRID = 500
+MAX_ORIGIN_PX = 1e6
 
 _SPEC_KEYS = {"name", "description", "square_mm", "rows", "cols", "window", "polynomial",
               "mark_radius", "margin_mm", "px_per_mm", "type"}
@@ -91,11 +98,11 @@ class BoardSpec:
         f = Fields(data, source)
         _coded_type(f)
         f.unknown_keys(_SPEC_KEYS)
-        square = f.number("square_mm", min=0.1)
+        square = f.number("square_mm", min=0.1, max=MAX_SQUARE_MM)
         if square <= 0:
             raise f.error("square_mm", "expected a positive number")
-        rows = f.integer("rows", min=2)
-        cols = f.integer("cols", min=2)
+        rows = f.integer("rows", min=2, max=MAX_CODED_GRID)
+        cols = f.integer("cols", min=2, max=MAX_CODED_GRID)
         m, n = _window(f, rows, cols)
         poly = None
         raw = f.raw("polynomial", None)
@@ -109,7 +116,7 @@ class BoardSpec:
                 raise f.error("polynomial", f"{mseq.poly_str(p)} is not primitive over GF(2)")
         radius = f.number("mark_radius", DEFAULT_MARK_RADIUS, min=MARK_RADIUS_RANGE[0],
                           max=MARK_RADIUS_RANGE[1])
-        margin = f.number("margin_mm", DEFAULT_MARGIN_MM, min=MIN_MARGIN_MM)
+        margin = f.number("margin_mm", DEFAULT_MARGIN_MM, min=MIN_MARGIN_MM, max=MAX_MARGIN_MM)
         ppm = f.number("px_per_mm", DEFAULT_PX_PER_MM, min=0.1, max=100.0)
         return cls(square, rows, cols, (m, n), poly, radius, margin, ppm, f.str("name", ""))
 
@@ -488,9 +495,9 @@ class BoardLayout:
         f = Fields(data, source)
         _coded_type(f)
         f.unknown_keys(_LAYOUT_KEYS)
-        square = f.number("square_mm", min=0.1)
-        rows = f.integer("rows", min=2)
-        cols = f.integer("cols", min=2)
+        square = f.number("square_mm", min=0.1, max=MAX_SQUARE_MM)
+        rows = f.integer("rows", min=2, max=MAX_CODED_GRID)
+        cols = f.integer("cols", min=2, max=MAX_CODED_GRID)
         m, n = _window(f, rows, cols)
         raw_bits = f.list("bits", length=rows)
         bits = np.zeros((rows, cols), dtype=np.uint8)
@@ -503,9 +510,9 @@ class BoardLayout:
         poly = _exponents(f, "polynomial")
         radius = f.number("mark_radius", DEFAULT_MARK_RADIUS, min=MARK_RADIUS_RANGE[0],
                           max=MARK_RADIUS_RANGE[1])
-        margin = f.number("margin_mm", DEFAULT_MARGIN_MM, min=0.0)
+        margin = f.number("margin_mm", DEFAULT_MARGIN_MM, min=0.0, max=MAX_MARGIN_MM)
         ppm = f.number("px_per_mm", DEFAULT_PX_PER_MM, min=0.1, max=100.0)
-        origin = f.numbers("origin_px", [margin * ppm, margin * ppm], length=2)
+        origin = f.numbers("origin_px", [margin * ppm, margin * ppm], length=2, min=0.0, max=MAX_ORIGIN_PX)
         try:
             proof = prove_windows(bits, (m, n))
         except VisionError as exc:

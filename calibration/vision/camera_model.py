@@ -23,6 +23,12 @@ import numpy as np
 
 from armcal.cell_config.fields import Fields
 
+MAX_IMAGE_PX = 16384
+"""Image width and height at most (docs/inputs.md): beyond any machine-vision sensor (the
+largest are about 14000 px wide); a camera asked for 100000 px failed only mid-run."""
+MAX_DIST_COEFF = 1e4
+"""|distortion coefficient| at most: the rational model's k4..k6 reach tens on wide lenses."""
+
 DIST_LENGTHS = (4, 5, 8, 12, 14)
 _KEYS = {"image_size", "camera_matrix", "dist_coeffs", "name", "description", "provenance"}
 
@@ -97,8 +103,8 @@ class CameraModel:
         f = Fields(data, source)
         f.unknown_keys(_KEYS)
         size = f.list("image_size", length=2)
-        if any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in size):
-            raise f.error("image_size", f"expected [w, h] positive integers, got {size!r}")
+        if any(isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_IMAGE_PX for v in size):
+            raise f.error("image_size", f"expected [w, h] integers in [1, {MAX_IMAGE_PX}], got {size!r}")
         rows = f.list("camera_matrix", length=3)
         matrix = np.zeros((3, 3))
         for i in range(3):
@@ -111,7 +117,7 @@ class CameraModel:
         fx, fy = matrix[0, 0], matrix[1, 1]
         if not (fx > 0 and fy > 0) or matrix[1, 0] or matrix[2, 0] or matrix[2, 1] or matrix[2, 2] != 1:
             raise f.error("camera_matrix", "expected [[fx, skew, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
-        dist = f.numbers("dist_coeffs")
+        dist = f.numbers("dist_coeffs", min=-MAX_DIST_COEFF, max=MAX_DIST_COEFF)
         if len(dist) not in DIST_LENGTHS:
             raise f.error("dist_coeffs", f"expected {', '.join(map(str, DIST_LENGTHS))} coefficients "
                                          f"(OpenCV order), got {len(dist)}")

@@ -60,11 +60,13 @@ import numpy as np
 from armcal.cell_config.errors import VisionError
 from armcal.cell_config.fields import Fields
 
-from .board import MIN_MARGIN_MM, BoardLayout, BoardSpec, build_layout
+from .board import MAX_ORIGIN_PX, MAX_SQUARE_MM, MIN_MARGIN_MM, BoardLayout, BoardSpec, build_layout
 from .detect import DetectorParams, _NotFound, _off_grid, detect_board, find_candidates, link_grid, refine_corners
 
 TARGET_KINDS = ("coded", "chessboard", "charuco", "circles")
 DEFAULT_MARGIN_MM = 15.0
+MAX_PAGE_MM = 10000.0
+"""page_mm and size_mm: at most 10 m."""
 """White margin around a standard target's pattern on the print (holds the two rulers)."""
 DEFAULT_PX_PER_MM = 10.0
 """board.png resolution of the standard targets."""
@@ -692,7 +694,7 @@ by ``armcal board generate`` (informational: checked as two numbers, then ignore
 def _common(f: Fields) -> dict:
     for key in ("origin_px", "page_mm", "size_mm"):
         if f.has(key):
-            f.numbers(key, length=2)
+            f.numbers(key, length=2, min=0.0, max=MAX_ORIGIN_PX if key == "origin_px" else MAX_PAGE_MM)
     return {"name": f.str("name", ""), "description": f.str("description", ""),
             "margin_mm": f.number("margin_mm", DEFAULT_MARGIN_MM, min=MIN_MARGIN_MM, max=1000.0),
             "px_per_mm": f.number("px_per_mm", DEFAULT_PX_PER_MM, min=0.1, max=100.0)}
@@ -704,7 +706,7 @@ def _count(f: Fields, key: str, least: int, what: str) -> int:
         raise f.error(key, f"too few {what}: at least {least}, got {value}")
     if value > MAX_GRID:
         raise f.error(key, f"at most {MAX_GRID} {what}, got {value}")
-    return value
+    return f.integer(key, min=least, max=MAX_GRID)  # checked above with the messages that say why
 
 
 def _not_square(f: Fields, cols: int, rows: int, what: str) -> None:
@@ -718,7 +720,7 @@ def _chessboard(f: Fields) -> ChessboardTarget:
     cols = _count(f, "cols", 3, "inner corners per row (cols)")
     rows = _count(f, "rows", 3, "inner corners per column (rows)")
     _not_square(f, cols, rows, "corners")
-    return ChessboardTarget(cols, rows, f.number("square_mm", min=0.1), **_common(f))
+    return ChessboardTarget(cols, rows, f.number("square_mm", min=0.1, max=MAX_SQUARE_MM), **_common(f))
 
 
 def _charuco(f: Fields) -> CharucoTarget:
@@ -726,8 +728,8 @@ def _charuco(f: Fields) -> CharucoTarget:
                                    "legacy_pattern"})
     sx = _count(f, "squares_x", 3, "squares along x (3 x 3 squares give the fewest corners, 4)")
     sy = _count(f, "squares_y", 3, "squares along y (3 x 3 squares give the fewest corners, 4)")
-    square = f.number("square_mm", min=0.1)
-    marker = f.number("marker_mm", min=0.01)
+    square = f.number("square_mm", min=0.1, max=MAX_SQUARE_MM)
+    marker = f.number("marker_mm", min=0.01, max=MAX_SQUARE_MM)
     if marker >= square:
         raise f.error("marker_mm", f"{marker:g} mm must be smaller than square_mm ({square:g} mm): "
                                    "the marker sits inside a white square")
@@ -747,8 +749,8 @@ def _circles(f: Fields) -> CirclesTarget:
     cols = _count(f, "cols", 3, "discs per row (cols)")
     rows = _count(f, "rows", 3, "discs per column (rows)")
     _not_square(f, cols, rows, "discs")
-    spacing = f.number("spacing_mm", min=0.1)
-    diameter = f.number("diameter_mm", 0.5 * spacing)
+    spacing = f.number("spacing_mm", min=0.1, max=MAX_SQUARE_MM)
+    diameter = f.number("diameter_mm", 0.5 * spacing, min=0.01, max=MAX_SQUARE_MM)
     if not 0.1 * spacing <= diameter <= 0.8 * spacing:
         raise f.error("diameter_mm", f"expected {0.1 * spacing:g} to {0.8 * spacing:g} mm (0.1 to 0.8 x "
                                      f"spacing_mm, so neighbouring discs stay apart), got {diameter:g}")

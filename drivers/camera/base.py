@@ -40,9 +40,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from armcal.calibration.vision.camera_model import MAX_IMAGE_PX
 from armcal.calibration.vision.image import to_gray
 from armcal.cell_config.errors import ConnectionLostError, DriverError, DriverTimeoutError
 from armcal.cell_config.fields import Fields
+
+MAX_CONTROL_VALUE = 1e6
+"""exposure, focus and gain: V4L2 control values (exposure_time_absolute counts 100 us) at most."""
 
 log = logging.getLogger(__name__)
 
@@ -102,14 +106,14 @@ class CameraSettings:
             if not isinstance(a, str) or len(a) != 4:
                 raise f.error("accept_pixel_formats", f"item {i}: expected a 4-character fourcc, got {a!r}")
         return cls(
-            width=f.integer("width", 1920, min=1),
-            height=f.integer("height", 1080, min=1),
+            width=f.integer("width", 1920, min=1, max=MAX_IMAGE_PX),
+            height=f.integer("height", 1080, min=1, max=MAX_IMAGE_PX),
             pixel_format=fmt,
             accept_pixel_formats=tuple(accept),
-            fps=None if f.raw("fps", 30.0) is None else f.number("fps", 30.0, min=0.1),
+            fps=None if f.raw("fps", 30.0) is None else f.number("fps", 30.0, min=0.1, max=1000.0),
             exposure=_auto_or_number(f, "exposure", AUTO),
             focus=_auto_or_number(f, "focus", None),
-            gain=None if f.raw("gain", None) is None else f.number("gain", min=0),
+            gain=None if f.raw("gain", None) is None else f.number("gain", min=0.0, max=MAX_CONTROL_VALUE),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -130,7 +134,7 @@ def _auto_or_number(f: Fields, key: str, default):
         return value
     if isinstance(value, str):
         raise f.error(key, f"expected auto, a number or null, got {value!r}")
-    return f.number(key)
+    return f.number(key, min=0.0, max=MAX_CONTROL_VALUE)
 
 
 @dataclass(frozen=True)
@@ -282,10 +286,10 @@ class Camera(ABC):
         settings = CameraSettings.from_fields(f.sub("settings")) if f.has("settings") else CameraSettings()
         return {
             "settings": settings,
-            "capture_timeout_s": f.number("capture_timeout_s", 2.0, min=0.01),
-            "stale_frames": f.integer("stale_frames", 2, min=0),
-            "reconnect_attempts": f.integer("reconnect_attempts", 3, min=0),
-            "reconnect_delay_s": f.number("reconnect_delay_s", 0.5, min=0),
+            "capture_timeout_s": f.number("capture_timeout_s", 2.0, min=0.01, max=60.0),
+            "stale_frames": f.integer("stale_frames", 2, min=0, max=100),
+            "reconnect_attempts": f.integer("reconnect_attempts", 3, min=0, max=100),
+            "reconnect_delay_s": f.number("reconnect_delay_s", 0.5, min=0.0, max=60.0),
         }
 
     # ----------------------------------------------------------------- lifecycle

@@ -170,18 +170,23 @@ class SimulatedCamera(Camera):
         sim = top.sub("simulation") if top.has("simulation") else Fields({}, source, "simulation")
         image = cls.image_options(sim.sub("image")) if sim.has("image") else {}
         options = cls.common_options(top.sub("camera"))
+        settings, (w, h) = options["settings"], true_model.image_size
+        if (settings.width, settings.height) != (w, h):  # a fact of the cell: refused before any session
+            raise ConfigError(f"{source}: camera.settings: width x height {settings.width}x{settings.height} "
+                              f"differ from the simulated sensor's {w}x{h} (the intrinsics' image_size)")
         options.update(kwargs)
         if sim.has("render_processes") and "render_processes" not in options:
             options["render_processes"] = sim.integer("render_processes", min=0, max=64)
-        return cls(world, layout, true_model, seed=sim.integer("seed", 0, min=0), **image, **options)
+        return cls(world, layout, true_model, seed=sim.integer("seed", 0, min=0, max=2 ** 63 - 1), **image, **options)
 
     @staticmethod
     def image_options(f: Fields) -> dict[str, Any]:
         """Render keywords from a cell's ``simulation.image`` mapping."""
         f.unknown_keys(IMAGE_KEYS)
         quality = f.raw("jpeg_quality", None)
-        return {"blur_px": f.number("blur_px", 0.0, min=0), "noise_sigma": f.number("noise_sigma", 0.0, min=0),
-                "vignetting": f.number("vignetting", 0.0, min=0, max=1), "exposure": f.number("exposure", 1.0, min=0),
+        return {"blur_px": f.number("blur_px", 0.0, min=0, max=100),
+                "noise_sigma": f.number("noise_sigma", 0.0, min=0, max=255),
+                "vignetting": f.number("vignetting", 0.0, min=0, max=1), "exposure": f.number("exposure", 1.0, min=0, max=100),
                 "marks": f.bool("marks", True), "exposure_jitter": f.number("exposure_jitter", 0.0, min=0, max=0.5),
                 "jpeg_quality": None if quality is None else f.integer("jpeg_quality", min=1, max=100)}
 

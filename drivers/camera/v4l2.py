@@ -98,7 +98,7 @@ class V4L2Camera(Camera):
         buffers = f.raw("buffers", None)
         opts.update(device=f.str("device", "/dev/video0"),
                     buffers=None if buffers is None else f.integer("buffers", min=1, max=10),
-                    reopen_after_failed_grabs=f.integer("reopen_after_failed_grabs", 3, min=1))
+                    reopen_after_failed_grabs=f.integer("reopen_after_failed_grabs", 3, min=1, max=1000))
         return opts
 
     # ------------------------------------------------------------------ raw I/O

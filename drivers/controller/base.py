@@ -82,6 +82,8 @@ from armcal.cell_config.fields import Fields
 log = logging.getLogger(__name__)
 
 N_JOINTS = 6
+MAX_SPEED_DEG_S = 3600.0
+"""safety.max_joint_speed_deg_s at most: ten turns a second (docs/inputs.md)."""
 RAW_OPS = ("connect", "read_joints", "status", "move", "stop")
 """Every operation that crosses the chokepoint, in the order a session usually meets them."""
 
@@ -183,10 +185,12 @@ class SafetyLimits:
                 j = int(np.argmax(outside))
                 raise f.error("joint_limits_deg", f"row {j}: wider than the robot's own limits "
                                                   f"{np.rad2deg(robot.limits[j]).tolist()} deg")
-        speed = f.number("max_joint_speed_deg_s", min=1e-6)
-        step = f.number("max_step_deg", None, min=1e-6)
-        timeout = f.number("move_timeout_s", 30.0, min=1e-3)
-        accel = f.number("max_joint_acceleration_deg_s2", None, min=1e-3)
+        # ranges: docs/inputs.md (a speed under 0.1 deg/s takes hours per move; the Modbus
+        # speed register's resolution is 0.01 deg/s)
+        speed = f.number("max_joint_speed_deg_s", min=0.1, max=MAX_SPEED_DEG_S)
+        step = f.number("max_step_deg", None, min=0.001, max=3600.0)
+        timeout = f.number("move_timeout_s", 30.0, min=1e-3, max=3600.0)
+        accel = f.number("max_joint_acceleration_deg_s2", None, min=1e-3, max=10000.0)
         return cls(limits, speed, step, timeout, accel)
 
 
@@ -562,7 +566,7 @@ COMMON_KEYS = {"backend", "poll_period_s", "reconnect_attempts"}
 
 def controller_options_common(f: Fields) -> dict[str, Any]:
     """Constructor keywords from the keys every ``controller`` section may carry."""
-    return {"poll_period_s": f.number("poll_period_s", 0.02, min=0.0),
+    return {"poll_period_s": f.number("poll_period_s", 0.02, min=0.0, max=1.0),
             "reconnect_attempts": f.integer("reconnect_attempts", 3, min=0, max=100)}
 
 

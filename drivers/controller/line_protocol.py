@@ -171,8 +171,8 @@ class LineProtocol:
             error_pattern=_regex(top, "error_pattern"), terminator=terminator.encode(encoding),
             encoding=encoding, checksum=top.str("checksum", "none", choices=CHECKSUMS),
             checksum_separator=top.str("checksum_separator", "*"),
-            baudrate=top.integer("baudrate", 115200, min=50),
-            max_line_bytes=top.integer("max_line_bytes", 512, min=16), source=source)
+            baudrate=top.integer("baudrate", 115200, min=50, max=4_000_000),
+            max_line_bytes=top.integer("max_line_bytes", 512, min=16, max=65536), source=source)
 
 
 def _regex(f: Fields, key: str) -> re.Pattern:

@@ -220,7 +220,7 @@ class RegisterMap:
             fields[str(name)] = RegisterField(
                 name=str(name), type=rtype, address=ff.integer("address", min=0, max=65535),
                 dtype=dtype, count=ff.integer("count", 1, min=1, max=125),
-                scale=ff.number("scale", 1.0), unit=ff.str("unit", ""), bits=bits,
+                scale=ff.number("scale", 1.0, min=-1e6, max=1e6), unit=ff.str("unit", ""), bits=bits,
                 word_order=word_order, doc=ff.str("doc", ""))
             if fields[name].scale == 0:
                 raise ff.error("scale", "expected a non-zero number")

@@ -82,7 +82,7 @@ def drawn(f: Fields, key: str, default: float, rng: np.random.Generator, *, min:
     if value is None:
         return float(default)
     if isinstance(value, list):
-        lo, hi = f.numbers(key, length=2)
+        lo, hi = f.numbers(key, length=2, min=min, max=max)
         if lo > hi:
             raise f.error(key, f"a range [lo, hi] needs lo <= hi, got {value!r}")
         v = lo + u * (hi - lo)
@@ -326,25 +326,26 @@ class SimulatedWorld:
             layout = board_from_dict(load_yaml(path), str(path))
         f = top.sub("simulation")
         f.unknown_keys(SIMULATION_KEYS)
-        seed = f.integer("seed", 0)
+        seed = f.integer("seed", 0, min=0, max=2 ** 63 - 1)
         rng = np.random.default_rng(seed)
         if f.has("error_set"):
             e = f.sub("error_set")
             e.unknown_keys({"length_sigma_mm", "angle_sigma_deg"})
-            true_params = random_error_set(robot, rng, e.number("length_sigma_mm", 0.0, min=0.0),
-                                           e.number("angle_sigma_deg", 0.0, min=0.0))
+            true_params = random_error_set(robot, rng, e.number("length_sigma_mm", 0.0, min=0.0, max=100.0),
+                                           e.number("angle_sigma_deg", 0.0, min=0.0, max=10.0))
         else:
             true_params = robot.params.copy()
         true_robot = robot.with_params(true_params, name=f"{robot.name} (simulated truth)")
-        centre = f.numbers("board_centre_base_mm", length=3)
-        T_base_board = level_board_pose(centre, f.number("board_yaw_deg", 0.0),
-                                        f.number("board_tilt_deg", 0.0), board_size_mm(layout))
+        centre = f.numbers("board_centre_base_mm", length=3, min=-10000.0, max=10000.0)
+        T_base_board = level_board_pose(centre, f.number("board_yaw_deg", 0.0, min=-360.0, max=360.0),
+                                        f.number("board_tilt_deg", 0.0, min=-90.0, max=90.0), board_size_mm(layout))
         fc = f.sub("flange_cam")
         fc.unknown_keys({"translation_mm", "rotation_deg"})
-        T_flange_cam = pose_matrix(fc.numbers("translation_mm", length=3),
-                                   fc.numbers("rotation_deg", length=3))
+        T_flange_cam = pose_matrix(fc.numbers("translation_mm", length=3, min=-2000.0, max=2000.0),
+                                   fc.numbers("rotation_deg", length=3, min=-360.0, max=360.0))
         home = np.zeros(robot.n_joints) if robot.home is None else robot.home
-        q0 = np.deg2rad(f.numbers("start_joints_deg", np.rad2deg(home).tolist(), length=6))
+        q0 = np.deg2rad(f.numbers("start_joints_deg", np.rad2deg(home).tolist(), length=6, min=-3600.0,
+                                     max=3600.0))
         if not robot.within_limits(q0):
             raise f.error("start_joints_deg", "outside the robot's joint limits")
         draws = np.random.default_rng([seed, 7])        # the realistic sources' own stream
@@ -352,16 +353,16 @@ class SimulatedWorld:
         arm_errors = _arm_errors(f, draws)
         given, render_camera = _cameras(cell, source, f, draws)
         arm = SimulatedArm(robot.limits, q0_rad=q0, clock=clock,
-                           time_scale=f.number("time_scale", 1.0, min=1e-3),
-                           settle_time_s=f.number("settle_time_s", 0.05, min=0.0),
-                           joint_noise_deg=f.number("joint_noise_deg", 0.0, min=0.0),
-                           max_speed_deg_s=f.number("max_speed_deg_s", 250.0, min=1e-3),
+                           time_scale=f.number("time_scale", 1.0, min=1e-3, max=1e4),
+                           settle_time_s=f.number("settle_time_s", 0.05, min=0.0, max=60.0),
+                           joint_noise_deg=f.number("joint_noise_deg", 0.0, min=0.0, max=10.0),
+                           max_speed_deg_s=f.number("max_speed_deg_s", 250.0, min=0.1, max=3600.0),
                            seed=seed + 1, errors=arm_errors)
         ctrl = top.raw("controller", None)
         backend = ctrl.get("backend") if isinstance(ctrl, dict) else None
         settings = {"serve": f.str("serve", "ur" if backend == "ur" else "modbus",
                                    choices=("modbus", "serial", "both", "ur")),
-                    "watchdog_s": f.number("watchdog_s", 0.0, min=0.0), "seed": seed,
+                    "watchdog_s": f.number("watchdog_s", 0.0, min=0.0, max=3600.0), "seed": seed,
                     "image": dict(f.raw("image", {}) or {})}
         return cls(arm, robot, true_robot, T_base_board, T_flange_cam, layout, settings,
                    print_shape=print_shape, render_camera=render_camera, given_camera=given)
@@ -381,7 +382,7 @@ def _print_shape(f: Fields, layout, rng: np.random.Generator):
     w = p.sub("waviness") if p.has("waviness") else Fields({}, f.source, p.where("waviness"))
     w.unknown_keys({"amplitude_mm", "wavelength_mm"})
     amp = drawn(w, "amplitude_mm", 0.0, rng, min=0, max=5)
-    wl = drawn(w, "wavelength_mm", 300.0, rng, min=10)
+    wl = drawn(w, "wavelength_mm", 300.0, rng, min=10, max=10000)
     px, py = (float(v) for v in rng.uniform(0.0, 2 * np.pi, 2))
     if not f.has("print"):
         return None
@@ -399,11 +400,11 @@ def _arm_errors(f: Fields, rng: np.random.Generator) -> ArmErrors:
     g.unknown_keys({"joint2", "joint3"})
     comp = [0.0, drawn(g, "joint2", 0.0, rng, min=-1, max=1), drawn(g, "joint3", 0.0, rng, min=-1, max=1),
             0.0, 0.0, 0.0]
-    masses = (a.numbers("link_masses_kg", length=6) if a.has("link_masses_kg") else None)
+    masses = (a.numbers("link_masses_kg", length=6, min=0.0, max=10000.0) if a.has("link_masses_kg") else None)
     th = a.sub("thermal") if a.has("thermal") else Fields({}, f.source, a.where("thermal"))
     th.unknown_keys({"growth_ppm", "time_constant_moves"})
     growth = drawn(th, "growth_ppm", 0.0, rng, min=0, max=1000)
-    tau = th.number("time_constant_moves", 100.0, min=1e-6)
+    tau = th.number("time_constant_moves", 100.0, min=1e-6, max=1e6)
     kw: dict[str, Any] = {}
     if masses is not None:
         if any(m < 0 for m in masses):
@@ -414,7 +415,7 @@ def _arm_errors(f: Fields, rng: np.random.Generator) -> ArmErrors:
     if any(c < 0 for c in comp):
         raise g.error("joint2" if comp[1] < 0 else "joint3", "expected a non-negative deflection")
     return ArmErrors(repeatability_deg=rep, backlash_deg=np.array(backlash), encoder_resolution_deg=res,
-                     gravity_compliance_deg=np.array(comp), payload_kg=a.number("payload_kg", 1.0, min=0.0),
+                     gravity_compliance_deg=np.array(comp), payload_kg=a.number("payload_kg", 1.0, min=0.0, max=10000.0),
                      thermal_growth_ppm=growth, thermal_moves=tau, **kw)
 
 

@@ -77,7 +77,7 @@ class RoutineSettings:
                          "corner_noise_px"})
         measured = None
         if jt.has("board_measured_mm"):
-            w_mm, h_mm = jt.numbers("board_measured_mm", length=2)
+            w_mm, h_mm = jt.numbers("board_measured_mm", length=2, min=1.0, max=10000.0)
             measured = (float(w_mm), float(h_mm))
             if min(measured) <= 0:
                 raise jt.error("board_measured_mm", f"expected two positive sizes, got {list(measured)}")
@@ -92,22 +92,22 @@ class RoutineSettings:
         m = f.sub("mount_guess")
         m.unknown_keys({"translation_mm", "rotation_deg"})
         mount = np.eye(4)
-        mount[:3, :3] = Rotation.from_rotvec(m.numbers("rotation_deg", length=3), degrees=True).as_matrix()
-        mount[:3, 3] = m.numbers("translation_mm", length=3)
-        j6 = tuple(he.numbers("joint6_deg", list(d.joint6_deg)))
-        j5 = tuple(he.numbers("joint5_deg", list(d.joint5_deg)))
+        mount[:3, :3] = Rotation.from_rotvec(m.numbers("rotation_deg", length=3, min=-360.0, max=360.0), degrees=True).as_matrix()
+        mount[:3, 3] = m.numbers("translation_mm", length=3, min=-2000.0, max=2000.0)
+        j6 = tuple(he.numbers("joint6_deg", list(d.joint6_deg), min=-360.0, max=360.0))
+        j5 = tuple(he.numbers("joint5_deg", list(d.joint5_deg), min=-360.0, max=360.0))
         for key, values in (("joint6_deg", j6), ("joint5_deg", j5)):
             if not 4 <= len(values) <= MAX_POSES:
                 raise he.error(key, f"expected 4 to {MAX_POSES} angles, got {len(values)}")
-        window = f.numbers("window_size_mm", list(d.window_size_mm), length=2)
+        window = f.numbers("window_size_mm", list(d.window_size_mm), length=2, min=1.0, max=10000.0)
         return cls(
-            settle_s=f.number("settle_s", d.settle_s, min=0.0),
+            settle_s=f.number("settle_s", d.settle_s, min=0.0, max=60.0),
             approach_deg=f.number("approach_deg", d.approach_deg, min=0.0, max=10.0),
             joint6_deg=j6, joint5_deg=j5,
-            board_travel_mm=bf.number("travel_mm", d.board_travel_mm, min=1.0),
+            board_travel_mm=bf.number("travel_mm", d.board_travel_mm, min=1.0, max=2000.0),
             board_steps=bf.integer("steps", d.board_steps, min=3, max=MAX_POSES),
-            sphere_distance_mm=sp.number("distance_mm", d.sphere_distance_mm, min=50.0),
-            sphere_radius_mm=sp.number("radius_mm", d.sphere_radius_mm, min=1.0),
+            sphere_distance_mm=sp.number("distance_mm", d.sphere_distance_mm, min=50.0, max=5000.0),
+            sphere_radius_mm=sp.number("radius_mm", d.sphere_radius_mm, min=1.0, max=2000.0),
             sphere_points=sp.integer("points", d.sphere_points, min=10, max=MAX_POSES),
             orientation=sp.str("orientation", d.orientation, choices=("fixed", "varied")),
             holdout_fraction=f.number("holdout_fraction", d.holdout_fraction, min=0.0, max=0.5),
@@ -120,13 +120,13 @@ class RoutineSettings:
             retries=f.integer("retries", d.retries, min=0, max=5),
             seed=f.integer("seed", d.seed, min=0, max=2 ** 63 - 1),
             window_size_mm=(window[0], window[1]),
-            margin_px=f.number("margin_px", d.margin_px, min=0.0),
+            margin_px=f.number("margin_px", d.margin_px, min=0.0, max=1000.0),
             mount_guess_T_flange_cam=mount,
             intrinsics_fov_deg=intr.number("horizontal_fov_deg", d.intrinsics_fov_deg, min=10.0, max=179.0),
-            intrinsics_distance_mm=intr.number("distance_mm", d.intrinsics_distance_mm, min=50.0),
+            intrinsics_distance_mm=intr.number("distance_mm", d.intrinsics_distance_mm, min=50.0, max=5000.0),
             board_measured_mm=measured,
             board_measured_sigma_mm=jt.number("board_measured_sigma_mm", d.board_measured_sigma_mm,
-                                              min=1e-6),
+                                              min=1e-6, max=100.0),
             compliance=compliance,
-            corner_noise_px=jt.number("corner_noise_px", d.corner_noise_px, min=1e-6),
+            corner_noise_px=jt.number("corner_noise_px", d.corner_noise_px, min=1e-6, max=100.0),
         )
