@@ -55,7 +55,8 @@ _JOINT_KEYS = {"a", "alpha", "d", "theta_offset", "beta", "limits", "max_speed"}
 # The range of every number of a robot file (docs/inputs.md): beyond any arm, far below where
 # the kinematics overflow (a: 1e308 made identify's linear algebra fail and fk print -1.7e308).
 MAX_LENGTH_MM = 10000.0      # |a|, |d|, base/flange/tool offsets: 10 m
-MAX_ANGLE_DEG = 360.0        # theta_offset, alpha, beta, rotation vector components
+MAX_ANGLE_DEG = 720.0        # theta_offset, alpha, beta, rotation vectors: two turns (an identified
+                             # alpha of 360.05 deg is written as such, not wrapped)
 MAX_JOINT_DEG = 3600.0       # joint limits and home: ten turns (as the CSV joint columns)
 MAX_SPEED_DEG_S = 3600.0     # ten turns a second
 _ROBOT_KEYS = {"name", "model", "joints", "description", "units", "home", "tool", "base", "flange"}

@@ -585,10 +585,14 @@ def chain_from_dict(data: object, source: str) -> tuple[list[ChainStep], dict]:
         f = top.sub("joints", i)
         f.unknown_keys(_STEP_KEYS)
         kind = f.str("type", choices=KNOWN_TYPES)
-        limits = f.numbers("limits", length=2) if f.raw("limits", None) is not None else None
-        velocity = f.number("velocity", None)
+        # URDF units (m, rad, rad/s); the bounds as a robot file's: 10 m, ten turns (docs/inputs.md)
+        limits = f.numbers("limits", length=2, min=-20 * math.pi, max=20 * math.pi) \
+            if f.raw("limits", None) is not None else None
+        velocity = f.number("velocity", None, min=0.0, max=20 * math.pi)
         mimic = f.raw("mimic", None)
-        xyz, rpy, axis = (f.numbers(key, length=3) for key in ("xyz", "rpy", "axis"))
+        xyz, rpy, axis = (f.numbers(key, length=3, min=-10.0, max=10.0) if key == "xyz" else
+                          f.numbers(key, length=3, min=-2 * math.pi, max=2 * math.pi) if key == "rpy" else
+                          f.numbers(key, length=3, min=-1000.0, max=1000.0) for key in ("xyz", "rpy", "axis"))
         joint = UrdfJoint(f.str("name"), kind, f.str("parent"), f.str("child"),
                           (xyz[0], xyz[1], xyz[2]), (rpy[0], rpy[1], rpy[2]), (axis[0], axis[1], axis[2]),
                           None if limits is None else (limits[0], limits[1]), velocity,

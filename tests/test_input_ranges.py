@@ -33,6 +33,9 @@ def _read_everything() -> dict[tuple[str, str], tuple[str, float | None, float |
 
     found: dict[tuple[str, str], tuple[str, float | None, float | None]] = {}
     kind_of = {str(p): KINDS[p.parent.name] for p in ROOT.rglob("*.yaml")}
+    for p in ROOT.glob("boards/*.yaml"):     # the board types read different keys
+        kind = load_yaml(p).get("type", "coded")
+        kind_of[str(p)] = "board" if kind == "coded" else f"board {kind}"
     with recording_ranges() as reads:
         for path in sorted(ROOT.glob("cells/*.yaml")):
             _check_cell(str(path))
@@ -47,7 +50,8 @@ def _read_everything() -> dict[tuple[str, str], tuple[str, float | None, float |
     for source, key, kind, lo, hi in reads:
         file_kind = kind_of.get(str(Path(source)), kind_of.get(str(Path(source).resolve())))
         assert file_kind is not None, f"a number read from {source}, not a shipped file"
-        found[(file_kind, key)] = (kind, lo, hi)
+        assert found.setdefault((file_kind, key), (kind, lo, hi)) == (kind, lo, hi), \
+            f"{file_kind}: {key} is read with two ranges: {found[(file_kind, key)]} and {(kind, lo, hi)}"
     return found
 
 
@@ -99,3 +103,24 @@ def test_docs_inputs_lists_every_key_with_the_codes_bounds(reads):
 def test_docs_inputs_lists_no_key_the_code_does_not_read(reads):
     stale = sorted(f"{kind}: {key}" for kind, key in _doc_table() if (kind, key) not in reads)
     assert not stale, "docs/inputs.md lists keys no reader reads:\n" + "\n".join(stale)
+
+
+def test_every_field_read_in_the_source_names_both_bounds():
+    """Static complement of the shipped-file test: a backend or key no shipped file uses
+    (a URDF chain, a V4L2 camera, a serial line) carries its range too. CSV columns
+    (``table.numbers``) have theirs in tools/csvio.py COLUMN_RANGES."""
+    import ast
+
+    root = Path(__file__).resolve().parents[1]
+    open_ended = []
+    for package in ("calibration", "drivers", "tools", "cell_config"):
+        for path in sorted((root / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                        and node.func.attr in ("number", "integer", "numbers")):
+                    continue
+                if isinstance(node.func.value, ast.Name) and node.func.value.id == "table":
+                    continue
+                if not {"min", "max"} <= {k.arg for k in node.keywords}:
+                    open_ended.append(f"{path.relative_to(root)}:{node.lineno}: {ast.unparse(node)[:80]}")
+    assert not open_ended, "\n".join(open_ended)

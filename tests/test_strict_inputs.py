@@ -150,3 +150,82 @@ def test_an_input_file_with_a_trailing_slash_is_refused(tmp_path, capsys):
 def _fk_robot(tmp_path, robot: str) -> int:
     (tmp_path / "j.csv").write_text(JOINTS + "0,0,0,0,0,0\n")
     return fk.main(["--robot", robot, "--joints", str(tmp_path / "j.csv"), "--out", str(tmp_path / "o.csv")])
+
+
+# ------------------------------------------------------------------ the whole cell first
+
+def _bad_cell(tmp_path, section: str, key: str, value) -> str:
+    """The shipped simulated cell with ``section.key = value``, its files by absolute path."""
+    import yaml
+
+    cell = yaml.safe_load(SIM_CELL.read_text())
+    cell["robot"], cell["board"] = ROBOT, str(ROOT / "boards" / "default.yaml")
+    cell["camera"]["simulated_model"] = str(ROOT / "cameras" / "sim-1080p-120.yaml")
+    cell["controller"]["map"] = str(ROOT / "controllers" / "default-modbus.yaml")
+    target = cell[section]
+    *parents, last = key.split(".")
+    for p in parents:
+        target = target[p]
+    target[last] = value
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    return str(path)
+
+
+LATE = {  # each was caught after the session folder existed, or not at all (issue 23: 4, 5, 11)
+    "safety.max_step_deg 0": ("safety", "max_step_deg", 0, "expected a number >= 0.001"),
+    "safety.max_joint_speed_deg_s 0.001": ("safety", "max_joint_speed_deg_s", 0.001, "expected a number >= 0.1"),
+    "safety.move_timeout_s 1e9": ("safety", "move_timeout_s", 1e9, "<= 3600"),
+    "controller.port 70000": ("controller", "port", 70000, "expected an integer <= 65535"),
+    "controller.timeout_s nan": ("controller", "timeout_s", float("nan"), "expected a finite number"),
+    "controller.poll_period_s 1e9": ("controller", "poll_period_s", 1e9, "<= 1.0"),
+    "controller.extra nan": ("controller", "reconnect_attempts", [float("nan")], "expected"),
+    "camera.settings.width 100000": ("camera", "settings.width", 100000, "expected an integer <= 16384"),
+    "camera.settings.width 1280": ("camera", "settings.width", 1280, "differ from the simulated sensor's 1920x1080"),
+    "camera.capture_timeout_s 1e9": ("camera", "capture_timeout_s", 1e9, "<= 60"),
+    "simulation.board_yaw_deg nan": ("simulation", "board_yaw_deg", float("nan"), "expected a finite number"),
+    "simulation.image.blur_px nan": ("simulation", "image.blur_px", float("nan"), "expected a finite number"),
+    "simulation.time_scale 1e9": ("simulation", "time_scale", 1e9, "<= 10000"),
+    "routine.settle_s 1e9": ("routine", "settle_s", 1e9, "expected a number <= 60"),
+    "routine.sphere.radius_mm 1e9": ("routine", "sphere.radius_mm", 1e9, "<= 2000"),
+    "routine.sphere.distance_mm 1e9": ("routine", "sphere.distance_mm", 1e9, "<= 5000"),
+}
+
+
+@pytest.mark.parametrize("what", sorted(LATE))
+def test_a_bad_cell_value_is_exit_2_before_anything_is_created(tmp_path, capsys, monkeypatch, what):
+    from armcal.tools import run
+
+    section, key, value, words = LATE[what]
+    cell = _bad_cell(tmp_path, section, key, value)
+    monkeypatch.chdir(tmp_path)
+    assert run.main(["--cell", cell, "--yes", "--quiet"]) == 2
+    line = _one_error_line(capsys)          # one line: no "session is kept", no --resume hint
+    assert f"{section}." in line and words in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cell.yaml"]
+
+
+# ------------------------------------------------------------------ robot files
+
+@pytest.mark.parametrize("key, value", [("a", 1e308), ("d", -1e5), ("alpha", 1e6), ("theta_offset", 1e308)])
+def test_a_robot_number_outside_its_range_is_one_line_for_every_command(tmp_path, capsys, key, value):
+    """a: 1e308 was a LinAlgError traceback in identify, synth and compensate, and fk wrote
+    x = -1.7e308 with exit 0 (issue 23: 6)."""
+    import yaml
+
+    from armcal.tools import compensate
+
+    robot = yaml.safe_load(open(ROBOT).read())
+    robot["joints"][1][key] = value
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(robot, sort_keys=False))
+    (tmp_path / "j.csv").write_text(JOINTS + "0,0,0,0,0,0\n")
+    (tmp_path / "t.csv").write_text("x,y,z,rx,ry,rz\n600,0,400,3.14159,0,0\n")
+    out = str(tmp_path / "out")
+    for module, argv in ((fk, ["--robot", str(bad), "--joints", str(tmp_path / "j.csv"), "--out", out]),
+                         (synth, ["--robot", str(bad), "--out", out, "--truth", out + ".yaml"]),
+                         (compensate, ["--robot", str(bad), "--nominal", ROBOT, "--targets", str(tmp_path / "t.csv"),
+                                       "--out", out])):
+        assert module.main(argv) == 2, module
+        assert f"bad.yaml: joints[1].{key}: expected a number" in _one_error_line(capsys)
+    assert not any(p.name.startswith("out") for p in tmp_path.iterdir())

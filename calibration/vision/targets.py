@@ -701,12 +701,13 @@ def _common(f: Fields) -> dict:
 
 
 def _count(f: Fields, key: str, least: int, what: str) -> int:
-    value = f.integer(key)
-    if value < least:
-        raise f.error(key, f"too few {what}: at least {least}, got {value}")
-    if value > MAX_GRID:
-        raise f.error(key, f"at most {MAX_GRID} {what}, got {value}")
-    return f.integer(key, min=least, max=MAX_GRID)  # checked above with the messages that say why
+    value = f.raw(key)
+    if isinstance(value, int) and not isinstance(value, bool):   # messages that say why
+        if value < least:
+            raise f.error(key, f"too few {what}: at least {least}, got {value}")
+        if value > MAX_GRID:
+            raise f.error(key, f"at most {MAX_GRID} {what}, got {value}")
+    return f.integer(key, min=least, max=MAX_GRID)
 
 
 def _not_square(f: Fields, cols: int, rows: int, what: str) -> None:

@@ -110,9 +110,9 @@ class ModbusTcpController(RobotController):
         rmap = load_register_map(f.str("map", "controllers/default-modbus.yaml"), Path(source).resolve().parent)
         return dict(host=f.str("host"), port=f.integer("port", 502, min=0, max=65535), register_map=rmap,
                     device_id=f.integer("device_id", rmap.device_id, min=0, max=255),
-                    timeout_s=f.number("timeout_s", 1.0, min=1e-3),
+                    timeout_s=f.number("timeout_s", 1.0, min=1e-3, max=60.0),
                     retries=f.integer("retries", 2, min=0, max=10),
-                    ack_timeout_s=f.number("ack_timeout_s", 2.0, min=1e-3),
+                    ack_timeout_s=f.number("ack_timeout_s", 2.0, min=1e-3, max=60.0),
                     **controller_options_common(f))
 
     @property

@@ -79,7 +79,7 @@ class SerialController(RobotController):
                                    Path(source).resolve().parent)
         return dict(device=f.str("device"), protocol=proto,
                     baudrate=f.integer("baudrate", proto.baudrate, min=50, max=4_000_000),
-                    timeout_s=f.number("timeout_s", 0.5, min=1e-3),
+                    timeout_s=f.number("timeout_s", 0.5, min=1e-3, max=60.0),
                     retries=f.integer("retries", 2, min=0, max=10),
                     **controller_options_common(f))
 
