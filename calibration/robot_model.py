@@ -277,7 +277,8 @@ class RobotModel:
                                 "joint)")
         else:
             has_beta = beta_joints(params[:, 3])
-        home = np.deg2rad(top.numbers("home", length=6, min=-MAX_JOINT_DEG, max=MAX_JOINT_DEG)) if top.has("home") else np.zeros(len(params))
+        home = (np.deg2rad(top.numbers("home", length=6, min=-MAX_JOINT_DEG, max=MAX_JOINT_DEG))
+                if top.has("home") else np.zeros(len(params)))
         tool = _tool_from(top.sub("tool")) if top.has("tool") else None
         ends = [_end_from(top.sub(key)) if top.has(key) else None for key in ("base", "flange")]
         robot = cls(name, params, has_beta, np.array(limits), np.array(speeds), home,

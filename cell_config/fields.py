@@ -148,10 +148,9 @@ class Fields:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
                 raise self.error(key, f"item {i}: expected a finite number, got {_show(v)}")
             if (min is not None and v < min) or (max is not None and v > max):
-                raise self.error(key, f"item {i}: expected a number in [{min:g}, {max:g}], got {_show(v)}"
-                                 if min is not None and max is not None else
-                                 f"item {i}: expected a number {'>= ' + str(min) if min is not None else '<= ' + str(max)}, "
-                                 f"got {_show(v)}")
+                wanted = (f"in [{min:g}, {max:g}]" if min is not None and max is not None
+                          else f">= {min}" if min is not None else f"<= {max}")
+                raise self.error(key, f"item {i}: expected a number {wanted}, got {_show(v)}")
         return [float(v) for v in values]
 
     def sub(self, key: builtins.str, index: int | None = None) -> Fields:

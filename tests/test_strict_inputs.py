@@ -105,7 +105,7 @@ def test_an_output_name_too_long_for_its_temporary_file_fails_before_the_work(tm
     check and fail after the work; longer ones were an OSError traceback."""
     assert _fk(tmp_path, str(tmp_path / ("a" * length))) == 2
     line = _one_error_line(capsys)
-    assert f"--out: name 'aaaa" in line and f"is {length} bytes" in line and "allows 255" in line, line
+    assert "--out: name 'aaaa" in line and f"is {length} bytes" in line and "allows 255" in line, line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["j.csv"]
 
 

@@ -415,7 +415,8 @@ def _arm_errors(f: Fields, rng: np.random.Generator) -> ArmErrors:
     if any(c < 0 for c in comp):
         raise g.error("joint2" if comp[1] < 0 else "joint3", "expected a non-negative deflection")
     return ArmErrors(repeatability_deg=rep, backlash_deg=np.array(backlash), encoder_resolution_deg=res,
-                     gravity_compliance_deg=np.array(comp), payload_kg=a.number("payload_kg", 1.0, min=0.0, max=10000.0),
+                     gravity_compliance_deg=np.array(comp),
+                     payload_kg=a.number("payload_kg", 1.0, min=0.0, max=10000.0),
                      thermal_growth_ppm=growth, thermal_moves=tau, **kw)
 
 

@@ -92,7 +92,8 @@ class RoutineSettings:
         m = f.sub("mount_guess")
         m.unknown_keys({"translation_mm", "rotation_deg"})
         mount = np.eye(4)
-        mount[:3, :3] = Rotation.from_rotvec(m.numbers("rotation_deg", length=3, min=-360.0, max=360.0), degrees=True).as_matrix()
+        mount[:3, :3] = Rotation.from_rotvec(m.numbers("rotation_deg", length=3, min=-360.0, max=360.0),
+                                             degrees=True).as_matrix()
         mount[:3, 3] = m.numbers("translation_mm", length=3, min=-2000.0, max=2000.0)
         j6 = tuple(he.numbers("joint6_deg", list(d.joint6_deg), min=-360.0, max=360.0))
         j5 = tuple(he.numbers("joint5_deg", list(d.joint5_deg), min=-360.0, max=360.0))
