@@ -240,3 +240,16 @@ def test_after_an_estop_the_next_move_reads_where_the_arm_halted(limits):
         with pytest.raises(LimitViolation, match="joint 1 would move 21.000 deg"):
             c.move_joints(np.deg2rad([25.0, 0, 0, 0, 0, 0]))   # fine from 10, not from 4
         assert c.calls[n:] == ["read_joints"]
+
+
+@pytest.mark.parametrize("value", [2147483.647, -540.0])
+def test_a_reading_no_arm_can_give_is_refused_at_the_driver(limits, value):
+    """A joint reading a full turn past the limits (an int32's largest value in thousandths, a
+    wrong word order) is a protocol error at read_joints itself, not left to the pre-flight."""
+    c = make(limits)
+    c.connect()
+    c.q = [0.0, value, 0.0, 0.0, 0.0, 0.0]
+    with pytest.raises(ProtocolError, match=r"joint 2 reads .* outside its limits"):
+        c.read_joints()
+    c.q = [0.0, 175.0, 0.0, 0.0, 0.0, 0.0]          # past a limit, but where an arm can stand
+    assert np.rad2deg(c.read_joints())[1] == pytest.approx(175.0)

@@ -245,3 +245,36 @@ def test_watchdog_stops_a_move_when_the_heartbeat_stalls(arm, rmap, edv6007):
             assert not c.status().moving
 
 
+
+
+def test_sim_controller_prints_no_pymodbus_frame_dumps_without_verbose(tmp_path):
+    """A malformed frame sent to `armcal sim-controller` (a real process on loopback) is not
+    echoed as pymodbus' ERROR line with its dump of the last frames (issue 23)."""
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "armcal.tools.cli", "sim-controller", "--cell",
+                             "cells/sim-edv6007-ideal.yaml", "--modbus", f"127.0.0.1:{port}",
+                             "--duration", "4"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                conn = socket.create_connection(("127.0.0.1", port), timeout=1)
+                break
+            except OSError:
+                assert time.monotonic() < deadline and proc.poll() is None, "sim-controller did not listen"
+                time.sleep(0.1)
+        with conn:
+            conn.sendall(b"\x00\x01\x00\x05\x00\x02\x01\x03")          # protocol id 5: invalid
+            time.sleep(0.5)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert "modbus: 127.0.0.1" in out                                    # it did serve
+    assert ">>>>>" not in out and "pymodbus" not in out, out

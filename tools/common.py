@@ -23,8 +23,11 @@ def run_command(func: Callable[[argparse.Namespace], int], parser: argparse.Argu
     argparse itself exits 2 on bad options. Anything else is a bug and keeps its traceback.
     """
     args = parser.parse_args(argv)
-    logging.basicConfig(level=getattr(args, "log_level", "WARNING"),
-                        format="%(levelname)s %(name)s: %(message)s")
+    level = getattr(args, "log_level", "WARNING")
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    # pymodbus logs a malformed frame at ERROR with a dump of the last frames appended; armcal's
+    # drivers and servers say what went wrong in one line themselves. Its own log only at DEBUG.
+    logging.getLogger("pymodbus").setLevel(logging.DEBUG if level == "DEBUG" else logging.CRITICAL)
     try:
         return int(func(args) or 0)
     except ArmcalError as exc:

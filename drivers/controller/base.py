@@ -93,6 +93,12 @@ STATUS_FIELDS = ("ready", "moving", "in_position", "fault", "fault_code", "estop
 REQUEST_HOOKS = ("_raw_read_joints", "_raw_status", "_raw_move", "_raw_stop")
 """The raw I/O every backend implements (unless it overrides ``_raw_op`` as a whole)."""
 
+READING_SLACK_DEG = 360.0
+"""A joint reading farther than this outside the joint limits is refused as a protocol error:
+no arm stands a full turn past its limits, but a wrong map or word order reads like that
+(2147483.647 deg is an int32's largest value in thousandths). Nearer readings are the arm's,
+and the pre-flight refuses to move from outside the limits."""
+
 SAFETY_KEYS = {"max_joint_speed_deg_s", "max_step_deg", "joint_limits_deg", "move_timeout_s",
                "max_joint_acceleration_deg_s2"}
 
@@ -422,6 +428,14 @@ class RobotController:
         q_deg = np.asarray(reply["joints_deg"], dtype=float)
         if q_deg.shape != (N_JOINTS,) or not np.all(np.isfinite(q_deg)):
             raise errors.ProtocolError(f"controller: joint reading is not 6 finite numbers: {reply['joints_deg']!r}")
+        lim = np.rad2deg(self.limits.joint_limits_rad)
+        wild = np.flatnonzero((q_deg < lim[:, 0] - READING_SLACK_DEG) | (q_deg > lim[:, 1] + READING_SLACK_DEG))
+        if wild.size:
+            j = int(wild[0])
+            raise errors.ProtocolError(
+                f"controller: joint {j + 1} reads {q_deg[j]:g} deg, more than {READING_SLACK_DEG:g} deg outside "
+                f"its limits [{lim[j, 0]:g}, {lim[j, 1]:g}]: no arm is there (a wrong register map or "
+                f"encoding?)")
         self._last_q_deg = q_deg
         return np.deg2rad(q_deg)
 
