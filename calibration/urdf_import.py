@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from armcal.cell_config.errors import ConfigError
+from armcal.cell_config.numbers import parse_number
 
 from .robot_model import PARALLEL_TOL_DEG, RobotModel
 
@@ -186,11 +187,9 @@ def _vector(el: ET.Element | None, attr: str, default: tuple, where: str) -> tup
     if el is None or el.get(attr) is None:
         return default
     text = el.get(attr) or ""
-    try:
-        values = tuple(float(v) for v in text.split())
-    except ValueError:
-        values = ()
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+    parsed = [parse_number(v) for v in text.split()]
+    values = tuple(v for v in parsed if v is not None)
+    if len(parsed) != 3 or len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise ConfigError(f"{where}: <{el.tag} {attr}={text[:60]!r}>: expected 3 finite numbers")
     return values
 
@@ -199,10 +198,8 @@ def _number(el: ET.Element, attr: str, where: str) -> float | None:
     text = el.get(attr)
     if text is None:
         return None
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
+    parsed = parse_number(text.strip())
+    value = math.nan if parsed is None else parsed
     if not math.isfinite(value):
         raise ConfigError(f"{where}: <limit {attr}={text[:40]!r}>: expected a finite number")
     return value

@@ -236,6 +236,22 @@ def test_what_armcal_cannot_model_is_one_line_naming_the_element(text, base, tip
         assert w in message, (w, message)
 
 
+@pytest.mark.parametrize("old,new,words", [
+    ('xyz="0 0 0.1"', 'xyz="0 0 0_1"', ["<origin xyz='0 0 0_1'>", "3 finite numbers"]),
+    ('xyz="0 0 0.1"', 'xyz="0 0 \u0661"', ["3 finite numbers"]),
+    ('upper="1"', 'upper="1_0"', ["<limit upper='1_0'>", "finite number"]),
+    ('upper="1"', 'upper="nan"', ["<limit upper='nan'>"]),
+])
+def test_urdf_numbers_are_plain_ascii_decimal(old, new, words):
+    """Python's float() reads '1_0' as 10 and an Arabic-Indic digit as a digit: a URDF holding
+    those is corrupt, and says so (issue 23, the readers' one number syntax)."""
+    text = _serial().replace(old, new, 1)
+    with pytest.raises(ConfigError) as err:
+        urdf_chain(parse_urdf(text, "n.urdf"), "l0", "l6", "n.urdf")
+    for w in words:
+        assert w in str(err.value), (w, str(err.value))
+
+
 def test_mimic_is_refused():
     text = _serial().replace('velocity="1"/></joint>', 'velocity="1"/><mimic joint="j1"/></joint>', 1)
     steps = urdf_chain(parse_urdf(text, "m.urdf"), "l0", "l6", "m.urdf")

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import csv
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from armcal.cell_config.errors import InputDataError
+from armcal.cell_config.numbers import parse_number
 
 # The range of every number a CSV column may hold (docs/inputs.md). Far beyond any real value,
 # far below where the arithmetic overflows: a value outside is a typo or a corrupt file.
@@ -28,17 +28,6 @@ DEFAULT_RANGE = (-1e9, 1e9)
 COLUMN_RANGES = {**{f"q{i}": JOINT_RANGE_DEG for i in range(1, 7)},
                  **{c: POSITION_RANGE_MM for c in ("x", "y", "z")},
                  **{c: ROTVEC_RANGE_RAD for c in ("rx", "ry", "rz")}}
-
-# A CSV number: plain ASCII decimal or scientific notation, nothing else. Python's float()
-# also takes "1_0" (10), "\u0661" (an Arabic-Indic 1), "nan", "inf" and surrounding
-# whitespace of any script; a measurement file holding those is corrupt, not a number.
-NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
-
-
-def parse_number(text: str) -> float | None:
-    """``text`` (already stripped) as a float when it matches :data:`NUMBER`, else None."""
-    return float(text) if NUMBER.fullmatch(text) else None
-
 
 @dataclass
 class Table:
