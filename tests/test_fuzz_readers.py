@@ -233,3 +233,56 @@ def test_session_reader_on_a_log_cut_or_garbled_anywhere(cut, garbage):
         _read_session(d)
     finally:
         shutil.rmtree(d.parent)
+
+
+# ------------------------------------------------- session folders: the files' kinds and places
+
+def _session_entries(session: Path) -> list[str]:
+    """Every path inside a session folder, relative (files and folders)."""
+    return sorted(str(p.relative_to(session)) for p in session.rglob("*"))
+
+
+ENTRY_DAMAGE = st.sampled_from(["folder", "empty file", "bytes", "removed", "link to itself",
+                                "link outside"])
+
+
+def _damage(path: Path, how: str, junk: bytes) -> None:
+    """Replace ``path`` (a file or a folder) by another kind of entry."""
+    if path.is_symlink() or path.is_file():
+        path.unlink()
+    elif path.is_dir():
+        shutil.rmtree(path)
+    if how == "folder":
+        path.mkdir()
+        (path / "x").write_bytes(junk)
+    elif how == "empty file":
+        path.write_bytes(b"")
+    elif how == "bytes":
+        path.write_bytes(junk)
+    elif how == "link to itself":
+        path.symlink_to(path.name)
+    elif how == "link outside":
+        path.symlink_to("/dev/null")
+
+
+@FEW
+@given(st.data(), st.binary(max_size=60))
+def test_session_reader_and_resume_on_entries_of_the_wrong_kind(data, junk):
+    """Any one or two entries of a real session (the manifest, the log, ``images/``, an image,
+    ``session.lock``) turned into a folder, an empty file, noise, nothing or a symbolic link:
+    reading it for replay and opening it for resume give armcal's one-line error or work,
+    never another exception (folder-for-file: issue 23)."""
+    d = _copy()
+    try:
+        entries = _session_entries(d)
+        picked = data.draw(st.lists(st.sampled_from(entries), min_size=1, max_size=2, unique=True))
+        for name in sorted(picked, key=len, reverse=True):          # inner entries first
+            if (d / name).exists() or (d / name).is_symlink():
+                _damage(d / name, data.draw(ENTRY_DAMAGE), junk)
+        _read_session(d)
+        try:
+            SessionRecorder.resume(d, fsync="never").close()
+        except ArmcalError as exc:
+            assert "\n" not in str(exc)
+    finally:
+        shutil.rmtree(d.parent)
