@@ -17,6 +17,7 @@ import math
 import re
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError
@@ -124,6 +125,18 @@ class Fields:
         if choices is not None and value not in choices:
             raise self.error(key, f"expected one of {', '.join(choices)}, got {_show(value)}")
         return value
+
+    def file(self, key: builtins.str, base: Path | None = None, default: Any = ...) -> Path:
+        """The file a string key names (``cell_config.resolve``: as given, else relative to
+        ``base``, else shipped) as a Path; a missing or empty name is an error naming this
+        file and key, not only the name."""
+        from armcal.cell_config import resolve
+
+        name = self.str(key, default)
+        try:
+            return resolve(name, base)
+        except ConfigError as exc:
+            raise self.error(key, builtins.str(exc)) from None
 
     def bool(self, key: builtins.str, default: Any = ...) -> builtins.bool:
         value = self.raw(key, default)

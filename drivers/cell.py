@@ -125,7 +125,7 @@ def load_camera_model(cell: dict[str, Any], source: str, key: str = "model") -> 
     name = f.raw(key, None)
     if name is None:
         return None
-    path = resolve_in_cell(f.str(key), source)
+    path = f.file(key, Path(source).resolve().parent)
     return CameraModel.from_dict(load_yaml(path), str(path))
 
 
@@ -166,7 +166,7 @@ def open_controller(cell: dict[str, Any], source: str, *, robot: RobotModel | No
     if robot is None:
         from armcal.cell_config import load_robot
 
-        robot = load_robot(resolve_in_cell(top.str("robot"), source))
+        robot = load_robot(top.file("robot", Path(source).resolve().parent))
     f = top.sub("controller")
     name = backend or ("replay" if replayer is not None else
                        f.str("backend", choices=tuple(registry.CONTROLLER_BACKENDS)))

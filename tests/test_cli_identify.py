@@ -122,9 +122,9 @@ def _meas_rows(synth_files):
 @pytest.mark.parametrize("edit,expect", [
     (lambda r: [row[:3] + row[4:] for row in r], r"missing column q2"),
     (lambda r: r[:5] + [r[5][:4] + ["abc"] + r[5][5:]] + r[6:],
-     r"row 5 \(line 6\), column q3: expected a number, got 'abc'"),
+     r"row 5 \(line 6\), column q3: expected a plain decimal number such as -12.5 or 1e-3, got 'abc'"),
     (lambda r: r[:7] + [r[7][:9] + ["nan"] + r[7][10:]] + r[8:],
-     r"row 7 \(line 8\), column y: expected a finite number"),
+     r"row 7 \(line 8\), column y: expected a plain decimal number"),
     (lambda r: r[:8], r"7 fitted points give 21 equations \(3 per point\), fewer than"),
     (lambda r: r[:3] + [r[3][:1] + ["centre"] + r[3][2:]] + r[4:],
      r"column role: expected exactly one 'centre' row, found rows 1, 3"),
@@ -163,7 +163,7 @@ def test_fk_bad_value_names_row_and_column(tmp_path, capsys):
     rc = fk_cmd.main(["--robot", ROBOT, "--joints", str(tmp_path / "j.csv"), "--out",
                       str(tmp_path / "o.csv")])
     err = capsys.readouterr().err
-    assert rc == 2 and "row 2 (line 3), column q4: expected a number, got 'x'" in err
+    assert rc == 2 and "row 2 (line 3), column q4: expected a plain decimal number" in err and "got 'x'" in err
 
 
 def test_identify_rejects_bad_holdout(synth_files, tmp_path, capsys):

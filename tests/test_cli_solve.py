@@ -92,10 +92,10 @@ def test_solve_writes_a_loadable_calibration(recorded, tmp_path, capsys):
 
 @pytest.mark.parametrize("edit, expected", [
     (lambda rows: rows[0].__setitem__(3, "qq3"), "header: missing column q3"),
-    (lambda rows: rows[3].__setitem__(2, "abc"), "row 3 (line 4), column q2: expected a number"),
+    (lambda rows: rows[3].__setitem__(2, "abc"), "row 3 (line 4), column q2: expected a plain decimal number"),
     (lambda rows: rows[2].__setitem__(0, "missing.png"), "row 2 (line 3), column image"),
     (lambda rows: rows[5].__setitem__(4, "400"), "row 5 (line 6), column q4"),
-    (lambda rows: rows[4].__setitem__(1, "nan"), "row 4 (line 5), column q1: expected a finite"),
+    (lambda rows: rows[4].__setitem__(1, "nan"), "row 4 (line 5), column q1: expected a plain decimal number"),
 ])
 def test_bad_observations_name_file_row_and_column(recorded, tmp_path, capsys, edit, expected):
     folder, *_ = recorded

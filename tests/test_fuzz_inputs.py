@@ -127,8 +127,14 @@ def test_any_value_in_a_robot_joint_is_read_within_its_range_or_refused(joint, k
     assert math.isfinite(value) and abs(value) <= ROBOT_BOUNDS[key], f"{key} = {value!r} accepted"
 
 
+# YAML 1.1 reads these as booleans or null, not strings: a key spelled so is refused as "a mapping
+# key must be a string or an integer" before any duplicate is looked for
+YAML_WORDS = {"y", "n", "yes", "no", "on", "off", "true", "false", "null"}
+
+
 @SOME
-@given(keys=st.lists(st.from_regex(r"[a-z][a-z0-9_]{0,8}", fullmatch=True), min_size=1, max_size=6, unique=True),
+@given(keys=st.lists(st.from_regex(r"[a-z][a-z0-9_]{0,8}", fullmatch=True).filter(lambda k: k not in YAML_WORDS),
+                     min_size=1, max_size=6, unique=True),
        again=st.integers(0, 5), nested=st.booleans())
 def test_a_repeated_key_anywhere_is_refused_naming_both_lines(keys, again, nested):
     repeated = keys[again % len(keys)]

@@ -149,7 +149,8 @@ def test_the_cell_key_is_checked(layout):
     from armcal.drivers.camera.simulated import SimulatedCamera
 
     world = SimpleNamespace(render_camera=small_camera(), layout=layout)
-    cell = {"camera": {"backend": "simulated"}, "simulation": {"render_processes": 3}}
+    cell = {"camera": {"backend": "simulated", "settings": {"width": 640, "height": 400}},
+            "simulation": {"render_processes": 3}}
     assert SimulatedCamera.from_cell(cell, "cell.yaml", world=world).render_processes == 3
     cell["simulation"]["render_processes"] = "many"
     with pytest.raises(ConfigError, match=r"cell.yaml.*simulation.render_processes.*integer"):

@@ -118,7 +118,7 @@ def test_replay_of_the_joint_run_is_byte_identical(off_camera_run):
 
 @pytest.mark.parametrize("joint, expected", [
     ({"board_measured_mm": [1140.2]}, "routine.joint.board_measured_mm"),
-    ({"board_measured_mm": [1140.2, -740]}, "expected two positive sizes"),
+    ({"board_measured_mm": [1140.2, -740]}, "item 1: expected a number in"),
     ({"compliance": "yes"}, "expected true or false"),
     ({"corner_noise": 0.1}, "corner_noise"),
 ])

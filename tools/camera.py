@@ -74,9 +74,8 @@ def _check(args) -> int:
         check_output_dir("--out", args.out, {"--cell": source},
                          writes=("camera-check.png", "camera-check.yaml"))
     from armcal.cell_config.fields import Fields
-    from armcal.drivers.cell import resolve_in_cell
 
-    layout = load_board(str(resolve_in_cell(Fields(cell, source).str("board"), source)))
+    layout = load_board(str(Fields(cell, source).file("board", Path(source).resolve().parent)))
     model = load_camera_model(cell, source)
     if model is None:
         print("no camera.model in the cell: the model fit is not checked (the run calibrates it)")

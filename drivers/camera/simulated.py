@@ -66,6 +66,7 @@ import logging
 import os
 import threading
 from concurrent.futures import Future
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -150,7 +151,7 @@ class SimulatedCamera(Camera):
         """The camera of a simulated cell: the ``camera`` section, the TRUE intrinsics
         (``camera.simulated_model``, else ``camera.model``), the board (the world's, else the
         cell's ``board``) and ``simulation.image`` / ``simulation.seed``."""
-        from armcal.drivers.cell import load_camera_model, resolve_in_cell
+        from armcal.drivers.cell import load_camera_model
 
         if world is None:
             raise ConfigError(f"{source}: camera.backend: simulated needs the simulated world "
@@ -168,7 +169,7 @@ class SimulatedCamera(Camera):
             from armcal.calibration.vision.grid_board import routine_board
             from armcal.cell_config import load_yaml
 
-            path = resolve_in_cell(top.str("board"), source)
+            path = top.file("board", Path(source).resolve().parent)
             layout = routine_board(load_yaml(path), str(path))
         sim = top.sub("simulation") if top.has("simulation") else Fields({}, source, "simulation")
         image = cls.image_options(sim.sub("image")) if sim.has("image") else {}

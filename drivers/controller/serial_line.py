@@ -75,8 +75,8 @@ class SerialController(RobotController):
     @classmethod
     def _options_from_cell(cls, f: Fields, source: str) -> dict[str, Any]:
         check_backend_keys(f, _KEYS)
-        proto = load_line_protocol(f.str("protocol", "controllers/default-serial.yaml"),
-                                   Path(source).resolve().parent)
+        proto = load_line_protocol(f.file("protocol", Path(source).resolve().parent,
+                                          "controllers/default-serial.yaml"))
         return dict(device=f.str("device"), protocol=proto,
                     baudrate=f.integer("baudrate", proto.baudrate, min=50, max=4_000_000),
                     timeout_s=f.number("timeout_s", 0.5, min=1e-3, max=60.0),

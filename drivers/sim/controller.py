@@ -167,8 +167,8 @@ def start_sim_controller(cell: dict, source: str, *, robot=None, layout=None, wo
     if modbus_ctrl is not None:
         from armcal.drivers.controller.modbus_map import load_register_map
 
-        register_map = load_register_map(modbus_ctrl.str("map", "controllers/default-modbus.yaml"),
-                                         Path(source).resolve().parent)
+        register_map = load_register_map(modbus_ctrl.file("map", Path(source).resolve().parent,
+                                                          "controllers/default-modbus.yaml"))
         device_id = modbus_ctrl.integer("device_id", register_map.device_id, min=0, max=255)
     host = host or "127.0.0.1"           # loopback unless the caller says otherwise
     if port is None:
@@ -177,7 +177,7 @@ def start_sim_controller(cell: dict, source: str, *, robot=None, layout=None, wo
     if ctrl is not None and ctrl.raw("backend", None) == "serial" and ctrl.has("protocol"):
         from armcal.drivers.controller.line_protocol import load_line_protocol
 
-        line_protocol = load_line_protocol(ctrl.str("protocol"), Path(source).resolve().parent)
+        line_protocol = load_line_protocol(ctrl.file("protocol", Path(source).resolve().parent))
     if serve == "ur" and ur_ports is None:
         ur_ctrl = ctrl if ctrl is not None and ctrl.raw("backend", None) == "ur" else None
         rtde, script, dashboard = (ur_ctrl.integer(k, d, min=0, max=65535) if ur_ctrl is not None else d

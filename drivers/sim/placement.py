@@ -228,19 +228,16 @@ def derive_placement(robot: RobotModel, *, distance_mm: float = 300.0, radius_mm
                        for rho in REACH_FRACTIONS for height in HEIGHT_FRACTIONS])
     q_centres = _centres(robot, T_cams @ cam_flange)
     usable = [c for c, q in enumerate(q_centres) if q is not None]
-    best = None
-    if usable:
-        aims = [T_cams[c][:3, 3] - np.array([0.0, 0.0, distance_mm]) for c in usable]
-        views = np.array([_views_around(T_cams[c], aim, radius_mm, front) @ cam_flange
-                          for c, aim in zip(usable, aims, strict=True)])
-        scores = _scores(robot, views, np.array([q_centres[c] for c in usable]))
-        k = max(range(len(usable)), key=lambda i: scores[i])
-        best = (scores[k], q_centres[usable[k]], aims[k])
-    if best is None:
+    if not usable:
         raise ConfigError(f"simulation: no start pose found for {robot.name}: set "
                           f"simulation.start_joints_deg, board_centre_base_mm and flange_cam")
-    (reached, _, _), q_start, aim = best
-    return Placement(q_start, aim, mount, reach, reached,
+    starts = np.array([q_centres[c] for c in usable])
+    aims = [T_cams[c][:3, 3] - np.array([0.0, 0.0, distance_mm]) for c in usable]
+    views = np.array([_views_around(T_cams[c], aim, radius_mm, front) @ cam_flange
+                      for c, aim in zip(usable, aims, strict=True)])
+    scores = _scores(robot, views, starts)
+    k = max(range(len(usable)), key=lambda i: scores[i])
+    return Placement(starts[k], aims[k], mount, reach, scores[k][0],
                      float(np.rad2deg(np.arctan2(front[1], front[0]))))
 
 

@@ -312,17 +312,17 @@ class SimulatedWorld:
         top = Fields(cell, source)
         base = Path(base_dir) if base_dir is not None else Path(source).resolve().parent
         if robot is None:
-            from armcal.cell_config import load_robot, resolve
+            from armcal.cell_config import load_robot
 
-            robot = load_robot(resolve(top.str("robot"), base))
+            robot = load_robot(top.file("robot", base))
         # The simulated arm is the MDH chain from frame 0 to frame 6, as the routine sees it
         # (tools/routine/runner.py CellContext): a robot file's fixed ends play no part.
         robot = robot.chain_only()
         if layout is None:
             from armcal.calibration.vision.grid_board import routine_board
-            from armcal.cell_config import load_yaml, resolve
+            from armcal.cell_config import load_yaml
 
-            path = resolve(top.str("board"), base)
+            path = top.file("board", base)
             layout = routine_board(load_yaml(path), str(path))
         f = top.sub("simulation")
         f.unknown_keys(SIMULATION_KEYS)
@@ -344,9 +344,10 @@ class SimulatedWorld:
             fc.unknown_keys({"translation_mm", "rotation_deg"})
             T_flange_cam = pose_matrix(fc.numbers("translation_mm", length=3, min=-2000.0, max=2000.0),
                                        fc.numbers("rotation_deg", length=3, min=-360.0, max=360.0))
-        if all(f.has(k) for k in DERIVED_KEYS):
+        if f.has("board_centre_base_mm") and T_flange_cam is not None:    # laid out by hand
             T_base_board = level_board_pose(_board_centre(f), yaw, tilt, board_size_mm(layout))
-            q0 = _start_joints(f)
+            home = np.zeros(robot.n_joints) if robot.home is None else robot.home
+            q0 = _start_joints(f) if f.has("start_joints_deg") else np.asarray(home, float)
         else:
             T_base_board, T_flange_cam, q0 = _derived_layout(top, f, base, layout, yaw, tilt,
                                                              T_flange_cam)
@@ -373,7 +374,8 @@ class SimulatedWorld:
 
 
 DERIVED_KEYS = ("start_joints_deg", "board_centre_base_mm", "flange_cam")
-"""The ``simulation`` keys :mod:`.placement` derives from the arm's reach when one is left out."""
+"""The ``simulation`` keys :mod:`.placement` derives from the arm's reach when the board or the
+mount is left out (given both, a missing ``start_joints_deg`` is the robot's home, as always)."""
 
 
 def _board_centre(f: Fields) -> np.ndarray:
@@ -385,17 +387,17 @@ def _start_joints(f: Fields) -> np.ndarray:
 
 
 def _derived_layout(top: Fields, f: Fields, base: Path, layout, yaw_deg: float, tilt_deg: float,
-                    T_frame6_cam: np.ndarray | None):
+                    T_frame6_cam: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(T_base_board, T_flange_cam, q0) in the chain's frames for a cell that leaves out some of
     :data:`DERIVED_KEYS`: :func:`.placement.derive_placement` for the cell's robot file (read
     again here for its fixed ends, which the world's chain drops) and its ``routine.sphere``;
     the given keys are kept, the others derived. The derived board is level, its x axis along
     the placement's heading turned by ``board_yaw_deg``."""
-    from armcal.cell_config import load_robot, resolve
+    from armcal.cell_config import load_robot
 
     from .placement import cached_placement
 
-    full = load_robot(resolve(top.str("robot"), base))
+    full = load_robot(top.file("robot", base))
     routine = top.sub("routine") if top.has("routine") else None
     sphere = routine.sub("sphere") if routine is not None and routine.has("sphere") else None
     distance = sphere.number("distance_mm", 300.0, min=50.0, max=5000.0) if sphere else 300.0
@@ -410,7 +412,8 @@ def _derived_layout(top: Fields, f: Fields, base: Path, layout, yaw_deg: float, 
         T_base_board = T_frame0_base @ level_board_pose(p.board_centre_base_mm, p.heading_deg + yaw_deg,
                                                         tilt_deg, board_size_mm(layout))
     q0 = _start_joints(f) if f.has("start_joints_deg") else p.q_start_rad
-    return T_base_board, T_frame6_cam_derived if T_frame6_cam is None else T_frame6_cam, q0
+    mount_chain = T_frame6_cam_derived if T_frame6_cam is None else T_frame6_cam
+    return T_base_board, mount_chain, q0
 
 
 def _print_shape(f: Fields, layout, rng: np.random.Generator):

@@ -24,6 +24,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -78,11 +79,11 @@ class CellContext:
     def from_cell(cls, cell: dict[str, Any], source: str) -> CellContext:
         from armcal.calibration.vision.grid_board import routine_board
         from armcal.cell_config import load_robot, load_yaml
-        from armcal.drivers.cell import load_camera_model, resolve_in_cell
+        from armcal.drivers.cell import load_camera_model
 
         top = Fields(cell, source)
-        robot = load_robot(resolve_in_cell(top.str("robot"), source))
-        board_path = resolve_in_cell(top.str("board"), source)
+        robot = load_robot(top.file("robot", Path(source).resolve().parent))
+        board_path = top.file("board", Path(source).resolve().parent)
         layout = routine_board(load_yaml(board_path), str(board_path))
         return cls(cell, source, robot.chain_only(), layout, load_camera_model(cell, source),
                    RoutineSettings.from_cell(cell, source), top.has("simulation"),
