@@ -8,7 +8,7 @@ import json
 import pytest
 
 from armcal.tools.routine.settings import RoutineSettings
-from armcal.tools.routine.summary import summary_items, summary_lines
+from armcal.tools.routine.summary import limited_by, summary_items, summary_lines
 
 
 @pytest.mark.xdist_group("realistic_run")
@@ -24,7 +24,8 @@ def test_run_ends_with_the_summary_and_the_report_leads_with_the_result(realisti
     nominal = u["nominal"]["any_flange_point"]["mean_mm"]
     corrected = u["corrected"]["any_flange_point"]["mean_mm"]
     predicted = data["joint"]["predicted_position_error_mm"]
-    share = data["joint"]["scale_budget"]["share_of_mean_square_error"]
+    budget = data["joint"]["error_budget"]
+    share = budget["sources"]["print_scale"]["share_of_mean_square_error"]
 
     top = out.index("Result: the joint estimate from pixels, written as corrected.yaml (and corrected.urdf)")
     tail = out[top:]
@@ -34,12 +35,16 @@ def test_run_ends_with_the_summary_and_the_report_leads_with_the_result(realisti
                               f"TRUE error against the simulated arm")
     assert "any flange point, approached as the routine approaches" in text
     assert f"predicted {predicted['mean_mm']:.4f} mm mean, p95 {predicted['p95_mm']:.4f} mm" in text
-    if share >= 0.5:    # the cell measures the print with a 0.3 mm rule: finer is what helps
+    if budget["dominant"] == "print_scale":   # the cell measures the print with a 0.3 mm rule
+        known = budget["sources"]["print_scale"]["predicted_mean_mm_if_removed"]
         assert f"limited by the print's scale, {share * 100:.0f} % of the predicted error" in text
-        assert "measure the print finer than the rule's 0.3 mm (docs/board.md)" in text
+        assert (f"measure the print finer than the rule's 0.3 mm (docs/board.md): expected {known:.4f} mm "
+                f"with the scale known exactly") in text
     else:
-        assert f"limited by the noise of the corners and the joint readings (the print's scale is " \
-               f"{share * 100:.0f} %" in text
+        from armcal.drivers.cell import load_cell
+
+        settings = RoutineSettings.from_cell(*load_cell(str(realistic_run["cell"])))
+        assert "limited by " + limited_by(data, settings) in text
     assert tail[-3] == f"  report      {results / 'report.md'}"
     assert tail[-2].startswith(f"  model       {results / 'corrected.yaml'}")
     assert tail[-1] == f"  session     {session}"
@@ -70,11 +75,27 @@ def test_run_ends_with_the_summary_and_the_report_leads_with_the_result(realisti
     assert "results.json is byte-identical to the live run's" in replayed
 
 
+def _source(share, removed_mm):
+    return {"share_of_mean_square_error": share, "predicted_mean_mm_if_removed": removed_mm, "what": ""}
+
+
+def _budget(print_scale=0.99, camera=0.01, corner_noise=0.2, arm_scatter=0.3):
+    """An error_budget as calibration/joint/budget.py writes it, with made-up numbers."""
+    from armcal.calibration.joint.budget import dominant_source
+
+    sources = {"print_scale": _source(print_scale, 0.0021), "camera": _source(camera, 0.0180),
+               "corner_noise": _source(corner_noise, 0.0110), "arm_scatter": _source(arm_scatter, 0.0090)}
+    return {"sources": sources, "ranked": sorted(sources, key=lambda k: -sources[k]["share_of_mean_square_error"]),
+            "dominant": dominant_source(sources), "more_views": {"factor": 2.0, "predicted_mean_mm": 0.0133}}
+
+
 def _data(**over) -> dict:
     """The results.json fields the summary reads, with made-up numbers."""
     data = {"joint": {"predicted_position_error_mm": {"mean_mm": 0.0187, "p95_mm": 0.045},
                       "scale_budget": {"share_of_mean_square_error": 0.99,
                                        "predicted_mean_mm_if_scale_known": 0.0021},
+                      "error_budget": _budget(),
+                      "residuals": {"joint_noise_sigma_deg": 0.00123},
                       "problems": []},
             "verification": {"points": 20, "before_mm": {"mean": 0.451}},
             "verification_joint": {"points": 20, "after_mm": {"mean": 0.025}}}
@@ -87,16 +108,48 @@ def test_summary_on_a_real_cell_gives_the_camera_measured_error_and_asks_for_the
     assert items["accuracy"].startswith("0.4510 mm nominal -> 0.0250 mm corrected: mean flange error "
                                         "at 20 fresh poses the fit did not use, measured through the camera")
     assert "TRUE" not in items["accuracy"]
-    assert items["limited by"] == ("the print's scale, 99 % of the predicted error (0.0021 mm if it were "
-                                   "known exactly): measure the print and give "
-                                   "routine.joint.board_measured_mm (docs/board.md)")
+    assert items["limited by"] == ("the print's scale, 99 % of the predicted error: measure the print and "
+                                   "give routine.joint.board_measured_mm (docs/board.md): expected 0.0021 mm "
+                                   "with the scale known exactly")
+    measured = RoutineSettings(board_measured_mm=(1143.0, 739.0), board_measured_sigma_mm=0.3)
+    assert dict(summary_items(_data(), measured))["limited by"].startswith(
+        "the print's scale, 99 % of the predicted error: measure the print finer than the rule's 0.3 mm "
+        "(docs/board.md): expected 0.0021 mm")
 
 
-def test_summary_names_the_noise_when_the_scale_is_a_small_share():
+@pytest.mark.parametrize(("shares", "expected"), [
+    ({"print_scale": 0.1, "camera": 0.62, "corner_noise": 0.9},
+     "the camera model, 62 % of the predicted error: calibrate the camera on its own with many views that "
+     "fill the image (armcal camera calibrate, docs/vision.md) and give it as camera.model: expected "
+     "0.0180 mm with the intrinsics known exactly"),
+    ({"print_scale": 0.1, "corner_noise": 0.8, "arm_scatter": 0.4},
+     "the corner noise, 80 % of the predicted error: more views, or sharper corners (docs/camera-check.md): "
+     "with twice the sphere points (routine.sphere.points: 188): expected 0.0133 mm"),
+    ({"print_scale": 0.02, "corner_noise": 0.3, "arm_scatter": 0.95},
+     "the arm's scatter between views (sigma 0.00123 deg per joint), 95 % of the predicted error: approach "
+     "every pose the same way and let it settle, or a more repeatable arm: expected 0.0090 mm without it; "
+     "with twice the sphere points (routine.sphere.points: 188): expected 0.0133 mm"),
+    ({"print_scale": 0.3, "camera": 0.05, "corner_noise": 0.45, "arm_scatter": 0.2},
+     "no single source is over half of the predicted error; the largest are the corner noise (45 %, "
+     "0.0110 mm without it) and the print's scale (30 %, 0.0021 mm without it); with twice the sphere "
+     "points (routine.sphere.points: 188): expected 0.0133 mm"),
+])
+def test_summary_names_the_dominant_source_with_what_to_do_and_the_gain(shares, expected):
     data = _data()
+    data["joint"]["error_budget"] = _budget(**{"print_scale": 0.0, "camera": 0.0, "corner_noise": 0.0,
+                                               "arm_scatter": 0.0, **shares})
+    assert dict(summary_items(data, RoutineSettings()))["limited by"] == expected
+
+
+def test_summary_of_an_older_results_file_reads_its_scale_budget():
+    data = _data()
+    del data["joint"]["error_budget"]
     data["joint"]["scale_budget"]["share_of_mean_square_error"] = 0.12
-    assert dict(summary_items(data))["limited by"] == (
-        "the noise of the corners and the joint readings (the print's scale is 12 % of the predicted error)")
+    assert dict(summary_items(data))["limited by"].startswith(
+        "no single source is over half of the predicted error; the largest are the print's scale (12 %, "
+        "0.0021 mm without it)")
+    data["joint"]["scale_budget"]["share_of_mean_square_error"] = 0.8
+    assert dict(summary_items(data))["limited by"].startswith("the print's scale, 80 % of the predicted error")
 
 
 def test_summary_without_verification_or_with_contradicted_residuals():

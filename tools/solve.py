@@ -281,6 +281,7 @@ def _run(args) -> int:
     save_yaml(cam, out / "camera.yaml")
     solution = {"armcal_solution": "solve", "provenance": provenance, **res.to_dict()}
     save_yaml(plain(solution), out / "solution.yaml")
+    from armcal.tools.routine.summary import limit_text
     from armcal.tools.solve_report import write_report
 
     write_report(res, out, title=f"armcal solve: {robot.name}", rows=rows)
@@ -294,6 +295,11 @@ def _run(args) -> int:
     print(f"predicted position error over the data's workspace: mean {p['mean_mm']:.4f} mm, "
           f"p95 {p['p95_mm']:.4f} mm ({res.scale_budget['share_of_mean_square_error'] * 100:.0f} % "
           f"of it the print's scale)")
+    print("limited by " + limit_text(
+        res.error_budget, scatter_deg=res.sigma_joint_deg, more_views="twice the views",
+        print_advice=("measure the print and give --board-measured-mm W,H (docs/board.md)" if measured is None
+                      else f"measure the print finer than --board-measured-sigma-mm "
+                           f"{sigma or DEFAULT_MEASURED_SIGMA_MM:g} (docs/board.md)")))
     print(f"-> {out}/corrected.yaml, camera.yaml, solution.yaml, report.md")
     return 0
 

@@ -94,6 +94,7 @@ def report_text(res, title: str, rows=None, plots=()) -> str:
              f"{d['scale_budget']['predicted_mean_mm_if_scale_known']:.4f} mm if the scale were "
              f"known exactly) |", "",
              f"Predicted error: {p['what']}.", ""]
+    lines += budget_table(d["error_budget"])
     if res.problems:
         lines += ["**The residuals contradict the corner noise:** " + "; ".join(res.problems), ""]
     lines += ["## Camera mount and board", "", "| | translation mm | rotation deg | sigma mm | sigma deg |",
@@ -132,6 +133,24 @@ def report_text(res, title: str, rows=None, plots=()) -> str:
     if plots:
         lines += ["## Residuals", ""] + [f"![{f}]({f})" for f in plots] + [""]
     return "\n".join(lines)
+
+
+def budget_table(budget: dict) -> list[str]:
+    """The error budget (calibration/joint/budget.py) as a markdown table and its verdict."""
+    from armcal.tools.routine.summary import SOURCE_NAMES
+
+    lines = ["| source removed | predicted mean mm without it | share of the mean square error |",
+             "|---|---|---|"]
+    for name in budget["ranked"]:
+        e = budget["sources"][name]
+        lines.append(f"| {SOURCE_NAMES[name]}: {e['what']} | {e['predicted_mean_mm_if_removed']:.4f} | "
+                     f"{e['share_of_mean_square_error'] * 100:.0f} % |")
+    more = budget["more_views"]
+    lines.append(f"| none; {more['what']} | {more['predicted_mean_mm']:.4f} | - |")
+    top = budget["dominant"]
+    lines += ["", f"Limited by: {SOURCE_NAMES[top]}." if top else
+              "No single source is over half of the predicted error.", ""]
+    return lines
 
 
 def _v(vals, digits) -> str:

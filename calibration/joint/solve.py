@@ -30,8 +30,9 @@ same as moving the camera on the flange (theta6, d6, a6, alpha6 go with T_flange
 are held at nominal, which defines the base and flange frames. d2 and d3 act along parallel
 axes; one is held. The overall scale (arm lengths, mount, board pose and print together) is
 seen by no image: the priors on the arm's lengths and on the print's scale decide it, each
-weighed by its stated uncertainty, and :attr:`JointResult.scale_budget` says how much of the
-predicted error it is.
+weighed by its stated uncertainty, and :attr:`JointResult.error_budget` says how much of the
+predicted error it is, and how much the camera, the corner noise and the arm's scatter are
+(:mod:`.budget`).
 
 The optimiser is a trust-region Gauss-Newton with the rules of scipy's ``trust-exact`` on the
 exact gradient and the Gauss-Newton Hessian of that objective, assembled per view
@@ -160,6 +161,9 @@ class JointResult:
     view_offsets_deg: np.ndarray
     predicted: dict
     scale_budget: dict
+    """The print-scale part of :attr:`error_budget` (kept for readers of the older form)."""
+    error_budget: dict
+    """The predicted error with each source removed, and what limits it (:mod:`.budget`)."""
     identifiability: dict
     solver: dict
     init_source: str
@@ -232,6 +236,7 @@ class JointResult:
                           "residual_px": [float(v) for v in self.residuals_px[k]]} for k in bad],
             "predicted_position_error_mm": self.predicted,
             "scale_budget": self.scale_budget,
+            "error_budget": self.error_budget,
             "identifiability": self.identifiability,
             "solver": self.solver,
             "initialisation": self.init_source,
@@ -620,7 +625,9 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     identified = robot.with_params(m.params(x))
     cam = _camera_from(camera, m, x)
     predicted = predicted_error(m, x, cov, sigma_q=sigma_q if view_noise else 0.0)
-    budget = _scale_budget(m, x, Hd, C, sigma_px, sigma_q, predicted)
+    from .budget import error_budget, scale_budget
+
+    budget = error_budget(m, x, Hd, C, sigma_px, sigma_q, predicted)
     ident = _identifiability(m, x, Hd, sigma_px, sigma_q, cov)
     res = JointResult(
         robot=identified, camera=cam, T_flange_cam=m.T_flange_cam(x), T_base_board=m.T_base_board(x),
@@ -629,7 +636,8 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
         sigma_joint_deg=float(np.rad2deg(sigma_q)) if view_noise else 0.0, rms_px=rms,
         residuals_px=r_all, inliers=inliers, per_view_rms_px=per_view, per_view_corners=per_n,
         view_offsets_deg=np.rad2deg(x[m.n:].reshape(-1, 6)) if view_noise else np.zeros((0, 6)),
-        predicted=predicted, scale_budget=budget, identifiability=ident,
+        predicted=predicted, scale_budget=scale_budget(budget), error_budget=budget,
+        identifiability=ident,
         solver={"method": "trust-region Gauss-Newton, steps by eliminating the per-view offsets",
                 "passes": info_passes, "time_s": float(time.perf_counter() - t0),
                 "loss": f"soft_l1, knee {F_SCALE:g} sigma, then squares on inliers",
@@ -751,21 +759,6 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
                     "p95_mm_with_arm_scatter": float(np.percentile(per, 95)),
                     "arm_scatter_sigma_deg": float(np.rad2deg(sigma_q))})
     return out
-
-
-def _scale_budget(m, x, Hd, C, sigma_px, sigma_q, predicted) -> dict:
-    """How much of the predicted error the print's scale uncertainty is: the prediction
-    again with scale_x, scale_y known exactly."""
-    k = np.arange(m.n)[m.s_geom][:2]
-    C2 = np.concatenate([C, np.zeros((2, m.n))])
-    C2[-2, k[0]] = C2[-1, k[1]] = 1e9
-    cov2, _, _ = _posterior(m, Hd, C2, sigma_px, sigma_q)
-    known = predicted_error(m, x, cov2)
-    total = predicted["rms_mm"] ** 2
-    share = 0.0 if total <= 0 else max(0.0, 1.0 - known["rms_mm"] ** 2 / total)
-    return {"predicted_mean_mm_if_scale_known": known["mean_mm"],
-            "predicted_rms_mm_if_scale_known": known["rms_mm"],
-            "share_of_mean_square_error": float(share)}
 
 
 def _identifiability(m, x, Hd, sigma_px, sigma_q, cov) -> dict:

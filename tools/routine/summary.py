@@ -8,8 +8,9 @@ Four facts about the deployed model, the joint estimate from pixels (``corrected
   as the routine's moves approach: tools/routine/truth.py); on a real cell the camera-measured
   error at the fresh verification poses (the true error is unknown there);
 - predicted: the joint estimate's own prediction of its position error (mean, p95);
-- limited by: the larger share of that prediction, the print's scale (``scale_budget``) or the
-  noise of the corners and joint readings, and what lowers it;
+- limited by: the source over half of that prediction (``error_budget``: the print's scale, the
+  camera model, the corner noise or the arm's scatter between views), what to do about it and
+  the error expected then; when none is, the two largest;
 - where the report is (added by the command).
 
 Everything comes from ``results.json`` (and the run's settings, for whether the print was
@@ -22,8 +23,8 @@ import textwrap
 from collections.abc import Sequence
 
 SCALE_DOMINATES = 0.5
-"""The print's scale is named as the limit when its share of the predicted mean square error
-is at least this."""
+"""Without ``error_budget`` (an older results.json), the print's scale is named as the limit when
+its share of the predicted mean square error is over this (calibration/joint/budget.py DOMINATES)."""
 LABEL_WIDTH = 12
 WIDTH = 100
 
@@ -61,22 +62,84 @@ def predicted(data: dict) -> str:
     return f"{p['mean_mm']:.4f} mm mean, p95 {p['p95_mm']:.4f} mm (the joint estimate's own prediction)"
 
 
+SOURCE_NAMES = {"print_scale": "the print's scale", "camera": "the camera model",
+                "corner_noise": "the corner noise", "arm_scatter": "the arm's scatter between views"}
+
+
+def _budget(joint: dict) -> dict:
+    """``joint.error_budget``, or one built from the older ``scale_budget`` alone (a
+    results.json written before the other sources were budgeted)."""
+    if joint.get("error_budget"):
+        return joint["error_budget"]
+    old = joint["scale_budget"]
+    share = float(old["share_of_mean_square_error"])
+    mean = float(joint["predicted_position_error_mm"]["mean_mm"])
+    sources = {name: {"share_of_mean_square_error": 0.0, "predicted_mean_mm_if_removed": mean}
+               for name in SOURCE_NAMES}
+    sources["print_scale"] = {"share_of_mean_square_error": share,
+                              "predicted_mean_mm_if_removed": float(old["predicted_mean_mm_if_scale_known"])}
+    return {"sources": sources, "ranked": sorted(sources, key=lambda k: -sources[k]["share_of_mean_square_error"]),
+            "dominant": "print_scale" if share > SCALE_DOMINATES else None, "more_views": None}
+
+
+def limit_text(budget: dict, *, print_advice: str, more_views: str, scatter_deg: float | None = None) -> str:
+    """What limits the predicted error, what to do, and the expected gain (one sentence).
+
+    budget: ``joint.error_budget`` (calibration/joint/budget.py). print_advice: how to measure
+    the print better, in the command's terms. more_views: what twice the data is, in the
+    command's terms ("twice the sphere points (routine.sphere.points: 188)"). scatter_deg: the
+    estimated per-view joint noise sigma (deg), said with the arm's scatter.
+    """
+    src = budget["sources"]
+    more = budget.get("more_views")
+    gain = f"; with {more_views}: expected {more['predicted_mean_mm']:.4f} mm" if more else ""
+
+    def share(name):
+        return f"{src[name]['share_of_mean_square_error'] * 100:.0f} %"
+
+    def removed(name):
+        return f"{src[name]['predicted_mean_mm_if_removed']:.4f} mm"
+
+    top = budget.get("dominant")
+    if top == "print_scale":
+        return (f"the print's scale, {share(top)} of the predicted error: {print_advice}: expected "
+                f"{removed(top)} with the scale known exactly")
+    if top == "camera":
+        return (f"the camera model, {share(top)} of the predicted error: calibrate the camera on its own "
+                f"with many views that fill the image (armcal camera calibrate, docs/vision.md) and give it "
+                f"as camera.model: expected {removed(top)} with the intrinsics known exactly")
+    if top == "corner_noise":
+        if more:
+            return (f"the corner noise, {share(top)} of the predicted error: more views, or sharper corners "
+                    f"(docs/camera-check.md): with {more_views}: expected {more['predicted_mean_mm']:.4f} mm")
+        return f"the corner noise, {share(top)} of the predicted error: more views, or sharper corners"
+    if top == "arm_scatter":
+        sigma = f" (sigma {scatter_deg:.5f} deg per joint)" if scatter_deg else ""
+        return (f"the arm's scatter between views{sigma}, {share(top)} of the predicted error: approach every "
+                f"pose the same way and let it settle, or a more repeatable arm: expected {removed(top)} "
+                f"without it{gain}")
+    a, b = budget["ranked"][:2]
+    return (f"no single source is over half of the predicted error; the largest are {SOURCE_NAMES[a]} "
+            f"({share(a)}, {removed(a)} without it) and {SOURCE_NAMES[b]} ({share(b)}, {removed(b)} "
+            f"without it){gain}")
+
+
 def limited_by(data: dict, settings=None) -> str:
-    budget = data["joint"]["scale_budget"]
-    share = float(budget["share_of_mean_square_error"])
-    known = float(budget["predicted_mean_mm_if_scale_known"])
-    if share < SCALE_DOMINATES:
-        return (f"the noise of the corners and the joint readings (the print's scale is "
-                f"{share * 100:.0f} % of the predicted error)")
-    head = (f"the print's scale, {share * 100:.0f} % of the predicted error ({known:.4f} mm if it "
-            f"were known exactly): ")
+    """The "limited by" line of a run: :func:`limit_text` in the cell's terms."""
+    joint = data["joint"]
     measured = getattr(settings, "board_measured_mm", None)
     if settings is None:
-        return head + "a (finer) measurement of the print lowers it (docs/board.md)"
-    if measured is None:
-        return head + "measure the print and give routine.joint.board_measured_mm (docs/board.md)"
-    return (head + f"measure the print finer than the rule's {settings.board_measured_sigma_mm:g} mm "
-            f"(docs/board.md)")
+        print_advice = "a (finer) measurement of the print lowers it (docs/board.md)"
+    elif measured is None:
+        print_advice = "measure the print and give routine.joint.board_measured_mm (docs/board.md)"
+    else:
+        print_advice = (f"measure the print finer than the rule's {settings.board_measured_sigma_mm:g} mm "
+                        f"(docs/board.md)")
+    points = getattr(settings, "sphere_points", None)
+    more = ("twice the sphere points" if points is None
+            else f"twice the sphere points (routine.sphere.points: {2 * points})")
+    scatter = (joint.get("residuals") or {}).get("joint_noise_sigma_deg")
+    return limit_text(_budget(joint), print_advice=print_advice, more_views=more, scatter_deg=scatter)
 
 
 def summary_items(data: dict, settings=None) -> list[tuple[str, str]]:
