@@ -257,3 +257,112 @@ def test_cli_watch_stops_cleanly_on_ctrl_c(tmp_path):
 def test_cli_bad_frames_option(capsys):
     assert camera_cli.main(["check", "--cell", str(SIM_CELL), "--frames", "0"]) == 2
     assert "--frames" in capsys.readouterr().err
+
+
+# --- the print or the lens ---------------------------------------------------------------------
+
+OFFICE_PRINT = dict(scale_x=0.0025, scale_y=-0.0015, bow_x_mm=0.3, bow_y_mm=-0.2, twist_mm=0.25,
+                    wave_amplitude_mm=0.03, wave_wavelength_mm=250.0)
+"""The realistic cell's print (cell_config/cells/sim-edv6007.yaml, simulation.print)."""
+
+
+def _lens_off(camera, focal=1.01, k1=1.2):
+    """The brief's wrong model: fx and fy 1 % off, k1 20 % off."""
+    K, D = camera.camera_matrix.copy(), camera.dist_coeffs.copy()
+    K[0, 0] *= focal
+    K[1, 1] *= focal
+    D[0] *= k1
+    return CameraModel(camera.image_size, K, D, name="wrong")
+
+
+def _check_print(layout, model, truth_camera, shape=None, **kw):
+    from armcal.calibration.vision.print_shape import PrintShape
+
+    bent = None if shape is None else PrintShape(layout.size_mm, **shape)
+    img = render_view(layout, truth_camera, T_VIEW, blur_px=0.6, noise_sigma=2.0, vignetting=0.15,
+                      rng=np.random.default_rng(1), print_shape=bent)
+    return check_frame(img, layout, model, **kw)[0]
+
+
+def test_an_exact_model_on_a_bent_print_is_the_print(layout, camera):
+    """Exact lens, office print: the flat layout misfits (about 1 px) but with the print's
+    scales and bows fitted the corners reproject at their noise: the print is named, the lens
+    passes; with the print's measurement the scales themselves come out, without it their
+    difference."""
+    from armcal.calibration.vision.setup_check import print_scale_prior
+
+    w, h = layout.size_mm
+    measured = print_scale_prior(layout, (w * 1.0025, h * 0.9985), 0.3)
+    c = _check_print(layout, camera, camera, OFFICE_PRINT, scale_prior=measured)
+    assert c.rms_px > 10 * c.corner_noise_px                      # the flat layout does not fit
+    assert c.rms_print_px < 3 * c.corner_noise_px
+    assert c.model_fits is True and c.print_off is True and c.ready, c.problems
+    f = c.print_fit
+    assert abs(f["bow_x_mm"] - 0.3) < 0.03 and abs(f["bow_y_mm"] + 0.2) < 0.03 and abs(f["twist_mm"] - 0.25) < 0.03
+    assert abs(f["scale_x"] - 0.0025) < 3e-4 and abs(f["scale_y"] + 0.0015) < 3e-4
+    (warning,) = c.warnings
+    assert warning.startswith("the print is not flat or not to scale (scale x +0.2")
+    assert "measure it (docs/board.md), the lens model is fine" in warning
+    unmeasured = _check_print(layout, camera, camera, OFFICE_PRINT)
+    assert unmeasured.print_off and "scale x - y +0.4" in unmeasured.warnings[0]
+    assert abs(unmeasured.print_fit["scale_x"] - unmeasured.print_fit["scale_y"] - 0.004) < 3e-4
+
+
+def test_a_wrong_model_on_a_flat_print_is_the_lens(layout, camera):
+    """fx 1 % and k1 20 % off, a flat exact print: the print's terms cannot make it fit (the
+    bow they would need is not a print's): refused, and the print is not blamed."""
+    c = _check_print(layout, _lens_off(camera), camera)
+    assert c.model_fits is False and c.print_off is False
+    assert c.rms_print_px > 3 * c.corner_noise_px
+    (problem,) = [p for p in c.problems if p.startswith("camera model does not fit")]
+    assert "with the print's scale and bow fitted" in problem and "print is also" not in problem
+    assert not c.warnings
+
+
+def test_a_wrong_model_on_a_bent_print_is_both(layout, camera):
+    """fx 1 % off on the office print: the print's terms take most of the misfit and look like
+    a print, yet the corners still misfit: the lens is refused and the print named too."""
+    c = _check_print(layout, _lens_off(camera, k1=1.0), camera, OFFICE_PRINT)
+    assert c.model_fits is False and c.print_off is True
+    (problem,) = [p for p in c.problems if p.startswith("camera model does not fit")]
+    assert "calibrate the camera" in problem
+    assert "; the print is also not flat or not to scale (scale x - y +0.4" in problem
+
+
+def _realistic_cell(tmp_path, model):
+    """The shipped realistic cell (bent, scaled office print; the print measured) with its
+    images rendered by the exact nominal intrinsics (simulation.camera_error removed) and
+    ``model`` as camera.model."""
+    cell = load_yaml(ROOT / "cells" / "sim-edv6007.yaml")
+    del cell["simulation"]["camera_error"]
+    cell["camera"]["model"] = model
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    return path
+
+
+def test_cli_check_names_the_print_on_the_realistic_cell_and_passes(tmp_path, capsys):
+    """Issue 24's case: the exact model on the realistic cell was refused (1.180 px against
+    0.016 px: calibrate the camera); now it passes with the print named."""
+    path = _realistic_cell(tmp_path, "cameras/sim-1080p-120.yaml")
+    assert camera_cli.main(["check", "--cell", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "READY for a run" in out and "(model fits)" in out
+    assert ("WARNING: the print is not flat or not to scale (scale x +0.26 %, y -0.14 %, bow 0.30 / -0.20 mm, "
+            "twist 0.25 mm): measure it (docs/board.md), the lens model is fine") in out
+
+
+@pytest.mark.parametrize("bent", [False, True])
+def test_cli_check_refuses_a_wrong_model_on_a_flat_or_bent_print(tmp_path, capsys, camera, bent):
+    (tmp_path / "wrong-camera.yaml").write_text(yaml.safe_dump(_lens_off(camera).to_dict()))
+    if bent:
+        path = _realistic_cell(tmp_path, "wrong-camera.yaml")
+    else:
+        cell = load_yaml(SIM_CELL)
+        cell["camera"]["model"] = "wrong-camera.yaml"
+        path = tmp_path / "cell.yaml"
+        path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    assert camera_cli.main(["check", "--cell", str(path)]) == 1
+    out = capsys.readouterr().out
+    assert "NOT READY" in out and "lens model is fine" not in out
+    assert "camera model does not fit" in out or "camera model far off" in out

@@ -80,12 +80,16 @@ def _check(args) -> int:
     model = load_camera_model(cell, source)
     if model is None:
         print("no camera.model in the cell: the model fit is not checked (the run calibrates it)")
+    from armcal.tools.routine.camera_check import settings_scale_prior
+    from armcal.tools.routine.settings import RoutineSettings
+
+    prior = settings_scale_prior(layout, RoutineSettings.from_cell(cell, source))
     frames = args.frames if (args.frames is not None or args.watch) else 1
     with open_check_camera(cell, source) as cam:
         s = cam.settings_in_force
         print(f"{cam.name}: {s.width}x{s.height} {s.pixel_format}"
               + (f" {s.fps:g} fps" if s.fps else ""))
-        check, extras, n = watch(cam, layout, model, frames=frames,
+        check, extras, n = watch(cam, layout, model, frames=frames, scale_prior=prior,
                                  out=print if (args.watch or frames > 1) else (lambda line: None))
     if check is None:
         print("no frame checked")
@@ -112,9 +116,13 @@ def _print_check(c) -> None:
                               f"{f(c.distance_mm, '.0f', ' mm')} away"),
             ("reprojection RMS / corner noise", f"{f(c.rms_px, '.3f', ' px')} / {f(c.corner_noise_px, '.3f', ' px')}"
                                                 + {None: " (no model)", True: " (model fits)",
-                                                   False: " (MODEL DOES NOT FIT)"}[c.model_fits])]
+                                                   False: " (MODEL DOES NOT FIT)"}[c.model_fits]),
+            *([("with the print's shape fitted", f"{f(c.rms_print_px, '.3f', ' px')}: {c.print_summary}")]
+              if c.print_fit else [])]
     for name, value in rows:
         print(f"  {name:34s} {value}")
+    for warning in c.warnings:
+        print(f"WARNING: {warning}")
     print("READY for a run" if c.ready else "NOT READY:\n" + "\n".join(f"  - {p}" for p in c.problems))
 
 

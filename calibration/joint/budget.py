@@ -101,7 +101,7 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
     if m.n_total > m.n:
         covs["arm_scatter"] = _inverse(_global_information(m, Hd_raw, C, sigma_px,
                                                            sigma_q * ARM_SCATTER_REMOVED))
-    sources = {}
+    sources: dict[str, dict] = {}
     for name in SOURCES:
         if name not in covs:
             sources[name] = {"predicted_mean_mm_if_removed": float(predicted["mean_mm"]),
@@ -116,7 +116,7 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
                          "share_of_mean_square_error": float(share), "what": WHAT[name]}
     prior = C.T @ C
     more = predicted_error(m, x, _inverse(MORE_VIEWS * (S - prior) + prior))
-    ranked = sorted(SOURCES, key=lambda s: -sources[s]["share_of_mean_square_error"])
+    ranked = sorted(SOURCES, key=lambda s: -float(sources[s]["share_of_mean_square_error"]))
     return {"predicted_mean_mm": float(predicted["mean_mm"]), "predicted_rms_mm": float(predicted["rms_mm"]),
             "sources": sources, "ranked": ranked, "dominant": dominant_source(sources),
             "more_views": {"factor": MORE_VIEWS, "predicted_mean_mm": float(more["mean_mm"]),

@@ -60,6 +60,9 @@ class Thresholds:
     max_rms_ratio: float = 3.0            # reprojection RMS / corner noise ...
     rms_floor_px: float = 0.05            # ... unless the RMS is below this anyway
     max_model_rms_px: float = 5.0         # beyond this the model is not refined but refused
+    print_explains: float = 0.25          # "the print too": print-fitted / flat mean square below this ...
+    max_print_bow_mm: float = 1.0         # ... with bows and twist within this ...
+    max_print_scale: float = 0.01         # ... and scales within this
 
 
 @dataclass
@@ -202,8 +205,13 @@ class FrameCheck:
     rms_px: float = float("nan")
     corner_noise_px: float = float("nan")
     model_fits: bool | None = None
+    rms_print_px: float = float("nan")
+    print_off: bool | None = None
+    print_fit: dict[str, Any] | None = None
+    print_summary: str = ""
     window: tuple[int, int] | None = None
     problems: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def ready(self) -> bool:
@@ -234,6 +242,8 @@ class FrameCheck:
             return "-" if v is None or not np.isfinite(v) else format(v, fmt)
 
         fit = {None: "no model", True: "fits", False: "MISFIT"}[self.model_fits]
+        if self.print_off:
+            fit += ", print not flat or to scale"
         line = (f"edge {f(self.edge_width_px, '.2f')} px | black {f(self.black_level, '.0f')} "
                 f"white {f(self.white_level, '.0f')} clipped {f(100 * self.clipped_fraction, '.2f')} % | "
                 f"corners {self.corners_detected} decoded {self.corners_decoded} | "
@@ -250,11 +260,15 @@ def _hull_area(points: np.ndarray) -> float:
 
 
 def check_frame(gray: np.ndarray, layout, camera_model=None, thresholds: Thresholds | None = None, *,
-                detection: Detection | None = None) -> tuple[FrameCheck, dict[str, Any]]:
+                detection: Detection | None = None,
+                scale_prior: tuple[tuple[float, float], tuple[float, float]] | None = None,
+                ) -> tuple[FrameCheck, dict[str, Any]]:
     """All setup numbers of one frame, and the verdict.
 
     gray: (h, w) uint8. layout: the BoardLayout. camera_model: the cell's CameraModel, or
     None (no model yet: the fit is not checked). detection: reuse one of this image.
+    scale_prior: ((scale_x, scale_y), (sigma_x, sigma_y)) of the print from the cell's
+    measurement (:func:`print_scale_prior`), for the print's fit when the model misfits.
     Returns (FrameCheck, extras): extras holds the per-corner and per-edge arrays the
     annotated picture draws (``detection``, ``edges``, ``residuals_px``, ``pose``).
     """
@@ -305,10 +319,50 @@ def check_frame(gray: np.ndarray, layout, camera_model=None, thresholds: Thresho
             limit = max(th.rms_floor_px, th.max_rms_ratio * check.corner_noise_px) \
                 if np.isfinite(check.corner_noise_px) else th.rms_floor_px
             check.model_fits = bool(check.rms_px <= limit)
+            if not check.model_fits and check.rms_px <= th.max_model_rms_px:
+                _print_or_lens(check, th, limit, layout, camera_model, ids, px, T, scale_prior)
         else:
             check.model_fits = False
     _verdict(check, th)
     return check, extras
+
+
+def print_scale_prior(layout, measured_mm, sigma_mm) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """The print's scale prior ((scale_x, scale_y), (sigma_x, sigma_y)) from a measurement of
+    the squares area (W, H) mm with the rule's sigma mm (routine.joint.board_measured_mm);
+    None without one."""
+    if measured_mm is None:
+        return None
+    w, h = layout.size_mm
+    return ((float(measured_mm[0]) / w - 1.0, float(measured_mm[1]) / h - 1.0),
+            (float(sigma_mm) / w, float(sigma_mm) / h))
+
+
+def _print_or_lens(c: FrameCheck, th: Thresholds, limit: float, layout, camera_model, ids, px, T,
+                   scale_prior) -> None:
+    """The model misfits the flat exact print: fit the print's scales, bows and twist with the
+    pose (calibration/vision/print_fit.py). If that fits, the lens model is fine and the print
+    is not (a warning); if not, the model is wrong, and the print too when the print terms took
+    most of the misfit and look like a print (docs/camera-check.md, "The print or the lens")."""
+    from .print_fit import fit_print
+
+    s = float(layout.square_mm)
+    xy = np.c_[ids[:, 1] * s, ids[:, 0] * s]
+    fit = fit_print([(xy, px, T)], camera_model, layout.size_mm, corner_noise_px=c.corner_noise_px
+                    if np.isfinite(c.corner_noise_px) else th.rms_floor_px, scale_prior=scale_prior)
+    c.rms_print_px = fit.rms_print_px
+    c.print_fit = fit.to_dict()
+    looks_like_print = fit.plausible(th.max_print_bow_mm, th.max_print_scale)
+    what = fit.describe(scale_measured=scale_prior is not None)
+    c.print_summary = what
+    if fit.rms_print_px <= limit and looks_like_print:
+        c.model_fits, c.print_off = True, True
+        c.warnings.append(f"the print is not flat or not to scale ({what}): measure it (docs/board.md), the "
+                          f"lens model is fine (reprojection RMS {c.rms_px:.3f} px on the flat layout, "
+                          f"{fit.rms_print_px:.3f} px with the print's shape fitted, corner noise "
+                          f"{c.corner_noise_px:.3f} px)")
+    else:
+        c.print_off = bool(looks_like_print and fit.rms_print_px ** 2 < th.print_explains * c.rms_px ** 2)
 
 
 def _verdict(c: FrameCheck, th: Thresholds) -> None:
@@ -328,6 +382,11 @@ def _verdict(c: FrameCheck, th: Thresholds) -> None:
                           f"(another camera, lens or resolution?): fix camera.model, or remove it so that the "
                           f"run calibrates the camera first")
     elif c.model_fits is False:
+        fitted = (f", {c.rms_print_px:.3f} px with the print's scale and bow fitted"
+                  if np.isfinite(c.rms_print_px) else "")
         c.problems.append(f"camera model does not fit: reprojection RMS {c.rms_px:.3f} px against a corner "
                           f"noise of {c.corner_noise_px:.3f} px (limit {th.max_rms_ratio:g}x, at least "
-                          f"{th.rms_floor_px:g} px): calibrate the camera or fix camera.model")
+                          f"{th.rms_floor_px:g} px{fitted}): calibrate the camera or fix camera.model"
+                          + (f"; the print is also not flat or not to scale ({c.print_summary}): measure it "
+                             f"(docs/board.md)"
+                             if c.print_off else ""))

@@ -24,7 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from armcal.calibration.vision.setup_check import FrameCheck, Thresholds, check_frame
+from armcal.calibration.vision.setup_check import FrameCheck, Thresholds, check_frame, print_scale_prior
 from armcal.cell_config.errors import ConfigError, RoutineError
 
 log = logging.getLogger(__name__)
@@ -38,19 +38,26 @@ PREFLIGHT_STEP = "preflight/camera/0"
 
 
 def check_once(camera, layout, camera_model, thresholds: Thresholds | None = None, *,
-               step: str | None = None, after_s: float | None = None):
-    """Capture one frame and check it: (FrameCheck, extras, Frame)."""
+               step: str | None = None, after_s: float | None = None, scale_prior=None):
+    """Capture one frame and check it: (FrameCheck, extras, Frame). scale_prior: the print's
+    measured scale (setup_check.print_scale_prior), for telling the print from the lens."""
     frame = camera.capture(after_s=after_s, step=step)
-    check, extras = _check_frame_of(frame, layout, camera_model, thresholds)
+    check, extras = _check_frame_of(frame, layout, camera_model, thresholds, scale_prior)
     return check, extras, frame
 
 
-def _check_frame_of(frame, layout, camera_model, thresholds: Thresholds | None):
+def settings_scale_prior(layout, settings):
+    """The print's scale prior from the cell's routine.joint.board_measured_mm (None without)."""
+    return print_scale_prior(layout, getattr(settings, "board_measured_mm", None),
+                             getattr(settings, "board_measured_sigma_mm", None))
+
+
+def _check_frame_of(frame, layout, camera_model, thresholds: Thresholds | None, scale_prior=None):
     gray = frame.gray()
     if camera_model is not None and tuple(camera_model.image_size) != (gray.shape[1], gray.shape[0]):
         raise ConfigError(f"camera.model is {camera_model.width}x{camera_model.height} but the camera "
                           f"delivers {gray.shape[1]}x{gray.shape[0]} frames")
-    check, extras = check_frame(gray, layout, camera_model, thresholds)
+    check, extras = check_frame(gray, layout, camera_model, thresholds, scale_prior=scale_prior)
     extras["gray"] = gray
     return check, extras
 
@@ -67,8 +74,11 @@ def preflight_camera_check(routine) -> FrameCheck:
     verdict (and a refusal) is the live one.
     """
     check, _, frame = check_once(routine.camera, routine.ctx.layout, routine.camera_model,
-                                 step=PREFLIGHT_STEP, after_s=routine.camera.now())
+                                 step=PREFLIGHT_STEP, after_s=routine.camera.now(),
+                                 scale_prior=settings_scale_prior(routine.ctx.layout, routine.settings))
     routine.progress.say(f"  camera check: {check.status_line()}")
+    for warning in check.warnings:
+        routine.progress.say(f"  WARNING: {warning}")
     routine._event(CAMERA_CHECK, {"frame_number": int(frame.frame_number), **check.to_dict()})
     blocking = [p for p in check.problems if not p.startswith(MODEL_MISFIT)]
     if check.model_fits is False and not blocking:
@@ -153,7 +163,7 @@ class _LatestFrame:
 
 
 def watch(camera, layout, camera_model, *, out: Callable[[str], None] = print,
-          frames: int | None = None, thresholds: Thresholds | None = None):
+          frames: int | None = None, thresholds: Thresholds | None = None, scale_prior=None):
     """Check frame after frame, one status line each, until Ctrl-C (or ``frames`` frames).
 
     Capturing runs on its own thread and each check takes the newest frame, so the status
@@ -168,7 +178,7 @@ def watch(camera, layout, camera_model, *, out: Callable[[str], None] = print,
     try:
         while frames is None or n < frames:
             frame = source.next()
-            check, extras = _check_frame_of(frame, layout, camera_model, thresholds)
+            check, extras = _check_frame_of(frame, layout, camera_model, thresholds, scale_prior)
             n += 1
             fps = n / max(time.monotonic() - t0, 1e-9)
             out(f"[{frame.frame_number:5d} {fps:4.1f} fps] {check.status_line()}")
