@@ -44,7 +44,8 @@ def test_fk_command_round_trip(tmp_path, edv6007, capsys):
     assert fk_cmd.main(["--robot", ROBOT, "--joints", str(tmp_path / "j.csv"),
                         "--out", str(tmp_path / "poses.csv")]) == 0
     rows = _read(tmp_path / "poses.csv")
-    assert rows[0] == ["label", "q1", "q2", "q3", "q4", "q5", "q6", "x", "y", "z", "rx", "ry", "rz"]
+    # radians: their own names (rx, ry, rz are degrees in every file armcal reads)
+    assert rows[0] == ["label", "q1", "q2", "q3", "q4", "q5", "q6", "x", "y", "z", "rx_rad", "ry_rad", "rz_rad"]
     assert rows[2][0] == "p1"
     out = np.array([[float(v) for v in r[7:]] for r in rows[1:]])
     np.testing.assert_allclose(out[0], [500, 0, 846, 0, 0, 0], atol=1e-9)
@@ -220,7 +221,7 @@ def test_fk_of_header_only_file_writes_header(tmp_path):
     assert fk_cmd.main(["--robot", ROBOT, "--joints", str(tmp_path / "j.csv"), "--out",
                         str(tmp_path / "o.csv")]) == 0
     assert _read(tmp_path / "o.csv") == [["q1", "q2", "q3", "q4", "q5", "q6", "x", "y", "z",
-                                          "rx", "ry", "rz"]]
+                                          "rx_rad", "ry_rad", "rz_rad"]]
 
 
 def test_identify_regularisation_and_prior_options(synth_files, tmp_path):

@@ -55,7 +55,7 @@ def test_rows_for_good_and_bad_images(images, tmp_path, capsys, method, tol_mm):
     assert good["ok"] == "1" and good["reason"] == ""
     xyz = np.array([float(good[k]) for k in "xyz"])
     assert np.linalg.norm(xyz - T[:3, 3]) < tol_mm
-    R = cv2.Rodrigues(np.array([float(good[k]) for k in ("rx", "ry", "rz")]))[0]
+    R = cv2.Rodrigues(np.array([float(good[k]) for k in ("rx_rad", "ry_rad", "rz_rad")]))[0]
     assert np.allclose(R, T[:3, :3], atol=2e-4)
     assert int(good["corners"]) >= 50 and 0 < float(good["rms_px"]) < 0.2
     assert by["colour.jpg"]["ok"] == "1"

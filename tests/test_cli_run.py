@@ -144,7 +144,7 @@ def test_compensate_reaches_targets_on_the_identified_arm(tmp_path, edv6007):
     targets = tmp_path / "targets.csv"
     with open(targets, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["name", "x", "y", "z", "rx", "ry", "rz"])
+        w.writerow(["name", "x", "y", "z", "rx_rad", "ry_rad", "rz_rad"])
         for i, t in enumerate(_targets(corrected, q_true)):
             w.writerow([f"t{i}", *t])
     out = tmp_path / "out.csv"
@@ -157,7 +157,7 @@ def test_compensate_reaches_targets_on_the_identified_arm(tmp_path, edv6007):
     np.testing.assert_allclose(reached, _targets(corrected, q_true), atol=1e-6)  # mm and rad
     np.testing.assert_allclose(q, q_true, atol=1e-3)  # the same branch as the seed (home)
     # The corrected target is what the nominal model reaches with those joints.
-    cmd = np.array([[float(r[f"{c}_cmd"]) for c in ("x", "y", "z", "rx", "ry", "rz")] for r in rows])
+    cmd = np.array([[float(r[f"{c}_cmd"]) for c in ("x", "y", "z", "rx_rad", "ry_rad", "rz_rad")] for r in rows])
     nominal = load_robot("robots/edv6007.yaml")
     np.testing.assert_allclose(cmd, _targets(nominal, q), atol=1e-9)
     # ... and differs from the wanted target by the arm's error.
@@ -167,18 +167,18 @@ def test_compensate_reaches_targets_on_the_identified_arm(tmp_path, edv6007):
 
 def test_compensate_unreachable_target_and_bad_rows(tmp_path, capsys):
     targets = tmp_path / "t.csv"
-    targets.write_text("x,y,z,rx,ry,rz\n5000,0,0,0,0,0\n")
+    targets.write_text("x,y,z,rx_rad,ry_rad,rz_rad\n5000,0,0,0,0,0\n")
     out = tmp_path / "o.csv"
     args = ["--robot", "robots/edv6007.yaml", "--nominal", "robots/edv6007.yaml", "--targets", str(targets),
             "--out", str(out)]
     assert compensate.main(args) == 3
     assert list(csv.DictReader(open(out)))[0]["ok"] == "0"
     assert "unreachable" in capsys.readouterr().err
-    targets.write_text("x,y,z,rx,ry\n1,2,3,0,0\n")
+    targets.write_text("x,y,z,rx_rad,ry_rad\n1,2,3,0,0\n")
     assert compensate.main(args) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "missing column rz" in err
-    targets.write_text("x,y,z,rx,ry,rz\n1,2,oops,0,0,0\n")
+    targets.write_text("x,y,z,rx_rad,ry_rad,rz_rad\n1,2,oops,0,0,0\n")
     assert compensate.main(args) == 2
     assert "row 1" in capsys.readouterr().err
 

@@ -192,9 +192,9 @@ def test_fk_csv_value_outside_its_range(tmp_path, column, value, capsys):
     assert not (tmp_path / "o.csv").exists()
 
 
-@pytest.mark.parametrize("column", ["x", "rx"])
+@pytest.mark.parametrize("column", ["x", "rx_rad"])
 def test_compensate_csv_value_outside_its_range(tmp_path, column, capsys):
-    cells = {"x": "600", "y": "0", "z": "400", "rx": "3.14159", "ry": "0", "rz": "0"}
+    cells = {"x": "600", "y": "0", "z": "400", "rx_rad": "3.14159", "ry_rad": "0", "rz_rad": "0"}
     cells[column] = "1e308"
     (tmp_path / "t.csv").write_text(",".join(cells) + "\n" + ",".join(cells.values()) + "\n")
     assert compensate.main(["--robot", ROBOT, "--nominal", ROBOT, "--targets", str(tmp_path / "t.csv"),

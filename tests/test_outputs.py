@@ -34,7 +34,7 @@ def files(tmp_path):
     d = tmp_path
     shutil.copy(ROBOT, d / "robot.yaml")
     (d / "joints.csv").write_text("q1,q2,q3,q4,q5,q6\n0,10,-10,0,20,0\n")
-    (d / "targets.csv").write_text("x,y,z,rx,ry,rz\n600,0,400,3.14159,0,0\n")
+    (d / "targets.csv").write_text("x,y,z,rx_rad,ry_rad,rz_rad\n600,0,400,3.14159,0,0\n")
     assert synth.main(["--robot", ROBOT, "--out", str(d / "meas.csv"), "--truth", str(d / "truth.yaml"),
                        "--points", "20"]) == 0
     cv2.imwrite(str(d / "view.png"), np.full((48, 64), 128, np.uint8))
@@ -165,7 +165,7 @@ def test_a_failed_write_leaves_no_temporary_file(tmp_path):
 
 
 def test_compensate_refuses_an_input_column_it_would_replace(files, capsys):
-    (files / "t.csv").write_text("x,y,z,rx,ry,rz,ok\n600,0,400,3.14159,0,0,mine\n")
+    (files / "t.csv").write_text("x,y,z,rx_rad,ry_rad,rz_rad,ok\n600,0,400,3.14159,0,0,mine\n")
     assert compensate.main(["--robot", ROBOT, "--nominal", ROBOT, "--targets", f"{files}/t.csv",
                             "--out", f"{files}/o.csv"]) == 2
     err = capsys.readouterr().err

@@ -220,7 +220,7 @@ def test_a_robot_number_outside_its_range_is_one_line_for_every_command(tmp_path
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump(robot, sort_keys=False))
     (tmp_path / "j.csv").write_text(JOINTS + "0,0,0,0,0,0\n")
-    (tmp_path / "t.csv").write_text("x,y,z,rx,ry,rz\n600,0,400,3.14159,0,0\n")
+    (tmp_path / "t.csv").write_text("x,y,z,rx_rad,ry_rad,rz_rad\n600,0,400,3.14159,0,0\n")
     out = str(tmp_path / "out")
     for module, argv in ((fk, ["--robot", str(bad), "--joints", str(tmp_path / "j.csv"), "--out", out]),
                          (synth, ["--robot", str(bad), "--out", out, "--truth", out + ".yaml"]),

@@ -185,8 +185,8 @@ def test_fk_command_adds_tool_columns_and_keeps_the_flange(tmp_path, robot):
                         str(tmp_path / "j.csv"), "--out", str(tmp_path / "p.csv")]) == 0
     lines = (tmp_path / "p.csv").read_text().splitlines()
     header = lines[0].split(",")
-    assert header[6:] == ["x", "y", "z", "rx", "ry", "rz", "tool_x", "tool_y", "tool_z",
-                          "tool_rx", "tool_ry", "tool_rz"]
+    assert header[6:] == ["x", "y", "z", "rx_rad", "ry_rad", "rz_rad", "tool_x", "tool_y", "tool_z",
+                          "tool_rx_rad", "tool_ry_rad", "tool_rz_rad"]
     values = np.array([[float(v) for v in line.split(",")[6:]] for line in lines[1:]])
     R_f, p_f = fk(robot.params, np.deg2rad(q))
     np.testing.assert_allclose(values[:, :3], p_f, atol=1e-9)          # the flange, as before

@@ -2,12 +2,12 @@
 
     armcal compensate --robot CORRECTED.yaml --nominal ROBOT.yaml --targets TARGETS.csv --out OUT.csv
 
-TARGETS.csv: x, y, z (mm) and rx, ry, rz (rotation vector of R_base_flange, rad) of the wanted
+TARGETS.csv: x, y, z (mm) and rx_rad, ry_rad, rz_rad (rotation vector of R_base_flange, rad) of the wanted
 flange pose in the base frame; optional q1..q6 (deg) seed the inverse kinematics (else the
 robot's home); other columns pass through. OUT.csv: the input columns, then
 - q1..q6 (deg): joint angles that put the flange at the target on the IDENTIFIED arm, for a
   controller that takes joint targets;
-- x_cmd, y_cmd, z_cmd, rx_cmd, ry_cmd, rz_cmd: the pose to command instead on a controller that
+- x_cmd, y_cmd, z_cmd, rx_rad_cmd, ry_rad_cmd, rz_rad_cmd: the pose to command instead on a controller that
   still computes its IK with the NOMINAL model (its IK of this pose gives the same joints);
 - ok (1/0) and reason. Exit 3 if any target is unreachable (the others are still written).
 """
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from armcal.tools.common import command, run_command
 
-TARGET_COLUMNS = ["x", "y", "z", "rx", "ry", "rz"]
+TARGET_COLUMNS = ["x", "y", "z", "rx_rad", "ry_rad", "rz_rad"]
 JOINT_COLUMNS = [f"q{i}" for i in range(1, 7)]
 OUTPUT_COLUMNS = JOINT_COLUMNS + [f"{c}_cmd" for c in TARGET_COLUMNS] + ["ok", "reason"]
 
@@ -25,7 +25,7 @@ def _parser():
     p = command("compensate")
     p.add_argument("--robot", required=True, help="the identified (corrected) robot YAML")
     p.add_argument("--nominal", required=True, help="the nominal robot YAML the controller uses")
-    p.add_argument("--targets", required=True, help="CSV with x,y,z (mm), rx,ry,rz (rad)")
+    p.add_argument("--targets", required=True, help="CSV with x,y,z (mm), rx_rad,ry_rad,rz_rad")
     p.add_argument("--out", required=True, help="output CSV")
     return p
 

@@ -23,11 +23,13 @@ from armcal.cell_config.numbers import parse_number
 # far below where the arithmetic overflows: a value outside is a typo or a corrupt file.
 JOINT_RANGE_DEG = (-3600.0, 3600.0)      # ten turns
 POSITION_RANGE_MM = (-1e6, 1e6)          # a kilometre from the base or the measurement origin
-ROTVEC_RANGE_RAD = (-1e3, 1e3)
+ROTVEC_RANGE_DEG = (-3600.0, 3600.0)     # rx, ry, rz: degrees in every file (identify, solve)
+ROTVEC_RANGE_RAD = (-1e3, 1e3)           # rx_rad, ry_rad, rz_rad: radians (fk, compensate, measure)
 DEFAULT_RANGE = (-1e9, 1e9)
 COLUMN_RANGES = {**{f"q{i}": JOINT_RANGE_DEG for i in range(1, 7)},
                  **{c: POSITION_RANGE_MM for c in ("x", "y", "z")},
-                 **{c: ROTVEC_RANGE_RAD for c in ("rx", "ry", "rz")}}
+                 **{c: ROTVEC_RANGE_DEG for c in ("rx", "ry", "rz")},
+                 **{c: ROTVEC_RANGE_RAD for c in ("rx_rad", "ry_rad", "rz_rad")}}
 
 @dataclass
 class Table:

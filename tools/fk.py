@@ -4,10 +4,12 @@
 
 JOINTS.csv: header with q1..q6 (degrees); other columns pass through unchanged.
 POSES.csv: the input columns, then x, y, z (mm, flange position in the base frame) and
-rx, ry, rz (rotation vector of R_base_flange, radians): always the flange. When the robot has
-a tool, tool_x, tool_y, tool_z (mm, tool point in the base frame) and tool_rx, tool_ry, tool_rz
-(R_base_tool, radians; the flange's axes for a tool point) follow. Format:
-docs/identification.md.
+rx_rad, ry_rad, rz_rad (rotation vector of R_base_flange, radians): always the flange. When the
+robot has a tool, tool_x, tool_y, tool_z (mm, tool point in the base frame) and tool_rx_rad,
+tool_ry_rad, tool_rz_rad (R_base_tool, radians; the flange's axes for a tool point) follow.
+Every column name has one unit in every file armcal reads or writes: ``rx, ry, rz`` are
+degrees (identify's and solve's pose columns), these are radians, so they carry the unit in
+the name. Format: docs/identification.md.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ def _parser():
     p = command("fk")
     p.add_argument("--robot", required=True, help="robot YAML (path or shipped name)")
     p.add_argument("--joints", required=True, help="CSV with columns q1..q6 in degrees")
-    p.add_argument("--out", required=True, help="output CSV: input columns + x,y,z,rx,ry,rz")
+    p.add_argument("--out", required=True, help="output CSV: input columns + x,y,z (mm), rx_rad,ry_rad,rz_rad")
     return p
 
 
@@ -38,7 +40,7 @@ def _run(args) -> int:
     check_outputs({"--out": args.out}, {"--joints": args.joints, "--robot": input_path(args.robot)})
     robot = load_robot(args.robot)
     table = read_table(args.joints, JOINT_COLUMNS)
-    outputs = ["x", "y", "z", "rx", "ry", "rz"]
+    outputs = ["x", "y", "z", "rx_rad", "ry_rad", "rz_rad"]
     if robot.tool is not None:
         outputs += [f"tool_{c}" for c in outputs]
     clash = [c for c in outputs if c in table.header]

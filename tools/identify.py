@@ -47,7 +47,7 @@ def _parser():
                         "RotZ(DEG)); default 0")
     p.add_argument("--frame-rvec", type=float, nargs=3, metavar=("RX", "RY", "RZ"),
                    help="known 3-D rotation of the measurement axes: R_meas_base as a rotation "
-                        "vector in radians (as rx,ry,rz of armcal fk); excludes --frame-z-deg")
+                        "vector in radians (as rx_rad,ry_rad,rz_rad of armcal fk); excludes --frame-z-deg")
     p.add_argument("--holdout", type=float, default=0.0, metavar="F",
                    help="fraction of points (never the centre) kept out of the fit for "
                         "validation, 0 <= F < 1; default 0")

@@ -3,8 +3,8 @@
     armcal measure --camera CAMERA.yaml --board LAYOUT_OR_SPEC --out POSES.csv
                    [--method all|window] IMAGE...
 
-Columns (docs/vision.md): image, ok, x, y, z (camera centre in the board frame, mm), rx, ry,
-rz (rotation vector of R_board_cam, rad), corners (used in the PnP), rms_px (reprojection
+Columns (docs/vision.md): image, ok, x, y, z (camera centre in the board frame, mm), rx_rad,
+ry_rad, rz_rad (rotation vector of R_board_cam, rad), corners (used in the PnP), rms_px (reprojection
 RMS), reason (why not ok; empty when ok). An image without a decodable board, a blank or
 unreadable file, or one of another size than the camera model is a row with ok = 0 and a
 reason, never an error: the other images are still measured.
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from armcal.tools.common import command, run_command
 
-COLUMNS = ["image", "ok", "x", "y", "z", "rx", "ry", "rz", "corners", "rms_px", "reason"]
+COLUMNS = ["image", "ok", "x", "y", "z", "rx_rad", "ry_rad", "rz_rad", "corners", "rms_px", "reason"]
 
 
 def _parser():
