@@ -229,3 +229,23 @@ def test_a_robot_number_outside_its_range_is_one_line_for_every_command(tmp_path
         assert module.main(argv) == 2, module
         assert f"bad.yaml: joints[1].{key}: expected a number" in _one_error_line(capsys)
     assert not any(p.name.startswith("out") for p in tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("row, col, value, words", [
+    (0, 0, 1e9, "fx = 1e+09 px: expected a value in [1, 1e+06]"),
+    (1, 1, 0.5, "fy = 0.5 px"),
+    (0, 2, 5000.0, "cx = 5000 px: expected a value in [-640, 1280]"),
+    (1, 2, -900.0, "cy = -900 px"),
+    (0, 1, 2000.0, "skew = 2000 px"),
+])
+def test_a_camera_matrix_entry_outside_its_range_names_it(row, col, value, words):
+    """fx, fy, cx, cy and the skew each have a range (docs/inputs.md): a focal length in the
+    millions of px or a principal point outside the image is a unit mistake, not a camera."""
+    from armcal.calibration.vision.camera_model import CameraModel
+
+    data = {"image_size": [640, 480], "camera_matrix": [[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0, 0, 1]],
+            "dist_coeffs": [0.0] * 5}
+    data["camera_matrix"][row][col] = value
+    with pytest.raises(ConfigError) as err:
+        CameraModel.from_dict(data, "cam.yaml")
+    assert str(err.value).startswith("cam.yaml: camera_matrix: ") and words in str(err.value), str(err.value)

@@ -30,6 +30,9 @@ MAX_DIST_COEFF = 1e4
 """|distortion coefficient| at most: the rational model's k4..k6 reach tens on wide lenses."""
 
 DIST_LENGTHS = (4, 5, 8, 12, 14)
+MAX_FOCAL_PX = 1e6
+"""The largest focal length a camera model may state, px (a 16384 px sensor behind a lens 60 times
+longer than its width: far beyond any calibration camera; a larger value is a unit mistake)."""
 _KEYS = {"image_size", "camera_matrix", "dist_coeffs", "name", "description", "provenance"}
 
 
@@ -117,6 +120,13 @@ class CameraModel:
         fx, fy = matrix[0, 0], matrix[1, 1]
         if not (fx > 0 and fy > 0) or matrix[1, 0] or matrix[2, 0] or matrix[2, 1] or matrix[2, 2] != 1:
             raise f.error("camera_matrix", "expected [[fx, skew, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+        w, h = size
+        for name, value, lo, hi in (("fx", fx, 1.0, MAX_FOCAL_PX), ("fy", fy, 1.0, MAX_FOCAL_PX),
+                                    ("cx", matrix[0, 2], -w, 2.0 * w), ("cy", matrix[1, 2], -h, 2.0 * h),
+                                    ("skew", matrix[0, 1], -fx, fx)):
+            if not lo <= value <= hi:
+                raise f.error("camera_matrix", f"{name} = {value:g} px: expected a value in [{lo:g}, {hi:g}] "
+                                               f"px for a {w}x{h} image")
         dist = f.numbers("dist_coeffs", min=-MAX_DIST_COEFF, max=MAX_DIST_COEFF)
         if len(dist) not in DIST_LENGTHS:
             raise f.error("dist_coeffs", f"expected {', '.join(map(str, DIST_LENGTHS))} coefficients "
