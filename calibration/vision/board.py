@@ -352,8 +352,49 @@ def _min_hamming(flat: np.ndarray, chunk: int = 2048) -> int:
 
 # --- layout ---------------------------------------------------------------------------------
 
+class SquaresGrid:
+    """The inner-corner grid of a board of ``rows`` x ``cols`` squares of ``square_mm`` (the
+    attributes a subclass has): inner corner (i, j), 1 <= i <= rows - 1, 1 <= j <= cols - 1, at
+    board point (j s, i s, 0) mm, id (i - 1) (cols - 1) + (j - 1). Shared by the coded
+    :class:`BoardLayout` and the standard targets' ``GridBoard`` (grid_board.py)."""
+
+    rows: int
+    cols: int
+    square_mm: float
+
+    @property
+    def size_mm(self) -> tuple[float, float]:
+        """(width, height) of the squares area in mm."""
+        return self.cols * self.square_mm, self.rows * self.square_mm
+
+    @property
+    def n_inner_corners(self) -> int:
+        return (self.rows - 1) * (self.cols - 1)
+
+    def inner_corner_id(self, i, j):
+        """Id of inner corner (i, j) (1 <= i <= rows-1, 1 <= j <= cols-1); arrays broadcast."""
+        return (np.asarray(i) - 1) * (self.cols - 1) + (np.asarray(j) - 1)
+
+    def inner_corner_ij(self, ids) -> tuple[np.ndarray, np.ndarray]:
+        """Inverse of :meth:`inner_corner_id`: ids -> (i, j)."""
+        ids = np.asarray(ids)
+        return ids // (self.cols - 1) + 1, ids % (self.cols - 1) + 1
+
+    def inner_corner_points(self, ids=None) -> np.ndarray:
+        """(K, 3) float64 board points (mm) of inner corners ``ids`` (default all, in id order)."""
+        ids = np.arange(self.n_inner_corners) if ids is None else np.asarray(ids)
+        i, j = self.inner_corner_ij(ids)
+        return np.column_stack([np.ravel(j) * self.square_mm, np.ravel(i) * self.square_mm,
+                                np.zeros(ids.size)])
+
+    def inner_corners(self) -> tuple[np.ndarray, np.ndarray]:
+        """All inner corners: ids (K,) int and board points (K, 3) mm."""
+        ids = np.arange(self.n_inner_corners)
+        return ids, self.inner_corner_points(ids)
+
+
 @dataclass
-class BoardLayout:
+class BoardLayout(SquaresGrid):
     """A generated board: everything a detector, renderer or printer needs (= layout.yaml).
 
     Attributes:
@@ -399,44 +440,12 @@ class BoardLayout:
 
     __hash__ = None  # type: ignore[assignment]
 
-    # geometry
-    @property
-    def size_mm(self) -> tuple[float, float]:
-        """(width, height) of the squares area in mm."""
-        return self.cols * self.square_mm, self.rows * self.square_mm
-
+    # geometry (the squares grid: SquaresGrid)
     @property
     def page_mm(self) -> tuple[float, float]:
         """(width, height) of the print: board plus margins, mm."""
         w, h = self.size_mm
         return w + 2 * self.margin_mm, h + 2 * self.margin_mm
-
-    @property
-    def n_inner_corners(self) -> int:
-        return (self.rows - 1) * (self.cols - 1)
-
-    def inner_corner_id(self, i, j):
-        """Id of inner corner (i, j) (1 <= i <= rows-1, 1 <= j <= cols-1); arrays broadcast."""
-        return (np.asarray(i) - 1) * (self.cols - 1) + (np.asarray(j) - 1)
-
-    def inner_corner_ij(self, ids) -> tuple[np.ndarray, np.ndarray]:
-        """Inverse of :meth:`inner_corner_id`: ids -> (i, j)."""
-        ids = np.asarray(ids)
-        return ids // (self.cols - 1) + 1, ids % (self.cols - 1) + 1
-
-    def inner_corner_points(self, ids=None) -> np.ndarray:
-        """(K, 3) float64 board points (mm) of inner corners ``ids`` (default all, in id order)."""
-        ids = np.arange(self.n_inner_corners) if ids is None else np.asarray(ids)
-        i, j = self.inner_corner_ij(ids)
-        pts = np.zeros((ids.size, 3))
-        pts[:, 0] = np.ravel(j) * self.square_mm
-        pts[:, 1] = np.ravel(i) * self.square_mm
-        return pts
-
-    def inner_corners(self) -> tuple[np.ndarray, np.ndarray]:
-        """All inner corners: ids (K,) int and board points (K, 3) mm."""
-        ids = np.arange(self.n_inner_corners)
-        return ids, self.inner_corner_points(ids)
 
     def window_corner_ids(self, row: int, col: int) -> np.ndarray:
         """Ids of the inner corners on or inside the m x n window whose top-left square is

@@ -30,7 +30,7 @@ import numpy as np
 
 from armcal.cell_config.errors import ConfigError
 
-from .board import BoardLayout, board_from_dict
+from .board import BoardLayout, SquaresGrid, board_from_dict
 from .detect import Detection, DetectorParams, detect_board
 from .targets import CharucoTarget, ChessboardTarget, target_from_dict
 
@@ -42,7 +42,7 @@ check's picture: the coded board's decoding window has no meaning here."""
 
 
 @dataclass(frozen=True)
-class GridBoard:
+class GridBoard(SquaresGrid):
     """A ChArUco or chessboard target as a grid of ``rows`` x ``cols`` squares of ``square_mm``.
 
     Inner corner (i, j), 1 <= i <= rows - 1, 1 <= j <= cols - 1, is the target's corner
@@ -73,35 +73,6 @@ class GridBoard:
     @property
     def partial_views(self) -> bool:
         return self.target.partial_views
-
-    @property
-    def size_mm(self) -> tuple[float, float]:
-        """(width, height) of the squares area in mm."""
-        return self.cols * self.square_mm, self.rows * self.square_mm
-
-    @property
-    def n_inner_corners(self) -> int:
-        return (self.rows - 1) * (self.cols - 1)
-
-    def inner_corner_id(self, i, j):
-        """Id of inner corner (i, j); arrays broadcast."""
-        return (np.asarray(i) - 1) * (self.cols - 1) + (np.asarray(j) - 1)
-
-    def inner_corner_ij(self, ids) -> tuple[np.ndarray, np.ndarray]:
-        """Inverse of :meth:`inner_corner_id`: ids -> (i, j)."""
-        ids = np.asarray(ids)
-        return ids // (self.cols - 1) + 1, ids % (self.cols - 1) + 1
-
-    def inner_corner_points(self, ids=None) -> np.ndarray:
-        """(K, 3) float64 board points (mm) of inner corners ``ids`` (default all)."""
-        ids = np.arange(self.n_inner_corners) if ids is None else np.asarray(ids)
-        i, j = self.inner_corner_ij(ids)
-        return np.column_stack([np.ravel(j) * self.square_mm, np.ravel(i) * self.square_mm, np.zeros(ids.size)])
-
-    def inner_corners(self) -> tuple[np.ndarray, np.ndarray]:
-        """All inner corners: ids (K,) int and board points (K, 3) mm."""
-        ids = np.arange(self.n_inner_corners)
-        return ids, self.inner_corner_points(ids)
 
     def detect(self, gray: np.ndarray, centre=None) -> Detection:
         """The target's own detector, its ids as (i, j): a :class:`~.detect.Detection`."""
