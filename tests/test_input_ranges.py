@@ -124,3 +124,20 @@ def test_every_field_read_in_the_source_names_both_bounds():
                 if not {"min", "max"} <= {k.arg for k in node.keywords}:
                     open_ended.append(f"{path.relative_to(root)}:{node.lineno}: {ast.unparse(node)[:80]}")
     assert not open_ended, "\n".join(open_ended)
+
+
+def test_every_numeric_command_line_flag_is_in_the_flags_table():
+    """Each ``--flag`` a command parses as a number (type=float or int) has a row in
+    docs/inputs.md's "Command-line flags" table (issue 23: every command-line number has a
+    documented range)."""
+    import re
+
+    root = Path(__file__).resolve().parent.parent
+    docs = (root / "docs" / "inputs.md").read_text()
+    table = docs[docs.index("## Command-line flags"):docs.index("## YAML files")]
+    missing = []
+    for path in sorted((root / "tools").rglob("*.py")):
+        for flag in re.findall(r'add_argument\(\s*"(--[a-z0-9-]+)"[^)]*type=(?:float|int)\b', path.read_text()):
+            if f"`{flag}" not in table:
+                missing.append(f"{path.name}: {flag}")
+    assert not missing, missing

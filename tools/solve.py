@@ -60,18 +60,21 @@ def _parser():
     return p
 
 
+MAX_MOUNT_MM = 2000.0
+"""--mount-guess translation bound, mm (a camera two metres off the flange is a unit mistake)."""
+
+
 def _numbers(text: str, n: int, option: str) -> list[float]:
     import math
 
     from armcal.cell_config.errors import InputDataError
 
-    parts = text.split(",")
-    try:
-        vals = [float(v) for v in parts]
-    except ValueError:
-        vals = []
-    if len(vals) != n or not all(math.isfinite(v) for v in vals):
-        raise InputDataError(f"{option}: expected {n} comma-separated numbers, got {text!r}")
+    from armcal.cell_config.numbers import parse_number
+
+    parsed = [parse_number(v.strip()) for v in text.split(",")]
+    vals = [v for v in parsed if v is not None]
+    if len(parsed) != n or len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise InputDataError(f"{option}: expected {n} comma-separated plain decimal numbers, got {text!r}")
     return vals
 
 
@@ -191,7 +194,7 @@ def _run(args) -> int:
 
     from armcal.cell_config import load_robot, plain, save_robot, save_yaml
     from armcal.cell_config.errors import IdentificationError, InputDataError
-    from armcal.tools.common import armcal_version, check_integer, sha256_file
+    from armcal.tools.common import armcal_version, check_integer, check_number, sha256_file
     from armcal.tools.measure import load_board, load_camera
 
     check_integer("--holdout-folds", args.holdout_folds, 2, 10000)
@@ -215,6 +218,10 @@ def _run(args) -> int:
         from armcal.calibration.joint.synthetic import pose
 
         v = _numbers(args.mount_guess, 6, "--mount-guess")
+        for value in v[:3]:
+            check_number("--mount-guess translation", value, -MAX_MOUNT_MM, MAX_MOUNT_MM, unit="mm")
+        for value in v[3:]:
+            check_number("--mount-guess rotation", value, -360.0, 360.0, unit="deg")
         mount = pose(v[:3], v[3:])
     measured = None
     if args.board_measured_mm:
@@ -228,13 +235,11 @@ def _run(args) -> int:
                                  f"more than 5 % off the layout's {w:g} x {h:g} mm squares area "
                                  f"(measure the outer corners of the squares, not the sheet)")
     sigma = args.board_measured_sigma_mm
-    if sigma is not None and not sigma > 0:
-        raise InputDataError(f"--board-measured-sigma-mm: expected a positive number, got {sigma}")
+    check_number("--board-measured-sigma-mm", sigma, 0.0, 100.0, lo_open=True, unit="mm")
     if sigma is not None and measured is None:
         raise InputDataError("--board-measured-sigma-mm needs --board-measured-mm")
     noise = args.corner_noise_px
-    if noise is not None and not noise > 0:
-        raise InputDataError(f"--corner-noise-px: expected a positive number, got {noise}")
+    check_number("--corner-noise-px", noise, 0.0, 100.0, lo_open=True, unit="px")
 
     from armcal.calibration.joint.solve import DEFAULT_CORNER_NOISE_PX, JointPriors, solve_joint
 
