@@ -68,7 +68,6 @@ def _numbers(text: str, n: int, option: str) -> list[float]:
     import math
 
     from armcal.cell_config.errors import InputDataError
-
     from armcal.cell_config.numbers import parse_number
 
     parsed = [parse_number(v.strip()) for v in text.split(",")]
