@@ -266,13 +266,17 @@ def read_frame_image(session_dir: Path, event: dict[str, Any]) -> np.ndarray:
         raise SessionFormatError(f"{session_dir}: frame event seq {event.get('seq')}: image "
                                  f"{_short(name)} is not a path inside the session")
     ipath = session_dir / name
-    root = session_dir.resolve()
     try:
+        root = session_dir.resolve()
         ipath.resolve().relative_to(root)
+        is_file = ipath.is_file()
     except ValueError:
         raise SessionFormatError(f"{ipath}: resolves outside the session (frame event seq "
                                  f"{event.get('seq')})") from None
-    image = cv2.imread(str(ipath), cv2.IMREAD_UNCHANGED) if ipath.is_file() else None
+    except (OSError, RuntimeError) as exc:      # a symbolic link loop (RuntimeError in 3.11's resolve)
+        raise SessionFormatError(f"{ipath}: cannot be read ({exc}) (frame event seq "
+                                 f"{event.get('seq')})") from None
+    image = cv2.imread(str(ipath), cv2.IMREAD_UNCHANGED) if is_file else None
     if image is None:
         raise SessionFormatError(f"{ipath}: missing or unreadable (frame event seq {event['seq']})")
     if pixels_sha256(image) != event.get("pixels_sha256"):
