@@ -62,6 +62,7 @@ from ..parallel import thread_map
 from ..prior_fit import _rigid_columns, prior_sigmas, workspace_configurations, workspace_grams, workspace_prior_root
 from ..robot_model import ANGLE_KINDS, RobotModel
 from .model import COMPLIANCE_JOINTS, CornerData, JointModel, so3_log
+from .references import reference_rows
 from .trust_region import minimise
 
 log = logging.getLogger(__name__)
@@ -111,6 +112,9 @@ class JointPriors:
     compliance_deg_per_m: float = 0.1
     joint_noise_deg: float = 0.001
     """Starting value of the per-view joint noise sigma (estimated from the data)."""
+    references: tuple = ()
+    """Scale references (:class:`.references.ScaleReference`): distances measured on the print
+    by caliper, scale bar or steel rule, one residual row each (docs/board.md)."""
 
     @classmethod
     def from_measurement(cls, layout, measured_mm=None, sigma_mm=None, **kw) -> JointPriors:
@@ -218,10 +222,14 @@ class JointResult:
         comp = {f"joint{j + 1}": entry(f"compliance_j{j + 1}", np.rad2deg(1.0), "deg/m")
                 for j in COMPLIANCE_JOINTS} if m.compliance else None
         bad = np.flatnonzero(~self.inliers)
+        refs = tuple(self.priors.references) if self.priors is not None else ()
+        on_print = reference_rows(refs, self.x[m.s_geom], m.half_w, m.half_h)[0]
+        references = [{**r.to_dict(), "estimated_mm": float(r.distance_mm + z * r.sigma_mm),
+                       "residual_sigmas": float(z)} for r, z in zip(refs, on_print, strict=True)]
         return {
             "T_flange_cam": pose("mount", self.T_flange_cam),
             "T_base_board": pose("board", self.T_base_board),
-            "board": geometry, "intrinsics": intr, "compliance": comp,
+            "board": geometry, "scale_references": references, "intrinsics": intr, "compliance": comp,
             "parameters": params, "held_at_nominal": list(self.held),
             "residuals": {
                 "rms_px": float(self.rms_px), "sigma_px": float(self.sigma_px),
@@ -389,8 +397,9 @@ class _Objective:
 
     def __init__(self, model: JointModel, x0: np.ndarray, C: np.ndarray,
                  x_prior: np.ndarray, sigma_px: float, sigma_q: float, robust: bool,
-                 weights: np.ndarray):
+                 weights: np.ndarray, references: tuple = ()):
         self.m, self.x0 = model, x0
+        self.references = tuple(references)
         self.n_global = model.n
         self.C, self.x_prior = C, x_prior
         self.sigma_px, self.sigma_q, self.robust = sigma_px, sigma_q, robust
@@ -448,7 +457,11 @@ class _Objective:
             k = np.arange(n, self.m.n_total)
             H[k, k] += 1 / self.sigma_q**2
             g[n:] += rq / self.sigma_q
-            val = 0.5 * (rho.sum() + rp @ rp + rq @ rq)
+            rr, Jr = reference_rows(self.references, x[self.m.s_geom], self.m.half_w, self.m.half_h)
+            sg = self.m.s_geom
+            H[sg, sg] += Jr.T @ Jr
+            g[sg] += Jr.T @ rr
+            val = 0.5 * (rho.sum() + rp @ rp + rq @ rq + rr @ rr)
             self._key, self._g, self._H = key, g * self.d, H * self._dd
             self._f = val if np.isfinite(val) else np.inf
         return self._g, self._H, self._f
@@ -489,6 +502,19 @@ def _priors_matrix(m: JointModel, robot: RobotModel, priors: JointPriors, camera
     if m.compliance:
         diag(m.s_comp, [np.deg2rad(priors.compliance_deg_per_m)] * len(COMPLIANCE_JOINTS), 0.0)
     return np.concatenate(rows, axis=0), x_prior
+
+
+def _with_reference_rows(m: JointModel, C: np.ndarray, x: np.ndarray, references) -> np.ndarray:
+    """(K + R, n) the priors' rows with the scale references' Jacobian rows at ``x`` below
+    them: the information the posterior and the error budget count besides the pixels (the
+    references are near-linear in the print's geometry: their curvature over its sigma is
+    below 1e-6 of a row's, docs/board.md)."""
+    if not references:
+        return C
+    _, J = reference_rows(references, x[m.s_geom], m.half_w, m.half_h)
+    rows = np.zeros((len(J), m.n))
+    rows[:, m.s_geom] = J
+    return np.vstack([C, rows])
 
 
 def scale_direction(robot: RobotModel, free: np.ndarray) -> np.ndarray:
@@ -576,7 +602,7 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     # Robust passes (only to find the outliers, so to a loose tolerance): the corner noise
     # sigma shrinks from the start's misfit to the data's.
     for _ in range(3):
-        obj = _Objective(m, x, C, x_prior, sigma_px, sigma_q, True, weights)
+        obj = _Objective(m, x, C, x_prior, sigma_px, sigma_q, True, weights, priors.references)
         x, info = minimise(obj, max_iter, ROBUST_GTOL)
         info_passes.append({"robust": True, "sigma_px": sigma_px, **info})
         if not np.all(np.isfinite(x)):
@@ -590,14 +616,16 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     inliers = d <= REJECT_SIGMAS * sigma_px
     # Final passes on the inliers, plain squares; both noise levels to consistency.
     for _ in range(6):
-        obj = _Objective(m, x, C, x_prior, sigma_px, sigma_q, False, inliers.astype(float))
+        obj = _Objective(m, x, C, x_prior, sigma_px, sigma_q, False, inliers.astype(float),
+                         priors.references)
         x, info = minimise(obj, max_iter, FINAL_GTOL)
         info_passes.append({"robust": False, "sigma_px": sigma_px,
                             "sigma_joint_deg": float(np.rad2deg(sigma_q)), **info})
         if not np.all(np.isfinite(x)):
             raise IdentificationError("joint estimate: the solver produced non-finite values")
         Hd = m.normal_equations(x, inliers.astype(float))[1]
-        cov, var_dq, edf_px = _posterior(m, Hd, C, sigma_px, sigma_q)
+        C_all = _with_reference_rows(m, C, x, priors.references)
+        cov, var_dq, edf_px = _posterior(m, Hd, C_all, sigma_px, sigma_q)
         r = m.residuals(x)[inliers]
         new_px = max(float(np.sqrt(np.sum(r * r) / max(r.size - edf_px, 1.0))), 1e-5)
         if view_noise and not joint_noise_fixed:
@@ -609,7 +637,8 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
         sigma_px, sigma_q = new_px, new_q
         if settled:
             break
-    cov, _, _ = _posterior(m, Hd, C, sigma_px, sigma_q)
+    C_all = _with_reference_rows(m, C, x, priors.references)
+    cov, _, _ = _posterior(m, Hd, C_all, sigma_px, sigma_q)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     r_all = m.residuals(x)
     rms = float(np.sqrt(np.mean(np.sum(r_all[inliers] ** 2, axis=1))))
@@ -627,7 +656,7 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     predicted = predicted_error(m, x, cov, sigma_q=sigma_q if view_noise else 0.0)
     from .budget import error_budget, scale_budget
 
-    budget = error_budget(m, x, Hd, C, sigma_px, sigma_q, predicted)
+    budget = error_budget(m, x, Hd, C_all, sigma_px, sigma_q, predicted)
     ident = _identifiability(m, x, Hd, sigma_px, sigma_q, cov)
     res = JointResult(
         robot=identified, camera=cam, T_flange_cam=m.T_flange_cam(x), T_base_board=m.T_base_board(x),

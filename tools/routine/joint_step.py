@@ -97,8 +97,11 @@ def joint_estimate(routine, staged, he, rows, camera_model):
                                     c.T_base_board))
     best = candidates[int(np.argmin(scores))]
     best.source += f" (median reprojection at the start {min(scores):.3g} px)"
-    priors = JointPriors.from_measurement(layout, st.board_measured_mm,
-                                          st.board_measured_sigma_mm)
+    from .scale_references import resolve_references
+
+    priors = JointPriors.from_measurement(
+        layout, st.board_measured_mm, st.board_measured_sigma_mm,
+        references=resolve_references(st.scale_references, layout, routine.ctx.source))
     res = solve_joint(routine.robot, camera_model, layout, data, init=best, priors=priors,
                       compliance=st.compliance, corner_noise_px=st.corner_noise_px)
     return res, labels

@@ -81,12 +81,17 @@ class CellContext:
         from armcal.cell_config import load_robot, load_yaml
         from armcal.drivers.cell import load_camera_model
 
+        from .scale_references import resolve_references
+
         top = Fields(cell, source)
         robot = load_robot(top.file("robot", Path(source).resolve().parent))
         board_path = top.file("board", Path(source).resolve().parent)
         layout = routine_board(load_yaml(board_path), str(board_path))
+        settings = RoutineSettings.from_cell(cell, source)
+        # the references' points checked on this board now, before a session exists
+        resolve_references(settings.scale_references, layout, source)
         return cls(cell, source, robot.chain_only(), layout, load_camera_model(cell, source),
-                   RoutineSettings.from_cell(cell, source), top.has("simulation"),
+                   settings, top.has("simulation"),
                    (robot.T_base_frame0, robot.T_frame6_flange))
 
 

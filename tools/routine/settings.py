@@ -8,6 +8,8 @@ import numpy as np
 
 from armcal.cell_config.fields import Fields
 
+from .scale_references import parse_references
+
 ROUTINE_KEYS = {"settle_s", "approach_deg", "hand_eye", "board_frame", "sphere", "holdout_fraction",
                 "verification_points", "verification_orientation", "measurement", "frame_rotation", "method", "retries",
                 "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint"}
@@ -57,6 +59,9 @@ class RoutineSettings:
     board_measured_sigma_mm: float = 0.5
     compliance: bool = False
     corner_noise_px: float = 0.1
+    scale_references: tuple = ()
+    """Parsed ``routine.joint.scale_references`` (:mod:`.scale_references`), placed on the
+    board by ``resolve_references``."""
 
     @classmethod
     def from_cell(cls, cell: dict, source: str) -> RoutineSettings:
@@ -74,7 +79,7 @@ class RoutineSettings:
         intr.unknown_keys({"horizontal_fov_deg", "distance_mm"})
         jt = f.sub("joint") if f.has("joint") else Fields({}, source, "routine.joint")
         jt.unknown_keys({"board_measured_mm", "board_measured_sigma_mm", "compliance",
-                         "corner_noise_px"})
+                         "corner_noise_px", "scale_references"})
         measured = None
         if jt.has("board_measured_mm"):
             w_mm, h_mm = jt.numbers("board_measured_mm", length=2, min=1.0, max=10000.0)
@@ -130,4 +135,5 @@ class RoutineSettings:
                                               min=1e-6, max=100.0),
             compliance=compliance,
             corner_noise_px=jt.number("corner_noise_px", d.corner_noise_px, min=1e-6, max=100.0),
+            scale_references=parse_references(jt),
         )
