@@ -156,6 +156,16 @@ def test_pdf_is_well_formed_and_draws_the_same_board_as_the_png():
     dark = (png[region] < 128).astype(np.uint8)
     kernel = np.ones((3, 3), np.uint8)
     outline = cv2.dilate(dark, kernel) != cv2.erode(dark, kernel)
+    # the caliper crosses' 0.2-0.3 mm bars are sub-pixel too: compared as rectangles below
+    from armcal.calibration.vision.scale_marks import caliper_marks
+
+    crosses = caliper_marks(layout)
+    assert len(crosses) == 3
+    for i, j in crosses.values():
+        u = int((layout.margin_mm + j * layout.square_mm) * ppm) - lo
+        v = int((layout.margin_mm + i * layout.square_mm) * ppm) - lo
+        half = int(0.5 * layout.square_mm * ppm)
+        outline[max(0, v - half):v + half, max(0, u - half):u + half] = True
     assert diff.mean() < 0.03 and (diff & ~outline).mean() < 1e-4
     assert dark.mean() > 0.3                                         # a real pattern was compared
     assert b"(armcal coded board test: 12 x 20 squares" in stream

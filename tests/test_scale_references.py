@@ -226,3 +226,42 @@ def test_the_shipped_caliper_cells_readings_are_drawn_from_its_true_print():
     assert true_distance_mm(world.print_shape, refs[0]) == pytest.approx(200.5, abs=1e-4)
     assert true_distance_mm(world.print_shape, refs[1]) == pytest.approx(199.7, abs=1e-4)
     assert [abs(r.distance_mm - true_distance_mm(world.print_shape, r)) < 4 * r.sigma_mm for r in refs] == [True, True]
+
+
+# --- the printed crosses ------------------------------------------------------------------
+
+
+def test_the_printed_crosses_leave_the_corners_and_the_code_readable(cell):
+    """board.png (what the PDF prints, at 2.5 px/mm: a 20 mm square is 50 px, as the camera
+    sees it at about 200 mm), cut around the crosses: their L bars are dark where they should
+    be, the board decodes, and A, B, C are found where the layout has them, as exactly as
+    the unmarked corners around them."""
+    import cv2
+
+    from armcal.calibration.vision.board_files import CROSS_FROM, board_png
+    from armcal.calibration.vision.detect import detect_board
+
+    layout = cell[1]
+    ppm = 2.5
+    png = board_png(layout, px_per_mm=ppm)
+    s, mg = layout.square_mm, layout.margin_mm
+    marks = caliper_marks(layout)
+    # a bar of A's cross: in the white square at A's upper right, CROSS_FROM s above the corner
+    i, j = marks["A"]
+    assert (i - 1 + j) % 2 == 1                                   # that square is white
+    u = int((mg + (j + 0.27) * s) * ppm)
+    v = int((mg + (i - CROSS_FROM) * s) * ppm)
+    assert png[v - 1:v + 2, u].min() < 160 and png[v - 6, u] > 240
+    x0, y0 = int((mg + 380) * ppm), int((mg + 180) * ppm)
+    crop = cv2.GaussianBlur(png[y0:y0 + 850, x0:x0 + 900], (0, 0), 0.8)
+    det = detect_board(np.ascontiguousarray(crop), layout)
+    assert det.ok, det.reason if hasattr(det, "reason") else det
+    ij = np.asarray(det.ids).reshape(-1, 2)
+    truth = np.c_[(mg + ij[:, 1] * s) * ppm - x0 - 0.5, (mg + ij[:, 0] * s) * ppm - y0 - 0.5]
+    err = np.hypot(*(np.asarray(det.pixels) - truth).T)
+    found = {tuple(r): e for r, e in zip(ij.tolist(), err, strict=True)}
+    for name in ("A", "B", "C"):
+        assert marks[name] in found, name
+    marked = np.array([found[marks[n]] for n in ("A", "B", "C")])
+    assert len(found) > 100 and np.median(err) < 0.05
+    assert marked.max() < max(0.05, 3 * np.percentile(err, 95)), (marked, np.percentile(err, 95))

@@ -99,6 +99,15 @@ def _run(args) -> int:
     print(f"  measure   print at 100 %, mount it flat, then measure the squares area (outer edges "
           f"of the outer squares, nominally {w:g} x {h:g} mm) along the middle of the board and "
           f"give it as --board-measured-mm W,H (docs/board.md)")
+    from armcal.calibration.vision.scale_marks import caliper_marks
+
+    crosses = caliper_marks(layout)
+    if crosses:
+        a, b, c = crosses["A"], crosses["B"], crosses["C"]
+        s = layout.square_mm
+        print(f"  caliper   crosses A {list(a)}, B {list(b)}, C {list(c)} (inner corners [row, col]): "
+              f"measure A-B ({(b[1] - a[1]) * s:g} mm) and A-C ({(c[0] - a[0]) * s:g} mm) corner to "
+              f"corner and give them as routine.joint.scale_references (docs/board.md)")
     return 0
 
 

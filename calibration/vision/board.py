@@ -52,7 +52,7 @@ MAX_ORIGIN_PX = 1e6
 _SPEC_KEYS = {"name", "description", "square_mm", "rows", "cols", "window", "polynomial",
               "mark_radius", "margin_mm", "px_per_mm", "type"}
 _LAYOUT_KEYS = {"square_mm", "rows", "cols", "window", "bits", "polynomial", "mark_radius",
-                "margin_mm", "px_per_mm", "origin_px", "name", "proof", "type"}
+                "margin_mm", "px_per_mm", "origin_px", "name", "proof", "type", "caliper_marks"}
 
 
 def _coded_type(f: Fields) -> None:
@@ -487,6 +487,11 @@ class BoardLayout:
                    bits=[[int(b) for b in row] for row in self.bits])
         if self.proof is not None:
             out["proof"] = self.proof.to_dict()
+        from .scale_marks import marks_to_dict
+
+        marks = marks_to_dict(self)
+        if marks:
+            out["caliper_marks"] = marks
         return out
 
     @classmethod

@@ -19,6 +19,7 @@ import numpy as np
 
 from . import mseq
 from .board import BLACK, BoardLayout
+from .scale_marks import caliper_marks
 
 MM_TO_PT = 72.0 / 25.4
 RULER_MM = 100
@@ -27,6 +28,9 @@ TICK_WIDTH_MM = 0.2
 TICK_MM = {1: 2.0, 5: 3.5, 10: 5.0}
 LABEL_MM = 2.0
 TITLE_MM = 3.0
+CROSS_FROM, CROSS_TO, CROSS_BAR = 0.2, 0.35, 0.015
+"""Caliper cross: L bars from 0.2 to 0.35 square sides off the corner, 0.015 s wide (0.3 mm on
+20 mm squares, at least a ruler tick)."""
 _KAPPA = 0.5522847498307936   # cubic Bezier control distance of a quarter circle
 
 
@@ -68,7 +72,47 @@ def print_items(layout: BoardLayout) -> PrintItems:
                 marks.append((mg + (c + 0.5) * s, mg + (r + 0.5) * s, layout.mark_radius * s, black))
     ruler, texts = ruler_items(mg, mg, w, h)
     texts.append((mg, mg - 0.4 * mg, TITLE_MM, title(layout)))
+    crosses = caliper_marks(layout)
+    for i, j in crosses.values():
+        ruler += cross_items(layout, i, j)
+    if crosses:
+        texts.append((mg, mg - 0.4 * mg - TITLE_MM - 1.0, LABEL_MM, caliper_line(layout, crosses)))
     return PrintItems(layout.page_mm, squares, marks, ruler, texts)
+
+
+def cross_items(layout: BoardLayout, i: int, j: int) -> list[tuple[float, float, float, float]]:
+    """The caliper cross at inner corner (i, j): in each of the two white squares that meet
+    there, a thin black L (two bars from ``CROSS_FROM`` to ``CROSS_TO`` square sides off the
+    corner) pointing at it. Page mm rects (x, y, w, h). The corner itself and the
+    saddle-refinement window around it stay clean (0.2 s: 4 mm on 20 mm squares); the bars
+    stay 0.33 s from a half-disc's centre, clear of the default 0.3 s marks (a board with
+    mark_radius above 0.33 has them touch), and hold under 1 % of a half-square's area."""
+    s, mg = layout.square_mm, layout.margin_mm
+    cx, cy = mg + j * s, mg + i * s
+    bar = max(TICK_WIDTH_MM, CROSS_BAR * s)
+    near, far = CROSS_FROM * s, CROSS_TO * s
+    rects = []
+    for r, c in ((i - 1, j - 1), (i - 1, j), (i, j - 1), (i, j)):
+        if (r + c) % 2 == 0:                   # black square: no ink on it
+            continue
+        dx = 1.0 if c == j else -1.0
+        dy = 1.0 if r == i else -1.0
+        x0, x1 = sorted((cx + dx * near, cx + dx * far))
+        y0, y1 = sorted((cy + dy * near, cy + dy * far))
+        yb = cy + dy * near - bar / 2
+        xb = cx + dx * near - bar / 2
+        rects.append((x0, yb, x1 - x0, bar))
+        rects.append((xb, y0, bar, y1 - y0))
+    return rects
+
+
+def caliper_line(layout: BoardLayout, crosses: dict) -> str:
+    """The margin's line naming the caliper crosses and their nominal spans."""
+    s = layout.square_mm
+    a, b, c = crosses["A"], crosses["B"], crosses["C"]
+    return (f"Caliper crosses (L marks): A = corner row {a[0]} col {a[1]}, B = row {b[0]} col {b[1]}, "
+            f"C = row {c[0]} col {c[1]}. Measure A-B (nominal {(b[1] - a[1]) * s:g} mm, along x) and "
+            f"A-C (nominal {(c[0] - a[0]) * s:g} mm, along y) corner to corner; docs/board.md.")
 
 
 def ruler_items(left_mm: float, top_mm: float, w: float, h: float):
