@@ -108,13 +108,21 @@ def test_summary_on_a_real_cell_gives_the_camera_measured_error_and_asks_for_the
     assert items["accuracy"].startswith("0.4510 mm nominal -> 0.0250 mm corrected: mean flange error "
                                         "at 20 fresh poses the fit did not use, measured through the camera")
     assert "TRUE" not in items["accuracy"]
-    assert items["limited by"] == ("the print's scale, 99 % of the predicted error: measure the print and "
-                                   "give routine.joint.board_measured_mm (docs/board.md): expected 0.0021 mm "
+    assert items["limited by"] == ("the print's scale, 99 % of the predicted error: measure the print (a "
+                                   "caliper between the board's crosses is best) and give "
+                                   "routine.joint.scale_references (docs/board.md): expected 0.0021 mm "
                                    "with the scale known exactly")
     measured = RoutineSettings(board_measured_mm=(1143.0, 739.0), board_measured_sigma_mm=0.3)
     assert dict(summary_items(_data(), measured))["limited by"].startswith(
         "the print's scale, 99 % of the predicted error: measure the print finer than the rule's 0.3 mm "
         "(docs/board.md): expected 0.0021 mm")
+    from armcal.tools.routine.scale_references import ReferenceSpec
+
+    calipers = RoutineSettings(scale_references=(ReferenceSpec(0, "caliper", ("A", "B"), None, 200.5, 0.02),
+                                                 ReferenceSpec(1, "caliper", ("A", "C"), None, 199.7, 0.03)))
+    assert dict(summary_items(_data(), calipers))["limited by"].startswith(
+        "the print's scale, 99 % of the predicted error: more or finer scale references than the 2 given "
+        "(finest 0.02 mm; docs/board.md, \"Scale references\"): expected 0.0021 mm")
 
 
 @pytest.mark.parametrize(("shares", "expected"), [

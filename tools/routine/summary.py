@@ -128,10 +128,16 @@ def limited_by(data: dict, settings=None) -> str:
     """The "limited by" line of a run: :func:`limit_text` in the cell's terms."""
     joint = data["joint"]
     measured = getattr(settings, "board_measured_mm", None)
+    references = getattr(settings, "scale_references", ())
     if settings is None:
         print_advice = "a (finer) measurement of the print lowers it (docs/board.md)"
+    elif references:
+        finest = min(r.sigma_mm for r in references)
+        print_advice = (f"more or finer scale references than the {len(references)} given (finest "
+                        f"{finest:g} mm; docs/board.md, \"Scale references\")")
     elif measured is None:
-        print_advice = "measure the print and give routine.joint.board_measured_mm (docs/board.md)"
+        print_advice = ("measure the print (a caliper between the board's crosses is best) and give "
+                        "routine.joint.scale_references (docs/board.md)")
     else:
         print_advice = (f"measure the print finer than the rule's {settings.board_measured_sigma_mm:g} mm "
                         f"(docs/board.md)")
