@@ -265,3 +265,18 @@ def test_the_printed_crosses_leave_the_corners_and_the_code_readable(cell):
     marked = np.array([found[marks[n]] for n in ("A", "B", "C")])
     assert len(found) > 100 and np.median(err) < 0.05
     assert marked.max() < max(0.05, 3 * np.percentile(err, 95)), (marked, np.percentile(err, 95))
+
+
+def test_the_routine_hands_the_cells_references_to_the_joint_estimate():
+    """tools/routine/joint_step.py: the caliper cell's two readings and its steel rule reach
+    the joint estimate's priors, placed on the cell's board."""
+    from armcal.tools.routine.joint_step import joint_priors
+    from armcal.tools.routine.runner import CellContext
+
+    source = str(ROOT / "cells" / "sim-edv6007-caliper.yaml")
+    ctx = CellContext.from_cell(load_yaml(source), source)
+    priors = joint_priors(ctx.settings, ctx.layout, source)
+    assert [(r.label, r.a_mm, r.b_mm, r.distance_mm, r.sigma_mm) for r in priors.references] == [
+        ("caliper A-B", (460.0, 260.0), (660.0, 260.0), 200.497, 0.02),
+        ("caliper A-C", (460.0, 260.0), (460.0, 460.0), 199.698, 0.02)]
+    assert priors.board_scale == pytest.approx((1143.0 / 1140 - 1, 739.0 / 740 - 1))

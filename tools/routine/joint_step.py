@@ -69,10 +69,22 @@ def camera_fit(obs, corner_noise_px: float) -> dict:
     return {"median_view_rms_px": med, "limit_px": limit, "fits": bool(med <= limit)}
 
 
+def joint_priors(settings, layout, source: str):
+    """The joint estimate's priors from the cell's ``routine.joint``: the steel-rule reading
+    (``board_measured_mm``) and the scale references placed on ``layout``."""
+    from armcal.calibration.joint.solve import JointPriors
+
+    from .scale_references import resolve_references
+
+    return JointPriors.from_measurement(
+        layout, settings.board_measured_mm, settings.board_measured_sigma_mm,
+        references=resolve_references(settings.scale_references, layout, source))
+
+
 def joint_estimate(routine, staged, he, rows, camera_model):
     """The joint estimate, started from the staged results or from PnP + classical hand-eye,
     whichever reprojects better. Returns (JointResult, labels of the views used)."""
-    from armcal.calibration.joint.solve import JointInit, JointPriors, _median_error, initialise, solve_joint
+    from armcal.calibration.joint.solve import JointInit, _median_error, initialise, solve_joint
     from armcal.calibration.pose_design import estimate_T_base_board
 
     st = routine.settings
@@ -97,11 +109,7 @@ def joint_estimate(routine, staged, he, rows, camera_model):
                                     c.T_base_board))
     best = candidates[int(np.argmin(scores))]
     best.source += f" (median reprojection at the start {min(scores):.3g} px)"
-    from .scale_references import resolve_references
-
-    priors = JointPriors.from_measurement(
-        layout, st.board_measured_mm, st.board_measured_sigma_mm,
-        references=resolve_references(st.scale_references, layout, routine.ctx.source))
+    priors = joint_priors(st, layout, routine.ctx.source)
     res = solve_joint(routine.robot, camera_model, layout, data, init=best, priors=priors,
                       compliance=st.compliance, corner_noise_px=st.corner_noise_px)
     return res, labels
