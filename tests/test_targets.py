@@ -345,7 +345,14 @@ def test_charuco_vector_geometry_is_opencvs_board():
         assert np.array_equal(img, ref)
 
 
-def test_the_coded_files_are_unchanged(tmp_path):
+def test_the_coded_files_are_unchanged(tmp_path, monkeypatch):
+    """Byte for byte as before the target interface, once the caliper crosses (issue 24, drawn
+    and listed only when a board has room; tests/test_scale_references.py) are left out."""
+    from armcal.calibration.vision import board_files, scale_marks
+
+    monkeypatch.setattr(board_files, "caliper_marks", lambda layout: {})
+    monkeypatch.setattr(scale_marks, "caliper_marks", lambda layout: {})
+    monkeypatch.setattr(scale_marks, "marks_to_dict", lambda layout: {})
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(CODED_SPEC))
     assert board_main(["generate", "--spec", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "o")]) == 0
     o = tmp_path / "o"
