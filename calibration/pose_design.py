@@ -147,18 +147,18 @@ def project_points(camera, T_board_cam: np.ndarray, points_board_mm: np.ndarray
 
 
 def window_in_view(camera, T_board_cam: np.ndarray, window_board_mm: np.ndarray,
-                   margin_px: float = DEFAULT_MARGIN_PX) -> tuple[bool, str]:
+                   margin_px: float = DEFAULT_MARGIN_PX, what: str = "board window") -> tuple[bool, str]:
     """Whether every window corner projects inside the image with ``margin_px`` to spare.
 
-    Returns (ok, reason); the reason says which check failed.
+    Returns (ok, reason); the reason says which check failed, naming the points ``what``.
     """
     px, depth = project_points(camera, T_board_cam, window_board_mm)
     if np.any(depth <= 1.0):
-        return False, "board window behind the camera"
+        return False, f"{what} behind the camera"
     w, h = camera.image_size
     lo, hi = px.min(axis=0), px.max(axis=0)
     if lo[0] < margin_px or lo[1] < margin_px or hi[0] > w - margin_px or hi[1] > h - margin_px:
-        return False, (f"board window leaves the image (corners span x {lo[0]:.0f}..{hi[0]:.0f}, "
+        return False, (f"{what} leaves the image (corners span x {lo[0]:.0f}..{hi[0]:.0f}, "
                        f"y {lo[1]:.0f}..{hi[1]:.0f} px of {w}x{h}, margin {margin_px:.0f})")
     return True, ""
 
@@ -190,6 +190,7 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
                       camera, T_board_cam_wanted: np.ndarray, q_seed: np.ndarray, *,
                       window_size_mm: tuple[float, float] | None = (200.0, 100.0),
                       window_board_mm: np.ndarray | None = None,
+                      window_board_what: str = "central board window",
                       board_extent_mm: tuple[float, float, float, float] | None = None,
                       margin_px: float = DEFAULT_MARGIN_PX,
                       limit_margin_deg: float = DEFAULT_LIMIT_MARGIN_DEG,
@@ -206,7 +207,8 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
         window_size_mm: size of the window (centred where each pose's optical axis meets the
             board) that must be in view; None to skip.
         window_board_mm: (K, 3) fixed board points that must all be in view in every pose
-            (e.g. the central window), or None.
+            (e.g. the central window, or a whole-view-only board's outline), or None.
+        window_board_what: what those points are, for the reason a pose is dropped.
         board_extent_mm: (xmin, xmax, ymin, ymax) of the board's corner area: the window under
             the optical axis must lie on the board. None skips this check.
         margin_px: image margin for the visibility checks.
@@ -263,9 +265,9 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
             reasons[i] = f"IK branch jump of {np.rad2deg(jump):.0f} deg from the seed"
             continue
         if window_board_mm is not None:
-            vis, why = window_in_view(camera, T_pred[i], window_board_mm, margin_px)
+            vis, why = window_in_view(camera, T_pred[i], window_board_mm, margin_px, window_board_what)
             if not vis:
-                reasons[i] = "central " + why
+                reasons[i] = why
                 continue
         if window_size_mm is not None:
             try:
@@ -506,14 +508,17 @@ def hand_eye_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.
                   q_start: np.ndarray, joint6_deg=(-60, -40, -20, 0, 20, 40, 60),
                   joint5_deg=(-45, -30, -15, 0, 15, 30, 45), *,
                   window_size_mm: tuple[float, float] | None = (200.0, 100.0),
+                  window_board_mm: np.ndarray | None = None,
+                  window_board_what: str = "central board window",
                   margin_px: float = DEFAULT_MARGIN_PX,
                   limit_margin_deg: float = DEFAULT_LIMIT_MARGIN_DEG,
                   min_poses: int = 4) -> tuple[Plan, Plan]:
     """Step 2: the joint-6 sweep and the joint-5 sweep around ``q_start``.
 
     Angles are offsets (deg) added to the start configuration's joint 6 (resp. 5), visited in
-    the given order. No IK is involved; each pose is checked for limits and for a window in
-    view under the optical axis. Raises KinematicsError if a sweep keeps fewer than
+    the given order. No IK is involved; each pose is checked for limits, for the fixed board
+    points ``window_board_mm`` (K, 3) mm in view (as :func:`plan_camera_poses`) and for a
+    window in view under the optical axis. Raises KinematicsError if a sweep keeps fewer than
     ``min_poses``.
     """
     q_start = np.asarray(q_start, dtype=float)
@@ -529,7 +534,13 @@ def hand_eye_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.
             if not (robot.limits[joint, 0] + margin <= q[i, joint]
                     <= robot.limits[joint, 1] - margin):
                 reasons[i] = f"joint {joint + 1} at {np.rad2deg(q[i, joint]):.1f} deg near limits"
-            elif window_size_mm is not None:
+                continue
+            if window_board_mm is not None:
+                vis, why = window_in_view(camera, T_pred[i], window_board_mm, margin_px, window_board_what)
+                if not vis:
+                    reasons[i] = why
+                    continue
+            if window_size_mm is not None:
                 try:
                     under = board_point_under(T_pred[i])
                     vis, why = window_in_view(camera, T_pred[i],

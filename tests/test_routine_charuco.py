@@ -1,7 +1,7 @@
 """`armcal run` end to end on the realistic simulated cell with a ChArUco board
 (cells/sim-edv6007-charuco.yaml): the simulated camera draws the board (drivers/sim/target_scene.py),
-the routine measures with OpenCV's ChArUco detector through the GridBoard seam; and a cell whose
-target must be seen whole is refused at load."""
+the routine measures with OpenCV's ChArUco detector through the GridBoard seam; and a cell with
+a circle grid (no squares grid) is refused at load. The chessboard cell: test_routine_chessboard.py."""
 
 from __future__ import annotations
 
@@ -57,14 +57,14 @@ def test_the_charuco_cell_calibrates_end_to_end_and_its_true_error_falls_well_be
     assert len(ok) >= 0.95 * len(obs) and min(o["n_corners"] for o in ok) > 100
 
 
-def test_a_chessboard_cell_is_refused_at_load_in_one_line_before_anything_moves(tmp_path, capsys):
+def test_a_circle_grid_cell_is_refused_at_load_in_one_line_before_anything_moves(tmp_path, capsys):
     cell = load_yaml(CELL_CONFIG_ROOT / "cells" / "sim-edv6007-charuco.yaml")
-    cell["board"] = str(CELL_CONFIG_ROOT / "boards" / "chessboard-9x6.yaml")
+    cell["board"] = str(CELL_CONFIG_ROOT / "boards" / "circles-4x11.yaml")
     path = tmp_path / "cell.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
     code = run.main(["--cell", str(path), "--session", str(tmp_path / "session"), "--yes"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code != 0
-    assert len(err) == 1 and "chessboard-9x6.yaml" in err[0] and "type" in err[0] and "wholly in view" in err[0], err
+    assert len(err) == 1 and "circles-4x11.yaml" in err[0] and "type" in err[0] and "no squares grid" in err[0], err
     assert "Traceback" not in err[0]
     assert not (tmp_path / "session" / "events.jsonl").exists()

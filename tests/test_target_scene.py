@@ -53,13 +53,40 @@ def test_the_coded_board_stays_the_coded_board():
     assert routine_board(data, "default.yaml") == board_from_dict(data, "default.yaml")
 
 
-@pytest.mark.parametrize("name, kind", [("circles-4x11.yaml", "circles"), ("chessboard-9x6.yaml", "chessboard")])
-def test_a_target_seen_only_whole_is_refused_for_the_routine_in_one_line_naming_the_file_and_type(name, kind):
+def test_a_circle_grid_is_refused_for_the_routine_in_one_line_naming_the_file_and_type():
+    name = "circles-4x11.yaml"
     with pytest.raises(ConfigError) as err:
         routine_board(load_yaml(BOARDS / name), str(BOARDS / name))
     msg = str(err.value)
-    assert name in msg and "type" in msg and kind in msg and "wholly in view" in msg and "\n" not in msg
+    assert name in msg and "type" in msg and "circles" in msg and "no squares grid" in msg and "\n" not in msg
     assert isinstance(routine_board(load_yaml(BOARDS / "charuco-5x7.yaml"), "c.yaml"), GridBoard)
+
+
+@pytest.mark.parametrize("name", ["chessboard-9x6.yaml", "chessboard-14x9-s20.yaml"])
+def test_a_chessboard_is_a_routine_board_whose_whole_outline_must_stay_in_view(name):
+    board = routine_board(load_yaml(BOARDS / name), str(BOARDS / name))
+    assert isinstance(board, GridBoard) and board.kind == "chessboard"
+    w, h = board.size_mm
+    m = 0.5 * board.square_mm
+    outline = board.view_outline_mm
+    assert outline.shape == (4, 3) and np.allclose(outline[:, 2], 0.0)
+    assert np.allclose(outline[:, :2].min(0), [-m, -m]) and np.allclose(outline[:, :2].max(0), [w + m, h + m])
+    # every inner corner lies inside the outline: whole outline in view = every corner in view
+    pts = board.inner_corner_points()
+    assert np.all(pts[:, :2] > outline[:, :2].min(0)) and np.all(pts[:, :2] < outline[:, :2].max(0))
+
+
+def test_boards_a_partial_view_detects_need_no_outline_in_view():
+    assert routine_board(load_yaml(BOARDS / "default.yaml"), "default.yaml").view_outline_mm is None
+    assert routine_board(load_yaml(BOARDS / "charuco-57x35-s20.yaml"), "c.yaml").view_outline_mm is None
+
+
+def test_a_chessboard_that_looks_the_same_turned_by_180_degrees_is_refused_for_the_routine():
+    data = {**load_yaml(BOARDS / "chessboard-9x6.yaml"), "cols": 8}
+    with pytest.raises(ConfigError) as err:
+        routine_board(data, "even.yaml")
+    msg = str(err.value)
+    assert msg.startswith("even.yaml: cols + rows: 8 + 6 is even") and "180" in msg and "\n" not in msg
 
 
 @pytest.mark.parametrize("name", ["charuco-5x7.yaml", "chessboard-9x6.yaml"])

@@ -412,6 +412,12 @@ class BoardLayout:
         return w + 2 * self.margin_mm, h + 2 * self.margin_mm
 
     @property
+    def view_outline_mm(self) -> None:
+        """None: any ``window`` of the coded board's squares decodes, so no view must hold all of it
+        (the routine's plans read this; grid_board.GridBoard's is a chessboard's outline)."""
+        return None
+
+    @property
     def n_inner_corners(self) -> int:
         return (self.rows - 1) * (self.cols - 1)
 

@@ -15,10 +15,13 @@ returns a :class:`~.detect.Detection` with (i, j) ids, so :func:`~.pose.measure_
     board = routine_board(load_yaml(path), str(path))   # BoardLayout (coded) or GridBoard
     det = detect_grid(gray, board, centre=(cx, cy))      # Detection: ids (K, 2) = (i, j)
 
-:func:`routine_board` refuses, with a ConfigError naming the file and ``type``, the targets
-that must be seen whole (chessboard, circle grid): the routine's view plans do not check that
-a whole board stays in view (docs/targets.md). A circle grid (origin at a disc centre, no
-squares) has no such grid in any case. GridBoard itself takes a chessboard (tests, benchmarks).
+:func:`routine_board` takes a chessboard too: it detects only when wholly in view, and says so
+through :attr:`GridBoard.view_outline_mm` (the board points every planned view must keep in the
+image; None for the boards a partial view detects), which the routine passes to every plan
+(docs/targets.md). It refuses a circle grid with a ConfigError naming the file and ``type``: its
+origin is a disc centre and it has no squares, so no grid of inner corners; and a chessboard
+whose cols + rows is even, which looks the same turned by 180 degrees (its ids would flip
+between the routine's rolled views).
 """
 
 from __future__ import annotations
@@ -34,8 +37,10 @@ from .board import BoardLayout, board_from_dict
 from .detect import Detection, DetectorParams, detect_board
 from .targets import CharucoTarget, ChessboardTarget, target_from_dict
 
-ROUTINE_KINDS = ("coded", "charuco")
-"""Target kinds ``armcal run`` measures with (docs/targets.md): those that detect in a partial view."""
+ROUTINE_KINDS = ("coded", "charuco", "chessboard")
+"""Target kinds ``armcal run`` measures with (docs/targets.md): the square grids."""
+WHOLE_VIEW_MARGIN_SQUARES = 0.5
+"""How far (in squares) beyond its squares area a whole-view-only board must stay in view."""
 DEFAULT_WINDOW = (4, 4)
 """The centre window (squares) of a standard target's ``measurement: window`` and of the camera
 check's picture: the coded board's decoding window has no meaning here."""
@@ -47,7 +52,8 @@ class GridBoard:
 
     Inner corner (i, j), 1 <= i <= rows - 1, 1 <= j <= cols - 1, is the target's corner
     (r, c) = (i - 1, j - 1), board point (j s, i s, 0) mm; its id (i - 1) (cols - 1) + (j - 1)
-    is the target's point id. ``partial_views``: a view of part of the target detects.
+    is the target's point id. ``partial_views``: a view of part of the target detects;
+    otherwise :attr:`view_outline_mm` is what every view must keep in the image.
     """
 
     target: ChessboardTarget | CharucoTarget
@@ -78,6 +84,20 @@ class GridBoard:
     def size_mm(self) -> tuple[float, float]:
         """(width, height) of the squares area in mm."""
         return self.cols * self.square_mm, self.rows * self.square_mm
+
+    @property
+    def view_outline_mm(self) -> np.ndarray | None:
+        """(4, 3) board points (mm, z = 0) that must all be in the image for the target to
+        detect, or None when a partial view detects (ChArUco).
+
+        A chessboard detects only whole: the corners of its squares area pushed out by
+        :data:`WHOLE_VIEW_MARGIN_SQUARES` of a square, so each outer square's outer edge is
+        seen against the print's white margin."""
+        if self.partial_views:
+            return None
+        m = WHOLE_VIEW_MARGIN_SQUARES * self.square_mm
+        w, h = self.size_mm
+        return np.array([[-m, -m, 0.0], [w + m, -m, 0.0], [w + m, h + m, 0.0], [-m, h + m, 0.0]])
 
     @property
     def n_inner_corners(self) -> int:
@@ -130,14 +150,18 @@ def detect_grid(gray: np.ndarray, board: Board, params: DetectorParams | None = 
 
 def routine_board(data: Any, source: str = "board") -> Board:
     """The board of a cell's ``board`` file: a BoardLayout for a coded board (exactly
-    :func:`~.board.board_from_dict`), a GridBoard for a ChArUco target. ConfigError (one line,
-    naming ``source`` and ``type``) for a target that must be seen whole (module docstring)."""
+    :func:`~.board.board_from_dict`), a GridBoard for a ChArUco or chessboard target.
+    ConfigError (one line, naming ``source`` and ``type``) for a circle grid (module docstring)."""
     kind = data.get("type", "coded") if isinstance(data, dict) else "coded"
     if kind == "coded":
         return board_from_dict(data, source)
     target = target_from_dict(data, source)
-    if not isinstance(target, CharucoTarget):
-        raise ConfigError(f"{source}: type: {target.kind!r} targets are detected only when wholly in view, which "
-                          f"the routine does not plan for: armcal run measures with "
-                          f"{' or '.join(ROUTINE_KINDS)} boards (armcal solve --poses takes every kind)")
+    if not isinstance(target, CharucoTarget | ChessboardTarget):
+        raise ConfigError(f"{source}: type: {target.kind!r} targets have no squares grid and are detected only "
+                          f"when wholly in view: armcal run measures with {', '.join(ROUTINE_KINDS[:-1])} or "
+                          f"{ROUTINE_KINDS[-1]} boards (armcal solve --poses takes every kind)")
+    if isinstance(target, ChessboardTarget) and not target.colour_oriented:
+        raise ConfigError(f"{source}: cols + rows: {target.cols} + {target.rows} is even, so the chessboard looks the "
+                          f"same turned by 180 degrees and its ids would flip between the routine's rolled views: "
+                          f"armcal run needs cols + rows odd (e.g. cols: {target.cols + 1})")
     return GridBoard.of(target)

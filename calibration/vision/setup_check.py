@@ -282,7 +282,8 @@ def check_frame(gray: np.ndarray, layout, camera_model=None, thresholds: Thresho
     lit = cv2.inRange(gray, 1, 254)                                   # 255 where not clipped
     check.clipped_fraction_image = 1.0 - cv2.countNonZero(lit) / float(w * h)
     extras: dict[str, Any] = {"detection": det, "edges": None, "residuals_px": None, "pose": None}
-    if not det.ok or len(det.ids) < th.min_corners_decoded:
+    # a board with fewer corners than the threshold (a chessboard) must show every one
+    if not det.ok or len(det.ids) < min(th.min_corners_decoded, layout.n_inner_corners):
         why = det.reason if not det.ok else f"only {len(det.ids)} corners decoded"
         check.problems.append(f"board not decoded ({why}): bring the board into view")
         return check, extras

@@ -54,8 +54,10 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
     T_base_board = (fk_matrix(routine.robot.params, q_start)[0] @ mount
                     @ np.linalg.inv(design.centre_pose(aim, s.intrinsics_distance_mm)))
     guess = design.guess_camera(size, s.intrinsics_fov_deg)
-    plan = design.intrinsics_plan(routine.plan_robot, T_base_board, mount, guess, aim, q_start,
-                                  min_views=MIN_VIEWS, margin_px=s.margin_px)
+    plan = routine.planned("intrinsics", "give camera.model (a calibrated camera skips this step)",
+                           design.intrinsics_plan,
+                           routine.plan_robot, T_base_board, mount, guess, aim, q_start,
+                           min_views=MIN_VIEWS, margin_px=s.margin_px, **routine.whole_view_check())
     prior = {e["payload"]["label"]: e["payload"] for e in routine.prior_events
              if e.get("kind") == INTRINSICS_VIEW}
     routine.progress.step("intrinsics", len(plan))

@@ -62,8 +62,8 @@ class CellContext:
     frame 0 to frame 6 (``RobotModel.chain_only``): every step's frames are the chain's, so a
     robot file's fixed base and flange transforms never mix in. fixed_ends: those transforms
     (``T_base_frame0``, ``T_frame6_flange``; None = identity), put back on the corrected model.
-    layout: the board. camera_model: intrinsics, or None when the routine must calibrate them
-    (step 0).
+    layout: the board; board_source: its file. camera_model: intrinsics, or None when the
+    routine must calibrate them (step 0).
     """
 
     cell: dict[str, Any]
@@ -74,6 +74,7 @@ class CellContext:
     settings: RoutineSettings
     simulated: bool
     fixed_ends: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+    board_source: str = ""
 
     @classmethod
     def from_cell(cls, cell: dict[str, Any], source: str) -> CellContext:
@@ -87,7 +88,7 @@ class CellContext:
         layout = routine_board(load_yaml(board_path), str(board_path))
         return cls(cell, source, robot.chain_only(), layout, load_camera_model(cell, source),
                    RoutineSettings.from_cell(cell, source), top.has("simulation"),
-                   (robot.T_base_frame0, robot.T_frame6_flange))
+                   (robot.T_base_frame0, robot.T_frame6_flange), str(board_path))
 
 
 def _measure_function(layout, camera_model, method: str) -> Callable:
@@ -233,7 +234,34 @@ class Routine:
         layout = self.ctx.layout
         s = layout.square_mm
         return {"window_size_mm": self.settings.window_size_mm, "margin_px": self.settings.margin_px,
-                "board_extent_mm": (s, (layout.cols - 1) * s, s, (layout.rows - 1) * s)}
+                "board_extent_mm": (s, (layout.cols - 1) * s, s, (layout.rows - 1) * s),
+                **self.whole_view_check()}
+
+    def whole_view_check(self) -> dict:
+        """The plans' visibility check for a board that detects only whole (``view_outline_mm``):
+        its outline in view in every pose, in place of the window under the optical axis (a
+        whole board in view has every corner in view); {} for a board a partial view detects."""
+        outline = self.ctx.layout.view_outline_mm
+        if outline is None:
+            return {}
+        w, h = self.ctx.layout.size_mm
+        return {"window_size_mm": None, "window_board_mm": outline,
+                "window_board_what": f"whole {w:g} x {h:g} mm board"}
+
+    def planned(self, step: str, change: str, plan_fn: Callable, *args, **kwargs):
+        """``plan_fn(*args, **kwargs)``; when it keeps too few poses (KinematicsError) for a
+        board that detects only whole, a RoutineError that names the board and what to
+        change (``change``: this step's settings), before the step moves. Other boards'
+        errors pass unchanged."""
+        try:
+            return plan_fn(*args, **kwargs)
+        except KinematicsError as exc:
+            if self.ctx.layout.view_outline_mm is None:
+                raise
+            w, h = self.ctx.layout.size_mm
+            raise RoutineError(
+                f"{step}: {exc}. The {self.ctx.layout.kind} {self.ctx.board_source} ({w:g} x {h:g} mm) is "
+                f"detected only when wholly in view: use a smaller board, or {change}") from exc
 
     # --- step 1: preflight ----------------------------------------------------------------
 
@@ -327,17 +355,23 @@ class Routine:
     # --- step 2: hand-eye -----------------------------------------------------------------
 
     def plan_hand_eye(self, q_start, T_base_board, T_flange_cam):
-        return design.hand_eye_plan(self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
-                                    q_start, self.settings.joint6_deg, self.settings.joint5_deg,
-                                    window_size_mm=self.settings.window_size_mm, margin_px=self.settings.margin_px)
+        return self.planned(
+            "hand-eye", "smaller angles in routine.hand_eye.joint5_deg and joint6_deg, or the start pose "
+            "farther from the board", design.hand_eye_plan,
+            self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
+            q_start, self.settings.joint6_deg, self.settings.joint5_deg,
+            **{"window_size_mm": self.settings.window_size_mm, "margin_px": self.settings.margin_px,
+               **self.whole_view_check()})
 
     def plan_board_moves(self, q_start, T_base_board, T_flange_cam):
-        return design.board_moves_plan(self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
-                                       q_start, self.settings.board_travel_mm, self.settings.board_steps,
-                                       **self._check_field())
+        return self.planned(
+            "board frame", "a shorter routine.board_frame.travel_mm, or the start pose farther from the board",
+            design.board_moves_plan, self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
+            q_start, self.settings.board_travel_mm, self.settings.board_steps, **self._check_field())
 
     def plan_sphere(self, q_start, T_base_board, T_flange_cam, T_board_cam0):
-        return design.sphere_plan(
+        return self.planned(
+            "sphere", "a larger routine.sphere.distance_mm or a smaller radius_mm", design.sphere_plan,
             self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
             design.board_point_under(T_board_cam0), q_start,
             distance_mm=self.settings.sphere_distance_mm, radius_mm=self.settings.sphere_radius_mm,
@@ -346,7 +380,9 @@ class Routine:
 
     def plan_verification(self, T_base_board, T_flange_cam, centre_plan):
         try:
-            return design.verification_plan(
+            return self.planned(
+                "verification", "a larger routine.sphere.distance_mm or a smaller radius_mm",
+                design.verification_plan,
                 self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
                 centre_plan.T_board_cam[0], centre_plan.q[0], points=self.settings.verification_points,
                 radius_mm=self.settings.sphere_radius_mm, orientation=self.settings.verification_orientation,
