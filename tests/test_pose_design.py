@@ -201,3 +201,31 @@ def test_board_pose_estimate_for_planning(robot):
     p_base = (fk_matrix(robot.params, p6.q) @ T_FLANGE_CAM)[:, :3, 3]
     p_pred = T_meas[:, :3, 3] @ R_other.T + T2[:3, 3]
     assert np.abs(p_pred - p_base).max() < 15.0
+
+
+def test_a_board_that_must_stay_whole_drops_every_pose_whose_view_loses_any_of_it(robot, camera):
+    """window_board_mm: fixed board points (a chessboard's outline) in view in every pose, in
+    the hand-eye sweeps as in the IK plans; a pose that loses one corner of it is dropped,
+    naming the points."""
+    centre = aim(robot)
+    outline = pd.window_corners(centre, (320.0, 220.0))       # a 300 x 200 mm board, 10 mm around
+    joint5 = (-45, -30, -20, -10, 0, 10, 20, 30, 45)
+    p6, p5 = pd.hand_eye_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, camera, Q_START, joint5_deg=joint5,
+                              window_size_mm=None, window_board_mm=outline, window_board_what="whole board")
+    kept = [int(round(v)) for v in np.rad2deg(p5.q[:, 4])]
+    assert 0 in kept and -45 not in kept and 45 not in kept and len(kept) < len(joint5)
+    assert all(why.startswith("whole board leaves the image") for _, why in p5.dropped), p5.dropped
+    for Ti in [*p5.T_board_cam, *p6.T_board_cam]:      # what is kept holds the whole outline
+        assert pd.window_in_view(camera, Ti, outline)[0]
+    # the same tilts without the outline: every one is kept (the window under the axis suffices)
+    _, p5_window = pd.hand_eye_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, camera, Q_START, joint5_deg=joint5,
+                                    window_size_mm=WINDOW)
+    assert len(p5_window) == len(joint5)
+    # the IK plans: a sphere too close for the outline keeps fewer poses than one far enough
+    near = pd.sphere_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, camera, centre, Q_START, distance_mm=150.0,
+                          points=20, orientation="varied", window_size_mm=None, window_board_mm=outline,
+                          window_board_what="whole board")[1]
+    far = pd.sphere_plan(robot, T_BASE_BOARD, T_FLANGE_CAM, camera, centre, Q_START, distance_mm=300.0,
+                         points=20, orientation="varied", window_size_mm=None, window_board_mm=outline,
+                         window_board_what="whole board")[1]
+    assert len(near) < len(far) and any("whole board leaves the image" in why for _, why in near.dropped)
