@@ -14,7 +14,6 @@ import json
 import pytest
 import yaml
 
-from armcal.cell_config import ROOT as CELL_CONFIG_ROOT
 from armcal.cell_config import load_yaml
 from armcal.cell_config.errors import RoutineError
 from armcal.drivers.session.reader import SessionReader
@@ -107,5 +106,6 @@ def test_the_planning_refusal_is_one_line_with_a_non_zero_exit_and_no_traceback(
     code = run.main(["--cell", str(_model_cell(tmp_path, small_cell)), "--session", str(tmp_path / "s"), "--yes"])
     stderr = capsys.readouterr().err
     err = [line for line in stderr.splitlines() if "error" in line]
-    assert code != 0 and len(err) == 1 and err[0].startswith("armcal run: error: hand-eye: ") and BOARD in err[0], stderr
+    assert code != 0 and len(err) == 1, stderr
+    assert err[0].startswith("armcal run: error: hand-eye: ") and BOARD in err[0], stderr
     assert "Traceback" not in stderr
