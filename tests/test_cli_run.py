@@ -228,7 +228,8 @@ def test_intrinsics_step_calibrates_the_simulated_camera_and_resumes(tmp_path):
     assert len(views) == len({v["payload"]["label"] for v in views}) >= 8
 
 
-@pytest.mark.parametrize("name", ["sim-edv6007.yaml", "example-real-modbus.yaml", "example-serial.yaml"])
+@pytest.mark.parametrize("name", ["sim-edv6007.yaml", "sim-edv6007-chessboard.yaml", "example-real-modbus.yaml",
+                                  "example-serial.yaml"])
 def test_shipped_cells_load(name):
     """Every shipped cell parses: robot, board, camera model, routine and safety sections."""
     from armcal.drivers.cell import load_cell
