@@ -109,3 +109,16 @@ def test_the_planning_refusal_is_one_line_with_a_non_zero_exit_and_no_traceback(
     assert code != 0 and len(err) == 1, stderr
     assert err[0].startswith("armcal run: error: hand-eye: ") and BOARD in err[0], stderr
     assert "Traceback" not in stderr
+
+
+@pytest.mark.xdist_group("chessboard_run")
+def test_the_chessboard_session_replays_to_the_same_results(chessboard_run, tmp_path):
+    from armcal.tools import replay
+
+    assert chessboard_run["code"] == 0, chessboard_run["out"][-5:]
+    out = tmp_path / "replay"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = replay.main([str(chessboard_run["session"]), "--out", str(out), "--quiet"])
+    assert code == 0, printed.getvalue().splitlines()[-5:]
+    assert (out / RESULTS).read_bytes() == (chessboard_run["session"] / "results" / RESULTS).read_bytes()
