@@ -447,6 +447,12 @@ class BoardLayout(SquaresGrid):
         w, h = self.size_mm
         return w + 2 * self.margin_mm, h + 2 * self.margin_mm
 
+    @property
+    def view_outline_mm(self) -> None:
+        """None: any ``window`` of the coded board's squares decodes, so no view must hold all of it
+        (the routine's plans read this; grid_board.GridBoard's is a chessboard's outline)."""
+        return None
+
     def window_corner_ids(self, row: int, col: int) -> np.ndarray:
         """Ids of the inner corners on or inside the m x n window whose top-left square is
         (row, col): corners (i, j), row <= i <= row+m, col <= j <= col+n, kept if inner."""
