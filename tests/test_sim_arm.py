@@ -76,13 +76,68 @@ def test_stop_halts_mid_move(arm, clock):
 
 
 def test_reading_noise_is_seeded_and_has_the_configured_size(edv6007, clock):
+    """One noise draw per move, of the configured size: every reading between two moves is the
+    same, so the readings do not depend on how often the controller is polled."""
     a = SimulatedArm(edv6007.limits, clock=clock, joint_noise_deg=0.01, seed=3)
     b = SimulatedArm(edv6007.limits, clock=clock, joint_noise_deg=0.01, seed=3)
-    ra = np.array([a.read_joints_deg() for _ in range(2000)])
-    rb = np.array([b.read_joints_deg() for _ in range(2000)])
-    assert np.array_equal(ra, rb)
-    assert 0.009 < ra.std() < 0.011
-    assert np.allclose(a.true_joints(), 0.0)
+    readings = []
+    for arm in (a, b):
+        at_rest = []
+        for m in range(400):
+            arm.command_move([0.0, 0.0, 0.0, 0.0, 0.0, 1.0 if m % 2 else -1.0], 50.0)
+            clock.t += 1.0
+            at_rest.append(arm.read_joints_deg() - [0, 0, 0, 0, 0, 1.0 if m % 2 else -1.0])
+            assert np.array_equal(arm.read_joints_deg(), arm.read_joints_deg())   # polled again: the same
+        readings.append(np.array(at_rest))
+    assert np.array_equal(readings[0], readings[1])
+    assert 0.009 < readings[0].std() < 0.011
+    assert np.allclose(a.true_joints()[:5], 0.0)
+
+
+def _arm_with_every_draw(edv6007, clock, seed=11):
+    from armcal.drivers.sim.arm import ArmErrors
+
+    return SimulatedArm(edv6007.limits, clock=clock, joint_noise_deg=0.01, seed=seed, settle_time_s=0.05,
+                        errors=ArmErrors(repeatability_deg=0.002, backlash_deg=0.006))
+
+
+MOVES_DEG = ([2.0, -3.0, 1.0, 4.0, -2.0, 5.0], [-1.0, 2.0, 3.0, -4.0, 1.0, -2.0], [3.0, 1.0, -2.0, 2.0, 4.0, 1.0])
+
+
+def _draws_after_each_move(arm, clock, between=lambda: None):
+    """(moves, 2, 6): the link's offset from the motor (scatter and backlash, rad) and the
+    reading's from the command (deg), after each move of MOVES_DEG has settled."""
+    out = []
+    for q in MOVES_DEG:
+        between()
+        assert arm.command_move(q, 30.0) == CommandResult.OK
+        clock.t += 1.0
+        out.append([arm.true_joints() - arm.motor_joints(), arm.read_joints_deg() - q])
+    return np.array(out)
+
+
+def test_every_draw_of_the_arm_is_a_function_of_the_seed_and_the_move(edv6007, clock):
+    """The repeatability scatter and the reading noise of move m are the same whatever was
+    asked of the arm before it: status polls and readings (as many as a controller under load
+    makes while it waits), a refused move, readings taken in another order. A regression test
+    of issue 24: the reading noise was drawn per reading, so the readings depended on how many
+    status polls the run's timing made."""
+    plain = _draws_after_each_move(_arm_with_every_draw(edv6007, clock), clock)
+    busy_arm = _arm_with_every_draw(edv6007, clock)
+
+    def poll_a_lot():
+        for _ in range(37):
+            busy_arm.status()
+            busy_arm.read_joints_deg()
+            clock.t += 0.01
+        assert busy_arm.command_move([0, 170.0, 0, 0, 0, 0], 10.0) == CommandResult.OUT_OF_RANGE
+
+    busy = _draws_after_each_move(busy_arm, clock, poll_a_lot)
+    assert np.array_equal(plain, busy)
+    assert np.abs(plain[:, 0]).max() > 0 and np.abs(plain[:, 1]).max() > 0     # there are draws to compare
+    assert not np.array_equal(plain[0], plain[1])                              # a new draw per move
+    other_seed = _draws_after_each_move(_arm_with_every_draw(edv6007, clock, seed=12), clock)
+    assert not np.array_equal(plain, other_seed)
 
 
 class Layout:                       # what the world needs of a BoardLayout

@@ -27,6 +27,13 @@ deflection while moving (the link errors are those of the arm at rest), backlash
 same on every joint whatever the load (a real joint 2 under gravity mostly stays on one
 flank), and the geometry error lives in :mod:`.world`, not here.
 
+Determinism: every random draw is a function of the seed and the index of the move it belongs
+to (:func:`move_draws`), never of how many times, or when, the arm was asked something. The
+repeatability scatter of move m and the reading noise of every reading taken between move m
+and move m + 1 come from ``default_rng([seed, ARM_DRAWS, stream, m])``: a controller that
+polls its status more often under load, a refused move or a reading taken from another
+thread change no draw, so two runs of the same cell see the same arm (tests/test_sim_arm.py).
+
 Test-only hooks carry the ``sim_`` prefix (ophyd style) and are never used by drivers.
 """
 
@@ -42,6 +49,13 @@ import numpy as np
 from armcal.drivers.controller.base import CommandResult, ControllerStatus
 
 N_JOINTS = 6
+ARM_DRAWS = 0x41524D
+"""The arm's key word in its draws' seeds (``[seed, ARM_DRAWS, stream, move]``): keeps them apart
+from the world's and the camera's two-word keys (``[seed, 7]``, ``[seed, frame]``)."""
+SCATTER_STREAM = 1
+"""The repeatability scatter of a move."""
+READING_STREAM = 2
+"""The reading noise of the joint readings taken after a move."""
 DEFAULT_LINK_MASSES_KG = (0.0, 12.0, 3.0, 6.0, 1.5, 1.0)
 """Lumped link masses of a 6 kg-payload arm of the EDV6007's size (upper arm 12 kg, elbow
 3 kg, forearm 6 kg, wrist 1.5 + 1 kg); only their ratios matter for the deflection model."""
@@ -51,6 +65,13 @@ def scaled_wall_clock(time_scale: float = 1.0) -> Callable[[], float]:
     """A clock in simulated seconds: ``time_scale`` times the wall time since its creation."""
     t0 = time.monotonic()
     return lambda: (time.monotonic() - t0) * time_scale
+
+
+def move_draws(seed: int, stream: int, move: int) -> np.random.Generator:
+    """The generator of draw ``stream`` (:data:`SCATTER_STREAM`, :data:`READING_STREAM`) for
+    move number ``move`` (accepted moves counted from 1; 0 before the first): a function of
+    these three alone, whatever was drawn before."""
+    return np.random.default_rng([int(seed), ARM_DRAWS, int(stream), int(move)])
 
 
 def _per_joint(value, name: str) -> np.ndarray:
@@ -67,7 +88,7 @@ class ArmErrors:
     """The simulated arm's non-geometric errors (docs/cell-format.md, ``simulation.arm``).
 
     repeatability_deg: sigma of the link's scatter about where it should be, per joint,
-        drawn afresh for every move (ISO 9283 repeatability at joint level; the encoder does
+        drawn afresh for every move (from the seed and the move's number: :func:`move_draws`) (ISO 9283 repeatability at joint level; the encoder does
         not see it).
     backlash_deg: (6,) full play per joint; the link lags the motor by half of it, on the
         side it came from (the direction of that joint's last move).
@@ -181,9 +202,12 @@ class SimulatedArm:
         clock: simulated-time clock in seconds (default: wall time x ``time_scale``).
         time_scale: used only when ``clock`` is None.
         settle_time_s: simulated seconds between arrival and in-position.
-        joint_noise_deg: standard deviation of the Gaussian noise on joint readings.
+        joint_noise_deg: standard deviation of the Gaussian noise on joint readings, drawn once
+            per move (every reading between two moves carries the same noise, so the readings do
+            not depend on how often the controller is polled).
         max_speed_deg_s: controller's own speed cap (commands above are clipped).
-        seed: seed of the reading noise (the link errors use ``seed + 1``).
+        seed: seed of every draw (:func:`move_draws`: the repeatability scatter and the reading
+            noise, per move).
         remote_mode: whether the pendant starts in remote mode.
         errors: the link errors and the encoder (:class:`ArmErrors`; default none).
         deflection: q_motor (6,) rad -> (6,) rad gravity deflection of the links (the world
@@ -200,10 +224,10 @@ class SimulatedArm:
         self.settle_time_s = float(settle_time_s)
         self.joint_noise_deg = float(joint_noise_deg)
         self.max_speed_deg_s = float(max_speed_deg_s)
-        self._rng = np.random.default_rng(seed)
+        self.seed = int(seed)
         self.errors = errors or ArmErrors()
         self.deflection = deflection
-        self._link_rng = np.random.default_rng(seed + 1)
+        self._reading_noise_deg: tuple[int, np.ndarray] | None = None   # (move, its reading noise)
         self._direction = np.ones(N_JOINTS)          # +1: the joint last moved positive
         self._scatter = np.zeros(N_JOINTS)           # rad, this move's repeatability draw
         self._moves = 0
@@ -276,10 +300,18 @@ class SimulatedArm:
         optional reading noise), rounded to the encoder resolution."""
         q = np.rad2deg(self.motor_joints())
         if self.joint_noise_deg > 0:
-            with self._lock:
-                q = q + self._rng.normal(0.0, self.joint_noise_deg, N_JOINTS)
+            q = q + self._reading_noise()
         res = self.errors.encoder_resolution_deg
         return np.round(q / res) * res if res > 0 else q
+
+    def _reading_noise(self) -> np.ndarray:
+        """(6,) deg: the reading noise since the last move (drawn once per move)."""
+        with self._lock:
+            move = self._moves
+            if self._reading_noise_deg is None or self._reading_noise_deg[0] != move:
+                noise = move_draws(self.seed, READING_STREAM, move).normal(0.0, self.joint_noise_deg, N_JOINTS)
+                self._reading_noise_deg = (move, noise)
+            return self._reading_noise_deg[1]
 
     def status(self) -> ControllerStatus:
         with self._lock:
@@ -325,9 +357,10 @@ class SimulatedArm:
             self._motion = _Motion(start, q, self.clock(), travel / speed)
             step = q - start
             self._direction = np.where(np.abs(step) > 1e-12, np.sign(step), self._direction)
-            if self.errors.repeatability_deg > 0:
-                self._scatter = np.deg2rad(self._link_rng.normal(0.0, self.errors.repeatability_deg, N_JOINTS))
             self._moves += 1
+            if self.errors.repeatability_deg > 0:
+                draws = move_draws(self.seed, SCATTER_STREAM, self._moves)
+                self._scatter = np.deg2rad(draws.normal(0.0, self.errors.repeatability_deg, N_JOINTS))
             return CommandResult.OK
 
     def command_stop(self) -> CommandResult:

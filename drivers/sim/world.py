@@ -362,7 +362,7 @@ class SimulatedWorld:
                            settle_time_s=f.number("settle_time_s", 0.05, min=0.0, max=60.0),
                            joint_noise_deg=f.number("joint_noise_deg", 0.0, min=0.0, max=10.0),
                            max_speed_deg_s=f.number("max_speed_deg_s", 250.0, min=0.1, max=3600.0),
-                           seed=seed + 1, errors=arm_errors)
+                           seed=seed, errors=arm_errors)
         ctrl = top.raw("controller", None)
         backend = ctrl.get("backend") if isinstance(ctrl, dict) else None
         settings = {"serve": f.str("serve", "ur" if backend == "ur" else "modbus",
