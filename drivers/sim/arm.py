@@ -88,8 +88,8 @@ class ArmErrors:
     """The simulated arm's non-geometric errors (docs/cell-format.md, ``simulation.arm``).
 
     repeatability_deg: sigma of the link's scatter about where it should be, per joint,
-        drawn afresh for every move (from the seed and the move's number: :func:`move_draws`) (ISO 9283 repeatability at joint level; the encoder does
-        not see it).
+        drawn afresh for every move (from the seed and the move's number: :func:`move_draws`;
+        ISO 9283 repeatability at joint level; the encoder does not see it).
     backlash_deg: (6,) full play per joint; the link lags the motor by half of it, on the
         side it came from (the direction of that joint's last move).
     encoder_resolution_deg: the reported joint angles are the motor's rounded to this
