@@ -278,6 +278,13 @@ class RobotController:
         self._connected = False
         self._last_q_deg: np.ndarray | None = None
         self._target_deg: np.ndarray | None = None
+        self.moves_sent: list[tuple[tuple[float, ...], float]] = []
+        """Every move the controller accepted: (joints_deg, speed_deg_s) as sent (robot time)."""
+        self.move_wall_s: list[tuple[float, float]] = []
+        """(motion_s, settle_s) of every move waited for, on this controller's clock: from the
+        move's reply to the first status no longer moving, and from there to in-position."""
+        self._move_sent_at: float | None = None
+        self._arrived_at: float | None = None
 
     # --- construction from a cell -----------------------------------------------------
 
@@ -515,6 +522,8 @@ class RobotController:
             reply = self._transact("move", request)
             raise_for_result(int(reply.get("result", 0)), "the move")
             self._target_deg = q_deg
+            self.moves_sent.append((tuple(float(v) for v in q_deg), float(speed)))
+            self._move_sent_at, self._arrived_at = self._clock(), None
             return int(reply.get("seq", 0))
 
     def wait_in_position(self, timeout_s: float | None = None) -> ControllerStatus:
@@ -531,9 +540,14 @@ class RobotController:
         while True:
             st = self.status()
             self._refuse_unsafe(st, "wait", stop_on_fault=True)
+            if not st.moving and self._arrived_at is None:
+                self._arrived_at = self._clock()
             if st.in_position and not st.moving:
                 if self._target_deg is not None:
                     self._last_q_deg = self._target_deg
+                if self._move_sent_at is not None and self._arrived_at is not None:
+                    self.move_wall_s.append((self._arrived_at - self._move_sent_at, self._clock() - self._arrived_at))
+                    self._move_sent_at = None
                 return st
             if self._clock() >= deadline:
                 self._stop_quietly()

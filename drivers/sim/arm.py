@@ -274,6 +274,13 @@ class SimulatedArm:
             self._listeners.remove(listener)
 
     @property
+    def last_move_duration_s(self) -> float:
+        """Simulated seconds the last accepted move takes from its command to its arrival
+        (in-position follows ``settle_time_s`` later)."""
+        with self._lock:
+            return float(self._motion.duration_s)
+
+    @property
     def moves_made(self) -> int:
         """Moves accepted so far (the thermal warm-up clock)."""
         return self._moves

@@ -168,6 +168,8 @@ class SimulatedWorld:
         self.render_camera = render_camera
         self.given_camera = given_camera
         self.arm_errors = arm.errors
+        self.q0_rad = arm.motor_joints()
+        """(6,) rad: where the arm starts (a run's first move starts here)."""
         if self.arm_errors.gravity_compliance_deg.any() and arm.deflection is None:
             arm.deflection = self._deflection
 
@@ -235,6 +237,22 @@ class SimulatedWorld:
         T_base_cam = T_base_flange @ self.T_flange_cam
         return PoseSample(q, np.deg2rad(reported), q_true, T_base_flange, T_base_cam,
                           np.linalg.inv(self.T_base_board) @ T_base_cam)
+
+    def move_times_s(self, moves) -> np.ndarray:
+        """(N, 2) simulated seconds (motion, settle) the simulated arm takes for ``moves``, a
+        run's accepted moves in order as [(joints_deg (6,), speed_deg_s)], from the start pose:
+        the arm's own motion rule on a clock of its own (the live arm's clock would show the
+        same: tests/test_robot_time.py). Settle is the controller's in-position delay."""
+        clock = [0.0]
+        arm = SimulatedArm(self.arm.limits_rad, q0_rad=self.q0_rad, clock=lambda: clock[0],
+                           settle_time_s=self.arm.settle_time_s, max_speed_deg_s=self.arm.max_speed_deg_s)
+        out = np.zeros((len(moves), 2))
+        for k, (q_deg, speed) in enumerate(moves):
+            if arm.command_move(q_deg, speed).name != "OK":
+                raise ValueError(f"move {k + 1}: the simulated arm refuses it ({q_deg}, {speed} deg/s)")
+            out[k] = arm.last_move_duration_s, arm.settle_time_s
+            clock[0] += out[k].sum()
+        return out
 
     def board_corners(self, ids=None) -> tuple[np.ndarray, np.ndarray]:
         """(ids (K,), P (K, 3)): the board's inner corners where the print really has them,

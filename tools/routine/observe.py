@@ -111,6 +111,12 @@ class Observer:
         self.approach_rad = float(approach_rad)
         self.on_observation = on_observation
         self.made: list[Observation] = []
+        self.settle_waits = 0
+        """How many times the arm was left to settle for ``settle_s`` before a frame (robot time)."""
+
+    def _settle(self) -> None:
+        self.settle_waits += 1
+        self.sleep(self.settle_s)
 
     def approach(self, q_rad: np.ndarray, *, while_settling: Callable[[], None] | None = None) -> None:
         """Move to the measurement pose ``q_rad`` (6,) rad, every joint arriving from below
@@ -146,7 +152,7 @@ class Observer:
     def frame_at(self, step: str, label: str, q_rad: np.ndarray):
         """Approach ``q_rad``, settle, and take one frame (labelled ``step/label/0``)."""
         self.approach(q_rad)
-        self.sleep(self.settle_s)
+        self._settle()
         return self.camera.capture(after_s=self.camera.now(), step=f"{step}/{label}/0")
 
     def observe(self, step: str, label: str, q_rad: np.ndarray, *, move: bool = True) -> Observation:
@@ -159,7 +165,7 @@ class Observer:
             return prior
         if move:
             self.approach(q_rad)
-            self.sleep(self.settle_s)
+            self._settle()
         settled = self.camera.now()
         q_read = self.controller.read_joints()
         frame = self.camera.capture(after_s=settled, step=f"{step}/{label}/0")
@@ -199,7 +205,7 @@ class Observer:
                             out.append(self._finish(done))
 
                     self.approach(q, while_settling=record_decoded)
-                    self.sleep(self.settle_s)
+                    self._settle()
                     settled = self.camera.now()
                     q_read = self.controller.read_joints()
                     frame = self.camera.capture(after_s=settled, step=f"{step}/{label}/0")
@@ -247,7 +253,7 @@ class Observer:
             log.warning("%s/%s: attempt %d: %s", p.step, p.label, attempt, result[4])
             if settled is None:          # the arm has moved on: back to the pose
                 self.approach(p.q_rad)
-                self.sleep(self.settle_s)
+                self._settle()
                 settled = self.camera.now()
                 p.q_read = self.controller.read_joints()
             frame = self.camera.capture(after_s=settled, step=f"{p.step}/{p.label}/{attempt}")

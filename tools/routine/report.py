@@ -179,7 +179,8 @@ def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
         joint_section = ("\n" + report_text(joint, JOINT_TITLE, plots=plots)).replace(
             "\n## ", "\n### ").replace("\n# ", "\n## ")
     text = report_markdown(data, timings or {}, title, joint_section=joint_section,
-                           settings=getattr(result, "settings", None))
+                           settings=getattr(result, "settings", None),
+                           robot_time=data.get("robot_time") or getattr(result, "wall_robot_time", None))
     with _writing(paths["report"]):
         write_atomic(paths["report"], text.encode())
     return paths
@@ -207,12 +208,15 @@ def _staged_truth(data: dict) -> list[str]:
 
 
 def report_markdown(data: dict, timings: dict, title: str, *, joint_section: str = "",
-                    settings=None) -> str:
-    """report.md: the final result first, the staged path further down (module docstring)."""
+                    settings=None, robot_time: dict | None = None) -> str:
+    """report.md: the final result first, the staged path further down (module docstring).
+    robot_time: tools/routine/robot_time.py's section (default: results.json's)."""
+    from .robot_time import report_lines
     from .summary import summary_markdown
 
+    robot_time = robot_time or data.get("robot_time")
     lines = [f"# {title}", "", f"Cell: `{data['cell']}`", ""]
-    lines += summary_markdown(data, settings)
+    lines += summary_markdown(data, settings, robot_time=robot_time)
     v = data.get("verification_joint") or data.get("verification")
     if v and not v["improved"]:
         lines += ["**Warning: on fresh poses the identified model is worse than the nominal one. "
@@ -233,6 +237,7 @@ def report_markdown(data: dict, timings: dict, title: str, *, joint_section: str
               f"({len(poses['sphere_dropped_at_planning'])} dropped at planning)"]
     for step, label, reason in poses["skipped"]:
         lines.append(f"- skipped {step}/{label}: {reason}")
+    lines += [""] + report_lines(robot_time)
     if timings:
         lines += ["", "## Time", ""] + [f"- {k}: {v:.1f} s" for k, v in timings.items()]
     lines += ["", "Files: `corrected.yaml` (robot model, usable by every `--robot` option), "

@@ -39,6 +39,7 @@ from armcal.cell_config.fields import Fields
 
 from .observe import Observation, Observer, prior_observations
 from .progress import Progress
+from .robot_time import StepLedger
 from .settings import RoutineSettings
 
 if TYPE_CHECKING:
@@ -118,6 +119,9 @@ class RoutineResult:
     settings: RoutineSettings | None = None
     """The routine settings the run used (not in results.json; the summary reads the print's
     measurement from them)."""
+    wall_robot_time: dict | None = None
+    """A real cell's robot time in wall seconds (tools/routine/robot_time.py; not in
+    results.json, which a simulated cell's robot time, in simulated seconds, is in)."""
 
     @property
     def contradicted(self) -> list[str]:
@@ -175,6 +179,7 @@ class Routine:
         self._measure_fn: Callable[[np.ndarray], Any] | None = None
         self._confirmed = False
         self.timings: dict[str, float] = {}
+        self.robot_steps = StepLedger()
 
     # --- plumbing -----------------------------------------------------------------------
 
@@ -225,9 +230,35 @@ class Routine:
         self.progress.step(step, len(plan))
         self._before_motion()
         t0 = time.monotonic()
-        out = self.observer.observe_plan(step, plan.labels, plan.q)
+        try:
+            out = self.observer.observe_plan(step, plan.labels, plan.q)
+        finally:
+            self._close_robot_step(step)
         self.timings[step] = time.monotonic() - t0
         return out
+
+    def _close_robot_step(self, step: str) -> None:
+        """The moves and settle waits since the last step are ``step``'s (robot time)."""
+        self.robot_steps.close(step, len(self.controller.moves_sent), self.observer.settle_waits)
+
+    def robot_time(self) -> dict:
+        """The run's robot time (tools/routine/robot_time.py): simulated seconds of the
+        simulated arm on a simulated cell, wall seconds on the controller's clock otherwise."""
+        from .robot_time import SIMULATED_CLOCK, WALL_CLOCK, robot_time
+
+        moves = self.controller.moves_sent
+        if self.ctx.simulated:
+            from armcal.drivers.sim.world import SimulatedWorld
+
+            world = SimulatedWorld.from_cell(self.ctx.cell, self.ctx.source, robot=self.ctx.robot,
+                                             layout=self.ctx.layout)
+            scale = float((self.ctx.cell.get("simulation") or {}).get("time_scale", 1.0))
+            return robot_time(self.robot_steps, world.move_times_s(moves), self.settings.settle_s * scale,
+                              SIMULATED_CLOCK)
+        walls = np.array(self.controller.move_wall_s, float).reshape(-1, 2)
+        if len(walls) != len(moves):        # a move not waited for (none in a completed run)
+            walls = np.vstack([walls, np.zeros((len(moves) - len(walls), 2))])[:len(moves)]
+        return robot_time(self.robot_steps, walls, self.settings.settle_s, WALL_CLOCK)
 
     def _check_field(self) -> dict:
         layout = self.ctx.layout
@@ -435,7 +466,10 @@ class Routine:
         q_now = self.preflight()
         self.camera_check()
         mount = self._mount_guess()
-        q_start, start, calib = self.start_pose(q_now, mount)
+        try:
+            q_start, start, calib = self.start_pose(q_now, mount)
+        finally:
+            self._close_robot_step("start and camera calibration")
         T_board_cam0 = start.T_board_cam
         guess = design.estimate_T_base_board(self.robot, q_start, T_board_cam0, mount)
         he, he_summary = self.hand_eye(q_start, guess, mount)
@@ -504,9 +538,16 @@ class Routine:
             # the deployed model is the joint estimate's; the staged one is its cross-check
             data["truth"] = simulated_truth(self.ctx, corrected, q[result.fit_index])
             data["truth_staged"] = simulated_truth(self.ctx, result.robot, q[result.fit_index])
+        self._close_robot_step("other")
+        rt = self.robot_time()
+        if self.ctx.simulated:
+            data["robot_time"] = rt
         corrected = corrected.with_fixed_ends(*self.ctx.fixed_ends)
         return RoutineResult(data=data, identification=result, corrected_robot=corrected,
-                             per_point=per_point, joint=joint, settings=self.settings)
+                             per_point=per_point, joint=joint, settings=self.settings,
+                             # a replay has no wall clock: its controller's times are not the arm's
+                             wall_robot_time=None if self.ctx.simulated or self.controller.backend == "replay"
+                             else rt)
 
     # --- step 6b: the joint estimate, and the verification of both models -------------------
 

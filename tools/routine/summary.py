@@ -1,7 +1,7 @@
 """The run's short summary: what ``armcal run`` (and ``armcal replay``) print last, and what the
 report opens with.
 
-Four facts about the deployed model, the joint estimate from pixels (``corrected.yaml``):
+Five facts about the deployed model and the run, the joint estimate from pixels (``corrected.yaml``):
 
 - accuracy: on a simulated cell the TRUE error against the simulated arm (mean over the fresh
   configurations of the calibrated region, any flange point, every joint approached from below
@@ -11,6 +11,8 @@ Four facts about the deployed model, the joint estimate from pixels (``corrected
 - limited by: the source over half of that prediction (``error_budget``: the print's scale, the
   camera model, the corner noise or the arm's scatter between views), what to do about it and
   the error expected then; when none is, the two largest;
+- robot time: how long the arm moved and settled (tools/routine/robot_time.py), simulated
+  seconds on a simulated cell, wall seconds on a real one;
 - where the report is (added by the command).
 
 Everything comes from ``results.json`` (and the run's settings, for whether the print was
@@ -142,25 +144,33 @@ def limited_by(data: dict, settings=None) -> str:
     return limit_text(_budget(joint), print_advice=print_advice, more_views=more, scatter_deg=scatter)
 
 
-def summary_items(data: dict, settings=None) -> list[tuple[str, str]]:
-    """[(label, text)] of the summary (see the module docstring)."""
-    return [("accuracy", accuracy(data)), ("predicted", predicted(data)),
-            ("limited by", limited_by(data, settings))]
+def summary_items(data: dict, settings=None, robot_time: dict | None = None) -> list[tuple[str, str]]:
+    """[(label, text)] of the summary (see the module docstring). robot_time: a real cell's
+    (wall seconds, not in results.json); default results.json's (a simulated cell's)."""
+    from .robot_time import summary_text
+
+    items = [("accuracy", accuracy(data)), ("predicted", predicted(data)),
+             ("limited by", limited_by(data, settings))]
+    robot_time = robot_time or data.get("robot_time")
+    if robot_time:
+        items.append(("robot time", summary_text(robot_time)))
+    return items
 
 
-def summary_lines(data: dict, settings=None, places: Sequence[tuple[str, object]] = ()) -> list[str]:
+def summary_lines(data: dict, settings=None, places: Sequence[tuple[str, object]] = (), *,
+                  robot_time: dict | None = None) -> list[str]:
     """The summary as the command prints it; ``places``: [(label, path)] appended (report, ...)."""
     indent = " " * (2 + LABEL_WIDTH)
     lines = textwrap.wrap("Result: " + headline(data), WIDTH, subsequent_indent=indent)
-    for label, text in summary_items(data, settings):
+    for label, text in summary_items(data, settings, robot_time):
         lines += textwrap.wrap(text, WIDTH, initial_indent="  " + label.ljust(LABEL_WIDTH),
                                subsequent_indent=indent, break_on_hyphens=False)
     lines += ["  " + label.ljust(LABEL_WIDTH) + str(path) for label, path in places]
     return lines
 
 
-def summary_markdown(data: dict, settings=None) -> list[str]:
+def summary_markdown(data: dict, settings=None, *, robot_time: dict | None = None) -> list[str]:
     """The report's opening section."""
     lines = ["## Result", "", f"**Model:** {headline(data)}.", ""]
-    lines += [f"- **{label}:** {text}" for label, text in summary_items(data, settings)]
+    lines += [f"- **{label}:** {text}" for label, text in summary_items(data, settings, robot_time)]
     return lines + [""]
