@@ -281,8 +281,9 @@ class RobotController:
         self.moves_sent: list[tuple[tuple[float, ...], float]] = []
         """Every move the controller accepted: (joints_deg, speed_deg_s) as sent (robot time)."""
         self.move_wall_s: list[tuple[float, float]] = []
-        """(motion_s, settle_s) of every move waited for, on this controller's clock: from the
-        move's reply to the first status no longer moving, and from there to in-position."""
+        """(motion_s, settle_s) of every move waited for, wall seconds (time.monotonic, never the
+        injectable clock, which a replay answers from the recording): from the move's reply to
+        the first status no longer moving, and from there to in-position."""
         self._move_sent_at: float | None = None
         self._arrived_at: float | None = None
 
@@ -523,7 +524,7 @@ class RobotController:
             raise_for_result(int(reply.get("result", 0)), "the move")
             self._target_deg = q_deg
             self.moves_sent.append((tuple(float(v) for v in q_deg), float(speed)))
-            self._move_sent_at, self._arrived_at = self._clock(), None
+            self._move_sent_at, self._arrived_at = time.monotonic(), None
             return int(reply.get("seq", 0))
 
     def wait_in_position(self, timeout_s: float | None = None) -> ControllerStatus:
@@ -541,12 +542,13 @@ class RobotController:
             st = self.status()
             self._refuse_unsafe(st, "wait", stop_on_fault=True)
             if not st.moving and self._arrived_at is None:
-                self._arrived_at = self._clock()
+                self._arrived_at = time.monotonic()
             if st.in_position and not st.moving:
                 if self._target_deg is not None:
                     self._last_q_deg = self._target_deg
                 if self._move_sent_at is not None and self._arrived_at is not None:
-                    self.move_wall_s.append((self._arrived_at - self._move_sent_at, self._clock() - self._arrived_at))
+                    self.move_wall_s.append((self._arrived_at - self._move_sent_at,
+                                             time.monotonic() - self._arrived_at))
                     self._move_sent_at = None
                 return st
             if self._clock() >= deadline:

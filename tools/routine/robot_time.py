@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 SIMULATED_CLOCK = "simulated arm (simulated seconds)"
-WALL_CLOCK = "wall (seconds on the controller's clock)"
+WALL_CLOCK = "wall seconds (the controller's side, time.monotonic)"
 
 
 @dataclass
