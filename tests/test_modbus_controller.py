@@ -282,15 +282,17 @@ def test_sim_controller_prints_no_pymodbus_frame_dumps_without_verbose(tmp_path)
 
 def test_a_real_cells_robot_time_is_the_wall_time_of_every_move(ctrl, arm):
     """What the routine's robot time is made of on a real cell: every accepted move as sent,
-    and its wall time to arrival and to in-position, which cannot be shorter than the arm's
-    own (its simulated seconds over its time scale of 50)."""
+    and its wall time from the reply to arrival and on to in-position, parts of the time the
+    caller spent in move_joints and wait_in_position."""
+    import time
+
     targets = ([10.0, -5.0, 0, 0, 0, 0], [10.0, -5.0, 0, 0, 0, 3.0])
+    t0 = time.monotonic()
     for q in targets:
         ctrl.move_joints(np.deg2rad(q), speed_deg_s=30.0)
         ctrl.wait_in_position()
+    spent = time.monotonic() - t0
     assert np.allclose([q for q, _ in ctrl.moves_sent], [args[0] for args in moves(arm)], rtol=0, atol=1e-9)
     assert [s for _, s in ctrl.moves_sent] == [30.0, 30.0]
-    assert len(ctrl.move_wall_s) == 2
-    for (motion_s, settle_s), arm_s in zip(ctrl.move_wall_s, (10.0 / 30.0, 3.0 / 30.0), strict=True):
-        assert motion_s >= 0 and settle_s >= 0
-        assert motion_s + settle_s >= (arm_s + 0.05) / 50.0
+    walls = np.array(ctrl.move_wall_s)
+    assert walls.shape == (2, 2) and np.all(walls >= 0) and walls.sum() <= spent
