@@ -215,8 +215,10 @@ def test_intrinsics_step_calibrates_the_simulated_camera_and_resumes(tmp_path):
     with LiveSession.open(str(path), str(session), resume=True, progress=Progress(quiet=True)) as live:
         routine = Routine(live.ctx, live.controller, live.camera, recorder=live.recorder,
                           prior=live.prior, progress=live.progress)
-        result = calibrate_intrinsics(routine, q0, live.ctx.settings.mount_guess_T_flange_cam)
+        outcome = calibrate_intrinsics(routine, q0, live.ctx.settings.mount_guess_T_flange_cam)
         truth = live.camera.camera_model
+    result = outcome.calibration
+    assert len(outcome.views) >= len(result.views_used)            # every visited view, for the joint estimate
     K, K_true = result.camera.camera_matrix, truth.camera_matrix
     assert result.rms_px < 0.2
     assert len(result.views_used) >= 8

@@ -86,9 +86,14 @@ def test_readme_says_what_armcal_is_before_the_quick_start():
     assert start <= 12, f"{start} lines before the quick start (at most 12)"
     front = " ".join(lines[:start])
     # the one figure, with its conditions: simulated, which sources, against the TRUE arm
-    for needed in ("0.273 mm", "0.0153 mm", "simulated", "TRUE error", "any flange point",
-                   "docs/simulation.md", "docs/benchmarks.md"):
+    for needed in ("simulated", "TRUE error", "any flange point", "docs/simulation.md", "docs/benchmarks.md"):
         assert needed in front, needed
+    # ... and it is docs/benchmarks.md's headline, not a figure of its own
+    import re
+
+    nominal, corrected = re.search(r"\*\*([0-9.]+) mm nominal -> ([0-9.]+) mm\*\*", front).groups()
+    bench = (REPO / "docs" / "benchmarks.md").read_text(encoding="utf-8")
+    assert f"| the calibrated region, nominal -> corrected | **{nominal} -> {corrected}** |" in bench
 
 
 def test_readme_quick_start_is_exactly_make_demo_and_make_test():

@@ -67,14 +67,15 @@ def test_steps_and_totals():
 
 @pytest.mark.xdist_group("realistic_run")
 def test_a_run_states_its_robot_time_as_the_simulated_arm_took_it(realistic_run):
-    """results.json's robot time of conftest.py's realistic run against the session's own
+    """robot_time.json of conftest.py's realistic run against the session's own
     record, recomputed here from the accepted moves and the arm's rule (synchronous joint move
     at the commanded speed capped at the simulator's 250 deg/s, then 0.05 s to in-position),
     plus the routine's settle (0.002 wall s x time scale 25) before every frame; and the line
     of the summary."""
     session = realistic_run["session"]
     data = json.loads((session / "results" / RESULTS).read_text())
-    rt = data["robot_time"]
+    rt = json.loads((session / "results" / "robot_time.json").read_text())
+    assert "robot_time" not in data                 # results.json: the same for a resumed session
     events = SessionReader(session).events
     moves = [e for e in events if e["kind"] == "controller" and e["op"] == "move" and e["reply"]["accepted"]]
     q = np.zeros(6)                                     # the cell's start_joints_deg

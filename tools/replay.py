@@ -37,7 +37,8 @@ def _replay(args) -> int:
         print("the session never completed: no results to compare (resume it with armcal run --resume)")
         return 0
     result = outcome.result
-    print("\n".join(summary_lines(result.to_dict(), result.settings, [("report", outcome.paths["report"])])))
+    print("\n".join(summary_lines(result.to_dict(), result.settings, [("report", outcome.paths["report"])],
+                                   robot_time=result.robot_time)))
     if outcome.identical_to_live is None:
         print("the session has no live results.json to compare with")
     elif outcome.identical_to_live:

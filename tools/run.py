@@ -138,7 +138,7 @@ def _run_session(args) -> int:
         places.append(("model", f"{paths['corrected_yaml']} (and {Path(paths['corrected_urdf']).name})"))
     places.append(("session", live.session_dir))
     print()
-    print("\n".join(summary_lines(result.to_dict(), result.settings, places, robot_time=result.wall_robot_time)))
+    print("\n".join(summary_lines(result.to_dict(), result.settings, places, robot_time=result.robot_time)))
     if result.contradicted:
         print("armcal run: error: the joint estimate's residuals contradict its own standard "
               "errors (" + "; ".join(result.contradicted) + "); no corrected model is written",

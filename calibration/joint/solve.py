@@ -352,7 +352,7 @@ def initialise(robot: RobotModel, camera, layout, data: CornerData,
         if not np.all(np.isfinite(T_fc)):
             continue
         T_bb = estimate_T_base_board(robot, qs, poses, T_fc)
-        err = _median_error(robot, camera, layout, data, T_fc, T_bb)
+        err = median_reprojection_px(robot, camera, layout, data, T_fc, T_bb)
         log.info("initialisation %s: median reprojection %.3f px", label, err)
         if best is None or err < best[0]:
             best = (err, label, T_fc, T_bb)
@@ -361,7 +361,10 @@ def initialise(robot: RobotModel, camera, layout, data: CornerData,
     return JointInit(best[2], best[3], None, f"{best[1]}, median reprojection {best[0]:.3g} px")
 
 
-def _median_error(robot, camera, layout, data, T_fc, T_bb) -> float:
+def median_reprojection_px(robot, camera, layout, data, T_fc, T_bb) -> float:
+    """Median corner reprojection error (px) of ``data`` at a start (the nominal arm, mount
+    ``T_fc`` = T_flange_cam and ``T_bb`` = T_base_board, (4, 4) mm): how the routine and
+    :func:`initialise` rank candidate starts; inf when a corner falls behind the camera."""
     m = _model(robot, np.arange(len(robot.parameter_names())), camera, layout, data, T_fc, T_bb,
                False, False)
     x = _start_vector(m, robot, camera, T_fc, T_bb, None)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -39,8 +40,19 @@ class _RecordedView:
         self.pixels = np.array(e["pixels"], float).reshape(-1, 2)
 
 
-def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
-    """Plan, visit and detect the views, calibrate; sets ``routine.camera_model``."""
+@dataclass
+class IntrinsicsOutcome:
+    """What step 0 gives the routine: the calibration (``calibration.vision.intrinsics``'s
+    result: ``camera``, ``rms_px``, ``views_used``, ``provenance()``) and every view it visited,
+    ``views``: [(label, q (6,) rad as read, Detection or its recorded fields)] in visiting order
+    (the joint estimate fits them too)."""
+
+    calibration: Any
+    views: list[tuple[str, np.ndarray, Any]] = field(default_factory=list)
+
+
+def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray) -> IntrinsicsOutcome:
+    """Plan, visit and detect the views, calibrate (the routine adopts the camera it returns)."""
     from armcal.calibration.vision.grid_board import detect_grid
     from armcal.calibration.vision.intrinsics import calibrate_intrinsics as calibrate
 
@@ -64,7 +76,7 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
     routine._before_motion()
     t0 = time.monotonic()
     views: list[Any] = []   # Detection, or _RecordedView (the same fields, from the session)
-    routine.intrinsics_views = []
+    visited: list[tuple[str, np.ndarray, Any]] = []
 
     def done(label: str, q: np.ndarray, det: Any, reused: bool) -> None:
         if not reused:
@@ -72,7 +84,7 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
         detail = f"{len(det.ids)} corners" if det.ok or reused else det.reason
         routine.progress.pose(label, det.ok, detail, reused)
         views.append(det)
-        routine.intrinsics_views.append((label, np.asarray(q, float), det))
+        visited.append((label, np.asarray(q, float), det))
 
     # view k is detected on a worker while the arm moves on to view k + 1 (its event is
     # recorded then); a run stopped meanwhile still records the view it was detecting
@@ -108,9 +120,8 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray):
     if usable < MIN_VIEWS:
         raise RoutineError(f"intrinsics: only {usable} of {len(views)} views decoded (need {MIN_VIEWS})")
     result = calibrate(views, layout, size)
-    routine.camera_model = result.camera
-    routine._measure_fn = None
+    routine.adopt_camera_model(result.camera)
     routine._event(CAMERA_CALIBRATED, {"camera": result.camera.to_dict(), **result.provenance()})
     routine.progress.say(f"  camera calibrated from {len(result.views_used)} views: "
                          f"RMS {result.rms_px:.3f} px, fx {result.camera.camera_matrix[0, 0]:.2f} px")
-    return result
+    return IntrinsicsOutcome(result, visited)

@@ -40,7 +40,7 @@ def _corner_data(views) -> CornerData:
 def fitted_views(routine) -> tuple[CornerData, list[str]]:
     """Every fitted view with decoded corners, in the order they were made, and their labels."""
     views, labels, seen = [], [], set()
-    for label, q, det in getattr(routine, "intrinsics_views", []):
+    for label, q, det in routine.intrinsics_views:
         if det.ok and len(det.ids) >= MIN_CORNERS:
             views.append((q, det.ids, det.pixels))
             labels.append(f"intrinsics/{label}")
@@ -84,7 +84,7 @@ def joint_priors(settings, layout, source: str):
 def joint_estimate(routine, staged, he, rows, camera_model):
     """The joint estimate, started from the staged results or from PnP + classical hand-eye,
     whichever reprojects better. Returns (JointResult, labels of the views used)."""
-    from armcal.calibration.joint.solve import JointInit, _median_error, initialise, solve_joint
+    from armcal.calibration.joint.solve import JointInit, initialise, median_reprojection_px, solve_joint
     from armcal.calibration.pose_design import estimate_T_base_board
 
     st = routine.settings
@@ -105,8 +105,8 @@ def joint_estimate(routine, staged, he, rows, camera_model):
     for c in candidates:
         robot = routine.robot if c.mdh_vector is None else routine.robot.with_params(
             staged.robot.params)
-        scores.append(_median_error(robot, camera_model, layout, data, c.T_flange_cam,
-                                    c.T_base_board))
+        scores.append(median_reprojection_px(robot, camera_model, layout, data, c.T_flange_cam,
+                                             c.T_base_board))
     best = candidates[int(np.argmin(scores))]
     best.source += f" (median reprojection at the start {min(scores):.3g} px)"
     priors = joint_priors(st, layout, routine.ctx.source)

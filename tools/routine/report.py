@@ -27,7 +27,8 @@ CORRECTED_YAML = "corrected.yaml"
 CORRECTED_URDF = "corrected.urdf"
 ERROR_PLOT = "errors.png"
 STAGED_PLOT = "errors_staged.png"
-OUTPUT_FILES = (RESULTS, REPORT, CORRECTED_YAML, CORRECTED_URDF, ERROR_PLOT, STAGED_PLOT)
+ROBOT_TIME = "robot_time.json"
+OUTPUT_FILES = (RESULTS, REPORT, CORRECTED_YAML, CORRECTED_URDF, ERROR_PLOT, STAGED_PLOT, ROBOT_TIME)
 """Every file write_outputs may write (a replay checks none of them lands in the session)."""
 JOINT_TITLE = "The joint estimate from pixels (the final model: corrected.yaml)"
 
@@ -155,6 +156,11 @@ def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
              "plot_staged": out / STAGED_PLOT}
     with _writing(paths["results"]):
         write_atomic(paths["results"], results_bytes(data))
+    robot_time = getattr(result, "robot_time", None)
+    if robot_time is not None:        # this run's, not the session's: beside results.json, not in it
+        paths["robot_time"] = out / ROBOT_TIME
+        with _writing(paths["robot_time"]):
+            write_atomic(paths["robot_time"], results_bytes(robot_time))
     contradicted = list(getattr(result, "contradicted", []))
     if contradicted:
         # No calibration is written whose standard errors its own residuals contradict.
@@ -180,7 +186,7 @@ def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
             "\n## ", "\n### ").replace("\n# ", "\n## ")
     text = report_markdown(data, timings or {}, title, joint_section=joint_section,
                            settings=getattr(result, "settings", None),
-                           robot_time=data.get("robot_time") or getattr(result, "wall_robot_time", None))
+                           robot_time=robot_time)
     with _writing(paths["report"]):
         write_atomic(paths["report"], text.encode())
     return paths
@@ -210,11 +216,10 @@ def _staged_truth(data: dict) -> list[str]:
 def report_markdown(data: dict, timings: dict, title: str, *, joint_section: str = "",
                     settings=None, robot_time: dict | None = None) -> str:
     """report.md: the final result first, the staged path further down (module docstring).
-    robot_time: tools/routine/robot_time.py's section (default: results.json's)."""
+    robot_time: tools/routine/robot_time.py's section, or None."""
     from .robot_time import report_lines
     from .summary import summary_markdown
 
-    robot_time = robot_time or data.get("robot_time")
     lines = [f"# {title}", "", f"Cell: `{data['cell']}`", ""]
     lines += summary_markdown(data, settings, robot_time=robot_time)
     v = data.get("verification_joint") or data.get("verification")

@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -97,17 +97,30 @@ class CellContext:
                    (robot.T_base_frame0, robot.T_frame6_flange), str(board_path))
 
 
-def _measure_function(layout, camera_model, method: str) -> Callable:
-    """gray image -> (ok, T_board_cam, rms_px, n_corners, reason, ids, pixels) with the vision
-    package; ids and pixels are every decoded corner (the joint estimate's data)."""
+class PoseMeasurement(NamedTuple):
+    """One frame measured: the camera pose and every decoded corner (the joint estimate's data).
+    A tuple, so the observer's ``(ok, T, rms, n, reason, ...)`` reading of any measure function
+    holds."""
+
+    ok: bool
+    T_board_cam: np.ndarray | None          # (4, 4) mm, None when not ok
+    rms_px: float
+    n_corners: int
+    reason: str                             # why not ok ("" when ok)
+    ids: np.ndarray                         # (K, 2) int inner-corner (i, j)
+    pixels: np.ndarray                      # (K, 2) px
+
+
+def _measure_function(layout, camera_model, method: str) -> Callable[[np.ndarray], PoseMeasurement]:
+    """gray image -> :class:`PoseMeasurement` with the vision package."""
     from armcal.calibration.vision.pose import measure_pose
 
-    def measure(gray: np.ndarray):
+    def measure(gray: np.ndarray) -> PoseMeasurement:
         m = measure_pose(gray, layout, camera_model, method=method)
         det = m.detection
         ids = det.ids if (m.ok and det is not None) else np.zeros((0, 2), int)
         px = det.pixels if (m.ok and det is not None) else np.zeros((0, 2))
-        return m.ok, m.T_board_cam if m.ok else None, m.rms_px, m.n_corners, m.reason, ids, px
+        return PoseMeasurement(m.ok, m.T_board_cam if m.ok else None, m.rms_px, m.n_corners, m.reason, ids, px)
 
     return measure
 
@@ -125,9 +138,12 @@ class RoutineResult:
     settings: RoutineSettings | None = None
     """The routine settings the run used (not in results.json; the summary reads the print's
     measurement from them)."""
-    wall_robot_time: dict | None = None
-    """A real cell's robot time in wall seconds (tools/routine/robot_time.py; not in
-    results.json, which a simulated cell's robot time, in simulated seconds, is in)."""
+    robot_time: dict | None = None
+    """This run's robot time (tools/routine/robot_time.py): simulated seconds on a simulated
+    cell, wall seconds on a real one, None in a replay of a real cell. Not in results.json: a
+    session stopped and resumed moves more than one run straight through, and results.json
+    must not depend on that (it is the same for both); it goes to robot_time.json, the report
+    and the summary."""
 
     @property
     def contradicted(self) -> list[str]:
@@ -183,11 +199,17 @@ class Routine:
                                  approach_rad=np.deg2rad(self.settings.approach_deg),
                                  on_observation=self._report_pose)
         self._measure_fn: Callable[[np.ndarray], Any] | None = None
+        self.intrinsics_views: list[tuple[str, np.ndarray, Any]] = []   # step 0's views (joint estimate)
         self._confirmed = False
         self.timings: dict[str, float] = {}
         self.robot_steps = StepLedger()
 
     # --- plumbing -----------------------------------------------------------------------
+
+    def adopt_camera_model(self, camera_model) -> None:
+        """Measure with ``camera_model`` from now on (step 0's calibration)."""
+        self.camera_model = camera_model
+        self._measure_fn = None
 
     def _measure(self, gray: np.ndarray):
         if self._measure_fn is None:
@@ -361,7 +383,9 @@ class Routine:
         if self.camera_model is None:
             from .intrinsics_step import calibrate_intrinsics
 
-            calib = calibrate_intrinsics(self, q_start, mount)
+            outcome = calibrate_intrinsics(self, q_start, mount)
+            self.intrinsics_views = outcome.views
+            calib = outcome.calibration
         return q_start, start or self._measure_start(q_start), calib
 
     def _board_decodes_here(self) -> None:
@@ -435,7 +459,8 @@ class Routine:
                                "are planned only in a real run")
         frame = self.camera.capture(step="dry-run/start")
 
-        ok, T0, _, _, reason = self._measure(frame.gray())[:5]
+        m = self._measure(frame.gray())
+        ok, T0, reason = m.ok, m.T_board_cam, m.reason
         if not ok:
             raise RoutineError(f"dry run: the board is not visible at the current pose ({reason})")
         T_base_board = fk_matrix(self.robot.params, q_start)[0] @ mount @ np.linalg.inv(T0)
@@ -581,13 +606,11 @@ class Routine:
             data["truth_staged"] = simulated_truth(self.ctx, result.robot, q[result.fit_index])
         self._close_robot_step("other")
         rt = self.robot_time()
-        if self.ctx.simulated:
-            data["robot_time"] = rt
         corrected = corrected.with_fixed_ends(*self.ctx.fixed_ends)
         return RoutineResult(data=data, identification=result, corrected_robot=corrected,
                              per_point=per_point, joint=joint, settings=self.settings,
-                             # a replay has no wall clock: its controller's times are not the arm's
-                             wall_robot_time=None if self.ctx.simulated or self.controller.backend == "replay"
+                             # a replay has no wall clock: a real cell's times are not the arm's there
+                             robot_time=None if not self.ctx.simulated and self.controller.backend == "replay"
                              else rt)
 
     # --- step 6b: the joint estimate, and the verification of both models -------------------

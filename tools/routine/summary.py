@@ -15,8 +15,10 @@ Five facts about the deployed model and the run, the joint estimate from pixels 
   seconds on a simulated cell, wall seconds on a real one;
 - where the report is (added by the command).
 
-Everything comes from ``results.json`` (and the run's settings, for whether the print was
-measured), so a replay prints the same summary as the live run.
+Everything but the robot time comes from ``results.json`` (and the run's settings, for whether
+the print was measured), so a replay prints the same summary as the live run; the robot time is
+the run's own (``robot_time.json``: a stopped and resumed session moves more than one run
+straight through, so it is not in results.json).
 """
 
 from __future__ import annotations
@@ -151,13 +153,12 @@ def limited_by(data: dict, settings=None) -> str:
 
 
 def summary_items(data: dict, settings=None, robot_time: dict | None = None) -> list[tuple[str, str]]:
-    """[(label, text)] of the summary (see the module docstring). robot_time: a real cell's
-    (wall seconds, not in results.json); default results.json's (a simulated cell's)."""
+    """[(label, text)] of the summary (see the module docstring). robot_time: the run's robot
+    time section (tools/routine/robot_time.py), or None (no line)."""
     from .robot_time import summary_text
 
     items = [("accuracy", accuracy(data)), ("predicted", predicted(data)),
              ("limited by", limited_by(data, settings))]
-    robot_time = robot_time or data.get("robot_time")
     if robot_time:
         items.append(("robot time", summary_text(robot_time)))
     return items
