@@ -157,6 +157,42 @@ def _cli(main, argv: list[str]) -> tuple[int, list[str]]:
     return code, out.getvalue().splitlines()
 
 
+def _recorded_run(tmp: Path, cell: Path) -> dict:
+    """ONE ``armcal run --yes`` of ``cell`` into tmp/session: {"cell", "session", "code", "out"
+    (the printed lines), "tmp"}."""
+    from armcal.tools import run
+
+    session = tmp / "session"
+    with no_leaks():
+        code, out = _cli(run.main, ["--cell", str(cell), "--session", str(session), "--yes"])
+    return {"cell": cell, "session": session, "code": code, "out": out, "tmp": tmp}
+
+
+@pytest.fixture(scope="session")
+def recorded_run():
+    """The function (tmp, cell path) -> {"cell", "session", "code", "out", "tmp"}: one ``armcal
+    run --yes`` recorded (the end-to-end tests of the standard-target and any-arm cells)."""
+    return _recorded_run
+
+
+def _true_error_is_well_below_nominal(truth: dict, ratio: float = 0.2, limit_mm: float = 0.04) -> None:
+    """results.json's ``truth`` (any flange point, approached as the routine approaches, 200
+    fresh poses): below ``ratio`` x nominal in both regions and below ``limit_mm`` in the
+    calibrated one."""
+    for region in ("calibrated_region", "twice_region"):
+        u = truth[region]["unidirectional"]
+        nominal, corrected = u["nominal"]["any_flange_point"], u["corrected"]["any_flange_point"]
+        assert corrected["n"] == 200
+        assert corrected["mean_mm"] < ratio * nominal["mean_mm"], (region, nominal, corrected)
+    assert truth["calibrated_region"]["unidirectional"]["corrected"]["any_flange_point"]["mean_mm"] < limit_mm
+
+
+@pytest.fixture(scope="session")
+def true_error_is_well_below_nominal():
+    """The check (truth, ratio=0.2, limit_mm=0.04) of a run's TRUE error (see the function)."""
+    return _true_error_is_well_below_nominal
+
+
 @pytest.fixture(scope="session")
 def realistic_run(tmp_path_factory):
     """ONE ``armcal run --yes`` of the realistic sim-edv6007 cell (every error source of a real
@@ -165,14 +201,8 @@ def realistic_run(tmp_path_factory):
     (tests/test_routine_e2e.py: its TRUE error; tests/test_run_summary.py: what it prints
     last). {"cell", "session", "code", "out": the printed lines, "tmp"}. Under xdist these
     tests share the group "realistic_run", so one worker records it."""
-    from armcal.tools import run
-
     tmp = tmp_path_factory.mktemp("realistic")
-    cell = _small_cell(tmp, "sim-edv6007.yaml")
-    session = tmp / "session"
-    with no_leaks():
-        code, out = _cli(run.main, ["--cell", str(cell), "--session", str(session), "--yes"])
-    return {"cell": cell, "session": session, "code": code, "out": out, "tmp": tmp}
+    return _recorded_run(tmp, _small_cell(tmp, "sim-edv6007.yaml"))
 
 
 @pytest.fixture(scope="session")

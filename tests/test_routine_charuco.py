@@ -5,8 +5,6 @@ a circle grid (no squares grid) is refused at load. The chessboard cell: test_ro
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 
 import pytest
@@ -21,21 +19,17 @@ from armcal.tools.routine.report import RESULTS
 
 
 @pytest.fixture(scope="module")
-def charuco_run(tmp_path_factory, small_cell):
+def charuco_run(tmp_path_factory, small_cell, recorded_run):
     """ONE ``armcal run --yes`` of the ChArUco cell with the end-to-end tests' reduced routine
     (conftest.py's small_cell: 5 + 5 hand-eye, 5 + 5 board frame, 36 sphere, 8 verification
     poses); step 0 calibrates the camera (the cell gives no model)."""
     tmp = tmp_path_factory.mktemp("charuco")
-    cell = small_cell(tmp, "sim-edv6007-charuco.yaml")
-    session = tmp / "session"
-    printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        code = run.main(["--cell", str(cell), "--session", str(session), "--yes"])
-    return {"cell": cell, "session": session, "code": code, "out": printed.getvalue().splitlines()}
+    return recorded_run(tmp, small_cell(tmp, "sim-edv6007-charuco.yaml"))
 
 
 @pytest.mark.xdist_group("charuco_run")
-def test_the_charuco_cell_calibrates_end_to_end_and_its_true_error_falls_well_below_nominal(charuco_run):
+def test_the_charuco_cell_calibrates_end_to_end_and_its_true_error_falls_well_below_nominal(
+        charuco_run, true_error_is_well_below_nominal):
     session = charuco_run["session"]
     assert charuco_run["code"] == 0, charuco_run["out"][-5:]
     assert SessionReader(session).events[-1]["kind"] == COMPLETED
@@ -44,12 +38,7 @@ def test_the_charuco_cell_calibrates_end_to_end_and_its_true_error_falls_well_be
     truth = data["truth"]
     # the headline figure (docs/simulation.md): any flange point, approached as the routine
     # approaches, on 200 fresh poses; measured once 0.255 -> 0.0115 mm (calibrated region)
-    for region in ("calibrated_region", "twice_region"):
-        u = truth[region]["unidirectional"]
-        nominal, corrected = u["nominal"]["any_flange_point"], u["corrected"]["any_flange_point"]
-        assert corrected["n"] == 200
-        assert corrected["mean_mm"] < 0.2 * nominal["mean_mm"], (region, nominal, corrected)
-    assert truth["calibrated_region"]["unidirectional"]["corrected"]["any_flange_point"]["mean_mm"] < 0.04
+    true_error_is_well_below_nominal(truth, ratio=0.2, limit_mm=0.04)
     # every observation was measured with ChArUco ids: thousands of corners per view, none of
     # the coded board's decoding diagnostics
     obs = [e["payload"] for e in SessionReader(session).events if e["kind"] == "observation"]

@@ -30,21 +30,17 @@ own, the whole board leaves the view: test_a_routine_whose_views_lose_the_board.
 
 
 @pytest.fixture(scope="module")
-def chessboard_run(tmp_path_factory, small_cell):
+def chessboard_run(tmp_path_factory, small_cell, recorded_run):
     """ONE ``armcal run --yes`` of the chessboard cell with the end-to-end tests' reduced routine
     (conftest.py's small_cell: 5 + 5 hand-eye, 5 + 5 board frame, 36 sphere, 8 verification
     poses; joint 5 as HAND_EYE); step 0 calibrates the camera (the cell gives no model)."""
     tmp = tmp_path_factory.mktemp("chessboard")
-    cell = small_cell(tmp, CELL, hand_eye=HAND_EYE)
-    session = tmp / "session"
-    printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        code = run.main(["--cell", str(cell), "--session", str(session), "--yes"])
-    return {"cell": cell, "session": session, "code": code, "out": printed.getvalue().splitlines()}
+    return recorded_run(tmp, small_cell(tmp, CELL, hand_eye=HAND_EYE))
 
 
 @pytest.mark.xdist_group("chessboard_run")
-def test_the_chessboard_cell_calibrates_end_to_end_and_its_true_error_falls_well_below_nominal(chessboard_run):
+def test_the_chessboard_cell_calibrates_end_to_end_and_its_true_error_falls_well_below_nominal(
+        chessboard_run, true_error_is_well_below_nominal):
     session = chessboard_run["session"]
     assert chessboard_run["code"] == 0, chessboard_run["out"][-5:]
     assert SessionReader(session).events[-1]["kind"] == COMPLETED
@@ -53,12 +49,7 @@ def test_the_chessboard_cell_calibrates_end_to_end_and_its_true_error_falls_well
     truth = data["truth"]
     # any flange point, approached as the routine approaches, on 200 fresh poses; measured once
     # 0.2506 -> 0.0171 mm (calibrated region), 0.489 -> 0.0383 mm (twice the region)
-    for region in ("calibrated_region", "twice_region"):
-        u = truth[region]["unidirectional"]
-        nominal, corrected = u["nominal"]["any_flange_point"], u["corrected"]["any_flange_point"]
-        assert corrected["n"] == 200
-        assert corrected["mean_mm"] < 0.2 * nominal["mean_mm"], (region, nominal, corrected)
-    assert truth["calibrated_region"]["unidirectional"]["corrected"]["any_flange_point"]["mean_mm"] < 0.04
+    true_error_is_well_below_nominal(truth, ratio=0.2, limit_mm=0.04)
 
 
 @pytest.mark.xdist_group("chessboard_run")

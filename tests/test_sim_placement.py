@@ -69,20 +69,14 @@ def test_a_given_key_is_kept_and_the_others_derived():
     assert world.T_board_cam_at(world.arm.true_joints())[2, 3] == pytest.approx(-300.0, abs=10.0)
 
 
-def test_the_whole_routine_on_sim_ur10e(tmp_path, small_cell):
+def test_the_whole_routine_on_sim_ur10e(tmp_path, small_cell, recorded_run, true_error_is_well_below_nominal):
     """``armcal run`` end to end on the UR10e cell whose layout is derived (reduced routine):
-    the TRUE error at any flange point falls from the nominal's to at most 0.05 mm."""
-    from armcal.tools import run
-
-    cell = small_cell(tmp_path, "sim-ur10e.yaml")
-    session = tmp_path / "session"
-    assert run.main(["--cell", str(cell), "--session", str(session), "--yes"]) == 0
-    data = json.loads((session / "results" / "results.json").read_text())
-    u = data["truth"]["calibrated_region"]["unidirectional"]
-    nominal = u["nominal"]["any_flange_point"]["mean_mm"]
-    corrected = u["corrected"]["any_flange_point"]["mean_mm"]
-    assert nominal > 0.2
-    assert corrected <= 0.05
+    the TRUE error at any flange point falls from the nominal's to at most 0.05 mm (issue 21's
+    target), and to under a fifth of nominal over twice the region."""
+    run = recorded_run(tmp_path, small_cell(tmp_path, "sim-ur10e.yaml"))
+    assert run["code"] == 0, run["out"][-5:]
+    data = json.loads((run["session"] / "results" / "results.json").read_text())
+    true_error_is_well_below_nominal(data["truth"], ratio=0.2, limit_mm=0.05)
 
 
 def test_the_shipped_ur10e_cell_names_no_layout():
