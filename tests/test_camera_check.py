@@ -219,6 +219,18 @@ def test_cli_check_not_ready_exit_1(tmp_path, capsys):
     assert "NOT READY" in out and "board not decoded" in out
 
 
+def test_cli_check_needs_no_routine_section(tmp_path, capsys):
+    """A cell with a camera and a board, and no routine (no mount guess): the check runs (it
+    reads only the print's measurement, when there is one). It asked for routine.mount_guess
+    and exited 2 before (found by the real-kernel V4L2 test, whose cell has no routine)."""
+    cell = load_yaml(SIM_CELL)
+    del cell["routine"]
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    assert camera_cli.main(["check", "--cell", str(path)]) == 0
+    assert "READY for a run" in capsys.readouterr().out
+
+
 def test_cli_watch_prints_one_line_per_frame(capsys):
     assert camera_cli.main(["check", "--cell", str(SIM_CELL), "--watch", "--frames", "3"]) == 0
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("[")]

@@ -79,10 +79,11 @@ def _check(args) -> int:
     model = load_camera_model(cell, source)
     if model is None:
         print("no camera.model in the cell: the model fit is not checked (the run calibrates it)")
-    from armcal.tools.routine.camera_check import settings_scale_prior
-    from armcal.tools.routine.settings import RoutineSettings
+    from armcal.calibration.vision.setup_check import print_scale_prior
+    from armcal.tools.routine.settings import board_measurement
 
-    prior = settings_scale_prior(layout, RoutineSettings.from_cell(cell, source))
+    # the print's measurement alone: a camera check needs none of the routine's motion settings
+    prior = print_scale_prior(layout, *board_measurement(cell, source))
     frames = args.frames if (args.frames is not None or args.watch) else 1
     with open_check_camera(cell, source) as cam:
         s = cam.settings_in_force

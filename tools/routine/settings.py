@@ -80,12 +80,7 @@ class RoutineSettings:
         jt = f.sub("joint") if f.has("joint") else Fields({}, source, "routine.joint")
         jt.unknown_keys({"board_measured_mm", "board_measured_sigma_mm", "compliance",
                          "corner_noise_px", "scale_references"})
-        measured = None
-        if jt.has("board_measured_mm"):
-            w_mm, h_mm = jt.numbers("board_measured_mm", length=2, min=1.0, max=10000.0)
-            measured = (float(w_mm), float(h_mm))
-            if min(measured) <= 0:
-                raise jt.error("board_measured_mm", f"expected two positive sizes, got {list(measured)}")
+        measured, measured_sigma = _board_measurement(jt, d.board_measured_sigma_mm)
         compliance = jt.raw("compliance", False)
         if not isinstance(compliance, bool):
             raise jt.error("compliance", f"expected true or false, got {compliance!r}")
@@ -131,9 +126,26 @@ class RoutineSettings:
             intrinsics_fov_deg=intr.number("horizontal_fov_deg", d.intrinsics_fov_deg, min=10.0, max=179.0),
             intrinsics_distance_mm=intr.number("distance_mm", d.intrinsics_distance_mm, min=50.0, max=5000.0),
             board_measured_mm=measured,
-            board_measured_sigma_mm=jt.number("board_measured_sigma_mm", d.board_measured_sigma_mm,
-                                              min=1e-6, max=100.0),
+            board_measured_sigma_mm=measured_sigma,
             compliance=compliance,
             corner_noise_px=jt.number("corner_noise_px", d.corner_noise_px, min=1e-6, max=100.0),
             scale_references=parse_references(jt),
         )
+
+
+def _board_measurement(jt: Fields, default_sigma_mm: float) -> tuple[tuple[float, float] | None, float]:
+    """(board_measured_mm (w, h) or None, its sigma mm) from a ``routine.joint`` section."""
+    measured = None
+    if jt.has("board_measured_mm"):
+        w_mm, h_mm = jt.numbers("board_measured_mm", length=2, min=1.0, max=10000.0)
+        measured = (float(w_mm), float(h_mm))
+    return measured, jt.number("board_measured_sigma_mm", default_sigma_mm, min=1e-6, max=100.0)
+
+
+def board_measurement(cell: dict, source: str) -> tuple[tuple[float, float] | None, float]:
+    """The print's measurement of a cell (``routine.joint.board_measured_mm`` and its sigma),
+    read alone: ``armcal camera check`` needs it and none of the routine's motion settings."""
+    routine = Fields(cell, source).sub("routine") if isinstance(cell, dict) and "routine" in cell else None
+    joint = routine.sub("joint") if routine is not None and routine.has("joint") else None
+    return _board_measurement(joint if joint is not None else Fields({}, source, "routine.joint"),
+                              RoutineSettings.board_measured_sigma_mm)
