@@ -140,6 +140,20 @@ def row(r: dict) -> str:
             f"{r['wall_s']:.0f} |")
 
 
+def calibration_row(r: dict) -> tuple[str, float, bool] | None:
+    """Issue 24's check of one world: the TRUE mean and p95 (calibrated region, any flange point,
+    approached from below) against the joint estimate's predicted mean and p95."""
+    if "data" not in r:
+        return None
+    d = r["data"]
+    true = d["truth"]["calibrated_region"]["unidirectional"]["corrected"]["any_flange_point"]
+    pred = d["joint"]["predicted_position_error_mm"]
+    ratio = true["mean_mm"] / pred["mean_mm"]
+    inside = true["p95_mm"] <= pred["p95_mm"]
+    return (f"| {r['name']} | {true['mean_mm']:.4f} | {pred['mean_mm']:.4f} | {ratio:.2f} | "
+            f"{true['p95_mm']:.4f} | {pred['p95_mm']:.4f} | {'yes' if inside else 'no'} |", ratio, inside)
+
+
 HEADER = ("| world | nominal | staged | joint estimate | joint / staged | joint predicted | joint, any direction "
           "| staged 2x | joint 2x | run s |\n|---|---|---|---|---|---|---|---|---|---|")
 
@@ -164,6 +178,7 @@ def main(argv=None) -> int:
     print(f"# armcal {CELL.name} variants, `armcal run` each; TRUE error in mm, mean over 200 fresh "
           f"configurations, any flange point, approached from below unless said; load {os.getloadavg()[0]:.1f}")
     print(HEADER, flush=True)
+    calibration: list = []
     with tempfile.TemporaryDirectory() as tmp:
         workdir = args.keep or Path(tmp)
         workdir.mkdir(parents=True, exist_ok=True)
@@ -173,6 +188,18 @@ def main(argv=None) -> int:
             print(row(r), flush=True)
             if args.worlds and "data" in r:
                 print(f"|   sources: {json.dumps(r['data']['truth']['sources'], separators=(',', ':'))} |", flush=True)
+                calibration.append((r["name"], calibration_row(r)))
+    if calibration:
+        print("\n# uncertainty calibration (issue 24): TRUE against predicted, calibrated region, any flange point")
+        print("| world | TRUE mean | predicted mean | ratio | TRUE p95 | predicted p95 | TRUE p95 under predicted |\n"
+              "|---|---|---|---|---|---|---|")
+        rows = [c for _, c in calibration if c is not None]
+        for text, _, _ in rows:
+            print(text)
+        within = sum(1 for _, ratio, _ in rows if 0.67 <= ratio <= 1.5)
+        under = sum(1 for _, _, inside in rows if inside)
+        print(f"\nmean within 0.67-1.5x of predicted: {within} of {len(rows)}; "
+              f"TRUE p95 under predicted p95: {under} of {len(rows)} (target: 18 of 20 each)")
     return 0
 
 
