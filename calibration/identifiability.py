@@ -118,7 +118,7 @@ def analyse(J_kin: np.ndarray, J_nuisance: np.ndarray, names: list[str], scale: 
         held_idx = np.array(sorted(piv[rank:]), dtype=int)
         try:
             N = N @ np.linalg.inv(N[held_idx])
-        except np.linalg.LinAlgError:
+        except np.linalg.LinAlgError:   # keep the SVD basis: the text is then in its terms, still correct
             pass
         for v in N.T:
             combos.append(_combination_text(v, names))

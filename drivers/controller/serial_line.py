@@ -108,7 +108,7 @@ class SerialController(RobotController):
         if port is not None:
             try:
                 port.close()
-            except (serial.SerialException, OSError):
+            except (serial.SerialException, OSError):   # the device is gone: nothing left to release
                 pass
 
     # --- one exchange ---------------------------------------------------------------

@@ -188,7 +188,7 @@ class URController(RobotController):
         for sock in socks.values():
             try:
                 sock.close()
-            except OSError:
+            except OSError:             # already closed by the peer: nothing left to release
                 pass
         self._bufs = {}
         self._recipe = None

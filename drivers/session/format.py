@@ -72,7 +72,7 @@ def fsync_dir(path: Path) -> None:
         return
     try:
         os.fsync(fd)
-    except OSError:
+    except OSError:      # a folder fsync some file systems refuse (EINVAL): the data is still written
         pass
     finally:
         os.close(fd)

@@ -89,7 +89,7 @@ def _quantity_checked(base):
         def decode(self, data: bytes) -> None:
             try:
                 super().decode(data)   # sets address and count, then refuses the count
-            except ValueError:
+            except ValueError:  # the count is refused in datastore_update, with ILLEGAL_VALUE
                 pass
 
         async def datastore_update(self, context, device_id: int) -> ModbusPDU:

@@ -74,7 +74,7 @@ class SerialSimServer:
             tmp = self.link.with_name(self.link.name + ".tmp")
             try:
                 tmp.unlink()
-            except FileNotFoundError:
+            except FileNotFoundError:       # no leftover from an earlier run
                 pass
             os.symlink(self._pty_path, tmp)
             os.replace(tmp, self.link)
@@ -136,7 +136,7 @@ class SerialSimServer:
             if self._wake_r in ready:
                 try:
                     os.read(self._wake_r, 64)
-                except OSError:
+                except OSError:          # the wake-up pipe drained by a racing wake: nothing to read
                     pass
                 buffer = b""
                 continue
@@ -162,7 +162,7 @@ class SerialSimServer:
             return
         try:
             os.write(fd, data)
-        except OSError:
+        except OSError:      # the client side of the pty closed: a real line would lose the bytes too
             pass
 
     def _handle(self, line: bytes) -> bytes | None:
