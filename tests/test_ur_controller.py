@@ -300,8 +300,8 @@ def test_sim_controller_ur_prints_its_ports_and_serves_them(tmp_path):
             if line.startswith("joints:"):
                 break
         assert set(ports) == {"rtde", "script", "dashboard"}, proc.stderr.read()
-        with socket.create_connection(("127.0.0.1", ports["dashboard"]), timeout=5.0) as s:
-            f = s.makefile("rwb")
+        with socket.create_connection(("127.0.0.1", ports["dashboard"]), timeout=5.0) as s, \
+                s.makefile("rwb") as f:                 # closed with the socket, whatever fails
             assert f.readline().startswith(b"Connected")
             f.write(b"robotmode\n")
             f.flush()

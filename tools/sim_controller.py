@@ -159,20 +159,10 @@ def _serve(cell, path, world, *, serve: str, host=None, port=None, serial_link=N
     try:
         with start_sim_controller(cell, str(path), world=world, host=host, port=port, serve=serve,
                                   serial_link=serial_link, ur_ports=ur_ports) as sim:
-            q = world.arm.read_joints_deg()
-            print(f"simulated controller for {cell.get('name', path.stem)} (Ctrl-C to stop)")
-            if sim.modbus is not None:
-                h, p = sim.modbus.address
-                print(f"modbus: {h}:{p}  device id {sim.modbus.device_id}  map {sim.modbus.map.source}")
-            if sim.serial is not None:
-                print(f"serial: {sim.serial.pty_path}" + (f"  link {sim.serial.link}" if sim.serial.link else "")
-                      + f"  protocol {sim.serial.protocol.source}")
-            if sim.ur is not None:
-                for name, (h, p) in sim.ur.addresses.items():
-                    print(f"{name} {h}:{p}")
-            print(f"joints: {' '.join(f'{v:.3f}' for v in q)} deg   time scale "
-                  f"{cell['simulation'].get('time_scale', 1.0)}", flush=True)
+            # Ctrl-C from here on stops the servers cleanly: a client may read the lines below and
+            # signal before this thread, short of the interpreter lock, reaches the wait
             try:
+                _announce(cell, path, world, sim)
                 stop.wait(duration)
             except KeyboardInterrupt:
                 pass
@@ -180,6 +170,23 @@ def _serve(cell, path, world, *, serve: str, host=None, port=None, serial_link=N
         signal.signal(signal.SIGTERM, previous)
     print("stopped", flush=True)
     return 0
+
+
+def _announce(cell, path, world, sim) -> None:
+    """Print where each server listens and where the arm stands (the lines scripts wait for)."""
+    q = world.arm.read_joints_deg()
+    print(f"simulated controller for {cell.get('name', path.stem)} (Ctrl-C to stop)")
+    if sim.modbus is not None:
+        h, p = sim.modbus.address
+        print(f"modbus: {h}:{p}  device id {sim.modbus.device_id}  map {sim.modbus.map.source}")
+    if sim.serial is not None:
+        print(f"serial: {sim.serial.pty_path}" + (f"  link {sim.serial.link}" if sim.serial.link else "")
+              + f"  protocol {sim.serial.protocol.source}")
+    if sim.ur is not None:
+        for name, (h, p) in sim.ur.addresses.items():
+            print(f"{name} {h}:{p}")
+    print(f"joints: {' '.join(f'{v:.3f}' for v in q)} deg   time scale "
+          f"{cell['simulation'].get('time_scale', 1.0)}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
