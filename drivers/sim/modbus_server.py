@@ -39,11 +39,11 @@ from pymodbus.server import ModbusTcpServer
 from pymodbus.server.requesthandler import ServerRequestHandler
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from armcal.cell_config.errors import DriverError
 from armcal.drivers.controller.base import CommandResult
 from armcal.drivers.controller.modbus_map import RegisterMap
 
 from .arm import SimulatedArm
+from .server_thread import ServerThread
 
 log = logging.getLogger(__name__)
 
@@ -140,7 +140,7 @@ class _Server(ModbusTcpServer):
         return _Handler(self, self.trace_packet, self.trace_pdu, self.trace_connect)
 
 
-class ModbusSimServer:
+class ModbusSimServer(ServerThread):
     """A pymodbus TCP server whose registers are the simulated arm.
 
     Args:
@@ -157,6 +157,7 @@ class ModbusSimServer:
     def __init__(self, arm: SimulatedArm, register_map: RegisterMap, *, host: str = "127.0.0.1",
                  port: int = 0, device_id: int | None = None, watchdog_s: float = 0.0,
                  idle_timeout_s: float = 60.0):
+        super().__init__()
         self.arm = arm
         self.map = register_map
         self.host = host
@@ -178,12 +179,7 @@ class ModbusSimServer:
         self._exceptions: list[int] = []
         self._stalls: list[float] = []
         self._drop_on_write: bool | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
         self._server: ModbusTcpServer | None = None
-        self._thread: threading.Thread | None = None
-        self._started = threading.Event()
-        self._stop: asyncio.Event | None = None
-        self._error: BaseException | None = None
         self._init_holding()
 
     def _init_holding(self) -> None:
@@ -202,39 +198,18 @@ class ModbusSimServer:
         """(host, port) actually listened on."""
         return self.host, self.port
 
+    def _thread_name(self) -> str:
+        return f"sim-modbus-{self.port}"
+
+    def _where(self) -> str:
+        return f"simulated Modbus server could not listen on {self.host}:{self.port}"
+
     def start(self) -> ModbusSimServer:
         if self._thread is not None:
             return self
-        self._thread = threading.Thread(target=self._run, name=f"sim-modbus-{self.port}", daemon=True)
-        self._thread.start()
-        if not self._started.wait(10.0) or self._error is not None:
-            self._thread.join(2.0)
-            self._thread = None
-            raise DriverError(f"simulated Modbus server could not listen on {self.host}:{self.port}: {self._error}")
+        super().start()
         log.info("simulated Modbus/TCP controller on %s:%d (device id %d)", self.host, self.port, self.device_id)
         return self
-
-    def close(self) -> None:
-        """Stop serving, close every connection and join the thread (idempotent)."""
-        thread, self._thread = self._thread, None
-        if thread is None:
-            return
-        if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
-        thread.join(10.0)
-
-    def __enter__(self) -> ModbusSimServer:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def _run(self) -> None:
-        try:
-            asyncio.run(self._main())
-        except BaseException as exc:  # reported to start(); the thread must not die silently
-            self._error = exc
-            self._started.set()
 
     def _device(self) -> SimDevice:
         def blocks(rtype: str) -> list[SimData]:

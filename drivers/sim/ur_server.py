@@ -52,12 +52,13 @@ from typing import Any
 
 import numpy as np
 
-from armcal.cell_config.errors import DriverError, ProtocolError
+from armcal.cell_config.errors import ProtocolError
 from armcal.drivers.controller import rtde_protocol as rp
 from armcal.drivers.controller import ur_script as us
 from armcal.drivers.controller.base import CommandResult
 
 from .arm import SimulatedArm
+from .server_thread import ServerThread
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +95,7 @@ class _Program:
         self.kind, self.seq, self.done_register = kind, seq, done_register
 
 
-class URSimServer:
+class URSimServer(ServerThread):
     """The three UR interfaces of one simulated arm, on loopback, in a background thread.
 
     Args:
@@ -113,6 +114,7 @@ class URSimServer:
                  dashboard_port: int = 0, controller_version: Sequence[int] = (5, 11, 1, 108318),
                  protocol_versions: Sequence[int] = (1, 2), missing_fields: Sequence[str] = (),
                  max_frequency_hz: float = 500.0, polyscope: str = "URSoftware 5.11.1.108318 (Mar 22 2022)"):
+        super().__init__()
         self.arm = arm
         self.host = host
         self._ports = {"rtde": int(rtde_port), "script": int(script_port), "dashboard": int(dashboard_port)}
@@ -140,11 +142,6 @@ class URSimServer:
         self._stall_dashboard = 0
         self._writers: set[asyncio.StreamWriter] = set()
         self._servers: list[asyncio.Server] = []
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._stop: asyncio.Event | None = None
-        self._thread: threading.Thread | None = None
-        self._started = threading.Event()
-        self._error: BaseException | None = None
 
     # --- lifecycle ------------------------------------------------------------------
 
@@ -153,41 +150,19 @@ class URSimServer:
         """{"rtde", "script", "dashboard"} -> (host, port) actually listened on."""
         return {name: (self.host, port) for name, port in self._ports.items()}
 
+    def _thread_name(self) -> str:
+        return "sim-ur"
+
+    def _where(self) -> str:
+        return f"simulated UR controller could not listen on {self.host} {self._ports}"
+
     def start(self) -> URSimServer:
         if self._thread is not None:
             return self
-        self._thread = threading.Thread(target=self._run, name="sim-ur", daemon=True)
-        self._thread.start()
-        if not self._started.wait(10.0) or self._error is not None:
-            self._thread.join(2.0)
-            self._thread = None
-            raise DriverError(f"simulated UR controller could not listen on {self.host} "
-                              f"{self._ports}: {self._error}")
+        super().start()
         log.info("simulated UR controller on %s: rtde %d, script %d, dashboard %d", self.host,
                  self._ports["rtde"], self._ports["script"], self._ports["dashboard"])
         return self
-
-    def close(self) -> None:
-        """Stop serving, close every connection and join the thread (idempotent)."""
-        thread, self._thread = self._thread, None
-        if thread is None:
-            return
-        if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
-        thread.join(10.0)
-
-    def __enter__(self) -> URSimServer:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def _run(self) -> None:
-        try:
-            asyncio.run(self._main())
-        except BaseException as exc:  # reported to start(); the thread must not die silently
-            self._error = exc
-            self._started.set()
 
     async def _main(self) -> None:
         self._loop = asyncio.get_running_loop()
