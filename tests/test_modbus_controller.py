@@ -253,7 +253,6 @@ def test_sim_controller_prints_no_pymodbus_frame_dumps_without_verbose(tmp_path)
     import socket
     import subprocess
     import sys
-    import time
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -262,20 +261,23 @@ def test_sim_controller_prints_no_pymodbus_frame_dumps_without_verbose(tmp_path)
                              "cells/sim-edv6007-ideal.yaml", "--modbus", f"127.0.0.1:{port}",
                              "--duration", "4"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        deadline = time.monotonic() + 20
-        while True:
-            try:
-                conn = socket.create_connection(("127.0.0.1", port), timeout=1)
-                break
-            except OSError:
-                assert time.monotonic() < deadline and proc.poll() is None, "sim-controller did not listen"
-                time.sleep(0.1)
-        with conn:
+        assert proc.stdout is not None
+        lines = []
+        while not any(line.startswith("joints:") for line in lines):     # serving from here on
+            line = proc.stdout.readline()
+            assert line, f"sim-controller ended: {lines}"
+            lines.append(line)
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as conn:
             conn.sendall(b"\x00\x01\x00\x05\x00\x02\x01\x03")          # protocol id 5: invalid
-            time.sleep(0.5)
-        out, _ = proc.communicate(timeout=30)
+            # a valid read behind it: the server answers it or drops the connection only once it
+            # has handled the bad frame (a reply or an EOF, not a timeout)
+            conn.sendall(b"\x00\x02\x00\x00\x00\x06\x01\x03\x00\x00\x00\x01")
+            reply = conn.recv(64)
+            assert reply == b"" or reply[:2] == b"\x00\x02", reply
+        rest, _ = proc.communicate(timeout=30)
     finally:
         proc.kill()
+    out = "".join(lines) + rest
     assert "modbus: 127.0.0.1" in out                                    # it did serve
     assert ">>>>>" not in out and "pymodbus" not in out, out
 
