@@ -50,8 +50,8 @@ import numpy as np
 
 from armcal.cell_config.errors import VisionError
 
-from .board import BoardLayout
-from .camera_model import CameraModel
+from ...calibration.vision.board import BoardLayout
+from ...calibration.vision.camera_model import CameraModel
 
 BLACK_LEVEL = 30.0
 WHITE_LEVEL = 220.0
@@ -535,7 +535,7 @@ def _in_bands(fn, work: list) -> list:
     """``[fn(w) for w in work]``, on up to _workers() threads (numpy and OpenCV release the
     GIL in the heavy loops). A pool per call (its threads cost well under a millisecond)
     leaves no thread behind."""
-    from ..parallel import thread_map
+    from ...calibration.parallel import thread_map
 
     return thread_map(fn, work, workers=_workers(), name="render-band")
 
@@ -924,7 +924,7 @@ class _CellTable:
     MARK = 8
 
     def __init__(self, layout):
-        from .board import OFF_PAGE
+        from ...calibration.vision.board import OFF_PAGE
 
         s = float(layout.square_mm)
         self.exact = False
@@ -973,7 +973,7 @@ class _CellTable:
         float32 array when the caller has it (X and Y its planes): one remap map then."""
         import cv2
 
-        from .board import OFF_PAGE
+        from ...calibration.vision.board import OFF_PAGE
 
         X = np.asarray(X, np.float32)
         Y = np.asarray(Y, np.float32)
