@@ -26,9 +26,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from armcal.calibration.vision.render import render_view  # noqa: E402
 from armcal.calibration.vision.setup_check import check_frame  # noqa: E402
 from armcal.drivers.cell import load_camera_model, load_cell  # noqa: E402
+from armcal.drivers.sim.render import render_view  # noqa: E402
 from armcal.drivers.sim.world import SimulatedWorld  # noqa: E402
 
 BLURS = (0.3, 0.45, 0.6, 0.8, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0)

@@ -13,7 +13,7 @@ noise, JPEG; no exposure jitter):
 
 - coded: the default coded board's code (window 4 x 9, x^9 + x^4 + 1) on 57 x 35 squares of
   20 mm (boards/default.yaml has 37 rows; 35 here so that both boards are 1140 x 700 mm),
-  drawn by calibration/vision/render.py, detected by ``detect_board``;
+  drawn by drivers/sim/render.py, detected by ``detect_board``;
 - charuco: boards/charuco-57x35-s20.yaml (57 x 35 squares of 20 mm, 15 mm DICT_5X5_1000
   markers), drawn by drivers/sim/target_scene.py, detected by ``CharucoTarget.detect``.
 
@@ -40,11 +40,11 @@ import numpy as np  # noqa: E402
 from armcal.calibration.vision.board import BoardSpec, build_layout  # noqa: E402
 from armcal.calibration.vision.detect import detect_board  # noqa: E402
 from armcal.calibration.vision.grid_board import GridBoard, detect_grid  # noqa: E402
-from armcal.calibration.vision.render import render_view, sensor_image, visible_corners  # noqa: E402
 from armcal.calibration.vision.targets import target_from_dict  # noqa: E402
 from armcal.cell_config import ROOT, load_yaml  # noqa: E402
 from armcal.drivers.camera.simulated import jpeg_round_trip  # noqa: E402
 from armcal.drivers.session.reader import SessionReader  # noqa: E402
+from armcal.drivers.sim.render import render_view, sensor_image, visible_corners  # noqa: E402
 from armcal.drivers.sim.target_scene import render_target_scene  # noqa: E402
 from armcal.drivers.sim.world import SimulatedWorld  # noqa: E402
 

@@ -46,11 +46,11 @@ def main() -> None:
     from armcal.tools.cli import SWITCH_INTERVAL_S
 
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    from armcal.calibration.vision import render
     from armcal.drivers.camera import simulated
     from armcal.drivers.camera.simulated import SimulatedCamera
     from armcal.drivers.controller.base import RobotController
     from armcal.drivers.session.recorder import SessionRecorder
+    from armcal.drivers.sim import render
     from armcal.tools.routine import intrinsics_step, joint_step, runner
     from armcal.tools.routine.live import LiveSession
     from armcal.tools.routine.progress import Progress

@@ -9,7 +9,7 @@ Issue 8's peer benchmark of the intrinsics and board-shape part. For each case a
 mount and board pose) is viewed from arm configurations on the routine's varied sphere (75 mm
 radius, 300 mm from the board, tilted up to 25 deg, rolled up to 40 deg), with 0.001 deg joint
 noise. ``--source render`` renders every view with the true camera and a warped print
-(calibration/vision/render.py, PrintShape; blur 0.6 px, sensor noise 2 grey levels, a JPEG
+(drivers/sim/render.py, PrintShape; blur 0.6 px, sensor noise 2 grey levels, a JPEG
 round trip at quality 92 like a USB camera's MJPG) and runs armcal's detector;
 ``--source synthetic`` projects the true corners instead (0.05 px noise).
 Both tools then get the SAME corners and the same seed camera (the true one off as an earlier
@@ -116,7 +116,7 @@ def make_views(case, n_views, seed, source, jpeg_quality=92):
     import inspect
 
     from armcal.calibration.vision.detect import detect_board
-    from armcal.calibration.vision.render import render_view
+    from armcal.drivers.sim.render import render_view
     try:
         from armcal.calibration.vision.print_shape import PrintShape
     except ImportError:

@@ -30,7 +30,7 @@ import os, sys, threading, time
 os.environ["OPENBLAS_NUM_THREADS"] = "1"
 sys.setswitchinterval(float(sys.argv[2]))
 import numpy as np
-from armcal.calibration.vision import render
+from armcal.drivers.sim import render
 from armcal.calibration.vision.board import BoardSpec, build_layout
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.detect import detect_board

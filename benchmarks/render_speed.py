@@ -12,7 +12,8 @@ ray table, timed separately.
 
     .venv/bin/python benchmarks/render_speed.py [--threads 1] [--baseline COMMIT]
 
---threads 1 renders the bands serially; --baseline also times calibration/vision/render.py as
+--threads 1 renders the bands serially; --baseline also times the renderer (drivers/sim/render.py,
+calibration/vision/render.py before issue 19) as
 it was at COMMIT (``git show``, loaded as a module, same process and conditions; the
 "realistic" row is then skipped for it, as old renderers know no bent print), interleaved
 frame by frame with the current one so both see the same machine load.
@@ -31,10 +32,10 @@ import time  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from armcal.calibration.vision import render  # noqa: E402
 from armcal.calibration.vision.board import BoardSpec, build_layout  # noqa: E402
 from armcal.calibration.vision.camera_model import CameraModel  # noqa: E402
 from armcal.cell_config import ROOT, load_yaml  # noqa: E402
+from armcal.drivers.sim import render  # noqa: E402
 
 FRAMES = 7
 
@@ -105,10 +106,15 @@ def _load_baseline(commit: str):
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
-    text = subprocess.run(["git", "-C", str(root), "show", f"{commit}:calibration/vision/render.py"],
-                          check=True, capture_output=True, text=True).stdout
+    for where in ("drivers/sim/render.py", "calibration/vision/render.py"):   # its home since, and before
+        shown = subprocess.run(["git", "-C", str(root), "show", f"{commit}:{where}"], capture_output=True, text=True)
+        if shown.returncode == 0:
+            break
+    shown.check_returncode()
+    text = shown.stdout
     text = text.replace("from .board", "from armcal.calibration.vision.board")
     text = text.replace("from .camera_model", "from armcal.calibration.vision.camera_model")
+    text = text.replace("from ..parallel", "from armcal.calibration.parallel")
     path = Path(tempfile.mkdtemp()) / "render_baseline.py"
     path.write_text(text)
     spec = importlib.util.spec_from_file_location("render_baseline", path)

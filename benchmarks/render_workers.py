@@ -34,12 +34,12 @@ def main() -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import cv2
 
-    from armcal.calibration.vision import render
     from armcal.calibration.vision.board import BoardSpec, build_layout
     from armcal.calibration.vision.camera_model import CameraModel
     from armcal.calibration.vision.print_shape import PrintShape
     from armcal.cell_config import ROOT, load_yaml
     from armcal.drivers.camera.render_workers import RenderWorkers
+    from armcal.drivers.sim import render
 
     p = argparse.ArgumentParser()
     p.add_argument("--frames", type=int, default=15)

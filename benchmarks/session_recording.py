@@ -25,8 +25,8 @@ def board_like_image() -> np.ndarray:
     try:
         from armcal.calibration.vision.board import board_from_dict
         from armcal.calibration.vision.camera_model import CameraModel
-        from armcal.calibration.vision.render import look_at, render_view
         from armcal.cell_config import ROOT, load_yaml
+        from armcal.drivers.sim.render import look_at, render_view
 
         layout = board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"))
         cam = CameraModel.from_dict(load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml"))

@@ -42,9 +42,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from armcal.calibration.vision.render import look_at  # noqa: E402
 from armcal.calibration.vision.target_files import target_png  # noqa: E402
-from armcal.calibration.vision.target_render import project_points, render_print_view  # noqa: E402
 from armcal.calibration.vision.targets import (  # noqa: E402
     CharucoTarget,
     ChessboardTarget,
@@ -52,6 +50,8 @@ from armcal.calibration.vision.targets import (  # noqa: E402
     target_from_dict,
 )
 from armcal.cell_config import ROOT, load_yaml  # noqa: E402
+from armcal.drivers.sim.render import look_at  # noqa: E402
+from armcal.drivers.sim.target_render import project_points, render_print_view  # noqa: E402
 
 K = np.array([[1400.0, 0.0, 959.5], [0.0, 1400.0, 539.5], [0.0, 0.0, 1.0]])
 SIZE = (1920, 1080)

@@ -24,8 +24,8 @@ import numpy as np
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.detect import DetectorParams, detect_board, refine_corners
-from armcal.calibration.vision.render import look_at, render_view, visible_corners
 from armcal.cell_config import ROOT, load_yaml
+from armcal.drivers.sim.render import look_at, render_view, visible_corners
 
 TARGET = np.array([570.0, 370.0, 0.0])
 VIEWS = {"frontal 300 mm": (300, 0, 0, 0), "frontal 300 mm, roll 17": (300, 0, 0, 17),

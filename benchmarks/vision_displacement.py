@@ -31,8 +31,8 @@ from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.detect import detect_board
 from armcal.calibration.vision.pose import measure_pose
-from armcal.calibration.vision.render import look_at, render_view
 from armcal.cell_config import ROOT, load_yaml
+from armcal.drivers.sim.render import look_at, render_view
 
 TARGET = np.array([570.0, 370.0, 0.0])
 STEPS_MM = (2.0, 5.0, 10.0)

@@ -37,8 +37,8 @@ import numpy as np  # noqa: E402
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.pose import DetectorParams, measure_pose, window_radius
-from armcal.calibration.vision.render import look_at, render_view
 from armcal.cell_config import ROOT, load_yaml
+from armcal.drivers.sim.render import look_at, render_view
 
 TARGET = np.array([570.0, 370.0, 0.0])
 

@@ -16,11 +16,11 @@ import pytest
 import yaml
 
 from armcal.calibration.vision.camera_model import CameraModel
-from armcal.calibration.vision.render import orbit_view, render_view
 from armcal.calibration.vision.setup_check import Thresholds, check_frame, corner_noise_px, edge_widths, grid_neighbours
 from armcal.cell_config import ROOT, load_yaml
 from armcal.cell_config.errors import RoutineError
 from armcal.drivers.session.reader import SessionReader
+from armcal.drivers.sim.render import orbit_view, render_view
 from armcal.tools import camera as camera_cli
 from armcal.tools.routine.camera_check import CAMERA_CHECK
 from armcal.tools.routine.live import ABORTED, LiveSession

@@ -10,8 +10,8 @@ import pytest
 
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
-from armcal.calibration.vision.render import look_at, render_view
 from armcal.cell_config import ROOT, load_yaml, save_yaml
+from armcal.drivers.sim.render import look_at, render_view
 from armcal.tools.measure import COLUMNS, main
 
 CAMERA = str(ROOT / "cameras" / "sim-1080p-120.yaml")

@@ -11,7 +11,7 @@ import yaml
 
 from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints
 from armcal.calibration.kinematics import fk, fk_matrix
-from armcal.calibration.vision.render import render_view
+from armcal.drivers.sim.render import render_view
 from armcal.tools.solve import main
 
 ROBOT = "robots/edv6007.yaml"

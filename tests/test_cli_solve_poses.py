@@ -16,8 +16,8 @@ from armcal.calibration.joint.pose_model import SETUPS
 from armcal.calibration.joint.pose_synthetic import PoseTruth, synthetic_pose_views
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.target_files import target_png
-from armcal.calibration.vision.target_render import render_print_view
 from armcal.cell_config import load_yaml
+from armcal.drivers.sim.target_render import render_print_view
 from armcal.tools.measure import load_target
 from armcal.tools.solve import main
 

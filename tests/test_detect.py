@@ -15,7 +15,7 @@ import pytest
 
 from armcal.calibration.vision.board import pack_windows
 from armcal.calibration.vision.detect import DetectorParams, detect_board
-from armcal.calibration.vision.render import orbit_view, render_view
+from armcal.drivers.sim.render import orbit_view, render_view
 
 CENTRE_MM = (570.0, 370.0, 0.0)   # middle of the default 57 x 37 board of 20 mm squares
 

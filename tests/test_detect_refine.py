@@ -14,7 +14,7 @@ import numpy as np
 from scipy.ndimage import map_coordinates
 
 from armcal.calibration.vision.detect import DetectorParams, _off_grid, detect_board, refine_saddle
-from armcal.calibration.vision.render import orbit_view, render_view, visible_corners
+from armcal.drivers.sim.render import orbit_view, render_view, visible_corners
 
 CENTRE_MM = (570.0, 370.0, 0.0)
 

@@ -9,9 +9,9 @@ import pytest
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.detect import detect_board
 from armcal.calibration.vision.intrinsics import MODELS, calibrate_from_images, calibrate_intrinsics
-from armcal.calibration.vision.render import orbit_view, render_view
 from armcal.cell_config import load_yaml
 from armcal.cell_config.errors import VisionError
+from armcal.drivers.sim.render import orbit_view, render_view
 
 CENTRE = np.array([570.0, 370.0, 0.0])
 

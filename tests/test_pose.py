@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from armcal.calibration.vision.pose import centre_window, measure_pose, solve_pose
-from armcal.calibration.vision.render import orbit_view, render_view
+from armcal.drivers.sim.render import orbit_view, render_view
 
 CENTRE_MM = np.array([570.0, 370.0, 0.0])
 

@@ -8,7 +8,9 @@ import pytest
 
 from armcal.calibration.vision.board import BoardSpec, build_layout
 from armcal.calibration.vision.camera_model import CameraModel
-from armcal.calibration.vision.render import (
+from armcal.cell_config import ROOT, load_yaml
+from armcal.cell_config.errors import ConfigError, VisionError
+from armcal.drivers.sim.render import (
     BACKGROUND_LEVEL,
     BLACK_LEVEL,
     WHITE_LEVEL,
@@ -17,8 +19,6 @@ from armcal.calibration.vision.render import (
     render_view,
     visible_corners,
 )
-from armcal.cell_config import ROOT, load_yaml
-from armcal.cell_config.errors import ConfigError, VisionError
 
 
 @pytest.fixture(scope="module")
@@ -211,7 +211,7 @@ def test_edge_pixels_get_their_area_coverage(layout, frac):
 def test_exact_edge_coverage_matches_brute_force_area():
     """The single-edge sampler's trapezoid CDF is the exact area of a parallelogram footprint
     below a straight edge (checked against a 400 x 400 sample grid)."""
-    from armcal.calibration.vision.render import _edge_coverage
+    from armcal.drivers.sim.render import _edge_coverage
 
     rng = np.random.default_rng(7)
     a, b = np.meshgrid((np.arange(400) + 0.5) / 400, (np.arange(400) + 0.5) / 400)
@@ -227,7 +227,7 @@ def test_bent_print_grid_matches_the_exact_intersection(layout, sim_camera):
     """The bent print's ray intersection, solved on a coarse grid and interpolated, agrees
     with solving it at every pixel corner to far below a pixel's footprint."""
     from armcal.calibration.vision.print_shape import PrintShape
-    from armcal.calibration.vision.render import _board_points, _camera_tables
+    from armcal.drivers.sim.render import _board_points, _camera_tables
 
     shape = PrintShape(layout.size_mm, 0.003, -0.002, 0.5, -0.4, 0.5, 0.1, 150.0, (0.2, 0.9))
     T = tilted_pose(layout, distance=280.0, tilt_deg=35.0)
@@ -266,7 +266,7 @@ def test_fast_renderer_is_exact_at_the_corners(layout, sim_camera, bent):
     bend and the sampler's bilinear placement inside a pixel together are within 0.005 px
     (docs/simulation.md) at every corner, over near, far, tilted and rolled views."""
     from armcal.calibration.vision.print_shape import PrintShape
-    from armcal.calibration.vision.render import orbit_view, render_board_points
+    from armcal.drivers.sim.render import orbit_view, render_board_points
 
     shape = (PrintShape(layout.size_mm, 0.0025, -0.0015, 0.3, -0.2, 0.25, 0.03, 250.0, (0.4, 1.3))
              if bent else None)
@@ -292,7 +292,7 @@ def test_scene_and_sensor_bands_equal_whole_image_operations(layout, sim_camera)
     """render_view = sensor_image(render_scene): blur and vignetting done band by band equal
     them done on the whole image bit for bit, and the sensor's bands are exactly gain, noise
     from each band's seed, round half to even and saturate."""
-    from armcal.calibration.vision import render
+    from armcal.drivers.sim import render
 
     T = look_at([570.0, 370.0, -300.0], [560.0, 380.0, 0.0])
     raw = render.render_scene(layout, sim_camera, T)
@@ -318,7 +318,7 @@ def test_square_corner_pixels_get_their_exact_area(layout, sim_camera):
     on average (the 4 x 4 sampler it replaces erred by 10 on average, up to 38, and a pixel
     whose corners fell in two diagonal squares of one colour was missed altogether). Also the
     clipping area itself against a brute-force grid."""
-    from armcal.calibration.vision import render
+    from armcal.drivers.sim import render
 
     rng = np.random.default_rng(3)
     a, b = np.meshgrid((np.arange(400) + 0.5) / 400, (np.arange(400) + 0.5) / 400)
@@ -350,7 +350,7 @@ def test_layout_tables_follow_the_layout_not_the_object(layout):
     import copy
     import dataclasses
 
-    from armcal.calibration.vision import render
+    from armcal.drivers.sim import render
 
     same = copy.deepcopy(layout)
     other = dataclasses.replace(layout, bits=1 - layout.bits)
@@ -372,7 +372,7 @@ def test_mark_outline_pixels_get_their_tangent_coverage(layout, sim_camera, dist
     diameter exactly): against 64 x 64 samples placed bilinearly in each pixel, within 4 grey
     levels and 1 on average (measured: 2.5 and 0.35, mostly the reference's own steps), where
     the 2 x 2 samples they replace erred by 14 on average; at near, middle and far views."""
-    from armcal.calibration.vision import render
+    from armcal.drivers.sim import render
 
     T = tilted_pose(layout, distance=distance, tilt_deg=20.0, roll_deg=15.0)
     XY = render.render_board_points(sim_camera, T)

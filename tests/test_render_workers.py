@@ -10,11 +10,11 @@ import sys
 import numpy as np
 import pytest
 
-from armcal.calibration.vision import render
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.print_shape import PrintShape
 from armcal.cell_config.errors import ConfigError, VisionError
 from armcal.drivers.camera.render_workers import RenderWorkers
+from armcal.drivers.sim import render
 
 
 def small_camera():

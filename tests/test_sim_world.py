@@ -17,12 +17,12 @@ from armcal.calibration.kinematics import fk_matrix
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.print_shape import PrintShape
-from armcal.calibration.vision.render import look_at, render_view, visible_corners
 from armcal.cell_config import ROOT, load_yaml
 from armcal.cell_config.errors import ConfigError
 from armcal.drivers.camera.base import CameraSettings
 from armcal.drivers.camera.simulated import SimulatedCamera, jpeg_round_trip
 from armcal.drivers.sim.arm import ArmErrors, SimulatedArm, gravity_torques
+from armcal.drivers.sim.render import look_at, render_view, visible_corners
 from armcal.drivers.sim.world import SimulatedWorld
 
 REALISTIC = ROOT / "cells" / "sim-edv6007.yaml"
@@ -416,7 +416,7 @@ def test_a_render_ahead_stops_when_the_arm_moves_on(layout):
     """A move the camera was told a frame would follow, and then another: the frame rendered
     ahead for the first one's end stops at its next band when the next move is accepted, and
     the capture at the final pose gets the frame of that pose, the same as a fresh render."""
-    from armcal.calibration.vision import render
+    from armcal.drivers.sim import render
 
     world, clock, small, cam = _rendering_ahead(layout)
     import threading

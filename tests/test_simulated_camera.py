@@ -7,12 +7,12 @@ import pytest
 
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
-from armcal.calibration.vision.render import look_at
 from armcal.cell_config import ROOT, load_yaml
 from armcal.cell_config.errors import SettingsMismatch
 from armcal.drivers.camera.base import CameraSettings
 from armcal.drivers.camera.simulated import SimulatedCamera
 from armcal.drivers.registry import camera_class
+from armcal.drivers.sim.render import look_at
 
 SMALL = CameraModel((320, 180), [[92.4, 0, 159.5], [0, 92.4, 89.5], [0, 0, 1]],
                     [-0.035, 0.0045, 0.0002, -0.0001, 0.0], "small")
@@ -123,7 +123,7 @@ def test_a_camera_standing_still_renders_its_scene_once(layout, monkeypatch):
     that pose and frame number, and the JPEG bytes delivered decode to the frame exactly."""
     import cv2
 
-    from armcal.calibration.vision import render
+    from armcal.drivers.sim import render
 
     calls = []
     scene = render.render_scene

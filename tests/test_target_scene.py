@@ -11,12 +11,12 @@ from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.detect import detect_board
 from armcal.calibration.vision.grid_board import GridBoard, detect_grid, routine_board
 from armcal.calibration.vision.print_shape import PrintShape
-from armcal.calibration.vision.render import look_at, render_view, sensor_image, visible_corners
 from armcal.calibration.vision.target_files import target_png
 from armcal.calibration.vision.targets import target_from_dict
 from armcal.cell_config import ROOT as CELL_CONFIG_ROOT
 from armcal.cell_config import load_yaml
 from armcal.cell_config.errors import ConfigError
+from armcal.drivers.sim.render import look_at, render_view, sensor_image, visible_corners
 from armcal.drivers.sim.target_scene import BLACK, OFF_PAGE, WHITE, render_target_scene, target_print
 
 BOARDS = CELL_CONFIG_ROOT / "boards"

@@ -16,9 +16,7 @@ import yaml
 from armcal.calibration.vision.board import BoardSpec, build_layout
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.detect import detect_board
-from armcal.calibration.vision.render import look_at, render_view
 from armcal.calibration.vision.target_files import target_print_items
-from armcal.calibration.vision.target_render import project_points, render_print_view
 from armcal.calibration.vision.targets import (
     CharucoTarget,
     ChessboardTarget,
@@ -29,6 +27,8 @@ from armcal.calibration.vision.targets import (
 )
 from armcal.cell_config import load_yaml
 from armcal.cell_config.errors import ConfigError, VisionError
+from armcal.drivers.sim.render import look_at, render_view
+from armcal.drivers.sim.target_render import project_points, render_print_view
 from armcal.tools.board import main as board_main
 from armcal.tools.measure import load_board, load_target
 

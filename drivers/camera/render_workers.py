@@ -68,7 +68,7 @@ class RenderWorkers:
 
     def __init__(self, layout, camera_model, *, processes: int, supersample: int = 4, marks: bool = True,
                  print_shape=None):
-        from armcal.calibration.vision import render
+        from armcal.drivers.sim import render
 
         if processes < 1:
             raise ValueError(f"RenderWorkers: processes must be at least 1, got {processes}")
@@ -347,7 +347,7 @@ def _serve(conn) -> None:
         layout, camera_model, rays_path, rays_shape, box, files, shape, options = conn.recv()
         import cv2
 
-        from armcal.calibration.vision import render
+        from armcal.drivers.sim import render
 
         cv2.setNumThreads(1)        # the processes are the parallelism
         render.adopt_camera_tables(camera_model, np.memmap(rays_path, np.float32, "r", shape=rays_shape), box)

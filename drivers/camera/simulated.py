@@ -9,7 +9,7 @@
 
 Each capture asks ``world.T_board_cam()`` (4x4, mm: maps camera-frame points to the board
 frame) for the camera's true pose at that instant and renders it with the vision package's
-renderer (:func:`armcal.calibration.vision.render.render_view`), with the cell's
+renderer (:func:`armcal.drivers.sim.render.render_view`), with the cell's
 ``simulation.image`` blur, noise, vignetting and exposure, through the world's TRUE
 intrinsics (``world.render_camera``) and onto the print as it really is
 (``world.print_shape``: scaled, bent). A ChArUco or chessboard target (a
@@ -204,7 +204,7 @@ class SimulatedCamera(Camera):
         if (s.width, s.height) != (w, h):
             raise SettingsMismatch(f"simulated camera: width x height: asked {s.width}x{s.height}, "
                                    f"the simulated sensor (intrinsics image_size) is {w}x{h}")
-        from armcal.calibration.vision import render  # noqa: F401  (fail at open, not at first capture)
+        from armcal.drivers.sim import render  # noqa: F401  (fail at open, not at first capture)
 
         arm = getattr(self.world, "arm", None)
         if (self.render_ahead and arm is not None and hasattr(arm, "add_move_listener")
@@ -312,7 +312,7 @@ class SimulatedCamera(Camera):
     def _scene(self, T_board_cam: np.ndarray, cancelled=None) -> np.ndarray:
         """The noiseless scene (render_scene) at ``T_board_cam``; the last one is kept, so a
         camera that stands still (``camera check --watch``, retries) renders it once."""
-        from armcal.calibration.vision.render import render_scene
+        from armcal.drivers.sim.render import render_scene
 
         opts = self.render_options
         key = (np.ascontiguousarray(T_board_cam, dtype=np.float64).tobytes(), opts["blur_px"],
@@ -341,7 +341,7 @@ class SimulatedCamera(Camera):
 
         The scene is the pose's (cached while the pose does not change); what a sensor adds
         differs in every frame: the exposure jitter, the noise and the JPEG coding."""
-        from armcal.calibration.vision.render import sensor_image
+        from armcal.drivers.sim.render import sensor_image
 
         rng = np.random.default_rng([self.seed, k])
         exposure = self.render_options["exposure"]

@@ -1,10 +1,10 @@
 """The simulated camera's scene of a standard target (ChArUco, chessboard) on the cell's print.
 
-The coded board has its own analytic renderer (calibration/vision/render.py); this one draws
+The coded board has its own analytic renderer (drivers/sim/render.py); this one draws
 the print of any :class:`~armcal.calibration.vision.grid_board.GridBoard` through the same
 geometry and the same optics:
 
-1. Geometry: :func:`~armcal.calibration.vision.render.render_board_points` gives the target
+1. Geometry: :func:`~armcal.drivers.sim.render.render_board_points` gives the target
    point (mm, target frame) every pixel corner sees through the TRUE camera model (full
    OpenCV distortion, undistorted to 1e-10 px) on the cell's print as it really is (its scale,
    bows, twist and waviness: :class:`~armcal.calibration.vision.print_shape.PrintShape`),
@@ -19,11 +19,11 @@ geometry and the same optics:
    at least 0.05 mm exists).
 3. Area sampling: a pixel whose four corners see the same colour takes it; every other pixel
    is the mean of ``supersample`` x ``supersample`` samples (the n-rooks pattern of
-   :func:`~armcal.calibration.vision.render.sample_pattern`, placed bilinearly between the
+   :func:`~armcal.drivers.sim.render.sample_pattern`, placed bilinearly between the
    pixel's corners, as the coded renderer samples its mixed pixels). Corners land within
    0.02 px of the exact projection (tests/test_target_scene.py).
-4. Optics and sensor: :func:`~armcal.calibration.vision.render.optics_band` (blur,
-   vignetting) here, :func:`~armcal.calibration.vision.render.sensor_image` (exposure, noise)
+4. Optics and sensor: :func:`~armcal.drivers.sim.render.optics_band` (blur,
+   vignetting) here, :func:`~armcal.drivers.sim.render.sensor_image` (exposure, noise)
    and the MJPG coding in the simulated camera, unchanged.
 
 What the coded renderer does and this one does not: the exact edge and corner coverage of
@@ -42,7 +42,9 @@ import numpy as np
 
 from armcal.calibration.parallel import thread_map
 from armcal.calibration.vision.grid_board import GridBoard
-from armcal.calibration.vision.render import (
+from armcal.calibration.vision.targets import CharucoTarget
+from armcal.cell_config.errors import VisionError
+from armcal.drivers.sim.render import (
     BACKGROUND_LEVEL,
     BLACK_LEVEL,
     WHITE_LEVEL,
@@ -51,8 +53,6 @@ from armcal.calibration.vision.render import (
     render_board_points,
     sample_pattern,
 )
-from armcal.calibration.vision.targets import CharucoTarget
-from armcal.cell_config.errors import VisionError
 
 BLACK, WHITE, OFF_PAGE = 0, 1, 2
 LEVELS = np.array([BLACK_LEVEL, WHITE_LEVEL, BACKGROUND_LEVEL], np.float32)
@@ -204,8 +204,8 @@ def target_levels(board: GridBoard, camera, T_board_cam: np.ndarray, *, print_sh
     """(h, w) float32 grey levels of the print as ``camera`` (the TRUE CameraModel) sees it from
     ``T_board_cam`` (4, 4, mm: camera points to target points), before blur, vignetting,
     exposure and noise. ``cancelled``: a callable asked between stages; True stops the render
-    with :class:`~armcal.calibration.vision.render.RenderCancelled`."""
-    from armcal.calibration.vision.render import RenderCancelled
+    with :class:`~armcal.drivers.sim.render.RenderCancelled`."""
+    from armcal.drivers.sim.render import RenderCancelled
 
     if not isinstance(supersample, int) or not 1 <= supersample <= 16:
         raise VisionError(f"supersample must be an integer 1..16, got {supersample!r}")
@@ -251,7 +251,7 @@ def render_target_scene(board: GridBoard, camera, T_board_cam: np.ndarray, *, bl
                         cancelled=None) -> np.ndarray:
     """What reaches the sensor: (h, w) float32, :func:`target_levels` through the coded
     renderer's optics (blur ``blur_px`` sigma px, then vignetting), as
-    :func:`~armcal.calibration.vision.render.render_scene` is for the coded board."""
+    :func:`~armcal.drivers.sim.render.render_scene` is for the coded board."""
     for name, value, lo, hi in (("blur_px", blur_px, 0, 50), ("vignetting", vignetting, 0, 1)):
         if not lo <= value <= hi:
             raise VisionError(f"{name} must be in [{lo}, {hi}], got {value!r}")

@@ -269,9 +269,9 @@ class SimulatedWorld:
     def corner_pixels(self, T_board_cam: np.ndarray, *, border_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(ids (K,), uv (K, 2)): the exact pixels of the true 3-D corners that the TRUE camera
         at ``T_board_cam`` (4, 4) sees inside the image (at least ``border_px`` from its edge),
-        as :func:`~armcal.calibration.vision.render.visible_corners` of the rendered print.
+        as :func:`~armcal.drivers.sim.render.visible_corners` of the rendered print.
         No corner noise is added."""
-        from armcal.calibration.vision.render import visible_corners
+        from armcal.drivers.sim.render import visible_corners
 
         if self.render_camera is None:
             raise ValueError("this world has no camera model to project with (camera.model)")
