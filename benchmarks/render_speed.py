@@ -112,6 +112,7 @@ def _load_baseline(commit: str):
             break
     shown.check_returncode()
     text = shown.stdout
+    text = text.replace("from ...calibration", "from armcal.calibration")
     text = text.replace("from .board", "from armcal.calibration.vision.board")
     text = text.replace("from .camera_model", "from armcal.calibration.vision.camera_model")
     text = text.replace("from ..parallel", "from armcal.calibration.parallel")
