@@ -120,6 +120,16 @@ def main() -> None:
     timed(simulated, "jpeg_encode", "", acc, lambda a: "render: MJPG encode")
     timed(simulated, "jpeg_decode", "", acc, lambda a: "render: MJPG decode")
     timed(SimulatedCamera, "_render", "", acc, lambda a: "render: one frame (calling thread)")
+    # where each frame's render ran: ahead of the arm (the camera's own guess of the move a
+    # frame follows) or in the capture (no render ahead for this pose, or not this pose's)
+    where_rendered = collections.Counter()
+    render_frame = SimulatedCamera._render
+
+    def counted_render(self, T, k, cancelled=None):
+        where_rendered["ahead" if threading.current_thread().name == "sim-camera-ahead" else "capture"] += 1
+        return render_frame(self, T, k, cancelled)
+
+    SimulatedCamera._render = counted_render
     # the simulated arm's travel + settle per accepted move, in wall seconds (its clock runs
     # time_scale times faster than the wall): the time a render ahead can hide under
     from armcal.drivers.cell import load_cell
@@ -164,6 +174,8 @@ def main() -> None:
     if travel:
         print(f"simulated arm: {len(travel)} moves, travel + settle {sum(travel):.1f} s wall in all, "
               f"median {1e3 * sorted(travel)[len(travel) // 2]:.0f} ms per move")
+    print(f"simulated camera: renders started ahead of the arm {where_rendered['ahead']}, "
+          f"in the capture {where_rendered['capture']}")
     print(f"simulated camera: {frames} frames captured, {renders} renders started (those for a pose the arm "
           f"only passed through stop early); per captured frame (CPU of the thread that ran each stage):")
     for key, (wall, cpu, n) in acc.items():

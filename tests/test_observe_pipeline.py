@@ -19,7 +19,7 @@ POSES = np.deg2rad(np.array([[10.0 * k, -5.0, 3.0, 0.0, 20.0 - k, 1.0] for k in 
 
 
 class _Log:
-    """What happened, in order: ("move", q_deg), ("wait",), ("hint",), ("frame", step),
+    """What happened, in order: ("move", q_deg), ("wait",), ("frame", step),
     ("measured", frame number)."""
 
     def __init__(self):
@@ -64,9 +64,6 @@ class _Camera:
 
     def now(self):
         return 0.0
-
-    def expect_frame(self):
-        self.log.add("hint")
 
     def capture(self, *, after_s=None, step=None):
         self.log.add("frame", step)

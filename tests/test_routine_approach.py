@@ -26,28 +26,22 @@ def sim_cell():
     return cell, source
 
 
-class _HintLog:
-    """Stands in for the camera: notes the arm's command count at every expect_frame()."""
+class _UntouchedCamera:
+    """Stands in for the camera: moving the arm must not ask the camera anything (a simulated
+    camera learns from the simulated arm which move a frame follows; nothing tells it)."""
 
-    def __init__(self, arm):
-        self.arm, self.at = arm, []
-
-    def expect_frame(self):
-        self.at.append(len(self.arm.command_log))
+    def __getattr__(self, name):
+        raise AssertionError(f"the observer used camera.{name} while it only moved the arm")
 
 
 def _visit(sim, ctrl, approach_deg, start_deg, pose_deg):
     """Move straight to ``start_deg``, then to ``pose_deg`` through the observer; the links
     (6,) rad where they end up, and the moves the arm received."""
-    hints = _HintLog(sim.arm)
-    observer = Observer(ctrl, camera=hints, measure=None, sleep=lambda s: None,
+    observer = Observer(ctrl, camera=_UntouchedCamera(), measure=None, sleep=lambda s: None,
                         approach_rad=np.deg2rad(approach_deg))
     observer.move_to(np.deg2rad(start_deg))
-    assert hints.at == []                      # a plain move: no frame follows
     n_before = len(sim.arm.command_log)
     observer.approach(np.deg2rad(pose_deg))
-    # the camera hears of the frame once, when the last leg (the pose itself) is accepted
-    assert hints.at == [len(sim.arm.command_log)]
     moves = [np.array(args[0]) for kind, args in sim.arm.command_log[n_before:] if kind == "move"]
     return sim.arm.true_joints(), moves
 

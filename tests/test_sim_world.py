@@ -352,8 +352,7 @@ def test_rendering_ahead_in_worker_processes_gives_the_same_frames(layout):
         frames = []
         for i, q in enumerate(([2.0, 3.0, -2.0, 1.0, 4.0, 5.0], [-3.0, 5.0, 1.0, -2.0, 2.0, -4.0],
                                [1.0, -2.0, 3.0, 2.0, -1.0, 3.0])):
-            assert world.arm.command_move(q, 30.0).name == "OK"
-            cam.expect_frame()
+            assert world.arm.command_move(q, 30.0).name == "OK"     # rendered ahead: one move a frame
             clock.t += 10.0
             frame = cam.capture()
             frames.append((frame.image, world.T_board_cam(), frame.frame_number))
@@ -373,39 +372,56 @@ def test_rendering_ahead_in_worker_processes_gives_the_same_frames(layout):
         assert np.array_equal(image, here._render(T, k)[0])
 
 
+def _renders_ahead_done() -> None:
+    """Wait for every render ahead still under way (one for a move the arm has since left)."""
+    import threading
+
+    for thread in threading.enumerate():
+        if thread.name == "sim-camera-ahead":
+            thread.join(10.0)
+
+
 def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
-    """Told a frame will follow a move, the simulated camera renders the resting pose's frame
-    while the arm moves; a capture takes it only for exactly that pose and frame number, so
-    frames equal a fresh render. A move without the hint (one the arm only passes through)
-    is not rendered ahead."""
+    """Nobody tells the simulated camera which move a frame follows: it learns it from the
+    arm's moves between its frames, and renders that move's resting pose while the arm
+    travels. Every pose reached in two moves (the point below, then the pose): once the first
+    frame is taken the point below, which the arm only passes through, is no longer rendered.
+    A capture takes a frame rendered ahead only for exactly its pose and frame number, so the
+    frames equal a fresh render."""
+    import threading
+
     world, clock, small, cam = _rendering_ahead(layout, exposure_jitter=0.05)
     rendered_in = []
     plain = cam._render
 
     def spy(T, k, cancelled=None):
-        import threading
-
-        rendered_in.append((k, threading.current_thread().name.startswith("sim-camera-ahead")))
+        rendered_in.append((k, threading.current_thread().name == "sim-camera-ahead"))
         return plain(T, k, cancelled)
 
     cam._render = spy
     with cam:
         frames = []
-        for q in ([2.0, 3.0, -2.0, 1.0, 4.0, 5.0], [-3.0, 5.0, 1.0, -2.0, 2.0, -4.0]):
+        for q in ([2.0, 3.0, -2.0, 1.0, 4.0, 5.0], [-3.0, 5.0, 1.0, -2.0, 2.0, -4.0], [1.0, -2.0, 3.0, 2.0, -1.0, 3.0]):
             assert world.arm.command_move([v - 0.5 for v in q], 30.0).name == "OK"   # passing through
-            assert cam._ahead is None
             clock.t += 10.0
             assert world.arm.command_move(q, 30.0).name == "OK"
-            cam.expect_frame()
             clock.t += 10.0                                        # arrived and settled
             frames.append((cam.capture().image, world.T_board_cam()))
-        # mid-move: the pose is not the resting one, so the frame is rendered afresh
-        world.arm.command_move([0.0] * 6, 30.0)
-        cam.expect_frame()
+        # one move, where two came before every frame: not rendered ahead, rendered at the capture
+        assert world.arm.command_move([0.0] * 6, 30.0).name == "OK"
+        assert cam._ahead is None
+        clock.t += 10.0
+        frames.append((cam.capture().image, world.T_board_cam()))
+        # mid-move (the frame after one move is now expected): the pose is not the resting
+        # one, so the frame rendered ahead is not taken and the capture renders afresh
+        assert world.arm.command_move([5.0] * 6, 30.0).name == "OK"     # 0.17 s of travel
+        assert cam._ahead is not None
         clock.t += 0.05
         frames.append((cam.capture().image, world.T_board_cam()))
-    # frames 0 and 1 were rendered ahead only; frame 2 (mid-move) also in the capturing thread
-    assert sorted(rendered_in) == [(0, True), (1, True), (2, False), (2, True)]
+    _renders_ahead_done()
+    # frame 0: the point below and the pose (nothing learnt yet); frames 1, 2: the pose only;
+    # frame 3 at its capture; frame 4 ahead (the resting pose) and at its capture (mid-move)
+    assert sorted(rendered_in) == [(0, True), (0, True), (1, True), (2, True), (3, False), (4, False), (4, True)]
     assert not SimulatedCamera(world, layout, small).render_ahead          # small: not worth it
     assert SimulatedCamera(world, layout, camera_1080p()).render_ahead
     for k, (image, T) in enumerate(frames):
@@ -413,9 +429,9 @@ def test_rendering_ahead_of_the_arm_gives_the_same_frames(layout):
 
 
 def test_a_render_ahead_stops_when_the_arm_moves_on(layout):
-    """A move the camera was told a frame would follow, and then another: the frame rendered
-    ahead for the first one's end stops at its next band when the next move is accepted, and
-    the capture at the final pose gets the frame of that pose, the same as a fresh render."""
+    """A move the camera expects a frame to follow, and then another: the frame rendered ahead
+    for the first one's end stops at its next band when the next move is accepted, and the
+    capture at the final pose gets the frame of that pose, the same as a fresh render."""
     from armcal.drivers.sim import render
 
     world, clock, small, cam = _rendering_ahead(layout)
@@ -433,7 +449,6 @@ def test_a_render_ahead_stops_when_the_arm_moves_on(layout):
     try:
         with cam:
             assert world.arm.command_move([1.5, 2.5, -2.5, 0.5, 3.5, 4.5], 30.0).name == "OK"
-            cam.expect_frame()
             first = cam._ahead
             assert started.wait(5.0)
             assert world.arm.command_move([2.0, 3.0, -2.0, 1.0, 4.0, 5.0], 30.0).name == "OK"

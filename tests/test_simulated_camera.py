@@ -10,7 +10,7 @@ from armcal.calibration.vision.camera_model import CameraModel
 from armcal.cell_config import ROOT, load_yaml
 from armcal.cell_config.errors import SettingsMismatch
 from armcal.drivers.camera.base import CameraSettings
-from armcal.drivers.camera.simulated import SimulatedCamera
+from armcal.drivers.camera.simulated import FrameFollowsMoves, SimulatedCamera
 from armcal.drivers.registry import camera_class
 from armcal.drivers.sim.render import look_at
 
@@ -180,3 +180,25 @@ def test_frames_come_at_most_at_the_frame_rate(layout):
     np.testing.assert_allclose(paced - stamps[-1], 0.1, atol=1e-9)
     assert sleeps[-1] == pytest.approx(0.07)
     assert len(sleeps) == n_sleeps and late == pytest.approx(paced + 0.15)
+
+
+def _guesses(events: str) -> str:
+    """Feed "m" (the arm accepted a move) and "f" (a frame was taken) to a fresh
+    FrameFollowsMoves; for every move, "y" if a frame is expected to follow it, else "n"."""
+    follows = FrameFollowsMoves()
+    out = ""
+    for e in events:
+        if e == "m":
+            out += "y" if follows.moved() else "n"
+        else:
+            follows.frame()
+    return out
+
+
+def test_the_move_a_frame_follows_is_learnt_from_the_moves_between_frames():
+    # every move until the first frame after a move; then the last leg of each two-move approach
+    assert _guesses("mmf" "mmf" "mmf") == "yy" "ny" "ny"
+    # frames without a move between them (retries, camera check --watch) teach nothing
+    assert _guesses("ff" "mmf" "f" "f" "mmf") == "yy" "ny"
+    # a pose reached in more moves than the last: every move from the learnt count on, then the new count
+    assert _guesses("mmf" "mmmf" "mmmf" "mmf" "mmf") == "yy" "nyy" "nny" "nn" "ny"

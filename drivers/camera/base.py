@@ -386,13 +386,6 @@ class Camera(ABC):
                 self.recorder.record_frame(frame.metadata(), frame.image)
         return frame
 
-    def expect_frame(self) -> None:
-        """A hint from the caller: the arm has been sent to where the next frame is wanted and
-        a capture follows once it has settled. A backend that can prepare that frame while the
-        arm travels may start now; nothing depends on it (the frame is the same either way).
-        The simulated camera renders the arm's resting pose; a real camera ignores it."""
-        return None
-
     def _is_stale(self, raw: RawFrame, after_s: float, discarded: int) -> bool:
         if raw.timestamp_s is not None:
             return raw.timestamp_s <= after_s

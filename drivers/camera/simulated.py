@@ -35,14 +35,18 @@ Where it differs from a real camera (python-can's virtual bus style):
   waits for the rest of the period, as a device's next frame would.
 - A camera that stands still renders its scene once: frames at an unchanged pose differ
   only by what the sensor adds (exposure jitter, noise, JPEG), as a real camera's do.
-- Rendering ahead (frames of 0.5 MP and more, or ``render_ahead=True``): when the caller
-  says a frame will follow the move it has just sent (:meth:`expect_frame`; the routine does
-  after the last leg of every approach), the frame of the pose the arm will come to rest in
-  is rendered on a worker thread while it travels and settles. Moves the arm only passes
-  through (the point below each pose) are not rendered; a render under way stops at its next
-  band when the arm accepts another move. The capture takes it only when the pose and frame
-  number it was rendered for are exactly (bit for bit) the ones at the capture, else renders
-  afresh, so the images are the same as without it.
+- Rendering ahead (frames of 0.5 MP and more, or ``render_ahead=True``): the camera hears of
+  every move the simulated arm accepts (``world.arm.add_move_listener``) and, for the move
+  it expects a frame to follow, renders the frame of the pose the arm will come to rest in
+  (``world.T_board_cam_settled()``) on a worker thread while the arm travels and settles.
+  Which move that is, it learns from the arm and its own captures, as nobody tells it: the
+  move that is as many moves after the last frame as the last frame was after the one before
+  (:class:`FrameFollowsMoves`). A routine that reaches every pose the same way (the approach
+  from below: a move to the point below, then the last leg) makes that the last leg every
+  time, so the point below is not rendered. A render under way stops at its next band when
+  the arm accepts another move. The capture takes it only when the pose and frame number it
+  was rendered for are exactly (bit for bit) the ones at the capture, else renders afresh,
+  so the images are the same whichever move was guessed, and a wrong guess costs time only.
 - Rendering in processes (``render_processes``; by default one per core, at most four, on a
   machine with two or more cores, for frames rendered ahead): the bands of a frame (grey
   levels, optics, sensor) are done by worker processes (:mod:`.render_workers`), the same
@@ -96,10 +100,10 @@ class SimulatedCamera(Camera):
     exposure_jitter: relative sigma of the per-frame gain (0: none).
     jpeg_quality: JPEG round trip at this quality 1..100 (None: none).
     print_shape:  the print as it really is (default ``world.print_shape`` if the world has one).
-    render_ahead: on :meth:`expect_frame`, render the resting pose's frame while the arm
-                  moves (default None: for frames of at least RENDER_AHEAD_MIN_PIXELS, where it pays; small frames
-                  render in milliseconds, and a thread beside them only competes for the
-                  interpreter with the caller's timing).
+    render_ahead: render the resting pose's frame while the arm moves, for the move a frame is
+                  expected to follow (default None: for frames of at least RENDER_AHEAD_MIN_PIXELS, where it
+                  pays; small frames render in milliseconds, and a thread beside them only competes for
+                  the interpreter with the caller's timing).
     render_processes: worker processes rendering the bands of frames rendered ahead (0: none,
                   the bands render on this process's threads; default None: one per core,
                   at most four, when there are two or more cores and render_ahead is on).
@@ -130,7 +134,8 @@ class SimulatedCamera(Camera):
         self._scene_lock = threading.Lock()
         self._last_stamp: float | None = None   # the last frame's timestamp (frame-rate pacing)
         self._moves = 0                          # moves the arm accepted (renders ahead are for the last)
-        self._hints = 0                          # expect_frame calls (a render ahead is for the last)
+        self._frame_follows = FrameFollowsMoves()
+        self._moves_lock = threading.Lock()      # moves arrive on the commanding thread, frames on the caller's
         self._scene_cache: tuple[tuple, np.ndarray] | None = None   # (pose and options, render_scene image)
         self._listening = False
         if render_ahead is None:
@@ -228,28 +233,25 @@ class SimulatedCamera(Camera):
 
     def _arm_moved(self) -> None:
         """The arm accepted a move (called in the commanding thread): a render under way for
-        the end of the last one stops at its next band."""
-        self._moves += 1
-
-    def expect_frame(self) -> None:
-        """Render the frame of the pose the arm is coming to rest in, in the background (see
-        the module docstring). Only hands the work over, to a thread of its own that ends with
-        the render (nothing is left running between moves)."""
-        if not self._listening:
-            return
-        future: Future = Future()
-        self._hints += 1
-        move, hint = self._moves, self._hints
+        the end of an earlier one stops at its next band, and if a frame is expected to follow
+        this one, the frame of its resting pose is rendered ahead."""
+        with self._moves_lock:
+            self._moves += 1
+            move = self._moves
+            if not (self._listening and self._frame_follows.moved()):
+                return
+            future: Future = Future()
+            self._ahead = future
 
         def work() -> None:
             try:
                 self._start_workers()
-                # a later move, or a later hint, stops this render at its next band
-                future.set_result(self._ahead_frame(lambda: self._moves != move or self._hints != hint))
+                # a later move stops this render at its next band
+                future.set_result(self._ahead_frame(lambda: self._moves != move))
             except BaseException as exc:  # noqa: BLE001  (the capture decides what to do with it)
                 future.set_exception(exc)
 
-        self._ahead = future
+        # a thread of its own that ends with the render (nothing is left running between moves)
         threading.Thread(target=work, name="sim-camera-ahead", daemon=True).start()
 
     def _start_workers(self) -> None:
@@ -298,7 +300,9 @@ class SimulatedCamera(Camera):
         self._last_stamp = stamp
         T_board_cam = np.asarray(self.world.T_board_cam(), dtype=float)
         k = self._next_frame_number
-        future, self._ahead = self._ahead, None
+        with self._moves_lock:
+            future, self._ahead = self._ahead, None
+            self._frame_follows.frame()
         try:
             ahead = future.result() if future is not None else None
         except Exception:             # rendered for a pose that is not this one: render it here
@@ -354,6 +358,38 @@ class SimulatedCamera(Camera):
             return image, None
         jpeg = jpeg_encode(image, self.jpeg_quality)
         return jpeg_decode(jpeg), jpeg
+
+
+class FrameFollowsMoves:
+    """Which of the arm's moves a frame will follow, learnt from the moves and the frames.
+
+    Nobody tells the simulated camera when the arm is sent to where a frame is wanted; the
+    routine reaches every pose the same way (a move to the point below it, then the last leg:
+    docs/routine.md, "Approach"), so the number of moves between two frames repeats. The
+    guess: a frame follows the move that is as many moves after the last frame as the last
+    frame was after the one before it (and every move beyond that count, so a pose reached in
+    more moves than the last still gets its frame rendered ahead). Before the first frame
+    after a move, every move is guessed. A frame taken without a move in between (a retry at
+    the pose, ``camera check --watch``) leaves the count as it is.
+
+    Not thread-safe: the simulated camera calls it under its own lock.
+    """
+
+    def __init__(self) -> None:
+        self.moves_per_frame = 1
+        """Moves between the last two frames that had a move between them (1 before any)."""
+        self.moves_since_frame = 0
+
+    def moved(self) -> bool:
+        """The arm accepted a move: is a frame expected to follow it?"""
+        self.moves_since_frame += 1
+        return self.moves_since_frame >= self.moves_per_frame
+
+    def frame(self) -> None:
+        """A frame was taken."""
+        if self.moves_since_frame > 0:
+            self.moves_per_frame = self.moves_since_frame
+        self.moves_since_frame = 0
 
 
 def jpeg_round_trip(image: np.ndarray, quality: int) -> np.ndarray:

@@ -121,18 +121,15 @@ class Observer:
     def approach(self, q_rad: np.ndarray, *, while_settling: Callable[[], None] | None = None) -> None:
         """Move to the measurement pose ``q_rad`` (6,) rad, every joint arriving from below
         (through ``q_rad - approach_rad``, clipped to the joint limits; see the class). Once
-        the last leg is under way the camera is told a frame will follow
-        (:meth:`Camera.expect_frame`), and ``while_settling()`` runs before waiting for it."""
+        the last leg is under way ``while_settling()`` runs before waiting for it."""
         q_rad = np.asarray(q_rad, float)
         if self.approach_rad > 0:
             lo = np.asarray(self.controller.limits.joint_limits_rad, float)[:, 0]
             self.move_to(np.maximum(q_rad - self.approach_rad, lo))
-        self.move_to(q_rad, frame_follows=True, while_settling=while_settling)
+        self.move_to(q_rad, while_settling=while_settling)
 
-    def move_to(self, q_rad: np.ndarray, *, frame_follows: bool = False,
-                while_settling: Callable[[], None] | None = None) -> None:
+    def move_to(self, q_rad: np.ndarray, *, while_settling: Callable[[], None] | None = None) -> None:
         """Move in joint space, split into steps no larger than the cell's ``max_step_deg``.
-        frame_follows: tell the camera, once the last step is accepted, that a frame follows.
         while_settling: called once the last step is accepted, before waiting for it."""
         q_rad = np.asarray(q_rad, float)
         max_step = self.controller.limits.max_step_deg
@@ -142,11 +139,8 @@ class Observer:
         for k in range(1, n + 1):
             waypoint = here + (q_rad - here) * (k / n)
             self.controller.move_joints(waypoint)
-            if k == n:
-                if frame_follows:
-                    self.camera.expect_frame()
-                if while_settling is not None:
-                    while_settling()
+            if k == n and while_settling is not None:
+                while_settling()
             self.controller.wait_in_position()
 
     def frame_at(self, step: str, label: str, q_rad: np.ndarray):
