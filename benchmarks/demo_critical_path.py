@@ -24,8 +24,8 @@ Runs the routine in-process on CELL (a fresh session in a temporary folder) and 
   not in these rows: their CPU is printed as the worker processes' in all.
 
 On a shared machine compare CPU times; the wall time depends on the load (printed at start
-and end). The run has the CLI's conditions: one OpenBLAS thread (unless the environment sets
-another) and the CLI's interpreter switch interval.
+and end). The run has `armcal run`'s conditions (tools/cli.py ``tune_for("run")``): one
+OpenBLAS thread (unless the environment sets another) and its interpreter switch interval.
 """
 
 from __future__ import annotations
@@ -41,11 +41,10 @@ from pathlib import Path
 
 
 def main() -> None:
-    # what `armcal` sets before numpy is imported (tools/cli.py)
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from armcal.tools.cli import SWITCH_INTERVAL_S
+    # what `armcal run` sets before numpy is imported (tools/cli.py)
+    from armcal.tools.cli import tune_for
 
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    tune_for("run")
     from armcal.drivers.camera import simulated
     from armcal.drivers.camera.simulated import SimulatedCamera
     from armcal.drivers.controller.base import RobotController

@@ -41,7 +41,35 @@ def _usage() -> str:
 
 
 SWITCH_INTERVAL_S = 0.001
-"""The interpreter's thread switch interval under the CLI (CPython's default: 0.005 s)."""
+"""The interpreter's thread switch interval of the commands in SHORT_SWITCH_INTERVAL
+(CPython's default: 0.005 s)."""
+
+ONE_BLAS_THREAD = frozenset({"run", "replay", "solve"})
+"""Commands that run with one OpenBLAS thread (unless the user's environment sets another).
+armcal's numerics are small matrices and wide element-wise passes, where OpenBLAS's extra
+threads only spin: the joint estimate (``solve``, the routine's final step) took 1.7-1.9 s CPU
+with one thread against 2.3-2.7 s with the default ones, and in ``run`` they spun against the
+simulated camera's render (system CPU 13.5 -> 4.1 s; docs/benchmarks.md, "Speed of `armcal
+solve`'s solver" and "`make demo` wall time"). ``replay`` runs what ``run`` ran, with the same
+BLAS, so that its results stay byte-identical."""
+
+SHORT_SWITCH_INTERVAL = frozenset({"run"})
+"""Commands that run with the interpreter switch interval SWITCH_INTERVAL_S: ``run`` mixes
+Python-heavy threads (the controller link, an in-process simulator's server, the recorder)
+with numpy and OpenCV work that gives the interpreter lock back in many short stretches; at
+the default 5 ms every return to a numeric thread can wait that long (docs/benchmarks.md,
+"Interpreter and BLAS settings of the CLI")."""
+
+
+def tune_for(command: str) -> None:
+    """The interpreter and BLAS settings measured to help ``command`` (ONE_BLAS_THREAD,
+    SHORT_SWITCH_INTERVAL); every other command, and every library call, runs with the
+    defaults. Only this entry point may call it, before the command's module (and numpy) is
+    imported: OpenBLAS reads its thread count once, when it is loaded."""
+    if command in ONE_BLAS_THREAD:
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # a user's own setting wins
+    if command in SHORT_SWITCH_INTERVAL:
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,16 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"armcal: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
-    # armcal's numerics are small matrices and wide element-wise passes: OpenBLAS's own
-    # threads only spin against the simulated camera's render threads (docs/benchmarks.md,
-    # "make demo"). Set before numpy is first imported; a user's own setting wins.
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    # armcal's threads mix Python-heavy I/O (the controller link, an in-process simulator's
-    # server) with numpy and OpenCV work that releases the interpreter lock in many short
-    # stretches; at CPython's default 5 ms switch interval every return to a numeric thread
-    # can wait that long behind one running Python. A 1080p render took 70 ms alone and 167
-    # ms beside a detection thread, 100 ms at 1 ms; make demo 39 -> 34 s (docs/benchmarks.md).
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    tune_for(name)
     module = importlib.import_module(COMMANDS[name][0])
     try:
         code = module.main(rest)
