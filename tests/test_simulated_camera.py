@@ -200,5 +200,7 @@ def test_the_move_a_frame_follows_is_learnt_from_the_moves_between_frames():
     assert _guesses("mmf" "mmf" "mmf") == "yy" "ny" "ny"
     # frames without a move between them (retries, camera check --watch) teach nothing
     assert _guesses("ff" "mmf" "f" "f" "mmf") == "yy" "ny"
-    # a pose reached in more moves than the last: every move from the learnt count on, then the new count
-    assert _guesses("mmf" "mmmf" "mmmf" "mmf" "mmf") == "yy" "nyy" "nny" "nn" "ny"
+    # a pose reached in more moves (a plan's first): every move from the fewest lately seen on
+    assert _guesses("mmf" "mmmf" "mmmf" "mmf" "mmf") == "yy" "nyy" "nyy" "ny" "ny"
+    # the fewest among the last four counts: a one-move gap is forgotten four frames later
+    assert _guesses("mmf" "mf" "mmf" "mmf" "mmf" "mmf" "mmf") == "yy" "n" "yy" "yy" "yy" "yy" "ny"

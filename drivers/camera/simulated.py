@@ -8,7 +8,7 @@
         frame = cam.capture(after_s=time.monotonic())   # (1080, 1920) uint8 gray
 
 Each capture asks ``world.T_board_cam()`` (4x4, mm: maps camera-frame points to the board
-frame) for the camera's true pose at that instant and renders it with the vision package's
+frame) for the camera's true pose at that instant and renders it with the simulated world's
 renderer (:func:`armcal.drivers.sim.render.render_view`), with the cell's
 ``simulation.image`` blur, noise, vignetting and exposure, through the world's TRUE
 intrinsics (``world.render_camera``) and onto the print as it really is
@@ -69,6 +69,7 @@ from __future__ import annotations
 import logging
 import os
 import threading
+from collections import deque
 from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, ClassVar
@@ -366,19 +367,24 @@ class FrameFollowsMoves:
     Nobody tells the simulated camera when the arm is sent to where a frame is wanted; the
     routine reaches every pose the same way (a move to the point below it, then the last leg:
     docs/routine.md, "Approach"), so the number of moves between two frames repeats. The
-    guess: a frame follows the move that is as many moves after the last frame as the last
-    frame was after the one before it (and every move beyond that count, so a pose reached in
-    more moves than the last still gets its frame rendered ahead). Before the first frame
-    after a move, every move is guessed. A frame taken without a move in between (a retry at
-    the pose, ``camera check --watch``) leaves the count as it is.
+    guess: a frame follows every move from the ``moves_per_frame``-th after the last frame on,
+    the fewest moves between two frames among the last ``remembered`` (a plan's first pose,
+    reached in more moves, then still gets its frame rendered ahead, at the cost of a render
+    of the move before its last, and does not make the next pose wait for its own). Before
+    the first frame after a move, every move is guessed. A frame taken without a move in
+    between (a retry at the pose, ``camera check --watch``) teaches nothing.
 
     Not thread-safe: the simulated camera calls it under its own lock.
     """
 
-    def __init__(self) -> None:
-        self.moves_per_frame = 1
-        """Moves between the last two frames that had a move between them (1 before any)."""
+    def __init__(self, remembered: int = 4) -> None:
+        self._counts: deque[int] = deque(maxlen=remembered)
         self.moves_since_frame = 0
+
+    @property
+    def moves_per_frame(self) -> int:
+        """The fewest moves between two frames among the last ones remembered (1 before any)."""
+        return min(self._counts, default=1)
 
     def moved(self) -> bool:
         """The arm accepted a move: is a frame expected to follow it?"""
@@ -388,7 +394,7 @@ class FrameFollowsMoves:
     def frame(self) -> None:
         """A frame was taken."""
         if self.moves_since_frame > 0:
-            self.moves_per_frame = self.moves_since_frame
+            self._counts.append(self.moves_since_frame)
         self.moves_since_frame = 0
 
 
