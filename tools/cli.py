@@ -50,15 +50,17 @@ armcal's numerics are small matrices and wide element-wise passes, where OpenBLA
 threads only spin: the joint estimate (``solve``, the routine's final step) took 1.7-1.9 s CPU
 with one thread against 2.3-2.7 s with the default ones, and in ``run`` they spun against the
 simulated camera's render (system CPU 13.5 -> 4.1 s; docs/benchmarks.md, "Speed of `armcal
-solve`'s solver" and "`make demo` wall time"). ``replay`` runs what ``run`` ran, with the same
-BLAS, so that its results stay byte-identical."""
+solve`'s solver" and "`make demo` wall time"). ``replay`` re-runs what ``run`` ran under the
+same BLAS setting: its bit-for-bit checks expect the same arithmetic, which another thread
+count may round differently in the last bits (drivers/session/replay.py, ``atol``)."""
 
 SHORT_SWITCH_INTERVAL = frozenset({"run"})
 """Commands that run with the interpreter switch interval SWITCH_INTERVAL_S: ``run`` mixes
 Python-heavy threads (the controller link, an in-process simulator's server, the recorder)
 with numpy and OpenCV work that gives the interpreter lock back in many short stretches; at
-the default 5 ms every return to a numeric thread can wait that long (docs/benchmarks.md,
-"Interpreter and BLAS settings of the CLI")."""
+the default 5 ms every return to a numeric thread can wait that long (make demo 39-40 -> 34 s
+when measured, before the render worker processes; re-measured since at a load of 20-28,
+within the spread: docs/benchmarks.md, "Interpreter and BLAS settings of the CLI")."""
 
 
 def tune_for(command: str) -> None:

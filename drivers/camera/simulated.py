@@ -40,8 +40,8 @@ Where it differs from a real camera (python-can's virtual bus style):
   it expects a frame to follow, renders the frame of the pose the arm will come to rest in
   (``world.T_board_cam_settled()``) on a worker thread while the arm travels and settles.
   Which move that is, it learns from the arm and its own captures, as nobody tells it: the
-  move that is as many moves after the last frame as the last frame was after the one before
-  (:class:`FrameFollowsMoves`). A routine that reaches every pose the same way (the approach
+  n-th move after the last frame and every one beyond it, n the fewest moves between two of
+  the last four frames (:class:`FrameFollowsMoves`). A routine that reaches every pose the same way (the approach
   from below: a move to the point below, then the last leg) makes that the last leg every
   time, so the point below is not rendered. A render under way stops at its next band when
   the arm accepts another move. The capture takes it only when the pose and frame number it
