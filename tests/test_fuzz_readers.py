@@ -10,6 +10,7 @@ much deeper into a parser than uniform noise.
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
 import shutil
@@ -149,6 +150,8 @@ def _template() -> Path:
 
 
 TEMPLATE = _template()
+# made at import (every xdist worker imports the module): removed when the worker exits
+atexit.register(shutil.rmtree, TEMPLATE.parent, ignore_errors=True)
 
 
 def _read_session(session: Path) -> None:
