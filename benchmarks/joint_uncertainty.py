@@ -84,8 +84,8 @@ def main() -> None:
         realistic(a.worlds, a.cell, a.approach)
         return
     from armcal.calibration.joint.solve import solve_joint
-    from armcal.calibration.joint.synthetic import pose
     from armcal.calibration.kinematics import fk
+    from armcal.calibration.poses import transform_from_rotvec_deg
     from armcal.calibration.vision.board import board_from_dict
     from armcal.calibration.vision.camera_model import CameraModel
     from armcal.cell_config import ROOT, load_robot, load_yaml
@@ -100,7 +100,7 @@ def main() -> None:
     for s in range(a.worlds):
         truth, data, given, priors, fresh, measured, npx, nq = world(s, robot, layout, cam)
         t = time.process_time()
-        res = solve_joint(robot, given, layout, data, mount_guess=pose([35, 5, -45], [180, 0, 0]),
+        res = solve_joint(robot, given, layout, data, mount_guess=transform_from_rotvec_deg([35, 5, -45], [180, 0, 0]),
                           priors=priors)
         cpu = time.process_time() - t
         _, pt = fk(truth.robot.params, fresh)

@@ -39,9 +39,9 @@ def synthetic_case(a):
         SyntheticTruth,
         design_joints,
         earlier_calibration,
-        pose,
         synthetic_views,
     )
+    from armcal.calibration.poses import transform_from_rotvec_deg
     from armcal.calibration.vision.board import board_from_dict
     from armcal.calibration.vision.camera_model import CameraModel
     from armcal.cell_config import ROOT, load_robot, load_yaml
@@ -54,7 +54,7 @@ def synthetic_case(a):
     q = design_joints(truth, layout, a.views, rng)
     data = synthetic_views(truth, layout, q, rng, noise_px=0.03, joint_noise_deg=0.001,
                            outlier_fraction=0.002, max_corners=a.corners)
-    kwargs = {"mount_guess": pose([35, 5, -45], [180, 0, 0])}
+    kwargs = {"mount_guess": transform_from_rotvec_deg([35, 5, -45], [180, 0, 0])}
     return robot, earlier_calibration(cam), layout, data, kwargs, (cam, truth)
 
 

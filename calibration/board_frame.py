@@ -36,6 +36,8 @@ from scipy.spatial.transform import Rotation
 
 from armcal.cell_config.errors import InputDataError
 
+from .poses import rotation_about
+
 FLIP_DOWN = np.diag([1.0, -1.0, -1.0])
 """F for a board whose z axis points down (into the board, away from a camera above it)."""
 
@@ -142,7 +144,7 @@ def fit_line(points_mm: np.ndarray, progress_mm: np.ndarray) -> LineFit:
 def level_rotation(yaw_rad: float, board_z: str = "down") -> np.ndarray:
     """(3, 3) R_base_board = RotZ(yaw) @ F of the level model."""
     F = _flip(board_z)
-    return Rotation.from_rotvec([0.0, 0.0, yaw_rad]).as_matrix() @ F
+    return rotation_about((0.0, 0.0, 1.0), yaw_rad) @ F
 
 
 def _flip(board_z: str) -> np.ndarray:

@@ -41,6 +41,7 @@ from scipy.spatial.transform import Rotation
 
 from armcal.cell_config.errors import InputDataError
 
+from .poses import rotation_about, rotvec_deg_from_rotation, so3_exp
 from .robot_model import RobotModel
 
 MIN_SWEEP_POSES = 4
@@ -119,7 +120,7 @@ class HandEyeResult:
                     "poses_used": int(fit.inliers.sum()), "poses": int(fit.inliers.size),
                     "point_board_mm": fit.point_mm.tolist(),
                     "direction_board": fit.direction.tolist()}
-        rotvec = np.rad2deg(Rotation.from_matrix(self.T_flange_cam[:3, :3]).as_rotvec())
+        rotvec = rotvec_deg_from_rotation(self.T_flange_cam[:3, :3])
         return {"p_cam_end_mm": self.p_cam_end_mm.tolist(),
                 "sigma_p_cam_end_mm": self.sigma_p_cam_end_mm.tolist(),
                 "flange_cam": {"translation_mm": self.T_flange_cam[:3, 3].tolist(),
@@ -306,8 +307,7 @@ def _solve(robot: RobotModel, q6: np.ndarray, p6: np.ndarray, R6: np.ndarray,
     x5 = np.cross(z4, z5) * np.sign(np.sin(alpha5))
     x5 /= np.linalg.norm(x5)
     R_board_5 = np.column_stack([x5, np.cross(z5, x5), z5])
-    R_5_6 = (Rotation.from_rotvec(np.outer(q6 + theta6, [0, 0, 1]))
-             * Rotation.from_rotvec([robot.params[5, 3], 0, 0])).as_matrix()
+    R_5_6 = rotation_about((0.0, 0.0, 1.0), q6 + theta6) @ rotation_about((1.0, 0.0, 0.0), robot.params[5, 3])
     R_board_flange = R_board_5 @ R_5_6                      # (N6, 3, 3)
     p_end = wrist + d6 * z5 + a6 * R_board_flange[:, :, 0]  # (N6, 3); a6 = 0: all equal
     use = axis6.inliers                                     # an outlier pose is no estimate
@@ -419,7 +419,7 @@ def _covariance(robot, q6, p6, R6, q5, p5, sigma_pos, sigma_rot, masks) -> np.nd
     for i in range(R6.shape[0]):              # orientations enter no fit
         for k in range(3):
             pert = R6.copy()
-            pert[i] = R6[i] @ Rotation.from_rotvec(h_rot * np.eye(3)[k]).as_matrix()
+            pert[i] = R6[i] @ so3_exp(h_rot * np.eye(3)[k])
             cols.append((p_cam_end(p6, pert, p5, fit6, fit5) - base) / h_rot)
             sig.append(sigma_rot)
     J = np.column_stack(cols)

@@ -76,9 +76,11 @@ import numpy as np
 import scipy.optimize
 
 from armcal.cell_config.errors import IdentificationError, InputDataError
+from armcal.cell_config.numbers import plain_number
 
 from . import tool_kinematics as tk
 from .identifiability import Identifiability, analyse, project_out
+from .poses import left_jacobian_inverse, rotation_about, so3_log
 from .prior_fit import (
     EVIDENCE_GAIN_MIN,
     evidence_scales,
@@ -128,18 +130,14 @@ WIDEN_MIN_FACTOR = 1.2
 _ANGLE_SLOTS = {"none": [], "z": [2], "full": [0, 1, 2]}
 
 
-def _rot(axis: int, angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    R = np.eye(3)
-    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-    return R
+_AXES = np.eye(3)
+"""Rows x, y, z: the axes the frame angles turn about."""
 
 
 def frame_rotation_matrix(R_known: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """R_meas_base = R_known @ Rz(c) @ Ry(b) @ Rx(a) for angles (a, b, c) in radians."""
     a, b, c = angles
-    return R_known @ _rot(2, c) @ _rot(1, b) @ _rot(0, a)
+    return R_known @ rotation_about(_AXES[2], c) @ rotation_about(_AXES[1], b) @ rotation_about(_AXES[0], a)
 
 
 class _Problem:
@@ -203,7 +201,7 @@ class _Problem:
     def _orientation_error(self, R: np.ndarray, R_tool: np.ndarray) -> np.ndarray:
         """(N, 3) log(R_model R_measured^T), rad, in the measurement frame."""
         assert self.R_meas_tool is not None
-        return tk.log_so3(R @ R_tool @ np.swapaxes(self.R_meas_tool, 1, 2))
+        return so3_log(R @ R_tool @ np.swapaxes(self.R_meas_tool, 1, 2))
 
     def residual(self, x: np.ndarray) -> np.ndarray:
         kin, angles, t = self.split(x)
@@ -225,8 +223,8 @@ class _Problem:
         R = frame_rotation_matrix(self.R_known, angles)
         J_kin = np.einsum("ij,njp->nip", R, Jp).reshape(-1, Jp.shape[2])
         a, b, c = angles
-        Rz, Ry = _rot(2, c), _rot(1, b)
-        R_e = Rz @ Ry @ _rot(0, a)
+        Rz, Ry = rotation_about(_AXES[2], c), rotation_about(_AXES[1], b)
+        R_e = Rz @ Ry @ rotation_about(_AXES[0], a)
         ve = v @ R_e.T
         axes = {0: Rz @ Ry @ np.array([1.0, 0, 0]), 1: Rz @ np.array([0, 1.0, 0]),
                 2: np.array([0, 0, 1.0])}
@@ -240,7 +238,7 @@ class _Problem:
         if self.R_meas_tool is None:
             return J_kin, J_nui
         # d log(Exp(e) E) / d e = J_l^-1(log E); e = R w (kinematics), R_known axis (frame)
-        Jinv = tk.left_jacobian_inverse(self._orientation_error(R, R_tool))
+        Jinv = left_jacobian_inverse(self._orientation_error(R, R_tool))
         w = self.w_rot
         Jk_rot = w * np.einsum("nij,jk,nkp->nip", Jinv, R, Jw).reshape(-1, Jw.shape[2])
         rot_cols = [w * (Jinv @ (self.R_known @ axes[s])).ravel() for s in self.angle_slots]
@@ -312,7 +310,7 @@ def _closed_form_rotation(robot, q, m, frame_rotation, R_known) -> np.ndarray:
         return Rotation.align_vectors(mc, pc)[0].as_matrix() @ R_known
     yaw = np.arctan2(np.sum(pc[:, 0] * mc[:, 1] - pc[:, 1] * mc[:, 0]),
                      np.sum(pc[:, 0] * mc[:, 0] + pc[:, 1] * mc[:, 1]))
-    return _rot(2, yaw) @ R_known
+    return rotation_about(_AXES[2], yaw) @ R_known
 
 
 def _length_scale(robot: RobotModel, q: np.ndarray) -> float:
@@ -554,7 +552,7 @@ def _fit_auto_frame(robot, q, m, R_meas_tool, centre, fit, hold, R_known, option
         "held_out_rms_mm": {f: float(np.sqrt(np.mean(e**2))) for f, e in loo.items()},
         "fit_rms_mm": {f: _rms_position_residual(r, q, m) for f, r in fits.items()},
         "chosen": chosen}
-    angle = float(np.rad2deg(np.linalg.norm(tk.log_so3(R_known.T @ result.R_meas_base))))
+    angle = float(np.rad2deg(np.linalg.norm(so3_log(R_known.T @ result.R_meas_base))))
     if angle > LARGE_FRAME_ROTATION_DEG:
         rms = result.solver["auto_frame"]["held_out_rms_mm"]
         c, b, a = np.rad2deg(result.frame_angles[::-1])
@@ -953,7 +951,7 @@ def _solve_ridge(s: _Setup, x_start) -> _Solution:
     reg: dict = {"kind": "none"}
     if mode == "cv":
         reg = {"kind": "cv", "description": "ridge toward nominal, leave-one-point-out CV",
-               "lambda_scaled": _num(lam), "lambda_history": [_num(v) for v in lam_history],
+               "lambda_scaled": plain_number(lam), "lambda_history": [plain_number(v) for v in lam_history],
                **info}
     return _Solution(problem, x, ana, rounds, nfev, status, message, status > 0, reg,
                      lam_history[-1] if lam_history else 0.0)
@@ -1052,7 +1050,7 @@ def _statistics(s: _Setup, model: RobotModel, R: np.ndarray, t: np.ndarray) -> d
         out[part] = error_stats(pos)
         out[f"{part}_displacement"] = error_stats(disp)
         if s.R_meas_tool is not None and model.tool is not None and model.tool.is_frame:
-            e = tk.log_so3(R @ R_tool[idx] @ np.swapaxes(s.R_meas_tool[idx], 1, 2))
+            e = so3_log(R @ R_tool[idx] @ np.swapaxes(s.R_meas_tool[idx], 1, 2))
             out[f"{part}_orientation_deg"] = error_stats(np.rad2deg(np.linalg.norm(e, axis=1)))
     return out
 
@@ -1157,7 +1155,7 @@ def _ridge_step(problem: _Problem, x: np.ndarray, w_free: np.ndarray, regularise
         lam = float(lams[chosen])
         info = {"cv_chosen_mm2": float(cv[chosen]), "cv_min_mm2": float(cv[best]),
                 "cv_min_std_error_mm2": se, "cv_at_zero_mm2": float(cv[0]),
-                "cv_at_nominal_mm2": float(cv[-1]), "lambda_at_cv_min": _num(lams[best])}
+                "cv_at_nominal_mm2": float(cv[-1]), "lambda_at_cv_min": plain_number(lams[best])}
     if np.isinf(lam):
         u = np.zeros(F)
     else:
@@ -1297,7 +1295,3 @@ def _settled(previous: float, current: float) -> bool:
     if previous == 0 or current == 0 or np.isinf(previous) or np.isinf(current):
         return False
     return abs(np.log(current / previous)) < 0.5
-
-
-def _num(v: float) -> float | str:
-    return "inf" if np.isinf(v) else float(v)

@@ -19,12 +19,12 @@ branch (elbow up/down, wrist flip) when it matters.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from armcal.cell_config.errors import KinematicsError
 
 from .jacobians import joint_jacobian
 from .kinematics import fk
+from .poses import so3_log
 from .robot_model import RobotModel
 
 ORIENTATION_WEIGHT_MM = 500.0
@@ -35,7 +35,7 @@ def pose_error(R_target: np.ndarray, p_target: np.ndarray, R: np.ndarray,
                p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Position error (N, 3) mm and base-frame rotation-vector error (N, 3) rad, target - actual."""
     e_p = p_target - p
-    e_w = Rotation.from_matrix(R_target @ np.transpose(R, (0, 2, 1))).as_rotvec()
+    e_w = so3_log(R_target @ np.transpose(R, (0, 2, 1)))
     return e_p, e_w
 
 

@@ -44,6 +44,7 @@ from armcal.cell_config.errors import InputDataError, KinematicsError
 
 from .ik import solve_ik
 from .kinematics import fk_matrix
+from .poses import camera_facing, look_at, rotation_about, so3_log, transform
 from .robot_model import RobotModel
 from .synthetic import sphere_points
 
@@ -111,27 +112,6 @@ def board_point_under(T_board_cam: np.ndarray) -> np.ndarray:
     return T[:3, 3] + s * z
 
 
-def look_at(p_board_cam_mm: np.ndarray, aim_board_mm: np.ndarray,
-            x_hint_board: ArrayLike = (1.0, 0.0, 0.0)) -> np.ndarray:
-    """(N, 3, 3) R_board_cam with the optical axis from each camera centre (N, 3) to the aim
-    point ((3,) or (N, 3)) and the camera x axis as close as possible to ``x_hint_board``."""
-    p = np.atleast_2d(np.asarray(p_board_cam_mm, dtype=float))
-    z = np.asarray(aim_board_mm, dtype=float) - p
-    z /= np.linalg.norm(z, axis=1, keepdims=True)
-    hint = np.asarray(x_hint_board, dtype=float)
-    x = hint - (z @ hint)[:, None] * z
-    x /= np.linalg.norm(x, axis=1, keepdims=True)
-    return np.stack([x, np.cross(z, x), z], axis=-1)
-
-
-def compose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) homogeneous transforms from (N, 3, 3) rotations and (N, 3) translations."""
-    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
-    T = np.zeros((len(R), 4, 4))
-    T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = R, np.asarray(p, float).reshape(-1, 3), 1.0
-    return T
-
-
 def project_points(camera, T_board_cam: np.ndarray, points_board_mm: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (K, 2) of board points seen from one camera pose and their depths (K,) mm."""
@@ -140,7 +120,7 @@ def project_points(camera, T_board_cam: np.ndarray, points_board_mm: np.ndarray
     T_cam_board = np.linalg.inv(np.asarray(T_board_cam, dtype=float))
     pts = np.asarray(points_board_mm, dtype=float).reshape(-1, 3)
     depth = pts @ T_cam_board[:3, :3].T[:, 2] + T_cam_board[2, 3]
-    rvec = Rotation.from_matrix(T_cam_board[:3, :3]).as_rotvec()
+    rvec = so3_log(T_cam_board[:3, :3])
     px, _ = cv2.projectPoints(pts, rvec, T_cam_board[:3, 3], np.asarray(camera.camera_matrix),
                               np.asarray(camera.dist_coeffs))
     return px.reshape(-1, 2), depth
@@ -180,7 +160,7 @@ def estimate_T_base_board(robot: RobotModel, q: np.ndarray, T_board_cam: np.ndar
          if R_base_board is None else np.asarray(R_base_board, dtype=float))
     # Camera centre in base = T_base_board @ camera centre in board: solve the translation.
     t = np.mean(T_base_cam[:, :3, 3] - Tc[:, :3, 3] @ R.T, axis=0)
-    return compose(R, t)[0]
+    return transform(R, t)
 
 
 # --- the common planner -------------------------------------------------------------------
@@ -403,7 +383,7 @@ def centre_pose(aim_board_mm: np.ndarray, distance_mm: float = 300.0,
     axis along board +z (looking at the board), camera x near ``x_hint_board``."""
     aim = np.asarray(aim_board_mm, dtype=float)
     p = aim - np.array([0.0, 0.0, distance_mm])
-    return compose(look_at(p, aim, x_hint_board), p)[0]
+    return look_at(p, aim, up=np.cross(np.asarray(x_hint_board, dtype=float), aim - p))
 
 
 def sphere_camera_poses(T_board_cam_centre: np.ndarray, points: int = 94,
@@ -429,14 +409,14 @@ def sphere_camera_poses(T_board_cam_centre: np.ndarray, points: int = 94,
         rng = np.random.default_rng(seed)
         jitter = rng.uniform(-aim_jitter_mm, aim_jitter_mm, (len(p), 2))
         targets = aim + np.column_stack([jitter, np.zeros(len(p))])
-        R = look_at(p, targets, Tc[:3, 0])
+        R = look_at(p, targets, up=np.cross(Tc[:3, 0], targets - p))[:, :3, :3]
         R = _cap_tilt(R, Tc[:3, 2], np.deg2rad(max_tilt_deg))
         roll = rng.uniform(-1, 1, len(p)) * np.deg2rad(max_roll_deg)
-        R = R @ Rotation.from_rotvec(np.outer(roll, [0, 0, 1])).as_matrix()
+        R = R @ rotation_about((0.0, 0.0, 1.0), roll)
     else:
         raise InputDataError(f"sphere: orientation must be 'fixed' or 'varied', got "
                              f"{orientation!r}")
-    return compose(R, p)
+    return transform(R, p)
 
 
 def _cap_tilt(R: np.ndarray, z_ref: np.ndarray, max_tilt: float) -> np.ndarray:
@@ -448,7 +428,7 @@ def _cap_tilt(R: np.ndarray, z_ref: np.ndarray, max_tilt: float) -> np.ndarray:
         if tilt > max_tilt:
             axis = np.cross(z, z_ref)
             axis /= np.linalg.norm(axis)
-            out[i] = Rotation.from_rotvec(axis * (tilt - max_tilt)).as_matrix() @ R[i]
+            out[i] = rotation_about(axis, tilt - max_tilt) @ R[i]
     return out
 
 
@@ -608,7 +588,7 @@ def intrinsics_camera_poses(aim_board_mm: np.ndarray, views=INTRINSICS_VIEWS,
     for dist, tx, ty, roll in views:
         tilt = Rotation.from_euler("xy", [tx, ty], degrees=True).as_matrix()
         R = tilt @ base @ Rotation.from_euler("z", roll, degrees=True).as_matrix()
-        out.append(compose(R, aim - dist * R[:, 2])[0])
+        out.append(camera_facing(R, aim, dist))
     return np.array(out)
 
 

@@ -38,6 +38,8 @@ import numpy as np
 
 from armcal.cell_config.fields import Fields
 
+from .poses import rotation_from_rotvec_deg, rotvec_deg_from_rotation
+
 PARAM_KINDS = ("theta", "d", "a", "alpha", "beta")
 """Column order of :attr:`RobotModel.params`; theta is the joint's zero offset."""
 
@@ -111,25 +113,8 @@ class Tool:
     def to_dict(self) -> dict:
         out: dict[str, Any] = {"position_mm": [_r(v) for v in self.position_mm]}
         if self.R_flange_tool is not None:
-            out["rotation_deg"] = [_r(v) for v in np.rad2deg(rotvec_from_matrix(self.R_flange_tool))]
+            out["rotation_deg"] = [_r(v) for v in rotvec_deg_from_rotation(self.R_flange_tool)]
         return out
-
-
-def matrix_from_rotvec(rv: np.ndarray) -> np.ndarray:
-    """(3,) rotation vector (rad) -> (3, 3) rotation matrix (Rodrigues)."""
-    rv = np.asarray(rv, float)
-    th = float(np.linalg.norm(rv))
-    K = np.array([[0.0, -rv[2], rv[1]], [rv[2], 0.0, -rv[0]], [-rv[1], rv[0], 0.0]])
-    if th < 1e-12:
-        return np.eye(3) + K
-    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * (K @ K)
-
-
-def rotvec_from_matrix(R: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation matrix -> (3,) rotation vector (rad), angle in [0, pi]."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(np.asarray(R, float)).as_rotvec()
 
 
 @dataclass
@@ -308,7 +293,7 @@ class RobotModel:
         for key, T in (("base", self.T_base_frame0), ("flange", self.T_frame6_flange)):
             if T is not None:
                 out[key] = {"position_mm": [_r(v) for v in T[:3, 3]],
-                            "rotation_deg": [_r(v) for v in np.rad2deg(rotvec_from_matrix(T[:3, :3]))]}
+                            "rotation_deg": [_r(v) for v in rotvec_deg_from_rotation(T[:3, :3])]}
         if self.tool is not None:
             out["tool"] = self.tool.to_dict()
         return out
@@ -338,8 +323,8 @@ def _end_from(f: Fields) -> np.ndarray:
     if f.has("position_mm"):
         T[:3, 3] = f.numbers("position_mm", length=3, min=-MAX_LENGTH_MM, max=MAX_LENGTH_MM)
     if f.has("rotation_deg"):
-        T[:3, :3] = matrix_from_rotvec(np.deg2rad(f.numbers("rotation_deg", length=3, min=-MAX_ANGLE_DEG,
-                                                            max=MAX_ANGLE_DEG)))
+        T[:3, :3] = rotation_from_rotvec_deg(f.numbers("rotation_deg", length=3, min=-MAX_ANGLE_DEG,
+                                                          max=MAX_ANGLE_DEG))
     return T
 
 
@@ -348,8 +333,8 @@ def _tool_from(f: Fields) -> Tool:
     position = f.numbers("position_mm", length=3, min=-MAX_LENGTH_MM, max=MAX_LENGTH_MM)
     R = None
     if f.has("rotation_deg"):
-        R = matrix_from_rotvec(np.deg2rad(f.numbers("rotation_deg", length=3, min=-MAX_ANGLE_DEG,
-                                                    max=MAX_ANGLE_DEG)))
+        R = rotation_from_rotvec_deg(f.numbers("rotation_deg", length=3, min=-MAX_ANGLE_DEG,
+                                                  max=MAX_ANGLE_DEG))
     return Tool(np.array(position), R)
 
 

@@ -19,10 +19,10 @@ Synopsis::
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .ik import solve_ik
 from .kinematics import fk, fk_robot
+from .poses import rotation_about, so3_exp
 from .robot_model import RobotModel
 
 DEFAULT_CENTRE_MM = (650.0, 0.0, 450.0)
@@ -87,9 +87,8 @@ def sphere_design(T_centre: np.ndarray, radius_mm: float = 75.0, n: int = 94,
         tilt = np.deg2rad(tilt_deg) * np.sqrt(rng.uniform(0, 1, n))
         spin = np.deg2rad(rng.uniform(-spin_deg, spin_deg, n))
         tilt_vec = np.stack([np.cos(axis_angle), np.sin(axis_angle), np.zeros(n)], 1) * tilt[:, None]
-        R_delta = Rotation.from_rotvec(tilt_vec) * Rotation.from_rotvec(
-            np.stack([np.zeros(n), np.zeros(n), spin], 1))
-        T[1:, :3, :3] = T_centre[:3, :3] @ R_delta.as_matrix()
+        R_delta = so3_exp(tilt_vec) @ rotation_about((0.0, 0.0, 1.0), spin)
+        T[1:, :3, :3] = T_centre[:3, :3] @ R_delta
     return T
 
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from .jacobians import params_to_vector, pose_jacobian_params, vector_to_params
 from .kinematics import apply_fixed_ends, fk
+from .poses import left_jacobian, so3_exp
 from .robot_model import ANGLE_KINDS, TOOL_ROTATION_NAMES, RobotModel, Tool
 
 
@@ -63,62 +64,9 @@ def model_from_vector(robot: RobotModel, kin: np.ndarray) -> RobotModel:
     if robot.tool is not None:
         R = None
         if robot.tool.is_frame:
-            R = exp_so3(kin[P + 3:P + 6]) @ robot.tool.R_flange_tool
+            R = so3_exp(kin[P + 3:P + 6]) @ robot.tool.R_flange_tool
         model.tool = Tool(np.array(kin[P:P + 3], float), R)
     return model
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3) -> (..., 3, 3) cross-product matrices."""
-    v = np.asarray(v, float)
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
-                     np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
-
-
-def exp_so3(rv: np.ndarray) -> np.ndarray:
-    """(..., 3) rotation vectors (rad) -> (..., 3, 3) rotation matrices."""
-    rv = np.asarray(rv, float)
-    th = np.linalg.norm(rv, axis=-1)[..., None, None]
-    K = skew(rv)
-    small = th < 1e-8
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 1.0 - th**2 / 6, np.sin(ths) / ths)
-    b = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(ths)) / ths**2)
-    return np.eye(3) + a * K + b * (K @ K)
-
-
-def log_so3(R: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices -> (..., 3) rotation vectors (rad), angle in [0, pi)."""
-    from scipy.spatial.transform import Rotation
-
-    R = np.asarray(R, float)
-    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-1])
-
-
-def left_jacobian(rv: np.ndarray) -> np.ndarray:
-    """(..., 3) -> (..., 3, 3) J_l with d Exp(phi) = [J_l(phi) d phi]^ Exp(phi)."""
-    rv = np.asarray(rv, float)
-    th = np.linalg.norm(rv, axis=-1)[..., None, None]
-    K = skew(rv)
-    small = th < 1e-6
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(ths)) / ths**2)
-    b = np.where(small, 1.0 / 6 - th**2 / 120, (ths - np.sin(ths)) / ths**3)
-    return np.eye(3) + a * K + b * (K @ K)
-
-
-def left_jacobian_inverse(rv: np.ndarray) -> np.ndarray:
-    """(..., 3) -> (..., 3, 3) J_l^-1: log(Exp(e) Exp(phi)) = phi + J_l^-1(phi) e + O(e^2)."""
-    rv = np.asarray(rv, float)
-    th = np.linalg.norm(rv, axis=-1)[..., None, None]
-    K = skew(rv)
-    small = th < 1e-4
-    ths = np.where(small, 1.0, th)
-    c = np.where(small, 1.0 / 12 + th**2 / 720,
-                 1 / ths**2 - (1 + np.cos(ths)) / (2 * ths * np.sin(np.where(small, 1.0, ths))))
-    return np.eye(3) - 0.5 * K + c * (K @ K)
 
 
 def forward(robot: RobotModel, kin: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -130,7 +78,7 @@ def forward(robot: RobotModel, kin: np.ndarray, q: np.ndarray) -> tuple[np.ndarr
         return R_f, p_f
     p = p_f + R_f @ kin[P:P + 3]
     if robot.tool.is_frame:
-        R_f = R_f @ (exp_so3(kin[P + 3:P + 6]) @ robot.tool.R_flange_tool)
+        R_f = R_f @ (so3_exp(kin[P + 3:P + 6]) @ robot.tool.R_flange_tool)
     return R_f, p
 
 
@@ -155,7 +103,7 @@ def forward_jacobian(robot: RobotModel, kin: np.ndarray, q: np.ndarray):
         delta = kin[P + 3:P + 6]
         Jp_parts.append(np.zeros((N, 3, 3)))
         Jw_parts.append(R_f @ left_jacobian(delta))
-        R = R_f @ (exp_so3(delta) @ robot.tool.R_flange_tool)
+        R = R_f @ (so3_exp(delta) @ robot.tool.R_flange_tool)
     return R, p_f + v, np.concatenate(Jp_parts, axis=2), np.concatenate(Jw_parts, axis=2)
 
 

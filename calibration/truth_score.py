@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .poses import so3_exp
+
 
 def rigid_alignment(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R (3, 3), t (3,)) minimising sum |R P_i + t - Q_i|^2 over proper rotations (Kabsch).
@@ -90,7 +92,6 @@ def truth_score_any_flange_point(p_model: np.ndarray, R_model: np.ndarray, p_tru
     Adds "flange_point_mm": o (3,). R_model: (N, 3, 3) the model's flange rotations.
     """
     from scipy.optimize import least_squares
-    from scipy.spatial.transform import Rotation
 
     P = np.asarray(p_model, dtype=float)
     Rm = np.asarray(R_model, dtype=float)
@@ -98,7 +99,7 @@ def truth_score_any_flange_point(p_model: np.ndarray, R_model: np.ndarray, p_tru
     R0, t0 = rigid_alignment(P, Q)
 
     def residual(x):
-        R = Rotation.from_rotvec(x[:3]).as_matrix() @ R0
+        R = so3_exp(x[:3]) @ R0
         pts = P + np.einsum("nij,j->ni", Rm, x[6:9])
         return (pts @ R.T + t0 + x[3:6] - Q).ravel()
 

@@ -41,6 +41,8 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from armcal.cell_config.numbers import plain_number
+
 from .robot_model import RobotModel
 
 MM_PER_M = 1000.0
@@ -79,9 +81,9 @@ def robot_to_urdf(robot: RobotModel, name: str | None = None) -> str:
                        (0.0, 0.0, theta))
         ET.SubElement(joint, "axis", xyz="0 0 1")
         speed = robot.max_speed[i]
-        ET.SubElement(joint, "limit", lower=_num(robot.limits[i, 0]),
-                      upper=_num(robot.limits[i, 1]), effort="0",
-                      velocity=_num(speed if np.isfinite(speed) else UNLIMITED_VELOCITY))
+        ET.SubElement(joint, "limit", lower=str(plain_number(robot.limits[i, 0])),
+                      upper=str(plain_number(robot.limits[i, 1])), effort="0",
+                      velocity=str(plain_number(speed if np.isfinite(speed) else UNLIMITED_VELOCITY)))
         twist_child = f"frame{n}_alpha" if robot.has_beta[i] else frame
         _link(root, twist_child)
         _joint(root, f"joint{n}_dh", "fixed", body, twist_child,
@@ -124,11 +126,6 @@ def _joint(root: ET.Element, name: str, kind: str, parent: str, child: str,
     joint = ET.SubElement(root, "joint", name=name, type=kind)
     ET.SubElement(joint, "parent", link=parent)
     ET.SubElement(joint, "child", link=child)
-    ET.SubElement(joint, "origin", xyz=" ".join(map(_num, xyz)), rpy=" ".join(map(_num, rpy)))
+    ET.SubElement(joint, "origin", xyz=" ".join(str(plain_number(v)) for v in xyz),
+                  rpy=" ".join(str(plain_number(v)) for v in rpy))
     return joint
-
-
-def _num(value: float) -> str:
-    """Shortest text that reads back as the same double (no ``-0``)."""
-    v = float(value)
-    return repr(0.0 if v == 0.0 else v)

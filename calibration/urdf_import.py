@@ -32,6 +32,7 @@ import numpy as np
 from armcal.cell_config.errors import ConfigError
 from armcal.cell_config.numbers import parse_number
 
+from .poses import so3_exp, so3_log
 from .robot_model import PARALLEL_TOL_DEG, RobotModel
 
 MM_PER_M = 1000.0
@@ -514,12 +515,10 @@ def _last_link(T_base_frame5: np.ndarray, T_base_tip: np.ndarray) -> tuple[np.nd
 def _clean_transform(T: np.ndarray) -> np.ndarray:
     """A fixed end with its rounding noise removed (as :func:`_clean`): translation entries
     under 1e-9 mm and rotation-vector entries under 1e-12 rad become 0."""
-    from .robot_model import matrix_from_rotvec, rotvec_from_matrix
-
-    rv = rotvec_from_matrix(T[:3, :3])
+    rv = so3_log(T[:3, :3])
     rv[np.abs(rv) < _IDENTITY_TOL_RAD] = 0.0
     out = np.eye(4)
-    out[:3, :3] = matrix_from_rotvec(rv)
+    out[:3, :3] = so3_exp(rv)
     out[:3, 3] = np.where(np.abs(T[:3, 3]) < _IDENTITY_TOL_MM, 0.0, T[:3, 3])
     return out
 

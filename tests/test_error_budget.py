@@ -10,12 +10,13 @@ import pytest
 from armcal.calibration.joint import budget as budget_module
 from armcal.calibration.joint.budget import error_budget
 from armcal.calibration.joint.solve import JointPriors, solve_joint
-from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, earlier_calibration, pose, synthetic_views
+from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, earlier_calibration, synthetic_views
+from armcal.calibration.poses import transform_from_rotvec_deg
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.cell_config import ROOT, load_robot, load_yaml
 
-MOUNT_GUESS = pose([35, 5, -45], [180, 0, 0])
+MOUNT_GUESS = transform_from_rotvec_deg([35, 5, -45], [180, 0, 0])
 
 
 @pytest.fixture(scope="module")

@@ -10,14 +10,15 @@ from armcal.calibration import tool_kinematics as tk
 from armcal.calibration.identification import identify
 from armcal.calibration.ik import solve_ik
 from armcal.calibration.kinematics import fk, fk_matrix, fk_robot
-from armcal.calibration.robot_model import RobotModel, Tool, matrix_from_rotvec
+from armcal.calibration.poses import so3_exp
+from armcal.calibration.robot_model import RobotModel, Tool
 from armcal.cell_config import load_robot
 from armcal.cell_config.errors import ConfigError
 
 
 def _T(rv, t) -> np.ndarray:
     T = np.eye(4)
-    T[:3, :3] = matrix_from_rotvec(np.asarray(rv, float))
+    T[:3, :3] = so3_exp(np.asarray(rv, float))
     T[:3, 3] = t
     return T
 
@@ -58,7 +59,7 @@ def test_the_file_holds_them_and_refuses_unknown_keys():
 
 
 @pytest.mark.parametrize("tool", [None, Tool([10.0, -5.0, 80.0]),
-                                  Tool([10.0, -5.0, 80.0], matrix_from_rotvec([0.1, 0.2, -0.3]))])
+                                  Tool([10.0, -5.0, 80.0], so3_exp([0.1, 0.2, -0.3]))])
 def test_tool_kinematics_applies_the_ends_and_its_jacobian_is_right(tool):
     r, q = _robot(tool), _q(5, 1)
     kin = tk.nominal_vector(r)
@@ -93,7 +94,7 @@ def test_ik_reaches_targets_given_in_the_base_and_flange_frames():
 
 
 def test_chain_only_and_back_keep_the_tool_on_the_arm():
-    tool = Tool([10.0, -5.0, 80.0], matrix_from_rotvec([0.1, 0.2, -0.3]))
+    tool = Tool([10.0, -5.0, 80.0], so3_exp([0.1, 0.2, -0.3]))
     r, q = _robot(tool), _q(4, 2)
     chain = r.chain_only()
     assert not chain.has_fixed_ends

@@ -8,8 +8,9 @@ import pytest
 from armcal.calibration.jacobians import params_to_vector
 from armcal.calibration.joint.model import JointModel
 from armcal.calibration.joint.solve import JointPriors, gauge_free, solve_joint
-from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, earlier_calibration, pose, synthetic_views
+from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, earlier_calibration, synthetic_views
 from armcal.calibration.kinematics import fk, fk_matrix
+from armcal.calibration.poses import transform_from_rotvec_deg
 from armcal.calibration.vision.camera_model import CameraModel
 
 
@@ -93,7 +94,7 @@ def solved(request):
     data = synthetic_views(truth, layout, q, rng, noise_px=0.03, joint_noise_deg=0.001,
                            outlier_fraction=0.003, outlier_px=10.0, max_corners=400)
     given = _given_camera(cam)
-    mount = pose([35, 5, -45], [180, 0, 0])
+    mount = transform_from_rotvec_deg([35, 5, -45], [180, 0, 0])
     w, h = layout.size_mm
     measured = (w * (1 + truth.geometry[0]) + 0.1, h * (1 + truth.geometry[1]) - 0.1)
     res_measured = solve_joint(robot, given, layout, data, mount_guess=mount,

@@ -138,7 +138,7 @@ def test_full_size_render_background_and_effects(layout, sim_camera):
     assert np.all(render_view(layout, cam, away) == BACKGROUND_LEVEL)
     behind = look_at([570.0, 370.0, 300.0], [570.0, 370.0, 600.0])      # behind the board, looking away
     assert np.all(render_view(layout, cam, behind) == BACKGROUND_LEVEL)
-    edge_on = look_at([570.0, 370.0, 0.0], [570.0, 900.0, 0.0], up_board=(0.0, 0.0, -1.0))
+    edge_on = look_at([570.0, 370.0, 0.0], [570.0, 900.0, 0.0], up=(0.0, 0.0, -1.0))
     assert np.all(render_view(layout, cam, edge_on) == BACKGROUND_LEVEL)   # in the plane
     dark = render_view(layout, cam, T, exposure=0.5).astype(float)
     assert np.abs(dark - 0.5 * img).max() <= 1.0

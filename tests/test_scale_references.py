@@ -12,7 +12,8 @@ import pytest
 
 from armcal.calibration.joint.references import ScaleReference, print_points, reference_rows
 from armcal.calibration.joint.solve import JointPriors, solve_joint
-from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, earlier_calibration, pose, synthetic_views
+from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, earlier_calibration, synthetic_views
+from armcal.calibration.poses import transform_from_rotvec_deg
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.scale_marks import caliper_marks, mark_points_mm
@@ -21,7 +22,7 @@ from armcal.cell_config.errors import ConfigError
 from armcal.cell_config.fields import Fields
 from armcal.tools.routine.scale_references import parse_references, resolve_references
 
-MOUNT_GUESS = pose([35, 5, -45], [180, 0, 0])
+MOUNT_GUESS = transform_from_rotvec_deg([35, 5, -45], [180, 0, 0])
 GEOMETRY = (0.0025, -0.0015, 0.35, -0.2, 0.12)
 
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from armcal.calibration.joint.synthetic import level_board
 from armcal.calibration.kinematics import fk_matrix
 from armcal.cell_config.errors import ConfigError
 from armcal.drivers.controller.base import CommandResult
 from armcal.drivers.sim.arm import SimulatedArm
-from armcal.drivers.sim.world import SimulatedWorld, level_board_pose
+from armcal.drivers.sim.world import SimulatedWorld
 
 
 class ManualClock:
@@ -191,5 +192,5 @@ def test_world_config_errors(edv6007):
 
 
 def test_level_board_pose_tilt():
-    T = level_board_pose([0, 0, 0], 0.0, 1.0, (100.0, 100.0))
+    T = level_board([0, 0, 0], 0.0, 1.0, (100.0, 100.0))
     assert np.degrees(np.arccos(-T[2, 2])) == pytest.approx(1.0)

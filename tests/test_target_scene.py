@@ -118,7 +118,7 @@ def _views(board):
     w, h = board.size_mm
     return [look_at((0.5 * w, 0.5 * h, -300.0), (0.5 * w, 0.5 * h, 0.0)),
             look_at((0.5 * w + 60, 0.5 * h - 40, -250.0), (0.5 * w - 30, 0.5 * h + 20, 0.0)),
-            look_at((0.5 * w - 150, 0.5 * h, -350.0), (0.5 * w, 0.5 * h + 30, 0.0), up_board=(0.3, -1.0, 0.0))]
+            look_at((0.5 * w - 150, 0.5 * h, -350.0), (0.5 * w, 0.5 * h + 30, 0.0), up=(0.3, -1.0, 0.0))]
 
 
 @pytest.mark.parametrize("name", ["chessboard-9x6.yaml", "charuco-5x7.yaml"])

@@ -9,6 +9,7 @@ import pytest
 from armcal.calibration import tool_kinematics as tk
 from armcal.calibration.cross_validation import cross_validate, make_folds
 from armcal.calibration.identification import _Problem, frame_rotation_matrix, identify
+from armcal.calibration.poses import so3_exp, so3_log
 from armcal.calibration.robot_model import Tool
 from armcal.calibration.synthetic import centre_pose, design_joints, random_error_set, sphere_design
 from armcal.cell_config import load_robot, save_robot
@@ -29,7 +30,7 @@ def varied_q(robot):
 
 
 def _tool_robot(robot, frame: bool):
-    R = tk.exp_so3(np.deg2rad([20.0, -10.0, 95.0])) if frame else None
+    R = so3_exp(np.deg2rad([20.0, -10.0, 95.0])) if frame else None
     return robot.with_tool(Tool([30.0, -20.0, 120.0], R))
 
 
@@ -46,7 +47,7 @@ def test_tool_forward_jacobian_matches_finite_differences(robot, frame):
         km[k] -= H
         (Rp, pp), (Rm, pm) = tk.forward(model, kp, q), tk.forward(model, km, q)
         np.testing.assert_allclose(Jp[:, :, k], (pp - pm) / (2 * H), atol=1e-5)
-        dw = tk.log_so3(Rp @ np.swapaxes(Rm, 1, 2)) / (2 * H)
+        dw = so3_log(Rp @ np.swapaxes(Rm, 1, 2)) / (2 * H)
         np.testing.assert_allclose(Jw[:, :, k], dw, atol=1e-7)
 
 
@@ -58,7 +59,7 @@ def test_problem_jacobian_with_orientation_rows_matches_finite_differences(robot
     R_mb = frame_rotation_matrix(np.eye(3), np.deg2rad([3.0, -2.0, 40.0]))
     R_t, p = tk.forward(model, kin_true, q)
     m = p @ R_mb.T + [1.0, 2.0, 3.0]
-    R_meas = R_mb @ R_t @ tk.exp_so3(rng.normal(0, 0.01, (len(q), 3)))
+    R_meas = R_mb @ R_t @ so3_exp(rng.normal(0, 0.01, (len(q), 3)))
     K = len(tk.nominal_vector(model))
     prob = _Problem(model, q, m, 0, "absolute", "full", np.eye(3), np.arange(K), R_meas, 500.0)
     x = np.concatenate([kin_true + 0.003, np.deg2rad([2.0, -1.0, 39.0]), [0.5, 1.5, 2.0]])
@@ -96,11 +97,11 @@ def test_pose_measurements_add_orientation_rows(robot, varied_q):
     tilted rotation is found by default, and held-out orientation errors reach the noise."""
     rng = np.random.default_rng(7)
     truth = robot.with_params(random_error_set(robot, rng, 0.5, 0.05))
-    truth.tool = Tool([10.0, 0.0, 80.0], tk.exp_so3(np.deg2rad([0.0, 30.0, 0.0])))
+    truth.tool = Tool([10.0, 0.0, 80.0], so3_exp(np.deg2rad([0.0, 30.0, 0.0])))
     R_mb = frame_rotation_matrix(np.eye(3), np.deg2rad([0.0, 20.0, 90.0]))
     R_t, p = tk.forward(truth, tk.nominal_vector(truth), varied_q)
     m = p @ R_mb.T + [500.0, 0.0, 0.0] + rng.normal(0, 0.02, p.shape)
-    R_meas = R_mb @ R_t @ tk.exp_so3(rng.normal(0, np.deg2rad(0.01), p.shape))
+    R_meas = R_mb @ R_t @ so3_exp(rng.normal(0, np.deg2rad(0.01), p.shape))
     nominal = robot.with_tool(Tool([10.0, 0.0, 80.0]))
     res = identify(nominal, varied_q, m, R_meas_tool=R_meas, holdout=0.25, seed=1)
     assert res.solver["frame_rotation"] == "full"
@@ -143,7 +144,7 @@ def test_identified_robots_always_load(robot, tmp_path):
         params[:, 4] = np.deg2rad(rng.uniform(-3, 3, 6))
         model = robot.with_params(params, f"trial {trial}")
         if trial % 3:
-            R = tk.exp_so3(rng.normal(0, 1, 3)) if trial % 3 == 2 else None
+            R = so3_exp(rng.normal(0, 1, 3)) if trial % 3 == 2 else None
             model.tool = Tool(rng.normal(0, 100, 3), R)
         save_robot(model, tmp_path / "r.yaml")
         back = load_robot(tmp_path / "r.yaml")
@@ -192,7 +193,7 @@ def test_fk_command_adds_tool_columns_and_keeps_the_flange(tmp_path, robot):
     np.testing.assert_allclose(values[:, :3], p_f, atol=1e-9)          # the flange, as before
     R_t, p_t = tk.forward(model, tk.nominal_vector(model), np.deg2rad(q))
     np.testing.assert_allclose(values[:, 6:9], p_t, atol=1e-9)
-    np.testing.assert_allclose(tk.exp_so3(values[:, 9:12]), R_t, atol=1e-9)
+    np.testing.assert_allclose(so3_exp(values[:, 9:12]), R_t, atol=1e-9)
     np.testing.assert_allclose(p_t, p_f + np.einsum("nij,j->ni", R_f, [30.0, -20.0, 120.0]),
                                atol=1e-9)
 

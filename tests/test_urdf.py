@@ -150,14 +150,14 @@ def test_fixed_base_and_flange_transforms_are_exported():
     """base: and flange: (docs/robot-format.md) become the fixed joints base_joint and
     flange_joint, with full rpy; the composed URDF still equals fk_robot."""
     from armcal.calibration.kinematics import fk_robot
-    from armcal.calibration.robot_model import matrix_from_rotvec
+    from armcal.calibration.poses import so3_exp
     from armcal.cell_config import load_robot
 
     robot = load_robot("robots/edv6007.yaml")
     for attr, rv, t in (("T_base_frame0", [0.3, -2.0, 0.4], [120.0, -40.0, 15.0]),
                         ("T_frame6_flange", [np.pi / 2, 0.0, 0.0], [5.0, -7.0, 60.0])):
         T = np.eye(4)
-        T[:3, :3], T[:3, 3] = matrix_from_rotvec(np.array(rv)), t
+        T[:3, :3], T[:3, 3] = so3_exp(np.array(rv)), t
         setattr(robot, attr, T)
     chain = _chain(robot_to_urdf(robot))
     assert [j["name"] for j in chain][0] == "base_joint" and chain[-1]["name"] == "flange_joint"

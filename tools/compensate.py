@@ -32,10 +32,10 @@ def _parser():
 
 def _run(args) -> int:
     import numpy as np
-    from scipy.spatial.transform import Rotation
 
     from armcal.calibration.ik import solve_ik
     from armcal.calibration.kinematics import fk_robot
+    from armcal.calibration.poses import so3_exp, so3_log
     from armcal.cell_config import load_robot
     from armcal.cell_config.errors import InputDataError, KinematicsError
     from armcal.tools.common import check_outputs, input_path
@@ -64,7 +64,7 @@ def _run(args) -> int:
     seeds = (np.deg2rad(table.numbers(JOINT_COLUMNS)) if all(c in table.header for c in JOINT_COLUMNS)
              else np.tile(corrected.home, (len(targets), 1)))
     T = np.tile(np.eye(4), (len(targets), 1, 1))
-    T[:, :3, :3] = Rotation.from_rotvec(targets[:, 3:]).as_matrix() if len(targets) else T[:, :3, :3]
+    T[:, :3, :3] = so3_exp(targets[:, 3:])
     T[:, :3, 3] = targets[:, :3]
     rows, failed = [], 0
     for i, row in enumerate(table.rows):
@@ -76,7 +76,7 @@ def _run(args) -> int:
             rows.append(keep + [""] * 12 + ["0", str(exc)])
             continue
         R_cmd, p_cmd = fk_robot(nominal, q[None])
-        rv = Rotation.from_matrix(R_cmd[0]).as_rotvec()
+        rv = so3_log(R_cmd[0])
         rows.append(keep + [fmt(v) for v in np.rad2deg(q)] + [fmt(v) for v in (*p_cmd[0], *rv)] + ["1", ""])
     write_table(args.out, carried + OUTPUT_COLUMNS, rows)
     print(f"armcal compensate: {len(rows) - failed} of {len(rows)} target(s) reached on "

@@ -29,9 +29,9 @@ def _parser():
 
 def _run(args) -> int:
     import numpy as np
-    from scipy.spatial.transform import Rotation
 
     from armcal.calibration.kinematics import fk_robot
+    from armcal.calibration.poses import so3_log
     from armcal.cell_config import load_robot
     from armcal.cell_config.errors import InputDataError
     from armcal.tools.common import check_outputs, input_path
@@ -55,7 +55,7 @@ def _run(args) -> int:
         poses.append(tk.forward(robot, tk.nominal_vector(robot), q) if len(q) else poses[0])
     cols = []
     for R, p in poses:
-        rv = Rotation.from_matrix(R).as_rotvec() if len(q) else np.zeros((0, 3))
+        rv = so3_log(R) if len(q) else np.zeros((0, 3))
         cols.append(np.concatenate([p, rv], axis=1))
     values = np.concatenate(cols, axis=1)
     rows = [row + [fmt(v) for v in values[i]] for i, row in enumerate(table.rows)]

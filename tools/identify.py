@@ -93,6 +93,7 @@ def read_measurements(path: str, with_rotations: bool = False):
     """
     import numpy as np
 
+    from armcal.calibration.poses import rotation_from_rotvec_deg
     from armcal.cell_config.errors import InputDataError
     from armcal.tools.csvio import read_table
 
@@ -119,9 +120,7 @@ def read_measurements(path: str, with_rotations: bool = False):
         missing = [c for c in ROTATION_COLUMNS if c not in table.header][0]
         raise InputDataError(f"{path}: header: missing column {missing} (orientation needs "
                              f"rx, ry, rz)")
-    from scipy.spatial.transform import Rotation
-
-    R = Rotation.from_rotvec(np.deg2rad(table.numbers(ROTATION_COLUMNS))).as_matrix()
+    R = rotation_from_rotvec_deg(table.numbers(ROTATION_COLUMNS))
     return q, m, centre, R
 
 
@@ -246,19 +245,16 @@ def _known_rotation(args):
     """R_meas_base given by --frame-z-deg or --frame-rvec (identity by default)."""
     import numpy as np
 
+    from armcal.calibration.poses import rotation_about, so3_exp
     from armcal.cell_config.errors import InputDataError
 
     if args.frame_rvec is not None:
-        from scipy.spatial.transform import Rotation
-
         if args.frame_z_deg != 0.0:
             raise InputDataError("give either --frame-z-deg or --frame-rvec")
         if not np.all(np.isfinite(args.frame_rvec)):
             raise InputDataError("--frame-rvec: expected three finite numbers")
-        return Rotation.from_rotvec(args.frame_rvec).as_matrix()
-    a = np.deg2rad(args.frame_z_deg)
-    return np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0],
-                     [0.0, 0.0, 1.0]])
+        return so3_exp(args.frame_rvec)
+    return rotation_about((0.0, 0.0, 1.0), np.deg2rad(args.frame_z_deg))
 
 
 def format_summary(res, cv: dict | None = None) -> str:

@@ -214,14 +214,14 @@ def _run(args) -> int:
         raise InputDataError(f"{args.out}: exists and is not a folder")
     mount = None
     if args.mount_guess:
-        from armcal.calibration.joint.synthetic import pose
+        from armcal.calibration.poses import transform_from_rotvec_deg
 
         v = _numbers(args.mount_guess, 6, "--mount-guess")
         for value in v[:3]:
             check_number("--mount-guess translation", value, -MAX_MOUNT_MM, MAX_MOUNT_MM, unit="mm")
         for value in v[3:]:
             check_number("--mount-guess rotation", value, -360.0, 360.0, unit="deg")
-        mount = pose(v[:3], v[3:])
+        mount = transform_from_rotvec_deg(v[:3], v[3:])
     measured = None
     if args.board_measured_mm:
         measured = _numbers(args.board_measured_mm, 2, "--board-measured-mm")

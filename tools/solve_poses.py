@@ -30,7 +30,7 @@ def read_pose_observations(path: str):
     from scipy.spatial.transform import Rotation
 
     from armcal.calibration.joint.pose_checks import flange_poses
-    from armcal.calibration.joint.pose_model import homogeneous
+    from armcal.calibration.poses import transform
     from armcal.cell_config.errors import InputDataError
     from armcal.tools.csvio import read_table
     from armcal.tools.solve import image_paths
@@ -62,7 +62,7 @@ def read_pose_observations(path: str):
             raise InputDataError(f"{path}: row {k + 1} (line {k + 2}), columns qw..qz: not a rotation "
                                  f"(quaternion norm {norms[k]:.6f}, expected 1 within {QUAT_NORM_TOL:g})")
         R = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()
-        T = np.array([homogeneous(Ri, ti) for Ri, ti in zip(R, xyz, strict=True)])
+        T = transform(R, xyz)
         r = None
     return image_paths(path, table), xyz, r, T
 
@@ -110,11 +110,10 @@ def detect_target_views(images, T_base_flange, target, csv_path, image_size=None
 
 
 def _transform_line(name: str, T, se) -> str:
-    import numpy as np
-    from scipy.spatial.transform import Rotation
+    from armcal.calibration.poses import rotvec_deg_from_rotation
 
     t, st = T[:3, 3], se["translation_mm"]
-    r, sr = np.rad2deg(Rotation.from_matrix(T[:3, :3]).as_rotvec()), se["rotation_deg"]
+    r, sr = rotvec_deg_from_rotation(T[:3, :3]), se["rotation_deg"]
     return (f"{name}: t = ({t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f}) +- ({st[0]:.2f}, {st[1]:.2f}, {st[2]:.2f}) mm, "
             f"rotation vector ({r[0]:.3f}, {r[1]:.3f}, {r[2]:.3f}) +- ({sr[0]:.3f}, {sr[1]:.3f}, {sr[2]:.3f}) deg")
 

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..jacobians import joint_jacobian, pose_jacobian_params, vector_to_params
 from ..kinematics import chain_frames, fk
+from ..poses import right_jacobian, skew, so3_exp
 from ..robot_model import RobotModel
 
 INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
@@ -46,43 +47,6 @@ CHUNK = 8192
 """Corners linearised at a time (whole views; their temporaries stay in the cache)."""
 WRIST_FRAME = 4
 """Index of the chain frame taken as the wrist centre for the torque proxy."""
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3) -> (..., 3, 3) cross-product matrices: skew(a) @ b = a x b."""
-    v = np.asarray(v, float)
-    S = np.zeros(v.shape + (3,))
-    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
-    return S
-
-
-def so3_exp(w: np.ndarray) -> np.ndarray:
-    """(3,) rotation vector (rad) -> (3, 3) rotation matrix (Rodrigues)."""
-    w = np.asarray(w, float)
-    th = float(np.linalg.norm(w))
-    K = skew(w)
-    if th < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
-
-
-def so3_log(R: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation -> (3,) rotation vector (rad)."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(np.asarray(R, float)).as_rotvec()
-
-
-def right_jacobian(w: np.ndarray) -> np.ndarray:
-    """(3, 3) J_r with Exp(w + d) = Exp(w) Exp(J_r d) to first order."""
-    w = np.asarray(w, float)
-    th = float(np.linalg.norm(w))
-    K = skew(w)
-    if th < 1e-6:
-        return np.eye(3) - 0.5 * K + K @ K / 6.0
-    return np.eye(3) - (1 - np.cos(th)) / th**2 * K + (th - np.sin(th)) / th**3 * K @ K
 
 
 @dataclass

@@ -29,7 +29,8 @@ from scipy.spatial.transform import Rotation
 
 from armcal.cell_config.errors import IdentificationError
 
-from .pose_model import PoseViews, homogeneous
+from ..poses import rotation_from_rotvec_deg, transform
+from .pose_model import PoseViews
 from .pose_solve import closed_form_start, per_view_median_px, view_poses
 
 EULER_SEQUENCES = ("xyz", "zyx", "XYZ", "ZYX")
@@ -57,10 +58,10 @@ def flange_poses(xyz_mm: np.ndarray, r_deg: np.ndarray, reading: str = "rotvec",
     read as a rotation vector or as Euler angles (``reading`` = "euler-<seq>")."""
     r = np.asarray(r_deg, float).reshape(-1, 3)
     if reading == "rotvec":
-        R = Rotation.from_rotvec(np.deg2rad(r)).as_matrix()
+        R = rotation_from_rotvec_deg(r)
     else:
         R = Rotation.from_euler(reading.split("-", 1)[1], r, degrees=True).as_matrix()
-    T = np.array([homogeneous(Ri, ti) for Ri, ti in zip(R, scale * np.asarray(xyz_mm, float), strict=True)])
+    T = transform(R, scale * np.asarray(xyz_mm, float))
     return np.linalg.inv(T) if inverted else T
 
 

@@ -32,10 +32,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from ..poses import right_jacobian, so3_exp, transform
 from ..vision.projection import INTRINSIC_NAMES, project, project_jacobian
-from .model import right_jacobian, so3_exp
 
 SETUPS = ("eye-in-hand", "eye-to-hand")
 GEOMETRY_NAMES = ("scale_x", "scale_y", "bow_x_mm", "bow_y_mm", "twist_mm")
@@ -45,22 +44,6 @@ FRAMES = {
     "eye-in-hand": ("T_cam_flange", "T_base_target", "T_flange_cam", "T_base_target"),
     "eye-to-hand": ("T_cam_base", "T_flange_target", "T_base_cam", "T_flange_target"),
 }
-
-
-def rotvec_exp(w: np.ndarray) -> np.ndarray:
-    """(V, 3) rotation vectors (rad) -> (V, 3, 3) rotations."""
-    return Rotation.from_rotvec(np.asarray(w, float).reshape(-1, 3)).as_matrix()
-
-
-def right_jacobians(w: np.ndarray) -> np.ndarray:
-    """(V, 3) -> (V, 3, 3) right Jacobians of Exp (see :func:`.model.right_jacobian`)."""
-    return np.array([right_jacobian(v) for v in np.asarray(w, float).reshape(-1, 3)])
-
-
-def homogeneous(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, t
-    return T
 
 
 @dataclass
@@ -166,11 +149,11 @@ class PoseModel:
 
     def L(self, x: np.ndarray) -> np.ndarray:
         """(4, 4) T_cam_flange (eye-in-hand) or T_cam_base (eye-to-hand)."""
-        return homogeneous(self.R_L_ref @ so3_exp(x[self.s_L_w]), x[self.s_L_t])
+        return transform(self.R_L_ref @ so3_exp(x[self.s_L_w]), x[self.s_L_t])
 
     def R(self, x: np.ndarray) -> np.ndarray:
         """(4, 4) T_base_target (eye-in-hand) or T_flange_target (eye-to-hand)."""
-        return homogeneous(self.R_R_ref @ so3_exp(x[self.s_R_w]), x[self.s_R_t])
+        return transform(self.R_R_ref @ so3_exp(x[self.s_R_w]), x[self.s_R_t])
 
     def view_effects(self, x: np.ndarray) -> np.ndarray:
         """(V, 6) each view's flange pose error (nu mm, w rad)."""
@@ -194,7 +177,7 @@ class PoseModel:
                view: np.ndarray, p0: np.ndarray):
         """Every frame's point along the chain, per point (N, 3) each, and the matrices."""
         L, R = self.L(x), self.R(x)
-        RE = rotvec_exp(E[:, 3:])
+        RE = so3_exp(E[:, 3:])
         bounds = np.searchsorted(view, np.arange(len(RE) + 1))
         p1 = p0 @ R[:3, :3].T + R[:3, 3]
         p2 = _per_view(B[:, :3, :3], B[:, :3, 3], p1, bounds)
@@ -271,7 +254,7 @@ class PoseModel:
         dP_dE = np.empty((N, 3, 6))
         dP_dE[:, :, :3] = M_A[view]
         dP_dE[:, :, 3:] = _rotation_columns(_per_view(M_AE, None, p2, bounds),
-                                            (M_AE @ right_jacobians(E[:, 3:]))[view])
+                                            (M_AE @ right_jacobian(E[:, 3:]))[view])
         Jl = _contract(dP, dP_dE)
         return uv - target, Jg, Jl
 

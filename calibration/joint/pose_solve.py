@@ -40,8 +40,9 @@ from scipy.spatial.transform import Rotation
 
 from armcal.cell_config.errors import IdentificationError, InputDataError
 
+from ..poses import rotvec_deg_from_rotation, so3_log, transform
 from ..vision.camera_model import CameraModel
-from .pose_model import FRAMES, PoseModel, PoseViews, homogeneous
+from .pose_model import FRAMES, PoseModel, PoseViews
 from .trust_region import minimise
 
 F_SCALE = 3.0
@@ -144,7 +145,7 @@ class PoseResult:
             out[name] = {
                 "matrix": [[float(v) for v in row] for row in T],
                 "translation_mm": [float(v) for v in T[:3, 3]],
-                "rotation_vector_deg": [float(v) for v in np.rad2deg(Rotation.from_matrix(T[:3, :3]).as_rotvec())],
+                "rotation_vector_deg": [float(v) for v in rotvec_deg_from_rotation(T[:3, :3])],
                 "std_translation_mm": [float(v) for v in se["translation_mm"]],
                 "std_rotation_deg": [float(v) for v in se["rotation_deg"]],
             }
@@ -206,7 +207,7 @@ def view_poses(data: PoseViews, camera: CameraModel) -> tuple[np.ndarray, float]
         if not ok:
             raise IdentificationError(f"view {v}: PnP failed")
         rvec, tvec = cv2.solvePnPRefineLM(P, uv, camera.camera_matrix, camera.dist_coeffs, rvec, tvec)
-        T[v] = homogeneous(cv2.Rodrigues(rvec)[0], tvec.ravel())
+        T[v] = transform(cv2.Rodrigues(rvec)[0], tvec.ravel())
         pred, _ = cv2.projectPoints(P, rvec, tvec, camera.camera_matrix, camera.dist_coeffs)
         sq += float(np.sum((pred.reshape(-1, 2) - uv) ** 2))
         n += len(P)
@@ -218,10 +219,10 @@ def mean_transform(Ts: np.ndarray) -> np.ndarray:
     views within 3 median deviations, and the median translation."""
     R = Ts[:, :3, :3]
     Rm = Rotation.from_matrix(R).mean().as_matrix()
-    ang = np.linalg.norm(Rotation.from_matrix(np.einsum("ji,vjk->vik", Rm, R)).as_rotvec(), axis=1)
+    ang = np.linalg.norm(so3_log(np.einsum("ji,vjk->vik", Rm, R)), axis=1)
     keep = ang <= max(3 * np.median(ang), 1e-12)
     Rm = Rotation.from_matrix(R[keep]).mean().as_matrix()
-    return homogeneous(Rm, np.median(Ts[keep, :3, 3], axis=0))
+    return transform(Rm, np.median(Ts[keep, :3, 3], axis=0))
 
 
 def closed_form_start(data: PoseViews, camera: CameraModel, setup: str,
@@ -242,7 +243,7 @@ def closed_form_start(data: PoseViews, camera: CameraModel, setup: str,
         Rx = _nearest_rotation(Rx)
         if Rx is None or not np.all(np.isfinite(tx)):
             continue                   # garbage in (inconsistent poses): no rotation comes out
-        X = homogeneous(Rx, np.asarray(tx).ravel())       # T_flange_cam or T_base_cam
+        X = transform(Rx, np.asarray(tx).ravel())       # T_flange_cam or T_base_cam
         T_L = np.linalg.inv(X)
         if setup == "eye-in-hand":       # T_base_target = T_base_flange T_flange_cam T_cam_target
             T_R = mean_transform(T_bf @ X @ T_ct)
@@ -277,7 +278,7 @@ def view_effects(setup: str, T_bf: np.ndarray, T_L: np.ndarray, T_R: np.ndarray,
         E = np.linalg.inv(T_L) @ T_ct @ np.linalg.inv(T_R) @ T_bf
     else:                           # L A E R = T_ct, A = T_bf
         E = np.linalg.inv(T_bf) @ np.linalg.inv(T_L) @ T_ct @ np.linalg.inv(T_R)
-    return np.c_[E[:, :3, 3], Rotation.from_matrix(E[:, :3, :3]).as_rotvec()]
+    return np.c_[E[:, :3, 3], so3_log(E[:, :3, :3])]
 
 
 def _errors_through_poses(data, camera, setup, T_L, T_R) -> np.ndarray:
@@ -615,7 +616,7 @@ def _transform_std(m: PoseModel, x: np.ndarray, cov: np.ndarray) -> dict[str, di
             xp[c] += h
             T = m.reported_transforms(xp)[name]
             J[:3, k] = (T[:3, 3] - T0[:3, 3]) / h
-            J[3:, k] = Rotation.from_matrix(T0[:3, :3].T @ T[:3, :3]).as_rotvec() / h
+            J[3:, k] = so3_log(T0[:3, :3].T @ T[:3, :3]) / h
         C = J @ cov[np.ix_(cols, cols)] @ J.T
         sd = np.sqrt(np.maximum(np.diag(C), 0.0))
         out[name] = {"translation_mm": sd[:3], "rotation_deg": np.rad2deg(sd[3:])}

@@ -19,20 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..poses import camera_facing, invert_transform, so3_exp, transform, transform_from_rotvec_deg
 from ..vision.camera_model import CameraModel
 from ..vision.projection import project
-from .pose_model import PoseViews, homogeneous
-from .synthetic import pose
-
-
-def look_at_target(centre_mm: np.ndarray, distance_mm: float, tilt_deg: np.ndarray,
-                   roll_deg: float) -> np.ndarray:
-    """(4, 4) T_target_cam of a camera ``distance_mm`` from the target point ``centre_mm``,
-    its optical axis tilted by ``tilt_deg`` (2,) about the target's x and y from the target's
-    normal (the camera looks along target +z) and rolled about its axis."""
-    R = Rotation.from_euler("xyz", [tilt_deg[0], tilt_deg[1], roll_deg], degrees=True).as_matrix()
-    c = np.asarray(centre_mm, float) - R[:, 2] * distance_mm
-    return homogeneous(R, c)
+from .pose_model import PoseViews
 
 
 @dataclass
@@ -50,11 +40,11 @@ class PoseTruth:
              geometry=(0.002, -0.001, 0.3, -0.2, 0.1)) -> PoseTruth:
         """A plausible cell: camera ~100 mm off the flange (eye-in-hand) or ~1 m from the
         base (eye-to-hand), target ~0.6 m from the base or ~80 mm off the flange."""
-        mount = pose(rng.normal([0, 60, 90], 10), rng.normal([0, 0, 90], 5))
+        mount = transform_from_rotvec_deg(rng.normal([0, 60, 90], 10), rng.normal([0, 0, 90], 5))
         if setup == "eye-in-hand":
-            T_R = pose(rng.normal([600, 0, 0], 20), rng.normal([180, 0, 0], 3))
+            T_R = transform_from_rotvec_deg(rng.normal([600, 0, 0], 20), rng.normal([180, 0, 0], 3))
             return cls(setup, camera, np.linalg.inv(mount), T_R, np.asarray(geometry, float))
-        T_base_cam = pose(rng.normal([900, 0, 600], 20), rng.normal([0, -130, 0], 3))
+        T_base_cam = transform_from_rotvec_deg(rng.normal([900, 0, 600], 20), rng.normal([0, -130, 0], 3))
         return cls(setup, camera, np.linalg.inv(T_base_cam), mount, np.asarray(geometry, float))
 
 
@@ -96,8 +86,10 @@ def synthetic_pose_views(truth: PoseTruth, points: np.ndarray, n_views: int,
         if tries > 50 * n_views:
             raise ValueError("could not place the synthetic views (target too large for the camera?)")
         aim = centre + np.r_[rng.uniform(-0.2, 0.2, 2) * span, 0.0]
-        T_target_cam = look_at_target(aim, rng.uniform(*distance_mm), rng.uniform(-tilt_deg, tilt_deg, 2),
-                                      rng.uniform(-180, 180))
+        # the camera looks along target +z, tilted about the target's x and y, rolled about its axis
+        distance, tilt, roll = rng.uniform(*distance_mm), rng.uniform(-tilt_deg, tilt_deg, 2), rng.uniform(-180, 180)
+        R = Rotation.from_euler("xyz", [tilt[0], tilt[1], roll], degrees=True).as_matrix()
+        T_target_cam = camera_facing(R, aim, distance)
         T_cam_target = np.linalg.inv(T_target_cam)
         if truth.setup == "eye-in-hand":      # T_cam_target = T_cam_flange T_flange_base T_base_target
             T_bf = np.linalg.inv(np.linalg.inv(truth.T_L) @ T_cam_target @ np.linalg.inv(truth.T_R))
@@ -111,7 +103,7 @@ def synthetic_pose_views(truth: PoseTruth, points: np.ndarray, n_views: int,
         if inside.sum() < min_points:
             continue
         E = np.r_[rng.normal(0, pose_noise_mm, 3), np.deg2rad(rng.normal(0, pose_noise_deg, 3))]
-        E_inv = np.linalg.inv(homogeneous(Rotation.from_rotvec(E[3:]).as_matrix(), E[:3]))
+        E_inv = invert_transform(transform(so3_exp(E[3:]), E[:3]))
         k = len(T_true)
         T_true.append(T_bf)
         T_reported.append(T_bf @ E_inv)

@@ -59,9 +59,10 @@ from ..identifiability import project_out
 from ..jacobians import params_to_vector, position_jacobian_params
 from ..kinematics import fk, fk_matrix
 from ..parallel import thread_map
+from ..poses import rotvec_deg_from_rotation, skew
 from ..prior_fit import _rigid_columns, prior_sigmas, workspace_configurations, workspace_grams, workspace_prior_root
 from ..robot_model import ANGLE_KINDS, RobotModel
-from .model import COMPLIANCE_JOINTS, CornerData, JointModel, so3_log
+from .model import COMPLIANCE_JOINTS, CornerData, JointModel
 from .references import reference_rows
 from .trust_region import minimise
 
@@ -191,7 +192,7 @@ class JointResult:
 
         def pose(prefix, T):
             return {"translation_mm": [float(v) for v in T[:3, 3]],
-                    "rotation_deg": [float(v) for v in np.rad2deg(so3_log(T[:3, :3]))],
+                    "rotation_deg": [float(v) for v in rotvec_deg_from_rotation(T[:3, :3])],
                     "matrix": [[float(v) for v in row] for row in T],
                     "std_error_translation_mm": [self.sigma(f"{prefix}_t{a}_mm") for a in "xyz"],
                     "std_error_rotation_deg": [float(np.rad2deg(self.sigma(f"{prefix}_r{a}_rad")))
@@ -273,7 +274,6 @@ def gauge_free(robot: RobotModel, n: int = 100) -> tuple[np.ndarray, list[str]]:
     J = np.concatenate([Jp, Jw * L], axis=1).transpose(0, 1, 2).reshape(-1, len(names))
     nui = np.zeros((n, 6, 12))
     eye = np.broadcast_to(np.eye(3), (n, 3, 3))
-    from .model import skew
 
     nui[:, 0:3, 0:3] = eye                     # base translation
     nui[:, 0:3, 3:6] = -skew(p)                # base rotation: dp = w x p

@@ -17,11 +17,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..ik import solve_ik
 from ..kinematics import fk_matrix
 from ..pose_design import centre_pose, sphere_camera_poses
+from ..poses import rotation_about, transform_from_rotvec_deg
 from ..robot_model import RobotModel
 from ..synthetic import random_error_set
 from .model import COMPLIANCE_JOINTS, CornerData, torque_proxy
@@ -43,19 +43,11 @@ def earlier_calibration(camera, focal_rel: float = 0.003, cx_px: float = 1.5,
     return CameraModel(camera.image_size, K, D, "given")
 
 
-def pose(translation_mm, rotvec_deg) -> np.ndarray:
-    """(4, 4) from a translation (mm) and a rotation vector (deg)."""
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_rotvec(np.deg2rad(np.asarray(rotvec_deg, float))).as_matrix()
-    T[:3, 3] = translation_mm
-    return T
-
-
 def level_board(centre_base_mm, yaw_deg: float, tilt_deg: float, size_mm) -> np.ndarray:
     """(4, 4) T_base_board of a board lying face up (z down), squares' centre at
     ``centre_base_mm``."""
-    R = (Rotation.from_euler("z", yaw_deg, degrees=True)
-         * Rotation.from_euler("x", tilt_deg, degrees=True)).as_matrix() @ np.diag([1.0, -1, -1])
+    R = (rotation_about((0.0, 0.0, 1.0), np.deg2rad(yaw_deg))
+         @ rotation_about((1.0, 0.0, 0.0), np.deg2rad(tilt_deg))) @ np.diag([1.0, -1, -1])
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = np.asarray(centre_base_mm, float) - R @ np.array([size_mm[0] / 2, size_mm[1] / 2, 0])
@@ -93,7 +85,7 @@ class SyntheticTruth:
         err[5, :4] = nominal.params[5, :4]
         true = nominal.with_params(err, name="truth")
         return cls(true, nominal, level_board([500.0, 0.0, 496.0], 1.5, 0.02, layout.size_mm),
-                   pose([40.0, 0.0, -50.0], [180.0, 0.0, 0.0]),
+                   transform_from_rotvec_deg([40.0, 0.0, -50.0], [180.0, 0.0, 0.0]),
                    np.array(camera.camera_matrix, float), np.array(camera.dist_coeffs, float),
                    camera.image_size, np.asarray(geometry, float),
                    np.deg2rad(np.asarray(compliance_deg_per_m, float)))

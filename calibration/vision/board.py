@@ -32,6 +32,7 @@ import numpy as np
 
 from armcal.cell_config.errors import ConfigError, VisionError
 from armcal.cell_config.fields import Fields
+from armcal.cell_config.numbers import plain_number
 
 from . import mseq
 
@@ -124,11 +125,11 @@ class BoardSpec:
         out: dict[str, Any] = {}
         if self.name:
             out["name"] = self.name
-        out.update(square_mm=_num(self.square_mm), rows=self.rows, cols=self.cols,
+        out.update(square_mm=plain_number(self.square_mm), rows=self.rows, cols=self.cols,
                    window=list(self.window),
                    polynomial=list(self.polynomial) if self.polynomial else "auto",
-                   mark_radius=_num(self.mark_radius), margin_mm=_num(self.margin_mm),
-                   px_per_mm=_num(self.px_per_mm))
+                   mark_radius=plain_number(self.mark_radius), margin_mm=plain_number(self.margin_mm),
+                   px_per_mm=plain_number(self.px_per_mm))
         return out
 
 
@@ -153,11 +154,6 @@ def _exponents(f: Fields, key: str) -> tuple[int, ...]:
     if len(set(raw)) != len(raw):
         raise f.error(key, f"repeated exponent in {raw!r}")
     return tuple(sorted(raw, reverse=True))
-
-
-def _num(v: float) -> float | int:
-    v = float(v)
-    return int(v) if v.is_integer() else v
 
 
 # --- code generation ------------------------------------------------------------------------
@@ -495,10 +491,10 @@ class BoardLayout(SquaresGrid):
         out: dict[str, Any] = {}
         if self.name:
             out["name"] = self.name
-        out.update(square_mm=_num(self.square_mm), rows=self.rows, cols=self.cols,
+        out.update(square_mm=plain_number(self.square_mm), rows=self.rows, cols=self.cols,
                    window=list(self.window), polynomial=list(self.polynomial),
-                   mark_radius=_num(self.mark_radius), margin_mm=_num(self.margin_mm),
-                   px_per_mm=_num(self.px_per_mm), origin_px=[_num(v) for v in self.origin_px],
+                   mark_radius=plain_number(self.mark_radius), margin_mm=plain_number(self.margin_mm),
+                   px_per_mm=plain_number(self.px_per_mm), origin_px=[plain_number(v) for v in self.origin_px],
                    bits=[[int(b) for b in row] for row in self.bits])
         if self.proof is not None:
             out["proof"] = self.proof.to_dict()

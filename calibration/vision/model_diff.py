@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..poses import so3_exp
 from .camera_model import CameraModel
 
 VALID_REPROJECTION_PX = 1e-3
@@ -73,7 +74,6 @@ def projection_difference(reference: CameraModel, other: CameraModel, range_mm: 
         region).
     """
     from scipy.optimize import least_squares
-    from scipy.spatial.transform import Rotation
 
     if tuple(reference.image_size) != tuple(other.image_size):
         raise ValueError(f"image sizes differ: {reference.image_size} vs {other.image_size}")
@@ -83,7 +83,7 @@ def projection_difference(reference: CameraModel, other: CameraModel, range_mm: 
     u, P = u[ok], float(range_mm) * rays[ok]
 
     def diff(w):
-        return (project(other, P @ Rotation.from_rotvec(w).as_matrix().T) - u).ravel()
+        return (project(other, P @ so3_exp(w).T) - u).ravel()
 
     w = np.zeros(3)
     if fit_rotation:

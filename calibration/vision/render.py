@@ -48,6 +48,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from armcal.calibration.poses import look_at
 from armcal.cell_config.errors import VisionError
 
 from .board import BoardLayout
@@ -1238,26 +1239,6 @@ def visible_corners(layout: BoardLayout, camera: CameraModel, T_board_cam: np.nd
     inside = ((uv[:, 0] >= -0.5 + border_px) & (uv[:, 0] <= w - 0.5 - border_px)
               & (uv[:, 1] >= -0.5 + border_px) & (uv[:, 1] <= h - 0.5 - border_px))
     return ids[inside], uv[inside]
-
-
-def look_at(camera_board_mm, target_board_mm, up_board=(0.0, -1.0, 0.0)) -> np.ndarray:
-    """T_board_cam (4, 4) of a camera at ``camera_board_mm`` looking at ``target_board_mm``.
-
-    The image's "up" (-y of the camera) is as close as possible to ``up_board`` (default the
-    board's -y, so the board appears upright: its row 0 at the top of the image).
-    """
-    c = np.asarray(camera_board_mm, dtype=np.float64)
-    z = np.asarray(target_board_mm, dtype=np.float64) - c
-    z /= np.linalg.norm(z)
-    down = -np.asarray(up_board, dtype=np.float64)
-    y = down - z * (down @ z)
-    if np.linalg.norm(y) < 1e-9:
-        raise VisionError("look_at: up direction is parallel to the viewing direction")
-    y /= np.linalg.norm(y)
-    x = np.cross(y, z)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, c
-    return T
 
 
 def orbit_view(target_board_mm, distance_mm: float, tilt_deg: float = 0.0,

@@ -59,6 +59,7 @@ import numpy as np
 
 from armcal.cell_config.errors import VisionError
 from armcal.cell_config.fields import Fields
+from armcal.cell_config.numbers import plain_number
 
 from .board import MAX_ORIGIN_PX, MAX_SQUARE_MM, MIN_MARGIN_MM, BoardLayout, BoardSpec, build_layout
 from .detect import DetectorParams, _NotFound, _off_grid, detect_board, find_candidates, link_grid, refine_corners
@@ -229,7 +230,7 @@ class _GridTarget(Target):
         return out
 
     def _print_dict(self) -> dict:
-        return {"margin_mm": _num(self.margin_mm), "px_per_mm": _num(self.px_per_mm)}
+        return {"margin_mm": plain_number(self.margin_mm), "px_per_mm": plain_number(self.px_per_mm)}
 
     keeps_unrefined: ClassVar[bool] = False
     """Keep a detector's own corner where the saddle refinement does not settle (ChArUco:
@@ -329,11 +330,6 @@ def _y_down(candidates: list[np.ndarray]) -> np.ndarray:
     return max(candidates, key=down)
 
 
-def _num(v: float) -> float | int:
-    v = float(v)
-    return int(v) if v.is_integer() else v
-
-
 # --- chessboard ---------------------------------------------------------------------------------
 
 @dataclass(frozen=True, eq=True)
@@ -376,7 +372,7 @@ class ChessboardTarget(_GridTarget):
 
     def to_dict(self) -> dict:
         return {**self._common_dict(), "cols": self.cols, "rows": self.rows,
-                "square_mm": _num(self.square_mm), **self._print_dict()}
+                "square_mm": plain_number(self.square_mm), **self._print_dict()}
 
     def detect(self, gray: np.ndarray, centre=None) -> TargetDetection:
         t0 = time.perf_counter()
@@ -551,7 +547,7 @@ class CharucoTarget(_GridTarget):
 
     def to_dict(self) -> dict:
         return {**self._common_dict(), "squares_x": self.squares_x, "squares_y": self.squares_y,
-                "square_mm": _num(self.square_mm), "marker_mm": _num(self.marker_mm),
+                "square_mm": plain_number(self.square_mm), "marker_mm": plain_number(self.marker_mm),
                 "dictionary": self.dictionary, "legacy_pattern": bool(self.legacy_pattern),
                 **self._print_dict()}
 
@@ -619,7 +615,7 @@ class CirclesTarget(_GridTarget):
 
     def to_dict(self) -> dict:
         return {**self._common_dict(), "cols": self.cols, "rows": self.rows,
-                "spacing_mm": _num(self.spacing_mm), "diameter_mm": _num(self.diameter_mm),
+                "spacing_mm": plain_number(self.spacing_mm), "diameter_mm": plain_number(self.diameter_mm),
                 **self._print_dict()}
 
     def detect(self, gray: np.ndarray, centre=None) -> TargetDetection:

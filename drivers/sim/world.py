@@ -50,9 +50,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from armcal.calibration.joint.synthetic import level_board
 from armcal.calibration.kinematics import fk_matrix
+from armcal.calibration.poses import transform_from_rotvec_deg
 from armcal.calibration.robot_model import RobotModel
 from armcal.calibration.synthetic import random_error_set
 from armcal.cell_config.fields import Fields
@@ -116,25 +117,6 @@ def board_size_mm(layout) -> tuple[float, float]:
         w, h = layout.size_mm
         return float(w), float(h)
     return float(layout.cols * layout.square_mm), float(layout.rows * layout.square_mm)
-
-
-def level_board_pose(centre_base_mm, yaw_deg: float, tilt_deg: float, size_mm) -> np.ndarray:
-    """(4, 4) T_base_board of a board lying face up, centre at ``centre_base_mm``, z down."""
-    R = (Rotation.from_euler("z", yaw_deg, degrees=True)
-         * Rotation.from_euler("x", tilt_deg, degrees=True)).as_matrix() @ np.diag([1.0, -1.0, -1.0])
-    w, h = size_mm
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = np.asarray(centre_base_mm, float) - R @ np.array([w / 2.0, h / 2.0, 0.0])
-    return T
-
-
-def pose_matrix(translation_mm, rotvec_deg) -> np.ndarray:
-    """(4, 4) from a translation (mm) and a rotation vector (deg)."""
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_rotvec(np.deg2rad(np.asarray(rotvec_deg, float))).as_matrix()
-    T[:3, 3] = translation_mm
-    return T
 
 
 class SimulatedWorld:
@@ -360,10 +342,10 @@ class SimulatedWorld:
         if f.has("flange_cam"):
             fc = f.sub("flange_cam")
             fc.unknown_keys({"translation_mm", "rotation_deg"})
-            T_flange_cam = pose_matrix(fc.numbers("translation_mm", length=3, min=-2000.0, max=2000.0),
+            T_flange_cam = transform_from_rotvec_deg(fc.numbers("translation_mm", length=3, min=-2000.0, max=2000.0),
                                        fc.numbers("rotation_deg", length=3, min=-360.0, max=360.0))
         if f.has("board_centre_base_mm") and T_flange_cam is not None:    # laid out by hand
-            T_base_board = level_board_pose(_board_centre(f), yaw, tilt, board_size_mm(layout))
+            T_base_board = level_board(_board_centre(f), yaw, tilt, board_size_mm(layout))
             home = np.zeros(robot.n_joints) if robot.home is None else robot.home
             q0 = _start_joints(f) if f.has("start_joints_deg") else np.asarray(home, float)
         else:
@@ -425,9 +407,9 @@ def _derived_layout(top: Fields, f: Fields, base: Path, layout, yaw_deg: float, 
     p = cached_placement(full, distance, radius, mount)
     T_frame0_base, T_frame6_cam_derived = p.in_chain_frames(full)
     if f.has("board_centre_base_mm"):
-        T_base_board = level_board_pose(_board_centre(f), yaw_deg, tilt_deg, board_size_mm(layout))
+        T_base_board = level_board(_board_centre(f), yaw_deg, tilt_deg, board_size_mm(layout))
     else:
-        T_base_board = T_frame0_base @ level_board_pose(p.board_centre_base_mm, p.heading_deg + yaw_deg,
+        T_base_board = T_frame0_base @ level_board(p.board_centre_base_mm, p.heading_deg + yaw_deg,
                                                         tilt_deg, board_size_mm(layout))
     q0 = _start_joints(f) if f.has("start_joints_deg") else p.q_start_rad
     mount_chain = T_frame6_cam_derived if T_frame6_cam is None else T_frame6_cam
