@@ -37,6 +37,7 @@ import bench_id_figaroh as figaroh
 import numpy as np
 
 from armcal.calibration.identification import identify
+from armcal.calibration.identify_settings import IdentifySettings
 from armcal.calibration.kinematics import fk, fk_matrix
 from armcal.calibration.urdf import robot_to_urdf
 
@@ -46,7 +47,7 @@ warnings.filterwarnings("ignore")
 def armcal_method(frame_rotation: str):
     def run(case: data.Case):
         t0, c0 = time.perf_counter(), time.process_time()
-        result = identify(case.nominal, case.q, case.measured_mm, frame_rotation=frame_rotation)
+        result = identify(case.nominal, case.q, case.measured_mm, IdentifySettings(frame_rotation=frame_rotation))
         return result.predict_measurements, (time.perf_counter() - t0, time.process_time() - c0)
     return run
 

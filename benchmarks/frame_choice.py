@@ -21,6 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from armcal.calibration.identification import identify
+from armcal.calibration.identify_settings import IdentifySettings
 from armcal.calibration.synthetic import measure_end_points, random_error_set
 from armcal.cell_config import load_robot
 
@@ -55,7 +56,7 @@ def main() -> None:
             errors = []
             for seed in range(args.seeds):
                 q, m, q_new, m_new = world(robot, seed, angles, noise)
-                fits = {f: identify(robot, q, m, frame_rotation=f) for f in ("none", "full", "auto")}
+                fits = {f: identify(robot, q, m, IdentifySettings(frame_rotation=f)) for f in ("none", "full", "auto")}
                 chosen[fits["auto"].solver["frame_rotation"]] += 1
                 errors.append([np.mean(np.linalg.norm(fits[f].predict_measurements(q_new) - m_new, axis=1))
                                for f in ("none", "full", "auto")])

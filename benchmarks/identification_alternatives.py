@@ -23,15 +23,16 @@ import time
 import numpy as np
 
 from armcal.calibration.identification import identify
+from armcal.calibration.identify_settings import IdentifySettings
 from armcal.calibration.kinematics import fk
 from armcal.calibration.synthetic import centre_pose, design_joints, measure_end_points, random_error_set, sphere_design
 from armcal.cell_config import load_robot
 from armcal.cell_config.errors import ArmcalError
 
-VARIANTS = {"lm-abs": dict(method="lm", residual="absolute"),
-            "lm-disp": dict(method="lm", residual="displacement"),
-            "lm-noreg": dict(method="lm", residual="absolute", regularise=False),
-            "gn-disp": dict(method="gn", residual="displacement")}
+VARIANTS = {"lm-abs": IdentifySettings(method="lm", residual="absolute"),
+            "lm-disp": IdentifySettings(method="lm", residual="displacement"),
+            "lm-noreg": IdentifySettings(method="lm", residual="absolute", regularisation="none"),
+            "gn-disp": IdentifySettings(method="gn", residual="displacement")}
 
 
 def test_configs(robot, T_centre, radius, orientation, n, seed):
@@ -73,7 +74,7 @@ def main() -> None:
                 for name, kw in VARIANTS.items():
                     t = time.perf_counter()
                     try:
-                        res = identify(robot, q, m, **kw)
+                        res = identify(robot, q, m, kw)
                     except ArmcalError:
                         acc[name].append((np.inf, np.inf, time.perf_counter() - t))
                         continue

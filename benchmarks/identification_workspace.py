@@ -33,6 +33,7 @@ import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from armcal.calibration.identification import identify  # noqa: E402
+from armcal.calibration.identify_settings import IdentifySettings  # noqa: E402
 from armcal.calibration.kinematics import fk  # noqa: E402
 from armcal.calibration.synthetic import centre_pose, design_joints, measure_end_points, random_error_set, sphere_design  # noqa: E402
 from armcal.cell_config import ROOT, load_robot  # noqa: E402
@@ -41,11 +42,11 @@ from armcal.cell_config.errors import IdentificationError  # noqa: E402
 CENTRE_MM = (460.0, 0.0, 846.0)
 METHODS = {
     "nominal": None,
-    "prior": dict(regularisation="prior"),
-    "tolerance": dict(regularisation="tolerance"),
-    "cv": dict(regularisation="cv"),
-    "none": dict(regularisation="none"),
-    "gn": dict(method="gn"),
+    "prior": IdentifySettings(holdout=0.2, seed=1, regularisation="prior"),
+    "tolerance": IdentifySettings(holdout=0.2, seed=1, regularisation="tolerance"),
+    "cv": IdentifySettings(holdout=0.2, seed=1, regularisation="cv"),
+    "none": IdentifySettings(holdout=0.2, seed=1, regularisation="none"),
+    "gn": IdentifySettings(holdout=0.2, seed=1, method="gn"),
 }
 SPREADS = ("1x", "2x", "4x", "whole")
 
@@ -104,13 +105,13 @@ def main(argv=None) -> int:
                 for name in args.methods:
                     row = rows[name]
                     if METHODS[name] is None:
-                        res = identify(robot, q, m, holdout=0.2, seed=1, regularisation="cv")
+                        res = identify(robot, q, m, IdentifySettings(holdout=0.2, seed=1, regularisation="cv"))
                         row["hold"].append(res.stats["before"]["holdout"]["mean"])
                         row["ws"].append([nominal[k] for k in SPREADS])
                         continue
                     t0 = time.perf_counter()
                     try:
-                        res = identify(robot, q, m, holdout=0.2, seed=1, **METHODS[name])
+                        res = identify(robot, q, m, METHODS[name])
                     except IdentificationError:
                         row["failed"] += 1
                         continue

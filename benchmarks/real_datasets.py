@@ -35,6 +35,7 @@ import numpy as np
 from armcal.calibration import tool_kinematics as tk
 from armcal.calibration.cross_validation import make_folds
 from armcal.calibration.identification import fit_measurement_frame, identify
+from armcal.calibration.identify_settings import IdentifySettings
 from armcal.cell_config import load_robot
 from armcal.tools.identify import read_measurements
 
@@ -53,12 +54,10 @@ def load(folder: Path):
     return robot, q, m, R
 
 
-def armcal_method(**options):
+def armcal_method(orientation: bool = False, **settings):
     def run(robot, q, m, R, fit, hold):
-        use_R = R if options.get("orientation") else None
-        opts = {k: v for k, v in options.items() if k != "orientation"}
-        res = identify(robot, q, m, centre=int(fit[0]), holdout_index=hold, R_meas_tool=use_R,
-                       **opts)
+        res = identify(robot, q, m, IdentifySettings(**settings), centre=int(fit[0]), holdout_index=hold,
+                       R_meas_tool=R if orientation else None)
         return res.predict_measurements(q[hold])
     return run
 

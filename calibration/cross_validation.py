@@ -1,7 +1,7 @@
 """K-fold and leave-one-out cross-validation of an identification.
 
 Every fold is a full :func:`~armcal.calibration.identification.identify` on the other rows
-(same options, so ``auto`` frame choice and prior widening are re-decided per fold); its
+(same settings, so ``auto`` frame choice and prior widening are re-decided per fold); its
 held-out rows are scored by the fold's own model and measurement frame, and the nominal model
 by a frame fitted on the same fitted rows (the fair "before"). Each row is held out exactly
 once, so the statistics cover every row.
@@ -21,6 +21,7 @@ from armcal.cell_config.errors import InputDataError
 
 from . import tool_kinematics as tk
 from .identification import error_stats, identify
+from .identify_settings import IdentifySettings
 
 
 def make_folds(n: int, folds: int | str, seed: int = 0) -> list[np.ndarray]:
@@ -36,12 +37,15 @@ def make_folds(n: int, folds: int | str, seed: int = 0) -> list[np.ndarray]:
 
 
 def cross_validate(robot, q: np.ndarray, m: np.ndarray, folds: int | str = "loo", seed: int = 0,
-                   centre: int = 0, R_meas_tool: np.ndarray | None = None, **options) -> dict:
+                   centre: int = 0, R_meas_tool: np.ndarray | None = None,
+                   settings: IdentifySettings | None = None, R_meas_base: np.ndarray | None = None) -> dict:
     """Held-out position errors of ``identify`` over folds (see the module docstring).
 
     Args:
         q (N, n) rad, m (N, 3) mm, R_meas_tool (N, 3, 3) or None: as for ``identify``.
-        folds: ``"loo"`` or K. seed: the K-fold shuffle. options: passed to ``identify``.
+        folds: ``"loo"`` or K. seed: the K-fold shuffle.
+        settings, R_meas_base: passed to ``identify`` (its hold-out fraction is not used: the
+            folds are the held-out rows).
 
     Returns:
         {"folds", "after", "before" (error_stats, mm), "per_point_after_mm",
@@ -56,8 +60,8 @@ def cross_validate(robot, q: np.ndarray, m: np.ndarray, folds: int | str = "loo"
     for hold in parts:
         rest = np.setdiff1d(np.arange(n), hold)
         c = centre if centre not in hold else int(rest[0])
-        res = identify(robot, q, m, centre=c, holdout_index=hold, R_meas_tool=R_meas_tool,
-                       **options)
+        res = identify(robot, q, m, settings, centre=c, holdout_index=hold, R_meas_tool=R_meas_tool,
+                       R_meas_base=R_meas_base)
         after[hold] = np.linalg.norm(res.predict_measurements(q[hold]) - m[hold], axis=1)
         assert res.nominal_frame is not None
         R0, t0 = res.nominal_frame

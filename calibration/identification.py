@@ -51,11 +51,12 @@ Solvers:
   generic configurations) is held at nominal; with ``cv`` and ``none`` everything this data
   cannot determine is held.
 - ``gn``: the paper's Gauss-Newton with the pseudo-inverse of the stacked Jacobian on every
-  parameter, kept for comparison. It amplifies noise on near-singular data.
+  parameter, to reproduce the paper (``armcal identify --solver gn``, a cell's
+  ``routine: method: gn``). It amplifies noise on near-singular data.
 
 Synopsis::
 
-    res = identify(robot, q_rad, m_mm, holdout=0.2, seed=1)
+    res = identify(robot, q_rad, m_mm, IdentifySettings(holdout=0.2, seed=1))
     res.robot                      # identified RobotModel (save with cell_config.save_robot)
     res.std_error                  # (P,) posterior standard errors, nan where held at nominal
     res.std_error_unregularised    # (P,) what the data alone determines (no prior, no ridge)
@@ -80,13 +81,13 @@ from armcal.cell_config.numbers import plain_number
 
 from . import tool_kinematics as tk
 from .identifiability import Identifiability, analyse, project_out
+from .identify_settings import IdentifySettings, PriorTolerances
 from .poses import left_jacobian_inverse, rotation_about, so3_log
 from .prior_fit import (
     EVIDENCE_GAIN_MIN,
     evidence_scales,
     posterior_covariance,
     prior_group,
-    prior_sigmas,
     solve_map,
     workspace_configurations,
     workspace_grams,
@@ -97,20 +98,6 @@ from .robot_model import RobotModel, Tool
 
 log = logging.getLogger(__name__)
 
-METHODS = ("lm", "gn")
-REGULARISATIONS = ("prior", "tolerance", "cv", "none")
-DEFAULT_PRIOR_LENGTH_MM = 1.0
-"""Default prior sigma of a link length deviation (d, a) from nominal, mm."""
-DEFAULT_PRIOR_ANGLE_DEG = 0.1
-"""Default prior sigma of a twist deviation (alpha, beta) from nominal, deg."""
-DEFAULT_PRIOR_OFFSET_DEG = 0.1
-"""Default prior sigma of a joint offset deviation (theta: the joint's zero), deg."""
-DEFAULT_PRIOR_TOOL_MM = 10.0
-"""Default prior sigma of the tool point, mm: a tool is rarely known to better than mm."""
-DEFAULT_PRIOR_TOOL_DEG = 1.0
-"""Default prior sigma of the tool axes, deg."""
-RESIDUALS = ("absolute", "displacement")
-FRAME_ROTATIONS = ("auto", "none", "z", "full")
 AUTO_FRAME_RATIO = 2.0
 """With the frame model given (``none``, ``z``), a fit whose RMS residual is more than this
 many times a free rotation's is reported (try ``full``)."""
@@ -427,92 +414,50 @@ class _Setup:
     L: float
     prior_sd: np.ndarray
     full: _Problem
-    options: dict
+    settings: IdentifySettings
     generic_cache: dict = field(default_factory=dict)
 
 
-def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray, *, centre: int = 0,
-             method: str = "lm", residual: str = "absolute", frame_rotation: str = "auto",
-             R_meas_base: np.ndarray | None = None, holdout: float = 0.0, seed: int = 0,
-             holdout_index: np.ndarray | None = None, regularise: bool = True,
-             max_nfev: int = 30, regularisation: str = "prior",
-             prior_length_mm: float = DEFAULT_PRIOR_LENGTH_MM,
-             prior_angle_deg: float = DEFAULT_PRIOR_ANGLE_DEG,
-             prior_offset_deg: float = DEFAULT_PRIOR_OFFSET_DEG,
-             prior_tool_mm: float = DEFAULT_PRIOR_TOOL_MM,
-             prior_tool_deg: float = DEFAULT_PRIOR_TOOL_DEG,
-             widen_prior: bool = True,
-             noise_mm: float | None = None,
-             R_meas_tool: np.ndarray | None = None,
-             rotation_noise_deg: float | None = None) -> IdentificationResult:
+def identify(robot: RobotModel, q: np.ndarray, m: np.ndarray,
+             settings: IdentifySettings | None = None, *, centre: int = 0,
+             R_meas_base: np.ndarray | None = None, R_meas_tool: np.ndarray | None = None,
+             holdout_index: np.ndarray | None = None) -> IdentificationResult:
     """Identify the MDH (and tool) parameters of ``robot`` from measured tool points.
 
     Args:
         robot: nominal model (start point, regularisation target, limits kept; its tool, if
             any, is identified too).
         q: (N, n) joint readings, rad. m: (N, 3) measured points, mm, measurement frame.
+        settings: how (:class:`~.identify_settings.IdentifySettings`, default its defaults:
+            solver, residual, frame model, hold-out draw, regularisation and its tolerances,
+            known noise); the module docstring says what each choice does.
         centre: row of the centre configuration (displacement residuals, paper statistics).
-        method: ``lm`` (default, robust) or ``gn`` (the paper's Gauss-Newton).
-        residual: ``absolute`` (default, unknown frame origin) or ``displacement``.
-        frame_rotation: ``auto`` (default), ``none``, ``z`` or ``full``: what of the
-            measurement axes to estimate on top of ``R_meas_base`` (known rotation, default
-            identity); ``auto`` see the module docstring.
-        holdout: fraction of rows (never the centre) kept out of the fit for validation, drawn
-            with ``seed``; or give ``holdout_index`` explicitly.
-        regularisation: ``lm`` only. ``prior`` (default): MAP with a Gaussian prior on every
-            parameter's deviation from nominal, sized per kind (``prior_length_mm`` for d and
-            a, ``prior_offset_deg`` for theta, ``prior_angle_deg`` for alpha and beta,
-            ``prior_tool_mm`` / ``prior_tool_deg`` for the tool), weighed against the noise
-            sigma (``noise_mm`` if known, else estimated from the residuals to consistency)
-            and widened per kind where the data contradict it (``widen_prior``). ``cv``: the
-            ridge toward nominal with its strength chosen by leave-one-point-out
-            cross-validation. ``none``: plain LM on the determined set.
-        regularise: ``False`` is the older spelling of ``regularisation="none"``.
+        R_meas_base: (3, 3) known rotation of the measurement axes (default identity), on
+            top of which ``settings.frame_rotation`` estimates.
         R_meas_tool: (N, 3, 3) measured tool orientations in the measurement frame, or None.
-        rotation_noise_deg: their noise sigma per axis, deg (default: estimated).
+        holdout_index: the rows kept out of the fit (never the centre); default drawn from
+            ``settings.holdout`` and ``settings.seed``.
 
     Raises:
         InputDataError: shapes, non-finite values, fewer equations than unknowns.
         IdentificationError: the solver failed or diverged.
     """
     t_start = time.perf_counter()
-    options = _check_options(
-        method=method, residual=residual, frame_rotation=frame_rotation,
-        regularisation="none" if not regularise else regularisation, max_nfev=max_nfev,
-        prior_length_mm=prior_length_mm, prior_angle_deg=prior_angle_deg,
-        prior_offset_deg=prior_offset_deg, prior_tool_mm=prior_tool_mm,
-        prior_tool_deg=prior_tool_deg, widen_prior=widen_prior, noise_mm=noise_mm,
-        rotation_noise_deg=rotation_noise_deg)
-    q, m, R_meas_tool = _check_data(robot, q, m, R_meas_tool, centre, residual)
-    fit, hold = _split_holdout(len(q), centre, holdout, seed, holdout_index)
+    settings = IdentifySettings() if settings is None else settings
+    q, m, R_meas_tool = _check_data(robot, q, m, R_meas_tool, centre, settings.residual)
+    fit, hold = _split_holdout(len(q), centre, settings.holdout, settings.seed, holdout_index)
     R_known = np.eye(3) if R_meas_base is None else np.asarray(R_meas_base, float)
-    if frame_rotation != "auto":
-        result = _fit(_setup(robot, q, m, R_meas_tool, centre, fit, hold, frame_rotation,
-                             R_known, options))
+    if settings.frame_rotation != "auto":
+        result = _fit(_setup(robot, q, m, R_meas_tool, centre, fit, hold, settings.frame_rotation,
+                             R_known, settings))
         result.warnings += _frame_warnings(result, q, m, R_known)
     else:
-        result = _fit_auto_frame(robot, q, m, R_meas_tool, centre, fit, hold, R_known, options)
-    result.warnings += _residual_warnings(result, noise_mm)
+        result = _fit_auto_frame(robot, q, m, R_meas_tool, centre, fit, hold, R_known, settings)
+    result.warnings += _residual_warnings(result, settings.noise_mm)
     for text in result.warnings:
         log.info("%s", text)
     result.solver["time_s"] = float(time.perf_counter() - t_start)
     return result
-
-
-def _check_options(**o) -> dict:
-    """The identification options, validated (InputDataError names the bad one)."""
-    for key, choices in (("regularisation", REGULARISATIONS), ("method", METHODS),
-                         ("residual", RESIDUALS), ("frame_rotation", FRAME_ROTATIONS)):
-        if o[key] not in choices:
-            raise InputDataError(f"{key} must be one of {', '.join(choices)}, got {o[key]!r}")
-    for key in ("prior_length_mm", "prior_angle_deg", "prior_offset_deg", "prior_tool_mm",
-                "prior_tool_deg"):
-        if not (np.isfinite(o[key]) and o[key] > 0):
-            raise InputDataError(f"prior sigmas must be positive numbers, got {key} = {o[key]}")
-    for key in ("noise_mm", "rotation_noise_deg"):
-        if o[key] is not None and not (np.isfinite(o[key]) and o[key] > 0):
-            raise InputDataError(f"{key} must be a positive number, got {o[key]}")
-    return o
 
 
 def _check_data(robot, q, m, R_meas_tool, centre, residual):
@@ -535,12 +480,12 @@ def _check_data(robot, q, m, R_meas_tool, centre, residual):
     return q, m, R_meas_tool
 
 
-def _fit_auto_frame(robot, q, m, R_meas_tool, centre, fit, hold, R_known, options):
+def _fit_auto_frame(robot, q, m, R_meas_tool, centre, fit, hold, R_known, settings):
     """Fit every frame model of :data:`AUTO_FRAME_MODELS`; keep the one
     :func:`choose_frame_model` picks from their leave-one-point-out errors."""
     fits, loo = {}, {}
     for frame in AUTO_FRAME_MODELS:
-        setup = _setup(robot, q, m, R_meas_tool, centre, fit, hold, frame, R_known, options)
+        setup = _setup(robot, q, m, R_meas_tool, centre, fit, hold, frame, R_known, settings)
         fits[frame], sol = _fit_with_solution(setup)
         loo[frame] = loo_position_errors(sol, setup.scale[sol.problem.free])
     chosen = choose_frame_model(loo)
@@ -643,7 +588,7 @@ def _residual_warnings(res: IdentificationResult, noise_mm: float | None) -> lis
 
 
 def _setup(robot, q, m, R_meas_tool, centre, fit, hold, frame_rotation, R_known,
-           options) -> _Setup:
+           settings: IdentifySettings) -> _Setup:
     """The problem on the fitted rows: start frame, tool frame for orientations, scales, prior."""
     c_fit = int(np.flatnonzero(fit == centre)[0]) if centre in fit else 0
     qf, mf = q[fit], m[fit]
@@ -654,15 +599,11 @@ def _setup(robot, q, m, R_meas_tool, centre, fit, hold, frame_rotation, R_known,
     names = tk.parameter_names(robot)
     L = _length_scale(robot, qf)
     scale = parameter_scale(robot, L)
-    prior_sd = prior_sigmas(names, options["prior_length_mm"],
-                            np.deg2rad(options["prior_angle_deg"]),
-                            prior_offset_rad=np.deg2rad(options["prior_offset_deg"]),
-                            prior_tool_mm=options["prior_tool_mm"],
-                            prior_tool_rad=np.deg2rad(options["prior_tool_deg"]))
-    full = _Problem(robot, qf, mf, c_fit, options["residual"], frame_rotation, R_start,
-                    np.arange(len(names)), Rf, _initial_rotation_weight(options))
-    return _Setup(robot, q, m, R_meas_tool, centre, fit, hold, c_fit, options["residual"],
-                  frame_rotation, R_known, R_start, names, scale, L, prior_sd, full, options)
+    prior_sd = settings.prior.sigmas(names)
+    full = _Problem(robot, qf, mf, c_fit, settings.residual, frame_rotation, R_start,
+                    np.arange(len(names)), Rf, _initial_rotation_weight(settings))
+    return _Setup(robot, q, m, R_meas_tool, centre, fit, hold, c_fit, settings.residual,
+                  frame_rotation, R_known, R_start, names, scale, L, prior_sd, full, settings)
 
 
 def _initial_tool_frame(robot, q, R_meas_tool, R_meas_base) -> Tool:
@@ -675,11 +616,11 @@ def _initial_tool_frame(robot, q, R_meas_tool, R_meas_base) -> Tool:
     return Tool(position, R)
 
 
-def _initial_rotation_weight(options) -> float:
+def _initial_rotation_weight(settings: IdentifySettings) -> float:
     """mm per rad of the orientation rows: noise_mm / rotation noise when both are given,
     else a start (1 mm per 0.1 deg) refined from the residuals."""
-    noise = options["noise_mm"] if options["noise_mm"] is not None else 1.0
-    rot = options["rotation_noise_deg"] if options["rotation_noise_deg"] is not None else 0.1
+    noise = settings.noise_mm if settings.noise_mm is not None else 1.0
+    rot = settings.rotation_noise_deg if settings.rotation_noise_deg is not None else 0.1
     return noise / np.deg2rad(rot)
 
 
@@ -704,18 +645,18 @@ def _fit_with_solution(s: _Setup) -> tuple[IdentificationResult, _Solution]:
                              f"per point), fewer than the {needed} unknowns "
                              f"({needed - s.full.n_nuisance} parameters, "
                              f"{s.full.n_nuisance} of the frame)")
-    if s.options["method"] == "gn":
+    if s.settings.method == "gn":
         sol = _solve_paper_gn(s, x_init, ana)
-    elif s.options["regularisation"] in ("prior", "tolerance"):
+    elif s.settings.regularisation in ("prior", "tolerance"):
         sol = _solve_with_orientation_weight(s, x_init, _solve_prior)
     else:
         sol = _solve_with_orientation_weight(s, x_init, _solve_ridge)
     result = _assemble(s, sol)
-    result.warnings += _widening_warnings(result)
+    result.warnings += _widening_warnings(result, s.settings.prior)
     return result, sol
 
 
-def _widening_warnings(res: IdentificationResult) -> list[str]:
+def _widening_warnings(res: IdentificationResult, prior: PriorTolerances) -> list[str]:
     """Name the parameters of every kind whose stated tolerance the data widened more than
     :data:`WIDEN_WARN_FACTOR` times."""
     out = []
@@ -723,11 +664,7 @@ def _widening_warnings(res: IdentificationResult) -> list[str]:
     for kind, factor in (reg.get("widened") or {}).items():
         if factor <= WIDEN_WARN_FACTOR:
             continue
-        stated = prior_sigmas(res.names, reg["prior_length_mm"], np.deg2rad(reg["prior_angle_deg"]),
-                              prior_offset_rad=np.deg2rad(reg["prior_offset_deg"]),
-                              prior_tool_mm=reg["prior_tool_mm"],
-                              prior_tool_rad=np.deg2rad(reg["prior_tool_deg"]))
-        ratio = np.abs(res.delta) / stated
+        ratio = np.abs(res.delta) / prior.sigmas(res.names)
         beyond = [res.names[i] for i in np.argsort(-ratio)
                   if prior_group(res.names[i]) == kind and ratio[i] > 1.0]
         what = (", ".join(f"{n} {ratio[res.names.index(n)]:.3g}x" for n in beyond[:6])
@@ -766,7 +703,7 @@ def _solve_paper_gn(s: _Setup, x_init, ana) -> _Solution:
 def _solve_with_orientation_weight(s: _Setup, x_init, solve) -> _Solution:
     """``solve``, re-weighing the orientation rows by the residuals' own sigmas when not given."""
     sol = solve(s, x_init)
-    given = s.options["noise_mm"] is not None and s.options["rotation_noise_deg"] is not None
+    given = s.settings.noise_mm is not None and s.settings.rotation_noise_deg is not None
     if s.R_meas_tool is None or given:
         return sol
     for _ in range(2):
@@ -774,10 +711,10 @@ def _solve_with_orientation_weight(s: _Setup, x_init, solve) -> _Solution:
         n_pos = sol.problem.n_position_rows
         sd_pos = float(np.sqrt(np.mean(r[:n_pos] ** 2)))
         sd_rot = float(np.sqrt(np.mean((r[n_pos:] / s.full.w_rot) ** 2)))
-        if s.options["noise_mm"] is not None:
-            sd_pos = s.options["noise_mm"]
-        if s.options["rotation_noise_deg"] is not None:
-            sd_rot = np.deg2rad(s.options["rotation_noise_deg"])
+        if s.settings.noise_mm is not None:
+            sd_pos = s.settings.noise_mm
+        if s.settings.rotation_noise_deg is not None:
+            sd_rot = np.deg2rad(s.settings.rotation_noise_deg)
         w = max(sd_pos, 1e-9) / max(sd_rot, 1e-12)
         if abs(np.log(w / s.full.w_rot)) < 0.3:         # within 35 %: the fit barely moves
             break
@@ -792,7 +729,7 @@ def _solve_prior(s: _Setup, x_start) -> _Solution:
     ``x_start``: [every kinematic parameter, nuisance]. Free set: what data of this kind can
     determine (generic configurations), re-derived at the solution.
     """
-    mode = s.options["regularisation"]
+    mode = s.settings.regularisation
     K = len(s.names)
     ana_gen = _generic_analysis(s, tk.nominal_vector(s.robot))
     free = np.sort(ana_gen.free)
@@ -816,7 +753,7 @@ def _solve_prior(s: _Setup, x_start) -> _Solution:
         nfev, rounds = nfev + nfev_i, rounds + rounds_i
         x_kin, _, _ = sol.problem.split(sol.x)
         x_nui = sol.x[len(free):]
-        if not s.options["widen_prior"]:
+        if not s.settings.widen_prior:
             break
         eb = _evidence_check(s, sol, ws_grams, groups)
         history.append(eb)
@@ -835,12 +772,8 @@ def _solve_prior(s: _Setup, x_start) -> _Solution:
                         "MAP, prior isotropic in the workspace metric, sized by the "
                         "tolerances" if mode == "prior" else
                         "MAP, independent Gaussian prior per parameter (the tolerances)"),
-                    "prior_length_mm": float(s.options["prior_length_mm"]),
-                    "prior_angle_deg": float(s.options["prior_angle_deg"]),
-                    "prior_offset_deg": float(s.options["prior_offset_deg"]),
-                    "prior_tool_mm": float(s.options["prior_tool_mm"]),
-                    "prior_tool_deg": float(s.options["prior_tool_deg"]),
-                    "noise": "given" if s.options["noise_mm"] is not None else "estimated",
+                    **s.settings.prior.to_report(),
+                    "noise": "given" if s.settings.noise_mm is not None else "estimated",
                     "noise_sigma_mm": float(sol.map_sigma),
                     "sigma_history_mm": info["sigma_history_mm"],
                     "effective_parameters": float(info["effective_parameters"]),
@@ -884,8 +817,8 @@ def _map_rounds(s: _Setup, free, x_kin, x_nui, ws_grams, widen):
     for rounds in range(1, 4):
         problem, w, x = _round_start(s, free, x_kin, x_nui)
         root = _prior_root(s, free, ws_grams, widen[free])
-        x, map_sigma, info = solve_map(problem, x, w, root, s.options["noise_mm"],
-                                       s.options["max_nfev"])
+        x, map_sigma, info = solve_map(problem, x, w, root, s.settings.noise_mm,
+                                       s.settings.max_nfev)
         nfev += int(info.get("function_evaluations", 0))
         status, message = int(info["status"]), str(info["message"])
         if not np.all(np.isfinite(x)):
@@ -916,13 +849,13 @@ def _evidence_check(s: _Setup, sol: _Solution, ws_grams, groups) -> dict:
         return np.diag(1.0 / sd**2) if ws_grams is None else workspace_precision(ws_grams, sd,
                                                                                  free)
 
-    return evidence_scales(A, y, J_nui, g_free, precision, s.options["noise_mm"])
+    return evidence_scales(A, y, J_nui, g_free, precision, s.settings.noise_mm)
 
 
 def _solve_ridge(s: _Setup, x_start) -> _Solution:
     """Ridge toward nominal (``cv``: strength by leave-one-point-out CV; ``none``: plain LM)
     on the determined set, re-analysed at the solution."""
-    mode = s.options["regularisation"]
+    mode = s.settings.regularisation
     K = len(s.names)
     J_kin, J_nui = s.full.jacobians(s.full.initial())
     ana = analyse(J_kin, J_nui, s.names, s.scale, length_scale_mm=s.L)
@@ -933,7 +866,7 @@ def _solve_ridge(s: _Setup, x_start) -> _Solution:
     for rounds in range(1, 4):
         problem, w, x = _round_start(s, free, x_kin, x_nui)
         x, lam, info, lam_history, iters = _iterate_ridge(problem, x, w, mode == "cv")
-        res = _solve_lm(problem, x, w, lam, s.options["max_nfev"])   # polish at that lambda
+        res = _solve_lm(problem, x, w, lam, s.settings.max_nfev)   # polish at that lambda
         nfev += int(res.nfev) + iters
         if not np.all(np.isfinite(res.x)):
             raise IdentificationError("Levenberg-Marquardt produced non-finite parameters")
@@ -971,7 +904,7 @@ def _assemble(s: _Setup, sol: _Solution) -> IdentificationResult:
     R0, t0 = fit_measurement_frame(s.robot, qf, mf, s.frame_rotation, s.R_known)
     stats = {"before": _statistics(s, s.robot, R0, t0),
              "after": _statistics(s, identified, R_final, t)}
-    solver = {"method": s.options["method"], "residual": s.residual,
+    solver = {"method": s.settings.method, "residual": s.residual,
               "frame_rotation": s.frame_rotation, "iterations": int(sol.iterations),
               "function_evaluations": int(sol.nfev), "status": int(sol.status),
               "message": sol.message, "converged": bool(sol.converged),
@@ -979,7 +912,7 @@ def _assemble(s: _Setup, sol: _Solution) -> IdentificationResult:
     orientation = None
     if s.R_meas_tool is not None:
         orientation = {"weight_mm_per_rad": float(s.full.w_rot),
-                       "noise": "given" if s.options["rotation_noise_deg"] is not None
+                       "noise": "given" if s.settings.rotation_noise_deg is not None
                        else "estimated",
                        "noise_deg": float(np.rad2deg(sigma / s.full.w_rot))}
     from scipy.spatial.transform import Rotation
@@ -1008,7 +941,7 @@ def _standard_errors(s: _Setup, sol: _Solution):
     Az = J_final / w
     lam = sol.lam
     pen = np.zeros(Az.shape[1])
-    if np.isfinite(lam) and s.options["method"] == "lm":
+    if np.isfinite(lam) and s.settings.method == "lm":
         pen[:F] = lam**2
     AtA = Az.T @ Az
     Minv = np.linalg.pinv(AtA + np.diag(pen)) if np.isfinite(lam) else None
@@ -1239,8 +1172,6 @@ def _split_holdout(n: int, centre: int, holdout: float, seed: int,
         if np.any((hold < 0) | (hold >= n)) or centre in hold:
             raise InputDataError("holdout_index must be valid row indices excluding the centre")
     else:
-        if not 0.0 <= holdout < 1.0:
-            raise InputDataError(f"holdout fraction must be in [0, 1), got {holdout}")
         others = np.array([k for k in range(n) if k != centre])
         n_hold = int(round(holdout * n))
         if n_hold > len(others) - MIN_FIT_POINTS + 1:

@@ -8,6 +8,7 @@ import pytest
 
 from armcal.calibration import tool_kinematics as tk
 from armcal.calibration.identification import identify
+from armcal.calibration.identify_settings import IdentifySettings
 from armcal.calibration.ik import solve_ik
 from armcal.calibration.kinematics import fk, fk_matrix, fk_robot
 from armcal.calibration.poses import so3_exp
@@ -111,6 +112,6 @@ def test_identification_fits_points_measured_at_the_robot_files_flange():
     ends are applied); without them it would be millimetres off."""
     r, q = _robot(), _q(40, 3) * 0.6
     _, p = fk_robot(r, q)
-    res = identify(r, q, p, regularisation="none", frame_rotation="none")
+    res = identify(r, q, p, IdentifySettings(regularisation="none", frame_rotation="none"))
     assert res.stats["after"]["fit"]["max"] < 1e-6
     assert np.allclose(res.robot.T_frame6_flange, FLANGE) and np.allclose(res.robot.T_base_frame0, BASE)

@@ -18,6 +18,7 @@ from armcal.calibration.identification import (
     identify,
     loo_position_errors,
 )
+from armcal.calibration.identify_settings import IdentifySettings
 from armcal.calibration.synthetic import measure_end_points, random_error_set
 from armcal.cell_config import load_robot
 
@@ -52,8 +53,8 @@ def fresh_error(res, q_fresh, m_fresh) -> float:
 def test_issue_case_rotation_is_estimated_and_said(ur10, seed):
     q, m, q_fresh, m_fresh = tracker_data(ur10, seed, [20.0, 0.2], 1.2)
     auto = identify(ur10, q, m)
-    none = identify(ur10, q, m, frame_rotation="none")
-    full = identify(ur10, q, m, frame_rotation="full")
+    none = identify(ur10, q, m, IdentifySettings(frame_rotation="none"))
+    full = identify(ur10, q, m, IdentifySettings(frame_rotation="full"))
     # the parallel fit is less than 2x worse: the old ratio rule would have kept the axes
     par, rot = (np.sqrt(np.mean((r.predict_measurements(q) - m) ** 2)) for r in (none, full))
     assert par < 2.0 * rot
@@ -76,7 +77,7 @@ def test_parallel_axes_are_kept(ur10, seed, noise_mm):
 def test_small_tilt_is_found_when_the_noise_allows(ur10):
     q, m, q_fresh, m_fresh = tracker_data(ur10, 6, [0.0, 0.05], 0.05)
     auto = identify(ur10, q, m)
-    none = identify(ur10, q, m, frame_rotation="none")
+    none = identify(ur10, q, m, IdentifySettings(frame_rotation="none"))
     assert auto.solver["frame_rotation"] == "full"
     assert fresh_error(auto, q_fresh, m_fresh) < 0.5 * fresh_error(none, q_fresh, m_fresh)
     assert not any("not parallel" in w for w in auto.warnings)        # 0.05 deg: under 1 deg
@@ -86,18 +87,13 @@ def test_small_tilt_is_found_when_the_noise_allows(ur10):
 def test_linearised_leave_one_out_matches_refitting(ur10, frame):
     """The hat-matrix errors are what refitting without each point gives (to first order)."""
     q, m, _, _ = tracker_data(ur10, 7, [20.0, 0.2], 0.3, n=30)
-    options = identify.__kwdefaults__.copy()
-    from armcal.calibration.identification import _check_options
-    opts = _check_options(**{k: options[k] for k in (
-        "method", "residual", "max_nfev", "prior_length_mm", "prior_angle_deg", "prior_offset_deg",
-        "prior_tool_mm", "prior_tool_deg", "widen_prior", "noise_mm", "rotation_noise_deg")},
-        frame_rotation=frame, regularisation="prior")
+    settings = IdentifySettings(frame_rotation=frame)
     everything = np.arange(len(q))
-    setup = _setup(ur10, q, m, None, 0, everything, np.zeros(0, int), frame, np.eye(3), opts)
+    setup = _setup(ur10, q, m, None, 0, everything, np.zeros(0, int), frame, np.eye(3), settings)
     _, sol = _fit_with_solution(setup)
     fast = loo_position_errors(sol, setup.scale[sol.problem.free])
     exact = np.array([
-        np.linalg.norm(identify(ur10, q, m, centre=1 if k == 0 else 0, frame_rotation=frame,
+        np.linalg.norm(identify(ur10, q, m, settings, centre=1 if k == 0 else 0,
                                 holdout_index=np.array([k])).predict_measurements(q[k:k + 1])[0] - m[k])
         for k in range(len(q))])
     assert np.sqrt(np.mean(fast**2)) == pytest.approx(np.sqrt(np.mean(exact**2)), rel=0.15)

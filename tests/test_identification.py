@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from armcal.calibration.identification import frame_rotation_matrix, identify
+from armcal.calibration.identify_settings import IdentifySettings, PriorTolerances
 from armcal.calibration.jacobians import params_to_vector
 from armcal.calibration.kinematics import fk
 from armcal.calibration.synthetic import (
@@ -84,7 +85,7 @@ def test_noise_gives_held_out_error_near_noise_level(robot, designs, test_q, res
     sigma = 0.05
     truth = random_error_set(robot, np.random.default_rng(3), 0.5, 0.05)
     m = measure_end_points(truth, q, np.random.default_rng(4), sigma)
-    res = identify(robot, q, m, residual=residual, holdout=0.25, seed=5)
+    res = identify(robot, q, m, IdentifySettings(residual=residual, holdout=0.25, seed=5))
     h = res.stats["after"]["holdout"]
     assert h["n"] == 24 and res.stats["after"]["fit"]["n"] == 71
     # rms of a 3-D Gaussian error is sigma*sqrt(3); the model adds a little on top
@@ -137,7 +138,7 @@ def test_paper_gauss_newton_is_kept_for_comparison(robot, designs, test_q):
     q = designs["varied"]
     truth = random_error_set(robot, np.random.default_rng(8), 0.5, 0.05)
     m = measure_end_points(truth, q, np.random.default_rng(9), 0.0)
-    res = identify(robot, q, m, method="gn", residual="displacement")
+    res = identify(robot, q, m, IdentifySettings(method="gn", residual="displacement"))
     assert res.solver["method"] == "gn" and res.solver["residual"] == "displacement"
     np.testing.assert_allclose(res.predict_measurements(test_q), fk(truth, test_q)[1], atol=1e-6)
 
@@ -150,11 +151,11 @@ def test_frame_rotation_estimated_jointly(robot, designs, test_q, mode, angles):
     truth = random_error_set(robot, np.random.default_rng(10), 0.5, 0.05)
     R = frame_rotation_matrix(np.eye(3), np.array(angles))
     m = measure_end_points(truth, q, np.random.default_rng(11), 0.0, R, np.array([5.0, -3, 1]))
-    res = identify(robot, q, m, frame_rotation=mode)
+    res = identify(robot, q, m, IdentifySettings(frame_rotation=mode))
     assert "theta1" in res.identifiability.held          # indistinguishable from a Z rotation
     np.testing.assert_allclose(res.predict_measurements(test_q),
                                fk(truth, test_q)[1] @ R.T + [5.0, -3, 1], atol=1e-6)
-    res_none = identify(robot, q, m, frame_rotation="none")
+    res_none = identify(robot, q, m, IdentifySettings(frame_rotation="none"))
     res_auto = identify(robot, q, m)
     if mode == "z":
         # a rotation about Z alone is what theta1 does: without the frame, theta1 absorbs it
@@ -203,16 +204,18 @@ def test_bad_inputs(robot, designs):
     with pytest.raises(InputDataError, match="finite"):
         identify(robot, q, m_nan)
     with pytest.raises(InputDataError, match="7 fitted points give 21 equations"):
-        identify(robot, q[:7], m[:7], frame_rotation="none")
+        identify(robot, q[:7], m[:7], IdentifySettings(frame_rotation="none"))
     # equations, not points, decide: 8 points (24 equations) determine the 19 + 3 unknowns,
     # though there are fewer points than parameters
-    assert identify(robot, q[:8], m[:8], frame_rotation="none").stats["after"]["fit"]["n"] == 8
+    assert identify(robot, q[:8], m[:8], IdentifySettings(frame_rotation="none")).stats["after"]["fit"]["n"] == 8
     with pytest.raises(InputDataError, match="holdout"):
-        identify(robot, q, m, holdout=1.0)
+        IdentifySettings(holdout=1.0)
+    with pytest.raises(InputDataError, match=r"holds out 28, leaving 2 to fit"):
+        identify(robot, q[:30], m[:30], IdentifySettings(holdout=0.95))
     with pytest.raises(InputDataError, match="expected q"):
         identify(robot, q[:, :5], m)
-    with pytest.raises(InputDataError, match="method"):
-        identify(robot, q, m, method="newton")
+    with pytest.raises(InputDataError, match="method must be one of lm, gn, got 'newton'"):
+        IdentifySettings(method="newton")
 
 
 # ---- the default prior fit judged in the workspace, not only on the sampling manifold ----
@@ -251,7 +254,7 @@ def test_paper_design_never_worse_than_nominal_in_the_workspace(robot, paper_des
     rng = np.random.default_rng(seed)
     truth = random_error_set(robot, rng, length_sigma_mm=0.8, angle_sigma_deg=0.1)
     m = measure_end_points(truth, q, rng, noise)
-    res = identify(robot, q, m, holdout=0.2, seed=1)
+    res = identify(robot, q, m, IdentifySettings(holdout=0.2, seed=1))
     assert res.regularisation["kind"] == "prior"
     assert res.stats["after"]["holdout"]["mean"] < res.stats["before"]["holdout"]["mean"]
     for name, qs in sets.items():
@@ -271,7 +274,7 @@ def test_cv_ridge_is_kept_and_is_what_failed(robot, paper_design):
     rng = np.random.default_rng(21)
     truth = random_error_set(robot, rng, 0.8, 0.1)
     m = measure_end_points(truth, q, rng, 0.001)
-    res = identify(robot, q, m, regularisation="cv")
+    res = identify(robot, q, m, IdentifySettings(regularisation="cv"))
     assert res.regularisation["kind"] == "cv"
     true = fk(truth, sets["1x"])[1]
     assert _aligned_mean_error(fk(res.robot.params, sets["1x"])[1], true) > \
@@ -287,26 +290,28 @@ def test_prior_sigmas_set_how_far_the_fit_may_move(robot, paper_design):
                      1.0, 800.0)                                   # mm-equivalent
     moves = {}
     for s in (0.01, 1.0, 100.0):
-        res = identify(robot, q, m, prior_length_mm=s, prior_angle_deg=0.1 * s,
-                       prior_offset_deg=0.1 * s, widen_prior=False)
+        res = identify(robot, q, m, IdentifySettings(
+            prior=PriorTolerances(length_mm=s, angle_deg=0.1 * s, offset_deg=0.1 * s), widen_prior=False))
         assert res.regularisation["prior_length_mm"] == s
         assert res.regularisation["prior_angle_deg"] == pytest.approx(0.1 * s)
         moves[s] = float(np.linalg.norm(res.delta * scale))
     assert moves[0.01] < moves[1.0] < moves[100.0]
     assert moves[0.01] < 0.5                       # a tight prior keeps the arm near nominal
     # ... unless the data contradict it: by default such a prior is widened, and reported
-    res = identify(robot, q, m, prior_length_mm=0.01, prior_angle_deg=0.001,
-                   prior_offset_deg=0.001)
+    res = identify(robot, q, m, IdentifySettings(
+        prior=PriorTolerances(length_mm=0.01, angle_deg=0.001, offset_deg=0.001)))
     assert res.regularisation["widened"]
     assert min(res.regularisation["widened"].values()) > 2
     assert float(np.linalg.norm(res.delta * scale)) > 10 * moves[0.01]
     # a known noise level is used as given
-    res = identify(robot, q, m, noise_mm=0.05)
+    res = identify(robot, q, m, IdentifySettings(noise_mm=0.05))
     assert res.regularisation["noise"] == "given" and res.residual_sigma_mm == 0.05
-    for bad in (dict(prior_length_mm=0.0), dict(prior_angle_deg=-1.0), dict(noise_mm=0.0),
-                dict(regularisation="lasso")):
-        with pytest.raises(InputDataError):
-            identify(robot, q, m, **bad)
+    for bad, says in ((lambda: PriorTolerances(length_mm=0.0), "prior_length_mm = 0.0"),
+                      (lambda: PriorTolerances(angle_deg=-1.0), "prior_angle_deg = -1.0"),
+                      (lambda: IdentifySettings(noise_mm=0.0), "noise_mm must be a positive number"),
+                      (lambda: IdentifySettings(regularisation="lasso"), "regularisation must be one of")):
+        with pytest.raises(InputDataError, match=says):
+            bad()
 
 
 @pytest.mark.parametrize("regularisation", ["prior", "tolerance"])
@@ -316,7 +321,7 @@ def test_posterior_standard_errors_match_monte_carlo(robot, designs, regularisat
     q = designs["varied"]
     truth = random_error_set(robot, np.random.default_rng(15), 0.8, 0.1)
     runs = [identify(robot, q, measure_end_points(truth, q, np.random.default_rng(300 + k), 0.05),
-                     regularisation=regularisation) for k in range(12)]
+                     IdentifySettings(regularisation=regularisation)) for k in range(12)]
     est = np.array([r.identified_vector for r in runs])
     se = np.median(np.array([r.std_error for r in runs]), axis=0)
     se_data = np.median(np.array([r.std_error_unregularised for r in runs]), axis=0)
@@ -336,7 +341,7 @@ def test_posterior_keeps_weak_directions_at_prior_size(robot, paper_design):
     q, _ = paper_design
     rng = np.random.default_rng(13)
     m = measure_end_points(random_error_set(robot, rng, 0.8, 0.1), q, rng, 0.01)
-    res = identify(robot, q, m, regularisation="tolerance")
+    res = identify(robot, q, m, IdentifySettings(regularisation="tolerance"))
     free = np.isfinite(res.std_error)
     length = np.array([n.rstrip("0123456789") in ("d", "a") for n in res.names])
     prior = np.where(length, 1.0, np.deg2rad(0.1))

@@ -15,6 +15,7 @@ import pytest
 
 from armcal.calibration.cross_validation import cross_validate
 from armcal.calibration.identification import identify
+from armcal.calibration.identify_settings import IdentifySettings
 from armcal.cell_config import load_robot, save_robot
 from armcal.tools.identify import read_measurements
 
@@ -39,7 +40,7 @@ def test_default_cross_validated_error_on_real_ur10(ur10):
 
 def test_default_identify_with_orientations_on_real_ur10(ur10, tmp_path):
     robot, q, m, R = ur10
-    res = identify(robot, q, m, R_meas_tool=R, holdout=0.25, seed=0)
+    res = identify(robot, q, m, IdentifySettings(holdout=0.25, seed=0), R_meas_tool=R)
     assert res.solver["frame_rotation"] == "full"
     assert any("not parallel to the base" in w for w in res.warnings)
     assert res.regularisation["widened"]                      # a tool 10 cm off its nominal

@@ -21,6 +21,7 @@ from scipy.spatial.transform import Rotation
 from armcal.calibration.board_frame import to_base_axes
 from armcal.calibration.handeye import end_points_in_board
 from armcal.calibration.identification import identify
+from armcal.calibration.identify_settings import IdentifySettings
 from armcal.calibration.kinematics import fk
 from armcal.cell_config import load_yaml
 from armcal.cell_config.errors import ControllerFault, EmergencyStop
@@ -190,8 +191,9 @@ def test_identification_reaches_the_noise_floor(calibrated):
     floors = []
     for _ in range(3):
         m_syn = p_true + rng.normal(0, sigma, p_true.shape)
-        syn = identify(world.robot, q, m_syn, centre=0, holdout_index=ident.holdout_index,
-                       frame_rotation=data["identification"]["solver"]["frame_rotation"])
+        syn = identify(world.robot, q, m_syn,
+                       IdentifySettings(frame_rotation=data["identification"]["solver"]["frame_rotation"]),
+                       centre=0, holdout_index=ident.holdout_index)
         floors.append(syn.stats["after"]["holdout"]["mean"])
     floor = float(np.mean(floors))
     held_out = data["identification"]["statistics_mm"]["after"]["holdout"]["mean"]

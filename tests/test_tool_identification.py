@@ -9,6 +9,7 @@ import pytest
 from armcal.calibration import tool_kinematics as tk
 from armcal.calibration.cross_validation import cross_validate, make_folds
 from armcal.calibration.identification import _Problem, frame_rotation_matrix, identify
+from armcal.calibration.identify_settings import IdentifySettings, PriorTolerances
 from armcal.calibration.poses import so3_exp, so3_log
 from armcal.calibration.robot_model import Tool
 from armcal.calibration.synthetic import centre_pose, design_joints, random_error_set, sphere_design
@@ -81,14 +82,15 @@ def test_tool_point_is_identified_with_its_own_prior(robot, varied_q):
     nominal = robot.with_tool(Tool([0.0, 8.0, 126.0]))
     _, p = tk.forward(truth, tk.nominal_vector(truth), varied_q)
     m = p + [100.0, -50.0, 20.0] + rng.normal(0, 0.01, p.shape)
-    res = identify(nominal, varied_q, m, frame_rotation="none", holdout=0.25, seed=2)
+    res = identify(nominal, varied_q, m, IdentifySettings(frame_rotation="none", holdout=0.25, seed=2))
     assert res.names[-3:] == ["tool_x", "tool_y", "tool_z"]
     assert res.robot.tool is not None
     assert res.stats["after"]["holdout"]["mean"] < 0.05
     assert res.stats["before"]["holdout"]["mean"] > 1.0
     # held to the arm's tolerance (1 mm), the same tool error cannot be explained
-    tight = identify(nominal, varied_q, m, frame_rotation="none", holdout=0.25, seed=2,
-                     prior_tool_mm=0.1, prior_length_mm=0.1, widen_prior=False)
+    tight = identify(nominal, varied_q, m, IdentifySettings(
+        frame_rotation="none", holdout=0.25, seed=2, prior=PriorTolerances(tool_mm=0.1, length_mm=0.1),
+        widen_prior=False))
     assert tight.stats["after"]["holdout"]["mean"] > 10 * res.stats["after"]["holdout"]["mean"]
 
 
@@ -103,7 +105,7 @@ def test_pose_measurements_add_orientation_rows(robot, varied_q):
     m = p @ R_mb.T + [500.0, 0.0, 0.0] + rng.normal(0, 0.02, p.shape)
     R_meas = R_mb @ R_t @ so3_exp(rng.normal(0, np.deg2rad(0.01), p.shape))
     nominal = robot.with_tool(Tool([10.0, 0.0, 80.0]))
-    res = identify(nominal, varied_q, m, R_meas_tool=R_meas, holdout=0.25, seed=1)
+    res = identify(nominal, varied_q, m, IdentifySettings(holdout=0.25, seed=1), R_meas_tool=R_meas)
     assert res.solver["frame_rotation"] == "full"
     assert res.robot.tool.is_frame and "tool_rz" in res.names
     st = res.stats["after"]
@@ -126,7 +128,7 @@ def test_cross_validation_holds_out_every_row_once(robot, varied_q):
     from armcal.calibration.kinematics import fk
 
     m = fk(truth, varied_q)[1] + rng.normal(0, 0.01, (len(varied_q), 3))
-    cv = cross_validate(robot, varied_q, m, folds=4, frame_rotation="none")
+    cv = cross_validate(robot, varied_q, m, folds=4, settings=IdentifySettings(frame_rotation="none"))
     assert cv["after"]["n"] == len(varied_q) and cv["before"]["n"] == len(varied_q)
     assert cv["after"]["mean"] < 0.1 * cv["before"]["mean"]
     assert np.all(np.isfinite(cv["per_point_after_mm"]))
@@ -167,9 +169,9 @@ def test_fit_far_above_the_stated_noise_is_reported(robot, varied_q):
     from armcal.calibration.kinematics import fk
 
     m = fk(truth, varied_q)[1] + rng.normal(0, 0.05, (len(varied_q), 3))
-    quiet = identify(robot, varied_q, m, frame_rotation="none", noise_mm=0.05)
+    quiet = identify(robot, varied_q, m, IdentifySettings(frame_rotation="none", noise_mm=0.05))
     assert not quiet.warnings
-    loud = identify(robot, varied_q, m, frame_rotation="none", noise_mm=0.002)
+    loud = identify(robot, varied_q, m, IdentifySettings(frame_rotation="none", noise_mm=0.002))
     assert any("times the stated noise" in w for w in loud.warnings)
 
 

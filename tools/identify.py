@@ -120,23 +120,66 @@ def read_measurements(path: str, with_rotations: bool = False):
         missing = [c for c in ROTATION_COLUMNS if c not in table.header][0]
         raise InputDataError(f"{path}: header: missing column {missing} (orientation needs "
                              f"rx, ry, rz)")
+
     R = rotation_from_rotvec_deg(table.numbers(ROTATION_COLUMNS))
     return q, m, centre, R
 
 
 def _run(args) -> int:
-    import datetime
-
     import numpy as np
 
     from armcal.calibration.identification import identify
     from armcal.cell_config import load_robot, resolve, save_robot, save_yaml
     from armcal.cell_config.errors import InputDataError
-    from armcal.tools.common import armcal_version, check_number, check_outputs, check_seed, input_path, sha256_file
+    from armcal.tools.common import armcal_version, check_outputs, input_path
+
+    _check_numbers(args)
+    check_outputs({"--out-robot": args.out_robot, "--report": args.report},
+                  {"--robot": input_path(args.robot), "--measurements": args.measurements})
+    folds = _folds(args.cv)
+    robot_path = resolve(args.robot)
+    robot = load_robot(robot_path)
+    q, m, centre, R_meas_tool = read_measurements(args.measurements, with_rotations=True)
+    bad = np.flatnonzero(~robot.within_limits(q))
+    if bad.size:
+        raise InputDataError(f"{args.measurements}: row {bad[0] + 1} (line {bad[0] + 2}): joint "
+                             f"readings outside the limits of {robot.name}")
+    R_known = _known_rotation(args)
+    settings = _settings(args)
+    try:
+        res = identify(robot, q, m, settings, centre=centre, R_meas_base=R_known,
+                       R_meas_tool=R_meas_tool)
+        cv = None
+        if folds is not None:
+            from armcal.calibration.cross_validation import cross_validate
+
+            cv = cross_validate(robot, q, m, folds, seed=args.seed, centre=centre,
+                                R_meas_tool=R_meas_tool, settings=settings, R_meas_base=R_known)
+    except InputDataError as exc:
+        raise InputDataError(f"{args.measurements}: {exc}") from None
+
+    identified = res.robot
+    identified.name = robot.name
+    identified.description = (f"identified by armcal {armcal_version()} from "
+                              f"{args.measurements} ({args.solver})")
+    save_robot(identified, args.out_robot)
+    if args.report:
+        report = {"armcal_report": "identify", **_report_head(args, robot_path, settings, q, centre, R_meas_tool),
+                  **res.to_report()}
+        if cv is not None:
+            report["cross_validation"] = cv
+        save_yaml(report, args.report)
+    print(format_summary(res, cv))
+    return 0
+
+
+def _check_numbers(args) -> None:
+    """Every number flag in its documented range (docs/inputs.md); InputDataError names the flag."""
+    from armcal.cell_config.errors import InputDataError
+    from armcal.tools.common import check_number, check_seed
 
     if not 0.0 <= args.holdout < 1.0:
         raise InputDataError(f"--holdout: expected a fraction 0 <= F < 1, got {args.holdout}")
-    # ranges: docs/inputs.md
     for flag, value, hi, unit in (("--prior-length-mm", args.prior_length_mm, 1000.0, "mm"),
                                   ("--prior-angle-deg", args.prior_angle_deg, 90.0, "deg"),
                                   ("--prior-offset-deg", args.prior_offset_deg, 90.0, "deg"),
@@ -149,79 +192,51 @@ def _run(args) -> int:
     for value in args.frame_rvec or ():
         check_number("--frame-rvec", value, -10.0, 10.0, unit="rad")
     check_seed("--seed", args.seed)
-    check_outputs({"--out-robot": args.out_robot, "--report": args.report},
-                  {"--robot": input_path(args.robot), "--measurements": args.measurements})
-    folds = _folds(args.cv)
-    robot_path = resolve(args.robot)
-    robot = load_robot(robot_path)
-    q, m, centre, R_meas_tool = read_measurements(args.measurements, with_rotations=True)
-    bad = np.flatnonzero(~robot.within_limits(q))
-    if bad.size:
-        raise InputDataError(f"{args.measurements}: row {bad[0] + 1} (line {bad[0] + 2}): joint "
-                             f"readings outside the limits of {robot.name}")
-    R_known = _known_rotation(args)
-    options = dict(method=args.solver, residual=args.residual,
-                   frame_rotation=args.frame_rotation, R_meas_base=R_known,
-                   regularisation="none" if args.no_regularise else args.regularisation,
-                   prior_length_mm=args.prior_length_mm, prior_angle_deg=args.prior_angle_deg,
-                   prior_offset_deg=args.prior_offset_deg, prior_tool_mm=args.prior_tool_mm,
-                   prior_tool_deg=args.prior_tool_deg, widen_prior=not args.no_widen_prior,
-                   noise_mm=args.noise_mm, rotation_noise_deg=args.rotation_noise_deg)
-    try:
-        res = identify(robot, q, m, centre=centre, holdout=args.holdout, seed=args.seed,
-                       R_meas_tool=R_meas_tool, **options)
-        cv = None
-        if folds is not None:
-            from armcal.calibration.cross_validation import cross_validate
 
-            cv = cross_validate(robot, q, m, folds, seed=args.seed, centre=centre,
-                                R_meas_tool=R_meas_tool, **options)
-    except InputDataError as exc:
-        raise InputDataError(f"{args.measurements}: {exc}") from None
 
-    identified = res.robot
-    identified.name = robot.name
-    identified.description = (f"identified by armcal {armcal_version()} from "
-                              f"{args.measurements} ({args.solver})")
-    save_robot(identified, args.out_robot)
-    if args.report:
-        report = {
-            "armcal_report": "identify",
-            "provenance": {
-                "armcal_version": armcal_version(),
-                "created_utc": datetime.datetime.now(datetime.UTC).isoformat(
-                    timespec="seconds"),
-                "robot_file": str(robot_path), "robot_sha256": sha256_file(robot_path),
-                "measurements_file": str(args.measurements),
-                "measurements_sha256": sha256_file(args.measurements),
-                "output_robot": str(args.out_robot),
-            },
-            "input": {"points": int(len(q)), "centre_row": int(centre + 1),
-                      "orientations": R_meas_tool is not None,
-                      "holdout_fraction": float(args.holdout), "seed": int(args.seed),
-                      "cv": args.cv,
-                      "frame_z_deg": float(args.frame_z_deg),
-                      "frame_rvec": None if args.frame_rvec is None else
-                      [float(v) for v in args.frame_rvec],
-                      "frame_rotation": args.frame_rotation,
-                      "regularise": not args.no_regularise,
-                      "regularisation": "none" if args.no_regularise else args.regularisation,
-                      "widen_prior": not args.no_widen_prior,
-                      "prior_length_mm": float(args.prior_length_mm),
-                      "prior_angle_deg": float(args.prior_angle_deg),
-                      "prior_offset_deg": float(args.prior_offset_deg),
-                      "prior_tool_mm": float(args.prior_tool_mm),
-                      "prior_tool_deg": float(args.prior_tool_deg),
-                      "noise_mm": None if args.noise_mm is None else float(args.noise_mm),
-                      "rotation_noise_deg": None if args.rotation_noise_deg is None else
-                      float(args.rotation_noise_deg)},
-            **res.to_report(),
-        }
-        if cv is not None:
-            report["cross_validation"] = cv
-        save_yaml(report, args.report)
-    print(format_summary(res, cv))
-    return 0
+def _settings(args):
+    """The IdentifySettings the flags ask for (``--no-regularise``: ``--regularisation none``)."""
+    from armcal.calibration.identify_settings import IdentifySettings, PriorTolerances
+
+    prior = PriorTolerances(length_mm=args.prior_length_mm, angle_deg=args.prior_angle_deg,
+                            offset_deg=args.prior_offset_deg, tool_mm=args.prior_tool_mm,
+                            tool_deg=args.prior_tool_deg)
+    return IdentifySettings(method=args.solver, residual=args.residual,
+                            frame_rotation=args.frame_rotation, holdout=args.holdout, seed=args.seed,
+                            regularisation="none" if args.no_regularise else args.regularisation,
+                            prior=prior, widen_prior=not args.no_widen_prior, noise_mm=args.noise_mm,
+                            rotation_noise_deg=args.rotation_noise_deg)
+
+
+def _report_head(args, robot_path, settings, q, centre: int, R_meas_tool) -> dict:
+    """The report's ``provenance`` and ``input`` sections (docs/identification.md, "Report")."""
+    import datetime
+
+    from armcal.tools.common import armcal_version, sha256_file
+
+    return {
+        "provenance": {
+            "armcal_version": armcal_version(),
+            "created_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "robot_file": str(robot_path), "robot_sha256": sha256_file(robot_path),
+            "measurements_file": str(args.measurements),
+            "measurements_sha256": sha256_file(args.measurements),
+            "output_robot": str(args.out_robot),
+        },
+        "input": {"points": int(len(q)), "centre_row": int(centre + 1),
+                  "orientations": R_meas_tool is not None,
+                  "holdout_fraction": float(settings.holdout), "seed": int(settings.seed),
+                  "cv": args.cv,
+                  "frame_z_deg": float(args.frame_z_deg),
+                  "frame_rvec": None if args.frame_rvec is None else [float(v) for v in args.frame_rvec],
+                  "frame_rotation": settings.frame_rotation,
+                  "regularisation": settings.regularisation,
+                  "widen_prior": settings.widen_prior,
+                  **settings.prior.to_report(),
+                  "noise_mm": None if settings.noise_mm is None else float(settings.noise_mm),
+                  "rotation_noise_deg": None if settings.rotation_noise_deg is None else
+                  float(settings.rotation_noise_deg)},
+    }
 
 
 def _folds(text):

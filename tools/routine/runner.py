@@ -33,6 +33,7 @@ from armcal.calibration import pose_design as design
 from armcal.calibration.board_frame import board_frame_from_moves, to_base_axes
 from armcal.calibration.handeye import cross_check, end_points_in_board, single_axis_hand_eye
 from armcal.calibration.identification import error_stats, identify
+from armcal.calibration.identify_settings import IdentifySettings
 from armcal.calibration.kinematics import fk, fk_matrix
 from armcal.cell_config.errors import ArmcalError, ConfigError, KinematicsError, RoutineError
 from armcal.cell_config.fields import Fields
@@ -559,9 +560,9 @@ class Routine:
         t0 = time.monotonic()
         try:
             # the board is level-aligned: the routine states its frame model explicitly
-            result = identify(self.robot, q, m, centre=0, method=self.settings.method,
-                              frame_rotation=self.settings.frame_rotation,
-                              holdout=self.settings.holdout_fraction, seed=self.settings.seed)
+            result = identify(self.robot, q, m, IdentifySettings(
+                method=self.settings.method, frame_rotation=self.settings.frame_rotation,
+                holdout=self.settings.holdout_fraction, seed=self.settings.seed), centre=0)
         finally:
             self.timings["identification"] = time.monotonic() - t0
         ident = result.to_report()
