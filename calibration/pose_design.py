@@ -200,13 +200,37 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
     Tw = np.asarray(T_board_cam_wanted, dtype=float).reshape(-1, 4, 4)
     T_base_board = np.asarray(T_base_board, dtype=float)
     T_cam_flange = np.linalg.inv(np.asarray(T_flange_cam, dtype=float))
-    T_base_flange_wanted = T_base_board @ Tw @ T_cam_flange
-    seed = np.asarray(q_seed, dtype=float)
     N = len(Tw)
+    q, seeds, reasons = _solve_wanted(robot, T_base_board @ Tw @ T_cam_flange,
+                                      np.asarray(q_seed, dtype=float), chain_seeds)
+    T_pred = np.full((N, 4, 4), np.nan)
+    ok = np.array([i not in reasons for i in range(N)])
+    if ok.any():
+        T_pred[ok] = np.linalg.inv(T_base_board) @ fk_matrix(robot.params, q[ok]) @ \
+            np.asarray(T_flange_cam, dtype=float)
+    for i in map(int, np.flatnonzero(ok)):
+        reason = (_joint_reason(robot, q[i], seeds[i], limit_margin_deg, max_joint_jump_deg)
+                  or _view_reason(camera, T_pred[i], window_size_mm, window_board_mm,
+                                  window_board_what, board_extent_mm, margin_px))
+        if reason:
+            reasons[i] = reason
+    keep = np.array([i not in reasons for i in range(N)], dtype=bool)
+    names = labels if labels is not None else [f"pose {i}" for i in range(N)]
+    return Plan(q=q[keep], T_board_cam=T_pred[keep], index=np.flatnonzero(keep),
+                dropped=sorted(reasons.items()), labels=[names[i] for i in np.flatnonzero(keep)])
+
+
+def _solve_wanted(robot: RobotModel, T_base_flange_wanted: np.ndarray, seed: np.ndarray,
+                  chain_seeds: bool) -> tuple[np.ndarray, np.ndarray, dict[int, str]]:
+    """IK of the wanted flange poses (N, 4, 4) mm without the joint limits (so it converges fast
+    and says which joint would have to go where; the limits are checked afterwards with a
+    margin), seeded near the wanted branch: all from ``seed`` (6,) rad, or each from the
+    previous solution with ``chain_seeds``.
+
+    Returns (q (N, 6) rad, nan where IK failed; each pose's seed (N, 6); {pose: why it failed})."""
+    N = len(T_base_flange_wanted)
     q = np.full((N, robot.n_joints), np.nan)
     reasons: dict[int, str] = {}
-    # IK without the limits (so it converges fast and says which joint would have to go
-    # where); the limits are checked below with a margin. Seeded near the wanted branch.
     unlimited = robot.with_params(robot.params)
     unlimited.limits = np.tile([-4 * np.pi, 4 * np.pi], (robot.n_joints, 1))
     if not chain_seeds:
@@ -219,58 +243,53 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
                 reasons[i] = reason
             else:
                 prev = q[i]
-    margin = np.deg2rad(limit_margin_deg)
-    lo, hi = robot.limits[:, 0] + margin, robot.limits[:, 1] - margin
     seeds = np.broadcast_to(seed, q.shape).copy()
     if chain_seeds:
         ok_rows = [i for i in range(N) if i not in reasons]
         for a, b in zip(ok_rows[1:], ok_rows[:-1], strict=True):
             seeds[a] = q[b]
-    T_pred = np.full((N, 4, 4), np.nan)
-    ok = np.array([i not in reasons for i in range(N)])
-    if ok.any():
-        T_pred[ok] = np.linalg.inv(T_base_board) @ fk_matrix(robot.params, q[ok]) @ \
-            np.asarray(T_flange_cam, dtype=float)
-    for i in map(int, np.flatnonzero(ok)):
-        bad = np.flatnonzero((q[i] < lo) | (q[i] > hi))
-        if bad.size:
-            j = bad[0]
-            lim = np.rad2deg(robot.limits[j])
-            reasons[i] = (f"joint {j + 1} would be at {np.rad2deg(q[i, j]):.1f} deg: outside "
-                          f"[{lim[0]:.0f}, {lim[1]:.0f}] deg less a {limit_margin_deg:g} deg "
-                          f"margin")
-            continue
-        jump = np.max(np.abs(q[i] - seeds[i]))
-        if jump > np.deg2rad(max_joint_jump_deg):
-            reasons[i] = f"IK branch jump of {np.rad2deg(jump):.0f} deg from the seed"
-            continue
-        if window_board_mm is not None:
-            vis, why = window_in_view(camera, T_pred[i], window_board_mm, margin_px, window_board_what)
-            if not vis:
-                reasons[i] = why
-                continue
-        if window_size_mm is not None:
-            try:
-                under = board_point_under(T_pred[i])
-            except InputDataError:
-                reasons[i] = "optical axis parallel to the board"
-                continue
-            if board_extent_mm is not None:
-                x0, x1, y0, y1 = board_extent_mm
-                hw, hh = 0.5 * window_size_mm[0], 0.5 * window_size_mm[1]
-                if not (x0 + hw <= under[0] <= x1 - hw and y0 + hh <= under[1] <= y1 - hh):
-                    reasons[i] = (f"image centre falls at board ({under[0]:.0f}, {under[1]:.0f}) "
-                                  f"mm, too near the board edge for a full window")
-                    continue
-            vis, why = window_in_view(camera, T_pred[i], window_corners(under, window_size_mm),
-                                      margin_px)
-            if not vis:
-                reasons[i] = why
-                continue
-    keep = np.array([i not in reasons for i in range(N)], dtype=bool)
-    names = labels if labels is not None else [f"pose {i}" for i in range(N)]
-    return Plan(q=q[keep], T_board_cam=T_pred[keep], index=np.flatnonzero(keep),
-                dropped=sorted(reasons.items()), labels=[names[i] for i in np.flatnonzero(keep)])
+    return q, seeds, reasons
+
+
+def _joint_reason(robot: RobotModel, q: np.ndarray, seed: np.ndarray, limit_margin_deg: float,
+                  max_joint_jump_deg: float) -> str | None:
+    """Why the solution ``q`` (6,) rad cannot be used (a joint within the margin of a limit, or
+    an IK branch jump from its seed), or None."""
+    margin = np.deg2rad(limit_margin_deg)
+    bad = np.flatnonzero((q < robot.limits[:, 0] + margin) | (q > robot.limits[:, 1] - margin))
+    if bad.size:
+        j = bad[0]
+        lim = np.rad2deg(robot.limits[j])
+        return (f"joint {j + 1} would be at {np.rad2deg(q[j]):.1f} deg: outside "
+                f"[{lim[0]:.0f}, {lim[1]:.0f}] deg less a {limit_margin_deg:g} deg margin")
+    jump = np.max(np.abs(q - seed))
+    if jump > np.deg2rad(max_joint_jump_deg):
+        return f"IK branch jump of {np.rad2deg(jump):.0f} deg from the seed"
+    return None
+
+
+def _view_reason(camera, T_board_cam: np.ndarray, window_size_mm, window_board_mm, window_board_what: str,
+                 board_extent_mm, margin_px: float) -> str | None:
+    """Why the predicted view (4, 4) does not show what it must (the fixed board points, the
+    window under the optical axis, on the board), or None."""
+    if window_board_mm is not None:
+        vis, why = window_in_view(camera, T_board_cam, window_board_mm, margin_px, window_board_what)
+        if not vis:
+            return why
+    if window_size_mm is None:
+        return None
+    try:
+        under = board_point_under(T_board_cam)
+    except InputDataError:
+        return "optical axis parallel to the board"
+    if board_extent_mm is not None:
+        x0, x1, y0, y1 = board_extent_mm
+        hw, hh = 0.5 * window_size_mm[0], 0.5 * window_size_mm[1]
+        if not (x0 + hw <= under[0] <= x1 - hw and y0 + hh <= under[1] <= y1 - hh):
+            return (f"image centre falls at board ({under[0]:.0f}, {under[1]:.0f}) "
+                    f"mm, too near the board edge for a full window")
+    vis, why = window_in_view(camera, T_board_cam, window_corners(under, window_size_mm), margin_px)
+    return None if vis else why
 
 
 def _solve_batch(robot: RobotModel, T_base_flange: np.ndarray, seed: np.ndarray, idx: np.ndarray,

@@ -189,11 +189,10 @@ def camera_from_images(images, layout, csv_path):
 
 def _run(args) -> int:
     import sys
-    from pathlib import Path
 
-    from armcal.cell_config import load_robot, plain, save_robot, save_yaml
+    from armcal.cell_config import load_robot
     from armcal.cell_config.errors import IdentificationError, InputDataError
-    from armcal.tools.common import armcal_version, check_integer, check_number, sha256_file
+    from armcal.tools.common import check_integer, check_number
     from armcal.tools.measure import load_board, load_camera
 
     check_integer("--holdout-folds", args.holdout_folds, 2, 10000)
@@ -207,21 +206,75 @@ def _run(args) -> int:
     robot = load_robot(args.robot)
     camera = load_camera(args.camera) if args.camera else None
     layout = load_board(args.board)
-    out = Path(args.out).expanduser()
-    if not out.resolve().parent.is_dir():
-        raise InputDataError(f"{args.out}: folder {out.resolve().parent} does not exist")
-    if out.exists() and not out.is_dir():
-        raise InputDataError(f"{args.out}: exists and is not a folder")
-    mount = None
-    if args.mount_guess:
-        from armcal.calibration.poses import transform_from_rotvec_deg
+    out = _output_folder(args.out)
+    mount = _mount_guess(args.mount_guess)
+    measured, sigma = _board_measurement(args, layout)
+    noise = args.corner_noise_px
+    check_number("--corner-noise-px", noise, 0.0, 100.0, lo_open=True, unit="px")
 
-        v = _numbers(args.mount_guess, 6, "--mount-guess")
-        for value in v[:3]:
-            check_number("--mount-guess translation", value, -MAX_MOUNT_MM, MAX_MOUNT_MM, unit="mm")
-        for value in v[3:]:
-            check_number("--mount-guess rotation", value, -360.0, 360.0, unit="deg")
-        mount = transform_from_rotvec_deg(v[:3], v[3:])
+    from armcal.calibration.joint.solve import DEFAULT_CORNER_NOISE_PX, JointPriors, solve_joint
+
+    images, q, _ = read_observations(args.observations, robot)
+    if camera is None:
+        print(f"no camera model given: calibrating one from the {len(images)} images ...")
+        camera = camera_from_images(images, layout, args.observations)
+    print(f"detecting the board in {len(images)} images ...")
+    data, rows, skipped = detect_views(images, q, layout, camera, args.observations)
+    for r, why in skipped:
+        print(f"{args.observations}: row {r + 1}: skipped: {why}", file=sys.stderr)
+    print(f"{data.n_views} views, {len(data.view)} corners; solving ...")
+    priors = JointPriors.from_measurement(layout, measured, sigma)
+    # The joint estimate works on the chain from MDH frame 0 to frame 6 (its mount is in frame
+    # 6, its board in frame 0); the robot file's fixed ends go back on the corrected model.
+    res = solve_joint(robot.chain_only(), camera, layout, data, mount_guess=mount, priors=priors,
+                      compliance=args.compliance,
+                      corner_noise_px=noise or DEFAULT_CORNER_NOISE_PX)
+    if res.problems:
+        raise IdentificationError(
+            "the fit contradicts the corner noise (" + "; ".join(res.problems)
+            + "); views are counted from 0 in the order of the usable rows: "
+            + ", ".join(f"view {k} = row {r + 1}" for k, r in enumerate(rows)
+                        if any(f"view {k} " in p for p in res.problems)))
+    _write_outputs(args, out, res, robot, data, rows, skipped, measured, sigma)
+    _print_summary(res, out, measured, sigma)
+    return 0
+
+
+def _output_folder(text: str):
+    """The --out folder as a Path: its parent must exist, and it must not be a file."""
+    from pathlib import Path
+
+    from armcal.cell_config.errors import InputDataError
+
+    out = Path(text).expanduser()
+    if not out.resolve().parent.is_dir():
+        raise InputDataError(f"{text}: folder {out.resolve().parent} does not exist")
+    if out.exists() and not out.is_dir():
+        raise InputDataError(f"{text}: exists and is not a folder")
+    return out
+
+
+def _mount_guess(text: str | None):
+    """(4, 4) T_flange_cam from --mount-guess X,Y,Z,RX,RY,RZ (mm, rotation vector deg), or None."""
+    if not text:
+        return None
+    from armcal.calibration.poses import transform_from_rotvec_deg
+    from armcal.tools.common import check_number
+
+    v = _numbers(text, 6, "--mount-guess")
+    for value in v[:3]:
+        check_number("--mount-guess translation", value, -MAX_MOUNT_MM, MAX_MOUNT_MM, unit="mm")
+    for value in v[3:]:
+        check_number("--mount-guess rotation", value, -360.0, 360.0, unit="deg")
+    return transform_from_rotvec_deg(v[:3], v[3:])
+
+
+def _board_measurement(args, layout) -> tuple[list[float] | None, float]:
+    """(measured W, H of the squares area in mm or None, its sigma in mm) from
+    --board-measured-mm and --board-measured-sigma-mm, checked against the layout."""
+    from armcal.cell_config.errors import InputDataError
+    from armcal.tools.common import check_number
+
     measured = None
     if args.board_measured_mm:
         measured = _numbers(args.board_measured_mm, 2, "--board-measured-mm")
@@ -237,32 +290,16 @@ def _run(args) -> int:
     check_number("--board-measured-sigma-mm", sigma, 0.0, 100.0, lo_open=True, unit="mm")
     if sigma is not None and measured is None:
         raise InputDataError("--board-measured-sigma-mm needs --board-measured-mm")
-    noise = args.corner_noise_px
-    check_number("--corner-noise-px", noise, 0.0, 100.0, lo_open=True, unit="px")
+    return measured, sigma or DEFAULT_MEASURED_SIGMA_MM
 
-    from armcal.calibration.joint.solve import DEFAULT_CORNER_NOISE_PX, JointPriors, solve_joint
 
-    images, q, _ = read_observations(args.observations, robot)
-    if camera is None:
-        print(f"no camera model given: calibrating one from the {len(images)} images ...")
-        camera = camera_from_images(images, layout, args.observations)
-    print(f"detecting the board in {len(images)} images ...")
-    data, rows, skipped = detect_views(images, q, layout, camera, args.observations)
-    for r, why in skipped:
-        print(f"{args.observations}: row {r + 1}: skipped: {why}", file=sys.stderr)
-    print(f"{data.n_views} views, {len(data.view)} corners; solving ...")
-    priors = JointPriors.from_measurement(layout, measured, sigma or DEFAULT_MEASURED_SIGMA_MM)
-    # The joint estimate works on the chain from MDH frame 0 to frame 6 (its mount is in frame
-    # 6, its board in frame 0); the robot file's fixed ends go back on the corrected model.
-    res = solve_joint(robot.chain_only(), camera, layout, data, mount_guess=mount, priors=priors,
-                      compliance=args.compliance,
-                      corner_noise_px=noise or DEFAULT_CORNER_NOISE_PX)
-    if res.problems:
-        raise IdentificationError(
-            "the fit contradicts the corner noise (" + "; ".join(res.problems)
-            + "); views are counted from 0 in the order of the usable rows: "
-            + ", ".join(f"view {k} = row {r + 1}" for k, r in enumerate(rows)
-                        if any(f"view {k} " in p for p in res.problems)))
+def _write_outputs(args, out, res, robot, data, rows, skipped, measured, sigma_mm: float) -> None:
+    """corrected.yaml, camera.yaml, solution.yaml (with the provenance) and report.md in ``out``."""
+    from pathlib import Path
+
+    from armcal.cell_config import plain, save_robot, save_yaml
+    from armcal.tools.common import armcal_version, sha256_file
+    from armcal.tools.solve_report import write_report
 
     out.mkdir(exist_ok=True)
     provenance = {"armcal_version": armcal_version(), "command": "solve",
@@ -272,7 +309,7 @@ def _run(args) -> int:
                   "views": data.n_views, "rows_used": [r + 1 for r in rows],
                   "rows_skipped": [[r + 1, why] for r, why in skipped],
                   "board_measured_mm": measured,
-                  "board_measured_sigma_mm": (sigma or DEFAULT_MEASURED_SIGMA_MM) if measured else None}
+                  "board_measured_sigma_mm": sigma_mm if measured else None}
     corrected = res.robot.with_params(res.robot.params, name=robot.name).with_fixed_ends(
         robot.T_base_frame0, robot.T_frame6_flange)
     corrected.description = (f"armcal solve (joint estimate from {data.n_views} views) of "
@@ -285,10 +322,13 @@ def _run(args) -> int:
     save_yaml(cam, out / "camera.yaml")
     solution = {"armcal_solution": "solve", "provenance": provenance, **res.to_dict()}
     save_yaml(plain(solution), out / "solution.yaml")
-    from armcal.tools.routine.summary import limit_text
-    from armcal.tools.solve_report import write_report
-
     write_report(res, out, title=f"armcal solve: {robot.name}", rows=rows)
+
+
+def _print_summary(res, out, measured, sigma_mm: float) -> None:
+    """What the fit found and what limits it, then where the outputs are."""
+    from armcal.tools.routine.summary import limit_text
+
     p = res.predicted
     print(f"reprojection RMS {res.rms_px:.4f} px (sigma {res.sigma_px:.4f} px, joint noise "
           f"{res.sigma_joint_deg:.5f} deg), {int((~res.inliers).sum())} outlier corners")
@@ -303,9 +343,8 @@ def _run(args) -> int:
         res.error_budget, scatter_deg=res.sigma_joint_deg, more_views="twice the views",
         print_advice=("measure the print and give --board-measured-mm W,H (docs/board.md)" if measured is None
                       else f"measure the print finer than --board-measured-sigma-mm "
-                           f"{sigma or DEFAULT_MEASURED_SIGMA_MM:g} (docs/board.md)")))
+                           f"{sigma_mm:g} (docs/board.md)")))
     print(f"-> {out}/corrected.yaml, camera.yaml, solution.yaml, report.md")
-    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

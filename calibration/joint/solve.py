@@ -579,13 +579,7 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     """
     t0 = time.perf_counter()
     priors = priors or JointPriors()
-    if camera.dist_coeffs.size not in (4, 5):
-        raise InputDataError(f"camera model: the joint estimate refines 4 or 5 distortion "
-                             f"coefficients (k1, k2, p1, p2[, k3]), got {camera.dist_coeffs.size}")
-    counts = np.bincount(data.view, minlength=data.n_views)
-    if data.n_views < 3 or np.sum(counts >= 6) < 3:
-        raise InputDataError(f"joint estimate: need at least 3 views with 6 or more corners, "
-                             f"got {int(np.sum(counts >= 6))}")
+    _check_inputs(camera, data)
     free, held = gauge_free(robot)
     if init is None:
         init = initialise(robot, camera, layout, data, mount_guess)
@@ -595,65 +589,17 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     x_start = x.copy()
     C, x_prior = _priors_matrix(m, robot, priors, camera, x_start)
     sigma_q = np.deg2rad(max(priors.joint_noise_deg, 1e-6))
-    r0 = m.residuals(x)
-    d0 = np.hypot(r0[:, 0], r0[:, 1])
-    if not np.all(np.isfinite(d0)):
-        raise IdentificationError("joint estimate: the start point puts corners behind the camera")
-    sigma_px = max(float(np.median(d0)) / RAYLEIGH_MEDIAN, 1e-3)
-    weights = np.ones(len(d0))
-    info_passes = []
-    # Robust passes (only to find the outliers, so to a loose tolerance): the corner noise
-    # sigma shrinks from the start's misfit to the data's.
-    for _ in range(3):
-        obj = _Objective(m, x, C, x_prior, sigma_px, sigma_q, True, weights, priors.references)
-        x, info = minimise(obj, max_iter, ROBUST_GTOL)
-        info_passes.append({"robust": True, "sigma_px": sigma_px, **info})
-        if not np.all(np.isfinite(x)):
-            raise IdentificationError("joint estimate: the solver produced non-finite values")
-        d = np.hypot(*m.residuals(x).T)
-        new = max(float(np.median(d)) / RAYLEIGH_MEDIAN, 1e-4)
-        settled = abs(np.log(new / sigma_px)) < np.log(2.0)
-        sigma_px = new
-        if settled:
-            break
-    inliers = d <= REJECT_SIGMAS * sigma_px
-    # Final passes on the inliers, plain squares; both noise levels to consistency.
-    for _ in range(6):
-        obj = _Objective(m, x, C, x_prior, sigma_px, sigma_q, False, inliers.astype(float),
-                         priors.references)
-        x, info = minimise(obj, max_iter, FINAL_GTOL)
-        info_passes.append({"robust": False, "sigma_px": sigma_px,
-                            "sigma_joint_deg": float(np.rad2deg(sigma_q)), **info})
-        if not np.all(np.isfinite(x)):
-            raise IdentificationError("joint estimate: the solver produced non-finite values")
-        Hd = m.normal_equations(x, inliers.astype(float))[1]
-        C_all = _with_reference_rows(m, C, x, priors.references)
-        cov, var_dq, edf_px = _posterior(m, Hd, C_all, sigma_px, sigma_q)
-        r = m.residuals(x)[inliers]
-        new_px = max(float(np.sqrt(np.sum(r * r) / max(r.size - edf_px, 1.0))), 1e-5)
-        if view_noise and not joint_noise_fixed:
-            dq = x[m.n:]
-            new_q = max(float(np.sqrt((dq @ dq + var_dq.sum()) / len(dq))), np.deg2rad(1e-6))
-        else:
-            new_q = sigma_q
-        settled = (abs(np.log(new_px / sigma_px)) < 0.02 and abs(np.log(new_q / sigma_q)) < 0.05)
-        sigma_px, sigma_q = new_px, new_q
-        if settled:
-            break
+    x, sigma_px, inliers, info_passes = _robust_passes(m, x, C, x_prior, sigma_q, priors, max_iter)
+    x, sigma_px, sigma_q, Hd, final_passes = _final_passes(
+        m, x, C, x_prior, sigma_px, sigma_q, inliers, priors, max_iter,
+        estimate_joint_noise=view_noise and not joint_noise_fixed)
+    info_passes += final_passes
     C_all = _with_reference_rows(m, C, x, priors.references)
     cov, _, _ = _posterior(m, Hd, C_all, sigma_px, sigma_q)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     r_all = m.residuals(x)
     rms = float(np.sqrt(np.mean(np.sum(r_all[inliers] ** 2, axis=1))))
-    b = data.bounds()
-    per_view = np.full(data.n_views, np.nan)
-    per_n = np.zeros(data.n_views, int)
-    for v in range(data.n_views):
-        sel = inliers[b[v]:b[v + 1]]
-        rv = r_all[b[v]:b[v + 1]][sel]
-        per_n[v] = len(rv)
-        if len(rv):
-            per_view[v] = float(np.sqrt(np.mean(np.sum(rv**2, axis=1))))
+    per_view, per_n = _per_view_rms(data, r_all, inliers)
     identified = robot.with_params(m.params(x))
     cam = _camera_from(camera, m, x)
     predicted = predicted_error(m, x, cov, sigma_q=sigma_q if view_noise else 0.0)
@@ -677,6 +623,92 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
         init_source=init.source, model=m, priors=priors)
     res.problems = contradictions(res, corner_noise_px)
     return res
+
+
+def _check_inputs(camera, data: CornerData) -> None:
+    """InputDataError unless the camera model is one the joint model refines and at least 3
+    views have 6 or more corners."""
+    if camera.dist_coeffs.size not in (4, 5):
+        raise InputDataError(f"camera model: the joint estimate refines 4 or 5 distortion "
+                             f"coefficients (k1, k2, p1, p2[, k3]), got {camera.dist_coeffs.size}")
+    counts = np.bincount(data.view, minlength=data.n_views)
+    if data.n_views < 3 or np.sum(counts >= 6) < 3:
+        raise InputDataError(f"joint estimate: need at least 3 views with 6 or more corners, "
+                             f"got {int(np.sum(counts >= 6))}")
+
+
+def _robust_passes(m: JointModel, x: np.ndarray, C, x_prior, sigma_q: float, priors: JointPriors,
+                   max_iter: int) -> tuple[np.ndarray, float, np.ndarray, list[dict]]:
+    """Robust (soft_l1) passes, only to find the outliers, so to a loose tolerance: the corner
+    noise sigma (px) shrinks from the start's misfit to the data's.
+
+    Returns (x, sigma_px, inliers (N,) bool, the passes' solver reports)."""
+    r0 = m.residuals(x)
+    d0 = np.hypot(r0[:, 0], r0[:, 1])
+    if not np.all(np.isfinite(d0)):
+        raise IdentificationError("joint estimate: the start point puts corners behind the camera")
+    sigma_px = max(float(np.median(d0)) / RAYLEIGH_MEDIAN, 1e-3)
+    weights = np.ones(len(d0))
+    passes = []
+    for _ in range(3):
+        obj = _Objective(m, x, C, x_prior, sigma_px, sigma_q, True, weights, priors.references)
+        x, info = minimise(obj, max_iter, ROBUST_GTOL)
+        passes.append({"robust": True, "sigma_px": sigma_px, **info})
+        if not np.all(np.isfinite(x)):
+            raise IdentificationError("joint estimate: the solver produced non-finite values")
+        d = np.hypot(*m.residuals(x).T)
+        new = max(float(np.median(d)) / RAYLEIGH_MEDIAN, 1e-4)
+        settled = abs(np.log(new / sigma_px)) < np.log(2.0)
+        sigma_px = new
+        if settled:
+            break
+    return x, sigma_px, d <= REJECT_SIGMAS * sigma_px, passes
+
+
+def _final_passes(m: JointModel, x: np.ndarray, C, x_prior, sigma_px: float, sigma_q: float,
+                  inliers: np.ndarray, priors: JointPriors, max_iter: int, *,
+                  estimate_joint_noise: bool) -> tuple[np.ndarray, float, float, np.ndarray, list[dict]]:
+    """Plain least squares on the inliers; the corner noise (px) and, when
+    ``estimate_joint_noise``, the per-view offsets' sigma (rad) re-estimated to consistency.
+
+    Returns (x, sigma_px, sigma_q, the data's information matrix at x, the passes' reports)."""
+    passes = []
+    for _ in range(6):
+        obj = _Objective(m, x, C, x_prior, sigma_px, sigma_q, False, inliers.astype(float),
+                         priors.references)
+        x, info = minimise(obj, max_iter, FINAL_GTOL)
+        passes.append({"robust": False, "sigma_px": sigma_px,
+                       "sigma_joint_deg": float(np.rad2deg(sigma_q)), **info})
+        if not np.all(np.isfinite(x)):
+            raise IdentificationError("joint estimate: the solver produced non-finite values")
+        Hd = m.normal_equations(x, inliers.astype(float))[1]
+        C_all = _with_reference_rows(m, C, x, priors.references)
+        _, var_dq, edf_px = _posterior(m, Hd, C_all, sigma_px, sigma_q)
+        r = m.residuals(x)[inliers]
+        new_px = max(float(np.sqrt(np.sum(r * r) / max(r.size - edf_px, 1.0))), 1e-5)
+        if estimate_joint_noise:
+            dq = x[m.n:]
+            new_q = max(float(np.sqrt((dq @ dq + var_dq.sum()) / len(dq))), np.deg2rad(1e-6))
+        else:
+            new_q = sigma_q
+        settled = (abs(np.log(new_px / sigma_px)) < 0.02 and abs(np.log(new_q / sigma_q)) < 0.05)
+        sigma_px, sigma_q = new_px, new_q
+        if settled:
+            break
+    return x, sigma_px, sigma_q, Hd, passes
+
+
+def _per_view_rms(data: CornerData, r_all: np.ndarray, inliers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(V,) RMS pixel residual of each view's inliers (nan for none) and (V,) their count."""
+    b = data.bounds()
+    per_view = np.full(data.n_views, np.nan)
+    per_n = np.zeros(data.n_views, int)
+    for v in range(data.n_views):
+        rv = r_all[b[v]:b[v + 1]][inliers[b[v]:b[v + 1]]]
+        per_n[v] = len(rv)
+        if len(rv):
+            per_view[v] = float(np.sqrt(np.mean(np.sum(rv**2, axis=1))))
+    return per_view, per_n
 
 
 def _reduce_views(m: JointModel, H: np.ndarray, sigma_q: float):
