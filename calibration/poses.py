@@ -45,16 +45,24 @@ def skew(v: ArrayLike) -> np.ndarray:
     return S
 
 
-def so3_exp(rotvec: ArrayLike) -> np.ndarray:
-    """(..., 3) rotation vectors (rad) -> (..., 3, 3) rotation matrices (Rodrigues)."""
+def _quadratic_in_skew(rotvec: ArrayLike, series_below_rad: float, a, b) -> np.ndarray:
+    """(..., 3, 3) ``I + a K + b K^2`` with K = skew(rotvec): the form of every function of a
+    rotation vector here. ``a`` and ``b`` map (angle th, th made safe to divide by, where th
+    is below ``series_below_rad``) to the coefficients, each (..., 1, 1)."""
     rv = np.asarray(rotvec, float)
     th = np.linalg.norm(rv, axis=-1)[..., None, None]
     K = skew(rv)
-    small = th < _EXP_SERIES_RAD
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 1.0 - th**2 / 6, np.sin(ths) / ths)
-    b = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(ths)) / ths**2)
-    return np.eye(3) + a * K + b * (K @ K)
+    small = th < series_below_rad
+    safe = np.where(small, 1.0, th)
+    return np.eye(3) + a(th, safe, small) * K + b(th, safe, small) * (K @ K)
+
+
+def so3_exp(rotvec: ArrayLike) -> np.ndarray:
+    """(..., 3) rotation vectors (rad) -> (..., 3, 3) rotation matrices (Rodrigues)."""
+    return _quadratic_in_skew(
+        rotvec, _EXP_SERIES_RAD,
+        lambda th, t, small: np.where(small, 1.0 - th**2 / 6, np.sin(t) / t),
+        lambda th, t, small: np.where(small, 0.5 - th**2 / 24, (1 - np.cos(t)) / t**2))
 
 
 def so3_log(R: ArrayLike) -> np.ndarray:
@@ -68,14 +76,10 @@ def so3_log(R: ArrayLike) -> np.ndarray:
 def left_jacobian(rotvec: ArrayLike) -> np.ndarray:
     """(..., 3) -> (..., 3, 3) J_l: ``Exp(phi + d) = Exp(J_l(phi) d) Exp(phi)`` to first order
     (the base-frame angular velocity of ``Exp(phi)`` per unit of ``phi``)."""
-    rv = np.asarray(rotvec, float)
-    th = np.linalg.norm(rv, axis=-1)[..., None, None]
-    K = skew(rv)
-    small = th < _JACOBIAN_SERIES_RAD
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(ths)) / ths**2)
-    b = np.where(small, 1.0 / 6 - th**2 / 120, (ths - np.sin(ths)) / ths**3)
-    return np.eye(3) + a * K + b * (K @ K)
+    return _quadratic_in_skew(
+        rotvec, _JACOBIAN_SERIES_RAD,
+        lambda th, t, small: np.where(small, 0.5 - th**2 / 24, (1 - np.cos(t)) / t**2),
+        lambda th, t, small: np.where(small, 1.0 / 6 - th**2 / 120, (t - np.sin(t)) / t**3))
 
 
 def right_jacobian(rotvec: ArrayLike) -> np.ndarray:
@@ -86,14 +90,11 @@ def right_jacobian(rotvec: ArrayLike) -> np.ndarray:
 
 def left_jacobian_inverse(rotvec: ArrayLike) -> np.ndarray:
     """(..., 3) -> (..., 3, 3) J_l^-1: ``log(Exp(e) Exp(phi)) = phi + J_l^-1(phi) e + O(e^2)``."""
-    rv = np.asarray(rotvec, float)
-    th = np.linalg.norm(rv, axis=-1)[..., None, None]
-    K = skew(rv)
-    small = th < _JACOBIAN_INVERSE_SERIES_RAD
-    ths = np.where(small, 1.0, th)
-    c = np.where(small, 1.0 / 12 + th**2 / 720,
-                 1 / ths**2 - (1 + np.cos(ths)) / (2 * ths * np.sin(ths)))
-    return np.eye(3) - 0.5 * K + c * (K @ K)
+    return _quadratic_in_skew(
+        rotvec, _JACOBIAN_INVERSE_SERIES_RAD,
+        lambda th, t, small: -0.5,
+        lambda th, t, small: np.where(small, 1.0 / 12 + th**2 / 720,
+                                      1 / t**2 - (1 + np.cos(t)) / (2 * t * np.sin(t))))
 
 
 def rotation_about(axis: ArrayLike, angle_rad: ArrayLike) -> np.ndarray:
