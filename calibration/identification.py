@@ -98,6 +98,8 @@ from .robot_model import RobotModel, Tool
 
 log = logging.getLogger(__name__)
 
+MAX_NFEV = 30
+"""Levenberg-Marquardt function evaluations per solve (no caller needed another budget)."""
 AUTO_FRAME_RATIO = 2.0
 """With the frame model given (``none``, ``z``), a fit whose RMS residual is more than this
 many times a free rotation's is reported (try ``full``)."""
@@ -818,7 +820,7 @@ def _map_rounds(s: _Setup, free, x_kin, x_nui, ws_grams, widen):
         problem, w, x = _round_start(s, free, x_kin, x_nui)
         root = _prior_root(s, free, ws_grams, widen[free])
         x, map_sigma, info = solve_map(problem, x, w, root, s.settings.noise_mm,
-                                       s.settings.max_nfev)
+                                       MAX_NFEV)
         nfev += int(info.get("function_evaluations", 0))
         status, message = int(info["status"]), str(info["message"])
         if not np.all(np.isfinite(x)):
@@ -866,7 +868,7 @@ def _solve_ridge(s: _Setup, x_start) -> _Solution:
     for rounds in range(1, 4):
         problem, w, x = _round_start(s, free, x_kin, x_nui)
         x, lam, info, lam_history, iters = _iterate_ridge(problem, x, w, mode == "cv")
-        res = _solve_lm(problem, x, w, lam, s.settings.max_nfev)   # polish at that lambda
+        res = _solve_lm(problem, x, w, lam, MAX_NFEV)   # polish at that lambda
         nfev += int(res.nfev) + iters
         if not np.all(np.isfinite(res.x)):
             raise IdentificationError("Levenberg-Marquardt produced non-finite parameters")

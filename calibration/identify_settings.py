@@ -79,7 +79,6 @@ class IdentifySettings:
         holdout: fraction 0 <= F < 1 of the rows (never the centre) kept out of the fit for
             validation, drawn with ``seed``; ignored when ``identify`` is given the rows.
         seed: the held-out draw's seed.
-        max_nfev: Levenberg-Marquardt function evaluations per solve (>= 1).
         regularisation: ``lm`` only, one of :data:`REGULARISATIONS`.
         prior: the tolerances of ``prior`` and ``tolerance``.
         widen_prior: widen a kind's tolerance where the data contradict it (empirical Bayes).
@@ -92,7 +91,6 @@ class IdentifySettings:
     frame_rotation: str = "auto"
     holdout: float = 0.0
     seed: int = 0
-    max_nfev: int = 30
     regularisation: str = "prior"
     prior: PriorTolerances = field(default_factory=PriorTolerances)
     widen_prior: bool = True
@@ -107,8 +105,6 @@ class IdentifySettings:
                                      f"{getattr(self, name)!r}")
         if not 0.0 <= self.holdout < 1.0:
             raise InputDataError(f"holdout fraction must be in [0, 1), got {self.holdout}")
-        if not (isinstance(self.max_nfev, int) and self.max_nfev >= 1):
-            raise InputDataError(f"max_nfev must be a whole number >= 1, got {self.max_nfev!r}")
         for name in ("noise_mm", "rotation_noise_deg"):
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
