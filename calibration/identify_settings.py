@@ -6,7 +6,7 @@ Synopsis::
     settings = IdentifySettings(frame_rotation="full", holdout=0.2, seed=1,
                                 prior=PriorTolerances(length_mm=0.5))
     res = identify(robot, q_rad, m_mm, settings)
-    res = identify(robot, q_rad, m_mm, replace(settings, regularisation="cv"))
+    res = identify(robot, q_rad, m_mm, dataclasses.replace(settings, regularisation="cv"))
 
 Every field has the default ``identify`` used before it took settings; the module docstring of
 :mod:`.identification` says what each choice does. Units are in the names: mm, deg.
