@@ -44,6 +44,7 @@ from armcal.cell_config.errors import InputDataError, KinematicsError
 
 from .ik import solve_ik
 from .kinematics import fk_matrix
+from .poses import camera_facing, look_at, rotation_about, so3_log, transform
 from .robot_model import RobotModel
 from .synthetic import sphere_points
 
@@ -111,27 +112,6 @@ def board_point_under(T_board_cam: np.ndarray) -> np.ndarray:
     return T[:3, 3] + s * z
 
 
-def look_at(p_board_cam_mm: np.ndarray, aim_board_mm: np.ndarray,
-            x_hint_board: ArrayLike = (1.0, 0.0, 0.0)) -> np.ndarray:
-    """(N, 3, 3) R_board_cam with the optical axis from each camera centre (N, 3) to the aim
-    point ((3,) or (N, 3)) and the camera x axis as close as possible to ``x_hint_board``."""
-    p = np.atleast_2d(np.asarray(p_board_cam_mm, dtype=float))
-    z = np.asarray(aim_board_mm, dtype=float) - p
-    z /= np.linalg.norm(z, axis=1, keepdims=True)
-    hint = np.asarray(x_hint_board, dtype=float)
-    x = hint - (z @ hint)[:, None] * z
-    x /= np.linalg.norm(x, axis=1, keepdims=True)
-    return np.stack([x, np.cross(z, x), z], axis=-1)
-
-
-def compose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) homogeneous transforms from (N, 3, 3) rotations and (N, 3) translations."""
-    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
-    T = np.zeros((len(R), 4, 4))
-    T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = R, np.asarray(p, float).reshape(-1, 3), 1.0
-    return T
-
-
 def project_points(camera, T_board_cam: np.ndarray, points_board_mm: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (K, 2) of board points seen from one camera pose and their depths (K,) mm."""
@@ -140,7 +120,7 @@ def project_points(camera, T_board_cam: np.ndarray, points_board_mm: np.ndarray
     T_cam_board = np.linalg.inv(np.asarray(T_board_cam, dtype=float))
     pts = np.asarray(points_board_mm, dtype=float).reshape(-1, 3)
     depth = pts @ T_cam_board[:3, :3].T[:, 2] + T_cam_board[2, 3]
-    rvec = Rotation.from_matrix(T_cam_board[:3, :3]).as_rotvec()
+    rvec = so3_log(T_cam_board[:3, :3])
     px, _ = cv2.projectPoints(pts, rvec, T_cam_board[:3, 3], np.asarray(camera.camera_matrix),
                               np.asarray(camera.dist_coeffs))
     return px.reshape(-1, 2), depth
@@ -180,7 +160,7 @@ def estimate_T_base_board(robot: RobotModel, q: np.ndarray, T_board_cam: np.ndar
          if R_base_board is None else np.asarray(R_base_board, dtype=float))
     # Camera centre in base = T_base_board @ camera centre in board: solve the translation.
     t = np.mean(T_base_cam[:, :3, 3] - Tc[:, :3, 3] @ R.T, axis=0)
-    return compose(R, t)[0]
+    return transform(R, t)
 
 
 # --- the common planner -------------------------------------------------------------------
@@ -220,13 +200,37 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
     Tw = np.asarray(T_board_cam_wanted, dtype=float).reshape(-1, 4, 4)
     T_base_board = np.asarray(T_base_board, dtype=float)
     T_cam_flange = np.linalg.inv(np.asarray(T_flange_cam, dtype=float))
-    T_base_flange_wanted = T_base_board @ Tw @ T_cam_flange
-    seed = np.asarray(q_seed, dtype=float)
     N = len(Tw)
+    q, seeds, reasons = _solve_wanted(robot, T_base_board @ Tw @ T_cam_flange,
+                                      np.asarray(q_seed, dtype=float), chain_seeds)
+    T_pred = np.full((N, 4, 4), np.nan)
+    ok = np.array([i not in reasons for i in range(N)])
+    if ok.any():
+        T_pred[ok] = np.linalg.inv(T_base_board) @ fk_matrix(robot.params, q[ok]) @ \
+            np.asarray(T_flange_cam, dtype=float)
+    for i in map(int, np.flatnonzero(ok)):
+        reason = (_joint_reason(robot, q[i], seeds[i], limit_margin_deg, max_joint_jump_deg)
+                  or _view_reason(camera, T_pred[i], window_size_mm, window_board_mm,
+                                  window_board_what, board_extent_mm, margin_px))
+        if reason:
+            reasons[i] = reason
+    keep = np.array([i not in reasons for i in range(N)], dtype=bool)
+    names = labels if labels is not None else [f"pose {i}" for i in range(N)]
+    return Plan(q=q[keep], T_board_cam=T_pred[keep], index=np.flatnonzero(keep),
+                dropped=sorted(reasons.items()), labels=[names[i] for i in np.flatnonzero(keep)])
+
+
+def _solve_wanted(robot: RobotModel, T_base_flange_wanted: np.ndarray, seed: np.ndarray,
+                  chain_seeds: bool) -> tuple[np.ndarray, np.ndarray, dict[int, str]]:
+    """IK of the wanted flange poses (N, 4, 4) mm without the joint limits (so it converges fast
+    and says which joint would have to go where; the limits are checked afterwards with a
+    margin), seeded near the wanted branch: all from ``seed`` (6,) rad, or each from the
+    previous solution with ``chain_seeds``.
+
+    Returns (q (N, 6) rad, nan where IK failed; each pose's seed (N, 6); {pose: why it failed})."""
+    N = len(T_base_flange_wanted)
     q = np.full((N, robot.n_joints), np.nan)
     reasons: dict[int, str] = {}
-    # IK without the limits (so it converges fast and says which joint would have to go
-    # where); the limits are checked below with a margin. Seeded near the wanted branch.
     unlimited = robot.with_params(robot.params)
     unlimited.limits = np.tile([-4 * np.pi, 4 * np.pi], (robot.n_joints, 1))
     if not chain_seeds:
@@ -239,58 +243,53 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
                 reasons[i] = reason
             else:
                 prev = q[i]
-    margin = np.deg2rad(limit_margin_deg)
-    lo, hi = robot.limits[:, 0] + margin, robot.limits[:, 1] - margin
     seeds = np.broadcast_to(seed, q.shape).copy()
     if chain_seeds:
         ok_rows = [i for i in range(N) if i not in reasons]
         for a, b in zip(ok_rows[1:], ok_rows[:-1], strict=True):
             seeds[a] = q[b]
-    T_pred = np.full((N, 4, 4), np.nan)
-    ok = np.array([i not in reasons for i in range(N)])
-    if ok.any():
-        T_pred[ok] = np.linalg.inv(T_base_board) @ fk_matrix(robot.params, q[ok]) @ \
-            np.asarray(T_flange_cam, dtype=float)
-    for i in map(int, np.flatnonzero(ok)):
-        bad = np.flatnonzero((q[i] < lo) | (q[i] > hi))
-        if bad.size:
-            j = bad[0]
-            lim = np.rad2deg(robot.limits[j])
-            reasons[i] = (f"joint {j + 1} would be at {np.rad2deg(q[i, j]):.1f} deg: outside "
-                          f"[{lim[0]:.0f}, {lim[1]:.0f}] deg less a {limit_margin_deg:g} deg "
-                          f"margin")
-            continue
-        jump = np.max(np.abs(q[i] - seeds[i]))
-        if jump > np.deg2rad(max_joint_jump_deg):
-            reasons[i] = f"IK branch jump of {np.rad2deg(jump):.0f} deg from the seed"
-            continue
-        if window_board_mm is not None:
-            vis, why = window_in_view(camera, T_pred[i], window_board_mm, margin_px, window_board_what)
-            if not vis:
-                reasons[i] = why
-                continue
-        if window_size_mm is not None:
-            try:
-                under = board_point_under(T_pred[i])
-            except InputDataError:
-                reasons[i] = "optical axis parallel to the board"
-                continue
-            if board_extent_mm is not None:
-                x0, x1, y0, y1 = board_extent_mm
-                hw, hh = 0.5 * window_size_mm[0], 0.5 * window_size_mm[1]
-                if not (x0 + hw <= under[0] <= x1 - hw and y0 + hh <= under[1] <= y1 - hh):
-                    reasons[i] = (f"image centre falls at board ({under[0]:.0f}, {under[1]:.0f}) "
-                                  f"mm, too near the board edge for a full window")
-                    continue
-            vis, why = window_in_view(camera, T_pred[i], window_corners(under, window_size_mm),
-                                      margin_px)
-            if not vis:
-                reasons[i] = why
-                continue
-    keep = np.array([i not in reasons for i in range(N)], dtype=bool)
-    names = labels if labels is not None else [f"pose {i}" for i in range(N)]
-    return Plan(q=q[keep], T_board_cam=T_pred[keep], index=np.flatnonzero(keep),
-                dropped=sorted(reasons.items()), labels=[names[i] for i in np.flatnonzero(keep)])
+    return q, seeds, reasons
+
+
+def _joint_reason(robot: RobotModel, q: np.ndarray, seed: np.ndarray, limit_margin_deg: float,
+                  max_joint_jump_deg: float) -> str | None:
+    """Why the solution ``q`` (6,) rad cannot be used (a joint within the margin of a limit, or
+    an IK branch jump from its seed), or None."""
+    margin = np.deg2rad(limit_margin_deg)
+    bad = np.flatnonzero((q < robot.limits[:, 0] + margin) | (q > robot.limits[:, 1] - margin))
+    if bad.size:
+        j = bad[0]
+        lim = np.rad2deg(robot.limits[j])
+        return (f"joint {j + 1} would be at {np.rad2deg(q[j]):.1f} deg: outside "
+                f"[{lim[0]:.0f}, {lim[1]:.0f}] deg less a {limit_margin_deg:g} deg margin")
+    jump = np.max(np.abs(q - seed))
+    if jump > np.deg2rad(max_joint_jump_deg):
+        return f"IK branch jump of {np.rad2deg(jump):.0f} deg from the seed"
+    return None
+
+
+def _view_reason(camera, T_board_cam: np.ndarray, window_size_mm, window_board_mm, window_board_what: str,
+                 board_extent_mm, margin_px: float) -> str | None:
+    """Why the predicted view (4, 4) does not show what it must (the fixed board points, the
+    window under the optical axis, on the board), or None."""
+    if window_board_mm is not None:
+        vis, why = window_in_view(camera, T_board_cam, window_board_mm, margin_px, window_board_what)
+        if not vis:
+            return why
+    if window_size_mm is None:
+        return None
+    try:
+        under = board_point_under(T_board_cam)
+    except InputDataError:
+        return "optical axis parallel to the board"
+    if board_extent_mm is not None:
+        x0, x1, y0, y1 = board_extent_mm
+        hw, hh = 0.5 * window_size_mm[0], 0.5 * window_size_mm[1]
+        if not (x0 + hw <= under[0] <= x1 - hw and y0 + hh <= under[1] <= y1 - hh):
+            return (f"image centre falls at board ({under[0]:.0f}, {under[1]:.0f}) "
+                    f"mm, too near the board edge for a full window")
+    vis, why = window_in_view(camera, T_board_cam, window_corners(under, window_size_mm), margin_px)
+    return None if vis else why
 
 
 def _solve_batch(robot: RobotModel, T_base_flange: np.ndarray, seed: np.ndarray, idx: np.ndarray,
@@ -403,7 +402,7 @@ def centre_pose(aim_board_mm: np.ndarray, distance_mm: float = 300.0,
     axis along board +z (looking at the board), camera x near ``x_hint_board``."""
     aim = np.asarray(aim_board_mm, dtype=float)
     p = aim - np.array([0.0, 0.0, distance_mm])
-    return compose(look_at(p, aim, x_hint_board), p)[0]
+    return look_at(p, aim, up=np.cross(np.asarray(x_hint_board, dtype=float), aim - p))
 
 
 def sphere_camera_poses(T_board_cam_centre: np.ndarray, points: int = 94,
@@ -429,14 +428,14 @@ def sphere_camera_poses(T_board_cam_centre: np.ndarray, points: int = 94,
         rng = np.random.default_rng(seed)
         jitter = rng.uniform(-aim_jitter_mm, aim_jitter_mm, (len(p), 2))
         targets = aim + np.column_stack([jitter, np.zeros(len(p))])
-        R = look_at(p, targets, Tc[:3, 0])
+        R = look_at(p, targets, up=np.cross(Tc[:3, 0], targets - p))[:, :3, :3]
         R = _cap_tilt(R, Tc[:3, 2], np.deg2rad(max_tilt_deg))
         roll = rng.uniform(-1, 1, len(p)) * np.deg2rad(max_roll_deg)
-        R = R @ Rotation.from_rotvec(np.outer(roll, [0, 0, 1])).as_matrix()
+        R = R @ rotation_about((0.0, 0.0, 1.0), roll)
     else:
         raise InputDataError(f"sphere: orientation must be 'fixed' or 'varied', got "
                              f"{orientation!r}")
-    return compose(R, p)
+    return transform(R, p)
 
 
 def _cap_tilt(R: np.ndarray, z_ref: np.ndarray, max_tilt: float) -> np.ndarray:
@@ -448,7 +447,7 @@ def _cap_tilt(R: np.ndarray, z_ref: np.ndarray, max_tilt: float) -> np.ndarray:
         if tilt > max_tilt:
             axis = np.cross(z, z_ref)
             axis /= np.linalg.norm(axis)
-            out[i] = Rotation.from_rotvec(axis * (tilt - max_tilt)).as_matrix() @ R[i]
+            out[i] = rotation_about(axis, tilt - max_tilt) @ R[i]
     return out
 
 
@@ -608,7 +607,7 @@ def intrinsics_camera_poses(aim_board_mm: np.ndarray, views=INTRINSICS_VIEWS,
     for dist, tx, ty, roll in views:
         tilt = Rotation.from_euler("xy", [tx, ty], degrees=True).as_matrix()
         R = tilt @ base @ Rotation.from_euler("z", roll, degrees=True).as_matrix()
-        out.append(compose(R, aim - dist * R[:, 2])[0])
+        out.append(camera_facing(R, aim, dist))
     return np.array(out)
 
 
