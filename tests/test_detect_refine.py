@@ -20,31 +20,79 @@ CENTRE_MM = (570.0, 370.0, 0.0)
 
 
 def reference_saddle(gray: np.ndarray, p0: np.ndarray, sigma: float, iters: int = 3):
-    """One corner: Newton steps to the saddle of sum_o I(p + o) G(o) (I bilinear, o integer
-    offsets within 2.5 sigma), in float64; the last step only if the one before moved at
-    least 0.01 px. Returns (corner, last step, det H, asymmetry at the last samples)."""
+    """One corner: Newton steps to the zero of the gradient g(p) = sum_o w(o) I(p + o) of the
+    smoothed image (I bilinear, o integer offsets within 2.5 sigma, w the Gaussian's
+    derivative weights), each step with g's own derivative, sum_o w(o) grad I(p + o), where
+    the bilinear image's x derivative at (x, y) is its row difference I(x0 + 1) - I(x0)
+    (x0 = floor x) interpolated along y (and the same in y); in float64; the last step only
+    if the one before moved at least 0.01 px. Returns (corner, last step, det of the
+    derivative, asymmetry at the last samples)."""
     r = int(np.ceil(2.5 * sigma))
     o = np.arange(-r, r + 1, dtype=np.float64)
     X, Y = np.meshgrid(o, o)
     G = np.exp(-(X ** 2 + Y ** 2) / (2 * sigma ** 2))
     G /= G.sum()
     s2 = sigma ** 2
-    F = [X / s2 * G, Y / s2 * G, (X ** 2 / s2 - 1) / s2 * G, X * Y / s2 ** 2 * G, (Y ** 2 / s2 - 1) / s2 * G]
+    wx, wy = X / s2 * G, Y / s2 * G
     img = gray.astype(np.float64)
+    dx = np.diff(img, axis=1, append=img[:, -1:])       # I(x + 1, y) - I(x, y)
+    dy = np.diff(img, axis=0, append=img[-1:])
     p = np.asarray(p0, np.float64).copy()
     step = np.zeros(2)
     for it in range(iters):
         if it == iters - 1 and it > 0 and np.abs(step).max() < 0.01:
             break
-        v = map_coordinates(img, [p[1] + Y, p[0] + X], order=1)
-        gx, gy, hxx, hxy, hyy = (float((f * v).sum()) for f in F)
-        det = hxx * hyy - hxy * hxy
-        step = np.clip([-(hyy * gx - hxy * gy) / det, -(hxx * gy - hxy * gx) / det], -1.0, 1.0)
+        xs, ys = p[0] + X, p[1] + Y
+        v = map_coordinates(img, [ys, xs], order=1)
+        ix = map_coordinates(dx, [ys, np.floor(xs)], order=1)     # exact at the integer column
+        iy = map_coordinates(dy, [np.floor(ys), xs], order=1)
+        g = np.array([(wx * v).sum(), (wy * v).sum()])
+        J = np.array([[(wx * ix).sum(), (wx * iy).sum()], [(wy * ix).sum(), (wy * iy).sum()]])
+        det = float(np.linalg.det(J))
+        step = np.clip(-np.linalg.solve(J, g), -1.0, 1.0)
         samples = v.ravel()
         p = p + step
     spread = np.abs(samples - samples.mean()).mean()
     asym = np.abs(samples - samples[::-1]).mean() / (2 * spread)
     return p, step, det, asym
+
+
+def sharp_x_junction(size: int, corner: np.ndarray, angle_deg: float, shear_deg: float = 8.0,
+                     dark: float = 85.0, light: float = 220.0, ss: int = 8) -> np.ndarray:
+    """(size, size) uint8: an X-junction at ``corner`` (x, y) px whose edges run at
+    ``angle_deg`` and ``angle_deg + 90 + shear_deg``, each pixel the mean of ss x ss samples
+    over its area (OpenCV pixel centres): a perfectly sharp print and lens, the grey levels
+    of the real chessboard sets (docs/real-datasets.md, rwhe-kuka1)."""
+    o = (np.arange(size * ss) + 0.5) / ss - 0.5
+    X, Y = np.meshgrid(o - corner[0], o - corner[1])
+    a, b = np.radians(angle_deg), np.radians(angle_deg + shear_deg)
+    u = np.cos(a) * X + np.sin(a) * Y                  # across the first edge
+    v = -np.sin(b) * X + np.cos(b) * Y                 # across the second
+    img = np.where((u > 0) == (v > 0), dark, light).reshape(size, ss, size, ss).mean((1, 3))
+    return np.round(img).astype(np.uint8)
+
+
+def test_a_sharp_corner_started_half_a_pixel_off_settles_at_one_point():
+    """The regression of issue 20's lost corners (docs/vision.md, "Sub-pixel refinement"):
+    on sharp edges at sigma 2 px, a corner started 0.4-0.6 px off had not settled after
+    its three Newton steps (the Gaussian second-derivative weights, taken for the step's
+    derivative, under-measured it, so each step overshot by up to 0.45 of the remaining
+    error) and was dropped: here 35 of these 80 starts. With the gradient's own derivative
+    each settles, from every direction, at the same point."""
+    corner = np.array([30.3, 29.7])
+    dirs = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    start = corner + 0.5 * np.c_[np.cos(dirs), np.sin(dirs)]
+    for angle in (0.0, 10.0, 20.0, 30.0, 45.0):
+        img = sharp_x_junction(61, corner, angle)
+        one, _, _ = refine_saddle(img, start, 2.0, iters=1)
+        two, _, _ = refine_saddle(img, start, 2.0, iters=2)
+        px, ok, _ = refine_saddle(img, start, 2.0, max_asymmetry=0.2)
+        assert ok.all(), f"{angle} deg: {int((~ok).sum())} of {len(ok)} starts did not settle"
+        # Newton's convergence: the second step is a small fraction of the first
+        first, second = np.linalg.norm(one - start, axis=1), np.linalg.norm(two - one, axis=1)
+        assert (second < 0.15 * first).all(), f"{angle} deg: second / first step up to {(second / first).max():.2f}"
+        assert np.abs(px - px.mean(0)).max() < 1e-3
+        assert np.abs(px - corner).max() < 0.03
 
 
 def test_one_pass_refinement_is_the_corner_by_corner_newton_iteration(layout, camera):

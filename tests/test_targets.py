@@ -287,6 +287,50 @@ def test_bad_specs_through_the_commands(tmp_path, capsys):
         target_from_dict([1, 2], "t.yaml")
 
 
+def sharp_chessboard_view(cols: int, rows: int, H: np.ndarray, size: tuple[int, int], dark: float = 85.0,
+                          light: float = 220.0, ss: int = 4) -> np.ndarray:
+    """(h, w) uint8: a chessboard of (cols + 1) x (rows + 1) unit squares, square (0, 0) dark,
+    on white, mapped into the image by ``H`` (3, 3: board units -> px, OpenCV pixel centres);
+    each pixel the mean of ss x ss samples over its area: a perfectly sharp print and lens
+    (no renderer's blur), the grey levels of the real chessboard sets."""
+    w, h = size
+    Hi = np.linalg.inv(H).astype(np.float32)
+    o = (np.arange(ss, dtype=np.float32) + 0.5) / ss - 0.5
+    xs = (np.arange(w, dtype=np.float32)[:, None] + o).ravel()
+    out = np.empty((h, w))
+    for y0 in range(0, h, 64):
+        y1 = min(h, y0 + 64)
+        X, Y = np.meshgrid(xs, (np.arange(y0, y1, dtype=np.float32)[:, None] + o).ravel())
+        d = Hi[2, 0] * X + Hi[2, 1] * Y + Hi[2, 2]
+        u = np.floor((Hi[0, 0] * X + Hi[0, 1] * Y + Hi[0, 2]) / d)
+        v = np.floor((Hi[1, 0] * X + Hi[1, 1] * Y + Hi[1, 2]) / d)
+        dark_here = (u >= 0) & (u <= cols) & (v >= 0) & (v <= rows) & ((u + v) % 2 == 0)
+        out[y0:y1] = np.where(dark_here, dark, light).reshape(y1 - y0, ss, w, ss).mean((1, 3))
+    return np.round(out).astype(np.uint8)
+
+
+def test_a_sharp_chessboard_gives_every_corner_at_its_true_position():
+    """Issue 20's real chessboards lost one corner each to a saddle refinement that had not
+    settled (tests/test_detect_refine.py has the cause). This sharp view (squares of 27.6 px,
+    turned 10 deg, a little perspective) lost two of its 260 corners the same way; now every
+    corner comes back, each within a few hundredths of a pixel of its true position."""
+    cols, rows, sq, size = 20, 13, 27.57, (1280, 800)
+    a = np.radians(10.02)
+    H = (np.array([[1, 0, (size[0] - 1) / 2], [0, 1, (size[1] - 1) / 2], [0, 0, 1]])
+         @ np.array([[1, 0, 0], [0, 1, 0], [1.42e-4, -6.05e-5, 1]])
+         @ np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+         @ np.array([[sq, 0, -(cols + 1) / 2 * sq], [0, sq, -(rows + 1) / 2 * sq], [0, 0, 1]]))
+    target = ChessboardTarget(cols, rows, 20.0)
+    det = target.detect(sharp_chessboard_view(cols, rows, H, size))
+    assert det.ok, det.reason
+    assert det.diagnostics["not_refined"] == 0
+    assert np.array_equal(det.ids, target.all_ids())
+    r, c = np.divmod(det.ids, cols)
+    uv = np.column_stack([c + 1, r + 1, np.ones(len(r))]) @ H.T
+    err = np.linalg.norm(det.pixels - uv[:, :2] / uv[:, 2:], axis=1)
+    assert err.max() < 0.05
+
+
 def test_detect_refuses_what_is_not_a_view_of_the_target(printed):
     for target, *_ in printed.values():
         assert target.detect(np.zeros((10, 10, 3), np.uint8)).reason == "image is not a 2-D uint8 gray image"

@@ -533,10 +533,11 @@ _KERNELS: dict[tuple[float, int], tuple[int, np.ndarray]] = {}
 
 
 def _saddle_kernels(sigma: float, r_patch: int | None = None):
-    """Radius r and the Gaussian-derivative weights (gx, gy, gxx, gxy, gyy) of a
-    (2r+1)^2 patch, each placed at the four bilinear shifts of a (2R+2)^2 patch with the
-    same centre (R = ``r_patch`` >= r, default r; zeros around): ((2R+2)^2, 4 shifts x 5)
-    float32, shift order (0,0), (+x), (+y), (+x,+y)."""
+    """Radius r and the Gaussian-derivative weights (gx, gy) of a (2r+1)^2 patch, each
+    placed at the four bilinear shifts of a (2R+2)^2 patch with the same centre
+    (R = ``r_patch`` >= r, default r; zeros around): ((2R+2)^2, 4 shifts x 2) float32, shift
+    order (0,0), (+x), (+y), (+x,+y). Applied to a patch whose pixel (R, R) is the integer
+    point b, column 2j + k is the gradient component k of the smoothed image at b + shift j."""
     r = int(np.ceil(2.5 * sigma))
     R = r if r_patch is None else int(r_patch)
     hit = _KERNELS.get((sigma, R))
@@ -546,15 +547,14 @@ def _saddle_kernels(sigma: float, r_patch: int | None = None):
         G = np.exp(-(X ** 2 + Y ** 2) / (2 * sigma ** 2))
         G /= G.sum()
         s2 = sigma ** 2
-        # derivatives of S(p) = sum_q I(q) G(q - p) with respect to p
-        F = np.stack([X / s2 * G, Y / s2 * G, (X ** 2 / s2 - 1) / s2 * G, X * Y / s2 ** 2 * G,
-                      (Y ** 2 / s2 - 1) / s2 * G], -1)                    # (2r+1, 2r+1, 5)
+        # the gradient of S(p) = sum_q I(q) G(q - p) with respect to p
+        F = np.stack([X / s2 * G, Y / s2 * G], -1)                        # (2r+1, 2r+1, 2)
         n, m = 2 * R + 2, 2 * r + 1
-        bank = np.zeros((n, n, 4, 5))
+        bank = np.zeros((n, n, 4, 2))
         for j, (sy, sx) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
             y0, x0 = R - r + sy, R - r + sx
             bank[y0:y0 + m, x0:x0 + m, j] = F
-        hit = (r, bank.reshape(n * n, 20).astype(np.float32))
+        hit = (r, bank.reshape(n * n, 8).astype(np.float32))
         _KERNELS[(sigma, R)] = hit
     return hit
 
@@ -583,19 +583,21 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float | np.ndarray, i
     """Newton steps to the saddle point of the Gaussian-smoothed (``sigma`` px) image.
 
     An X-junction is point-symmetric about its corner, so the smoothed image has a saddle
-    exactly there whatever the angle between the edges. Gradient and Hessian at p are the
-    Gaussian-derivative weights applied to the bilinearly interpolated image around p, which
-    is the same as four shifted copies of those weights, mixed by p's fractional part,
-    applied to the integer pixel patch: one gather and one small matrix product per step,
-    and neither for a step that stays in the same pixel (the products are kept; only the
-    mix changes). About twice as accurate as cv2.cornerSubPix on renders (benchmarks/vision_corners.py).
+    exactly there whatever the angle between the edges. The gradient at p is the Gaussian's
+    derivative weights applied to the bilinearly interpolated image around p, which is the
+    same as four shifted copies of those weights, mixed by p's fractional part, applied to
+    the integer pixel patch: one gather and one small matrix product per step, and neither
+    for a step that stays in the same pixel (the products are kept; only the mix changes).
+    Each step's derivative is that mix's own (:func:`_gradient_and_jacobian`), so the steps
+    converge like Newton's, in two from half a pixel off. About twice as accurate as
+    cv2.cornerSubPix on renders (benchmarks/vision_corners.py).
 
     ``sigma`` is one value or (N,) per corner (a few distinct values: the corners are
     refined in one pass, all on patches of the largest radius, each group of one sigma
     through its own weights, which are zero outside its radius).
 
     Returns (N, 2) float64 corners, (N,) bool ok (last step < 0.05 px, total move < 1.5 px,
-    a true saddle: det H < 0, and point-symmetric: ``asymmetry`` < ``max_asymmetry``) and
+    a true saddle: the gradient's derivative has det < 0, and point-symmetric: ``asymmetry`` < ``max_asymmetry``) and
     (N,) asymmetry: mean |I(p+o) - I(p-o)| / (2 mean |I - mean I|) over the sample patch of
     the corner's own radius, near 0 for a clean corner.
     """
@@ -617,7 +619,7 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float | np.ndarray, i
     # a step that leaves the corner in the same pixel (most after the first) needs neither
     # a new gather nor a new product, only the new mix.
     patch = np.zeros((N, n * n), np.float32)
-    raw = np.zeros((N, 20), np.float32)
+    raw = np.zeros((N, 8), np.float32)
     base_at = np.full((N, 2), np.iinfo(np.int64).min)
     act = np.arange(N)
     for it in range(iters):
@@ -641,11 +643,10 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float | np.ndarray, i
                     raw[re[cuts[g]:cuts[g + 1]]] = cv2.gemm(pt[cuts[g]:cuts[g + 1]], bank, 1.0, None, 0.0)
             patch[re], base_at[re] = pt, base[moved]
         fxt, fyt = (q - base).T
-        wts = np.stack([(1 - fxt) * (1 - fyt), fxt * (1 - fyt), (1 - fxt) * fyt, fxt * fyt], 1)
-        gx, gy, hxx, hxy, hyy = np.einsum("nk,nkc->cn", wts, raw[act].reshape(-1, 4, 5).astype(np.float64))
-        dt = hxx * hyy - hxy * hxy
+        gx, gy, jxx, jxy, jyx, jyy = _gradient_and_jacobian(raw[act], fxt, fyt)
+        dt = jxx * jyy - jxy * jyx
         with np.errstate(divide="ignore", invalid="ignore"):
-            st = np.stack([(hxy * gy - hyy * gx) / dt, (hxy * gx - hxx * gy) / dt], -1)
+            st = np.stack([(jxy * gy - jyy * gx) / dt, (jyx * gx - jxx * gy) / dt], -1)
         st[np.isnan(st)] = 0.0
         np.clip(st, -1.0, 1.0, out=st)                  # and +-inf to +-1
         fx[act], fy[act], det[act], step[act] = fxt, fyt, dt, st
@@ -664,6 +665,28 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float | np.ndarray, i
     inv = np.empty(N, np.int64)
     inv[order] = np.arange(N)
     return p[inv], ok[inv], asym[inv]
+
+
+def _gradient_and_jacobian(raw: np.ndarray, fx: np.ndarray, fy: np.ndarray):
+    """The smoothed image's gradient (gx, gy) at fractional position (fx, fy) (N,) of each
+    corner's pixel, and its exact derivative with respect to the position, (jxx, jxy, jyx,
+    jyy) = (dgx/dx, dgx/dy, dgy/dx, dgy/dy), from ``raw`` (N, 8) (the gradients at the
+    pixel's four corners, :func:`_saddle_kernels`' order). All (N,) float64.
+
+    The gradient the refinement sets to zero is the bilinear mix of the four, so its
+    derivative is the mix's: a Newton step with it goes to the zero of the same function.
+    The Gaussian second-derivative weights are not that derivative: truncated at 2.5 sigma
+    they measure 0.76 of a quadratic's curvature at sigma = 2 px (against 0.95 of its
+    slope) and respond to a uniform grey level, so each step overshot by up to a third of
+    the remaining error and a corner started 0.4 px off had not settled after three.
+    """
+    R = raw.reshape(-1, 4, 2).astype(np.float64)
+    g00, g10, g01, g11 = R[:, 0], R[:, 1], R[:, 2], R[:, 3]          # (N, 2) each
+    ax, ay = fx[:, None], fy[:, None]
+    g = (1 - ax) * (1 - ay) * g00 + ax * (1 - ay) * g10 + (1 - ax) * ay * g01 + ax * ay * g11
+    d_dx = (1 - ay) * (g10 - g00) + ay * (g11 - g01)
+    d_dy = (1 - ax) * (g01 - g00) + ax * (g11 - g10)
+    return g[:, 0], g[:, 1], d_dx[:, 0], d_dy[:, 0], d_dx[:, 1], d_dy[:, 1]
 
 
 def _asymmetry(patch: np.ndarray, n: int, c: int, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
