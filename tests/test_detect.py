@@ -209,3 +209,52 @@ def test_stranded_corners_are_removed_to_a_fixed_point():
     gone = _unsupported(grid, cells[:, 0], cells[:, 1])
     assert gone.tolist() == [False] * 9 + [True] * 3
     assert np.isnan(grid[5, 4, 0]) and not np.isnan(grid[3, 3, 0])
+
+
+def sheared_lattice_candidates():
+    """Candidates (detect._Candidates, downscaled px) of a strongly sheared view (the steps
+    along j and i and the bright-diagonal angles of the tilted routine view where the coded
+    board gave 4 wrong ids) and (N, 2) their (i, j): every corner of columns 0..11 of rows
+    0..13, and an island of columns 13..16 in rows 4..9 beyond a column (12) with no
+    candidate (the island's other sides out of the frame)."""
+    from armcal.calibration.vision.detect import _Candidates
+
+    v_j, v_i = np.array([11.45, -6.55]), np.array([11.3, 3.75])
+    ij = np.array([(i, j) for i in range(14) for j in range(17) if j < 12 or (j > 12 and 4 <= i <= 9)])
+    pts = (ij[:, 1:] * v_j + ij[:, :1] * v_i + [100.0, 250.0]).astype(np.float32)
+    angle = np.where(ij.sum(1) % 2 == 0, np.radians(84.7), np.radians(-6.0)).astype(np.float32)
+    strength = np.full(len(ij), 7000.0, np.float32)
+    centre = pts[np.argmin(np.linalg.norm(ij - [7, 5], axis=1))].astype(np.float64)
+    return _Candidates(pts, angle, strength, centre, 2, None), ij
+
+
+def test_a_missing_column_gives_no_link_to_a_corner_that_is_not_a_neighbour():
+    """Issue 20's 4 coded corners with a wrong id (docs/targets.md): where a column of
+    corners has no candidate, the nearest corner of the right polarity in a corner's slot
+    beyond it is the one a row over and two columns on (a knight's move), 25-30 deg off the
+    corner's opposite link in a sheared view. The opposite-link test used to drop the
+    shorter of two bent links -- the true one -- and keep the knight's move, and the grid
+    could grow across it shifted by a row and a column. Now a bent pair loses both: every
+    link joins two grid neighbours, and the grid's cells are one translation of (i, j)."""
+    from scipy.spatial import cKDTree
+
+    from armcal.calibration.vision.detect import link_candidates, link_grid
+
+    cands, ij = sheared_lattice_candidates()
+    params = DetectorParams()
+    links = link_candidates(cands.pts, cands.angle, cands.strength, cKDTree(cands.pts), params)
+    p, slot = np.nonzero(links >= 0)
+    step = np.abs(ij[links[p, slot]] - ij[p]).sum(1)
+    assert (step == 1).all(), f"{int((step != 1).sum() // 2)} links join corners that are not neighbours"
+    present = {tuple(x) for x in ij.tolist()}
+    pairs = sum((i, j + 1) in present for i, j in present) + sum((i + 1, j) in present for i, j in present)
+    assert len(p) // 2 >= 0.9 * pairs                # and the true links are kept
+    cells, index = link_grid(cands, params, {})
+    assert len(cells) >= 12 * 12                     # the seed's side of the gap, at least
+    got = ij[index]
+    for T in (cells, cells[:, ::-1]):                # (a, b) is (j, i) or (i, j), up to signs
+        for sign in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+            d = got[:, ::-1] - sign * T
+            if (d == d[0]).all():
+                return
+    raise AssertionError("the grid's cells are not one translation of the corners' (i, j)")

@@ -329,10 +329,16 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
             break
         ptr += lonely
     links[~back] = -1
-    # a node's opposite links must be nearly antiparallel and of comparable length: a false
-    # candidate (a mark end) in front of the true neighbour shortens one and bends it; the
-    # next-but-one corner cannot stand in for a missing neighbour (same polarity), so the
-    # shorter link is the suspect one and is dropped
+    # a node's opposite links must be nearly antiparallel and of comparable length. Bent
+    # (over 25 deg): one of them is false, and the two cannot tell which -- a false candidate
+    # (a mark end) in front of the true neighbour shortens one and bends it, while where the
+    # true neighbour is missing the nearest corner of the right polarity in its slot can be
+    # the one a row over and two columns on (a knight's move: opposite polarity, 1.5 steps
+    # away and 25-30 deg off in a sheared view), which lengthens the other and bends it. A
+    # kept knight's move grows a patch of the grid shifted by a row and a column (wrong ids),
+    # so both are dropped. Straight but uneven (over max_step_ratio): the next-but-one corner
+    # on the line has the same polarity and cannot be the longer, so the shorter (a mark end
+    # on the line) is the suspect and is dropped.
     has = links >= 0
     vx = np.where(has, x[tgt] - x[:, None], np.nan)
     vy = np.where(has, y[tgt] - y[:, None], np.nan)
@@ -342,9 +348,10 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     for s in range(2):
         a, b = ln[:, s], ln[:, s + 2]
         cosang = -(vx[:, s] * vx[:, s + 2] + vy[:, s] * vy[:, s + 2]) / (a * b)
-        bad = (np.maximum(a, b) > params.max_step_ratio * np.minimum(a, b)) | (cosang < cos_max)
-        links[bad & (a <= b), s] = -1
-        links[bad & (b <= a), s + 2] = -1
+        bent = cosang < cos_max
+        uneven = np.maximum(a, b) > params.max_step_ratio * np.minimum(a, b)
+        links[bent | (uneven & (a <= b)), s] = -1
+        links[bent | (uneven & (b <= a)), s + 2] = -1
     tgt = np.maximum(links, 0)
     links[~_points_back(links, tgt)] = -1
     return prune_to_quads(links) if quads else links
