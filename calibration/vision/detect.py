@@ -604,9 +604,10 @@ def refine_saddle(gray: np.ndarray, px: np.ndarray, sigma: float | np.ndarray, i
     through its own weights, which are zero outside its radius).
 
     Returns (N, 2) float64 corners, (N,) bool ok (last step < 0.05 px, total move < 1.5 px,
-    a true saddle: the gradient's derivative has det < 0, and point-symmetric: ``asymmetry`` < ``max_asymmetry``) and
-    (N,) asymmetry: mean |I(p+o) - I(p-o)| / (2 mean |I - mean I|) over the sample patch of
-    the corner's own radius, near 0 for a clean corner.
+    a true saddle: the gradient's derivative has det < 0, and point-symmetric:
+    ``asymmetry`` < ``max_asymmetry``) and (N,) asymmetry: mean |I(p+o) - I(p-o)| /
+    (2 mean |I - mean I|) over the sample patch of the corner's own radius, near 0 for a
+    clean corner.
     """
     N = len(px)
     levels, group = np.unique(np.broadcast_to(np.asarray(sigma, np.float64), (N,)), return_inverse=True)
@@ -684,8 +685,9 @@ def _gradient_and_jacobian(raw: np.ndarray, fx: np.ndarray, fy: np.ndarray):
     derivative is the mix's: a Newton step with it goes to the zero of the same function.
     The Gaussian second-derivative weights are not that derivative: truncated at 2.5 sigma
     they measure 0.76 of a quadratic's curvature at sigma = 2 px (against 0.95 of its
-    slope) and respond to a uniform grey level, so each step overshot by up to a third of
-    the remaining error and a corner started 0.4 px off had not settled after three.
+    slope) and respond to a uniform grey level, so each step overshot (by up to 0.45 of the
+    remaining error on sharp edges) and a corner started 0.4 px off had not settled after
+    three (docs/vision.md, "The step's derivative").
     """
     R = raw.reshape(-1, 4, 2).astype(np.float64)
     g00, g10, g01, g11 = R[:, 0], R[:, 1], R[:, 2], R[:, 3]          # (N, 2) each
