@@ -34,7 +34,8 @@ from armcal.cell_config import ROOT as CELL_CONFIG_ROOT  # noqa: E402
 from armcal.cell_config import load_yaml  # noqa: E402
 from armcal.cell_config.errors import KinematicsError  # noqa: E402
 from armcal.tools.routine.live import LiveSession  # noqa: E402
-from armcal.tools.routine.runner import Routine  # noqa: E402
+from armcal.tools.routine.planning import dry_run_plans, mount_guess  # noqa: E402
+from armcal.tools.routine.run_context import RunContext  # noqa: E402
 
 REDUCED = {"hand_eye": {"joint6_deg": [-60, -30, 0, 30, 60], "joint5_deg": [-20, -10, 0, 10, 20]},
            "board_frame": {"travel_mm": 100, "steps": 5}, "verification_points": 8}
@@ -52,18 +53,16 @@ def plan_counts(cell_path: Path) -> dict[str, tuple[int, int]]:
     design.Plan.require = _no_require                 # count instead of refusing
     with LiveSession.open(str(cell_path), None, dry_run=True) as live:
         controller, camera = live._devices()
-        routine = Routine(live.ctx, controller, camera)
-        plans = routine.plan_all()
+        run = RunContext(live.ctx, controller, camera)
+        plans = dry_run_plans(run)
         q0 = controller.read_joints()
-        layout, s = live.ctx.layout, routine.settings
+        layout, s = live.ctx.layout, live.ctx.settings
         aim = np.array([0.5 * layout.size_mm[0], 0.5 * layout.size_mm[1], 0.0])
-        mount = routine._mount_guess()
-        T_base_board = (fk_matrix(routine.robot.params, q0)[0] @ mount
+        mount = mount_guess(live.ctx)
+        T_base_board = (fk_matrix(live.ctx.robot.params, q0)[0] @ mount
                         @ np.linalg.inv(design.centre_pose(aim, s.intrinsics_distance_mm)))
-        guess = design.guess_camera(routine.camera_model.image_size, s.intrinsics_fov_deg)
-        plans["intrinsics"] = design.intrinsics_plan(routine.plan_robot, T_base_board, mount, guess, aim, q0,
-                                                     min_views=0, margin_px=s.margin_px,
-                                                     **routine.whole_view_check())
+        guess = design.guess_camera(live.ctx.camera_model.image_size, s.intrinsics_fov_deg)
+        plans["intrinsics"] = run.planner(None).intrinsics(T_base_board, mount, guess, aim, q0, min_views=0)
     return {name: (len(p), len(p) + len(p.dropped)) for name, p in plans.items()}
 
 

@@ -46,12 +46,12 @@ def main() -> None:
     from armcal.tools.cli import SWITCH_INTERVAL_S
 
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    from armcal.calibration.vision import render
+    from armcal.calibration.vision import pose, render
     from armcal.drivers.camera import simulated
     from armcal.drivers.camera.simulated import SimulatedCamera
     from armcal.drivers.controller.base import RobotController
     from armcal.drivers.session.recorder import SessionRecorder
-    from armcal.tools.routine import intrinsics_step, joint_step, runner
+    from armcal.tools.routine import intrinsics_step, joint_step, run_context, runner, start_step
     from armcal.tools.routine.live import LiveSession
     from armcal.tools.routine.progress import Progress
 
@@ -78,18 +78,19 @@ def main() -> None:
         setattr(owner, name, g)
 
     timed(SimulatedCamera, "_grab", "camera grab (render, or wait for the frame rendered ahead)")
-    timed(runner.Routine, "_measure", "detection + PnP")
+    timed(pose, "measure_pose", "detection + PnP")
     timed(SessionRecorder, "record_frame", "recording frames (record_frame call)")
     timed(RobotController, "_transact", "controller round trips (loopback Modbus/TCP)")
     # the routine's steps (main thread)
-    timed(runner.Routine, "preflight", "", steps, lambda a: "preflight (controller, limits)")
-    timed(runner.Routine, "camera_check", "", steps, lambda a: "pre-flight camera check")
-    timed(runner.Routine, "_board_decodes_here", "", steps, lambda a: "start: board decodes")
+    # (the stages as runner.py and start_step.py call them: their module attributes)
+    timed(runner, "preflight", "", steps, lambda a: "preflight (controller, limits)")
+    timed(runner, "preflight_camera_check", "", steps, lambda a: "pre-flight camera check")
+    timed(start_step, "_board_decodes_here", "", steps, lambda a: "start: board decodes")
     timed(intrinsics_step, "calibrate_intrinsics", "", steps, lambda a: "camera calibration (step 0)")
-    timed(runner.Routine, "_measure_start", "", steps, lambda a: "start pose measurement")
-    timed(runner.Routine, "hand_eye", "", steps, lambda a: "hand-eye (incl. its poses)")
-    timed(runner.Routine, "board_frame", "", steps, lambda a: "board frame (incl. its poses)")
-    timed(runner.Routine, "_observe_plan", "", steps, lambda a: f"observe plan: {a[1]}")
+    timed(start_step, "_measure_start", "", steps, lambda a: "start pose measurement")
+    timed(runner, "measure_hand_eye", "", steps, lambda a: "hand-eye (incl. its poses)")
+    timed(runner, "measure_board_frame", "", steps, lambda a: "board frame (incl. its poses)")
+    timed(run_context.RunContext, "observe_plan", "", steps, lambda a: f"observe plan: {a[1]}")
     timed(joint_step, "joint_estimate", "", steps, lambda a: "joint estimate")
     # the renderer's stages, in whichever thread runs them
     # the band work runs on the renderer's band threads: time every band in its own thread
@@ -141,9 +142,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         w0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
         with LiveSession.open(cell, str(Path(tmp) / "session"), progress=Progress(quiet=True)) as live:
-            live.run()
+            result, _ = live.run()
             threads = _thread_cpu()
-            timings = dict(live.routine.timings)
+            timings = dict(result.timings)
         w1, c1, p1 = time.perf_counter(), time.thread_time(), time.process_time()
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     worker_cpu = (after.ru_utime - children.ru_utime) + (after.ru_stime - children.ru_stime)

@@ -199,23 +199,24 @@ class _StopAfter(Progress):
 def test_intrinsics_step_calibrates_the_simulated_camera_and_resumes(tmp_path):
     """Step 0 on a cell without a camera model: planned views of the board, then calibration;
     interrupted after 4 views, the resumed step takes those over and measures only the rest."""
-    from armcal.tools.routine.runner import Routine
+    from armcal.drivers.session.format import jsonable
+    from armcal.tools.routine.run_context import RunContext
 
     cell = load_yaml(SIM_CELL)
     cell["camera"].pop("model")
     path = write_cell(tmp_path, cell)
     session = tmp_path / "s"
     with LiveSession.open(str(path), str(session), progress=_StopAfter(4)) as live:
-        routine = Routine(live.ctx, live.controller, live.camera, recorder=live.recorder,
-                          progress=live.progress)
+        run = RunContext(live.ctx, live.controller, live.camera, recorder=live.recorder,
+                         progress=live.progress)
         q0 = live.controller.read_joints()
         with pytest.raises(KeyboardInterrupt):
-            calibrate_intrinsics(routine, q0, live.ctx.settings.mount_guess_T_flange_cam)
+            calibrate_intrinsics(run, q0, live.ctx.settings.mount_guess_T_flange_cam)
         live.interrupted()
     with LiveSession.open(str(path), str(session), resume=True, progress=Progress(quiet=True)) as live:
-        routine = Routine(live.ctx, live.controller, live.camera, recorder=live.recorder,
-                          prior=live.prior, progress=live.progress)
-        outcome = calibrate_intrinsics(routine, q0, live.ctx.settings.mount_guess_T_flange_cam)
+        run = RunContext(live.ctx, live.controller, live.camera, recorder=live.recorder,
+                         prior=live.prior, progress=live.progress)
+        outcome = calibrate_intrinsics(run, q0, live.ctx.settings.mount_guess_T_flange_cam)
         truth = live.camera.camera_model
     result = outcome.calibration
     assert len(outcome.views) >= len(result.views_used)            # every visited view, for the joint estimate
@@ -223,8 +224,11 @@ def test_intrinsics_step_calibrates_the_simulated_camera_and_resumes(tmp_path):
     assert result.rms_px < 0.2
     assert len(result.views_used) >= 8
     np.testing.assert_allclose(K[[0, 1, 0, 1], [0, 1, 2, 2]], K_true[[0, 1, 0, 1], [0, 1, 2, 2]], rtol=0, atol=1.5)
-    assert routine.camera_model is result.camera
-    frames = Counter(e["meta"]["step"] for e in SessionReader(session).events if e["kind"] == "frame")
+    events = SessionReader(session).events
+    # the calibrated model is recorded for the session (a resumed run re-derives the same one)
+    assert [e["payload"]["camera"] for e in events if e["kind"] == "camera_calibrated"] == [
+        jsonable(result.camera.to_dict())]
+    frames = Counter(e["meta"]["step"] for e in events if e["kind"] == "frame")
     assert frames and max(frames.values()) == 1, "an intrinsics view was captured twice"
     views = [e for e in SessionReader(session).events if e["kind"] == "intrinsics_view"]
     assert len(views) == len({v["payload"]["label"] for v in views}) >= 8

@@ -6,8 +6,9 @@
         check, extras, frame = check_once(cam, layout, model)
         cv2.imwrite("check.png", annotate(gray, check, extras))
 
-    preflight_camera_check(routine)   # in Routine.run, before the first motion: records a
-                                      # ``camera_check`` event, RoutineError when not ready
+    preflight_camera_check(run)       # in Routine.run, before the first motion (run: the
+                                      # RunContext): records a ``camera_check`` event,
+                                      # RoutineError when not ready
 
 The numbers themselves are :func:`armcal.calibration.vision.setup_check.check_frame`; the
 thresholds and what each figure means are in docs/camera-check.md.
@@ -19,13 +20,17 @@ import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 
 from armcal.calibration.vision.setup_check import FrameCheck, Thresholds, check_frame, print_scale_prior
 from armcal.cell_config.errors import ConfigError, RoutineError
+
+if TYPE_CHECKING:
+    from .run_context import RunContext
+    from .settings import RoutineSettings
 
 log = logging.getLogger(__name__)
 
@@ -46,10 +51,9 @@ def check_once(camera, layout, camera_model, thresholds: Thresholds | None = Non
     return check, extras, frame
 
 
-def settings_scale_prior(layout, settings):
+def settings_scale_prior(layout, settings: RoutineSettings):
     """The print's scale prior from the cell's routine.joint.board_measured_mm (None without)."""
-    return print_scale_prior(layout, getattr(settings, "board_measured_mm", None),
-                             getattr(settings, "board_measured_sigma_mm", None))
+    return print_scale_prior(layout, settings.board_measured_mm, settings.board_measured_sigma_mm)
 
 
 def _check_frame_of(frame, layout, camera_model, thresholds: Thresholds | None, scale_prior=None):
@@ -62,8 +66,9 @@ def _check_frame_of(frame, layout, camera_model, thresholds: Thresholds | None, 
     return check, extras
 
 
-def preflight_camera_check(routine) -> FrameCheck:
-    """The pre-flight of a run: one frame where the arm stands, checked before anything moves.
+def preflight_camera_check(run: RunContext) -> FrameCheck:
+    """The pre-flight of a run: one frame where the arm stands, checked before anything moves,
+    with the cell's camera model (None: step 0 will calibrate one).
 
     Records a ``camera_check`` session event with every figure, and raises RoutineError
     naming each problem when the camera cannot support the calibration (blurred, clipped,
@@ -73,18 +78,18 @@ def preflight_camera_check(routine) -> FrameCheck:
     of fitting on it (docs/solve.md). In replay the recorded frame is checked again, so the
     verdict (and a refusal) is the live one.
     """
-    check, _, frame = check_once(routine.camera, routine.ctx.layout, routine.camera_model,
-                                 step=PREFLIGHT_STEP, after_s=routine.camera.now(),
-                                 scale_prior=settings_scale_prior(routine.ctx.layout, routine.settings))
-    routine.progress.say(f"  camera check: {check.status_line()}")
+    check, _, frame = check_once(run.camera, run.ctx.layout, run.ctx.camera_model,
+                                 step=PREFLIGHT_STEP, after_s=run.camera.now(),
+                                 scale_prior=settings_scale_prior(run.ctx.layout, run.settings))
+    run.progress.say(f"  camera check: {check.status_line()}")
     for warning in check.warnings:
-        routine.progress.say(f"  WARNING: {warning}")
-    routine._event(CAMERA_CHECK, {"frame_number": int(frame.frame_number), **check.to_dict()})
+        run.progress.say(f"  WARNING: {warning}")
+    run.event(CAMERA_CHECK, {"frame_number": int(frame.frame_number), **check.to_dict()})
     blocking = [p for p in check.problems if not p.startswith(MODEL_MISFIT)]
     if check.model_fits is False and not blocking:
-        routine.progress.say(f"  WARNING: the camera model does not fit (reprojection RMS {check.rms_px:.3f} px "
-                             f"against a corner noise of {check.corner_noise_px:.3f} px): the staged steps will "
-                             f"be biased by it; the joint estimate refines it")
+        run.progress.say(f"  WARNING: the camera model does not fit (reprojection RMS {check.rms_px:.3f} px "
+                         f"against a corner noise of {check.corner_noise_px:.3f} px): the staged steps will "
+                         f"be biased by it; the joint estimate refines it")
     if blocking:
         raise RoutineError("pre-flight camera check: " + "; ".join(blocking)
                            + " (`armcal camera check --cell CELL --watch` shows the figures live)")

@@ -5,20 +5,31 @@ The arm carries the camera through tilted, rolled, near and far views of the boa
 image size and the configured field of view). Each view's decoded corners are recorded as an
 ``intrinsics_view`` event, so a resumed run does not revisit finished views and replay
 recomputes the same calibration.
+
+::
+
+    outcome = calibrate_intrinsics(run, q_start, mount_guess)   # RunContext, (6,) rad, (4, 4) mm
+    outcome.calibration.camera                                   # the model every later stage uses
+
+The routine puts the calibrated model into its RoutineState (tools/routine/start_step.py);
+this step changes nothing of the run's but what it records.
 """
 
 from __future__ import annotations
 
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from armcal.calibration import pose_design as design
 from armcal.calibration.kinematics import fk_matrix
 from armcal.cell_config.errors import RoutineError
+
+if TYPE_CHECKING:
+    from .run_context import RunContext
 
 INTRINSICS_VIEW = "intrinsics_view"
 CAMERA_CALIBRATED = "camera_calibrated"
@@ -40,49 +51,46 @@ class _RecordedView:
         self.pixels = np.array(e["pixels"], float).reshape(-1, 2)
 
 
-@dataclass
+@dataclass(frozen=True)
 class IntrinsicsOutcome:
     """What step 0 gives the routine: the calibration (``calibration.vision.intrinsics``'s
     result: ``camera``, ``rms_px``, ``views_used``, ``provenance()``) and every view it visited,
-    ``views``: [(label, q (6,) rad as read, Detection or its recorded fields)] in visiting order
-    (the joint estimate fits them too)."""
+    ``views``: ((label, q (6,) rad as commanded, Detection or its recorded fields), ...) in
+    visiting order (the joint estimate fits them too)."""
 
     calibration: Any
-    views: list[tuple[str, np.ndarray, Any]] = field(default_factory=list)
+    views: tuple[tuple[str, np.ndarray, Any], ...] = ()
 
 
-def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray) -> IntrinsicsOutcome:
-    """Plan, visit and detect the views, calibrate (the routine adopts the camera it returns)."""
+def calibrate_intrinsics(run: RunContext, q_start: np.ndarray, mount: np.ndarray) -> IntrinsicsOutcome:
+    """Plan, visit and detect the views, calibrate; records a ``camera_calibrated`` event.
+    q_start: (6,) rad; mount: (4, 4) the mount guess T_flange_cam (mm)."""
     from armcal.calibration.vision.grid_board import detect_grid
     from armcal.calibration.vision.intrinsics import calibrate_intrinsics as calibrate
 
-    s = routine.settings
-    settings = routine.camera.settings_in_force
+    s = run.settings
+    settings = run.camera.settings_in_force
     size = (settings.width, settings.height)
-    layout = routine.ctx.layout
+    layout = run.ctx.layout
     aim = np.array([0.5 * layout.cols * layout.square_mm, 0.5 * layout.rows * layout.square_mm, 0.0])
     # Before any pose is measured: the board is assumed to face the camera at the configured
     # distance, centred under it. Only the plan's visibility checks depend on this guess.
-    T_base_board = (fk_matrix(routine.robot.params, q_start)[0] @ mount
+    T_base_board = (fk_matrix(run.ctx.robot.params, q_start)[0] @ mount
                     @ np.linalg.inv(design.centre_pose(aim, s.intrinsics_distance_mm)))
     guess = design.guess_camera(size, s.intrinsics_fov_deg)
-    plan = routine.planned("intrinsics", "give camera.model (a calibrated camera skips this step)",
-                           design.intrinsics_plan,
-                           routine.plan_robot, T_base_board, mount, guess, aim, q_start,
-                           min_views=MIN_VIEWS, margin_px=s.margin_px, **routine.whole_view_check())
-    prior = {e["payload"]["label"]: e["payload"] for e in routine.prior_events
-             if e.get("kind") == INTRINSICS_VIEW}
-    routine.progress.step("intrinsics", len(plan))
-    routine._before_motion()
+    plan = run.planner(None).intrinsics(T_base_board, mount, guess, aim, q_start, MIN_VIEWS)
+    prior = {e["payload"]["label"]: e["payload"] for e in run.prior_events_of(INTRINSICS_VIEW)}
+    run.progress.step("intrinsics", len(plan))
+    run.before_motion()
     t0 = time.monotonic()
     views: list[Any] = []   # Detection, or _RecordedView (the same fields, from the session)
     visited: list[tuple[str, np.ndarray, Any]] = []
 
     def done(label: str, q: np.ndarray, det: Any, reused: bool) -> None:
         if not reused:
-            routine._event(INTRINSICS_VIEW, _view_event(label, q, det))
+            run.event(INTRINSICS_VIEW, _view_event(label, q, det))
         detail = f"{len(det.ids)} corners" if det.ok or reused else det.reason
-        routine.progress.pose(label, det.ok, detail, reused)
+        run.progress.pose(label, det.ok, detail, reused)
         views.append(det)
         visited.append((label, np.asarray(q, float), det))
 
@@ -106,7 +114,7 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray) -> Int
                     finish_pending()
                     done(label, q, _RecordedView(prior[label]), True)
                     continue
-                frame = routine.observer.frame_at("intrinsics", label, q)
+                frame = run.observer.frame_at("intrinsics", label, q)
                 # this view's detection is under way before the last one is recorded, so
                 # that a stop while recording that one still records this frame's view
                 previous, pending = pending, (label, q, pool.submit(detect_grid, frame.gray(), layout))
@@ -115,13 +123,12 @@ def calibrate_intrinsics(routine, q_start: np.ndarray, mount: np.ndarray) -> Int
         except BaseException:
             finish_pending()
             raise
-    routine.timings["intrinsics"] = time.monotonic() - t0
+    run.record_time("intrinsics", time.monotonic() - t0)
     usable = sum(1 for v in views if v.ok)
     if usable < MIN_VIEWS:
         raise RoutineError(f"intrinsics: only {usable} of {len(views)} views decoded (need {MIN_VIEWS})")
     result = calibrate(views, layout, size)
-    routine.adopt_camera_model(result.camera)
-    routine._event(CAMERA_CALIBRATED, {"camera": result.camera.to_dict(), **result.provenance()})
-    routine.progress.say(f"  camera calibrated from {len(result.views_used)} views: "
-                         f"RMS {result.rms_px:.3f} px, fx {result.camera.camera_matrix[0, 0]:.2f} px")
-    return IntrinsicsOutcome(result, visited)
+    run.event(CAMERA_CALIBRATED, {"camera": result.camera.to_dict(), **result.provenance()})
+    run.progress.say(f"  camera calibrated from {len(result.views_used)} views: "
+                     f"RMS {result.rms_px:.3f} px, fx {result.camera.camera_matrix[0, 0]:.2f} px")
+    return IntrinsicsOutcome(result, tuple(visited))

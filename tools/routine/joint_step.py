@@ -5,14 +5,40 @@ read-back), the start pose, both hand-eye sweeps, the board-frame moves, the cen
 sphere (all of it: the held-out split is the staged identification's). Verification views
 stay out and are predicted afterwards. The staged results (hand-eye, board frame,
 identification) are the start point and the report's cross-checks.
+
+::
+
+    joint = estimate_joint(run, state, hand_eye, sphere, staged)     # JointStage
+    joint.result.robot, joint.data                                    # the final model, results.json "joint"
+
+The numbers are :func:`armcal.calibration.joint.solve.solve_joint` (docs/solve.md).
 """
 
 from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from armcal.calibration.joint.model import CornerData
 from armcal.cell_config.errors import IdentificationError
+
+from .observe import Observation
+
+if TYPE_CHECKING:
+    from armcal.calibration.handeye import HandEyeResult
+    from armcal.calibration.identification import IdentificationResult
+    from armcal.calibration.joint.solve import JointResult
+
+    from .hand_eye_step import HandEyeStage
+    from .identification_step import IdentificationStage
+    from .run_context import RunContext
+    from .runner import CellContext
+    from .sphere_step import SphereStage
+    from .state import RoutineState
 
 JOINT_STEPS = ("start", "hand_eye_joint6", "hand_eye_joint5", "board_x", "board_y", "centre",
                "sphere")
@@ -37,14 +63,30 @@ def _corner_data(views) -> CornerData:
     return CornerData(np.array(q), np.concatenate(vi), np.concatenate(ij), np.concatenate(px))
 
 
-def fitted_views(routine) -> tuple[CornerData, list[str]]:
-    """Every fitted view with decoded corners, in the order they were made, and their labels."""
+@dataclass(frozen=True)
+class JointStage:
+    """result: the joint estimate (the final model: ``robot``, ``problems``, ``predicted``, ...).
+    data: its results.json section ``joint`` (the views' labels in ``views``; the solver's wall
+    time taken out). labels: the views fitted, ``step/label``. camera_fit: results.json
+    ``camera_model_fit``, whether the given camera model fitted the sphere's images."""
+
+    result: JointResult
+    data: dict
+    labels: tuple[str, ...]
+    camera_fit: dict
+
+
+def fitted_views(intrinsics_views: Iterable[tuple[str, np.ndarray, Any]],
+                 observations: Iterable[Observation]) -> tuple[CornerData, list[str]]:
+    """Every fitted view with decoded corners, in the order they were made, and their labels.
+    intrinsics_views: step 0's (label, q (6,) rad, detection); observations: the run's, in order
+    (those of the fitted steps, ``JOINT_STEPS``, are used)."""
     views, labels, seen = [], [], set()
-    for label, q, det in routine.intrinsics_views:
+    for label, q, det in intrinsics_views:
         if det.ok and len(det.ids) >= MIN_CORNERS:
             views.append((q, det.ids, det.pixels))
             labels.append(f"intrinsics/{label}")
-    for o in routine.observer.made:
+    for o in observations:
         if o.ok and o.step in JOINT_STEPS and o.key not in seen and len(o.ids) >= MIN_CORNERS:
             seen.add(o.key)
             views.append((np.deg2rad(o.q_read_deg), o.ids, o.pixels))
@@ -58,7 +100,7 @@ def verification_views(obs) -> CornerData | None:
     return _corner_data(views) if len(views) >= 3 else None
 
 
-def camera_fit(obs, corner_noise_px: float) -> dict:
+def camera_fit(obs: Iterable[Observation], corner_noise_px: float) -> dict:
     """Whether the given camera model fits: the median per-view PnP RMS of ``obs`` against
     the corner noise."""
     from armcal.calibration.joint.solve import CONTRADICTION_FACTOR
@@ -81,35 +123,65 @@ def joint_priors(settings, layout, source: str):
         references=resolve_references(settings.scale_references, layout, source))
 
 
-def joint_estimate(routine, staged, he, rows, camera_model):
-    """The joint estimate, started from the staged results or from PnP + classical hand-eye,
-    whichever reprojects better. Returns (JointResult, labels of the views used)."""
+def estimate_joint(run: RunContext, state: RoutineState, hand_eye: HandEyeStage, sphere: SphereStage,
+                   staged: IdentificationStage) -> JointStage:
+    """Step 6, the final identification: every fitted view made so far (step 0's and the
+    observer's), started from the staged results; says what it found."""
+    cam_fit = camera_fit(sphere.rows, run.settings.corner_noise_px)
+    if not cam_fit["fits"]:
+        run.progress.say(
+            f"  WARNING: the camera model does not fit these images (median reprojection "
+            f"{cam_fit['median_view_rms_px']:.3f} px, far above the corner noise; limit "
+            f"{cam_fit['limit_px']:.2g} px): the staged steps above are biased by it. The "
+            f"joint estimate refines the model instead of fitting on.")
+    run.progress.step("joint estimate")
+    data, labels = fitted_views(state.intrinsics.views if state.intrinsics is not None else (),
+                                run.observer.made)
+    with run.timed("joint_estimate"):
+        joint = joint_estimate(run.ctx, state.camera_model, data, staged.result, hand_eye.result,
+                               sphere.rows, run.progress.say)
+    joint_data = joint.to_dict()
+    run.record_time("joint_solver", joint_data["solver"].pop("time_s", float("nan")))
+    joint_data["views"] = labels
+    run.progress.say(
+        f"  {len(labels)} views, {int(joint.inliers.sum())} corners: reprojection RMS "
+        f"{joint.rms_px:.4f} px, predicted position error {joint.predicted['mean_mm']:.4f} mm "
+        f"(p95 {joint.predicted['p95_mm']:.4f}), fx {joint.value('fx'):.3f} px, print scale "
+        f"{joint.value('scale_x') * 100:+.3f} / {joint.value('scale_y') * 100:+.3f} %")
+    for problem in joint.problems:
+        run.progress.say(f"  ERROR: {problem}")
+    return JointStage(joint, joint_data, tuple(labels), cam_fit)
+
+
+def joint_estimate(ctx: CellContext, camera_model, data: CornerData, staged: IdentificationResult,
+                   he: HandEyeResult, rows: Sequence[Observation], say: Callable[[str], None]) -> JointResult:
+    """The joint estimate of the views ``data``, started from the staged results or from PnP +
+    classical hand-eye, whichever reprojects better. rows: the sphere's observations (the
+    staged start's board placement); say: where a note on the start goes."""
     from armcal.calibration.joint.solve import JointInit, initialise, median_reprojection_px, solve_joint
     from armcal.calibration.pose_design import estimate_T_base_board
 
-    st = routine.settings
-    layout = routine.ctx.layout
-    data, labels = fitted_views(routine)
+    st = ctx.settings
+    layout = ctx.layout
+    robot = ctx.robot
     q_rows = np.deg2rad([o.q_read_deg for o in rows])
     T_rows = np.array([o.T_board_cam for o in rows])
     T_bb = estimate_T_base_board(staged.robot, q_rows, T_rows, he.T_flange_cam)
     candidates = [JointInit(he.T_flange_cam, T_bb, staged.identified_vector,
                             "staged: single-axis hand-eye, board frame and identification")]
     try:
-        candidates.append(initialise(routine.robot, camera_model, layout, data,
-                                     st.mount_guess_T_flange_cam))
+        candidates.append(initialise(robot, camera_model, layout, data, st.mount_guess_T_flange_cam))
     except IdentificationError as exc:
         # The staged start is always there; a failed second start only narrows the choice.
-        routine.progress.say(f"  joint estimate: no PnP + hand-eye start ({exc}); starting from the staged results")
+        say(f"  joint estimate: no PnP + hand-eye start ({exc}); starting from the staged results")
     scores = []
     for c in candidates:
-        robot = routine.robot if c.mdh_vector is None else routine.robot.with_params(
-            staged.robot.params)
-        scores.append(median_reprojection_px(robot, camera_model, layout, data, c.T_flange_cam,
+        start_robot = robot if c.mdh_vector is None else robot.with_params(staged.robot.params)
+        scores.append(median_reprojection_px(start_robot, camera_model, layout, data, c.T_flange_cam,
                                              c.T_base_board))
-    best = candidates[int(np.argmin(scores))]
-    best.source += f" (median reprojection at the start {min(scores):.3g} px)"
-    priors = joint_priors(st, layout, routine.ctx.source)
-    res = solve_joint(routine.robot, camera_model, layout, data, init=best, priors=priors,
-                      compliance=st.compliance, corner_noise_px=st.corner_noise_px)
-    return res, labels
+    k = int(np.argmin(scores))
+    best = dataclasses.replace(candidates[k], source=candidates[k].source
+                               + f" (median reprojection at the start {min(scores):.3g} px)")
+    priors = joint_priors(st, layout, ctx.source)
+    return solve_joint(robot, camera_model, layout, data, init=best, priors=priors,
+                       compliance=st.compliance, corner_noise_px=st.corner_noise_px)

@@ -159,7 +159,7 @@ class LiveSession:
                                prior=self.prior, progress=self.progress, confirm=confirm)
         result = self.routine.run()
         try:
-            paths = write_outputs(self.session_dir / RESULTS_DIR, result, timings=self.routine.timings,
+            paths = write_outputs(self.session_dir / RESULTS_DIR, result,
                                   title=f"armcal calibration report: {self.ctx.cell.get('name', '')}")
         except OSError as exc:
             raise SessionWriteError(f"{_written_file(exc, self.session_dir / RESULTS_DIR)}: cannot write "

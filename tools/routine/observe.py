@@ -78,12 +78,24 @@ class Observation:
                    np.array(e.get("pixels", []), float).reshape(-1, 2))
 
 
+def measured(obs: list[Observation]) -> list[Observation]:
+    """The observations whose pose measured (``ok``), in order."""
+    return [o for o in obs if o.ok]
+
+
+def poses(obs: list[Observation]) -> np.ndarray:
+    """(N, 4, 4) the measured T_board_cam of measured observations (mm)."""
+    return np.array([o.T_board_cam for o in obs])
+
+
 class Observer:
     """Drives the arm to poses and measures the camera pose at each.
 
     controller, camera: opened RobotController and Camera (any backend).
     measure: callable(gray image) -> (ok, T_board_cam or None, rms_px, n_corners, reason[,
         ids, pixels]): the optional last two are every decoded corner (K, 2) and its pixel.
+        The default of :meth:`observe` and :meth:`observe_plan`, which take their own when
+        the camera model changes during a run (step 0); None: every call gives one.
     recorder: where observations go (``record_event``), or None.
     prior: observations of an earlier run of this session, by (step, label): reused as they are.
     settle_s: wait after in-position before the frame is taken. retries: extra captures when
@@ -95,7 +107,7 @@ class Observer:
     unidirectional approach of ISO 9283). 0: straight to the pose.
     """
 
-    def __init__(self, controller, camera, measure: Callable, *, recorder=None,
+    def __init__(self, controller, camera, measure: Callable | None, *, recorder=None,
                  prior: dict[tuple[str, str], Observation] | None = None, settle_s: float = 0.3,
                  retries: int = 1, sleep: Callable[[float], None] = time.sleep,
                  approach_rad: float = 0.0,
@@ -155,11 +167,32 @@ class Observer:
         self._settle()
         return self.camera.capture(after_s=self.camera.now(), step=f"{step}/{label}/0")
 
-    def observe(self, step: str, label: str, q_rad: np.ndarray, *, move: bool = True) -> Observation:
+    def forget(self, key: tuple[str, str]) -> None:
+        """Measure the pose ``key`` (step, label) again rather than take an earlier run's."""
+        self.prior.pop(key, None)
+
+    def has_prior(self, key: tuple[str, str]) -> bool:
+        """Whether an earlier run of the session observed the pose ``key`` (step, label)."""
+        return key in self.prior
+
+    def fresh_observations(self) -> list[Observation]:
+        """The observations this run made itself (not taken over from an earlier run), in order."""
+        return [o for o in self.made if o.key not in self.prior]
+
+    def _measure_with(self, measure: Callable | None) -> Callable:
+        chosen = measure if measure is not None else self.measure
+        if chosen is None:
+            raise TypeError("Observer: no measure function, neither at construction nor in this call")
+        return chosen
+
+    def observe(self, step: str, label: str, q_rad: np.ndarray, *, move: bool = True,
+                measure: Callable | None = None) -> Observation:
         """The observation at ``q_rad`` (6,) rad: from an earlier run if there is one, else made now.
 
         move: False to measure where the arm already is (the start pose: no command is sent).
+        measure: this call's measure function (default: the constructor's).
         """
+        measure = self._measure_with(measure)
         prior = self._prior(step, label, q_rad)
         if prior is not None:
             return prior
@@ -169,18 +202,19 @@ class Observer:
         settled = self.camera.now()
         q_read = self.controller.read_joints()
         frame = self.camera.capture(after_s=settled, step=f"{step}/{label}/0")
-        result = self.measure(frame.gray())
+        result = measure(frame.gray())
         return self._finish(_Pending(step, label, np.asarray(q_rad, float), q_read, [frame.frame_number],
-                                     result=result), settled)
+                                     measure, result=result), settled)
 
-    def observe_plan(self, step: str, labels, q_rad) -> list[Observation]:
+    def observe_plan(self, step: str, labels, q_rad, *, measure: Callable | None = None) -> list[Observation]:
         """The observations at every pose of a plan (labels and (N, 6) rad), in order, as
         :meth:`observe` makes them, but pipelined: the frame of pose k is measured on a
         worker thread while the arm moves on to pose k + 1, and pose k's observation is
         recorded while the arm settles there (and a simulated camera renders its frame). A
         pose whose frame did not decode is visited again for its retries once pose k + 1's
         frame is taken. If the run stops (an error, Ctrl-C) the measurements under way are
-        finished and recorded before the error goes on."""
+        finished and recorded before the error goes on. measure: as in :meth:`observe`."""
+        measure = self._measure_with(measure)
         out: list[Observation] = []
         pending: _Pending | None = None      # the last pose whose frame is taken, not yet recorded
         done: _Pending | None
@@ -209,8 +243,8 @@ class Observer:
                     settled = self.camera.now()
                     q_read = self.controller.read_joints()
                     frame = self.camera.capture(after_s=settled, step=f"{step}/{label}/0")
-                    taken = _Pending(step, label, q, q_read, [frame.frame_number],
-                                     future=pool.submit(self.measure, frame.gray()))
+                    taken = _Pending(step, label, q, q_read, [frame.frame_number], measure,
+                                     future=pool.submit(measure, frame.gray()))
                     done, pending = pending, taken
                     if done is not None:             # did not decode: its retries, back at its pose
                         out.append(self._finish(done))
@@ -258,7 +292,7 @@ class Observer:
                 p.q_read = self.controller.read_joints()
             frame = self.camera.capture(after_s=settled, step=f"{p.step}/{p.label}/{attempt}")
             p.frames.append(frame.frame_number)
-            result = self.measure(frame.gray())
+            result = p.measure(frame.gray())
             attempt += 1
         if not result[0] and retry:
             log.warning("%s/%s: attempt %d: %s", p.step, p.label, attempt, result[4])
@@ -281,13 +315,15 @@ class Observer:
 @dataclass
 class _Pending:
     """A pose whose first frame is taken: its measurement (``result``, or a ``future`` of it
-    while a worker measures it), and where the arm was (``q_read``, rad)."""
+    while a worker measures it), where the arm was (``q_read``, rad), and the measure
+    function its retries use."""
 
     step: str
     label: str
     q_rad: np.ndarray
     q_read: np.ndarray
     frames: list[int]
+    measure: Callable
     result: tuple = ()
     future: Future | None = None
 

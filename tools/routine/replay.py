@@ -17,10 +17,12 @@ from pathlib import Path
 from armcal.cell_config.errors import ArmcalError, InputDataError, ReplayDivergence, RoutineError
 
 from .live import ABORTED, COMPLETED, INTERRUPTED, RESULTS_DIR
-from .observe import OBSERVATION
+from .observe import OBSERVATION, Observer
 from .progress import Progress
 from .report import OUTPUT_FILES, RESULTS, results_bytes, write_outputs
-from .runner import CONFIRMATION, CellContext, Routine, RoutineResult
+from .results import RoutineResult
+from .run_context import CONFIRMATION
+from .runner import CellContext, Routine
 
 OUTCOMES = (INTERRUPTED, ABORTED, COMPLETED)
 DEFAULT_OUT = "replay"
@@ -140,12 +142,13 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
         if not replayer.at_end:
             raise ReplayDivergence(f"replay of {session_dir}: run {k} left "
                                    f"{replayer.remaining_bridge_events()} recorded operations unused")
-        outcome.observations_checked += _check_observations(session_dir, k, events[a:b], routine,
+        outcome.observations_checked += _check_observations(session_dir, k, events[a:b],
+                                                            routine.context.observer,
                                                             cut_off=got == INTERRUPTED)
         outcome.runs.append(got)
         outcome.result = result if got == COMPLETED else None
     if outcome.result is not None:
-        outcome.paths = write_outputs(out_dir, outcome.result, timings=routine.timings,
+        outcome.paths = write_outputs(out_dir, outcome.result,
                                       title=f"armcal replay of {session_dir.name}")
         live_results = session_dir / RESULTS_DIR / RESULTS
         if live_results.is_file():
@@ -164,7 +167,7 @@ def _recorded_confirmation(events: list[dict]):
     return confirm
 
 
-def _check_observations(session_dir: Path, run: int, events: list[dict], routine: Routine, *,
+def _check_observations(session_dir: Path, run: int, events: list[dict], observer: Observer, *,
                         cut_off: bool = False) -> int:
     """Every observation measured in replay must equal the one recorded live, exactly.
 
@@ -179,7 +182,7 @@ def _check_observations(session_dir: Path, run: int, events: list[dict], routine
     prior_observations(events)  # every recorded observation well formed (SessionFormatError)
     recorded = {(e["payload"]["step"], e["payload"]["label"]): e["payload"]
                 for e in events if e["kind"] == OBSERVATION}
-    fresh = [o for o in routine.observer.made if o.key not in routine.observer.prior]
+    fresh = observer.fresh_observations()
     if cut_off and fresh and fresh[-1].key not in recorded:
         fresh = fresh[:-1]
     for obs in fresh:

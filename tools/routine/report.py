@@ -16,10 +16,14 @@ import contextlib
 import json
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from armcal.cell_config import plain
+
+if TYPE_CHECKING:
+    from .results import RoutineResult
 
 RESULTS = "results.json"
 REPORT = "report.md"
@@ -142,9 +146,10 @@ def _writing(path: Path) -> Iterator[None]:
         raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
 
 
-def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
+def write_outputs(out_dir: str | Path, result: RoutineResult, *,
                   title: str = "armcal calibration report") -> dict[str, Path]:
-    """Write every output of a routine run into ``out_dir``; returns {name: path}."""
+    """Write every output of a routine run into ``out_dir``; returns {name: path}. The
+    report's Time section is ``result.timings``."""
     from armcal.calibration.urdf import robot_to_urdf
     from armcal.cell_config import save_robot, write_atomic
 
@@ -156,12 +161,12 @@ def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
              "plot_staged": out / STAGED_PLOT}
     with _writing(paths["results"]):
         write_atomic(paths["results"], results_bytes(data))
-    robot_time = getattr(result, "robot_time", None)
+    robot_time = result.robot_time
     if robot_time is not None:        # this run's, not the session's: beside results.json, not in it
         paths["robot_time"] = out / ROBOT_TIME
         with _writing(paths["robot_time"]):
             write_atomic(paths["robot_time"], results_bytes(robot_time))
-    contradicted = list(getattr(result, "contradicted", []))
+    contradicted = result.contradicted
     if contradicted:
         # No calibration is written whose standard errors its own residuals contradict.
         for key in ("corrected_yaml", "corrected_urdf"):
@@ -175,17 +180,14 @@ def write_outputs(out_dir: str | Path, result, *, timings: dict | None = None,
         _plot_final(paths["plot"], data)
     with _writing(paths["plot_staged"]):
         _plot_staged(paths["plot_staged"], result.per_point, data.get("verification"))
-    joint_section = ""
-    joint = getattr(result, "joint", None)
-    if joint is not None:
-        from armcal.tools.solve_report import report_text, write_plots
+    from armcal.tools.solve_report import report_text, write_plots
 
-        with _writing(out):
-            plots = write_plots(joint, out)
-        joint_section = ("\n" + report_text(joint, JOINT_TITLE, plots=plots)).replace(
-            "\n## ", "\n### ").replace("\n# ", "\n## ")
-    text = report_markdown(data, timings or {}, title, joint_section=joint_section,
-                           settings=getattr(result, "settings", None),
+    with _writing(out):
+        plots = write_plots(result.joint, out)
+    joint_section = ("\n" + report_text(result.joint, JOINT_TITLE, plots=plots)).replace(
+        "\n## ", "\n### ").replace("\n# ", "\n## ")
+    text = report_markdown(data, result.timings, title, joint_section=joint_section,
+                           settings=result.settings,
                            robot_time=robot_time)
     with _writing(paths["report"]):
         write_atomic(paths["report"], text.encode())

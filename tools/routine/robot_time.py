@@ -22,8 +22,14 @@ A resumed run counts its own moves.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from armcal.drivers.controller.base import RobotController
+
+    from .runner import CellContext
 
 SIMULATED_CLOCK = "simulated arm (simulated seconds)"
 WALL_CLOCK = "wall seconds (the controller's side, time.monotonic)"
@@ -66,6 +72,24 @@ def robot_time(ledger: StepLedger, move_times_s: np.ndarray, settle_wait_s: floa
     return {"clock": clock, "moves": int(sum(s["moves"] for s in steps.values())),
             "motion_s": motion, "settling_s": settling, "total_s": motion + settling,
             "settle_wait_per_frame_s": float(settle_wait_s), "steps": steps}
+
+
+def run_robot_time(ctx: CellContext, controller: RobotController, ledger: StepLedger) -> dict:
+    """This run's robot time from the moves ``controller`` sent, booked per step by ``ledger``:
+    simulated seconds of the simulated arm on a simulated cell, wall seconds on the
+    controller's clock otherwise (see the module docstring)."""
+    moves = controller.moves_sent
+    settle_s = ctx.settings.settle_s
+    if ctx.simulated:
+        from armcal.drivers.sim.world import SimulatedWorld
+
+        world = SimulatedWorld.from_cell(ctx.cell, ctx.source, robot=ctx.robot, layout=ctx.layout)
+        scale = float((ctx.cell.get("simulation") or {}).get("time_scale", 1.0))
+        return robot_time(ledger, world.move_times_s(moves), settle_s * scale, SIMULATED_CLOCK)
+    walls = np.array(controller.move_wall_s, float).reshape(-1, 2)
+    if len(walls) != len(moves):        # a move not waited for (none in a completed run)
+        walls = np.vstack([walls, np.zeros((len(moves) - len(walls), 2))])[:len(moves)]
+    return robot_time(ledger, walls, settle_s, WALL_CLOCK)
 
 
 def summary_text(rt: dict) -> str:

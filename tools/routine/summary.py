@@ -25,6 +25,10 @@ from __future__ import annotations
 
 import textwrap
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .settings import RoutineSettings
 
 SCALE_DOMINATES = 0.5
 """Without ``error_budget`` (an older results.json), the print's scale is named as the limit when
@@ -128,11 +132,12 @@ def limit_text(budget: dict, *, print_advice: str, more_views: str, scatter_deg:
             f"without it){gain}")
 
 
-def limited_by(data: dict, settings=None) -> str:
-    """The "limited by" line of a run: :func:`limit_text` in the cell's terms."""
+def limited_by(data: dict, settings: RoutineSettings | None = None) -> str:
+    """The "limited by" line of a run: :func:`limit_text` in the cell's terms (settings: the
+    run's, None when not known: generic advice)."""
     joint = data["joint"]
-    measured = getattr(settings, "board_measured_mm", None)
-    references = getattr(settings, "scale_references", ())
+    measured = settings.board_measured_mm if settings is not None else None
+    references = settings.scale_references if settings is not None else ()
     if settings is None:
         print_advice = "a (finer) measurement of the print lowers it (docs/board.md)"
     elif references:
@@ -145,7 +150,7 @@ def limited_by(data: dict, settings=None) -> str:
     else:
         print_advice = (f"measure the print finer than the rule's {settings.board_measured_sigma_mm:g} mm "
                         f"(docs/board.md)")
-    points = getattr(settings, "sphere_points", None)
+    points = settings.sphere_points if settings is not None else None
     more = ("twice the sphere points" if points is None
             else f"twice the sphere points (routine.sphere.points: {2 * points})")
     scatter = (joint.get("residuals") or {}).get("joint_noise_sigma_deg")
