@@ -198,3 +198,19 @@ def test_a_resumed_plan_reuses_earlier_observations_in_order():
     assert [o.label for o in obs] == ["p0", "p1", "p2"] and obs[0] is earlier[0] and obs[2] is earlier[2]
     assert [e[1] for e in log2.events if e[0] == "frame"] == ["sphere/p1/0"]
     assert [p["label"] for kind, p in again.recorder.events if kind == OBSERVATION] == ["p1"]
+
+
+def test_each_plan_measures_with_the_function_it_is_given_retries_included():
+    """The routine changes camera model after step 0: an observer built without a measure
+    function measures every pose, and every retry of it, with the one the call gives."""
+    log = _Log()
+    observer = _observer(log, None, retries=1)
+    with pytest.raises(TypeError, match="no measure function"):
+        observer.observe_plan("sphere", ["p0"], POSES[:1])
+    first, second = _Log(), _Log()
+    a = observer.observe_plan("board_x", ["p0", "p1"], POSES[:2], measure=_measure_factory(first, fail_frames={0}))
+    b = observer.observe_plan("sphere", ["p2"], POSES[2:3], measure=_measure_factory(second))
+    assert [o.ok for o in a + b] == [True, True, True]
+    assert a[0].frame_numbers == [0, 2]          # frame 0 failed, its retry (frame 2) measured
+    # (frame 1 is measured on the worker while frame 2, the retry, is taken: either order)
+    assert sorted(e[1] for e in first.events) == [0, 1, 2] and [e[1] for e in second.events] == [3]

@@ -1,4 +1,4 @@
-"""Step 5, identification: the paper's staged fit of the kinematic parameters to the sphere's end points.
+"""Step 6, identification: the paper's staged fit of the kinematic parameters to the sphere's end points.
 
 ::
 

@@ -125,7 +125,7 @@ def joint_priors(settings, layout, source: str):
 
 def estimate_joint(run: RunContext, state: RoutineState, hand_eye: HandEyeStage, sphere: SphereStage,
                    staged: IdentificationStage) -> JointStage:
-    """Step 6, the final identification: every fitted view made so far (step 0's and the
+    """Step 6b, the final identification: every fitted view made so far (step 0's and the
     observer's), started from the staged results; says what it found."""
     cam_fit = camera_fit(sphere.rows, run.settings.corner_noise_px)
     if not cam_fit["fits"]:

@@ -7,6 +7,7 @@ not move there again; replay re-measures them from the recorded frames.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -289,7 +290,7 @@ class Observer:
                 self.approach(p.q_rad)
                 self._settle()
                 settled = self.camera.now()
-                p.q_read = self.controller.read_joints()
+                p = dataclasses.replace(p, q_read=self.controller.read_joints())
             frame = self.camera.capture(after_s=settled, step=f"{p.step}/{p.label}/{attempt}")
             p.frames.append(frame.frame_number)
             result = p.measure(frame.gray())

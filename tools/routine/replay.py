@@ -30,7 +30,7 @@ RECORDED_CELL = "recorded-cell"
 OUTPUT_NAMES = (RECORDED_CELL, *OUTPUT_FILES)
 
 
-@dataclass
+@dataclass(frozen=True)
 class ReplayOutcome:
     """What a replay found: per recorded run its outcome, and whether the results matched."""
 
@@ -78,9 +78,9 @@ def _recorded_outcome(events: list[dict]) -> str:
 
 def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
                    progress: Progress | None = None) -> ReplayOutcome:
-    from armcal.drivers.cell import open_camera, open_controller
+    """Replay every recorded run of the session in order (see the module docstring); the
+    outputs of the last run, when it completed, go to ``out_dir`` (default SESSION/replay)."""
     from armcal.drivers.session.reader import SessionReader
-    from armcal.drivers.session.replay import SessionReplayer
 
     session_dir = Path(session_dir)
     out_dir = Path(out_dir) if out_dir is not None else session_dir / DEFAULT_OUT
@@ -90,70 +90,81 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
     # The cell and every file it named, as recorded: replay needs none of the originals.
     cell, source = reader.materialise_cell(out_dir / RECORDED_CELL)
     ctx = CellContext.from_cell(cell, source)
-    events = reader.events
-    outcome = ReplayOutcome()
-    for k, (a, b) in enumerate(_segments(events)):
-        recorded = _recorded_outcome(events[a:b])
-        killed = not any(e["kind"] in OUTCOMES for e in events[a:b])
-        progress.say(f"## replaying run {k} (recorded: {recorded})")
-        replayer = SessionReplayer(reader, run=k)
-        if killed and not replayer.bridge:
-            # killed before its first operation reached the hardware: nothing to replay
-            outcome.runs.append(INTERRUPTED)
-            outcome.result = None
-            continue
-        controller = open_controller(cell, source, robot=ctx.robot, replayer=replayer)
-        camera = open_camera(cell, source, replayer=replayer)
-        routine = Routine(ctx, controller, camera, recorder=None, prior=events[:a],
-                          progress=progress, sleep=lambda seconds: None,
-                          confirm=_recorded_confirmation(events[a:b]))
-        got, error, result = COMPLETED, None, None
-        try:
-            result = routine.run()
-            if recorded == INTERRUPTED and replayer.next_is_interrupt_stop():
-                got = INTERRUPTED  # interrupted after the last motion (identifying, writing)
-            elif killed and replayer.at_end:
-                # killed after its last operation across the bridge (identifying, writing the
-                # results, or appending `completed`): the run had done all it recorded
-                got = INTERRUPTED
-        except ReplayDivergence:
-            # An interruption in the live run shows as the recording ending (kill) or turning to
-            # the stop that the interrupt handler sent, where the routine would have gone on.
-            if recorded != INTERRUPTED or not (replayer.at_end or replayer.next_is_interrupt_stop()):
-                raise
+    runs: list[str] = []
+    checked = 0
+    result: RoutineResult | None = None
+    for k, (a, b) in enumerate(_segments(reader.events)):
+        got, result, n = _replay_run(reader, ctx, k, a, b, progress)
+        runs.append(got)
+        checked += n
+    if result is None:
+        return ReplayOutcome(runs, checked)
+    paths = write_outputs(out_dir, result, title=f"armcal replay of {session_dir.name}")
+    live_results = session_dir / RESULTS_DIR / RESULTS
+    identical = (live_results.read_bytes() == results_bytes(result.to_dict())
+                 if live_results.is_file() else None)
+    return ReplayOutcome(runs, checked, result, paths, identical)
+
+
+def _replay_run(reader, ctx: CellContext, k: int, a: int, b: int,
+                progress: Progress) -> tuple[str, RoutineResult | None, int]:
+    """Replay run ``k`` (the session's events [a, b)): (how it ended, its result when it
+    completed, the observations checked). Raises ReplayDivergence where it differs from the
+    recording."""
+    from armcal.drivers.cell import open_camera, open_controller
+    from armcal.drivers.session.replay import SessionReplayer
+
+    session_dir, events, (cell, source) = reader.path, reader.events, (ctx.cell, ctx.source)
+    recorded = _recorded_outcome(events[a:b])
+    killed = not any(e["kind"] in OUTCOMES for e in events[a:b])
+    progress.say(f"## replaying run {k} (recorded: {recorded})")
+    replayer = SessionReplayer(reader, run=k)
+    if killed and not replayer.bridge:
+        # killed before its first operation reached the hardware: nothing to replay
+        return INTERRUPTED, None, 0
+    controller = open_controller(cell, source, robot=ctx.robot, replayer=replayer)
+    camera = open_camera(cell, source, replayer=replayer)
+    routine = Routine(ctx, controller, camera, recorder=None, prior=events[:a],
+                      progress=progress, sleep=lambda seconds: None,
+                      confirm=_recorded_confirmation(events[a:b]))
+    got, error, result = COMPLETED, None, None
+    try:
+        result = routine.run()
+        if recorded == INTERRUPTED and replayer.next_is_interrupt_stop():
+            got = INTERRUPTED  # interrupted after the last motion (identifying, writing)
+        elif killed and replayer.at_end:
+            # killed after its last operation across the bridge (identifying, writing the
+            # results, or appending `completed`): the run had done all it recorded
             got = INTERRUPTED
-        except ArmcalError as exc:
-            got, error = ABORTED, exc
-        finally:
-            # The stop the live run sent after an interrupt or an error (if it had the link).
-            nxt = replayer.peek()
-            if nxt is not None and nxt.get("op") == "stop":
-                controller.stop(reason=(nxt.get("request") or {}).get("reason", ""))
-            camera.close()
-            controller.close()
-        if got != recorded:
-            raise ReplayDivergence(f"replay of {session_dir}: run {k} was recorded as {recorded} "
-                                   f"but replays as {got}" + (f" ({error})" if error else ""))
-        if got == ABORTED:
-            marker = next(e for e in reversed(events[a:b]) if e["kind"] == ABORTED)["payload"]
-            if marker.get("message") != str(error):
-                raise ReplayDivergence(f"replay of {session_dir}: run {k} aborted with "
-                                       f"{marker.get('message')!r:.200} live but {error!s:.200} in replay")
-        if not replayer.at_end:
-            raise ReplayDivergence(f"replay of {session_dir}: run {k} left "
-                                   f"{replayer.remaining_bridge_events()} recorded operations unused")
-        outcome.observations_checked += _check_observations(session_dir, k, events[a:b],
-                                                            routine.context.observer,
-                                                            cut_off=got == INTERRUPTED)
-        outcome.runs.append(got)
-        outcome.result = result if got == COMPLETED else None
-    if outcome.result is not None:
-        outcome.paths = write_outputs(out_dir, outcome.result,
-                                      title=f"armcal replay of {session_dir.name}")
-        live_results = session_dir / RESULTS_DIR / RESULTS
-        if live_results.is_file():
-            outcome.identical_to_live = live_results.read_bytes() == results_bytes(outcome.result.to_dict())
-    return outcome
+    except ReplayDivergence:
+        # An interruption in the live run shows as the recording ending (kill) or turning to
+        # the stop that the interrupt handler sent, where the routine would have gone on.
+        if recorded != INTERRUPTED or not (replayer.at_end or replayer.next_is_interrupt_stop()):
+            raise
+        got = INTERRUPTED
+    except ArmcalError as exc:
+        got, error = ABORTED, exc
+    finally:
+        # The stop the live run sent after an interrupt or an error (if it had the link).
+        nxt = replayer.peek()
+        if nxt is not None and nxt.get("op") == "stop":
+            controller.stop(reason=(nxt.get("request") or {}).get("reason", ""))
+        camera.close()
+        controller.close()
+    if got != recorded:
+        raise ReplayDivergence(f"replay of {session_dir}: run {k} was recorded as {recorded} "
+                               f"but replays as {got}" + (f" ({error})" if error else ""))
+    if got == ABORTED:
+        marker = next(e for e in reversed(events[a:b]) if e["kind"] == ABORTED)["payload"]
+        if marker.get("message") != str(error):
+            raise ReplayDivergence(f"replay of {session_dir}: run {k} aborted with "
+                                   f"{marker.get('message')!r:.200} live but {error!s:.200} in replay")
+    if not replayer.at_end:
+        raise ReplayDivergence(f"replay of {session_dir}: run {k} left "
+                               f"{replayer.remaining_bridge_events()} recorded operations unused")
+    checked = _check_observations(session_dir, k, events[a:b], routine.context.observer,
+                                  cut_off=got == INTERRUPTED)
+    return got, result if got == COMPLETED else None, checked
 
 
 def _recorded_confirmation(events: list[dict]):

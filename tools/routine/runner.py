@@ -1,4 +1,4 @@
-"""The automated calibration routine: steps 0-7 on any controller and camera backend, as a list of stages.
+"""The automated calibration routine: steps 0-6 on any controller and camera backend, as a list of stages.
 
 ::
 
@@ -126,15 +126,16 @@ class Routine:
     def run(self) -> RoutineResult:
         """Every stage in order (docs/routine.md, the steps); the completed run's result."""
         run, started_s = self.context, time.monotonic()
+        # the step numbers are docs/routine.md's ("Steps")
         q_now = preflight(run)                                  # 1: controller ready, joints in limits
-        preflight_camera_check(run)                             # the camera, before anything moves
-        state = start_pose(run, q_now, mount_guess(self.ctx))   # the start pose; 0: intrinsics if needed
+        preflight_camera_check(run)                             # 1: the camera, before anything moves
+        state = start_pose(run, q_now, mount_guess(self.ctx))   # 1: the start pose; 0: intrinsics if needed
         hand_eye = measure_hand_eye(run, state)                 # 2: the camera mount
         board = measure_board_frame(run, state, hand_eye)       # 3: the level-aligned board frame
         sphere = measure_sphere(run, state, hand_eye, board)    # 4: the sphere's end points
-        staged = identify_staged(run, sphere)                   # 5: the paper's staged identification
-        joint = estimate_joint(run, state, hand_eye, sphere, staged)   # 6: the joint estimate, the final model
-        verification = verify_models(run, state, hand_eye, board, sphere, staged, joint)  # 7: fresh poses
+        staged = identify_staged(run, sphere)                   # 6: the paper's staged identification
+        joint = estimate_joint(run, state, hand_eye, sphere, staged)   # 6b: the joint estimate, the final model
+        verification = verify_models(run, state, hand_eye, board, sphere, staged, joint)  # 6: fresh poses
         return routine_result(run, StageResults(state, hand_eye, board, sphere, staged, joint, verification),
                               started_s)
 

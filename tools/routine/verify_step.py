@@ -1,4 +1,4 @@
-"""Step 7, verification: fresh poses after the fit, never fitted, measure both models.
+"""Step 6, verification: fresh poses after the fit, never fitted, measure both models.
 
 ::
 
