@@ -61,7 +61,6 @@ class LiveSession:
         self.sim: SimulatedController | None = None
         self.controller: RobotController | None = None
         self.camera: Camera | None = None
-        self.routine: Routine | None = None
 
     @classmethod
     def open(cls, cell_name: str, session: str | None, *, resume: bool = False,
@@ -155,9 +154,9 @@ class LiveSession:
         from .report import write_outputs
 
         controller, camera = self._devices()
-        self.routine = Routine(self.ctx, controller, camera, recorder=self.recorder,
-                               prior=self.prior, progress=self.progress, confirm=confirm)
-        result = self.routine.run()
+        routine = Routine(self.ctx, controller, camera, recorder=self.recorder,
+                          prior=self.prior, progress=self.progress, confirm=confirm)
+        result = routine.run()
         try:
             paths = write_outputs(self.session_dir / RESULTS_DIR, result,
                                   title=f"armcal calibration report: {self.ctx.cell.get('name', '')}")
