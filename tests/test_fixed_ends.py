@@ -8,16 +8,18 @@ import pytest
 
 from armcal.calibration import tool_kinematics as tk
 from armcal.calibration.identification import identify
+from armcal.calibration.identify_settings import IdentifySettings
 from armcal.calibration.ik import solve_ik
 from armcal.calibration.kinematics import fk, fk_matrix, fk_robot
-from armcal.calibration.robot_model import RobotModel, Tool, matrix_from_rotvec
+from armcal.calibration.poses import so3_exp
+from armcal.calibration.robot_model import RobotModel, Tool
 from armcal.cell_config import load_robot
 from armcal.cell_config.errors import ConfigError
 
 
 def _T(rv, t) -> np.ndarray:
     T = np.eye(4)
-    T[:3, :3] = matrix_from_rotvec(np.asarray(rv, float))
+    T[:3, :3] = so3_exp(np.asarray(rv, float))
     T[:3, 3] = t
     return T
 
@@ -58,7 +60,7 @@ def test_the_file_holds_them_and_refuses_unknown_keys():
 
 
 @pytest.mark.parametrize("tool", [None, Tool([10.0, -5.0, 80.0]),
-                                  Tool([10.0, -5.0, 80.0], matrix_from_rotvec([0.1, 0.2, -0.3]))])
+                                  Tool([10.0, -5.0, 80.0], so3_exp([0.1, 0.2, -0.3]))])
 def test_tool_kinematics_applies_the_ends_and_its_jacobian_is_right(tool):
     r, q = _robot(tool), _q(5, 1)
     kin = tk.nominal_vector(r)
@@ -93,7 +95,7 @@ def test_ik_reaches_targets_given_in_the_base_and_flange_frames():
 
 
 def test_chain_only_and_back_keep_the_tool_on_the_arm():
-    tool = Tool([10.0, -5.0, 80.0], matrix_from_rotvec([0.1, 0.2, -0.3]))
+    tool = Tool([10.0, -5.0, 80.0], so3_exp([0.1, 0.2, -0.3]))
     r, q = _robot(tool), _q(4, 2)
     chain = r.chain_only()
     assert not chain.has_fixed_ends
@@ -110,6 +112,6 @@ def test_identification_fits_points_measured_at_the_robot_files_flange():
     ends are applied); without them it would be millimetres off."""
     r, q = _robot(), _q(40, 3) * 0.6
     _, p = fk_robot(r, q)
-    res = identify(r, q, p, regularisation="none", frame_rotation="none")
+    res = identify(r, q, p, IdentifySettings(regularisation="none", frame_rotation="none"))
     assert res.stats["after"]["fit"]["max"] < 1e-6
     assert np.allclose(res.robot.T_frame6_flange, FLANGE) and np.allclose(res.robot.T_base_frame0, BASE)

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from armcal.calibration.identification import IdentificationResult, identify
+from armcal.calibration.identify_settings import IdentifySettings
 from armcal.calibration.kinematics import fk
 from armcal.cell_config.errors import IdentificationError
 
@@ -44,8 +45,9 @@ def identify_staged(run: RunContext, sphere: SphereStage) -> IdentificationStage
     st = run.settings
     run.progress.step("identification")
     with run.timed("identification"):
-        result = identify(run.ctx.robot, sphere.q_rad, sphere.m_mm, centre=0, method=st.method,
-                          frame_rotation=st.frame_rotation, holdout=st.holdout_fraction, seed=st.seed)
+        result = identify(run.ctx.robot, sphere.q_rad, sphere.m_mm, IdentifySettings(
+            method=st.method, frame_rotation=st.frame_rotation,
+            holdout=st.holdout_fraction, seed=st.seed), centre=0)
     report = result.to_report()
     # Wall time is not a result: kept out of results.json so replay compares byte for byte.
     run.record_time("identification_solver", report["solver"].pop("time_s", float("nan")))
