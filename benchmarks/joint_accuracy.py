@@ -136,7 +136,7 @@ def main() -> None:
                               mount_guess=settings.mount_guess_T_flange_cam, priors=priors,
                               compliance=compliance)
             cpu = time.process_time() - t
-            R, p = fk(res.robot.params, fresh.q_reported_rad)
+            R, p = fk(res.robot.params, res.robot.effective_joints(fresh.q_reported_rad))
             flange = truth_score(p, p_true)["mean_mm"]
             anyp = truth_score_any_flange_point(p, R, p_true)["mean_mm"]
             fx_err = res.value("fx") - world.render_camera.fx

@@ -39,12 +39,19 @@ def pose_error(R_target: np.ndarray, p_target: np.ndarray, R: np.ndarray,
     return e_p, e_w
 
 
-def _iterate(params, limits, R_t, p_t, q, max_iter, tol_mm, tol_rad):
-    """Projected LM from q (M, n); returns q and a converged mask (M,)."""
+def _iterate(params, limits, R_t, p_t, q, max_iter, tol_mm, tol_rad, links=None):
+    """Projected LM from q (M, n); returns q and a converged mask (M,).
+
+    links: the joint readings -> link angles map (a compliant model's
+    ``RobotModel.effective_joints``; None: rigid). Its Jacobian is taken as the identity: the
+    sag's slope is ~1e-3 of the joint's, which only slows the last step."""
+    if links is None:
+        def links(x):
+            return x
     w = ORIENTATION_WEIGHT_MM
     n = q.shape[1]
     mu = np.full(len(q), 1e-2)
-    R, p = fk(params, q)
+    R, p = fk(params, links(q))
     e_p, e_w = pose_error(R_t, p_t, R, p)
     cost = np.sum(e_p**2, 1) + w**2 * np.sum(e_w**2, 1)
     done = (np.linalg.norm(e_p, axis=1) < tol_mm) & (np.linalg.norm(e_w, axis=1) < tol_rad)
@@ -53,7 +60,7 @@ def _iterate(params, limits, R_t, p_t, q, max_iter, tol_mm, tol_rad):
         act = np.flatnonzero(~done)
         if act.size == 0:
             break
-        J = joint_jacobian(params, q[act])
+        J = joint_jacobian(params, links(q[act]))
         J[:, 3:] *= w
         e = np.concatenate([e_p[act], w * e_w[act]], axis=1)
         JtJ = np.transpose(J, (0, 2, 1)) @ J
@@ -61,7 +68,7 @@ def _iterate(params, limits, R_t, p_t, q, max_iter, tol_mm, tol_rad):
                                            + 1e-9)) * eye
         dq = np.linalg.solve(A, np.einsum("nji,nj->ni", J, e)[..., None])[..., 0]
         q_new = np.clip(q[act] + dq, limits[:, 0], limits[:, 1])
-        R_n, p_n = fk(params, q_new)
+        R_n, p_n = fk(params, links(q_new))
         ep_n, ew_n = pose_error(R_t[act], p_t[act], R_n, p_n)
         cost_n = np.sum(ep_n**2, 1) + w**2 * np.sum(ew_n**2, 1)
         better = cost_n < cost[act]
@@ -135,8 +142,9 @@ def solve_ik_each(robot: RobotModel, T_base_flange_target: np.ndarray, q0: np.nd
     q_seed = robot.home if q0 is None else np.asarray(q0, dtype=float)
     q = np.clip(np.broadcast_to(q_seed, (N, n)).astype(float), limits[:, 0], limits[:, 1])
     R_t, p_t = T[:, :3, :3], T[:, :3, 3]
+    links = robot.effective_joints if robot.compliance_rad_per_m is not None else None
     q, conv, err_p, err_w = _iterate(params, limits, R_t, p_t, q, max_iter, position_tol_mm,
-                                     orientation_tol_rad)
+                                     orientation_tol_rad, links)
     rng = np.random.default_rng(seed)
     for _ in range(restarts):
         todo = np.flatnonzero(~conv)
@@ -146,7 +154,7 @@ def solve_ik_each(robot: RobotModel, T_base_flange_target: np.ndarray, q0: np.nd
         lo, hi = np.maximum(limits[:, 0], -np.pi), np.minimum(limits[:, 1], np.pi)
         q_try = rng.uniform(lo, hi, (todo.size, n))
         q_r, conv_r, ep_r, ew_r = _iterate(params, limits, R_t[todo], p_t[todo], q_try, max_iter,
-                                           position_tol_mm, orientation_tol_rad)
+                                           position_tol_mm, orientation_tol_rad, links)
         q[todo[conv_r]] = q_r[conv_r]
         conv[todo[conv_r]] = True
         err_p[todo[conv_r]], err_w[todo[conv_r]] = ep_r[conv_r], ew_r[conv_r]

@@ -156,8 +156,9 @@ def apply_fixed_ends(R: np.ndarray, p: np.ndarray, T_base_frame0: np.ndarray | N
 
 def fk_robot(robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Flange pose of a :class:`~armcal.calibration.robot_model.RobotModel`, its fixed ends
-    applied: q (N, 6) or (6,) rad -> R_base_flange (N, 3, 3), p_base_flange (N, 3) mm."""
-    R, p = fk(robot.params, q)
+    and its gravity compliance applied: q (N, 6) or (6,) joint readings, rad ->
+    R_base_flange (N, 3, 3), p_base_flange (N, 3) mm."""
+    R, p = fk(robot.params, robot.effective_joints(q))
     return apply_fixed_ends(R, p, robot.T_base_frame0, robot.T_frame6_flange)
 
 
@@ -187,3 +188,27 @@ def chain_frames(params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndar
         o[:, i + 1] = o[:, i] + np.einsum("nij,nj->ni", R[:, i], t_links[:, i])
         R[:, i + 1] = R[:, i] @ R_links[:, i]
     return R, o
+
+
+COMPLIANCE_JOINTS = (1, 2)
+"""0-based joints that may carry a gravity compliance term (the shoulder and the elbow)."""
+WRIST_FRAME = 4
+"""Index of the chain frame taken as the wrist centre for the gravity lever."""
+
+
+def gravity_levers_m(params: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(N, 2) gravity lever of joints 2 and 3 (:data:`COMPLIANCE_JOINTS`), metres.
+
+    The horizontal lever of the wrist centre about each joint's axis (frame 0's z up), signed
+    like the torque a unit weight at the wrist centre exerts about the axis: the proxy of the
+    gravity torque that a joint's compliance turns into a deflection ``dq_j = c_j * lever_j``
+    (c_j in rad per m). params: (n, 5) MDH; q: (N, n) or (n,) rad.
+    """
+    R, o = chain_frames(params, np.atleast_2d(q))
+    g = np.array([0.0, 0.0, -1.0])
+    out = []
+    for j in COMPLIANCE_JOINTS:
+        z = R[:, j, :, 2]
+        arm = o[:, WRIST_FRAME] - o[:, j]
+        out.append(np.einsum("vi,vi->v", z, np.cross(arm, g)) / 1000.0)
+    return np.stack(out, axis=1)

@@ -31,12 +31,15 @@ degrees. ``params`` is an array of shape (n_joints, 5) with columns ``PARAM_KIND
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from armcal.cell_config.fields import Fields
+
+from .kinematics import COMPLIANCE_JOINTS, gravity_levers_m
 
 PARAM_KINDS = ("theta", "d", "a", "alpha", "beta")
 """Column order of :attr:`RobotModel.params`; theta is the joint's zero offset."""
@@ -59,7 +62,10 @@ MAX_ANGLE_DEG = 720.0        # theta_offset, alpha, beta, rotation vectors: two 
                              # alpha of 360.05 deg is written as such, not wrapped)
 MAX_JOINT_DEG = 3600.0       # joint limits and home: ten turns (as the CSV joint columns)
 MAX_SPEED_DEG_S = 3600.0     # ten turns a second
-_ROBOT_KEYS = {"name", "model", "joints", "description", "units", "home", "tool", "base", "flange"}
+MAX_COMPLIANCE_DEG_PER_M = 10.0  # gravity compliance: 10 deg of sag per metre of lever (a real
+                                 # arm's is ~0.01-0.1; far beyond, the model is not an arm's sag)
+_ROBOT_KEYS = {"name", "model", "joints", "description", "units", "home", "tool", "base", "flange",
+               "compliance"}
 _TOOL_KEYS = {"position_mm", "rotation_deg"}
 _END_KEYS = {"position_mm", "rotation_deg"}
 TOOL_POSITION_NAMES = ("tool_x", "tool_y", "tool_z")
@@ -147,6 +153,11 @@ class RobotModel:
         tool: the tool on the flange, or None (the end point is the flange).
         T_base_frame0: (4, 4) MDH frame 0 in the base frame (mm), or None: identity.
         T_frame6_flange: (4, 4) the flange in MDH frame 6 (mm), or None: identity.
+        compliance_rad_per_m: (n,) gravity compliance of each joint, rad per metre of the
+            wrist centre's horizontal lever about its axis (non-zero on joints 2 and 3 only:
+            :func:`~armcal.calibration.kinematics.gravity_levers_m`), or None: a rigid arm.
+            An identified model carries what the joint estimate fitted
+            (``routine.joint.compliance``), so every use of the model applies the same sag.
     """
 
     name: str
@@ -159,8 +170,16 @@ class RobotModel:
     tool: Tool | None = None
     T_base_frame0: np.ndarray | None = None
     T_frame6_flange: np.ndarray | None = None
+    compliance_rad_per_m: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.compliance_rad_per_m is not None:
+            c = np.array(self.compliance_rad_per_m, dtype=float).reshape(-1)
+            rigid = [j for j in range(len(c)) if j not in COMPLIANCE_JOINTS]
+            if c.shape != (len(self.params),) or np.any(c[rigid]):
+                raise ValueError(f"compliance_rad_per_m: expected ({len(self.params)},) with non-zero "
+                                 f"entries on joints {[j + 1 for j in COMPLIANCE_JOINTS]} only, got {c}")
+            self.compliance_rad_per_m = c if c.any() else None
         self.T_base_frame0 = _fixed_transform(self.T_base_frame0)
         self.T_frame6_flange = _fixed_transform(self.T_frame6_flange)
         self.params = np.array(self.params, dtype=float)
@@ -169,6 +188,20 @@ class RobotModel:
         self.max_speed = np.array(self.max_speed, dtype=float)
         self.home = np.zeros(self.n_joints) if self.home is None else np.array(self.home, float)
         self.params[~self.has_beta, 4] = 0.0
+
+    def effective_joints(self, q: np.ndarray) -> np.ndarray:
+        """(..., n) joint readings (rad) -> the joint angles the links take under gravity.
+
+        ``q_j + c_j * lever_j(q)`` on the joints with a compliance term, the lever evaluated on
+        this model's own geometry; the readings themselves when the arm is rigid."""
+        q = np.asarray(q, dtype=float)
+        if self.compliance_rad_per_m is None:
+            return q
+        q2 = np.array(np.atleast_2d(q))
+        lever = gravity_levers_m(self.params, q2)
+        for k, j in enumerate(COMPLIANCE_JOINTS):
+            q2[:, j] += self.compliance_rad_per_m[j] * lever[:, k]
+        return q2.reshape(q.shape)
 
     @property
     def n_joints(self) -> int:
@@ -193,7 +226,12 @@ class RobotModel:
         return RobotModel(name or self.name, params, self.has_beta.copy(), self.limits.copy(),
                           self.max_speed.copy(), self.home.copy(), self.description,
                           None if self.tool is None else self.tool.copy(),
-                          self.T_base_frame0, self.T_frame6_flange)
+                          self.T_base_frame0, self.T_frame6_flange,
+                          None if self.compliance_rad_per_m is None else self.compliance_rad_per_m.copy())
+
+    def with_compliance(self, compliance_rad_per_m: np.ndarray | None) -> RobotModel:
+        """A copy with another gravity compliance ((n,) rad per m of lever, or None: rigid)."""
+        return dataclasses.replace(self.with_params(self.params), compliance_rad_per_m=compliance_rad_per_m)
 
     @property
     def has_fixed_ends(self) -> bool:
@@ -282,7 +320,8 @@ class RobotModel:
         tool = _tool_from(top.sub("tool")) if top.has("tool") else None
         ends = [_end_from(top.sub(key)) if top.has(key) else None for key in ("base", "flange")]
         robot = cls(name, params, has_beta, np.array(limits), np.array(speeds), home,
-                    top.str("description", ""), tool, *ends)
+                    top.str("description", ""), tool, *ends,
+                    _compliance_from(top.sub("compliance"), len(params)) if top.has("compliance") else None)
         if not robot.within_limits(robot.home):
             raise top.error("home", "home configuration is outside the joint limits")
         return robot
@@ -311,7 +350,21 @@ class RobotModel:
                             "rotation_deg": [_r(v) for v in np.rad2deg(rotvec_from_matrix(T[:3, :3]))]}
         if self.tool is not None:
             out["tool"] = self.tool.to_dict()
+        if self.compliance_rad_per_m is not None:
+            out["compliance"] = {f"joint{j + 1}": _r(np.rad2deg(self.compliance_rad_per_m[j]))
+                                 for j in COMPLIANCE_JOINTS}
         return out
+
+
+def _compliance_from(f: Fields, n_joints: int) -> np.ndarray:
+    """``compliance: {joint2: deg/m, joint3: deg/m}`` -> (n,) rad per m of lever."""
+    keys = {f"joint{j + 1}" for j in COMPLIANCE_JOINTS}
+    f.unknown_keys(keys)
+    c = np.zeros(n_joints)
+    for j in COMPLIANCE_JOINTS:
+        c[j] = np.deg2rad(f.number(f"joint{j + 1}", 0.0, min=-MAX_COMPLIANCE_DEG_PER_M,
+                                   max=MAX_COMPLIANCE_DEG_PER_M))
+    return c
 
 
 def _fixed_transform(T: np.ndarray | None) -> np.ndarray | None:

@@ -63,6 +63,13 @@ def robot_to_urdf(robot: RobotModel, name: str | None = None) -> str:
         " armcal export of a 5-parameter MDH chain: joint{i} is RotZ(q + theta), "
         "joint{i}_dh is TransZ(d) TransX(a) RotX(alpha), joint{i}_beta is RotY(beta). "
         "Metres and radians. "))
+    if robot.compliance_rad_per_m is not None:
+        # URDF has no element for a joint's gravity sag: say so where the reader will look
+        c = np.rad2deg(robot.compliance_rad_per_m)
+        root.append(ET.Comment(
+            " NOT in this file: the model's gravity compliance (joint2 "
+            f"{c[1]:.6g}, joint3 {c[2]:.6g} deg per m of the wrist centre's lever); "
+            "the armcal robot YAML carries it. "))
     _link(root, "base_link")
     parent = "base_link"
     if robot.T_base_frame0 is not None:

@@ -33,19 +33,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..jacobians import joint_jacobian, pose_jacobian_params, vector_to_params
-from ..kinematics import chain_frames, fk
+from ..kinematics import COMPLIANCE_JOINTS, fk, gravity_levers_m
 from ..robot_model import RobotModel
 
 INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 """Estimated intrinsics, in this order (k3 only for a 5-coefficient model)."""
 GEOMETRY_NAMES = ("scale_x", "scale_y", "bow_x_mm", "bow_y_mm", "twist_mm")
 POSE_NAMES = ("tx_mm", "ty_mm", "tz_mm", "rx_rad", "ry_rad", "rz_rad")
-COMPLIANCE_JOINTS = (1, 2)
-"""0-based joints with a compliance term (the shoulder and the elbow)."""
 CHUNK = 8192
 """Corners linearised at a time (whole views; their temporaries stay in the cache)."""
-WRIST_FRAME = 4
-"""Index of the chain frame taken as the wrist centre for the torque proxy."""
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -556,14 +552,7 @@ class JointModel:
 
 
 def torque_proxy(robot: RobotModel, q: np.ndarray) -> np.ndarray:
-    """(V, 2) gravity torque proxy of joints 2 and 3: the horizontal lever (m) of the wrist
-    centre about each joint's axis on the nominal arm (base z up), signed like the torque
-    a unit weight there exerts about the axis."""
-    R, o = chain_frames(robot.params, np.atleast_2d(q))
-    g = np.array([0.0, 0.0, -1.0])
-    out = []
-    for j in COMPLIANCE_JOINTS:
-        z = R[:, j, :, 2]
-        arm = o[:, WRIST_FRAME] - o[:, j]
-        out.append(np.einsum("vi,vi->v", z, np.cross(arm, g)) / 1000.0)
-    return np.stack(out, axis=1)
+    """(V, 2) gravity torque proxy of joints 2 and 3 on the nominal arm: the wrist centre's
+    horizontal lever (m) about each joint's axis (:func:`~armcal.calibration.kinematics.gravity_levers_m`,
+    the same lever an identified model applies in :meth:`RobotModel.effective_joints`)."""
+    return gravity_levers_m(robot.params, q)

@@ -655,6 +655,10 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
         if len(rv):
             per_view[v] = float(np.sqrt(np.mean(np.sum(rv**2, axis=1))))
     identified = robot.with_params(m.params(x))
+    if m.compliance:    # the fitted sag goes with the geometry it was fitted with
+        c = np.zeros(robot.n_joints)
+        c[list(COMPLIANCE_JOINTS)] = x[m.s_comp]
+        identified = identified.with_compliance(c)
     cam = _camera_from(camera, m, x)
     predicted = predicted_error(m, x, cov, sigma_q=sigma_q if view_noise else 0.0)
     from .budget import error_budget, scale_budget

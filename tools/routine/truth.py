@@ -63,7 +63,7 @@ def _scores(nominal_robot, corrected_robot, s) -> dict:
     p_true = s.T_base_flange[:, :3, 3]
     out = {}
     for model, robot in (("nominal", nominal_robot), ("corrected", corrected_robot)):
-        R, p = fk(robot.params, s.q_reported_rad)
+        R, p = fk(robot.params, robot.effective_joints(s.q_reported_rad))
         out[model] = {**truth_score(p, p_true), "any_flange_point": truth_score_any_flange_point(p, R, p_true)}
     return out
 

@@ -1,0 +1,114 @@
+"""A fitted gravity compliance travels with the identified model: file, FK, IK, truth, URDF.
+
+Before, ``routine.joint.compliance: true`` fitted joint 2/3 sag terms and then dropped them:
+corrected.yaml, the truth score and `armcal compensate` used the fitted geometry as if the arm
+were rigid, which is a model the fit never made (worse than not fitting the terms at all).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from armcal.calibration.ik import solve_ik
+from armcal.calibration.joint.solve import JointPriors, solve_joint
+from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, pose, synthetic_views
+from armcal.calibration.kinematics import fk, fk_matrix, fk_robot, gravity_levers_m
+from armcal.calibration.robot_model import RobotModel
+from armcal.calibration.urdf import robot_to_urdf
+from armcal.calibration.vision.board import board_from_dict
+from armcal.calibration.vision.camera_model import CameraModel
+from armcal.cell_config import ROOT, load_robot, load_yaml
+from armcal.cell_config.errors import ConfigError
+
+SAG_DEG_PER_M = (0.03, 0.02)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot(ROOT / "robots" / "edv6007.yaml")
+
+
+def _compliant(robot, deg_per_m=SAG_DEG_PER_M):
+    c = np.zeros(robot.n_joints)
+    c[[1, 2]] = np.deg2rad(deg_per_m)
+    return robot.with_compliance(c)
+
+
+def test_effective_joints_add_the_sag_of_joints_2_and_3_only(robot):
+    rc = _compliant(robot)
+    q = np.deg2rad([[0, 30, -20, 0, 40, 0], [10, -20, 30, 5, 5, 5]])
+    dq = rc.effective_joints(q) - q
+    lever = gravity_levers_m(robot.params, q)
+    np.testing.assert_allclose(dq[:, [1, 2]], np.deg2rad(SAG_DEG_PER_M) * lever, rtol=1e-12)
+    assert not dq[:, [0, 3, 4, 5]].any()
+    assert np.array_equal(robot.effective_joints(q), q)          # a rigid arm: the readings
+    # fk_robot applies it: the flange moves by the sag (tenths of a mm at this size)
+    shift = np.linalg.norm(fk_robot(rc, q)[1] - fk_robot(robot, q)[1], axis=1)
+    assert np.all(shift > 0.05)
+
+
+def test_the_robot_file_carries_compliance_and_refuses_what_is_not_sag(robot):
+    rc = _compliant(robot)
+    d = rc.to_dict()
+    assert d["compliance"] == {"joint2": 0.03, "joint3": 0.02}
+    back = RobotModel.from_dict(d, "corrected.yaml")
+    np.testing.assert_allclose(back.compliance_rad_per_m, rc.compliance_rad_per_m)
+    assert "compliance" not in robot.to_dict()                   # rigid files stay as they were
+    for bad, text in (({"joint2": 11.0}, "compliance.joint2"), ({"joint4": 0.01}, "joint4")):
+        with pytest.raises(ConfigError, match=text):
+            RobotModel.from_dict({**d, "compliance": bad}, "corrected.yaml")
+    with pytest.raises(ValueError, match="joints \\[2, 3\\] only"):
+        robot.with_compliance(np.deg2rad([0.01, 0, 0, 0, 0, 0]))
+
+
+def test_ik_inverts_the_compliant_model(robot):
+    rc = _compliant(robot)
+    q = np.deg2rad([[0, 30, -20, 0, 40, 0], [10, -20, 30, 5, 5, 5]])
+    R, p = fk_robot(rc, q)
+    T = np.tile(np.eye(4), (2, 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = R, p
+    q_ik = solve_ik(rc, T, q + 0.01)
+    np.testing.assert_allclose(fk_robot(rc, q_ik)[1], p, atol=1e-6)
+    # the rigid model's answer is off by the sag: compliance changed what IK returns
+    assert np.abs(solve_ik(robot, T, q + 0.01) - q_ik).max() > np.deg2rad(0.005)
+
+
+def test_urdf_says_the_compliance_is_not_in_it(robot):
+    assert "gravity compliance" in robot_to_urdf(_compliant(robot))
+    assert "compliance" not in robot_to_urdf(robot)
+
+
+def test_the_identified_model_predicts_what_the_fit_modelled(robot):
+    """solve_joint with compliance: the returned robot reproduces the fitted camera poses and
+    the TRUE flange at fresh joints; the same geometry used rigid does not."""
+    layout = board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"), "default")
+    cam = CameraModel.from_dict(load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml"), "sim")
+    rng = np.random.default_rng(11)
+    truth = SyntheticTruth.default(robot, rng, cam, layout, compliance_deg_per_m=(0.06, 0.04))
+    q = design_joints(truth, layout, 40, rng)
+    data = synthetic_views(truth, layout, q, rng, noise_px=0.03, max_corners=200)
+    w, h = layout.size_mm
+    measured = (w * (1 + truth.geometry[0]), h * (1 + truth.geometry[1]))     # the print's scale known
+    res = solve_joint(robot, cam, layout, data, mount_guess=pose([35, 5, -45], [180, 0, 0]),
+                      priors=JointPriors.from_measurement(layout, measured, 0.01), compliance=True)
+    c = res.robot.compliance_rad_per_m
+    assert c is not None
+    np.testing.assert_allclose(np.rad2deg(c[[1, 2]]), [0.06, 0.04], atol=0.01)
+    # the camera at every fitted view, from the exported model, equals the fit's own chain
+    m, x = res.model, res.x
+    T_fit = fk_matrix(m.params(x), m.joints(np.r_[x, np.zeros(m.n_total - m.n)]))
+    T_exported = fk_matrix(res.robot.params, res.robot.effective_joints(data.q))
+    assert np.abs(T_exported[:, :3, 3] - T_fit[:, :3, 3]).max() < 2e-3    # mm (lever on fitted vs nominal arm)
+    # TRUE flange at fresh readings: the exported (compliant) model against the rigid use of it
+    fresh = design_joints(truth, layout, 60, np.random.default_rng(5))
+    p_true = fk(truth.robot.params, truth.link_angles(fresh))[1]
+
+    def aligned(p):
+        from armcal.calibration.truth_score import truth_score
+
+        return truth_score(p, p_true)["mean_mm"]
+
+    e_compliant = aligned(fk(res.robot.params, res.robot.effective_joints(fresh))[1])
+    e_rigid_use = aligned(fk(res.robot.params, fresh)[1])
+    assert e_compliant < 0.02 and e_compliant < 0.5 * e_rigid_use, (e_compliant, e_rigid_use)
