@@ -112,3 +112,45 @@ def test_the_identified_model_predicts_what_the_fit_modelled(robot):
     e_compliant = aligned(fk(res.robot.params, res.robot.effective_joints(fresh))[1])
     e_rigid_use = aligned(fk(res.robot.params, fresh)[1])
     assert e_compliant < 0.02 and e_compliant < 0.5 * e_rigid_use, (e_compliant, e_rigid_use)
+
+
+# --- the joint readings' step in the predicted error ---------------------------------------
+
+
+def test_the_reading_step_is_found_in_the_readings():
+    from armcal.calibration.joint.solve import joint_reading_step_rad
+
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-170, 170, (30, 6))
+    for decimals, step in ((2, 0.01), (3, 0.001), (4, 0.0001)):
+        assert np.rad2deg(joint_reading_step_rad(np.deg2rad(np.round(q, decimals)))) == pytest.approx(step)
+    assert joint_reading_step_rad(np.deg2rad(q)) == 0.0                  # floating-point readings
+
+
+def test_the_prediction_holds_the_error_of_readings_in_millidegrees(robot):
+    """Readings rounded to 0.001 deg (armcal's Modbus map): the flange error they cause at every
+    pose is part of what a check against the arm measures, so the prediction must hold it."""
+    from armcal.calibration.joint.model import CornerData
+    from armcal.calibration.truth_score import truth_score
+
+    layout = board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"), "default")
+    cam = CameraModel.from_dict(load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml"), "sim")
+    rng = np.random.default_rng(3)
+    truth = SyntheticTruth.default(robot, rng, cam, layout)
+    q_link = design_joints(truth, layout, 40, rng)
+    data = synthetic_views(truth, layout, q_link, rng, noise_px=0.03, max_corners=200)
+    w, h = layout.size_mm
+    priors = JointPriors.from_measurement(layout, (w * (1 + truth.geometry[0]), h * (1 + truth.geometry[1])), 0.01)
+    mount = pose([35, 5, -45], [180, 0, 0])
+    floating = solve_joint(robot, cam, layout, data, mount_guess=mount, priors=priors)
+    rounded = CornerData(np.deg2rad(np.round(np.rad2deg(data.q), 3)), data.view, data.ij, data.pixels)
+    res = solve_joint(robot, cam, layout, rounded, mount_guess=mount, priors=priors)
+    assert floating.predicted["joint_reading_step_deg"] == 0.0
+    assert res.predicted["joint_reading_step_deg"] == pytest.approx(0.001)
+    # TRUE error of the fit at fresh link angles read in millidegrees
+    fresh = design_joints(truth, layout, 200, np.random.default_rng(8))
+    p_true = fk(truth.robot.params, fresh)[1]
+    read = np.deg2rad(np.round(np.rad2deg(fresh), 3))
+    measured = truth_score(fk(res.robot.params, read)[1], p_true)["mean_mm"]
+    assert res.predicted["mean_mm"] > 1.5 * floating.predicted["mean_mm"]    # the step is most of it here
+    assert 0.67 < measured / res.predicted["mean_mm"] < 1.5, (measured, res.predicted["mean_mm"])

@@ -741,16 +741,31 @@ def _camera_from(camera, m: JointModel, x: np.ndarray):
     return CameraModel(camera.image_size, K, D, camera.name)
 
 
+def joint_reading_step_rad(q: np.ndarray) -> float:
+    """The step the joint readings come in (rad): the coarsest of 0.01, 0.001 and 0.0001 deg of
+    which every reading is a whole multiple (a controller's register scale: armcal's Modbus map
+    reads int32 millidegrees), else 0 (readings in floating point). q: (V, n) rad."""
+    qd = np.rad2deg(np.asarray(q, dtype=float))
+    for step_deg in (1e-2, 1e-3, 1e-4):
+        k = qd / step_deg
+        if qd.size and np.all(np.abs(k - np.round(k)) < 1e-6):
+            return float(np.deg2rad(step_deg))
+    return 0.0
+
+
 def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int = 2000,
                     sigma_q: float = 0.0) -> dict:
     """Predicted TRUE flange position error over the data's configurations (mm).
 
     The arm's parameter covariance (MDH and compliance block of ``cov``) propagated to the
     flange position at every fitted view's joints, after the best rigid alignment (the base
-    frame is a gauge): the mean error norm, its spread over draws (p95 of the per-draw mean)
-    and the per-configuration RMS. With ``sigma_q`` (rad, the estimated per-view joint
-    noise: repeatability, backlash) also ``*_with_arm_scatter``: what a check against the arm
-    at fresh poses sees, the model's error plus the arm's own scatter at each pose.
+    frame is a gauge), plus the joint readings' own step (:func:`joint_reading_step_rad`:
+    a reading is off the link by up to half a step, uniformly, at every pose the model is
+    used at): the mean error norm, its spread over draws (p95 of the per-draw mean) and the
+    per-configuration RMS of the model's part alone (``rms_mm``, what the error budget shares
+    out). With ``sigma_q`` (rad, the estimated per-view joint noise: repeatability, backlash)
+    also ``*_with_arm_scatter``: what a check against the arm at fresh poses sees, the model's
+    error plus the arm's own scatter at each pose.
     """
     q = m.joints(x)
     params = m.params(x)
@@ -776,21 +791,28 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
     rng = np.random.default_rng(0)
     draws = rng.normal(size=(samples, len(idx))) @ root.T
     model_err = draws @ Jall.T                                                 # (samples, 3V)
-    per_draw = np.linalg.norm(model_err.reshape(samples, -1, 3), axis=2).mean(axis=1)
+    Q, _ = np.linalg.qr(rigid)
+
+    def per_draw_mean(err: np.ndarray) -> np.ndarray:
+        err = err - (err @ Q) @ Q.T                       # the rigid gauge, as the truth score's
+        return np.linalg.norm(err.reshape(samples, -1, 3), axis=2).mean(axis=1)
+
+    step = joint_reading_step_rad(m.data.q)
+    reading = np.einsum("vij,svj->svi", Jq, step * rng.uniform(-0.5, 0.5, size=(samples, len(q), 6)))
+    per_draw = per_draw_mean(model_err + reading.reshape(samples, -1))
     per_cfg_rms = np.sqrt(np.einsum("ij,jk,ik->i", Jall, S, Jall).reshape(-1, 3).sum(axis=1))
     out = {"mean_mm": float(per_draw.mean()), "p95_mm": float(np.percentile(per_draw, 95)),
            "rms_mm": float(np.sqrt(np.mean(per_cfg_rms**2))),
            "max_configuration_rms_mm": float(per_cfg_rms.max()),
            "configurations": int(len(q)),
+           "joint_reading_step_deg": float(np.rad2deg(step)),
            "what": "arm parameter uncertainty propagated to the flange position at the fitted "
-                   "views' joints, after the best rigid alignment; sampling error only (a "
+                   "views' joints, after the best rigid alignment, plus the joint readings' step "
+                   "(mean and p95); rms_mm is the parameters' part alone; sampling error only (a "
                    "model error the residuals do not show is not in it)"}
     if sigma_q > 0:
         scatter = np.einsum("vij,svj->svi", Jq, sigma_q * rng.normal(size=(samples, len(q), 6)))
-        Q, _ = np.linalg.qr(rigid)
-        total = model_err + scatter.reshape(samples, -1)
-        total = total - (total @ Q) @ Q.T
-        per = np.linalg.norm(total.reshape(samples, -1, 3), axis=2).mean(axis=1)
+        per = per_draw_mean(model_err + reading.reshape(samples, -1) + scatter.reshape(samples, -1))
         out.update({"mean_mm_with_arm_scatter": float(per.mean()),
                     "p95_mm_with_arm_scatter": float(np.percentile(per, 95)),
                     "arm_scatter_sigma_deg": float(np.rad2deg(sigma_q))})

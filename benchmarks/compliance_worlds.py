@@ -1,0 +1,97 @@
+"""Gravity compliance fitted (and applied) or not, on fresh worlds with the print's scale pinned.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/compliance_worlds.py [--worlds 100-104]
+
+Each world is drawn as `benchmarks/ablation_images.py --worlds` draws its worlds (a new seed,
+every error source from the documented ranges: print scale, bows, twist and waviness; camera
+off its nominal file; JPEG and exposure jitter; repeatability, backlash, gravity compliance
+0.005-0.03 deg on joints 2-3, thermal growth 10-50 ppm), on `sim-edv6007-caliper.yaml`: the
+steel rule reads the squares area (0.3 mm sigma, to 0.5 mm) and the two caliper readings of
+that cell (A-B, A-C, 200 mm, 0.02 mm sigma) are drawn from the drawn world's TRUE print with
+its seed (drivers/sim/scale_readings.py). Every world is run twice through `armcal run` (rendered
+1080p frames, MJPG, the whole routine): `routine.joint.compliance` false and true. The figure is
+the TRUE error (results.json `truth.calibrated_region.unidirectional.corrected.any_flange_point`):
+200 fresh poses of the calibrated region, any flange point, approached from below. World
+indices start at 100 by default, apart from the 0-19 of the uncertainty table, so that none of
+these worlds was seen while the compliance terms were built.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import sys
+from pathlib import Path
+
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import ablation_images  # noqa: E402  (the world draws and the run helper)
+
+ROOT = Path(__file__).resolve().parent.parent
+CELL = ROOT / "cell_config" / "cells" / "sim-edv6007-caliper.yaml"
+
+
+def caliper_world(k: int) -> dict:
+    """World ``k`` on the caliper cell, its caliper readings drawn from its own true print."""
+    from armcal.tools.routine.scale_references import resolve_references
+    from armcal.drivers.sim.scale_readings import simulated_reading
+    from armcal.drivers.sim.world import SimulatedWorld
+    from armcal.tools.routine.settings import RoutineSettings
+
+    base = yaml.safe_load(CELL.read_text())
+    refs = copy.deepcopy(base["routine"]["joint"]["scale_references"])
+    cell = ablation_images.drawn_world(base, k)
+    cell["routine"]["joint"]["scale_references"] = refs
+    source = str(CELL)
+    world = SimulatedWorld.from_cell(cell, source)
+    resolved = resolve_references(RoutineSettings.from_cell(cell, source).scale_references, world.layout, source)
+    seed = cell["simulation"]["seed"]
+    for i, (ref, r) in enumerate(zip(refs, resolved, strict=True)):
+        ref["distance_mm"] = simulated_reading(world.print_shape, r, seed, i)
+    cell["name"] = f"sim-edv6007-caliper-world{k}"
+    return cell
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--worlds", default="100-104", help="world indices, e.g. 100-104 or 3,7")
+    ap.add_argument("--keep", type=Path, required=True, help="folder for the cells and sessions")
+    a = ap.parse_args(argv)
+    if "-" in a.worlds:
+        lo, hi = (int(v) for v in a.worlds.split("-"))
+        worlds = list(range(lo, hi + 1))
+    else:
+        worlds = [int(v) for v in a.worlds.split(",")]
+    a.keep.mkdir(parents=True, exist_ok=True)
+    print(f"# {CELL.name} worlds {a.worlds}, `armcal run` each with routine.joint.compliance false / true; "
+          f"TRUE mean (p95) mm, calibrated region, any flange point, approached from below; "
+          f"load {os.getloadavg()[0]:.1f} at the start")
+    print("| world | drawn compliance deg (j2 = j3) | rigid | compliance fitted | fitted deg/m (j2, j3) | predicted (rigid) |")
+    print("|---|---|---|---|---|---|")
+    wins = 0
+    for k in worlds:
+        cell = caliper_world(k)
+        out = []
+        for comp in (False, True):
+            c = copy.deepcopy(cell)
+            c["routine"]["joint"]["compliance"] = comp
+            out.append(ablation_images.run(c, a.keep, f"w{k}-{'comp' if comp else 'rigid'}"))
+        if any("failed" in r for r in out):
+            print(f"| {k} | failed: {[r.get('failed') for r in out]} |", flush=True)
+            continue
+        t = [r["data"]["truth"]["calibrated_region"]["unidirectional"]["corrected"]["any_flange_point"] for r in out]
+        fitted = out[1]["data"]["joint"]["compliance"]
+        pred = out[0]["data"]["joint"]["predicted_position_error_mm"]["mean_mm"]
+        drawn = cell["simulation"]["arm"]["gravity_compliance_deg"]["joint2"]
+        wins += t[1]["mean_mm"] < t[0]["mean_mm"]
+        print(f"| {k} | {drawn} | {t[0]['mean_mm']:.4f} ({t[0]['p95_mm']:.4f}) | **{t[1]['mean_mm']:.4f}** "
+              f"({t[1]['p95_mm']:.4f}) | {fitted['joint2']['value']:.4f}, {fitted['joint3']['value']:.4f} | "
+              f"{pred:.4f} |", flush=True)
+    print(f"\ncompliance fitted better in {wins} of {len(worlds)} worlds")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
