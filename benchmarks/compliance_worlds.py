@@ -35,9 +35,9 @@ CELL = ROOT / "cell_config" / "cells" / "sim-edv6007-caliper.yaml"
 
 def caliper_world(k: int) -> dict:
     """World ``k`` on the caliper cell, its caliper readings drawn from its own true print."""
-    from armcal.tools.routine.scale_references import resolve_references
     from armcal.drivers.sim.scale_readings import simulated_reading
     from armcal.drivers.sim.world import SimulatedWorld
+    from armcal.tools.routine.scale_references import resolve_references
     from armcal.tools.routine.settings import RoutineSettings
 
     base = yaml.safe_load(CELL.read_text())
@@ -68,7 +68,8 @@ def main(argv=None) -> int:
     print(f"# {CELL.name} worlds {a.worlds}, `armcal run` each with routine.joint.compliance false / true; "
           f"TRUE mean (p95) mm, calibrated region, any flange point, approached from below; "
           f"load {os.getloadavg()[0]:.1f} at the start")
-    print("| world | drawn compliance deg (j2 = j3) | rigid | compliance fitted | fitted deg/m (j2, j3) | predicted (rigid) |")
+    print("| world | drawn compliance deg (j2 = j3) | rigid | compliance fitted | fitted deg/m (j2, j3) "
+          "| predicted (rigid) |")
     print("|---|---|---|---|---|---|")
     wins = 0
     for k in worlds:

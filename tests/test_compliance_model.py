@@ -12,8 +12,9 @@ import pytest
 
 from armcal.calibration.ik import solve_ik
 from armcal.calibration.joint.solve import JointPriors, solve_joint
-from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, pose, synthetic_views
+from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, synthetic_views
 from armcal.calibration.kinematics import fk, fk_matrix, fk_robot, gravity_levers_m
+from armcal.calibration.poses import transform_from_rotvec_deg as pose
 from armcal.calibration.robot_model import RobotModel
 from armcal.calibration.urdf import robot_to_urdf
 from armcal.calibration.vision.board import board_from_dict
