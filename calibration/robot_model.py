@@ -241,10 +241,10 @@ class RobotModel:
         """Build and validate a model from a parsed robot YAML; errors name ``source`` and key."""
         top = Fields(data, source)
         top.unknown_keys(_ROBOT_KEYS)
-        name = top.str("name")
-        model = top.str("model", choices=("mdh",))
+        name = top.text("name")
+        model = top.text("model", choices=("mdh",))
         del model
-        joints = top.list("joints")
+        joints = top.items("joints")
         if len(joints) != 6:
             raise top.error("joints", f"expected 6 joints, got {len(joints)}")
         rows, limits, speeds, explicit_beta = [], [], [], []
@@ -282,7 +282,7 @@ class RobotModel:
         tool = _tool_from(top.sub("tool")) if top.has("tool") else None
         ends = [_end_from(top.sub(key)) if top.has(key) else None for key in ("base", "flange")]
         robot = cls(name, params, has_beta, np.array(limits), np.array(speeds), home,
-                    top.str("description", ""), tool, *ends)
+                    top.text("description", ""), tool, *ends)
         if not robot.within_limits(robot.home):
             raise top.error("home", "home configuration is outside the joint limits")
         return robot

@@ -573,15 +573,15 @@ def chain_from_dict(data: object, source: str) -> tuple[list[ChainStep], dict]:
 
     top = Fields(data, source)
     top.unknown_keys(_CHAIN_KEYS)
-    top.str("format", choices=(CHAIN_FORMAT,))
-    meta = {"robot": top.str("robot", ""), "base": top.str("base"), "tip": top.str("tip"),
+    top.text("format", choices=(CHAIN_FORMAT,))
+    meta = {"robot": top.text("robot", ""), "base": top.text("base"), "tip": top.text("tip"),
             "source": top.raw("source", None)}
     link = meta["base"]
     steps = []
-    for i in range(len(top.list("joints"))):
+    for i in range(len(top.items("joints"))):
         f = top.sub("joints", i)
         f.unknown_keys(_STEP_KEYS)
-        kind = f.str("type", choices=KNOWN_TYPES)
+        kind = f.text("type", choices=KNOWN_TYPES)
         # URDF units (m, rad, rad/s); the bounds as a robot file's: 10 m, ten turns (docs/inputs.md)
         limits = f.numbers("limits", length=2, min=-20 * math.pi, max=20 * math.pi) \
             if f.raw("limits", None) is not None else None
@@ -590,11 +590,11 @@ def chain_from_dict(data: object, source: str) -> tuple[list[ChainStep], dict]:
         xyz, rpy, axis = (f.numbers(key, length=3, min=-10.0, max=10.0) if key == "xyz" else
                           f.numbers(key, length=3, min=-2 * math.pi, max=2 * math.pi) if key == "rpy" else
                           f.numbers(key, length=3, min=-1000.0, max=1000.0) for key in ("xyz", "rpy", "axis"))
-        joint = UrdfJoint(f.str("name"), kind, f.str("parent"), f.str("child"),
+        joint = UrdfJoint(f.text("name"), kind, f.text("parent"), f.text("child"),
                           (xyz[0], xyz[1], xyz[2]), (rpy[0], rpy[1], rpy[2]), (axis[0], axis[1], axis[2]),
                           None if limits is None else (limits[0], limits[1]), velocity,
-                          None if mimic is None else f.str("mimic"))
-        inverse = f.bool("inverse", False)
+                          None if mimic is None else f.text("mimic"))
+        inverse = f.flag("inverse", False)
         if kind in MOVING + ("prismatic",) and not np.linalg.norm(joint.axis) > 0:
             raise f.error("axis", "is the zero vector")
         if inverse and kind != "fixed":

@@ -4,15 +4,14 @@ Configuration is parsed by the modules that own it (robot model, board spec, con
 from plain dicts; these helpers keep their validation short and their messages uniform::
 
     r = Fields(data, "edv6007.yaml")
-    name = r.str("name")
-    joints = r.list("joints")
+    name = r.text("name")
+    joints = r.items("joints")
     j0 = r.sub("joints", 0)        # Fields for data["joints"][0], named "joints[0]"
     a = j0.number("a")             # ConfigError "edv6007.yaml: joints[0].a: expected a number"
 """
 
 from __future__ import annotations
 
-import builtins
 import math
 import re
 from collections.abc import Iterator, Mapping
@@ -22,8 +21,8 @@ from typing import Any
 
 from .errors import ConfigError
 
-# The readers are named after the types they return (``f.str``, ``f.list``, ``f.bool``), so
-# inside the class those names are the methods: annotations there say ``builtins.str`` etc.
+# The readers are named for what they read (``text``, ``flag``, ``items``), never after a
+# builtin type: a method called ``str`` would shadow ``str`` in every annotation of the class.
 
 
 def _show(value: Any, limit: int = 80) -> str:
@@ -118,7 +117,7 @@ class Fields:
             raise self.error(key, f"expected an integer <= {max}, got {_show(value)}")
         return value
 
-    def str(self, key: str, default: Any = ..., *, choices: tuple[str, ...] | None = None) -> str:
+    def text(self, key: str, default: Any = ..., *, choices: tuple[str, ...] | None = None) -> str:
         value = self.raw(key, default)
         if not isinstance(value, str):
             raise self.error(key, f"expected a string, got {_show(value)}")
@@ -126,25 +125,25 @@ class Fields:
             raise self.error(key, f"expected one of {', '.join(choices)}, got {_show(value)}")
         return value
 
-    def file(self, key: builtins.str, base: Path | None = None, default: Any = ...) -> Path:
+    def file(self, key: str, base: Path | None = None, default: Any = ...) -> Path:
         """The file a string key names (``cell_config.resolve``: as given, else relative to
         ``base``, else shipped) as a Path; a missing or empty name is an error naming this
         file and key, not only the name."""
         from armcal.cell_config import resolve
 
-        name = self.str(key, default)
+        name = self.text(key, default)
         try:
             return resolve(name, base)
         except ConfigError as exc:
-            raise self.error(key, builtins.str(exc)) from None
+            raise self.error(key, str(exc)) from None
 
-    def bool(self, key: builtins.str, default: Any = ...) -> builtins.bool:
+    def flag(self, key: str, default: Any = ...) -> bool:
         value = self.raw(key, default)
         if not isinstance(value, bool):
             raise self.error(key, f"expected true or false, got {_show(value)}")
         return value
 
-    def list(self, key: builtins.str, default: Any = ..., *, length: int | None = None) -> builtins.list[Any]:
+    def items(self, key: str, default: Any = ..., *, length: int | None = None) -> list[Any]:
         value = self.raw(key, default)
         if not isinstance(value, list):
             raise self.error(key, f"expected a list, got {_show(value)}")
@@ -152,11 +151,11 @@ class Fields:
             raise self.error(key, f"expected a list of {length} items, got {len(value)}")
         return value
 
-    def numbers(self, key: builtins.str, default: Any = ..., *, length: int | None = None,
-                min: float | None = None, max: float | None = None) -> builtins.list[float]:
+    def numbers(self, key: str, default: Any = ..., *, length: int | None = None,
+                min: float | None = None, max: float | None = None) -> list[float]:
         """A list of finite numbers, each in [min, max]."""
         self._record(key + "[]", "number", min, max)
-        values = self.list(key, default, length=length)
+        values = self.items(key, default, length=length)
         for i, v in enumerate(values):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
                 raise self.error(key, f"item {i}: expected a finite number, got {_show(v)}")
@@ -166,7 +165,7 @@ class Fields:
                 raise self.error(key, f"item {i}: expected a number {wanted}, got {_show(v)}")
         return [float(v) for v in values]
 
-    def sub(self, key: builtins.str, index: int | None = None) -> Fields:
+    def sub(self, key: str, index: int | None = None) -> Fields:
         value = self.raw(key)
         path = self.where(key)
         if index is not None:
@@ -176,7 +175,7 @@ class Fields:
             path = f"{path}[{index}]"
         return Fields(value, self.source, path)
 
-    def unknown_keys(self, allowed: set[builtins.str]) -> None:
+    def unknown_keys(self, allowed: set[str]) -> None:
         """Refuse keys that are not in ``allowed`` (a typo should not pass silently)."""
         extra = sorted((k for k in self.data if k not in allowed), key=str)
         if extra:

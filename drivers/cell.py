@@ -61,7 +61,7 @@ def check_cell_top(cell: Any, source: str) -> None:
     top = Fields(cell, source)  # a mapping, or a ConfigError naming the file
     top.unknown_keys(CELL_KEYS)
     if top.has("name"):
-        top.str("name")
+        top.text("name")
     _check_finite(cell, source)
 
 
@@ -131,7 +131,7 @@ def load_camera_model(cell: dict[str, Any], source: str, key: str = "model") -> 
 
 def camera_backend_name(cell: dict[str, Any], source: str) -> str:
     f = Fields(cell, source).sub("camera")
-    return f.str("backend", choices=tuple(registry.CAMERA_BACKENDS))
+    return f.text("backend", choices=tuple(registry.CAMERA_BACKENDS))
 
 
 def open_camera(cell: dict[str, Any], source: str, *, world: Any = None, recorder: Any = None,
@@ -169,7 +169,7 @@ def open_controller(cell: dict[str, Any], source: str, *, robot: RobotModel | No
         robot = load_robot(top.file("robot", Path(source).resolve().parent))
     f = top.sub("controller")
     name = backend or ("replay" if replayer is not None else
-                       f.str("backend", choices=tuple(registry.CONTROLLER_BACKENDS)))
+                       f.text("backend", choices=tuple(registry.CONTROLLER_BACKENDS)))
     cls = registry.controller_class(name)
     ctrl = cls.from_cell(cell, source, robot=robot, recorder=recorder, replayer=replayer, **kwargs)
     return ctrl.connect() if connect else ctrl

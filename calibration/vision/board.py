@@ -118,7 +118,7 @@ class BoardSpec:
                           max=MARK_RADIUS_RANGE[1])
         margin = f.number("margin_mm", DEFAULT_MARGIN_MM, min=MIN_MARGIN_MM, max=MAX_MARGIN_MM)
         ppm = f.number("px_per_mm", DEFAULT_PX_PER_MM, min=0.1, max=100.0)
-        return cls(square, rows, cols, (m, n), poly, radius, margin, ppm, f.str("name", ""))
+        return cls(square, rows, cols, (m, n), poly, radius, margin, ppm, f.text("name", ""))
 
     def to_dict(self) -> dict:
         out: dict[str, Any] = {}
@@ -133,7 +133,7 @@ class BoardSpec:
 
 
 def _window(f: Fields, rows: int, cols: int) -> tuple[int, int]:
-    w = f.list("window", length=2)
+    w = f.items("window", length=2)
     if any(isinstance(v, bool) or not isinstance(v, int) for v in w):
         raise f.error("window", f"expected two integers [m, n], got {w!r}")
     m, n = w
@@ -147,7 +147,7 @@ def _window(f: Fields, rows: int, cols: int) -> tuple[int, int]:
 
 
 def _exponents(f: Fields, key: str) -> tuple[int, ...]:
-    raw = f.list(key)
+    raw = f.items(key)
     if not raw or any(isinstance(e, bool) or not isinstance(e, int) or e < 0 for e in raw):
         raise f.error(key, f"expected a list of non-negative integer exponents like [9, 4, 0], got {raw!r}")
     if len(set(raw)) != len(raw):
@@ -519,7 +519,7 @@ class BoardLayout(SquaresGrid):
         rows = f.integer("rows", min=2, max=MAX_CODED_GRID)
         cols = f.integer("cols", min=2, max=MAX_CODED_GRID)
         m, n = _window(f, rows, cols)
-        raw_bits = f.list("bits", length=rows)
+        raw_bits = f.items("bits", length=rows)
         bits = np.zeros((rows, cols), dtype=np.uint8)
         for r, row in enumerate(raw_bits):
             if not isinstance(row, list) or len(row) != cols:
@@ -538,7 +538,7 @@ class BoardLayout(SquaresGrid):
         except VisionError as exc:
             raise VisionError(f"{source}: {exc}") from None
         return cls(square, rows, cols, (m, n), bits, poly, radius, margin, ppm, (origin[0], origin[1]),
-                   f.str("name", ""), proof)
+                   f.text("name", ""), proof)
 
 
 BLACK, WHITE, OFF_PAGE = 0, 1, 2

@@ -105,10 +105,10 @@ class CameraModel:
         """Validate a parsed camera YAML; errors name ``source`` and the key."""
         f = Fields(data, source)
         f.unknown_keys(_KEYS)
-        size = f.list("image_size", length=2)
+        size = f.items("image_size", length=2)
         if any(isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_IMAGE_PX for v in size):
             raise f.error("image_size", f"expected [w, h] integers in [1, {MAX_IMAGE_PX}], got {size!r}")
-        rows = f.list("camera_matrix", length=3)
+        rows = f.items("camera_matrix", length=3)
         matrix = np.zeros((3, 3))
         for i in range(3):
             row = rows[i]
@@ -131,7 +131,7 @@ class CameraModel:
         if len(dist) not in DIST_LENGTHS:
             raise f.error("dist_coeffs", f"expected {', '.join(map(str, DIST_LENGTHS))} coefficients "
                                          f"(OpenCV order), got {len(dist)}")
-        return cls((size[0], size[1]), matrix, np.array(dist), f.str("name", ""))
+        return cls((size[0], size[1]), matrix, np.array(dist), f.text("name", ""))
 
     def to_dict(self) -> dict:
         out: dict[str, Any] = {}

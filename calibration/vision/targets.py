@@ -695,7 +695,7 @@ def _common(f: Fields) -> dict:
     for key in ("origin_px", "page_mm", "size_mm"):
         if f.has(key):
             f.numbers(key, length=2, min=0.0, max=MAX_ORIGIN_PX if key == "origin_px" else MAX_PAGE_MM)
-    return {"name": f.str("name", ""), "description": f.str("description", ""),
+    return {"name": f.text("name", ""), "description": f.text("description", ""),
             "margin_mm": f.number("margin_mm", DEFAULT_MARGIN_MM, min=MIN_MARGIN_MM, max=1000.0),
             "px_per_mm": f.number("px_per_mm", DEFAULT_PX_PER_MM, min=0.1, max=100.0)}
 
@@ -734,7 +734,7 @@ def _charuco(f: Fields) -> CharucoTarget:
     if marker >= square:
         raise f.error("marker_mm", f"{marker:g} mm must be smaller than square_mm ({square:g} mm): "
                                    "the marker sits inside a white square")
-    name = f.str("dictionary")
+    name = f.text("dictionary")
     if name not in ARUCO_DICTIONARIES:
         raise f.error("dictionary", f"unknown ArUco dictionary {name[:40]!r} (OpenCV's predefined names, "
                                     "e.g. DICT_4X4_50, DICT_5X5_100, DICT_6X6_250, DICT_APRILTAG_36h11)")
@@ -742,7 +742,7 @@ def _charuco(f: Fields) -> CharucoTarget:
     if need > have:
         raise f.error("dictionary", f"a {sx} x {sy} ChArUco board needs {need} markers, {name} has "
                                     f"only {have}: use a larger dictionary or fewer squares")
-    return CharucoTarget(sx, sy, square, marker, name, f.bool("legacy_pattern", False), **_common(f))
+    return CharucoTarget(sx, sy, square, marker, name, f.flag("legacy_pattern", False), **_common(f))
 
 
 def _circles(f: Fields) -> CirclesTarget:
@@ -769,7 +769,7 @@ def target_from_dict(data: Any, source: str = "board") -> Target:
     coded layout.yaml, with ``bits``, or a coded board spec). Errors (ConfigError, one line)
     name ``source`` and the key; a coded spec that cannot be coded uniquely is a VisionError."""
     f = Fields(data, source)
-    kind = f.str("type", "coded", choices=TARGET_KINDS)
+    kind = f.text("type", "coded", choices=TARGET_KINDS)
     if kind == "coded":
         if "bits" in data:
             return CodedTarget(BoardLayout.from_dict(data, source))

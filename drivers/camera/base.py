@@ -98,10 +98,10 @@ class CameraSettings:
     def from_fields(cls, f: Fields) -> CameraSettings:
         """Parse a cell's ``camera.settings`` mapping; errors name the file and the key."""
         f.unknown_keys(SETTINGS_KEYS)
-        fmt = f.str("pixel_format", "MJPG")
+        fmt = f.text("pixel_format", "MJPG")
         if len(fmt) != 4:
             raise f.error("pixel_format", f"expected a 4-character fourcc such as MJPG, got {fmt!r}")
-        accept = f.list("accept_pixel_formats", [])
+        accept = f.items("accept_pixel_formats", [])
         for i, a in enumerate(accept):
             if not isinstance(a, str) or len(a) != 4:
                 raise f.error("accept_pixel_formats", f"item {i}: expected a 4-character fourcc, got {a!r}")

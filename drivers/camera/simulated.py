@@ -192,7 +192,7 @@ class SimulatedCamera(Camera):
                 "noise_sigma": f.number("noise_sigma", 0.0, min=0, max=255),
                 "vignetting": f.number("vignetting", 0.0, min=0, max=1),
                 "exposure": f.number("exposure", 1.0, min=0, max=100),
-                "marks": f.bool("marks", True), "exposure_jitter": f.number("exposure_jitter", 0.0, min=0, max=0.5),
+                "marks": f.flag("marks", True), "exposure_jitter": f.number("exposure_jitter", 0.0, min=0, max=0.5),
                 "jpeg_quality": None if quality is None else f.integer("jpeg_quality", min=1, max=100)}
 
     def _open(self) -> CameraSettings:

@@ -96,7 +96,7 @@ class V4L2Camera(Camera):
     def _options_from_section(cls, f: Fields) -> dict[str, Any]:
         opts = cls.common_options(f)
         buffers = f.raw("buffers", None)
-        opts.update(device=f.str("device", "/dev/video0"),
+        opts.update(device=f.text("device", "/dev/video0"),
                     buffers=None if buffers is None else f.integer("buffers", min=1, max=10),
                     reopen_after_failed_grabs=f.integer("reopen_after_failed_grabs", 3, min=1, max=1000))
         return opts

@@ -176,7 +176,7 @@ class SafetyLimits:
         limits = np.array(robot.limits, dtype=float)
         given = f.raw("joint_limits_deg", None)
         if given is not None:
-            rows = f.list("joint_limits_deg", length=N_JOINTS)
+            rows = f.items("joint_limits_deg", length=N_JOINTS)
             out = []
             for i, row in enumerate(rows):
                 if (not isinstance(row, list) or len(row) != 2

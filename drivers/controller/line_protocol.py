@@ -147,12 +147,12 @@ class LineProtocol:
     def from_dict(cls, data: Any, source: str = "line protocol") -> LineProtocol:
         top = Fields(data, source)
         top.unknown_keys(_KEYS)
-        encoding = top.str("encoding", "ascii")
+        encoding = top.text("encoding", "ascii")
         try:
             "x".encode(encoding)
         except LookupError:
             raise top.error("encoding", f"unknown text encoding {encoding!r}") from None
-        terminator = top.str("terminator", "\r\n")
+        terminator = top.text("terminator", "\r\n")
         if not terminator:
             raise top.error("terminator", "expected a non-empty string")
         csec = top.sub("commands")
@@ -164,19 +164,19 @@ class LineProtocol:
             c = csec.sub(name)
             c.unknown_keys(_CMD_KEYS)
             commands[str(name)] = LineCommand(
-                str(name), c.str("request"), _regex(c, "request_pattern"), c.str("reply"),
-                _regex(c, "reply_pattern"), c.str("doc", ""))
+                str(name), c.text("request"), _regex(c, "request_pattern"), c.text("reply"),
+                _regex(c, "reply_pattern"), c.text("doc", ""))
         return cls(
-            name=top.str("name", Path(source).stem), commands=commands, error=top.str("error"),
+            name=top.text("name", Path(source).stem), commands=commands, error=top.text("error"),
             error_pattern=_regex(top, "error_pattern"), terminator=terminator.encode(encoding),
-            encoding=encoding, checksum=top.str("checksum", "none", choices=CHECKSUMS),
-            checksum_separator=top.str("checksum_separator", "*"),
+            encoding=encoding, checksum=top.text("checksum", "none", choices=CHECKSUMS),
+            checksum_separator=top.text("checksum_separator", "*"),
             baudrate=top.integer("baudrate", 115200, min=50, max=4_000_000),
             max_line_bytes=top.integer("max_line_bytes", 512, min=16, max=65536), source=source)
 
 
 def _regex(f: Fields, key: str) -> re.Pattern:
-    text = f.str(key)
+    text = f.text(key)
     try:
         return re.compile(text)
     except re.error as exc:

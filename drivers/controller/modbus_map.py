@@ -201,15 +201,15 @@ class RegisterMap:
     def from_dict(cls, data: Any, source: str = "register map") -> RegisterMap:
         top = Fields(data, source)
         top.unknown_keys(_MAP_KEYS)
-        word_order = cast(WordOrder, top.str("word_order", "big", choices=("big", "little")))
+        word_order = cast(WordOrder, top.text("word_order", "big", choices=("big", "little")))
         device_id = top.integer("device_id", 1, min=0, max=255)
         fsec = top.sub("fields")
         fields: dict[str, RegisterField] = {}
         for name in fsec.data:
             ff = fsec.sub(name)
             ff.unknown_keys(_FIELD_KEYS)
-            rtype = ff.str("type", choices=REGISTER_TYPES)
-            dtype = ff.str("dtype", "bool" if rtype in ("coil", "discrete") else "uint16", choices=tuple(DTYPES))
+            rtype = ff.text("type", choices=REGISTER_TYPES)
+            dtype = ff.text("dtype", "bool" if rtype in ("coil", "discrete") else "uint16", choices=tuple(DTYPES))
             if (rtype in ("coil", "discrete")) != (dtype == "bool"):
                 raise ff.error("dtype", "coil and discrete fields are dtype bool; registers are not")
             bits = {}
@@ -220,8 +220,8 @@ class RegisterMap:
             fields[str(name)] = RegisterField(
                 name=str(name), type=rtype, address=ff.integer("address", min=0, max=65535),
                 dtype=dtype, count=ff.integer("count", 1, min=1, max=125),
-                scale=ff.number("scale", 1.0, min=-1e6, max=1e6), unit=ff.str("unit", ""), bits=bits,
-                word_order=word_order, doc=ff.str("doc", ""))
+                scale=ff.number("scale", 1.0, min=-1e6, max=1e6), unit=ff.text("unit", ""), bits=bits,
+                word_order=word_order, doc=ff.text("doc", ""))
             if fields[name].scale == 0:
                 raise ff.error("scale", "expected a non-zero number")
         for name, types in REQUIRED_FIELDS.items():
@@ -247,7 +247,7 @@ class RegisterMap:
             commands[cname] = csec.integer(cname, min=1, max=65535)
         if len(set(commands.values())) != len(commands):
             raise csec.error("", "command codes must differ")
-        return cls(top.str("name", Path(source).stem), fields, commands, device_id, word_order, source)
+        return cls(top.text("name", Path(source).stem), fields, commands, device_id, word_order, source)
 
 
 def _block(rtype: str, group: list[RegisterField]) -> ReadBlock:

@@ -108,7 +108,7 @@ class ModbusTcpController(RobotController):
     def _options_from_cell(cls, f: Fields, source: str) -> dict[str, Any]:
         check_backend_keys(f, _KEYS)
         rmap = load_register_map(f.file("map", Path(source).resolve().parent, "controllers/default-modbus.yaml"))
-        return dict(host=f.str("host"), port=f.integer("port", 502, min=0, max=65535), register_map=rmap,
+        return dict(host=f.text("host"), port=f.integer("port", 502, min=0, max=65535), register_map=rmap,
                     device_id=f.integer("device_id", rmap.device_id, min=0, max=255),
                     timeout_s=f.number("timeout_s", 1.0, min=1e-3, max=60.0),
                     retries=f.integer("retries", 2, min=0, max=10),

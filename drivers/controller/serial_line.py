@@ -77,7 +77,7 @@ class SerialController(RobotController):
         check_backend_keys(f, _KEYS)
         proto = load_line_protocol(f.file("protocol", Path(source).resolve().parent,
                                           "controllers/default-serial.yaml"))
-        return dict(device=f.str("device"), protocol=proto,
+        return dict(device=f.text("device"), protocol=proto,
                     baudrate=f.integer("baudrate", proto.baudrate, min=50, max=4_000_000),
                     timeout_s=f.number("timeout_s", 0.5, min=1e-3, max=60.0),
                     retries=f.integer("retries", 2, min=0, max=10),

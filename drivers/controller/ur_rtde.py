@@ -137,7 +137,7 @@ class URController(RobotController):
     @classmethod
     def _options_from_cell(cls, f: Fields, source: str) -> dict[str, Any]:
         check_backend_keys(f, _KEYS)
-        return dict(host=f.str("host"), rtde_port=f.integer("rtde_port", 30004, min=0, max=65535),
+        return dict(host=f.text("host"), rtde_port=f.integer("rtde_port", 30004, min=0, max=65535),
                     script_port=f.integer("script_port", 30002, min=0, max=65535),
                     dashboard_port=f.integer("dashboard_port", 29999, min=0, max=65535),
                     frequency_hz=f.number("frequency_hz", None, min=1.0, max=MAX_FREQUENCY_HZ),

@@ -383,7 +383,7 @@ class SimulatedWorld:
                            seed=seed, errors=arm_errors)
         ctrl = top.raw("controller", None)
         backend = ctrl.get("backend") if isinstance(ctrl, dict) else None
-        settings = {"serve": f.str("serve", "ur" if backend == "ur" else "modbus",
+        settings = {"serve": f.text("serve", "ur" if backend == "ur" else "modbus",
                                    choices=("modbus", "serial", "both", "ur")),
                     "watchdog_s": f.number("watchdog_s", 0.0, min=0.0, max=3600.0), "seed": seed,
                     "image": dict(f.raw("image", {}) or {})}

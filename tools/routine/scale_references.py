@@ -62,14 +62,14 @@ def parse_references(jt: Fields) -> tuple[ReferenceSpec, ...]:
     """The items of ``scale_references`` under the ``routine.joint`` fields ``jt``."""
     if not jt.has("scale_references"):
         return ()
-    items = jt.list("scale_references")
+    items = jt.items("scale_references")
     if len(items) > MAX_REFERENCES:
         raise jt.error("scale_references", f"expected at most {MAX_REFERENCES} references, got {len(items)}")
     out = []
     for k in range(len(items)):
         f = jt.sub("scale_references", k)
         f.unknown_keys({"kind", "between", "along", "distance_mm", "sigma_mm"})
-        kind = f.str("kind", choices=KINDS)
+        kind = f.text("kind", choices=KINDS)
         ends, along = None, None
         if f.has("along"):
             if kind != "steel_rule":
@@ -77,9 +77,9 @@ def parse_references(jt: Fields) -> tuple[ReferenceSpec, ...]:
                                        f"gives between: [A, B]")
             if f.has("between"):
                 raise f.error("along", "give along or between, not both")
-            along = f.str("along", choices=("x", "y"))
+            along = f.text("along", choices=("x", "y"))
         else:
-            pair = f.list("between", length=2)
+            pair = f.items("between", length=2)
             ends = (_end(f, pair[0], 0), _end(f, pair[1], 1))
             if ends[0] == ends[1]:
                 raise f.error("between", f"the two ends are the same point {list(pair)}")
