@@ -158,8 +158,9 @@ def test_shipped_cells_camera_sections_parse(name):
 
     cell, source = load_cell(name)
     f = Fields(cell, source).sub("camera")
-    cls = {"v4l2": __import__("armcal.drivers.camera.v4l2", fromlist=["V4L2Camera"]).V4L2Camera,
-           "simulated": __import__("armcal.drivers.camera.simulated", fromlist=["x"]).SimulatedCamera}[f.text("backend")]
+    backends = {"v4l2": __import__("armcal.drivers.camera.v4l2", fromlist=["V4L2Camera"]).V4L2Camera,
+                "simulated": __import__("armcal.drivers.camera.simulated", fromlist=["x"]).SimulatedCamera}
+    cls = backends[f.text("backend")]
     opts = cls.common_options(f)
     assert isinstance(opts["settings"], CameraSettings) and issubclass(cls, Base)
     assert (opts["settings"].width, opts["settings"].height) == (1920, 1080)
