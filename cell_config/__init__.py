@@ -54,17 +54,102 @@ _MAP_TAG = "tag:yaml.org,2002:map"
 _SEQ_TAG = "tag:yaml.org,2002:seq"
 
 
+def _refuse(problem: str, node_or_mark: Any) -> Any:
+    """A yaml.MarkedYAMLError at the node's start (or at the mark given)."""
+    import yaml
+
+    mark = getattr(node_or_mark, "start_mark", node_or_mark)
+    return yaml.MarkedYAMLError(problem=problem, problem_mark=mark)
+
+
+def _children(node: Any) -> list[Any]:
+    """The nodes directly inside a YAML node (a mapping's keys and values, a list's items)."""
+    from yaml import MappingNode, SequenceNode
+
+    if isinstance(node, SequenceNode):
+        return node.value
+    if isinstance(node, MappingNode):
+        return [n for pair in node.value for n in pair]
+    return []
+
+
+def _check_mapping_keys(node: Any) -> None:
+    """A mapping's keys: strings or integers (not both), each once (PyYAML lets the last of
+    two equal keys win without a word: ``{a: 180, a: 190}`` read as 190)."""
+    from yaml import ScalarNode
+
+    kinds = set()
+    first_line: dict[str, int] = {}
+    for key, _ in node.value:
+        if not isinstance(key, ScalarNode) or key.tag not in (_STR_TAG, _INT_TAG):
+            raise _refuse("a mapping key must be a string or an integer", key)
+        kinds.add(key.tag)
+        # integers compare by value (`1` and `0x1`)
+        same = str(int(key.value.replace("_", ""), 0)) if key.tag == _INT_TAG and \
+            _is_plain_int(key.value) else key.value
+        line = key.start_mark.line + 1
+        if same in first_line:
+            raise _refuse(f"duplicate key {key.value[:40]!r} (first on line {first_line[same]}, "
+                          f"again on line {line})", key)
+        first_line[same] = line
+    if len(kinds) > 1:
+        raise _refuse("mapping keys mix strings and integers", node)
+
+
+def _check_node(node: Any) -> None:
+    """One node of the plain JSON types only (no dates, binary, sets, ordered maps)."""
+    from yaml import MappingNode, ScalarNode, SequenceNode
+
+    if isinstance(node, ScalarNode):
+        if node.tag not in _SCALAR_TAGS:
+            what = {"tag:yaml.org,2002:timestamp": "a date or time",
+                    "tag:yaml.org,2002:binary": "binary data"}.get(node.tag, f"a {node.tag} value")
+            raise _refuse(f"{what} is not accepted (quote {node.value[:40]!r} to make it a string)", node)
+    elif isinstance(node, SequenceNode):
+        if node.tag != _SEQ_TAG:
+            raise _refuse(f"a {node.tag} list is not accepted", node)
+    elif isinstance(node, MappingNode):
+        if node.tag != _MAP_TAG:
+            raise _refuse(f"a {node.tag} mapping is not accepted (a set or ordered map?)", node)
+        _check_mapping_keys(node)
+
+
+def _check_graph(root: Any) -> None:
+    """Iterative post-order walk over the node graph (aliases are shared nodes): expanded
+    size and depth bounded, no cycles, only plain types."""
+    size: dict[int, int] = {}
+    height: dict[int, int] = {}
+    on_path: set[int] = set()
+    stack = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        key = id(node)
+        if done:
+            on_path.discard(key)
+            kids = _children(node)
+            size[key] = 1 + sum(size[id(k)] for k in kids)
+            height[key] = 1 + max((height[id(k)] for k in kids), default=0)
+            if size[key] > MAX_YAML_NODES:
+                raise _refuse(f"expands to more than {MAX_YAML_NODES} values (alias bomb?)", node)
+            if height[key] > MAX_YAML_DEPTH:
+                raise _refuse(f"nested deeper than {MAX_YAML_DEPTH} levels (aliases followed)", node)
+            continue
+        if key in size:
+            continue
+        if key in on_path:
+            raise _refuse("an alias refers to a value that contains it", node)
+        _check_node(node)
+        on_path.add(key)
+        stack.append((node, True))
+        stack.extend((k, False) for k in _children(node) if id(k) not in size)
+
+
 def _bounded_loader():
     """A yaml.SafeLoader subclass with the bounds above (built on first use: yaml is heavy)."""
     global _BoundedLoader
     if _BoundedLoader is not None:
         return _BoundedLoader
     import yaml
-    from yaml import MappingNode, ScalarNode, SequenceNode
-
-    def refuse(problem: str, node_or_mark) -> yaml.MarkedYAMLError:
-        mark = getattr(node_or_mark, "start_mark", node_or_mark)
-        return yaml.MarkedYAMLError(problem=problem, problem_mark=mark)
 
     class Loader(yaml.SafeLoader):
         """safe_load with bounded nesting, alias expansion and integers; only the plain JSON
@@ -78,7 +163,7 @@ def _bounded_loader():
             self._depth += 1
             try:
                 if self._depth > MAX_YAML_DEPTH:
-                    raise refuse(f"nested deeper than {MAX_YAML_DEPTH} levels", self.peek_event().start_mark)
+                    raise _refuse(f"nested deeper than {MAX_YAML_DEPTH} levels", self.peek_event().start_mark)
                 return super().compose_node(parent, index)
             finally:
                 self._depth -= 1
@@ -91,80 +176,13 @@ def _bounded_loader():
 
         def construct_yaml_int(self, node):
             if len(node.value) > 64:
-                raise refuse(f"integer {node.value[:20]}... has too many digits", node)
+                raise _refuse(f"integer {node.value[:20]}... has too many digits", node)
             value = super().construct_yaml_int(node)
             if abs(value) >= MAX_YAML_INT:
-                raise refuse(f"integer {node.value[:30]} is out of range (|n| < 2^63)", node)
+                raise _refuse(f"integer {node.value[:30]} is out of range (|n| < 2^63)", node)
             return value
 
     Loader.add_constructor(_INT_TAG, Loader.construct_yaml_int)
-
-    def children(node):
-        if isinstance(node, SequenceNode):
-            return node.value
-        if isinstance(node, MappingNode):
-            return [n for pair in node.value for n in pair]
-        return []
-
-    def check_node(node) -> None:
-        if isinstance(node, ScalarNode):
-            if node.tag not in _SCALAR_TAGS:
-                what = {"tag:yaml.org,2002:timestamp": "a date or time",
-                        "tag:yaml.org,2002:binary": "binary data"}.get(node.tag, f"a {node.tag} value")
-                raise refuse(f"{what} is not accepted (quote {node.value[:40]!r} to make it a string)", node)
-        elif isinstance(node, SequenceNode):
-            if node.tag != _SEQ_TAG:
-                raise refuse(f"a {node.tag} list is not accepted", node)
-        elif isinstance(node, MappingNode):
-            if node.tag != _MAP_TAG:
-                raise refuse(f"a {node.tag} mapping is not accepted (a set or ordered map?)", node)
-            kinds = set()
-            first_line: dict[str, int] = {}
-            for key, _ in node.value:
-                if not isinstance(key, ScalarNode) or key.tag not in (_STR_TAG, _INT_TAG):
-                    raise refuse("a mapping key must be a string or an integer", key)
-                kinds.add(key.tag)
-                # YAML says keys are unique; PyYAML lets the last one win without a word
-                # (`{a: 180, a: 190}` read as 190). Integers compare by value (`1` and `0x1`).
-                same = str(int(key.value.replace("_", ""), 0)) if key.tag == _INT_TAG and \
-                    _is_plain_int(key.value) else key.value
-                line = key.start_mark.line + 1
-                if same in first_line:
-                    raise refuse(f"duplicate key {key.value[:40]!r} (first on line {first_line[same]}, "
-                                 f"again on line {line})", key)
-                first_line[same] = line
-            if len(kinds) > 1:
-                raise refuse("mapping keys mix strings and integers", node)
-
-    def _check_graph(root) -> None:
-        """Iterative post-order walk over the node graph (aliases are shared nodes): expanded
-        size and depth bounded, no cycles, only plain types."""
-        size: dict[int, int] = {}
-        height: dict[int, int] = {}
-        on_path: set[int] = set()
-        stack = [(root, False)]
-        while stack:
-            node, done = stack.pop()
-            key = id(node)
-            if done:
-                on_path.discard(key)
-                kids = children(node)
-                size[key] = 1 + sum(size[id(k)] for k in kids)
-                height[key] = 1 + max((height[id(k)] for k in kids), default=0)
-                if size[key] > MAX_YAML_NODES:
-                    raise refuse(f"expands to more than {MAX_YAML_NODES} values (alias bomb?)", node)
-                if height[key] > MAX_YAML_DEPTH:
-                    raise refuse(f"nested deeper than {MAX_YAML_DEPTH} levels (aliases followed)", node)
-                continue
-            if key in size:
-                continue
-            if key in on_path:
-                raise refuse("an alias refers to a value that contains it", node)
-            check_node(node)
-            on_path.add(key)
-            stack.append((node, True))
-            stack.extend((k, False) for k in children(node) if id(k) not in size)
-
     _BoundedLoader = Loader
     return Loader
 
