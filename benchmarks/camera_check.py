@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from armcal.calibration.vision.render import render_view  # noqa: E402
 from armcal.calibration.vision.setup_check import check_frame  # noqa: E402
-from armcal.drivers.cell import load_camera_model, load_cell  # noqa: E402
+from armcal.drivers.cell import load_cell  # noqa: E402
 from armcal.drivers.sim.world import SimulatedWorld  # noqa: E402
 
 BLURS = (0.3, 0.45, 0.6, 0.8, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0)
@@ -40,9 +40,9 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=20, help="frames timed for the speed (default 20)")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
-    cell, source = load_cell("cells/sim-edv6007-ideal.yaml")   # its camera model fits the images
-    world = SimulatedWorld.from_cell(cell, source)
-    model = load_camera_model(cell, source)
+    cell = load_cell("cells/sim-edv6007-ideal.yaml")   # its camera model fits the images
+    world = SimulatedWorld.from_cell(cell)
+    model = cell.require_camera().model
     layout = world.layout
     T = world.T_board_cam()
     print("Camera check benchmark: sim cell camera at its start pose "
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
 
     from armcal.tools.routine.camera_check import open_check_camera, watch
 
-    with open_check_camera(cell, source) as cam:
+    with open_check_camera(cell) as cam:
         n = min(args.frames, 10)
         t0 = time.perf_counter()
         watch(cam, layout, model, frames=n, out=lambda line: None)

@@ -44,6 +44,7 @@ from armcal.calibration.vision.render import render_view, sensor_image, visible_
 from armcal.calibration.vision.targets import target_from_dict  # noqa: E402
 from armcal.cell_config import ROOT, load_yaml  # noqa: E402
 from armcal.drivers.camera.simulated import jpeg_round_trip  # noqa: E402
+from armcal.drivers.cell import parse_cell  # noqa: E402
 from armcal.drivers.session.reader import SessionReader  # noqa: E402
 from armcal.drivers.sim.target_scene import render_target_scene  # noqa: E402
 from armcal.drivers.sim.world import SimulatedWorld  # noqa: E402
@@ -111,7 +112,8 @@ def main(argv=None) -> int:
     manifest = json.loads((args.session / "manifest.json").read_text())
     cell, source = manifest["cell"], manifest["cell_path"]
     coded, charuco = coded_board(), charuco_board()
-    worlds = {name: SimulatedWorld.from_cell(cell, source, layout=b) for name, b in
+    parsed = parse_cell(cell, source)      # the files it names, where the recorded run found them
+    worlds = {name: SimulatedWorld.from_cell(parsed, layout=b) for name, b in
               (("coded", coded), ("charuco", charuco))}
     image = cell["simulation"].get("image", {})
     blur, noise = float(image.get("blur_px", 0.0)), float(image.get("noise_sigma", 0.0))

@@ -125,7 +125,8 @@ def main() -> None:
     from armcal.drivers.cell import load_cell
     from armcal.drivers.sim.arm import SimulatedArm
 
-    time_scale = float(load_cell(cell)[0].get("simulation", {}).get("time_scale", 1.0))
+    simulation = load_cell(cell).simulation
+    time_scale = simulation.time_scale if simulation is not None else 1.0
     travel: list[float] = []
     command_move = SimulatedArm.command_move
 

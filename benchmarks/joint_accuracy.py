@@ -90,12 +90,11 @@ def main() -> None:
     from armcal.calibration.joint.solve import JointPriors, solve_joint
     from armcal.calibration.kinematics import fk
     from armcal.calibration.truth_score import sample_joint_box, truth_score, truth_score_any_flange_point
-    from armcal.drivers.cell import load_cell
+    from armcal.drivers.cell import parse_cell, read_cell_data
     from armcal.drivers.sim.world import SimulatedWorld
-    from armcal.tools.routine.settings import RoutineSettings
 
-    cell0, source = load_cell(a.cell)
-    settings = RoutineSettings.from_cell(cell0, source)
+    cell0, source = read_cell_data(a.cell)
+    settings = parse_cell(cell0, source).require_routine()
     configs = [("ideal", set())] + [(k, {k}) for k in SOURCES] + [("all", set(SOURCES))]
     print("| world | print | nominal mm | floor mm | joint mm | joint, any flange point mm | predicted mean / "
           "p95 mm | with arm scatter mm | RMS px | fx err px | CPU s |")
@@ -104,7 +103,7 @@ def main() -> None:
         if a.only and name not in a.only:
             continue
         cell = strip(cell0, keep)
-        world = SimulatedWorld.from_cell(cell, source)
+        world = SimulatedWorld.from_cell(parse_cell(cell, source))
         layout = world.layout
         rng = np.random.default_rng(7)
         w, h = layout.size_mm

@@ -142,12 +142,11 @@ def realistic(worlds: int, cell_name: str, approach: str = "random") -> None:
     from armcal.calibration.joint.solve import JointPriors, solve_joint
     from armcal.calibration.kinematics import fk
     from armcal.calibration.truth_score import sample_joint_box, truth_score_any_flange_point
-    from armcal.drivers.cell import load_cell
+    from armcal.drivers.cell import parse_cell, read_cell_data
     from armcal.drivers.sim.world import SimulatedWorld
-    from armcal.tools.routine.settings import RoutineSettings
 
-    cell0, source = load_cell(cell_name)
-    settings = RoutineSettings.from_cell(cell0, source)
+    cell0, source = read_cell_data(cell_name)
+    settings = parse_cell(cell0, source).require_routine()
     what = "approached from below, mean position" if approach == "below" else "with arm scatter"
     print(f"| world | print | floor mm | TRUE mm | predicted mean / p95 ({what}) mm | ratio | inside p95 |")
     print("|---|---|---|---|---|---|---|")
@@ -169,7 +168,7 @@ def realistic(worlds: int, cell_name: str, approach: str = "random") -> None:
         sim["arm"] = {"repeatability_deg": r.uniform(0.0005, 0.002), "backlash_deg": r.uniform(0.002, 0.01),
                       "gravity_compliance_deg": {"joint2": r.uniform(0.005, 0.03), "joint3": r.uniform(0.005, 0.03)},
                       "encoder_resolution_deg": 0.0001}
-        world = SimulatedWorld.from_cell(cell, source)
+        world = SimulatedWorld.from_cell(parse_cell(cell, source))
         layout = world.layout
         rng = np.random.default_rng(7 + s)
         w, h = layout.size_mm

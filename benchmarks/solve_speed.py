@@ -64,12 +64,14 @@ def session_case(a):
     from armcal.calibration.vision.board import board_from_dict
     from armcal.calibration.vision.camera_model import CameraModel
     from armcal.cell_config import ROOT, load_robot, load_yaml
+    from armcal.cell_config.fields import Fields
+    from armcal.cell_config.routine import RoutineSettings
     from armcal.tools.routine.joint_step import JOINT_STEPS, MIN_CORNERS
-    from armcal.tools.routine.settings import RoutineSettings
 
     session = Path(a.session)
     cell = json.loads((session / "manifest.json").read_text())["cell"]
-    st = RoutineSettings.from_cell(cell, str(session / "manifest.json"))
+    # the manifest's cell names files relative to where it was; its routine section alone
+    st = RoutineSettings.from_section(Fields(cell.get("routine", {}), str(session / "manifest.json"), "routine"))
     robot = load_robot(ROOT / cell["robot"])
     layout = board_from_dict(load_yaml(ROOT / cell["board"]), cell["board"])
     intrinsics, observed, seen, camera = [], [], set(), None

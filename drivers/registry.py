@@ -2,18 +2,23 @@
 
 A backend whose module needs a library that is missing fails only when it is chosen, with a
 :class:`~armcal.cell_config.errors.ConfigError` naming the backend. Every registered class
-builds itself from a cell with its classmethod ``from_cell`` (``Camera.from_cell``,
-``RobotController.from_cell``), so adding a backend is one line here and nothing else.
+declares how it reads its own keys of the cell (``Camera.options_from_section``,
+``RobotController.options_from_section``: :data:`BACKEND_SCHEMAS` hands them to the cell's
+parse, so they are read once, at load) and builds itself from the parsed cell with its
+classmethod ``from_cell``, so adding a backend is one line here and nothing else.
 """
 
 from __future__ import annotations
 
 import importlib
+from collections.abc import Mapping
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from armcal.cell_config.errors import ConfigError
 
 if TYPE_CHECKING:
+    from armcal.cell_config.fields import Fields
     from armcal.drivers.camera.base import Camera
     from armcal.drivers.controller.base import RobotController
 
@@ -50,3 +55,20 @@ def camera_class(name: str) -> type[Camera]:
 def controller_class(name: str) -> type[RobotController]:
     """The RobotController subclass registered under ``name``."""
     return _load(CONTROLLER_BACKENDS, "controller", name)
+
+
+class _RegistrySchemas:
+    """:class:`armcal.cell_config.cell.BackendSchemas` of the registered backends."""
+
+    camera_backends = tuple(CAMERA_BACKENDS)
+    controller_backends = tuple(CONTROLLER_BACKENDS)
+
+    def camera_options(self, backend: str, section: Fields) -> Mapping[str, Any]:
+        return camera_class(backend).options_from_section(section)
+
+    def controller_options(self, backend: str, section: Fields, cell_dir: Path) -> Mapping[str, Any]:
+        return controller_class(backend).options_from_section(section, cell_dir)
+
+
+BACKEND_SCHEMAS = _RegistrySchemas()
+"""What ``armcal.drivers.cell.load_cell`` parses a cell with."""

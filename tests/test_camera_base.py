@@ -12,12 +12,11 @@ import pytest
 from armcal.cell_config.errors import ConfigError, DriverError, DriverTimeoutError
 from armcal.cell_config.fields import Fields
 from armcal.drivers.camera.base import AUTO, Camera, CameraSettings, RawFrame
-from armcal.drivers.cell import load_cell, open_camera
+from armcal.drivers.cell import load_cell, open_camera, parse_cell, read_cell_data
 
 
 def test_settings_from_the_shipped_cell():
-    cell, source = load_cell("cells/sim-edv6007.yaml")
-    s = CameraSettings.from_fields(Fields(cell, source).sub("camera").sub("settings"))
+    s = load_cell("cells/sim-edv6007.yaml").require_camera().options["settings"]
     assert (s.width, s.height, s.pixel_format, s.fps, s.exposure) == (1920, 1080, "MJPG", 30.0, AUTO)
     assert CameraSettings.from_dict(json.loads(json.dumps(s.to_dict()))) == s
 
@@ -119,23 +118,23 @@ def test_open_close_idempotent_and_capture_needs_open():
 
 
 def _sim_cell():
-    cell, source = load_cell("cells/sim-edv6007.yaml")
+    cell, source = read_cell_data("cells/sim-edv6007.yaml")
     return copy.deepcopy(cell), source
 
 
 def test_factory_errors_are_one_line_config_errors():
     cell, source = _sim_cell()
     with pytest.raises(ConfigError, match="simulated needs the simulated world"):
-        open_camera(cell, source)
+        open_camera(parse_cell(cell, source))
     with pytest.raises(ConfigError, match="replay needs a recorded session"):
-        open_camera(cell, source, backend="replay")
+        open_camera(parse_cell(cell, source), backend="replay")
     cell["camera"]["backend"] = "webcam"
     with pytest.raises(ConfigError, match=r"camera.backend: expected one of v4l2, simulated, replay"):
-        open_camera(cell, source)
+        parse_cell(cell, source)
     cell["camera"]["backend"] = "v4l2"
     cell["camera"]["devise"] = "/dev/video0"
     with pytest.raises(ConfigError, match=r"camera.devise: unknown key"):
-        open_camera(cell, source)
+        parse_cell(cell, source)
 
 
 def test_factory_builds_a_closed_v4l2_camera_from_the_cell():
@@ -145,7 +144,7 @@ def test_factory_builds_a_closed_v4l2_camera_from_the_cell():
     cell["camera"].pop("simulated_model", None)  # a simulated-only key: v4l2 refuses it
     cell["camera"].update(backend="v4l2", device="/dev/v4l/by-id/usb-cam-video-index0", stale_frames=4,
                           capture_timeout_s=1.5)
-    cam = open_camera(cell, source, open=False)
+    cam = open_camera(parse_cell(cell, source), open=False)
     assert isinstance(cam, V4L2Camera) and not cam.is_open
     assert cam.device == "/dev/v4l/by-id/usb-cam-video-index0"
     assert (cam.stale_frames, cam.capture_timeout_s, cam.settings.width) == (4, 1.5, 1920)
@@ -156,11 +155,10 @@ def test_factory_builds_a_closed_v4l2_camera_from_the_cell():
 def test_shipped_cells_camera_sections_parse(name):
     from armcal.drivers.camera.base import Camera as Base
 
-    cell, source = load_cell(name)
-    f = Fields(cell, source).sub("camera")
+    camera = load_cell(name).require_camera()
     backends = {"v4l2": __import__("armcal.drivers.camera.v4l2", fromlist=["V4L2Camera"]).V4L2Camera,
                 "simulated": __import__("armcal.drivers.camera.simulated", fromlist=["x"]).SimulatedCamera}
-    cls = backends[f.text("backend")]
-    opts = cls.common_options(f)
+    cls = backends[camera.backend]
+    opts = camera.options
     assert isinstance(opts["settings"], CameraSettings) and issubclass(cls, Base)
     assert (opts["settings"].width, opts["settings"].height) == (1920, 1080)

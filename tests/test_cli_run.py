@@ -238,10 +238,10 @@ def test_shipped_cells_load(name):
     from armcal.drivers.controller.base import SafetyLimits
     from armcal.tools.routine.runner import CellContext
 
-    cell, source = load_cell(f"cells/{name}")
-    ctx = CellContext.from_cell(cell, source)
+    cell = load_cell(f"cells/{name}")
+    ctx = CellContext.from_cell(cell)
     assert ctx.settings.mount_guess_T_flange_cam is not None
     assert ctx.settings.measurement == "all"
-    limits = SafetyLimits.from_cell(cell, source, ctx.robot)
+    limits = SafetyLimits.from_section(cell.require_safety(), ctx.robot)
     assert np.all(limits.joint_limits_rad[:, 0] >= ctx.robot.limits[:, 0])
     assert ctx.simulated == (name.startswith("sim-"))

@@ -203,28 +203,35 @@ def test_not_connected_is_an_error(limits):
 def test_safety_section_parsing(edv6007):
     cell = {"safety": {"max_joint_speed_deg_s": 30, "max_step_deg": 45, "joint_limits_deg": None,
                        "move_timeout_s": 30}}
-    lim = SafetyLimits.from_cell(cell, "c.yaml", edv6007)
+    from armcal.drivers.cell import parse_cell
+
+    def limits(cell):
+        return SafetyLimits.from_section(parse_cell(cell, "c.yaml").require_safety(), edv6007)
+
+    lim = limits(cell)
     assert np.array_equal(lim.joint_limits_rad, edv6007.limits) and lim.max_step_deg == 45
     cell["safety"]["joint_limits_deg"] = [[-10, 10]] * 5 + [[10, -10]]
     with pytest.raises(ConfigError, match="c.yaml: safety.joint_limits_deg: row 5: expected .min, max."):
-        SafetyLimits.from_cell(cell, "c.yaml", edv6007)
+        limits(cell)
     cell["safety"]["joint_limits_deg"] = [[-200, 10]] + [[-10, 10]] * 5
-    with pytest.raises(ConfigError, match="row 0: wider than the robot's own limits"):
-        SafetyLimits.from_cell(cell, "c.yaml", edv6007)
+    with pytest.raises(ConfigError, match="c.yaml: safety.joint_limits_deg: row 0: wider than the robot's own limits"):
+        limits(cell)
+    # with the robot in the cell, the parse itself refuses the wider limits
+    with pytest.raises(ConfigError, match="c.yaml: safety.joint_limits_deg: row 0: wider than the robot's own limits"):
+        parse_cell({**cell, "robot": "robots/edv6007.yaml"}, "c.yaml")
     del cell["safety"]["max_joint_speed_deg_s"]
     cell["safety"]["joint_limits_deg"] = None
     with pytest.raises(ConfigError, match="safety.max_joint_speed_deg_s: missing"):
-        SafetyLimits.from_cell(cell, "c.yaml", edv6007)
+        limits(cell)
 
 
 @pytest.mark.parametrize("name", ["sim-edv6007", "example-real-modbus", "example-serial", "sim-edv6007-ur",
                                   "sim-ur10e-rtde"])
 def test_shipped_cells_build_their_controller(name, edv6007, cell_config_root):
-    from armcal.cell_config import load_yaml
-    from armcal.drivers.cell import open_controller
+    from armcal.drivers.cell import load_cell, open_controller
 
     path = cell_config_root / "cells" / f"{name}.yaml"
-    c = open_controller(load_yaml(path), str(path), robot=edv6007, connect=False)
+    c = open_controller(load_cell(path), robot=edv6007, connect=False)
     assert not c.connected
     assert c.limits.max_speed_deg_s > 0 and np.all(c.limits.joint_limits_rad[:, 0] < 0)
 

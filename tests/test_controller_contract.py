@@ -177,10 +177,11 @@ class Replay:
         self.live_fault_code = live_fault_code
 
     def make(self, **kw) -> RobotController:
-        from armcal.drivers.cell import open_controller
+        from armcal.drivers.cell import open_controller, parse_cell
 
-        cell = {"controller": {"backend": "modbus_tcp"}, "safety": dict(SAFETY)}
-        return open_controller(cell, "contract-cell.yaml", robot=self.robot, replayer=self.replayer,
+        # the live section as a recorded cell holds it (a valid one: the cell is parsed whole)
+        cell = {"controller": {"backend": "modbus_tcp", "host": "192.0.2.1"}, "safety": dict(SAFETY)}
+        return open_controller(parse_cell(cell, "contract-cell.yaml"), robot=self.robot, replayer=self.replayer,
                                recorder=ListRecorder(), connect=False)
 
     def _served(self) -> list[dict]:

@@ -119,10 +119,10 @@ def test_yaml_reader_on_yaml_like_text(text):
 def test_cell_top_level_check_on_any_mapping(cell):
     import yaml
 
-    from armcal.drivers.cell import check_cell_top
+    from armcal.cell_config.cell import check_top
 
     try:
-        check_cell_top(parse_yaml(yaml.safe_dump(cell), "cell.yaml"), "cell.yaml")
+        check_top(parse_yaml(yaml.safe_dump(cell), "cell.yaml"), "cell.yaml")
     except ConfigError as exc:
         assert str(exc).startswith("cell.yaml")
 
@@ -135,10 +135,10 @@ def _image(seed: int) -> np.ndarray:
 
 def _template() -> Path:
     """A small genuine session: the shipped simulated cell (files embedded), two frames."""
-    from armcal.drivers.cell import load_cell
+    from armcal.drivers.cell import read_cell_data
 
     d = _tmpdir() / "s"
-    cell, source = load_cell("cells/sim-edv6007.yaml")
+    cell, source = read_cell_data("cells/sim-edv6007.yaml")
     rec = SessionRecorder.create(d, cell, cell_path=source, fsync="never")
     rec.record_controller("read_joints", {}, {"joints_deg": [0.0] * 6})
     rec.record_frame({"frame_number": 0, "step": "a/0", "settings": {}}, _image(0))

@@ -132,13 +132,13 @@ def test_timeout_then_read_retry(server, rmap, edv6007):
 
 
 def test_from_cell_reads_controller_and_safety(tmp_path, edv6007, server, arm):
-    from armcal.drivers.cell import open_controller
+    from armcal.drivers.cell import open_controller, parse_cell
 
     cell = {"controller": {"backend": "modbus_tcp", "host": "127.0.0.1", "port": server.address[1],
                            "map": "controllers/default-modbus.yaml", "timeout_s": 0.5},
             "safety": {"max_joint_speed_deg_s": 12, "max_step_deg": 10,
                        "joint_limits_deg": [[-10, 10]] * 6}}
-    with open_controller(cell, str(tmp_path / "cell.yaml"), robot=edv6007) as c:
+    with open_controller(parse_cell(cell, str(tmp_path / "cell.yaml")), robot=edv6007) as c:
         assert c.limits.max_speed_deg_s == 12
         with pytest.raises(LimitViolation, match="outside its limits"):
             c.move_joints(np.deg2rad([11, 0, 0, 0, 0, 0]))
@@ -146,7 +146,7 @@ def test_from_cell_reads_controller_and_safety(tmp_path, edv6007, server, arm):
         assert moves(arm)[-1][1] == 12.0
     bad = {**cell, "controller": {**cell["controller"], "prot": 1}}
     with pytest.raises(ConfigError, match="cell.yaml: controller.prot: unknown key"):
-        open_controller(bad, str(tmp_path / "cell.yaml"), robot=edv6007)
+        parse_cell(bad, str(tmp_path / "cell.yaml"))       # refused when the cell is read
 
 
 def test_register_map_validation_names_file_and_key(rmap):
@@ -192,17 +192,18 @@ def sim_cell_dict():
 
 def test_in_process_sim_controller_for_the_shipped_cell(edv6007):
     """What `armcal run` does on the simulated cell: start the servers, talk to them for real."""
-    from armcal.drivers.cell import open_controller
+    from armcal.drivers.cell import open_controller, parse_cell
     from armcal.drivers.sim import start_sim_controller
 
-    cell, source = sim_cell_dict()
-    cell["controller"]["port"] = 15020
-    with start_sim_controller(cell, source, port=0) as sim:
+    data, source = sim_cell_dict()
+    data["controller"]["port"] = 15020
+    cell = parse_cell(data, source)
+    with start_sim_controller(cell, port=0) as sim:
         live = sim.controller_cell(cell)
-        assert live["controller"]["port"] == sim.modbus_address[1] not in (0, 15020)
-        assert cell["controller"]["port"] == 15020                 # the original is untouched
+        assert live.controller.options["port"] == sim.modbus_address[1] not in (0, 15020)
+        assert cell.controller.options["port"] == 15020                 # the original is untouched
         recorder = ListRecorder()
-        with open_controller(live, source, robot=edv6007, recorder=recorder) as c:
+        with open_controller(live, robot=edv6007, recorder=recorder) as c:
             q = np.deg2rad([5.0, 10.0, -10.0, 0.0, 20.0, 0.0])
             c.move_joints(q)
             c.wait_in_position()

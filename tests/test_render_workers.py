@@ -147,14 +147,15 @@ def test_the_cell_key_is_checked(layout):
     from types import SimpleNamespace
 
     from armcal.drivers.camera.simulated import SimulatedCamera
+    from armcal.drivers.cell import parse_cell
 
     world = SimpleNamespace(render_camera=small_camera(), layout=layout)
     cell = {"camera": {"backend": "simulated", "settings": {"width": 640, "height": 400}},
             "simulation": {"render_processes": 3}}
-    assert SimulatedCamera.from_cell(cell, "cell.yaml", world=world).render_processes == 3
+    assert SimulatedCamera.from_cell(parse_cell(cell, "cell.yaml"), world=world).render_processes == 3
     cell["simulation"]["render_processes"] = "many"
     with pytest.raises(ConfigError, match=r"cell.yaml.*simulation.render_processes.*integer"):
-        SimulatedCamera.from_cell(cell, "cell.yaml", world=world)
+        parse_cell(cell, "cell.yaml")      # refused when the cell is read, before any camera
 
 
 def test_a_full_shared_memory_folder_falls_back_to_the_temporary_one(layout, monkeypatch, tmp_path):

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from armcal.cell_config.errors import ControllerFault, DriverTimeoutError, LimitViolation, ReplayDivergence
-from armcal.drivers.cell import load_cell, open_camera, open_controller
+from armcal.drivers.cell import open_camera, open_controller, parse_cell, read_cell_data
 from armcal.drivers.controller.base import RobotController
 from armcal.drivers.session import SessionReader, SessionRecorder
 from armcal.drivers.session import format as fmt
@@ -54,8 +54,8 @@ class ArmController(RobotController):
 @pytest.fixture(scope="module")
 def small_cell(tmp_path_factory):
     """The shipped simulated cell with a 320x180 camera (fast renders) and fast arm time."""
-    cell, source = load_cell("cells/sim-edv6007.yaml")
-    cell = copy.deepcopy(cell)
+    data, source = read_cell_data("cells/sim-edv6007.yaml")
+    cell = copy.deepcopy(data)
     d = tmp_path_factory.mktemp("cell")
     model = {"image_size": [320, 180], "camera_matrix": [[92.4, 0, 159.5], [0, 92.4, 89.5], [0, 0, 1]],
              "dist_coeffs": [-0.035, 0.0045, 0.0002, -0.0001, 0.0]}
@@ -65,22 +65,23 @@ def small_cell(tmp_path_factory):
                                   "exposure": None}
     cell["simulation"]["time_scale"] = 200.0
     cell["simulation"]["joint_noise_deg"] = 0.002
-    world = SimulatedWorld.from_cell(cell, source)
+    cell = parse_cell(cell, source)
+    world = SimulatedWorld.from_cell(cell)
     return cell, source, world.layout
 
 
 def _live(cell, source, layout, recorder):
-    world = SimulatedWorld.from_cell(cell, source, layout=layout)
-    cam = open_camera(cell, source, world=world, recorder=recorder)
-    ctrl = ArmController.from_cell(cell, source, robot=world.robot, recorder=recorder, arm=world.arm,
+    world = SimulatedWorld.from_cell(cell, layout=layout)
+    cam = open_camera(cell, world=world, recorder=recorder)
+    ctrl = ArmController.from_cell(cell, robot=world.robot, recorder=recorder, arm=world.arm,
                                    poll_period_s=0.0005)
     return world, cam, ctrl
 
 
 def _replay(cell, source, path, run=None):
     replayer = SessionReplayer(SessionReader(path), run=run)
-    cam = open_camera(cell, source, replayer=replayer)
-    ctrl = open_controller(cell, source, replayer=replayer, connect=False)
+    cam = open_camera(cell, replayer=replayer)
+    ctrl = open_controller(cell, replayer=replayer, connect=False)
     return replayer, cam, ctrl
 
 
@@ -116,7 +117,7 @@ def _same(a, b):
 
 def test_record_then_replay_is_identical(small_cell, tmp_path):
     cell, source, layout = small_cell
-    rec = SessionRecorder.create(tmp_path / "s", cell, cell_path=source, fsync="never")
+    rec = SessionRecorder.create(tmp_path / "s", dict(cell.data), cell_path=source, fsync="never")
     world, cam, ctrl = _live(cell, source, layout, rec)
     live = routine(cam, ctrl, recorder=rec)
     rec.close()
@@ -146,7 +147,7 @@ def test_live_simulated_run_is_reproducible(small_cell, tmp_path):
 @pytest.fixture
 def recorded(small_cell, tmp_path):
     cell, source, layout = small_cell
-    rec = SessionRecorder.create(tmp_path / "s", cell, cell_path=source, fsync="never")
+    rec = SessionRecorder.create(tmp_path / "s", dict(cell.data), cell_path=source, fsync="never")
     live = routine(*_live(cell, source, layout, rec)[1:], recorder=rec)
     rec.close()
     return cell, source, tmp_path / "s", live
@@ -171,14 +172,14 @@ def test_tolerance_for_last_bit_differences(recorded):
     with pytest.raises(ReplayDivergence):
         routine(*_replay(cell, source, path)[1:], poses)
     replayer = SessionReplayer(SessionReader(path), atol=1e-6)
-    cam = open_camera(cell, source, replayer=replayer)
-    ctrl = open_controller(cell, source, replayer=replayer, connect=False)
+    cam = open_camera(cell, replayer=replayer)
+    ctrl = open_controller(cell, replayer=replayer, connect=False)
     _same(live, routine(cam, ctrl, poses))
     poses[2][0] += 1e-3
     replayer = SessionReplayer(SessionReader(path), atol=1e-6)
     with pytest.raises(ReplayDivergence):
-        routine(open_camera(cell, source, replayer=replayer),
-                open_controller(cell, source, replayer=replayer, connect=False), poses)
+        routine(open_camera(cell, replayer=replayer),
+                open_controller(cell, replayer=replayer, connect=False), poses)
 
 
 def test_divergent_capture_step_and_order_detected(recorded):
@@ -238,7 +239,7 @@ def test_truncated_session_replays_up_to_its_cut(recorded, cut):
 
 def test_errors_and_timeouts_replay_exactly(small_cell, tmp_path):
     cell, source, layout = small_cell
-    rec = SessionRecorder.create(tmp_path / "s", cell, cell_path=source, fsync="never")
+    rec = SessionRecorder.create(tmp_path / "s", dict(cell.data), cell_path=source, fsync="never")
     world, cam, ctrl = _live(cell, source, layout, rec)
 
     def faulty(cam, ctrl, inject):
@@ -279,7 +280,7 @@ def test_errors_and_timeouts_replay_exactly(small_cell, tmp_path):
 def test_resume_appends_and_each_run_replays(small_cell, tmp_path):
     cell, source, layout = small_cell
     path = tmp_path / "s"
-    rec = SessionRecorder.create(path, cell, cell_path=source, fsync="never")
+    rec = SessionRecorder.create(path, dict(cell.data), cell_path=source, fsync="never")
     first = routine(*_live(cell, source, layout, rec)[1:], poses=POSES_DEG[:2], recorder=rec)
     rec.close()  # interrupted after two poses
     rec = SessionRecorder.resume(path, fsync="never")
@@ -305,11 +306,11 @@ def test_modbus_cell_record_then_replay_is_identical(small_cell, tmp_path):
     from armcal.drivers.sim.controller import start_sim_controller
 
     cell, source, layout = small_cell
-    rec = SessionRecorder.create(tmp_path / "s", cell, cell_path=source, fsync="motion")
-    with start_sim_controller(cell, source, layout=layout, port=0) as sim:
+    rec = SessionRecorder.create(tmp_path / "s", dict(cell.data), cell_path=source, fsync="motion")
+    with start_sim_controller(cell, layout=layout, port=0) as sim:
         live_cell = sim.controller_cell(cell)
-        cam = open_camera(live_cell, source, world=sim.world, recorder=rec)
-        ctrl = open_controller(live_cell, source, recorder=rec, connect=False)
+        cam = open_camera(live_cell, world=sim.world, recorder=rec)
+        ctrl = open_controller(live_cell, recorder=rec, connect=False)
         try:
             live = routine(cam, ctrl, recorder=rec)
         finally:
@@ -318,9 +319,9 @@ def test_modbus_cell_record_then_replay_is_identical(small_cell, tmp_path):
     rec.close()
     assert ctrl.backend == "modbus_tcp"
     reader = SessionReader(tmp_path / "s")
-    recorded_cell, recorded_source = reader.materialise_cell(tmp_path / "offline")
+    recorded_cell = parse_cell(*reader.materialise_cell(tmp_path / "offline"))
     replayer = SessionReplayer(reader)
-    rcam = open_camera(recorded_cell, recorded_source, replayer=replayer)
-    rctrl = open_controller(recorded_cell, recorded_source, replayer=replayer, connect=False)
+    rcam = open_camera(recorded_cell, replayer=replayer)
+    rctrl = open_controller(recorded_cell, replayer=replayer, connect=False)
     _same(live, routine(rcam, rctrl))
     assert replayer.at_end

@@ -8,7 +8,7 @@ import copy
 import numpy as np
 import pytest
 
-from armcal.drivers.cell import load_cell, open_controller
+from armcal.drivers.cell import load_cell, open_controller, parse_cell, read_cell_data
 from armcal.drivers.sim.controller import start_sim_controller
 from armcal.drivers.sim.world import SimulatedWorld
 from armcal.tools.routine.observe import Observer
@@ -18,12 +18,12 @@ from armcal.tools.routine.observe import Observer
 def sim_cell():
     """The realistic cell with a fast simulated arm, no repeatability scatter (so that only the
     backlash separates two visits of the same pose) and a large play to see."""
-    cell, source = load_cell("cells/sim-edv6007.yaml")
+    cell, source = read_cell_data("cells/sim-edv6007.yaml")
     cell = copy.deepcopy(cell)
     cell["simulation"]["time_scale"] = 500.0
     cell["simulation"]["arm"]["repeatability_deg"] = 0.0
     cell["simulation"]["arm"]["backlash_deg"] = 0.01
-    return cell, source
+    return parse_cell(cell, source)
 
 
 class _HintLog:
@@ -53,11 +53,11 @@ def _visit(sim, ctrl, approach_deg, start_deg, pose_deg):
 
 
 def test_approach_from_below_takes_up_the_play_the_same_way_from_anywhere(sim_cell):
-    cell, source = sim_cell
+    cell = sim_cell
     pose = np.array([10.0, -20.0, 15.0, 5.0, 30.0, -10.0])
     above, below = pose + 4.0, pose - 4.0
-    with start_sim_controller(cell, source) as sim:
-        ctrl = open_controller(sim.controller_cell(cell), source, connect=False)
+    with start_sim_controller(cell) as sim:
+        ctrl = open_controller(sim.controller_cell(cell), connect=False)
         try:
             ctrl.connect()
             from_above, moves_above = _visit(sim, ctrl, 0.5, above, pose)
@@ -79,9 +79,9 @@ def test_approach_from_below_takes_up_the_play_the_same_way_from_anywhere(sim_ce
 
 
 def test_the_approach_stays_inside_the_joint_limits(sim_cell):
-    cell, source = sim_cell
-    with start_sim_controller(cell, source) as sim:
-        ctrl = open_controller(sim.controller_cell(cell), source, connect=False)
+    cell = sim_cell
+    with start_sim_controller(cell) as sim:
+        ctrl = open_controller(sim.controller_cell(cell), connect=False)
         try:
             ctrl.connect()
             lo_deg = np.rad2deg(ctrl.limits.joint_limits_rad[:, 0])
@@ -98,8 +98,7 @@ def test_the_approach_stays_inside_the_joint_limits(sim_cell):
 def test_mean_position_sample_leaves_out_the_scatter_only():
     """``sample(scatter=False)`` is the mean over repeated visits: the average of many
     scattered visits converges to it, and it keeps the backlash and the gravity sag."""
-    cell, source = load_cell("cells/sim-edv6007.yaml")
-    world = SimulatedWorld.from_cell(cell, source)
+    world = SimulatedWorld.from_cell(load_cell("cells/sim-edv6007.yaml"))
     q = np.deg2rad(np.array([[10.0, -20.0, 15.0, 5.0, 30.0, -10.0]]))
     mean = world.sample(q, approach=1.0, scatter=False, rng=np.random.default_rng(0))
     visits = world.sample(np.repeat(q, 4000, axis=0), approach=1.0, rng=np.random.default_rng(1))

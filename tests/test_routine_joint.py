@@ -124,20 +124,20 @@ def test_replay_of_the_joint_run_is_byte_identical(off_camera_run):
 ])
 def test_bad_joint_settings_name_the_key(joint, expected):
     from armcal.cell_config.errors import ConfigError
-    from armcal.tools.routine.settings import RoutineSettings
+    from armcal.drivers.cell import parse_cell
 
     cell = load_yaml(ROOT / "cells" / "sim-edv6007.yaml")
     cell["routine"]["joint"] = joint
     with pytest.raises(ConfigError, match=expected.replace(".", r"\.")):
-        RoutineSettings.from_cell(cell, "cell.yaml")
+        parse_cell(cell, str(ROOT / "cells" / "cell.yaml"))
 
 
 def test_joint_settings_reach_the_routine():
-    from armcal.tools.routine.settings import RoutineSettings
+    from armcal.drivers.cell import parse_cell
 
     cell = load_yaml(ROOT / "cells" / "sim-edv6007.yaml")
     cell["routine"]["joint"] = {"board_measured_mm": [1140.2, 739.8], "board_measured_sigma_mm": 0.3,
                                 "compliance": True, "corner_noise_px": 0.05}
-    st = RoutineSettings.from_cell(cell, "cell.yaml")
+    st = parse_cell(cell, str(ROOT / "cells" / "cell.yaml")).require_routine()
     assert st.board_measured_mm == (1140.2, 739.8) and st.board_measured_sigma_mm == 0.3
     assert st.compliance is True and st.corner_noise_px == 0.05

@@ -43,7 +43,7 @@ def test_run_ends_with_the_summary_and_the_report_leads_with_the_result(realisti
     else:
         from armcal.drivers.cell import load_cell
 
-        settings = RoutineSettings.from_cell(*load_cell(str(realistic_run["cell"])))
+        settings = load_cell(str(realistic_run["cell"])).require_routine()
         assert "limited by " + limited_by(data, settings) in text
     assert tail[-3] == f"  report      {results / 'report.md'}"
     assert tail[-2].startswith(f"  model       {results / 'corrected.yaml'}")
@@ -116,7 +116,7 @@ def test_summary_on_a_real_cell_gives_the_camera_measured_error_and_asks_for_the
     assert dict(summary_items(_data(), measured))["limited by"].startswith(
         "the print's scale, 99 % of the predicted error: measure the print finer than the rule's 0.3 mm "
         "(docs/board.md): expected 0.0021 mm")
-    from armcal.tools.routine.scale_references import ReferenceSpec
+    from armcal.cell_config.scale_references import ReferenceSpec
 
     calipers = RoutineSettings(scale_references=(ReferenceSpec(0, "caliper", ("A", "B"), None, 200.5, 0.02),
                                                  ReferenceSpec(1, "caliper", ("A", "C"), None, 199.7, 0.03)))

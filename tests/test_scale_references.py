@@ -19,7 +19,8 @@ from armcal.calibration.vision.scale_marks import caliper_marks, mark_points_mm
 from armcal.cell_config import ROOT, load_robot, load_yaml
 from armcal.cell_config.errors import ConfigError
 from armcal.cell_config.fields import Fields
-from armcal.tools.routine.scale_references import parse_references, resolve_references
+from armcal.cell_config.scale_references import parse_references
+from armcal.tools.routine.scale_references import resolve_references
 
 MOUNT_GUESS = pose([35, 5, -45], [180, 0, 0])
 GEOMETRY = (0.0025, -0.0015, 0.35, -0.2, 0.12)
@@ -211,15 +212,15 @@ def test_a_bad_reference_stops_armcal_run_before_a_session_exists(tmp_path):
 def test_the_shipped_caliper_cells_readings_are_drawn_from_its_true_print():
     """sim-edv6007-caliper.yaml's numbers are what drivers/sim/scale_readings.py draws from the
     cell's TRUE print with its seed: the chord on the scaled, bent print plus N(0, sigma)."""
+    from armcal.drivers.cell import load_cell
     from armcal.drivers.sim.scale_readings import simulated_reading, true_distance_mm
     from armcal.drivers.sim.world import SimulatedWorld
-    from armcal.tools.routine.settings import RoutineSettings
 
     source = str(ROOT / "cells" / "sim-edv6007-caliper.yaml")
-    cell_dict = load_yaml(source)
-    world = SimulatedWorld.from_cell(cell_dict, source)
-    refs = resolve_references(RoutineSettings.from_cell(cell_dict, source).scale_references, world.layout, source)
-    seed = cell_dict["simulation"]["seed"]
+    cell = load_cell(source)
+    world = SimulatedWorld.from_cell(cell)
+    refs = resolve_references(cell.require_routine().scale_references, world.layout, source)
+    seed = cell.simulation.seed
     assert [r.distance_mm for r in refs] == [simulated_reading(world.print_shape, r, seed, k)
                                              for k, r in enumerate(refs)]
     # the true print is 0.25 % long in x and 0.15 % short in y; the chords say so
@@ -270,11 +271,12 @@ def test_the_printed_crosses_leave_the_corners_and_the_code_readable(cell):
 def test_the_routine_hands_the_cells_references_to_the_joint_estimate():
     """tools/routine/joint_step.py: the caliper cell's two readings and its steel rule reach
     the joint estimate's priors, placed on the cell's board."""
+    from armcal.drivers.cell import load_cell
     from armcal.tools.routine.joint_step import joint_priors
     from armcal.tools.routine.runner import CellContext
 
     source = str(ROOT / "cells" / "sim-edv6007-caliper.yaml")
-    ctx = CellContext.from_cell(load_yaml(source), source)
+    ctx = CellContext.from_cell(load_cell(source))
     priors = joint_priors(ctx.settings, ctx.layout, source)
     assert [(r.label, r.a_mm, r.b_mm, r.distance_mm, r.sigma_mm) for r in priors.references] == [
         ("caliper A-B", (460.0, 260.0), (660.0, 260.0), 200.497, 0.02),

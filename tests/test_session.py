@@ -198,9 +198,9 @@ def test_kill_9_leaves_a_readable_session(tmp_path):
 
 
 def test_cell_files_embedded_and_materialised(tmp_path):
-    from armcal.drivers.cell import load_cell
+    from armcal.drivers.cell import read_cell_data
 
-    cell, source = load_cell("cells/sim-edv6007-ideal.yaml")     # names a camera.model
+    cell, source = read_cell_data("cells/sim-edv6007-ideal.yaml")     # names a camera.model
     SessionRecorder.create(tmp_path / "s", cell, cell_path=source, fsync="never").close()
     s = SessionReader(tmp_path / "s")
     files = s.manifest["files"]

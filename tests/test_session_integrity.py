@@ -117,9 +117,9 @@ def test_failed_append_leaves_no_half_line(tmp_path):
 
 def _session_with_cell(tmp_path):
     """A session of the shipped simulated cell (files embedded) with one frame."""
-    from armcal.drivers.cell import load_cell
+    from armcal.drivers.cell import read_cell_data
 
-    cell, source = load_cell("cells/sim-edv6007.yaml")
+    cell, source = read_cell_data("cells/sim-edv6007.yaml")
     rec = SessionRecorder.create(tmp_path / "s", cell, cell_path=source, fsync="never")
     rec.record_frame({"frame_number": 0, "step": "a/0"}, _image(0))
     rec.close()

@@ -7,6 +7,7 @@ import pytest
 
 from armcal.calibration.kinematics import fk_matrix
 from armcal.cell_config.errors import ConfigError
+from armcal.drivers.cell import parse_cell
 from armcal.drivers.controller.base import CommandResult
 from armcal.drivers.sim.arm import SimulatedArm
 from armcal.drivers.sim.world import SimulatedWorld, level_board_pose
@@ -157,11 +158,11 @@ def sim_cell():
 
 
 def test_world_frames(edv6007):
-    world = SimulatedWorld.from_cell(sim_cell(), "sim.yaml", robot=edv6007, layout=Layout())
+    world = SimulatedWorld.from_cell(parse_cell(sim_cell(), "sim.yaml"), robot=edv6007, layout=Layout())
     # the error set is there, seeded, with beta only where the robot has one
     err = world.error_set
     assert np.all(err[~edv6007.has_beta, 4] == 0) and np.any(err[:, 1:3] != 0)
-    again = SimulatedWorld.from_cell(sim_cell(), "sim.yaml", robot=edv6007, layout=Layout())
+    again = SimulatedWorld.from_cell(parse_cell(sim_cell(), "sim.yaml"), robot=edv6007, layout=Layout())
     assert np.array_equal(err, again.error_set)
     # board: centre of the squares at the configured point, z pointing down
     T = world.T_base_board
@@ -183,11 +184,11 @@ def test_world_config_errors(edv6007):
     cell = sim_cell()
     cell["simulation"]["board_yaw"] = 1
     with pytest.raises(ConfigError, match="sim.yaml: simulation.board_yaw: unknown key"):
-        SimulatedWorld.from_cell(cell, "sim.yaml", robot=edv6007, layout=Layout())
+        SimulatedWorld.from_cell(parse_cell(cell, "sim.yaml"), robot=edv6007, layout=Layout())
     cell = sim_cell()
     cell["simulation"]["board_centre_base_mm"] = [1, 2]
     with pytest.raises(ConfigError, match="board_centre_base_mm: expected a list of 3"):
-        SimulatedWorld.from_cell(cell, "sim.yaml", robot=edv6007, layout=Layout())
+        SimulatedWorld.from_cell(parse_cell(cell, "sim.yaml"), robot=edv6007, layout=Layout())
 
 
 def test_level_board_pose_tilt():

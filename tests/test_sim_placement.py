@@ -13,6 +13,7 @@ from armcal.calibration.kinematics import fk_robot
 from armcal.calibration.pose_design import board_point_under, sphere_plan
 from armcal.cell_config import ROOT as CELL_CONFIG_ROOT
 from armcal.cell_config import load_robot, load_yaml
+from armcal.drivers.cell import parse_cell
 from armcal.drivers.sim.placement import CHECK_VIEWS, derive_placement, flange_outward_sign
 from armcal.drivers.sim.world import SimulatedWorld
 
@@ -49,7 +50,7 @@ def test_the_routines_sphere_plan_is_reachable_in_the_derived_world(name):
     dropped there) puts the board under the camera, and the routine's own plan of the 94
     tilted and rolled sphere views reaches nearly all of them."""
     source = str(CELL_CONFIG_ROOT / "cells" / "sim-ur10e.yaml")
-    world = SimulatedWorld.from_cell(_cell_for(name), source)
+    world = SimulatedWorld.from_cell(parse_cell(_cell_for(name), source))
     q0 = world.arm.true_joints()
     T_board_cam = world.T_board_cam_at(q0)
     assert T_board_cam[2, 3] == pytest.approx(-300.0, abs=10.0)   # 300 mm in front (the true arm: its errors)
@@ -64,7 +65,7 @@ def test_the_routines_sphere_plan_is_reachable_in_the_derived_world(name):
 def test_a_given_key_is_kept_and_the_others_derived():
     cell = _cell_for("ur10e.yaml")
     cell["simulation"]["flange_cam"] = {"translation_mm": [0.0, 30.0, 60.0], "rotation_deg": [0.0, 0.0, 0.0]}
-    world = SimulatedWorld.from_cell(cell, str(CELL_CONFIG_ROOT / "cells" / "sim-ur10e.yaml"))
+    world = SimulatedWorld.from_cell(parse_cell(cell, str(CELL_CONFIG_ROOT / "cells" / "sim-ur10e.yaml")))
     np.testing.assert_allclose(world.T_flange_cam[:3, 3], [0.0, 30.0, 60.0])
     assert world.T_board_cam_at(world.arm.true_joints())[2, 3] == pytest.approx(-300.0, abs=10.0)
 

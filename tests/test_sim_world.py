@@ -22,6 +22,7 @@ from armcal.cell_config import ROOT, load_yaml
 from armcal.cell_config.errors import ConfigError
 from armcal.drivers.camera.base import CameraSettings
 from armcal.drivers.camera.simulated import SimulatedCamera, jpeg_round_trip
+from armcal.drivers.cell import parse_cell
 from armcal.drivers.sim.arm import ArmErrors, SimulatedArm, gravity_torques
 from armcal.drivers.sim.world import SimulatedWorld
 
@@ -47,7 +48,7 @@ def camera_1080p() -> CameraModel:
 
 
 def _world(cell: dict, layout, name="cell.yaml") -> SimulatedWorld:
-    return SimulatedWorld.from_cell(cell, str(ROOT / "cells" / name), layout=layout)
+    return SimulatedWorld.from_cell(parse_cell(cell, str(ROOT / "cells" / name)), layout=layout)
 
 
 def _cell(path=REALISTIC) -> dict:

@@ -269,21 +269,20 @@ def _ur_cell(**controller) -> dict:
 
 
 def test_the_cell_section(edv6007):
-    from armcal.drivers.cell import open_controller
+    from armcal.drivers.cell import open_controller, parse_cell
 
-    c = open_controller(_ur_cell(frequency_hz=250, acceleration_deg_s2=80), "ur.yaml", robot=edv6007,
+    c = open_controller(parse_cell(_ur_cell(frequency_hz=250, acceleration_deg_s2=80), "ur.yaml"), robot=edv6007,
                         connect=False)
     assert isinstance(c, URController) and c.ports == {"rtde": 30004, "script": 30002, "dashboard": 29999}
     assert c.frequency_hz == 250.0 and c.acceleration_deg_s2 == 50.0      # capped by the safety section
     with pytest.raises(ConfigError, match=r"ur.yaml: controller.port: unknown key"):
-        open_controller(_ur_cell(port=502), "ur.yaml", robot=edv6007, connect=False)
+        parse_cell(_ur_cell(port=502), "ur.yaml")
     with pytest.raises(ConfigError, match=r"ur.yaml: controller.frequency_hz: expected a number <= 500"):
-        open_controller(_ur_cell(frequency_hz=1000), "ur.yaml", robot=edv6007, connect=False)
+        parse_cell(_ur_cell(frequency_hz=1000), "ur.yaml")
     with pytest.raises(ConfigError, match=r"ur.yaml: controller.ack_register: expected an integer <= 46"):
-        open_controller(_ur_cell(ack_register=47), "ur.yaml", robot=edv6007, connect=False)
+        parse_cell(_ur_cell(ack_register=47), "ur.yaml")
     with pytest.raises(ConfigError, match=r"ur.yaml: controller.host: missing"):
-        open_controller({"controller": {"backend": "ur"}, "safety": {"max_joint_speed_deg_s": 5}}, "ur.yaml",
-                        robot=edv6007, connect=False)
+        parse_cell({"controller": {"backend": "ur"}, "safety": {"max_joint_speed_deg_s": 5}}, "ur.yaml")
 
 
 def test_sim_controller_ur_prints_its_ports_and_serves_them(tmp_path):

@@ -79,11 +79,11 @@ def unknown_field(out: dict) -> None:
 
 
 def armcal_backend(cell: str, out: dict) -> None:
-    from armcal.drivers.cell import load_cell, open_controller
+    from armcal.drivers.cell import open_controller, parse_cell, read_cell_data
 
-    cell_dict, source = load_cell(cell)
+    cell_dict, source = read_cell_data(cell)
     cell_dict["controller"].update({"rtde_port": 30004, "script_port": 30002, "dashboard_port": 29999})
-    with open_controller(cell_dict, source) as c:
+    with open_controller(parse_cell(cell_dict, source)) as c:
         out["armcal_start_deg"] = np.rad2deg(c.read_joints()).tolist()
         c.move_joints(np.deg2rad(TARGET_DEG), speed_fraction=1.0)
         c.wait_in_position()

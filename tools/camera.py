@@ -61,7 +61,7 @@ def _check(args) -> int:
     from pathlib import Path
 
     from armcal.cell_config.errors import InputDataError
-    from armcal.drivers.cell import load_camera_model, load_cell
+    from armcal.drivers.cell import load_cell
     from armcal.tools.common import check_integer, check_output_dir
     from armcal.tools.measure import load_board
     from armcal.tools.routine.camera_check import open_check_camera, watch, write_outputs
@@ -69,23 +69,24 @@ def _check(args) -> int:
     if args.frames is not None and args.frames < 1:
         raise InputDataError(f"--frames: expected at least 1, got {args.frames}")
     check_integer("--frames", args.frames, 1, 1_000_000)
-    cell, source = load_cell(args.cell)
+    cell = load_cell(args.cell)
     if args.out:
-        check_output_dir("--out", args.out, {"--cell": source},
+        check_output_dir("--out", args.out, {"--cell": cell.source},
                          writes=("camera-check.png", "camera-check.yaml"))
-    from armcal.cell_config.fields import Fields
-
-    layout = load_board(str(Fields(cell, source).file("board", Path(source).resolve().parent)))
-    model = load_camera_model(cell, source)
+    layout = cell.require_board()
+    if not hasattr(layout, "bits"):    # the check measures a coded board: say so as its reader does
+        layout = load_board(str(cell.board_file))
+    model = cell.require_camera().model
     if model is None:
         print("no camera.model in the cell: the model fit is not checked (the run calibrates it)")
     from armcal.calibration.vision.setup_check import print_scale_prior
-    from armcal.tools.routine.settings import board_measurement
+    from armcal.cell_config.routine import RoutineSettings
 
     # the print's measurement alone: a camera check needs none of the routine's motion settings
-    prior = print_scale_prior(layout, *board_measurement(cell, source))
+    routine = cell.routine or RoutineSettings()
+    prior = print_scale_prior(layout, routine.board_measured_mm, routine.board_measured_sigma_mm)
     frames = args.frames if (args.frames is not None or args.watch) else 1
-    with open_check_camera(cell, source) as cam:
+    with open_check_camera(cell) as cam:
         s = cam.settings_in_force
         print(f"{cam.name}: {s.width}x{s.height} {s.pixel_format}"
               + (f" {s.fps:g} fps" if s.fps else ""))

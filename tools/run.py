@@ -55,9 +55,10 @@ def _check_session_dir(session: str, cell_name: str) -> None:
     from armcal.drivers.session.recorder import referenced_files
     from armcal.tools.common import check_output_dir
 
-    cell, source = load_cell(cell_name)
-    inputs: dict[str, object] = {"--cell": source}
-    inputs.update({f"cell {key}": entry["path"] for key, entry in referenced_files(cell, source).items()})
+    cell = load_cell(cell_name)
+    inputs: dict[str, object] = {"--cell": cell.source}
+    inputs.update({f"cell {key}": entry["path"]
+                   for key, entry in referenced_files(dict(cell.data), cell.source).items()})
     check_output_dir("--session", session, inputs, writes=("*",))
 
 
@@ -67,9 +68,8 @@ def _check_cell(cell_name: str) -> None:
     from armcal.drivers.cell import check_cell, load_cell
     from armcal.tools.routine.runner import CellContext
 
-    cell, source = load_cell(cell_name)
-    ctx = CellContext.from_cell(cell, source)
-    check_cell(cell, source, robot=ctx.robot, layout=ctx.layout, simulated=ctx.simulated)
+    ctx = CellContext.from_cell(load_cell(cell_name))
+    check_cell(ctx.cell, robot=ctx.robot, layout=ctx.layout)
 
 
 def _run(args) -> int:
@@ -111,7 +111,7 @@ def _run_session(args) -> int:
         if args.dry_run:
             live.dry_run()
             return 0
-        confirm = None if live.ctx.simulated else _confirm_real_motion(live.ctx.cell.get("name", args.cell), args.yes)
+        confirm = None if live.ctx.simulated else _confirm_real_motion(live.ctx.cell.name or args.cell, args.yes)
         hint = RESUME_HINT.format(cell=args.cell, session=live.session_dir)
         try:
             result, paths = live.run(confirm=confirm)

@@ -94,11 +94,12 @@ def _check_serial_link(link, inputs) -> None:
 def _run(args: argparse.Namespace) -> int:
     import logging
     import os
+    from dataclasses import replace
     from pathlib import Path
 
-    from armcal.cell_config import load_yaml, resolve
+    from armcal.cell_config import resolve
     from armcal.cell_config.errors import ConfigError, InputDataError
-    from armcal.drivers.cell import check_cell_top
+    from armcal.drivers.cell import load_cell
     from armcal.drivers.session.recorder import referenced_files
     from armcal.drivers.sim.world import SimulatedWorld
     from armcal.tools.common import check_number
@@ -109,16 +110,15 @@ def _run(args: argparse.Namespace) -> int:
     check_number("--duration", args.duration, 0.0, MAX_DURATION_S, unit="s")
     check_number("--time-scale", args.time_scale, 0.0, MAX_TIME_SCALE, lo_open=True)
     path = resolve(args.cell)
-    cell, source = load_yaml(path), str(path)
-    if not isinstance(cell, dict) or not isinstance(cell.get("simulation"), dict):
+    cell = load_cell(path)
+    if cell.simulation is None:
         raise ConfigError(f"{path}: simulation: missing (sim-controller needs a simulated cell)")
-    check_cell_top(cell, source)
     if args.serial_link is not None:
         _check_serial_link(Path(args.serial_link).expanduser(),
-                           [path] + [Path(e["path"]) for e in referenced_files(cell, source).values()])
+                           [path] + [Path(e["path"]) for e in referenced_files(dict(cell.data), cell.source).values()])
     if args.time_scale is not None:
-        cell["simulation"]["time_scale"] = args.time_scale
-    world = SimulatedWorld.from_cell(cell, str(path))
+        cell = replace(cell, simulation=replace(cell.simulation, time_scale=args.time_scale))
+    world = SimulatedWorld.from_cell(cell)
     serve = world.settings["serve"]
     if args.ur or args.ur_ports is not None or (serve == "ur" and not (args.modbus or args.serial_link)):
         if args.modbus or args.serial_link:
@@ -157,7 +157,7 @@ def _serve(cell, path, world, *, serve: str, host=None, port=None, serial_link=N
     stop = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
-        with start_sim_controller(cell, str(path), world=world, host=host, port=port, serve=serve,
+        with start_sim_controller(cell, world=world, host=host, port=port, serve=serve,
                                   serial_link=serial_link, ur_ports=ur_ports) as sim:
             # Ctrl-C from here on stops the servers cleanly: a client may read the lines below and
             # signal before this thread, short of the interpreter lock, reaches the wait
@@ -175,7 +175,7 @@ def _serve(cell, path, world, *, serve: str, host=None, port=None, serial_link=N
 def _announce(cell, path, world, sim) -> None:
     """Print where each server listens and where the arm stands (the lines scripts wait for)."""
     q = world.arm.read_joints_deg()
-    print(f"simulated controller for {cell.get('name', path.stem)} (Ctrl-C to stop)")
+    print(f"simulated controller for {cell.name if cell.name is not None else path.stem} (Ctrl-C to stop)")
     if sim.modbus is not None:
         h, p = sim.modbus.address
         print(f"modbus: {h}:{p}  device id {sim.modbus.device_id}  map {sim.modbus.map.source}")
@@ -186,7 +186,7 @@ def _announce(cell, path, world, sim) -> None:
         for name, (h, p) in sim.ur.addresses.items():
             print(f"{name} {h}:{p}")
     print(f"joints: {' '.join(f'{v:.3f}' for v in q)} deg   time scale "
-          f"{cell['simulation'].get('time_scale', 1.0)}", flush=True)
+          f"{cell.simulation.time_scale:g}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

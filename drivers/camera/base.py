@@ -10,14 +10,15 @@ bounded reconnection, logging and session recording. A backend implements only r
         def _close(self) -> None: ...                 # release (called once per _open)
         def _grab(self, timeout_s, step) -> RawFrame | None: ...   # one frame, or None if none yet
 
-Each backend builds itself from the cell's ``camera`` section with :meth:`Camera.from_cell`
-(the base reads the keys every backend shares; a backend adds its own keys in
-:meth:`Camera._options_from_section`, or overrides ``from_cell`` when it needs more of the
-cell, as the simulated camera does).
+Each backend declares how it reads the cell's ``camera`` section in
+:meth:`Camera.options_from_section` (the base reads the keys every backend shares; a backend
+adds its own), which runs once, when the cell is loaded (``Cell.camera.options``); it builds
+itself from the parsed cell with :meth:`Camera.from_cell`, which a backend overrides when it
+needs more of the cell, as the simulated camera does.
 
 Synopsis::
 
-    cam = open_camera(cell, "cells/sim-edv6007.yaml", world=world, recorder=rec)  # armcal.drivers.cell
+    cam = open_camera(load_cell("cells/sim-edv6007.yaml"), world=world, recorder=rec)  # armcal.drivers.cell
     with cam:
         settle = cam.now()                           # the robot is in position from here on
         frame = cam.capture(after_s=settle, step="sphere/17")
@@ -42,6 +43,7 @@ import numpy as np
 
 from armcal.calibration.vision.camera_model import MAX_IMAGE_PX
 from armcal.calibration.vision.image import to_gray
+from armcal.cell_config.cell import Cell
 from armcal.cell_config.errors import ConnectionLostError, DriverError, DriverTimeoutError
 from armcal.cell_config.fields import Fields
 
@@ -252,27 +254,36 @@ class Camera(ABC):
                                        "reconnect_attempts", "reconnect_delay_s"}
     BACKEND_KEYS: ClassVar[set[str]] = set()
 
+    COMMON_OPTIONS: ClassVar[tuple[str, ...]] = ("settings", "capture_timeout_s", "stale_frames",
+                                                 "reconnect_attempts", "reconnect_delay_s")
+    """The constructor keywords :meth:`common_options` reads (every backend's)."""
+
     @classmethod
-    def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
-                  **kwargs: Any) -> Camera:
-        """This backend built from the cell's ``camera`` section (not opened).
+    def from_cell(cls, cell: Cell, *, world: Any = None, replayer: Any = None, **kwargs: Any) -> Camera:
+        """This backend built from the cell's parsed ``camera`` section (not opened).
 
         world, replayer: the simulated world and the session replayer, for the backends that
             need them (simulated, replay); the others ignore them.
         kwargs: constructor keywords (recorder, first_frame_number, sleep, clock, ...).
         """
-        return cls.from_section(Fields(cell, source).sub("camera"), **kwargs)
-
-    @classmethod
-    def from_section(cls, f: Fields, **kwargs: Any) -> Camera:
-        """This backend built from a ``camera`` section alone (the common keys and its own)."""
-        options = cls._options_from_section(f)
+        options = cls.section_options(cell)
         options.update(kwargs)
         return cls(**options)
 
     @classmethod
-    def _options_from_section(cls, f: Fields) -> dict[str, Any]:
-        """Constructor keywords from the section; backends add their own keys to these."""
+    def section_options(cls, cell: Cell) -> dict[str, Any]:
+        """The parsed section's constructor keywords for this class: all of them when the
+        section names this backend, else only the keys every backend shares (the section's
+        own keys are the other backend's: a replay of a V4L2 recording, say)."""
+        section = cell.require_camera()
+        if section.backend == cls.backend:
+            return dict(section.options)
+        return {k: v for k, v in section.options.items() if k in cls.COMMON_OPTIONS}
+
+    @classmethod
+    def options_from_section(cls, f: Fields) -> dict[str, Any]:
+        """Constructor keywords from the cell's ``camera`` section, read once when the cell
+        is loaded; backends add their own keys to these."""
         return cls.common_options(f)
 
     @classmethod

@@ -66,17 +66,15 @@ import logging
 import os
 import threading
 from concurrent.futures import Future
-from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
+from armcal.cell_config.cell import Cell
 from armcal.cell_config.errors import ConfigError, DriverError, SettingsMismatch
-from armcal.cell_config.fields import Fields
 
 from .base import Camera, CameraSettings, RawFrame, with_settings
 
-IMAGE_KEYS = {"blur_px", "noise_sigma", "vignetting", "exposure", "marks", "exposure_jitter", "jpeg_quality"}
 RENDER_KEYS = ("blur_px", "noise_sigma", "vignetting", "exposure", "marks")
 RENDER_AHEAD_MIN_PIXELS = 500_000
 MAX_RENDER_PROCESSES = 4
@@ -146,54 +144,37 @@ class SimulatedCamera(Camera):
         self._workers_lock = threading.Lock()    # two renders ahead under way start them once
 
     @classmethod
-    def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
+    def from_cell(cls, cell: Cell, *, world: Any = None, replayer: Any = None,
                   **kwargs: Any) -> SimulatedCamera:
         """The camera of a simulated cell: the ``camera`` section, the TRUE intrinsics
         (``camera.simulated_model``, else ``camera.model``), the board (the world's, else the
         cell's ``board``) and ``simulation.image`` / ``simulation.seed``."""
-        from armcal.drivers.cell import load_camera_model
-
+        source = cell.source
         if world is None:
             raise ConfigError(f"{source}: camera.backend: simulated needs the simulated world "
                               f"(run the cell with its simulated controller)")
-        top = Fields(cell, source)
+        camera = cell.require_camera()
         # the world's TRUE intrinsics (simulated_model or model, off by simulation.camera_error)
         true_model = getattr(world, "render_camera", None)
         if true_model is None:
-            true_model = load_camera_model(cell, source, "simulated_model") or load_camera_model(cell, source, "model")
+            true_model = camera.simulated_model or camera.model
         if true_model is None:
             raise ConfigError(f"{source}: camera: the simulated camera needs intrinsics to render with: "
                               f"give camera.simulated_model (or camera.model)")
         layout = getattr(world, "layout", None)
         if layout is None:
-            from armcal.calibration.vision.grid_board import routine_board
-            from armcal.cell_config import load_yaml
-
-            path = top.file("board", Path(source).resolve().parent)
-            layout = routine_board(load_yaml(path), str(path))
-        sim = top.sub("simulation") if top.has("simulation") else Fields({}, source, "simulation")
-        image = cls.image_options(sim.sub("image")) if sim.has("image") else {}
-        options = cls.common_options(top.sub("camera"))
+            layout = cell.require_board()
+        sim = cell.simulation
+        image = sim.image.render_options() if sim is not None and sim.image is not None else {}
+        options = cls.section_options(cell)
         settings, (w, h) = options["settings"], true_model.image_size
         if (settings.width, settings.height) != (w, h):  # a fact of the cell: refused before any session
             raise ConfigError(f"{source}: camera.settings: width x height {settings.width}x{settings.height} "
                               f"differ from the simulated sensor's {w}x{h} (the intrinsics' image_size)")
         options.update(kwargs)
-        if sim.has("render_processes") and "render_processes" not in options:
-            options["render_processes"] = sim.integer("render_processes", min=0, max=64)
-        return cls(world, layout, true_model, seed=sim.integer("seed", 0, min=0, max=2 ** 63 - 1), **image, **options)
-
-    @staticmethod
-    def image_options(f: Fields) -> dict[str, Any]:
-        """Render keywords from a cell's ``simulation.image`` mapping."""
-        f.unknown_keys(IMAGE_KEYS)
-        quality = f.raw("jpeg_quality", None)
-        return {"blur_px": f.number("blur_px", 0.0, min=0, max=100),
-                "noise_sigma": f.number("noise_sigma", 0.0, min=0, max=255),
-                "vignetting": f.number("vignetting", 0.0, min=0, max=1),
-                "exposure": f.number("exposure", 1.0, min=0, max=100),
-                "marks": f.flag("marks", True), "exposure_jitter": f.number("exposure_jitter", 0.0, min=0, max=0.5),
-                "jpeg_quality": None if quality is None else f.integer("jpeg_quality", min=1, max=100)}
+        if sim is not None and sim.render_processes is not None and "render_processes" not in options:
+            options["render_processes"] = sim.render_processes
+        return cls(world, layout, true_model, seed=sim.seed if sim is not None else 0, **image, **options)
 
     def _open(self) -> CameraSettings:
         if self.world is None:

@@ -93,7 +93,7 @@ class V4L2Camera(Camera):
         self.set_calls: list[tuple[int, float]] = []  # (property, value) in the order sent
 
     @classmethod
-    def _options_from_section(cls, f: Fields) -> dict[str, Any]:
+    def options_from_section(cls, f: Fields) -> dict[str, Any]:
         opts = cls.common_options(f)
         buffers = f.raw("buffers", None)
         opts.update(device=f.text("device", "/dev/video0"),

@@ -49,7 +49,7 @@ opening and handshake. ``close()`` is not recorded.
 
 Synopsis::
 
-    with open_controller(cell, "cells/x.yaml", robot=robot, recorder=rec) as ctrl:
+    with open_controller(load_cell("cells/x.yaml"), recorder=rec) as ctrl:   # armcal.drivers.cell
         q = ctrl.read_joints()                      # (6,) rad
         ctrl.move_joints(q + np.deg2rad([5, 0, 0, 0, 0, 0]), speed_fraction=0.5)
         ctrl.wait_in_position()                     # polls status() until in position
@@ -63,11 +63,13 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
 from armcal.cell_config import errors
+from armcal.cell_config.cell import Cell, SafetySection
 from armcal.cell_config.errors import (
     ConfigError,
     ConnectionLostError,
@@ -82,8 +84,6 @@ from armcal.cell_config.fields import Fields
 log = logging.getLogger(__name__)
 
 N_JOINTS = 6
-MAX_SPEED_DEG_S = 3600.0
-"""safety.max_joint_speed_deg_s at most: ten turns a second (docs/inputs.md)."""
 RAW_OPS = ("connect", "read_joints", "status", "move", "stop")
 """Every operation that crosses the chokepoint, in the order a session usually meets them."""
 
@@ -98,10 +98,6 @@ READING_SLACK_DEG = 360.0
 no arm stands a full turn past its limits, but a wrong map or word order reads like that
 (2147483.647 deg is an int32's largest value in thousandths). Nearer readings are the arm's,
 and the pre-flight refuses to move from outside the limits."""
-
-SAFETY_KEYS = {"max_joint_speed_deg_s", "max_step_deg", "joint_limits_deg", "move_timeout_s",
-               "max_joint_acceleration_deg_s2"}
-
 
 class CommandResult(enum.IntEnum):
     """Why a controller accepted or refused a command (the ack result register, the NAK code)."""
@@ -169,35 +165,11 @@ class SafetyLimits:
     max_acceleration_deg_s2: float | None = None
 
     @classmethod
-    def from_cell(cls, cell: dict, source: str, robot) -> SafetyLimits:
-        """Read the cell's ``safety`` section; ``robot`` (RobotModel) gives default limits."""
-        f = Fields(cell, source).sub("safety")
-        f.unknown_keys(SAFETY_KEYS)
-        limits = np.array(robot.limits, dtype=float)
-        given = f.raw("joint_limits_deg", None)
-        if given is not None:
-            rows = f.items("joint_limits_deg", length=N_JOINTS)
-            out = []
-            for i, row in enumerate(rows):
-                if (not isinstance(row, list) or len(row) != 2
-                        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row)
-                        or not row[0] < row[1]):
-                    raise f.error("joint_limits_deg",
-                                  f"row {i}: expected [min, max] in deg with min < max, got {row!r}")
-                out.append(np.deg2rad(row))
-            limits = np.array(out)
-            outside = (limits[:, 0] < robot.limits[:, 0] - 1e-12) | (limits[:, 1] > robot.limits[:, 1] + 1e-12)
-            if outside.any():
-                j = int(np.argmax(outside))
-                raise f.error("joint_limits_deg", f"row {j}: wider than the robot's own limits "
-                                                  f"{np.rad2deg(robot.limits[j]).tolist()} deg")
-        # ranges: docs/inputs.md (a speed under 0.1 deg/s takes hours per move; the Modbus
-        # speed register's resolution is 0.01 deg/s)
-        speed = f.number("max_joint_speed_deg_s", min=0.1, max=MAX_SPEED_DEG_S)
-        step = f.number("max_step_deg", None, min=0.001, max=3600.0)
-        timeout = f.number("move_timeout_s", 30.0, min=1e-3, max=3600.0)
-        accel = f.number("max_joint_acceleration_deg_s2", None, min=1e-3, max=10000.0)
-        return cls(limits, speed, step, timeout, accel)
+    def from_section(cls, section: SafetySection, robot) -> SafetyLimits:
+        """The cell's parsed ``safety`` section for ``robot`` (RobotModel: the default joint
+        limits; the cell's may not be wider)."""
+        return cls(section.joint_limits_rad(robot), section.max_joint_speed_deg_s, section.max_step_deg,
+                   section.move_timeout_s, section.max_joint_acceleration_deg_s2)
 
 
 def error_reply(exc: DriverError) -> dict[str, Any]:
@@ -290,23 +262,25 @@ class RobotController:
     # --- construction from a cell -----------------------------------------------------
 
     @classmethod
-    def from_cell(cls, cell: dict[str, Any], source: str, *, robot: Any, recorder: Any = None,
+    def from_cell(cls, cell: Cell, *, robot: Any, recorder: Any = None,
                   replayer: Any = None, **kwargs: Any) -> RobotController:
-        """Build this backend from a parsed cell (``controller`` + ``safety`` sections).
+        """Build this backend from a parsed cell (its ``controller`` and ``safety`` sections).
 
         ``robot`` is the cell's nominal RobotModel (default joint limits, speed limits).
-        ``replayer`` is for the replay backend; a live backend ignores it. Backends override
-        :meth:`_options_from_cell` to read their own controller keys.
+        ``replayer`` is for the replay backend; a live backend ignores it. The section's own
+        keys, read at load by :meth:`options_from_section`, are this class's when the section
+        names it (a class built for another section's cell takes none of them).
         """
-        limits = SafetyLimits.from_cell(cell, source, robot)
-        f = Fields(cell, source).sub("controller")
-        options = cls._options_from_cell(f, source)
+        limits = SafetyLimits.from_section(cell.require_safety(), robot)
+        section = cell.require_controller()
+        options = dict(section.options) if section.backend == cls.backend else {}
         return cls(limits=limits, robot_max_speed_rad_s=robot.max_speed, recorder=recorder,
                    **options, **kwargs)
 
     @classmethod
-    def _options_from_cell(cls, f: Fields, source: str) -> dict[str, Any]:
-        """Constructor keyword arguments from the ``controller`` section (backend specific)."""
+    def options_from_section(cls, f: Fields, cell_dir: Path) -> dict[str, Any]:
+        """Constructor keyword arguments from the ``controller`` section (backend specific),
+        read once when the cell is loaded; files it names resolve in ``cell_dir`` first."""
         return {}
 
     # --- the chokepoint ---------------------------------------------------------------

@@ -105,9 +105,9 @@ class ModbusTcpController(RobotController):
         self._command_address = cmd[0].address
 
     @classmethod
-    def _options_from_cell(cls, f: Fields, source: str) -> dict[str, Any]:
+    def options_from_section(cls, f: Fields, cell_dir: Path) -> dict[str, Any]:
         check_backend_keys(f, _KEYS)
-        rmap = load_register_map(f.file("map", Path(source).resolve().parent, "controllers/default-modbus.yaml"))
+        rmap = load_register_map(f.file("map", cell_dir, "controllers/default-modbus.yaml"))
         return dict(host=f.text("host"), port=f.integer("port", 502, min=0, max=65535), register_map=rmap,
                     device_id=f.integer("device_id", rmap.device_id, min=0, max=255),
                     timeout_s=f.number("timeout_s", 1.0, min=1e-3, max=60.0),

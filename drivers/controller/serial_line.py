@@ -73,9 +73,9 @@ class SerialController(RobotController):
         self._seq = 0
 
     @classmethod
-    def _options_from_cell(cls, f: Fields, source: str) -> dict[str, Any]:
+    def options_from_section(cls, f: Fields, cell_dir: Path) -> dict[str, Any]:
         check_backend_keys(f, _KEYS)
-        proto = load_line_protocol(f.file("protocol", Path(source).resolve().parent,
+        proto = load_line_protocol(f.file("protocol", cell_dir,
                                           "controllers/default-serial.yaml"))
         return dict(device=f.text("device"), protocol=proto,
                     baudrate=f.integer("baudrate", proto.baudrate, min=50, max=4_000_000),

@@ -46,6 +46,7 @@ import logging
 import select
 import socket
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -135,7 +136,7 @@ class URController(RobotController):
         self._rest_since: float | None = None
 
     @classmethod
-    def _options_from_cell(cls, f: Fields, source: str) -> dict[str, Any]:
+    def options_from_section(cls, f: Fields, cell_dir: Path) -> dict[str, Any]:
         check_backend_keys(f, _KEYS)
         return dict(host=f.text("host"), rtde_port=f.integer("rtde_port", 30004, min=0, max=65535),
                     script_port=f.integer("script_port", 30002, min=0, max=65535),

@@ -3,7 +3,7 @@
 ::
 
     replayer = SessionReplayer(SessionReader("sessions/demo"))        # one cursor for both
-    ctrl = ReplayController.from_cell(cell, source, robot=robot, replayer=replayer)
+    ctrl = ReplayController.from_cell(cell, robot=robot, replayer=replayer)
     cam = ReplayCamera(replayer)
     ... run the same routine code as live ...
     replayer.remaining_bridge_events()     # 0 when the replay consumed the whole recording
@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
+from armcal.cell_config.cell import Cell
 from armcal.cell_config.errors import ConfigError, DriverError, ReplayDivergence
 from armcal.cell_config.fields import Fields
 from armcal.drivers.camera.base import Camera, CameraSettings, RawFrame
@@ -158,15 +159,21 @@ class ReplayCamera(Camera):
     backend: ClassVar[str] = "replay"
 
     @classmethod
-    def from_cell(cls, cell: dict[str, Any], source: str, *, world: Any = None, replayer: Any = None,
+    def from_cell(cls, cell: Cell, *, world: Any = None, replayer: Any = None,
                   **kwargs: Any) -> ReplayCamera:
-        """The recording's frames; the section's common keys are read, its own keys are the
+        """The recording's frames; the section's common keys are taken, its own keys are the
         live backend's and are not."""
         if replayer is None:
-            raise ConfigError(f"{source}: camera.backend: replay needs a recorded session (armcal replay SESSION)")
-        options = cls.common_options(Fields(cell, source).sub("camera"), strict=False)
+            raise ConfigError(f"{cell.source}: camera.backend: replay needs a recorded session "
+                              f"(armcal replay SESSION)")
+        options = cls.section_options(cell)
         options.update(kwargs)
         return cls(replayer, **options)
+
+    @classmethod
+    def options_from_section(cls, f: Fields) -> dict[str, Any]:
+        """A cell that names ``replay`` itself: its common keys, any others ignored."""
+        return cls.common_options(f, strict=False)
 
     def __init__(self, replayer: SessionReplayer, settings: CameraSettings | None = None, **kw: Any):
         super().__init__(settings, name=kw.pop("name", "replay camera"), **kw)
@@ -194,21 +201,21 @@ class ReplayController(RobotController):
     """Answers every raw op from the recording, in order; see the module docstring.
 
     The base class's checks (limits, step size, speed cap, e-stop/fault refusal) run exactly
-    as live, on the recorded replies. Construct with ``from_cell(cell, source, robot=...,
+    as live, on the recorded replies. Construct with ``from_cell(cell, robot=...,
     replayer=...)`` so the safety limits are the cell's, as they were live.
     """
 
     backend: ClassVar[str] = "replay"
 
     @classmethod
-    def from_cell(cls, cell: dict[str, Any], source: str, *, robot: Any, recorder: Any = None,
+    def from_cell(cls, cell: Cell, *, robot: Any, recorder: Any = None,
                   replayer: Any = None, **kwargs: Any) -> ReplayController:
         """The cell's safety limits, the recording's answers (the section's own keys are the
-        live backend's and are not read)."""
+        live backend's and are not taken)."""
         if replayer is None:
-            raise ConfigError(f"{source}: controller.backend: replay needs a recorded session "
+            raise ConfigError(f"{cell.source}: controller.backend: replay needs a recorded session "
                               f"(armcal replay SESSION)")
-        limits = SafetyLimits.from_cell(cell, source, robot)
+        limits = SafetyLimits.from_section(cell.require_safety(), robot)
         return cls(limits=limits, robot_max_speed_rad_s=robot.max_speed, recorder=recorder,
                    replayer=replayer, **kwargs)
 

@@ -4,7 +4,7 @@ or as a simulated Universal Robots controller (RTDE, script interface, dashboard
 This is what ``armcal sim-controller`` runs standalone and what ``armcal run`` starts
 in-process for a simulated cell::
 
-    with start_sim_controller(cell, "cells/sim-edv6007.yaml", layout=layout, port=0) as sim:
+    with start_sim_controller(load_cell("cells/sim-edv6007.yaml"), port=0) as sim:   # armcal.drivers.cell
         live_cell = sim.controller_cell(cell)     # controller.host/port (or device) = actual
         ctrl = open_controller(live_cell, source, robot=robot)   # armcal.drivers.cell
         ...
@@ -15,12 +15,11 @@ Every server drives the same arm, so a client on the pty sees the moves made ove
 
 from __future__ import annotations
 
-import copy
 import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from armcal.cell_config.fields import Fields
+from armcal.cell_config.cell import Cell
 
 from .world import SimulatedWorld
 
@@ -116,20 +115,20 @@ class SimulatedController:
         """The path a client opens: the symlink if one was asked for, else the pty device."""
         return None if self.serial is None else self.serial.device
 
-    def controller_cell(self, cell: dict) -> dict:
-        """A copy of ``cell`` whose controller section points at the servers actually running."""
-        out = copy.deepcopy(cell)
-        ctrl = out.setdefault("controller", {})
-        backend = ctrl.get("backend", "modbus_tcp")
-        if backend == "modbus_tcp" and self.modbus is not None:
-            ctrl["host"], ctrl["port"] = self.modbus.address
-        elif backend == "serial" and self.serial is not None:
-            ctrl["device"] = self.serial.device
-        elif backend == "ur" and self.ur is not None:
-            ctrl["host"] = self.ur.host
-            for key, (_, port) in zip(UR_PORT_KEYS, self.ur.addresses.values(), strict=True):
-                ctrl[key] = port
-        return out
+    def controller_cell(self, cell: Cell) -> Cell:
+        """``cell`` with its controller section pointing at the servers actually running."""
+        section = cell.controller
+        if section is None:      # nothing to point: the caller refuses a cell that names no controller
+            return cell
+        if section.backend == "modbus_tcp" and self.modbus is not None:
+            host, port = self.modbus.address
+            section = section.with_options(host=host, port=port)
+        elif section.backend == "serial" and self.serial is not None:
+            section = section.with_options(device=self.serial.device)
+        elif section.backend == "ur" and self.ur is not None:
+            ports = [port for _, port in self.ur.addresses.values()]
+            section = section.with_options(host=self.ur.host, **dict(zip(UR_PORT_KEYS, ports, strict=True)))
+        return cell.with_controller(section)
 
     def sim_drop_connection(self) -> None:
         """Drop every client link (Modbus connections closed; the pty hung up and re-created)."""
@@ -141,7 +140,7 @@ class SimulatedController:
             self.ur.sim_drop_connection()
 
 
-def start_sim_controller(cell: dict, source: str, *, robot=None, layout=None, world: SimulatedWorld | None = None,
+def start_sim_controller(cell: Cell, *, robot=None, layout=None, world: SimulatedWorld | None = None,
                          host: str | None = None, port: int | None = None, serial_link: str | Path | None = None,
                          serve: str | None = None, clock=None,
                          ur_ports: tuple[int, int, int] | None = None) -> SimulatedController:
@@ -157,31 +156,23 @@ def start_sim_controller(cell: dict, source: str, *, robot=None, layout=None, wo
     :meth:`SimulatedController.controller_cell` to point a client at it.
     """
     if world is None:
-        world = SimulatedWorld.from_cell(cell, source, robot=robot, layout=layout, clock=clock)
+        world = SimulatedWorld.from_cell(cell, robot=robot, layout=layout, clock=clock)
     serve = serve or world.settings.get("serve", "modbus")
-    top = Fields(cell, source)
-    ctrl = top.sub("controller") if top.has("controller") else None
-    modbus_ctrl = ctrl if ctrl is not None and ctrl.raw("backend", None) == "modbus_tcp" else None
-    register_map = None
-    device_id = None
-    if modbus_ctrl is not None:
-        from armcal.drivers.controller.modbus_map import load_register_map
-
-        register_map = load_register_map(modbus_ctrl.file("map", Path(source).resolve().parent,
-                                                          "controllers/default-modbus.yaml"))
-        device_id = modbus_ctrl.integer("device_id", register_map.device_id, min=0, max=255)
+    ctrl = cell.controller
+    backend = ctrl.backend if ctrl is not None else None
+    options = ctrl.options if ctrl is not None else {}
+    given = ctrl.given_keys if ctrl is not None else frozenset()
+    register_map = options.get("register_map") if backend == "modbus_tcp" else None
+    device_id = options.get("device_id") if backend == "modbus_tcp" else None
     host = host or "127.0.0.1"           # loopback unless the caller says otherwise
     if port is None:
-        port = modbus_ctrl.integer("port", 0, min=0, max=65535) if modbus_ctrl is not None else 0
-    line_protocol = None
-    if ctrl is not None and ctrl.raw("backend", None) == "serial" and ctrl.has("protocol"):
-        from armcal.drivers.controller.line_protocol import load_line_protocol
-
-        line_protocol = load_line_protocol(ctrl.file("protocol", Path(source).resolve().parent))
+        port = options["port"] if backend == "modbus_tcp" and "port" in given else 0
+    # the cell's own line protocol when it names one (the simulator's default otherwise)
+    line_protocol = options["protocol"] if backend == "serial" and "protocol" in given else None
     if serve == "ur" and ur_ports is None:
-        ur_ctrl = ctrl if ctrl is not None and ctrl.raw("backend", None) == "ur" else None
-        rtde, script, dashboard = (ur_ctrl.integer(k, d, min=0, max=65535) if ur_ctrl is not None else d
-                                   for k, d in zip(UR_PORT_KEYS, (30004, 30002, 29999), strict=True))
+        defaults = (30004, 30002, 29999)
+        rtde, script, dashboard = (options[k] if backend == "ur" else d
+                                   for k, d in zip(UR_PORT_KEYS, defaults, strict=True))
         ur_ports = (rtde, script, dashboard)
     sim = SimulatedController(world, modbus=(host, port) if serve in ("modbus", "both") else None,
                               register_map=register_map, device_id=device_id,

@@ -4,7 +4,7 @@ A simulated cell's ``routine.joint.scale_references`` hold numbers, as a real ce
 module is how the shipped simulated cells got theirs (and tests/test_scale_references.py
 checks that they still are)::
 
-    world = SimulatedWorld.from_cell(cell, source)
+    world = SimulatedWorld.from_cell(cell)
     reading_mm = simulated_reading(world.print_shape, ref, seed, index)
 
 The reading is the chord between the two points on the true print (``PrintShape``: scale,

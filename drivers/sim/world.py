@@ -30,7 +30,7 @@ Values given as ``[lo, hi]`` are drawn uniformly with the cell's seed (``default
 
 Synopsis::
 
-    world = SimulatedWorld.from_cell(cell, "cells/sim-edv6007.yaml", layout=layout)
+    world = SimulatedWorld.from_cell(load_cell("cells/sim-edv6007.yaml"))   # armcal.drivers.cell
     world.arm.command_move(q_deg, 30.0)      # what the simulated controller's servers do
     T = world.T_board_cam()                  # (4, 4) true camera pose now (the sim camera)
 
@@ -55,41 +55,19 @@ from scipy.spatial.transform import Rotation
 from armcal.calibration.kinematics import fk_matrix
 from armcal.calibration.robot_model import RobotModel
 from armcal.calibration.synthetic import random_error_set
-from armcal.cell_config.fields import Fields
+from armcal.cell_config.cell import Cell
+from armcal.cell_config.simulation import (
+    ArmSection,
+    CameraErrorSection,
+    PrintSection,
+    SimulationSection,
+    draw,
+)
 
 from .arm import ArmErrors, SimulatedArm
 
-SIMULATION_KEYS = {"seed", "serve", "error_set", "board_centre_base_mm", "board_yaw_deg",
-                   "board_tilt_deg", "flange_cam", "joint_noise_deg", "settle_time_s", "image",
-                   "time_scale", "start_joints_deg", "max_speed_deg_s", "watchdog_s",
-                   "print", "camera_error", "arm", "render_processes"}
-"""Keys of a cell's ``simulation`` section (``image`` and ``render_processes`` belong to the
-simulated camera)."""
-PRINT_KEYS = {"scale_x_pct", "scale_y_pct", "bow_x_mm", "bow_y_mm", "twist_mm", "waviness"}
-CAMERA_ERROR_KEYS = {"fx_pct", "fy_pct", "cx_px", "cy_px", "k1_pct"}
-ARM_KEYS = {"repeatability_deg", "backlash_deg", "encoder_resolution_deg", "gravity_compliance_deg",
-            "link_masses_kg", "payload_kg", "thermal"}
 WIRE_RESOLUTION_DEG = 0.001
 """What the shipped register map (int32 millidegrees) rounds reported joints to."""
-
-
-def drawn(f: Fields, key: str, default: float, rng: np.random.Generator, *, min: float | None = None,
-          max: float | None = None) -> float:
-    """A number, or ``[lo, hi]`` drawn uniformly from ``rng`` (always one draw, so the draws
-    after it do not depend on which form was given)."""
-    u = float(rng.uniform())
-    value = f.raw(key, None)
-    if value is None:
-        return float(default)
-    if isinstance(value, list):
-        lo, hi = f.numbers(key, length=2, min=min, max=max)
-        if lo > hi:
-            raise f.error(key, f"a range [lo, hi] needs lo <= hi, got {value!r}")
-        v = lo + u * (hi - lo)
-        if (min is not None and lo < min) or (max is not None and hi > max):
-            raise f.error(key, f"expected values in [{min}, {max}], got {value!r}")
-        return v
-    return f.number(key, min=min, max=max)
 
 
 @dataclass
@@ -307,8 +285,7 @@ class SimulatedWorld:
         """The world of a cell file (a path, or a name among the shipped cells)."""
         from armcal.drivers.cell import load_cell
 
-        cell, source = load_cell(name)
-        return cls.from_cell(cell, source, **kw)
+        return cls.from_cell(load_cell(name), **kw)
 
     def T_board_cam(self) -> np.ndarray:
         """(4, 4) true camera pose in the board frame now (where the arm really is)."""
@@ -319,74 +296,46 @@ class SimulatedWorld:
         return self.T_board_cam_at(self.arm.settled_true_joints())
 
     @classmethod
-    def from_cell(cls, cell: dict, source: str, *, robot: RobotModel | None = None, layout=None,
-                  base_dir: str | Path | None = None, clock=None) -> SimulatedWorld:
-        """Build the world from a parsed cell's ``simulation`` section.
+    def from_cell(cls, cell: Cell, *, robot: RobotModel | None = None, layout=None,
+                  clock=None) -> SimulatedWorld:
+        """Build the world from a cell's ``simulation`` section (``cell.simulation``).
 
-        robot: the nominal model (default: the cell's ``robot`` file). layout: the board
-        layout (default: the cell's ``board`` file through calibration.vision.board).
-        clock: simulated-time clock for the arm (default: wall time x ``time_scale``).
+        robot: the nominal model (default: the cell's robot). layout: the board (default:
+        the cell's). clock: simulated-time clock for the arm (default: wall time x
+        ``time_scale``).
         """
-        top = Fields(cell, source)
-        base = Path(base_dir) if base_dir is not None else Path(source).resolve().parent
-        if robot is None:
-            from armcal.cell_config import load_robot
-
-            robot = load_robot(top.file("robot", base))
+        sim = cell.simulation
+        if sim is None:
+            raise cell.missing("simulation")
         # The simulated arm is the MDH chain from frame 0 to frame 6, as the routine sees it
         # (tools/routine/runner.py CellContext): a robot file's fixed ends play no part.
-        robot = robot.chain_only()
-        if layout is None:
-            from armcal.calibration.vision.grid_board import routine_board
-            from armcal.cell_config import load_yaml
-
-            path = top.file("board", base)
-            layout = routine_board(load_yaml(path), str(path))
-        f = top.sub("simulation")
-        f.unknown_keys(SIMULATION_KEYS)
-        seed = f.integer("seed", 0, min=0, max=2 ** 63 - 1)
-        rng = np.random.default_rng(seed)
-        if f.has("error_set"):
-            e = f.sub("error_set")
-            e.unknown_keys({"length_sigma_mm", "angle_sigma_deg"})
-            true_params = random_error_set(robot, rng, e.number("length_sigma_mm", 0.0, min=0.0, max=100.0),
-                                           e.number("angle_sigma_deg", 0.0, min=0.0, max=10.0))
+        robot = (robot if robot is not None else cell.require_robot()).chain_only()
+        layout = layout if layout is not None else cell.require_board()
+        rng = np.random.default_rng(sim.seed)
+        if sim.error_set is not None:
+            true_params = random_error_set(robot, rng, *sim.error_set)
         else:
             true_params = robot.params.copy()
         true_robot = robot.with_params(true_params, name=f"{robot.name} (simulated truth)")
-        yaw = f.number("board_yaw_deg", 0.0, min=-360.0, max=360.0)
-        tilt = f.number("board_tilt_deg", 0.0, min=-90.0, max=90.0)
-        T_flange_cam = None
-        if f.has("flange_cam"):
-            fc = f.sub("flange_cam")
-            fc.unknown_keys({"translation_mm", "rotation_deg"})
-            T_flange_cam = pose_matrix(fc.numbers("translation_mm", length=3, min=-2000.0, max=2000.0),
-                                       fc.numbers("rotation_deg", length=3, min=-360.0, max=360.0))
-        if f.has("board_centre_base_mm") and T_flange_cam is not None:    # laid out by hand
-            T_base_board = level_board_pose(_board_centre(f), yaw, tilt, board_size_mm(layout))
+        yaw, tilt = sim.board_yaw_deg, sim.board_tilt_deg
+        T_flange_cam = None if sim.flange_cam is None else pose_matrix(*sim.flange_cam)
+        if sim.board_centre_base_mm is not None and T_flange_cam is not None:    # laid out by hand
+            T_base_board = level_board_pose(sim.board_centre_base_mm, yaw, tilt, board_size_mm(layout))
             home = np.zeros(robot.n_joints) if robot.home is None else robot.home
-            q0 = _start_joints(f) if f.has("start_joints_deg") else np.asarray(home, float)
+            q0 = _start_joints(sim) if sim.start_joints_deg is not None else np.asarray(home, float)
         else:
-            T_base_board, T_flange_cam, q0 = _derived_layout(top, f, base, layout, yaw, tilt,
-                                                             T_flange_cam)
+            T_base_board, T_flange_cam, q0 = _derived_layout(cell, sim, layout, T_flange_cam)
         if not robot.within_limits(q0):
-            raise f.error("start_joints_deg", "outside the robot's joint limits")
-        draws = np.random.default_rng([seed, 7])        # the realistic sources' own stream
-        print_shape = _print_shape(f, layout, draws)
-        arm_errors = _arm_errors(f, draws)
-        given, render_camera = _cameras(cell, source, f, draws)
-        arm = SimulatedArm(robot.limits, q0_rad=q0, clock=clock,
-                           time_scale=f.number("time_scale", 1.0, min=1e-3, max=1e4),
-                           settle_time_s=f.number("settle_time_s", 0.05, min=0.0, max=60.0),
-                           joint_noise_deg=f.number("joint_noise_deg", 0.0, min=0.0, max=10.0),
-                           max_speed_deg_s=f.number("max_speed_deg_s", 250.0, min=0.1, max=3600.0),
-                           seed=seed, errors=arm_errors)
-        ctrl = top.raw("controller", None)
-        backend = ctrl.get("backend") if isinstance(ctrl, dict) else None
-        settings = {"serve": f.text("serve", "ur" if backend == "ur" else "modbus",
-                                   choices=("modbus", "serial", "both", "ur")),
-                    "watchdog_s": f.number("watchdog_s", 0.0, min=0.0, max=3600.0), "seed": seed,
-                    "image": dict(f.raw("image", {}) or {})}
+            raise sim.error("start_joints_deg", "outside the robot's joint limits")
+        draws = np.random.default_rng([sim.seed, 7])        # the realistic sources' own stream
+        print_shape = _print_shape(sim.print, layout, draws)
+        arm_errors = _arm_errors(sim.arm, draws)
+        given, render_camera = _cameras(cell, sim.camera_error, draws)
+        arm = SimulatedArm(robot.limits, q0_rad=q0, clock=clock, time_scale=sim.time_scale,
+                           settle_time_s=sim.settle_time_s, joint_noise_deg=sim.joint_noise_deg,
+                           max_speed_deg_s=sim.max_speed_deg_s, seed=sim.seed, errors=arm_errors)
+        settings = {"serve": sim.serve, "watchdog_s": sim.watchdog_s, "seed": sim.seed,
+                    "image": dict(sim.image_given)}
         return cls(arm, robot, true_robot, T_base_board, T_flange_cam, layout, settings,
                    print_shape=print_shape, render_camera=render_camera, given_camera=given)
 
@@ -396,114 +345,84 @@ DERIVED_KEYS = ("start_joints_deg", "board_centre_base_mm", "flange_cam")
 mount is left out (given both, a missing ``start_joints_deg`` is the robot's home, as always)."""
 
 
-def _board_centre(f: Fields) -> np.ndarray:
-    return np.asarray(f.numbers("board_centre_base_mm", length=3, min=-10000.0, max=10000.0), float)
+def _start_joints(sim: SimulationSection) -> np.ndarray:
+    return np.deg2rad(np.asarray(sim.start_joints_deg, float))
 
 
-def _start_joints(f: Fields) -> np.ndarray:
-    return np.deg2rad(f.numbers("start_joints_deg", length=6, min=-3600.0, max=3600.0))
-
-
-def _derived_layout(top: Fields, f: Fields, base: Path, layout, yaw_deg: float, tilt_deg: float,
+def _derived_layout(cell: Cell, sim: SimulationSection, layout,
                     T_frame6_cam: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(T_base_board, T_flange_cam, q0) in the chain's frames for a cell that leaves out some of
-    :data:`DERIVED_KEYS`: :func:`.placement.derive_placement` for the cell's robot file (read
-    again here for its fixed ends, which the world's chain drops) and its ``routine.sphere``;
-    the given keys are kept, the others derived. The derived board is level, its x axis along
-    the placement's heading turned by ``board_yaw_deg``."""
-    from armcal.cell_config import load_robot
+    :data:`DERIVED_KEYS`: :func:`.placement.derive_placement` for the cell's robot (with its
+    fixed ends, which the world's chain drops) and its ``routine.sphere``; the given keys are
+    kept, the others derived. The derived board is level, its x axis along the placement's
+    heading turned by ``board_yaw_deg``."""
+    from armcal.cell_config.routine import RoutineSettings
 
     from .placement import cached_placement
 
-    full = load_robot(top.file("robot", base))
-    routine = top.sub("routine") if top.has("routine") else None
-    sphere = routine.sub("sphere") if routine is not None and routine.has("sphere") else None
-    distance = sphere.number("distance_mm", 300.0, min=50.0, max=5000.0) if sphere else 300.0
-    radius = sphere.number("radius_mm", 75.0, min=1.0, max=2000.0) if sphere else 75.0
+    full = cell.require_robot()
+    routine = cell.routine or RoutineSettings()
     T6 = np.eye(4) if full.T_frame6_flange is None else full.T_frame6_flange
     mount = None if T_frame6_cam is None else np.linalg.inv(T6) @ T_frame6_cam
-    p = cached_placement(full, distance, radius, mount)
+    p = cached_placement(full, routine.sphere_distance_mm, routine.sphere_radius_mm, mount)
     T_frame0_base, T_frame6_cam_derived = p.in_chain_frames(full)
-    if f.has("board_centre_base_mm"):
-        T_base_board = level_board_pose(_board_centre(f), yaw_deg, tilt_deg, board_size_mm(layout))
+    yaw_deg, tilt_deg = sim.board_yaw_deg, sim.board_tilt_deg
+    if sim.board_centre_base_mm is not None:
+        T_base_board = level_board_pose(sim.board_centre_base_mm, yaw_deg, tilt_deg, board_size_mm(layout))
     else:
         T_base_board = T_frame0_base @ level_board_pose(p.board_centre_base_mm, p.heading_deg + yaw_deg,
                                                         tilt_deg, board_size_mm(layout))
-    q0 = _start_joints(f) if f.has("start_joints_deg") else p.q_start_rad
+    q0 = _start_joints(sim) if sim.start_joints_deg is not None else p.q_start_rad
     mount_chain = T_frame6_cam_derived if T_frame6_cam is None else T_frame6_cam
     return T_base_board, mount_chain, q0
 
 
-def _print_shape(f: Fields, layout, rng: np.random.Generator):
-    """The PrintShape of ``simulation.print`` (None when the section is absent)."""
+def _print_shape(given: PrintSection | None, layout, rng: np.random.Generator):
+    """The PrintShape of ``simulation.print`` (None when the section is absent; its draws are
+    taken all the same, so the draws after them do not depend on it)."""
     from armcal.calibration.vision.print_shape import PrintShape
 
-    p = f.sub("print") if f.has("print") else Fields({}, f.source, f.where("print"))
-    p.unknown_keys(PRINT_KEYS)
-    sx = drawn(p, "scale_x_pct", 0.0, rng, min=-5, max=5)
-    sy = drawn(p, "scale_y_pct", 0.0, rng, min=-5, max=5)
-    bx = drawn(p, "bow_x_mm", 0.0, rng, min=-20, max=20)
-    by = drawn(p, "bow_y_mm", 0.0, rng, min=-20, max=20)
-    tw = drawn(p, "twist_mm", 0.0, rng, min=-20, max=20)
-    w = p.sub("waviness") if p.has("waviness") else Fields({}, f.source, p.where("waviness"))
-    w.unknown_keys({"amplitude_mm", "wavelength_mm"})
-    amp = drawn(w, "amplitude_mm", 0.0, rng, min=0, max=5)
-    wl = drawn(w, "wavelength_mm", 300.0, rng, min=10, max=10000)
+    p = given or PrintSection()
+    sx = draw(p.scale_x_pct, 0.0, rng)
+    sy = draw(p.scale_y_pct, 0.0, rng)
+    bx = draw(p.bow_x_mm, 0.0, rng)
+    by = draw(p.bow_y_mm, 0.0, rng)
+    tw = draw(p.twist_mm, 0.0, rng)
+    amp = draw(p.waviness_amplitude_mm, 0.0, rng)
+    wl = draw(p.waviness_wavelength_mm, 300.0, rng)
     px, py = (float(v) for v in rng.uniform(0.0, 2 * np.pi, 2))
-    if not f.has("print"):
+    if given is None:
         return None
     return PrintShape(board_size_mm(layout), sx / 100.0, sy / 100.0, bx, by, tw, amp, wl, (px, py))
 
 
-def _arm_errors(f: Fields, rng: np.random.Generator) -> ArmErrors:
-    a = f.sub("arm") if f.has("arm") else Fields({}, f.source, f.where("arm"))
-    a.unknown_keys(ARM_KEYS)
-    rep = drawn(a, "repeatability_deg", 0.0, rng, min=0, max=1)
-    backlash = [drawn(a, "backlash_deg", 0.0, rng, min=0, max=1) for _ in range(6)]
-    res = a.number("encoder_resolution_deg", 0.0, min=0.0, max=1.0)
-    g = a.sub("gravity_compliance_deg") if a.has("gravity_compliance_deg") else \
-        Fields({}, f.source, a.where("gravity_compliance_deg"))
-    g.unknown_keys({"joint2", "joint3"})
-    comp = [0.0, drawn(g, "joint2", 0.0, rng, min=-1, max=1), drawn(g, "joint3", 0.0, rng, min=-1, max=1),
-            0.0, 0.0, 0.0]
-    masses = (a.numbers("link_masses_kg", length=6, min=0.0, max=10000.0) if a.has("link_masses_kg") else None)
-    th = a.sub("thermal") if a.has("thermal") else Fields({}, f.source, a.where("thermal"))
-    th.unknown_keys({"growth_ppm", "time_constant_moves"})
-    growth = drawn(th, "growth_ppm", 0.0, rng, min=0, max=1000)
-    tau = th.number("time_constant_moves", 100.0, min=1e-6, max=1e6)
+def _arm_errors(a: ArmSection, rng: np.random.Generator) -> ArmErrors:
+    rep = draw(a.repeatability_deg, 0.0, rng)
+    backlash = [draw(a.backlash_deg, 0.0, rng) for _ in range(6)]
+    comp = [0.0, draw(a.gravity_joint2_deg, 0.0, rng), draw(a.gravity_joint3_deg, 0.0, rng), 0.0, 0.0, 0.0]
+    growth = draw(a.thermal_growth_ppm, 0.0, rng)
     kw: dict[str, Any] = {}
-    if masses is not None:
-        if any(m < 0 for m in masses):
-            raise a.error("link_masses_kg", "expected 6 non-negative masses")
-        kw["link_masses_kg"] = np.array(masses)
-    # compliance signs are kept out of the per-joint validation: a negative value deflects
-    # against the torque (a mis-signed model), which ArmErrors refuses
-    if any(c < 0 for c in comp):
-        raise g.error("joint2" if comp[1] < 0 else "joint3", "expected a non-negative deflection")
-    return ArmErrors(repeatability_deg=rep, backlash_deg=np.array(backlash), encoder_resolution_deg=res,
-                     gravity_compliance_deg=np.array(comp),
-                     payload_kg=a.number("payload_kg", 1.0, min=0.0, max=10000.0),
-                     thermal_growth_ppm=growth, thermal_moves=tau, **kw)
+    if a.link_masses_kg is not None:
+        kw["link_masses_kg"] = np.array(a.link_masses_kg)
+    return ArmErrors(repeatability_deg=rep, backlash_deg=np.array(backlash),
+                     encoder_resolution_deg=a.encoder_resolution_deg,
+                     gravity_compliance_deg=np.array(comp), payload_kg=a.payload_kg,
+                     thermal_growth_ppm=growth, thermal_moves=a.thermal_time_constant_moves, **kw)
 
 
-def _cameras(cell: dict, source: str, f: Fields, rng: np.random.Generator):
+def _cameras(cell: Cell, c: CameraErrorSection, rng: np.random.Generator):
     """(given, render): the intrinsics handed to the routine (``camera.model``) and the TRUE
     ones the images are rendered with (``camera.simulated_model``, else ``camera.model``, off
     by ``simulation.camera_error``). Either may be None when the cell has no camera model."""
-    c = f.sub("camera_error") if f.has("camera_error") else Fields({}, f.source, f.where("camera_error"))
-    c.unknown_keys(CAMERA_ERROR_KEYS)
-    fx = drawn(c, "fx_pct", 0.0, rng, min=-20, max=20)
-    fy = drawn(c, "fy_pct", fx, rng, min=-20, max=20)           # default: the same as fx
-    cx = drawn(c, "cx_px", 0.0, rng, min=-100, max=100)
-    cy = drawn(c, "cy_px", 0.0, rng, min=-100, max=100)
-    k1 = drawn(c, "k1_pct", 0.0, rng, min=-100, max=100)
-    top = Fields(cell, source)
-    if not top.has("camera"):
+    fx = draw(c.fx_pct, 0.0, rng)
+    fy = draw(c.fy_pct, fx, rng)           # default: the same as fx
+    cx = draw(c.cx_px, 0.0, rng)
+    cy = draw(c.cy_px, 0.0, rng)
+    k1 = draw(c.k1_pct, 0.0, rng)
+    if cell.camera is None:
         return None, None
-    from armcal.drivers.cell import load_camera_model
-
-    given = load_camera_model(cell, source, "model")
-    base = load_camera_model(cell, source, "simulated_model") or given
+    given = cell.camera.model
+    base = cell.camera.simulated_model or given
     if base is None:
         return given, None
     from armcal.calibration.vision.camera_model import CameraModel

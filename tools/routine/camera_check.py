@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from armcal.calibration.vision.setup_check import FrameCheck, Thresholds, check_frame, print_scale_prior
+from armcal.cell_config.cell import Cell
 from armcal.cell_config.errors import ConfigError, RoutineError
 
 log = logging.getLogger(__name__)
@@ -94,16 +95,16 @@ def preflight_camera_check(routine) -> FrameCheck:
 class _CheckCamera:
     """The cell's camera opened for the check, and the simulated world it may need."""
 
-    def __init__(self, cell: dict, source: str):
-        from armcal.drivers.cell import camera_backend_name, open_camera
+    def __init__(self, cell: Cell):
+        from armcal.drivers.cell import open_camera
 
         self.world = None
-        if camera_backend_name(cell, source) == "simulated":
+        if cell.require_camera().backend == "simulated":
             from armcal.drivers.sim.world import SimulatedWorld
 
             # the arm stands at the cell's start joints; nothing is served, nothing moves
-            self.world = SimulatedWorld.from_cell(cell, source)
-        self.camera = open_camera(cell, source, world=self.world)
+            self.world = SimulatedWorld.from_cell(cell)
+        self.camera = open_camera(cell, world=self.world)
 
     def __enter__(self):
         return self.camera
@@ -112,9 +113,9 @@ class _CheckCamera:
         self.camera.close()
 
 
-def open_check_camera(cell: dict, source: str) -> _CheckCamera:
+def open_check_camera(cell: Cell) -> _CheckCamera:
     """Context manager yielding the cell's camera, opened (simulated: at the start joints)."""
-    return _CheckCamera(cell, source)
+    return _CheckCamera(cell)
 
 
 class _LatestFrame:

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from armcal.cell_config.cell import Cell
 from armcal.cell_config.errors import ArmcalError, ConfigError, RoutineError
 
 from .progress import Progress
@@ -38,14 +39,13 @@ COMPLETED = "completed"
 RESULTS_DIR = "results"
 
 
-def default_session_dir(cell: dict) -> Path:
+def default_session_dir(cell: Cell) -> Path:
     """sessions/NAME-YYYYmmdd-HHMMSS, NAME the cell's name made a safe file name (no slash, no
     ``..``), so the session always lands under sessions/."""
     from armcal.drivers.cell import safe_file_name
 
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    name = cell.get("name")
-    return Path("sessions") / f"{safe_file_name(name if isinstance(name, str) else 'cell')}-{stamp}"
+    return Path("sessions") / f"{safe_file_name(cell.name if cell.name is not None else 'cell')}-{stamp}"
 
 
 class LiveSession:
@@ -72,8 +72,8 @@ class LiveSession:
         from armcal.drivers.session.recorder import SessionRecorder
 
         progress = progress or Progress(quiet=True)
-        cell, source = load_cell(cell_name)
-        ctx = CellContext.from_cell(cell, source)
+        cell = load_cell(cell_name)
+        ctx = CellContext.from_cell(cell)
         session_dir = Path(session) if session else default_session_dir(cell)
         recorder, prior = None, []
         if dry_run:
@@ -84,14 +84,14 @@ class LiveSession:
             lock = SessionLock.acquire(session_dir)
             try:
                 reader = SessionReader(session_dir)
-                _check_same_cell(reader, cell, source)
+                _check_same_cell(reader, cell)
                 prior = reader.events
                 recorder = SessionRecorder.resume(session_dir, lock=lock)
             except BaseException:
                 lock.release()
                 raise
         elif not dry_run:
-            recorder = SessionRecorder.create(session_dir, cell, cell_path=source)
+            recorder = SessionRecorder.create(session_dir, dict(cell.data), cell_path=cell.source)
         live = cls(ctx, session_dir, recorder, prior, progress)
         try:
             live._open_devices()
@@ -103,14 +103,14 @@ class LiveSession:
     def _open_devices(self) -> None:
         from armcal.drivers.cell import open_camera, open_controller
 
-        cell, source = self.ctx.cell, self.ctx.source
+        cell = self.ctx.cell
         world = None
         if self.ctx.simulated:
             from armcal.drivers.sim.controller import start_sim_controller
 
-            sim = self.sim = start_sim_controller(cell, source, robot=self.ctx.robot, layout=self.ctx.layout)
+            sim = self.sim = start_sim_controller(cell, robot=self.ctx.robot, layout=self.ctx.layout)
             cell = sim.controller_cell(cell)
-            _check_controller_is_simulated(cell, source, sim)
+            _check_controller_is_simulated(cell, sim)
             world = sim.world
             if sim.ur is not None:
                 self.progress.say("simulated UR controller on " + ", ".join(
@@ -118,8 +118,8 @@ class LiveSession:
             else:
                 self.progress.say(f"simulated controller on {sim.modbus.address[0]}:"
                                   f"{sim.modbus.address[1]}" if sim.modbus else "simulated controller")
-        self.controller = open_controller(cell, source, robot=self.ctx.robot, recorder=self.recorder)
-        self.camera = open_camera(cell, source, world=world, recorder=self.recorder)
+        self.controller = open_controller(cell, robot=self.ctx.robot, recorder=self.recorder)
+        self.camera = open_camera(cell, world=world, recorder=self.recorder)
 
     def __enter__(self) -> LiveSession:
         return self
@@ -160,7 +160,7 @@ class LiveSession:
         result = self.routine.run()
         try:
             paths = write_outputs(self.session_dir / RESULTS_DIR, result, timings=self.routine.timings,
-                                  title=f"armcal calibration report: {self.ctx.cell.get('name', '')}")
+                                  title=f"armcal calibration report: {self.ctx.cell.name or ''}")
         except OSError as exc:
             raise SessionWriteError(f"{_written_file(exc, self.session_dir / RESULTS_DIR)}: cannot write "
                                     f"the results: {exc.strerror or exc}") from None
@@ -234,34 +234,37 @@ def _written_file(exc: OSError, folder: Path) -> Path:
     return path
 
 
-def _check_same_cell(reader, cell: dict, source: str) -> None:
+def _check_same_cell(reader, cell: Cell) -> None:
     """Resume only with the cell (and the files it names) that the session was recorded with."""
     from armcal.drivers.session.format import jsonable
     from armcal.drivers.session.recorder import referenced_files
 
+    source = cell.source
     where = f"{reader.path}/manifest.json"
-    if reader.cell != jsonable(cell):
+    if reader.cell != jsonable(dict(cell.data)):
         raise ConfigError(f"{source}: differs from the cell this session was recorded with ({where}): "
                           f"resume with the same cell")
     recorded = {k: v["sha256"] for k, v in reader.manifest.get("files", {}).items()}
-    now = {k: v["sha256"] for k, v in referenced_files(cell, source).items()}
+    now = {k: v["sha256"] for k, v in referenced_files(dict(cell.data), source).items()}
     for key in sorted(set(recorded) | set(now)):
         if recorded.get(key) != now.get(key):
             raise ConfigError(f"{source}: {key}: the file changed since the session was recorded "
                               f"({where}): resume with the same files, or start a new session")
 
 
-def _check_controller_is_simulated(cell: dict, source: str, sim) -> None:
+def _check_controller_is_simulated(cell: Cell, sim) -> None:
     """A simulated cell must drive the simulator, never a real controller it also names."""
-    ctrl = cell.get("controller") or {}
-    backend = ctrl.get("backend")
+    source = cell.source
+    ctrl = cell.controller
+    backend = ctrl.backend if ctrl is not None else None
+    options = ctrl.options if ctrl is not None else {}
     if backend == "modbus_tcp" and sim.modbus is not None and \
-            (ctrl.get("host"), ctrl.get("port")) == tuple(sim.modbus.address):
+            (options.get("host"), options.get("port")) == tuple(sim.modbus.address):
         return
-    if backend == "serial" and sim.serial is not None and ctrl.get("device") == sim.serial.device:
+    if backend == "serial" and sim.serial is not None and options.get("device") == sim.serial.device:
         return
-    if backend == "ur" and sim.ur is not None and ctrl.get("host") == sim.ur.host and \
-            [ctrl.get(k) for k in ("rtde_port", "script_port", "dashboard_port")] == \
+    if backend == "ur" and sim.ur is not None and options.get("host") == sim.ur.host and \
+            [options.get(k) for k in ("rtde_port", "script_port", "dashboard_port")] == \
             [p for _, p in sim.ur.addresses.values()]:
         return
     raise ConfigError(f"{source}: controller.backend: {backend!r} is not served by the simulated "

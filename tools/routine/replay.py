@@ -86,8 +86,10 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
     reader = SessionReader(session_dir)
     check_out_dir(session_dir, out_dir)
     # The cell and every file it named, as recorded: replay needs none of the originals.
-    cell, source = reader.materialise_cell(out_dir / RECORDED_CELL)
-    ctx = CellContext.from_cell(cell, source)
+    from armcal.drivers.cell import parse_cell
+
+    cell = parse_cell(*reader.materialise_cell(out_dir / RECORDED_CELL))
+    ctx = CellContext.from_cell(cell)
     events = reader.events
     outcome = ReplayOutcome()
     for k, (a, b) in enumerate(_segments(events)):
@@ -100,8 +102,8 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
             outcome.runs.append(INTERRUPTED)
             outcome.result = None
             continue
-        controller = open_controller(cell, source, robot=ctx.robot, replayer=replayer)
-        camera = open_camera(cell, source, replayer=replayer)
+        controller = open_controller(cell, robot=ctx.robot, replayer=replayer)
+        camera = open_camera(cell, replayer=replayer)
         routine = Routine(ctx, controller, camera, recorder=None, prior=events[:a],
                           progress=progress, sleep=lambda seconds: None,
                           confirm=_recorded_confirmation(events[a:b]))

@@ -2,8 +2,7 @@
 
 ::
 
-    cell, source = load_cell("cells/sim-edv6007.yaml")    # armcal.drivers.cell
-    ctx = CellContext.from_cell(cell, source)
+    ctx = CellContext.from_cell(load_cell("cells/sim-edv6007.yaml"))    # armcal.drivers.cell
     routine = Routine(ctx, controller, camera, recorder=rec, prior=prior, progress=Progress())
     result = routine.run()            # RoutineResult; result.to_dict() is results.json
 
@@ -24,7 +23,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -34,13 +32,13 @@ from armcal.calibration.board_frame import board_frame_from_moves, to_base_axes
 from armcal.calibration.handeye import cross_check, end_points_in_board, single_axis_hand_eye
 from armcal.calibration.identification import error_stats, identify
 from armcal.calibration.kinematics import fk, fk_matrix
+from armcal.cell_config.cell import Cell
 from armcal.cell_config.errors import ArmcalError, ConfigError, KinematicsError, RoutineError
-from armcal.cell_config.fields import Fields
+from armcal.cell_config.routine import RoutineSettings
 
 from .observe import Observation, Observer, prior_observations
 from .progress import Progress
 from .robot_time import StepLedger
-from .settings import RoutineSettings
 
 if TYPE_CHECKING:
     from armcal.calibration.robot_model import RobotModel
@@ -57,18 +55,17 @@ START_TOL_DEG = 0.01
 
 @dataclass
 class CellContext:
-    """Everything the routine needs from a cell file, loaded and validated.
+    """Everything the routine needs from a cell, taken from the parsed :class:`Cell`.
 
-    cell, source: the parsed cell and its path. robot: NOMINAL model, as its chain from MDH
-    frame 0 to frame 6 (``RobotModel.chain_only``): every step's frames are the chain's, so a
-    robot file's fixed base and flange transforms never mix in. fixed_ends: those transforms
+    cell: the parsed cell (``cell.source``: its path). robot: NOMINAL model, as its chain from
+    MDH frame 0 to frame 6 (``RobotModel.chain_only``): every step's frames are the chain's, so
+    a robot file's fixed base and flange transforms never mix in. fixed_ends: those transforms
     (``T_base_frame0``, ``T_frame6_flange``; None = identity), put back on the corrected model.
     layout: the board; board_source: its file. camera_model: intrinsics, or None when the
     routine must calibrate them (step 0).
     """
 
-    cell: dict[str, Any]
-    source: str
+    cell: Cell
     robot: RobotModel
     layout: Board
     camera_model: CameraModel | None
@@ -77,24 +74,22 @@ class CellContext:
     fixed_ends: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
     board_source: str = ""
 
-    @classmethod
-    def from_cell(cls, cell: dict[str, Any], source: str) -> CellContext:
-        from armcal.calibration.vision.grid_board import routine_board
-        from armcal.cell_config import load_robot, load_yaml
-        from armcal.drivers.cell import load_camera_model
+    @property
+    def source(self) -> str:
+        return self.cell.source
 
+    @classmethod
+    def from_cell(cls, cell: Cell) -> CellContext:
         from .scale_references import resolve_references
 
-        top = Fields(cell, source)
-        robot = load_robot(top.file("robot", Path(source).resolve().parent))
-        board_path = top.file("board", Path(source).resolve().parent)
-        layout = routine_board(load_yaml(board_path), str(board_path))
-        settings = RoutineSettings.from_cell(cell, source)
+        robot = cell.require_robot()
+        layout = cell.require_board()
+        settings = cell.require_routine()
         # the references' points checked on this board now, before a session exists
-        resolve_references(settings.scale_references, layout, source)
-        return cls(cell, source, robot.chain_only(), layout, load_camera_model(cell, source),
-                   settings, top.has("simulation"),
-                   (robot.T_base_frame0, robot.T_frame6_flange), str(board_path))
+        resolve_references(settings.scale_references, layout, cell.source)
+        camera_model = cell.camera.model if cell.camera is not None else None
+        return cls(cell, robot.chain_only(), layout, camera_model, settings, cell.simulated,
+                   (robot.T_base_frame0, robot.T_frame6_flange), str(cell.board_file))
 
 
 class PoseMeasurement(NamedTuple):
@@ -278,9 +273,8 @@ class Routine:
         if self.ctx.simulated:
             from armcal.drivers.sim.world import SimulatedWorld
 
-            world = SimulatedWorld.from_cell(self.ctx.cell, self.ctx.source, robot=self.ctx.robot,
-                                             layout=self.ctx.layout)
-            scale = float((self.ctx.cell.get("simulation") or {}).get("time_scale", 1.0))
+            world = SimulatedWorld.from_cell(self.ctx.cell, robot=self.ctx.robot, layout=self.ctx.layout)
+            scale = self.ctx.cell.simulation.time_scale if self.ctx.cell.simulation else 1.0
             return robot_time(self.robot_steps, world.move_times_s(moves), self.settings.settle_s * scale,
                               SIMULATED_CLOCK)
         walls = np.array(self.controller.move_wall_s, float).reshape(-1, 2)
@@ -577,7 +571,7 @@ class Routine:
         per_point = self._per_point(result, q, m)
         self.timings["total"] = time.monotonic() - t_run
         data = {
-            "cell": self.ctx.cell.get("name", self.ctx.source),
+            "cell": self.ctx.cell.name if self.ctx.cell.name is not None else self.ctx.source,
             "q_start_deg": np.rad2deg(q_start).tolist(),
             "camera_calibration": None if calib is None else {
                 "camera": calib.camera.to_dict(), **calib.provenance()},

@@ -16,7 +16,7 @@ Each item is one measurement (docs/board.md, "Scale references")::
   ``board_measured_mm``).
 - ``distance_mm``, ``sigma_mm``: the reading and its 1-sigma.
 
-:func:`parse_references` checks the syntax when the cell is read (no board needed);
+``armcal.cell_config.scale_references.parse_references`` checks the syntax when the cell is read (no board needed);
 :func:`resolve_references` places the points on the cell's board and checks them against it
 (a cross the board does not have, a corner off the board, a reading more than
 ``MAX_OFF_FRACTION`` off the layout's distance).
@@ -24,72 +24,16 @@ Each item is one measurement (docs/board.md, "Scale references")::
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from armcal.calibration.joint.references import KINDS, ScaleReference
+from armcal.calibration.joint.references import ScaleReference
 from armcal.cell_config.fields import Fields
+from armcal.cell_config.scale_references import ReferenceSpec
 
 MAX_OFF_FRACTION = 0.02
 """A reading further than this from the layout's distance is refused: a print is off by
 0.1-0.5 %, so 2 % is a wrong pair of points or a typo, not a print."""
-MAX_REFERENCES = 100
 
 
-@dataclass(frozen=True)
-class ReferenceSpec:
-    """One parsed item, before it is placed on a board. ends: two ends, each a cross name
-    (str) or an inner corner (i, j); or None with ``along`` set ("x" or "y")."""
-
-    index: int
-    kind: str
-    ends: tuple | None
-    along: str | None
-    distance_mm: float
-    sigma_mm: float
-
-
-def _end(f: Fields, item, k: int):
-    if isinstance(item, str):
-        return item
-    if (isinstance(item, list) and len(item) == 2
-            and all(isinstance(v, int) and not isinstance(v, bool) for v in item)):
-        return (int(item[0]), int(item[1]))
-    raise f.error("between", f"item {k}: expected a caliper cross (A, B or C) or an inner "
-                             f"corner [i, j] of two integers, got {item!r}")
-
-
-def parse_references(jt: Fields) -> tuple[ReferenceSpec, ...]:
-    """The items of ``scale_references`` under the ``routine.joint`` fields ``jt``."""
-    if not jt.has("scale_references"):
-        return ()
-    items = jt.items("scale_references")
-    if len(items) > MAX_REFERENCES:
-        raise jt.error("scale_references", f"expected at most {MAX_REFERENCES} references, got {len(items)}")
-    out = []
-    for k in range(len(items)):
-        f = jt.sub("scale_references", k)
-        f.unknown_keys({"kind", "between", "along", "distance_mm", "sigma_mm"})
-        kind = f.text("kind", choices=KINDS)
-        ends, along = None, None
-        if f.has("along"):
-            if kind != "steel_rule":
-                raise f.error("along", f"only a steel_rule reads along a whole side; a {kind} "
-                                       f"gives between: [A, B]")
-            if f.has("between"):
-                raise f.error("along", "give along or between, not both")
-            along = f.text("along", choices=("x", "y"))
-        else:
-            pair = f.items("between", length=2)
-            ends = (_end(f, pair[0], 0), _end(f, pair[1], 1))
-            if ends[0] == ends[1]:
-                raise f.error("between", f"the two ends are the same point {list(pair)}")
-        out.append(ReferenceSpec(k, kind, ends, along,
-                                 f.number("distance_mm", min=1.0, max=10000.0),
-                                 f.number("sigma_mm", min=1e-6, max=100.0)))
-    return tuple(out)
-
-
-def resolve_references(specs, layout, source: str) -> tuple[ScaleReference, ...]:
+def resolve_references(specs: tuple[ReferenceSpec, ...], layout, source: str) -> tuple[ScaleReference, ...]:
     """The references placed on ``layout`` (a coded BoardLayout or a GridBoard with rows,
     cols, square_mm and size_mm). Raises ConfigError naming ``source`` and the item."""
     from armcal.calibration.vision.scale_marks import caliper_marks, mark_points_mm
@@ -106,7 +50,7 @@ def resolve_references(specs, layout, source: str) -> tuple[ScaleReference, ...]
             label = f"steel rule along {spec.along}"
         else:
             xy, names = [], []
-            for end in spec.ends:
+            for end in spec.ends or ():     # set whenever along is not
                 if isinstance(end, str):
                     if end not in points:
                         have = ", ".join(points) if points else "none (the board has no room for a 150-300 mm span)"

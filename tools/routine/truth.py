@@ -41,7 +41,7 @@ def simulated_truth(ctx, corrected_robot, q_fit_rad: np.ndarray, n: int = CONFIG
     """The ``truth`` section of results.json for a simulated cell (see the module docstring)."""
     from armcal.drivers.sim.world import SimulatedWorld
 
-    world = SimulatedWorld.from_cell(ctx.cell, ctx.source, robot=ctx.robot, layout=ctx.layout)
+    world = SimulatedWorld.from_cell(ctx.cell, robot=ctx.robot, layout=ctx.layout)
     rng = np.random.default_rng([int(world.settings.get("seed", 0)), 23])
     q_fit = np.atleast_2d(np.asarray(q_fit_rad, dtype=float))
     out: dict = {"configurations": int(n), "point": "flange origin (frame 6)",

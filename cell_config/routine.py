@@ -1,0 +1,157 @@
+"""The ``routine`` section of a cell: what the automated calibration does (docs/routine.md).
+
+Parsed once, with the rest of the cell, by :func:`armcal.cell_config.cell.parse_cell`
+(``Cell.routine``); the routine takes the :class:`RoutineSettings` from there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fields import Fields
+from .scale_references import ReferenceSpec, parse_references
+
+ROUTINE_KEYS = {"settle_s", "approach_deg", "hand_eye", "board_frame", "sphere", "holdout_fraction",
+                "verification_points", "verification_orientation", "measurement", "frame_rotation", "method", "retries",
+                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint"}
+
+
+# More poses than any calibration needs (the paper uses 94), few enough that planning stays
+# seconds: a larger count is a typo (docs/inputs.md).
+MAX_POSES = 5000
+
+
+@dataclass(frozen=True)
+class RoutineSettings:
+    """Parsed ``routine`` section; lengths mm, angles deg (as in the file).
+
+    approach_deg: every measurement pose is approached from below in every joint, from this
+        far (0: straight to the pose), so the gears' play is taken up the same way at every
+        pose (docs/routine.md, "Approach").
+    mount_guess_T_flange_cam: (4, 4) rough camera mount (mm) for planning before the hand-eye
+        step has measured it: where the user bolted the camera, within a few cm and degrees.
+        Required to run the routine (:meth:`armcal.cell_config.cell.Cell.require_routine`);
+        None when the cell leaves it out (``armcal camera check`` and the simulator do not
+        need it).
+    """
+
+    settle_s: float = 0.3
+    approach_deg: float = 0.5
+    joint6_deg: tuple[float, ...] = (-60, -40, -20, 0, 20, 40, 60)
+    joint5_deg: tuple[float, ...] = (-45, -30, -15, 0, 15, 30, 45)
+    board_travel_mm: float = 120.0
+    board_steps: int = 7
+    sphere_distance_mm: float = 300.0
+    sphere_radius_mm: float = 75.0
+    sphere_points: int = 94
+    orientation: str = "varied"
+    holdout_fraction: float = 0.2
+    verification_points: int = 20
+    verification_orientation: str = "varied"
+    measurement: str = "all"
+    frame_rotation: str = "full"
+    method: str = "lm"
+    retries: int = 1
+    seed: int = 0
+    window_size_mm: tuple[float, float] = (200.0, 100.0)
+    margin_px: float = 40.0
+    mount_guess_T_flange_cam: np.ndarray | None = None
+    intrinsics_fov_deg: float = 120.0
+    intrinsics_distance_mm: float = 300.0
+    board_measured_mm: tuple[float, float] | None = None
+    board_measured_sigma_mm: float = 0.5
+    compliance: bool = False
+    corner_noise_px: float = 0.1
+    scale_references: tuple[ReferenceSpec, ...] = ()
+    """Parsed ``routine.joint.scale_references`` (:mod:`.scale_references`), placed on the
+    board by ``resolve_references``."""
+
+    @classmethod
+    def from_section(cls, f: Fields) -> RoutineSettings:
+        """Parse a cell's ``routine`` mapping (``Fields({}, source, "routine")`` when the cell
+        has none); every error names the file and the key."""
+        source = f.source
+        f.unknown_keys(ROUTINE_KEYS)
+        d = cls()
+        he = f.sub("hand_eye") if f.has("hand_eye") else Fields({}, source, "routine.hand_eye")
+        he.unknown_keys({"joint6_deg", "joint5_deg"})
+        bf = f.sub("board_frame") if f.has("board_frame") else Fields({}, source, "routine.board_frame")
+        bf.unknown_keys({"travel_mm", "steps"})
+        sp = f.sub("sphere") if f.has("sphere") else Fields({}, source, "routine.sphere")
+        sp.unknown_keys({"distance_mm", "radius_mm", "points", "orientation"})
+        intr = f.sub("intrinsics") if f.has("intrinsics") else Fields({}, source, "routine.intrinsics")
+        intr.unknown_keys({"horizontal_fov_deg", "distance_mm"})
+        jt = f.sub("joint") if f.has("joint") else Fields({}, source, "routine.joint")
+        jt.unknown_keys({"board_measured_mm", "board_measured_sigma_mm", "compliance",
+                         "corner_noise_px", "scale_references"})
+        measured, measured_sigma = _board_measurement(jt, d.board_measured_sigma_mm)
+        compliance = jt.raw("compliance", False)
+        if not isinstance(compliance, bool):
+            raise jt.error("compliance", f"expected true or false, got {compliance!r}")
+        mount = _mount_guess(f.sub("mount_guess")) if f.has("mount_guess") else None
+        j6 = tuple(he.numbers("joint6_deg", list(d.joint6_deg), min=-360.0, max=360.0))
+        j5 = tuple(he.numbers("joint5_deg", list(d.joint5_deg), min=-360.0, max=360.0))
+        for key, values in (("joint6_deg", j6), ("joint5_deg", j5)):
+            if not 4 <= len(values) <= MAX_POSES:
+                raise he.error(key, f"expected 4 to {MAX_POSES} angles, got {len(values)}")
+        window = f.numbers("window_size_mm", list(d.window_size_mm), length=2, min=1.0, max=10000.0)
+        return cls(
+            settle_s=f.number("settle_s", d.settle_s, min=0.0, max=60.0),
+            approach_deg=f.number("approach_deg", d.approach_deg, min=0.0, max=10.0),
+            joint6_deg=j6, joint5_deg=j5,
+            board_travel_mm=bf.number("travel_mm", d.board_travel_mm, min=1.0, max=2000.0),
+            board_steps=bf.integer("steps", d.board_steps, min=3, max=MAX_POSES),
+            sphere_distance_mm=sp.number("distance_mm", d.sphere_distance_mm, min=50.0, max=5000.0),
+            sphere_radius_mm=sp.number("radius_mm", d.sphere_radius_mm, min=1.0, max=2000.0),
+            sphere_points=sp.integer("points", d.sphere_points, min=10, max=MAX_POSES),
+            orientation=sp.text("orientation", d.orientation, choices=("fixed", "varied")),
+            holdout_fraction=f.number("holdout_fraction", d.holdout_fraction, min=0.0, max=0.5),
+            verification_points=f.integer("verification_points", d.verification_points, min=0, max=MAX_POSES),
+            verification_orientation=f.text("verification_orientation", d.verification_orientation,
+                                           choices=("fixed", "varied")),
+            measurement=f.text("measurement", d.measurement, choices=("window", "all")),
+            frame_rotation=f.text("frame_rotation", d.frame_rotation, choices=("none", "z", "full")),
+            method=f.text("method", d.method, choices=("lm", "gn")),
+            retries=f.integer("retries", d.retries, min=0, max=5),
+            seed=f.integer("seed", d.seed, min=0, max=2 ** 63 - 1),
+            window_size_mm=(window[0], window[1]),
+            margin_px=f.number("margin_px", d.margin_px, min=0.0, max=1000.0),
+            mount_guess_T_flange_cam=mount,
+            intrinsics_fov_deg=intr.number("horizontal_fov_deg", d.intrinsics_fov_deg, min=10.0, max=179.0),
+            intrinsics_distance_mm=intr.number("distance_mm", d.intrinsics_distance_mm, min=50.0, max=5000.0),
+            board_measured_mm=measured,
+            board_measured_sigma_mm=measured_sigma,
+            compliance=compliance,
+            corner_noise_px=jt.number("corner_noise_px", d.corner_noise_px, min=1e-6, max=100.0),
+            scale_references=parse_references(jt),
+        )
+
+
+def _board_measurement(jt: Fields, default_sigma_mm: float) -> tuple[tuple[float, float] | None, float]:
+    """(board_measured_mm (w, h) or None, its sigma mm) from a ``routine.joint`` section."""
+    measured = None
+    if jt.has("board_measured_mm"):
+        w_mm, h_mm = jt.numbers("board_measured_mm", length=2, min=1.0, max=10000.0)
+        measured = (float(w_mm), float(h_mm))
+    return measured, jt.number("board_measured_sigma_mm", default_sigma_mm, min=1e-6, max=100.0)
+
+
+def require_mount_guess(f: Fields) -> None:
+    """The error of a routine run without ``routine.mount_guess`` (``f``: the routine fields)."""
+    raise f.error("mount_guess", "missing: the camera's rough mount on the flange "
+                                 "(translation_mm, rotation_deg), needed to plan the first moves")
+
+
+def _mount_guess(m: Fields) -> np.ndarray:
+    """(4, 4) T_flange_cam, mm, from ``routine.mount_guess`` (translation_mm, rotation_deg as a
+    rotation vector in degrees)."""
+    from scipy.spatial.transform import Rotation
+
+    m.unknown_keys({"translation_mm", "rotation_deg"})
+    mount = np.eye(4)
+    mount[:3, :3] = Rotation.from_rotvec(m.numbers("rotation_deg", length=3, min=-360.0, max=360.0),
+                                         degrees=True).as_matrix()
+    mount[:3, 3] = m.numbers("translation_mm", length=3, min=-2000.0, max=2000.0)
+    return mount

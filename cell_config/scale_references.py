@@ -1,0 +1,72 @@
+"""``routine.joint.scale_references``: the syntax of the distances measured on the print.
+
+Each item is one measurement (docs/board.md, "Scale references"); :func:`parse_references`
+reads them when the cell is read (no board needed). Placing them on the cell's board and
+checking them against it is the routine's: ``armcal.tools.routine.scale_references``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from armcal.calibration.joint.references import KINDS
+
+from .fields import Fields
+
+MAX_REFERENCES = 100
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """One parsed item, before it is placed on a board. ends: two ends, each a cross name
+    (str) or an inner corner (i, j); or None with ``along`` set ("x" or "y")."""
+
+    index: int
+    kind: str
+    ends: tuple | None
+    along: str | None
+    distance_mm: float
+    sigma_mm: float
+
+
+def _end(f: Fields, item, k: int):
+    if isinstance(item, str):
+        return item
+    if (isinstance(item, list) and len(item) == 2
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in item)):
+        return (int(item[0]), int(item[1]))
+    raise f.error("between", f"item {k}: expected a caliper cross (A, B or C) or an inner "
+                             f"corner [i, j] of two integers, got {item!r}")
+
+
+def parse_references(jt: Fields) -> tuple[ReferenceSpec, ...]:
+    """The items of ``scale_references`` under the ``routine.joint`` fields ``jt``."""
+    if not jt.has("scale_references"):
+        return ()
+    items = jt.items("scale_references")
+    if len(items) > MAX_REFERENCES:
+        raise jt.error("scale_references", f"expected at most {MAX_REFERENCES} references, got {len(items)}")
+    out = []
+    for k in range(len(items)):
+        f = jt.sub("scale_references", k)
+        f.unknown_keys({"kind", "between", "along", "distance_mm", "sigma_mm"})
+        kind = f.text("kind", choices=KINDS)
+        ends, along = None, None
+        if f.has("along"):
+            if kind != "steel_rule":
+                raise f.error("along", f"only a steel_rule reads along a whole side; a {kind} "
+                                       f"gives between: [A, B]")
+            if f.has("between"):
+                raise f.error("along", "give along or between, not both")
+            along = f.text("along", choices=("x", "y"))
+        else:
+            pair = f.items("between", length=2)
+            ends = (_end(f, pair[0], 0), _end(f, pair[1], 1))
+            if ends[0] == ends[1]:
+                raise f.error("between", f"the two ends are the same point {list(pair)}")
+        out.append(ReferenceSpec(k, kind, ends, along,
+                                 f.number("distance_mm", min=1.0, max=10000.0),
+                                 f.number("sigma_mm", min=1e-6, max=100.0)))
+    return tuple(out)
+
+
