@@ -99,7 +99,7 @@ def _run(args: argparse.Namespace) -> int:
 
     from armcal.cell_config import resolve
     from armcal.cell_config.errors import ConfigError, InputDataError
-    from armcal.drivers.cell import load_cell
+    from armcal.drivers.cell import parse_cell, read_cell_data
     from armcal.drivers.session.recorder import referenced_files
     from armcal.drivers.sim.world import SimulatedWorld
     from armcal.tools.common import check_number
@@ -110,9 +110,10 @@ def _run(args: argparse.Namespace) -> int:
     check_number("--duration", args.duration, 0.0, MAX_DURATION_S, unit="s")
     check_number("--time-scale", args.time_scale, 0.0, MAX_TIME_SCALE, lo_open=True)
     path = resolve(args.cell)
-    cell = load_cell(path)
-    if cell.simulation is None:
+    data, source = read_cell_data(path)
+    if not isinstance(data, dict) or not isinstance(data.get("simulation"), dict):
         raise ConfigError(f"{path}: simulation: missing (sim-controller needs a simulated cell)")
+    cell = parse_cell(data, source)
     if args.serial_link is not None:
         _check_serial_link(Path(args.serial_link).expanduser(),
                            [path] + [Path(e["path"]) for e in referenced_files(dict(cell.data), cell.source).values()])
