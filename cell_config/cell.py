@@ -40,6 +40,7 @@ from .simulation import SimulationSection
 if TYPE_CHECKING:
     from armcal.calibration.robot_model import RobotModel
     from armcal.calibration.vision.camera_model import CameraModel
+    from armcal.calibration.vision.grid_board import Board
 
 CELL_KEYS = {"name", "robot", "camera", "board", "controller", "safety", "routine", "simulation"}
 SAFETY_KEYS = {"joint_limits_deg", "max_joint_speed_deg_s", "max_step_deg", "move_timeout_s",
@@ -130,9 +131,8 @@ class CameraSection:
     simulated_model, simulated_model_file: a simulated cell's TRUE intrinsics
         (``camera.simulated_model``), or None.
     options: the backend's constructor keywords, read by its schema (the keys every backend
-        shares, ``settings`` as a CameraSettings, and its own), read-only.
-    common_keys: which of ``options`` are the keys every backend shares (what a replay of
-        this cell's recording takes from it).
+        shares, ``settings`` as a CameraSettings, and its own), read-only; a replay of this
+        cell's recording takes the shared ones (``Camera.COMMON_OPTIONS``).
     """
 
     backend: str
@@ -174,7 +174,7 @@ class Cell:
     name: str | None = None
     robot: RobotModel | None = None
     robot_file: Path | None = None
-    board: Any = None
+    board: Board | None = None
     board_file: Path | None = None
     safety: SafetySection | None = None
     camera: CameraSection | None = None
@@ -200,7 +200,7 @@ class Cell:
             raise self.missing("robot")
         return self.robot
 
-    def require_board(self) -> Any:
+    def require_board(self) -> Board:
         if self.board is None:
             raise self.missing("board")
         return self.board

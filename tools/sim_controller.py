@@ -117,7 +117,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.serial_link is not None:
         _check_serial_link(Path(args.serial_link).expanduser(),
                            [path] + [Path(e["path"]) for e in referenced_files(dict(cell.data), cell.source).values()])
-    if args.time_scale is not None:
+    if args.time_scale is not None and cell.simulation is not None:     # (it is: checked above)
         cell = replace(cell, simulation=replace(cell.simulation, time_scale=args.time_scale))
     world = SimulatedWorld.from_cell(cell)
     serve = world.settings["serve"]
