@@ -108,9 +108,10 @@ def test_unknown_top_level_cell_key_is_refused(tmp_path, capsys):
 
 @pytest.mark.parametrize("name", ["/abs/path", "../../escape", "..", "a/../../b", "x\\y", ""])
 def test_cell_name_becomes_a_safe_session_folder(name):
+    from armcal.drivers.cell import parse_cell
     from armcal.tools.routine.live import default_session_dir
 
-    path = default_session_dir({"name": name})
+    path = default_session_dir(parse_cell({"name": name}, "cell.yaml"))
     assert path.parent == Path("sessions") and "/" not in path.name and not path.name.startswith(".")
     assert ".." not in path.parts
 
