@@ -4,9 +4,10 @@ or as a simulated Universal Robots controller (RTDE, script interface, dashboard
 This is what ``armcal sim-controller`` runs standalone and what ``armcal run`` starts
 in-process for a simulated cell::
 
-    with start_sim_controller(load_cell("cells/sim-edv6007.yaml"), port=0) as sim:   # armcal.drivers.cell
-        live_cell = sim.controller_cell(cell)     # controller.host/port (or device) = actual
-        ctrl = open_controller(live_cell, source, robot=robot)   # armcal.drivers.cell
+    cell = load_cell("cells/sim-edv6007.yaml")     # armcal.drivers.cell
+    with start_sim_controller(cell, port=0) as sim:
+        live_cell = sim.controller_cell(cell)     # controller host/port (or device) = actual
+        ctrl = open_controller(live_cell)         # armcal.drivers.cell
         ...
         sim.world.T_board_cam()                   # for the simulated camera
 

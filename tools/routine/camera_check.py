@@ -2,7 +2,7 @@
 
 ::
 
-    with open_check_camera(cell, source) as cam:            # the cell's backend
+    with open_check_camera(load_cell(name)) as cam:        # the cell's backend
         check, extras, frame = check_once(cam, layout, model)
         cv2.imwrite("check.png", annotate(gray, check, extras))
 
