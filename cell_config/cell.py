@@ -195,30 +195,26 @@ class Cell:
         """The error of a consumer that needs the top-level ``key`` the file leaves out."""
         return Fields(self.data, self.source).error(key, "missing")
 
+    def _require(self, key: str) -> Any:
+        value = getattr(self, key)
+        if value is None:
+            raise self.missing(key)
+        return value
+
     def require_robot(self) -> RobotModel:
-        if self.robot is None:
-            raise self.missing("robot")
-        return self.robot
+        return self._require("robot")
 
     def require_board(self) -> Board:
-        if self.board is None:
-            raise self.missing("board")
-        return self.board
+        return self._require("board")
 
     def require_safety(self) -> SafetySection:
-        if self.safety is None:
-            raise self.missing("safety")
-        return self.safety
+        return self._require("safety")
 
     def require_camera(self) -> CameraSection:
-        if self.camera is None:
-            raise self.missing("camera")
-        return self.camera
+        return self._require("camera")
 
     def require_controller(self) -> ControllerSection:
-        if self.controller is None:
-            raise self.missing("controller")
-        return self.controller
+        return self._require("controller")
 
     def require_routine(self) -> RoutineSettings:
         """The routine settings a run needs: ``routine.mount_guess`` given."""
