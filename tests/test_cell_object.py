@@ -164,3 +164,15 @@ def test_no_function_of_cell_config_is_over_100_lines():
                 if lines > 100:
                     long.append(f"{path.relative_to(REPO)}: {node.name}: {lines} lines")
     assert not long, long
+
+
+def test_armcal_run_reads_the_cell_file_once(capsys):
+    """`armcal run` loads the cell once: its check, the session folder's check and the live
+    session all take the one Cell (a dry run: it opens the simulator and the devices too)."""
+    from armcal.tools import run
+
+    path = str(ROOT / "cells" / "sim-edv6007-ideal.yaml")      # a camera model: a dry run plans all
+    with recording_ranges() as reads:
+        assert run.main(["--cell", path, "--dry-run", "--quiet"]) == 0
+    twice = {key: n for key, n in _cell_reads(reads, path).items() if n > 1 and "[]" not in key}
+    assert not twice, twice

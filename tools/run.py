@@ -5,8 +5,13 @@ from __future__ import annotations
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .common import command, one_line, run_command
+
+if TYPE_CHECKING:
+    from armcal.cell_config.cell import Cell
+    from armcal.tools.routine.runner import CellContext
 
 RESUME_HINT = "resume with: armcal run --cell {cell} --session {session} --resume"
 
@@ -48,28 +53,28 @@ def _confirm_real_motion(cell_name: str, assume_yes: bool):
     return confirm
 
 
-def _check_session_dir(session: str, cell_name: str) -> None:
+def _check_session_dir(session: str, cell: Cell) -> None:
     """--session: a folder (created if missing) in a writable place that holds none of the
     run's inputs (the cell file and the files it names), so recording never touches them."""
-    from armcal.drivers.cell import load_cell
     from armcal.drivers.session.recorder import referenced_files
     from armcal.tools.common import check_output_dir
 
-    cell = load_cell(cell_name)
     inputs: dict[str, object] = {"--cell": cell.source}
     inputs.update({f"cell {key}": entry["path"]
                    for key, entry in referenced_files(dict(cell.data), cell.source).items()})
     check_output_dir("--session", session, inputs, writes=("*",))
 
 
-def _check_cell(cell_name: str) -> None:
-    """The whole cell, every section, read before anything is created (a session folder, a
-    simulator): a bad value is exit 2 and leaves nothing behind (docs/inputs.md)."""
+def _check_cell(cell: Cell | str) -> CellContext:
+    """The whole cell (a parsed Cell, or a cell file to load), every section, read before
+    anything is created (a session folder, a simulator): a bad value is exit 2 and leaves
+    nothing behind (docs/inputs.md). Returns the routine's context of it."""
     from armcal.drivers.cell import check_cell, load_cell
     from armcal.tools.routine.runner import CellContext
 
-    ctx = CellContext.from_cell(load_cell(cell_name))
+    ctx = CellContext.from_cell(load_cell(cell) if isinstance(cell, str) else cell)
     check_cell(ctx.cell, robot=ctx.robot, layout=ctx.layout)
+    return ctx
 
 
 def _run(args) -> int:
@@ -103,10 +108,10 @@ def _run_session(args) -> int:
     progress = Progress(quiet=args.quiet)
     if args.resume and not args.session:
         raise ConfigError("--resume needs --session DIR (the session to continue)")
-    _check_cell(args.cell)
+    ctx = _check_cell(args.cell)          # the cell read once: every later step takes this
     if args.session and not args.dry_run:
-        _check_session_dir(args.session, args.cell)
-    with LiveSession.open(args.cell, args.session, resume=args.resume, dry_run=args.dry_run,
+        _check_session_dir(args.session, ctx.cell)
+    with LiveSession.open(ctx, args.session, resume=args.resume, dry_run=args.dry_run,
                           progress=progress) as live:
         if args.dry_run:
             live.dry_run()

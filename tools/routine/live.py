@@ -64,16 +64,19 @@ class LiveSession:
         self.routine: Routine | None = None
 
     @classmethod
-    def open(cls, cell_name: str, session: str | None, *, resume: bool = False,
+    def open(cls, cell_or_name: CellContext | str, session: str | None, *, resume: bool = False,
              dry_run: bool = False, progress: Progress | None = None) -> LiveSession:
+        """The run's session: ``cell_or_name`` the routine's context of the parsed cell
+        (``armcal run`` has it from its check), or a cell file to load."""
         from armcal.drivers.cell import load_cell
         from armcal.drivers.session.lock import SessionLock
         from armcal.drivers.session.reader import SessionReader, read_manifest
         from armcal.drivers.session.recorder import SessionRecorder
 
         progress = progress or Progress(quiet=True)
-        cell = load_cell(cell_name)
-        ctx = CellContext.from_cell(cell)
+        ctx = (CellContext.from_cell(load_cell(cell_or_name)) if isinstance(cell_or_name, str)
+               else cell_or_name)
+        cell = ctx.cell
         session_dir = Path(session) if session else default_session_dir(cell)
         recorder, prior = None, []
         if dry_run:
