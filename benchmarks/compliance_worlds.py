@@ -35,18 +35,19 @@ CELL = ROOT / "cell_config" / "cells" / "sim-edv6007-caliper.yaml"
 
 def caliper_world(k: int) -> dict:
     """World ``k`` on the caliper cell, its caliper readings drawn from its own true print."""
+    from armcal.drivers.cell import parse_cell
     from armcal.drivers.sim.scale_readings import simulated_reading
     from armcal.drivers.sim.world import SimulatedWorld
     from armcal.tools.routine.scale_references import resolve_references
-    from armcal.tools.routine.settings import RoutineSettings
 
     base = yaml.safe_load(CELL.read_text())
     refs = copy.deepcopy(base["routine"]["joint"]["scale_references"])
     cell = ablation_images.drawn_world(base, k)
     cell["routine"]["joint"]["scale_references"] = refs
     source = str(CELL)
-    world = SimulatedWorld.from_cell(cell, source)
-    resolved = resolve_references(RoutineSettings.from_cell(cell, source).scale_references, world.layout, source)
+    parsed = parse_cell(cell, source)
+    world = SimulatedWorld.from_cell(parsed)
+    resolved = resolve_references(parsed.require_routine().scale_references, world.layout, source)
     seed = cell["simulation"]["seed"]
     for i, (ref, r) in enumerate(zip(refs, resolved, strict=True)):
         ref["distance_mm"] = simulated_reading(world.print_shape, r, seed, i)

@@ -263,10 +263,10 @@ class RobotModel:
         """Build and validate a model from a parsed robot YAML; errors name ``source`` and key."""
         top = Fields(data, source)
         top.unknown_keys(_ROBOT_KEYS)
-        name = top.str("name")
-        model = top.str("model", choices=("mdh",))
+        name = top.text("name")
+        model = top.text("model", choices=("mdh",))
         del model
-        joints = top.list("joints")
+        joints = top.items("joints")
         if len(joints) != 6:
             raise top.error("joints", f"expected 6 joints, got {len(joints)}")
         rows, limits, speeds, explicit_beta = [], [], [], []
@@ -302,10 +302,11 @@ class RobotModel:
         home = (np.deg2rad(top.numbers("home", length=6, min=-MAX_JOINT_DEG, max=MAX_JOINT_DEG))
                 if top.has("home") else np.zeros(len(params)))
         tool = _tool_from(top.sub("tool")) if top.has("tool") else None
-        ends = [_end_from(top.sub(key)) if top.has(key) else None for key in ("base", "flange")]
+        base, flange = [_end_from(top.sub(key)) if top.has(key) else None for key in ("base", "flange")]
         robot = cls(name, params, has_beta, np.array(limits), np.array(speeds), home,
-                    top.str("description", ""), tool, *ends,
-                    _compliance_from(top.sub("compliance"), len(params)) if top.has("compliance") else None)
+                    top.text("description", ""), tool, T_base_frame0=base, T_frame6_flange=flange,
+                    compliance_rad_per_m=(_compliance_from(top.sub("compliance"), len(params))
+                                          if top.has("compliance") else None))
         if not robot.within_limits(robot.home):
             raise top.error("home", "home configuration is outside the joint limits")
         return robot

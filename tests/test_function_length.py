@@ -13,9 +13,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("calibration", "drivers", "tools", "cell_config")
 MAX_LINES = 100
-BEING_SPLIT = {("cell_config/__init__.py", "_bounded_loader")}
-"""Over the limit and being split on another branch (the one cell object); remove the entry
-when that lands: the test then holds it to the limit like every other function."""
 
 
 def long_functions(root: Path = ROOT) -> list[tuple[str, str, int, int]]:
@@ -34,7 +31,7 @@ def long_functions(root: Path = ROOT) -> list[tuple[str, str, int, int]]:
 
 
 def test_no_function_is_over_100_lines():
-    over = [f for f in long_functions() if (f[0], f[1]) not in BEING_SPLIT]
+    over = long_functions()
     assert not over, "functions over 100 lines (split them): " + ", ".join(
         f"{path}:{line} {name} ({lines} lines)" for path, name, line, lines in over)
 

@@ -88,8 +88,10 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
     reader = SessionReader(session_dir)
     check_out_dir(session_dir, out_dir)
     # The cell and every file it named, as recorded: replay needs none of the originals.
-    cell, source = reader.materialise_cell(out_dir / RECORDED_CELL)
-    ctx = CellContext.from_cell(cell, source)
+    from armcal.drivers.cell import parse_cell
+
+    cell = parse_cell(*reader.materialise_cell(out_dir / RECORDED_CELL))
+    ctx = CellContext.from_cell(cell)
     runs: list[str] = []
     checked = 0
     result: RoutineResult | None = None
@@ -114,7 +116,7 @@ def _replay_run(reader, ctx: CellContext, k: int, a: int, b: int,
     from armcal.drivers.cell import open_camera, open_controller
     from armcal.drivers.session.replay import SessionReplayer
 
-    session_dir, events, (cell, source) = reader.path, reader.events, (ctx.cell, ctx.source)
+    session_dir, events, cell = reader.path, reader.events, ctx.cell
     recorded = _recorded_outcome(events[a:b])
     killed = not any(e["kind"] in OUTCOMES for e in events[a:b])
     progress.say(f"## replaying run {k} (recorded: {recorded})")
@@ -122,8 +124,8 @@ def _replay_run(reader, ctx: CellContext, k: int, a: int, b: int,
     if killed and not replayer.bridge:
         # killed before its first operation reached the hardware: nothing to replay
         return INTERRUPTED, None, 0
-    controller = open_controller(cell, source, robot=ctx.robot, replayer=replayer)
-    camera = open_camera(cell, source, replayer=replayer)
+    controller = open_controller(cell, robot=ctx.robot, replayer=replayer)
+    camera = open_camera(cell, replayer=replayer)
     routine = Routine(ctx, controller, camera, recorder=None, prior=events[:a],
                       progress=progress, sleep=lambda seconds: None,
                       confirm=_recorded_confirmation(events[a:b]))
