@@ -245,8 +245,10 @@ class Routine:
             f"angles around the start pose (up to {max(map(abs, st.joint6_deg)):g} and "
             f"{max(map(abs, st.joint5_deg)):g} deg)",
             f"  board frame: straight moves of {st.board_travel_mm:g} mm along base X and Y",
-            f"  sphere: {st.sphere_points} poses on a {st.sphere_radius_mm:g} mm sphere "
-            f"{st.sphere_distance_mm:g} mm from the board ({st.orientation} orientation), "
+            (f"  sphere: {st.design_views} poses chosen ({st.pose_design}) from {st.design_candidates} "
+             f"candidates in a {st.sphere_radius_mm:g} mm sphere " if st.pose_design != "sphere" else
+             f"  sphere: {st.sphere_points} poses on a {st.sphere_radius_mm:g} mm sphere ")
+            + f"{st.sphere_distance_mm:g} mm from the board ({st.orientation} orientation), "
             f"then {st.verification_points} verification poses",
             *([f"  each pose reached through the point {st.approach_deg:g} deg below it in every joint"]
               if st.approach_deg > 0 else []),
@@ -430,6 +432,13 @@ class Routine:
             q_start, self.settings.board_travel_mm, self.settings.board_steps, **self._check_field())
 
     def plan_sphere(self, q_start, T_base_board, T_flange_cam, T_board_cam0):
+        if self.settings.pose_design != "sphere":   # views chosen by their information
+            from .designed_plan import designed_sphere
+
+            return self.planned(
+                "sphere", "a larger routine.sphere.distance_mm, a smaller radius_mm or fewer "
+                "routine.pose_design.views", designed_sphere, self, q_start, T_base_board, T_flange_cam,
+                design.board_point_under(T_board_cam0), self._check_field())
         return self.planned(
             "sphere", "a larger routine.sphere.distance_mm or a smaller radius_mm", design.sphere_plan,
             self.plan_robot, T_base_board, T_flange_cam, self.camera_model,

@@ -12,7 +12,7 @@ from .scale_references import parse_references
 
 ROUTINE_KEYS = {"settle_s", "approach_deg", "hand_eye", "board_frame", "sphere", "holdout_fraction",
                 "verification_points", "verification_orientation", "measurement", "frame_rotation", "method", "retries",
-                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint"}
+                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint", "pose_design"}
 
 
 # More poses than any calibration needs (the paper uses 94), few enough that planning stays
@@ -62,6 +62,12 @@ class RoutineSettings:
     scale_references: tuple = ()
     """Parsed ``routine.joint.scale_references`` (:mod:`.scale_references`), placed on the
     board by ``resolve_references``."""
+    pose_design: str = "sphere"
+    """``routine.pose_design.method``: ``sphere`` (routine.sphere.points on the Fibonacci
+    sphere) or ``d-optimal`` / ``a-optimal`` (calibration/optimal_design.py): ``design_views``
+    chosen from ``design_candidates`` poses inside the same sphere."""
+    design_views: int = 24
+    design_candidates: int = 400
 
     @classmethod
     def from_cell(cls, cell: dict, source: str) -> RoutineSettings:
@@ -81,6 +87,13 @@ class RoutineSettings:
         jt.unknown_keys({"board_measured_mm", "board_measured_sigma_mm", "compliance",
                          "corner_noise_px", "scale_references"})
         measured, measured_sigma = _board_measurement(jt, d.board_measured_sigma_mm)
+        pdz = f.sub("pose_design") if f.has("pose_design") else Fields({}, source, "routine.pose_design")
+        pdz.unknown_keys({"method", "views", "candidates"})
+        design_views = pdz.integer("views", d.design_views, min=3, max=MAX_POSES)
+        design_candidates = pdz.integer("candidates", d.design_candidates, min=10, max=MAX_POSES)
+        if design_candidates < design_views:
+            raise pdz.error("candidates", f"expected at least routine.pose_design.views ({design_views}) "
+                                          f"candidate poses, got {design_candidates}")
         compliance = jt.raw("compliance", False)
         if not isinstance(compliance, bool):
             raise jt.error("compliance", f"expected true or false, got {compliance!r}")
@@ -130,6 +143,8 @@ class RoutineSettings:
             compliance=compliance,
             corner_noise_px=jt.number("corner_noise_px", d.corner_noise_px, min=1e-6, max=100.0),
             scale_references=parse_references(jt),
+            pose_design=pdz.str("method", d.pose_design, choices=("sphere", "d-optimal", "a-optimal")),
+            design_views=design_views, design_candidates=design_candidates,
         )
 
 

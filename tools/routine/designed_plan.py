@@ -1,0 +1,52 @@
+"""The sphere step's plan chosen by its information (``routine.pose_design.method`` d-optimal or
+a-optimal): the glue between the routine and calibration/optimal_design.py.
+
+The views made so far (step 0's, the start pose, the hand-eye sweeps and the board-frame
+moves, with the corners each decoded) and the joint estimate's priors (the print's
+measurement, the scale references) are what the design already knows; it adds the
+``design_views`` candidates that teach the joint estimate most about the arm. A resumed or
+replayed run reads the same observations, so it designs the same plan.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armcal.calibration import optimal_design as od
+
+from .joint_step import JOINT_STEPS, MIN_CORNERS, joint_priors
+
+
+def views_made(routine) -> od.ViewSet:
+    """The fitted views made so far: joint readings (V, 6) rad and their decoded corners."""
+    q, ij = [], []
+    for _, qk, det in routine.intrinsics_views:
+        if det.ok and len(det.ids) >= MIN_CORNERS:
+            q.append(np.asarray(qk, float))
+            ij.append(np.asarray(det.ids, int).reshape(-1, 2))
+    seen = set()
+    for o in routine.observer.made:
+        if o.ok and o.step in JOINT_STEPS and o.key not in seen and len(o.ids) >= MIN_CORNERS:
+            seen.add(o.key)
+            q.append(np.deg2rad(o.q_read_deg))
+            ij.append(np.asarray(o.ids, int).reshape(-1, 2))
+    return od.ViewSet(np.array(q).reshape(-1, 6), ij)
+
+
+def designed_sphere(routine, q_start, T_base_board, T_flange_cam, aim_board_mm, check: dict):
+    """(centre plan, designed plan) for :meth:`Routine.plan_sphere`; prints the design's line."""
+    st, layout = routine.settings, routine.ctx.layout
+    ids, _ = layout.inner_corners()
+    i, j = layout.inner_corner_ij(ids)
+    board_ij = np.c_[np.ravel(i), np.ravel(j)].astype(int)
+    centre, plan, chosen = od.designed_sphere_plan(
+        routine.plan_robot, T_base_board, T_flange_cam, routine.camera_model, board_ij, layout.square_mm,
+        layout.size_mm, aim_board_mm, q_start, criterion=st.pose_design, views=st.design_views,
+        candidates=st.design_candidates, distance_mm=st.sphere_distance_mm, radius_mm=st.sphere_radius_mm,
+        orientation=st.orientation, seed=st.seed, base_views=views_made(routine),
+        priors=joint_priors(st, layout, routine.ctx.source), compliance=st.compliance, **check)
+    routine.progress.say(f"  pose design {chosen.summary()}")
+    return centre, plan
+
+
+
