@@ -237,16 +237,21 @@ class InformationModel:
             B[v] = P[v].T @ R
         return B
 
-    def base_information(self, views: ViewSet) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def base_information(self, views: ViewSet, q_workspace: np.ndarray):
         """The information before any candidate, and what the criteria weigh.
 
-        ``views``: the views already made or certain (at least one; their configurations also
-        set the priors' workspace). Returns (H0 (n, n) priors + those views, arm (k,) indices
-        of the arm's unknowns in x, the JointModel of ``views`` (for :meth:`flange_weight`))."""
+        ``views``: the views already made or certain (at least one). ``q_workspace`` (N, 6) rad:
+        the configurations that set the MDH prior's workspace metric, as the solver sets it from
+        every fitted view (pass the made views' and every candidate's, so the prior does not
+        depend on which candidates are chosen). Returns (H0 (n, n) priors + those views, arm
+        (k,) indices of the arm's unknowns in x, the JointModel of ``views`` (for
+        :meth:`flange_weight`))."""
         from .joint.solve import _priors_matrix, _with_reference_rows
 
         m, x = self._model(views)
-        C, _ = _priors_matrix(m, self.robot, self.priors, self.camera, x)
+        qw = np.atleast_2d(np.asarray(q_workspace, float))
+        workspace, _ = self._model(ViewSet(qw, [np.zeros((0, 2), int)] * len(qw)))
+        C, _ = _priors_matrix(workspace, self.robot, self.priors, self.camera, x)
         C = _with_reference_rows(m, C, x, self.priors.references)
         H = C.T @ C
         weak = np.zeros(m.n)
@@ -382,6 +387,66 @@ def candidate_directions(n: int, seed: int) -> np.ndarray:
     return np.vstack([shell, u])
 
 
+@dataclass
+class DesignProblem:
+    """What the search weighs: candidates' information factors ``B`` (C, n, r), the base
+    information ``H0`` (n, n), the arm's unknowns ``arm`` (k,) and the flange weight ``Q``
+    (k, k; None for d-optimal)."""
+
+    B: np.ndarray
+    H0: np.ndarray
+    arm: np.ndarray
+    Q: np.ndarray | None
+    criterion: str
+
+    def value(self, chosen) -> float:
+        """The criterion with the candidates ``chosen`` (indices) added to the base."""
+        B = self.B[np.asarray(chosen, int)]
+        return criterion_value(self.H0 + np.einsum("cnr,cmr->nm", B, B), self.arm, self.Q, self.criterion)
+
+
+def candidate_pool(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray, camera,
+                   board_ij: np.ndarray, square_mm: float, aim_board_mm: np.ndarray, q_start: np.ndarray, *,
+                   candidates: int = 400, distance_mm: float = 300.0, radius_mm: float = 75.0,
+                   orientation: str = "varied", max_tilt_deg: float = 20.0, max_roll_deg: float = 30.0,
+                   seed: int = 0, **check) -> tuple[pd.Plan, pd.Plan, list[np.ndarray]]:
+    """(centre plan, pool, corners each pool pose sees): ``candidates`` wanted poses inside the
+    sphere plan's geometry (the centre pose as :func:`pose_design.sphere_plan`; camera centres
+    on and inside its ``radius_mm`` sphere; ``orientation``, tilt and roll caps as the sphere's),
+    kept when they pass :func:`pose_design.plan_camera_poses`' checks (``check``) and the camera
+    model predicts at least 6 (thinned) corners in view. ``pool.dropped`` says why the others
+    were left out."""
+    Tc = pd.centre_pose(aim_board_mm, distance_mm)
+    centre = pd.plan_camera_poses(robot, T_base_board, T_flange_cam, camera, Tc[None], q_start,
+                                  labels=["centre"], **check).require(1, "sphere centre pose")
+    wanted = pd.sphere_camera_poses(Tc, candidates, radius_mm, orientation, aim_board_mm, max_tilt_deg,
+                                    max_roll_deg, seed=seed + CANDIDATE_SEED_OFFSET,
+                                    directions=candidate_directions(candidates, seed + CANDIDATE_SEED_OFFSET))
+    labels = [f"candidate {i + 1}/{candidates}" for i in range(candidates)]
+    pool = pd.plan_camera_poses(robot, T_base_board, T_flange_cam, camera, wanted, centre.q[0],
+                                labels=labels, **check)
+    seen = [visible_corners(camera, T, board_ij, square_mm) for T in pool.T_board_cam]
+    usable = np.array([len(_thin(v, CORNER_STRIDE)) >= 6 for v in seen], bool)
+    dropped = list(pool.dropped) + [(int(pool.index[i]), "fewer than 6 corners predicted in view")
+                                    for i in np.flatnonzero(~usable)]
+    keep = np.flatnonzero(usable)
+    pool = pd.Plan(q=pool.q[keep], T_board_cam=pool.T_board_cam[keep], index=pool.index[keep],
+                   dropped=sorted(dropped), labels=[pool.labels[i] for i in keep])
+    return centre, pool, [seen[i] for i in keep]
+
+
+def design_problem(info: InformationModel, centre: pd.Plan, pool: pd.Plan, seen: list[np.ndarray],
+                   board_ij: np.ndarray, criterion: str, base_views: ViewSet | None = None) -> DesignProblem:
+    """The :class:`DesignProblem` of a pool: the base is ``base_views`` and the centre pose; the
+    a-optimal region is the centre's and the pool's configurations (the sphere's region)."""
+    centre_seen = visible_corners(info.camera, centre.T_board_cam[0], board_ij, info.square_mm)
+    made = base_views if base_views is not None else ViewSet(np.zeros((0, 6)), [])
+    base = ViewSet(np.vstack([np.reshape(made.q, (-1, 6)), centre.q]), [*made.ij, centre_seen])
+    H0, arm, m = info.base_information(base, np.vstack([base.q, pool.q]))
+    Q = info.flange_weight(m, np.vstack([centre.q, pool.q])) if criterion == "a-optimal" else None
+    return DesignProblem(info.factors(ViewSet(pool.q, seen)), H0, arm, Q, criterion)
+
+
 def designed_sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray, camera,
                          board_ij: np.ndarray, square_mm: float, board_size_mm: tuple[float, float],
                          aim_board_mm: np.ndarray, q_start: np.ndarray, *, criterion: str = "a-optimal",
@@ -392,50 +457,34 @@ def designed_sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_c
                          sigma_px: float = DESIGN_CORNER_NOISE_PX,
                          sigma_q_deg: float = DESIGN_JOINT_NOISE_DEG, compliance: bool = False,
                          order: bool = True, **check) -> tuple[pd.Plan, pd.Plan, Design]:
-    """The sphere step with ``views`` poses chosen by ``criterion`` from ``candidates`` drawn
-    inside the sphere plan's geometry (the centre pose as :func:`pose_design.sphere_plan`;
-    camera centres on and inside its ``radius_mm`` sphere, ``orientation`` and the tilt and
-    roll caps as the sphere's). Every candidate passes :func:`pose_design.plan_camera_poses`'
-    checks (``check``: window_size_mm, board_extent_mm, margin_px, ...) before it is weighed.
+    """The sphere step with ``views`` poses chosen by ``criterion`` from the
+    :func:`candidate_pool` of ``candidates`` (every one through the plan's checks ``check``:
+    window_size_mm, board_extent_mm, margin_px, ...).
 
     board_ij: (K, 2) int every inner corner (i row, j column) of the board (board point
     (j s, i s, 0) mm). base_views: the views made before (their decoded corners); the centre
     pose is added to them. Returns (centre plan, designed plan in travel order, :class:`Design`).
+    Raises KinematicsError when fewer than ``views`` candidates are usable.
     """
-    Tc = pd.centre_pose(aim_board_mm, distance_mm)
-    centre = pd.plan_camera_poses(robot, T_base_board, T_flange_cam, camera, Tc[None], q_start,
-                                  labels=["centre"], **check).require(1, "sphere centre pose")
-    wanted = pd.sphere_camera_poses(Tc, candidates, radius_mm, orientation, aim_board_mm, max_tilt_deg,
-                                    max_roll_deg, seed=seed + CANDIDATE_SEED_OFFSET,
-                                    directions=candidate_directions(candidates, seed + CANDIDATE_SEED_OFFSET))
-    labels = [f"designed {i + 1}/{candidates}" for i in range(candidates)]
-    pool = pd.plan_camera_poses(robot, T_base_board, T_flange_cam, camera, wanted, centre.q[0],
-                                labels=labels, **check)
-    seen = [visible_corners(camera, T, board_ij, square_mm) for T in pool.T_board_cam]
-    usable = np.array([len(_thin(s, CORNER_STRIDE)) >= 6 for s in seen], bool)
-    dropped = list(pool.dropped) + [(int(pool.index[i]), "fewer than 6 corners predicted in view")
-                                    for i in np.flatnonzero(~usable)]
-    pool = pd.Plan(q=pool.q[usable], T_board_cam=pool.T_board_cam[usable], index=pool.index[usable],
-                   labels=[pool.labels[i] for i in np.flatnonzero(usable)])
-    seen = [s for s, ok in zip(seen, usable, strict=True) if ok]
+    if criterion not in CRITERIA:
+        raise InputDataError(f"pose design: criterion must be one of {', '.join(CRITERIA)}, got {criterion!r}")
+    centre, pool, seen = candidate_pool(robot, T_base_board, T_flange_cam, camera, board_ij, square_mm,
+                                        aim_board_mm, q_start, candidates=candidates, distance_mm=distance_mm,
+                                        radius_mm=radius_mm, orientation=orientation, max_tilt_deg=max_tilt_deg,
+                                        max_roll_deg=max_roll_deg, seed=seed, **check)
     if len(pool) < views:
-        reasons = "; ".join(f"#{i}: {r}" for i, r in dropped[:5])
+        reasons = "; ".join(f"#{i}: {r}" for i, r in pool.dropped[:5])
         raise KinematicsError(f"pose design: only {len(pool)} of {candidates} candidate poses are "
                               f"usable (need {views}); {reasons}")
     info = InformationModel(robot, camera, square_mm, board_size_mm, T_flange_cam, T_base_board,
                             priors=priors, sigma_px=sigma_px, sigma_q_deg=sigma_q_deg, compliance=compliance)
-    centre_seen = visible_corners(camera, centre.T_board_cam[0], board_ij, square_mm)
-    base = ViewSet(np.vstack([base_views.q, centre.q]) if base_views is not None and len(base_views.q)
-                   else centre.q, ([*base_views.ij] if base_views is not None else []) + [centre_seen])
-    H0, arm, m = info.base_information(base)
-    Q = info.flange_weight(m, np.vstack([centre.q, pool.q])) if criterion == "a-optimal" else None
-    design = select_views(info.factors(ViewSet(pool.q, seen)), H0, arm, views, criterion, Q=Q)
-    design.dropped = dropped
+    problem = design_problem(info, centre, pool, seen, board_ij, criterion, base_views)
+    design = select_views(problem.B, problem.H0, problem.arm, views, criterion, Q=problem.Q)
+    design.dropped = pool.dropped
     pick = np.sort(design.chosen)
+    ordered = (pd.order_for_travel(pool.q[pick], centre.q[0], robot.max_speed) if order and views > 1
+               else np.arange(views))
+    pick = pick[ordered]
     plan = pd.Plan(q=pool.q[pick], T_board_cam=pool.T_board_cam[pick], index=pool.index[pick],
-                   dropped=dropped, labels=[f"designed {k + 1}/{views}" for k in range(views)])
-    if order and len(plan) > 1:
-        ordered = pd.order_for_travel(plan.q, centre.q[0], robot.max_speed)
-        plan = pd.Plan(q=plan.q[ordered], T_board_cam=plan.T_board_cam[ordered], index=plan.index[ordered],
-                       dropped=dropped, labels=plan.labels)
+                   dropped=pool.dropped, labels=[f"designed {k + 1}/{views}" for k in range(views)])
     return centre, plan, design

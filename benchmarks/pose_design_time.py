@@ -1,0 +1,133 @@
+"""TRUE error against robot minutes: today's sphere plan against the designed one (issue 24 item 5).
+
+Each world is drawn as benchmarks/ablation_images.py ``--worlds`` draws it (a new seed and
+every error source from the documented ranges; the print read by a steel rule) and run
+through `armcal run` once per plan (rendered 1080p frames, MJPG, the whole routine):
+
+- ``sphere``: today's plan, routine.sphere.points (94) on the Fibonacci sphere;
+- ``a-optimal:N``, ``d-optimal:N``: routine.pose_design with N views chosen from 400 candidates
+  inside the same sphere (calibration/optimal_design.py).
+
+Robot time is the run's own (results/robot_time.json: simulated seconds of the simulated
+arm), the sphere step's and the whole run's. TRUE error: any flange point, mean over 200 fresh
+poses, approached from below as the routine approaches. Each run's own results.json scores
+its model in the joint box of ITS fitted poses, and a plan of fewer views spans a smaller box
+(an easier region), so every model is scored again here on one region per world: the
+calibrated region of today's run (its joint box as results.json states it), the same 200
+configurations for every plan (tools/routine/truth.py ``simulated_truth``).
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 5
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 5 --designs a-optimal:16 d-optimal:16
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ablation_images import drawn_world, realistic_cell, run  # noqa: E402
+
+
+def with_plan(cell: dict, plan: str) -> dict:
+    """The cell with ``plan``: "sphere" (as it is) or "CRITERION:VIEWS"."""
+    c = copy.deepcopy(cell)
+    if plan != "sphere":
+        method, views = plan.split(":")
+        c["routine"]["pose_design"] = {"method": method, "views": int(views)}
+    return c
+
+
+def rescore(cell_path: Path, session: Path, box_deg: np.ndarray) -> dict:
+    """The run's corrected model scored on the joint box ``box_deg`` (6, 2) deg."""
+    from armcal.cell_config import load_robot, load_yaml
+    from armcal.tools.routine.runner import CellContext
+    from armcal.tools.routine.truth import simulated_truth
+
+    ctx = CellContext.from_cell(load_yaml(cell_path), str(cell_path))
+    corrected = load_robot(session / "results" / "corrected.yaml").chain_only()
+    truth = simulated_truth(ctx, corrected, np.deg2rad(np.asarray(box_deg, float).T))
+    return truth["calibrated_region"]["unidirectional"]
+
+
+def reuse(workdir: Path, name: str) -> dict | None:
+    """A run already made into ``workdir`` (``--keep`` of an interrupted benchmark), or None."""
+    results = workdir / f"session-{name}" / "results" / "results.json"
+    if not results.exists():
+        return None
+    return {"name": name, "wall_s": float("nan"), "data": json.loads(results.read_text())}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--worlds", type=int, default=5)
+    ap.add_argument("--designs", nargs="*", default=["a-optimal:16", "d-optimal:16"])
+    ap.add_argument("--keep", type=Path, help="keep the cells and sessions in this folder")
+    args = ap.parse_args(argv)
+    plans = ["sphere", *args.designs]
+    base = realistic_cell()
+    print(f"# TRUE error (mm, any flange point, approached from below, 200 fresh poses in today's "
+          f"calibrated region) against robot time (simulated s); load {os.getloadavg()[0]:.1f}")
+    print("| world | plan | sphere views | robot time, sphere step s | robot time, run s | TRUE mean | TRUE p95 "
+          "| TRUE mean, own region | predicted mean | nominal |\n|---|---|---|---|---|---|---|---|---|---|",
+          flush=True)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        workdir = args.keep or Path(tmp)
+        workdir.mkdir(parents=True, exist_ok=True)
+        for k in range(args.worlds):
+            world = drawn_world(base, k)
+            box = None
+            for p, plan in enumerate(plans):
+                name = f"w{k}-p{p}"
+                r = reuse(workdir, name) or run(with_plan(world, plan), workdir, name)
+                if "failed" in r:
+                    print(f"| world {k} | {plan} | failed: {r['failed']} |", flush=True)
+                    continue
+                d = r["data"]
+                own = d["truth"]["calibrated_region"]
+                if box is None:
+                    box = np.array(own["joint_box_deg"])
+                rt = json.loads((workdir / f"session-{name}" / "results" / "robot_time.json").read_text())
+                s = rescore(workdir / f"{name}.yaml", workdir / f"session-{name}", box)
+                true = s["corrected"]["any_flange_point"]
+                row = {"world": k, "plan": plan, "views": d["poses"]["sphere_measured"],
+                       "sphere_s": rt["steps"]["sphere"]["motion_s"] + rt["steps"]["sphere"]["settling_s"],
+                       "total_s": rt["total_s"], "mean": true["mean_mm"], "p95": true["p95_mm"],
+                       "own": own["unidirectional"]["corrected"]["any_flange_point"]["mean_mm"],
+                       "predicted": d["joint"]["predicted_position_error_mm"]["mean_mm"],
+                       "nominal": s["nominal"]["any_flange_point"]["mean_mm"]}
+                rows.append(row)
+                print(f"| world {k} | {plan} | {row['views']} | {row['sphere_s']:.1f} | {row['total_s']:.1f} | "
+                      f"**{row['mean']:.4f}** | {row['p95']:.4f} | {row['own']:.4f} | {row['predicted']:.4f} | "
+                      f"{row['nominal']:.4f} |", flush=True)
+            if box is None:
+                print(f"| world {k} | today's run failed: no region to score on |", flush=True)
+    print("\n# per plan, over the worlds: the TRUE mean against today's, and the robot time against today's")
+    print("| plan | TRUE mean (median over worlds) | worlds at or below today's error | sphere step time / "
+          "today's | run time / today's |\n|---|---|---|---|---|")
+    today = {r["world"]: r for r in rows if r["plan"] == "sphere"}
+    for plan in plans:
+        mine = [r for r in rows if r["plan"] == plan and r["world"] in today]
+        if not mine:
+            continue
+        better = sum(1 for r in mine if r["mean"] <= today[r["world"]]["mean"])
+        ts = np.median([r["sphere_s"] / today[r["world"]]["sphere_s"] for r in mine])
+        tt = np.median([r["total_s"] / today[r["world"]]["total_s"] for r in mine])
+        print(f"| {plan} | {np.median([r['mean'] for r in mine]):.4f} | {better} of {len(mine)} | {ts:.2f} | "
+              f"{tt:.2f} |")
+    if args.keep:
+        (args.keep / "pose_design_time.json").write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
