@@ -17,7 +17,8 @@ calibrated region of today's run (its joint box as results.json states it), the 
 configurations for every plan (tools/routine/truth.py ``simulated_truth``).
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 5
-    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 5 --designs a-optimal:16 d-optimal:16
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 5 \
+        --designs a-optimal:16 d-optimal:16
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ablation_images import drawn_world, realistic_cell, run  # noqa: E402

@@ -311,6 +311,8 @@ def _criterion_after(Sigma: np.ndarray, B: np.ndarray, arm: np.ndarray, Q: np.nd
 def _value(Sa: np.ndarray, Q: np.ndarray | None, criterion: str) -> np.ndarray:
     Sa = 0.5 * (Sa + np.swapaxes(Sa, -1, -2))
     if criterion == "a-optimal":
+        if Q is None:
+            raise InputDataError("pose design: the a-optimal criterion needs the flange weight Q")
         return np.einsum("...ij,ji->...", Sa, Q)
     sign, logdet = np.linalg.slogdet(Sa)
     return np.where(sign > 0, logdet, np.inf)
