@@ -210,3 +210,17 @@ def test_the_dry_run_plans_the_designed_sphere(tmp_path, capsys):
     sphere = out[out.index("== sphere:"):]
     sphere = sphere[:sphere.index("== verification")] if "== verification" in sphere else sphere
     assert sphere.count("designed ") == 10 and "pose design a-optimal: 10 of" in out
+
+
+def test_the_summary_advises_twice_the_designed_views():
+    """With a designed sphere, "more views" names routine.pose_design.views, not the sphere's points."""
+    from armcal.tools.routine.settings import RoutineSettings
+    from armcal.tools.routine.summary import summary_items
+
+    from .test_run_summary import _budget, _data
+
+    data = _data()
+    data["joint"]["error_budget"] = _budget(print_scale=0.02, camera=0.0, corner_noise=0.8, arm_scatter=0.1)
+    text = dict(summary_items(data, RoutineSettings(pose_design="a-optimal", design_views=16)))["limited by"]
+    assert text.endswith("with twice the designed views (routine.pose_design.views: 32): expected 0.0133 mm")
+    assert "routine.sphere.points" not in text

@@ -148,6 +148,8 @@ def limited_by(data: dict, settings=None) -> str:
     points = getattr(settings, "sphere_points", None)
     more = ("twice the sphere points" if points is None
             else f"twice the sphere points (routine.sphere.points: {2 * points})")
+    if getattr(settings, "pose_design", "sphere") != "sphere":    # the sphere's views were designed
+        more = f"twice the designed views (routine.pose_design.views: {2 * settings.design_views})"
     scatter = (joint.get("residuals") or {}).get("joint_noise_sigma_deg")
     return limit_text(_budget(joint), print_advice=print_advice, more_views=more, scatter_deg=scatter)
 
