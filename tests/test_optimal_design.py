@@ -224,3 +224,28 @@ def test_the_summary_advises_twice_the_designed_views():
     text = dict(summary_items(data, RoutineSettings(pose_design="a-optimal", design_views=16)))["limited by"]
     assert text.endswith("with twice the designed views (routine.pose_design.views: 32): expected 0.0133 mm")
     assert "routine.sphere.points" not in text
+
+
+def test_a_designed_run_measures_its_views_and_replays_byte_identically(tmp_path, small_cell):
+    """The whole routine on the ideal simulated cell with a designed sphere of 10 views: the
+    sphere step measures exactly those, the arm gets better, and the replay (which re-measures
+    the recorded frames, so designs again from them) writes the same results.json."""
+    import json
+
+    from armcal.tools import replay, run
+
+    from .conftest import _cli, no_leaks
+
+    cell = small_cell(tmp_path, pose_design={"method": "a-optimal", "views": 10, "candidates": 150})
+    session = tmp_path / "session"
+    with no_leaks():
+        code, out = _cli(run.main, ["--cell", str(cell), "--session", str(session), "--yes"])
+    assert code == 0, out[-5:]
+    assert any(line.startswith("  pose design a-optimal: 10 of ") for line in out)
+    data = json.loads((session / "results" / "results.json").read_text())
+    assert data["poses"]["sphere_planned"] == 10 and data["poses"]["sphere_measured"] == 10
+    truth = data["truth"]["calibrated_region"]["unidirectional"]
+    assert truth["corrected"]["any_flange_point"]["mean_mm"] < 0.2 * truth["nominal"]["any_flange_point"]["mean_mm"]
+    with no_leaks():
+        code, printed = _cli(replay.main, [str(session), "--out", str(tmp_path / "replay")])
+    assert code == 0 and any("results.json is byte-identical to the live run's" in line for line in printed)
