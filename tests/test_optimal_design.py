@@ -20,6 +20,8 @@ from .test_pose_design import T_BASE_BOARD, T_FLANGE_CAM, WINDOW
 VIEWS = 12
 CANDIDATES = 160
 RANDOM_SUBSETS = 30
+# The tests that read the module's `designed` designs (seconds each) share one xdist worker
+# (docs/development.md, "Shared recorded runs").
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +73,7 @@ def designed(request, geometry):
             "problem": problem}
 
 
+@pytest.mark.xdist_group("optimal_design")
 def test_the_design_beats_random_subsets_of_the_same_size(designed):
     design, problem, pool = designed["design"], designed["problem"], designed["pool"]
     assert len(design.chosen) == VIEWS and len(set(design.chosen.tolist())) == VIEWS
@@ -83,6 +86,7 @@ def test_the_design_beats_random_subsets_of_the_same_size(designed):
     assert np.all(np.diff(design.history) < 0)
 
 
+@pytest.mark.xdist_group("optimal_design")
 def test_the_design_beats_the_fibonacci_sphere_of_the_same_size(geometry, designed):
     """Today's plan with as many points, weighed by the same criterion and base."""
     g, problem = geometry, designed["problem"]
@@ -97,6 +101,7 @@ def test_the_design_beats_the_fibonacci_sphere_of_the_same_size(geometry, design
     assert designed["design"].criterion < today
 
 
+@pytest.mark.xdist_group("optimal_design")
 def test_every_designed_pose_passed_the_plans_checks(geometry, designed):
     g, plan, pool = geometry, designed["plan"], designed["pool"]
     robot = g["robot"]
@@ -114,6 +119,7 @@ def test_every_designed_pose_passed_the_plans_checks(geometry, designed):
     assert set(plan.index.tolist()) <= set(pool.index.tolist()) and len(set(plan.index.tolist())) == VIEWS
 
 
+@pytest.mark.xdist_group("optimal_design")
 def test_the_design_is_a_function_of_its_inputs(geometry, designed):
     """A resumed or replayed run designs the same plan."""
     _, again, design = _design(geometry, designed["criterion"])
