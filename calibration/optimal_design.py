@@ -33,7 +33,7 @@ Synopsis::
 
     centre, plan, design = designed_sphere_plan(robot, T_base_board, T_flange_cam, camera,
                                                 board_ij, square_mm, size_mm, aim, q_start,
-                                                criterion="a-optimal", views=24, base_views=made)
+                                                criterion="a-optimal", views=16, base_views=made)
     plan.q            # (views, 6) rad, in travel order
     design.criterion  # criterion after greedy and exchange (design.history: per step)
 
@@ -452,7 +452,7 @@ def design_problem(info: InformationModel, centre: pd.Plan, pool: pd.Plan, seen:
 def designed_sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray, camera,
                          board_ij: np.ndarray, square_mm: float, board_size_mm: tuple[float, float],
                          aim_board_mm: np.ndarray, q_start: np.ndarray, *, criterion: str = "a-optimal",
-                         views: int = 24, candidates: int = 400, distance_mm: float = 300.0,
+                         views: int = 16, candidates: int = 400, distance_mm: float = 300.0,
                          radius_mm: float = 75.0, orientation: str = "varied",
                          max_tilt_deg: float = 20.0, max_roll_deg: float = 30.0, seed: int = 0,
                          base_views: ViewSet | None = None, priors=None,

@@ -66,7 +66,7 @@ class RoutineSettings:
     """``routine.pose_design.method``: ``sphere`` (routine.sphere.points on the Fibonacci
     sphere) or ``d-optimal`` / ``a-optimal`` (calibration/optimal_design.py): ``design_views``
     chosen from ``design_candidates`` poses inside the same sphere."""
-    design_views: int = 24
+    design_views: int = 16
     design_candidates: int = 400
 
     @classmethod
