@@ -86,8 +86,8 @@ def main(argv=None) -> int:
         for k in range(args.worlds):
             world = drawn_world(base, k)
             box = None
-            for p, plan in enumerate(plans):
-                name = f"w{k}-p{p}"
+            for plan in plans:
+                name = f"w{k}-{plan.replace(':', '-')}"
                 r = reuse(workdir, name) or run(with_plan(world, plan), workdir, name)
                 if "failed" in r:
                     print(f"| world {k} | {plan} | failed: {r['failed']} |", flush=True)
