@@ -177,7 +177,7 @@ def test_the_setting_defaults_to_todays_sphere(tmp_path):
 
 @pytest.mark.parametrize("value, words", [
     ({"method": "e-optimal"}, "routine.pose_design.method: expected one of sphere, d-optimal, a-optimal, got "),
-    ({"method": "a-optimal", "views": 2}, "routine.pose_design.views: expected an integer >= 3, got 2"),
+    ({"method": "a-optimal", "views": 9}, "routine.pose_design.views: expected an integer >= 10, got 9"),
     ({"views": 50, "candidates": 40}, "routine.pose_design.candidates: expected at least routine.pose_design.views"),
     ({"budget": 10}, "routine.pose_design.budget: unknown key (expected one of candidates, method, views)"),
     ("a-optimal", "routine.pose_design: expected a mapping"),

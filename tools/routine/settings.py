@@ -89,7 +89,7 @@ class RoutineSettings:
         measured, measured_sigma = _board_measurement(jt, d.board_measured_sigma_mm)
         pdz = f.sub("pose_design") if f.has("pose_design") else Fields({}, source, "routine.pose_design")
         pdz.unknown_keys({"method", "views", "candidates"})
-        design_views = pdz.integer("views", d.design_views, min=3, max=MAX_POSES)
+        design_views = pdz.integer("views", d.design_views, min=10, max=MAX_POSES)
         design_candidates = pdz.integer("candidates", d.design_candidates, min=10, max=MAX_POSES)
         if design_candidates < design_views:
             raise pdz.error("candidates", f"expected at least routine.pose_design.views ({design_views}) "
