@@ -64,7 +64,8 @@ CANDIDATE_SEED_OFFSET = 2000
 seed + 1001): no candidate is a verification pose."""
 WEAK_POSE_PRIOR = (1000.0, 1.0)
 """Prior sigma (mm, rad) on the mount and board pose in the design only: keeps the information
-invertible before any view; 1e-6 of what one view gives, so no choice depends on it."""
+invertible before the views that determine them (the base views do); far below what one view
+gives, so no choice depends on it."""
 CHUNK_VIEWS = 40
 
 
