@@ -255,3 +255,23 @@ def test_a_designed_run_measures_its_views_and_replays_byte_identically(tmp_path
     with no_leaks():
         code, printed = _cli(replay.main, [str(session), "--out", str(tmp_path / "replay")])
     assert code == 0 and any("results.json is byte-identical to the live run's" in line for line in printed)
+
+
+def test_the_designed_sphere_keeps_to_the_cells_narrower_joint_limits(tmp_path, capsys):
+    """The cell's safety limits (narrower than the robot file's) bound every designed target,
+    as they bound today's sphere (test_cli_run.py): the design plans on the controller's limits."""
+    from armcal.tools import run
+
+    cell = load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml")
+    cell["safety"]["joint_limits_deg"] = [[-170, 170], [-90, 150], [-150, 150], [-180, 180], [-125, 125], [-8, 8]]
+    cell["routine"]["hand_eye"] = {"joint6_deg": [-6, -3, 0, 3], "joint5_deg": [-45, -20, 0, 20, 45]}
+    cell["routine"]["pose_design"] = {"method": "d-optimal", "views": 10, "candidates": 200}
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    assert run.main(["--cell", str(path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    sphere = out[out.index("== sphere:"):out.index("== verification")]
+    q6 = [float(line.split("q = [")[1].split("]")[0].split(",")[5]) for line in sphere.splitlines()
+          if "designed " in line and "q = [" in line]
+    assert len(q6) == 10 and max(abs(v) for v in q6) <= 8 - 2 + 1e-9    # the limit less the planning margin
+    assert "joint 6 would be at" in sphere       # candidates beyond it were dropped, with the reason
