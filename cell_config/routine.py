@@ -15,7 +15,8 @@ from .scale_references import ReferenceSpec, parse_references
 
 ROUTINE_KEYS = {"settle_s", "approach_deg", "hand_eye", "board_frame", "sphere", "holdout_fraction",
                 "verification_points", "verification_orientation", "measurement", "frame_rotation", "method", "retries",
-                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint"}
+                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint", "pose_design"}
+POSE_DESIGNS = ("sphere", "d-optimal", "a-optimal")
 
 
 # More poses than any calibration needs (the paper uses 94), few enough that planning stays
@@ -67,6 +68,12 @@ class RoutineSettings:
     scale_references: tuple[ReferenceSpec, ...] = ()
     """Parsed ``routine.joint.scale_references`` (:mod:`.scale_references`), placed on the
     board by ``resolve_references``."""
+    pose_design: str = "sphere"
+    """``routine.pose_design.method``: ``sphere`` (routine.sphere.points on the Fibonacci
+    sphere) or ``d-optimal`` / ``a-optimal`` (calibration/optimal_design.py): ``design_views``
+    chosen from ``design_candidates`` poses inside the same sphere."""
+    design_views: int = 16
+    design_candidates: int = 400
 
     @classmethod
     def from_section(cls, f: Fields) -> RoutineSettings:
@@ -126,7 +133,21 @@ class RoutineSettings:
             compliance=compliance,
             corner_noise_px=jt.number("corner_noise_px", d.corner_noise_px, min=1e-6, max=100.0),
             scale_references=parse_references(jt),
+            **_pose_design(f, d),
         )
+
+
+def _pose_design(f: Fields, d: RoutineSettings) -> dict:
+    """``routine.pose_design`` ({method, views, candidates}) as RoutineSettings keywords."""
+    pdz = f.sub("pose_design") if f.has("pose_design") else Fields({}, f.source, "routine.pose_design")
+    pdz.unknown_keys({"method", "views", "candidates"})
+    views = pdz.integer("views", d.design_views, min=10, max=MAX_POSES)
+    candidates = pdz.integer("candidates", d.design_candidates, min=10, max=MAX_POSES)
+    if candidates < views:
+        raise pdz.error("candidates", f"expected at least routine.pose_design.views ({views}) "
+                                      f"candidate poses, got {candidates}")
+    return {"pose_design": pdz.text("method", d.pose_design, choices=POSE_DESIGNS),
+            "design_views": views, "design_candidates": candidates}
 
 
 def _board_measurement(jt: Fields, default_sigma_mm: float) -> tuple[tuple[float, float] | None, float]:

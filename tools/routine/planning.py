@@ -112,9 +112,22 @@ class Planner:
             design.board_moves_plan, self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
             q_start, st.board_travel_mm, st.board_steps, **self._check_field())
 
-    def sphere(self, q_start, T_base_board, T_flange_cam, T_board_cam0) -> tuple[design.Plan, design.Plan]:
-        """(the centre pose, the sphere about it) above the board point under the start pose."""
+    def sphere(self, q_start, T_base_board, T_flange_cam, T_board_cam0, base_views=None,
+               say: Callable[[str], None] | None = None) -> tuple[design.Plan, design.Plan]:
+        """(the centre pose, the sphere about it) above the board point under the start pose.
+
+        With ``routine.pose_design`` d-optimal or a-optimal the sphere's poses are chosen by
+        their information (tools/routine/designed_plan.py) given ``base_views``, the fitted
+        views made so far (an ``optimal_design.ViewSet``; None: none yet, as in a dry run);
+        ``say`` gets the design's one-line summary."""
         st = self.ctx.settings
+        if st.pose_design != "sphere":
+            from .designed_plan import designed_sphere
+
+            return self.planned(
+                "sphere", "a larger routine.sphere.distance_mm, a smaller radius_mm or fewer "
+                "routine.pose_design.views", designed_sphere, self, q_start, T_base_board, T_flange_cam,
+                design.board_point_under(T_board_cam0), base_views, say, self._check_field())
         return self.planned(
             "sphere", "a larger routine.sphere.distance_mm or a smaller radius_mm", design.sphere_plan,
             self.plan_robot, T_base_board, T_flange_cam, self.camera_model,
@@ -154,7 +167,7 @@ def dry_run_plans(run: RunContext) -> dict[str, design.Plan]:
     planner = run.planner(ctx.camera_model)
     p6, p5 = planner.hand_eye(q_start, T_base_board, mount)
     px, _, py, _ = planner.board_moves(q_start, T_base_board, mount)
-    centre, sphere = planner.sphere(q_start, T_base_board, mount, m.T_board_cam)
+    centre, sphere = planner.sphere(q_start, T_base_board, mount, m.T_board_cam, None, run.progress.say)
     plans = {"hand-eye joint 6": p6, "hand-eye joint 5": p5, "board frame X": px,
              "board frame Y": py, "sphere centre": centre, "sphere": sphere}
     if ctx.settings.verification_points:

@@ -152,8 +152,10 @@ def motion_summary(settings: RoutineSettings, limits: SafetyLimits) -> str:
         f"angles around the start pose (up to {max(map(abs, st.joint6_deg)):g} and "
         f"{max(map(abs, st.joint5_deg)):g} deg)",
         f"  board frame: straight moves of {st.board_travel_mm:g} mm along base X and Y",
-        f"  sphere: {st.sphere_points} poses on a {st.sphere_radius_mm:g} mm sphere "
-        f"{st.sphere_distance_mm:g} mm from the board ({st.orientation} orientation), "
+        (f"  sphere: {st.design_views} poses chosen ({st.pose_design}) from {st.design_candidates} "
+         f"candidates in a {st.sphere_radius_mm:g} mm sphere " if st.pose_design != "sphere" else
+         f"  sphere: {st.sphere_points} poses on a {st.sphere_radius_mm:g} mm sphere ")
+        + f"{st.sphere_distance_mm:g} mm from the board ({st.orientation} orientation), "
         f"then {st.verification_points} verification poses",
         *([f"  each pose reached through the point {st.approach_deg:g} deg below it in every joint"]
           if st.approach_deg > 0 else []),

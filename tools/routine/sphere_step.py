@@ -56,8 +56,15 @@ def measure_sphere(run: RunContext, state: RoutineState, hand_eye: HandEyeStage,
                    board: BoardFrameStage) -> SphereStage:
     """Plan and observe the centre and the sphere; refuses a centre that did not measure."""
     he = hand_eye.result
+    base_views = None
+    if run.ctx.settings.pose_design != "sphere":       # the design builds on the views made so far
+        from .designed_plan import views_made
+
+        base_views = views_made(state.intrinsics.views if state.intrinsics is not None else (),
+                                run.observer.made)
     centre_plan, sphere_plan = run.planner(state.camera_model).sphere(
-        state.q_start_rad, board.T_base_board, he.T_flange_cam, state.T_board_cam0)
+        state.q_start_rad, board.T_base_board, he.T_flange_cam, state.T_board_cam0, base_views,
+        run.progress.say)
     centre = run.observe_plan("centre", centre_plan, state.measure)[0]
     if not centre.ok:
         raise RoutineError(f"sphere: the centre pose did not measure ({centre.reason})")
