@@ -48,11 +48,12 @@ def with_plan(cell: dict, plan: str) -> dict:
 
 def rescore(cell_path: Path, session: Path, box_deg: np.ndarray) -> dict:
     """The run's corrected model scored on the joint box ``box_deg`` (6, 2) deg."""
-    from armcal.cell_config import load_robot, load_yaml
+    from armcal.cell_config import load_robot
+    from armcal.drivers.cell import load_cell
     from armcal.tools.routine.runner import CellContext
     from armcal.tools.routine.truth import simulated_truth
 
-    ctx = CellContext.from_cell(load_yaml(cell_path), str(cell_path))
+    ctx = CellContext.from_cell(load_cell(str(cell_path)))
     corrected = load_robot(session / "results" / "corrected.yaml").chain_only()
     truth = simulated_truth(ctx, corrected, np.deg2rad(np.asarray(box_deg, float).T))
     return truth["calibrated_region"]["unidirectional"]
