@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import gc
 import io
+import json
 import os
+import shutil
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -25,9 +29,64 @@ _ONE_THREAD = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
 
 
 def pytest_configure(config):
+    config.addinivalue_line("markers", "long_run: the test runs a whole routine (tens of CPU seconds); "
+                            "it is scheduled before the short tests (conftest.py)")
     if getattr(config.option, "numprocesses", None) and "PYTEST_XDIST_WORKER" not in os.environ:
         for name in _ONE_THREAD:
             os.environ.setdefault(name, "1")
+
+
+def pytest_collection_modifyitems(items):
+    """The tests marked long_run first, else in collection order. Under ``--dist loadgroup``
+    xdist hands out the xdist groups first (the larger first) and then single tests in
+    collection order: a whole routine run collected late (test_routine_charuco.py,
+    test_sim_placement.py) would start when the other worker has little left and end the run
+    alone. Moved to the front of the single tests, it runs while the other worker works
+    through the short ones."""
+    items.sort(key=lambda item: item.get_closest_marker("long_run") is None)
+
+
+def _recorded_once(tmp_path_factory, name: str, record: Callable[[Path], None]) -> Path:
+    """The folder ``name`` that ``record(folder)`` filled, recorded ONCE per test session even
+    under xdist: the first worker to ask records it (holding a lock on a file beside the
+    workers' own temporary folders) and the others wait for it and read the same folder
+    (the recipe of pytest-xdist's docs, "Making session-scoped fixtures execute only once").
+    ``record`` must leave everything the tests read in ``folder`` (a session; printed lines as
+    a file, _write_printed): a worker that did not record it has nothing else. A recording that
+    failed in one worker is recorded again by the next one to ask, so each sees the failure.
+    Without xdist: one recording in a fresh folder of this process."""
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        folder = tmp_path_factory.mktemp(name)
+        record(folder)
+        return folder
+    root = tmp_path_factory.getbasetemp().parent        # pytest-N/, the parent of popen-gwK/
+    folder, done = root / name, root / f"{name}.done"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)                 # released when the file closes
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)    # what a failed recording left
+            folder.mkdir()
+            record(folder)
+            done.touch()
+    return folder
+
+
+@pytest.fixture(scope="session")
+def recorded_once(tmp_path_factory):
+    """The function (name, record) -> folder of _recorded_once: ``record(folder)`` run once per
+    test session, whichever xdist worker asks first."""
+    return lambda name, record: _recorded_once(tmp_path_factory, name, record)
+
+
+def _write_printed(folder: Path, code: int, printed: list[str]) -> None:
+    """A command's exit code and printed lines as folder/printed.json (what _recorded_once's readers in
+    another worker read back with _read_printed)."""
+    (folder / "printed.json").write_text(json.dumps({"code": code, "out": printed}))
+
+
+def _read_printed(folder: Path) -> tuple[int, list[str]]:
+    data = json.loads((folder / "printed.json").read_text())
+    return data["code"], data["out"]
 
 
 def _links() -> dict[str, str]:
@@ -193,25 +252,41 @@ def true_error_is_well_below_nominal():
     return _true_error_is_well_below_nominal
 
 
+def _record_realistic_run(folder: Path) -> None:
+    from armcal.tools import run
+
+    cell = _small_cell(folder, "sim-edv6007.yaml")
+    with no_leaks():
+        code, out = _cli(run.main, ["--cell", str(cell), "--session", str(folder / "session"), "--yes"])
+    _write_printed(folder, code, out)
+
+
 @pytest.fixture(scope="session")
-def realistic_run(tmp_path_factory):
+def realistic_run(recorded_once):
     """ONE ``armcal run --yes`` of the realistic sim-edv6007 cell (every error source of a real
     cell at mid values, no camera model: step 0 calibrates the intrinsics), with the reduced
-    routine of ``small_cell``, recorded once for the tests that inspect and replay it
-    (tests/test_routine_e2e.py: its TRUE error; tests/test_run_summary.py: what it prints
-    last). {"cell", "session", "code", "out": the printed lines, "tmp"}. Under xdist these
-    tests share the group "realistic_run", so one worker records it."""
-    tmp = tmp_path_factory.mktemp("realistic")
-    return _recorded_run(tmp, _small_cell(tmp, "sim-edv6007.yaml"))
+    routine of ``small_cell``, recorded once per test session for the tests that inspect and
+    replay it (tests/test_routine_e2e.py: its TRUE error; tests/test_run_summary.py: what it
+    prints last; tests/test_robot_time.py, tests/test_sim_determinism.py). {"cell", "session",
+    "code", "out": the printed lines, "tmp"}. Under xdist these tests share the group
+    "realistic_run", so that one worker reads it while the other runs the rest of the suite."""
+    folder = recorded_once("realistic", _record_realistic_run)
+    code, out = _read_printed(folder)
+    return {"cell": folder / "cell.yaml", "session": folder / "session", "code": code, "out": out, "tmp": folder}
 
 
 @pytest.fixture(scope="session")
-def realistic_replay(realistic_run):
+def realistic_replay(realistic_run, recorded_once):
     """ONE ``armcal replay --quiet`` of realistic_run's session: {"out": its folder, "code",
     "printed": its lines}."""
     from armcal.tools import replay
 
-    out = realistic_run["tmp"] / "replay"
-    with no_leaks():
-        code, printed = _cli(replay.main, [str(realistic_run["session"]), "--out", str(out), "--quiet"])
-    return {"out": out, "code": code, "printed": printed}
+    def record(folder: Path) -> None:
+        with no_leaks():
+            code, printed = _cli(replay.main, [str(realistic_run["session"]), "--out", str(folder / "replay"),
+                                               "--quiet"])
+        _write_printed(folder, code, printed)
+
+    folder = recorded_once("realistic_replay", record)
+    code, printed = _read_printed(folder)
+    return {"out": folder / "replay", "code": code, "printed": printed}

@@ -196,6 +196,7 @@ class _StopAfter(Progress):
             raise KeyboardInterrupt
 
 
+@pytest.mark.long_run
 def test_intrinsics_step_calibrates_the_simulated_camera_and_resumes(tmp_path):
     """Step 0 on a cell without a camera model: planned views of the board, then calibration;
     interrupted after 4 views, the resumed step takes those over and measures only the rest."""

@@ -28,9 +28,12 @@ from armcal.cell_config import ROOT
 from armcal.drivers.session import SessionReader
 from armcal.drivers.session import format as fmt
 
-# Every test here reads the module's ``baseline`` run: under xdist (make test) they run on one
-# worker, which records it once.
-pytestmark = pytest.mark.xdist_group("fault_baseline")
+# Every test here reads the module's ``baseline`` run, recorded once per session whichever worker
+# asks first (conftest.py's recorded_once). Under xdist (make test) the tests form two groups of
+# about the same CPU time, the interruption chains and the refusals, so that two workers share
+# them (docs/development.md, "Tests"); a group's tests run on one worker, one after another.
+FAULT_CHAINS = pytest.mark.xdist_group("fault_chains")
+FAULT_REFUSALS = pytest.mark.xdist_group("fault_refusals")
 
 SCALE = 0.4
 SPHERE_POINTS = 20
@@ -190,15 +193,19 @@ def observations(session: Path) -> list[tuple[str, str]]:
             if e["kind"] == "observation"]
 
 
-@pytest.fixture(scope="module")
-def baseline(tmp_path_factory):
-    """The uninterrupted run of the shortened cell."""
-    d = tmp_path_factory.mktemp("fault")
-    cell = small_cell(d)
-    session = d / "baseline"
-    done = armcal("run", "--cell", str(cell), "--session", str(session), "--quiet")
+def _record_baseline(d: Path) -> None:
+    done = armcal("run", "--cell", str(small_cell(d)), "--session", str(d / "baseline"), "--quiet")
     assert done.returncode == 0, done.stderr
-    return {"dir": d, "cell": cell, "session": session, "observations": observations(session),
+
+
+@pytest.fixture(scope="module")
+def baseline(recorded_once):
+    """The uninterrupted run of the shortened cell, recorded once for both xdist groups
+    (conftest.py's recorded_once); each test writes its own sessions beside it, under names
+    of its own."""
+    d = recorded_once("fault", _record_baseline)
+    session = d / "baseline"
+    return {"dir": d, "cell": d / "cell.yaml", "session": session, "observations": observations(session),
             "results": (session / "results" / "results.json").read_bytes()}
 
 
@@ -216,7 +223,7 @@ def _run_chain(baseline, name: str, hooks: list[dict]) -> tuple[Path, list[int]]
     return session, codes
 
 
-def _check_resumed_and_replayed(baseline, session: Path, n_runs: int):
+def _check_resumed_and_replayed(baseline, session: Path, n_runs: int) -> str:
     s = SessionReader(session)
     assert len(s.runs()) == n_runs
     assert [e["seq"] for e in s.events] == list(range(len(s.events)))
@@ -226,8 +233,10 @@ def _check_resumed_and_replayed(baseline, session: Path, n_runs: int):
     replayed = armcal("replay", str(session), "--quiet")
     assert replayed.returncode == 0, replayed.stderr
     assert "results.json is byte-identical to the live run's" in replayed.stdout
+    return replayed.stdout
 
 
+@FAULT_CHAINS
 def test_sigint_at_many_points_then_resume_and_replay(baseline):
     obs = baseline["observations"]
     hooks = [
@@ -245,9 +254,13 @@ def test_sigint_at_many_points_then_resume_and_replay(baseline):
     assert codes == [130] * len(hooks)   # each hook fired: every run was interrupted
     kinds = [e["kind"] for e in SessionReader(session).events]
     assert kinds.count("interrupted") == len(hooks)
-    _check_resumed_and_replayed(baseline, session, len(hooks) + 1)
+    printed = _check_resumed_and_replayed(baseline, session, len(hooks) + 1)
+    # the replay names how each recorded run ended (what tests/test_routine_e2e.py once checked
+    # on its in-process Ctrl-C and resume)
+    assert f"replayed {len(hooks) + 1} run(s): {', '.join(['interrupted'] * len(hooks) + ['completed'])}" in printed
 
 
+@FAULT_CHAINS
 def test_sigkill_at_many_points_then_resume_and_replay(baseline):
     obs = baseline["observations"]
     hooks = [
@@ -267,6 +280,7 @@ def test_sigkill_at_many_points_then_resume_and_replay(baseline):
     _check_resumed_and_replayed(baseline, session, len(hooks) + 1)
 
 
+@FAULT_CHAINS
 def test_torn_completed_line_replays_and_resumes(baseline):
     """A copy of the finished session whose last line, `completed`, was cut mid-write."""
     session = baseline["dir"] / "torn"
@@ -297,6 +311,7 @@ def _one_error_line(stderr: str, *needles: str) -> str:
     return errors[0]
 
 
+@FAULT_REFUSALS
 def test_a_second_run_on_a_session_being_recorded_is_refused(baseline):
     """Two real `armcal run` processes on one session: the second (resume, or a new run on the
     same folder) is refused naming the first one's pid, and the first records on undisturbed."""
@@ -323,6 +338,7 @@ def test_a_second_run_on_a_session_being_recorded_is_refused(baseline):
     _check_resumed_and_replayed(baseline, session, 1)
 
 
+@FAULT_REFUSALS
 def test_sigterm_and_sighup_stop_the_arm_like_ctrl_c(baseline):
     """A real SIGTERM, then (in the resumed run) a real SIGHUP, sent by the test to `armcal run`
     while it waits for a move: each run sends the interrupt's stop, records `interrupted` and
@@ -360,6 +376,7 @@ def test_sigterm_and_sighup_stop_the_arm_like_ctrl_c(baseline):
 DEV_FULL = Path("/dev/full")   # every write to it fails with ENOSPC, from the kernel
 
 
+@FAULT_REFUSALS
 def test_a_full_disk_is_a_clear_error_and_the_session_resumes_and_replays(baseline):
     """ENOSPC at five places, one per run, each run resumed after it: a frame's image (real
     ENOSPC: its temporary file is a link to /dev/full), a move's event line after the move
@@ -415,6 +432,7 @@ def _resume(baseline, session: Path) -> subprocess.CompletedProcess:
     return armcal("run", "--cell", str(baseline["cell"]), "--session", str(session), "--quiet", "--resume")
 
 
+@FAULT_REFUSALS
 def test_damaged_session_folders_are_one_line_errors(baseline):
     """events.jsonl as a folder (replay, resume) and images/ as a file (resume)."""
     session = _copy(baseline, "events-folder")
@@ -431,6 +449,7 @@ def test_damaged_session_folders_are_one_line_errors(baseline):
     _one_error_line(done.stderr, f"{session / fmt.IMAGES}: is not a folder")
 
 
+@FAULT_REFUSALS
 def test_resume_refuses_a_session_whose_image_is_missing_or_altered(baseline):
     session = _copy(baseline, "image-missing")
     frame = SessionReader(session).frames()[5]

@@ -201,16 +201,7 @@ def test_identification_reaches_the_noise_floor(calibrated):
     assert data["verification"]["after_mm"]["mean"] < data["verification"]["before_mm"]["mean"]
 
 
-@ON_CALIBRATED
-def test_replay_reproduces_the_live_result_exactly(calibrated, capsys):
-    session = calibrated["session"]
-    out = calibrated["tmp"] / "replay"
-    assert replay_cli.main([str(session), "--out", str(out), "--quiet"]) == 0
-    assert (out / RESULTS).read_bytes() == (session / "results" / RESULTS).read_bytes()
-    said = capsys.readouterr().out
-    assert "interrupted, completed" in said and "byte-identical" in said
-
-
+@pytest.mark.long_run
 @pytest.mark.parametrize("what", ["fault", "estop"])
 def test_fault_and_estop_mid_sweep_stop_cleanly(tmp_path, what, small_cell):
     cell = small_cell(tmp_path)

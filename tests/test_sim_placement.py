@@ -69,6 +69,7 @@ def test_a_given_key_is_kept_and_the_others_derived():
     assert world.T_board_cam_at(world.arm.true_joints())[2, 3] == pytest.approx(-300.0, abs=10.0)
 
 
+@pytest.mark.long_run
 def test_the_whole_routine_on_sim_ur10e(tmp_path, small_cell, recorded_run, true_error_is_well_below_nominal):
     """``armcal run`` end to end on the UR10e cell whose layout is derived (reduced routine):
     the TRUE error at any flange point falls from the nominal's to at most 0.05 mm (issue 21's
