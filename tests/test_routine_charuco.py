@@ -17,16 +17,30 @@ from armcal.tools import run
 from armcal.tools.routine.live import COMPLETED
 from armcal.tools.routine.report import RESULTS
 
+# Shorter than conftest.py's small_cell (5 + 5 hand-eye, 5 + 5 board frame, 36 sphere, 8
+# verification poses): a ChArUco view costs about 1.8 CPU s (the board drawn in this process,
+# OpenCV's detector on ~1000 markers), so the test's run was 157 of the suite's 823 CPU s.
+# With these 4 + 4, 3 + 3, 24 and 6 poses (and step 0's 20 views) it measured 123 CPU s and
+# 0.2489 -> 0.0144 mm (0.058 x nominal; twice the region 0.4825 -> 0.0292 mm), well inside
+# what the test asserts (docs/benchmarks.md, "The test suite's time").
+FEWER_POSES = {"hand_eye": {"joint6_deg": [-60, -20, 20, 60], "joint5_deg": [-45, -15, 15, 45]},
+               "board_frame": {"travel_mm": 100, "steps": 3}, "verification_points": 6}
+SPHERE_POINTS = 24
+
 
 @pytest.fixture(scope="module")
 def charuco_run(tmp_path_factory, small_cell, recorded_run):
-    """ONE ``armcal run --yes`` of the ChArUco cell with the end-to-end tests' reduced routine
-    (conftest.py's small_cell: 5 + 5 hand-eye, 5 + 5 board frame, 36 sphere, 8 verification
-    poses); step 0 calibrates the camera (the cell gives no model)."""
+    """ONE ``armcal run --yes`` of the ChArUco cell with a reduced routine (FEWER_POSES,
+    SPHERE_POINTS); step 0 calibrates the camera (the cell gives no model)."""
     tmp = tmp_path_factory.mktemp("charuco")
-    return recorded_run(tmp, small_cell(tmp, "sim-edv6007-charuco.yaml"))
+    path = small_cell(tmp, "sim-edv6007-charuco.yaml", **FEWER_POSES)
+    cell = load_yaml(path)
+    cell["routine"]["sphere"]["points"] = SPHERE_POINTS
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    return recorded_run(tmp, path)
 
 
+@pytest.mark.long_run
 @pytest.mark.xdist_group("charuco_run")
 def test_the_charuco_cell_calibrates_end_to_end_and_its_true_error_falls_well_below_nominal(
         charuco_run, true_error_is_well_below_nominal):
@@ -37,7 +51,8 @@ def test_the_charuco_cell_calibrates_end_to_end_and_its_true_error_falls_well_be
     assert data["camera_calibration"] is not None
     truth = data["truth"]
     # the headline figure (docs/simulation.md): any flange point, approached as the routine
-    # approaches, on 200 fresh poses; measured once 0.255 -> 0.0115 mm (calibrated region)
+    # approaches, on 200 fresh poses; measured once 0.255 -> 0.0115 mm (calibrated region) with
+    # small_cell's routine, 0.2489 -> 0.0144 mm with this shorter one
     true_error_is_well_below_nominal(truth, ratio=0.2, limit_mm=0.04)
     # every observation was measured with ChArUco ids: thousands of corners per view, none of
     # the coded board's decoding diagnostics
