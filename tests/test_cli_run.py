@@ -196,6 +196,7 @@ class _StopAfter(Progress):
             raise KeyboardInterrupt
 
 
+@pytest.mark.long_run
 def test_intrinsics_step_calibrates_the_simulated_camera_and_resumes(tmp_path):
     """Step 0 on a cell without a camera model: planned views of the board, then calibration;
     interrupted after 4 views, the resumed step takes those over and measures only the rest."""
@@ -242,10 +243,10 @@ def test_shipped_cells_load(name):
     from armcal.drivers.controller.base import SafetyLimits
     from armcal.tools.routine.runner import CellContext
 
-    cell, source = load_cell(f"cells/{name}")
-    ctx = CellContext.from_cell(cell, source)
+    cell = load_cell(f"cells/{name}")
+    ctx = CellContext.from_cell(cell)
     assert ctx.settings.mount_guess_T_flange_cam is not None
     assert ctx.settings.measurement == "all"
-    limits = SafetyLimits.from_cell(cell, source, ctx.robot)
+    limits = SafetyLimits.from_section(cell.require_safety(), ctx.robot)
     assert np.all(limits.joint_limits_rad[:, 0] >= ctx.robot.limits[:, 0])
     assert ctx.simulated == (name.startswith("sim-"))

@@ -93,10 +93,10 @@ class V4L2Camera(Camera):
         self.set_calls: list[tuple[int, float]] = []  # (property, value) in the order sent
 
     @classmethod
-    def _options_from_section(cls, f: Fields) -> dict[str, Any]:
+    def options_from_section(cls, f: Fields) -> dict[str, Any]:
         opts = cls.common_options(f)
         buffers = f.raw("buffers", None)
-        opts.update(device=f.str("device", "/dev/video0"),
+        opts.update(device=f.text("device", "/dev/video0"),
                     buffers=None if buffers is None else f.integer("buffers", min=1, max=10),
                     reopen_after_failed_grabs=f.integer("reopen_after_failed_grabs", 3, min=1, max=1000))
         return opts

@@ -2,7 +2,7 @@
 
 ::
 
-    with open_check_camera(cell, source) as cam:            # the cell's backend
+    with open_check_camera(load_cell(name)) as cam:        # the cell's backend
         check, extras, frame = check_once(cam, layout, model)
         cv2.imwrite("check.png", annotate(gray, check, extras))
 
@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from armcal.calibration.vision.setup_check import FrameCheck, Thresholds, check_frame, print_scale_prior
+from armcal.cell_config.cell import Cell
 from armcal.cell_config.errors import ConfigError, RoutineError
 
 if TYPE_CHECKING:
@@ -99,16 +100,16 @@ def preflight_camera_check(run: RunContext) -> FrameCheck:
 class _CheckCamera:
     """The cell's camera opened for the check, and the simulated world it may need."""
 
-    def __init__(self, cell: dict, source: str):
-        from armcal.drivers.cell import camera_backend_name, open_camera
+    def __init__(self, cell: Cell):
+        from armcal.drivers.cell import open_camera
 
         self.world = None
-        if camera_backend_name(cell, source) == "simulated":
+        if cell.require_camera().backend == "simulated":
             from armcal.drivers.sim.world import SimulatedWorld
 
             # the arm stands at the cell's start joints; nothing is served, nothing moves
-            self.world = SimulatedWorld.from_cell(cell, source)
-        self.camera = open_camera(cell, source, world=self.world)
+            self.world = SimulatedWorld.from_cell(cell)
+        self.camera = open_camera(cell, world=self.world)
 
     def __enter__(self):
         return self.camera
@@ -117,9 +118,9 @@ class _CheckCamera:
         self.camera.close()
 
 
-def open_check_camera(cell: dict, source: str) -> _CheckCamera:
+def open_check_camera(cell: Cell) -> _CheckCamera:
     """Context manager yielding the cell's camera, opened (simulated: at the start joints)."""
-    return _CheckCamera(cell, source)
+    return _CheckCamera(cell)
 
 
 class _LatestFrame:

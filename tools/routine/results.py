@@ -88,7 +88,7 @@ def results_data(run: RunContext, s: StageResults) -> dict[str, Any]:
     calib = s.state.intrinsics.calibration if s.state.intrinsics is not None else None
     plan = s.sphere.sphere_plan
     return {
-        "cell": run.ctx.cell.get("name", run.ctx.source),
+        "cell": run.ctx.cell.name if run.ctx.cell.name is not None else run.ctx.source,
         "q_start_deg": np.rad2deg(s.state.q_start_rad).tolist(),
         "camera_calibration": None if calib is None else {
             "camera": calib.camera.to_dict(), **calib.provenance()},

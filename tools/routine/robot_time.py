@@ -83,8 +83,8 @@ def run_robot_time(ctx: CellContext, controller: RobotController, ledger: StepLe
     if ctx.simulated:
         from armcal.drivers.sim.world import SimulatedWorld
 
-        world = SimulatedWorld.from_cell(ctx.cell, ctx.source, robot=ctx.robot, layout=ctx.layout)
-        scale = float((ctx.cell.get("simulation") or {}).get("time_scale", 1.0))
+        world = SimulatedWorld.from_cell(ctx.cell, robot=ctx.robot, layout=ctx.layout)
+        scale = ctx.cell.simulation.time_scale if ctx.cell.simulation else 1.0
         return robot_time(ledger, world.move_times_s(moves), settle_s * scale, SIMULATED_CLOCK)
     walls = np.array(controller.move_wall_s, float).reshape(-1, 2)
     if len(walls) != len(moves):        # a move not waited for (none in a completed run)

@@ -2,8 +2,7 @@
 
 ::
 
-    cell, source = load_cell("cells/sim-edv6007.yaml")    # armcal.drivers.cell
-    ctx = CellContext.from_cell(cell, source)
+    ctx = CellContext.from_cell(load_cell("cells/sim-edv6007.yaml"))    # armcal.drivers.cell
     routine = Routine(ctx, controller, camera, recorder=rec, prior=prior, progress=Progress())
     result = routine.run()            # RoutineResult; result.to_dict() is results.json
 
@@ -29,12 +28,11 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from armcal.cell_config.fields import Fields
+from armcal.cell_config.cell import Cell
 
 from .board_frame_step import measure_board_frame
 from .camera_check import preflight_camera_check
@@ -63,18 +61,17 @@ __all__ = ["CONFIRMATION", "ROUTINE_START", "CellContext", "Routine", "RoutineRe
 
 @dataclass
 class CellContext:
-    """Everything the routine needs from a cell file, loaded and validated.
+    """Everything the routine needs from a cell, taken from the parsed :class:`Cell`.
 
-    cell, source: the parsed cell and its path. robot: NOMINAL model, as its chain from MDH
-    frame 0 to frame 6 (``RobotModel.chain_only``): every step's frames are the chain's, so a
-    robot file's fixed base and flange transforms never mix in. fixed_ends: those transforms
+    cell: the parsed cell (``cell.source``: its path). robot: NOMINAL model, as its chain from
+    MDH frame 0 to frame 6 (``RobotModel.chain_only``): every step's frames are the chain's, so
+    a robot file's fixed base and flange transforms never mix in. fixed_ends: those transforms
     (``T_base_frame0``, ``T_frame6_flange``; None = identity), put back on the corrected model.
     layout: the board; board_source: its file. camera_model: intrinsics, or None when the
     routine must calibrate them (step 0).
     """
 
-    cell: dict[str, Any]
-    source: str
+    cell: Cell
     robot: RobotModel
     layout: Board
     camera_model: CameraModel | None
@@ -83,24 +80,22 @@ class CellContext:
     fixed_ends: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
     board_source: str = ""
 
-    @classmethod
-    def from_cell(cls, cell: dict[str, Any], source: str) -> CellContext:
-        from armcal.calibration.vision.grid_board import routine_board
-        from armcal.cell_config import load_robot, load_yaml
-        from armcal.drivers.cell import load_camera_model
+    @property
+    def source(self) -> str:
+        return self.cell.source
 
+    @classmethod
+    def from_cell(cls, cell: Cell) -> CellContext:
         from .scale_references import resolve_references
 
-        top = Fields(cell, source)
-        robot = load_robot(top.file("robot", Path(source).resolve().parent))
-        board_path = top.file("board", Path(source).resolve().parent)
-        layout = routine_board(load_yaml(board_path), str(board_path))
-        settings = RoutineSettings.from_cell(cell, source)
+        robot = cell.require_robot()
+        layout = cell.require_board()
+        settings = cell.require_routine()
         # the references' points checked on this board now, before a session exists
-        resolve_references(settings.scale_references, layout, source)
-        return cls(cell, source, robot.chain_only(), layout, load_camera_model(cell, source),
-                   settings, top.has("simulation"),
-                   (robot.T_base_frame0, robot.T_frame6_flange), str(board_path))
+        resolve_references(settings.scale_references, layout, cell.source)
+        camera_model = cell.camera.model if cell.camera is not None else None
+        return cls(cell, robot.chain_only(), layout, camera_model, settings, cell.simulated,
+                   (robot.T_base_frame0, robot.T_frame6_flange), str(cell.board_file))
 
 
 class Routine:
