@@ -24,8 +24,8 @@ Runs the routine in-process on CELL (a fresh session in a temporary folder) and 
   not in these rows: their CPU is printed as the worker processes' in all.
 
 On a shared machine compare CPU times; the wall time depends on the load (printed at start
-and end). The run has the CLI's conditions: one OpenBLAS thread (unless the environment sets
-another) and the CLI's interpreter switch interval.
+and end). The run has `armcal run`'s conditions (tools/cli.py ``tune_for("run")``): one
+OpenBLAS thread (unless the environment sets another) and its interpreter switch interval.
 """
 
 from __future__ import annotations
@@ -41,16 +41,16 @@ from pathlib import Path
 
 
 def main() -> None:
-    # what `armcal` sets before numpy is imported (tools/cli.py)
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from armcal.tools.cli import SWITCH_INTERVAL_S
+    # what `armcal run` sets before numpy is imported (tools/cli.py)
+    from armcal.tools.cli import tune_for
 
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    from armcal.calibration.vision import pose, render
+    tune_for("run")
+    from armcal.calibration.vision import pose
     from armcal.drivers.camera import simulated
     from armcal.drivers.camera.simulated import SimulatedCamera
     from armcal.drivers.controller.base import RobotController
     from armcal.drivers.session.recorder import SessionRecorder
+    from armcal.drivers.sim import render
     from armcal.tools.routine import intrinsics_step, joint_step, run_context, runner, start_step
     from armcal.tools.routine.live import LiveSession
     from armcal.tools.routine.progress import Progress
@@ -121,6 +121,16 @@ def main() -> None:
     timed(simulated, "jpeg_encode", "", acc, lambda a: "render: MJPG encode")
     timed(simulated, "jpeg_decode", "", acc, lambda a: "render: MJPG decode")
     timed(SimulatedCamera, "_render", "", acc, lambda a: "render: one frame (calling thread)")
+    # where each frame's render ran: ahead of the arm (the camera's own guess of the move a
+    # frame follows) or in the capture (no render ahead for this pose, or not this pose's)
+    where_rendered = collections.Counter()
+    render_frame = SimulatedCamera._render
+
+    def counted_render(self, T, k, cancelled=None):
+        where_rendered["ahead" if threading.current_thread().name == "sim-camera-ahead" else "capture"] += 1
+        return render_frame(self, T, k, cancelled)
+
+    SimulatedCamera._render = counted_render
     # the simulated arm's travel + settle per accepted move, in wall seconds (its clock runs
     # time_scale times faster than the wall): the time a render ahead can hide under
     from armcal.drivers.cell import load_cell
@@ -166,6 +176,8 @@ def main() -> None:
     if travel:
         print(f"simulated arm: {len(travel)} moves, travel + settle {sum(travel):.1f} s wall in all, "
               f"median {1e3 * sorted(travel)[len(travel) // 2]:.0f} ms per move")
+    print(f"simulated camera: renders started ahead of the arm {where_rendered['ahead']}, "
+          f"in the capture {where_rendered['capture']}")
     print(f"simulated camera: {frames} frames captured, {renders} renders started (those for a pose the arm "
           f"only passed through stop early); per captured frame (CPU of the thread that ran each stage):")
     for key, (wall, cpu, n) in acc.items():

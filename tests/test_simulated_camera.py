@@ -7,12 +7,12 @@ import pytest
 
 from armcal.calibration.vision.board import board_from_dict
 from armcal.calibration.vision.camera_model import CameraModel
-from armcal.calibration.vision.render import look_at
 from armcal.cell_config import ROOT, load_yaml
 from armcal.cell_config.errors import SettingsMismatch
 from armcal.drivers.camera.base import CameraSettings
-from armcal.drivers.camera.simulated import SimulatedCamera
+from armcal.drivers.camera.simulated import FrameFollowsMoves, SimulatedCamera
 from armcal.drivers.registry import camera_class
+from armcal.drivers.sim.render import look_at
 
 SMALL = CameraModel((320, 180), [[92.4, 0, 159.5], [0, 92.4, 89.5], [0, 0, 1]],
                     [-0.035, 0.0045, 0.0002, -0.0001, 0.0], "small")
@@ -123,7 +123,7 @@ def test_a_camera_standing_still_renders_its_scene_once(layout, monkeypatch):
     that pose and frame number, and the JPEG bytes delivered decode to the frame exactly."""
     import cv2
 
-    from armcal.calibration.vision import render
+    from armcal.drivers.sim import render
 
     calls = []
     scene = render.render_scene
@@ -180,3 +180,27 @@ def test_frames_come_at_most_at_the_frame_rate(layout):
     np.testing.assert_allclose(paced - stamps[-1], 0.1, atol=1e-9)
     assert sleeps[-1] == pytest.approx(0.07)
     assert len(sleeps) == n_sleeps and late == pytest.approx(paced + 0.15)
+
+
+def _guesses(events: str) -> str:
+    """Feed "m" (the arm accepted a move) and "f" (a frame was taken) to a fresh
+    FrameFollowsMoves; for every move, "y" if a frame is expected to follow it, else "n"."""
+    follows = FrameFollowsMoves()
+    out = ""
+    for e in events:
+        if e == "m":
+            out += "y" if follows.moved() else "n"
+        else:
+            follows.frame()
+    return out
+
+
+def test_the_move_a_frame_follows_is_learnt_from_the_moves_between_frames():
+    # every move until the first frame after a move; then the last leg of each two-move approach
+    assert _guesses("mmf" "mmf" "mmf") == "yy" "ny" "ny"
+    # frames without a move between them (retries, camera check --watch) teach nothing
+    assert _guesses("ff" "mmf" "f" "f" "mmf") == "yy" "ny"
+    # a pose reached in more moves (a plan's first): every move from the fewest lately seen on
+    assert _guesses("mmf" "mmmf" "mmmf" "mmf" "mmf") == "yy" "nyy" "nyy" "ny" "ny"
+    # the fewest among the last four counts: a one-move gap is forgotten four frames later
+    assert _guesses("mmf" "mf" "mmf" "mmf" "mmf" "mmf" "mmf") == "yy" "n" "yy" "yy" "yy" "yy" "ny"
