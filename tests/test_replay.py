@@ -252,7 +252,9 @@ def test_errors_and_timeouts_replay_exactly(small_cell, tmp_path):
             ctrl.read_joints()  # the raw op raises: recorded as an error reply
         except DriverTimeoutError as exc:
             results.append(("read failed", type(exc).__name__, str(exc)))
-        ctrl.move_joints(np.deg2rad(POSES_DEG[1]), speed_fraction=0.05)
+        # so slow (seconds of wall time even at the cell's 200x time scale) that no stall of a
+        # loaded machine between the two calls lets it arrive: the wait always times out
+        ctrl.move_joints(np.deg2rad(POSES_DEG[1]), speed_fraction=1e-4)
         try:
             ctrl.wait_in_position(timeout_s=0.0005)  # far too short: times out and stops the arm
         except DriverTimeoutError as exc:
