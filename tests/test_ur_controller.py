@@ -137,7 +137,8 @@ def test_an_output_frequency_above_the_controllers_is_refused_with_its_message(a
 
 def test_a_link_dropped_mid_move_is_reopened_and_the_move_completes_with_every_op_recorded(arm, limits):
     with URSimServer(arm) as srv, client(srv, limits) as c:
-        c.move_joints(np.deg2rad([40.0, -33.0, 0.0, 0.0, 98.0, -170.0]), speed_deg_s=20.0)   # 2 s simulated
+        # 20 s simulated, 0.4 s of wall time: still moving however long a loaded machine stalls here
+        c.move_joints(np.deg2rad([40.0, -33.0, 0.0, 0.0, 98.0, -170.0]), speed_deg_s=2.0)
         assert c.status().moving
         srv.sim_drop_connection()
         st = c.wait_in_position()
@@ -163,7 +164,7 @@ def test_a_controller_gone_mid_move_is_connection_lost_and_the_recording_keeps_i
 
 def test_a_protective_stop_mid_move_stops_and_names_it(arm, limits):
     with URSimServer(arm) as srv, client(srv, limits) as c:
-        c.move_joints(np.deg2rad([40.0, -33.0, 0.0, 0.0, 98.0, -170.0]), speed_deg_s=10.0)
+        c.move_joints(np.deg2rad([40.0, -33.0, 0.0, 0.0, 98.0, -170.0]), speed_deg_s=2.0)  # 0.4 s wall
         assert c.status().moving
         srv.sim_protective_stop()
         with pytest.raises(ControllerFault, match="safety mode PROTECTIVE_STOP") as info:
