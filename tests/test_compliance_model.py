@@ -126,6 +126,10 @@ def test_the_reading_step_is_found_in_the_readings():
     for decimals, step in ((2, 0.01), (3, 0.001), (4, 0.0001)):
         assert np.rad2deg(joint_reading_step_rad(np.deg2rad(np.round(q, decimals)))) == pytest.approx(step)
     assert joint_reading_step_rad(np.deg2rad(q)) == 0.0                  # floating-point readings
+    # the routine: step 0's views carry commanded (floating-point) joints, the others read ones
+    mixed = np.deg2rad(np.r_[q[:10], np.round(q[10:], 3)])
+    assert np.rad2deg(joint_reading_step_rad(mixed)) == pytest.approx(0.001)
+    assert joint_reading_step_rad(np.deg2rad(np.r_[q[:20], np.round(q[20:], 3)])) == 0.0
 
 
 def test_the_prediction_holds_the_error_of_readings_in_millidegrees(robot):

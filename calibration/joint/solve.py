@@ -775,12 +775,15 @@ def _camera_from(camera, m: JointModel, x: np.ndarray):
 
 def joint_reading_step_rad(q: np.ndarray) -> float:
     """The step the joint readings come in (rad): the coarsest of 0.01, 0.001 and 0.0001 deg of
-    which every reading is a whole multiple (a controller's register scale: armcal's Modbus map
-    reads int32 millidegrees), else 0 (readings in floating point). q: (V, n) rad."""
-    qd = np.rad2deg(np.asarray(q, dtype=float))
+    which every joint of most views (over half) is a whole multiple (a controller's register
+    scale: armcal's Modbus map reads int32 millidegrees), else 0 (readings in floating point).
+    Most, not all: the routine's step-0 views carry the joints it commanded (IK's floats), the
+    other views the joints it read. q: (V, n) rad."""
+    qd = np.rad2deg(np.atleast_2d(np.asarray(q, dtype=float)))
     for step_deg in (1e-2, 1e-3, 1e-4):
         k = qd / step_deg
-        if qd.size and np.all(np.abs(k - np.round(k)) < 1e-6):
+        whole = np.all(np.abs(k - np.round(k)) < 1e-6, axis=1)          # (V,) every joint a multiple
+        if qd.size and whole.mean() > 0.5:
             return float(np.deg2rad(step_deg))
     return 0.0
 
