@@ -140,7 +140,7 @@ def row(r: dict) -> str:
             f"{r['wall_s']:.0f} |")
 
 
-def calibration_row(r: dict) -> tuple[str, float, bool] | None:
+def calibration_row(r: dict) -> tuple[str, float, bool, bool] | None:
     """Issue 24's check of one world: the TRUE mean and p95 (calibrated region, any flange point,
     approached from below) against the joint estimate's predicted mean and p95."""
     if "data" not in r:
@@ -150,8 +150,10 @@ def calibration_row(r: dict) -> tuple[str, float, bool] | None:
     pred = d["joint"]["predicted_position_error_mm"]
     ratio = true["mean_mm"] / pred["mean_mm"]
     inside = true["p95_mm"] <= pred["p95_mm"]
+    covered = true["mean_mm"] <= pred["p95_mm"]     # the predicted p95 is of the mean error over draws
     return (f"| {r['name']} | {true['mean_mm']:.4f} | {pred['mean_mm']:.4f} | {ratio:.2f} | "
-            f"{true['p95_mm']:.4f} | {pred['p95_mm']:.4f} | {'yes' if inside else 'no'} |", ratio, inside)
+            f"{true['p95_mm']:.4f} | {pred['p95_mm']:.4f} | {'yes' if inside else 'no'} | "
+            f"{'yes' if covered else 'no'} |", ratio, inside, covered)
 
 
 HEADER = ("| world | nominal | staged | joint estimate | joint / staged | joint predicted | joint, any direction "
@@ -191,15 +193,17 @@ def main(argv=None) -> int:
                 calibration.append((r["name"], calibration_row(r)))
     if calibration:
         print("\n# uncertainty calibration (issue 24): TRUE against predicted, calibrated region, any flange point")
-        print("| world | TRUE mean | predicted mean | ratio | TRUE p95 | predicted p95 | TRUE p95 under predicted |\n"
-              "|---|---|---|---|---|---|---|")
+        print("| world | TRUE mean | predicted mean | ratio | TRUE p95 | predicted p95 | TRUE p95 under predicted "
+              "| TRUE mean under predicted p95 |\n|---|---|---|---|---|---|---|---|")
         rows = [c for _, c in calibration if c is not None]
-        for text, _, _ in rows:
+        for text, *_ in rows:
             print(text)
-        within = sum(1 for _, ratio, _ in rows if 0.67 <= ratio <= 1.5)
-        under = sum(1 for _, _, inside in rows if inside)
+        within = sum(1 for _, ratio, _, _ in rows if 0.67 <= ratio <= 1.5)
+        under = sum(1 for _, _, inside, _ in rows if inside)
+        covered = sum(1 for *_, c in rows if c)
         print(f"\nmean within 0.67-1.5x of predicted: {within} of {len(rows)}; "
-              f"TRUE p95 under predicted p95: {under} of {len(rows)} (target: 18 of 20 each)")
+              f"TRUE p95 under predicted p95: {under} of {len(rows)} (target: 18 of 20 each); "
+              f"TRUE mean under the predicted p95 (of the mean): {covered} of {len(rows)} (19 of 20 if calibrated)")
     return 0
 
 
