@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint lock test-interop test-interop-ur test-v4l2 bench bench-mrcal venv clean
+.PHONY: demo test lint lock test-interop test-interop-ur test-interop-ur-official test-v4l2 bench bench-mrcal venv clean
 
 venv: $(STAMP)
 
@@ -72,6 +72,12 @@ test-interop: $(STAMP)
 test-interop-ur: $(STAMP)
 	$(BIN)/pip install --quiet --disable-pip-version-check -c constraints.txt '$(UR_RTDE)'
 	$(BIN)/python -m pytest -q -m interop_ur
+
+# UR's own RTDE client is on no registry: ARMCAL_UR_RTDE_CLIENT names a checkout (docs/ur.md).
+# Refused in one line without it, so the target never passes by skipping its tests.
+test-interop-ur-official: $(STAMP)
+	@test -f "$(ARMCAL_UR_RTDE_CLIENT)/rtde/rtde.py" || { echo "make test-interop-ur-official: ARMCAL_UR_RTDE_CLIENT='$(ARMCAL_UR_RTDE_CLIENT)' does not name a checkout of UR's RTDE_Python_Client_Library (expected rtde/rtde.py in it; docs/ur.md)" >&2; exit 2; }
+	$(BIN)/python -m pytest -q -m interop_ur_official
 
 # Boots a stock Debian kernel with the vivid virtual camera under qemu and runs the v4l2
 # backend's tests inside it. Needs qemu-system-x86, busybox-static, kmod, v4l-utils and xz-utils

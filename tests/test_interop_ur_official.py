@@ -3,7 +3,8 @@ not on PyPI) against the simulated UR controller of ``armcal sim-controller --ur
 
 It is not on any package registry, so neither ``make test-interop`` nor CI can install it: point
 ``ARMCAL_UR_RTDE_CLIENT`` at a checkout's folder that holds its ``rtde`` package (docs/ur.md,
-"Conformance") and run ``make test-interop-ur``. Without it this module is skipped, saying why.
+"Conformance") and run ``make test-interop-ur-official``. The module has its own marker, which no
+other target selects, so it never passes by skipping: selected without the client, it fails.
 """
 
 from __future__ import annotations
@@ -16,17 +17,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.interop_ur
+pytestmark = pytest.mark.interop_ur_official
 
 START_DEG = [0.0, -90.0, -90.0, -90.0, 90.0, 0.0]      # cells/sim-ur10e-rtde.yaml's start
 
 
 @pytest.fixture(scope="module")
 def rtde():
-    """UR's ``rtde.rtde`` module from ``ARMCAL_UR_RTDE_CLIENT`` (skipped, saying why, without it)."""
+    """UR's ``rtde.rtde`` module from ``ARMCAL_UR_RTDE_CLIENT`` (a failure, saying why, without it)."""
     folder = os.environ.get("ARMCAL_UR_RTDE_CLIENT")
     if not folder or not (Path(folder) / "rtde" / "rtde.py").is_file():
-        pytest.skip("ARMCAL_UR_RTDE_CLIENT does not name a folder holding UR's rtde package")
+        pytest.fail(f"ARMCAL_UR_RTDE_CLIENT={folder!r} does not name a folder holding UR's rtde "
+                    f"package (rtde/rtde.py): docs/ur.md, \"Conformance\"", pytrace=False)
     sys.path.insert(0, folder)
     import rtde.rtde as module
 

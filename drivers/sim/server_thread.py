@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+from abc import ABC, abstractmethod
 from typing import Self
 
 from armcal.cell_config.errors import DriverError
@@ -19,7 +20,7 @@ START_TIMEOUT_S = 10.0
 """How long :meth:`ServerThread.start` waits for the loop to listen."""
 
 
-class ServerThread:
+class ServerThread(ABC):
     """Start, stop and error reporting of one asyncio server thread (see the module docstring)."""
 
     def __init__(self) -> None:
@@ -29,8 +30,9 @@ class ServerThread:
         self._started = threading.Event()
         self._error: BaseException | None = None
 
-    async def _main(self) -> None:          # pragma: no cover - every subclass has its own
-        raise NotImplementedError
+    @abstractmethod
+    async def _main(self) -> None:
+        """Bind, set ``_loop`` and ``_stop``, set ``_started`` once listening, return on ``_stop``."""
 
     def _thread_name(self) -> str:
         return type(self).__name__
