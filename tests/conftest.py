@@ -246,6 +246,28 @@ def _true_error_is_well_below_nominal(truth: dict, ratio: float = 0.2, limit_mm:
     assert truth["calibrated_region"]["unidirectional"]["corrected"]["any_flange_point"]["mean_mm"] < limit_mm
 
 
+def _completed_with_step0(run: dict) -> dict:
+    """A recorded run's results.json, after checking what every end-to-end run asserts first:
+    it exited 0 (when the run dict has its code), its session ends ``completed``, and step 0
+    calibrated the camera (the shipped simulated cells give no camera model)."""
+    from armcal.drivers.session.reader import SessionReader
+    from armcal.tools.routine.live import COMPLETED
+    from armcal.tools.routine.report import RESULTS
+
+    if "code" in run:
+        assert run["code"] == 0, run["out"][-5:]
+    assert SessionReader(run["session"]).events[-1]["kind"] == COMPLETED
+    data = json.loads((run["session"] / "results" / RESULTS).read_text())
+    assert data["camera_calibration"] is not None
+    return data
+
+
+@pytest.fixture(scope="session")
+def completed_with_step0():
+    """The check (run) -> results.json of a recorded run that completed with step 0 (see the function)."""
+    return _completed_with_step0
+
+
 @pytest.fixture(scope="session")
 def true_error_is_well_below_nominal():
     """The check (truth, ratio=0.2, limit_mm=0.04) of a run's TRUE error (see the function)."""

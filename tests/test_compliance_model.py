@@ -17,9 +17,7 @@ from armcal.calibration.kinematics import fk, fk_matrix, fk_robot, gravity_lever
 from armcal.calibration.poses import transform_from_rotvec_deg as pose
 from armcal.calibration.robot_model import RobotModel
 from armcal.calibration.urdf import robot_to_urdf
-from armcal.calibration.vision.board import board_from_dict
-from armcal.calibration.vision.camera_model import CameraModel
-from armcal.cell_config import ROOT, load_robot, load_yaml
+from armcal.cell_config import ROOT, load_robot
 from armcal.cell_config.errors import ConfigError
 
 SAG_DEG_PER_M = (0.03, 0.02)
@@ -80,11 +78,10 @@ def test_urdf_says_the_compliance_is_not_in_it(robot):
     assert "compliance" not in robot_to_urdf(robot)
 
 
-def test_the_identified_model_predicts_what_the_fit_modelled(robot):
+def test_the_identified_model_predicts_what_the_fit_modelled(robot, layout, camera):
     """solve_joint with compliance: the returned robot reproduces the fitted camera poses and
     the TRUE flange at fresh joints; the same geometry used rigid does not."""
-    layout = board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"), "default")
-    cam = CameraModel.from_dict(load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml"), "sim")
+    cam = camera
     rng = np.random.default_rng(11)
     truth = SyntheticTruth.default(robot, rng, cam, layout, compliance_deg_per_m=(0.06, 0.04))
     q = design_joints(truth, layout, 40, rng)
@@ -132,14 +129,13 @@ def test_the_reading_step_is_found_in_the_readings():
     assert joint_reading_step_rad(np.deg2rad(np.r_[q[:20], np.round(q[20:], 3)])) == 0.0
 
 
-def test_the_prediction_holds_the_error_of_readings_in_millidegrees(robot):
+def test_the_prediction_holds_the_error_of_readings_in_millidegrees(robot, layout, camera):
     """Readings rounded to 0.001 deg (armcal's Modbus map): the flange error they cause at every
     pose is part of what a check against the arm measures, so the prediction must hold it."""
     from armcal.calibration.joint.model import CornerData
     from armcal.calibration.truth_score import truth_score
 
-    layout = board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"), "default")
-    cam = CameraModel.from_dict(load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml"), "sim")
+    cam = camera
     rng = np.random.default_rng(3)
     truth = SyntheticTruth.default(robot, rng, cam, layout)
     q_link = design_joints(truth, layout, 40, rng)

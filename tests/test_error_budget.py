@@ -12,19 +12,15 @@ from armcal.calibration.joint.budget import error_budget
 from armcal.calibration.joint.solve import JointPriors, solve_joint
 from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, earlier_calibration, synthetic_views
 from armcal.calibration.poses import transform_from_rotvec_deg
-from armcal.calibration.vision.board import board_from_dict
-from armcal.calibration.vision.camera_model import CameraModel
-from armcal.cell_config import ROOT, load_robot, load_yaml
+from armcal.cell_config import ROOT, load_robot
 
 MOUNT_GUESS = transform_from_rotvec_deg([35, 5, -45], [180, 0, 0])
 
 
 @pytest.fixture(scope="module")
-def cell():
-    robot = load_robot(ROOT / "robots" / "edv6007.yaml")
-    layout = board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"), "default")
-    cam = CameraModel.from_dict(load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml"), "sim")
-    return robot, layout, cam
+def cell(layout, camera):
+    """The shipped EDV6007, default board and simulated camera (conftest.py's layout, camera)."""
+    return load_robot(ROOT / "robots" / "edv6007.yaml"), layout, camera
 
 
 def _world(cell, n_views, max_corners, noise_px, joint_noise_deg, seed=7):

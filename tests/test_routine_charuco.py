@@ -5,8 +5,6 @@ a circle grid (no squares grid) is refused at load. The chessboard cell: test_ro
 
 from __future__ import annotations
 
-import json
-
 import pytest
 import yaml
 
@@ -14,8 +12,6 @@ from armcal.cell_config import ROOT as CELL_CONFIG_ROOT
 from armcal.cell_config import load_yaml
 from armcal.drivers.session.reader import SessionReader
 from armcal.tools import run
-from armcal.tools.routine.live import COMPLETED
-from armcal.tools.routine.report import RESULTS
 
 # Shorter than conftest.py's small_cell (5 + 5 hand-eye, 5 + 5 board frame, 36 sphere, 8
 # verification poses): a ChArUco view costs about 1.8 CPU s (the board drawn in this process,
@@ -43,13 +39,9 @@ def charuco_run(tmp_path_factory, small_cell, recorded_run):
 @pytest.mark.long_run
 @pytest.mark.xdist_group("charuco_run")
 def test_the_charuco_cell_calibrates_end_to_end_and_its_true_error_falls_well_below_nominal(
-        charuco_run, true_error_is_well_below_nominal):
+        charuco_run, completed_with_step0, true_error_is_well_below_nominal):
     session = charuco_run["session"]
-    assert charuco_run["code"] == 0, charuco_run["out"][-5:]
-    assert SessionReader(session).events[-1]["kind"] == COMPLETED
-    data = json.loads((session / "results" / RESULTS).read_text())
-    assert data["camera_calibration"] is not None
-    truth = data["truth"]
+    truth = completed_with_step0(charuco_run)["truth"]
     # the headline figure (docs/simulation.md): any flange point, approached as the routine
     # approaches, on 200 fresh poses; measured once 0.255 -> 0.0115 mm (calibrated region) with
     # small_cell's routine, 0.2489 -> 0.0144 mm with this shorter one

@@ -18,7 +18,7 @@ from armcal.cell_config import load_yaml
 from armcal.cell_config.errors import RoutineError
 from armcal.drivers.session.reader import SessionReader
 from armcal.tools import run
-from armcal.tools.routine.live import COMPLETED, LiveSession
+from armcal.tools.routine.live import LiveSession
 from armcal.tools.routine.progress import Progress
 from armcal.tools.routine.report import RESULTS
 
@@ -40,13 +40,8 @@ def chessboard_run(tmp_path_factory, small_cell, recorded_run):
 
 @pytest.mark.xdist_group("chessboard_run")
 def test_the_chessboard_cell_calibrates_end_to_end_and_its_true_error_falls_well_below_nominal(
-        chessboard_run, true_error_is_well_below_nominal):
-    session = chessboard_run["session"]
-    assert chessboard_run["code"] == 0, chessboard_run["out"][-5:]
-    assert SessionReader(session).events[-1]["kind"] == COMPLETED
-    data = json.loads((session / "results" / RESULTS).read_text())
-    assert data["camera_calibration"] is not None
-    truth = data["truth"]
+        chessboard_run, completed_with_step0, true_error_is_well_below_nominal):
+    truth = completed_with_step0(chessboard_run)["truth"]
     # any flange point, approached as the routine approaches, on 200 fresh poses; measured once
     # 0.2506 -> 0.0171 mm (calibrated region), 0.489 -> 0.0383 mm (twice the region)
     true_error_is_well_below_nominal(truth, ratio=0.2, limit_mm=0.04)

@@ -9,7 +9,6 @@ cell has its own test at the end: what honestly holds there today.
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from pathlib import Path
 
@@ -230,7 +229,7 @@ def test_fault_and_estop_mid_sweep_stop_cleanly(tmp_path, what, small_cell):
 
 
 @pytest.mark.xdist_group("realistic_run")
-def test_realistic_cell_runs_and_reports_its_true_error(realistic_run, realistic_replay):
+def test_realistic_cell_runs_and_reports_its_true_error(realistic_run, realistic_replay, completed_with_step0):
     """The realistic sim-edv6007 cell (every error source of a real cell at mid values): the
     routine calibrates the intrinsics itself (the cell gives no camera model), completes and
     replays byte for byte, and results.json carries the TRUE error against the simulated arm.
@@ -238,9 +237,7 @@ def test_realistic_cell_runs_and_reports_its_true_error(realistic_run, realistic
     and its replay are conftest.py's realistic_run and realistic_replay, shared with
     tests/test_run_summary.py."""
     session = realistic_run["session"]
-    assert SessionReader(session).events[-1]["kind"] == COMPLETED
-    data = json.loads((session / "results" / RESULTS).read_text())
-    assert data["camera_calibration"] is not None
+    data = completed_with_step0(realistic_run)
     truth = data["truth"]
     src = truth["sources"]
     assert src["print"]["scale_x_pct"] == 0.25 and src["arm"]["gravity_compliance_deg"][1] == 0.0175

@@ -14,10 +14,8 @@ from armcal.calibration.joint.references import ScaleReference, print_points, re
 from armcal.calibration.joint.solve import JointPriors, solve_joint
 from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, earlier_calibration, synthetic_views
 from armcal.calibration.poses import transform_from_rotvec_deg
-from armcal.calibration.vision.board import board_from_dict
-from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.scale_marks import caliper_marks, mark_points_mm
-from armcal.cell_config import ROOT, load_robot, load_yaml
+from armcal.cell_config import ROOT, load_robot
 from armcal.cell_config.errors import ConfigError
 from armcal.cell_config.fields import Fields
 from armcal.cell_config.scale_references import parse_references
@@ -28,11 +26,9 @@ GEOMETRY = (0.0025, -0.0015, 0.35, -0.2, 0.12)
 
 
 @pytest.fixture(scope="module")
-def cell():
-    robot = load_robot(ROOT / "robots" / "edv6007.yaml")
-    layout = board_from_dict(load_yaml(ROOT / "boards" / "default.yaml"), "default")
-    cam = CameraModel.from_dict(load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml"), "sim")
-    return robot, layout, cam
+def cell(layout, camera):
+    """The shipped EDV6007, default board and simulated camera (conftest.py's layout, camera)."""
+    return load_robot(ROOT / "robots" / "edv6007.yaml"), layout, camera
 
 
 def _refs(layout, geometry, sigma_mm, rng, pairs=(("A", "B"), ("A", "C"))):
