@@ -246,6 +246,81 @@ def load_rwhe(folder: Path, name: str, which: str) -> RealSet:
 
 
 # ---------------------------------------------------------------------------------------------
+# lagadic/visp (ViSP): apps/calibration/hand-eye/data-eye-in-hand, franka_image-N.png +
+# franka_pose_rPe_N.yaml
+
+VISP_SOURCE = {"repo": "lagadic/visp", "commit": "efb30f05ad48e06db9bfd9537203edbe79fcadc3",
+               "path": "apps/calibration/hand-eye/data-eye-in-hand",
+               "licence": "GPL-2.0-or-later (the repository's LICENSE.txt; ViSP is also sold under a "
+                          "professional licence)"}
+
+
+def _visp_pose_vector(path: Path) -> np.ndarray:
+    """A vpPoseVector saved by vpPoseVector::saveYAML: rows 6, cols 1, data [tx ty tz tux tuy tuz],
+    the translation in metres and the rotation as theta-u (a rotation vector) in radians. ViSP's
+    rPe is the end-effector frame e expressed in the robot's reference frame r (the Franka's base,
+    vpRobot::END_EFFECTOR_FRAME): T_r_e as it is, no inverse. Returns the 4x4 in mm."""
+    import cv2
+
+    doc = _yaml(path)
+    v = np.array([float(np.ravel(x)[0]) for x in doc["data"]], dtype=float)
+    if (int(doc["rows"]), int(doc["cols"])) != (6, 1) or v.shape != (6,):
+        raise ValueError(f"{path}: expected a 6 x 1 pose vector, got rows {doc['rows']} cols {doc['cols']}")
+    R, _ = cv2.Rodrigues(v[3:].reshape(3, 1))
+    return rigid(R, 1000.0 * v[:3])
+
+
+def _visp_camera(path: Path) -> dict:
+    """vpXmlParserCamera's XML: px py u0 v0 and kud/kdu of the one-term radial model (0 here)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(path).getroot()
+    cam = root.find("camera")
+    if cam is None:
+        raise ValueError(f"{path}: no <camera> element")
+    model = cam.find("model")
+    if model is None:
+        raise ValueError(f"{path}: no <camera><model> element")
+
+    def num(node: ET.Element, tag: str) -> float:
+        el = node.find(tag)
+        if el is None or el.text is None:
+            raise ValueError(f"{path}: <{tag}> is missing")
+        return float(el.text)
+
+    if num(model, "kud") != 0.0 or num(model, "kdu") != 0.0:
+        raise ValueError(f"{path}: a non-zero kud/kdu (ViSP's radial model) is not converted")
+    return {"width": int(num(cam, "image_width")), "height": int(num(cam, "image_height")),
+            "fx": num(model, "px"), "fy": num(model, "py"), "cx": num(model, "u0"), "cy": num(model, "v0"),
+            "dist": [0.0, 0.0, 0.0, 0.0, 0.0]}
+
+
+def load_visp_franka(folder: Path, name: str) -> RealSet:
+    """ViSP's eye-in-hand sample, recorded by its visp-acquire-franka-calib-data app: a Franka
+    with a camera on the hand over a 9 x 6 (inner corners) chessboard of 23.6 mm squares
+    (chessboard-data.txt); view N is franka_image-N.png with franka_pose_rPe_N.yaml."""
+    images = sorted(folder.glob("franka_image-*.png"), key=lambda p: int(p.stem.rsplit("-", 1)[1]))
+    poses = []
+    for im in images:
+        k = im.stem.rsplit("-", 1)[1]
+        pose_file = folder / f"franka_pose_rPe_{k}.yaml"
+        if not pose_file.exists():
+            raise FileNotFoundError(f"{pose_file}: missing, the pose of {im.name}")
+        poses.append(_visp_pose_vector(pose_file))
+    spec = (folder / "chessboard-data.txt").read_text(encoding="utf-8").split("\n")
+    # "Chessboard" / "9 x 6" / "square size: 0.0236 m"
+    cols, rows = (int(x) for x in spec[1].split("x"))
+    square_m = float(spec[2].split(":")[1].split()[0])
+    target = {"type": "chessboard", "cols": cols, "rows": rows, "square_mm": 1000.0 * square_m}
+    return RealSet(
+        name=name, setup="eye-in-hand", images=images, T_base_flange=np.array(poses), target=target,
+        camera=_visp_camera(folder / "franka_camera.xml"), source=VISP_SOURCE,
+        notes=["Franka arm with a 640 x 480 grey camera on the hand (ViSP's hand-eye tutorial data)",
+               "intrinsics: franka_camera.xml, a pinhole without distortion (kud = kdu = 0)",
+               "poses are rPe, the end-effector frame in the base frame, x y z (m) + theta-u (rad)"])
+
+
+# ---------------------------------------------------------------------------------------------
 # the registry
 
 SETS: dict[str, tuple[str, Callable[[Path, str], RealSet]]] = {
@@ -256,6 +331,7 @@ SETS: dict[str, tuple[str, Callable[[Path, str], RealSet]]] = {
     "rwhe-kuka1": ("RobotPosesVec.txt", lambda f, n: load_rwhe(f, n, "kuka_1")),
     "rwhe-kuka2": ("RobotPosesVec.txt", lambda f, n: load_rwhe(f, n, "kuka_2")),
     "rwhe-kuka3": ("RobotPosesVec.txt", lambda f, n: load_rwhe(f, n, "kuka_3")),
+    "visp-franka-chessboard": ("chessboard-data.txt", load_visp_franka),
 }
 
 
