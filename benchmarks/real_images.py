@@ -317,6 +317,9 @@ METHODS: dict[str, Callable[[FoldData], Predictor]] = {
     "ba": method_ba,
     "armcal": method_armcal,
     "armcal-full": lambda train: ArmcalPredictor(train, effects="full"),
+    # the same without the pose-error field (calibration/joint/pose_field.py): a held-out
+    # view's pose error taken as zero, the estimator before issue 20's second round
+    "armcal-nofield": lambda train: ArmcalPredictor(train, pose_field=False),
 }
 
 

@@ -6,7 +6,8 @@ predicted from its reported flange pose alone, against how well the fit expected
 
 Each fold fits on the other views (intrinsics from those views' corners when no camera is
 given) and predicts the held-out views' corners through their poses, the pose error of a
-held-out view at zero; the prediction's expected RMS is :meth:`.PoseResult.predicted_rms_px`.
+held-out view at the fold's pose-error field there (zero without one; :mod:`.pose_field`);
+the prediction's expected RMS is :meth:`.PoseResult.predicted_rms_px`.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def fold_of_views(n_views: int, folds: int) -> np.ndarray:
 
 def held_out(data: PoseViews, setup: str, image_size: tuple[int, int], *, folds: int = 10,
              camera: CameraModel | None = None, priors: PosePriors | None = None,
-             n_dist: int = 5, effects: str = "pixel") -> HeldOut:
+             n_dist: int = 5, effects: str = "pixel", pose_field: bool = True) -> HeldOut:
     """K-fold held-out errors (``folds`` >= number of views is leave-one-view-out)."""
     V = data.n_views
     k = min(folds, V)
@@ -56,7 +57,7 @@ def held_out(data: PoseViews, setup: str, image_size: tuple[int, int], *, folds:
         train = np.flatnonzero(fold != f)
         try:
             res = solve_poses(data.select(train), setup, image_size, camera=camera, priors=priors,
-                              n_dist=n_dist, effects=effects)
+                              n_dist=n_dist, effects=effects, pose_field=pose_field)
         except IdentificationError as exc:
             failed += [(int(v), str(exc)) for v in test]
             continue

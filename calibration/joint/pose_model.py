@@ -193,22 +193,25 @@ class PoseModel:
         *_, P = self._chain(x, self.A, self.B, self.view_effects(x), d.view, p0)
         return project(P, x[self.s_intr], self.skew_px) - d.pixels
 
-    def predict(self, x: np.ndarray, T_base_flange: np.ndarray, points: np.ndarray) -> np.ndarray:
+    def predict(self, x: np.ndarray, T_base_flange: np.ndarray, points: np.ndarray,
+                effect: np.ndarray | None = None) -> np.ndarray:
         """(K, 2) pixels of target points (K, 3) for a new flange pose (4, 4), the view's pose
-        error taken as zero: what a held-out view is scored on."""
+        error ``effect`` (6,) (nu mm, w rad; None: zero): what a held-out view is scored on."""
         T = np.asarray(T_base_flange, float).reshape(1, 4, 4)
         A, B = (np.eye(4)[None], np.linalg.inv(T)) if self.setup == "eye-in-hand" else (T, np.eye(4)[None])
         points = np.asarray(points, float).reshape(-1, 3)
+        E = np.zeros((1, 6)) if effect is None else np.asarray(effect, float).reshape(1, 6)
         p0 = self.target_points(x, points, self.shape_basis(points))
-        *_, P = self._chain(x, A, B, np.zeros((1, 6)), np.zeros(len(points), int), p0)
+        *_, P = self._chain(x, A, B, E, np.zeros(len(points), int), p0)
         return project(P, x[self.s_intr], self.skew_px)
 
     def jacobian(self, x: np.ndarray, T_base_flange: np.ndarray | None = None,
-                 points: np.ndarray | None = None):
+                 points: np.ndarray | None = None, effect: np.ndarray | None = None):
         """Residuals and Jacobian, per point.
 
         Without arguments: the fitted data. With ``T_base_flange`` (4, 4) and ``points``
-        (K, 3): a new view, its pose error at zero (for predicted uncertainty).
+        (K, 3): a new view, its pose error at ``effect`` (6,) (None: zero; for predicted
+        uncertainty).
 
         Returns:
             r: (N, 2) px (predicted minus detected; for a new view, the prediction itself).
@@ -224,7 +227,8 @@ class PoseModel:
             T = np.asarray(T_base_flange, float).reshape(1, 4, 4)
             A, B = (np.eye(4)[None], np.linalg.inv(T)) if self.setup == "eye-in-hand" else (T, np.eye(4)[None])
             pts = np.asarray(points, float).reshape(-1, 3)
-            E, view, basis = np.zeros((1, 6)), np.zeros(len(pts), int), self.shape_basis(pts)
+            E = np.zeros((1, 6)) if effect is None else np.asarray(effect, float).reshape(1, 6)
+            view, basis = np.zeros(len(pts), int), self.shape_basis(pts)
             target = np.zeros((len(pts), 2))
         p0 = self.target_points(x, pts, basis)
         L, R, RE, p2, p4, P = self._chain(x, A, B, E, view, p0)

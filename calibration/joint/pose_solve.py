@@ -9,6 +9,7 @@ Synopsis::
     res.sigma_px, res.sigma_t_mm, res.sigma_r_deg      # the estimated variance components
     res.predict(T_base_flange, points)                 # (K, 2) px of a new view, from its pose alone
     res.predicted_rms_px(T_base_flange, points)        # its expected reprojection RMS
+    res.field                                          # the pose errors' smooth part, or None
 
 What it minimises (model: :mod:`.pose_model`)::
 
@@ -27,6 +28,12 @@ What it minimises (model: :mod:`.pose_model`)::
 A view whose pose error is far outside the estimated distribution (a wrong pose, a mistyped
 row) is left out and named (:attr:`PoseResult.dropped_views`), up to ``max_dropped`` of them.
 
+A new view is predicted from its flange pose through the two transforms and the intrinsics,
+with its own pose error taken as the fitted views' errors interpolated to its flange pose
+(:mod:`.pose_field`: a real arm's error depends on where it is) when that interpolation
+predicts the fitted views better than zero in their own leave-one-out, else as zero. The
+field is fitted after the estimate, on its effects: the transforms are the same either way.
+
 Units: mm, radians inside (degrees in the reports), pixels. ``T_a_b`` maps b to a.
 """
 
@@ -42,6 +49,7 @@ from armcal.cell_config.errors import IdentificationError, InputDataError
 
 from ..poses import rotvec_deg_from_rotation, so3_log, transform
 from ..vision.camera_model import CameraModel
+from .pose_field import PoseErrorField, fit_pose_error_field
 from .pose_model import FRAMES, PoseModel, PoseViews
 from .trust_region import minimise
 
@@ -110,6 +118,12 @@ class PoseResult:
     dropped_views: list[tuple[int, str]]
     start: PoseStart
     iterations: int
+    field: PoseErrorField | None = None          # the pose errors' smooth part over the flange poses
+
+    def expected_effect(self, T_base_flange: np.ndarray) -> np.ndarray | None:
+        """(6,) the pose error (nu mm, w rad) a new view at this flange pose (4, 4) is expected
+        to carry: the field's mean there, or None (zero) without a field."""
+        return None if self.field is None else self.field.mean(T_base_flange)
 
     @property
     def sigma_t_mm(self) -> float:
@@ -122,17 +136,21 @@ class PoseResult:
         return float(np.rad2deg(np.sqrt(np.mean(np.diag(self.cov_effects)[3:]))))
 
     def predict(self, T_base_flange: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """(K, 2) px of target points (K, 3) mm at a new flange pose (4, 4), from the pose alone."""
-        return self.model.predict(self.x, T_base_flange, points)
+        """(K, 2) px of target points (K, 3) mm at a new flange pose (4, 4), from the pose alone
+        (and the fitted views' pose errors near it: :attr:`field`)."""
+        return self.model.predict(self.x, T_base_flange, points, self.expected_effect(T_base_flange))
 
     def predicted_rms_px(self, T_base_flange: np.ndarray, points: np.ndarray) -> float:
         """Expected reprojection RMS (px, 2-D) of a new view: its pose error (the estimated
-        random effect), the parameters' covariance and the corner noise."""
-        _, Jg, Jl = self.model.jacobian(self.x, T_base_flange, points)
+        random effect, less the share the field knows there), the parameters' covariance and
+        the corner noise. The field's own estimation error is not counted."""
+        _, Jg, Jl = self.model.jacobian(self.x, T_base_flange, points, self.expected_effect(T_base_flange))
         cov_E = self.cov_effects
         if self.pixel_variance is not None:
             J2 = Jl.reshape(-1, 6)
             cov_E = self.pixel_variance * np.linalg.inv(J2.T @ J2 / len(J2))
+        if self.field is not None:
+            cov_E = cov_E * self.field.variance_ratio(T_base_flange)
         var = (np.einsum("nij,jk,nik->n", Jl, cov_E, Jl)
                + np.einsum("nij,jk,nik->n", Jg, self.cov, Jg) + 2 * self.sigma_px**2)
         return float(np.sqrt(np.mean(var)))
@@ -163,6 +181,7 @@ class PoseResult:
                       "start_median_px": self.start.median_px,
                       "free_pose_rms_px": self.start.pnp_rms_px, "iterations": self.iterations}
         out["dropped_views"] = [[int(v), why] for v, why in self.dropped_views]
+        out["pose_error_field"] = None if self.field is None else self.field.to_dict()
         return out
 
 
@@ -410,7 +429,7 @@ def solve_poses(data: PoseViews, setup: str, image_size: tuple[int, int], *,
                 camera: CameraModel | None = None, priors: PosePriors | None = None,
                 n_dist: int = 5, effects: str = "pixel", max_dropped: float = 0.2,
                 view_chi2_limit: float = VIEW_CHI2, max_iter: int = 100,
-                vce_rounds: int = 12) -> PoseResult:
+                vce_rounds: int = 12, pose_field: bool = True) -> PoseResult:
     """The flange-pose joint estimate (see the module docstring).
 
     Args:
@@ -426,6 +445,9 @@ def solve_poses(data: PoseViews, setup: str, image_size: tuple[int, int], *,
             synthetic worlds of the tests).
         max_dropped: at most this share of the views may be left out as outliers.
         view_chi2_limit: a view whose pose error's :func:`view_chi2` exceeds this is left out.
+        pose_field: interpolate the views' pose errors to a new view's flange pose
+            (:mod:`.pose_field`, kept only when it passes its own cross-validation); False:
+            a new view's pose error is always taken as zero.
     Raises:
         InputDataError: fewer than 3 views or a view with fewer than 4 points.
         IdentificationError: the fit failed or more views disagree with their poses than
@@ -461,7 +483,19 @@ def solve_poses(data: PoseViews, setup: str, image_size: tuple[int, int], *,
     if screen != effects:
         res = _solve_once(data.select(rows), setup, camera, priors, n_dist, effects, max_iter, vce_rounds)
     res.view_rows, res.dropped_views = rows, dropped
+    if pose_field:
+        res.field = _field_of(res, data.T_base_flange[rows])
     return res
+
+
+def _field_of(res: PoseResult, T_base_flange: np.ndarray) -> PoseErrorField | None:
+    """The pose-error field of a finished fit over its views' flange poses (V, 4, 4)."""
+    _, _, Jl = res.model.jacobian(res.x)
+    b = res.model.data.bounds()
+    keep = np.repeat(res.inliers, 2)
+    Jl2 = Jl.reshape(-1, 6)
+    jacobians = [Jl2[2 * b[v]:2 * b[v + 1]][keep[2 * b[v]:2 * b[v + 1]]] for v in range(res.model.data.n_views)]
+    return fit_pose_error_field(T_base_flange, res.model.view_effects(res.x), jacobians)
 
 
 CHI2_3_MEDIAN = 2.3660
