@@ -24,6 +24,12 @@ its misprediction mapped to pixels by that view's own Jacobian ``J_v`` (2 K_v, 6
 kept only when it predicts the views better than "no smooth part" (every error predicted as
 zero, today's prediction), so a robot whose errors do not repeat with its pose gets none.
 
+The variance left at a new pose is the process's posterior variance times one factor, the
+same leave-one-out's measured mispredictions over what the process expected for them, when
+that is above 1 (``variance_scale``): picking the best of a grid on a dozen views is
+optimistic, and the held-out uncertainty should say so. A factor below 1 is not applied: far
+from every fitted view the field predicts zero, whose variance is the whole one.
+
 Units: mm, radians; ``T_a_b`` maps points from frame b to frame a.
 """
 
@@ -56,6 +62,9 @@ class PoseErrorField:
         nugget: the white part's variance over the smooth part's.
         cv_px: leave-one-view-out RMS (px) of the fitted views' errors with this field.
         cv_zero_px: the same with every error predicted as zero (no field).
+        variance_scale: the leave-one-out's measured squared mispredictions (px^2) over the
+            ones the process expected (its posterior variance share times each view's own
+            squared error), at least 1: multiplies :meth:`variance_ratio`.
     """
 
     T_base_flange: np.ndarray
@@ -65,6 +74,7 @@ class PoseErrorField:
     nugget: float
     cv_px: float
     cv_zero_px: float
+    variance_scale: float = 1.0
 
     def _kernel_to(self, T_base_flange: np.ndarray) -> np.ndarray:
         t2, r2 = pose_distances(np.asarray(T_base_flange, float).reshape(-1, 4, 4), self.T_base_flange)
@@ -82,16 +92,19 @@ class PoseErrorField:
 
     def variance_ratio(self, T_base_flange: np.ndarray) -> float:
         """The pose error's variance left at a flange pose (4, 4) once the field's mean is
-        known, over its whole variance (1 far from every fitted view; the nugget's share
-        ``nugget / (1 + nugget)`` at least)."""
+        known, over its whole variance: the process's posterior share (1 far from every fitted
+        view, the nugget's ``nugget / (1 + nugget)`` at least) times :attr:`variance_scale`,
+        at most 1 (far away the field predicts zero, the plain prediction)."""
         k = self._kernel_to(T_base_flange)[0]
-        return float(max(1.0 - k @ self._solve(k) / (1.0 + self.nugget), self.nugget / (1.0 + self.nugget)))
+        share = max(1.0 - k @ self._solve(k) / (1.0 + self.nugget), self.nugget / (1.0 + self.nugget))
+        return float(min(1.0, self.variance_scale * share))
 
     def to_dict(self) -> dict:
         """Plain numbers: the hyper-parameters (mm, deg) and the cross-validation."""
         return {"length_mm": float(self.length_mm), "length_deg": float(np.rad2deg(self.length_rad)),
                 "smooth_share": float(1.0 / (1.0 + self.nugget)), "views": int(len(self.effects)),
-                "cv_rms_px": float(self.cv_px), "cv_rms_px_without": float(self.cv_zero_px)}
+                "cv_rms_px": float(self.cv_px), "cv_rms_px_without": float(self.cv_zero_px),
+                "variance_scale": float(self.variance_scale)}
 
 
 def pose_distances(Ta: np.ndarray, Tb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -151,8 +164,15 @@ def fit_pose_error_field(T_base_flange: np.ndarray, effects: np.ndarray,
     if best is None:
         return None
     sq, l_t, l_r, nugget = best
-    return PoseErrorField(T.copy(), E.copy(), l_t, l_r, nugget,
-                          float(np.sqrt(sq / max(n_px // 2, 1))), float(np.sqrt(zero / max(n_px // 2, 1))))
+    # the process's own expectation of those mispredictions: view v's error, left out, keeps
+    # 1 / (A^-1_vv (1 + nugget)) of its variance, and |J_v E_v|^2 is that variance's draw
+    A_inv = np.linalg.inv(kernel(t2, r2, l_t, l_r) + nugget * np.eye(V))
+    share = 1.0 / (np.diag(A_inv) * (1.0 + nugget))
+    expected = sum(float(s * np.sum((J @ e) ** 2)) for J, e, s in zip(jacobians, E, share, strict=True))
+    scale = max(1.0, sq / expected) if expected > 0 else 1.0
+    corners = max(n_px // 2, 1)
+    return PoseErrorField(T.copy(), E.copy(), l_t, l_r, nugget, float(np.sqrt(sq / corners)),
+                          float(np.sqrt(zero / corners)), float(scale))
 
 
 __all__ = ["PoseErrorField", "fit_pose_error_field", "kernel", "pose_distances"]
