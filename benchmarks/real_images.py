@@ -41,6 +41,9 @@ RMS over all views with free board poses (the corner-level floor) and the held-o
 the training intrinsics (what a free pose of the held-out view would reach): the gap between
 these and the through-robot figures is the robot's pose error plus the hand-eye error.
 
+``--blocks K`` holds out K folds of consecutive views instead of one view at a time (a check
+that a method's gain is not from a held-out view's neighbours in time).
+
 ``--check-conventions`` re-runs cv-TSAI and cv-rwhe-SHAH with every pose inverted, and with the
 target's size scaled by 0.8 and 1.25, to show the loaders' conventions are the ones the data
 support; ``--scale-sweep`` runs cv-TSAI at finer scale factors (how well the stated board size
@@ -482,39 +485,51 @@ def subset(data: FoldData, keep: list[int]) -> FoldData:
                     [data.pixels[k] for k in keep], [data.object_points[k] for k in keep], data.camera, data.target)
 
 
-def leave_one_out(data: FoldData, methods: dict[str, Callable[[FoldData], Predictor]]) -> dict:
-    """Pooled held-out RMS per method, the failures, and the held-out PnP floor; CPU seconds per method."""
+def leave_one_out(data: FoldData, methods: dict[str, Callable[[FoldData], Predictor]], blocks: int = 0) -> dict:
+    """Pooled held-out RMS per method, the failures, and the held-out PnP floor; CPU seconds per method.
+    ``blocks`` > 0: that many folds of consecutive views (in the set's order, the order they were
+    recorded in) instead of one view per fold, so no held-out view has its neighbours in time
+    among the training views."""
     V = len(data.pixels)
+    folds = ([list(map(int, f)) for f in np.array_split(np.arange(V), blocks)] if blocks > 0
+             else [[v] for v in range(V)])
     sq = {m: 0.0 for m in methods}
     n = {m: 0 for m in methods}
     fails: dict[str, int] = {m: 0 for m in methods}
     cpu = {m: 0.0 for m in methods}
     predicted_sq = {m: 0.0 for m in methods}
     floor_sq, floor_n = 0.0, 0
-    for v in range(V):
-        train = subset(data, [k for k in range(V) if k != v])
-        T, obj, px = data.T_base_flange[v], data.object_points[v], data.pixels[v]
+    for test in folds:
+        train = subset(data, [k for k in range(V) if k not in test])
         for name, method in methods.items():
             t0 = time.process_time()
             try:
                 predictor = method(train)
-                pred = predictor(T, obj)
-                e2 = ((pred - px) ** 2).sum(axis=1)
-                if not np.all(np.isfinite(e2)):
-                    raise FloatingPointError("non-finite prediction")
-                sq[name] += float(e2.sum())
-                n[name] += len(px)
-                if hasattr(predictor, "predicted_rms_px"):
-                    predicted_sq[name] += predictor.predicted_rms_px(T, obj) ** 2 * len(px)
+                fold_sq, fold_n, fold_pred = 0.0, 0, 0.0      # added only when every view of the fold succeeds
+                for v in test:
+                    T, obj, px = data.T_base_flange[v], data.object_points[v], data.pixels[v]
+                    pred = predictor(T, obj)
+                    e2 = ((pred - px) ** 2).sum(axis=1)
+                    if not np.all(np.isfinite(e2)):
+                        raise FloatingPointError("non-finite prediction")
+                    fold_sq += float(e2.sum())
+                    fold_n += len(px)
+                    if hasattr(predictor, "predicted_rms_px"):
+                        fold_pred += predictor.predicted_rms_px(T, obj) ** 2 * len(px)
+                sq[name] += fold_sq
+                n[name] += fold_n
+                predicted_sq[name] += fold_pred
             except (cv2.error, ValueError, RuntimeError, FloatingPointError, np.linalg.LinAlgError, ArmcalError):
                 fails[name] += 1
             cpu[name] += time.process_time() - t0
-        # the floor: the held-out view's own free pose (PnP) with the fold's intrinsics
+        # the floor: the held-out views' own free poses (PnP) with the fold's intrinsics
         _, K, dist, _ = calibrate_camera(train)
-        ok, rvec, tvec = cv2.solvePnP(obj.astype(np.float32), px.astype(np.float32), K, dist)
-        if ok:
-            floor_sq += float(((project(K, dist, from_rt(rvec, tvec), obj) - px) ** 2).sum())
-            floor_n += len(px)
+        for v in test:
+            obj, px = data.object_points[v], data.pixels[v]
+            ok, rvec, tvec = cv2.solvePnP(obj.astype(np.float32), px.astype(np.float32), K, dist)
+            if ok:
+                floor_sq += float(((project(K, dist, from_rt(rvec, tvec), obj) - px) ** 2).sum())
+                floor_n += len(px)
     return {"rms": {m: (np.sqrt(sq[m] / n[m]) if n[m] else float("nan")) for m in methods},
             "predicted": {m: np.sqrt(predicted_sq[m] / n[m]) for m in methods if predicted_sq[m] > 0},
             "fails": fails, "cpu": cpu, "pnp_floor": np.sqrt(floor_sq / floor_n) if floor_n else float("nan")}
@@ -572,6 +587,9 @@ def main() -> int:
     ap.add_argument("--scale-sweep", default="", metavar="F1,F2,...",
                     help="also run cv-TSAI with the target's size scaled by each factor")
     ap.add_argument("--no-cache", action="store_true", help="detect afresh (the cache sits beside the images)")
+    ap.add_argument("--blocks", type=int, default=0, metavar="K",
+                    help="K folds of consecutive views instead of leave-one-view-out (no held-out view's "
+                         "neighbours in time in its training views)")
     args = ap.parse_args()
 
     names = available(args.data)
@@ -623,9 +641,11 @@ def main() -> int:
         best_name, _ = best_closed_form(data)
         print("in-sample RMS through the robot poses, all views: "
               + ", ".join(f"{m} {r:.2f}" for m, r in fit.items()) + f" (best: {best_name})")
-        res = leave_one_out(data, methods)
+        res = leave_one_out(data, methods, args.blocks)
         t_set = time.perf_counter() - t0
-        print(f"leave-one-view-out ({len(used)} folds), held-out RMS px, predicted from the flange pose alone:")
+        scheme = (f"{args.blocks} folds of consecutive views" if args.blocks > 0
+                  else f"leave-one-view-out ({len(used)} folds)")
+        print(f"{scheme}, held-out RMS px, predicted from the flange pose alone:")
         for m in methods:
             f = f", {res['fails'][m]} folds failed" if res["fails"][m] else ""
             p = (f", it predicted {res['predicted'][m]:.3f}: ratio {res['predicted'][m] / res['rms'][m]:.2f}"
