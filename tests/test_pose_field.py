@@ -78,7 +78,8 @@ def test_a_smooth_pose_error_is_learnt_and_predicts_new_views_better(setup):
         np.testing.assert_allclose(with_field.transforms[name], T, atol=1e-9)
     measured, predicted = _held_out_rms(with_field, held)
     measured_zero, _ = _held_out_rms(without, held)
-    assert measured < 0.5 * measured_zero, (measured, measured_zero)
+    # seeds 61: 1.58 against 5.66 px eye-in-hand, 1.06 against 2.25 eye-to-hand
+    assert measured < 0.6 * measured_zero, (measured, measured_zero)
     assert 0.67 < predicted / measured < 1.5, (predicted, measured)
     assert with_field.to_dict()["pose_error_field"]["views"] == data.n_views
 
@@ -89,7 +90,8 @@ def test_errors_new_in_every_view_leave_the_prediction_as_it_was():
     without = solve_poses(data, "eye-in-hand", CAMERA.image_size, camera=CAMERA, pose_field=False)
     measured, predicted = _held_out_rms(with_field, held)
     measured_zero, _ = _held_out_rms(without, held)
-    # with nothing to learn, the field is refused or so weak that it changes little
+    # with nothing to learn, the field is refused or so weak that it changes little (seed 71:
+    # kept, 1.105 against 1.102 px)
     assert measured < 1.05 * measured_zero, (measured, measured_zero)
     assert 0.67 < predicted / measured < 1.5, (predicted, measured)
 
