@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 
-from armcal.calibration.joint.pose_field import fit_pose_error_field, pose_distances
+from armcal.calibration.joint.pose_field import PoseErrorField, fit_pose_error_field, pose_distances
 from armcal.calibration.joint.pose_model import PoseViews
 from armcal.calibration.joint.pose_solve import solve_poses
 from armcal.calibration.joint.pose_synthetic import PoseTruth, synthetic_pose_views
@@ -63,12 +64,12 @@ def _world(setup: str, seed: int, white_mm: float, white_deg: float, smooth: boo
         centre = T_true[:, :3, 3].mean(axis=0)
         data = _with_pose_errors(data, T_true, centre, rng, white_mm, white_deg)
         held = _with_pose_errors(held, T_held, centre, np.random.default_rng(seed + 2), white_mm, white_deg)
-    return data, held
+    return data, held, T_held
 
 
 @pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
 def test_a_smooth_pose_error_is_learnt_and_predicts_new_views_better(setup):
-    data, held = _world(setup, 61, white_mm=0.05, white_deg=0.005, smooth=True)
+    data, held, _ = _world(setup, 61, white_mm=0.05, white_deg=0.005, smooth=True)
     with_field = solve_poses(data, setup, CAMERA.image_size, camera=CAMERA)
     without = solve_poses(data, setup, CAMERA.image_size, camera=CAMERA, pose_field=False)
     assert with_field.field is not None and without.field is None
@@ -84,8 +85,28 @@ def test_a_smooth_pose_error_is_learnt_and_predicts_new_views_better(setup):
     assert with_field.to_dict()["pose_error_field"]["views"] == data.n_views
 
 
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_the_field_solution_yaml_carries_predicts_new_views_as_the_estimate_does(setup):
+    """solution.yaml's pose_error_field read back is the same field, and the plain chain of the
+    estimated transforms at its expected flange pose predicts a new view's pixels as the
+    estimate does: what a user needs of it, without armcal's model."""
+    data, held, _ = _world(setup, 61, white_mm=0.05, white_deg=0.005, smooth=True)
+    res = solve_poses(data, setup, CAMERA.image_size, camera=CAMERA)
+    assert res.field is not None
+    field = PoseErrorField.from_dict(yaml.safe_load(yaml.safe_dump(res.to_dict()["pose_error_field"])))
+    b = held.bounds()
+    for v in range(held.n_views):
+        T_rep, P = held.T_base_flange[v], held.points[b[v]:b[v + 1]]
+        np.testing.assert_allclose(field.mean(T_rep), res.field.mean(T_rep), atol=1e-9)
+        assert np.abs(field.mean(T_rep)[:3]).max() > 0.1           # mm: a correction there
+        T_expected = field.expected_flange_pose(T_rep, setup)
+        np.testing.assert_allclose(res.model.predict(res.x, T_expected, P), res.predict(T_rep, P), atol=1e-6)
+    with pytest.raises(ValueError, match="setup"):
+        field.expected_flange_pose(held.T_base_flange[0], "eye-on-base")
+
+
 def test_errors_new_in_every_view_leave_the_prediction_as_it_was():
-    data, held = _world("eye-in-hand", 71, white_mm=0.3, white_deg=0.03, smooth=False)
+    data, held, _ = _world("eye-in-hand", 71, white_mm=0.3, white_deg=0.03, smooth=False)
     with_field = solve_poses(data, "eye-in-hand", CAMERA.image_size, camera=CAMERA)
     without = solve_poses(data, "eye-in-hand", CAMERA.image_size, camera=CAMERA, pose_field=False)
     measured, predicted = _held_out_rms(with_field, held)

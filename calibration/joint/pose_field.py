@@ -10,6 +10,8 @@ flange) as a random effect; this module interpolates them (Gaussian-process regr
     field = fit_pose_error_field(T_base_flange, E, J)    # None: no smooth part found
     field.mean(T_new)            # (6,) the expected pose error at a new flange pose
     field.variance_ratio(T_new)  # its remaining variance over the error's whole variance
+    field.expected_flange_pose(T_new, setup)   # (4, 4) where the flange is expected to be
+    PoseErrorField.from_dict(field.to_dict())  # the field as solution.yaml carries it
 
 Model: ``Cov(E_u, E_v) = C (k(u, v) + nugget [u == v])`` with the squared-exponential kernel
 ``k = exp(-|t_u - t_v|^2 / (2 l_t^2) - angle(R_u, R_v)^2 / (2 l_r^2))`` on the flange
@@ -39,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..poses import so3_log
+from ..poses import invert_transform, rotation_from_rotvec_deg, rotvec_deg_from_rotation, so3_exp, so3_log, transform
 
 LENGTH_FACTORS = (0.1, 0.2, 0.35, 0.5, 1.0, 2.0, np.inf)
 """Length scales tried, in units of the median distance between the fitted views' flange
@@ -99,12 +101,44 @@ class PoseErrorField:
         share = max(1.0 - k @ self._solve(k) / (1.0 + self.nugget), self.nugget / (1.0 + self.nugget))
         return float(min(1.0, self.variance_scale * share))
 
+    def expected_flange_pose(self, T_base_flange: np.ndarray, setup: str) -> np.ndarray:
+        """(4, 4) the flange pose the arm is expected to be at when it reports ``T_base_flange``
+        (4, 4), mm: the reported pose with the field's mean error there applied as the joint
+        estimate applies a view's error (calibration/joint/pose_model.py): ``T @ E`` with a
+        target on the flange (eye-to-hand), ``T @ inv(E)`` with the camera on it (eye-in-hand),
+        where ``E = (Exp(w), nu)``."""
+        T = np.asarray(T_base_flange, float).reshape(4, 4)
+        e = self.mean(T)
+        E = transform(so3_exp(e[3:]), e[:3])
+        if setup == "eye-to-hand":
+            return T @ E
+        if setup == "eye-in-hand":
+            return T @ invert_transform(E)
+        raise ValueError(f"setup must be eye-in-hand or eye-to-hand, not {setup!r}")
+
     def to_dict(self) -> dict:
-        """Plain numbers: the hyper-parameters (mm, deg) and the cross-validation."""
+        """Plain numbers (mm, deg): the hyper-parameters, the cross-validation and the fitted
+        views the field interpolates (each view's reported flange pose and its error, as
+        ``x, y, z, rx, ry, rz``: mm and a rotation vector in degrees), enough for
+        :meth:`from_dict` to give the same field back."""
+        views = [{"flange_pose": [*map(float, T[:3, 3]), *map(float, rotvec_deg_from_rotation(T[:3, :3]))],
+                  "error": [*map(float, e[:3]), *map(float, np.rad2deg(e[3:]))]}
+                 for T, e in zip(self.T_base_flange, self.effects, strict=True)]
         return {"length_mm": float(self.length_mm), "length_deg": float(np.rad2deg(self.length_rad)),
-                "smooth_share": float(1.0 / (1.0 + self.nugget)), "views": int(len(self.effects)),
+                "nugget": float(self.nugget), "smooth_share": float(1.0 / (1.0 + self.nugget)),
+                "views": int(len(self.effects)),
                 "cv_rms_px": float(self.cv_px), "cv_rms_px_without": float(self.cv_zero_px),
-                "variance_scale": float(self.variance_scale)}
+                "variance_scale": float(self.variance_scale), "fitted_views": views}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> PoseErrorField:
+        """The field :meth:`to_dict` wrote (solution.yaml's ``pose_error_field``)."""
+        views = data["fitted_views"]
+        T = np.stack([transform(rotation_from_rotvec_deg(v["flange_pose"][3:]), v["flange_pose"][:3])
+                      for v in views])
+        E = np.array([[*v["error"][:3], *np.deg2rad(v["error"][3:])] for v in views], float)
+        return cls(T, E, float(data["length_mm"]), float(np.deg2rad(data["length_deg"])), float(data["nugget"]),
+                   float(data["cv_rms_px"]), float(data["cv_rms_px_without"]), float(data["variance_scale"]))
 
 
 def pose_distances(Ta: np.ndarray, Tb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
