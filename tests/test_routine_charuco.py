@@ -33,8 +33,8 @@ COARSE_BOARD = {"type": "charuco", "name": "charuco-28x17-s40", "squares_x": 28,
                 "square_mm": 40, "marker_mm": 20, "dictionary": "DICT_5X5_250", "legacy_pattern": False,
                 "margin_mm": 25, "px_per_mm": 2}
 COARSE_READING_MM = [1123.0, 679.0]
-"""The steel rule's reading of COARSE_BOARD's squares area on the cell's print (true 1122.8 x 678.98 mm: +0.25 % / -0.15 %),
-as the shipped cell's [1143, 699] is of its board."""
+"""The steel rule's reading of COARSE_BOARD's squares area on the cell's print (true 1122.8 x
+678.98 mm: +0.25 % / -0.15 %), as the shipped cell's [1143, 699] is of its board."""
 
 
 @pytest.fixture(scope="module")
