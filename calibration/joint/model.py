@@ -16,6 +16,16 @@ layout. Its pixel is predicted through::
 - Rotations of the mount and the board pose are ``R_ref @ Exp(omega)`` with a fixed
   reference; the optimiser works on the rotation vector omega (unconstrained).
 
+Eye-to-hand (``setup="eye-to-hand"``: the camera fixed in the base frame, the board on the
+flange) is the same chain with the two transforms' roles swapped::
+
+    P_cam   = inv(T_base_cam) @ T_base_flange(q_v + dq_v) @ T_flange_board @ P_board
+
+The parameter vector keeps its slots: the "mount" slot is then ``T_flange_board`` (the
+transform on the flange), the "board" slot ``T_base_cam`` (the transform fixed in the base),
+named ``flange_board_*`` and ``base_cam_*``. The board moving in the camera frame by a twist
+is the camera moving by the opposite one, so the factorisation below holds unchanged.
+
 The Jacobian is factored per view: every pose-like unknown (MDH, mount, board pose,
 compliance) moves the camera of view v by a 6-vector twist ``G_v @ dx_pose`` (camera frame:
 ``dP_cam = -nu + P_cam x omega``), and each corner only needs ``A_k = dpixel/dtwist``
@@ -41,6 +51,10 @@ INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 """Estimated intrinsics, in this order (k3 only for a 5-coefficient model)."""
 GEOMETRY_NAMES = ("scale_x", "scale_y", "bow_x_mm", "bow_y_mm", "twist_mm")
 POSE_NAMES = ("tx_mm", "ty_mm", "tz_mm", "rx_rad", "ry_rad", "rz_rad")
+SETUPS = ("eye-in-hand", "eye-to-hand")
+"""Camera on the flange and board fixed (the routine's default), or the other way round."""
+POSE_PREFIXES = {"eye-in-hand": ("mount_", "board_"), "eye-to-hand": ("flange_board_", "base_cam_")}
+"""Name prefixes of the (flange-side, base-side) transform slots per setup."""
 CHUNK = 8192
 """Corners linearised at a time (whole views; their temporaries stay in the cache)."""
 
@@ -103,6 +117,9 @@ class JointModel:
         view_noise: add per-view joint offsets ``dq_v`` (6 per view, after the global
             parameters): the arm's repeatability and backlash, which move every corner of a
             view together (random effects; the solver gives them a zero-mean prior).
+        setup: ``"eye-in-hand"`` (the slots are T_flange_cam and T_base_board) or
+            ``"eye-to-hand"`` (T_flange_board and T_base_cam; ``R_flange_cam_ref`` is then
+            the reference of R_flange_board and ``R_base_board_ref`` that of R_base_cam).
 
     The parameter vector ``x`` (absolute values, mm / rad / px) is laid out as
     ``[mdh (F), mount t (3), mount omega (3), board t (3), board omega (3), compliance (C),
@@ -113,9 +130,13 @@ class JointModel:
     def __init__(self, robot: RobotModel, free: np.ndarray, n_dist: int, skew_px: float,
                  square_mm: float, board_size_mm: tuple[float, float], data: CornerData,
                  R_flange_cam_ref: np.ndarray, R_base_board_ref: np.ndarray,
-                 compliance: bool = False, view_noise: bool = False):
+                 compliance: bool = False, view_noise: bool = False, setup: str = "eye-in-hand"):
         if n_dist not in (4, 5):
             raise ValueError(f"the joint model handles 4 or 5 distortion coefficients, got {n_dist}")
+        if setup not in SETUPS:
+            raise ValueError(f"the joint model's setup is one of {', '.join(SETUPS)}, got {setup!r}")
+        self.setup = setup
+        self.eye_to_hand = setup == "eye-to-hand"
         self.robot = robot
         self.free = np.asarray(free, int)
         self.n_dist = int(n_dist)
@@ -138,8 +159,9 @@ class JointModel:
         self.n_total = self.n + (6 * data.n_views if view_noise else 0)
         self.n_direct = self.n - self.n_pose
         all_names = robot.parameter_names()
+        flange_side, base_side = POSE_PREFIXES[setup]
         self.names = ([all_names[i] for i in self.free]
-                      + ["mount_" + n for n in POSE_NAMES] + ["board_" + n for n in POSE_NAMES]
+                      + [flange_side + n for n in POSE_NAMES] + [base_side + n for n in POSE_NAMES]
                       + [f"compliance_j{j + 1}" for j in COMPLIANCE_JOINTS][:C]
                       + list(INTRINSIC_NAMES[:self.n_intr]) + list(GEOMETRY_NAMES))
         # Board points (nominal) and the shape basis.
@@ -171,12 +193,15 @@ class JointModel:
         return vector_to_params(self.mdh_vector(x), self.robot.params, self.robot.has_beta)
 
     def T_flange_cam(self, x: np.ndarray) -> np.ndarray:
+        """(4, 4) the flange-side slot: T_flange_cam (eye-in-hand) or T_flange_board
+        (eye-to-hand), mm."""
         T = np.eye(4)
         T[:3, :3] = self.R_fc_ref @ so3_exp(x[self.s_mount_w])
         T[:3, 3] = x[self.s_mount_t]
         return T
 
     def T_base_board(self, x: np.ndarray) -> np.ndarray:
+        """(4, 4) the base-side slot: T_base_board (eye-in-hand) or T_base_cam (eye-to-hand), mm."""
         T = np.eye(4)
         T[:3, :3] = self.R_bb_ref @ so3_exp(x[self.s_board_w])
         T[:3, 3] = x[self.s_board_t]
@@ -203,12 +228,31 @@ class JointModel:
 
     # --- evaluation ----------------------------------------------------------------------
 
+    def flange_origin_in_camera(self, x: np.ndarray) -> np.ndarray:
+        """(V, 3) the flange origin in each view's camera frame, mm (no per-view offsets
+        beyond those in ``x``)."""
+        _, _, R_bf, p_bf, T_fc, _, R_cb, c, _, _ = self._camera_poses(x)
+        if self.eye_to_hand:
+            return np.einsum("vij,vj->vi", R_cb, p_bf - c)
+        return np.broadcast_to(-T_fc[:3, :3].T @ T_fc[:3, 3], (len(c), 3)).copy()
+
     def _camera_poses(self, x: np.ndarray):
+        """The views' geometry: (params, qe, R_bf (V,3,3), p_bf (V,3), the flange-side slot
+        (4,4), the base-side slot (4,4), R_cam_base (V,3,3), the camera centre in base c
+        (V,3), R_cam_board (V,3,3), t_cam_board (V,3))."""
         params = self.params(x)
         qe = self.joints(x)
         R_bf, p_bf = fk(params, qe)
         T_fc = self.T_flange_cam(x)
         T_bb = self.T_base_board(x)
+        if self.eye_to_hand:        # T_fc is T_flange_board, T_bb is T_base_cam
+            V = len(qe)
+            R_cb = np.broadcast_to(T_bb[:3, :3].T, (V, 3, 3)).copy()
+            c = np.broadcast_to(T_bb[:3, 3], (V, 3)).copy()
+            R_c_board = R_cb @ R_bf @ T_fc[:3, :3]
+            o = p_bf + np.einsum("vij,j->vi", R_bf, T_fc[:3, 3])          # board origin, base
+            t_c_board = np.einsum("vij,vj->vi", R_cb, o - c)
+            return params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c, R_c_board, t_c_board
         R_bc = R_bf @ T_fc[:3, :3]
         c = p_bf + np.einsum("vij,j->vi", R_bf, T_fc[:3, 3])
         R_cb = np.transpose(R_bc, (0, 2, 1))
@@ -369,6 +413,8 @@ class JointModel:
 
     def _twist_jacobian(self, x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c
                         ) -> tuple[np.ndarray, np.ndarray]:
+        if self.eye_to_hand:
+            return self._twist_jacobian_fixed_camera(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
         V = len(qe)
         G = np.zeros((V, 6, self.n_pose))
         Jp, Jw = pose_jacobian_params(params, qe, self.robot.has_beta)
@@ -391,6 +437,41 @@ class JointModel:
         vq, wq = Jq[:, 0:3, :], Jq[:, 3:6, :]
         Gq = np.concatenate([R_cb @ (vq + np.cross(wq, lever[:, :, None], axis=1)),
                              R_cb @ wq], axis=1)                             # (V, 6, 6)
+        if self.compliance:
+            for k, j in enumerate(COMPLIANCE_JOINTS):
+                G[:, :, self.s_comp.start + k] = Gq[:, :, j] * self.tau[:, k:k + 1]
+        return G, Gq
+
+    def _twist_jacobian_fixed_camera(self, x, params, qe, R_bf, p_bf, T_fb, T_bc, R_cb, c
+                                     ) -> tuple[np.ndarray, np.ndarray]:
+        """G (V, 6, n_pose) and Gq (V, 6, 6) of the eye-to-hand chain.
+
+        A board twist (v, w) in the camera frame (dP_cam = v + w x P_cam) is the camera twist
+        (-v, -w). The flange's twist (Jp, Jw) in base moves the board's points as a point of
+        the flange body at the camera centre c moves: v = R_cb (Jp + Jw x (c - p_bf)),
+        w = R_cb Jw (the eye-in-hand formula with the fixed camera's centre, negated)."""
+        V = len(qe)
+        G = np.zeros((V, 6, self.n_pose))
+        Jp, Jw = pose_jacobian_params(params, qe, self.robot.has_beta)
+        Jp, Jw = Jp[:, :, self.free], Jw[:, :, self.free]
+        lever = c - p_bf                                                  # (V, 3)
+        lin = Jp + np.cross(Jw, lever[:, :, None], axis=1)
+        G[:, 0:3, self.s_mdh] = -(R_cb @ lin)
+        G[:, 3:6, self.s_mdh] = -(R_cb @ Jw)
+        # T_flange_board: its translation moves the board by R_bf dt (base), its rotation
+        # turns it about the board origin o by W dw (base axes)
+        G[:, 0:3, self.s_mount_t] = -(R_cb @ R_bf)
+        W = R_bf @ (T_fb[:3, :3] @ right_jacobian(x[self.s_mount_w]))  # (V, 3, 3)
+        o = p_bf + np.einsum("vij,j->vi", R_bf, T_fb[:3, 3])
+        G[:, 0:3, self.s_mount_w] = -(R_cb @ skew(o - c) @ W)
+        G[:, 3:6, self.s_mount_w] = -(R_cb @ W)
+        # T_base_cam: the camera itself moves (translation in base, rotation in its own axes)
+        G[:, 0:3, self.s_board_t] = R_cb
+        G[:, 3:6, self.s_board_w] = right_jacobian(x[self.s_board_w])
+        Jq = joint_jacobian(params, qe)                                     # (V, 6, 6)
+        vq, wq = Jq[:, 0:3, :], Jq[:, 3:6, :]
+        Gq = -np.concatenate([R_cb @ (vq + np.cross(wq, lever[:, :, None], axis=1)),
+                              R_cb @ wq], axis=1)                            # (V, 6, 6)
         if self.compliance:
             for k, j in enumerate(COMPLIANCE_JOINTS):
                 G[:, :, self.s_comp.start + k] = Gq[:, :, j] * self.tau[:, k:k + 1]

@@ -27,7 +27,10 @@ What it minimises (whitened by the corner noise sigma_px and the joint noise sig
 Gauge: pixels see the camera relative to the board. A rigid motion of the base is the same
 as moving the board (theta1 and d1 go with T_base_board), and the last link's offsets are the
 same as moving the camera on the flange (theta6, d6, a6, alpha6 go with T_flange_cam); those
-are held at nominal, which defines the base and flange frames. d2 and d3 act along parallel
+are held at nominal, which defines the base and flange frames. Eye-to-hand (``setup=
+"eye-to-hand"``: camera fixed, board on the flange) has the same two nuisance motions with
+the roles swapped (the base's goes with T_base_cam, the last link's with T_flange_board), so
+the same parameters are held (:func:`gauge_free`; docs/solve.md, "Eye-to-hand"). d2 and d3 act along parallel
 axes; one is held. The overall scale (arm lengths, mount, board pose and print together) is
 seen by no image: the priors on the arm's lengths and on the print's scale decide it, each
 weighed by its stated uncertainty, and :attr:`JointResult.error_budget` says how much of the
@@ -134,7 +137,10 @@ class JointPriors:
 
 @dataclass
 class JointInit:
-    """A starting point: mount, board pose, and optionally the MDH vector and camera."""
+    """A starting point: mount, board pose, and optionally the MDH vector and camera.
+
+    Eye-to-hand: ``T_flange_cam`` holds T_flange_board and ``T_base_board`` T_base_cam (the
+    flange-side and base-side slots of :class:`.model.JointModel`)."""
 
     T_flange_cam: np.ndarray
     T_base_board: np.ndarray
@@ -144,7 +150,11 @@ class JointInit:
 
 @dataclass
 class JointResult:
-    """Everything the joint estimate produced. Vectors over :attr:`names` (mm, rad, px)."""
+    """Everything the joint estimate produced. Vectors over :attr:`names` (mm, rad, px).
+
+    ``T_flange_cam`` and ``T_base_board`` are the model's flange-side and base-side slots:
+    eye-to-hand they hold T_flange_board and T_base_cam (:attr:`T_flange_board`,
+    :attr:`T_base_cam` name them)."""
 
     robot: RobotModel
     camera: Any
@@ -175,6 +185,24 @@ class JointResult:
     model: JointModel = field(repr=False, default=None)  # type: ignore[assignment]
     priors: JointPriors = field(repr=False, default=None)  # type: ignore[assignment]
     problems: list[str] = field(default_factory=list)
+
+    @property
+    def setup(self) -> str:
+        return self.model.setup if self.model is not None else "eye-in-hand"
+
+    @property
+    def T_flange_board(self) -> np.ndarray:
+        """(4, 4) the board on the flange, mm (eye-to-hand only)."""
+        if self.setup != "eye-to-hand":
+            raise ValueError("T_flange_board: an eye-in-hand estimate has the board in the base")
+        return self.T_flange_cam
+
+    @property
+    def T_base_cam(self) -> np.ndarray:
+        """(4, 4) the fixed camera in the base frame, mm (eye-to-hand only)."""
+        if self.setup != "eye-to-hand":
+            raise ValueError("T_base_cam: an eye-in-hand estimate has the camera on the flange")
+        return self.T_base_board
 
     def value(self, name: str) -> float:
         return float(self.x[self.names.index(name)])
@@ -227,9 +255,15 @@ class JointResult:
         on_print = reference_rows(refs, self.x[m.s_geom], m.half_w, m.half_h)[0]
         references = [{**r.to_dict(), "estimated_mm": float(r.distance_mm + z * r.sigma_mm),
                        "residual_sigmas": float(z)} for r, z in zip(refs, on_print, strict=True)]
+        if self.setup == "eye-to-hand":
+            transforms = {"setup": self.setup,
+                          "T_flange_board": pose("flange_board", self.T_flange_cam),
+                          "T_base_cam": pose("base_cam", self.T_base_board)}
+        else:
+            transforms = {"T_flange_cam": pose("mount", self.T_flange_cam),
+                          "T_base_board": pose("board", self.T_base_board)}
         return {
-            "T_flange_cam": pose("mount", self.T_flange_cam),
-            "T_base_board": pose("board", self.T_base_board),
+            **transforms,
             "board": geometry, "scale_references": references, "intrinsics": intr, "compliance": comp,
             "parameters": params, "held_at_nominal": list(self.held),
             "residuals": {
@@ -307,10 +341,15 @@ def gauge_free(robot: RobotModel, n: int = 100) -> tuple[np.ndarray, list[str]]:
 
 
 def initialise(robot: RobotModel, camera, layout, data: CornerData,
-               mount_guess: np.ndarray | None = None) -> JointInit:
+               mount_guess: np.ndarray | None = None, setup: str = "eye-in-hand") -> JointInit:
     """Start point without staged results: per-view PnP, a classical hand-eye
     (``cv2.calibrateHandEye``, Tsai and Park) on the nominal arm, the mount guess; the
-    candidate whose board pose reprojects best (median over every corner) wins."""
+    candidate whose board pose reprojects best (median over every corner) wins.
+
+    Eye-to-hand the same algebra holds with the roles swapped: T_base_cam = T_base_flange @
+    T_flange_board @ T_board_cam is fixed as T_base_board = T_base_flange @ T_flange_cam @
+    T_cam_board is eye-in-hand, so the hand-eye of the inverted PnP poses is T_flange_board
+    (``mount_guess`` is then a T_flange_board) and the fixed frame is T_base_cam."""
     from ..handeye import classical_hand_eye
     from ..pose_design import estimate_T_base_board
     from ..vision.pose import solve_pose
@@ -328,6 +367,8 @@ def initialise(robot: RobotModel, camera, layout, data: CornerData,
 
     # OpenCV's PnP releases the interpreter lock: the views share the cores
     found = thread_map(view_pose, range(data.n_views), name="armcal-pnp")
+    if setup == "eye-to-hand":      # the moving frame (the board) in the fixed one (the camera)
+        found = [None if T is None else np.linalg.inv(T) for T in found]
     pose_list = [T for T in found if T is not None]
     q_list = [data.q[v] for v, T in enumerate(found) if T is not None]
     if len(pose_list) < 1:
@@ -352,7 +393,7 @@ def initialise(robot: RobotModel, camera, layout, data: CornerData,
         if not np.all(np.isfinite(T_fc)):
             continue
         T_bb = estimate_T_base_board(robot, qs, poses, T_fc)
-        err = median_reprojection_px(robot, camera, layout, data, T_fc, T_bb)
+        err = median_reprojection_px(robot, camera, layout, data, T_fc, T_bb, setup)
         log.info("initialisation %s: median reprojection %.3f px", label, err)
         if best is None or err < best[0]:
             best = (err, label, T_fc, T_bb)
@@ -361,23 +402,26 @@ def initialise(robot: RobotModel, camera, layout, data: CornerData,
     return JointInit(best[2], best[3], None, f"{best[1]}, median reprojection {best[0]:.3g} px")
 
 
-def median_reprojection_px(robot, camera, layout, data, T_fc, T_bb) -> float:
+def median_reprojection_px(robot, camera, layout, data, T_fc, T_bb,
+                           setup: str = "eye-in-hand") -> float:
     """Median corner reprojection error (px) of ``data`` at a start (the nominal arm, mount
-    ``T_fc`` = T_flange_cam and ``T_bb`` = T_base_board, (4, 4) mm): how the routine and
-    :func:`initialise` rank candidate starts; inf when a corner falls behind the camera."""
+    ``T_fc`` = T_flange_cam and ``T_bb`` = T_base_board, (4, 4) mm; eye-to-hand T_flange_board
+    and T_base_cam): how the routine and :func:`initialise` rank candidate starts; inf when a
+    corner falls behind the camera."""
     m = _model(robot, np.arange(len(robot.parameter_names())), camera, layout, data, T_fc, T_bb,
-               False, False)
+               False, False, setup)
     x = _start_vector(m, robot, camera, T_fc, T_bb, None)
     r = m.residuals(x)
     d = np.hypot(r[:, 0], r[:, 1])
     return float(np.median(d)) if np.all(np.isfinite(d)) else float("inf")
 
 
-def _model(robot, free, camera, layout, data, T_fc, T_bb, compliance, view_noise) -> JointModel:
+def _model(robot, free, camera, layout, data, T_fc, T_bb, compliance, view_noise,
+           setup: str = "eye-in-hand") -> JointModel:
     K = camera.camera_matrix
     return JointModel(robot, free, 5 if camera.dist_coeffs.size >= 5 else 4, float(K[0, 1]),
                       layout.square_mm, layout.size_mm, data, T_fc[:3, :3], T_bb[:3, :3],
-                      compliance=compliance, view_noise=view_noise)
+                      compliance=compliance, view_noise=view_noise, setup=setup)
 
 
 def _start_vector(m: JointModel, robot, camera, T_fc, T_bb, mdh_vector) -> np.ndarray:
@@ -554,7 +598,8 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
                 init: JointInit | None = None, mount_guess: np.ndarray | None = None,
                 priors: JointPriors | None = None, compliance: bool = False,
                 view_noise: bool = True, corner_noise_px: float = DEFAULT_CORNER_NOISE_PX,
-                max_iter: int = 200, joint_noise_fixed: bool = False) -> JointResult:
+                max_iter: int = 200, joint_noise_fixed: bool = False,
+                setup: str = "eye-in-hand") -> JointResult:
     """The joint estimate from decoded corners (see the module docstring).
 
     Args:
@@ -568,6 +613,9 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
         compliance: estimate joint 2/3 gravity compliance.
         view_noise: per-view joint offsets (random effects), default on.
         corner_noise_px: corner noise the residuals are judged against (``problems``).
+        setup: ``"eye-in-hand"`` (camera on the flange, board fixed) or ``"eye-to-hand"``
+            (camera fixed in the base, board on the flange; ``init`` and ``mount_guess`` then
+            carry T_flange_board and T_base_cam, docs/solve.md "Eye-to-hand").
         joint_noise_fixed: hold the per-view offsets' sigma at ``priors.joint_noise_deg``
             instead of estimating it. With a large value (tens of degrees) every view's
             camera pose is free: a camera-only calibration (intrinsics and print from the
@@ -582,9 +630,9 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     _check_inputs(camera, data)
     free, held = gauge_free(robot)
     if init is None:
-        init = initialise(robot, camera, layout, data, mount_guess)
+        init = initialise(robot, camera, layout, data, mount_guess, setup)
     m = _model(robot, free, camera, layout, data, init.T_flange_cam, init.T_base_board,
-               compliance, view_noise)
+               compliance, view_noise, setup)
     x = _start_vector(m, robot, camera, init.T_flange_cam, init.T_base_board, init.mdh_vector)
     x_start = x.copy()
     C, x_prior = _priors_matrix(m, robot, priors, camera, x_start)
@@ -931,9 +979,9 @@ def view_position_errors(res: JointResult, data: CornerData) -> np.ndarray:
     m0 = res.model
     m = JointModel(m0.robot, m0.free, m0.n_dist, m0.skew_px, m0.square_mm,
                    (2 * m0.half_w, 2 * m0.half_h), data, m0.R_fc_ref, m0.R_bb_ref,
-                   compliance=m0.compliance, view_noise=False)
+                   compliance=m0.compliance, view_noise=False, setup=m0.setup)
     r, L, _, _ = m.linearise(res.x)
-    f_cam = -res.T_flange_cam[:3, :3].T @ res.T_flange_cam[:3, 3]     # flange origin in camera
+    f_cams = m.flange_origin_in_camera(res.x)            # (V, 3): fixed eye-in-hand, per view else
     b = data.bounds()
     out = np.full(data.n_views, np.nan)
     for v in range(data.n_views):
@@ -944,5 +992,6 @@ def view_position_errors(res: JointResult, data: CornerData) -> np.ndarray:
         tw = np.linalg.lstsq(A, -r[a:e].ravel(), rcond=None)[0]
         nu, om = tw[:3], tw[3:]
         # a point fixed to the camera, at f_cam, moves by nu + om x f_cam in the camera frame
-        out[v] = float(np.linalg.norm(nu + np.cross(om, f_cam)))
+        # (eye-to-hand the board and flange move by the opposite twist: the same norm)
+        out[v] = float(np.linalg.norm(nu + np.cross(om, f_cams[v])))
     return out
