@@ -34,7 +34,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .fields import Fields
-from .routine import RoutineSettings, require_mount_guess
+from .routine import RoutineSettings, require_fixed_camera_guesses, require_mount_guess
 from .simulation import SimulationSection
 
 if TYPE_CHECKING:
@@ -121,6 +121,10 @@ class SafetySection:
                                                           min=1e-3, max=10000.0))
 
 
+CAMERA_MOUNTS = ("flange", "fixed")
+"""``camera.mount``: where the camera is (docs/cell-format.md, "camera")."""
+SETUP_OF_MOUNT = {"flange": "eye-in-hand", "fixed": "eye-to-hand"}
+
 @dataclass(frozen=True)
 class CameraSection:
     """The cell's ``camera`` section.
@@ -141,6 +145,14 @@ class CameraSection:
     model_file: Path | None = None
     simulated_model: CameraModel | None = None
     simulated_model_file: Path | None = None
+    mount: str = "flange"
+    """``camera.mount``: ``flange`` (on the arm, the board fixed: eye-in-hand, the default) or
+    ``fixed`` (in the base frame, the board on the flange: eye-to-hand)."""
+
+    @property
+    def setup(self) -> str:
+        """The joint estimate's name of the mount: eye-in-hand or eye-to-hand."""
+        return SETUP_OF_MOUNT[self.mount]
 
 
 @dataclass(frozen=True)
@@ -216,11 +228,20 @@ class Cell:
     def require_controller(self) -> ControllerSection:
         return self._require("controller")
 
+    @property
+    def fixed_camera(self) -> bool:
+        """The camera is fixed in the base frame and the board rides on the flange."""
+        return self.camera is not None and self.camera.mount == "fixed"
+
     def require_routine(self) -> RoutineSettings:
-        """The routine settings a run needs: ``routine.mount_guess`` given."""
+        """The routine settings a run needs: ``routine.mount_guess`` given (a camera on the
+        flange), or ``routine.camera_guess`` and ``routine.board_mount_guess`` (a fixed one)."""
         settings = self.routine or RoutineSettings()
-        if settings.mount_guess_T_flange_cam is None:
-            require_mount_guess(Fields({}, self.source, "routine"))
+        where = Fields({}, self.source, "routine")
+        if self.fixed_camera:
+            require_fixed_camera_guesses(where, settings)
+        elif settings.mount_guess_T_flange_cam is None:
+            require_mount_guess(where)
         return settings
 
     def with_controller(self, controller: ControllerSection) -> Cell:
@@ -282,7 +303,10 @@ def parse_cell(data: Any, source: str, backends: BackendSchemas) -> Cell:
     simulation = None
     if top.has("simulation"):
         simulation = SimulationSection.from_section(top.sub("simulation"),
-                                                    controller.backend if controller else None)
+                                                    controller.backend if controller else None,
+                                                    camera.mount if camera else "flange")
+    if routine is not None:
+        routine.check_mount(camera.mount if camera else "flange", source)
     return Cell(source, MappingProxyType(data), top.text("name") if top.has("name") else None,
                 robot, robot_file, board, board_file, safety, camera, controller, routine, simulation)
 
@@ -292,7 +316,8 @@ def _camera_section(f: Fields, cell_dir: Path, backends: BackendSchemas) -> Came
     options = MappingProxyType(dict(backends.camera_options(backend, f)))
     model_file, model = _camera_model(f, "model", cell_dir)
     sim_file, sim_model = _camera_model(f, "simulated_model", cell_dir)
-    return CameraSection(backend, options, model, model_file, sim_model, sim_file)
+    mount = f.text("mount", "flange", choices=CAMERA_MOUNTS)
+    return CameraSection(backend, options, model, model_file, sim_model, sim_file, mount)
 
 
 def _camera_model(f: Fields, key: str, cell_dir: Path) -> tuple[Path | None, CameraModel | None]:

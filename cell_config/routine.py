@@ -15,7 +15,10 @@ from .scale_references import ReferenceSpec, parse_references
 
 ROUTINE_KEYS = {"settle_s", "approach_deg", "hand_eye", "board_frame", "sphere", "holdout_fraction",
                 "verification_points", "verification_orientation", "measurement", "frame_rotation", "method", "retries",
-                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint", "pose_design"}
+                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint", "pose_design",
+                "camera_guess", "board_mount_guess"}
+FIXED_CAMERA_GUESSES = ("camera_guess", "board_mount_guess")
+"""The rough poses a run with ``camera.mount: fixed`` plans its first views with."""
 POSE_DESIGNS = ("sphere", "d-optimal", "a-optimal")
 
 
@@ -65,6 +68,10 @@ class RoutineSettings:
     board_measured_sigma_mm: float = 0.5
     compliance: bool = False
     corner_noise_px: float = 0.1
+    camera_guess_T_base_cam: np.ndarray | None = None
+    """(4, 4) ``routine.camera_guess``: a fixed camera's rough pose in the base frame, mm."""
+    board_mount_guess_T_flange_board: np.ndarray | None = None
+    """(4, 4) ``routine.board_mount_guess``: the board's rough pose on the flange, mm."""
     scale_references: tuple[ReferenceSpec, ...] = ()
     """Parsed ``routine.joint.scale_references`` (:mod:`.scale_references`), placed on the
     board by ``resolve_references``."""
@@ -126,6 +133,10 @@ class RoutineSettings:
             window_size_mm=(window[0], window[1]),
             margin_px=f.number("margin_px", d.margin_px, min=0.0, max=1000.0),
             mount_guess_T_flange_cam=mount,
+            camera_guess_T_base_cam=(_mount_guess(f.sub("camera_guess"), 10000.0)
+                                     if f.has("camera_guess") else None),
+            board_mount_guess_T_flange_board=(_mount_guess(f.sub("board_mount_guess"))
+                                              if f.has("board_mount_guess") else None),
             intrinsics_fov_deg=intr.number("horizontal_fov_deg", d.intrinsics_fov_deg, min=10.0, max=179.0),
             intrinsics_distance_mm=intr.number("distance_mm", d.intrinsics_distance_mm, min=50.0, max=5000.0),
             board_measured_mm=measured,
@@ -135,6 +146,22 @@ class RoutineSettings:
             scale_references=parse_references(jt),
             **_pose_design(f, d),
         )
+
+    def check_mount(self, mount: str, source: str) -> None:
+        """ConfigError naming the cell and key when the rough poses given are another mount's:
+        ``mount_guess`` is a camera on the flange's, ``camera_guess`` and ``board_mount_guess``
+        a fixed camera's (``mount``: the cell's ``camera.mount``)."""
+        f = Fields({}, source, "routine")
+        if mount == "fixed" and self.mount_guess_T_flange_cam is not None:
+            raise f.error("mount_guess", "is the rough pose of a camera on the flange, but "
+                                         "camera.mount is fixed: give camera_guess and "
+                                         "board_mount_guess instead")
+        if mount != "fixed":
+            for key, value in (("camera_guess", self.camera_guess_T_base_cam),
+                               ("board_mount_guess", self.board_mount_guess_T_flange_board)):
+                if value is not None:
+                    raise f.error(key, "is for a fixed camera (camera.mount: fixed), but the "
+                                       "camera is on the flange: give mount_guess instead")
 
 
 def _pose_design(f: Fields, d: RoutineSettings) -> dict:
@@ -159,20 +186,32 @@ def _board_measurement(jt: Fields, default_sigma_mm: float) -> tuple[tuple[float
     return measured, jt.number("board_measured_sigma_mm", default_sigma_mm, min=1e-6, max=100.0)
 
 
+def require_fixed_camera_guesses(f: Fields, settings: RoutineSettings) -> None:
+    """The error of a run with a fixed camera (``camera.mount: fixed``) without its rough
+    poses (``f``: the routine fields)."""
+    if settings.camera_guess_T_base_cam is None:
+        raise f.error("camera_guess", "missing: the fixed camera's rough pose in the base frame "
+                                      "(translation_mm, rotation_deg), needed to plan the first views")
+    if settings.board_mount_guess_T_flange_board is None:
+        raise f.error("board_mount_guess", "missing: the board's rough pose on the flange "
+                                           "(translation_mm, rotation_deg), needed to plan the first views")
+
+
 def require_mount_guess(f: Fields) -> None:
     """The error of a routine run without ``routine.mount_guess`` (``f``: the routine fields)."""
     raise f.error("mount_guess", "missing: the camera's rough mount on the flange "
                                  "(translation_mm, rotation_deg), needed to plan the first moves")
 
 
-def _mount_guess(m: Fields) -> np.ndarray:
+def _mount_guess(m: Fields, max_mm: float = 2000.0) -> np.ndarray:
     """(4, 4) T_flange_cam, mm, from ``routine.mount_guess`` (translation_mm, rotation_deg as a
-    rotation vector in degrees)."""
+    rotation vector in degrees); the same form for ``camera_guess`` (T_base_cam, within
+    ``max_mm`` of the base) and ``board_mount_guess`` (T_flange_board)."""
     from scipy.spatial.transform import Rotation
 
     m.unknown_keys({"translation_mm", "rotation_deg"})
     mount = np.eye(4)
     mount[:3, :3] = Rotation.from_rotvec(m.numbers("rotation_deg", length=3, min=-360.0, max=360.0),
                                          degrees=True).as_matrix()
-    mount[:3, 3] = m.numbers("translation_mm", length=3, min=-2000.0, max=2000.0)
+    mount[:3, 3] = m.numbers("translation_mm", length=3, min=-max_mm, max=max_mm)
     return mount

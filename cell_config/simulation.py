@@ -20,7 +20,11 @@ from .fields import Fields
 SIMULATION_KEYS = {"seed", "serve", "error_set", "board_centre_base_mm", "board_yaw_deg",
                    "board_tilt_deg", "flange_cam", "joint_noise_deg", "settle_time_s", "image",
                    "time_scale", "start_joints_deg", "max_speed_deg_s", "watchdog_s",
-                   "print", "camera_error", "arm", "render_processes"}
+                   "print", "camera_error", "arm", "render_processes", "base_cam", "flange_board"}
+FLANGE_CAMERA_KEYS = ("flange_cam", "board_centre_base_mm", "board_yaw_deg", "board_tilt_deg")
+"""Placement keys of a camera on the flange (the board lying in the cell)."""
+FIXED_CAMERA_KEYS = ("base_cam", "flange_board")
+"""Placement keys of a fixed camera (``camera.mount: fixed``), both required then."""
 """Keys of a cell's ``simulation`` section (``image`` and ``render_processes`` belong to the
 simulated camera)."""
 PRINT_KEYS = {"scale_x_pct", "scale_y_pct", "bow_x_mm", "bow_y_mm", "twist_mm", "waviness"}
@@ -206,6 +210,10 @@ class SimulationSection:
     image: ImageSection | None = None
     image_given: dict[str, Any] = field(default_factory=dict)
     render_processes: int | None = None
+    base_cam: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    """A fixed camera's TRUE pose in the base frame (translation_mm, rotation_deg), or None."""
+    flange_board: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    """The TRUE pose of the board on the flange with a fixed camera, or None."""
     source: str = ""
 
     def error(self, key: str, message: str) -> Any:
@@ -213,20 +221,19 @@ class SimulationSection:
         return Fields({}, self.source, "simulation").error(key, message)
 
     @classmethod
-    def from_section(cls, f: Fields, controller_backend: str | None) -> SimulationSection:
+    def from_section(cls, f: Fields, controller_backend: str | None,
+                     camera_mount: str = "flange") -> SimulationSection:
+        """``camera_mount``: the cell's ``camera.mount``; a fixed camera needs ``base_cam`` and
+        ``flange_board`` and refuses the flange camera's placement keys, and the other way round."""
         f.unknown_keys(SIMULATION_KEYS)
+        _check_placement_keys(f, camera_mount)
         error_set = None
         if f.has("error_set"):
             e = f.sub("error_set")
             e.unknown_keys({"length_sigma_mm", "angle_sigma_deg"})
             error_set = (e.number("length_sigma_mm", 0.0, min=0.0, max=100.0),
                          e.number("angle_sigma_deg", 0.0, min=0.0, max=10.0))
-        flange_cam = None
-        if f.has("flange_cam"):
-            fc = f.sub("flange_cam")
-            fc.unknown_keys({"translation_mm", "rotation_deg"})
-            flange_cam = (tuple(fc.numbers("translation_mm", length=3, min=-2000.0, max=2000.0)),
-                          tuple(fc.numbers("rotation_deg", length=3, min=-360.0, max=360.0)))
+        flange_cam = _pose(f, "flange_cam")
         centre = (tuple(f.numbers("board_centre_base_mm", length=3, min=-10000.0, max=10000.0))
                   if f.has("board_centre_base_mm") else None)
         start = (tuple(f.numbers("start_joints_deg", length=6, min=-3600.0, max=3600.0))
@@ -251,5 +258,35 @@ class SimulationSection:
             image=image, image_given=dict(f.raw("image", {}) or {}),
             render_processes=(f.integer("render_processes", min=0, max=64)
                               if f.has("render_processes") else None),
+            base_cam=_pose(f, "base_cam", 10000.0), flange_board=_pose(f, "flange_board"),
             source=f.source,
         )
+
+
+def _pose(f: Fields, key: str, max_mm: float = 2000.0) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """``key`` as (translation_mm (3,), rotation_deg (3,) a rotation vector), None when absent."""
+    if not f.has(key):
+        return None
+    p = f.sub(key)
+    p.unknown_keys({"translation_mm", "rotation_deg"})
+    return (tuple(p.numbers("translation_mm", length=3, min=-max_mm, max=max_mm)),
+            tuple(p.numbers("rotation_deg", length=3, min=-360.0, max=360.0)))
+
+
+def _check_placement_keys(f: Fields, camera_mount: str) -> None:
+    """ConfigError naming the key when the placement keys are another mount's."""
+    if camera_mount == "fixed":
+        for key in FLANGE_CAMERA_KEYS:
+            if f.has(key):
+                raise f.error(key, "places a camera on the flange, but camera.mount is fixed: "
+                                   "give simulation.base_cam and simulation.flange_board instead")
+        for key in FIXED_CAMERA_KEYS:
+            if not f.has(key):
+                raise f.error(key, "missing: camera.mount is fixed, so the simulated world needs "
+                                   "the camera's pose in the base frame (base_cam) and the board's on "
+                                   "the flange (flange_board), each {translation_mm, rotation_deg}")
+    else:
+        for key in FIXED_CAMERA_KEYS:
+            if f.has(key):
+                raise f.error(key, "is for a fixed camera (camera.mount: fixed), but the camera "
+                                   "is on the flange: give simulation.flange_cam instead")

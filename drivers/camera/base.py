@@ -251,7 +251,8 @@ class Camera(ABC):
         self._is_open = False
 
     COMMON_KEYS: ClassVar[set[str]] = {"backend", "model", "settings", "capture_timeout_s", "stale_frames",
-                                       "reconnect_attempts", "reconnect_delay_s"}
+                                       "reconnect_attempts", "reconnect_delay_s", "mount"}
+    """``mount`` (flange or fixed) is the cell's, not a constructor keyword (cell_config/cell.py)."""
     BACKEND_KEYS: ClassVar[set[str]] = set()
 
     COMMON_OPTIONS: ClassVar[tuple[str, ...]] = ("settings", "capture_timeout_s", "stale_frames",

@@ -7,6 +7,16 @@ Frames (``T_a_b`` maps points from b to a; mm)::
     T_flange_cam      the camera mount on the flange
     T_board_cam(q)    = inv(T_base_board) @ T_base_flange(q) @ T_flange_cam
 
+A cell whose ``camera.mount`` is ``fixed`` (eye-to-hand) swaps the roles: the camera is fixed
+in the base at ``T_base_cam`` (``simulation.base_cam``) and the board rides on the flange at
+``T_flange_board`` (``simulation.flange_board``)::
+
+    T_board_cam(q)    = inv(T_base_flange(q) @ T_flange_board) @ T_base_cam
+
+The simulated camera renders from ``T_board_cam()`` either way, so it draws the board on the
+flange from ``T_cam_board = inv(T_base_cam) @ T_base_flange(q) @ T_flange_board``; every error
+source of the arm, the print and the camera stays as it is.
+
 Board frame (calibration/vision/board.py): origin at the outer top-left corner of the
 squares, x along the columns, y along the rows, z into the board, i.e. pointing down and
 away from the camera, which looks down. ``board_centre_base_mm`` is where the centre of the
@@ -104,8 +114,12 @@ class SimulatedWorld:
         arm: the :class:`SimulatedArm` (joint state; the servers drive it).
         robot: the nominal RobotModel (what the solver starts from).
         true_robot: nominal + error set (what the arm really is; unknown to the solver).
-        T_base_board: (4, 4) board frame in the base frame, mm.
-        T_flange_cam: (4, 4) camera frame in the flange frame, mm (OpenCV camera axes).
+        T_base_board: (4, 4) board frame in the base frame, mm (None with a fixed camera).
+        T_flange_cam: (4, 4) camera frame in the flange frame, mm (OpenCV camera axes; None
+            with a fixed camera).
+        fixed_camera: the camera is fixed in the base (``camera.mount: fixed``).
+        T_base_cam: (4, 4) the fixed camera in the base frame, mm (None on the flange).
+        T_flange_board: (4, 4) the board on the flange, mm (None with the board fixed).
         layout: the board layout given (or None).
         print_shape: the print as it really is (PrintShape; the exact print when not set).
         render_camera: the TRUE intrinsics the images are rendered with (None: no camera).
@@ -116,12 +130,18 @@ class SimulatedWorld:
     def __init__(self, arm: SimulatedArm, robot: RobotModel, true_robot: RobotModel,
                  T_base_board: np.ndarray, T_flange_cam: np.ndarray, layout=None,
                  settings: dict[str, Any] | None = None, *, print_shape=None, render_camera=None,
-                 given_camera=None):
+                 given_camera=None, T_base_cam=None, T_flange_board=None):
         self.arm = arm
         self.robot = robot
         self.true_robot = true_robot
-        self.T_base_board = np.asarray(T_base_board, float)
-        self.T_flange_cam = np.asarray(T_flange_cam, float)
+        self.fixed_camera = T_base_cam is not None
+        if self.fixed_camera == (T_flange_board is None) or self.fixed_camera != (T_base_board is None):
+            raise ValueError("a simulated world has a board in the base and a camera on the flange, "
+                             "or a camera in the base and a board on the flange")
+        self.T_base_board = None if T_base_board is None else np.asarray(T_base_board, float)
+        self.T_flange_cam = None if T_flange_cam is None else np.asarray(T_flange_cam, float)
+        self.T_base_cam = None if T_base_cam is None else np.asarray(T_base_cam, float)
+        self.T_flange_board = None if T_flange_board is None else np.asarray(T_flange_board, float)
         self.layout = layout
         self.settings = dict(settings or {})
         self.print_shape = print_shape
@@ -157,7 +177,19 @@ class SimulatedWorld:
 
     def T_board_cam_at(self, q_rad) -> np.ndarray:
         """(4, 4) true camera pose in the board frame with the links at ``q_rad`` (6,) rad."""
-        return np.linalg.inv(self.T_base_board) @ self.T_base_flange_at(q_rad) @ self.T_flange_cam
+        return self._board_cam(self.T_base_flange_at(q_rad)[None])[0]
+
+    def _board_cam(self, T_base_flange: np.ndarray) -> np.ndarray:
+        """(N, 4, 4) T_board_cam of the (N, 4, 4) true flange poses (either mount)."""
+        if self.fixed_camera:
+            return np.linalg.inv(T_base_flange @ self.T_flange_board) @ self.T_base_cam
+        return np.linalg.inv(self.T_base_board) @ T_base_flange @ self.T_flange_cam
+
+    def T_base_cam_of(self, T_base_flange: np.ndarray) -> np.ndarray:
+        """(N, 4, 4) the true camera in the base frame at the (N, 4, 4) true flange poses."""
+        if self.fixed_camera:
+            return np.broadcast_to(self.T_base_cam, T_base_flange.shape).copy()
+        return T_base_flange @ self.T_flange_cam
 
     # --- truth without servers or images (docs/simulation.md) ------------------------------
 
@@ -194,9 +226,8 @@ class SimulatedWorld:
             if res > 0:
                 reported = np.round(reported / res) * res
         T_base_flange = fk_matrix(params, q_true)
-        T_base_cam = T_base_flange @ self.T_flange_cam
-        return PoseSample(q, np.deg2rad(reported), q_true, T_base_flange, T_base_cam,
-                          np.linalg.inv(self.T_base_board) @ T_base_cam)
+        return PoseSample(q, np.deg2rad(reported), q_true, T_base_flange,
+                          self.T_base_cam_of(T_base_flange), self._board_cam(T_base_flange))
 
     def move_times_s(self, moves) -> np.ndarray:
         """(N, 2) simulated seconds (motion, settle) the simulated arm takes for ``moves``, a
@@ -239,7 +270,9 @@ class SimulatedWorld:
                                print_shape=self.print_shape)
 
     def board_corners_base(self, ids=None) -> tuple[np.ndarray, np.ndarray]:
-        """As :meth:`board_corners`, in the base frame."""
+        """As :meth:`board_corners`, in the base frame (a board lying in the cell)."""
+        if self.fixed_camera:
+            raise ValueError("the board rides on the flange: its corners have no fixed base position")
         ids, P = self.board_corners(ids)
         return ids, P @ self.T_base_board[:3, :3].T + self.T_base_board[:3, 3]
 
@@ -301,7 +334,17 @@ class SimulatedWorld:
         true_robot = robot.with_params(true_params, name=f"{robot.name} (simulated truth)")
         yaw, tilt = sim.board_yaw_deg, sim.board_tilt_deg
         T_flange_cam = None if sim.flange_cam is None else transform_from_rotvec_deg(*sim.flange_cam)
-        if sim.board_centre_base_mm is not None and T_flange_cam is not None:    # laid out by hand
+        T_base_board: np.ndarray | None
+        fixed: dict[str, Any] = {}
+        if cell.fixed_camera:      # the parse made base_cam and flange_board required
+            if sim.base_cam is None or sim.flange_board is None:
+                raise sim.error("base_cam", "missing: camera.mount is fixed")
+            fixed = {"T_base_cam": transform_from_rotvec_deg(*sim.base_cam),
+                     "T_flange_board": transform_from_rotvec_deg(*sim.flange_board)}
+            home = np.zeros(robot.n_joints) if robot.home is None else robot.home
+            q0 = _start_joints(sim) if sim.start_joints_deg is not None else np.asarray(home, float)
+            T_base_board = T_flange_cam = None
+        elif sim.board_centre_base_mm is not None and T_flange_cam is not None:    # laid out by hand
             T_base_board = level_board(sim.board_centre_base_mm, yaw, tilt, board_size_mm(layout))
             home = np.zeros(robot.n_joints) if robot.home is None else robot.home
             q0 = _start_joints(sim) if sim.start_joints_deg is not None else np.asarray(home, float)
@@ -319,7 +362,7 @@ class SimulatedWorld:
         settings = {"serve": sim.serve, "watchdog_s": sim.watchdog_s, "seed": sim.seed,
                     "image": dict(sim.image_given)}
         return cls(arm, robot, true_robot, T_base_board, T_flange_cam, layout, settings,
-                   print_shape=print_shape, render_camera=render_camera, given_camera=given)
+                   print_shape=print_shape, render_camera=render_camera, given_camera=given, **fixed)
 
 
 DERIVED_KEYS = ("start_joints_deg", "board_centre_base_mm", "flange_cam")
