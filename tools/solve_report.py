@@ -97,9 +97,10 @@ def report_text(res, title: str, rows=None, plots=()) -> str:
     lines += budget_table(d["error_budget"])
     if res.problems:
         lines += ["**The residuals contradict the corner noise:** " + "; ".join(res.problems), ""]
-    lines += ["## Camera mount and board", "", "| | translation mm | rotation deg | sigma mm | sigma deg |",
-              "|---|---|---|---|---|"]
-    for key in ("T_flange_cam", "T_base_board"):
+    fixed_camera = d.get("setup") == "eye-to-hand"       # the board on the flange, the camera fixed
+    lines += ["## " + ("Fixed camera and board mount" if fixed_camera else "Camera mount and board"), "",
+              "| | translation mm | rotation deg | sigma mm | sigma deg |", "|---|---|---|---|---|"]
+    for key in (("T_flange_board", "T_base_cam") if fixed_camera else ("T_flange_cam", "T_base_board")):
         e = d[key]
         lines.append(f"| {key} | {_v(e['translation_mm'], 3)} | {_v(e['rotation_deg'], 4)} | "
                      f"{_v(e['std_error_translation_mm'], 4)} | {_v(e['std_error_rotation_deg'], 5)} |")

@@ -62,9 +62,12 @@ class IntrinsicsOutcome:
     views: tuple[tuple[str, np.ndarray, Any], ...] = ()
 
 
-def calibrate_intrinsics(run: RunContext, q_start: np.ndarray, mount: np.ndarray) -> IntrinsicsOutcome:
+def calibrate_intrinsics(run: RunContext, q_start: np.ndarray, mount: np.ndarray,
+                         plan: design.Plan | None = None) -> IntrinsicsOutcome:
     """Plan, visit and detect the views, calibrate; records a ``camera_calibrated`` event.
-    q_start: (6,) rad; mount: (4, 4) the mount guess T_flange_cam (mm)."""
+    q_start: (6,) rad; mount: (4, 4) the mount guess T_flange_cam (mm). plan: the views
+    planned already (a fixed camera's: tools/routine/fixed_camera_step.py), or None to plan
+    them here for a camera on the flange."""
     from armcal.calibration.vision.grid_board import detect_grid
     from armcal.calibration.vision.intrinsics import calibrate_intrinsics as calibrate
 
@@ -78,7 +81,8 @@ def calibrate_intrinsics(run: RunContext, q_start: np.ndarray, mount: np.ndarray
     T_base_board = (fk_matrix(run.ctx.robot.params, q_start)[0] @ mount
                     @ np.linalg.inv(design.centre_pose(aim, s.intrinsics_distance_mm)))
     guess = design.guess_camera(size, s.intrinsics_fov_deg)
-    plan = run.planner(None).intrinsics(T_base_board, mount, guess, aim, q_start, MIN_VIEWS)
+    if plan is None:
+        plan = run.planner(None).intrinsics(T_base_board, mount, guess, aim, q_start, MIN_VIEWS)
     prior = {e["payload"]["label"]: e["payload"] for e in run.prior_events_of(INTRINSICS_VIEW)}
     run.progress.step("intrinsics", len(plan))
     run.before_motion()

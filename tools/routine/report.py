@@ -23,6 +23,7 @@ import numpy as np
 from armcal.cell_config import plain
 
 if TYPE_CHECKING:
+    from .fixed_camera_result import FixedCameraResult
     from .results import RoutineResult
 
 RESULTS = "results.json"
@@ -146,14 +147,18 @@ def _writing(path: Path) -> Iterator[None]:
         raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
 
 
-def write_outputs(out_dir: str | Path, result: RoutineResult, *,
+def write_outputs(out_dir: str | Path, result: RoutineResult | FixedCameraResult, *,
                   title: str = "armcal calibration report") -> dict[str, Path]:
     """Write every output of a routine run into ``out_dir``; returns {name: path}. The
     report's Time section is ``result.timings``."""
     from armcal.calibration.urdf import robot_to_urdf
     from armcal.cell_config import save_robot, write_atomic
 
+    from .fixed_camera_result import FixedCameraResult, write_fixed_camera_outputs
+
     out = Path(out_dir)
+    if isinstance(result, FixedCameraResult):             # a fixed camera's run: no staged steps
+        return write_fixed_camera_outputs(out, result, title)
     out.mkdir(parents=True, exist_ok=True)
     data = result.to_dict()
     paths = {"results": out / RESULTS, "report": out / REPORT, "corrected_yaml": out / CORRECTED_YAML,

@@ -56,6 +56,8 @@ if TYPE_CHECKING:
     from armcal.drivers.camera.base import Camera
     from armcal.drivers.controller.base import RobotController
 
+    from .fixed_camera_result import FixedCameraResult
+
 __all__ = ["CONFIRMATION", "ROUTINE_START", "CellContext", "Routine", "RoutineResult"]
 
 
@@ -118,12 +120,17 @@ class Routine:
         self.context = RunContext(ctx, controller, camera, recorder=recorder, prior=prior,
                                   progress=progress, sleep=sleep, confirm=confirm)
 
-    def run(self) -> RoutineResult:
+    def run(self) -> RoutineResult | FixedCameraResult:
         """Every stage in order (docs/routine.md, the steps); the completed run's result."""
         run, started_s = self.context, time.monotonic()
         # the step numbers are docs/routine.md's ("Steps")
         q_now = preflight(run)                                  # 1: controller ready, joints in limits
         preflight_camera_check(run)                             # 1: the camera, before anything moves
+        if self.ctx.cell.fixed_camera:                          # the board on the flange (eye-to-hand)
+            from .fixed_camera_result import fixed_camera_result
+            from .fixed_camera_step import run_fixed_camera
+
+            return fixed_camera_result(run, run_fixed_camera(run, q_now), started_s)
         state = start_pose(run, q_now, mount_guess(self.ctx))   # 1: the start pose; 0: intrinsics if needed
         hand_eye = measure_hand_eye(run, state)                 # 2: the camera mount
         board = measure_board_frame(run, state, hand_eye)       # 3: the level-aligned board frame
@@ -136,4 +143,9 @@ class Routine:
 
     def plan_all(self) -> dict[str, design.Plan]:
         """Every plan from the current pose and the cell's mount guess, without moving (dry run)."""
+        if self.ctx.cell.fixed_camera:
+            from armcal.cell_config.errors import RoutineError
+
+            raise RoutineError("dry run: not available with a fixed camera (camera.mount: fixed) yet; "
+                               "its views are planned only in a real run")
         return dry_run_plans(self.context)

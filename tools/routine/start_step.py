@@ -24,6 +24,8 @@ from .state import RoutineState
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    from armcal.calibration.pose_design import Plan
+
     from .observe import Observation
     from .run_context import RunContext
 
@@ -61,13 +63,16 @@ def preflight(run: RunContext) -> np.ndarray:
     return q_now
 
 
-def start_pose(run: RunContext, q_now: np.ndarray, mount_guess: np.ndarray) -> RoutineState:
+def start_pose(run: RunContext, q_now: np.ndarray, mount_guess: np.ndarray,
+               intrinsics_plan: Callable[[np.ndarray], Plan] | None = None) -> RoutineState:
     """Where the routine starts, its camera pose, and step 0 when the camera needs it.
 
     A resumed run takes the start pose (and its measurement) of the run that began the
     session. A fresh run starts where the arm stands (``q_now`` (6,) rad): the board must be
     in view there before anything moves (decoded only, when there are no intrinsics yet).
     Its moves are booked as the robot-time step "start and camera calibration".
+    ``intrinsics_plan``: step 0's views from the start joints (6,) rad, for a fixed camera
+    (tools/routine/fixed_camera_step.py); None plans them for a camera on the flange.
     """
     from .intrinsics_step import calibrate_intrinsics
 
@@ -90,7 +95,8 @@ def start_pose(run: RunContext, q_now: np.ndarray, mount_guess: np.ndarray) -> R
             run.event(ROUTINE_START, {"q_start_deg": np.rad2deg(q_start).tolist()})
         intrinsics = None
         if camera_model is None:
-            intrinsics = calibrate_intrinsics(run, q_start, mount_guess)
+            intrinsics = calibrate_intrinsics(run, q_start, mount_guess,
+                                              None if intrinsics_plan is None else intrinsics_plan(q_start))
             camera_model = intrinsics.calibration.camera
         measure = pose_measure(run.ctx.layout, camera_model, run.settings.measurement)
         if start is None:
