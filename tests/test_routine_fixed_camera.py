@@ -58,7 +58,7 @@ def test_a_fixed_camera_cell_calibrates_end_to_end_and_replays(
     data = completed_with_step0(fixed_camera_run)
     assert data["setup"] == "eye-to-hand" and "T_base_cam" in data["joint"]
     assert "skipped" in data["staged_steps"]
-    # measured once: 0.2864 -> 0.0147 mm (calibrated region), 0.586 -> 0.082 mm (twice)
+    # measured once: 0.2767 -> 0.0208 mm (calibrated region), 0.5555 -> 0.0381 mm (twice)
     true_error_is_well_below_nominal(data["truth"], ratio=0.2, limit_mm=0.04)
     # the camera-measured verification on fresh views says so too
     assert data["verification_joint"]["improved"]
