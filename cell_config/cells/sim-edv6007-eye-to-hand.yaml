@@ -88,7 +88,7 @@ simulation:
     length_sigma_mm: 0.8
     angle_sigma_deg: 0.1
   # The fixed camera and the board on the flange as they really are (the routine's guesses
-  # above are 3-5 mm and about a degree off, as a mount measured with a ruler).
+  # above are 3-5 mm and 1.4-1.8 deg off, as a mount measured with a ruler).
   base_cam:
     translation_mm: [504.0, -3.0, 472.0]
     rotation_deg: [0.8, -0.6, 1.5]

@@ -128,7 +128,7 @@ class SimulatedWorld:
     """
 
     def __init__(self, arm: SimulatedArm, robot: RobotModel, true_robot: RobotModel,
-                 T_base_board: np.ndarray, T_flange_cam: np.ndarray, layout=None,
+                 T_base_board: np.ndarray | None, T_flange_cam: np.ndarray | None, layout=None,
                  settings: dict[str, Any] | None = None, *, print_shape=None, render_camera=None,
                  given_camera=None, T_base_cam=None, T_flange_board=None):
         self.arm = arm
@@ -181,14 +181,16 @@ class SimulatedWorld:
 
     def _board_cam(self, T_base_flange: np.ndarray) -> np.ndarray:
         """(N, 4, 4) T_board_cam of the (N, 4, 4) true flange poses (either mount)."""
-        if self.fixed_camera:
+        if self.T_base_cam is not None and self.T_flange_board is not None:
             return np.linalg.inv(T_base_flange @ self.T_flange_board) @ self.T_base_cam
+        assert self.T_base_board is not None and self.T_flange_cam is not None   # the constructor's rule
         return np.linalg.inv(self.T_base_board) @ T_base_flange @ self.T_flange_cam
 
     def T_base_cam_of(self, T_base_flange: np.ndarray) -> np.ndarray:
         """(N, 4, 4) the true camera in the base frame at the (N, 4, 4) true flange poses."""
-        if self.fixed_camera:
+        if self.T_base_cam is not None:
             return np.broadcast_to(self.T_base_cam, T_base_flange.shape).copy()
+        assert self.T_flange_cam is not None                                     # the constructor's rule
         return T_base_flange @ self.T_flange_cam
 
     # --- truth without servers or images (docs/simulation.md) ------------------------------
@@ -271,7 +273,7 @@ class SimulatedWorld:
 
     def board_corners_base(self, ids=None) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`board_corners`, in the base frame (a board lying in the cell)."""
-        if self.fixed_camera:
+        if self.T_base_board is None:
             raise ValueError("the board rides on the flange: its corners have no fixed base position")
         ids, P = self.board_corners(ids)
         return ids, P @ self.T_base_board[:3, :3].T + self.T_base_board[:3, 3]

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from armcal.cell_config.errors import ArmcalError, InputDataError, ReplayDivergence, RoutineError
 
+from .fixed_camera_result import FixedCameraResult
 from .live import ABORTED, COMPLETED, INTERRUPTED, RESULTS_DIR
 from .observe import OBSERVATION, Observer
 from .progress import Progress
@@ -36,7 +37,7 @@ class ReplayOutcome:
 
     runs: list[str] = field(default_factory=list)
     observations_checked: int = 0
-    result: RoutineResult | None = None
+    result: RoutineResult | FixedCameraResult | None = None
     paths: dict = field(default_factory=dict)
     identical_to_live: bool | None = None
 
@@ -94,7 +95,7 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
     ctx = CellContext.from_cell(cell)
     runs: list[str] = []
     checked = 0
-    result: RoutineResult | None = None
+    result: RoutineResult | FixedCameraResult | None = None
     for k, (a, b) in enumerate(_segments(reader.events)):
         got, result, n = _replay_run(reader, ctx, k, a, b, progress)
         runs.append(got)
@@ -109,7 +110,7 @@ def replay_session(session_dir: str | Path, out_dir: str | Path | None = None,
 
 
 def _replay_run(reader, ctx: CellContext, k: int, a: int, b: int,
-                progress: Progress) -> tuple[str, RoutineResult | None, int]:
+                progress: Progress) -> tuple[str, RoutineResult | FixedCameraResult | None, int]:
     """Replay run ``k`` (the session's events [a, b)): (how it ended, its result when it
     completed, the observations checked). Raises ReplayDivergence where it differs from the
     recording."""
