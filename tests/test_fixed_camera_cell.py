@@ -12,6 +12,7 @@ import yaml
 
 from armcal.calibration.kinematics import fk_matrix
 from armcal.calibration.poses import transform_from_rotvec_deg
+from armcal.cell_config import ROOT
 from armcal.cell_config.errors import ConfigError
 from armcal.drivers.cell import load_cell, parse_cell, read_cell_data
 
@@ -117,3 +118,32 @@ def test_a_run_without_the_fixed_cameras_guesses_stops_in_one_line_before_moving
     assert lines == [f"armcal run: error: {cell_file}: routine.camera_guess: missing: the fixed camera's rough pose "
                      f"in the base frame (translation_mm, rotation_deg), needed to plan the first views"], proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_a_fixed_camera_dry_run_plans_within_the_cells_limits_and_never_moves(tmp_path, capsys):
+    """Every view of the fixed-camera plans (step 0's, the sphere's, the verification's) keeps
+    to the cell's safety limits, narrower than the robot's on joint 6; the views that would
+    need more are dropped with the reason; nothing moves."""
+    from armcal.tools import run
+    from armcal.tools.routine.live import LiveSession
+    from armcal.tools.routine.progress import Progress
+
+    data, _ = read_cell_data(CELL)
+    data["robot"] = str(load_cell(CELL).robot_file)
+    data["board"] = str(load_cell(CELL).board_file)
+    data["camera"]["simulated_model"] = str(load_cell(CELL).camera.simulated_model_file)
+    data["controller"]["map"] = str(ROOT / data["controller"]["map"])
+    data["safety"]["joint_limits_deg"] = [[-170, 170], [-90, 150], [-150, 150], [-180, 180], [-125, 125],
+                                          [-25, 25]]
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert run.main(["--cell", str(path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    for name in ("intrinsics", "centre", "sphere", "verification"):
+        assert f"== {name}:" in out
+    q6 = [float(line.split("q = [")[1].split("]")[0].split(",")[5]) for line in out.splitlines() if "q = [" in line]
+    assert len(q6) > 60 and max(abs(v) for v in q6) <= 25 - 2 + 1e-9   # the limit less the margin
+    assert "joint 6 would be at" in out                                 # the rolled views dropped, said why
+    with LiveSession.open(str(path), None, dry_run=True, progress=Progress(quiet=True)) as live:
+        live.dry_run()
+        assert live.sim.arm.move_count == 0

@@ -237,6 +237,45 @@ def nominal_arm_fit(run: RunContext, state: RoutineState, joint: JointResult) ->
                        priors=priors, corner_noise_px=st.corner_noise_px, setup=SETUP)
 
 
+def dry_run_plans(run: RunContext) -> dict[str, design.Plan]:
+    """``armcal run --dry-run`` with a fixed camera: every plan from where the arm stands and the
+    cell's guesses, nothing moved. Without a camera model: step 0's views (the real run's plan:
+    it depends on the guesses alone), then the sphere and verification checked with the pinhole
+    guess; with one, the camera placed by the frame at the current pose."""
+    from .measure import pose_measure
+
+    ctx, st = run.ctx, run.settings
+    q_start = run.controller.read_joints()
+    T_bc, T_fb = guesses(run)
+    plans: dict[str, design.Plan] = {}
+    camera = ctx.camera_model
+    if camera is None:
+        plans["intrinsics"] = intrinsics_plan(run, q_start)
+        settings = run.camera.settings_in_force
+        camera = design.guess_camera((settings.width, settings.height), st.intrinsics_fov_deg)
+    else:
+        m = pose_measure(ctx.layout, camera, st.measurement)(run.camera.capture(step="dry-run/start").gray())
+        if not m.ok or m.T_board_cam is None:
+            raise RoutineError(f"dry run: the board is not visible at the current pose ({m.reason})")
+        T_bc = fixed.estimate_T_base_cam(ctx.robot, q_start[None], m.T_board_cam[None], T_fb)
+    planner = run.planner(camera)
+    check = _checks(run, planner)
+    centre, sphere = planner.planned(
+        "sphere", "a larger routine.sphere.distance_mm or a smaller radius_mm",
+        fixed.fixed_camera_sphere_plan, planner.plan_robot, T_bc, T_fb, camera, _aim(run), q_start,
+        distance_mm=st.sphere_distance_mm, radius_mm=st.sphere_radius_mm, points=st.sphere_points,
+        orientation=st.orientation, seed=st.seed, **check)
+    plans.update({"centre": centre, "sphere": sphere})
+    if st.verification_points:
+        plans["verification"] = planner.planned(
+            "verification", "a larger routine.sphere.distance_mm or a smaller radius_mm",
+            fixed.fixed_camera_verification_plan, planner.plan_robot, T_bc, T_fb, camera,
+            centre.T_board_cam[0], centre.q[0], points=st.verification_points,
+            radius_mm=st.sphere_radius_mm, orientation=st.verification_orientation, seed=st.seed + 1,
+            **check)
+    return plans
+
+
 def verify_fixed_camera(run: RunContext, state: RoutineState, views: FixedCameraViews,
                         joint: JointStage) -> VerificationStage:
     """Step 6: fresh views, never fitted; the flange error of the joint estimate and of the

@@ -213,9 +213,15 @@ class LiveSession:
         """Plan every step from the current pose and the cell's guesses, print every target."""
         controller, camera = self._devices()
         routine = Routine(self.ctx, controller, camera, progress=self.progress)
-        self.progress.say("(dry run: nothing moves. Every step is planned from the current pose and "
-                          "routine.mount_guess; a real run replans the board-frame, sphere and "
-                          "verification targets after the hand-eye step has measured the mount)")
+        if self.ctx.cell.fixed_camera:
+            self.progress.say("(dry run: nothing moves. Every step is planned from the current pose, "
+                              "routine.camera_guess and routine.board_mount_guess; a real run replans the "
+                              "sphere from the transforms its first views measure, and the verification "
+                              "from the joint estimate's)")
+        else:
+            self.progress.say("(dry run: nothing moves. Every step is planned from the current pose and "
+                              "routine.mount_guess; a real run replans the board-frame, sphere and "
+                              "verification targets after the hand-eye step has measured the mount)")
         for name, plan in routine.plan_all().items():
             self.progress.say(f"== {name}: {len(plan)} targets"
                               + (f" ({len(plan.dropped)} dropped at planning)" if plan.dropped else ""))

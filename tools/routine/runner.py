@@ -144,8 +144,7 @@ class Routine:
     def plan_all(self) -> dict[str, design.Plan]:
         """Every plan from the current pose and the cell's mount guess, without moving (dry run)."""
         if self.ctx.cell.fixed_camera:
-            from armcal.cell_config.errors import RoutineError
+            from .fixed_camera_step import dry_run_plans as fixed_camera_plans
 
-            raise RoutineError("dry run: not available with a fixed camera (camera.mount: fixed) yet; "
-                               "its views are planned only in a real run")
+            return fixed_camera_plans(self.context)
         return dry_run_plans(self.context)
