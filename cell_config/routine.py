@@ -152,6 +152,10 @@ class RoutineSettings:
         ``mount_guess`` is a camera on the flange's, ``camera_guess`` and ``board_mount_guess``
         a fixed camera's (``mount``: the cell's ``camera.mount``)."""
         f = Fields({}, source, "routine")
+        if mount == "fixed" and self.pose_design != "sphere":
+            raise Fields({}, source, "routine.pose_design").error(
+                "method", f"{self.pose_design} is not available with a fixed camera (camera.mount: "
+                          f"fixed) yet: its views are the sphere's (method: sphere)")
         if mount == "fixed" and self.mount_guess_T_flange_cam is not None:
             raise f.error("mount_guess", "is the rough pose of a camera on the flange, but "
                                          "camera.mount is fixed: give camera_guess and "

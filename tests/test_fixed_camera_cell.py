@@ -85,6 +85,8 @@ def test_the_world_sees_the_board_on_the_flange_from_the_fixed_camera():
      r"simulation.flange_board.rotation_deg: expected a list of 3 items, got 2"),
     (lambda d: d["routine"].update(mount_guess={"translation_mm": [0, 0, 0], "rotation_deg": [0, 0, 0]}),
      r"routine.mount_guess: is the rough pose of a camera on the flange, but camera.mount is fixed"),
+    (lambda d: d["routine"].update(pose_design={"method": "d-optimal"}),
+     r"routine.pose_design.method: d-optimal is not available with a fixed camera"),
     (lambda d: d["camera"].pop("mount"),
      r"simulation.base_cam: is for a fixed camera \(camera.mount: fixed\), but the camera is on the flange"),
 ])
