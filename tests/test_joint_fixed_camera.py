@@ -173,3 +173,49 @@ def _aligned(p_model, p_true):
     a, b = p_model - p_model.mean(0), p_true - p_true.mean(0)
     R = Rotation.align_vectors(b, a)[0].as_matrix()
     return np.linalg.norm(a @ R.T - b, axis=1)
+
+
+def test_armcal_solve_from_joint_rows_fits_a_fixed_camera(tmp_path, capsys):
+    """`armcal solve --setup eye-to-hand` with joint rows (q1..q6): rendered views of a small
+    coded board on the flange seen by the eye-to-hand cell's fixed camera at half resolution.
+    --setup used to be read only with --poses: the joint rows were fitted as a camera on the
+    flange, which these images contradict."""
+    import cv2
+    import yaml
+
+    from armcal.calibration.fixed_camera_design import fixed_camera_sphere_plan
+    from armcal.calibration.vision.board import board_from_dict
+    from armcal.calibration.vision.camera_model import CameraModel
+    from armcal.drivers.cell import load_cell
+    from armcal.drivers.sim.render import render_scene
+    from armcal.drivers.sim.world import SimulatedWorld
+    from armcal.tools import solve
+
+    spec = {"name": "small-16x11-s20", "square_mm": 20, "rows": 11, "cols": 16, "window": [4, 9],
+            "polynomial": [9, 4, 0], "mark_radius": 0.3, "margin_mm": 25, "px_per_mm": 4}
+    (tmp_path / "board.yaml").write_text(yaml.safe_dump(spec))
+    small = board_from_dict(spec, "small")
+    world = SimulatedWorld.from_cell(load_cell("cells/sim-edv6007-eye-to-hand.yaml"), layout=small)
+    full = world.render_camera
+    K = full.camera_matrix.copy()
+    K[:2] *= 0.5
+    K[0, 2], K[1, 2] = 479.5, 269.5
+    camera = CameraModel((960, 540), K, full.dist_coeffs, "half")
+    (tmp_path / "camera.yaml").write_text(yaml.safe_dump(camera.to_dict()))
+    aim = np.array([0.5 * small.size_mm[0], 0.5 * small.size_mm[1], 0.0])
+    _, plan = fixed_camera_sphere_plan(world.robot, world.T_base_cam, world.T_flange_board, camera, aim,
+                                       np.zeros(6), points=10, radius_mm=60.0, seed=3)
+    rows = ["image,q1,q2,q3,q4,q5,q6"]
+    for k, q in enumerate(plan.q):
+        image = render_scene(small, camera, world.T_board_cam_at(q), blur_px=0.5)
+        cv2.imwrite(str(tmp_path / f"v{k}.png"), np.clip(image, 0, 255).astype(np.uint8))
+        rows.append(f"v{k}.png," + ",".join(f"{v:.6f}" for v in np.rad2deg(q)))
+    (tmp_path / "obs.csv").write_text("\n".join(rows) + "\n")
+    args = ["--robot", "robots/edv6007.yaml", "--camera", str(tmp_path / "camera.yaml"),
+            "--board", str(tmp_path / "board.yaml"), "--observations", str(tmp_path / "obs.csv"),
+            "--out", str(tmp_path / "out"), "--setup", "eye-to-hand"]
+    assert solve.main(args) == 0, capsys.readouterr()
+    solution = yaml.safe_load((tmp_path / "out" / "solution.yaml").read_text())
+    joint = solution.get("joint", solution)
+    assert joint["setup"] == "eye-to-hand" and "T_base_cam" in joint and "T_flange_board" in joint
+    assert joint["residuals"]["rms_px"] < 0.1 and joint["residuals"]["views"] == len(plan) >= 8

@@ -29,8 +29,8 @@ def _parser():
                    help="OBS.csv gives flange poses (image, x, y, z, rx, ry, rz or qw, qx, qy, qz) "
                         "instead of joint readings: hand-eye, intrinsics and print, no arm identified")
     p.add_argument("--setup", choices=("eye-in-hand", "eye-to-hand"), default="eye-in-hand",
-                   help="with --poses: camera on the flange and target fixed (default), or target "
-                        "on the flange and camera fixed")
+                   help="camera on the flange and target fixed (default), or target on the flange "
+                        "and camera fixed; with joint rows the arm is identified either way")
     p.add_argument("--pose-error-model", choices=("pixel", "full"), default="pixel",
                    help="with --poses: the robot pose errors' covariance: per view, alike in pixels "
                         "(default; predicts views best on real data), or one full 6 x 6 at the flange "
@@ -47,7 +47,8 @@ def _parser():
                                                          "image and the flange pose")
     p.add_argument("--out", required=True, help="output folder (created; its parent must exist)")
     p.add_argument("--mount-guess", metavar="TX,TY,TZ,RX,RY,RZ",
-                   help="rough T_flange_cam: translation mm, rotation vector deg")
+                   help="rough T_flange_cam (with --setup eye-to-hand: T_flange_board): translation "
+                        "mm, rotation vector deg")
     p.add_argument("--board-measured-mm", metavar="W,H",
                    help="width and height of the squares area (outer corners) measured on the "
                         "print, mm (default: an unmeasured office print, 0.3 %% sigma)")
@@ -228,7 +229,7 @@ def _run(args) -> int:
     # 6, its board in frame 0); the robot file's fixed ends go back on the corrected model.
     res = solve_joint(robot.chain_only(), camera, layout, data, mount_guess=mount, priors=priors,
                       compliance=args.compliance,
-                      corner_noise_px=noise or DEFAULT_CORNER_NOISE_PX)
+                      corner_noise_px=noise or DEFAULT_CORNER_NOISE_PX, setup=args.setup)
     if res.problems:
         raise IdentificationError(
             "the fit contradicts the corner noise (" + "; ".join(res.problems)

@@ -390,7 +390,9 @@ def initialise(robot: RobotModel, camera, layout, data: CornerData,
                                   "mount guess: give --mount-guess")
     best = None
     for label, T_fc in candidates:
-        if not np.all(np.isfinite(T_fc)):
+        # a hand-eye of views the setup does not describe can return a reflection, not a pose
+        if not np.all(np.isfinite(T_fc)) or np.linalg.det(T_fc[:3, :3]) < 0.5:
+            log.info("initialisation %s: not a rotation, left out", label)
             continue
         T_bb = estimate_T_base_board(robot, qs, poses, T_fc)
         err = median_reprojection_px(robot, camera, layout, data, T_fc, T_bb, setup)
