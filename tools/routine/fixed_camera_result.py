@@ -75,7 +75,7 @@ def results_data(run: RunContext, s: FixedCameraStages) -> dict[str, Any]:
                              "source": s.views.start_source},
         "staged_steps": SKIPPED_STAGED,
         "poses": {
-            "sphere_planned": len(plan), "sphere_measured": len(s.views.rows) - 1,
+            "sphere_planned": len(plan), "sphere_measured": sum(o.step == "sphere" for o in s.views.rows),
             "sphere_dropped_at_planning": [[int(i), r] for i, r in plan.dropped],
             "skipped": [[o.step, o.label, o.reason] for o in run.observer.made if not o.ok],
         },

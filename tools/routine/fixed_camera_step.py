@@ -162,6 +162,7 @@ def measure_views(run: RunContext, state: RoutineState) -> FixedCameraViews:
                      f"{np.round(init.T_base_board[:3, 3], 1).tolist()} mm in the base")
     st = run.settings
     planner = run.planner(state.camera_model)
+    # JointInit's slots: T_flange_cam holds T_flange_board, T_base_board holds T_base_cam
     centre, sphere = planner.planned(
         "sphere", "a larger routine.sphere.distance_mm or a smaller radius_mm",
         fixed.fixed_camera_sphere_plan, planner.plan_robot, init.T_base_board, init.T_flange_cam,
