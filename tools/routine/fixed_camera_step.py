@@ -249,13 +249,13 @@ def dry_run_plans(run: RunContext) -> dict[str, design.Plan]:
     q_start = run.controller.read_joints()
     T_bc, T_fb = guesses(run)
     plans: dict[str, design.Plan] = {}
-    camera = ctx.camera_model
-    if camera is None:
+    camera: object = ctx.camera_model              # a CameraModel, or step 0's pinhole guess
+    if ctx.camera_model is None:
         plans["intrinsics"] = intrinsics_plan(run, q_start)
         settings = run.camera.settings_in_force
         camera = design.guess_camera((settings.width, settings.height), st.intrinsics_fov_deg)
     else:
-        m = pose_measure(ctx.layout, camera, st.measurement)(run.camera.capture(step="dry-run/start").gray())
+        m = pose_measure(ctx.layout, ctx.camera_model, st.measurement)(run.camera.capture(step="dry-run/start").gray())
         if not m.ok or m.T_board_cam is None:
             raise RoutineError(f"dry run: the board is not visible at the current pose ({m.reason})")
         T_bc = fixed.estimate_T_base_cam(ctx.robot, q_start[None], m.T_board_cam[None], T_fb)
