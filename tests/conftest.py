@@ -201,6 +201,37 @@ def _small_cell(tmp_path: Path, cell_name: str = "sim-edv6007-ideal.yaml", **rou
     return path
 
 
+def _at_half_resolution(cell_path: Path) -> Path:
+    """The cell file at ``cell_path`` rewritten with its simulated camera at half resolution
+    (1920 x 1080 -> 960 x 540, the focal lengths halved, the principal point on the same spot
+    of the sensor): a quarter of the pixels to render and detect, for end-to-end tests whose
+    point is not the corners' precision. The camera file is written beside the cell."""
+    cell = load_yaml(cell_path)
+    section = cell["camera"]
+    source = Path(section["simulated_model"])
+    camera = load_yaml(source if source.is_absolute() else CELL_CONFIG_ROOT / source)
+    w, h = (n // 2 for n in camera["image_size"])
+    K = [list(map(float, row)) for row in camera["camera_matrix"]]
+    K[0][0], K[1][1] = K[0][0] / 2, K[1][1] / 2
+    K[0][2], K[1][2] = (K[0][2] + 0.5) / 2 - 0.5, (K[1][2] + 0.5) / 2 - 0.5
+    camera.update(name=f"{camera.get('name', 'camera')}-half", image_size=[w, h], camera_matrix=K)
+    path = cell_path.parent / "camera-half.yaml"
+    path.write_text(yaml.safe_dump(camera, sort_keys=False))
+    section["simulated_model"] = str(path)
+    if "model" in section:
+        section["model"] = str(path)
+    section["settings"].update(width=w, height=h)
+    cell_path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    return cell_path
+
+
+@pytest.fixture(scope="session")
+def at_half_resolution():
+    """The function (cell path) -> the same path, its simulated camera at half resolution (see
+    the function)."""
+    return _at_half_resolution
+
+
 @pytest.fixture(scope="session")
 def small_cell():
     """The function (tmp_path, cell_name="sim-edv6007-ideal.yaml", **routine) -> cell path of

@@ -12,7 +12,6 @@ import contextlib
 import io
 import json
 
-import numpy as np
 import pytest
 import yaml
 
@@ -23,31 +22,23 @@ from armcal.tools.routine.report import RESULTS
 CELL = "sim-edv6007-eye-to-hand.yaml"
 
 
-def _half_resolution_cell(tmp) -> object:
+def _half_resolution_cell(tmp, at_half_resolution) -> object:
     """The shipped eye-to-hand cell with its camera at half resolution and a shorter routine."""
-    camera = load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml")
-    K = np.array(camera["camera_matrix"], float)
-    K[:2] *= 0.5
-    K[0, 2], K[1, 2] = (960 - 1) / 2, (540 - 1) / 2
-    camera.update(name="sim-540p-120", image_size=[960, 540], camera_matrix=K.tolist())
-    (tmp / "camera.yaml").write_text(yaml.safe_dump(camera, sort_keys=False))
     cell = load_yaml(ROOT / "cells" / CELL)
     cell["robot"], cell["board"] = str(ROOT / cell["robot"]), str(ROOT / cell["board"])
     cell["controller"]["map"] = str(ROOT / cell["controller"]["map"])
-    cell["camera"]["simulated_model"] = str(tmp / "camera.yaml")
-    cell["camera"]["settings"].update(width=960, height=540)
     cell["routine"]["sphere"]["points"] = 24
     cell["routine"]["verification_points"] = 6
     path = tmp / "cell.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
-    return path
+    return at_half_resolution(path)
 
 
 @pytest.fixture(scope="module")
-def fixed_camera_run(tmp_path_factory, recorded_run):
+def fixed_camera_run(tmp_path_factory, recorded_run, at_half_resolution):
     """ONE ``armcal run --yes`` of the half-resolution eye-to-hand cell."""
     tmp = tmp_path_factory.mktemp("fixed_camera")
-    return recorded_run(tmp, _half_resolution_cell(tmp))
+    return recorded_run(tmp, _half_resolution_cell(tmp, at_half_resolution))
 
 
 @pytest.mark.long_run

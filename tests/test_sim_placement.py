@@ -71,13 +71,15 @@ def test_a_given_key_is_kept_and_the_others_derived():
 
 
 @pytest.mark.long_run
-def test_the_whole_routine_on_sim_ur10e(tmp_path, small_cell, recorded_run, true_error_is_well_below_nominal):
-    """``armcal run`` end to end on the UR10e cell whose layout is derived (reduced routine):
-    the TRUE error at any flange point falls from the nominal's to at most 0.05 mm (issue 21's
-    target), and to under a fifth of nominal over twice the region."""
-    run = recorded_run(tmp_path, small_cell(tmp_path, "sim-ur10e.yaml"))
+def test_the_whole_routine_on_sim_ur10e(tmp_path, small_cell, at_half_resolution, recorded_run,
+                                       true_error_is_well_below_nominal):
+    """``armcal run`` end to end on the UR10e cell whose layout is derived (reduced routine, the
+    camera at half resolution): the TRUE error at any flange point falls from the nominal's to
+    at most 0.05 mm (issue 21's target), and to under a fifth of nominal over twice the region."""
+    run = recorded_run(tmp_path, at_half_resolution(small_cell(tmp_path, "sim-ur10e.yaml")))
     assert run["code"] == 0, run["out"][-5:]
     data = json.loads((run["session"] / "results" / "results.json").read_text())
+    # measured at half resolution: 0.4554 -> 0.0113 mm (twice the region 0.9101 -> 0.0330 mm)
     true_error_is_well_below_nominal(data["truth"], ratio=0.2, limit_mm=0.05)
 
 
