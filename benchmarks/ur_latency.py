@@ -99,17 +99,24 @@ def _measure(URController, ports: dict, args, limits, cycle: float) -> None:
         print(f"read_joints:           {stats(timed(c.read_joints, args.n))}")
         print(f"status:                {stats(timed(c.status, args.n))}")
         acks: list[float] = []
+        packages: list[int] = []      # data packages received from the send to the acknowledging one
         send = c._send_program
 
         def timed_send(*a, **kw):
+            c._rtde_packages(0.0)                 # what is queued is older than the send
+            seen = c._packages
             t = time.perf_counter()
             send(*a, **kw)
             acks.append(time.perf_counter() - t)
+            packages.append(c._packages - seen)
 
         c._send_program = timed_send          # type: ignore[method-assign]
         q0, step = c.read_joints(), np.deg2rad([1.0, 0, 0, 0, 0, 0])
         moves = timed(lambda: c.move_joints(q0 + step if len(acks) % 2 else q0), args.moves, warmup=10)
         print(f"movej accepted:        {stats(acks[10:], cycle)}")
+        counts = np.bincount(np.asarray(packages[10:]))
+        print("movej accepted in the k-th RTDE package after the send: "
+              + ", ".join(f"k={k}: {100.0 * n / counts.sum():.1f} %" for k, n in enumerate(counts) if n))
         print(f"move_joints (public):  {stats(moves)}")
 
 
