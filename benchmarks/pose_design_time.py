@@ -6,7 +6,11 @@ through `armcal run` once per plan (rendered 1080p frames, MJPG, the whole routi
 
 - ``sphere``: today's plan, routine.sphere.points (94) on the Fibonacci sphere;
 - ``a-optimal:N``, ``d-optimal:N``: routine.pose_design with N views chosen from 400 candidates
-  inside the same sphere (calibration/optimal_design.py).
+  inside the same sphere (calibration/optimal_design.py);
+- ``designed``: the whole designed routine, ``routine.plan: designed`` (cell_config/routine.py
+  ``DESIGNED_PLAN``: step 0, hand-eye, board frame, sphere and verification all shortened), the
+  realistic cell's explicit hand_eye, board_frame and verification_points keys taken out so
+  that the plan's own defaults apply (its sphere distance and radius stay).
 
 Robot time is the run's own (results/robot_time.json: simulated seconds of the simulated
 arm), the sphere step's and the whole run's. TRUE error: any flange point, mean over 200 fresh
@@ -19,6 +23,8 @@ configurations for every plan (tools/routine/truth.py ``simulated_truth``).
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 5
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 5 \
         --designs a-optimal:16 d-optimal:16
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 500-504 \
+        --designs designed --keep DIR      # worlds 500-504: drawn as world k of --worlds
 """
 
 from __future__ import annotations
@@ -38,9 +44,14 @@ from ablation_images import drawn_world, realistic_cell, run  # noqa: E402
 
 
 def with_plan(cell: dict, plan: str) -> dict:
-    """The cell with ``plan``: "sphere" (as it is) or "CRITERION:VIEWS"."""
+    """The cell with ``plan``: "sphere" (as it is), "designed" (routine.plan: designed, the keys
+    that spell today's counts removed) or "CRITERION:VIEWS"."""
     c = copy.deepcopy(cell)
-    if plan != "sphere":
+    if plan == "designed":
+        for key in ("hand_eye", "board_frame", "verification_points"):
+            c["routine"].pop(key, None)
+        c["routine"]["plan"] = "designed"
+    elif plan != "sphere":
         method, views = plan.split(":")
         c["routine"]["pose_design"] = {"method": method, "views": int(views)}
     return c
@@ -59,6 +70,14 @@ def rescore(cell_path: Path, session: Path, box_deg: np.ndarray) -> dict:
     return truth["calibrated_region"]["unidirectional"]
 
 
+def world_indices(text: str) -> list[int]:
+    """"5" -> [0, ..., 4]; "500-504" -> [500, ..., 504]."""
+    if "-" in text:
+        a, b = (int(v) for v in text.split("-", 1))
+        return list(range(a, b + 1))
+    return list(range(int(text)))
+
+
 def reuse(workdir: Path, name: str) -> dict | None:
     """A run already made into ``workdir`` (``--keep`` of an interrupted benchmark), or None."""
     results = workdir / f"session-{name}" / "results" / "results.json"
@@ -69,7 +88,8 @@ def reuse(workdir: Path, name: str) -> dict | None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--worlds", type=int, default=5)
+    ap.add_argument("--worlds", default="5", type=world_indices,
+                    help="N (worlds 0 to N-1) or A-B (worlds A to B, as ablation_images.py draws world k)")
     ap.add_argument("--designs", nargs="*", default=["a-optimal:16", "d-optimal:16"])
     ap.add_argument("--keep", type=Path, help="keep the cells and sessions in this folder")
     args = ap.parse_args(argv)
@@ -77,14 +97,14 @@ def main(argv=None) -> int:
     base = realistic_cell()
     print(f"# TRUE error (mm, any flange point, approached from below, 200 fresh poses in today's "
           f"calibrated region) against robot time (simulated s); load {os.getloadavg()[0]:.1f}")
-    print("| world | plan | sphere views | robot time, sphere step s | robot time, run s | TRUE mean | TRUE p95 "
-          "| TRUE mean, own region | predicted mean | nominal |\n|---|---|---|---|---|---|---|---|---|---|",
+    print("| world | plan | fitted views | sphere views | robot time, sphere step s | robot time, run s (min) | TRUE mean "
+          "| TRUE p95 | TRUE mean, own region | predicted mean | nominal |\n|---|---|---|---|---|---|---|---|---|---|---|",
           flush=True)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         workdir = args.keep or Path(tmp)
         workdir.mkdir(parents=True, exist_ok=True)
-        for k in range(args.worlds):
+        for k in args.worlds:
             world = drawn_world(base, k)
             box = None
             for plan in plans:
@@ -101,30 +121,43 @@ def main(argv=None) -> int:
                 s = rescore(workdir / f"{name}.yaml", workdir / f"session-{name}", box)
                 true = s["corrected"]["any_flange_point"]
                 row = {"world": k, "plan": plan, "views": d["poses"]["sphere_measured"],
+                       "fitted": len(d["joint"]["views"]), "steps_s": {
+                           step: v["motion_s"] + v["settling_s"] for step, v in rt["steps"].items()},
                        "sphere_s": rt["steps"]["sphere"]["motion_s"] + rt["steps"]["sphere"]["settling_s"],
                        "total_s": rt["total_s"], "mean": true["mean_mm"], "p95": true["p95_mm"],
                        "own": own["unidirectional"]["corrected"]["any_flange_point"]["mean_mm"],
                        "predicted": d["joint"]["predicted_position_error_mm"]["mean_mm"],
                        "nominal": s["nominal"]["any_flange_point"]["mean_mm"]}
                 rows.append(row)
-                print(f"| world {k} | {plan} | {row['views']} | {row['sphere_s']:.1f} | {row['total_s']:.1f} | "
+                print(f"| world {k} | {plan} | {row['fitted']} | {row['views']} | {row['sphere_s']:.1f} | "
+                      f"{row['total_s']:.1f} ({row['total_s'] / 60:.2f}) | "
                       f"**{row['mean']:.4f}** | {row['p95']:.4f} | {row['own']:.4f} | {row['predicted']:.4f} | "
                       f"{row['nominal']:.4f} |", flush=True)
             if box is None:
                 print(f"| world {k} | today's run failed: no region to score on |", flush=True)
-    print("\n# per plan, over the worlds: the TRUE mean against today's, and the robot time against today's")
-    print("| plan | TRUE mean (median over worlds) | worlds at or below today's error | sphere step time / "
-          "today's | run time / today's |\n|---|---|---|---|---|")
+    print("\n# per plan, over the worlds: the TRUE mean and the whole run's robot time against today's, per world")
+    print("| plan | TRUE mean / today's, per world | worlds at or below today's error | median TRUE ratio "
+          "| sphere step time / today's | run time / today's, per world | largest run time ratio |"
+          "\n|---|---|---|---|---|---|---|")
     today = {r["world"]: r for r in rows if r["plan"] == "sphere"}
     for plan in plans:
         mine = [r for r in rows if r["plan"] == plan and r["world"] in today]
         if not mine:
             continue
-        better = sum(1 for r in mine if r["mean"] <= today[r["world"]]["mean"])
+        err = [r["mean"] / today[r["world"]]["mean"] for r in mine]
+        tt = [r["total_s"] / today[r["world"]]["total_s"] for r in mine]
         ts = np.median([r["sphere_s"] / today[r["world"]]["sphere_s"] for r in mine])
-        tt = np.median([r["total_s"] / today[r["world"]]["total_s"] for r in mine])
-        print(f"| {plan} | {np.median([r['mean'] for r in mine]):.4f} | {better} of {len(mine)} | {ts:.2f} | "
-              f"{tt:.2f} |")
+        better = sum(1 for e in err if e <= 1.0)
+        print(f"| {plan} | {', '.join(f'{e:.2f}' for e in err)} | {better} of {len(mine)} | {np.median(err):.2f} | "
+              f"{ts:.2f} | {', '.join(f'{t:.3f}' for t in tt)} | {max(tt):.3f} |")
+    print("\n# robot time per step, simulated s (mean over the worlds)")
+    steps = sorted({step for r in rows for step in r["steps_s"]})
+    print("| plan | " + " | ".join(steps) + " | run |\n|---" * 1 + "|---" * (len(steps) + 1) + "|")
+    for plan in plans:
+        mine = [r for r in rows if r["plan"] == plan]
+        if mine:
+            print(f"| {plan} | " + " | ".join(f"{np.mean([r['steps_s'].get(s, 0.0) for r in mine]):.2f}"
+                                             for s in steps) + f" | {np.mean([r['total_s'] for r in mine]):.2f} |")
     if args.keep:
         (args.keep / "pose_design_time.json").write_text(json.dumps(rows, indent=1))
     return 0

@@ -438,15 +438,34 @@ def candidate_pool(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np
     return centre, pool, [seen[i] for i in keep]
 
 
+REGIONS = ("sphere", "box")
+REGION_CONFIGURATIONS = 400
+"""Configurations the ``box`` region draws (seeded: :data:`CANDIDATE_SEED_OFFSET`)."""
+
+
 def design_problem(info: InformationModel, centre: pd.Plan, pool: pd.Plan, seen: list[np.ndarray],
-                   board_ij: np.ndarray, criterion: str, base_views: ViewSet | None = None) -> DesignProblem:
-    """The :class:`DesignProblem` of a pool: the base is ``base_views`` and the centre pose; the
-    a-optimal region is the centre's and the pool's configurations (the sphere's region)."""
+                   board_ij: np.ndarray, criterion: str, base_views: ViewSet | None = None,
+                   region: str = "sphere") -> DesignProblem:
+    """The :class:`DesignProblem` of a pool: the base is ``base_views`` and the centre pose.
+
+    region: where the a-optimal criterion weighs the flange error: ``sphere``, the centre's and
+    the pool's configurations; ``box``, configurations uniform in the joint-space box of the
+    made views and the pool (the calibrated region the TRUE score draws from,
+    calibration/truth_score.py ``sample_joint_box``), so views that keep the box's corners
+    accurate count too."""
+    from .truth_score import sample_joint_box
+
+    if region not in REGIONS:
+        raise InputDataError(f"pose design: region must be one of {', '.join(REGIONS)}, got {region!r}")
     centre_seen = visible_corners(info.camera, centre.T_board_cam[0], board_ij, info.square_mm)
     made = base_views if base_views is not None else ViewSet(np.zeros((0, 6)), [])
     base = ViewSet(np.vstack([np.reshape(made.q, (-1, 6)), centre.q]), [*made.ij, centre_seen])
     H0, arm, m = info.base_information(base, np.vstack([base.q, pool.q]))
-    Q = info.flange_weight(m, np.vstack([centre.q, pool.q])) if criterion == "a-optimal" else None
+    q_region = np.vstack([centre.q, pool.q])
+    if region == "box":
+        q_region = sample_joint_box(np.vstack([base.q, pool.q]), np.random.default_rng(CANDIDATE_SEED_OFFSET),
+                                    REGION_CONFIGURATIONS)
+    Q = info.flange_weight(m, q_region) if criterion == "a-optimal" else None
     return DesignProblem(info.factors(ViewSet(pool.q, seen)), H0, arm, Q, criterion)
 
 
@@ -459,14 +478,15 @@ def designed_sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_c
                          base_views: ViewSet | None = None, priors=None,
                          sigma_px: float = DESIGN_CORNER_NOISE_PX,
                          sigma_q_deg: float = DESIGN_JOINT_NOISE_DEG, compliance: bool = False,
-                         order: bool = True, **check) -> tuple[pd.Plan, pd.Plan, Design]:
+                         order: bool = True, region: str = "sphere", **check) -> tuple[pd.Plan, pd.Plan, Design]:
     """The sphere step with ``views`` poses chosen by ``criterion`` from the
     :func:`candidate_pool` of ``candidates`` (every one through the plan's checks ``check``:
     window_size_mm, board_extent_mm, margin_px, ...).
 
     board_ij: (K, 2) int every inner corner (i row, j column) of the board (board point
     (j s, i s, 0) mm). base_views: the views made before (their decoded corners); the centre
-    pose is added to them. Returns (centre plan, designed plan in travel order, :class:`Design`).
+    pose is added to them. region: where a-optimal weighs the flange error
+    (:func:`design_problem`). Returns (centre plan, designed plan in travel order, :class:`Design`).
     Raises KinematicsError when fewer than ``views`` candidates are usable.
     """
     if criterion not in CRITERIA:
@@ -481,7 +501,7 @@ def designed_sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_c
                               f"usable (need {views}); {reasons}")
     info = InformationModel(robot, camera, square_mm, board_size_mm, T_flange_cam, T_base_board,
                             priors=priors, sigma_px=sigma_px, sigma_q_deg=sigma_q_deg, compliance=compliance)
-    problem = design_problem(info, centre, pool, seen, board_ij, criterion, base_views)
+    problem = design_problem(info, centre, pool, seen, board_ij, criterion, base_views, region)
     design = select_views(problem.B, problem.H0, problem.arm, views, criterion, Q=problem.Q)
     design.dropped = pool.dropped
     pick = np.sort(design.chosen)

@@ -15,8 +15,36 @@ from .scale_references import ReferenceSpec, parse_references
 
 ROUTINE_KEYS = {"settle_s", "approach_deg", "hand_eye", "board_frame", "sphere", "holdout_fraction",
                 "verification_points", "verification_orientation", "measurement", "frame_rotation", "method", "retries",
-                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint", "pose_design"}
+                "mount_guess", "intrinsics", "seed", "window_size_mm", "margin_px", "joint", "pose_design", "plan"}
 POSE_DESIGNS = ("sphere", "d-optimal", "a-optimal")
+PLANS = ("standard", "designed")
+"""``routine.plan``: ``standard`` (today's counts: 20 intrinsics views, 7 + 7 hand-eye, 7 + 7
+board frame, 94 sphere points, 20 verification poses) or ``designed`` (:data:`DESIGNED_PLAN`)."""
+
+DESIGNED_INTRINSICS_VIEWS = (
+    # (distance mm, tilt about board x deg, tilt about board y deg, roll deg): head-on, four
+    # tilts of 20 deg and four of 12-14 deg in both axes at two distances, small rolls; a few
+    # joint degrees apart, so step 0 costs a few seconds of travel instead of 22
+    (300, 0, 0, 0), (300, 20, 0, 10), (300, -20, 0, -10), (300, 0, 20, -10), (300, 0, -20, 10),
+    (260, 12, 12, 0), (340, -12, 12, 0), (260, -12, -12, 0), (340, 12, -12, 0),
+)
+DESIGNED_PLAN = {
+    "intrinsics_views": DESIGNED_INTRINSICS_VIEWS,
+    "joint6_deg": (-12.0, -4.0, 4.0, 12.0),
+    "joint5_deg": (-10.0, -3.0, 3.0, 10.0),
+    "board_travel_mm": 40.0,
+    "board_steps": 3,
+    "pose_design": "a-optimal",
+    "design_views": 12,
+    "design_max_roll_deg": 10.0,
+    "design_region": "box",
+    "verification_points": 3,
+}
+"""``routine.plan: designed``: the defaults it changes (every key the cell gives still wins).
+Step 0 and the staged hand-eye and board-frame steps shrink to what the joint estimate needs
+to start (it solves intrinsics, mount and board pose from every view's pixels); the sphere's
+views are chosen a-optimally on top of the views made so far; a short verification is the
+user-facing measured check (docs/routine.md, "The designed plan"; docs/benchmarks.md)."""
 
 
 # More poses than any calibration needs (the paper uses 94), few enough that planning stays
@@ -74,6 +102,21 @@ class RoutineSettings:
     chosen from ``design_candidates`` poses inside the same sphere."""
     design_views: int = 16
     design_candidates: int = 400
+    design_max_roll_deg: float = 30.0
+    """``routine.pose_design.max_roll_deg``: the candidates' roll about the optical axis (as the
+    sphere's, at most 30 deg); a smaller one keeps joint 6's travel, most of a view's, short."""
+    design_max_tilt_deg: float = 20.0
+    """``routine.pose_design.max_tilt_deg``: the candidates' tilt from the board normal (the
+    sphere's is 20 deg)."""
+    design_region: str = "sphere"
+    """``routine.pose_design.region``: where a-optimal weighs the flange error, ``sphere`` (the
+    candidates' configurations) or ``box`` (the joint box of every fitted view, as the TRUE
+    score's calibrated region)."""
+    plan: str = "standard"
+    """``routine.plan`` (:data:`PLANS`): which defaults the other keys fall back to."""
+    intrinsics_views: tuple[tuple[float, float, float, float], ...] | None = None
+    """``routine.intrinsics.views``: step 0's views as (distance mm, tilt about board x deg,
+    tilt about board y deg, roll deg); None: calibration/pose_design.py ``INTRINSICS_VIEWS``."""
 
     @classmethod
     def from_section(cls, f: Fields) -> RoutineSettings:
@@ -81,7 +124,8 @@ class RoutineSettings:
         has none); every error names the file and the key."""
         source = f.source
         f.unknown_keys(ROUTINE_KEYS)
-        d = cls()
+        plan = f.text("plan", "standard", choices=PLANS)
+        d = cls(plan=plan, **(DESIGNED_PLAN if plan == "designed" else {}))
         he = f.sub("hand_eye") if f.has("hand_eye") else Fields({}, source, "routine.hand_eye")
         he.unknown_keys({"joint6_deg", "joint5_deg"})
         bf = f.sub("board_frame") if f.has("board_frame") else Fields({}, source, "routine.board_frame")
@@ -89,7 +133,7 @@ class RoutineSettings:
         sp = f.sub("sphere") if f.has("sphere") else Fields({}, source, "routine.sphere")
         sp.unknown_keys({"distance_mm", "radius_mm", "points", "orientation"})
         intr = f.sub("intrinsics") if f.has("intrinsics") else Fields({}, source, "routine.intrinsics")
-        intr.unknown_keys({"horizontal_fov_deg", "distance_mm"})
+        intr.unknown_keys({"horizontal_fov_deg", "distance_mm", "views"})
         jt = f.sub("joint") if f.has("joint") else Fields({}, source, "routine.joint")
         jt.unknown_keys({"board_measured_mm", "board_measured_sigma_mm", "compliance",
                          "corner_noise_px", "scale_references"})
@@ -133,21 +177,53 @@ class RoutineSettings:
             compliance=compliance,
             corner_noise_px=jt.number("corner_noise_px", d.corner_noise_px, min=1e-6, max=100.0),
             scale_references=parse_references(jt),
+            plan=plan,
+            intrinsics_views=_intrinsics_views(intr, d.intrinsics_views),
             **_pose_design(f, d),
         )
+
+
+MIN_INTRINSICS_VIEWS = 8
+"""Step 0 calibrates from at least this many decoded views (tools/routine/intrinsics_step.py)."""
+
+
+def _intrinsics_views(intr: Fields, default):
+    """``routine.intrinsics.views`` as a tuple of (distance mm, tilt x deg, tilt y deg, roll
+    deg), or ``default``."""
+    if not intr.has("views"):
+        return default
+    rows = intr.items("views")
+    if not MIN_INTRINSICS_VIEWS <= len(rows) <= MAX_POSES:
+        raise intr.error("views", f"expected {MIN_INTRINSICS_VIEWS} to {MAX_POSES} views, got {len(rows)}")
+    views = []
+    for k, row in enumerate(rows):
+        numeric = (isinstance(row, list) and len(row) == 4
+                   and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in row))
+        if not numeric:
+            raise intr.error("views", f"item {k}: expected [distance_mm, tilt_x_deg, tilt_y_deg, roll_deg] "
+                                      f"(4 numbers), got {row!r}"[:200])
+        dist, tx, ty, roll = (float(v) for v in row)
+        if not 50.0 <= dist <= 5000.0 or max(abs(tx), abs(ty)) > 80.0 or abs(roll) > 180.0:
+            raise intr.error("views", f"item {k}: expected a distance in [50, 5000] mm, tilts within "
+                                      f"80 deg and a roll within 180 deg, got {row!r}")
+        views.append((dist, tx, ty, roll))
+    return tuple(views)
 
 
 def _pose_design(f: Fields, d: RoutineSettings) -> dict:
     """``routine.pose_design`` ({method, views, candidates}) as RoutineSettings keywords."""
     pdz = f.sub("pose_design") if f.has("pose_design") else Fields({}, f.source, "routine.pose_design")
-    pdz.unknown_keys({"method", "views", "candidates"})
+    pdz.unknown_keys({"method", "views", "candidates", "max_roll_deg", "max_tilt_deg", "region"})
     views = pdz.integer("views", d.design_views, min=10, max=MAX_POSES)
     candidates = pdz.integer("candidates", d.design_candidates, min=10, max=MAX_POSES)
     if candidates < views:
         raise pdz.error("candidates", f"expected at least routine.pose_design.views ({views}) "
                                       f"candidate poses, got {candidates}")
     return {"pose_design": pdz.text("method", d.pose_design, choices=POSE_DESIGNS),
-            "design_views": views, "design_candidates": candidates}
+            "design_views": views, "design_candidates": candidates,
+            "design_max_roll_deg": pdz.number("max_roll_deg", d.design_max_roll_deg, min=0.0, max=30.0),
+            "design_max_tilt_deg": pdz.number("max_tilt_deg", d.design_max_tilt_deg, min=0.0, max=45.0),
+            "design_region": pdz.text("region", d.design_region, choices=("sphere", "box"))}
 
 
 def _board_measurement(jt: Fields, default_sigma_mm: float) -> tuple[tuple[float, float] | None, float]:

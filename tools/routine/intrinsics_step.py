@@ -27,13 +27,14 @@ import numpy as np
 from armcal.calibration import pose_design as design
 from armcal.calibration.kinematics import fk_matrix
 from armcal.cell_config.errors import RoutineError
+from armcal.cell_config.routine import MIN_INTRINSICS_VIEWS
 
 if TYPE_CHECKING:
     from .run_context import RunContext
 
 INTRINSICS_VIEW = "intrinsics_view"
 CAMERA_CALIBRATED = "camera_calibrated"
-MIN_VIEWS = 8
+MIN_VIEWS = MIN_INTRINSICS_VIEWS
 
 
 def _view_event(label, q_rad, det) -> dict:

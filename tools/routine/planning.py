@@ -87,9 +87,11 @@ class Planner:
                    q_start: np.ndarray, min_views: int) -> design.Plan:
         """Step 0's views of the board for a camera with no model yet (``guess``: a pinhole from
         the image size and the configured field of view)."""
+        views = self.ctx.settings.intrinsics_views
         return self.planned("intrinsics", "give camera.model (a calibrated camera skips this step)",
                             design.intrinsics_plan,
                             self.plan_robot, T_base_board, T_flange_cam, guess, aim_board_mm, q_start,
+                            views=design.INTRINSICS_VIEWS if views is None else views,
                             min_views=min_views, margin_px=self.ctx.settings.margin_px,
                             **self.whole_view_check())
 
