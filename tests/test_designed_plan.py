@@ -66,7 +66,7 @@ def test_a_key_the_cell_gives_wins_over_the_designed_default(tmp_path):
     ({"intrinsics": {"views": [[300, 0, 0, 0]] * 8 + [[30, 0, 0, 0]]}},
      "routine.intrinsics.views: item 8: expected a distance in [50, 5000] mm"),
     ({"pose_design": {"region": "workspace"}}, "routine.pose_design.region: expected one of sphere, box"),
-    ({"pose_design": {"max_roll_deg": 45}}, "routine.pose_design.max_roll_deg: expected a number in [0, 30]"),
+    ({"pose_design": {"max_roll_deg": 45}}, "routine.pose_design.max_roll_deg: expected a number <= 30.0, got 45"),
 ])
 def test_a_bad_value_is_one_line_naming_the_file_and_key(tmp_path, routine, words):
     with pytest.raises(ConfigError) as exc:
@@ -100,3 +100,51 @@ def _flange_cam():
     from .test_pose_design import T_FLANGE_CAM
 
     return T_FLANGE_CAM
+
+
+@pytest.mark.long_run
+def test_a_designed_run_books_every_step_in_a_quarter_and_replays_byte_identically(tmp_path):
+    """The whole designed routine on the ideal simulated cell without a camera model (so step 0
+    runs on its 9 compact views): every step visits the preset's poses, the robot-time ledger
+    books each step and adds up, the arm gets better, and the replay (which re-measures the
+    recorded frames, so calibrates and designs again from them) writes the same results.json."""
+    import json
+
+    from armcal.tools import replay, run
+
+    from .conftest import _cli, no_leaks
+
+    cell = load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml")
+    del cell["camera"]["model"]
+    for key in ("hand_eye", "board_frame", "verification_points"):
+        cell["routine"].pop(key)
+    cell["routine"]["plan"] = "designed"
+    cell["routine"]["pose_design"] = {"candidates": 150}      # the plan's 400, fewer: planning seconds
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    session = tmp_path / "session"
+    with no_leaks():
+        code, out = _cli(run.main, ["--cell", str(path), "--session", str(session), "--yes"])
+    assert code == 0, out[-5:]
+    data = json.loads((session / "results" / "results.json").read_text())
+    assert data["camera_calibration"]["views"] == len(DESIGNED_INTRINSICS_VIEWS)
+    assert data["poses"]["sphere_planned"] == data["poses"]["sphere_measured"] == DESIGNED_PLAN["design_views"]
+    assert data["verification_joint"]["points"] == DESIGNED_PLAN["verification_points"]
+    labels = data["joint"]["views"]
+    count = {step: sum(1 for v in labels if v.startswith(step + "/"))
+             for step in ("intrinsics", "hand_eye_joint6", "hand_eye_joint5", "board_x", "board_y", "sphere")}
+    assert count == {"intrinsics": 9, "hand_eye_joint6": 4, "hand_eye_joint5": 4, "board_x": 3, "board_y": 3,
+                     "sphere": DESIGNED_PLAN["design_views"]}
+    rt = json.loads((session / "results" / "robot_time.json").read_text())
+    steps = rt["steps"]
+    assert {"start and camera calibration", "hand_eye_joint6", "hand_eye_joint5", "board_x", "board_y", "centre",
+            "sphere", "verify"} <= set(steps)
+    assert rt["total_s"] == pytest.approx(sum(s["motion_s"] + s["settling_s"] for s in steps.values()), rel=1e-12)
+    # two moves per pose (the approach from below and the pose), one settled frame each
+    assert steps["sphere"]["moves"] == 2 * DESIGNED_PLAN["design_views"]
+    assert steps["verify"]["frames_settled"] == DESIGNED_PLAN["verification_points"]
+    truth = data["truth"]["calibrated_region"]["unidirectional"]
+    assert truth["corrected"]["any_flange_point"]["mean_mm"] < 0.2 * truth["nominal"]["any_flange_point"]["mean_mm"]
+    with no_leaks():
+        code, printed = _cli(replay.main, [str(session), "--out", str(tmp_path / "replay")])
+    assert code == 0 and any("results.json is byte-identical to the live run's" in line for line in printed)
