@@ -97,9 +97,9 @@ def main(argv=None) -> int:
     base = realistic_cell()
     print(f"# TRUE error (mm, any flange point, approached from below, 200 fresh poses in today's "
           f"calibrated region) against robot time (simulated s); load {os.getloadavg()[0]:.1f}")
-    print("| world | plan | fitted views | sphere views | robot time, sphere step s | robot time, run s (min) | TRUE mean "
-          "| TRUE p95 | TRUE mean, own region | predicted mean | nominal |\n|---|---|---|---|---|---|---|---|---|---|---|",
-          flush=True)
+    print("| world | plan | fitted views | sphere views | robot time, sphere step s | robot time, run s (min) "
+          "| TRUE mean | TRUE p95 | TRUE mean, own region | predicted mean | nominal |\n"
+          + "|---" * 11 + "|", flush=True)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         workdir = args.keep or Path(tmp)

@@ -7,6 +7,7 @@ Parsed once, with the rest of the cell, by :func:`armcal.cell_config.cell.parse_
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -28,7 +29,7 @@ DESIGNED_INTRINSICS_VIEWS = (
     (300, 0, 0, 0), (300, 20, 0, 10), (300, -20, 0, -10), (300, 0, 20, -10), (300, 0, -20, 10),
     (260, 12, 12, 0), (340, -12, 12, 0), (260, -12, -12, 0), (340, 12, -12, 0),
 )
-DESIGNED_PLAN = {
+DESIGNED_PLAN: dict[str, Any] = {
     "intrinsics_views": DESIGNED_INTRINSICS_VIEWS,
     "joint6_deg": (-12.0, -4.0, 4.0, 12.0),
     "joint5_deg": (-10.0, -3.0, 3.0, 10.0),
