@@ -103,16 +103,21 @@ def _flange_cam():
 
 
 @pytest.mark.long_run
-def test_a_designed_run_books_every_step_in_a_quarter_and_replays_byte_identically(tmp_path):
+def test_a_designed_run_books_every_step_resumes_and_replays_byte_identically(tmp_path):
     """The whole designed routine on the ideal simulated cell without a camera model (so step 0
-    runs on its 9 compact views): every step visits the preset's poses, the robot-time ledger
-    books each step and adds up, the arm gets better, and the replay (which re-measures the
-    recorded frames, so calibrates and designs again from them) writes the same results.json."""
+    runs on its 9 compact views), stopped by Ctrl-C in step 0 and resumed: no finished view is
+    visited again, every step visits the preset's poses, the robot-time ledger books each step
+    and adds up, the arm gets better, and the replay of the resumed session (which re-measures
+    the recorded frames, so calibrates and designs again from them) writes the same
+    results.json."""
     import json
 
-    from armcal.tools import replay, run
+    from armcal.drivers.session.reader import SessionReader
+    from armcal.tools import replay
+    from armcal.tools.routine.progress import Progress
 
     from .conftest import _cli, no_leaks
+    from .test_routine_e2e import Hook, ctrl_c, during_next_move, run_live
 
     cell = load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml")
     del cell["camera"]["model"]
@@ -124,8 +129,13 @@ def test_a_designed_run_books_every_step_in_a_quarter_and_replays_byte_identical
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
     session = tmp_path / "session"
     with no_leaks():
-        code, out = _cli(run.main, ["--cell", str(path), "--session", str(session), "--yes"])
-    assert code == 0, out[-5:]
+        _, result, stop = run_live(path, session, Hook("intrinsics", 4, during_next_move(ctrl_c)))
+        assert stop is KeyboardInterrupt and result is None
+        _, result, stop = run_live(path, session, Progress(quiet=True), resume=True)
+    assert stop is None
+    events = SessionReader(session).events
+    views = [e["payload"]["label"] for e in events if e["kind"] == "intrinsics_view"]
+    assert len(views) == len(set(views)) == len(DESIGNED_INTRINSICS_VIEWS), "a step-0 view was visited twice"
     data = json.loads((session / "results" / "results.json").read_text())
     assert data["camera_calibration"]["views"] == len(DESIGNED_INTRINSICS_VIEWS)
     assert data["poses"]["sphere_planned"] == data["poses"]["sphere_measured"] == DESIGNED_PLAN["design_views"]
@@ -136,9 +146,8 @@ def test_a_designed_run_books_every_step_in_a_quarter_and_replays_byte_identical
     assert count == {"intrinsics": 9, "hand_eye_joint6": 4, "hand_eye_joint5": 4, "board_x": 3, "board_y": 3,
                      "sphere": DESIGNED_PLAN["design_views"]}
     rt = json.loads((session / "results" / "robot_time.json").read_text())
-    steps = rt["steps"]
-    assert {"start and camera calibration", "hand_eye_joint6", "hand_eye_joint5", "board_x", "board_y", "centre",
-            "sphere", "verify"} <= set(steps)
+    steps = rt["steps"]         # the resumed run's own moves (docs/routine.md, "Robot time")
+    assert {"hand_eye_joint6", "hand_eye_joint5", "board_x", "board_y", "centre", "sphere", "verify"} <= set(steps)
     assert rt["total_s"] == pytest.approx(sum(s["motion_s"] + s["settling_s"] for s in steps.values()), rel=1e-12)
     # two moves per pose (the approach from below and the pose), one settled frame each
     assert steps["sphere"]["moves"] == 2 * DESIGNED_PLAN["design_views"]
