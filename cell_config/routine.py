@@ -106,9 +106,6 @@ class RoutineSettings:
     design_max_roll_deg: float = 30.0
     """``routine.pose_design.max_roll_deg``: the candidates' roll about the optical axis (as the
     sphere's, at most 30 deg); a smaller one keeps joint 6's travel, most of a view's, short."""
-    design_max_tilt_deg: float = 20.0
-    """``routine.pose_design.max_tilt_deg``: the candidates' tilt from the board normal (the
-    sphere's is 20 deg)."""
     design_region: str = "sphere"
     """``routine.pose_design.region``: where a-optimal weighs the flange error, ``sphere`` (the
     candidates' configurations) or ``box`` (the joint box of every fitted view, as the TRUE
@@ -214,7 +211,7 @@ def _intrinsics_views(intr: Fields, default):
 def _pose_design(f: Fields, d: RoutineSettings) -> dict:
     """``routine.pose_design`` ({method, views, candidates}) as RoutineSettings keywords."""
     pdz = f.sub("pose_design") if f.has("pose_design") else Fields({}, f.source, "routine.pose_design")
-    pdz.unknown_keys({"method", "views", "candidates", "max_roll_deg", "max_tilt_deg", "region"})
+    pdz.unknown_keys({"method", "views", "candidates", "max_roll_deg", "region"})
     views = pdz.integer("views", d.design_views, min=10, max=MAX_POSES)
     candidates = pdz.integer("candidates", d.design_candidates, min=10, max=MAX_POSES)
     if candidates < views:
@@ -223,7 +220,6 @@ def _pose_design(f: Fields, d: RoutineSettings) -> dict:
     return {"pose_design": pdz.text("method", d.pose_design, choices=POSE_DESIGNS),
             "design_views": views, "design_candidates": candidates,
             "design_max_roll_deg": pdz.number("max_roll_deg", d.design_max_roll_deg, min=0.0, max=30.0),
-            "design_max_tilt_deg": pdz.number("max_tilt_deg", d.design_max_tilt_deg, min=0.0, max=45.0),
             "design_region": pdz.text("region", d.design_region, choices=("sphere", "box"))}
 
 

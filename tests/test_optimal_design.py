@@ -180,7 +180,7 @@ def test_the_setting_defaults_to_todays_sphere(tmp_path):
     ({"method": "a-optimal", "views": 9}, "routine.pose_design.views: expected an integer >= 10, got 9"),
     ({"views": 50, "candidates": 40}, "routine.pose_design.candidates: expected at least routine.pose_design.views"),
     ({"budget": 10}, "routine.pose_design.budget: unknown key (expected one of candidates, max_roll_deg, "
-                      "max_tilt_deg, method, region, views)"),
+                      "method, region, views)"),
     ("a-optimal", "routine.pose_design: expected a mapping"),
 ])
 def test_a_bad_setting_is_one_line_naming_the_key(tmp_path, value, words):
