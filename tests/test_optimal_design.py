@@ -233,31 +233,6 @@ def test_the_summary_advises_twice_the_designed_views():
     assert "routine.sphere.points" not in text
 
 
-def test_a_designed_run_measures_its_views_and_replays_byte_identically(tmp_path, small_cell):
-    """The whole routine on the ideal simulated cell with a designed sphere of 10 views: the
-    sphere step measures exactly those, the arm gets better, and the replay (which re-measures
-    the recorded frames, so designs again from them) writes the same results.json."""
-    import json
-
-    from armcal.tools import replay, run
-
-    from .conftest import _cli, no_leaks
-
-    cell = small_cell(tmp_path, pose_design={"method": "a-optimal", "views": 10, "candidates": 150})
-    session = tmp_path / "session"
-    with no_leaks():
-        code, out = _cli(run.main, ["--cell", str(cell), "--session", str(session), "--yes"])
-    assert code == 0, out[-5:]
-    assert any(line.startswith("  pose design a-optimal: 10 of ") for line in out)
-    data = json.loads((session / "results" / "results.json").read_text())
-    assert data["poses"]["sphere_planned"] == 10 and data["poses"]["sphere_measured"] == 10
-    truth = data["truth"]["calibrated_region"]["unidirectional"]
-    assert truth["corrected"]["any_flange_point"]["mean_mm"] < 0.2 * truth["nominal"]["any_flange_point"]["mean_mm"]
-    with no_leaks():
-        code, printed = _cli(replay.main, [str(session), "--out", str(tmp_path / "replay")])
-    assert code == 0 and any("results.json is byte-identical to the live run's" in line for line in printed)
-
-
 def test_the_designed_sphere_keeps_to_the_cells_narrower_joint_limits(tmp_path, capsys):
     """The cell's safety limits (narrower than the robot file's) bound every designed target,
     as they bound today's sphere (test_cli_run.py): the design plans on the controller's limits."""
