@@ -6,6 +6,8 @@ The behaviour every backend shares is in test_controller_contract.py (``ur``, ``
 
 from __future__ import annotations
 
+import ctypes
+import os
 import re
 import signal
 import socket
@@ -309,6 +311,36 @@ def test_sim_controller_ur_prints_its_ports_and_serves_them(tmp_path):
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=20)
         assert proc.returncode == 0, err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
+TGKILL = {"x86_64": 234, "aarch64": 131}
+"""Linux's tgkill(2) syscall number: a signal to one thread of another process."""
+
+
+def test_sim_controller_stops_on_a_ctrl_c_the_kernel_gives_a_server_thread(tmp_path):
+    """The kernel may deliver a process's SIGINT to any of its threads; Python then runs the
+    handler when the main thread next runs. Sent here to a server thread on purpose: the
+    standalone simulator stops at once, not when its --duration runs out (it once blocked in
+    one wait of the whole duration, and a loaded test run timed out on it)."""
+    cell = str(CELL_CONFIG_ROOT / "cells" / "sim-edv6007-ur.yaml")
+    proc = subprocess.Popen([sys.executable, "-m", "armcal.tools.cli", "sim-controller", "--cell", cell,
+                             "--ur-ports", "0,0,0", "--duration", "120"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        for line in proc.stdout:
+            if line.startswith("joints:"):
+                break
+        threads = [int(t) for t in os.listdir(f"/proc/{proc.pid}/task") if int(t) != proc.pid]
+        assert threads, "the simulator serves from threads of its own"
+        libc = ctypes.CDLL(None, use_errno=True)
+        assert libc.syscall(TGKILL[os.uname().machine], proc.pid, threads[0], signal.SIGINT) == 0, ctypes.get_errno()
+        out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0 and "stopped" in out, err
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -25,6 +25,10 @@ from .common import command, run_command
 
 MAX_DURATION_S = 1e7      # about four months
 MAX_TIME_SCALE = 1e4
+SIGNAL_POLL_S = 0.1
+"""The longest the main thread blocks at a time while serving. The kernel may deliver Ctrl-C
+or SIGTERM to any thread, and Python runs its handlers in the main thread only when that
+thread next runs: a main thread blocked in one long wait would not stop until it ended."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -164,13 +168,24 @@ def _serve(cell, path, world, *, serve: str, host=None, port=None, serial_link=N
             # signal before this thread, short of the interpreter lock, reaches the wait
             try:
                 _announce(cell, path, world, sim)
-                stop.wait(duration)
+                _wait_for(stop, duration)
             except KeyboardInterrupt:
                 pass
     finally:
         signal.signal(signal.SIGTERM, previous)
     print("stopped", flush=True)
     return 0
+
+
+def _wait_for(stop, duration: float | None) -> None:
+    """Until ``stop`` (a threading.Event) is set or ``duration`` s have passed (None: no
+    limit), in waits of at most SIGNAL_POLL_S."""
+    import time
+
+    deadline = None if duration is None else time.monotonic() + duration
+    while not stop.wait(SIGNAL_POLL_S if deadline is None else min(SIGNAL_POLL_S, deadline - time.monotonic())):
+        if deadline is not None and time.monotonic() >= deadline:
+            return
 
 
 def _announce(cell, path, world, sim) -> None:
