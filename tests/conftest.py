@@ -9,6 +9,7 @@ import io
 import json
 import os
 import shutil
+import signal
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -125,6 +126,27 @@ def no_leaked_threads_sockets_or_ptys():
     fixtures below that run the routine check their own run the same way)."""
     with no_leaks():
         yield
+
+
+_INTERRUPTS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_signal_handling():
+    """Every test must leave the interrupt signals' handlers and this thread's signal mask as
+    it found them: a child process inherits an ignored or blocked signal, and a later test's
+    Ctrl-C to its child would then go unheard (it is put back, and the test that changed it fails)."""
+    handlers = {s: signal.getsignal(s) for s in _INTERRUPTS}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    yield
+    changed = {signal.Signals(s).name: (before, signal.getsignal(s)) for s, before in handlers.items()
+               if signal.getsignal(s) != before}
+    now = signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+    for s, before in handlers.items():
+        if before is not None:
+            signal.signal(s, before)
+    assert not changed, f"signal handlers left changed (before, after): {changed}"
+    assert now == mask, f"signal mask left changed: {sorted(mask)} -> {sorted(now)}"
 
 
 @pytest.fixture
