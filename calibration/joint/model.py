@@ -417,13 +417,9 @@ class JointModel:
             return self._twist_jacobian_fixed_camera(x, params, qe, R_bf, p_bf, T_fc, T_bb, R_cb, c)
         V = len(qe)
         G = np.zeros((V, 6, self.n_pose))
-        Jp, Jw = pose_jacobian_params(params, qe, self.robot.has_beta)
-        Jp, Jw = Jp[:, :, self.free], Jw[:, :, self.free]
-        lever = c - p_bf                                                  # (V, 3)
-        # flange twist (Jp, Jw) in base -> camera twist: nu = R_cb (Jp + Jw x lever), w = R_cb Jw
-        lin = Jp + np.cross(Jw, lever[:, :, None], axis=1)
-        G[:, 0:3, self.s_mdh] = R_cb @ lin
-        G[:, 3:6, self.s_mdh] = R_cb @ Jw
+        nu_mdh, w_mdh, Gq = self._flange_twist_at_camera(params, qe, p_bf, R_cb, c)
+        G[:, 0:3, self.s_mdh] = nu_mdh
+        G[:, 3:6, self.s_mdh] = w_mdh
         # mount
         G[:, 0:3, self.s_mount_t] = T_fc[:3, :3].T
         G[:, 3:6, self.s_mount_w] = right_jacobian(x[self.s_mount_w])
@@ -433,13 +429,7 @@ class JointModel:
         a = c - T_bb[:3, 3]
         G[:, 0:3, self.s_board_w] = R_cb @ skew(a) @ W
         G[:, 3:6, self.s_board_w] = -(R_cb @ W)
-        Jq = joint_jacobian(params, qe)                                     # (V, 6, 6)
-        vq, wq = Jq[:, 0:3, :], Jq[:, 3:6, :]
-        Gq = np.concatenate([R_cb @ (vq + np.cross(wq, lever[:, :, None], axis=1)),
-                             R_cb @ wq], axis=1)                             # (V, 6, 6)
-        if self.compliance:
-            for k, j in enumerate(COMPLIANCE_JOINTS):
-                G[:, :, self.s_comp.start + k] = Gq[:, :, j] * self.tau[:, k:k + 1]
+        self._compliance_columns(G, Gq)
         return G, Gq
 
     def _twist_jacobian_fixed_camera(self, x, params, qe, R_bf, p_bf, T_fb, T_bc, R_cb, c
@@ -452,12 +442,9 @@ class JointModel:
         w = R_cb Jw (the eye-in-hand formula with the fixed camera's centre, negated)."""
         V = len(qe)
         G = np.zeros((V, 6, self.n_pose))
-        Jp, Jw = pose_jacobian_params(params, qe, self.robot.has_beta)
-        Jp, Jw = Jp[:, :, self.free], Jw[:, :, self.free]
-        lever = c - p_bf                                                  # (V, 3)
-        lin = Jp + np.cross(Jw, lever[:, :, None], axis=1)
-        G[:, 0:3, self.s_mdh] = -(R_cb @ lin)
-        G[:, 3:6, self.s_mdh] = -(R_cb @ Jw)
+        nu_mdh, w_mdh, Gq_flange = self._flange_twist_at_camera(params, qe, p_bf, R_cb, c)
+        G[:, 0:3, self.s_mdh] = -nu_mdh
+        G[:, 3:6, self.s_mdh] = -w_mdh
         # T_flange_board: its translation moves the board by R_bf dt (base), its rotation
         # turns it about the board origin o by W dw (base axes)
         G[:, 0:3, self.s_mount_t] = -(R_cb @ R_bf)
@@ -468,14 +455,35 @@ class JointModel:
         # T_base_cam: the camera itself moves (translation in base, rotation in its own axes)
         G[:, 0:3, self.s_board_t] = R_cb
         G[:, 3:6, self.s_board_w] = right_jacobian(x[self.s_board_w])
+        Gq = -Gq_flange
+        self._compliance_columns(G, Gq)
+        return G, Gq
+
+    def _flange_twist_at_camera(self, params, qe, p_bf, R_cb, c
+                                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The camera-frame twist of the point of the flange body at the camera centre ``c``
+        (V, 3) mm, base frame: both setups' arm columns (eye-in-hand as they are, eye-to-hand
+        negated). The flange's twist (Jp, Jw) in base moves that point by
+        nu = R_cb (Jp + Jw x (c - p_bf)) and turns it by w = R_cb Jw.
+
+        Returns nu (V, 3, n_free) and w (V, 3, n_free) per free MDH parameter, and Gq
+        (V, 6, 6): (nu, w) per joint angle (rad)."""
+        Jp, Jw = pose_jacobian_params(params, qe, self.robot.has_beta)
+        Jp, Jw = Jp[:, :, self.free], Jw[:, :, self.free]
+        lever = c - p_bf                                                  # (V, 3)
+        lin = Jp + np.cross(Jw, lever[:, :, None], axis=1)
         Jq = joint_jacobian(params, qe)                                     # (V, 6, 6)
         vq, wq = Jq[:, 0:3, :], Jq[:, 3:6, :]
-        Gq = -np.concatenate([R_cb @ (vq + np.cross(wq, lever[:, :, None], axis=1)),
-                              R_cb @ wq], axis=1)                            # (V, 6, 6)
+        Gq = np.concatenate([R_cb @ (vq + np.cross(wq, lever[:, :, None], axis=1)),
+                             R_cb @ wq], axis=1)                             # (V, 6, 6)
+        return R_cb @ lin, R_cb @ Jw, Gq
+
+    def _compliance_columns(self, G: np.ndarray, Gq: np.ndarray) -> None:
+        """Fill G's (V, 6, n_pose) compliance columns in place: each compliant joint's twist
+        column of Gq (V, 6, 6) times its torque proxy (the model fits a rad/m per joint)."""
         if self.compliance:
             for k, j in enumerate(COMPLIANCE_JOINTS):
                 G[:, :, self.s_comp.start + k] = Gq[:, :, j] * self.tau[:, k:k + 1]
-        return G, Gq
 
     def dense_jacobian(self, x: np.ndarray) -> np.ndarray:
         """(2N, n_total) full Jacobian of the residuals (rows u0, v0, u1, ...). For tests
