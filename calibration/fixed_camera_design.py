@@ -33,14 +33,14 @@ from .pose_design import (
     DEFAULT_MARGIN_PX,
     INTRINSICS_VIEWS,
     Plan,
-    _joint_reason,
     _solve_wanted,
     _take,
-    _view_reason,
     centre_pose,
+    checked_plan,
     intrinsics_camera_poses,
     order_for_travel,
     sphere_camera_poses,
+    verification_camera_poses,
 )
 from .poses import transform
 from .robot_model import RobotModel
@@ -75,23 +75,14 @@ def plan_board_views(robot: RobotModel, T_base_cam: np.ndarray, T_flange_board: 
 
     Returns a Plan whose ``T_board_cam`` are the views predicted on the nominal arm."""
     Tw = np.asarray(T_board_cam_wanted, float).reshape(-1, 4, 4)
-    N = len(Tw)
     q, seeds, reasons = _solve_wanted(robot, flange_targets(T_base_cam, T_flange_board, Tw),
                                       np.asarray(q_seed, float), False)
-    T_pred = np.full((N, 4, 4), np.nan)
-    ok = np.array([i not in reasons for i in range(N)], dtype=bool)
-    if ok.any():
-        T_pred[ok] = predicted_views(robot, T_base_cam, T_flange_board, q[ok])
-    for i in map(int, np.flatnonzero(ok)):
-        reason = (_joint_reason(robot, q[i], seeds[i], limit_margin_deg, max_joint_jump_deg)
-                  or _view_reason(camera, T_pred[i], window_size_mm, window_board_mm,
-                                  window_board_what, board_extent_mm, margin_px))
-        if reason:
-            reasons[i] = reason
-    keep = np.array([i not in reasons for i in range(N)], dtype=bool)
-    names = labels if labels is not None else [f"pose {i}" for i in range(N)]
-    return Plan(q=q[keep], T_board_cam=T_pred[keep], index=np.flatnonzero(keep),
-                dropped=sorted(reasons.items()), labels=[names[i] for i in np.flatnonzero(keep)])
+    return checked_plan(robot, camera, q, seeds, reasons,
+                        lambda q_ok: predicted_views(robot, T_base_cam, T_flange_board, q_ok),
+                        window_size_mm=window_size_mm, window_board_mm=window_board_mm,
+                        window_board_what=window_board_what, board_extent_mm=board_extent_mm,
+                        margin_px=margin_px, limit_margin_deg=limit_margin_deg,
+                        max_joint_jump_deg=max_joint_jump_deg, labels=labels)
 
 
 def fixed_camera_intrinsics_plan(robot: RobotModel, T_base_cam: np.ndarray, T_flange_board: np.ndarray,
@@ -136,12 +127,7 @@ def fixed_camera_verification_plan(robot: RobotModel, T_base_cam: np.ndarray, T_
                                    orientation: str = "varied", seed: int = 1, **check) -> Plan:
     """Fresh views (seeded uniform in the ball of ``radius_mm`` about the centre, never on the
     sphere's lattice), as pose_design's ``verification_plan``."""
-    rng = np.random.default_rng(seed)
-    u = rng.normal(size=(points, 3))
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    u *= rng.uniform(0.2, 1.0, (points, 1)) ** (1 / 3)
-    wanted = sphere_camera_poses(T_board_cam_centre, points, radius_mm, orientation,
-                                 seed=seed + 1000, directions=u)
+    wanted = verification_camera_poses(T_board_cam_centre, points, radius_mm, orientation, seed)
     plan = plan_board_views(robot, T_base_cam, T_flange_board, camera, wanted, q_centre,
                             labels=[f"verify {i + 1}/{points}" for i in range(points)], **check)
     if len(plan) > 1:

@@ -34,6 +34,7 @@ Synopsis::
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -203,11 +204,38 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
     N = len(Tw)
     q, seeds, reasons = _solve_wanted(robot, T_base_board @ Tw @ T_cam_flange,
                                       np.asarray(q_seed, dtype=float), chain_seeds)
-    T_pred = np.full((N, 4, 4), np.nan)
-    ok = np.array([i not in reasons for i in range(N)])
-    if ok.any():
-        T_pred[ok] = np.linalg.inv(T_base_board) @ fk_matrix(robot.params, q[ok]) @ \
+
+    def predicted_views(q_ok: np.ndarray) -> np.ndarray:
+        return np.linalg.inv(T_base_board) @ fk_matrix(robot.params, q_ok) @ \
             np.asarray(T_flange_cam, dtype=float)
+
+    return checked_plan(robot, camera, q, seeds, reasons, predicted_views,
+                        window_size_mm=window_size_mm, window_board_mm=window_board_mm,
+                        window_board_what=window_board_what, board_extent_mm=board_extent_mm,
+                        margin_px=margin_px, limit_margin_deg=limit_margin_deg,
+                        max_joint_jump_deg=max_joint_jump_deg, labels=labels)
+
+
+def checked_plan(robot: RobotModel, camera, q: np.ndarray, seeds: np.ndarray, reasons: dict[int, str],
+                 predicted_views: Callable[[np.ndarray], np.ndarray], *,
+                 window_size_mm: tuple[float, float] | None, window_board_mm: np.ndarray | None,
+                 window_board_what: str, board_extent_mm: tuple[float, float, float, float] | None,
+                 margin_px: float, limit_margin_deg: float, max_joint_jump_deg: float,
+                 labels: list[str] | None) -> Plan:
+    """The Plan of solved wanted views, order kept: every plan's checks, whichever body carries
+    the camera (:func:`plan_camera_poses`, and a fixed camera's
+    :func:`armcal.calibration.fixed_camera_design.plan_board_views`).
+
+    q, seeds, reasons: :func:`_solve_wanted`'s (N, 6) rad solutions, their seeds and {pose:
+    why IK failed}; ``reasons`` gains why each further pose is dropped (a joint near a limit,
+    an IK branch jump, the view's checks: the arguments of :func:`plan_camera_poses`).
+    predicted_views: (M, 6) rad solutions -> (M, 4, 4) T_board_cam on the nominal arm, the
+    views that are checked and planned."""
+    N = len(q)
+    T_pred = np.full((N, 4, 4), np.nan)
+    ok = np.array([i not in reasons for i in range(N)], dtype=bool)
+    if ok.any():
+        T_pred[ok] = predicted_views(q[ok])
     for i in map(int, np.flatnonzero(ok)):
         reason = (_joint_reason(robot, q[i], seeds[i], limit_margin_deg, max_joint_jump_deg)
                   or _view_reason(camera, T_pred[i], window_size_mm, window_board_mm,
@@ -484,18 +512,27 @@ def sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.nd
     return centre, plan
 
 
+def verification_camera_poses(T_board_cam_centre: np.ndarray, points: int, radius_mm: float,
+                              orientation: str, seed: int) -> np.ndarray:
+    """(points, 4, 4) wanted T_board_cam of step 6's fresh views about the centre (4, 4) mm:
+    camera centres seeded uniform in volume in the ball of ``radius_mm`` (between cbrt(0.2)
+    and 1 of it; never on the sphere lattice the fit used), oriented as
+    :func:`sphere_camera_poses` orients the sphere's (``orientation``, seeded by ``seed``)."""
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(points, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    u *= rng.uniform(0.2, 1.0, (points, 1)) ** (1 / 3)
+    return sphere_camera_poses(T_board_cam_centre, points, radius_mm, orientation,
+                               seed=seed + 1000, directions=u)
+
+
 def verification_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np.ndarray,
                       camera, T_board_cam_centre: np.ndarray, q_centre: np.ndarray, *,
                       points: int = 20, radius_mm: float = 75.0, orientation: str = "fixed",
                       seed: int = 1, order: bool = True, **check) -> Plan:
     """Step 6: fresh poses (seeded uniform in the ball of ``radius_mm``), never on the sphere
     lattice the fit used."""
-    rng = np.random.default_rng(seed)
-    u = rng.normal(size=(points, 3))
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    u *= rng.uniform(0.2, 1.0, (points, 1)) ** (1 / 3)
-    wanted = sphere_camera_poses(T_board_cam_centre, points, radius_mm, orientation,
-                                 seed=seed + 1000, directions=u)
+    wanted = verification_camera_poses(T_board_cam_centre, points, radius_mm, orientation, seed)
     plan = plan_camera_poses(robot, T_base_board, T_flange_cam, camera, wanted, q_centre,
                              labels=[f"verify {i + 1}/{points}" for i in range(points)], **check)
     if order and len(plan) > 1:
