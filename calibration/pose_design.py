@@ -201,7 +201,6 @@ def plan_camera_poses(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam:
     Tw = np.asarray(T_board_cam_wanted, dtype=float).reshape(-1, 4, 4)
     T_base_board = np.asarray(T_base_board, dtype=float)
     T_cam_flange = np.linalg.inv(np.asarray(T_flange_cam, dtype=float))
-    N = len(Tw)
     q, seeds, reasons = _solve_wanted(robot, T_base_board @ Tw @ T_cam_flange,
                                       np.asarray(q_seed, dtype=float), chain_seeds)
 

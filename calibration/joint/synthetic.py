@@ -14,7 +14,9 @@ repeatability noise.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +43,48 @@ def earlier_calibration(camera, focal_rel: float = 0.003, cx_px: float = 1.5,
     D = camera.dist_coeffs.copy()
     D[0] += k1_delta
     return CameraModel(camera.image_size, K, D, "given")
+
+
+def true_arm(nominal: RobotModel, rng: np.random.Generator, length_sigma_mm: float,
+             angle_sigma_deg: float) -> RobotModel:
+    """The true arm of a synthetic cell, named "truth": a random error set on ``nominal``
+    (:func:`armcal.calibration.synthetic.random_error_set`, sigmas in mm and deg).
+
+    The last link's offsets (theta6, d6, a6, alpha6) are left at nominal: they are the same as
+    moving the camera (or the board) on the flange, so they define where "the flange" is (no
+    camera data can tell them from the mount), and a flange-position error against a truth
+    with other values would only measure that convention."""
+    err = random_error_set(nominal, rng, length_sigma_mm, angle_sigma_deg)
+    err[5, :4] = nominal.params[5, :4]
+    return nominal.with_params(err, name="truth")
+
+
+def board_corners(layout, board_points: Callable[[np.ndarray, np.ndarray, Any], np.ndarray]
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every inner corner of ``layout``: its row i (N,) and column j (N,) (ids in order) and its
+    true print position (N, 3) mm in the board frame, from a truth's ``board_points``."""
+    ids = np.arange(layout.n_inner_corners)
+    i, j = layout.inner_corner_ij(ids)
+    X, Y = (j * layout.square_mm).astype(float), (i * layout.square_mm).astype(float)
+    return i, j, board_points(X, Y, layout.size_mm)
+
+
+def in_image(P_cam: np.ndarray, ok: np.ndarray, camera_matrix: np.ndarray, dist_coeffs: np.ndarray,
+             image_size: tuple[int, int], border_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """The corners a camera sees: the points P_cam (N, 3) mm (camera frame) selected by ``ok``
+    (N,) bool, projected with OpenCV's ``projectPoints`` (independent of :mod:`.model`) and kept
+    where they land inside the image, ``border_px`` from its edge.
+
+    Returns (indices into P_cam (M,), their pixels (M, 2), noise-free)."""
+    import cv2
+
+    uv, _ = cv2.projectPoints(P_cam[ok].reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                              camera_matrix, dist_coeffs)
+    uv = uv.reshape(-1, 2)
+    width, height = image_size
+    inside = ((uv[:, 0] >= border_px) & (uv[:, 0] <= width - 1 - border_px)
+              & (uv[:, 1] >= border_px) & (uv[:, 1] <= height - 1 - border_px))
+    return np.flatnonzero(ok)[inside], uv[inside]
 
 
 def level_board(centre_base_mm, yaw_deg: float, tilt_deg: float, size_mm) -> np.ndarray:
@@ -76,14 +120,9 @@ class SyntheticTruth:
         """The simulated cell's layout (board 500 mm in front at z 496, 1.5 deg yaw, camera
         40 mm off the flange axis looking down) with a random error set.
 
-        The last link's offsets (theta6, d6, a6, alpha6) are left at nominal: they are the
-        same as moving the camera on the flange, so they define where "the flange" is (no
-        camera data can tell them from the mount), and a flange-position error against a
-        truth with other values would only measure that convention.
+        The last link's offsets are left at nominal (:func:`true_arm`).
         """
-        err = random_error_set(nominal, rng, length_sigma_mm, angle_sigma_deg)
-        err[5, :4] = nominal.params[5, :4]
-        true = nominal.with_params(err, name="truth")
+        true = true_arm(nominal, rng, length_sigma_mm, angle_sigma_deg)
         return cls(true, nominal, level_board([500.0, 0.0, 496.0], 1.5, 0.02, layout.size_mm),
                    transform_from_rotvec_deg([40.0, 0.0, -50.0], [180.0, 0.0, 0.0]),
                    np.array(camera.camera_matrix, float), np.array(camera.dist_coeffs, float),
@@ -137,15 +176,10 @@ def synthetic_views(truth: SyntheticTruth, layout, q_read: np.ndarray, rng: np.r
             moved by a uniform offset of up to ``outlier_px`` in each coordinate.
         max_corners: keep at most this many corners per view (those nearest the image centre).
     """
-    import cv2
-
     q_link = truth.link_angles(q_read)
     q_link = q_link + np.deg2rad(joint_noise_deg) * rng.normal(size=q_link.shape)
     T_base_cam = fk_matrix(truth.robot.params, q_link) @ truth.T_flange_cam
-    ids = np.arange(layout.n_inner_corners)
-    i, j = layout.inner_corner_ij(ids)
-    X, Y = (j * layout.square_mm).astype(float), (i * layout.square_mm).astype(float)
-    P_board = truth.board_points(X, Y, layout.size_mm)
+    i, j, P_board = board_corners(layout, truth.board_points)
     P_base = P_board @ truth.T_base_board[:3, :3].T + truth.T_base_board[:3, 3]
     width, height = truth.image_size
     centre = np.array([(width - 1) / 2, (height - 1) / 2])
@@ -154,13 +188,7 @@ def synthetic_views(truth: SyntheticTruth, layout, q_read: np.ndarray, rng: np.r
         Pc = (P_base - T[:3, 3]) @ T[:3, :3]
         xn = Pc[:, :2] / Pc[:, 2:3]
         ok = (Pc[:, 2] > 50.0) & (np.hypot(xn[:, 0], xn[:, 1]) < 2.2)
-        uv, _ = cv2.projectPoints(Pc[ok].reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
-                                  truth.camera_matrix, truth.dist_coeffs)
-        uv = uv.reshape(-1, 2)
-        inside = ((uv[:, 0] >= border_px) & (uv[:, 0] <= width - 1 - border_px)
-                  & (uv[:, 1] >= border_px) & (uv[:, 1] <= height - 1 - border_px))
-        sel = np.flatnonzero(ok)[inside]
-        uv = uv[inside]
+        sel, uv = in_image(Pc, ok, truth.camera_matrix, truth.dist_coeffs, truth.image_size, border_px)
         if max_corners is not None and len(sel) > max_corners:
             order = np.argsort(np.hypot(*(uv - centre).T), kind="stable")[:max_corners]
             order.sort()

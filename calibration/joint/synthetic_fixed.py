@@ -22,9 +22,8 @@ from ..kinematics import fk_matrix
 from ..pose_design import centre_pose, sphere_camera_poses
 from ..poses import look_at, transform_from_rotvec_deg
 from ..robot_model import RobotModel
-from ..synthetic import random_error_set
 from .model import CornerData
-from .synthetic import SyntheticTruth
+from .synthetic import SyntheticTruth, board_corners, in_image, true_arm
 
 
 def board_on_flange(size_mm, standoff_mm: float = 20.0) -> np.ndarray:
@@ -64,11 +63,8 @@ class FixedCameraTruth:
                 geometry=(0.0015, -0.0004, 0.2, -0.15, 0.1)) -> FixedCameraTruth:
         """A camera looking up from ``camera_base_mm`` (350 mm under the board at the
         EDV6007's zero pose), the board on the flange facing down, with a random error set
-        (the last link's offsets at nominal, as in :meth:`.synthetic.SyntheticTruth.default`:
-        they define where "the flange" is)."""
-        err = random_error_set(nominal, rng, length_sigma_mm, angle_sigma_deg)
-        err[5, :4] = nominal.params[5, :4]
-        true = nominal.with_params(err, name="truth")
+        (the last link's offsets at nominal: :func:`.synthetic.true_arm`)."""
+        true = true_arm(nominal, rng, length_sigma_mm, angle_sigma_deg)
         T_bc = camera_looking_up(camera_base_mm, 1.0)
         T_bc[:3, :3] = T_bc[:3, :3] @ transform_from_rotvec_deg([0, 0, 0], [0.3, -0.2, 0.0])[:3, :3]
         return cls(true, nominal, T_bc, board_on_flange(layout.size_mm),
@@ -113,27 +109,16 @@ def fixed_camera_views(truth: FixedCameraTruth, layout, q_read: np.ndarray,
     q_read: (V, 6) joint readings (rad); the link angles add N(0, joint_noise_deg) per joint
     and view. noise_px: Gaussian corner noise per coordinate. Only corners inside the image
     (``border_px`` from its edge) and in front of the camera are kept."""
-    import cv2
-
     q_link = q_read + np.deg2rad(joint_noise_deg) * rng.normal(size=np.shape(q_read))
     T_cam_board = np.linalg.inv(truth.T_base_cam) @ fk_matrix(truth.robot.params, q_link) \
         @ truth.T_flange_board
-    ids = np.arange(layout.n_inner_corners)
-    i, j = layout.inner_corner_ij(ids)
-    X, Y = (j * layout.square_mm).astype(float), (i * layout.square_mm).astype(float)
-    P_board = truth.board_points(X, Y, layout.size_mm)
-    width, height = truth.image_size
+    i, j, P_board = board_corners(layout, truth.board_points)
     views, ijs, pix = [], [], []
     for v, T in enumerate(T_cam_board):
         Pc = P_board @ T[:3, :3].T + T[:3, 3]
-        ok = Pc[:, 2] > 50.0
-        uv, _ = cv2.projectPoints(Pc[ok].reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
-                                  truth.camera_matrix, truth.dist_coeffs)
-        uv = uv.reshape(-1, 2)
-        inside = ((uv[:, 0] >= border_px) & (uv[:, 0] <= width - 1 - border_px)
-                  & (uv[:, 1] >= border_px) & (uv[:, 1] <= height - 1 - border_px))
-        sel = np.flatnonzero(ok)[inside]
-        uv = uv[inside] + noise_px * rng.normal(size=(int(inside.sum()), 2))
+        sel, uv = in_image(Pc, Pc[:, 2] > 50.0, truth.camera_matrix, truth.dist_coeffs,
+                           truth.image_size, border_px)
+        uv = uv + noise_px * rng.normal(size=uv.shape)
         views.append(np.full(len(sel), v))
         ijs.append(np.stack([i[sel], j[sel]], axis=1))
         pix.append(uv)
