@@ -38,7 +38,15 @@ from armcal.calibration import pose_design as design
 from armcal.calibration.identification import error_stats
 from armcal.cell_config.errors import IdentificationError, RoutineError
 
-from .joint_step import JointStage, camera_fit, fitted_views, joint_priors, verification_views
+from .joint_step import (
+    JointStage,
+    best_start,
+    camera_fit,
+    joint_priors,
+    joint_stage,
+    run_fitted_views,
+    verification_views,
+)
 from .observe import Observation, measured
 from .start_step import start_pose
 from .verify_step import VerificationStage
@@ -179,8 +187,7 @@ def measure_views(run: RunContext, state: RoutineState) -> FixedCameraViews:
 def _views_so_far(run: RunContext, state: RoutineState) -> CornerData | None:
     """Step 0's views and the start's as CornerData, None with fewer than 3."""
     try:
-        return fitted_views(state.intrinsics.views if state.intrinsics is not None else (),
-                            run.observer.made)[0]
+        return run_fitted_views(run, state)[0]
     except RoutineError:
         return None
 
@@ -192,8 +199,7 @@ def estimate_fixed_camera_joint(run: RunContext, state: RoutineState, views: Fix
     ctx, st = run.ctx, run.settings
     cam_fit = camera_fit(views.rows, st.corner_noise_px)
     run.progress.step("joint estimate")
-    data, labels = fitted_views(state.intrinsics.views if state.intrinsics is not None else (),
-                                run.observer.made)
+    data, labels = run_fitted_views(run, state)
     candidates = [JointInit(views.T_flange_board, views.T_base_cam, None,
                             f"the sphere's start transforms ({views.start_source})")]
     try:
@@ -203,24 +209,13 @@ def estimate_fixed_camera_joint(run: RunContext, state: RoutineState, views: Fix
         run.progress.say(f"  joint estimate: no PnP + hand-eye start ({exc})")
     scores = [median_reprojection_px(ctx.robot, state.camera_model, ctx.layout, data, c.T_flange_cam,
                                      c.T_base_board, SETUP) for c in candidates]
-    k = int(np.argmin(scores))
-    best = dataclasses.replace(candidates[k], source=candidates[k].source
-                               + f" (median reprojection at the start {min(scores):.3g} px)")
     with run.timed("joint_estimate"):
-        joint = solve_joint(ctx.robot, state.camera_model, ctx.layout, data, init=best,
+        joint = solve_joint(ctx.robot, state.camera_model, ctx.layout, data,
+                            init=best_start(candidates, scores),
                             priors=joint_priors(st, ctx.layout, ctx.source), compliance=st.compliance,
                             corner_noise_px=st.corner_noise_px, setup=SETUP)
-    joint_data = joint.to_dict()
-    run.record_time("joint_solver", joint_data["solver"].pop("time_s", float("nan")))
-    joint_data["views"] = labels
-    run.progress.say(
-        f"  {len(labels)} views, {int(joint.inliers.sum())} corners: reprojection RMS "
-        f"{joint.rms_px:.4f} px, predicted position error {joint.predicted['mean_mm']:.4f} mm "
-        f"(p95 {joint.predicted['p95_mm']:.4f}), camera at "
-        f"{np.round(joint.T_base_cam[:3, 3], 2).tolist()} mm in the base")
-    for problem in joint.problems:
-        run.progress.say(f"  ERROR: {problem}")
-    return JointStage(joint, joint_data, tuple(labels), cam_fit)
+    return joint_stage(run, joint, labels, cam_fit,
+                       f"camera at {np.round(joint.T_base_cam[:3, 3], 2).tolist()} mm in the base")
 
 
 def nominal_arm_fit(run: RunContext, state: RoutineState, joint: JointResult) -> JointResult:

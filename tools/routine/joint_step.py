@@ -31,7 +31,7 @@ from .observe import Observation
 if TYPE_CHECKING:
     from armcal.calibration.handeye import HandEyeResult
     from armcal.calibration.identification import IdentificationResult
-    from armcal.calibration.joint.solve import JointResult
+    from armcal.calibration.joint.solve import JointInit, JointResult
 
     from .hand_eye_step import HandEyeStage
     from .identification_step import IdentificationStage
@@ -135,22 +135,46 @@ def estimate_joint(run: RunContext, state: RoutineState, hand_eye: HandEyeStage,
             f"{cam_fit['limit_px']:.2g} px): the staged steps above are biased by it. The "
             f"joint estimate refines the model instead of fitting on.")
     run.progress.step("joint estimate")
-    data, labels = fitted_views(state.intrinsics.views if state.intrinsics is not None else (),
-                                run.observer.made)
+    data, labels = run_fitted_views(run, state)
     with run.timed("joint_estimate"):
         joint = joint_estimate(run.ctx, state.camera_model, data, staged.result, hand_eye.result,
                                sphere.rows, run.progress.say)
+    return joint_stage(run, joint, labels, cam_fit,
+                       f"fx {joint.value('fx'):.3f} px, print scale {joint.value('scale_x') * 100:+.3f}"
+                       f" / {joint.value('scale_y') * 100:+.3f} %")
+
+
+def run_fitted_views(run: RunContext, state: RoutineState) -> tuple[CornerData, list[str]]:
+    """:func:`fitted_views` of the run so far: step 0's views and the observer's."""
+    return fitted_views(state.intrinsics.views if state.intrinsics is not None else (),
+                        run.observer.made)
+
+
+def joint_stage(run: RunContext, joint: JointResult, labels: list[str], cam_fit: dict,
+                found: str) -> JointStage:
+    """The JointStage of a solved joint estimate (either setup): results.json's ``joint``
+    section with the fitted views' ``labels`` and without the solver's wall time (a run
+    timing, recorded as ``joint_solver``), and what it found said, ``found`` (the setup's own
+    figures) after the common ones, then every problem as an ERROR line."""
     joint_data = joint.to_dict()
     run.record_time("joint_solver", joint_data["solver"].pop("time_s", float("nan")))
     joint_data["views"] = labels
     run.progress.say(
         f"  {len(labels)} views, {int(joint.inliers.sum())} corners: reprojection RMS "
         f"{joint.rms_px:.4f} px, predicted position error {joint.predicted['mean_mm']:.4f} mm "
-        f"(p95 {joint.predicted['p95_mm']:.4f}), fx {joint.value('fx'):.3f} px, print scale "
-        f"{joint.value('scale_x') * 100:+.3f} / {joint.value('scale_y') * 100:+.3f} %")
+        f"(p95 {joint.predicted['p95_mm']:.4f}), {found}")
     for problem in joint.problems:
         run.progress.say(f"  ERROR: {problem}")
     return JointStage(joint, joint_data, tuple(labels), cam_fit)
+
+
+def best_start(candidates: list[JointInit], scores: list[float]) -> JointInit:
+    """The start of the joint estimate that reprojects best: the candidate of the least
+    ``scores`` (median reprojection error at the start, px, one per candidate), its source
+    saying so."""
+    k = int(np.argmin(scores))
+    return dataclasses.replace(candidates[k], source=candidates[k].source
+                               + f" (median reprojection at the start {min(scores):.3g} px)")
 
 
 def joint_estimate(ctx: CellContext, camera_model, data: CornerData, staged: IdentificationResult,
@@ -179,9 +203,6 @@ def joint_estimate(ctx: CellContext, camera_model, data: CornerData, staged: Ide
         start_robot = robot if c.mdh_vector is None else robot.with_params(staged.robot.params)
         scores.append(median_reprojection_px(start_robot, camera_model, layout, data, c.T_flange_cam,
                                              c.T_base_board))
-    k = int(np.argmin(scores))
-    best = dataclasses.replace(candidates[k], source=candidates[k].source
-                               + f" (median reprojection at the start {min(scores):.3g} px)")
     priors = joint_priors(st, layout, ctx.source)
-    return solve_joint(robot, camera_model, layout, data, init=best, priors=priors,
+    return solve_joint(robot, camera_model, layout, data, init=best_start(candidates, scores), priors=priors,
                        compliance=st.compliance, corner_noise_px=st.corner_noise_px)
