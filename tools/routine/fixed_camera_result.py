@@ -14,14 +14,20 @@ replay writes the same bytes.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .robot_time import run_robot_time
+from .results import (
+    camera_calibration,
+    cell_label,
+    joint_estimate_robot,
+    joint_sections,
+    poses_section,
+    this_run_robot_time,
+)
 
 if TYPE_CHECKING:
     from armcal.calibration.joint.solve import JointResult
@@ -63,26 +69,17 @@ def results_data(run: RunContext, s: FixedCameraStages) -> dict[str, Any]:
     """``results.json`` without the simulated cell's truth."""
     from .fixed_camera_step import SETUP, SKIPPED_STAGED
 
-    calib = s.state.intrinsics.calibration if s.state.intrinsics is not None else None
-    plan = s.views.sphere_plan
     return {
-        "cell": run.ctx.cell.name if run.ctx.cell.name is not None else run.ctx.source,
+        "cell": cell_label(run),
         "setup": SETUP,
         "q_start_deg": np.rad2deg(s.state.q_start_rad).tolist(),
-        "camera_calibration": None if calib is None else {"camera": calib.camera.to_dict(), **calib.provenance()},
+        "camera_calibration": camera_calibration(s.state),
         "start_transforms": {"T_base_cam": _pose(s.views.T_base_cam),
                              "T_flange_board": _pose(s.views.T_flange_board),
                              "source": s.views.start_source},
         "staged_steps": SKIPPED_STAGED,
-        "poses": {
-            "sphere_planned": len(plan), "sphere_measured": sum(o.step == "sphere" for o in s.views.rows),
-            "sphere_dropped_at_planning": [[int(i), r] for i, r in plan.dropped],
-            "skipped": [[o.step, o.label, o.reason] for o in run.observer.made if not o.ok],
-        },
-        "verification": s.verification.staged,
-        "camera_model_fit": s.joint.camera_fit,
-        "joint": s.joint.data,
-        "verification_joint": s.verification.joint,
+        "poses": poses_section(run, s.views.sphere_plan, sum(o.step == "sphere" for o in s.views.rows)),
+        **joint_sections(s.joint, s.verification),
     }
 
 
@@ -95,67 +92,28 @@ def fixed_camera_result(run: RunContext, s: FixedCameraStages, started_s: float)
     data = results_data(run, s)
     run.record_time("total", time.monotonic() - started_s)
     joint = s.joint.result
-    corrected = dataclasses.replace(
-        joint.robot.with_params(joint.robot.params, name=ctx.robot.name),
-        description=f"armcal run on cell {data['cell']} (fixed camera): joint estimate from "
-                    f"{len(s.joint.labels)} views; flange as the nominal last link defines it")
+    corrected = joint_estimate_robot(run, s.joint, data["cell"], " (fixed camera)")
     if ctx.simulated:
         from .truth import simulated_truth
 
         data["truth"] = simulated_truth(ctx, corrected, joint.model.data.q)
-    run.close_robot_step("other")
-    rt = run_robot_time(ctx, run.controller, run.robot_steps)
+    robot_time = this_run_robot_time(run)
     return FixedCameraResult(data, corrected.with_fixed_ends(*ctx.fixed_ends), joint, ctx.settings,
-                             None if not ctx.simulated and run.controller.backend == "replay" else rt,
-                             dict(run.timings))
+                             robot_time, dict(run.timings))
 
 
 def write_fixed_camera_outputs(out: Path, result: FixedCameraResult, title: str) -> dict[str, Path]:
     """results.json, robot_time.json, corrected.yaml and .urdf (unless the residuals contradict
     the fit), errors.png and report.md into ``out``; returns {name: path}."""
-    from armcal.calibration.urdf import robot_to_urdf
-    from armcal.cell_config import save_robot, write_atomic
-    from armcal.tools.solve_report import report_text, write_plots
+    from armcal.cell_config import write_atomic
 
-    from .report import (
-        CORRECTED_URDF,
-        CORRECTED_YAML,
-        ERROR_PLOT,
-        JOINT_TITLE,
-        REPORT,
-        RESULTS,
-        ROBOT_TIME,
-        _plot_final,
-        _writing,
-        results_bytes,
-    )
+    from .report import _writing, joint_report_section, output_paths, write_results_and_models
 
     out.mkdir(parents=True, exist_ok=True)
-    data = result.to_dict()
-    paths = {"results": out / RESULTS, "report": out / REPORT, "corrected_yaml": out / CORRECTED_YAML,
-             "corrected_urdf": out / CORRECTED_URDF, "plot": out / ERROR_PLOT}
-    with _writing(paths["results"]):
-        write_atomic(paths["results"], results_bytes(data))
-    if result.robot_time is not None:
-        paths["robot_time"] = out / ROBOT_TIME
-        with _writing(paths["robot_time"]):
-            write_atomic(paths["robot_time"], results_bytes(result.robot_time))
-    if result.contradicted:
-        for key in ("corrected_yaml", "corrected_urdf"):
-            paths.pop(key).unlink(missing_ok=True)
-    else:
-        with _writing(paths["corrected_yaml"]):
-            save_robot(result.corrected_robot, paths["corrected_yaml"])
-        with _writing(paths["corrected_urdf"]):
-            write_atomic(paths["corrected_urdf"], robot_to_urdf(result.corrected_robot).encode())
-    with _writing(paths["plot"]):
-        _plot_final(paths["plot"], data)
-    with _writing(out):
-        plots = write_plots(result.joint, out)
-    joint_section = ("\n" + report_text(result.joint, JOINT_TITLE, plots=plots)).replace(
-        "\n## ", "\n### ").replace("\n# ", "\n## ")
+    paths = write_results_and_models(out, result, output_paths(out))
+    text = report_markdown(result.to_dict(), result, title, joint_report_section(out, result))
     with _writing(paths["report"]):
-        write_atomic(paths["report"], report_markdown(data, result, title, joint_section).encode())
+        write_atomic(paths["report"], text.encode())
     return paths
 
 

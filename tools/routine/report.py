@@ -151,8 +151,7 @@ def write_outputs(out_dir: str | Path, result: RoutineResult | FixedCameraResult
                   title: str = "armcal calibration report") -> dict[str, Path]:
     """Write every output of a routine run into ``out_dir``; returns {name: path}. The
     report's Time section is ``result.timings``."""
-    from armcal.calibration.urdf import robot_to_urdf
-    from armcal.cell_config import save_robot, write_atomic
+    from armcal.cell_config import write_atomic
 
     from .fixed_camera_result import FixedCameraResult, write_fixed_camera_outputs
 
@@ -161,18 +160,41 @@ def write_outputs(out_dir: str | Path, result: RoutineResult | FixedCameraResult
         return write_fixed_camera_outputs(out, result, title)
     out.mkdir(parents=True, exist_ok=True)
     data = result.to_dict()
-    paths = {"results": out / RESULTS, "report": out / REPORT, "corrected_yaml": out / CORRECTED_YAML,
-             "corrected_urdf": out / CORRECTED_URDF, "plot": out / ERROR_PLOT,
-             "plot_staged": out / STAGED_PLOT}
+    paths = write_results_and_models(out, result, {**output_paths(out), "plot_staged": out / STAGED_PLOT})
+    with _writing(paths["plot_staged"]):
+        _plot_staged(paths["plot_staged"], result.per_point, data.get("verification"))
+    text = report_markdown(data, result.timings, title, joint_section=joint_report_section(out, result),
+                           settings=result.settings,
+                           robot_time=result.robot_time)
+    with _writing(paths["report"]):
+        write_atomic(paths["report"], text.encode())
+    return paths
+
+
+def output_paths(out: Path) -> dict[str, Path]:
+    """{name: path} in ``out`` of the outputs every run writes (either camera mount)."""
+    return {"results": out / RESULTS, "report": out / REPORT, "corrected_yaml": out / CORRECTED_YAML,
+            "corrected_urdf": out / CORRECTED_URDF, "plot": out / ERROR_PLOT}
+
+
+def write_results_and_models(out: Path, result: RoutineResult | FixedCameraResult,
+                             paths: dict[str, Path]) -> dict[str, Path]:
+    """Write the outputs both camera mounts write before their own: results.json, the run's
+    robot_time.json (when it has one), corrected.yaml and .urdf (removed instead when the
+    residuals contradict the fit) and errors.png, to ``paths`` (:func:`output_paths` and the
+    caller's own). Returns ``paths`` with robot_time added and the models dropped as done."""
+    from armcal.calibration.urdf import robot_to_urdf
+    from armcal.cell_config import save_robot, write_atomic
+
+    paths = dict(paths)
+    data = result.to_dict()
     with _writing(paths["results"]):
         write_atomic(paths["results"], results_bytes(data))
-    robot_time = result.robot_time
-    if robot_time is not None:        # this run's, not the session's: beside results.json, not in it
+    if result.robot_time is not None:   # this run's, not the session's: beside results.json, not in it
         paths["robot_time"] = out / ROBOT_TIME
         with _writing(paths["robot_time"]):
-            write_atomic(paths["robot_time"], results_bytes(robot_time))
-    contradicted = result.contradicted
-    if contradicted:
+            write_atomic(paths["robot_time"], results_bytes(result.robot_time))
+    if result.contradicted:
         # No calibration is written whose standard errors its own residuals contradict.
         for key in ("corrected_yaml", "corrected_urdf"):
             paths.pop(key).unlink(missing_ok=True)
@@ -183,20 +205,18 @@ def write_outputs(out_dir: str | Path, result: RoutineResult | FixedCameraResult
             write_atomic(paths["corrected_urdf"], robot_to_urdf(result.corrected_robot).encode())
     with _writing(paths["plot"]):
         _plot_final(paths["plot"], data)
-    with _writing(paths["plot_staged"]):
-        _plot_staged(paths["plot_staged"], result.per_point, data.get("verification"))
+    return paths
+
+
+def joint_report_section(out: Path, result: RoutineResult | FixedCameraResult) -> str:
+    """The report's section on the joint estimate (tools/solve_report.py's report, one heading
+    level down), its residual plots written into ``out``."""
     from armcal.tools.solve_report import report_text, write_plots
 
     with _writing(out):
         plots = write_plots(result.joint, out)
-    joint_section = ("\n" + report_text(result.joint, JOINT_TITLE, plots=plots)).replace(
+    return ("\n" + report_text(result.joint, JOINT_TITLE, plots=plots)).replace(
         "\n## ", "\n### ").replace("\n# ", "\n## ")
-    text = report_markdown(data, result.timings, title, joint_section=joint_section,
-                           settings=result.settings,
-                           robot_time=robot_time)
-    with _writing(paths["report"]):
-        write_atomic(paths["report"], text.encode())
-    return paths
 
 
 def _truth_section(data: dict) -> list[str]:

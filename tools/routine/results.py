@@ -23,6 +23,7 @@ from .robot_time import run_robot_time
 if TYPE_CHECKING:
     from armcal.calibration.identification import IdentificationResult
     from armcal.calibration.joint.solve import JointResult
+    from armcal.calibration.pose_design import Plan
     from armcal.calibration.robot_model import RobotModel
 
     from .board_frame_step import BoardFrameStage
@@ -85,26 +86,69 @@ class StageResults:
 
 def results_data(run: RunContext, s: StageResults) -> dict[str, Any]:
     """``results.json`` without the simulated cell's truth (its keys in the file's order)."""
-    calib = s.state.intrinsics.calibration if s.state.intrinsics is not None else None
-    plan = s.sphere.sphere_plan
     return {
-        "cell": run.ctx.cell.name if run.ctx.cell.name is not None else run.ctx.source,
+        "cell": cell_label(run),
         "q_start_deg": np.rad2deg(s.state.q_start_rad).tolist(),
-        "camera_calibration": None if calib is None else {
-            "camera": calib.camera.to_dict(), **calib.provenance()},
+        "camera_calibration": camera_calibration(s.state),
         "hand_eye": s.hand_eye.summary,
         "board_frame": s.board.summary,
-        "poses": {
-            "sphere_planned": len(plan), "sphere_measured": s.sphere.sphere_measured,
-            "sphere_dropped_at_planning": [[int(i), r] for i, r in plan.dropped],
-            "skipped": [[o.step, o.label, o.reason] for o in run.observer.made if not o.ok],
-        },
+        "poses": poses_section(run, s.sphere.sphere_plan, s.sphere.sphere_measured),
         "identification": s.staged.report,
-        "verification": s.verification.staged,
-        "camera_model_fit": s.joint.camera_fit,
-        "joint": s.joint.data,
-        "verification_joint": s.verification.joint,
+        **joint_sections(s.joint, s.verification),
     }
+
+
+def cell_label(run: RunContext) -> str:
+    """results.json ``cell``: the cell's name, else its file."""
+    return run.ctx.cell.name if run.ctx.cell.name is not None else run.ctx.source
+
+
+def camera_calibration(state: RoutineState) -> dict | None:
+    """results.json ``camera_calibration``: step 0's camera and its provenance, None when the
+    cell gave the camera model."""
+    calib = state.intrinsics.calibration if state.intrinsics is not None else None
+    return None if calib is None else {"camera": calib.camera.to_dict(), **calib.provenance()}
+
+
+def poses_section(run: RunContext, sphere_plan: Plan, sphere_measured: int) -> dict:
+    """results.json ``poses``: the sphere planned, measured and dropped at planning, and every
+    observation the run skipped ([step, label, why])."""
+    return {
+        "sphere_planned": len(sphere_plan), "sphere_measured": sphere_measured,
+        "sphere_dropped_at_planning": [[int(i), r] for i, r in sphere_plan.dropped],
+        "skipped": [[o.step, o.label, o.reason] for o in run.observer.made if not o.ok],
+    }
+
+
+def joint_sections(joint: JointStage, verification: VerificationStage) -> dict[str, Any]:
+    """results.json's sections on the final model, in the file's order: the nominal arm's
+    ``verification``, ``camera_model_fit``, the joint estimate and its ``verification_joint``."""
+    return {
+        "verification": verification.staged,
+        "camera_model_fit": joint.camera_fit,
+        "joint": joint.data,
+        "verification_joint": verification.joint,
+    }
+
+
+def joint_estimate_robot(run: RunContext, joint: JointStage, cell: str, mount_note: str = "") -> RobotModel:
+    """The deployed model: the joint estimate's arm under the robot file's name, described as
+    armcal run's on ``cell`` (``mount_note`` after it, e.g. " (fixed camera)"), without the
+    robot file's fixed ends (:meth:`RobotModel.with_fixed_ends` adds them)."""
+    robot = joint.result.robot
+    return dataclasses.replace(
+        robot.with_params(robot.params, name=run.ctx.robot.name),
+        description=f"armcal run on cell {cell}{mount_note}: joint estimate from {len(joint.labels)} "
+                    f"views; flange as the nominal last link defines it")
+
+
+def this_run_robot_time(run: RunContext) -> dict | None:
+    """The run's robot time (tools/routine/robot_time.py), its last step closed; None in a
+    replay of a real cell, which has no wall clock of the arm's there."""
+    ctx = run.ctx
+    run.close_robot_step("other")
+    rt = run_robot_time(ctx, run.controller, run.robot_steps)
+    return None if not ctx.simulated and run.controller.backend == "replay" else rt
 
 
 def routine_result(run: RunContext, s: StageResults, started_s: float) -> RoutineResult:
@@ -116,11 +160,7 @@ def routine_result(run: RunContext, s: StageResults, started_s: float) -> Routin
     data = results_data(run, s)
     per = per_point(ctx.robot, s.staged, s.sphere)
     run.record_time("total", time.monotonic() - started_s)
-    joint = s.joint.result
-    corrected = dataclasses.replace(
-        joint.robot.with_params(joint.robot.params, name=ctx.robot.name),
-        description=f"armcal run on cell {data['cell']}: joint estimate from {len(s.joint.labels)} "
-                    f"views; flange as the nominal last link defines it")
+    corrected = joint_estimate_robot(run, s.joint, data["cell"])
     if ctx.simulated:
         from .truth import simulated_truth
 
@@ -128,11 +168,8 @@ def routine_result(run: RunContext, s: StageResults, started_s: float) -> Routin
         # the deployed model is the joint estimate's; the staged one is its cross-check
         data["truth"] = simulated_truth(ctx, corrected, q_fit)
         data["truth_staged"] = simulated_truth(ctx, staged.robot, q_fit)
-    run.close_robot_step("other")
-    rt = run_robot_time(ctx, run.controller, run.robot_steps)
+    robot_time = this_run_robot_time(run)
     return RoutineResult(data=data, identification=staged,
                          corrected_robot=corrected.with_fixed_ends(*ctx.fixed_ends),
-                         per_point=per, joint=joint, settings=ctx.settings,
-                         # a replay has no wall clock: a real cell's times are not the arm's there
-                         robot_time=None if not ctx.simulated and run.controller.backend == "replay" else rt,
-                         timings=dict(run.timings))
+                         per_point=per, joint=s.joint.result, settings=ctx.settings,
+                         robot_time=robot_time, timings=dict(run.timings))
