@@ -13,6 +13,7 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -184,6 +185,42 @@ def run_to_confirmation():
 
     return run
 
+
+
+def _joint_model_derivatives_hold(m, x, rng) -> None:
+    """Assert that a JointModel's analytic Jacobian at ``x`` (n_total,) matches central finite
+    differences column by column (relative error under 1e-6), and that its per-view
+    accumulated normal equations equal J^T W J and J^T W r for weights drawn from ``rng``:
+    the check of either setup's chain (eye-in-hand, eye-to-hand)."""
+    J = m.dense_jacobian(x)
+    Jn = np.zeros_like(J)
+    linear = set(range(m.s_geom.start + 2, m.s_geom.stop)) | set(range(m.s_intr.start, m.s_intr.stop))
+    for i in range(m.n_total):
+        # pixels are linear in the intrinsics and nearly so in the shape terms, whose columns
+        # are tiny near the image centre: a larger step keeps FD rounding out of the comparison
+        h = 1e-3 if i in linear else 1e-6 * max(1.0, abs(x[i]))
+        xp, xm = x.copy(), x.copy()
+        xp[i] += h
+        xm[i] -= h
+        Jn[:, i] = (m.residuals(xp) - m.residuals(xm)).ravel() / (2 * h)
+    names = m.names + [f"dq{k}" for k in range(m.n_total - m.n)]
+    scale = np.linalg.norm(Jn, axis=0)
+    assert np.all(scale > 0)
+    err = np.linalg.norm(J - Jn, axis=0) / scale
+    worst = int(np.argmax(err))
+    assert err.max() < 1e-6, f"{names[worst]}: relative error {err[worst]:.2e}"
+    w = rng.uniform(0.2, 1.0, len(m.data.view))
+    r, H, g = m.normal_equations(x, w)
+    W = np.repeat(w, 2)
+    np.testing.assert_allclose(H, J.T @ (J * W[:, None]), rtol=1e-9, atol=1e-9 * np.abs(H).max())
+    np.testing.assert_allclose(g, J.T @ (W * r.ravel()), rtol=1e-9, atol=1e-9 * np.abs(g).max())
+
+
+@pytest.fixture(scope="session")
+def joint_model_derivatives_hold():
+    """The function (JointModel, x, rng) that asserts its Jacobian against finite differences
+    and its normal equations against J^T W J (see the function)."""
+    return _joint_model_derivatives_hold
 
 
 def _small_cell(tmp_path: Path, cell_name: str = "sim-edv6007-ideal.yaml", **routine) -> Path:

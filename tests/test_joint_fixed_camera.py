@@ -50,7 +50,8 @@ def test_fixed_camera_model_reproduces_the_synthetic_pixels(edv6007, camera, fla
     assert np.nanmax(np.abs(m_hand.residuals(x))) > 10.0
 
 
-def test_every_fixed_camera_jacobian_column_matches_finite_differences(edv6007, camera, flange_board):
+def test_every_fixed_camera_jacobian_column_matches_finite_differences(edv6007, camera, flange_board,
+                                                                     joint_model_derivatives_hold):
     rng = np.random.default_rng(1)
     truth = FixedCameraTruth.default(edv6007, rng, camera, flange_board)
     q = design_fixed_camera_joints(truth, flange_board, 5, rng)
@@ -62,27 +63,8 @@ def test_every_fixed_camera_jacobian_column_matches_finite_differences(edv6007, 
     x[m.s_intr.start + 4:m.s_intr.stop] = [-0.03, 0.004, 0.0003, -0.0002, 0.001]
     x[m.s_comp] = np.deg2rad([0.02, -0.01])
     x[m.n:] = 1e-4 * rng.normal(size=m.n_total - m.n)
-    J = m.dense_jacobian(x)
-    Jn = np.zeros_like(J)
-    linear = set(range(m.s_geom.start + 2, m.s_geom.stop)) | set(range(m.s_intr.start, m.s_intr.stop))
-    for i in range(m.n_total):
-        h = 1e-3 if i in linear else 1e-6 * max(1.0, abs(x[i]))
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h
-        xm[i] -= h
-        Jn[:, i] = (m.residuals(xp) - m.residuals(xm)).ravel() / (2 * h)
-    names = m.names + [f"dq{k}" for k in range(m.n_total - m.n)]
-    assert "flange_board_tx_mm" in names and "base_cam_rz_rad" in names
-    scale = np.linalg.norm(Jn, axis=0)
-    assert np.all(scale > 0)
-    err = np.linalg.norm(J - Jn, axis=0) / scale
-    worst = int(np.argmax(err))
-    assert err.max() < 1e-6, f"{names[worst]}: relative error {err[worst]:.2e}"
-    w = rng.uniform(0.2, 1.0, len(data.view))
-    r, H, g = m.normal_equations(x, w)
-    W = np.repeat(w, 2)
-    np.testing.assert_allclose(H, J.T @ (J * W[:, None]), rtol=1e-9, atol=1e-9 * np.abs(H).max())
-    np.testing.assert_allclose(g, J.T @ (W * r.ravel()), rtol=1e-9, atol=1e-9 * np.abs(g).max())
+    assert "flange_board_tx_mm" in m.names and "base_cam_rz_rad" in m.names
+    joint_model_derivatives_hold(m, x, rng)
 
 
 def test_fixed_camera_gauge_is_the_eye_in_hand_one(edv6007, camera, flange_board):

@@ -28,7 +28,7 @@ def _aligned_errors(p_model, p_true):
     return np.linalg.norm(a @ R.T - b, axis=1)
 
 
-def test_every_jacobian_block_matches_finite_differences(edv6007, layout, camera):
+def test_every_jacobian_block_matches_finite_differences(edv6007, layout, camera, joint_model_derivatives_hold):
     rng = np.random.default_rng(1)
     truth = SyntheticTruth.default(edv6007, rng, camera, layout, compliance_deg_per_m=(0.02, 0.01))
     q = design_joints(truth, layout, 6, rng)
@@ -47,29 +47,7 @@ def test_every_jacobian_block_matches_finite_differences(edv6007, layout, camera
     x[m.s_geom] = [0.002, -0.001, 0.4, -0.3, 0.2]
     x[m.s_comp] = np.deg2rad([0.02, -0.01])
     x[m.n:] = 1e-4 * rng.normal(size=m.n_total - m.n)
-    J = m.dense_jacobian(x)
-    Jn = np.zeros_like(J)
-    linear = set(range(m.s_geom.start + 2, m.s_geom.stop)) | set(range(m.s_intr.start, m.s_intr.stop))
-    for i in range(m.n_total):
-        # pixels are linear in the intrinsics and nearly so in the shape terms, whose columns
-        # are tiny near the image centre: a larger step keeps FD rounding out of the comparison
-        h = 1e-3 if i in linear else 1e-6 * max(1.0, abs(x[i]))
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h
-        xm[i] -= h
-        Jn[:, i] = (m.residuals(xp) - m.residuals(xm)).ravel() / (2 * h)
-    names = m.names + [f"dq{k}" for k in range(m.n_total - m.n)]
-    scale = np.linalg.norm(Jn, axis=0)
-    assert np.all(scale > 0)
-    err = np.linalg.norm(J - Jn, axis=0) / scale
-    worst = int(np.argmax(err))
-    assert err.max() < 1e-6, f"{names[worst]}: relative error {err[worst]:.2e}"
-    # the per-view accumulated normal equations equal J^T W J and J^T W r
-    w = rng.uniform(0.2, 1.0, len(data.view))
-    r, H, g = m.normal_equations(x, w)
-    W = np.repeat(w, 2)
-    np.testing.assert_allclose(H, J.T @ (J * W[:, None]), rtol=1e-9, atol=1e-9 * np.abs(H).max())
-    np.testing.assert_allclose(g, J.T @ (W * r.ravel()), rtol=1e-9, atol=1e-9 * np.abs(g).max())
+    joint_model_derivatives_hold(m, x, rng)
 
 
 def test_gauge_holds_the_base_and_flange_conventions(edv6007):
