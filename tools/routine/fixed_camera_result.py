@@ -120,38 +120,19 @@ def write_fixed_camera_outputs(out: Path, result: FixedCameraResult, title: str)
 def report_markdown(data: dict, result: FixedCameraResult, title: str, joint_section: str) -> str:
     """report.md of a fixed-camera run: the result, the fresh views, the TRUE error (simulated
     cells), the joint estimate, the start transforms, the poses, the time."""
-    from .report import ERROR_PLOT, final_table
-    from .robot_time import report_lines
-    from .summary import summary_markdown
-    from .truth import truth_lines
+    from .report import report_closing, report_opening
 
-    lines = [f"# {title}", "", f"Cell: `{data['cell']}` (fixed camera: the board on the flange)", ""]
-    lines += summary_markdown(data, result.settings, robot_time=result.robot_time)
-    v = data.get("verification_joint")
-    if v and not v["improved"]:
-        lines += ["**Warning: on fresh poses the identified model is worse than the nominal one. "
-                  "Do not deploy `corrected.yaml`; see docs/routine.md, 'When verification fails'.**", ""]
-    lines += ["## Position error of the final model", "",
-              "Flange position error at the fresh verification views, which no fit used, each from "
-              "that view's own pixels: the joint estimate's, and the nominal arm's (its transforms, "
-              "camera and print fitted on the same views, the arm held at nominal). mm.", ""]
-    lines += final_table(data)
-    lines += ["", f"![per-pose error of the final model]({ERROR_PLOT})", ""]
-    lines += truth_lines(data.get("truth"))
+    lines = report_opening(
+        data, title, " (fixed camera: the board on the flange)", result.settings, result.robot_time,
+        data.get("verification_joint"),
+        "Flange position error at the fresh verification views, which no fit used, each from "
+        "that view's own pixels: the joint estimate's, and the nominal arm's (its transforms, "
+        "camera and print fitted on the same views, the arm held at nominal). mm.")
     lines += [joint_section.strip("\n"), ""]
     st = data["start_transforms"]
-    poses = data["poses"]
     lines += ["## Start transforms and staged steps", "",
               f"- the sphere was planned with T_base_cam at {np.round(st['T_base_cam']['translation_mm'], 2).tolist()} "
               f"mm and T_flange_board at {np.round(st['T_flange_board']['translation_mm'], 2).tolist()} mm "
-              f"({st['source']})", f"- staged steps: {data['staged_steps']}", "",
-              "## Poses", "",
-              f"- sphere: {poses['sphere_measured']} measured of {poses['sphere_planned']} planned "
-              f"({len(poses['sphere_dropped_at_planning'])} dropped at planning)"]
-    lines += [f"- skipped {step}/{label}: {reason}" for step, label, reason in poses["skipped"]]
-    lines += [""] + report_lines(result.robot_time)
-    if result.timings:
-        lines += ["", "## Time", ""] + [f"- {k}: {t:.1f} s" for k, t in result.timings.items()]
-    lines += ["", "Files: `corrected.yaml` (robot model, usable by every `--robot` option), "
-              "`corrected.urdf`, `results.json` (all numbers).", ""]
+              f"({st['source']})", f"- staged steps: {data['staged_steps']}", ""]
+    lines += report_closing(data, result.robot_time, result.timings)
     return "\n".join(lines)

@@ -244,29 +244,48 @@ def report_markdown(data: dict, timings: dict, title: str, *, joint_section: str
                     settings=None, robot_time: dict | None = None) -> str:
     """report.md: the final result first, the staged path further down (module docstring).
     robot_time: tools/routine/robot_time.py's section, or None."""
-    from .robot_time import report_lines
-    from .summary import summary_markdown
-
-    lines = [f"# {title}", "", f"Cell: `{data['cell']}`", ""]
-    lines += summary_markdown(data, settings, robot_time=robot_time)
-    v = data.get("verification_joint") or data.get("verification")
-    if v and not v["improved"]:
-        lines += ["**Warning: on fresh poses the identified model is worse than the nominal one. "
-                  "Do not deploy `corrected.yaml`; see docs/routine.md, 'When verification fails'.**", ""]
-    lines += ["## Position error of the final model", "",
-              "The joint estimate's flange position error at the fresh verification poses, which "
-              "no fit used, each from that pose's own pixels; the nominal model's at the same "
-              "poses as the camera measures it (hand-eye end point, measurement frame fitted). mm.", ""]
-    lines += final_table(data)
-    lines += ["", f"![per-pose error of the final model]({ERROR_PLOT})", ""]
-    lines += _truth_section(data)
+    lines = report_opening(
+        data, title, "", settings, robot_time, data.get("verification_joint") or data.get("verification"),
+        "The joint estimate's flange position error at the fresh verification poses, which "
+        "no fit used, each from that pose's own pixels; the nominal model's at the same "
+        "poses as the camera measures it (hand-eye end point, measurement frame fitted). mm.")
     if joint_section:
         lines += [joint_section.strip("\n"), ""]
     lines += _staged_markdown(data)
+    lines += report_closing(data, robot_time, timings)
+    return "\n".join(lines)
+
+
+def report_opening(data: dict, title: str, cell_note: str, settings, robot_time: dict | None,
+                   verification: dict | None, error_what: str) -> list[str]:
+    """report.md's opening lines, either camera mount: the title, the cell (``cell_note`` after
+    its name), the summary, a warning when ``verification`` (results.json's section on the
+    deployed model's fresh poses) says it got worse, the final model's position error
+    (``error_what`` says whose, where, from what) with its plot, and on a simulated cell its
+    TRUE error."""
+    from .summary import summary_markdown
+
+    lines = [f"# {title}", "", f"Cell: `{data['cell']}`{cell_note}", ""]
+    lines += summary_markdown(data, settings, robot_time=robot_time)
+    if verification and not verification["improved"]:
+        lines += ["**Warning: on fresh poses the identified model is worse than the nominal one. "
+                  "Do not deploy `corrected.yaml`; see docs/routine.md, 'When verification fails'.**", ""]
+    lines += ["## Position error of the final model", "", error_what, ""]
+    lines += final_table(data)
+    lines += ["", f"![per-pose error of the final model]({ERROR_PLOT})", ""]
+    lines += _truth_section(data)
+    return lines
+
+
+def report_closing(data: dict, robot_time: dict | None, timings: dict[str, float]) -> list[str]:
+    """report.md's closing lines, either camera mount: the poses (the sphere's, every skipped
+    one), the robot time, the wall time per step (``timings``, s) and the files written."""
+    from .robot_time import report_lines
+
     poses = data["poses"]
-    lines += ["## Poses", "",
-              f"- sphere: {poses['sphere_measured']} measured of {poses['sphere_planned']} planned "
-              f"({len(poses['sphere_dropped_at_planning'])} dropped at planning)"]
+    lines = ["## Poses", "",
+             f"- sphere: {poses['sphere_measured']} measured of {poses['sphere_planned']} planned "
+             f"({len(poses['sphere_dropped_at_planning'])} dropped at planning)"]
     for step, label, reason in poses["skipped"]:
         lines.append(f"- skipped {step}/{label}: {reason}")
     lines += [""] + report_lines(robot_time)
@@ -274,7 +293,7 @@ def report_markdown(data: dict, timings: dict, title: str, *, joint_section: str
         lines += ["", "## Time", ""] + [f"- {k}: {v:.1f} s" for k, v in timings.items()]
     lines += ["", "Files: `corrected.yaml` (robot model, usable by every `--robot` option), "
               "`corrected.urdf`, `results.json` (all numbers).", ""]
-    return "\n".join(lines)
+    return lines
 
 
 def _staged_markdown(data: dict) -> list[str]:
