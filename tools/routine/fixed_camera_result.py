@@ -14,13 +14,14 @@ replay writes the same bytes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .results import (
+    RunResult,
     camera_calibration,
     cell_label,
     joint_estimate_robot,
@@ -30,32 +31,13 @@ from .results import (
 )
 
 if TYPE_CHECKING:
-    from armcal.calibration.joint.solve import JointResult
-    from armcal.calibration.robot_model import RobotModel
-
     from .fixed_camera_step import FixedCameraStages
     from .run_context import RunContext
-    from .settings import RoutineSettings
 
 
-@dataclass
-class FixedCameraResult:
-    """A fixed-camera run's numbers (``data`` is results.json), as :class:`.results.RoutineResult`
-    has them for the commands (``to_dict``, ``settings``, ``robot_time``, ``contradicted``)."""
-
-    data: dict
-    corrected_robot: RobotModel
-    joint: JointResult
-    settings: RoutineSettings
-    robot_time: dict | None = None
-    timings: dict[str, float] = field(default_factory=dict)
-
-    @property
-    def contradicted(self) -> list[str]:
-        return list(self.joint.problems)
-
-    def to_dict(self) -> dict:
-        return self.data
+@dataclass(kw_only=True)
+class FixedCameraResult(RunResult):
+    """A fixed-camera run's numbers: :class:`.results.RunResult`'s alone (no staged path)."""
 
 
 def _pose(T: np.ndarray) -> dict:
@@ -98,8 +80,8 @@ def fixed_camera_result(run: RunContext, s: FixedCameraStages, started_s: float)
 
         data["truth"] = simulated_truth(ctx, corrected, joint.model.data.q)
     robot_time = this_run_robot_time(run)
-    return FixedCameraResult(data, corrected.with_fixed_ends(*ctx.fixed_ends), joint, ctx.settings,
-                             robot_time, dict(run.timings))
+    return FixedCameraResult(data=data, corrected_robot=corrected.with_fixed_ends(*ctx.fixed_ends), joint=joint,
+                             settings=ctx.settings, robot_time=robot_time, timings=dict(run.timings))
 
 
 def write_fixed_camera_outputs(out: Path, result: FixedCameraResult, title: str) -> dict[str, Path]:

@@ -24,7 +24,7 @@ from armcal.cell_config import plain
 
 if TYPE_CHECKING:
     from .fixed_camera_result import FixedCameraResult
-    from .results import RoutineResult
+    from .results import RoutineResult, RunResult
 
 RESULTS = "results.json"
 REPORT = "report.md"
@@ -177,7 +177,7 @@ def output_paths(out: Path) -> dict[str, Path]:
             "corrected_urdf": out / CORRECTED_URDF, "plot": out / ERROR_PLOT}
 
 
-def write_results_and_models(out: Path, result: RoutineResult | FixedCameraResult,
+def write_results_and_models(out: Path, result: RunResult,
                              paths: dict[str, Path]) -> dict[str, Path]:
     """Write the outputs both camera mounts write before their own: results.json, the run's
     robot_time.json (when it has one), corrected.yaml and .urdf (removed instead when the
@@ -208,7 +208,7 @@ def write_results_and_models(out: Path, result: RoutineResult | FixedCameraResul
     return paths
 
 
-def joint_report_section(out: Path, result: RoutineResult | FixedCameraResult) -> str:
+def joint_report_section(out: Path, result: RunResult) -> str:
     """The report's section on the joint estimate (tools/solve_report.py's report, one heading
     level down), its residual plots written into ``out``."""
     from armcal.tools.solve_report import report_text, write_plots

@@ -37,17 +37,15 @@ if TYPE_CHECKING:
     from .verify_step import VerificationStage
 
 
-@dataclass
-class RoutineResult:
-    """The routine's numbers, JSON-able through :meth:`to_dict` (``results.json``)."""
+@dataclass(kw_only=True)
+class RunResult:
+    """A completed run's numbers as the commands read them, either camera mount (the report,
+    the summary, replay): JSON-able through :meth:`to_dict` (``results.json``)."""
 
     data: dict
-    identification: IdentificationResult
-    """The staged identification (the report's comparison)."""
+    """results.json."""
     corrected_robot: RobotModel
     """The corrected model to deploy: the joint estimate's, with the robot file's fixed ends."""
-    per_point: dict
-    """The staged fit's per-point errors (identification_step.per_point)."""
     joint: JointResult
     """The joint estimate (calibration.joint.solve.JointResult): the final identification."""
     settings: RoutineSettings
@@ -69,6 +67,17 @@ class RoutineResult:
 
     def to_dict(self) -> dict:
         return self.data
+
+
+@dataclass(kw_only=True)
+class RoutineResult(RunResult):
+    """The result of a run with the camera on the flange: the shared numbers and the paper's
+    staged path beside them."""
+
+    identification: IdentificationResult
+    """The staged identification (the report's comparison)."""
+    per_point: dict
+    """The staged fit's per-point errors (identification_step.per_point)."""
 
 
 @dataclass(frozen=True)
