@@ -288,10 +288,26 @@ def test_the_cell_section(edv6007):
         parse_cell({"controller": {"backend": "ur"}, "safety": {"max_joint_speed_deg_s": 5}}, "ur.yaml")
 
 
+def _stopped_or_why(proc: subprocess.Popen, timeout_s: float) -> tuple[str, str]:
+    """The (stdout, stderr) of a child told to stop; if it has not ended within ``timeout_s``,
+    an AssertionError with its signal state (/proc: pending, blocked, ignored, caught) and every
+    thread's Python stack (the child runs with faulthandler, which SIGABRT makes print them)."""
+    try:
+        return proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        with open(f"/proc/{proc.pid}/status") as f:
+            state = [line.strip() for line in f if line.startswith(("SigQ", "SigPnd", "ShdPnd", "SigBlk",
+                                                                   "SigIgn", "SigCgt", "Threads"))]
+        proc.send_signal(signal.SIGABRT)
+        _, err = proc.communicate()
+        raise AssertionError(f"still running {timeout_s:g} s after it was told to stop; {state}; "
+                             f"{err[-8000:]}") from None
+
+
 def test_sim_controller_ur_prints_its_ports_and_serves_them(tmp_path):
     cell = str(CELL_CONFIG_ROOT / "cells" / "sim-edv6007-ur.yaml")
-    proc = subprocess.Popen([sys.executable, "-m", "armcal.tools.cli", "sim-controller", "--cell", cell,
-                             "--ur-ports", "0,0,0", "--duration", "60"],
+    proc = subprocess.Popen([sys.executable, "-X", "faulthandler", "-m", "armcal.tools.cli", "sim-controller",
+                             "--cell", cell, "--ur-ports", "0,0,0", "--duration", "60"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         ports = {}
@@ -309,7 +325,7 @@ def test_sim_controller_ur_prints_its_ports_and_serves_them(tmp_path):
             f.flush()
             assert f.readline() == b"Robotmode: RUNNING\n"
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=20)
+        _, err = _stopped_or_why(proc, 20)
         assert proc.returncode == 0, err
     finally:
         if proc.poll() is None:
