@@ -245,6 +245,20 @@ def joint_model_derivatives_hold():
     return _joint_model_derivatives_hold
 
 
+def _sigint_as_in_a_terminal() -> None:
+    """A child's SIGINT as a terminal delivers it (a Popen ``preexec_fn``): a shell's background
+    job, and some CI runners, start the tests with SIGINT (and SIGQUIT) ignored, every child
+    inherits that, and Python then never raises KeyboardInterrupt in it, so a test's Ctrl-C to
+    its child goes unheard until the child's own time limit."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.fixture(scope="session")
+def sigint_as_in_a_terminal():
+    """The Popen ``preexec_fn`` of a child that a test stops with SIGINT (see the function)."""
+    return _sigint_as_in_a_terminal
+
+
 def _small_cell(tmp_path: Path, cell_name: str = "sim-edv6007-ideal.yaml", **routine) -> Path:
     """A shipped simulated cell (default the ideal one) with a smaller routine (5 + 5 hand-eye,
     5 + 5 board-frame, 36 sphere and 8 verification poses), written as tmp_path/cell.yaml.

@@ -237,18 +237,12 @@ def test_cli_watch_prints_one_line_per_frame(capsys):
     assert len(lines) == 3 and all("edge" in ln and "READY" in ln for ln in lines)
 
 
-def _sigint_as_in_a_terminal():
-    # A shell's background job (and some CI runners) start children with SIGINT ignored,
-    # and Python then never installs its KeyboardInterrupt handler; a terminal does not.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
-def test_cli_watch_stops_cleanly_on_ctrl_c(tmp_path):
+def test_cli_watch_stops_cleanly_on_ctrl_c(tmp_path, sigint_as_in_a_terminal):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "armcal.tools.cli", "camera", "check", "--cell", str(SIM_CELL),
                              "--watch", "--out", str(tmp_path / "o")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                            preexec_fn=_sigint_as_in_a_terminal)
+                            preexec_fn=sigint_as_in_a_terminal)
     try:
         seen = 0
         deadline = time.monotonic() + 120

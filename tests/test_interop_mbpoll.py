@@ -74,12 +74,13 @@ def test_mbpoll_reads_joints_and_drives_a_move(mbpoll, edv6007):
         assert ack == {14: 2, 15: 2}
 
 
-def test_standalone_sim_controller_with_mbpoll(mbpoll, tmp_path):
+def test_standalone_sim_controller_with_mbpoll(mbpoll, tmp_path, sigint_as_in_a_terminal):
     """`armcal sim-controller` as a user runs it; mbpoll talks to it; Ctrl-C stops it cleanly."""
     cell = str(CELL_CONFIG_ROOT / "cells" / "sim-edv6007.yaml")
     proc = subprocess.Popen([sys.executable, "-m", "armcal.tools.cli", "sim-controller", "--cell", cell,
                              "--modbus", "127.0.0.1:0", "--serial-link", str(tmp_path / "tty"), "--duration", "60"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=sigint_as_in_a_terminal)
     try:
         port = None
         for line in proc.stdout:

@@ -304,11 +304,12 @@ def _stopped_or_why(proc: subprocess.Popen, timeout_s: float) -> tuple[str, str]
                              f"{err[-8000:]}") from None
 
 
-def test_sim_controller_ur_prints_its_ports_and_serves_them(tmp_path):
+def test_sim_controller_ur_prints_its_ports_and_serves_them(tmp_path, sigint_as_in_a_terminal):
     cell = str(CELL_CONFIG_ROOT / "cells" / "sim-edv6007-ur.yaml")
     proc = subprocess.Popen([sys.executable, "-X", "faulthandler", "-m", "armcal.tools.cli", "sim-controller",
                              "--cell", cell, "--ur-ports", "0,0,0", "--duration", "60"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=sigint_as_in_a_terminal)
     try:
         ports = {}
         for line in proc.stdout:
@@ -337,7 +338,7 @@ TGKILL = {"x86_64": 234, "aarch64": 131}
 """Linux's tgkill(2) syscall number: a signal to one thread of another process."""
 
 
-def test_sim_controller_stops_on_a_ctrl_c_the_kernel_gives_a_server_thread(tmp_path):
+def test_sim_controller_stops_on_a_ctrl_c_the_kernel_gives_a_server_thread(tmp_path, sigint_as_in_a_terminal):
     """The kernel may deliver a process's SIGINT to any of its threads; Python then runs the
     handler when the main thread next runs. Sent here to a server thread on purpose: the
     standalone simulator stops at once, not when its --duration runs out (it once blocked in
@@ -346,7 +347,7 @@ def test_sim_controller_stops_on_a_ctrl_c_the_kernel_gives_a_server_thread(tmp_p
     proc = subprocess.Popen([sys.executable, "-m", "armcal.tools.cli", "sim-controller", "--cell", cell,
                              "--ur-ports", "0,0,0", "--duration", "120"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            preexec_fn=sigint_as_in_a_terminal)
     try:
         for line in proc.stdout:
             if line.startswith("joints:"):

@@ -34,8 +34,10 @@ def lo_up() -> None:
 
 
 def start_sim(cell: str) -> subprocess.Popen:
+    # stopped with SIGINT below: as a terminal delivers it, whatever this process was started with
     proc = subprocess.Popen([sys.executable, "-m", "armcal.tools.cli", "sim-controller", "--cell", cell, "--ur",
-                             "--duration", "120"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--duration", "120"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     seen = set()
     assert proc.stdout is not None
     for line in proc.stdout:
