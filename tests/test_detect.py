@@ -258,3 +258,52 @@ def test_a_missing_column_gives_no_link_to_a_corner_that_is_not_a_neighbour():
             if (d == d[0]).all():
                 return
     raise AssertionError("the grid's cells are not one translation of the corners' (i, j)")
+
+
+def test_a_candidates_strength_does_not_depend_on_its_contrast(layout, camera):
+    """The saddle response grows with the square of the contrast; glare on a glossy print
+    lifts the dark squares of a patch and left its corners at a fifth of their neighbours'
+    response, so the strength tests (the wide maximum, the neighbours' ratio) cut them off
+    (docs/vision.md, "Glare"). A candidate's strength is the response over its local contrast
+    squared: the same view at 0.4 of the contrast gives the same strengths (the raw response
+    would be 0.16 of it)."""
+    from scipy.spatial import cKDTree
+
+    from armcal.calibration.vision.detect import saddle_candidates
+
+    img = render_view(layout, camera, view(300, 25, 30, 45), blur_px=0.8, noise_sigma=0.0,
+                      rng=np.random.default_rng(2))
+    small = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    flat = np.round(0.4 * small.astype(np.float64) + 90.0).astype(np.uint8)
+    params = DetectorParams()
+    pts, _, strength, contrast = saddle_candidates(small, params)
+    pts_f, _, strength_f, contrast_f = saddle_candidates(flat, params)
+    dist, at = cKDTree(pts_f).query(pts)
+    same = dist < 0.2
+    assert same.sum() > 0.95 * len(pts) > 500
+    assert np.median(contrast_f[at[same]] / contrast[same]) == pytest.approx(0.4, abs=0.02)
+    ratio = strength_f[at[same]] / strength[same]
+    assert np.percentile(ratio, [2, 98]) == pytest.approx([1.0, 1.0], abs=0.1), np.percentile(ratio, [2, 98])
+
+
+def test_one_agreeing_window_does_not_stop_the_bit_map_decoding(layout):
+    """With no complete window the bit map decides alone (3 m n bits, twice the margin); a
+    view with exactly one complete window, which agrees, used to be refused ("only 1
+    window(s) agree"): the contrast-normalised strength let a tilted far view keep one more
+    window's corners and it lost a board it had decoded. One window that agrees is more
+    evidence, not less."""
+    from armcal.calibration.vision.detect import decode_offset
+
+    idx = layout.window_index
+    m, n = idx.m, idx.n
+    r0, c0, R, C = 10, 12, 3 * m, 2 * n + 4
+    bits = idx.bits[r0:r0 + R, c0:c0 + C].copy()
+    known = np.ones((R, C), bool)
+    i, j = np.indices((R, C))
+    known[(i % 3 == 1) & (j % 4 == 2)] = False      # a hole in every m x n window ...
+    known[:m, :n] = True                             # ... but this one,
+    known[:m, n] = known[m, :n] = False              # and none overlapping it complete
+    diag: dict = {}
+    assert decode_offset(bits, known, layout, DetectorParams(), diag) == (r0, c0), diag.get("decode")
+    assert diag["windows"] == 1 and diag["windows_agree"] == 1 and diag["best_bit_errors"] == 0
+    assert diag["decoded_by"].startswith("bit map")

@@ -331,6 +331,49 @@ def test_a_sharp_chessboard_gives_every_corner_at_its_true_position():
     assert err.max() < 0.05
 
 
+def glared_chessboard_view(square_px: float, glare: float) -> tuple[np.ndarray, np.ndarray]:
+    """(480, 640) uint8 view of a 9 x 6 chessboard (squares of ``square_px``, turned 8 deg, a
+    little perspective) under the glare of a glossy print: the specular highlight of the
+    toner lifts the DARK squares by up to ``glare`` grey levels in a Gaussian spot right of
+    the centre, the matte paper stays at its grey (as on ViSP's real Franka set,
+    docs/vision.md, "Glare"); blur 0.7 px. Returns the image and H (board units -> px)."""
+    cols, rows, size = 9, 6, (640, 480)
+    a = np.radians(8.0)
+    H = (np.array([[1, 0, (size[0] - 1) / 2], [0, 1, (size[1] - 1) / 2], [0, 0, 1]])
+         @ np.array([[1, 0, 0], [0, 1, 0], [2.0e-4, -1.0e-4, 1]])
+         @ np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+         @ np.array([[square_px, 0, -(cols + 1) / 2 * square_px], [0, square_px, -(rows + 1) / 2 * square_px],
+                     [0, 0, 1]]))
+    dark = sharp_chessboard_view(cols, rows, H, size, dark=255.0, light=0.0) / 255.0    # dark fraction
+    v, u = np.mgrid[0:size[1], 0:size[0]]
+    spot = glare * np.exp(-((u - 320 - 1.5 * square_px) ** 2 + (v - 240 - 0.5 * square_px) ** 2)
+                          / (2 * (1.2 * square_px) ** 2))
+    img = dark * (35.0 + spot) + (1 - dark) * 175.0
+    return np.round(cv2.GaussianBlur(img, (0, 0), 0.7)).astype(np.uint8), H
+
+
+@pytest.mark.parametrize("square_px, glare", [(44.0, 80.0), (20.0, 100.0)])
+def test_glare_on_the_dark_squares_loses_no_corner(square_px, glare):
+    """ViSP's real Franka set lost 64 of its 432 corners (one whole image) to glare that
+    lifts the dark squares of a patch: the saddle response grows with the square of the
+    contrast, so the corners in the patch answered at a fifth of their neighbours' and the
+    strength tests cut them off the grid (37 and 36 of 54 here, or the board left to
+    findChessboardCorners). With the strength taken over the local contrast squared the
+    saddle grid spans the board: every corner, each within a fifth of a pixel of its true
+    position (0.11 and 0.20 px measured; the glare's uneven dark squares bias a saddle a
+    little)."""
+    img, H = glared_chessboard_view(square_px, glare)
+    target = ChessboardTarget(9, 6, 20.0)
+    det = target.detect(img)
+    assert det.ok, det.reason
+    assert det.diagnostics["path"] == "armcal saddle grid"
+    assert np.array_equal(det.ids, target.all_ids())
+    r, c = np.divmod(det.ids, 9)
+    uv = np.column_stack([c + 1, r + 1, np.ones(len(r))]) @ H.T
+    err = np.linalg.norm(det.pixels - uv[:, :2] / uv[:, 2:], axis=1)
+    assert err.max() < 0.25, err.max()
+
+
 def test_detect_refuses_what_is_not_a_view_of_the_target(printed):
     for target, *_ in printed.values():
         assert target.detect(np.zeros((10, 10, 3), np.uint8)).reason == "image is not a 2-D uint8 gray image"

@@ -69,7 +69,8 @@ class DetectorParams:
     max_step_ratio: float = 1.6      # opposite links of a corner may differ by this factor
     neighbours: int = 10             # nearest candidates examined for the four edge links
     link_angle_tol: float = 30.0     # deg between a link and the expected edge direction
-    strength_ratio: float = 0.65     # linked corners' saddle strengths within this ratio
+    strength_ratio: float = 0.65     # linked corners' saddle strengths (over contrast^2) within this ratio
+    contrast_ratio: float = 0.5      # linked corners' local grey ranges within this ratio
     max_grid_deviation: float = 0.25  # corner vs midpoint of its neighbours, fraction of step
     min_step_px: float = 5.0         # squares smaller than this (downscaled px) are not linked
     polarity_cos: float = -0.5       # cos(2*angle between bright diagonals) must be below
@@ -123,13 +124,25 @@ def saddle_candidates(small: np.ndarray, params: DetectorParams):
 
     Returns ``pts`` (K, 2) float32 pixel coordinates in ``small`` (the saddle of the
     smoothed image), ``angle`` (K,) float32 radians of the bright-diagonal axis (mod pi) and
-    ``strength`` (K,) float32.
+    ``strength`` (K,) float32: the saddle response over the square of the local contrast,
+    a measure of the junction's shape that does not depend on how far its light squares
+    stand from its dark ones, and ``contrast`` (K,) float32, that contrast
+    (:func:`_point_symmetric`'s grey range around the saddle, smoothed grey levels).
+
+    The response ``gxy^2 - gxx*gyy`` grows with the square of the contrast, so where glare
+    lifts the dark squares (a glossy print's specular reflection; docs/vision.md, "Glare")
+    the corners there answer at a fraction of their neighbours' response; the two tests that
+    compare strengths (the wide maximum below and the neighbours' strength ratio in
+    :func:`link_candidates`) compare the normalised strength, which glare does not change;
+    the contrast itself is compared between neighbours only loosely (``contrast_ratio``).
     """
     g, resp = _saddle_response(small, params.sigma_px)
     xs, ys = _response_peaks(resp, params)
     sym = _point_symmetric(g, xs, ys, params)
-    keep = sym.ok
-    return sym.saddle[keep], sym.angle[keep], resp[ys[keep], xs[keep]].astype(np.float32)
+    raw = resp[ys, xs]
+    strength = raw / np.maximum(sym.contrast, 1e-3) ** 2
+    keep = sym.ok & _wide_maxima(xs, ys, strength, resp.shape, params)
+    return sym.saddle[keep], sym.angle[keep], strength[keep].astype(np.float32), sym.contrast[keep]
 
 
 _STRIP = 32     # rows per strip of the response: a strip's temporaries stay in the L2 cache
@@ -166,8 +179,8 @@ def _saddle_response(small: np.ndarray, sigma: float) -> tuple[np.ndarray, np.nd
 
 
 def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarray, np.ndarray]:
-    """Integer (x, y) of the 5x5 local maxima of ``resp`` above the relative threshold that
-    also reach ``wide_max_ratio`` of the strongest response nearby (``resp`` is not changed).
+    """Integer (x, y) of the 5x5 local maxima of ``resp`` above the relative threshold
+    (``resp`` is not changed).
 
     The maxima of the raw response above the threshold are those of the response clipped
     at it (the maximum of a neighbourhood holding a value above the threshold is that of
@@ -181,15 +194,12 @@ def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarra
         return empty, empty
     thr = params.rel_threshold * high
     h, w = resp.shape
-    q = 4                                  # the wide maximum is taken on every 4th pixel
-    coarse = np.empty(((h + q - 1) // q, (w + q - 1) // q), np.float32)
     found = []
     kernel = np.ones((5, 5), np.uint8)
-    for y0 in range(0, h, _STRIP):        # _STRIP is a multiple of q
+    for y0 in range(0, h, _STRIP):
         y1 = min(h, y0 + _STRIP)
         a, b = max(0, y0 - 2), min(h, y1 + 2)
         dil = cv2.dilate(resp[a:b], kernel)[y0 - a:y1 - a]
-        coarse[y0 // q:(y1 + q - 1) // q] = dil[::q, ::q]
         # local maxima above the threshold: resp >= max(dil, thr)
         mask = cv2.compare(resp[y0:y1], cv2.max(dil, thr), cv2.CMP_GE)
         mask[:, :3] = mask[:, -3:] = 0
@@ -205,15 +215,27 @@ def _response_peaks(resp: np.ndarray, params: DetectorParams) -> tuple[np.ndarra
     if not found:
         return empty, empty
     xs, ys = np.concatenate(found).T
-    # The L-shaped ends of a mark's diameter answer at a third of a nearby X-corner or less:
-    # a wide local maximum removes most of them before any neighbour search. The 5 x 5
-    # maxima sampled every 4 px still cover every pixel, so the wide maximum is taken on
-    # that 16x smaller image (where no value exceeds the threshold it is not the clipped
-    # one's 0, but no peak's window is such).
+    return xs, ys
+
+
+def _wide_maxima(xs: np.ndarray, ys: np.ndarray, strength: np.ndarray, shape: tuple[int, int],
+                 params: DetectorParams) -> np.ndarray:
+    """(K,) bool: the peaks at integer (xs, ys) whose ``strength`` reaches
+    ``wide_max_ratio`` of the strongest peak within about ``wide_max_px`` (a window of
+    4-px cells, so the test costs a dilation of an image 16x smaller).
+
+    The L-shaped ends of a mark's diameter answer at a third of a nearby X-corner or less:
+    this removes most of them before any neighbour search.
+    """
+    if not len(xs):
+        return np.zeros(0, bool)
+    q = 4
+    h, w = shape
+    coarse = np.zeros(((h + q - 1) // q, (w + q - 1) // q), np.float32)
+    np.maximum.at(coarse, (ys // q, xs // q), strength.astype(np.float32))
     k = max(1, params.wide_max_px // q)
     wide = cv2.dilate(coarse, np.ones((k, k), np.uint8))
-    keep = resp[ys, xs] >= params.wide_max_ratio * wide[ys // q, xs // q]
-    return xs[keep], ys[keep]
+    return strength >= params.wide_max_ratio * wide[ys // q, xs // q]
 
 
 @dataclass
@@ -222,6 +244,7 @@ class _Symmetry:
     saddle: np.ndarray      # (K, 2) float32 saddle position (one Newton step)
     angle: np.ndarray       # (K,) float32 bright-diagonal axis (principal curvature), rad
     asymmetry: np.ndarray   # (K,) float32
+    contrast: np.ndarray    # (K,) float32 grey range (max - min) around the saddle, smoothed grey levels
 
 
 # 16 directions on the ring sampled by _point_symmetric; k and k + 8 are opposite
@@ -244,7 +267,7 @@ def _point_symmetric(g: np.ndarray, xs: np.ndarray, ys: np.ndarray, params: Dete
     """
     if not len(xs):
         return _Symmetry(np.zeros(0, bool), np.zeros((0, 2), np.float32), np.zeros(0, np.float32),
-                         np.zeros(0, np.float32))
+                         np.zeros(0, np.float32), np.zeros(0, np.float32))
     w = g.shape[1]
     gf = g.ravel()
     at = ys * w + xs                # flat gathers (np.take) are much faster than g[ys, xs]
@@ -267,7 +290,15 @@ def _point_symmetric(g: np.ndarray, xs: np.ndarray, ys: np.ndarray, params: Dete
     asym = np.abs(v[:, :8] - v[:, 8:]).mean(1) / np.maximum(spread, 1e-6)
     angle = (0.5 * np.arctan2(2 * hxy, hxx - hyy)).astype(np.float32)
     saddle = np.stack([sx, sy], 1)
-    return _Symmetry(settled & (asym < params.max_candidate_asymmetry), saddle, angle, asym)
+    # the local contrast: the grey range on this ring and on one of 2.5 sigma, where the
+    # smoothed squares reach their own grey (nearer, the range still depends on the
+    # junction's sharpness and shape, and a soft or imperfectly printed X would read as a
+    # weak one)
+    outer = (2.5 * params.sigma_px * _RING).astype(np.float32)
+    vo = cv2.remap(g, sx[:, None] + outer[:, 0], sy[:, None] + outer[:, 1], cv2.INTER_LINEAR,
+                   borderMode=cv2.BORDER_REPLICATE)
+    contrast = np.maximum(v.max(1), vo.max(1)) - np.minimum(v.min(1), vo.min(1))
+    return _Symmetry(settled & (asym < params.max_candidate_asymmetry), saddle, angle, asym, contrast)
 
 
 # --------------------------------------------------------------------------------------
@@ -278,9 +309,10 @@ _UNIT = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]])     # global link labels: +
 
 
 def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tree: cKDTree,
-                    params: DetectorParams, quads: bool = True):
+                    params: DetectorParams, quads: bool = True, contrast: np.ndarray | None = None):
     """Edge links of every candidate to its nearest opposite-polarity neighbour in each of
-    its four edge directions (the bright diagonal +-45 deg), kept only when mutual.
+    its four edge directions (the bright diagonal +-45 deg), of similar ``strength`` (and,
+    when given, of ``contrast`` (K,) within ``contrast_ratio``), kept only when mutual.
 
     Returns ``links`` (K, 4) int (candidate index or -1), slot k holding the link whose
     angle is nearest ``angle + 45 deg + k * 90 deg`` (so slots run counter-clockwise in
@@ -303,6 +335,13 @@ def link_candidates(pts: np.ndarray, angle: np.ndarray, strength: np.ndarray, tr
     # diameter (half as strong or less) otherwise steal links, being nearer than a corner
     ratio = strength[idx] / np.maximum(strength[:, None], 1e-12)
     ok &= (dist > 0) & (ratio > params.strength_ratio) & (ratio * params.strength_ratio < 1)
+    if contrast is not None:
+        # neighbours share two of their four squares, so their contrasts differ little even
+        # under glare (0.53 at least between neighbours on a real glared set, docs/vision.md,
+        # "Glare"); a feature beside the board (a ruler tick, the print's edge) can be as
+        # X-shaped as a corner but seldom of the board's contrast
+        c_ratio = contrast[idx] / np.maximum(contrast[:, None], 1e-6)
+        ok &= (c_ratio > params.contrast_ratio) & (c_ratio * params.contrast_ratio < 1)
     rows = np.arange(K)
     # The neighbours come sorted by distance, so "nearest in slot s" is the first usable
     # column of that slot. A stable sort by slot (unusable ones last) lists each slot's
@@ -805,8 +844,9 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
     number of disagreeing bits). The offset is accepted when the best offset of (2) has at
     most ``max_bit_errors`` (or 1 %) disagreements, every other offset at least ``min_margin``
     (and twice the best's count) more,
-    and either ``min_windows`` windows of (1) voted for it or, with no complete window (holes
-    from occlusion), at least 3 m n bits were read and the margin is twice as large.
+    and either ``min_windows`` windows of (1) voted for it or, with no window voting for
+    another offset (holes from occlusion, or a view too small for two complete windows), at
+    least 3 m n bits were read and the margin is twice as large.
 
     Returns the offset or None (``diag['decode']`` says why).
     """
@@ -857,14 +897,17 @@ def decode_offset(bits: np.ndarray, known: np.ndarray, layout, params: DetectorP
         diag["decode"] = f"ambiguous offset (runner-up only {margin} bit(s) worse)"
         return None
     if agree < params.min_windows:
-        if len(wr) or len(lr) < 3 * m * n or margin < 2 * params.min_margin:
+        # one window that agrees is more evidence than none, not less: only a window that
+        # votes for another offset stops the bit map from deciding alone
+        contradicted = sum(votes.values()) > agree
+        if contradicted or len(lr) < 3 * m * n or margin < 2 * params.min_margin:
             diag["decode"] = f"only {agree} window(s) agree with the best offset (need {params.min_windows})"
             return None
-        diag["decoded_by"] = "bit map (no complete window)"
+        diag["decoded_by"] = f"bit map ({agree} complete window(s), none against it)"
     return int(br), int(bc)
 
 
-def _reach(pts, angle, strength, c_small, params: DetectorParams,
+def _reach(pts, angle, strength, contrast, c_small, params: DetectorParams,
            max_radius: int) -> float | None:
     """Radius (downscaled px) around ``c_small`` holding ``max_radius`` squares in
     every direction, judged from the square size of a probe grid there; None when the
@@ -872,7 +915,7 @@ def _reach(pts, angle, strength, c_small, params: DetectorParams,
     d = np.linalg.norm(pts - c_small, axis=1)
     probe = np.argsort(d)[:min(len(pts), 300)]
     sub_links = link_candidates(pts[probe], angle[probe], strength[probe], cKDTree(pts[probe]), params,
-                                quads=False)
+                                quads=False, contrast=contrast[probe])
     full = (sub_links >= 0).sum(1) == 4
     if full.sum() < 4:
         return None
@@ -895,10 +938,11 @@ class _NotFound(Exception):
 class _Candidates:
     pts: np.ndarray          # (K, 2) float32, downscaled px
     angle: np.ndarray        # (K,) bright-diagonal angle, rad
-    strength: np.ndarray     # (K,) saddle response
+    strength: np.ndarray     # (K,) saddle response over the local contrast squared
     centre: np.ndarray       # (2,) seed position, downscaled px
     scale: int               # downscale factor
     reach: float | None      # search radius (downscaled px) with params.max_radius, else None
+    contrast: np.ndarray | None = None   # (K,) local grey range (smoothed); None: not compared
 
     def full_res(self, index: np.ndarray) -> np.ndarray:
         """(M, 2) float64 full-resolution px of candidates ``index`` (INTER_AREA centres)."""
@@ -946,11 +990,11 @@ def find_candidates(gray: np.ndarray, params: DetectorParams, centre: tuple[floa
         def box(rx, ry):
             x0, y0 = int(max(0, c_small[0] - rx)), int(max(0, c_small[1] - ry))
             x1, y1 = int(min(sw, c_small[0] + rx + 1)), int(min(sh, c_small[1] + ry + 1))
-            p_, a_, s_ = saddle_candidates(small[y0:y1, x0:x1], params)
-            return p_ + np.array([x0, y0], np.float32), a_, s_
+            p_, a_, s_, k_ = saddle_candidates(small[y0:y1, x0:x1], params)
+            return p_ + np.array([x0, y0], np.float32), a_, s_, k_
 
-        p_, a_, s_ = box(sw / 6, sh / 6)
-        reach = (_reach(p_, a_, s_, c_small, params, params.max_radius)
+        p_, a_, s_, k_ = box(sw / 6, sh / 6)
+        reach = (_reach(p_, a_, s_, k_, c_small, params, params.max_radius)
                  if len(p_) >= params.min_corners else None)
         if reach is not None:
             found = box(reach + 4, reach + 4)
@@ -958,15 +1002,15 @@ def find_candidates(gray: np.ndarray, params: DetectorParams, centre: tuple[floa
     if found is None:
         found = saddle_candidates(small, params)
         diag["search"] = "whole image"
-    pts, angle, strength = found
+    pts, angle, strength, contrast = found
     diag["candidates"] = int(len(pts))
     if len(pts) < params.min_corners:
         raise _NotFound("no checkerboard corners found")
     if reach is not None:
         keep = np.linalg.norm(pts - c_small, axis=1) <= reach
-        pts, angle, strength = pts[keep], angle[keep], strength[keep]
+        pts, angle, strength, contrast = pts[keep], angle[keep], strength[keep], contrast[keep]
         diag["candidates_used"] = int(len(pts))
-    return _Candidates(pts, angle, strength, c_small, f, reach)
+    return _Candidates(pts, angle, strength, c_small, f, reach, contrast)
 
 
 def link_grid(cands: _Candidates, params: DetectorParams, diag: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -978,7 +1022,7 @@ def link_grid(cands: _Candidates, params: DetectorParams, diag: dict) -> tuple[n
     pts = cands.pts
     # an unbalanced tree (sliding midpoint) builds in half the time and answers the same
     tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)
-    links = link_candidates(pts, cands.angle, cands.strength, tree, params)
+    links = link_candidates(pts, cands.angle, cands.strength, tree, params, contrast=cands.contrast)
     full_nodes = np.flatnonzero((links >= 0).sum(1) == 4)
     diag["linked"] = int(len(full_nodes))
     if len(full_nodes) < 4:
