@@ -260,6 +260,27 @@ def test_a_missing_column_gives_no_link_to_a_corner_that_is_not_a_neighbour():
     raise AssertionError("the grid's cells are not one translation of the corners' (i, j)")
 
 
+def test_the_grid_is_the_largest_piece_not_the_one_nearest_the_centre():
+    """Where squares shrink across a steep view, a column of corners too weak or too small
+    to link can cut the board's far part off, and the image centre can lie on that strip.
+    The fault-injection cell's hand-eye view at joint 5 +45 deg (768 x 432) lost its board
+    so: the contrast-normalised strength kept the small squares' corners there, the grid
+    was grown from the fully linked corner nearest the centre, which was in a strip of
+    3 x 7 squares, less than one code window, and decoding refused it ("observed squares
+    do not fit the board's window") while 300 corners of the board lay beside it. The
+    grid is the largest piece of the links, each seeded nearest the centre."""
+    from armcal.calibration.vision.detect import link_grid
+
+    cands, ij = sheared_lattice_candidates()
+    island = ij[:, 1] > 12                            # columns 13..16 of rows 4..9, 24 corners
+    cands.centre = cands.pts[np.argmin(np.linalg.norm(ij - [6, 14], axis=1))].astype(np.float64)
+    nearest = np.argsort(np.linalg.norm(cands.pts - cands.centre, axis=1))[:8]
+    assert island[nearest].all()                      # the centre is on the island
+    cells, index = link_grid(cands, DetectorParams(), {})
+    assert not island[index].any()
+    assert len(cells) >= 12 * 12                      # the bulk: 14 rows x 12 columns
+
+
 def test_a_candidates_strength_does_not_depend_on_its_contrast(layout, camera):
     """The saddle response grows with the square of the contrast; glare on a glossy print
     lifts the dark squares of a patch and left its corners at a fifth of their neighbours'

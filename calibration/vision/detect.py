@@ -20,8 +20,8 @@ Algorithm (docs/vision.md has the full story):
 2. Links (:func:`link_grid`, :func:`link_candidates`): nearest opposite-polarity, similar-strength neighbour in
    each edge direction, mutual, opposite links antiparallel, every link a side of a closed
    square of links (:func:`prune_to_quads`).
-3. Grid coordinates (:func:`grow_grid`): breadth-first tree from the linked candidate
-   nearest the image centre, slot rotations and (a, b) accumulated by pointer jumping;
+3. Grid coordinates (:func:`grow_grid`): breadth-first trees from the linked candidates
+   nearest the image centre (the largest grid is kept), slot rotations and (a, b) accumulated by pointer jumping;
    links that do not close their cycles remove their nodes. Conflicts are dropped, never
    guessed.
 4. Sub-pixel refinement at full resolution (:func:`refine_grid`, :func:`refine_saddle`: Newton steps to the
@@ -1027,19 +1027,50 @@ def link_grid(cands: _Candidates, params: DetectorParams, diag: dict) -> tuple[n
     diag["linked"] = int(len(full_nodes))
     if len(full_nodes) < 4:
         raise _NotFound("no checkerboard grid found")
-    near = full_nodes[np.argsort(np.linalg.norm(pts[full_nodes] - cands.centre, axis=1))[:5]]
-    for seed in near:
-        cells, index, removed = grow_grid(int(seed), links)
-        diag["closure_removed"] = removed
-        if len(cells) >= params.min_corners:
-            break
-    else:
+    cells, index, removed = _largest_grid(links, full_nodes, pts, cands.centre)
+    if len(cells) < params.min_corners:
         raise _NotFound("no checkerboard grid around the image centre")
+    diag["closure_removed"] = removed
     if params.max_radius:
         sel = np.abs(cells).max(1) <= params.max_radius
         cells, index = cells[sel], index[sel]
     diag["grid_corners"] = int(len(cells))
     return cells, index
+
+
+def _largest_grid(links: np.ndarray, full_nodes: np.ndarray, pts: np.ndarray,
+                  centre: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """The largest grid :func:`grow_grid` finds among the link graph's pieces, each seeded
+    at its fully linked candidate nearest ``centre`` (downscaled px): ``(cells, index,
+    removed)`` as grow_grid returns them (empty when no piece has a fully linked node).
+
+    The links can leave the board in pieces that no link joins: where the squares shrink
+    across a steep view, a column of corners too weak or too small to link cuts the far
+    part off. Seeding only at the fully linked candidate nearest the centre then grows
+    whichever piece lies there, which can be a strip of a few squares, too small for one
+    code window, beside the board's bulk. Pieces are grown largest first, until no
+    remaining piece has more nodes than the best grid (a grid never exceeds its piece).
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    K = len(links)
+    src, slot = np.nonzero(links >= 0)
+    graph = csr_matrix((np.ones(len(src), np.int8), (src, links[src, slot])), shape=(K, K))
+    _, label = connected_components(graph, directed=False)
+    size = np.bincount(label)
+    by_distance = full_nodes[np.argsort(np.linalg.norm(pts[full_nodes] - centre, axis=1), kind="stable")]
+    # each piece's fully linked node nearest the centre (np.unique keeps the first)
+    pieces, first = np.unique(label[by_distance], return_index=True)
+    seeds = by_distance[first][np.argsort(-size[pieces], kind="stable")]
+    best: tuple[np.ndarray, np.ndarray, int] = (np.zeros((0, 2), int), np.zeros(0, int), 0)
+    for seed in seeds:
+        if size[label[seed]] <= len(best[0]):
+            break
+        grown = grow_grid(int(seed), links)
+        if len(grown[0]) > len(best[0]):
+            best = grown
+    return best
 
 
 def refine_grid(gray: np.ndarray, cells: np.ndarray, px: np.ndarray, params: DetectorParams,
