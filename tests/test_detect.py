@@ -281,6 +281,25 @@ def test_the_grid_is_the_largest_piece_not_the_one_nearest_the_centre():
     assert len(cells) >= 12 * 12                      # the bulk: 14 rows x 12 columns
 
 
+def test_a_steep_low_resolution_view_decodes_beside_a_fragment_at_the_centre(layout, camera):
+    """The same cause on a rendered view (benchmarks/coded_low_res_sweep.py, 768 x 432, view
+    112 of seed 0): the shipped camera scaled by 0.4 as the fault cell scales it, 30 deg
+    tilt. The links leave a 15-corner piece at the image centre; grown from there, the grid
+    was refused ("observed squares do not fit the board's window"). The largest piece is
+    the board, decoded with every id right."""
+    from armcal.calibration.vision.camera_model import CameraModel
+
+    w, h, f = 768, 432, 554.26 * 0.4
+    small_camera = CameraModel(image_size=(w, h), dist_coeffs=camera.dist_coeffs,
+                               camera_matrix=np.array([[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0, 0, 1.0]]))
+    T = orbit_view((735.41, 312.07, 0.0), 552.26, 29.54, 133.56, 16.57)
+    img = render_view(layout, small_camera, T, blur_px=0.77, noise_sigma=0.0)
+    det = detect_board(img, layout)
+    assert det.ok, det.reason
+    assert len(det.ids) > 200
+    assert id_errors(det, layout, small_camera, T).max() < 0.5
+
+
 def test_a_candidates_strength_does_not_depend_on_its_contrast(layout, camera):
     """The saddle response grows with the square of the contrast; glare on a glossy print
     lifts the dark squares of a patch and left its corners at a fifth of their neighbours'
