@@ -1014,7 +1014,8 @@ def find_candidates(gray: np.ndarray, params: DetectorParams, centre: tuple[floa
 
 
 def link_grid(cands: _Candidates, params: DetectorParams, diag: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Stage 2: links between candidates and the grid grown from the seed nearest the centre.
+    """Stage 2: links between candidates and the grid grown on their largest piece, from
+    its fully linked candidate nearest the centre (:func:`_largest_grid`).
 
     Returns ``cells`` (M, 2) int grid coordinates and ``index`` (M,) the candidate of each
     (within ``params.max_radius`` squares of the seed when that is set).
