@@ -103,7 +103,7 @@ def _flange_cam():
 
 
 @pytest.mark.long_run
-def test_a_designed_run_books_every_step_resumes_and_replays_byte_identically(tmp_path):
+def test_a_designed_run_books_every_step_resumes_and_replays_byte_identically(tmp_path, at_half_resolution):
     """The whole designed routine on the ideal simulated cell without a camera model (so step 0
     runs on its 9 compact views), stopped by Ctrl-C in step 0 and resumed: no finished view is
     visited again, every step visits the preset's poses, the robot-time ledger books each step
@@ -127,6 +127,7 @@ def test_a_designed_run_books_every_step_resumes_and_replays_byte_identically(tm
     cell["routine"]["pose_design"] = {"candidates": 150}      # the plan's 400, fewer: planning seconds
     path = tmp_path / "cell.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    at_half_resolution(path)                                  # a quarter of the pixels: CPU seconds
     session = tmp_path / "session"
     with no_leaks():
         _, result, stop = run_live(path, session, Hook("intrinsics", 4, during_next_move(ctrl_c)))

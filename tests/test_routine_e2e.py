@@ -96,10 +96,11 @@ ON_CALIBRATED = pytest.mark.xdist_group("e2e_calibrated")
 
 
 @pytest.fixture(scope="module")
-def calibrated(tmp_path_factory, small_cell):
-    """One calibration interrupted during the sphere sweep, then resumed to the end."""
+def calibrated(tmp_path_factory, small_cell, at_half_resolution):
+    """One calibration interrupted during the sphere sweep, then resumed to the end (the ideal
+    cell's camera at half resolution)."""
     tmp = tmp_path_factory.mktemp("e2e")
-    cell = small_cell(tmp)
+    cell = at_half_resolution(small_cell(tmp))
     sphere_points = load_yaml(cell)["routine"]["sphere"]["points"]
     session = tmp / "session"
     live1, result1, stop1 = run_live(cell, session,
