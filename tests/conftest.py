@@ -381,7 +381,7 @@ def true_error_is_well_below_nominal():
 def _record_realistic_run(folder: Path) -> None:
     from armcal.tools import run
 
-    cell = _small_cell(folder, "sim-edv6007.yaml")
+    cell = _at_half_resolution(_small_cell(folder, "sim-edv6007.yaml"))
     with no_leaks():
         code, out = _cli(run.main, ["--cell", str(cell), "--session", str(folder / "session"), "--yes"])
     _write_printed(folder, code, out)
@@ -391,9 +391,11 @@ def _record_realistic_run(folder: Path) -> None:
 def realistic_run(recorded_once):
     """ONE ``armcal run --yes`` of the realistic sim-edv6007 cell (every error source of a real
     cell at mid values, no camera model: step 0 calibrates the intrinsics), with the reduced
-    routine of ``small_cell``, recorded once per test session for the tests that inspect and
-    replay it (tests/test_routine_e2e.py: its TRUE error; tests/test_run_summary.py: what it
-    prints last; tests/test_robot_time.py, tests/test_sim_determinism.py). {"cell", "session",
+    routine of ``small_cell`` and the camera at half resolution (``_at_half_resolution``: none of
+    these tests asserts a figure of the 1080p run, which docs/benchmarks.md has), recorded once
+    per test session for the tests that inspect and replay it (tests/test_routine_e2e.py: its
+    TRUE error; tests/test_run_summary.py: what it prints last; tests/test_robot_time.py,
+    tests/test_sim_determinism.py). {"cell", "session",
     "code", "out": the printed lines, "tmp"}. Under xdist these tests share the group
     "realistic_run", so that one worker reads it while the other runs the rest of the suite."""
     folder = recorded_once("realistic", _record_realistic_run)
