@@ -449,3 +449,29 @@ def test_the_coded_files_are_unchanged(tmp_path, monkeypatch):
            "pdf": hashlib.sha256((o / "board.pdf").read_bytes()).hexdigest(),
            "layout": hashlib.sha256(b"".join((o / "layout.yaml").read_bytes().splitlines(True)[1:])).hexdigest()}
     assert got == CODED_SHA256
+
+
+def test_a_second_copy_of_a_marker_does_not_lose_the_charuco_board(printed, tmp_path):
+    """OpenCV rejects a whole ChArUco board when one detected marker is out of place (its
+    CharucoParameters.checkMarkers): here a copy of marker 0 stuck on the background, as a
+    false marker read from clutter would be. armcal leaves that marker out and still finds
+    every corner at its true projection."""
+    from armcal.calibration.vision.targets import _charuco_detector
+
+    target = printed["charuco"][0]
+    T = _pose(target, (40, -30, -420), 15)
+    img = _view(printed["charuco"], T, tmp_path, seed=5).copy()
+    board = target.opencv_board()
+    _, _, quads, ids = _charuco_detector(board).detectBoard(img)
+    quad = quads[int(np.flatnonzero(ids.ravel() == 0)[0])].reshape(4, 2)
+    (x0, y0), (x1, y1) = np.floor(quad.min(0)).astype(int) - 12, np.ceil(quad.max(0)).astype(int) + 12
+    patch = img[y0:y1, x0:x1].copy()
+    assert img[40:40 + patch.shape[0], 40:40 + patch.shape[1]].std() < 10       # off the print there
+    img[40:40 + patch.shape[0], 40:40 + patch.shape[1]] = patch
+    corners, _, _, seen = _charuco_detector(board).detectBoard(img)
+    assert (seen.ravel() == 0).sum() == 2 and corners is None                 # OpenCV alone: no board
+    det = target.detect(img)
+    assert det.ok, det.reason
+    assert det.diagnostics["markers_left_out"] == 1
+    assert len(det.ids) == (target.squares_x - 1) * (target.squares_y - 1)
+    assert _errors(target, det, T).max() < TOL_PX

@@ -507,8 +507,9 @@ class CharucoTarget(_GridTarget):
     when squares_y is even: square (0, 0) is then white and carries marker 0).
 
     Detection: cv2.aruco.CharucoDetector.detectBoard (markers, then the corners between
-    them), then every corner refined by refine_saddle at full resolution and checked against
-    the grid of its neighbours. Partial views work.
+    them; where OpenCV rejects the whole board for one marker out of place, again without the
+    markers :func:`consistent_markers` leaves out), then every corner refined by refine_saddle
+    at full resolution and checked against the grid of its neighbours. Partial views work.
     """
 
     squares_x: int
@@ -558,9 +559,21 @@ class CharucoTarget(_GridTarget):
         if problem:
             return _fail(problem, diag)
         board = self.opencv_board()
-        corners, cids, mcorners, mids = _charuco_detector(board).detectBoard(gray)
+        detector = _charuco_detector(board)
+        corners, cids, mcorners, mids = detector.detectBoard(gray)
         diag["markers"] = 0 if mids is None else int(len(mids))
         diag["opencv_corners"] = 0 if cids is None else int(len(cids))
+        if (cids is None or len(cids) < MIN_POINTS) and diag["markers"] >= 2:
+            # OpenCV rejects the whole board when one marker is out of place (its checkMarkers):
+            # a false marker read from the background, or a second copy of an id. Leave out
+            # the markers their neighbours disagree with and interpolate from the others.
+            keep = consistent_markers(board, mcorners, mids)
+            diag["markers_left_out"] = int(len(mids) - keep.sum())
+            if diag["markers_left_out"] and keep.sum() >= 2:
+                kept_corners = tuple(c for c, k in zip(mcorners, keep, strict=True) if k)
+                corners, cids, _, _ = detector.detectBoard(gray, markerCorners=kept_corners,
+                                                           markerIds=mids[keep])
+                diag["opencv_corners"] = 0 if cids is None else int(len(cids))
         diag["t_opencv_ms"] = 1e3 * (time.perf_counter() - t0)
         if cids is None or len(cids) < MIN_POINTS:
             return _fail(f"no ChArUco board found ({diag['markers']} markers of this board, "
@@ -568,6 +581,42 @@ class CharucoTarget(_GridTarget):
         ids = cids.ravel().astype(np.int64)
         px = corners.reshape(-1, 2).astype(np.float64)
         return self._grid_result(gray, px, ids, True, diag, t0)
+
+
+def consistent_markers(board, marker_corners, marker_ids, tolerance: float = 0.35) -> np.ndarray:
+    """(M,) bool: which of the M detected markers agree with their neighbours on the board.
+
+    ``marker_corners``: M arrays of (1, 4, 2) px, ``marker_ids`` (M, 1), as OpenCV's marker
+    detection gives them. Each marker's four corners give its own affine map from the board
+    (mm) to the image (px), and the median over it and its neighbours its local map. Two markers whose centres lie within three squares of each other
+    on the board agree when the image vector between their centres is the board vector mapped
+    by the mean of their two local maps, to within ``tolerance`` of its length; a marker is kept when
+    it agrees with more than half of its neighbours. A marker with no neighbour, or with an id
+    not on this board, is left out (it gives no ChArUco corner)."""
+    index = {int(i): k for k, i in enumerate(np.asarray(board.getIds()).ravel())}
+    ids = np.asarray(marker_ids).ravel().astype(int)
+    on_board = np.array([i in index for i in ids])
+    if on_board.sum() < 2:
+        return np.zeros(len(ids), bool)
+    obj = board.getObjPoints()
+    quad_px = np.array([np.asarray(c, float).reshape(4, 2) for c in marker_corners])
+    quad_mm = np.array([np.asarray(obj[index[i]], float)[:, :2] if i in index else np.full((4, 2), np.nan)
+                        for i in ids])
+    centre_px, centre_mm = quad_px.mean(1), quad_mm.mean(1)
+    # each marker's linear map board -> image (2, 2), least squares over its four corners
+    d_mm, d_px = quad_mm - centre_mm[:, None], quad_px - centre_px[:, None]
+    linear = np.linalg.pinv(np.nan_to_num(d_mm)) @ d_px                  # (M, 2, 2): row vectors
+    board_vec = centre_mm[None] - centre_mm[:, None]                     # (M, M, 2) mm
+    image_vec = centre_px[None] - centre_px[:, None]
+    distance_mm = np.linalg.norm(board_vec, axis=2)
+    near = (distance_mm > 0) & (distance_mm <= 3.0 * float(board.getSquareLength()))  # not the same id
+    # the median map of each marker's neighbourhood: one marker's four corners are few and,
+    # on a small marker, noisy, and a false marker among them moves a median little
+    local = np.array([np.median(linear[row | (np.arange(len(ids)) == j)], axis=0) for j, row in enumerate(near)])
+    maps = 0.5 * (local[:, None] + local[None])
+    expected = np.einsum("ijk,ijkl->ijl", np.nan_to_num(board_vec), maps)
+    agree = near & (np.linalg.norm(image_vec - expected, axis=2) <= tolerance * np.linalg.norm(expected, axis=2))
+    return on_board & near.any(1) & (2 * agree.sum(1) > near.sum(1))
 
 
 def _charuco_detector(board):
