@@ -38,9 +38,11 @@ COARSE_READING_MM = [1123.0, 679.0]
 
 
 @pytest.fixture(scope="module")
-def charuco_run(tmp_path_factory, small_cell, recorded_run):
-    """ONE ``armcal run --yes`` of the ChArUco cell with COARSE_BOARD and a reduced routine
-    (FEWER_POSES, SPHERE_POINTS); step 0 calibrates the camera (the cell gives no model)."""
+def charuco_run(tmp_path_factory, small_cell, recorded_run, at_half_resolution):
+    """ONE ``armcal run --yes`` of the ChArUco cell with COARSE_BOARD, a reduced routine
+    (FEWER_POSES, SPHERE_POINTS) and the camera at half resolution (conftest.py; 24 -> 16 CPU s,
+    0.2490 -> 0.0127 mm at 1080p, 0.2492 -> 0.0126 mm at 960 x 540); step 0 calibrates the
+    camera (the cell gives no model)."""
     tmp = tmp_path_factory.mktemp("charuco")
     path = small_cell(tmp, "sim-edv6007-charuco.yaml", **FEWER_POSES)
     (tmp / "board.yaml").write_text(yaml.safe_dump(COARSE_BOARD, sort_keys=False))
@@ -49,7 +51,7 @@ def charuco_run(tmp_path_factory, small_cell, recorded_run):
     cell["routine"]["joint"]["board_measured_mm"] = COARSE_READING_MM
     cell["routine"]["sphere"]["points"] = SPHERE_POINTS
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
-    return recorded_run(tmp, path)
+    return recorded_run(tmp, at_half_resolution(path))
 
 
 @pytest.mark.long_run
