@@ -33,26 +33,36 @@ class Said(Progress):
 ON_OFF_CAMERA_RUN = pytest.mark.xdist_group("joint_off_camera_run")
 
 
+# The truth is the shipped camera at half resolution (conftest.py's at_half_resolution: f 277.13,
+# principal point (479.5, 269.5), k1 -0.035); the model the routine is handed is that camera off
+# by what an earlier calibration leaves (at 1080p: f +0.3 %, cx +1.5 px, k1 -0.033).
+TRUE_F, TRUE_CX, TRUE_K1 = 554.26 / 2, 479.5, -0.035
+
+
 @pytest.fixture(scope="module")
-def off_camera_run(tmp_path_factory):
+def off_camera_run(tmp_path_factory, at_half_resolution):
     tmp = tmp_path_factory.mktemp("joint")
-    cam = load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml")
-    cam["camera_matrix"][0][0] *= 1.003
-    cam["camera_matrix"][1][1] *= 1.003
-    cam["camera_matrix"][0][2] += 1.5
-    cam["dist_coeffs"][0] = -0.033
-    (tmp / "off.yaml").write_text(yaml.safe_dump(cam))
-    cell = load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml")   # the truth is the shipped camera
+    cell = load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml")
     cell["robot"] = str(ROOT / "robots" / "edv6007.yaml")
     cell["board"] = str(ROOT / "boards" / "default.yaml")
-    cell["camera"]["model"] = str(tmp / "off.yaml")
-    cell["camera"]["simulated_model"] = str(ROOT / "cameras" / "sim-1080p-120.yaml")
+    cell["camera"]["model"] = cell["camera"]["simulated_model"] = str(ROOT / "cameras" / "sim-1080p-120.yaml")
     cell["controller"]["map"] = str(ROOT / "controllers" / "default-modbus.yaml")
     cell["routine"]["hand_eye"] = {"joint6_deg": [-60, -30, 0, 30, 60], "joint5_deg": [-45, -20, 0, 20, 45]}
     cell["routine"]["board_frame"] = {"travel_mm": 100, "steps": 5}
     cell["routine"]["sphere"]["points"] = 30
     cell["routine"]["verification_points"] = 6
     path = tmp / "cell.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    at_half_resolution(path)
+    cell = load_yaml(path)
+    cam = load_yaml(Path(cell["camera"]["simulated_model"]))
+    assert cam["camera_matrix"][0][0] == TRUE_F and cam["camera_matrix"][0][2] == TRUE_CX
+    cam["camera_matrix"][0][0] *= 1.003
+    cam["camera_matrix"][1][1] *= 1.003
+    cam["camera_matrix"][0][2] += 0.75
+    cam["dist_coeffs"][0] = -0.033
+    (tmp / "off.yaml").write_text(yaml.safe_dump(cam))
+    cell["camera"]["model"] = str(tmp / "off.yaml")
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
     progress = Said()
     live = LiveSession.open(str(path), str(tmp / "session"), progress=progress)
@@ -70,10 +80,10 @@ def test_off_camera_model_is_said_and_refined(off_camera_run):
     assert not fit["fits"] and fit["median_view_rms_px"] > 0.3
     assert any("camera model does not fit" in line for line in off_camera_run["said"])
     intr = data["joint"]["intrinsics"]
-    assert abs(intr["fx"]["value"] - 554.26) < 0.2        # was 555.92
-    assert abs(intr["cx"]["value"] - 959.5) < 0.2         # was 961.0
-    assert abs(intr["k1"]["value"] + 0.035) < 1e-3        # was -0.033
-    assert data["joint"]["residuals"]["rms_px"] < 0.06
+    assert abs(intr["fx"]["value"] - TRUE_F) < 0.1         # was 277.96
+    assert abs(intr["cx"]["value"] - TRUE_CX) < 0.1        # was 480.25
+    assert abs(intr["k1"]["value"] - TRUE_K1) < 1e-3       # was -0.033
+    assert data["joint"]["residuals"]["rms_px"] < 0.03
     assert not result.contradicted
 
 
