@@ -248,9 +248,12 @@ def test_watchdog_stops_a_move_when_the_heartbeat_stalls(arm, rmap, edv6007):
 
 
 
-def test_sim_controller_prints_no_pymodbus_frame_dumps_without_verbose(tmp_path):
+def test_sim_controller_prints_no_pymodbus_frame_dumps_without_verbose(tmp_path, sigint_as_in_a_terminal):
     """A malformed frame sent to `armcal sim-controller` (a real process on loopback) is not
-    echoed as pymodbus' ERROR line with its dump of the last frames (issue 23)."""
+    echoed as pymodbus' ERROR line with its dump of the last frames (issue 23). The server is
+    then stopped with Ctrl-C, after it has handled the frames, instead of serving on to the end
+    of its --duration."""
+    import signal
     import socket
     import subprocess
     import sys
@@ -260,7 +263,8 @@ def test_sim_controller_prints_no_pymodbus_frame_dumps_without_verbose(tmp_path)
         port = s.getsockname()[1]
     proc = subprocess.Popen([sys.executable, "-m", "armcal.tools.cli", "sim-controller", "--cell",
                              "cells/sim-edv6007-ideal.yaml", "--modbus", f"127.0.0.1:{port}",
-                             "--duration", "4"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                             "--duration", "60"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=sigint_as_in_a_terminal)
     try:
         assert proc.stdout is not None
         lines = []
@@ -268,13 +272,16 @@ def test_sim_controller_prints_no_pymodbus_frame_dumps_without_verbose(tmp_path)
             line = proc.stdout.readline()
             assert line, f"sim-controller ended: {lines}"
             lines.append(line)
-        with socket.create_connection(("127.0.0.1", port), timeout=5) as conn:
-            conn.sendall(b"\x00\x01\x00\x05\x00\x02\x01\x03")          # protocol id 5: invalid
-            # a valid read behind it: the server answers it or drops the connection only once it
-            # has handled the bad frame (a reply or an EOF, not a timeout)
-            conn.sendall(b"\x00\x02\x00\x00\x00\x06\x01\x03\x00\x00\x00\x01")
-            reply = conn.recv(64)
-            assert reply == b"" or reply[:2] == b"\x00\x02", reply
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as bad, \
+                socket.create_connection(("127.0.0.1", port), timeout=5) as good:
+            bad.sendall(b"\x00\x01\x00\x05\x00\x02\x01\x03")           # protocol id 5: invalid
+            # a valid read on a second connection, sent after the bad frame reached the server's
+            # socket: its reply comes from the same event loop once it has read the bad frame
+            # (pymodbus answers nothing more on the bad frame's connection: a client times out)
+            good.sendall(b"\x00\x02\x00\x00\x00\x06\x01\x03\x00\x00\x00\x01")
+            reply = good.recv(64)
+            assert reply[:2] == b"\x00\x02", reply
+        proc.send_signal(signal.SIGINT)
         rest, _ = proc.communicate(timeout=30)
     finally:
         proc.kill()
