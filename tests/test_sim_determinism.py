@@ -25,7 +25,7 @@ pytestmark = pytest.mark.xdist_group("realistic_run")
 def test_two_runs_of_the_realistic_cell_write_the_same_results(realistic_run, tmp_path):
     """conftest.py's realistic_run against a second run of the same cell with its timing
     changed everywhere a timing can enter: the frames rendered in this process instead of the
-    render workers, another status-poll period, the simulated arm 10 times faster than wall
+    render workers, another status-poll period, the simulated arm 100 times faster than wall
     time instead of 25 (and the routine's wall settle scaled to the same simulated 0.05 s).
     results.json, TRUE error included, is the same byte for byte."""
     from armcal.tools import run
@@ -33,8 +33,8 @@ def test_two_runs_of_the_realistic_cell_write_the_same_results(realistic_run, tm
     cell = yaml.safe_load(realistic_run["cell"].read_text())
     cell["simulation"]["render_processes"] = 0
     cell["controller"]["poll_period_s"] = 0.011
-    cell["simulation"]["time_scale"] = 10
-    cell["routine"]["settle_s"] = 0.005
+    cell["simulation"]["time_scale"] = 100
+    cell["routine"]["settle_s"] = 0.0005
     path = tmp_path / "cell.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
     printed = io.StringIO()
