@@ -13,6 +13,8 @@ replayed, and its results must equal the uninterrupted run's.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import shutil
@@ -171,6 +173,19 @@ def armcal(*argv, hook: dict | None = None) -> subprocess.CompletedProcess:
                           preexec_fn=_default_signals)
 
 
+def armcal_here(*argv) -> subprocess.CompletedProcess:
+    """``armcal`` without a hook, run in this process (``armcal run`` or ``armcal replay``): the
+    resumes that finish a session and the replays, a process's start and imports fewer each;
+    what they are tested for (the session they read, the results they write) is the same, and
+    conftest.py's autouse fixtures check that nothing (thread, socket, signal handler) is left."""
+    from armcal.tools import replay, run
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = {"run": run.main, "replay": replay.main}[argv[0]](list(argv[1:]))
+    return subprocess.CompletedProcess(list(argv), code, out.getvalue(), err.getvalue())
+
+
 def armcal_started(*argv, hook: dict) -> subprocess.Popen:
     """``armcal`` with ``hook`` as a running process whose stdin the test writes."""
     return subprocess.Popen(_command(argv, hook), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -218,7 +233,7 @@ def _run_chain(baseline, name: str, hooks: list[dict]) -> tuple[Path, list[int]]
     for i, hook in enumerate(hooks):
         argv = ["run", "--cell", cell, "--session", str(session), "--quiet"] + (["--resume"] if i else [])
         codes.append(armcal(*argv, hook=hook).returncode)
-    final = armcal("run", "--cell", cell, "--session", str(session), "--quiet", "--resume")
+    final = armcal_here("run", "--cell", cell, "--session", str(session), "--quiet", "--resume")
     assert final.returncode == 0, final.stderr
     return session, codes
 
@@ -230,7 +245,7 @@ def _check_resumed_and_replayed(baseline, session: Path, n_runs: int) -> str:
     # every pose measured exactly once over all runs, the same poses as the uninterrupted run
     assert sorted(observations(session)) == sorted(baseline["observations"])
     assert (session / "results" / "results.json").read_bytes() == baseline["results"]
-    replayed = armcal("replay", str(session), "--quiet")
+    replayed = armcal_here("replay", str(session), "--quiet")
     assert replayed.returncode == 0, replayed.stderr
     assert "results.json is byte-identical to the live run's" in replayed.stdout
     return replayed.stdout
@@ -291,10 +306,10 @@ def test_torn_completed_line_replays_and_resumes(baseline):
     assert json.loads(data[last:])["kind"] == "completed"
     epath.write_bytes(data[: last + 12])
     assert SessionReader(session).torn_tail
-    replayed = armcal("replay", str(session), "--quiet")
+    replayed = armcal_here("replay", str(session), "--quiet")
     assert replayed.returncode == 0, replayed.stderr
     assert "never completed" in replayed.stdout
-    resumed = armcal("run", "--cell", str(baseline["cell"]), "--session", str(session), "--quiet", "--resume")
+    resumed = armcal_here("run", "--cell", str(baseline["cell"]), "--session", str(session), "--quiet", "--resume")
     assert resumed.returncode == 0, resumed.stderr
     _check_resumed_and_replayed(baseline, session, 2)
 
@@ -368,7 +383,7 @@ def test_sigterm_and_sighup_stop_the_arm_like_ctrl_c(baseline):
         assert [e["kind"] for e in events[last_move + 1:-2]] in ([], ["observation"])
         assert (stop["op"], stop["request"], stop["reply"]["accepted"]) == ("stop", {"reason": "interrupt"}, True)
         assert marker["kind"] == "interrupted" and marker["payload"] == {"reason": name}
-    final = armcal("run", "--cell", cell, "--session", str(session), "--quiet", "--resume")
+    final = armcal_here("run", "--cell", cell, "--session", str(session), "--quiet", "--resume")
     assert final.returncode == 0, final.stderr
     _check_resumed_and_replayed(baseline, session, 3)
 
@@ -417,7 +432,7 @@ def test_a_full_disk_is_a_clear_error_and_the_session_resumes_and_replays(baseli
         if i == 1:  # the resume removed the links left for the frames after the failed one
             assert not list(images.glob(".*.tmp"))
     plot.unlink()  # space again
-    final = armcal("run", "--cell", cell, "--session", str(session), "--quiet", "--resume")
+    final = armcal_here("run", "--cell", cell, "--session", str(session), "--quiet", "--resume")
     assert final.returncode == 0, final.stderr
     _check_resumed_and_replayed(baseline, session, len(faults) + 1)
 
@@ -429,7 +444,7 @@ def _copy(baseline, name: str) -> Path:
 
 
 def _resume(baseline, session: Path) -> subprocess.CompletedProcess:
-    return armcal("run", "--cell", str(baseline["cell"]), "--session", str(session), "--quiet", "--resume")
+    return armcal_here("run", "--cell", str(baseline["cell"]), "--session", str(session), "--quiet", "--resume")
 
 
 @FAULT_REFUSALS
@@ -438,7 +453,7 @@ def test_damaged_session_folders_are_one_line_errors(baseline):
     session = _copy(baseline, "events-folder")
     (session / fmt.EVENTS).unlink()
     (session / fmt.EVENTS).mkdir()
-    for done in (armcal("replay", str(session), "--quiet"), _resume(baseline, session)):
+    for done in (armcal_here("replay", str(session), "--quiet"), _resume(baseline, session)):
         assert done.returncode == 4, done.stderr
         _one_error_line(done.stderr, f"{session / fmt.EVENTS}: is a folder")
     session = _copy(baseline, "images-file")
