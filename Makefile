@@ -38,9 +38,14 @@ demo: $(STAMP)
 # the tests that share one recorded run (marked xdist_group) go to one worker, which records
 # it once. `.venv/bin/python -m pytest -q` runs the same tests in one process.
 TEST_WORKERS ?= 2
+# Bytecode (and pytest's rewritten test modules) cached under .cache/pycache, also where the
+# environment sets PYTHONDONTWRITEBYTECODE, as the development machine does: otherwise every
+# worker's collection and every test's child process (`armcal run` in a subprocess) compiles
+# every module again (docs/development.md, "Tests").
+TEST_PYCACHE := $(CURDIR)/.cache/pycache
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
+	PYTHONDONTWRITEBYTECODE= PYTHONPYCACHEPREFIX=$(TEST_PYCACHE) $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 # ruff (lint + import order) over the packages, the tests and the benchmarks, and mypy (types)
 # over the packages; settings in pyproject.toml. mypy needs the installed module names (armcal.drivers, ...), which the editable install
