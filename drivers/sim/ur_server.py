@@ -47,6 +47,7 @@ import asyncio
 import logging
 import re
 import threading
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -261,14 +262,15 @@ class URSimServer(ServerThread):
                 if reply is not None:
                     writer.write(reply)
                     await writer.drain()
-                if ptype == rp.START and conn.started and conn.sender is None:
-                    conn.sender = asyncio.create_task(self._send_data(conn))
+                if ptype == rp.START and conn.started and conn.sender is None and conn.outputs is not None:
+                    conn.sender = _DataStream(self, conn, asyncio.get_running_loop())
+                    conn.sender.start()
                 if ptype == rp.PAUSE and conn.sender is not None:
-                    conn.sender.cancel()
+                    conn.sender.stop()
                     conn.sender = None
         finally:
             if conn.sender is not None:
-                conn.sender.cancel()
+                conn.sender.stop()
             with self._lock:
                 for name in [n for n, owner in self._inputs_held.items() if owner is conn]:
                     del self._inputs_held[name]
@@ -337,20 +339,6 @@ class URSimServer(ServerThread):
             for name, value in recipe.unpack(payload).items():
                 index = int(name.rsplit("_", 1)[1])
                 (self._int_in if "_int_" in name else self._double_in)[index] = value
-
-    async def _send_data(self, conn: _RtdeConnection) -> None:
-        """Data packages every period; a package that would queue behind unread ones is skipped."""
-        loop = asyncio.get_running_loop()
-        next_t = loop.time()
-        recipe = conn.outputs
-        while conn.started and recipe is not None:
-            if conn.writer.transport.get_write_buffer_size() < 64 * 1024:
-                conn.writer.write(rp.encode(rp.DATA_PACKAGE, recipe.pack(self.outputs(recipe.names))))
-            next_t += conn.period_s
-            now = loop.time()
-            if next_t < now - conn.period_s:
-                next_t = now                    # fell behind: skip, do not burst
-            await asyncio.sleep(max(0.0, next_t - now))
 
     # --- the script interface ------------------------------------------------------------
 
@@ -575,6 +563,51 @@ class URSimServer(ServerThread):
             return self._int_out[index]
 
 
+class _DataStream(threading.Thread):
+    """The data packages of one started RTDE connection, every period on absolute deadlines;
+    a package that would queue behind unread ones is skipped, and when the stream falls behind
+    it skips ahead instead of bursting, as the controller does.
+
+    A thread, not a task of the server's asyncio loop: the loop's timers wake at the poller's
+    millisecond resolution (epoll), which at 500 Hz spread the intervals from 0.2 to 3.4 ms
+    (5th to 95th percentile) around a median of 2.19 ms, where a real controller's stream is
+    periodic. An event's timed wait here wakes within microseconds; the package is built
+    (under the server's lock) at its deadline and handed to the loop to write."""
+
+    def __init__(self, server: URSimServer, conn: _RtdeConnection, loop: asyncio.AbstractEventLoop):
+        super().__init__(name="simulated UR RTDE data", daemon=True)
+        self._server, self._conn, self._loop = server, conn, loop
+        self._stopped = threading.Event()
+
+    def stop(self) -> None:
+        """End the stream; returns once the thread has (at most one period)."""
+        self._stopped.set()
+        if self is not threading.current_thread():
+            self.join(timeout=1.0)
+
+    def run(self) -> None:
+        recipe, period = self._conn.outputs, self._conn.period_s
+        assert recipe is not None
+        next_t = time.monotonic()
+        while not self._stopped.is_set():
+            data = rp.encode(rp.DATA_PACKAGE, recipe.pack(self._server.outputs(recipe.names)))
+            try:
+                self._loop.call_soon_threadsafe(self._write, data)
+            except RuntimeError:         # the loop is closed: the server has stopped
+                return
+            next_t += period
+            now = time.monotonic()
+            if next_t < now - period:
+                next_t = now             # fell behind: skip, do not burst
+            self._stopped.wait(max(0.0, next_t - now))
+
+    def _write(self, data: bytes) -> None:
+        writer = self._conn.writer
+        if (not self._stopped.is_set() and self._conn.started and not writer.is_closing()
+                and writer.transport.get_write_buffer_size() < 64 * 1024):
+            writer.write(data)
+
+
 class _RtdeConnection:
     """One RTDE client: its protocol version, recipes, and whether it is started."""
 
@@ -585,7 +618,7 @@ class _RtdeConnection:
         self.inputs: dict[int, rp.Recipe] = {}
         self.period_s = 1.0 / V1_FREQUENCY_HZ
         self.started = False
-        self.sender: asyncio.Task | None = None
+        self.sender: _DataStream | None = None
 
     def warn(self, text: str) -> None:
         """A text message (error level) to this client."""
