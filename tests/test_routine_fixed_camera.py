@@ -1,7 +1,8 @@
 """`armcal run` end to end with a FIXED camera (cells/sim-edv6007-eye-to-hand.yaml: the camera
 in the base frame, the board on the flange): step 0 calibrates the camera, the sphere of views
 is planned on the controller's limits, the eye-to-hand joint estimate identifies the arm, its
-TRUE error falls far below the nominal arm's, and `armcal replay` reproduces the run.
+TRUE error falls far below the nominal arm's, a run interrupted in its sphere sweep resumes
+without measuring a pose twice, and `armcal replay` reproduces the run.
 
 Kept cheap (docs/development.md, "Long tests first"): a 960 x 540 sensor (the shipped camera
 at half resolution), 24 sphere and 6 verification views."""
@@ -34,11 +35,29 @@ def _half_resolution_cell(tmp, at_half_resolution) -> object:
     return at_half_resolution(path)
 
 
+SPHERE_DONE_AT_CTRL_C = 12
+"""Sphere poses measured when the first run is interrupted (Ctrl-C during the next move)."""
+
+
 @pytest.fixture(scope="module")
-def fixed_camera_run(tmp_path_factory, recorded_run, at_half_resolution):
-    """ONE ``armcal run --yes`` of the half-resolution eye-to-hand cell."""
+def fixed_camera_run(tmp_path_factory, at_half_resolution):
+    """ONE calibration of the half-resolution eye-to-hand cell, interrupted by Ctrl-C in the
+    middle of the sphere sweep and resumed to the end (as tests/test_routine_e2e.py does for
+    the flange camera)."""
+    from armcal.tools.routine.progress import Progress
+
+    from .conftest import no_leaks
+    from .test_routine_e2e import Hook, ctrl_c, during_next_move, run_live
+
     tmp = tmp_path_factory.mktemp("fixed_camera")
-    return recorded_run(tmp, _half_resolution_cell(tmp, at_half_resolution))
+    cell = _half_resolution_cell(tmp, at_half_resolution)
+    session = tmp / "session"
+    with no_leaks():
+        _, result, stop = run_live(cell, session, Hook("sphere", SPHERE_DONE_AT_CTRL_C, during_next_move(ctrl_c)))
+        assert stop is KeyboardInterrupt and result is None
+        _, result, stop = run_live(cell, session, Progress(quiet=True), resume=True)
+    assert stop is None
+    return {"cell": cell, "session": session, "tmp": tmp}
 
 
 @pytest.mark.long_run
@@ -64,6 +83,16 @@ def test_a_fixed_camera_cell_calibrates_end_to_end_and_replays(
     obs = [e["payload"] for e in events if e["kind"] == "observation"]
     assert {o["step"] for o in obs} == {"start", "centre", "sphere", "verify"}
     assert sum(o["ok"] for o in obs) >= 0.95 * len(obs)
+    # interrupted in the sphere sweep and resumed: no finished pose measured again, none lost
+    kinds = [e["kind"] for e in events]
+    assert kinds.count("run_start") == 2 and kinds.count("interrupted") == 1 and kinds[-1] == "completed"
+    keys = [(o["step"], o["label"]) for o in obs]
+    assert len(keys) == len(set(keys)), "a finished pose was measured twice"
+    resumed_at = [i for i, e in enumerate(events) if e["kind"] == "run_start"][1]
+    before = [e["payload"] for e in events[:resumed_at] if e["kind"] == "observation"]
+    # (the pose whose frame was taken before the Ctrl-C is measured while the arm moves on)
+    assert SPHERE_DONE_AT_CTRL_C <= sum(o["step"] == "sphere" for o in before) < 24
+    assert sum(o["step"] == "sphere" for o in obs) == data["poses"]["sphere_planned"] == 24
     # armcal replay re-measures every frame and writes the same results.json
     out = fixed_camera_run["tmp"] / "replay"
     printed = io.StringIO()
