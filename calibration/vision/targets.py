@@ -587,12 +587,13 @@ def consistent_markers(board, marker_corners, marker_ids, tolerance: float = 0.3
     """(M,) bool: which of the M detected markers agree with their neighbours on the board.
 
     ``marker_corners``: M arrays of (1, 4, 2) px, ``marker_ids`` (M, 1), as OpenCV's marker
-    detection gives them. Each marker's four corners give its own affine map from the board
-    (mm) to the image (px), and the median over it and its neighbours its local map. Two markers whose centres lie within three squares of each other
-    on the board agree when the image vector between their centres is the board vector mapped
-    by the mean of their two local maps, to within ``tolerance`` of its length; a marker is kept when
-    it agrees with more than half of its neighbours. A marker with no neighbour, or with an id
-    not on this board, is left out (it gives no ChArUco corner)."""
+    detection gives them. Each marker's four corners give its own linear map from the board
+    (mm) to the image (px); its local map is the median of those over it and its neighbours
+    (the markers whose centres lie within three squares of its own on the board). Two
+    neighbours agree when the image vector between their centres is the board vector mapped
+    by the mean of their two local maps, to within ``tolerance`` of its length; a marker is
+    kept when it agrees with more than half of its neighbours. A marker with no neighbour, or
+    with an id not on this board, is left out (it gives no ChArUco corner)."""
     index = {int(i): k for k, i in enumerate(np.asarray(board.getIds()).ravel())}
     ids = np.asarray(marker_ids).ravel().astype(int)
     on_board = np.array([i in index for i in ids])
