@@ -374,6 +374,82 @@ def test_glare_on_the_dark_squares_loses_no_corner(square_px, glare):
     assert err.max() < 0.25, err.max()
 
 
+def one_glared_square_view(scatter_px: float, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """(480, 640) uint8 view of a 9 x 6 chessboard (squares of 44 px, turned 8 deg, a little
+    perspective, blur 0.7 px) in which ONE dark square, board square (4, 2), is lifted from 35
+    to 95 grey levels: the glare of a glossy print on one square, as beside the corner of ViSP's
+    `franka_image-3.png` (docs/vision.md, "A corner whose saddle does not settle"). The print's
+    corners scatter by ``scatter_px`` (normal, each axis) about the grid, as a real print and
+    lens do (ViSP's corners reproject at 0.18-0.34 px RMS); the squares' edges follow them
+    (bilinear between the corners). Returns the image and every corner's true position (54, 2),
+    id order."""
+    cols, rows, size, square_px, ss = 9, 6, (640, 480), 44.0, 4
+    a = np.radians(8.0)
+    H = (np.array([[1, 0, (size[0] - 1) / 2], [0, 1, (size[1] - 1) / 2], [0, 0, 1]])
+         @ np.array([[1, 0, 0], [0, 1, 0], [2.0e-4, -1.0e-4, 1]])
+         @ np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+         @ np.array([[square_px, 0, -(cols + 1) / 2 * square_px], [0, square_px, -(rows + 1) / 2 * square_px],
+                     [0, 0, 1]]))
+    shift = np.random.default_rng(seed).normal(0.0, scatter_px / square_px, (rows + 2, cols + 2, 2))  # squares
+    Hi = np.linalg.inv(H)
+    o = (np.arange(ss) + 0.5) / ss - 0.5
+    xs = (np.arange(size[0])[:, None] + o).ravel()
+    out = np.empty((size[1], size[0]))
+    for y0 in range(0, size[1], 64):
+        y1 = min(size[1], y0 + 64)
+        X, Y = np.meshgrid(xs, (np.arange(y0, y1)[:, None] + o).ravel())
+        d = Hi[2, 0] * X + Hi[2, 1] * Y + Hi[2, 2]
+        u, v = (Hi[0, 0] * X + Hi[0, 1] * Y + Hi[0, 2]) / d, (Hi[1, 0] * X + Hi[1, 1] * Y + Hi[1, 2]) / d
+        iu, iv = np.clip(np.floor(u), 0, cols).astype(int), np.clip(np.floor(v), 0, rows).astype(int)
+        fu, fv = np.clip(u - iu, 0, 1)[..., None], np.clip(v - iv, 0, 1)[..., None]
+        at = ((1 - fu) * (1 - fv) * shift[iv, iu] + fu * (1 - fv) * shift[iv, iu + 1]
+              + (1 - fu) * fv * shift[iv + 1, iu] + fu * fv * shift[iv + 1, iu + 1])
+        pu, pv = np.floor(u - at[..., 0]), np.floor(v - at[..., 1])      # the printed square
+        dark = (pu >= 0) & (pu <= cols) & (pv >= 0) & (pv <= rows) & ((pu + pv) % 2 == 0)
+        grey = np.where(dark, 35.0, 175.0) + 60.0 * (dark & (pu == 4) & (pv == 2))
+        out[y0:y1] = grey.reshape(y1 - y0, ss, size[0], ss).mean((1, 3))
+    r, c = np.divmod(np.arange(cols * rows), cols)
+    uv = np.column_stack([c + 1 + shift[r + 1, c + 1, 0], r + 1 + shift[r + 1, c + 1, 1], np.ones(len(r))]) @ H.T
+    return np.round(cv2.GaussianBlur(out, (0, 0), 0.7)).astype(np.uint8), uv[:, :2] / uv[:, 2:]
+
+
+GLARED_SQUARE_CORNERS = [12, 13, 21, 22]
+"""The ids of board square (4, 2)'s corners: corner (r, c) is at board (c + 1, r + 1)."""
+
+
+def test_a_corner_beside_one_glared_dark_square_is_kept_at_its_second_estimate():
+    """Each corner of the glared square lies between a dark square of 95 and one of 35 grey
+    levels. That breaks the point symmetry the saddle refinement tests (0.2 at most), and the
+    four were dropped, as the one corner of ViSP's real set was. cv2.cornerSubPix from the grid
+    estimate keeps them: each fits its neighbours no worse than the view's own corners do (their
+    95th percentile, in a print whose corners scatter by 0.2 px), and each lies within 0.15 px
+    of its true position (0.06-0.13 measured)."""
+    img, truth = one_glared_square_view(0.2)
+    target = ChessboardTarget(9, 6, 20.0)
+    det = target.detect(img)
+    assert det.ok, det.reason
+    assert np.array_equal(det.ids, target.all_ids())
+    assert det.diagnostics["not_refined"] == 4
+    assert det.diagnostics["second_estimate"] == 4
+    err = np.linalg.norm(det.pixels - truth[det.ids], axis=1)
+    assert err[GLARED_SQUARE_CORNERS].max() < 0.15, err[GLARED_SQUARE_CORNERS]
+    assert err.max() < 0.15
+
+
+def test_a_second_estimate_worse_than_the_views_own_corners_is_dropped():
+    """The same glared square on a print without scatter: the saddle puts every other corner
+    within 0.03 px of the grid, while cornerSubPix under the glare lands 0.1-0.2 px off. Such
+    a second estimate is worse than its view's corners, and the four are dropped."""
+    img, truth = one_glared_square_view(0.0)
+    target = ChessboardTarget(9, 6, 20.0)
+    det = target.detect(img)
+    assert det.ok, det.reason
+    assert np.array_equal(det.ids, np.setdiff1d(target.all_ids(), GLARED_SQUARE_CORNERS))
+    assert det.diagnostics["not_refined"] == 4
+    assert det.diagnostics.get("second_estimate", 0) == 0
+    assert np.linalg.norm(det.pixels - truth[det.ids], axis=1).max() < 0.05
+
+
 def test_detect_refuses_what_is_not_a_view_of_the_target(printed):
     for target, *_ in printed.values():
         assert target.detect(np.zeros((10, 10, 3), np.uint8)).reason == "image is not a 2-D uint8 gray image"

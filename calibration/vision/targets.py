@@ -63,6 +63,7 @@ from armcal.cell_config.numbers import plain_number
 
 from .board import MAX_ORIGIN_PX, MAX_SQUARE_MM, MIN_MARGIN_MM, BoardLayout, BoardSpec, build_layout
 from .detect import DetectorParams, _NotFound, _off_grid, detect_board, find_candidates, link_grid, refine_corners
+from .neighbour_fit import neighbour_residuals
 
 TARGET_KINDS = ("coded", "chessboard", "charuco", "circles")
 DEFAULT_MARGIN_MM = 15.0
@@ -232,29 +233,46 @@ class _GridTarget(Target):
     def _print_dict(self) -> dict:
         return {"margin_mm": plain_number(self.margin_mm), "px_per_mm": plain_number(self.px_per_mm)}
 
-    keeps_unrefined: ClassVar[bool] = False
-    """Keep a detector's own corner where the saddle refinement does not settle (ChArUco:
-    OpenCV refines its corners itself)."""
+    def _second_estimate(self, gray: np.ndarray, px: np.ndarray, step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The estimate kept for K corners whose saddle refinement did not settle: (K, 2) px
+        and (K,) bool, False where none is kept, from their first estimates ``px`` (K, 2) at
+        local steps ``step`` (K,) px. Default: none (the corner is dropped); the grid check
+        of :meth:`_grid_result` and :meth:`_second_fits` still have to pass every corner kept."""
+        return px, np.zeros(len(px), bool)
+
+    def _second_fits(self, rc: np.ndarray, px: np.ndarray, settled: np.ndarray, which: np.ndarray,
+                     step: np.ndarray) -> np.ndarray:
+        """(Q,) bool: which second estimates ``which`` (Q,) int (indices into the K points at
+        grid (row, column) ``rc`` (K, 2), image ``px`` (K, 2), local steps ``step`` (K,) px)
+        are kept, given the points ``settled`` (K,) bool that the saddle refinement settled on
+        (the grid check comes after). Default: all."""
+        return np.ones(len(which), bool)
 
     def _grid_result(self, gray: np.ndarray, px: np.ndarray, ids: np.ndarray, refine: bool,
                      diag: dict, t0: float) -> TargetDetection:
-        """Refine ``px`` (K, 2) of points ``ids`` (K,) (saddle refinement when ``refine``),
-        drop those that do not settle or lie off the grid of their neighbours, sort by id;
-        not ok when fewer than MIN_POINTS remain."""
+        """Refine ``px`` (K, 2) of points ``ids`` (K,) (saddle refinement when ``refine``; where
+        it does not settle, the target's :meth:`_second_estimate` or nothing), drop those with
+        no estimate or off the grid of their neighbours (and second estimates that
+        :meth:`_second_fits` refuses), sort by id; not ok when fewer than MIN_POINTS remain."""
         nc, nr, pitch, _ = self._grid()
         obj = self.object_points(ids)[:, :2]
         step = _local_step_px(obj, px, pitch)
         ok = np.isfinite(px).all(1)
         if refine:
             refined, ok_r = refine_corners(gray, np.where(ok[:, None], px, 0.0), step, _REFINE)
-            diag["not_refined"] = int((ok & ~ok_r).sum())
-            if self.keeps_unrefined:
-                # OpenCV's own sub-pixel corner stays where the saddle refinement does not settle
-                # (a corner against a marker, a blurred one): still a measurement, and the grid
-                # check below still has to pass it
-                px = np.where(ok_r[:, None], refined, px)
-            else:
-                px, ok = refined, ok & ok_r
+            unsettled = ok & ~ok_r
+            diag["not_refined"] = int(unsettled.sum())
+            second, ok_second = self._second_estimate(gray, px[unsettled], step[unsettled])
+            refined[unsettled] = second
+            px, ok = refined, ok & ok_r
+            second_at = np.flatnonzero(unsettled)[ok_second]
+            diag["second_estimate"] = 0
+            if len(second_at):
+                # judged before the grid check: a second estimate refused there would otherwise
+                # also take its neighbours' midpoint and parallelogram tests with it
+                fits = self._second_fits(np.column_stack([ids // nc, ids % nc]), px, ok, second_at, step)
+                ok[second_at[fits]] = True
+                diag["second_estimate"] = int(fits.sum())
         grid = np.full((nr, nc, 2), np.nan)
         grid[ids[ok] // nc, ids[ok] % nc] = px[ok]
         off = _off_grid(grid, ids // nc, ids % nc, _MAX_GRID_DEVIATION) & ok
@@ -271,6 +289,8 @@ class _GridTarget(Target):
 _REFINE = DetectorParams()
 """The coded detector's refinement settings (saddle, sigma 0.08 of the local step in 1..2 px,
 asymmetry < 0.2), used for every standard target's corners."""
+_SUBPIX = DetectorParams(refine="subpix")
+"""The coded detector's cornerSubPix settings: a chessboard's second estimate."""
 
 
 def _local_step_px(obj_xy: np.ndarray, px: np.ndarray, pitch_mm: float) -> np.ndarray:
@@ -359,6 +379,34 @@ class ChessboardTarget(_GridTarget):
 
     def _grid(self) -> tuple[int, int, float, float]:
         return self.cols, self.rows, self.square_mm, self.square_mm
+
+    def _second_estimate(self, gray: np.ndarray, px: np.ndarray, step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """cv2.cornerSubPix from the grid estimate where the saddle refinement does not settle
+        (half window 0.2 of the local step, 2-12 px; kept when it moves less than 0.4 of the
+        step), as the ChArUco target keeps OpenCV's cornerSubPix corner. The saddle's
+        point-symmetry test rejects a corner whose two dark squares differ in grey, as under
+        the glare of a glossy print, and there the saddle itself is biased towards the darker
+        square; cornerSubPix's gradient-orthogonality condition holds at an X-junction whatever
+        its squares' greys (docs/vision.md, "Glare": on ViSP's real set such a corner sits
+        0.11 px from the view's PnP prediction, the saddle 0.54 and OpenCV's 0.41)."""
+        return refine_corners(gray, px, step, _SUBPIX)
+
+    def _second_fits(self, rc: np.ndarray, px: np.ndarray, settled: np.ndarray, which: np.ndarray,
+                     step: np.ndarray) -> np.ndarray:
+        """A second estimate is kept where it fits the grid of its neighbours no worse than the
+        view's settled corners fit theirs: its distance from the homography of its settled
+        neighbours (:func:`~.neighbour_fit.neighbour_residuals`) at most the 95th percentile of
+        the same distance over the settled corners. The rule scales with the view itself (its
+        noise, blur, print); cornerSubPix is pulled by a shadow's or occluder's edge and by a
+        glare spot's gradient inside the squares, and such a corner is refused (docs/vision.md,
+        "A corner whose saddle does not settle")."""
+        everyone = np.flatnonzero(settled)
+        own = neighbour_residuals(rc, px, everyone, settled, step[everyone])
+        own = own[np.isfinite(own)]
+        if not len(own):
+            return np.zeros(len(which), bool)
+        res = neighbour_residuals(rc, px, which, settled, step[which])
+        return np.isfinite(res) & (res <= np.percentile(own, 95))
 
     @property
     def size_mm(self) -> tuple[float, float]:
@@ -523,10 +571,15 @@ class CharucoTarget(_GridTarget):
     margin_mm: float = DEFAULT_MARGIN_MM
     px_per_mm: float = DEFAULT_PX_PER_MM
     kind: ClassVar[str] = "charuco"
-    keeps_unrefined: ClassVar[bool] = True
 
     def _grid(self) -> tuple[int, int, float, float]:
         return self.squares_x - 1, self.squares_y - 1, self.square_mm, self.square_mm
+
+    def _second_estimate(self, gray: np.ndarray, px: np.ndarray, step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """OpenCV's own sub-pixel corner stays where the saddle refinement does not settle (a
+        corner against a marker, a blurred one): still a measurement (detectBoard refines its
+        corners with cv2.cornerSubPix)."""
+        return px, np.ones(len(px), bool)
 
     @property
     def size_mm(self) -> tuple[float, float]:
@@ -588,11 +641,12 @@ def consistent_markers(board, marker_corners, marker_ids, tolerance: float = 0.3
 
     ``marker_corners``: M arrays of (1, 4, 2) px, ``marker_ids`` (M, 1), as OpenCV's marker
     detection gives them. Each marker's four corners give its own affine map from the board
-    (mm) to the image (px), and the median over it and its neighbours its local map. Two markers whose centres lie within three squares of each other
-    on the board agree when the image vector between their centres is the board vector mapped
-    by the mean of their two local maps, to within ``tolerance`` of its length; a marker is kept when
-    it agrees with more than half of its neighbours. A marker with no neighbour, or with an id
-    not on this board, is left out (it gives no ChArUco corner)."""
+    (mm) to the image (px), and the median over it and its neighbours its local map. Two
+    markers whose centres lie within three squares of each other on the board agree when the
+    image vector between their centres is the board vector mapped by the mean of their two
+    local maps, to within ``tolerance`` of its length; a marker is kept when it agrees with
+    more than half of its neighbours. A marker with no neighbour, or with an id not on this
+    board, is left out (it gives no ChArUco corner)."""
     index = {int(i): k for k, i in enumerate(np.asarray(board.getIds()).ravel())}
     ids = np.asarray(marker_ids).ravel().astype(int)
     on_board = np.array([i in index for i in ids])
