@@ -26,15 +26,17 @@ def neighbour_residuals(rc: np.ndarray, px: np.ndarray, which: np.ndarray, fit_f
 
     ``rc`` (K, 2) int grid (row, column) of every point, ``px`` (K, 2) their image positions;
     ``scale_px`` (Q,) a length near one grid step at each queried point (normalises the fit).
-    Every point's fit is one direct linear transform, all of them in one batched SVD.
+    Every point's fit is one direct linear transform, all of them in one batched eigensolve.
     """
     which = np.asarray(which, np.int64)
-    off = np.array([(dr, dc) for dr in range(-NEIGHBOUR_RADIUS, NEIGHBOUR_RADIUS + 1)
-                    for dc in range(-NEIGHBOUR_RADIUS, NEIGHBOUR_RADIUS + 1) if (dr, dc) != (0, 0)])
-    index = {(int(r), int(c)): k for k, (r, c) in enumerate(rc) if fit_from[k]}
+    rad = NEIGHBOUR_RADIUS
+    off = np.array([(dr, dc) for dr in range(-rad, rad + 1) for dc in range(-rad, rad + 1) if (dr, dc) != (0, 0)])
     Q, M = len(which), len(off)
-    nb = np.array([[index.get((int(rc[q, 0] + dr), int(rc[q, 1] + dc)), -1) for dr, dc in off] for q in which],
-                  np.int64).reshape(Q, M)
+    # each fitting point's index at its grid cell (-1: none), padded by the radius
+    rc = np.asarray(rc, np.int64) - np.asarray(rc, np.int64).min(0) + rad
+    cell = np.full(tuple(rc.max(0) + rad + 1), -1, np.int64)
+    cell[rc[fit_from, 0], rc[fit_from, 1]] = np.flatnonzero(fit_from)
+    nb = cell[rc[which, 0][:, None] + off[:, 0], rc[which, 1][:, None] + off[:, 1]]      # (Q, M)
     have = nb >= 0
     # normalised coordinates: grid offsets (the neighbours' own), image offsets in steps
     x, y = off[None, :, 1].astype(np.float64), off[None, :, 0].astype(np.float64)
@@ -46,7 +48,9 @@ def neighbour_residuals(rc: np.ndarray, px: np.ndarray, which: np.ndarray, fit_f
     rows_u = np.stack([x, y, one, zero, zero, zero, -u * x, -u * y, -u], -1)
     rows_v = np.stack([zero, zero, zero, x, y, one, -v * x, -v * y, -v], -1)
     A = np.concatenate([rows_u, rows_v], 1) * np.concatenate([have, have], 1)[..., None]   # missing: zero rows
-    h = np.linalg.svd(A)[2][:, -1] if Q else np.zeros((0, 9))
+    # the DLT's solution: the eigenvector of A^T A of the smallest eigenvalue (the coordinates
+    # are a few units each, so the normal equations lose nothing that matters here)
+    h = np.linalg.eigh(np.einsum("qmi,qmj->qij", A, A))[1][:, :, 0] if Q else np.zeros((0, 9))
     with np.errstate(divide="ignore", invalid="ignore"):
         pred = np.column_stack([h[:, 2], h[:, 5]]) / h[:, 8:9]           # the homography at offset (0, 0)
     out = np.linalg.norm(pred, axis=1) * s[:, 0]
