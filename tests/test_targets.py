@@ -450,6 +450,28 @@ def test_a_second_estimate_worse_than_the_views_own_corners_is_dropped():
     assert np.linalg.norm(det.pixels - truth[det.ids], axis=1).max() < 0.05
 
 
+def test_the_neighbour_fit_measures_how_far_a_point_lies_off_its_neighbours_grid():
+    """On the exact image of a grid under a homography every point's residual is 0; a point
+    moved by (0.3, -0.4) px reads 0.5 px (its own fit leaves it out), and its neighbours, whose
+    fits include it, less. A point with fewer than 6 fitting neighbours gives NaN."""
+    from armcal.calibration.vision.neighbour_fit import neighbour_residuals
+
+    H = np.array([[30.0, 4.0, 100.0], [-3.0, 28.0, 80.0], [2e-3, -1e-3, 1.0]])
+    r, c = np.divmod(np.arange(54), 9)
+    uv = np.column_stack([c, r, np.ones(54)]) @ H.T
+    px = uv[:, :2] / uv[:, 2:]
+    every, step = np.ones(54, bool), np.full(54, 30.0)
+    assert np.abs(neighbour_residuals(np.column_stack([r, c]), px, np.arange(54), every, step)).max() < 1e-6
+    moved = px.copy()
+    moved[22] += [0.3, -0.4]
+    res = neighbour_residuals(np.column_stack([r, c]), moved, np.arange(54), every, step)
+    assert abs(res[22] - 0.5) < 1e-6
+    assert np.delete(res, 22).max() < 0.5
+    few = np.zeros(54, bool)
+    few[[0, 1, 2, 9, 10]] = True
+    assert np.isnan(neighbour_residuals(np.column_stack([r, c]), px, np.array([11]), few, step[:1]))[0]
+
+
 def test_detect_refuses_what_is_not_a_view_of_the_target(printed):
     for target, *_ in printed.values():
         assert target.detect(np.zeros((10, 10, 3), np.uint8)).reason == "image is not a 2-D uint8 gray image"
