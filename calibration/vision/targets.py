@@ -385,10 +385,12 @@ class ChessboardTarget(_GridTarget):
         (half window 0.2 of the local step, 2-12 px; kept when it moves less than 0.4 of the
         step), as the ChArUco target keeps OpenCV's cornerSubPix corner. The saddle's
         point-symmetry test rejects a corner whose two dark squares differ in grey, as under
-        the glare of a glossy print, and there the saddle itself is biased towards the darker
-        square; cornerSubPix's gradient-orthogonality condition holds at an X-junction whatever
-        its squares' greys (docs/vision.md, "Glare": on ViSP's real set such a corner sits
-        0.11 px from the view's PnP prediction, the saddle 0.54 and OpenCV's 0.41)."""
+        the glare of a glossy print, and there the saddle itself is pulled into the lighter of
+        the two; cornerSubPix's gradient-orthogonality condition holds along the edges of an
+        X-junction whatever its squares' greys. On ViSP's real set such a corner sits 0.11 px
+        from the view's PnP prediction, its saddle 0.54 and OpenCV's corner 0.41 px
+        (docs/vision.md, "A corner whose saddle does not settle"). :meth:`_second_fits`
+        decides whether it is kept."""
         return refine_corners(gray, px, step, _SUBPIX)
 
     def _second_fits(self, rc: np.ndarray, px: np.ndarray, settled: np.ndarray, which: np.ndarray,
