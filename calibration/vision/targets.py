@@ -41,7 +41,10 @@ Grids with cols == rows are refused (a quarter turn would also look the same).
 
 Sub-pixel: every chessboard and ChArUco corner is refined at full resolution by armcal's
 saddle refinement (:func:`~.detect.refine_saddle`, through :func:`~.detect.refine_corners`)
-from the first estimate (armcal's saddle grid or OpenCV's corners); circle centres are the
+from the first estimate (armcal's saddle grid or OpenCV's corners); where it does not settle,
+a ChArUco corner keeps OpenCV's position and a chessboard corner cv2.cornerSubPix's, if that
+fits its neighbours as well as the view's settled corners (:meth:`ChessboardTarget._second_fits`),
+else it is dropped; circle centres are the
 blob centres of cv2.findCirclesGrid with the perspective shift of a disc's image centroid
 removed (:func:`_unbias_disc_centres`).
 """
