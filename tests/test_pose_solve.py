@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from armcal.calibration.joint.pose_model import SETUPS, PoseModel
+from armcal.calibration.joint.pose_model import SETUPS, PoseModel, PoseViews
 from armcal.calibration.joint.pose_solve import solve_poses
 from armcal.calibration.joint.pose_synthetic import PoseTruth, synthetic_pose_views
+from armcal.calibration.poses import invert_transform, so3_exp, transform
 from armcal.calibration.vision.camera_model import CameraModel
 from armcal.calibration.vision.projection import project, project_jacobian
 from armcal.cell_config.errors import IdentificationError, InputDataError
@@ -184,3 +185,88 @@ def test_many_views_that_disagree_with_their_poses_are_refused():
         data.T_base_flange[v, :3, 3] += rng.normal(0, 20, 3)
     with pytest.raises(IdentificationError, match="disagree with their reported flange poses"):
         solve_poses(data, "eye-in-hand", CAMERA.image_size, camera=CAMERA, max_dropped=0.2)
+
+
+# --- the predicted held-out RMS with few views (issue 20, "Uncertainty") ---------------------
+
+# a robot whose pose error depends on where it is: per 100 mm of flange travel from the
+# workspace's centre, mm and rad at the flange (the arm's smooth part), plus a white part
+G_T = 0.75 * np.array([[0.8, -0.3, 0.2], [0.1, 0.6, -0.4], [-0.5, 0.2, 0.7]])
+G_W = 0.75 * np.deg2rad(np.array([[0.05, 0.0, -0.03], [0.02, -0.04, 0.0], [0.0, 0.03, 0.05]]))
+WHITE_PX2 = 0.3
+"""The white part's pixel variance per coordinate: each view's white error is drawn from the
+"pixel" model's own covariance ``s2 G_v^-1``, so that part is the estimator's model exactly."""
+
+
+def _pose_dependent_views(truth: PoseTruth, n_views: int, centre_mm: np.ndarray,
+                          rng: np.random.Generator):
+    """``n_views`` views whose reported flange poses are the true ones off by the smooth
+    error at their flange position plus a white error of known covariance ``s2 G_v^-1``
+    (``G_v``: the view's ``J^T J`` per pixel coordinate at the truth)."""
+    data, T_true = synthetic_pose_views(truth, POINTS, n_views, rng, pose_noise_mm=0.0, pose_noise_deg=0.0)
+    m = PoseModel(truth.setup, data, 5, 0.0, (0, 200, 0, 140), truth.T_L[:3, :3], truth.T_R[:3, :3])
+    x = np.zeros(m.n_total)
+    x[m.s_intr] = [1000, 1002, 640, 478, -0.2, 0.1, 0.001, -0.0005, 0.01]
+    x[m.s_L_t], x[m.s_R_t] = truth.T_L[:3, 3], truth.T_R[:3, 3]
+    x[m.s_geom] = truth.geometry
+    b = data.bounds()
+    reported = []
+    for v in range(n_views):
+        _, _, Jl = m.jacobian(x, T_true[v], data.points[b[v]:b[v + 1]])
+        J2 = Jl.reshape(-1, 6)
+        white = rng.multivariate_normal(np.zeros(6), WHITE_PX2 * np.linalg.inv(J2.T @ J2 / len(J2)))
+        d = (T_true[v, :3, 3] - centre_mm) / 100.0
+        E = np.r_[G_T @ d, G_W @ d] + white
+        reported.append(T_true[v] @ invert_transform(transform(so3_exp(E[3:]), E[:3])))
+    return PoseViews(np.array(reported), data.view, data.points, data.pixels, data.ids)
+
+
+def _monte_carlo(n_views: int, trials: int) -> tuple[float, float, float]:
+    """Over ``trials`` worlds (fixed seeds): the measured and predicted held-out mean squares
+    (px^2, pooled over 10 new views a world and over the worlds) and the predicted one
+    without :attr:`PoseResult.prediction_scale` (the plug-in), each over the measured:
+    returns (predicted / measured, plug-in / measured, median prediction_scale)."""
+    measured = predicted = plug_in = 0.0
+    scales = []
+    for t in range(trials):
+        rng = np.random.default_rng(100 + t)
+        truth = PoseTruth.draw("eye-in-hand", CAMERA, rng)
+        _, T_centre = synthetic_pose_views(truth, POINTS, 20, np.random.default_rng(7))
+        centre = T_centre[:, :3, 3].mean(axis=0)
+        data = _pose_dependent_views(truth, n_views, centre, rng)
+        held = _pose_dependent_views(truth, 10, centre, np.random.default_rng(900 + t))
+        res = solve_poses(data, "eye-in-hand", CAMERA.image_size, camera=CAMERA)
+        scales.append(res.prediction_scale)
+        b = held.bounds()
+        for v in range(held.n_views):
+            P, uv = held.points[b[v]:b[v + 1]], held.pixels[b[v]:b[v + 1]]
+            T = held.T_base_flange[v]
+            measured += float(np.sum((res.predict(T, P) - uv) ** 2))
+            predicted += res.predicted_rms_px(T, P) ** 2 * len(P)
+            scale, res.prediction_scale = res.prediction_scale, 1.0
+            plug_in += res.predicted_rms_px(T, P) ** 2 * len(P)
+            res.prediction_scale = scale
+    return predicted / measured, plug_in / measured, float(np.median(scales))
+
+
+def test_the_predicted_held_out_rms_is_right_on_average_with_few_views_and_many():
+    """Monte Carlo of the predicted against the measured held-out RMS, a robot whose errors
+    depend on its pose. With 7 views the plug-in prediction (the covariances estimated from
+    the views taken as known) is optimistic: the fitted transforms absorb more of a
+    pose-dependent error in-sample than the independent-effects model allows for. The
+    fitted views' own leave-one-out (``prediction_scale``) puts it right; with 30 views it
+    changes little. Tolerances: each figure is a ratio of mean squares pooled over 240 (7
+    views) or 80 (30) new views in 24 or 8 worlds; the measured mean square's Monte Carlo
+    standard error over the worlds is about 0.1 of it in both (0.05 in RMS), so 0.8-1.25 in
+    RMS is 3-4 standard errors either side of 1, and the plug-in's 0.70 at 7 views is 2 of
+    them below 0.8."""
+    # seeds 100-123, 7 views: 0.970 in RMS, the plug-in 0.698, median scale 1.63
+    ratio, plug_in, scale = _monte_carlo(7, 24)
+    assert 0.8 < np.sqrt(ratio) < 1.25, (ratio, plug_in, scale)
+    assert np.sqrt(plug_in) < 0.8, plug_in
+    assert scale > 1.3
+    # seeds 100-107, 30 views: 0.932, the plug-in 0.904, median scale 1.06
+    ratio, plug_in, scale = _monte_carlo(30, 8)
+    assert 0.8 < np.sqrt(ratio) < 1.25, (ratio, plug_in, scale)
+    assert 0.8 < np.sqrt(plug_in) < 1.25, plug_in
+    assert scale < 1.3

@@ -101,6 +101,18 @@ class PoseErrorField:
         share = max(1.0 - k @ self._solve(k) / (1.0 + self.nugget), self.nugget / (1.0 + self.nugget))
         return float(min(1.0, self.variance_scale * share))
 
+    def leave_one_out(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each fitted view's error as the field predicts it from the other views: ``(V, 6)``
+        the means (nu mm, w rad) and ``(V,)`` the variance ratios, as :meth:`mean` and
+        :meth:`variance_ratio` would give them at that view's flange pose with the view left
+        out (the closed form of Rasmussen and Williams, eq. 5.12; same hyper-parameters)."""
+        t2, r2 = pose_distances(self.T_base_flange, self.T_base_flange)
+        A_inv = np.linalg.inv(kernel(t2, r2, self.length_mm, self.length_rad) + self.nugget * np.eye(len(t2)))
+        d = np.diag(A_inv)
+        means = self.effects - (A_inv @ self.effects) / d[:, None]
+        share = np.maximum(1.0 / (d * (1.0 + self.nugget)), self.nugget / (1.0 + self.nugget))
+        return means, np.minimum(1.0, self.variance_scale * share)
+
     def expected_flange_pose(self, T_base_flange: np.ndarray, setup: str) -> np.ndarray:
         """(4, 4) the flange pose the arm is expected to be at when it reports ``T_base_flange``
         (4, 4), mm: the reported pose with the field's mean error there applied as the joint

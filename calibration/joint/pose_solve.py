@@ -119,6 +119,7 @@ class PoseResult:
     start: PoseStart
     iterations: int
     field: PoseErrorField | None = None          # the pose errors' smooth part over the flange poses
+    prediction_scale: float = 1.0                # the fitted views' own leave-one-out: :func:`prediction_scale`
 
     def expected_effect(self, T_base_flange: np.ndarray) -> np.ndarray | None:
         """(6,) the pose error (nu mm, w rad) a new view at this flange pose (4, 4) is expected
@@ -141,9 +142,20 @@ class PoseResult:
         return self.model.predict(self.x, T_base_flange, points, self.expected_effect(T_base_flange))
 
     def predicted_rms_px(self, T_base_flange: np.ndarray, points: np.ndarray) -> float:
-        """Expected reprojection RMS (px, 2-D) of a new view: its pose error (the estimated
-        random effect, less the share the field knows there), the parameters' covariance and
-        the corner noise. The field's own estimation error is not counted."""
+        """Expected reprojection RMS (px, 2-D) of a new view at a flange pose (4, 4) with
+        target points (K, 3) mm: per corner k (Jacobians ``Jl_k`` (2, 6) of the pose error,
+        ``Jg_k`` (2, n) of the globals)::
+
+            var_k = s (tr(Jl_k C_E rho Jl_k^T) + tr(Jg_k Cov_g Jg_k^T)) + 2 sigma_px^2
+            RMS   = sqrt(mean_k var_k)
+
+        ``C_E`` the estimated covariance of the view's pose error (the "pixel" model: its own
+        ``s2 G^-1``), ``rho`` the share the field leaves there (1 without a field), ``Cov_g``
+        the globals' posterior covariance, ``s`` :attr:`prediction_scale`: the fitted views'
+        own leave-one-out's measured over expected squared error (:func:`prediction_scale`),
+        which counts what the plug-in terms leave out (``C_E`` and the field's
+        hyper-parameters estimated from the same few views, the transforms' covariance under
+        estimated weights)."""
         _, Jg, Jl = self.model.jacobian(self.x, T_base_flange, points, self.expected_effect(T_base_flange))
         cov_E = self.cov_effects
         if self.pixel_variance is not None:
@@ -151,8 +163,9 @@ class PoseResult:
             cov_E = self.pixel_variance * np.linalg.inv(J2.T @ J2 / len(J2))
         if self.field is not None:
             cov_E = cov_E * self.field.variance_ratio(T_base_flange)
-        var = (np.einsum("nij,jk,nik->n", Jl, cov_E, Jl)
-               + np.einsum("nij,jk,nik->n", Jg, self.cov, Jg) + 2 * self.sigma_px**2)
+        var = (self.prediction_scale * (np.einsum("nij,jk,nik->n", Jl, cov_E, Jl)
+                                        + np.einsum("nij,jk,nik->n", Jg, self.cov, Jg))
+               + 2 * self.sigma_px**2)
         return float(np.sqrt(np.mean(var)))
 
     def to_dict(self) -> dict:
@@ -485,7 +498,73 @@ def solve_poses(data: PoseViews, setup: str, image_size: tuple[int, int], *,
     res.view_rows, res.dropped_views = rows, dropped
     if pose_field:
         res.field = _field_of(res, data.T_base_flange[rows])
+    res.prediction_scale = prediction_scale(res)
     return res
+
+
+def prediction_scale(res: PoseResult) -> float:
+    """The factor on the pose-error and parameter terms of :meth:`PoseResult.predicted_rms_px`
+    that makes the prediction agree with the fitted views' own leave-one-view-out.
+
+    Those terms are plug-in ones: the pose errors' covariance ``C_E`` and the field's
+    hyper-parameters are estimated from the same V views and taken as known, the transforms'
+    covariance is the one under those estimated weights. With few views that is optimistic
+    (tests/test_pose_solve.py: a robot whose errors depend on its pose, 7 views), and no
+    degrees-of-freedom factor of one of them covers the others, so the whole is measured
+    instead, on the fitted views, in closed form (no refit). View v's corner residuals
+    ``r_v`` (2 K_v,) at its left-out pose error (the field's mean from the other views,
+    zero without a field) become, with the globals re-estimated without v (one Gauss-Newton
+    deletion step of the marginal model, the pose errors integrated out)::
+
+        W_v     = (Jl_v C_v Jl_v^T + sigma_px^2 I)^-1          C_v: view v's C_E
+        I_v     = Jg_v^T W_v Jg_v                               its information on the globals
+        P_v     = (Cov_g^-1 - I_v)^-1                           the globals' covariance without v
+        r_v^-v  = (I + Jg_v P_v Jg_v^T W_v) r_v
+        e_v     = tr(Jl_v C_v rho_v Jl_v^T) + tr(Jg_v P_v Jg_v^T)   what the prediction expects
+        s       = sum_v (|r_v^-v|^2 - 2 K_v sigma_px^2) / sum_v e_v
+
+    ``rho_v`` the field's left-out variance ratio (:meth:`.PoseErrorField.leave_one_out`, its
+    ``variance_scale`` included). ``s`` is at least 1: a plug-in that the views find
+    pessimistic is kept as it is (a ratio of two sums of V terms; below 1 it would trust
+    the few views' luck). The field's own mean is not refitted without v (second order).
+    """
+    m, x = res.model, res.x
+    r, Jg, Jl = m.jacobian(x)
+    b = m.data.bounds()
+    V = m.data.n_views
+    E = m.view_effects(x)
+    if res.field is not None:
+        left_out, ratios = res.field.leave_one_out()
+    else:
+        left_out, ratios = np.zeros_like(E), np.ones(V)
+    Jl2 = Jl.reshape(-1, 6)
+    info = np.linalg.inv(res.cov)
+    measured = expected = 0.0
+    for v in range(V):
+        rows = np.arange(b[v], b[v + 1])[res.inliers[b[v]:b[v + 1]]]
+        if len(rows) == 0:
+            continue
+        Jl_v = Jl[rows].reshape(-1, 6)
+        Jg_v = Jg[rows].reshape(-1, m.n)
+        C_v = res.cov_effects
+        if res.pixel_variance is not None:
+            J2 = Jl2[2 * b[v]:2 * b[v + 1]]
+            C_v = res.pixel_variance * np.linalg.inv(J2.T @ J2 / len(J2))
+        r_v = (r[rows] + Jl[rows] @ (left_out[v] - E[v])).ravel()   # linear in the pose error
+        # W_v by Woodbury: (A C A^T + s I)^-1 = (I - A (s C^-1 + A^T A)^-1 A^T) / s, A = Jl_v
+        s2 = res.sigma_px**2
+        AtA, AtB = Jl_v.T @ Jl_v, Jl_v.T @ Jg_v
+        M_inv = np.linalg.inv(s2 * np.linalg.inv(C_v) + AtA)
+        BtB = Jg_v.T @ Jg_v
+        I_v = (BtB - AtB.T @ M_inv @ AtB) / s2
+        Wr = (r_v - Jl_v @ (M_inv @ (Jl_v.T @ r_v))) / s2
+        P_v = np.linalg.inv(info - I_v)
+        r_loo = r_v + Jg_v @ (P_v @ (Jg_v.T @ Wr))
+        measured += float(r_loo @ r_loo) - len(r_v) * s2
+        expected += ratios[v] * float(np.sum(C_v * AtA)) + float(np.sum(P_v * BtB))
+    if expected <= 0.0 or not np.isfinite(measured):
+        return 1.0
+    return float(max(1.0, measured / expected))
 
 
 def _field_of(res: PoseResult, T_base_flange: np.ndarray) -> PoseErrorField | None:
