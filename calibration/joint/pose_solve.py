@@ -9,6 +9,7 @@ Synopsis::
     res.sigma_px, res.sigma_t_mm, res.sigma_r_deg      # the estimated variance components
     res.predict(T_base_flange, points)                 # (K, 2) px of a new view, from its pose alone
     res.predicted_rms_px(T_base_flange, points)        # its expected reprojection RMS
+    res.prediction_scale            # that RMS's factor from the fitted views' own leave-one-out
     res.field                                          # the pose errors' smooth part, or None
 
 What it minimises (model: :mod:`.pose_model`)::
@@ -33,6 +34,10 @@ with its own pose error taken as the fitted views' errors interpolated to its fl
 (:mod:`.pose_field`: a real arm's error depends on where it is) when that interpolation
 predicts the fitted views better than zero in their own leave-one-out, else as zero. The
 field is fitted after the estimate, on its effects: the transforms are the same either way.
+The new view's expected RMS is the plug-in one (its pose error's covariance, the globals'
+covariance, the corner noise) with the first two scaled by the fitted views' own closed-form
+leave-one-out (:func:`prediction_scale`), which counts what estimating those covariances from
+the same few views leaves out.
 
 Units: mm, radians inside (degrees in the reports), pixels. ``T_a_b`` maps b to a.
 """
@@ -152,10 +157,9 @@ class PoseResult:
         ``C_E`` the estimated covariance of the view's pose error (the "pixel" model: its own
         ``s2 G^-1``), ``rho`` the share the field leaves there (1 without a field), ``Cov_g``
         the globals' posterior covariance, ``s`` :attr:`prediction_scale`: the fitted views'
-        own leave-one-out's measured over expected squared error (:func:`prediction_scale`),
-        which counts what the plug-in terms leave out (``C_E`` and the field's
-        hyper-parameters estimated from the same few views, the transforms' covariance under
-        estimated weights)."""
+        own leave-one-out's measured over expected squared error, at least 1
+        (:func:`prediction_scale`), which counts what the plug-in terms leave out when the
+        pose errors depend on the pose and are estimated from few views."""
         _, Jg, Jl = self.model.jacobian(self.x, T_base_flange, points, self.expected_effect(T_base_flange))
         cov_E = self.cov_effects
         if self.pixel_variance is not None:
@@ -192,7 +196,8 @@ class PoseResult:
                       "corners": int(self.inliers.size), "inliers": int(self.inliers.sum()),
                       "views": int(len(self.view_rows)), "start_method": self.start.method,
                       "start_median_px": self.start.median_px,
-                      "free_pose_rms_px": self.start.pnp_rms_px, "iterations": self.iterations}
+                      "free_pose_rms_px": self.start.pnp_rms_px, "iterations": self.iterations,
+                      "prediction_scale": float(self.prediction_scale)}
         out["dropped_views"] = [[int(v), why] for v, why in self.dropped_views]
         out["pose_error_field"] = None if self.field is None else self.field.to_dict()
         return out
@@ -506,27 +511,36 @@ def prediction_scale(res: PoseResult) -> float:
     """The factor on the pose-error and parameter terms of :meth:`PoseResult.predicted_rms_px`
     that makes the prediction agree with the fitted views' own leave-one-view-out.
 
-    Those terms are plug-in ones: the pose errors' covariance ``C_E`` and the field's
-    hyper-parameters are estimated from the same V views and taken as known, the transforms'
-    covariance is the one under those estimated weights. With few views that is optimistic
-    (tests/test_pose_solve.py: a robot whose errors depend on its pose, 7 views), and no
-    degrees-of-freedom factor of one of them covers the others, so the whole is measured
-    instead, on the fitted views, in closed form (no refit). View v's corner residuals
-    ``r_v`` (2 K_v,) at its left-out pose error (the field's mean from the other views,
-    zero without a field) become, with the globals re-estimated without v (one Gauss-Newton
-    deletion step of the marginal model, the pose errors integrated out)::
+    Those terms are plug-in ones: the pose errors' covariance ``C_E`` (and the field's
+    hyper-parameters) estimated from the same V views and taken as known, the transforms'
+    covariance the one of the independent-effects model. When the views' errors really are
+    independent draws of the default "pixel" model (one variance), that is right on average
+    even with 7 views (its variance-component estimate counts the share the transforms
+    absorb, and the mean square of a new view needs no Student-t factor: that widens
+    quantiles, not the mean square). When they depend on the pose, as a real arm's do, the
+    transforms absorb more of them in-sample than that model allows for, and a full 6 x 6
+    ``C_E`` (21 variances) estimated from 7 views weighs the views worse than its covariance
+    says: with few views the plug-in is optimistic (tests/test_pose_solve.py, 7 views of a
+    pose-dependent error: 0.70 of the measured RMS; ``effects="full"`` on 7 views of
+    independent errors: the transforms' term a 3.6th of what they cost). No
+    degrees-of-freedom factor of one term covers that, so the whole is measured on the
+    fitted views, in closed form (no refit). View v's kept corners' residuals ``r_v`` (2 K_v,) at its left-out pose
+    error (the field's mean from the other views, zero without a field) become, with the
+    globals re-estimated without v (one Gauss-Newton deletion step of the marginal model,
+    the pose errors integrated out)::
 
         W_v     = (Jl_v C_v Jl_v^T + sigma_px^2 I)^-1          C_v: view v's C_E
         I_v     = Jg_v^T W_v Jg_v                               its information on the globals
         P_v     = (Cov_g^-1 - I_v)^-1                           the globals' covariance without v
         r_v^-v  = (I + Jg_v P_v Jg_v^T W_v) r_v
         e_v     = tr(Jl_v C_v rho_v Jl_v^T) + tr(Jg_v P_v Jg_v^T)   what the prediction expects
-        s       = sum_v (|r_v^-v|^2 - 2 K_v sigma_px^2) / sum_v e_v
+        s       = max(1, sum_v (|r_v^-v|^2 - 2 K_v sigma_px^2) / sum_v e_v)
 
     ``rho_v`` the field's left-out variance ratio (:meth:`.PoseErrorField.leave_one_out`, its
-    ``variance_scale`` included). ``s`` is at least 1: a plug-in that the views find
-    pessimistic is kept as it is (a ratio of two sums of V terms; below 1 it would trust
-    the few views' luck). The field's own mean is not refitted without v (second order).
+    ``variance_scale`` included; 1 without a field). ``s`` is at least 1: a plug-in that the
+    views find pessimistic is kept as it is (a ratio of two sums of V terms; below 1 it would
+    trust the few views' luck). Not counted: the field's mean is not refitted without v, and
+    the deletion step is linear.
     """
     m, x = res.model, res.x
     r, Jg, Jl = m.jacobian(x)
@@ -764,5 +778,5 @@ def _result(m: PoseModel, x: np.ndarray, cov: np.ndarray, start: PoseStart,
 
 
 __all__ = ["FRAMES", "PosePriors", "PoseResult", "PoseStart", "closed_form_start",
-           "intrinsics_from_views", "mean_transform", "per_view_median_px", "solve_poses",
+           "intrinsics_from_views", "mean_transform", "per_view_median_px", "prediction_scale", "solve_poses",
            "view_chi2", "view_poses"]
