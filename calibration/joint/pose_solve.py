@@ -523,10 +523,11 @@ def prediction_scale(res: PoseResult) -> float:
     says: with few views the plug-in is optimistic (tests/test_pose_solve.py, 7 views of a
     pose-dependent error: 0.70 of the measured RMS; ``effects="full"`` on 7 views of
     independent errors: the transforms' term a 3.6th of what they cost). No
-    degrees-of-freedom factor of one term covers that, so the whole is measured on the
-    fitted views, in closed form (no refit). View v's kept corners' residuals ``r_v`` (2 K_v,) at its left-out pose
-    error (the field's mean from the other views, zero without a field) become, with the
-    globals re-estimated without v (one Gauss-Newton deletion step of the marginal model,
+    degrees-of-freedom factor of one term covers the first, so the whole is measured on the
+    fitted views, in closed form (no refit; the second it does not see, below). View v's
+    kept corners' residuals ``r_v`` (2 K_v,) at its left-out pose error (the field's mean
+    from the other views, zero without a field) become, with the globals re-estimated
+    without v (one Gauss-Newton deletion step of the marginal model,
     the pose errors integrated out)::
 
         W_v     = (Jl_v C_v Jl_v^T + sigma_px^2 I)^-1          C_v: view v's C_E
@@ -539,8 +540,11 @@ def prediction_scale(res: PoseResult) -> float:
     ``rho_v`` the field's left-out variance ratio (:meth:`.PoseErrorField.leave_one_out`, its
     ``variance_scale`` included; 1 without a field). ``s`` is at least 1: a plug-in that the
     views find pessimistic is kept as it is (a ratio of two sums of V terms; below 1 it would
-    trust the few views' luck). Not counted: the field's mean is not refitted without v, and
-    the deletion step is linear.
+    trust the few views' luck). Not counted: ``C_E`` and the field are not re-estimated
+    without v, and the deletion step is linear. So the cost of estimating a full 6 x 6 from
+    few views is not seen: ``effects="full"`` on 7 views of independent errors stays at 0.65
+    of the measured mean square (0.64 without the scale); the default "pixel" model's one
+    variance is what this scale is right for (7 views of those errors: 0.39 -> 0.89).
     """
     m, x = res.model, res.x
     r, Jg, Jl = m.jacobian(x)
