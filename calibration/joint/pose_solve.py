@@ -9,6 +9,7 @@ Synopsis::
     res.sigma_px, res.sigma_t_mm, res.sigma_r_deg      # the estimated variance components
     res.predict(T_base_flange, points)                 # (K, 2) px of a new view, from its pose alone
     res.predicted_rms_px(T_base_flange, points)        # its expected reprojection RMS
+    res.prediction_scale            # that RMS's factor from the fitted views' own leave-one-out
     res.field                                          # the pose errors' smooth part, or None
 
 What it minimises (model: :mod:`.pose_model`)::
@@ -33,6 +34,10 @@ with its own pose error taken as the fitted views' errors interpolated to its fl
 (:mod:`.pose_field`: a real arm's error depends on where it is) when that interpolation
 predicts the fitted views better than zero in their own leave-one-out, else as zero. The
 field is fitted after the estimate, on its effects: the transforms are the same either way.
+The new view's expected RMS is the plug-in one (its pose error's covariance, the globals'
+covariance, the corner noise) with the first two scaled by the fitted views' own closed-form
+leave-one-out (:func:`prediction_scale`), which counts what estimating those covariances from
+the same few views leaves out.
 
 Units: mm, radians inside (degrees in the reports), pixels. ``T_a_b`` maps b to a.
 """
@@ -119,6 +124,7 @@ class PoseResult:
     start: PoseStart
     iterations: int
     field: PoseErrorField | None = None          # the pose errors' smooth part over the flange poses
+    prediction_scale: float = 1.0                # the fitted views' own leave-one-out: :func:`prediction_scale`
 
     def expected_effect(self, T_base_flange: np.ndarray) -> np.ndarray | None:
         """(6,) the pose error (nu mm, w rad) a new view at this flange pose (4, 4) is expected
@@ -141,9 +147,19 @@ class PoseResult:
         return self.model.predict(self.x, T_base_flange, points, self.expected_effect(T_base_flange))
 
     def predicted_rms_px(self, T_base_flange: np.ndarray, points: np.ndarray) -> float:
-        """Expected reprojection RMS (px, 2-D) of a new view: its pose error (the estimated
-        random effect, less the share the field knows there), the parameters' covariance and
-        the corner noise. The field's own estimation error is not counted."""
+        """Expected reprojection RMS (px, 2-D) of a new view at a flange pose (4, 4) with
+        target points (K, 3) mm: per corner k (Jacobians ``Jl_k`` (2, 6) of the pose error,
+        ``Jg_k`` (2, n) of the globals)::
+
+            var_k = s (tr(Jl_k C_E rho Jl_k^T) + tr(Jg_k Cov_g Jg_k^T)) + 2 sigma_px^2
+            RMS   = sqrt(mean_k var_k)
+
+        ``C_E`` the estimated covariance of the view's pose error (the "pixel" model: its own
+        ``s2 G^-1``), ``rho`` the share the field leaves there (1 without a field), ``Cov_g``
+        the globals' posterior covariance, ``s`` :attr:`prediction_scale`: the fitted views'
+        own leave-one-out's measured over expected squared error, at least 1
+        (:func:`prediction_scale`), which counts what the plug-in terms leave out when the
+        pose errors depend on the pose and are estimated from few views."""
         _, Jg, Jl = self.model.jacobian(self.x, T_base_flange, points, self.expected_effect(T_base_flange))
         cov_E = self.cov_effects
         if self.pixel_variance is not None:
@@ -151,8 +167,9 @@ class PoseResult:
             cov_E = self.pixel_variance * np.linalg.inv(J2.T @ J2 / len(J2))
         if self.field is not None:
             cov_E = cov_E * self.field.variance_ratio(T_base_flange)
-        var = (np.einsum("nij,jk,nik->n", Jl, cov_E, Jl)
-               + np.einsum("nij,jk,nik->n", Jg, self.cov, Jg) + 2 * self.sigma_px**2)
+        var = (self.prediction_scale * (np.einsum("nij,jk,nik->n", Jl, cov_E, Jl)
+                                        + np.einsum("nij,jk,nik->n", Jg, self.cov, Jg))
+               + 2 * self.sigma_px**2)
         return float(np.sqrt(np.mean(var)))
 
     def to_dict(self) -> dict:
@@ -179,7 +196,8 @@ class PoseResult:
                       "corners": int(self.inliers.size), "inliers": int(self.inliers.sum()),
                       "views": int(len(self.view_rows)), "start_method": self.start.method,
                       "start_median_px": self.start.median_px,
-                      "free_pose_rms_px": self.start.pnp_rms_px, "iterations": self.iterations}
+                      "free_pose_rms_px": self.start.pnp_rms_px, "iterations": self.iterations,
+                      "prediction_scale": float(self.prediction_scale)}
         out["dropped_views"] = [[int(v), why] for v, why in self.dropped_views]
         out["pose_error_field"] = None if self.field is None else self.field.to_dict()
         return out
@@ -485,7 +503,86 @@ def solve_poses(data: PoseViews, setup: str, image_size: tuple[int, int], *,
     res.view_rows, res.dropped_views = rows, dropped
     if pose_field:
         res.field = _field_of(res, data.T_base_flange[rows])
+    res.prediction_scale = prediction_scale(res)
     return res
+
+
+def prediction_scale(res: PoseResult) -> float:
+    """The factor on the pose-error and parameter terms of :meth:`PoseResult.predicted_rms_px`
+    that makes the prediction agree with the fitted views' own leave-one-view-out.
+
+    Those terms are plug-in ones: the pose errors' covariance ``C_E`` (and the field's
+    hyper-parameters) estimated from the same V views and taken as known, the transforms'
+    covariance the one of the independent-effects model. When the views' errors really are
+    independent draws of the default "pixel" model (one variance), that is right on average
+    even with 7 views (its variance-component estimate counts the share the transforms
+    absorb, and the mean square of a new view needs no Student-t factor: that widens
+    quantiles, not the mean square). When they depend on the pose, as a real arm's do, the
+    transforms absorb more of them in-sample than that model allows for, and a full 6 x 6
+    ``C_E`` (21 variances) estimated from 7 views weighs the views worse than its covariance
+    says: with few views the plug-in is optimistic (tests/test_pose_solve.py, 7 views of a
+    pose-dependent error: 0.70 of the measured RMS; ``effects="full"`` on 7 views of
+    independent errors: the transforms' term a 3.6th of what they cost). No
+    degrees-of-freedom factor of one term covers the first, so the whole is measured on the
+    fitted views, in closed form (no refit; the second it does not see, below). View v's
+    kept corners' residuals ``r_v`` (2 K_v,) at its left-out pose error (the field's mean
+    from the other views, zero without a field) become, with the globals re-estimated
+    without v (one Gauss-Newton deletion step of the marginal model,
+    the pose errors integrated out)::
+
+        W_v     = (Jl_v C_v Jl_v^T + sigma_px^2 I)^-1          C_v: view v's C_E
+        I_v     = Jg_v^T W_v Jg_v                               its information on the globals
+        P_v     = (Cov_g^-1 - I_v)^-1                           the globals' covariance without v
+        r_v^-v  = (I + Jg_v P_v Jg_v^T W_v) r_v
+        e_v     = tr(Jl_v C_v rho_v Jl_v^T) + tr(Jg_v P_v Jg_v^T)   what the prediction expects
+        s       = max(1, sum_v (|r_v^-v|^2 - 2 K_v sigma_px^2) / sum_v e_v)
+
+    ``rho_v`` the field's left-out variance ratio (:meth:`.PoseErrorField.leave_one_out`, its
+    ``variance_scale`` included; 1 without a field). ``s`` is at least 1: a plug-in that the
+    views find pessimistic is kept as it is (a ratio of two sums of V terms; below 1 it would
+    trust the few views' luck). Not counted: ``C_E`` and the field are not re-estimated
+    without v, and the deletion step is linear. So the cost of estimating a full 6 x 6 from
+    few views is not seen: ``effects="full"`` on 7 views of independent errors stays at 0.65
+    of the measured mean square (0.64 without the scale); the default "pixel" model's one
+    variance is what this scale is right for (7 views of those errors: 0.39 -> 0.89).
+    """
+    m, x = res.model, res.x
+    r, Jg, Jl = m.jacobian(x)
+    b = m.data.bounds()
+    V = m.data.n_views
+    E = m.view_effects(x)
+    if res.field is not None:
+        left_out, ratios = res.field.leave_one_out()
+    else:
+        left_out, ratios = np.zeros_like(E), np.ones(V)
+    Jl2 = Jl.reshape(-1, 6)
+    info = np.linalg.inv(res.cov)
+    measured = expected = 0.0
+    for v in range(V):
+        rows = np.arange(b[v], b[v + 1])[res.inliers[b[v]:b[v + 1]]]
+        if len(rows) == 0:
+            continue
+        Jl_v = Jl[rows].reshape(-1, 6)
+        Jg_v = Jg[rows].reshape(-1, m.n)
+        C_v = res.cov_effects
+        if res.pixel_variance is not None:
+            J2 = Jl2[2 * b[v]:2 * b[v + 1]]
+            C_v = res.pixel_variance * np.linalg.inv(J2.T @ J2 / len(J2))
+        r_v = (r[rows] + Jl[rows] @ (left_out[v] - E[v])).ravel()   # linear in the pose error
+        # W_v by Woodbury: (A C A^T + s I)^-1 = (I - A (s C^-1 + A^T A)^-1 A^T) / s, A = Jl_v
+        s2 = res.sigma_px**2
+        AtA, AtB = Jl_v.T @ Jl_v, Jl_v.T @ Jg_v
+        M_inv = np.linalg.inv(s2 * np.linalg.inv(C_v) + AtA)
+        BtB = Jg_v.T @ Jg_v
+        I_v = (BtB - AtB.T @ M_inv @ AtB) / s2
+        Wr = (r_v - Jl_v @ (M_inv @ (Jl_v.T @ r_v))) / s2
+        P_v = np.linalg.inv(info - I_v)
+        r_loo = r_v + Jg_v @ (P_v @ (Jg_v.T @ Wr))
+        measured += float(r_loo @ r_loo) - len(r_v) * s2
+        expected += ratios[v] * float(np.sum(C_v * AtA)) + float(np.sum(P_v * BtB))
+    if expected <= 0.0 or not np.isfinite(measured):
+        return 1.0
+    return float(max(1.0, measured / expected))
 
 
 def _field_of(res: PoseResult, T_base_flange: np.ndarray) -> PoseErrorField | None:
@@ -685,5 +782,5 @@ def _result(m: PoseModel, x: np.ndarray, cov: np.ndarray, start: PoseStart,
 
 
 __all__ = ["FRAMES", "PosePriors", "PoseResult", "PoseStart", "closed_form_start",
-           "intrinsics_from_views", "mean_transform", "per_view_median_px", "solve_poses",
+           "intrinsics_from_views", "mean_transform", "per_view_median_px", "prediction_scale", "solve_poses",
            "view_chi2", "view_poses"]
