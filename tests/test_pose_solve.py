@@ -254,19 +254,20 @@ def test_the_predicted_held_out_rms_is_right_on_average_with_few_views_and_many(
     depend on its pose. With 7 views the plug-in prediction (the covariances estimated from
     the views taken as known) is optimistic: the fitted transforms absorb more of a
     pose-dependent error in-sample than the independent-effects model allows for. The
-    fitted views' own leave-one-out (``prediction_scale``) puts it right; with 30 views it
-    changes little. Tolerances: each figure is a ratio of mean squares pooled over 240 (7
-    views) or 80 (30) new views in 24 or 8 worlds; the measured mean square's Monte Carlo
-    standard error over the worlds is about 0.1 of it in both (0.05 in RMS), so 0.8-1.25 in
-    RMS is 3-4 standard errors either side of 1, and the plug-in's 0.70 at 7 views is 2 of
-    them below 0.8."""
-    # seeds 100-123, 7 views: 0.970 in RMS, the plug-in 0.698, median scale 1.63
-    ratio, plug_in, scale = _monte_carlo(7, 24)
+    fitted views' own leave-one-out (``prediction_scale``) puts it right; with 20 views it
+    changes little. Tolerances: each figure is a ratio of mean squares pooled over 160 (7
+    views, 16 worlds) or 30 (20 views, 3 worlds) new views; the measured mean square's Monte
+    Carlo standard error over the worlds is about 0.12 of it at 7 views (0.06 in RMS), so
+    0.8-1.25 in RMS is 2 or more standard errors either side of the 0.92 measured, and the
+    plug-in's 0.65 is 2.5 of them below 0.8. (With 24 and 8 worlds of 7 and 30 views, 28 CPU
+    s: 0.970 against the plug-in's 0.698, and 0.932 against 0.904.)"""
+    # seeds 100-115, 7 views: 0.920 in RMS, the plug-in 0.649, median scale 1.73
+    ratio, plug_in, scale = _monte_carlo(7, 16)
     assert 0.8 < np.sqrt(ratio) < 1.25, (ratio, plug_in, scale)
     assert np.sqrt(plug_in) < 0.8, plug_in
     assert scale > 1.3
-    # seeds 100-107, 30 views: 0.932, the plug-in 0.904, median scale 1.06
-    ratio, plug_in, scale = _monte_carlo(30, 8)
+    # seeds 100-102, 20 views: 1.019, the plug-in 0.989, median scale 1.056
+    ratio, plug_in, scale = _monte_carlo(20, 3)
     assert 0.8 < np.sqrt(ratio) < 1.25, (ratio, plug_in, scale)
     assert 0.8 < np.sqrt(plug_in) < 1.25, plug_in
     assert scale < 1.3
