@@ -44,13 +44,15 @@ TEST_WORKERS ?= 2
 # every module again (docs/development.md, "Tests").
 TEST_PYCACHE := $(CURDIR)/.cache/pycache
 # The tests' temporary folders on a RAM disk (/dev/shm) when it has 2 GB free (the suite writes
-# about 60 MB), one folder per user and checkout: the recorded sessions fsync every move and
-# frame, which a test can never check (no power is lost) and which cost a disk seconds of
-# wall time per run. Elsewhere pytest's default (the system's temporary folder).
+# about 400 MB), one folder per user and checkout, removed after a run that passed (kept for a
+# look after one that failed): the recorded sessions fsync every move and frame, which a test
+# can never check (no power is lost) and which cost a disk seconds of wall time per run.
+# Elsewhere pytest's default (the system's temporary folder).
 TEST_BASETEMP := $(shell d=/dev/shm; [ -d $$d ] && [ "$$(df -Pk $$d | awk 'NR==2 {print $$4}')" -gt 2097152 ] 2>/dev/null && echo "$$d/armcal-test-$$(id -u)-$$(printf %s '$(CURDIR)' | cksum | cut -d' ' -f1)")
 
 test: $(STAMP)
-	PYTHONDONTWRITEBYTECODE= PYTHONPYCACHEPREFIX=$(TEST_PYCACHE) $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup $(if $(TEST_BASETEMP),--basetemp=$(TEST_BASETEMP))
+	PYTHONDONTWRITEBYTECODE= PYTHONPYCACHEPREFIX=$(TEST_PYCACHE) $(BIN)/python -m pytest -q -n $(TEST_WORKERS) \
+	  --dist loadgroup $(if $(TEST_BASETEMP),--basetemp=$(TEST_BASETEMP)) $(if $(TEST_BASETEMP),&& rm -rf '$(TEST_BASETEMP)')
 
 # ruff (lint + import order) over the packages, the tests and the benchmarks, and mypy (types)
 # over the packages; settings in pyproject.toml. mypy needs the installed module names (armcal.drivers, ...), which the editable install
