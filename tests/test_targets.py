@@ -43,6 +43,9 @@ SPECS = {
                        "dictionary": "DICT_4X4_50", "legacy_pattern": True, "px_per_mm": 12},
     "circles": {"type": "circles", "name": "t", "cols": 4, "rows": 11, "spacing_mm": 20, "diameter_mm": 10,
                 "px_per_mm": 12},
+    # robot_cal_tools' "modified circle grid": square, the disc at (0, 0) larger
+    "circles-origin": {"type": "circles", "name": "o", "cols": 6, "rows": 6, "spacing_mm": 20, "diameter_mm": 8,
+                       "origin_diameter_mm": 18, "px_per_mm": 12},
 }
 # the coded board of test_cli_board.py and the hashes of its four files before the target
 # interface existed (PNG: the decoded pixels; layout.yaml: below its header line)
@@ -201,6 +204,63 @@ def test_orientation_chessboard_by_colour_circles_canonical(printed, tmp_path):
     assert np.abs(det.pixels - turned).max() < TOL_PX
 
 
+@pytest.mark.parametrize("offset, roll", [((30, -20, -380), 0), ((140, 60, -300), 90), ((-60, 130, -320), 180),
+                                          ((-120, -90, -330), -90), ((20, 40, -360), 135)])
+def test_a_square_circle_grid_is_oriented_by_its_origin_disc_at_any_roll(printed, tmp_path, offset, roll):
+    target = printed["circles-origin"][0]
+    assert target.cols == target.rows and target.origin_diameter_mm == 18
+    T = _pose(target, offset, roll)
+    det = target.detect(_view(printed["circles-origin"], T, tmp_path, seed=40 + abs(roll)))
+    assert det.ok, det.reason
+    assert det.diagnostics["orientation"].startswith("origin disc")
+    assert np.array_equal(det.ids, target.all_ids())
+    err = _errors(target, det, T)                     # the origin disc too: its own radius unbiases it
+    assert err.max() < TOL_PX and np.sqrt(np.mean(err ** 2)) < 0.04, (err.max(), np.sqrt(np.mean(err ** 2)))
+
+
+def _turned_about_centre(target, T, deg):
+    """The pose of the same camera when the print is turned by ``deg`` about its own centre
+    (in its plane): T_target_cam of the turned print, and the map (P,) id -> the id whose
+    place id takes."""
+    c = np.array([0.5 * target.size_mm[0], 0.5 * target.size_mm[1], 0.0])
+    a = np.radians(deg)
+    M = np.eye(4)
+    M[:3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+    M[:3, 3] = c - M[:3, :3] @ c                      # T_old_new: turned about c
+    obj = target.object_points()
+    moved = obj @ M[:3, :3].T + M[:3, 3]
+    took = np.linalg.norm(moved[:, None, :] - obj[None], axis=2).argmin(1)
+    assert np.allclose(obj[took], moved, atol=1e-9)  # a square grid lands on itself
+    return np.linalg.inv(M) @ T, took
+
+
+def test_the_ids_turn_with_the_print_and_its_origin_disc(printed, tmp_path):
+    target = printed["circles-origin"][0]
+    T = _pose(target, (40, -30, -360), 10)
+    before = target.detect(_view(printed["circles-origin"], T, tmp_path, seed=50))
+    T_turned, took = _turned_about_centre(target, T, 90)
+    after = target.detect(_view(printed["circles-origin"], T_turned, tmp_path, seed=51))
+    assert before.ok and after.ok, (before.reason, after.reason)
+    assert not np.array_equal(took, target.all_ids())
+    # disc k of the turned print is seen where disc took[k] was: the ids moved with the print
+    assert np.abs(after.pixels - before.pixels[took]).max() < 2 * TOL_PX
+    assert _errors(target, after, T_turned).max() < TOL_PX
+    # a corner disc at (0, 0) of the unturned view is no longer id 0: id 0 went with the large disc
+    assert np.linalg.norm(after.pixels[0] - before.pixels[0]) > 100
+
+
+def test_a_square_grid_without_a_clearly_largest_corner_disc_is_refused(printed, tmp_path):
+    # the origin print read as if its origin disc were printed at the others' size: a grid of
+    # equal discs (the plain 4 x 11 print turned into a square spec is refused by the spec)
+    equal = CirclesTarget(**{**_fields(printed["circles-origin"][0]), "origin_diameter_mm": 8.0})
+    png, origin_px, ppm = _print_of(equal)
+    T = _pose(equal, (30, -20, -380), 0)
+    img = render_print_view(png, ppm, origin_px, K, T, SIZE, blur_px=0.6, noise_sigma=2.0,
+                            rng=np.random.default_rng(60))
+    det = equal.detect(img)
+    assert not det.ok and det.reason.startswith("no corner disc clearly the largest") and "\n" not in det.reason
+
+
 def test_the_coded_target_wraps_the_coded_detector(tmp_path):
     spec = BoardSpec.from_dict(CODED_SPEC, "coded.yaml")
     target = target_from_dict(CODED_SPEC, "coded.yaml")
@@ -266,6 +326,11 @@ DROP = object()
     ("circles", {"diameter_mm": 18}, r"diameter_mm: expected 2 to 16 mm"),
     ("circles", {"margin_mm": 5}, r"margin_mm: expected a number >= 12"),
     ("circles", {"rows": 4}, r"rows: cols = rows = 4"),
+    ("circles", {"rows": 4, "name": "x"}, r"rows: cols = rows = 4: a square grid of discs .* or a larger origin disc"),
+    ("circles-origin", {"origin_diameter_mm": 10}, r"origin_diameter_mm: expected 12 to 20 mm \(1.5 x diameter_mm"),
+    ("circles-origin", {"origin_diameter_mm": 21}, r"origin_diameter_mm: expected 12 to 20 mm"),
+    ("circles-origin", {"origin_diameter_mm": "big"}, r"origin_diameter_mm: expected a finite number, got .big."),
+    ("circles-origin", {"origin_diameter_mm": DROP}, r"rows: cols = rows = 6"),
 ])
 def test_bad_specs_give_one_line_errors_naming_the_key(base, change, message):
     spec = {k: v for k, v in {**SPECS[base], **change}.items() if v is not DROP}

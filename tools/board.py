@@ -169,6 +169,9 @@ def _run_target(args, path, data: dict) -> int:
     else:
         what = f"{target.cols} x {target.rows} discs of {target.diameter_mm:g} mm, {target.spacing_mm:g} mm apart"
         orient = "looks the same turned by 180 deg: ids ordered with +y down the image"
+        if target.origin_diameter_mm is not None:
+            what += f", the origin disc {target.origin_diameter_mm:g} mm"
+            orient = "the larger origin disc is id 0 and orients the grid at any roll"
     sw, sh = target.size_mm
     print(f"armcal board: {target.kind} {what} (points area {sw:g} x {sh:g} mm, page {pw:g} x {ph:g} mm)")
     print(f"  points    {target.n_points}, ids 0..{target.n_points - 1} row by row; {orient}")

@@ -6,7 +6,8 @@ the PDF; the page is the pattern's extent plus ``margin_mm`` on every side, with
 board's two 100 mm rulers along the pattern's bottom and left edges and one title line.
 Extents (target frame, mm): the squares area of a chessboard ((cols + 1) x (rows + 1)
 squares) and of a ChArUco board; for a circle grid the disc centres' area grown by half a
-spacing on every side. Writing the files is the caller's job (armcal.tools)::
+spacing on every side (an origin disc is at most one spacing across, so it stays inside).
+Writing the files is the caller's job (armcal.tools)::
 
     png, origin_px, ppm = target_png(target)     # (H, W) uint8; origin in continuous px
     svg = target_svg(target)                     # str
@@ -81,8 +82,10 @@ def target_title(target: StandardTarget) -> str:
                 f"markers {target.marker_mm:g} mm {target.dictionary}"
                 f"{' (legacy layout)' if target.legacy_pattern else ''}")
     elif isinstance(target, CirclesTarget):
+        origin = ("" if target.origin_diameter_mm is None else
+                  f", the origin disc {target.origin_diameter_mm:g} mm")
         what = (f"armcal circle grid{name}: {target.cols} x {target.rows} discs of {target.diameter_mm:g} mm, "
-                f"{target.spacing_mm:g} mm apart")
+                f"{target.spacing_mm:g} mm apart{origin}")
     else:
         raise TypeError(f"no standard print for a {target.kind} target")
     _, _, w, h = pattern_extent(target)
@@ -104,8 +107,9 @@ def target_print_items(target: StandardTarget, margin_mm: float | None = None) -
     elif isinstance(target, CharucoTarget):
         black, white = _charuco_rects(target, ox, oy)
     elif isinstance(target, CirclesTarget):
-        p, rad = target.spacing_mm, 0.5 * target.diameter_mm
-        discs = [(ox + c * p, oy + r * p, rad) for r in range(target.rows) for c in range(target.cols)]
+        p, rad = target.spacing_mm, 0.5 * target.diameters_mm()          # (P,) each disc's own radius
+        discs = [(ox + c * p, oy + r * p, float(rad[r * target.cols + c]))
+                 for r in range(target.rows) for c in range(target.cols)]
     ruler, texts = ruler_items(mg, mg, w, h)
     page = (w + 2 * mg, h + 2 * mg)
     text = target_title(target)

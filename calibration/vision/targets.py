@@ -9,8 +9,9 @@ Four kinds, one spec key ``type`` (docs/board.md, "Target types"):
 - ``charuco``: OpenCV's ChArUco board, ``squares_x`` x ``squares_y`` squares of
   ``square_mm`` with ArUco markers of ``marker_mm`` from ``dictionary``, current or legacy
   (``legacy_pattern``) layout. Partial views work: every corner carries its id.
-- ``circles``: a symmetric grid of ``cols`` x ``rows`` black discs, ``spacing_mm`` apart.
-  The whole grid must be in view.
+- ``circles``: a symmetric grid of ``cols`` x ``rows`` black discs, ``spacing_mm`` apart,
+  optionally with the disc at (0, 0) printed larger (``origin_diameter_mm``, as ROS-Industrial
+  robot_cal_tools' modified circle grid). The whole grid must be in view.
 
 ::
 
@@ -37,7 +38,9 @@ squares; one with cols + rows even, and every symmetric circle grid, looks the s
 180 degrees, so armcal orders it canonically: the target's +y axis points down the image
 (id 0 in the upper rows). A camera rolled by more than 90 degrees about such a target sees
 it with the ids turned; prefer an odd x even chessboard or ChArUco when views may roll.
-Grids with cols == rows are refused (a quarter turn would also look the same).
+Grids with cols == rows are refused (a quarter turn would also look the same), except a circle
+grid with an origin disc: that grid is oriented by its large disc, at any roll (of the
+arrangements of the grid found, the one whose (0, 0) is the largest corner blob).
 
 Sub-pixel: every chessboard and ChArUco corner is refined at full resolution by armcal's
 saddle refinement (:func:`~.detect.refine_saddle`, through :func:`~.detect.refine_corners`)
@@ -695,12 +698,15 @@ def _charuco_detector(board):
 @dataclass(frozen=True, eq=True)
 class CirclesTarget(_GridTarget):
     """A symmetric grid of ``cols`` x ``rows`` black discs of ``diameter_mm``, ``spacing_mm``
-    centre to centre, on white.
+    centre to centre, on white; with ``origin_diameter_mm`` the disc at grid point (0, 0) is
+    printed larger (robot_cal_tools' "modified circle grid"), and cols == rows is allowed.
 
     Detection: cv2.findCirclesGrid (CALIB_CB_SYMMETRIC_GRID, a SimpleBlobDetector that takes
-    discs up to a quarter of the image), canonical orientation (the grid looks the same
-    turned by 180 degrees), the perspective shift of each disc's image centroid removed. The
-    whole grid must be in view.
+    discs up to a quarter of the image); the orientation: without an origin disc canonical
+    (the grid looks the same turned by 180 degrees), with one the arrangement whose (0, 0) is
+    the largest of the four corner blobs, which must be clearly the largest
+    (:data:`ORIGIN_BLOB_RATIO`); then the perspective shift of each disc's image centroid
+    removed, each disc with its own radius. The whole grid must be in view.
     """
 
     cols: int
@@ -711,10 +717,19 @@ class CirclesTarget(_GridTarget):
     description: str = ""
     margin_mm: float = DEFAULT_MARGIN_MM
     px_per_mm: float = DEFAULT_PX_PER_MM
+    origin_diameter_mm: float | None = None
     kind: ClassVar[str] = "circles"
 
     def _grid(self) -> tuple[int, int, float, float]:
         return self.cols, self.rows, self.spacing_mm, 0.0
+
+    def diameters_mm(self, ids=None) -> np.ndarray:
+        """(K,) float64 mm: the printed diameter of the discs ``ids`` (K,) (default all)."""
+        ids = self._ids(ids)
+        out = np.full(len(ids), float(self.diameter_mm))
+        if self.origin_diameter_mm is not None:
+            out[ids == 0] = float(self.origin_diameter_mm)
+        return out
 
     @property
     def size_mm(self) -> tuple[float, float]:
@@ -722,9 +737,11 @@ class CirclesTarget(_GridTarget):
         return (self.cols - 1) * self.spacing_mm, (self.rows - 1) * self.spacing_mm
 
     def to_dict(self) -> dict:
+        origin = ({} if self.origin_diameter_mm is None else
+                  {"origin_diameter_mm": plain_number(self.origin_diameter_mm)})
         return {**self._common_dict(), "cols": self.cols, "rows": self.rows,
                 "spacing_mm": plain_number(self.spacing_mm), "diameter_mm": plain_number(self.diameter_mm),
-                **self._print_dict()}
+                **origin, **self._print_dict()}
 
     def detect(self, gray: np.ndarray, centre=None) -> TargetDetection:
         t0 = time.perf_counter()
@@ -733,21 +750,60 @@ class CirclesTarget(_GridTarget):
         if problem:
             return _fail(problem, diag)
         h, w = gray.shape
+        blobs = _blob_detector(h * w)
         found, centres = cv2.findCirclesGrid(gray, (self.cols, self.rows), flags=cv2.CALIB_CB_SYMMETRIC_GRID,
-                                             blobDetector=_blob_detector(h * w))
+                                             blobDetector=blobs)
         diag["t_opencv_ms"] = 1e3 * (time.perf_counter() - t0)
         if not found or centres is None or len(centres) != self.cols * self.rows:
             return _fail(f"no complete {self.cols} x {self.rows} circle grid found", diag)
         G = centres.reshape(self.rows, self.cols, 2).astype(np.float64)
         candidates = _arrangements(G, self.cols, self.rows)
-        if len(candidates) != 2:
+        # a square grid has four right-handed arrangements, told apart only by an origin disc
+        square_with_origin = self.cols == self.rows and self.origin_diameter_mm is not None
+        if len(candidates) != (4 if square_with_origin else 2):
             return _fail(f"the disc grid found is not a {self.cols} x {self.rows} grid", diag)
-        diag["orientation"] = "canonical (+y down the image; the grid looks the same turned by 180 deg)"
-        px = _y_down(candidates).reshape(-1, 2)
+        if self.origin_diameter_mm is None:
+            diag["orientation"] = "canonical (+y down the image; the grid looks the same turned by 180 deg)"
+            P = _y_down(candidates)
+        else:
+            P, why = _orient_by_origin_disc(gray, blobs, candidates, diag)
+            if P is None:
+                return _fail(why, diag)
+        px = P.reshape(-1, 2)
         ids = np.arange(self.cols * self.rows, dtype=np.int64)
         px, diag["centroid_shift_px"] = _unbias_disc_centres(self.object_points(ids)[:, :2], px,
-                                                             0.5 * self.diameter_mm)
+                                                             0.5 * self.diameters_mm(ids))
         return self._grid_result(gray, px, ids, False, diag, t0)
+
+
+ORIGIN_BLOB_RATIO = 1.25
+"""A circle grid's origin disc is told when its blob is at least this many times the size
+(diameter) of each of the three other corner discs' blobs. On rct-circles-10x10 (a print of
+2 x the diameter) the ratio seen is 1.44 to 2.2 (docs/benchmarks.md)."""
+
+
+def _orient_by_origin_disc(gray: np.ndarray, blobs, candidates: list[np.ndarray],
+                           diag: dict) -> tuple[np.ndarray | None, str]:
+    """The arrangement (rows, cols, 2) among ``candidates`` whose point (0, 0) is the clearly
+    largest of the four corner blobs of the grid (the blob detector ``blobs`` run once more:
+    findCirclesGrid gives centres, not sizes; its centres are the blobs' own, so each corner is
+    the blob nearest to it); None and the reason when no corner blob is clearly the largest."""
+    keypoints = blobs.detect(gray)
+    xy = np.array([k.pt for k in keypoints], np.float64).reshape(-1, 2)
+    size = np.array([k.size for k in keypoints], np.float64)
+
+    def size_at(pt: np.ndarray) -> float:
+        return float(size[np.argmin(np.linalg.norm(xy - pt, axis=1))])
+
+    origins = [size_at(P[0, 0]) for P in candidates]     # the four corners, one per arrangement
+    order = np.argsort(origins)[::-1]
+    diag["corner_blob_px"] = [round(origins[i], 2) for i in order]
+    if len(origins) < 2 or not origins[order[0]] >= ORIGIN_BLOB_RATIO * origins[order[1]]:
+        seen = ", ".join(f"{v:.1f}" for v in sorted(origins, reverse=True))
+        return None, (f"no corner disc clearly the largest (corner blobs {seen} px across; the origin disc "
+                      f"needs {ORIGIN_BLOB_RATIO:g} x the next)")
+    diag["orientation"] = "origin disc (the largest corner blob is (0, 0))"
+    return candidates[int(order[0])], ""
 
 
 def _blob_detector(image_area_px: int):
@@ -759,10 +815,10 @@ def _blob_detector(image_area_px: int):
     return cv2.SimpleBlobDetector.create(p)
 
 
-def _unbias_disc_centres(obj_xy: np.ndarray, px: np.ndarray, radius_mm: float,
+def _unbias_disc_centres(obj_xy: np.ndarray, px: np.ndarray, radius_mm: float | np.ndarray,
                          passes: int = 2) -> tuple[np.ndarray, float]:
     """Image positions of the disc centres from blob centroids ``px`` (K, 2) of discs at
-    ``obj_xy`` (K, 2) mm.
+    ``obj_xy`` (K, 2) mm of radius ``radius_mm`` (one for all, or (K,), each disc's own).
 
     A disc's image under a perspective map H is an ellipse whose centre is not the image of
     the disc's centre (the near half looks larger). The ellipse's centre is the pole of the
@@ -779,7 +835,7 @@ def _unbias_disc_centres(obj_xy: np.ndarray, px: np.ndarray, radius_mm: float,
         cx, cy = obj_xy[:, 0], obj_xy[:, 1]
         h3 = H[2]
         # Q^-1 = T diag(1, 1, -1/r^2) T^T with T the translation to the centre c
-        wgt = -(h3[0] * cx + h3[1] * cy + h3[2]) / radius_mm ** 2
+        wgt = -(h3[0] * cx + h3[1] * cy + h3[2]) / np.asarray(radius_mm, np.float64) ** 2
         v = np.column_stack([h3[0] + cx * wgt, h3[1] + cy * wgt, wgt])
         e = v @ H.T
         c = np.column_stack([cx, cy, np.ones(len(cx))]) @ H.T
@@ -814,10 +870,10 @@ def _count(f: Fields, key: str, least: int, what: str) -> int:
     return f.integer(key, min=least, max=MAX_GRID)
 
 
-def _not_square(f: Fields, cols: int, rows: int, what: str) -> None:
+def _not_square(f: Fields, cols: int, rows: int, what: str, other: str = "") -> None:
     if cols == rows:
         raise f.error("rows", f"cols = rows = {rows}: a square grid of {what} looks the same turned by "
-                              "90 deg, so its ids could not be told apart; use different counts (e.g. 9 and 6)")
+                              f"90 deg, so its ids could not be told apart; use different counts (e.g. 9 and 6){other}")
 
 
 def _chessboard(f: Fields) -> ChessboardTarget:
@@ -850,16 +906,32 @@ def _charuco(f: Fields) -> CharucoTarget:
 
 
 def _circles(f: Fields) -> CirclesTarget:
-    f.unknown_keys(_COMMON_KEYS | {"cols", "rows", "spacing_mm", "diameter_mm"})
+    f.unknown_keys(_COMMON_KEYS | {"cols", "rows", "spacing_mm", "diameter_mm", "origin_diameter_mm"})
     cols = _count(f, "cols", 3, "discs per row (cols)")
     rows = _count(f, "rows", 3, "discs per column (rows)")
-    _not_square(f, cols, rows, "discs")
+    with_origin = f.has("origin_diameter_mm")
+    if not with_origin:
+        _not_square(f, cols, rows, "discs", " or a larger origin disc (origin_diameter_mm)")
     spacing = f.number("spacing_mm", min=0.1, max=MAX_SQUARE_MM)
     diameter = f.number("diameter_mm", 0.5 * spacing, min=0.01, max=MAX_SQUARE_MM)
     if not 0.1 * spacing <= diameter <= 0.8 * spacing:
         raise f.error("diameter_mm", f"expected {0.1 * spacing:g} to {0.8 * spacing:g} mm (0.1 to 0.8 x "
                                      f"spacing_mm, so neighbouring discs stay apart), got {diameter:g}")
-    return CirclesTarget(cols, rows, spacing, diameter, **_common(f))
+    origin = None
+    if with_origin:
+        origin = f.number("origin_diameter_mm", min=0.01, max=MAX_SQUARE_MM)
+        least = MIN_ORIGIN_RATIO * diameter
+        if not least <= origin <= spacing:
+            raise f.error("origin_diameter_mm", f"expected {least:g} to {spacing:g} mm ({MIN_ORIGIN_RATIO:g} x "
+                                                f"diameter_mm, so it stays clearly the largest disc in a tilted "
+                                                f"view, to spacing_mm, so it stays apart from its neighbours and "
+                                                f"on the print), got {origin:g}")
+    return CirclesTarget(cols, rows, spacing, diameter, **_common(f), origin_diameter_mm=origin)
+
+
+MIN_ORIGIN_RATIO = 1.5
+"""origin_diameter_mm at least this many times diameter_mm: detection needs its blob
+ORIGIN_BLOB_RATIO x the other corners' and a tilted view shrinks the far discs' blobs."""
 
 
 StandardTarget = ChessboardTarget | CharucoTarget | CirclesTarget
