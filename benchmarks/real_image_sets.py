@@ -19,7 +19,7 @@ The target dict is the board spec armcal's benchmarks read:
 ``{"type": "charuco", "squares_x", "squares_y", "square_mm", "marker_mm", "dictionary",
 "legacy_pattern"}``, ``{"type": "chessboard", "cols", "rows", "square_mm"}`` (INNER corners,
 cols along the board's long side) or ``{"type": "circles", "cols", "rows", "spacing_mm",
-"symmetric", "origin"}``.
+"diameter_mm", "origin_diameter_mm", "symmetric", "origin"}``.
 """
 
 from __future__ import annotations
@@ -156,9 +156,13 @@ def load_rct_circles(folder: Path, name: str) -> RealSet:
     # target.yaml says 0.0254 m between dot centres; the print itself reads "20 mm between dots".
     # The robot's translations decide for 25.4 mm, or rather ~24.9 (benchmarks/real_images.py
     # --check-conventions, --scale-sweep; docs/real-datasets.md). The stated 25.4 mm is kept.
+    # The print's own legend: dots of 10 mm, 20 mm apart, the origin dot 20 mm (in the 15 views
+    # the dots' blobs measure 0.45-0.55 x their spacing, the origin dot's 1.8-2.35 x theirs),
+    # scaled to the stated spacing: only the ratios matter to a detector.
+    spacing_mm = 1000.0 * float(tf["spacing"])
     target = {"type": "circles", "cols": int(tf["cols"]), "rows": int(tf["rows"]),
-              "spacing_mm": 1000.0 * float(tf["spacing"]), "symmetric": True,
-              "origin": "large dot = (0, 0); x along its row, y along its column"}
+              "spacing_mm": spacing_mm, "diameter_mm": 0.5 * spacing_mm, "origin_diameter_mm": spacing_mm,
+              "symmetric": True, "origin": "large dot = (0, 0); x along its row, y along its column"}
     return RealSet(
         name=name, setup="eye-in-hand", images=images, T_base_flange=T, target=target,
         camera=_rct_camera(folder, images[0]),

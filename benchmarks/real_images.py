@@ -552,19 +552,22 @@ def inverted_poses(data: FoldData) -> FoldData:
 
 
 ARMCAL_TARGET_KEYS = {"type", "cols", "rows", "square_mm", "squares_x", "squares_y", "marker_mm",
-                      "dictionary", "legacy_pattern", "spacing_mm"}
+                      "dictionary", "legacy_pattern", "spacing_mm", "diameter_mm", "origin_diameter_mm"}
 
 
 def armcal_detection_line(s: RealSet, views: list) -> str:
     """armcal's own target detector (calibration/vision/targets.py) on the same images: the
-    points it finds against OpenCV's, and its CPU time per image."""
+    points it finds against OpenCV's, its CPU time per image, and each OpenCV point's distance
+    to armcal's nearest point (median, p99 px; how many of those carry the same id: a target
+    that armcal orders canonically, an even chessboard, may carry its ids turned by 180 deg)."""
     from armcal.calibration.vision.targets import target_from_dict
 
     try:
         target = target_from_dict({k: v for k, v in s.target.items() if k in ARMCAL_TARGET_KEYS}, s.name)
     except ArmcalError as exc:
         return f"armcal's detector: not run ({exc})"
-    found, opencv, fewer, t = 0, 0, 0, 0.0
+    found, opencv, fewer, same_id, t = 0, 0, 0, 0, 0.0
+    distances = []
     for path, ref in zip(s.images, views, strict=True):
         gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
         t0 = time.process_time()
@@ -573,8 +576,18 @@ def armcal_detection_line(s: RealSet, views: list) -> str:
         n = len(det.ids) if det.ok else 0
         m = len(ref[0]) if ref is not None else 0
         found, opencv, fewer = found + n, opencv + m, fewer + (n < m)
+        if n and m:
+            d = np.linalg.norm(ref[1][:, None, :] - det.pixels[None], axis=2)
+            nearest = d.argmin(1)
+            distances.append(d[np.arange(m), nearest])
+            same_id += int((det.ids[nearest] == np.asarray(ref[0])).sum())
+    where = "no point of both"
+    if distances:
+        d_all = np.concatenate(distances)
+        where = (f"OpenCV's points to armcal's nearest: median {np.median(d_all):.3f} px, p99 "
+                 f"{np.percentile(d_all, 99):.3f} px, {same_id} of {len(d_all)} with the same id")
     return (f"armcal's detector: {found} points in all against OpenCV's {opencv}; fewer than OpenCV in "
-            f"{fewer} of {len(s.images)} images; {1e3 * t / len(s.images):.1f} ms CPU per image")
+            f"{fewer} of {len(s.images)} images; {1e3 * t / len(s.images):.1f} ms CPU per image; {where}")
 
 
 def main() -> int:

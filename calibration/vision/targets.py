@@ -779,23 +779,15 @@ class CirclesTarget(_GridTarget):
 ORIGIN_BLOB_RATIO = 1.25
 """A circle grid's origin disc is told when its blob is at least this many times the size
 (diameter) of each of the three other corner discs' blobs. On rct-circles-10x10 (a print of
-2 x the diameter) the ratio seen is 1.44 to 2.2 (docs/benchmarks.md)."""
+2 x the diameter) the ratio seen is 1.55 to 2.4 (docs/benchmarks.md)."""
 
 
 def _orient_by_origin_disc(gray: np.ndarray, blobs, candidates: list[np.ndarray],
                            diag: dict) -> tuple[np.ndarray | None, str]:
     """The arrangement (rows, cols, 2) among ``candidates`` whose point (0, 0) is the clearly
-    largest of the four corner blobs of the grid (the blob detector ``blobs`` run once more:
-    findCirclesGrid gives centres, not sizes; its centres are the blobs' own, so each corner is
-    the blob nearest to it); None and the reason when no corner blob is clearly the largest."""
-    keypoints = blobs.detect(gray)
-    xy = np.array([k.pt for k in keypoints], np.float64).reshape(-1, 2)
-    size = np.array([k.size for k in keypoints], np.float64)
-
-    def size_at(pt: np.ndarray) -> float:
-        return float(size[np.argmin(np.linalg.norm(xy - pt, axis=1))])
-
-    origins = [size_at(P[0, 0]) for P in candidates]     # the four corners, one per arrangement
+    largest of the four corner blobs of the grid (:func:`_corner_blob_size`); None and the
+    reason when no corner blob is clearly the largest."""
+    origins = [_corner_blob_size(gray, blobs, P) for P in candidates]   # one corner per arrangement
     order = np.argsort(origins)[::-1]
     diag["corner_blob_px"] = [round(origins[i], 2) for i in order]
     if len(origins) < 2 or not origins[order[0]] >= ORIGIN_BLOB_RATIO * origins[order[1]]:
@@ -804,6 +796,28 @@ def _orient_by_origin_disc(gray: np.ndarray, blobs, candidates: list[np.ndarray]
                       f"needs {ORIGIN_BLOB_RATIO:g} x the next)")
     diag["orientation"] = "origin disc (the largest corner blob is (0, 0))"
     return candidates[int(order[0])], ""
+
+
+def _corner_blob_size(gray: np.ndarray, blobs, P: np.ndarray) -> float:
+    """The size (diameter, px; 0 when none) of the blob at point (0, 0) of the disc grid ``P``
+    (rows, cols, 2) px: the blob detector ``blobs`` (findCirclesGrid's, which gives centres,
+    not sizes) run on the image around it, 1.5 grid steps each way, the blob nearest to it
+    within half a step. On rct-circles-10x10 the whole detection takes 16 ms CPU per view so,
+    22 with the blob detector run on the whole image again (the origin blob then 1.55 to 2.4 x
+    the next corner's, and 1.44 to 2.35 x on the whole image)."""
+    centre = P[0, 0]
+    step = max(float(np.linalg.norm(P[0, 1] - centre)), float(np.linalg.norm(P[1, 0] - centre)))
+    half = int(np.ceil(1.5 * step))
+    h, w = gray.shape
+    x0, y0 = max(0, int(centre[0]) - half), max(0, int(centre[1]) - half)
+    x1, y1 = min(w, int(centre[0]) + half + 1), min(h, int(centre[1]) + half + 1)
+    keypoints = blobs.detect(np.ascontiguousarray(gray[y0:y1, x0:x1]))
+    if not keypoints:
+        return 0.0
+    xy = np.array([k.pt for k in keypoints], np.float64) + (x0, y0)
+    near = np.linalg.norm(xy - centre, axis=1)
+    k = int(np.argmin(near))
+    return float(keypoints[k].size) if near[k] <= 0.5 * step else 0.0
 
 
 def _blob_detector(image_area_px: int):
