@@ -578,6 +578,22 @@ def test_generate_writes_the_four_files_at_true_scale(printed):
         assert pdf.count(b" c h") == len(items.discs)
 
 
+def test_the_origin_disc_is_printed_larger_in_every_file(printed):
+    target, png, layout, folder = printed["circles-origin"]
+    radii = [r for _, _, r in target_print_items(target).discs]
+    assert radii[0] == 9.0 and set(radii[1:]) == {4.0}
+    ns = "{http://www.w3.org/2000/svg}"
+    svg_r = [float(c.get("r")) for c in ET.fromstring((folder / "board.svg").read_text()).iter(f"{ns}circle")]
+    assert svg_r == radii
+    pdf = (folder / "board.pdf").read_bytes()
+    starts = re.findall(rb"([-\d.]+) [-\d.]+ m [-\d.]+ [-\d.]+ [-\d.]+ [-\d.]+ ([-\d.]+) [-\d.]+ c", pdf)
+    assert np.allclose([float(x) - float(cx) for x, cx in starts], radii, atol=1e-4)   # (cx + r) - cx
+    ppm, (u0, v0) = layout["px_per_mm"], layout["origin_px"]
+    for x, y in target.object_points([0, 1, target.cols])[:, :2]:
+        inside = png[int(v0 + (y + 6.5) * ppm), int(u0 + x * ppm)]     # 6.5 mm below the centre
+        assert inside == (0 if (x, y) == (0, 0) else 255)
+
+
 def test_charuco_vector_geometry_is_opencvs_board():
     """The SVG/PDF shapes, rasterised at whole pixels per marker cell, are generateImage's image."""
     t = target_from_dict({**SPECS["charuco-legacy"], "square_mm": 36, "marker_mm": 24, "legacy_pattern": True}, "c")
