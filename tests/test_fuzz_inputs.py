@@ -1,4 +1,4 @@
-"""Property-based fuzzing of cells, robot files, CSV numbers and output names (hypothesis;
+"""Property-based fuzzing of cells, robot files, a circle grid spec, CSV numbers and output names (hypothesis;
 issue 23): types, ranges, duplicate keys, unicode digits, a folder given for a file.
 
 Whatever value lands in a shipped file's key, reading it is the file's object or one
@@ -182,3 +182,31 @@ def test_an_output_file_given_as_a_folder_is_refused(tmp_path_factory, name, sla
     else:
         raise AssertionError(f"{out} accepted as a file")
     assert list(d.iterdir()) == []
+
+
+CIRCLES_ORIGIN = {"type": "circles", "cols": 10, "rows": 10, "spacing_mm": 20, "diameter_mm": 10,
+                  "origin_diameter_mm": 20}
+
+
+@SOME
+@given(key=st.sampled_from(sorted(CIRCLES_ORIGIN.keys() - {"type"})), value=VALUES)
+def test_any_value_in_a_circle_grid_spec_with_an_origin_disc_is_a_valid_target_or_one_error(key, value):
+    """Whatever lands in a key of rct's modified circle grid, the spec is a target whose origin
+    disc is 1.5 x diameter_mm to spacing_mm and whose other discs 0.1 to 0.8 x spacing_mm, or
+    one ConfigError naming the file and the key (or the diameter the changed key bounds)."""
+    from armcal.calibration.vision.targets import CirclesTarget, target_from_dict
+
+    spec = {**CIRCLES_ORIGIN, key: value}
+    try:
+        target = target_from_dict(spec, "grid.yaml")
+    except ArmcalError as exc:
+        assert isinstance(exc, ConfigError) and "\n" not in str(exc), exc
+        # the key, or a diameter whose bounds the changed spacing or diameter moves
+        named = {key} | ({"diameter_mm", "origin_diameter_mm"} if key in ("spacing_mm", "diameter_mm") else set())
+        assert any(str(exc).startswith(f"grid.yaml: {k}:") for k in named), exc
+        return
+    assert isinstance(target, CirclesTarget) and target.origin_diameter_mm is not None
+    assert all(math.isfinite(v) for v in (target.spacing_mm, target.diameter_mm, target.origin_diameter_mm))
+    assert 1.5 * target.diameter_mm <= target.origin_diameter_mm <= target.spacing_mm
+    assert 0.1 * target.spacing_mm <= target.diameter_mm <= 0.8 * target.spacing_mm
+    assert target.diameters_mm()[0] == target.origin_diameter_mm and target.n_points == target.cols * target.rows
