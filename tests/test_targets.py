@@ -218,6 +218,20 @@ def test_a_square_circle_grid_is_oriented_by_its_origin_disc_at_any_roll(printed
     assert err.max() < TOL_PX and np.sqrt(np.mean(err ** 2)) < 0.04, (err.max(), np.sqrt(np.mean(err ** 2)))
 
 
+def test_a_non_square_grid_with_an_origin_disc_keeps_its_ids_upside_down(printed, tmp_path):
+    # the plain 4 x 11 grid turned by 180 deg reads its ids turned (canonical order); with the
+    # origin disc it reads them where they are
+    plain = printed["circles"][0]
+    target = CirclesTarget(**{**_fields(plain), "origin_diameter_mm": 18.0})
+    png, origin_px, ppm = _print_of(target)
+    T = _pose(target, (20, 10, -420), 180)
+    img = render_print_view(png, ppm, origin_px, K, T, SIZE, blur_px=0.6, noise_sigma=2.0,
+                            rng=np.random.default_rng(61))
+    det = target.detect(img)
+    assert det.ok and det.diagnostics["orientation"].startswith("origin disc"), det.reason
+    assert np.array_equal(det.ids, target.all_ids()) and _errors(target, det, T).max() < TOL_PX
+
+
 def _turned_about_centre(target, T, deg):
     """The pose of the same camera when the print is turned by ``deg`` about its own centre
     (in its plane): T_target_cam of the turned print, and the map (P,) id -> the id whose

@@ -785,9 +785,10 @@ ORIGIN_BLOB_RATIO = 1.25
 
 def _orient_by_origin_disc(gray: np.ndarray, blobs, candidates: list[np.ndarray],
                            diag: dict) -> tuple[np.ndarray | None, str]:
-    """The arrangement (rows, cols, 2) among ``candidates`` whose point (0, 0) is the clearly
-    largest of the four corner blobs of the grid (:func:`_corner_blob_size`); None and the
-    reason when no corner blob is clearly the largest."""
+    """The arrangement (rows, cols, 2) among ``candidates`` whose point (0, 0) has the clearly
+    largest blob (:func:`_corner_blob_size`): of the grid's four corners for a square grid, of
+    two opposite ones otherwise (the other two are no right-handed arrangement's (0, 0)); None
+    and the reason when none is clearly the largest."""
     origins = [_corner_blob_size(gray, blobs, P) for P in candidates]   # one corner per arrangement
     order = np.argsort(origins)[::-1]
     diag["corner_blob_px"] = [round(origins[i], 2) for i in order]
@@ -803,9 +804,9 @@ def _corner_blob_size(gray: np.ndarray, blobs, P: np.ndarray) -> float:
     """The size (diameter, px; 0 when none) of the blob at point (0, 0) of the disc grid ``P``
     (rows, cols, 2) px: the blob detector ``blobs`` (findCirclesGrid's, which gives centres,
     not sizes) run on the image around it, 1.5 grid steps each way, the blob nearest to it
-    within half a step. On rct-circles-10x10 the whole detection takes 16 ms CPU per view so,
-    22 with the blob detector run on the whole image again (the origin blob then 1.55 to 2.4 x
-    the next corner's, and 1.44 to 2.35 x on the whole image)."""
+    within half a step. On rct-circles-10x10 the whole detection takes 16 ms CPU per view this
+    way and 22 ms with the blob detector run on the whole image again; the origin blob is 1.55
+    to 2.4 x the next corner's one way, 1.44 to 2.35 x the other."""
     centre = P[0, 0]
     step = max(float(np.linalg.norm(P[0, 1] - centre)), float(np.linalg.norm(P[1, 0] - centre)))
     half = int(np.ceil(1.5 * step))
@@ -920,6 +921,11 @@ def _charuco(f: Fields) -> CharucoTarget:
     return CharucoTarget(sx, sy, square, marker, name, f.flag("legacy_pattern", False), **_common(f))
 
 
+MIN_ORIGIN_RATIO = 1.5
+"""origin_diameter_mm at least this many times diameter_mm: detection needs its blob
+ORIGIN_BLOB_RATIO x the other corners' and a tilted view shrinks the far discs' blobs."""
+
+
 def _circles(f: Fields) -> CirclesTarget:
     f.unknown_keys(_COMMON_KEYS | {"cols", "rows", "spacing_mm", "diameter_mm", "origin_diameter_mm"})
     cols = _count(f, "cols", 3, "discs per row (cols)")
@@ -942,11 +948,6 @@ def _circles(f: Fields) -> CirclesTarget:
                                                 f"view, to spacing_mm, so it stays apart from its neighbours and "
                                                 f"on the print), got {origin:g}")
     return CirclesTarget(cols, rows, spacing, diameter, **_common(f), origin_diameter_mm=origin)
-
-
-MIN_ORIGIN_RATIO = 1.5
-"""origin_diameter_mm at least this many times diameter_mm: detection needs its blob
-ORIGIN_BLOB_RATIO x the other corners' and a tilted view shrinks the far discs' blobs."""
 
 
 StandardTarget = ChessboardTarget | CharucoTarget | CirclesTarget
