@@ -259,15 +259,32 @@ def sigint_as_in_a_terminal():
     return _sigint_as_in_a_terminal
 
 
+SMALL_CELL_TIME_SCALE = 100.0
+"""The reduced cells' simulated arm runs this many times faster than wall time (the shipped
+cells: 10 or 25), the routine's wall settle scaled to the same simulated seconds: seconds of
+waiting less per run, and the results do not depend on it (tests/test_sim_determinism.py)."""
+
+
+def with_fast_arm(cell: dict) -> dict:
+    """``cell`` (a cell file's mapping, changed in place and returned) with its simulated arm at
+    SMALL_CELL_TIME_SCALE and its routine's wall settle scaled to the same simulated seconds."""
+    faster = SMALL_CELL_TIME_SCALE / cell["simulation"]["time_scale"]
+    cell["simulation"]["time_scale"] = SMALL_CELL_TIME_SCALE
+    cell["routine"]["settle_s"] = cell["routine"]["settle_s"] / faster
+    return cell
+
+
 def _small_cell(tmp_path: Path, cell_name: str = "sim-edv6007-ideal.yaml", **routine) -> Path:
     """A shipped simulated cell (default the ideal one) with a smaller routine (5 + 5 hand-eye,
-    5 + 5 board-frame, 36 sphere and 8 verification poses), written as tmp_path/cell.yaml.
-    ``routine``: more of the routine section, replacing its keys."""
+    5 + 5 board-frame, 36 sphere and 8 verification poses) and a faster simulated arm
+    (SMALL_CELL_TIME_SCALE), written as tmp_path/cell.yaml. ``routine``: more of the routine
+    section, replacing its keys."""
     cell = load_yaml(CELL_CONFIG_ROOT / "cells" / cell_name)
     cell["routine"]["hand_eye"] = {"joint6_deg": [-60, -30, 0, 30, 60], "joint5_deg": [-45, -20, 0, 20, 45]}
     cell["routine"]["board_frame"] = {"travel_mm": 100, "steps": 5}
     cell["routine"]["sphere"]["points"] = 36
     cell["routine"]["verification_points"] = 8
+    with_fast_arm(cell)
     cell["routine"].update(routine)
     path = tmp_path / "cell.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False))

@@ -255,14 +255,14 @@ def test_the_predicted_held_out_rms_is_right_on_average_with_few_views_and_many(
     the views taken as known) is optimistic: the fitted transforms absorb more of a
     pose-dependent error in-sample than the independent-effects model allows for. The
     fitted views' own leave-one-out (``prediction_scale``) puts it right; with 20 views it
-    changes little. Tolerances: each figure is a ratio of mean squares pooled over 160 (7
-    views, 16 worlds) or 30 (20 views, 3 worlds) new views; the measured mean square's Monte
-    Carlo standard error over the worlds is about 0.12 of it at 7 views (0.06 in RMS), so
-    0.8-1.25 in RMS is 2 or more standard errors either side of the 0.92 measured, and the
-    plug-in's 0.65 is 2.5 of them below 0.8. (With 24 and 8 worlds of 7 and 30 views, 28 CPU
+    changes little. Tolerances: each figure is a ratio of mean squares pooled over 120 (7
+    views, 12 worlds) or 30 (20 views, 3 worlds) new views; the measured mean square's Monte
+    Carlo standard error over the worlds is about 0.14 of it at 7 views (0.07 in RMS), so
+    0.8-1.25 in RMS is 1.7 or more standard errors either side of the 0.92 measured, and the
+    plug-in's 0.64 is 2.3 of them below 0.8. (With 24 and 8 worlds of 7 and 30 views, 28 CPU
     s: 0.970 against the plug-in's 0.698, and 0.932 against 0.904.)"""
-    # seeds 100-115, 7 views: 0.920 in RMS, the plug-in 0.649, median scale 1.73
-    ratio, plug_in, scale = _monte_carlo(7, 16)
+    # seeds 100-111, 7 views: 0.922 in RMS, the plug-in 0.641, median scale 1.73
+    ratio, plug_in, scale = _monte_carlo(7, 12)
     assert 0.8 < np.sqrt(ratio) < 1.25, (ratio, plug_in, scale)
     assert np.sqrt(plug_in) < 0.8, plug_in
     assert scale > 1.3

@@ -24,8 +24,11 @@ CELL = "sim-edv6007-eye-to-hand.yaml"
 
 
 def _half_resolution_cell(tmp, at_half_resolution) -> object:
-    """The shipped eye-to-hand cell with its camera at half resolution and a shorter routine."""
-    cell = load_yaml(ROOT / "cells" / CELL)
+    """The shipped eye-to-hand cell with its camera at half resolution, a shorter routine and a
+    faster simulated arm (conftest.py's with_fast_arm)."""
+    from .conftest import with_fast_arm
+
+    cell = with_fast_arm(load_yaml(ROOT / "cells" / CELL))
     cell["robot"], cell["board"] = str(ROOT / cell["robot"]), str(ROOT / cell["board"])
     cell["controller"]["map"] = str(ROOT / cell["controller"]["map"])
     cell["routine"]["sphere"]["points"] = 24

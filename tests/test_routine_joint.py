@@ -42,7 +42,9 @@ TRUE_F, TRUE_CX, TRUE_K1 = 554.26 / 2, 479.5, -0.035
 @pytest.fixture(scope="module")
 def off_camera_run(tmp_path_factory, at_half_resolution):
     tmp = tmp_path_factory.mktemp("joint")
-    cell = load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml")
+    from .conftest import with_fast_arm
+
+    cell = with_fast_arm(load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml"))
     cell["robot"] = str(ROOT / "robots" / "edv6007.yaml")
     cell["board"] = str(ROOT / "boards" / "default.yaml")
     cell["camera"]["model"] = cell["camera"]["simulated_model"] = str(ROOT / "cameras" / "sim-1080p-120.yaml")
