@@ -762,14 +762,14 @@ class CirclesTarget(_GridTarget):
         square_with_origin = self.cols == self.rows and self.origin_diameter_mm is not None
         if len(candidates) != (4 if square_with_origin else 2):
             return _fail(f"the disc grid found is not a {self.cols} x {self.rows} grid", diag)
-        P: np.ndarray | None
         if self.origin_diameter_mm is None:
             diag["orientation"] = "canonical (+y down the image; the grid looks the same turned by 180 deg)"
             P = _y_down(candidates)
         else:
-            P, why = _orient_by_origin_disc(gray, blobs, candidates, diag)
-        if P is None:
-            return _fail(why, diag)
+            oriented, why = _orient_by_origin_disc(gray, blobs, candidates, diag)
+            if oriented is None:
+                return _fail(why, diag)
+            P = oriented
         px = P.reshape(-1, 2)
         ids = np.arange(self.cols * self.rows, dtype=np.int64)
         px, diag["centroid_shift_px"] = _unbias_disc_centres(self.object_points(ids)[:, :2], px,
