@@ -410,6 +410,18 @@ def test_a_sharp_chessboard_gives_every_corner_at_its_true_position():
     assert err.max() < 0.05
 
 
+def tilted_board_homography(square_px: float, cols: int, rows: int, size: tuple[int, int]) -> np.ndarray:
+    """(3, 3) H mapping board units (squares; inner corner (r, c) at (c + 1, r + 1)) to px of
+    an image of ``size`` (w, h): the board's centre at the image's, squares of ``square_px``,
+    turned 8 deg, a little perspective."""
+    a = np.radians(8.0)
+    return (np.array([[1, 0, (size[0] - 1) / 2], [0, 1, (size[1] - 1) / 2], [0, 0, 1]])
+            @ np.array([[1, 0, 0], [0, 1, 0], [2.0e-4, -1.0e-4, 1]])
+            @ np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+            @ np.array([[square_px, 0, -(cols + 1) / 2 * square_px], [0, square_px, -(rows + 1) / 2 * square_px],
+                        [0, 0, 1]]))
+
+
 def glared_chessboard_view(square_px: float, glare: float) -> tuple[np.ndarray, np.ndarray]:
     """(480, 640) uint8 view of a 9 x 6 chessboard (squares of ``square_px``, turned 8 deg, a
     little perspective) under the glare of a glossy print: the specular highlight of the
@@ -417,12 +429,7 @@ def glared_chessboard_view(square_px: float, glare: float) -> tuple[np.ndarray, 
     the centre, the matte paper stays at its grey (as on ViSP's real Franka set,
     docs/vision.md, "Glare"); blur 0.7 px. Returns the image and H (board units -> px)."""
     cols, rows, size = 9, 6, (640, 480)
-    a = np.radians(8.0)
-    H = (np.array([[1, 0, (size[0] - 1) / 2], [0, 1, (size[1] - 1) / 2], [0, 0, 1]])
-         @ np.array([[1, 0, 0], [0, 1, 0], [2.0e-4, -1.0e-4, 1]])
-         @ np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
-         @ np.array([[square_px, 0, -(cols + 1) / 2 * square_px], [0, square_px, -(rows + 1) / 2 * square_px],
-                     [0, 0, 1]]))
+    H = tilted_board_homography(square_px, cols, rows, size)
     dark = sharp_chessboard_view(cols, rows, H, size, dark=255.0, light=0.0) / 255.0    # dark fraction
     v, u = np.mgrid[0:size[1], 0:size[0]]
     spot = glare * np.exp(-((u - 320 - 1.5 * square_px) ** 2 + (v - 240 - 0.5 * square_px) ** 2)
@@ -463,12 +470,7 @@ def one_glared_square_view(scatter_px: float, seed: int = 3) -> tuple[np.ndarray
     (bilinear between the corners). Returns the image and every corner's true position (54, 2),
     id order."""
     cols, rows, size, square_px, ss = 9, 6, (640, 480), 44.0, 4
-    a = np.radians(8.0)
-    H = (np.array([[1, 0, (size[0] - 1) / 2], [0, 1, (size[1] - 1) / 2], [0, 0, 1]])
-         @ np.array([[1, 0, 0], [0, 1, 0], [2.0e-4, -1.0e-4, 1]])
-         @ np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
-         @ np.array([[square_px, 0, -(cols + 1) / 2 * square_px], [0, square_px, -(rows + 1) / 2 * square_px],
-                     [0, 0, 1]]))
+    H = tilted_board_homography(square_px, cols, rows, size)
     shift = np.random.default_rng(seed).normal(0.0, scatter_px / square_px, (rows + 2, cols + 2, 2))  # squares
     Hi = np.linalg.inv(H)
     o = (np.arange(ss) + 0.5) / ss - 0.5
