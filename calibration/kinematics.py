@@ -196,6 +196,25 @@ WRIST_FRAME = 4
 """Index of the chain frame taken as the wrist centre for the gravity lever."""
 
 
+def compliant_joints(compliance: bool | tuple[int, ...] | list[int] | None) -> tuple[int, ...]:
+    """The 0-based joints whose gravity compliance a model estimates, in
+    :data:`COMPLIANCE_JOINTS` order.
+
+    compliance: False or None (none), True (every joint of :data:`COMPLIANCE_JOINTS`: 2 and
+    3), or 1-based joint numbers among them (``(2,)``: the shoulder alone). Raises
+    ValueError for another joint.
+    """
+    if compliance is None or compliance is False:
+        return ()
+    if compliance is True:
+        return COMPLIANCE_JOINTS
+    wanted = {int(j) - 1 for j in compliance}
+    if not wanted <= set(COMPLIANCE_JOINTS):
+        raise ValueError(f"gravity compliance is modelled on joints "
+                         f"{[j + 1 for j in COMPLIANCE_JOINTS]} only, got {sorted(j + 1 for j in wanted)}")
+    return tuple(j for j in COMPLIANCE_JOINTS if j in wanted)
+
+
 def gravity_levers_m(params: np.ndarray, q: np.ndarray) -> np.ndarray:
     """(N, 2) gravity lever of joints 2 and 3 (:data:`COMPLIANCE_JOINTS`), metres.
 

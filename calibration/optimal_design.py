@@ -49,6 +49,7 @@ import numpy as np
 from armcal.cell_config.errors import InputDataError, KinematicsError
 
 from . import pose_design as pd
+from .kinematics import compliant_joints
 from .robot_model import RobotModel
 
 CRITERIA = ("d-optimal", "a-optimal")
@@ -152,14 +153,15 @@ class InformationModel:
         T_flange_cam, T_base_board: (4, 4) current estimates, mm.
         priors: :class:`armcal.calibration.joint.solve.JointPriors` (default: an office print).
         sigma_px, sigma_q_deg: corner noise (px) and per-view joint scatter (deg).
-        compliance: count the joint 2 and 3 compliance terms among the arm's unknowns.
+        compliance: count the compliance terms among the arm's unknowns (True: joints 2 and 3;
+            or the 1-based joints, as the joint estimate takes them).
         corner_stride: corner thinning (see :data:`CORNER_STRIDE`).
     """
 
     def __init__(self, robot: RobotModel, camera, square_mm: float, board_size_mm: tuple[float, float],
                  T_flange_cam: np.ndarray, T_base_board: np.ndarray, *, priors=None,
                  sigma_px: float = DESIGN_CORNER_NOISE_PX, sigma_q_deg: float = DESIGN_JOINT_NOISE_DEG,
-                 compliance: bool = False, corner_stride: int = CORNER_STRIDE):
+                 compliance: bool | tuple[int, ...] = False, corner_stride: int = CORNER_STRIDE):
         from .joint.solve import JointPriors, gauge_free
 
         if not (sigma_px > 0 and sigma_q_deg > 0):
@@ -174,7 +176,7 @@ class InformationModel:
         self.T_bb = np.asarray(T_base_board, float)
         self.priors = priors or JointPriors()
         self.sigma_px, self.sigma_q = float(sigma_px), float(np.deg2rad(sigma_q_deg))
-        self.compliance = bool(compliance)
+        self.compliance = compliance
         self.stride = int(corner_stride)
         self.free, _ = gauge_free(robot)
 
@@ -279,12 +281,13 @@ class InformationModel:
         params = self.robot.params
         _, p = fk(params, q)
         cols = [position_jacobian_params(params, q, self.robot.has_beta)[:, :, self.free]]
-        if self.compliance:
-            from .joint.model import COMPLIANCE_JOINTS, torque_proxy
+        joints = compliant_joints(self.compliance)
+        if joints:
+            from .joint.model import torque_proxy
 
             Jq = joint_jacobian(params, q)[:, 0:3, :]
-            tau = torque_proxy(self.robot, q)
-            cols.append(np.stack([Jq[:, :, j] * tau[:, k:k + 1] for k, j in enumerate(COMPLIANCE_JOINTS)], axis=2))
+            tau = torque_proxy(self.robot, q, joints)
+            cols.append(np.stack([Jq[:, :, j] * tau[:, k:k + 1] for k, j in enumerate(joints)], axis=2))
         M = project_out(np.concatenate(cols, axis=2).reshape(3 * len(q), -1), _rigid_columns(p))
         return M.T @ M / len(q)
 
@@ -477,7 +480,7 @@ def designed_sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_c
                          max_tilt_deg: float = 20.0, max_roll_deg: float = 30.0, seed: int = 0,
                          base_views: ViewSet | None = None, priors=None,
                          sigma_px: float = DESIGN_CORNER_NOISE_PX,
-                         sigma_q_deg: float = DESIGN_JOINT_NOISE_DEG, compliance: bool = False,
+                         sigma_q_deg: float = DESIGN_JOINT_NOISE_DEG, compliance: bool | tuple[int, ...] = False,
                          order: bool = True, region: str = "sphere", **check) -> tuple[pd.Plan, pd.Plan, Design]:
     """The sphere step with ``views`` poses chosen by ``criterion`` from the
     :func:`candidate_pool` of ``candidates`` (every one through the plan's checks ``check``:

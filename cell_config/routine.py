@@ -95,7 +95,7 @@ class RoutineSettings:
     intrinsics_distance_mm: float = 300.0
     board_measured_mm: tuple[float, float] | None = None
     board_measured_sigma_mm: float = 0.5
-    compliance: bool = False
+    compliance: bool | tuple[int, ...] = False
     corner_noise_px: float = 0.1
     camera_guess_T_base_cam: np.ndarray | None = None
     """(4, 4) ``routine.camera_guess``: a fixed camera's rough pose in the base frame, mm."""
@@ -143,9 +143,7 @@ class RoutineSettings:
         jt.unknown_keys({"board_measured_mm", "board_measured_sigma_mm", "compliance",
                          "corner_noise_px", "scale_references"})
         measured, measured_sigma = _board_measurement(jt, d.board_measured_sigma_mm)
-        compliance = jt.raw("compliance", False)
-        if not isinstance(compliance, bool):
-            raise jt.error("compliance", f"expected true or false, got {compliance!r}")
+        compliance = _compliance(jt)
         mount = _mount_guess(f.sub("mount_guess")) if f.has("mount_guess") else None
         j6 = tuple(he.numbers("joint6_deg", list(d.joint6_deg), min=-360.0, max=360.0))
         j5 = tuple(he.numbers("joint5_deg", list(d.joint5_deg), min=-360.0, max=360.0))
@@ -292,3 +290,16 @@ def _mount_guess(m: Fields, max_mm: float = 2000.0) -> np.ndarray:
                                          degrees=True).as_matrix()
     mount[:3, 3] = m.numbers("translation_mm", length=3, min=-max_mm, max=max_mm)
     return mount
+
+
+def _compliance(jt: Fields) -> bool | tuple[int, ...]:
+    """``routine.joint.compliance``: true, false, or the joints among 2 and 3 (``[2]``)."""
+    value = jt.raw("compliance", False)
+    if isinstance(value, bool):
+        return value
+    if (isinstance(value, list) and value
+            and all(isinstance(j, int) and not isinstance(j, bool) and j in (2, 3) for j in value)
+            and len(set(value)) == len(value)):
+        return tuple(sorted(value))
+    raise jt.error("compliance", f"expected true, false or a list of joints among 2 and 3 (such as [2]), "
+                                 f"got {value!r}")

@@ -120,6 +120,18 @@ def test_bad_options_are_refused(recorded, tmp_path, capsys, extra, expected):
     assert expected in capsys.readouterr().err
 
 
+def test_compliance_takes_the_joints_to_fit(capsys):
+    from armcal.tools.solve import _parser
+
+    need = ["--board", "b.yaml", "--observations", "obs.csv", "--out", "out"]
+    assert _parser().parse_args(need).compliance is None
+    assert _parser().parse_args([*need, "--compliance"]).compliance == (2, 3)
+    assert _parser().parse_args([*need, "--compliance", "2"]).compliance == (2,)
+    with pytest.raises(SystemExit) as exc:
+        _parser().parse_args([*need, "--compliance", "2,4"])
+    assert exc.value.code == 2 and "expected joints among 2 and 3" in capsys.readouterr().err
+
+
 def test_bad_mount_guess(recorded, tmp_path, capsys):
     folder, *_ = recorded
     args = _args(folder, folder / "obs.csv", tmp_path / "out")

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from armcal.calibration.ik import solve_ik
+from armcal.calibration.jacobians import params_to_vector
 from armcal.calibration.joint.solve import JointPriors, solve_joint
 from armcal.calibration.joint.synthetic import SyntheticTruth, design_joints, synthetic_views
 from armcal.calibration.kinematics import fk, fk_matrix, fk_robot, gravity_levers_m
@@ -110,6 +111,43 @@ def test_the_identified_model_predicts_what_the_fit_modelled(robot, layout, came
     e_compliant = aligned(fk(res.robot.params, res.robot.effective_joints(fresh))[1])
     e_rigid_use = aligned(fk(res.robot.params, fresh)[1])
     assert e_compliant < 0.02 and e_compliant < 0.5 * e_rigid_use, (e_compliant, e_rigid_use)
+
+
+def test_the_shoulder_alone_is_fitted_and_carried(robot, layout, camera, joint_model_derivatives_hold):
+    """compliance=(2,): one term (joint 2's), its Jacobian column right, recovered from views
+    of an arm whose elbow is rigid, and the exported model carries joint 2's sag alone."""
+    from armcal.calibration.joint.model import JointModel
+
+    rng = np.random.default_rng(12)
+    truth = SyntheticTruth.default(robot, rng, camera, layout, compliance_deg_per_m=(0.05, 0.0))
+    q = design_joints(truth, layout, 40, rng)
+    data = synthetic_views(truth, layout, q, rng, noise_px=0.03, max_corners=200)
+    w, h = layout.size_mm
+    measured = (w * (1 + truth.geometry[0]), h * (1 + truth.geometry[1]))
+    res = solve_joint(robot, camera, layout, data, mount_guess=pose([35, 5, -45], [180, 0, 0]),
+                      priors=JointPriors.from_measurement(layout, measured, 0.01), compliance=(2,))
+    assert [n for n in res.model.names if n.startswith("compliance")] == ["compliance_j2"]
+    assert list(res.to_dict()["compliance"]) == ["joint2"]
+    c = np.rad2deg(res.robot.compliance_rad_per_m)
+    se = res.to_dict()["compliance"]["joint2"]["std_error"]
+    assert se < 0.01 and abs(c[1] - 0.05) < 3 * se and c[2] == 0.0, (c, se)
+    # the elbow's term alone: its column (the second torque proxy) against finite differences
+    small = synthetic_views(truth, layout, q[:6], rng, max_corners=25)
+    m = JointModel(robot, np.arange(25), 5, 0.0, layout.square_mm, layout.size_mm, small,
+                   truth.T_flange_cam[:3, :3], truth.T_base_board[:3, :3], compliance=(3,))
+    assert m.compliance_joints == (2,) and m.tau.shape == (6, 1)
+    np.testing.assert_allclose(m.tau[:, 0], gravity_levers_m(robot.params, small.q)[:, 1])
+    x = np.zeros(m.n_total)
+    x[m.s_mdh] = params_to_vector(truth.robot.params, robot.has_beta)
+    x[m.s_mount_t], x[m.s_mount_w] = truth.T_flange_cam[:3, 3], [0.01, -0.02, 0.03]
+    x[m.s_board_t], x[m.s_board_w] = truth.T_base_board[:3, 3], [0.02, 0.01, -0.01]
+    K = camera.camera_matrix
+    x[m.s_intr] = [K[0, 0], K[1, 1], K[0, 2], K[1, 2], -0.03, 0.004, 0.0003, -0.0002, 0.001]
+    x[m.s_comp] = np.deg2rad([0.02])
+    joint_model_derivatives_hold(m, x, rng)
+    with pytest.raises(ValueError, match="joints \\[2, 3\\] only"):
+        JointModel(robot, np.arange(25), 5, 0.0, layout.square_mm, layout.size_mm, small,
+                   truth.T_flange_cam[:3, :3], truth.T_base_board[:3, :3], compliance=(4,))
 
 
 # --- the joint readings' step in the predicted error ---------------------------------------

@@ -126,8 +126,12 @@ def test_unmeasured_print_is_weighed_against_the_arm_and_reported(solved):
     # the true error lies within the predicted p95 for both
     _, pt = fk(truth.robot.params, fresh)
     for res in (res_measured, res_office):
-        e = _aligned_errors(fk(res.robot.params, fresh)[1], pt).mean()
-        assert e < res.predicted["p95_mm"] * 1.5, (e, res.predicted)
+        errors = _aligned_errors(fk(res.robot.params, fresh)[1], pt)
+        assert errors.mean() < res.predicted["p95_mm"] * 1.5, (errors.mean(), res.predicted)
+        # the p95 over poses: above the mean, its bound over draws above it, the truth's under it
+        pr = res.predicted
+        assert pr["mean_mm"] < pr["pose_p95_mm"] < pr["pose_p95_upper_mm"], pr
+        assert np.percentile(errors, 95) < pr["pose_p95_upper_mm"] * 1.5, (np.percentile(errors, 95), pr)
 
 
 def test_contradicting_views_are_named(solved):

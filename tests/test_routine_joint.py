@@ -131,7 +131,10 @@ def test_replay_of_the_joint_run_is_byte_identical(off_camera_run):
 @pytest.mark.parametrize("joint, expected", [
     ({"board_measured_mm": [1140.2]}, "routine.joint.board_measured_mm"),
     ({"board_measured_mm": [1140.2, -740]}, "item 1: expected a number in"),
-    ({"compliance": "yes"}, "expected true or false"),
+    ({"compliance": "yes"}, "routine.joint.compliance: expected true, false or a list of joints"),
+    ({"compliance": [4]}, "a list of joints among 2 and 3"),
+    ({"compliance": [2, 2]}, "a list of joints among 2 and 3"),
+    ({"compliance": []}, "a list of joints among 2 and 3"),
     ({"corner_noise": 0.1}, "corner_noise"),
 ])
 def test_bad_joint_settings_name_the_key(joint, expected):
@@ -153,3 +156,5 @@ def test_joint_settings_reach_the_routine():
     st = parse_cell(cell, str(ROOT / "cells" / "cell.yaml")).require_routine()
     assert st.board_measured_mm == (1140.2, 739.8) and st.board_measured_sigma_mm == 0.3
     assert st.compliance is True and st.corner_noise_px == 0.05
+    cell["routine"]["joint"] = {"compliance": [3, 2]}
+    assert parse_cell(cell, str(ROOT / "cells" / "cell.yaml")).require_routine().compliance == (2, 3)

@@ -2,7 +2,7 @@
 
     armcal solve --robot R.yaml --camera C.yaml --board LAYOUT.yaml --observations OBS.csv
                  --out DIR [--mount-guess tx,ty,tz,rx,ry,rz] [--board-measured-mm W,H]
-                 [--board-measured-sigma-mm S] [--corner-noise-px S] [--compliance]
+                 [--board-measured-sigma-mm S] [--corner-noise-px S] [--compliance [J,...]]
 
 OBS.csv: ``image`` (relative to the CSV's folder, or absolute), ``q1..q6`` (joint readings,
 degrees); other columns are ignored, but flange-pose columns beside joint columns are an error.
@@ -15,6 +15,8 @@ nothing is written then.
 """
 
 from __future__ import annotations
+
+import argparse
 
 from armcal.tools.common import command, run_command
 
@@ -56,9 +58,22 @@ def _parser():
                    help=f"sigma of that measurement, mm (default {DEFAULT_MEASURED_SIGMA_MM})")
     p.add_argument("--corner-noise-px", type=float, default=None, metavar="S",
                    help="corner noise the residuals are judged against, px (default 0.1)")
-    p.add_argument("--compliance", action="store_true",
-                   help="also estimate the gravity compliance of joints 2 and 3")
+    p.add_argument("--compliance", nargs="?", const="2,3", default=None, metavar="J,...",
+                   type=_compliance_joints,
+                   help="also estimate the gravity compliance of joints 2 and 3, or of the joints "
+                        "given (2: the shoulder alone; docs/solve.md)")
     return p
+
+
+def _compliance_joints(text: str) -> tuple[int, ...]:
+    """``--compliance 2`` or ``2,3``: the joints whose gravity compliance is estimated."""
+    try:
+        joints = tuple(sorted({int(v) for v in text.split(",")}))
+    except ValueError:
+        joints = ()
+    if not joints or not set(joints) <= {2, 3}:
+        raise argparse.ArgumentTypeError(f"expected joints among 2 and 3 (such as 2 or 2,3), got {text!r}")
+    return joints
 
 
 MAX_MOUNT_MM = 2000.0
@@ -228,7 +243,7 @@ def _run(args) -> int:
     # The joint estimate works on the chain from MDH frame 0 to frame 6 (its mount is in frame
     # 6, its board in frame 0); the robot file's fixed ends go back on the corrected model.
     res = solve_joint(robot.chain_only(), camera, layout, data, mount_guess=mount, priors=priors,
-                      compliance=args.compliance,
+                      compliance=args.compliance or False,
                       corner_noise_px=noise or DEFAULT_CORNER_NOISE_PX, setup=args.setup)
     if res.problems:
         raise IdentificationError(

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..jacobians import joint_jacobian, pose_jacobian_params, vector_to_params
-from ..kinematics import COMPLIANCE_JOINTS, fk, gravity_levers_m
+from ..kinematics import COMPLIANCE_JOINTS, compliant_joints, fk, gravity_levers_m
 from ..poses import right_jacobian, skew, so3_exp
 from ..robot_model import RobotModel
 
@@ -113,7 +113,8 @@ class JointModel:
         data: the :class:`CornerData`.
         R_flange_cam_ref, R_base_board_ref: (3, 3) reference rotations of the local rotation
             vectors.
-        compliance: estimate the joint 2 and 3 compliance terms.
+        compliance: estimate gravity compliance terms: True for joints 2 and 3, or the 1-based
+            joints (``(2,)``: the shoulder alone; :func:`~armcal.calibration.kinematics.compliant_joints`).
         view_noise: add per-view joint offsets ``dq_v`` (6 per view, after the global
             parameters): the arm's repeatability and backlash, which move every corner of a
             view together (random effects; the solver gives them a zero-mean prior).
@@ -130,7 +131,8 @@ class JointModel:
     def __init__(self, robot: RobotModel, free: np.ndarray, n_dist: int, skew_px: float,
                  square_mm: float, board_size_mm: tuple[float, float], data: CornerData,
                  R_flange_cam_ref: np.ndarray, R_base_board_ref: np.ndarray,
-                 compliance: bool = False, view_noise: bool = False, setup: str = "eye-in-hand"):
+                 compliance: bool | tuple[int, ...] = False, view_noise: bool = False,
+                 setup: str = "eye-in-hand"):
         if n_dist not in (4, 5):
             raise ValueError(f"the joint model handles 4 or 5 distortion coefficients, got {n_dist}")
         if setup not in SETUPS:
@@ -146,10 +148,12 @@ class JointModel:
         self.data = data
         self.R_fc_ref = np.asarray(R_flange_cam_ref, float)
         self.R_bb_ref = np.asarray(R_base_board_ref, float)
-        self.compliance = bool(compliance)
+        self.compliance_joints = compliant_joints(compliance)
+        """0-based joints with a compliance term, in the order of the ``s_comp`` slots."""
+        self.compliance = bool(self.compliance_joints)
         self.view_noise = bool(view_noise)
         F = len(self.free)
-        C = len(COMPLIANCE_JOINTS) if compliance else 0
+        C = len(self.compliance_joints)
         self.n_intr = 4 + self.n_dist
         starts = np.cumsum([0, F, 3, 3, 3, 3, C, self.n_intr, len(GEOMETRY_NAMES)])
         (self.s_mdh, self.s_mount_t, self.s_mount_w, self.s_board_t, self.s_board_w,
@@ -162,7 +166,7 @@ class JointModel:
         flange_side, base_side = POSE_PREFIXES[setup]
         self.names = ([all_names[i] for i in self.free]
                       + [flange_side + n for n in POSE_NAMES] + [base_side + n for n in POSE_NAMES]
-                      + [f"compliance_j{j + 1}" for j in COMPLIANCE_JOINTS][:C]
+                      + [f"compliance_j{j + 1}" for j in self.compliance_joints]
                       + list(INTRINSIC_NAMES[:self.n_intr]) + list(GEOMETRY_NAMES))
         # Board points (nominal) and the shape basis.
         X = data.ij[:, 1] * self.square_mm
@@ -171,7 +175,7 @@ class JointModel:
         u = (self.X - self.half_w) / self.half_w
         w = (self.Y - self.half_h) / self.half_h
         self.shape_basis = np.stack([1 - u**2, 1 - w**2, u * w], axis=1)   # (N, 3)
-        self.tau = torque_proxy(robot, data.q) if compliance else np.zeros((data.n_views, 0))
+        self.tau = torque_proxy(robot, data.q, self.compliance_joints)
         self.bounds = data.bounds()
         self._chunks = self._view_chunks()
         self._chunk_buf: np.ndarray | None = None
@@ -214,7 +218,7 @@ class JointModel:
             q = q + x[self.n:].reshape(-1, 6)
         if self.compliance:
             c = x[self.s_comp]
-            for k, j in enumerate(COMPLIANCE_JOINTS):
+            for k, j in enumerate(self.compliance_joints):
                 q[:, j] += c[k] * self.tau[:, k]
         return q
 
@@ -482,7 +486,7 @@ class JointModel:
         """Fill G's (V, 6, n_pose) compliance columns in place: each compliant joint's twist
         column of Gq (V, 6, 6) times its torque proxy (the model fits a rad/m per joint)."""
         if self.compliance:
-            for k, j in enumerate(COMPLIANCE_JOINTS):
+            for k, j in enumerate(self.compliance_joints):
                 G[:, :, self.s_comp.start + k] = Gq[:, :, j] * self.tau[:, k:k + 1]
 
     def dense_jacobian(self, x: np.ndarray) -> np.ndarray:
@@ -604,8 +608,10 @@ class JointModel:
         return out
 
 
-def torque_proxy(robot: RobotModel, q: np.ndarray) -> np.ndarray:
-    """(V, 2) gravity torque proxy of joints 2 and 3 on the nominal arm: the wrist centre's
-    horizontal lever (m) about each joint's axis (:func:`~armcal.calibration.kinematics.gravity_levers_m`,
-    the same lever an identified model applies in :meth:`RobotModel.effective_joints`)."""
-    return gravity_levers_m(robot.params, q)
+def torque_proxy(robot: RobotModel, q: np.ndarray, joints: tuple[int, ...] = COMPLIANCE_JOINTS) -> np.ndarray:
+    """(V, len(joints)) gravity torque proxy of the 0-based ``joints`` (among
+    :data:`COMPLIANCE_JOINTS`) on the nominal arm: the wrist centre's horizontal lever (m) about
+    each joint's axis (:func:`~armcal.calibration.kinematics.gravity_levers_m`, the same lever an
+    identified model applies in :meth:`RobotModel.effective_joints`)."""
+    levers = gravity_levers_m(robot.params, q)
+    return levers[:, [COMPLIANCE_JOINTS.index(j) for j in joints]]

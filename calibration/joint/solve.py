@@ -65,7 +65,7 @@ from ..parallel import thread_map
 from ..poses import rotvec_deg_from_rotation, skew
 from ..prior_fit import _rigid_columns, prior_sigmas, workspace_configurations, workspace_grams, workspace_prior_root
 from ..robot_model import ANGLE_KINDS, RobotModel
-from .model import COMPLIANCE_JOINTS, CornerData, JointModel
+from .model import CornerData, JointModel
 from .references import reference_rows
 from .trust_region import minimise
 
@@ -249,7 +249,7 @@ class JointResult:
         intr = {n: entry(n, unit="px" if n in ("fx", "fy", "cx", "cy") else "")
                 for n in m.names[m.s_intr]}
         comp = {f"joint{j + 1}": entry(f"compliance_j{j + 1}", np.rad2deg(1.0), "deg/m")
-                for j in COMPLIANCE_JOINTS} if m.compliance else None
+                for j in m.compliance_joints} if m.compliance else None
         bad = np.flatnonzero(~self.inliers)
         refs = tuple(self.priors.references) if self.priors is not None else ()
         on_print = reference_rows(refs, self.x[m.s_geom], m.half_w, m.half_h)[0]
@@ -549,7 +549,7 @@ def _priors_matrix(m: JointModel, robot: RobotModel, priors: JointPriors, camera
     diag(m.s_geom, [*priors.board_scale_sigma, priors.shape_mm, priors.shape_mm, priors.shape_mm],
          [*priors.board_scale, 0.0, 0.0, 0.0])
     if m.compliance:
-        diag(m.s_comp, [np.deg2rad(priors.compliance_deg_per_m)] * len(COMPLIANCE_JOINTS), 0.0)
+        diag(m.s_comp, [np.deg2rad(priors.compliance_deg_per_m)] * len(m.compliance_joints), 0.0)
     return np.concatenate(rows, axis=0), x_prior
 
 
@@ -598,7 +598,7 @@ def scale_honest_root(root: np.ndarray, robot: RobotModel, free: np.ndarray,
 
 def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
                 init: JointInit | None = None, mount_guess: np.ndarray | None = None,
-                priors: JointPriors | None = None, compliance: bool = False,
+                priors: JointPriors | None = None, compliance: bool | tuple[int, ...] = False,
                 view_noise: bool = True, corner_noise_px: float = DEFAULT_CORNER_NOISE_PX,
                 max_iter: int = 200, joint_noise_fixed: bool = False,
                 setup: str = "eye-in-hand") -> JointResult:
@@ -612,7 +612,8 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
         init: a start (staged results); default from :func:`initialise`.
         mount_guess: (4, 4) rough T_flange_cam for :func:`initialise`.
         priors: :class:`JointPriors` (board measurement, tolerances).
-        compliance: estimate joint 2/3 gravity compliance.
+        compliance: estimate gravity compliance: True for joints 2 and 3, or the 1-based joints
+            (``(2,)``: the shoulder alone).
         view_noise: per-view joint offsets (random effects), default on.
         corner_noise_px: corner noise the residuals are judged against (``problems``).
         setup: ``"eye-in-hand"`` (camera on the flange, board fixed) or ``"eye-to-hand"``
@@ -653,7 +654,7 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     identified = robot.with_params(m.params(x))
     if m.compliance:    # the fitted sag goes with the geometry it was fitted with
         c = np.zeros(robot.n_joints)
-        c[list(COMPLIANCE_JOINTS)] = x[m.s_comp]
+        c[list(m.compliance_joints)] = x[m.s_comp]
         identified = identified.with_compliance(c)
     cam = _camera_from(camera, m, x)
     predicted = predicted_error(m, x, cov, sigma_q=sigma_q if view_noise else 0.0)
@@ -846,7 +847,9 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
     flange position at every fitted view's joints, after the best rigid alignment (the base
     frame is a gauge), plus the joint readings' own step (:func:`joint_reading_step_rad`:
     a reading is off the link by up to half a step, uniformly, at every pose the model is
-    used at): the mean error norm, its spread over draws (p95 of the per-draw mean) and the
+    used at): the mean error norm, its spread over draws (p95 of the per-draw mean), the p95
+    over the configurations (``pose_p95_mm``, the mean over draws; ``pose_p95_upper_mm``, its
+    p95 over draws: what a TRUE p95 over many fresh poses stays under in 95 % of worlds) and the
     per-configuration RMS of the model's part alone (``rms_mm``, what the error budget shares
     out). With ``sigma_q`` (rad, the estimated per-view joint noise: repeatability, backlash)
     also ``*_with_arm_scatter``: what a check against the arm at fresh poses sees, the model's
@@ -862,7 +865,7 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
 
     Jq = joint_jacobian(params, q)[:, 0:3, :]                                  # (V, 3, 6)
     if m.compliance:
-        cc = np.stack([Jq[:, :, j] * m.tau[:, k:k + 1] for k, j in enumerate(COMPLIANCE_JOINTS)],
+        cc = np.stack([Jq[:, :, j] * m.tau[:, k:k + 1] for k, j in enumerate(m.compliance_joints)],
                       axis=2)
         cols.append(cc)
         idx += list(range(m.s_comp.start, m.s_comp.stop))
@@ -878,23 +881,34 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
     model_err = draws @ Jall.T                                                 # (samples, 3V)
     Q, _ = np.linalg.qr(rigid)
 
-    def per_draw_mean(err: np.ndarray) -> np.ndarray:
+    def per_pose(err: np.ndarray) -> np.ndarray:
         err = err - (err @ Q) @ Q.T                       # the rigid gauge, as the truth score's
-        return np.linalg.norm(err.reshape(samples, -1, 3), axis=2).mean(axis=1)
+        return np.linalg.norm(err.reshape(samples, -1, 3), axis=2)            # (samples, V)
+
+    def per_draw_mean(err: np.ndarray) -> np.ndarray:
+        return per_pose(err).mean(axis=1)
 
     step = joint_reading_step_rad(m.data.q)
     reading = np.einsum("vij,svj->svi", Jq, step * rng.uniform(-0.5, 0.5, size=(samples, len(q), 6)))
-    per_draw = per_draw_mean(model_err + reading.reshape(samples, -1))
+    poses = per_pose(model_err + reading.reshape(samples, -1))
+    per_draw = poses.mean(axis=1)
+    # the p95 over the configurations of one draw: the statistic a check at many poses reports
+    pose_p95 = np.percentile(poses, 95, axis=1)
     per_cfg_rms = np.sqrt(np.einsum("ij,jk,ik->i", Jall, S, Jall).reshape(-1, 3).sum(axis=1))
     out = {"mean_mm": float(per_draw.mean()), "p95_mm": float(np.percentile(per_draw, 95)),
+           "pose_p95_mm": float(pose_p95.mean()),
+           "pose_p95_upper_mm": float(np.percentile(pose_p95, 95)),
            "rms_mm": float(np.sqrt(np.mean(per_cfg_rms**2))),
            "max_configuration_rms_mm": float(per_cfg_rms.max()),
            "configurations": int(len(q)),
            "joint_reading_step_deg": float(np.rad2deg(step)),
            "what": "arm parameter uncertainty propagated to the flange position at the fitted "
-                   "views' joints, after the best rigid alignment, plus the joint readings' step "
-                   "(mean and p95); rms_mm is the parameters' part alone; sampling error only (a "
-                   "model error the residuals do not show is not in it)"}
+                   "views' joints, after the best rigid alignment, plus the joint readings' step: "
+                   "mean_mm and p95_mm are the mean error over the configurations and the p95 of "
+                   "that mean over draws; pose_p95_mm is the p95 over the configurations (its mean "
+                   "over draws), pose_p95_upper_mm its p95 over draws; rms_mm is the parameters' "
+                   "part alone; sampling error only (a model error the residuals do not show is "
+                   "not in it)"}
     if sigma_q > 0:
         scatter = np.einsum("vij,svj->svi", Jq, sigma_q * rng.normal(size=(samples, len(q), 6)))
         per = per_draw_mean(model_err + reading.reshape(samples, -1) + scatter.reshape(samples, -1))
@@ -981,7 +995,8 @@ def view_position_errors(res: JointResult, data: CornerData) -> np.ndarray:
     m0 = res.model
     m = JointModel(m0.robot, m0.free, m0.n_dist, m0.skew_px, m0.square_mm,
                    (2 * m0.half_w, 2 * m0.half_h), data, m0.R_fc_ref, m0.R_bb_ref,
-                   compliance=m0.compliance, view_noise=False, setup=m0.setup)
+                   compliance=tuple(j + 1 for j in m0.compliance_joints), view_noise=False,
+                   setup=m0.setup)
     r, L, _, _ = m.linearise(res.x)
     f_cams = m.flange_origin_in_camera(res.x)            # (V, 3): fixed eye-in-hand, per view else
     b = data.bounds()
