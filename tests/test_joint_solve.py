@@ -147,3 +147,26 @@ def test_contradicting_views_are_named(solved):
     text = " ".join(res_bad.problems)
     assert "view 3 " in text, res_bad.problems
     assert "view 4 " not in text and "view 2 " not in text
+
+
+def test_the_prediction_is_for_the_region_asked_for(solved):
+    """predicted_error at given joints: the fitted views' own joints give the default figures;
+    a region's configurations are drawn from its joint box, within the limits, the same on
+    every call; the TRUE error there is inside what is predicted there."""
+    from armcal.calibration.joint.solve import predicted_error, region_configurations
+
+    robot, _, _, truth, data, res, _, _ = solved
+    m, cov = res.model, res.covariance
+    x = np.r_[res.x, np.zeros(m.n_total - m.n)]
+    at_views = predicted_error(m, x, cov, q_eval=m.joints(x))
+    default = predicted_error(m, x, cov)
+    assert at_views["mean_mm"] == pytest.approx(default["mean_mm"], rel=1e-9)
+    assert default["region"] == "the fitted views' joints"
+    q = region_configurations(robot, data.q)
+    assert q.shape == (200, 6) and np.array_equal(q, region_configurations(robot, data.q))
+    lo, hi = data.q.min(axis=0), data.q.max(axis=0)
+    assert np.all((q >= lo - 1e-12) & (q <= hi + 1e-12))
+    there = predicted_error(m, x, cov, q_eval=q)
+    assert there["configurations"] == 200 and there["region"].startswith("drawn uniformly")
+    errors = _aligned_errors(fk(res.robot.params, q)[1], fk(truth.robot.params, q)[1])
+    assert errors.mean() < there["p95_mm"] * 1.5, (errors.mean(), there)

@@ -81,14 +81,15 @@ def _global_information(m: JointModel, Hd_raw: np.ndarray, C: np.ndarray, sigma_
 
 
 def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray, sigma_px: float,
-                 sigma_q: float, predicted: dict) -> dict:
+                 sigma_q: float, predicted: dict, q_eval: np.ndarray | None = None) -> dict:
     """The predicted error with each source removed, each source's share, the dominant one
     (share over ``DOMINATES``, else None) and what ``MORE_VIEWS`` times the data would give.
 
     m, x: the joint model and its solution (global and per-view parts). Hd_raw: (n_total,
     n_total) J^T J of the inlier pixels. C: (K, n) priors. sigma_px (px), sigma_q (rad): the
     estimated corner and per-view joint noise. predicted: :func:`.solve.predicted_error` of
-    the full covariance (the reference). Lengths in mm.
+    the full covariance (the reference); q_eval: the configurations it was evaluated at (None:
+    the fitted views'). Lengths in mm.
     """
     from .solve import _inverse, predicted_error
 
@@ -109,13 +110,13 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
                              "share_of_mean_square_error": 0.0,
                              "what": WHAT[name] + " (not modelled in this estimate)"}
             continue
-        removed = predicted_error(m, x, covs[name])
+        removed = predicted_error(m, x, covs[name], q_eval=q_eval)
         share = 0.0 if total <= 0 else max(0.0, 1.0 - removed["rms_mm"] ** 2 / total)
         sources[name] = {"predicted_mean_mm_if_removed": float(removed["mean_mm"]),
                          "predicted_rms_mm_if_removed": float(removed["rms_mm"]),
                          "share_of_mean_square_error": float(share), "what": WHAT[name]}
     prior = C.T @ C
-    more = predicted_error(m, x, _inverse(MORE_VIEWS * (S - prior) + prior))
+    more = predicted_error(m, x, _inverse(MORE_VIEWS * (S - prior) + prior), q_eval=q_eval)
     ranked = sorted(SOURCES, key=lambda s: -float(sources[s]["share_of_mean_square_error"]))
     return {"predicted_mean_mm": float(predicted["mean_mm"]), "predicted_rms_mm": float(predicted["rms_mm"]),
             "sources": sources, "ranked": ranked, "dominant": dominant_source(sources),

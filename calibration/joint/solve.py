@@ -65,7 +65,7 @@ from ..parallel import thread_map
 from ..poses import rotvec_deg_from_rotation, skew
 from ..prior_fit import _rigid_columns, prior_sigmas, workspace_configurations, workspace_grams, workspace_prior_root
 from ..robot_model import ANGLE_KINDS, RobotModel
-from .model import CornerData, JointModel
+from .model import CornerData, JointModel, torque_proxy
 from .references import reference_rows
 from .trust_region import minimise
 
@@ -601,7 +601,7 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
                 priors: JointPriors | None = None, compliance: bool | tuple[int, ...] = False,
                 view_noise: bool = True, corner_noise_px: float = DEFAULT_CORNER_NOISE_PX,
                 max_iter: int = 200, joint_noise_fixed: bool = False,
-                setup: str = "eye-in-hand") -> JointResult:
+                setup: str = "eye-in-hand", region_q: np.ndarray | None = None) -> JointResult:
     """The joint estimate from decoded corners (see the module docstring).
 
     Args:
@@ -619,6 +619,10 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
         setup: ``"eye-in-hand"`` (camera on the flange, board fixed) or ``"eye-to-hand"``
             (camera fixed in the base, board on the flange; ``init`` and ``mount_guess`` then
             carry T_flange_board and T_base_cam, docs/solve.md "Eye-to-hand").
+        region_q: (M, 6) joints (rad) that span the region the model is used in (the routine
+            passes the sphere's fitted poses, the region its truth score samples): the
+            predicted error is for configurations drawn uniformly from their joint box, as a
+            check there draws them. None: the fitted views' own joints.
         joint_noise_fixed: hold the per-view offsets' sigma at ``priors.joint_noise_deg``
             instead of estimating it. With a large value (tens of degrees) every view's
             camera pose is free: a camera-only calibration (intrinsics and print from the
@@ -657,10 +661,11 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
         c[list(m.compliance_joints)] = x[m.s_comp]
         identified = identified.with_compliance(c)
     cam = _camera_from(camera, m, x)
-    predicted = predicted_error(m, x, cov, sigma_q=sigma_q if view_noise else 0.0)
+    q_eval = None if region_q is None else region_configurations(robot, region_q)
+    predicted = predicted_error(m, x, cov, sigma_q=sigma_q if view_noise else 0.0, q_eval=q_eval)
     from .budget import error_budget, scale_budget
 
-    budget = error_budget(m, x, Hd, C_all, sigma_px, sigma_q, predicted)
+    budget = error_budget(m, x, Hd, C_all, sigma_px, sigma_q, predicted, q_eval=q_eval)
     ident = _identifiability(m, x, Hd, sigma_px, sigma_q, cov)
     res = JointResult(
         robot=identified, camera=cam, T_flange_cam=m.T_flange_cam(x), T_base_board=m.T_base_board(x),
@@ -839,15 +844,31 @@ def joint_reading_step_rad(q: np.ndarray) -> float:
     return 0.0
 
 
+REGION_CONFIGURATIONS = 200
+"""Configurations the predicted error is evaluated at in a region (as many as the truth score's)."""
+
+
+def region_configurations(robot: RobotModel, region_q: np.ndarray, n: int = REGION_CONFIGURATIONS) -> np.ndarray:
+    """(n, 6) joints (rad) drawn uniformly from the joint box of ``region_q`` (M, 6) rad, within
+    the robot's limits, from a fixed seed: where :func:`predicted_error` predicts."""
+    from ..truth_score import sample_joint_box
+
+    return sample_joint_box(region_q, np.random.default_rng(REGION_SEED), n, limits=robot.limits)
+
+
+REGION_SEED = 20261222
+
+
 def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int = 2000,
-                    sigma_q: float = 0.0) -> dict:
-    """Predicted TRUE flange position error over the data's configurations (mm).
+                    sigma_q: float = 0.0, q_eval: np.ndarray | None = None) -> dict:
+    """Predicted TRUE flange position error over the data's configurations, or over ``q_eval``
+    (K, 6) joints as read (rad; :func:`region_configurations`), mm.
 
     The arm's parameter covariance (MDH and compliance block of ``cov``) propagated to the
     flange position at every fitted view's joints, after the best rigid alignment (the base
     frame is a gauge), plus the joint readings' own step (:func:`joint_reading_step_rad`:
     a reading is off the link by up to half a step, uniformly, at every pose the model is
-    used at): the mean error norm, its spread over draws (p95 of the per-draw mean), the p95
+    used at): the mean error norm, its spread over draws (p5 and p95 of the per-draw mean), the p95
     over the configurations (``pose_p95_mm``, the mean over draws; ``pose_p95_upper_mm``, its
     p95 over draws: what a TRUE p95 over many fresh poses stays under in 95 % of worlds) and the
     per-configuration RMS of the model's part alone (``rms_mm``, what the error budget shares
@@ -855,9 +876,15 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
     also ``*_with_arm_scatter``: what a check against the arm at fresh poses sees, the model's
     error plus the arm's own scatter at each pose.
     """
-    q = m.joints(x)
     params = m.params(x)
-    _, p = fk(params, q)
+    if q_eval is None:
+        q, tau = m.joints(x), m.tau
+    else:
+        tau = torque_proxy(m.robot, q_eval, m.compliance_joints)
+        q = np.array(q_eval, dtype=float)
+        for k, j in enumerate(m.compliance_joints):
+            q[:, j] += x[m.s_comp][k] * tau[:, k]
+    R, p = fk(params, q)
     J = position_jacobian_params(params, q, m.robot.has_beta)[:, :, m.free]   # (V, 3, F)
     cols = [J]
     idx = list(range(m.s_mdh.start, m.s_mdh.stop))
@@ -865,11 +892,13 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
 
     Jq = joint_jacobian(params, q)[:, 0:3, :]                                  # (V, 3, 6)
     if m.compliance:
-        cc = np.stack([Jq[:, :, j] * m.tau[:, k:k + 1] for k, j in enumerate(m.compliance_joints)],
+        cc = np.stack([Jq[:, :, j] * tau[:, k:k + 1] for k, j in enumerate(m.compliance_joints)],
                       axis=2)
         cols.append(cc)
         idx += list(range(m.s_comp.start, m.s_comp.stop))
-    rigid = _rigid_columns(p)
+    # the gauges of the truth score's "any flange point": the base frame (a rigid motion) and
+    # a point fixed in the flange (the last link's fixed part and the mount, one transform)
+    rigid = np.concatenate([_rigid_columns(p), R.reshape(-1, 3)], axis=1)
     Jall = np.concatenate(cols, axis=2).reshape(-1, len(idx))
     Jall = project_out(Jall, rigid)
     S = cov[np.ix_(idx, idx)]
@@ -896,19 +925,23 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
     pose_p95 = np.percentile(poses, 95, axis=1)
     per_cfg_rms = np.sqrt(np.einsum("ij,jk,ik->i", Jall, S, Jall).reshape(-1, 3).sum(axis=1))
     out = {"mean_mm": float(per_draw.mean()), "p95_mm": float(np.percentile(per_draw, 95)),
+           "p5_mm": float(np.percentile(per_draw, 5)),
            "pose_p95_mm": float(pose_p95.mean()),
            "pose_p95_upper_mm": float(np.percentile(pose_p95, 95)),
            "rms_mm": float(np.sqrt(np.mean(per_cfg_rms**2))),
            "max_configuration_rms_mm": float(per_cfg_rms.max()),
            "configurations": int(len(q)),
+           "region": ("the fitted views' joints" if q_eval is None else
+                      "drawn uniformly from the joint box of the calibrated region"),
            "joint_reading_step_deg": float(np.rad2deg(step)),
-           "what": "arm parameter uncertainty propagated to the flange position at the fitted "
-                   "views' joints, after the best rigid alignment, plus the joint readings' step: "
-                   "mean_mm and p95_mm are the mean error over the configurations and the p95 of "
-                   "that mean over draws; pose_p95_mm is the p95 over the configurations (its mean "
-                   "over draws), pose_p95_upper_mm its p95 over draws; rms_mm is the parameters' "
-                   "part alone; sampling error only (a model error the residuals do not show is "
-                   "not in it)"}
+           "what": "arm parameter uncertainty propagated to the flange position (at the fitted "
+                   "views' joints, or drawn from the calibrated region's joint box: region), after "
+                   "the best rigid alignment with a point fixed in the flange free, plus the joint "
+                   "readings' step: mean_mm is the mean error over the configurations, p5_mm and "
+                   "p95_mm the 5th and 95th percentiles of that mean over draws; pose_p95_mm is "
+                   "the p95 over the configurations (its mean over draws), pose_p95_upper_mm its "
+                   "p95 over draws; rms_mm is the parameters' part alone; sampling error only (a "
+                   "model error the residuals do not show is not in it)"}
     if sigma_q > 0:
         scatter = np.einsum("vij,svj->svi", Jq, sigma_q * rng.normal(size=(samples, len(q), 6)))
         per = per_draw_mean(model_err + reading.reshape(samples, -1) + scatter.reshape(samples, -1))

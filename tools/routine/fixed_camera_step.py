@@ -213,7 +213,8 @@ def estimate_fixed_camera_joint(run: RunContext, state: RoutineState, views: Fix
         joint = solve_joint(ctx.robot, state.camera_model, ctx.layout, data,
                             init=best_start(candidates, scores),
                             priors=joint_priors(st, ctx.layout, ctx.source), compliance=st.compliance,
-                            corner_noise_px=st.corner_noise_px, setup=SETUP)
+                            corner_noise_px=st.corner_noise_px, setup=SETUP,
+                            region_q=data.q)   # the region its truth score samples: every view's box
     return joint_stage(run, joint, labels, cam_fit,
                        f"camera at {np.round(joint.T_base_cam[:3, 3], 2).tolist()} mm in the base")
 

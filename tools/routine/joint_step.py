@@ -204,5 +204,8 @@ def joint_estimate(ctx: CellContext, camera_model, data: CornerData, staged: Ide
         scores.append(median_reprojection_px(start_robot, camera_model, layout, data, c.T_flange_cam,
                                              c.T_base_board))
     priors = joint_priors(st, layout, ctx.source)
+    # the predicted error is for the region the model is claimed in: the joint box of the
+    # sphere's fitted poses (results.json's calibrated region, where a simulated cell's truth is scored)
     return solve_joint(robot, camera_model, layout, data, init=best_start(candidates, scores), priors=priors,
-                       compliance=st.compliance, corner_noise_px=st.corner_noise_px)
+                       compliance=st.compliance, corner_noise_px=st.corner_noise_px,
+                       region_q=q_rows[staged.fit_index])
