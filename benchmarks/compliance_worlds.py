@@ -1,6 +1,6 @@
 """Gravity compliance fitted (and applied) or not, on fresh worlds with the print's scale pinned.
 
-    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/compliance_worlds.py [--worlds 100-104]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/compliance_worlds.py [--worlds 100-104] [--compliance 2]
 
 Each world is drawn as `benchmarks/ablation_images.py --worlds` draws its worlds (a new seed,
 every error source from the documented ranges: print scale, bows, twist and waviness; camera
@@ -59,6 +59,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worlds", default="100-104", help="world indices, e.g. 100-104 or 3,7")
     ap.add_argument("--keep", type=Path, required=True, help="folder for the cells and sessions")
+    ap.add_argument("--compliance", default="2,3", metavar="J,...",
+                    help="the joints of the fitted side, routine.joint.compliance (default 2,3: both terms)")
     a = ap.parse_args(argv)
     if "-" in a.worlds:
         lo, hi = (int(v) for v in a.worlds.split("-"))
@@ -66,19 +68,20 @@ def main(argv=None) -> int:
     else:
         worlds = [int(v) for v in a.worlds.split(",")]
     a.keep.mkdir(parents=True, exist_ok=True)
-    print(f"# {CELL.name} worlds {a.worlds}, `armcal run` each with routine.joint.compliance false / true; "
+    print(f"# {CELL.name} worlds {a.worlds}, `armcal run` each with routine.joint.compliance false / [{a.compliance}]; "
           f"TRUE mean (p95) mm, calibrated region, any flange point, approached from below; "
           f"load {os.getloadavg()[0]:.1f} at the start")
-    print("| world | drawn compliance deg (j2 = j3) | rigid | compliance fitted | fitted deg/m (j2, j3) "
+    print("| world | drawn compliance deg (j2 = j3) | rigid | compliance fitted | fitted deg/m (per joint) "
           "| predicted (rigid) |")
     print("|---|---|---|---|---|---|")
     wins = 0
     for k in worlds:
         cell = caliper_world(k)
         out = []
+        joints = sorted(int(j) for j in a.compliance.split(","))
         for comp in (False, True):
             c = copy.deepcopy(cell)
-            c["routine"]["joint"]["compliance"] = comp
+            c["routine"]["joint"]["compliance"] = joints if comp else False
             out.append(ablation_images.run(c, a.keep, f"w{k}-{'comp' if comp else 'rigid'}"))
         if any("failed" in r for r in out):
             print(f"| {k} | failed: {[r.get('failed') for r in out]} |", flush=True)
@@ -88,9 +91,9 @@ def main(argv=None) -> int:
         pred = out[0]["data"]["joint"]["predicted_position_error_mm"]["mean_mm"]
         drawn = cell["simulation"]["arm"]["gravity_compliance_deg"]["joint2"]
         wins += t[1]["mean_mm"] < t[0]["mean_mm"]
+        terms = ", ".join(f"{v['value']:.4f}" for v in fitted.values())
         print(f"| {k} | {drawn} | {t[0]['mean_mm']:.4f} ({t[0]['p95_mm']:.4f}) | **{t[1]['mean_mm']:.4f}** "
-              f"({t[1]['p95_mm']:.4f}) | {fitted['joint2']['value']:.4f}, {fitted['joint3']['value']:.4f} | "
-              f"{pred:.4f} |", flush=True)
+              f"({t[1]['p95_mm']:.4f}) | {terms} | {pred:.4f} |", flush=True)
     print(f"\ncompliance fitted better in {wins} of {len(worlds)} worlds")
     return 0
 
