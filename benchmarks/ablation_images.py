@@ -106,6 +106,35 @@ def drawn_world(cell: dict, k: int) -> dict:
     return c
 
 
+REMOVABLE = {
+    "thermal": lambda sim: sim["arm"]["thermal"].update(growth_ppm=0.0),
+    "elbow_sag": lambda sim: sim["arm"]["gravity_compliance_deg"].update(joint3=0.0),
+    "waviness": lambda sim: sim["print"]["waviness"].update(amplitude_mm=0.0),
+    "backlash": lambda sim: sim["arm"].update(backlash_deg=0.0),
+    "repeatability": lambda sim: sim["arm"].update(repeatability_deg=0.0),
+}
+"""``--remove``: each takes one error source out of a drawn world's ``simulation`` section."""
+
+
+def _drawn(base: dict, k: int, args) -> dict:
+    """World ``k`` as ``--worlds`` draws it, on the caliper cell with ``--caliper``, with
+    ``--compliance`` set."""
+    if args.caliper:
+        import compliance_worlds  # the caliper cell's worlds (it imports this module)
+
+        cell = compliance_worlds.caliper_world(k)
+    else:
+        cell = drawn_world(base, k)
+    sim = cell["simulation"]
+    for source in args.remove:
+        REMOVABLE[source](sim)
+    if args.compliance == "off":
+        cell["routine"]["joint"]["compliance"] = False
+    elif args.compliance:
+        cell["routine"]["joint"]["compliance"] = sorted(int(j) for j in args.compliance.split(","))
+    return cell
+
+
 def run(cell: dict, workdir: Path, name: str) -> dict:
     path = workdir / f"{name}.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
@@ -149,10 +178,13 @@ def calibration_row(r: dict) -> tuple[str, float, bool, bool] | None:
     true = d["truth"]["calibrated_region"]["unidirectional"]["corrected"]["any_flange_point"]
     pred = d["joint"]["predicted_position_error_mm"]
     ratio = true["mean_mm"] / pred["mean_mm"]
-    inside = true["p95_mm"] <= pred["p95_mm"]
-    covered = true["mean_mm"] <= pred["p95_mm"]     # the predicted p95 is of the mean error over draws
+    # the TRUE p95 is over the 200 poses: against the predicted p95 over poses (its 95 % bound
+    # over draws); the TRUE mean against the predicted 90 % interval of the mean (p5-p95)
+    inside = true["p95_mm"] <= pred["pose_p95_upper_mm"]
+    covered = pred["p5_mm"] <= true["mean_mm"] <= pred["p95_mm"]
     return (f"| {r['name']} | {true['mean_mm']:.4f} | {pred['mean_mm']:.4f} | {ratio:.2f} | "
-            f"{true['p95_mm']:.4f} | {pred['p95_mm']:.4f} | {'yes' if inside else 'no'} | "
+            f"{true['p95_mm']:.4f} | {pred['pose_p95_mm']:.4f} / {pred['pose_p95_upper_mm']:.4f} | "
+            f"{'yes' if inside else 'no'} | {pred['p5_mm']:.4f}-{pred['p95_mm']:.4f} | "
             f"{'yes' if covered else 'no'} |", ratio, inside, covered)
 
 
@@ -163,12 +195,20 @@ HEADER = ("| world | nominal | staged | joint estimate | joint / staged | joint 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worlds", type=int, default=0, help="fresh drawn worlds instead of the ablation")
+    ap.add_argument("--first", type=int, default=0, help="index of the first drawn world (default 0)")
+    ap.add_argument("--caliper", action="store_true",
+                    help="the drawn worlds on sim-edv6007-caliper.yaml: the steel rule and two caliper "
+                         "readings drawn from each world's true print (benchmarks/compliance_worlds.py)")
+    ap.add_argument("--remove", nargs="*", default=[], choices=sorted(REMOVABLE),
+                    help="error sources taken out of every drawn world (one run per world)")
+    ap.add_argument("--compliance", default=None, metavar="J,...",
+                    help="routine.joint.compliance of every drawn world (such as 2; off: rigid)")
     ap.add_argument("--only", nargs="*", help="ablation rows to run (default: all)")
     ap.add_argument("--keep", type=Path, help="keep the cells and sessions in this folder")
     args = ap.parse_args(argv)
     base = realistic_cell()
     if args.worlds:
-        variants = [(f"world {k}", drawn_world(base, k)) for k in range(args.worlds)]
+        variants = [(f"world {k}", _drawn(base, k, args)) for k in range(args.first, args.first + args.worlds)]
     else:
         variants = [("ideal (geometry, sensor noise)", only(base, set()))]
         variants += [(f"{s} alone", only(base, {s})) for s in SOURCES]
@@ -177,7 +217,8 @@ def main(argv=None) -> int:
                      ("all + camera model given", only(base, set(SOURCES) | {"camera_model_given"}))]
         if args.only:
             variants = [v for v in variants if any(o in v[0] for o in args.only)]
-    print(f"# armcal {CELL.name} variants, `armcal run` each; TRUE error in mm, mean over 200 fresh "
+    cell_name = "sim-edv6007-caliper.yaml" if args.caliper else CELL.name
+    print(f"# armcal {cell_name} variants, `armcal run` each; TRUE error in mm, mean over 200 fresh "
           f"configurations, any flange point, approached from below unless said; load {os.getloadavg()[0]:.1f}")
     print(HEADER, flush=True)
     calibration: list = []
@@ -193,8 +234,9 @@ def main(argv=None) -> int:
                 calibration.append((r["name"], calibration_row(r)))
     if calibration:
         print("\n# uncertainty calibration (issue 24): TRUE against predicted, calibrated region, any flange point")
-        print("| world | TRUE mean | predicted mean | ratio | TRUE p95 | predicted p95 | TRUE p95 under predicted "
-              "| TRUE mean under predicted p95 |\n|---|---|---|---|---|---|---|---|")
+        print("| world | TRUE mean | predicted mean | ratio | TRUE p95 | predicted p95 over poses (mean / 95 % bound) "
+              "| TRUE p95 under the bound | predicted 90 % interval of the mean | TRUE mean inside it |\n"
+              "|---|---|---|---|---|---|---|---|---|")
         rows = [c for _, c in calibration if c is not None]
         for text, *_ in rows:
             print(text)
@@ -203,7 +245,8 @@ def main(argv=None) -> int:
         covered = sum(1 for *_, c in rows if c)
         print(f"\nmean within 0.67-1.5x of predicted: {within} of {len(rows)}; "
               f"TRUE p95 under predicted p95: {under} of {len(rows)} (target: 18 of 20 each); "
-              f"TRUE mean under the predicted p95 (of the mean): {covered} of {len(rows)} (19 of 20 if calibrated)")
+              f"TRUE mean inside the predicted 90 % interval of the mean: {covered} of {len(rows)} "
+              f"(18 of 20 if calibrated)")
     return 0
 
 

@@ -25,6 +25,8 @@ configurations for every plan (tools/routine/truth.py ``simulated_truth``).
         --designs a-optimal:16 d-optimal:16
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 500-504 \
         --designs designed --keep DIR      # worlds 500-504: drawn as world k of --worlds
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 510-514 \
+        --designs sphere/compliance=2 designed/compliance=2 --keep DIR   # the shoulder's sag fitted
 """
 
 from __future__ import annotations
@@ -45,8 +47,15 @@ from ablation_images import drawn_world, realistic_cell, run  # noqa: E402
 
 def with_plan(cell: dict, plan: str) -> dict:
     """The cell with ``plan``: "sphere" (as it is), "designed" (routine.plan: designed, the keys
-    that spell today's counts removed) or "CRITERION:VIEWS"."""
+    that spell today's counts removed) or "CRITERION:VIEWS"; a suffix "/compliance=J,..." also
+    sets routine.joint.compliance (such as "designed/compliance=2")."""
+    plan, _, option = plan.partition("/")
     c = copy.deepcopy(cell)
+    if option:
+        key, _, value = option.partition("=")
+        if key != "compliance" or not value:
+            raise SystemExit(f"--designs: unknown plan option {option!r} (expected compliance=J,...)")
+        c["routine"].setdefault("joint", {})["compliance"] = sorted(int(j) for j in value.split(","))
     if plan == "designed":
         for key in ("hand_eye", "board_frame", "verification_points"):
             c["routine"].pop(key, None)
@@ -108,7 +117,7 @@ def main(argv=None) -> int:
             world = drawn_world(base, k)
             box = None
             for plan in plans:
-                name = f"w{k}-{plan.replace(':', '-')}"
+                name = f"w{k}-{plan.replace(':', '-').replace('/', '-').replace('=', '').replace(',', '')}"
                 r = reuse(workdir, name) or run(with_plan(world, plan), workdir, name)
                 if "failed" in r:
                     print(f"| world {k} | {plan} | failed: {r['failed']} |", flush=True)
