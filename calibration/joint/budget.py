@@ -54,6 +54,11 @@ WHAT = {"print_scale": "the print's scale_x and scale_y known exactly",
         "arm_scatter": "the per-view joint offsets (repeatability, backlash) at zero"}
 
 
+BUDGET_SAMPLES = 500
+"""Draws of each "source removed" prediction: its mean to about 2 % (the reference prediction
+takes 2000), a quarter of the time, for a figure the summary rounds to two digits."""
+
+
 def _conditioned(S: np.ndarray, known: np.ndarray) -> np.ndarray:
     """(n, n) covariance of the global unknowns given those at ``known`` (indices) exactly:
     the information ``S`` (n, n) without their rows and columns, inverted, zeros at theirs."""
@@ -110,13 +115,14 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
                              "share_of_mean_square_error": 0.0,
                              "what": WHAT[name] + " (not modelled in this estimate)"}
             continue
-        removed = predicted_error(m, x, covs[name], q_eval=q_eval)
+        removed = predicted_error(m, x, covs[name], samples=BUDGET_SAMPLES, q_eval=q_eval)
         share = 0.0 if total <= 0 else max(0.0, 1.0 - removed["rms_mm"] ** 2 / total)
         sources[name] = {"predicted_mean_mm_if_removed": float(removed["mean_mm"]),
                          "predicted_rms_mm_if_removed": float(removed["rms_mm"]),
                          "share_of_mean_square_error": float(share), "what": WHAT[name]}
     prior = C.T @ C
-    more = predicted_error(m, x, _inverse(MORE_VIEWS * (S - prior) + prior), q_eval=q_eval)
+    more = predicted_error(m, x, _inverse(MORE_VIEWS * (S - prior) + prior), samples=BUDGET_SAMPLES,
+                           q_eval=q_eval)
     ranked = sorted(SOURCES, key=lambda s: -float(sources[s]["share_of_mean_square_error"]))
     return {"predicted_mean_mm": float(predicted["mean_mm"]), "predicted_rms_mm": float(predicted["rms_mm"]),
             "sources": sources, "ranked": ranked, "dominant": dominant_source(sources),

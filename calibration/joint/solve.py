@@ -844,6 +844,12 @@ def joint_reading_step_rad(q: np.ndarray) -> float:
     return 0.0
 
 
+def _through(Jq: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """(S, V, 3) flange displacements of joint offsets ``dq`` (S, V, 6) through ``Jq`` (V, 3, 6):
+    ``einsum("vij,svj->svi")`` as one batched matrix product per configuration (BLAS)."""
+    return np.matmul(dq.transpose(1, 0, 2), Jq.transpose(0, 2, 1)).transpose(1, 0, 2)
+
+
 REGION_CONFIGURATIONS = 200
 """Configurations the predicted error is evaluated at in a region (as many as the truth score's)."""
 
@@ -918,7 +924,7 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
         return per_pose(err).mean(axis=1)
 
     step = joint_reading_step_rad(m.data.q)
-    reading = np.einsum("vij,svj->svi", Jq, step * rng.uniform(-0.5, 0.5, size=(samples, len(q), 6)))
+    reading = _through(Jq, step * rng.uniform(-0.5, 0.5, size=(samples, len(q), 6)))
     poses = per_pose(model_err + reading.reshape(samples, -1))
     per_draw = poses.mean(axis=1)
     # the p95 over the configurations of one draw: the statistic a check at many poses reports
@@ -943,7 +949,7 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
                    "p95 over draws; rms_mm is the parameters' part alone; sampling error only (a "
                    "model error the residuals do not show is not in it)"}
     if sigma_q > 0:
-        scatter = np.einsum("vij,svj->svi", Jq, sigma_q * rng.normal(size=(samples, len(q), 6)))
+        scatter = _through(Jq, sigma_q * rng.normal(size=(samples, len(q), 6)))
         per = per_draw_mean(model_err + reading.reshape(samples, -1) + scatter.reshape(samples, -1))
         out.update({"mean_mm_with_arm_scatter": float(per.mean()),
                     "p95_mm_with_arm_scatter": float(np.percentile(per, 95)),
