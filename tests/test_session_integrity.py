@@ -321,10 +321,17 @@ def test_sigterm_and_sighup_right_after_an_append_keep_seq_consistent(tmp_path, 
     append, as a KeyboardInterrupt naming it."""
     from armcal.drivers.session.signals import SignalInterrupt, interrupt_on_signals
 
-    rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="never")
-    rec._log = _SignalAfterWrite(rec._log, signum)
-    with interrupt_on_signals(), pytest.raises(SignalInterrupt, match=signal.Signals(signum).name):
-        rec.record_event("observation", {"k": 1})
+    # The handlers leave an ignored signal ignored (a run under nohup keeps running when its
+    # terminal goes), and the suite itself may have been started under nohup: this test is of
+    # a signal that is not ignored.
+    previous = signal.signal(signum, signal.SIG_DFL)
+    try:
+        rec = SessionRecorder.create(tmp_path / "s", CELL, fsync="never")
+        rec._log = _SignalAfterWrite(rec._log, signum)
+        with interrupt_on_signals(), pytest.raises(SignalInterrupt, match=signal.Signals(signum).name):
+            rec.record_event("observation", {"k": 1})
+    finally:
+        signal.signal(signum, previous)
     rec.record_event("interrupted", {"reason": signal.Signals(signum).name})
     rec.close()
     s = SessionReader(tmp_path / "s")
