@@ -27,6 +27,8 @@ configurations for every plan (tools/routine/truth.py ``simulated_truth``).
         --designs designed --keep DIR      # worlds 500-504: drawn as world k of --worlds
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 510-514 \
         --designs sphere/compliance=2 designed/compliance=2 --keep DIR   # the shoulder's sag fitted
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 120-124 --caliper \
+        --designs designed --keep DIR      # the scale pinned by calipers, the shoulder's sag fitted
 """
 
 from __future__ import annotations
@@ -101,6 +103,9 @@ def main(argv=None) -> int:
                     help="N (worlds 0 to N-1) or A-B (worlds A to B, as ablation_images.py draws world k)")
     ap.add_argument("--designs", nargs="*", default=["a-optimal:16", "d-optimal:16"])
     ap.add_argument("--keep", type=Path, help="keep the cells and sessions in this folder")
+    ap.add_argument("--caliper", action="store_true",
+                    help="the worlds on sim-edv6007-caliper.yaml (its rule, calipers and routine.joint.compliance; "
+                         "benchmarks/compliance_worlds.py)")
     args = ap.parse_args(argv)
     plans = ["sphere", *args.designs]
     base = realistic_cell()
@@ -114,7 +119,12 @@ def main(argv=None) -> int:
         workdir = args.keep or Path(tmp)
         workdir.mkdir(parents=True, exist_ok=True)
         for k in args.worlds:
-            world = drawn_world(base, k)
+            if args.caliper:
+                import compliance_worlds  # the caliper cell's worlds
+
+                world = compliance_worlds.caliper_world(k)
+            else:
+                world = drawn_world(base, k)
             box = None
             for plan in plans:
                 name = f"w{k}-{plan.replace(':', '-').replace('/', '-').replace('=', '').replace(',', '')}"
