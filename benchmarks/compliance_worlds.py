@@ -9,7 +9,8 @@ off its nominal file; JPEG and exposure jitter; repeatability, backlash, gravity
 steel rule reads the squares area (0.3 mm sigma, to 0.5 mm) and the two caliper readings of
 that cell (A-B, A-C, 200 mm, 0.02 mm sigma) are drawn from the drawn world's TRUE print with
 its seed (drivers/sim/scale_readings.py). Every world is run twice through `armcal run` (rendered
-1080p frames, MJPG, the whole routine): `routine.joint.compliance` false and true. The figure is
+1080p frames, MJPG, the whole routine): `routine.joint.compliance` false and ``--compliance``
+(default 2,3: both terms; 2: the shoulder alone). The figure is
 the TRUE error (results.json `truth.calibrated_region.unidirectional.corrected.any_flange_point`):
 200 fresh poses of the calibrated region, any flange point, approached from below. World
 indices start at 100 by default, apart from the 0-19 of the uncertainty table, so that none of

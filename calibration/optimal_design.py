@@ -19,9 +19,9 @@ tilt and roll caps), by the Fisher information of the joint estimate (calibratio
 - ``d-optimal``: minimise ``log det`` of the arm block (MDH, compliance) of the posterior
   covariance, the other unknowns marginalised; ``a-optimal``: minimise the mean squared
   flange position error that covariance predicts over the candidates' configurations after
-  the best rigid alignment (the joint estimate's own predicted error, calibration/joint/
-  solve.py ``predicted_error``: the parameters that matter, weighted by what they do to the
-  flange);
+  the best rigid alignment (the base frame a gauge, as calibration/joint/solve.py
+  ``predicted_error`` was before it also freed a point in the flange: the parameters that
+  matter, weighted by what they do to the flange);
 - greedy (each step adds the view that lowers the criterion most), then exchange passes
   (Fedorov: swap a chosen view for a candidate when that lowers the criterion), until no swap
   helps or ``exchange_passes`` are done.
@@ -271,7 +271,8 @@ class InformationModel:
     def flange_weight(self, m, q_region: np.ndarray) -> np.ndarray:
         """(k, k) ``M^T M / N``: the mean squared flange position error (mm^2) a covariance of the
         arm's unknowns gives over the N configurations ``q_region`` (N, 6) rad, after the best
-        rigid alignment (as the joint estimate's predicted error)."""
+        rigid alignment (the base frame a gauge; the joint estimate's prediction also frees a
+        point in the flange, which the designed plans were validated without)."""
         from .identifiability import project_out
         from .jacobians import joint_jacobian, position_jacobian_params
         from .kinematics import fk

@@ -158,6 +158,8 @@ def test_the_prediction_is_for_the_region_asked_for(solved):
     robot, _, _, truth, data, res, _, _ = solved
     m, cov = res.model, res.covariance
     x = np.r_[res.x, np.zeros(m.n_total - m.n)]
+    # this fit has no compliance, so its link angles are the joints q_eval takes (as read)
+    assert not m.compliance
     at_views = predicted_error(m, x, cov, q_eval=m.joints(x))
     default = predicted_error(m, x, cov)
     assert at_views["mean_mm"] == pytest.approx(default["mean_mm"], rel=1e-9)

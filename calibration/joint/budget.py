@@ -93,8 +93,10 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
     m, x: the joint model and its solution (global and per-view parts). Hd_raw: (n_total,
     n_total) J^T J of the inlier pixels. C: (K, n) priors. sigma_px (px), sigma_q (rad): the
     estimated corner and per-view joint noise. predicted: :func:`.solve.predicted_error` of
-    the full covariance (the reference); q_eval: the configurations it was evaluated at (None:
-    the fitted views'). Lengths in mm.
+    the full covariance (the reference); q_eval: (K, 6) joints as read (rad) it was evaluated
+    at (None: the fitted views'). Lengths in mm. The removals take fewer draws than the
+    reference (:data:`BUDGET_SAMPLES`), so a source with a small share can show a removed mean a
+    little above the reference's; the shares come from the analytic RMS and are exact.
     """
     from .solve import _inverse, predicted_error
 

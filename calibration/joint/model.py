@@ -8,7 +8,7 @@ layout. Its pixel is predicted through::
     pixel   = project(P_cam; fx, fy, cx, cy, k1, k2, p1, p2, k3)        OpenCV model, px
 
 - ``T_base_flange``: the MDH chain (calibration/kinematics.py) with the free parameters.
-- ``dq_v``: optional gravity compliance of joints 2 and 3, ``dq_j = c_j * tau_j(q_v)``
+- ``dq_v``: optional gravity compliance of joints 2 and 3 (or one of them), ``dq_j = c_j * tau_j(q_v)``
   with ``tau_j`` the horizontal lever (m) of the wrist centre about joint j's axis on the
   nominal arm (a proxy of the gravity torque; ``c_j`` in rad per m).
 - ``shape``: ``bow_x (1 - u^2) + bow_y (1 - w^2) + twist u w`` with u, w in [-1, 1] across

@@ -5,7 +5,7 @@ Synopsis::
     res = solve_joint(robot, camera, layout, data)           # data: model.CornerData
     res.robot, res.camera, res.T_flange_cam, res.T_base_board
     res.std_error                  # (n,) standard errors of res.x (mm, rad, px)
-    res.predicted                  # predicted flange position error over the data's workspace
+    res.predicted                  # predicted flange position error (the views', or region_q's box)
     res.to_dict()                  # plain numbers in mm and deg
 
 What it minimises (whitened by the corner noise sigma_px and the joint noise sigma_q)::
@@ -620,7 +620,8 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
             (camera fixed in the base, board on the flange; ``init`` and ``mount_guess`` then
             carry T_flange_board and T_base_cam, docs/solve.md "Eye-to-hand").
         region_q: (M, 6) joints (rad) that span the region the model is used in (the routine
-            passes the sphere's fitted poses, the region its truth score samples): the
+            passes the sphere's fitted poses and the fixed-camera routine every view: the
+            region each one's truth score samples): the
             predicted error is for configurations drawn uniformly from their joint box, as a
             check there draws them. None: the fitted views' own joints.
         joint_noise_fixed: hold the per-view offsets' sigma at ``priors.joint_noise_deg``
@@ -851,18 +852,19 @@ def _through(Jq: np.ndarray, dq: np.ndarray) -> np.ndarray:
 
 
 REGION_CONFIGURATIONS = 200
-"""Configurations the predicted error is evaluated at in a region (as many as the truth score's)."""
+"""Configurations the predicted error is evaluated at in a region (as many as the truth score
+of tools/routine/truth.py draws; the core does not import the routine)."""
+REGION_SEED = 20261222
+"""The region's draws: fixed, so a replay predicts the same, and a seed of its own, never the
+simulated world's (the prediction knows nothing of the world it is scored against)."""
 
 
 def region_configurations(robot: RobotModel, region_q: np.ndarray, n: int = REGION_CONFIGURATIONS) -> np.ndarray:
     """(n, 6) joints (rad) drawn uniformly from the joint box of ``region_q`` (M, 6) rad, within
-    the robot's limits, from a fixed seed: where :func:`predicted_error` predicts."""
+    the robot's limits, from :data:`REGION_SEED`: where :func:`predicted_error` predicts."""
     from ..truth_score import sample_joint_box
 
     return sample_joint_box(region_q, np.random.default_rng(REGION_SEED), n, limits=robot.limits)
-
-
-REGION_SEED = 20261222
 
 
 def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int = 2000,
@@ -871,8 +873,10 @@ def predicted_error(m: JointModel, x: np.ndarray, cov: np.ndarray, samples: int 
     (K, 6) joints as read (rad; :func:`region_configurations`), mm.
 
     The arm's parameter covariance (MDH and compliance block of ``cov``) propagated to the
-    flange position at every fitted view's joints, after the best rigid alignment (the base
-    frame is a gauge), plus the joint readings' own step (:func:`joint_reading_step_rad`:
+    flange position at every fitted view's joints (or at ``q_eval``, the compliance applied
+    there), after the best rigid alignment with a point fixed in the flange free (the base
+    frame and the last link's fixed part with the mount are gauges, as in the truth score's
+    "any flange point"), plus the joint readings' own step (:func:`joint_reading_step_rad`:
     a reading is off the link by up to half a step, uniformly, at every pose the model is
     used at): the mean error norm, its spread over draws (p5 and p95 of the per-draw mean), the p95
     over the configurations (``pose_p95_mm``, the mean over draws; ``pose_p95_upper_mm``, its
