@@ -29,6 +29,8 @@ configurations for every plan (tools/routine/truth.py ``simulated_truth``).
         --designs sphere/compliance=2 designed/compliance=2 --keep DIR   # the shoulder's sag fitted
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 120-124 --caliper \
         --designs designed --keep DIR      # the scale pinned by calipers, the shoulder's sag fitted
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/pose_design_time.py --worlds 130-134 --caliper \
+        --designs designed --remove repeatability --keep DIR   # the same without the arm's scatter
 """
 
 from __future__ import annotations
@@ -44,27 +46,36 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ablation_images import drawn_world, realistic_cell, run  # noqa: E402
+from ablation_images import REMOVABLE, drawn_world, realistic_cell, run  # noqa: E402
 
 
 def with_plan(cell: dict, plan: str) -> dict:
     """The cell with ``plan``: "sphere" (as it is), "designed" (routine.plan: designed, the keys
     that spell today's counts removed) or "CRITERION:VIEWS"; a suffix "/compliance=J,..." also
-    sets routine.joint.compliance (such as "designed/compliance=2")."""
-    plan, _, option = plan.partition("/")
+    sets routine.joint.compliance (such as "designed/compliance=2"), "/region=NAME", "/roll=DEG",
+    "/views=N" and "/repeats=K" routine.pose_design's region, max_roll_deg, views and repeats."""
+    plan, *options = plan.split("/")
     c = copy.deepcopy(cell)
-    if option:
+    for option in options:
         key, _, value = option.partition("=")
-        if key != "compliance" or not value:
-            raise SystemExit(f"--designs: unknown plan option {option!r} (expected compliance=J,...)")
-        c["routine"].setdefault("joint", {})["compliance"] = sorted(int(j) for j in value.split(","))
+        if key == "compliance" and value:
+            c["routine"].setdefault("joint", {})["compliance"] = sorted(int(j) for j in value.split(","))
+        elif key == "region" and value:
+            c["routine"].setdefault("pose_design", {})["region"] = value
+        elif key == "roll" and value:
+            c["routine"].setdefault("pose_design", {})["max_roll_deg"] = float(value)
+        elif key in ("views", "repeats") and value:
+            c["routine"].setdefault("pose_design", {})[key] = int(value)
+        else:
+            raise SystemExit(f"--designs: unknown plan option {option!r} "
+                             "(expected compliance=J,..., region=NAME, roll=DEG, views=N or repeats=K)")
     if plan == "designed":
         for key in ("hand_eye", "board_frame", "verification_points"):
             c["routine"].pop(key, None)
         c["routine"]["plan"] = "designed"
     elif plan != "sphere":
         method, views = plan.split(":")
-        c["routine"]["pose_design"] = {"method": method, "views": int(views)}
+        c["routine"].setdefault("pose_design", {}).update(method=method, views=int(views))
     return c
 
 
@@ -106,11 +117,15 @@ def main(argv=None) -> int:
     ap.add_argument("--caliper", action="store_true",
                     help="the worlds on sim-edv6007-caliper.yaml (its rule, calipers and routine.joint.compliance; "
                          "benchmarks/compliance_worlds.py)")
+    ap.add_argument("--remove", nargs="*", default=[], choices=sorted(REMOVABLE),
+                    help="take these error sources out of every world (as ablation_images.py --remove): "
+                         "which source a plan's error comes from")
     args = ap.parse_args(argv)
     plans = ["sphere", *args.designs]
     base = realistic_cell()
     print(f"# TRUE error (mm, any flange point, approached from below, 200 fresh poses in today's "
-          f"calibrated region) against robot time (simulated s); load {os.getloadavg()[0]:.1f}")
+          f"calibrated region) against robot time (simulated s); load {os.getloadavg()[0]:.1f}"
+          + (f"; removed from every world: {', '.join(args.remove)}" if args.remove else ""))
     print("| world | plan | fitted views | sphere views | robot time, sphere step s | robot time, run s (min) "
           "| TRUE mean | TRUE p95 | TRUE mean, own region | predicted mean | nominal |\n"
           + "|---" * 11 + "|", flush=True)
@@ -125,6 +140,8 @@ def main(argv=None) -> int:
                 world = compliance_worlds.caliper_world(k)
             else:
                 world = drawn_world(base, k)
+            for source in args.remove:
+                REMOVABLE[source](world["simulation"])
             box = None
             for plan in plans:
                 name = f"w{k}-{plan.replace(':', '-').replace('/', '-').replace('=', '').replace(',', '')}"
