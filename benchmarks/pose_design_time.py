@@ -52,8 +52,8 @@ from ablation_images import REMOVABLE, drawn_world, realistic_cell, run  # noqa:
 def with_plan(cell: dict, plan: str) -> dict:
     """The cell with ``plan``: "sphere" (as it is), "designed" (routine.plan: designed, the keys
     that spell today's counts removed) or "CRITERION:VIEWS"; a suffix "/compliance=J,..." also
-    sets routine.joint.compliance (such as "designed/compliance=2"), "/region=NAME", "/roll=DEG",
-    "/views=N" and "/repeats=K" routine.pose_design's region, max_roll_deg, views and repeats."""
+    sets routine.joint.compliance (such as "designed/compliance=2"), "/region=NAME", "/roll=DEG"
+    and "/views=N" routine.pose_design's region, max_roll_deg and views."""
     plan, *options = plan.split("/")
     c = copy.deepcopy(cell)
     for option in options:
@@ -64,11 +64,11 @@ def with_plan(cell: dict, plan: str) -> dict:
             c["routine"].setdefault("pose_design", {})["region"] = value
         elif key == "roll" and value:
             c["routine"].setdefault("pose_design", {})["max_roll_deg"] = float(value)
-        elif key in ("views", "repeats") and value:
-            c["routine"].setdefault("pose_design", {})[key] = int(value)
+        elif key == "views" and value:
+            c["routine"].setdefault("pose_design", {})["views"] = int(value)
         else:
             raise SystemExit(f"--designs: unknown plan option {option!r} "
-                             "(expected compliance=J,..., region=NAME, roll=DEG, views=N or repeats=K)")
+                             "(expected compliance=J,..., region=NAME, roll=DEG or views=N)")
     if plan == "designed":
         for key in ("hand_eye", "board_frame", "verification_points"):
             c["routine"].pop(key, None)

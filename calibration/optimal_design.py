@@ -442,27 +442,21 @@ def candidate_pool(robot: RobotModel, T_base_board: np.ndarray, T_flange_cam: np
     return centre, pool, [seen[i] for i in keep]
 
 
-REGIONS = ("sphere", "box", "standard")
+REGIONS = ("sphere", "box")
 REGION_CONFIGURATIONS = 400
-STANDARD_SPHERE_POINTS = 94
-STANDARD_MAX_ROLL_DEG = 30.0
-"""The standard plan's sphere (routine.sphere.points and the sphere's roll cap by default), whose
-joint box the ``standard`` region weighs."""
 """Configurations the ``box`` region draws (seeded: :data:`CANDIDATE_SEED_OFFSET`)."""
 
 
 def design_problem(info: InformationModel, centre: pd.Plan, pool: pd.Plan, seen: list[np.ndarray],
                    board_ij: np.ndarray, criterion: str, base_views: ViewSet | None = None,
-                   region: str = "sphere", standard_q: np.ndarray | None = None) -> DesignProblem:
+                   region: str = "sphere") -> DesignProblem:
     """The :class:`DesignProblem` of a pool: the base is ``base_views`` and the centre pose.
 
     region: where the a-optimal criterion weighs the flange error: ``sphere``, the centre's and
     the pool's configurations; ``box``, configurations uniform in the joint-space box of the
     made views and the pool (the calibrated region the TRUE score draws from,
     calibration/truth_score.py ``sample_joint_box``), so views that keep the box's corners
-    accurate count too; ``standard``, uniform in the joint-space box of the made views and
-    ``standard_q`` (M, 6) rad, the sphere the standard plan would fit (what the standard plan
-    calibrates, so a shorter plan is designed for the same region)."""
+    accurate count too."""
     from .truth_score import sample_joint_box
 
     if region not in REGIONS:
@@ -472,11 +466,8 @@ def design_problem(info: InformationModel, centre: pd.Plan, pool: pd.Plan, seen:
     base = ViewSet(np.vstack([np.reshape(made.q, (-1, 6)), centre.q]), [*made.ij, centre_seen])
     H0, arm, m = info.base_information(base, np.vstack([base.q, pool.q]))
     q_region = np.vstack([centre.q, pool.q])
-    if region in ("box", "standard"):
-        if region == "standard" and standard_q is None:
-            raise InputDataError("pose design: region 'standard' needs the standard sphere's configurations")
-        spans = pool.q if region == "box" else np.reshape(standard_q, (-1, 6))
-        q_region = sample_joint_box(np.vstack([base.q, spans]), np.random.default_rng(CANDIDATE_SEED_OFFSET),
+    if region == "box":
+        q_region = sample_joint_box(np.vstack([base.q, pool.q]), np.random.default_rng(CANDIDATE_SEED_OFFSET),
                                     REGION_CONFIGURATIONS)
     Q = info.flange_weight(m, q_region) if criterion == "a-optimal" else None
     return DesignProblem(info.factors(ViewSet(pool.q, seen)), H0, arm, Q, criterion)
@@ -491,8 +482,7 @@ def designed_sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_c
                          base_views: ViewSet | None = None, priors=None,
                          sigma_px: float = DESIGN_CORNER_NOISE_PX,
                          sigma_q_deg: float = DESIGN_JOINT_NOISE_DEG, compliance: bool | tuple[int, ...] = False,
-                         order: bool = True, region: str = "sphere", repeats: int = 1,
-                         **check) -> tuple[pd.Plan, pd.Plan, Design]:
+                         order: bool = True, region: str = "sphere", **check) -> tuple[pd.Plan, pd.Plan, Design]:
     """The sphere step with ``views`` poses chosen by ``criterion`` from the
     :func:`candidate_pool` of ``candidates`` (every one through the plan's checks ``check``:
     window_size_mm, board_extent_mm, margin_px, ...).
@@ -500,9 +490,7 @@ def designed_sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_c
     board_ij: (K, 2) int every inner corner (i row, j column) of the board (board point
     (j s, i s, 0) mm). base_views: the views made before (their decoded corners); the centre
     pose is added to them. region: where a-optimal weighs the flange error
-    (:func:`design_problem`). repeats: each chosen view is planned that many times in a row
-    (measured again after a fresh approach; the criterion's value is the single visits').
-    Returns (centre plan, designed plan in travel order, :class:`Design`).
+    (:func:`design_problem`). Returns (centre plan, designed plan in travel order, :class:`Design`).
     Raises KinematicsError when fewer than ``views`` candidates are usable.
     """
     if criterion not in CRITERIA:
@@ -517,23 +505,13 @@ def designed_sphere_plan(robot: RobotModel, T_base_board: np.ndarray, T_flange_c
                               f"usable (need {views}); {reasons}")
     info = InformationModel(robot, camera, square_mm, board_size_mm, T_flange_cam, T_base_board,
                             priors=priors, sigma_px=sigma_px, sigma_q_deg=sigma_q_deg, compliance=compliance)
-    standard_q = None
-    if region == "standard":
-        Tc = pd.centre_pose(aim_board_mm, distance_mm)
-        wanted = pd.sphere_camera_poses(Tc, STANDARD_SPHERE_POINTS, radius_mm, orientation, aim_board_mm,
-                                        max_tilt_deg, STANDARD_MAX_ROLL_DEG, seed=seed)
-        standard_q = pd.plan_camera_poses(robot, T_base_board, T_flange_cam, camera, wanted, centre.q[0],
-                                          **check).q
-    problem = design_problem(info, centre, pool, seen, board_ij, criterion, base_views, region, standard_q)
+    problem = design_problem(info, centre, pool, seen, board_ij, criterion, base_views, region)
     design = select_views(problem.B, problem.H0, problem.arm, views, criterion, Q=problem.Q)
     design.dropped = pool.dropped
     pick = np.sort(design.chosen)
     ordered = (pd.order_for_travel(pool.q[pick], centre.q[0], robot.max_speed) if order and views > 1
                else np.arange(views))
-    pick = np.repeat(pick[ordered], repeats)
-    labels = [f"designed {k + 1}/{views}" for k in range(views)]
-    if repeats > 1:
-        labels = [f"{label} approach {r + 1}/{repeats}" for label in labels for r in range(repeats)]
+    pick = pick[ordered]
     plan = pd.Plan(q=pool.q[pick], T_board_cam=pool.T_board_cam[pick], index=pool.index[pick],
-                   dropped=pool.dropped, labels=labels)
+                   dropped=pool.dropped, labels=[f"designed {k + 1}/{views}" for k in range(views)])
     return centre, plan, design

@@ -115,13 +115,8 @@ class RoutineSettings:
     sphere's, at most 30 deg); a smaller one keeps joint 6's travel, most of a view's, short."""
     design_region: str = "sphere"
     """``routine.pose_design.region``: where a-optimal weighs the flange error, ``sphere`` (the
-    candidates' configurations), ``box`` (the joint box of every fitted view, as the TRUE
-    score's calibrated region) or ``standard`` (the joint box of the sphere the standard plan
-    would fit)."""
-    design_repeats: int = 1
-    """``routine.pose_design.repeats``: how many times each designed view is approached and
-    measured (each approach from below draws the arm's repeatability anew, at the cost of two
-    short moves and a settle instead of the travel to a new view)."""
+    candidates' configurations) or ``box`` (the joint box of every fitted view, as the TRUE
+    score's calibrated region)."""
     plan: str = "standard"
     """``routine.plan`` (:data:`PLANS`): which defaults the other keys fall back to."""
     intrinsics_views: tuple[tuple[float, float, float, float], ...] | None = None
@@ -243,20 +238,18 @@ def _intrinsics_views(intr: Fields, default):
 
 
 def _pose_design(f: Fields, d: RoutineSettings) -> dict:
-    """``routine.pose_design`` ({method, views, candidates, max_roll_deg, region, repeats}) as
-    RoutineSettings keywords."""
+    """``routine.pose_design`` ({method, views, candidates}) as RoutineSettings keywords."""
     pdz = f.sub("pose_design") if f.has("pose_design") else Fields({}, f.source, "routine.pose_design")
-    pdz.unknown_keys({"method", "views", "candidates", "max_roll_deg", "region", "repeats"})
+    pdz.unknown_keys({"method", "views", "candidates", "max_roll_deg", "region"})
     views = pdz.integer("views", d.design_views, min=10, max=MAX_POSES)
-    repeats = pdz.integer("repeats", d.design_repeats, min=1, max=max(1, MAX_POSES // views))
     candidates = pdz.integer("candidates", d.design_candidates, min=10, max=MAX_POSES)
     if candidates < views:
         raise pdz.error("candidates", f"expected at least routine.pose_design.views ({views}) "
                                       f"candidate poses, got {candidates}")
     return {"pose_design": pdz.text("method", d.pose_design, choices=POSE_DESIGNS),
-            "design_views": views, "design_candidates": candidates, "design_repeats": repeats,
+            "design_views": views, "design_candidates": candidates,
             "design_max_roll_deg": pdz.number("max_roll_deg", d.design_max_roll_deg, min=0.0, max=30.0),
-            "design_region": pdz.text("region", d.design_region, choices=("sphere", "box", "standard"))}
+            "design_region": pdz.text("region", d.design_region, choices=("sphere", "box"))}
 
 
 def _board_measurement(jt: Fields, default_sigma_mm: float) -> tuple[tuple[float, float] | None, float]:

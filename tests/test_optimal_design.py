@@ -127,19 +127,6 @@ def test_the_design_is_a_function_of_its_inputs(geometry, designed):
     assert design.criterion == designed["design"].criterion
 
 
-@pytest.mark.xdist_group("optimal_design")
-def test_repeats_measure_each_designed_view_again_in_a_row(geometry, designed):
-    """routine.pose_design.repeats: the same views in the same travel order, each planned that many
-    times in a row under its own label (a session keys a measurement by its label)."""
-    _, plan, design = _design(geometry, designed["criterion"], repeats=3)
-    once = designed["plan"]
-    assert len(plan) == 3 * VIEWS and design.criterion == designed["design"].criterion
-    np.testing.assert_array_equal(plan.q, np.repeat(once.q, 3, axis=0))
-    np.testing.assert_array_equal(plan.index, np.repeat(once.index, 3))
-    assert len(set(plan.labels)) == len(plan)
-    assert plan.labels[:3] == [f"designed 1/{VIEWS} approach {r}/3" for r in (1, 2, 3)]
-
-
 def test_views_made_before_count_in_the_base(geometry):
     """The base information counts: with hand-eye-like views around the start made, the same
     budget reaches a lower criterion than from the centre alone (the same prior)."""
@@ -186,8 +173,6 @@ def test_the_setting_defaults_to_todays_sphere(tmp_path):
     assert RoutineSettings().pose_design == "sphere"
     st = _settings(tmp_path, {"method": "d-optimal", "views": 16, "candidates": 300})
     assert (st.pose_design, st.design_views, st.design_candidates) == ("d-optimal", 16, 300)
-    assert st.design_repeats == 1
-    assert _settings(tmp_path, {"method": "a-optimal", "views": 12, "repeats": 4}).design_repeats == 4
 
 
 @pytest.mark.parametrize("value, words", [
@@ -195,8 +180,7 @@ def test_the_setting_defaults_to_todays_sphere(tmp_path):
     ({"method": "a-optimal", "views": 9}, "routine.pose_design.views: expected an integer >= 10, got 9"),
     ({"views": 50, "candidates": 40}, "routine.pose_design.candidates: expected at least routine.pose_design.views"),
     ({"budget": 10}, "routine.pose_design.budget: unknown key (expected one of candidates, max_roll_deg, "
-                      "method, region, repeats, views)"),
-    ({"views": 10, "repeats": 0}, "routine.pose_design.repeats: expected an integer >= 1, got 0"),
+                      "method, region, views)"),
     ("a-optimal", "routine.pose_design: expected a mapping"),
 ])
 def test_a_bad_setting_is_one_line_naming_the_key(tmp_path, value, words):
@@ -221,20 +205,18 @@ def test_a_bad_setting_stops_armcal_run_before_anything(tmp_path, capsys):
 
 
 def test_the_dry_run_plans_the_designed_sphere(tmp_path, capsys):
-    """routine.pose_design reaches the routine's sphere plan: the dry run lists the designed poses,
-    each twice with repeats: 2."""
+    """routine.pose_design reaches the routine's sphere plan: the dry run lists the designed poses."""
     from armcal.tools import run
 
     cell = load_yaml(ROOT / "cells" / "sim-edv6007-ideal.yaml")
-    cell["routine"]["pose_design"] = {"method": "a-optimal", "views": 10, "candidates": 120, "repeats": 2}
+    cell["routine"]["pose_design"] = {"method": "a-optimal", "views": 10, "candidates": 120}
     path = tmp_path / "cell.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False))
     assert run.main(["--cell", str(path), "--dry-run"]) == 0
     out = capsys.readouterr().out
     sphere = out[out.index("== sphere:"):]
     sphere = sphere[:sphere.index("== verification")] if "== verification" in sphere else sphere
-    assert sphere.count("designed ") == 20 and "pose design a-optimal: 10 of" in out
-    assert sphere.count("approach 2/2") == 10
+    assert sphere.count("designed ") == 10 and "pose design a-optimal: 10 of" in out
 
 
 def test_the_summary_advises_twice_the_designed_views():

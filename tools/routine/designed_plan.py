@@ -59,7 +59,7 @@ def designed_sphere(planner: Planner, q_start, T_base_board, T_flange_cam, aim_b
         layout.size_mm, aim_board_mm, q_start, criterion=st.pose_design, views=st.design_views,
         candidates=st.design_candidates, distance_mm=st.sphere_distance_mm, radius_mm=st.sphere_radius_mm,
         orientation=st.orientation, max_roll_deg=st.design_max_roll_deg, region=st.design_region,
-        repeats=st.design_repeats, seed=st.seed, base_views=base_views,
+        seed=st.seed, base_views=base_views,
         priors=joint_priors(st, layout, ctx.source), compliance=st.compliance, **check)
     if say is not None:
         say(f"  pose design {chosen.summary()}")
