@@ -30,6 +30,7 @@ import argparse
 import copy
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -136,9 +137,17 @@ def _drawn(base: dict, k: int, args) -> dict:
 
 
 def run(cell: dict, workdir: Path, name: str) -> dict:
+    """``armcal run`` of ``cell`` as ``workdir/session-NAME``; a session already there from the
+    same cell file (``--keep`` of an earlier run) is read instead of run again."""
     path = workdir / f"{name}.yaml"
-    path.write_text(yaml.safe_dump(cell, sort_keys=False))
+    text = yaml.safe_dump(cell, sort_keys=False)
     session = workdir / f"session-{name}"
+    results = session / "results" / "results.json"
+    if path.exists() and path.read_text() == text and results.exists():
+        return {"name": name, "wall_s": float("nan"), "data": json.loads(results.read_text())}
+    if session.exists():
+        shutil.rmtree(session)
+    path.write_text(text)
     t0 = time.monotonic()
     proc = subprocess.run([str(ARMCAL), "run", "--cell", str(path), "--session", str(session), "--yes"],
                           capture_output=True, text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
@@ -169,9 +178,19 @@ def row(r: dict) -> str:
             f"{r['wall_s']:.0f} |")
 
 
-def calibration_row(r: dict) -> tuple[str, float, bool, bool] | None:
+def scale_error_sigmas(cell: dict, data: dict) -> float:
+    """How far the estimated print scale is from the world's true one, in its standard errors
+    (the mean of the x and y axes': the images fix their ratio, so the two are nearly one)."""
+    true = cell["simulation"]["print"]
+    board = data["joint"]["board"]
+    return float(np.mean([(board[f"scale_{ax}"]["value"] - true[f"scale_{ax}_pct"] / 100.0)
+                          / board[f"scale_{ax}"]["std_error"] for ax in "xy"]))
+
+
+def calibration_row(r: dict, cell: dict) -> tuple[str, float, bool, bool, float] | None:
     """Issue 24's check of one world: the TRUE mean and p95 (calibrated region, any flange point,
-    approached from below) against the joint estimate's predicted mean and p95."""
+    approached from below) against the joint estimate's predicted mean and p95, and the print
+    scale's error in its standard errors."""
     if "data" not in r:
         return None
     d = r["data"]
@@ -182,10 +201,11 @@ def calibration_row(r: dict) -> tuple[str, float, bool, bool] | None:
     # over draws); the TRUE mean against the predicted 90 % interval of the mean (p5-p95)
     inside = true["p95_mm"] <= pred["pose_p95_upper_mm"]
     covered = pred["p5_mm"] <= true["mean_mm"] <= pred["p95_mm"]
+    z = scale_error_sigmas(cell, d)
     return (f"| {r['name']} | {true['mean_mm']:.4f} | {pred['mean_mm']:.4f} | {ratio:.2f} | "
             f"{true['p95_mm']:.4f} | {pred['pose_p95_mm']:.4f} / {pred['pose_p95_upper_mm']:.4f} | "
             f"{'yes' if inside else 'no'} | {pred['p5_mm']:.4f}-{pred['p95_mm']:.4f} | "
-            f"{'yes' if covered else 'no'} |", ratio, inside, covered)
+            f"{'yes' if covered else 'no'} | {z:+.2f} |", ratio, inside, covered, z)
 
 
 HEADER = ("| world | nominal | staged | joint estimate | joint / staged | joint predicted | joint, any direction "
@@ -231,22 +251,29 @@ def main(argv=None) -> int:
             print(row(r), flush=True)
             if args.worlds and "data" in r:
                 print(f"|   sources: {json.dumps(r['data']['truth']['sources'], separators=(',', ':'))} |", flush=True)
-                calibration.append((r["name"], calibration_row(r)))
+                calibration.append((r["name"], calibration_row(r, cell)))
     if calibration:
         print("\n# uncertainty calibration (issue 24): TRUE against predicted, calibrated region, any flange point")
         print("| world | TRUE mean | predicted mean | ratio | TRUE p95 | predicted p95 over poses (mean / 95 % bound) "
-              "| TRUE p95 under the bound | predicted 90 % interval of the mean | TRUE mean inside it |\n"
-              "|---|---|---|---|---|---|---|---|---|")
+              "| TRUE p95 under the bound | predicted 90 % interval of the mean | TRUE mean inside it "
+              "| print scale error / its sigma |\n"
+              "|---|---|---|---|---|---|---|---|---|---|")
         rows = [c for _, c in calibration if c is not None]
         for text, *_ in rows:
             print(text)
-        within = sum(1 for _, ratio, _, _ in rows if 0.67 <= ratio <= 1.5)
-        under = sum(1 for _, _, inside, _ in rows if inside)
-        covered = sum(1 for *_, c in rows if c)
+        within = sum(1 for _, ratio, *_ in rows if 0.67 <= ratio <= 1.5)
+        under = sum(1 for _, _, inside, *_ in rows if inside)
+        covered = sum(1 for *_, c, _ in rows if c)
         print(f"\nmean within 0.67-1.5x of predicted: {within} of {len(rows)}; "
               f"TRUE p95 under predicted p95: {under} of {len(rows)} (target: 18 of 20 each); "
               f"TRUE mean inside the predicted 90 % interval of the mean: {covered} of {len(rows)} "
               f"(18 of 20 if calibrated)")
+        if len(rows) > 2:
+            ratio = np.array([row[1] for row in rows])
+            z = np.abs([row[4] for row in rows])
+            slope, intercept = np.polyfit(z, ratio, 1)
+            print(f"the TRUE / predicted ratio against the print scale's error |z| (in its sigmas): correlation "
+                  f"{np.corrcoef(z, ratio)[0, 1]:.2f}, ratio = {intercept:.2f} + {slope:.2f} |z| (least squares)")
     return 0
 
 
