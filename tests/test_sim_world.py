@@ -143,6 +143,21 @@ def test_rendering_model_is_not_the_model_handed_to_the_routine(layout, camera):
     assert ideal.render_camera.key() == ideal.given_camera.key()
 
 
+def test_the_reported_camera_error_is_the_one_applied_without_a_camera_model(layout):
+    """The realistic cell has no camera.model (step 0 calibrates): its images are still rendered
+    with camera.simulated_model off by simulation.camera_error, and the truth's sources say so."""
+    cell = _cell()
+    assert "model" not in cell["camera"]
+    world = _world(cell, layout)
+    assert world.given_camera is None
+    err = world.sources()["camera_error"]
+    assert err is not None
+    assert (err["fx_pct"], err["fy_pct"]) == pytest.approx((0.3, 0.25))
+    assert (err["cx_px"], err["cy_px"]) == pytest.approx((2.0, -1.5))
+    assert err["k1_pct"] == pytest.approx(-5.0)
+    assert _world(_cell(IDEAL), layout).sources()["camera_error"]["fx_pct"] == pytest.approx(0.0)
+
+
 def test_ranges_are_drawn_from_the_seed(layout):
     cell = _cell()
     cell["camera"]["model"] = "cameras/sim-1080p-120.yaml"

@@ -124,13 +124,15 @@ class SimulatedWorld:
         print_shape: the print as it really is (PrintShape; the exact print when not set).
         render_camera: the TRUE intrinsics the images are rendered with (None: no camera).
         given_camera: the intrinsics the cell hands the routine (``camera.model``), or None.
+        nominal_camera: the intrinsics ``simulation.camera_error`` is applied to
+            (``camera.simulated_model``, else ``camera.model``); default ``given_camera``.
         arm_errors: the arm's link and encoder errors (:class:`~.arm.ArmErrors`).
     """
 
     def __init__(self, arm: SimulatedArm, robot: RobotModel, true_robot: RobotModel,
                  T_base_board: np.ndarray | None, T_flange_cam: np.ndarray | None, layout=None,
                  settings: dict[str, Any] | None = None, *, print_shape=None, render_camera=None,
-                 given_camera=None, T_base_cam=None, T_flange_board=None):
+                 given_camera=None, nominal_camera=None, T_base_cam=None, T_flange_board=None):
         self.arm = arm
         self.robot = robot
         self.true_robot = true_robot
@@ -147,6 +149,7 @@ class SimulatedWorld:
         self.print_shape = print_shape
         self.render_camera = render_camera
         self.given_camera = given_camera
+        self.nominal_camera = nominal_camera if nominal_camera is not None else given_camera
         self.arm_errors = arm.errors
         self.q0_rad = arm.motor_joints()
         """(6,) rad: where the arm starts (a run's first move starts here)."""
@@ -281,8 +284,10 @@ class SimulatedWorld:
     def sources(self) -> dict:
         """Every error source of this world in the cell file's units (for reports)."""
         cam = None
-        if self.render_camera is not None and self.given_camera is not None:
-            g, r = self.given_camera, self.render_camera
+        if self.render_camera is not None and self.nominal_camera is not None:
+            # against the model the error was applied to: a cell with no camera.model (step 0
+            # calibrates) still renders its simulated_model off by simulation.camera_error
+            g, r = self.nominal_camera, self.render_camera
             cam = {"fx_pct": 100.0 * (r.fx / g.fx - 1.0), "fy_pct": 100.0 * (r.fy / g.fy - 1.0),
                    "cx_px": r.principal_point[0] - g.principal_point[0],
                    "cy_px": r.principal_point[1] - g.principal_point[1],
@@ -357,14 +362,15 @@ class SimulatedWorld:
         draws = np.random.default_rng([sim.seed, 7])        # the realistic sources' own stream
         print_shape = _print_shape(sim.print, layout, draws)
         arm_errors = _arm_errors(sim.arm, draws)
-        given, render_camera = _cameras(cell, sim.camera_error, draws)
+        given, nominal, render_camera = _cameras(cell, sim.camera_error, draws)
         arm = SimulatedArm(robot.limits, q0_rad=q0, clock=clock, time_scale=sim.time_scale,
                            settle_time_s=sim.settle_time_s, joint_noise_deg=sim.joint_noise_deg,
                            max_speed_deg_s=sim.max_speed_deg_s, seed=sim.seed, errors=arm_errors)
         settings = {"serve": sim.serve, "watchdog_s": sim.watchdog_s, "seed": sim.seed,
                     "image": dict(sim.image_given)}
         return cls(arm, robot, true_robot, T_base_board, T_flange_cam, layout, settings,
-                   print_shape=print_shape, render_camera=render_camera, given_camera=given, **fixed)
+                   print_shape=print_shape, render_camera=render_camera, given_camera=given,
+                   nominal_camera=nominal, **fixed)
 
 
 DERIVED_KEYS = ("start_joints_deg", "board_centre_base_mm", "flange_cam")
@@ -438,20 +444,21 @@ def _arm_errors(a: ArmSection, rng: np.random.Generator) -> ArmErrors:
 
 
 def _cameras(cell: Cell, c: CameraErrorSection, rng: np.random.Generator):
-    """(given, render): the intrinsics handed to the routine (``camera.model``) and the TRUE
-    ones the images are rendered with (``camera.simulated_model``, else ``camera.model``, off
-    by ``simulation.camera_error``). Either may be None when the cell has no camera model."""
+    """(given, nominal, render): the intrinsics handed to the routine (``camera.model``), the
+    ones ``simulation.camera_error`` is applied to (``camera.simulated_model``, else
+    ``camera.model``) and the TRUE ones the images are rendered with (nominal off by the
+    error). Any may be None when the cell has no camera model."""
     fx = draw(c.fx_pct, 0.0, rng)
     fy = draw(c.fy_pct, fx, rng)           # default: the same as fx
     cx = draw(c.cx_px, 0.0, rng)
     cy = draw(c.cy_px, 0.0, rng)
     k1 = draw(c.k1_pct, 0.0, rng)
     if cell.camera is None:
-        return None, None
+        return None, None, None
     given = cell.camera.model
     base = cell.camera.simulated_model or given
     if base is None:
-        return given, None
+        return given, None, None
     from armcal.calibration.vision.camera_model import CameraModel
 
     K = base.camera_matrix.copy()
@@ -463,4 +470,4 @@ def _cameras(cell: Cell, c: CameraErrorSection, rng: np.random.Generator):
     if dist.size:
         dist[0] *= 1.0 + k1 / 100.0
     render = CameraModel(base.image_size, K, dist, (base.name or "camera") + " (simulated truth)")
-    return given, render
+    return given, base, render
