@@ -187,7 +187,14 @@ def scale_error_sigmas(cell: dict, data: dict) -> float:
                           / board[f"scale_{ax}"]["std_error"] for ax in "xy"]))
 
 
-def calibration_row(r: dict, cell: dict) -> tuple[str, float, bool, bool, float] | None:
+def _v_fit(z: np.ndarray, ratio: np.ndarray, centre: float) -> float:
+    """Sum of squared residuals of ratio = a + b |z - centre| (least squares in a, b)."""
+    A = np.c_[np.ones_like(z), np.abs(z - centre)]
+    coef = np.linalg.lstsq(A, ratio, rcond=None)[0]
+    return float(np.sum((A @ coef - ratio) ** 2))
+
+
+def calibration_row(r: dict, cell: dict) -> tuple[str, float, bool, bool, float, float] | None:
     """Issue 24's check of one world: the TRUE mean and p95 (calibrated region, any flange point,
     approached from below) against the joint estimate's predicted mean and p95, and the print
     scale's error in its standard errors."""
@@ -205,7 +212,8 @@ def calibration_row(r: dict, cell: dict) -> tuple[str, float, bool, bool, float]
     return (f"| {r['name']} | {true['mean_mm']:.4f} | {pred['mean_mm']:.4f} | {ratio:.2f} | "
             f"{true['p95_mm']:.4f} | {pred['pose_p95_mm']:.4f} / {pred['pose_p95_upper_mm']:.4f} | "
             f"{'yes' if inside else 'no'} | {pred['p5_mm']:.4f}-{pred['p95_mm']:.4f} | "
-            f"{'yes' if covered else 'no'} | {z:+.2f} |", ratio, inside, covered, z)
+            f"{'yes' if covered else 'no'} | {z:+.2f} |", ratio, inside, covered, z,
+            d["joint"]["scale_budget"]["share_of_mean_square_error"])
 
 
 HEADER = ("| world | nominal | staged | joint estimate | joint / staged | joint predicted | joint, any direction "
@@ -263,7 +271,7 @@ def main(argv=None) -> int:
             print(text)
         within = sum(1 for _, ratio, *_ in rows if 0.67 <= ratio <= 1.5)
         under = sum(1 for _, _, inside, *_ in rows if inside)
-        covered = sum(1 for *_, c, _ in rows if c)
+        covered = sum(1 for *_, c, _, _ in rows if c)
         print(f"\nmean within 0.67-1.5x of predicted: {within} of {len(rows)}; "
               f"TRUE p95 under predicted p95: {under} of {len(rows)} (target: 18 of 20 each); "
               f"TRUE mean inside the predicted 90 % interval of the mean: {covered} of {len(rows)} "
@@ -274,6 +282,12 @@ def main(argv=None) -> int:
             slope, intercept = np.polyfit(z, ratio, 1)
             print(f"the TRUE / predicted ratio against the print scale's error |z| (in its sigmas): correlation "
                   f"{np.corrcoef(z, ratio)[0, 1]:.2f}, ratio = {intercept:.2f} + {slope:.2f} |z| (least squares)")
+            signed = np.array([row[4] for row in rows])
+            sse, centre = min((_v_fit(signed, ratio, c), c) for c in np.linspace(-3.0, 3.0, 121))
+            share = [row[5] for row in rows]
+            print(f"a V about z = c fits best at c = {centre:+.2f} (sum of squared residuals {sse:.2f}, against "
+                  f"{_v_fit(signed, ratio, 0.0):.2f} at c = 0); the scale's share of the predicted mean square "
+                  f"error: {min(share):.0%}-{max(share):.0%}")
     return 0
 
 
