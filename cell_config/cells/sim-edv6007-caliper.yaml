@@ -72,7 +72,7 @@ routine:
     scale_references:
       - {kind: caliper, between: [A, B], distance_mm: 200.497, sigma_mm: 0.02}
       - {kind: caliper, between: [A, C], distance_mm: 199.698, sigma_mm: 0.02}
-    # With the scale pinned the shoulder's gravity sag is the largest error left; its term is
+    # With the scale measured this finely the shoulder's gravity sag shows: its term is
     # determined by the views, the elbow's is not (docs/solve.md, "Compliance").
     compliance: [2]
   # Where the camera is bolted on the flange, roughly (a few mm and degrees are fine): only
