@@ -99,6 +99,37 @@ def test_a_noise_limited_world_is_named_and_more_views_is_what_twice_the_views_g
     assert more == pytest.approx(twice.predicted["mean_mm"], rel=0.25), (more, twice.predicted)
 
 
+def test_more_references_is_a_solve_with_each_reference_measured_twice_as_finely(cell):
+    """Two caliper spans (0.05 mm over 200 mm) and no rule on an arm that does not scatter:
+    the scale is the limit; ``more_references`` predicts what a solve with each span's sigma
+    divided by sqrt(2) predicts of itself, between today's prediction and the scale known."""
+    from armcal.calibration.joint.references import ScaleReference
+    from armcal.calibration.vision.print_shape import PrintShape
+
+    truth, data = _world(cell, 40, 200, 0.03, 0.0)
+    layout = cell[1]
+    sx, sy, bx, by, tw = truth.geometry
+    shape = PrintShape(size_mm=layout.size_mm, scale_x=sx, scale_y=sy, bow_x_mm=bx, bow_y_mm=by, twist_mm=tw)
+    a, b, c = (460.0, 260.0), (660.0, 260.0), (460.0, 460.0)
+
+    def spans(sigma_mm):
+        refs = []
+        for label, p, q in (("A-B", a, b), ("A-C", a, c)):
+            P = shape.to_physical(np.array([p, q]))
+            refs.append(ScaleReference("caliper", label, p, q, float(np.linalg.norm(P[1] - P[0])), sigma_mm))
+        return JointPriors(references=tuple(refs))
+
+    res = _solve(cell, data, spans(0.05))
+    b_ = res.error_budget
+    assert b_["dominant"] == "print_scale"
+    finer = _solve(cell, data, spans(0.05 / np.sqrt(2.0)))
+    more = b_["more_references"]["predicted_mean_mm"]
+    assert _removed(res, "print_scale") < more < 0.9 * res.predicted["mean_mm"]
+    assert more == pytest.approx(finer.predicted["mean_mm"], rel=0.05), (more, finer.predicted)
+    # without references there is nothing to measure again
+    assert _solve(cell, data, _measured(layout, truth, 0.3)).error_budget["more_references"] is None
+
+
 def test_camera_removed_is_a_solve_with_the_true_camera_held(cell):
     """The camera source: the prediction with the intrinsics known exactly equals what a solve
     given the TRUE camera with the intrinsics' priors at 1e-9 of a pixel predicts of itself;

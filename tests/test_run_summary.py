@@ -123,6 +123,12 @@ def test_summary_on_a_real_cell_gives_the_camera_measured_error_and_asks_for_the
     assert dict(summary_items(_data(), calipers))["limited by"].startswith(
         "the print's scale, 99 % of the predicted error: more or finer scale references than the 2 given "
         "(finest 0.02 mm; docs/board.md, \"Scale references\"): expected 0.0021 mm")
+    # with references, the budget's more_references is the realistic gain, said first
+    data = _data()
+    data["joint"]["error_budget"]["more_references"] = {"factor": 2.0, "predicted_mean_mm": 0.0142}
+    assert dict(summary_items(data, calipers))["limited by"].endswith(
+        "(finest 0.02 mm; docs/board.md, \"Scale references\"): expected 0.0142 mm with as many more spans "
+        "of the same sigma, 0.0021 mm with the scale known exactly")
 
 
 @pytest.mark.parametrize(("shares", "expected"), [

@@ -29,6 +29,12 @@ without corner noise, arm scatter alone limits, and the other way round).
 ``more_views`` is what more data like this buys: the pixels' information (the global part,
 the per-view offsets marginalised, so the views' scatter is in it) times ``MORE_VIEWS``, the
 priors unchanged -- twice the sphere points, if the new views are like the old ones.
+
+``more_references`` (when the estimate has scale references) is what measuring the print
+again buys: the references' information (their rows, the last ``references`` rows of the
+priors) times ``MORE_REFERENCES``, the rest unchanged -- each reference's sigma divided by
+sqrt(2), or as many further spans of the same sigma (the images fix the two scales' ratio,
+so a span of either axis narrows the one common scale; docs/board.md).
 """
 
 from __future__ import annotations
@@ -46,6 +52,8 @@ ARM_SCATTER_REMOVED = 1e-4
 1e-4 of their spread: their elimination removes a 1e-8 share of the information)."""
 MORE_VIEWS = 2.0
 """The data information is multiplied by this for ``more_views`` (twice the sphere points)."""
+MORE_REFERENCES = 2.0
+"""The scale references' information is multiplied by this for ``more_references``."""
 
 SOURCES = ("print_scale", "camera", "corner_noise", "arm_scatter")
 WHAT = {"print_scale": "the print's scale_x and scale_y known exactly",
@@ -86,7 +94,8 @@ def _global_information(m: JointModel, Hd_raw: np.ndarray, C: np.ndarray, sigma_
 
 
 def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray, sigma_px: float,
-                 sigma_q: float, predicted: dict, q_eval: np.ndarray | None = None) -> dict:
+                 sigma_q: float, predicted: dict, q_eval: np.ndarray | None = None,
+                 references: int = 0) -> dict:
     """The predicted error with each source removed, each source's share, the dominant one
     (share over ``DOMINATES``, else None) and what ``MORE_VIEWS`` times the data would give.
 
@@ -94,7 +103,8 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
     n_total) J^T J of the inlier pixels. C: (K, n) priors. sigma_px (px), sigma_q (rad): the
     estimated corner and per-view joint noise. predicted: :func:`.solve.predicted_error` of
     the full covariance (the reference); q_eval: (K, 6) joints as read (rad) it was evaluated
-    at (None: the fitted views'). Lengths in mm. The removals take fewer draws than the
+    at (None: the fitted views'). references: how many of C's last rows are the scale
+    references' (0: none; then ``more_references`` is None). Lengths in mm. The removals take fewer draws than the
     reference (:data:`BUDGET_SAMPLES`), so a source with a small share can show a removed mean a
     little above the reference's; the shares come from the analytic RMS and are exact.
     """
@@ -125,6 +135,16 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
     prior = C.T @ C
     more = predicted_error(m, x, _inverse(MORE_VIEWS * (S - prior) + prior), samples=BUDGET_SAMPLES,
                            q_eval=q_eval)
+    more_refs = None
+    if references:
+        R = C[len(C) - references:]
+        again = predicted_error(m, x, _inverse(S + (MORE_REFERENCES - 1.0) * (R.T @ R)), samples=BUDGET_SAMPLES,
+                                q_eval=q_eval)
+        more_refs = {"factor": MORE_REFERENCES, "predicted_mean_mm": float(again["mean_mm"]),
+                     "predicted_rms_mm": float(again["rms_mm"]),
+                     "what": f"the {references} scale references' information times {MORE_REFERENCES:g}: each "
+                             f"one's sigma divided by {np.sqrt(MORE_REFERENCES):.3g}, or as many further spans of "
+                             "the same sigma"}
     ranked = sorted(SOURCES, key=lambda s: -float(sources[s]["share_of_mean_square_error"]))
     return {"predicted_mean_mm": float(predicted["mean_mm"]), "predicted_rms_mm": float(predicted["rms_mm"]),
             "sources": sources, "ranked": ranked, "dominant": dominant_source(sources),
@@ -132,6 +152,7 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
                            "predicted_rms_mm": float(more["rms_mm"]),
                            "what": f"{MORE_VIEWS:g} times the data information (the per-view offsets "
                                    f"marginalised), priors unchanged: {MORE_VIEWS:g}x the views, like these"},
+            "more_references": more_refs,
             "what": "the predicted mean flange error with each source removed in turn; share = "
                     "1 - rms_removed^2 / rms^2 (the shares need not add to one)"}
 

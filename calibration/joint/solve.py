@@ -666,7 +666,8 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     predicted = predicted_error(m, x, cov, sigma_q=sigma_q if view_noise else 0.0, q_eval=q_eval)
     from .budget import error_budget, scale_budget
 
-    budget = error_budget(m, x, Hd, C_all, sigma_px, sigma_q, predicted, q_eval=q_eval)
+    budget = error_budget(m, x, Hd, C_all, sigma_px, sigma_q, predicted, q_eval=q_eval,
+                          references=len(C_all) - len(C))
     ident = _identifiability(m, x, Hd, sigma_px, sigma_q, cov)
     res = JointResult(
         robot=identified, camera=cam, T_flange_cam=m.T_flange_cam(x), T_base_board=m.T_base_board(x),

@@ -110,8 +110,11 @@ def limit_text(budget: dict, *, print_advice: str, more_views: str, scatter_deg:
 
     top = budget.get("dominant")
     if top == "print_scale":
+        refs = budget.get("more_references")
+        again = (f"{refs['predicted_mean_mm']:.4f} mm with as many more spans of the same sigma, "
+                 if refs else "")
         return (f"the print's scale, {share(top)} of the predicted error: {print_advice}: expected "
-                f"{removed(top)} with the scale known exactly")
+                f"{again}{removed(top)} with the scale known exactly")
     if top == "camera":
         return (f"the camera model, {share(top)} of the predicted error: calibrate the camera on its own "
                 f"with many views that fill the image (armcal camera calibrate, docs/vision.md) and give it "
