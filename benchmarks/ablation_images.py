@@ -22,6 +22,15 @@ the sensor's blur, noise and vignetting). `--worlds N` draws N fresh worlds inst
 backlash 0.002-0.01 deg, compliance 0.005-0.03 deg, thermal 10-50 ppm; signs random), with the
 print's size read by a steel rule (N(0, 0.3 mm), to 0.5 mm): data the method was not
 developed on. Each run takes 1-3 minutes.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/ablation_images.py --worlds 20 --first 300 \
+        --caliper --compliance 2 --keep DIR             # the caliper cell's worlds; the print scale's z
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/ablation_images.py --worlds 10 --first 300 \
+        --caliper --compliance 2 --readings 2 --keep DIR2   # each caliper span read twice
+
+With `--caliper` the calibration table also gives each world's print-scale error in the fit's
+standard errors (z), and the ratio TRUE / predicted is fitted against it. `--keep DIR` reads a
+kept session again when its cell file is unchanged.
 """
 
 from __future__ import annotations
@@ -123,7 +132,7 @@ def _drawn(base: dict, k: int, args) -> dict:
     if args.caliper:
         import compliance_worlds  # the caliper cell's worlds (it imports this module)
 
-        cell = compliance_worlds.caliper_world(k)
+        cell = compliance_worlds.caliper_world(k, args.readings)
     else:
         cell = drawn_world(base, k)
     sim = cell["simulation"]
@@ -227,6 +236,8 @@ def main(argv=None) -> int:
     ap.add_argument("--caliper", action="store_true",
                     help="the drawn worlds on sim-edv6007-caliper.yaml: the steel rule and two caliper "
                          "readings drawn from each world's true print (benchmarks/compliance_worlds.py)")
+    ap.add_argument("--readings", type=int, default=1,
+                    help="with --caliper: how many times each caliper span is read (each its own draw)")
     ap.add_argument("--remove", nargs="*", default=[], choices=sorted(REMOVABLE),
                     help="error sources taken out of every drawn world (one run per world)")
     ap.add_argument("--compliance", default=None, metavar="J,...",

@@ -34,15 +34,18 @@ ROOT = Path(__file__).resolve().parent.parent
 CELL = ROOT / "cell_config" / "cells" / "sim-edv6007-caliper.yaml"
 
 
-def caliper_world(k: int) -> dict:
-    """World ``k`` on the caliper cell, its caliper readings drawn from its own true print."""
+def caliper_world(k: int, readings: int = 1) -> dict:
+    """World ``k`` on the caliper cell, its caliper readings drawn from its own true print;
+    ``readings``: how many times each span is read (each reading its own draw; the first of
+    each span is the one-reading world's)."""
     from armcal.drivers.cell import parse_cell
     from armcal.drivers.sim.scale_readings import simulated_reading
     from armcal.drivers.sim.world import SimulatedWorld
     from armcal.tools.routine.scale_references import resolve_references
 
     base = yaml.safe_load(CELL.read_text())
-    refs = copy.deepcopy(base["routine"]["joint"]["scale_references"])
+    spans = base["routine"]["joint"]["scale_references"]
+    refs = copy.deepcopy(spans) + [copy.deepcopy(r) for _ in range(readings - 1) for r in spans]
     cell = ablation_images.drawn_world(base, k)
     cell["routine"]["joint"]["scale_references"] = refs
     source = str(CELL)
