@@ -147,12 +147,17 @@ def _drawn(base: dict, k: int, args) -> dict:
 
 def run(cell: dict, workdir: Path, name: str) -> dict:
     """``armcal run`` of ``cell`` as ``workdir/session-NAME``; a session already there from the
-    same cell file (``--keep`` of an earlier run) is read instead of run again."""
+    same cell file (``--keep`` of an earlier run) is read instead of run again, one from another
+    cell file stops the script (it is never overwritten), and an unfinished one of the same cell
+    (no results.json) is run again."""
     path = workdir / f"{name}.yaml"
     text = yaml.safe_dump(cell, sort_keys=False)
     session = workdir / f"session-{name}"
     results = session / "results" / "results.json"
-    if path.exists() and path.read_text() == text and results.exists():
+    if session.exists() and (not path.exists() or path.read_text() != text):
+        raise SystemExit(f"{session} holds a run of another cell than this one ({path} differs or is "
+                         "missing): give another --keep folder")
+    if results.exists():
         return {"name": name, "wall_s": float("nan"), "data": json.loads(results.read_text())}
     if session.exists():
         shutil.rmtree(session)
@@ -245,6 +250,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="*", help="ablation rows to run (default: all)")
     ap.add_argument("--keep", type=Path, help="keep the cells and sessions in this folder")
     args = ap.parse_args(argv)
+    if args.readings < 1 or (args.readings > 1 and not args.caliper):
+        ap.error("--readings: expected a whole number >= 1, and more than 1 only with --caliper")
     base = realistic_cell()
     if args.worlds:
         variants = [(f"world {k}", _drawn(base, k, args)) for k in range(args.first, args.first + args.worlds)]

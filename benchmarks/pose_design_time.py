@@ -100,14 +100,6 @@ def world_indices(text: str) -> list[int]:
     return list(range(int(text)))
 
 
-def reuse(workdir: Path, name: str) -> dict | None:
-    """A run already made into ``workdir`` (``--keep`` of an interrupted benchmark), or None."""
-    results = workdir / f"session-{name}" / "results" / "results.json"
-    if not results.exists():
-        return None
-    return {"name": name, "wall_s": float("nan"), "data": json.loads(results.read_text())}
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worlds", default="5", type=world_indices,
@@ -145,7 +137,7 @@ def main(argv=None) -> int:
             box = None
             for plan in plans:
                 name = f"w{k}-{plan.replace(':', '-').replace('/', '-').replace('=', '').replace(',', '')}"
-                r = reuse(workdir, name) or run(with_plan(world, plan), workdir, name)
+                r = run(with_plan(world, plan), workdir, name)   # a kept run of the same cell is read again
                 if "failed" in r:
                     print(f"| world {k} | {plan} | failed: {r['failed']} |", flush=True)
                     continue

@@ -180,3 +180,17 @@ def test_summary_without_verification_or_with_contradicted_residuals():
 def test_summary_is_a_function_of_the_results_and_the_settings(measured):
     s = RoutineSettings(board_measured_mm=measured, board_measured_sigma_mm=0.3)
     assert summary_lines(_data(), s) == summary_lines(json.loads(json.dumps(_data())), s)
+
+
+def test_the_solve_reports_budget_table_has_the_references_row_only_with_references():
+    """report.md of `armcal solve` lists what twice the views and, with scale references, what
+    twice the references' information would give."""
+    from armcal.tools.solve_report import budget_table
+
+    budget = _budget()
+    budget["more_views"]["what"] = "twice the views"
+    assert not any("references" in line for line in budget_table(budget))
+    budget["more_references"] = {"factor": 2.0, "predicted_mean_mm": 0.0142, "what": "twice the references"}
+    rows = budget_table(budget)
+    views, refs = "| none; twice the views | 0.0133 | - |", "| none; twice the references | 0.0142 | - |"
+    assert refs in rows and rows.index(refs) == rows.index(views) + 1

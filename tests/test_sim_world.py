@@ -12,6 +12,7 @@ import copy
 import cv2
 import numpy as np
 import pytest
+import yaml
 
 from armcal.calibration.kinematics import fk_matrix
 from armcal.calibration.vision.board import board_from_dict
@@ -156,6 +157,21 @@ def test_the_reported_camera_error_is_the_one_applied_without_a_camera_model(lay
     assert (err["cx_px"], err["cy_px"]) == pytest.approx((2.0, -1.5))
     assert err["k1_pct"] == pytest.approx(-5.0)
     assert _world(_cell(IDEAL), layout).sources()["camera_error"]["fx_pct"] == pytest.approx(0.0)
+
+
+def test_the_reported_camera_error_is_the_applied_one_when_the_handed_model_differs(layout, tmp_path):
+    """camera.model (what the routine is handed) 1 % off camera.simulated_model in fx: the
+    images are the simulated model off by simulation.camera_error, and sources() reports that
+    error, not the handed model's distance from the truth."""
+    model = load_yaml(ROOT / "cameras" / "sim-1080p-120.yaml")
+    model["camera_matrix"][0][0] *= 1.01
+    (tmp_path / "handed.yaml").write_text(yaml.safe_dump(model))
+    cell = _cell()
+    cell["camera"]["model"] = str(tmp_path / "handed.yaml")
+    world = _world(cell, layout)
+    assert world.given_camera.fx == pytest.approx(554.26 * 1.01)
+    assert world.render_camera.fx == pytest.approx(554.26 * 1.003)
+    assert world.sources()["camera_error"]["fx_pct"] == pytest.approx(0.3)
 
 
 def test_ranges_are_drawn_from_the_seed(layout):

@@ -148,6 +148,9 @@ def budget_table(budget: dict) -> list[str]:
                      f"{e['share_of_mean_square_error'] * 100:.0f} % |")
     more = budget["more_views"]
     lines.append(f"| none; {more['what']} | {more['predicted_mean_mm']:.4f} | - |")
+    refs = budget.get("more_references")
+    if refs:
+        lines.append(f"| none; {refs['what']} | {refs['predicted_mean_mm']:.4f} | - |")
     top = budget["dominant"]
     lines += ["", f"Limited by: {SOURCE_NAMES[top]}." if top else
               "No single source is over half of the predicted error.", ""]

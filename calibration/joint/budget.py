@@ -104,9 +104,11 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
     estimated corner and per-view joint noise. predicted: :func:`.solve.predicted_error` of
     the full covariance (the reference); q_eval: (K, 6) joints as read (rad) it was evaluated
     at (None: the fitted views'). references: how many of C's last rows are the scale
-    references' (0: none; then ``more_references`` is None). Lengths in mm. The removals take fewer draws than the
-    reference (:data:`BUDGET_SAMPLES`), so a source with a small share can show a removed mean a
-    little above the reference's; the shares come from the analytic RMS and are exact.
+    references' rows (:func:`.solve._with_reference_rows` puts them there; the caller must say
+    how many: with 0, ``more_references`` is None even if C holds some). Lengths in mm. The
+    removals take fewer draws than the reference (:data:`BUDGET_SAMPLES`), so a source with a
+    small share can show a removed mean a little above the reference's; the shares come from
+    the analytic RMS and are exact.
     """
     from .solve import _inverse, predicted_error
 

@@ -106,7 +106,7 @@ simulation:
     bow_y_mm: -0.2
     twist_mm: 0.25                    # corners +-0.25 mm off the plane of the edge middles
     waviness: {amplitude_mm: 0.03, wavelength_mm: 250}
-  camera_error:                       # the images' true intrinsics = camera.model off by this
+  camera_error:                       # the images' true intrinsics = camera.simulated_model off by this
     fx_pct: 0.3
     fy_pct: 0.25
     cx_px: 2.0

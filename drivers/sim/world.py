@@ -282,7 +282,11 @@ class SimulatedWorld:
         return ids, P @ self.T_base_board[:3, :3].T + self.T_base_board[:3, 3]
 
     def sources(self) -> dict:
-        """Every error source of this world in the cell file's units (for reports)."""
+        """Every error source of this world in the cell file's units (for reports).
+
+        ``camera_error`` is the error the world applied: the rendering intrinsics against the
+        ones it was applied to (``camera.simulated_model``, else ``camera.model``), not how far
+        the model handed to the routine is from them when the two files differ."""
         cam = None
         if self.render_camera is not None and self.nominal_camera is not None:
             # against the model the error was applied to: a cell with no camera.model (step 0
