@@ -130,6 +130,29 @@ def test_more_references_is_a_solve_with_each_reference_measured_twice_as_finely
     assert _solve(cell, data, _measured(layout, truth, 0.3)).error_budget["more_references"] is None
 
 
+def test_more_views_of_a_subset_is_a_solve_with_those_views_made_twice(cell):
+    """``more_views`` given the sphere's views (here the last 20 of 30): what a solve predicts
+    whose data has those 20 poses measured twice (new noise draws); given every view, it is
+    the data times two."""
+    robot, layout, cam = cell
+    rng = np.random.default_rng(11)
+    truth = SyntheticTruth.default(robot, rng, cam, layout, geometry=(0.0015, -0.0004, 0.35, -0.2, 0.12))
+    q = design_joints(truth, layout, 30, rng)
+    data = synthetic_views(truth, layout, q, rng, noise_px=0.05, max_corners=30)
+    priors = _measured(layout, truth, 0.02)
+    sphere = np.arange(30) >= 10
+    res = _solve(cell, data, priors, more_views=sphere, more_views_what="the sphere's views")
+    more = res.error_budget["more_views"]
+    assert more["factor"] is None and "the sphere's views added once more" in more["what"]
+    twice = _solve(cell, synthetic_views(truth, layout, np.vstack([q, q[sphere]]), np.random.default_rng(12),
+                                         noise_px=0.05, max_corners=30), priors)
+    assert more["predicted_mean_mm"] == pytest.approx(twice.predicted["mean_mm"], rel=0.1), (more, twice.predicted)
+    every = _solve(cell, data, priors).error_budget["more_views"]
+    assert every["predicted_mean_mm"] < more["predicted_mean_mm"] < res.predicted["mean_mm"]
+    all_views = _solve(cell, data, priors, more_views=np.ones(30, bool)).error_budget["more_views"]
+    assert all_views["predicted_rms_mm"] == pytest.approx(every["predicted_rms_mm"], rel=1e-6)
+
+
 def test_camera_removed_is_a_solve_with_the_true_camera_held(cell):
     """The camera source: the prediction with the intrinsics known exactly equals what a solve
     given the TRUE camera with the intrinsics' priors at 1e-9 of a pixel predicts of itself;

@@ -28,7 +28,10 @@ without corner noise, arm scatter alone limits, and the other way round).
 
 ``more_views`` is what more data like this buys: the pixels' information (the global part,
 the per-view offsets marginalised, so the views' scatter is in it) times ``MORE_VIEWS``, the
-priors unchanged -- twice the sphere points, if the new views are like the old ones.
+priors unchanged -- twice the views, if the new views are like the old ones. Given the
+information of a subset of the views (``more_views_raw``: the routine's sphere views), it is
+that subset's information added once more instead: the sphere made twice, the other steps
+once, which is what doubling ``routine.sphere.points`` gives.
 
 ``more_references`` (when the estimate has scale references) is what measuring the print
 again buys: the references' information (their rows, the last ``references`` rows of the
@@ -95,7 +98,8 @@ def _global_information(m: JointModel, Hd_raw: np.ndarray, C: np.ndarray, sigma_
 
 def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray, sigma_px: float,
                  sigma_q: float, predicted: dict, q_eval: np.ndarray | None = None,
-                 references: int = 0) -> dict:
+                 references: int = 0, more_views_raw: np.ndarray | None = None,
+                 more_views_what: str | None = None) -> dict:
     """The predicted error with each source removed, each source's share, the dominant one
     (share over ``DOMINATES``, else None) and what ``MORE_VIEWS`` times the data would give.
 
@@ -105,7 +109,10 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
     the full covariance (the reference); q_eval: (K, 6) joints as read (rad) it was evaluated
     at (None: the fitted views'). references: how many of C's last rows are the scale
     references' rows (:func:`.solve._with_reference_rows` puts them there; the caller must say
-    how many: with 0, ``more_references`` is None even if C holds some). Lengths in mm. The
+    how many: with 0, ``more_references`` is None even if C holds some). more_views_raw:
+    (n_total, n_total) J^T J of the inlier pixels of the views ``more_views`` repeats (None:
+    every view, the data times ``MORE_VIEWS``); more_views_what: what they are, for the entry's
+    ``what``. Lengths in mm. The
     removals take fewer draws than the reference (:data:`BUDGET_SAMPLES`), so a source with a
     small share can show a removed mean a little above the reference's; the shares come from
     the analytic RMS and are exact.
@@ -135,8 +142,15 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
                          "predicted_rms_mm_if_removed": float(removed["rms_mm"]),
                          "share_of_mean_square_error": float(share), "what": WHAT[name]}
     prior = C.T @ C
-    more = predicted_error(m, x, _inverse(MORE_VIEWS * (S - prior) + prior), samples=BUDGET_SAMPLES,
-                           q_eval=q_eval)
+    if more_views_raw is None:
+        S_more = MORE_VIEWS * (S - prior) + prior
+        more_what = (f"{MORE_VIEWS:g} times the data information (the per-view offsets marginalised), "
+                     f"priors unchanged: {MORE_VIEWS:g}x the views, like these")
+    else:
+        S_more = S + _global_information(m, more_views_raw, np.zeros((0, m.n)), sigma_px, sigma_q)
+        more_what = (f"the information of {more_views_what or 'a subset of the views'} added once more (the "
+                     "per-view offsets marginalised): those views made twice, like these, the rest once")
+    more = predicted_error(m, x, _inverse(S_more), samples=BUDGET_SAMPLES, q_eval=q_eval)
     more_refs = None
     if references:
         R = C[len(C) - references:]
@@ -150,10 +164,9 @@ def error_budget(m: JointModel, x: np.ndarray, Hd_raw: np.ndarray, C: np.ndarray
     ranked = sorted(SOURCES, key=lambda s: -float(sources[s]["share_of_mean_square_error"]))
     return {"predicted_mean_mm": float(predicted["mean_mm"]), "predicted_rms_mm": float(predicted["rms_mm"]),
             "sources": sources, "ranked": ranked, "dominant": dominant_source(sources),
-            "more_views": {"factor": MORE_VIEWS, "predicted_mean_mm": float(more["mean_mm"]),
-                           "predicted_rms_mm": float(more["rms_mm"]),
-                           "what": f"{MORE_VIEWS:g} times the data information (the per-view offsets "
-                                   f"marginalised), priors unchanged: {MORE_VIEWS:g}x the views, like these"},
+            "more_views": {"factor": MORE_VIEWS if more_views_raw is None else None,
+                           "predicted_mean_mm": float(more["mean_mm"]),
+                           "predicted_rms_mm": float(more["rms_mm"]), "what": more_what},
             "more_references": more_refs,
             "what": "the predicted mean flange error with each source removed in turn; share = "
                     "1 - rms_removed^2 / rms^2 (the shares need not add to one)"}

@@ -601,7 +601,8 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
                 priors: JointPriors | None = None, compliance: bool | tuple[int, ...] = False,
                 view_noise: bool = True, corner_noise_px: float = DEFAULT_CORNER_NOISE_PX,
                 max_iter: int = 200, joint_noise_fixed: bool = False,
-                setup: str = "eye-in-hand", region_q: np.ndarray | None = None) -> JointResult:
+                setup: str = "eye-in-hand", region_q: np.ndarray | None = None,
+                more_views: np.ndarray | None = None, more_views_what: str | None = None) -> JointResult:
     """The joint estimate from decoded corners (see the module docstring).
 
     Args:
@@ -624,6 +625,9 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
             region each one's truth score samples): the
             predicted error is for configurations drawn uniformly from their joint box, as a
             check there draws them. None: the fitted views' own joints.
+        more_views: (V,) bool, the views the error budget's ``more_views`` makes twice (the
+            routine passes its sphere's, so that "twice the sphere points" is what it says);
+            None: every view. more_views_what: how the budget names them.
         joint_noise_fixed: hold the per-view offsets' sigma at ``priors.joint_noise_deg``
             instead of estimating it. With a large value (tens of degrees) every view's
             camera pose is free: a camera-only calibration (intrinsics and print from the
@@ -666,8 +670,16 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     predicted = predicted_error(m, x, cov, sigma_q=sigma_q if view_noise else 0.0, q_eval=q_eval)
     from .budget import error_budget, scale_budget
 
+    Hd_more = None
+    if more_views is not None:
+        chosen = np.asarray(more_views, bool).reshape(-1)
+        if len(chosen) != len(m.data.q):
+            raise InputDataError(f"joint estimate: more_views has {len(chosen)} entries for "
+                                 f"{len(m.data.q)} views")
+        Hd_more = m.normal_equations(x, (inliers & chosen[m.data.view]).astype(float))[1]
     budget = error_budget(m, x, Hd, C_all, sigma_px, sigma_q, predicted, q_eval=q_eval,
-                          references=len(C_all) - len(C))
+                          references=len(C_all) - len(C), more_views_raw=Hd_more,
+                          more_views_what=more_views_what)
     ident = _identifiability(m, x, Hd, sigma_px, sigma_q, cov)
     res = JointResult(
         robot=identified, camera=cam, T_flange_cam=m.T_flange_cam(x), T_base_board=m.T_base_board(x),

@@ -138,7 +138,7 @@ def estimate_joint(run: RunContext, state: RoutineState, hand_eye: HandEyeStage,
     data, labels = run_fitted_views(run, state)
     with run.timed("joint_estimate"):
         joint = joint_estimate(run.ctx, state.camera_model, data, staged.result, hand_eye.result,
-                               sphere.rows, run.progress.say)
+                               sphere.rows, run.progress.say, labels)
     return joint_stage(run, joint, labels, cam_fit,
                        f"fx {joint.value('fx'):.3f} px, print scale {joint.value('scale_x') * 100:+.3f}"
                        f" / {joint.value('scale_y') * 100:+.3f} %")
@@ -178,10 +178,13 @@ def best_start(candidates: list[JointInit], scores: list[float]) -> JointInit:
 
 
 def joint_estimate(ctx: CellContext, camera_model, data: CornerData, staged: IdentificationResult,
-                   he: HandEyeResult, rows: Sequence[Observation], say: Callable[[str], None]) -> JointResult:
+                   he: HandEyeResult, rows: Sequence[Observation], say: Callable[[str], None],
+                   labels: Sequence[str] | None = None) -> JointResult:
     """The joint estimate of the views ``data``, started from the staged results or from PnP +
     classical hand-eye, whichever reprojects better. rows: the sphere's observations (the
-    staged start's board placement); say: where a note on the start goes."""
+    staged start's board placement); say: where a note on the start goes; labels: the views'
+    ``step/label`` (the sphere's are what the budget's "twice the sphere points" repeats; None:
+    every view)."""
     from armcal.calibration.joint.solve import JointInit, initialise, median_reprojection_px, solve_joint
     from armcal.calibration.pose_design import estimate_T_base_board
 
@@ -206,6 +209,9 @@ def joint_estimate(ctx: CellContext, camera_model, data: CornerData, staged: Ide
     priors = joint_priors(st, layout, ctx.source)
     # the predicted error is for the region the model is claimed in: the joint box of the
     # sphere's fitted poses (results.json's calibrated region, where a simulated cell's truth is scored)
+    sphere = None if labels is None else np.array([label.startswith("sphere/") for label in labels])
     return solve_joint(robot, camera_model, layout, data, init=best_start(candidates, scores), priors=priors,
                        compliance=st.compliance, corner_noise_px=st.corner_noise_px,
-                       region_q=q_rows[staged.fit_index])
+                       region_q=q_rows[staged.fit_index],
+                       more_views=sphere if sphere is not None and sphere.any() else None,
+                       more_views_what="the sphere's views")
