@@ -553,6 +553,17 @@ def _priors_matrix(m: JointModel, robot: RobotModel, priors: JointPriors, camera
     return np.concatenate(rows, axis=0), x_prior
 
 
+def _views_information(m: JointModel, x: np.ndarray, inliers: np.ndarray, views) -> np.ndarray | None:
+    """(n_total, n_total) J^T J of the inlier pixels of ``views`` ((V,) bool), or None when
+    ``views`` is None (the error budget's ``more_views`` then doubles every view)."""
+    if views is None:
+        return None
+    chosen = np.asarray(views, bool).reshape(-1)
+    if len(chosen) != len(m.data.q):
+        raise InputDataError(f"joint estimate: more_views has {len(chosen)} entries for {len(m.data.q)} views")
+    return m.normal_equations(x, (inliers & chosen[m.data.view]).astype(float))[1]
+
+
 def _with_reference_rows(m: JointModel, C: np.ndarray, x: np.ndarray, references) -> np.ndarray:
     """(K + R, n) the priors' rows with the scale references' Jacobian rows at ``x`` below
     them: the information the posterior and the error budget count besides the pixels (the
@@ -670,15 +681,9 @@ def solve_joint(robot: RobotModel, camera, layout, data: CornerData, *,
     predicted = predicted_error(m, x, cov, sigma_q=sigma_q if view_noise else 0.0, q_eval=q_eval)
     from .budget import error_budget, scale_budget
 
-    Hd_more = None
-    if more_views is not None:
-        chosen = np.asarray(more_views, bool).reshape(-1)
-        if len(chosen) != len(m.data.q):
-            raise InputDataError(f"joint estimate: more_views has {len(chosen)} entries for "
-                                 f"{len(m.data.q)} views")
-        Hd_more = m.normal_equations(x, (inliers & chosen[m.data.view]).astype(float))[1]
     budget = error_budget(m, x, Hd, C_all, sigma_px, sigma_q, predicted, q_eval=q_eval,
-                          references=len(C_all) - len(C), more_views_raw=Hd_more,
+                          references=len(C_all) - len(C),
+                          more_views_raw=_views_information(m, x, inliers, more_views),
                           more_views_what=more_views_what)
     ident = _identifiability(m, x, Hd, sigma_px, sigma_q, cov)
     res = JointResult(
