@@ -64,19 +64,27 @@ def run_live(cell: Path, session: Path, progress: Progress, resume: bool = False
 
 
 def during_next_move(what):
-    """An action that makes ``what(live)`` happen while the controller waits for the next move
-    to end (its status polls sleep in between): Ctrl-C or a fault in mid-motion."""
+    """An action that makes ``what(live)`` happen in the wait for the next move, right after the
+    wait's first status poll: Ctrl-C or a fault in mid-motion. (Hooked on the poll, not on the
+    sleep between polls: a slow machine renders the next frame for so long that the arm is in
+    position at the first poll, and no sleep comes.)"""
 
     def action(live):
         controller = live.controller
-        original = controller._sleep
 
-        def sleep(seconds):
-            controller._sleep = original
-            what(live)
-            original(seconds)
+        def wait_in_position(*args, **kwargs):
+            del controller.wait_in_position              # back to the class's method
 
-        controller._sleep = sleep
+            def status(*a, **k):
+                del controller.status
+                st = controller.status(*a, **k)
+                what(live)
+                return st
+
+            controller.status = status
+            return controller.wait_in_position(*args, **kwargs)
+
+        controller.wait_in_position = wait_in_position
 
     return action
 
