@@ -19,6 +19,12 @@ distance, which is what a caliper's jaws and a scale bar's marks span; a steel r
 the sheet follows its arc, longer by under 1e-5 mm over 1 m at the bows a print has
 (8 h^2 / 3 L), so the chord serves for it too. Several references are several rows: each is
 one more measurement with its own sigma, and they combine as independent measurements do.
+
+A loose scale bar's two marks are not on the print (``on_print=False``): their points are
+(x, y, z) in layout units, where the images placed them (calibration/joint/scale_bar.py), and
+scale with the print as the whole scene does, bows aside::
+
+    P(x, y, z) = (x (1 + scale_x), y (1 + scale_y), z (1 + (scale_x + scale_y) / 2))
 """
 
 from __future__ import annotations
@@ -36,26 +42,29 @@ class ScaleReference:
     """One measured distance on the print.
 
     kind: one of :data:`KINDS`. label: how reports and messages name it. a_mm, b_mm: (x, y)
-    layout points, mm (board frame, z = 0 on the layout). distance_mm: the reading, mm.
-    sigma_mm: the reading's 1-sigma, mm.
+    layout points, mm (board frame, z = 0 on the layout); with ``on_print`` False, (x, y, z)
+    points off the print in layout units (a loose scale bar's marks). distance_mm: the
+    reading, mm. sigma_mm: the reading's 1-sigma, mm.
     """
 
     kind: str
     label: str
-    a_mm: tuple[float, float]
-    b_mm: tuple[float, float]
+    a_mm: tuple[float, ...]
+    b_mm: tuple[float, ...]
     distance_mm: float
     sigma_mm: float
+    on_print: bool = True
 
     @property
     def nominal_mm(self) -> float:
-        """The distance on the layout (the print at exact scale, flat), mm."""
-        return float(np.hypot(self.b_mm[0] - self.a_mm[0], self.b_mm[1] - self.a_mm[1]))
+        """The distance in layout units (the print at exact scale, flat), mm."""
+        return float(np.linalg.norm(np.subtract(self.b_mm, self.a_mm)))
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "label": self.label, "a_mm": [float(v) for v in self.a_mm],
                 "b_mm": [float(v) for v in self.b_mm], "distance_mm": float(self.distance_mm),
-                "sigma_mm": float(self.sigma_mm), "nominal_mm": self.nominal_mm}
+                "sigma_mm": float(self.sigma_mm), "nominal_mm": self.nominal_mm,
+                "on_print": bool(self.on_print)}
 
 
 def _basis(xy: np.ndarray, half_w: float, half_h: float) -> np.ndarray:
@@ -84,6 +93,13 @@ def reference_rows(refs, geometry, half_w: float, half_h: float) -> tuple[np.nda
     refs = list(refs)
     if not refs:
         return np.zeros(0), np.zeros((0, 5))
+    if not all(r.on_print for r in refs):
+        r = np.zeros(len(refs))
+        J = np.zeros((len(refs), 5))
+        for k, ref in enumerate(refs):
+            rows = reference_rows if ref.on_print else _off_print_rows
+            r[k:k + 1], J[k:k + 1] = rows([ref], geometry, half_w, half_h)
+        return r, J
     g = np.asarray(geometry, float)
     a = np.array([r.a_mm for r in refs], float)
     b = np.array([r.b_mm for r in refs], float)
@@ -97,4 +113,20 @@ def reference_rows(refs, geometry, half_w: float, half_h: float) -> tuple[np.nda
     J[:, 0] = unit[:, 0] * (b[:, 0] - a[:, 0])
     J[:, 1] = unit[:, 1] * (b[:, 1] - a[:, 1])
     J[:, 2:5] = unit[:, 2:3] * dB
+    return (d - measured) / sigma, J / sigma[:, None]
+
+
+def _off_print_rows(refs, geometry, half_w: float, half_h: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`reference_rows` of references whose points are off the print (3-D, layout units)."""
+    g = np.asarray(geometry, float)
+    delta = np.array([np.subtract(r.b_mm, r.a_mm) for r in refs], float)            # (K, 3)
+    f = np.array([1 + g[0], 1 + g[1], 1 + (g[0] + g[1]) / 2])
+    d_vec = delta * f
+    d = np.linalg.norm(d_vec, axis=1)
+    unit = d_vec / d[:, None]
+    sigma = np.array([r.sigma_mm for r in refs], float)
+    measured = np.array([r.distance_mm for r in refs], float)
+    J = np.zeros((len(refs), 5))
+    J[:, 0] = unit[:, 0] * delta[:, 0] + unit[:, 2] * delta[:, 2] / 2
+    J[:, 1] = unit[:, 1] * delta[:, 1] + unit[:, 2] * delta[:, 2] / 2
     return (d - measured) / sigma, J / sigma[:, None]
