@@ -20,7 +20,8 @@ from .fields import Fields
 SIMULATION_KEYS = {"seed", "serve", "error_set", "board_centre_base_mm", "board_yaw_deg",
                    "board_tilt_deg", "flange_cam", "joint_noise_deg", "settle_time_s", "image",
                    "time_scale", "start_joints_deg", "max_speed_deg_s", "watchdog_s",
-                   "print", "camera_error", "arm", "render_processes", "base_cam", "flange_board"}
+                   "print", "camera_error", "arm", "render_processes", "base_cam", "flange_board",
+                   "scale_bar"}
 FLANGE_CAMERA_KEYS = ("flange_cam", "board_centre_base_mm", "board_yaw_deg", "board_tilt_deg")
 """Placement keys of a camera on the flange (the board lying in the cell)."""
 FIXED_CAMERA_KEYS = ("base_cam", "flange_board")
@@ -31,6 +32,8 @@ PRINT_KEYS = {"scale_x_pct", "scale_y_pct", "bow_x_mm", "bow_y_mm", "twist_mm", 
 CAMERA_ERROR_KEYS = {"fx_pct", "fy_pct", "cx_px", "cy_px", "k1_pct"}
 ARM_KEYS = {"repeatability_deg", "backlash_deg", "encoder_resolution_deg", "gravity_compliance_deg",
             "link_masses_kg", "payload_kg", "thermal"}
+SCALE_BAR_KEYS = {"centre_mm", "yaw_deg", "length_mm", "width_mm", "height_mm", "distance_mm",
+                  "marker_mm", "cross_mm", "offset_mm", "ids"}
 IMAGE_KEYS = {"blur_px", "noise_sigma", "vignetting", "exposure", "marks", "exposure_jitter", "jpeg_quality"}
 SERVE = ("modbus", "serial", "both", "ur")
 
@@ -90,6 +93,51 @@ class PrintSection:
                    drawn(p, "bow_x_mm", min=-20, max=20), drawn(p, "bow_y_mm", min=-20, max=20),
                    drawn(p, "twist_mm", min=-20, max=20), drawn(w, "amplitude_mm", min=0, max=5),
                    drawn(w, "wavelength_mm", min=10, max=10000))
+
+
+@dataclass(frozen=True)
+class ScaleBarSection:
+    """``simulation.scale_bar``: a loose scale bar lying on the board (mm, deg; docs/simulation.md).
+
+    centre_mm: (x, y) board point under its middle, None: 70 mm below the board's centre
+    (+y). distance_mm: the TRUE distance between its two marks' centres. ids: the marks'
+    ArUco ids (DICT_4X4_50)."""
+
+    centre_mm: tuple[float, float] | None = None
+    yaw_deg: float = 2.0
+    length_mm: float = 590.0
+    width_mm: float = 30.0
+    height_mm: float = 12.0
+    distance_mm: float = 480.0
+    marker_mm: float = 20.0
+    cross_mm: float = 8.0
+    offset_mm: float = 20.0
+    ids: tuple[int, int] = (3, 7)
+
+    @classmethod
+    def from_section(cls, b: Fields) -> ScaleBarSection:
+        centre: tuple[float, float] | None = None
+        if b.has("centre_mm"):
+            x, y = b.numbers("centre_mm", length=2, min=-5000.0, max=5000.0)
+            centre = (float(x), float(y))
+        values = b.numbers("ids", [3, 7], length=2, min=0, max=49)
+        ids = (int(values[0]), int(values[1]))
+        if ids[0] == ids[1] or any(v != int(v) for v in values):
+            raise b.error("ids", f"expected two different whole marker ids 0..49, got {list(values)}")
+        bar = cls(centre, b.number("yaw_deg", 2.0, min=-360.0, max=360.0),
+                  b.number("length_mm", 590.0, min=10.0, max=5000.0),
+                  b.number("width_mm", 30.0, min=5.0, max=500.0),
+                  b.number("height_mm", 12.0, min=0.5, max=200.0),
+                  b.number("distance_mm", 480.0, min=10.0, max=5000.0),
+                  b.number("marker_mm", 20.0, min=2.0, max=200.0),
+                  b.number("cross_mm", 8.0, min=1.0, max=100.0),
+                  b.number("offset_mm", 20.0, min=-500.0, max=500.0), ids)
+        need = bar.distance_mm / 2 + abs(bar.offset_mm) + bar.marker_mm / 2
+        if bar.length_mm / 2 < need or bar.width_mm < max(bar.marker_mm, 2 * bar.cross_mm):
+            raise b.error("length_mm", f"the marks do not fit on a {bar.length_mm:g} x {bar.width_mm:g} mm "
+                                       f"bar: expected length >= {2 * need:g} mm and width >= "
+                                       f"{max(bar.marker_mm, 2 * bar.cross_mm):g} mm")
+        return bar
 
 
 @dataclass(frozen=True)
@@ -214,6 +262,7 @@ class SimulationSection:
     """A fixed camera's TRUE pose in the base frame (translation_mm, rotation_deg), or None."""
     flange_board: tuple[tuple[float, ...], tuple[float, ...]] | None = None
     """The TRUE pose of the board on the flange with a fixed camera, or None."""
+    scale_bar: ScaleBarSection | None = None
     source: str = ""
 
     def error(self, key: str, message: str) -> Any:
@@ -259,6 +308,8 @@ class SimulationSection:
             render_processes=(f.integer("render_processes", min=0, max=64)
                               if f.has("render_processes") else None),
             base_cam=_pose(f, "base_cam", 10000.0), flange_board=_pose(f, "flange_board"),
+            scale_bar=(ScaleBarSection.from_section(_section(f, "scale_bar", SCALE_BAR_KEYS))
+                       if f.has("scale_bar") else None),
             source=f.source,
         )
 

@@ -63,18 +63,19 @@ class RenderWorkers:
     """Worker processes rendering the bands of ``camera_model``'s frames of ``layout``.
 
     processes:   how many (at least 1); each renders one band at a time.
-    supersample, marks, print_shape: as :func:`render.render_scene` (fixed for the workers).
+    supersample, marks, print_shape, bar: as :func:`render.render_scene` (fixed for the workers).
     """
 
     def __init__(self, layout, camera_model, *, processes: int, supersample: int = 4, marks: bool = True,
-                 print_shape=None):
+                 print_shape=None, bar=None):
         from armcal.drivers.sim import render
 
         if processes < 1:
             raise ValueError(f"RenderWorkers: processes must be at least 1, got {processes}")
         self.layout = layout
         self.camera_model = camera_model
-        self.options = {"supersample": int(supersample), "marks": bool(marks), "print_shape": print_shape}
+        self.options = {"supersample": int(supersample), "marks": bool(marks), "print_shape": print_shape,
+                        "bar": bar}
         w, h = camera_model.image_size
         self.shape = (h, w)
         self._lock = threading.RLock()       # one frame at a time; close() waits for it
@@ -182,7 +183,7 @@ class RenderWorkers:
         (:func:`render.render_band`), then its optics (:func:`render.optics_band`), rendered
         by the workers and copied into ``out``: True. False (nothing written) when they are
         not (all) ready or have ended, or when ``of`` (the caller's layout, camera,
-        supersample, marks, print_shape) is not what they render: then the caller renders
+        supersample, marks, print_shape, bar) is not what they render: then the caller renders
         the scene itself."""
         if out.shape != self.shape or (of is not None and not self._renders(*of)):
             return False
@@ -200,10 +201,11 @@ class RenderWorkers:
                 return True
         return False
 
-    def _renders(self, layout, camera, supersample, marks, print_shape) -> bool:
+    def _renders(self, layout, camera, supersample, marks, print_shape, bar=None) -> bool:
         o = self.options
         return (layout is self.layout and camera.key() == self.camera_model.key()
-                and supersample == o["supersample"] and bool(marks) == o["marks"] and print_shape is o["print_shape"])
+                and supersample == o["supersample"] and bool(marks) == o["marks"] and print_shape is o["print_shape"]
+                and bar == o["bar"])
 
     def sensor(self, scene: np.ndarray, bands: list[tuple[int, int]], seeds, noise_sigma: float,
                exposure: float, out: np.ndarray) -> bool:

@@ -129,6 +129,7 @@ class SimulatedCamera(Camera):
         self.exposure_jitter = float(exposure_jitter)
         self.jpeg_quality = None if jpeg_quality is None else int(jpeg_quality)
         self.print_shape = print_shape if print_shape is not None else getattr(world, "print_shape", None)
+        self.scale_bar = getattr(world, "scale_bar", None)      # a loose scale bar on the board, drawn too
         self._ahead: Future | None = None      # of (T_board_cam, frame number, image, jpeg) rendered ahead
         self._scene_lock = threading.Lock()
         self._last_stamp: float | None = None   # the last frame's timestamp (frame-rate pacing)
@@ -248,7 +249,8 @@ class SimulatedCamera(Camera):
                 return
             try:
                 self._workers = RenderWorkers(self.layout, self.camera_model, processes=self.render_processes,
-                                              marks=self.render_options["marks"], print_shape=self.print_shape)
+                                              marks=self.render_options["marks"], print_shape=self.print_shape,
+                                              bar=self.scale_bar)
             except (OSError, ValueError) as exc:
                 log.warning("simulated camera: no render workers (%s); rendering in this process", exc)
                 self.render_processes = 0
@@ -302,7 +304,7 @@ class SimulatedCamera(Camera):
 
         opts = self.render_options
         key = (np.ascontiguousarray(T_board_cam, dtype=np.float64).tobytes(), opts["blur_px"],
-               opts["vignetting"], opts["marks"], self.print_shape, self.camera_model.key())
+               opts["vignetting"], opts["marks"], self.print_shape, self.scale_bar, self.camera_model.key())
         with self._scene_lock:
             if self._scene_cache is not None and self._scene_cache[0] == key:
                 return self._scene_cache[1]
@@ -315,7 +317,7 @@ class SimulatedCamera(Camera):
         else:
             scene = render_scene(self.layout, self.camera_model, T_board_cam, blur_px=opts["blur_px"],
                                  vignetting=opts["vignetting"], marks=opts["marks"], print_shape=self.print_shape,
-                                 cancelled=cancelled, workers=self._live_workers())
+                                 cancelled=cancelled, workers=self._live_workers(), bar=self.scale_bar)
         scene.setflags(write=False)
         with self._scene_lock:
             self._scene_cache = (key, scene)

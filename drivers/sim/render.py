@@ -491,7 +491,8 @@ class RenderCancelled(Exception):
 
 def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, *,
                  supersample: int = 4, blur_px: float = 0.0, vignetting: float = 0.0,
-                 marks: bool = True, print_shape=None, cancelled=None, workers=None) -> np.ndarray:
+                 marks: bool = True, print_shape=None, cancelled=None, workers=None,
+                 bar=None) -> np.ndarray:
     """What reaches the sensor: (h, w) float32 grey levels at exposure 1, optically blurred
     and vignetted, before sensor noise and exposure (arguments as :func:`render_view`).
 
@@ -504,10 +505,13 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
     ``workers``: who renders the bands (default: this process, on up to one thread per
     core), e.g. worker processes (drivers/camera/render_workers.py). Its
     ``scene(T_board_cam, bands, out, cancelled, blur_px, vignetting, of=(layout, camera,
-    supersample, marks, print_shape))``, with the (r0, r1) rows of :func:`band_rows` and the
+    supersample, marks, print_shape, bar))``, with the (r0, r1) rows of :func:`band_rows` and the
     (h, w) float32 ``out``, fills ``out`` with this scene exactly as :func:`render_band` then
     :func:`optics_band` do, band by band, with ``of`` (this call's arguments), and returns
     True; False when it cannot (or renders other arguments), and the scene is rendered here.
+
+    ``bar``: a loose scale bar lying on the board (drivers/sim/scale_bar.py
+    :class:`~.scale_bar.SimulatedScaleBar`), drawn over it; None: none.
     """
     if not isinstance(supersample, int) or not 1 <= supersample <= 16:
         raise VisionError(f"supersample must be an integer 1..16, got {supersample!r}")
@@ -521,11 +525,11 @@ def render_scene(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarr
     bands = _band_rows(h)
     img = np.empty((h, camera.image_size[0]), np.float32)
     if workers is not None and workers.scene(T, bands, img, cancelled, blur_px, vignetting,
-                                             of=(layout, camera, supersample, marks, print_shape)):
+                                             of=(layout, camera, supersample, marks, print_shape, bar)):
         if cancelled is not None and cancelled():
             raise RenderCancelled("render cancelled")
         return img
-    _in_bands(_band_levels, [(layout, tables, T, print_shape, band, supersample, marks, img, cancelled)
+    _in_bands(_band_levels, [(layout, tables, T, print_shape, band, supersample, marks, img, cancelled, bar)
                              for band in bands])
     if cancelled is not None and cancelled():
         raise RenderCancelled("render cancelled")
@@ -547,7 +551,8 @@ def band_rows(h: int) -> list[tuple[int, int]]:
 
 
 def render_band(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarray, rows: tuple[int, int],
-                out: np.ndarray, *, supersample: int = 4, marks: bool = True, print_shape=None) -> None:
+                out: np.ndarray, *, supersample: int = 4, marks: bool = True, print_shape=None,
+                bar=None) -> None:
     """One band of :func:`render_scene` before its optics: the grey levels of pixel rows
     ``rows`` = (r0, r1), one of :func:`band_rows`, written into ``out[r0:r1]`` ((h, w)
     float32), bit for bit what render_scene computes there, in the calling thread."""
@@ -561,7 +566,7 @@ def render_band(layout: BoardLayout, camera: CameraModel, T_board_cam: np.ndarra
         raise VisionError(f"render_band: out must be a ({h}, {camera.image_size[0]}) float32 array, "
                           f"got {out.shape} {out.dtype}")
     _band_levels((layout, _camera_tables(camera), _check_pose(T_board_cam), print_shape, tuple(rows),
-                  supersample, marks, out, None))
+                  supersample, marks, out, None, bar))
 
 
 def _band_rows(h: int) -> list[tuple[int, int]]:
@@ -607,7 +612,7 @@ def _band_levels(args) -> np.ndarray:
     into rows r0..r1-1 of ``out`` ((h, w) float32) and returned (that view)."""
     import cv2
 
-    layout, tables, T, print_shape, (r0, r1), supersample, marks, out, cancelled = args
+    layout, tables, T, print_shape, (r0, r1), supersample, marks, out, cancelled, bar = args
 
     def check() -> None:                 # between the band's stages: a cancelled render stops soon
         if cancelled is not None and cancelled():
@@ -627,6 +632,12 @@ def _band_levels(args) -> np.ndarray:
     flat = np.flatnonzero(mixed)
     if flat.size:
         img.reshape(-1)[flat] = _mixed_pixels(layout, XY, flat, supersample, marks)
+    if bar is not None:
+        from .scale_bar import overlay_bar
+
+        check()
+        rays = tables.rays32.reshape(tables.shape[0], tables.shape[1], 2)[r0:r1 + 1]
+        overlay_bar(img, rays, T, bar, levels=(BLACK_LEVEL, WHITE_LEVEL), supersample=supersample)
     return img
 
 

@@ -6,6 +6,7 @@ checks that they still are)::
 
     world = SimulatedWorld.from_cell(cell)
     reading_mm = simulated_reading(world.print_shape, ref, seed, index)
+    certificate_mm = simulated_certificate(world.scale_bar.mark_distance_mm, sigma_mm, seed, index)
 
 The reading is the chord between the two points on the true print (``PrintShape``: scale,
 bow, twist and waviness), plus a Gaussian error of the reference's stated sigma drawn from
@@ -33,4 +34,12 @@ def simulated_reading(print_shape, ref, seed: int, index: int) -> float:
     from the simulation ``seed`` and the reference's ``index``."""
     rng = np.random.default_rng([int(seed), READING_STREAM, int(index)])
     value = true_distance_mm(print_shape, ref) + float(ref.sigma_mm) * float(rng.normal())
+    return round(value / RESOLUTION_MM) * RESOLUTION_MM
+
+
+def simulated_certificate(true_distance_mm: float, sigma_mm: float, seed: int, index: int) -> float:
+    """What a loose scale bar's certificate states (mm) for marks ``true_distance_mm`` apart:
+    the truth plus N(0, ``sigma_mm``) from the same stream as :func:`simulated_reading`."""
+    rng = np.random.default_rng([int(seed), READING_STREAM, int(index)])
+    value = float(true_distance_mm) + float(sigma_mm) * float(rng.normal())
     return round(value / RESOLUTION_MM) * RESOLUTION_MM

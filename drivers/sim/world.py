@@ -55,6 +55,7 @@ Synopsis::
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -127,12 +128,15 @@ class SimulatedWorld:
         nominal_camera: the intrinsics ``simulation.camera_error`` is applied to
             (``camera.simulated_model``, else ``camera.model``); default ``given_camera``.
         arm_errors: the arm's link and encoder errors (:class:`~.arm.ArmErrors`).
+        scale_bar: a loose scale bar lying on the board (:class:`~.scale_bar.SimulatedScaleBar`),
+            which the camera sees, or None.
     """
 
     def __init__(self, arm: SimulatedArm, robot: RobotModel, true_robot: RobotModel,
                  T_base_board: np.ndarray | None, T_flange_cam: np.ndarray | None, layout=None,
                  settings: dict[str, Any] | None = None, *, print_shape=None, render_camera=None,
-                 given_camera=None, nominal_camera=None, T_base_cam=None, T_flange_board=None):
+                 given_camera=None, nominal_camera=None, T_base_cam=None, T_flange_board=None,
+                 scale_bar=None):
         self.arm = arm
         self.robot = robot
         self.true_robot = true_robot
@@ -147,6 +151,7 @@ class SimulatedWorld:
         self.layout = layout
         self.settings = dict(settings or {})
         self.print_shape = print_shape
+        self.scale_bar = scale_bar
         self.render_camera = render_camera
         self.given_camera = given_camera
         self.nominal_camera = nominal_camera if nominal_camera is not None else given_camera
@@ -372,9 +377,10 @@ class SimulatedWorld:
                            max_speed_deg_s=sim.max_speed_deg_s, seed=sim.seed, errors=arm_errors)
         settings = {"serve": sim.serve, "watchdog_s": sim.watchdog_s, "seed": sim.seed,
                     "image": dict(sim.image_given)}
+        bar = None if sim.scale_bar is None else _scale_bar(sim, layout, print_shape)
         return cls(arm, robot, true_robot, T_base_board, T_flange_cam, layout, settings,
                    print_shape=print_shape, render_camera=render_camera, given_camera=given,
-                   nominal_camera=nominal, **fixed)
+                   nominal_camera=nominal, scale_bar=bar, **fixed)
 
 
 DERIVED_KEYS = ("start_joints_deg", "board_centre_base_mm", "flange_cam")
@@ -412,6 +418,31 @@ def _derived_layout(cell: Cell, sim: SimulationSection, layout,
     q0 = _start_joints(sim) if sim.start_joints_deg is not None else p.q_start_rad
     mount_chain = T_frame6_cam_derived if T_frame6_cam is None else T_frame6_cam
     return T_base_board, mount_chain, q0
+
+
+def _scale_bar(sim: SimulationSection, layout, print_shape):
+    """The :class:`~.scale_bar.SimulatedScaleBar` of ``simulation.scale_bar`` on ``layout``,
+    resting on the highest point of the (bent) print under it."""
+    from .scale_bar import SimulatedScaleBar
+
+    b = sim.scale_bar
+    if b is None:
+        raise ValueError("_scale_bar: the cell has no simulation.scale_bar")
+    if not hasattr(layout, "bits"):
+        raise sim.error("scale_bar", f"the simulated camera draws a scale bar on the coded board "
+                                     f"only, this cell's board is a {type(layout).__name__}")
+    w, h = board_size_mm(layout)
+    centre = b.centre_mm if b.centre_mm is not None else (w / 2, h / 2 + 70.0)
+    bar = SimulatedScaleBar((float(centre[0]), float(centre[1])), b.yaw_deg, b.length_mm, b.width_mm,
+                            b.height_mm, b.distance_mm, b.marker_mm, (int(b.ids[0]), int(b.ids[1])),
+                            b.cross_mm, b.offset_mm)
+    if print_shape is None:
+        return bar
+    # the print's height (towards the camera: -z) along the bar's middle line
+    s = np.linspace(-0.5, 0.5, 41)[:, None] * bar.length_mm
+    line = s * np.array([np.cos(np.radians(bar.yaw_deg)), np.sin(np.radians(bar.yaw_deg))]) + centre
+    lift = max(0.0, -float(np.min(print_shape.to_physical(line)[:, 2])))
+    return dataclasses.replace(bar, lift_mm=lift)
 
 
 def _print_shape(given: PrintSection | None, layout, rng: np.random.Generator):
