@@ -133,6 +133,10 @@ def _drawn(base: dict, k: int, args) -> dict:
         import compliance_worlds  # the caliper cell's worlds (it imports this module)
 
         cell = compliance_worlds.caliper_world(k, args.readings)
+    elif args.scale_bar:
+        import compliance_worlds
+
+        cell = compliance_worlds.scale_bar_world(k)
     else:
         cell = drawn_world(base, k)
     sim = cell["simulation"]
@@ -241,6 +245,10 @@ def main(argv=None) -> int:
     ap.add_argument("--caliper", action="store_true",
                     help="the drawn worlds on sim-edv6007-caliper.yaml: the steel rule and two caliper "
                          "readings drawn from each world's true print (benchmarks/compliance_worlds.py)")
+    ap.add_argument("--scale-bar", action="store_true",
+                    help="the drawn worlds on sim-edv6007-scale-bar.yaml: the steel rule and a loose scale bar "
+                         "laid anew in each, its certificate drawn from the world's true bar "
+                         "(benchmarks/compliance_worlds.py scale_bar_world)")
     ap.add_argument("--readings", type=int, default=1,
                     help="with --caliper: how many times each caliper span is read (each its own draw)")
     ap.add_argument("--remove", nargs="*", default=[], choices=sorted(REMOVABLE),
@@ -252,6 +260,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.readings < 1 or (args.readings > 1 and not args.caliper):
         ap.error("--readings: expected a whole number >= 1, and more than 1 only with --caliper")
+    if args.caliper and args.scale_bar:
+        ap.error("--caliper and --scale-bar: give one")
     base = realistic_cell()
     if args.worlds:
         variants = [(f"world {k}", _drawn(base, k, args)) for k in range(args.first, args.first + args.worlds)]
@@ -263,7 +273,8 @@ def main(argv=None) -> int:
                      ("all + camera model given", only(base, set(SOURCES) | {"camera_model_given"}))]
         if args.only:
             variants = [v for v in variants if any(o in v[0] for o in args.only)]
-    cell_name = "sim-edv6007-caliper.yaml" if args.caliper else CELL.name
+    cell_name = ("sim-edv6007-caliper.yaml" if args.caliper else
+                 "sim-edv6007-scale-bar.yaml" if args.scale_bar else CELL.name)
     print(f"# armcal {cell_name} variants, `armcal run` each; TRUE error in mm, mean over 200 fresh "
           f"configurations, any flange point, approached from below unless said; load {os.getloadavg()[0]:.1f}")
     print(HEADER, flush=True)

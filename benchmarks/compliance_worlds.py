@@ -32,6 +32,7 @@ import ablation_images  # noqa: E402  (the world draws and the run helper)
 
 ROOT = Path(__file__).resolve().parent.parent
 CELL = ROOT / "cell_config" / "cells" / "sim-edv6007-caliper.yaml"
+BAR_CELL = ROOT / "cell_config" / "cells" / "sim-edv6007-scale-bar.yaml"
 
 
 def caliper_world(k: int, readings: int = 1) -> dict:
@@ -56,6 +57,31 @@ def caliper_world(k: int, readings: int = 1) -> dict:
     for i, (ref, r) in enumerate(zip(refs, resolved, strict=True)):
         ref["distance_mm"] = simulated_reading(world.print_shape, r, seed, i)
     cell["name"] = f"sim-edv6007-caliper-world{k}"
+    return cell
+
+
+def scale_bar_world(k: int) -> dict:
+    """World ``k`` (the sources of :func:`caliper_world`'s world k) on the scale-bar cell: the
+    steel rule as drawn there, no calipers, and the loose bar laid anew: its middle 50-90 mm
+    to either side of the board's centre along y and up to 40 mm along x, turned up to 10 deg
+    from x, its marks' TRUE distance 480 +- 0.2 mm; the certificate is that plus N(0, its
+    sigma) drawn from the world's seed (drivers/sim/scale_readings.py's stream, index 0)."""
+    import numpy as np
+
+    from armcal.drivers.sim.scale_readings import simulated_certificate
+
+    base = yaml.safe_load(BAR_CELL.read_text())
+    cell = ablation_images.drawn_world(base, k)
+    rng = np.random.default_rng([20261222, k])
+    w, h = 1140.0, 740.0
+    dy = float(rng.choice([-1.0, 1.0]) * rng.uniform(50, 90))
+    bar = cell["simulation"]["scale_bar"]
+    bar.update(centre_mm=[round(w / 2 + float(rng.uniform(-40, 40)), 1), round(h / 2 + dy, 1)],
+               yaw_deg=round(float(rng.uniform(-10, 10)), 2),
+               distance_mm=round(480.0 + float(rng.uniform(-0.2, 0.2)), 4))
+    ref = cell["routine"]["joint"]["scale_references"][0]
+    ref["distance_mm"] = simulated_certificate(bar["distance_mm"], ref["sigma_mm"], cell["simulation"]["seed"], 0)
+    cell["name"] = f"sim-edv6007-scale-bar-world{k}"
     return cell
 
 

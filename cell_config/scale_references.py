@@ -19,7 +19,9 @@ MAX_REFERENCES = 100
 @dataclass(frozen=True)
 class ReferenceSpec:
     """One parsed item, before it is placed on a board. ends: two ends, each a cross name
-    (str) or an inner corner (i, j); or None with ``along`` set ("x" or "y")."""
+    (str) or an inner corner (i, j); or None with ``along`` set ("x" or "y"), or with
+    ``marks`` set: a loose scale bar's two coded marks (ArUco ids), found in the images, and
+    ``mark_mm`` their print (marker side, cross square, cross offset; mm)."""
 
     index: int
     kind: str
@@ -27,6 +29,8 @@ class ReferenceSpec:
     along: str | None
     distance_mm: float
     sigma_mm: float
+    marks: tuple[int, int] | None = None
+    mark_mm: tuple[float, float, float] = (20.0, 8.0, 20.0)
 
 
 def _end(f: Fields, item, k: int):
@@ -49,10 +53,13 @@ def parse_references(jt: Fields) -> tuple[ReferenceSpec, ...]:
     out = []
     for k in range(len(items)):
         f = jt.sub("scale_references", k)
-        f.unknown_keys({"kind", "between", "along", "distance_mm", "sigma_mm"})
+        f.unknown_keys({"kind", "between", "along", "marks", "marker_mm", "cross_mm", "offset_mm",
+                        "distance_mm", "sigma_mm"})
         kind = f.text("kind", choices=KINDS)
-        ends, along = None, None
-        if f.has("along"):
+        ends, along, marks = None, None, None
+        if f.has("marks"):
+            marks = _marks(f, kind)
+        elif f.has("along"):
             if kind != "steel_rule":
                 raise f.error("along", f"only a steel_rule reads along a whole side; a {kind} "
                                        f"gives between: [A, B]")
@@ -64,9 +71,24 @@ def parse_references(jt: Fields) -> tuple[ReferenceSpec, ...]:
             ends = (_end(f, pair[0], 0), _end(f, pair[1], 1))
             if ends[0] == ends[1]:
                 raise f.error("between", f"the two ends are the same point {list(pair)}")
+        mark_mm = (f.number("marker_mm", 20.0, min=2.0, max=200.0), f.number("cross_mm", 8.0, min=1.0, max=100.0),
+                   f.number("offset_mm", 20.0, min=-500.0, max=500.0))
         out.append(ReferenceSpec(k, kind, ends, along,
                                  f.number("distance_mm", min=1.0, max=10000.0),
-                                 f.number("sigma_mm", min=1e-6, max=100.0)))
+                                 f.number("sigma_mm", min=1e-6, max=100.0), marks, mark_mm))
     return tuple(out)
+
+
+def _marks(f: Fields, kind: str) -> tuple[int, int]:
+    """``marks: [id, id]`` of a loose scale bar (two different ArUco ids of DICT_4X4_50)."""
+    if kind != "scale_bar":
+        raise f.error("marks", f"only a scale_bar has coded marks; a {kind} gives between: [A, B]")
+    for other in ("between", "along"):
+        if f.has(other):
+            raise f.error("marks", f"give marks or {other}, not both")
+    pair = f.items("marks", length=2)
+    if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 49 for v in pair) or pair[0] == pair[1]:
+        raise f.error("marks", f"expected two different ArUco ids 0..49 (DICT_4X4_50), got {pair!r}")
+    return (int(pair[0]), int(pair[1]))
 
 

@@ -329,6 +329,13 @@ def small_cell():
     return _small_cell
 
 
+@pytest.fixture
+def half_resolution():
+    """The function (cell path) -> the cell rewritten with its simulated camera at half
+    resolution (``_at_half_resolution``)."""
+    return _at_half_resolution
+
+
 def _cli(main, argv: list[str]) -> tuple[int, list[str]]:
     """(exit code, printed lines) of an ``armcal`` command's main(argv)."""
     out = io.StringIO()

@@ -1,6 +1,8 @@
-"""``armcal board generate``: the printable target and its layout file.
+"""``armcal board generate``: the printable target and its layout file; ``armcal board marks``:
+a loose scale bar's two marks.
 
     armcal board generate [--spec BOARD.yaml] --out DIR [--px-per-mm N]
+    armcal board marks --ids 3 7 --out DIR [--marker-mm 20] [--cross-mm 8] [--offset-mm 20] [--px-per-mm 20]
 
 Writes DIR/board.png, DIR/board.svg, DIR/board.pdf (vector, true scale, with rulers) and
 DIR/layout.yaml (everything a detector needs), for the coded board (no ``type`` or
@@ -28,10 +30,62 @@ def _parser():
     g.add_argument("--out", required=True, help="output directory (created if missing)")
     g.add_argument("--px-per-mm", type=float, default=None,
                    help="board.png resolution in pixels per mm (default: the spec's px_per_mm)")
+    m = sub.add_parser("marks", help="write a scale bar's marks, mark-ID.png each (docs/board.md, "
+                                     "\"A loose scale bar\")",
+                       description="Write the coded marks of a loose scale bar: a cross with an ArUco "
+                                   "DICT_4X4_50 marker beside it, one PNG per id, to print at 100 %.")
+    m.add_argument("--ids", type=int, nargs=2, required=True, metavar="ID", help="the two marks' ArUco ids (0..49)")
+    m.add_argument("--out", required=True, help="output directory (created if missing)")
+    m.add_argument("--marker-mm", type=float, default=20.0, help="the marker's side (default 20)")
+    m.add_argument("--cross-mm", type=float, default=8.0, help="a square of the cross (default 8)")
+    m.add_argument("--offset-mm", type=float, default=20.0,
+                   help="the cross's centre from the marker's (default 20)")
+    m.add_argument("--px-per-mm", type=float, default=20.0, help="resolution (default 20)")
     return p
 
 
+def _run_marks(args) -> int:
+    """``armcal board marks``: mark-ID.png for each id."""
+    from pathlib import Path
+
+    import cv2
+
+    from armcal.calibration.vision.marks import MarkGeometry, mark_image
+    from armcal.cell_config import write_file_atomic
+    from armcal.cell_config.errors import InputDataError
+
+    a, b = args.ids
+    if not (0 <= a <= 49 and 0 <= b <= 49) or a == b:
+        raise InputDataError(f"--ids: expected two different ArUco ids 0..49 (DICT_4X4_50), got {a} {b}")
+    for name, value, lo, hi in (("--marker-mm", args.marker_mm, 2, 200), ("--cross-mm", args.cross_mm, 1, 100),
+                                ("--offset-mm", args.offset_mm, -500, 500), ("--px-per-mm", args.px_per_mm, 1, 100)):
+        if not lo <= value <= hi:
+            raise InputDataError(f"{name}: expected a number in [{lo}, {hi}], got {value:g}")
+    geometry = MarkGeometry(args.marker_mm, args.cross_mm, args.offset_mm)
+    if abs(geometry.offset_mm) < geometry.marker_mm / 2 + geometry.cross_mm:
+        raise InputDataError(f"--offset-mm: {geometry.offset_mm:g} mm puts the cross on the marker: expected at "
+                             f"least {geometry.marker_mm / 2 + geometry.cross_mm:g} mm (half the marker and the cross)")
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputDataError(f"{out}: cannot create the output directory: {exc.strerror}") from None
+    images = {i: cv2.imencode(".png", mark_image(i, geometry, args.px_per_mm))[1].tobytes() for i in (a, b)}
+    for i, blob in images.items():
+        write_file_atomic(out / f"mark-{i}.png", blob)
+    h, w = mark_image(a, geometry, args.px_per_mm).shape
+    print(f"armcal board: scale bar marks {a} and {b}: a cross of {args.cross_mm:g} mm squares, an ArUco "
+          f"DICT_4X4_50 marker of {args.marker_mm:g} mm beside it, "
+          f"{w / args.px_per_mm:g} x {h / args.px_per_mm:g} mm each")
+    print(f"  written   {out}/mark-{a}.png, mark-{b}.png at {args.px_per_mm:g} px/mm: print at 100 %")
+    print(f"  then      stick them on the bar, have it certified between the crosses' centres, and give "
+          f"routine.joint.scale_references: {{kind: scale_bar, marks: [{a}, {b}], distance_mm: ..., sigma_mm: ...}}")
+    return 0
+
+
 def _run(args) -> int:
+    if args.action == "marks":
+        return _run_marks(args)
     import dataclasses
     from pathlib import Path
 

@@ -136,9 +136,12 @@ def estimate_joint(run: RunContext, state: RoutineState, hand_eye: HandEyeStage,
             f"joint estimate refines the model instead of fitting on.")
     run.progress.step("joint estimate")
     data, labels = run_fitted_views(run, state)
+    from .scale_bars import view_marks
+
     with run.timed("joint_estimate"):
         joint = joint_estimate(run.ctx, state.camera_model, data, staged.result, hand_eye.result,
-                               sphere.rows, run.progress.say, labels)
+                               sphere.rows, run.progress.say, labels,
+                               marks=view_marks(run.observer.made, labels))
     return joint_stage(run, joint, labels, cam_fit,
                        f"fx {joint.value('fx'):.3f} px, print scale {joint.value('scale_x') * 100:+.3f}"
                        f" / {joint.value('scale_y') * 100:+.3f} %")
@@ -179,12 +182,14 @@ def best_start(candidates: list[JointInit], scores: list[float]) -> JointInit:
 
 def joint_estimate(ctx: CellContext, camera_model, data: CornerData, staged: IdentificationResult,
                    he: HandEyeResult, rows: Sequence[Observation], say: Callable[[str], None],
-                   labels: Sequence[str] | None = None) -> JointResult:
+                   labels: Sequence[str] | None = None, marks: Sequence[dict] | None = None) -> JointResult:
     """The joint estimate of the views ``data``, started from the staged results or from PnP +
     classical hand-eye, whichever reprojects better. rows: the sphere's observations (the
     staged start's board placement); say: where a note on the start goes; labels: the views'
     ``step/label`` (the sphere's are what the budget's "twice the sphere points" repeats; None:
-    every view)."""
+    every view). marks: per view of ``data``, the loose scale bars' marks it saw
+    (tools/routine/scale_bars.py): with a bar in the cell, the estimate is solved again with
+    it as one more scale reference, from the first solution."""
     from armcal.calibration.joint.solve import JointInit, initialise, median_reprojection_px, solve_joint
     from armcal.calibration.pose_design import estimate_T_base_board
 
@@ -210,8 +215,30 @@ def joint_estimate(ctx: CellContext, camera_model, data: CornerData, staged: Ide
     # the predicted error is for the region the model is claimed in: the joint box of the
     # sphere's fitted poses (results.json's calibrated region, where a simulated cell's truth is scored)
     sphere = None if labels is None else np.array([label.startswith("sphere/") for label in labels])
-    return solve_joint(robot, camera_model, layout, data, init=best_start(candidates, scores), priors=priors,
-                       compliance=st.compliance, corner_noise_px=st.corner_noise_px,
-                       region_q=q_rows[staged.fit_index],
-                       more_views=sphere if sphere is not None and sphere.any() else None,
-                       more_views_what="the sphere's views")
+
+    def solve(init, priors):
+        return solve_joint(robot, camera_model, layout, data, init=init, priors=priors,
+                           compliance=st.compliance, corner_noise_px=st.corner_noise_px,
+                           region_q=q_rows[staged.fit_index],
+                           more_views=sphere if sphere is not None and sphere.any() else None,
+                           more_views_what="the sphere's views")
+
+    result = solve(best_start(candidates, scores), priors)
+    from .scale_references import bar_specs
+
+    bars = bar_specs(st.scale_references)
+    if not bars or marks is None:
+        return result
+    from armcal.calibration.jacobians import params_to_vector
+
+    from .scale_bars import bar_references
+
+    refs, notes = bar_references(bars, result, data, marks)
+    for note in notes:
+        say(f"  {note}")
+    if not refs:
+        return result
+    again = JointInit(result.T_flange_cam, result.T_base_board,
+                      params_to_vector(result.robot.params, result.robot.has_beta),
+                      "the joint estimate without the scale bars")
+    return solve(again, dataclasses.replace(priors, references=tuple(priors.references) + refs))

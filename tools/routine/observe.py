@@ -37,6 +37,8 @@ class Observation:
         frame_numbers: the frames captured for it (retries included).
         ids, pixels: (K, 2) every decoded corner (inner-corner ids i, j) and its pixel, the
             joint estimate's data; empty when not ok (and in sessions recorded before).
+        marks: {ArUco id: (2,) px} a loose scale bar's marks seen in the frame (empty: none,
+            or none searched for).
     """
 
     step: str
@@ -51,6 +53,7 @@ class Observation:
     frame_numbers: list[int]
     ids: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))
     pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    marks: dict = field(default_factory=dict)
 
     @property
     def key(self) -> tuple[str, str]:
@@ -65,7 +68,8 @@ class Observation:
                 "rms_px": float(self.rms_px) if np.isfinite(self.rms_px) else None, "n_corners": int(self.n_corners),
                 "reason": self.reason, "frame_numbers": [int(v) for v in self.frame_numbers],
                 "ids": np.asarray(self.ids, int).tolist(),
-                "pixels": np.asarray(self.pixels, float).tolist()}
+                "pixels": np.asarray(self.pixels, float).tolist(),
+                "marks": {str(k): [float(v) for v in p] for k, p in self.marks.items()}}
 
     @classmethod
     def from_event(cls, e: dict) -> Observation:
@@ -76,7 +80,8 @@ class Observation:
                    float("nan") if e["rms_px"] is None else float(e["rms_px"]),
                    int(e["n_corners"]), e.get("reason", ""), list(e.get("frame_numbers", [])),
                    np.array(e.get("ids", []), int).reshape(-1, 2),
-                   np.array(e.get("pixels", []), float).reshape(-1, 2))
+                   np.array(e.get("pixels", []), float).reshape(-1, 2),
+                   {int(k): np.array(p, float).reshape(2) for k, p in (e.get("marks") or {}).items()})
 
 
 def measured(obs: list[Observation]) -> list[Observation]:
@@ -293,10 +298,12 @@ class Observer:
             log.warning("%s/%s: attempt %d: %s", p.step, p.label, attempt, result[4])
         ok, T, rms, n, reason = result[:5]
         ids, pixels = (result[5], result[6]) if len(result) > 6 and ok else ((), ())
+        marks = dict(result[7] or {}) if len(result) > 7 and ok else {}
         obs = Observation(p.step, p.label, np.rad2deg(p.q_rad), np.rad2deg(p.q_read),
                           bool(ok), None if T is None else np.asarray(T, float),
                           float(rms) if ok else float("nan"), int(n), "" if ok else reason, p.frames,
-                          np.asarray(ids, int).reshape(-1, 2), np.asarray(pixels, float).reshape(-1, 2))
+                          np.asarray(ids, int).reshape(-1, 2), np.asarray(pixels, float).reshape(-1, 2),
+                          marks)
         if not ok and not retry:
             return obs              # stopped before its retries: not recorded, a resume visits it again
         if self.recorder is not None:

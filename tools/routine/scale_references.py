@@ -33,9 +33,24 @@ MAX_OFF_FRACTION = 0.02
 0.1-0.5 %, so 2 % is a wrong pair of points or a typo, not a print."""
 
 
+def bar_specs(specs: tuple[ReferenceSpec, ...]) -> tuple[ReferenceSpec, ...]:
+    """The loose scale bars among ``specs`` (``marks``: placed by the images, not the layout)."""
+    return tuple(s for s in specs if s.marks is not None)
+
+
+def bar_marks(specs: tuple[ReferenceSpec, ...]) -> dict:
+    """{ArUco id: MarkGeometry} of every loose scale bar's marks in ``specs`` (what each frame
+    is searched for; calibration/vision/marks.py)."""
+    from armcal.calibration.vision.marks import MarkGeometry
+
+    return {i: MarkGeometry(*s.mark_mm) for s in bar_specs(specs) for i in s.marks or ()}
+
+
 def resolve_references(specs: tuple[ReferenceSpec, ...], layout, source: str) -> tuple[ScaleReference, ...]:
     """The references placed on ``layout`` (a coded BoardLayout or a GridBoard with rows,
-    cols, square_mm and size_mm). Raises ConfigError naming ``source`` and the item."""
+    cols, square_mm and size_mm), loose scale bars left out (:func:`bar_specs`: the joint
+    estimate places them, armcal.tools.routine.scale_bar_step). Raises ConfigError naming
+    ``source`` and the item."""
     from armcal.calibration.vision.scale_marks import caliper_marks, mark_points_mm
 
     marks = caliper_marks(layout) if hasattr(layout, "bits") else {}
@@ -44,6 +59,8 @@ def resolve_references(specs: tuple[ReferenceSpec, ...], layout, source: str) ->
     w, h = (float(v) for v in layout.size_mm)
     out = []
     for spec in specs:
+        if spec.marks is not None:
+            continue
         f = Fields({}, source, f"routine.joint.scale_references[{spec.index}]")
         if spec.along is not None:
             a, b = ((0.0, h / 2), (w, h / 2)) if spec.along == "x" else ((w / 2, 0.0), (w / 2, h))

@@ -19,6 +19,7 @@ from armcal.cell_config.errors import RoutineError
 
 from .measure import pose_measure
 from .run_context import ROUTINE_START
+from .scale_references import bar_marks
 from .state import RoutineState
 
 if TYPE_CHECKING:
@@ -98,7 +99,8 @@ def start_pose(run: RunContext, q_now: np.ndarray, mount_guess: np.ndarray,
             intrinsics = calibrate_intrinsics(run, q_start, mount_guess,
                                               None if intrinsics_plan is None else intrinsics_plan(q_start))
             camera_model = intrinsics.calibration.camera
-        measure = pose_measure(run.ctx.layout, camera_model, run.settings.measurement)
+        measure = pose_measure(run.ctx.layout, camera_model, run.settings.measurement,
+                               bar_marks(run.settings.scale_references))
         if start is None:
             start = _measure_start(run, q_start, measure)
     finally:
