@@ -44,9 +44,22 @@ def _parser():
     return p
 
 
+def _output_dir(path: str):
+    """The output directory ``path`` (a Path), created if missing; InputDataError if it cannot be."""
+    from pathlib import Path
+
+    from armcal.cell_config.errors import InputDataError
+
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputDataError(f"{out}: cannot create the output directory: {exc.strerror}") from None
+    return out
+
+
 def _run_marks(args) -> int:
     """``armcal board marks``: mark-ID.png for each id."""
-    from pathlib import Path
 
     import cv2
 
@@ -65,11 +78,7 @@ def _run_marks(args) -> int:
     if abs(geometry.offset_mm) < geometry.marker_mm / 2 + geometry.cross_mm:
         raise InputDataError(f"--offset-mm: {geometry.offset_mm:g} mm puts the cross on the marker: expected at "
                              f"least {geometry.marker_mm / 2 + geometry.cross_mm:g} mm (half the marker and the cross)")
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputDataError(f"{out}: cannot create the output directory: {exc.strerror}") from None
+    out = _output_dir(args.out)
     images = {i: cv2.imencode(".png", mark_image(i, geometry, args.px_per_mm))[1].tobytes() for i in (a, b)}
     for i, blob in images.items():
         write_file_atomic(out / f"mark-{i}.png", blob)
@@ -87,7 +96,6 @@ def _run(args) -> int:
     if args.action == "marks":
         return _run_marks(args)
     import dataclasses
-    from pathlib import Path
 
     import cv2
     import yaml
@@ -117,11 +125,7 @@ def _run(args) -> int:
                              f"(at most {MAX_PNG_SIDE_PX}); use a lower resolution, the PDF and SVG "
                              f"are vector")
 
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputDataError(f"{out}: cannot create the output directory: {exc.strerror}") from None
+    out = _output_dir(args.out)
 
     from armcal.cell_config import write_file_atomic
 
@@ -168,7 +172,6 @@ def _run(args) -> int:
 def _run_target(args, path, data: dict) -> int:
     """``generate`` for a standard target (chessboard, ChArUco, circle grid)."""
     import dataclasses
-    from pathlib import Path
 
     import cv2
     import yaml
@@ -193,11 +196,7 @@ def _run_target(args, path, data: dict) -> int:
         raise InputDataError(f"--px-per-mm {target.px_per_mm:g} makes board.png {side:.0f} px wide "
                              f"(at most {MAX_PNG_SIDE_PX}); use a lower resolution, the PDF and SVG "
                              f"are vector")
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputDataError(f"{out}: cannot create the output directory: {exc.strerror}") from None
+    out = _output_dir(args.out)
     png, origin_px, ppm = target_png(target)
     ok, encoded = cv2.imencode(".png", png)
     if not ok:
