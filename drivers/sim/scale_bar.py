@@ -6,18 +6,17 @@ print, its top face carrying two marks. A mark is a cross (a 2 x 2 checker, its 
 point, found to a few hundredths of a pixel as the board's corners are) with an ArUco marker
 (OpenCV's ``DICT_4X4_50``) beside it that names it (calibration/vision/marks.py)::
 
-    bar = SimulatedScaleBar.from_section(section, layout)   # the cell's simulation.scale_bar
+    bar = world.scale_bar          # built from the cell's simulation.scale_bar (drivers/sim/world.py)
     bar.mark_points_board()        # (2, 3) TRUE mark centres in the board frame, mm
-    overlay_bar(levels, rays, T_board_cam, bar)   # draws it over a band of rendered levels
+    overlay_bar(levels, rays, T_board_cam, bar, levels=(black, white))   # over a band of levels
 
-Frames: the bar frame has its origin at the middle of the bar's underside, x along the bar,
-z towards the camera's side of the board (the board frame's -z: a camera in front of the
-board sits at negative board z), so the top face is the plane z = -height_mm of the bar frame
-expressed with the board's z sign (see :meth:`SimulatedScaleBar.T_board_bar`).
+Frames: the bar frame has its origin on the board plane under the middle of the bar, x along
+the bar, and the board frame's z (into the board: a camera in front of it sits at negative z),
+so the box spans z from -(lift_mm + height_mm) (its top face, towards the camera) to -lift_mm.
 
 Rendering: every pixel corner's ray (the renderer's undistorted table) meets the bar's box or
 not (slab test); a pixel whose four corners agree takes the top face's colour there (white,
-or a marker cell's black), the bar's side grey, or keeps the board's level; a pixel whose
+or the black of a cross's square or a marker's cell), the bar's side grey, or keeps the board's level; a pixel whose
 corners disagree is area sampled on a k x k grid of rays placed bilinearly between its
 corners, the samples that miss the bar taking the pixel's board level. The box occludes the
 board: the board's corners under it are simply not seen (the detector finds what is left).
@@ -158,7 +157,6 @@ def overlay_bar(img: np.ndarray, rays: np.ndarray, T_board_cam: np.ndarray, bar:
     """
     T_bar_cam = np.linalg.inv(bar.T_board_bar()) @ T_board_cam
     R, c = T_bar_cam[:3, :3], T_bar_cam[:3, 3]
-    rows, cols = rays.shape[0], rays.shape[1]
     box = _image_box(bar, T_bar_cam, rays)
     if box is None:
         return
@@ -175,7 +173,6 @@ def overlay_bar(img: np.ndarray, rays: np.ndarray, T_board_cam: np.ndarray, bar:
     mixed = np.argwhere(~same)
     if len(mixed):
         patch[mixed[:, 0], mixed[:, 1]] = _sampled(bar, c, R, sub, mixed, patch, level, supersample)
-    del rows, cols
 
 
 def _sampled(bar, c, R, sub, mixed, patch, level, k) -> np.ndarray:
