@@ -285,3 +285,19 @@ def test_the_routine_calibrates_with_a_loose_bar_and_replays_it(small_cell, half
     assert replay.main([str(session), "--out", str(tmp_path / "replay"), "--quiet"]) == 0
     again = json.loads((tmp_path / "replay" / "results.json").read_text())
     assert again["joint"]["scale_references"] == joint["scale_references"]
+
+
+def test_a_loose_bar_with_a_fixed_camera_is_refused_before_a_session_exists():
+    import yaml
+
+    from armcal.drivers.cell import parse_cell
+    from armcal.tools.routine.runner import CellContext
+
+    data = yaml.safe_load((ROOT / "cells" / "sim-edv6007-eye-to-hand.yaml").read_text())
+    data["routine"].setdefault("joint", {})["scale_references"] = [
+        {"kind": "scale_bar", "marks": [3, 7], "distance_mm": 480.0, "sigma_mm": 0.005}]
+    with pytest.raises(ConfigError) as exc:
+        CellContext.from_cell(parse_cell(data, str(ROOT / "cells" / "e2h.yaml")))
+    assert ("e2h.yaml: routine.joint.scale_references[0].marks: a loose scale bar is placed from the flange "
+            "camera's views" in str(exc.value)), str(exc.value)
+    assert "\n" not in str(exc.value)

@@ -95,6 +95,13 @@ class CellContext:
         settings = cell.require_routine()
         # the references' points checked on this board now, before a session exists
         resolve_references(settings.scale_references, layout, cell.source)
+        bars = [spec for spec in settings.scale_references if spec.marks is not None]
+        if bars and cell.fixed_camera:
+            from armcal.cell_config.fields import Fields
+
+            raise Fields({}, cell.source, f"routine.joint.scale_references[{bars[0].index}]").error(
+                "marks", "a loose scale bar is placed from the flange camera's views: with "
+                         "camera.mount: fixed, lay its marks on two board corners (between: [...]) instead")
         camera_model = cell.camera.model if cell.camera is not None else None
         return cls(cell, robot.chain_only(), layout, camera_model, settings, cell.simulated,
                    (robot.T_base_frame0, robot.T_frame6_flange), str(cell.board_file))
