@@ -38,7 +38,8 @@ def test_run_ends_with_the_summary_and_the_report_leads_with_the_result(realisti
     if budget["dominant"] == "print_scale":   # the cell measures the print with a 0.3 mm rule
         known = budget["sources"]["print_scale"]["predicted_mean_mm_if_removed"]
         assert f"limited by the print's scale, {share * 100:.0f} % of the predicted error" in text
-        assert (f"measure the print finer than the rule's 0.3 mm (docs/board.md): expected {known:.4f} mm "
+        assert (f"measure the print finer than the rule's 0.3 mm, by caliper or a scale bar (docs/board.md): "
+                f"expected {known:.4f} mm "
                 f"with the scale known exactly") in text
     else:
         from armcal.drivers.cell import load_cell
@@ -114,8 +115,8 @@ def test_summary_on_a_real_cell_gives_the_camera_measured_error_and_asks_for_the
                                    "with the scale known exactly")
     measured = RoutineSettings(board_measured_mm=(1143.0, 739.0), board_measured_sigma_mm=0.3)
     assert dict(summary_items(_data(), measured))["limited by"].startswith(
-        "the print's scale, 99 % of the predicted error: measure the print finer than the rule's 0.3 mm "
-        "(docs/board.md): expected 0.0021 mm")
+        "the print's scale, 99 % of the predicted error: measure the print finer than the rule's 0.3 mm, "
+        "by caliper or a scale bar (docs/board.md): expected 0.0021 mm")
     from armcal.cell_config.scale_references import ReferenceSpec
 
     calipers = RoutineSettings(scale_references=(ReferenceSpec(0, "caliper", ("A", "B"), None, 200.5, 0.02),

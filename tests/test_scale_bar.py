@@ -301,3 +301,17 @@ def test_a_loose_bar_with_a_fixed_camera_is_refused_before_a_session_exists():
     assert ("e2h.yaml: routine.joint.scale_references[0].marks: a loose scale bar is placed from the flange "
             "camera's views" in str(exc.value)), str(exc.value)
     assert "\n" not in str(exc.value)
+
+
+def test_an_observation_keeps_its_marks_and_one_without_adds_no_key():
+    """The session's observation event: the marks round-trip; with none, the event is what
+    sessions recorded before marks existed hold, so they replay unchanged."""
+    from armcal.tools.routine.observe import Observation
+
+    q = np.zeros(6)
+    plain = Observation("sphere", "p1", q, q, True, np.eye(4), 0.02, 100, "", [3])
+    assert "marks" not in plain.to_event() and Observation.from_event(plain.to_event()).marks == {}
+    seen = Observation("sphere", "p2", q, q, True, np.eye(4), 0.02, 100, "", [4],
+                       marks={3: np.array([812.25, 640.5]), 7: np.array([1501.0, 655.125])})
+    again = Observation.from_event(seen.to_event())
+    assert set(again.marks) == {3, 7} and np.array_equal(again.marks[7], [1501.0, 655.125])

@@ -69,7 +69,10 @@ class Observation:
                 "reason": self.reason, "frame_numbers": [int(v) for v in self.frame_numbers],
                 "ids": np.asarray(self.ids, int).tolist(),
                 "pixels": np.asarray(self.pixels, float).tolist(),
-                "marks": {str(k): [float(v) for v in p] for k, p in self.marks.items()}}
+                # only when a scale bar's marks were seen: a session recorded without them
+                # replays to the same events
+                **({"marks": {str(k): [float(v) for v in p] for k, p in self.marks.items()}}
+                   if self.marks else {})}
 
     @classmethod
     def from_event(cls, e: dict) -> Observation:

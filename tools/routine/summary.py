@@ -151,8 +151,8 @@ def limited_by(data: dict, settings: RoutineSettings | None = None) -> str:
         print_advice = ("measure the print (a caliper between the board's crosses is best) and give "
                         "routine.joint.scale_references (docs/board.md)")
     else:
-        print_advice = (f"measure the print finer than the rule's {settings.board_measured_sigma_mm:g} mm "
-                        f"(docs/board.md)")
+        print_advice = (f"measure the print finer than the rule's {settings.board_measured_sigma_mm:g} mm, "
+                        f"by caliper or a scale bar (docs/board.md)")
     points = settings.sphere_points if settings is not None else None
     more = ("twice the sphere points" if points is None
             else f"twice the sphere points (routine.sphere.points: {2 * points})")
