@@ -10,7 +10,7 @@ right as it is printed)::
 
 OpenCV finds and decodes the markers (``cv2.aruco.ArucoDetector``); their corners, good to
 about a pixel, place the cross through the marker's homography, and the saddle refinement of
-the board's corners (:func:`~.detect.refine_saddle`) finds the cross's point: 0.012 px RMS
+the board's corners (:func:`~.detect.refine_saddle`) finds the cross's point: 0.018 px RMS
 on the simulated camera's rendered, blurred, noisy MJPG frames at 300 mm, against about
 1 px for the marker's own corners (tests/test_scale_bar.py).
 """
@@ -72,7 +72,13 @@ def detect_marks(gray: np.ndarray, ids, geometry: MarkGeometry = MarkGeometry())
     from .detect import refine_saddle
 
     wanted = {int(i) for i in ids}
-    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, DICTIONARY)))
+    params = cv2.aruco.DetectorParameters()
+    # thresholding windows of 13 and 23 px, not OpenCV's 3, 13 and 23: the 3 px pass only finds
+    # markers whose cells are under 2 px, whose cross is too small to refine, and it took 60 %
+    # of the time (59 -> 22 ms a 1080p frame, the same marks found; benchmarks/scale_bar_marks.py)
+    params.adaptiveThreshWinSizeMin, params.adaptiveThreshWinSizeMax = 13, 23
+    params.adaptiveThreshWinSizeStep = 10
+    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, DICTIONARY)), params)
     corners, found, _ = detector.detectMarkers(gray)
     if found is None:
         return {}
