@@ -73,10 +73,18 @@ def parse_references(jt: Fields) -> tuple[ReferenceSpec, ...]:
                 raise f.error("between", f"the two ends are the same point {list(pair)}")
         mark_mm = (f.number("marker_mm", 20.0, min=2.0, max=200.0), f.number("cross_mm", 8.0, min=1.0, max=100.0),
                    f.number("offset_mm", 20.0, min=-500.0, max=500.0))
+        check_mark(f, *mark_mm)
         out.append(ReferenceSpec(k, kind, ends, along,
                                  f.number("distance_mm", min=1.0, max=10000.0),
                                  f.number("sigma_mm", min=1e-6, max=100.0), marks, mark_mm))
     return tuple(out)
+
+
+def check_mark(f: Fields, marker_mm: float, cross_mm: float, offset_mm: float) -> None:
+    """ConfigError on ``offset_mm`` when the cross would lie on its marker."""
+    if abs(offset_mm) < marker_mm / 2 + cross_mm:
+        raise f.error("offset_mm", f"{offset_mm:g} mm puts the cross on its marker: expected at least "
+                                   f"{marker_mm / 2 + cross_mm:g} mm (half the marker and the cross)")
 
 
 def _marks(f: Fields, kind: str) -> tuple[int, int]:

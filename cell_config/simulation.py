@@ -132,11 +132,16 @@ class ScaleBarSection:
                   b.number("marker_mm", 20.0, min=2.0, max=200.0),
                   b.number("cross_mm", 8.0, min=1.0, max=100.0),
                   b.number("offset_mm", 20.0, min=-500.0, max=500.0), ids)
+        from .scale_references import check_mark
+
+        check_mark(b, bar.marker_mm, bar.cross_mm, bar.offset_mm)
         need = bar.distance_mm / 2 + abs(bar.offset_mm) + bar.marker_mm / 2
-        if bar.length_mm / 2 < need or bar.width_mm < max(bar.marker_mm, 2 * bar.cross_mm):
-            raise b.error("length_mm", f"the marks do not fit on a {bar.length_mm:g} x {bar.width_mm:g} mm "
-                                       f"bar: expected length >= {2 * need:g} mm and width >= "
-                                       f"{max(bar.marker_mm, 2 * bar.cross_mm):g} mm")
+        if bar.length_mm / 2 < need:
+            raise b.error("length_mm", f"the marks do not fit on a {bar.length_mm:g} mm bar: expected at "
+                                       f"least {2 * need:g} mm (the marks' distance, offsets and markers)")
+        if bar.width_mm < max(bar.marker_mm, 2 * bar.cross_mm):
+            raise b.error("width_mm", f"the marks do not fit on a {bar.width_mm:g} mm wide bar: expected at "
+                                      f"least {max(bar.marker_mm, 2 * bar.cross_mm):g} mm")
         return bar
 
 

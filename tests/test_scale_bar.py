@@ -106,15 +106,16 @@ def test_the_bar_row_and_its_jacobian():
     """An off-print reference: zero at the print scale that makes the marks' layout distance
     the certified one, and its Jacobian against central differences (bows: no effect)."""
     g0 = np.array([0.001, -0.002, 0.3, -0.2, 0.1])
-    f0 = np.array([1 + g0[0], 1 + g0[1], 1 + (g0[0] + g0[1]) / 2])
-    truth = np.array([[330.0, 440.0, -12.0], [809.7, 456.8, -12.0]])
+    truth = np.array([[330.0, 440.0, -12.0], [809.7, 456.8, -14.5]])
     s_true = np.array([0.0025, -0.0015])
-    f_true = np.array([1 + s_true[0], 1 + s_true[1], 1 + s_true.mean()])
-    # the images place the marks in the fitted scene: the truth in layout units, scaled by g0
-    fitted = [MarkPoint(p / f_true * f0, np.eye(3) * 1e-6, 30, 0.02) for p in truth]
+    # the images place the marks in the fitted scene: the truth in layout units, scaled by the
+    # fitted print's mean scale (the scene's)
+    fitted = [MarkPoint(p / (1 + s_true.mean()) * (1 + g0[:2].mean()), np.eye(3) * 1e-6, 30, 0.02) for p in truth]
     certified = float(np.linalg.norm(truth[1] - truth[0]))
     ref = bar_reference("bar", *fitted, g0, certified, 0.005)
     assert not ref.on_print and ref.sigma_mm == pytest.approx(np.sqrt(0.005 ** 2 + 2e-6), rel=1e-6)
+    assert ref.to_dict()["on_print"] is False
+    assert "on_print" not in ScaleReference("caliper", "c", (0.0, 0.0), (200.0, 0.0), 200.0, 0.02).to_dict()
     r, J = reference_rows([ref], np.r_[s_true, 0.0, 0.0, 0.0], 570.0, 370.0)
     assert abs(r[0]) < 1e-9
     g = np.array([0.002, -0.001, 0.4, -0.3, 0.2])
@@ -155,6 +156,14 @@ def test_poses_from_exact_corners_place_the_simulated_marks(world):
     marks = np.array([_project(world, T, bar.mark_points_board()) for T in Ts])      # (V, 2, 2)
     a, b = (triangulate(marks[:, m], poses, world.render_camera) for m in (0, 1))
     assert np.linalg.norm(b.position_mm - a.position_mm) == pytest.approx(bar.mark_distance_mm, abs=0.002)
+    # the bar's length in layout units does not depend on which scale the poses were made
+    # with: each scale alone off by 0.1 % moves it by a hundredth of what it moves the bar
+    true_layout = bar_reference("bar", a, b, geometry, 480.0, 0.005).nominal_mm
+    for dg in ((1e-3, 0, 0, 0, 0), (0, 1e-3, 0, 0, 0)):
+        off = geometry + np.array(dg)
+        poses = view_poses(world.render_camera, data, off, lay.square_mm, W / 2, H / 2)
+        a, b = (triangulate(marks[:, m], poses, world.render_camera) for m in (0, 1))
+        assert abs(bar_reference("bar", a, b, off, 480.0, 0.005).nominal_mm - true_layout) < 0.03
 
 
 def _parse(items):
@@ -163,8 +172,8 @@ def _parse(items):
 
 def test_a_bar_item_parses_with_its_marks():
     (spec,) = _parse([{"kind": "scale_bar", "marks": [3, 7], "distance_mm": 480.0, "sigma_mm": 0.005,
-                       "marker_mm": 25}])
-    assert spec.marks == (3, 7) and spec.ends is None and spec.mark_mm == (25.0, 8.0, 20.0)
+                       "marker_mm": 25, "offset_mm": 25}])
+    assert spec.marks == (3, 7) and spec.ends is None and spec.mark_mm == (25.0, 8.0, 25.0)
 
 
 @pytest.mark.parametrize("item, message", [
@@ -179,10 +188,28 @@ def test_a_bar_item_parses_with_its_marks():
      "c.yaml: routine.joint.scale_references[0].marks: expected two different ArUco ids 0..49"),
     ({"kind": "scale_bar", "marks": [3], "distance_mm": 480, "sigma_mm": 0.005},
      "c.yaml: routine.joint.scale_references[0].marks: expected a list of 2 items, got 1"),
+    ({"kind": "scale_bar", "marks": [3, 7], "distance_mm": 480, "sigma_mm": 0.005, "offset_mm": 5},
+     "c.yaml: routine.joint.scale_references[0].offset_mm: 5 mm puts the cross on its marker: expected at "
+     "least 18 mm (half the marker and the cross)"),
 ])
+
 def test_bad_bar_items_are_one_line_errors(item, message):
     with pytest.raises(ConfigError) as exc:
         _parse([item])
+    assert str(exc.value).startswith(message), str(exc.value)
+    assert "\n" not in str(exc.value)
+
+@pytest.mark.parametrize("bar, message", [
+    ({"width_mm": 10}, "c.yaml: simulation.scale_bar.width_mm: the marks do not fit on a 10 mm wide bar: "
+                       "expected at least 20 mm"),
+    ({"length_mm": 400}, "c.yaml: simulation.scale_bar.length_mm: the marks do not fit on a 400 mm bar"),
+    ({"offset_mm": -10}, "c.yaml: simulation.scale_bar.offset_mm: -10 mm puts the cross on its marker"),
+])
+def test_bad_simulated_bars_are_one_line_errors(bar, message):
+    from armcal.cell_config.simulation import ScaleBarSection
+
+    with pytest.raises(ConfigError) as exc:
+        ScaleBarSection.from_section(Fields(bar, "c.yaml", "simulation.scale_bar"))
     assert str(exc.value).startswith(message), str(exc.value)
     assert "\n" not in str(exc.value)
 
@@ -315,3 +342,14 @@ def test_an_observation_keeps_its_marks_and_one_without_adds_no_key():
                        marks={3: np.array([812.25, 640.5]), 7: np.array([1501.0, 655.125])})
     again = Observation.from_event(seen.to_event())
     assert set(again.marks) == {3, 7} and np.array_equal(again.marks[7], [1501.0, 655.125])
+
+
+def test_a_malformed_marks_field_is_a_session_format_error():
+    from armcal.cell_config.errors import SessionFormatError
+    from armcal.tools.routine.observe import Observation, prior_observations
+
+    q = np.zeros(6)
+    event = Observation("sphere", "p1", q, q, True, np.eye(4), 0.02, 100, "", [3]).to_event()
+    event["marks"] = [[1.0, 2.0]]
+    with pytest.raises(SessionFormatError, match="observation event seq 5: malformed payload"):
+        prior_observations([{"kind": "observation", "seq": 5, "payload": event}])

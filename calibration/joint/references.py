@@ -21,10 +21,11 @@ the sheet follows its arc, longer by under 1e-5 mm over 1 m at the bows a print 
 one more measurement with its own sigma, and they combine as independent measurements do.
 
 A loose scale bar's two marks are not on the print (``on_print=False``): their points are
-(x, y, z) in layout units, where the images placed them (calibration/joint/scale_bar.py), and
-scale with the print as the whole scene does, bows aside::
+(x, y, z) in layout units, where the images placed them (calibration/joint/scale_bar.py). Poses
+from the print's corners scale the whole scene with the print's mean scale (the images fix the
+two scales' ratio, not each alone), so the bar's length does too, in every direction::
 
-    P(x, y, z) = (x (1 + scale_x), y (1 + scale_y), z (1 + (scale_x + scale_y) / 2))
+    d = |P(b) - P(a)| (1 + (scale_x + scale_y) / 2)
 """
 
 from __future__ import annotations
@@ -64,7 +65,8 @@ class ScaleReference:
         return {"kind": self.kind, "label": self.label, "a_mm": [float(v) for v in self.a_mm],
                 "b_mm": [float(v) for v in self.b_mm], "distance_mm": float(self.distance_mm),
                 "sigma_mm": float(self.sigma_mm), "nominal_mm": self.nominal_mm,
-                "on_print": bool(self.on_print)}
+                # only off the print: the results of sessions recorded before replay unchanged
+                **({} if self.on_print else {"on_print": False})}
 
 
 def _basis(xy: np.ndarray, half_w: float, half_h: float) -> np.ndarray:
@@ -119,14 +121,10 @@ def reference_rows(refs, geometry, half_w: float, half_h: float) -> tuple[np.nda
 def _off_print_rows(refs, geometry, half_w: float, half_h: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`reference_rows` of references whose points are off the print (3-D, layout units)."""
     g = np.asarray(geometry, float)
-    delta = np.array([np.subtract(r.b_mm, r.a_mm) for r in refs], float)            # (K, 3)
-    f = np.array([1 + g[0], 1 + g[1], 1 + (g[0] + g[1]) / 2])
-    d_vec = delta * f
-    d = np.linalg.norm(d_vec, axis=1)
-    unit = d_vec / d[:, None]
+    layout_mm = np.array([np.linalg.norm(np.subtract(r.b_mm, r.a_mm)) for r in refs], float)   # (K,)
+    d = layout_mm * (1 + (g[0] + g[1]) / 2)
     sigma = np.array([r.sigma_mm for r in refs], float)
     measured = np.array([r.distance_mm for r in refs], float)
     J = np.zeros((len(refs), 5))
-    J[:, 0] = unit[:, 0] * delta[:, 0] + unit[:, 2] * delta[:, 2] / 2
-    J[:, 1] = unit[:, 1] * delta[:, 1] + unit[:, 2] * delta[:, 2] / 2
+    J[:, 0] = J[:, 1] = layout_mm / 2
     return (d - measured) / sigma, J / sigma[:, None]

@@ -8,7 +8,9 @@ distance between the two marks, in layout units, becomes a row like a caliper's
 (:class:`~.references.ScaleReference` with ``on_print=False``)::
 
     poses = view_poses(camera, data, geometry, square_mm, half_w, half_h)   # (V, 4, 4) T_cam_board
-    ref = bar_reference("scale bar 3-7", seen_a, seen_b, poses, camera, geometry, 480.003, 0.005)
+    a = triangulate(pixels_a, poses[views_a], camera)     # MarkPoint: the views that saw mark a
+    b = triangulate(pixels_b, poses[views_b], camera)
+    ref = bar_reference("scale bar 3-7", a, b, geometry, 480.003, 0.005)
 
 Why this is a scale measurement: every image is unchanged when the whole scene (print, bar,
 camera positions) is scaled, so the triangulated distance is the bar's length in the units
@@ -109,7 +111,7 @@ def bar_reference(label: str, a: MarkPoint, b: MarkPoint, geometry, distance_mm:
     board frame of the print ``geometry`` (5,)), certified ``distance_mm`` apart with
     ``sigma_mm``: its points in layout units and its sigma with the triangulation's."""
     g = np.asarray(geometry, float)
-    f = np.array([1 + g[0], 1 + g[1], 1 + (g[0] + g[1]) / 2])
+    f = 1 + (g[0] + g[1]) / 2          # the scene's scale: the print's mean (references.py)
     delta = b.position_mm - a.position_mm
     u = delta / np.linalg.norm(delta)
     var_tri = float(u @ (a.covariance + b.covariance) @ u)

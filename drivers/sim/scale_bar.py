@@ -176,10 +176,11 @@ def overlay_bar(img: np.ndarray, rays: np.ndarray, T_board_cam: np.ndarray, bar:
 
 
 def _sampled(bar, c, R, sub, mixed, patch, level, k) -> np.ndarray:
-    """Area-sampled levels of the ``mixed`` (M, 2) pixels (row, col in ``patch``)."""
-    a = (np.arange(k) + 0.5) / k
-    uu, vv = np.meshgrid(a, a)
-    uu, vv = uu.ravel(), vv.ravel()
+    """Area-sampled levels of the ``mixed`` (M, 2) pixels (row, col in ``patch``), on the
+    board renderer's n-rooks pattern: an edge near a pixel axis is placed to 1/k^2 px, not 1/k."""
+    from .render import sample_pattern
+
+    uu, vv = (np.asarray(v, np.float64) for v in sample_pattern(k))
     i, j = mixed[:, 0][:, None], mixed[:, 1][:, None]
     p00, p01, p10, p11 = sub[i, j], sub[i, j + 1], sub[i + 1, j], sub[i + 1, j + 1]   # (M, 1, 2)
     u, v = uu[None, :, None], vv[None, :, None]

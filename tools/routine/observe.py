@@ -84,7 +84,16 @@ class Observation:
                    int(e["n_corners"]), e.get("reason", ""), list(e.get("frame_numbers", [])),
                    np.array(e.get("ids", []), int).reshape(-1, 2),
                    np.array(e.get("pixels", []), float).reshape(-1, 2),
-                   {int(k): np.array(p, float).reshape(2) for k, p in (e.get("marks") or {}).items()})
+                   _marks(e.get("marks")))
+
+
+def _marks(recorded) -> dict[int, np.ndarray]:
+    """An observation event's ``marks`` ({"id": [u, v]}); TypeError when it is not that."""
+    if recorded is None:
+        return {}
+    if not isinstance(recorded, dict):
+        raise TypeError(f"marks must be a mapping of id to [u, v], got {type(recorded).__name__}")
+    return {int(k): np.array(p, float).reshape(2) for k, p in recorded.items()}
 
 
 def measured(obs: list[Observation]) -> list[Observation]:

@@ -49,7 +49,7 @@ def bar_marks(specs: tuple[ReferenceSpec, ...]) -> dict:
 def resolve_references(specs: tuple[ReferenceSpec, ...], layout, source: str) -> tuple[ScaleReference, ...]:
     """The references placed on ``layout`` (a coded BoardLayout or a GridBoard with rows,
     cols, square_mm and size_mm), loose scale bars left out (:func:`bar_specs`: the joint
-    estimate places them, armcal.tools.routine.scale_bar_step). Raises ConfigError naming
+    estimate places them, armcal.tools.routine.scale_bars). Raises ConfigError naming
     ``source`` and the item."""
     from armcal.calibration.vision.scale_marks import caliper_marks, mark_points_mm
 
