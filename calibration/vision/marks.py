@@ -10,7 +10,7 @@ right as it is printed)::
 
 OpenCV finds and decodes the markers (``cv2.aruco.ArucoDetector``); their corners, good to
 about a pixel, place the cross through the marker's homography, and the saddle refinement of
-the board's corners (:func:`~.detect.refine_saddle`) finds the cross's point: 0.018 px RMS
+the board's corners (:func:`~.detect.refine_saddle`) finds the cross's point: 0.022 px RMS
 on the simulated camera's rendered, blurred, noisy MJPG frames at 300 mm, against about
 1 px for the marker's own corners (tests/test_scale_bar.py).
 """
