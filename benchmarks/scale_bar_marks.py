@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def main(argv=None) -> int:
-    from armcal.calibration.vision.marks import MarkGeometry, detect_marks
+    from armcal.calibration.vision.marks import detect_marks
     from armcal.calibration.vision.pose import measure_pose
     from armcal.drivers.sim.render import orbit_view, render_scene, sensor_image
     from armcal.drivers.sim.world import SimulatedWorld
@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     world = SimulatedWorld.from_cell_file(ROOT / "cell_config" / "cells" / "sim-edv6007-scale-bar.yaml")
     cam, layout, bar = world.render_camera, world.layout, world.scale_bar
-    geometry = MarkGeometry(bar.marker_mm, bar.cross_mm, bar.offset_mm)
+    geometry = bar.mark
     rng = np.random.default_rng(args.seed)
     W, H = layout.size_mm
     print(f"# scale bar marks on sim-edv6007-scale-bar.yaml, {args.views} views, seed {args.seed}, "

@@ -10,10 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from armcal.calibration.joint.references import KINDS
+from armcal.calibration.vision.marks import MarkGeometry
 
 from .fields import Fields
 
 MAX_REFERENCES = 100
+MARK_BOUNDS_MM = {"marker_mm": (2.0, 200.0), "cross_mm": (1.0, 100.0), "offset_mm": (-500.0, 500.0)}
+"""The range of each of a mark's sizes (:class:`MarkGeometry`'s fields), wherever one is read."""
 
 
 @dataclass(frozen=True)
@@ -21,7 +24,7 @@ class ReferenceSpec:
     """One parsed item, before it is placed on a board. ends: two ends, each a cross name
     (str) or an inner corner (i, j); or None with ``along`` set ("x" or "y"), or with
     ``marks`` set: a loose scale bar's two coded marks (ArUco ids), found in the images, and
-    ``mark_mm`` their print (marker side, cross square, cross offset; mm)."""
+    ``mark`` how they are printed."""
 
     index: int
     kind: str
@@ -30,7 +33,7 @@ class ReferenceSpec:
     distance_mm: float
     sigma_mm: float
     marks: tuple[int, int] | None = None
-    mark_mm: tuple[float, float, float] = (20.0, 8.0, 20.0)
+    mark: MarkGeometry = MarkGeometry()
 
 
 def _end(f: Fields, item, k: int):
@@ -71,20 +74,33 @@ def parse_references(jt: Fields) -> tuple[ReferenceSpec, ...]:
             ends = (_end(f, pair[0], 0), _end(f, pair[1], 1))
             if ends[0] == ends[1]:
                 raise f.error("between", f"the two ends are the same point {list(pair)}")
-        mark_mm = (f.number("marker_mm", 20.0, min=2.0, max=200.0), f.number("cross_mm", 8.0, min=1.0, max=100.0),
-                   f.number("offset_mm", 20.0, min=-500.0, max=500.0))
-        check_mark(f, *mark_mm)
+        mark = read_mark_geometry(f)
         out.append(ReferenceSpec(k, kind, ends, along,
                                  f.number("distance_mm", min=1.0, max=10000.0),
-                                 f.number("sigma_mm", min=1e-6, max=100.0), marks, mark_mm))
+                                 f.number("sigma_mm", min=1e-6, max=100.0), marks, mark))
     return tuple(out)
 
 
-def check_mark(f: Fields, marker_mm: float, cross_mm: float, offset_mm: float) -> None:
-    """ConfigError on ``offset_mm`` when the cross would lie on its marker."""
-    if abs(offset_mm) < marker_mm / 2 + cross_mm:
-        raise f.error("offset_mm", f"{offset_mm:g} mm puts the cross on its marker: expected at least "
-                                   f"{marker_mm / 2 + cross_mm:g} mm (half the marker and the cross)")
+def read_mark_geometry(f: Fields) -> MarkGeometry:
+    """The keys ``marker_mm``, ``cross_mm``, ``offset_mm`` under ``f`` (each defaults to
+    :class:`MarkGeometry`'s, within :data:`MARK_BOUNDS_MM`). ConfigError on ``offset_mm`` when
+    the cross would lie on its marker (:func:`mark_overlap`)."""
+    d = MarkGeometry()
+    geometry = MarkGeometry(*(f.number(key, getattr(d, key), min=lo, max=hi)
+                              for key, (lo, hi) in MARK_BOUNDS_MM.items()))
+    overlap = mark_overlap(geometry)
+    if overlap:
+        raise f.error("offset_mm", overlap)
+    return geometry
+
+
+def mark_overlap(g: MarkGeometry) -> str:
+    """Why ``g``'s cross would lie on its marker, or "" when it does not."""
+    need = g.marker_mm / 2 + g.cross_mm
+    if abs(g.offset_mm) < need:
+        return (f"{g.offset_mm:g} mm puts the cross on its marker: expected at least {need:g} mm "
+                f"(half the marker and the cross)")
+    return ""
 
 
 def _marks(f: Fields, kind: str) -> tuple[int, int]:

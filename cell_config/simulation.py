@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from armcal.calibration.vision.marks import MarkGeometry
+
 from .fields import Fields
 
 SIMULATION_KEYS = {"seed", "serve", "error_set", "board_centre_base_mm", "board_yaw_deg",
@@ -101,7 +103,8 @@ class ScaleBarSection:
 
     centre_mm: (x, y) board point under its middle, None: 70 mm below the board's centre
     (+y). distance_mm: the TRUE distance between its two marks' centres. ids: the marks'
-    ArUco ids (DICT_4X4_50)."""
+    ArUco ids (DICT_4X4_50). mark: how the marks are printed (``marker_mm``, ``cross_mm``,
+    ``offset_mm``; cell_config/scale_references.py reads them for both sections)."""
 
     centre_mm: tuple[float, float] | None = None
     yaw_deg: float = 2.0
@@ -109,39 +112,35 @@ class ScaleBarSection:
     width_mm: float = 30.0
     height_mm: float = 12.0
     distance_mm: float = 480.0
-    marker_mm: float = 20.0
-    cross_mm: float = 8.0
-    offset_mm: float = 20.0
     ids: tuple[int, int] = (3, 7)
+    mark: MarkGeometry = MarkGeometry()
 
     @classmethod
     def from_section(cls, b: Fields) -> ScaleBarSection:
+        from .scale_references import read_mark_geometry
+
+        d = cls()
         centre: tuple[float, float] | None = None
         if b.has("centre_mm"):
             x, y = b.numbers("centre_mm", length=2, min=-5000.0, max=5000.0)
             centre = (float(x), float(y))
-        values = b.numbers("ids", [3, 7], length=2, min=0, max=49)
+        values = b.numbers("ids", list(d.ids), length=2, min=0, max=49)
         ids = (int(values[0]), int(values[1]))
         if ids[0] == ids[1] or any(v != int(v) for v in values):
             raise b.error("ids", f"expected two different whole marker ids 0..49, got {list(values)}")
-        bar = cls(centre, b.number("yaw_deg", 2.0, min=-360.0, max=360.0),
-                  b.number("length_mm", 590.0, min=10.0, max=5000.0),
-                  b.number("width_mm", 30.0, min=5.0, max=500.0),
-                  b.number("height_mm", 12.0, min=0.5, max=200.0),
-                  b.number("distance_mm", 480.0, min=10.0, max=5000.0),
-                  b.number("marker_mm", 20.0, min=2.0, max=200.0),
-                  b.number("cross_mm", 8.0, min=1.0, max=100.0),
-                  b.number("offset_mm", 20.0, min=-500.0, max=500.0), ids)
-        from .scale_references import check_mark
-
-        check_mark(b, bar.marker_mm, bar.cross_mm, bar.offset_mm)
-        need = bar.distance_mm / 2 + abs(bar.offset_mm) + bar.marker_mm / 2
+        mark = read_mark_geometry(b)
+        bar = cls(centre, b.number("yaw_deg", d.yaw_deg, min=-360.0, max=360.0),
+                  b.number("length_mm", d.length_mm, min=10.0, max=5000.0),
+                  b.number("width_mm", d.width_mm, min=5.0, max=500.0),
+                  b.number("height_mm", d.height_mm, min=0.5, max=200.0),
+                  b.number("distance_mm", d.distance_mm, min=10.0, max=5000.0), ids, mark)
+        need = bar.distance_mm / 2 + abs(mark.offset_mm) + mark.marker_mm / 2
         if bar.length_mm / 2 < need:
             raise b.error("length_mm", f"the marks do not fit on a {bar.length_mm:g} mm bar: expected at "
                                        f"least {2 * need:g} mm (the marks' distance, offsets and markers)")
-        if bar.width_mm < max(bar.marker_mm, 2 * bar.cross_mm):
+        if bar.width_mm < max(mark.marker_mm, 2 * mark.cross_mm):
             raise b.error("width_mm", f"the marks do not fit on a {bar.width_mm:g} mm wide bar: expected at "
-                                      f"least {max(bar.marker_mm, 2 * bar.cross_mm):g} mm")
+                                      f"least {max(mark.marker_mm, 2 * mark.cross_mm):g} mm")
         return bar
 
 

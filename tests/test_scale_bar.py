@@ -60,7 +60,7 @@ def _frame(world, T, k: int, path) -> np.ndarray:
 
 def test_the_marks_are_found_to_hundredths_of_a_pixel_in_rendered_frames(world, tmp_path):
     bar = world.scale_bar
-    geometry = MarkGeometry(bar.marker_mm, bar.cross_mm, bar.offset_mm)
+    geometry = bar.mark
     errors, seen = [], 0
     for k, T in enumerate(_views(world, 4, seed=21)):
         gray = _frame(world, T, k, tmp_path / f"frame{k}.png")
@@ -173,7 +173,7 @@ def _parse(items):
 def test_a_bar_item_parses_with_its_marks():
     (spec,) = _parse([{"kind": "scale_bar", "marks": [3, 7], "distance_mm": 480.0, "sigma_mm": 0.005,
                        "marker_mm": 25, "offset_mm": 25}])
-    assert spec.marks == (3, 7) and spec.ends is None and spec.mark_mm == (25.0, 8.0, 25.0)
+    assert spec.marks == (3, 7) and spec.ends is None and spec.mark == MarkGeometry(25.0, 8.0, 25.0)
 
 
 @pytest.mark.parametrize("item, message", [

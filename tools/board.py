@@ -36,10 +36,13 @@ def _parser():
                                    "DICT_4X4_50 marker beside it, one PNG per id, to print at 100 %.")
     m.add_argument("--ids", type=int, nargs=2, required=True, metavar="ID", help="the two marks' ArUco ids (0..49)")
     m.add_argument("--out", required=True, help="output directory (created if missing)")
-    m.add_argument("--marker-mm", type=float, default=20.0, help="the marker's side (default 20)")
-    m.add_argument("--cross-mm", type=float, default=8.0, help="a square of the cross (default 8)")
-    m.add_argument("--offset-mm", type=float, default=20.0,
-                   help="the cross's centre from the marker's (default 20)")
+    from armcal.calibration.vision.marks import MarkGeometry
+
+    d = MarkGeometry()
+    m.add_argument("--marker-mm", type=float, default=d.marker_mm, help=f"the marker's side (default {d.marker_mm:g})")
+    m.add_argument("--cross-mm", type=float, default=d.cross_mm, help=f"a square of the cross (default {d.cross_mm:g})")
+    m.add_argument("--offset-mm", type=float, default=d.offset_mm,
+                   help=f"the cross's centre from the marker's (default {d.offset_mm:g})")
     m.add_argument("--px-per-mm", type=float, default=20.0, help="resolution (default 20)")
     return p
 
@@ -70,14 +73,18 @@ def _run_marks(args) -> int:
     a, b = args.ids
     if not (0 <= a <= 49 and 0 <= b <= 49) or a == b:
         raise InputDataError(f"--ids: expected two different ArUco ids 0..49 (DICT_4X4_50), got {a} {b}")
-    for name, value, lo, hi in (("--marker-mm", args.marker_mm, 2, 200), ("--cross-mm", args.cross_mm, 1, 100),
-                                ("--offset-mm", args.offset_mm, -500, 500), ("--px-per-mm", args.px_per_mm, 1, 100)):
-        if not lo <= value <= hi:
-            raise InputDataError(f"{name}: expected a number in [{lo}, {hi}], got {value:g}")
+    from armcal.cell_config.scale_references import MARK_BOUNDS_MM, mark_overlap
+
+    bounds = {**{f"--{key.replace('_', '-')}": b for key, b in MARK_BOUNDS_MM.items()}, "--px-per-mm": (1, 100)}
+    values = {"--marker-mm": args.marker_mm, "--cross-mm": args.cross_mm, "--offset-mm": args.offset_mm,
+              "--px-per-mm": args.px_per_mm}
+    for name, (lo, hi) in bounds.items():
+        if not lo <= values[name] <= hi:
+            raise InputDataError(f"{name}: expected a number in [{lo:g}, {hi:g}], got {values[name]:g}")
     geometry = MarkGeometry(args.marker_mm, args.cross_mm, args.offset_mm)
-    if abs(geometry.offset_mm) < geometry.marker_mm / 2 + geometry.cross_mm:
-        raise InputDataError(f"--offset-mm: {geometry.offset_mm:g} mm puts the cross on the marker: expected at "
-                             f"least {geometry.marker_mm / 2 + geometry.cross_mm:g} mm (half the marker and the cross)")
+    overlap = mark_overlap(geometry)
+    if overlap:
+        raise InputDataError(f"--offset-mm: {overlap}")
     out = _output_dir(args.out)
     images = {i: cv2.imencode(".png", mark_image(i, geometry, args.px_per_mm))[1].tobytes() for i in (a, b)}
     for i, blob in images.items():

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armcal.calibration.vision.marks import MarkGeometry
+
 SIDE_LEVEL = 90.0
 """Grey level of the bar's sides (a dark anodised or carbon edge)."""
 MARKER_DICTIONARY = "DICT_4X4_50"
@@ -57,10 +59,10 @@ class SimulatedScaleBar:
     centre_mm: (x, y) board point under the bar's middle, mm. yaw_deg: its direction from the
     board's +x towards +y. length_mm, width_mm, height_mm: the box. mark_distance_mm: the TRUE
     distance between the two marks' centres, mm (a certificate states it within its sigma).
-    marker_mm: a marker's side, mm. ids: the two markers' ArUco ids (first at -x, second at
-    +x). cross_mm: a square of a cross's 2 x 2 checker, mm. offset_mm: the cross's centre from
-    its marker's centre along the marker's +x, mm. lift_mm: the underside's height over the
-    board plane (a bow lifts it), mm.
+    ids: the two markers' ArUco ids (first at -x, second at +x). mark: how the marks are
+    printed (:class:`~armcal.calibration.vision.marks.MarkGeometry`: marker side, cross square,
+    the cross's centre from its marker's along the marker's +x; mm). lift_mm: the underside's
+    height over the board plane (a bow lifts it), mm.
     """
 
     centre_mm: tuple[float, float]
@@ -69,10 +71,8 @@ class SimulatedScaleBar:
     width_mm: float
     height_mm: float
     mark_distance_mm: float
-    marker_mm: float
     ids: tuple[int, int]
-    cross_mm: float = 8.0
-    offset_mm: float = 20.0
+    mark: MarkGeometry = MarkGeometry()
     lift_mm: float = 0.0
 
     def T_board_bar(self) -> np.ndarray:
@@ -130,12 +130,12 @@ def _marker_black(bar: SimulatedScaleBar, x: np.ndarray, y: np.ndarray) -> np.nd
     """(N,) uint8 1 where top-face points (bar frame x, y mm) fall on black ink: a cross's
     black quadrants or a marker's black cell."""
     out = np.zeros(len(x), np.uint8)
-    s, c = bar.marker_mm, bar.cross_mm
+    s, c = bar.mark.marker_mm, bar.mark.cross_mm
     for k, xk in enumerate((-bar.mark_distance_mm / 2, bar.mark_distance_mm / 2)):
         du = x - xk
         cross = (np.abs(du) < c) & (np.abs(y) < c) & (du * y > 0)
         out[cross] = 1
-        cx = xk - bar.offset_mm
+        cx = xk - bar.mark.offset_mm
         u = (x - cx + s / 2) / s * MARKER_CELLS
         v = (y + s / 2) / s * MARKER_CELLS
         inside = (u >= 0) & (u < MARKER_CELLS) & (v >= 0) & (v < MARKER_CELLS)

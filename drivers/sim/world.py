@@ -434,8 +434,7 @@ def _scale_bar(sim: SimulationSection, layout, print_shape):
     w, h = board_size_mm(layout)
     centre = b.centre_mm if b.centre_mm is not None else (w / 2, h / 2 + 70.0)
     bar = SimulatedScaleBar((float(centre[0]), float(centre[1])), b.yaw_deg, b.length_mm, b.width_mm,
-                            b.height_mm, b.distance_mm, b.marker_mm, (int(b.ids[0]), int(b.ids[1])),
-                            b.cross_mm, b.offset_mm)
+                            b.height_mm, b.distance_mm, (int(b.ids[0]), int(b.ids[1])), b.mark)
     if print_shape is None:
         return bar
     # the print's height (towards the camera: -z) along the bar's middle line

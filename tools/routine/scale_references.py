@@ -41,9 +41,7 @@ def bar_specs(specs: tuple[ReferenceSpec, ...]) -> tuple[ReferenceSpec, ...]:
 def bar_marks(specs: tuple[ReferenceSpec, ...]) -> dict:
     """{ArUco id: MarkGeometry} of every loose scale bar's marks in ``specs`` (what each frame
     is searched for; calibration/vision/marks.py)."""
-    from armcal.calibration.vision.marks import MarkGeometry
-
-    return {i: MarkGeometry(*s.mark_mm) for s in bar_specs(specs) for i in s.marks or ()}
+    return {i: s.mark for s in bar_specs(specs) for i in s.marks or ()}
 
 
 def resolve_references(specs: tuple[ReferenceSpec, ...], layout, source: str) -> tuple[ScaleReference, ...]:
